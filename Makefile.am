@@ -1,0 +1,54 @@
+# raytransfer: one non-recursive Makefile; each area of the tree adds its own
+# sources, tests and tools in mk/<area>.am so that work on one area never
+# touches another's lines.
+ACLOCAL_AMFLAGS = -I m4
+
+AM_CFLAGS = -std=gnu11 -Wall -Wextra $(OPENMP_CFLAGS) $(WARN_CFLAGS)
+AM_CPPFLAGS = -I$(top_srcdir)/lib -DRTF_DATADIR='"$(pkgdatadir)"'
+
+lib_LTLIBRARIES = lib/librtf.la
+lib_librtf_la_SOURCES =
+lib_librtf_la_CPPFLAGS = $(AM_CPPFLAGS) $(JANSSON_CFLAGS) $(PNG_CFLAGS) $(LAPACKE_CFLAGS) $(CERES_CFLAGS)
+lib_librtf_la_CXXFLAGS = -std=gnu++17 -Wall -Wextra $(OPENMP_CXXFLAGS)
+# libtool links a library with a C++ file through the C++ driver, which drops
+# AM_CFLAGS: OpenMP must be named here too or it silently disappears.
+lib_librtf_la_LDFLAGS = -version-info 0:0:0 -export-symbols-regex '^rtf_' $(OPENMP_CFLAGS)
+lib_librtf_la_LIBADD = $(JANSSON_LIBS) $(PNG_LIBS) $(LAPACKE_LIBS) $(BLAS_LIBS) $(FLANN_LIBS) $(CERES_LIBS) -lm
+
+pkginclude_HEADERS =
+pkgconfig_DATA = raytransfer.pc
+
+bin_PROGRAMS = tools/rtf
+tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/commands.h
+tools_rtf_LDADD = lib/librtf.la $(JANSSON_LIBS) -lm
+tools_rtf_CPPFLAGS = $(AM_CPPFLAGS) $(JANSSON_CFLAGS)
+
+# Tests: Check programs that speak TAP, run through automake's TAP driver.
+LOG_DRIVER = env AM_TAP_AWK='$(AWK)' $(SHELL) $(top_srcdir)/build-aux/tap-driver.sh
+TEST_LOG_DRIVER = $(LOG_DRIVER)
+SH_LOG_DRIVER = $(LOG_DRIVER)
+TEST_EXTENSIONS = .sh
+AM_TESTS_ENVIRONMENT = top_srcdir='$(top_srcdir)'; top_builddir='$(top_builddir)'; \
+  RTF_LENS_PATH='$(abs_top_srcdir)/lenses'; RTF_REFERENCE='$(abs_top_srcdir)/tests/reference'; \
+  export top_srcdir top_builddir RTF_LENS_PATH RTF_REFERENCE;
+check_PROGRAMS =
+check_LTLIBRARIES = tests/libtcheck.la
+tests_libtcheck_la_SOURCES = tests/tcheck.c tests/tcheck.h
+tests_libtcheck_la_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
+TESTS =
+TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
+TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
+
+EXTRA_DIST = bootstrap README.md .ci/run
+CLEANFILES =
+dist_pkgdata_DATA =
+noinst_PROGRAMS =
+EXTRA_PROGRAMS =
+
+include $(srcdir)/mk/core.am
+include $(srcdir)/mk/raydata.am
+include $(srcdir)/mk/fit.am
+include $(srcdir)/mk/raypass.am
+include $(srcdir)/mk/render.am
+include $(srcdir)/mk/model.am
+include $(srcdir)/mk/extra.am

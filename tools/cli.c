@@ -1,0 +1,176 @@
+/* cli.c: shared command-line helpers; every number is parsed with strtod or
+ * strtol and checked whole. */
+#include "cli.h"
+
+#include <errno.h>
+#include <limits.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "config.h"
+
+int cli_usage_error(const char *cmd, const char *fmt, ...) {
+  va_list ap;
+  fprintf(stderr, "rtf %s: ", cmd);
+  va_start(ap, fmt);
+  vfprintf(stderr, fmt, ap);
+  va_end(ap);
+  fputc('\n', stderr);
+  return RTF_EXIT_USAGE;
+}
+
+int cli_fail(const char *cmd, const rtf_error *err) {
+  fprintf(stderr, "rtf %s: %s\n", cmd, err && err->msg[0] ? err->msg : "failed");
+  return RTF_EXIT_FAIL;
+}
+
+int cli_double(const char *cmd, const char *opt, const char *s, double lo, double hi, double *v) {
+  char *end;
+  errno = 0;
+  double x = strtod(s, &end);
+  if (end == s || *end != '\0' || errno == ERANGE || !isfinite(x)) {
+    cli_usage_error(cmd, "%s: '%s' is not a finite number", opt, s);
+    return -1;
+  }
+  if (x < lo || x > hi) {
+    cli_usage_error(cmd, "%s: %g is outside [%g, %g]", opt, x, lo, hi);
+    return -1;
+  }
+  *v = x;
+  return 0;
+}
+
+int cli_ulong(const char *cmd, const char *opt, const char *s, unsigned long lo,
+              unsigned long hi, unsigned long *v) {
+  char *end;
+  errno = 0;
+  if (*s == '-' || *s == '+') {
+    cli_usage_error(cmd, "%s: '%s' is not a whole number >= %lu", opt, s, lo);
+    return -1;
+  }
+  unsigned long x = strtoul(s, &end, 10);
+  if (end == s || *end != '\0' || errno == ERANGE) {
+    cli_usage_error(cmd, "%s: '%s' is not a whole number", opt, s);
+    return -1;
+  }
+  if (x < lo || x > hi) {
+    cli_usage_error(cmd, "%s: %lu is outside [%lu, %lu]", opt, x, lo, hi);
+    return -1;
+  }
+  *v = x;
+  return 0;
+}
+
+int cli_doubles(const char *cmd, const char *opt, const char *s, double *v, size_t max,
+                size_t *n) {
+  *n = 0;
+  const char *p = s;
+  for (;;) {
+    const char *c = strchr(p, ',');
+    size_t len = c ? (size_t)(c - p) : strlen(p);
+    char buf[64];
+    if (len == 0 || len >= sizeof buf) {
+      cli_usage_error(cmd, "%s: '%s' is not a comma-separated list of numbers", opt, s);
+      return -1;
+    }
+    if (*n >= max) {
+      cli_usage_error(cmd, "%s: at most %zu values", opt, max);
+      return -1;
+    }
+    memcpy(buf, p, len);
+    buf[len] = '\0';
+    if (cli_double(cmd, opt, buf, -HUGE_VAL, HUGE_VAL, &v[*n]) != 0) return -1;
+    (*n)++;
+    if (!c) break;
+    p = c + 1;
+  }
+  return 0;
+}
+
+static int parse_long(const char *s, const char **end, long *v) {
+  char *e;
+  errno = 0;
+  long x = strtol(s, &e, 10);
+  if (e == s || errno == ERANGE) return -1;
+  *end = e;
+  *v = x;
+  return 0;
+}
+
+int cli_range(const char *cmd, const char *opt, const char *s, long lo, long hi, long **v,
+              size_t *n) {
+  const size_t cap_max = 100000;
+  size_t cap = 16;
+  long *out = malloc(cap * sizeof *out);
+  if (!out) return cli_usage_error(cmd, "out of memory"), -1;
+  *n = 0;
+  const char *p = s;
+  while (*p) {
+    long a, b, step = 1;
+    const char *e;
+    if (parse_long(p, &e, &a) != 0) goto bad;
+    b = a;
+    if (*e == '-') {
+      if (parse_long(e + 1, &e, &b) != 0) goto bad;
+      if (*e == ':' && (parse_long(e + 1, &e, &step) != 0 || step <= 0)) goto bad;
+    }
+    if (*e != ',' && *e != '\0') goto bad;
+    if (a > b || a < lo || b > hi) {
+      cli_usage_error(cmd, "%s: '%s': values must lie in [%ld, %ld], increasing", opt, s, lo, hi);
+      free(out);
+      return -1;
+    }
+    for (long x = a; x <= b; x += step) {
+      if (*n >= cap_max) {
+        cli_usage_error(cmd, "%s: more than %zu values", opt, cap_max);
+        free(out);
+        return -1;
+      }
+      if (*n == cap) {
+        long *nb = realloc(out, 2 * cap * sizeof *out);
+        if (!nb) { free(out); return cli_usage_error(cmd, "out of memory"), -1; }
+        out = nb;
+        cap *= 2;
+      }
+      out[(*n)++] = x;
+    }
+    p = *e ? e + 1 : e;
+    if (*e == ',' && !*p) goto bad;
+  }
+  if (*n == 0) goto bad;
+  *v = out;
+  return 0;
+bad:
+  cli_usage_error(cmd, "%s: '%s' is not a range (4-16, 5-200:5, 1,2,3)", opt, s);
+  free(out);
+  return -1;
+}
+
+int cli_is(const char *arg, const char *name) {
+  size_t n = strlen(name);
+  return strncmp(arg, name, n) == 0 && (arg[n] == '\0' || arg[n] == '=');
+}
+
+const char *cli_value(const char *cmd, int argc, char **argv, int *i, const char *name,
+                      int *bad) {
+  const char *a = argv[*i];
+  size_t n = strlen(name);
+  if (a[n] == '=') return a + n + 1;
+  if (*i + 1 >= argc) {
+    cli_usage_error(cmd, "%s needs a value", name);
+    *bad = 1;
+    return NULL;
+  }
+  return argv[++*i];
+}
+
+void cli_csv_header(FILE *fp, int argc, char **argv) {
+  fprintf(fp, "# raytransfer %s\n# command: rtf", PACKAGE_VERSION);
+  for (int i = 0; i < argc; i++) fprintf(fp, " %s", argv[i]);
+  fputc('\n', fp);
+}
+
+int cli_progress_wanted(int forced) { return forced || isatty(2); }

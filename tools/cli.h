@@ -1,0 +1,50 @@
+/* cli.h: what every rtf subcommand shares: the command signature, checked
+ * number parsing, ranges and lists, error reporting with the usage exit code. */
+#ifndef RTF_CLI_H
+#define RTF_CLI_H
+
+#include <stddef.h>
+#include <stdio.h>
+#include "error.h"
+
+#define RTF_EXIT_OK 0
+#define RTF_EXIT_FAIL 1  /* runtime failure */
+#define RTF_EXIT_USAGE 2 /* bad command line */
+
+/* argv[0] is the subcommand word ("lens"); `prog` is "rtf lens". */
+typedef int (*rtf_cmd_fn)(int argc, char **argv);
+
+/* Print "rtf <cmd>: <message>" to stderr; return RTF_EXIT_USAGE. */
+int cli_usage_error(const char *cmd, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+/* Print "rtf <cmd>: <err->msg>" to stderr; return RTF_EXIT_FAIL. */
+int cli_fail(const char *cmd, const rtf_error *err);
+
+/* Checked parsing: the whole string must be a finite number in range.
+ * Return 0 on success, else print a usage error naming `opt` and return -1. */
+int cli_double(const char *cmd, const char *opt, const char *s, double lo, double hi, double *v);
+int cli_ulong(const char *cmd, const char *opt, const char *s, unsigned long lo,
+              unsigned long hi, unsigned long *v);
+/* Comma-separated doubles ("1000,1200"): at most max values. */
+int cli_doubles(const char *cmd, const char *opt, const char *s, double *v, size_t max,
+                size_t *n);
+/* Integer ranges and lists: "4-16", "5-200:5", "3,5,9" and mixtures "1-4,8".
+ * Values are appended to *v (caller frees with free()); at most 100000. */
+int cli_range(const char *cmd, const char *opt, const char *s, long lo, long hi, long **v,
+              size_t *n);
+
+/* Is the option `a` equal to `name`, and does it have a value? For
+ * "--flag VALUE" style: returns the value and advances *i, or prints a usage
+ * error and sets *bad. "--flag=VALUE" is accepted too. */
+const char *cli_value(const char *cmd, int argc, char **argv, int *i, const char *name,
+                      int *bad);
+/* Does argv[i] name `name` (exactly, or as "--name=...")? */
+int cli_is(const char *arg, const char *name);
+
+/* Write the CSV comment header: "# raytransfer VERSION", "# command: ...",
+ * and any extra lines given (each without the leading '#'). */
+void cli_csv_header(FILE *fp, int argc, char **argv);
+
+/* Whether progress should be shown: stderr is a terminal, or forced. */
+int cli_progress_wanted(int forced);
+
+#endif
