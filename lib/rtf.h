@@ -8,5 +8,6 @@
 #include "rng.h"
 #include "lens.h"
 #include "trace.h"
+#include "mapper.h"
 
 #endif
