@@ -1,0 +1,538 @@
+/* lens.c: loading, validating and paraxially analysing lens prescriptions.
+ * Invariant: a rtf_lens that a constructor returned has exactly one stop,
+ * positive semi-apertures, finite numbers, indices > 0 (the stop's 0 already
+ * resolved to the medium before it) and vertex positions z consistent with the
+ * thicknesses. */
+#include "lens.h"
+#include "alloc.h"
+#include "fileio.h"
+
+#include <ctype.h>
+#include <errno.h>
+#include <jansson.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+static char *dupstr(const char *s) {
+  if (!s) return NULL;
+  size_t n = strlen(s) + 1;
+  char *d = rtf_malloc(n);
+  if (d) memcpy(d, s, n);
+  return d;
+}
+
+void rtf_lens_free(rtf_lens *lens) {
+  if (!lens) return;
+  rtf_free(lens->name);
+  rtf_free(lens->description);
+  rtf_free(lens->path);
+  rtf_free(lens->surf);
+  rtf_free(lens);
+}
+
+/* Validate one surface in file order; `where` names it for messages. The stop
+ * is a surface with radius 0; its ior may be 0 ("the medium before"). */
+static int check_surface(const rtf_surface *s, const char *where, rtf_error *err) {
+  const double v[] = {s->radius, s->thickness, s->ior, s->semi_aperture, s->abbe};
+  const char *names[] = {"radius", "thickness", "ior", "semi_aperture", "abbe"};
+  for (int i = 0; i < 5; i++)
+    if (!isfinite(v[i]))
+      return rtf_error_set(err, RTF_EINVAL, "%s: %s %g is not a finite number", where, names[i],
+                           v[i]);
+  if (!(s->semi_aperture > 0))
+    return rtf_error_set(err, RTF_EINVAL, "%s: semi_aperture %g must be positive", where,
+                         s->semi_aperture);
+  if (s->radius == 0) {
+    if (s->ior < 0)
+      return rtf_error_set(err, RTF_EINVAL, "%s: ior %g of the stop must be 0 or positive",
+                           where, s->ior);
+  } else if (!(s->ior > 0)) {
+    return rtf_error_set(err, RTF_EINVAL,
+                         "%s: ior %g must be positive (0 is allowed on the stop row only)", where,
+                         s->ior);
+  }
+  if (s->thickness < 0)
+    return rtf_error_set(err, RTF_EINVAL, "%s: thickness %g must not be negative", where,
+                         s->thickness);
+  if (s->abbe < 0)
+    return rtf_error_set(err, RTF_EINVAL, "%s: abbe %g must not be negative", where, s->abbe);
+  if (s->radius != 0 && fabs(s->radius) < RTF_LENS_FLAT_RADIUS &&
+      s->semi_aperture > fabs(s->radius))
+    return rtf_error_set(err, RTF_EINVAL,
+                         "%s: semi_aperture %g exceeds |radius| %g: no such spherical cap", where,
+                         s->semi_aperture, fabs(s->radius));
+  return RTF_OK;
+}
+
+/* Finish a lens from raw surfaces: stop, media, curvatures, positions. `src`
+ * names the file for messages; `row` gives each surface's line (or NULL). */
+static int finish(rtf_surface *surf, size_t n, const char *src, const int *row, const char *name,
+                  rtf_lens **out, rtf_error *err) {
+  char where[256];
+  *out = NULL;
+  if (n < 1)
+    return rtf_error_set(err, RTF_EPARSE, "%s: no surfaces", src);
+  size_t stop = n, nstop = 0;
+  for (size_t i = 0; i < n; i++) {
+    if (row) snprintf(where, sizeof where, "%s:%d: surface %zu", src, row[i], i);
+    else snprintf(where, sizeof where, "%s: surfaces[%zu]", src, i);
+    int st = check_surface(&surf[i], where, err);
+    if (st) return st;
+    if (surf[i].radius == 0) {
+      nstop++;
+      if (stop == n) stop = i;
+    }
+  }
+  if (nstop == 0)
+    return rtf_error_set(err, RTF_EINVAL,
+                         "%s: no aperture stop (a surface with radius 0) among %zu surfaces", src,
+                         n);
+  if (nstop > 1)
+    return rtf_error_set(err, RTF_EINVAL, "%s: %zu surfaces have radius 0; exactly one stop allowed",
+                         src, nstop);
+  rtf_lens *L = rtf_calloc(1, sizeof *L);
+  if (!L) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+  L->surf = rtf_malloc_array(n, sizeof *surf);
+  L->name = dupstr(name ? name : "lens");
+  if (!L->surf || !L->name) {
+    rtf_lens_free(L);
+    return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+  }
+  memcpy(L->surf, surf, n * sizeof *surf);
+  L->nsurf = n;
+  L->stop = stop;
+  for (size_t i = 0; i < n; i++) {
+    rtf_surface *s = &L->surf[i];
+    s->is_stop = i == stop;
+    if (s->is_stop && s->ior == 0) {
+      s->ior = i ? L->surf[i - 1].ior : 1.0;
+      s->abbe = i ? L->surf[i - 1].abbe : 0.0;
+    }
+    s->curvature = (s->radius == 0 || fabs(s->radius) >= RTF_LENS_FLAT_RADIUS) ? 0 : 1 / s->radius;
+  }
+  L->image_distance = L->surf[n - 1].thickness;
+  double z = 0;
+  L->surf[n - 1].z = 0;
+  for (size_t i = n - 1; i-- > 0;) {
+    z += L->surf[i].thickness;
+    L->surf[i].z = z;
+  }
+  L->thickness = z;
+  *out = L;
+  return RTF_OK;
+}
+
+int rtf_lens_new(const rtf_surface *surf, size_t n, const char *name, rtf_lens **lens,
+                 rtf_error *err) {
+  rtf_surface *copy = rtf_malloc_array(n ? n : 1, sizeof *copy);
+  if (!copy) return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+  if (n) memcpy(copy, surf, n * sizeof *copy);
+  int st = finish(copy, n, name ? name : "lens", NULL, name, lens, err);
+  rtf_free(copy);
+  return st;
+}
+
+/* Reject text that is not plain UTF-8/ASCII: NUL bytes, UTF-16/32 byte order
+ * marks. Returns RTF_OK or RTF_EPARSE. */
+static int check_encoding(const char *text, size_t len, const char *src, rtf_error *err) {
+  const unsigned char *u = (const unsigned char *)text;
+  if (len >= 2 && ((u[0] == 0xFF && u[1] == 0xFE) || (u[0] == 0xFE && u[1] == 0xFF)))
+    return rtf_error_set(err, RTF_EPARSE, "%s: UTF-16 text is not supported; save it as UTF-8",
+                         src);
+  size_t line = 1;
+  for (size_t i = 0; i < len; i++) {
+    if (u[i] == '\n') line++;
+    if (u[i] == 0)
+      return rtf_error_set(err, RTF_EPARSE,
+                           "%s:%zu: NUL byte: not a text file (UTF-16 or binary?)", src, line);
+  }
+  return RTF_OK;
+}
+
+static int json_num(json_t *obj, const char *key, int required, double dflt, double *v,
+                    const char *src, size_t i, rtf_error *err) {
+  json_t *x = json_object_get(obj, key);
+  if (!x) {
+    if (!required) {
+      *v = dflt;
+      return RTF_OK;
+    }
+    return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu]: missing \"%s\"", src, i, key);
+  }
+  if (!json_is_number(x))
+    return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu].%s: not a number", src, i, key);
+  *v = json_number_value(x);
+  return RTF_OK;
+}
+
+int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens **lens,
+                        rtf_error *err) {
+  *lens = NULL;
+  if (!src) src = "lens";
+  int st = check_encoding(text, len, src, err);
+  if (st) return st;
+  json_error_t je;
+  json_t *root = json_loadb(text, len, JSON_REJECT_DUPLICATES | JSON_DECODE_ANY, &je);
+  if (!root) {
+    if (len == 0 || strspn(text, " \t\r\n") == len)
+      return rtf_error_set(err, RTF_EPARSE, "%s: empty file", src);
+    return rtf_error_set(err, RTF_EPARSE, "%s:%d:%d: %s", src, je.line, je.column, je.text);
+  }
+  rtf_surface *surf = NULL;
+  if (!json_is_object(root)) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: top level is not a JSON object", src);
+    goto done;
+  }
+  json_t *arr = json_object_get(root, "surfaces");
+  if (!json_is_array(arr)) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: missing array \"surfaces\"", src);
+    goto done;
+  }
+  size_t n = json_array_size(arr);
+  if (n == 0) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: \"surfaces\" is empty", src);
+    goto done;
+  }
+  surf = rtf_calloc(n, sizeof *surf);
+  if (!surf) {
+    st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+    goto done;
+  }
+  for (size_t i = 0; i < n; i++) {
+    json_t *s = json_array_get(arr, i);
+    if (!json_is_object(s)) {
+      st = rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu]: not an object", src, i);
+      goto done;
+    }
+    if ((st = json_num(s, "radius", 1, 0, &surf[i].radius, src, i, err)) ||
+        (st = json_num(s, "thickness", 1, 0, &surf[i].thickness, src, i, err)) ||
+        (st = json_num(s, "ior", 1, 0, &surf[i].ior, src, i, err)) ||
+        (st = json_num(s, "semi_aperture", 1, 0, &surf[i].semi_aperture, src, i, err)) ||
+        (st = json_num(s, "abbe", 0, 0, &surf[i].abbe, src, i, err)))
+      goto done;
+  }
+  json_t *jn = json_object_get(root, "name");
+  const char *name = json_is_string(jn) ? json_string_value(jn) : src;
+  st = finish(surf, n, src, NULL, name, lens, err);
+  if (!st) {
+    json_t *jd = json_object_get(root, "description");
+    if (json_is_string(jd) && !((*lens)->description = dupstr(json_string_value(jd)))) {
+      rtf_lens_free(*lens);
+      *lens = NULL;
+      st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+    }
+  }
+done:
+  rtf_free(surf);
+  json_decref(root);
+  return st;
+}
+
+/* pbrt "realistic" .dat: '#' comments, rows "radius thickness ior aperture-diameter",
+ * scene -> film; an optional fifth column is an Abbe number. */
+int rtf_lens_parse_dat(const char *text, size_t len, const char *src, rtf_lens **lens,
+                       rtf_error *err) {
+  *lens = NULL;
+  if (!src) src = "lens";
+  int st = check_encoding(text, len, src, err);
+  if (st) return st;
+  size_t cap = 16, n = 0;
+  rtf_surface *surf = rtf_calloc(cap, sizeof *surf);
+  int *rows = rtf_malloc_array(cap, sizeof *rows);
+  if (!surf || !rows) {
+    st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+    goto done;
+  }
+  const char *p = text, *end = text + len;
+  int line = 0;
+  while (p < end) {
+    const char *eol = memchr(p, '\n', (size_t)(end - p));
+    if (!eol) eol = end;
+    line++;
+    char buf[1024];
+    size_t l = (size_t)(eol - p);
+    if (l >= sizeof buf) {
+      st = rtf_error_set(err, RTF_EPARSE, "%s:%d: line longer than %zu bytes", src, line,
+                         sizeof buf - 1);
+      goto done;
+    }
+    memcpy(buf, p, l);
+    buf[l] = '\0';
+    p = eol < end ? eol + 1 : end;
+    char *hash = strchr(buf, '#');
+    if (hash) *hash = '\0';
+    char *q = buf;
+    double v[6];
+    int k = 0;
+    for (;;) {
+      while (isspace((unsigned char)*q)) q++;
+      if (!*q) break;
+      char *e;
+      errno = 0;
+      double x = strtod(q, &e);
+      if (e == q || (*e && !isspace((unsigned char)*e))) {
+        char tok[32];
+        size_t tl = strcspn(q, " \t\r\n");
+        snprintf(tok, sizeof tok, "%.*s", (int)(tl < 31 ? tl : 31), q);
+        st = rtf_error_set(err, RTF_EPARSE, "%s:%d: field %d: '%s' is not a number", src, line,
+                           k + 1, tok);
+        goto done;
+      }
+      if (!isfinite(x) || errno == ERANGE) {
+        st = rtf_error_set(err, RTF_EPARSE, "%s:%d: field %d: %g is not a finite number", src,
+                           line, k + 1, x);
+        goto done;
+      }
+      if (k == 6) break;
+      v[k++] = x;
+      q = e;
+    }
+    if (k == 0) continue;
+    if (k != 4 && k != 5) {
+      st = rtf_error_set(err, RTF_EPARSE,
+                         "%s:%d: %d fields; a row needs 4 (radius thickness ior aperture) or 5 "
+                         "(... abbe)",
+                         src, line, k > 5 ? 6 : k);
+      goto done;
+    }
+    if (n == cap) {
+      rtf_surface *ns = rtf_realloc(surf, 2 * cap * sizeof *surf);
+      if (ns) surf = ns;
+      int *nr = ns ? rtf_realloc(rows, 2 * cap * sizeof *rows) : NULL;
+      if (!ns || !nr) {
+        st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+        goto done;
+      }
+      rows = nr;
+      cap *= 2;
+    }
+    memset(&surf[n], 0, sizeof surf[n]);
+    surf[n].radius = v[0];
+    surf[n].thickness = v[1];
+    surf[n].ior = v[2];
+    surf[n].semi_aperture = v[3] / 2;
+    surf[n].abbe = k == 5 ? v[4] : 0;
+    rows[n] = line;
+    n++;
+  }
+  if (n == 0) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: no surface rows (empty or only comments)", src);
+    goto done;
+  }
+  st = finish(surf, n, src, rows, src, lens, err);
+done:
+  rtf_free(surf);
+  rtf_free(rows);
+  return st;
+}
+
+static int is_file(const char *p) {
+  struct stat sb;
+  return stat(p, &sb) == 0 && S_ISREG(sb.st_mode);
+}
+
+/* Try dir/name, dir/name.json, dir/name.dat. */
+static char *try_dir(const char *dir, size_t dlen, const char *name) {
+  static const char *ext[] = {"", ".json", ".dat"};
+  size_t nl = strlen(name);
+  char *buf = rtf_malloc(dlen + nl + 8);
+  if (!buf) return NULL;
+  for (int i = 0; i < 3; i++) {
+    if (dlen) {
+      memcpy(buf, dir, dlen);
+      buf[dlen] = '/';
+      memcpy(buf + dlen + 1, name, nl);
+      strcpy(buf + dlen + 1 + nl, ext[i]);
+    } else {
+      memcpy(buf, name, nl);
+      strcpy(buf + nl, ext[i]);
+    }
+    if (is_file(buf)) return buf;
+  }
+  rtf_free(buf);
+  return NULL;
+}
+
+#ifndef RTF_DATADIR
+#define RTF_DATADIR "/usr/local/share/raytransfer"
+#endif
+
+int rtf_lens_resolve(const char *name, char **path, rtf_error *err) {
+  *path = NULL;
+  if (!name || !*name) return rtf_error_set(err, RTF_EINVAL, "empty lens name");
+  char *p;
+  if ((p = try_dir("", 0, name))) goto found;
+  if (!strchr(name, '/')) {
+    if ((p = try_dir("lenses", 6, name))) goto found;
+    const char *env = getenv("RTF_LENS_PATH");
+    while (env && *env) {
+      size_t l = strcspn(env, ":");
+      if (l && (p = try_dir(env, l, name))) goto found;
+      env += l;
+      if (*env == ':') env++;
+    }
+    const char *dd = RTF_DATADIR "/lenses";
+    if ((p = try_dir(dd, strlen(dd), name))) goto found;
+  }
+  return rtf_error_set(err, RTF_EIO,
+                       "lens '%s' not found (looked in ., ./lenses, $RTF_LENS_PATH and %s/lenses)",
+                       name, RTF_DATADIR);
+found:
+  *path = p;
+  return RTF_OK;
+}
+
+int rtf_lens_load(const char *name, rtf_lens **lens, rtf_error *err) {
+  *lens = NULL;
+  char *path, *text;
+  size_t len;
+  int st = rtf_lens_resolve(name, &path, err);
+  if (st) return st;
+  if ((st = rtf_read_file(path, &text, &len, err))) {
+    rtf_free(path);
+    return st;
+  }
+  size_t k = strspn(text, " \t\r\n");
+  if (k < len && text[k] == '{') st = rtf_lens_parse_json(text, len, path, lens, err);
+  else st = rtf_lens_parse_dat(text, len, path, lens, err);
+  rtf_free(text);
+  if (st) {
+    rtf_free(path);
+    return st;
+  }
+  (*lens)->path = path;
+  return RTF_OK;
+}
+
+double rtf_lens_ior(const rtf_lens *lens, size_t i, double wl) {
+  const rtf_surface *s = &lens->surf[i];
+  if (s->abbe <= 0 || !(wl > 0) || wl == RTF_LENS_REF_WAVELENGTH_NM) return s->ior;
+  /* Cauchy n = A + B/l^2 through n(550) with n_F - n_C = (n - 1)/V, F = 486.1 nm,
+   * C = 656.3 nm (the Fraunhofer lines of the Abbe number's definition). */
+  const double lf = 486.1e-3, lc = 656.3e-3, l0 = RTF_LENS_REF_WAVELENGTH_NM * 1e-3;
+  double B = (s->ior - 1) / s->abbe / (1 / (lf * lf) - 1 / (lc * lc));
+  double A = s->ior - B / (l0 * l0), l = wl * 1e-3;
+  return A + B / (l * l);
+}
+
+double rtf_lens_ior_before(const rtf_lens *lens, size_t i, double wl) {
+  return i == 0 ? 1.0 : rtf_lens_ior(lens, i - 1, wl);
+}
+
+/* 2x2 matrices on (height, n*angle), row major. */
+static void mat_mul(const double a[4], const double b[4], double r[4]) {
+  double t[4] = {a[0] * b[0] + a[1] * b[2], a[0] * b[1] + a[1] * b[3],
+                 a[2] * b[0] + a[3] * b[2], a[2] * b[1] + a[3] * b[3]};
+  memcpy(r, t, sizeof t);
+}
+
+/* System matrix from vertex `from` to vertex `to` (file order, from <= to), scene
+ * -> sensor, including refraction at `from` if `with_first`, and at `to`. */
+static void abcd_range(const rtf_lens *L, double wl, size_t from, size_t to, int with_first,
+                       double m[4]) {
+  double M[4] = {1, 0, 0, 1};
+  for (size_t i = from; i <= to; i++) {
+    if (i > from) {
+      double t[4] = {1, L->surf[i - 1].thickness / rtf_lens_ior(L, i - 1, wl), 0, 1};
+      mat_mul(t, M, M);
+    }
+    if (i > from || with_first) {
+      double n1 = rtf_lens_ior_before(L, i, wl), n2 = rtf_lens_ior(L, i, wl);
+      double r[4] = {1, 0, -(n2 - n1) * L->surf[i].curvature, 1};
+      mat_mul(r, M, M);
+    }
+  }
+  memcpy(m, M, 4 * sizeof *m);
+}
+
+int rtf_lens_paraxial(const rtf_lens *L, double wl, rtf_paraxial *p, rtf_error *err) {
+  memset(p, 0, sizeof *p);
+  double M[4];
+  abcd_range(L, wl, 0, L->nsurf - 1, 1, M);
+  memcpy(p->abcd, M, sizeof M);
+  double A = M[0], B = M[1], C = M[2], D = M[3];
+  /* Image space is air after the sensor-side vertex only if its medium is air;
+   * the reduced-angle matrix handles any medium, n' scales the distances. */
+  double n_img = rtf_lens_ior(L, L->nsurf - 1, wl);
+  if (fabs(C) < 1e-12)
+    return rtf_error_set(err, RTF_EINVAL, "%s: afocal lens (power %g): no focal length",
+                         L->name, C);
+  (void)B;
+  p->efl_mm = -1 / C;
+  p->bfl_mm = -A / C * n_img;
+  p->ffl_mm = -D / C;
+  p->total_track_mm = L->thickness;
+  p->stop_surface = L->stop;
+  const double S = L->surf[L->stop].semi_aperture;
+  /* Entrance pupil: chief ray through the stop centre, seen from the scene. */
+  double a[4];
+  abcd_range(L, wl, 0, L->stop, 1, a);
+  if (fabs(a[0]) < 1e-15)
+    return rtf_error_set(err, RTF_EINVAL, "%s: entrance pupil at infinity", L->name);
+  p->entrance_pupil_z_mm = L->thickness - a[1] / a[0];
+  p->entrance_pupil_diameter_mm = 2 * S / fabs(a[0]);
+  /* Exit pupil: from the stop to the sensor-side vertex, seen from the sensor. */
+  double b[4];
+  abcd_range(L, wl, L->stop, L->nsurf - 1, 0, b);
+  if (fabs(b[3]) < 1e-15)
+    return rtf_error_set(err, RTF_EINVAL, "%s: exit pupil at infinity", L->name);
+  p->exit_pupil_z_mm = b[1] / b[3] * n_img;
+  p->exit_pupil_diameter_mm = 2 * S / fabs(b[3]);
+  p->fnumber = p->efl_mm / p->entrance_pupil_diameter_mm;
+  return RTF_OK;
+}
+
+int rtf_lens_focus(const rtf_lens *L, double wl, double o, double *film, rtf_error *err) {
+  double M[4];
+  abcd_range(L, wl, 0, L->nsurf - 1, 1, M);
+  double n_img = rtf_lens_ior(L, L->nsurf - 1, wl);
+  if (!(o > 0))
+    return rtf_error_set(err, RTF_EINVAL, "object distance %g mm must be positive", o);
+  double num, den;
+  if (isinf(o)) {
+    num = M[0];
+    den = M[2];
+  } else {
+    num = M[0] * o + M[1];
+    den = M[2] * o + M[3];
+  }
+  if (fabs(den) < 1e-15)
+    return rtf_error_set(err, RTF_ERANGE, "%s: an object at %g mm images at infinity", L->name, o);
+  double t = -num / den * n_img;
+  if (!(t > 0))
+    return rtf_error_set(err, RTF_ERANGE,
+                         "%s: an object at %g mm has a virtual image (%g mm): no film distance",
+                         L->name, o, t);
+  *film = t;
+  return RTF_OK;
+}
+
+/* Sag of surface s at height h, positive toward the sensor (file direction). */
+static double sag(const rtf_surface *s, double h) {
+  double c = s->curvature;
+  if (c == 0) return 0;
+  double q = 1 - c * c * h * h;
+  if (q < 0) q = 0;
+  return c * h * h / (1 + sqrt(q));
+}
+
+size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max) {
+  size_t k = 0;
+  for (size_t i = 0; i < L->nsurf; i++) {
+    const rtf_surface *s = &L->surf[i];
+    double z = sag(s, s->semi_aperture);
+    if (i + 1 < L->nsurf && z > s->thickness && k < max)
+      snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
+               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
+               "%zu (%.4g mm behind)",
+               i, z, i + 1, s->thickness);
+    if (i > 0 && -z > L->surf[i - 1].thickness && k < max)
+      snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
+               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
+               "%zu (%.4g mm in front)",
+               i, z, i - 1, L->surf[i - 1].thickness);
+  }
+  return k;
+}

@@ -1,0 +1,299 @@
+/* trace.c: exact sequential ray trace. The reversal between file order (scene
+ * -> sensor) and trace order happens once, in rtf_tracer_new, which lays the
+ * surfaces out in the order a sensor-to-scene ray meets them with the indices
+ * on both sides already evaluated at the tracer's wavelength.
+ *
+ * Intersection with a spherical surface uses the vertex-relative form
+ *   c (x^2 + y^2 + z^2) - 2 z = 0   (z from the vertex, toward the scene; c the
+ * curvature in lens coordinates), whose root continuous with the flat-surface
+ * solution is the point on the vertex cap; the ray parameter may be negative
+ * (sequential semantics: a surface behind the ray is still met). */
+#include "trace.h"
+#include "alloc.h"
+#include "mapper.h"
+
+#include <math.h>
+#include <string.h>
+
+typedef struct tsurf {
+  double z;    /* vertex */
+  double c;    /* curvature in lens coordinates (z toward the scene) */
+  double sa2;  /* semi-aperture squared */
+  double n_in, n_out; /* index before / after, in the direction of travel */
+  int file_index;
+} tsurf;
+
+struct rtf_tracer {
+  const rtf_lens *lens;
+  double wl;
+  rtf_output out;
+  size_t n;
+  tsurf *fwd; /* sensor -> scene order */
+  tsurf *bwd; /* scene -> sensor order */
+};
+
+int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_tracer **trp,
+                   rtf_error *err) {
+  *trp = NULL;
+  if (!lens || lens->nsurf == 0) return rtf_error_set(err, RTF_EINVAL, "tracer: no lens");
+  if (!(wl > 0) || !isfinite(wl))
+    return rtf_error_set(err, RTF_EINVAL, "tracer: wavelength %g nm must be positive", wl);
+  rtf_output o = {RTF_OUTPUT_PLANE, lens->thickness, 0};
+  if (out) o = *out;
+  if (!isfinite(o.z_mm) || (o.kind == RTF_OUTPUT_SPHERE && !(o.radius_mm > 0 && isfinite(o.radius_mm))))
+    return rtf_error_set(err, RTF_EINVAL, "tracer: output surface (z %g, radius %g) is invalid",
+                         o.z_mm, o.radius_mm);
+  if (o.kind != RTF_OUTPUT_PLANE && o.kind != RTF_OUTPUT_SPHERE && o.kind != RTF_OUTPUT_FRONT)
+    return rtf_error_set(err, RTF_EINVAL, "tracer: unknown output kind %d", (int)o.kind);
+  rtf_tracer *tr = rtf_calloc(1, sizeof *tr);
+  if (!tr) return rtf_error_set(err, RTF_ENOMEM, "tracer: out of memory");
+  size_t n = lens->nsurf;
+  tr->fwd = rtf_malloc_array(n, sizeof *tr->fwd);
+  tr->bwd = rtf_malloc_array(n, sizeof *tr->bwd);
+  if (!tr->fwd || !tr->bwd) {
+    rtf_tracer_free(tr);
+    return rtf_error_set(err, RTF_ENOMEM, "tracer: out of memory");
+  }
+  tr->lens = lens;
+  tr->wl = wl;
+  tr->out = o;
+  tr->n = n;
+  for (size_t i = 0; i < n; i++) {
+    const rtf_surface *s = &lens->surf[i];
+    /* File radius R > 0: centre toward the sensor, i.e. at z - R in lens
+     * coordinates; in the vertex-relative form that is curvature -1/R. */
+    tsurf t = {s->z, -s->curvature, s->semi_aperture * s->semi_aperture, 0, 0, (int)i};
+    double nb = rtf_lens_ior_before(lens, i, wl), na = rtf_lens_ior(lens, i, wl);
+    tsurf f = t, b = t;
+    f.n_in = na;
+    f.n_out = nb;
+    b.n_in = nb;
+    b.n_out = na;
+    tr->fwd[n - 1 - i] = f;
+    tr->bwd[i] = b;
+  }
+  *trp = tr;
+  return RTF_OK;
+}
+
+void rtf_tracer_free(rtf_tracer *tr) {
+  if (!tr) return;
+  rtf_free(tr->fwd);
+  rtf_free(tr->bwd);
+  rtf_free(tr);
+}
+
+const rtf_lens *rtf_tracer_lens(const rtf_tracer *tr) { return tr->lens; }
+double rtf_tracer_wavelength(const rtf_tracer *tr) { return tr->wl; }
+
+const char *rtf_ray_status_name(int s) {
+  switch (s) {
+  case RTF_RAY_PASS: return "pass";
+  case RTF_RAY_CLIPPED: return "clipped";
+  case RTF_RAY_MISSED: return "missed";
+  case RTF_RAY_TIR: return "total internal reflection";
+  case RTF_RAY_MISSED_OUTPUT: return "missed output";
+  default: return "unknown";
+  }
+}
+
+/* Meet surface s and refract. p, d updated in place. Returns a status. */
+static inline int surface_step(const tsurf *s, double p[3], double d[3]) {
+  double px = p[0], py = p[1], pz = p[2] - s->z;
+  double c = s->c, t;
+  if (c == 0) {
+    if (d[2] == 0) return RTF_RAY_MISSED;
+    t = -pz / d[2];
+  } else {
+    double B = c * (px * d[0] + py * d[1] + pz * d[2]) - d[2];
+    double Cq = c * (px * px + py * py + pz * pz) - 2 * pz;
+    double disc = B * B - c * Cq;
+    if (disc < 0) return RTF_RAY_MISSED;
+    double q = B + copysign(sqrt(disc), B);
+    if (q == 0) return RTF_RAY_MISSED;
+    t = -Cq / q;
+  }
+  double x = px + t * d[0], y = py + t * d[1], z = pz + t * d[2];
+  p[0] = x;
+  p[1] = y;
+  p[2] = z + s->z;
+  if (x * x + y * y > s->sa2) return RTF_RAY_CLIPPED;
+  if (s->n_in == s->n_out) return RTF_RAY_PASS;
+  /* Normal of c(x^2+y^2+z^2) - 2z = 0: gradient (c x, c y, c z - 1). */
+  double nx = c * x, ny = c * y, nz = c * z - 1;
+  double inv = 1 / sqrt(nx * nx + ny * ny + nz * nz);
+  nx *= inv;
+  ny *= inv;
+  nz *= inv;
+  double ci = nx * d[0] + ny * d[1] + nz * d[2];
+  if (ci < 0) {
+    nx = -nx;
+    ny = -ny;
+    nz = -nz;
+    ci = -ci;
+  }
+  double eta = s->n_in / s->n_out;
+  double k = 1 - eta * eta * (1 - ci * ci);
+  if (k < 0) return RTF_RAY_TIR;
+  double a = sqrt(k) - eta * ci;
+  d[0] = eta * d[0] + a * nx;
+  d[1] = eta * d[1] + a * ny;
+  d[2] = eta * d[2] + a * nz;
+  /* Renormalise: keeps |d| = 1 to rounding over many surfaces. */
+  double dn = 1 / sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  d[0] *= dn;
+  d[1] *= dn;
+  d[2] *= dn;
+  return RTF_RAY_PASS;
+}
+
+static inline int output_step(const rtf_output *o, double p[3], const double d[3]) {
+  if (o->kind == RTF_OUTPUT_FRONT) return RTF_RAY_PASS;
+  if (o->kind == RTF_OUTPUT_PLANE) {
+    if (!(d[2] > 0)) return RTF_RAY_MISSED_OUTPUT;
+    double t = (o->z_mm - p[2]) / d[2];
+    p[0] += t * d[0];
+    p[1] += t * d[1];
+    p[2] = o->z_mm;
+    return RTF_RAY_PASS;
+  }
+  /* Sphere: the first intersection ahead of the ray (the exit point when the
+   * ray starts inside it). */
+  double qx = p[0], qy = p[1], qz = p[2] - o->z_mm;
+  double b = qx * d[0] + qy * d[1] + qz * d[2];
+  double cc = qx * qx + qy * qy + qz * qz - o->radius_mm * o->radius_mm;
+  double disc = b * b - cc;
+  if (disc < 0) return RTF_RAY_MISSED_OUTPUT;
+  double sq = sqrt(disc), t = -b - sq;
+  if (t <= 0) t = -b + sq;
+  if (t <= 0) return RTF_RAY_MISSED_OUTPUT;
+  p[0] += t * d[0];
+  p[1] += t * d[1];
+  p[2] += t * d[2];
+  return RTF_RAY_PASS;
+}
+
+int rtf_tracer_trace(const rtf_tracer *tr, const rtf_ray *in, rtf_ray *out, int *surface) {
+  double p[3] = {in->o[0], in->o[1], in->o[2]}, d[3] = {in->d[0], in->d[1], in->d[2]};
+  int st = RTF_RAY_PASS, where = -1;
+  for (size_t i = 0; i < tr->n; i++) {
+    st = surface_step(&tr->fwd[i], p, d);
+    if (st != RTF_RAY_PASS) {
+      where = tr->fwd[i].file_index;
+      break;
+    }
+  }
+  if (st == RTF_RAY_PASS) st = output_step(&tr->out, p, d);
+  memcpy(out->o, p, sizeof p);
+  memcpy(out->d, d, sizeof d);
+  if (surface) *surface = where;
+  return st;
+}
+
+int rtf_tracer_trace_back(const rtf_tracer *tr, const rtf_ray *in, double z_end, rtf_ray *out,
+                          int *surface) {
+  double p[3] = {in->o[0], in->o[1], in->o[2]}, d[3] = {in->d[0], in->d[1], in->d[2]};
+  int st = RTF_RAY_PASS, where = -1;
+  for (size_t i = 0; i < tr->n; i++) {
+    st = surface_step(&tr->bwd[i], p, d);
+    if (st != RTF_RAY_PASS) {
+      where = tr->bwd[i].file_index;
+      break;
+    }
+  }
+  if (st == RTF_RAY_PASS) {
+    if (!(d[2] < 0)) st = RTF_RAY_MISSED_OUTPUT;
+    else {
+      double t = (z_end - p[2]) / d[2];
+      p[0] += t * d[0];
+      p[1] += t * d[1];
+      p[2] = z_end;
+    }
+  }
+  memcpy(out->o, p, sizeof p);
+  memcpy(out->d, d, sizeof d);
+  if (surface) *surface = where;
+  return st;
+}
+
+/* Batched trace: surface by surface over all rays, so that the inner loop is a
+ * straight-line kernel over arrays; rays already stopped are masked out. */
+void rtf_tracer_trace_batch(const rtf_tracer *tr, const rtf_raybatch *in, rtf_raybatch *out,
+                            uint8_t *status, int16_t *surface) {
+  const size_t n = in->n;
+  if (out != in) {
+    memcpy(out->ox, in->ox, n * sizeof(double));
+    memcpy(out->oy, in->oy, n * sizeof(double));
+    memcpy(out->oz, in->oz, n * sizeof(double));
+    memcpy(out->dx, in->dx, n * sizeof(double));
+    memcpy(out->dy, in->dy, n * sizeof(double));
+    memcpy(out->dz, in->dz, n * sizeof(double));
+  }
+  double *restrict ox = out->ox, *restrict oy = out->oy, *restrict oz = out->oz;
+  double *restrict dx = out->dx, *restrict dy = out->dy, *restrict dz = out->dz;
+  for (size_t i = 0; i < n; i++) status[i] = RTF_RAY_PASS;
+  if (surface)
+    for (size_t i = 0; i < n; i++) surface[i] = -1;
+  for (size_t k = 0; k < tr->n; k++) {
+    const tsurf s = tr->fwd[k];
+    const double eta = s.n_in / s.n_out, c = s.c;
+    const int refract = s.n_in != s.n_out;
+    for (size_t i = 0; i < n; i++) {
+      if (status[i]) continue;
+      double px = ox[i], py = oy[i], pz = oz[i] - s.z;
+      double ddx = dx[i], ddy = dy[i], ddz = dz[i];
+      double B = c * (px * ddx + py * ddy + pz * ddz) - ddz;
+      double Cq = c * (px * px + py * py + pz * pz) - 2 * pz;
+      double disc = B * B - c * Cq;
+      double q = B + copysign(sqrt(fabs(disc)), B);
+      double t = -Cq / q;
+      double x = px + t * ddx, y = py + t * ddy, z = pz + t * ddz;
+      int st = (disc < 0 || q == 0) ? RTF_RAY_MISSED
+               : (x * x + y * y > s.sa2) ? RTF_RAY_CLIPPED : RTF_RAY_PASS;
+      double nx = c * x, ny = c * y, nz = c * z - 1;
+      double inv = 1 / sqrt(nx * nx + ny * ny + nz * nz);
+      nx *= inv;
+      ny *= inv;
+      nz *= inv;
+      double ci = nx * ddx + ny * ddy + nz * ddz;
+      double sg = ci < 0 ? -1.0 : 1.0;
+      ci *= sg;
+      double kk = 1 - eta * eta * (1 - ci * ci);
+      if (st == RTF_RAY_PASS && refract && kk < 0) st = RTF_RAY_TIR;
+      double a = (sqrt(fabs(kk)) - eta * ci) * sg;
+      double ex = eta * ddx + a * nx, ey = eta * ddy + a * ny, ez = eta * ddz + a * nz;
+      double dn = 1 / sqrt(ex * ex + ey * ey + ez * ez);
+      ox[i] = x;
+      oy[i] = y;
+      oz[i] = z + s.z;
+      if (refract && st == RTF_RAY_PASS) {
+        dx[i] = ex * dn;
+        dy[i] = ey * dn;
+        dz[i] = ez * dn;
+      }
+      status[i] = (uint8_t)st;
+      if (surface && st) surface[i] = (int16_t)s.file_index;
+    }
+  }
+  for (size_t i = 0; i < n; i++) {
+    if (status[i]) continue;
+    double p[3] = {ox[i], oy[i], oz[i]}, d[3] = {dx[i], dy[i], dz[i]};
+    status[i] = (uint8_t)output_step(&tr->out, p, d);
+    ox[i] = p[0];
+    oy[i] = p[1];
+    oz[i] = p[2];
+  }
+}
+
+static int tracer_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
+  return rtf_tracer_trace((const rtf_tracer *)ctx, in, out, NULL) == RTF_RAY_PASS;
+}
+
+void rtf_tracer_mapper(const rtf_tracer *tr, rtf_mapper *m) {
+  const rtf_lens *L = tr->lens;
+  m->map = tracer_map;
+  m->ctx = tr;
+  m->input_z = 0;
+  m->aperture_z = 0;
+  m->aperture_radius = L->surf[L->nsurf - 1].semi_aperture;
+}
