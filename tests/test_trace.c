@@ -1,0 +1,338 @@
+/* test_trace.c: the exact tracer against independent references: Snell's law
+ * on one sphere, the ABCD matrix near the axis, the published cross-check
+ * values, reversibility and rotational symmetry. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "rtf.h"
+#include "tcheck.h"
+
+static rtf_lens *load(const char *name) {
+  rtf_lens *L = NULL;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_load(name, &L, &e) == RTF_OK, "%s", e.msg);
+  return L;
+}
+
+static rtf_tracer *tracer(const rtf_lens *L, const rtf_output *o) {
+  rtf_tracer *t;
+  rtf_error e;
+  ck_assert_msg(rtf_tracer_new(L, 550, o, &t, &e) == RTF_OK, "%s", e.msg);
+  return t;
+}
+
+static void unit(double d[3]) {
+  double n = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  for (int i = 0; i < 3; i++) d[i] /= n;
+}
+
+static double dot(const double a[3], const double b[3]) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+static void cross(const double a[3], const double b[3], double c[3]) {
+  c[0] = a[1] * b[2] - a[2] * b[1];
+  c[1] = a[2] * b[0] - a[0] * b[2];
+  c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+START_TEST(snell_one_sphere) {
+  /* Glass (n = 1.6) on the sensor side of one sphere R = 30 (file order: the
+   * sphere, then the stop in glass). A ray from inside the glass refracts into
+   * air: check the point is on the sphere, n1 sin i = n2 sin r, and the ray
+   * stays in the plane of incidence. */
+  const double n = 1.6, R = 30;
+  rtf_surface s[2] = {
+      {.radius = R, .thickness = 5, .ior = n, .semi_aperture = 10},
+      {.radius = 0, .thickness = 10, .ior = 0, .semi_aperture = 10},
+  };
+  rtf_lens *L;
+  ck_assert_int_eq(rtf_lens_new(s, 2, "sphere", &L, NULL), RTF_OK);
+  rtf_output front = {RTF_OUTPUT_FRONT, 0, 0};
+  rtf_tracer *t = tracer(L, &front);
+  rtf_ray in = {{0.3, -1.0, -2.0}, {0.05, 0.2, 1}}, out;
+  unit(in.d);
+  int surf;
+  ck_assert_int_eq(rtf_tracer_trace(t, &in, &out, &surf), RTF_RAY_PASS);
+  /* Sphere: vertex at z = 5, centre at z = 5 - R (file R > 0: centre toward the sensor). */
+  double c[3] = {0, 0, 5 - R};
+  double r[3] = {out.o[0] - c[0], out.o[1] - c[1], out.o[2] - c[2]};
+  ck_assert_double_eq_tol(sqrt(dot(r, r)), R, 1e-12);
+  ck_assert(out.o[2] <= 5 + 1e-12); /* vertex cap, not the far side */
+  double nrm[3] = {r[0] / R, r[1] / R, r[2] / R};
+  double a[3], b[3];
+  cross(in.d, nrm, a);
+  cross(out.d, nrm, b);
+  /* |d x n| = sin of the angle; Snell's law to rounding. */
+  ck_assert_double_eq_tol(n * sqrt(dot(a, a)), 1.0 * sqrt(dot(b, b)), 1e-13);
+  /* Coplanar: out.d lies in the plane spanned by in.d and the normal. */
+  double pn[3];
+  cross(in.d, nrm, pn);
+  ck_assert_double_eq_tol(dot(pn, out.d), 0, 1e-13);
+  ck_assert_double_eq_tol(dot(out.d, out.d), 1, 1e-14);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* Apply the scene->sensor paraxial matrix in reverse: a sensor-side ray (y, u)
+ * at the sensor-side vertex maps by the inverse of M (det 1, air both sides). */
+static void abcd_inverse(const double M[4], double y, double u, double *y2, double *u2) {
+  *y2 = M[3] * y - M[1] * u;
+  *u2 = -M[2] * y + M[0] * u;
+}
+
+START_TEST(near_axis_rays_follow_abcd) {
+  /* Near the axis the exact trace must agree with the ABCD matrix; with heights
+   * ~1e-4 of the aperture the third-order terms are ~1e-8 relative, so 1e-6
+   * relative is a safe bound. A thick singlet and the Double Gauss. */
+  const char *names[] = {"singlet", "dgauss28deg"};
+  for (int k = 0; k < 2; k++) {
+    rtf_lens *L;
+    if (k == 0) {
+      rtf_surface s[3] = {
+          {.radius = 0, .thickness = 1, .ior = 0, .semi_aperture = 4},
+          {.radius = 60, .thickness = 6, .ior = 1.5, .semi_aperture = 5},
+          {.radius = -40, .thickness = 50, .ior = 1, .semi_aperture = 5},
+      };
+      ck_assert_int_eq(rtf_lens_new(s, 3, names[k], &L, NULL), RTF_OK);
+    } else {
+      L = load(names[k]);
+    }
+    rtf_paraxial p;
+    ck_assert_int_eq(rtf_lens_paraxial(L, 550, &p, NULL), RTF_OK);
+    rtf_tracer *t = tracer(L, NULL);
+    double h = 1e-4 * L->surf[L->nsurf - 1].semi_aperture, u = 1e-5;
+    /* Start on the sensor-side vertex plane (z = 0) going toward the scene. */
+    rtf_ray in = {{0, h, 0}, {0, u, 1}}, out;
+    unit(in.d);
+    ck_assert_int_eq(rtf_tracer_trace(t, &in, &out, NULL), RTF_RAY_PASS);
+    /* Paraxial angles toward the scene: the matrix is scene->sensor with angles
+     * measured toward the sensor, so reverse the sign of u on both sides. */
+    double y2, u2;
+    abcd_inverse(p.abcd, h, -u, &y2, &u2);
+    u2 = -u2;
+    ck_assert_double_eq_tol(out.o[1], y2, 1e-6 * fabs(y2) + 1e-12);
+    ck_assert_double_eq_tol(out.d[1] / out.d[2], u2, 1e-6 * fabs(u2) + 1e-12);
+    rtf_tracer_free(t);
+    rtf_lens_free(L);
+  }
+}
+END_TEST
+
+static const char *six[] = {"dgauss28deg", "cooke40deg", "tessar", "petzval", "inversetelephoto",
+                            "wideangle200deg"};
+
+START_TEST(real_ray_efl_equals_abcd) {
+  /* Two independent routes to the focal length: a collimated ray at height h
+   * from the scene, EFL = h / sin(u') (the ideal image-space angle), against
+   * -1/C of the matrix. Spherical aberration grows as h^2; at h = 1e-3 of the
+   * front semi-aperture the difference is < 1e-5 relative. */
+  rtf_lens *L = load(six[_i]);
+  rtf_paraxial p;
+  ck_assert_int_eq(rtf_lens_paraxial(L, 550, &p, NULL), RTF_OK);
+  rtf_tracer *t = tracer(L, NULL);
+  double h = 1e-3 * L->surf[0].semi_aperture;
+  rtf_ray in = {{0, h, L->thickness + 1}, {0, 0, -1}}, out;
+  ck_assert_int_eq(rtf_tracer_trace_back(t, &in, -1, &out, NULL), RTF_RAY_PASS);
+  double efl = h / -out.d[1];
+  ck_assert_double_eq_tol(efl, p.efl_mm, 1e-5 * p.efl_mm);
+  /* BFL from the same ray: where it crosses the axis behind the lens. */
+  double tt = -out.o[1] / out.d[1], zc = out.o[2] + tt * out.d[2];
+  ck_assert_double_eq_tol(-zc, p.bfl_mm, 1e-5 * fabs(p.bfl_mm) + 1e-6);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(reversible) {
+  /* Trace sensor -> scene, reverse the output ray, trace back: it must return to
+   * its start with the opposite direction (exact optics is reversible; 1e-9 mm
+   * allows for rounding over a dozen surfaces). */
+  rtf_lens *L = load(six[_i]);
+  rtf_tracer *t = tracer(L, NULL);
+  double sa = L->surf[L->nsurf - 1].semi_aperture;
+  int tested = 0;
+  for (int k = 0; k < 50; k++) {
+    double y0 = 0.3 * sa * sin(k * 1.3), x0 = 0.2 * sa * cos(k * 0.7);
+    rtf_ray in = {{x0, y0, -0.5 * sa}, {0.02 * sin(k), 0.03 * cos(2 * k), 1}}, out, back;
+    unit(in.d);
+    if (rtf_tracer_trace(t, &in, &out, NULL) != RTF_RAY_PASS) continue;
+    rtf_ray rev = {{out.o[0], out.o[1], out.o[2]}, {-out.d[0], -out.d[1], -out.d[2]}};
+    ck_assert_int_eq(rtf_tracer_trace_back(t, &rev, in.o[2], &back, NULL), RTF_RAY_PASS);
+    for (int j = 0; j < 3; j++) {
+      ck_assert_double_eq_tol(back.o[j], in.o[j], 1e-9 * (1 + sa));
+      ck_assert_double_eq_tol(back.d[j], -in.d[j], 1e-11);
+    }
+    tested++;
+  }
+  ck_assert_int_ge(tested, 10);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(rotational_symmetry) {
+  /* Rotating the input about the axis rotates the output by the same angle. */
+  rtf_lens *L = load(six[_i]);
+  rtf_tracer *t = tracer(L, NULL);
+  double sa = L->surf[L->nsurf - 1].semi_aperture;
+  rtf_ray in = {{0, 0.3 * sa, -0.2 * sa}, {0.01, -0.03, 1}}, out;
+  unit(in.d);
+  int st0 = rtf_tracer_trace(t, &in, &out, NULL);
+  for (double phi = 0.4; phi < 6.3; phi += 0.9) {
+    double c = cos(phi), s = sin(phi);
+    rtf_ray r = {{c * in.o[0] - s * in.o[1], s * in.o[0] + c * in.o[1], in.o[2]},
+                 {c * in.d[0] - s * in.d[1], s * in.d[0] + c * in.d[1], in.d[2]}},
+            o2;
+    ck_assert_int_eq(rtf_tracer_trace(t, &r, &o2, NULL), st0);
+    if (st0 != RTF_RAY_PASS) continue;
+    ck_assert_double_eq_tol(o2.o[0], c * out.o[0] - s * out.o[1], 1e-10 * (1 + sa));
+    ck_assert_double_eq_tol(o2.o[1], s * out.o[0] + c * out.o[1], 1e-10 * (1 + sa));
+    ck_assert_double_eq_tol(o2.d[2], out.d[2], 1e-12);
+  }
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(batch_equals_scalar) {
+  rtf_lens *L = load(six[_i]);
+  rtf_tracer *t = tracer(L, NULL);
+  enum { N = 257 };
+  static double a[6][N], b[6][N];
+  uint8_t st[N];
+  int16_t sf[N];
+  double sa = L->surf[L->nsurf - 1].semi_aperture;
+  rtf_rng g;
+  rtf_rng_seed(&g, 1, 0);
+  for (int i = 0; i < N; i++) {
+    /* Odd rays spread wide (many fail), even rays close to the axis (pass). */
+    double w = i % 2 ? 1.0 : 0.02;
+    double d[3] = {1.2 * w * (rtf_rng_uniform(&g) - 0.5), 1.2 * w * (rtf_rng_uniform(&g) - 0.5), 1};
+    unit(d);
+    a[0][i] = 2 * w * sa * (rtf_rng_uniform(&g) - 0.5);
+    a[1][i] = 2 * w * sa * (rtf_rng_uniform(&g) - 0.5);
+    a[2][i] = -0.1 * sa;
+    a[3][i] = d[0];
+    a[4][i] = d[1];
+    a[5][i] = d[2];
+  }
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]};
+  rtf_raybatch out = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_tracer_trace_batch(t, &in, &out, st, sf);
+  int npass = 0, nfail = 0;
+  for (int i = 0; i < N; i++) {
+    rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
+    int surf, s = rtf_tracer_trace(t, &r, &o, &surf);
+    ck_assert_int_eq(st[i], s);
+    if (s == RTF_RAY_PASS) {
+      npass++;
+      /* Same arithmetic in another order at most: 1e-12 mm. */
+      ck_assert_double_eq_tol(b[0][i], o.o[0], 1e-12 * (1 + sa));
+      ck_assert_double_eq_tol(b[1][i], o.o[1], 1e-12 * (1 + sa));
+      ck_assert_double_eq_tol(b[4][i], o.d[1], 1e-13);
+    } else {
+      nfail++;
+      ck_assert_int_eq(sf[i], surf);
+    }
+  }
+  ck_assert_int_gt(npass, 0);
+  ck_assert_int_gt(nfail, 0);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(cooke_stop_at_curved_vertex) {
+  /* Cooke's stop sits at the vertex of a curved surface with zero thickness
+   * between them. A tracer that demands a positive distance to each surface
+   * blocks every ray here; sequential semantics must let the axial bundle pass. */
+  rtf_lens *L = load("cooke40deg");
+  rtf_tracer *t = tracer(L, NULL);
+  int pass = 0;
+  for (int k = -4; k <= 4; k++) {
+    rtf_ray in = {{0, 0, -42.4}, {0, k * 0.03, 1}}, out;
+    unit(in.d);
+    pass += rtf_tracer_trace(t, &in, &out, NULL) == RTF_RAY_PASS;
+  }
+  ck_assert_int_eq(pass, 9);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(failure_reasons) {
+  rtf_lens *L = load("dgauss28deg");
+  rtf_tracer *t = tracer(L, NULL);
+  rtf_ray in = {{0, 30, -1}, {0, 0, 1}}, out;
+  int surf;
+  /* 30 mm off axis: outside the 21.646 mm semi-aperture of the last surface. */
+  ck_assert_int_eq(rtf_tracer_trace(t, &in, &out, &surf), RTF_RAY_CLIPPED);
+  ck_assert_int_eq(surf, 10);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+  /* TIR: leaving glass n = 1.8 through a flat surface at 60 degrees. */
+  rtf_surface s[2] = {
+      {.radius = 1e6, .thickness = 5, .ior = 1.8, .semi_aperture = 100},
+      {.radius = 0, .thickness = 10, .ior = 0, .semi_aperture = 100},
+  };
+  ck_assert_int_eq(rtf_lens_new(s, 2, "tir", &L, NULL), RTF_OK);
+  t = tracer(L, NULL);
+  rtf_ray r = {{0, 0, 0}, {0, sin(60 * M_PI / 180), cos(60 * M_PI / 180)}};
+  ck_assert_int_eq(rtf_tracer_trace(t, &r, &out, &surf), RTF_RAY_TIR);
+  ck_assert_int_eq(surf, 0);
+  /* Missed: a small sphere that the ray passes beside. */
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+  rtf_surface m[2] = {
+      {.radius = 2, .thickness = 1, .ior = 1.5, .semi_aperture = 1.9},
+      {.radius = 0, .thickness = 10, .ior = 0, .semi_aperture = 100},
+  };
+  ck_assert_int_eq(rtf_lens_new(m, 2, "miss", &L, NULL), RTF_OK);
+  t = tracer(L, NULL);
+  rtf_ray q = {{0, 5, 0}, {0, 0, 1}};
+  ck_assert_int_eq(rtf_tracer_trace(t, &q, &out, &surf), RTF_RAY_MISSED);
+  ck_assert_int_eq(surf, 0);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(output_sphere_and_front) {
+  rtf_lens *L = load("wideangle200deg");
+  rtf_paraxial p;
+  rtf_lens_paraxial(L, 550, &p, NULL);
+  rtf_output sph = {RTF_OUTPUT_SPHERE, L->thickness, 20};
+  rtf_tracer *t = tracer(L, &sph);
+  rtf_ray in = {{0, 0.5, -p.bfl_mm}, {0, 0.1, 1}}, out;
+  unit(in.d);
+  ck_assert_int_eq(rtf_tracer_trace(t, &in, &out, NULL), RTF_RAY_PASS);
+  double r2 = out.o[0] * out.o[0] + out.o[1] * out.o[1] +
+              (out.o[2] - L->thickness) * (out.o[2] - L->thickness);
+  ck_assert_double_eq_tol(sqrt(r2), 20, 1e-10);
+  rtf_tracer_free(t);
+  rtf_error e;
+  rtf_output badsph = {RTF_OUTPUT_SPHERE, 0, -1};
+  ck_assert_int_eq(rtf_tracer_new(L, 550, &badsph, &t, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_tracer_new(L, -5, NULL, &t, &e), RTF_EINVAL);
+  rtf_lens_free(L);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("trace");
+  TCase *tc = tcase_create("trace");
+  tcase_add_test(tc, snell_one_sphere);
+  tcase_add_test(tc, near_axis_rays_follow_abcd);
+  tcase_add_loop_test(tc, real_ray_efl_equals_abcd, 0, 6);
+  tcase_add_loop_test(tc, reversible, 0, 6);
+  tcase_add_loop_test(tc, rotational_symmetry, 0, 6);
+  tcase_add_loop_test(tc, batch_equals_scalar, 0, 6);
+  tcase_add_test(tc, cooke_stop_at_curved_vertex);
+  tcase_add_test(tc, failure_reasons);
+  tcase_add_test(tc, output_sphere_and_front);
+  suite_add_tcase(s, tc);
+  return tcheck_run(s);
+}
