@@ -27,7 +27,7 @@ typedef enum rtf_output_kind {
   RTF_OUTPUT_FRONT        /* the scene-side lens surface itself: the ray stops there */
 } rtf_output_kind;
 
-typedef struct rtf_output {
+typedef struct rtf_output_surface {
   rtf_output_kind kind;
   double z_mm;      /* plane position, or sphere centre */
   double radius_mm; /* sphere only */
