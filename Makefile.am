@@ -43,7 +43,30 @@ EXTRA_DIST = bootstrap README.md .ci/run
 CLEANFILES =
 dist_pkgdata_DATA =
 noinst_PROGRAMS =
-EXTRA_PROGRAMS =
+EXTRA_PROGRAMS = $(BENCHES)
+BENCHES =
+CLEANFILES += $(BENCHES)
+
+# `make bench`: build every benchmark and run it; results on stdout.
+bench: $(BENCHES)
+	@for b in $(BENCHES); do echo "== $$b"; ./$$b || exit 1; done
+.PHONY: bench
+
+FUZZERS =
+FUZZ_SECONDS = 60
+CLEANFILES += $(FUZZERS)
+fuzz: $(FUZZERS)
+fuzz-run: $(FUZZERS)
+	@for f in $(FUZZERS); do \
+	  n=$$(basename $$f); seeds=$$(eval echo \$${n}_SEEDS); \
+	  corpus=fuzz/corpus/$$n; mkdir -p $$corpus; \
+	  echo "== $$f ($(FUZZ_SECONDS) s)"; \
+	  ./$$f -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 $$corpus $(srcdir)/fuzz/seeds/$$n 2>&1 | \
+	    grep -E 'stat::number_of_executed_units|ERROR|SUMMARY|crash-' || exit 1; \
+	done
+fuzz-long:
+	$(MAKE) fuzz-run FUZZ_SECONDS=300
+.PHONY: fuzz fuzz-run fuzz-long
 
 include $(srcdir)/mk/core.am
 include $(srcdir)/mk/raydata.am

@@ -151,6 +151,13 @@ static int check_encoding(const char *text, size_t len, const char *src, rtf_err
   return RTF_OK;
 }
 
+/* Bytes of leading white space in text[0..len) (the text need not end in NUL). */
+static size_t blank_prefix(const char *text, size_t len) {
+  size_t k = 0;
+  while (k < len && (text[k] == ' ' || text[k] == '\t' || text[k] == '\r' || text[k] == '\n')) k++;
+  return k;
+}
+
 static int json_num(json_t *obj, const char *key, int required, double dflt, double *v,
                     const char *src, size_t i, rtf_error *err) {
   json_t *x = json_object_get(obj, key);
@@ -176,7 +183,7 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
   json_error_t je;
   json_t *root = json_loadb(text, len, JSON_REJECT_DUPLICATES | JSON_DECODE_ANY, &je);
   if (!root) {
-    if (len == 0 || strspn(text, " \t\r\n") == len)
+    if (blank_prefix(text, len) == len)
       return rtf_error_set(err, RTF_EPARSE, "%s: empty file", src);
     return rtf_error_set(err, RTF_EPARSE, "%s:%d:%d: %s", src, je.line, je.column, je.text);
   }
@@ -394,7 +401,7 @@ int rtf_lens_load(const char *name, rtf_lens **lens, rtf_error *err) {
     rtf_free(path);
     return st;
   }
-  size_t k = strspn(text, " \t\r\n");
+  size_t k = blank_prefix(text, len);
   if (k < len && text[k] == '{') st = rtf_lens_parse_json(text, len, path, lens, err);
   else st = rtf_lens_parse_dat(text, len, path, lens, err);
   rtf_free(text);

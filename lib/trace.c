@@ -235,6 +235,10 @@ void rtf_tracer_trace_batch(const rtf_tracer *tr, const rtf_raybatch *in, rtf_ra
   if (surface)
     for (size_t i = 0; i < n; i++) surface[i] = -1;
   for (size_t k = 0; k < tr->n; k++) {
+    /* Once every ray has stopped, the remaining surfaces have nothing to do. */
+    size_t alive = 0;
+    for (size_t i = 0; i < n; i++) alive += status[i] == RTF_RAY_PASS;
+    if (!alive) break;
     const tsurf s = tr->fwd[k];
     const double eta = s.n_in / s.n_out, c = s.c;
     const int refract = s.n_in != s.n_out;

@@ -234,6 +234,29 @@ START_TEST(sag_warnings) {
 }
 END_TEST
 
+START_TEST(fuzz_regressions) {
+  /* Inputs the fuzzer once crashed on (tests/regress/lens-*): parsed from an
+   * exact-size buffer with no NUL after it, they must give a status. */
+  const char *files[] = {"tests/regress/lens-strspn-overflow.bin"};
+  for (size_t k = 0; k < sizeof files / sizeof *files; k++) {
+    char *data;
+    size_t len;
+    rtf_error e;
+    ck_assert_int_eq(rtf_read_file(tcheck_srcpath(files[k]), &data, &len, &e), RTF_OK);
+    ck_assert_uint_ge(len, 1);
+    char *exact = malloc(len - 1 ? len - 1 : 1);
+    memcpy(exact, data + 1, len - 1);
+    rtf_lens *L = NULL;
+    int st = (data[0] & 1) ? rtf_lens_parse_dat(exact, len - 1, "r.dat", &L, &e)
+                           : rtf_lens_parse_json(exact, len - 1, "r.json", &L, &e);
+    ck_assert(st == RTF_OK || (L == NULL && e.msg[0]));
+    rtf_lens_free(L);
+    free(exact);
+    rtf_free(data);
+  }
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("lens");
   TCase *tc = tcase_create("lens");
@@ -246,6 +269,7 @@ int main(void) {
   tcase_add_loop_test(tc, bad_input_messages, 0, (int)(sizeof bad / sizeof bad[0]));
   tcase_add_test(tc, resolve_names);
   tcase_add_test(tc, sag_warnings);
+  tcase_add_test(tc, fuzz_regressions);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
 }
