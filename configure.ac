@@ -5,7 +5,7 @@ AC_CONFIG_SRCDIR([lib/rtf.h])
 AC_CONFIG_AUX_DIR([build-aux])
 AC_CONFIG_MACRO_DIR([m4])
 AC_REQUIRE_AUX_FILE([tap-driver.sh])
-AM_INIT_AUTOMAKE([1.16 foreign subdir-objects -Wall -Werror parallel-tests])
+AM_INIT_AUTOMAKE([1.16 foreign subdir-objects -Wall -Werror parallel-tests tar-pax])
 AM_SILENT_RULES([yes])
 
 AC_PROG_CC
