@@ -4,7 +4,7 @@
 ACLOCAL_AMFLAGS = -I m4
 
 AM_CFLAGS = -std=gnu11 -Wall -Wextra $(OPENMP_CFLAGS) $(WARN_CFLAGS)
-AM_CPPFLAGS = -I$(top_srcdir)/lib -DRTF_DATADIR='"$(pkgdatadir)"'
+AM_CPPFLAGS = -I$(top_srcdir)/lib -DRTF_DATADIR='"$(pkgdatadir)"' -DRTF_SRC_LENSES='"$(abs_top_srcdir)/lenses"'
 
 lib_LTLIBRARIES = lib/librtf.la
 lib_librtf_la_SOURCES =

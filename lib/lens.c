@@ -382,6 +382,10 @@ int rtf_lens_resolve(const char *name, char **path, rtf_error *err) {
     }
     const char *dd = RTF_DATADIR "/lenses";
     if ((p = try_dir(dd, strlen(dd), name))) goto found;
+#ifdef RTF_SRC_LENSES
+    /* An uninstalled build also finds the lenses of its own source tree. */
+    if ((p = try_dir(RTF_SRC_LENSES, strlen(RTF_SRC_LENSES), name))) goto found;
+#endif
   }
   return rtf_error_set(err, RTF_EIO,
                        "lens '%s' not found (looked in ., ./lenses, $RTF_LENS_PATH and %s/lenses)",
