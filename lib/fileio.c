@@ -6,6 +6,7 @@
 #include <errno.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 static char *dupstr(const char *s) {
@@ -41,6 +42,10 @@ int rtf_outfile_open(rtf_outfile *out, const char *path, rtf_error *err) {
     memset(out, 0, sizeof *out);
     return rtf_error_set(err, RTF_EIO, "%s: cannot create: %s", path, strerror(e));
   }
+  /* mkstemp makes the file 0600; a finished file gets the usual 0666 & ~umask. */
+  mode_t um = umask(0);
+  umask(um);
+  if (fchmod(fd, 0666 & ~um) != 0) { /* not fatal: the data are what matter */ }
   out->fp = fdopen(fd, "wb");
   if (!out->fp) {
     int e = errno;
