@@ -1,0 +1,996 @@
+/* raydata.c: the in-memory ray data set and its two file formats. Every way in
+ * (append, the text reader, the binary reader) enforces the invariants listed
+ * in raydata.h, so code that receives an rtf_raydata never re-checks them, and
+ * a set that passes rtf_raydata_check writes and reads back bit for bit. */
+#include "raydata.h"
+
+#include <errno.h>
+#include <float.h>
+#include <stdarg.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "alloc.h"
+#include "fileio.h"
+
+/* Column names as in the Zemax header, used in messages. */
+static const char *const field_name[14] = {"Count", "x",   "y",   "z",   "dx",  "dy",  "dz",
+                                           "x'",    "y'",  "z'",  "dx'", "dy'", "dz'", "err"};
+
+/* The twelve double columns in file order: in x..dz, out x..dz. */
+static void columns(const rtf_raydata *rd, double *c[12]) {
+  const rtf_raybatch *b[2] = {&rd->in, &rd->out};
+  for (int k = 0; k < 2; k++) {
+    c[6 * k + 0] = b[k]->ox;
+    c[6 * k + 1] = b[k]->oy;
+    c[6 * k + 2] = b[k]->oz;
+    c[6 * k + 3] = b[k]->dx;
+    c[6 * k + 4] = b[k]->dy;
+    c[6 * k + 5] = b[k]->dz;
+  }
+}
+
+static double **column_slot(rtf_raydata *rd, int j) {
+  rtf_raybatch *b = j < 6 ? &rd->in : &rd->out;
+  switch (j % 6) {
+  case 0: return &b->ox;
+  case 1: return &b->oy;
+  case 2: return &b->oz;
+  case 3: return &b->dx;
+  case 4: return &b->dy;
+  default: return &b->dz;
+  }
+}
+
+void rtf_raydata_plan_default(rtf_raydata_plan *plan) {
+  memset(plan, 0, sizeof *plan);
+  plan->heights = 51;
+  plan->rings = 30;
+  plan->angle_factor = 18;
+  plan->max_height_mm = 0;
+  plan->margin = 0.05;
+  plan->input_offset_mm = 0;
+  plan->output = RTF_RAYDATA_PLANE;
+  plan->output_offset_mm = 0;
+  plan->sphere_radius_mm = NAN;
+  plan->sphere_centre_mm = NAN;
+}
+
+size_t rtf_raydata_plan_rays_per_height(const rtf_raydata_plan *plan) {
+  /* 1 + f * R (R + 1) / 2, with every step checked against overflow. */
+  size_t r = plan->rings, f = plan->angle_factor;
+  if (r == SIZE_MAX) return 0;
+  size_t a = r, b = r + 1;
+  if (a % 2 == 0) a /= 2; else b /= 2;
+  if (a && b > SIZE_MAX / a) return 0;
+  size_t t = a * b;
+  if (f && t > SIZE_MAX / f) return 0;
+  t *= f;
+  if (t == SIZE_MAX) return 0;
+  return t + 1;
+}
+
+int rtf_raydata_new(size_t cap, rtf_raydata **out, rtf_error *err) {
+  *out = NULL;
+  rtf_raydata *rd = rtf_calloc(1, sizeof *rd);
+  if (!rd) return rtf_error_set(err, RTF_ENOMEM, "ray data set: out of memory");
+  rd->failed_have_input = 1;
+  rd->thickness_mm = NAN;
+  rd->planeoffsetinput_mm = NAN;
+  rd->planeoffsetoutput_mm = NAN;
+  rd->output = RTF_RAYDATA_PLANE;
+  rd->sphere_radius_mm = NAN;
+  rd->sphere_centre_mm = NAN;
+  rd->wavelength_nm = NAN;
+  rd->plan.max_height_mm = NAN;
+  rd->plan.margin = NAN;
+  rd->plan.input_offset_mm = NAN;
+  rd->plan.output_offset_mm = NAN;
+  rd->plan.sphere_radius_mm = NAN;
+  rd->plan.sphere_centre_mm = NAN;
+  int st = rtf_raydata_reserve(rd, cap ? cap : 16, err);
+  if (st != RTF_OK) {
+    rtf_raydata_free(rd);
+    return st;
+  }
+  *out = rd;
+  return RTF_OK;
+}
+
+void rtf_raydata_free(rtf_raydata *rd) {
+  if (!rd) return;
+  for (int j = 0; j < 12; j++) rtf_free(*column_slot(rd, j));
+  rtf_free(rd->pass);
+  rtf_free(rd->height);
+  rtf_free(rd->name);
+  rtf_free(rd);
+}
+
+int rtf_raydata_reserve(rtf_raydata *rd, size_t cap, rtf_error *err) {
+  if (cap <= rd->cap && rd->pass) return RTF_OK;
+  if (cap > SIZE_MAX / sizeof(double))
+    return rtf_error_set(err, RTF_ENOMEM, "ray data set: %zu rays do not fit in memory", cap);
+  /* Each realloc either moves its column intact or leaves it alone, so a
+   * failure part-way leaves every column valid and at least rd->cap long. */
+  for (int j = 0; j < 12; j++) {
+    double **slot = column_slot(rd, j);
+    double *p = rtf_realloc(*slot, cap * sizeof(double));
+    if (!p) return rtf_error_set(err, RTF_ENOMEM, "ray data set: out of memory for %zu rays", cap);
+    *slot = p;
+  }
+  uint8_t *pass = rtf_realloc(rd->pass, cap);
+  if (!pass) return rtf_error_set(err, RTF_ENOMEM, "ray data set: out of memory for %zu rays", cap);
+  rd->pass = pass;
+  uint32_t *h = rtf_realloc(rd->height, cap * sizeof *h);
+  if (!h) return rtf_error_set(err, RTF_ENOMEM, "ray data set: out of memory for %zu rays", cap);
+  rd->height = h;
+  rd->cap = cap;
+  return RTF_OK;
+}
+
+/* Length of a valid UTF-8 sequence at p (of at most n bytes), 0 if invalid. */
+static size_t utf8_len(const unsigned char *p, size_t n) {
+  unsigned char c = p[0];
+  size_t len;
+  unsigned cp;
+  if (c < 0x80) return 1;
+  if (c >= 0xc2 && c <= 0xdf) { len = 2; cp = c & 0x1f; }
+  else if (c >= 0xe0 && c <= 0xef) { len = 3; cp = c & 0x0f; }
+  else if (c >= 0xf0 && c <= 0xf4) { len = 4; cp = c & 0x07; }
+  else return 0;
+  if (len > n) return 0;
+  for (size_t i = 1; i < len; i++) {
+    if ((p[i] & 0xc0) != 0x80) return 0;
+    cp = (cp << 6) | (p[i] & 0x3f);
+  }
+  if ((len == 3 && cp < 0x800) || (len == 4 && (cp < 0x10000 || cp > 0x10ffff)) ||
+      (cp >= 0xd800 && cp <= 0xdfff))
+    return 0; /* overlong, out of range or a surrogate */
+  return len;
+}
+
+/* A name goes on one "# lens:" line and must read back the same: valid
+ * UTF-8, no control characters, not empty, no blanks at either end. */
+static int name_ok(const char *s) {
+  size_t n = strlen(s);
+  if (n == 0 || s[0] == ' ' || s[n - 1] == ' ') return 0;
+  for (size_t i = 0; i < n;) {
+    const unsigned char *p = (const unsigned char *)s + i;
+    if (*p < 0x20 || *p == 0x7f) return 0;
+    size_t k = utf8_len(p, n - i);
+    if (k == 0) return 0;
+    i += k;
+  }
+  return 1;
+}
+
+int rtf_raydata_set_name(rtf_raydata *rd, const char *name, rtf_error *err) {
+  if (name && !name_ok(name))
+    return rtf_error_set(err, RTF_EINVAL, "lens name is empty, has blanks at an end, a control character or invalid UTF-8");
+  char *copy = NULL;
+  if (name) {
+    size_t n = strlen(name) + 1;
+    copy = rtf_malloc(n);
+    if (!copy) return rtf_error_set(err, RTF_ENOMEM, "lens name: out of memory");
+    memcpy(copy, name, n);
+  }
+  rtf_free(rd->name);
+  rd->name = copy;
+  return RTF_OK;
+}
+
+/* The per-ray invariants of raydata.h for ray values v[12] (in, out) given
+ * the previous ray (prev_h, prev_y; i == 0 means none). Returns NULL or a
+ * static description of what is wrong. */
+static const char *ray_problem(const double v[12], int pass, size_t h, int failed_have_input,
+                               size_t i, size_t prev_h, double prev_y) {
+  if (i == 0 ? h != 0 : (h != prev_h && h != prev_h + 1))
+    return "height index must start at 0 and grow by 0 or 1 from ray to ray";
+  if (i > 0 && h == prev_h && v[1] != prev_y)
+    return "input y differs from the previous ray of the same height";
+  if (i > 0 && h != prev_h && v[1] == prev_y)
+    return "a new height must have a different input y from the previous one";
+  if (pass) {
+    for (int j = 0; j < 12; j++)
+      if (!isfinite(v[j])) return "a passing ray needs twelve finite numbers";
+    return NULL;
+  }
+  for (int j = 0; j < 3; j++)
+    if (!isfinite(v[j])) return "a failed ray needs a finite input position";
+  for (int j = 3; j < 6; j++) {
+    if (failed_have_input && !isfinite(v[j]))
+      return "a failed ray needs a finite input direction (failed_have_input is set)";
+    if (!failed_have_input && !isnan(v[j]))
+      return "a failed ray's input direction must be NaN (failed_have_input is not set)";
+  }
+  for (int j = 6; j < 12; j++)
+    if (!isnan(v[j])) return "a failed ray's outputs must be NaN";
+  return NULL;
+}
+
+int rtf_raydata_append(rtf_raydata *rd, const double in[6], const double *out, size_t height,
+                       rtf_error *err) {
+  double v[12];
+  for (int j = 0; j < 6; j++) v[j] = in[j];
+  for (int j = 0; j < 6; j++) v[6 + j] = out ? out[j] : NAN;
+  size_t i = rd->n;
+  const char *why = ray_problem(v, out != NULL, height, rd->failed_have_input, i,
+                                i ? rd->height[i - 1] : 0, i ? rd->in.oy[i - 1] : 0);
+  if (why) return rtf_error_set(err, RTF_EINVAL, "ray %zu: %s", i, why);
+  if (height > UINT32_MAX)
+    return rtf_error_set(err, RTF_EINVAL, "ray %zu: height index %zu too large", i, height);
+  if (i == rd->cap) {
+    size_t cap = rd->cap < 16 ? 16 : rd->cap + rd->cap / 2;
+    int st = rtf_raydata_reserve(rd, cap, err);
+    if (st != RTF_OK) return st;
+  }
+  double *c[12];
+  columns(rd, c);
+  for (int j = 0; j < 12; j++) c[j][i] = v[j];
+  rd->pass[i] = out != NULL;
+  rd->height[i] = (uint32_t)height;
+  rd->n = i + 1;
+  rd->nheights = height + 1;
+  rd->in.n = rd->out.n = rd->n;
+  return RTF_OK;
+}
+
+/* Metadata: numbers unknown (NaN) or in their domain. */
+static const char *meta_problem(const rtf_raydata *rd) {
+  if (!isnan(rd->thickness_mm) && !(isfinite(rd->thickness_mm) && rd->thickness_mm >= 0))
+    return "thickness_mm must be a finite number >= 0 (or NaN, unknown)";
+  if (isinf(rd->planeoffsetinput_mm) || isinf(rd->planeoffsetoutput_mm))
+    return "plane offsets must be finite (or NaN, unknown)";
+  if (!isnan(rd->wavelength_nm) && !(isfinite(rd->wavelength_nm) && rd->wavelength_nm > 0))
+    return "wavelength_nm must be a finite number > 0 (or NaN, unknown)";
+  if (rd->output != RTF_RAYDATA_PLANE && rd->output != RTF_RAYDATA_SPHERE &&
+      rd->output != RTF_RAYDATA_FRONT)
+    return "output surface kind is not plane, sphere or front";
+  if (rd->output == RTF_RAYDATA_SPHERE &&
+      !(isfinite(rd->sphere_radius_mm) && rd->sphere_radius_mm > 0 &&
+        isfinite(rd->sphere_centre_mm)))
+    return "an output sphere needs a finite radius > 0 and a finite centre";
+  if (isinf(rd->plan.max_height_mm) || rd->plan.max_height_mm < 0)
+    return "plan max_height_mm must be finite and >= 0 (or NaN, unknown)";
+  if (isinf(rd->plan.margin) || rd->plan.margin < 0)
+    return "plan margin must be finite and >= 0 (or NaN, unknown)";
+  if (rd->name && !name_ok(rd->name))
+    return "lens name is empty, has blanks at an end, a control character or invalid UTF-8";
+  return NULL;
+}
+
+int rtf_raydata_check(const rtf_raydata *rd, rtf_error *err) {
+  if (!rd) return rtf_error_set(err, RTF_EINVAL, "ray data set is NULL");
+  const char *why = meta_problem(rd);
+  if (why) return rtf_error_set(err, RTF_EINVAL, "ray data set: %s", why);
+  if (rd->in.n != rd->n || rd->out.n != rd->n)
+    return rtf_error_set(err, RTF_EINVAL, "ray data set: in.n %zu and out.n %zu differ from n %zu",
+                         rd->in.n, rd->out.n, rd->n);
+  if (rd->n > rd->cap || (rd->n && !rd->pass))
+    return rtf_error_set(err, RTF_EINVAL, "ray data set: %zu rays but room for %zu", rd->n,
+                         rd->cap);
+  double *c[12];
+  columns(rd, c);
+  for (size_t i = 0; i < rd->n; i++) {
+    double v[12];
+    for (int j = 0; j < 12; j++) v[j] = c[j][i];
+    if (rd->pass[i] > 1)
+      return rtf_error_set(err, RTF_EINVAL, "ray %zu: pass flag %u is not 0 or 1", i,
+                           (unsigned)rd->pass[i]);
+    why = ray_problem(v, rd->pass[i], rd->height[i], rd->failed_have_input, i,
+                      i ? rd->height[i - 1] : 0, i ? c[1][i - 1] : 0);
+    if (why) return rtf_error_set(err, RTF_EINVAL, "ray %zu: %s", i, why);
+  }
+  size_t nh = rd->n ? (size_t)rd->height[rd->n - 1] + 1 : 0;
+  if (rd->nheights != nh)
+    return rtf_error_set(err, RTF_EINVAL, "ray data set: nheights %zu but the rays have %zu",
+                         rd->nheights, nh);
+  return RTF_OK;
+}
+
+int rtf_raydata_height_range(const rtf_raydata *rd, size_t h, size_t *begin, size_t *end,
+                             rtf_error *err) {
+  if (h >= rd->nheights)
+    return rtf_error_set(err, RTF_ERANGE, "height index %zu: the data set has %zu heights", h,
+                         rd->nheights);
+  /* First ray with height >= key, for key = h and h + 1. */
+  size_t lo = 0, hi = rd->n;
+  while (lo < hi) {
+    size_t mid = lo + (hi - lo) / 2;
+    if (rd->height[mid] < h) lo = mid + 1; else hi = mid;
+  }
+  *begin = lo;
+  hi = rd->n;
+  while (lo < hi) {
+    size_t mid = lo + (hi - lo) / 2;
+    if (rd->height[mid] <= h) lo = mid + 1; else hi = mid;
+  }
+  *end = lo;
+  return RTF_OK;
+}
+
+size_t rtf_raydata_count_pass(const rtf_raydata *rd) {
+  size_t k = 0;
+  for (size_t i = 0; i < rd->n; i++) k += rd->pass[i];
+  return k;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Text format                                                               */
+
+/* What a reader is looking at: the text, the line being parsed, messages. */
+typedef struct text_cursor {
+  const char *source;
+  size_t line;
+  rtf_error *err;
+} text_cursor;
+
+static int perr(const text_cursor *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+static int perr(const text_cursor *c, const char *fmt, ...) {
+  char msg[RTF_ERROR_MSG_MAX];
+  va_list ap;
+  va_start(ap, fmt);
+  vsnprintf(msg, sizeof msg, fmt, ap);
+  va_end(ap);
+  return rtf_error_set(c->err, RTF_EPARSE, "%s:%zu: %s", c->source, c->line, msg);
+}
+
+/* Copy a token for messages: at most 40 bytes, non-printables as '?'. */
+static void quote_token(const char *t, size_t n, char out[48]) {
+  size_t k = n < 40 ? n : 40;
+  for (size_t i = 0; i < k; i++) {
+    unsigned char ch = (unsigned char)t[i];
+    out[i] = (ch < 0x20 || ch >= 0x7f) ? '?' : (char)ch;
+  }
+  if (n > 40) {
+    memcpy(out + 40, "...", 3);
+    k = 43;
+  }
+  out[k] = '\0';
+}
+
+/* Parse one number token with strtod. Denormals (ERANGE with a tiny result)
+ * are kept: %.17g writes them and they must read back. Returns 0 or -1. */
+static int parse_number(const char *t, size_t n, double *v) {
+  char buf[128];
+  if (n == 0 || n >= sizeof buf) return -1;
+  memcpy(buf, t, n);
+  buf[n] = '\0';
+  char *end;
+  errno = 0;
+  double x = strtod(buf, &end);
+  if (end != buf + n) return -1;
+  if (errno == ERANGE && !(fabs(x) <= DBL_MIN)) return -1; /* overflow */
+  *v = x;
+  return 0;
+}
+
+/* Encoding check of one line (without its '\n'): no NUL, no stray CR, valid
+ * UTF-8. */
+static int check_line_bytes(const text_cursor *c, const char *s, size_t n) {
+  for (size_t i = 0; i < n;) {
+    unsigned char ch = (unsigned char)s[i];
+    if (ch == 0)
+      return perr(c, "NUL byte at column %zu: binary data or UTF-16 text, not a ray data text "
+                     "file", i + 1);
+    if (ch == '\r')
+      return perr(c, "carriage return at column %zu inside a line (only LF or CRLF line ends "
+                     "are accepted)", i + 1);
+    size_t k = utf8_len((const unsigned char *)s + i, n - i);
+    if (k == 0)
+      return perr(c, "byte 0x%02x at column %zu is not valid UTF-8 (binary data or another "
+                     "encoding)", ch, i + 1);
+    i += k;
+  }
+  return 0;
+}
+
+/* Split a line into blank/tab separated tokens; returns the count (up to max;
+ * max + 1 means "more"). */
+static int split(const char *s, size_t n, const char *tok[], size_t len[], int max) {
+  int k = 0;
+  size_t i = 0;
+  while (i < n) {
+    while (i < n && (s[i] == ' ' || s[i] == '\t')) i++;
+    if (i == n) break;
+    size_t b = i;
+    while (i < n && s[i] != ' ' && s[i] != '\t') i++;
+    if (k == max) return max + 1;
+    tok[k] = s + b;
+    len[k] = i - b;
+    k++;
+  }
+  return k;
+}
+
+static int is_blank(const char *s, size_t n) {
+  for (size_t i = 0; i < n; i++)
+    if (s[i] != ' ' && s[i] != '\t') return 0;
+  return 1;
+}
+
+/* Which "# key:" lines were seen, to refuse duplicates. */
+enum {
+  META_LENS, META_THICKNESS, META_OFFIN, META_OFFOUT, META_OUTPUT, META_WAVELENGTH,
+  META_PLAN, META_FAILED, META_COUNT
+};
+static const char *const meta_key[META_COUNT] = {
+    "lens", "thickness_mm", "planeoffsetinput_mm", "planeoffsetoutput_mm", "output",
+    "wavelength_nm", "plan", "failed_rays"};
+
+static int meta_number(const text_cursor *c, const char *key, const char *tok[], size_t len[],
+                       int k, double *v) {
+  char q[48];
+  if (k != 1) return perr(c, "# %s: needs exactly one number, found %d fields", key, k);
+  if (parse_number(tok[0], len[0], v) != 0 || !isfinite(*v)) {
+    quote_token(tok[0], len[0], q);
+    return perr(c, "# %s: '%s' is not a finite number", key, q);
+  }
+  return 0;
+}
+
+/* An unsigned count written by the plan line. */
+static int meta_count(const text_cursor *c, const char *what, const char *t, size_t n,
+                      size_t *v) {
+  char q[48];
+  double x;
+  if (parse_number(t, n, &x) != 0 || !(x >= 0 && x <= 4294967295.0) || x != floor(x)) {
+    quote_token(t, n, q);
+    return perr(c, "# plan: %s '%s' is not a whole number in [0, 4294967295]", what, q);
+  }
+  *v = (size_t)x;
+  return 0;
+}
+
+/* One "# ..." line above the header; s points after '#'. Lines that are not
+ * "key: value" with a known key are comments. */
+static int parse_meta(const text_cursor *c, const char *s, size_t n, rtf_raydata *rd,
+                      int seen[META_COUNT], int *failed_flag, rtf_error *err) {
+  size_t i = 0;
+  while (i < n && (s[i] == ' ' || s[i] == '\t')) i++;
+  int key = -1;
+  for (int k = 0; k < META_COUNT; k++) {
+    size_t kl = strlen(meta_key[k]);
+    if (n - i > kl && !memcmp(s + i, meta_key[k], kl) && s[i + kl] == ':') {
+      key = k;
+      i += kl + 1;
+      break;
+    }
+  }
+  if (key < 0) return 0;
+  if (seen[key]) return perr(c, "# %s: given twice", meta_key[key]);
+  seen[key] = 1;
+  const char *tok[16];
+  size_t len[16];
+  int k = split(s + i, n - i, tok, len, 15);
+  char q[48];
+  switch (key) {
+  case META_LENS: {
+    while (i < n && (s[i] == ' ' || s[i] == '\t')) i++;
+    size_t e = n;
+    while (e > i && (s[e - 1] == ' ' || s[e - 1] == '\t')) e--;
+    if (e == i) return perr(c, "# lens: empty name");
+    char *name = rtf_malloc(e - i + 1);
+    if (!name) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", c->source);
+    memcpy(name, s + i, e - i);
+    name[e - i] = '\0';
+    if (!name_ok(name)) {
+      rtf_free(name);
+      return perr(c, "# lens: name contains a control character");
+    }
+    rtf_free(rd->name);
+    rd->name = name;
+    return 0;
+  }
+  case META_THICKNESS:
+    if (meta_number(c, meta_key[key], tok, len, k, &rd->thickness_mm)) return RTF_EPARSE;
+    if (rd->thickness_mm < 0) return perr(c, "# thickness_mm: %.17g is negative", rd->thickness_mm);
+    return 0;
+  case META_OFFIN: return meta_number(c, meta_key[key], tok, len, k, &rd->planeoffsetinput_mm);
+  case META_OFFOUT: return meta_number(c, meta_key[key], tok, len, k, &rd->planeoffsetoutput_mm);
+  case META_WAVELENGTH:
+    if (meta_number(c, meta_key[key], tok, len, k, &rd->wavelength_nm)) return RTF_EPARSE;
+    if (rd->wavelength_nm <= 0)
+      return perr(c, "# wavelength_nm: %.17g must be positive", rd->wavelength_nm);
+    return 0;
+  case META_OUTPUT:
+    if (k == 1 && len[0] == 5 && !memcmp(tok[0], "plane", 5)) {
+      rd->output = RTF_RAYDATA_PLANE;
+      return 0;
+    }
+    if (k == 1 && len[0] == 5 && !memcmp(tok[0], "front", 5)) {
+      rd->output = RTF_RAYDATA_FRONT;
+      return 0;
+    }
+    if (k == 3 && len[0] == 6 && !memcmp(tok[0], "sphere", 6)) {
+      double r, ctr;
+      if (parse_number(tok[1], len[1], &r) != 0 || !isfinite(r) || r <= 0) {
+        quote_token(tok[1], len[1], q);
+        return perr(c, "# output: sphere radius '%s' is not a finite number > 0", q);
+      }
+      if (parse_number(tok[2], len[2], &ctr) != 0 || !isfinite(ctr)) {
+        quote_token(tok[2], len[2], q);
+        return perr(c, "# output: sphere centre '%s' is not a finite number", q);
+      }
+      rd->output = RTF_RAYDATA_SPHERE;
+      rd->sphere_radius_mm = r;
+      rd->sphere_centre_mm = ctr;
+      return 0;
+    }
+    return perr(c, "# output: expected 'plane', 'front' or 'sphere RADIUS_MM CENTRE_MM'");
+  case META_FAILED:
+    if (k == 1 && len[0] == 10 && !memcmp(tok[0], "with_input", 10)) *failed_flag = 1;
+    else if (k == 1 && len[0] == 13 && !memcmp(tok[0], "position_only", 13)) *failed_flag = 0;
+    else return perr(c, "# failed_rays: expected 'with_input' or 'position_only'");
+    return 0;
+  default: { /* META_PLAN: pairs "word value" */
+    if (k % 2 != 0 || k > 15) return perr(c, "# plan: expected pairs 'name value'");
+    int have[5] = {0};
+    static const char *const pk[5] = {"heights", "rings", "angle_factor", "max_height_mm",
+                                      "margin"};
+    for (int t = 0; t < k; t += 2) {
+      int w = -1;
+      for (int u = 0; u < 5; u++)
+        if (len[t] == strlen(pk[u]) && !memcmp(tok[t], pk[u], len[t])) w = u;
+      if (w < 0) {
+        quote_token(tok[t], len[t], q);
+        return perr(c, "# plan: unknown item '%s' (heights, rings, angle_factor, "
+                       "max_height_mm, margin)", q);
+      }
+      if (have[w]) return perr(c, "# plan: %s given twice", pk[w]);
+      have[w] = 1;
+      if (w == 0 && meta_count(c, pk[w], tok[t + 1], len[t + 1], &rd->plan.heights)) return RTF_EPARSE;
+      if (w == 1 && meta_count(c, pk[w], tok[t + 1], len[t + 1], &rd->plan.rings)) return RTF_EPARSE;
+      if (w == 2 && meta_count(c, pk[w], tok[t + 1], len[t + 1], &rd->plan.angle_factor))
+        return RTF_EPARSE;
+      if (w >= 3) {
+        double x;
+        if (parse_number(tok[t + 1], len[t + 1], &x) != 0 || !isfinite(x) || x < 0) {
+          quote_token(tok[t + 1], len[t + 1], q);
+          return perr(c, "# plan: %s '%s' is not a finite number >= 0", pk[w], q);
+        }
+        if (w == 3) rd->plan.max_height_mm = x; else rd->plan.margin = x;
+      }
+    }
+    if (!have[0] || !have[1] || !have[2])
+      return perr(c, "# plan: needs heights, rings and angle_factor");
+    return 0;
+  }
+  }
+}
+
+static int header_ok(const char *s, size_t n) {
+  const char *tok[16];
+  size_t len[16];
+  if (split(s, n, tok, len, 14) != 14) return 0;
+  for (int k = 0; k < 14; k++)
+    if (len[k] != strlen(field_name[k]) || memcmp(tok[k], field_name[k], len[k])) return 0;
+  return 1;
+}
+
+/* One data row. *failed_flag: -1 until the first failed row decides it. */
+static int parse_row(const text_cursor *c, const char *s, size_t n, int last_no_newline,
+                     rtf_raydata *rd, int *failed_flag, rtf_error *err) {
+  const char *tok[15];
+  size_t len[15];
+  int k = split(s, n, tok, len, 14);
+  char q[48];
+  if (k != 14 && k != 13) {
+    if (last_no_newline && k < 13)
+      return perr(c, "truncated last row: %d fields and no line end (a row has 14 fields, or "
+                     "13 for a vignetted ray)", k);
+    if (k > 14)
+      return perr(c, "more than 14 fields (a row has 14 fields, or 13 for a vignetted ray)");
+    return perr(c, "%d fields (a row has 14 fields, or 13 for a vignetted ray)", k);
+  }
+  double v[14];
+  for (int j = 0; j < k; j++) {
+    if (parse_number(tok[j], len[j], &v[j]) != 0) {
+      quote_token(tok[j], len[j], q);
+      return perr(c, "field %d (%s): '%s' is not a number", j + 1, field_name[j], q);
+    }
+  }
+  int pass = k == 14;
+  if (!isfinite(v[0])) return perr(c, "field 1 (Count): %g is not a finite number", v[0]);
+  if (pass) {
+    for (int j = 1; j < 13; j++)
+      if (!isfinite(v[j]))
+        return perr(c, "field %d (%s): %g in a 14-field row (passing ray); every value but err "
+                       "must be a finite number", j + 1, field_name[j], v[j]);
+    if (isinf(v[13])) return perr(c, "field 14 (err): %g is infinite", v[13]);
+  } else {
+    for (int j = 1; j < 4; j++)
+      if (!isfinite(v[j]))
+        return perr(c, "field %d (%s): %g; a vignetted ray needs a finite input position",
+                    j + 1, field_name[j], v[j]);
+    int nan_dir = isnan(v[4]) + isnan(v[5]) + isnan(v[6]);
+    for (int j = 4; j < 7; j++)
+      if (isinf(v[j])) return perr(c, "field %d (%s): %g is infinite", j + 1, field_name[j], v[j]);
+    if (nan_dir != 0 && nan_dir != 3)
+      return perr(c, "fields 5-7 (dx dy dz) of a vignetted ray must be all numbers or all NaN");
+    for (int j = 7; j < 13; j++)
+      if (!isnan(v[j]))
+        return perr(c, "field %d (%s): %g; a 13-field row is a vignetted ray and its outputs "
+                       "must be NaN", j + 1, field_name[j], v[j]);
+    int with_input = nan_dir == 0;
+    if (*failed_flag < 0) {
+      *failed_flag = with_input;
+      rd->failed_have_input = with_input;
+    } else if (*failed_flag != with_input) {
+      return perr(c, with_input ? "vignetted ray with an input direction, but failed rays of "
+                                  "this file have none (NaN)"
+                                : "vignetted ray without an input direction (NaN), but failed "
+                                  "rays of this file have one");
+    }
+  }
+  size_t i = rd->n;
+  size_t h = 0;
+  if (i > 0) h = rd->in.oy[i - 1] == v[2] ? rd->height[i - 1] : (size_t)rd->height[i - 1] + 1;
+  if (h > UINT32_MAX) return perr(c, "more than 2^32 field heights");
+  double in[6] = {v[1], v[2], v[3], v[4], v[5], v[6]};
+  int st = rtf_raydata_append(rd, in, pass ? v + 7 : NULL, h, err);
+  if (st == RTF_EINVAL) return perr(c, "%s", err ? err->msg : "invalid ray");
+  if (st != RTF_OK) return rtf_error_prefix(err, "%s:%zu", c->source, c->line);
+  return 0;
+}
+
+int rtf_raydata_parse_text(const char *text, size_t len, const char *source,
+                           rtf_raydata **out, rtf_error *err) {
+  *out = NULL;
+  if (!source) source = "(memory)";
+  text_cursor c = {source, 1, err};
+  if (!text || len == 0) return rtf_error_set(err, RTF_EPARSE, "%s: empty file", source);
+  const unsigned char *u = (const unsigned char *)text;
+  if (len >= 2 && ((u[0] == 0xff && u[1] == 0xfe) || (u[0] == 0xfe && u[1] == 0xff)))
+    return rtf_error_set(err, RTF_EPARSE,
+                         "%s:1: UTF-16 text (byte-order mark %02X %02X); save it as ASCII or "
+                         "UTF-8", source, u[0], u[1]);
+  size_t p = 0;
+  if (len >= 3 && u[0] == 0xef && u[1] == 0xbb && u[2] == 0xbf) p = 3;
+
+  /* Reserve for the number of line ends: no reallocation while parsing. */
+  size_t lines = 1;
+  for (size_t i = p; i < len; i++) lines += text[i] == '\n';
+  rtf_raydata *rd;
+  int st = rtf_raydata_new(lines, &rd, err);
+  if (st != RTF_OK) return st;
+
+  int seen[META_COUNT] = {0};
+  int meta_failed = -1, failed_flag = -1, have_header = 0;
+  while (p < len) {
+    const char *nl = memchr(text + p, '\n', len - p);
+    size_t e = nl ? (size_t)(nl - text) : len;
+    const char *s = text + p;
+    size_t n = e - p;
+    if (n && s[n - 1] == '\r') n--;
+    st = check_line_bytes(&c, s, n);
+    if (st) goto fail;
+    if (is_blank(s, n)) {
+      /* blank lines carry nothing */
+    } else if (s[0] == '#') {
+      if (have_header) {
+        st = perr(&c, "'#' line below the header (metadata and comments go above it)");
+        goto fail;
+      }
+      st = parse_meta(&c, s + 1, n - 1, rd, seen, &meta_failed, err);
+      if (st) goto fail;
+    } else if (!have_header) {
+      if (!header_ok(s, n)) {
+        st = perr(&c, "expected the header 'Count x y z dx dy dz x' y' z' dx' dy' dz' err'");
+        goto fail;
+      }
+      have_header = 1;
+      if (meta_failed >= 0) {
+        failed_flag = meta_failed;
+        rd->failed_have_input = meta_failed;
+      }
+    } else {
+      st = parse_row(&c, s, n, nl == NULL, rd, &failed_flag, err);
+      if (st) goto fail;
+    }
+    p = nl ? e + 1 : len;
+    c.line++;
+  }
+  if (!have_header) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: no header line 'Count x y z ...' (empty file?)",
+                       source);
+    goto fail;
+  }
+  *out = rd;
+  return RTF_OK;
+fail:
+  rtf_raydata_free(rd);
+  return st;
+}
+
+/* Write a double so that strtod gives it back exactly; NaN as "NaN". */
+static void put_num(FILE *fp, double v) {
+  if (isnan(v)) fputs(" NaN", fp);
+  else fprintf(fp, " %.17g", v);
+}
+
+int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *err) {
+  int st = rtf_raydata_check(rd, err);
+  if (st != RTF_OK) return rtf_error_prefix(err, "%s", path);
+  rtf_outfile of;
+  st = rtf_outfile_open(&of, path, err);
+  if (st != RTF_OK) return st;
+  FILE *fp = of.fp;
+  fprintf(fp, "# raytransfer ray data set (Zemax-macro text; rows: 14 fields pass, 13 vignetted)\n");
+  if (rd->name) fprintf(fp, "# lens: %s\n", rd->name);
+  if (!isnan(rd->thickness_mm)) fprintf(fp, "# thickness_mm: %.17g\n", rd->thickness_mm);
+  if (!isnan(rd->planeoffsetinput_mm))
+    fprintf(fp, "# planeoffsetinput_mm: %.17g\n", rd->planeoffsetinput_mm);
+  if (!isnan(rd->planeoffsetoutput_mm))
+    fprintf(fp, "# planeoffsetoutput_mm: %.17g\n", rd->planeoffsetoutput_mm);
+  if (rd->output == RTF_RAYDATA_SPHERE)
+    fprintf(fp, "# output: sphere %.17g %.17g\n", rd->sphere_radius_mm, rd->sphere_centre_mm);
+  else
+    fprintf(fp, "# output: %s\n", rd->output == RTF_RAYDATA_FRONT ? "front" : "plane");
+  if (!isnan(rd->wavelength_nm)) fprintf(fp, "# wavelength_nm: %.17g\n", rd->wavelength_nm);
+  if (rd->plan.heights) {
+    fprintf(fp, "# plan: heights %zu rings %zu angle_factor %zu", rd->plan.heights,
+            rd->plan.rings, rd->plan.angle_factor);
+    if (!isnan(rd->plan.max_height_mm)) fprintf(fp, " max_height_mm %.17g", rd->plan.max_height_mm);
+    if (!isnan(rd->plan.margin)) fprintf(fp, " margin %.17g", rd->plan.margin);
+    fputc('\n', fp);
+  }
+  fprintf(fp, "# failed_rays: %s\n", rd->failed_have_input ? "with_input" : "position_only");
+  fputs("Count x y z dx dy dz x' y' z' dx' dy' dz' err\n", fp);
+  const rtf_raybatch *a = &rd->in, *b = &rd->out;
+  double chief_dz = NAN;
+  for (size_t i = 0; i < rd->n; i++) {
+    /* err against the chief ray: the first ray of each height. */
+    if (i == 0 || rd->height[i] != rd->height[i - 1])
+      chief_dz = rd->pass[i] && b->dz[i] != 0 ? b->dz[i] : NAN;
+    if (rd->pass[i]) {
+      double e = (b->dz[i] - chief_dz) / chief_dz;
+      if (!isfinite(e)) e = NAN; /* chief failed or dz' overflowed: no err */
+      fprintf(fp, "%zu %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g",
+              i + 1, a->ox[i], a->oy[i], a->oz[i], a->dx[i], a->dy[i], a->dz[i], b->ox[i],
+              b->oy[i], b->oz[i], b->dx[i], b->dy[i], b->dz[i]);
+      put_num(fp, e);
+      fputc('\n', fp);
+    } else {
+      fprintf(fp, "%zu %.17g %.17g %.17g", i + 1, a->ox[i], a->oy[i], a->oz[i]);
+      put_num(fp, a->dx[i]);
+      put_num(fp, a->dy[i]);
+      put_num(fp, a->dz[i]);
+      fputs(" NaN NaN NaN NaN NaN NaN\n", fp);
+    }
+  }
+  return rtf_outfile_commit(&of, err);
+}
+
+/* ------------------------------------------------------------------------ */
+/* Binary format                                                             */
+
+static const unsigned char bin_magic[8] = {'R', 'T', 'F', 'R', 'A', 'Y', 'S', 0};
+#define BIN_VERSION 1u
+#define BIN_BOM 0x01020304u
+/* Byte offsets of the fixed header (all little-endian). */
+enum {
+  OFF_MAGIC = 0,        /* 8 bytes */
+  OFF_VERSION = 8,      /* u32 */
+  OFF_BOM = 12,         /* u32 0x01020304 */
+  OFF_NRAYS = 16,       /* u64 */
+  OFF_NHEIGHTS = 24,    /* u64 height groups */
+  OFF_THICKNESS = 32,   /* f64 */
+  OFF_OFFIN = 40,       /* f64 */
+  OFF_OFFOUT = 48,      /* f64 */
+  OFF_OUTPUT = 56,      /* u32 rtf_raydata_surface */
+  OFF_FAILED = 60,      /* u32 failed_have_input */
+  OFF_SPHR = 64,        /* f64 */
+  OFF_SPHC = 72,        /* f64 */
+  OFF_WAVE = 80,        /* f64 */
+  OFF_PLAN_H = 88,      /* u64 */
+  OFF_PLAN_R = 96,      /* u64 */
+  OFF_PLAN_F = 104,     /* u64 */
+  OFF_PLAN_MAXH = 112,  /* f64 */
+  OFF_PLAN_MARGIN = 120,/* f64 */
+  OFF_NAMELEN = 128,    /* u32 */
+  OFF_RESERVED = 132,   /* u32, 0 */
+  BIN_HEADER = 136      /* then the name, then the columns */
+};
+#define BIN_BYTES_PER_RAY (12 * 8 + 1 + 4)
+
+static void put_u32(unsigned char *p, uint32_t v) {
+  for (int i = 0; i < 4; i++) p[i] = (unsigned char)(v >> (8 * i));
+}
+static void put_u64(unsigned char *p, uint64_t v) {
+  for (int i = 0; i < 8; i++) p[i] = (unsigned char)(v >> (8 * i));
+}
+static void put_f64(unsigned char *p, double d) {
+  uint64_t v;
+  memcpy(&v, &d, 8);
+  put_u64(p, v);
+}
+static uint32_t get_u32(const unsigned char *p) {
+  uint32_t v = 0;
+  for (int i = 3; i >= 0; i--) v = (v << 8) | p[i];
+  return v;
+}
+static uint64_t get_u64(const unsigned char *p) {
+  uint64_t v = 0;
+  for (int i = 7; i >= 0; i--) v = (v << 8) | p[i];
+  return v;
+}
+static double get_f64(const unsigned char *p) {
+  uint64_t v = get_u64(p);
+  double d;
+  memcpy(&d, &v, 8);
+  return d;
+}
+
+int rtf_raydata_write_bin(const rtf_raydata *rd, const char *path, rtf_error *err) {
+  int st = rtf_raydata_check(rd, err);
+  if (st != RTF_OK) return rtf_error_prefix(err, "%s", path);
+  size_t namelen = rd->name ? strlen(rd->name) : 0;
+  if (namelen > UINT32_MAX)
+    return rtf_error_set(err, RTF_EINVAL, "%s: lens name too long", path);
+  unsigned char h[BIN_HEADER];
+  memset(h, 0, sizeof h);
+  memcpy(h + OFF_MAGIC, bin_magic, 8);
+  put_u32(h + OFF_VERSION, BIN_VERSION);
+  put_u32(h + OFF_BOM, BIN_BOM);
+  put_u64(h + OFF_NRAYS, rd->n);
+  put_u64(h + OFF_NHEIGHTS, rd->nheights);
+  put_f64(h + OFF_THICKNESS, rd->thickness_mm);
+  put_f64(h + OFF_OFFIN, rd->planeoffsetinput_mm);
+  put_f64(h + OFF_OFFOUT, rd->planeoffsetoutput_mm);
+  put_u32(h + OFF_OUTPUT, (uint32_t)rd->output);
+  put_u32(h + OFF_FAILED, (uint32_t)(rd->failed_have_input != 0));
+  put_f64(h + OFF_SPHR, rd->sphere_radius_mm);
+  put_f64(h + OFF_SPHC, rd->sphere_centre_mm);
+  put_f64(h + OFF_WAVE, rd->wavelength_nm);
+  put_u64(h + OFF_PLAN_H, rd->plan.heights);
+  put_u64(h + OFF_PLAN_R, rd->plan.rings);
+  put_u64(h + OFF_PLAN_F, rd->plan.angle_factor);
+  put_f64(h + OFF_PLAN_MAXH, rd->plan.max_height_mm);
+  put_f64(h + OFF_PLAN_MARGIN, rd->plan.margin);
+  put_u32(h + OFF_NAMELEN, (uint32_t)namelen);
+  rtf_outfile of;
+  st = rtf_outfile_open(&of, path, err);
+  if (st != RTF_OK) return st;
+  FILE *fp = of.fp;
+  fwrite(h, 1, sizeof h, fp);
+  if (namelen) fwrite(rd->name, 1, namelen, fp);
+  /* Columns through a fixed buffer: the byte order is explicit, the memory
+   * use bounded. */
+  unsigned char buf[8 * 1024];
+  double *c[12];
+  columns(rd, c);
+  for (int j = 0; j < 12; j++) {
+    for (size_t i = 0; i < rd->n;) {
+      size_t k = 0;
+      for (; i < rd->n && k + 8 <= sizeof buf; i++, k += 8) put_f64(buf + k, c[j][i]);
+      fwrite(buf, 1, k, fp);
+    }
+  }
+  fwrite(rd->pass, 1, rd->n, fp);
+  for (size_t i = 0; i < rd->n;) {
+    size_t k = 0;
+    for (; i < rd->n && k + 4 <= sizeof buf; i++, k += 4) put_u32(buf + k, rd->height[i]);
+    fwrite(buf, 1, k, fp);
+  }
+  return rtf_outfile_commit(&of, err);
+}
+
+int rtf_raydata_parse_bin(const void *data, size_t len, const char *source, rtf_raydata **out,
+                          rtf_error *err) {
+  *out = NULL;
+  if (!source) source = "(memory)";
+  const unsigned char *p = data;
+  if (!p || len == 0) return rtf_error_set(err, RTF_EPARSE, "%s: empty file", source);
+  if (len < 8 || memcmp(p, bin_magic, 8) != 0)
+    return rtf_error_set(err, RTF_EPARSE, "%s: not a raytransfer binary ray file (bad magic)",
+                         source);
+  if (len < BIN_HEADER)
+    return rtf_error_set(err, RTF_EPARSE, "%s: truncated header: %zu bytes of %d", source, len,
+                         BIN_HEADER);
+  uint32_t version = get_u32(p + OFF_VERSION);
+  if (version != BIN_VERSION)
+    return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: format version %u, this build reads %u",
+                         source, OFF_VERSION, version, BIN_VERSION);
+  uint32_t bom = get_u32(p + OFF_BOM);
+  if (bom != BIN_BOM)
+    return rtf_error_set(err, RTF_EPARSE,
+                         "%s: byte %d: byte-order check 0x%08x, expected 0x%08x (written "
+                         "big-endian or corrupt)", source, OFF_BOM, bom, BIN_BOM);
+  uint64_t n = get_u64(p + OFF_NRAYS), nh = get_u64(p + OFF_NHEIGHTS);
+  uint32_t namelen = get_u32(p + OFF_NAMELEN);
+  if (get_u32(p + OFF_RESERVED) != 0)
+    return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: reserved field is not 0", source,
+                         OFF_RESERVED);
+  size_t body = len - BIN_HEADER;
+  if (namelen > body)
+    return rtf_error_set(err, RTF_EPARSE, "%s: truncated: name of %u bytes but %zu bytes follow "
+                         "the header", source, namelen, body);
+  body -= namelen;
+  if (n > body / BIN_BYTES_PER_RAY || n * BIN_BYTES_PER_RAY != body)
+    return rtf_error_set(err, RTF_EPARSE,
+                         "%s: %zu bytes of ray data, but %llu rays need %llu bytes (truncated or "
+                         "wrong count)", source, body, (unsigned long long)n,
+                         (unsigned long long)n * BIN_BYTES_PER_RAY);
+  if (nh > n)
+    return rtf_error_set(err, RTF_EPARSE, "%s: %llu height groups for %llu rays", source,
+                         (unsigned long long)nh, (unsigned long long)n);
+  uint32_t kind = get_u32(p + OFF_OUTPUT), failed = get_u32(p + OFF_FAILED);
+  if (kind > RTF_RAYDATA_FRONT)
+    return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: output surface kind %u is not 0-2",
+                         source, OFF_OUTPUT, kind);
+  if (failed > 1)
+    return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: failed-rays flag %u is not 0 or 1",
+                         source, OFF_FAILED, failed);
+  uint64_t ph = get_u64(p + OFF_PLAN_H), pr = get_u64(p + OFF_PLAN_R),
+           pf = get_u64(p + OFF_PLAN_F);
+  if (ph > SIZE_MAX || pr > SIZE_MAX || pf > SIZE_MAX)
+    return rtf_error_set(err, RTF_EPARSE, "%s: plan counts too large", source);
+
+  rtf_raydata *rd;
+  int st = rtf_raydata_new((size_t)n, &rd, err);
+  if (st != RTF_OK) return st;
+  rd->thickness_mm = get_f64(p + OFF_THICKNESS);
+  rd->planeoffsetinput_mm = get_f64(p + OFF_OFFIN);
+  rd->planeoffsetoutput_mm = get_f64(p + OFF_OFFOUT);
+  rd->output = (rtf_raydata_surface)kind;
+  rd->failed_have_input = (int)failed;
+  rd->sphere_radius_mm = get_f64(p + OFF_SPHR);
+  rd->sphere_centre_mm = get_f64(p + OFF_SPHC);
+  rd->wavelength_nm = get_f64(p + OFF_WAVE);
+  rd->plan.heights = (size_t)ph;
+  rd->plan.rings = (size_t)pr;
+  rd->plan.angle_factor = (size_t)pf;
+  rd->plan.max_height_mm = get_f64(p + OFF_PLAN_MAXH);
+  rd->plan.margin = get_f64(p + OFF_PLAN_MARGIN);
+  if (namelen) {
+    rd->name = rtf_malloc((size_t)namelen + 1);
+    if (!rd->name) {
+      rtf_raydata_free(rd);
+      return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", source);
+    }
+    memcpy(rd->name, p + BIN_HEADER, namelen);
+    rd->name[namelen] = '\0';
+    if (memchr(rd->name, 0, namelen)) {
+      rtf_raydata_free(rd);
+      return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: lens name contains a NUL byte", source,
+                           BIN_HEADER);
+    }
+  }
+  const unsigned char *q = p + BIN_HEADER + namelen;
+  double *c[12];
+  columns(rd, c);
+  for (int j = 0; j < 12; j++)
+    for (size_t i = 0; i < n; i++, q += 8) c[j][i] = get_f64(q);
+  memcpy(rd->pass, q, (size_t)n);
+  q += n;
+  for (size_t i = 0; i < n; i++, q += 4) rd->height[i] = get_u32(q);
+  rd->n = rd->in.n = rd->out.n = (size_t)n;
+  rd->nheights = (size_t)nh;
+  st = rtf_raydata_check(rd, err);
+  if (st != RTF_OK) {
+    rtf_raydata_free(rd);
+    rtf_error_prefix(err, "%s", source);
+    if (err) err->status = RTF_EPARSE;
+    return RTF_EPARSE;
+  }
+  *out = rd;
+  return RTF_OK;
+}
+
+int rtf_raydata_load(const char *path, rtf_raydata **rd, rtf_error *err) {
+  *rd = NULL;
+  char *data;
+  size_t len;
+  int st = rtf_read_file(path, &data, &len, err);
+  if (st != RTF_OK) return st;
+  if (len >= 8 && memcmp(data, bin_magic, 8) == 0)
+    st = rtf_raydata_parse_bin(data, len, path, rd, err);
+  else
+    st = rtf_raydata_parse_text(data, len, path, rd, err);
+  rtf_free(data);
+  return st;
+}

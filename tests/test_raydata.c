@@ -1,0 +1,492 @@
+/* test_raydata.c: ray data sets: invariants, Zemax-macro text and binary
+ * formats (round trips bit for bit, every malformed input refused with
+ * file:line), and generation from the exact tracer. */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "rtf.h"
+#include "tcheck.h"
+
+/* Bitwise equality of two doubles (NaN == NaN, 0 != -0). */
+static int same_bits(double a, double b) { return memcmp(&a, &b, sizeof a) == 0; }
+
+static void columns_of(const rtf_raydata *rd, const double *c[12]) {
+  const rtf_raybatch *b[2] = {&rd->in, &rd->out};
+  for (int k = 0; k < 2; k++) {
+    c[6 * k] = b[k]->ox;
+    c[6 * k + 1] = b[k]->oy;
+    c[6 * k + 2] = b[k]->oz;
+    c[6 * k + 3] = b[k]->dx;
+    c[6 * k + 4] = b[k]->dy;
+    c[6 * k + 5] = b[k]->dz;
+  }
+}
+
+/* Every ray and every metadata number identical, bit for bit. */
+static void assert_same_set(const rtf_raydata *a, const rtf_raydata *b) {
+  ck_assert_uint_eq(a->n, b->n);
+  ck_assert_uint_eq(a->nheights, b->nheights);
+  ck_assert_int_eq(a->failed_have_input, b->failed_have_input);
+  const double *ca[12], *cb[12];
+  columns_of(a, ca);
+  columns_of(b, cb);
+  for (size_t i = 0; i < a->n; i++) {
+    for (int j = 0; j < 12; j++) {
+      if (!same_bits(ca[j][i], cb[j][i]) && !(isnan(ca[j][i]) && isnan(cb[j][i])))
+        ck_abort_msg("ray %zu column %d: %.17g != %.17g", i, j, ca[j][i], cb[j][i]);
+    }
+    ck_assert_uint_eq(a->pass[i], b->pass[i]);
+    ck_assert_uint_eq(a->height[i], b->height[i]);
+  }
+  if (a->name || b->name) ck_assert_str_eq(a->name, b->name);
+  ck_assert(same_bits(a->thickness_mm, b->thickness_mm) || (isnan(a->thickness_mm) && isnan(b->thickness_mm)));
+  ck_assert(same_bits(a->planeoffsetinput_mm, b->planeoffsetinput_mm));
+  ck_assert(same_bits(a->planeoffsetoutput_mm, b->planeoffsetoutput_mm));
+  ck_assert_int_eq(a->output, b->output);
+  if (a->output == RTF_RAYDATA_SPHERE) {
+    ck_assert(same_bits(a->sphere_radius_mm, b->sphere_radius_mm));
+    ck_assert(same_bits(a->sphere_centre_mm, b->sphere_centre_mm));
+  }
+  ck_assert(same_bits(a->wavelength_nm, b->wavelength_nm));
+  ck_assert_uint_eq(a->plan.heights, b->plan.heights);
+  ck_assert_uint_eq(a->plan.rings, b->plan.rings);
+  ck_assert_uint_eq(a->plan.angle_factor, b->plan.angle_factor);
+  ck_assert(same_bits(a->plan.max_height_mm, b->plan.max_height_mm));
+  ck_assert(same_bits(a->plan.margin, b->plan.margin));
+}
+
+/* A random double with a wide exponent range, including awkward values:
+ * -0, subnormals, values whose shortest form needs 17 digits. */
+static double awkward(rtf_rng *r) {
+  double u = rtf_rng_uniform(r);
+  switch (rtf_rng_next(r) % 8) {
+  case 0: return -0.0;
+  case 1: return 4.9406564584124654e-324 * (1 + (double)(rtf_rng_next(r) % 1000));
+  case 2: return 1.0 / 3.0 * (u - 0.5);
+  case 3: return ldexp(u - 0.5, (int)(rtf_rng_next(r) % 2000) - 1000);
+  default: return (u - 0.5) * 40;
+  }
+}
+
+/* A synthetic data set: 5 heights, passing and failing rays, awkward numbers
+ * everywhere a number may be, and every metadata field set. */
+static rtf_raydata *synthetic(int failed_have_input, rtf_raydata_surface kind) {
+  rtf_raydata *rd;
+  ck_assert_int_eq(rtf_raydata_new(0, &rd, NULL), RTF_OK);
+  rtf_rng r;
+  rtf_rng_seed(&r, 2022, 13);
+  rd->failed_have_input = failed_have_input;
+  ck_assert_int_eq(rtf_raydata_set_name(rd, "Double Gauss 28° (test)", NULL), RTF_OK);
+  rd->thickness_mm = 1.0 / 7.0 + 60;
+  rd->planeoffsetinput_mm = 0.1;
+  rd->planeoffsetoutput_mm = -0.0;
+  rd->output = kind;
+  if (kind == RTF_RAYDATA_SPHERE) {
+    rd->sphere_radius_mm = 2.0 / 3.0;
+    rd->sphere_centre_mm = -1e-300;
+  }
+  rd->wavelength_nm = 587.5618;
+  rd->plan.heights = 5;
+  rd->plan.rings = 3;
+  rd->plan.angle_factor = 6;
+  rd->plan.max_height_mm = M_PI;
+  rd->plan.margin = 0.05;
+  for (size_t h = 0; h < 5; h++) {
+    double y = h * M_PI / 4;
+    for (int k = 0; k < 40; k++) {
+      double in[6], out[6];
+      in[0] = h == 2 ? -0.0 : 0.0;
+      in[1] = y;
+      in[2] = -0.1;
+      for (int j = 3; j < 6; j++) in[j] = awkward(&r);
+      for (int j = 0; j < 6; j++) out[j] = awkward(&r);
+      int pass = (k % 3) != 1;
+      if (!pass && !failed_have_input) in[3] = in[4] = in[5] = NAN;
+      ck_assert_int_eq(rtf_raydata_append(rd, in, pass ? out : NULL, h, NULL), RTF_OK);
+    }
+  }
+  ck_assert_int_eq(rtf_raydata_check(rd, NULL), RTF_OK);
+  return rd;
+}
+
+static char tmpdir[64];
+
+static const char *tmpfile_path(const char *name) {
+  static char buf[128];
+  snprintf(buf, sizeof buf, "%s/%s", tmpdir, name);
+  return buf;
+}
+
+START_TEST(text_round_trip_bit_for_bit) {
+  for (int variant = 0; variant < 3; variant++) {
+    rtf_raydata_surface kind = variant == 0 ? RTF_RAYDATA_PLANE
+                               : variant == 1 ? RTF_RAYDATA_SPHERE : RTF_RAYDATA_FRONT;
+    rtf_raydata *a = synthetic(variant != 1, kind), *b, *c;
+    rtf_error e;
+    char path[128];
+    strcpy(path, tmpfile_path("a.txt"));
+    ck_assert_int_eq(rtf_raydata_write_text(a, path, &e), RTF_OK);
+    ck_assert_int_eq(rtf_raydata_load(path, &b, &e), RTF_OK);
+    assert_same_set(a, b);
+    /* Writing what was read gives the same bytes: err and Count are derived. */
+    char path2[128];
+    strcpy(path2, tmpfile_path("b.txt"));
+    ck_assert_int_eq(rtf_raydata_write_text(b, path2, &e), RTF_OK);
+    char *t1, *t2;
+    size_t l1, l2;
+    ck_assert_int_eq(rtf_read_file(path, &t1, &l1, &e), RTF_OK);
+    ck_assert_int_eq(rtf_read_file(path2, &t2, &l2, &e), RTF_OK);
+    ck_assert_uint_eq(l1, l2);
+    ck_assert(memcmp(t1, t2, l1) == 0);
+    /* The same file with CRLF line ends reads the same. */
+    char *crlf = malloc(2 * l1);
+    size_t k = 0;
+    for (size_t i = 0; i < l1; i++) {
+      if (t1[i] == '\n') crlf[k++] = '\r';
+      crlf[k++] = t1[i];
+    }
+    ck_assert_int_eq(rtf_raydata_parse_text(crlf, k, "crlf", &c, &e), RTF_OK);
+    assert_same_set(a, c);
+    free(crlf);
+    rtf_free(t1);
+    rtf_free(t2);
+    rtf_raydata_free(a);
+    rtf_raydata_free(b);
+    rtf_raydata_free(c);
+    unlink(path);
+    unlink(path2);
+  }
+}
+END_TEST
+
+START_TEST(binary_round_trip_bit_for_bit) {
+  rtf_raydata *a = synthetic(1, RTF_RAYDATA_SPHERE), *b;
+  rtf_error e;
+  const char *path = tmpfile_path("a.rays");
+  ck_assert_int_eq(rtf_raydata_write_bin(a, path, &e), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_load(path, &b, &e), RTF_OK);
+  assert_same_set(a, b);
+  /* Size is exactly header + name + 101 bytes per ray. */
+  char *data;
+  size_t len;
+  ck_assert_int_eq(rtf_read_file(path, &data, &len, &e), RTF_OK);
+  ck_assert_uint_eq(len, 136 + strlen(a->name) + a->n * 101);
+  /* Doubles are little-endian: the ray count sits at byte 16. */
+  ck_assert_uint_eq((unsigned char)data[16], a->n & 0xff);
+  rtf_free(data);
+  rtf_raydata_free(a);
+  rtf_raydata_free(b);
+  unlink(path);
+}
+END_TEST
+
+START_TEST(zemax_dump_with_crlf_parses) {
+  rtf_raydata *rd;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raydata_load(tcheck_srcpath("tests/data/rays/zemax-crlf.txt"), &rd, &e),
+                   RTF_OK);
+  ck_assert_uint_eq(rd->n, 6);
+  ck_assert_uint_eq(rd->nheights, 2);
+  ck_assert_uint_eq(rtf_raydata_count_pass(rd), 4);
+  ck_assert_int_eq(rd->failed_have_input, 0); /* the dump kept no direction */
+  ck_assert(isnan(rd->thickness_mm) && isnan(rd->wavelength_nm) && !rd->name);
+  ck_assert(isnan(rd->planeoffsetinput_mm) && rd->plan.heights == 0);
+  ck_assert_double_eq(rd->in.dx[1], 0.1);
+  ck_assert_double_eq(rd->out.dz[2], 0.99874921777190895);
+  ck_assert_double_eq(rd->in.oy[4], 1.5);
+  ck_assert(isnan(rd->in.dx[4]) && isnan(rd->out.ox[5]));
+  ck_assert_uint_eq(rd->height[3], 1);
+  size_t b, en;
+  ck_assert_int_eq(rtf_raydata_height_range(rd, 1, &b, &en, &e), RTF_OK);
+  ck_assert_uint_eq(b, 3);
+  ck_assert_uint_eq(en, 6);
+  ck_assert_int_eq(rtf_raydata_height_range(rd, 2, &b, &en, &e), RTF_ERANGE);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
+/* Malformed text: each case gives RTF_EPARSE and a message with file:line
+ * (and the field, where there is one). */
+static const struct {
+  const char *text;
+  const char *needle; /* must occur in the message */
+} bad_text[] = {
+    {"", "bad.txt: empty file"},
+    {"# lens: x\n", "bad.txt: no header line"},
+    {"\n\n", "no header"},
+    {"1 0 0 0 0 0 1 0 0 0 0 0 1 0\n", "bad.txt:1: expected the header"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz'\n", "bad.txt:1: expected the header"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 1 0 0 0 0 0 1\n",
+     "bad.txt:2: field 8 (x')"}, /* a 13-field row whose outputs are numbers */
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 1 0 0 0\n",
+     "bad.txt:2: 10 fields"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 1 0 0 0 0 0 1 0 7\n",
+     "bad.txt:2: more than 14 fields"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 1 0 0 0 0 0 1 0\n2 0 0 0",
+     "bad.txt:3: truncated last row"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 abc 1 0 0 0 0 0 1 0\n",
+     "bad.txt:2: field 6 (dy): 'abc' is not a number"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 1 0 0 0 0 0 1,5 0\n",
+     "bad.txt:2: field 13 (dz'): '1,5'"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 1 0 NaN 0 0 0 1 0\n",
+     "bad.txt:2: field 9 (y')"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 inf 0 0 0 0 0 1 0\n",
+     "bad.txt:2: field 7 (dz)"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0 0 0 0 1 0 0 0 0 0 1 1e999\n",
+     "bad.txt:2: field 14 (err): '1e999' is not a number"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 NaN 0 NaN NaN NaN NaN NaN NaN NaN NaN NaN\n",
+     "bad.txt:2: field 3 (y)"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 1 0 0.1 NaN NaN NaN NaN NaN NaN NaN NaN\n",
+     "bad.txt:2: fields 5-7"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 1 0 0 0 1 NaN NaN NaN NaN NaN NaN\n"
+     "2 0 1 0 NaN NaN NaN NaN NaN NaN NaN NaN NaN\n",
+     "bad.txt:3: vignetted ray without an input direction"},
+    {"# failed_rays: with_input\nCount x y z dx dy dz x' y' z' dx' dy' dz' err\n"
+     "1 0 1 0 NaN NaN NaN NaN NaN NaN NaN NaN NaN\n",
+     "bad.txt:3: vignetted ray without"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n# late\n", "bad.txt:2: '#' line below"},
+    {"# thickness_mm: 1\n# thickness_mm: 2\n", "bad.txt:2: # thickness_mm: given twice"},
+    {"# wavelength_nm: -5\n", "bad.txt:1: # wavelength_nm"},
+    {"# wavelength_nm: nan\n", "bad.txt:1: # wavelength_nm"},
+    {"# output: cylinder\n", "bad.txt:1: # output"},
+    {"# output: sphere -1 0\n", "bad.txt:1: # output: sphere radius"},
+    {"# plan: heights 51 rings 30\n", "bad.txt:1: # plan: needs"},
+    {"# plan: heights 5.5 rings 30 angle_factor 18\n", "bad.txt:1: # plan: heights '5.5'"},
+    {"# plan: heights 5 rings 30 angle_factor 18 colour 3\n", "bad.txt:1: # plan: unknown item"},
+    {"# failed_rays: maybe\n", "bad.txt:1: # failed_rays"},
+    {"# lens:   \n", "bad.txt:1: # lens: empty"},
+    {"\xff\xfe" "C\0o\0u\0n\0t\0", "bad.txt:1: UTF-16"},
+    {"\xfe\xff\0C\0o", "bad.txt:1: UTF-16"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n1 0 0\0 0", "bad.txt:2: NUL byte"},
+    {"# lens: caf\xe9\n", "bad.txt:1: byte 0xe9 at column 12 is not valid UTF-8"},
+    {"# a\rCount x\r", "bad.txt:1: carriage return at column 4"},
+    {"Count x y z dx dy dz x' y' z' dx' dy' dz' err\n"
+     "1 0 0 0 0 0 1 0 0 0 0 0 1 0\n2 0 1 0 0 0 1 0 0 0 0 0 1 0\n3 0 0 0 0 0 1 0 0 0 0 0 1 0\n"
+     "4 0 1 0 0 0 1 0 0 0 0 0 1 0\n", "bad.txt:4:"}, /* y = 0, 1, 0: back to an old height is fine, */
+};
+
+START_TEST(malformed_text_refused_with_file_line) {
+  size_t n = sizeof bad_text / sizeof bad_text[0];
+  for (size_t k = 0; k < n - 1; k++) {
+    rtf_raydata *rd = (rtf_raydata *)1;
+    rtf_error e;
+    rtf_error_clear(&e);
+    size_t len = strlen(bad_text[k].text);
+    /* The two UTF-16 and the NUL case hold NUL bytes: give their full size. */
+    if (bad_text[k].text[0] == '\xff') len = 12;
+    if (bad_text[k].text[0] == '\xfe') len = 5;
+    if (strstr(bad_text[k].needle, "NUL")) len = strlen(bad_text[k].text) + 3;
+    int st = rtf_raydata_parse_text(bad_text[k].text, len, "bad.txt", &rd, &e);
+    if (st != RTF_EPARSE || !strstr(e.msg, bad_text[k].needle))
+      ck_abort_msg("case %zu: status %d, message '%s', expected '%s'", k, st, e.msg,
+                   bad_text[k].needle);
+    ck_assert_ptr_null(rd);
+    ck_assert_int_eq(e.status, RTF_EPARSE);
+  }
+  /* The last case is valid: rays of a height need only be consecutive, so
+   * y = 0, 1, 0, 1 is four heights. */
+  rtf_raydata *rd;
+  ck_assert_int_eq(rtf_raydata_parse_text(bad_text[n - 1].text, strlen(bad_text[n - 1].text),
+                                          "ok.txt", &rd, NULL), RTF_OK);
+  ck_assert_uint_eq(rd->nheights, 4);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
+START_TEST(metadata_lines_read) {
+  const char *t = "# raytransfer ray data set\n# a comment: with a colon\n# lens: Tessar 1\n"
+                  "# thickness_mm: 12.5\n# planeoffsetinput_mm: 5\n# planeoffsetoutput_mm: 0.25\n"
+                  "# output: sphere 30 -2\n# wavelength_nm: 450\n"
+                  "# plan: rings 2 heights 3 angle_factor 6 max_height_mm 4.5\n"
+                  "Count x y z dx dy dz x' y' z' dx' dy' dz' err\n"
+                  "1 0 0 -5 0 0 1 0 0 0.25 0 0 1 0\n";
+  rtf_raydata *rd;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raydata_parse_text(t, strlen(t), "m.txt", &rd, &e), RTF_OK);
+  ck_assert_str_eq(rd->name, "Tessar 1");
+  ck_assert_double_eq(rd->thickness_mm, 12.5);
+  ck_assert_double_eq(rd->planeoffsetinput_mm, 5);
+  ck_assert_double_eq(rd->planeoffsetoutput_mm, 0.25);
+  ck_assert_int_eq(rd->output, RTF_RAYDATA_SPHERE);
+  ck_assert_double_eq(rd->sphere_radius_mm, 30);
+  ck_assert_double_eq(rd->sphere_centre_mm, -2);
+  ck_assert_double_eq(rd->wavelength_nm, 450);
+  ck_assert_uint_eq(rd->plan.heights, 3);
+  ck_assert_uint_eq(rd->plan.rings, 2);
+  ck_assert_uint_eq(rd->plan.angle_factor, 6);
+  ck_assert_double_eq(rd->plan.max_height_mm, 4.5);
+  ck_assert(isnan(rd->plan.margin));
+  rtf_raydata_free(rd);
+}
+END_TEST
+
+/* A valid binary image of the synthetic set, for corrupting. */
+static unsigned char *bin_image(size_t *len) {
+  rtf_raydata *a = synthetic(1, RTF_RAYDATA_PLANE);
+  const char *path = tmpfile_path("c.rays");
+  ck_assert_int_eq(rtf_raydata_write_bin(a, path, NULL), RTF_OK);
+  char *data;
+  ck_assert_int_eq(rtf_read_file(path, &data, len, NULL), RTF_OK);
+  unlink(path);
+  rtf_raydata_free(a);
+  return (unsigned char *)data;
+}
+
+static void expect_bin_error(const unsigned char *d, size_t len, const char *needle) {
+  rtf_raydata *rd = (rtf_raydata *)1;
+  rtf_error e;
+  rtf_error_clear(&e);
+  int st = rtf_raydata_parse_bin(d, len, "bad.rays", &rd, &e);
+  if (st != RTF_EPARSE || !strstr(e.msg, needle))
+    ck_abort_msg("status %d, message '%s', expected '%s'", st, e.msg, needle);
+  ck_assert_ptr_null(rd);
+}
+
+START_TEST(malformed_binary_refused) {
+  size_t len;
+  unsigned char *d = bin_image(&len);
+  unsigned char *c = malloc(len);
+  expect_bin_error(d, 0, "bad.rays: empty");
+  /* Every truncation is refused, not read short. */
+  for (size_t k = 1; k < len; k += (k < 200 ? 1 : 97)) {
+    rtf_raydata *rd = (rtf_raydata *)1;
+    rtf_error e;
+    ck_assert_int_eq(rtf_raydata_parse_bin(d, k, "t.rays", &rd, &e), RTF_EPARSE);
+    ck_assert_ptr_null(rd);
+  }
+  expect_bin_error(d, len - 1, "bytes of ray data, but 200 rays need");
+  memcpy(c, d, len); c[1] = 'X';
+  expect_bin_error(c, len, "bad magic");
+  memcpy(c, d, len); c[8] = 2;
+  expect_bin_error(c, len, "byte 8: format version 2");
+  memcpy(c, d, len); c[12] = 1; c[13] = 2; c[14] = 3; c[15] = 4;
+  expect_bin_error(c, len, "byte 12: byte-order check 0x04030201");
+  memcpy(c, d, len); c[16] ^= 1; /* ray count 201 */
+  expect_bin_error(c, len, "201 rays need");
+  memcpy(c, d, len); c[24] = 4; /* height groups */
+  expect_bin_error(c, len, "nheights 4 but the rays have 5");
+  memcpy(c, d, len); c[56] = 3;
+  expect_bin_error(c, len, "output surface kind 3");
+  memcpy(c, d, len); c[60] = 2;
+  expect_bin_error(c, len, "failed-rays flag 2");
+  memcpy(c, d, len); c[80 + 7] |= 0x80; /* wavelength -587.5618 */
+  expect_bin_error(c, len, "wavelength_nm");
+  /* First double of the output dz column of ray 0 (a passing ray) -> NaN. */
+  size_t namelen = d[128];
+  size_t col = 136 + namelen + (size_t)11 * 200 * 8;
+  memcpy(c, d, len); c[col + 7] = 0x7f; c[col + 6] = 0xf8;
+  expect_bin_error(c, len, "ray 0: a passing ray needs twelve finite numbers");
+  /* A pass flag of 2. */
+  memcpy(c, d, len); c[136 + namelen + 12 * 200 * 8] = 2;
+  expect_bin_error(c, len, "ray 0: pass flag 2");
+  /* A height index that jumps. */
+  size_t hcol = 136 + namelen + 12 * 200 * 8 + 200;
+  memcpy(c, d, len); c[hcol + 4 * 199] = 9;
+  expect_bin_error(c, len, "ray 199: height index");
+  free(c);
+  rtf_free(d);
+}
+END_TEST
+
+START_TEST(append_keeps_invariants) {
+  rtf_raydata *rd;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raydata_new(1, &rd, &e), RTF_OK);
+  double in[6] = {0, 1, 0, 0, 0, 1}, out[6] = {0, 0, 0, 0, 0, 1};
+  ck_assert_int_eq(rtf_raydata_append(rd, in, out, 1, &e), RTF_EINVAL); /* must start at 0 */
+  ck_assert_ptr_nonnull(strstr(e.msg, "ray 0: height index"));
+  ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, &e), RTF_OK);
+  in[1] = 2;
+  ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "input y differs"));
+  in[1] = 1;
+  ck_assert_int_eq(rtf_raydata_append(rd, in, out, 1, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "different input y"));
+  out[3] = INFINITY;
+  ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, &e), RTF_EINVAL);
+  in[3] = NAN; /* failed_have_input is set by default */
+  ck_assert_int_eq(rtf_raydata_append(rd, in, NULL, 0, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "finite input direction"));
+  in[3] = 0;
+  for (int k = 0; k < 100; k++) ck_assert_int_eq(rtf_raydata_append(rd, in, NULL, 0, &e), RTF_OK);
+  ck_assert_uint_eq(rd->n, 101);
+  ck_assert_uint_eq(rtf_raydata_count_pass(rd), 1);
+  ck_assert_int_eq(rtf_raydata_set_name(rd, "a\nb", &e), RTF_EINVAL);
+  rd->wavelength_nm = -1;
+  ck_assert_int_eq(rtf_raydata_write_text(rd, tmpfile_path("never.txt"), &e), RTF_EINVAL);
+  ck_assert_int_eq(access(tmpfile_path("never.txt"), F_OK), -1);
+  rtf_raydata_free(rd);
+  rtf_raydata_free(NULL);
+}
+END_TEST
+
+/* Make allocation N fail for N = 0, 1, ...: the reader returns RTF_ENOMEM
+ * (never a half-built set) until it succeeds. */
+START_TEST(allocation_failures_reported) {
+  size_t len;
+  char *text;
+  rtf_raydata *a = synthetic(1, RTF_RAYDATA_PLANE);
+  const char *path = tmpfile_path("d.txt");
+  ck_assert_int_eq(rtf_raydata_write_text(a, path, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_read_file(path, &text, &len, NULL), RTF_OK);
+  unlink(path);
+  int ok = 0;
+  for (long n = 0; n < 100 && !ok; n++) {
+    rtf_raydata *rd = NULL;
+    rtf_error e;
+    rtf_alloc_fail_after(n);
+    int st = rtf_raydata_parse_text(text, len, "d.txt", &rd, &e);
+    rtf_alloc_fail_after(-1);
+    if (st == RTF_OK) {
+      assert_same_set(a, rd);
+      ok = 1;
+    } else {
+      ck_assert_int_eq(st, RTF_ENOMEM);
+      ck_assert_ptr_null(rd);
+    }
+    rtf_raydata_free(rd);
+  }
+  ck_assert(ok);
+  rtf_free(text);
+  rtf_raydata_free(a);
+}
+END_TEST
+
+START_TEST(plan_counts) {
+  rtf_raydata_plan p;
+  rtf_raydata_plan_default(&p);
+  ck_assert_uint_eq(p.heights, 51);
+  /* 1 + 18 (1 + 2 + ... + 30) = 8371 per height, 426,921 in all (paper: ~427,000). */
+  ck_assert_uint_eq(rtf_raydata_plan_rays_per_height(&p), 8371);
+  p.rings = 0;
+  ck_assert_uint_eq(rtf_raydata_plan_rays_per_height(&p), 1);
+  p.rings = SIZE_MAX / 2;
+  ck_assert_uint_eq(rtf_raydata_plan_rays_per_height(&p), 0); /* overflow */
+}
+END_TEST
+
+int main(void) {
+  /* One scratch folder, made before Check forks the tests. */
+  strcpy(tmpdir, "/tmp/rtf-raydata-XXXXXX");
+  if (!mkdtemp(tmpdir)) return 99;
+  Suite *s = suite_create("raydata");
+  TCase *tc = tcase_create("formats");
+  tcase_set_timeout(tc, 60);
+  tcase_add_test(tc, text_round_trip_bit_for_bit);
+  tcase_add_test(tc, binary_round_trip_bit_for_bit);
+  tcase_add_test(tc, zemax_dump_with_crlf_parses);
+  tcase_add_test(tc, malformed_text_refused_with_file_line);
+  tcase_add_test(tc, metadata_lines_read);
+  tcase_add_test(tc, malformed_binary_refused);
+  tcase_add_test(tc, append_keeps_invariants);
+  tcase_add_test(tc, allocation_failures_reported);
+  tcase_add_test(tc, plan_counts);
+  suite_add_tcase(s, tc);
+  int rc = tcheck_run(s);
+  rmdir(tmpdir);
+  return rc;
+}
