@@ -37,8 +37,9 @@ typedef enum rtf_raydata_surface {
   RTF_RAYDATA_FRONT = 2   /* the scene-side lens surface itself */
 } rtf_raydata_surface;
 
-/* Progress report during generation: `done` of `total` field heights are
- * finished. Called from one thread at a time, never concurrently. */
+/* Progress report during generation: `done` of `total` steps are finished
+ * (one step per field height to find its pupil, one to trace it). Called from
+ * one thread at a time, never concurrently. */
 typedef void (*rtf_raydata_progress)(void *user, size_t done, size_t total);
 
 /* The sampling plan (paper section 4.2): `heights` field heights along +y on
@@ -166,5 +167,22 @@ int rtf_raydata_write_bin(const rtf_raydata *rd, const char *path, rtf_error *er
 /* Read a file in either format, told apart by the binary magic. Errors:
  * RTF_EIO, RTF_EPARSE (messages start with the path), RTF_ENOMEM. */
 int rtf_raydata_load(const char *path, rtf_raydata **rd, rtf_error *err);
+
+/* --- generation ------------------------------------------------------------
+ * Sample the exact lens on `plan`: field heights 0 .. max height along +y at
+ * z = -input_offset_mm (0: the largest height at which any ray passes, found
+ * by bisection), and at each a polar grid over an ellipse in the tangent
+ * plane (dx/dz, dy/dz) that holds the whole passing region found there (its
+ * boundary located by bisection from a passing seed in 128 directions, the
+ * ellipse widened by plan->margin), so that rays just beyond the outermost ring
+ * fail. The first ray of each height is the grid centre, the chief ray of
+ * the err column. Traced to the plan's output surface. The tracer supplies
+ * the lens and the wavelength; its own output surface is not used (the
+ * generator traces to the plan's, so that the metadata says what was done).
+ * Heights are traced in parallel (OpenMP); the result does not depend on the
+ * number of threads. Errors: RTF_EINVAL (bad plan; no axial ray passes),
+ * RTF_ENOCONV (rays pass at every height tried), RTF_ENOMEM. */
+int rtf_raydata_generate(const rtf_tracer *tr, const rtf_raydata_plan *plan, rtf_raydata **rd,
+                         rtf_error *err);
 
 #endif

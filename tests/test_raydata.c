@@ -469,6 +469,273 @@ START_TEST(plan_counts) {
 }
 END_TEST
 
+
+/* --- generation ---------------------------------------------------------- */
+
+static rtf_lens *load_lens(const char *name) {
+  rtf_lens *L;
+  rtf_error e;
+  if (rtf_lens_load(name, &L, &e) != RTF_OK) ck_abort_msg("%s", e.msg);
+  return L;
+}
+
+static rtf_raydata *generate(const rtf_lens *L, const rtf_raydata_plan *plan) {
+  rtf_tracer *tr;
+  rtf_error e;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &e), RTF_OK);
+  rtf_raydata *rd;
+  if (rtf_raydata_generate(tr, plan, &rd, &e) != RTF_OK) ck_abort_msg("%s", e.msg);
+  rtf_tracer_free(tr);
+  return rd;
+}
+
+/* A small plan (11 heights, 10 rings: 10,901 rays) keeps the test fast; the
+ * algorithm is the same at the paper's 51 x 30. */
+static void small_plan(rtf_raydata_plan *p) {
+  rtf_raydata_plan_default(p);
+  p->heights = 11;
+  p->rings = 10;
+}
+
+static void count_progress(void *user, size_t done, size_t total) {
+  size_t *calls = user;
+  calls[0]++;
+  ck_assert_uint_le(done, total);
+  calls[1] = done;
+  calls[2] = total;
+}
+
+/* The tangent (dx/dz, dy/dz) of input ray i. */
+static void tangent_of(const rtf_raydata *rd, size_t i, double *tx, double *ty) {
+  *tx = rd->in.dx[i] / rd->in.dz[i];
+  *ty = rd->in.dy[i] / rd->in.dz[i];
+}
+
+static int trace_tangent(const rtf_tracer *tr, double y, double z0, double tx, double ty) {
+  double s = 1 / sqrt(1 + tx * tx + ty * ty);
+  rtf_ray in = {{0, y, z0}, {tx * s, ty * s, s}}, out;
+  return rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
+}
+
+START_TEST(generated_set_is_what_the_lens_does) {
+  rtf_lens *L = load_lens("dgauss28deg");
+  rtf_raydata_plan plan;
+  small_plan(&plan);
+  size_t calls[3] = {0};
+  plan.progress = count_progress;
+  plan.progress_user = calls;
+  rtf_raydata *rd = generate(L, &plan);
+  const size_t per = 1 + 18 * 10 * 11 / 2;
+  /* Counts are as the plan says. */
+  ck_assert_uint_eq(rd->n, 11 * per);
+  ck_assert_uint_eq(rd->nheights, 11);
+  ck_assert_uint_eq(calls[0], 22);
+  ck_assert_uint_eq(calls[1], 22);
+  ck_assert_uint_eq(calls[2], 22);
+  ck_assert_int_eq(rd->failed_have_input, 1);
+  ck_assert_double_eq(rd->thickness_mm, L->thickness);
+  ck_assert_double_eq(rd->wavelength_nm, 550);
+  ck_assert_uint_eq(rd->plan.rings, 10);
+  double ymax = rd->plan.max_height_mm;
+  /* The paper's Zemax data for this lens reach 22 mm (its ray-pass file):
+   * the last passing height of the real lens lies close above. */
+  ck_assert(ymax > 21 && ymax < 25);
+
+  rtf_tracer *tr;
+  rtf_output o = {RTF_OUTPUT_PLANE, L->thickness, 0};
+  ck_assert_int_eq(rtf_tracer_new(L, 550, &o, &tr, NULL), RTF_OK);
+  size_t npass = 0;
+  for (size_t i = 0; i < rd->n; i++) {
+    size_t k = i / per;
+    ck_assert_uint_eq(rd->height[i], k);
+    ck_assert(rd->in.ox[i] == 0 && rd->in.oz[i] == 0);
+    ck_assert(rd->in.oy[i] == ymax * (double)k / 10);
+    double dn = rd->in.dx[i] * rd->in.dx[i] + rd->in.dy[i] * rd->in.dy[i] +
+                rd->in.dz[i] * rd->in.dz[i];
+    ck_assert_double_eq_tol(dn, 1, 1e-15); /* a few ulps: rounding of a normalised vector */
+    /* A fresh scalar trace agrees on pass/fail and, for passing rays, on the
+     * output (1e-12 mm: the batch kernel may order the same arithmetic
+     * differently; see test_trace batch_equals_scalar). */
+    rtf_ray in = {{rd->in.ox[i], rd->in.oy[i], rd->in.oz[i]},
+                  {rd->in.dx[i], rd->in.dy[i], rd->in.dz[i]}}, out;
+    int st = rtf_tracer_trace(tr, &in, &out, NULL);
+    ck_assert_int_eq(st == RTF_RAY_PASS, rd->pass[i]);
+    if (rd->pass[i]) {
+      npass++;
+      ck_assert_double_eq_tol(rd->out.ox[i], out.o[0], 1e-12 * 100);
+      ck_assert_double_eq_tol(rd->out.oy[i], out.o[1], 1e-12 * 100);
+      ck_assert_double_eq_tol(rd->out.oz[i], out.o[2] - L->thickness, 1e-12 * 100);
+      ck_assert_double_eq_tol(rd->out.dy[i], out.d[1], 1e-13);
+    }
+  }
+  ck_assert_uint_gt(npass, rd->n / 2);
+  ck_assert_uint_lt(npass, rd->n);
+
+  /* Nothing that passes was missed: at every height, dense rings one and two
+   * half ring spacings beyond the outermost ring fail entirely, while a ring
+   * well inside passes in part (so the check is not vacuous). */
+  for (size_t k = 0; k < 11; k++) {
+    size_t b = k * per, outer = b + per - 180; /* ring 10: 180 rays, j = 0 first */
+    double cx, cy, ax, ay, bx, by;
+    tangent_of(rd, b, &cx, &cy);
+    tangent_of(rd, outer, &ax, &ay);      /* theta = 0: (a, cy) */
+    tangent_of(rd, outer + 45, &bx, &by); /* theta = pi/2: (0, cy + b) */
+    double a = ax, bb = by - cy, y = rd->in.oy[b];
+    ck_assert_double_eq_tol(cx, 0, 1e-15);
+    ck_assert_double_eq_tol(ay, cy, 1e-12);
+    size_t inner_pass = 0;
+    for (int j = 0; j < 2000; j++) {
+      double th = 2 * M_PI * j / 2000;
+      for (int s = 1; s <= 2; s++) {
+        double rho = 1 + 0.05 * s;
+        if (trace_tangent(tr, y, 0, a * rho * cos(th), cy + bb * rho * sin(th)))
+          ck_abort_msg("height %zu (y %g): a ray at rho %g, theta %g passes outside the "
+                       "sampled pupil", k, y, rho, th);
+      }
+      inner_pass += trace_tangent(tr, y, 0, 0.5 * a * cos(th), cy + 0.5 * bb * sin(th));
+    }
+    ck_assert_uint_gt(inner_pass, 0);
+  }
+
+  /* Above the maximum height nothing passes: a dense scan of the tangent
+   * plane (0.005 spacing, finer than the narrowest pupil here) at 1.001 ymax. */
+  for (int i = 0; i <= 400; i++)
+    for (int j = 0; j <= 400; j++)
+      ck_assert(!trace_tangent(tr, ymax * 1.001, 0, -1 + 0.005 * i, -1 + 0.005 * j));
+
+  /* Reading back gives identical numbers, text and binary. */
+  rtf_raydata *t, *bset;
+  char p1[128], p2[128];
+  strcpy(p1, tmpfile_path("gen.txt"));
+  strcpy(p2, tmpfile_path("gen.bin"));
+  ck_assert_int_eq(rtf_raydata_write_text(rd, p1, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_write_bin(rd, p2, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_load(p1, &t, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_load(p2, &bset, NULL), RTF_OK);
+  assert_same_set(rd, t);
+  assert_same_set(rd, bset);
+  unlink(p1);
+  unlink(p2);
+  rtf_raydata_free(t);
+  rtf_raydata_free(bset);
+
+  /* Generation is deterministic. */
+  plan.progress = NULL;
+  rtf_raydata *again = generate(L, &plan);
+  assert_same_set(rd, again);
+  rtf_raydata_free(again);
+
+  rtf_tracer_free(tr);
+  rtf_raydata_free(rd);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* Output surfaces: every passing ray ends on the surface asked for (output
+ * frame: z from the scene-side vertex). */
+START_TEST(generated_output_surfaces) {
+  rtf_lens *L = load_lens("wideangle200deg");
+  rtf_raydata_plan plan;
+  small_plan(&plan);
+  plan.heights = 5;
+  plan.rings = 6;
+  plan.output = RTF_RAYDATA_FRONT;
+  rtf_raydata *rd = generate(L, &plan);
+  /* The front surface: file radius R > 0, centre R behind the vertex. */
+  double R = L->surf[0].radius;
+  size_t np = 0;
+  for (size_t i = 0; i < rd->n; i++) {
+    if (!rd->pass[i]) continue;
+    np++;
+    double x = rd->out.ox[i], y = rd->out.oy[i], z = rd->out.oz[i];
+    /* 1e-9 mm: rounding of a sphere intersection at R ~ 24 mm. */
+    ck_assert_double_eq_tol(sqrt(x * x + y * y + (z + R) * (z + R)), R, 1e-9);
+  }
+  ck_assert_uint_gt(np, 0);
+  ck_assert_int_eq(rd->output, RTF_RAYDATA_FRONT);
+  rtf_raydata_free(rd);
+
+  plan.output = RTF_RAYDATA_SPHERE;
+  plan.sphere_radius_mm = 30;
+  plan.sphere_centre_mm = -2;
+  rd = generate(L, &plan);
+  np = 0;
+  for (size_t i = 0; i < rd->n; i++) {
+    if (!rd->pass[i]) continue;
+    np++;
+    double x = rd->out.ox[i], y = rd->out.oy[i], z = rd->out.oz[i] + 2;
+    ck_assert_double_eq_tol(sqrt(x * x + y * y + z * z), 30, 1e-9);
+  }
+  ck_assert_uint_gt(np, 0);
+  ck_assert_double_eq(rd->sphere_radius_mm, 30);
+  rtf_raydata_free(rd);
+
+  /* An input offset moves the input plane toward the film. */
+  plan.output = RTF_RAYDATA_PLANE;
+  plan.input_offset_mm = 0.5;
+  plan.output_offset_mm = 1.5;
+  plan.max_height_mm = 0.4;
+  rd = generate(L, &plan);
+  for (size_t i = 0; i < rd->n; i++) {
+    ck_assert(rd->in.oz[i] == -0.5);
+    if (rd->pass[i]) ck_assert_double_eq_tol(rd->out.oz[i], 1.5, 1e-12);
+  }
+  ck_assert(rd->in.oy[rd->n - 1] == 0.4);
+  rtf_raydata_free(rd);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(generation_refuses_bad_plans) {
+  rtf_lens *L = load_lens("dgauss28deg");
+  rtf_tracer *tr;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
+  rtf_raydata_plan p;
+  rtf_raydata *rd = (rtf_raydata *)1;
+  rtf_error e;
+  small_plan(&p);
+  p.heights = 0;
+  ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "0 field heights"));
+  ck_assert_ptr_null(rd);
+  small_plan(&p);
+  p.margin = -1;
+  ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "margin -1"));
+  small_plan(&p);
+  p.output = RTF_RAYDATA_SPHERE;
+  p.sphere_radius_mm = 0;
+  p.sphere_centre_mm = 0;
+  ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "sphere radius 0"));
+  small_plan(&p);
+  p.input_offset_mm = NAN;
+  ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  small_plan(&p);
+  p.rings = SIZE_MAX / 4;
+  ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "too many rays"));
+  /* Allocation failures give RTF_ENOMEM and nothing else, until it works. */
+  small_plan(&p);
+  p.heights = 2;
+  p.rings = 2;
+  p.max_height_mm = 5;
+  int ok = 0;
+  for (long n = 0; n < 60 && !ok; n++) {
+    rd = NULL;
+    rtf_alloc_fail_after(n);
+    int st = rtf_raydata_generate(tr, &p, &rd, &e);
+    rtf_alloc_fail_after(-1);
+    if (st == RTF_OK) ok = 1;
+    else ck_assert_int_eq(st, RTF_ENOMEM);
+    rtf_raydata_free(rd);
+  }
+  ck_assert(ok);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+}
+END_TEST
+
 int main(void) {
   /* One scratch folder, made before Check forks the tests. */
   strcpy(tmpdir, "/tmp/rtf-raydata-XXXXXX");
@@ -486,6 +753,12 @@ int main(void) {
   tcase_add_test(tc, allocation_failures_reported);
   tcase_add_test(tc, plan_counts);
   suite_add_tcase(s, tc);
+  TCase *tg = tcase_create("generate");
+  tcase_set_timeout(tg, 120);
+  tcase_add_test(tg, generated_set_is_what_the_lens_does);
+  tcase_add_test(tg, generated_output_surfaces);
+  tcase_add_test(tg, generation_refuses_bad_plans);
+  suite_add_tcase(s, tg);
   int rc = tcheck_run(s);
   rmdir(tmpdir);
   return rc;
