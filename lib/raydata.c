@@ -718,7 +718,16 @@ int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *e
   rtf_outfile of;
   st = rtf_outfile_open(&of, path, err);
   if (st != RTF_OK) return st;
-  FILE *fp = of.fp;
+  if ((st = rtf_raydata_print_text(rd, of.fp, err)) != RTF_OK) {
+    rtf_outfile_abort(&of);
+    return rtf_error_prefix(err, "%s", path);
+  }
+  return rtf_outfile_commit(&of, err);
+}
+
+int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err) {
+  int st = rtf_raydata_check(rd, err);
+  if (st != RTF_OK) return st;
   fprintf(fp, "# raytransfer ray data set (Zemax-macro text; rows: 14 fields pass, 13 vignetted)\n");
   if (rd->name) fprintf(fp, "# lens: %s\n", rd->name);
   if (!isnan(rd->thickness_mm)) fprintf(fp, "# thickness_mm: %.17g\n", rd->thickness_mm);
@@ -762,7 +771,7 @@ int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *e
       fputs(" NaN NaN NaN NaN NaN NaN\n", fp);
     }
   }
-  return rtf_outfile_commit(&of, err);
+  return ferror(fp) ? rtf_error_set(err, RTF_EIO, "write failed") : RTF_OK;
 }
 
 /* ------------------------------------------------------------------------ */
@@ -828,9 +837,21 @@ static double get_f64(const unsigned char *p) {
 int rtf_raydata_write_bin(const rtf_raydata *rd, const char *path, rtf_error *err) {
   int st = rtf_raydata_check(rd, err);
   if (st != RTF_OK) return rtf_error_prefix(err, "%s", path);
+  rtf_outfile of;
+  st = rtf_outfile_open(&of, path, err);
+  if (st != RTF_OK) return st;
+  if ((st = rtf_raydata_print_bin(rd, of.fp, err)) != RTF_OK) {
+    rtf_outfile_abort(&of);
+    return rtf_error_prefix(err, "%s", path);
+  }
+  return rtf_outfile_commit(&of, err);
+}
+
+int rtf_raydata_print_bin(const rtf_raydata *rd, FILE *fp, rtf_error *err) {
+  int st = rtf_raydata_check(rd, err);
+  if (st != RTF_OK) return st;
   size_t namelen = rd->name ? strlen(rd->name) : 0;
-  if (namelen > UINT32_MAX)
-    return rtf_error_set(err, RTF_EINVAL, "%s: lens name too long", path);
+  if (namelen > UINT32_MAX) return rtf_error_set(err, RTF_EINVAL, "lens name too long");
   unsigned char h[BIN_HEADER];
   memset(h, 0, sizeof h);
   memcpy(h + OFF_MAGIC, bin_magic, 8);
@@ -852,10 +873,6 @@ int rtf_raydata_write_bin(const rtf_raydata *rd, const char *path, rtf_error *er
   put_f64(h + OFF_PLAN_MAXH, rd->plan.max_height_mm);
   put_f64(h + OFF_PLAN_MARGIN, rd->plan.margin);
   put_u32(h + OFF_NAMELEN, (uint32_t)namelen);
-  rtf_outfile of;
-  st = rtf_outfile_open(&of, path, err);
-  if (st != RTF_OK) return st;
-  FILE *fp = of.fp;
   fwrite(h, 1, sizeof h, fp);
   if (namelen) fwrite(rd->name, 1, namelen, fp);
   /* Columns through a fixed buffer: the byte order is explicit, the memory
@@ -876,7 +893,7 @@ int rtf_raydata_write_bin(const rtf_raydata *rd, const char *path, rtf_error *er
     for (; i < rd->n && k + 4 <= sizeof buf; i++, k += 4) put_u32(buf + k, rd->height[i]);
     fwrite(buf, 1, k, fp);
   }
-  return rtf_outfile_commit(&of, err);
+  return ferror(fp) ? rtf_error_set(err, RTF_EIO, "write failed") : RTF_OK;
 }
 
 int rtf_raydata_parse_bin(const void *data, size_t len, const char *source, rtf_raydata **out,

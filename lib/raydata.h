@@ -26,6 +26,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#include <stdio.h>
 #include "error.h"
 #include "trace.h"
 
@@ -149,6 +150,9 @@ int rtf_raydata_parse_text(const char *text, size_t len, const char *source, rtf
  * back gives the same doubles bit for bit. Errors: RTF_EINVAL (rtf_raydata_check
  * fails), RTF_EIO. */
 int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *err);
+/* The same to an open stream (not atomic; the caller closes it). Errors:
+ * RTF_EINVAL, RTF_EIO (the stream's error flag is set). */
+int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err);
 
 /* --- binary format --------------------------------------------------------
  * Little-endian: magic "RTFRAYS\0", u32 version (1), u32 byte-order check
@@ -163,6 +167,8 @@ int rtf_raydata_parse_bin(const void *data, size_t len, const char *source, rtf_
                           rtf_error *err);
 /* Write atomically. Errors: RTF_EINVAL (rtf_raydata_check fails), RTF_EIO. */
 int rtf_raydata_write_bin(const rtf_raydata *rd, const char *path, rtf_error *err);
+/* The same to an open stream. Errors: RTF_EINVAL, RTF_EIO. */
+int rtf_raydata_print_bin(const rtf_raydata *rd, FILE *fp, rtf_error *err);
 
 /* Read a file in either format, told apart by the binary magic. Errors:
  * RTF_EIO, RTF_EPARSE (messages start with the path), RTF_ENOMEM. */
