@@ -9,5 +9,6 @@
 #include "lens.h"
 #include "trace.h"
 #include "mapper.h"
+#include "fit.h" /* also poly.h and lsq.h */
 
 #endif

@@ -1,0 +1,333 @@
+/* select.c: greedy forward selection (OLS, OMP) on a compressed data set.
+ * Invariants between steps: the ns columns of Q are orthonormal and span the
+ * chosen unit columns, with unit column of chosen[i] = Q T[:, i]; r is the
+ * training residual b - Q Q^T b; for every candidate j, w_j is its unit
+ * column minus its projection onto span(Q). Everything lives in the (p+1)-
+ * dimensional space of the triangle R, where norms and inner products equal
+ * those over all training rows. */
+#include <math.h>
+#include <string.h>
+
+#include "alloc.h"
+#include "fit.h"
+#include "fit_impl.h"
+#include "lsq.h"
+
+static double score_ols(double wr, double wnorm) { return fabs(wr) / wnorm; }
+static double score_omp(double wr, double wnorm) {
+  (void)wnorm;
+  return fabs(wr);
+}
+
+const rtf_select_method rtf_select_ols = {"ols", score_ols};
+const rtf_select_method rtf_select_omp = {"omp", score_omp};
+
+struct rtf_selector {
+  const rtf_select_method *method;
+  const rtf_samples *train;
+  const rtf_terms *dict;
+  int output;
+  rtf_select_options opt; /* defaults resolved */
+  size_t p, M, budget, ns;
+  rtf_lsq *qt, *qh;       /* training and held-out triangles */
+  const double *Rt, *Rh;
+  size_t ldt, ldh;
+  double *norm;           /* column norms of the dictionary over all rows */
+  double *Wc;             /* M x p candidate residual directions */
+  double *Q;              /* M x budget */
+  double *T;              /* budget x budget upper triangle */
+  double *z;              /* Q^T b */
+  double *r;              /* residual, M */
+  double *xs;             /* scratch: coefficients on unit columns */
+  size_t *sel;            /* chosen dictionary indices in entry order */
+  unsigned char *chosen;
+  double ntrain, nheld;
+  double train_rms, held_rms, best_held;
+  size_t best_n, since_best;
+};
+
+static double dot(const double *a, const double *b, size_t n) {
+  double s = 0;
+  for (size_t i = 0; i < n; i++) s += a[i] * b[i];
+  return s;
+}
+
+void rtf_select_free(rtf_selector *s) {
+  if (!s) return;
+  rtf_lsq_free(s->qt);
+  rtf_lsq_free(s->qh);
+  rtf_free(s->norm);
+  rtf_free(s->Wc);
+  rtf_free(s->Q);
+  rtf_free(s->T);
+  rtf_free(s->z);
+  rtf_free(s->r);
+  rtf_free(s->xs);
+  rtf_free(s->sel);
+  rtf_free(s->chosen);
+  rtf_free(s);
+}
+
+/* Coefficients of the current selection on the scaled monomials, into xs
+ * (entry order). T x = z, back substitution; then undo the normalisation. */
+static void current_coeffs(const rtf_selector *s, double *x) {
+  const size_t B = s->budget;
+  for (size_t ii = s->ns; ii-- > 0;) {
+    double v = s->z[ii];
+    for (size_t k = ii + 1; k < s->ns; k++) v -= s->T[k * B + ii] * x[k];
+    x[ii] = v / s->T[ii * B + ii];
+  }
+  for (size_t i = 0; i < s->ns; i++) x[i] /= s->norm[s->sel[i]];
+}
+
+static double heldout_rms(const rtf_selector *s, const double *coef) {
+  /* ||R_h [coef; -1]||: column j of R_h is nonzero in rows 0..j only. */
+  const size_t p = s->p;
+  double ss = 0;
+  for (size_t i = 0; i <= p; i++) {
+    double v = -s->Rh[p * s->ldh + i];
+    for (size_t k = 0; k < s->ns; k++) {
+      size_t j = s->sel[k];
+      if (i <= j) v += coef[k] * s->Rh[j * s->ldh + i];
+    }
+    ss += v * v;
+  }
+  return sqrt(ss / s->nheld);
+}
+
+int rtf_select_init(const rtf_select_method *method, const rtf_samples *train,
+                    const rtf_samples *heldout, const rtf_terms *dict, int output,
+                    const rtf_select_options *opt, rtf_selector **out, rtf_error *err) {
+  *out = NULL;
+  if (!method || !method->score)
+    return rtf_error_set(err, RTF_EINVAL, "selection without a method");
+  if (output < 0 || output >= RTF_OUT_COUNT)
+    return rtf_error_set(err, RTF_EINVAL, "output index %d outside 0..%d", output,
+                         RTF_OUT_COUNT - 1);
+  rtf_select_options o;
+  if (opt)
+    o = *opt;
+  else
+    memset(&o, 0, sizeof o);
+  if (o.fit.basis != RTF_BASIS_MONOMIAL)
+    return rtf_error_set(err, RTF_EINVAL,
+                         "sparse selection needs the scaled monomial basis: a sparse Legendre "
+                         "set is dense as monomials");
+  if (!(o.tol >= 0) || !(o.dep_tol >= 0))
+    return rtf_error_set(err, RTF_EINVAL, "selection tolerances must be >= 0 (tol %g, dep_tol %g)",
+                         o.tol, o.dep_tol);
+  const unsigned mask = RTF_OUTMASK(output);
+  int st = rtf_fitimpl_check(train, dict, mask, RTF_BASIS_MONOMIAL, "selection training set", err);
+  if (st) return st;
+  if (heldout) {
+    if (heldout->n == 0) return rtf_error_set(err, RTF_EINVAL, "held-out set is empty");
+    st = rtf_samples_check(heldout, mask, err);
+    if (st) return rtf_error_prefix(err, "held-out set");
+  }
+  rtf_fitimpl_options(&o.fit, train, &o.fit);
+  if (o.patience == 0) o.patience = RTF_SELECT_PATIENCE;
+  if (o.dep_tol == 0) o.dep_tol = RTF_SELECT_DEP_TOL;
+  const size_t p = dict->n;
+  size_t budget = o.max_terms && o.max_terms < p ? o.max_terms : p;
+  o.max_terms = budget;
+
+  rtf_selector *s = rtf_calloc(1, sizeof *s);
+  if (!s) return rtf_error_set(err, RTF_ENOMEM, "selector: out of memory");
+  s->method = method;
+  s->train = train;
+  s->dict = dict;
+  s->output = output;
+  s->opt = o;
+  s->p = p;
+  s->M = p + 1;
+  s->budget = budget;
+  s->ntrain = (double)train->n;
+  st = rtf_fitimpl_compress(train, dict, mask, &o.fit, &s->qt, err);
+  if (st) goto fail;
+  s->Rt = rtf_lsq_triangle(s->qt, &s->ldt);
+  if (heldout) {
+    st = rtf_fitimpl_compress(heldout, dict, mask, &o.fit, &s->qh, err);
+    if (st) {
+      rtf_error_prefix(err, "held-out set");
+      goto fail;
+    }
+    s->Rh = rtf_lsq_triangle(s->qh, &s->ldh);
+    s->nheld = (double)heldout->n;
+  }
+  const size_t M = s->M;
+  s->norm = rtf_malloc_array(p, sizeof(double));
+  s->Wc = rtf_malloc_array(M * p, sizeof(double));
+  s->Q = rtf_malloc_array(M * budget, sizeof(double));
+  s->T = rtf_calloc(budget * budget, sizeof(double));
+  s->z = rtf_malloc_array(budget, sizeof(double));
+  s->r = rtf_malloc_array(M, sizeof(double));
+  s->xs = rtf_malloc_array(budget, sizeof(double));
+  s->sel = rtf_malloc_array(budget, sizeof(size_t));
+  s->chosen = rtf_calloc(p, 1);
+  if (!s->norm || !s->Wc || !s->Q || !s->T || !s->z || !s->r || !s->xs || !s->sel ||
+      !s->chosen) {
+    st = rtf_error_set(err, RTF_ENOMEM, "selector over %zu terms: out of memory", p);
+    goto fail;
+  }
+  /* Normalise the columns before selecting: scores compare directions, not
+   * the columns' magnitudes. A zero column gets w = 0 and is never chosen. */
+  for (size_t j = 0; j < p; j++) {
+    const double *c = s->Rt + j * s->ldt;
+    double nn = sqrt(dot(c, c, j + 1));
+    s->norm[j] = nn;
+    for (size_t i = 0; i < M; i++) s->Wc[j * M + i] = (i <= j && nn > 0) ? c[i] / nn : 0;
+  }
+  memcpy(s->r, s->Rt + p * s->ldt, M * sizeof(double));
+  s->train_rms = sqrt(dot(s->r, s->r, M) / s->ntrain);
+  s->held_rms = s->best_held = NAN;
+  if (heldout) {
+    s->held_rms = heldout_rms(s, s->xs);
+    s->best_held = INFINITY; /* the first term always counts as progress */
+  }
+  *out = s;
+  return RTF_OK;
+fail:
+  rtf_select_free(s);
+  return st;
+}
+
+int rtf_select_step(rtf_selector *s, rtf_select_info *info, rtf_error *err) {
+  (void)err;
+  const size_t M = s->M, p = s->p, B = s->budget;
+  memset(info, 0, sizeof *info);
+  info->nterms = s->ns;
+  info->train_rms = s->train_rms;
+  info->heldout_rms = s->held_rms;
+  if (s->ns >= B) return info->stop = RTF_SELECT_BUDGET, RTF_OK;
+  if (s->opt.tol > 0 && s->train_rms <= s->opt.tol) return info->stop = RTF_SELECT_TOL, RTF_OK;
+  if (s->qh && s->since_best >= s->opt.patience) return info->stop = RTF_SELECT_HELDOUT, RTF_OK;
+  /* Strictly larger score wins, scanning in dictionary order: ties go to the
+   * earlier term, so the selection is deterministic. */
+  size_t best = p;
+  double bs = -1, bn = 0;
+  for (size_t j = 0; j < p; j++) {
+    if (s->chosen[j]) continue;
+    const double *w = s->Wc + j * M;
+    double wn = sqrt(dot(w, w, M));
+    if (!(wn >= s->opt.dep_tol)) continue;
+    double sc = s->method->score(dot(w, s->r, M), wn);
+    if (sc > bs) bs = sc, best = j, bn = wn;
+  }
+  if (best == p) return info->stop = RTF_SELECT_EXHAUSTED, RTF_OK;
+  const size_t k = s->ns;
+  double *q = s->Q + k * M;
+  const double *w = s->Wc + best * M;
+  for (size_t i = 0; i < M; i++) q[i] = w[i] / bn;
+  /* One more Gram-Schmidt pass: w_j was updated over many steps and has lost
+   * orthogonality in proportion to how much it shrank ("twice is enough"). */
+  for (size_t i = 0; i < k; i++) {
+    const double *qi = s->Q + i * M;
+    double h = dot(qi, q, M);
+    for (size_t l = 0; l < M; l++) q[l] -= h * qi[l];
+  }
+  double qn = sqrt(dot(q, q, M));
+  for (size_t l = 0; l < M; l++) q[l] /= qn;
+  /* Gram-Schmidt coefficients of the new unit column, from the column itself. */
+  const double *col = s->Rt + best * s->ldt;
+  for (size_t i = 0; i <= k; i++)
+    s->T[k * B + i] = dot(s->Q + i * M, col, best + 1) / s->norm[best];
+  s->z[k] = dot(q, s->r, M);
+  for (size_t l = 0; l < M; l++) s->r[l] -= s->z[k] * q[l];
+  for (size_t j = 0; j < p; j++) {
+    if (s->chosen[j] || j == best) continue;
+    double *wj = s->Wc + j * M;
+    double h = dot(q, wj, M);
+    for (size_t l = 0; l < M; l++) wj[l] -= h * q[l];
+  }
+  s->chosen[best] = 1;
+  s->sel[k] = best;
+  s->ns = k + 1;
+  s->train_rms = sqrt(dot(s->r, s->r, M) / s->ntrain);
+  if (s->qh) {
+    current_coeffs(s, s->xs);
+    s->held_rms = heldout_rms(s, s->xs);
+    if (s->held_rms < s->best_held) {
+      s->best_held = s->held_rms;
+      s->best_n = s->ns;
+      s->since_best = 0;
+    } else {
+      s->since_best++;
+    }
+  }
+  info->stop = RTF_SELECT_CONTINUE;
+  info->nterms = s->ns;
+  info->term = best;
+  info->a = s->dict->a[best];
+  info->b = s->dict->b[best];
+  info->c = s->dict->c[best];
+  info->train_rms = s->train_rms;
+  info->heldout_rms = s->held_rms;
+  return RTF_OK;
+}
+
+size_t rtf_select_nterms(const rtf_selector *s) { return s->ns; }
+
+void rtf_select_current(const rtf_selector *s, size_t *terms, double *scaled_coeff) {
+  current_coeffs(s, s->xs);
+  for (size_t i = 0; i < s->ns; i++) {
+    terms[i] = s->sel[i];
+    scaled_coeff[i] = s->xs[i];
+  }
+}
+
+void rtf_select_scale(const rtf_selector *s, double scale[3]) {
+  memcpy(scale, s->opt.fit.scale, 3 * sizeof(double));
+}
+
+int rtf_select_done(rtf_selector *s, rtf_poly *poly, rtf_fit_report *rep, rtf_error *err) {
+  size_t n = s->qh && s->best_n > 0 ? s->best_n : s->ns;
+  if (n == 0) return rtf_error_set(err, RTF_EINVAL, "selection chose no term");
+  /* Dictionary order: mark, then walk. */
+  unsigned char *keep = rtf_calloc(s->p, 1);
+  int *e = rtf_malloc_array(3 * n, sizeof(int));
+  int st = RTF_OK;
+  if (!keep || !e) {
+    st = rtf_error_set(err, RTF_ENOMEM, "selection refit: out of memory");
+    goto out;
+  }
+  for (size_t i = 0; i < n; i++) keep[s->sel[i]] = 1;
+  size_t m = 0;
+  for (size_t j = 0; j < s->p; j++)
+    if (keep[j]) {
+      e[m] = s->dict->a[j];
+      e[n + m] = s->dict->b[j];
+      e[2 * n + m] = s->dict->c[j];
+      m++;
+    }
+  rtf_terms t;
+  st = rtf_terms_list(n, e, e + n, e + 2 * n, &t, err);
+  if (st) goto out;
+  rtf_poly polys[RTF_OUT_COUNT];
+  st = rtf_fit_dense(s->train, &t, RTF_OUTMASK(s->output), &s->opt.fit, polys, rep, err);
+  rtf_terms_free(&t);
+  if (st) {
+    rtf_error_prefix(err, "refit of %zu selected terms", n);
+    goto out;
+  }
+  *poly = polys[s->output];
+out:
+  rtf_free(keep);
+  rtf_free(e);
+  return st;
+}
+
+int rtf_fit_sparse(const rtf_select_method *method, const rtf_samples *train,
+                   const rtf_samples *heldout, const rtf_terms *dict, int output,
+                   const rtf_select_options *opt, rtf_poly *poly, rtf_fit_report *rep,
+                   rtf_error *err) {
+  rtf_selector *s;
+  int st = rtf_select_init(method, train, heldout, dict, output, opt, &s, err);
+  if (st) return st;
+  rtf_select_info info;
+  do {
+    st = rtf_select_step(s, &info, err);
+  } while (!st && info.stop == RTF_SELECT_CONTINUE);
+  if (!st) st = rtf_select_done(s, poly, rep, err);
+  rtf_select_free(s);
+  return st;
+}
