@@ -1,3 +1,453 @@
+/* test_poly.c: term sets, scaled and Legendre conversions, and the evaluator
+ * (scalar, batched, float32) against independent references. */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+
 #include "rtf.h"
 #include "tcheck.h"
-int main(void){Suite*s=suite_create("x");return tcheck_run(s);}
+
+static long binom(int n, int k) {
+  long r = 1;
+  for (int i = 1; i <= k; i++) r = r * (n - k + i) / i;
+  return r;
+}
+
+START_TEST(full_counts_and_order) {
+  for (int d = 0; d <= RTF_POLY_MAX_DEGREE; d++) {
+    rtf_terms t;
+    ck_assert_int_eq(rtf_terms_full(d, &t, NULL), RTF_OK);
+    ck_assert_uint_eq(t.n, (size_t)binom(d + 3, 3));
+    ck_assert_int_eq(rtf_terms_degree(&t), d);
+    /* Graded: total degree ascending, then a descending, then b descending. */
+    for (size_t i = 1; i < t.n; i++) {
+      int d0 = t.a[i - 1] + t.b[i - 1] + t.c[i - 1], d1 = t.a[i] + t.b[i] + t.c[i];
+      ck_assert(d0 < d1 || (d0 == d1 && (t.a[i - 1] > t.a[i] ||
+                                         (t.a[i - 1] == t.a[i] && t.b[i - 1] > t.b[i]))));
+    }
+    rtf_terms_free(&t);
+  }
+  rtf_terms t;
+  rtf_terms_full(16, &t, NULL);
+  ck_assert_uint_eq(t.n, 969);
+  ck_assert_int_eq(rtf_terms_find(&t, 0, 0, 0), 0);
+  ck_assert_int_eq(rtf_terms_find(&t, 1, 0, 0), 1); /* y, dx, dy come first */
+  ck_assert_int_eq(rtf_terms_find(&t, 0, 0, 1), 3);
+  ck_assert_int_eq(rtf_terms_find(&t, 17, 0, 0), -1);
+  rtf_terms_free(&t);
+}
+END_TEST
+
+START_TEST(parity_counts) {
+  rtf_terms t;
+  /* The counts an independent check found at degree 7: 30 terms for out x,
+   * 40 for out y. */
+  ck_assert_int_eq(rtf_terms_parity(7, RTF_OUT_X, &t, NULL), RTF_OK);
+  ck_assert_uint_eq(t.n, 30);
+  rtf_terms_free(&t);
+  rtf_terms_parity(7, RTF_OUT_Y, &t, NULL);
+  ck_assert_uint_eq(t.n, 40);
+  rtf_terms_free(&t);
+  /* Degree 9: 55 / 70 (same check). */
+  rtf_terms_parity(9, RTF_OUT_DX, &t, NULL);
+  ck_assert_uint_eq(t.n, 55);
+  rtf_terms_free(&t);
+  rtf_terms_parity(9, RTF_OUT_DY, &t, NULL);
+  ck_assert_uint_eq(t.n, 70);
+  rtf_terms_free(&t);
+  for (int d = 0; d <= 16; d++) {
+    /* The three parity classes plus the one no output uses (even total, odd
+     * in dx) partition the full set; each term obeys its rule. */
+    size_t sum = 0;
+    for (int k = 0; k < RTF_OUT_COUNT; k++) {
+      rtf_terms_parity(d, k, &t, NULL);
+      for (size_t i = 0; i < t.n; i++) {
+        int tot = t.a[i] + t.b[i] + t.c[i];
+        int odd = k != RTF_OUT_Z && k != RTF_OUT_DZ;
+        ck_assert_int_eq(tot % 2, odd);
+        ck_assert_int_eq(t.b[i] % 2, k == RTF_OUT_X || k == RTF_OUT_DX);
+      }
+      if (k == RTF_OUT_X || k == RTF_OUT_Y || k == RTF_OUT_Z) sum += t.n;
+      rtf_terms_free(&t);
+    }
+    size_t other = 0; /* even total, odd in dx: counted by brute force */
+    for (int a = 0; a <= d; a++)
+      for (int b = 0; a + b <= d; b++)
+        for (int c = 0; a + b + c <= d; c++)
+          if ((a + b + c) % 2 == 0 && b % 2 == 1) other++;
+    ck_assert_uint_eq(sum + other, (size_t)binom(d + 3, 3));
+  }
+}
+END_TEST
+
+START_TEST(term_errors) {
+  rtf_terms t;
+  rtf_error e;
+  ck_assert_int_eq(rtf_terms_full(-1, &t, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_terms_full(31, &t, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "31"));
+  ck_assert_int_eq(rtf_terms_parity(5, 6, &t, &e), RTF_EINVAL);
+  int a[] = {1, 0, 1}, b[] = {0, 2, 0}, c[] = {0, 1, 0};
+  ck_assert_int_eq(rtf_terms_list(3, a, b, c, &t, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "term 2"));
+  int neg[] = {-1};
+  ck_assert_int_eq(rtf_terms_list(1, neg, b, c, &t, &e), RTF_EINVAL);
+  int big[] = {31};
+  ck_assert_int_eq(rtf_terms_list(1, big, b, c, &t, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_terms_list(2, a, b, c, &t, &e), RTF_OK);
+  ck_assert_uint_eq(t.n, 2);
+  ck_assert_int_eq(t.b[1], 2); /* order kept */
+  rtf_terms_free(&t);
+  rtf_terms_free(&t); /* twice is harmless */
+  ck_assert_int_eq(rtf_terms_list(0, a, b, c, &t, &e), RTF_OK);
+  ck_assert_uint_eq(t.n, 0);
+  rtf_terms_free(&t);
+}
+END_TEST
+
+/* Random coefficients of a realistic size, random points in the box. */
+static double urand(rtf_rng *g, double lo, double hi) { return lo + (hi - lo) * rtf_rng_uniform(g); }
+
+START_TEST(scaled_to_plain_preserves_values) {
+  rtf_terms t;
+  rtf_terms_full(12, &t, NULL);
+  rtf_rng g;
+  rtf_rng_seed(&g, 11, 0);
+  double *sc = rtf_malloc_array(t.n, sizeof(double));
+  for (size_t i = 0; i < t.n; i++) sc[i] = urand(&g, -1, 1);
+  const double s[3] = {12.5, 0.41, 0.37};
+  rtf_poly p;
+  ck_assert_int_eq(rtf_poly_from_scaled(&t, sc, s, &p, NULL), RTF_OK);
+  ck_assert_uint_eq(p.terms.n, t.n); /* same terms, same sparsity */
+  for (int k = 0; k < 200; k++) {
+    double y = urand(&g, -s[0], s[0]), dx = urand(&g, -s[1], s[1]), dy = urand(&g, -s[2], s[2]);
+    double ref = 0, mag = 0;
+    for (size_t i = 0; i < t.n; i++) {
+      double v = sc[i] * pow(y / s[0], t.a[i]) * pow(dx / s[1], t.b[i]) * pow(dy / s[2], t.c[i]);
+      ref += v;
+      mag += fabs(v);
+    }
+    /* 1e-12 relative to the sum of magnitudes: each plain term differs from the
+     * scaled one by a few roundings (pow, division), ~1e-15 each. */
+    ck_assert_double_le(fabs(rtf_poly_eval(&p, y, dx, dy) - ref), 1e-12 * mag);
+  }
+  rtf_error e;
+  const double bad[3] = {1, 0, 1};
+  ck_assert_int_eq(rtf_poly_from_scaled(&t, sc, bad, &p, &e), RTF_EINVAL);
+  rtf_poly_free(&p);
+  rtf_free(sc);
+  rtf_terms_free(&t);
+}
+END_TEST
+
+START_TEST(legendre_coefficients_exact) {
+  /* Closed form, in integers: P_n has coefficient (-1)^j C(n,j) C(2n-2j,n)/2^n
+   * at u^(n-2j). Every value is below 2^53, so equality must be exact. */
+  for (int n = 0; n <= RTF_LEGENDRE_MAX_DEGREE; n++) {
+    double c[RTF_LEGENDRE_MAX_DEGREE + 1];
+    ck_assert_int_eq(rtf_legendre_coeffs(n, c, NULL), RTF_OK);
+    for (int k = 0; k <= n; k++) {
+      double ref = 0;
+      if ((n - k) % 2 == 0) {
+        int j = (n - k) / 2;
+        int64_t num = binom(n, j) * binom(2 * n - 2 * j, n);
+        ck_assert(num < (INT64_C(1) << 53));
+        ref = ldexp((double)num, -n) * (j % 2 ? -1 : 1);
+      }
+      ck_assert_msg(c[k] == ref, "P_%d coefficient %d: %.17g vs %.17g", n, k, c[k], ref);
+    }
+  }
+  double c[3];
+  ck_assert_int_eq(rtf_legendre_coeffs(21, c, NULL), RTF_EINVAL);
+}
+END_TEST
+
+static double legendre_value(int n, double u) {
+  double p0 = 1, p1 = u;
+  if (n == 0) return 1;
+  for (int k = 1; k < n; k++) {
+    double p2 = ((2 * k + 1) * u * p1 - k * p0) / (k + 1);
+    p0 = p1;
+    p1 = p2;
+  }
+  return p1;
+}
+
+START_TEST(legendre_to_monomials) {
+  /* One product, by hand: P2(u) P2(v) = (3u^2-1)(3v^2-1)/4. */
+  rtf_terms t;
+  rtf_terms_full(4, &t, NULL);
+  double *L = rtf_calloc(t.n, sizeof(double)), *m = rtf_calloc(t.n, sizeof(double));
+  L[rtf_terms_find(&t, 2, 2, 0)] = 1;
+  ck_assert_int_eq(rtf_legendre_to_scaled(&t, L, m, NULL), RTF_OK);
+  for (size_t i = 0; i < t.n; i++) {
+    double want = 0;
+    if (t.a[i] == 2 && t.b[i] == 2 && t.c[i] == 0) want = 9.0 / 4;
+    if (t.a[i] == 2 && t.b[i] == 0 && t.c[i] == 0) want = -3.0 / 4;
+    if (t.a[i] == 0 && t.b[i] == 2 && t.c[i] == 0) want = -3.0 / 4;
+    if (t.a[i] == 0 && t.b[i] == 0 && t.c[i] == 0) want = 1.0 / 4;
+    ck_assert(m[i] == want);
+  }
+  rtf_free(L);
+  rtf_free(m);
+  rtf_terms_free(&t);
+  /* A whole parity set with random coefficients: same values everywhere. */
+  rtf_terms_parity(14, RTF_OUT_Y, &t, NULL);
+  L = rtf_malloc_array(t.n, sizeof(double));
+  m = rtf_malloc_array(t.n, sizeof(double));
+  rtf_rng g;
+  rtf_rng_seed(&g, 5, 0);
+  for (size_t i = 0; i < t.n; i++) L[i] = urand(&g, -1, 1);
+  ck_assert_int_eq(rtf_legendre_to_scaled(&t, L, m, NULL), RTF_OK);
+  for (int k = 0; k < 100; k++) {
+    double u = urand(&g, -1, 1), v = urand(&g, -1, 1), w = urand(&g, -1, 1);
+    double ref = 0, got = 0, mag = 0;
+    for (size_t i = 0; i < t.n; i++) {
+      ref += L[i] * legendre_value(t.a[i], u) * legendre_value(t.b[i], v) *
+             legendre_value(t.c[i], w);
+      double mv = m[i] * pow(u, t.a[i]) * pow(v, t.b[i]) * pow(w, t.c[i]);
+      got += mv;
+      mag += fabs(mv);
+    }
+    /* The monomial form cancels: its terms reach `mag`, far above the value;
+     * 1e-14 of that is a few roundings per term. */
+    ck_assert_double_le(fabs(got - ref), 1e-14 * mag);
+  }
+  rtf_free(L);
+  rtf_free(m);
+  rtf_terms_free(&t);
+  /* A set not closed under lowering exponents by 2 is refused. */
+  int a[] = {2, 0}, b[] = {0, 0}, c[] = {0, 1};
+  rtf_terms_list(2, a, b, c, &t, NULL);
+  double l2[2] = {1, 1}, m2[2];
+  rtf_error e;
+  ck_assert_int_eq(rtf_legendre_to_scaled(&t, l2, m2, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "(0, 0, 0)"));
+  rtf_terms_free(&t);
+}
+END_TEST
+
+/* Plain polynomial with coefficients of a realistic RTF size: scaled
+ * coefficients in [-1, 1] over half-ranges s. */
+static void random_poly(rtf_terms *t, const double s[3], rtf_rng *g, rtf_poly *p) {
+  double *sc = rtf_malloc_array(t->n + 1, sizeof(double));
+  for (size_t i = 0; i < t->n; i++) sc[i] = urand(g, -1, 1);
+  ck_assert_int_eq(rtf_poly_from_scaled(t, sc, s, p, NULL), RTF_OK);
+  rtf_free(sc);
+}
+
+START_TEST(evaluator_matches_reference) {
+  const double s[3] = {10, 0.4, 0.4};
+  rtf_rng g;
+  rtf_rng_seed(&g, 3, 0);
+  rtf_terms tx, ty, tz, tf;
+  rtf_terms_parity(9, RTF_OUT_X, &tx, NULL);
+  rtf_terms_parity(9, RTF_OUT_Y, &ty, NULL);
+  rtf_terms_parity(8, RTF_OUT_Z, &tz, NULL);
+  rtf_terms_full(6, &tf, NULL);
+  rtf_poly P[4];
+  random_poly(&tx, s, &g, &P[0]);
+  random_poly(&ty, s, &g, &P[1]);
+  random_poly(&tz, s, &g, &P[2]);
+  random_poly(&tf, s, &g, &P[3]); /* overlaps all the others */
+  const rtf_poly *pp[4] = {&P[0], &P[1], &P[2], &P[3]};
+  rtf_polyeval *ev;
+  ck_assert_int_eq(rtf_polyeval_new(pp, 4, &ev, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_polyeval_noutputs(ev), 4);
+  /* Union: full degree 9 minus (even total & odd dx) of degree 7..9 and the
+   * constant. Computed independently by marking. */
+  size_t want = 0;
+  for (int a = 0; a <= 9; a++)
+    for (int b = 0; a + b <= 9; b++)
+      for (int c = 0; a + b + c <= 9; c++) {
+        int tot = a + b + c;
+        if (tot == 0) continue;
+        if (tot <= 6 || tot % 2 == 1 || (tot == 8 && b % 2 == 0)) want++;
+      }
+  ck_assert_uint_eq(rtf_polyeval_nmonomials(ev), want);
+  enum { N = 1000 + 33 };
+  static double y[N], dx[N], dy[N], o[4][N];
+  double *out[4] = {o[0], o[1], o[2], o[3]};
+  for (int i = 0; i < N; i++) {
+    y[i] = urand(&g, -s[0], s[0]);
+    dx[i] = urand(&g, -s[1], s[1]);
+    dy[i] = urand(&g, -s[2], s[2]);
+  }
+  rtf_polyeval_batch(ev, N, y, dx, dy, out);
+  for (int i = 0; i < N; i++) {
+    double one[4];
+    rtf_polyeval_one(ev, y[i], dx[i], dy[i], one);
+    for (int k = 0; k < 4; k++) {
+      double ref = rtf_poly_eval(&P[k], y[i], dx[i], dy[i]);
+      double mag = 0;
+      for (size_t j = 0; j < P[k].terms.n; j++)
+        mag += fabs(P[k].coeff[j] * pow(y[i], P[k].terms.a[j]) * pow(dx[i], P[k].terms.b[j]) *
+                    pow(dy[i], P[k].terms.c[j]));
+      /* Same products in the same order up to the summation order: agreement
+       * to a few roundings of the largest term. */
+      ck_assert_double_le(fabs(one[k] - ref), 1e-14 * mag);
+      ck_assert_double_le(fabs(o[k][i] - one[k]), 1e-14 * mag);
+    }
+  }
+  /* Short batches (tails shorter than a block). */
+  double t1[4];
+  double *o1[4] = {&t1[0], &t1[1], &t1[2], &t1[3]};
+  rtf_polyeval_batch(ev, 1, y + 7, dx + 7, dy + 7, o1);
+  for (int k = 0; k < 4; k++) ck_assert_double_le(fabs(t1[k] - o[k][7]), 1e-14 * (1 + fabs(t1[k])));
+  rtf_polyeval_free(ev);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
+  rtf_terms_free(&tx);
+  rtf_terms_free(&ty);
+  rtf_terms_free(&tz);
+  rtf_terms_free(&tf);
+}
+END_TEST
+
+START_TEST(evaluator_ops_count) {
+  /* p0 = 1 + 2y + 3y^2 dx, p1 = y^2 dx + dy^3. Monomials y, y^2 dx, dy^3.
+   * Power tables: y^2 (1 multiply), dy^2, dy^3 (2). Monomials: y^2*dx (1).
+   * Entries: 4 multiply-adds (8). Constant: none. Total 12. */
+  int a0[] = {0, 1, 2}, b0[] = {0, 0, 1}, c0[] = {0, 0, 0};
+  int a1[] = {2, 0}, b1[] = {1, 0}, c1[] = {0, 3};
+  rtf_terms t0, t1;
+  rtf_terms_list(3, a0, b0, c0, &t0, NULL);
+  rtf_terms_list(2, a1, b1, c1, &t1, NULL);
+  double k0[] = {1, 2, 3}, k1[] = {1, 1};
+  rtf_poly p0, p1;
+  rtf_poly_init(&p0, &t0, k0, NULL);
+  rtf_poly_init(&p1, &t1, k1, NULL);
+  const rtf_poly *pp[2] = {&p0, &p1};
+  rtf_polyeval *ev;
+  ck_assert_int_eq(rtf_polyeval_new(pp, 2, &ev, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_polyeval_nmonomials(ev), 3);
+  ck_assert_uint_eq(rtf_polyeval_ops(ev), 12);
+  double out[2];
+  rtf_polyeval_one(ev, 2, 3, 0.5, out);
+  ck_assert_double_eq(out[0], 1 + 4 + 3 * 4 * 3);
+  ck_assert_double_eq(out[1], 12 + 0.125);
+  rtf_polyeval_free(ev);
+  rtf_error e;
+  ck_assert_int_eq(rtf_polyeval_new(pp, 0, &ev, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_polyeval_new(pp, 7, &ev, &e), RTF_EINVAL);
+  const rtf_poly *pn[2] = {&p0, NULL};
+  ck_assert_int_eq(rtf_polyeval_new(pn, 2, &ev, &e), RTF_EINVAL);
+  ck_assert_ptr_null(ev);
+  double nan = NAN;
+  rtf_poly bad;
+  ck_assert_int_eq(rtf_poly_init(&bad, &t1, (double[]){1, nan}, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "coefficient 1"));
+  rtf_poly_free(&p0);
+  rtf_poly_free(&p1);
+  rtf_terms_free(&t0);
+  rtf_terms_free(&t1);
+}
+END_TEST
+
+START_TEST(float32_within_bound) {
+  /* Bound for one output at one ray, first order in the unit roundoff
+   * u = 2^-24: rounding the inputs (relative u each, raised to total degree
+   * <= d: d u), building the powers and the monomial (<= d u), rounding the
+   * coefficient and multiplying (2 u), and summing N terms (N u), each times
+   * that term's magnitude: |f - d| <= (2d + 2 + N) u sum|c m|. 1.1 covers the
+   * second-order terms. */
+  const double s[3] = {10, 0.4, 0.4};
+  rtf_rng g;
+  rtf_rng_seed(&g, 9, 0);
+  const int deg = 10;
+  rtf_terms t;
+  rtf_terms_full(deg, &t, NULL);
+  rtf_poly p;
+  random_poly(&t, s, &g, &p);
+  const rtf_poly *pp[1] = {&p};
+  rtf_polyeval *ev;
+  ck_assert_int_eq(rtf_polyeval_new(pp, 1, &ev, NULL), RTF_OK);
+  enum { N = 500 };
+  static double y[N], dx[N], dy[N], od[N];
+  static float yf[N], dxf[N], dyf[N], of[N];
+  for (int i = 0; i < N; i++) {
+    y[i] = urand(&g, -s[0], s[0]);
+    dx[i] = urand(&g, -s[1], s[1]);
+    dy[i] = urand(&g, -s[2], s[2]);
+    yf[i] = (float)y[i];
+    dxf[i] = (float)dx[i];
+    dyf[i] = (float)dy[i];
+  }
+  double *o1[1] = {od};
+  float *o2[1] = {of};
+  rtf_polyeval_batch(ev, N, y, dx, dy, o1);
+  rtf_polyeval_batch_f(ev, N, yf, dxf, dyf, o2);
+  const double u = ldexp(1, -24);
+  double worst = 0;
+  for (int i = 0; i < N; i++) {
+    double mag = 0;
+    for (size_t j = 0; j < t.n; j++)
+      mag += fabs(p.coeff[j] * pow(y[i], t.a[j]) * pow(dx[i], t.b[j]) * pow(dy[i], t.c[j]));
+    double bound = 1.1 * (2 * deg + 2 + (double)t.n) * u * mag;
+    double d = fabs((double)of[i] - od[i]);
+    ck_assert_double_le(d, bound);
+    if (d / mag > worst) worst = d / mag;
+  }
+  /* And the float path really is single precision: errors of order u appear. */
+  ck_assert_double_gt(worst, 0.01 * u);
+  rtf_polyeval_free(ev);
+  rtf_poly_free(&p);
+  rtf_terms_free(&t);
+}
+END_TEST
+
+START_TEST(allocation_failures) {
+  /* Make allocation k fail for k = 0, 1, ...: each call reports ENOMEM and
+   * leaves nothing behind, until one succeeds. */
+  rtf_terms t;
+  rtf_terms_full(5, &t, NULL);
+  rtf_poly p;
+  rtf_poly_init(&p, &t, NULL, NULL);
+  const rtf_poly *pp[1] = {&p};
+  int ok = 0;
+  for (long k = 0; k < 50 && !ok; k++) {
+    rtf_alloc_fail_after(k);
+    rtf_polyeval *ev = NULL;
+    rtf_error e;
+    int st = rtf_polyeval_new(pp, 1, &ev, &e);
+    rtf_alloc_fail_after(-1);
+    if (st == RTF_OK) {
+      ok = 1;
+      rtf_polyeval_free(ev);
+    } else {
+      ck_assert_int_eq(st, RTF_ENOMEM);
+      ck_assert_ptr_null(ev);
+    }
+  }
+  ck_assert(ok);
+  ok = 0;
+  for (long k = 0; k < 50 && !ok; k++) {
+    rtf_alloc_fail_after(k);
+    double L[56] = {0}, m[56];
+    int st = rtf_legendre_to_scaled(&t, L, m, NULL);
+    rtf_alloc_fail_after(-1);
+    if (st == RTF_OK) ok = 1;
+    else ck_assert_int_eq(st, RTF_ENOMEM);
+  }
+  ck_assert(ok);
+  rtf_poly_free(&p);
+  rtf_terms_free(&t);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("poly");
+  TCase *tc = tcase_create("poly");
+  tcase_add_test(tc, full_counts_and_order);
+  tcase_add_test(tc, parity_counts);
+  tcase_add_test(tc, term_errors);
+  tcase_add_test(tc, scaled_to_plain_preserves_values);
+  tcase_add_test(tc, legendre_coefficients_exact);
+  tcase_add_test(tc, legendre_to_monomials);
+  tcase_add_test(tc, evaluator_matches_reference);
+  tcase_add_test(tc, evaluator_ops_count);
+  tcase_add_test(tc, float32_within_bound);
+  tcase_add_test(tc, allocation_failures);
+  suite_add_tcase(s, tc);
+  return tcheck_run(s);
+}
