@@ -10,5 +10,8 @@
 #include "trace.h"
 #include "mapper.h"
 #include "raydata.h"
+#include "poly.h"
+#include "lsq.h"
+#include "fit.h"
 
 #endif
