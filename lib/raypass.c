@@ -1,0 +1,261 @@
+/* raypass.c: the method-independent half of ray-pass functions: validating
+ * training samples, dispatching to a method table, rotating and projecting
+ * rays, and the JSON envelope ("method", "intersectPlaneDistance"). Invariant:
+ * an rtf_raypass always holds a complete, valid method state. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "alloc.h"
+#include "raypass_impl.h"
+
+void rtf_raypass_options_default(rtf_raypass_options *opt) {
+  opt->ellipse_tolerance = 0.01;
+  opt->circles_max = 8;
+  opt->circles_min_gain = 0.002;
+  opt->circles_s_min = -4.0;
+  opt->circles_s_max = 4.0;
+  opt->circles_polish = 1;
+  opt->circles_polish_iterations = 100;
+  opt->mask_refuse = 3.0;
+  opt->mask_one_class = 1.5;
+}
+
+int rp_wrap(const rtf_raypass_method *m, void *state, double plane_distance, rtf_raypass **rp,
+            rtf_error *err) {
+  rtf_raypass *p = rtf_malloc(sizeof *p);
+  if (!p) {
+    m->free(state);
+    return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  }
+  p->method = m;
+  p->state = state;
+  p->plane_distance = plane_distance;
+  *rp = p;
+  return RTF_OK;
+}
+
+static int check_samples(const rtf_raypass_samples *s, rtf_error *err) {
+  if (!s || !s->r || !s->px || !s->py || !s->pass || !s->height_index || !s->heights)
+    return rtf_error_set(err, RTF_EINVAL, "raypass: samples need r, px, py, pass, "
+                                          "height_index and heights");
+  if (s->n == 0 || s->nheights == 0)
+    return rtf_error_set(err, RTF_EINVAL, "raypass: no samples (%zu rays, %zu heights)", s->n,
+                         s->nheights);
+  if (!(s->plane_distance > 0) || !isfinite(s->plane_distance))
+    return rtf_error_set(err, RTF_EINVAL, "raypass: ray-pass plane distance %g must be positive",
+                         s->plane_distance);
+  for (size_t k = 0; k < s->nheights; k++) {
+    if (!isfinite(s->heights[k]) || s->heights[k] < 0 || (k > 0 && s->heights[k] <= s->heights[k - 1]))
+      return rtf_error_set(err, RTF_EINVAL,
+                           "raypass: heights must be finite, >= 0 and increasing (height %zu = %g)",
+                           k, s->heights[k]);
+  }
+  for (size_t i = 0; i < s->n; i++) {
+    size_t k = s->height_index[i];
+    if (k >= s->nheights)
+      return rtf_error_set(err, RTF_EINVAL, "raypass: sample %zu: height index %zu of %zu", i, k,
+                           s->nheights);
+    if (s->r[i] != s->heights[k])
+      return rtf_error_set(err, RTF_EINVAL,
+                           "raypass: sample %zu: r = %.17g differs from its height %zu = %.17g", i,
+                           s->r[i], k, s->heights[k]);
+    int needs_pos = s->pass[i] || !s->fail_has_no_position;
+    if (needs_pos && (!isfinite(s->px[i]) || !isfinite(s->py[i])))
+      return rtf_error_set(err, RTF_EINVAL, "raypass: sample %zu: position (%g, %g) not finite", i,
+                           s->px[i], s->py[i]);
+  }
+  return RTF_OK;
+}
+
+int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples *s,
+                    const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err) {
+  rtf_raypass_options def;
+  if (!opt) {
+    rtf_raypass_options_default(&def);
+    opt = &def;
+  }
+  if (!method || !rp) return rtf_error_set(err, RTF_EINVAL, "raypass: method and result required");
+  *rp = NULL;
+  int st = check_samples(s, err);
+  if (st) return st;
+  void *state = NULL;
+  st = method->fit(s, opt, &state, err);
+  if (st) return st;
+  return rp_wrap(method, state, s->plane_distance, rp, err);
+}
+
+void rtf_raypass_free(rtf_raypass *rp) {
+  if (!rp) return;
+  rp->method->free(rp->state);
+  rtf_free(rp);
+}
+
+int rtf_raypass_classify(const rtf_raypass *rp, double r, double px, double py) {
+  if (!(r >= 0) || !isfinite(r) || !isfinite(px) || !isfinite(py)) return RTF_RAYPASS_REFUSED;
+  return rp->method->classify(rp->state, r, px, py);
+}
+
+int rtf_raypass_pass(const rtf_raypass *rp, double r, double px, double py) {
+  return rtf_raypass_classify(rp, r, px, py) == RTF_RAYPASS_PASS;
+}
+
+void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r,
+                                const double *px, const double *py, uint8_t *out) {
+  for (size_t i = 0; i < n; i++) out[i] = (uint8_t)rtf_raypass_classify(rp, r[i], px[i], py[i]);
+}
+
+int rtf_raypass_project(double plane_distance, const rtf_ray *ray, double *r, double *px,
+                        double *py) {
+  double x = ray->o[0], y = ray->o[1];
+  double h = hypot(x, y);
+  /* Rotation taking (x, y) to (0, h): the direction turns with it. On the
+   * axis any rotation will do; take none. */
+  double c = 1, s = 0;
+  if (h > 0) {
+    c = y / h;
+    s = x / h;
+  }
+  double dx = c * ray->d[0] - s * ray->d[1];
+  double dy = s * ray->d[0] + c * ray->d[1];
+  double dz = ray->d[2];
+  if (!(dz > 0)) return 0;
+  double t = plane_distance / dz;
+  *r = h;
+  *px = t * dx;
+  *py = h + t * dy;
+  return 1;
+}
+
+int rtf_raypass_pass_ray(const rtf_raypass *rp, const rtf_ray *ray) {
+  double r, px, py;
+  if (!rtf_raypass_project(rp->plane_distance, ray, &r, &px, &py)) return 0;
+  return rtf_raypass_pass(rp, r, px, py);
+}
+
+int rtf_raypass_bounds(const rtf_raypass *rp, double r, double box[4]) {
+  if (!(r >= 0) || !isfinite(r)) return 0;
+  return rp->method->bounds(rp->state, r, box);
+}
+
+const char *rtf_raypass_method_name(const rtf_raypass *rp) { return rp->method->name; }
+const rtf_raypass_method *rtf_raypass_method_of(const rtf_raypass *rp) { return rp->method; }
+size_t rtf_raypass_size_bytes(const rtf_raypass *rp) { return rp->method->size_bytes(rp->state); }
+size_t rtf_raypass_nparams(const rtf_raypass *rp) { return rp->method->nparams(rp->state); }
+double rtf_raypass_max_height(const rtf_raypass *rp) { return rp->method->max_height(rp->state); }
+double rtf_raypass_plane_distance(const rtf_raypass *rp) { return rp->plane_distance; }
+
+const char *rtf_raypass_height_status(const rtf_raypass *rp, size_t k) {
+  return rp->method->height_status ? rp->method->height_status(rp->state, k) : NULL;
+}
+
+size_t rtf_raypass_fallbacks(const rtf_raypass *rp) {
+  size_t n = 0;
+  const char *st;
+  for (size_t k = 0; (st = rtf_raypass_height_status(rp, k)) != NULL; k++)
+    if (strcmp(st, "empty") == 0 || strcmp(st, "degenerate") == 0) n++;
+  return n;
+}
+
+static int pt_cmp(const void *a, const void *b) {
+  const rp_pt *p = a, *q = b;
+  if (p->x != q->x) return p->x < q->x ? -1 : 1;
+  if (p->y != q->y) return p->y < q->y ? -1 : 1;
+  return 0;
+}
+
+static double cross(rp_pt o, rp_pt a, rp_pt b) { return (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x); }
+
+/* ---- convex hull (monotone chain), shared by ellipses and circles ---- */
+
+size_t rp_hull(rp_pt *p, size_t n, rp_pt *h) {
+  if (n == 0) return 0;
+  qsort(p, n, sizeof *p, pt_cmp);
+  size_t k = 0;
+  for (size_t i = 0; i < n; i++) {
+    while (k >= 2 && cross(h[k - 2], h[k - 1], p[i]) <= 0) k--;
+    h[k++] = p[i];
+  }
+  for (size_t i = n - 1, t = k + 1; i-- > 0;) {
+    while (k >= t && cross(h[k - 2], h[k - 1], p[i]) <= 0) k--;
+    h[k++] = p[i];
+  }
+  return k > 1 ? k - 1 : k;
+}
+
+/* ---- JSON ---- */
+
+int rp_json_doubles(const json_t *obj, const char *key, double **out, size_t *n, rtf_error *err) {
+  json_t *a = json_object_get(obj, key);
+  if (!a || !json_is_array(a))
+    return rtf_error_set(err, RTF_EPARSE, "raypass.%s: missing or not an array", key);
+  size_t len = json_array_size(a);
+  double *v = rtf_malloc_array(len ? len : 1, sizeof *v);
+  if (!v) return rtf_error_set(err, RTF_ENOMEM, "raypass.%s: out of memory", key);
+  for (size_t i = 0; i < len; i++) {
+    json_t *e = json_array_get(a, i);
+    if (!json_is_number(e)) {
+      rtf_free(v);
+      return rtf_error_set(err, RTF_EPARSE, "raypass.%s[%zu]: not a number", key, i);
+    }
+    v[i] = json_number_value(e);
+  }
+  *out = v;
+  *n = len;
+  return RTF_OK;
+}
+
+int rp_json_set_doubles(json_t *obj, const char *key, const double *v, size_t n, rtf_error *err) {
+  json_t *a = json_array();
+  if (!a) return rtf_error_set(err, RTF_ENOMEM, "raypass.%s: out of memory", key);
+  for (size_t i = 0; i < n; i++) {
+    if (json_array_append_new(a, json_real(v[i])) != 0) {
+      json_decref(a);
+      return rtf_error_set(err, RTF_ENOMEM, "raypass.%s: out of memory", key);
+    }
+  }
+  if (json_object_set_new(obj, key, a) != 0)
+    return rtf_error_set(err, RTF_ENOMEM, "raypass.%s: out of memory", key);
+  return RTF_OK;
+}
+
+int rtf_raypass_to_json(const rtf_raypass *rp, json_t **obj, rtf_error *err) {
+  json_t *o = json_object();
+  if (!o) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  int st = RTF_OK;
+  if (json_object_set_new(o, "method", json_string(rp->method->name)) != 0)
+    st = rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  if (!st) st = rp->method->to_json(rp->state, o, err);
+  if (!st && json_object_set_new(o, "intersectPlaneDistance", json_real(rp->plane_distance)) != 0)
+    st = rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  if (st) {
+    json_decref(o);
+    return st;
+  }
+  *obj = o;
+  return RTF_OK;
+}
+
+int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err) {
+  static const rtf_raypass_method *const methods[] = {&rtf_raypass_ellipse, &rtf_raypass_circles,
+                                                       &rtf_raypass_nnmask};
+  if (!obj || !json_is_object(obj)) return rtf_error_set(err, RTF_EPARSE, "raypass: not an object");
+  const char *name = json_string_value(json_object_get(obj, "method"));
+  if (!name) return rtf_error_set(err, RTF_EPARSE, "raypass.method: missing or not a string");
+  json_t *d = json_object_get(obj, "intersectPlaneDistance");
+  if (!d || !json_is_number(d))
+    return rtf_error_set(err, RTF_EPARSE, "raypass.intersectPlaneDistance: missing or not a number");
+  double dist = json_number_value(d);
+  if (!(dist > 0) || !isfinite(dist))
+    return rtf_error_set(err, RTF_EPARSE, "raypass.intersectPlaneDistance: %g must be positive",
+                         dist);
+  for (size_t i = 0; i < sizeof methods / sizeof methods[0]; i++) {
+    if (strcmp(methods[i]->name, name) != 0) continue;
+    void *state = NULL;
+    int st = methods[i]->from_json(obj, &state, err);
+    if (st) return st;
+    return rp_wrap(methods[i], state, dist, rp, err);
+  }
+  return rtf_error_set(err, RTF_EUNSUPPORTED,
+                       "raypass.method: \"%s\" is not minimalellipse, circles or nnmask", name);
+}

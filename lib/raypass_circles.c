@@ -1,0 +1,505 @@
+/* raypass_circles.c: the "circles" ray-pass function of the paper's Appendix
+ * A: each aperture of the lens, seen from the input plane, projects onto the
+ * ray-pass plane as a circle of radius R_i centred at (0, s_i r); a ray passes
+ * when it lies strictly inside every circle (pbrt-v4's test: distance < R_i).
+ * Invariant: at least one circle, every R_i > 0.
+ *
+ * Fitting, from samples with positions for passing and failing rays:
+ *  1. greedy choice: for a trial sensitivity s the tightest circle holding
+ *     every passing point has R(s) = max |p - (0, s r)| (the maximum runs over
+ *     each height's convex hull only: the farthest point of a set from any
+ *     centre is a hull vertex). Scan s over [s_min, s_max]; keep the s whose
+ *     circle excludes the most failing samples not yet excluded (the middle of
+ *     the best plateau). Stop when the next circle would exclude fewer than
+ *     min_gain of all failing samples: that is how the count is estimated.
+ *  2. polish (Ceres, nlls.h): the edge of each circle belongs between its
+ *     last passing samples and its first failing ones. A soft count of
+ *     misclassified samples (polish_fn) over the passing samples circle i
+ *     binds and the failing samples only circle i excludes, within a band
+ *     of a few sample spacings, is minimised over all R_i, s_i; re-select
+ *     and solve three times. If Ceres fails, or the polished circles
+ *     misclassify more training samples than the greedy ones, the greedy
+ *     circles are kept and "polish" in the JSON says "failed".
+ * Circles then scale with the stop (rtf_raypass_circles_scale_stop). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "alloc.h"
+#include "nlls.h"
+#include "raypass_impl.h"
+
+/* Steps of the sensitivity scan over [s_min, s_max]. */
+#define RP_S_STEPS 1600
+/* Polish rounds (re-select boundary samples, solve). */
+#define RP_POLISH_ROUNDS 3
+/* Half-width of the boundary band, in sample spacings. */
+#define RP_BAND_SPACINGS 3.0
+
+enum { POLISH_NONE = 0, POLISH_CONVERGED, POLISH_UNCONVERGED, POLISH_FAILED };
+static const char *const polish_names[] = {"none", "converged", "unconverged", "failed"};
+
+typedef struct circles {
+  size_t n;
+  double *R, *s;
+  double max_height; /* INFINITY unless fitted */
+  int polish;
+} circles;
+
+static void circles_free(void *p) {
+  circles *c = p;
+  if (!c) return;
+  rtf_free(c->R);
+  rtf_free(c);
+}
+
+static circles *circles_alloc(size_t n) {
+  circles *c = rtf_calloc(1, sizeof *c);
+  if (!c) return NULL;
+  c->n = n;
+  c->R = rtf_malloc_array(2 * (n ? n : 1), sizeof(double));
+  if (!c->R) {
+    rtf_free(c);
+    return NULL;
+  }
+  c->s = c->R + n;
+  c->max_height = INFINITY;
+  return c;
+}
+
+static int circles_classify(const void *p, double r, double px, double py) {
+  const circles *c = p;
+  double x2 = px * px;
+  for (size_t i = 0; i < c->n; i++) {
+    double dy = py - r * c->s[i];
+    if (!(sqrt(x2 + dy * dy) < c->R[i])) return RTF_RAYPASS_FAIL;
+  }
+  return RTF_RAYPASS_PASS;
+}
+
+static int circles_bounds(const void *p, double r, double box[4]) {
+  const circles *c = p;
+  double xr = INFINITY, ylo = -INFINITY, yhi = INFINITY;
+  for (size_t i = 0; i < c->n; i++) {
+    xr = fmin(xr, c->R[i]);
+    ylo = fmax(ylo, r * c->s[i] - c->R[i]);
+    yhi = fmin(yhi, r * c->s[i] + c->R[i]);
+  }
+  if (!(ylo < yhi)) return 0;
+  box[0] = -xr, box[1] = xr, box[2] = ylo, box[3] = yhi;
+  return 1;
+}
+
+static size_t circles_nparams(const void *p) { return 2 * ((const circles *)p)->n; }
+static size_t circles_size(const void *p) { return 2 * ((const circles *)p)->n * sizeof(double); }
+static double circles_max_height(const void *p) { return ((const circles *)p)->max_height; }
+
+/* ---- fitting ---- */
+
+typedef struct cfit {
+  /* hull vertices of the passing points per height, with their height */
+  size_t nh;
+  double *hr, *hx, *hy;
+  /* all samples with positions */
+  size_t n;
+  const double *r, *px, *py;
+  const uint8_t *pass;
+  uint8_t *excluded; /* failing samples already excluded by a chosen circle */
+  size_t nfail;
+} cfit;
+
+static double tight_radius(const cfit *f, double s) {
+  double m = 0;
+  for (size_t i = 0; i < f->nh; i++) {
+    double dy = f->hy[i] - s * f->hr[i];
+    double d2 = f->hx[i] * f->hx[i] + dy * dy;
+    if (d2 > m) m = d2;
+  }
+  /* pbrt's test is strict (d < R): lift R off the farthest passing point. */
+  return sqrt(m) * (1 + 1e-12);
+}
+
+static size_t count_excluded(const cfit *f, double s, double R) {
+  size_t c = 0;
+  double R2 = R * R;
+  for (size_t i = 0; i < f->n; i++) {
+    if (f->pass[i] || f->excluded[i]) continue;
+    double dy = f->py[i] - s * f->r[i];
+    if (f->px[i] * f->px[i] + dy * dy >= R2) c++;
+  }
+  return c;
+}
+
+/* Polish problem: a soft misclassification count. Residual j belongs to
+ * sample idx_j and circle c_j: sigma((d - R) / tau) - target, with target 0
+ * for a passing sample (inside) and 1 for a failing one; sigma is the
+ * logistic function and tau half a sample spacing, so only samples near the
+ * edge pull, and the edge settles midway between passing and failing ones. */
+typedef struct polish_ctx {
+  const cfit *f;
+  size_t m, nc;
+  const size_t *idx, *circ;
+  double tau;
+} polish_ctx;
+
+static int polish_fn(const double *x, double *res, double *jac, void *ctx) {
+  const polish_ctx *p = ctx;
+  size_t np = 2 * p->nc;
+  for (size_t j = 0; j < p->m; j++) {
+    size_t i = p->idx[j], c = p->circ[j];
+    double R = x[2 * c], s = x[2 * c + 1];
+    double dy = p->f->py[i] - s * p->f->r[i];
+    double d = sqrt(p->f->px[i] * p->f->px[i] + dy * dy);
+    double sg = 1 / (1 + exp(-(d - R) / p->tau));
+    res[j] = sg - (p->f->pass[i] ? 0.0 : 1.0);
+    if (jac) {
+      double *row = jac + j * np, ds = sg * (1 - sg) / p->tau;
+      memset(row, 0, np * sizeof *row);
+      row[2 * c] = -ds;
+      row[2 * c + 1] = d > 0 ? -ds * p->f->r[i] * dy / d : 0;
+    }
+  }
+  return 0;
+}
+
+static size_t misclassified(const cfit *f, const double *R, const double *s, size_t nc) {
+  circles c = {.n = nc, .R = (double *)R, .s = (double *)s};
+  size_t e = 0;
+  for (size_t i = 0; i < f->n; i++)
+    e += (circles_classify(&c, f->r[i], f->px[i], f->py[i]) == RTF_RAYPASS_PASS) != f->pass[i];
+  return e;
+}
+
+/* Select boundary samples for each circle; returns the count (idx, circ have room for f->n). */
+static size_t select_boundary(const cfit *f, const double *x, size_t nc, double band, size_t *idx,
+                              size_t *circ) {
+  size_t m = 0;
+  for (size_t i = 0; i < f->n; i++) {
+    /* margin of sample i to each circle: d - R (negative inside) */
+    size_t best = 0, nout = 0, out = 0;
+    double bm = -INFINITY;
+    for (size_t c = 0; c < nc; c++) {
+      double dy = f->py[i] - x[2 * c + 1] * f->r[i];
+      double g = sqrt(f->px[i] * f->px[i] + dy * dy) - x[2 * c];
+      if (g > bm) bm = g, best = c;
+      if (g >= 0) nout++, out = c;
+    }
+    if (f->pass[i]) {
+      if (bm > -band) idx[m] = i, circ[m++] = best;
+    } else if (nout == 1 && bm < band) {
+      idx[m] = i, circ[m++] = out;
+    }
+  }
+  return m;
+}
+
+static int circles_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o, void **state,
+                       rtf_error *err) {
+  if (s->fail_has_no_position)
+    return rtf_error_set(err, RTF_EUNSUPPORTED,
+                         "circles: failed samples carry no position (a Zemax dump); circles need "
+                         "them: use minimalellipse or nnmask");
+  if (!(o->circles_s_max > o->circles_s_min) || o->circles_max == 0 ||
+      !(o->circles_min_gain >= 0))
+    return rtf_error_set(err, RTF_EINVAL, "circles: bad options (s in [%g, %g], max %zu, gain %g)",
+                         o->circles_s_min, o->circles_s_max, o->circles_max, o->circles_min_gain);
+  cfit f = {.n = s->n, .r = s->r, .px = s->px, .py = s->py, .pass = s->pass};
+  size_t npass = 0;
+  for (size_t i = 0; i < s->n; i++) npass += s->pass[i];
+  f.nfail = s->n - npass;
+  if (npass == 0) return rtf_error_set(err, RTF_EINVAL, "circles: no passing sample to enclose");
+
+  int st = RTF_OK;
+  rp_pt *pts = rtf_malloc_array(npass, sizeof *pts);
+  rp_pt *hull = rtf_malloc_array(2 * npass + 2, sizeof *hull);
+  f.hr = rtf_malloc_array(3 * (2 * npass + 2), sizeof(double));
+  f.excluded = rtf_calloc(s->n, 1);
+  size_t *count = rtf_malloc_array(RP_S_STEPS + 1, sizeof *count);
+  size_t *idx = rtf_malloc_array(s->n, sizeof *idx), *circ = rtf_malloc_array(s->n, sizeof *circ);
+  double *x = rtf_malloc_array(2 * o->circles_max, sizeof *x);
+  double *xg = rtf_malloc_array(2 * o->circles_max, sizeof *xg);
+  circles *c = NULL;
+  if (!pts || !hull || !f.hr || !f.excluded || !count || !idx || !circ || !x || !xg) {
+    st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory (%zu samples)", s->n);
+    goto done;
+  }
+  f.hx = f.hr + 2 * npass + 2;
+  f.hy = f.hx + 2 * npass + 2;
+
+  /* Hull vertices per height, and the sample spacing (median over heights
+   * of sqrt(bounding-box area / samples)). */
+  double *spacing = (double *)idx; /* borrow: idx is not used until the polish */
+  size_t nsp = 0;
+  for (size_t k = 0; k < s->nheights; k++) {
+    size_t n = 0, nall = 0;
+    double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
+    for (size_t i = 0; i < s->n; i++) {
+      if (s->height_index[i] != k) continue;
+      nall++;
+      x0 = fmin(x0, s->px[i]), x1 = fmax(x1, s->px[i]);
+      y0 = fmin(y0, s->py[i]), y1 = fmax(y1, s->py[i]);
+      if (s->pass[i]) pts[n++] = (rp_pt){s->px[i], s->py[i]};
+    }
+    size_t m = n <= 2 ? n : rp_hull(pts, n, hull);
+    const rp_pt *src = n <= 2 ? pts : hull;
+    for (size_t j = 0; j < m; j++) {
+      f.hr[f.nh] = s->heights[k];
+      f.hx[f.nh] = src[j].x;
+      f.hy[f.nh++] = src[j].y;
+    }
+    if (nall > 1 && (x1 - x0) * (y1 - y0) > 0) spacing[nsp++] = sqrt((x1 - x0) * (y1 - y0) / nall);
+  }
+  double h = 0;
+  if (nsp) {
+    /* median by insertion sort: one value per height */
+    for (size_t i = 1; i < nsp; i++)
+      for (size_t j = i; j > 0 && spacing[j - 1] > spacing[j]; j--) {
+        double t = spacing[j];
+        spacing[j] = spacing[j - 1];
+        spacing[j - 1] = t;
+      }
+    h = spacing[nsp / 2];
+  }
+
+  /* 1. greedy */
+  size_t nc = 0;
+  size_t min_gain = (size_t)ceil(o->circles_min_gain * (double)f.nfail);
+  if (min_gain < 1) min_gain = 1;
+  double ds = (o->circles_s_max - o->circles_s_min) / RP_S_STEPS;
+  while (nc < o->circles_max) {
+    size_t best = 0, bi = 0;
+    for (size_t j = 0; j <= RP_S_STEPS; j++) {
+      double sj = o->circles_s_min + ds * (double)j;
+      count[j] = count_excluded(&f, sj, tight_radius(&f, sj));
+      if (count[j] > best) best = count[j], bi = j;
+    }
+    if (nc > 0 && best < min_gain) break;
+    if (best == 0) {
+      /* nothing to exclude (every sample passes): the smallest enclosing circle */
+      double rb = INFINITY;
+      for (size_t j = 0; j <= RP_S_STEPS; j++) {
+        double R = tight_radius(&f, o->circles_s_min + ds * (double)j);
+        if (R < rb) rb = R, bi = j;
+      }
+    } else {
+      size_t e = bi;
+      while (e + 1 <= RP_S_STEPS && count[e + 1] == best) e++;
+      bi = (bi + e) / 2;
+    }
+    double sj = o->circles_s_min + ds * (double)bi, R = tight_radius(&f, sj);
+    x[2 * nc] = R;
+    x[2 * nc + 1] = sj;
+    nc++;
+    double R2 = R * R;
+    for (size_t i = 0; i < s->n; i++) {
+      if (s->pass[i] || f.excluded[i]) continue;
+      double dy = s->py[i] - sj * s->r[i];
+      if (s->px[i] * s->px[i] + dy * dy >= R2) f.excluded[i] = 1;
+    }
+    if (best == 0) break;
+  }
+  memcpy(xg, x, 2 * nc * sizeof *x);
+
+  /* 2. polish */
+  int polish = POLISH_NONE;
+  if (o->circles_polish && f.nfail > 0) {
+    rtf_nlls_options no;
+    rtf_nlls_options_default(&no);
+    no.max_iterations = o->circles_polish_iterations;
+    double band = RP_BAND_SPACINGS * (h > 0 ? h : 1e-3);
+    double *lo = rtf_malloc_array(2 * nc, sizeof *lo);
+    if (!lo) {
+      st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory");
+      goto done;
+    }
+    for (size_t j = 0; j < nc; j++) lo[2 * j] = 1e-9, lo[2 * j + 1] = -INFINITY;
+    polish = POLISH_CONVERGED;
+    for (int round = 0; round < RP_POLISH_ROUNDS; round++) {
+      size_t m = select_boundary(&f, x, nc, band, idx, circ);
+      if (m < 2 * nc) break;
+      polish_ctx pc = {.f = &f, .m = m, .nc = nc, .idx = idx, .circ = circ, .tau = 0.5 * band / RP_BAND_SPACINGS};
+      rtf_nlls_problem pb = {.m = m, .p = 2 * nc, .fn = polish_fn, .ctx = &pc, .has_jacobian = 1,
+                             .lower = lo};
+      rtf_nlls_summary sum;
+      int ps = rtf_nlls_solve(&pb, &no, x, &sum, NULL);
+      if (ps == RTF_ENOMEM) {
+        rtf_free(lo);
+        st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory in the polish");
+        goto done;
+      }
+      if (ps != RTF_OK) {
+        polish = sum.usable && ps == RTF_ENOCONV && sum.termination == RTF_NLLS_NO_CONVERGENCE
+                     ? POLISH_UNCONVERGED
+                     : POLISH_FAILED;
+        if (polish == POLISH_FAILED) memcpy(x, xg, 2 * nc * sizeof *x);
+        break;
+      }
+    }
+    rtf_free(lo);
+  }
+
+  c = circles_alloc(nc);
+  if (!c) {
+    st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory");
+    goto done;
+  }
+  for (size_t j = 0; j < nc; j++) c->R[j] = x[2 * j], c->s[j] = x[2 * j + 1];
+  {
+    double *gR = rtf_malloc_array(2 * nc, sizeof *gR);
+    if (!gR) {
+      st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory");
+      goto done;
+    }
+    for (size_t j = 0; j < nc; j++) gR[j] = xg[2 * j], gR[nc + j] = xg[2 * j + 1];
+    if (polish != POLISH_NONE && polish != POLISH_FAILED &&
+        misclassified(&f, c->R, c->s, nc) > misclassified(&f, gR, gR + nc, nc)) {
+      memcpy(c->R, gR, nc * sizeof *gR);
+      memcpy(c->s, gR + nc, nc * sizeof *gR);
+      polish = POLISH_FAILED;
+    }
+    rtf_free(gR);
+  }
+  /* Never worse than the greedy circles on the training samples (above). */
+  c->polish = polish;
+  c->max_height = s->heights[s->nheights - 1];
+  *state = c;
+  c = NULL;
+done:
+  circles_free(c);
+  rtf_free(pts), rtf_free(hull), rtf_free(f.hr), rtf_free(f.excluded), rtf_free(count);
+  rtf_free(idx), rtf_free(circ), rtf_free(x), rtf_free(xg);
+  return st;
+}
+
+/* ---- parameters, stop, JSON ---- */
+
+static int circles_check(const circles *c, rtf_error *err) {
+  if (c->n == 0) return rtf_error_set(err, RTF_EINVAL, "circles: no circle");
+  for (size_t i = 0; i < c->n; i++)
+    if (!(c->R[i] > 0) || !isfinite(c->R[i]) || !isfinite(c->s[i]))
+      return rtf_error_set(err, RTF_EINVAL,
+                           "circles: circle %zu: radius %g must be positive, sensitivity %g finite",
+                           i, c->R[i], c->s[i]);
+  return RTF_OK;
+}
+
+int rtf_raypass_circles_new(size_t n, const double *radii, const double *sensitivities,
+                            double plane_distance, rtf_raypass **rp, rtf_error *err) {
+  if (!(plane_distance > 0) || !isfinite(plane_distance))
+    return rtf_error_set(err, RTF_EINVAL, "circles: plane distance %g must be positive",
+                         plane_distance);
+  if (n == 0) return rtf_error_set(err, RTF_EINVAL, "circles: no circle");
+  circles *c = circles_alloc(n);
+  if (!c) return rtf_error_set(err, RTF_ENOMEM, "circles: out of memory");
+  memcpy(c->R, radii, n * sizeof(double));
+  memcpy(c->s, sensitivities, n * sizeof(double));
+  int st = circles_check(c, err);
+  if (st) {
+    circles_free(c);
+    return st;
+  }
+  return rp_wrap(&rtf_raypass_circles, c, plane_distance, rp, err);
+}
+
+size_t rtf_raypass_circles_count(const rtf_raypass *rp) {
+  return rp->method == &rtf_raypass_circles ? ((const circles *)rp->state)->n : 0;
+}
+
+int rtf_raypass_circles_get(const rtf_raypass *rp, size_t i, double *radius, double *sensitivity) {
+  if (i >= rtf_raypass_circles_count(rp)) return RTF_EINVAL;
+  const circles *c = rp->state;
+  if (radius) *radius = c->R[i];
+  if (sensitivity) *sensitivity = c->s[i];
+  return RTF_OK;
+}
+
+size_t rtf_raypass_circles_stop_index(const rtf_raypass *rp) {
+  size_t n = rtf_raypass_circles_count(rp), b = 0;
+  const circles *c = rp->state;
+  for (size_t i = 1; i < n; i++)
+    if (c->R[i] < c->R[b]) b = i;
+  return b;
+}
+
+int rtf_raypass_circles_scale(rtf_raypass *rp, size_t i, double factor, rtf_error *err) {
+  size_t n = rtf_raypass_circles_count(rp);
+  if (n == 0) return rtf_error_set(err, RTF_EINVAL, "raypass: %s is not a circles model",
+                                   rp->method->name);
+  if (i >= n) return rtf_error_set(err, RTF_EINVAL, "circles: circle %zu of %zu", i, n);
+  if (!(factor > 0) || !isfinite(factor))
+    return rtf_error_set(err, RTF_EINVAL, "circles: scale factor %g must be positive", factor);
+  ((circles *)rp->state)->R[i] *= factor;
+  return RTF_OK;
+}
+
+int rtf_raypass_circles_scale_stop(rtf_raypass *rp, double factor, rtf_error *err) {
+  if (rtf_raypass_circles_count(rp) == 0)
+    return rtf_error_set(err, RTF_EINVAL, "raypass: %s is not a circles model", rp->method->name);
+  return rtf_raypass_circles_scale(rp, rtf_raypass_circles_stop_index(rp), factor, err);
+}
+
+static int circles_from_json(const json_t *obj, void **state, rtf_error *err) {
+  double *R = NULL, *s = NULL;
+  size_t nr = 0, ns = 0;
+  int st = rp_json_doubles(obj, "radii", &R, &nr, err);
+  if (!st) st = rp_json_doubles(obj, "sensitivities", &s, &ns, err);
+  if (!st && nr != ns)
+    st = rtf_error_set(err, RTF_EPARSE, "raypass.sensitivities: %zu values, radii has %zu", ns, nr);
+  if (!st && nr == 0) st = rtf_error_set(err, RTF_EPARSE, "raypass.radii: empty");
+  circles *c = NULL;
+  if (!st && !(c = circles_alloc(nr))) st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory");
+  if (!st) {
+    memcpy(c->R, R, nr * sizeof *R);
+    memcpy(c->s, s, nr * sizeof *s);
+    if (circles_check(c, err)) {
+      st = RTF_EPARSE;
+      rtf_error_prefix(err, "raypass");
+      if (err) err->status = st;
+    }
+    const char *pn = json_string_value(json_object_get(obj, "polish"));
+    for (int j = 0; pn && j < 4; j++)
+      if (strcmp(pn, polish_names[j]) == 0) c->polish = j;
+  }
+  rtf_free(R);
+  rtf_free(s);
+  if (st) {
+    circles_free(c);
+    return st;
+  }
+  *state = c;
+  return RTF_OK;
+}
+
+static int circles_to_json(const void *p, json_t *obj, rtf_error *err) {
+  const circles *c = p;
+  int st = rp_json_set_doubles(obj, "radii", c->R, c->n, err);
+  if (!st) st = rp_json_set_doubles(obj, "sensitivities", c->s, c->n, err);
+  if (!st && c->polish != POLISH_NONE &&
+      json_object_set_new(obj, "polish", json_string(polish_names[c->polish])) != 0)
+    st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory");
+  return st;
+}
+
+const char *rtf_raypass_circles_polish(const rtf_raypass *rp) {
+  if (rtf_raypass_circles_count(rp) == 0) return NULL;
+  return polish_names[((const circles *)rp->state)->polish];
+}
+
+static const char *circles_height_status(const void *p, size_t k) {
+  (void)p, (void)k;
+  return NULL;
+}
+
+const rtf_raypass_method rtf_raypass_circles = {
+    .name = "circles",
+    .fit = circles_fit,
+    .from_json = circles_from_json,
+    .to_json = circles_to_json,
+    .classify = circles_classify,
+    .bounds = circles_bounds,
+    .nparams = circles_nparams,
+    .size_bytes = circles_size,
+    .max_height = circles_max_height,
+    .height_status = circles_height_status,
+    .free = circles_free,
+};

@@ -1,0 +1,51 @@
+/* raypass_impl.h: what the three ray-pass methods share privately: the method
+ * table behind rtf_raypass_method and small JSON helpers. Each method keeps its
+ * own state; the rtf_raypass wrapper owns it and never looks inside. */
+#ifndef RTF_RAYPASS_IMPL_H
+#define RTF_RAYPASS_IMPL_H
+
+#include "raypass.h"
+
+struct rtf_raypass_method {
+  const char *name; /* JSON "method" */
+  int (*fit)(const rtf_raypass_samples *s, const rtf_raypass_options *o, void **state,
+             rtf_error *err);
+  /* obj is the raypass object; the wrapper has read intersectPlaneDistance. */
+  int (*from_json)(const json_t *obj, void **state, rtf_error *err);
+  /* Add the method's keys (not "method", not "intersectPlaneDistance"). */
+  int (*to_json)(const void *state, json_t *obj, rtf_error *err);
+  int (*classify)(const void *state, double r, double px, double py);
+  int (*bounds)(const void *state, double r, double box[4]);
+  size_t (*nparams)(const void *state);
+  size_t (*size_bytes)(const void *state);
+  double (*max_height)(const void *state);
+  /* Optional (NULL): per-height fit status. */
+  const char *(*height_status)(const void *state, size_t k);
+  void (*free)(void *state);
+};
+
+struct rtf_raypass {
+  const rtf_raypass_method *method;
+  void *state;
+  double plane_distance;
+};
+
+/* Wrap a method state (taken over, freed on failure). */
+int rp_wrap(const rtf_raypass_method *m, void *state, double plane_distance, rtf_raypass **rp,
+            rtf_error *err);
+
+/* Read obj[key] as an array of numbers (integers accepted) into a new array
+ * (rtf_free); *n gets its length. RTF_EPARSE naming the key otherwise. */
+int rp_json_doubles(const json_t *obj, const char *key, double **out, size_t *n, rtf_error *err);
+/* Append obj[key] = array of n reals. */
+int rp_json_set_doubles(json_t *obj, const char *key, const double *v, size_t n, rtf_error *err);
+
+typedef struct rp_pt {
+  double x, y;
+} rp_pt;
+
+/* Convex hull of p (n points, reordered) into h (room for 2 n), by the
+ * monotone chain; returns the vertex count, collinear points dropped. */
+size_t rp_hull(rp_pt *p, size_t n, rp_pt *h);
+
+#endif

@@ -1,0 +1,664 @@
+/* test_raypass.c: the three ray-pass methods against planted shapes (an
+ * ellipse, circles of the paper's Petzval values, a non-convex region), pbrt's
+ * query semantics, degenerate training sets, the paper's two RTF files, JSON
+ * round trips and allocation failures. */
+#include <jansson.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "alloc.h"
+#include "raypass.h"
+#include "tcheck.h"
+
+/* ---- synthetic samples ---- */
+
+typedef int (*region_fn)(double r, double px, double py, const void *ctx);
+
+typedef struct samples {
+  rtf_raypass_samples s;
+  double *r, *px, *py, *heights;
+  uint8_t *pass;
+  size_t *hi;
+} samples;
+
+/* Polar grid of `rings` rings (18 k points on ring k, as the paper samples the
+ * pupil) of radius `rad` around (0, cy0 + cy1 r) at each height. */
+static void make_samples(samples *d, size_t nh, const double *heights, size_t rings, double rad,
+                         double cy0, double cy1, region_fn f, const void *ctx) {
+  size_t per = 1;
+  for (size_t k = 1; k <= rings; k++) per += 18 * k;
+  size_t n = per * nh;
+  d->r = malloc(n * sizeof(double));
+  d->px = malloc(n * sizeof(double));
+  d->py = malloc(n * sizeof(double));
+  d->pass = malloc(n);
+  d->hi = malloc(n * sizeof(size_t));
+  d->heights = malloc(nh * sizeof(double));
+  memcpy(d->heights, heights, nh * sizeof(double));
+  size_t i = 0;
+  for (size_t h = 0; h < nh; h++) {
+    double r = heights[h], cy = cy0 + cy1 * r;
+    for (size_t k = 0; k <= rings; k++) {
+      size_t na = k == 0 ? 1 : 18 * k;
+      for (size_t a = 0; a < na; a++) {
+        double rho = rad * (double)k / (double)rings, phi = 2 * M_PI * (double)a / (double)na;
+        d->r[i] = r;
+        d->px[i] = rho * cos(phi);
+        d->py[i] = cy + rho * sin(phi);
+        d->pass[i] = (uint8_t)f(r, d->px[i], d->py[i], ctx);
+        d->hi[i] = h;
+        i++;
+      }
+    }
+  }
+  d->s = (rtf_raypass_samples){.n = n, .r = d->r, .px = d->px, .py = d->py, .pass = d->pass,
+                               .height_index = d->hi, .nheights = nh, .heights = d->heights,
+                               .plane_distance = 17};
+}
+
+static void free_samples(samples *d) {
+  free(d->r), free(d->px), free(d->py), free(d->pass), free(d->hi), free(d->heights);
+}
+
+typedef struct circ3 {
+  size_t n;
+  double R[4], s[4];
+} circ3;
+
+static int in_circles(double r, double px, double py, const void *ctx) {
+  const circ3 *c = ctx;
+  for (size_t i = 0; i < c->n; i++) {
+    double dy = py - c->s[i] * r;
+    if (!(sqrt(px * px + dy * dy) < c->R[i])) return 0;
+  }
+  return 1;
+}
+
+/* The paper's Petzval circles (Appendix A; the reference file's values). */
+static const circ3 petzval = {3, {5.74, 42.67, 9.65}, {0.7154, -1.6999, 0.3048}};
+
+typedef struct ell {
+  double rx, ry, cy0, cy1;
+} ell;
+
+/* ---- ellipses ---- */
+
+START_TEST(ellipse_recovers_boundary_points) {
+  /* 72 points on the boundary of a known ellipse per height: its own minimum
+   * enclosing ellipse. */
+  const ell e = {3.0, 2.0, 1.0, 0.5};
+  double heights[3] = {0, 1, 2};
+  size_t n = 3 * 72;
+  double r[216], px[216], py[216];
+  uint8_t pass[216];
+  size_t hi[216];
+  for (size_t i = 0; i < n; i++) {
+    size_t k = i / 72;
+    double phi = 2 * M_PI * (double)(i % 72) / 72;
+    r[i] = heights[k], hi[i] = k, pass[i] = 1;
+    px[i] = e.rx * cos(phi);
+    py[i] = e.cy0 + e.cy1 * r[i] + e.ry * sin(phi);
+  }
+  rtf_raypass_samples s = {.n = n, .r = r, .px = px, .py = py, .pass = pass, .height_index = hi,
+                           .nheights = 3, .heights = heights, .plane_distance = 17};
+  rtf_raypass_options o;
+  rtf_raypass_options_default(&o);
+  o.ellipse_tolerance = 1e-9;
+  rtf_raypass *rp;
+  rtf_error err;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &s, &o, &rp, &err), RTF_OK);
+  json_t *j;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &err), RTF_OK);
+  for (size_t k = 0; k < 3; k++) {
+    /* Tolerance 1e-9 in the quadratic form: radii to ~1e-9 relative; 1e-6
+     * leaves room for the final scaling by the farthest point. */
+    ck_assert_double_eq_tol(json_real_value(json_array_get(json_object_get(j, "radiiX"), k)), 3.0, 1e-6);
+    ck_assert_double_eq_tol(json_real_value(json_array_get(json_object_get(j, "radiiY"), k)), 2.0, 1e-6);
+    ck_assert_double_eq_tol(json_real_value(json_array_get(json_object_get(j, "centersY"), k)),
+                            1.0 + 0.5 * heights[k], 1e-6);
+    ck_assert(json_real_value(json_array_get(json_object_get(j, "centersX"), k)) == 0.0);
+    ck_assert_str_eq(rtf_raypass_height_status(rp, k), "khachiyan");
+  }
+  json_decref(j);
+  rtf_raypass_free(rp);
+
+  /* The default tolerance 0.01: the area is within about 1 % of the minimum. */
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &s, NULL, &rp, &err), RTF_OK);
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &err), RTF_OK);
+  double ax = json_real_value(json_array_get(json_object_get(j, "radiiX"), 1));
+  double ay = json_real_value(json_array_get(json_object_get(j, "radiiY"), 1));
+  ck_assert(ax * ay >= 6.0 * (1 - 1e-12));
+  ck_assert(ax * ay <= 6.0 * 1.02);
+  json_decref(j);
+  rtf_raypass_free(rp);
+}
+END_TEST
+
+START_TEST(ellipse_contains_every_training_point) {
+  /* Passing region: a circle intersection (not an ellipse), polar samples. */
+  double heights[5] = {0, 2, 4, 6, 8};
+  samples d;
+  make_samples(&d, 5, heights, 20, 8, 0, 0.6, in_circles, &petzval);
+  rtf_raypass *rp;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &d.s, NULL, &rp, NULL), RTF_OK);
+  size_t inside = 0, npass = 0;
+  for (size_t i = 0; i < d.s.n; i++)
+    if (d.pass[i]) {
+      npass++;
+      inside += rtf_raypass_pass(rp, d.r[i], d.px[i], d.py[i]);
+    }
+  ck_assert_uint_eq(inside, npass);
+  ck_assert_uint_eq(rtf_raypass_fallbacks(rp), 0);
+  ck_assert_uint_eq(rtf_raypass_nparams(rp), 25);
+  ck_assert_uint_eq(rtf_raypass_size_bytes(rp), 25 * sizeof(double));
+  ck_assert_str_eq(rtf_raypass_method_name(rp), "minimalellipse");
+  ck_assert(rtf_raypass_max_height(rp) == 8);
+  rtf_raypass_free(rp);
+  free_samples(&d);
+}
+END_TEST
+
+START_TEST(ellipse_pbrt_semantics) {
+  /* positions 1, 2: below 1 the first ellipse, between them linear, beyond
+   * 2 nothing (pbrt returns false; classify says refused). */
+  double pos[2] = {1, 2}, rx[2] = {2, 4}, ry[2] = {1, 3}, cx[2] = {0, 0}, cy[2] = {0, 2};
+  rtf_raypass *rp;
+  ck_assert_int_eq(rtf_raypass_ellipse_new(2, pos, rx, ry, cx, cy, 17, &rp, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 0.0, 1.99, 0), RTF_RAYPASS_PASS);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 0.0, 2.01, 0), RTF_RAYPASS_FAIL);
+  /* at 1.5: rx 3, ry 2, cy 1; the boundary itself passes (<= 1) */
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1.5, 3.0, 1.0), RTF_RAYPASS_PASS);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1.5, 3.01, 1.0), RTF_RAYPASS_FAIL);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1.5, 0, 2.99), RTF_RAYPASS_PASS);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 2.0, 0, 4.99), RTF_RAYPASS_PASS);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 2.0001, 0, 2), RTF_RAYPASS_REFUSED);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 2.0001, 0, 2), 0);
+  ck_assert_int_eq(rtf_raypass_classify(rp, -1, 0, 0), RTF_RAYPASS_REFUSED);
+  double box[4];
+  ck_assert_int_eq(rtf_raypass_bounds(rp, 1.5, box), 1);
+  ck_assert(box[0] == -3 && box[1] == 3 && box[2] == -1 && box[3] == 3);
+  ck_assert_int_eq(rtf_raypass_bounds(rp, 3, box), 0);
+  /* batch agrees with single queries */
+  double qr[3] = {0, 1.5, 5}, qx[3] = {1.99, 3.01, 0}, qy[3] = {0, 1, 0};
+  uint8_t out[3];
+  rtf_raypass_classify_batch(rp, 3, qr, qx, qy, out);
+  ck_assert(out[0] == RTF_RAYPASS_PASS && out[1] == RTF_RAYPASS_FAIL && out[2] == RTF_RAYPASS_REFUSED);
+  rtf_raypass_free(rp);
+  rtf_error e;
+  pos[1] = 0.5;
+  ck_assert_int_eq(rtf_raypass_ellipse_new(2, pos, rx, ry, cx, cy, 17, &rp, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "increase"));
+}
+END_TEST
+
+START_TEST(ellipse_degenerate_heights) {
+  /* height 0: one passing point; height 1: collinear passing points; height
+   * 2: none pass. */
+  double heights[3] = {0, 1, 2};
+  double r[9] = {0, 0, 0, 1, 1, 1, 2, 2, 2};
+  double px[9] = {0, 5, -5, -1, 0, 1, 0, 1, 2};
+  double py[9] = {0.5, 5, 5, 3, 3, 3, 0, 0, 0};
+  uint8_t pass[9] = {1, 0, 0, 1, 1, 1, 0, 0, 0};
+  size_t hi[9] = {0, 0, 0, 1, 1, 1, 2, 2, 2};
+  rtf_raypass_samples s = {.n = 9, .r = r, .px = px, .py = py, .pass = pass, .height_index = hi,
+                           .nheights = 3, .heights = heights, .plane_distance = 17};
+  rtf_raypass *rp;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &s, NULL, &rp, NULL), RTF_OK);
+  ck_assert_str_eq(rtf_raypass_height_status(rp, 0), "degenerate");
+  ck_assert_str_eq(rtf_raypass_height_status(rp, 1), "degenerate");
+  ck_assert_str_eq(rtf_raypass_height_status(rp, 2), "empty");
+  ck_assert_ptr_null(rtf_raypass_height_status(rp, 3));
+  ck_assert_uint_eq(rtf_raypass_fallbacks(rp), 3);
+  /* the single point passes, 1 um away does not */
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 0.5), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 0.501), 0);
+  /* the segment passes along its length, not off it */
+  ck_assert_int_eq(rtf_raypass_pass(rp, 1, 0.7, 3), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 1, 1.0, 3), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 1, 0.5, 3.01), 0);
+  /* nothing at the empty height */
+  ck_assert_int_eq(rtf_raypass_pass(rp, 2, 0, 0), 0);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 2, 0, 3), 0);
+  /* the fallback is recorded in the JSON */
+  json_t *j;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, NULL), RTF_OK);
+  ck_assert_str_eq(json_string_value(json_array_get(json_object_get(j, "fitStatus"), 2)), "empty");
+  rtf_raypass *back;
+  ck_assert_int_eq(rtf_raypass_from_json(j, &back, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_raypass_fallbacks(back), 3);
+  json_decref(j);
+  rtf_raypass_free(back);
+  rtf_raypass_free(rp);
+}
+END_TEST
+
+/* ---- circles ---- */
+
+START_TEST(circles_recover_planted) {
+  double heights[21];
+  for (int k = 0; k <= 20; k++) heights[k] = k;
+  samples d;
+  /* 40 rings over a radius of 16 mm: 0.4 mm between rings */
+  make_samples(&d, 21, heights, 40, 16, 0, 0.5, in_circles, &petzval);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_circles, &d.s, NULL, &rp, &e), RTF_OK);
+  ck_assert_uint_eq(rtf_raypass_circles_count(rp), 3);
+  ck_assert_str_eq(rtf_raypass_circles_polish(rp), "converged");
+  for (size_t i = 0; i < 3; i++) {
+    double R, s;
+    ck_assert_int_eq(rtf_raypass_circles_get(rp, i, &R, &s), RTF_OK);
+    size_t j = 0;
+    while (j < 3 && fabs(petzval.R[j] - R) > 0.5) j++;
+    ck_assert_uint_lt(j, 3);
+    /* An edge is known only between the last passing and the first failing
+     * sample, 0.4 mm apart across rings: the stop, which binds everywhere,
+     * to 0.05 mm in R and 0.005 in s (0.1 mm over r = 20 mm); the 9.65 mm
+     * circle binds a shorter arc: 0.15 and 0.015. The 42.67 mm circle
+     * shows only as the top edge R + s r at r >= 13 mm, which fixes that
+     * sum, not R and s apart (they trade as dR = -r ds): 0.8 and 0.05. */
+    double tr = j == 0 ? 0.05 : j == 2 ? 0.15 : 0.8, ts = j == 0 ? 0.005 : j == 2 ? 0.015 : 0.05;
+    ck_assert_double_eq_tol(R, petzval.R[j], tr);
+    ck_assert_double_eq_tol(s, petzval.s[j], ts);
+  }
+  size_t wrong = 0;
+  for (size_t i = 0; i < d.s.n; i++)
+    wrong += (size_t)rtf_raypass_pass(rp, d.r[i], d.px[i], d.py[i]) != d.pass[i];
+  /* only samples within a fraction of the spacing of an edge can be wrong */
+  ck_assert(wrong < d.s.n / 200);
+  /* the top edge at r = 20 from the big circle, where it binds */
+  double R1, s1;
+  for (size_t i = 0; i < 3; i++) {
+    rtf_raypass_circles_get(rp, i, &R1, &s1);
+    if (R1 > 30) ck_assert_double_eq_tol(R1 + 20 * s1, 42.67 - 20 * 1.6999, 0.1);
+  }
+  /* the stop is the circle that bounds the on-axis beam: 5.74 mm */
+  double Rs;
+  rtf_raypass_circles_get(rp, rtf_raypass_circles_stop_index(rp), &Rs, NULL);
+  ck_assert_double_eq_tol(Rs, 5.74, 0.05);
+  rtf_raypass_free(rp);
+  free_samples(&d);
+}
+END_TEST
+
+START_TEST(circles_reference_file_and_stop) {
+  json_error_t je;
+  json_t *root = json_load_file(
+      tcheck_reference("rtf-json/petzval-5mminput-zemax-poly8-circles-raytransfer.json"), 0, &je);
+  ck_assert_ptr_nonnull(root);
+  json_t *obj = json_object_get(json_array_get(json_object_get(root, "polynomials"), 0), "passnopass");
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_from_json(obj, &rp, &e), RTF_OK);
+  ck_assert_str_eq(rtf_raypass_method_name(rp), "circles");
+  ck_assert_uint_eq(rtf_raypass_circles_count(rp), 3);
+  ck_assert(rtf_raypass_plane_distance(rp) == 17);
+  double R, s;
+  rtf_raypass_circles_get(rp, 1, &R, &s);
+  ck_assert(R == 42.67 && s == -1.6999);
+  /* on axis only the 5.74 mm circle matters */
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 5.7), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 5.75), 0);
+  /* at r = 20 the big circle's top edge is -34.0 + 42.67 = 8.672 */
+  ck_assert_int_eq(rtf_raypass_pass(rp, 20, 0, 8.6), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 20, 0, 8.7), 0);
+  ck_assert(isinf(rtf_raypass_max_height(rp)));
+  double box[4];
+  ck_assert_int_eq(rtf_raypass_bounds(rp, 20, box), 1);
+  ck_assert_double_eq_tol(box[3], -20 * 1.6999 + 42.67, 1e-12);
+  ck_assert_double_eq_tol(box[2], 20 * 0.7154 - 5.74, 1e-12);
+  /* the stop is the 5.74 mm circle; halving it halves only that radius */
+  ck_assert_uint_eq(rtf_raypass_circles_stop_index(rp), 0);
+  ck_assert_int_eq(rtf_raypass_circles_scale_stop(rp, 0.5, &e), RTF_OK);
+  rtf_raypass_circles_get(rp, 0, &R, &s);
+  ck_assert(R == 2.87 && s == 0.7154);
+  rtf_raypass_circles_get(rp, 2, &R, NULL);
+  ck_assert(R == 9.65);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 2.8), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 2.9), 0);
+  ck_assert_int_eq(rtf_raypass_circles_scale_stop(rp, -1, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_raypass_circles_scale(rp, 3, 2, &e), RTF_EINVAL);
+  rtf_raypass_free(rp);
+  json_decref(root);
+}
+END_TEST
+
+START_TEST(circles_refuse_and_fall_back) {
+  double heights[3] = {0, 5, 10};
+  samples d;
+  make_samples(&d, 3, heights, 12, 12, 0, 0.5, in_circles, &petzval);
+  rtf_raypass *rp;
+  rtf_error e;
+  /* a Zemax dump has no positions for failed rays */
+  d.s.fail_has_no_position = 1;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_circles, &d.s, NULL, &rp, &e), RTF_EUNSUPPORTED);
+  ck_assert_ptr_nonnull(strstr(e.msg, "no position"));
+  d.s.fail_has_no_position = 0;
+  /* Ceres allowed no iteration: the polish cannot converge; the model is
+   * still valid, and says so */
+  rtf_raypass_options o;
+  rtf_raypass_options_default(&o);
+  o.circles_polish_iterations = 0;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_circles, &d.s, &o, &rp, &e), RTF_OK);
+  const char *pol = rtf_raypass_circles_polish(rp);
+  ck_assert(strcmp(pol, "unconverged") == 0 || strcmp(pol, "failed") == 0);
+  json_t *j;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
+  ck_assert_str_eq(json_string_value(json_object_get(j, "polish")), pol);
+  json_decref(j);
+  rtf_raypass_free(rp);
+  /* all samples pass: one circle, the smallest enclosing one */
+  for (size_t i = 0; i < d.s.n; i++) d.pass[i] = 1;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_circles, &d.s, NULL, &rp, &e), RTF_OK);
+  ck_assert_uint_eq(rtf_raypass_circles_count(rp), 1);
+  for (size_t i = 0; i < d.s.n; i++) ck_assert(rtf_raypass_pass(rp, d.r[i], d.px[i], d.py[i]));
+  rtf_raypass_free(rp);
+  /* none pass */
+  for (size_t i = 0; i < d.s.n; i++) d.pass[i] = 0;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_circles, &d.s, NULL, &rp, &e), RTF_EINVAL);
+  free_samples(&d);
+  double R0 = 0, s0 = 0;
+  ck_assert_int_eq(rtf_raypass_circles_new(1, &R0, &s0, 17, &rp, &e), RTF_EINVAL);
+}
+END_TEST
+
+/* ---- nearest-neighbour mask ---- */
+
+/* Non-convex: a disc of radius 6 minus a disc of radius 3 centred at the top
+ * edge, both moving with r: a crescent that ellipses cannot follow. */
+static int crescent(double r, double px, double py, const void *ctx) {
+  (void)ctx;
+  double cy = 0.5 * r;
+  double a = px * px + (py - cy) * (py - cy), b = px * px + (py - cy - 6) * (py - cy - 6);
+  return a < 36 && b > 9;
+}
+
+START_TEST(mask_exact_on_training_points_and_refuses) {
+  double heights[4] = {0, 1, 2, 3};
+  samples d;
+  make_samples(&d, 4, heights, 20, 8, 0, 0.5, crescent, NULL);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
+  for (size_t i = 0; i < d.s.n; i++)
+    ck_assert_int_eq(rtf_raypass_classify(rp, d.r[i], d.px[i], d.py[i]), d.pass[i]);
+  /* outside the sampled heights and far from every sample: refused */
+  ck_assert_int_eq(rtf_raypass_classify(rp, 3.01, 0, 1.5), RTF_RAYPASS_REFUSED);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1.5, 30, 0), RTF_RAYPASS_REFUSED);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 1.5, 30, 0), 0);
+  ck_assert(rtf_raypass_max_height(rp) == 3);
+  /* the mask follows the crescent between heights; the ellipse cannot */
+  rtf_raypass *el;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &d.s, NULL, &el, &e), RTF_OK);
+  size_t wm = 0, we = 0, nq = 0;
+  for (double r = 0.5; r < 3; r += 1)
+    for (double x = -5.8; x <= 5.8; x += 0.3)
+      for (double y = -6; y <= 7.5; y += 0.3) {
+        /* away from the edges (0.5 mm, more than a ring gap of 0.4 mm) */
+        double a = hypot(x, y - 0.5 * r), b = hypot(x, y - 0.5 * r - 6);
+        if (fabs(a - 6) < 0.5 || fabs(b - 3) < 0.5) continue;
+        int truth = crescent(r, x, y, NULL);
+        wm += rtf_raypass_pass(rp, r, x, y) != truth;
+        we += rtf_raypass_pass(el, r, x, y) != truth;
+        nq++;
+      }
+  /* Midway between heights, away from edges, the mask is exact; the
+   * ellipse covers the bite (about 12 of the 157 mm^2 queried). */
+  ck_assert_uint_eq(wm, 0);
+  ck_assert(we * 20 > nq);
+  rtf_raypass_free(el);
+  /* size: positions + two coordinates and a label per sample */
+  ck_assert_uint_eq(rtf_raypass_size_bytes(rp), 4 * 8 + d.s.n * 17);
+  rtf_raypass_free(rp);
+  free_samples(&d);
+}
+END_TEST
+
+START_TEST(mask_one_class_and_empty) {
+  double heights[3] = {0, 1, 2};
+  samples d;
+  make_samples(&d, 3, heights, 20, 8, 0, 0.5, crescent, NULL);
+  for (size_t i = 0; i < d.s.n; i++)
+    if (!d.pass[i]) d.px[i] = d.py[i] = NAN;
+  d.s.fail_has_no_position = 1;
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
+  for (size_t i = 0; i < d.s.n; i++)
+    if (d.pass[i]) ck_assert_int_eq(rtf_raypass_classify(rp, d.r[i], d.px[i], d.py[i]), 1);
+  /* far from all passing samples: fails (one-class never refuses a point) */
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1, 30, 0), RTF_RAYPASS_FAIL);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1, 0, 0.5 + 5), RTF_RAYPASS_FAIL); /* in the bite */
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1, 0, 0.5 - 4), RTF_RAYPASS_PASS);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 2.5, 0, 0), RTF_RAYPASS_REFUSED);
+  json_t *j;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
+  ck_assert(json_is_true(json_object_get(j, "oneClass")));
+  ck_assert_ptr_null(json_object_get(j, "labels"));
+  json_decref(j);
+  rtf_raypass_free(rp);
+  /* an empty mask: nothing passes anywhere */
+  for (size_t i = 0; i < d.s.n; i++) d.pass[i] = 0;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "empty mask"));
+  free_samples(&d);
+}
+END_TEST
+
+/* ---- JSON, geometry, input checks ---- */
+
+static void roundtrip(const rtf_raypass *rp, const double *qr, const double *qx, const double *qy,
+                      size_t nq) {
+  json_t *j;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
+  char *text = json_dumps(j, JSON_REAL_PRECISION(17) | JSON_COMPACT);
+  json_t *k = json_loads(text, 0, NULL);
+  ck_assert_ptr_nonnull(k);
+  rtf_raypass *back;
+  ck_assert_int_eq(rtf_raypass_from_json(k, &back, &e), RTF_OK);
+  ck_assert_str_eq(rtf_raypass_method_name(back), rtf_raypass_method_name(rp));
+  /* bit-identical parameters: the re-serialised text is the same */
+  json_t *j2;
+  ck_assert_int_eq(rtf_raypass_to_json(back, &j2, &e), RTF_OK);
+  char *text2 = json_dumps(j2, JSON_REAL_PRECISION(17) | JSON_COMPACT);
+  ck_assert_str_eq(text, text2);
+  ck_assert(json_equal(j, j2));
+  for (size_t i = 0; i < nq; i++)
+    ck_assert_int_eq(rtf_raypass_classify(rp, qr[i], qx[i], qy[i]),
+                     rtf_raypass_classify(back, qr[i], qx[i], qy[i]));
+  free(text), free(text2);
+  json_decref(j), json_decref(j2), json_decref(k);
+  rtf_raypass_free(back);
+}
+
+START_TEST(json_round_trips) {
+  double heights[3] = {0, 1.5, 3};
+  samples d;
+  make_samples(&d, 3, heights, 10, 8, 0, 0.5, in_circles, &petzval);
+  const rtf_raypass_method *m[3] = {&rtf_raypass_ellipse, &rtf_raypass_circles, &rtf_raypass_nnmask};
+  for (int i = 0; i < 3; i++) {
+    rtf_raypass *rp;
+    ck_assert_int_eq(rtf_raypass_fit(m[i], &d.s, NULL, &rp, NULL), RTF_OK);
+    roundtrip(rp, d.r, d.px, d.py, d.s.n);
+    rtf_raypass_free(rp);
+  }
+  free_samples(&d);
+}
+END_TEST
+
+START_TEST(dgauss_reference_ellipses) {
+  json_t *root = json_load_file(tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"),
+                                0, NULL);
+  ck_assert_ptr_nonnull(root);
+  json_t *obj = json_object_get(json_array_get(json_object_get(root, "polynomials"), 0), "raypass");
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_from_json(obj, &rp, &e), RTF_OK);
+  ck_assert_uint_eq(rtf_raypass_nparams(rp), 5 * 51);
+  ck_assert(rtf_raypass_max_height(rp) == 22);
+  /* on axis: radius 6.017 x 6.008 around (0.0087, 0.0050) */
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 0), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 6.0), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 0, 6.02), 0);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 6.02, 0), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 0, 6.03, 0), 0);
+  /* at the last height the ellipse sits at y = 18.27, ry = 2.33 */
+  ck_assert_int_eq(rtf_raypass_pass(rp, 22, 0, 18.27), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 22, 0, 15.9), 0);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 22.01, 0, 18.27), RTF_RAYPASS_REFUSED);
+  /* the paper's file round-trips exactly too */
+  double qr[4] = {0, 3.3, 10.01, 21.9}, qx[4] = {1, -2, 3, 0.5}, qy[4] = {0, 2, 7, 18};
+  roundtrip(rp, qr, qx, qy, 4);
+  json_t *back;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &back, &e), RTF_OK);
+  const char *keys[5] = {"positions", "radiiX", "radiiY", "centersX", "centersY"};
+  for (int k = 0; k < 5; k++)
+    for (size_t i = 0; i < 51; i++)
+      ck_assert(json_number_value(json_array_get(json_object_get(back, keys[k]), i)) ==
+                json_number_value(json_array_get(json_object_get(obj, keys[k]), i)));
+  ck_assert_ptr_null(json_object_get(back, "fitStatus"));
+  json_decref(back);
+  rtf_raypass_free(rp);
+  json_decref(root);
+}
+END_TEST
+
+START_TEST(bad_json_is_rejected) {
+  const char *bad[] = {
+      "{\"method\":\"minimalellipse\",\"positions\":[0,1],\"radiiX\":[1],\"radiiY\":[1,1],"
+      "\"centersX\":[0,0],\"centersY\":[0,0],\"intersectPlaneDistance\":17}",
+      "{\"method\":\"circles\",\"radii\":[1,\"x\"],\"sensitivities\":[0,0],\"intersectPlaneDistance\":17}",
+      "{\"method\":\"circles\",\"radii\":[1],\"sensitivities\":[0]}",
+      "{\"method\":\"circles\",\"radii\":[-1],\"sensitivities\":[0],\"intersectPlaneDistance\":17}",
+      "{\"method\":\"nnmask\",\"positions\":[0],\"counts\":[2],\"px\":[0],\"py\":[0],\"labels\":[1],"
+      "\"intersectPlaneDistance\":17}",
+      "{\"radii\":[1],\"sensitivities\":[0],\"intersectPlaneDistance\":17}",
+  };
+  int want[] = {RTF_EPARSE, RTF_EPARSE, RTF_EPARSE, RTF_EPARSE, RTF_EPARSE, RTF_EPARSE};
+  for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+    json_t *j = json_loads(bad[i], 0, NULL);
+    ck_assert_ptr_nonnull(j);
+    rtf_raypass *rp = NULL;
+    rtf_error e;
+    ck_assert_int_eq(rtf_raypass_from_json(j, &rp, &e), want[i]);
+    ck_assert(strlen(e.msg) > 0);
+    json_decref(j);
+  }
+  json_t *j = json_loads("{\"method\":\"spline\",\"intersectPlaneDistance\":17}", 0, NULL);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_from_json(j, &rp, &e), RTF_EUNSUPPORTED);
+  ck_assert_ptr_nonnull(strstr(e.msg, "spline"));
+  json_decref(j);
+}
+END_TEST
+
+START_TEST(project_rotates_to_plus_y) {
+  /* origin (3, 4) -> r = 5; a ray heading straight along z stays at px = 0,
+   * py = 5; a ray tilted toward +x in the original frame turns with it. */
+  rtf_ray ray = {{3, 4, -2}, {0, 0, 1}};
+  double r, px, py;
+  ck_assert(rtf_raypass_project(17, &ray, &r, &px, &py));
+  ck_assert_double_eq_tol(r, 5, 1e-15);
+  ck_assert_double_eq_tol(px, 0, 1e-15);
+  ck_assert_double_eq_tol(py, 5, 1e-15);
+  /* direction along the origin's radius: moves outward in py only */
+  double c = 0.6, s = 0.8, t = 0.1;
+  ray.d[0] = t * c, ray.d[1] = t * s, ray.d[2] = sqrt(1 - t * t);
+  ck_assert(rtf_raypass_project(17, &ray, &r, &px, &py));
+  ck_assert_double_eq_tol(px, 0, 1e-14);
+  ck_assert_double_eq_tol(py, 5 + 17 * t / sqrt(1 - t * t), 1e-13);
+  /* direction perpendicular (counter-clockwise): -x after the rotation */
+  ray.d[0] = -t * s, ray.d[1] = t * c;
+  ck_assert(rtf_raypass_project(17, &ray, &r, &px, &py));
+  ck_assert_double_eq_tol(py, 5, 1e-14);
+  ck_assert_double_eq_tol(px, -17 * t / sqrt(1 - t * t), 1e-13);
+  ray.d[2] = -0.1;
+  ck_assert(!rtf_raypass_project(17, &ray, &r, &px, &py));
+}
+END_TEST
+
+START_TEST(bad_samples_are_rejected) {
+  double heights[2] = {1, 0};
+  double r[2] = {1, 0}, px[2] = {0, 0}, py[2] = {0, 0};
+  uint8_t pass[2] = {1, 1};
+  size_t hi[2] = {0, 1};
+  rtf_raypass_samples s = {.n = 2, .r = r, .px = px, .py = py, .pass = pass, .height_index = hi,
+                           .nheights = 2, .heights = heights, .plane_distance = 17};
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &s, NULL, &rp, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "increasing"));
+  heights[0] = 0, heights[1] = 1;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &s, NULL, &rp, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "differs"));
+  r[0] = 0, r[1] = 1;
+  px[1] = NAN;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &s, NULL, &rp, &e), RTF_EINVAL);
+  px[1] = 0;
+  s.plane_distance = 0;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_circles, &s, NULL, &rp, &e), RTF_EINVAL);
+  s.plane_distance = 17;
+  s.n = 0;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &s, NULL, &rp, &e), RTF_EINVAL);
+}
+END_TEST
+
+START_TEST(allocation_failures_are_clean) {
+  double heights[2] = {0, 2};
+  samples d;
+  make_samples(&d, 2, heights, 4, 8, 0, 0.5, in_circles, &petzval);
+  const rtf_raypass_method *m[3] = {&rtf_raypass_ellipse, &rtf_raypass_circles, &rtf_raypass_nnmask};
+  for (int k = 0; k < 3; k++) {
+    int ok = 0;
+    for (long n = 0; n < 4000 && !ok; n++) {
+      rtf_raypass *rp = NULL;
+      rtf_error e;
+      rtf_alloc_fail_after(n);
+      int st = rtf_raypass_fit(m[k], &d.s, NULL, &rp, &e);
+      json_t *j = NULL;
+      if (st == RTF_OK) st = rtf_raypass_to_json(rp, &j, &e);
+      rtf_alloc_fail_after(-1);
+      if (st == RTF_OK) ok = 1;
+      else if (st != RTF_ENOMEM) ck_abort_msg("method %d n %ld: %s", k, n, e.msg);
+      json_decref(j);
+      rtf_raypass_free(rp);
+    }
+    ck_assert_msg(ok, "method %d never succeeded", k);
+  }
+  free_samples(&d);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("raypass");
+  TCase *t = tcase_create("ellipse");
+  tcase_add_test(t, ellipse_recovers_boundary_points);
+  tcase_add_test(t, ellipse_contains_every_training_point);
+  tcase_add_test(t, ellipse_pbrt_semantics);
+  tcase_add_test(t, ellipse_degenerate_heights);
+  tcase_add_test(t, dgauss_reference_ellipses);
+  suite_add_tcase(s, t);
+  t = tcase_create("circles");
+  tcase_set_timeout(t, 60);
+  tcase_add_test(t, circles_recover_planted);
+  tcase_add_test(t, circles_reference_file_and_stop);
+  tcase_add_test(t, circles_refuse_and_fall_back);
+  suite_add_tcase(s, t);
+  t = tcase_create("nnmask");
+  tcase_add_test(t, mask_exact_on_training_points_and_refuses);
+  tcase_add_test(t, mask_one_class_and_empty);
+  suite_add_tcase(s, t);
+  t = tcase_create("common");
+  tcase_set_timeout(t, 60);
+  tcase_add_test(t, json_round_trips);
+  tcase_add_test(t, bad_json_is_rejected);
+  tcase_add_test(t, project_rotates_to_plus_y);
+  tcase_add_test(t, bad_samples_are_rejected);
+  tcase_add_test(t, allocation_failures_are_clean);
+  suite_add_tcase(s, t);
+  return tcheck_run(s);
+}
