@@ -13,5 +13,8 @@
 #include "poly.h"
 #include "lsq.h"
 #include "fit.h"
+#include "nlls.h"
+#include "raypass.h"
+#include "relillum.h"
 
 #endif
