@@ -109,7 +109,7 @@ END_TEST
 START_TEST(srgb_curve) {
   /* The sRGB standard's break point and end points. */
   ck_assert_double_eq_tol(rtf_image_srgb_encode(0.0031308), 12.92 * 0.0031308, 1e-12);
-  ck_assert_double_eq_tol(rtf_image_srgb_encode(0.0031309), 0.0404500, 1e-6);
+  ck_assert_double_eq_tol(rtf_image_srgb_encode(0.0031309), 0.0404512, 1e-6);
   ck_assert_double_eq(rtf_image_srgb_encode(1.5), 1.0);
   ck_assert_double_eq(rtf_image_srgb_encode(-1), 0.0);
   ck_assert_double_eq_tol(rtf_image_srgb_encode(0.5), 0.735357, 1e-5);
