@@ -1,0 +1,243 @@
+/* camera.c: pinhole and lens cameras. The lens camera never reads a lens
+ * prescription: it sees only an rtf_mapper, whose passing rays it bounds per
+ * film radius by probing (rtf_pupil), so the exact lens and any RTF model are
+ * sampled by the same code and their images are directly comparable. */
+#include "camera.h"
+
+#include <float.h>
+#include <math.h>
+#include <string.h>
+
+#include "alloc.h"
+
+/* ---- pupil bounds ---- */
+
+struct rtf_pupil {
+  const rtf_mapper *m;
+  double fd;          /* film distance */
+  double rmax;        /* largest film radius covered */
+  size_t n;
+  double (*box)[4];   /* per interval: x0, x1, y0, y1 in the frame where the film point is on +x */
+};
+
+void rtf_pupil_free(rtf_pupil *p) {
+  if (!p) return;
+  rtf_free(p->box);
+  rtf_free(p);
+}
+
+int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_opts *o,
+                  rtf_pupil **out, rtf_error *err) {
+  *out = NULL;
+  if (!m || !m->map) return rtf_error_set(err, RTF_EINVAL, "pupil: no mapper");
+  if (!(fd > 0) || !isfinite(fd))
+    return rtf_error_set(err, RTF_EINVAL, "pupil: film distance %g mm must be positive", fd);
+  if (!(rmax >= 0) || !isfinite(rmax))
+    return rtf_error_set(err, RTF_EINVAL, "pupil: film radius %g mm is invalid", rmax);
+  if (!(m->aperture_radius > 0))
+    return rtf_error_set(err, RTF_EINVAL, "pupil: mapper aperture radius %g mm must be positive",
+                         m->aperture_radius);
+  if (!(m->aperture_z + fd > 0))
+    return rtf_error_set(err, RTF_EINVAL, "pupil: the aperture plane z = %g mm lies behind the "
+                         "film at z = %g mm", m->aperture_z, -fd);
+  size_t n = o && o->nradii ? o->nradii : 64, g = o && o->grid ? o->grid : 64;
+  size_t np = o && o->probes ? o->probes : 3;
+  if (n > 100000 || g > 4096 || np > 64)
+    return rtf_error_set(err, RTF_EINVAL, "pupil: %zu radii, %zu grid, %zu probes is too many", n, g, np);
+  rtf_pupil *p = rtf_calloc(1, sizeof *p);
+  if (!p || !(p->box = rtf_malloc_array(n, sizeof *p->box))) {
+    rtf_pupil_free(p);
+    return rtf_error_set(err, RTF_ENOMEM, "pupil: out of memory");
+  }
+  p->m = m;
+  p->fd = fd;
+  p->rmax = rmax > 0 ? rmax : 1e-9;
+  p->n = n;
+  /* The aperture disc bounds passing rays only approximately for a curved
+   * rear surface: probe a square half again as wide. */
+  const double R = 1.5 * m->aperture_radius, cell = 2 * R / (double)g;
+  const double za = m->aperture_z;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t i = 0; i < n; i++) {
+    double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
+    for (size_t k = 0; k < np; k++) {
+      double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)n;
+      for (size_t a = 0; a < g; a++)
+        for (size_t c = 0; c < g; c++) {
+          double x = -R + cell * ((double)a + 0.5), y = -R + cell * ((double)c + 0.5);
+          rtf_ray in = {{r, 0, -fd}, {x - r, y, za + fd}}, out;
+          double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+          for (int j = 0; j < 3; j++) in.d[j] /= l;
+          if (!m->map(m->ctx, &in, &out)) continue;
+          if (x < b[0]) b[0] = x;
+          if (x > b[1]) b[1] = x;
+          if (y < b[2]) b[2] = y;
+          if (y > b[3]) b[3] = y;
+        }
+    }
+    if (b[0] > b[1]) {
+      p->box[i][0] = p->box[i][1] = p->box[i][2] = p->box[i][3] = 0;
+      continue;
+    }
+    /* grow by a cell and a half: the probe grid sees a cell's centre only */
+    p->box[i][0] = b[0] - 1.5 * cell;
+    p->box[i][1] = b[1] + 1.5 * cell;
+    p->box[i][2] = b[2] - 1.5 * cell;
+    p->box[i][3] = b[3] + 1.5 * cell;
+  }
+  *out = p;
+  return RTF_OK;
+}
+
+double rtf_pupil_sample(const rtf_pupil *p, double fx, double fy, double u, double v, double q[3]) {
+  double r = sqrt(fx * fx + fy * fy);
+  if (r > p->rmax) return 0;
+  size_t i = (size_t)(r / p->rmax * (double)p->n);
+  if (i >= p->n) i = p->n - 1;
+  const double *b = p->box[i];
+  double area = (b[1] - b[0]) * (b[3] - b[2]);
+  if (!(area > 0)) return 0;
+  double x = b[0] + u * (b[1] - b[0]), y = b[2] + v * (b[3] - b[2]);
+  /* rotate from the frame where the film point lies on +x */
+  double c = r > 0 ? fx / r : 1, s = r > 0 ? fy / r : 0;
+  q[0] = c * x - s * y;
+  q[1] = s * x + c * y;
+  q[2] = p->m->aperture_z;
+  return area;
+}
+
+/* ---- cameras ---- */
+
+enum { CAM_PERSPECTIVE, CAM_LENS };
+
+struct rtf_camera {
+  int kind;
+  double wfc[16];
+  rtf_camera_film film;
+  double film_w, film_h;  /* physical film size, mm */
+  /* perspective */
+  double sx0, sx1, sy0, sy1, tanhalf;
+  /* lens */
+  const rtf_mapper *m;
+  rtf_pupil *pupil;
+  double fd, units;
+};
+
+static int check_film(const rtf_camera_film *f, rtf_error *err) {
+  if (!f || f->xres == 0 || f->yres == 0)
+    return rtf_error_set(err, RTF_EINVAL, "camera: film resolution must be positive");
+  if (!(f->diagonal_mm > 0))
+    return rtf_error_set(err, RTF_EINVAL, "camera: film diagonal %g mm must be positive",
+                         f ? f->diagonal_mm : 0);
+  return RTF_OK;
+}
+
+static rtf_camera *camera_alloc(const double wfc[16], const rtf_camera_film *f) {
+  rtf_camera *c = rtf_calloc(1, sizeof *c);
+  if (!c) return NULL;
+  memcpy(c->wfc, wfc, sizeof c->wfc);
+  c->film = *f;
+  /* pbrt-v4: x = sqrt(diag^2 / (1 + aspect^2)), aspect = yres / xres */
+  double aspect = (double)f->yres / (double)f->xres;
+  c->film_w = sqrt(f->diagonal_mm * f->diagonal_mm / (1 + aspect * aspect));
+  c->film_h = aspect * c->film_w;
+  return c;
+}
+
+int rtf_camera_new_perspective(const double wfc[16], double fov, const rtf_camera_film *f,
+                               rtf_camera **cam, rtf_error *err) {
+  *cam = NULL;
+  int st = check_film(f, err);
+  if (st) return st;
+  if (!(fov > 0 && fov < 180))
+    return rtf_error_set(err, RTF_EINVAL, "camera: fov %g must lie in (0, 180) degrees", fov);
+  rtf_camera *c = camera_alloc(wfc, f);
+  if (!c) return rtf_error_set(err, RTF_ENOMEM, "camera: out of memory");
+  c->kind = CAM_PERSPECTIVE;
+  double a = (double)f->xres / (double)f->yres;
+  if (a > 1)
+    c->sx0 = -a, c->sx1 = a, c->sy0 = -1, c->sy1 = 1;
+  else
+    c->sx0 = -1, c->sx1 = 1, c->sy0 = -1 / a, c->sy1 = 1 / a;
+  c->tanhalf = tan(fov * M_PI / 360);
+  *cam = c;
+  return RTF_OK;
+}
+
+int rtf_camera_new_lens(const double wfc[16], const rtf_mapper *m, const rtf_camera_film *f,
+                        const rtf_lens_camera_opts *o, rtf_camera **cam, rtf_error *err) {
+  *cam = NULL;
+  int st = check_film(f, err);
+  if (st) return st;
+  if (!o || !(o->units_per_mm > 0))
+    return rtf_error_set(err, RTF_EINVAL, "camera: scene units per mm must be positive");
+  rtf_camera *c = camera_alloc(wfc, f);
+  if (!c) return rtf_error_set(err, RTF_ENOMEM, "camera: out of memory");
+  c->kind = CAM_LENS;
+  c->m = m;
+  c->fd = o->film_distance_mm;
+  c->units = o->units_per_mm;
+  double rmax = 0.5 * f->diagonal_mm * (1 + 1e-9);
+  st = rtf_pupil_new(m, o->film_distance_mm, rmax, &o->pupil, &c->pupil, err);
+  if (st) {
+    rtf_camera_free(c);
+    return rtf_error_prefix(err, "lens camera");
+  }
+  *cam = c;
+  return RTF_OK;
+}
+
+void rtf_camera_free(rtf_camera *c) {
+  if (!c) return;
+  rtf_pupil_free(c->pupil);
+  rtf_free(c);
+}
+
+static void to_world(const double m[16], const double pc[3], const double dc[3], double o[3],
+                     double d[3]) {
+  for (int i = 0; i < 3; i++) {
+    o[i] = m[4 * i] * pc[0] + m[4 * i + 1] * pc[1] + m[4 * i + 2] * pc[2] + m[4 * i + 3];
+    d[i] = m[4 * i] * dc[0] + m[4 * i + 1] * dc[1] + m[4 * i + 2] * dc[2];
+  }
+  double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  for (int i = 0; i < 3; i++) d[i] /= l;
+}
+
+double rtf_camera_ray(const rtf_camera *c, const double raster[2], const double u[2], double o[3],
+                      double d[3]) {
+  double fx = raster[0] / (double)c->film.xres, fy = raster[1] / (double)c->film.yres;
+  if (c->kind == CAM_PERSPECTIVE) {
+    /* screen y is up, raster y down (pbrt's raster-from-screen) */
+    double sx = c->sx0 + fx * (c->sx1 - c->sx0), sy = c->sy1 - fy * (c->sy1 - c->sy0);
+    double pc[3] = {0, 0, 0}, dc[3] = {sx * c->tanhalf, sy * c->tanhalf, 1};
+    to_world(c->wfc, pc, dc, o, d);
+    return 1;
+  }
+  /* Film point, mirrored through the axis because the lens inverts: raster
+   * left and top land on the film's +x and -y side. */
+  double px = (fx - 0.5) * c->film_w, py = (0.5 - fy) * c->film_h;
+  rtf_ray in, out;
+  in.o[0] = -px;
+  in.o[1] = -py;
+  in.o[2] = -c->fd;
+  double q[3];
+  double area = rtf_pupil_sample(c->pupil, in.o[0], in.o[1], u[0], u[1], q);
+  if (!(area > 0)) return 0;
+  double l2 = 0;
+  for (int i = 0; i < 3; i++) {
+    in.d[i] = q[i] - in.o[i];
+    l2 += in.d[i] * in.d[i];
+  }
+  double l = sqrt(l2);
+  for (int i = 0; i < 3; i++) in.d[i] /= l;
+  if (!c->m->map(c->m->ctx, &in, &out)) return 0;
+  double D = c->m->aperture_z + c->fd, ct = in.d[2];
+  double w = ct * ct * ct * ct * area / (D * D);
+  /* lens coordinates (z from the sensor-side vertex) to camera space (origin
+   * at the film), in scene units */
+  double pc[3] = {out.o[0] * c->units, out.o[1] * c->units, (out.o[2] + c->fd) * c->units};
+  to_world(c->wfc, pc, out.d, o, d);
+  return w;
+}

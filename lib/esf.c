@@ -1,0 +1,163 @@
+/* esf.c: edge-spread function by ray casting. Each position draws from its own
+ * random stream (seed, position index), and pupil samples are stratified on a
+ * k x k grid, so curves are repeatable and smooth at modest ray counts. */
+#include "esf.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "alloc.h"
+#include "camera.h"
+#include "rng.h"
+
+void rtf_esf_opts_default(rtf_esf_opts *o) {
+  memset(o, 0, sizeof *o);
+  o->orientation = 'x';
+  o->pixel_mm = 0.001;
+  o->rays_per_pixel = 10000;
+  o->seed = 1;
+}
+
+static int check(const rtf_mapper *m, const rtf_esf_opts *o, rtf_error *err) {
+  if (!m || !m->map) return rtf_error_set(err, RTF_EINVAL, "esf: no mapper");
+  if (!(o->film_distance_mm > 0) || !isfinite(o->film_distance_mm))
+    return rtf_error_set(err, RTF_EINVAL, "esf: film distance %g mm must be positive",
+                         o->film_distance_mm);
+  if (!(o->object_z_mm > m->aperture_z) || !isfinite(o->object_z_mm))
+    return rtf_error_set(err, RTF_EINVAL, "esf: object plane z = %g mm must lie in front of the lens",
+                         o->object_z_mm);
+  if (o->orientation != 'x' && o->orientation != 'y')
+    return rtf_error_set(err, RTF_EINVAL, "esf: orientation '%c' must be x or y", o->orientation);
+  if (!(o->pixel_mm > 0) || !isfinite(o->pixel_mm))
+    return rtf_error_set(err, RTF_EINVAL, "esf: pixel size %g mm must be positive", o->pixel_mm);
+  if (o->rays_per_pixel == 0 || o->rays_per_pixel > 100000000)
+    return rtf_error_set(err, RTF_EINVAL, "esf: %zu rays per pixel is out of range", o->rays_per_pixel);
+  if (!isfinite(o->field_height_mm))
+    return rtf_error_set(err, RTF_EINVAL, "esf: field height must be finite");
+  return RTF_OK;
+}
+
+/* Cast one ray from film point f toward pupil sample (u, v); on pass, return
+ * its weight and the object-plane hit (x, y). */
+static double cast(const rtf_mapper *m, const rtf_pupil *pu, const rtf_esf_opts *o,
+                   const double f[2], double u, double v, double hit[2]) {
+  double q[3];
+  double area = rtf_pupil_sample(pu, f[0], f[1], u, v, q);
+  if (!(area > 0)) return 0;
+  rtf_ray in = {{f[0], f[1], -o->film_distance_mm}, {0, 0, 0}}, out;
+  double l2 = 0;
+  for (int i = 0; i < 3; i++) in.d[i] = q[i] - in.o[i], l2 += in.d[i] * in.d[i];
+  double l = sqrt(l2);
+  for (int i = 0; i < 3; i++) in.d[i] /= l;
+  if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) return 0;
+  double t = (o->object_z_mm - out.o[2]) / out.d[2];
+  hit[0] = out.o[0] + t * out.d[0];
+  hit[1] = out.o[1] + t * out.d[1];
+  double c = in.d[2];
+  return c * c * c * c * area;
+}
+
+/* Object-plane coordinate of the edge: on the profile axis, the weighted
+ * centroid of where rays from the field point land (0 by symmetry for a
+ * profile across the field direction). */
+static int edge_position(const rtf_mapper *m, const rtf_pupil *pu, const rtf_esf_opts *o,
+                         double *edge, rtf_error *err) {
+  if (o->orientation == 'x' || o->field_height_mm == 0) {
+    *edge = 0;
+    return RTF_OK;
+  }
+  const int k = 64;
+  double sw = 0, sy = 0, f[2] = {0, o->field_height_mm}, hit[2];
+  for (int a = 0; a < k; a++)
+    for (int b = 0; b < k; b++) {
+      double w = cast(m, pu, o, f, (a + 0.5) / k, (b + 0.5) / k, hit);
+      if (!(w > 0)) continue; /* hit is unset for a vignetted ray */
+      sw += w;
+      sy += w * hit[1];
+    }
+  if (!(sw > 0))
+    return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from the field point at %g mm",
+                         o->field_height_mm);
+  *edge = sy / sw;
+  return RTF_OK;
+}
+
+int rtf_esf_compute(const rtf_mapper *m, const rtf_esf_opts *o, const double *pos, size_t n,
+                    double *esf, rtf_error *err) {
+  int st = check(m, o, err);
+  if (st) return st;
+  double rmax = fabs(o->field_height_mm);
+  double pmax = 0;
+  for (size_t i = 0; i < n; i++) {
+    if (!isfinite(pos[i])) return rtf_error_set(err, RTF_EINVAL, "esf: position %zu is not finite", i);
+    if (fabs(pos[i]) > pmax) pmax = fabs(pos[i]);
+  }
+  rmax = sqrt((rmax + pmax + o->pixel_mm) * (rmax + pmax + o->pixel_mm) + o->pixel_mm * o->pixel_mm);
+  rtf_pupil *pu;
+  rtf_pupil_opts po = {16, 64, 3};
+  st = rtf_pupil_new(m, o->film_distance_mm, rmax, &po, &pu, err);
+  if (st) return rtf_error_prefix(err, "esf");
+  double edge;
+  st = edge_position(m, pu, o, &edge, err);
+  if (st) {
+    rtf_pupil_free(pu);
+    return st;
+  }
+  const int ax = o->orientation == 'x' ? 0 : 1;
+  const double base = ax == 0 ? 0 : o->field_height_mm;
+  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
+  uint64_t seed = o->seed ? o->seed : 1;
+  int none = 0;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t i = 0; i < n; i++) {
+    rtf_rng g;
+    rtf_rng_seed(&g, seed, i);
+    double wb = 0, wa = 0;
+    for (size_t a = 0; a < k; a++)
+      for (size_t b = 0; b < k; b++) {
+        double f[2];
+        f[ax] = base + pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+        f[1 - ax] = (ax == 0 ? o->field_height_mm : 0) + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+        double u = (a + rtf_rng_uniform(&g)) / (double)k, v = (b + rtf_rng_uniform(&g)) / (double)k;
+        double hit[2];
+        double w = cast(m, pu, o, f, u, v, hit);
+        if (!(w > 0)) continue;
+        wa += w;
+        if (hit[ax] < edge) wb += w;
+      }
+    if (wa > 0)
+      esf[i] = wb / wa;
+    else {
+      esf[i] = NAN;
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      none = 1;
+    }
+  }
+  rtf_pupil_free(pu);
+  if (none)
+    return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes the lens from some film positions "
+                         "(field height %g mm)", o->field_height_mm);
+  return RTF_OK;
+}
+
+int rtf_esf_half_width(const rtf_mapper *m, const rtf_esf_opts *o, double *hw, rtf_error *err) {
+  int st = check(m, o, err);
+  if (st) return st;
+  rtf_esf_opts q = *o;
+  q.rays_per_pixel = 4096;
+  for (double W = 0.002; W <= 50; W *= 2) {
+    double pos[2] = {-W, W}, e[2];
+    q.pixel_mm = fmin(o->pixel_mm, W / 20);
+    st = rtf_esf_compute(m, &q, pos, 2, e, err);
+    if (st) return st;
+    if (e[0] < 1e-3 && e[1] > 1 - 1e-3) {
+      *hw = 1.25 * W;
+      return RTF_OK;
+    }
+  }
+  return rtf_error_set(err, RTF_ENOCONV, "esf: the edge blur is wider than 50 mm");
+}

@@ -1,0 +1,172 @@
+/* test_esf.c: the edge-spread function against an ideal thin lens (whose
+ * defocused blur is a uniform disc with a closed-form ESF) and the exact lens
+ * against Zemax's geometric ESFs of the paper's lenses. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "render.h"
+#include "rtf.h"
+#include "tcheck.h"
+
+/* An ideal thin lens at z = 0 with focal length F and aperture radius A:
+ * slopes change by -height / F, exactly (the paraxial map, applied to any ray). */
+typedef struct thin {
+  double F, A;
+} thin;
+
+static int thin_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
+  const thin *t = ctx;
+  if (!(in->d[2] > 0)) return 0;
+  double s = -in->o[2] / in->d[2];
+  double x = in->o[0] + s * in->d[0], y = in->o[1] + s * in->d[1];
+  if (x * x + y * y > t->A * t->A) return 0;
+  double ux = in->d[0] / in->d[2] - x / t->F, uy = in->d[1] / in->d[2] - y / t->F;
+  double l = sqrt(ux * ux + uy * uy + 1);
+  out->o[0] = x, out->o[1] = y, out->o[2] = 0;
+  out->d[0] = ux / l, out->d[1] = uy / l, out->d[2] = 1 / l;
+  return 1;
+}
+
+/* Fraction of a uniform disc of radius R left of the line at x. */
+static double disc_esf(double x, double R) {
+  if (x <= -R) return 0;
+  if (x >= R) return 1;
+  return (R * R * acos(-x / R) + x * sqrt(R * R - x * x)) / (M_PI * R * R);
+}
+
+START_TEST(thin_lens_defocus_is_a_uniform_disc) {
+  /* F = 50, A = 5 (f/5); object at 2000 mm images at v = 1/(1/50 - 1/2000) =
+   * 51.282 mm; a film at 52 mm is 0.718 mm behind, so the blur disc has radius
+   * R = A (52 - v) / v = 0.0700 mm. */
+  thin t = {50, 5};
+  rtf_mapper m = {thin_map, &t, 0, 0, 5};
+  double v = 1 / (1 / 50.0 - 1 / 2000.0), R = 5 * (52 - v) / v;
+  rtf_esf_opts o;
+  rtf_esf_opts_default(&o);
+  o.film_distance_mm = 52;
+  o.object_z_mm = 2000;
+  o.pixel_mm = 0.0001; /* a 0.1 um pixel smooths the curve by far less than the tolerance */
+  o.rays_per_pixel = 40000;
+  double pos[41], e[41];
+  for (int i = 0; i < 41; i++) pos[i] = -0.1 + 0.005 * i;
+  rtf_error err;
+  ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, 41, e, &err), RTF_OK);
+  /* The film-side rays are weighted by cos^4 and the blur disc is not quite
+   * uniform off the chief ray at f/5 (1 % at the rim); stratified sampling
+   * with 40,000 rays leaves noise near 0.002: allow 0.01. */
+  for (int i = 0; i < 41; i++)
+    ck_assert_msg(fabs(e[i] - disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i],
+                  disc_esf(pos[i], R));
+  /* Orientation y and an off-axis field give the same curve for this
+   * rotationally symmetric, distortion-free lens, within the same tolerance. */
+  o.orientation = 'y';
+  o.field_height_mm = 1.0;
+  double e2[41];
+  ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, 41, e2, &err), RTF_OK);
+  for (int i = 0; i < 41; i++) ck_assert_double_eq_tol(e2[i], disc_esf(pos[i], R), 0.015);
+  double hw;
+  o.rays_per_pixel = 4096;
+  ck_assert_int_eq(rtf_esf_half_width(&m, &o, &hw, &err), RTF_OK);
+  ck_assert(hw >= R && hw <= 2.5 * 1.25 * R);
+}
+END_TEST
+
+START_TEST(bad_options) {
+  thin t = {50, 5};
+  rtf_mapper m = {thin_map, &t, 0, 0, 5};
+  rtf_esf_opts o;
+  rtf_esf_opts_default(&o);
+  double p = 0, e;
+  rtf_error err;
+  ck_assert_int_eq(rtf_esf_compute(&m, &o, &p, 1, &e, &err), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(err.msg, "film distance"));
+  o.film_distance_mm = 52;
+  o.object_z_mm = 100;
+  o.orientation = 'z';
+  ck_assert_int_eq(rtf_esf_compute(&m, &o, &p, 1, &e, &err), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(err.msg, "orientation"));
+  /* a field point beyond the aperture disc's reach passes nothing */
+  o.orientation = 'x';
+  t.A = 1e-9;
+  ck_assert_int_ne(rtf_esf_compute(&m, &o, &p, 1, &e, &err), RTF_OK);
+}
+END_TEST
+
+typedef struct zcase {
+  const char *lens, *file;
+  double object_mm, film_mm, rmse_max;
+} zcase;
+
+/* The paper's set-ups (tests/reference/README.md). The RMSE bounds are those
+ * an independent computation reaches (0.008/0.005, 0.002/0.002, 0.004/0.002),
+ * plus 0.003 for our Monte Carlo noise and pixel averaging. */
+static const zcase zcases[] = {
+    {"dgauss28deg", "zemax-esf/esf-dgauss28deg-c1.csv", 1000, 67.768, 0.011},
+    {"dgauss28deg", "zemax-esf/esf-dgauss28deg-c2.csv", 1200, 67.768, 0.008},
+    {"petzval", "zemax-esf/esf-petzval-c1.csv", 3000, 18.667, 0.005},
+    {"petzval", "zemax-esf/esf-petzval-c2.csv", 3500, 18.667, 0.005},
+    {"cooke40deg", "zemax-esf/esf-cooke40deg-c1.csv", 300, 51.915, 0.007},
+    {"cooke40deg", "zemax-esf/esf-cooke40deg-c2.csv", 500, 51.915, 0.005},
+};
+
+static size_t read_zemax(const char *path, double *pos, double *ex, double *ey, size_t max) {
+  FILE *f = fopen(path, "r");
+  ck_assert_msg(f != NULL, "cannot open %s", path);
+  char line[512];
+  size_t n = 0;
+  ck_assert_ptr_nonnull(fgets(line, sizeof line, f)); /* header */
+  while (n < max && fgets(line, sizeof line, f)) {
+    double p, lx, x, ly, y;
+    if (sscanf(line, "%lf,%lf,%lf,%lf,%lf", &p, &lx, &x, &ly, &y) == 5)
+      pos[n] = p, ex[n] = x, ey[n] = y, n++;
+  }
+  fclose(f);
+  return n;
+}
+
+START_TEST(exact_lens_matches_zemax) {
+  const zcase *c = &zcases[_i];
+  rtf_lens *lens;
+  rtf_tracer *tr;
+  rtf_error err;
+  ck_assert_msg(rtf_lens_load(c->lens, &lens, &err) == RTF_OK, "%s", err.msg);
+  ck_assert_int_eq(rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &tr, &err), RTF_OK);
+  rtf_mapper m;
+  rtf_tracer_mapper(tr, &m);
+  double pos[200], ex[200], ey[200], e[200];
+  size_t n = read_zemax(tcheck_reference(c->file), pos, ex, ey, 200);
+  ck_assert_uint_gt(n, 50);
+  rtf_esf_opts o;
+  rtf_esf_opts_default(&o);
+  o.film_distance_mm = c->film_mm;
+  o.object_z_mm = lens->thickness + c->object_mm;
+  o.rays_per_pixel = 4000;
+  ck_assert_msg(rtf_esf_compute(&m, &o, pos, n, e, &err) == RTF_OK, "%s", err.msg);
+  double s = 0, sy = 0;
+  for (size_t i = 0; i < n; i++) s += (e[i] - ex[i]) * (e[i] - ex[i]);
+  /* on axis the y profile is the same curve: check orientation y too */
+  o.orientation = 'y';
+  ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, n, e, &err), RTF_OK);
+  for (size_t i = 0; i < n; i++) sy += (e[i] - ey[i]) * (e[i] - ey[i]);
+  double rmse = sqrt(s / n), rmsey = sqrt(sy / n);
+  printf("# %s object %g mm film %g mm: ESF RMSE vs Zemax x %.4f y %.4f\n", c->lens, c->object_mm,
+         c->film_mm, rmse, rmsey);
+  ck_assert_msg(rmse < c->rmse_max, "%s at %g mm: RMSE %g", c->lens, c->object_mm, rmse);
+  ck_assert_msg(rmsey < c->rmse_max, "%s at %g mm: RMSE y %g", c->lens, c->object_mm, rmsey);
+  rtf_tracer_free(tr);
+  rtf_lens_free(lens);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("esf");
+  TCase *tc = tcase_create("esf");
+  tcase_set_timeout(tc, 60);
+  tcase_add_test(tc, thin_lens_defocus_is_a_uniform_disc);
+  tcase_add_test(tc, bad_options);
+  tcase_add_loop_test(tc, exact_lens_matches_zemax, 0, sizeof zcases / sizeof *zcases);
+  suite_add_tcase(s, tc);
+  return tcheck_run(s);
+}
