@@ -1,4 +1,7 @@
 /* commands.h: the rtf subcommands, one line each: RTF_COMMAND(word, function,
  * summary). Each function lives in tools/rtf_<word>.c. Keep alphabetical. */
 
+RTF_COMMAND("compare", rtf_cmd_compare, "compare two renders: RMSE, PSNR, a row profile, a difference image")
+RTF_COMMAND("esf", rtf_cmd_esf, "geometric edge-spread function of a lens by ray casting")
 RTF_COMMAND("lens", rtf_cmd_lens, "inspect a lens prescription (rtf lens info LENS)")
+RTF_COMMAND("render", rtf_cmd_render, "path-trace a pbrt-v4 subset scene through a pinhole, exact lens or RTF")

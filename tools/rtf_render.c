@@ -1,0 +1,262 @@
+/* rtf_render.c: `rtf render`: a pbrt-v4 subset scene through its own camera,
+ * or with the camera swapped for an exact lens or an RTF model. Every lens
+ * camera is made by render_through(), which sees only an rtf_mapper. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "cli.h"
+#include "rtf.h"
+#include "render.h"
+
+static const char *usage =
+    "usage: rtf render SCENE.pbrt -o OUT.png [--pfm OUT.pfm] [--spp N]\n"
+    "                  [--camera-lens LENS | --camera-rtf MODEL.json] [--film-distance MM]\n"
+    "                  [--threads N] [--seed N] [--maxdepth N] [--exposure X|auto] [--progress]\n\n"
+    "Path-trace a scene in the pbrt-v4 subset (see lib/scene.h) through its Camera\n"
+    "(perspective, realistic = exact lens, raytransfer = RTF model).\n\n"
+    "  -o OUT.png           sRGB PNG (for people); - for none\n"
+    "  --pfm OUT.pfm        linear float image (for 'rtf compare')\n"
+    "  --spp N              samples per pixel (overrides the Sampler)\n"
+    "  --camera-lens LENS   swap the camera for this exact lens (its full aperture)\n"
+    "  --camera-rtf MODEL   swap the camera for this RTF model\n"
+    "  --film-distance MM   film to sensor-side vertex; default: the scene camera's\n"
+    "                       (realistic: focused at focusdistance; raytransfer:\n"
+    "                       filmdistance), else focused at 10 m as pbrt-v4's default\n"
+    "  --threads N          default: all\n"
+    "  --seed N             default 1 (same image for any thread count)\n"
+    "  --maxdepth N         overrides the Integrator's\n"
+    "  --exposure X|auto    PNG scale: linear values times X (default auto: the 99.5th\n"
+    "                       percentile maps to 0.9); the PFM is never scaled\n"
+    "  --progress           progress on stderr even when it is not a terminal\n";
+
+/* A lens source for the camera: the mapper and what it owns. */
+typedef struct cam_source {
+  rtf_mapper m;
+  double film_mm;       /* the source's own film distance (NAN: none) */
+  rtf_lens *lens;
+  rtf_tracer *tr;
+  void *model;
+  void (*model_free)(void *);
+} cam_source;
+
+static void close_source(cam_source *s) {
+  if (s->model_free) s->model_free(s->model);
+  rtf_tracer_free(s->tr);
+  rtf_lens_free(s->lens);
+}
+
+/* Film distance focusing an object `focus_mm` from the film (pbrt-v4's
+ * focusdistance): the object lies focus - film - thickness from the scene-side
+ * vertex; a few fixed-point steps settle the film distance. */
+static int focus_from_film(const rtf_lens *L, double wl, double focus_mm, double *film,
+                           rtf_error *err) {
+  double fd = L->image_distance > 0 ? L->image_distance : 50;
+  for (int k = 0; k < 50; k++) {
+    double obj = focus_mm - fd - L->thickness;
+    if (!(obj > 0))
+      return rtf_error_set(err, RTF_EINVAL, "focus distance %g m is inside the lens", focus_mm / 1000);
+    double nfd;
+    int st = rtf_lens_focus(L, wl, obj, &nfd, err);
+    if (st) return st;
+    if (fabs(nfd - fd) < 1e-9) break;
+    fd = nfd;
+  }
+  *film = fd;
+  return RTF_OK;
+}
+
+/* The exact lens; aperture_mm > 0 stops it down as pbrt-v4's aperturediameter
+ * (never opened beyond the file's stop). */
+static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_source *s,
+                     rtf_error *err) {
+  rtf_lens *L;
+  int st = rtf_lens_load(name, &L, err);
+  if (st) return st;
+  if (aperture_mm > 0 && aperture_mm / 2 < L->surf[L->stop].semi_aperture) {
+    rtf_surface *sf = malloc(L->nsurf * sizeof *sf);
+    if (!sf) {
+      rtf_lens_free(L);
+      return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+    }
+    memcpy(sf, L->surf, L->nsurf * sizeof *sf);
+    sf[L->stop].semi_aperture = aperture_mm / 2;
+    rtf_lens *L2;
+    st = rtf_lens_new(sf, L->nsurf, L->name, &L2, err);
+    free(sf);
+    rtf_lens_free(L);
+    if (st) return st;
+    L = L2;
+  }
+  s->lens = L;
+  if ((st = rtf_tracer_new(L, RTF_LENS_REF_WAVELENGTH_NM, NULL, &s->tr, err))) return st;
+  rtf_tracer_mapper(s->tr, &s->m);
+  return focus_from_film(L, RTF_LENS_REF_WAVELENGTH_NM, focus_mm, &s->film_mm, err);
+}
+
+/* The RTF model hook: fill s->m with the model's mapper (model.h), keep the
+ * model in s->model with its destructor in s->model_free; s->film_mm stays
+ * NAN unless the model knows a film distance. */
+static int open_model(const char *path, cam_source *s, rtf_error *err) {
+  (void)s;
+  return rtf_error_set(err, RTF_EUNSUPPORTED, "%s: RTF models cannot be loaded by this build",
+                       path);
+}
+
+typedef struct progress_state {
+  time_t start;
+  int last;
+} progress_state;
+
+static int show_progress(void *user, size_t done, size_t total) {
+  progress_state *p = user;
+  int pct = (int)(100.0 * (double)done / (double)total);
+  if (pct != p->last) {
+    fprintf(stderr, "\rrtf render: %3d%% (%lds)", pct, (long)(time(NULL) - p->start));
+    p->last = pct;
+  }
+  return 0;
+}
+
+static int cmp_float(const void *a, const void *b) {
+  float x = *(const float *)a, y = *(const float *)b;
+  return (x > y) - (x < y);
+}
+
+static double auto_exposure(const rtf_image *im) {
+  size_t n = im->width * im->height;
+  float *v = malloc(n * sizeof *v);
+  if (!v) return 1;
+  for (size_t i = 0; i < n; i++) {
+    const float *p = im->px + 3 * i;
+    v[i] = fmaxf(p[0], fmaxf(p[1], p[2]));
+  }
+  qsort(v, n, sizeof *v, cmp_float);
+  double q = v[(size_t)(0.995 * (double)(n - 1))];
+  free(v);
+  return q > 0 ? 0.9 / q : 1;
+}
+
+int rtf_cmd_render(int argc, char **argv) {
+  const char *cmd = "render";
+  const char *scene_path = NULL, *png = NULL, *pfm = NULL, *cam_lens = NULL, *cam_rtf = NULL;
+  double film = NAN, exposure = NAN;
+  unsigned long spp = 0, threads = 0, seed = 1, maxdepth = (unsigned long)-1;
+  int progress = 0, bad = 0, have_maxdepth = 0;
+  for (int i = 1; i < argc; i++) {
+    const char *a = argv[i], *v = NULL;
+#define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
+    if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+      fputs(usage, stdout);
+      return RTF_EXIT_OK;
+    } else if (VAL("-o")) png = v;
+    else if (VAL("--pfm")) pfm = v;
+    else if (VAL("--spp")) {
+      if (cli_ulong(cmd, a, v, 1, 10000000, &spp)) return RTF_EXIT_USAGE;
+    } else if (VAL("--camera-lens")) cam_lens = v;
+    else if (VAL("--camera-rtf")) cam_rtf = v;
+    else if (VAL("--film-distance")) {
+      if (cli_double(cmd, a, v, 1e-6, 1e9, &film)) return RTF_EXIT_USAGE;
+    } else if (VAL("--threads")) {
+      if (cli_ulong(cmd, a, v, 1, 4096, &threads)) return RTF_EXIT_USAGE;
+    } else if (VAL("--seed")) {
+      if (cli_ulong(cmd, a, v, 0, (unsigned long)-1, &seed)) return RTF_EXIT_USAGE;
+    } else if (VAL("--maxdepth")) {
+      if (cli_ulong(cmd, a, v, 0, 1000, &maxdepth)) return RTF_EXIT_USAGE;
+      have_maxdepth = 1;
+    } else if (VAL("--exposure")) {
+      if (strcmp(v, "auto") && cli_double(cmd, a, v, 0, 1e30, &exposure)) return RTF_EXIT_USAGE;
+    } else if (!strcmp(a, "--progress")) progress = 1;
+    else if (bad) return RTF_EXIT_USAGE;
+    else if (a[0] == '-' && a[1]) return cli_usage_error(cmd, "unknown option '%s'", a);
+    else if (scene_path) return cli_usage_error(cmd, "one scene only ('%s' and '%s')", scene_path, a);
+    else scene_path = a;
+#undef VAL
+    if (bad) return RTF_EXIT_USAGE;
+  }
+  if (!scene_path) return cli_usage_error(cmd, "no scene given (see 'rtf render --help')");
+  if (!png) return cli_usage_error(cmd, "-o OUT.png is required ('-o -' for none)");
+  if (cam_lens && cam_rtf) return cli_usage_error(cmd, "--camera-lens and --camera-rtf exclude each other");
+
+  rtf_error err;
+  rtf_scene *s;
+  if (rtf_scene_load(scene_path, &s, &err)) return cli_fail(cmd, &err);
+  const rtf_scene_camera *sc = &s->camera;
+  cam_source src;
+  memset(&src, 0, sizeof src);
+  src.film_mm = NAN;
+  int st = RTF_OK;
+  /* The scene's own film distance, kept when the camera is swapped. */
+  double scene_film = NAN;
+  if (sc->kind == RTF_SCENE_CAMERA_REALISTIC) {
+    st = open_lens(sc->lensfile, sc->aperture_diameter_mm, sc->focus_distance_m * 1000, &src, &err);
+    scene_film = src.film_mm;
+  } else if (sc->kind == RTF_SCENE_CAMERA_RAYTRANSFER) {
+    if (sc->film_distance_m > 0) scene_film = sc->film_distance_m * 1000;
+    if (!cam_lens && !cam_rtf) st = open_model(sc->lensfile, &src, &err);
+  }
+  if (!st && (cam_lens || cam_rtf)) {
+    close_source(&src);
+    memset(&src, 0, sizeof src);
+    src.film_mm = NAN;
+    st = cam_lens ? open_lens(cam_lens, 0, 10000, &src, &err) : open_model(cam_rtf, &src, &err);
+    if (!st && !isnan(scene_film)) src.film_mm = scene_film;
+  }
+  int lens_camera = cam_lens || cam_rtf || sc->kind != RTF_SCENE_CAMERA_PERSPECTIVE;
+  if (!st && lens_camera) {
+    if (!isnan(film)) src.film_mm = film;
+    else if (isnan(src.film_mm) && !isnan(scene_film)) src.film_mm = scene_film;
+    if (isnan(src.film_mm))
+      st = rtf_error_set(&err, RTF_EINVAL, "no film distance: give --film-distance");
+  }
+  rtf_camera *cam = NULL;
+  rtf_camera_film cf = {s->film.xres, s->film.yres, s->film.diagonal_mm};
+  if (!st) {
+    if (lens_camera) {
+      rtf_lens_camera_opts lo = {src.film_mm, 1e-3, {0, 0, 0}};
+      st = rtf_camera_new_lens(sc->world_from_camera, &src.m, &cf, &lo, &cam, &err);
+    } else {
+      st = rtf_camera_new_perspective(sc->world_from_camera, sc->fov_deg, &cf, &cam, &err);
+    }
+  }
+  if (st) {
+    close_source(&src);
+    rtf_scene_free(s);
+    return cli_fail(cmd, &err);
+  }
+  rtf_render_opts ro;
+  rtf_render_opts_default(&ro);
+  ro.spp = spp;
+  ro.seed = seed;
+  ro.threads = (int)threads;
+  if (have_maxdepth) ro.maxdepth = (int)maxdepth;
+  progress_state ps = {time(NULL), -1};
+  if (cli_progress_wanted(progress)) {
+    ro.progress = show_progress;
+    ro.progress_user = &ps;
+  }
+  struct timespec t0, t1;
+  clock_gettime(CLOCK_MONOTONIC, &t0);
+  rtf_image *img;
+  st = rtf_render(s, cam, &ro, &img, &err);
+  clock_gettime(CLOCK_MONOTONIC, &t1);
+  if (ro.progress) fputc('\n', stderr);
+  rtf_camera_free(cam);
+  close_source(&src);
+  size_t used_spp = spp ? spp : s->spp;
+  rtf_scene_free(s);
+  if (st) return cli_fail(cmd, &err);
+  if (ro.progress)
+    fprintf(stderr, "rtf render: %zux%zu, %zu spp, %.2f s\n", img->width, img->height, used_spp,
+            (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec));
+  if (isnan(exposure)) exposure = auto_exposure(img);
+  if ((strcmp(png, "-") && (st = rtf_image_write_png(img, png, exposure, &err))) ||
+      (pfm && (st = rtf_image_write_pfm(img, pfm, &err)))) {
+    rtf_image_free(img);
+    return cli_fail(cmd, &err);
+  }
+  rtf_image_free(img);
+  return RTF_EXIT_OK;
+}
