@@ -16,5 +16,10 @@
 #include "nlls.h"
 #include "raypass.h"
 #include "relillum.h"
+#include "image.h"
+#include "scene.h"
+#include "camera.h"
+#include "render.h"
+#include "esf.h"
 
 #endif
