@@ -1,0 +1,343 @@
+/* build.c: ray data sets to RTF models. Invariant: nothing here sees a lens;
+ * the domain recorded in the model is the box the passing samples span. */
+#include "build.h"
+#include "alloc.h"
+
+#include <math.h>
+#include <string.h>
+#include <time.h>
+
+void rtf_build_options_default(rtf_build_options *o) {
+  memset(o, 0, sizeof *o);
+  o->method = RTF_BUILD_DENSE;
+  o->degree = 8;
+  o->max_degree = 15;
+  o->terms = 60;
+  o->parity = 1;
+  o->basis = RTF_BASIS_MONOMIAL;
+  o->holdout_every = 5;
+  o->raypass = &rtf_raypass_ellipse;
+  rtf_raypass_options_default(&o->raypass_opt);
+  o->raypass_distance = 17;
+  o->fit_z = -1;
+}
+
+/* Rotation taking (x, y) to (0, r): new axes (uy, -ux) and (ux, uy). */
+static void rot(double ux, double uy, double vx, double vy, double *rx, double *ry) {
+  *rx = vx * uy - vy * ux;
+  *ry = vx * ux + vy * uy;
+}
+
+int rtf_build_samples(const rtf_raydata *rd, int with_z, rtf_samples *s, size_t **hp,
+                      rtf_error *err) {
+  size_t np = rtf_raydata_count_pass(rd);
+  if (hp) *hp = NULL;
+  if (np == 0) return rtf_error_set(err, RTF_EINVAL, "data set has no passing ray to fit");
+  unsigned mask = RTF_OUTMASK_PLANE | (with_z ? RTF_OUTMASK(RTF_OUT_Z) | RTF_OUTMASK(RTF_OUT_DZ) : 0);
+  int st = rtf_samples_alloc(s, np, mask, err);
+  if (st) return st;
+  size_t *h = NULL;
+  if (hp && !(h = rtf_malloc_array(np, sizeof *h))) {
+    rtf_samples_free(s);
+    return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+  }
+  size_t j = 0;
+  for (size_t i = 0; i < rd->n; i++) {
+    if (!rd->pass[i]) continue;
+    double x = rd->in.ox[i], y = rd->in.oy[i], r = hypot(x, y), ux = 0, uy = 1;
+    if (r > 0) {
+      ux = x / r;
+      uy = y / r;
+    }
+    s->y[j] = r;
+    rot(ux, uy, rd->in.dx[i], rd->in.dy[i], &s->dx[j], &s->dy[j]);
+    rot(ux, uy, rd->out.ox[i], rd->out.oy[i], &s->out[RTF_OUT_X][j], &s->out[RTF_OUT_Y][j]);
+    rot(ux, uy, rd->out.dx[i], rd->out.dy[i], &s->out[RTF_OUT_DX][j], &s->out[RTF_OUT_DY][j]);
+    if (with_z) {
+      s->out[RTF_OUT_Z][j] = rd->out.oz[i];
+      s->out[RTF_OUT_DZ][j] = rd->out.dz[i];
+    }
+    if (h) h[j] = rd->height[i];
+    j++;
+  }
+  if (hp) *hp = h;
+  return RTF_OK;
+}
+
+/* Ray-pass training samples from a data set: the crossing of each rotated
+ * input ray with the ray-pass plane. */
+static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, rtf_raypass **rp,
+                       rtf_error *err) {
+  size_t n = rd->n, nh = rd->nheights;
+  int noinput = !rd->failed_have_input;
+  double *buf = rtf_malloc_array(4 * n + nh + 1, sizeof *buf);
+  uint8_t *pass = rtf_malloc(n ? n : 1);
+  size_t *hi = rtf_malloc_array(n ? n : 1, sizeof *hi);
+  if (!buf || !pass || !hi) {
+    rtf_free(buf);
+    rtf_free(pass);
+    rtf_free(hi);
+    return rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
+  }
+  double *r = buf, *px = buf + n, *py = buf + 2 * n, *heights = buf + 4 * n;
+  for (size_t k = 0; k < nh; k++) heights[k] = NAN;
+  for (size_t i = 0; i < n; i++) {
+    double x = rd->in.ox[i], y = rd->in.oy[i], rr = hypot(x, y), ux = 0, uy = 1;
+    if (rr > 0) {
+      ux = x / rr;
+      uy = y / rr;
+    }
+    r[i] = rr;
+    pass[i] = rd->pass[i];
+    hi[i] = rd->height[i];
+    if (isnan(heights[hi[i]])) heights[hi[i]] = rr;
+    double dx, dy, dz = rd->in.dz[i];
+    rot(ux, uy, rd->in.dx[i], rd->in.dy[i], &dx, &dy);
+    if (pass[i] || !noinput) {
+      double a = o->raypass_distance / dz;
+      px[i] = a * dx;
+      py[i] = rr + a * dy;
+    } else {
+      px[i] = py[i] = NAN;
+    }
+  }
+  rtf_raypass_samples s = {.n = n, .r = r, .px = px, .py = py, .pass = pass,
+                           .height_index = hi, .nheights = nh, .heights = heights,
+                           .plane_distance = o->raypass_distance,
+                           .fail_has_no_position = noinput};
+  int st = rtf_raypass_fit(o->raypass, &s, &o->raypass_opt, rp, err);
+  rtf_free(buf);
+  rtf_free(pass);
+  rtf_free(hi);
+  return st;
+}
+
+static double elapsed(const struct timespec *t0) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)(t.tv_sec - t0->tv_sec) + 1e-9 * (double)(t.tv_nsec - t0->tv_nsec);
+}
+
+/* Split samples by field height: every k-th height (from the second) held out. */
+static int split(const rtf_samples *s, const size_t *h, size_t every, unsigned mask,
+                 rtf_samples *train, rtf_samples *held, rtf_error *err) {
+  size_t nh = 0;
+  for (size_t i = 0; i < s->n; i++) nh += every && h[i] % every == 1;
+  int st = rtf_samples_alloc(train, s->n - nh, mask, err);
+  if (st) return st;
+  if ((st = rtf_samples_alloc(held, nh ? nh : 1, mask, err))) {
+    rtf_samples_free(train);
+    return st;
+  }
+  held->n = nh;
+  size_t a = 0, b = 0;
+  for (size_t i = 0; i < s->n; i++) {
+    rtf_samples *d = (every && h[i] % every == 1) ? held : train;
+    size_t j = d == held ? b++ : a++;
+    d->y[j] = s->y[i];
+    d->dx[j] = s->dx[i];
+    d->dy[j] = s->dy[i];
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if (d->out[k]) d->out[k][j] = s->out[k][i];
+  }
+  return RTF_OK;
+}
+
+static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *o, int with_z,
+                     rtf_poly *polys, int *present, rtf_build_report *rep, double box[5],
+                     rtf_error *err) {
+  rtf_samples raw, m, train = {0}, held = {0}, mt = {0}, mh = {0};
+  size_t *h = NULL;
+  int st = rtf_build_samples(rd, with_z, &raw, &h, err);
+  if (st) return st;
+  unsigned mask = RTF_OUTMASK_PLANE | (with_z ? RTF_OUTMASK(RTF_OUT_Z) | RTF_OUTMASK(RTF_OUT_DZ) : 0);
+  box[0] = 0;
+  box[1] = box[3] = INFINITY;
+  box[2] = box[4] = -INFINITY;
+  for (size_t i = 0; i < raw.n; i++) {
+    box[0] = fmax(box[0], raw.y[i]);
+    box[1] = fmin(box[1], raw.dx[i]);
+    box[2] = fmax(box[2], raw.dx[i]);
+    box[3] = fmin(box[3], raw.dy[i]);
+    box[4] = fmax(box[4], raw.dy[i]);
+  }
+  memset(present, 0, RTF_OUT_COUNT * sizeof *present);
+  for (int k = 0; k < RTF_OUT_COUNT; k++) present[k] = (mask >> k) & 1;
+  rtf_fit_options fo = {.basis = o->basis};
+  rtf_fit_report fr;
+  if (o->method == RTF_BUILD_DENSE) {
+    if (!(st = rtf_samples_mirror(&raw, &m, err))) {
+      st = rtf_fit_dense_degree(&m, o->degree, o->parity, mask, &fo, polys, &fr, err);
+      rtf_samples_free(&m);
+    }
+    if (!st && wi == 0 && rep) {
+      for (int k = 0; k < RTF_OUT_COUNT; k++) {
+        rep->nterms[k] = fr.nterms[k];
+        rep->train_rms[k] = fr.rms[k];
+        if (fr.cond[k] > rep->cond_max) rep->cond_max = fr.cond[k];
+      }
+    }
+  } else {
+    const rtf_select_method *sm = o->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
+    st = split(&raw, h, o->holdout_every, mask, &train, &held, err);
+    if (!st) st = rtf_samples_mirror(&train, &mt, err);
+    if (!st && held.n) st = rtf_samples_mirror(&held, &mh, err);
+    for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
+      if (!present[k]) continue;
+      rtf_terms dict = {0};
+      st = o->parity ? rtf_terms_parity(o->max_degree, k, &dict, err)
+                     : rtf_terms_full(o->max_degree, &dict, err);
+      if (st) break;
+      rtf_select_options so = {.max_terms = o->terms, .tol = o->tol};
+      rtf_selector *sel = NULL;
+      st = rtf_select_init(sm, &mt, held.n ? &mh : NULL, &dict, k, &so, &sel, err);
+      while (!st) {
+        rtf_select_info info;
+        if ((st = rtf_select_step(sel, &info, err))) break;
+        if (o->on_step) o->on_step(o->user, wi, k, &info);
+        if (info.stop != RTF_SELECT_CONTINUE) break;
+      }
+      if (!st) st = rtf_select_done(sel, &polys[k], &fr, err);
+      if (!st && wi == 0 && rep) {
+        rep->nterms[k] = fr.nterms[k];
+        rep->train_rms[k] = fr.rms[k];
+        if (fr.cond[k] > rep->cond_max) rep->cond_max = fr.cond[k];
+      }
+      if (st) rtf_error_prefix(err, "output %s", rtf_output_name(k));
+      rtf_select_free(sel);
+      rtf_terms_free(&dict);
+    }
+    rtf_samples_free(&train);
+    rtf_samples_free(&held);
+    rtf_samples_free(&mt);
+    rtf_samples_free(&mh);
+  }
+  if (rep) rep->rays_used += raw.n;
+  rtf_samples_free(&raw);
+  rtf_free(h);
+  return st;
+}
+
+static json_t *jnum_array(const double *v, size_t n) {
+  json_t *a = json_array();
+  for (size_t i = 0; i < n; i++) json_array_append_new(a, json_real(v[i]));
+  return a;
+}
+
+int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_build_options *opt,
+                    rtf_model **mp, rtf_build_report *rep, rtf_error *err) {
+  *mp = NULL;
+  rtf_build_options def;
+  if (!opt) {
+    rtf_build_options_default(&def);
+    opt = &def;
+  }
+  if (rep) memset(rep, 0, sizeof *rep);
+  if (nsets == 0) return rtf_error_set(err, RTF_EINVAL, "fit: no data set");
+  const rtf_raydata *d0 = sets[0];
+  for (size_t i = 0; i < nsets; i++) {
+    const rtf_raydata *d = sets[i];
+    if (isnan(d->thickness_mm))
+      return rtf_error_set(err, RTF_EINVAL, "fit: data set %zu: lens thickness unknown (give --thickness MM)", i);
+    if (isnan(d->planeoffsetinput_mm))
+      return rtf_error_set(err, RTF_EINVAL, "fit: data set %zu: input plane offset unknown (give --input-offset MM)", i);
+    if (isnan(d->planeoffsetoutput_mm))
+      return rtf_error_set(err, RTF_EINVAL, "fit: data set %zu: output plane offset unknown (give --output-offset MM)", i);
+    if (isnan(d->wavelength_nm))
+      return rtf_error_set(err, RTF_EINVAL, "fit: data set %zu: wavelength unknown (give --wavelength NM)", i);
+    if (d->thickness_mm != d0->thickness_mm || d->planeoffsetinput_mm != d0->planeoffsetinput_mm ||
+        d->planeoffsetoutput_mm != d0->planeoffsetoutput_mm)
+      return rtf_error_set(err, RTF_EINVAL, "fit: data set %zu: thickness or plane offsets differ from data set 0", i);
+    for (size_t j = 0; j < i; j++)
+      if (sets[j]->wavelength_nm == d->wavelength_nm)
+        return rtf_error_set(err, RTF_EINVAL, "fit: data sets %zu and %zu have the same wavelength %g nm", j, i, d->wavelength_nm);
+  }
+  if (opt->method == RTF_BUILD_DENSE && (opt->degree < 1 || opt->degree > RTF_POLY_MAX_DEGREE))
+    return rtf_error_set(err, RTF_EINVAL, "fit: dense degree %d outside 1..%d", opt->degree, RTF_POLY_MAX_DEGREE);
+  if (opt->method != RTF_BUILD_DENSE && (opt->max_degree < 1 || opt->max_degree > RTF_POLY_MAX_DEGREE))
+    return rtf_error_set(err, RTF_EINVAL, "fit: dictionary degree %d outside 1..%d", opt->max_degree, RTF_POLY_MAX_DEGREE);
+  if (opt->method != RTF_BUILD_DENSE && opt->terms < 1)
+    return rtf_error_set(err, RTF_EINVAL, "fit: a sparse fit needs a budget of at least 1 term");
+  if (!(opt->raypass_distance > 0) || !isfinite(opt->raypass_distance))
+    return rtf_error_set(err, RTF_EINVAL, "fit: ray-pass plane distance %g mm must be positive", opt->raypass_distance);
+  int with_z = opt->fit_z >= 0 ? opt->fit_z : d0->output != RTF_RAYDATA_PLANE;
+  struct timespec t0;
+  clock_gettime(CLOCK_MONOTONIC, &t0);
+  rtf_model *m;
+  int st = rtf_model_new(d0->name ? d0->name : "raytransfer", d0->thickness_mm,
+                         d0->planeoffsetinput_mm, d0->planeoffsetoutput_mm, with_z, &m, err);
+  if (st) return st;
+  double box[5], dom[5] = {0, INFINITY, -INFINITY, INFINITY, -INFINITY};
+  for (size_t i = 0; i < nsets && !st; i++) {
+    rtf_poly polys[RTF_OUT_COUNT];
+    memset(polys, 0, sizeof polys);
+    int present[RTF_OUT_COUNT];
+    rtf_raypass *rp = NULL;
+    st = fit_polys(sets[i], i, opt, with_z, polys, present, rep, box, err);
+    if (!st && opt->raypass) st = raypass_fit(sets[i], opt, &rp, err);
+    if (!st) st = rtf_model_add_wavelength(m, sets[i]->wavelength_nm, present, polys, rp, err);
+    else rtf_raypass_free(rp);
+    for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&polys[k]);
+    if (!st) {
+      dom[0] = fmax(dom[0], box[0]);
+      dom[1] = fmin(dom[1], box[1]);
+      dom[2] = fmax(dom[2], box[2]);
+      dom[3] = fmin(dom[3], box[3]);
+      dom[4] = fmax(dom[4], box[4]);
+    }
+  }
+  if (st) {
+    rtf_model_free(m);
+    return st;
+  }
+  m->domain.max_height = dom[0];
+  m->domain.dx[0] = dom[1];
+  m->domain.dx[1] = dom[2];
+  m->domain.dy[0] = dom[3];
+  m->domain.dy[1] = dom[4];
+  double secs = elapsed(&t0);
+  /* Provenance under the extension key (DESIGN.md §4: new keys only). */
+  json_t *ext = json_object(), *dj = json_object(), *fj = json_object();
+  static const char *mname[] = {"dense", "sparse-ols", "sparse-omp"};
+  json_object_set_new(fj, "method", json_string(mname[opt->method]));
+  if (opt->method == RTF_BUILD_DENSE) json_object_set_new(fj, "degree", json_integer(opt->degree));
+  else {
+    json_object_set_new(fj, "dictionary_degree", json_integer(opt->max_degree));
+    json_object_set_new(fj, "term_budget", json_integer((json_int_t)opt->terms));
+    json_object_set_new(fj, "holdout_every", json_integer((json_int_t)opt->holdout_every));
+  }
+  json_object_set_new(fj, "parity", json_boolean(opt->parity));
+  json_object_set_new(fj, "basis", json_string(opt->basis == RTF_BASIS_LEGENDRE ? "legendre" : "monomial"));
+  json_object_set_new(fj, "raypass", json_string(opt->raypass ? rtf_raypass_method_name(m->wl[0].raypass) : "none"));
+  json_object_set_new(fj, "rays", json_integer(rep ? (json_int_t)rep->rays_used : 0));
+  json_object_set_new(fj, "seconds", json_real(secs));
+  if (rep) {
+    json_t *tr = json_object(), *nt = json_object();
+    for (int k = 0; k < RTF_OUT_COUNT; k++) {
+      if (!m->wl[0].present[k]) continue;
+      json_object_set_new(tr, rtf_output_name(k), json_real(rep->train_rms[k]));
+      json_object_set_new(nt, rtf_output_name(k), json_integer((json_int_t)rep->nterms[k]));
+    }
+    json_object_set_new(fj, "terms", nt);
+    json_object_set_new(fj, "train_rms", tr);
+    json_object_set_new(fj, "cond_max", json_real(rep->cond_max));
+  }
+  json_object_set_new(dj, "max_height_mm", json_real(dom[0]));
+  json_object_set_new(dj, "dx", jnum_array(dom + 1, 2));
+  json_object_set_new(dj, "dy", jnum_array(dom + 3, 2));
+  json_t *out = json_object();
+  static const char *okind[] = {"plane", "sphere", "front"};
+  json_object_set_new(out, "kind", json_string(okind[d0->output]));
+  if (d0->output == RTF_RAYDATA_SPHERE) {
+    json_object_set_new(out, "radius_mm", json_real(d0->sphere_radius_mm));
+    json_object_set_new(out, "centre_mm", json_real(d0->sphere_centre_mm));
+  }
+  json_object_set_new(ext, "version", json_integer(1));
+  json_object_set_new(ext, "fit", fj);
+  json_object_set_new(ext, "domain", dj);
+  json_object_set_new(ext, "output_surface", out);
+  m->extension = ext;
+  if (rep) rep->seconds = secs;
+  *mp = m;
+  return RTF_OK;
+}

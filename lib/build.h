@@ -1,0 +1,73 @@
+/* build.h: from ray data sets to a whole RTF model — the library entry point
+ * behind `rtf fit`, sweeps and model choice. It reads only the data sets (the
+ * black-box rule): rotates each passing ray to +y, mirrors, fits the
+ * polynomials (dense or sparse), fits the ray-pass function, records the fitted
+ * domain and how the model was made. One data set per wavelength. */
+#ifndef RTF_BUILD_H
+#define RTF_BUILD_H
+
+#include <stddef.h>
+
+#include "error.h"
+#include "fit.h"
+#include "model.h"
+#include "raydata.h"
+#include "raypass.h"
+
+typedef enum rtf_build_method {
+  RTF_BUILD_DENSE = 0,
+  RTF_BUILD_SPARSE_OLS,
+  RTF_BUILD_SPARSE_OMP
+} rtf_build_method;
+
+/* A step of a sparse selection, for logs: output k, and the selector's info. */
+typedef void (*rtf_build_step_fn)(void *user, size_t wavelength_index, int output,
+                                  const rtf_select_info *info);
+
+typedef struct rtf_build_options {
+  rtf_build_method method;
+  int degree;            /* dense: total degree (1..RTF_POLY_MAX_DEGREE) */
+  int max_degree;        /* sparse: dictionary degree; default 15 */
+  size_t terms;          /* sparse: term budget per output; default 60 */
+  double tol;            /* sparse: training RMS to stop at (output units); 0: off */
+  int parity;            /* use the symmetry-allowed terms only (default 1) */
+  int basis;             /* enum rtf_basis (dense only may be Legendre) */
+  /* Sparse selection stops when the error on held-out field heights stops
+   * improving: every holdout_every-th height (starting at the second) is held
+   * out of the selection; 0 disables (default 5). */
+  size_t holdout_every;
+  const rtf_raypass_method *raypass; /* NULL: no ray-pass function */
+  rtf_raypass_options raypass_opt;
+  double raypass_distance;  /* ray-pass plane from the input plane, mm (default 17) */
+  int fit_z;             /* also fit out z and dz (output sphere or surface);
+                            default: when the data set's output is not a plane */
+  rtf_build_step_fn on_step;
+  void *user;
+} rtf_build_options;
+
+void rtf_build_options_default(rtf_build_options *opt);
+
+typedef struct rtf_build_report {
+  size_t rays_used;                 /* passing rays (before mirroring), all wavelengths */
+  size_t nterms[RTF_OUT_COUNT];     /* of the first wavelength */
+  double train_rms[RTF_OUT_COUNT];  /* of the first wavelength, output units */
+  double cond_max;                  /* largest condition estimate solved */
+  double seconds;                   /* wall-clock time of the fit */
+} rtf_build_report;
+
+/* Rotate a data set's passing rays to +y and gather them as fit samples
+ * (inputs y = r >= 0, dx, dy; every output present in the set). Exposed for
+ * experiments. Failed rays are skipped. `heights` (optional, n entries) gets
+ * each sample's field-height index. */
+int rtf_build_samples(const rtf_raydata *rd, int with_z, rtf_samples *s, size_t **heights,
+                      rtf_error *err);
+
+/* Build a model from nsets data sets (one per wavelength; they must agree on
+ * thickness and plane offsets, which must be known). The model's extension key
+ * records method, degree, terms, data-set size, errors and the domain.
+ * Errors: RTF_EINVAL naming missing metadata (thickness, offsets, wavelength)
+ * or bad options, and everything the fits and the ray-pass return. */
+int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_build_options *opt,
+                    rtf_model **model, rtf_build_report *rep, rtf_error *err);
+
+#endif

@@ -1,0 +1,202 @@
+/* evaluate.c: model against lens or data set. Both routes funnel into one
+ * accumulator so that their numbers mean the same. */
+#include "evaluate.h"
+#include "alloc.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "rng.h"
+#include "trace.h"
+
+void rtf_eval_options_default(rtf_eval_options *o) {
+  o->rays = 20000;
+  o->seed = 1;
+  o->wavelength_nm = NAN;
+}
+
+typedef struct acc {
+  double pos2, dir2, out2[RTF_OUT_COUNT], f2;
+  rtf_eval_result *r;
+} acc;
+
+static void acc_add(acc *a, int model_pass, int lens_pass, int refused, const rtf_ray *m,
+                    const rtf_ray *t, const double *f32pos) {
+  rtf_eval_result *r = a->r;
+  r->rays++;
+  if (model_pass && lens_pass) r->tp++;
+  else if (model_pass) r->fp++;
+  else if (lens_pass) {
+    r->fn++;
+    r->refused += refused;
+  } else {
+    r->tn++;
+    r->refused += refused;
+  }
+  if (!(model_pass && lens_pass)) return;
+  r->both_pass++;
+  double d[3] = {m->o[0] - t->o[0], m->o[1] - t->o[1], m->o[2] - t->o[2]};
+  double p = 1e3 * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  double c = m->d[0] * t->d[0] + m->d[1] * t->d[1] + m->d[2] * t->d[2];
+  double cx[3] = {m->d[1] * t->d[2] - m->d[2] * t->d[1], m->d[2] * t->d[0] - m->d[0] * t->d[2],
+                  m->d[0] * t->d[1] - m->d[1] * t->d[0]};
+  /* atan2(|a x b|, a.b): accurate for tiny angles, where acos is not. */
+  double ang = 1e3 * atan2(sqrt(cx[0] * cx[0] + cx[1] * cx[1] + cx[2] * cx[2]), c);
+  a->pos2 += p * p;
+  a->dir2 += ang * ang;
+  r->position_um.max = fmax(r->position_um.max, p);
+  r->direction_mrad.max = fmax(r->direction_mrad.max, ang);
+  double e[RTF_OUT_COUNT] = {1e3 * d[0], 1e3 * d[1], 1e3 * d[2], 1e3 * (m->d[0] - t->d[0]),
+                             1e3 * (m->d[1] - t->d[1]), 1e3 * (m->d[2] - t->d[2])};
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    a->out2[k] += e[k] * e[k];
+    r->outputs[k].max = fmax(r->outputs[k].max, fabs(e[k]));
+  }
+  if (f32pos) {
+    double q[3] = {f32pos[0] - t->o[0], f32pos[1] - t->o[1], f32pos[2] - t->o[2]};
+    double fp = 1e3 * sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+    a->f2 += fp * fp;
+    r->float32_position_um.max = fmax(r->float32_position_um.max, fp);
+  }
+}
+
+static void acc_finish(acc *a) {
+  rtf_eval_result *r = a->r;
+  double n = (double)r->both_pass;
+  if (n == 0) n = NAN;
+  r->position_um.rms = sqrt(a->pos2 / n);
+  r->direction_mrad.rms = sqrt(a->dir2 / n);
+  for (int k = 0; k < RTF_OUT_COUNT; k++) r->outputs[k].rms = sqrt(a->out2[k] / n);
+  r->float32_position_um.rms = sqrt(a->f2 / n);
+}
+
+/* The landing position of a ray through the model with the polynomials
+ * evaluated in single precision (the ray-pass decision is the double one). */
+static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]) {
+  const rtf_model_wl *w = &m->wl[wi];
+  double zin = -m->planeoffsetinput, t = (zin - in->o[2]) / in->d[2];
+  double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1];
+  double r = sqrt(x * x + y * y), ux = 0, uy = 1;
+  if (r > 0) {
+    ux = x / r;
+    uy = y / r;
+  }
+  float fy = (float)r, fdx = (float)(in->d[0] * uy - in->d[1] * ux),
+        fdy = (float)(in->d[0] * ux + in->d[1] * uy);
+  float v[RTF_OUT_COUNT];
+  float *outs[RTF_OUT_COUNT];
+  for (int k = 0; k < RTF_OUT_COUNT; k++) outs[k] = &v[k];
+  rtf_polyeval_batch_f(w->ev, 1, &fy, &fdx, &fdy, outs);
+  double ox = v[w->slot[RTF_OUT_X]], oy = v[w->slot[RTF_OUT_Y]];
+  double oz = w->slot[RTF_OUT_Z] >= 0 ? v[w->slot[RTF_OUT_Z]] : m->planeoffsetoutput;
+  pos[0] = ox * uy + oy * ux;
+  pos[1] = -ox * ux + oy * uy;
+  pos[2] = m->thickness + oz;
+}
+
+static int output_of(const rtf_model *m, const rtf_lens *lens, rtf_output *o) {
+  json_t *os = m->extension ? json_object_get(m->extension, "output_surface") : NULL;
+  const char *kind = os ? json_string_value(json_object_get(os, "kind")) : NULL;
+  o->kind = RTF_OUTPUT_PLANE;
+  o->z_mm = lens->thickness + m->planeoffsetoutput;
+  o->radius_mm = 0;
+  if (kind && !strcmp(kind, "sphere")) {
+    o->kind = RTF_OUTPUT_SPHERE;
+    o->radius_mm = json_number_value(json_object_get(os, "radius_mm"));
+    o->z_mm = lens->thickness + json_number_value(json_object_get(os, "centre_mm"));
+    return o->radius_mm > 0 ? RTF_OK : RTF_EINVAL;
+  }
+  if (kind && !strcmp(kind, "front")) o->kind = RTF_OUTPUT_FRONT;
+  return RTF_OK;
+}
+
+int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_options *opt,
+                  rtf_eval_result *res, rtf_error *err) {
+  rtf_eval_options def;
+  if (!opt) {
+    rtf_eval_options_default(&def);
+    opt = &def;
+  }
+  memset(res, 0, sizeof *res);
+  if (m->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "eval: model has no wavelength");
+  size_t wi = isnan(opt->wavelength_nm) ? 0 : rtf_model_wavelength_index(m, opt->wavelength_nm);
+  double wl = m->wl[wi].wavelength_nm;
+  rtf_output o;
+  if (output_of(m, lens, &o))
+    return rtf_error_set(err, RTF_EINVAL, "eval: the model's output sphere is malformed");
+  rtf_tracer *tr;
+  int st = rtf_tracer_new(lens, wl, &o, &tr, err);
+  if (st) return st;
+  /* The domain to sample: the model's, or (files from other software) a
+   * generous box found from the lens: heights up to the largest semi-aperture
+   * at the sensor side, directions up to 0.9 in each component. */
+  rtf_model_domain d = m->domain;
+  if (isnan(d.max_height)) d.max_height = lens->surf[lens->nsurf - 1].semi_aperture;
+  if (isnan(d.dx[0]) || isnan(d.dx[1])) {
+    d.dx[0] = -0.9;
+    d.dx[1] = 0.9;
+  }
+  if (isnan(d.dy[0]) || isnan(d.dy[1])) {
+    d.dy[0] = -0.9;
+    d.dy[1] = 0.9;
+  }
+  rtf_rng g;
+  rtf_rng_seed(&g, opt->seed, 0);
+  acc a = {.r = res};
+  const double zin = -m->planeoffsetinput;
+  for (size_t i = 0; i < opt->rays; i++) {
+    double h = d.max_height * rtf_rng_uniform(&g);
+    double dx = d.dx[0] + (d.dx[1] - d.dx[0]) * rtf_rng_uniform(&g);
+    double dy = d.dy[0] + (d.dy[1] - d.dy[0]) * rtf_rng_uniform(&g);
+    double q = 1 - dx * dx - dy * dy;
+    if (!(q > 0)) {
+      i--; /* not a direction: draw again (deterministic for a seed) */
+      continue;
+    }
+    rtf_ray in = {{0, h, zin}, {dx, dy, sqrt(q)}}, mo, to;
+    int ms = rtf_model_apply(m, wi, &in, &mo);
+    int ts = rtf_tracer_trace(tr, &in, &to, NULL);
+    /* Output z counts from each one's own scene-side vertex (a model's
+     * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
+    to.o[2] += m->thickness - lens->thickness;
+    double f32[3];
+    if (ms == RTF_MODEL_PASS && ts == RTF_RAY_PASS) apply_f32(m, wi, &in, f32);
+    acc_add(&a, ms == RTF_MODEL_PASS, ts == RTF_RAY_PASS, ms == RTF_MODEL_REFUSED, &mo, &to, f32);
+  }
+  acc_finish(&a);
+  rtf_tracer_free(tr);
+  return RTF_OK;
+}
+
+int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_options *opt,
+                  rtf_eval_result *res, rtf_error *err) {
+  memset(res, 0, sizeof *res);
+  if (m->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "eval: model has no wavelength");
+  double want = opt && !isnan(opt->wavelength_nm) ? opt->wavelength_nm : rd->wavelength_nm;
+  size_t wi = isnan(want) ? 0 : rtf_model_wavelength_index(m, want);
+  if (!rd->failed_have_input && rd->n > rtf_raydata_count_pass(rd)) {
+    /* Failed rays without a direction cannot be put to the model: judge the
+     * passing ones only, and say so through the counts (tn = fp = 0). */
+  }
+  acc a = {.r = res};
+  for (size_t i = 0; i < rd->n; i++) {
+    if (!rd->pass[i] && !rd->failed_have_input) continue;
+    rtf_ray in = {{rd->in.ox[i], rd->in.oy[i], rd->in.oz[i]},
+                  {rd->in.dx[i], rd->in.dy[i], rd->in.dz[i]}}, mo, to;
+    /* Data-set outputs are measured from the scene-side vertex: move them to
+     * the model's lens coordinates. */
+    to.o[0] = rd->out.ox[i];
+    to.o[1] = rd->out.oy[i];
+    to.o[2] = rd->out.oz[i] + m->thickness;
+    to.d[0] = rd->out.dx[i];
+    to.d[1] = rd->out.dy[i];
+    to.d[2] = rd->out.dz[i];
+    int ms = rtf_model_apply(m, wi, &in, &mo);
+    double f32[3];
+    if (ms == RTF_MODEL_PASS && rd->pass[i]) apply_f32(m, wi, &in, f32);
+    acc_add(&a, ms == RTF_MODEL_PASS, rd->pass[i], ms == RTF_MODEL_REFUSED, &mo, &to, f32);
+  }
+  acc_finish(&a);
+  if (res->rays == 0) return rtf_error_set(err, RTF_EINVAL, "eval: the data set has no ray to judge");
+  return RTF_OK;
+}

@@ -1,0 +1,52 @@
+/* evaluate.h: how far a model is from the lens: ray-space errors on rays the
+ * model never saw, pass/fail confusion, and the error of the exported
+ * monomials evaluated in single precision (as pbrt-v4 does by default). The
+ * exact lens judges; it never builds (the black-box rule). */
+#ifndef RTF_EVALUATE_H
+#define RTF_EVALUATE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "error.h"
+#include "lens.h"
+#include "model.h"
+#include "raydata.h"
+
+typedef struct rtf_eval_options {
+  size_t rays;         /* random rays when judging against a lens; default 20,000 */
+  uint64_t seed;       /* default 1 */
+  double wavelength_nm;/* default: the model's first wavelength */
+} rtf_eval_options;
+
+void rtf_eval_options_default(rtf_eval_options *o);
+
+typedef struct rtf_eval_stat {
+  double rms, max;
+} rtf_eval_stat;
+
+typedef struct rtf_eval_result {
+  size_t rays;                 /* rays judged */
+  size_t both_pass;            /* rays the model and the lens both pass */
+  rtf_eval_stat position_um;   /* distance of the landing points, µm */
+  rtf_eval_stat direction_mrad;/* angle between the unit directions, mrad */
+  /* Per output: x, y, z in µm; dx, dy, dz in 1e-3 (direction units). */
+  rtf_eval_stat outputs[RTF_OUT_COUNT];
+  size_t tp, fp, fn, tn;       /* pass/fail: model vs lens (positive = passes) */
+  size_t refused;              /* of the model's fails, those refused (out of domain) */
+  rtf_eval_stat float32_position_um; /* single-precision monomials vs the lens */
+} rtf_eval_result;
+
+/* Judge against the exact lens: rays at heights uniform over the model's
+ * fitted range and directions uniform over its fitted direction box (or, for a
+ * model without a recorded domain, over what the lens passes), traced through
+ * both. Errors: RTF_EINVAL (no wavelength, no domain and no way to find one),
+ * RTF_ENOMEM. */
+int rtf_eval_lens(const rtf_model *model, const rtf_lens *lens, const rtf_eval_options *opt,
+                  rtf_eval_result *res, rtf_error *err);
+
+/* Judge against a ray data set (its outputs are the truth). */
+int rtf_eval_rays(const rtf_model *model, const rtf_raydata *rd, const rtf_eval_options *opt,
+                  rtf_eval_result *res, rtf_error *err);
+
+#endif

@@ -1,0 +1,643 @@
+/* model.c: RTF models: pbrt-v4 raytransfer JSON in and out, and the one
+ * function that applies a model to a ray. Invariant: every wavelength's
+ * evaluator `ev` covers exactly the outputs marked present, in slot order. */
+#include "model.h"
+#include "alloc.h"
+#include "fileio.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+static const char *out_keys[RTF_OUT_COUNT] = {"outx", "outy", "outz", "outdx", "outdy", "outdz"};
+
+const char *rtf_model_output_key(int k) {
+  return k >= 0 && k < RTF_OUT_COUNT ? out_keys[k] : "?";
+}
+
+static char *dupstr(const char *s) {
+  if (!s) s = "";
+  size_t n = strlen(s) + 1;
+  char *d = rtf_malloc(n);
+  if (d) memcpy(d, s, n);
+  return d;
+}
+
+static void wl_free(rtf_model_wl *w) {
+  for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&w->poly[k]);
+  rtf_raypass_free(w->raypass);
+  rtf_polyeval_free(w->ev);
+  memset(w, 0, sizeof *w);
+}
+
+void rtf_model_free(rtf_model *m) {
+  if (!m) return;
+  for (size_t i = 0; i < m->nwl; i++) wl_free(&m->wl[i]);
+  rtf_free(m->wl);
+  rtf_free(m->name);
+  rtf_free(m->description);
+  json_decref(m->extension);
+  rtf_free(m);
+}
+
+int rtf_model_new(const char *name, double thickness, double in_off, double out_off, int use_dz,
+                  rtf_model **mp, rtf_error *err) {
+  *mp = NULL;
+  if (!isfinite(thickness) || !(thickness > 0))
+    return rtf_error_set(err, RTF_EINVAL, "model: thickness %g mm must be positive", thickness);
+  if (!isfinite(in_off) || !isfinite(out_off))
+    return rtf_error_set(err, RTF_EINVAL, "model: plane offsets (%g, %g) must be finite", in_off,
+                         out_off);
+  rtf_model *m = rtf_calloc(1, sizeof *m);
+  if (!m) return rtf_error_set(err, RTF_ENOMEM, "model: out of memory");
+  m->name = dupstr(name ? name : "raytransfer");
+  m->description = dupstr("");
+  if (!m->name || !m->description) {
+    rtf_model_free(m);
+    return rtf_error_set(err, RTF_ENOMEM, "model: out of memory");
+  }
+  m->thickness = thickness;
+  m->planeoffsetinput = in_off;
+  m->planeoffsetoutput = out_off;
+  m->use_dz_polynomial = use_dz != 0;
+  m->domain.max_height = m->domain.dx[0] = m->domain.dx[1] = m->domain.dy[0] = m->domain.dy[1] = NAN;
+  *mp = m;
+  return RTF_OK;
+}
+
+/* Build the evaluator of a wavelength over its present outputs. */
+static int wl_build(rtf_model_wl *w, rtf_error *err) {
+  const rtf_poly *polys[RTF_OUT_COUNT];
+  size_t n = 0;
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    w->slot[k] = -1;
+    if (w->present[k]) {
+      w->slot[k] = (int)n;
+      polys[n++] = &w->poly[k];
+    }
+  }
+  if (n == 0) return rtf_error_set(err, RTF_EINVAL, "no polynomial");
+  return rtf_polyeval_new(polys, n, &w->ev, err);
+}
+
+/* Check that a model can be applied: x, y, dx, dy always; dz if use_dz. */
+static int wl_check(const rtf_model *m, const rtf_model_wl *w, const char *where, rtf_error *err) {
+  static const int need[] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  for (size_t i = 0; i < 4; i++)
+    if (!w->present[need[i]])
+      return rtf_error_set(err, RTF_EINVAL, "%s: no \"%s\" polynomial", where, out_keys[need[i]]);
+  if (m->use_dz_polynomial && !w->present[RTF_OUT_DZ])
+    return rtf_error_set(err, RTF_EINVAL, "%s: useDZpolynomial is true but there is no \"outdz\"",
+                         where);
+  if (!(w->wavelength_nm > 0) || !isfinite(w->wavelength_nm))
+    return rtf_error_set(err, RTF_EINVAL, "%s: wavelength_nm %g must be positive", where,
+                         w->wavelength_nm);
+  return RTF_OK;
+}
+
+int rtf_model_add_wavelength(rtf_model *m, double nm, const int *present, const rtf_poly *polys,
+                             rtf_raypass *rp, rtf_error *err) {
+  rtf_model_wl w;
+  memset(&w, 0, sizeof w);
+  w.wavelength_nm = nm;
+  w.raypass = rp;
+  int st = RTF_OK;
+  for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
+    w.present[k] = present[k] != 0;
+    if (w.present[k]) st = rtf_poly_init(&w.poly[k], &polys[k].terms, polys[k].coeff, err);
+  }
+  char where[64];
+  snprintf(where, sizeof where, "model: wavelength %g nm", nm);
+  if (!st) st = wl_check(m, &w, where, err);
+  if (!st) st = wl_build(&w, err);
+  rtf_model_wl *nw = st ? NULL : rtf_realloc(m->wl, (m->nwl + 1) * sizeof *nw);
+  if (!st && !nw) st = rtf_error_set(err, RTF_ENOMEM, "model: out of memory");
+  if (st) {
+    wl_free(&w);
+    return st;
+  }
+  m->wl = nw;
+  m->wl[m->nwl++] = w;
+  return RTF_OK;
+}
+
+size_t rtf_model_wavelength_index(const rtf_model *m, double nm) {
+  size_t best = 0;
+  for (size_t i = 1; i < m->nwl; i++)
+    if (fabs(m->wl[i].wavelength_nm - nm) < fabs(m->wl[best].wavelength_nm - nm)) best = i;
+  return best;
+}
+
+/* ---- reading ---- */
+
+/* A number, or an array of numbers (a scalar counts as a one-element array). */
+static int get_numbers(json_t *v, const char *path, double **out, size_t *n, rtf_error *err) {
+  *out = NULL;
+  *n = 0;
+  if (json_is_number(v)) {
+    *out = rtf_malloc(sizeof **out);
+    if (!*out) return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+    **out = json_number_value(v);
+    *n = 1;
+    return RTF_OK;
+  }
+  if (!json_is_array(v)) return rtf_error_set(err, RTF_EPARSE, "%s: not a number or an array", path);
+  size_t len = json_array_size(v);
+  *out = rtf_malloc_array(len ? len : 1, sizeof **out);
+  if (!*out) return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+  for (size_t i = 0; i < len; i++) {
+    json_t *x = json_array_get(v, i);
+    if (!json_is_number(x)) {
+      rtf_free(*out);
+      *out = NULL;
+      return rtf_error_set(err, RTF_EPARSE, "%s[%zu]: not a number", path, i);
+    }
+    (*out)[i] = json_number_value(x);
+  }
+  *n = len;
+  return RTF_OK;
+}
+
+static int parse_poly(json_t *p, const char *path, int *which, rtf_poly *poly, rtf_error *err) {
+  char sub[256];
+  if (!json_is_object(p)) return rtf_error_set(err, RTF_EPARSE, "%s: not an object", path);
+  json_t *name = json_object_get(p, "outputname");
+  if (!json_is_string(name))
+    return rtf_error_set(err, RTF_EPARSE, "%s.outputname: missing or not a string", path);
+  *which = -1;
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    if (!strcmp(json_string_value(name), out_keys[k])) *which = k;
+  if (*which < 0)
+    return rtf_error_set(err, RTF_EPARSE, "%s.outputname: \"%s\" is not one of outx, outy, outz, "
+                         "outdx, outdy, outdz", path, json_string_value(name));
+  static const char *keys[4] = {"coeff", "termr", "termdx", "termdy"};
+  double *v[4] = {0};
+  size_t n[4];
+  int st = RTF_OK;
+  for (int i = 0; i < 4 && !st; i++) {
+    json_t *x = json_object_get(p, keys[i]);
+    snprintf(sub, sizeof sub, "%s.%s", path, keys[i]);
+    if (!x) st = rtf_error_set(err, RTF_EPARSE, "%s: missing", sub);
+    else st = get_numbers(x, sub, &v[i], &n[i], err);
+  }
+  int *e[3] = {0};
+  if (!st) {
+    for (int i = 1; i < 4 && !st; i++)
+      if (n[i] != n[0])
+        st = rtf_error_set(err, RTF_EPARSE, "%s: %s has %zu entries but coeff has %zu", path,
+                           keys[i], n[i], n[0]);
+  }
+  for (size_t j = 0; !st && j < n[0]; j++)
+    if (!isfinite(v[0][j]))
+      st = rtf_error_set(err, RTF_EPARSE, "%s.coeff[%zu]: %g is not finite", path, j, v[0][j]);
+  for (int i = 0; i < 3 && !st; i++) {
+    e[i] = rtf_malloc_array(n[0] ? n[0] : 1, sizeof *e[i]);
+    if (!e[i]) {
+      st = rtf_error_set(err, RTF_ENOMEM, "out of memory");
+      break;
+    }
+    for (size_t j = 0; j < n[0] && !st; j++) {
+      double x = v[i + 1][j];
+      if (!(x >= 0) || x != floor(x) || x > RTF_POLY_MAX_DEGREE)
+        st = rtf_error_set(err, RTF_EPARSE, "%s.%s[%zu]: %g is not an exponent (a whole number "
+                           "0..%d)", path, keys[i + 1], j, x, RTF_POLY_MAX_DEGREE);
+      else e[i][j] = (int)x;
+    }
+  }
+  rtf_terms t = {0};
+  if (!st) st = rtf_terms_list(n[0], e[0], e[1], e[2], &t, err);
+  if (st && err && !strstr(err->msg, path)) rtf_error_prefix(err, "%s", path);
+  if (!st) st = rtf_poly_init(poly, &t, v[0], err);
+  rtf_terms_free(&t);
+  for (int i = 0; i < 4; i++) rtf_free(v[i]);
+  for (int i = 0; i < 3; i++) rtf_free(e[i]);
+  return st;
+}
+
+static int get_real(json_t *root, const char *key, int required, double dflt, double *v,
+                    const char *src, rtf_error *err) {
+  json_t *x = json_object_get(root, key);
+  if (!x) {
+    if (required) return rtf_error_set(err, RTF_EPARSE, "%s: missing \"%s\"", src, key);
+    *v = dflt;
+    return RTF_OK;
+  }
+  if (!json_is_number(x)) return rtf_error_set(err, RTF_EPARSE, "%s: \"%s\" is not a number", src, key);
+  *v = json_number_value(x);
+  if (!isfinite(*v)) return rtf_error_set(err, RTF_EPARSE, "%s: \"%s\" is not finite", src, key);
+  return RTF_OK;
+}
+
+static void read_domain(rtf_model *m) {
+  json_t *d = json_object_get(m->extension, "domain");
+  if (!json_is_object(d)) return;
+  json_t *h = json_object_get(d, "max_height_mm");
+  if (json_is_number(h)) m->domain.max_height = json_number_value(h);
+  const char *k[2] = {"dx", "dy"};
+  double *dst[2] = {m->domain.dx, m->domain.dy};
+  for (int i = 0; i < 2; i++) {
+    json_t *a = json_object_get(d, k[i]);
+    if (json_is_array(a) && json_array_size(a) == 2 && json_is_number(json_array_get(a, 0)) &&
+        json_is_number(json_array_get(a, 1))) {
+      dst[i][0] = json_number_value(json_array_get(a, 0));
+      dst[i][1] = json_number_value(json_array_get(a, 1));
+    }
+  }
+}
+
+int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **mp, rtf_error *err) {
+  *mp = NULL;
+  if (!src) src = "model";
+  for (size_t i = 0; i < len; i++)
+    if (text[i] == 0)
+      return rtf_error_set(err, RTF_EPARSE, "%s: NUL byte at offset %zu: not a UTF-8 JSON file",
+                           src, i);
+  json_error_t je;
+  json_t *root = json_loadb(text, len, JSON_REJECT_DUPLICATES, &je);
+  if (!root) {
+    size_t k = 0;
+    while (k < len && (text[k] == ' ' || text[k] == '\n' || text[k] == '\r' || text[k] == '\t')) k++;
+    if (k == len) return rtf_error_set(err, RTF_EPARSE, "%s: empty file", src);
+    return rtf_error_set(err, RTF_EPARSE, "%s:%d:%d: %s", src, je.line, je.column, je.text);
+  }
+  rtf_model *m = NULL;
+  int st = RTF_OK;
+  double th, in_off, out_off;
+  if (!json_is_object(root)) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: top level is not a JSON object", src);
+    goto done;
+  }
+  if ((st = get_real(root, "thickness", 1, 0, &th, src, err)) ||
+      (st = get_real(root, "planeoffsetinput", 0, 0, &in_off, src, err)) ||
+      (st = get_real(root, "planeoffsetoutput", 0, 0, &out_off, src, err)))
+    goto done;
+  json_t *udz = json_object_get(root, "useDZpolynomial");
+  if (udz && !json_is_boolean(udz) && !json_is_integer(udz)) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: \"useDZpolynomial\" is not a boolean", src);
+    goto done;
+  }
+  int use_dz = json_is_true(udz) || (json_is_integer(udz) && json_integer_value(udz) != 0);
+  json_t *nm = json_object_get(root, "name");
+  if ((st = rtf_model_new(json_is_string(nm) ? json_string_value(nm) : "raytransfer", th, in_off,
+                          out_off, use_dz, &m, err))) {
+    rtf_error_prefix(err, "%s", src);
+    goto done;
+  }
+  json_t *ds = json_object_get(root, "description");
+  if (json_is_string(ds)) {
+    rtf_free(m->description);
+    if (!(m->description = dupstr(json_string_value(ds)))) {
+      st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+      goto done;
+    }
+  }
+  json_t *ext = json_object_get(root, "raytransfer");
+  if (ext) {
+    if (!json_is_object(ext)) {
+      st = rtf_error_set(err, RTF_EPARSE, "%s: \"raytransfer\" is not an object", src);
+      goto done;
+    }
+    m->extension = json_incref(ext);
+    read_domain(m);
+  }
+  json_t *pl = json_object_get(root, "polynomials");
+  if (!json_is_array(pl) || json_array_size(pl) == 0) {
+    st = rtf_error_set(err, RTF_EPARSE, "%s: \"polynomials\" missing, empty or not an array", src);
+    goto done;
+  }
+  for (size_t i = 0; i < json_array_size(pl); i++) {
+    char path[128];
+    json_t *w = json_array_get(pl, i);
+    snprintf(path, sizeof path, "%s: polynomials[%zu]", src, i);
+    if (!json_is_object(w)) {
+      st = rtf_error_set(err, RTF_EPARSE, "%s: not an object", path);
+      goto done;
+    }
+    double nmv;
+    json_t *wn = json_object_get(w, "wavelength_nm");
+    if (!json_is_number(wn)) {
+      st = rtf_error_set(err, RTF_EPARSE, "%s.wavelength_nm: missing or not a number", path);
+      goto done;
+    }
+    nmv = json_number_value(wn);
+    json_t *rpj = json_object_get(w, "raypass");
+    const char *rkey = "raypass";
+    if (!rpj) {
+      rpj = json_object_get(w, "passnopass");
+      rkey = "passnopass";
+    }
+    rtf_raypass *rp = NULL;
+    if (rpj && (st = rtf_raypass_from_json(rpj, &rp, err))) {
+      rtf_error_prefix(err, "%s.%s", path, rkey);
+      goto done;
+    }
+    json_t *polys = json_object_get(w, "poly");
+    if (!json_is_array(polys)) {
+      rtf_raypass_free(rp);
+      st = rtf_error_set(err, RTF_EPARSE, "%s.poly: missing or not an array", path);
+      goto done;
+    }
+    int present[RTF_OUT_COUNT] = {0};
+    rtf_poly p[RTF_OUT_COUNT];
+    memset(p, 0, sizeof p);
+    for (size_t j = 0; j < json_array_size(polys) && !st; j++) {
+      char pp[160];
+      snprintf(pp, sizeof pp, "%s.poly[%zu]", path, j);
+      int which;
+      rtf_poly tmp = {0};
+      st = parse_poly(json_array_get(polys, j), pp, &which, &tmp, err);
+      if (!st && present[which]) {
+        st = rtf_error_set(err, RTF_EPARSE, "%s: a second \"%s\"", pp, out_keys[which]);
+        rtf_poly_free(&tmp);
+      } else if (!st) {
+        present[which] = 1;
+        p[which] = tmp;
+      }
+    }
+    if (!st) {
+      st = rtf_model_add_wavelength(m, nmv, present, p, rp, err);
+      if (st) rtf_error_prefix(err, "%s", path);
+    } else {
+      rtf_raypass_free(rp);
+    }
+    for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&p[k]);
+    if (st) goto done;
+  }
+done:
+  json_decref(root);
+  if (st) {
+    rtf_model_free(m);
+    return st;
+  }
+  *mp = m;
+  return RTF_OK;
+}
+
+int rtf_model_load(const char *path, rtf_model **mp, rtf_error *err) {
+  char *text;
+  size_t len;
+  *mp = NULL;
+  int st = rtf_read_file(path, &text, &len, err);
+  if (st) return st;
+  st = rtf_model_parse(text, len, path, mp, err);
+  rtf_free(text);
+  return st;
+}
+
+/* ---- writing ---- */
+
+static json_t *num_array(const double *v, size_t n) {
+  json_t *a = json_array();
+  for (size_t i = 0; a && i < n; i++)
+    if (json_array_append_new(a, json_real(v[i]))) {
+      json_decref(a);
+      return NULL;
+    }
+  return a;
+}
+
+static json_t *exp_array(const unsigned char *v, size_t n) {
+  json_t *a = json_array();
+  for (size_t i = 0; a && i < n; i++)
+    if (json_array_append_new(a, json_integer(v[i]))) {
+      json_decref(a);
+      return NULL;
+    }
+  return a;
+}
+
+/* json_object_set_new that reports failure (NULL value or allocation). */
+static int put(json_t *o, const char *k, json_t *v) { return !v || json_object_set_new(o, k, v); }
+
+int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
+  *rootp = NULL;
+  json_t *root = json_object(), *pl = json_array();
+  int bad = !root || !pl;
+  bad = bad || put(root, "description", json_string(m->description ? m->description : ""));
+  bad = bad || put(root, "name", json_string(m->name ? m->name : ""));
+  bad = bad || put(root, "thickness", json_real(m->thickness));
+  bad = bad || put(root, "planeoffsetoutput", json_real(m->planeoffsetoutput));
+  bad = bad || put(root, "planeoffsetinput", json_real(m->planeoffsetinput));
+  bad = bad || put(root, "useDZpolynomial", json_boolean(m->use_dz_polynomial));
+  for (size_t i = 0; !bad && i < m->nwl; i++) {
+    const rtf_model_wl *w = &m->wl[i];
+    json_t *o = json_object(), *polys = json_array();
+    bad = !o || !polys || json_array_append_new(pl, o);
+    bad = bad || put(o, "wavelength_nm", json_real(w->wavelength_nm));
+    if (!bad && w->raypass) {
+      json_t *rj;
+      int st = rtf_raypass_to_json(w->raypass, &rj, err);
+      if (st) {
+        json_decref(polys);
+        json_decref(pl);
+        json_decref(root);
+        return st;
+      }
+      bad = put(o, "raypass", rj);
+    }
+    bad = bad || put(o, "poly", polys);
+    for (int k = 0; !bad && k < RTF_OUT_COUNT; k++) {
+      if (!w->present[k]) continue;
+      const rtf_poly *p = &w->poly[k];
+      json_t *q = json_object();
+      bad = !q || json_array_append_new(polys, q);
+      bad = bad || put(q, "outputname", json_string(out_keys[k]));
+      bad = bad || put(q, "coeff", num_array(p->coeff, p->terms.n));
+      bad = bad || put(q, "termr", exp_array(p->terms.a, p->terms.n));
+      bad = bad || put(q, "termdx", exp_array(p->terms.b, p->terms.n));
+      bad = bad || put(q, "termdy", exp_array(p->terms.c, p->terms.n));
+    }
+  }
+  bad = bad || put(root, "polynomials", pl);
+  pl = NULL;
+  if (!bad && m->extension) bad = put(root, "raytransfer", json_deep_copy(m->extension));
+  if (bad) {
+    json_decref(pl);
+    json_decref(root);
+    return rtf_error_set(err, RTF_ENOMEM, "model: out of memory building JSON");
+  }
+  *rootp = root;
+  return RTF_OK;
+}
+
+int rtf_model_save(const rtf_model *m, const char *path, rtf_error *err) {
+  json_t *root;
+  int st = rtf_model_to_json(m, &root, err);
+  if (st) return st;
+  rtf_outfile out;
+  if ((st = rtf_outfile_open(&out, path, err))) {
+    json_decref(root);
+    return st;
+  }
+  if (json_dumpf(root, out.fp, JSON_INDENT(1) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17)) ||
+      fputc('\n', out.fp) == EOF) {
+    rtf_outfile_abort(&out);
+    json_decref(root);
+    return rtf_error_set(err, RTF_EIO, "%s: write failed", path);
+  }
+  json_decref(root);
+  return rtf_outfile_commit(&out, err);
+}
+
+/* ---- applying ---- */
+
+/* Is the rotated input inside the fitted domain (NAN bounds: unknown, allowed)? */
+static inline int in_domain(const rtf_model_domain *d, double r, double dx, double dy) {
+  /* 1e-9 relative slack: samples on the boundary of the fitted box must pass. */
+  if (r > d->max_height * (1 + 1e-9) + 1e-12) return 0;
+  if (dx < d->dx[0] - 1e-12 || dx > d->dx[1] + 1e-12) return 0;
+  if (dy < d->dy[0] - 1e-12 || dy > d->dy[1] + 1e-12) return 0;
+  return 1; /* comparisons with NAN are false: unknown bounds never refuse */
+}
+
+int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *out) {
+  const rtf_model_wl *w = &m->wl[wi];
+  if (!(in->d[2] > 0)) return RTF_MODEL_BACKWARD;
+  /* Move to the input plane (linear; the film side is air). */
+  double zin = -m->planeoffsetinput, t = (zin - in->o[2]) / in->d[2];
+  double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1];
+  double r = sqrt(x * x + y * y), ux = 0, uy = 1;
+  if (r > 0) {
+    ux = x / r;
+    uy = y / r;
+  }
+  /* Rotate so the origin lies on +y: new x axis (uy, -ux), new y axis (ux, uy). */
+  double dx = in->d[0] * uy - in->d[1] * ux, dy = in->d[0] * ux + in->d[1] * uy;
+  if (!in_domain(&m->domain, r, dx, dy)) return RTF_MODEL_REFUSED;
+  if (w->raypass) {
+    double pd = rtf_raypass_plane_distance(w->raypass), a = pd / in->d[2];
+    if (!rtf_raypass_pass(w->raypass, r, a * dx, r + a * dy)) return RTF_MODEL_VIGNETTED;
+  }
+  double v[RTF_OUT_COUNT];
+  rtf_polyeval_one(w->ev, r, dx, dy, v);
+  double ox = v[w->slot[RTF_OUT_X]], oy = v[w->slot[RTF_OUT_Y]];
+  double odx = v[w->slot[RTF_OUT_DX]], ody = v[w->slot[RTF_OUT_DY]], odz;
+  double oz = w->slot[RTF_OUT_Z] >= 0 ? v[w->slot[RTF_OUT_Z]] : m->planeoffsetoutput;
+  if (m->use_dz_polynomial) {
+    odz = v[w->slot[RTF_OUT_DZ]];
+    double nn = sqrt(odx * odx + ody * ody + odz * odz);
+    if (!(nn > 0) || !isfinite(nn)) return RTF_MODEL_REFUSED;
+    odx /= nn;
+    ody /= nn;
+    odz /= nn;
+  } else {
+    double q = 1 - odx * odx - ody * ody;
+    if (!(q >= 0)) return RTF_MODEL_REFUSED; /* no unit direction: never invent one */
+    odz = sqrt(q);
+  }
+  /* Rotate back: v = v'_x (uy, -ux) + v'_y (ux, uy). */
+  out->o[0] = ox * uy + oy * ux;
+  out->o[1] = -ox * ux + oy * uy;
+  out->o[2] = m->thickness + oz;
+  out->d[0] = odx * uy + ody * ux;
+  out->d[1] = -odx * ux + ody * uy;
+  out->d[2] = odz;
+  return RTF_MODEL_PASS;
+}
+
+size_t rtf_model_workspace_size(size_t n) { return 8 * n + RTF_OUT_COUNT * n; }
+
+void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
+                           uint8_t *status, double *ws) {
+  const rtf_model_wl *w = &m->wl[wi];
+  const size_t n = in->n;
+  double *r = ws, *dxr = ws + n, *dyr = ws + 2 * n, *ux = ws + 3 * n, *uy = ws + 4 * n;
+  double *vals[RTF_OUT_COUNT];
+  size_t nslots = rtf_polyeval_noutputs(w->ev);
+  for (size_t k = 0; k < nslots; k++) vals[k] = ws + (8 + k) * n;
+  const double zin = -m->planeoffsetinput;
+  for (size_t i = 0; i < n; i++) {
+    double d2 = in->dz[i], t = (zin - in->oz[i]) / d2;
+    double x = in->ox[i] + t * in->dx[i], y = in->oy[i] + t * in->dy[i];
+    double rr = sqrt(x * x + y * y);
+    double a = rr > 0 ? x / rr : 0, b = rr > 0 ? y / rr : 1;
+    r[i] = rr;
+    ux[i] = a;
+    uy[i] = b;
+    dxr[i] = in->dx[i] * b - in->dy[i] * a;
+    dyr[i] = in->dx[i] * a + in->dy[i] * b;
+    status[i] = !(d2 > 0) ? RTF_MODEL_BACKWARD
+                : !in_domain(&m->domain, rr, dxr[i], dyr[i]) ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
+  }
+  if (w->raypass) {
+    double pd = rtf_raypass_plane_distance(w->raypass);
+    for (size_t i = 0; i < n; i++) {
+      if (status[i]) continue;
+      double a = pd / in->dz[i];
+      if (!rtf_raypass_pass(w->raypass, r[i], a * dxr[i], r[i] + a * dyr[i]))
+        status[i] = RTF_MODEL_VIGNETTED;
+    }
+  }
+  rtf_polyeval_batch(w->ev, n, r, dxr, dyr, vals);
+  const int sx = w->slot[RTF_OUT_X], sy = w->slot[RTF_OUT_Y], sdx = w->slot[RTF_OUT_DX],
+            sdy = w->slot[RTF_OUT_DY], sz = w->slot[RTF_OUT_Z], sdz = w->slot[RTF_OUT_DZ];
+  for (size_t i = 0; i < n; i++) {
+    double ox = vals[sx][i], oy = vals[sy][i], odx = vals[sdx][i], ody = vals[sdy][i], odz;
+    double oz = sz >= 0 ? vals[sz][i] : m->planeoffsetoutput;
+    if (m->use_dz_polynomial) {
+      odz = vals[sdz][i];
+      double nn = sqrt(odx * odx + ody * ody + odz * odz);
+      if (!(nn > 0) || !isfinite(nn)) {
+        if (!status[i]) status[i] = RTF_MODEL_REFUSED;
+        nn = 1;
+      }
+      odx /= nn;
+      ody /= nn;
+      odz /= nn;
+    } else {
+      double q = 1 - odx * odx - ody * ody;
+      if (!(q >= 0) && !status[i]) status[i] = RTF_MODEL_REFUSED;
+      odz = sqrt(fabs(q));
+    }
+    double a = ux[i], b = uy[i];
+    out->ox[i] = ox * b + oy * a;
+    out->oy[i] = -ox * a + oy * b;
+    out->oz[i] = m->thickness + oz;
+    out->dx[i] = odx * b + ody * a;
+    out->dy[i] = -odx * a + ody * b;
+    out->dz[i] = odz;
+  }
+}
+
+static int model_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
+  const rtf_model_mapper_ctx *c = ctx;
+  return rtf_model_apply(c->model, c->wl, in, out) == RTF_MODEL_PASS;
+}
+
+void rtf_model_mapper(const rtf_model_mapper_ctx *ctx, rtf_mapper *mp) {
+  const rtf_model *m = ctx->model;
+  const rtf_model_wl *w = &m->wl[ctx->wl];
+  mp->map = model_map;
+  mp->ctx = ctx;
+  mp->input_z = -m->planeoffsetinput;
+  mp->aperture_z = -m->planeoffsetinput;
+  mp->aperture_radius = INFINITY;
+  if (w->raypass) {
+    /* The union of the pass regions' boxes over the fitted heights bounds
+     * every passing ray on the ray-pass plane. */
+    double pd = rtf_raypass_plane_distance(w->raypass), hmax = rtf_raypass_max_height(w->raypass);
+    if (!isfinite(hmax)) hmax = m->domain.max_height;
+    if (isfinite(hmax)) {
+      double R = 0, box[4];
+      for (int k = 0; k <= 64; k++)
+        if (rtf_raypass_bounds(w->raypass, hmax * k / 64, box))
+          for (int j = 0; j < 4; j++) R = fmax(R, fabs(box[j]));
+      if (R > 0) {
+        mp->aperture_z = -m->planeoffsetinput + pd;
+        mp->aperture_radius = R * 1.05;
+      }
+    }
+  }
+}
+
+size_t rtf_model_size_bytes(const rtf_model *m) {
+  size_t b = 0;
+  for (size_t i = 0; i < m->nwl; i++) {
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if (m->wl[i].present[k]) b += m->wl[i].poly[k].terms.n * (sizeof(double) + 3);
+    if (m->wl[i].raypass) b += rtf_raypass_size_bytes(m->wl[i].raypass);
+  }
+  return b;
+}
+
+size_t rtf_model_ops_per_ray(const rtf_model *m, size_t wi) { return rtf_polyeval_ops(m->wl[wi].ev); }

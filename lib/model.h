@@ -1,0 +1,123 @@
+/* model.h: a whole ray transfer function: its planes, one set of polynomials
+ * and one ray-pass function per wavelength, the domain it was fitted on and how
+ * it was fitted; read from and written to the JSON of pbrt-v4's `raytransfer`
+ * camera, and applied to rays exactly as that camera does. A model is
+ * immutable once loaded or built, and safe to share between threads.
+ *
+ * Geometry, in the lens coordinates of trace.h (mm, z from the sensor-side
+ * vertex toward the scene): the input plane is z = -planeoffsetinput, the
+ * scene-side vertex z = thickness, the output plane z = thickness +
+ * planeoffsetoutput; a polynomial "outz", when present, gives the output z
+ * measured from the scene-side vertex (the paper's Petzval file holds the
+ * constant 5, its output offset). */
+#ifndef RTF_MODEL_H
+#define RTF_MODEL_H
+
+#include <jansson.h>
+#include <stddef.h>
+
+#include "error.h"
+#include "mapper.h"
+#include "poly.h"
+#include "raypass.h"
+#include "trace.h"
+
+/* The polynomials and ray-pass function of one wavelength. */
+typedef struct rtf_model_wl {
+  double wavelength_nm;
+  int present[RTF_OUT_COUNT]; /* which outputs the file holds */
+  rtf_poly poly[RTF_OUT_COUNT];
+  rtf_raypass *raypass;       /* NULL: the model carries none (every ray is tried) */
+  rtf_polyeval *ev;           /* evaluator over the present outputs */
+  int slot[RTF_OUT_COUNT];    /* output -> evaluator slot, -1 if absent */
+} rtf_model_wl;
+
+/* Where a model was fitted: its input domain, so that queries outside it can
+ * be refused instead of extrapolated. NAN where unknown (files from other
+ * software); every query is then allowed. */
+typedef struct rtf_model_domain {
+  double max_height;   /* largest |y| on the input plane, mm */
+  double dx[2], dy[2]; /* box of rotated input directions */
+} rtf_model_domain;
+
+typedef struct rtf_model {
+  char *name, *description;
+  double thickness;          /* scene-side vertex - sensor-side vertex, mm */
+  double planeoffsetinput;   /* mm behind the sensor-side vertex */
+  double planeoffsetoutput;  /* mm in front of the scene-side vertex */
+  int use_dz_polynomial;     /* take dz from "outdz" (curved output surfaces) */
+  size_t nwl;
+  rtf_model_wl *wl;
+  rtf_model_domain domain;
+  json_t *extension;         /* the "raytransfer" key: fit metadata, kept verbatim */
+} rtf_model;
+
+/* Read pbrt-v4 raytransfer JSON from a file or from memory. Accepts the older
+ * key "passnopass" for "raypass", scalar numbers where arrays are expected
+ * (one-term polynomials written by MATLAB), and files without the extension
+ * key. Errors: RTF_EIO, RTF_EPARSE with file:line:column or the JSON path
+ * (e.g. "polynomials[0].poly[2].termdx[4]: -1 is not a non-negative integer"),
+ * RTF_ENOMEM. */
+int rtf_model_load(const char *path, rtf_model **model, rtf_error *err);
+int rtf_model_parse(const char *text, size_t len, const char *source, rtf_model **model,
+                    rtf_error *err);
+/* Write atomically (temporary file, then rename): numbers with 17 significant
+ * digits, so that reading the file back gives the same model bit for bit. */
+int rtf_model_save(const rtf_model *model, const char *path, rtf_error *err);
+/* The JSON object itself (a new reference). */
+int rtf_model_to_json(const rtf_model *model, json_t **root, rtf_error *err);
+
+/* An empty model (no wavelengths) with its planes, to be filled with
+ * rtf_model_add_wavelength. */
+int rtf_model_new(const char *name, double thickness, double planeoffsetinput,
+                  double planeoffsetoutput, int use_dz_polynomial, rtf_model **model,
+                  rtf_error *err);
+/* Add a wavelength: polys[k] for output k where present[k] (copied); raypass
+ * (may be NULL) is taken over by the model (freed with it, also on error). */
+int rtf_model_add_wavelength(rtf_model *model, double wavelength_nm, const int *present,
+                             const rtf_poly *polys, rtf_raypass *raypass, rtf_error *err);
+void rtf_model_free(rtf_model *model);
+
+/* Index of the wavelength nearest to `nm` (0 for a single-wavelength model). */
+size_t rtf_model_wavelength_index(const rtf_model *model, double nm);
+
+/* Why a ray did not come through. */
+enum {
+  RTF_MODEL_PASS = 0,
+  RTF_MODEL_VIGNETTED,  /* the ray-pass function says no */
+  RTF_MODEL_REFUSED,    /* outside the fitted domain, or a direction that is no
+                           unit vector: never extrapolated */
+  RTF_MODEL_BACKWARD    /* the input ray does not head toward the lens */
+};
+
+/* Apply the model to a ray on the sensor side (lens coordinates), as pbrt-v4's
+ * raytransfer camera does: move it to the input plane, rotate it about the
+ * axis so its origin lies on +y, ask the ray-pass function, evaluate the
+ * polynomials, complete dz, rotate back. `out` is on the output plane (or the
+ * surface the outz polynomial describes). Returns an RTF_MODEL_ code. */
+int rtf_model_apply(const rtf_model *model, size_t wl, const rtf_ray *in, rtf_ray *out);
+
+/* The same for n rays (structure of arrays; in and out may be the same batch),
+ * status[i] an RTF_MODEL_ code. `ws` is a workspace of at least
+ * rtf_model_workspace_size(n) doubles (no allocation inside). */
+size_t rtf_model_workspace_size(size_t n);
+void rtf_model_apply_batch(const rtf_model *model, size_t wl, const rtf_raybatch *in,
+                           rtf_raybatch *out, uint8_t *status, double *ws);
+
+/* A model as a mapper (mapper.h) at one wavelength index; `model` must outlive m. */
+typedef struct rtf_model_mapper_ctx {
+  const rtf_model *model;
+  size_t wl;
+} rtf_model_mapper_ctx;
+void rtf_model_mapper(const rtf_model_mapper_ctx *ctx, rtf_mapper *m);
+
+/* Terms per output summed over wavelengths, and bytes of coefficients and
+ * exponents (what a renderer holds) plus the ray-pass parameters. */
+size_t rtf_model_size_bytes(const rtf_model *model);
+/* Deterministic cost of one ray at wavelength wl: polynomial operations. */
+size_t rtf_model_ops_per_ray(const rtf_model *model, size_t wl);
+
+/* JSON names of the outputs: "outx" ... "outdz". */
+const char *rtf_model_output_key(int output);
+
+#endif

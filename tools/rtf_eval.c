@@ -1,0 +1,114 @@
+/* rtf_eval.c: `rtf eval`: a model's ray-space error on rays it never saw. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "cli.h"
+#include "evaluate.h"
+#include "rtf.h"
+
+static const char *usage =
+    "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--rays N] [--seed S]\n"
+    "                [--wavelength NM]\n\n"
+    "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
+    "against a ray data set. With --lens, N random rays (default 20,000, seed 1)\n"
+    "start on the model's input plane at heights uniform over its fitted range and\n"
+    "directions uniform over its fitted direction box; they are new rays, not the\n"
+    "training grid. Reports, for rays both pass: landing-position error (um),\n"
+    "direction error (mrad, angle between unit vectors), per-output errors (x, y, z\n"
+    "in um; dx, dy, dz in 1e-3), the pass/fail confusion (model vs lens), and the\n"
+    "position error of the monomials evaluated in single precision (float32), as\n"
+    "pbrt-v4 does by default.\n";
+
+static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
+  fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
+}
+
+int rtf_cmd_eval(int argc, char **argv) {
+  const char *cmd = "eval", *mpath = NULL, *lens = NULL, *rays = NULL;
+  int json = 0, bad = 0;
+  rtf_eval_options o;
+  rtf_eval_options_default(&o);
+  for (int i = 1; i < argc; i++) {
+    const char *a = argv[i], *v;
+    unsigned long u;
+    if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+      fputs(usage, stdout);
+      return RTF_EXIT_OK;
+    } else if (!strcmp(a, "--json")) {
+      json = 1;
+    } else if (cli_is(a, "--lens")) {
+      if (!(lens = cli_value(cmd, argc, argv, &i, "--lens", &bad))) return 2;
+    } else if (cli_is(a, "--rays")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--rays", &bad)) ||
+          cli_ulong(cmd, "--rays", v, 1, 100000000, &u)) return 2;
+      o.rays = u;
+    } else if (cli_is(a, "--seed")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--seed", &bad)) ||
+          cli_ulong(cmd, "--seed", v, 0, (unsigned long)-1, &u)) return 2;
+      o.seed = u;
+    } else if (cli_is(a, "--wavelength")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--wavelength", &bad)) ||
+          cli_double(cmd, "--wavelength", v, 100, 10000, &o.wavelength_nm)) return 2;
+    } else if (a[0] == '-' && a[1]) {
+      return cli_usage_error(cmd, "unknown option '%s'", a);
+    } else if (!mpath) {
+      mpath = a;
+    } else if (!rays) {
+      rays = a;
+    } else {
+      return cli_usage_error(cmd, "unexpected argument '%s'", a);
+    }
+  }
+  if (!mpath) return cli_usage_error(cmd, "no model given");
+  if (!!lens == !!rays) return cli_usage_error(cmd, "give either --lens LENS or a ray data set");
+  rtf_error err;
+  rtf_model *m;
+  if (rtf_model_load(mpath, &m, &err)) return cli_fail(cmd, &err);
+  rtf_eval_result r;
+  int st;
+  if (lens) {
+    rtf_lens *L;
+    if ((st = rtf_lens_load(lens, &L, &err)) == RTF_OK) {
+      st = rtf_eval_lens(m, L, &o, &r, &err);
+      rtf_lens_free(L);
+    }
+  } else {
+    rtf_raydata *rd;
+    if ((st = rtf_raydata_load(rays, &rd, &err)) == RTF_OK) {
+      st = rtf_eval_rays(m, rd, &o, &r, &err);
+      rtf_raydata_free(rd);
+    }
+  }
+  rtf_model_free(m);
+  if (st) return cli_fail(cmd, &err);
+  static const char *names[RTF_OUT_COUNT] = {"x", "y", "z", "dx", "dy", "dz"};
+  if (json) {
+    printf("{\n  \"rays\": %zu,\n  \"both_pass\": %zu,\n", r.rays, r.both_pass);
+    stat_json(stdout, "position_um", &r.position_um, 0);
+    stat_json(stdout, "direction_mrad", &r.direction_mrad, 0);
+    printf("  \"outputs\": {");
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      printf("%s\"%s\": {\"rms\": %.6g, \"max\": %.6g}", k ? ", " : "", names[k], r.outputs[k].rms,
+             r.outputs[k].max);
+    printf("},\n  \"confusion\": {\"tp\": %zu, \"fp\": %zu, \"fn\": %zu, \"tn\": %zu},\n", r.tp,
+           r.fp, r.fn, r.tn);
+    printf("  \"refused\": %zu,\n", r.refused);
+    stat_json(stdout, "float32_position_um", &r.float32_position_um, 1);
+    printf("}\n");
+  } else {
+    printf("rays            %zu judged, %zu pass both\n", r.rays, r.both_pass);
+    printf("position        rms %.4g um, max %.4g um\n", r.position_um.rms, r.position_um.max);
+    printf("direction       rms %.4g mrad, max %.4g mrad\n", r.direction_mrad.rms,
+           r.direction_mrad.max);
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      printf("  out %-3s       rms %.4g, max %.4g %s\n", names[k], r.outputs[k].rms,
+             r.outputs[k].max, k < 3 ? "um" : "x 1e-3");
+    double n = (double)r.rays;
+    printf("pass/fail       tp %zu fp %zu fn %zu tn %zu: %.2f %% disagree (%zu refused)\n", r.tp,
+           r.fp, r.fn, r.tn, 100.0 * (double)(r.fp + r.fn) / n, r.refused);
+    printf("float32         position rms %.4g um, max %.4g um\n", r.float32_position_um.rms,
+           r.float32_position_um.max);
+  }
+  return RTF_EXIT_OK;
+}
