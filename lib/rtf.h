@@ -10,5 +10,6 @@
 #include "trace.h"
 #include "mapper.h"
 #include "fit.h" /* also poly.h and lsq.h */
+#include "raydata.h"
 
 #endif
