@@ -267,7 +267,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   int st = rtf_model_new(d0->name ? d0->name : "raytransfer", d0->thickness_mm,
                          d0->planeoffsetinput_mm, d0->planeoffsetoutput_mm, with_z, &m, err);
   if (st) return st;
-  double box[5], dom[5] = {0, INFINITY, -INFINITY, INFINITY, -INFINITY};
+  double box[5] = {0}, dom[5] = {0, INFINITY, -INFINITY, INFINITY, -INFINITY};
   for (size_t i = 0; i < nsets && !st; i++) {
     rtf_poly polys[RTF_OUT_COUNT];
     memset(polys, 0, sizeof polys);

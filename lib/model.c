@@ -343,7 +343,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
     for (size_t j = 0; j < json_array_size(polys) && !st; j++) {
       char pp[160];
       snprintf(pp, sizeof pp, "%s.poly[%zu]", path, j);
-      int which;
+      int which = 0;
       rtf_poly tmp = {0};
       st = parse_poly(json_array_get(polys, j), pp, &which, &tmp, err);
       if (!st && present[which]) {
