@@ -1,0 +1,287 @@
+/* test_model.c: pbrt-v4 raytransfer JSON round trips, the paper's own files
+ * judged against the exact lens, models fitted from data sets, and the
+ * symmetries a model must keep. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "build.h"
+#include "evaluate.h"
+#include "model.h"
+#include "rtf.h"
+#include "tcheck.h"
+
+static rtf_model *load_ref(const char *name) {
+  rtf_model *m = NULL;
+  rtf_error e;
+  int st = rtf_model_load(tcheck_reference(name), &m, &e);
+  ck_assert_msg(st == RTF_OK, "%s", e.msg);
+  return m;
+}
+
+static rtf_lens *lens(const char *name) {
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_load(name, &L, &e) == RTF_OK, "%s", e.msg);
+  return L;
+}
+
+static const char *refs[] = {"rtf-json/dgauss28deg-zemax-poly5-raytransfer.json",
+                             "rtf-json/petzval-5mminput-zemax-poly8-circles-raytransfer.json"};
+
+START_TEST(reference_files_round_trip) {
+  rtf_model *m = load_ref(refs[_i]);
+  ck_assert_uint_eq(m->nwl, 1);
+  ck_assert_ptr_nonnull(m->wl[0].raypass);
+  char path[] = "/tmp/rtf-model-XXXXXX";
+  int fd = mkstemp(path);
+  ck_assert_int_ge(fd, 0);
+  rtf_error e;
+  ck_assert_int_eq(rtf_model_save(m, path, &e), RTF_OK);
+  rtf_model *b;
+  ck_assert_int_eq(rtf_model_load(path, &b, &e), RTF_OK);
+  /* Bit for bit: every coefficient, exponent, plane and ray-pass parameter. */
+  ck_assert(m->thickness == b->thickness && m->planeoffsetinput == b->planeoffsetinput &&
+            m->planeoffsetoutput == b->planeoffsetoutput);
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    ck_assert_int_eq(m->wl[0].present[k], b->wl[0].present[k]);
+    const rtf_poly *p = &m->wl[0].poly[k], *q = &b->wl[0].poly[k];
+    ck_assert_uint_eq(p->terms.n, q->terms.n);
+    for (size_t i = 0; i < p->terms.n; i++) {
+      ck_assert(memcmp(&p->coeff[i], &q->coeff[i], sizeof(double)) == 0);
+      ck_assert(p->terms.a[i] == q->terms.a[i] && p->terms.b[i] == q->terms.b[i] &&
+                p->terms.c[i] == q->terms.c[i]);
+    }
+  }
+  json_t *ja, *jb;
+  ck_assert_int_eq(rtf_model_to_json(m, &ja, &e), RTF_OK);
+  ck_assert_int_eq(rtf_model_to_json(b, &jb, &e), RTF_OK);
+  ck_assert(json_equal(ja, jb));
+  json_decref(ja);
+  json_decref(jb);
+  unlink(path);
+  close(fd);
+  rtf_model_free(m);
+  rtf_model_free(b);
+}
+END_TEST
+
+START_TEST(reference_files_against_exact_lens) {
+  /* Independent computations give an RMS position error of about 5 um for the
+   * Double Gauss degree-5 file and 0.6 um for the Petzval degree-8 file (the
+   * files were fitted to Zemax rays), with about 1 % pass/fail disagreement.
+   * Bounds at 1.5x those: a wrong convention (planes, offsets, rotation,
+   * units, sequential semantics) gives errors of millimetres. */
+  const char *lensname[] = {"dgauss28deg", "petzval"};
+  const double bound_um[] = {7.5, 0.9};
+  rtf_model *m = load_ref(refs[_i]);
+  rtf_lens *L = lens(lensname[_i]);
+  rtf_eval_options o;
+  rtf_eval_options_default(&o);
+  rtf_eval_result r;
+  rtf_error e;
+  ck_assert_int_eq(rtf_eval_lens(m, L, &o, &r, &e), RTF_OK);
+  ck_assert_uint_gt(r.both_pass, 500);
+  ck_assert_msg(r.position_um.rms < bound_um[_i], "rms %g um", r.position_um.rms);
+  ck_assert_msg(r.position_um.rms > 0.1 * bound_um[_i], "rms %g um: too good to be a fit", r.position_um.rms);
+  double disagree = (double)(r.fp + r.fn) / (double)(r.tp + r.fn);
+  ck_assert_msg(disagree < 0.05, "pass/fail disagreement %g of passing rays", disagree);
+  rtf_lens_free(L);
+  rtf_model_free(m);
+}
+END_TEST
+
+START_TEST(apply_is_rotation_invariant) {
+  /* Rotating the input ray about the axis rotates the output ray (the model
+   * is evaluated in the rotated frame): to rounding. */
+  rtf_model *m = load_ref(refs[0]);
+  rtf_ray in = {{1.0, 2.0, 0}, {0.02, -0.05, 0}}, out, o2;
+  in.d[2] = sqrt(1 - in.d[0] * in.d[0] - in.d[1] * in.d[1]);
+  ck_assert_int_eq(rtf_model_apply(m, 0, &in, &out), RTF_MODEL_PASS);
+  for (double phi = 0.3; phi < 6.3; phi += 1.1) {
+    double c = cos(phi), s = sin(phi);
+    rtf_ray r = {{c * in.o[0] - s * in.o[1], s * in.o[0] + c * in.o[1], in.o[2]},
+                 {c * in.d[0] - s * in.d[1], s * in.d[0] + c * in.d[1], in.d[2]}};
+    ck_assert_int_eq(rtf_model_apply(m, 0, &r, &o2), RTF_MODEL_PASS);
+    ck_assert_double_eq_tol(o2.o[0], c * out.o[0] - s * out.o[1], 1e-10);
+    ck_assert_double_eq_tol(o2.o[1], s * out.o[0] + c * out.o[1], 1e-10);
+    ck_assert_double_eq_tol(o2.d[2], out.d[2], 1e-13);
+  }
+  /* A ray heading away from the lens is refused, not extrapolated. */
+  rtf_ray back = {{0, 1, 0}, {0, 0, -1}};
+  ck_assert_int_eq(rtf_model_apply(m, 0, &back, &out), RTF_MODEL_BACKWARD);
+  rtf_model_free(m);
+}
+END_TEST
+
+START_TEST(batch_equals_scalar) {
+  rtf_model *m = load_ref(refs[_i]);
+  enum { N = 300 };
+  static double a[6][N], b[6][N], ws[20 * N];
+  uint8_t st[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 3, 0);
+  for (int i = 0; i < N; i++) {
+    a[0][i] = 0;
+    a[1][i] = 15 * rtf_rng_uniform(&g);
+    a[2][i] = -m->planeoffsetinput;
+    a[3][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[4][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[5][i] = sqrt(1 - a[3][i] * a[3][i] - a[4][i] * a[4][i]);
+  }
+  ck_assert_uint_le(rtf_model_workspace_size(N), 20 * N);
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]}, out = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_model_apply_batch(m, 0, &in, &out, st, ws);
+  int npass = 0;
+  for (int i = 0; i < N; i++) {
+    rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
+    int s = rtf_model_apply(m, 0, &r, &o);
+    ck_assert_int_eq(st[i], s);
+    if (s) continue;
+    npass++;
+    /* Same arithmetic, grouped for vectorisation: 1e-9 mm. */
+    ck_assert_double_eq_tol(b[0][i], o.o[0], 1e-9);
+    ck_assert_double_eq_tol(b[1][i], o.o[1], 1e-9);
+    ck_assert_double_eq_tol(b[4][i], o.d[1], 1e-12);
+  }
+  ck_assert_int_gt(npass, 10);
+  rtf_model_free(m);
+}
+END_TEST
+
+/* A small data set of the Double Gauss (the paper's plan, scaled down). */
+static rtf_raydata *small_set(const char *name, size_t heights, size_t rings) {
+  rtf_lens *L = lens(name);
+  rtf_tracer *tr;
+  rtf_error e;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &e), RTF_OK);
+  rtf_raydata_plan p;
+  rtf_raydata_plan_default(&p);
+  p.heights = heights;
+  p.rings = rings;
+  rtf_raydata *rd;
+  ck_assert_msg(rtf_raydata_generate(tr, &p, &rd, &e) == RTF_OK, "%s", e.msg);
+  rtf_tracer_free(tr);
+  /* The data set refers to the lens only by name; the lens itself is gone. */
+  rtf_lens_free(L);
+  return rd;
+}
+
+START_TEST(fit_dense_and_sparse_from_data) {
+  rtf_raydata *rd = small_set("dgauss28deg", 21, 12);
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  o.degree = 7;
+  rtf_model *dense, *sparse;
+  rtf_build_report rep;
+  rtf_error e;
+  const rtf_raydata *sets[1] = {rd};
+  ck_assert_msg(rtf_build_model(sets, 1, &o, &dense, &rep, &e) == RTF_OK, "%s", e.msg);
+  /* The parity set at degree 7: 30 terms for out x, 40 for out y. */
+  ck_assert_uint_eq(dense->wl[0].poly[RTF_OUT_X].terms.n, 30);
+  ck_assert_uint_eq(dense->wl[0].poly[RTF_OUT_Y].terms.n, 40);
+  o.method = RTF_BUILD_SPARSE_OLS;
+  o.terms = 25;
+  o.max_degree = 11;
+  o.holdout_every = 0;
+  ck_assert_msg(rtf_build_model(sets, 1, &o, &sparse, &rep, &e) == RTF_OK, "%s", e.msg);
+  /* A k-term budget without early stopping gives exactly k terms per output. */
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    if (sparse->wl[0].present[k]) ck_assert_uint_eq(sparse->wl[0].poly[k].terms.n, 25);
+  rtf_lens *L = lens("dgauss28deg");
+  rtf_eval_result rdn, rsp;
+  ck_assert_int_eq(rtf_eval_lens(dense, L, NULL, &rdn, &e), RTF_OK);
+  ck_assert_int_eq(rtf_eval_lens(sparse, L, NULL, &rsp, &e), RTF_OK);
+  /* Held-out rays (random, off the training grid): a degree-7 parity fit of
+   * the Double Gauss lands within a micron or so (about 0.7 um on the paper's
+   * data set); 5 um allows for the smaller grid here. */
+  ck_assert_msg(rdn.position_um.rms < 5, "dense rms %g", rdn.position_um.rms);
+  ck_assert_msg(rsp.position_um.rms < 10, "sparse rms %g", rsp.position_um.rms);
+  /* Refusal outside the fitted domain: a height beyond it. */
+  rtf_ray far = {{0, 2 * dense->domain.max_height, 0}, {0, 0, 1}}, out;
+  ck_assert_int_eq(rtf_model_apply(dense, 0, &far, &out), RTF_MODEL_REFUSED);
+  /* Saved and reloaded, the fitted model keeps its domain and provenance. */
+  char path[] = "/tmp/rtf-fit-XXXXXX";
+  int fd = mkstemp(path);
+  ck_assert_int_eq(rtf_model_save(sparse, path, &e), RTF_OK);
+  rtf_model *back;
+  ck_assert_int_eq(rtf_model_load(path, &back, &e), RTF_OK);
+  ck_assert(back->domain.max_height == sparse->domain.max_height);
+  ck_assert_str_eq(json_string_value(json_object_get(json_object_get(back->extension, "fit"), "method")),
+                   "sparse-ols");
+  unlink(path);
+  close(fd);
+  rtf_model_free(back);
+  rtf_lens_free(L);
+  rtf_model_free(dense);
+  rtf_model_free(sparse);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
+START_TEST(missing_metadata_named) {
+  rtf_raydata *rd = small_set("cooke40deg", 5, 4);
+  rd->thickness_mm = NAN;
+  const rtf_raydata *sets[1] = {rd};
+  rtf_model *m;
+  rtf_error e;
+  ck_assert_int_eq(rtf_build_model(sets, 1, NULL, &m, NULL, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "--thickness"));
+  rd->thickness_mm = 17.969;
+  rd->wavelength_nm = NAN;
+  ck_assert_int_eq(rtf_build_model(sets, 1, NULL, &m, NULL, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "--wavelength"));
+  rtf_raydata_free(rd);
+}
+END_TEST
+
+static const struct {
+  const char *json, *msg;
+} bad[] = {
+    {"", "empty"},
+    {"{\"thickness\": 10", "m.json:1:"},
+    {"[]", "not a JSON object"},
+    {"{\"polynomials\": []}", "missing \"thickness\""},
+    {"{\"thickness\": 10, \"polynomials\": []}", "\"polynomials\" missing, empty"},
+    {"{\"thickness\": 10, \"polynomials\": [{\"wavelength_nm\": 550, \"poly\": ["
+     "{\"outputname\": \"outq\", \"coeff\": 1, \"termr\": 0, \"termdx\": 0, \"termdy\": 0}]}]}",
+     "\"outq\" is not one of"},
+    {"{\"thickness\": 10, \"polynomials\": [{\"wavelength_nm\": 550, \"poly\": ["
+     "{\"outputname\": \"outx\", \"coeff\": [1, 2], \"termr\": [1], \"termdx\": [0], \"termdy\": [0]}]}]}",
+     "termr has 1 entries but coeff has 2"},
+    {"{\"thickness\": 10, \"polynomials\": [{\"wavelength_nm\": 550, \"poly\": ["
+     "{\"outputname\": \"outx\", \"coeff\": [1], \"termr\": [-1], \"termdx\": [0], \"termdy\": [0]}]}]}",
+     "poly[0].termr[0]: -1 is not an exponent"},
+    {"{\"thickness\": 10, \"polynomials\": [{\"wavelength_nm\": 550, \"poly\": ["
+     "{\"outputname\": \"outx\", \"coeff\": [1], \"termr\": [1], \"termdx\": [0], \"termdy\": [0]}]}]}",
+     "no \"outy\" polynomial"},
+    {"{\"thickness\": -3, \"polynomials\": [{\"wavelength_nm\": 550, \"poly\": []}]}",
+     "thickness -3 mm must be positive"},
+};
+
+START_TEST(bad_files_named) {
+  rtf_model *m = (rtf_model *)1;
+  rtf_error e;
+  int st = rtf_model_parse(bad[_i].json, strlen(bad[_i].json), "m.json", &m, &e);
+  ck_assert_int_ne(st, RTF_OK);
+  ck_assert_ptr_null(m);
+  ck_assert_msg(strstr(e.msg, bad[_i].msg), "case %d: '%s' lacks '%s'", _i, e.msg, bad[_i].msg);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("model");
+  TCase *tc = tcase_create("model");
+  tcase_set_timeout(tc, 120);
+  tcase_add_loop_test(tc, reference_files_round_trip, 0, 2);
+  tcase_add_loop_test(tc, reference_files_against_exact_lens, 0, 2);
+  tcase_add_test(tc, apply_is_rotation_invariant);
+  tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
+  tcase_add_test(tc, fit_dense_and_sparse_from_data);
+  tcase_add_test(tc, missing_metadata_named);
+  tcase_add_loop_test(tc, bad_files_named, 0, (int)(sizeof bad / sizeof bad[0]));
+  suite_add_tcase(s, tc);
+  return tcheck_run(s);
+}
