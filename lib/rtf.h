@@ -26,3 +26,4 @@
 #include "esf.h"
 
 #endif
+#include "sweep.h"

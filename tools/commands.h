@@ -8,4 +8,5 @@ RTF_COMMAND("fit", rtf_cmd_fit, "fit an RTF model to ray data sets (dense or spa
 RTF_COMMAND("lens", rtf_cmd_lens, "inspect a lens prescription (rtf lens info LENS)")
 RTF_COMMAND("model", rtf_cmd_model, "inspect a model (rtf model info MODEL.json)")
 RTF_COMMAND("render", rtf_cmd_render, "path-trace a pbrt-v4 subset scene through a pinhole, exact lens or RTF")
+RTF_COMMAND("sweep", rtf_cmd_sweep, "fit dense and sparse models over ranges and chart speed against accuracy")
 RTF_COMMAND("trace", rtf_cmd_trace, "sample a lens into a ray data set (rtf trace LENS -o rays.txt)")

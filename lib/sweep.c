@@ -1,0 +1,925 @@
+/* sweep.c: dense and sparse fits of one lens judged against the exact lens, one
+ * job per model, each job's row in its own atomically written file. The
+ * invariant that makes resuming and spreading safe: a job's deterministic row
+ * depends only on DIR/sweep.conf and DIR/rays.bin, never on which process ran
+ * it or what ran before (the exact lens's curves are recomputed identically in
+ * every process; timings go to a separate line). */
+#include "sweep.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+
+#include "alloc.h"
+#include "evaluate.h"
+#include "esf.h"
+#include "fileio.h"
+#include "mapper.h"
+#include "model.h"
+#include "relillum.h"
+#include "rng.h"
+#include "trace.h"
+
+#ifdef HAVE_CONFIG_H
+#include "config.h"
+#endif
+#ifndef PACKAGE_VERSION
+#define PACKAGE_VERSION "unknown"
+#endif
+
+struct rtf_sweep {
+  char *dir, *lens_arg, *command, *conf;
+  rtf_sweep_options o;
+  int *degrees;
+  size_t *terms;
+  const rtf_raypass_method **raypass;
+  rtf_sweep_job *jobs;
+  size_t njobs;
+  rtf_lens *lens;
+  rtf_tracer *tr;      /* to the plane through the scene-side vertex: the metrics */
+  rtf_tracer *tr_out;  /* to the data set's output surface: the timing */
+  rtf_raydata *rd;
+  double film;
+  rtf_sweep_log_fn log;
+  void *user;
+  /* The exact lens's curves, made by the first job run. */
+  int have_ref;
+  size_t nesf;
+  double *esf_pos[RTF_SWEEP_MAX_DISTANCES], *esf_ref[RTF_SWEEP_MAX_DISTANCES];
+  double esf_pixel[RTF_SWEEP_MAX_DISTANCES];
+  double esf_noise[RTF_SWEEP_MAX_DISTANCES]; /* exact lens against itself, another seed */
+  double *ri_h, *ri_ref;
+  /* The fixed timing batch. */
+  rtf_raybatch tin, tout;
+  double *tbuf;
+  uint8_t *tstatus;
+};
+
+static const char *method_name(rtf_build_method m) {
+  return m == RTF_BUILD_DENSE ? "dense" : m == RTF_BUILD_SPARSE_OLS ? "ols" : "omp";
+}
+
+static const char *raypass_name(const rtf_raypass_method *m) {
+  if (m == &rtf_raypass_ellipse) return "minimalellipse";
+  if (m == &rtf_raypass_circles) return "circles";
+  if (m == &rtf_raypass_nnmask) return "nnmask";
+  return "none";
+}
+
+void rtf_sweep_options_default(rtf_sweep_options *o) {
+  static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
+  memset(o, 0, sizeof *o);
+  o->raypass = ellipse;
+  o->nraypass = 1;
+  o->distances[0] = 1000;
+  o->distances[1] = 2000;
+  o->ndistances = 2;
+  o->film_distance_mm = NAN;
+  o->rays_per_pixel = 2000;
+  o->esf_points = 81;
+  o->ri_heights = 41;
+  o->ri_grid = 128;
+  o->eval_rays = 20000;
+  o->timing_rays = 65536;
+  o->timing_seconds = 0.2;
+  o->max_degree = 15;
+  rtf_raydata_plan_default(&o->plan);
+  o->seed = 1;
+}
+
+void rtf_sweep_options_quick(rtf_sweep_options *o) {
+  o->plan.heights = 21;
+  o->plan.rings = 12;
+  o->rays_per_pixel = 500;
+  o->esf_points = 61;
+  o->ri_heights = 25;
+  o->ri_grid = 64;
+  o->eval_rays = 5000;
+  o->timing_rays = 16384;
+  o->timing_seconds = 0.05;
+}
+
+int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_sweep_job **jobs, size_t *n, rtf_error *err) {
+  size_t nsel = (o->sparse_ols != 0) + (o->sparse_omp != 0);
+  if (!o->nraypass) return rtf_error_set(err, RTF_EINVAL, "sweep: no ray-pass method");
+  size_t per = o->ndegrees + nsel * o->nterms;
+  if (!per) return rtf_error_set(err, RTF_EINVAL, "sweep: no jobs (no dense degrees, no sparse budgets)");
+  rtf_sweep_job *j = rtf_malloc_array(per * o->nraypass, sizeof *j);
+  if (!j) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory for %zu jobs", per * o->nraypass);
+  size_t k = 0;
+  for (size_t r = 0; r < o->nraypass; r++) {
+    for (size_t i = 0; i < o->ndegrees; i++)
+      j[k++] = (rtf_sweep_job){RTF_BUILD_DENSE, o->degrees[i], 0, o->raypass[r]};
+    for (int s = 0; s < 2; s++) {
+      if (!(s ? o->sparse_omp : o->sparse_ols)) continue;
+      for (size_t i = 0; i < o->nterms; i++)
+        j[k++] = (rtf_sweep_job){s ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS, o->max_degree,
+                                 o->terms[i], o->raypass[r]};
+    }
+  }
+  *jobs = j;
+  *n = k;
+  return RTF_OK;
+}
+
+void rtf_sweep_job_label(const rtf_sweep_job *job, char *buf, size_t size) {
+  snprintf(buf, size, "%s,%d,%zu,%s", method_name(job->method), job->degree, job->terms,
+           raypass_name(job->raypass));
+}
+
+double rtf_sweep_rmse(size_t n, const double *a, const double *b) {
+  double s = 0;
+  size_t k = 0;
+  for (size_t i = 0; i < n; i++)
+    if (!isnan(a[i]) && !isnan(b[i])) {
+      s += (a[i] - b[i]) * (a[i] - b[i]);
+      k++;
+    }
+  return k ? sqrt(s / (double)k) : NAN;
+}
+
+/* --- small helpers -------------------------------------------------------- */
+
+static char *path_join(const char *dir, const char *name) {
+  size_t n = strlen(dir) + strlen(name) + 2;
+  char *p = rtf_malloc(n);
+  if (p) snprintf(p, n, "%s/%s", dir, name);
+  return p;
+}
+
+static char *job_path(const rtf_sweep *sw, const char *sub, size_t i, const char *ext) {
+  char name[64];
+  snprintf(name, sizeof name, "%s/%03zu.%s", sub, i, ext);
+  return path_join(sw->dir, name);
+}
+
+static int make_dir(const char *path, rtf_error *err) {
+  if (mkdir(path, 0777) == 0 || errno == EEXIST) return RTF_OK;
+  return rtf_error_set(err, RTF_EIO, "%s: cannot create folder: %s", path, strerror(errno));
+}
+
+static int file_exists(const char *path) {
+  struct stat st;
+  return stat(path, &st) == 0;
+}
+
+/* A growing string. */
+typedef struct sbuf {
+  char *s;
+  size_t n, cap;
+  int oom;
+} sbuf;
+
+static void sb_printf(sbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void sb_printf(sbuf *b, const char *fmt, ...) {
+  if (b->oom) return;
+  for (;;) {
+    va_list ap;
+    va_start(ap, fmt);
+    int k = vsnprintf(b->s ? b->s + b->n : NULL, b->s ? b->cap - b->n : 0, fmt, ap);
+    va_end(ap);
+    if (k < 0) {
+      b->oom = 1;
+      return;
+    }
+    if (b->s && b->n + (size_t)k < b->cap) {
+      b->n += (size_t)k;
+      return;
+    }
+    size_t cap = b->cap ? 2 * b->cap : 256;
+    while (cap < b->n + (size_t)k + 1) cap *= 2;
+    char *s = rtf_realloc(b->s, cap);
+    if (!s) {
+      b->oom = 1;
+      return;
+    }
+    b->s = s;
+    b->cap = cap;
+  }
+}
+
+static void sb_list_int(sbuf *b, const int *v, size_t n) {
+  for (size_t i = 0; i < n; i++) sb_printf(b, "%s%d", i ? "," : "", v[i]);
+}
+
+static void sb_list_size(sbuf *b, const size_t *v, size_t n) {
+  for (size_t i = 0; i < n; i++) sb_printf(b, "%s%zu", i ? "," : "", v[i]);
+}
+
+static void logf_(rtf_sweep *sw, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void logf_(rtf_sweep *sw, const char *fmt, ...) {
+  if (!sw->log) return;
+  char line[512];
+  va_list ap;
+  va_start(ap, fmt);
+  vsnprintf(line, sizeof line, fmt, ap);
+  va_end(ap);
+  sw->log(sw->user, line);
+}
+
+static double now_s(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* --- opening -------------------------------------------------------------- */
+
+/* The canonical command and the full parameter text (sweep.conf). */
+static int describe(rtf_sweep *sw, rtf_error *err) {
+  const rtf_sweep_options *o = &sw->o;
+  sbuf c = {0};
+  sb_printf(&c, "rtf sweep %s", sw->lens_arg);
+  if (o->ndegrees) {
+    sb_printf(&c, " --dense ");
+    sb_list_int(&c, o->degrees, o->ndegrees);
+  }
+  if (o->sparse_ols || o->sparse_omp) {
+    sb_printf(&c, " --sparse %s%s%s", o->sparse_ols ? "ols" : "",
+              o->sparse_ols && o->sparse_omp ? "," : "", o->sparse_omp ? "omp" : "");
+    sb_printf(&c, " --terms ");
+    sb_list_size(&c, o->terms, o->nterms);
+  }
+  sb_printf(&c, " --raypass ");
+  for (size_t i = 0; i < o->nraypass; i++) sb_printf(&c, "%s%s", i ? "," : "", raypass_name(o->raypass[i]));
+  sb_printf(&c, " --distances %.17g", o->distances[0]);
+  if (o->ndistances > 1) sb_printf(&c, ",%.17g", o->distances[1]);
+  if (!isnan(o->film_distance_mm)) sb_printf(&c, " --film-distance %.17g", o->film_distance_mm);
+  sb_printf(&c, " --rays-per-pixel %zu --seed %llu", o->rays_per_pixel, (unsigned long long)o->seed);
+  sbuf f = {0};
+  sb_printf(&f, "command: %s\n", c.s ? c.s : "");
+  sb_printf(&f, "esf_points: %zu\nri_heights: %zu\nri_grid: %zu\neval_rays: %zu\nmax_degree: %d\n",
+            o->esf_points, o->ri_heights, o->ri_grid, o->eval_rays, o->max_degree);
+  sb_printf(&f, "plan: heights %zu rings %zu angle_factor %zu max_height %.17g margin %.17g "
+            "input_offset %.17g output_offset %.17g\n",
+            o->plan.heights, o->plan.rings, o->plan.angle_factor, o->plan.max_height_mm,
+            o->plan.margin, o->plan.input_offset_mm, o->plan.output_offset_mm);
+  if (c.oom || f.oom) {
+    rtf_free(c.s);
+    rtf_free(f.s);
+    return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  }
+  sw->command = c.s;
+  sw->conf = f.s;
+  return RTF_OK;
+}
+
+static int check_conf(rtf_sweep *sw, rtf_error *err) {
+  char *path = path_join(sw->dir, "sweep.conf");
+  if (!path) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  int st = RTF_OK;
+  if (file_exists(path)) {
+    char *text;
+    if ((st = rtf_read_file(path, &text, NULL, err))) {
+      rtf_free(path);
+      return st;
+    }
+    if (strcmp(text, sw->conf)) {
+      /* Name the first line that differs, so the user sees what changed. */
+      const char *a = text, *b = sw->conf;
+      while (*a && *b) {
+        size_t la = strcspn(a, "\n"), lb = strcspn(b, "\n");
+        if (la != lb || strncmp(a, b, la)) break;
+        a += la + (a[la] != 0);
+        b += lb + (b[lb] != 0);
+      }
+      st = rtf_error_set(err, RTF_EINVAL,
+                         "%s: this folder holds a sweep with other parameters: it has '%.*s', "
+                         "now '%.*s' (use another folder)",
+                         path, (int)strcspn(a, "\n"), a, (int)strcspn(b, "\n"), b);
+    }
+    rtf_free(text);
+  } else {
+    rtf_outfile out;
+    if (!(st = rtf_outfile_open(&out, path, err))) {
+      fputs(sw->conf, out.fp);
+      st = rtf_outfile_commit(&out, err);
+    }
+  }
+  rtf_free(path);
+  return st;
+}
+
+static int open_data(rtf_sweep *sw, rtf_error *err) {
+  char *path = path_join(sw->dir, "rays.bin");
+  if (!path) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  int st;
+  if (file_exists(path)) {
+    st = rtf_raydata_load(path, &sw->rd, err);
+    if (!st) logf_(sw, "reusing %s: %zu rays over %zu heights", path, sw->rd->n, sw->rd->nheights);
+  } else {
+    double t0 = now_s();
+    st = rtf_raydata_generate(sw->tr, &sw->o.plan, &sw->rd, err);
+    if (!st) st = rtf_raydata_write_bin(sw->rd, path, err);
+    if (!st)
+      logf_(sw, "traced %s: %zu rays (%zu pass) over %zu heights in %.1f s", path, sw->rd->n,
+            rtf_raydata_count_pass(sw->rd), sw->rd->nheights, now_s() - t0);
+  }
+  rtf_free(path);
+  return st;
+}
+
+int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o,
+                   rtf_sweep_log_fn log, void *user, rtf_sweep **out, rtf_error *err) {
+  if (!dir || !lens || !o) return rtf_error_set(err, RTF_EINVAL, "sweep: no folder or lens");
+  if (o->ndistances < 1 || o->ndistances > RTF_SWEEP_MAX_DISTANCES)
+    return rtf_error_set(err, RTF_EINVAL, "sweep: %zu object distances (give 1 or 2)", o->ndistances);
+  for (size_t i = 0; i < o->ndistances; i++)
+    if (!(o->distances[i] > 0))
+      return rtf_error_set(err, RTF_EINVAL, "sweep: object distance %g mm must be positive", o->distances[i]);
+  if (o->esf_points < 3 || o->ri_heights < 2 || o->ri_grid < 8 || o->eval_rays < 1 ||
+      o->timing_rays < 1 || o->rays_per_pixel < 1)
+    return rtf_error_set(err, RTF_EINVAL,
+                         "sweep: too few ESF points (%zu), RI heights (%zu), RI grid (%zu), "
+                         "evaluation rays, timing rays or rays per pixel",
+                         o->esf_points, o->ri_heights, o->ri_grid);
+  rtf_sweep *sw = rtf_calloc(1, sizeof *sw);
+  if (!sw) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  sw->o = *o;
+  sw->log = log;
+  sw->user = user;
+  int st = RTF_OK;
+  sw->dir = path_join(dir, ".");
+  sw->lens_arg = path_join(lens, "");
+  if (sw->lens_arg) sw->lens_arg[strlen(sw->lens_arg) - 1] = '\0';
+  sw->degrees = rtf_malloc_array(o->ndegrees + 1, sizeof *sw->degrees);
+  sw->terms = rtf_malloc_array(o->nterms + 1, sizeof *sw->terms);
+  sw->raypass = rtf_malloc_array(o->nraypass + 1, sizeof *sw->raypass);
+  if (!sw->dir || !sw->lens_arg || !sw->degrees || !sw->terms || !sw->raypass) {
+    st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+    goto fail;
+  }
+  sw->dir[strlen(sw->dir) - 2] = '\0'; /* path_join added "/." */
+  for (size_t i = 0; i < o->ndegrees; i++) {
+    if (o->degrees[i] < 1 || o->degrees[i] > RTF_POLY_MAX_DEGREE) {
+      st = rtf_error_set(err, RTF_EINVAL, "sweep: dense degree %d outside 1..%d", o->degrees[i],
+                         RTF_POLY_MAX_DEGREE);
+      goto fail;
+    }
+    sw->degrees[i] = o->degrees[i];
+  }
+  for (size_t i = 0; i < o->nterms; i++) {
+    if (o->terms[i] < 1) {
+      st = rtf_error_set(err, RTF_EINVAL, "sweep: a term budget of 0");
+      goto fail;
+    }
+    sw->terms[i] = o->terms[i];
+  }
+  for (size_t i = 0; i < o->nraypass; i++) sw->raypass[i] = o->raypass[i];
+  sw->o.degrees = sw->degrees;
+  sw->o.terms = sw->terms;
+  sw->o.raypass = sw->raypass;
+  sw->o.plan.progress = NULL;
+  if ((st = rtf_sweep_jobs(&sw->o, &sw->jobs, &sw->njobs, err))) goto fail;
+  if ((st = describe(sw, err))) goto fail;
+  if ((st = rtf_lens_load(lens, &sw->lens, err))) goto fail;
+  if ((st = rtf_tracer_new(sw->lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &sw->tr, err))) goto fail;
+  if (isnan(o->film_distance_mm)) {
+    if ((st = rtf_lens_focus(sw->lens, RTF_LENS_REF_WAVELENGTH_NM, o->distances[0], &sw->film, err)))
+      goto fail;
+  } else {
+    sw->film = o->film_distance_mm;
+  }
+  char *sub = NULL;
+  if ((st = make_dir(sw->dir, err))) goto fail;
+  for (int k = 0; k < 2 && !st; k++) {
+    if (!(sub = path_join(sw->dir, k ? "models" : "jobs"))) {
+      st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+      goto fail;
+    }
+    st = make_dir(sub, err);
+    rtf_free(sub);
+  }
+  if (st || (st = check_conf(sw, err)) || (st = open_data(sw, err))) goto fail;
+  /* The timing tracer ends where the data set's rays end, as the model does. */
+  rtf_output to = {RTF_OUTPUT_PLANE, sw->lens->thickness + sw->rd->planeoffsetoutput_mm, 0};
+  if (sw->rd->output == RTF_RAYDATA_SPHERE)
+    to = (rtf_output){RTF_OUTPUT_SPHERE, sw->lens->thickness + sw->rd->sphere_centre_mm,
+                      sw->rd->sphere_radius_mm};
+  else if (sw->rd->output == RTF_RAYDATA_FRONT)
+    to = (rtf_output){RTF_OUTPUT_FRONT, 0, 0};
+  if ((st = rtf_tracer_new(sw->lens, RTF_LENS_REF_WAVELENGTH_NM, &to, &sw->tr_out, err))) goto fail;
+  *out = sw;
+  return RTF_OK;
+fail:
+  rtf_sweep_free(sw);
+  return st;
+}
+
+void rtf_sweep_free(rtf_sweep *sw) {
+  if (!sw) return;
+  for (int k = 0; k < RTF_SWEEP_MAX_DISTANCES; k++) {
+    rtf_free(sw->esf_pos[k]);
+    rtf_free(sw->esf_ref[k]);
+  }
+  rtf_free(sw->ri_h);
+  rtf_free(sw->ri_ref);
+  rtf_free(sw->tbuf);
+  rtf_free(sw->tstatus);
+  rtf_raydata_free(sw->rd);
+  rtf_tracer_free(sw->tr_out);
+  rtf_tracer_free(sw->tr);
+  rtf_lens_free(sw->lens);
+  rtf_free(sw->jobs);
+  rtf_free(sw->degrees);
+  rtf_free(sw->terms);
+  rtf_free(sw->raypass);
+  rtf_free(sw->command);
+  rtf_free(sw->conf);
+  rtf_free(sw->lens_arg);
+  rtf_free(sw->dir);
+  rtf_free(sw);
+}
+
+size_t rtf_sweep_njobs(const rtf_sweep *sw) { return sw->njobs; }
+const rtf_sweep_job *rtf_sweep_job_at(const rtf_sweep *sw, size_t i) {
+  return i < sw->njobs ? &sw->jobs[i] : NULL;
+}
+const char *rtf_sweep_command(const rtf_sweep *sw) { return sw->command; }
+double rtf_sweep_film_distance(const rtf_sweep *sw) { return sw->film; }
+const rtf_raydata *rtf_sweep_data(const rtf_sweep *sw) { return sw->rd; }
+
+int rtf_sweep_job_done(const rtf_sweep *sw, size_t i) {
+  char *p = job_path(sw, "jobs", i, "csv");
+  int d = p && file_exists(p);
+  rtf_free(p);
+  return d;
+}
+
+/* --- the exact lens's curves ---------------------------------------------- */
+
+static void esf_options(const rtf_sweep *sw, size_t k, rtf_esf_opts *e) {
+  rtf_esf_opts_default(e);
+  e->film_distance_mm = sw->film;
+  e->object_z_mm = sw->lens->thickness + sw->o.distances[k];
+  e->field_height_mm = 0;
+  e->orientation = 'x';
+  e->rays_per_pixel = sw->o.rays_per_pixel;
+  e->seed = sw->o.seed;
+}
+
+/* Unnormalised illumination at one film height; 0 when nothing passes. */
+static int illum_at(const rtf_mapper *m, double film, double h, size_t grid, double *e,
+                    rtf_error *err) {
+  rtf_relillum_options ro;
+  rtf_relillum_options_default(&ro);
+  ro.grid = grid;
+  ro.normalise = 0;
+  int st = rtf_relillum_mapper(m, film, 1, &h, &ro, e, err);
+  if (st == RTF_ERANGE) {
+    *e = 0;
+    return RTF_OK;
+  }
+  return st;
+}
+
+static void csv_comments(const rtf_sweep *sw, FILE *fp);
+
+/* DIR/reference.csv: the exact lens's curves, for charts and reports; every
+ * process writes the same bytes. */
+static int write_reference(rtf_sweep *sw, rtf_error *err) {
+  char *p = path_join(sw->dir, "reference.csv");
+  if (!p) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  rtf_outfile out;
+  int st = rtf_outfile_open(&out, p, err);
+  rtf_free(p);
+  if (st) return st;
+  csv_comments(sw, out.fp);
+  fprintf(out.fp, "# exact lens; esf_noise = RMSE of the exact ESF against itself with another seed:");
+  for (size_t k = 0; k < sw->o.ndistances; k++) fprintf(out.fp, " %.6g", sw->esf_noise[k]);
+  fprintf(out.fp, "\ncurve,distance_mm,position_mm,value\n");
+  for (size_t k = 0; k < sw->o.ndistances; k++)
+    for (size_t i = 0; i < sw->nesf; i++)
+      fprintf(out.fp, "esf,%.17g,%.9g,%.6g\n", sw->o.distances[k], sw->esf_pos[k][i], sw->esf_ref[k][i]);
+  for (size_t i = 0; i < sw->o.ri_heights; i++)
+    fprintf(out.fp, "ri,,%.9g,%.6g\n", sw->ri_h[i], sw->ri_ref[i]);
+  return rtf_outfile_commit(&out, err);
+}
+
+static int make_reference(rtf_sweep *sw, rtf_error *err) {
+  rtf_mapper m;
+  rtf_tracer_mapper(sw->tr, &m);
+  const rtf_sweep_options *o = &sw->o;
+  double t0 = now_s();
+  int st = RTF_OK;
+  sw->nesf = o->esf_points;
+  for (size_t k = 0; k < o->ndistances; k++) {
+    rtf_esf_opts e;
+    esf_options(sw, k, &e);
+    double hw;
+    if ((st = rtf_esf_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
+    sw->esf_pos[k] = rtf_malloc_array(sw->nesf, sizeof(double));
+    sw->esf_ref[k] = rtf_malloc_array(sw->nesf, sizeof(double));
+    if (!sw->esf_pos[k] || !sw->esf_ref[k]) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+    double step = 2 * hw / (double)(sw->nesf - 1);
+    for (size_t i = 0; i < sw->nesf; i++) sw->esf_pos[k][i] = -hw + step * (double)i;
+    e.pixel_mm = step;
+    sw->esf_pixel[k] = step;
+    if ((st = rtf_esf_compute(&m, &e, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
+      return rtf_error_prefix(err, "exact lens ESF at %g mm", o->distances[k]);
+  }
+  /* The film heights the lens images: grow until nothing passes, then bisect
+   * the edge of the field, so the curve covers it all and no more. */
+  double lo = 0, hi = sw->rd->plan.max_height_mm > 0 ? sw->rd->plan.max_height_mm : 1, e0;
+  if ((st = illum_at(&m, sw->film, 0, o->ri_grid, &e0, err))) return st;
+  if (!(e0 > 0)) return rtf_error_set(err, RTF_EINVAL, "sweep: no light reaches the film axis");
+  for (int it = 0;; it++) {
+    double e;
+    if ((st = illum_at(&m, sw->film, hi, o->ri_grid, &e, err))) return st;
+    if (!(e > 0)) break;
+    lo = hi;
+    hi *= 1.5;
+    if (it > 40) return rtf_error_set(err, RTF_ENOCONV, "sweep: light reaches every film height tried");
+  }
+  for (int it = 0; it < 30; it++) {
+    double mid = 0.5 * (lo + hi), e;
+    if ((st = illum_at(&m, sw->film, mid, o->ri_grid, &e, err))) return st;
+    if (e > 0) lo = mid;
+    else hi = mid;
+  }
+  sw->ri_h = rtf_malloc_array(o->ri_heights, sizeof(double));
+  sw->ri_ref = rtf_malloc_array(o->ri_heights, sizeof(double));
+  if (!sw->ri_h || !sw->ri_ref) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  for (size_t i = 0; i < o->ri_heights; i++) sw->ri_h[i] = hi * (double)i / (double)(o->ri_heights - 1);
+  rtf_relillum_options ro;
+  rtf_relillum_options_default(&ro);
+  ro.grid = o->ri_grid;
+  if ((st = rtf_relillum_mapper(&m, sw->film, o->ri_heights, sw->ri_h, &ro, sw->ri_ref, err)))
+    return rtf_error_prefix(err, "exact lens relative illumination");
+
+  /* The timing batch: rays of the data set drawn at random (passing and
+   * vignetted alike, as a renderer meets them). */
+  size_t T = o->timing_rays;
+  sw->tbuf = rtf_malloc_array(12 * T, sizeof(double));
+  sw->tstatus = rtf_malloc(T);
+  if (!sw->tbuf || !sw->tstatus) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  double *b = sw->tbuf;
+  sw->tin = (rtf_raybatch){T, b, b + T, b + 2 * T, b + 3 * T, b + 4 * T, b + 5 * T};
+  b += 6 * T;
+  sw->tout = (rtf_raybatch){T, b, b + T, b + 2 * T, b + 3 * T, b + 4 * T, b + 5 * T};
+  rtf_rng g;
+  rtf_rng_seed(&g, o->seed, 0x7153);
+  const rtf_raydata *rd = sw->rd;
+  for (size_t i = 0; i < T; i++) {
+    size_t j;
+    int tries = 0;
+    do j = (size_t)(rtf_rng_uniform(&g) * (double)rd->n) % rd->n;
+    while (!isfinite(rd->in.dx[j]) && ++tries < 1000);
+    sw->tin.ox[i] = rd->in.ox[j];
+    sw->tin.oy[i] = rd->in.oy[j];
+    sw->tin.oz[i] = rd->in.oz[j];
+    sw->tin.dx[i] = rd->in.dx[j];
+    sw->tin.dy[i] = rd->in.dy[j];
+    sw->tin.dz[i] = rd->in.dz[j];
+  }
+  /* The sampling noise of the ESF RMSE: the exact lens against itself with
+   * another seed. A model's ESF RMSE near this says nothing more. */
+  double *again = rtf_malloc_array(sw->nesf, sizeof(double));
+  if (!again) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  for (size_t k = 0; k < o->ndistances && !st; k++) {
+    rtf_esf_opts e;
+    esf_options(sw, k, &e);
+    e.pixel_mm = sw->esf_pixel[k];
+    e.seed = o->seed + 1000003;
+    if (!(st = rtf_esf_compute(&m, &e, sw->esf_pos[k], sw->nesf, again, err)))
+      sw->esf_noise[k] = rtf_sweep_rmse(sw->nesf, again, sw->esf_ref[k]);
+  }
+  rtf_free(again);
+  if (st) return st;
+  if ((st = write_reference(sw, err))) return st;
+  sw->have_ref = 1;
+  logf_(sw, "exact lens: film distance %.6g mm, ESF half-width %.3g um at %g mm (noise floor of the "
+        "ESF RMSE %.2g), field edge %.4g mm (%.1f s)",
+        sw->film, 1e3 * sw->esf_pos[0][sw->nesf - 1], o->distances[0], sw->esf_noise[0], hi, now_s() - t0);
+  return RTF_OK;
+}
+
+/* --- one job ---------------------------------------------------------------- */
+
+typedef void (*batch_fn)(const void *ctx, rtf_sweep *sw, double *ws);
+
+static void run_model(const void *ctx, rtf_sweep *sw, double *ws) {
+  rtf_model_apply_batch(ctx, 0, &sw->tin, &sw->tout, sw->tstatus, ws);
+}
+
+static void run_exact(const void *ctx, rtf_sweep *sw, double *ws) {
+  (void)ws;
+  rtf_tracer_trace_batch(ctx, &sw->tin, &sw->tout, sw->tstatus, NULL);
+}
+
+/* Best of repeated runs (the least disturbed), ns per ray. */
+static double time_batch(batch_fn f, const void *ctx, rtf_sweep *sw, double *ws) {
+  double best = INFINITY, spent = 0;
+  for (int rep = 0; rep < 3 || spent < sw->o.timing_seconds; rep++) {
+    double t0 = now_s();
+    f(ctx, sw, ws);
+    double dt = now_s() - t0;
+    spent += dt;
+    if (dt < best) best = dt;
+    if (rep > 10000) break;
+  }
+  return 1e9 * best / (double)sw->o.timing_rays;
+}
+
+static void fmt_num(char *buf, size_t size, double v) {
+  if (isnan(v)) buf[0] = '\0';
+  else snprintf(buf, size, "%.6g", v);
+}
+
+static void format_row(const rtf_sweep_row *r, char *line, size_t size) {
+  char lab[128], e1[32], e2[32], pos[32], dir[32], ri[32];
+  rtf_sweep_job_label(&r->job, lab, sizeof lab);
+  fmt_num(e1, sizeof e1, r->esf_rmse[0]);
+  fmt_num(e2, sizeof e2, r->esf_rmse[1]);
+  fmt_num(pos, sizeof pos, r->pos_rms_um);
+  fmt_num(dir, sizeof dir, r->dir_rms_mrad);
+  fmt_num(ri, sizeof ri, r->ri_rmse);
+  snprintf(line, size, "%s,%zu,%s,%s,%s,%s,%s,%zu", lab, r->ops_per_ray, pos, dir, e1, e2, ri,
+           r->size_bytes);
+}
+
+static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_error *err) {
+  const rtf_sweep_options *o = &sw->o;
+  r->ops_per_ray = rtf_model_ops_per_ray(m, 0);
+  r->size_bytes = rtf_model_size_bytes(m);
+  rtf_eval_options eo;
+  rtf_eval_options_default(&eo);
+  eo.rays = o->eval_rays;
+  eo.seed = o->seed;
+  rtf_eval_result ev;
+  int st = rtf_eval_lens(m, sw->lens, &eo, &ev, err);
+  if (st) return st;
+  r->pos_rms_um = ev.position_um.rms;
+  r->dir_rms_mrad = ev.direction_mrad.rms;
+  rtf_model_mapper_ctx mc = {m, 0};
+  rtf_mapper mm;
+  rtf_model_mapper(&mc, &mm);
+  double *buf = rtf_malloc_array(sw->nesf > o->ri_heights ? sw->nesf : o->ri_heights, sizeof(double));
+  if (!buf) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  for (size_t k = 0; k < RTF_SWEEP_MAX_DISTANCES; k++) {
+    r->esf_rmse[k] = NAN;
+    if (k >= o->ndistances) continue;
+    rtf_esf_opts e;
+    esf_options(sw, k, &e);
+    e.pixel_mm = sw->esf_pixel[k];
+    rtf_error ignored;
+    /* A model through which no ray passes from the axis has no ESF: its
+     * row says so with an empty field rather than failing the sweep. */
+    if (rtf_esf_compute(&mm, &e, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
+      r->esf_rmse[k] = rtf_sweep_rmse(sw->nesf, buf, sw->esf_ref[k]);
+  }
+  rtf_relillum_options ro;
+  rtf_relillum_options_default(&ro);
+  ro.grid = o->ri_grid;
+  rtf_error ignored;
+  st = rtf_relillum_mapper(&mm, sw->film, o->ri_heights, sw->ri_h, &ro, buf, &ignored);
+  if (st == RTF_ERANGE) {
+    for (size_t i = 0; i < o->ri_heights; i++) buf[i] = 0; /* nothing passes anywhere */
+    st = RTF_OK;
+  }
+  r->ri_rmse = st ? NAN : rtf_sweep_rmse(o->ri_heights, buf, sw->ri_ref);
+  rtf_free(buf);
+
+  double *ws = rtf_malloc_array(rtf_model_workspace_size(o->timing_rays), sizeof(double));
+  if (!ws) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  r->ns_per_ray = time_batch(run_model, m, sw, ws);
+  r->exact_ns_per_ray = time_batch(run_exact, sw->tr_out, sw, ws);
+  rtf_free(ws);
+  return RTF_OK;
+}
+
+int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err) {
+  if (i >= sw->njobs) return rtf_error_set(err, RTF_ERANGE, "sweep: no job %zu (0..%zu)", i, sw->njobs - 1);
+  int st;
+  if (!sw->have_ref && (st = make_reference(sw, err))) return st;
+  const rtf_sweep_job *job = &sw->jobs[i];
+  rtf_build_options bo;
+  rtf_build_options_default(&bo);
+  bo.method = job->method;
+  if (job->method == RTF_BUILD_DENSE) bo.degree = job->degree;
+  else {
+    bo.max_degree = job->degree;
+    bo.terms = job->terms;
+  }
+  bo.raypass = job->raypass;
+  const rtf_raydata *sets[1] = {sw->rd};
+  rtf_model *m;
+  rtf_build_report rep;
+  double t0 = now_s();
+  if ((st = rtf_build_model(sets, 1, &bo, &m, &rep, err))) return rtf_error_prefix(err, "job %zu", i);
+  double tfit = now_s() - t0;
+  rtf_sweep_row r;
+  memset(&r, 0, sizeof r);
+  r.job = *job;
+  if (job->method == RTF_BUILD_DENSE) r.job.terms = rep.nterms[RTF_OUT_X];
+  char *mpath = job_path(sw, "models", i, "json"), *jpath = job_path(sw, "jobs", i, "csv");
+  if (!mpath || !jpath) st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  if (!st) st = measure(sw, m, &r, err);
+  if (!st) st = rtf_model_save(m, mpath, err);
+  if (!st) {
+    char line[512], lab[128];
+    format_row(&r, line, sizeof line);
+    rtf_sweep_job_label(&r.job, lab, sizeof lab);
+    rtf_outfile out;
+    if (!(st = rtf_outfile_open(&out, jpath, err))) {
+      fprintf(out.fp, "%s\n%s,%.4g,%.4g\n", line, lab, r.ns_per_ray, r.exact_ns_per_ray);
+      st = rtf_outfile_commit(&out, err);
+    }
+  }
+  if (!st) {
+    char e1[32];
+    fmt_num(e1, sizeof e1, r.esf_rmse[0]);
+    logf_(sw, "job %zu/%zu %s degree %d terms %zu %s: fit %.1f s, %zu ops, %.3g ns/ray (exact %.3g), "
+          "pos %.3g um, ESF RMSE %s, RI RMSE %.3g",
+          i + 1, sw->njobs, method_name(job->method), job->degree, r.job.terms, raypass_name(job->raypass),
+          tfit, r.ops_per_ray, r.ns_per_ray, r.exact_ns_per_ray, r.pos_rms_um, e1[0] ? e1 : "-",
+          r.ri_rmse);
+  }
+  rtf_model_free(m);
+  rtf_free(mpath);
+  rtf_free(jpath);
+  if (!st && row) *row = r;
+  return st;
+}
+
+/* --- reading rows and merging -------------------------------------------------- */
+
+static int parse_field(const char **s, double *v) {
+  const char *p = *s;
+  if (*p == ',' || *p == '\n' || !*p) *v = NAN;
+  else {
+    char *end;
+    *v = strtod(p, &end);
+    if (end == p) return -1;
+    p = end;
+  }
+  if (*p == ',') p++;
+  else if (*p && *p != '\n') return -1;
+  *s = p;
+  return 0;
+}
+
+static const char *skip_fields(const char *s, int n) {
+  for (int k = 0; k < n && s; k++) {
+    s = strchr(s, ',');
+    if (s) s++;
+  }
+  return s;
+}
+
+/* The two lines of a job file (allocated text; *line2 points into it). */
+static int read_job_file(const rtf_sweep *sw, size_t i, char **text, char **line2, rtf_error *err) {
+  char *p = job_path(sw, "jobs", i, "csv");
+  if (!p) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  int st = rtf_read_file(p, text, NULL, err);
+  if (!st) {
+    char *nl = strchr(*text, '\n');
+    if (!nl || !strchr(nl + 1, '\n')) {
+      rtf_free(*text);
+      st = rtf_error_set(err, RTF_EPARSE, "%s: a job file has two lines (row, timing)", p);
+    } else {
+      *nl = '\0';
+      *line2 = nl + 1;
+      (*line2)[strcspn(*line2, "\n")] = '\0';
+    }
+  }
+  rtf_free(p);
+  return st;
+}
+
+int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *r, rtf_error *err) {
+  if (i >= sw->njobs) return rtf_error_set(err, RTF_ERANGE, "sweep: no job %zu", i);
+  char *text, *l2;
+  int st = read_job_file(sw, i, &text, &l2, err);
+  if (st) return st;
+  memset(r, 0, sizeof *r);
+  r->job = sw->jobs[i];
+  double v[8];
+  const char *s = skip_fields(text, 2);
+  double terms;
+  int bad = !s || parse_field(&s, &terms);
+  s = skip_fields(s, 1);
+  for (int k = 0; k < 7 && !bad; k++) bad = !s || parse_field(&s, &v[k]);
+  const char *t = skip_fields(l2, 4);
+  double ns = NAN, ens = NAN;
+  bad = bad || !t || parse_field(&t, &ns) || parse_field(&t, &ens);
+  if (bad) {
+    rtf_free(text);
+    return rtf_error_set(err, RTF_EPARSE, "%s/jobs/%03zu.csv: damaged row (delete it to rerun the job)",
+                         sw->dir, i);
+  }
+  r->job.terms = (size_t)terms;
+  r->ops_per_ray = (size_t)v[0];
+  r->pos_rms_um = v[1];
+  r->dir_rms_mrad = v[2];
+  r->esf_rmse[0] = v[3];
+  r->esf_rmse[1] = v[4];
+  r->ri_rmse = v[5];
+  r->size_bytes = (size_t)v[6];
+  r->ns_per_ray = ns;
+  r->exact_ns_per_ray = ens;
+  rtf_free(text);
+  return RTF_OK;
+}
+
+static void csv_comments(const rtf_sweep *sw, FILE *fp) {
+  fprintf(fp, "# raytransfer %s\n# command: %s\n# seed: %llu\n", PACKAGE_VERSION, sw->command,
+          (unsigned long long)sw->o.seed);
+  fprintf(fp, "# lens %s; data set %zu rays over %zu field heights; film distance %.6g mm; "
+          "ESF on axis at", sw->lens->name, sw->rd->n, sw->rd->nheights, sw->film);
+  for (size_t k = 0; k < sw->o.ndistances; k++) fprintf(fp, " %g mm", sw->o.distances[k]);
+  fprintf(fp, " (%zu positions, %zu rays per pixel); RI at %zu heights (grid %zu); "
+          "%zu held-out rays\n", sw->o.esf_points, sw->o.rays_per_pixel, sw->o.ri_heights,
+          sw->o.ri_grid, sw->o.eval_rays);
+}
+
+/* Pareto front of (ns, err): sorted by ns, each point better than every
+ * faster one. */
+typedef struct pt {
+  double ns, e;
+  size_t i;
+} pt;
+
+static int cmp_pt(const void *a, const void *b) {
+  const pt *p = a, *q = b;
+  if (p->ns != q->ns) return p->ns < q->ns ? -1 : 1;
+  if (p->e != q->e) return p->e < q->e ? -1 : 1;
+  return p->i < q->i ? -1 : p->i > q->i;
+}
+
+int rtf_sweep_merge(rtf_sweep *sw, size_t *missing, rtf_error *err) {
+  size_t miss = 0;
+  for (size_t i = 0; i < sw->njobs; i++) miss += !rtf_sweep_job_done(sw, i);
+  if (missing) *missing = miss;
+  if (miss) return rtf_error_set(err, RTF_EINVAL, "%s: %zu of %zu jobs not run yet", sw->dir, miss, sw->njobs);
+  rtf_sweep_row *rows = rtf_malloc_array(sw->njobs, sizeof *rows);
+  pt *pts = rtf_malloc_array(sw->njobs, sizeof *pts);
+  char *p1 = path_join(sw->dir, "sweep.csv"), *p2 = path_join(sw->dir, "timings.csv"),
+       *p3 = path_join(sw->dir, "pareto.csv");
+  int st = RTF_OK;
+  rtf_outfile o1 = {0}, o2 = {0}, o3 = {0};
+  if (!rows || !pts || !p1 || !p2 || !p3) {
+    st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+    goto done;
+  }
+  for (size_t i = 0; i < sw->njobs && !st; i++) st = rtf_sweep_read_row(sw, i, &rows[i], err);
+  if (st) goto done;
+  if ((st = rtf_outfile_open(&o1, p1, err)) || (st = rtf_outfile_open(&o2, p2, err)) ||
+      (st = rtf_outfile_open(&o3, p3, err)))
+    goto done;
+  csv_comments(sw, o1.fp);
+  fprintf(o1.fp, "%s\n", RTF_SWEEP_CSV_HEADER);
+  csv_comments(sw, o2.fp);
+  fprintf(o2.fp, "# wall clock, single thread: best of repeated batched runs over %zu rays of the "
+          "data set; the exact trace timed in the same run as each model\n%s\n",
+          sw->o.timing_rays, RTF_SWEEP_TIMINGS_HEADER);
+  for (size_t i = 0; i < sw->njobs && !st; i++) {
+    char *text, *l2;
+    if ((st = read_job_file(sw, i, &text, &l2, err))) break;
+    fprintf(o1.fp, "%s\n", text);
+    fprintf(o2.fp, "%s\n", l2);
+    rtf_free(text);
+  }
+  if (st) goto done;
+  csv_comments(sw, o3.fp);
+  for (size_t i = 0; i < sw->njobs; i++) pts[i] = (pt){rows[i].exact_ns_per_ray, 0, i};
+  qsort(pts, sw->njobs, sizeof *pts, cmp_pt);
+  fprintf(o3.fp, "# models no faster model beats, per error measure; exact trace %.4g ns per ray "
+          "(median over the jobs)\nerror,method,degree,terms,raypass,ns_per_ray,value\n",
+          pts[sw->njobs / 2].ns);
+  for (int metric = 0; metric < 2; metric++) {
+    size_t n = 0;
+    for (size_t i = 0; i < sw->njobs; i++) {
+      double e = metric ? rows[i].pos_rms_um : rows[i].esf_rmse[0];
+      if (!isnan(e) && !isnan(rows[i].ns_per_ray)) pts[n++] = (pt){rows[i].ns_per_ray, e, i};
+    }
+    qsort(pts, n, sizeof *pts, cmp_pt);
+    double best = INFINITY;
+    for (size_t k = 0; k < n; k++) {
+      if (!(pts[k].e < best)) continue;
+      best = pts[k].e;
+      char lab[128];
+      rtf_sweep_job_label(&rows[pts[k].i].job, lab, sizeof lab);
+      fprintf(o3.fp, "%s,%s,%.4g,%.6g\n", metric ? "pos_rms_um" : "esf_rmse_1", lab, pts[k].ns, pts[k].e);
+    }
+  }
+  if (!(st = rtf_outfile_commit(&o1, err)) && !(st = rtf_outfile_commit(&o2, err)))
+    st = rtf_outfile_commit(&o3, err);
+done:
+  if (st) {
+    rtf_outfile_abort(&o1);
+    rtf_outfile_abort(&o2);
+    rtf_outfile_abort(&o3);
+  }
+  rtf_free(rows);
+  rtf_free(pts);
+  rtf_free(p1);
+  rtf_free(p2);
+  rtf_free(p3);
+  return st;
+}

@@ -1,0 +1,140 @@
+/* sweep.h: speed against accuracy for one lens: fit dense models over a range
+ * of degrees and sparse models over a range of term budgets from one ray data
+ * set, and judge each against the exact lens (held-out ray error, edge-spread
+ * and relative-illumination RMSE, operation count, size, timing). A sweep
+ * lives in a folder; every job writes its own row atomically, so a sweep can be
+ * interrupted, resumed, or spread over many processes, and the merged
+ * sweep.csv never depends on how it was run.
+ *
+ * Folder layout: DIR/sweep.conf (the canonical parameters; a later run with
+ * other parameters is refused), DIR/rays.bin (the data set), DIR/jobs/NNN.csv
+ * (one job: its sweep row, then its timing row), DIR/models/NNN.json (the
+ * model of job NNN), and after merging DIR/sweep.csv, DIR/timings.csv,
+ * DIR/pareto.csv. Deterministic columns never mix with timings. A sweep
+ * object is used from one thread; jobs themselves use OpenMP where the
+ * library does. */
+#ifndef RTF_SWEEP_H
+#define RTF_SWEEP_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "build.h"
+#include "error.h"
+#include "lens.h"
+#include "raydata.h"
+
+#define RTF_SWEEP_MAX_DISTANCES 2
+
+/* The header of sweep.csv and timings.csv (without newline). */
+#define RTF_SWEEP_CSV_HEADER \
+  "method,degree,terms,raypass,ops_per_ray,pos_rms_um,dir_rms_mrad,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes"
+#define RTF_SWEEP_TIMINGS_HEADER "method,degree,terms,raypass,ns_per_ray,exact_ns_per_ray"
+
+/* One model to fit: dense of `degree` or sparse with a budget of `terms` per
+ * output, with one ray-pass method. */
+typedef struct rtf_sweep_job {
+  rtf_build_method method;
+  int degree;        /* dense: total degree; sparse: dictionary degree */
+  size_t terms;      /* sparse: budget per output; dense: 0 */
+  const rtf_raypass_method *raypass;
+} rtf_sweep_job;
+
+typedef struct rtf_sweep_options {
+  const int *degrees;          /* dense degrees (may be empty) */
+  size_t ndegrees;
+  int sparse_ols, sparse_omp;  /* which greedy selectors */
+  const size_t *terms;         /* sparse budgets */
+  size_t nterms;
+  const rtf_raypass_method *const *raypass; /* at least one */
+  size_t nraypass;
+  double distances[RTF_SWEEP_MAX_DISTANCES]; /* object distances from the scene-side vertex, mm */
+  size_t ndistances;           /* 1 or 2 */
+  double film_distance_mm;     /* NAN: focus the lens at distances[0] */
+  size_t rays_per_pixel;       /* ESF (default 2000) */
+  size_t esf_points;           /* ESF positions across the edge (default 81) */
+  size_t ri_heights;           /* relative-illumination heights (default 41) */
+  size_t ri_grid;              /* relative-illumination grid (default 128) */
+  size_t eval_rays;            /* held-out rays for rtf_eval_lens (default 20000) */
+  size_t timing_rays;          /* fixed batch timed per model (default 65536) */
+  double timing_seconds;       /* least time spent timing each (default 0.2) */
+  int max_degree;              /* sparse dictionary degree (default 15) */
+  rtf_raydata_plan plan;       /* data set, when DIR/rays.bin does not exist */
+  uint64_t seed;               /* default 1 */
+} rtf_sweep_options;
+
+/* Defaults above, plus the paper's data-set plan; no jobs, one ray-pass
+ * method (minimal ellipses), distances 1000 and 2000 mm. */
+void rtf_sweep_options_default(rtf_sweep_options *o);
+/* Smaller everything for a sweep of minutes: 21 heights x 12 rings, 500 rays
+ * per pixel, 61 ESF positions, 25 RI heights on a 64 grid, 5000 held-out
+ * rays. Keeps the job lists. */
+void rtf_sweep_options_quick(rtf_sweep_options *o);
+
+/* The jobs of a sweep in their fixed order: per ray-pass method, the dense
+ * degrees, then OLS over the budgets, then OMP over the budgets. *jobs is
+ * rtf_malloc'ed. Errors: RTF_EINVAL (no jobs, no ray-pass), RTF_ENOMEM. */
+int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_sweep_job **jobs, size_t *n, rtf_error *err);
+
+/* The CSV fields method,degree,terms,raypass of a job into buf. */
+void rtf_sweep_job_label(const rtf_sweep_job *job, char *buf, size_t size);
+
+/* What one job measured. NAN where not measured (a second ESF distance that
+ * was not asked for, an ESF the model cannot produce). */
+typedef struct rtf_sweep_row {
+  rtf_sweep_job job;
+  size_t ops_per_ray, size_bytes;
+  double pos_rms_um, dir_rms_mrad;
+  double esf_rmse[RTF_SWEEP_MAX_DISTANCES];
+  double ri_rmse;
+  double ns_per_ray, exact_ns_per_ray;  /* wall clock: never in sweep.csv */
+} rtf_sweep_row;
+
+typedef struct rtf_sweep rtf_sweep;
+
+/* Called after each step with a line of text for people (the tool prints it). */
+typedef void (*rtf_sweep_log_fn)(void *user, const char *line);
+
+/* Open (or start) the sweep in `dir` for `lens` (a path or short name): make
+ * the folders, write or check DIR/sweep.conf against the options, load
+ * DIR/rays.bin or generate and write it. `log` (optional) hears about the
+ * data set. Options are copied. Errors: RTF_EINVAL (bad options; a folder
+ * holding a sweep with other parameters, message names the first difference),
+ * RTF_EIO, and what loading the lens and generating rays return. */
+int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o,
+                   rtf_sweep_log_fn log, void *user, rtf_sweep **sw, rtf_error *err);
+void rtf_sweep_free(rtf_sweep *sw);
+
+size_t rtf_sweep_njobs(const rtf_sweep *sw);
+const rtf_sweep_job *rtf_sweep_job_at(const rtf_sweep *sw, size_t i);
+/* The canonical command line the folder's parameters stand for. */
+const char *rtf_sweep_command(const rtf_sweep *sw);
+/* The film distance used for every ESF and relative illumination (mm). */
+double rtf_sweep_film_distance(const rtf_sweep *sw);
+/* The data set (owned by the sweep). */
+const rtf_raydata *rtf_sweep_data(const rtf_sweep *sw);
+/* Whether job i has its row on disk. */
+int rtf_sweep_job_done(const rtf_sweep *sw, size_t i);
+
+/* Run job i: fit, judge, time, and write DIR/models/NNN.json and
+ * DIR/jobs/NNN.csv atomically. The exact lens's ESF and relative
+ * illumination are computed on the first job a sweep object runs and kept.
+ * `row` (optional) gets the numbers. Errors: RTF_ERANGE (no such job), what
+ * fitting and measuring return, RTF_EIO. */
+int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err);
+
+/* Combine the job files into DIR/sweep.csv, DIR/timings.csv and
+ * DIR/pareto.csv (the Pareto front of ESF RMSE at the first distance, and of
+ * landing-position RMS, against ns per ray). `missing` (optional) gets the
+ * number of jobs not yet run; sweep.csv is written only when it is 0.
+ * Errors: RTF_EINVAL (jobs missing), RTF_EPARSE (a damaged job file), RTF_EIO. */
+int rtf_sweep_merge(rtf_sweep *sw, size_t *missing, rtf_error *err);
+
+/* Read row i back from its job file. Errors: RTF_EIO, RTF_EPARSE. */
+int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err);
+
+/* Root-mean-square difference of two curves of n points (NAN entries skipped
+ * pairwise; NAN when none are left). */
+double rtf_sweep_rmse(size_t n, const double *a, const double *b);
+
+#endif
