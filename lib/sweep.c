@@ -250,15 +250,17 @@ static int describe(rtf_sweep *sw, rtf_error *err) {
   sb_printf(&c, " --distances %.17g", o->distances[0]);
   if (o->ndistances > 1) sb_printf(&c, ",%.17g", o->distances[1]);
   if (!isnan(o->film_distance_mm)) sb_printf(&c, " --film-distance %.17g", o->film_distance_mm);
-  sb_printf(&c, " --rays-per-pixel %zu --seed %llu", o->rays_per_pixel, (unsigned long long)o->seed);
+  /* Every parameter a row depends on, so that the line reproduces the sweep. */
+  sb_printf(&c, " --max-degree %d --heights %zu --rings %zu --rays-per-pixel %zu --esf-points %zu "
+            "--ri-heights %zu --ri-grid %zu --eval-rays %zu --seed %llu",
+            o->max_degree, o->plan.heights, o->plan.rings, o->rays_per_pixel, o->esf_points,
+            o->ri_heights, o->ri_grid, o->eval_rays, (unsigned long long)o->seed);
   sbuf f = {0};
   sb_printf(&f, "command: %s\n", c.s ? c.s : "");
-  sb_printf(&f, "esf_points: %zu\nri_heights: %zu\nri_grid: %zu\neval_rays: %zu\nmax_degree: %d\n",
-            o->esf_points, o->ri_heights, o->ri_grid, o->eval_rays, o->max_degree);
-  sb_printf(&f, "plan: heights %zu rings %zu angle_factor %zu max_height %.17g margin %.17g "
-            "input_offset %.17g output_offset %.17g\n",
-            o->plan.heights, o->plan.rings, o->plan.angle_factor, o->plan.max_height_mm,
-            o->plan.margin, o->plan.input_offset_mm, o->plan.output_offset_mm);
+  sb_printf(&f, "plan: angle_factor %zu max_height %.17g margin %.17g input_offset %.17g "
+            "output_offset %.17g\n",
+            o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin, o->plan.input_offset_mm,
+            o->plan.output_offset_mm);
   if (c.oom || f.oom) {
     rtf_free(c.s);
     rtf_free(f.s);
@@ -501,6 +503,25 @@ static int write_reference(rtf_sweep *sw, rtf_error *err) {
   return rtf_outfile_commit(&out, err);
 }
 
+/* Half-width of the edge transition, as rtf_esf_half_width finds it but with
+ * the sweep's own rays per pixel (at most 2000): a sweep at few rays per
+ * pixel should not spend most of its time here. */
+static int half_width(const rtf_mapper *m, const rtf_esf_opts *e0, double *hw, rtf_error *err) {
+  rtf_esf_opts e = *e0;
+  if (e.rays_per_pixel > 2000) e.rays_per_pixel = 2000;
+  e.pixel_mm = 0.001;
+  for (double w = 0.002; w < 50; w *= 2) {
+    double pos[2] = {-w, w}, v[2];
+    int st = rtf_esf_compute(m, &e, pos, 2, v, err);
+    if (st) return st;
+    if (v[0] < 0.001 && v[1] > 0.999) {
+      *hw = 1.25 * w;
+      return RTF_OK;
+    }
+  }
+  return rtf_error_set(err, RTF_ENOCONV, "sweep: the edge is blurred over more than 50 mm");
+}
+
 static int make_reference(rtf_sweep *sw, rtf_error *err) {
   rtf_mapper m;
   rtf_tracer_mapper(sw->tr, &m);
@@ -511,8 +532,8 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
   for (size_t k = 0; k < o->ndistances; k++) {
     rtf_esf_opts e;
     esf_options(sw, k, &e);
-    double hw;
-    if ((st = rtf_esf_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
+    double hw = 0;
+    if ((st = half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
     sw->esf_pos[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     sw->esf_ref[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     if (!sw->esf_pos[k] || !sw->esf_ref[k]) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
@@ -536,7 +557,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     hi *= 1.5;
     if (it > 40) return rtf_error_set(err, RTF_ENOCONV, "sweep: light reaches every film height tried");
   }
-  for (int it = 0; it < 30; it++) {
+  for (int it = 0; it < 14; it++) { /* 1/16384 of the field: finer than any curve here */
     double mid = 0.5 * (lo + hi), e;
     if ((st = illum_at(&m, sw->film, mid, o->ri_grid, &e, err))) return st;
     if (e > 0) lo = mid;

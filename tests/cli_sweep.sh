@@ -1,2 +1,95 @@
 #!/bin/sh
-echo 1..0
+# cli_sweep.sh: `rtf sweep` from the command line: usage errors, a tiny sweep
+# (a few hundred rays, two dense degrees, two sparse budgets) writes the CSV
+# header exactly; resuming after a job file is deleted, and spreading the jobs
+# with --list-jobs / --job / --merge, give a sweep.csv identical to the straight
+# run's; a folder refuses other parameters. Speaks TAP.
+rtf="${top_builddir:-.}/tools/rtf"
+dir=$(mktemp -d /tmp/rtf-cli-sweep-XXXXXX) || exit 99
+trap 'rm -rf "$dir"' EXIT
+n=0
+fails=0
+pass() { n=$((n + 1)); echo "ok $n - $1"; }
+fail() { n=$((n + 1)); echo "not ok $n - $1"; fails=$((fails + 1)); }
+check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
+  desc=$1; want=$2; shift 2
+  "$@" >"$dir/out" 2>"$dir/err"; got=$?
+  if [ "$got" -eq "$want" ]; then pass "$desc"
+  else fail "$desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fi
+}
+grep_err() { # grep_err DESCRIPTION PATTERN: the last command's stderr matches
+  if grep -q -- "$2" "$dir/err"; then pass "$1"; else fail "$1"; sed 's/^/# /' "$dir/err"; fi
+}
+same() { # same DESCRIPTION FILE FILE
+  if cmp -s "$2" "$3"; then pass "$1"; else fail "$1"; diff "$2" "$3" | sed 's/^/# /'; fi
+}
+
+# A tiny sweep: 4 heights x 3 rings (436 rays), dictionary degree 5, coarse
+# metrics, no timing loop. One thread keeps it fast on a loaded machine; the
+# rows do not depend on it.
+OMP_NUM_THREADS=1
+export OMP_NUM_THREADS
+tiny="dgauss28deg --dense 2,3 --sparse omp --terms 4,8 --max-degree 5 --heights 4 --rings 3
+  --rays-per-pixel 50 --eval-rays 500 --esf-points 21 --ri-heights 9 --ri-grid 16
+  --timing-rays 256 --timing-seconds 0 --no-plot --no-table"
+
+check "--help exits 0" 0 "$rtf" sweep --help
+if grep -q -- "--list-jobs" "$dir/out"; then pass "help names the options"; else fail "help names the options"; fi
+check "no lens is a usage error" 2 "$rtf" sweep -o "$dir/x"
+check "no folder is a usage error" 2 "$rtf" sweep dgauss28deg
+check "bad range is a usage error" 2 "$rtf" sweep dgauss28deg --terms 5-x -o "$dir/x"
+grep_err "message names the option" "--terms"
+check "bad ray-pass is a usage error" 2 "$rtf" sweep dgauss28deg --raypass squares -o "$dir/x"
+check "--job and --merge exclude each other" 2 "$rtf" sweep dgauss28deg --job 1 --merge -o "$dir/x"
+check "missing lens is a runtime failure" 1 "$rtf" sweep no-such-lens --dense 2 -o "$dir/x"
+
+# shellcheck disable=SC2086
+check "straight run" 0 "$rtf" sweep $tiny -o "$dir/a"
+header='method,degree,terms,raypass,ops_per_ray,pos_rms_um,dir_rms_mrad,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes'
+if [ "$(grep -v '^#' "$dir/a/sweep.csv" | head -1)" = "$header" ]; then pass "sweep.csv header"; else fail "sweep.csv header"; fi
+if grep -q '^# command: rtf sweep dgauss28deg' "$dir/a/sweep.csv" && grep -q '^# seed: 1$' "$dir/a/sweep.csv" &&
+   grep -q '^# raytransfer ' "$dir/a/sweep.csv"; then pass "comment lines: version, command, seed"; else fail "comment lines"; fi
+if [ "$(grep -v '^#' "$dir/a/timings.csv" | head -1)" = "method,degree,terms,raypass,ns_per_ray,exact_ns_per_ray" ]; then
+  pass "timings.csv header"; else fail "timings.csv header"; fi
+rows=$(grep -c -v -e '^#' -e '^method' "$dir/a/sweep.csv")
+if [ "$rows" -eq 4 ]; then pass "4 rows (2 degrees + 2 budgets)"; else fail "$rows rows, wanted 4"; fi
+# Every row has 11 fields, the first four naming the job in order.
+jobs=$(grep -v -e '^#' -e '^method' "$dir/a/sweep.csv" | cut -d, -f1,2,4 | tr '\n' ' ')
+if [ "$jobs" = "dense,2,minimalellipse dense,3,minimalellipse omp,5,minimalellipse omp,5,minimalellipse " ]; then
+  pass "job order"; else fail "job order: $jobs"; fi
+bad=$(grep -v -e '^#' -e '^method' "$dir/a/sweep.csv" | awk -F, 'NF != 11' | wc -l)
+if [ "$bad" -eq 0 ]; then pass "11 fields per row"; else fail "$bad rows without 11 fields"; fi
+# A higher dense degree fits these rays better (the lens is smooth; cubic
+# terms matter at f/2): the sweep measures what it fitted.
+p2=$(grep '^dense,2,' "$dir/a/sweep.csv" | cut -d, -f6); p3=$(grep '^dense,3,' "$dir/a/sweep.csv" | cut -d, -f6)
+if awk -v a="$p2" -v b="$p3" 'BEGIN { exit !(b < a) }'; then pass "degree 3 beats degree 2 ($p3 < $p2 um)"; else fail "degree 3 ($p3) vs 2 ($p2)"; fi
+if [ -s "$dir/a/models/003.json" ]; then pass "models kept"; else fail "models kept"; fi
+cp "$dir/a/sweep.csv" "$dir/a.csv"
+
+rm "$dir/a/jobs/002.csv" "$dir/a/sweep.csv"
+# shellcheck disable=SC2086
+check "resumed run" 0 "$rtf" sweep $tiny -o "$dir/a"
+grep_err "resume says what it found" "3 of 4 jobs already done"
+same "resumed sweep.csv is identical" "$dir/a.csv" "$dir/a/sweep.csv"
+
+# shellcheck disable=SC2086
+check "list jobs" 0 "$rtf" sweep $tiny -o "$dir/b" --list-jobs
+if [ "$(wc -l <"$dir/out")" -eq 4 ] && [ "$(cut -f1 "$dir/out" | tr '\n' ' ')" = "0 1 2 3 " ]; then
+  pass "four jobs listed"; else fail "jobs listed:"; sed 's/^/# /' "$dir/out"; fi
+# shellcheck disable=SC2086
+check "merge before the jobs ran fails" 1 "$rtf" sweep $tiny -o "$dir/b" --merge
+grep_err "merge names what is missing" "4 of 4 jobs not run yet"
+for j in 3 1 0 2; do
+  # shellcheck disable=SC2086
+  check "job $j" 0 "$rtf" sweep $tiny -o "$dir/b" --job $j
+done
+# shellcheck disable=SC2086
+check "job out of range" 2 "$rtf" sweep $tiny -o "$dir/b" --job 4
+# shellcheck disable=SC2086
+check "merge" 0 "$rtf" sweep $tiny -o "$dir/b" --merge
+same "spread sweep.csv is identical" "$dir/a.csv" "$dir/b/sweep.csv"
+
+check "other parameters in the same folder are refused" 1 "$rtf" sweep dgauss28deg --dense 2 -o "$dir/a"
+grep_err "message says why" "other parameters"
+echo "1..$n"
+[ "$fails" -eq 0 ]

@@ -37,6 +37,10 @@ static const char *usage =
     "  --rays-per-pixel N   ESF rays per pixel (default 2000; --quick 500)\n"
     "  --heights N, --rings N   data-set plan (default 51 x 30; --quick 21 x 12)\n"
     "  --eval-rays N        held-out rays per model (default 20000; --quick 5000)\n"
+    "  --esf-points N, --ri-heights N, --ri-grid N   sampling of the ESF and the\n"
+    "                       relative illumination (default 81, 41, 128; --quick 61, 25, 64)\n"
+    "  --timing-rays N, --timing-seconds S   the timed batch (default 65536 rays,\n"
+    "                       at least 0.2 s each; --quick 16384, 0.05 s)\n"
     "  --quick              smaller data set and metrics: minutes, not hours\n"
     "  --seed N             default 1\n"
     "  --list-jobs          prepare DIR (data set, parameters) and print the job\n"
@@ -177,6 +181,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
   double dist[2] = {1000, 2000}, film = NAN;
   size_t ndist = 2;
   unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1, maxdeg = 15;
+  unsigned long esfpts = 0, riheights = 0, rigrid = 0, trays = 0;
+  double tsec = NAN;
   int rc = RTF_EXIT_USAGE;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
@@ -228,6 +234,16 @@ int rtf_cmd_sweep(int argc, char **argv) {
       if (cli_ulong(cmd, a, v, 1, 100000, &rings)) goto done;
     } else if (VAL("--eval-rays")) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &evalrays)) goto done;
+    } else if (VAL("--esf-points")) {
+      if (cli_ulong(cmd, a, v, 3, 1000000, &esfpts)) goto done;
+    } else if (VAL("--ri-heights")) {
+      if (cli_ulong(cmd, a, v, 2, 100000, &riheights)) goto done;
+    } else if (VAL("--ri-grid")) {
+      if (cli_ulong(cmd, a, v, 8, 100000, &rigrid)) goto done;
+    } else if (VAL("--timing-rays")) {
+      if (cli_ulong(cmd, a, v, 1, 100000000, &trays)) goto done;
+    } else if (VAL("--timing-seconds")) {
+      if (cli_double(cmd, a, v, 0, 3600, &tsec)) goto done;
     } else if (VAL("--seed")) {
       if (cli_ulong(cmd, a, v, 0, (unsigned long)-1, &seed)) goto done;
     } else if (VAL("--job")) {
@@ -293,6 +309,11 @@ int rtf_cmd_sweep(int argc, char **argv) {
   if (heights) o.plan.heights = heights;
   if (rings) o.plan.rings = rings;
   if (evalrays) o.eval_rays = evalrays;
+  if (esfpts) o.esf_points = esfpts;
+  if (riheights) o.ri_heights = riheights;
+  if (rigrid) o.ri_grid = rigrid;
+  if (trays) o.timing_rays = trays;
+  if (!isnan(tsec)) o.timing_seconds = tsec;
 
   rtf_error err;
   rtf_sweep *sw = NULL;
