@@ -22,7 +22,9 @@
 #include "mapper.h"
 #include "model.h"
 #include "relillum.h"
+#include "render.h"
 #include "rng.h"
+#include "scene.h"
 #include "trace.h"
 
 #ifdef HAVE_CONFIG_H
@@ -942,5 +944,121 @@ done:
   rtf_free(p1);
   rtf_free(p2);
   rtf_free(p3);
+  return st;
+}
+
+/* --- renders ------------------------------------------------------------------ */
+
+const rtf_lens *rtf_sweep_lens(const rtf_sweep *sw) { return sw->lens; }
+char *rtf_sweep_model_path(const rtf_sweep *sw, size_t i) { return job_path(sw, "models", i, "json"); }
+
+void rtf_sweep_render_opts_default(rtf_sweep_render_opts *o) {
+  memset(o, 0, sizeof *o);
+  o->seed = 1;
+  o->film_distance_mm = NAN;
+}
+
+/* Film distance that focuses an object `focus_mm` from the film (pbrt-v4's
+ * focusdistance): the object lies focus - film - thickness in front of the
+ * scene-side vertex, so a few fixed-point steps settle it. */
+static int focus_from_film(const rtf_lens *L, double focus_mm, double *film, rtf_error *err) {
+  double fd = L->image_distance > 0 ? L->image_distance : 50;
+  for (int k = 0; k < 50; k++) {
+    double obj = focus_mm - fd - L->thickness, nfd;
+    if (!(obj > 0))
+      return rtf_error_set(err, RTF_EINVAL, "focus distance %g mm is inside the lens", focus_mm);
+    int st = rtf_lens_focus(L, RTF_LENS_REF_WAVELENGTH_NM, obj, &nfd, err);
+    if (st) return st;
+    if (fabs(nfd - fd) < 1e-9) {
+      fd = nfd;
+      break;
+    }
+    fd = nfd;
+  }
+  *film = fd;
+  return RTF_OK;
+}
+
+static int render_one(const rtf_scene *s, const rtf_mapper *m, double film, const rtf_sweep_render_opts *o,
+                      rtf_image **img, rtf_error *err) {
+  rtf_camera_film cf = {s->film.xres, s->film.yres, s->film.diagonal_mm};
+  rtf_lens_camera_opts lo = {film, 1e-3, {0, 0, 0}};
+  rtf_camera *cam;
+  int st = rtf_camera_new_lens(s->camera.world_from_camera, m, &cf, &lo, &cam, err);
+  if (st) return st;
+  rtf_render_opts ro;
+  rtf_render_opts_default(&ro);
+  if (o->spp) ro.spp = o->spp;
+  ro.seed = o->seed ? o->seed : 1;
+  ro.threads = o->threads;
+  st = rtf_render(s, cam, &ro, img, err);
+  rtf_camera_free(cam);
+  return st;
+}
+
+int rtf_sweep_render(const rtf_lens *lens, const rtf_model *model, const char *scene,
+                     const rtf_sweep_render_opts *o, rtf_image **side, rtf_image **exact,
+                     rtf_image **approx, double *rmse, double *film_out, rtf_error *err) {
+  rtf_sweep_render_opts def;
+  if (!o) {
+    rtf_sweep_render_opts_default(&def);
+    o = &def;
+  }
+  rtf_scene *s;
+  int st = rtf_scene_load(scene, &s, err);
+  if (st) return st;
+  double film = o->film_distance_mm;
+  if (isnan(film)) {
+    double focus_mm = s->camera.kind == RTF_SCENE_CAMERA_REALISTIC ? 1000 * s->camera.focus_distance_m : 10000;
+    if ((st = focus_from_film(lens, focus_mm, &film, err))) {
+      rtf_scene_free(s);
+      return st;
+    }
+  }
+  rtf_tracer *tr = NULL;
+  rtf_image *a = NULL, *b = NULL, *c = NULL;
+  if (!(st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &tr, err))) {
+    rtf_mapper m;
+    rtf_tracer_mapper(tr, &m);
+    st = render_one(s, &m, film, o, &a, err);
+  }
+  if (!st) {
+    rtf_model_mapper_ctx mc = {model, 0};
+    rtf_mapper m;
+    rtf_model_mapper(&mc, &m);
+    st = render_one(s, &m, film, o, &b, err);
+  }
+  size_t w = a ? a->width : 0, h = a ? a->height : 0, gap = 2;
+  if (!st) st = rtf_image_new(3 * w + 2 * gap, h, &c, err);
+  if (!st) {
+    double se = 0, sr = 0;
+    for (size_t y = 0; y < h; y++)
+      for (size_t x = 0; x < w; x++)
+        for (int k = 0; k < 3; k++) {
+          float va = a->px[3 * (y * w + x) + k], vb = b->px[3 * (y * w + x) + k];
+          c->px[3 * (y * c->width + x) + k] = va;
+          c->px[3 * (y * c->width + x + w + gap) + k] = vb;
+          /* Four times the difference: small errors must show at the same exposure. */
+          c->px[3 * (y * c->width + x + 2 * (w + gap)) + k] = 4 * fabsf(va - vb);
+          se += (double)(va - vb) * (va - vb);
+          sr += (double)va * va;
+        }
+    for (size_t y = 0; y < h; y++)
+      for (size_t g = 0; g < gap; g++)
+        for (int k = 0; k < 3; k++) {
+          c->px[3 * (y * c->width + w + g) + k] = 1e9f; /* white separators */
+          c->px[3 * (y * c->width + 2 * w + gap + g) + k] = 1e9f;
+        }
+    if (rmse) *rmse = sr > 0 ? sqrt(se / sr) : NAN;
+    if (film_out) *film_out = film;
+  }
+  rtf_tracer_free(tr);
+  rtf_scene_free(s);
+  if (st || !exact) rtf_image_free(a);
+  else *exact = a;
+  if (st || !approx) rtf_image_free(b);
+  else *approx = b;
+  if (st) rtf_image_free(c);
+  else *side = c;
   return st;
 }

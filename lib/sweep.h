@@ -21,6 +21,7 @@
 
 #include "build.h"
 #include "error.h"
+#include "image.h"
 #include "lens.h"
 #include "raydata.h"
 
@@ -132,6 +133,35 @@ int rtf_sweep_merge(rtf_sweep *sw, size_t *missing, rtf_error *err);
 
 /* Read row i back from its job file. Errors: RTF_EIO, RTF_EPARSE. */
 int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err);
+
+/* A scene rendered through the exact lens and through a model with the same
+ * camera placement, film and samples, and the two side by side with their
+ * difference: exact | model | 4 x |exact - model|. Both at the full aperture
+ * the model was fitted on (the scene's aperture is not used: a model has no
+ * stop to close). */
+typedef struct rtf_sweep_render_opts {
+  size_t spp;              /* 0: the scene's */
+  uint64_t seed;           /* default 1 */
+  int threads;             /* 0: all */
+  double film_distance_mm; /* NAN: focused at the scene camera's focus distance
+                              (measured from the film, as pbrt-v4's), else 10 m */
+} rtf_sweep_render_opts;
+
+void rtf_sweep_render_opts_default(rtf_sweep_render_opts *o);
+
+/* Render `scene` (a pbrt-v4 subset file) both ways. *side (3 W + 2 gap pixels
+ * wide) and, optionally, *exact and *approx are new images; *rmse (optional)
+ * the RMS difference of the two linear images relative to the exact image's
+ * RMS value; *film (optional) the film distance used. Errors: what loading
+ * the scene, building the cameras and rendering return. */
+int rtf_sweep_render(const rtf_lens *lens, const rtf_model *model, const char *scene,
+                     const rtf_sweep_render_opts *o, rtf_image **side, rtf_image **exact,
+                     rtf_image **approx, double *rmse, double *film, rtf_error *err);
+
+/* The lens of a sweep (owned by it). */
+const rtf_lens *rtf_sweep_lens(const rtf_sweep *sw);
+/* Path of job i's model (rtf_malloc'ed; the caller frees it). */
+char *rtf_sweep_model_path(const rtf_sweep *sw, size_t i);
 
 /* Root-mean-square difference of two curves of n points (NAN entries skipped
  * pairwise; NAN when none are left). */

@@ -48,6 +48,11 @@ static const char *usage =
     "  --job N              run job N only (skipped when done)\n"
     "  --merge              combine the finished jobs into sweep.csv and the charts\n"
     "  --no-plot, --no-table   skip the charts / the table on stdout\n"
+    "  --render SCENE.pbrt  after merging, render the scene through the exact lens and\n"
+    "                       a model (the most accurate sparse one, or --render-job N)\n"
+    "                       at full aperture: DIR/render.png = exact | RTF | 4 x\n"
+    "                       difference, and both images as PFM\n"
+    "  --spp N              render samples per pixel (default: the scene's)\n"
     "  -o DIR               the sweep folder\n\n"
     "Spreading a sweep (same options on every line):\n"
     "  rtf sweep L OPTS -o D --list-jobs | cut -f1 | parallel rtf sweep L OPTS -o D --job {}\n"
@@ -77,12 +82,19 @@ static int parse_raypass(const char *cmd, const char *s, const rtf_raypass_metho
   return 0;
 }
 
+static int cmp_double(const void *a, const void *b) {
+  double x = *(const double *)a, y = *(const double *)b;
+  return (x > y) - (x < y);
+}
+
 /* The table for people, on stdout. */
 static void print_table(const rtf_sweep *sw) {
   size_t n = rtf_sweep_njobs(sw);
   printf("%-6s %6s %6s %-15s %8s %10s %10s %11s %11s %9s %9s\n", "method", "degree", "terms",
          "raypass", "ops/ray", "ns/ray", "pos_um", "esf_rmse_1", "esf_rmse_2", "ri_rmse", "bytes");
-  double exact = NAN;
+  double *ex = malloc((n + 1) * sizeof *ex);
+  size_t nex = 0;
+  if (!ex) return;
   for (size_t i = 0; i < n; i++) {
     rtf_sweep_row r;
     rtf_error e;
@@ -95,8 +107,12 @@ static void print_table(const rtf_sweep *sw) {
     printf("%-6s %6s %6s %-15s %8zu %10.1f %10.3g %11.3g %11.3g %9.3g %9zu\n", f[0], f[1], f[2], f[3],
            r.ops_per_ray, r.ns_per_ray, r.pos_rms_um, r.esf_rmse[0], r.esf_rmse[1], r.ri_rmse,
            r.size_bytes);
-    exact = r.exact_ns_per_ray;
+    ex[nex++] = r.exact_ns_per_ray;
   }
+  /* The exact trace was timed beside every model: show the median. */
+  qsort(ex, nex, sizeof *ex, cmp_double);
+  double exact = nex ? ex[nex / 2] : NAN;
+  free(ex);
   printf("%-6s %6s %6s %-15s %8s %10.1f %10s %11s %11s %9s %9s\n", "exact", "-", "-", "-", "-", exact,
          "0", "0", "0", "0", "-");
 }
@@ -168,6 +184,71 @@ static int plot(const rtf_sweep *sw, const char *dir) {
   return system(cmdline) == 0 ? 0 : -1;
 }
 
+static int cmp_float(const void *a, const void *b) {
+  float x = *(const float *)a, y = *(const float *)b;
+  return (x > y) - (x < y);
+}
+
+/* Render the scene through the exact lens and job `job`'s model, side by
+ * side; the PNG's exposure maps the exact image's 99.5th percentile to 0.9. */
+static int render_side(const rtf_sweep *sw, const char *dir, long job, const char *scene,
+                       unsigned long spp, rtf_error *err) {
+  size_t n = rtf_sweep_njobs(sw), pick = 0;
+  if (job >= 0) pick = (size_t)job;
+  else {
+    /* The most accurate sparse model (landing position), else the most accurate. */
+    double best = INFINITY;
+    for (int sparse_only = 1; sparse_only >= 0 && !isfinite(best); sparse_only--)
+      for (size_t i = 0; i < n; i++) {
+        rtf_sweep_row r;
+        if (rtf_sweep_read_row(sw, i, &r, err)) return RTF_EXIT_FAIL;
+        if (sparse_only && r.job.method == RTF_BUILD_DENSE) continue;
+        if (r.pos_rms_um < best) best = r.pos_rms_um, pick = i;
+      }
+  }
+  char *mp = rtf_sweep_model_path(sw, pick);
+  rtf_model *m = NULL;
+  if (!mp) return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+  int st = rtf_model_load(mp, &m, err);
+  free(mp);
+  if (st) return st;
+  rtf_sweep_render_opts ro;
+  rtf_sweep_render_opts_default(&ro);
+  ro.spp = spp;
+  rtf_image *side = NULL, *a = NULL, *b = NULL;
+  double rel, film;
+  char lab[128];
+  rtf_sweep_job_label(rtf_sweep_job_at(sw, pick), lab, sizeof lab);
+  fprintf(stderr, "rtf sweep: rendering %s through the exact lens and job %zu (%s)\n", scene, pick, lab);
+  st = rtf_sweep_render(rtf_sweep_lens(sw), m, scene, &ro, &side, &a, &b, &rel, &film, err);
+  rtf_model_free(m);
+  if (st) return st;
+  size_t np = a->width * a->height;
+  float *v = malloc(np * sizeof *v);
+  double scale = 1;
+  if (v) {
+    for (size_t i = 0; i < np; i++)
+      v[i] = fmaxf(a->px[3 * i], fmaxf(a->px[3 * i + 1], a->px[3 * i + 2]));
+    qsort(v, np, sizeof *v, cmp_float);
+    float p = v[(size_t)(0.995 * (double)(np - 1))];
+    if (p > 0) scale = 0.9 / p;
+    free(v);
+  }
+  char path[4096], pa[4096], pb[4096];
+  snprintf(path, sizeof path, "%s/render.png", dir);
+  snprintf(pa, sizeof pa, "%s/render_exact.pfm", dir);
+  snprintf(pb, sizeof pb, "%s/render_rtf.pfm", dir);
+  if (!(st = rtf_image_write_png(side, path, scale, err)) && !(st = rtf_image_write_pfm(a, pa, err)))
+    st = rtf_image_write_pfm(b, pb, err);
+  if (!st)
+    fprintf(stderr, "rtf sweep: %s: exact | %s | 4 x difference (film %.4g mm, relative RMS "
+            "difference %.3g; %s, %s)\n", path, lab, film, rel, pa, pb);
+  rtf_image_free(side);
+  rtf_image_free(a);
+  rtf_image_free(b);
+  return st;
+}
+
 int rtf_cmd_sweep(int argc, char **argv) {
   const char *cmd = "sweep";
   const char *lens = NULL, *dir = NULL;
@@ -175,7 +256,9 @@ int rtf_cmd_sweep(int argc, char **argv) {
   size_t ndeg = 0, nterms = 0;
   int have_dense = 0, have_sparse = 0, have_terms = 0, quick = 0, ols = 1, omp = 1;
   int list = 0, merge = 0, noplot = 0, notable = 0, bad = 0;
-  long job = -1;
+  long job = -1, render_job = -1;
+  const char *scene = NULL;
+  unsigned long spp = 0;
   const rtf_raypass_method *rp[3] = {&rtf_raypass_ellipse};
   size_t nrp = 1;
   double dist[2] = {1000, 2000}, film = NAN;
@@ -249,6 +332,12 @@ int rtf_cmd_sweep(int argc, char **argv) {
     } else if (VAL("--job")) {
       if (cli_ulong(cmd, a, v, 0, 10000000, &u)) goto done;
       job = (long)u;
+    } else if (VAL("--render")) scene = v;
+    else if (VAL("--render-job")) {
+      if (cli_ulong(cmd, a, v, 0, 10000000, &u)) goto done;
+      render_job = (long)u;
+    } else if (VAL("--spp")) {
+      if (cli_ulong(cmd, a, v, 1, 1000000, &spp)) goto done;
     } else if (!strcmp(a, "--quick")) quick = 1;
     else if (!strcmp(a, "--list-jobs")) list = 1;
     else if (!strcmp(a, "--merge")) merge = 1;
@@ -366,6 +455,13 @@ int rtf_cmd_sweep(int argc, char **argv) {
               "%s/error_vs_terms.png\n", dir, dir, dir);
     else
       fprintf(stderr, "rtf sweep: warning: gnuplot failed (see %s/gnuplot.log); no charts\n", dir);
+  }
+  if (scene) {
+    if (render_job >= 0 && (size_t)render_job >= n) {
+      rc = cli_usage_error(cmd, "--render-job %ld: the sweep has jobs 0..%zu", render_job, n - 1);
+      goto close;
+    }
+    if (render_side(sw, dir, render_job, scene, spp, &err)) rc = cli_fail(cmd, &err);
   }
 close:
   rtf_sweep_free(sw);

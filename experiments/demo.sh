@@ -1,0 +1,35 @@
+#!/bin/sh
+# demo.sh: the first thing to run (`make demo`): a quick speed-accuracy sweep of
+# the Double Gauss lens (dense degrees 2-9, sparse OLS and OMP models of 10-40
+# terms per output, minimal-ellipse ray-pass), a table of the models, the
+# charts, and the demo scene rendered through the exact lens and the most
+# accurate sparse model side by side. A few minutes on 2 cores.
+# Usage: experiments/demo.sh [OUTDIR]   (RTF names the rtf binary; default tools/rtf)
+set -e
+rtf=${RTF:-tools/rtf}
+srcdir=${srcdir:-$(dirname "$0")/..}
+out=${1:-demo-out}
+start=$(date +%s)
+echo "raytransfer demo: sweeping dgauss28deg into $out/ (progress below, table at the end)" >&2
+# Quick settings: a 29,505-ray data set (21 field heights x 12 pupil rings),
+# ESF at 500 rays per pixel, the paper's object distances 1 m and 1.2 m.
+"$rtf" sweep dgauss28deg --quick --dense 2,3,5,7,9 --sparse ols,omp --terms 10,20,40 \
+  --raypass minimalellipse --distances 1000,1200 \
+  --render "$srcdir/experiments/scenes/demo.pbrt" -o "$out" >"$out.table.txt" || {
+  cat "$out.table.txt"; exit 1; }
+mv "$out.table.txt" "$out/table.txt"
+end=$(date +%s)
+echo
+echo "Models of dgauss28deg (ns per ray: batched, one thread; ESF RMSE on axis at 1 m and 1.2 m,"
+echo "film focused at 1 m; RI = relative illumination; errors against the exact lens):"
+echo
+cat "$out/table.txt"
+echo
+echo "ESF RMSE noise floor (the exact lens against itself, another seed): $(sed -n 's/.*another seed: //p' "$out/reference.csv")"
+echo "Files:"
+echo "  $out/sweep.csv, $out/timings.csv, $out/pareto.csv   the numbers"
+echo "  $out/speed_accuracy.png                             error against ns per ray, Pareto front, exact trace"
+echo "  $out/error_vs_degree.png, $out/error_vs_terms.png"
+echo "  $out/render.png                                     exact | sparse RTF | 4 x difference (demo scene, preview)"
+echo "  $out/models/*.json                                  the models (pbrt-v4 raytransfer JSON)"
+echo "Done in $((end - start)) s."
