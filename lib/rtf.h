@@ -27,3 +27,4 @@
 
 #endif
 #include "sweep.h"
+#include "choose.h"

@@ -508,7 +508,7 @@ static int write_reference(rtf_sweep *sw, rtf_error *err) {
 /* Half-width of the edge transition, as rtf_esf_half_width finds it but with
  * the sweep's own rays per pixel (at most 2000): a sweep at few rays per
  * pixel should not spend most of its time here. */
-static int half_width(const rtf_mapper *m, const rtf_esf_opts *e0, double *hw, rtf_error *err) {
+int rtf_sweep_half_width(const rtf_mapper *m, const rtf_esf_opts *e0, double *hw, rtf_error *err) {
   rtf_esf_opts e = *e0;
   if (e.rays_per_pixel > 2000) e.rays_per_pixel = 2000;
   e.pixel_mm = 0.001;
@@ -535,7 +535,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     rtf_esf_opts e;
     esf_options(sw, k, &e);
     double hw = 0;
-    if ((st = half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
+    if ((st = rtf_sweep_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
     sw->esf_pos[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     sw->esf_ref[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     if (!sw->esf_pos[k] || !sw->esf_ref[k]) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");

@@ -23,6 +23,7 @@
 #include "error.h"
 #include "image.h"
 #include "lens.h"
+#include "mapper.h"
 #include "raydata.h"
 
 #define RTF_SWEEP_MAX_DISTANCES 2
@@ -162,6 +163,15 @@ int rtf_sweep_render(const rtf_lens *lens, const rtf_model *model, const char *s
 const rtf_lens *rtf_sweep_lens(const rtf_sweep *sw);
 /* Path of job i's model (rtf_malloc'ed; the caller frees it). */
 char *rtf_sweep_model_path(const rtf_sweep *sw, size_t i);
+
+/* Half-width (mm) of an edge's transition through m: the smallest W in a
+ * doubling search from 2 um with ESF(-W) < 0.001 and ESF(W) > 0.999, times
+ * 1.25 (rtf_esf_half_width's rule at the options' rays per pixel, at most
+ * 2000, so that cheap sweeps stay cheap). Errors: as rtf_esf_compute;
+ * RTF_ENOCONV beyond 50 mm. */
+struct rtf_esf_opts;
+int rtf_sweep_half_width(const rtf_mapper *m, const struct rtf_esf_opts *o, double *hw,
+                         rtf_error *err);
 
 /* Root-mean-square difference of two curves of n points (NAN entries skipped
  * pairwise; NAN when none are left). */

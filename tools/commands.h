@@ -1,6 +1,7 @@
 /* commands.h: the rtf subcommands, one line each: RTF_COMMAND(word, function,
  * summary). Each function lives in tools/rtf_<word>.c. Keep alphabetical. */
 
+RTF_COMMAND("choose", rtf_cmd_choose, "the cheapest model that meets a pixel tolerance on a given sensor")
 RTF_COMMAND("compare", rtf_cmd_compare, "compare two renders: RMSE, PSNR, a row profile, a difference image")
 RTF_COMMAND("esf", rtf_cmd_esf, "geometric edge-spread function of a lens by ray casting")
 RTF_COMMAND("eval", rtf_cmd_eval, "judge a model against the exact lens or a data set")

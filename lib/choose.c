@@ -1,0 +1,405 @@
+/* choose.c: the cheapest model that meets a pixel tolerance on a given sensor.
+ * Invariant: every candidate is judged on the same data set, the same exact
+ * ESFs and the same held-out rays, so comparing their costs is fair and the
+ * choice is repeatable (costs are operation counts, never timings). */
+#include "choose.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+#include <time.h>
+
+#include "alloc.h"
+#include "build.h"
+#include "esf.h"
+#include "evaluate.h"
+#include "mapper.h"
+#include "rng.h"
+#include "trace.h"
+
+#define NLEVELS 3
+static const double levels[NLEVELS] = {0.1, 0.5, 0.9};
+
+void rtf_choose_options_default(rtf_choose_options *o) {
+  memset(o, 0, sizeof *o);
+  o->tolerance_px = 0.25;
+  o->distances[0] = 1000;
+  o->ndistances = 1;
+  o->film_distance_mm = NAN;
+  o->off_axis = 0.7;
+  o->max_dense_degree = 12;
+  o->sparse = 1;
+  o->max_degree = 15;
+  o->raypass = &rtf_raypass_ellipse;
+  o->rays_per_pixel = 2000;
+  o->esf_points = 101;
+  o->eval_rays = 20000;
+  rtf_raydata_plan_default(&o->plan);
+  o->plan.heights = 31;
+  o->plan.rings = 16;
+  o->seed = 1;
+}
+
+double rtf_choose_crossing(size_t n, const double *pos, const double *v, double level) {
+  for (size_t i = 0; i < n; i++) {
+    if (!(v[i] >= level)) continue;
+    if (i == 0) return pos[0];
+    double a = v[i - 1], b = v[i];
+    return b > a ? pos[i - 1] + (level - a) / (b - a) * (pos[i] - pos[i - 1]) : pos[i];
+  }
+  return NAN;
+}
+
+int rtf_choose_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double R, const double *pos,
+                   size_t n, double *esf, rtf_error *err) {
+  if (!(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || o->rays_per_pixel < 1 ||
+      !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm))
+    return rtf_error_set(err, RTF_EINVAL, "choose: ESF options (film %g mm, pixel %g mm, disc %g mm at z %g, "
+                         "object z %g mm)", o->film_distance_mm, o->pixel_mm, R, disc_z, o->object_z_mm);
+  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
+  int none = 0;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t i = 0; i < n; i++) {
+    rtf_rng g;
+    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
+    double wa = 0, wb = 0;
+    for (size_t a = 0; a < k; a++)
+      for (size_t b = 0; b < k; b++) {
+        double fx = pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+        double fy = o->field_height_mm + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
+        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
+        rtf_ray in = {{fx, fy, -o->film_distance_mm}, {r * cos(t) - fx, r * sin(t) - fy, disc_z + o->film_distance_mm}}, out;
+        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+        for (int j = 0; j < 3; j++) in.d[j] /= l;
+        if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) continue;
+        double s = (o->object_z_mm - out.o[2]) / out.d[2];
+        double c2 = in.d[2] * in.d[2], w = c2 * c2;
+        wa += w;
+        if (out.o[0] + s * out.d[0] < 0) wb += w;
+      }
+    if (wa > 0) esf[i] = wb / wa;
+    else {
+      esf[i] = NAN;
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      none = 1;
+    }
+  }
+  if (none)
+    return rtf_error_set(err, RTF_EINVAL, "choose: no ray passes from some film positions (field %g mm)",
+                         o->field_height_mm);
+  return RTF_OK;
+}
+
+void rtf_choose_result_free(rtf_choose_result *res) {
+  if (!res) return;
+  rtf_free(res->cand);
+  memset(res, 0, sizeof *res);
+}
+
+static double now_s(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+typedef struct chooser {
+  const rtf_lens *lens;
+  const rtf_choose_options *o;
+  rtf_choose_log_fn log;
+  void *user;
+  rtf_tracer *tr;
+  rtf_raydata *rd;
+  double film, hd;
+  size_t nesf;                  /* ESF curves: distances x {on, off axis} */
+  rtf_esf_opts esf[2 * RTF_CHOOSE_MAX_DISTANCES];
+  double *pos[2 * RTF_CHOOSE_MAX_DISTANCES];
+  double cross[2 * RTF_CHOOSE_MAX_DISTANCES][NLEVELS];
+  double *buf;
+  size_t npos;
+  double floor_px;              /* sampling noise of one curve's points */
+  double disc_z, disc_r;        /* where the ESF rays are aimed */
+} chooser;
+
+static void logf_(const chooser *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void logf_(const chooser *c, const char *fmt, ...) {
+  if (!c->log) return;
+  char line[512];
+  va_list ap;
+  va_start(ap, fmt);
+  vsnprintf(line, sizeof line, fmt, ap);
+  va_end(ap);
+  c->log(c->user, line);
+}
+
+/* The largest input-plane height a ray from the sensor reaches: aim rays from
+ * film points at the sensor's corner (and nearer the axis) at a grid over the
+ * input plane, keep those the lens passes. */
+static double input_height(const chooser *c, double input_z) {
+  const rtf_lens *L = c->lens;
+  double R = 0;
+  for (size_t i = 0; i < L->nsurf; i++) R = fmax(R, L->surf[i].semi_aperture);
+  /* Rays that pass cross the input plane within the sensor-side aperture
+   * seen from the film, which the largest semi-aperture bounds generously. */
+  R = 1.5 * R + c->hd;
+  const int k = 96;
+  double best = 0;
+  for (int f = 0; f < 3; f++) {
+    double h = c->hd * (f == 0 ? 1 : f == 1 ? 0.5 : 0);
+    for (int a = 0; a < k; a++)
+      for (int b = 0; b < k; b++) {
+        double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
+        rtf_ray in = {{0, h, -c->film}, {qx, qy - h, input_z + c->film}}, out;
+        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+        for (int j = 0; j < 3; j++) in.d[j] /= l;
+        if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) best = fmax(best, hypot(qx, qy));
+      }
+  }
+  return best;
+}
+
+static int make_reference(chooser *c, rtf_error *err) {
+  const rtf_choose_options *o = c->o;
+  rtf_mapper m;
+  rtf_tracer_mapper(c->tr, &m);
+  c->npos = o->esf_points;
+  /* The ESF rays aim at a disc on the input plane that holds every ray the
+   * data set saw pass (its input directions from its input heights), so
+   * exact lens and model meet the same rays and the model is asked only
+   * where it was fitted. */
+  c->disc_z = -o->plan.input_offset_mm;
+  c->disc_r = 1.02 * c->rd->plan.max_height_mm;
+  c->buf = rtf_malloc_array(c->npos, sizeof(double));
+  if (!c->buf) return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
+  for (size_t d = 0; d < o->ndistances; d++)
+    for (int f = 0; f < 2; f++) {
+      size_t k = c->nesf++;
+      rtf_esf_opts *e = &c->esf[k];
+      rtf_esf_opts_default(e);
+      e->film_distance_mm = c->film;
+      e->object_z_mm = c->lens->thickness + o->distances[d];
+      e->field_height_mm = f ? o->off_axis * c->hd : 0;
+      e->orientation = 'x'; /* across the field: the edge's image stays at x = 0, so
+                               a model's distortion cannot hide in the edge position */
+      e->rays_per_pixel = o->rays_per_pixel;
+      e->seed = o->seed;
+      double hw;
+      int st = rtf_sweep_half_width(&m, e, &hw, err);
+      if (st) return rtf_error_prefix(err, "choose: exact lens at %g mm, field %g mm", o->distances[d],
+                                      e->field_height_mm);
+      e->pixel_mm = 1e-3 * o->pixel_um;
+      if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
+        return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
+      for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
+      if ((st = rtf_choose_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+        return rtf_error_prefix(err, "choose: exact lens ESF");
+      for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      /* The same curve with other random numbers: how far the points move by
+       * sampling alone (a shift below this says nothing). */
+      rtf_esf_opts e2 = *e;
+      e2.seed = o->seed + 1000003;
+      if ((st = rtf_choose_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+        return rtf_error_prefix(err, "choose: exact lens ESF");
+      for (int l = 0; l < NLEVELS; l++) {
+        double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+        c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);
+      }
+    }
+  return RTF_OK;
+}
+
+/* Fit and judge one candidate; *model is kept when keep is set. */
+static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *cand, rtf_model **keep,
+                   rtf_error *err) {
+  const rtf_choose_options *o = c->o;
+  rtf_build_options bo;
+  rtf_build_options_default(&bo);
+  bo.method = job->method;
+  if (job->method == RTF_BUILD_DENSE) bo.degree = job->degree;
+  else {
+    bo.max_degree = job->degree;
+    bo.terms = job->terms;
+  }
+  bo.raypass = job->raypass;
+  const rtf_raydata *sets[1] = {c->rd};
+  rtf_model *m;
+  rtf_build_report rep;
+  memset(cand, 0, sizeof *cand);
+  cand->job = *job;
+  double t0 = now_s();
+  int st = rtf_build_model(sets, 1, &bo, &m, &rep, err);
+  if (st) return st;
+  cand->fit_seconds = now_s() - t0;
+  if (job->method == RTF_BUILD_DENSE) cand->job.terms = rep.nterms[RTF_OUT_X];
+  cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
+  cand->size_bytes = rtf_model_size_bytes(m);
+  rtf_eval_options eo;
+  rtf_eval_options_default(&eo);
+  eo.rays = o->eval_rays;
+  eo.seed = o->seed;
+  rtf_eval_result ev;
+  if ((st = rtf_eval_lens(m, c->lens, &eo, &ev, err))) {
+    rtf_model_free(m);
+    return st;
+  }
+  double px = 1e-3 * o->pixel_um;
+  cand->pos_rms_px = ev.position_um.rms / o->pixel_um;
+  rtf_model_mapper_ctx mc = {m, 0};
+  rtf_mapper mm;
+  rtf_model_mapper(&mc, &mm);
+  double worst = 0;
+  for (size_t k = 0; k < c->nesf; k++) {
+    rtf_error ignored;
+    if (rtf_choose_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
+      worst = INFINITY; /* no ESF through the model at all */
+      break;
+    }
+    for (int l = 0; l < NLEVELS; l++) {
+      double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      double s = fabs(x - c->cross[k][l]) / px;
+      worst = isnan(s) ? INFINITY : fmax(worst, s);
+    }
+  }
+  cand->esf_shift_px = worst;
+  cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
+  char lab[128];
+  rtf_sweep_job_label(&cand->job, lab, sizeof lab);
+  logf_(c, "%s: %zu ops per ray, landing RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.1f s)", lab,
+        cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px, cand->passes ? "meets the tolerance" : "too coarse",
+        cand->fit_seconds);
+  if (keep) *keep = m;
+  else rtf_model_free(m);
+  return RTF_OK;
+}
+
+int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choose_log_fn log,
+                     void *user, rtf_model **model, rtf_choose_result *res, rtf_error *err) {
+  *model = NULL;
+  memset(res, 0, sizeof *res);
+  if (!(o->sensor_w_mm > 0) || !(o->sensor_h_mm > 0) || !(o->pixel_um > 0) || !(o->tolerance_px > 0))
+    return rtf_error_set(err, RTF_EINVAL, "choose: sensor %g x %g mm, pixel %g um, tolerance %g px must be positive",
+                         o->sensor_w_mm, o->sensor_h_mm, o->pixel_um, o->tolerance_px);
+  if (o->ndistances < 1 || o->ndistances > RTF_CHOOSE_MAX_DISTANCES)
+    return rtf_error_set(err, RTF_EINVAL, "choose: %zu distances (1..%d)", o->ndistances, RTF_CHOOSE_MAX_DISTANCES);
+  if (o->esf_points < 5 || o->max_dense_degree < 1 || o->max_dense_degree > RTF_POLY_MAX_DEGREE)
+    return rtf_error_set(err, RTF_EINVAL, "choose: %zu ESF points, dense degrees up to %d", o->esf_points,
+                         o->max_dense_degree);
+  static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
+  const size_t *budgets = o->budgets ? o->budgets : default_budgets;
+  size_t nb = o->budgets ? o->nbudgets : sizeof default_budgets / sizeof *default_budgets;
+  if (!o->sparse) nb = 0;
+  chooser c;
+  memset(&c, 0, sizeof c);
+  c.lens = lens;
+  c.o = o;
+  c.log = log;
+  c.user = user;
+  c.hd = 0.5 * hypot(o->sensor_w_mm, o->sensor_h_mm);
+  int st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &c.tr, err);
+  if (st) return st;
+  if (isnan(o->film_distance_mm)) st = rtf_lens_focus(lens, RTF_LENS_REF_WAVELENGTH_NM, o->distances[0], &c.film, err);
+  else c.film = o->film_distance_mm;
+  rtf_choose_candidate *cand = NULL;
+  rtf_model *best = NULL;
+  size_t ncand = 0, chosen = SIZE_MAX;
+  if (st) goto done;
+  double hin = input_height(&c, -o->plan.input_offset_mm);
+  if (!(hin > 0)) {
+    st = rtf_error_set(err, RTF_EINVAL, "choose: no ray from the sensor (half-diagonal %g mm, film %g mm) "
+                       "passes the lens", c.hd, c.film);
+    goto done;
+  }
+  rtf_raydata_plan plan = o->plan;
+  /* A little beyond the farthest ray, so the sensor's corner is inside the
+   * fitted domain rather than on its edge. */
+  plan.max_height_mm = 1.02 * hin;
+  plan.progress = NULL;
+  double t0 = now_s();
+  if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) {
+    if (st != RTF_EINVAL) goto done;
+    /* The sensor reaches past the lens's own field: sample the whole field. */
+    plan.max_height_mm = 0;
+    if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) goto done;
+  }
+  res->half_diagonal_mm = c.hd;
+  res->max_input_height_mm = c.rd->plan.max_height_mm;
+  res->film_distance_mm = c.film;
+  res->data_rays = c.rd->n;
+  logf_(&c, "sensor half-diagonal %.4g mm reaches input-plane height %.4g mm; data set %zu rays over "
+        "%zu heights (%.1f s); film distance %.6g mm", c.hd, c.rd->plan.max_height_mm, c.rd->n, c.rd->nheights,
+        now_s() - t0, c.film);
+  if ((st = make_reference(&c, err))) goto done;
+  res->esf_noise_px = c.floor_px;
+  logf_(&c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
+        c.floor_px, o->rays_per_pixel);
+  size_t cap = (size_t)o->max_dense_degree + nb + 1;
+  if (!(cand = rtf_calloc(cap, sizeof *cand))) {
+    st = rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
+    goto done;
+  }
+  /* Dense degrees from cheap to dear; the first that passes bounds the rest.
+   * On an output plane only odd terms are fitted (the symmetries), so an even
+   * degree would repeat the odd one below it. */
+  int step = c.rd->output == RTF_RAYDATA_PLANE ? 2 : 1;
+  for (int d = 1; d <= o->max_dense_degree; d += step) {
+    rtf_sweep_job job = {RTF_BUILD_DENSE, d, 0, o->raypass};
+    rtf_model *m = NULL;
+    rtf_error e2;
+    if ((st = try_one(&c, &job, &cand[ncand], &m, &e2))) {
+      /* Too few rays for this degree: the dense search ends here. */
+      logf_(&c, "dense degree %d: %s", d, e2.msg);
+      st = RTF_OK;
+      break;
+    }
+    if (cand[ncand].passes) {
+      best = m;
+      chosen = ncand++;
+      break;
+    }
+    rtf_model_free(m);
+    ncand++;
+  }
+  /* Sparse budgets: cost grows with the budget, so stop at the first that
+   * passes or that costs no less than the best so far. */
+  for (size_t b = 0; b < nb; b++) {
+    rtf_sweep_job job = {RTF_BUILD_SPARSE_OLS, o->max_degree, budgets[b], o->raypass};
+    rtf_model *m = NULL;
+    if ((st = try_one(&c, &job, &cand[ncand], &m, err))) goto done;
+    rtf_choose_candidate *k = &cand[ncand++];
+    int cheaper = !best || k->ops_per_ray < cand[chosen].ops_per_ray;
+    if (k->passes && cheaper) {
+      rtf_model_free(best);
+      best = m;
+      chosen = ncand - 1;
+      break;
+    }
+    rtf_model_free(m);
+    if (!cheaper) break;
+  }
+  if (!best) {
+    double bp = INFINITY, bs = INFINITY;
+    for (size_t i = 0; i < ncand; i++) {
+      bp = fmin(bp, cand[i].pos_rms_px);
+      bs = fmin(bs, cand[i].esf_shift_px);
+    }
+    st = rtf_error_set(err, RTF_ERANGE,
+                       "choose: no model meets %g px on %g um pixels: the best landing RMS was %.3g px, "
+                       "the best ESF point shift %.3g px (larger pixels, a looser tolerance or more "
+                       "terms would)", o->tolerance_px, o->pixel_um, bp, bs);
+  }
+done:
+  res->cand = cand;
+  res->ncand = ncand;
+  res->chosen = best ? chosen : ncand;
+  *model = best;
+  for (size_t k = 0; k < c.nesf; k++) rtf_free(c.pos[k]);
+  rtf_free(c.buf);
+  rtf_raydata_free(c.rd);
+  rtf_tracer_free(c.tr);
+  return st;
+}

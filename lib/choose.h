@@ -1,0 +1,97 @@
+/* choose.h: the model sized to the scene: the cheapest model (by operation
+ * count per ray) whose errors, in pixels of a given sensor, stay below a
+ * tolerance over the part of the image circle that sensor covers (paper
+ * sections 6.2 and 6.4). The data set spans only the input-plane heights that
+ * rays from the sensor reach; candidates are tried from cheap to dear and the
+ * search stops as soon as nothing cheaper can come. The exact lens makes the
+ * data set and judges; the fits read only the data (the black-box rule). */
+#ifndef RTF_CHOOSE_H
+#define RTF_CHOOSE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "error.h"
+#include "esf.h"
+#include "lens.h"
+#include "model.h"
+#include "raydata.h"
+#include "sweep.h"
+
+#define RTF_CHOOSE_MAX_DISTANCES 4
+
+typedef struct rtf_choose_options {
+  double sensor_w_mm, sensor_h_mm;  /* the sensor, centred on the axis */
+  double pixel_um;                  /* pixel pitch */
+  double tolerance_px;              /* largest error allowed, pixels (default 0.25) */
+  double distances[RTF_CHOOSE_MAX_DISTANCES]; /* ESF object distances (default 1000 mm) */
+  size_t ndistances;
+  double film_distance_mm;          /* NAN: focused at distances[0] */
+  double off_axis;                  /* off-axis ESF at this fraction of the half-diagonal
+                                       (default 0.7) */
+  int max_dense_degree;             /* dense candidates 1..this (default 12) */
+  const size_t *budgets;            /* sparse OLS budgets per output, ascending;
+                                       NULL: 5, 10, 15, 20, 30, 40, 60, 80 */
+  size_t nbudgets;
+  int sparse;                       /* also try sparse OLS models (default 1) */
+  int max_degree;                   /* sparse dictionary degree (default 15) */
+  const rtf_raypass_method *raypass;/* default minimal ellipses */
+  size_t rays_per_pixel;            /* ESF (default 2000) */
+  size_t esf_points;                /* positions per ESF (default 101) */
+  size_t eval_rays;                 /* held-out rays (default 20000) */
+  rtf_raydata_plan plan;            /* heights and rings of the data set (default 31 x 16;
+                                       max_height is set from the sensor) */
+  uint64_t seed;                    /* default 1 */
+} rtf_choose_options;
+
+void rtf_choose_options_default(rtf_choose_options *o);
+
+/* One model tried. Errors in pixels; esf_shift_px the largest shift of the
+ * 10 %, 50 % or 90 % point over every ESF (distances x on/off axis). */
+typedef struct rtf_choose_candidate {
+  rtf_sweep_job job;
+  size_t ops_per_ray, size_bytes;
+  double pos_rms_px, esf_shift_px;
+  int passes;
+  double fit_seconds;
+} rtf_choose_candidate;
+
+typedef struct rtf_choose_result {
+  rtf_choose_candidate *cand; /* in the order tried */
+  size_t ncand;
+  size_t chosen;              /* index into cand; ncand when none passes */
+  double half_diagonal_mm;    /* of the sensor */
+  double max_input_height_mm; /* the data set's largest field height */
+  double film_distance_mm;
+  size_t data_rays;
+  double esf_noise_px;        /* how far the exact ESF points move with another seed */
+} rtf_choose_result;
+
+/* Log lines for people (as the sweep's). */
+typedef void (*rtf_choose_log_fn)(void *user, const char *line);
+
+/* Choose. *model (the chosen one) is the caller's; res->cand is filled
+ * whether or not a model passes (free with rtf_choose_result_free). Errors:
+ * RTF_EINVAL (bad options), RTF_ERANGE (no candidate meets the tolerance:
+ * res says how close they came; *model is NULL), and what generating,
+ * fitting and measuring return. */
+int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choose_log_fn log,
+                     void *user, rtf_model **model, rtf_choose_result *res, rtf_error *err);
+void rtf_choose_result_free(rtf_choose_result *res);
+
+/* An edge-spread function by common random numbers: every mapper given the
+ * same options sees the very same rays (film points jittered in the pixel,
+ * aimed at a stratified polar grid over a disc of `disc_radius_mm` on the
+ * plane z = disc_z_mm), so the difference of two mappers' curves is their
+ * difference, not sampling noise. The edge lies along y through x = 0 on the
+ * object plane (bright at negative x); the profile runs along film x at film
+ * height o->field_height_mm; weights cos^4 theta. Positions relative to x = 0.
+ * Errors: RTF_EINVAL (bad options; no ray passes at some position). */
+int rtf_choose_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z_mm, double disc_radius_mm,
+                   const double *pos, size_t n, double *esf, rtf_error *err);
+
+/* Position (mm) where a rising curve v(pos) first reaches `level`, linearly
+ * interpolated; NAN when it never does. */
+double rtf_choose_crossing(size_t n, const double *pos, const double *v, double level);
+
+#endif

@@ -1,0 +1,45 @@
+#!/bin/sh
+# cli_choose.sh: `rtf choose`: usage errors, and the property the command is
+# for: on the same lens and sensor, larger pixels give a model that costs no
+# more, and here strictly less (coarse data set, dense candidates only, so it
+# runs in seconds). Speaks TAP.
+rtf="${top_builddir:-.}/tools/rtf"
+dir=$(mktemp -d /tmp/rtf-cli-choose-XXXXXX) || exit 99
+trap 'rm -rf "$dir"' EXIT
+n=0
+fails=0
+pass() { n=$((n + 1)); echo "ok $n - $1"; }
+fail() { n=$((n + 1)); echo "not ok $n - $1"; fails=$((fails + 1)); }
+check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
+  desc=$1; want=$2; shift 2
+  "$@" >"$dir/out" 2>"$dir/err"; got=$?
+  if [ "$got" -eq "$want" ]; then pass "$desc"
+  else fail "$desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fi
+}
+OMP_NUM_THREADS=1
+export OMP_NUM_THREADS
+check "--help exits 0" 0 "$rtf" choose --help
+check "no sensor is a usage error" 2 "$rtf" choose dgauss28deg --pixel-um 4 -o "$dir/m.json"
+check "one sensor size is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36 --pixel-um 4 -o "$dir/m.json"
+check "no pixel is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 -o "$dir/m.json"
+check "no output is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 4
+# 8 x 8 data set (5192 rays), 200 rays per pixel, 41 ESF positions.
+coarse="--heights 8 --rings 8 --rays-per-pixel 200 --esf-points 41 --eval-rays 2000 --no-sparse"
+ops() { sed -n 's/^chose .*): \([0-9]*\) operations per ray.*/\1/p' "$1"; }
+# shellcheck disable=SC2086
+check "24 um pixels: a model is chosen" 0 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 $coarse -o "$dir/m24.json"
+cp "$dir/out" "$dir/c24"
+# shellcheck disable=SC2086
+check "64 um pixels: a model is chosen" 0 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 64 $coarse -o "$dir/m64.json"
+cp "$dir/out" "$dir/c64"
+o24=$(ops "$dir/c24"); o64=$(ops "$dir/c64")
+if [ -n "$o24" ] && [ -n "$o64" ] && [ "$o64" -lt "$o24" ]; then pass "larger pixels, smaller model ($o64 < $o24 ops per ray)"
+else fail "larger pixels, smaller model (64 um: '$o64', 24 um: '$o24' ops)"; sed 's/^/# /' "$dir/c24" "$dir/c64"; fi
+if grep -q '^why: ' "$dir/c24" && grep -q 'too coarse' "$dir/c24"; then pass "says why and lists the runners-up"; else fail "says why"; fi
+if [ -s "$dir/m24.json" ] && grep -q '"raypass"' "$dir/m24.json"; then pass "model written"; else fail "model written"; fi
+# A tolerance nothing can meet: a runtime failure that says how close it came.
+# shellcheck disable=SC2086
+check "impossible tolerance fails" 1 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --tolerance 0.0001 --max-dense 3 $coarse -o "$dir/none.json"
+if grep -q 'no model meets' "$dir/err" && [ ! -e "$dir/none.json" ]; then pass "no file, message says why"; else fail "no file, message"; fi
+echo "1..$n"
+[ "$fails" -eq 0 ]

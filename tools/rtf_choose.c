@@ -1,0 +1,188 @@
+/* rtf_choose.c: `rtf choose`: the cheapest model of a lens that meets a pixel
+ * tolerance on a given sensor (lib/choose.h); says why, and what the
+ * runners-up cost. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "choose.h"
+#include "cli.h"
+#include "rtf.h"
+
+static const char *usage =
+    "usage: rtf choose LENS --sensor-mm W,H --pixel-um P [--tolerance 0.25]\n"
+    "                  [--distances MM[,MM...]] [--film-distance MM] -o MODEL.json\n\n"
+    "Fit only the part of the field a W x H mm sensor covers (its half-diagonal\n"
+    "mapped to the input plane) and return the cheapest model, by operation count\n"
+    "per ray, whose errors stay below the tolerance in pixels: landing-position RMS\n"
+    "on held-out rays, and the shift of the 10 %, 50 % and 90 % points of on- and\n"
+    "off-axis ESFs at each distance. Dense degrees are tried from 1 up, then sparse\n"
+    "(OLS) budgets while they are cheaper than the best so far.\n\n"
+    "  --sensor-mm W,H      sensor size (centred on the axis)\n"
+    "  --pixel-um P         pixel pitch\n"
+    "  --tolerance T        largest error in pixels (default 0.25)\n"
+    "  --distances LIST     ESF object distances from the scene-side vertex, mm\n"
+    "                       (default 1000)\n"
+    "  --film-distance MM   default: focused at the first distance\n"
+    "  --off-axis F         off-axis ESF at F x the half-diagonal (default 0.7)\n"
+    "  --max-dense N        dense degrees 1..N (default 12)\n"
+    "  --terms LIST         sparse budgets (default 5,10,15,20,30,40,60,80)\n"
+    "  --no-sparse          dense candidates only\n"
+    "  --max-degree D       sparse dictionary degree (default 15)\n"
+    "  --raypass M          minimalellipse (default), circles or nnmask\n"
+    "  --heights N, --rings N   data set (default 31 x 16)\n"
+    "  --rays-per-pixel N   ESF (default 2000)\n"
+    "  --esf-points N       positions per ESF (default 101)\n"
+    "  --eval-rays N        held-out rays (default 20000)\n"
+    "  --seed N             default 1\n"
+    "  -o MODEL.json        the chosen model\n";
+
+static void on_log(void *user, const char *line) {
+  (void)user;
+  fprintf(stderr, "rtf choose: %s\n", line);
+}
+
+int rtf_cmd_choose(int argc, char **argv) {
+  const char *cmd = "choose", *lens = NULL, *outpath = NULL;
+  rtf_choose_options o;
+  rtf_choose_options_default(&o);
+  double sensor[2];
+  size_t nsensor = 0, nd;
+  long *terms = NULL;
+  size_t nterms = 0;
+  size_t *budgets = NULL;
+  int bad = 0, rc = RTF_EXIT_USAGE;
+  for (int i = 1; i < argc; i++) {
+    const char *a = argv[i], *v = NULL;
+    unsigned long u;
+#define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
+    if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+      fputs(usage, stdout);
+      rc = RTF_EXIT_OK;
+      goto done;
+    } else if (VAL("--sensor-mm")) {
+      if (cli_doubles(cmd, a, v, sensor, 2, &nsensor)) goto done;
+      if (nsensor != 2 || !(sensor[0] > 0) || !(sensor[1] > 0)) {
+        cli_usage_error(cmd, "--sensor-mm: '%s' must be two positive sizes W,H", v);
+        goto done;
+      }
+      o.sensor_w_mm = sensor[0];
+      o.sensor_h_mm = sensor[1];
+    } else if (VAL("--pixel-um")) {
+      if (cli_double(cmd, a, v, 1e-3, 1e4, &o.pixel_um)) goto done;
+    } else if (VAL("--tolerance")) {
+      if (cli_double(cmd, a, v, 1e-6, 1e6, &o.tolerance_px)) goto done;
+    } else if (VAL("--distances")) {
+      if (cli_doubles(cmd, a, v, o.distances, RTF_CHOOSE_MAX_DISTANCES, &nd)) goto done;
+      for (size_t k = 0; k < nd; k++)
+        if (!(o.distances[k] > 0)) { cli_usage_error(cmd, "--distances: %g must be positive", o.distances[k]); goto done; }
+      o.ndistances = nd;
+    } else if (VAL("--film-distance")) {
+      if (cli_double(cmd, a, v, 1e-6, 1e9, &o.film_distance_mm)) goto done;
+    } else if (VAL("--off-axis")) {
+      if (cli_double(cmd, a, v, 0, 1, &o.off_axis)) goto done;
+    } else if (VAL("--max-dense")) {
+      if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &u)) goto done;
+      o.max_dense_degree = (int)u;
+    } else if (VAL("--terms")) {
+      free(terms);
+      terms = NULL;
+      nterms = 0;
+      if (cli_range(cmd, a, v, 1, 100000, &terms, &nterms)) goto done;
+    } else if (!strcmp(a, "--no-sparse")) o.sparse = 0;
+    else if (VAL("--max-degree")) {
+      if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &u)) goto done;
+      o.max_degree = (int)u;
+    } else if (VAL("--raypass")) {
+      if (!strcmp(v, "minimalellipse") || !strcmp(v, "ellipse")) o.raypass = &rtf_raypass_ellipse;
+      else if (!strcmp(v, "circles")) o.raypass = &rtf_raypass_circles;
+      else if (!strcmp(v, "nnmask")) o.raypass = &rtf_raypass_nnmask;
+      else { cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", v); goto done; }
+    } else if (VAL("--heights")) {
+      if (cli_ulong(cmd, a, v, 2, 100000, &u)) goto done;
+      o.plan.heights = u;
+    } else if (VAL("--rings")) {
+      if (cli_ulong(cmd, a, v, 1, 100000, &u)) goto done;
+      o.plan.rings = u;
+    } else if (VAL("--rays-per-pixel")) {
+      if (cli_ulong(cmd, a, v, 1, 100000000, &u)) goto done;
+      o.rays_per_pixel = u;
+    } else if (VAL("--esf-points")) {
+      if (cli_ulong(cmd, a, v, 5, 1000000, &u)) goto done;
+      o.esf_points = u;
+    } else if (VAL("--eval-rays")) {
+      if (cli_ulong(cmd, a, v, 1, 100000000, &u)) goto done;
+      o.eval_rays = u;
+    } else if (VAL("--seed")) {
+      if (cli_ulong(cmd, a, v, 0, (unsigned long)-1, &u)) goto done;
+      o.seed = u;
+    } else if (VAL("-o") || VAL("--output")) outpath = v;
+    else if (bad) goto done;
+    else if (a[0] == '-' && a[1]) {
+      cli_usage_error(cmd, "unknown option '%s' (see 'rtf choose --help')", a);
+      goto done;
+    } else if (lens) {
+      cli_usage_error(cmd, "one lens only ('%s' and '%s')", lens, a);
+      goto done;
+    } else lens = a;
+#undef VAL
+    if (bad) goto done;
+  }
+  if (!lens) { cli_usage_error(cmd, "no lens given (see 'rtf choose --help')"); goto done; }
+  if (!nsensor) { cli_usage_error(cmd, "--sensor-mm W,H is required"); goto done; }
+  if (!(o.pixel_um > 0)) { cli_usage_error(cmd, "--pixel-um P is required"); goto done; }
+  if (!outpath) { cli_usage_error(cmd, "no output file (-o MODEL.json)"); goto done; }
+  if (nterms) {
+    if (!(budgets = malloc(nterms * sizeof *budgets))) { rc = RTF_EXIT_FAIL; goto done; }
+    for (size_t k = 0; k < nterms; k++) budgets[k] = (size_t)terms[k];
+    o.budgets = budgets;
+    o.nbudgets = nterms;
+  }
+  rtf_error err;
+  rtf_lens *L;
+  if (rtf_lens_load(lens, &L, &err)) {
+    rc = cli_fail(cmd, &err);
+    goto done;
+  }
+  rtf_model *m;
+  rtf_choose_result res;
+  int st = rtf_choose_model(L, &o, on_log, NULL, &m, &res, &err);
+  rc = RTF_EXIT_OK;
+  if (!st && (st = rtf_model_save(m, outpath, &err))) rc = cli_fail(cmd, &err);
+  else if (st) rc = cli_fail(cmd, &err);
+  else {
+    const rtf_choose_candidate *c = &res.cand[res.chosen];
+    char lab[128];
+    rtf_sweep_job_label(&c->job, lab, sizeof lab);
+    printf("chose %s (%s): %zu operations per ray, %zu bytes\n", outpath, lab, c->ops_per_ray, c->size_bytes);
+    printf("why: on a %g x %g mm sensor of %g um pixels (half-diagonal %.4g mm, fitted up to input height "
+           "%.4g mm, film %.6g mm), its landing-position RMS is %.3g px and its worst 10/50/90 %% ESF point "
+           "shift %.3g px, both within %g px; nothing cheaper was\n",
+           o.sensor_w_mm, o.sensor_h_mm, o.pixel_um, res.half_diagonal_mm, res.max_input_height_mm,
+           res.film_distance_mm, c->pos_rms_px, c->esf_shift_px, o.tolerance_px);
+    printf("%-34s %8s %10s %12s %s\n", "candidate (method,degree,terms,raypass)", "ops/ray", "landing_px",
+           "esf_shift_px", "verdict");
+    for (size_t i = 0; i < res.ncand; i++) {
+      const rtf_choose_candidate *k = &res.cand[i];
+      rtf_sweep_job_label(&k->job, lab, sizeof lab);
+      printf("%-34s %8zu %10.3g %12.3g %s\n", lab, k->ops_per_ray, k->pos_rms_px, k->esf_shift_px,
+             i == res.chosen ? "chosen" : k->passes ? "meets, dearer" : "too coarse");
+    }
+  }
+  if (st == RTF_ERANGE && res.ncand) {
+    for (size_t i = 0; i < res.ncand; i++) {
+      char lab[128];
+      rtf_sweep_job_label(&res.cand[i].job, lab, sizeof lab);
+      fprintf(stderr, "rtf choose:   %s: %zu ops, landing %.3g px, ESF shift %.3g px\n", lab,
+              res.cand[i].ops_per_ray, res.cand[i].pos_rms_px, res.cand[i].esf_shift_px);
+    }
+  }
+  rtf_model_free(m);
+  rtf_choose_result_free(&res);
+  rtf_lens_free(L);
+done:
+  free(terms);
+  free(budgets);
+  return rc;
+}
