@@ -25,7 +25,7 @@ echo "film focused at 1 m; RI = relative illumination; errors against the exact 
 echo
 cat "$out/table.txt"
 echo
-echo "ESF RMSE noise floor (the exact lens against itself, another seed): $(sed -n 's/.*another seed: //p' "$out/reference.csv")"
+echo "Sampling noise of one ESF (exact lens against itself, another seed; the models share the exact lens's rays, so most of it cancels in the RMSE): $(sed -n 's/.*another seed: //p' "$out/reference.csv")"
 echo "Files:"
 echo "  $out/sweep.csv, $out/timings.csv, $out/pareto.csv   the numbers"
 echo "  $out/speed_accuracy.png                             error against ns per ray, Pareto front, exact trace"

@@ -15,7 +15,6 @@
 #include "esf.h"
 #include "evaluate.h"
 #include "mapper.h"
-#include "rng.h"
 #include "trace.h"
 
 #define NLEVELS 3
@@ -49,51 +48,6 @@ double rtf_choose_crossing(size_t n, const double *pos, const double *v, double 
     return b > a ? pos[i - 1] + (level - a) / (b - a) * (pos[i] - pos[i - 1]) : pos[i];
   }
   return NAN;
-}
-
-int rtf_choose_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double R, const double *pos,
-                   size_t n, double *esf, rtf_error *err) {
-  if (!(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || o->rays_per_pixel < 1 ||
-      !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm))
-    return rtf_error_set(err, RTF_EINVAL, "choose: ESF options (film %g mm, pixel %g mm, disc %g mm at z %g, "
-                         "object z %g mm)", o->film_distance_mm, o->pixel_mm, R, disc_z, o->object_z_mm);
-  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
-  int none = 0;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
-#endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_rng g;
-    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
-    double wa = 0, wb = 0;
-    for (size_t a = 0; a < k; a++)
-      for (size_t b = 0; b < k; b++) {
-        double fx = pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double fy = o->field_height_mm + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
-        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
-        rtf_ray in = {{fx, fy, -o->film_distance_mm}, {r * cos(t) - fx, r * sin(t) - fy, disc_z + o->film_distance_mm}}, out;
-        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-        for (int j = 0; j < 3; j++) in.d[j] /= l;
-        if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) continue;
-        double s = (o->object_z_mm - out.o[2]) / out.d[2];
-        double c2 = in.d[2] * in.d[2], w = c2 * c2;
-        wa += w;
-        if (out.o[0] + s * out.d[0] < 0) wb += w;
-      }
-    if (wa > 0) esf[i] = wb / wa;
-    else {
-      esf[i] = NAN;
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      none = 1;
-    }
-  }
-  if (none)
-    return rtf_error_set(err, RTF_EINVAL, "choose: no ray passes from some film positions (field %g mm)",
-                         o->field_height_mm);
-  return RTF_OK;
 }
 
 void rtf_choose_result_free(rtf_choose_result *res) {
@@ -196,14 +150,14 @@ static int make_reference(chooser *c, rtf_error *err) {
       if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
-      if ((st = rtf_choose_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_sweep_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
       /* The same curve with other random numbers: how far the points move by
        * sampling alone (a shift below this says nothing). */
       rtf_esf_opts e2 = *e;
       e2.seed = o->seed + 1000003;
-      if ((st = rtf_choose_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_sweep_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
         double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
@@ -255,7 +209,7 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   double worst = 0;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_error ignored;
-    if (rtf_choose_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
+    if (rtf_sweep_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
       worst = INFINITY; /* no ESF through the model at all */
       break;
     }

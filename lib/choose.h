@@ -12,7 +12,6 @@
 #include <stdint.h>
 
 #include "error.h"
-#include "esf.h"
 #include "lens.h"
 #include "model.h"
 #include "raydata.h"
@@ -78,17 +77,6 @@ typedef void (*rtf_choose_log_fn)(void *user, const char *line);
 int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choose_log_fn log,
                      void *user, rtf_model **model, rtf_choose_result *res, rtf_error *err);
 void rtf_choose_result_free(rtf_choose_result *res);
-
-/* An edge-spread function by common random numbers: every mapper given the
- * same options sees the very same rays (film points jittered in the pixel,
- * aimed at a stratified polar grid over a disc of `disc_radius_mm` on the
- * plane z = disc_z_mm), so the difference of two mappers' curves is their
- * difference, not sampling noise. The edge lies along y through x = 0 on the
- * object plane (bright at negative x); the profile runs along film x at film
- * height o->field_height_mm; weights cos^4 theta. Positions relative to x = 0.
- * Errors: RTF_EINVAL (bad options; no ray passes at some position). */
-int rtf_choose_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z_mm, double disc_radius_mm,
-                   const double *pos, size_t n, double *esf, rtf_error *err);
 
 /* Position (mm) where a rising curve v(pos) first reaches `level`, linearly
  * interpolated; NAN when it never does. */

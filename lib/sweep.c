@@ -55,6 +55,7 @@ struct rtf_sweep {
   double *esf_pos[RTF_SWEEP_MAX_DISTANCES], *esf_ref[RTF_SWEEP_MAX_DISTANCES];
   double esf_pixel[RTF_SWEEP_MAX_DISTANCES];
   double esf_noise[RTF_SWEEP_MAX_DISTANCES]; /* exact lens against itself, another seed */
+  double disc_z, disc_r;  /* where ESF rays aim: the input plane, out to the data's largest height */
   double *ri_h, *ri_ref;
   /* The fixed timing batch. */
   rtf_raybatch tin, tout;
@@ -505,6 +506,51 @@ static int write_reference(rtf_sweep *sw, rtf_error *err) {
   return rtf_outfile_commit(&out, err);
 }
 
+int rtf_sweep_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double R, const double *pos,
+                   size_t n, double *esf, rtf_error *err) {
+  if (!(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || o->rays_per_pixel < 1 ||
+      !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm))
+    return rtf_error_set(err, RTF_EINVAL, "sweep: ESF options (film %g mm, pixel %g mm, disc %g mm at z %g, "
+                         "object z %g mm)", o->film_distance_mm, o->pixel_mm, R, disc_z, o->object_z_mm);
+  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
+  int none = 0;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t i = 0; i < n; i++) {
+    rtf_rng g;
+    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
+    double wa = 0, wb = 0;
+    for (size_t a = 0; a < k; a++)
+      for (size_t b = 0; b < k; b++) {
+        double fx = pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+        double fy = o->field_height_mm + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
+        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
+        rtf_ray in = {{fx, fy, -o->film_distance_mm}, {r * cos(t) - fx, r * sin(t) - fy, disc_z + o->film_distance_mm}}, out;
+        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+        for (int j = 0; j < 3; j++) in.d[j] /= l;
+        if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) continue;
+        double s = (o->object_z_mm - out.o[2]) / out.d[2];
+        double c2 = in.d[2] * in.d[2], w = c2 * c2;
+        wa += w;
+        if (out.o[0] + s * out.d[0] < 0) wb += w;
+      }
+    if (wa > 0) esf[i] = wb / wa;
+    else {
+      esf[i] = NAN;
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      none = 1;
+    }
+  }
+  if (none)
+    return rtf_error_set(err, RTF_EINVAL, "sweep: no ray passes from some film positions (field %g mm)",
+                         o->field_height_mm);
+  return RTF_OK;
+}
+
 /* Half-width of the edge transition, as rtf_esf_half_width finds it but with
  * the sweep's own rays per pixel (at most 2000): a sweep at few rays per
  * pixel should not spend most of its time here. */
@@ -531,6 +577,14 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
   double t0 = now_s();
   int st = RTF_OK;
   sw->nesf = o->esf_points;
+  /* ESF rays aim at a disc on the input plane that holds every input height
+   * of the data set, so the exact lens and every model meet the same rays
+   * (common random numbers) and models are asked only where they were fitted. */
+  sw->disc_z = -sw->rd->planeoffsetinput_mm;
+  sw->disc_r = 0;
+  for (size_t i = 0; i < sw->rd->n; i++)
+    if (sw->rd->pass[i]) sw->disc_r = fmax(sw->disc_r, hypot(sw->rd->in.ox[i], sw->rd->in.oy[i]));
+  sw->disc_r *= 1.02;
   for (size_t k = 0; k < o->ndistances; k++) {
     rtf_esf_opts e;
     esf_options(sw, k, &e);
@@ -543,7 +597,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     for (size_t i = 0; i < sw->nesf; i++) sw->esf_pos[k][i] = -hw + step * (double)i;
     e.pixel_mm = step;
     sw->esf_pixel[k] = step;
-    if ((st = rtf_esf_compute(&m, &e, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
+    if ((st = rtf_sweep_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
       return rtf_error_prefix(err, "exact lens ESF at %g mm", o->distances[k]);
   }
   /* The film heights the lens images: grow until nothing passes, then bisect
@@ -600,8 +654,9 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     sw->tin.dy[i] = rd->in.dy[j];
     sw->tin.dz[i] = rd->in.dz[j];
   }
-  /* The sampling noise of the ESF RMSE: the exact lens against itself with
-   * another seed. A model's ESF RMSE near this says nothing more. */
+  /* The sampling noise of one ESF: the exact lens against itself with another
+   * seed. Model and exact lens share their rays, so most of this cancels in
+   * their difference; it says how far either curve is from the true ESF. */
   double *again = rtf_malloc_array(sw->nesf, sizeof(double));
   if (!again) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
   for (size_t k = 0; k < o->ndistances && !st; k++) {
@@ -609,15 +664,15 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     esf_options(sw, k, &e);
     e.pixel_mm = sw->esf_pixel[k];
     e.seed = o->seed + 1000003;
-    if (!(st = rtf_esf_compute(&m, &e, sw->esf_pos[k], sw->nesf, again, err)))
+    if (!(st = rtf_sweep_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, again, err)))
       sw->esf_noise[k] = rtf_sweep_rmse(sw->nesf, again, sw->esf_ref[k]);
   }
   rtf_free(again);
   if (st) return st;
   if ((st = write_reference(sw, err))) return st;
   sw->have_ref = 1;
-  logf_(sw, "exact lens: film distance %.6g mm, ESF half-width %.3g um at %g mm (noise floor of the "
-        "ESF RMSE %.2g), field edge %.4g mm (%.1f s)",
+  logf_(sw, "exact lens: film distance %.6g mm, ESF half-width %.3g um at %g mm (sampling noise of "
+        "one ESF %.2g), field edge %.4g mm (%.1f s)",
         sw->film, 1e3 * sw->esf_pos[0][sw->nesf - 1], o->distances[0], sw->esf_noise[0], hi, now_s() - t0);
   return RTF_OK;
 }
@@ -693,7 +748,7 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
     rtf_error ignored;
     /* A model through which no ray passes from the axis has no ESF: its
      * row says so with an empty field rather than failing the sweep. */
-    if (rtf_esf_compute(&mm, &e, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
+    if (rtf_sweep_esf(&mm, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
       r->esf_rmse[k] = rtf_sweep_rmse(sw->nesf, buf, sw->esf_ref[k]);
   }
   rtf_relillum_options ro;
@@ -854,7 +909,7 @@ static void csv_comments(const rtf_sweep *sw, FILE *fp) {
   fprintf(fp, "# raytransfer %s\n# command: %s\n# seed: %llu\n", PACKAGE_VERSION, sw->command,
           (unsigned long long)sw->o.seed);
   fprintf(fp, "# lens %s; data set %zu rays over %zu field heights; film distance %.6g mm; "
-          "ESF on axis at", sw->lens->name, sw->rd->n, sw->rd->nheights, sw->film);
+          "ESF on axis (common random numbers) at", sw->lens->name, sw->rd->n, sw->rd->nheights, sw->film);
   for (size_t k = 0; k < sw->o.ndistances; k++) fprintf(fp, " %g mm", sw->o.distances[k]);
   fprintf(fp, " (%zu positions, %zu rays per pixel); RI at %zu heights (grid %zu); "
           "%zu held-out rays\n", sw->o.esf_points, sw->o.rays_per_pixel, sw->o.ri_heights,

@@ -1,0 +1,54 @@
+#!/bin/sh
+# model-choice/run.sh MODE: the model sized to the scene. `rtf choose` for three
+# sensors (1.0 um phone pixels on a 6.4 x 4.8 mm sensor, 4 um on APS-C
+# 23.5 x 15.6 mm, 8 um on full frame 36 x 24 mm) on two lenses, tolerance
+# 0.25 px, ESF at 1 m with the film focused there. results/choice.csv: what was
+# chosen, its cost and errors, or how close the best candidate came.
+# MODE quick: 29,505-ray data sets, 1000 rays per pixel, budgets 10,20,40;
+# full: 75,919 rays (31 x 16), 2000 rays per pixel, budgets 5-80.
+# Environment: RTF (the rtf binary), WORK (scratch; default ./work).
+set -e
+mode=${1:-quick}
+here=$(cd "$(dirname "$0")" && pwd)
+rtf=${RTF:-rtf}
+work=${WORK:-work}/model-choice-$mode
+res=$here/results
+mkdir -p "$work" "$res"
+if [ "$mode" = quick ]; then
+  opts="--heights 21 --rings 12 --rays-per-pixel 1000 --terms 10,20,40"
+else
+  opts=""
+fi
+start=$(date +%s)
+out=$res/choice.csv
+{
+  echo "# raytransfer model-choice experiment, mode $mode: rtf choose LENS --sensor-mm W,H --pixel-um P --tolerance 0.25 --distances 1000 $opts"
+  echo "# seed 1; chosen = cheapest model (operations per ray) with landing RMS and 10/50/90 % ESF point shifts (on axis and at 0.7 of the half-diagonal) <= 0.25 px"
+  echo "lens,sensor_mm,pixel_um,chosen,ops_per_ray,landing_px,esf_shift_px,candidates,seconds"
+} >"$out"
+for lens in dgauss28deg tessar; do
+  for sensor in "6.4,4.8 1.0" "23.5,15.6 4" "36,24 8"; do
+    set -- $sensor
+    t0=$(date +%s)
+    echo "model-choice: $lens, sensor $1 mm, $2 um pixels ($mode)" >&2
+    # shellcheck disable=SC2086
+    if "$rtf" choose "$lens" --sensor-mm "$1" --pixel-um "$2" --tolerance 0.25 --distances 1000 $opts \
+        -o "$work/$lens-$2um.json" >"$work/out.txt" 2>"$work/err.txt"; then
+      label=$(sed -n 's/^chose .*(\(.*\)): .*/\1/p' "$work/out.txt" | cut -d, -f1,3 | tr , ' ')
+      row=$(grep ' chosen$' "$work/out.txt")
+      ops=$(echo "$row" | awk '{print $2}'); lp=$(echo "$row" | awk '{print $3}'); es=$(echo "$row" | awk '{print $4}')
+      ncand=$(grep -c -e ' chosen$' -e ' too coarse$' -e ' meets, dearer$' "$work/out.txt")
+    elif grep -q 'no model meets' "$work/err.txt"; then
+      label="none"; ops=""
+      lp=$(sed -n 's/.*best landing RMS was \([^ ]*\) px.*/\1/p' "$work/err.txt")
+      es=$(sed -n 's/.*best ESF point shift \([^ ]*\) px.*/\1/p' "$work/err.txt")
+      ncand=$(grep -c '^rtf choose:   ' "$work/err.txt")
+    else
+      cat "$work/err.txt" >&2; exit 1
+    fi
+    cp "$work/out.txt" "$res/$lens-$2um.txt" 2>/dev/null || true
+    grep '^rtf choose: ' "$work/err.txt" | grep -v '^rtf choose:   ' >"$res/$lens-$2um.log" || true
+    echo "$lens,$1,$2,$label,$ops,$lp,$es,$ncand,$(( $(date +%s) - t0 ))" >>"$out"
+  done
+done
+echo "total $(( $(date +%s) - start ))" >"$res/times-$mode.txt"
