@@ -50,6 +50,15 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
     echo "Sampling noise of one ESF (exact lens against itself, another seed; shared rays cancel most of it in the RMSE): $(sed -n 's/.*another seed: //p' "$sa/$lens.reference.csv")."
     echo
   done
+  echo "## Which ray-pass function (experiments/raypass)"
+  echo
+  echo "One dense polynomial per lens, accurate enough that the ray-pass function decides the"
+  echo "errors, with each of the three ray-pass functions (minimal ellipses, circle intersections,"
+  echo "nearest-neighbour mask). Recommended: the lowest relative-illumination RMSE, the one measure the"
+  echo "ray-pass alone decides. Run time: $(sed 's/total //' "$here/raypass/results/times-$mode.txt") s."
+  echo
+  csv2md "$here/raypass/results/raypass.csv"
+  echo
   echo "## The model sized to the scene (experiments/model-choice)"
   echo
   echo "\`rtf choose\` for three sensors on two lenses, tolerance 0.25 px on landing RMS and on the"
@@ -72,8 +81,10 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "  on dgauss28deg the minimal ellipses move them inward and the nearest-neighbour mask outward by"
   echo "  about 1-2 um whatever the polynomial, which is why 1 um pixels find no model at 0.25 px."
   echo
+  grep -v '^#' "$here/raypass/results/raypass.csv" | awk -F, '$8 == "yes" { r = r (r ? "; " : "") $1 ": " $2 } END { print "- Ray-pass recommendation (lowest relative-illumination RMSE): " r "." }'
+  echo
   echo "Not yet here (issue 6): the paper reproduction (line profiles, relative illumination against"
-  echo "Zemax, ESF against Zemax, ESF RMSE against degree 1-16), the ray-pass comparison per lens, and"
-  echo "the stability studies (conditioning, OMP vs OLS on correlated dictionaries, out-of-domain rays,"
+  echo "Zemax, ESF against Zemax, ESF RMSE against degree 1-16), pass/fail confusion in the ray-pass"
+  echo "comparison, and the stability studies (conditioning, OMP vs OLS on correlated dictionaries, out-of-domain rays,"
   echo "noisy data). The wide-angle lens is swept with a plane output, not the paper's output sphere."
 } >"$here/REPORT.md"

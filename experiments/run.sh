@@ -6,6 +6,7 @@ mode=${1:-quick}
 here=$(cd "$(dirname "$0")" && pwd)
 start=$(date +%s)
 sh "$here/speed-accuracy/run.sh" "$mode"
+sh "$here/raypass/run.sh" "$mode"
 sh "$here/model-choice/run.sh" "$mode"
 total=$(( $(date +%s) - start ))
 sh "$here/report.sh" "$mode" "$total"

@@ -34,6 +34,9 @@
 #define PACKAGE_VERSION "unknown"
 #endif
 
+/* Bump when any measurement of a row changes. */
+#define RTF_SWEEP_MEASURES "2 (ESF by common random numbers over the input-plane disc)"
+
 struct rtf_sweep {
   char *dir, *lens_arg, *command, *conf;
   rtf_sweep_options o;
@@ -260,6 +263,9 @@ static int describe(rtf_sweep *sw, rtf_error *err) {
             o->ri_heights, o->ri_grid, o->eval_rays, (unsigned long long)o->seed);
   sbuf f = {0};
   sb_printf(&f, "command: %s\n", c.s ? c.s : "");
+  /* How rows are measured: a folder made by an older way of measuring must
+   * not be resumed into a sweep.csv that mixes the two. */
+  sb_printf(&f, "measures: %s\n", RTF_SWEEP_MEASURES);
   sb_printf(&f, "plan: angle_factor %zu max_height %.17g margin %.17g input_offset %.17g "
             "output_offset %.17g\n",
             o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin, o->plan.input_offset_mm,

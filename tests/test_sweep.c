@@ -1,0 +1,158 @@
+/* test_sweep.c: the pieces of sweeps and model choice that the CLI tests
+ * cannot pin down: the common-random-number ESF against an ideal thin lens's
+ * closed form, its repeatability, level crossings and RMSE on analytic curves,
+ * and the job list's order. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "rtf.h"
+#include "tcheck.h"
+
+/* An ideal thin lens at z = 0 (focal length F, aperture radius A). */
+typedef struct thin {
+  double F, A;
+} thin;
+
+static int thin_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
+  const thin *t = ctx;
+  if (!(in->d[2] > 0)) return 0;
+  double s = -in->o[2] / in->d[2];
+  double x = in->o[0] + s * in->d[0], y = in->o[1] + s * in->d[1];
+  if (x * x + y * y > t->A * t->A) return 0;
+  double ux = in->d[0] / in->d[2] - x / t->F, uy = in->d[1] / in->d[2] - y / t->F;
+  double l = sqrt(ux * ux + uy * uy + 1);
+  out->o[0] = x, out->o[1] = y, out->o[2] = 0;
+  out->d[0] = ux / l, out->d[1] = uy / l, out->d[2] = 1 / l;
+  return 1;
+}
+
+/* Fraction of a uniform disc of radius R left of the line at x. */
+static double disc_esf(double x, double R) {
+  if (x <= -R) return 0;
+  if (x >= R) return 1;
+  return (R * R * acos(-x / R) + x * sqrt(R * R - x * x)) / (M_PI * R * R);
+}
+
+static void thin_setup(thin *t, rtf_mapper *m, rtf_esf_opts *o) {
+  t->F = 50;
+  t->A = 5;
+  *m = (rtf_mapper){thin_map, t, 0, 0, 5};
+  rtf_esf_opts_default(o);
+  o->film_distance_mm = 52;
+  o->object_z_mm = 2000;
+  o->pixel_mm = 0.0001;
+  o->rays_per_pixel = 20000;
+}
+
+START_TEST(thin_lens_defocus) {
+  /* As in test_esf: object at 2000 mm images at v = 51.282 mm; a film at
+   * 52 mm sees a blur disc of radius R = A (52 - v) / v = 0.0700 mm. The film
+   * sees the dark side at negative x (the image is inverted): ESF(x) is the
+   * part of the disc whose rays land on the bright side, disc_esf(x, R). */
+  thin t;
+  rtf_mapper m;
+  rtf_esf_opts o;
+  thin_setup(&t, &m, &o);
+  double v = 1 / (1 / 50.0 - 1 / 2000.0), R = 5 * (52 - v) / v;
+  double pos[41], e[41], e2[41];
+  for (int i = 0; i < 41; i++) pos[i] = -0.1 + 0.005 * i;
+  rtf_error err;
+  /* The disc (radius 6) is wider than the aperture: rays beyond it fail. */
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 6, pos, 41, e, &err), RTF_OK);
+  /* cos^4 weights make the blur 1 % non-uniform at f/5; stratified sampling
+   * at 20,000 rays per pixel leaves noise near 0.003: allow 0.01. */
+  for (int i = 0; i < 41; i++)
+    ck_assert_msg(fabs(e[i] - disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i], disc_esf(pos[i], R));
+  /* Common random numbers: the same options give the same curve bit for bit. */
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 6, pos, 41, e2, &err), RTF_OK);
+  ck_assert_mem_eq(e, e2, sizeof e);
+  /* and the library's own ESF agrees within both tolerances. */
+  ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, 41, e2, &err), RTF_OK);
+  ck_assert_double_lt(rtf_sweep_rmse(41, e, e2), 0.01);
+}
+END_TEST
+
+START_TEST(esf_refuses_bad_options) {
+  thin t;
+  rtf_mapper m;
+  rtf_esf_opts o;
+  thin_setup(&t, &m, &o);
+  double pos[1] = {0}, e[1];
+  rtf_error err;
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 0, pos, 1, e, &err), RTF_EINVAL);      /* no disc */
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, -60, 6, pos, 1, e, &err), RTF_EINVAL);    /* disc behind the film */
+  o.object_z_mm = -1;
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 6, pos, 1, e, &err), RTF_EINVAL);      /* object behind the lens */
+  /* A disc that misses the aperture entirely: no ray passes. */
+  thin_setup(&t, &m, &o);
+  t.A = 0.0;
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 6, pos, 1, e, &err), RTF_EINVAL);
+  ck_assert(strstr(err.msg, "no ray passes") != NULL);
+}
+END_TEST
+
+START_TEST(crossings_and_rmse) {
+  /* v = x on [0, 1]: the crossing of level L is L exactly (linear pieces). */
+  double x[11], v[11], w[11];
+  for (int i = 0; i < 11; i++) x[i] = 0.1 * i, v[i] = x[i] * x[i], w[i] = v[i] + 0.5;
+  ck_assert_double_eq_tol(rtf_choose_crossing(11, x, x, 0.25), 0.25, 1e-15);
+  /* On x^2 the chord from (0.7, 0.49) to (0.8, 0.64) crosses 0.5 at 0.7 + 0.1 x 0.01 / 0.15. */
+  ck_assert_double_eq_tol(rtf_choose_crossing(11, x, v, 0.5), 0.7 + 0.1 * 0.01 / 0.15, 1e-12);
+  ck_assert(isnan(rtf_choose_crossing(11, x, v, 2)));
+  ck_assert_double_eq(rtf_choose_crossing(11, x, w, 0.1), 0); /* already above at the start */
+  /* RMSE of a constant offset is the offset; NaN pairs are skipped. */
+  ck_assert_double_eq_tol(rtf_sweep_rmse(11, v, w), 0.5, 1e-15);
+  w[3] = NAN;
+  ck_assert_double_eq_tol(rtf_sweep_rmse(11, v, w), 0.5, 1e-15);
+  double a[1] = {NAN}, b[1] = {1};
+  ck_assert(isnan(rtf_sweep_rmse(1, a, b)));
+}
+END_TEST
+
+START_TEST(job_order) {
+  rtf_sweep_options o;
+  rtf_sweep_options_default(&o);
+  int deg[] = {3, 5};
+  size_t terms[] = {10, 20, 40};
+  const rtf_raypass_method *rp[] = {&rtf_raypass_ellipse, &rtf_raypass_circles};
+  o.degrees = deg;
+  o.ndegrees = 2;
+  o.terms = terms;
+  o.nterms = 3;
+  o.sparse_ols = o.sparse_omp = 1;
+  o.raypass = rp;
+  o.nraypass = 2;
+  rtf_sweep_job *j;
+  size_t n;
+  rtf_error err;
+  ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_OK);
+  /* Per ray-pass: 2 dense, 3 OLS, 3 OMP. */
+  ck_assert_uint_eq(n, 16);
+  char lab[128];
+  rtf_sweep_job_label(&j[0], lab, sizeof lab);
+  ck_assert_str_eq(lab, "dense,3,0,minimalellipse");
+  rtf_sweep_job_label(&j[4], lab, sizeof lab);
+  ck_assert_str_eq(lab, "ols,15,40,minimalellipse");
+  rtf_sweep_job_label(&j[5], lab, sizeof lab);
+  ck_assert_str_eq(lab, "omp,15,10,minimalellipse");
+  rtf_sweep_job_label(&j[8], lab, sizeof lab);
+  ck_assert_str_eq(lab, "dense,3,0,circles");
+  rtf_free(j);
+  o.ndegrees = 0;
+  o.sparse_ols = o.sparse_omp = 0;
+  ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_EINVAL);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("sweep");
+  TCase *tc = tcase_create("sweep");
+  tcase_set_timeout(tc, 60);
+  tcase_add_test(tc, thin_lens_defocus);
+  tcase_add_test(tc, esf_refuses_bad_options);
+  tcase_add_test(tc, crossings_and_rmse);
+  tcase_add_test(tc, job_order);
+  suite_add_tcase(s, tc);
+  return tcheck_run(s);
+}
