@@ -13,9 +13,15 @@ start=$(date +%s)
 echo "raytransfer demo: sweeping dgauss28deg into $out/ (progress below, table at the end)" >&2
 # Quick settings: a 29,505-ray data set (21 field heights x 12 pupil rings),
 # ESF at 500 rays per pixel, the paper's object distances 1 m and 1.2 m.
-"$rtf" sweep dgauss28deg --quick --dense 2,3,5,7,9 --sparse ols,omp --terms 10,20,40 \
-  --raypass minimalellipse --distances 1000,1200 \
-  --render "$srcdir/experiments/scenes/demo.pbrt" -o "$out" >"$out.table.txt" || {
+set -- dgauss28deg --quick --dense 2,3,5,7,9 --sparse ols,omp --terms 10,20,40 \
+  --raypass minimalellipse --distances 1000,1200
+# A folder left by an older demo (other parameters, or an older way of
+# measuring) is started afresh; an interrupted demo of this one resumes.
+if [ -d "$out" ] && ! "$rtf" sweep "$@" -o "$out" --list-jobs >/dev/null 2>"$out.err"; then
+  if grep -q 'other parameters' "$out.err"; then rm -rf "$out"; else cat "$out.err" >&2; exit 1; fi
+fi
+rm -f "$out.err"
+"$rtf" sweep "$@" --render "$srcdir/experiments/scenes/demo.pbrt" -o "$out" >"$out.table.txt" || {
   cat "$out.table.txt"; exit 1; }
 mv "$out.table.txt" "$out/table.txt"
 end=$(date +%s)

@@ -34,8 +34,8 @@
 #define PACKAGE_VERSION "unknown"
 #endif
 
-/* Bump when any measurement of a row changes. */
-#define RTF_SWEEP_MEASURES "2 (ESF by common random numbers over the input-plane disc)"
+/* Bump when any measurement of a row (or its timing line) changes. */
+#define RTF_SWEEP_MEASURES "3 (ESF by common random numbers over the input-plane disc; chunked timing)"
 
 struct rtf_sweep {
   char *dir, *lens_arg, *command, *conf;
@@ -685,29 +685,48 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
 
 /* --- one job ---------------------------------------------------------------- */
 
-typedef void (*batch_fn)(const void *ctx, rtf_sweep *sw, double *ws);
+/* Timing runs the fixed batch in chunks short enough to finish inside one
+ * scheduler time slice, and keeps each chunk's best time over the repeats: on
+ * a shared machine a whole-batch best still carries preemptions, a per-chunk
+ * best rarely does. */
+#define TIMING_CHUNK 1024
 
-static void run_model(const void *ctx, rtf_sweep *sw, double *ws) {
-  rtf_model_apply_batch(ctx, 0, &sw->tin, &sw->tout, sw->tstatus, ws);
+typedef void (*batch_fn)(const void *ctx, const rtf_raybatch *in, rtf_raybatch *out, uint8_t *st,
+                         double *ws);
+
+static void run_model(const void *ctx, const rtf_raybatch *in, rtf_raybatch *out, uint8_t *st, double *ws) {
+  rtf_model_apply_batch(ctx, 0, in, out, st, ws);
 }
 
-static void run_exact(const void *ctx, rtf_sweep *sw, double *ws) {
+static void run_exact(const void *ctx, const rtf_raybatch *in, rtf_raybatch *out, uint8_t *st, double *ws) {
   (void)ws;
-  rtf_tracer_trace_batch(ctx, &sw->tin, &sw->tout, sw->tstatus, NULL);
+  rtf_tracer_trace_batch(ctx, in, out, st, NULL);
 }
 
-/* Best of repeated runs (the least disturbed), ns per ray. */
-static double time_batch(batch_fn f, const void *ctx, rtf_sweep *sw, double *ws) {
-  double best = INFINITY, spent = 0;
-  for (int rep = 0; rep < 3 || spent < sw->o.timing_seconds; rep++) {
-    double t0 = now_s();
-    f(ctx, sw, ws);
-    double dt = now_s() - t0;
-    spent += dt;
-    if (dt < best) best = dt;
-    if (rep > 10000) break;
+static rtf_raybatch sub_batch(const rtf_raybatch *b, size_t at, size_t n) {
+  return (rtf_raybatch){n, b->ox + at, b->oy + at, b->oz + at, b->dx + at, b->dy + at, b->dz + at};
+}
+
+/* ns per ray: the sum over chunks of each chunk's best time. `best` holds
+ * one entry per chunk. */
+static double time_batch(batch_fn f, const void *ctx, rtf_sweep *sw, double *ws, double *best) {
+  size_t T = sw->o.timing_rays, nch = (T + TIMING_CHUNK - 1) / TIMING_CHUNK;
+  for (size_t c = 0; c < nch; c++) best[c] = INFINITY;
+  double spent = 0;
+  for (int rep = 0; (rep < 5 || spent < sw->o.timing_seconds) && rep < 100000; rep++) {
+    for (size_t c = 0; c < nch; c++) {
+      size_t at = c * TIMING_CHUNK, n = T - at < TIMING_CHUNK ? T - at : TIMING_CHUNK;
+      rtf_raybatch in = sub_batch(&sw->tin, at, n), out = sub_batch(&sw->tout, at, n);
+      double t0 = now_s();
+      f(ctx, &in, &out, sw->tstatus + at, ws);
+      double dt = now_s() - t0;
+      spent += dt;
+      if (dt < best[c]) best[c] = dt;
+    }
   }
-  return 1e9 * best / (double)sw->o.timing_rays;
+  double sum = 0;
+  for (size_t c = 0; c < nch; c++) sum += best[c];
+  return 1e9 * sum / (double)T;
 }
 
 static void fmt_num(char *buf, size_t size, double v) {
@@ -769,11 +788,19 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
   r->ri_rmse = st ? NAN : rtf_sweep_rmse(o->ri_heights, buf, sw->ri_ref);
   rtf_free(buf);
 
-  double *ws = rtf_malloc_array(rtf_model_workspace_size(o->timing_rays), sizeof(double));
-  if (!ws) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
-  r->ns_per_ray = time_batch(run_model, m, sw, ws);
-  r->exact_ns_per_ray = time_batch(run_exact, sw->tr_out, sw, ws);
+  double *ws = rtf_malloc_array(rtf_model_workspace_size(TIMING_CHUNK), sizeof(double));
+  double *best = rtf_malloc_array(o->timing_rays / TIMING_CHUNK + 1, sizeof(double));
+  if (!ws || !best) {
+    rtf_free(ws);
+    rtf_free(best);
+    return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  }
+  /* Interleaved, so that both meet the same machine. */
+  r->exact_ns_per_ray = time_batch(run_exact, sw->tr_out, sw, ws, best);
+  r->ns_per_ray = time_batch(run_model, m, sw, ws, best);
+  r->exact_ns_per_ray = fmin(r->exact_ns_per_ray, time_batch(run_exact, sw->tr_out, sw, ws, best));
   rtf_free(ws);
+  rtf_free(best);
   return RTF_OK;
 }
 
@@ -959,9 +986,10 @@ int rtf_sweep_merge(rtf_sweep *sw, size_t *missing, rtf_error *err) {
   csv_comments(sw, o1.fp);
   fprintf(o1.fp, "%s\n", RTF_SWEEP_CSV_HEADER);
   csv_comments(sw, o2.fp);
-  fprintf(o2.fp, "# wall clock, single thread: best of repeated batched runs over %zu rays of the "
-          "data set; the exact trace timed in the same run as each model\n%s\n",
-          sw->o.timing_rays, RTF_SWEEP_TIMINGS_HEADER);
+  fprintf(o2.fp, "# wall clock, single thread: a fixed batch of %zu data-set rays in chunks of %d, "
+          "each chunk's best time over repeats; the exact trace timed before and after each model "
+          "(the better of the two)\n%s\n",
+          sw->o.timing_rays, TIMING_CHUNK, RTF_SWEEP_TIMINGS_HEADER);
   for (size_t i = 0; i < sw->njobs && !st; i++) {
     char *text, *l2;
     if ((st = read_job_file(sw, i, &text, &l2, err))) break;

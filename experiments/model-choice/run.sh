@@ -4,8 +4,12 @@
 # 23.5 x 15.6 mm, 8 um on full frame 36 x 24 mm) on two lenses, tolerance
 # 0.25 px, ESF at 1 m with the film focused there. results/choice.csv: what was
 # chosen, its cost and errors, or how close the best candidate came.
-# MODE quick: 29,505-ray data sets, 1000 rays per pixel, budgets 10,20,40;
-# full: 75,919 rays (31 x 16), 2000 rays per pixel, budgets 5-80.
+# The pupil is sampled on the paper's 30 rings: the minimal ellipses enclose the
+# sampled passing rays, so a coarser grid shrinks them and moves the ESF's 10 %
+# and 90 % points by more than a pixel of these sizes. MODE quick: 11 heights
+# (92,081 rays), 1000 rays per pixel, dense degrees up to 13, budgets 20,40;
+# full: 21 heights (175,791 rays), 2000 rays per pixel, dense up to 15,
+# budgets 10-80.
 # Environment: RTF (the rtf binary), WORK (scratch; default ./work).
 set -e
 mode=${1:-quick}
@@ -15,9 +19,9 @@ work=${WORK:-work}/model-choice-$mode
 res=$here/results
 mkdir -p "$work" "$res"
 if [ "$mode" = quick ]; then
-  opts="--heights 21 --rings 12 --rays-per-pixel 1000 --terms 10,20,40"
+  opts="--heights 11 --rings 30 --rays-per-pixel 1000 --max-dense 13 --terms 20,40"
 else
-  opts=""
+  opts="--heights 21 --rings 30 --rays-per-pixel 2000 --max-dense 15 --terms 10,20,40,60,80"
 fi
 start=$(date +%s)
 out=$res/choice.csv
