@@ -26,9 +26,9 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "command lines and seeds are in the \`#\` lines of each \`results/LENS.sweep.csv\`. Per-lens run"
   echo "times (s): $(grep -v total "$sa/times-$mode.txt" | tr '\n' ';' | sed 's/;$//; s/;/; /g')."
   echo
-  echo "![landing error against operations per ray](speed-accuracy/results/all_lenses_ops.png)"
+  echo "![position error against operations per ray](speed-accuracy/results/all_lenses_ops.png)"
   echo
-  echo "At equal landing-position accuracy (RMS at most 10 um and 1 um on held-out rays): the cheapest"
+  echo "At equal accuracy (output-ray position RMS on held-out rays at most 10 um and 1 um): the cheapest"
   echo "dense and sparse model by operation count, and how much faster the sparse one evaluates (ns per"
   echo "ray, batched, one thread) than the dense one and than the exact trace. Empty cells: no model of"
   echo "that kind in the sweep reached the threshold."
@@ -61,10 +61,10 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   echo "## The model sized to the scene (experiments/model-choice)"
   echo
-  echo "\`rtf choose\` for three sensors on two lenses, tolerance 0.25 px on landing RMS and on the"
+  echo "\`rtf choose\` for three sensors on two lenses, tolerance 0.25 px on the output-ray position RMS and on the"
   echo "10/50/90 % points of the on-axis and off-axis (0.7 of the half-diagonal) ESFs at 1 m. The fits"
   echo "cover only the input-plane heights the sensor's rays reach. \`none\`: no candidate met the"
-  echo "tolerance; the row then gives the best landing RMS and ESF shift any candidate reached."
+  echo "tolerance; the row then gives the best position RMS and ESF shift any candidate reached."
   echo
   csv2md "$mc/choice.csv"
   echo
@@ -73,8 +73,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "## Closing note"
   echo
   grep -v '^#' "$sa/speedups.csv" | awk -F, 'NR > 1 && $2 == 1 && $10 != "" {
-    printf "- %s: at 1 um landing RMS the cheapest sparse model (%s, %s ops) needs %.3gx fewer operations than the cheapest dense one (%s, %s ops) and evaluates %.3gx faster than it and %.3gx faster than the exact trace.\n", $1, $6, $7, $10, $3, $4, $11, $12 }
-    NR > 1 && $2 == 1 && $10 == "" { printf "- %s: at 1 um landing RMS no %s model of this sweep qualifies.\n", $1, ($4 == "" ? "dense" : "sparse") }'
+    printf "- %s: at 1 um position RMS the cheapest sparse model (%s, %s ops) needs %.3gx fewer operations than the cheapest dense one (%s, %s ops) and evaluates %.3gx faster than it and %.3gx faster than the exact trace.\n", $1, $6, $7, $10, $3, $4, $11, $12 }
+    NR > 1 && $2 == 1 && $10 == "" { printf "- %s: at 1 um position RMS no %s model of this sweep qualifies.\n", $1, ($4 == "" ? "dense" : "sparse") }'
   echo "- Relative-illumination RMSE is the same for every polynomial of one sweep: it is set by the"
   echo "  ray-pass function alone (the polynomials do not decide which rays pass)."
   echo "- The 10 % and 90 % ESF points are set by the pupil's margin, that is by the ray-pass function:"

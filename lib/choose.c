@@ -223,7 +223,7 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
   char lab[128];
   rtf_sweep_job_label(&cand->job, lab, sizeof lab);
-  logf_(c, "%s: %zu ops per ray, landing RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.1f s)", lab,
+  logf_(c, "%s: %zu ops per ray, position RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.1f s)", lab,
         cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px, cand->passes ? "meets the tolerance" : "too coarse",
         cand->fit_seconds);
   if (keep) *keep = m;
@@ -342,7 +342,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
       bs = fmin(bs, cand[i].esf_shift_px);
     }
     st = rtf_error_set(err, RTF_ERANGE,
-                       "choose: no model meets %g px on %g um pixels: the best landing RMS was %.3g px, "
+                       "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px, "
                        "the best ESF point shift %.3g px (larger pixels, a looser tolerance or more "
                        "terms would)", o->tolerance_px, o->pixel_um, bp, bs);
   }

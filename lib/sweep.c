@@ -158,6 +158,13 @@ static char *path_join(const char *dir, const char *name) {
   return p;
 }
 
+static char *copy_string(const char *s) {
+  size_t n = strlen(s) + 1;
+  char *p = rtf_malloc(n);
+  if (p) memcpy(p, s, n);
+  return p;
+}
+
 static char *job_path(const rtf_sweep *sw, const char *sub, size_t i, const char *ext) {
   char name[64];
   snprintf(name, sizeof name, "%s/%03zu.%s", sub, i, ext);
@@ -355,9 +362,8 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
   sw->log = log;
   sw->user = user;
   int st = RTF_OK;
-  sw->dir = path_join(dir, ".");
-  sw->lens_arg = path_join(lens, "");
-  if (sw->lens_arg) sw->lens_arg[strlen(sw->lens_arg) - 1] = '\0';
+  sw->dir = copy_string(dir);
+  sw->lens_arg = copy_string(lens);
   sw->degrees = rtf_malloc_array(o->ndegrees + 1, sizeof *sw->degrees);
   sw->terms = rtf_malloc_array(o->nterms + 1, sizeof *sw->terms);
   sw->raypass = rtf_malloc_array(o->nraypass + 1, sizeof *sw->raypass);
@@ -365,7 +371,6 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
     st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
     goto fail;
   }
-  sw->dir[strlen(sw->dir) - 2] = '\0'; /* path_join added "/." */
   for (size_t i = 0; i < o->ndegrees; i++) {
     if (o->degrees[i] < 1 || o->degrees[i] > RTF_POLY_MAX_DEGREE) {
       st = rtf_error_set(err, RTF_EINVAL, "sweep: dense degree %d outside 1..%d", o->degrees[i],
@@ -965,7 +970,12 @@ static int cmp_pt(const void *a, const void *b) {
 
 int rtf_sweep_merge(rtf_sweep *sw, size_t *missing, rtf_error *err) {
   size_t miss = 0;
-  for (size_t i = 0; i < sw->njobs; i++) miss += !rtf_sweep_job_done(sw, i);
+  for (size_t i = 0; i < sw->njobs; i++) {
+    char *p = job_path(sw, "jobs", i, "csv");
+    if (!p) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+    miss += !file_exists(p);
+    rtf_free(p);
+  }
   if (missing) *missing = miss;
   if (miss) return rtf_error_set(err, RTF_EINVAL, "%s: %zu of %zu jobs not run yet", sw->dir, miss, sw->njobs);
   rtf_sweep_row *rows = rtf_malloc_array(sw->njobs, sizeof *rows);
@@ -1149,5 +1159,45 @@ int rtf_sweep_render(const rtf_lens *lens, const rtf_model *model, const char *s
   else *approx = b;
   if (st) rtf_image_free(c);
   else *side = c;
+  return st;
+}
+
+int rtf_sweep_render_noise(const rtf_lens *lens, const char *scene, const rtf_sweep_render_opts *o,
+                           double *rmse, rtf_error *err) {
+  rtf_sweep_render_opts def;
+  if (!o) {
+    rtf_sweep_render_opts_default(&def);
+    o = &def;
+  }
+  rtf_scene *s;
+  int st = rtf_scene_load(scene, &s, err);
+  if (st) return st;
+  double film = o->film_distance_mm;
+  if (isnan(film)) {
+    double focus_mm = s->camera.kind == RTF_SCENE_CAMERA_REALISTIC ? 1000 * s->camera.focus_distance_m : 10000;
+    st = focus_from_film(lens, focus_mm, &film, err);
+  }
+  rtf_tracer *tr = NULL;
+  rtf_image *a = NULL, *b = NULL;
+  if (!st) st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &tr, err);
+  if (!st) {
+    rtf_mapper m;
+    rtf_tracer_mapper(tr, &m);
+    rtf_sweep_render_opts o2 = *o;
+    o2.seed = (o->seed ? o->seed : 1) + 1;
+    if (!(st = render_one(s, &m, film, o, &a, err))) st = render_one(s, &m, film, &o2, &b, err);
+  }
+  if (!st) {
+    double se = 0, sr = 0;
+    for (size_t i = 0; i < 3 * a->width * a->height; i++) {
+      se += (double)(a->px[i] - b->px[i]) * (a->px[i] - b->px[i]);
+      sr += (double)a->px[i] * a->px[i];
+    }
+    *rmse = sr > 0 ? sqrt(se / sr) : NAN;
+  }
+  rtf_image_free(a);
+  rtf_image_free(b);
+  rtf_tracer_free(tr);
+  rtf_scene_free(s);
   return st;
 }

@@ -116,7 +116,7 @@ const char *rtf_sweep_command(const rtf_sweep *sw);
 double rtf_sweep_film_distance(const rtf_sweep *sw);
 /* The data set (owned by the sweep). */
 const rtf_raydata *rtf_sweep_data(const rtf_sweep *sw);
-/* Whether job i has its row on disk. */
+/* Whether job i has its row on disk (0 also when memory runs out). */
 int rtf_sweep_job_done(const rtf_sweep *sw, size_t i);
 
 /* Run job i: fit, judge, time, and write DIR/models/NNN.json and
@@ -159,6 +159,12 @@ void rtf_sweep_render_opts_default(rtf_sweep_render_opts *o);
 int rtf_sweep_render(const rtf_lens *lens, const rtf_model *model, const char *scene,
                      const rtf_sweep_render_opts *o, rtf_image **side, rtf_image **exact,
                      rtf_image **approx, double *rmse, double *film, rtf_error *err);
+
+/* The sampling noise of such a comparison: the scene through the exact lens
+ * twice, with seeds o->seed and o->seed + 1, as a relative RMS difference
+ * (what rtf_sweep_render's *rmse would be for a perfect model). */
+int rtf_sweep_render_noise(const rtf_lens *lens, const char *scene, const rtf_sweep_render_opts *o,
+                           double *rmse, rtf_error *err);
 
 /* The lens of a sweep (owned by it). */
 const rtf_lens *rtf_sweep_lens(const rtf_sweep *sw);

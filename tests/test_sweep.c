@@ -3,8 +3,10 @@
  * closed form, its repeatability, level crossings and RMSE on analytic curves,
  * and the job list's order. */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "rtf.h"
 #include "tcheck.h"
@@ -145,6 +147,59 @@ START_TEST(job_order) {
 }
 END_TEST
 
+static void tiny_options(rtf_sweep_options *o, int *deg) {
+  rtf_sweep_options_default(o);
+  deg[0] = 2;
+  o->degrees = deg;
+  o->ndegrees = 1;
+  o->plan.heights = 4;
+  o->plan.rings = 3;
+  o->rays_per_pixel = 16;
+  o->esf_points = 5;
+  o->ri_heights = 3;
+  o->ri_grid = 8;
+  o->eval_rays = 50;
+  o->timing_rays = 64;
+  o->timing_seconds = 0;
+}
+
+START_TEST(open_and_merge_survive_allocation_failures) {
+  /* A finished one-job sweep, then opening and merging it again with the
+   * N-th allocation failing, for every N until it succeeds: each attempt
+   * must fail cleanly (a status, no crash) and leave the folder usable. */
+  char dir[] = "/tmp/rtf-test-sweep-XXXXXX";
+  ck_assert_ptr_nonnull(mkdtemp(dir));
+  rtf_sweep_options o;
+  int deg[1];
+  tiny_options(&o, deg);
+  rtf_sweep *sw;
+  rtf_error err;
+  ck_assert_msg(rtf_sweep_open(dir, "dgauss28deg", &o, NULL, NULL, &sw, &err) == RTF_OK, "%s", err.msg);
+  ck_assert_msg(rtf_sweep_run_job(sw, 0, NULL, &err) == RTF_OK, "%s", err.msg);
+  ck_assert_int_eq(rtf_sweep_merge(sw, NULL, &err), RTF_OK);
+  rtf_sweep_free(sw);
+  int ok = 0;
+  long k;
+  for (k = 0; k < 20000 && !ok; k++) {
+    rtf_alloc_fail_after(k);
+    int st = rtf_sweep_open(dir, "dgauss28deg", &o, NULL, NULL, &sw, &err);
+    if (st == RTF_OK) {
+      st = rtf_sweep_merge(sw, NULL, &err);
+      rtf_sweep_free(sw);
+    }
+    rtf_alloc_fail_after(-1);
+    if (st == RTF_OK) ok = 1;
+    else ck_assert_msg(st != RTF_EINVAL, "k=%ld: %s", k, err.msg); /* never blamed on the options */
+  }
+  ck_assert_msg(ok, "no success after %ld allocations", k);
+  ck_assert_msg(k > 10, "only %ld allocations: the hook did not bite", k);
+  /* Clean up the folder the sweep made. */
+  char cmd[128];
+  snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+  ck_assert_int_eq(system(cmd), 0);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("sweep");
   TCase *tc = tcase_create("sweep");
@@ -153,6 +208,7 @@ int main(void) {
   tcase_add_test(tc, esf_refuses_bad_options);
   tcase_add_test(tc, crossings_and_rmse);
   tcase_add_test(tc, job_order);
+  tcase_add_test(tc, open_and_merge_survive_allocation_failures);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
 }

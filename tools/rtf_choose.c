@@ -15,7 +15,7 @@ static const char *usage =
     "                  [--distances MM[,MM...]] [--film-distance MM] -o MODEL.json\n\n"
     "Fit only the part of the field a W x H mm sensor covers (its half-diagonal\n"
     "mapped to the input plane) and return the cheapest model, by operation count\n"
-    "per ray, whose errors stay below the tolerance in pixels: landing-position RMS\n"
+    "per ray, whose errors stay below the tolerance in pixels: output-ray position RMS\n"
     "on held-out rays, and the shift of the 10 %, 50 % and 90 % points of on- and\n"
     "off-axis ESFs at each distance. Dense degrees are tried from 1 up, then sparse\n"
     "(OLS) budgets while they are cheaper than the best so far.\n\n"
@@ -157,11 +157,11 @@ int rtf_cmd_choose(int argc, char **argv) {
     rtf_sweep_job_label(&c->job, lab, sizeof lab);
     printf("chose %s (%s): %zu operations per ray, %zu bytes\n", outpath, lab, c->ops_per_ray, c->size_bytes);
     printf("why: on a %g x %g mm sensor of %g um pixels (half-diagonal %.4g mm, fitted up to input height "
-           "%.4g mm, film %.6g mm), its landing-position RMS is %.3g px and its worst 10/50/90 %% ESF point "
+           "%.4g mm, film %.6g mm), its output-ray position RMS (held out) is %.3g px and its worst 10/50/90 %% ESF point "
            "shift %.3g px, both within %g px; nothing cheaper was\n",
            o.sensor_w_mm, o.sensor_h_mm, o.pixel_um, res.half_diagonal_mm, res.max_input_height_mm,
            res.film_distance_mm, c->pos_rms_px, c->esf_shift_px, o.tolerance_px);
-    printf("%-34s %8s %10s %12s %s\n", "candidate (method,degree,terms,raypass)", "ops/ray", "landing_px",
+    printf("%-34s %8s %10s %12s %s\n", "candidate (method,degree,terms,raypass)", "ops/ray", "position_px",
            "esf_shift_px", "verdict");
     for (size_t i = 0; i < res.ncand; i++) {
       const rtf_choose_candidate *k = &res.cand[i];
@@ -174,7 +174,7 @@ int rtf_cmd_choose(int argc, char **argv) {
     for (size_t i = 0; i < res.ncand; i++) {
       char lab[128];
       rtf_sweep_job_label(&res.cand[i].job, lab, sizeof lab);
-      fprintf(stderr, "rtf choose:   %s: %zu ops, landing %.3g px, ESF shift %.3g px\n", lab,
+      fprintf(stderr, "rtf choose:   %s: %zu ops, position %.3g px, ESF shift %.3g px\n", lab,
               res.cand[i].ops_per_ray, res.cand[i].pos_rms_px, res.cand[i].esf_shift_px);
     }
   }

@@ -153,25 +153,25 @@ static int plot(const rtf_sweep *sw, const char *dir) {
           "evaluation cost (exact trace: %.0f ns per ray)'\n"
           "set logscale xy\nset xrange [nsmin / 1.3 : exact * 1.5]\nset xlabel 'ns per ray (batched, one thread)'\n"
           "set arrow 1 from exact, graph 0 to exact, graph 1 nohead dt 2 lc rgb 'black'\n"
-          "set label 1 'exact trace' at exact, graph 0.95 right offset -0.5,0\n"
+          "set label 1 'exact trace' at exact, graph 0.5 rotate by 90 center offset -1,0\n"
           "set ylabel 'ESF RMSE (on axis, first distance)'\n"
           "plot 'plot.csv' u 5:($7*sel('dense')) w p pt 7 t 'dense', "
           "'' u 5:($7*sel('ols')) w p pt 5 t 'sparse OLS', '' u 5:($7*sel('omp')) w p pt 9 t 'sparse OMP', "
           "'< grep ^esf_rmse_1 pareto.csv' u 6:7 w steps lw 2 lc rgb 'black' t 'Pareto front'\n"
-          "set ylabel 'landing-position RMS (um)'\n"
+          "set ylabel 'output-ray position RMS, held out (um)'\n"
           "plot 'plot.csv' u 5:($6*sel('dense')) w p pt 7 t 'dense', "
           "'' u 5:($6*sel('ols')) w p pt 5 t 'sparse OLS', '' u 5:($6*sel('omp')) w p pt 9 t 'sparse OMP', "
           "'< grep ^pos_rms_um pareto.csv' u 6:7 w steps lw 2 lc rgb 'black' t 'Pareto front'\n"
           "unset multiplot\nunset arrow 1\nunset label 1\nunset logscale x\nset autoscale x\n"
           "set output 'error_vs_degree.png'\nset multiplot layout 1,2 title 'dense fits'\n"
-          "set xlabel 'degree'\nset ylabel 'landing-position RMS (um)'\n"
+          "set xlabel 'degree'\nset ylabel 'output-ray position RMS, held out (um)'\n"
           "plot 'plot.csv' u 2:($6*sel('dense')) w lp pt 7 t 'position'\n"
           "set ylabel 'RMSE'\n"
           "plot 'plot.csv' u 2:($7*sel('dense')) w lp pt 7 t 'ESF, distance 1', "
           "'' u 2:($8*sel('dense')) w lp pt 6 t 'ESF, distance 2', '' u 2:($9*sel('dense')) w lp pt 4 t 'relative illumination'\n"
           "unset multiplot\n"
           "set output 'error_vs_terms.png'\nset multiplot layout 1,2 title 'sparse fits'\n"
-          "set xlabel 'term budget per output'\nset ylabel 'landing-position RMS (um)'\n"
+          "set xlabel 'term budget per output'\nset ylabel 'output-ray position RMS, held out (um)'\n"
           "plot 'plot.csv' u 3:($6*sel('ols')) w lp pt 5 t 'OLS', '' u 3:($6*sel('omp')) w lp pt 9 t 'OMP'\n"
           "set ylabel 'ESF RMSE (first distance)'\n"
           "plot 'plot.csv' u 3:($7*sel('ols')) w lp pt 5 t 'OLS', '' u 3:($7*sel('omp')) w lp pt 9 t 'OMP'\n"
@@ -240,9 +240,12 @@ static int render_side(const rtf_sweep *sw, const char *dir, long job, const cha
   snprintf(pb, sizeof pb, "%s/render_rtf.pfm", dir);
   if (!(st = rtf_image_write_png(side, path, scale, err)) && !(st = rtf_image_write_pfm(a, pa, err)))
     st = rtf_image_write_pfm(b, pb, err);
+  double noise = NAN;
+  if (!st) st = rtf_sweep_render_noise(rtf_sweep_lens(sw), scene, &ro, &noise, err);
   if (!st)
     fprintf(stderr, "rtf sweep: %s: exact | %s | 4 x difference (film %.4g mm, relative RMS "
-            "difference %.3g; %s, %s)\n", path, lab, film, rel, pa, pb);
+            "difference %.3g; the exact lens against itself with another seed: %.3g; %s, %s)\n",
+            path, lab, film, rel, noise, pa, pb);
   rtf_image_free(side);
   rtf_image_free(a);
   rtf_image_free(b);

@@ -27,8 +27,8 @@ start=$(date +%s)
 out=$res/choice.csv
 {
   echo "# raytransfer model-choice experiment, mode $mode: rtf choose LENS --sensor-mm W,H --pixel-um P --tolerance 0.25 --distances 1000 $opts"
-  echo "# seed 1; chosen = cheapest model (operations per ray) with landing RMS and 10/50/90 % ESF point shifts (on axis and at 0.7 of the half-diagonal) <= 0.25 px"
-  echo "lens,sensor_mm,pixel_um,chosen,ops_per_ray,landing_px,esf_shift_px,candidates,seconds"
+  echo "# seed 1; chosen = cheapest model (operations per ray) with output-ray position RMS (held out) and 10/50/90 % ESF point shifts (on axis and at 0.7 of the half-diagonal) <= 0.25 px"
+  echo "lens,sensor_w_mm,sensor_h_mm,pixel_um,chosen,ops_per_ray,position_px,esf_shift_px,candidates,seconds"
 } >"$out"
 for lens in dgauss28deg tessar; do
   for sensor in "6.4,4.8 1.0" "23.5,15.6 4" "36,24 8"; do
@@ -44,7 +44,7 @@ for lens in dgauss28deg tessar; do
       ncand=$(grep -c -e ' chosen$' -e ' too coarse$' -e ' meets, dearer$' "$work/out.txt")
     elif grep -q 'no model meets' "$work/err.txt"; then
       label="none"; ops=""
-      lp=$(sed -n 's/.*best landing RMS was \([^ ]*\) px.*/\1/p' "$work/err.txt")
+      lp=$(sed -n 's/.*best [a-z]* RMS was \([^ ]*\) px.*/\1/p' "$work/err.txt")
       es=$(sed -n 's/.*best ESF point shift \([^ ]*\) px.*/\1/p' "$work/err.txt")
       ncand=$(grep -c '^rtf choose:   ' "$work/err.txt")
     else

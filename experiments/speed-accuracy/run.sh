@@ -2,7 +2,7 @@
 # speed-accuracy/run.sh MODE: dense against sparse for the six paper lenses.
 # One `rtf sweep` per lens at the paper's ESF distances and film distance
 # (Fig. 10), then results/: each lens's sweep.csv, timings.csv, pareto.csv and
-# chart, speedups.csv (at equal landing accuracy: the cheapest dense and sparse
+# chart, speedups.csv (at equal position accuracy: the cheapest dense and sparse
 # models, their cost against each other and against the exact trace) and the
 # all-lens chart of error against operation count. MODE quick: 29,505-ray data
 # sets, 500 rays per pixel, few budgets; full: 117,211-ray data sets, 2000 rays
@@ -40,11 +40,11 @@ tessar 1267.384,2000 100
 wideangle200deg 3000,100 2.010
 LENSES
 
-# At equal accuracy: for each landing-position threshold, the cheapest dense
+# At equal accuracy: for each position-RMS threshold, the cheapest dense
 # and the cheapest sparse model (by operation count) that reach it.
 {
   echo "# raytransfer speed-accuracy experiment, mode $mode; sweep options: $opts"
-  echo "# cheapest models (by operations per ray) with landing-position RMS <= threshold; ns per ray"
+  echo "# cheapest models (by operations per ray) with output-ray position RMS (held out) <= threshold; ns per ray"
   echo "# from timings.csv (batched, one thread); exact_ns the mean of the exact trace timed beside every model"
   echo "lens,threshold_um,dense,dense_ops,dense_ns,sparse,sparse_ops,sparse_ns,exact_ns,ops_dense_over_sparse,ns_dense_over_sparse,ns_exact_over_sparse"
   for lens in dgauss28deg inversetelephoto petzval cooke40deg tessar wideangle200deg; do
