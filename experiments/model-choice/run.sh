@@ -7,7 +7,7 @@
 # The pupil is sampled on the paper's 30 rings: the minimal ellipses enclose the
 # sampled passing rays, so a coarser grid shrinks them and moves the ESF's 10 %
 # and 90 % points by more than a pixel of these sizes. MODE quick: 11 heights
-# (92,081 rays), 1000 rays per pixel, dense degrees up to 13, budgets 20,40;
+# (92,081 rays), 1000 rays per pixel, dense degrees up to 15, budgets 20,40,80;
 # full: 21 heights (175,791 rays), 2000 rays per pixel, dense up to 15,
 # budgets 10-80.
 # Environment: RTF (the rtf binary), WORK (scratch; default ./work).
@@ -19,7 +19,7 @@ work=${WORK:-work}/model-choice-$mode
 res=$here/results
 mkdir -p "$work" "$res"
 if [ "$mode" = quick ]; then
-  opts="--heights 11 --rings 30 --rays-per-pixel 1000 --max-dense 13 --terms 20,40"
+  opts="--heights 11 --rings 30 --rays-per-pixel 1000 --max-dense 15 --terms 20,40,80"
 else
   opts="--heights 21 --rings 30 --rays-per-pixel 2000 --max-dense 15 --terms 10,20,40,60,80"
 fi
@@ -38,7 +38,8 @@ for lens in dgauss28deg tessar; do
     # shellcheck disable=SC2086
     if "$rtf" choose "$lens" --sensor-mm "$1" --pixel-um "$2" --tolerance 0.25 --distances 1000 $opts \
         -o "$work/$lens-$2um.json" >"$work/out.txt" 2>"$work/err.txt"; then
-      label=$(sed -n 's/^chose .*(\(.*\)): .*/\1/p' "$work/out.txt" | cut -d, -f1,3 | tr , ' ')
+      label=$(sed -n 's/^chose .*(\(.*\)): .*/\1/p' "$work/out.txt" |
+        awk -F, '{ if ($1 == "dense") print "dense degree " $2; else print $1 " " $3 " terms" }')
       row=$(grep ' chosen$' "$work/out.txt")
       ops=$(echo "$row" | awk '{print $2}'); lp=$(echo "$row" | awk '{print $3}'); es=$(echo "$row" | awk '{print $4}')
       ncand=$(grep -c -e ' chosen$' -e ' too coarse$' -e ' meets, dearer$' "$work/out.txt")

@@ -48,7 +48,7 @@ LENSES
   echo "# from timings.csv (batched, one thread); exact_ns the mean of the exact trace timed beside every model"
   echo "lens,threshold_um,dense,dense_ops,dense_ns,sparse,sparse_ops,sparse_ns,exact_ns,ops_dense_over_sparse,ns_dense_over_sparse,ns_exact_over_sparse"
   for lens in dgauss28deg inversetelephoto petzval cooke40deg tessar wideangle200deg; do
-    for thr in 10 1; do
+    for thr in 100 10 1; do
       grep -v '^#' "$res/$lens.sweep.csv" | tail -n +2 >"$work/s.txt"
       grep -v '^#' "$res/$lens.timings.csv" | tail -n +2 | cut -d, -f5,6 >"$work/t.txt"
       paste -d, "$work/s.txt" "$work/t.txt" | awk -F, -v lens="$lens" -v thr="$thr" '
