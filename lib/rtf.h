@@ -24,7 +24,7 @@
 #include "camera.h"
 #include "render.h"
 #include "esf.h"
-
-#endif
 #include "sweep.h"
 #include "choose.h"
+
+#endif

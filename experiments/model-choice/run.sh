@@ -8,8 +8,7 @@
 # sampled passing rays, so a coarser grid shrinks them and moves the ESF's 10 %
 # and 90 % points by more than a pixel of these sizes. MODE quick: 11 heights
 # (92,081 rays), 1000 rays per pixel, dense degrees up to 15, budgets 20,40,80;
-# full: 21 heights (175,791 rays), 2000 rays per pixel, dense up to 15,
-# budgets 10-80.
+# full: the same data set, 2000 rays per pixel, dense up to 15, budgets 10-80.
 # Environment: RTF (the rtf binary), WORK (scratch; default ./work).
 set -e
 mode=${1:-quick}
@@ -21,7 +20,7 @@ mkdir -p "$work" "$res"
 if [ "$mode" = quick ]; then
   opts="--heights 11 --rings 30 --rays-per-pixel 1000 --max-dense 15 --terms 20,40,80"
 else
-  opts="--heights 21 --rings 30 --rays-per-pixel 2000 --max-dense 15 --terms 10,20,40,60,80"
+  opts="--heights 11 --rings 30 --rays-per-pixel 2000 --max-dense 15 --terms 10,20,40,80"
 fi
 start=$(date +%s)
 out=$res/choice.csv

@@ -13,7 +13,7 @@ rtf=${RTF:-rtf}
 work=${WORK:-work}/raypass-$mode
 res=$here/results
 mkdir -p "$work" "$res"
-if [ "$mode" = quick ]; then opts="--quick --dense 9"; else opts="--heights 31 --rings 20 --dense 11"; fi
+if [ "$mode" = quick ]; then opts="--quick --dense 9"; else opts="--heights 25 --rings 16 --dense 11"; fi
 start=$(date +%s)
 out=$res/raypass.csv
 {
