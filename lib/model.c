@@ -641,3 +641,52 @@ size_t rtf_model_size_bytes(const rtf_model *m) {
 }
 
 size_t rtf_model_ops_per_ray(const rtf_model *m, size_t wi) { return rtf_polyeval_ops(m->wl[wi].ev); }
+
+/* Coefficient of y^a dx^b dy^c in p (0 if absent). */
+static double coef(const rtf_poly *p, int a, int b, int c) {
+  long i = rtf_terms_find(&p->terms, a, b, c);
+  return i < 0 ? 0 : p->coeff[i];
+}
+
+int rtf_model_paraxial(const rtf_model *m, size_t wi, double abcd[4], rtf_error *err) {
+  const rtf_model_wl *w = &m->wl[wi];
+  const rtf_poly *py = &w->poly[RTF_OUT_Y], *pdy = &w->poly[RTF_OUT_DY];
+  abcd[0] = coef(py, 1, 0, 0);
+  abcd[1] = coef(py, 0, 0, 1);
+  abcd[2] = coef(pdy, 1, 0, 0);
+  abcd[3] = coef(pdy, 0, 0, 1);
+  if (abcd[0] == 0 && abcd[1] == 0)
+    return rtf_error_set(err, RTF_EINVAL, "model %s: out y has no linear term: no paraxial matrix",
+                         m->name);
+  if (abcd[2] == 0 && abcd[3] == 0)
+    return rtf_error_set(err, RTF_EINVAL, "model %s: out dy has no linear term: no paraxial matrix",
+                         m->name);
+  return RTF_OK;
+}
+
+int rtf_model_focus(const rtf_model *m, size_t wi, double o, double *film, rtf_error *err) {
+  double M[4];
+  int st = rtf_model_paraxial(m, wi, M, err);
+  if (st) return st;
+  if (!(o > 0)) return rtf_error_set(err, RTF_EINVAL, "object distance %g mm must be positive", o);
+  /* An axial film point at distance L behind the input plane sends (L u, u)
+   * there; the object point s in front of the output plane is reached when
+   * y + s u' = 0 on the output side: L = -(B + D s) / (A + C s). */
+  double num, den;
+  if (isinf(o)) {
+    num = M[3];
+    den = M[2];
+  } else {
+    double s = o - m->planeoffsetoutput;
+    num = M[1] + M[3] * s;
+    den = M[0] + M[2] * s;
+  }
+  if (den == 0)
+    return rtf_error_set(err, RTF_ERANGE, "model %s: an object at %g mm images at infinity",
+                         m->name, o);
+  double f = -num / den + m->planeoffsetinput;
+  if (!(f > 0))
+    return rtf_error_set(err, RTF_ERANGE, "model %s: an object at %g mm has a virtual image", m->name, o);
+  *film = f;
+  return RTF_OK;
+}

@@ -111,6 +111,19 @@ typedef struct rtf_model_mapper_ctx {
 } rtf_model_mapper_ctx;
 void rtf_model_mapper(const rtf_model_mapper_ctx *ctx, rtf_mapper *m);
 
+/* The model's own paraxial matrix, from the linear terms of its polynomials:
+ * (y, u) on the input plane to (y, u) on the output plane, u the direction
+ * component (the sine of the angle; equal to it near the axis). Row major
+ * A B C D. Errors: RTF_EINVAL when out y or out dy has no linear term in y or
+ * dy (a model that cannot say where it focuses). */
+int rtf_model_paraxial(const rtf_model *model, size_t wl, double abcd[4], rtf_error *err);
+/* Film distance (film to the sensor-side vertex, mm) that focuses an object
+ * `object_distance_mm` in front of the scene-side vertex (INFINITY allowed),
+ * from rtf_model_paraxial alone: what a user of a black-box model can know.
+ * Errors: as rtf_model_paraxial; RTF_ERANGE for a virtual image. */
+int rtf_model_focus(const rtf_model *model, size_t wl, double object_distance_mm,
+                    double *film_distance_mm, rtf_error *err);
+
 /* Terms per output summed over wavelengths, and bytes of coefficients and
  * exponents (what a renderer holds) plus the ray-pass parameters. */
 size_t rtf_model_size_bytes(const rtf_model *model);

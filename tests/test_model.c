@@ -116,6 +116,22 @@ START_TEST(apply_is_rotation_invariant) {
 }
 END_TEST
 
+START_TEST(paraxial_focus_from_the_model_alone) {
+  /* The Double Gauss file's linear terms against the prescription: the paper
+   * puts the film 67.768 mm behind the lens for an object at 1 m. The file
+   * was fitted over the whole field, so its linear terms are not exactly the
+   * paraxial ones: 0.05 mm (0.07 %) is what such a fit can hold. */
+  rtf_model *m = load_ref(refs[0]);
+  double film;
+  rtf_error e;
+  ck_assert_int_eq(rtf_model_focus(m, 0, 1000, &film, &e), RTF_OK);
+  ck_assert_double_eq_tol(film, 67.768, 0.05);
+  ck_assert_int_eq(rtf_model_focus(m, 0, INFINITY, &film, &e), RTF_OK);
+  ck_assert_double_eq_tol(film, 57.523, 0.05);
+  rtf_model_free(m);
+}
+END_TEST
+
 START_TEST(batch_equals_scalar) {
   rtf_model *m = load_ref(refs[_i]);
   enum { N = 300 };
@@ -278,6 +294,7 @@ int main(void) {
   tcase_add_loop_test(tc, reference_files_round_trip, 0, 2);
   tcase_add_loop_test(tc, reference_files_against_exact_lens, 0, 2);
   tcase_add_test(tc, apply_is_rotation_invariant);
+  tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, missing_metadata_named);
