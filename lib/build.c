@@ -2,6 +2,7 @@
  * the domain recorded in the model is the box the passing samples span. */
 #include "build.h"
 #include "alloc.h"
+#include "refine.h"
 
 #include <math.h>
 #include <string.h>
@@ -218,6 +219,31 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
   return st;
 }
 
+/* Image-space refinement of wavelength wi on the data set's rays; held-out
+ * field heights (every holdout_every-th, or every 5th) judge it. */
+static int refine(rtf_model *m, size_t wi, const rtf_raydata *rd, const rtf_build_options *o,
+                  rtf_build_report *rep, rtf_error *err) {
+  rtf_samples all, train = {0}, held = {0};
+  size_t *h;
+  int st = rtf_build_samples(rd, 0, &all, &h, err);
+  if (st) return st;
+  st = split(&all, h, o->holdout_every ? o->holdout_every : 5, RTF_OUTMASK_PLANE, &train, &held, err);
+  rtf_refine_report rr;
+  rtf_refine_options ro = {.distances = o->refine_distances, .ndistances = o->nrefine};
+  if (!st) st = rtf_refine_model(m, wi, &train, held.n ? &held : NULL, &ro, &rr, err);
+  if (!st && wi == 0 && rep) {
+    rep->refine_before_um = rr.before_um;
+    rep->refine_after_um = rr.after_um;
+    rep->refine_heldout_before_um = rr.heldout_before_um;
+    rep->refine_heldout_after_um = rr.heldout_after_um;
+  }
+  rtf_samples_free(&all);
+  rtf_samples_free(&train);
+  rtf_samples_free(&held);
+  rtf_free(h);
+  return st;
+}
+
 static json_t *jnum_array(const double *v, size_t n) {
   json_t *a = json_array();
   for (size_t i = 0; i < n; i++) json_array_append_new(a, json_real(v[i]));
@@ -277,6 +303,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
     if (!st && opt->raypass) st = raypass_fit(sets[i], opt, &rp, err);
     if (!st) st = rtf_model_add_wavelength(m, sets[i]->wavelength_nm, present, polys, rp, err);
     else rtf_raypass_free(rp);
+    if (!st && opt->nrefine) st = refine(m, i, sets[i], opt, rep, err);
     for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&polys[k]);
     if (!st) {
       dom[0] = fmax(dom[0], box[0]);
@@ -321,6 +348,15 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
     json_object_set_new(fj, "terms", nt);
     json_object_set_new(fj, "train_rms", tr);
     json_object_set_new(fj, "cond_max", json_real(rep->cond_max));
+    if (opt->nrefine) {
+      json_t *rj = json_object();
+      json_object_set_new(rj, "distances_mm", jnum_array(opt->refine_distances, opt->nrefine));
+      json_object_set_new(rj, "landing_rms_um_before", json_real(rep->refine_before_um));
+      json_object_set_new(rj, "landing_rms_um_after", json_real(rep->refine_after_um));
+      json_object_set_new(rj, "heldout_landing_rms_um_before", json_real(rep->refine_heldout_before_um));
+      json_object_set_new(rj, "heldout_landing_rms_um_after", json_real(rep->refine_heldout_after_um));
+      json_object_set_new(fj, "refine", rj);
+    }
   }
   json_object_set_new(dj, "max_height_mm", json_real(dom[0]));
   json_object_set_new(dj, "dx", jnum_array(dom + 1, 2));

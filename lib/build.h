@@ -41,6 +41,10 @@ typedef struct rtf_build_options {
   double raypass_distance;  /* ray-pass plane from the input plane, mm (default 17) */
   int fit_z;             /* also fit out z and dz (output sphere or surface);
                             default: when the data set's output is not a plane */
+  /* Image-space refinement with Ceres after the fit (refine.h): object
+   * distances (mm from the scene-side vertex), 0 of them: none. */
+  double refine_distances[8];
+  size_t nrefine;
   rtf_build_step_fn on_step;
   void *user;
 } rtf_build_options;
@@ -53,6 +57,9 @@ typedef struct rtf_build_report {
   double train_rms[RTF_OUT_COUNT];  /* of the first wavelength, output units */
   double cond_max;                  /* largest condition estimate solved */
   double seconds;                   /* wall-clock time of the fit */
+  /* Refinement (first wavelength): RMS landing error at the refine distances
+   * before and after, on training and held-out field heights, um. */
+  double refine_before_um, refine_after_um, refine_heldout_before_um, refine_heldout_after_um;
 } rtf_build_report;
 
 /* Rotate a data set's passing rays to +y and gather them as fit samples

@@ -95,6 +95,32 @@ static int wl_check(const rtf_model *m, const rtf_model_wl *w, const char *where
   return RTF_OK;
 }
 
+int rtf_model_set_poly(rtf_model *m, size_t wi, int k, const rtf_poly *poly, rtf_error *err) {
+  rtf_model_wl *w = &m->wl[wi];
+  rtf_poly copy;
+  int st = rtf_poly_init(&copy, &poly->terms, poly->coeff, err);
+  if (st) return st;
+  rtf_poly old = w->poly[k];
+  rtf_polyeval *oldev = w->ev;
+  w->poly[k] = copy;
+  w->ev = NULL;
+  int was = w->present[k];
+  w->present[k] = 1;
+  if ((st = wl_build(w, err))) {
+    rtf_poly_free(&w->poly[k]);
+    w->poly[k] = old;
+    w->present[k] = was;
+    w->ev = oldev;
+    wl_build(w, NULL); /* restores the slots of the old evaluator */
+    rtf_polyeval_free(w->ev);
+    w->ev = oldev;
+    return st;
+  }
+  rtf_poly_free(&old);
+  rtf_polyeval_free(oldev);
+  return RTF_OK;
+}
+
 int rtf_model_add_wavelength(rtf_model *m, double nm, const int *present, const rtf_poly *polys,
                              rtf_raypass *rp, rtf_error *err) {
   rtf_model_wl w;

@@ -77,6 +77,11 @@ int rtf_model_new(const char *name, double thickness, double planeoffsetinput,
 int rtf_model_add_wavelength(rtf_model *model, double wavelength_nm, const int *present,
                              const rtf_poly *polys, rtf_raypass *raypass, rtf_error *err);
 void rtf_model_free(rtf_model *model);
+/* Replace the polynomial of one output at wavelength wl (copied) and rebuild
+ * its evaluator; for refinement while a model is still being built, never on
+ * a model other threads use. Errors: RTF_ENOMEM (the model is unchanged). */
+int rtf_model_set_poly(rtf_model *model, size_t wl, int output, const rtf_poly *poly,
+                       rtf_error *err);
 
 /* Index of the wavelength nearest to `nm` (0 for a single-wavelength model). */
 size_t rtf_model_wavelength_index(const rtf_model *model, double nm);

@@ -237,6 +237,32 @@ START_TEST(fit_dense_and_sparse_from_data) {
 }
 END_TEST
 
+START_TEST(refine_lowers_landing_error) {
+  /* A degree-5 fit leaves microns of landing error at 1 m; refining the same
+   * terms against landing points there must lower it on field heights the
+   * refinement did not see, and never raise the training objective. */
+  rtf_raydata *rd = small_set("dgauss28deg", 21, 10);
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  o.degree = 5;
+  o.refine_distances[0] = 1000;
+  o.nrefine = 1;
+  const rtf_raydata *sets[1] = {rd};
+  rtf_model *m;
+  rtf_build_report rep;
+  rtf_error e;
+  ck_assert_msg(rtf_build_model(sets, 1, &o, &m, &rep, &e) == RTF_OK, "%s", e.msg);
+  ck_assert(rep.refine_after_um <= rep.refine_before_um);
+  ck_assert_msg(rep.refine_heldout_after_um < rep.refine_heldout_before_um, "%g -> %g",
+                rep.refine_heldout_before_um, rep.refine_heldout_after_um);
+  ck_assert(rep.refine_before_um > 1); /* degree 5 really leaves something to gain */
+  /* Only coefficients change: the term sets are the fit's. */
+  ck_assert_uint_eq(m->wl[0].poly[RTF_OUT_X].terms.n, 14);
+  rtf_model_free(m);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
 START_TEST(missing_metadata_named) {
   rtf_raydata *rd = small_set("cooke40deg", 5, 4);
   rd->thickness_mm = NAN;
@@ -297,6 +323,7 @@ int main(void) {
   tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
+  tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, missing_metadata_named);
   tcase_add_loop_test(tc, bad_files_named, 0, (int)(sizeof bad / sizeof bad[0]));
   suite_add_tcase(s, tc);

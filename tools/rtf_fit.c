@@ -25,6 +25,9 @@ static const char *usage =
     "                       field heights stops improving\n"
     "  --holdout-every K    hold out every K-th field height in sparse selection\n"
     "                       (default 5; 0 = none)\n"
+    "  --refine MM,...      after the fit, polish the coefficients with Ceres so that\n"
+    "                       rays land right on planes at these object distances (from\n"
+    "                       the scene-side vertex); reports the gain on held-out heights\n"
     "  --no-parity          use every monomial, not only those the lens's\n"
     "                       symmetries allow\n"
     "  --basis monomial|legendre   basis of a dense fit (default monomial)\n"
@@ -87,6 +90,14 @@ int rtf_cmd_fit(int argc, char **argv) {
       if (!VAL("--holdout-every") || cli_ulong(cmd, "--holdout-every", v, 0, 1000000, &u)) return 2;
       if (u == 1) return cli_usage_error(cmd, "--holdout-every 1 would hold out every height");
       o.holdout_every = u;
+    } else if (cli_is(a, "--refine")) {
+      if (!VAL("--refine")) return 2;
+      size_t nd;
+      if (cli_doubles(cmd, "--refine", v, o.refine_distances, 8, &nd)) return 2;
+      for (size_t k = 0; k < nd; k++)
+        if (!(o.refine_distances[k] > 0))
+          return cli_usage_error(cmd, "--refine: distance %g must be positive", o.refine_distances[k]);
+      o.nrefine = nd;
     } else if (!strcmp(a, "--no-parity")) {
       o.parity = 0;
     } else if (cli_is(a, "--basis")) {
@@ -194,6 +205,10 @@ int rtf_cmd_fit(int argc, char **argv) {
       if (m->wl[0].present[k]) fprintf(stderr, " %s %zu", rtf_output_name(k), rep.nterms[k]);
     fprintf(stderr, "; train RMS x %.3g um, y %.3g um; condition <= %.3g\n",
             1e3 * rep.train_rms[RTF_OUT_X], 1e3 * rep.train_rms[RTF_OUT_Y], rep.cond_max);
+    if (o.nrefine)
+      fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
+              "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,
+              rep.refine_heldout_before_um, rep.refine_heldout_after_um);
   }
   rtf_model_free(m);
 done:
