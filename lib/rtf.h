@@ -19,6 +19,7 @@
 #include "model.h"
 #include "build.h"
 #include "evaluate.h"
+#include "refine.h"
 #include "image.h"
 #include "scene.h"
 #include "camera.h"
