@@ -64,6 +64,36 @@ static double time_exact(const rtf_tracer *tr, rayset *r, int reps) {
   return best;
 }
 
+typedef struct pathctx {
+  const rtf_lens *L;
+  rayset *r;
+  int reps;
+  double exact_ns;
+  const char *name;
+  int degree;
+  double dense8_err, dense8_ns;
+  double *best_ratio;
+} pathctx;
+
+static int on_budget(void *user, size_t budget, const rtf_model *m, const rtf_build_report *rep) {
+  pathctx *pc = user;
+  rtf_eval_result er;
+  rtf_error e;
+  if (rtf_eval_lens(m, pc->L, NULL, &er, &e)) {
+    fprintf(stderr, "bench/eval: %s\n", e.msg);
+    return 1;
+  }
+  double ns = time_model(m, pc->r, pc->reps);
+  double dis = 100.0 * (double)(er.fp + er.fn) / (double)er.rays;
+  printf("%-10s %6d %6zu %8zu %9.4f %9.5f %10.2f %9.1f %9.2f %8.1f\n", pc->name, pc->degree, budget,
+         rtf_model_ops_per_ray(m, 0), er.position_um.rms, er.direction_mrad.rms, dis, ns,
+         pc->exact_ns / ns, rep->seconds);
+  fflush(stdout);
+  if (er.position_um.rms <= pc->dense8_err && !(pc->dense8_ns / ns <= *pc->best_ratio))
+    *pc->best_ratio = pc->dense8_ns / ns;
+  return 0;
+}
+
 int main(int argc, char **argv) {
   const char *lensname = "dgauss28deg";
   int quick = 0;
@@ -121,16 +151,10 @@ int main(int argc, char **argv) {
     size_t terms;
   } jobs[64];
   size_t nj = 0;
-  int dmax = quick ? 10 : 16;
-  for (int d = 4; d <= dmax; d += quick ? 3 : 2) jobs[nj++] = (typeof(jobs[0])){RTF_BUILD_DENSE, 0, d, 0};
-  for (int d = 4; d <= dmax; d += quick ? 3 : 2) jobs[nj++] = (typeof(jobs[0])){RTF_BUILD_DENSE, 1, d, 0};
-  static const size_t budgets[] = {10, 20, 30, 45, 60, 90, 130, 200};
-  for (int meth = 0; meth < 2; meth++)
-    for (size_t b = 0; b < sizeof budgets / sizeof *budgets; b++)
-      if (!quick || budgets[b] <= 60)
-        jobs[nj++] = (typeof(jobs[0])){meth ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS, 1,
-                                       quick ? 11 : 15, budgets[b]};
-  double dense8_ns = NAN, dense8_err = NAN, best_ratio = NAN;
+  int dmax = quick ? 8 : 16;
+  for (int d = 4; d <= dmax; d += quick ? 4 : 2) jobs[nj++] = (typeof(jobs[0])){RTF_BUILD_DENSE, 0, d, 0};
+  for (int d = 4; d <= dmax; d += quick ? 4 : 2) jobs[nj++] = (typeof(jobs[0])){RTF_BUILD_DENSE, 1, d, 0};
+  double dense8_ns = NAN, dense8_err = NAN, best_ratio = NAN, dense8_rms[RTF_OUT_COUNT] = {0};
   const rtf_raydata *sets[1] = {rd};
   for (size_t j = 0; j < nj; j++) {
     rtf_build_options o;
@@ -164,10 +188,44 @@ int main(int argc, char **argv) {
     if (jobs[j].m == RTF_BUILD_DENSE && !jobs[j].parity && jobs[j].deg == 8) {
       dense8_ns = ns;
       dense8_err = er.position_um.rms;
+      memcpy(dense8_rms, rep.train_rms, sizeof dense8_rms);
     }
-    if (jobs[j].m != RTF_BUILD_DENSE && er.position_um.rms <= dense8_err &&
-        !(dense8_ns / ns <= best_ratio))
-      best_ratio = dense8_ns / ns;
+    rtf_model_free(m);
+  }
+  /* Sparse: one greedy path per method gives every budget. */
+  static const size_t budgets[] = {10, 15, 20, 25, 30, 35, 40, 45, 50, 60, 75, 90, 110, 130, 160, 200};
+  size_t nbud = quick ? 9 : sizeof budgets / sizeof *budgets;
+  for (int meth = 0; meth < 2; meth++) {
+    rtf_build_options o;
+    rtf_build_options_default(&o);
+    o.method = meth ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
+    o.max_degree = quick ? 11 : 15;
+    pathctx pc = {L, &r, reps, exact_ns, meth ? "omp" : "ols", o.max_degree, dense8_err, dense8_ns,
+                  &best_ratio};
+    if (rtf_build_sparse_path(rd, &o, budgets, nbud, on_budget, &pc, &e))
+      fprintf(stderr, "bench/eval: %s: %s\n", pc.name, e.msg);
+  }
+  /* Matched accuracy: each output gets the terms it needs to reach the
+   * training RMS dense degree 8 reaches on it, no more. */
+  for (int meth = 0; meth < 2 && !isnan(dense8_err); meth++) {
+    rtf_build_options o;
+    rtf_build_options_default(&o);
+    o.method = meth ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
+    o.max_degree = quick ? 11 : 15;
+    o.terms = 200;
+    o.holdout_every = 0;
+    memcpy(o.tol_out, dense8_rms, sizeof o.tol_out);
+    rtf_model *m;
+    rtf_build_report rep;
+    if (rtf_build_model(sets, 1, &o, &m, &rep, &e)) {
+      fprintf(stderr, "bench/eval: %s\n", e.msg);
+      continue;
+    }
+    pathctx pc = {L, &r, reps, exact_ns, meth ? "omp-match" : "ols-match", o.max_degree, dense8_err,
+                  dense8_ns, &best_ratio};
+    on_budget(&pc, m->wl[0].poly[RTF_OUT_Y].terms.n, m, &rep);
+    printf("#   %s terms: x %zu y %zu dx %zu dy %zu\n", pc.name, rep.nterms[RTF_OUT_X],
+           rep.nterms[RTF_OUT_Y], rep.nterms[RTF_OUT_DX], rep.nterms[RTF_OUT_DY]);
     rtf_model_free(m);
   }
   printf("# dense degree 8 (full, 165 terms per output): %.4f um at %.1f ns/ray\n", dense8_err,

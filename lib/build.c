@@ -189,7 +189,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
       st = o->parity ? rtf_terms_parity(o->max_degree, k, &dict, err)
                      : rtf_terms_full(o->max_degree, &dict, err);
       if (st) break;
-      rtf_select_options so = {.max_terms = o->terms, .tol = o->tol};
+      rtf_select_options so = {.max_terms = o->terms, .tol = o->tol_out[k] > 0 ? o->tol_out[k] : o->tol};
       rtf_selector *sel = NULL;
       st = rtf_select_init(sm, &mt, held.n ? &mh : NULL, &dict, k, &so, &sel, err);
       while (!st) {
@@ -376,4 +376,158 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   if (rep) rep->seconds = secs;
   *mp = m;
   return RTF_OK;
+}
+
+/* A copy of a ray-pass function, through its JSON form (exact: 17 digits). */
+static int raypass_copy(const rtf_raypass *rp, rtf_raypass **out, rtf_error *err) {
+  json_t *j;
+  *out = NULL;
+  if (!rp) return RTF_OK;
+  int st = rtf_raypass_to_json(rp, &j, err);
+  if (st) return st;
+  st = rtf_raypass_from_json(j, out, err);
+  json_decref(j);
+  return st;
+}
+
+int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
+                          const size_t *budgets, size_t nb, rtf_build_path_fn fn, void *user,
+                          rtf_error *err) {
+  if (!opt || opt->method == RTF_BUILD_DENSE)
+    return rtf_error_set(err, RTF_EINVAL, "sparse path: the method must be ols or omp");
+  if (nb == 0) return rtf_error_set(err, RTF_EINVAL, "sparse path: no budget");
+  for (size_t i = 0; i < nb; i++)
+    if (budgets[i] < 1 || (i && budgets[i] <= budgets[i - 1]))
+      return rtf_error_set(err, RTF_EINVAL, "sparse path: budgets must increase from 1");
+  if (isnan(rd->thickness_mm) || isnan(rd->planeoffsetinput_mm) || isnan(rd->planeoffsetoutput_mm) ||
+      isnan(rd->wavelength_nm))
+    return rtf_error_set(err, RTF_EINVAL, "sparse path: the data set lacks thickness, plane offsets or wavelength");
+  struct timespec t0;
+  clock_gettime(CLOCK_MONOTONIC, &t0);
+  const int with_z = opt->fit_z >= 0 ? opt->fit_z : rd->output != RTF_RAYDATA_PLANE;
+  const rtf_select_method *sm = opt->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
+  rtf_samples raw, m = {0};
+  int st = rtf_build_samples(rd, with_z, &raw, NULL, err);
+  if (st) return st;
+  double dom[5] = {0, INFINITY, -INFINITY, INFINITY, -INFINITY};
+  for (size_t i = 0; i < raw.n; i++) {
+    dom[0] = fmax(dom[0], raw.y[i]);
+    dom[1] = fmin(dom[1], raw.dx[i]);
+    dom[2] = fmax(dom[2], raw.dx[i]);
+    dom[3] = fmin(dom[3], raw.dy[i]);
+    dom[4] = fmax(dom[4], raw.dy[i]);
+  }
+  st = rtf_samples_mirror(&raw, &m, err);
+  size_t nrows = raw.n;
+  rtf_samples_free(&raw);
+  if (st) return st;
+  int present[RTF_OUT_COUNT] = {0};
+  rtf_terms dict[RTF_OUT_COUNT];
+  rtf_selector *sel[RTF_OUT_COUNT] = {0};
+  memset(dict, 0, sizeof dict);
+  rtf_raypass *rp = NULL;
+  size_t *idx = NULL;
+  double *cf = NULL;
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    present[k] = k == RTF_OUT_X || k == RTF_OUT_Y || k == RTF_OUT_DX || k == RTF_OUT_DY ||
+                 (with_z && (k == RTF_OUT_Z || k == RTF_OUT_DZ));
+  rtf_select_options so = {.max_terms = budgets[nb - 1], .tol = 0};
+  for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
+    if (!present[k]) continue;
+    st = opt->parity ? rtf_terms_parity(opt->max_degree, k, &dict[k], err)
+                     : rtf_terms_full(opt->max_degree, &dict[k], err);
+    if (!st) st = rtf_select_init(sm, &m, NULL, &dict[k], k, &so, &sel[k], err);
+  }
+  if (!st && opt->raypass) st = raypass_fit(rd, opt, &rp, err);
+  if (!st && (!(idx = rtf_malloc_array(budgets[nb - 1], sizeof *idx)) ||
+              !(cf = rtf_malloc_array(budgets[nb - 1], sizeof *cf))))
+    st = rtf_error_set(err, RTF_ENOMEM, "sparse path: out of memory");
+  int alive[RTF_OUT_COUNT];
+  for (int k = 0; k < RTF_OUT_COUNT; k++) alive[k] = present[k];
+  size_t next = 0;
+  for (size_t step = 1; !st && next < nb; step++) {
+    for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
+      if (!alive[k]) continue;
+      rtf_select_info info;
+      st = rtf_select_step(sel[k], &info, err);
+      if (!st && opt->on_step) opt->on_step(opt->user, 0, k, &info);
+      if (!st && info.stop != RTF_SELECT_CONTINUE) alive[k] = 0;
+    }
+    if (st || step != budgets[next]) {
+      int any = 0;
+      for (int k = 0; k < RTF_OUT_COUNT; k++) any |= alive[k];
+      if (any || st) continue;
+    }
+    /* A budget is reached (or every dictionary ran out): make the model. */
+    rtf_poly polys[RTF_OUT_COUNT];
+    memset(polys, 0, sizeof polys);
+    rtf_build_report rep = {.rays_used = nrows};
+    for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
+      if (!present[k]) continue;
+      size_t n = rtf_select_nterms(sel[k]);
+      double scale[3];
+      rtf_select_scale(sel[k], scale);
+      rtf_select_current(sel[k], idx, cf);
+      int *a = rtf_malloc_array(3 * (n ? n : 1), sizeof *a);
+      if (!a) {
+        st = rtf_error_set(err, RTF_ENOMEM, "sparse path: out of memory");
+        break;
+      }
+      for (size_t i = 0; i < n; i++) {
+        a[i] = dict[k].a[idx[i]];
+        a[n + i] = dict[k].b[idx[i]];
+        a[2 * n + i] = dict[k].c[idx[i]];
+      }
+      rtf_terms t = {0};
+      st = rtf_terms_list(n, a, a + n, a + 2 * n, &t, err);
+      if (!st) st = rtf_poly_from_scaled(&t, cf, scale, &polys[k], err);
+      rtf_terms_free(&t);
+      rtf_free(a);
+      rep.nterms[k] = n;
+    }
+    rtf_model *mod = NULL;
+    rtf_raypass *rpc = NULL;
+    if (!st) st = raypass_copy(rp, &rpc, err);
+    if (!st) st = rtf_model_new(rd->name ? rd->name : "raytransfer", rd->thickness_mm,
+                                rd->planeoffsetinput_mm, rd->planeoffsetoutput_mm, with_z, &mod, err);
+    if (!st) st = rtf_model_add_wavelength(mod, rd->wavelength_nm, present, polys, rpc, err);
+    else rtf_raypass_free(rpc);
+    for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&polys[k]);
+    if (!st) {
+      mod->domain.max_height = dom[0];
+      mod->domain.dx[0] = dom[1];
+      mod->domain.dx[1] = dom[2];
+      mod->domain.dy[0] = dom[3];
+      mod->domain.dy[1] = dom[4];
+      json_t *ext = json_object(), *fj = json_object(), *dj = json_object();
+      json_object_set_new(fj, "method", json_string(opt->method == RTF_BUILD_SPARSE_OLS ? "sparse-ols" : "sparse-omp"));
+      json_object_set_new(fj, "dictionary_degree", json_integer(opt->max_degree));
+      json_object_set_new(fj, "term_budget", json_integer((json_int_t)budgets[next]));
+      json_object_set_new(fj, "parity", json_boolean(opt->parity));
+      json_object_set_new(fj, "rays", json_integer((json_int_t)nrows));
+      json_object_set_new(dj, "max_height_mm", json_real(dom[0]));
+      json_object_set_new(dj, "dx", jnum_array(dom + 1, 2));
+      json_object_set_new(dj, "dy", jnum_array(dom + 3, 2));
+      json_object_set_new(ext, "version", json_integer(1));
+      json_object_set_new(ext, "fit", fj);
+      json_object_set_new(ext, "domain", dj);
+      mod->extension = ext;
+      rep.seconds = elapsed(&t0);
+      if (fn(user, budgets[next], mod, &rep)) st = rtf_error_set(err, RTF_EINVAL, "sparse path: stopped by the caller");
+    }
+    rtf_model_free(mod);
+    next++;
+    int any = 0;
+    for (int k = 0; k < RTF_OUT_COUNT; k++) any |= alive[k];
+    if (!any) break;
+  }
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    rtf_select_free(sel[k]);
+    rtf_terms_free(&dict[k]);
+  }
+  rtf_raypass_free(rp);
+  rtf_free(idx);
+  rtf_free(cf);
+  rtf_samples_free(&m);
+  return st;
 }

@@ -30,6 +30,8 @@ typedef struct rtf_build_options {
   int max_degree;        /* sparse: dictionary degree; default 15 */
   size_t terms;          /* sparse: term budget per output; default 60 */
   double tol;            /* sparse: training RMS to stop at (output units); 0: off */
+  double tol_out[6];     /* sparse: per-output stop (output units), overriding tol
+                            where non-zero: e.g. the RMS a reference fit reaches */
   int parity;            /* use the symmetry-allowed terms only (default 1) */
   int basis;             /* enum rtf_basis (dense only may be Legendre) */
   /* Sparse selection stops when the error on held-out field heights stops
@@ -76,5 +78,19 @@ int rtf_build_samples(const rtf_raydata *rd, int with_z, rtf_samples *s, size_t 
  * or bad options, and everything the fits and the ray-pass return. */
 int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_build_options *opt,
                     rtf_model **model, rtf_build_report *rep, rtf_error *err);
+
+/* The models of a sparse selection at several term budgets, from one greedy
+ * path per output: every output's selector runs to the largest budget, and at
+ * each budget in `budgets` (increasing) the current least-squares solution on
+ * the chosen terms — exact on all training rows, from the compressed problem —
+ * becomes a model handed to `fn` (borrowed for the call). Cheaper than one fit
+ * per budget by the number of budgets. opt->method must be sparse; held-out
+ * stopping is off (every budget is reached unless the dictionary runs out, in
+ * which case the last models have fewer terms). One data set. */
+typedef int (*rtf_build_path_fn)(void *user, size_t budget, const rtf_model *model,
+                                 const rtf_build_report *rep);
+int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
+                          const size_t *budgets, size_t nbudgets, rtf_build_path_fn fn,
+                          void *user, rtf_error *err);
 
 #endif

@@ -263,6 +263,59 @@ START_TEST(refine_lowers_landing_error) {
 }
 END_TEST
 
+typedef struct pathcheck {
+  const rtf_model *single;
+  size_t calls;
+  double worst;
+} pathcheck;
+
+static int on_path(void *user, size_t budget, const rtf_model *m, const rtf_build_report *rep) {
+  pathcheck *pc = user;
+  (void)rep;
+  pc->calls++;
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    if (m->wl[0].present[k]) ck_assert_uint_eq(m->wl[0].poly[k].terms.n, budget);
+  if (budget != 15) return 0;
+  /* Same terms as the one-budget fit; the same least squares solution up to
+   * rounding (compressed triangle vs a fresh QR: 1e-6 of the coefficient scale
+   * is far above rounding and far below any real difference). */
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    if (!m->wl[0].present[k]) continue;
+    const rtf_poly *p = &m->wl[0].poly[k], *q = &pc->single->wl[0].poly[k];
+    ck_assert_uint_eq(p->terms.n, q->terms.n);
+    for (size_t i = 0; i < p->terms.n; i++) {
+      long j = rtf_terms_find(&q->terms, p->terms.a[i], p->terms.b[i], p->terms.c[i]);
+      ck_assert_int_ge(j, 0);
+      /* Compare values, not coefficients: at the data's half-ranges. */
+      double v1 = rtf_poly_eval(p, 10, 0.1, 0.1), v2 = rtf_poly_eval(q, 10, 0.1, 0.1);
+      pc->worst = fmax(pc->worst, fabs(v1 - v2) / (fabs(v2) + 1e-12));
+    }
+  }
+  return 0;
+}
+
+START_TEST(sparse_path_equals_single_fits) {
+  rtf_raydata *rd = small_set("dgauss28deg", 15, 8);
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  o.method = RTF_BUILD_SPARSE_OMP;
+  o.max_degree = 9;
+  o.terms = 15;
+  o.holdout_every = 0;
+  const rtf_raydata *sets[1] = {rd};
+  rtf_model *single;
+  rtf_error e;
+  ck_assert_msg(rtf_build_model(sets, 1, &o, &single, NULL, &e) == RTF_OK, "%s", e.msg);
+  pathcheck pc = {single, 0, 0};
+  const size_t budgets[] = {5, 10, 15, 20};
+  ck_assert_msg(rtf_build_sparse_path(rd, &o, budgets, 4, on_path, &pc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(pc.calls, 4);
+  ck_assert_msg(pc.worst < 1e-6, "worst relative difference %g", pc.worst);
+  rtf_model_free(single);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
 START_TEST(missing_metadata_named) {
   rtf_raydata *rd = small_set("cooke40deg", 5, 4);
   rd->thickness_mm = NAN;
@@ -324,6 +377,7 @@ int main(void) {
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
+  tcase_add_test(tc, sparse_path_equals_single_fits);
   tcase_add_test(tc, missing_metadata_named);
   tcase_add_loop_test(tc, bad_files_named, 0, (int)(sizeof bad / sizeof bad[0]));
   suite_add_tcase(s, tc);

@@ -23,6 +23,9 @@ static const char *usage =
     "                       output (default 60), stopping early at training RMS\n"
     "                       --tol E (output units) or when the error on held-out\n"
     "                       field heights stops improving\n"
+    "  --tol-position UM    stop out x, y, z at this training RMS (um), and\n"
+    "  --tol-direction U    out dx, dy, dz at this one (1e-3 direction units):\n"
+    "                       each output gets only the terms it needs\n"
     "  --holdout-every K    hold out every K-th field height in sparse selection\n"
     "                       (default 5; 0 = none)\n"
     "  --refine MM,...      after the fit, polish the coefficients with Ceres so that\n"
@@ -86,6 +89,14 @@ int rtf_cmd_fit(int argc, char **argv) {
       o.max_degree = (int)u;
     } else if (cli_is(a, "--tol")) {
       if (!VAL("--tol") || cli_double(cmd, "--tol", v, 0, 1e9, &o.tol)) return 2;
+    } else if (cli_is(a, "--tol-position")) {
+      double t;
+      if (!VAL("--tol-position") || cli_double(cmd, "--tol-position", v, 0, 1e9, &t)) return 2;
+      o.tol_out[RTF_OUT_X] = o.tol_out[RTF_OUT_Y] = o.tol_out[RTF_OUT_Z] = t * 1e-3;
+    } else if (cli_is(a, "--tol-direction")) {
+      double t;
+      if (!VAL("--tol-direction") || cli_double(cmd, "--tol-direction", v, 0, 1e9, &t)) return 2;
+      o.tol_out[RTF_OUT_DX] = o.tol_out[RTF_OUT_DY] = o.tol_out[RTF_OUT_DZ] = t * 1e-3;
     } else if (cli_is(a, "--holdout-every")) {
       if (!VAL("--holdout-every") || cli_ulong(cmd, "--holdout-every", v, 0, 1000000, &u)) return 2;
       if (u == 1) return cli_usage_error(cmd, "--holdout-every 1 would hold out every height");
