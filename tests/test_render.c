@@ -1,0 +1,287 @@
+/* test_render.c: the renderer and cameras against independent answers: a
+ * pinhole view of a Lambertian sphere under a distant light (closed form), the
+ * exact-lens camera's on-axis weight against a brute-force integral through the
+ * tracer, its falloff against Zemax's relative illumination, and bit-identical
+ * images for any thread count. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "render.h"
+#include "rtf.h"
+#include "tcheck.h"
+
+static rtf_scene *parse_ok(const char *text) {
+  rtf_scene *s;
+  rtf_error e;
+  if (rtf_scene_parse(text, strlen(text), "t.pbrt", &s, &e)) ck_abort_msg("%s", e.msg);
+  return s;
+}
+
+static rtf_camera *scene_pinhole(const rtf_scene *s) {
+  rtf_camera *c;
+  rtf_error e;
+  rtf_camera_film f = {s->film.xres, s->film.yres, s->film.diagonal_mm};
+  ck_assert_int_eq(rtf_camera_new_perspective(s->camera.world_from_camera, s->camera.fov_deg, &f, &c, &e),
+                   RTF_OK);
+  return c;
+}
+
+START_TEST(pinhole_lambert_sphere) {
+  /* Unit sphere at the origin seen from z = -5 with a 30 degree fov; a
+   * distant light from direction w with irradiance E = 2 and reflectance
+   * 0.6: radiance 0.6 / pi * 2 * max(0, n . w). */
+  rtf_scene *s = parse_ok(
+      "LookAt 0 0 -5  0 0 0  0 1 0\nCamera \"perspective\" \"float fov\" 30\n"
+      "Film \"rgb\" \"integer xresolution\" 64 \"integer yresolution\" 64\n"
+      "Integrator \"path\" \"integer maxdepth\" 1\nWorldBegin\n"
+      "LightSource \"distant\" \"point3 from\" [1 1 -1] \"point3 to\" [0 0 0] \"rgb L\" [2 2 2]\n"
+      "Material \"diffuse\" \"rgb reflectance\" [0.6 0.6 0.6]\nShape \"sphere\"\n");
+  rtf_camera *cam = scene_pinhole(s);
+  rtf_render_opts o;
+  rtf_render_opts_default(&o);
+  o.spp = 16;
+  rtf_image *img;
+  rtf_error e;
+  ck_assert_int_eq(rtf_render(s, cam, &o, &img, &e), RTF_OK);
+  const double w[3] = {1 / sqrt(3), 1 / sqrt(3), -1 / sqrt(3)};
+  size_t covered = 0, lit = 0, checked = 0;
+  for (size_t y = 0; y < 64; y++)
+    for (size_t x = 0; x < 64; x++) {
+      double r[2] = {x + 0.5, y + 0.5}, u[2] = {0.5, 0.5}, ro[3], rd[3];
+      rtf_camera_ray(cam, r, u, ro, rd);
+      /* analytic ray-sphere hit */
+      double b = ro[0] * rd[0] + ro[1] * rd[1] + ro[2] * rd[2];
+      double c = ro[0] * ro[0] + ro[1] * ro[1] + ro[2] * ro[2] - 1, disc = b * b - c;
+      float v = img->px[3 * (64 * y + x)];
+      if (v > 0) covered++;
+      if (disc < 0) continue;
+      double t = -b - sqrt(disc), n[3];
+      for (int i = 0; i < 3; i++) n[i] = ro[i] + t * rd[i];
+      double cosl = n[0] * w[0] + n[1] * w[1] + n[2] * w[2];
+      if (cosl > 0) lit++;
+      if (disc < 0.05) continue; /* away from the silhouette, where pixels are partly covered */
+      if (fabs(cosl) < 0.1) continue; /* and from the terminator */
+      double want = 0.6 / M_PI * 2 * fmax(0, cosl);
+      /* The pixel averages over its footprint: the shading changes by at most
+       * 0.38 * (sphere gradient ~ 0.2 per pixel at these angles) -> 0.01. */
+      ck_assert_msg(fabs(v - want) < 0.012, "pixel %zu,%zu: %g vs %g", x, y, v, want);
+      checked++;
+    }
+  ck_assert_uint_gt(checked, 500);
+  /* The lit part of the silhouette: pixels whose centre ray meets the lit
+   * hemisphere by the closed form, against pixels the render lit; they differ
+   * only along the rim and the terminator (about 2 * 24 * pi pixels of a
+   * disc of radius tan(asin 0.2) / tan 15 deg * 32 = 24.4 pixels), so 8 %. */
+  ck_assert_msg(fabs((double)covered - (double)lit) < 0.08 * (double)lit, "%zu vs %zu px", covered, lit);
+  double rp = tan(asin(0.2)) / tan(M_PI / 12) * 32;
+  /* the light is 54.7 degrees off the view axis: about (1 + cos 54.7) / 2 =
+   * 0.79 of the visible disc is lit */
+  ck_assert(lit > 0.7 * M_PI * rp * rp && lit < 0.9 * M_PI * rp * rp);
+  /* Upright image: the light from +x, +y lights the upper right of the picture
+   * (pbrt's camera x = up x dir = +x on screen right). */
+  ck_assert(img->px[3 * (64 * 20 + 44)] > img->px[3 * (64 * 44 + 20)]);
+  rtf_image_free(img);
+  rtf_camera_free(cam);
+  rtf_scene_free(s);
+}
+END_TEST
+
+static int render_hash(const rtf_scene *s, const rtf_camera *c, int threads, rtf_image **img) {
+  rtf_render_opts o;
+  rtf_render_opts_default(&o);
+  o.threads = threads;
+  o.spp = 4;
+  o.seed = 99;
+  o.tile = 8;
+  rtf_error e;
+  return rtf_render(s, c, &o, img, &e);
+}
+
+START_TEST(thread_count_invariance) {
+  rtf_scene *s;
+  rtf_error e;
+  ck_assert_int_eq(rtf_scene_load(tcheck_srcpath("experiments/scenes/demo.pbrt"), &s, &e), RTF_OK);
+  /* a pinhole over the demo scene at low resolution: every feature of the
+   * integrator (area light, infinite light, texture, bounces) */
+  rtf_camera *c;
+  rtf_camera_film f = {60, 40, 35};
+  ck_assert_int_eq(rtf_camera_new_perspective(s->camera.world_from_camera, 25, &f, &c, &e), RTF_OK);
+  rtf_scene_film keep = s->film;
+  s->film.xres = 60, s->film.yres = 40, s->film.x0 = s->film.y0 = 0, s->film.x1 = 60, s->film.y1 = 40;
+  rtf_image *a, *b, *d;
+  ck_assert_int_eq(render_hash(s, c, 1, &a), RTF_OK);
+  ck_assert_int_eq(render_hash(s, c, 2, &b), RTF_OK);
+  ck_assert_int_eq(render_hash(s, c, 8, &d), RTF_OK);
+  size_t n = 3 * 60 * 40 * sizeof(float);
+  ck_assert(memcmp(a->px, b->px, n) == 0);
+  ck_assert(memcmp(a->px, d->px, n) == 0);
+  double sum = 0;
+  for (size_t i = 0; i < 3 * 60 * 40; i++) sum += a->px[i];
+  ck_assert(sum > 0);
+  rtf_image_free(a);
+  rtf_image_free(b);
+  rtf_image_free(d);
+  s->film = keep;
+  rtf_camera_free(c);
+  rtf_scene_free(s);
+}
+END_TEST
+
+static int cancel_at_half(void *user, size_t done, size_t total) {
+  (void)user;
+  return done * 2 >= total;
+}
+
+START_TEST(progress_and_cancel) {
+  rtf_scene *s = parse_ok("Film \"rgb\" \"integer xresolution\" 40 \"integer yresolution\" 40\n"
+                          "WorldBegin\nLightSource \"infinite\"\n");
+  rtf_camera *c = scene_pinhole(s);
+  rtf_render_opts o;
+  rtf_render_opts_default(&o);
+  o.spp = 1;
+  o.progress = cancel_at_half;
+  rtf_image *img;
+  rtf_error e;
+  ck_assert_int_eq(rtf_render(s, c, &o, &img, &e), RTF_EINVAL);
+  ck_assert_ptr_null(img);
+  ck_assert_ptr_nonnull(strstr(e.msg, "cancelled"));
+  /* An infinite light of 1 seen by the pinhole (weight 1) is exactly 1. */
+  o.progress = NULL;
+  ck_assert_int_eq(rtf_render(s, c, &o, &img, &e), RTF_OK);
+  for (size_t i = 0; i < 3 * 40 * 40; i++) ck_assert_float_eq(img->px[i], 1.0f);
+  rtf_image_free(img);
+  rtf_camera_free(c);
+  rtf_scene_free(s);
+}
+END_TEST
+
+/* Relative illumination of the Double Gauss focused at infinity, from a white
+ * world through the exact-lens camera: one film row out to 45 mm. */
+START_TEST(exact_lens_white_world) {
+  rtf_lens *L;
+  rtf_tracer *tr;
+  rtf_error e;
+  ck_assert_int_eq(rtf_lens_load("dgauss28deg", &L, &e), RTF_OK);
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &e), RTF_OK);
+  rtf_mapper m;
+  rtf_tracer_mapper(tr, &m);
+  double fd;
+  ck_assert_int_eq(rtf_lens_focus(L, 550, INFINITY, &fd, &e), RTF_OK);
+  /* 60 x 2 pixels, 90 mm wide: pixel centres from 0.75 to 44.25 mm */
+  rtf_scene *s = parse_ok("Film \"rgb\" \"integer xresolution\" 60 \"integer yresolution\" 2 "
+                          "\"float diagonal\" 90.00111\nIntegrator \"path\" \"integer maxdepth\" 1\n"
+                          "WorldBegin\nLightSource \"infinite\" \"rgb L\" [1 1 1]\n");
+  rtf_camera *c;
+  rtf_camera_film f = {60, 2, s->film.diagonal_mm};
+  rtf_lens_camera_opts lo = {fd, 1e-3, {0, 0, 0}};
+  double ident[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  ck_assert_int_eq(rtf_camera_new_lens(ident, &m, &f, &lo, &c, &e), RTF_OK);
+  rtf_render_opts o;
+  rtf_render_opts_default(&o);
+  o.spp = 2048;
+  rtf_image *img;
+  ck_assert_int_eq(rtf_render(s, c, &o, &img, &e), RTF_OK);
+  double prof[30]; /* image height (k + 0.5) * 1.5 mm, both sides and rows averaged */
+  for (int k = 0; k < 30; k++)
+    prof[k] = (img->px[3 * (30 + k)] + img->px[3 * (29 - k)] + img->px[3 * (60 + 30 + k)] +
+               img->px[3 * (60 + 29 - k)]) / 4;
+  /* Independent on-axis value: E / L = integral of cos(theta) over the
+   * directions from the film centre that pass, by uniform sampling of a cone
+   * around the axis (no pupil bounds, no camera weights involved). */
+  rtf_rng g;
+  rtf_rng_seed(&g, 3, 0);
+  double R = 1.2 * m.aperture_radius, ca = fd / sqrt(fd * fd + R * R), sum = 0;
+  const int N = 400000;
+  for (int i = 0; i < N; i++) {
+    double cz = 1 - rtf_rng_uniform(&g) * (1 - ca), sz = sqrt(1 - cz * cz), ph = 2 * M_PI * rtf_rng_uniform(&g);
+    rtf_ray in = {{0, 0, -fd}, {sz * cos(ph), sz * sin(ph), cz}}, out;
+    if (m.map(m.ctx, &in, &out)) sum += cz;
+  }
+  double E0 = 2 * M_PI * (1 - ca) * sum / N;
+  /* the centre pixels (0.75 mm off axis) sit within 0.1 % of the axis value;
+   * noise of 8192 samples on a box mostly inside the pupil is about 0.5 % */
+  ck_assert_msg(fabs(prof[0] / E0 - 1) < 0.02, "centre %g vs integral %g", prof[0], E0);
+  /* Off axis, the same brute force (uniform over a wide square on the vertex
+   * plane, weight cos^4 A / D^2, no pupil bounds) must agree with the camera,
+   * which samples only inside its probed bounds: bounds that lost rays would
+   * show here. Heights 24.75 and 35.25 mm are pixel centres (bins 16, 23). */
+  const int bins[2] = {16, 23};
+  for (int b = 0; b < 2; b++) {
+    double h = (bins[b] + 0.5) * 1.5, Rs = 3 * m.aperture_radius, acc = 0;
+    for (int i = 0; i < N; i++) {
+      double x = (2 * rtf_rng_uniform(&g) - 1) * Rs, y = (2 * rtf_rng_uniform(&g) - 1) * Rs;
+      rtf_ray in = {{h, 0, -fd}, {x - h, y, fd}}, out;
+      double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+      for (int j = 0; j < 3; j++) in.d[j] /= l;
+      if (m.map(m.ctx, &in, &out)) acc += pow(in.d[2], 4);
+    }
+    double E = acc / N * 4 * Rs * Rs / (fd * fd);
+    /* noise: the brute force keeps ~1/8 of its rays (0.5 %), the render 8192
+     * samples per bin (~1 %) */
+    ck_assert_msg(fabs(prof[bins[b]] / E - 1) < 0.04, "h %g: camera %g, brute force %g", h,
+                  prof[bins[b]], E);
+  }
+  /* Against Zemax's relative illumination: the exact trace itself (the brute
+   * force above, no camera) lies up to 0.035 below Zemax between 20 and 34 mm
+   * (0.896 against 0.925 at 24 mm); Monte Carlo noise adds ~0.015 per bin. */
+  FILE *zf = fopen(tcheck_reference("zemax-relative-illumination/dgauss28deg-relativeillum-zemax.csv"), "r");
+  ck_assert_ptr_nonnull(zf);
+  double zh[200], zr[200];
+  int nz = 0;
+  while (nz < 200 && fscanf(zf, "%lf,%lf", &zh[nz], &zr[nz]) == 2) nz++;
+  fclose(zf);
+  ck_assert_int_gt(nz, 10);
+  double worst = 0;
+  for (int k = 0; k < 30; k++) {
+    double h = (k + 0.5) * 1.5, z = zr[nz - 1];
+    for (int j = 0; j + 1 < nz; j++)
+      if (h >= zh[j] && h <= zh[j + 1]) {
+        z = zr[j] + (zr[j + 1] - zr[j]) * (h - zh[j]) / (zh[j + 1] - zh[j]);
+        break;
+      }
+    double ri = prof[k] / E0;
+    worst = fmax(worst, fabs(ri - z));
+    ck_assert_msg(fabs(ri - z) < 0.05, "height %g mm: %g vs Zemax %g", h, ri, z);
+  }
+  printf("# dgauss28deg white world: on-axis E/L %.5f (integral %.5f), worst |RI - Zemax| %.4f\n",
+         prof[0], E0, worst);
+  /* and the falloff is what a lens does: monotone beyond the noise */
+  for (int k = 1; k < 30; k++) ck_assert(prof[k] <= prof[k - 1] + 0.03 * prof[0]);
+  rtf_image_free(img);
+  rtf_camera_free(c);
+  rtf_scene_free(s);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(camera_errors) {
+  rtf_camera *c;
+  rtf_error e;
+  double ident[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  rtf_camera_film f = {0, 10, 35};
+  ck_assert_int_eq(rtf_camera_new_perspective(ident, 40, &f, &c, &e), RTF_EINVAL);
+  f.xres = 10;
+  ck_assert_int_eq(rtf_camera_new_perspective(ident, 180, &f, &c, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "fov"));
+  rtf_mapper m = {NULL, NULL, 0, 0, 10};
+  rtf_lens_camera_opts lo = {50, 1e-3, {0, 0, 0}};
+  ck_assert_int_eq(rtf_camera_new_lens(ident, &m, &f, &lo, &c, &e), RTF_EINVAL);
+  ck_assert_ptr_null(c);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("render");
+  TCase *tc = tcase_create("render");
+  tcase_set_timeout(tc, 60);
+  tcase_add_test(tc, pinhole_lambert_sphere);
+  tcase_add_test(tc, thread_count_invariance);
+  tcase_add_test(tc, progress_and_cancel);
+  tcase_add_test(tc, exact_lens_white_world);
+  tcase_add_test(tc, camera_errors);
+  suite_add_tcase(s, tc);
+  return tcheck_run(s);
+}
