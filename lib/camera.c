@@ -241,3 +241,22 @@ double rtf_camera_ray(const rtf_camera *c, const double raster[2], const double 
   to_world(c->wfc, pc, out.d, o, d);
   return w;
 }
+
+int rtf_camera_focus_lens(const rtf_lens *L, double wl, double focus_mm, double *film,
+                          rtf_error *err) {
+  double fd = L->image_distance > 0 ? L->image_distance : 50;
+  for (int k = 0; k < 100; k++) {
+    double obj = focus_mm - fd - L->thickness;
+    if (!(obj > 0))
+      return rtf_error_set(err, RTF_EINVAL, "focus distance %g mm from the film lies inside the lens",
+                           focus_mm);
+    double nfd;
+    int st = rtf_lens_focus(L, wl, obj, &nfd, err);
+    if (st) return st;
+    int done = fabs(nfd - fd) < 1e-12 * (1 + fd);
+    fd = nfd;
+    if (done) break;
+  }
+  *film = fd;
+  return RTF_OK;
+}

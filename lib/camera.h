@@ -67,6 +67,14 @@ int rtf_camera_new_lens(const double world_from_camera[16], const rtf_mapper *m,
                         rtf_camera **cam, rtf_error *err);
 void rtf_camera_free(rtf_camera *cam);
 
+/* Film distance (film to sensor-side vertex, mm) that focuses an exact lens
+ * on an object `focus_mm` in front of the film, as pbrt-v4's realistic camera
+ * reads focusdistance (from the film, not from the lens): the object lies
+ * focus - film - thickness from the scene-side vertex, settled by fixed-point
+ * steps over rtf_lens_focus. Errors: RTF_EINVAL (object inside the lens). */
+int rtf_camera_focus_lens(const rtf_lens *lens, double wavelength_nm, double focus_mm,
+                          double *film_mm, rtf_error *err);
+
 /* Generate a ray for raster position (x, y) of the full film (pixels, y down)
  * with lens sample u[2] in [0,1)^2. Returns the weight (0: no ray, e.g.
  * vignetted); o and d get the world-space origin and unit direction. */

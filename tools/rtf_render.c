@@ -48,26 +48,6 @@ static void close_source(cam_source *s) {
   rtf_lens_free(s->lens);
 }
 
-/* Film distance focusing an object `focus_mm` from the film (pbrt-v4's
- * focusdistance): the object lies focus - film - thickness from the scene-side
- * vertex; a few fixed-point steps settle the film distance. */
-static int focus_from_film(const rtf_lens *L, double wl, double focus_mm, double *film,
-                           rtf_error *err) {
-  double fd = L->image_distance > 0 ? L->image_distance : 50;
-  for (int k = 0; k < 50; k++) {
-    double obj = focus_mm - fd - L->thickness;
-    if (!(obj > 0))
-      return rtf_error_set(err, RTF_EINVAL, "focus distance %g m is inside the lens", focus_mm / 1000);
-    double nfd;
-    int st = rtf_lens_focus(L, wl, obj, &nfd, err);
-    if (st) return st;
-    if (fabs(nfd - fd) < 1e-9) break;
-    fd = nfd;
-  }
-  *film = fd;
-  return RTF_OK;
-}
-
 /* The exact lens; aperture_mm > 0 stops it down as pbrt-v4's aperturediameter
  * (never opened beyond the file's stop). */
 static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_source *s,
@@ -93,7 +73,7 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
   s->lens = L;
   if ((st = rtf_tracer_new(L, RTF_LENS_REF_WAVELENGTH_NM, NULL, &s->tr, err))) return st;
   rtf_tracer_mapper(s->tr, &s->m);
-  return focus_from_film(L, RTF_LENS_REF_WAVELENGTH_NM, focus_mm, &s->film_mm, err);
+  return rtf_camera_focus_lens(L, RTF_LENS_REF_WAVELENGTH_NM, focus_mm, &s->film_mm, err);
 }
 
 /* The RTF model hook: fill s->m with the model's mapper (model.h), keep the

@@ -1,0 +1,137 @@
+/* bench/render.c: camera cost on the demo scene, side by side in one process:
+ * for each camera, camera rays per second (ray generation alone, including
+ * the lens mapping) and a whole preview render, with one thread and with all.
+ * A new camera (an RTF model) is one more row in the cameras[] table: build an
+ * rtf_mapper, pass it to rtf_camera_new_lens. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+#include "rtf.h"
+
+static double now(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* Camera rays for every pixel of the film, `spp` each; returns Mrays/s and
+ * the fraction that passed. */
+static double ray_rate(const rtf_camera *c, const rtf_scene *s, size_t spp, int threads,
+                       double *pass) {
+  size_t w = s->film.xres, h = s->film.yres, n = w * h, ok = 0;
+  double t0 = now();
+#ifdef _OPENMP
+#pragma omp parallel for reduction(+ : ok) num_threads(threads) schedule(static)
+#endif
+  for (size_t i = 0; i < n; i++) {
+    rtf_rng g;
+    rtf_rng_seed(&g, 1, i);
+    for (size_t k = 0; k < spp; k++) {
+      double r[2] = {(double)(i % w) + rtf_rng_uniform(&g), (double)(i / w) + rtf_rng_uniform(&g)};
+      double u[2] = {rtf_rng_uniform(&g), rtf_rng_uniform(&g)}, o[3], d[3];
+      ok += rtf_camera_ray(c, r, u, o, d) > 0;
+    }
+  }
+  double t = now() - t0;
+  (void)threads;
+  *pass = (double)ok / (double)(n * spp);
+  return (double)(n * spp) / t / 1e6;
+}
+
+static double render_time(const rtf_camera *c, const rtf_scene *s, size_t spp, int threads) {
+  rtf_render_opts o;
+  rtf_render_opts_default(&o);
+  o.spp = spp;
+  o.threads = threads;
+  rtf_image *img;
+  rtf_error e;
+  double t0 = now();
+  if (rtf_render(s, c, &o, &img, &e)) {
+    fprintf(stderr, "bench/render: %s\n", e.msg);
+    exit(1);
+  }
+  double t = now() - t0;
+  rtf_image_free(img);
+  return t;
+}
+
+int main(int argc, char **argv) {
+  const char *path = argc > 1 ? argv[1] : "experiments/scenes/demo.pbrt";
+  size_t spp = argc > 2 ? (size_t)atol(argv[2]) : 16;
+  if (spp < 1) spp = 1;
+  int all = 1;
+#ifdef _OPENMP
+  all = omp_get_max_threads();
+#endif
+  rtf_error e;
+  rtf_scene *s;
+  rtf_lens *L;
+  rtf_tracer *tr;
+  if (rtf_scene_load(path, &s, &e)) {
+    fprintf(stderr, "bench/render: %s\n", e.msg);
+    return 1;
+  }
+  const rtf_scene_camera *sc = &s->camera;
+  if (sc->kind != RTF_SCENE_CAMERA_REALISTIC) {
+    fprintf(stderr, "bench/render: %s: needs a realistic camera\n", path);
+    return 1;
+  }
+  double fd;
+  if (rtf_lens_load(sc->lensfile, &L, &e) || rtf_tracer_new(L, 550, NULL, &tr, &e) ||
+      rtf_camera_focus_lens(L, 550, sc->focus_distance_m * 1000, &fd, &e)) {
+    fprintf(stderr, "bench/render: %s\n", e.msg);
+    return 1;
+  }
+  rtf_mapper exact;
+  rtf_tracer_mapper(tr, &exact);
+  rtf_camera_film f = {s->film.xres, s->film.yres, s->film.diagonal_mm};
+  /* the pinhole sees the same field as the lens: the shorter film side at the
+   * film distance */
+  double shorter = sqrt(f.diagonal_mm * f.diagonal_mm /
+                        (1 + pow((double)f.xres / (double)f.yres, 2)));
+  if (f.yres > f.xres) shorter = shorter * (double)f.xres / (double)f.yres;
+  double fov = 2 * atan(0.5 * shorter / fd) * 180 / M_PI;
+  struct {
+    const char *name;
+    rtf_camera *cam;
+  } cameras[4];
+  size_t nc = 0;
+  rtf_lens_camera_opts lo = {fd, 1e-3, {0, 0, 0}};
+  double t0 = now();
+  if (rtf_camera_new_perspective(sc->world_from_camera, fov, &f, &cameras[nc].cam, &e)) goto fail;
+  cameras[nc++].name = "pinhole";
+  double tp = now();
+  if (rtf_camera_new_lens(sc->world_from_camera, &exact, &f, &lo, &cameras[nc].cam, &e)) goto fail;
+  cameras[nc++].name = "exact lens";
+  double tl = now();
+  printf("# raytransfer bench/render: %s, %zux%zu, %zu spp, maxdepth %d, %d threads max\n", path,
+         s->film.xres, s->film.yres, spp, s->maxdepth, all);
+  printf("# exact-lens camera set-up (pupil bounds by probing): %.3f s; pinhole %.6f s\n", tl - tp,
+         tp - t0);
+  printf("%-12s %7s %12s %12s %11s %11s %12s\n", "camera", "pass%", "Mrays/s_1t", "Mrays/s_all",
+         "render_1t_s", "render_all_s", "ratio_to_pin");
+  double pin_rate = 0;
+  for (size_t i = 0; i < nc; i++) {
+    double pass, pass2;
+    double r1 = ray_rate(cameras[i].cam, s, spp, 1, &pass);
+    double ra = ray_rate(cameras[i].cam, s, spp, all, &pass2);
+    double t1 = render_time(cameras[i].cam, s, spp, 1), ta = render_time(cameras[i].cam, s, spp, all);
+    if (i == 0) pin_rate = r1;
+    printf("%-12s %7.1f %12.3f %12.3f %11.3f %11.3f %12.3f\n", cameras[i].name, 100 * pass, r1, ra,
+           t1, ta, r1 / pin_rate);
+  }
+  for (size_t i = 0; i < nc; i++) rtf_camera_free(cameras[i].cam);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+  rtf_scene_free(s);
+  return 0;
+fail:
+  fprintf(stderr, "bench/render: %s\n", e.msg);
+  return 1;
+}
