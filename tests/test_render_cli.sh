@@ -1,0 +1,56 @@
+#!/bin/sh
+# test_render_cli.sh: golden tests of rtf render, rtf compare and rtf esf:
+# exit codes, messages, CSV shape, the ESF against Zemax through the command
+# line, and thread-count invariance of rendered files. Speaks TAP.
+set -u
+rtf=${top_builddir:-.}/tools/rtf
+src=${top_srcdir:-.}
+tmp=$(mktemp -d /tmp/rtf-render-cli-XXXXXX)
+trap 'rm -rf "$tmp"' EXIT
+n=0
+fail=0
+ok() { n=$((n + 1)); echo "ok $n - $1"; }
+no() { n=$((n + 1)); fail=1; echo "not ok $n - $1"; }
+check() { if eval "$2"; then ok "$1"; else no "$1"; fi; }
+
+"$rtf" esf --help >"$tmp/h" 2>&1; check "esf --help exits 0" "[ $? -eq 0 ] && grep -q 'object-distance' '$tmp/h'"
+"$rtf" esf --object-distance 1000 2>"$tmp/e"; check "esf without a lens is a usage error" "[ $? -eq 2 ] && grep -q 'rtf esf: give exactly one' '$tmp/e'"
+"$rtf" esf --lens dgauss28deg 2>"$tmp/e"; check "esf needs --object-distance" "[ $? -eq 2 ]"
+"$rtf" esf --lens dgauss28deg --object-distance x 2>"$tmp/e"; check "esf rejects a bad number" "[ $? -eq 2 ] && grep -q \"'x' is not a finite number\" '$tmp/e'"
+"$rtf" esf --lens nosuchlens --object-distance 1000 2>"$tmp/e"; check "esf: a missing lens is a runtime failure" "[ $? -eq 1 ]"
+
+z=$src/tests/reference/zemax-esf/esf-dgauss28deg-c2.csv
+"$rtf" esf --lens dgauss28deg --object-distance 1200 --film-distance 67.768 --positions-from "$z" \
+  --rays-per-pixel 4000 -o "$tmp/esf.csv"
+check "esf writes a CSV" "[ $? -eq 0 ] && grep -q '^position_mm,esf$' '$tmp/esf.csv' && [ \$(grep -c '^[-0-9]' '$tmp/esf.csv') -eq 101 ]"
+# RMSE against Zemax's esf_x: an independent computation gets 0.005; allow
+# 0.003 more for noise at 4000 rays per pixel.
+rmse=$(grep '^[-0-9]' "$tmp/esf.csv" > "$tmp/a"; tail -n +2 "$z" > "$tmp/b"; paste -d, "$tmp/a" "$tmp/b" | \
+  awk -F, '{d = $2 - $5; s += d * d; k++} END {printf "%.5f", sqrt(s / k)}')
+check "esf through the CLI matches Zemax (RMSE $rmse)" "awk 'BEGIN {exit !($rmse < 0.008)}'"
+"$rtf" esf --lens dgauss28deg --object-distance 1000 --half-width-mm 0.05 --pixel-um 5 --rays-per-pixel 100 -o "$tmp/e2.csv"
+check "esf --half-width-mm with --pixel-um gives 2W/P + 1 rows" "[ \$(grep -c '^[-0-9]' '$tmp/e2.csv') -eq 21 ]"
+
+printf 'WorldBegin\nShape "sphere"\nShape "cone"\n' >"$tmp/bad.pbrt"
+"$rtf" render "$tmp/bad.pbrt" -o "$tmp/x.png" 2>"$tmp/e"
+check "render names file, line and directive" "[ $? -eq 1 ] && grep -q 'bad.pbrt:3: Shape: shape \"cone\"' '$tmp/e'"
+"$rtf" render 2>"$tmp/e"; check "render without a scene is a usage error" "[ $? -eq 2 ]"
+"$rtf" render "$src/experiments/scenes/white.pbrt" -o - --camera-lens a --camera-rtf b 2>"$tmp/e"
+check "render: --camera-lens and --camera-rtf exclude each other" "[ $? -eq 2 ]"
+
+"$rtf" render "$src/experiments/scenes/demo.pbrt" -o "$tmp/d1.png" --pfm "$tmp/d1.pfm" --spp 2 --threads 1
+check "render the demo scene" "[ $? -eq 0 ] && [ -s '$tmp/d1.png' ] && [ -s '$tmp/d1.pfm' ]"
+"$rtf" render "$src/experiments/scenes/demo.pbrt" -o - --pfm "$tmp/d2.pfm" --spp 2 --threads 2
+check "render: same file for 1 and 2 threads" "cmp -s '$tmp/d1.pfm' '$tmp/d2.pfm'"
+"$rtf" render "$src/experiments/scenes/demo.pbrt" -o - --pfm "$tmp/d3.pfm" --spp 2 --seed 7
+"$rtf" compare "$tmp/d1.pfm" "$tmp/d3.pfm" --csv "$tmp/p.csv" --diff "$tmp/diff.png" >"$tmp/c"
+check "compare two seeds: nonzero rmse, finite psnr, a profile row per column" \
+  "[ $? -eq 0 ] && grep -q '^rmse 0\\.' '$tmp/c' && grep -q '^psnr_db [0-9]' '$tmp/c' && [ \$(grep -c '^[0-9]' '$tmp/p.csv') -eq 240 ] && [ -s '$tmp/diff.png' ]"
+"$rtf" compare "$tmp/d1.pfm" "$tmp/d2.pfm" >"$tmp/c"
+check "compare identical renders: rmse 0" "grep -q '^rmse 0$' '$tmp/c'"
+"$rtf" render "$src/experiments/scenes/white.pbrt" -o - --pfm "$tmp/w.pfm" --spp 1
+"$rtf" compare "$tmp/d1.pfm" "$tmp/w.pfm" 2>"$tmp/e"; check "compare: sizes differ is a usage error" "[ $? -eq 2 ] && grep -q 'sizes differ' '$tmp/e'"
+"$rtf" compare "$tmp/d1.pfm" "$tmp/d1.pfm" --row 1000 2>"$tmp/e"; check "compare: a row outside the image" "[ $? -eq 2 ]"
+
+echo "1..$n"
+exit $fail
