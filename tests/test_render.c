@@ -257,6 +257,75 @@ START_TEST(exact_lens_white_world) {
 }
 END_TEST
 
+/* A step edge rendered through the exact-lens camera against the ESF cast
+ * directly through the same mapper (lib/esf.c: no scene, no camera): the two
+ * share only the mapper, so this checks the camera's film geometry, its
+ * orientation (bright side x < 0 in the world is left in the picture and lands
+ * at positive film x) and its weights, through the scene and integrator. */
+START_TEST(step_edge_matches_esf) {
+  rtf_lens *L;
+  rtf_tracer *tr;
+  rtf_error e;
+  ck_assert_int_eq(rtf_lens_load("dgauss28deg", &L, &e), RTF_OK);
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &e), RTF_OK);
+  rtf_mapper m;
+  rtf_tracer_mapper(tr, &m);
+  const double fd = 67.768; /* the paper's film distance for 1 m */
+  enum { W = 64, H = 2 };
+  const double pix = 0.004; /* 4 um pixels: the edge spreads over ~30 of them */
+  char text[1024];
+  snprintf(text, sizeof text,
+           "Film \"rgb\" \"integer xresolution\" %d \"integer yresolution\" %d \"float diagonal\" %.9g\n"
+           "Integrator \"path\" \"integer maxdepth\" 1\nWorldBegin\nLightSource \"infinite\"\n"
+           "Translate 0 0 %.9g\n"
+           "Shape \"bilinearmesh\" \"point3 P\" [-1 -1 0  0 -1 0  -1 1 0  0 1 0]\n"
+           "Material \"diffuse\" \"rgb reflectance\" [0 0 0]\n"
+           "Shape \"bilinearmesh\" \"point3 P\" [0 -1 0  1 -1 0  0 1 0  1 1 0]\n",
+           W, H, pix * sqrt(W * W + H * H), (L->thickness + 1000 + fd) * 1e-3);
+  /* The plane lies 1000 mm in front of the scene-side vertex: camera space
+   * starts at the film, fd + thickness behind that vertex. With reflectance
+   * 1 under a uniform light of 1 the white side has radiance 1 (the default
+   * material is 0.5: set it). */
+  char *p = strstr(text, "Translate");
+  char buf[1200];
+  snprintf(buf, sizeof buf, "%.*sMaterial \"diffuse\" \"rgb reflectance\" [1 1 1]\n%s", (int)(p - text), text, p);
+  rtf_scene *s = parse_ok(buf);
+  rtf_camera *c;
+  rtf_camera_film f = {W, H, s->film.diagonal_mm};
+  rtf_lens_camera_opts lo = {fd, 1e-3, {0, 0, 0}};
+  double ident[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  ck_assert_int_eq(rtf_camera_new_lens(ident, &m, &f, &lo, &c, &e), RTF_OK);
+  rtf_render_opts o;
+  rtf_render_opts_default(&o);
+  o.spp = 1024;
+  rtf_image *img;
+  ck_assert_int_eq(rtf_render(s, c, &o, &img, &e), RTF_OK);
+  /* column i has its centre at film x = -((i + 0.5) / W - 0.5) W pix */
+  double pos[W], esf[W], white = 0;
+  for (int i = 0; i < W; i++) pos[i] = -((i + 0.5) / W - 0.5) * W * pix;
+  rtf_esf_opts eo;
+  rtf_esf_opts_default(&eo);
+  eo.film_distance_mm = fd;
+  eo.object_z_mm = L->thickness + 1000;
+  eo.pixel_mm = pix;
+  eo.rays_per_pixel = 4000;
+  ck_assert_int_eq(rtf_esf_compute(&m, &eo, pos, W, esf, &e), RTF_OK);
+  for (int i = 0; i < 4; i++) white += (img->px[3 * i] + img->px[3 * (W + i)]) / 8;
+  ck_assert(white > 0);
+  ck_assert(esf[0] > 0.999 && esf[W - 1] < 0.001); /* bright at the left */
+  for (int i = 0; i < W; i++) {
+    double v = (img->px[3 * i] + img->px[3 * (W + i)]) / 2 / white;
+    /* 2048 samples per column over a partly bright pupil: noise ~0.02 */
+    ck_assert_msg(fabs(v - esf[i]) < 0.05, "column %d: render %g, esf %g", i, v, esf[i]);
+  }
+  rtf_image_free(img);
+  rtf_camera_free(c);
+  rtf_scene_free(s);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+}
+END_TEST
+
 START_TEST(camera_errors) {
   rtf_camera *c;
   rtf_error e;
@@ -281,6 +350,7 @@ int main(void) {
   tcase_add_test(tc, thread_count_invariance);
   tcase_add_test(tc, progress_and_cancel);
   tcase_add_test(tc, exact_lens_white_world);
+  tcase_add_test(tc, step_edge_matches_esf);
   tcase_add_test(tc, camera_errors);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
