@@ -90,8 +90,7 @@ static size_t cdf_pick(const double *cdf, size_t n, double u) {
 }
 
 void rtf_render_radiance(const rtf_scene *s, const double o0[3], const double d0[3], int maxdepth,
-                         void *gv, float rgb[3]) {
-  rtf_rng *g = gv;
+                         rtf_rng *g, float rgb[3]) {
   double L[3] = {0, 0, 0}, beta[3] = {1, 1, 1};
   double o[3], d[3];
   memcpy(o, o0, sizeof o);

@@ -15,6 +15,7 @@
 #include "error.h"
 #include "esf.h"
 #include "image.h"
+#include "rng.h"
 #include "scene.h"
 
 /* Called after each finished tile (from one thread at a time) with the number
@@ -45,6 +46,6 @@ int rtf_render(const rtf_scene *s, const rtf_camera *cam, const rtf_render_opts 
 /* Radiance along one world-space ray (for tests and experiments): `g` is the
  * caller's generator. */
 void rtf_render_radiance(const rtf_scene *s, const double o[3], const double d[3], int maxdepth,
-                         void *g, float rgb[3]);
+                         rtf_rng *g, float rgb[3]);
 
 #endif

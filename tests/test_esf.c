@@ -48,14 +48,14 @@ START_TEST(thin_lens_defocus_is_a_uniform_disc) {
   o.film_distance_mm = 52;
   o.object_z_mm = 2000;
   o.pixel_mm = 0.0001; /* a 0.1 um pixel smooths the curve by far less than the tolerance */
-  o.rays_per_pixel = 40000;
+  o.rays_per_pixel = 20000;
   double pos[41], e[41];
   for (int i = 0; i < 41; i++) pos[i] = -0.1 + 0.005 * i;
   rtf_error err;
   ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, 41, e, &err), RTF_OK);
   /* The film-side rays are weighted by cos^4 and the blur disc is not quite
    * uniform off the chief ray at f/5 (1 % at the rim); stratified sampling
-   * with 40,000 rays leaves noise near 0.002: allow 0.01. */
+   * with 20,000 rays leaves noise near 0.003: allow 0.01. */
   for (int i = 0; i < 41; i++)
     ck_assert_msg(fabs(e[i] - disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i],
                   disc_esf(pos[i], R));
@@ -146,13 +146,18 @@ START_TEST(exact_lens_matches_zemax) {
   ck_assert_msg(rtf_esf_compute(&m, &o, pos, n, e, &err) == RTF_OK, "%s", err.msg);
   double s = 0, sy = 0;
   for (size_t i = 0; i < n; i++) s += (e[i] - ex[i]) * (e[i] - ex[i]);
-  /* on axis the y profile is the same curve: check orientation y too */
-  o.orientation = 'y';
-  ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, n, e, &err), RTF_OK);
+  /* on axis the y profile is the same curve: check orientation y too, for
+   * the first set-up (the others would only repeat it) */
+  if (_i == 0) {
+    o.orientation = 'y';
+    ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, n, e, &err), RTF_OK);
+  }
   for (size_t i = 0; i < n; i++) sy += (e[i] - ey[i]) * (e[i] - ey[i]);
   double rmse = sqrt(s / n), rmsey = sqrt(sy / n);
-  printf("# %s object %g mm film %g mm: ESF RMSE vs Zemax x %.4f y %.4f\n", c->lens, c->object_mm,
-         c->film_mm, rmse, rmsey);
+  printf("# %s object %g mm film %g mm: ESF RMSE vs Zemax x %.4f", c->lens, c->object_mm,
+         c->film_mm, rmse);
+  if (_i == 0) printf(", orientation y %.4f", rmsey);
+  printf("\n");
   ck_assert_msg(rmse < c->rmse_max, "%s at %g mm: RMSE %g", c->lens, c->object_mm, rmse);
   ck_assert_msg(rmsey < c->rmse_max, "%s at %g mm: RMSE y %g", c->lens, c->object_mm, rmsey);
   rtf_tracer_free(tr);

@@ -230,6 +230,51 @@ START_TEST(bvh_matches_analytic_spheres) {
 }
 END_TEST
 
+/* A unit sphere tessellated into 2 * 120 * 240 = 57,600 triangles: rays from
+ * outside hit it where the analytic sphere says, to within the tessellation's
+ * sag (1 - cos(pi / 240) = 8.6e-5), so the BVH handles big meshes correctly. */
+START_TEST(big_mesh_matches_sphere) {
+  enum { NT = 120, NP = 240 };
+  size_t nv = (NT + 1) * (NP + 1), nf = 2 * NT * NP;
+  size_t cap = 64 + nv * 3 * 24 + nf * 3 * 8;
+  char *buf = malloc(cap);
+  size_t n = (size_t)snprintf(buf, cap, "WorldBegin\nShape \"trianglemesh\" \"point3 P\" [");
+  for (int i = 0; i <= NT; i++)
+    for (int j = 0; j <= NP; j++) {
+      double th = M_PI * i / NT, ph = 2 * M_PI * j / NP;
+      n += (size_t)snprintf(buf + n, cap - n, "%.12g %.12g %.12g ", sin(th) * cos(ph), sin(th) * sin(ph), cos(th));
+    }
+  n += (size_t)snprintf(buf + n, cap - n, "] \"integer indices\" [");
+  for (int i = 0; i < NT; i++)
+    for (int j = 0; j < NP; j++) {
+      int a = i * (NP + 1) + j, b = a + 1, c = a + NP + 1, d = c + 1;
+      n += (size_t)snprintf(buf + n, cap - n, "%d %d %d %d %d %d ", a, c, b, b, c, d);
+    }
+  n += (size_t)snprintf(buf + n, cap - n, "]\n");
+  ck_assert_uint_lt(n, cap);
+  rtf_scene *s = parse_ok(buf);
+  free(buf);
+  ck_assert_uint_ge(s->ntris, nf - 2 * NP); /* the poles' degenerate triangles are dropped */
+  rtf_rng g;
+  rtf_rng_seed(&g, 11, 0);
+  int hits = 0;
+  for (int k = 0; k < 5000; k++) {
+    double o[3] = {2 * rtf_rng_uniform(&g) - 1, 2 * rtf_rng_uniform(&g) - 1, -3}, d[3] = {0, 0, 1};
+    rtf_hit h;
+    double r2 = o[0] * o[0] + o[1] * o[1];
+    int hit = rtf_scene_intersect(s, o, d, 0, INFINITY, &h);
+    if (r2 < 0.999) ck_assert(hit);
+    if (r2 > 1.0) ck_assert(!hit);
+    if (hit && r2 < 0.99) {
+      hits++;
+      ck_assert_double_eq_tol(h.t, 3 - sqrt(1 - r2), 2e-4 / sqrt(1 - r2));
+    }
+  }
+  ck_assert_int_gt(hits, 3000);
+  rtf_scene_free(s);
+}
+END_TEST
+
 START_TEST(allocation_failures_are_clean) {
   const char *text =
       "Film \"rgb\" \"integer xresolution\" 8 \"integer yresolution\" 8\nWorldBegin\n"
@@ -262,6 +307,7 @@ int main(void) {
   tcase_add_test(tc, errors_name_file_line_directive);
   tcase_add_test(tc, include_resolves_and_reports_its_file);
   tcase_add_test(tc, bvh_matches_analytic_spheres);
+  tcase_add_test(tc, big_mesh_matches_sphere);
   tcase_add_test(tc, allocation_failures_are_clean);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
