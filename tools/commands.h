@@ -3,5 +3,9 @@
 
 RTF_COMMAND("compare", rtf_cmd_compare, "compare two renders: RMSE, PSNR, a row profile, a difference image")
 RTF_COMMAND("esf", rtf_cmd_esf, "geometric edge-spread function of a lens by ray casting")
+RTF_COMMAND("eval", rtf_cmd_eval, "judge a model against the exact lens or a data set")
+RTF_COMMAND("fit", rtf_cmd_fit, "fit an RTF model to ray data sets (dense or sparse)")
 RTF_COMMAND("lens", rtf_cmd_lens, "inspect a lens prescription (rtf lens info LENS)")
+RTF_COMMAND("model", rtf_cmd_model, "inspect a model (rtf model info MODEL.json)")
 RTF_COMMAND("render", rtf_cmd_render, "path-trace a pbrt-v4 subset scene through a pinhole, exact lens or RTF")
+RTF_COMMAND("trace", rtf_cmd_trace, "sample a lens into a ray data set (rtf trace LENS -o rays.txt)")
