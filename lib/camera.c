@@ -34,8 +34,8 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
     return rtf_error_set(err, RTF_EINVAL, "pupil: film distance %g mm must be positive", fd);
   if (!(rmax >= 0) || !isfinite(rmax))
     return rtf_error_set(err, RTF_EINVAL, "pupil: film radius %g mm is invalid", rmax);
-  if (!(m->aperture_radius > 0))
-    return rtf_error_set(err, RTF_EINVAL, "pupil: mapper aperture radius %g mm must be positive",
+  if (!(m->aperture_radius > 0) || !isfinite(m->aperture_radius))
+    return rtf_error_set(err, RTF_EINVAL, "pupil: mapper aperture radius %g mm must be positive and finite",
                          m->aperture_radius);
   if (!(m->aperture_z + fd > 0))
     return rtf_error_set(err, RTF_EINVAL, "pupil: the aperture plane z = %g mm lies behind the "

@@ -161,3 +161,49 @@ int rtf_esf_half_width(const rtf_mapper *m, const rtf_esf_opts *o, double *hw, r
   }
   return rtf_error_set(err, RTF_ENOCONV, "esf: the edge blur is wider than 50 mm");
 }
+
+/* Axial miss of the near-axis ray from the film at distance fd: where it
+ * crosses the axis minus the object plane (NAN if it does not pass or runs
+ * parallel). Positive: focused beyond the object. */
+static double focus_miss(const rtf_mapper *m, double zo, double fd) {
+  double h = 0.02 * m->aperture_radius, D = m->aperture_z + fd;
+  if (!(D > 0)) return NAN;
+  double l = sqrt(h * h + D * D);
+  rtf_ray in = {{0, 0, -fd}, {0, h / l, D / l}}, out;
+  if (!m->map(m->ctx, &in, &out) || out.d[1] == 0) return NAN;
+  double t = -out.o[1] / out.d[1];
+  double z = out.o[2] + t * out.d[2];
+  /* a diverging ray crosses behind the lens: an image beyond infinity */
+  if (t < 0) return -INFINITY;
+  return z - zo;
+}
+
+int rtf_esf_focus(const rtf_mapper *m, double zo, double *film, rtf_error *err) {
+  if (!m || !m->map || !(m->aperture_radius > 0) || !isfinite(m->aperture_radius))
+    return rtf_error_set(err, RTF_EINVAL, "focus: the mapper gives no aperture bound");
+  double lo = fmax(1e-3, -m->input_z + 1e-6);
+  const double hi = 1e4;
+  const int steps = 2000;
+  /* From far to near: the miss grows as the film approaches the lens, until
+   * the image runs off to infinity (a jump to -inf) at the focal point. */
+  double fprev = NAN, gprev = NAN;
+  for (int k = 0; k <= steps; k++) {
+    double fd = hi * pow(lo / hi, (double)k / steps);
+    double g = focus_miss(m, zo, fd);
+    if (isfinite(g) && isfinite(gprev) && gprev < 0 && g >= 0) {
+      double a = fd, b = fprev; /* g(a) >= 0, g(b) < 0 */
+      for (int it = 0; it < 200 && fabs(b - a) > 1e-12 * b; it++) {
+        double c = 0.5 * (a + b), gc = focus_miss(m, zo, c);
+        if (!isfinite(gc)) break;
+        if (gc >= 0) a = c;
+        else b = c;
+      }
+      *film = 0.5 * (a + b);
+      return RTF_OK;
+    }
+    fprev = fd;
+    gprev = g;
+  }
+  return rtf_error_set(err, RTF_ENOCONV, "focus: no film distance between %g and %g mm focuses "
+                       "the plane z = %g mm", lo, hi, zo);
+}

@@ -45,4 +45,13 @@ int rtf_esf_compute(const rtf_mapper *m, const rtf_esf_opts *o, const double *po
 int rtf_esf_half_width(const rtf_mapper *m, const rtf_esf_opts *o, double *half_width_mm,
                        rtf_error *err);
 
+/* Film distance (mm, film to sensor-side vertex) that focuses the plane
+ * z = object_z_mm (lens coordinates) through `m`, found with the mapper alone
+ * (so it works for a black-box model): a near-axis ray from the on-axis film
+ * point, aimed at 2 % of the aperture radius, must cross the axis at the
+ * object plane. Film distances are scanned from 10 m down to the mapper's
+ * input plane for the first crossing, then bisected. Errors: RTF_EINVAL (no
+ * aperture bound), RTF_ENOCONV (no film distance focuses there). */
+int rtf_esf_focus(const rtf_mapper *m, double object_z_mm, double *film_mm, rtf_error *err);
+
 #endif

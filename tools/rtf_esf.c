@@ -41,8 +41,8 @@ typedef struct esf_source {
   double focus_film_mm;  /* film distance that focuses the object, NAN if unknown */
   rtf_lens *lens;
   rtf_tracer *tr;
-  void *model;           /* owned by the model hook */
-  void (*model_free)(void *);
+  rtf_model *model;
+  rtf_model_mapper_ctx mctx; /* the model mapper's context: lives as long as m */
 } esf_source;
 
 static int open_lens(const char *name, double wl, double object_mm, esf_source *s, rtf_error *err) {
@@ -55,20 +55,25 @@ static int open_lens(const char *name, double wl, double object_mm, esf_source *
   return RTF_OK;
 }
 
-/* The RTF model hook: fill s->m with the model's mapper, s->thickness_mm with
- * its lens thickness and s->focus_film_mm from its paraxial terms (or NAN),
- * keep the model in s->model with its destructor in s->model_free. */
+/* An RTF model: its mapper at the wavelength nearest `wl`, its thickness
+ * (the object plane is measured from its scene-side vertex) and its own focus,
+ * found through the mapper alone (the black-box rule: no prescription). */
 static int open_model(const char *path, double wl, double object_mm, esf_source *s,
                       rtf_error *err) {
-  (void)wl;
-  (void)object_mm;
-  (void)s;
-  return rtf_error_set(err, RTF_EUNSUPPORTED, "%s: RTF models cannot be loaded by this build",
-                       path);
+  int st = rtf_model_load(path, &s->model, err);
+  if (st) return st;
+  if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
+  s->mctx.model = s->model;
+  s->mctx.wl = rtf_model_wavelength_index(s->model, wl);
+  rtf_model_mapper(&s->mctx, &s->m);
+  s->thickness_mm = s->model->thickness;
+  if (rtf_esf_focus(&s->m, s->model->thickness + object_mm, &s->focus_film_mm, NULL))
+    s->focus_film_mm = NAN;
+  return RTF_OK;
 }
 
 static void close_source(esf_source *s) {
-  if (s->model_free) s->model_free(s->model);
+  rtf_model_free(s->model);
   rtf_tracer_free(s->tr);
   rtf_lens_free(s->lens);
 }
@@ -176,7 +181,8 @@ int rtf_cmd_esf(int argc, char **argv) {
   if (isnan(film)) film = src.focus_film_mm;
   if (isnan(film)) {
     close_source(&src);
-    return cli_usage_error(cmd, "this model cannot focus itself: give --film-distance");
+    return cli_usage_error(cmd, "the model cannot be focused on %g mm through its rays: give "
+                           "--film-distance", object);
   }
   rtf_esf_opts o;
   rtf_esf_opts_default(&o);

@@ -38,12 +38,12 @@ typedef struct cam_source {
   double film_mm;       /* the source's own film distance (NAN: none) */
   rtf_lens *lens;
   rtf_tracer *tr;
-  void *model;
-  void (*model_free)(void *);
+  rtf_model *model;
+  rtf_model_mapper_ctx mctx; /* the model mapper's context: lives as long as m */
 } cam_source;
 
 static void close_source(cam_source *s) {
-  if (s->model_free) s->model_free(s->model);
+  rtf_model_free(s->model);
   rtf_tracer_free(s->tr);
   rtf_lens_free(s->lens);
 }
@@ -76,13 +76,27 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
   return rtf_camera_focus_lens(L, RTF_LENS_REF_WAVELENGTH_NM, focus_mm, &s->film_mm, err);
 }
 
-/* The RTF model hook: fill s->m with the model's mapper (model.h), keep the
- * model in s->model with its destructor in s->model_free; s->film_mm stays
- * NAN unless the model knows a film distance. */
+/* An RTF model at 550 nm (or its nearest wavelength). Its film distance is
+ * the one that focuses 10 m in front of the film (pbrt-v4's default
+ * focusdistance), found through the model's rays alone; the scene's
+ * filmdistance or --film-distance replace it. */
 static int open_model(const char *path, cam_source *s, rtf_error *err) {
-  (void)s;
-  return rtf_error_set(err, RTF_EUNSUPPORTED, "%s: RTF models cannot be loaded by this build",
-                       path);
+  int st = rtf_model_load(path, &s->model, err);
+  if (st) return st;
+  if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
+  s->mctx.model = s->model;
+  s->mctx.wl = rtf_model_wavelength_index(s->model, RTF_LENS_REF_WAVELENGTH_NM);
+  rtf_model_mapper(&s->mctx, &s->m);
+  double fd = 50;
+  for (int k = 0; k < 20; k++) {
+    double nfd;
+    if (rtf_esf_focus(&s->m, 10000 - fd, &nfd, NULL)) return RTF_OK; /* film_mm stays NAN */
+    int done = fabs(nfd - fd) < 1e-9;
+    fd = nfd;
+    if (done) break;
+  }
+  s->film_mm = fd;
+  return RTF_OK;
 }
 
 typedef struct progress_state {
@@ -186,8 +200,9 @@ int rtf_cmd_render(int argc, char **argv) {
   }
   int lens_camera = cam_lens || cam_rtf || sc->kind != RTF_SCENE_CAMERA_PERSPECTIVE;
   if (!st && lens_camera) {
+    /* --film-distance, else the scene camera's, else the source's own focus */
     if (!isnan(film)) src.film_mm = film;
-    else if (isnan(src.film_mm) && !isnan(scene_film)) src.film_mm = scene_film;
+    else if (!isnan(scene_film)) src.film_mm = scene_film;
     if (isnan(src.film_mm))
       st = rtf_error_set(&err, RTF_EINVAL, "no film distance: give --film-distance");
   }
