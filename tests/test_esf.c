@@ -165,6 +165,63 @@ START_TEST(exact_lens_matches_zemax) {
 }
 END_TEST
 
+/* The paper's own Double Gauss RTF (fitted to Zemax ray data; tests/reference/
+ * rtf-json) through the same ESF code: it must match Zemax about as well as
+ * the exact lens does, and focusing it through its rays alone must land near
+ * the film distance the paper used for 1 m (67.768 mm). */
+START_TEST(paper_rtf_matches_zemax) {
+  rtf_model *md;
+  rtf_error err;
+  ck_assert_msg(rtf_model_load(tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"),
+                               &md, &err) == RTF_OK, "%s", err.msg);
+  rtf_model_mapper_ctx ctx = {md, rtf_model_wavelength_index(md, 550)};
+  rtf_mapper m;
+  rtf_model_mapper(&ctx, &m);
+  double fd;
+  ck_assert_int_eq(rtf_esf_focus(&m, md->thickness + 1000, &fd, &err), RTF_OK);
+  /* a degree-5 fit moves the paraxial focus by tens of microns: 0.1 mm */
+  ck_assert_msg(fabs(fd - 67.768) < 0.1, "model focus %g", fd);
+  double pos[200], ex[200], ey[200], e[200];
+  size_t n = read_zemax(tcheck_reference("zemax-esf/esf-dgauss28deg-c1.csv"), pos, ex, ey, 200);
+  rtf_esf_opts o;
+  rtf_esf_opts_default(&o);
+  o.film_distance_mm = 67.768;
+  o.object_z_mm = md->thickness + 1000;
+  o.rays_per_pixel = 4000;
+  ck_assert_msg(rtf_esf_compute(&m, &o, pos, n, e, &err) == RTF_OK, "%s", err.msg);
+  double s = 0;
+  for (size_t i = 0; i < n; i++) s += (e[i] - ex[i]) * (e[i] - ex[i]);
+  printf("# paper RTF dgauss28deg 1000 mm: focus %.4f mm, ESF RMSE vs Zemax %.4f\n", fd, sqrt(s / n));
+  /* the same bound as the exact lens at this set-up */
+  ck_assert(sqrt(s / n) < 0.011);
+  rtf_model_free(md);
+}
+END_TEST
+
+START_TEST(focus_by_rays_matches_paraxial) {
+  /* rtf_esf_focus sees only the mapper; rtf_lens_focus uses ABCD matrices.
+   * The probe ray at 2 % of the aperture sees spherical aberration of order
+   * (0.02)^2 of the marginal focus shift: well under 0.05 mm for these lenses. */
+  const char *names[] = {"dgauss28deg", "petzval", "cooke40deg"};
+  const double dist[] = {1000, 3000, 300};
+  for (int k = 0; k < 3; k++) {
+    rtf_lens *L;
+    rtf_tracer *tr;
+    rtf_error err;
+    ck_assert_int_eq(rtf_lens_load(names[k], &L, &err), RTF_OK);
+    ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &err), RTF_OK);
+    rtf_mapper m;
+    rtf_tracer_mapper(tr, &m);
+    double a, b;
+    ck_assert_int_eq(rtf_lens_focus(L, 550, dist[k], &a, &err), RTF_OK);
+    ck_assert_int_eq(rtf_esf_focus(&m, L->thickness + dist[k], &b, &err), RTF_OK);
+    ck_assert_msg(fabs(a - b) < 0.05, "%s: paraxial %g, by rays %g", names[k], a, b);
+    rtf_tracer_free(tr);
+    rtf_lens_free(L);
+  }
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("esf");
   TCase *tc = tcase_create("esf");
@@ -172,6 +229,8 @@ int main(void) {
   tcase_add_test(tc, thin_lens_defocus_is_a_uniform_disc);
   tcase_add_test(tc, bad_options);
   tcase_add_loop_test(tc, exact_lens_matches_zemax, 0, sizeof zcases / sizeof *zcases);
+  tcase_add_test(tc, paper_rtf_matches_zemax);
+  tcase_add_test(tc, focus_by_rays_matches_paraxial);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
 }

@@ -326,6 +326,70 @@ START_TEST(step_edge_matches_esf) {
 }
 END_TEST
 
+/* The RTF camera: the paper's Double Gauss model (fitted to Zemax ray data of
+ * the same lens) against the exact-lens camera on the demo scene at low
+ * resolution, with the same random numbers. The model transmits about 6 %
+ * less than our exact trace (a brute-force integral over the film-centre
+ * hemisphere, 0.0742 against 0.0789, independent of the camera), and its
+ * picture is otherwise the same. Bound: 6 % for the transmission plus the
+ * noise of 16 samples where the two cameras pass different rays (a few %):
+ * 12 % of the mean; a picture shifted by one pixel differs four times more. */
+START_TEST(rtf_camera_matches_exact_camera) {
+  rtf_scene *s;
+  rtf_error e;
+  ck_assert_int_eq(rtf_scene_load(tcheck_srcpath("experiments/scenes/demo.pbrt"), &s, &e), RTF_OK);
+  s->film.xres = 60, s->film.yres = 40, s->film.x0 = s->film.y0 = 0, s->film.x1 = 60, s->film.y1 = 40;
+  rtf_lens *L;
+  rtf_tracer *tr;
+  rtf_model *md;
+  ck_assert_int_eq(rtf_lens_load("dgauss28deg", &L, &e), RTF_OK);
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &e), RTF_OK);
+  ck_assert_int_eq(rtf_model_load(tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"),
+                                  &md, &e), RTF_OK);
+  rtf_mapper mx, mm;
+  rtf_tracer_mapper(tr, &mx);
+  rtf_model_mapper_ctx ctx = {md, 0};
+  rtf_model_mapper(&ctx, &mm);
+  double fd;
+  ck_assert_int_eq(rtf_camera_focus_lens(L, 550, s->camera.focus_distance_m * 1000, &fd, &e), RTF_OK);
+  rtf_camera_film f = {60, 40, s->film.diagonal_mm};
+  rtf_lens_camera_opts lo = {fd, 1e-3, {0, 0, 0}};
+  rtf_camera *cx, *cm;
+  ck_assert_int_eq(rtf_camera_new_lens(s->camera.world_from_camera, &mx, &f, &lo, &cx, &e), RTF_OK);
+  ck_assert_int_eq(rtf_camera_new_lens(s->camera.world_from_camera, &mm, &f, &lo, &cm, &e), RTF_OK);
+  rtf_render_opts o;
+  rtf_render_opts_default(&o);
+  o.spp = 16;
+  rtf_image *a, *b;
+  ck_assert_int_eq(rtf_render(s, cx, &o, &a, &e), RTF_OK);
+  ck_assert_int_eq(rtf_render(s, cm, &o, &b, &e), RTF_OK);
+  double mad = 0, mean = 0, shifted = 0;
+  size_t n = 0, ns = 0;
+  for (size_t y = 0; y < 40; y++)
+    for (size_t x = 0; x < 60; x++)
+      for (int c = 0; c < 3; c++) {
+        size_t i = 3 * (60 * y + x) + c;
+        mad += fabs(a->px[i] - b->px[i]);
+        mean += a->px[i];
+        n++;
+        if (x + 1 < 60) shifted += fabs(a->px[i] - a->px[i + 3]), ns++;
+      }
+  mad /= n, mean /= n, shifted /= ns;
+  printf("# demo 60x40: exact mean %.5f, |exact - RTF| %.5f (%.1f %%), one-pixel shift %.5f\n", mean,
+         mad, 100 * mad / mean, shifted);
+  ck_assert_msg(mad < 0.12 * mean, "MAD %g, mean %g", mad, mean);
+  ck_assert(2 * mad < shifted);
+  rtf_image_free(a);
+  rtf_image_free(b);
+  rtf_camera_free(cx);
+  rtf_camera_free(cm);
+  rtf_model_free(md);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+  rtf_scene_free(s);
+}
+END_TEST
+
 START_TEST(camera_errors) {
   rtf_camera *c;
   rtf_error e;
@@ -351,6 +415,7 @@ int main(void) {
   tcase_add_test(tc, progress_and_cancel);
   tcase_add_test(tc, exact_lens_white_world);
   tcase_add_test(tc, step_edge_matches_esf);
+  tcase_add_test(tc, rtf_camera_matches_exact_camera);
   tcase_add_test(tc, camera_errors);
   suite_add_tcase(s, tc);
   return tcheck_run(s);

@@ -31,6 +31,12 @@ check "esf through the CLI matches Zemax (RMSE $rmse)" "awk 'BEGIN {exit !($rmse
 "$rtf" esf --lens dgauss28deg --object-distance 1000 --half-width-mm 0.05 --pixel-um 5 --rays-per-pixel 100 -o "$tmp/e2.csv"
 check "esf --half-width-mm with --pixel-um gives 2W/P + 1 rows" "[ \$(grep -c '^[-0-9]' '$tmp/e2.csv') -eq 21 ]"
 
+m=$src/tests/reference/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json
+"$rtf" esf --model "$m" --object-distance 1000 --half-width-mm 0.1 --pixel-um 10 --rays-per-pixel 500 -o "$tmp/m.csv"
+check "esf --model focuses the model by its rays" "[ $? -eq 0 ] && grep -q 'film distance 67.7' '$tmp/m.csv'"
+"$rtf" render "$src/experiments/scenes/white.pbrt" -o - --pfm "$tmp/wr.pfm" --spp 2 --camera-rtf "$m" --film-distance 57.5
+check "render --camera-rtf" "[ $? -eq 0 ] && [ -s '$tmp/wr.pfm' ]"
+
 printf 'WorldBegin\nShape "sphere"\nShape "cone"\n' >"$tmp/bad.pbrt"
 "$rtf" render "$tmp/bad.pbrt" -o "$tmp/x.png" 2>"$tmp/e"
 check "render names file, line and directive" "[ $? -eq 1 ] && grep -q 'bad.pbrt:3: Shape: shape \"cone\"' '$tmp/e'"
