@@ -1,8 +1,12 @@
 /* bench/render.c: camera cost on the demo scene, side by side in one process:
  * for each camera, camera rays per second (ray generation alone, including
  * the lens mapping) and a whole preview render, with one thread and with all.
- * A new camera (an RTF model) is one more row in the cameras[] table: build an
- * rtf_mapper, pass it to rtf_camera_new_lens. */
+ * Cameras: a pinhole with the lens's field of view, the exact lens, and one
+ * RTF camera per model given (default: the paper's Double Gauss RTF). Any
+ * other lens model is one more row: build an rtf_mapper, pass it to
+ * rtf_camera_new_lens.
+ *
+ * usage: bench/render [SCENE.pbrt [SPP [MODEL.json...]]] */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -97,10 +101,15 @@ int main(int argc, char **argv) {
                         (1 + pow((double)f.xres / (double)f.yres, 2)));
   if (f.yres > f.xres) shorter = shorter * (double)f.xres / (double)f.yres;
   double fov = 2 * atan(0.5 * shorter / fd) * 180 / M_PI;
+  enum { MAXCAM = 16 };
   struct {
     const char *name;
     rtf_camera *cam;
-  } cameras[4];
+  } cameras[MAXCAM];
+  rtf_model *models[MAXCAM];
+  rtf_model_mapper_ctx mctx[MAXCAM];
+  rtf_mapper mmap[MAXCAM];
+  size_t nmodels = 0;
   size_t nc = 0;
   rtf_lens_camera_opts lo = {fd, 1e-3, {0, 0, 0}};
   double t0 = now();
@@ -110,23 +119,39 @@ int main(int argc, char **argv) {
   if (rtf_camera_new_lens(sc->world_from_camera, &exact, &f, &lo, &cameras[nc].cam, &e)) goto fail;
   cameras[nc++].name = "exact lens";
   double tl = now();
+  static const char *default_model = "tests/reference/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json";
+  int first_model = 3, last_model = argc;
+  if (argc <= 3) first_model = 0, last_model = 1;
+  for (int a = first_model; a < last_model && nc < MAXCAM; a++) {
+    const char *mp = argc <= 3 ? default_model : argv[a];
+    if (rtf_model_load(mp, &models[nmodels], &e)) goto fail;
+    mctx[nmodels].model = models[nmodels];
+    mctx[nmodels].wl = rtf_model_wavelength_index(models[nmodels], 550);
+    rtf_model_mapper(&mctx[nmodels], &mmap[nmodels]);
+    if (rtf_camera_new_lens(sc->world_from_camera, &mmap[nmodels], &f, &lo, &cameras[nc].cam, &e))
+      goto fail;
+    const char *base = strrchr(mp, '/');
+    cameras[nc++].name = base ? base + 1 : mp;
+    nmodels++;
+  }
   printf("# raytransfer bench/render: %s, %zux%zu, %zu spp, maxdepth %d, %d threads max\n", path,
          s->film.xres, s->film.yres, spp, s->maxdepth, all);
   printf("# exact-lens camera set-up (pupil bounds by probing): %.3f s; pinhole %.6f s\n", tl - tp,
          tp - t0);
-  printf("%-12s %7s %12s %12s %11s %11s %12s\n", "camera", "pass%", "Mrays/s_1t", "Mrays/s_all",
-         "render_1t_s", "render_all_s", "ratio_to_pin");
-  double pin_rate = 0;
+  printf("%-28s %7s %12s %12s %11s %11s %14s\n", "camera", "pass%", "Mrays/s_1t", "Mrays/s_all",
+         "render_1t_s", "render_all_s", "rays_vs_exact");
+  double exact_rate = 0;
   for (size_t i = 0; i < nc; i++) {
     double pass, pass2;
     double r1 = ray_rate(cameras[i].cam, s, spp, 1, &pass);
     double ra = ray_rate(cameras[i].cam, s, spp, all, &pass2);
     double t1 = render_time(cameras[i].cam, s, spp, 1), ta = render_time(cameras[i].cam, s, spp, all);
-    if (i == 0) pin_rate = r1;
-    printf("%-12s %7.1f %12.3f %12.3f %11.3f %11.3f %12.3f\n", cameras[i].name, 100 * pass, r1, ra,
-           t1, ta, r1 / pin_rate);
+    if (i == 1) exact_rate = r1;
+    printf("%-28s %7.1f %12.3f %12.3f %11.3f %11.3f %14.3f\n", cameras[i].name, 100 * pass, r1, ra,
+           t1, ta, i ? r1 / exact_rate : NAN);
   }
   for (size_t i = 0; i < nc; i++) rtf_camera_free(cameras[i].cam);
+  for (size_t i = 0; i < nmodels; i++) rtf_model_free(models[i]);
   rtf_tracer_free(tr);
   rtf_lens_free(L);
   rtf_scene_free(s);
