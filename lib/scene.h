@@ -32,7 +32,8 @@
  * Units and spaces: pbrt cameras look down +z of camera space (x right, y up in
  *   the image); LookAt builds camera-from-world as pbrt does. For the realistic
  *   and raytransfer cameras, scene units are metres: lens millimetres are
- *   divided by 1000, camera space has its origin at the centre of the film and
+ *   divided by 1000, camera space has its origin at the centre of the film (so
+ *   a LookAt eye is where the film is, the lens in front of it) and
  *   focusdistance / filmdistance are in metres (focusdistance measured from the
  *   film, as pbrt-v4's realistic camera focuses). Colour is RGB throughout: an
  *   emitter of L = (1, 1, 1) seen directly gives a pixel of 1 under the

@@ -247,6 +247,22 @@ START_TEST(exact_lens_white_world) {
   }
   printf("# dgauss28deg white world: on-axis E/L %.5f (integral %.5f), worst |RI - Zemax| %.4f\n",
          prof[0], E0, worst);
+  /* Against the library's relative illumination (lib/relillum: a
+   * deterministic grid over the aperture disc, unnormalised E = the pixel
+   * value for L = 1): the render's Monte Carlo noise is ~1 % of E0 per bin
+   * (8192 samples, 2/3 passing); allow 3 sigma. */
+  double hs[30], E[30];
+  for (int k = 0; k < 30; k++) hs[k] = (k + 0.5) * 1.5;
+  rtf_relillum_options ro;
+  rtf_relillum_options_default(&ro);
+  ro.normalise = 0;
+  ck_assert_int_eq(rtf_relillum_mapper(&m, fd, 30, hs, &ro, E, &e), RTF_OK);
+  double worst_ri = 0;
+  for (int k = 0; k < 30; k++) {
+    worst_ri = fmax(worst_ri, fabs(prof[k] - E[k]) / E0);
+    ck_assert_msg(fabs(prof[k] - E[k]) < 0.03 * E0, "height %g: render %g, relillum %g", hs[k], prof[k], E[k]);
+  }
+  printf("# white world vs rtf_relillum_mapper: worst |render - E| / E0 = %.4f\n", worst_ri);
   /* and the falloff is what a lens does: monotone beyond the noise */
   for (int k = 1; k < 30; k++) ck_assert(prof[k] <= prof[k - 1] + 0.03 * prof[0]);
   rtf_image_free(img);
