@@ -32,6 +32,7 @@ typedef struct rtf_pupil_opts {
  * the pupil. Errors: RTF_EINVAL, RTF_ENOMEM. */
 int rtf_pupil_new(const rtf_mapper *m, double film_distance_mm, double max_film_radius_mm,
                   const rtf_pupil_opts *opts, rtf_pupil **p, rtf_error *err);
+/* Free pupil bounds; NULL is a no-op. */
 void rtf_pupil_free(rtf_pupil *p);
 
 /* Sample a point q (lens coordinates) on the aperture plane for the film point
@@ -65,6 +66,7 @@ typedef struct rtf_lens_camera_opts {
 int rtf_camera_new_lens(const double world_from_camera[16], const rtf_mapper *m,
                         const rtf_camera_film *film, const rtf_lens_camera_opts *opts,
                         rtf_camera **cam, rtf_error *err);
+/* Free a camera (not its mapper); NULL is a no-op. */
 void rtf_camera_free(rtf_camera *cam);
 
 /* Film distance (film to sensor-side vertex, mm) that focuses an exact lens

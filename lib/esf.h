@@ -5,7 +5,7 @@
  * ESF(position) = weighted fraction of the pixel's passing rays that come from
  * the bright side (weights cos^4 theta, as the lens camera's), so it runs from
  * 0 to 1 whatever the vignetting. Reads nothing of a lens but the mapper:
- * an RTF model plugs in by passing its mapper.
+ * an RTF model plugs in by passing its mapper. Reentrant (OpenMP inside).
  *
  * Orientation as Zemax's: the edge's bright side is at negative object x (or
  * y), which the lens images to positive film x (or y). Positions are film

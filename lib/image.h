@@ -16,6 +16,7 @@ typedef struct rtf_image {
 /* Allocate a black image. width and height must be positive and their product
  * must fit in memory; free with rtf_image_free. */
 int rtf_image_new(size_t width, size_t height, rtf_image **img, rtf_error *err);
+/* Free an image; NULL is a no-op. */
 void rtf_image_free(rtf_image *img);
 
 /* Write an 8-bit sRGB PNG: each linear value is multiplied by `scale`, clamped

@@ -2,7 +2,10 @@
  * estimation toward area and distant lights, uniform infinite light reached by
  * cosine-sampled bounces, OpenMP over tiles. Every pixel draws from its own
  * random stream (seed, pixel index), so the image is the same for any thread
- * count. The renderer never prints: progress goes to a callback.
+ * count. The renderer never prints: progress goes to a callback. rtf_render
+ * only reads the scene and camera, so several renders may run at once. Pixels
+ * are filtered with a one-pixel box (pbrt-v4's default is a Gaussian of radius
+ * 1.5: pictures are a little sharper here, with the same mean).
  *
  * This header also gathers the tracer area's other headers (scene, camera,
  * image, edge-spread function). */

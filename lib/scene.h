@@ -17,7 +17,7 @@
  *   Camera "perspective" (fov; lensradius 0 only), "realistic" (lensfile: lens
  *   JSON or .dat, aperturediameter mm, focusdistance), "raytransfer" (lensfile:
  *   RTF JSON, filmdistance). Film "rgb" (xresolution, yresolution, diagonal mm,
- *   cropwindow, filename). Sampler of any pbrt-v4 name (pixelsamples; stratified:
+ *   cropwindow, filename: kept, rtf render writes where -o says). Sampler of any pbrt-v4 name (pixelsamples; stratified:
  *   xsamples, ysamples, jitter): all are drawn with independent random numbers,
  *   equal in expectation. Integrator "path" (maxdepth).
  *   Shape sphere (radius; full sphere only), disk (radius, height; full disk only),
@@ -159,6 +159,7 @@ int rtf_scene_load(const char *path, rtf_scene **scene, rtf_error *err);
  * base of Include and lensfile paths (NULL: "<memory>", current folder). */
 int rtf_scene_parse(const char *text, size_t len, const char *source, rtf_scene **scene,
                     rtf_error *err);
+/* Free a scene and everything it owns; NULL is a no-op. */
 void rtf_scene_free(rtf_scene *scene);
 
 /* A ray hit. ng is the unit geometric normal as the shape orients it (not
