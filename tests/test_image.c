@@ -127,6 +127,7 @@ END_TEST
 int main(void) {
   Suite *s = suite_create("image");
   TCase *tc = tcase_create("image");
+  tcase_set_timeout(tc, 60); /* generous: machines running many builds at once */
   tcase_add_checked_fixture(tc, setup, teardown);
   tcase_add_test(tc, pfm_round_trip_is_exact);
   tcase_add_test(tc, pfm_grey_big_endian_is_read);

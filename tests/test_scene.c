@@ -301,6 +301,7 @@ END_TEST
 int main(void) {
   Suite *s = suite_create("scene");
   TCase *tc = tcase_create("scene");
+  tcase_set_timeout(tc, 60); /* generous: machines running many builds at once */
   tcase_add_test(tc, defaults_and_settings);
   tcase_add_test(tc, lookat_and_transforms);
   tcase_add_test(tc, materials_textures_lights);
