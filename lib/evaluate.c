@@ -74,23 +74,16 @@ static void acc_finish(acc *a) {
  * evaluated in single precision (the ray-pass decision is the double one). */
 static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]) {
   const rtf_model_wl *w = &m->wl[wi];
-  double zin = -m->planeoffsetinput, t = (zin - in->o[2]) / in->d[2];
-  double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1];
-  double r = sqrt(x * x + y * y), ux = 0, uy = 1;
-  if (r > 0) {
-    ux = x / r;
-    uy = y / r;
-  }
-  float fy = (float)r, fdx = (float)(in->d[0] * uy - in->d[1] * ux),
-        fdy = (float)(in->d[0] * ux + in->d[1] * uy);
+  double r, dx, dy, ux, uy;
+  rtf_model_input(m, in, &r, &dx, &dy, &ux, &uy);
+  float fy = (float)r, fdx = (float)dx, fdy = (float)dy;
   float v[RTF_OUT_COUNT];
   float *outs[RTF_OUT_COUNT];
   for (int k = 0; k < RTF_OUT_COUNT; k++) outs[k] = &v[k];
   rtf_polyeval_batch_f(w->ev, 1, &fy, &fdx, &fdy, outs);
   double ox = v[w->slot[RTF_OUT_X]], oy = v[w->slot[RTF_OUT_Y]];
   double oz = w->slot[RTF_OUT_Z] >= 0 ? v[w->slot[RTF_OUT_Z]] : m->planeoffsetoutput;
-  pos[0] = ox * uy + oy * ux;
-  pos[1] = -ox * ux + oy * uy;
+  rtf_model_rotate_back(ux, uy, ox, oy, &pos[0], &pos[1]);
   pos[2] = m->thickness + oz;
 }
 

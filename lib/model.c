@@ -516,19 +516,29 @@ static inline int in_domain(const rtf_model_domain *d, double r, double dx, doub
   return 1; /* comparisons with NAN are false: unknown bounds never refuse */
 }
 
-int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *out) {
-  const rtf_model_wl *w = &m->wl[wi];
-  if (!(in->d[2] > 0)) return RTF_MODEL_BACKWARD;
+void rtf_model_input(const rtf_model *m, const rtf_ray *in, double *r, double *dx, double *dy,
+                     double *ux, double *uy) {
   /* Move to the input plane (linear; the film side is air). */
   double zin = -m->planeoffsetinput, t = (zin - in->o[2]) / in->d[2];
   double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1];
-  double r = sqrt(x * x + y * y), ux = 0, uy = 1;
-  if (r > 0) {
-    ux = x / r;
-    uy = y / r;
+  double rr = sqrt(x * x + y * y), a = 0, b = 1;
+  if (rr > 0) {
+    a = x / rr;
+    b = y / rr;
   }
-  /* Rotate so the origin lies on +y: new x axis (uy, -ux), new y axis (ux, uy). */
-  double dx = in->d[0] * uy - in->d[1] * ux, dy = in->d[0] * ux + in->d[1] * uy;
+  /* Rotate so the origin lies on +y: new x axis (b, -a), new y axis (a, b). */
+  *r = rr;
+  *ux = a;
+  *uy = b;
+  *dx = in->d[0] * b - in->d[1] * a;
+  *dy = in->d[0] * a + in->d[1] * b;
+}
+
+int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *out) {
+  const rtf_model_wl *w = &m->wl[wi];
+  if (!(in->d[2] > 0)) return RTF_MODEL_BACKWARD;
+  double r, dx, dy, ux, uy;
+  rtf_model_input(m, in, &r, &dx, &dy, &ux, &uy);
   if (!in_domain(&m->domain, r, dx, dy)) return RTF_MODEL_REFUSED;
   if (w->raypass) {
     double pd = rtf_raypass_plane_distance(w->raypass), a = pd / in->d[2];
@@ -551,12 +561,9 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
     if (!(q >= 0)) return RTF_MODEL_REFUSED; /* no unit direction: never invent one */
     odz = sqrt(q);
   }
-  /* Rotate back: v = v'_x (uy, -ux) + v'_y (ux, uy). */
-  out->o[0] = ox * uy + oy * ux;
-  out->o[1] = -ox * ux + oy * uy;
+  rtf_model_rotate_back(ux, uy, ox, oy, &out->o[0], &out->o[1]);
   out->o[2] = m->thickness + oz;
-  out->d[0] = odx * uy + ody * ux;
-  out->d[1] = -odx * ux + ody * uy;
+  rtf_model_rotate_back(ux, uy, odx, ody, &out->d[0], &out->d[1]);
   out->d[2] = odz;
   return RTF_MODEL_PASS;
 }

@@ -102,6 +102,19 @@ enum {
  * surface the outz polynomial describes). Returns an RTF_MODEL_ code. */
 int rtf_model_apply(const rtf_model *model, size_t wl, const rtf_ray *in, rtf_ray *out);
 
+/* The model's inputs for a ray: moved to the input plane and rotated about
+ * the axis so that its origin lies on +y at height *r, with the rotated
+ * direction (*dx, *dy) and the unit vector (*ux, *uy) of the original origin
+ * (the rotation to undo: rtf_model_rotate_back). d_z must be positive. */
+void rtf_model_input(const rtf_model *model, const rtf_ray *in, double *r, double *dx,
+                     double *dy, double *ux, double *uy);
+/* Undo that rotation for a point or direction (vx, vy) of the rotated frame. */
+static inline void rtf_model_rotate_back(double ux, double uy, double vx, double vy, double *x,
+                                         double *y) {
+  *x = vx * uy + vy * ux;
+  *y = -vx * ux + vy * uy;
+}
+
 /* The same for n rays (structure of arrays; in and out may be the same batch),
  * status[i] an RTF_MODEL_ code. `ws` is a workspace of at least
  * rtf_model_workspace_size(n) doubles (no allocation inside). */
