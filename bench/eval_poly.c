@@ -1,1 +1,182 @@
-int main(void){return 0;}
+/* eval_poly.c: benchmark of polynomial evaluation (ns per ray, single thread,
+ * batched, double and float, dense full vs parity term sets for degrees
+ * 4..16, side by side in one process) and, with --fit, of fit times on a
+ * paper-sized synthetic data set (860,000 mirrored rows): dense degree 16
+ * (full and parity) and greedy OLS from a degree-15 parity dictionary.
+ * Not a test: it prints numbers, it decides nothing. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <time.h>
+
+#include "rtf.h"
+
+static double now(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static const double S[3] = {12, 0.45, 0.45};
+
+static void die(const rtf_error *e) {
+  fprintf(stderr, "eval_poly: %s\n", e->msg);
+  exit(1);
+}
+
+/* A plain polynomial on t with scaled coefficients in [-1, 1]. */
+static void random_poly(const rtf_terms *t, rtf_rng *g, rtf_poly *p) {
+  double *c = rtf_malloc_array(t->n + 1, sizeof(double));
+  for (size_t i = 0; i < t->n; i++) c[i] = 2 * rtf_rng_uniform(g) - 1;
+  rtf_error e;
+  if (rtf_poly_from_scaled(t, c, S, p, &e)) die(&e);
+  rtf_free(c);
+}
+
+/* ns per ray of the best of `reps` batched passes over n rays. */
+static void bench_eval(int degree, int parity, size_t n, const double *y, const double *dx,
+                       const double *dy, const float *yf, const float *dxf, const float *dyf,
+                       double **out, float **outf, rtf_rng *g) {
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  rtf_poly P[4];
+  const rtf_poly *pp[4];
+  size_t terms = 0;
+  rtf_error e;
+  for (int k = 0; k < 4; k++) {
+    rtf_terms t;
+    int st = parity ? rtf_terms_parity(degree, outs[k], &t, &e) : rtf_terms_full(degree, &t, &e);
+    if (st) die(&e);
+    random_poly(&t, g, &P[k]);
+    terms += t.n;
+    pp[k] = &P[k];
+    rtf_terms_free(&t);
+  }
+  rtf_polyeval *ev;
+  if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
+  double best = INFINITY, bestf = INFINITY;
+  for (int r = 0; r < 5; r++) {
+    double t0 = now();
+    rtf_polyeval_batch(ev, n, y, dx, dy, out);
+    double t1 = now();
+    rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
+    double t2 = now();
+    if (t1 - t0 < best) best = t1 - t0;
+    if (t2 - t1 < bestf) bestf = t2 - t1;
+  }
+  /* Worst float32 deviation, as a sanity figure (units of the outputs). */
+  double fdev = 0;
+  for (size_t i = 0; i < n; i += 97)
+    for (int k = 0; k < 4; k++) fdev = fmax(fdev, fabs(out[k][i] - outf[k][i]));
+  printf("%-6d %-6s %8zu %10zu %12zu %10.1f %10.1f %12.3g\n", degree, parity ? "parity" : "full",
+         terms / 4, rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), 1e9 * best / (double)n,
+         1e9 * bestf / (double)n, fdev);
+  rtf_polyeval_free(ev);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
+}
+
+static double peak_rss_mb(void) {
+  struct rusage u;
+  getrusage(RUSAGE_SELF, &u);
+  return (double)u.ru_maxrss / 1024.0;
+}
+
+/* 430,000 synthetic rows on 51 heights (like the paper's data set), outputs
+ * from smooth functions obeying the lens symmetries, mirrored to 860,000. */
+static void synthetic(rtf_samples *m, rtf_rng *g) {
+  const size_t heights = 51, per = 8432, n = heights * per;
+  rtf_samples s;
+  rtf_error e;
+  if (rtf_samples_alloc(&s, n, RTF_OUTMASK_PLANE, &e)) die(&e);
+  for (size_t h = 0; h < heights; h++)
+    for (size_t j = 0; j < per; j++) {
+      size_t i = h * per + j;
+      double y = S[0] * (double)h / (double)(heights - 1);
+      double rr = S[1] * sqrt(rtf_rng_uniform(g)), th = 2 * M_PI * rtf_rng_uniform(g);
+      double dx = rr * cos(th), dy = rr * sin(th) * 0.9 - 0.02 * y / S[0];
+      s.y[i] = y, s.dx[i] = dx, s.dy[i] = dy;
+      /* A thick-lens-like map: smooth, with odd symmetry in the right places. */
+      double q = 1 + 0.05 * (y * y / 144 + (dx * dx + dy * dy) * 4);
+      s.out[RTF_OUT_X][i] = (3 * dx + 0.01 * y * y * dx) / q;
+      s.out[RTF_OUT_Y][i] = (-0.8 * y + 3 * dy + 0.002 * y * y * y) / q;
+      s.out[RTF_OUT_DX][i] = (0.9 * dx - 0.004 * y * dx * dy) * q;
+      s.out[RTF_OUT_DY][i] = (0.9 * dy + 0.03 * y) * q + sin(0.1 * y) * 0.01;
+    }
+  if (rtf_samples_mirror(&s, m, &e)) die(&e);
+  rtf_samples_free(&s);
+}
+
+static void bench_fit(rtf_rng *g) {
+  rtf_samples m;
+  synthetic(&m, g);
+  printf("\nfit on %zu rows (mirrored), %d-row QR blocks\n", m.n, RTF_FIT_BLOCK_ROWS);
+  rtf_poly P[RTF_OUT_COUNT];
+  rtf_fit_report rep;
+  rtf_error e;
+  for (int parity = 1; parity >= 0; parity--) {
+    double t0 = now();
+    if (rtf_fit_dense_degree(&m, 16, parity, RTF_OUTMASK_PLANE, NULL, P, &rep, &e)) die(&e);
+    double t1 = now();
+    printf("dense degree 16 %-6s: %6.1f s, terms x/y %zu/%zu, cond x %.3g, rms x %.3g mm, "
+           "peak RSS %.0f MB\n",
+           parity ? "parity" : "full", t1 - t0, rep.nterms[RTF_OUT_X], rep.nterms[RTF_OUT_Y],
+           rep.cond[RTF_OUT_X], rep.rms[RTF_OUT_X], peak_rss_mb());
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if ((RTF_OUTMASK_PLANE >> k) & 1) rtf_poly_free(&P[k]);
+  }
+  rtf_terms dict;
+  rtf_terms_parity(15, RTF_OUT_Y, &dict, NULL);
+  rtf_select_options so = {.max_terms = 60};
+  rtf_selector *sel;
+  double t0 = now();
+  if (rtf_select_init(&rtf_select_ols, &m, NULL, &dict, RTF_OUT_Y, &so, &sel, &e)) die(&e);
+  double t1 = now();
+  rtf_select_info info;
+  do
+    if (rtf_select_step(sel, &info, &e)) die(&e);
+  while (!info.stop);
+  double t2 = now();
+  rtf_poly p;
+  if (rtf_select_done(sel, &p, &rep, &e)) die(&e);
+  double t3 = now();
+  printf("OLS out y, degree-15 parity dictionary (%zu terms) -> 60 terms: compress %.1f s, "
+         "60 steps %.2f s, refit %.1f s, rms %.3g mm\n",
+         dict.n, t1 - t0, t2 - t1, t3 - t2, rep.rms[RTF_OUT_Y]);
+  rtf_poly_free(&p);
+  rtf_select_free(sel);
+  rtf_terms_free(&dict);
+  rtf_samples_free(&m);
+}
+
+int main(int argc, char **argv) {
+  int fit = argc > 1 && strcmp(argv[1], "--fit") == 0;
+  if (argc > 1 && !fit) {
+    fprintf(stderr, "usage: eval_poly [--fit]\n");
+    return 2;
+  }
+  rtf_rng g;
+  rtf_rng_seed(&g, 1, 0);
+  const size_t n = 100000;
+  double *y = malloc(n * sizeof *y), *dx = malloc(n * sizeof *dx), *dy = malloc(n * sizeof *dy);
+  float *yf = malloc(n * sizeof *yf), *dxf = malloc(n * sizeof *dxf), *dyf = malloc(n * sizeof *dyf);
+  double *out[4];
+  float *outf[4];
+  for (int k = 0; k < 4; k++) out[k] = malloc(n * sizeof(double)), outf[k] = malloc(n * sizeof(float));
+  for (size_t i = 0; i < n; i++) {
+    y[i] = S[0] * (2 * rtf_rng_uniform(&g) - 1);
+    dx[i] = S[1] * (2 * rtf_rng_uniform(&g) - 1);
+    dy[i] = S[2] * (2 * rtf_rng_uniform(&g) - 1);
+    yf[i] = (float)y[i], dxf[i] = (float)dx[i], dyf[i] = (float)dy[i];
+  }
+  printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 5, one thread\n", n);
+  printf("%-6s %-6s %8s %10s %12s %10s %10s %12s\n", "degree", "set", "terms", "monomials",
+         "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm");
+  for (int d = 4; d <= 16; d++)
+    for (int parity = 0; parity < 2; parity++)
+      bench_eval(d, parity, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+  if (fit) bench_fit(&g);
+  for (int k = 0; k < 4; k++) free(out[k]), free(outf[k]);
+  free(y), free(dx), free(dy), free(yf), free(dxf), free(dyf);
+  return 0;
+}

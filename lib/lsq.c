@@ -11,8 +11,9 @@
 
 #include "alloc.h"
 
-/* Inner block size of dtpqrt: the usual LAPACK choice for BLAS-3 updates. */
-#define TPQRT_NB 48
+/* Inner block size of dtpqrt: 32 measured fastest here (its panels are
+ * level-2 work on all rows of a block, so wider panels cost more). */
+#define TPQRT_NB 32
 
 struct rtf_lsq {
   size_t p, k, n; /* unknowns, right-hand sides, n = p + k */

@@ -292,17 +292,23 @@ out:
 
 /* ---------------------------------------------------------------- evaluator */
 
-/* Rays per block of a batched evaluation: the power tables of a block stay in
- * L1 (3 * 31 * 32 doubles = 24 KB at most) and loops of this fixed count
- * vectorise without remainder handling inside. */
-#define BLOCK 32
+/* Batched evaluation works on blocks of rays and chunks of MCHUNK monomials:
+ * first the chunk's monomial values for the block (from power tables), then
+ * each output adds its terms of that chunk with its accumulators held in
+ * registers. The scratch (power tables 6 KB, monomials 16 KB) lives on the
+ * stack, so the evaluator stays immutable and shareable. */
+#define MCHUNK 256
 
 struct rtf_polyeval {
-  size_t nout, nmono, nentry;
+  size_t nout, nmono, nentry, nchunk;
   int emax[3];                 /* largest exponent of y, dx, dy */
-  unsigned char *ma, *mb, *mc; /* monomials (never the constant) */
-  size_t *start;               /* entries of monomial j: start[j] .. start[j+1]-1 */
-  unsigned char *ek;           /* output of an entry */
+  unsigned char *ma, *mb, *mc; /* monomials in graded order (never the constant) */
+  /* Entries (one per non-zero, non-constant term), ordered by chunk, then
+   * output, then monomial: those of output k in chunk c are
+   * range[c * nout + k] .. range[c * nout + k + 1] - 1. */
+  size_t *range;
+  unsigned short *em;          /* monomial of an entry, relative to its chunk */
+  unsigned *eg;                /* the same, global (for the scalar path) */
   double *ec;                  /* coefficient of an entry */
   float *ecf;                  /* the same rounded to float */
   double cst[RTF_OUT_COUNT];   /* constant term per output */
@@ -313,8 +319,9 @@ struct rtf_polyeval {
 void rtf_polyeval_free(rtf_polyeval *ev) {
   if (!ev) return;
   rtf_free(ev->ma);
-  rtf_free(ev->start);
-  rtf_free(ev->ek);
+  rtf_free(ev->range);
+  rtf_free(ev->em);
+  rtf_free(ev->eg);
   rtf_free(ev->ec);
   rtf_free(ev->ecf);
   rtf_free(ev);
@@ -337,7 +344,7 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
   rtf_polyeval *ev = rtf_calloc(1, sizeof *ev);
   const int D = dmax + 1;
   long *index = rtf_malloc_array((size_t)D * D * D, sizeof(long));
-  size_t *count = NULL;
+  double *dense = NULL;
   if (!ev || !index) goto nomem;
   ev->nout = npoly;
   /* Distinct non-constant monomials in graded order (the graded walk makes the
@@ -355,13 +362,14 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
       for (int b = d - a; b >= 0; b--)
         if (index[((long)a * D + b) * D + (d - a - b)] == 0) nm++;
   ev->nmono = nm;
+  ev->nchunk = (nm + MCHUNK - 1) / MCHUNK;
   ev->ma = rtf_malloc(3 * nm + 1);
-  ev->start = rtf_calloc(nm + 1, sizeof(size_t));
-  count = rtf_calloc(nm + 1, sizeof(size_t));
-  ev->ek = rtf_malloc(total + 1);
+  ev->range = rtf_calloc(ev->nchunk * npoly + 1, sizeof(size_t));
+  ev->em = rtf_malloc_array(total + 1, sizeof(unsigned short));
+  ev->eg = rtf_malloc_array(total + 1, sizeof(unsigned));
   ev->ec = rtf_malloc_array(total + 1, sizeof(double));
   ev->ecf = rtf_malloc_array(total + 1, sizeof(float));
-  if (!ev->ma || !ev->start || !count || !ev->ek || !ev->ec || !ev->ecf) goto nomem;
+  if (!ev->ma || !ev->range || !ev->em || !ev->eg || !ev->ec || !ev->ecf) goto nomem;
   ev->mb = ev->ma + nm;
   ev->mc = ev->ma + 2 * nm;
   size_t j = 0;
@@ -376,40 +384,47 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
         ev->mc[j] = (unsigned char)(d - a - b);
         j++;
       }
-  /* Entries grouped by monomial (counting sort), outputs ascending within. */
-  for (size_t k = 0; k < npoly; k++) {
-    const rtf_terms *t = &polys[k]->terms;
-    for (size_t i = 0; i < t->n; i++)
-      if (polys[k]->coeff[i] != 0 && t->a[i] + t->b[i] + t->c[i] > 0)
-        count[index[((long)t->a[i] * D + t->b[i]) * D + t->c[i]]]++;
-  }
-  for (size_t m = 0; m < nm; m++) ev->start[m + 1] = ev->start[m] + count[m];
-  memset(count, 0, (nm + 1) * sizeof(size_t));
+  /* Each output's coefficients spread over the monomial list (repeated terms,
+   * which a hand-made rtf_terms could hold, add up), then the entries chunk
+   * by chunk and output by output, in monomial order. */
+  dense = rtf_calloc(npoly * nm + 1, sizeof(double));
+  if (!dense) goto nomem;
   for (size_t k = 0; k < npoly; k++) {
     const rtf_terms *t = &polys[k]->terms;
     for (size_t i = 0; i < t->n; i++) {
-      double c = polys[k]->coeff[i];
-      if (c == 0) continue;
-      if (t->a[i] + t->b[i] + t->c[i] == 0) {
-        ev->cst[k] += c;
-        continue;
-      }
-      long m = index[((long)t->a[i] * D + t->b[i]) * D + t->c[i]];
-      size_t e = ev->start[m] + count[m]++;
-      ev->ek[e] = (unsigned char)k;
-      ev->ec[e] = c;
-      ev->ecf[e] = (float)c;
+      if (t->a[i] + t->b[i] + t->c[i] == 0)
+        ev->cst[k] += polys[k]->coeff[i];
+      else if (polys[k]->coeff[i] != 0)
+        dense[k * nm + (size_t)index[((long)t->a[i] * D + t->b[i]) * D + t->c[i]]] +=
+            polys[k]->coeff[i];
     }
     ev->cstf[k] = (float)ev->cst[k];
   }
-  ev->nentry = ev->start[nm];
-  /* Operation count, mirroring what the evaluation loops do. */
+  size_t e = 0;
+  for (size_t c = 0; c < ev->nchunk; c++) {
+    size_t m0 = c * MCHUNK, m1 = m0 + MCHUNK < nm ? m0 + MCHUNK : nm;
+    for (size_t k = 0; k < npoly; k++) {
+      ev->range[c * npoly + k] = e;
+      for (size_t m = m0; m < m1; m++) {
+        double cf = dense[k * nm + m];
+        if (cf == 0) continue;
+        ev->em[e] = (unsigned short)(m - m0);
+        ev->eg[e] = (unsigned)m;
+        ev->ec[e] = cf;
+        ev->ecf[e] = (float)cf;
+        e++;
+      }
+    }
+  }
+  ev->range[ev->nchunk * npoly] = e;
+  ev->nentry = e;
+  /* Operation count, mirroring what the batched loops do. */
   for (size_t m = 0; m < nm; m++) {
-    int e[3] = {ev->ma[m], ev->mb[m], ev->mc[m]};
+    int ex[3] = {ev->ma[m], ev->mb[m], ev->mc[m]};
     int f = 0;
     for (int v = 0; v < 3; v++) {
-      if (e[v] > ev->emax[v]) ev->emax[v] = e[v];
-      f += e[v] > 0;
+      if (ex[v] > ev->emax[v]) ev->emax[v] = ex[v];
+      f += ex[v] > 0;
     }
     ev->ops += (size_t)(f - 1);
   }
@@ -417,12 +432,12 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
     if (ev->emax[v] > 1) ev->ops += (size_t)(ev->emax[v] - 1);
   ev->ops += 2 * ev->nentry;
   rtf_free(index);
-  rtf_free(count);
+  rtf_free(dense);
   *out = ev;
   return RTF_OK;
 nomem:
   rtf_free(index);
-  rtf_free(count);
+  rtf_free(dense);
   rtf_polyeval_free(ev);
   return rtf_error_set(err, RTF_ENOMEM, "evaluator of %zu terms: out of memory", total);
 }
@@ -436,56 +451,82 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
   power_table(y, ev->emax[0], p[0]);
   power_table(dx, ev->emax[1], p[1]);
   power_table(dy, ev->emax[2], p[2]);
-  for (size_t k = 0; k < ev->nout; k++) out[k] = ev->cst[k];
-  for (size_t m = 0; m < ev->nmono; m++) {
-    double v = p[0][ev->ma[m]] * p[1][ev->mb[m]] * p[2][ev->mc[m]];
-    for (size_t e = ev->start[m]; e < ev->start[m + 1]; e++) out[ev->ek[e]] += ev->ec[e] * v;
+  for (size_t k = 0; k < ev->nout; k++) {
+    double acc = ev->cst[k];
+    for (size_t c = 0; c < ev->nchunk; c++)
+      for (size_t e = ev->range[c * ev->nout + k]; e < ev->range[c * ev->nout + k + 1]; e++) {
+        unsigned m = ev->eg[e];
+        acc += ev->ec[e] * (p[0][ev->ma[m]] * p[1][ev->mb[m]] * p[2][ev->mc[m]]);
+      }
+    out[k] = acc;
   }
 }
 
-/* The batched loop, written once for double and float. A monomial with one
- * factor is that power-table row itself; with two or three, one or two
- * multiplies per ray. Rows of the power tables are only filled up to the
- * largest exponent in use. */
-#define DEFINE_BATCH(NAME, T, COEF, CST)                                                    \
+/* The batched loop, written once for double and float, on GCC/Clang vector
+ * types of 16 bytes (the SIMD width every x86-64 and AArch64 has): a block
+ * is 4 such vectors of rays, held in 4 named accumulators so that they stay
+ * in registers across an output's terms. A monomial with one factor is that
+ * power-table row; with two or three, one or two multiplies per ray.
+ * Power-table rows are filled only up to the largest exponent in use.
+ * Summation order per output is monomial order, as in rtf_polyeval_one, so
+ * both give the same bits (unless the compiler contracts multiply-adds). */
+typedef double vdouble __attribute__((vector_size(16)));
+typedef float vfloat __attribute__((vector_size(16)));
+#define NV 4 /* vectors per block */
+
+#define DEFINE_BATCH(NAME, T, V, COEF, CST)                                                 \
   void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy,         \
             T *const *out) {                                                                \
-    T p[3][RTF_POLY_MAX_DEGREE + 1][BLOCK];                                                 \
-    T acc[RTF_OUT_COUNT][BLOCK];                                                            \
-    T mv[BLOCK];                                                                            \
+    enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */                   \
+    V p[3][RTF_POLY_MAX_DEGREE + 1][NV];                                                    \
+    V mono[MCHUNK][NV];                                                                     \
+    V acc[RTF_OUT_COUNT][NV];                                                               \
     const T *in[3] = {y, dx, dy};                                                           \
-    for (size_t i0 = 0; i0 < n; i0 += BLOCK) {                                              \
-      size_t nb = n - i0 < BLOCK ? n - i0 : BLOCK;                                          \
+    const size_t nout = ev->nout;                                                           \
+    for (size_t i0 = 0; i0 < n; i0 += RB) {                                                 \
+      size_t nb = n - i0 < RB ? n - i0 : RB;                                                \
       for (int v = 0; v < 3; v++) {                                                         \
-        for (size_t i = 0; i < BLOCK; i++) p[v][1][i] = i < nb ? in[v][i0 + i] : 0;         \
+        T lane[RB] = {0};                                                                   \
+        memcpy(lane, in[v] + i0, nb * sizeof(T));                                           \
+        memcpy(p[v][1], lane, sizeof lane);                                                 \
         for (int e = 2; e <= ev->emax[v]; e++)                                              \
-          for (size_t i = 0; i < BLOCK; i++) p[v][e][i] = p[v][e - 1][i] * p[v][1][i];      \
+          for (int q = 0; q < NV; q++) p[v][e][q] = p[v][e - 1][q] * p[v][1][q];            \
       }                                                                                     \
-      for (size_t k = 0; k < ev->nout; k++)                                                 \
-        for (size_t i = 0; i < BLOCK; i++) acc[k][i] = ev->CST[k];                          \
-      for (size_t m = 0; m < ev->nmono; m++) {                                              \
-        const T *f[3];                                                                      \
-        int nf = 0;                                                                         \
-        if (ev->ma[m]) f[nf++] = p[0][ev->ma[m]];                                           \
-        if (ev->mb[m]) f[nf++] = p[1][ev->mb[m]];                                           \
-        if (ev->mc[m]) f[nf++] = p[2][ev->mc[m]];                                           \
-        const T *val = f[0];                                                                \
-        if (nf == 2) {                                                                      \
-          for (size_t i = 0; i < BLOCK; i++) mv[i] = f[0][i] * f[1][i];                     \
-          val = mv;                                                                         \
-        } else if (nf == 3) {                                                               \
-          for (size_t i = 0; i < BLOCK; i++) mv[i] = f[0][i] * f[1][i] * f[2][i];           \
-          val = mv;                                                                         \
+      for (size_t k = 0; k < nout; k++)                                                     \
+        for (int q = 0; q < NV; q++) acc[k][q] = (V){0} + ev->CST[k];                       \
+      for (size_t c = 0; c < ev->nchunk; c++) {                                             \
+        size_t m0 = c * MCHUNK, m1 = m0 + MCHUNK < ev->nmono ? m0 + MCHUNK : ev->nmono;     \
+        for (size_t m = m0; m < m1; m++) {                                                  \
+          const V *f[3];                                                                    \
+          int nf = 0;                                                                       \
+          if (ev->ma[m]) f[nf++] = p[0][ev->ma[m]];                                         \
+          if (ev->mb[m]) f[nf++] = p[1][ev->mb[m]];                                         \
+          if (ev->mc[m]) f[nf++] = p[2][ev->mc[m]];                                         \
+          V *mv = mono[m - m0];                                                             \
+          if (nf == 3)                                                                      \
+            for (int q = 0; q < NV; q++) mv[q] = f[0][q] * f[1][q] * f[2][q];               \
+          else if (nf == 2)                                                                 \
+            for (int q = 0; q < NV; q++) mv[q] = f[0][q] * f[1][q];                         \
+          else                                                                              \
+            for (int q = 0; q < NV; q++) mv[q] = f[0][q];                                   \
         }                                                                                   \
-        for (size_t e = ev->start[m]; e < ev->start[m + 1]; e++) {                          \
-          T c = ev->COEF[e];                                                                \
-          T *a = acc[ev->ek[e]];                                                            \
-          for (size_t i = 0; i < BLOCK; i++) a[i] += c * val[i];                            \
+        for (size_t k = 0; k < nout; k++) {                                                 \
+          V s0 = acc[k][0], s1 = acc[k][1], s2 = acc[k][2], s3 = acc[k][3];                 \
+          const size_t e1 = ev->range[c * nout + k + 1];                                    \
+          for (size_t e = ev->range[c * nout + k]; e < e1; e++) {                           \
+            const T cf = ev->COEF[e];                                                       \
+            const V *mv = mono[ev->em[e]];                                                  \
+            s0 += cf * mv[0];                                                               \
+            s1 += cf * mv[1];                                                               \
+            s2 += cf * mv[2];                                                               \
+            s3 += cf * mv[3];                                                               \
+          }                                                                                 \
+          acc[k][0] = s0, acc[k][1] = s1, acc[k][2] = s2, acc[k][3] = s3;                   \
         }                                                                                   \
       }                                                                                     \
-      for (size_t k = 0; k < ev->nout; k++) memcpy(out[k] + i0, acc[k], nb * sizeof(T));    \
+      for (size_t k = 0; k < nout; k++) memcpy(out[k] + i0, acc[k], nb * sizeof(T));       \
     }                                                                                       \
   }
 
-DEFINE_BATCH(rtf_polyeval_batch, double, ec, cst)
-DEFINE_BATCH(rtf_polyeval_batch_f, float, ecf, cstf)
+DEFINE_BATCH(rtf_polyeval_batch, double, vdouble, ec, cst)
+DEFINE_BATCH(rtf_polyeval_batch_f, float, vfloat, ecf, cstf)
