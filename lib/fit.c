@@ -63,6 +63,29 @@ int rtf_samples_mirror(const rtf_samples *in, rtf_samples *out, rtf_error *err) 
   return RTF_OK;
 }
 
+int rtf_samples_subset(const rtf_samples *s, const unsigned char *keep, int want,
+                       rtf_samples *out, rtf_error *err) {
+  unsigned mask = 0;
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    if (s->out[k]) mask |= RTF_OUTMASK(k);
+  size_t n = 0;
+  want = want != 0;
+  for (size_t i = 0; i < s->n; i++) n += (keep[i] != 0) == want;
+  int st = rtf_samples_alloc(out, n, mask, err);
+  if (st) return st;
+  size_t j = 0;
+  for (size_t i = 0; i < s->n; i++) {
+    if ((keep[i] != 0) != want) continue;
+    out->y[j] = s->y[i];
+    out->dx[j] = s->dx[i];
+    out->dy[j] = s->dy[i];
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if (s->out[k]) out->out[k][j] = s->out[k][i];
+    j++;
+  }
+  return RTF_OK;
+}
+
 int rtf_samples_check(const rtf_samples *s, unsigned outmask, rtf_error *err) {
   for (int k = 0; k < RTF_OUT_COUNT; k++)
     if (((outmask >> k) & 1) && !s->out[k])

@@ -57,6 +57,13 @@ void rtf_samples_free(rtf_samples *s);
  * becomes symmetric about 0. Errors: RTF_ENOMEM. */
 int rtf_samples_mirror(const rtf_samples *in, rtf_samples *out, rtf_error *err);
 
+/* out = the rows i of s with (keep[i] != 0) == (want != 0), in order, with
+ * the outputs s has: e.g. keep[i] = "row i lies on a held-out field height",
+ * want = 1 for the held-out set and 0 for the training set. Errors:
+ * RTF_ENOMEM. */
+int rtf_samples_subset(const rtf_samples *s, const unsigned char *keep, int want,
+                       rtf_samples *out, rtf_error *err);
+
 /* RTF_OK if every input and every output in outmask is finite and present;
  * otherwise RTF_EINVAL naming the first bad row and column, or the missing
  * output. */

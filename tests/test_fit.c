@@ -302,6 +302,18 @@ START_TEST(mirror_and_halfrange) {
   rtf_samples_halfrange(&s2, h);
   ck_assert_double_eq(h[1], 1); /* all-zero input: 1, the fit reports the zero column */
   rtf_samples_free(&m2);
+  /* Subsets: complementary, in order, outputs kept. */
+  unsigned char keep[4] = {1, 0, 0, 1};
+  rtf_samples a, b;
+  ck_assert_int_eq(rtf_samples_subset(&m, keep, 1, &a, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_subset(&m, keep, 0, &b, NULL), RTF_OK);
+  ck_assert_uint_eq(a.n, 2);
+  ck_assert_uint_eq(b.n, 2);
+  ck_assert_double_eq(a.y[1], m.y[3]);
+  ck_assert_double_eq(b.out[RTF_OUT_DZ][0], m.out[RTF_OUT_DZ][1]);
+  ck_assert_double_eq(b.dx[1], m.dx[2]);
+  rtf_samples_free(&a);
+  rtf_samples_free(&b);
   rtf_samples_free(&s);
   rtf_samples_free(&m);
 }

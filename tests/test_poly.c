@@ -132,10 +132,11 @@ START_TEST(scaled_to_plain_preserves_values) {
      * scaled one by a few roundings (pow, division), ~1e-15 each. */
     ck_assert_double_le(fabs(rtf_poly_eval(&p, y, dx, dy) - ref), 1e-12 * mag);
   }
+  rtf_poly_free(&p);
   rtf_error e;
   const double bad[3] = {1, 0, 1};
   ck_assert_int_eq(rtf_poly_from_scaled(&t, sc, bad, &p, &e), RTF_EINVAL);
-  rtf_poly_free(&p);
+  ck_assert_ptr_null(p.coeff); /* nothing half built */
   rtf_free(sc);
   rtf_terms_free(&t);
 }
