@@ -268,11 +268,8 @@ int rtf_select_step(rtf_selector *s, rtf_select_info *info, rtf_error *err) {
 size_t rtf_select_nterms(const rtf_selector *s) { return s->ns; }
 
 void rtf_select_current(const rtf_selector *s, size_t *terms, double *scaled_coeff) {
-  current_coeffs(s, s->xs);
-  for (size_t i = 0; i < s->ns; i++) {
-    terms[i] = s->sel[i];
-    scaled_coeff[i] = s->xs[i];
-  }
+  current_coeffs(s, scaled_coeff);
+  for (size_t i = 0; i < s->ns; i++) terms[i] = s->sel[i];
 }
 
 void rtf_select_scale(const rtf_selector *s, double scale[3]) {

@@ -824,6 +824,117 @@ START_TEST(selection_failures) {
 }
 END_TEST
 
+/* A smooth, non-polynomial stand-in for a lens (symmetric like one): out x
+ * odd in dx, out y even in dx, both odd under the rotation by pi. */
+static void lenslike(double y, double dx, double dy, double *ox, double *oy) {
+  double q = 1 + 0.05 * (y * y / 144 + 4 * (dx * dx + dy * dy));
+  *ox = (3 * dx + 0.01 * y * y * dx) / q;
+  *oy = (-0.8 * y + 3 * dy + 0.002 * y * y * y) / q;
+}
+
+START_TEST(workflow_heldout_heights) {
+  /* The intended use, small: 11 field heights on +y, a pupil of directions
+   * at each, heights 3 and 7 held out whole; both sets mirrored; a parity
+   * dense fit and an OLS selection judged on the held-out heights. */
+  rtf_rng g;
+  rtf_rng_seed(&g, 14, 0);
+  const size_t H = 11, P = 300;
+  rtf_samples all;
+  unsigned char *held = rtf_malloc(H * P);
+  ck_assert_int_eq(rtf_samples_alloc(&all, H * P, RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y), NULL), RTF_OK);
+  for (size_t h = 0; h < H; h++)
+    for (size_t j = 0; j < P; j++) {
+      size_t i = h * P + j;
+      double r = 0.4 * sqrt(rtf_rng_uniform(&g)), th = 2 * M_PI * rtf_rng_uniform(&g);
+      all.y[i] = 12.0 * (double)h / (double)(H - 1);
+      all.dx[i] = r * cos(th);
+      all.dy[i] = r * sin(th);
+      lenslike(all.y[i], all.dx[i], all.dy[i], &all.out[RTF_OUT_X][i], &all.out[RTF_OUT_Y][i]);
+      held[i] = (h == 3 || h == 7);
+    }
+  rtf_samples tr0, ho0, tr, ho;
+  ck_assert_int_eq(rtf_samples_subset(&all, held, 0, &tr0, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_subset(&all, held, 1, &ho0, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_mirror(&tr0, &tr, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_mirror(&ho0, &ho, NULL), RTF_OK);
+  unsigned mask = RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y);
+  rtf_poly dense[RTF_OUT_COUNT];
+  rtf_fit_report rep;
+  rtf_error e;
+  ck_assert_int_eq(rtf_fit_dense_degree(&tr, 7, 1, mask, NULL, dense, &rep, &e), RTF_OK);
+  ck_assert_uint_eq(rep.nterms[RTF_OUT_X], 30);
+  ck_assert_uint_eq(rep.nterms[RTF_OUT_Y], 40);
+  /* Held-out RMS through the evaluator, as the lead's eval will do it. */
+  const rtf_poly *pp[2] = {&dense[RTF_OUT_X], &dense[RTF_OUT_Y]};
+  rtf_polyeval *ev;
+  ck_assert_int_eq(rtf_polyeval_new(pp, 2, &ev, NULL), RTF_OK);
+  double *o[2] = {rtf_malloc_array(ho.n, sizeof(double)), rtf_malloc_array(ho.n, sizeof(double))};
+  rtf_polyeval_batch(ev, ho.n, ho.y, ho.dx, ho.dy, o);
+  double dense_rms[2] = {0, 0};
+  for (size_t i = 0; i < ho.n; i++)
+    for (int k = 0; k < 2; k++) {
+      double d = o[k][i] - ho.out[k ? RTF_OUT_Y : RTF_OUT_X][i];
+      dense_rms[k] += d * d;
+    }
+  for (int k = 0; k < 2; k++) dense_rms[k] = sqrt(dense_rms[k] / (double)ho.n);
+  /* The map's series in (y/12)^2 and (2 dx)^2 shrinks by ~0.1 per two
+   * degrees: degree 7 leaves at most ~1e-4 of its size 1.4 at the corners of
+   * the domain, far less in RMS (observed ~4e-6); unseen interior heights
+   * cost little for a smooth map. A wrong mirror, scale or parity gives
+   * errors of order 0.1-1 mm. */
+  ck_assert_double_lt(dense_rms[0], 1e-4);
+  ck_assert_double_lt(dense_rms[1], 1e-4);
+  /* OLS from a degree-11 parity dictionary, stopped by the held-out heights;
+   * its held-out RMS is the selector's own, on the compressed held-out set:
+   * check it against the evaluator. */
+  rtf_terms dict;
+  rtf_terms_parity(11, RTF_OUT_Y, &dict, NULL);
+  rtf_select_options so = {.max_terms = 40};
+  rtf_selector *sel;
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &tr, &ho, &dict, RTF_OUT_Y, &so, &sel, &e), RTF_OK);
+  rtf_select_info info;
+  double last = NAN;
+  do {
+    rtf_select_step(sel, &info, &e);
+    if (!info.stop) last = info.heldout_rms;
+  } while (!info.stop);
+  size_t idx[101];
+  double sc[101], scale[3];
+  size_t ns = rtf_select_nterms(sel);
+  rtf_select_current(sel, idx, sc);
+  rtf_select_scale(sel, scale);
+  double ss = 0;
+  for (size_t i = 0; i < ho.n; i++) {
+    double v = 0;
+    for (size_t k = 0; k < ns; k++)
+      v += sc[k] * pow(ho.y[i] / scale[0], dict.a[idx[k]]) * pow(ho.dx[i] / scale[1], dict.b[idx[k]]) *
+           pow(ho.dy[i] / scale[2], dict.c[idx[k]]);
+    ss += (v - ho.out[RTF_OUT_Y][i]) * (v - ho.out[RTF_OUT_Y][i]);
+  }
+  /* Same quantity two ways (compressed triangle vs rows): agreement to
+   * rounding, relative 1e-6 of a residual ~1e-6 of the data. */
+  ck_assert_double_eq_tol(sqrt(ss / (double)ho.n), last, 1e-6 * last + 1e-13);
+  fprintf(stderr, "# workflow: dense degree 7 held-out rms x %.3g y %.3g mm; OLS y %zu terms %.3g mm\n",
+          dense_rms[0], dense_rms[1], ns, last);
+  /* Selection from a larger dictionary does no worse than the dense degree-7
+   * set at the same number of terms, the point of selecting. */
+  ck_assert_double_le(last, dense_rms[1]);
+  rtf_select_free(sel);
+  rtf_terms_free(&dict);
+  rtf_free(o[0]);
+  rtf_free(o[1]);
+  rtf_polyeval_free(ev);
+  rtf_poly_free(&dense[RTF_OUT_X]);
+  rtf_poly_free(&dense[RTF_OUT_Y]);
+  rtf_samples_free(&all);
+  rtf_samples_free(&tr0);
+  rtf_samples_free(&ho0);
+  rtf_samples_free(&tr);
+  rtf_samples_free(&ho);
+  rtf_free(held);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("fit");
   TCase *n = tcase_create("nist");
@@ -846,6 +957,7 @@ int main(void) {
   tcase_add_test(g, ols_all_terms_equals_dense);
   tcase_add_test(g, heldout_stopping_and_determinism);
   tcase_add_test(g, selection_failures);
+  tcase_add_test(g, workflow_heldout_heights);
   suite_add_tcase(s, g);
   return tcheck_run(s);
 }
