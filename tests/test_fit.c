@@ -657,6 +657,26 @@ START_TEST(ols_all_terms_equals_dense) {
        * span); 1e-13 relative allows for rounding in the update. */
       ck_assert_double_le(info.train_rms, prev * (1 + 1e-13));
       prev = info.train_rms;
+      if (info.nterms == 12) {
+        /* Partway: the selector's solution on its 12 terms is the dense
+         * least-squares solution on exactly those terms, over all rows. */
+        size_t id[12];
+        double c12[12];
+        int ea[12], eb[12], ec[12];
+        rtf_select_current(sel, id, c12);
+        for (int i = 0; i < 12; i++) ea[i] = dict.a[id[i]], eb[i] = dict.b[id[i]], ec[i] = dict.c[id[i]];
+        rtf_terms t12;
+        ck_assert_int_eq(rtf_terms_list(12, ea, eb, ec, &t12, NULL), RTF_OK);
+        rtf_poly d12[RTF_OUT_COUNT], m12;
+        rtf_fit_report r12;
+        ck_assert_int_eq(rtf_fit_dense(&s, &t12, RTF_OUTMASK(RTF_OUT_DX), &fo, d12, &r12, NULL), RTF_OK);
+        ck_assert_int_eq(rtf_poly_from_scaled(&t12, c12, S, &m12, NULL), RTF_OK);
+        ck_assert_double_le(coeff_diff(&m12, &d12[RTF_OUT_DX]), 1e-9);
+        ck_assert_double_eq_tol(info.train_rms, r12.rms[RTF_OUT_DX], 1e-9 * r12.rms[RTF_OUT_DX]);
+        rtf_poly_free(&m12);
+        rtf_poly_free(&d12[RTF_OUT_DX]);
+        rtf_terms_free(&t12);
+      }
     }
     ck_assert_int_eq(info.stop, RTF_SELECT_BUDGET);
     ck_assert_uint_eq(rtf_select_nterms(sel), dict.n);
