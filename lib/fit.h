@@ -123,7 +123,10 @@ int rtf_fit_dense_degree(const rtf_samples *s, int degree, int parity, unsigned 
  * exactly, at p^2 memory (no row subsampling; the held-out rows are
  * compressed the same way). Selection then runs on R's normalised columns with
  * modified Gram-Schmidt, reorthogonalised once, updating every candidate's
- * residual direction as a term enters: no refactorisation per step. */
+ * residual direction as a term enters: no refactorisation per step.
+ * Time is dominated by the compression, one QR over all rows (~2 n p^2
+ * flops); each step costs ~3 p^2. Deterministic: ties go to the earlier
+ * dictionary term. */
 
 typedef struct rtf_select_method {
   const char *name; /* "ols", "omp" */

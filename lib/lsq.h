@@ -6,7 +6,13 @@
  * The right-hand sides ride along as extra columns of the factorised matrix,
  * so after all rows are in, R = [R11 R12; 0 R22] satisfies ||[A B] v|| =
  * ||R v|| for every v: R11 x = R12 gives the solution and the columns of R22
- * the residual norms, with no second pass over the rows. */
+ * the residual norms, with no second pass over the rows.
+ *
+ * Cost: ~2 m n^2 flops for m rows and n = p + k columns (degree 16, 973
+ * columns, 860,000 rows: 1.6e12). Results are repeatable bit for bit for a
+ * given build, BLAS and BLAS thread count; OpenBLAS's own threads gain little
+ * on these shapes (on a loaded 2-core machine OPENBLAS_NUM_THREADS=1 was
+ * faster). */
 #ifndef RTF_LSQ_H
 #define RTF_LSQ_H
 
