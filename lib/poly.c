@@ -153,6 +153,9 @@ int rtf_poly_init(rtf_poly *p, const rtf_terms *terms, const double *coeff, rtf_
   p->coeff = NULL;
   p->terms.n = 0;
   p->terms.a = p->terms.b = p->terms.c = NULL;
+  if (rtf_terms_degree(terms) > RTF_POLY_MAX_DEGREE)
+    return rtf_error_set(err, RTF_EINVAL, "polynomial of degree %d: at most %d",
+                         rtf_terms_degree(terms), RTF_POLY_MAX_DEGREE);
   if (coeff)
     for (size_t i = 0; i < terms->n; i++)
       if (!isfinite(coeff[i]))
@@ -338,6 +341,9 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
   for (size_t k = 0; k < npoly; k++) {
     if (!polys[k]) return rtf_error_set(err, RTF_EINVAL, "evaluator: polynomial %zu is NULL", k);
     int d = rtf_terms_degree(&polys[k]->terms);
+    if (d > RTF_POLY_MAX_DEGREE)
+      return rtf_error_set(err, RTF_EINVAL, "evaluator: polynomial %zu has degree %d above %d", k,
+                           d, RTF_POLY_MAX_DEGREE);
     if (d > dmax) dmax = d;
     total += polys[k]->terms.n;
   }

@@ -79,12 +79,14 @@ typedef struct rtf_poly {
 } rtf_poly;
 
 /* p = copy of terms with a copy of coeff (NULL coeff: all zero).
- * Errors: RTF_ENOMEM, RTF_EINVAL for a non-finite coefficient. */
+ * Errors: RTF_ENOMEM, RTF_EINVAL for a non-finite coefficient or a degree
+ * above RTF_POLY_MAX_DEGREE (possible only in a hand-made rtf_terms). */
 int rtf_poly_init(rtf_poly *p, const rtf_terms *terms, const double *coeff, rtf_error *err);
 void rtf_poly_free(rtf_poly *p);
 
 /* Value of p at one point; a simple reference evaluation (power tables on the
- * stack), slower than an evaluator. */
+ * stack), slower than an evaluator. p must come from rtf_poly_init (degree at
+ * most RTF_POLY_MAX_DEGREE). */
 double rtf_poly_eval(const rtf_poly *p, double y, double dx, double dy);
 
 /* Bases fits work in: monomials of the inputs divided by their half-ranges
@@ -121,7 +123,9 @@ typedef struct rtf_polyeval rtf_polyeval;
 
 /* Build from polys[0..npoly-1] (npoly 1..RTF_OUT_COUNT); the polynomials are
  * copied, so they may be freed afterwards. Output k of an evaluation is
- * polys[k]. Errors: RTF_EINVAL (npoly out of range, NULL entry), RTF_ENOMEM. */
+ * polys[k]. Zero coefficients are dropped (they cost nothing). Errors:
+ * RTF_EINVAL (npoly out of range, NULL entry, degree above
+ * RTF_POLY_MAX_DEGREE), RTF_ENOMEM. */
 int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **ev,
                      rtf_error *err);
 void rtf_polyeval_free(rtf_polyeval *ev);

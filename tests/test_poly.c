@@ -331,6 +331,16 @@ START_TEST(evaluator_ops_count) {
   rtf_error e;
   ck_assert_int_eq(rtf_polyeval_new(pp, 0, &ev, &e), RTF_EINVAL);
   ck_assert_int_eq(rtf_polyeval_new(pp, 7, &ev, &e), RTF_EINVAL);
+  /* A hand-made term set beyond the degree limit is refused, not overrun. */
+  unsigned char big[1] = {31}, zero[1] = {0};
+  rtf_terms hand = {1, big, zero, zero};
+  rtf_poly ph;
+  ck_assert_int_eq(rtf_poly_init(&ph, &hand, NULL, &e), RTF_EINVAL);
+  double one1 = 1;
+  rtf_poly fake = {hand, &one1};
+  const rtf_poly *pf[1] = {&fake};
+  ck_assert_int_eq(rtf_polyeval_new(pf, 1, &ev, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "degree 31"));
   const rtf_poly *pn[2] = {&p0, NULL};
   ck_assert_int_eq(rtf_polyeval_new(pn, 2, &ev, &e), RTF_EINVAL);
   ck_assert_ptr_null(ev);
