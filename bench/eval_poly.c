@@ -1,6 +1,7 @@
 /* eval_poly.c: benchmark of polynomial evaluation (ns per ray, single thread,
  * batched, double and float, dense full vs parity term sets for degrees
- * 4..16, side by side in one process) and, with --fit, of fit times on a
+ * 4..16 and sparse sets of 10..200 terms per output, side by side in one
+ * process) and, with --fit, of fit times on a
  * paper-sized synthetic data set (860,000 mirrored rows): dense degree 16
  * (full and parity) and greedy OLS from a degree-15 parity dictionary.
  * Not a test: it prints numbers, it decides nothing. */
@@ -72,6 +73,54 @@ static void bench_eval(int degree, int parity, size_t n, const double *y, const 
   printf("%-6d %-6s %8zu %10zu %12zu %10.1f %10.1f %12.3g\n", degree, parity ? "parity" : "full",
          terms / 4, rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), 1e9 * best / (double)n,
          1e9 * bestf / (double)n, fdev);
+  rtf_polyeval_free(ev);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
+}
+
+/* Sparse models: k terms per output drawn (deterministically) from the
+ * degree-15 parity dictionaries, as a greedy selection would leave them. */
+static void bench_sparse(size_t kterms, size_t n, const double *y, const double *dx,
+                         const double *dy, const float *yf, const float *dxf, const float *dyf,
+                         double **out, float **outf, rtf_rng *g) {
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  rtf_poly P[4];
+  const rtf_poly *pp[4];
+  rtf_error e;
+  for (int k = 0; k < 4; k++) {
+    rtf_terms d, t;
+    if (rtf_terms_parity(15, outs[k], &d, &e)) die(&e);
+    size_t m = kterms < d.n ? kterms : d.n;
+    int *a = malloc(3 * m * sizeof(int));
+    /* Selection sampling: each term kept with the probability that leaves
+     * exactly m in dictionary order. */
+    size_t j = 0;
+    for (size_t i = 0; i < d.n && j < m; i++)
+      if ((double)(d.n - i) * rtf_rng_uniform(g) < (double)(m - j)) {
+        a[j] = d.a[i], a[m + j] = d.b[i], a[2 * m + j] = d.c[i];
+        j++;
+      }
+    if (rtf_terms_list(m, a, a + m, a + 2 * m, &t, &e)) die(&e);
+    random_poly(&t, g, &P[k]);
+    pp[k] = &P[k];
+    free(a);
+    rtf_terms_free(&d);
+    rtf_terms_free(&t);
+  }
+  rtf_polyeval *ev;
+  if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
+  double best = INFINITY, bestf = INFINITY;
+  for (int r = 0; r < 5; r++) {
+    double t0 = now();
+    rtf_polyeval_batch(ev, n, y, dx, dy, out);
+    double t1 = now();
+    rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
+    double t2 = now();
+    if (t1 - t0 < best) best = t1 - t0;
+    if (t2 - t1 < bestf) bestf = t2 - t1;
+  }
+  printf("%-6s %-6s %8zu %10zu %12zu %10.1f %10.1f\n", "<=15", "sparse", kterms,
+         rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), 1e9 * best / (double)n,
+         1e9 * bestf / (double)n);
   rtf_polyeval_free(ev);
   for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
 }
@@ -175,6 +224,9 @@ int main(int argc, char **argv) {
   for (int d = 4; d <= 16; d++)
     for (int parity = 0; parity < 2; parity++)
       bench_eval(d, parity, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+  static const size_t ks[] = {10, 20, 30, 60, 100, 200};
+  for (size_t i = 0; i < sizeof ks / sizeof ks[0]; i++)
+    bench_sparse(ks[i], n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
   if (fit) bench_fit(&g);
   for (int k = 0; k < 4; k++) free(out[k]), free(outf[k]);
   free(y), free(dx), free(dy), free(yf), free(dxf), free(dyf);
