@@ -300,12 +300,14 @@ out:
  * each output adds its terms of that chunk with its accumulators held in
  * registers. The scratch (power tables 6 KB, monomials 16 KB) lives on the
  * stack, so the evaluator stays immutable and shareable. */
-#define MCHUNK 256
+#define MCHUNK 128
 
 struct rtf_polyeval {
   size_t nout, nmono, nentry, nchunk;
   int emax[3];                 /* largest exponent of y, dx, dy */
   unsigned char *ma, *mb, *mc; /* monomials in graded order (never the constant) */
+  unsigned char *nfac;         /* number of non-zero exponents of a monomial */
+  unsigned short (*fac)[3];    /* their power-table rows (v * 31 + e); unused = row 1 of y */
   /* Entries (one per non-zero, non-constant term), ordered by chunk, then
    * output, then monomial: those of output k in chunk c are
    * range[c * nout + k] .. range[c * nout + k + 1] - 1. */
@@ -322,6 +324,8 @@ struct rtf_polyeval {
 void rtf_polyeval_free(rtf_polyeval *ev) {
   if (!ev) return;
   rtf_free(ev->ma);
+  rtf_free(ev->nfac);
+  rtf_free(ev->fac);
   rtf_free(ev->range);
   rtf_free(ev->em);
   rtf_free(ev->eg);
@@ -370,12 +374,14 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
   ev->nmono = nm;
   ev->nchunk = (nm + MCHUNK - 1) / MCHUNK;
   ev->ma = rtf_malloc(3 * nm + 1);
+  ev->nfac = rtf_malloc(nm + 1);
+  ev->fac = rtf_malloc_array(nm + 1, sizeof *ev->fac);
   ev->range = rtf_calloc(ev->nchunk * npoly + 1, sizeof(size_t));
   ev->em = rtf_malloc_array(total + 1, sizeof(unsigned short));
   ev->eg = rtf_malloc_array(total + 1, sizeof(unsigned));
   ev->ec = rtf_malloc_array(total + 1, sizeof(double));
   ev->ecf = rtf_malloc_array(total + 1, sizeof(float));
-  if (!ev->ma || !ev->range || !ev->em || !ev->eg || !ev->ec || !ev->ecf) goto nomem;
+  if (!ev->ma || !ev->nfac || !ev->fac || !ev->range || !ev->em || !ev->eg || !ev->ec || !ev->ecf) goto nomem;
   ev->mb = ev->ma + nm;
   ev->mc = ev->ma + 2 * nm;
   size_t j = 0;
@@ -424,14 +430,17 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
   }
   ev->range[ev->nchunk * npoly] = e;
   ev->nentry = e;
-  /* Operation count, mirroring what the batched loops do. */
+  /* Factors of each monomial, and the operation count, mirroring what the
+   * batched loops do. */
   for (size_t m = 0; m < nm; m++) {
     int ex[3] = {ev->ma[m], ev->mb[m], ev->mc[m]};
     int f = 0;
+    ev->fac[m][0] = ev->fac[m][1] = ev->fac[m][2] = 1;
     for (int v = 0; v < 3; v++) {
       if (ex[v] > ev->emax[v]) ev->emax[v] = ex[v];
-      f += ex[v] > 0;
+      if (ex[v] > 0) ev->fac[m][f++] = (unsigned short)(v * (RTF_POLY_MAX_DEGREE + 1) + ex[v]);
     }
+    ev->nfac[m] = (unsigned char)f;
     ev->ops += (size_t)(f - 1);
   }
   for (int v = 0; v < 3; v++)
@@ -478,59 +487,71 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
  * both give the same bits (unless the compiler contracts multiply-adds). */
 typedef double vdouble __attribute__((vector_size(16)));
 typedef float vfloat __attribute__((vector_size(16)));
-#define NV 4 /* vectors per block */
+#define NV 8 /* vectors per block */
 
 #define DEFINE_BATCH(NAME, T, V, COEF, CST)                                                 \
   void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy,         \
             T *const *out) {                                                                \
     enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */                   \
-    V p[3][RTF_POLY_MAX_DEGREE + 1][NV];                                                    \
+    V p[3 * (RTF_POLY_MAX_DEGREE + 1)][NV];                                                 \
     V mono[MCHUNK][NV];                                                                     \
     V acc[RTF_OUT_COUNT][NV];                                                               \
     const T *in[3] = {y, dx, dy};                                                           \
     const size_t nout = ev->nout;                                                           \
     for (size_t i0 = 0; i0 < n; i0 += RB) {                                                 \
-      size_t nb = n - i0 < RB ? n - i0 : RB;                                                \
+      const size_t nb = n - i0 < RB ? n - i0 : RB;                                          \
       for (int v = 0; v < 3; v++) {                                                         \
-        T lane[RB] = {0};                                                                   \
-        memcpy(lane, in[v] + i0, nb * sizeof(T));                                           \
-        memcpy(p[v][1], lane, sizeof lane);                                                 \
+        V(*row)[NV] = &p[v * (RTF_POLY_MAX_DEGREE + 1) + 1];                                 \
+        if (nb == RB) {                                                                     \
+          memcpy(row, in[v] + i0, sizeof(V) * NV);                                          \
+        } else {                                                                            \
+          T lane[RB] = {0};                                                                 \
+          memcpy(lane, in[v] + i0, nb * sizeof(T));                                         \
+          memcpy(row, lane, sizeof lane);                                                   \
+        }                                                                                   \
         for (int e = 2; e <= ev->emax[v]; e++)                                              \
-          for (int q = 0; q < NV; q++) p[v][e][q] = p[v][e - 1][q] * p[v][1][q];            \
+          for (int q = 0; q < NV; q++) row[e - 1][q] = row[e - 2][q] * row[0][q];           \
       }                                                                                     \
       for (size_t k = 0; k < nout; k++)                                                     \
         for (int q = 0; q < NV; q++) acc[k][q] = (V){0} + ev->CST[k];                       \
       for (size_t c = 0; c < ev->nchunk; c++) {                                             \
-        size_t m0 = c * MCHUNK, m1 = m0 + MCHUNK < ev->nmono ? m0 + MCHUNK : ev->nmono;     \
+        const size_t m0 = c * MCHUNK;                                                       \
+        const size_t m1 = m0 + MCHUNK < ev->nmono ? m0 + MCHUNK : ev->nmono;                \
         for (size_t m = m0; m < m1; m++) {                                                  \
-          const V *f[3];                                                                    \
-          int nf = 0;                                                                       \
-          if (ev->ma[m]) f[nf++] = p[0][ev->ma[m]];                                         \
-          if (ev->mb[m]) f[nf++] = p[1][ev->mb[m]];                                         \
-          if (ev->mc[m]) f[nf++] = p[2][ev->mc[m]];                                         \
+          const unsigned short *f = ev->fac[m];                                             \
           V *mv = mono[m - m0];                                                             \
-          if (nf == 3)                                                                      \
-            for (int q = 0; q < NV; q++) mv[q] = f[0][q] * f[1][q] * f[2][q];               \
-          else if (nf == 2)                                                                 \
-            for (int q = 0; q < NV; q++) mv[q] = f[0][q] * f[1][q];                         \
-          else                                                                              \
-            for (int q = 0; q < NV; q++) mv[q] = f[0][q];                                   \
+          const V *f0 = p[f[0]], *f1 = p[f[1]], *f2 = p[f[2]];                              \
+          switch (ev->nfac[m]) {                                                            \
+          case 3:                                                                           \
+            for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q] * f2[q];                     \
+            break;                                                                          \
+          case 2:                                                                           \
+            for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q];                             \
+            break;                                                                          \
+          default:                                                                          \
+            for (int q = 0; q < NV; q++) mv[q] = f0[q];                                     \
+          }                                                                                 \
         }                                                                                   \
         for (size_t k = 0; k < nout; k++) {                                                 \
           V s0 = acc[k][0], s1 = acc[k][1], s2 = acc[k][2], s3 = acc[k][3];                 \
+          V s4 = acc[k][4], s5 = acc[k][5], s6 = acc[k][6], s7 = acc[k][7];                 \
           const size_t e1 = ev->range[c * nout + k + 1];                                    \
           for (size_t e = ev->range[c * nout + k]; e < e1; e++) {                           \
             const T cf = ev->COEF[e];                                                       \
             const V *mv = mono[ev->em[e]];                                                  \
-            s0 += cf * mv[0];                                                               \
-            s1 += cf * mv[1];                                                               \
-            s2 += cf * mv[2];                                                               \
-            s3 += cf * mv[3];                                                               \
+            s0 += cf * mv[0], s1 += cf * mv[1], s2 += cf * mv[2], s3 += cf * mv[3];         \
+            s4 += cf * mv[4], s5 += cf * mv[5], s6 += cf * mv[6], s7 += cf * mv[7];         \
           }                                                                                 \
           acc[k][0] = s0, acc[k][1] = s1, acc[k][2] = s2, acc[k][3] = s3;                   \
+          acc[k][4] = s4, acc[k][5] = s5, acc[k][6] = s6, acc[k][7] = s7;                   \
         }                                                                                   \
       }                                                                                     \
-      for (size_t k = 0; k < nout; k++) memcpy(out[k] + i0, acc[k], nb * sizeof(T));       \
+      for (size_t k = 0; k < nout; k++) {                                                   \
+        if (nb == RB)                                                                       \
+          memcpy(out[k] + i0, acc[k], sizeof(V) * NV);                                      \
+        else                                                                                \
+          memcpy(out[k] + i0, acc[k], nb * sizeof(T));                                      \
+      }                                                                                     \
     }                                                                                       \
   }
 
