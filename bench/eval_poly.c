@@ -57,7 +57,7 @@ static void bench_eval(int degree, int parity, size_t n, const double *y, const 
   rtf_polyeval *ev;
   if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
   double best = INFINITY, bestf = INFINITY;
-  for (int r = 0; r < 5; r++) {
+  for (int r = 0; r < 15; r++) {
     double t0 = now();
     rtf_polyeval_batch(ev, n, y, dx, dy, out);
     double t1 = now();
@@ -109,7 +109,7 @@ static void bench_sparse(size_t kterms, size_t n, const double *y, const double 
   rtf_polyeval *ev;
   if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
   double best = INFINITY, bestf = INFINITY;
-  for (int r = 0; r < 5; r++) {
+  for (int r = 0; r < 15; r++) {
     double t0 = now();
     rtf_polyeval_batch(ev, n, y, dx, dy, out);
     double t1 = now();
@@ -206,7 +206,7 @@ int main(int argc, char **argv) {
   }
   rtf_rng g;
   rtf_rng_seed(&g, 1, 0);
-  const size_t n = 100000;
+  const size_t n = 20000;
   double *y = malloc(n * sizeof *y), *dx = malloc(n * sizeof *dx), *dy = malloc(n * sizeof *dy);
   float *yf = malloc(n * sizeof *yf), *dxf = malloc(n * sizeof *dxf), *dyf = malloc(n * sizeof *dyf);
   double *out[4];
@@ -218,7 +218,7 @@ int main(int argc, char **argv) {
     dy[i] = S[2] * (2 * rtf_rng_uniform(&g) - 1);
     yf[i] = (float)y[i], dxf[i] = (float)dx[i], dyf[i] = (float)dy[i];
   }
-  printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 5, one thread\n", n);
+  printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n", n);
   printf("%-6s %-6s %8s %10s %12s %10s %10s %12s\n", "degree", "set", "terms", "monomials",
          "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm");
   for (int d = 4; d <= 16; d++)
