@@ -479,7 +479,7 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
 
 /* The batched loop, written once for double and float, on GCC/Clang vector
  * types of 16 bytes (the SIMD width every x86-64 and AArch64 has): a block
- * is 4 such vectors of rays, held in 4 named accumulators so that they stay
+ * is 8 such vectors of rays, held in 8 named accumulators so that they stay
  * in registers across an output's terms. A monomial with one factor is that
  * power-table row; with two or three, one or two multiplies per ray.
  * Power-table rows are filled only up to the largest exponent in use.
