@@ -404,6 +404,16 @@ START_TEST(dense_parity_on_mirrored_data) {
   rtf_error e;
   ck_assert_int_eq(rtf_fit_dense_degree(&s, 5, 1, RTF_OUTMASK_ALL, NULL, par, &rp, &e), RTF_OK);
   ck_assert_int_eq(rtf_fit_dense_degree(&s, 5, 0, RTF_OUTMASK_ALL, NULL, full, &rf, &e), RTF_OK);
+  /* Legendre products on the parity sets (closed under lowering exponents
+   * by 2) give the same polynomials: same least-squares problem, another
+   * basis; both conditioned ~1e2-1e3, so 1e-10 in scaled units. */
+  rtf_poly leg[RTF_OUT_COUNT];
+  rtf_fit_options lo = {.basis = RTF_BASIS_LEGENDRE};
+  ck_assert_int_eq(rtf_fit_dense_degree(&s, 5, 1, RTF_OUTMASK_ALL, &lo, leg, NULL, &e), RTF_OK);
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    ck_assert_double_le(coeff_diff(&leg[k], &par[k]), 1e-10);
+    rtf_poly_free(&leg[k]);
+  }
   for (int k = 0; k < RTF_OUT_COUNT; k++) {
     rtf_terms t;
     rtf_terms_parity(5, k, &t, NULL);
