@@ -167,10 +167,11 @@ static void bench_fit(rtf_rng *g) {
     double t0 = now();
     if (rtf_fit_dense_degree(&m, 16, parity, RTF_OUTMASK_PLANE, NULL, P, &rep, &e)) die(&e);
     double t1 = now();
-    printf("dense degree 16 %-6s: %6.1f s, terms x/y %zu/%zu, cond x %.3g, rms x %.3g mm, "
-           "peak RSS %.0f MB\n",
-           parity ? "parity" : "full", t1 - t0, rep.nterms[RTF_OUT_X], rep.nterms[RTF_OUT_Y],
-           rep.cond[RTF_OUT_X], rep.rms[RTF_OUT_X], peak_rss_mb());
+    printf(
+        "dense degree 16 %-6s: %6.1f s, terms x/y %zu/%zu, cond x %.3g, rms x %.3g mm, "
+        "peak RSS %.0f MB\n",
+        parity ? "parity" : "full", t1 - t0, rep.nterms[RTF_OUT_X], rep.nterms[RTF_OUT_Y],
+        rep.cond[RTF_OUT_X], rep.rms[RTF_OUT_X], peak_rss_mb());
     for (int k = 0; k < RTF_OUT_COUNT; k++)
       if ((RTF_OUTMASK_PLANE >> k) & 1) rtf_poly_free(&P[k]);
   }
@@ -189,9 +190,10 @@ static void bench_fit(rtf_rng *g) {
   rtf_poly p;
   if (rtf_select_done(sel, &p, &rep, &e)) die(&e);
   double t3 = now();
-  printf("OLS out y, degree-15 parity dictionary (%zu terms) -> 60 terms: compress %.1f s, "
-         "60 steps %.2f s, refit %.1f s, rms %.3g mm\n",
-         dict.n, t1 - t0, t2 - t1, t3 - t2, rep.rms[RTF_OUT_Y]);
+  printf(
+      "OLS out y, degree-15 parity dictionary (%zu terms) -> 60 terms: compress %.1f s, "
+      "60 steps %.2f s, refit %.1f s, rms %.3g mm\n",
+      dict.n, t1 - t0, t2 - t1, t3 - t2, rep.rms[RTF_OUT_Y]);
   rtf_poly_free(&p);
   rtf_select_free(sel);
   rtf_terms_free(&dict);
@@ -208,10 +210,12 @@ int main(int argc, char **argv) {
   rtf_rng_seed(&g, 1, 0);
   const size_t n = 20000;
   double *y = malloc(n * sizeof *y), *dx = malloc(n * sizeof *dx), *dy = malloc(n * sizeof *dy);
-  float *yf = malloc(n * sizeof *yf), *dxf = malloc(n * sizeof *dxf), *dyf = malloc(n * sizeof *dyf);
+  float *yf = malloc(n * sizeof *yf), *dxf = malloc(n * sizeof *dxf),
+        *dyf = malloc(n * sizeof *dyf);
   double *out[4];
   float *outf[4];
-  for (int k = 0; k < 4; k++) out[k] = malloc(n * sizeof(double)), outf[k] = malloc(n * sizeof(float));
+  for (int k = 0; k < 4; k++)
+    out[k] = malloc(n * sizeof(double)), outf[k] = malloc(n * sizeof(float));
   for (size_t i = 0; i < n; i++) {
     y[i] = S[0] * (2 * rtf_rng_uniform(&g) - 1);
     dx[i] = S[1] * (2 * rtf_rng_uniform(&g) - 1);

@@ -63,8 +63,8 @@ int rtf_samples_mirror(const rtf_samples *in, rtf_samples *out, rtf_error *err) 
   return RTF_OK;
 }
 
-int rtf_samples_subset(const rtf_samples *s, const unsigned char *keep, int want,
-                       rtf_samples *out, rtf_error *err) {
+int rtf_samples_subset(const rtf_samples *s, const unsigned char *keep, int want, rtf_samples *out,
+                       rtf_error *err) {
   unsigned mask = 0;
   for (int k = 0; k < RTF_OUT_COUNT; k++)
     if (s->out[k]) mask |= RTF_OUTMASK(k);
@@ -205,7 +205,8 @@ int rtf_fitimpl_compress(const rtf_samples *s, const rtf_terms *terms, unsigned 
       double *w = W + j * m;
       for (size_t i = 0; i < m; i++) w[i] = ta[i] * tb[i] * tc[i];
     }
-    for (int r = 0; r < nout; r++) memcpy(W + (p + (size_t)r) * m, s->out[outs[r]] + i0, m * sizeof(double));
+    for (int r = 0; r < nout; r++)
+      memcpy(W + (p + (size_t)r) * m, s->out[outs[r]] + i0, m * sizeof(double));
     st = rtf_lsq_add(q, m, W, m, err);
     if (st) {
       /* Finite inputs whose powers overflow: say which rows. */
@@ -317,10 +318,9 @@ int rtf_fit_dense_degree(const rtf_samples *s, int degree, int parity, unsigned 
     return rtf_error_set(err, RTF_EINVAL, "polynomial degree %d outside 0..%d", degree,
                          RTF_POLY_MAX_DEGREE);
   /* Outputs sharing a parity set share one factorisation. */
-  static const unsigned groups[3] = {
-      RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_DX),
-      RTF_OUTMASK(RTF_OUT_Y) | RTF_OUTMASK(RTF_OUT_DY),
-      RTF_OUTMASK(RTF_OUT_Z) | RTF_OUTMASK(RTF_OUT_DZ)};
+  static const unsigned groups[3] = {RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_DX),
+                                     RTF_OUTMASK(RTF_OUT_Y) | RTF_OUTMASK(RTF_OUT_DY),
+                                     RTF_OUTMASK(RTF_OUT_Z) | RTF_OUTMASK(RTF_OUT_DZ)};
   static const int rep_out[3] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_Z};
   unsigned done = 0;
   rtf_fit_report total, one;

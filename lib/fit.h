@@ -30,8 +30,8 @@
 
 /* Output masks: bit k stands for output k (enum rtf_outidx). */
 #define RTF_OUTMASK(k) (1u << (k))
-#define RTF_OUTMASK_PLANE                                                          \
-  (RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y) | RTF_OUTMASK(RTF_OUT_DX) |     \
+#define RTF_OUTMASK_PLANE                                                      \
+  (RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y) | RTF_OUTMASK(RTF_OUT_DX) | \
    RTF_OUTMASK(RTF_OUT_DY))
 #define RTF_OUTMASK_ALL ((1u << RTF_OUT_COUNT) - 1)
 
@@ -61,8 +61,8 @@ int rtf_samples_mirror(const rtf_samples *in, rtf_samples *out, rtf_error *err);
  * the outputs s has: e.g. keep[i] = "row i lies on a held-out field height",
  * want = 1 for the held-out set and 0 for the training set. Errors:
  * RTF_ENOMEM. */
-int rtf_samples_subset(const rtf_samples *s, const unsigned char *keep, int want,
-                       rtf_samples *out, rtf_error *err);
+int rtf_samples_subset(const rtf_samples *s, const unsigned char *keep, int want, rtf_samples *out,
+                       rtf_error *err);
 
 /* RTF_OK if every input and every output in outmask is finite and present;
  * otherwise RTF_EINVAL naming the first bad row and column, or the missing
@@ -88,12 +88,12 @@ typedef struct rtf_fit_options {
 #define RTF_FIT_BLOCK_ROWS 20000
 
 typedef struct rtf_fit_report {
-  size_t rows;                 /* samples used */
-  double scale[3];             /* half-ranges the fit used */
-  size_t nterms[RTF_OUT_COUNT];/* terms per fitted output (0: not fitted) */
-  double cond[RTF_OUT_COUNT];  /* condition estimate of what was solved for
-                                  that output (column-normalised, 1-norm) */
-  double rms[RTF_OUT_COUNT];   /* training residual RMS, output units */
+  size_t rows;                  /* samples used */
+  double scale[3];              /* half-ranges the fit used */
+  size_t nterms[RTF_OUT_COUNT]; /* terms per fitted output (0: not fitted) */
+  double cond[RTF_OUT_COUNT];   /* condition estimate of what was solved for
+                                   that output (column-normalised, 1-norm) */
+  double rms[RTF_OUT_COUNT];    /* training residual RMS, output units */
 } rtf_fit_report;
 
 /* Least squares of the outputs in outmask on one term set, one QR for all of
@@ -103,8 +103,7 @@ typedef struct rtf_fit_report {
  * output, NaN/Inf row named, Legendre on a set it cannot convert), RTF_ERANK
  * (naming the dependent term), RTF_ENOMEM. On error no poly is filled. */
 int rtf_fit_dense(const rtf_samples *s, const rtf_terms *terms, unsigned outmask,
-                  const rtf_fit_options *opt, rtf_poly *polys, rtf_fit_report *rep,
-                  rtf_error *err);
+                  const rtf_fit_options *opt, rtf_poly *polys, rtf_fit_report *rep, rtf_error *err);
 
 /* Dense fit of total degree <= degree for every output in outmask: with
  * parity != 0 each output gets its parity set (x with dx, y with dy, z with dz
@@ -143,12 +142,12 @@ extern const rtf_select_method rtf_select_ols;
 extern const rtf_select_method rtf_select_omp;
 
 typedef struct rtf_select_options {
-  size_t max_terms;  /* term budget; 0: the whole dictionary */
-  double tol;        /* stop once training RMS <= tol (output units); 0: off */
-  size_t patience;   /* with held-out rows: stop after this many steps without a
-                        new best held-out RMS; 0: RTF_SELECT_PATIENCE */
-  double dep_tol;    /* a candidate whose unit column lies within dep_tol of the
-                        chosen span is skipped; 0: RTF_SELECT_DEP_TOL */
+  size_t max_terms;    /* term budget; 0: the whole dictionary */
+  double tol;          /* stop once training RMS <= tol (output units); 0: off */
+  size_t patience;     /* with held-out rows: stop after this many steps without a
+                          new best held-out RMS; 0: RTF_SELECT_PATIENCE */
+  double dep_tol;      /* a candidate whose unit column lies within dep_tol of the
+                          chosen span is skipped; 0: RTF_SELECT_DEP_TOL */
   rtf_fit_options fit; /* scale, block rows, rcond of the compression and refit;
                           basis must be monomial (a sparse Legendre set would not
                           stay sparse as monomials) */
@@ -168,13 +167,13 @@ enum rtf_select_stop {
 };
 
 typedef struct rtf_select_info {
-  int stop;            /* enum rtf_select_stop; the fields below describe the
-                          term added when stop == RTF_SELECT_CONTINUE */
-  size_t nterms;       /* terms chosen so far */
-  size_t term;         /* dictionary index of the term added */
-  int a, b, c;         /* its exponents */
-  double train_rms;    /* training RMS with the chosen terms */
-  double heldout_rms;  /* held-out RMS (NaN without held-out rows) */
+  int stop;           /* enum rtf_select_stop; the fields below describe the
+                         term added when stop == RTF_SELECT_CONTINUE */
+  size_t nterms;      /* terms chosen so far */
+  size_t term;        /* dictionary index of the term added */
+  int a, b, c;        /* its exponents */
+  double train_rms;   /* training RMS with the chosen terms */
+  double heldout_rms; /* held-out RMS (NaN without held-out rows) */
 } rtf_select_info;
 
 typedef struct rtf_selector rtf_selector;

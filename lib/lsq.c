@@ -18,9 +18,9 @@
 struct rtf_lsq {
   size_t p, k, n; /* unknowns, right-hand sides, n = p + k */
   size_t rows;
-  double *R;      /* n x n, column-major, ld n */
-  double *T;      /* nb x n block reflector factors */
-  double *work;   /* nb x n */
+  double *R;    /* n x n, column-major, ld n */
+  double *T;    /* nb x n block reflector factors */
+  double *work; /* nb x n */
   size_t nb;
 };
 
@@ -38,8 +38,8 @@ int rtf_lsq_new(size_t ncols, size_t nrhs, rtf_lsq **out, rtf_error *err) {
   q->work = rtf_malloc_array(q->nb * q->n, sizeof(double));
   if (!q->R || !q->T || !q->work) {
     rtf_lsq_free(q);
-    return rtf_error_set(err, RTF_ENOMEM,
-                         "least-squares accumulator of %zu columns: out of memory", ncols + nrhs);
+    return rtf_error_set(err, RTF_ENOMEM, "least-squares accumulator of %zu columns: out of memory",
+                         ncols + nrhs);
   }
   *out = q;
   return RTF_OK;
@@ -78,8 +78,8 @@ int rtf_lsq_add(rtf_lsq *q, size_t nrows, double *W, size_t ldw, rtf_error *err)
   return RTF_OK;
 }
 
-int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss,
-                  rtf_lsq_result *res, rtf_error *err) {
+int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss, rtf_lsq_result *res,
+                  rtf_error *err) {
   const size_t p = q->p, n = q->n;
   if (rcond_min <= 0) rcond_min = RTF_LSQ_RCOND_MIN;
   if (q->rows < p)
@@ -127,8 +127,7 @@ int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss,
                        rcond > 0 ? 1 / rcond : INFINITY, 1 / rcond_min, weak, weakd);
     goto out;
   }
-  for (size_t r = 0; r < q->k; r++)
-    memcpy(sol + r * p, q->R + (p + r) * n, p * sizeof(double));
+  for (size_t r = 0; r < q->k; r++) memcpy(sol + r * p, q->R + (p + r) * n, p * sizeof(double));
   if (q->k) {
     lapack_int info = LAPACKE_dtrtrs_work(LAPACK_COL_MAJOR, 'U', 'N', 'N', (lapack_int)p,
                                           (lapack_int)q->k, Rn, (lapack_int)p, sol, (lapack_int)p);

@@ -42,12 +42,12 @@ size_t rtf_lsq_rows(const rtf_lsq *q);
 const double *rtf_lsq_triangle(const rtf_lsq *q, size_t *ld);
 
 typedef struct rtf_lsq_result {
-  double cond;     /* 1-norm condition estimate (LAPACK dtrcon) of R11 with its
-                      columns scaled to unit norm: the conditioning of the
-                      column-normalised design */
-  size_t weak_col; /* column with the smallest normalised |R_jj| ... */
-  double weak_diag;/* ... and that value: the distance of the unit column from
-                      the span of the earlier ones */
+  double cond;      /* 1-norm condition estimate (LAPACK dtrcon) of R11 with its
+                       columns scaled to unit norm: the conditioning of the
+                       column-normalised design */
+  size_t weak_col;  /* column with the smallest normalised |R_jj| ... */
+  double weak_diag; /* ... and that value: the distance of the unit column from
+                       the span of the earlier ones */
 } rtf_lsq_result;
 
 /* Default smallest reciprocal condition number accepted by rtf_lsq_solve:
@@ -60,7 +60,7 @@ typedef struct rtf_lsq_result {
  * RTF_ERANK (a zero column, a column dependent on earlier ones, or a
  * condition estimate above 1/rcond_min: the message names the column and
  * res->weak_col holds it), RTF_ENOMEM. x is untouched on error. */
-int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss,
-                  rtf_lsq_result *res, rtf_error *err);
+int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss, rtf_lsq_result *res,
+                  rtf_error *err);
 
 #endif

@@ -196,8 +196,8 @@ double rtf_poly_eval(const rtf_poly *p, double y, double dx, double dy) {
   return s;
 }
 
-int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff,
-                         const double scale[3], rtf_poly *p, rtf_error *err) {
+int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff, const double scale[3],
+                         rtf_poly *p, rtf_error *err) {
   p->coeff = NULL;
   p->terms.n = 0;
   p->terms.a = p->terms.b = p->terms.c = NULL;
@@ -208,8 +208,8 @@ int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff,
   int st = rtf_poly_init(p, terms, scaled_coeff, err);
   if (st) return st;
   for (size_t i = 0; i < terms->n; i++) {
-    double den = pow(scale[0], terms->a[i]) * pow(scale[1], terms->b[i]) *
-                 pow(scale[2], terms->c[i]);
+    double den =
+        pow(scale[0], terms->a[i]) * pow(scale[1], terms->b[i]) * pow(scale[2], terms->c[i]);
     p->coeff[i] /= den;
     if (!isfinite(p->coeff[i])) {
       rtf_poly_free(p);
@@ -312,11 +312,11 @@ struct rtf_polyeval {
    * output, then monomial: those of output k in chunk c are
    * range[c * nout + k] .. range[c * nout + k + 1] - 1. */
   size_t *range;
-  unsigned short *em;          /* monomial of an entry, relative to its chunk */
-  unsigned *eg;                /* the same, global (for the scalar path) */
-  double *ec;                  /* coefficient of an entry */
-  float *ecf;                  /* the same rounded to float */
-  double cst[RTF_OUT_COUNT];   /* constant term per output */
+  unsigned short *em;        /* monomial of an entry, relative to its chunk */
+  unsigned *eg;              /* the same, global (for the scalar path) */
+  double *ec;                /* coefficient of an entry */
+  float *ecf;                /* the same rounded to float */
+  double cst[RTF_OUT_COUNT]; /* constant term per output */
   float cstf[RTF_OUT_COUNT];
   size_t ops;
 };
@@ -381,7 +381,8 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
   ev->eg = rtf_malloc_array(total + 1, sizeof(unsigned));
   ev->ec = rtf_malloc_array(total + 1, sizeof(double));
   ev->ecf = rtf_malloc_array(total + 1, sizeof(float));
-  if (!ev->ma || !ev->nfac || !ev->fac || !ev->range || !ev->em || !ev->eg || !ev->ec || !ev->ecf) goto nomem;
+  if (!ev->ma || !ev->nfac || !ev->fac || !ev->range || !ev->em || !ev->eg || !ev->ec || !ev->ecf)
+    goto nomem;
   ev->mb = ev->ma + nm;
   ev->mc = ev->ma + 2 * nm;
   size_t j = 0;
@@ -489,70 +490,70 @@ typedef double vdouble __attribute__((vector_size(16)));
 typedef float vfloat __attribute__((vector_size(16)));
 #define NV 8 /* vectors per block */
 
-#define DEFINE_BATCH(NAME, T, V, COEF, CST)                                                 \
-  void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy,         \
-            T *const *out) {                                                                \
-    enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */                   \
-    V p[3 * (RTF_POLY_MAX_DEGREE + 1)][NV];                                                 \
-    V mono[MCHUNK][NV];                                                                     \
-    V acc[RTF_OUT_COUNT][NV];                                                               \
-    const T *in[3] = {y, dx, dy};                                                           \
-    const size_t nout = ev->nout;                                                           \
-    for (size_t i0 = 0; i0 < n; i0 += RB) {                                                 \
-      const size_t nb = n - i0 < RB ? n - i0 : RB;                                          \
-      for (int v = 0; v < 3; v++) {                                                         \
-        V(*row)[NV] = &p[v * (RTF_POLY_MAX_DEGREE + 1) + 1];                                 \
-        if (nb == RB) {                                                                     \
-          memcpy(row, in[v] + i0, sizeof(V) * NV);                                          \
-        } else {                                                                            \
-          T lane[RB] = {0};                                                                 \
-          memcpy(lane, in[v] + i0, nb * sizeof(T));                                         \
-          memcpy(row, lane, sizeof lane);                                                   \
-        }                                                                                   \
-        for (int e = 2; e <= ev->emax[v]; e++)                                              \
-          for (int q = 0; q < NV; q++) row[e - 1][q] = row[e - 2][q] * row[0][q];           \
-      }                                                                                     \
-      for (size_t k = 0; k < nout; k++)                                                     \
-        for (int q = 0; q < NV; q++) acc[k][q] = (V){0} + ev->CST[k];                       \
-      for (size_t c = 0; c < ev->nchunk; c++) {                                             \
-        const size_t m0 = c * MCHUNK;                                                       \
-        const size_t m1 = m0 + MCHUNK < ev->nmono ? m0 + MCHUNK : ev->nmono;                \
-        for (size_t m = m0; m < m1; m++) {                                                  \
-          const unsigned short *f = ev->fac[m];                                             \
-          V *mv = mono[m - m0];                                                             \
-          const V *f0 = p[f[0]], *f1 = p[f[1]], *f2 = p[f[2]];                              \
-          switch (ev->nfac[m]) {                                                            \
-          case 3:                                                                           \
-            for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q] * f2[q];                     \
-            break;                                                                          \
-          case 2:                                                                           \
-            for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q];                             \
-            break;                                                                          \
-          default:                                                                          \
-            for (int q = 0; q < NV; q++) mv[q] = f0[q];                                     \
-          }                                                                                 \
-        }                                                                                   \
-        for (size_t k = 0; k < nout; k++) {                                                 \
-          V s0 = acc[k][0], s1 = acc[k][1], s2 = acc[k][2], s3 = acc[k][3];                 \
-          V s4 = acc[k][4], s5 = acc[k][5], s6 = acc[k][6], s7 = acc[k][7];                 \
-          const size_t e1 = ev->range[c * nout + k + 1];                                    \
-          for (size_t e = ev->range[c * nout + k]; e < e1; e++) {                           \
-            const T cf = ev->COEF[e];                                                       \
-            const V *mv = mono[ev->em[e]];                                                  \
-            s0 += cf * mv[0], s1 += cf * mv[1], s2 += cf * mv[2], s3 += cf * mv[3];         \
-            s4 += cf * mv[4], s5 += cf * mv[5], s6 += cf * mv[6], s7 += cf * mv[7];         \
-          }                                                                                 \
-          acc[k][0] = s0, acc[k][1] = s1, acc[k][2] = s2, acc[k][3] = s3;                   \
-          acc[k][4] = s4, acc[k][5] = s5, acc[k][6] = s6, acc[k][7] = s7;                   \
-        }                                                                                   \
-      }                                                                                     \
-      for (size_t k = 0; k < nout; k++) {                                                   \
-        if (nb == RB)                                                                       \
-          memcpy(out[k] + i0, acc[k], sizeof(V) * NV);                                      \
-        else                                                                                \
-          memcpy(out[k] + i0, acc[k], nb * sizeof(T));                                      \
-      }                                                                                     \
-    }                                                                                       \
+#define DEFINE_BATCH(NAME, T, V, COEF, CST)                                         \
+  void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy, \
+            T *const *out) {                                                        \
+    enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */           \
+    V p[3 * (RTF_POLY_MAX_DEGREE + 1)][NV];                                         \
+    V mono[MCHUNK][NV];                                                             \
+    V acc[RTF_OUT_COUNT][NV];                                                       \
+    const T *in[3] = {y, dx, dy};                                                   \
+    const size_t nout = ev->nout;                                                   \
+    for (size_t i0 = 0; i0 < n; i0 += RB) {                                         \
+      const size_t nb = n - i0 < RB ? n - i0 : RB;                                  \
+      for (int v = 0; v < 3; v++) {                                                 \
+        V(*row)[NV] = &p[v * (RTF_POLY_MAX_DEGREE + 1) + 1];                        \
+        if (nb == RB) {                                                             \
+          memcpy(row, in[v] + i0, sizeof(V) * NV);                                  \
+        } else {                                                                    \
+          T lane[RB] = {0};                                                         \
+          memcpy(lane, in[v] + i0, nb * sizeof(T));                                 \
+          memcpy(row, lane, sizeof lane);                                           \
+        }                                                                           \
+        for (int e = 2; e <= ev->emax[v]; e++)                                      \
+          for (int q = 0; q < NV; q++) row[e - 1][q] = row[e - 2][q] * row[0][q];   \
+      }                                                                             \
+      for (size_t k = 0; k < nout; k++)                                             \
+        for (int q = 0; q < NV; q++) acc[k][q] = (V){0} + ev->CST[k];               \
+      for (size_t c = 0; c < ev->nchunk; c++) {                                     \
+        const size_t m0 = c * MCHUNK;                                               \
+        const size_t m1 = m0 + MCHUNK < ev->nmono ? m0 + MCHUNK : ev->nmono;        \
+        for (size_t m = m0; m < m1; m++) {                                          \
+          const unsigned short *f = ev->fac[m];                                     \
+          V *mv = mono[m - m0];                                                     \
+          const V *f0 = p[f[0]], *f1 = p[f[1]], *f2 = p[f[2]];                      \
+          switch (ev->nfac[m]) {                                                    \
+            case 3:                                                                 \
+              for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q] * f2[q];           \
+              break;                                                                \
+            case 2:                                                                 \
+              for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q];                   \
+              break;                                                                \
+            default:                                                                \
+              for (int q = 0; q < NV; q++) mv[q] = f0[q];                           \
+          }                                                                         \
+        }                                                                           \
+        for (size_t k = 0; k < nout; k++) {                                         \
+          V s0 = acc[k][0], s1 = acc[k][1], s2 = acc[k][2], s3 = acc[k][3];         \
+          V s4 = acc[k][4], s5 = acc[k][5], s6 = acc[k][6], s7 = acc[k][7];         \
+          const size_t e1 = ev->range[c * nout + k + 1];                            \
+          for (size_t e = ev->range[c * nout + k]; e < e1; e++) {                   \
+            const T cf = ev->COEF[e];                                               \
+            const V *mv = mono[ev->em[e]];                                          \
+            s0 += cf * mv[0], s1 += cf * mv[1], s2 += cf * mv[2], s3 += cf * mv[3]; \
+            s4 += cf * mv[4], s5 += cf * mv[5], s6 += cf * mv[6], s7 += cf * mv[7]; \
+          }                                                                         \
+          acc[k][0] = s0, acc[k][1] = s1, acc[k][2] = s2, acc[k][3] = s3;           \
+          acc[k][4] = s4, acc[k][5] = s5, acc[k][6] = s6, acc[k][7] = s7;           \
+        }                                                                           \
+      }                                                                             \
+      for (size_t k = 0; k < nout; k++) {                                           \
+        if (nb == RB)                                                               \
+          memcpy(out[k] + i0, acc[k], sizeof(V) * NV);                              \
+        else                                                                        \
+          memcpy(out[k] + i0, acc[k], nb * sizeof(T));                              \
+      }                                                                             \
+    }                                                                               \
   }
 
 DEFINE_BATCH(rtf_polyeval_batch, double, vdouble, ec, cst)

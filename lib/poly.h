@@ -97,8 +97,8 @@ enum rtf_basis { RTF_BASIS_MONOMIAL = 0, RTF_BASIS_LEGENDRE = 1 };
 /* Plain polynomial of coefficients in scaled monomials: term for term
  * c / (s_y^a s_dx^b s_dy^c), so the term set (and its sparsity) is kept.
  * Errors: RTF_EINVAL for a non-positive or non-finite scale, RTF_ENOMEM. */
-int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff,
-                         const double scale[3], rtf_poly *p, rtf_error *err);
+int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff, const double scale[3],
+                         rtf_poly *p, rtf_error *err);
 
 /* Coefficients of P_n(u) = sum_k coef[k] u^k, k = 0..n, into coef[0..n] (exact
  * in double for n <= RTF_LEGENDRE_MAX_DEGREE). Errors: RTF_EINVAL for n out of
@@ -126,8 +126,7 @@ typedef struct rtf_polyeval rtf_polyeval;
  * polys[k]. Zero coefficients are dropped (they cost nothing). Errors:
  * RTF_EINVAL (npoly out of range, NULL entry, degree above
  * RTF_POLY_MAX_DEGREE), RTF_ENOMEM. */
-int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **ev,
-                     rtf_error *err);
+int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **ev, rtf_error *err);
 void rtf_polyeval_free(rtf_polyeval *ev);
 
 /* Number of outputs, and of distinct monomials over all outputs. */

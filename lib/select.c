@@ -29,17 +29,17 @@ struct rtf_selector {
   int output;
   rtf_select_options opt; /* defaults resolved */
   size_t p, M, budget, ns;
-  rtf_lsq *qt, *qh;       /* training and held-out triangles */
+  rtf_lsq *qt, *qh; /* training and held-out triangles */
   const double *Rt, *Rh;
   size_t ldt, ldh;
-  double *norm;           /* column norms of the dictionary over all rows */
-  double *Wc;             /* M x p candidate residual directions */
-  double *Q;              /* M x budget */
-  double *T;              /* budget x budget upper triangle */
-  double *z;              /* Q^T b */
-  double *r;              /* residual, M */
-  double *xs;             /* scratch: coefficients on unit columns */
-  size_t *sel;            /* chosen dictionary indices in entry order */
+  double *norm; /* column norms of the dictionary over all rows */
+  double *Wc;   /* M x p candidate residual directions */
+  double *Q;    /* M x budget */
+  double *T;    /* budget x budget upper triangle */
+  double *z;    /* Q^T b */
+  double *r;    /* residual, M */
+  double *xs;   /* scratch: coefficients on unit columns */
+  size_t *sel;  /* chosen dictionary indices in entry order */
   unsigned char *chosen;
   double ntrain, nheld;
   double train_rms, held_rms, best_held;
@@ -164,8 +164,7 @@ int rtf_select_init(const rtf_select_method *method, const rtf_samples *train,
   s->xs = rtf_malloc_array(budget, sizeof(double));
   s->sel = rtf_malloc_array(budget, sizeof(size_t));
   s->chosen = rtf_calloc(p, 1);
-  if (!s->norm || !s->Wc || !s->Q || !s->T || !s->z || !s->r || !s->xs || !s->sel ||
-      !s->chosen) {
+  if (!s->norm || !s->Wc || !s->Q || !s->T || !s->z || !s->r || !s->xs || !s->sel || !s->chosen) {
     st = rtf_error_set(err, RTF_ENOMEM, "selector over %zu terms: out of memory", p);
     goto fail;
   }

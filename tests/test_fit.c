@@ -101,8 +101,8 @@ static void uncentre(const double *g, int p, double c, double h, double *b) {
 static void check_certified(const nist *d, const double *x, double tol, const char *what) {
   for (int k = 0; k < d->ncert; k++) {
     double rel = fabs(x[k] - d->cert[k]) / fabs(d->cert[k]);
-    ck_assert_msg(rel <= tol, "%s: B%d = %.15g, certified %.15g, relative error %.3g > %.3g",
-                  what, k, x[k], d->cert[k], rel, tol);
+    ck_assert_msg(rel <= tol, "%s: B%d = %.15g, certified %.15g, relative error %.3g > %.3g", what,
+                  k, x[k], d->cert[k], rel, tol);
   }
 }
 
@@ -219,7 +219,9 @@ END_TEST
 
 /* ------------------------------------------------------------ samples */
 
-static double urand(rtf_rng *g, double lo, double hi) { return lo + (hi - lo) * rtf_rng_uniform(g); }
+static double urand(rtf_rng *g, double lo, double hi) {
+  return lo + (hi - lo) * rtf_rng_uniform(g);
+}
 
 /* Half-ranges of an RTF-like domain: field height 10 mm, directions 0.4. */
 static const double S[3] = {10, 0.4, 0.35};
@@ -395,7 +397,8 @@ START_TEST(dense_parity_on_mirrored_data) {
       raw.dx[r] = f ? -half.dx[i] : half.dx[i];
       raw.dy[r] = half.dy[i];
       for (int k = 0; k < RTF_OUT_COUNT; k++)
-        raw.out[k][r] = (f && (k == RTF_OUT_X || k == RTF_OUT_DX)) ? -half.out[k][i] : half.out[k][i];
+        raw.out[k][r] =
+            (f && (k == RTF_OUT_X || k == RTF_OUT_DX)) ? -half.out[k][i] : half.out[k][i];
     }
   rtf_samples_free(&half);
   ck_assert_int_eq(rtf_samples_mirror(&raw, &s, NULL), RTF_OK);
@@ -518,8 +521,10 @@ START_TEST(dense_failures) {
     rtf_alloc_fail_after(k);
     int st = rtf_fit_dense(&s, &t, X, NULL, out, NULL, &e);
     rtf_alloc_fail_after(-1);
-    if (st == RTF_OK) ok = 1;
-    else ck_assert_int_eq(st, RTF_ENOMEM);
+    if (st == RTF_OK)
+      ok = 1;
+    else
+      ck_assert_int_eq(st, RTF_ENOMEM);
   }
   ck_assert(ok);
   rtf_poly_free(&out[RTF_OUT_X]);
@@ -674,12 +679,14 @@ START_TEST(ols_all_terms_equals_dense) {
         double c12[12];
         int ea[12], eb[12], ec[12];
         rtf_select_current(sel, id, c12);
-        for (int i = 0; i < 12; i++) ea[i] = dict.a[id[i]], eb[i] = dict.b[id[i]], ec[i] = dict.c[id[i]];
+        for (int i = 0; i < 12; i++)
+          ea[i] = dict.a[id[i]], eb[i] = dict.b[id[i]], ec[i] = dict.c[id[i]];
         rtf_terms t12;
         ck_assert_int_eq(rtf_terms_list(12, ea, eb, ec, &t12, NULL), RTF_OK);
         rtf_poly d12[RTF_OUT_COUNT], m12;
         rtf_fit_report r12;
-        ck_assert_int_eq(rtf_fit_dense(&s, &t12, RTF_OUTMASK(RTF_OUT_DX), &fo, d12, &r12, NULL), RTF_OK);
+        ck_assert_int_eq(rtf_fit_dense(&s, &t12, RTF_OUTMASK(RTF_OUT_DX), &fo, d12, &r12, NULL),
+                         RTF_OK);
         ck_assert_int_eq(rtf_poly_from_scaled(&t12, c12, S, &m12, NULL), RTF_OK);
         ck_assert_double_le(coeff_diff(&m12, &d12[RTF_OUT_DX]), 1e-9);
         ck_assert_double_eq_tol(info.train_rms, r12.rms[RTF_OUT_DX], 1e-9 * r12.rms[RTF_OUT_DX]);
@@ -833,8 +840,7 @@ START_TEST(selection_failures) {
     ck_assert(isfinite(p.coeff[i]));
     for (size_t j = 0; j < i; j++)
       ck_assert(!(p.terms.b[i] == p.terms.b[j] && p.terms.c[i] == p.terms.c[j] &&
-                  p.terms.a[i] >= 1 && p.terms.a[j] >= 1 &&
-                  p.terms.a[i] % 2 == p.terms.a[j] % 2));
+                  p.terms.a[i] >= 1 && p.terms.a[j] >= 1 && p.terms.a[i] % 2 == p.terms.a[j] % 2));
   }
   rtf_poly_free(&p);
   rtf_select_free(sel);
@@ -844,8 +850,10 @@ START_TEST(selection_failures) {
     rtf_alloc_fail_after(k);
     int st = rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, NULL, &sel, &e);
     rtf_alloc_fail_after(-1);
-    if (st == RTF_OK) ok = 1, rtf_select_free(sel);
-    else ck_assert_int_eq(st, RTF_ENOMEM);
+    if (st == RTF_OK)
+      ok = 1, rtf_select_free(sel);
+    else
+      ck_assert_int_eq(st, RTF_ENOMEM);
   }
   ck_assert(ok);
   rtf_samples_free(&s);
@@ -871,7 +879,9 @@ START_TEST(workflow_heldout_heights) {
   const size_t H = 11, P = 300;
   rtf_samples all;
   unsigned char *held = rtf_malloc(H * P);
-  ck_assert_int_eq(rtf_samples_alloc(&all, H * P, RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y), NULL), RTF_OK);
+  ck_assert_int_eq(
+      rtf_samples_alloc(&all, H * P, RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y), NULL),
+      RTF_OK);
   for (size_t h = 0; h < H; h++)
     for (size_t j = 0; j < P; j++) {
       size_t i = h * P + j;
@@ -921,7 +931,8 @@ START_TEST(workflow_heldout_heights) {
   rtf_terms_parity(11, RTF_OUT_Y, &dict, NULL);
   rtf_select_options so = {.max_terms = 40};
   rtf_selector *sel;
-  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &tr, &ho, &dict, RTF_OUT_Y, &so, &sel, &e), RTF_OK);
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &tr, &ho, &dict, RTF_OUT_Y, &so, &sel, &e),
+                   RTF_OK);
   rtf_select_info info;
   double last = NAN;
   do {
@@ -937,14 +948,15 @@ START_TEST(workflow_heldout_heights) {
   for (size_t i = 0; i < ho.n; i++) {
     double v = 0;
     for (size_t k = 0; k < ns; k++)
-      v += sc[k] * pow(ho.y[i] / scale[0], dict.a[idx[k]]) * pow(ho.dx[i] / scale[1], dict.b[idx[k]]) *
-           pow(ho.dy[i] / scale[2], dict.c[idx[k]]);
+      v += sc[k] * pow(ho.y[i] / scale[0], dict.a[idx[k]]) *
+           pow(ho.dx[i] / scale[1], dict.b[idx[k]]) * pow(ho.dy[i] / scale[2], dict.c[idx[k]]);
     ss += (v - ho.out[RTF_OUT_Y][i]) * (v - ho.out[RTF_OUT_Y][i]);
   }
   /* Same quantity two ways (compressed triangle vs rows): agreement to
    * rounding, relative 1e-6 of a residual ~1e-6 of the data. */
   ck_assert_double_eq_tol(sqrt(ss / (double)ho.n), last, 1e-6 * last + 1e-13);
-  fprintf(stderr, "# workflow: dense degree 7 held-out rms x %.3g y %.3g mm; OLS y %zu terms %.3g mm\n",
+  fprintf(stderr,
+          "# workflow: dense degree 7 held-out rms x %.3g y %.3g mm; OLS y %zu terms %.3g mm\n",
           dense_rms[0], dense_rms[1], ns, last);
   /* Selection from a larger dictionary does no worse than the dense degree-7
    * set at the same number of terms, the point of selecting. */

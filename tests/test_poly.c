@@ -107,7 +107,9 @@ START_TEST(term_errors) {
 END_TEST
 
 /* Random coefficients of a realistic size, random points in the box. */
-static double urand(rtf_rng *g, double lo, double hi) { return lo + (hi - lo) * rtf_rng_uniform(g); }
+static double urand(rtf_rng *g, double lo, double hi) {
+  return lo + (hi - lo) * rtf_rng_uniform(g);
+}
 
 START_TEST(scaled_to_plain_preserves_values) {
   rtf_terms t;
@@ -205,8 +207,8 @@ START_TEST(legendre_to_monomials) {
     double u = urand(&g, -1, 1), v = urand(&g, -1, 1), w = urand(&g, -1, 1);
     double ref = 0, got = 0, mag = 0;
     for (size_t i = 0; i < t.n; i++) {
-      ref += L[i] * legendre_value(t.a[i], u) * legendre_value(t.b[i], v) *
-             legendre_value(t.c[i], w);
+      ref +=
+          L[i] * legendre_value(t.a[i], u) * legendre_value(t.b[i], v) * legendre_value(t.c[i], w);
       double mv = m[i] * pow(u, t.a[i]) * pow(v, t.b[i]) * pow(w, t.c[i]);
       got += mv;
       mag += fabs(mv);
@@ -437,8 +439,10 @@ START_TEST(allocation_failures) {
     double L[56] = {0}, m[56];
     int st = rtf_legendre_to_scaled(&t, L, m, NULL);
     rtf_alloc_fail_after(-1);
-    if (st == RTF_OK) ok = 1;
-    else ck_assert_int_eq(st, RTF_ENOMEM);
+    if (st == RTF_OK)
+      ok = 1;
+    else
+      ck_assert_int_eq(st, RTF_ENOMEM);
   }
   ck_assert(ok);
   rtf_poly_free(&p);
