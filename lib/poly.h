@@ -72,7 +72,8 @@ int rtf_terms_degree(const rtf_terms *t);
 long rtf_terms_find(const rtf_terms *t, int a, int b, int c);
 
 /* A polynomial in PLAIN monomials of physical inputs: sum coeff[i] * y^a dx^b
- * dy^c, as pbrt-v4's JSON holds it (coeff, termr, termdx, termdy). Owned. */
+ * dy^c, as pbrt-v4's JSON holds it: coeff[i], termr = a[i], termdx = b[i],
+ * termdy = c[i] (pbrt's r is our signed y after the rotation to +y). Owned. */
 typedef struct rtf_poly {
   rtf_terms terms;
   double *coeff;
@@ -148,7 +149,10 @@ void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const
                         const double *dy, double *const *out);
 
 /* The same in single precision, as pbrt-v4 evaluates by default: coefficients
- * rounded to float once at build time, every product and sum in float. */
+ * rounded to float once at build time, every product and sum in float. pbrt
+ * forms each term with pow() rather than power tables, so the two float
+ * results differ by rounding, not in size: both err by ~(degree + terms) *
+ * 2^-24 * sum |c m| at worst (tests/test_poly.c checks that bound). */
 void rtf_polyeval_batch_f(const rtf_polyeval *ev, size_t n, const float *y, const float *dx,
                           const float *dy, float *const *out);
 
