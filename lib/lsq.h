@@ -6,7 +6,13 @@
  * The right-hand sides ride along as extra columns of the factorised matrix,
  * so after all rows are in, R = [R11 R12; 0 R22] satisfies ||[A B] v|| =
  * ||R v|| for every v: R11 x = R12 gives the solution and the columns of R22
- * the residual norms, with no second pass over the rows. */
+ * the residual norms, with no second pass over the rows.
+ *
+ * Cost: ~2 m n^2 flops for m rows and n = p + k columns (degree 16, 973
+ * columns, 860,000 rows: 1.6e12). Results are repeatable bit for bit for a
+ * given build, BLAS and BLAS thread count; OpenBLAS's own threads gain little
+ * on these shapes (on a loaded 2-core machine OPENBLAS_NUM_THREADS=1 was
+ * faster). */
 #ifndef RTF_LSQ_H
 #define RTF_LSQ_H
 
@@ -36,12 +42,12 @@ size_t rtf_lsq_rows(const rtf_lsq *q);
 const double *rtf_lsq_triangle(const rtf_lsq *q, size_t *ld);
 
 typedef struct rtf_lsq_result {
-  double cond;     /* 1-norm condition estimate (LAPACK dtrcon) of R11 with its
-                      columns scaled to unit norm: the conditioning of the
-                      column-normalised design */
-  size_t weak_col; /* column with the smallest normalised |R_jj| ... */
-  double weak_diag;/* ... and that value: the distance of the unit column from
-                      the span of the earlier ones */
+  double cond;      /* 1-norm condition estimate (LAPACK dtrcon) of R11 with its
+                       columns scaled to unit norm: the conditioning of the
+                       column-normalised design */
+  size_t weak_col;  /* column with the smallest normalised |R_jj| ... */
+  double weak_diag; /* ... and that value: the distance of the unit column from
+                       the span of the earlier ones */
 } rtf_lsq_result;
 
 /* Default smallest reciprocal condition number accepted by rtf_lsq_solve:
@@ -54,7 +60,7 @@ typedef struct rtf_lsq_result {
  * RTF_ERANK (a zero column, a column dependent on earlier ones, or a
  * condition estimate above 1/rcond_min: the message names the column and
  * res->weak_col holds it), RTF_ENOMEM. x is untouched on error. */
-int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss,
-                  rtf_lsq_result *res, rtf_error *err);
+int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss, rtf_lsq_result *res,
+                  rtf_error *err);
 
 #endif

@@ -72,19 +72,22 @@ int rtf_terms_degree(const rtf_terms *t);
 long rtf_terms_find(const rtf_terms *t, int a, int b, int c);
 
 /* A polynomial in PLAIN monomials of physical inputs: sum coeff[i] * y^a dx^b
- * dy^c, as pbrt-v4's JSON holds it (coeff, termr, termdx, termdy). Owned. */
+ * dy^c, as pbrt-v4's JSON holds it: coeff[i], termr = a[i], termdx = b[i],
+ * termdy = c[i] (pbrt's r is our signed y after the rotation to +y). Owned. */
 typedef struct rtf_poly {
   rtf_terms terms;
   double *coeff;
 } rtf_poly;
 
 /* p = copy of terms with a copy of coeff (NULL coeff: all zero).
- * Errors: RTF_ENOMEM, RTF_EINVAL for a non-finite coefficient. */
+ * Errors: RTF_ENOMEM, RTF_EINVAL for a non-finite coefficient or a degree
+ * above RTF_POLY_MAX_DEGREE (possible only in a hand-made rtf_terms). */
 int rtf_poly_init(rtf_poly *p, const rtf_terms *terms, const double *coeff, rtf_error *err);
 void rtf_poly_free(rtf_poly *p);
 
 /* Value of p at one point; a simple reference evaluation (power tables on the
- * stack), slower than an evaluator. */
+ * stack), slower than an evaluator. p must come from rtf_poly_init (degree at
+ * most RTF_POLY_MAX_DEGREE). */
 double rtf_poly_eval(const rtf_poly *p, double y, double dx, double dy);
 
 /* Bases fits work in: monomials of the inputs divided by their half-ranges
@@ -95,8 +98,8 @@ enum rtf_basis { RTF_BASIS_MONOMIAL = 0, RTF_BASIS_LEGENDRE = 1 };
 /* Plain polynomial of coefficients in scaled monomials: term for term
  * c / (s_y^a s_dx^b s_dy^c), so the term set (and its sparsity) is kept.
  * Errors: RTF_EINVAL for a non-positive or non-finite scale, RTF_ENOMEM. */
-int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff,
-                         const double scale[3], rtf_poly *p, rtf_error *err);
+int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff, const double scale[3],
+                         rtf_poly *p, rtf_error *err);
 
 /* Coefficients of P_n(u) = sum_k coef[k] u^k, k = 0..n, into coef[0..n] (exact
  * in double for n <= RTF_LEGENDRE_MAX_DEGREE). Errors: RTF_EINVAL for n out of
@@ -121,9 +124,10 @@ typedef struct rtf_polyeval rtf_polyeval;
 
 /* Build from polys[0..npoly-1] (npoly 1..RTF_OUT_COUNT); the polynomials are
  * copied, so they may be freed afterwards. Output k of an evaluation is
- * polys[k]. Errors: RTF_EINVAL (npoly out of range, NULL entry), RTF_ENOMEM. */
-int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **ev,
-                     rtf_error *err);
+ * polys[k]. Zero coefficients are dropped (they cost nothing). Errors:
+ * RTF_EINVAL (npoly out of range, NULL entry, degree above
+ * RTF_POLY_MAX_DEGREE), RTF_ENOMEM. */
+int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **ev, rtf_error *err);
 void rtf_polyeval_free(rtf_polyeval *ev);
 
 /* Number of outputs, and of distinct monomials over all outputs. */
@@ -145,7 +149,10 @@ void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const
                         const double *dy, double *const *out);
 
 /* The same in single precision, as pbrt-v4 evaluates by default: coefficients
- * rounded to float once at build time, every product and sum in float. */
+ * rounded to float once at build time, every product and sum in float. pbrt
+ * forms each term with pow() rather than power tables, so the two float
+ * results differ by rounding, not in size: both err by ~(degree + terms) *
+ * 2^-24 * sum |c m| at worst (tests/test_poly.c checks that bound). */
 void rtf_polyeval_batch_f(const rtf_polyeval *ev, size_t n, const float *y, const float *dx,
                           const float *dy, float *const *out);
 

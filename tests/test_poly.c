@@ -107,7 +107,9 @@ START_TEST(term_errors) {
 END_TEST
 
 /* Random coefficients of a realistic size, random points in the box. */
-static double urand(rtf_rng *g, double lo, double hi) { return lo + (hi - lo) * rtf_rng_uniform(g); }
+static double urand(rtf_rng *g, double lo, double hi) {
+  return lo + (hi - lo) * rtf_rng_uniform(g);
+}
 
 START_TEST(scaled_to_plain_preserves_values) {
   rtf_terms t;
@@ -132,10 +134,11 @@ START_TEST(scaled_to_plain_preserves_values) {
      * scaled one by a few roundings (pow, division), ~1e-15 each. */
     ck_assert_double_le(fabs(rtf_poly_eval(&p, y, dx, dy) - ref), 1e-12 * mag);
   }
+  rtf_poly_free(&p);
   rtf_error e;
   const double bad[3] = {1, 0, 1};
   ck_assert_int_eq(rtf_poly_from_scaled(&t, sc, bad, &p, &e), RTF_EINVAL);
-  rtf_poly_free(&p);
+  ck_assert_ptr_null(p.coeff); /* nothing half built */
   rtf_free(sc);
   rtf_terms_free(&t);
 }
@@ -204,8 +207,8 @@ START_TEST(legendre_to_monomials) {
     double u = urand(&g, -1, 1), v = urand(&g, -1, 1), w = urand(&g, -1, 1);
     double ref = 0, got = 0, mag = 0;
     for (size_t i = 0; i < t.n; i++) {
-      ref += L[i] * legendre_value(t.a[i], u) * legendre_value(t.b[i], v) *
-             legendre_value(t.c[i], w);
+      ref +=
+          L[i] * legendre_value(t.a[i], u) * legendre_value(t.b[i], v) * legendre_value(t.c[i], w);
       double mv = m[i] * pow(u, t.a[i]) * pow(v, t.b[i]) * pow(w, t.c[i]);
       got += mv;
       mag += fabs(mv);
@@ -330,6 +333,16 @@ START_TEST(evaluator_ops_count) {
   rtf_error e;
   ck_assert_int_eq(rtf_polyeval_new(pp, 0, &ev, &e), RTF_EINVAL);
   ck_assert_int_eq(rtf_polyeval_new(pp, 7, &ev, &e), RTF_EINVAL);
+  /* A hand-made term set beyond the degree limit is refused, not overrun. */
+  unsigned char big[1] = {31}, zero[1] = {0};
+  rtf_terms hand = {1, big, zero, zero};
+  rtf_poly ph;
+  ck_assert_int_eq(rtf_poly_init(&ph, &hand, NULL, &e), RTF_EINVAL);
+  double one1 = 1;
+  rtf_poly fake = {hand, &one1};
+  const rtf_poly *pf[1] = {&fake};
+  ck_assert_int_eq(rtf_polyeval_new(pf, 1, &ev, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "degree 31"));
   const rtf_poly *pn[2] = {&p0, NULL};
   ck_assert_int_eq(rtf_polyeval_new(pn, 2, &ev, &e), RTF_EINVAL);
   ck_assert_ptr_null(ev);
@@ -426,8 +439,10 @@ START_TEST(allocation_failures) {
     double L[56] = {0}, m[56];
     int st = rtf_legendre_to_scaled(&t, L, m, NULL);
     rtf_alloc_fail_after(-1);
-    if (st == RTF_OK) ok = 1;
-    else ck_assert_int_eq(st, RTF_ENOMEM);
+    if (st == RTF_OK)
+      ok = 1;
+    else
+      ck_assert_int_eq(st, RTF_ENOMEM);
   }
   ck_assert(ok);
   rtf_poly_free(&p);
