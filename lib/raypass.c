@@ -102,7 +102,11 @@ int rtf_raypass_pass(const rtf_raypass *rp, double r, double px, double py) {
 
 void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r,
                                 const double *px, const double *py, uint8_t *out) {
-  for (size_t i = 0; i < n; i++) out[i] = (uint8_t)rtf_raypass_classify(rp, r[i], px[i], py[i]);
+  if (!rp->method->classify_batch) {
+    for (size_t i = 0; i < n; i++) out[i] = (uint8_t)rtf_raypass_classify(rp, r[i], px[i], py[i]);
+    return;
+  }
+  rp->method->classify_batch(rp->state, n, r, px, py, out);
 }
 
 int rtf_raypass_project(double plane_distance, const rtf_ray *ray, double *r, double *px,

@@ -102,7 +102,10 @@ int rtf_raypass_pass(const rtf_raypass *rp, double r, double px, double py);
  * those rays, which is what rtf_raypass_pass answers); the mask also refuses
  * points far from every sample (two-class mode). */
 int rtf_raypass_classify(const rtf_raypass *rp, double r, double px, double py);
-/* n queries; out[i] gets what rtf_raypass_classify answers. */
+/* n queries; out[i] gets what rtf_raypass_classify answers. The mask groups
+ * the queries per height for FLANN (one search call per tree, about 8x
+ * faster than single queries); that needs a workspace of about 60 bytes
+ * per query, and falls back to single queries if it cannot be allocated. */
 void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r,
                                 const double *px, const double *py, uint8_t *out);
 /* A ray whose origin lies on the input plane (any rotation about the axis,

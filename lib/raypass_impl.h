@@ -15,6 +15,10 @@ struct rtf_raypass_method {
   /* Add the method's keys (not "method", not "intersectPlaneDistance"). */
   int (*to_json)(const void *state, json_t *obj, rtf_error *err);
   int (*classify)(const void *state, double r, double px, double py);
+  /* Optional (NULL: a loop over classify): n queries at once, inputs
+   * already checked finite with r >= 0 where out[i] is not preset. */
+  void (*classify_batch)(const void *state, size_t n, const double *r, const double *px,
+                         const double *py, uint8_t *out);
   int (*bounds)(const void *state, double r, double box[4]);
   size_t (*nparams)(const void *state);
   size_t (*size_bytes)(const void *state);

@@ -23,6 +23,7 @@
  * the same value here; otherwise queries share nothing. */
 #include <flann/flann.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -147,6 +148,94 @@ static int mask_classify(const void *p, double r, double px, double py) {
   }
   if (w == 0) return RTF_RAYPASS_REFUSED;
   return v > 0.5 * w ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+}
+
+/* Batched queries: FLANN's C API costs microseconds per call, so the
+ * queries are grouped by the height they ask and each tree searched once. */
+static void mask_classify_batch(const void *p, size_t n, const double *r, const double *px,
+                                const double *py, uint8_t *out) {
+  const mask *m = p;
+  size_t *cnt = rtf_calloc(m->nh + 1, sizeof *cnt);
+  size_t *slot = rtf_malloc_array(2 * (n ? n : 1), sizeof *slot);
+  double *q = rtf_malloc_array(4 * (n ? n : 1), sizeof *q), *dist = rtf_malloc_array(2 * (n ? n : 1), sizeof *dist);
+  double *wv = rtf_calloc(2 * (n ? n : 1), sizeof *wv);
+  int *idx = rtf_malloc_array(2 * (n ? n : 1), sizeof *idx);
+  size_t *fill = rtf_malloc_array(m->nh + 1, sizeof *fill);
+  if (!cnt || !slot || !q || !dist || !wv || !idx || !fill) {
+    for (size_t i = 0; i < n; i++) {
+      int ok = r[i] >= 0 && isfinite(r[i]) && isfinite(px[i]) && isfinite(py[i]);
+      out[i] = (uint8_t)(ok ? mask_classify(p, r[i], px[i], py[i]) : RTF_RAYPASS_REFUSED);
+    }
+    goto done;
+  }
+  /* pass 1: count the queries per height (slot 2i: height k, 2i+1: k+1) */
+  for (size_t i = 0; i < n; i++) {
+    size_t k;
+    double t;
+    slot[2 * i] = slot[2 * i + 1] = SIZE_MAX;
+    int ok = r[i] >= 0 && isfinite(r[i]) && isfinite(px[i]) && isfinite(py[i]);
+    if (!ok || !bracket(m, r[i], &k, &t)) {
+      out[i] = RTF_RAYPASS_REFUSED;
+      continue;
+    }
+    out[i] = 255;
+    for (size_t j = k; j <= k + 1 && j < m->nh; j++) {
+      double w = j == k ? 1 - t : t;
+      if (w <= 0) continue;
+      slot[2 * i + (j - k)] = j;
+      wv[2 * i + (j - k)] = w;
+      cnt[j + 1]++;
+    }
+  }
+  for (size_t j = 0; j < m->nh; j++) cnt[j + 1] += cnt[j];
+  memcpy(fill, cnt, (m->nh + 1) * sizeof *fill);
+  /* pass 2: shifted query points, packed by height */
+  for (size_t i = 0; i < n; i++) {
+    if (out[i] != 255) continue;
+    size_t k;
+    double t;
+    bracket(m, r[i], &k, &t);
+    for (int e = 0; e < 2; e++) {
+      size_t j = slot[2 * i + e];
+      if (j == SIZE_MAX) continue;
+      size_t at = fill[j]++;
+      q[2 * at] = px[i];
+      q[2 * at + 1] = py[i] - shift(m, k, t, j);
+      slot[2 * i + e] = at; /* now: where its answer lands */
+    }
+  }
+  struct FLANNParameters fp = m->fp;
+  for (size_t j = 0; j < m->nh; j++) {
+    size_t a = cnt[j], c = cnt[j + 1] - a;
+    if (c == 0) continue;
+    if (!m->index[j] ||
+        flann_find_nearest_neighbors_index_double(m->index[j], q + 2 * a, (int)c, idx + a,
+                                                  dist + a, 1, &fp) != 0)
+      for (size_t u = a; u < a + c; u++) idx[u] = -1;
+    /* turn (index, distance) into a vote: 1, 0 or -1 (abstain) */
+    for (size_t u = a; u < a + c; u++) {
+      double d = sqrt(dist[u]), vote;
+      if (idx[u] < 0) vote = m->one_class ? 0 : -1;
+      else if (m->one_class) vote = d <= m->one_class_radius * m->spacing[j];
+      else if (d > m->refuse * m->spacing[j]) vote = -1;
+      else vote = m->label[m->start[j] + (size_t)idx[u]];
+      dist[u] = vote;
+    }
+  }
+  for (size_t i = 0; i < n; i++) {
+    if (out[i] != 255) continue;
+    double w = 0, v = 0;
+    for (int e = 0; e < 2; e++) {
+      if (wv[2 * i + e] <= 0) continue;
+      double vote = dist[slot[2 * i + e]];
+      if (vote < 0) continue;
+      w += wv[2 * i + e];
+      v += wv[2 * i + e] * vote;
+    }
+    out[i] = (uint8_t)(w == 0 ? RTF_RAYPASS_REFUSED : v > 0.5 * w ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
+  }
+done:
+  rtf_free(cnt), rtf_free(slot), rtf_free(q), rtf_free(dist), rtf_free(wv), rtf_free(idx), rtf_free(fill);
 }
 
 static int mask_bounds(const void *p, double r, double box[4]) {
@@ -381,6 +470,7 @@ const rtf_raypass_method rtf_raypass_nnmask = {
     .from_json = mask_from_json,
     .to_json = mask_to_json,
     .classify = mask_classify,
+    .classify_batch = mask_classify_batch,
     .bounds = mask_bounds,
     .nparams = mask_nparams,
     .size_bytes = mask_size,

@@ -408,6 +408,20 @@ START_TEST(mask_exact_on_training_points_and_refuses) {
    * ellipse covers the bite (about 12 of the 157 mm^2 queried). */
   ck_assert_uint_eq(wm, 0);
   ck_assert(we * 20 > nq);
+  /* the batched search answers as single queries do, refusals included */
+  {
+    enum { NQ = 600 };
+    double qr[NQ], qx[NQ], qy[NQ];
+    uint8_t out[NQ];
+    for (int i = 0; i < NQ; i++) {
+      qr[i] = -0.2 + 3.5 * i / NQ; /* below, inside and beyond the heights */
+      qx[i] = -9 + 18.0 * ((i * 37) % NQ) / NQ;
+      qy[i] = -8 + 17.0 * ((i * 91) % NQ) / NQ;
+    }
+    qy[5] = NAN;
+    rtf_raypass_classify_batch(rp, NQ, qr, qx, qy, out);
+    for (int i = 0; i < NQ; i++) ck_assert_int_eq(out[i], rtf_raypass_classify(rp, qr[i], qx[i], qy[i]));
+  }
   rtf_raypass_free(el);
   /* size: positions + two coordinates and a label per sample */
   ck_assert_uint_eq(rtf_raypass_size_bytes(rp), 4 * 8 + d.s.n * 17);

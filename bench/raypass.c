@@ -1,0 +1,213 @@
+/* bench/raypass.c: measures the three ray-pass methods on the exact lenses
+ * (not a test): training samples from the exact tracer on a polar grid at
+ * sampled heights, then per lens and method the misclassification on held-out
+ * heights (midway between the training ones), relative illumination from the
+ * ray-pass function alone against the exact lens and against Zemax, size and
+ * query cost. Usage: bench/raypass [LENS ...] (default: the six paper lenses);
+ * RTF_LENS_PATH and RTF_REFERENCE as for the tests. Prints a Markdown table. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "relillum.h"
+
+typedef struct set {
+  size_t n;
+  double *r, *px, *py, *heights;
+  uint8_t *pass;
+  size_t *hi;
+  size_t nh;
+} set;
+
+/* Training rays as a data-set generator would make them: from (0, r,
+ * input_z) toward a polar grid (rings, 18 k angles on ring k) on the
+ * ray-pass plane, over a disc around where the lens lets light through at
+ * that height (found by a coarse trace toward the sensor-side vertex disc),
+ * widened by a quarter so that failing rays surround the passing ones. */
+static void make_set(const rtf_tracer *tr, double input_z, double dist, size_t nh,
+                     const double *heights, size_t rings, double disc, set *s) {
+  size_t per = 1;
+  for (size_t k = 1; k <= rings; k++) per += 18 * k;
+  s->n = per * nh;
+  s->nh = nh;
+  s->r = malloc(s->n * sizeof(double));
+  s->px = malloc(s->n * sizeof(double));
+  s->py = malloc(s->n * sizeof(double));
+  s->pass = malloc(s->n);
+  s->hi = malloc(s->n * sizeof(size_t));
+  s->heights = malloc(nh * sizeof(double));
+  size_t i = 0;
+  for (size_t h = 0; h < nh; h++) {
+    double r = heights[h];
+    s->heights[h] = r;
+    /* coarse search: 100 x 100 rays toward the vertex disc */
+    double x1 = 0, y0 = INFINITY, y1 = -INFINITY;
+    for (int a = 0; a < 100; a++)
+      for (int b = 0; b < 100; b++) {
+        double x = disc * (2 * (a + 0.5) / 100 - 1), y = disc * (2 * (b + 0.5) / 100 - 1);
+        if (x * x + y * y > disc * disc) continue;
+        double v[3] = {x, y - r, -input_z}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        rtf_ray in = {{0, r, input_z}, {v[0] / len, v[1] / len, v[2] / len}}, out;
+        if (rtf_tracer_trace(tr, &in, &out, NULL) != RTF_RAY_PASS) continue;
+        double rr, px, py;
+        rtf_raypass_project(dist, &in, &rr, &px, &py);
+        x1 = fmax(x1, fabs(px)), y0 = fmin(y0, py), y1 = fmax(y1, py);
+      }
+    double cy, rad;
+    if (y1 >= y0) {
+      cy = 0.5 * (y0 + y1);
+      rad = 1.25 * fmax(x1, 0.5 * (y1 - y0)) + 0.02 * disc;
+    } else {
+      cy = r, rad = disc; /* nothing passes: sample broadly anyway */
+    }
+    for (size_t k = 0; k <= rings; k++) {
+      size_t na = k ? 18 * k : 1;
+      for (size_t a = 0; a < na; a++) {
+        double rho = rad * (double)k / (double)rings, phi = 2 * M_PI * (double)a / (double)na;
+        double v[3] = {rho * cos(phi), cy + rho * sin(phi) - r, dist};
+        double len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        rtf_ray in = {{0, r, input_z}, {v[0] / len, v[1] / len, v[2] / len}}, out;
+        double rr;
+        rtf_raypass_project(dist, &in, &rr, &s->px[i], &s->py[i]);
+        s->r[i] = r;
+        s->pass[i] = rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
+        s->hi[i] = h;
+        i++;
+      }
+    }
+  }
+}
+
+static void free_set(set *s) {
+  free(s->r), free(s->px), free(s->py), free(s->pass), free(s->hi), free(s->heights);
+}
+
+static double now(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+static size_t read_curve(const char *path, double *x, double *y, size_t max) {
+  FILE *f = fopen(path, "r");
+  if (!f) return 0;
+  size_t n = 0;
+  while (n < max && fscanf(f, "%lf,%lf", &x[n], &y[n]) == 2) n++;
+  fclose(f);
+  return n;
+}
+
+static const char *zemax_csv(const char *lens) {
+  if (strcmp(lens, "wideangle200deg") == 0) return "wideangle200deg-circle-relativeillum-zemax.csv";
+  static char buf[128];
+  snprintf(buf, sizeof buf, "%s-relativeillum-zemax.csv", lens);
+  return buf;
+}
+
+static int bench_lens(const char *name) {
+  rtf_lens *lens;
+  rtf_tracer *tr;
+  rtf_error e;
+  if (rtf_lens_load(name, &lens, &e)) return fprintf(stderr, "%s\n", e.msg), 1;
+  rtf_output front = {.kind = RTF_OUTPUT_FRONT};
+  if (rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, &front, &tr, &e))
+    return fprintf(stderr, "%s\n", e.msg), 1;
+  double a_last = lens->surf[lens->nsurf - 1].semi_aperture;
+  /* Small lenses get small offsets: the paper's 5 mm and 17 mm are for
+   * lenses with apertures of several mm. */
+  double off = a_last > 3 ? 5.0 : 0.5, dist = a_last > 3 ? 17.0 : 1.0;
+  double film;
+  if (strcmp(name, "dgauss28deg") == 0) film = 57.315;
+  else if (rtf_lens_focus(lens, RTF_LENS_REF_WAVELENGTH_NM, INFINITY, &film, &e))
+    return fprintf(stderr, "%s\n", e.msg), 1;
+  char path[512];
+  const char *ref = getenv("RTF_REFERENCE");
+  snprintf(path, sizeof path, "%s/zemax-relative-illumination/%s", ref ? ref : "tests/reference",
+           zemax_csv(name));
+  double zx[64], zy[64];
+  size_t nz = read_curve(path, zx, zy, 64);
+  if (nz == 0) return fprintf(stderr, "%s: cannot read\n", path), 1;
+  /* input heights up to the film's field edge (the input plane lies between
+   * film and lens, so this covers every ray from the film) */
+  double rmax = zx[nz - 1];
+  enum { NH = 21 };
+  double ht[NH], hv[NH - 1];
+  for (int k = 0; k < NH; k++) ht[k] = rmax * k / (NH - 1);
+  for (int k = 0; k < NH - 1; k++) hv[k] = rmax * (k + 0.5) / (NH - 1);
+  set train, test;
+  make_set(tr, -off, dist, NH, ht, 24, 1.15 * a_last, &train);
+  make_set(tr, -off, dist, NH - 1, hv, 24, 1.15 * a_last, &test);
+  size_t tp = 0;
+  for (size_t i = 0; i < test.n; i++) tp += test.pass[i];
+
+  /* exact-lens relative illumination */
+  rtf_mapper m;
+  rtf_tracer_mapper(tr, &m);
+  rtf_relillum_options ro;
+  rtf_relillum_options_default(&ro);
+  ro.grid = 192;
+  double ex[64], ri[64];
+  if (rtf_relillum_mapper(&m, film, nz, zx, &ro, ex, &e)) return fprintf(stderr, "%s\n", e.msg), 1;
+  printf("| %s | exact | - | - | %.4f | - | - | (film %.3f mm, input offset %g, plane %g, %zu/%zu held-out pass) |\n",
+         name, rtf_relillum_rmse(nz, zx, ex, nz, zx, zy), film, off, dist, tp, test.n);
+
+  rtf_raypass_samples s = {.n = train.n, .r = train.r, .px = train.px, .py = train.py,
+                           .pass = train.pass, .height_index = train.hi, .nheights = NH,
+                           .heights = train.heights, .plane_distance = dist};
+  const rtf_raypass_method *meth[3] = {&rtf_raypass_ellipse, &rtf_raypass_circles, &rtf_raypass_nnmask};
+  uint8_t *out = malloc(test.n);
+  for (int k = 0; k < 3; k++) {
+    rtf_raypass *rp;
+    double t0 = now();
+    if (rtf_raypass_fit(meth[k], &s, NULL, &rp, &e)) {
+      printf("| %s | %s | fit failed: %s |\n", name, k == 0 ? "minimalellipse" : k == 1 ? "circles" : "nnmask", e.msg);
+      continue;
+    }
+    double tfit = now() - t0;
+    size_t wrong = 0, fp = 0, fn = 0, refused = 0;
+    int reps = 0;
+    t0 = now();
+    do {
+      rtf_raypass_classify_batch(rp, test.n, test.r, test.px, test.py, out);
+      reps++;
+    } while (now() - t0 < 0.2);
+    double ns = (now() - t0) / (reps * (double)test.n) * 1e9;
+    for (size_t i = 0; i < test.n; i++) {
+      int p = out[i] == RTF_RAYPASS_PASS;
+      refused += out[i] == RTF_RAYPASS_REFUSED;
+      if (p != test.pass[i]) wrong++, fp += p, fn += !p;
+    }
+    rtf_relillum_geometry g = {.film_distance = film, .input_z = -off, .max_input_height = rmax};
+    int st = rtf_relillum_raypass(rp, &g, nz, zx, &ro, ri, &e);
+    double vs_exact = st ? NAN : rtf_relillum_rmse(nz, zx, ri, nz, zx, ex);
+    double vs_zemax = st ? NAN : rtf_relillum_rmse(nz, zx, ri, nz, zx, zy);
+    char extra[128] = "";
+    if (k == 1) snprintf(extra, sizeof extra, "%zu circles, polish %s", rtf_raypass_circles_count(rp), rtf_raypass_circles_polish(rp));
+    if (k == 0) snprintf(extra, sizeof extra, "%zu fallback heights", rtf_raypass_fallbacks(rp));
+    printf("| %s | %s | %.4f (fp %zu, fn %zu, refused %zu) | %.4f | %.4f | %zu B | %.1f | fit %.2f s; %s |\n", name,
+           rtf_raypass_method_name(rp), (double)wrong / test.n, fp, fn, refused, vs_exact, vs_zemax,
+           rtf_raypass_size_bytes(rp), ns, tfit, extra);
+    fflush(stdout);
+    rtf_raypass_free(rp);
+  }
+  free(out);
+  free_set(&train);
+  free_set(&test);
+  rtf_tracer_free(tr);
+  rtf_lens_free(lens);
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  const char *def[] = {"dgauss28deg", "petzval", "wideangle200deg", "cooke40deg", "tessar", "inversetelephoto"};
+  printf("| lens | method | misclassified (held-out heights) | RI RMSE vs exact | RI RMSE vs Zemax | size | ns/query | notes |\n");
+  printf("|---|---|---|---|---|---|---|---|\n");
+  int rc = 0;
+  if (argc > 1)
+    for (int i = 1; i < argc; i++) rc |= bench_lens(argv[i]);
+  else
+    for (size_t i = 0; i < sizeof def / sizeof def[0]; i++) rc |= bench_lens(def[i]);
+  return rc;
+}
