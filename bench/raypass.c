@@ -25,7 +25,7 @@ typedef struct set {
  * input_z) toward a polar grid (rings, 18 k angles on ring k) on the
  * ray-pass plane, over a disc around where the lens lets light through at
  * that height (found by a coarse trace toward the sensor-side vertex disc),
- * widened by a quarter so that failing rays surround the passing ones. */
+ * widened by 60 % so that failing rays surround the passing ones. */
 static void make_set(const rtf_tracer *tr, double input_z, double dist, size_t nh,
                      const double *heights, size_t rings, double disc, set *s) {
   size_t per = 1;
@@ -58,7 +58,7 @@ static void make_set(const rtf_tracer *tr, double input_z, double dist, size_t n
     double cy, rad;
     if (y1 >= y0) {
       cy = 0.5 * (y0 + y1);
-      rad = 1.25 * fmax(x1, 0.5 * (y1 - y0)) + 0.02 * disc;
+      rad = 1.6 * fmax(x1, 0.5 * (y1 - y0)) + 0.02 * disc;
     } else {
       cy = r, rad = disc; /* nothing passes: sample broadly anyway */
     }
@@ -117,11 +117,15 @@ static int bench_lens(const char *name) {
   double a_last = lens->surf[lens->nsurf - 1].semi_aperture;
   /* Small lenses get small offsets: the paper's 5 mm and 17 mm are for
    * lenses with apertures of several mm. */
-  double off = a_last > 3 ? 5.0 : 0.5, dist = a_last > 3 ? 17.0 : 1.0;
   double film;
   if (strcmp(name, "dgauss28deg") == 0) film = 57.315;
   else if (rtf_lens_focus(lens, RTF_LENS_REF_WAVELENGTH_NM, INFINITY, &film, &e))
     return fprintf(stderr, "%s\n", e.msg), 1;
+  /* the paper's planes (input 5 mm before the lens, ray-pass plane 17 mm
+   * further) for lenses with room behind them; the tiny wide-angle and
+   * inverse telephoto lenses get planes scaled to their back focus */
+  double off = film > 10 ? 5.0 : film / 4, dist = film > 10 ? 17.0 : film / 2;
+  (void)a_last;
   char path[512];
   const char *ref = getenv("RTF_REFERENCE");
   snprintf(path, sizeof path, "%s/zemax-relative-illumination/%s", ref ? ref : "tests/reference",
@@ -137,8 +141,8 @@ static int bench_lens(const char *name) {
   for (int k = 0; k < NH; k++) ht[k] = rmax * k / (NH - 1);
   for (int k = 0; k < NH - 1; k++) hv[k] = rmax * (k + 0.5) / (NH - 1);
   set train, test;
-  make_set(tr, -off, dist, NH, ht, 24, 1.15 * a_last, &train);
-  make_set(tr, -off, dist, NH - 1, hv, 24, 1.15 * a_last, &test);
+  make_set(tr, -off, dist, NH, ht, 30, 1.15 * a_last, &train);
+  make_set(tr, -off, dist, NH - 1, hv, 30, 1.15 * a_last, &test);
   size_t tp = 0;
   for (size_t i = 0; i < test.n; i++) tp += test.pass[i];
 
@@ -174,10 +178,19 @@ static int bench_lens(const char *name) {
       reps++;
     } while (now() - t0 < 0.2);
     double ns = (now() - t0) / (reps * (double)test.n) * 1e9;
+    size_t perh[NH] = {0}, refh[NH] = {0}, refpass = 0;
     for (size_t i = 0; i < test.n; i++) {
       int p = out[i] == RTF_RAYPASS_PASS;
       refused += out[i] == RTF_RAYPASS_REFUSED;
-      if (p != test.pass[i]) wrong++, fp += p, fn += !p;
+      if (out[i] == RTF_RAYPASS_REFUSED) refh[test.hi[i]]++, refpass += test.pass[i];
+      if (p != test.pass[i]) wrong++, fp += p, fn += !p, perh[test.hi[i]]++;
+    }
+    if (getenv("RP_BENCH_VERBOSE")) {
+      fprintf(stderr, "%s %s wrong per held-out height:", name, rtf_raypass_method_name(rp));
+      for (int k = 0; k < NH - 1; k++) fprintf(stderr, " %zu", perh[k]);
+      fprintf(stderr, "\n  refused per height (%zu of them passing):", refpass);
+      for (int k = 0; k < NH - 1; k++) fprintf(stderr, " %zu", refh[k]);
+      fprintf(stderr, "\n");
     }
     rtf_relillum_geometry g = {.film_distance = film, .input_z = -off, .max_input_height = rmax};
     int st = rtf_relillum_raypass(rp, &g, nz, zx, &ro, ri, &e);

@@ -1,20 +1,28 @@
 /* raypass_nnmask.c: the "nnmask" ray-pass function: the training samples'
- * points on the ray-pass plane with their pass/fail labels, one exact FLANN
- * kd-tree per sampled height (FLANN_INDEX_KDTREE_SINGLE, unlimited checks).
- * Non-convex and multi-part pass regions come for free. Invariant: the mask
- * owns the point arrays its trees point into, and frees the trees first.
+ * points on the ray-pass plane with their pass/fail labels, in exact FLANN
+ * kd-trees (FLANN_INDEX_KDTREE_SINGLE, unlimited checks), one per sampled
+ * height. Non-convex and multi-part pass regions come for free. Invariant:
+ * the mask owns the point arrays its trees point into (per height, passing
+ * points first), and frees the trees first.
  *
- * A query at height r between sampled heights k and k+1 (weight t toward
- * k+1) asks both trees, each after shifting py by how far the passing region's
- * centroid moves between r and that height (the region slides with r, as the
- * ellipses' centres do); the nearest sample answers for its height and the
- * heights vote with weights 1 - t and t (the nearer height wins a split).
+ * A height j judges a point by phi_j = d_fail - d_pass, the distances to the
+ * nearest failing and passing samples among its RP_MASK_K nearest (a label
+ * missing from them counts at the K-th distance, a lower bound): positive
+ * inside the pass region, about twice the distance to its edge near one, and
+ * exactly the label's sign on a training point. (Two trees, one per label,
+ * would give exact far distances, but an exact search from inside a ring of
+ * points visits most of the tree: 30x slower.) A query at height r between sampled heights k and k+1 (weight t
+ * toward k+1) shifts py at each of the two by how far the passing region's
+ * centroid moves between r and that height (regions slide with r, as the
+ * ellipses' centres do) and passes when (1 - t) phi_k + t phi_{k+1} > 0:
+ * interpolating these signed distances morphs the edge between heights
+ * instead of snapping it to the nearer one.
  *  - two-class: a height whose nearest sample is farther than refuse x its
  *    spacing (median nearest-neighbour distance of its samples) abstains; when
  *    both abstain, or r lies outside the sampled heights, the query is refused.
  *  - one-class (failed samples without positions, as in Zemax dumps): only
- *    passing samples are stored; a height says "pass" when one lies within
- *    one_class x its spacing. Only r outside the sampled heights is refused.
+ *    passing samples are stored and phi_j = one_class x spacing - d_pass.
+ *    Only r outside the sampled heights is refused.
  * JSON (an extension; pbrt-v4 knows no such method): "positions" (heights),
  * "counts" (samples per height), "px", "py", "labels" (two-class only),
  * "oneClass", "refuse", "oneClassRadius". Trees are rebuilt on load, never read
@@ -30,6 +38,9 @@
 #include "alloc.h"
 #include "raypass_impl.h"
 
+/* Neighbours asked per height and query. */
+#define RP_MASK_K 8
+
 typedef struct mask {
   size_t nh, n;
   double *heights;
@@ -41,7 +52,8 @@ typedef struct mask {
   double *box;       /* 4 per height: bounding box of the passing points */
   int one_class;
   double refuse, one_class_radius;
-  flann_index_t *index; /* per height; NULL where the height holds no point */
+  size_t *npass;        /* passing points per height (they come first) */
+  flann_index_t *index; /* per height; NULL when the height holds no point */
   struct FLANNParameters fp;
 } mask;
 
@@ -50,6 +62,7 @@ static void mask_free(void *p) {
   if (!m) return;
   for (size_t k = 0; m->index && k < m->nh; k++)
     if (m->index[k]) flann_free_index_double(m->index[k], &m->fp);
+  rtf_free(m->npass);
   rtf_free(m->index);
   rtf_free(m->heights);
   rtf_free(m->start);
@@ -74,8 +87,9 @@ static mask *mask_alloc(size_t nh, size_t n) {
   m->spacing = rtf_calloc(nh, sizeof(double));
   m->box = rtf_malloc_array(4 * nh, sizeof(double));
   m->index = rtf_calloc(nh, sizeof(flann_index_t));
+  m->npass = rtf_calloc(nh, sizeof(size_t));
   if (!m->heights || !m->start || !m->xy || !m->label || !m->cy || !m->spacing || !m->box ||
-      !m->index) {
+      !m->index || !m->npass) {
     mask_free(m);
     return NULL;
   }
@@ -88,27 +102,50 @@ static mask *mask_alloc(size_t nh, size_t n) {
   return m;
 }
 
-static int nearest(const mask *m, size_t k, double x, double y, size_t *i, double *d) {
-  if (!m->index[k]) return 0;
-  double q[2] = {x, y}, dist;
-  int idx;
-  struct FLANNParameters fp = m->fp;
-  if (flann_find_nearest_neighbors_index_double(m->index[k], q, 1, &idx, &dist, 1, &fp) != 0)
-    return 0;
-  *i = m->start[k] + (size_t)idx;
-  *d = sqrt(dist);
+/* phi of height k from its nearest samples (kn of them, idx into the
+ * height's points, squared distances d2, increasing); 0 when it abstains. */
+static int height_phi(const mask *m, size_t k, size_t kn, const int *idx, const double *d2,
+                      double *phi) {
+  double sp = m->spacing[k];
+  if (kn == 0) {
+    /* no point at this height: an empty one-class height says "fail" */
+    if (!m->one_class) return 0;
+    *phi = -m->refuse * sp;
+    return 1;
+  }
+  double d1 = sqrt(d2[0]);
+  if (m->one_class) {
+    *phi = fmax(m->one_class_radius * sp - d1, -m->refuse * sp);
+    return 1;
+  }
+  if (d1 > m->refuse * sp) return 0;
+  double dk = sqrt(d2[kn - 1]), dp = dk, df = dk;
+  int hp = 0, hf = 0;
+  for (size_t u = 0; u < kn && !(hp && hf); u++) {
+    int lab = m->label[m->start[k] + (size_t)idx[u]];
+    if (lab && !hp) dp = sqrt(d2[u]), hp = 1;
+    if (!lab && !hf) df = sqrt(d2[u]), hf = 1;
+  }
+  *phi = df - dp;
   return 1;
 }
 
-/* The vote of height k for the point (px, py) already shifted: 1 pass, 0 fail,
- * -1 abstain. */
-static int height_vote(const mask *m, size_t k, double px, double py) {
-  size_t i;
-  double d;
-  if (!nearest(m, k, px, py, &i, &d)) return m->one_class ? 0 : -1;
-  if (m->one_class) return d <= m->one_class_radius * m->spacing[k];
-  if (d > m->refuse * m->spacing[k]) return -1;
-  return m->label[i];
+static size_t kn_of(const mask *m, size_t k) {
+  size_t n = m->start[k + 1] - m->start[k];
+  if (m->one_class) return n ? 1 : 0;
+  return n < RP_MASK_K ? n : RP_MASK_K;
+}
+
+static int height_query(const mask *m, size_t k, double x, double y, double *phi) {
+  size_t kn = kn_of(m, k);
+  int idx[RP_MASK_K];
+  double d2[RP_MASK_K], q[2] = {x, y};
+  if (kn > 0) {
+    struct FLANNParameters fp = m->fp;
+    if (flann_find_nearest_neighbors_index_double(m->index[k], q, 1, idx, d2, (int)kn, &fp) != 0)
+      return 0;
+  }
+  return height_phi(m, k, kn, idx, d2, phi);
 }
 
 static int bracket(const mask *m, double r, size_t *k, double *t) {
@@ -139,15 +176,14 @@ static int mask_classify(const void *p, double r, double px, double py) {
   if (!bracket(m, r, &k, &t)) return RTF_RAYPASS_REFUSED;
   double w = 0, v = 0;
   for (size_t j = k; j <= k + 1 && j < m->nh; j++) {
-    double wj = j == k ? 1 - t : t;
+    double wj = j == k ? 1 - t : t, phi;
     if (wj <= 0) continue;
-    int vote = height_vote(m, j, px, py - shift(m, k, t, j));
-    if (vote < 0) continue;
+    if (!height_query(m, j, px, py - shift(m, k, t, j), &phi)) continue;
     w += wj;
-    v += wj * vote;
+    v += wj * phi;
   }
   if (w == 0) return RTF_RAYPASS_REFUSED;
-  return v > 0.5 * w ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+  return v > 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
 
 /* Batched queries: FLANN's C API costs microseconds per call, so the
@@ -159,9 +195,10 @@ static void mask_classify_batch(const void *p, size_t n, const double *r, const 
   size_t *slot = rtf_malloc_array(2 * (n ? n : 1), sizeof *slot);
   double *q = rtf_malloc_array(4 * (n ? n : 1), sizeof *q), *dist = rtf_malloc_array(2 * (n ? n : 1), sizeof *dist);
   double *wv = rtf_calloc(2 * (n ? n : 1), sizeof *wv);
-  int *idx = rtf_malloc_array(2 * (n ? n : 1), sizeof *idx);
+  double *dq = rtf_malloc_array(2 * RP_MASK_K * (n ? n : 1), sizeof *dq);
+  int *idx = rtf_malloc_array(2 * RP_MASK_K * (n ? n : 1), sizeof *idx);
   size_t *fill = rtf_malloc_array(m->nh + 1, sizeof *fill);
-  if (!cnt || !slot || !q || !dist || !wv || !idx || !fill) {
+  if (!cnt || !slot || !q || !dist || !wv || !dq || !idx || !fill) {
     for (size_t i = 0; i < n; i++) {
       int ok = r[i] >= 0 && isfinite(r[i]) && isfinite(px[i]) && isfinite(py[i]);
       out[i] = (uint8_t)(ok ? mask_classify(p, r[i], px[i], py[i]) : RTF_RAYPASS_REFUSED);
@@ -206,20 +243,17 @@ static void mask_classify_batch(const void *p, size_t n, const double *r, const 
   }
   struct FLANNParameters fp = m->fp;
   for (size_t j = 0; j < m->nh; j++) {
-    size_t a = cnt[j], c = cnt[j + 1] - a;
+    size_t a = cnt[j], c = cnt[j + 1] - a, kn = kn_of(m, j);
     if (c == 0) continue;
-    if (!m->index[j] ||
-        flann_find_nearest_neighbors_index_double(m->index[j], q + 2 * a, (int)c, idx + a,
-                                                  dist + a, 1, &fp) != 0)
-      for (size_t u = a; u < a + c; u++) idx[u] = -1;
-    /* turn (index, distance) into a vote: 1, 0 or -1 (abstain) */
+    int ok = kn == 0 || flann_find_nearest_neighbors_index_double(m->index[j], q + 2 * a, (int)c,
+                                                                  idx + a * RP_MASK_K, dq + a * RP_MASK_K,
+                                                                  (int)kn, &fp) == 0;
+    /* FLANN packs kn results per query; phi into dist */
     for (size_t u = a; u < a + c; u++) {
-      double d = sqrt(dist[u]), vote;
-      if (idx[u] < 0) vote = m->one_class ? 0 : -1;
-      else if (m->one_class) vote = d <= m->one_class_radius * m->spacing[j];
-      else if (d > m->refuse * m->spacing[j]) vote = -1;
-      else vote = m->label[m->start[j] + (size_t)idx[u]];
-      dist[u] = vote;
+      double phi;
+      const int *iu = idx + a * RP_MASK_K + (u - a) * kn;
+      const double *du = dq + a * RP_MASK_K + (u - a) * kn;
+      dist[u] = ok && height_phi(m, j, kn, iu, du, &phi) ? phi : NAN;
     }
   }
   for (size_t i = 0; i < n; i++) {
@@ -227,15 +261,15 @@ static void mask_classify_batch(const void *p, size_t n, const double *r, const 
     double w = 0, v = 0;
     for (int e = 0; e < 2; e++) {
       if (wv[2 * i + e] <= 0) continue;
-      double vote = dist[slot[2 * i + e]];
-      if (vote < 0) continue;
+      double phi = dist[slot[2 * i + e]];
+      if (isnan(phi)) continue;
       w += wv[2 * i + e];
-      v += wv[2 * i + e] * vote;
+      v += wv[2 * i + e] * phi;
     }
-    out[i] = (uint8_t)(w == 0 ? RTF_RAYPASS_REFUSED : v > 0.5 * w ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
+    out[i] = (uint8_t)(w == 0 ? RTF_RAYPASS_REFUSED : v > 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
   }
 done:
-  rtf_free(cnt), rtf_free(slot), rtf_free(q), rtf_free(dist), rtf_free(wv), rtf_free(idx), rtf_free(fill);
+  rtf_free(cnt), rtf_free(slot), rtf_free(q), rtf_free(dist), rtf_free(wv), rtf_free(dq), rtf_free(idx), rtf_free(fill);
 }
 
 static int mask_bounds(const void *p, double r, double box[4]) {
@@ -276,12 +310,36 @@ static int dcmp(const void *a, const void *b) {
   return x < y ? -1 : x > y;
 }
 
+/* Put each height's passing points first (stable, so a mask written by
+ * to_json reloads in the same order). */
+static int order_pass_first(mask *m, rtf_error *err) {
+  double *xy = rtf_malloc_array(2 * (m->n ? m->n : 1), sizeof *xy);
+  uint8_t *lab = rtf_malloc_array(m->n ? m->n : 1, 1);
+  if (!xy || !lab) {
+    rtf_free(xy), rtf_free(lab);
+    return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+  }
+  for (size_t k = 0; k < m->nh; k++) {
+    size_t o = m->start[k];
+    for (int want = 1; want >= 0; want--)
+      for (size_t i = m->start[k]; i < m->start[k + 1]; i++)
+        if (m->label[i] == want) {
+          xy[2 * o] = m->xy[2 * i], xy[2 * o + 1] = m->xy[2 * i + 1], lab[o++] = (uint8_t)want;
+        }
+  }
+  rtf_free(m->xy), rtf_free(m->label);
+  m->xy = xy, m->label = lab;
+  return RTF_OK;
+}
+
 /* Trees, centroids, boxes and spacings from the points already in place. */
 static int mask_build(mask *m, rtf_error *err) {
+  int st = order_pass_first(m, err);
+  if (st) return st;
   size_t maxn = 0;
   for (size_t k = 0; k < m->nh; k++)
     if (m->start[k + 1] - m->start[k] > maxn) maxn = m->start[k + 1] - m->start[k];
-  double *nn = rtf_malloc_array(maxn ? maxn : 1, sizeof *nn);
+  double *nn = rtf_malloc_array(maxn > m->nh ? maxn : m->nh + 1, sizeof *nn);
   if (!nn) return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
   size_t npass = 0;
   for (size_t k = 0; k < m->nh; k++) {
@@ -290,12 +348,12 @@ static int mask_build(mask *m, rtf_error *err) {
     size_t np = 0;
     b[0] = b[2] = INFINITY;
     b[1] = b[3] = -INFINITY;
-    for (size_t i = a; i < a + n; i++) {
-      if (!m->label[i]) continue;
+    for (size_t i = a; i < a + n && m->label[i]; i++) {
       double x = m->xy[2 * i], y = m->xy[2 * i + 1];
       sy += y, np++;
       b[0] = fmin(b[0], x), b[1] = fmax(b[1], x), b[2] = fmin(b[2], y), b[3] = fmax(b[3], y);
     }
+    m->npass[k] = np;
     npass += np;
     m->cy[k] = np ? sy / (double)np : NAN;
     if (n == 0) continue;
@@ -303,16 +361,15 @@ static int mask_build(mask *m, rtf_error *err) {
     m->index[k] = flann_build_index_double(m->xy + 2 * a, (int)n, 2, &speedup, &m->fp);
     if (!m->index[k]) {
       rtf_free(nn);
-      return rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not build the tree of height %zu",
-                           k);
+      return rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not build the tree of height %zu", k);
     }
-    /* spacing: median distance from each sample to its nearest other sample */
+    /* spacing: median distance from each sample to its nearest other one */
     size_t cnt = 0;
-    for (size_t i = 0; i < n && n > 1; i++) {
+    for (size_t i = a; i < a + n && n > 1; i++) {
       int idx[2];
       double d2[2];
-      if (flann_find_nearest_neighbors_index_double(m->index[k], m->xy + 2 * (a + i), 1, idx, d2,
-                                                    2, &m->fp) == 0)
+      if (flann_find_nearest_neighbors_index_double(m->index[k], m->xy + 2 * i, 1, idx, d2, 2,
+                                                    &m->fp) == 0)
         nn[cnt++] = sqrt(d2[1]);
     }
     if (cnt) {
