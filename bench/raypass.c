@@ -196,8 +196,15 @@ static int bench_lens(const char *name) {
     int st = rtf_relillum_raypass(rp, &g, nz, zx, &ro, ri, &e);
     double vs_exact = st ? NAN : rtf_relillum_rmse(nz, zx, ri, nz, zx, ex);
     double vs_zemax = st ? NAN : rtf_relillum_rmse(nz, zx, ri, nz, zx, zy);
-    char extra[128] = "";
-    if (k == 1) snprintf(extra, sizeof extra, "%zu circles, polish %s", rtf_raypass_circles_count(rp), rtf_raypass_circles_polish(rp));
+    char extra[256] = "";
+    if (k == 1) {
+      int o = snprintf(extra, sizeof extra, "polish %s; R, s:", rtf_raypass_circles_polish(rp));
+      for (size_t c = 0; c < rtf_raypass_circles_count(rp) && o < (int)sizeof extra - 24; c++) {
+        double R, sv;
+        rtf_raypass_circles_get(rp, c, &R, &sv);
+        o += snprintf(extra + o, sizeof extra - (size_t)o, " (%.2f, %.3f)", R, sv);
+      }
+    }
     if (k == 0) snprintf(extra, sizeof extra, "%zu fallback heights", rtf_raypass_fallbacks(rp));
     printf("| %s | %s | %.4f (fp %zu, fn %zu, refused %zu) | %.4f | %.4f | %zu B | %.1f | fit %.2f s; %s |\n", name,
            rtf_raypass_method_name(rp), (double)wrong / test.n, fp, fn, refused, vs_exact, vs_zemax,

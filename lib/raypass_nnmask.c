@@ -5,13 +5,14 @@
  * the mask owns the point arrays its trees point into (per height, passing
  * points first), and frees the trees first.
  *
- * A height j judges a point by phi_j = d_fail - d_pass, the distances to the
- * nearest failing and passing samples among its RP_MASK_K nearest (a label
- * missing from them counts at the K-th distance, a lower bound): positive
- * inside the pass region, about twice the distance to its edge near one, and
- * exactly the label's sign on a training point. (Two trees, one per label,
- * would give exact far distances, but an exact search from inside a ring of
- * points visits most of the tree: 30x slower.) A query at height r between sampled heights k and k+1 (weight t
+ * Every sample carries a depth, worked out when the mask is built: half the
+ * distance to the nearest sample of the other label (the edge lies about
+ * midway), positive for passing samples, negative for failing ones. A height
+ * j judges a point by phi_j = the depth of its nearest sample: the label's
+ * sign, and how far inside or outside the edge it lies. A height without any
+ * passing sample gives its failing samples the depth -c, c half the largest
+ * depth of the nearest height that has some, so that a region vanishing
+ * between two heights shrinks roughly linearly as the ellipses' radii do. A query at height r between sampled heights k and k+1 (weight t
  * toward k+1) shifts py at each of the two by how far the passing region's
  * centroid moves between r and that height (regions slide with r, as the
  * ellipses' centres do) and passes when (1 - t) phi_k + t phi_{k+1} > 0:
@@ -38,8 +39,8 @@
 #include "alloc.h"
 #include "raypass_impl.h"
 
-/* Neighbours asked per height and query. */
-#define RP_MASK_K 8
+/* Neighbours asked per height and query (the depth makes one enough). */
+#define RP_MASK_K 1
 
 typedef struct mask {
   size_t nh, n;
@@ -49,6 +50,7 @@ typedef struct mask {
   uint8_t *label;
   double *cy;        /* mean py of the passing points per height (NAN: none) */
   double *spacing;   /* per height */
+  double *depth;     /* per point, signed (see above); rebuilt, never stored */
   double *box;       /* 4 per height: bounding box of the passing points */
   int one_class;
   double refuse, one_class_radius;
@@ -70,6 +72,7 @@ static void mask_free(void *p) {
   rtf_free(m->label);
   rtf_free(m->cy);
   rtf_free(m->spacing);
+  rtf_free(m->depth);
   rtf_free(m->box);
   rtf_free(m);
 }
@@ -85,10 +88,11 @@ static mask *mask_alloc(size_t nh, size_t n) {
   m->label = rtf_malloc_array(n ? n : 1, 1);
   m->cy = rtf_malloc_array(nh, sizeof(double));
   m->spacing = rtf_calloc(nh, sizeof(double));
+  m->depth = rtf_calloc(n ? n : 1, sizeof(double));
   m->box = rtf_malloc_array(4 * nh, sizeof(double));
   m->index = rtf_calloc(nh, sizeof(flann_index_t));
   m->npass = rtf_calloc(nh, sizeof(size_t));
-  if (!m->heights || !m->start || !m->xy || !m->label || !m->cy || !m->spacing || !m->box ||
+  if (!m->heights || !m->start || !m->xy || !m->label || !m->cy || !m->spacing || !m->depth || !m->box ||
       !m->index || !m->npass) {
     mask_free(m);
     return NULL;
@@ -119,14 +123,8 @@ static int height_phi(const mask *m, size_t k, size_t kn, const int *idx, const 
     return 1;
   }
   if (d1 > m->refuse * sp) return 0;
-  double dk = sqrt(d2[kn - 1]), dp = dk, df = dk;
-  int hp = 0, hf = 0;
-  for (size_t u = 0; u < kn && !(hp && hf); u++) {
-    int lab = m->label[m->start[k] + (size_t)idx[u]];
-    if (lab && !hp) dp = sqrt(d2[u]), hp = 1;
-    if (!lab && !hf) df = sqrt(d2[u]), hf = 1;
-  }
-  *phi = df - dp;
+  (void)kn;
+  *phi = m->depth[m->start[k] + (size_t)idx[0]];
   return 1;
 }
 
@@ -332,6 +330,55 @@ static int order_pass_first(mask *m, rtf_error *err) {
   return RTF_OK;
 }
 
+/* Depths of all samples (two-class): per height, trees of each label alone
+ * (only while building) and, for every sample, its nearest one of the other
+ * label. */
+static int depths(mask *m, rtf_error *err) {
+  for (size_t k = 0; k < m->nh; k++) {
+    size_t a = m->start[k], n = m->start[k + 1] - a, np = m->npass[k];
+    if (np == 0 || np == n) continue;
+    flann_index_t t[2];
+    float speedup;
+    t[0] = flann_build_index_double(m->xy + 2 * a, (int)np, 2, &speedup, &m->fp);
+    t[1] = flann_build_index_double(m->xy + 2 * (a + np), (int)(n - np), 2, &speedup, &m->fp);
+    if (!t[0] || !t[1]) {
+      if (t[0]) flann_free_index_double(t[0], &m->fp);
+      if (t[1]) flann_free_index_double(t[1], &m->fp);
+      return rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not build the trees of height %zu", k);
+    }
+    /* passing samples ask the failing tree and the other way round */
+    for (int lab = 0; lab < 2; lab++) {
+      size_t from = lab == 0 ? a : a + np, cnt = lab == 0 ? np : n - np;
+      for (size_t i = from; i < from + cnt; i++) {
+        int idx;
+        double d2 = INFINITY;
+        flann_find_nearest_neighbors_index_double(t[1 - lab], m->xy + 2 * i, 1, &idx, &d2, 1, &m->fp);
+        m->depth[i] = (lab == 0 ? 0.5 : -0.5) * sqrt(d2);
+      }
+    }
+    flann_free_index_double(t[0], &m->fp);
+    flann_free_index_double(t[1], &m->fp);
+  }
+  /* heights where every sample passes keep the depth of their deepest
+   * neighbour's scale; heights where none passes get -c (file comment) */
+  for (size_t k = 0; k < m->nh; k++) {
+    size_t a = m->start[k], n = m->start[k + 1] - a, np = m->npass[k];
+    if (np != 0 && np != n) continue;
+    double c = 0;
+    for (size_t off = 1; off < m->nh && c == 0; off++)
+      for (int side = -1; side <= 1; side += 2) {
+        long j = (long)k + side * (long)off;
+        if (j < 0 || j >= (long)m->nh || m->npass[j] == 0 ||
+            m->npass[j] == m->start[j + 1] - m->start[j])
+          continue;
+        for (size_t i = m->start[j]; i < m->start[j + 1]; i++) c = fmax(c, fabs(m->depth[i]));
+      }
+    if (c == 0) c = m->spacing[k];
+    for (size_t i = a; i < a + n; i++) m->depth[i] = np ? 0.5 * c : -0.5 * c;
+  }
+  return RTF_OK;
+}
+
 /* Trees, centroids, boxes and spacings from the points already in place. */
 static int mask_build(mask *m, rtf_error *err) {
   int st = order_pass_first(m, err);
@@ -390,6 +437,10 @@ static int mask_build(mask *m, rtf_error *err) {
   for (size_t k = 0; k < m->nh; k++)
     if (!(m->spacing[k] > 0)) m->spacing[k] = fallback;
   rtf_free(nn);
+  if (!m->one_class) {
+    st = depths(m, err);
+    if (st) return st;
+  }
   if (npass == 0) return rtf_error_set(err, RTF_EINVAL, "nnmask: no passing sample: an empty mask");
   if (!(fallback > 0))
     return rtf_error_set(err, RTF_EINVAL, "nnmask: every height holds a single point; no spacing");

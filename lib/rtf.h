@@ -9,5 +9,6 @@
 #include "lens.h"
 #include "trace.h"
 #include "mapper.h"
+#include "relillum.h" /* also raypass.h */
 
 #endif

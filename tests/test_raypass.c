@@ -10,6 +10,8 @@
 
 #include "alloc.h"
 #include "raypass.h"
+#include "lens.h"
+#include "trace.h"
 #include "tcheck.h"
 
 /* ---- synthetic samples ---- */
@@ -461,6 +463,104 @@ START_TEST(mask_one_class_and_empty) {
 }
 END_TEST
 
+/* ---- against the exact lens ---- */
+
+/* Rays from (0, r, -5) (input plane 5 mm behind the lens, as in the paper's
+ * Petzval file) toward a polar grid on the ray-pass plane 17 mm further,
+ * over a disc 1.6 times the size of the passing region found by a coarse
+ * trace: labels from the exact tracer. */
+static void exact_samples(const rtf_tracer *tr, double a_last, size_t nh, const double *heights,
+                          samples *d) {
+  const size_t rings = 16;
+  size_t per = 1;
+  for (size_t k = 1; k <= rings; k++) per += 18 * k;
+  size_t n = per * nh;
+  d->r = malloc(n * sizeof(double));
+  d->px = malloc(n * sizeof(double));
+  d->py = malloc(n * sizeof(double));
+  d->pass = malloc(n);
+  d->hi = malloc(n * sizeof(size_t));
+  d->heights = malloc(nh * sizeof(double));
+  memcpy(d->heights, heights, nh * sizeof(double));
+  size_t i = 0;
+  for (size_t h = 0; h < nh; h++) {
+    double r = heights[h], x1 = 0, y0 = INFINITY, y1 = -INFINITY, disc = 1.15 * a_last;
+    for (int a = 0; a < 80; a++)
+      for (int b = 0; b < 80; b++) {
+        double x = disc * (2 * (a + 0.5) / 80 - 1), y = disc * (2 * (b + 0.5) / 80 - 1);
+        double v[3] = {x, y - r, 5}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        rtf_ray in = {{0, r, -5}, {v[0] / len, v[1] / len, v[2] / len}}, out;
+        if (rtf_tracer_trace(tr, &in, &out, NULL) != RTF_RAY_PASS) continue;
+        double rr, px, py;
+        rtf_raypass_project(17, &in, &rr, &px, &py);
+        x1 = fmax(x1, fabs(px)), y0 = fmin(y0, py), y1 = fmax(y1, py);
+      }
+    ck_assert(y1 > y0);
+    double cy = 0.5 * (y0 + y1), rad = 1.6 * fmax(x1, 0.5 * (y1 - y0));
+    for (size_t k = 0; k <= rings; k++) {
+      size_t na = k ? 18 * k : 1;
+      for (size_t a = 0; a < na; a++) {
+        double rho = rad * (double)k / (double)rings, phi = 2 * M_PI * (double)a / (double)na;
+        double v[3] = {rho * cos(phi), cy + rho * sin(phi) - r, 17};
+        double len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        rtf_ray in = {{0, r, -5}, {v[0] / len, v[1] / len, v[2] / len}}, out;
+        double rr;
+        rtf_raypass_project(17, &in, &rr, &d->px[i], &d->py[i]);
+        d->r[i] = r;
+        d->pass[i] = rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
+        d->hi[i] = h;
+        i++;
+      }
+    }
+  }
+  d->s = (rtf_raypass_samples){.n = n, .r = d->r, .px = d->px, .py = d->py, .pass = d->pass,
+                               .height_index = d->hi, .nheights = nh, .heights = d->heights,
+                               .plane_distance = 17};
+}
+
+START_TEST(petzval_held_out_heights) {
+  rtf_lens *lens;
+  rtf_tracer *tr;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_load("petzval", &lens, &e) == RTF_OK, "%s", e.msg);
+  rtf_output front = {.kind = RTF_OUTPUT_FRONT};
+  ck_assert_int_eq(rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, &front, &tr, &e), RTF_OK);
+  double a_last = lens->surf[lens->nsurf - 1].semi_aperture;
+  double ht[9], hv[8];
+  for (int k = 0; k < 9; k++) ht[k] = 2.0 * k;
+  for (int k = 0; k < 8; k++) hv[k] = 2.0 * k + 1;
+  samples train, test;
+  exact_samples(tr, a_last, 9, ht, &train);
+  exact_samples(tr, a_last, 8, hv, &test);
+  const rtf_raypass_method *m[3] = {&rtf_raypass_ellipse, &rtf_raypass_circles, &rtf_raypass_nnmask};
+  double rate[3];
+  for (int k = 0; k < 3; k++) {
+    rtf_raypass *rp;
+    ck_assert_msg(rtf_raypass_fit(m[k], &train.s, NULL, &rp, &e) == RTF_OK, "%s", e.msg);
+    size_t wrong = 0;
+    for (size_t i = 0; i < test.s.n; i++)
+      wrong += (size_t)rtf_raypass_pass(rp, test.r[i], test.px[i], test.py[i]) != test.pass[i];
+    rate[k] = (double)wrong / (double)test.s.n;
+    fprintf(stderr, "# petzval held-out misclassification %s %.4f\n", rtf_raypass_method_name(rp),
+            rate[k]);
+    rtf_raypass_free(rp);
+  }
+  /* Errors sit along the edges, within a ring gap (1/16 of the disc) of an
+   * edge that moves between heights 2 mm apart. Measured here: 1.1 %,
+   * 0.18 % and 0.51 %; the bounds are about twice that, so a regression
+   * of any method shows. The paper's Fig. 14 claim, circles beat ellipses on
+   * the Petzval lens, is asserted as measured. */
+  ck_assert(rate[0] < 0.025);
+  ck_assert(rate[1] < 0.004);
+  ck_assert(rate[2] < 0.012);
+  ck_assert(rate[1] < rate[0]);
+  free_samples(&train);
+  free_samples(&test);
+  rtf_tracer_free(tr);
+  rtf_lens_free(lens);
+}
+END_TEST
+
 /* ---- JSON, geometry, input checks ---- */
 
 static void roundtrip(const rtf_raypass *rp, const double *qr, const double *qx, const double *qy,
@@ -665,6 +765,10 @@ int main(void) {
   t = tcase_create("nnmask");
   tcase_add_test(t, mask_exact_on_training_points_and_refuses);
   tcase_add_test(t, mask_one_class_and_empty);
+  suite_add_tcase(s, t);
+  t = tcase_create("exact");
+  tcase_set_timeout(t, 60);
+  tcase_add_test(t, petzval_held_out_heights);
   suite_add_tcase(s, t);
   t = tcase_create("common");
   tcase_set_timeout(t, 60);
