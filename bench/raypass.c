@@ -133,9 +133,10 @@ static int bench_lens(const char *name) {
   double zx[64], zy[64];
   size_t nz = read_curve(path, zx, zy, 64);
   if (nz == 0) return fprintf(stderr, "%s: cannot read\n", path), 1;
-  /* input heights up to the film's field edge (the input plane lies between
-   * film and lens, so this covers every ray from the film) */
-  double rmax = zx[nz - 1];
+  /* input heights a quarter beyond the film's field edge: rays from the
+   * edge of the film that head outward cross the input plane further out,
+   * and a method with a bounded domain fails them */
+  double rmax = 1.25 * zx[nz - 1];
   enum { NH = 21 };
   double ht[NH], hv[NH - 1];
   for (int k = 0; k < NH; k++) ht[k] = rmax * k / (NH - 1);

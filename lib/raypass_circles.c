@@ -228,8 +228,12 @@ static int circles_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
 
   /* Hull vertices per height, and the sample spacing (median over heights
    * of sqrt(bounding-box area / samples)). */
-  double *spacing = (double *)idx; /* borrow: idx is not used until the polish */
+  double *spacing = rtf_malloc_array(s->nheights, sizeof *spacing);
   size_t nsp = 0;
+  if (!spacing) {
+    st = rtf_error_set(err, RTF_ENOMEM, "circles: out of memory");
+    goto done;
+  }
   for (size_t k = 0; k < s->nheights; k++) {
     size_t n = 0, nall = 0;
     double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
@@ -260,6 +264,7 @@ static int circles_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
       }
     h = spacing[nsp / 2];
   }
+  rtf_free(spacing);
 
   /* 1. greedy */
   size_t nc = 0;
