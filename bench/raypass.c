@@ -125,7 +125,6 @@ static int bench_lens(const char *name) {
    * further) for lenses with room behind them; the tiny wide-angle and
    * inverse telephoto lenses get planes scaled to their back focus */
   double off = film > 10 ? 5.0 : film / 4, dist = film > 10 ? 17.0 : film / 2;
-  (void)a_last;
   char path[512];
   const char *ref = getenv("RTF_REFERENCE");
   snprintf(path, sizeof path, "%s/zemax-relative-illumination/%s", ref ? ref : "tests/reference",
@@ -133,10 +132,28 @@ static int bench_lens(const char *name) {
   double zx[64], zy[64];
   size_t nz = read_curve(path, zx, zy, 64);
   if (nz == 0) return fprintf(stderr, "%s: cannot read\n", path), 1;
-  /* input heights a quarter beyond the film's field edge: rays from the
-   * edge of the film that head outward cross the input plane further out,
-   * and a method with a bounded domain fails them */
-  double rmax = 1.25 * zx[nz - 1];
+  /* input heights that rays from the film field can reach on their way to
+   * the sensor-side element: from film height h toward the rim at +-a the
+   * ray crosses the input plane at most at a (1 - off/film) + h off/film;
+   * 1.15 a for rays past a curved last surface, and 10 % more */
+  double rmax = 1.1 * (1.15 * a_last + zx[nz - 1] * off / film);
+  /* ... but no further than light passes at all (a coarse scan): heights
+   * past the edge of the field would only be empty ones */
+  {
+    double last = 0, disc = 1.15 * a_last;
+    for (int j = 0; j <= 200; j++) {
+      double r = rmax * j / 200, any = 0;
+      for (int a = 0; a < 40 && !any; a++)
+        for (int b = 0; b < 40 && !any; b++) {
+          double x = disc * (2 * (a + 0.5) / 40 - 1), y = disc * (2 * (b + 0.5) / 40 - 1);
+          double v[3] = {x, y - r, off}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+          rtf_ray in = {{0, r, -off}, {v[0] / len, v[1] / len, v[2] / len}}, out;
+          any = rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
+        }
+      if (any) last = r;
+    }
+    if (last > 0 && last * 1.1 < rmax) rmax = last * 1.1;
+  }
   enum { NH = 21 };
   double ht[NH], hv[NH - 1];
   for (int k = 0; k < NH; k++) ht[k] = rmax * k / (NH - 1);
@@ -196,6 +213,11 @@ static int bench_lens(const char *name) {
     rtf_relillum_geometry g = {.film_distance = film, .input_z = -off, .max_input_height = rmax};
     int st = rtf_relillum_raypass(rp, &g, nz, zx, &ro, ri, &e);
     double vs_exact = st ? NAN : rtf_relillum_rmse(nz, zx, ri, nz, zx, ex);
+    if (getenv("RP_BENCH_VERBOSE") && !st) {
+      fprintf(stderr, "  RI (h exact model zemax):");
+      for (size_t j = 0; j < nz; j += 2) fprintf(stderr, " [%.2f %.3f %.3f %.3f]", zx[j], ex[j], ri[j], zy[j]);
+      fprintf(stderr, "\n");
+    }
     double vs_zemax = st ? NAN : rtf_relillum_rmse(nz, zx, ri, nz, zx, zy);
     char extra[256] = "";
     if (k == 1) {
