@@ -42,11 +42,11 @@ static void make_set(const rtf_tracer *tr, double input_z, double dist, size_t n
   for (size_t h = 0; h < nh; h++) {
     double r = heights[h];
     s->heights[h] = r;
-    /* coarse search: 100 x 100 rays toward the vertex disc */
+    /* coarse search: 160 x 160 rays toward the vertex disc */
     double x1 = 0, y0 = INFINITY, y1 = -INFINITY;
-    for (int a = 0; a < 100; a++)
-      for (int b = 0; b < 100; b++) {
-        double x = disc * (2 * (a + 0.5) / 100 - 1), y = disc * (2 * (b + 0.5) / 100 - 1);
+    for (int a = 0; a < 160; a++)
+      for (int b = 0; b < 160; b++) {
+        double x = disc * (2 * (a + 0.5) / 160 - 1), y = disc * (2 * (b + 0.5) / 160 - 1);
         if (x * x + y * y > disc * disc) continue;
         double v[3] = {x, y - r, -input_z}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
         rtf_ray in = {{0, r, input_z}, {v[0] / len, v[1] / len, v[2] / len}}, out;
@@ -141,11 +141,11 @@ static int bench_lens(const char *name) {
    * past the edge of the field would only be empty ones */
   {
     double last = 0, disc = 1.15 * a_last;
-    for (int j = 0; j <= 200; j++) {
-      double r = rmax * j / 200, any = 0;
-      for (int a = 0; a < 40 && !any; a++)
-        for (int b = 0; b < 40 && !any; b++) {
-          double x = disc * (2 * (a + 0.5) / 40 - 1), y = disc * (2 * (b + 0.5) / 40 - 1);
+    for (int j = 0; j <= 100; j++) {
+      double r = rmax * j / 100, any = 0;
+      for (int a = 0; a < 160 && !any; a++)
+        for (int b = 0; b < 160 && !any; b++) {
+          double x = disc * (2 * (a + 0.5) / 160 - 1), y = disc * (2 * (b + 0.5) / 160 - 1);
           double v[3] = {x, y - r, off}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
           rtf_ray in = {{0, r, -off}, {v[0] / len, v[1] / len, v[2] / len}}, out;
           any = rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
@@ -172,8 +172,8 @@ static int bench_lens(const char *name) {
   ro.grid = 192;
   double ex[64], ri[64];
   if (rtf_relillum_mapper(&m, film, nz, zx, &ro, ex, &e)) return fprintf(stderr, "%s\n", e.msg), 1;
-  printf("| %s | exact | - | - | %.4f | - | - | (film %.3f mm, input offset %g, plane %g, %zu/%zu held-out pass) |\n",
-         name, rtf_relillum_rmse(nz, zx, ex, nz, zx, zy), film, off, dist, tp, test.n);
+  printf("| %s | exact | - | - | %.4f | - | - | (film %.3f mm, input offset %.3g, plane %.3g, heights to %.3g mm, %zu/%zu held-out pass) |\n",
+         name, rtf_relillum_rmse(nz, zx, ex, nz, zx, zy), film, off, dist, rmax, tp, test.n);
 
   rtf_raypass_samples s = {.n = train.n, .r = train.r, .px = train.px, .py = train.py,
                            .pass = train.pass, .height_index = train.hi, .nheights = NH,
