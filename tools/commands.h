@@ -7,5 +7,6 @@ RTF_COMMAND("eval", rtf_cmd_eval, "judge a model against the exact lens or a dat
 RTF_COMMAND("fit", rtf_cmd_fit, "fit an RTF model to ray data sets (dense or sparse)")
 RTF_COMMAND("lens", rtf_cmd_lens, "inspect a lens prescription (rtf lens info LENS)")
 RTF_COMMAND("model", rtf_cmd_model, "inspect a model (rtf model info MODEL.json)")
+RTF_COMMAND("relillum", rtf_cmd_relillum, "relative illumination of a lens or a model (CSV)")
 RTF_COMMAND("render", rtf_cmd_render, "path-trace a pbrt-v4 subset scene through a pinhole, exact lens or RTF")
 RTF_COMMAND("trace", rtf_cmd_trace, "sample a lens into a ray data set (rtf trace LENS -o rays.txt)")
