@@ -706,10 +706,38 @@ fail:
   return st;
 }
 
-/* Write a double so that strtod gives it back exactly; NaN as "NaN". */
-static void put_num(FILE *fp, double v) {
-  if (isnan(v)) fputs(" NaN", fp);
-  else fprintf(fp, " %.17g", v);
+/* Longest text row: Count (20 digits) and 13 numbers of at most 24 characters
+ * ("-2.2250738585072014e-308"), blanks and the line end. */
+#define TEXT_ROW_MAX 384
+
+/* Format %.17g (NaN as "NaN") after a blank; returns the length. */
+static size_t fmt_num(char *o, double v) {
+  if (isnan(v)) {
+    memcpy(o, " NaN", 4);
+    return 4;
+  }
+  return (size_t)snprintf(o, 32, " %.17g", v);
+}
+
+/* Row i into o (at least TEXT_ROW_MAX bytes); `chief` is the first ray of its
+ * height, whose dz' the err column is relative to. Returns the length. */
+static size_t format_row(const rtf_raydata *rd, size_t i, size_t chief, char *o) {
+  const rtf_raybatch *a = &rd->in, *b = &rd->out;
+  size_t l = (size_t)snprintf(o, 24, "%zu", i + 1);
+  const double in[6] = {a->ox[i], a->oy[i], a->oz[i], a->dx[i], a->dy[i], a->dz[i]};
+  for (int j = 0; j < 6; j++) l += fmt_num(o + l, in[j]);
+  if (rd->pass[i]) {
+    const double out[6] = {b->ox[i], b->oy[i], b->oz[i], b->dx[i], b->dy[i], b->dz[i]};
+    for (int j = 0; j < 6; j++) l += fmt_num(o + l, out[j]);
+    double c = rd->pass[chief] && b->dz[chief] != 0 ? b->dz[chief] : NAN;
+    double e = (b->dz[i] - c) / c;
+    l += fmt_num(o + l, isfinite(e) ? e : NAN); /* NaN: chief failed, or overflow */
+  } else {
+    memcpy(o + l, " NaN NaN NaN NaN NaN NaN", 24);
+    l += 24;
+  }
+  o[l++] = '\n';
+  return l;
 }
 
 int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *err) {
@@ -749,28 +777,33 @@ int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err) {
   }
   fprintf(fp, "# failed_rays: %s\n", rd->failed_have_input ? "with_input" : "position_only");
   fputs("Count x y z dx dy dz x' y' z' dx' dy' dz' err\n", fp);
-  const rtf_raybatch *a = &rd->in, *b = &rd->out;
-  double chief_dz = NAN;
-  for (size_t i = 0; i < rd->n; i++) {
-    /* err against the chief ray: the first ray of each height. */
-    if (i == 0 || rd->height[i] != rd->height[i - 1])
-      chief_dz = rd->pass[i] && b->dz[i] != 0 ? b->dz[i] : NAN;
-    if (rd->pass[i]) {
-      double e = (b->dz[i] - chief_dz) / chief_dz;
-      if (!isfinite(e)) e = NAN; /* chief failed or dz' overflowed: no err */
-      fprintf(fp, "%zu %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g",
-              i + 1, a->ox[i], a->oy[i], a->oz[i], a->dx[i], a->dy[i], a->dz[i], b->ox[i],
-              b->oy[i], b->oz[i], b->dx[i], b->dy[i], b->dz[i]);
-      put_num(fp, e);
-      fputc('\n', fp);
-    } else {
-      fprintf(fp, "%zu %.17g %.17g %.17g", i + 1, a->ox[i], a->oy[i], a->oz[i]);
-      put_num(fp, a->dx[i]);
-      put_num(fp, a->dy[i]);
-      put_num(fp, a->dz[i]);
-      fputs(" NaN NaN NaN NaN NaN NaN\n", fp);
+  /* Rows are formatted in blocks, in parallel, into buffers allocated once,
+   * and written in order: printf of 14 doubles is most of the cost. */
+  enum { ROWS = 2048, NBLK = 16 };
+  char *buf = rtf_malloc_array((size_t)NBLK * ROWS, TEXT_ROW_MAX);
+  size_t len[NBLK];
+  if (!buf) return rtf_error_set(err, RTF_ENOMEM, "out of memory for the text writer");
+  for (size_t base = 0; base < rd->n; base += (size_t)NBLK * ROWS) {
+    size_t nblk = (rd->n - base + ROWS - 1) / ROWS;
+    if (nblk > NBLK) nblk = NBLK;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+    for (size_t k = 0; k < nblk; k++) {
+      size_t i0 = base + k * ROWS, i1 = i0 + ROWS < rd->n ? i0 + ROWS : rd->n;
+      char *o = buf + k * ROWS * TEXT_ROW_MAX;
+      size_t hb, he;
+      rtf_raydata_height_range(rd, rd->height[i0], &hb, &he, NULL);
+      size_t l = 0;
+      for (size_t i = i0; i < i1; i++) {
+        if (rd->height[i] != rd->height[hb]) hb = i; /* first ray of a new height */
+        l += format_row(rd, i, hb, o + l);
+      }
+      len[k] = l;
     }
+    for (size_t k = 0; k < nblk; k++) fwrite(buf + k * ROWS * TEXT_ROW_MAX, 1, len[k], fp);
   }
+  rtf_free(buf);
   return ferror(fp) ? rtf_error_set(err, RTF_EIO, "write failed") : RTF_OK;
 }
 
@@ -1145,7 +1178,10 @@ static int gen_find(const gen_geom *g, double y, const gen_hint *prev, const dou
  * line lies before it. */
 static void gen_boundary(const gen_geom *g, double y, double sx0, double sy0, double ex,
                          double ey, double *bx, double *by) {
-  double smax = fmax(ex, ey), r0 = 1e-3, rmax = GEN_MAX_T / smax;
+  /* Steps in units of (ex, ey), the extent expected: the boundary lies near
+   * r = 1, a first step of 0.05 reaches it in about 14 steps and a region
+   * smaller than expected is still found by the bisection from the start. */
+  double smax = fmax(ex, ey), r0 = 0.05, rmax = GEN_MAX_T / smax;
 #ifdef _OPENMP
 #pragma omp parallel for schedule(dynamic, 4)
 #endif
@@ -1158,7 +1194,8 @@ static void gen_boundary(const gen_geom *g, double y, double sx0, double sy0, do
       hi *= 1.25;
     }
     if (hi >= rmax) hi = lo = rmax;
-    while (hi - lo > 1e-9 * hi) {
+    /* 1e-7 relative: far below the margin, which is what covers the rest. */
+    while (hi - lo > 1e-7 * hi) {
       double mid = 0.5 * (lo + hi);
       if (gen_passes(g, y, sx0 + mid * ux, sy0 + mid * uy)) lo = mid; else hi = mid;
     }

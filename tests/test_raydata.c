@@ -7,6 +7,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 #include "rtf.h"
 #include "tcheck.h"
@@ -619,9 +622,16 @@ START_TEST(generated_set_is_what_the_lens_does) {
   rtf_raydata_free(t);
   rtf_raydata_free(bset);
 
-  /* Generation is deterministic. */
+  /* Generation is deterministic, whatever the number of threads. */
   plan.progress = NULL;
+#ifdef _OPENMP
+  int threads = omp_get_max_threads();
+  omp_set_num_threads(threads > 1 ? 1 : 3);
+#endif
   rtf_raydata *again = generate(L, &plan);
+#ifdef _OPENMP
+  omp_set_num_threads(threads);
+#endif
   assert_same_set(rd, again);
   rtf_raydata_free(again);
 
