@@ -454,8 +454,53 @@ START_TEST(allocation_failures_reported) {
     rtf_raydata_free(rd);
   }
   ck_assert(ok);
+  /* The same for the binary reader. */
+  const char *bpath = tmpfile_path("d.bin");
+  ck_assert_int_eq(rtf_raydata_write_bin(a, bpath, NULL), RTF_OK);
+  rtf_free(text);
+  ck_assert_int_eq(rtf_read_file(bpath, &text, &len, NULL), RTF_OK);
+  unlink(bpath);
+  ok = 0;
+  for (long n = 0; n < 100 && !ok; n++) {
+    rtf_raydata *rd = NULL;
+    rtf_error e;
+    rtf_alloc_fail_after(n);
+    int st = rtf_raydata_parse_bin(text, len, "d.bin", &rd, &e);
+    rtf_alloc_fail_after(-1);
+    if (st == RTF_OK) {
+      assert_same_set(a, rd);
+      ok = 1;
+    } else {
+      ck_assert_int_eq(st, RTF_ENOMEM);
+      ck_assert_ptr_null(rd);
+    }
+    rtf_raydata_free(rd);
+  }
+  ck_assert(ok);
   rtf_free(text);
   rtf_raydata_free(a);
+}
+END_TEST
+
+/* A header and no rows is an empty data set, not an error: it writes and
+ * reads back as such in both formats. */
+START_TEST(empty_set_round_trips) {
+  const char *t = "Count x y z dx dy dz x' y' z' dx' dy' dz' err\r\n";
+  rtf_raydata *rd, *b;
+  ck_assert_int_eq(rtf_raydata_parse_text(t, strlen(t), "e.txt", &rd, NULL), RTF_OK);
+  ck_assert_uint_eq(rd->n, 0);
+  ck_assert_uint_eq(rd->nheights, 0);
+  const char *path = tmpfile_path("e.bin");
+  ck_assert_int_eq(rtf_raydata_write_bin(rd, path, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_load(path, &b, NULL), RTF_OK);
+  assert_same_set(rd, b);
+  rtf_raydata_free(b);
+  ck_assert_int_eq(rtf_raydata_write_text(rd, path, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_load(path, &b, NULL), RTF_OK);
+  assert_same_set(rd, b);
+  unlink(path);
+  rtf_raydata_free(b);
+  rtf_raydata_free(rd);
 }
 END_TEST
 
@@ -762,6 +807,7 @@ int main(void) {
   tcase_add_test(tc, append_keeps_invariants);
   tcase_add_test(tc, allocation_failures_reported);
   tcase_add_test(tc, plan_counts);
+  tcase_add_test(tc, empty_set_round_trips);
   suite_add_tcase(s, tc);
   TCase *tg = tcase_create("generate");
   tcase_set_timeout(tg, 120);
