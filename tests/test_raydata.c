@@ -565,6 +565,48 @@ static int trace_tangent(const rtf_tracer *tr, double y, double z0, double tx, d
   return rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
 }
 
+/* Nothing that passes was missed: at every height, dense rings 1.05 and 1.1
+ * times the outermost ring (which lies on the sampled ellipse) fail entirely,
+ * while a ring at half its size passes in part (so the check is not vacuous).
+ * The ellipse is read back from the rays: centre = the first ray of a height,
+ * a from the outer ring's theta = 0 ray, b from its theta = pi/2 ray. Above
+ * the largest height nothing passes: a scan of the tangent plane at 0.005
+ * spacing (finer than the narrowest pupil of the paper's lenses) at 1.001
+ * times it. */
+static void nothing_missed(const rtf_raydata *rd, const rtf_tracer *tr, size_t rings,
+                           size_t factor, int dense) {
+  size_t per = 1 + factor * rings * (rings + 1) / 2, nouter = factor * rings;
+  double z0 = rd->in.oz[0];
+  ck_assert_uint_eq(nouter % 4, 0);
+  for (size_t k = 0; k < rd->nheights; k++) {
+    size_t b = k * per, outer = b + per - nouter;
+    double cx, cy, ax, ay, bx, by;
+    tangent_of(rd, b, &cx, &cy);
+    tangent_of(rd, outer, &ax, &ay);
+    tangent_of(rd, outer + nouter / 4, &bx, &by);
+    double a = ax, bb = by - cy, y = rd->in.oy[b];
+    ck_assert_double_eq_tol(cx, 0, 1e-15);
+    ck_assert_double_eq_tol(ay, cy, 1e-12);
+    size_t inner_pass = 0;
+    for (int j = 0; j < dense; j++) {
+      double th = 2 * M_PI * j / dense;
+      for (int s = 1; s <= 2; s++) {
+        double rho = 1 + 0.05 * s;
+        if (trace_tangent(tr, y, z0, a * rho * cos(th), cy + bb * rho * sin(th)))
+          ck_abort_msg("%s: height %zu (y %g): a ray at rho %g, theta %g passes outside the "
+                       "sampled pupil", rd->name, k, y, rho, th);
+      }
+      inner_pass += trace_tangent(tr, y, z0, 0.5 * a * cos(th), cy + 0.5 * bb * sin(th));
+    }
+    ck_assert_uint_gt(inner_pass, 0);
+  }
+  double ymax = rd->plan.max_height_mm;
+  for (int i = 0; i <= 400; i++)
+    for (int j = 0; j <= 400; j++)
+      if (trace_tangent(tr, ymax * 1.001, z0, -1 + 0.005 * i, -1 + 0.005 * j))
+        ck_abort_msg("%s: a ray passes at 1.001 x the max height %g", rd->name, ymax);
+}
+
 START_TEST(generated_set_is_what_the_lens_does) {
   rtf_lens *L = load_lens("dgauss28deg");
   rtf_raydata_plan plan;
@@ -619,37 +661,7 @@ START_TEST(generated_set_is_what_the_lens_does) {
   ck_assert_uint_gt(npass, rd->n / 2);
   ck_assert_uint_lt(npass, rd->n);
 
-  /* Nothing that passes was missed: at every height, dense rings one and two
-   * half ring spacings beyond the outermost ring fail entirely, while a ring
-   * well inside passes in part (so the check is not vacuous). */
-  for (size_t k = 0; k < 11; k++) {
-    size_t b = k * per, outer = b + per - 180; /* ring 10: 180 rays, j = 0 first */
-    double cx, cy, ax, ay, bx, by;
-    tangent_of(rd, b, &cx, &cy);
-    tangent_of(rd, outer, &ax, &ay);      /* theta = 0: (a, cy) */
-    tangent_of(rd, outer + 45, &bx, &by); /* theta = pi/2: (0, cy + b) */
-    double a = ax, bb = by - cy, y = rd->in.oy[b];
-    ck_assert_double_eq_tol(cx, 0, 1e-15);
-    ck_assert_double_eq_tol(ay, cy, 1e-12);
-    size_t inner_pass = 0;
-    for (int j = 0; j < 2000; j++) {
-      double th = 2 * M_PI * j / 2000;
-      for (int s = 1; s <= 2; s++) {
-        double rho = 1 + 0.05 * s;
-        if (trace_tangent(tr, y, 0, a * rho * cos(th), cy + bb * rho * sin(th)))
-          ck_abort_msg("height %zu (y %g): a ray at rho %g, theta %g passes outside the "
-                       "sampled pupil", k, y, rho, th);
-      }
-      inner_pass += trace_tangent(tr, y, 0, 0.5 * a * cos(th), cy + 0.5 * bb * sin(th));
-    }
-    ck_assert_uint_gt(inner_pass, 0);
-  }
-
-  /* Above the maximum height nothing passes: a dense scan of the tangent
-   * plane (0.005 spacing, finer than the narrowest pupil here) at 1.001 ymax. */
-  for (int i = 0; i <= 400; i++)
-    for (int j = 0; j <= 400; j++)
-      ck_assert(!trace_tangent(tr, ymax * 1.001, 0, -1 + 0.005 * i, -1 + 0.005 * j));
+  nothing_missed(rd, tr, 10, 18, 2000);
 
   /* Reading back gives identical numbers, text and binary. */
   rtf_raydata *t, *bset;
@@ -680,6 +692,28 @@ START_TEST(generated_set_is_what_the_lens_does) {
   assert_same_set(rd, again);
   rtf_raydata_free(again);
 
+  rtf_tracer_free(tr);
+  rtf_raydata_free(rd);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* The same coverage on all six paper lenses (small plans). */
+static const char *const six[] = {"dgauss28deg", "inversetelephoto", "petzval",
+                                  "cooke40deg", "tessar", "wideangle200deg"};
+
+START_TEST(generated_pupils_cover_every_lens) {
+  rtf_lens *L = load_lens(six[_i]);
+  rtf_raydata_plan plan;
+  rtf_raydata_plan_default(&plan);
+  plan.heights = 6;
+  plan.rings = 6;
+  plan.angle_factor = 6;
+  rtf_raydata *rd = generate(L, &plan);
+  ck_assert_uint_eq(rd->n, 6 * (1 + 6 * 21));
+  rtf_tracer *tr;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
+  nothing_missed(rd, tr, 6, 6, 1000);
   rtf_tracer_free(tr);
   rtf_raydata_free(rd);
   rtf_lens_free(L);
@@ -812,6 +846,7 @@ int main(void) {
   TCase *tg = tcase_create("generate");
   tcase_set_timeout(tg, 120);
   tcase_add_test(tg, generated_set_is_what_the_lens_does);
+  tcase_add_loop_test(tg, generated_pupils_cover_every_lens, 0, 6);
   tcase_add_test(tg, generated_output_surfaces);
   tcase_add_test(tg, generation_refuses_bad_plans);
   suite_add_tcase(s, tg);
