@@ -104,8 +104,9 @@ void rtf_raydata_free(rtf_raydata *rd);
 /* Grow the arrays to hold at least `cap` rays. Errors: RTF_ENOMEM (the set is
  * left as it was). */
 int rtf_raydata_reserve(rtf_raydata *rd, size_t cap, rtf_error *err);
-/* Set the lens name (copied; NULL clears). Errors: RTF_EINVAL for a name with
- * control characters, RTF_ENOMEM. */
+/* Set the lens name (copied; NULL clears). Errors: RTF_EINVAL for a name that
+ * is empty, has blanks at an end, control characters or invalid UTF-8 (it
+ * must fit one "# lens:" line and read back the same), RTF_ENOMEM. */
 int rtf_raydata_set_name(rtf_raydata *rd, const char *name, rtf_error *err);
 
 /* Append one ray: in = x y z dx dy dz (input frame); out = the six outputs,
@@ -181,8 +182,11 @@ int rtf_raydata_load(const char *path, rtf_raydata **rd, rtf_error *err);
  * plane (dx/dz, dy/dz) that holds the whole passing region found there (its
  * boundary located by bisection from a passing seed in 128 directions, the
  * ellipse widened by plan->margin), so that rays just beyond the outermost ring
- * fail. The first ray of each height is the grid centre, the chief ray of
- * the err column. Traced to the plan's output surface. The tracer supplies
+ * fail. Order within a height: the centre (0, cy) first (the chief ray of the
+ * err column), then ring k = 1..rings at rho = k / rings with angle_factor * k
+ * rays at theta_j = 2 pi j / (angle_factor * k), j = 0 along +x; the ray's
+ * tangent is (a rho cos theta, cy + b rho sin theta). Traced to the plan's
+ * output surface. The tracer supplies
  * the lens and the wavelength; its own output surface is not used (the
  * generator traces to the plan's, so that the metadata says what was done).
  * Heights are traced in parallel (OpenMP); the result does not depend on the
