@@ -710,13 +710,100 @@ fail:
  * ("-2.2250738585072014e-308"), blanks and the line end. */
 #define TEXT_ROW_MAX 384
 
+/* %.17g of v for 1e-6 <= |v| < 1e15, the range of nearly every number in a
+ * ray data set, without printf's multi-precision arithmetic (most of the time
+ * of writing a text set otherwise). Exact: v = m 2^e with m < 2^53 and
+ * -73 <= e < 0 there, and for the 17 significant digits v 10^k is needed with
+ * 2 <= k <= 22, so m 10^k < 2^127 fits an unsigned 128-bit integer and the
+ * rounding (to nearest, ties to even, as printf in the default mode) is done
+ * on the exact remainder. Returns the length, or 0 outside that range (the
+ * caller then uses snprintf). test_raydata compares it with snprintf. */
+static size_t fmt_g17_fast(char *o, double v) {
+#ifdef __SIZEOF_INT128__
+  typedef unsigned __int128 u128;
+  double a = fabs(v);
+  if (!(a >= 1e-6 && a < 1e15)) return 0;
+  int ex;
+  double f = frexp(a, &ex);                       /* a = f 2^ex, 0.5 <= f < 1 */
+  uint64_t m = (uint64_t)ldexp(f, 53);            /* exact: 53-bit integer */
+  int sh = 53 - ex;                               /* a = m / 2^sh, 3 <= sh <= 73 */
+  int x10 = (int)floor(log10(a));                 /* decimal exponent, maybe off by 1 */
+  static const uint64_t p10[20] = {1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL,
+      1000000ULL, 10000000ULL, 100000000ULL, 1000000000ULL, 10000000000ULL,
+      100000000000ULL, 1000000000000ULL, 10000000000000ULL, 100000000000000ULL,
+      1000000000000000ULL, 10000000000000000ULL, 100000000000000000ULL,
+      1000000000000000000ULL, 10000000000000000000ULL};
+  uint64_t q = 0;
+  for (int tries = 0; tries < 3; tries++) {
+    int k = 16 - x10;
+    if (k < 0 || k > 22) return 0;
+    u128 num = (u128)m * (k > 19 ? p10[19] : p10[k]);
+    if (k > 19) num *= p10[k - 19];
+    u128 rem = num & (((u128)1 << sh) - 1), half = (u128)1 << (sh - 1);
+    u128 qq = num >> sh;
+    /* The exponent is right when the truncated value has 17 digits. */
+    if (qq >= (u128)p10[17]) { x10++; continue; }
+    if (qq < (u128)p10[16]) { x10--; continue; }
+    if (rem > half || (rem == half && (qq & 1))) qq++;
+    if (qq == (u128)p10[17]) { /* 99...9.5 rounds up to the next power of ten */
+      qq = p10[16];
+      x10++;
+    }
+    q = (uint64_t)qq;
+    break;
+  }
+  if (q == 0) return 0;
+  char d[17];
+  for (int i = 16; i >= 0; i--, q /= 10) d[i] = (char)('0' + q % 10);
+  int nd = 17;
+  while (nd > 1 && d[nd - 1] == '0') nd--; /* %g drops trailing zeros */
+  size_t l = 0;
+  if (v < 0) o[l++] = '-';
+  if (x10 < -4) { /* %g uses the exponent form below 1e-4 (and at 1e17 and up) */
+    o[l++] = d[0];
+    if (nd > 1) {
+      o[l++] = '.';
+      memcpy(o + l, d + 1, (size_t)nd - 1);
+      l += (size_t)nd - 1;
+    }
+    int e10 = -x10;
+    o[l++] = 'e';
+    o[l++] = '-';
+    o[l++] = (char)('0' + e10 / 10);
+    o[l++] = (char)('0' + e10 % 10);
+    return l;
+  }
+  if (x10 >= 0) {
+    memcpy(o + l, d, (size_t)x10 + 1);
+    l += (size_t)x10 + 1;
+    if (nd > x10 + 1) {
+      o[l++] = '.';
+      memcpy(o + l, d + x10 + 1, (size_t)(nd - x10 - 1));
+      l += (size_t)(nd - x10 - 1);
+    }
+    return l;
+  }
+  o[l++] = '0';
+  o[l++] = '.';
+  for (int i = 0; i < -x10 - 1; i++) o[l++] = '0';
+  memcpy(o + l, d, (size_t)nd);
+  return l + (size_t)nd;
+#else
+  (void)o;
+  (void)v;
+  return 0;
+#endif
+}
+
 /* Format %.17g (NaN as "NaN") after a blank; returns the length. */
 static size_t fmt_num(char *o, double v) {
   if (isnan(v)) {
     memcpy(o, " NaN", 4);
     return 4;
   }
-  return (size_t)snprintf(o, 32, " %.17g", v);
+  o[0] = ' ';
+  size_t l = fmt_g17_fast(o + 1, v);
+  return l ? l + 1 : (size_t)snprintf(o, 32, " %.17g", v);
 }
 
 /* Row i into o (at least TEXT_ROW_MAX bytes); `chief` is the first ray of its

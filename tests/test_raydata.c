@@ -327,6 +327,65 @@ START_TEST(metadata_lines_read) {
 }
 END_TEST
 
+/* The text writer's own %.17g formatting (a fast exact path for the usual
+ * range) gives the very bytes printf gives, for values spread over every
+ * magnitude, near powers of ten, at the edges of the fast range, and with
+ * few significant bits (where the 17th digit is a rounding tie). */
+START_TEST(text_numbers_are_printf_g17) {
+  rtf_raydata *rd;
+  ck_assert_int_eq(rtf_raydata_new(0, &rd, NULL), RTF_OK);
+  rtf_rng r;
+  rtf_rng_seed(&r, 17, 17);
+  const double edges[] = {1e-6, 1e15, 9.9999999999999990e14, 0.99999999999999989, 1e-5,
+                          9.9999999999999995e-7, 1e-4, 0.001, 1, 10, 123456789012345.67,
+                          5e-324, 1.7976931348623157e308, 0.1, 1.0 / 3, 2.0 / 3, 0.5};
+  const size_t nedge = sizeof edges / sizeof edges[0];
+  for (size_t i = 0; i < 60000; i++) {
+    double in[6] = {0, 0, 0, 0, 0, 1}, out[6];
+    for (int j = 0; j < 6; j++) {
+      uint64_t u = rtf_rng_next(&r);
+      double v;
+      switch (u % 5) {
+      case 0: v = edges[(u >> 8) % nedge] * (1 + ((u >> 16) % 3 - 1.0) * 2.2e-16); break;
+      case 1: v = ldexp((double)(u >> 11), (int)((u >> 3) % 120) - 110); break;
+      case 2: /* few significant bits: ties in the last digit */
+        v = ldexp((double)((u >> 40) | 1), (int)((u >> 5) % 100) - 80); break;
+      case 3: v = pow(10.0, (double)((int)((u >> 4) % 30) - 10)) * (1 + (double)(u >> 52) * 1e-16); break;
+      default: v = (rtf_rng_uniform(&r) - 0.5) * ldexp(1, (int)(u % 80) - 40); break;
+      }
+      if (!isfinite(v)) v = edges[(u >> 8) % nedge]; /* DBL_MAX scaled up */
+      out[j] = (u >> 63) ? -v : v;
+    }
+    ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, NULL), RTF_OK);
+  }
+  char *buf = NULL;
+  size_t len = 0;
+  FILE *fp = open_memstream(&buf, &len);
+  ck_assert_int_eq(rtf_raydata_print_text(rd, fp, NULL), RTF_OK);
+  fclose(fp);
+  char *line = strstr(buf, "\nCount ");
+  ck_assert_ptr_nonnull(line);
+  line = strchr(line + 1, '\n') + 1;
+  const double *c[12];
+  columns_of(rd, c);
+  for (size_t i = 0; i < rd->n; i++) {
+    char *end = strchr(line, '\n');
+    ck_assert_ptr_nonnull(end);
+    *end = '\0';
+    char *save, *tok = strtok_r(line, " ", &save);
+    for (int j = 0; j < 12; j++) {
+      tok = strtok_r(NULL, " ", &save);
+      char want[40];
+      snprintf(want, sizeof want, "%.17g", c[j][i]);
+      if (strcmp(tok, want)) ck_abort_msg("ray %zu column %d: wrote '%s', printf gives '%s'", i, j, tok, want);
+    }
+    line = end + 1;
+  }
+  free(buf);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
 /* A valid binary image of the synthetic set, for corrupting. */
 static unsigned char *bin_image(size_t *len) {
   rtf_raydata *a = synthetic(1, RTF_RAYDATA_PLANE);
@@ -842,6 +901,7 @@ int main(void) {
   tcase_add_test(tc, allocation_failures_reported);
   tcase_add_test(tc, plan_counts);
   tcase_add_test(tc, empty_set_round_trips);
+  tcase_add_test(tc, text_numbers_are_printf_g17);
   suite_add_tcase(s, tc);
   TCase *tg = tcase_create("generate");
   tcase_set_timeout(tg, 120);
