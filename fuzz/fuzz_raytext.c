@@ -26,12 +26,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   fclose(fp);
   if (rtf_raydata_parse_text(buf, len, "back.txt", &back, &e) != RTF_OK) abort();
   free(buf);
-  if (back->n != rd->n || back->nheights != rd->nheights) abort();
+  if (back->n != rd->n || back->nheights != rd->nheights ||
+      back->failed_have_input != rd->failed_have_input)
+    abort();
+  const rtf_raybatch *a[4] = {&rd->in, &rd->out, &back->in, &back->out};
+  for (int k = 0; k < 2; k++) {
+    const double *x[6] = {a[k]->ox, a[k]->oy, a[k]->oz, a[k]->dx, a[k]->dy, a[k]->dz};
+    const double *y[6] = {a[k + 2]->ox, a[k + 2]->oy, a[k + 2]->oz,
+                          a[k + 2]->dx, a[k + 2]->dy, a[k + 2]->dz};
+    for (int j = 0; j < 6; j++)
+      for (size_t i = 0; i < rd->n; i++)
+        if (memcmp(&x[j][i], &y[j][i], sizeof(double)) && !(x[j][i] != x[j][i])) abort();
+  }
   for (size_t i = 0; i < rd->n; i++)
-    if (memcmp(&back->in.oy[i], &rd->in.oy[i], sizeof(double)) ||
-        memcmp(&back->out.dz[i], &rd->out.dz[i], sizeof(double)) ||
-        back->pass[i] != rd->pass[i] || back->height[i] != rd->height[i])
-      abort();
+    if (back->pass[i] != rd->pass[i] || back->height[i] != rd->height[i]) abort();
   rtf_raydata_free(back);
   rtf_raydata_free(rd);
   return 0;
