@@ -373,6 +373,10 @@ static int parse_number(const char *t, size_t n, double *v) {
 static int check_line_bytes(const text_cursor *c, const char *s, size_t n) {
   for (size_t i = 0; i < n;) {
     unsigned char ch = (unsigned char)s[i];
+    if (ch >= 0x20 && ch < 0x80) { /* printable ASCII: nearly every byte */
+      i++;
+      continue;
+    }
     if (ch == 0)
       return perr(c, "NUL byte at column %zu: binary data or UTF-16 text, not a ray data text "
                      "file", i + 1);
@@ -653,7 +657,7 @@ int rtf_raydata_parse_text(const char *text, size_t len, const char *source,
 
   /* Reserve for the number of line ends: no reallocation while parsing. */
   size_t lines = 1;
-  for (size_t i = p; i < len; i++) lines += text[i] == '\n';
+  for (const char *q = text + p; (q = memchr(q, '\n', len - (size_t)(q - text))); q++) lines++;
   rtf_raydata *rd;
   int st = rtf_raydata_new(lines, &rd, err);
   if (st != RTF_OK) return st;
