@@ -1203,7 +1203,7 @@ static int gen_scan(const gen_geom *g, double y, double cx, double cy, double hx
   uint8_t ok[GEN_GLOBAL_GRID * GEN_GLOBAL_GRID];
   double cell_x = 2 * hx / (m - 1), cell_y = 2 * hy / (m - 1);
 #ifdef _OPENMP
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (m > GEN_LOCAL_GRID)
 #endif
   for (int i = 0; i < m * m; i++)
     ok[i] = (uint8_t)gen_passes(g, y, cx - hx + cell_x * (i % m), cy - hy + cell_y * (i / m));
@@ -1268,16 +1268,13 @@ static int gen_find(const gen_geom *g, double y, const gen_hint *prev, const dou
  * last passing one; the failing end is stored, so every passing point on the
  * line lies before it. */
 static void gen_boundary(const gen_geom *g, double y, double sx0, double sy0, double ex,
-                         double ey, double *bx, double *by) {
+                         double ey, int nang, double *bx, double *by) {
   /* Steps in units of (ex, ey), the extent expected: the boundary lies near
    * r = 1, a first step of 0.05 reaches it in about 14 steps and a region
    * smaller than expected is still found by the bisection from the start. */
   double smax = fmax(ex, ey), r0 = 0.05, rmax = GEN_MAX_T / smax;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 4)
-#endif
-  for (int j = 0; j < GEN_BOUNDARY_ANGLES; j++) {
-    double phi = 2 * M_PI * j / GEN_BOUNDARY_ANGLES;
+  for (int j = 0; j < nang; j++) {
+    double phi = 2 * M_PI * j / nang;
     double ux = ex * cos(phi), uy = ey * sin(phi);
     double lo = 0, hi = r0;
     while (hi < rmax && gen_passes(g, y, sx0 + hi * ux, sy0 + hi * uy)) {
@@ -1285,8 +1282,8 @@ static void gen_boundary(const gen_geom *g, double y, double sx0, double sy0, do
       hi *= 1.25;
     }
     if (hi >= rmax) hi = lo = rmax;
-    /* 1e-7 relative: far below the margin, which is what covers the rest. */
-    while (hi - lo > 1e-7 * hi) {
+    /* 1e-6 relative: far below the margin, which is what covers the rest. */
+    while (hi - lo > 1e-6 * hi) {
       double mid = 0.5 * (lo + hi);
       if (gen_passes(g, y, sx0 + mid * ux, sy0 + mid * uy)) lo = mid; else hi = mid;
     }
@@ -1305,11 +1302,12 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
   double bx[GEN_BOUNDARY_ANGLES], by[GEN_BOUNDARY_ANGLES];
   double ex = fmax(fmax(h->hx, h->hy), 1e-6), ey = ex, sx0 = h->cx, sy0 = h->cy;
   double hx = 0, hy = 0, cy = sy0;
+  int nang = GEN_BOUNDARY_ANGLES / 4; /* the first pass only finds the scale */
   for (int it = 0; it < 6; it++) {
-    gen_boundary(g, y, sx0, sy0, ex, ey, bx, by);
+    gen_boundary(g, y, sx0, sy0, ex, ey, nang, bx, by);
     /* Mirror symmetry about the y-z plane: the region is symmetric in tx. */
     double nhx = 0, y0 = INFINITY, y1 = -INFINITY;
-    for (int j = 0; j < GEN_BOUNDARY_ANGLES; j++) {
+    for (int j = 0; j < nang; j++) {
       nhx = fmax(nhx, fabs(bx[j]));
       y0 = fmin(y0, by[j]);
       y1 = fmax(y1, by[j]);
@@ -1318,10 +1316,13 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
     nhx = fmax(nhx, floor_h);
     nhy = fmax(nhy, floor_h);
     cy = 0.5 * (y0 + y1);
-    int settled = it > 0 && fabs(nhx - hx) <= 1e-3 * nhx && fabs(nhy - hy) <= 1e-3 * nhy;
+    /* Settled to 1%: the directions are then as even as they will get. */
+    int settled = nang == GEN_BOUNDARY_ANGLES && fabs(nhx - hx) <= 1e-2 * nhx &&
+                  fabs(nhy - hy) <= 1e-2 * nhy;
     hx = nhx;
     hy = nhy;
     if (settled) break;
+    nang = GEN_BOUNDARY_ANGLES;
     ex = hx;
     ey = hy;
     /* Search from the middle of the region when it passes there. */
@@ -1332,7 +1333,7 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
   }
   /* Scale the box-shaped ellipse until it holds every boundary point. */
   double s = 1;
-  for (int j = 0; j < GEN_BOUNDARY_ANGLES; j++) {
+  for (int j = 0; j < nang; j++) {
     double u = bx[j] / hx, v = (by[j] - cy) / hy;
     s = fmax(s, sqrt(u * u + v * v));
   }
@@ -1340,6 +1341,14 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
   p->a = hx * s * (1 + margin);
   p->b = hy * s * (1 + margin);
   p->found = 1;
+}
+
+/* Field height k of nh evenly from 0 to ymax; the last is ymax itself, not a
+ * rounding of ymax (nh - 1) / (nh - 1), which may lie above it (where nothing
+ * passes, when ymax is the largest passing height). */
+static double field_height(size_t k, size_t nh, double ymax) {
+  if (nh < 2 || k == 0) return 0;
+  return k == nh - 1 ? ymax : ymax * (double)k / (double)(nh - 1);
 }
 
 /* Paraxial chief direction at height y: toward the centre of the exit pupil. */
@@ -1438,8 +1447,9 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
   size_t nh = plan->heights, n = nh * per, steps = 2 * nh, done = 0;
   rtf_raydata *rd = NULL;
   gen_pupil *pupil = rtf_malloc_array(nh, sizeof *pupil);
+  gen_hint *seed = rtf_malloc_array(nh, sizeof *seed);
   uint8_t *status = rtf_malloc(n);
-  if (!pupil || !status) {
+  if (!pupil || !seed || !status) {
     st = rtf_error_set(err, RTF_ENOMEM, "ray data: out of memory for %zu rays", n);
     goto done;
   }
@@ -1459,27 +1469,37 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
   if (ymax == 0 && nh > 1 && (st = gen_max_height(&g, ep_z, &h0, &ymax, &hint_max, err)))
     goto done;
 
-  /* Pupils, height by height: each search starts where the last one found
-   * rays (sequential; each step is parallel inside). */
+  /* Seeds, height by height: each search starts where the last one found
+   * rays (sequential and cheap: a small grid per height). */
   gen_hint prev = h0;
   for (size_t k = 0; k < nh; k++) {
-    double y = nh > 1 ? ymax * (double)k / (double)(nh - 1) : 0;
+    double y = field_height(k, nh, ymax);
     double seeds[4] = {hint_max.cx, hint_max.cy, 0, chief_tangent(y, g.z0, ep_z)};
-    gen_hint h;
-    /* The bisection's last passing seed belongs to y = ymax only. */
-    int found = gen_find(&g, y, &prev, k == nh - 1 && y == ymax ? seeds : seeds + 2,
-                         k == nh - 1 && y == ymax ? 2 : 1, &h);
-    if (found) {
-      gen_pupil_of(&g, y, &h, plan->margin, &pupil[k]);
-      prev = (gen_hint){1, 0, pupil[k].cy, pupil[k].a, pupil[k].b};
-    } else if (k > 0) {
-      pupil[k] = pupil[k - 1];
-      pupil[k].found = 0;
-    } else {
-      pupil[k] = (gen_pupil){0, 0.01, 0.01, 0};
+    /* The bisection's last passing seed first at the largest height. */
+    int last = k == nh - 1 && plan->max_height_mm == 0;
+    seed[k].have = gen_find(&g, y, &prev, last ? seeds : seeds + 2, last ? 2 : 1, &seed[k]);
+    if (seed[k].have) prev = seed[k];
+  }
+  /* Pupils from the seeds, heights in parallel: the costly part. */
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t k = 0; k < nh; k++) {
+    if (seed[k].have) gen_pupil_of(&g, field_height(k, nh, ymax), &seed[k], plan->margin, &pupil[k]);
+#ifdef _OPENMP
+#pragma omp critical(rtf_raydata_progress)
+#endif
+    {
+      done++;
+      if (plan->progress) plan->progress(plan->progress_user, done, steps);
     }
-    done++;
-    if (plan->progress) plan->progress(plan->progress_user, done, steps);
+  }
+  /* Where nothing passes, the neighbour's pupil: its rays are recorded as
+   * failing, which is what the data should say. */
+  for (size_t k = 0; k < nh; k++) {
+    if (seed[k].have) continue;
+    pupil[k] = k > 0 ? pupil[k - 1] : (gen_pupil){0, 0.01, 0.01, 0};
+    pupil[k].found = 0;
   }
 
   if ((st = rtf_raydata_new(n, &rd, err))) goto done;
@@ -1507,7 +1527,7 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
 #endif
   for (size_t k = 0; k < nh; k++) {
     size_t b = k * per;
-    double y = nh > 1 ? ymax * (double)k / (double)(nh - 1) : 0;
+    double y = field_height(k, nh, ymax);
     const gen_pupil *p = &pupil[k];
     size_t i = b;
     for (size_t ring = 0; ring <= plan->rings; ring++) {
@@ -1557,6 +1577,7 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
 done:
   rtf_raydata_free(rd);
   rtf_free(pupil);
+  rtf_free(seed);
   rtf_free(status);
   rtf_tracer_free(tr);
   return st;

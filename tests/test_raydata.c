@@ -629,11 +629,11 @@ static int trace_tangent(const rtf_tracer *tr, double y, double z0, double tx, d
  * while a ring at half its size passes in part (so the check is not vacuous).
  * The ellipse is read back from the rays: centre = the first ray of a height,
  * a from the outer ring's theta = 0 ray, b from its theta = pi/2 ray. Above
- * the largest height nothing passes: a scan of the tangent plane at 0.005
- * spacing (finer than the narrowest pupil of the paper's lenses) at 1.001
- * times it. */
+ * the largest height nothing passes: a scan of the tangent plane over
+ * [-1, 1]^2 on a (scan + 1)^2 grid (spacing 0.005 to 0.01, finer than the
+ * pupils of the paper's lenses a little below that height) at 1.001 times it. */
 static void nothing_missed(const rtf_raydata *rd, const rtf_tracer *tr, size_t rings,
-                           size_t factor, int dense) {
+                           size_t factor, int dense, int scan) {
   size_t per = 1 + factor * rings * (rings + 1) / 2, nouter = factor * rings;
   double z0 = rd->in.oz[0];
   ck_assert_uint_eq(nouter % 4, 0);
@@ -660,9 +660,9 @@ static void nothing_missed(const rtf_raydata *rd, const rtf_tracer *tr, size_t r
     ck_assert_uint_gt(inner_pass, 0);
   }
   double ymax = rd->plan.max_height_mm;
-  for (int i = 0; i <= 400; i++)
-    for (int j = 0; j <= 400; j++)
-      if (trace_tangent(tr, ymax * 1.001, z0, -1 + 0.005 * i, -1 + 0.005 * j))
+  for (int i = 0; i <= scan; i++)
+    for (int j = 0; j <= scan; j++)
+      if (trace_tangent(tr, ymax * 1.001, z0, -1 + 2.0 * i / scan, -1 + 2.0 * j / scan))
         ck_abort_msg("%s: a ray passes at 1.001 x the max height %g", rd->name, ymax);
 }
 
@@ -670,17 +670,18 @@ START_TEST(generated_set_is_what_the_lens_does) {
   rtf_lens *L = load_lens("dgauss28deg");
   rtf_raydata_plan plan;
   small_plan(&plan);
+  plan.heights = 51; /* the paper's heights; 10 rings instead of 30 for speed */
   size_t calls[3] = {0};
   plan.progress = count_progress;
   plan.progress_user = calls;
   rtf_raydata *rd = generate(L, &plan);
   const size_t per = 1 + 18 * 10 * 11 / 2;
   /* Counts are as the plan says. */
-  ck_assert_uint_eq(rd->n, 11 * per);
-  ck_assert_uint_eq(rd->nheights, 11);
-  ck_assert_uint_eq(calls[0], 22);
-  ck_assert_uint_eq(calls[1], 22);
-  ck_assert_uint_eq(calls[2], 22);
+  ck_assert_uint_eq(rd->n, 51 * per);
+  ck_assert_uint_eq(rd->nheights, 51);
+  ck_assert_uint_eq(calls[0], 102);
+  ck_assert_uint_eq(calls[1], 102);
+  ck_assert_uint_eq(calls[2], 102);
   ck_assert_int_eq(rd->failed_have_input, 1);
   ck_assert_double_eq(rd->thickness_mm, L->thickness);
   ck_assert_double_eq(rd->wavelength_nm, 550);
@@ -698,7 +699,9 @@ START_TEST(generated_set_is_what_the_lens_does) {
     size_t k = i / per;
     ck_assert_uint_eq(rd->height[i], k);
     ck_assert(rd->in.ox[i] == 0 && rd->in.oz[i] == 0);
-    ck_assert(rd->in.oy[i] == ymax * (double)k / 10);
+    /* Evenly spaced; the last exactly at the maximum (where the pupil of
+     * this lens is a sliver, the test that finds it most easily missed). */
+    ck_assert(rd->in.oy[i] == (k == 50 ? ymax : ymax * (double)k / 50));
     double dn = rd->in.dx[i] * rd->in.dx[i] + rd->in.dy[i] * rd->in.dy[i] +
                 rd->in.dz[i] * rd->in.dz[i];
     ck_assert_double_eq_tol(dn, 1, 1e-15); /* a few ulps: rounding of a normalised vector */
@@ -720,7 +723,11 @@ START_TEST(generated_set_is_what_the_lens_does) {
   ck_assert_uint_gt(npass, rd->n / 2);
   ck_assert_uint_lt(npass, rd->n);
 
-  nothing_missed(rd, tr, 10, 18, 2000);
+  nothing_missed(rd, tr, 10, 18, 1000, 400);
+  /* The sliver at the largest height is sampled, not skipped. */
+  size_t lastpass = 0;
+  for (size_t i = 50 * per; i < rd->n; i++) lastpass += rd->pass[i];
+  ck_assert_uint_gt(lastpass, per / 5); /* 42% here: a lens-shaped sliver in its ellipse */
 
   /* Reading back gives identical numbers, text and binary. */
   rtf_raydata *t, *bset;
@@ -772,7 +779,7 @@ START_TEST(generated_pupils_cover_every_lens) {
   ck_assert_uint_eq(rd->n, 6 * (1 + 6 * 21));
   rtf_tracer *tr;
   ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
-  nothing_missed(rd, tr, 6, 6, 1000);
+  nothing_missed(rd, tr, 6, 6, 500, 200);
   rtf_tracer_free(tr);
   rtf_raydata_free(rd);
   rtf_lens_free(L);
