@@ -32,6 +32,7 @@ typedef struct rtf_pupil_opts {
  * the pupil. Errors: RTF_EINVAL, RTF_ENOMEM. */
 int rtf_pupil_new(const rtf_mapper *m, double film_distance_mm, double max_film_radius_mm,
                   const rtf_pupil_opts *opts, rtf_pupil **p, rtf_error *err);
+/* Free pupil bounds; NULL is a no-op. */
 void rtf_pupil_free(rtf_pupil *p);
 
 /* Sample a point q (lens coordinates) on the aperture plane for the film point
@@ -65,7 +66,16 @@ typedef struct rtf_lens_camera_opts {
 int rtf_camera_new_lens(const double world_from_camera[16], const rtf_mapper *m,
                         const rtf_camera_film *film, const rtf_lens_camera_opts *opts,
                         rtf_camera **cam, rtf_error *err);
+/* Free a camera (not its mapper); NULL is a no-op. */
 void rtf_camera_free(rtf_camera *cam);
+
+/* Film distance (film to sensor-side vertex, mm) that focuses an exact lens
+ * on an object `focus_mm` in front of the film, as pbrt-v4's realistic camera
+ * reads focusdistance (from the film, not from the lens): the object lies
+ * focus - film - thickness from the scene-side vertex, settled by fixed-point
+ * steps over rtf_lens_focus. Errors: RTF_EINVAL (object inside the lens). */
+int rtf_camera_focus_lens(const rtf_lens *lens, double wavelength_nm, double focus_mm,
+                          double *film_mm, rtf_error *err);
 
 /* Generate a ray for raster position (x, y) of the full film (pixels, y down)
  * with lens sample u[2] in [0,1)^2. Returns the weight (0: no ray, e.g.

@@ -95,6 +95,32 @@ static int wl_check(const rtf_model *m, const rtf_model_wl *w, const char *where
   return RTF_OK;
 }
 
+int rtf_model_set_poly(rtf_model *m, size_t wi, int k, const rtf_poly *poly, rtf_error *err) {
+  rtf_model_wl *w = &m->wl[wi];
+  rtf_poly copy;
+  int st = rtf_poly_init(&copy, &poly->terms, poly->coeff, err);
+  if (st) return st;
+  rtf_poly old = w->poly[k];
+  rtf_polyeval *oldev = w->ev;
+  w->poly[k] = copy;
+  w->ev = NULL;
+  int was = w->present[k];
+  w->present[k] = 1;
+  if ((st = wl_build(w, err))) {
+    rtf_poly_free(&w->poly[k]);
+    w->poly[k] = old;
+    w->present[k] = was;
+    w->ev = oldev;
+    wl_build(w, NULL); /* restores the slots of the old evaluator */
+    rtf_polyeval_free(w->ev);
+    w->ev = oldev;
+    return st;
+  }
+  rtf_poly_free(&old);
+  rtf_polyeval_free(oldev);
+  return RTF_OK;
+}
+
 int rtf_model_add_wavelength(rtf_model *m, double nm, const int *present, const rtf_poly *polys,
                              rtf_raypass *rp, rtf_error *err) {
   rtf_model_wl w;
@@ -490,19 +516,29 @@ static inline int in_domain(const rtf_model_domain *d, double r, double dx, doub
   return 1; /* comparisons with NAN are false: unknown bounds never refuse */
 }
 
-int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *out) {
-  const rtf_model_wl *w = &m->wl[wi];
-  if (!(in->d[2] > 0)) return RTF_MODEL_BACKWARD;
+void rtf_model_input(const rtf_model *m, const rtf_ray *in, double *r, double *dx, double *dy,
+                     double *ux, double *uy) {
   /* Move to the input plane (linear; the film side is air). */
   double zin = -m->planeoffsetinput, t = (zin - in->o[2]) / in->d[2];
   double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1];
-  double r = sqrt(x * x + y * y), ux = 0, uy = 1;
-  if (r > 0) {
-    ux = x / r;
-    uy = y / r;
+  double rr = sqrt(x * x + y * y), a = 0, b = 1;
+  if (rr > 0) {
+    a = x / rr;
+    b = y / rr;
   }
-  /* Rotate so the origin lies on +y: new x axis (uy, -ux), new y axis (ux, uy). */
-  double dx = in->d[0] * uy - in->d[1] * ux, dy = in->d[0] * ux + in->d[1] * uy;
+  /* Rotate so the origin lies on +y: new x axis (b, -a), new y axis (a, b). */
+  *r = rr;
+  *ux = a;
+  *uy = b;
+  *dx = in->d[0] * b - in->d[1] * a;
+  *dy = in->d[0] * a + in->d[1] * b;
+}
+
+int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *out) {
+  const rtf_model_wl *w = &m->wl[wi];
+  if (!(in->d[2] > 0)) return RTF_MODEL_BACKWARD;
+  double r, dx, dy, ux, uy;
+  rtf_model_input(m, in, &r, &dx, &dy, &ux, &uy);
   if (!in_domain(&m->domain, r, dx, dy)) return RTF_MODEL_REFUSED;
   if (w->raypass) {
     double pd = rtf_raypass_plane_distance(w->raypass), a = pd / in->d[2];
@@ -525,12 +561,9 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
     if (!(q >= 0)) return RTF_MODEL_REFUSED; /* no unit direction: never invent one */
     odz = sqrt(q);
   }
-  /* Rotate back: v = v'_x (uy, -ux) + v'_y (ux, uy). */
-  out->o[0] = ox * uy + oy * ux;
-  out->o[1] = -ox * ux + oy * uy;
+  rtf_model_rotate_back(ux, uy, ox, oy, &out->o[0], &out->o[1]);
   out->o[2] = m->thickness + oz;
-  out->d[0] = odx * uy + ody * ux;
-  out->d[1] = -odx * ux + ody * uy;
+  rtf_model_rotate_back(ux, uy, odx, ody, &out->d[0], &out->d[1]);
   out->d[2] = odz;
   return RTF_MODEL_PASS;
 }
@@ -641,3 +674,52 @@ size_t rtf_model_size_bytes(const rtf_model *m) {
 }
 
 size_t rtf_model_ops_per_ray(const rtf_model *m, size_t wi) { return rtf_polyeval_ops(m->wl[wi].ev); }
+
+/* Coefficient of y^a dx^b dy^c in p (0 if absent). */
+static double coef(const rtf_poly *p, int a, int b, int c) {
+  long i = rtf_terms_find(&p->terms, a, b, c);
+  return i < 0 ? 0 : p->coeff[i];
+}
+
+int rtf_model_paraxial(const rtf_model *m, size_t wi, double abcd[4], rtf_error *err) {
+  const rtf_model_wl *w = &m->wl[wi];
+  const rtf_poly *py = &w->poly[RTF_OUT_Y], *pdy = &w->poly[RTF_OUT_DY];
+  abcd[0] = coef(py, 1, 0, 0);
+  abcd[1] = coef(py, 0, 0, 1);
+  abcd[2] = coef(pdy, 1, 0, 0);
+  abcd[3] = coef(pdy, 0, 0, 1);
+  if (abcd[0] == 0 && abcd[1] == 0)
+    return rtf_error_set(err, RTF_EINVAL, "model %s: out y has no linear term: no paraxial matrix",
+                         m->name);
+  if (abcd[2] == 0 && abcd[3] == 0)
+    return rtf_error_set(err, RTF_EINVAL, "model %s: out dy has no linear term: no paraxial matrix",
+                         m->name);
+  return RTF_OK;
+}
+
+int rtf_model_focus(const rtf_model *m, size_t wi, double o, double *film, rtf_error *err) {
+  double M[4];
+  int st = rtf_model_paraxial(m, wi, M, err);
+  if (st) return st;
+  if (!(o > 0)) return rtf_error_set(err, RTF_EINVAL, "object distance %g mm must be positive", o);
+  /* An axial film point at distance L behind the input plane sends (L u, u)
+   * there; the object point s in front of the output plane is reached when
+   * y + s u' = 0 on the output side: L = -(B + D s) / (A + C s). */
+  double num, den;
+  if (isinf(o)) {
+    num = M[3];
+    den = M[2];
+  } else {
+    double s = o - m->planeoffsetoutput;
+    num = M[1] + M[3] * s;
+    den = M[0] + M[2] * s;
+  }
+  if (den == 0)
+    return rtf_error_set(err, RTF_ERANGE, "model %s: an object at %g mm images at infinity",
+                         m->name, o);
+  double f = -num / den + m->planeoffsetinput;
+  if (!(f > 0))
+    return rtf_error_set(err, RTF_ERANGE, "model %s: an object at %g mm has a virtual image", m->name, o);
+  *film = f;
+  return RTF_OK;
+}

@@ -77,6 +77,11 @@ int rtf_model_new(const char *name, double thickness, double planeoffsetinput,
 int rtf_model_add_wavelength(rtf_model *model, double wavelength_nm, const int *present,
                              const rtf_poly *polys, rtf_raypass *raypass, rtf_error *err);
 void rtf_model_free(rtf_model *model);
+/* Replace the polynomial of one output at wavelength wl (copied) and rebuild
+ * its evaluator; for refinement while a model is still being built, never on
+ * a model other threads use. Errors: RTF_ENOMEM (the model is unchanged). */
+int rtf_model_set_poly(rtf_model *model, size_t wl, int output, const rtf_poly *poly,
+                       rtf_error *err);
 
 /* Index of the wavelength nearest to `nm` (0 for a single-wavelength model). */
 size_t rtf_model_wavelength_index(const rtf_model *model, double nm);
@@ -97,6 +102,19 @@ enum {
  * surface the outz polynomial describes). Returns an RTF_MODEL_ code. */
 int rtf_model_apply(const rtf_model *model, size_t wl, const rtf_ray *in, rtf_ray *out);
 
+/* The model's inputs for a ray: moved to the input plane and rotated about
+ * the axis so that its origin lies on +y at height *r, with the rotated
+ * direction (*dx, *dy) and the unit vector (*ux, *uy) of the original origin
+ * (the rotation to undo: rtf_model_rotate_back). d_z must be positive. */
+void rtf_model_input(const rtf_model *model, const rtf_ray *in, double *r, double *dx,
+                     double *dy, double *ux, double *uy);
+/* Undo that rotation for a point or direction (vx, vy) of the rotated frame. */
+static inline void rtf_model_rotate_back(double ux, double uy, double vx, double vy, double *x,
+                                         double *y) {
+  *x = vx * uy + vy * ux;
+  *y = -vx * ux + vy * uy;
+}
+
 /* The same for n rays (structure of arrays; in and out may be the same batch),
  * status[i] an RTF_MODEL_ code. `ws` is a workspace of at least
  * rtf_model_workspace_size(n) doubles (no allocation inside). */
@@ -110,6 +128,19 @@ typedef struct rtf_model_mapper_ctx {
   size_t wl;
 } rtf_model_mapper_ctx;
 void rtf_model_mapper(const rtf_model_mapper_ctx *ctx, rtf_mapper *m);
+
+/* The model's own paraxial matrix, from the linear terms of its polynomials:
+ * (y, u) on the input plane to (y, u) on the output plane, u the direction
+ * component (the sine of the angle; equal to it near the axis). Row major
+ * A B C D. Errors: RTF_EINVAL when out y or out dy has no linear term in y or
+ * dy (a model that cannot say where it focuses). */
+int rtf_model_paraxial(const rtf_model *model, size_t wl, double abcd[4], rtf_error *err);
+/* Film distance (film to the sensor-side vertex, mm) that focuses an object
+ * `object_distance_mm` in front of the scene-side vertex (INFINITY allowed),
+ * from rtf_model_paraxial alone: what a user of a black-box model can know.
+ * Errors: as rtf_model_paraxial; RTF_ERANGE for a virtual image. */
+int rtf_model_focus(const rtf_model *model, size_t wl, double object_distance_mm,
+                    double *film_distance_mm, rtf_error *err);
 
 /* Terms per output summed over wavelengths, and bytes of coefficients and
  * exponents (what a renderer holds) plus the ray-pass parameters. */

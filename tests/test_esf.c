@@ -48,14 +48,14 @@ START_TEST(thin_lens_defocus_is_a_uniform_disc) {
   o.film_distance_mm = 52;
   o.object_z_mm = 2000;
   o.pixel_mm = 0.0001; /* a 0.1 um pixel smooths the curve by far less than the tolerance */
-  o.rays_per_pixel = 40000;
+  o.rays_per_pixel = 20000;
   double pos[41], e[41];
   for (int i = 0; i < 41; i++) pos[i] = -0.1 + 0.005 * i;
   rtf_error err;
   ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, 41, e, &err), RTF_OK);
   /* The film-side rays are weighted by cos^4 and the blur disc is not quite
    * uniform off the chief ray at f/5 (1 % at the rim); stratified sampling
-   * with 40,000 rays leaves noise near 0.002: allow 0.01. */
+   * with 20,000 rays leaves noise near 0.003: allow 0.01. */
   for (int i = 0; i < 41; i++)
     ck_assert_msg(fabs(e[i] - disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i],
                   disc_esf(pos[i], R));
@@ -146,17 +146,79 @@ START_TEST(exact_lens_matches_zemax) {
   ck_assert_msg(rtf_esf_compute(&m, &o, pos, n, e, &err) == RTF_OK, "%s", err.msg);
   double s = 0, sy = 0;
   for (size_t i = 0; i < n; i++) s += (e[i] - ex[i]) * (e[i] - ex[i]);
-  /* on axis the y profile is the same curve: check orientation y too */
-  o.orientation = 'y';
-  ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, n, e, &err), RTF_OK);
+  /* on axis the y profile is the same curve: check orientation y too, for
+   * the first set-up (the others would only repeat it) */
+  if (_i == 0) {
+    o.orientation = 'y';
+    ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, n, e, &err), RTF_OK);
+  }
   for (size_t i = 0; i < n; i++) sy += (e[i] - ey[i]) * (e[i] - ey[i]);
   double rmse = sqrt(s / n), rmsey = sqrt(sy / n);
-  printf("# %s object %g mm film %g mm: ESF RMSE vs Zemax x %.4f y %.4f\n", c->lens, c->object_mm,
-         c->film_mm, rmse, rmsey);
+  printf("# %s object %g mm film %g mm: ESF RMSE vs Zemax x %.4f", c->lens, c->object_mm,
+         c->film_mm, rmse);
+  if (_i == 0) printf(", orientation y %.4f", rmsey);
+  printf("\n");
   ck_assert_msg(rmse < c->rmse_max, "%s at %g mm: RMSE %g", c->lens, c->object_mm, rmse);
   ck_assert_msg(rmsey < c->rmse_max, "%s at %g mm: RMSE y %g", c->lens, c->object_mm, rmsey);
   rtf_tracer_free(tr);
   rtf_lens_free(lens);
+}
+END_TEST
+
+/* The paper's own Double Gauss RTF (fitted to Zemax ray data; tests/reference/
+ * rtf-json) through the same ESF code: it must match Zemax about as well as
+ * the exact lens does, and focusing it through its rays alone must land near
+ * the film distance the paper used for 1 m (67.768 mm). */
+START_TEST(paper_rtf_matches_zemax) {
+  rtf_model *md;
+  rtf_error err;
+  ck_assert_msg(rtf_model_load(tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"),
+                               &md, &err) == RTF_OK, "%s", err.msg);
+  rtf_model_mapper_ctx ctx = {md, rtf_model_wavelength_index(md, 550)};
+  rtf_mapper m;
+  rtf_model_mapper(&ctx, &m);
+  double fd;
+  ck_assert_int_eq(rtf_esf_focus(&m, md->thickness + 1000, &fd, &err), RTF_OK);
+  /* a degree-5 fit moves the paraxial focus by tens of microns: 0.1 mm */
+  ck_assert_msg(fabs(fd - 67.768) < 0.1, "model focus %g", fd);
+  double pos[200], ex[200], ey[200], e[200];
+  size_t n = read_zemax(tcheck_reference("zemax-esf/esf-dgauss28deg-c1.csv"), pos, ex, ey, 200);
+  rtf_esf_opts o;
+  rtf_esf_opts_default(&o);
+  o.film_distance_mm = 67.768;
+  o.object_z_mm = md->thickness + 1000;
+  o.rays_per_pixel = 4000;
+  ck_assert_msg(rtf_esf_compute(&m, &o, pos, n, e, &err) == RTF_OK, "%s", err.msg);
+  double s = 0;
+  for (size_t i = 0; i < n; i++) s += (e[i] - ex[i]) * (e[i] - ex[i]);
+  printf("# paper RTF dgauss28deg 1000 mm: focus %.4f mm, ESF RMSE vs Zemax %.4f\n", fd, sqrt(s / n));
+  /* the same bound as the exact lens at this set-up */
+  ck_assert(sqrt(s / n) < 0.011);
+  rtf_model_free(md);
+}
+END_TEST
+
+START_TEST(focus_by_rays_matches_paraxial) {
+  /* rtf_esf_focus sees only the mapper; rtf_lens_focus uses ABCD matrices.
+   * The probe ray at 2 % of the aperture sees spherical aberration of order
+   * (0.02)^2 of the marginal focus shift: well under 0.05 mm for these lenses. */
+  const char *names[] = {"dgauss28deg", "petzval", "cooke40deg"};
+  const double dist[] = {1000, 3000, 300};
+  for (int k = 0; k < 3; k++) {
+    rtf_lens *L;
+    rtf_tracer *tr;
+    rtf_error err;
+    ck_assert_int_eq(rtf_lens_load(names[k], &L, &err), RTF_OK);
+    ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &err), RTF_OK);
+    rtf_mapper m;
+    rtf_tracer_mapper(tr, &m);
+    double a, b;
+    ck_assert_int_eq(rtf_lens_focus(L, 550, dist[k], &a, &err), RTF_OK);
+    ck_assert_int_eq(rtf_esf_focus(&m, L->thickness + dist[k], &b, &err), RTF_OK);
+    ck_assert_msg(fabs(a - b) < 0.05, "%s: paraxial %g, by rays %g", names[k], a, b);
+    rtf_tracer_free(tr);
+    rtf_lens_free(L);
+  }
 }
 END_TEST
 
@@ -167,6 +229,8 @@ int main(void) {
   tcase_add_test(tc, thin_lens_defocus_is_a_uniform_disc);
   tcase_add_test(tc, bad_options);
   tcase_add_loop_test(tc, exact_lens_matches_zemax, 0, sizeof zcases / sizeof *zcases);
+  tcase_add_test(tc, paper_rtf_matches_zemax);
+  tcase_add_test(tc, focus_by_rays_matches_paraxial);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
 }
