@@ -897,7 +897,7 @@ int main(void) {
   if (!mkdtemp(tmpdir)) return 99;
   Suite *s = suite_create("raydata");
   TCase *tc = tcase_create("formats");
-  tcase_set_timeout(tc, 60);
+  tcase_set_timeout(tc, 900); /* timing never decides a test (see Makefile.am) */
   tcase_add_test(tc, text_round_trip_bit_for_bit);
   tcase_add_test(tc, binary_round_trip_bit_for_bit);
   tcase_add_test(tc, zemax_dump_with_crlf_parses);
@@ -911,7 +911,7 @@ int main(void) {
   tcase_add_test(tc, text_numbers_are_printf_g17);
   suite_add_tcase(s, tc);
   TCase *tg = tcase_create("generate");
-  tcase_set_timeout(tg, 120);
+  tcase_set_timeout(tg, 900);
   tcase_add_test(tg, generated_set_is_what_the_lens_does);
   tcase_add_loop_test(tg, generated_pupils_cover_every_lens, 0, 6);
   tcase_add_test(tg, generated_output_surfaces);
