@@ -373,6 +373,10 @@ static int parse_number(const char *t, size_t n, double *v) {
 static int check_line_bytes(const text_cursor *c, const char *s, size_t n) {
   for (size_t i = 0; i < n;) {
     unsigned char ch = (unsigned char)s[i];
+    if (ch >= 0x20 && ch < 0x80) { /* printable ASCII: nearly every byte */
+      i++;
+      continue;
+    }
     if (ch == 0)
       return perr(c, "NUL byte at column %zu: binary data or UTF-16 text, not a ray data text "
                      "file", i + 1);
@@ -653,7 +657,7 @@ int rtf_raydata_parse_text(const char *text, size_t len, const char *source,
 
   /* Reserve for the number of line ends: no reallocation while parsing. */
   size_t lines = 1;
-  for (size_t i = p; i < len; i++) lines += text[i] == '\n';
+  for (const char *q = text + p; (q = memchr(q, '\n', len - (size_t)(q - text))); q++) lines++;
   rtf_raydata *rd;
   int st = rtf_raydata_new(lines, &rd, err);
   if (st != RTF_OK) return st;
@@ -706,10 +710,125 @@ fail:
   return st;
 }
 
-/* Write a double so that strtod gives it back exactly; NaN as "NaN". */
-static void put_num(FILE *fp, double v) {
-  if (isnan(v)) fputs(" NaN", fp);
-  else fprintf(fp, " %.17g", v);
+/* Longest text row: Count (20 digits) and 13 numbers of at most 24 characters
+ * ("-2.2250738585072014e-308"), blanks and the line end. */
+#define TEXT_ROW_MAX 384
+
+/* %.17g of v for 1e-6 <= |v| < 1e15, the range of nearly every number in a
+ * ray data set, without printf's multi-precision arithmetic (most of the time
+ * of writing a text set otherwise). Exact: v = m 2^e with m < 2^53 and
+ * -73 <= e < 0 there, and for the 17 significant digits v 10^k is needed with
+ * 2 <= k <= 22, so m 10^k < 2^127 fits an unsigned 128-bit integer and the
+ * rounding (to nearest, ties to even, as printf in the default mode) is done
+ * on the exact remainder. Returns the length, or 0 outside that range (the
+ * caller then uses snprintf). test_raydata compares it with snprintf. */
+static size_t fmt_g17_fast(char *o, double v) {
+#ifdef __SIZEOF_INT128__
+  typedef unsigned __int128 u128;
+  double a = fabs(v);
+  if (!(a >= 1e-6 && a < 1e15)) return 0;
+  int ex;
+  double f = frexp(a, &ex);                       /* a = f 2^ex, 0.5 <= f < 1 */
+  uint64_t m = (uint64_t)ldexp(f, 53);            /* exact: 53-bit integer */
+  int sh = 53 - ex;                               /* a = m / 2^sh, 3 <= sh <= 73 */
+  int x10 = (int)floor(log10(a));                 /* decimal exponent, maybe off by 1 */
+  static const uint64_t p10[20] = {1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL,
+      1000000ULL, 10000000ULL, 100000000ULL, 1000000000ULL, 10000000000ULL,
+      100000000000ULL, 1000000000000ULL, 10000000000000ULL, 100000000000000ULL,
+      1000000000000000ULL, 10000000000000000ULL, 100000000000000000ULL,
+      1000000000000000000ULL, 10000000000000000000ULL};
+  uint64_t q = 0;
+  for (int tries = 0; tries < 3; tries++) {
+    int k = 16 - x10;
+    if (k < 0 || k > 22) return 0;
+    u128 num = (u128)m * (k > 19 ? p10[19] : p10[k]);
+    if (k > 19) num *= p10[k - 19];
+    u128 rem = num & (((u128)1 << sh) - 1), half = (u128)1 << (sh - 1);
+    u128 qq = num >> sh;
+    /* The exponent is right when the truncated value has 17 digits. */
+    if (qq >= (u128)p10[17]) { x10++; continue; }
+    if (qq < (u128)p10[16]) { x10--; continue; }
+    if (rem > half || (rem == half && (qq & 1))) qq++;
+    if (qq == (u128)p10[17]) { /* 99...9.5 rounds up to the next power of ten */
+      qq = p10[16];
+      x10++;
+    }
+    q = (uint64_t)qq;
+    break;
+  }
+  if (q == 0) return 0;
+  char d[17];
+  for (int i = 16; i >= 0; i--, q /= 10) d[i] = (char)('0' + q % 10);
+  int nd = 17;
+  while (nd > 1 && d[nd - 1] == '0') nd--; /* %g drops trailing zeros */
+  size_t l = 0;
+  if (v < 0) o[l++] = '-';
+  if (x10 < -4) { /* %g uses the exponent form below 1e-4 (and at 1e17 and up) */
+    o[l++] = d[0];
+    if (nd > 1) {
+      o[l++] = '.';
+      memcpy(o + l, d + 1, (size_t)nd - 1);
+      l += (size_t)nd - 1;
+    }
+    int e10 = -x10;
+    o[l++] = 'e';
+    o[l++] = '-';
+    o[l++] = (char)('0' + e10 / 10);
+    o[l++] = (char)('0' + e10 % 10);
+    return l;
+  }
+  if (x10 >= 0) {
+    memcpy(o + l, d, (size_t)x10 + 1);
+    l += (size_t)x10 + 1;
+    if (nd > x10 + 1) {
+      o[l++] = '.';
+      memcpy(o + l, d + x10 + 1, (size_t)(nd - x10 - 1));
+      l += (size_t)(nd - x10 - 1);
+    }
+    return l;
+  }
+  o[l++] = '0';
+  o[l++] = '.';
+  for (int i = 0; i < -x10 - 1; i++) o[l++] = '0';
+  memcpy(o + l, d, (size_t)nd);
+  return l + (size_t)nd;
+#else
+  (void)o;
+  (void)v;
+  return 0;
+#endif
+}
+
+/* Format %.17g (NaN as "NaN") after a blank; returns the length. */
+static size_t fmt_num(char *o, double v) {
+  if (isnan(v)) {
+    memcpy(o, " NaN", 4);
+    return 4;
+  }
+  o[0] = ' ';
+  size_t l = fmt_g17_fast(o + 1, v);
+  return l ? l + 1 : (size_t)snprintf(o, 32, " %.17g", v);
+}
+
+/* Row i into o (at least TEXT_ROW_MAX bytes); `chief` is the first ray of its
+ * height, whose dz' the err column is relative to. Returns the length. */
+static size_t format_row(const rtf_raydata *rd, size_t i, size_t chief, char *o) {
+  const rtf_raybatch *a = &rd->in, *b = &rd->out;
+  size_t l = (size_t)snprintf(o, 24, "%zu", i + 1);
+  const double in[6] = {a->ox[i], a->oy[i], a->oz[i], a->dx[i], a->dy[i], a->dz[i]};
+  for (int j = 0; j < 6; j++) l += fmt_num(o + l, in[j]);
+  if (rd->pass[i]) {
+    const double out[6] = {b->ox[i], b->oy[i], b->oz[i], b->dx[i], b->dy[i], b->dz[i]};
+    for (int j = 0; j < 6; j++) l += fmt_num(o + l, out[j]);
+    double c = rd->pass[chief] && b->dz[chief] != 0 ? b->dz[chief] : NAN;
+    double e = (b->dz[i] - c) / c;
+    l += fmt_num(o + l, isfinite(e) ? e : NAN); /* NaN: chief failed, or overflow */
+  } else {
+    memcpy(o + l, " NaN NaN NaN NaN NaN NaN", 24);
+    l += 24;
+  }
+  o[l++] = '\n';
+  return l;
 }
 
 int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *err) {
@@ -749,28 +868,33 @@ int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err) {
   }
   fprintf(fp, "# failed_rays: %s\n", rd->failed_have_input ? "with_input" : "position_only");
   fputs("Count x y z dx dy dz x' y' z' dx' dy' dz' err\n", fp);
-  const rtf_raybatch *a = &rd->in, *b = &rd->out;
-  double chief_dz = NAN;
-  for (size_t i = 0; i < rd->n; i++) {
-    /* err against the chief ray: the first ray of each height. */
-    if (i == 0 || rd->height[i] != rd->height[i - 1])
-      chief_dz = rd->pass[i] && b->dz[i] != 0 ? b->dz[i] : NAN;
-    if (rd->pass[i]) {
-      double e = (b->dz[i] - chief_dz) / chief_dz;
-      if (!isfinite(e)) e = NAN; /* chief failed or dz' overflowed: no err */
-      fprintf(fp, "%zu %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g",
-              i + 1, a->ox[i], a->oy[i], a->oz[i], a->dx[i], a->dy[i], a->dz[i], b->ox[i],
-              b->oy[i], b->oz[i], b->dx[i], b->dy[i], b->dz[i]);
-      put_num(fp, e);
-      fputc('\n', fp);
-    } else {
-      fprintf(fp, "%zu %.17g %.17g %.17g", i + 1, a->ox[i], a->oy[i], a->oz[i]);
-      put_num(fp, a->dx[i]);
-      put_num(fp, a->dy[i]);
-      put_num(fp, a->dz[i]);
-      fputs(" NaN NaN NaN NaN NaN NaN\n", fp);
+  /* Rows are formatted in blocks, in parallel, into buffers allocated once,
+   * and written in order: printf of 14 doubles is most of the cost. */
+  enum { ROWS = 2048, NBLK = 16 };
+  char *buf = rtf_malloc_array((size_t)NBLK * ROWS, TEXT_ROW_MAX);
+  size_t len[NBLK];
+  if (!buf) return rtf_error_set(err, RTF_ENOMEM, "out of memory for the text writer");
+  for (size_t base = 0; base < rd->n; base += (size_t)NBLK * ROWS) {
+    size_t nblk = (rd->n - base + ROWS - 1) / ROWS;
+    if (nblk > NBLK) nblk = NBLK;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+    for (size_t k = 0; k < nblk; k++) {
+      size_t i0 = base + k * ROWS, i1 = i0 + ROWS < rd->n ? i0 + ROWS : rd->n;
+      char *o = buf + k * ROWS * TEXT_ROW_MAX;
+      size_t hb, he;
+      rtf_raydata_height_range(rd, rd->height[i0], &hb, &he, NULL);
+      size_t l = 0;
+      for (size_t i = i0; i < i1; i++) {
+        if (rd->height[i] != rd->height[hb]) hb = i; /* first ray of a new height */
+        l += format_row(rd, i, hb, o + l);
+      }
+      len[k] = l;
     }
+    for (size_t k = 0; k < nblk; k++) fwrite(buf + k * ROWS * TEXT_ROW_MAX, 1, len[k], fp);
   }
+  rtf_free(buf);
   return ferror(fp) ? rtf_error_set(err, RTF_EIO, "write failed") : RTF_OK;
 }
 
@@ -1079,7 +1203,7 @@ static int gen_scan(const gen_geom *g, double y, double cx, double cy, double hx
   uint8_t ok[GEN_GLOBAL_GRID * GEN_GLOBAL_GRID];
   double cell_x = 2 * hx / (m - 1), cell_y = 2 * hy / (m - 1);
 #ifdef _OPENMP
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (m > GEN_LOCAL_GRID)
 #endif
   for (int i = 0; i < m * m; i++)
     ok[i] = (uint8_t)gen_passes(g, y, cx - hx + cell_x * (i % m), cy - hy + cell_y * (i / m));
@@ -1144,13 +1268,13 @@ static int gen_find(const gen_geom *g, double y, const gen_hint *prev, const dou
  * last passing one; the failing end is stored, so every passing point on the
  * line lies before it. */
 static void gen_boundary(const gen_geom *g, double y, double sx0, double sy0, double ex,
-                         double ey, double *bx, double *by) {
-  double smax = fmax(ex, ey), r0 = 1e-3, rmax = GEN_MAX_T / smax;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 4)
-#endif
-  for (int j = 0; j < GEN_BOUNDARY_ANGLES; j++) {
-    double phi = 2 * M_PI * j / GEN_BOUNDARY_ANGLES;
+                         double ey, int nang, double *bx, double *by) {
+  /* Steps in units of (ex, ey), the extent expected: the boundary lies near
+   * r = 1, a first step of 0.05 reaches it in about 14 steps and a region
+   * smaller than expected is still found by the bisection from the start. */
+  double smax = fmax(ex, ey), r0 = 0.05, rmax = GEN_MAX_T / smax;
+  for (int j = 0; j < nang; j++) {
+    double phi = 2 * M_PI * j / nang;
     double ux = ex * cos(phi), uy = ey * sin(phi);
     double lo = 0, hi = r0;
     while (hi < rmax && gen_passes(g, y, sx0 + hi * ux, sy0 + hi * uy)) {
@@ -1158,7 +1282,8 @@ static void gen_boundary(const gen_geom *g, double y, double sx0, double sy0, do
       hi *= 1.25;
     }
     if (hi >= rmax) hi = lo = rmax;
-    while (hi - lo > 1e-9 * hi) {
+    /* 1e-6 relative: far below the margin, which is what covers the rest. */
+    while (hi - lo > 1e-6 * hi) {
       double mid = 0.5 * (lo + hi);
       if (gen_passes(g, y, sx0 + mid * ux, sy0 + mid * uy)) lo = mid; else hi = mid;
     }
@@ -1177,11 +1302,12 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
   double bx[GEN_BOUNDARY_ANGLES], by[GEN_BOUNDARY_ANGLES];
   double ex = fmax(fmax(h->hx, h->hy), 1e-6), ey = ex, sx0 = h->cx, sy0 = h->cy;
   double hx = 0, hy = 0, cy = sy0;
+  int nang = GEN_BOUNDARY_ANGLES / 4; /* the first pass only finds the scale */
   for (int it = 0; it < 6; it++) {
-    gen_boundary(g, y, sx0, sy0, ex, ey, bx, by);
+    gen_boundary(g, y, sx0, sy0, ex, ey, nang, bx, by);
     /* Mirror symmetry about the y-z plane: the region is symmetric in tx. */
     double nhx = 0, y0 = INFINITY, y1 = -INFINITY;
-    for (int j = 0; j < GEN_BOUNDARY_ANGLES; j++) {
+    for (int j = 0; j < nang; j++) {
       nhx = fmax(nhx, fabs(bx[j]));
       y0 = fmin(y0, by[j]);
       y1 = fmax(y1, by[j]);
@@ -1190,10 +1316,13 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
     nhx = fmax(nhx, floor_h);
     nhy = fmax(nhy, floor_h);
     cy = 0.5 * (y0 + y1);
-    int settled = it > 0 && fabs(nhx - hx) <= 1e-3 * nhx && fabs(nhy - hy) <= 1e-3 * nhy;
+    /* Settled to 1%: the directions are then as even as they will get. */
+    int settled = nang == GEN_BOUNDARY_ANGLES && fabs(nhx - hx) <= 1e-2 * nhx &&
+                  fabs(nhy - hy) <= 1e-2 * nhy;
     hx = nhx;
     hy = nhy;
     if (settled) break;
+    nang = GEN_BOUNDARY_ANGLES;
     ex = hx;
     ey = hy;
     /* Search from the middle of the region when it passes there. */
@@ -1204,7 +1333,7 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
   }
   /* Scale the box-shaped ellipse until it holds every boundary point. */
   double s = 1;
-  for (int j = 0; j < GEN_BOUNDARY_ANGLES; j++) {
+  for (int j = 0; j < nang; j++) {
     double u = bx[j] / hx, v = (by[j] - cy) / hy;
     s = fmax(s, sqrt(u * u + v * v));
   }
@@ -1212,6 +1341,14 @@ static void gen_pupil_of(const gen_geom *g, double y, const gen_hint *h, double 
   p->a = hx * s * (1 + margin);
   p->b = hy * s * (1 + margin);
   p->found = 1;
+}
+
+/* Field height k of nh evenly from 0 to ymax; the last is ymax itself, not a
+ * rounding of ymax (nh - 1) / (nh - 1), which may lie above it (where nothing
+ * passes, when ymax is the largest passing height). */
+static double field_height(size_t k, size_t nh, double ymax) {
+  if (nh < 2 || k == 0) return 0;
+  return k == nh - 1 ? ymax : ymax * (double)k / (double)(nh - 1);
 }
 
 /* Paraxial chief direction at height y: toward the centre of the exit pupil. */
@@ -1310,8 +1447,9 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
   size_t nh = plan->heights, n = nh * per, steps = 2 * nh, done = 0;
   rtf_raydata *rd = NULL;
   gen_pupil *pupil = rtf_malloc_array(nh, sizeof *pupil);
+  gen_hint *seed = rtf_malloc_array(nh, sizeof *seed);
   uint8_t *status = rtf_malloc(n);
-  if (!pupil || !status) {
+  if (!pupil || !seed || !status) {
     st = rtf_error_set(err, RTF_ENOMEM, "ray data: out of memory for %zu rays", n);
     goto done;
   }
@@ -1331,27 +1469,37 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
   if (ymax == 0 && nh > 1 && (st = gen_max_height(&g, ep_z, &h0, &ymax, &hint_max, err)))
     goto done;
 
-  /* Pupils, height by height: each search starts where the last one found
-   * rays (sequential; each step is parallel inside). */
+  /* Seeds, height by height: each search starts where the last one found
+   * rays (sequential and cheap: a small grid per height). */
   gen_hint prev = h0;
   for (size_t k = 0; k < nh; k++) {
-    double y = nh > 1 ? ymax * (double)k / (double)(nh - 1) : 0;
+    double y = field_height(k, nh, ymax);
     double seeds[4] = {hint_max.cx, hint_max.cy, 0, chief_tangent(y, g.z0, ep_z)};
-    gen_hint h;
-    /* The bisection's last passing seed belongs to y = ymax only. */
-    int found = gen_find(&g, y, &prev, k == nh - 1 && y == ymax ? seeds : seeds + 2,
-                         k == nh - 1 && y == ymax ? 2 : 1, &h);
-    if (found) {
-      gen_pupil_of(&g, y, &h, plan->margin, &pupil[k]);
-      prev = (gen_hint){1, 0, pupil[k].cy, pupil[k].a, pupil[k].b};
-    } else if (k > 0) {
-      pupil[k] = pupil[k - 1];
-      pupil[k].found = 0;
-    } else {
-      pupil[k] = (gen_pupil){0, 0.01, 0.01, 0};
+    /* The bisection's last passing seed first at the largest height. */
+    int last = k == nh - 1 && plan->max_height_mm == 0;
+    seed[k].have = gen_find(&g, y, &prev, last ? seeds : seeds + 2, last ? 2 : 1, &seed[k]);
+    if (seed[k].have) prev = seed[k];
+  }
+  /* Pupils from the seeds, heights in parallel: the costly part. */
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t k = 0; k < nh; k++) {
+    if (seed[k].have) gen_pupil_of(&g, field_height(k, nh, ymax), &seed[k], plan->margin, &pupil[k]);
+#ifdef _OPENMP
+#pragma omp critical(rtf_raydata_progress)
+#endif
+    {
+      done++;
+      if (plan->progress) plan->progress(plan->progress_user, done, steps);
     }
-    done++;
-    if (plan->progress) plan->progress(plan->progress_user, done, steps);
+  }
+  /* Where nothing passes, the neighbour's pupil: its rays are recorded as
+   * failing, which is what the data should say. */
+  for (size_t k = 0; k < nh; k++) {
+    if (seed[k].have) continue;
+    pupil[k] = k > 0 ? pupil[k - 1] : (gen_pupil){0, 0.01, 0.01, 0};
+    pupil[k].found = 0;
   }
 
   if ((st = rtf_raydata_new(n, &rd, err))) goto done;
@@ -1379,7 +1527,7 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
 #endif
   for (size_t k = 0; k < nh; k++) {
     size_t b = k * per;
-    double y = nh > 1 ? ymax * (double)k / (double)(nh - 1) : 0;
+    double y = field_height(k, nh, ymax);
     const gen_pupil *p = &pupil[k];
     size_t i = b;
     for (size_t ring = 0; ring <= plan->rings; ring++) {
@@ -1429,6 +1577,7 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
 done:
   rtf_raydata_free(rd);
   rtf_free(pupil);
+  rtf_free(seed);
   rtf_free(status);
   rtf_tracer_free(tr);
   return st;
