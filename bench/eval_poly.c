@@ -1,7 +1,9 @@
 /* eval_poly.c: benchmark of polynomial evaluation (ns per ray, single thread,
  * batched, double and float, dense full vs parity term sets for degrees
  * 4..16 and sparse sets of 10..200 terms per output, side by side in one
- * process) and, with --fit, of fit times on a
+ * process); with --model FILE.json, of that model's polynomials against a
+ * dense full degree-8 set, alternating the two and keeping each one's best;
+ * and, with --fit, of fit times on a
  * paper-sized synthetic data set (860,000 mirrored rows): dense degree 16
  * (full and parity) and greedy OLS from a degree-15 parity dictionary.
  * Not a test: it prints numbers, it decides nothing. */
@@ -125,6 +127,68 @@ static void bench_sparse(size_t kterms, size_t n, const double *y, const double 
   for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
 }
 
+/* Best ns per ray of one batched pass (double, and float into *nsf). */
+static double time_pass(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
+                        const double *dy, const float *yf, const float *dxf, const float *dyf,
+                        double **out, float **outf, double *nsf) {
+  double t0 = now();
+  rtf_polyeval_batch(ev, n, y, dx, dy, out);
+  double t1 = now();
+  rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
+  double t2 = now();
+  *nsf = 1e9 * (t2 - t1) / (double)n;
+  return 1e9 * (t1 - t0) / (double)n;
+}
+
+/* A fitted model's x, y, dx, dy polynomials (first wavelength) against a
+ * dense full degree-8 set with random coefficients, timed alternately 40
+ * times each so that the machine's load hits both alike. */
+static void bench_model(const char *path, size_t n, const double *y, const double *dx,
+                        const double *dy, const float *yf, const float *dxf, const float *dyf,
+                        double **out, float **outf, rtf_rng *g) {
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  rtf_model *m;
+  rtf_error e;
+  if (rtf_model_load(path, &m, &e)) die(&e);
+  rtf_poly D[4];
+  const rtf_poly *pd[4], *pm[4];
+  size_t nm = 0;
+  for (int k = 0; k < 4; k++) {
+    rtf_terms t;
+    if (rtf_terms_full(8, &t, &e)) die(&e);
+    random_poly(&t, g, &D[k]);
+    pd[k] = &D[k];
+    rtf_terms_free(&t);
+    if (m->wl[0].present[outs[k]]) pm[nm++] = &m->wl[0].poly[outs[k]];
+  }
+  if (nm != 4) fprintf(stderr, "eval_poly: %s holds %zu of x, y, dx, dy\n", path, nm);
+  rtf_polyeval *evd, *evm;
+  if (rtf_polyeval_new(pd, 4, &evd, &e) || rtf_polyeval_new(pm, nm, &evm, &e)) die(&e);
+  double bd = INFINITY, bdf = INFINITY, bm = INFINITY, bmf = INFINITY, f;
+  for (int r = 0; r < 40; r++) {
+    bd = fmin(bd, time_pass(evd, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bdf = fmin(bdf, f);
+    bm = fmin(bm, time_pass(evm, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bmf = fmin(bmf, f);
+  }
+  printf("%s against dense full degree 8, %zu rays, best of 40 alternating passes\n", path, n);
+  printf("%-22s %10s %12s %10s %10s\n", "set", "monomials", "ops/ray", "ns/ray", "ns/ray f32");
+  printf("%-22s %10zu %12zu %10.1f %10.1f\n", "dense full degree 8", rtf_polyeval_nmonomials(evd),
+         rtf_polyeval_ops(evd), bd, bdf);
+  char label[64];
+  snprintf(label, sizeof label, "model %zu+%zu+%zu+%zu", m->wl[0].poly[RTF_OUT_X].terms.n,
+           m->wl[0].poly[RTF_OUT_Y].terms.n, m->wl[0].poly[RTF_OUT_DX].terms.n,
+           m->wl[0].poly[RTF_OUT_DY].terms.n);
+  printf("%-22s %10zu %12zu %10.1f %10.1f\n", label, rtf_polyeval_nmonomials(evm),
+         rtf_polyeval_ops(evm), bm, bmf);
+  printf("dense / model: ops %.2f, time %.2f (double), %.2f (float)\n",
+         (double)rtf_polyeval_ops(evd) / (double)rtf_polyeval_ops(evm), bd / bm, bdf / bmf);
+  rtf_polyeval_free(evd);
+  rtf_polyeval_free(evm);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&D[k]);
+  rtf_model_free(m);
+}
+
 static double peak_rss_mb(void) {
   struct rusage u;
   getrusage(RUSAGE_SELF, &u);
@@ -201,14 +265,15 @@ static void bench_fit(rtf_rng *g) {
 }
 
 int main(int argc, char **argv) {
-  int fit = argc > 1 && strcmp(argv[1], "--fit") == 0;
-  if (argc > 1 && !fit) {
-    fprintf(stderr, "usage: eval_poly [--fit]\n");
+  int fit = argc == 2 && strcmp(argv[1], "--fit") == 0;
+  const char *model = argc == 3 && strcmp(argv[1], "--model") == 0 ? argv[2] : NULL;
+  if (argc > 1 && !fit && !model) {
+    fprintf(stderr, "usage: eval_poly [--fit | --model FILE.json]\n");
     return 2;
   }
   rtf_rng g;
   rtf_rng_seed(&g, 1, 0);
-  const size_t n = 20000;
+  size_t n = 20000;
   double *y = malloc(n * sizeof *y), *dx = malloc(n * sizeof *dx), *dy = malloc(n * sizeof *dy);
   float *yf = malloc(n * sizeof *yf), *dxf = malloc(n * sizeof *dxf),
         *dyf = malloc(n * sizeof *dyf);
@@ -222,15 +287,21 @@ int main(int argc, char **argv) {
     dy[i] = S[2] * (2 * rtf_rng_uniform(&g) - 1);
     yf[i] = (float)y[i], dxf[i] = (float)dx[i], dyf[i] = (float)dy[i];
   }
-  printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n", n);
-  printf("%-6s %-6s %8s %10s %12s %10s %10s %12s\n", "degree", "set", "terms", "monomials",
-         "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm");
-  for (int d = 4; d <= 16; d++)
-    for (int parity = 0; parity < 2; parity++)
-      bench_eval(d, parity, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
-  static const size_t ks[] = {10, 20, 30, 60, 100, 200};
-  for (size_t i = 0; i < sizeof ks / sizeof ks[0]; i++)
-    bench_sparse(ks[i], n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+  if (model) {
+    bench_model(model, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+    n = 0; /* skip the table */
+  }
+  if (n) printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n", n);
+  if (n) {
+    printf("%-6s %-6s %8s %10s %12s %10s %10s %12s\n", "degree", "set", "terms", "monomials",
+           "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm");
+    for (int d = 4; d <= 16; d++)
+      for (int parity = 0; parity < 2; parity++)
+        bench_eval(d, parity, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+    static const size_t ks[] = {10, 20, 30, 60, 100, 200};
+    for (size_t i = 0; i < sizeof ks / sizeof ks[0]; i++)
+      bench_sparse(ks[i], n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+  }
   if (fit) bench_fit(&g);
   for (int k = 0; k < 4; k++) free(out[k]), free(outf[k]);
   free(y), free(dx), free(dy), free(yf), free(dxf), free(dyf);

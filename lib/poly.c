@@ -295,53 +295,140 @@ out:
 
 /* ---------------------------------------------------------------- evaluator */
 
-/* Batched evaluation works on blocks of rays and chunks of MCHUNK monomials:
- * first the chunk's monomial values for the block (from power tables), then
- * each output adds its terms of that chunk with its accumulators held in
- * registers. The scratch (power tables 6 KB, monomials 16 KB) lives on the
- * stack, so the evaluator stays immutable and shareable. */
-#define MCHUNK 128
+/* Each output is a nested Horner scheme in an order (v0, v1, v2) of the
+ * inputs chosen for it at build time:
+ *   p = sum_i v0^i sum_j v1^j sum_k c_ijk v2^k,
+ * each sum in Horner form over the exponents present, from the highest down;
+ * a gap of g between consecutive exponents is one multiply by the power-table
+ * row x^g, and a lowest exponent e > 0 one final multiply by x^e. An inner
+ * chain is the run of terms sharing (i, j): it starts from its highest
+ * coefficient and takes one multiply-add per further term. Its value is folded
+ * into the middle accumulator with one multiply-add, and a finished middle
+ * sum into the outer one likewise. An output of N terms thus costs 2 (N - 1)
+ * operations plus one multiply per chain (inner, middle or outer) whose lowest
+ * exponent is not 0; no monomial is ever formed or stored, so a sparse set
+ * costs what its terms cost, the accumulators stay in registers and nothing
+ * is gathered. Plain sums of coefficient times monomial (shared between
+ * outputs) cost more: every monomial needs its own multiplies on top of the
+ * 2 N, and storing and reloading them made sparse sets run at half the
+ * operations per second of dense ones. */
+#define NOROW 0xffffu
+#define ROWS (3 * (RTF_POLY_MAX_DEGREE + 1))
+
+/* Flags of a chain: it starts / ends its middle sum, and (when it ends the
+ * middle sum) that middle sum starts / ends the outer one. */
+enum { BEGIN1 = 1, END1 = 2, BEGIN0 = 4, END0 = 8 };
+
+typedef struct hchain {
+  unsigned s0, s1; /* its terms: steps s0 .. s1 - 1, the first only a coefficient */
+  /* Power-table rows (v * (RTF_POLY_MAX_DEGREE + 1) + e; NOROW for none):
+   * fin ends the chain, g1 / g0 are the gaps of the middle / outer multiply-
+   * add, f1 / f0 end the middle / outer sum. */
+  unsigned short fin, g1, f1, g0, f0;
+  unsigned char flags;
+} hchain;
 
 struct rtf_polyeval {
-  size_t nout, nmono, nentry, nchunk;
-  int emax[3];                 /* largest exponent of y, dx, dy */
-  unsigned char *ma, *mb, *mc; /* monomials in graded order (never the constant) */
-  unsigned char *nfac;         /* number of non-zero exponents of a monomial */
-  unsigned short (*fac)[3];    /* their power-table rows (v * 31 + e); unused = row 1 of y */
-  /* Entries (one per non-zero, non-constant term), ordered by chunk, then
-   * output, then monomial: those of output k in chunk c are
-   * range[c * nout + k] .. range[c * nout + k + 1] - 1. */
-  size_t *range;
-  unsigned short *em;        /* monomial of an entry, relative to its chunk */
-  unsigned *eg;              /* the same, global (for the scalar path) */
-  double *ec;                /* coefficient of an entry */
-  float *ecf;                /* the same rounded to float */
-  double cst[RTF_OUT_COUNT]; /* constant term per output */
-  float cstf[RTF_OUT_COUNT];
+  size_t nout, nmono, nchain, nstep;
+  int emax[3];      /* highest power-table row of y, dx, dy in use */
+  size_t *cr;       /* chains of output k: cr[k] .. cr[k + 1] - 1 */
+  hchain *ch;       /* chains of all outputs, in evaluation order */
+  unsigned short *srow; /* power-table row of a step (unused for a chain's first) */
+  double *sc;       /* coefficient of a step */
+  float *scf;       /* the same rounded to float */
   size_t ops;
 };
 
 void rtf_polyeval_free(rtf_polyeval *ev) {
   if (!ev) return;
-  rtf_free(ev->ma);
-  rtf_free(ev->nfac);
-  rtf_free(ev->fac);
-  rtf_free(ev->range);
-  rtf_free(ev->em);
-  rtf_free(ev->eg);
-  rtf_free(ev->ec);
-  rtf_free(ev->ecf);
+  rtf_free(ev->cr);
+  rtf_free(ev->ch);
+  rtf_free(ev->srow);
+  rtf_free(ev->sc);
+  rtf_free(ev->scf);
   rtf_free(ev);
+}
+
+/* Power-table row of x_v^e, raising rowmax[v] to e. */
+static unsigned short use_row(int v, int e, int rowmax[3]) {
+  if (e > rowmax[v]) rowmax[v] = e;
+  return (unsigned short)(v * (RTF_POLY_MAX_DEGREE + 1) + e);
+}
+
+/* Chains of one output from its n terms in nested order (exponents ex[j] of
+ * v0, v1, v2 = perm[0..2], descending lexicographically; coefficients cf[j]).
+ * Writes chains and steps from ch / srow / sc unless ch is NULL (a dry run to
+ * cost an order). Returns the operations, power tables aside; raises
+ * rowmax[v] to the highest power of input v used, adds the chains to *nch. */
+static size_t plan_chains(size_t n, const unsigned char (*ex)[3], const double *cf,
+                          const int perm[3], hchain *ch, unsigned short *srow, double *sc,
+                          size_t step0, size_t *nch, int rowmax[3]) {
+  size_t ops = 0, c = 0;
+  int prev0 = -1; /* v0 exponent of the previous middle sum */
+  for (size_t j0 = 0; j0 < n;) {
+    size_t j1 = j0 + 1;
+    while (j1 < n && ex[j1][0] == ex[j0][0] && ex[j1][1] == ex[j0][1]) j1++;
+    hchain h = {(unsigned)(step0 + j0), (unsigned)(step0 + j1), NOROW, NOROW, NOROW, NOROW,
+                NOROW, 0};
+    for (size_t j = j0; j < j1; j++) {
+      unsigned short r = NOROW;
+      if (j > j0) r = use_row(perm[2], ex[j - 1][2] - ex[j][2], rowmax), ops += 2;
+      if (ch) srow[step0 + j] = r, sc[step0 + j] = cf[j];
+    }
+    if (ex[j1 - 1][2] > 0) h.fin = use_row(perm[2], ex[j1 - 1][2], rowmax), ops++;
+    if (j0 == 0 || ex[j0 - 1][0] != ex[j0][0])
+      h.flags |= BEGIN1;
+    else
+      h.g1 = use_row(perm[1], ex[j0 - 1][1] - ex[j0][1], rowmax), ops += 2;
+    if (j1 == n || ex[j1][0] != ex[j0][0]) {
+      h.flags |= END1;
+      if (ex[j0][1] > 0) h.f1 = use_row(perm[1], ex[j0][1], rowmax), ops++;
+      if (prev0 < 0)
+        h.flags |= BEGIN0;
+      else
+        h.g0 = use_row(perm[0], prev0 - ex[j0][0], rowmax), ops += 2;
+      prev0 = ex[j0][0];
+      if (j1 == n) {
+        h.flags |= END0;
+        if (ex[j0][0] > 0) h.f0 = use_row(perm[0], ex[j0][0], rowmax), ops++;
+      }
+    }
+    if (ch) ch[c] = h;
+    c++;
+    j0 = j1;
+  }
+  *nch += c;
+  return ops;
+}
+
+/* The non-zero coefficients of cube (index (a * D + b) * D + c) in nested
+ * order for perm, into ex / cf; returns their number. */
+static size_t nested_terms(const double *cube, int dmax, const int perm[3], unsigned char (*ex)[3],
+                           double *cf) {
+  const int D = dmax + 1;
+  size_t n = 0;
+  for (int i0 = dmax; i0 >= 0; i0--)
+    for (int i1 = dmax - i0; i1 >= 0; i1--)
+      for (int i2 = dmax - i0 - i1; i2 >= 0; i2--) {
+        int e[3];
+        e[perm[0]] = i0, e[perm[1]] = i1, e[perm[2]] = i2;
+        double c = cube[((long)e[0] * D + e[1]) * D + e[2]];
+        if (c == 0) continue;
+        ex[n][0] = (unsigned char)i0, ex[n][1] = (unsigned char)i1, ex[n][2] = (unsigned char)i2;
+        cf[n++] = c;
+      }
+  return n;
 }
 
 int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **out,
                      rtf_error *err) {
+  static const int perms[6][3] = {{0, 1, 2}, {1, 0, 2}, {0, 2, 1}, {2, 0, 1}, {1, 2, 0}, {2, 1, 0}};
   *out = NULL;
   if (npoly < 1 || npoly > RTF_OUT_COUNT)
     return rtf_error_set(err, RTF_EINVAL, "evaluator of %zu polynomials: need 1..%d", npoly,
                          RTF_OUT_COUNT);
   int dmax = 0;
-  size_t total = 0;
+  size_t total = 0, most = 0;
   for (size_t k = 0; k < npoly; k++) {
     if (!polys[k]) return rtf_error_set(err, RTF_EINVAL, "evaluator: polynomial %zu is NULL", k);
     int d = rtf_terms_degree(&polys[k]->terms);
@@ -350,110 +437,73 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
                            d, RTF_POLY_MAX_DEGREE);
     if (d > dmax) dmax = d;
     total += polys[k]->terms.n;
+    if (polys[k]->terms.n > most) most = polys[k]->terms.n;
   }
-  rtf_polyeval *ev = rtf_calloc(1, sizeof *ev);
   const int D = dmax + 1;
-  long *index = rtf_malloc_array((size_t)D * D * D, sizeof(long));
-  double *dense = NULL;
-  if (!ev || !index) goto nomem;
+  const size_t cells = (size_t)D * D * D;
+  rtf_polyeval *ev = rtf_calloc(1, sizeof *ev);
+  /* Scratch: one output's coefficients on the exponent cube (repeated terms,
+   * which a hand-made rtf_terms could hold, add up there), the union of
+   * monomials, and one output's terms in nested order. */
+  double *cube = rtf_malloc_array(cells, sizeof(double));
+  unsigned char *seen = rtf_calloc(cells, 1);
+  unsigned char(*ex)[3] = rtf_malloc_array(most + 1, sizeof *ex);
+  double *cf = rtf_malloc_array(most + 1, sizeof(double));
+  if (!ev || !cube || !seen || !ex || !cf) goto nomem;
   ev->nout = npoly;
-  /* Distinct non-constant monomials in graded order (the graded walk makes the
-   * order independent of how the polynomials list their terms). */
-  for (long i = 0; i < (long)D * D * D; i++) index[i] = -1;
+  ev->cr = rtf_calloc(npoly + 1, sizeof(size_t));
+  ev->ch = rtf_malloc_array(total + 1, sizeof(hchain));
+  ev->srow = rtf_malloc_array(total + 1, sizeof(unsigned short));
+  ev->sc = rtf_malloc_array(total + 1, sizeof(double));
+  ev->scf = rtf_malloc_array(total + 1, sizeof(float));
+  if (!ev->cr || !ev->ch || !ev->srow || !ev->sc || !ev->scf) goto nomem;
+  int rowmax[3] = {0, 0, 0};
   for (size_t k = 0; k < npoly; k++) {
     const rtf_terms *t = &polys[k]->terms;
-    for (size_t i = 0; i < t->n; i++)
-      if (polys[k]->coeff[i] != 0 && t->a[i] + t->b[i] + t->c[i] > 0)
-        index[((long)t->a[i] * D + t->b[i]) * D + t->c[i]] = 0;
-  }
-  size_t nm = 0;
-  for (int d = 1; d <= dmax; d++)
-    for (int a = d; a >= 0; a--)
-      for (int b = d - a; b >= 0; b--)
-        if (index[((long)a * D + b) * D + (d - a - b)] == 0) nm++;
-  ev->nmono = nm;
-  ev->nchunk = (nm + MCHUNK - 1) / MCHUNK;
-  ev->ma = rtf_malloc(3 * nm + 1);
-  ev->nfac = rtf_malloc(nm + 1);
-  ev->fac = rtf_malloc_array(nm + 1, sizeof *ev->fac);
-  ev->range = rtf_calloc(ev->nchunk * npoly + 1, sizeof(size_t));
-  ev->em = rtf_malloc_array(total + 1, sizeof(unsigned short));
-  ev->eg = rtf_malloc_array(total + 1, sizeof(unsigned));
-  ev->ec = rtf_malloc_array(total + 1, sizeof(double));
-  ev->ecf = rtf_malloc_array(total + 1, sizeof(float));
-  if (!ev->ma || !ev->nfac || !ev->fac || !ev->range || !ev->em || !ev->eg || !ev->ec || !ev->ecf)
-    goto nomem;
-  ev->mb = ev->ma + nm;
-  ev->mc = ev->ma + 2 * nm;
-  size_t j = 0;
-  for (int d = 1; d <= dmax; d++)
-    for (int a = d; a >= 0; a--)
-      for (int b = d - a; b >= 0; b--) {
-        long *slot = &index[((long)a * D + b) * D + (d - a - b)];
-        if (*slot != 0) continue;
-        *slot = (long)j;
-        ev->ma[j] = (unsigned char)a;
-        ev->mb[j] = (unsigned char)b;
-        ev->mc[j] = (unsigned char)(d - a - b);
-        j++;
-      }
-  /* Each output's coefficients spread over the monomial list (repeated terms,
-   * which a hand-made rtf_terms could hold, add up), then the entries chunk
-   * by chunk and output by output, in monomial order. */
-  dense = rtf_calloc(npoly * nm + 1, sizeof(double));
-  if (!dense) goto nomem;
-  for (size_t k = 0; k < npoly; k++) {
-    const rtf_terms *t = &polys[k]->terms;
+    memset(cube, 0, cells * sizeof(double));
     for (size_t i = 0; i < t->n; i++) {
-      if (t->a[i] + t->b[i] + t->c[i] == 0)
-        ev->cst[k] += polys[k]->coeff[i];
-      else if (polys[k]->coeff[i] != 0)
-        dense[k * nm + (size_t)index[((long)t->a[i] * D + t->b[i]) * D + t->c[i]]] +=
-            polys[k]->coeff[i];
+      long id = ((long)t->a[i] * D + t->b[i]) * D + t->c[i];
+      cube[id] += polys[k]->coeff[i];
+      if (polys[k]->coeff[i] != 0 && id > 0) seen[id] = 1;
     }
-    ev->cstf[k] = (float)ev->cst[k];
-  }
-  size_t e = 0;
-  for (size_t c = 0; c < ev->nchunk; c++) {
-    size_t m0 = c * MCHUNK, m1 = m0 + MCHUNK < nm ? m0 + MCHUNK : nm;
-    for (size_t k = 0; k < npoly; k++) {
-      ev->range[c * npoly + k] = e;
-      for (size_t m = m0; m < m1; m++) {
-        double cf = dense[k * nm + m];
-        if (cf == 0) continue;
-        ev->em[e] = (unsigned short)(m - m0);
-        ev->eg[e] = (unsigned)m;
-        ev->ec[e] = cf;
-        ev->ecf[e] = (float)cf;
-        e++;
-      }
+    /* The order of least cost, counting this output's power-table rows; the
+     * first in perms[] among equals, then the one with fewer chains (each has
+     * a fixed overhead beyond its operations). */
+    int best = 0;
+    size_t best_cost = (size_t)-1, best_nch = 0;
+    for (int q = 0; q < 6; q++) {
+      int rm[3] = {0, 0, 0};
+      size_t nch = 0;
+      size_t n = nested_terms(cube, dmax, perms[q], ex, cf);
+      size_t cost = plan_chains(n, (const unsigned char(*)[3])ex, cf, perms[q], NULL, NULL, NULL,
+                                0, &nch, rm);
+      for (int v = 0; v < 3; v++) cost += rm[v] > 1 ? (size_t)(rm[v] - 1) : 0;
+      if (cost < best_cost || (cost == best_cost && nch < best_nch))
+        best = q, best_cost = cost, best_nch = nch;
     }
+    size_t n = nested_terms(cube, dmax, perms[best], ex, cf);
+    ev->ops += plan_chains(n, (const unsigned char(*)[3])ex, cf, perms[best], ev->ch + ev->nchain,
+                           ev->srow, ev->sc, ev->nstep, &ev->nchain, rowmax);
+    ev->nstep += n;
+    ev->cr[k + 1] = ev->nchain;
   }
-  ev->range[ev->nchunk * npoly] = e;
-  ev->nentry = e;
-  /* Factors of each monomial, and the operation count, mirroring what the
-   * batched loops do. */
-  for (size_t m = 0; m < nm; m++) {
-    int ex[3] = {ev->ma[m], ev->mb[m], ev->mc[m]};
-    int f = 0;
-    ev->fac[m][0] = ev->fac[m][1] = ev->fac[m][2] = 1;
-    for (int v = 0; v < 3; v++) {
-      if (ex[v] > ev->emax[v]) ev->emax[v] = ex[v];
-      if (ex[v] > 0) ev->fac[m][f++] = (unsigned short)(v * (RTF_POLY_MAX_DEGREE + 1) + ex[v]);
-    }
-    ev->nfac[m] = (unsigned char)f;
-    ev->ops += (size_t)(f - 1);
+  for (size_t s = 0; s < ev->nstep; s++) ev->scf[s] = (float)ev->sc[s];
+  for (size_t i = 0; i < cells; i++) ev->nmono += seen[i];
+  for (int v = 0; v < 3; v++) {
+    ev->emax[v] = rowmax[v];
+    if (rowmax[v] > 1) ev->ops += (size_t)(rowmax[v] - 1);
   }
-  for (int v = 0; v < 3; v++)
-    if (ev->emax[v] > 1) ev->ops += (size_t)(ev->emax[v] - 1);
-  ev->ops += 2 * ev->nentry;
-  rtf_free(index);
-  rtf_free(dense);
+  rtf_free(cube);
+  rtf_free(seen);
+  rtf_free(ex);
+  rtf_free(cf);
   *out = ev;
   return RTF_OK;
 nomem:
-  rtf_free(index);
-  rtf_free(dense);
+  rtf_free(cube);
+  rtf_free(seen);
+  rtf_free(ex);
+  rtf_free(cf);
   rtf_polyeval_free(ev);
   return rtf_error_set(err, RTF_ENOMEM, "evaluator of %zu terms: out of memory", total);
 }
@@ -463,98 +513,108 @@ size_t rtf_polyeval_nmonomials(const rtf_polyeval *ev) { return ev->nmono; }
 size_t rtf_polyeval_ops(const rtf_polyeval *ev) { return ev->ops; }
 
 void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, double *out) {
-  double p[3][RTF_POLY_MAX_DEGREE + 1];
-  power_table(y, ev->emax[0], p[0]);
-  power_table(dx, ev->emax[1], p[1]);
-  power_table(dy, ev->emax[2], p[2]);
+  double p[ROWS];
+  const double in[3] = {y, dx, dy};
+  for (int v = 0; v < 3; v++) {
+    double *row = p + v * (RTF_POLY_MAX_DEGREE + 1);
+    row[1] = in[v];
+    for (int e = 2; e <= ev->emax[v]; e++) row[e] = row[e - 1] * in[v];
+  }
   for (size_t k = 0; k < ev->nout; k++) {
-    double acc = ev->cst[k];
-    for (size_t c = 0; c < ev->nchunk; c++)
-      for (size_t e = ev->range[c * ev->nout + k]; e < ev->range[c * ev->nout + k + 1]; e++) {
-        unsigned m = ev->eg[e];
-        acc += ev->ec[e] * (p[0][ev->ma[m]] * p[1][ev->mb[m]] * p[2][ev->mc[m]]);
-      }
-    out[k] = acc;
+    double a0 = 0, a1 = 0;
+    for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {
+      const hchain *h = &ev->ch[c];
+      double s = ev->sc[h->s0];
+      for (size_t j = h->s0 + 1; j < h->s1; j++) s = s * p[ev->srow[j]] + ev->sc[j];
+      if (h->fin != NOROW) s *= p[h->fin];
+      a1 = (h->flags & BEGIN1) ? s : a1 * p[h->g1] + s;
+      if (!(h->flags & END1)) continue;
+      if (h->f1 != NOROW) a1 *= p[h->f1];
+      a0 = (h->flags & BEGIN0) ? a1 : a0 * p[h->g0] + a1;
+      if ((h->flags & END0) && h->f0 != NOROW) a0 *= p[h->f0];
+    }
+    out[k] = a0;
   }
 }
 
 /* The batched loop, written once for double and float, on GCC/Clang vector
  * types of 16 bytes (the SIMD width every x86-64 and AArch64 has): a block
- * is 8 such vectors of rays, held in 8 named accumulators so that they stay
- * in registers across an output's terms. A monomial with one factor is that
- * power-table row; with two or three, one or two multiplies per ray.
- * Power-table rows are filled only up to the largest exponent in use.
- * Summation order per output is monomial order, as in rtf_polyeval_one, so
- * both give the same bits (unless the compiler contracts multiply-adds). */
+ * is NV such vectors of rays. An inner chain runs in NV named accumulators so
+ * that they stay in registers; the middle and outer sums, touched once per
+ * chain, live in small arrays. The operations and their order are those of
+ * rtf_polyeval_one, so both give the same bits (unless the compiler contracts
+ * multiply-adds). Power-table rows are filled only up to the largest
+ * exponent in use. */
 typedef double vdouble __attribute__((vector_size(16)));
 typedef float vfloat __attribute__((vector_size(16)));
 #define NV 8 /* vectors per block */
 
-#define DEFINE_BATCH(NAME, T, V, COEF, CST)                                         \
-  void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy, \
-            T *const *out) {                                                        \
-    enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */           \
-    V p[3 * (RTF_POLY_MAX_DEGREE + 1)][NV];                                         \
-    V mono[MCHUNK][NV];                                                             \
-    V acc[RTF_OUT_COUNT][NV];                                                       \
-    const T *in[3] = {y, dx, dy};                                                   \
-    const size_t nout = ev->nout;                                                   \
-    for (size_t i0 = 0; i0 < n; i0 += RB) {                                         \
-      const size_t nb = n - i0 < RB ? n - i0 : RB;                                  \
-      for (int v = 0; v < 3; v++) {                                                 \
-        V(*row)[NV] = &p[v * (RTF_POLY_MAX_DEGREE + 1) + 1];                        \
-        if (nb == RB) {                                                             \
-          memcpy(row, in[v] + i0, sizeof(V) * NV);                                  \
-        } else {                                                                    \
-          T lane[RB] = {0};                                                         \
-          memcpy(lane, in[v] + i0, nb * sizeof(T));                                 \
-          memcpy(row, lane, sizeof lane);                                           \
-        }                                                                           \
-        for (int e = 2; e <= ev->emax[v]; e++)                                      \
-          for (int q = 0; q < NV; q++) row[e - 1][q] = row[e - 2][q] * row[0][q];   \
-      }                                                                             \
-      for (size_t k = 0; k < nout; k++)                                             \
-        for (int q = 0; q < NV; q++) acc[k][q] = (V){0} + ev->CST[k];               \
-      for (size_t c = 0; c < ev->nchunk; c++) {                                     \
-        const size_t m0 = c * MCHUNK;                                               \
-        const size_t m1 = m0 + MCHUNK < ev->nmono ? m0 + MCHUNK : ev->nmono;        \
-        for (size_t m = m0; m < m1; m++) {                                          \
-          const unsigned short *f = ev->fac[m];                                     \
-          V *mv = mono[m - m0];                                                     \
-          const V *f0 = p[f[0]], *f1 = p[f[1]], *f2 = p[f[2]];                      \
-          switch (ev->nfac[m]) {                                                    \
-            case 3:                                                                 \
-              for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q] * f2[q];           \
-              break;                                                                \
-            case 2:                                                                 \
-              for (int q = 0; q < NV; q++) mv[q] = f0[q] * f1[q];                   \
-              break;                                                                \
-            default:                                                                \
-              for (int q = 0; q < NV; q++) mv[q] = f0[q];                           \
-          }                                                                         \
-        }                                                                           \
-        for (size_t k = 0; k < nout; k++) {                                         \
-          V s0 = acc[k][0], s1 = acc[k][1], s2 = acc[k][2], s3 = acc[k][3];         \
-          V s4 = acc[k][4], s5 = acc[k][5], s6 = acc[k][6], s7 = acc[k][7];         \
-          const size_t e1 = ev->range[c * nout + k + 1];                            \
-          for (size_t e = ev->range[c * nout + k]; e < e1; e++) {                   \
-            const T cf = ev->COEF[e];                                               \
-            const V *mv = mono[ev->em[e]];                                          \
-            s0 += cf * mv[0], s1 += cf * mv[1], s2 += cf * mv[2], s3 += cf * mv[3]; \
-            s4 += cf * mv[4], s5 += cf * mv[5], s6 += cf * mv[6], s7 += cf * mv[7]; \
-          }                                                                         \
-          acc[k][0] = s0, acc[k][1] = s1, acc[k][2] = s2, acc[k][3] = s3;           \
-          acc[k][4] = s4, acc[k][5] = s5, acc[k][6] = s6, acc[k][7] = s7;           \
-        }                                                                           \
-      }                                                                             \
-      for (size_t k = 0; k < nout; k++) {                                           \
-        if (nb == RB)                                                               \
-          memcpy(out[k] + i0, acc[k], sizeof(V) * NV);                              \
-        else                                                                        \
-          memcpy(out[k] + i0, acc[k], nb * sizeof(T));                              \
-      }                                                                             \
-    }                                                                               \
+#define DEFINE_BATCH(NAME, T, V, COEF)                                                 \
+  void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy,    \
+            T *const *out) {                                                           \
+    enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */              \
+    V p[ROWS][NV];                                                                     \
+    const T *in[3] = {y, dx, dy};                                                      \
+    const T *cf = ev->COEF;                                                            \
+    for (size_t i0 = 0; i0 < n; i0 += RB) {                                            \
+      const size_t nb = n - i0 < RB ? n - i0 : RB;                                     \
+      for (int v = 0; v < 3; v++) {                                                    \
+        V(*row)[NV] = &p[v * (RTF_POLY_MAX_DEGREE + 1)];                               \
+        if (nb == RB) {                                                                \
+          memcpy(row[1], in[v] + i0, sizeof(V) * NV);                                  \
+        } else {                                                                       \
+          T lane[RB] = {0};                                                            \
+          memcpy(lane, in[v] + i0, nb * sizeof(T));                                    \
+          memcpy(row[1], lane, sizeof lane);                                           \
+        }                                                                              \
+        for (int e = 2; e <= ev->emax[v]; e++)                                         \
+          for (int q = 0; q < NV; q++) row[e][q] = row[e - 1][q] * row[1][q];          \
+      }                                                                                \
+      for (size_t k = 0; k < ev->nout; k++) {                                          \
+        V a0[NV] = {0}, a1[NV] = {0};                                                  \
+        for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {                           \
+          const hchain *h = &ev->ch[c];                                                \
+          const T c0 = cf[h->s0];                                                      \
+          V s0 = (V){0} + c0, s1 = s0, s2 = s0, s3 = s0, s4 = s0, s5 = s0, s6 = s0;    \
+          V s7 = s0;                                                                   \
+          for (size_t j = h->s0 + 1; j < h->s1; j++) {                                 \
+            const V *r = p[ev->srow[j]];                                               \
+            const T c1 = cf[j];                                                        \
+            s0 = s0 * r[0] + c1, s1 = s1 * r[1] + c1, s2 = s2 * r[2] + c1;             \
+            s3 = s3 * r[3] + c1, s4 = s4 * r[4] + c1, s5 = s5 * r[5] + c1;             \
+            s6 = s6 * r[6] + c1, s7 = s7 * r[7] + c1;                                  \
+          }                                                                            \
+          if (h->fin != NOROW) {                                                       \
+            const V *r = p[h->fin];                                                    \
+            s0 *= r[0], s1 *= r[1], s2 *= r[2], s3 *= r[3];                            \
+            s4 *= r[4], s5 *= r[5], s6 *= r[6], s7 *= r[7];                            \
+          }                                                                            \
+          const V s[NV] = {s0, s1, s2, s3, s4, s5, s6, s7};                            \
+          if (h->flags & BEGIN1) {                                                     \
+            for (int q = 0; q < NV; q++) a1[q] = s[q];                                 \
+          } else {                                                                     \
+            const V *r = p[h->g1];                                                     \
+            for (int q = 0; q < NV; q++) a1[q] = a1[q] * r[q] + s[q];                  \
+          }                                                                            \
+          if (!(h->flags & END1)) continue;                                            \
+          if (h->f1 != NOROW)                                                          \
+            for (int q = 0; q < NV; q++) a1[q] *= p[h->f1][q];                         \
+          if (h->flags & BEGIN0) {                                                     \
+            for (int q = 0; q < NV; q++) a0[q] = a1[q];                                \
+          } else {                                                                     \
+            const V *r = p[h->g0];                                                     \
+            for (int q = 0; q < NV; q++) a0[q] = a0[q] * r[q] + a1[q];                 \
+          }                                                                            \
+          if ((h->flags & END0) && h->f0 != NOROW)                                     \
+            for (int q = 0; q < NV; q++) a0[q] *= p[h->f0][q];                         \
+        }                                                                              \
+        if (nb == RB)                                                                  \
+          memcpy(out[k] + i0, a0, sizeof(V) * NV);                                     \
+        else                                                                           \
+          memcpy(out[k] + i0, a0, nb * sizeof(T));                                     \
+      }                                                                                \
+    }                                                                                  \
   }
 
-DEFINE_BATCH(rtf_polyeval_batch, double, vdouble, ec, cst)
-DEFINE_BATCH(rtf_polyeval_batch_f, float, vfloat, ecf, cstf)
+DEFINE_BATCH(rtf_polyeval_batch, double, vdouble, sc)
+DEFINE_BATCH(rtf_polyeval_batch_f, float, vfloat, scf)
