@@ -549,71 +549,88 @@ typedef double vdouble __attribute__((vector_size(16)));
 typedef float vfloat __attribute__((vector_size(16)));
 #define NV 8 /* vectors per block */
 
-#define DEFINE_BATCH(NAME, T, V, COEF)                                                 \
-  void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy,    \
-            T *const *out) {                                                           \
-    enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */              \
-    V p[ROWS][NV];                                                                     \
-    const T *in[3] = {y, dx, dy};                                                      \
-    const T *cf = ev->COEF;                                                            \
-    for (size_t i0 = 0; i0 < n; i0 += RB) {                                            \
-      const size_t nb = n - i0 < RB ? n - i0 : RB;                                     \
-      for (int v = 0; v < 3; v++) {                                                    \
-        V(*row)[NV] = &p[v * (RTF_POLY_MAX_DEGREE + 1)];                               \
-        if (nb == RB) {                                                                \
-          memcpy(row[1], in[v] + i0, sizeof(V) * NV);                                  \
-        } else {                                                                       \
-          T lane[RB] = {0};                                                            \
-          memcpy(lane, in[v] + i0, nb * sizeof(T));                                    \
-          memcpy(row[1], lane, sizeof lane);                                           \
-        }                                                                              \
-        for (int e = 2; e <= ev->emax[v]; e++)                                         \
-          for (int q = 0; q < NV; q++) row[e][q] = row[e - 1][q] * row[1][q];          \
-      }                                                                                \
-      for (size_t k = 0; k < ev->nout; k++) {                                          \
-        V a0[NV] = {0}, a1[NV] = {0};                                                  \
-        for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {                           \
-          const hchain *h = &ev->ch[c];                                                \
-          const T c0 = cf[h->s0];                                                      \
-          V s0 = (V){0} + c0, s1 = s0, s2 = s0, s3 = s0, s4 = s0, s5 = s0, s6 = s0;    \
-          V s7 = s0;                                                                   \
-          for (size_t j = h->s0 + 1; j < h->s1; j++) {                                 \
-            const V *r = p[ev->srow[j]];                                               \
-            const T c1 = cf[j];                                                        \
-            s0 = s0 * r[0] + c1, s1 = s1 * r[1] + c1, s2 = s2 * r[2] + c1;             \
-            s3 = s3 * r[3] + c1, s4 = s4 * r[4] + c1, s5 = s5 * r[5] + c1;             \
-            s6 = s6 * r[6] + c1, s7 = s7 * r[7] + c1;                                  \
-          }                                                                            \
-          if (h->fin != NOROW) {                                                       \
-            const V *r = p[h->fin];                                                    \
-            s0 *= r[0], s1 *= r[1], s2 *= r[2], s3 *= r[3];                            \
-            s4 *= r[4], s5 *= r[5], s6 *= r[6], s7 *= r[7];                            \
-          }                                                                            \
-          const V s[NV] = {s0, s1, s2, s3, s4, s5, s6, s7};                            \
-          if (h->flags & BEGIN1) {                                                     \
-            for (int q = 0; q < NV; q++) a1[q] = s[q];                                 \
-          } else {                                                                     \
-            const V *r = p[h->g1];                                                     \
-            for (int q = 0; q < NV; q++) a1[q] = a1[q] * r[q] + s[q];                  \
-          }                                                                            \
-          if (!(h->flags & END1)) continue;                                            \
-          if (h->f1 != NOROW)                                                          \
-            for (int q = 0; q < NV; q++) a1[q] *= p[h->f1][q];                         \
-          if (h->flags & BEGIN0) {                                                     \
-            for (int q = 0; q < NV; q++) a0[q] = a1[q];                                \
-          } else {                                                                     \
-            const V *r = p[h->g0];                                                     \
-            for (int q = 0; q < NV; q++) a0[q] = a0[q] * r[q] + a1[q];                 \
-          }                                                                            \
-          if ((h->flags & END0) && h->f0 != NOROW)                                     \
-            for (int q = 0; q < NV; q++) a0[q] *= p[h->f0][q];                         \
-        }                                                                              \
-        if (nb == RB)                                                                  \
-          memcpy(out[k] + i0, a0, sizeof(V) * NV);                                     \
-        else                                                                           \
-          memcpy(out[k] + i0, a0, nb * sizeof(T));                                     \
-      }                                                                                \
-    }                                                                                  \
+/* Statement M(q) for each of the NV vectors of a block, with q a literal so
+ * that accumulators can be named variables (arrays indexed in loops were
+ * kept in memory, and cost a store and a reload per chain). */
+#define Q8(M) M(0) M(1) M(2) M(3) M(4) M(5) M(6) M(7)
+#define ZERO_(q) vec_t a0_##q = zero, a1_##q = zero;
+#define START_(q) vec_t s##q = sinit;
+#define STEP_(q) s##q = s##q * r[q] + c1;
+#define MUL_(q) s##q *= r[q];
+#define COPY1_(q) a1_##q = s##q;
+#define FOLD1_(q) a1_##q = a1_##q * r[q] + s##q;
+#define MUL1_(q) a1_##q *= r[q];
+#define COPY0_(q) a0_##q = a1_##q;
+#define FOLD0_(q) a0_##q = a0_##q * r[q] + a1_##q;
+#define MUL0_(q) a0_##q *= r[q];
+#define STORE_(q) res[q] = a0_##q;
+
+#define DEFINE_BATCH(NAME, T, V, COEF)                                              \
+  void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy, \
+            T *const *out) {                                                        \
+    typedef V vec_t;                                                                \
+    enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */           \
+    V p[ROWS][NV];                                                                  \
+    const T *in[3] = {y, dx, dy};                                                   \
+    const T *cf = ev->COEF;                                                         \
+    const V zero = {0};                                                             \
+    for (size_t i0 = 0; i0 < n; i0 += RB) {                                         \
+      const size_t nb = n - i0 < RB ? n - i0 : RB;                                  \
+      for (int v = 0; v < 3; v++) {                                                 \
+        V(*row)[NV] = &p[v * (RTF_POLY_MAX_DEGREE + 1)];                            \
+        if (nb == RB) {                                                             \
+          memcpy(row[1], in[v] + i0, sizeof(V) * NV);                               \
+        } else {                                                                    \
+          T lane[RB] = {0};                                                         \
+          memcpy(lane, in[v] + i0, nb * sizeof(T));                                 \
+          memcpy(row[1], lane, sizeof lane);                                        \
+        }                                                                           \
+        for (int e = 2; e <= ev->emax[v]; e++)                                      \
+          for (int q = 0; q < NV; q++) row[e][q] = row[e - 1][q] * row[1][q];       \
+      }                                                                             \
+      for (size_t k = 0; k < ev->nout; k++) {                                       \
+        Q8(ZERO_)                                                                   \
+        for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {                        \
+          const hchain *h = &ev->ch[c];                                             \
+          const V sinit = zero + cf[h->s0];                                         \
+          const V *r;                                                               \
+          Q8(START_)                                                                \
+          for (size_t j = h->s0 + 1; j < h->s1; j++) {                              \
+            const T c1 = cf[j];                                                     \
+            r = p[ev->srow[j]];                                                     \
+            Q8(STEP_)                                                               \
+          }                                                                         \
+          if (h->fin != NOROW) {                                                    \
+            r = p[h->fin];                                                          \
+            Q8(MUL_)                                                                \
+          }                                                                         \
+          if (h->flags & BEGIN1) {                                                  \
+            Q8(COPY1_)                                                              \
+          } else {                                                                  \
+            r = p[h->g1];                                                           \
+            Q8(FOLD1_)                                                              \
+          }                                                                         \
+          if (!(h->flags & END1)) continue;                                         \
+          if (h->f1 != NOROW) {                                                     \
+            r = p[h->f1];                                                           \
+            Q8(MUL1_)                                                               \
+          }                                                                         \
+          if (h->flags & BEGIN0) {                                                  \
+            Q8(COPY0_)                                                              \
+          } else {                                                                  \
+            r = p[h->g0];                                                           \
+            Q8(FOLD0_)                                                              \
+          }                                                                         \
+          if ((h->flags & END0) && h->f0 != NOROW) {                                \
+            r = p[h->f0];                                                           \
+            Q8(MUL0_)                                                               \
+          }                                                                         \
+        }                                                                           \
+        V res[NV];                                                                  \
+        Q8(STORE_)                                                                  \
+        memcpy(out[k] + i0, res, nb == RB ? sizeof res : nb * sizeof(T));           \
+      }                                                                             \
+    }                                                                               \
   }
 
 DEFINE_BATCH(rtf_polyeval_batch, double, vdouble, sc)
