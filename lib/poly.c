@@ -565,9 +565,9 @@ typedef float vfloat __attribute__((vector_size(16)));
 #define MUL0_(q) a0_##q *= r[q];
 #define STORE_(q) res[q] = a0_##q;
 
-#define DEFINE_BATCH(NAME, T, V, COEF)                                              \
-  void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx, const T *dy, \
-            T *const *out) {                                                        \
+#define DEFINE_BATCH(NAME, ATTR, T, V, COEF)                                        \
+  ATTR void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx,         \
+                 const T *dy, T *const *out) {                                      \
     typedef V vec_t;                                                                \
     enum { RB = NV * (int)(sizeof(V) / sizeof(T)) }; /* rays per block */           \
     V p[ROWS][NV];                                                                  \
@@ -633,5 +633,40 @@ typedef float vfloat __attribute__((vector_size(16)));
     }                                                                               \
   }
 
-DEFINE_BATCH(rtf_polyeval_batch, double, vdouble, sc)
-DEFINE_BATCH(rtf_polyeval_batch_f, float, vfloat, scf)
+DEFINE_BATCH(batch_vec16, static, double, vdouble, sc)
+DEFINE_BATCH(batch_f_vec16, static, float, vfloat, scf)
+
+#if defined(__x86_64__) && defined(__GNUC__)
+/* The same on 32-byte AVX2 vectors with fused multiply-adds, chosen at run
+ * time where the processor has them. */
+#define HAVE_AVX2 1
+typedef double vdouble32 __attribute__((vector_size(32)));
+typedef float vfloat32 __attribute__((vector_size(32)));
+DEFINE_BATCH(batch_avx2, static __attribute__((target("avx2,fma"))), double, vdouble32, sc)
+DEFINE_BATCH(batch_f_avx2, static __attribute__((target("avx2,fma"))), float, vfloat32, scf)
+static int have_avx2(void) {
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+}
+#endif
+
+void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
+                        const double *dy, double *const *out) {
+#ifdef HAVE_AVX2
+  if (have_avx2()) {
+    batch_avx2(ev, n, y, dx, dy, out);
+    return;
+  }
+#endif
+  batch_vec16(ev, n, y, dx, dy, out);
+}
+
+void rtf_polyeval_batch_f(const rtf_polyeval *ev, size_t n, const float *y, const float *dx,
+                          const float *dy, float *const *out) {
+#ifdef HAVE_AVX2
+  if (have_avx2()) {
+    batch_f_avx2(ev, n, y, dx, dy, out);
+    return;
+  }
+#endif
+  batch_f_vec16(ev, n, y, dx, dy, out);
+}
