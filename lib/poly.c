@@ -1,7 +1,7 @@
 /* poly.c: term sets, plain-monomial polynomials, basis conversions and the
- * evaluator. Invariant of an evaluator: every monomial it lists is used by at
- * least one output, appears once, and is computed from power tables that hold
- * x^0..x^e for the largest exponent e of each input over all outputs. */
+ * evaluator. Invariant of an evaluator: every non-zero term of every output
+ * is one step of exactly one Horner chain of that output, and the power
+ * tables hold x^1..x^e for the largest power e of each input any chain uses. */
 #include "poly.h"
 
 #include <math.h>
@@ -537,14 +537,15 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
   }
 }
 
-/* The batched loop, written once for double and float, on GCC/Clang vector
- * types of 16 bytes (the SIMD width every x86-64 and AArch64 has): a block
- * is NV such vectors of rays. An inner chain runs in NV named accumulators so
- * that they stay in registers; the middle and outer sums, touched once per
- * chain, live in small arrays. The operations and their order are those of
- * rtf_polyeval_one, so both give the same bits (unless the compiler contracts
- * multiply-adds). Power-table rows are filled only up to the largest
- * exponent in use. */
+/* The batched loop, written once for double and float and for two vector
+ * widths, on GCC/Clang vector types: 16 bytes (the SIMD width every x86-64
+ * and AArch64 has) and 32 (AVX2). A block is NV vectors of rays. The chain
+ * and the middle and outer sums are NV named variables each, so that they
+ * live in registers (the outer sum, touched once per middle sum, may spill).
+ * The operations and their order are those of rtf_polyeval_one, so both give
+ * the same bits unless the compiler contracts multiply-adds (it does in the
+ * AVX2 loops). Power-table rows are filled only up to the largest power in
+ * use. */
 typedef double vdouble __attribute__((vector_size(16)));
 typedef float vfloat __attribute__((vector_size(16)));
 #define NV 8 /* vectors per block */

@@ -116,10 +116,12 @@ int rtf_legendre_coeffs(int n, double *coef, rtf_error *err);
 int rtf_legendre_to_scaled(const rtf_terms *terms, const double *legendre, double *mono,
                            rtf_error *err);
 
-/* An evaluator for up to RTF_OUT_COUNT polynomials sharing the inputs: the
- * union of their monomials is computed once per ray from power tables built
- * once per ray, then each output sums its own coefficients. Opaque, immutable,
- * thread safe; no allocation when evaluating. */
+/* An evaluator for up to RTF_OUT_COUNT polynomials sharing the inputs: each
+ * output is a nested Horner scheme over the exponents it has (in the order of
+ * the inputs that costs it least), so a sparse set costs about two operations
+ * per term and no monomial is formed; power tables of the inputs are built
+ * once per ray for all outputs. Opaque, immutable, thread safe; no
+ * allocation when evaluating. */
 typedef struct rtf_polyeval rtf_polyeval;
 
 /* Build from polys[0..npoly-1] (npoly 1..RTF_OUT_COUNT); the polynomials are
@@ -135,8 +137,9 @@ size_t rtf_polyeval_noutputs(const rtf_polyeval *ev);
 size_t rtf_polyeval_nmonomials(const rtf_polyeval *ev);
 
 /* Deterministic cost of one ray: floating-point multiplies plus adds that the
- * evaluation performs (power tables, monomials, multiply-adds per term), the
- * same for the double and float batched paths. For model selection by cost. */
+ * evaluation performs (power tables, then per output 2 (terms - 1) plus one
+ * multiply per Horner sum whose lowest exponent is not 0), the same for every
+ * path; a fused multiply-add counts as two. For model selection by cost. */
 size_t rtf_polyeval_ops(const rtf_polyeval *ev);
 
 /* One ray: out[k] = polys[k](y, dx, dy). */
@@ -144,7 +147,9 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
 
 /* n rays in structure-of-arrays form: out[k][i] = polys[k](y[i], dx[i], dy[i]).
  * Arrays must not overlap the outputs. Processes fixed blocks of rays with
- * inner loops over the rays of a block, which the compiler vectorises. */
+ * inner loops over the rays of a block, on AVX2 with fused multiply-adds where
+ * the processor has them (then results differ from rtf_polyeval_one by
+ * rounding: a few units in the last place of the largest term). */
 void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
                         const double *dy, double *const *out);
 

@@ -308,9 +308,10 @@ START_TEST(evaluator_matches_reference) {
 END_TEST
 
 START_TEST(evaluator_ops_count) {
-  /* p0 = 1 + 2y + 3y^2 dx, p1 = y^2 dx + dy^3. Monomials y, y^2 dx, dy^3.
-   * Power tables: y^2 (1 multiply), dy^2, dy^3 (2). Monomials: y^2*dx (1).
-   * Entries: 4 multiply-adds (8). Constant: none. Total 12. */
+  /* p0 = 1 + 2y + 3y^2 dx, p1 = y^2 dx + dy^3; monomials y, y^2 dx, dy^3.
+   * Horner: p0 = ((3 dx) y + 2) y + 1 (1 multiply, 2 multiply-adds: 5),
+   * p1 = (1 dx) y^2 + (1 dy^3) (2 multiplies, 1 multiply-add: 4). Power
+   * tables: y^2 (1 multiply), dy^2, dy^3 (2). Total 12. */
   int a0[] = {0, 1, 2}, b0[] = {0, 0, 1}, c0[] = {0, 0, 0};
   int a1[] = {2, 0}, b1[] = {1, 0}, c1[] = {0, 3};
   rtf_terms t0, t1;
@@ -409,6 +410,121 @@ START_TEST(float32_within_bound) {
 }
 END_TEST
 
+/* Sum |c m| of p at one point: the scale of its rounding errors. */
+static double poly_mag(const rtf_poly *p, double y, double dx, double dy) {
+  double mag = 0;
+  for (size_t j = 0; j < p->terms.n; j++)
+    mag += fabs(p->coeff[j] * pow(y, p->terms.a[j]) * pow(dx, p->terms.b[j]) *
+                pow(dy, p->terms.c[j]));
+  return mag;
+}
+
+START_TEST(evaluator_sparse_sets) {
+  /* Sparse sets as greedy selections leave them: random subsets of the
+   * degree-15 parity dictionaries, plus one set in y and dy only and one in dx
+   * only, so that different outputs take different orders of the inputs and
+   * chains of every length occur. */
+  const double s[3] = {10, 0.4, 0.4};
+  rtf_rng g;
+  rtf_rng_seed(&g, 17, 0);
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  for (int round = 0; round < 8; round++) {
+    rtf_poly P[6];
+    const rtf_poly *pp[6];
+    for (int k = 0; k < 4; k++) {
+      rtf_terms d, t;
+      rtf_terms_parity(15, outs[k], &d, NULL);
+      int a[60], b[60], c[60];
+      size_t m = 0, want = 10 + 7 * (size_t)(round + k);
+      for (size_t i = 0; i < d.n && m < want; i++)
+        if ((double)(d.n - i) * rtf_rng_uniform(&g) < (double)(want - m))
+          a[m] = d.a[i], b[m] = d.b[i], c[m] = d.c[i], m++;
+      ck_assert_int_eq(rtf_terms_list(m, a, b, c, &t, NULL), RTF_OK);
+      random_poly(&t, s, &g, &P[k]);
+      rtf_terms_free(&d);
+      rtf_terms_free(&t);
+    }
+    int a4[] = {9, 7, 7, 3, 1, 0, 0}, c4[] = {0, 2, 4, 4, 0, 3, 1}, z[7] = {0};
+    int b5[] = {11, 8, 5, 4, 1};
+    rtf_terms t4, t5;
+    rtf_terms_list(7, a4, z, c4, &t4, NULL);
+    rtf_terms_list(5, z, b5, z, &t5, NULL);
+    random_poly(&t4, s, &g, &P[4]);
+    random_poly(&t5, s, &g, &P[5]);
+    rtf_terms_free(&t4);
+    rtf_terms_free(&t5);
+    for (int k = 0; k < 6; k++) pp[k] = &P[k];
+    rtf_polyeval *ev;
+    ck_assert_int_eq(rtf_polyeval_new(pp, 6, &ev, NULL), RTF_OK);
+    enum { N = 64 + 5 };
+    double y[N], dx[N], dy[N], o[6][N];
+    float yf[N], dxf[N], dyf[N], of[6][N];
+    double *out[6] = {o[0], o[1], o[2], o[3], o[4], o[5]};
+    float *outf[6] = {of[0], of[1], of[2], of[3], of[4], of[5]};
+    for (int i = 0; i < N; i++) {
+      y[i] = urand(&g, -s[0], s[0]);
+      dx[i] = urand(&g, -s[1], s[1]);
+      dy[i] = urand(&g, -s[2], s[2]);
+      yf[i] = (float)y[i], dxf[i] = (float)dx[i], dyf[i] = (float)dy[i];
+    }
+    rtf_polyeval_batch(ev, N, y, dx, dy, out);
+    rtf_polyeval_batch_f(ev, N, yf, dxf, dyf, outf);
+    for (int i = 0; i < N; i++) {
+      double one[6];
+      rtf_polyeval_one(ev, y[i], dx[i], dy[i], one);
+      for (int k = 0; k < 6; k++) {
+        /* Each coefficient passes through at most two roundings per later
+         * step of its Horner sums (at most n of them) and its power-table
+         * entries carry at most one per degree: (2 n + 15) u sum |c m|, with
+         * u = 2^-53, or 2^-24 plus 15 u for the rounded inputs in float. A
+         * wrong table row or chain would be off by the size of a term. */
+        double mag = poly_mag(&P[k], y[i], dx[i], dy[i]), n = (double)P[k].terms.n;
+        double ref = rtf_poly_eval(&P[k], y[i], dx[i], dy[i]);
+        double bd = 1.1 * (2 * n + 15) * ldexp(1, -53) * mag;
+        double bf = 1.1 * (2 * n + 30 + 2) * ldexp(1, -24) * mag;
+        ck_assert_double_le(fabs(one[k] - ref), bd);
+        ck_assert_double_le(fabs(o[k][i] - ref), bd);
+        ck_assert_double_le(fabs((double)of[k][i] - ref), bf);
+      }
+    }
+    rtf_polyeval_free(ev);
+    for (int k = 0; k < 6; k++) rtf_poly_free(&P[k]);
+  }
+}
+END_TEST
+
+START_TEST(evaluator_horner_ops) {
+  /* p0 = 2 y dx^3 + 3 y dx = y dx (2 dx^2 + 3): one chain in dx with one
+   * multiply-add (2), the final dx (1), the final y (1); the table needs dx^2
+   * (1): 5 operations. p1 has only zero coefficients: it costs nothing and
+   * gives 0. */
+  int a0[] = {1, 1}, b0[] = {3, 1}, c0[] = {0, 0};
+  rtf_terms t0;
+  rtf_terms_list(2, a0, b0, c0, &t0, NULL);
+  rtf_poly p0, p1;
+  rtf_poly_init(&p0, &t0, (double[]){2, 3}, NULL);
+  rtf_poly_init(&p1, &t0, NULL, NULL);
+  const rtf_poly *pp[2] = {&p0, &p1};
+  rtf_polyeval *ev;
+  ck_assert_int_eq(rtf_polyeval_new(pp, 2, &ev, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_polyeval_ops(ev), 5);
+  ck_assert_uint_eq(rtf_polyeval_nmonomials(ev), 2);
+  double out[2];
+  rtf_polyeval_one(ev, 3, 0.5, 7, out);
+  ck_assert_double_eq(out[0], 2 * 3 * 0.125 + 3 * 3 * 0.5);
+  ck_assert_double_eq(out[1], 0);
+  double y = 3, dx = 0.5, dy = 7, o0, o1;
+  double *o[2] = {&o0, &o1};
+  rtf_polyeval_batch(ev, 1, &y, &dx, &dy, o);
+  ck_assert_double_eq(o0, out[0]); /* exact in binary: no rounding to differ */
+  ck_assert_double_eq(o1, 0);
+  rtf_polyeval_free(ev);
+  rtf_poly_free(&p0);
+  rtf_poly_free(&p1);
+  rtf_terms_free(&t0);
+}
+END_TEST
+
 START_TEST(allocation_failures) {
   /* Make allocation k fail for k = 0, 1, ...: each call reports ENOMEM and
    * leaves nothing behind, until one succeeds. */
@@ -462,6 +578,8 @@ int main(void) {
   tcase_add_test(tc, evaluator_matches_reference);
   tcase_add_test(tc, evaluator_ops_count);
   tcase_add_test(tc, float32_within_bound);
+  tcase_add_test(tc, evaluator_sparse_sets);
+  tcase_add_test(tc, evaluator_horner_ops);
   tcase_add_test(tc, allocation_failures);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
