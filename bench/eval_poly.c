@@ -1,7 +1,7 @@
 /* eval_poly.c: benchmark of polynomial evaluation (ns per ray, single thread,
  * batched, double and float, dense full vs parity term sets for degrees
- * 4..16 and sparse sets of 10..200 terms per output, side by side in one
- * process); with --model FILE.json, of that model's polynomials against a
+ * 4..16, sparse sets of 10..200 terms per output and the term sets of a
+ * real selection, side by side in one process); with --model FILE.json, of that model's polynomials against a
  * dense full degree-8 set, alternating the two and keeping each one's best;
  * and, with --fit, of fit times on a
  * paper-sized synthetic data set (860,000 mirrored rows): dense degree 16
@@ -189,6 +189,76 @@ static void bench_model(const char *path, size_t n, const double *y, const doubl
   rtf_model_free(m);
 }
 
+/* Term sets of a real selection: greedy OLS on dgauss28deg (rtf trace
+ * defaults, --sparse ols --max-degree 11, per-output tolerances at the
+ * training RMS of dense degree 8), x, y, dx, dy, each ended by {255}. */
+static const unsigned char real_sets[][3] = {
+    /* x, 26 terms */
+    {0,1,0}, {2,1,0}, {1,1,1}, {0,3,0}, {0,1,2}, {4,1,0}, {3,1,1}, {2,3,0}, {2,1,2}, {0,5,0},
+    {0,3,2}, {0,1,4}, {3,3,1}, {1,5,1}, {1,3,3}, {0,7,0}, {0,1,6}, {5,1,3}, {3,3,3}, {1,7,1},
+    {1,1,7}, {0,5,4}, {0,3,6}, {4,3,4}, {1,1,9}, {0,5,6}, {255},
+    /* y, 39 terms */
+    {1,0,0}, {0,0,1}, {3,0,0}, {2,0,1}, {1,2,0}, {1,0,2}, {0,2,1}, {0,0,3}, {5,0,0}, {3,2,0},
+    {3,0,2}, {2,0,3}, {1,2,2}, {1,0,4}, {0,4,1}, {0,2,3}, {0,0,5}, {7,0,0}, {6,0,1}, {5,2,0},
+    {5,0,2}, {4,2,1}, {4,0,3}, {2,4,1}, {2,2,3}, {1,2,4}, {0,4,3}, {0,2,5}, {0,0,7}, {9,0,0},
+    {8,0,1}, {6,0,3}, {4,4,1}, {2,2,5}, {1,0,8}, {0,8,1}, {6,4,1}, {2,0,9}, {1,0,10}, {255},
+    /* dx, 32 terms */
+    {0,1,0}, {2,1,0}, {1,1,1}, {0,3,0}, {0,1,2}, {4,1,0}, {3,1,1}, {2,3,0}, {1,3,1}, {0,5,0},
+    {0,3,2}, {0,1,4}, {6,1,0}, {5,1,1}, {4,3,0}, {4,1,2}, {3,1,3}, {2,1,4}, {1,1,5}, {0,3,4},
+    {0,1,6}, {6,3,0}, {5,3,1}, {4,3,2}, {3,5,1}, {2,7,0}, {1,7,1}, {0,9,0}, {0,7,2}, {5,1,5},
+    {2,1,8}, {1,1,9}, {255},
+    /* dy, 38 terms */
+    {1,0,0}, {0,0,1}, {3,0,0}, {2,0,1}, {1,2,0}, {1,0,2}, {0,2,1}, {0,0,3}, {5,0,0}, {4,0,1},
+    {3,2,0}, {3,0,2}, {2,2,1}, {2,0,3}, {1,4,0}, {1,2,2}, {1,0,4}, {0,4,1}, {0,2,3}, {0,0,5},
+    {7,0,0}, {6,0,1}, {5,0,2}, {4,0,3}, {3,2,2}, {1,6,0}, {0,0,7}, {8,0,1}, {5,0,4}, {2,4,3},
+    {1,4,4}, {0,8,1}, {0,4,5}, {0,2,7}, {3,6,2}, {3,4,4}, {0,10,1}, {0,0,11}, {255},
+};
+
+/* The real selection above, with random coefficients, against dense full
+ * degree 8, alternating as bench_model does. */
+static void bench_real(size_t n, const double *y, const double *dx, const double *dy,
+                       const float *yf, const float *dxf, const float *dyf, double **out,
+                       float **outf, rtf_rng *g) {
+  rtf_poly P[4], D[4];
+  const rtf_poly *pp[4], *pd[4];
+  rtf_error e;
+  size_t i = 0, nt[4];
+  for (int k = 0; k < 4; k++) {
+    int a[64], b[64], c[64];
+    size_t m = 0;
+    for (; real_sets[i][0] != 255; i++, m++)
+      a[m] = real_sets[i][0], b[m] = real_sets[i][1], c[m] = real_sets[i][2];
+    i++;
+    rtf_terms t;
+    if (rtf_terms_list(m, a, b, c, &t, &e)) die(&e);
+    random_poly(&t, g, &P[k]);
+    rtf_terms_free(&t);
+    if (rtf_terms_full(8, &t, &e)) die(&e);
+    random_poly(&t, g, &D[k]);
+    rtf_terms_free(&t);
+    pp[k] = &P[k], pd[k] = &D[k], nt[k] = m;
+  }
+  rtf_polyeval *ev, *evd;
+  if (rtf_polyeval_new(pp, 4, &ev, &e) || rtf_polyeval_new(pd, 4, &evd, &e)) die(&e);
+  double bs = INFINITY, bsf = INFINITY, bd = INFINITY, bdf = INFINITY, f;
+  for (int r = 0; r < 30; r++) {
+    bd = fmin(bd, time_pass(evd, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bdf = fmin(bdf, f);
+    bs = fmin(bs, time_pass(ev, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bsf = fmin(bsf, f);
+  }
+  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f   x %zu y %zu dx %zu dy %zu\n", "<=11", "real",
+         "-", rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), bs, bsf, nt[0], nt[1], nt[2],
+         nt[3]);
+  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f   (alternating with the row above)\n", "8",
+         "full", "165", rtf_polyeval_nmonomials(evd), rtf_polyeval_ops(evd), bd, bdf);
+  printf("dense full 8 / real selection: ops %.2f, time %.2f (double), %.2f (float)\n",
+         (double)rtf_polyeval_ops(evd) / (double)rtf_polyeval_ops(ev), bd / bs, bdf / bsf);
+  rtf_polyeval_free(ev);
+  rtf_polyeval_free(evd);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]), rtf_poly_free(&D[k]);
+}
+
 static double peak_rss_mb(void) {
   struct rusage u;
   getrusage(RUSAGE_SELF, &u);
@@ -301,6 +371,7 @@ int main(int argc, char **argv) {
     static const size_t ks[] = {10, 20, 30, 60, 100, 200};
     for (size_t i = 0; i < sizeof ks / sizeof ks[0]; i++)
       bench_sparse(ks[i], n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+    bench_real(n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
   }
   if (fit) bench_fit(&g);
   for (int k = 0; k < 4; k++) free(out[k]), free(outf[k]);
