@@ -548,12 +548,12 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
  * use. */
 typedef double vdouble __attribute__((vector_size(16)));
 typedef float vfloat __attribute__((vector_size(16)));
-#define NV 8 /* vectors per block */
-
-/* Statement M(q) for each of the NV vectors of a block, with q a literal so
- * that accumulators can be named variables (arrays indexed in loops were
- * kept in memory, and cost a store and a reload per chain). */
+/* Statement M(q) for each of the NV vectors of a block (8, or 1 for short
+ * batches and tails), with q a literal so that accumulators can be named
+ * variables (arrays indexed in loops were kept in memory, and cost a store
+ * and a reload per chain). */
 #define Q8(M) M(0) M(1) M(2) M(3) M(4) M(5) M(6) M(7)
+#define Q1(M) M(0)
 #define ZERO_(q) vec_t a0_##q = zero, a1_##q = zero;
 #define START_(q) vec_t s##q = sinit;
 #define STEP_(q) s##q = s##q * r[q] + c1;
@@ -566,7 +566,7 @@ typedef float vfloat __attribute__((vector_size(16)));
 #define MUL0_(q) a0_##q *= r[q];
 #define STORE_(q) res[q] = a0_##q;
 
-#define DEFINE_BATCH(NAME, ATTR, T, V, COEF)                                        \
+#define DEFINE_BATCH(NAME, ATTR, T, V, COEF, NV, QN)                                \
   ATTR void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx,         \
                  const T *dy, T *const *out) {                                      \
     typedef V vec_t;                                                                \
@@ -590,52 +590,54 @@ typedef float vfloat __attribute__((vector_size(16)));
           for (int q = 0; q < NV; q++) row[e][q] = row[e - 1][q] * row[1][q];       \
       }                                                                             \
       for (size_t k = 0; k < ev->nout; k++) {                                       \
-        Q8(ZERO_)                                                                   \
+        QN(ZERO_)                                                                   \
         for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {                        \
           const hchain *h = &ev->ch[c];                                             \
           const V sinit = zero + cf[h->s0];                                         \
           const V *r;                                                               \
-          Q8(START_)                                                                \
+          QN(START_)                                                                \
           for (size_t j = h->s0 + 1; j < h->s1; j++) {                              \
             const T c1 = cf[j];                                                     \
             r = p[ev->srow[j]];                                                     \
-            Q8(STEP_)                                                               \
+            QN(STEP_)                                                               \
           }                                                                         \
           if (h->fin != NOROW) {                                                    \
             r = p[h->fin];                                                          \
-            Q8(MUL_)                                                                \
+            QN(MUL_)                                                                \
           }                                                                         \
           if (h->flags & BEGIN1) {                                                  \
-            Q8(COPY1_)                                                              \
+            QN(COPY1_)                                                              \
           } else {                                                                  \
             r = p[h->g1];                                                           \
-            Q8(FOLD1_)                                                              \
+            QN(FOLD1_)                                                              \
           }                                                                         \
           if (!(h->flags & END1)) continue;                                         \
           if (h->f1 != NOROW) {                                                     \
             r = p[h->f1];                                                           \
-            Q8(MUL1_)                                                               \
+            QN(MUL1_)                                                               \
           }                                                                         \
           if (h->flags & BEGIN0) {                                                  \
-            Q8(COPY0_)                                                              \
+            QN(COPY0_)                                                              \
           } else {                                                                  \
             r = p[h->g0];                                                           \
-            Q8(FOLD0_)                                                              \
+            QN(FOLD0_)                                                              \
           }                                                                         \
           if ((h->flags & END0) && h->f0 != NOROW) {                                \
             r = p[h->f0];                                                           \
-            Q8(MUL0_)                                                               \
+            QN(MUL0_)                                                               \
           }                                                                         \
         }                                                                           \
         V res[NV];                                                                  \
-        Q8(STORE_)                                                                  \
+        QN(STORE_)                                                                  \
         memcpy(out[k] + i0, res, nb == RB ? sizeof res : nb * sizeof(T));           \
       }                                                                             \
     }                                                                               \
   }
 
-DEFINE_BATCH(batch_vec16, static, double, vdouble, sc)
-DEFINE_BATCH(batch_f_vec16, static, float, vfloat, scf)
+DEFINE_BATCH(batch_vec16, static, double, vdouble, sc, 8, Q8)
+DEFINE_BATCH(batch_vec16_1, static, double, vdouble, sc, 1, Q1)
+DEFINE_BATCH(batch_f_vec16, static, float, vfloat, scf, 8, Q8)
+DEFINE_BATCH(batch_f_vec16_1, static, float, vfloat, scf, 1, Q1)
 
 #if defined(__x86_64__) && defined(__GNUC__)
 /* The same on 32-byte AVX2 vectors with fused multiply-adds, chosen at run
@@ -643,31 +645,47 @@ DEFINE_BATCH(batch_f_vec16, static, float, vfloat, scf)
 #define HAVE_AVX2 1
 typedef double vdouble32 __attribute__((vector_size(32)));
 typedef float vfloat32 __attribute__((vector_size(32)));
-DEFINE_BATCH(batch_avx2, static __attribute__((target("avx2,fma"))), double, vdouble32, sc)
-DEFINE_BATCH(batch_f_avx2, static __attribute__((target("avx2,fma"))), float, vfloat32, scf)
+#define AVX2 static __attribute__((target("avx2,fma")))
+DEFINE_BATCH(batch_avx2, AVX2, double, vdouble32, sc, 8, Q8)
+DEFINE_BATCH(batch_avx2_1, AVX2, double, vdouble32, sc, 1, Q1)
+DEFINE_BATCH(batch_f_avx2, AVX2, float, vfloat32, scf, 8, Q8)
+DEFINE_BATCH(batch_f_avx2_1, AVX2, float, vfloat32, scf, 1, Q1)
 static int have_avx2(void) {
   return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
 }
 #endif
 
+/* Whole blocks of 8 vectors through the wide loop, the rest (and short
+ * batches, as one-ray calls are) one vector at a time: the two loops do the
+ * same operations per ray, so a ray's result does not depend on its batch. */
+#define RUN_BATCH(WIDE, NARROW, T, V)                                        \
+  do {                                                                       \
+    const size_t nw = n - n % (8 * (sizeof(V) / sizeof(T)));                 \
+    T *rest[RTF_OUT_COUNT];                                                  \
+    if (nw) WIDE(ev, nw, y, dx, dy, out);                                    \
+    if (nw == n) break;                                                      \
+    for (size_t k = 0; k < ev->nout; k++) rest[k] = out[k] + nw;             \
+    NARROW(ev, n - nw, y + nw, dx + nw, dy + nw, rest);                      \
+  } while (0)
+
 void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
                         const double *dy, double *const *out) {
 #ifdef HAVE_AVX2
   if (have_avx2()) {
-    batch_avx2(ev, n, y, dx, dy, out);
+    RUN_BATCH(batch_avx2, batch_avx2_1, double, vdouble32);
     return;
   }
 #endif
-  batch_vec16(ev, n, y, dx, dy, out);
+  RUN_BATCH(batch_vec16, batch_vec16_1, double, vdouble);
 }
 
 void rtf_polyeval_batch_f(const rtf_polyeval *ev, size_t n, const float *y, const float *dx,
                           const float *dy, float *const *out) {
 #ifdef HAVE_AVX2
   if (have_avx2()) {
-    batch_f_avx2(ev, n, y, dx, dy, out);
+    RUN_BATCH(batch_f_avx2, batch_f_avx2_1, float, vfloat32);
     return;
   }
 #endif
-  batch_f_vec16(ev, n, y, dx, dy, out);
+  RUN_BATCH(batch_f_vec16, batch_f_vec16_1, float, vfloat);
 }

@@ -486,6 +486,16 @@ START_TEST(evaluator_sparse_sets) {
         ck_assert_double_le(fabs(o[k][i] - ref), bd);
         ck_assert_double_le(fabs((double)of[k][i] - ref), bf);
       }
+      /* A ray alone gives the bits it gives within a batch (the wide and the
+       * one-vector loops do the same operations per ray). */
+      double o1[6], *p1[6] = {&o1[0], &o1[1], &o1[2], &o1[3], &o1[4], &o1[5]};
+      float f1[6], *q1[6] = {&f1[0], &f1[1], &f1[2], &f1[3], &f1[4], &f1[5]};
+      rtf_polyeval_batch(ev, 1, y + i, dx + i, dy + i, p1);
+      rtf_polyeval_batch_f(ev, 1, yf + i, dxf + i, dyf + i, q1);
+      for (int k = 0; k < 6; k++) {
+        ck_assert_double_eq(o1[k], o[k][i]);
+        ck_assert_float_eq(f1[k], of[k][i]);
+      }
     }
     rtf_polyeval_free(ev);
     for (int k = 0; k < 6; k++) rtf_poly_free(&P[k]);
