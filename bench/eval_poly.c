@@ -259,6 +259,65 @@ static void bench_real(size_t n, const double *y, const double *dx, const double
   for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]), rtf_poly_free(&D[k]);
 }
 
+/* Whole models on a lens's own rays: rtf_model_apply_batch of the model at
+ * `path` and of the one at `dense_path` (e.g. dense full degree 8), and the
+ * batched exact trace, in blocks of 256 rays as a renderer would call them,
+ * alternating 12 times and keeping each one's best. */
+static void bench_whole(const char *path, const char *dense_path, const char *lensname) {
+  enum { BLOCK = 256 };
+  rtf_error e;
+  rtf_model *ms, *md;
+  rtf_lens *L;
+  rtf_tracer *tr;
+  if (rtf_model_load(path, &ms, &e) || rtf_model_load(dense_path, &md, &e) ||
+      rtf_lens_load(lensname, &L, &e) || rtf_tracer_new(L, 550, NULL, &tr, &e))
+    die(&e);
+  rtf_raydata_plan plan;
+  rtf_raydata_plan_default(&plan);
+  plan.heights = 21; /* as bench/eval --quick */
+  plan.rings = 16;
+  rtf_raydata *rd;
+  if (rtf_raydata_generate(tr, &plan, &rd, &e)) die(&e);
+  const size_t n = rd->n;
+  double *b[6], *ws = malloc(rtf_model_workspace_size(BLOCK) * sizeof(double));
+  uint8_t *st = malloc(n);
+  for (int k = 0; k < 6; k++) b[k] = malloc(n * sizeof(double));
+  const rtf_raybatch *in = &rd->in;
+  const rtf_model *mm[2] = {ms, md};
+  double best[3] = {INFINITY, INFINITY, INFINITY};
+  for (int r = 0; r < 12; r++)
+    for (int w = 0; w < 3; w++) {
+      double t0 = now();
+      for (size_t o = 0; o < n; o += BLOCK) {
+        size_t m = n - o < BLOCK ? n - o : BLOCK;
+        rtf_raybatch bi = {m, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o};
+        rtf_raybatch bo = {m, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
+        if (w < 2)
+          rtf_model_apply_batch(mm[w], 0, &bi, &bo, st + o, ws);
+        else
+          rtf_tracer_trace_batch(tr, &bi, &bo, st + o, NULL);
+      }
+      best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
+    }
+  printf("\nwhole models on %s's %zu rays, blocks of %d, best of 12 alternating passes\n",
+         lensname, n, BLOCK);
+  printf("%-40s %12s %10s %10s\n", "model", "ops/ray", "ns/ray", "x exact");
+  const char *names[2] = {path, dense_path};
+  for (int w = 0; w < 2; w++)
+    printf("%-40s %12zu %10.1f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0), best[w],
+           best[2] / best[w]);
+  printf("%-40s %12s %10.1f %10.2f\n", "exact trace", "-", best[2], 1.0);
+  printf("dense / model: time %.2f\n", best[1] / best[0]);
+  for (int k = 0; k < 6; k++) free(b[k]);
+  free(ws);
+  free(st);
+  rtf_raydata_free(rd);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+  rtf_model_free(ms);
+  rtf_model_free(md);
+}
+
 static double peak_rss_mb(void) {
   struct rusage u;
   getrusage(RUSAGE_SELF, &u);
@@ -336,9 +395,10 @@ static void bench_fit(rtf_rng *g) {
 
 int main(int argc, char **argv) {
   int fit = argc == 2 && strcmp(argv[1], "--fit") == 0;
-  const char *model = argc == 3 && strcmp(argv[1], "--model") == 0 ? argv[2] : NULL;
+  const char *model =
+      (argc == 3 || argc == 5) && strcmp(argv[1], "--model") == 0 ? argv[2] : NULL;
   if (argc > 1 && !fit && !model) {
-    fprintf(stderr, "usage: eval_poly [--fit | --model FILE.json]\n");
+    fprintf(stderr, "usage: eval_poly [--fit | --model FILE.json [DENSE.json LENS]]\n");
     return 2;
   }
   rtf_rng g;
@@ -359,6 +419,7 @@ int main(int argc, char **argv) {
   }
   if (model) {
     bench_model(model, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+    if (argc == 5) bench_whole(model, argv[3], argv[4]);
     n = 0; /* skip the table */
   }
   if (n) printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n", n);
