@@ -262,7 +262,7 @@ static void bench_real(size_t n, const double *y, const double *dx, const double
 /* Whole models on a lens's own rays: rtf_model_apply_batch of the model at
  * `path` and of the one at `dense_path` (e.g. dense full degree 8), and the
  * batched exact trace, in blocks of 256 rays as a renderer would call them,
- * alternating 12 times and keeping each one's best. */
+ * alternating 30 times and keeping each one's best. */
 static void bench_whole(const char *path, const char *dense_path, const char *lensname) {
   enum { BLOCK = 256 };
   rtf_error e;
@@ -285,7 +285,7 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
   const rtf_raybatch *in = &rd->in;
   const rtf_model *mm[2] = {ms, md};
   double best[3] = {INFINITY, INFINITY, INFINITY};
-  for (int r = 0; r < 12; r++)
+  for (int r = 0; r < 30; r++)
     for (int w = 0; w < 3; w++) {
       double t0 = now();
       for (size_t o = 0; o < n; o += BLOCK) {
@@ -299,7 +299,7 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
       }
       best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
     }
-  printf("\nwhole models on %s's %zu rays, blocks of %d, best of 12 alternating passes\n",
+  printf("\nwhole models on %s's %zu rays, blocks of %d, best of 30 alternating passes\n",
          lensname, n, BLOCK);
   printf("%-40s %12s %10s %10s\n", "model", "ops/ray", "ns/ray", "x exact");
   const char *names[2] = {path, dense_path};
