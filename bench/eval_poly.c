@@ -1,11 +1,13 @@
 /* eval_poly.c: benchmark of polynomial evaluation (ns per ray, single thread,
  * batched, double and float, dense full vs parity term sets for degrees
- * 4..16, sparse sets of 10..200 terms per output and the term sets of a
- * real selection, side by side in one process); with --model FILE.json, of that model's polynomials against a
- * dense full degree-8 set, alternating the two and keeping each one's best;
- * and, with --fit, of fit times on a
- * paper-sized synthetic data set (860,000 mirrored rows): dense degree 16
- * (full and parity) and greedy OLS from a degree-15 parity dictionary.
+ * 4..16, sparse sets of 10..200 terms per output and the term sets of a real
+ * selection, side by side in one process); with --model FILE.json, of that
+ * model's polynomials against a dense full degree-8 set, alternating the two
+ * and keeping each one's best, and with DENSE.json LENS after it, of both
+ * whole models (rtf_model_apply_batch) against the lens's batched exact
+ * trace; with --fit, of fit times on a paper-sized synthetic data set
+ * (860,000 mirrored rows): dense degree 16 (full and parity) and greedy OLS
+ * from a degree-15 parity dictionary.
  * Not a test: it prints numbers, it decides nothing. */
 #include <math.h>
 #include <stdio.h>
@@ -290,7 +292,8 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
       double t0 = now();
       for (size_t o = 0; o < n; o += BLOCK) {
         size_t m = n - o < BLOCK ? n - o : BLOCK;
-        rtf_raybatch bi = {m, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o};
+        rtf_raybatch bi = {m,          in->ox + o, in->oy + o, in->oz + o,
+                           in->dx + o, in->dy + o, in->dz + o};
         rtf_raybatch bo = {m, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
         if (w < 2)
           rtf_model_apply_batch(mm[w], 0, &bi, &bo, st + o, ws);
@@ -422,7 +425,9 @@ int main(int argc, char **argv) {
     if (argc == 5) bench_whole(model, argv[3], argv[4]);
     n = 0; /* skip the table */
   }
-  if (n) printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n", n);
+  if (n)
+    printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n",
+           n);
   if (n) {
     printf("%-6s %-6s %8s %10s %12s %10s %10s %12s\n", "degree", "set", "terms", "monomials",
            "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm");
