@@ -310,8 +310,10 @@ out:
  * costs what its terms cost, the accumulators stay in registers and nothing
  * is gathered. Plain sums of coefficient times monomial (shared between
  * outputs) cost more: every monomial needs its own multiplies on top of the
- * 2 N, and storing and reloading them made sparse sets run at half the
- * operations per second of dense ones. */
+ * 2 N, and storing and reloading them made sparse sets run at about two
+ * thirds of the operations per second of dense ones (bench/eval_poly). The
+ * order chosen is the one of fewest operations counting the output's power-
+ * table rows, then of fewest chains (each has a fixed overhead). */
 #define NOROW 0xffffu
 #define ROWS (3 * (RTF_POLY_MAX_DEGREE + 1))
 
