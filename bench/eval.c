@@ -7,7 +7,9 @@
  * its accuracy is rtf_eval_lens on 20,000 fresh random rays. Timings are
  * ratios within this run; absolute ns depend on the machine.
  *
- *   bench/eval [LENS] [--quick]        (default dgauss28deg) */
+ *   bench/eval [LENS] [--quick] [--front]   (default dgauss28deg; --front ends
+ *   the rays on the scene-side lens surface, fitting out z and dz too: the
+ *   paper's choice for its wide-angle lens) */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -96,9 +98,10 @@ static int on_budget(void *user, size_t budget, const rtf_model *m, const rtf_bu
 
 int main(int argc, char **argv) {
   const char *lensname = "dgauss28deg";
-  int quick = 0;
+  int quick = 0, front = 0;
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--quick")) quick = 1;
+    else if (!strcmp(argv[i], "--front")) front = 1;
     else lensname = argv[i];
   }
   rtf_error e;
@@ -114,6 +117,7 @@ int main(int argc, char **argv) {
     plan.heights = 21;
     plan.rings = 16;
   }
+  if (front) plan.output = RTF_RAYDATA_FRONT;
   rtf_raydata *rd;
   double t0 = now();
   if (rtf_raydata_generate(tr, &plan, &rd, &e)) {
