@@ -244,6 +244,18 @@ static int refine(rtf_model *m, size_t wi, const rtf_raydata *rd, const rtf_buil
   return st;
 }
 
+/* Where the data set's rays end, for judging the model against a lens later. */
+static json_t *output_json(const rtf_raydata *d) {
+  static const char *okind[] = {"plane", "sphere", "front"};
+  json_t *out = json_object();
+  json_object_set_new(out, "kind", json_string(okind[d->output]));
+  if (d->output == RTF_RAYDATA_SPHERE) {
+    json_object_set_new(out, "radius_mm", json_real(d->sphere_radius_mm));
+    json_object_set_new(out, "centre_mm", json_real(d->sphere_centre_mm));
+  }
+  return out;
+}
+
 static json_t *jnum_array(const double *v, size_t n) {
   json_t *a = json_array();
   for (size_t i = 0; i < n; i++) json_array_append_new(a, json_real(v[i]));
@@ -361,17 +373,10 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   json_object_set_new(dj, "max_height_mm", json_real(dom[0]));
   json_object_set_new(dj, "dx", jnum_array(dom + 1, 2));
   json_object_set_new(dj, "dy", jnum_array(dom + 3, 2));
-  json_t *out = json_object();
-  static const char *okind[] = {"plane", "sphere", "front"};
-  json_object_set_new(out, "kind", json_string(okind[d0->output]));
-  if (d0->output == RTF_RAYDATA_SPHERE) {
-    json_object_set_new(out, "radius_mm", json_real(d0->sphere_radius_mm));
-    json_object_set_new(out, "centre_mm", json_real(d0->sphere_centre_mm));
-  }
   json_object_set_new(ext, "version", json_integer(1));
   json_object_set_new(ext, "fit", fj);
   json_object_set_new(ext, "domain", dj);
-  json_object_set_new(ext, "output_surface", out);
+  json_object_set_new(ext, "output_surface", output_json(d0));
   m->extension = ext;
   if (rep) rep->seconds = secs;
   *mp = m;
@@ -511,6 +516,7 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
       json_object_set_new(ext, "version", json_integer(1));
       json_object_set_new(ext, "fit", fj);
       json_object_set_new(ext, "domain", dj);
+      json_object_set_new(ext, "output_surface", output_json(rd));
       mod->extension = ext;
       rep.seconds = elapsed(&t0);
       if (fn(user, budgets[next], mod, &rep)) st = rtf_error_set(err, RTF_EINVAL, "sparse path: stopped by the caller");
