@@ -1,1 +1,446 @@
-int main(void){return 0;}
+/* eval_poly.c: benchmark of polynomial evaluation (ns per ray, single thread,
+ * batched, double and float, dense full vs parity term sets for degrees
+ * 4..16, sparse sets of 10..200 terms per output and the term sets of a real
+ * selection, side by side in one process); with --model FILE.json, of that
+ * model's polynomials against a dense full degree-8 set, alternating the two
+ * and keeping each one's best, and with DENSE.json LENS after it, of both
+ * whole models (rtf_model_apply_batch) against the lens's batched exact
+ * trace; with --fit, of fit times on a paper-sized synthetic data set
+ * (860,000 mirrored rows): dense degree 16 (full and parity) and greedy OLS
+ * from a degree-15 parity dictionary.
+ * Not a test: it prints numbers, it decides nothing. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <time.h>
+
+#include "rtf.h"
+
+static double now(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static const double S[3] = {12, 0.45, 0.45};
+
+static void die(const rtf_error *e) {
+  fprintf(stderr, "eval_poly: %s\n", e->msg);
+  exit(1);
+}
+
+/* A plain polynomial on t with scaled coefficients in [-1, 1]. */
+static void random_poly(const rtf_terms *t, rtf_rng *g, rtf_poly *p) {
+  double *c = rtf_malloc_array(t->n + 1, sizeof(double));
+  for (size_t i = 0; i < t->n; i++) c[i] = 2 * rtf_rng_uniform(g) - 1;
+  rtf_error e;
+  if (rtf_poly_from_scaled(t, c, S, p, &e)) die(&e);
+  rtf_free(c);
+}
+
+/* ns per ray of the best of `reps` batched passes over n rays. */
+static void bench_eval(int degree, int parity, size_t n, const double *y, const double *dx,
+                       const double *dy, const float *yf, const float *dxf, const float *dyf,
+                       double **out, float **outf, rtf_rng *g) {
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  rtf_poly P[4];
+  const rtf_poly *pp[4];
+  size_t terms = 0;
+  rtf_error e;
+  for (int k = 0; k < 4; k++) {
+    rtf_terms t;
+    int st = parity ? rtf_terms_parity(degree, outs[k], &t, &e) : rtf_terms_full(degree, &t, &e);
+    if (st) die(&e);
+    random_poly(&t, g, &P[k]);
+    terms += t.n;
+    pp[k] = &P[k];
+    rtf_terms_free(&t);
+  }
+  rtf_polyeval *ev;
+  if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
+  double best = INFINITY, bestf = INFINITY;
+  for (int r = 0; r < 15; r++) {
+    double t0 = now();
+    rtf_polyeval_batch(ev, n, y, dx, dy, out);
+    double t1 = now();
+    rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
+    double t2 = now();
+    if (t1 - t0 < best) best = t1 - t0;
+    if (t2 - t1 < bestf) bestf = t2 - t1;
+  }
+  /* Worst float32 deviation, as a sanity figure (units of the outputs). */
+  double fdev = 0;
+  for (size_t i = 0; i < n; i += 97)
+    for (int k = 0; k < 4; k++) fdev = fmax(fdev, fabs(out[k][i] - outf[k][i]));
+  printf("%-6d %-6s %8zu %10zu %12zu %10.1f %10.1f %12.3g\n", degree, parity ? "parity" : "full",
+         terms / 4, rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), 1e9 * best / (double)n,
+         1e9 * bestf / (double)n, fdev);
+  rtf_polyeval_free(ev);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
+}
+
+/* Sparse models: k terms per output drawn (deterministically) from the
+ * degree-15 parity dictionaries, as a greedy selection would leave them. */
+static void bench_sparse(size_t kterms, size_t n, const double *y, const double *dx,
+                         const double *dy, const float *yf, const float *dxf, const float *dyf,
+                         double **out, float **outf, rtf_rng *g) {
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  rtf_poly P[4];
+  const rtf_poly *pp[4];
+  rtf_error e;
+  for (int k = 0; k < 4; k++) {
+    rtf_terms d, t;
+    if (rtf_terms_parity(15, outs[k], &d, &e)) die(&e);
+    size_t m = kterms < d.n ? kterms : d.n;
+    int *a = malloc(3 * m * sizeof(int));
+    /* Selection sampling: each term kept with the probability that leaves
+     * exactly m in dictionary order. */
+    size_t j = 0;
+    for (size_t i = 0; i < d.n && j < m; i++)
+      if ((double)(d.n - i) * rtf_rng_uniform(g) < (double)(m - j)) {
+        a[j] = d.a[i], a[m + j] = d.b[i], a[2 * m + j] = d.c[i];
+        j++;
+      }
+    if (rtf_terms_list(m, a, a + m, a + 2 * m, &t, &e)) die(&e);
+    random_poly(&t, g, &P[k]);
+    pp[k] = &P[k];
+    free(a);
+    rtf_terms_free(&d);
+    rtf_terms_free(&t);
+  }
+  rtf_polyeval *ev;
+  if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
+  double best = INFINITY, bestf = INFINITY;
+  for (int r = 0; r < 15; r++) {
+    double t0 = now();
+    rtf_polyeval_batch(ev, n, y, dx, dy, out);
+    double t1 = now();
+    rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
+    double t2 = now();
+    if (t1 - t0 < best) best = t1 - t0;
+    if (t2 - t1 < bestf) bestf = t2 - t1;
+  }
+  printf("%-6s %-6s %8zu %10zu %12zu %10.1f %10.1f\n", "<=15", "sparse", kterms,
+         rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), 1e9 * best / (double)n,
+         1e9 * bestf / (double)n);
+  rtf_polyeval_free(ev);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
+}
+
+/* Best ns per ray of one batched pass (double, and float into *nsf). */
+static double time_pass(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
+                        const double *dy, const float *yf, const float *dxf, const float *dyf,
+                        double **out, float **outf, double *nsf) {
+  double t0 = now();
+  rtf_polyeval_batch(ev, n, y, dx, dy, out);
+  double t1 = now();
+  rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
+  double t2 = now();
+  *nsf = 1e9 * (t2 - t1) / (double)n;
+  return 1e9 * (t1 - t0) / (double)n;
+}
+
+/* A fitted model's x, y, dx, dy polynomials (first wavelength) against a
+ * dense full degree-8 set with random coefficients, timed alternately 40
+ * times each so that the machine's load hits both alike. */
+static void bench_model(const char *path, size_t n, const double *y, const double *dx,
+                        const double *dy, const float *yf, const float *dxf, const float *dyf,
+                        double **out, float **outf, rtf_rng *g) {
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  rtf_model *m;
+  rtf_error e;
+  if (rtf_model_load(path, &m, &e)) die(&e);
+  rtf_poly D[4];
+  const rtf_poly *pd[4], *pm[4];
+  size_t nm = 0;
+  for (int k = 0; k < 4; k++) {
+    rtf_terms t;
+    if (rtf_terms_full(8, &t, &e)) die(&e);
+    random_poly(&t, g, &D[k]);
+    pd[k] = &D[k];
+    rtf_terms_free(&t);
+    if (m->wl[0].present[outs[k]]) pm[nm++] = &m->wl[0].poly[outs[k]];
+  }
+  if (nm != 4) fprintf(stderr, "eval_poly: %s holds %zu of x, y, dx, dy\n", path, nm);
+  rtf_polyeval *evd, *evm;
+  if (rtf_polyeval_new(pd, 4, &evd, &e) || rtf_polyeval_new(pm, nm, &evm, &e)) die(&e);
+  double bd = INFINITY, bdf = INFINITY, bm = INFINITY, bmf = INFINITY, f;
+  for (int r = 0; r < 40; r++) {
+    bd = fmin(bd, time_pass(evd, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bdf = fmin(bdf, f);
+    bm = fmin(bm, time_pass(evm, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bmf = fmin(bmf, f);
+  }
+  printf("%s against dense full degree 8, %zu rays, best of 40 alternating passes\n", path, n);
+  printf("%-22s %10s %12s %10s %10s\n", "set", "monomials", "ops/ray", "ns/ray", "ns/ray f32");
+  printf("%-22s %10zu %12zu %10.1f %10.1f\n", "dense full degree 8", rtf_polyeval_nmonomials(evd),
+         rtf_polyeval_ops(evd), bd, bdf);
+  char label[64];
+  snprintf(label, sizeof label, "model %zu+%zu+%zu+%zu", m->wl[0].poly[RTF_OUT_X].terms.n,
+           m->wl[0].poly[RTF_OUT_Y].terms.n, m->wl[0].poly[RTF_OUT_DX].terms.n,
+           m->wl[0].poly[RTF_OUT_DY].terms.n);
+  printf("%-22s %10zu %12zu %10.1f %10.1f\n", label, rtf_polyeval_nmonomials(evm),
+         rtf_polyeval_ops(evm), bm, bmf);
+  printf("dense / model: ops %.2f, time %.2f (double), %.2f (float)\n",
+         (double)rtf_polyeval_ops(evd) / (double)rtf_polyeval_ops(evm), bd / bm, bdf / bmf);
+  rtf_polyeval_free(evd);
+  rtf_polyeval_free(evm);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&D[k]);
+  rtf_model_free(m);
+}
+
+/* Term sets of a real selection: greedy OLS on dgauss28deg (rtf trace
+ * defaults, --sparse ols --max-degree 11, per-output tolerances at the
+ * training RMS of dense degree 8), x, y, dx, dy, each ended by {255}. */
+static const unsigned char real_sets[][3] = {
+    /* x, 26 terms */
+    {0,1,0}, {2,1,0}, {1,1,1}, {0,3,0}, {0,1,2}, {4,1,0}, {3,1,1}, {2,3,0}, {2,1,2}, {0,5,0},
+    {0,3,2}, {0,1,4}, {3,3,1}, {1,5,1}, {1,3,3}, {0,7,0}, {0,1,6}, {5,1,3}, {3,3,3}, {1,7,1},
+    {1,1,7}, {0,5,4}, {0,3,6}, {4,3,4}, {1,1,9}, {0,5,6}, {255},
+    /* y, 39 terms */
+    {1,0,0}, {0,0,1}, {3,0,0}, {2,0,1}, {1,2,0}, {1,0,2}, {0,2,1}, {0,0,3}, {5,0,0}, {3,2,0},
+    {3,0,2}, {2,0,3}, {1,2,2}, {1,0,4}, {0,4,1}, {0,2,3}, {0,0,5}, {7,0,0}, {6,0,1}, {5,2,0},
+    {5,0,2}, {4,2,1}, {4,0,3}, {2,4,1}, {2,2,3}, {1,2,4}, {0,4,3}, {0,2,5}, {0,0,7}, {9,0,0},
+    {8,0,1}, {6,0,3}, {4,4,1}, {2,2,5}, {1,0,8}, {0,8,1}, {6,4,1}, {2,0,9}, {1,0,10}, {255},
+    /* dx, 32 terms */
+    {0,1,0}, {2,1,0}, {1,1,1}, {0,3,0}, {0,1,2}, {4,1,0}, {3,1,1}, {2,3,0}, {1,3,1}, {0,5,0},
+    {0,3,2}, {0,1,4}, {6,1,0}, {5,1,1}, {4,3,0}, {4,1,2}, {3,1,3}, {2,1,4}, {1,1,5}, {0,3,4},
+    {0,1,6}, {6,3,0}, {5,3,1}, {4,3,2}, {3,5,1}, {2,7,0}, {1,7,1}, {0,9,0}, {0,7,2}, {5,1,5},
+    {2,1,8}, {1,1,9}, {255},
+    /* dy, 38 terms */
+    {1,0,0}, {0,0,1}, {3,0,0}, {2,0,1}, {1,2,0}, {1,0,2}, {0,2,1}, {0,0,3}, {5,0,0}, {4,0,1},
+    {3,2,0}, {3,0,2}, {2,2,1}, {2,0,3}, {1,4,0}, {1,2,2}, {1,0,4}, {0,4,1}, {0,2,3}, {0,0,5},
+    {7,0,0}, {6,0,1}, {5,0,2}, {4,0,3}, {3,2,2}, {1,6,0}, {0,0,7}, {8,0,1}, {5,0,4}, {2,4,3},
+    {1,4,4}, {0,8,1}, {0,4,5}, {0,2,7}, {3,6,2}, {3,4,4}, {0,10,1}, {0,0,11}, {255},
+};
+
+/* The real selection above, with random coefficients, against dense full
+ * degree 8, alternating as bench_model does. */
+static void bench_real(size_t n, const double *y, const double *dx, const double *dy,
+                       const float *yf, const float *dxf, const float *dyf, double **out,
+                       float **outf, rtf_rng *g) {
+  rtf_poly P[4], D[4];
+  const rtf_poly *pp[4], *pd[4];
+  rtf_error e;
+  size_t i = 0, nt[4];
+  for (int k = 0; k < 4; k++) {
+    int a[64], b[64], c[64];
+    size_t m = 0;
+    for (; real_sets[i][0] != 255; i++, m++)
+      a[m] = real_sets[i][0], b[m] = real_sets[i][1], c[m] = real_sets[i][2];
+    i++;
+    rtf_terms t;
+    if (rtf_terms_list(m, a, b, c, &t, &e)) die(&e);
+    random_poly(&t, g, &P[k]);
+    rtf_terms_free(&t);
+    if (rtf_terms_full(8, &t, &e)) die(&e);
+    random_poly(&t, g, &D[k]);
+    rtf_terms_free(&t);
+    pp[k] = &P[k], pd[k] = &D[k], nt[k] = m;
+  }
+  rtf_polyeval *ev, *evd;
+  if (rtf_polyeval_new(pp, 4, &ev, &e) || rtf_polyeval_new(pd, 4, &evd, &e)) die(&e);
+  double bs = INFINITY, bsf = INFINITY, bd = INFINITY, bdf = INFINITY, f;
+  for (int r = 0; r < 30; r++) {
+    bd = fmin(bd, time_pass(evd, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bdf = fmin(bdf, f);
+    bs = fmin(bs, time_pass(ev, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
+    bsf = fmin(bsf, f);
+  }
+  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f   x %zu y %zu dx %zu dy %zu\n", "<=11", "real",
+         "-", rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), bs, bsf, nt[0], nt[1], nt[2],
+         nt[3]);
+  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f   (alternating with the row above)\n", "8",
+         "full", "165", rtf_polyeval_nmonomials(evd), rtf_polyeval_ops(evd), bd, bdf);
+  printf("dense full 8 / real selection: ops %.2f, time %.2f (double), %.2f (float)\n",
+         (double)rtf_polyeval_ops(evd) / (double)rtf_polyeval_ops(ev), bd / bs, bdf / bsf);
+  rtf_polyeval_free(ev);
+  rtf_polyeval_free(evd);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]), rtf_poly_free(&D[k]);
+}
+
+/* Whole models on a lens's own rays: rtf_model_apply_batch of the model at
+ * `path` and of the one at `dense_path` (e.g. dense full degree 8), and the
+ * batched exact trace, in blocks of 256 rays as a renderer would call them,
+ * alternating 30 times and keeping each one's best. */
+static void bench_whole(const char *path, const char *dense_path, const char *lensname) {
+  enum { BLOCK = 256 };
+  rtf_error e;
+  rtf_model *ms, *md;
+  rtf_lens *L;
+  rtf_tracer *tr;
+  if (rtf_model_load(path, &ms, &e) || rtf_model_load(dense_path, &md, &e) ||
+      rtf_lens_load(lensname, &L, &e) || rtf_tracer_new(L, 550, NULL, &tr, &e))
+    die(&e);
+  rtf_raydata_plan plan;
+  rtf_raydata_plan_default(&plan);
+  plan.heights = 21; /* as bench/eval --quick */
+  plan.rings = 16;
+  rtf_raydata *rd;
+  if (rtf_raydata_generate(tr, &plan, &rd, &e)) die(&e);
+  const size_t n = rd->n;
+  double *b[6], *ws = malloc(rtf_model_workspace_size(BLOCK) * sizeof(double));
+  uint8_t *st = malloc(n);
+  for (int k = 0; k < 6; k++) b[k] = malloc(n * sizeof(double));
+  const rtf_raybatch *in = &rd->in;
+  const rtf_model *mm[2] = {ms, md};
+  double best[3] = {INFINITY, INFINITY, INFINITY};
+  for (int r = 0; r < 30; r++)
+    for (int w = 0; w < 3; w++) {
+      double t0 = now();
+      for (size_t o = 0; o < n; o += BLOCK) {
+        size_t m = n - o < BLOCK ? n - o : BLOCK;
+        rtf_raybatch bi = {m,          in->ox + o, in->oy + o, in->oz + o,
+                           in->dx + o, in->dy + o, in->dz + o};
+        rtf_raybatch bo = {m, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
+        if (w < 2)
+          rtf_model_apply_batch(mm[w], 0, &bi, &bo, st + o, ws);
+        else
+          rtf_tracer_trace_batch(tr, &bi, &bo, st + o, NULL);
+      }
+      best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
+    }
+  printf("\nwhole models on %s's %zu rays, blocks of %d, best of 30 alternating passes\n",
+         lensname, n, BLOCK);
+  printf("%-40s %12s %10s %10s\n", "model", "ops/ray", "ns/ray", "x exact");
+  const char *names[2] = {path, dense_path};
+  for (int w = 0; w < 2; w++)
+    printf("%-40s %12zu %10.1f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0), best[w],
+           best[2] / best[w]);
+  printf("%-40s %12s %10.1f %10.2f\n", "exact trace", "-", best[2], 1.0);
+  printf("dense / model: time %.2f\n", best[1] / best[0]);
+  for (int k = 0; k < 6; k++) free(b[k]);
+  free(ws);
+  free(st);
+  rtf_raydata_free(rd);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+  rtf_model_free(ms);
+  rtf_model_free(md);
+}
+
+static double peak_rss_mb(void) {
+  struct rusage u;
+  getrusage(RUSAGE_SELF, &u);
+  return (double)u.ru_maxrss / 1024.0;
+}
+
+/* 430,000 synthetic rows on 51 heights (like the paper's data set), outputs
+ * from smooth functions obeying the lens symmetries, mirrored to 860,000. */
+static void synthetic(rtf_samples *m, rtf_rng *g) {
+  const size_t heights = 51, per = 8432, n = heights * per;
+  rtf_samples s;
+  rtf_error e;
+  if (rtf_samples_alloc(&s, n, RTF_OUTMASK_PLANE, &e)) die(&e);
+  for (size_t h = 0; h < heights; h++)
+    for (size_t j = 0; j < per; j++) {
+      size_t i = h * per + j;
+      double y = S[0] * (double)h / (double)(heights - 1);
+      double rr = S[1] * sqrt(rtf_rng_uniform(g)), th = 2 * M_PI * rtf_rng_uniform(g);
+      double dx = rr * cos(th), dy = rr * sin(th) * 0.9 - 0.02 * y / S[0];
+      s.y[i] = y, s.dx[i] = dx, s.dy[i] = dy;
+      /* A thick-lens-like map: smooth, with odd symmetry in the right places. */
+      double q = 1 + 0.05 * (y * y / 144 + (dx * dx + dy * dy) * 4);
+      s.out[RTF_OUT_X][i] = (3 * dx + 0.01 * y * y * dx) / q;
+      s.out[RTF_OUT_Y][i] = (-0.8 * y + 3 * dy + 0.002 * y * y * y) / q;
+      s.out[RTF_OUT_DX][i] = (0.9 * dx - 0.004 * y * dx * dy) * q;
+      s.out[RTF_OUT_DY][i] = (0.9 * dy + 0.03 * y) * q + sin(0.1 * y) * 0.01;
+    }
+  if (rtf_samples_mirror(&s, m, &e)) die(&e);
+  rtf_samples_free(&s);
+}
+
+static void bench_fit(rtf_rng *g) {
+  rtf_samples m;
+  synthetic(&m, g);
+  printf("\nfit on %zu rows (mirrored), %d-row QR blocks\n", m.n, RTF_FIT_BLOCK_ROWS);
+  rtf_poly P[RTF_OUT_COUNT];
+  rtf_fit_report rep;
+  rtf_error e;
+  for (int parity = 1; parity >= 0; parity--) {
+    double t0 = now();
+    if (rtf_fit_dense_degree(&m, 16, parity, RTF_OUTMASK_PLANE, NULL, P, &rep, &e)) die(&e);
+    double t1 = now();
+    printf(
+        "dense degree 16 %-6s: %6.1f s, terms x/y %zu/%zu, cond x %.3g, rms x %.3g mm, "
+        "peak RSS %.0f MB\n",
+        parity ? "parity" : "full", t1 - t0, rep.nterms[RTF_OUT_X], rep.nterms[RTF_OUT_Y],
+        rep.cond[RTF_OUT_X], rep.rms[RTF_OUT_X], peak_rss_mb());
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if ((RTF_OUTMASK_PLANE >> k) & 1) rtf_poly_free(&P[k]);
+  }
+  rtf_terms dict;
+  rtf_terms_parity(15, RTF_OUT_Y, &dict, NULL);
+  rtf_select_options so = {.max_terms = 60};
+  rtf_selector *sel;
+  double t0 = now();
+  if (rtf_select_init(&rtf_select_ols, &m, NULL, &dict, RTF_OUT_Y, &so, &sel, &e)) die(&e);
+  double t1 = now();
+  rtf_select_info info;
+  do
+    if (rtf_select_step(sel, &info, &e)) die(&e);
+  while (!info.stop);
+  double t2 = now();
+  rtf_poly p;
+  if (rtf_select_done(sel, &p, &rep, &e)) die(&e);
+  double t3 = now();
+  printf(
+      "OLS out y, degree-15 parity dictionary (%zu terms) -> 60 terms: compress %.1f s, "
+      "60 steps %.2f s, refit %.1f s, rms %.3g mm\n",
+      dict.n, t1 - t0, t2 - t1, t3 - t2, rep.rms[RTF_OUT_Y]);
+  rtf_poly_free(&p);
+  rtf_select_free(sel);
+  rtf_terms_free(&dict);
+  rtf_samples_free(&m);
+}
+
+int main(int argc, char **argv) {
+  int fit = argc == 2 && strcmp(argv[1], "--fit") == 0;
+  const char *model =
+      (argc == 3 || argc == 5) && strcmp(argv[1], "--model") == 0 ? argv[2] : NULL;
+  if (argc > 1 && !fit && !model) {
+    fprintf(stderr, "usage: eval_poly [--fit | --model FILE.json [DENSE.json LENS]]\n");
+    return 2;
+  }
+  rtf_rng g;
+  rtf_rng_seed(&g, 1, 0);
+  size_t n = 20000;
+  double *y = malloc(n * sizeof *y), *dx = malloc(n * sizeof *dx), *dy = malloc(n * sizeof *dy);
+  float *yf = malloc(n * sizeof *yf), *dxf = malloc(n * sizeof *dxf),
+        *dyf = malloc(n * sizeof *dyf);
+  double *out[4];
+  float *outf[4];
+  for (int k = 0; k < 4; k++)
+    out[k] = malloc(n * sizeof(double)), outf[k] = malloc(n * sizeof(float));
+  for (size_t i = 0; i < n; i++) {
+    y[i] = S[0] * (2 * rtf_rng_uniform(&g) - 1);
+    dx[i] = S[1] * (2 * rtf_rng_uniform(&g) - 1);
+    dy[i] = S[2] * (2 * rtf_rng_uniform(&g) - 1);
+    yf[i] = (float)y[i], dxf[i] = (float)dx[i], dyf[i] = (float)dy[i];
+  }
+  if (model) {
+    bench_model(model, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+    if (argc == 5) bench_whole(model, argv[3], argv[4]);
+    n = 0; /* skip the table */
+  }
+  if (n)
+    printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n",
+           n);
+  if (n) {
+    printf("%-6s %-6s %8s %10s %12s %10s %10s %12s\n", "degree", "set", "terms", "monomials",
+           "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm");
+    for (int d = 4; d <= 16; d++)
+      for (int parity = 0; parity < 2; parity++)
+        bench_eval(d, parity, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+    static const size_t ks[] = {10, 20, 30, 60, 100, 200};
+    for (size_t i = 0; i < sizeof ks / sizeof ks[0]; i++)
+      bench_sparse(ks[i], n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+    bench_real(n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
+  }
+  if (fit) bench_fit(&g);
+  for (int k = 0; k < 4; k++) free(out[k]), free(outf[k]);
+  free(y), free(dx), free(dy), free(yf), free(dxf), free(dyf);
+  return 0;
+}

@@ -34,8 +34,8 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
     return rtf_error_set(err, RTF_EINVAL, "pupil: film distance %g mm must be positive", fd);
   if (!(rmax >= 0) || !isfinite(rmax))
     return rtf_error_set(err, RTF_EINVAL, "pupil: film radius %g mm is invalid", rmax);
-  if (!(m->aperture_radius > 0))
-    return rtf_error_set(err, RTF_EINVAL, "pupil: mapper aperture radius %g mm must be positive",
+  if (!(m->aperture_radius > 0) || !isfinite(m->aperture_radius))
+    return rtf_error_set(err, RTF_EINVAL, "pupil: mapper aperture radius %g mm must be positive and finite",
                          m->aperture_radius);
   if (!(m->aperture_z + fd > 0))
     return rtf_error_set(err, RTF_EINVAL, "pupil: the aperture plane z = %g mm lies behind the "
@@ -240,4 +240,23 @@ double rtf_camera_ray(const rtf_camera *c, const double raster[2], const double 
   double pc[3] = {out.o[0] * c->units, out.o[1] * c->units, (out.o[2] + c->fd) * c->units};
   to_world(c->wfc, pc, out.d, o, d);
   return w;
+}
+
+int rtf_camera_focus_lens(const rtf_lens *L, double wl, double focus_mm, double *film,
+                          rtf_error *err) {
+  double fd = L->image_distance > 0 ? L->image_distance : 50;
+  for (int k = 0; k < 100; k++) {
+    double obj = focus_mm - fd - L->thickness;
+    if (!(obj > 0))
+      return rtf_error_set(err, RTF_EINVAL, "focus distance %g mm from the film lies inside the lens",
+                           focus_mm);
+    double nfd;
+    int st = rtf_lens_focus(L, wl, obj, &nfd, err);
+    if (st) return st;
+    int done = fabs(nfd - fd) < 1e-12 * (1 + fd);
+    fd = nfd;
+    if (done) break;
+  }
+  *film = fd;
+  return RTF_OK;
 }

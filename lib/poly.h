@@ -72,19 +72,22 @@ int rtf_terms_degree(const rtf_terms *t);
 long rtf_terms_find(const rtf_terms *t, int a, int b, int c);
 
 /* A polynomial in PLAIN monomials of physical inputs: sum coeff[i] * y^a dx^b
- * dy^c, as pbrt-v4's JSON holds it (coeff, termr, termdx, termdy). Owned. */
+ * dy^c, as pbrt-v4's JSON holds it: coeff[i], termr = a[i], termdx = b[i],
+ * termdy = c[i] (pbrt's r is our signed y after the rotation to +y). Owned. */
 typedef struct rtf_poly {
   rtf_terms terms;
   double *coeff;
 } rtf_poly;
 
 /* p = copy of terms with a copy of coeff (NULL coeff: all zero).
- * Errors: RTF_ENOMEM, RTF_EINVAL for a non-finite coefficient. */
+ * Errors: RTF_ENOMEM, RTF_EINVAL for a non-finite coefficient or a degree
+ * above RTF_POLY_MAX_DEGREE (possible only in a hand-made rtf_terms). */
 int rtf_poly_init(rtf_poly *p, const rtf_terms *terms, const double *coeff, rtf_error *err);
 void rtf_poly_free(rtf_poly *p);
 
 /* Value of p at one point; a simple reference evaluation (power tables on the
- * stack), slower than an evaluator. */
+ * stack), slower than an evaluator. p must come from rtf_poly_init (degree at
+ * most RTF_POLY_MAX_DEGREE). */
 double rtf_poly_eval(const rtf_poly *p, double y, double dx, double dy);
 
 /* Bases fits work in: monomials of the inputs divided by their half-ranges
@@ -95,8 +98,8 @@ enum rtf_basis { RTF_BASIS_MONOMIAL = 0, RTF_BASIS_LEGENDRE = 1 };
 /* Plain polynomial of coefficients in scaled monomials: term for term
  * c / (s_y^a s_dx^b s_dy^c), so the term set (and its sparsity) is kept.
  * Errors: RTF_EINVAL for a non-positive or non-finite scale, RTF_ENOMEM. */
-int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff,
-                         const double scale[3], rtf_poly *p, rtf_error *err);
+int rtf_poly_from_scaled(const rtf_terms *terms, const double *scaled_coeff, const double scale[3],
+                         rtf_poly *p, rtf_error *err);
 
 /* Coefficients of P_n(u) = sum_k coef[k] u^k, k = 0..n, into coef[0..n] (exact
  * in double for n <= RTF_LEGENDRE_MAX_DEGREE). Errors: RTF_EINVAL for n out of
@@ -113,17 +116,20 @@ int rtf_legendre_coeffs(int n, double *coef, rtf_error *err);
 int rtf_legendre_to_scaled(const rtf_terms *terms, const double *legendre, double *mono,
                            rtf_error *err);
 
-/* An evaluator for up to RTF_OUT_COUNT polynomials sharing the inputs: the
- * union of their monomials is computed once per ray from power tables built
- * once per ray, then each output sums its own coefficients. Opaque, immutable,
- * thread safe; no allocation when evaluating. */
+/* An evaluator for up to RTF_OUT_COUNT polynomials sharing the inputs: each
+ * output is a nested Horner scheme over the exponents it has (in the order of
+ * the inputs that costs it least), so a sparse set costs about two operations
+ * per term and no monomial is formed; power tables of the inputs are built
+ * once per ray for all outputs. Opaque, immutable, thread safe; no
+ * allocation when evaluating. */
 typedef struct rtf_polyeval rtf_polyeval;
 
 /* Build from polys[0..npoly-1] (npoly 1..RTF_OUT_COUNT); the polynomials are
  * copied, so they may be freed afterwards. Output k of an evaluation is
- * polys[k]. Errors: RTF_EINVAL (npoly out of range, NULL entry), RTF_ENOMEM. */
-int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **ev,
-                     rtf_error *err);
+ * polys[k]. Zero coefficients are dropped (they cost nothing). Errors:
+ * RTF_EINVAL (npoly out of range, NULL entry, degree above
+ * RTF_POLY_MAX_DEGREE), RTF_ENOMEM. */
+int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **ev, rtf_error *err);
 void rtf_polyeval_free(rtf_polyeval *ev);
 
 /* Number of outputs, and of distinct monomials over all outputs. */
@@ -131,8 +137,9 @@ size_t rtf_polyeval_noutputs(const rtf_polyeval *ev);
 size_t rtf_polyeval_nmonomials(const rtf_polyeval *ev);
 
 /* Deterministic cost of one ray: floating-point multiplies plus adds that the
- * evaluation performs (power tables, monomials, multiply-adds per term), the
- * same for the double and float batched paths. For model selection by cost. */
+ * evaluation performs (power tables, then per output 2 (terms - 1) plus one
+ * multiply per Horner sum whose lowest exponent is not 0), the same for every
+ * path; a fused multiply-add counts as two. For model selection by cost. */
 size_t rtf_polyeval_ops(const rtf_polyeval *ev);
 
 /* One ray: out[k] = polys[k](y, dx, dy). */
@@ -140,12 +147,17 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
 
 /* n rays in structure-of-arrays form: out[k][i] = polys[k](y[i], dx[i], dy[i]).
  * Arrays must not overlap the outputs. Processes fixed blocks of rays with
- * inner loops over the rays of a block, which the compiler vectorises. */
+ * inner loops over the rays of a block, on AVX2 with fused multiply-adds where
+ * the processor has them (then results differ from rtf_polyeval_one by
+ * rounding: a few units in the last place of the largest term). */
 void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
                         const double *dy, double *const *out);
 
 /* The same in single precision, as pbrt-v4 evaluates by default: coefficients
- * rounded to float once at build time, every product and sum in float. */
+ * rounded to float once at build time, every product and sum in float. pbrt
+ * forms each term with pow() rather than power tables, so the two float
+ * results differ by rounding, not in size: both err by ~(degree + terms) *
+ * 2^-24 * sum |c m| at worst (tests/test_poly.c checks that bound). */
 void rtf_polyeval_batch_f(const rtf_polyeval *ev, size_t n, const float *y, const float *dx,
                           const float *dy, float *const *out);
 

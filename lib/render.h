@@ -2,7 +2,10 @@
  * estimation toward area and distant lights, uniform infinite light reached by
  * cosine-sampled bounces, OpenMP over tiles. Every pixel draws from its own
  * random stream (seed, pixel index), so the image is the same for any thread
- * count. The renderer never prints: progress goes to a callback.
+ * count. The renderer never prints: progress goes to a callback. rtf_render
+ * only reads the scene and camera, so several renders may run at once. Pixels
+ * are filtered with a one-pixel box (pbrt-v4's default is a Gaussian of radius
+ * 1.5: pictures are a little sharper here, with the same mean).
  *
  * This header also gathers the tracer area's other headers (scene, camera,
  * image, edge-spread function). */
@@ -15,6 +18,7 @@
 #include "error.h"
 #include "esf.h"
 #include "image.h"
+#include "rng.h"
 #include "scene.h"
 
 /* Called after each finished tile (from one thread at a time) with the number
@@ -45,6 +49,6 @@ int rtf_render(const rtf_scene *s, const rtf_camera *cam, const rtf_render_opts 
 /* Radiance along one world-space ray (for tests and experiments): `g` is the
  * caller's generator. */
 void rtf_render_radiance(const rtf_scene *s, const double o[3], const double d[3], int maxdepth,
-                         void *g, float rgb[3]);
+                         rtf_rng *g, float rgb[3]);
 
 #endif

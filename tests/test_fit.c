@@ -101,8 +101,8 @@ static void uncentre(const double *g, int p, double c, double h, double *b) {
 static void check_certified(const nist *d, const double *x, double tol, const char *what) {
   for (int k = 0; k < d->ncert; k++) {
     double rel = fabs(x[k] - d->cert[k]) / fabs(d->cert[k]);
-    ck_assert_msg(rel <= tol, "%s: B%d = %.15g, certified %.15g, relative error %.3g > %.3g",
-                  what, k, x[k], d->cert[k], rel, tol);
+    ck_assert_msg(rel <= tol, "%s: B%d = %.15g, certified %.15g, relative error %.3g > %.3g", what,
+                  k, x[k], d->cert[k], rel, tol);
   }
 }
 
@@ -219,7 +219,9 @@ END_TEST
 
 /* ------------------------------------------------------------ samples */
 
-static double urand(rtf_rng *g, double lo, double hi) { return lo + (hi - lo) * rtf_rng_uniform(g); }
+static double urand(rtf_rng *g, double lo, double hi) {
+  return lo + (hi - lo) * rtf_rng_uniform(g);
+}
 
 /* Half-ranges of an RTF-like domain: field height 10 mm, directions 0.4. */
 static const double S[3] = {10, 0.4, 0.35};
@@ -302,6 +304,18 @@ START_TEST(mirror_and_halfrange) {
   rtf_samples_halfrange(&s2, h);
   ck_assert_double_eq(h[1], 1); /* all-zero input: 1, the fit reports the zero column */
   rtf_samples_free(&m2);
+  /* Subsets: complementary, in order, outputs kept. */
+  unsigned char keep[4] = {1, 0, 0, 1};
+  rtf_samples a, b;
+  ck_assert_int_eq(rtf_samples_subset(&m, keep, 1, &a, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_subset(&m, keep, 0, &b, NULL), RTF_OK);
+  ck_assert_uint_eq(a.n, 2);
+  ck_assert_uint_eq(b.n, 2);
+  ck_assert_double_eq(a.y[1], m.y[3]);
+  ck_assert_double_eq(b.out[RTF_OUT_DZ][0], m.out[RTF_OUT_DZ][1]);
+  ck_assert_double_eq(b.dx[1], m.dx[2]);
+  rtf_samples_free(&a);
+  rtf_samples_free(&b);
   rtf_samples_free(&s);
   rtf_samples_free(&m);
 }
@@ -383,7 +397,8 @@ START_TEST(dense_parity_on_mirrored_data) {
       raw.dx[r] = f ? -half.dx[i] : half.dx[i];
       raw.dy[r] = half.dy[i];
       for (int k = 0; k < RTF_OUT_COUNT; k++)
-        raw.out[k][r] = (f && (k == RTF_OUT_X || k == RTF_OUT_DX)) ? -half.out[k][i] : half.out[k][i];
+        raw.out[k][r] =
+            (f && (k == RTF_OUT_X || k == RTF_OUT_DX)) ? -half.out[k][i] : half.out[k][i];
     }
   rtf_samples_free(&half);
   ck_assert_int_eq(rtf_samples_mirror(&raw, &s, NULL), RTF_OK);
@@ -392,6 +407,16 @@ START_TEST(dense_parity_on_mirrored_data) {
   rtf_error e;
   ck_assert_int_eq(rtf_fit_dense_degree(&s, 5, 1, RTF_OUTMASK_ALL, NULL, par, &rp, &e), RTF_OK);
   ck_assert_int_eq(rtf_fit_dense_degree(&s, 5, 0, RTF_OUTMASK_ALL, NULL, full, &rf, &e), RTF_OK);
+  /* Legendre products on the parity sets (closed under lowering exponents
+   * by 2) give the same polynomials: same least-squares problem, another
+   * basis; both conditioned ~1e2-1e3, so 1e-10 in scaled units. */
+  rtf_poly leg[RTF_OUT_COUNT];
+  rtf_fit_options lo = {.basis = RTF_BASIS_LEGENDRE};
+  ck_assert_int_eq(rtf_fit_dense_degree(&s, 5, 1, RTF_OUTMASK_ALL, &lo, leg, NULL, &e), RTF_OK);
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    ck_assert_double_le(coeff_diff(&leg[k], &par[k]), 1e-10);
+    rtf_poly_free(&leg[k]);
+  }
   for (int k = 0; k < RTF_OUT_COUNT; k++) {
     rtf_terms t;
     rtf_terms_parity(5, k, &t, NULL);
@@ -496,8 +521,10 @@ START_TEST(dense_failures) {
     rtf_alloc_fail_after(k);
     int st = rtf_fit_dense(&s, &t, X, NULL, out, NULL, &e);
     rtf_alloc_fail_after(-1);
-    if (st == RTF_OK) ok = 1;
-    else ck_assert_int_eq(st, RTF_ENOMEM);
+    if (st == RTF_OK)
+      ok = 1;
+    else
+      ck_assert_int_eq(st, RTF_ENOMEM);
   }
   ck_assert(ok);
   rtf_poly_free(&out[RTF_OUT_X]);
@@ -645,6 +672,28 @@ START_TEST(ols_all_terms_equals_dense) {
        * span); 1e-13 relative allows for rounding in the update. */
       ck_assert_double_le(info.train_rms, prev * (1 + 1e-13));
       prev = info.train_rms;
+      if (info.nterms == 12) {
+        /* Partway: the selector's solution on its 12 terms is the dense
+         * least-squares solution on exactly those terms, over all rows. */
+        size_t id[12];
+        double c12[12];
+        int ea[12], eb[12], ec[12];
+        rtf_select_current(sel, id, c12);
+        for (int i = 0; i < 12; i++)
+          ea[i] = dict.a[id[i]], eb[i] = dict.b[id[i]], ec[i] = dict.c[id[i]];
+        rtf_terms t12;
+        ck_assert_int_eq(rtf_terms_list(12, ea, eb, ec, &t12, NULL), RTF_OK);
+        rtf_poly d12[RTF_OUT_COUNT], m12;
+        rtf_fit_report r12;
+        ck_assert_int_eq(rtf_fit_dense(&s, &t12, RTF_OUTMASK(RTF_OUT_DX), &fo, d12, &r12, NULL),
+                         RTF_OK);
+        ck_assert_int_eq(rtf_poly_from_scaled(&t12, c12, S, &m12, NULL), RTF_OK);
+        ck_assert_double_le(coeff_diff(&m12, &d12[RTF_OUT_DX]), 1e-9);
+        ck_assert_double_eq_tol(info.train_rms, r12.rms[RTF_OUT_DX], 1e-9 * r12.rms[RTF_OUT_DX]);
+        rtf_poly_free(&m12);
+        rtf_poly_free(&d12[RTF_OUT_DX]);
+        rtf_terms_free(&t12);
+      }
     }
     ck_assert_int_eq(info.stop, RTF_SELECT_BUDGET);
     ck_assert_uint_eq(rtf_select_nterms(sel), dict.n);
@@ -791,8 +840,7 @@ START_TEST(selection_failures) {
     ck_assert(isfinite(p.coeff[i]));
     for (size_t j = 0; j < i; j++)
       ck_assert(!(p.terms.b[i] == p.terms.b[j] && p.terms.c[i] == p.terms.c[j] &&
-                  p.terms.a[i] >= 1 && p.terms.a[j] >= 1 &&
-                  p.terms.a[i] % 2 == p.terms.a[j] % 2));
+                  p.terms.a[i] >= 1 && p.terms.a[j] >= 1 && p.terms.a[i] % 2 == p.terms.a[j] % 2));
   }
   rtf_poly_free(&p);
   rtf_select_free(sel);
@@ -802,13 +850,130 @@ START_TEST(selection_failures) {
     rtf_alloc_fail_after(k);
     int st = rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, NULL, &sel, &e);
     rtf_alloc_fail_after(-1);
-    if (st == RTF_OK) ok = 1, rtf_select_free(sel);
-    else ck_assert_int_eq(st, RTF_ENOMEM);
+    if (st == RTF_OK)
+      ok = 1, rtf_select_free(sel);
+    else
+      ck_assert_int_eq(st, RTF_ENOMEM);
   }
   ck_assert(ok);
   rtf_samples_free(&s);
   rtf_poly_free(&truth);
   rtf_terms_free(&dict);
+}
+END_TEST
+
+/* A smooth, non-polynomial stand-in for a lens (symmetric like one): out x
+ * odd in dx, out y even in dx, both odd under the rotation by pi. */
+static void lenslike(double y, double dx, double dy, double *ox, double *oy) {
+  double q = 1 + 0.05 * (y * y / 144 + 4 * (dx * dx + dy * dy));
+  *ox = (3 * dx + 0.01 * y * y * dx) / q;
+  *oy = (-0.8 * y + 3 * dy + 0.002 * y * y * y) / q;
+}
+
+START_TEST(workflow_heldout_heights) {
+  /* The intended use, small: 11 field heights on +y, a pupil of directions
+   * at each, heights 3 and 7 held out whole; both sets mirrored; a parity
+   * dense fit and an OLS selection judged on the held-out heights. */
+  rtf_rng g;
+  rtf_rng_seed(&g, 14, 0);
+  const size_t H = 11, P = 300;
+  rtf_samples all;
+  unsigned char *held = rtf_malloc(H * P);
+  ck_assert_int_eq(
+      rtf_samples_alloc(&all, H * P, RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y), NULL),
+      RTF_OK);
+  for (size_t h = 0; h < H; h++)
+    for (size_t j = 0; j < P; j++) {
+      size_t i = h * P + j;
+      double r = 0.4 * sqrt(rtf_rng_uniform(&g)), th = 2 * M_PI * rtf_rng_uniform(&g);
+      all.y[i] = 12.0 * (double)h / (double)(H - 1);
+      all.dx[i] = r * cos(th);
+      all.dy[i] = r * sin(th);
+      lenslike(all.y[i], all.dx[i], all.dy[i], &all.out[RTF_OUT_X][i], &all.out[RTF_OUT_Y][i]);
+      held[i] = (h == 3 || h == 7);
+    }
+  rtf_samples tr0, ho0, tr, ho;
+  ck_assert_int_eq(rtf_samples_subset(&all, held, 0, &tr0, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_subset(&all, held, 1, &ho0, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_mirror(&tr0, &tr, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_samples_mirror(&ho0, &ho, NULL), RTF_OK);
+  unsigned mask = RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_Y);
+  rtf_poly dense[RTF_OUT_COUNT];
+  rtf_fit_report rep;
+  rtf_error e;
+  ck_assert_int_eq(rtf_fit_dense_degree(&tr, 7, 1, mask, NULL, dense, &rep, &e), RTF_OK);
+  ck_assert_uint_eq(rep.nterms[RTF_OUT_X], 30);
+  ck_assert_uint_eq(rep.nterms[RTF_OUT_Y], 40);
+  /* Held-out RMS through the evaluator, as the lead's eval will do it. */
+  const rtf_poly *pp[2] = {&dense[RTF_OUT_X], &dense[RTF_OUT_Y]};
+  rtf_polyeval *ev;
+  ck_assert_int_eq(rtf_polyeval_new(pp, 2, &ev, NULL), RTF_OK);
+  double *o[2] = {rtf_malloc_array(ho.n, sizeof(double)), rtf_malloc_array(ho.n, sizeof(double))};
+  rtf_polyeval_batch(ev, ho.n, ho.y, ho.dx, ho.dy, o);
+  double dense_rms[2] = {0, 0};
+  for (size_t i = 0; i < ho.n; i++)
+    for (int k = 0; k < 2; k++) {
+      double d = o[k][i] - ho.out[k ? RTF_OUT_Y : RTF_OUT_X][i];
+      dense_rms[k] += d * d;
+    }
+  for (int k = 0; k < 2; k++) dense_rms[k] = sqrt(dense_rms[k] / (double)ho.n);
+  /* The map's series in (y/12)^2 and (2 dx)^2 shrinks by ~0.1 per two
+   * degrees: degree 7 leaves at most ~1e-4 of its size 1.4 at the corners of
+   * the domain, far less in RMS (observed ~4e-6); unseen interior heights
+   * cost little for a smooth map. A wrong mirror, scale or parity gives
+   * errors of order 0.1-1 mm. */
+  ck_assert_double_lt(dense_rms[0], 1e-4);
+  ck_assert_double_lt(dense_rms[1], 1e-4);
+  /* OLS from a degree-11 parity dictionary, stopped by the held-out heights;
+   * its held-out RMS is the selector's own, on the compressed held-out set:
+   * check it against the evaluator. */
+  rtf_terms dict;
+  rtf_terms_parity(11, RTF_OUT_Y, &dict, NULL);
+  rtf_select_options so = {.max_terms = 40};
+  rtf_selector *sel;
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &tr, &ho, &dict, RTF_OUT_Y, &so, &sel, &e),
+                   RTF_OK);
+  rtf_select_info info;
+  double last = NAN;
+  do {
+    rtf_select_step(sel, &info, &e);
+    if (!info.stop) last = info.heldout_rms;
+  } while (!info.stop);
+  size_t idx[101];
+  double sc[101], scale[3];
+  size_t ns = rtf_select_nterms(sel);
+  rtf_select_current(sel, idx, sc);
+  rtf_select_scale(sel, scale);
+  double ss = 0;
+  for (size_t i = 0; i < ho.n; i++) {
+    double v = 0;
+    for (size_t k = 0; k < ns; k++)
+      v += sc[k] * pow(ho.y[i] / scale[0], dict.a[idx[k]]) *
+           pow(ho.dx[i] / scale[1], dict.b[idx[k]]) * pow(ho.dy[i] / scale[2], dict.c[idx[k]]);
+    ss += (v - ho.out[RTF_OUT_Y][i]) * (v - ho.out[RTF_OUT_Y][i]);
+  }
+  /* Same quantity two ways (compressed triangle vs rows): agreement to
+   * rounding, relative 1e-6 of a residual ~1e-6 of the data. */
+  ck_assert_double_eq_tol(sqrt(ss / (double)ho.n), last, 1e-6 * last + 1e-13);
+  fprintf(stderr,
+          "# workflow: dense degree 7 held-out rms x %.3g y %.3g mm; OLS y %zu terms %.3g mm\n",
+          dense_rms[0], dense_rms[1], ns, last);
+  /* Selection from a larger dictionary does no worse than the dense degree-7
+   * set at the same number of terms, the point of selecting. */
+  ck_assert_double_le(last, dense_rms[1]);
+  rtf_select_free(sel);
+  rtf_terms_free(&dict);
+  rtf_free(o[0]);
+  rtf_free(o[1]);
+  rtf_polyeval_free(ev);
+  rtf_poly_free(&dense[RTF_OUT_X]);
+  rtf_poly_free(&dense[RTF_OUT_Y]);
+  rtf_samples_free(&all);
+  rtf_samples_free(&tr0);
+  rtf_samples_free(&ho0);
+  rtf_samples_free(&tr);
+  rtf_samples_free(&ho);
+  rtf_free(held);
 }
 END_TEST
 
@@ -834,6 +999,7 @@ int main(void) {
   tcase_add_test(g, ols_all_terms_equals_dense);
   tcase_add_test(g, heldout_stopping_and_determinism);
   tcase_add_test(g, selection_failures);
+  tcase_add_test(g, workflow_heldout_heights);
   suite_add_tcase(s, g);
   return tcheck_run(s);
 }

@@ -116,6 +116,22 @@ START_TEST(apply_is_rotation_invariant) {
 }
 END_TEST
 
+START_TEST(paraxial_focus_from_the_model_alone) {
+  /* The Double Gauss file's linear terms against the prescription: the paper
+   * puts the film 67.768 mm behind the lens for an object at 1 m. The file
+   * was fitted over the whole field, so its linear terms are not exactly the
+   * paraxial ones: 0.05 mm (0.07 %) is what such a fit can hold. */
+  rtf_model *m = load_ref(refs[0]);
+  double film;
+  rtf_error e;
+  ck_assert_int_eq(rtf_model_focus(m, 0, 1000, &film, &e), RTF_OK);
+  ck_assert_double_eq_tol(film, 67.768, 0.05);
+  ck_assert_int_eq(rtf_model_focus(m, 0, INFINITY, &film, &e), RTF_OK);
+  ck_assert_double_eq_tol(film, 57.523, 0.05);
+  rtf_model_free(m);
+}
+END_TEST
+
 START_TEST(batch_equals_scalar) {
   rtf_model *m = load_ref(refs[_i]);
   enum { N = 300 };
@@ -221,6 +237,85 @@ START_TEST(fit_dense_and_sparse_from_data) {
 }
 END_TEST
 
+START_TEST(refine_lowers_landing_error) {
+  /* A degree-5 fit leaves microns of landing error at 1 m; refining the same
+   * terms against landing points there must lower it on field heights the
+   * refinement did not see, and never raise the training objective. */
+  rtf_raydata *rd = small_set("dgauss28deg", 21, 10);
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  o.degree = 5;
+  o.refine_distances[0] = 1000;
+  o.nrefine = 1;
+  const rtf_raydata *sets[1] = {rd};
+  rtf_model *m;
+  rtf_build_report rep;
+  rtf_error e;
+  ck_assert_msg(rtf_build_model(sets, 1, &o, &m, &rep, &e) == RTF_OK, "%s", e.msg);
+  ck_assert(rep.refine_after_um <= rep.refine_before_um);
+  ck_assert_msg(rep.refine_heldout_after_um < rep.refine_heldout_before_um, "%g -> %g",
+                rep.refine_heldout_before_um, rep.refine_heldout_after_um);
+  ck_assert(rep.refine_before_um > 1); /* degree 5 really leaves something to gain */
+  /* Only coefficients change: the term sets are the fit's. */
+  ck_assert_uint_eq(m->wl[0].poly[RTF_OUT_X].terms.n, 14);
+  rtf_model_free(m);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
+typedef struct pathcheck {
+  const rtf_model *single;
+  size_t calls;
+  double worst;
+} pathcheck;
+
+static int on_path(void *user, size_t budget, const rtf_model *m, const rtf_build_report *rep) {
+  pathcheck *pc = user;
+  (void)rep;
+  pc->calls++;
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    if (m->wl[0].present[k]) ck_assert_uint_eq(m->wl[0].poly[k].terms.n, budget);
+  if (budget != 15) return 0;
+  /* Same terms as the one-budget fit; the same least squares solution up to
+   * rounding (compressed triangle vs a fresh QR: 1e-6 of the coefficient scale
+   * is far above rounding and far below any real difference). */
+  for (int k = 0; k < RTF_OUT_COUNT; k++) {
+    if (!m->wl[0].present[k]) continue;
+    const rtf_poly *p = &m->wl[0].poly[k], *q = &pc->single->wl[0].poly[k];
+    ck_assert_uint_eq(p->terms.n, q->terms.n);
+    for (size_t i = 0; i < p->terms.n; i++) {
+      long j = rtf_terms_find(&q->terms, p->terms.a[i], p->terms.b[i], p->terms.c[i]);
+      ck_assert_int_ge(j, 0);
+      /* Compare values, not coefficients: at the data's half-ranges. */
+      double v1 = rtf_poly_eval(p, 10, 0.1, 0.1), v2 = rtf_poly_eval(q, 10, 0.1, 0.1);
+      pc->worst = fmax(pc->worst, fabs(v1 - v2) / (fabs(v2) + 1e-12));
+    }
+  }
+  return 0;
+}
+
+START_TEST(sparse_path_equals_single_fits) {
+  rtf_raydata *rd = small_set("dgauss28deg", 15, 8);
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  o.method = RTF_BUILD_SPARSE_OMP;
+  o.max_degree = 9;
+  o.terms = 15;
+  o.holdout_every = 0;
+  const rtf_raydata *sets[1] = {rd};
+  rtf_model *single;
+  rtf_error e;
+  ck_assert_msg(rtf_build_model(sets, 1, &o, &single, NULL, &e) == RTF_OK, "%s", e.msg);
+  pathcheck pc = {single, 0, 0};
+  const size_t budgets[] = {5, 10, 15, 20};
+  ck_assert_msg(rtf_build_sparse_path(rd, &o, budgets, 4, on_path, &pc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(pc.calls, 4);
+  ck_assert_msg(pc.worst < 1e-6, "worst relative difference %g", pc.worst);
+  rtf_model_free(single);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
 START_TEST(missing_metadata_named) {
   rtf_raydata *rd = small_set("cooke40deg", 5, 4);
   rd->thickness_mm = NAN;
@@ -278,8 +373,11 @@ int main(void) {
   tcase_add_loop_test(tc, reference_files_round_trip, 0, 2);
   tcase_add_loop_test(tc, reference_files_against_exact_lens, 0, 2);
   tcase_add_test(tc, apply_is_rotation_invariant);
+  tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
+  tcase_add_test(tc, refine_lowers_landing_error);
+  tcase_add_test(tc, sparse_path_equals_single_fits);
   tcase_add_test(tc, missing_metadata_named);
   tcase_add_loop_test(tc, bad_files_named, 0, (int)(sizeof bad / sizeof bad[0]));
   suite_add_tcase(s, tc);

@@ -7,6 +7,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 #include "rtf.h"
 #include "tcheck.h"
@@ -324,6 +327,65 @@ START_TEST(metadata_lines_read) {
 }
 END_TEST
 
+/* The text writer's own %.17g formatting (a fast exact path for the usual
+ * range) gives the very bytes printf gives, for values spread over every
+ * magnitude, near powers of ten, at the edges of the fast range, and with
+ * few significant bits (where the 17th digit is a rounding tie). */
+START_TEST(text_numbers_are_printf_g17) {
+  rtf_raydata *rd;
+  ck_assert_int_eq(rtf_raydata_new(0, &rd, NULL), RTF_OK);
+  rtf_rng r;
+  rtf_rng_seed(&r, 17, 17);
+  const double edges[] = {1e-6, 1e15, 9.9999999999999990e14, 0.99999999999999989, 1e-5,
+                          9.9999999999999995e-7, 1e-4, 0.001, 1, 10, 123456789012345.67,
+                          5e-324, 1.7976931348623157e308, 0.1, 1.0 / 3, 2.0 / 3, 0.5};
+  const size_t nedge = sizeof edges / sizeof edges[0];
+  for (size_t i = 0; i < 60000; i++) {
+    double in[6] = {0, 0, 0, 0, 0, 1}, out[6];
+    for (int j = 0; j < 6; j++) {
+      uint64_t u = rtf_rng_next(&r);
+      double v;
+      switch (u % 5) {
+      case 0: v = edges[(u >> 8) % nedge] * (1 + ((u >> 16) % 3 - 1.0) * 2.2e-16); break;
+      case 1: v = ldexp((double)(u >> 11), (int)((u >> 3) % 120) - 110); break;
+      case 2: /* few significant bits: ties in the last digit */
+        v = ldexp((double)((u >> 40) | 1), (int)((u >> 5) % 100) - 80); break;
+      case 3: v = pow(10.0, (double)((int)((u >> 4) % 30) - 10)) * (1 + (double)(u >> 52) * 1e-16); break;
+      default: v = (rtf_rng_uniform(&r) - 0.5) * ldexp(1, (int)(u % 80) - 40); break;
+      }
+      if (!isfinite(v)) v = edges[(u >> 8) % nedge]; /* DBL_MAX scaled up */
+      out[j] = (u >> 63) ? -v : v;
+    }
+    ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, NULL), RTF_OK);
+  }
+  char *buf = NULL;
+  size_t len = 0;
+  FILE *fp = open_memstream(&buf, &len);
+  ck_assert_int_eq(rtf_raydata_print_text(rd, fp, NULL), RTF_OK);
+  fclose(fp);
+  char *line = strstr(buf, "\nCount ");
+  ck_assert_ptr_nonnull(line);
+  line = strchr(line + 1, '\n') + 1;
+  const double *c[12];
+  columns_of(rd, c);
+  for (size_t i = 0; i < rd->n; i++) {
+    char *end = strchr(line, '\n');
+    ck_assert_ptr_nonnull(end);
+    *end = '\0';
+    char *save, *tok = strtok_r(line, " ", &save);
+    for (int j = 0; j < 12; j++) {
+      tok = strtok_r(NULL, " ", &save);
+      char want[40];
+      snprintf(want, sizeof want, "%.17g", c[j][i]);
+      if (strcmp(tok, want)) ck_abort_msg("ray %zu column %d: wrote '%s', printf gives '%s'", i, j, tok, want);
+    }
+    line = end + 1;
+  }
+  free(buf);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
 /* A valid binary image of the synthetic set, for corrupting. */
 static unsigned char *bin_image(size_t *len) {
   rtf_raydata *a = synthetic(1, RTF_RAYDATA_PLANE);
@@ -451,8 +513,53 @@ START_TEST(allocation_failures_reported) {
     rtf_raydata_free(rd);
   }
   ck_assert(ok);
+  /* The same for the binary reader. */
+  const char *bpath = tmpfile_path("d.bin");
+  ck_assert_int_eq(rtf_raydata_write_bin(a, bpath, NULL), RTF_OK);
+  rtf_free(text);
+  ck_assert_int_eq(rtf_read_file(bpath, &text, &len, NULL), RTF_OK);
+  unlink(bpath);
+  ok = 0;
+  for (long n = 0; n < 100 && !ok; n++) {
+    rtf_raydata *rd = NULL;
+    rtf_error e;
+    rtf_alloc_fail_after(n);
+    int st = rtf_raydata_parse_bin(text, len, "d.bin", &rd, &e);
+    rtf_alloc_fail_after(-1);
+    if (st == RTF_OK) {
+      assert_same_set(a, rd);
+      ok = 1;
+    } else {
+      ck_assert_int_eq(st, RTF_ENOMEM);
+      ck_assert_ptr_null(rd);
+    }
+    rtf_raydata_free(rd);
+  }
+  ck_assert(ok);
   rtf_free(text);
   rtf_raydata_free(a);
+}
+END_TEST
+
+/* A header and no rows is an empty data set, not an error: it writes and
+ * reads back as such in both formats. */
+START_TEST(empty_set_round_trips) {
+  const char *t = "Count x y z dx dy dz x' y' z' dx' dy' dz' err\r\n";
+  rtf_raydata *rd, *b;
+  ck_assert_int_eq(rtf_raydata_parse_text(t, strlen(t), "e.txt", &rd, NULL), RTF_OK);
+  ck_assert_uint_eq(rd->n, 0);
+  ck_assert_uint_eq(rd->nheights, 0);
+  const char *path = tmpfile_path("e.bin");
+  ck_assert_int_eq(rtf_raydata_write_bin(rd, path, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_load(path, &b, NULL), RTF_OK);
+  assert_same_set(rd, b);
+  rtf_raydata_free(b);
+  ck_assert_int_eq(rtf_raydata_write_text(rd, path, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_load(path, &b, NULL), RTF_OK);
+  assert_same_set(rd, b);
+  unlink(path);
+  rtf_raydata_free(b);
+  rtf_raydata_free(rd);
 }
 END_TEST
 
@@ -517,21 +624,64 @@ static int trace_tangent(const rtf_tracer *tr, double y, double z0, double tx, d
   return rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
 }
 
+/* Nothing that passes was missed: at every height, dense rings 1.05 and 1.1
+ * times the outermost ring (which lies on the sampled ellipse) fail entirely,
+ * while a ring at half its size passes in part (so the check is not vacuous).
+ * The ellipse is read back from the rays: centre = the first ray of a height,
+ * a from the outer ring's theta = 0 ray, b from its theta = pi/2 ray. Above
+ * the largest height nothing passes: a scan of the tangent plane over
+ * [-1, 1]^2 on a (scan + 1)^2 grid (spacing 0.005 to 0.01, finer than the
+ * pupils of the paper's lenses a little below that height) at 1.001 times it. */
+static void nothing_missed(const rtf_raydata *rd, const rtf_tracer *tr, size_t rings,
+                           size_t factor, int dense, int scan) {
+  size_t per = 1 + factor * rings * (rings + 1) / 2, nouter = factor * rings;
+  double z0 = rd->in.oz[0];
+  ck_assert_uint_eq(nouter % 4, 0);
+  for (size_t k = 0; k < rd->nheights; k++) {
+    size_t b = k * per, outer = b + per - nouter;
+    double cx, cy, ax, ay, bx, by;
+    tangent_of(rd, b, &cx, &cy);
+    tangent_of(rd, outer, &ax, &ay);
+    tangent_of(rd, outer + nouter / 4, &bx, &by);
+    double a = ax, bb = by - cy, y = rd->in.oy[b];
+    ck_assert_double_eq_tol(cx, 0, 1e-15);
+    ck_assert_double_eq_tol(ay, cy, 1e-12);
+    size_t inner_pass = 0;
+    for (int j = 0; j < dense; j++) {
+      double th = 2 * M_PI * j / dense;
+      for (int s = 1; s <= 2; s++) {
+        double rho = 1 + 0.05 * s;
+        if (trace_tangent(tr, y, z0, a * rho * cos(th), cy + bb * rho * sin(th)))
+          ck_abort_msg("%s: height %zu (y %g): a ray at rho %g, theta %g passes outside the "
+                       "sampled pupil", rd->name, k, y, rho, th);
+      }
+      inner_pass += trace_tangent(tr, y, z0, 0.5 * a * cos(th), cy + 0.5 * bb * sin(th));
+    }
+    ck_assert_uint_gt(inner_pass, 0);
+  }
+  double ymax = rd->plan.max_height_mm;
+  for (int i = 0; i <= scan; i++)
+    for (int j = 0; j <= scan; j++)
+      if (trace_tangent(tr, ymax * 1.001, z0, -1 + 2.0 * i / scan, -1 + 2.0 * j / scan))
+        ck_abort_msg("%s: a ray passes at 1.001 x the max height %g", rd->name, ymax);
+}
+
 START_TEST(generated_set_is_what_the_lens_does) {
   rtf_lens *L = load_lens("dgauss28deg");
   rtf_raydata_plan plan;
   small_plan(&plan);
+  plan.heights = 51; /* the paper's heights; 10 rings instead of 30 for speed */
   size_t calls[3] = {0};
   plan.progress = count_progress;
   plan.progress_user = calls;
   rtf_raydata *rd = generate(L, &plan);
   const size_t per = 1 + 18 * 10 * 11 / 2;
   /* Counts are as the plan says. */
-  ck_assert_uint_eq(rd->n, 11 * per);
-  ck_assert_uint_eq(rd->nheights, 11);
-  ck_assert_uint_eq(calls[0], 22);
-  ck_assert_uint_eq(calls[1], 22);
-  ck_assert_uint_eq(calls[2], 22);
+  ck_assert_uint_eq(rd->n, 51 * per);
+  ck_assert_uint_eq(rd->nheights, 51);
+  ck_assert_uint_eq(calls[0], 102);
+  ck_assert_uint_eq(calls[1], 102);
+  ck_assert_uint_eq(calls[2], 102);
   ck_assert_int_eq(rd->failed_have_input, 1);
   ck_assert_double_eq(rd->thickness_mm, L->thickness);
   ck_assert_double_eq(rd->wavelength_nm, 550);
@@ -549,7 +699,9 @@ START_TEST(generated_set_is_what_the_lens_does) {
     size_t k = i / per;
     ck_assert_uint_eq(rd->height[i], k);
     ck_assert(rd->in.ox[i] == 0 && rd->in.oz[i] == 0);
-    ck_assert(rd->in.oy[i] == ymax * (double)k / 10);
+    /* Evenly spaced; the last exactly at the maximum (where the pupil of
+     * this lens is a sliver, the test that finds it most easily missed). */
+    ck_assert(rd->in.oy[i] == (k == 50 ? ymax : ymax * (double)k / 50));
     double dn = rd->in.dx[i] * rd->in.dx[i] + rd->in.dy[i] * rd->in.dy[i] +
                 rd->in.dz[i] * rd->in.dz[i];
     ck_assert_double_eq_tol(dn, 1, 1e-15); /* a few ulps: rounding of a normalised vector */
@@ -571,37 +723,11 @@ START_TEST(generated_set_is_what_the_lens_does) {
   ck_assert_uint_gt(npass, rd->n / 2);
   ck_assert_uint_lt(npass, rd->n);
 
-  /* Nothing that passes was missed: at every height, dense rings one and two
-   * half ring spacings beyond the outermost ring fail entirely, while a ring
-   * well inside passes in part (so the check is not vacuous). */
-  for (size_t k = 0; k < 11; k++) {
-    size_t b = k * per, outer = b + per - 180; /* ring 10: 180 rays, j = 0 first */
-    double cx, cy, ax, ay, bx, by;
-    tangent_of(rd, b, &cx, &cy);
-    tangent_of(rd, outer, &ax, &ay);      /* theta = 0: (a, cy) */
-    tangent_of(rd, outer + 45, &bx, &by); /* theta = pi/2: (0, cy + b) */
-    double a = ax, bb = by - cy, y = rd->in.oy[b];
-    ck_assert_double_eq_tol(cx, 0, 1e-15);
-    ck_assert_double_eq_tol(ay, cy, 1e-12);
-    size_t inner_pass = 0;
-    for (int j = 0; j < 2000; j++) {
-      double th = 2 * M_PI * j / 2000;
-      for (int s = 1; s <= 2; s++) {
-        double rho = 1 + 0.05 * s;
-        if (trace_tangent(tr, y, 0, a * rho * cos(th), cy + bb * rho * sin(th)))
-          ck_abort_msg("height %zu (y %g): a ray at rho %g, theta %g passes outside the "
-                       "sampled pupil", k, y, rho, th);
-      }
-      inner_pass += trace_tangent(tr, y, 0, 0.5 * a * cos(th), cy + 0.5 * bb * sin(th));
-    }
-    ck_assert_uint_gt(inner_pass, 0);
-  }
-
-  /* Above the maximum height nothing passes: a dense scan of the tangent
-   * plane (0.005 spacing, finer than the narrowest pupil here) at 1.001 ymax. */
-  for (int i = 0; i <= 400; i++)
-    for (int j = 0; j <= 400; j++)
-      ck_assert(!trace_tangent(tr, ymax * 1.001, 0, -1 + 0.005 * i, -1 + 0.005 * j));
+  nothing_missed(rd, tr, 10, 18, 1000, 400);
+  /* The sliver at the largest height is sampled, not skipped. */
+  size_t lastpass = 0;
+  for (size_t i = 50 * per; i < rd->n; i++) lastpass += rd->pass[i];
+  ck_assert_uint_gt(lastpass, per / 5); /* 42% here: a lens-shaped sliver in its ellipse */
 
   /* Reading back gives identical numbers, text and binary. */
   rtf_raydata *t, *bset;
@@ -619,12 +745,41 @@ START_TEST(generated_set_is_what_the_lens_does) {
   rtf_raydata_free(t);
   rtf_raydata_free(bset);
 
-  /* Generation is deterministic. */
+  /* Generation is deterministic, whatever the number of threads. */
   plan.progress = NULL;
+#ifdef _OPENMP
+  int threads = omp_get_max_threads();
+  omp_set_num_threads(threads > 1 ? 1 : 3);
+#endif
   rtf_raydata *again = generate(L, &plan);
+#ifdef _OPENMP
+  omp_set_num_threads(threads);
+#endif
   assert_same_set(rd, again);
   rtf_raydata_free(again);
 
+  rtf_tracer_free(tr);
+  rtf_raydata_free(rd);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* The same coverage on all six paper lenses (small plans). */
+static const char *const six[] = {"dgauss28deg", "inversetelephoto", "petzval",
+                                  "cooke40deg", "tessar", "wideangle200deg"};
+
+START_TEST(generated_pupils_cover_every_lens) {
+  rtf_lens *L = load_lens(six[_i]);
+  rtf_raydata_plan plan;
+  rtf_raydata_plan_default(&plan);
+  plan.heights = 6;
+  plan.rings = 6;
+  plan.angle_factor = 6;
+  rtf_raydata *rd = generate(L, &plan);
+  ck_assert_uint_eq(rd->n, 6 * (1 + 6 * 21));
+  rtf_tracer *tr;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
+  nothing_missed(rd, tr, 6, 6, 500, 200);
   rtf_tracer_free(tr);
   rtf_raydata_free(rd);
   rtf_lens_free(L);
@@ -742,7 +897,7 @@ int main(void) {
   if (!mkdtemp(tmpdir)) return 99;
   Suite *s = suite_create("raydata");
   TCase *tc = tcase_create("formats");
-  tcase_set_timeout(tc, 60);
+  tcase_set_timeout(tc, 900); /* timing never decides a test (see Makefile.am) */
   tcase_add_test(tc, text_round_trip_bit_for_bit);
   tcase_add_test(tc, binary_round_trip_bit_for_bit);
   tcase_add_test(tc, zemax_dump_with_crlf_parses);
@@ -752,10 +907,13 @@ int main(void) {
   tcase_add_test(tc, append_keeps_invariants);
   tcase_add_test(tc, allocation_failures_reported);
   tcase_add_test(tc, plan_counts);
+  tcase_add_test(tc, empty_set_round_trips);
+  tcase_add_test(tc, text_numbers_are_printf_g17);
   suite_add_tcase(s, tc);
   TCase *tg = tcase_create("generate");
-  tcase_set_timeout(tg, 120);
+  tcase_set_timeout(tg, 900);
   tcase_add_test(tg, generated_set_is_what_the_lens_does);
+  tcase_add_loop_test(tg, generated_pupils_cover_every_lens, 0, 6);
   tcase_add_test(tg, generated_output_surfaces);
   tcase_add_test(tg, generation_refuses_bad_plans);
   suite_add_tcase(s, tg);
