@@ -35,7 +35,7 @@
 #endif
 
 /* Bump when any measurement of a row (or its timing line) changes. */
-#define RTF_SWEEP_MEASURES "3 (ESF by common random numbers over the input-plane disc; chunked timing)"
+#define RTF_SWEEP_MEASURES "4 (ESF by common random numbers over the input-plane disc; chunked timing; Horner operation counts)"
 
 struct rtf_sweep {
   char *dir, *lens_arg, *command, *conf;
