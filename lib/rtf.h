@@ -20,12 +20,12 @@
 #include "build.h"
 #include "evaluate.h"
 #include "refine.h"
+#include "sweep.h"
+#include "choose.h"
 #include "image.h"
 #include "scene.h"
 #include "camera.h"
 #include "render.h"
 #include "esf.h"
-#include "sweep.h"
-#include "choose.h"
 
 #endif
