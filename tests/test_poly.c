@@ -434,7 +434,7 @@ START_TEST(evaluator_sparse_sets) {
     for (int k = 0; k < 4; k++) {
       rtf_terms d, t;
       rtf_terms_parity(15, outs[k], &d, NULL);
-      int a[60], b[60], c[60];
+      int a[128], b[128], c[128]; /* want is at most 10 + 7 * 10 = 80 */
       size_t m = 0, want = 10 + 7 * (size_t)(round + k);
       for (size_t i = 0; i < d.n && m < want; i++)
         if ((double)(d.n - i) * rtf_rng_uniform(&g) < (double)(want - m))
