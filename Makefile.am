@@ -76,3 +76,4 @@ include $(srcdir)/mk/raypass.am
 include $(srcdir)/mk/render.am
 include $(srcdir)/mk/model.am
 include $(srcdir)/mk/extra.am
+include $(srcdir)/mk/reliability.am

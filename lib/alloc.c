@@ -7,6 +7,7 @@
 
 static long fail_after = -1; /* < 0: never fail */
 static long count;
+static _Thread_local unsigned long failures; /* per thread: see rtf_alloc_failures */
 
 static int should_fail(void) {
   count++;
@@ -16,13 +17,21 @@ static int should_fail(void) {
   return 0;
 }
 
-void *rtf_malloc(size_t n) { return should_fail() ? NULL : malloc(n ? n : 1); }
-
-void *rtf_calloc(size_t c, size_t s) {
-  return should_fail() ? NULL : calloc(c ? c : 1, s ? s : 1);
+/* Count a failed allocation (injected or real) and pass the result on. */
+static void *counted(void *p) {
+  if (!p) failures++;
+  return p;
 }
 
-void *rtf_realloc(void *p, size_t n) { return should_fail() ? NULL : realloc(p, n ? n : 1); }
+void *rtf_malloc(size_t n) { return counted(should_fail() ? NULL : malloc(n ? n : 1)); }
+
+void *rtf_calloc(size_t c, size_t s) {
+  return counted(should_fail() ? NULL : calloc(c ? c : 1, s ? s : 1));
+}
+
+void *rtf_realloc(void *p, size_t n) { return counted(should_fail() ? NULL : realloc(p, n ? n : 1)); }
+
+unsigned long rtf_alloc_failures(void) { return failures; }
 
 void rtf_free(void *p) { free(p); }
 

@@ -19,4 +19,11 @@ void *rtf_malloc_array(size_t count, size_t size);
  * allocations were made since the last call. Not thread safe: tests only. */
 long rtf_alloc_fail_after(long n);
 
+/* How many allocations through this allocator (rtf_malloc and friends, and
+ * jansson's once the hook above is installed) have failed in the calling
+ * thread. A parser compares it before and after a call into a library that
+ * reports a failed allocation as something else (jansson's lexer turns it
+ * into a syntax error) to return RTF_ENOMEM instead. */
+unsigned long rtf_alloc_failures(void);
+
 #endif

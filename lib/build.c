@@ -246,8 +246,19 @@ static int refine(rtf_model *m, size_t wi, const rtf_raydata *rd, const rtf_buil
 
 static json_t *jnum_array(const double *v, size_t n) {
   json_t *a = json_array();
-  for (size_t i = 0; i < n; i++) json_array_append_new(a, json_real(v[i]));
+  for (size_t i = 0; i < n; i++)
+    if (json_array_append_new(a, json_real(v[i]))) {
+      json_decref(a); /* NULL when out of memory, never a short array */
+      return NULL;
+    }
   return a;
+}
+
+/* json_object_set_new that remembers a failure (out of memory): jansson
+ * frees `v` either way, and a NULL object or value fails too, so one flag
+ * checked at the end covers a whole tree built without checks. */
+static void jset(int *bad, json_t *o, const char *k, json_t *v) {
+  if (json_object_set_new(o, k, v)) *bad = 1;
 }
 
 int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_build_options *opt,
@@ -324,54 +335,60 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   m->domain.dy[1] = dom[4];
   double secs = elapsed(&t0);
   /* Provenance under the extension key (DESIGN.md §4: new keys only). */
+  int bad = 0;
   json_t *ext = json_object(), *dj = json_object(), *fj = json_object();
   static const char *mname[] = {"dense", "sparse-ols", "sparse-omp"};
-  json_object_set_new(fj, "method", json_string(mname[opt->method]));
-  if (opt->method == RTF_BUILD_DENSE) json_object_set_new(fj, "degree", json_integer(opt->degree));
+  jset(&bad, fj, "method", json_string(mname[opt->method]));
+  if (opt->method == RTF_BUILD_DENSE) jset(&bad, fj, "degree", json_integer(opt->degree));
   else {
-    json_object_set_new(fj, "dictionary_degree", json_integer(opt->max_degree));
-    json_object_set_new(fj, "term_budget", json_integer((json_int_t)opt->terms));
-    json_object_set_new(fj, "holdout_every", json_integer((json_int_t)opt->holdout_every));
+    jset(&bad, fj, "dictionary_degree", json_integer(opt->max_degree));
+    jset(&bad, fj, "term_budget", json_integer((json_int_t)opt->terms));
+    jset(&bad, fj, "holdout_every", json_integer((json_int_t)opt->holdout_every));
   }
-  json_object_set_new(fj, "parity", json_boolean(opt->parity));
-  json_object_set_new(fj, "basis", json_string(opt->basis == RTF_BASIS_LEGENDRE ? "legendre" : "monomial"));
-  json_object_set_new(fj, "raypass", json_string(opt->raypass ? rtf_raypass_method_name(m->wl[0].raypass) : "none"));
-  json_object_set_new(fj, "rays", json_integer(rep ? (json_int_t)rep->rays_used : 0));
-  json_object_set_new(fj, "seconds", json_real(secs));
+  jset(&bad, fj, "parity", json_boolean(opt->parity));
+  jset(&bad, fj, "basis", json_string(opt->basis == RTF_BASIS_LEGENDRE ? "legendre" : "monomial"));
+  jset(&bad, fj, "raypass", json_string(opt->raypass ? rtf_raypass_method_name(m->wl[0].raypass) : "none"));
+  jset(&bad, fj, "rays", json_integer(rep ? (json_int_t)rep->rays_used : 0));
+  jset(&bad, fj, "seconds", json_real(secs));
   if (rep) {
     json_t *tr = json_object(), *nt = json_object();
     for (int k = 0; k < RTF_OUT_COUNT; k++) {
       if (!m->wl[0].present[k]) continue;
-      json_object_set_new(tr, rtf_output_name(k), json_real(rep->train_rms[k]));
-      json_object_set_new(nt, rtf_output_name(k), json_integer((json_int_t)rep->nterms[k]));
+      jset(&bad, tr, rtf_output_name(k), json_real(rep->train_rms[k]));
+      jset(&bad, nt, rtf_output_name(k), json_integer((json_int_t)rep->nterms[k]));
     }
-    json_object_set_new(fj, "terms", nt);
-    json_object_set_new(fj, "train_rms", tr);
-    json_object_set_new(fj, "cond_max", json_real(rep->cond_max));
+    jset(&bad, fj, "terms", nt);
+    jset(&bad, fj, "train_rms", tr);
+    jset(&bad, fj, "cond_max", json_real(rep->cond_max));
     if (opt->nrefine) {
       json_t *rj = json_object();
-      json_object_set_new(rj, "distances_mm", jnum_array(opt->refine_distances, opt->nrefine));
-      json_object_set_new(rj, "landing_rms_um_before", json_real(rep->refine_before_um));
-      json_object_set_new(rj, "landing_rms_um_after", json_real(rep->refine_after_um));
-      json_object_set_new(rj, "heldout_landing_rms_um_before", json_real(rep->refine_heldout_before_um));
-      json_object_set_new(rj, "heldout_landing_rms_um_after", json_real(rep->refine_heldout_after_um));
-      json_object_set_new(fj, "refine", rj);
+      jset(&bad, rj, "distances_mm", jnum_array(opt->refine_distances, opt->nrefine));
+      jset(&bad, rj, "landing_rms_um_before", json_real(rep->refine_before_um));
+      jset(&bad, rj, "landing_rms_um_after", json_real(rep->refine_after_um));
+      jset(&bad, rj, "heldout_landing_rms_um_before", json_real(rep->refine_heldout_before_um));
+      jset(&bad, rj, "heldout_landing_rms_um_after", json_real(rep->refine_heldout_after_um));
+      jset(&bad, fj, "refine", rj);
     }
   }
-  json_object_set_new(dj, "max_height_mm", json_real(dom[0]));
-  json_object_set_new(dj, "dx", jnum_array(dom + 1, 2));
-  json_object_set_new(dj, "dy", jnum_array(dom + 3, 2));
+  jset(&bad, dj, "max_height_mm", json_real(dom[0]));
+  jset(&bad, dj, "dx", jnum_array(dom + 1, 2));
+  jset(&bad, dj, "dy", jnum_array(dom + 3, 2));
   json_t *out = json_object();
   static const char *okind[] = {"plane", "sphere", "front"};
-  json_object_set_new(out, "kind", json_string(okind[d0->output]));
+  jset(&bad, out, "kind", json_string(okind[d0->output]));
   if (d0->output == RTF_RAYDATA_SPHERE) {
-    json_object_set_new(out, "radius_mm", json_real(d0->sphere_radius_mm));
-    json_object_set_new(out, "centre_mm", json_real(d0->sphere_centre_mm));
+    jset(&bad, out, "radius_mm", json_real(d0->sphere_radius_mm));
+    jset(&bad, out, "centre_mm", json_real(d0->sphere_centre_mm));
   }
-  json_object_set_new(ext, "version", json_integer(1));
-  json_object_set_new(ext, "fit", fj);
-  json_object_set_new(ext, "domain", dj);
-  json_object_set_new(ext, "output_surface", out);
+  jset(&bad, ext, "version", json_integer(1));
+  jset(&bad, ext, "fit", fj);
+  jset(&bad, ext, "domain", dj);
+  jset(&bad, ext, "output_surface", out);
+  if (bad) {
+    json_decref(ext);
+    rtf_model_free(m);
+    return rtf_error_set(err, RTF_ENOMEM, "fit: out of memory recording how the model was made");
+  }
   m->extension = ext;
   if (rep) rep->seconds = secs;
   *mp = m;

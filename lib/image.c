@@ -50,6 +50,7 @@ double rtf_image_srgb_encode(double v) {
 typedef struct png_ctx {
   jmp_buf jmp;
   char msg[200];
+  int nomem; /* an allocation failed: the error is RTF_ENOMEM, not RTF_EIO */
 } png_ctx;
 
 static void png_fail(png_structp png, png_const_charp msg) {
@@ -64,8 +65,10 @@ static void png_warn(png_structp png, png_const_charp msg) {
 }
 
 static png_voidp png_alloc(png_structp png, png_alloc_size_t n) {
-  (void)png;
-  return rtf_malloc(n);
+  png_voidp p = rtf_malloc(n);
+  png_ctx *c = png_get_mem_ptr(png);
+  if (!p && c) c->nomem = 1;
+  return p;
 }
 
 static void png_dealloc(png_structp png, png_voidp p) {
@@ -92,8 +95,9 @@ int rtf_image_write_png(const rtf_image *img, const char *path, double scale, rt
   }
   png_ctx ctx;
   ctx.msg[0] = '\0';
+  ctx.nomem = 0;
   png_structp png = png_create_write_struct_2(PNG_LIBPNG_VER_STRING, &ctx, png_fail, png_warn,
-                                              NULL, png_alloc, png_dealloc);
+                                              &ctx, png_alloc, png_dealloc);
   png_infop info = png ? png_create_info_struct(png) : NULL;
   if (!png || !info) {
     png_destroy_write_struct(png ? &png : NULL, NULL);
@@ -105,7 +109,8 @@ int rtf_image_write_png(const rtf_image *img, const char *path, double scale, rt
     png_destroy_write_struct(&png, &info);
     rtf_outfile_abort(&out);
     rtf_free(row);
-    return rtf_error_set(err, RTF_EIO, "%s: PNG write failed: %s", path, ctx.msg);
+    return rtf_error_set(err, ctx.nomem ? RTF_ENOMEM : RTF_EIO, "%s: PNG write failed: %s", path,
+                         ctx.msg);
   }
   png_init_io(png, out.fp);
   png_set_IHDR(png, info, (png_uint_32)img->width, (png_uint_32)img->height, 8,

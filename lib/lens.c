@@ -181,8 +181,13 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
   int st = check_encoding(text, len, src, err);
   if (st) return st;
   json_error_t je;
+  unsigned long failed0 = rtf_alloc_failures();
   json_t *root = json_loadb(text, len, JSON_REJECT_DUPLICATES | JSON_DECODE_ANY, &je);
   if (!root) {
+    /* jansson's lexer reports a failed allocation as a syntax error, and a
+     * failed json_object() with no message at all: count failures instead. */
+    if (rtf_alloc_failures() != failed0 || json_error_code(&je) == json_error_out_of_memory)
+      return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory while parsing JSON", src);
     if (blank_prefix(text, len) == len)
       return rtf_error_set(err, RTF_EPARSE, "%s: empty file", src);
     return rtf_error_set(err, RTF_EPARSE, "%s:%d:%d: %s", src, je.line, je.column, je.text);
@@ -340,12 +345,13 @@ static int is_file(const char *p) {
   return stat(p, &sb) == 0 && S_ISREG(sb.st_mode);
 }
 
-/* Try dir/name, dir/name.json, dir/name.dat. */
-static char *try_dir(const char *dir, size_t dlen, const char *name) {
+/* Try dir/name, dir/name.json, dir/name.dat: 1 and *path set when found, 0
+ * when not, -1 when out of memory (never mistaken for "not found"). */
+static int try_dir(const char *dir, size_t dlen, const char *name, char **path) {
   static const char *ext[] = {"", ".json", ".dat"};
   size_t nl = strlen(name);
   char *buf = rtf_malloc(dlen + nl + 8);
-  if (!buf) return NULL;
+  if (!buf) return -1;
   for (int i = 0; i < 3; i++) {
     if (dlen) {
       memcpy(buf, dir, dlen);
@@ -356,10 +362,13 @@ static char *try_dir(const char *dir, size_t dlen, const char *name) {
       memcpy(buf, name, nl);
       strcpy(buf + nl, ext[i]);
     }
-    if (is_file(buf)) return buf;
+    if (is_file(buf)) {
+      *path = buf;
+      return 1;
+    }
   }
   rtf_free(buf);
-  return NULL;
+  return 0;
 }
 
 #ifndef RTF_DATADIR
@@ -369,28 +378,34 @@ static char *try_dir(const char *dir, size_t dlen, const char *name) {
 int rtf_lens_resolve(const char *name, char **path, rtf_error *err) {
   *path = NULL;
   if (!name || !*name) return rtf_error_set(err, RTF_EINVAL, "empty lens name");
-  char *p;
-  if ((p = try_dir("", 0, name))) goto found;
+  char *p = NULL;
+  int r;
+#define TRY(dir, dlen)                  \
+  if ((r = try_dir(dir, dlen, name, &p))) \
+    goto found
+  TRY("", 0);
   if (!strchr(name, '/')) {
-    if ((p = try_dir("lenses", 6, name))) goto found;
+    TRY("lenses", 6);
     const char *env = getenv("RTF_LENS_PATH");
     while (env && *env) {
       size_t l = strcspn(env, ":");
-      if (l && (p = try_dir(env, l, name))) goto found;
+      if (l) TRY(env, l);
       env += l;
       if (*env == ':') env++;
     }
     const char *dd = RTF_DATADIR "/lenses";
-    if ((p = try_dir(dd, strlen(dd), name))) goto found;
+    TRY(dd, strlen(dd));
 #ifdef RTF_SRC_LENSES
     /* An uninstalled build also finds the lenses of its own source tree. */
-    if ((p = try_dir(RTF_SRC_LENSES, strlen(RTF_SRC_LENSES), name))) goto found;
+    TRY(RTF_SRC_LENSES, strlen(RTF_SRC_LENSES));
 #endif
   }
+#undef TRY
   return rtf_error_set(err, RTF_EIO,
                        "lens '%s' not found (looked in ., ./lenses, $RTF_LENS_PATH and %s/lenses)",
                        name, RTF_DATADIR);
 found:
+  if (r < 0) return rtf_error_set(err, RTF_ENOMEM, "lens '%s': out of memory", name);
   *path = p;
   return RTF_OK;
 }

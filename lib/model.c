@@ -279,8 +279,13 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
       return rtf_error_set(err, RTF_EPARSE, "%s: NUL byte at offset %zu: not a UTF-8 JSON file",
                            src, i);
   json_error_t je;
+  unsigned long failed0 = rtf_alloc_failures();
   json_t *root = json_loadb(text, len, JSON_REJECT_DUPLICATES, &je);
   if (!root) {
+    /* jansson's lexer reports a failed allocation as a syntax error, and a
+     * failed json_object() with no message at all: count failures instead. */
+    if (rtf_alloc_failures() != failed0 || json_error_code(&je) == json_error_out_of_memory)
+      return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory while parsing JSON", src);
     size_t k = 0;
     while (k < len && (text[k] == ' ' || text[k] == '\n' || text[k] == '\r' || text[k] == '\t')) k++;
     if (k == len) return rtf_error_set(err, RTF_EPARSE, "%s: empty file", src);
@@ -495,10 +500,14 @@ int rtf_model_save(const rtf_model *m, const char *path, rtf_error *err) {
     json_decref(root);
     return st;
   }
+  unsigned long failed0 = rtf_alloc_failures();
   if (json_dumpf(root, out.fp, JSON_INDENT(1) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17)) ||
       fputc('\n', out.fp) == EOF) {
     rtf_outfile_abort(&out);
     json_decref(root);
+    /* jansson's dump allocates (key order, number text): a failure there is
+     * out of memory, not a failed write. */
+    if (rtf_alloc_failures() != failed0) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", path);
     return rtf_error_set(err, RTF_EIO, "%s: write failed", path);
   }
   json_decref(root);
