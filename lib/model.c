@@ -452,8 +452,9 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
   bad = bad || put(root, "useDZpolynomial", json_boolean(m->use_dz_polynomial));
   for (size_t i = 0; !bad && i < m->nwl; i++) {
     const rtf_model_wl *w = &m->wl[i];
-    json_t *o = json_object(), *polys = json_array();
-    bad = !o || !polys || json_array_append_new(pl, o);
+    json_t *o = json_object(), *polys = NULL;
+    bad = !o || json_array_append_new(pl, o); /* pl owns o from here, or o is gone */
+    if (!bad) bad = !(polys = json_array());
     bad = bad || put(o, "wavelength_nm", json_real(w->wavelength_nm));
     if (!bad && w->raypass) {
       json_t *rj;
@@ -466,7 +467,9 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
       }
       bad = put(o, "raypass", rj);
     }
-    bad = bad || put(o, "poly", polys);
+    /* put() takes polys only when it runs: free it here when it does not. */
+    if (!bad) bad = put(o, "poly", polys);
+    else json_decref(polys);
     for (int k = 0; !bad && k < RTF_OUT_COUNT; k++) {
       if (!w->present[k]) continue;
       const rtf_poly *p = &w->poly[k];
@@ -479,7 +482,8 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
       bad = bad || put(q, "termdy", exp_array(p->terms.c, p->terms.n));
     }
   }
-  bad = bad || put(root, "polynomials", pl);
+  if (!bad) bad = put(root, "polynomials", pl);
+  else json_decref(pl);
   pl = NULL;
   if (!bad && m->extension) bad = put(root, "raytransfer", json_deep_copy(m->extension));
   if (bad) {
