@@ -147,6 +147,11 @@ static int check_encoding(const char *text, size_t len, const char *src, rtf_err
     if (u[i] == 0)
       return rtf_error_set(err, RTF_EPARSE,
                            "%s:%zu: NUL byte: not a text file (UTF-16 or binary?)", src, line);
+    /* Other control bytes: binary data, whose bytes would otherwise end up
+     * quoted raw in a "not a number" message. */
+    if (u[i] < 0x20 && u[i] != '\n' && u[i] != '\r' && u[i] != '\t' && u[i] != '\f' && u[i] != '\v')
+      return rtf_error_set(err, RTF_EPARSE, "%s:%zu: control byte 0x%02X: not a text file (binary?)",
+                           src, line, u[i]);
   }
   return RTF_OK;
 }

@@ -274,6 +274,9 @@ static void read_domain(rtf_model *m) {
 int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **mp, rtf_error *err) {
   *mp = NULL;
   if (!src) src = "model";
+  const unsigned char *u = (const unsigned char *)text;
+  if (len >= 2 && ((u[0] == 0xFF && u[1] == 0xFE) || (u[0] == 0xFE && u[1] == 0xFF)))
+    return rtf_error_set(err, RTF_EPARSE, "%s: UTF-16 text is not supported; save it as UTF-8", src);
   for (size_t i = 0; i < len; i++)
     if (text[i] == 0)
       return rtf_error_set(err, RTF_EPARSE, "%s: NUL byte at offset %zu: not a UTF-8 JSON file",

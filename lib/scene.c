@@ -1221,6 +1221,17 @@ int rtf_scene_parse(const char *text, size_t len, const char *source, rtf_scene 
                     rtf_error *err) {
   *scene = NULL;
   if (!source) source = "<memory>";
+  /* Only ASCII / UTF-8 text: UTF-16 and binary data are refused up front,
+   * before their bytes could turn up quoted in a message about a directive. */
+  const unsigned char *u = (const unsigned char *)text;
+  if (len >= 2 && ((u[0] == 0xFF && u[1] == 0xFE) || (u[0] == 0xFE && u[1] == 0xFF)))
+    return rtf_error_set(err, RTF_EPARSE, "%s: UTF-16 text is not supported; save it as UTF-8", source);
+  for (size_t i = 0, line = 1; i < len; i++) {
+    if (u[i] == '\n') line++;
+    if (u[i] == 0)
+      return rtf_error_set(err, RTF_EPARSE, "%s:%zu: NUL byte: not a text file (UTF-16 or binary?)",
+                           source, line);
+  }
   rtf_scene *s = rtf_calloc(1, sizeof *s);
   if (!s) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", source);
   s->camera.kind = RTF_SCENE_CAMERA_PERSPECTIVE;
