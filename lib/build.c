@@ -162,6 +162,18 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
     box[3] = fmin(box[3], raw.dy[i]);
     box[4] = fmax(box[4], raw.dy[i]);
   }
+  /* Rays at one field height only leave every power of y undetermined; the
+   * solver would report a zero column, which does not say why. */
+  double ymin = INFINITY;
+  for (size_t i = 0; i < raw.n; i++) ymin = fmin(ymin, raw.y[i]);
+  if (raw.n && ymin == box[0]) {
+    rtf_samples_free(&raw);
+    rtf_free(h);
+    return rtf_error_set(err, RTF_EINVAL,
+                         "fit: every passing ray is at field height %g mm; a fit needs passing rays "
+                         "at two field heights or more",
+                         ymin);
+  }
   memset(present, 0, RTF_OUT_COUNT * sizeof *present);
   for (int k = 0; k < RTF_OUT_COUNT; k++) present[k] = (mask >> k) & 1;
   rtf_fit_options fo = {.basis = o->basis};
