@@ -10,6 +10,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 #include "rtf.h"
 #include "tcheck.h"
@@ -406,8 +409,11 @@ static void remove_tmpdir(void) {
 }
 
 int main(void) {
-  /* One thread: the failing allocation must be the same on every run. */
-  setenv("OMP_NUM_THREADS", "1", 1);
+  /* One thread: the failing allocation must be the same on every run (and
+   * the counter in alloc.c is not atomic). */
+#ifdef _OPENMP
+  omp_set_num_threads(1);
+#endif
   Suite *s = suite_create("alloc");
   TCase *tc = tcase_create("alloc");
   tcase_add_checked_fixture(tc, make_tmpdir, remove_tmpdir);
