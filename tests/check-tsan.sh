@@ -10,7 +10,7 @@ src=$(cd "${1:-.}" && pwd)
 tests=${TSAN_TESTS:-"tests/test_threads tests/test_render"}
 archer=${ARCHER:-$(ls /usr/lib/llvm-*/lib/libarcher.so 2>/dev/null | tail -n 1)}
 copy=$(mktemp -d /tmp/rtf-tsan-XXXXXX) || exit 99
-trap 'rm -rf "$copy"' EXIT
+[ -n "${TSAN_KEEP:-}" ] || trap 'rm -rf "$copy"' EXIT
 cd "$src" && git ls-files -z | tar --null -T - -cf - | tar -xf - -C "$copy" || exit 99
 cd "$copy" || exit 99
 san="-fsanitize=thread -fno-omit-frame-pointer"
@@ -28,7 +28,9 @@ for t in $tests; do
   grep -E '^(ok|not ok)' "$t.tsan.log" | sed 's/^/   /'
   if [ $st -ne 0 ] || grep -q 'WARNING: ThreadSanitizer' "$t.tsan.log"; then
     status=1
-    grep -A 30 'WARNING: ThreadSanitizer' "$t.tsan.log" | head -n 80
+    if grep -q 'WARNING: ThreadSanitizer' "$t.tsan.log"; then
+      grep -A 30 'WARNING: ThreadSanitizer' "$t.tsan.log" | head -n 80
+    else tail -n 30 "$t.tsan.log"; fi
     echo "FAIL $t (exit $st)"
   fi
 done

@@ -9,6 +9,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 #ifdef _OPENMP
 #include <omp.h>
@@ -25,9 +26,19 @@ typedef int (*entry_fn)(void *ctx, rtf_error *err);
  * never ends. */
 #define MAX_N 20000
 
+static char tmpdir[64];
+
+static const char *tmp_path(const char *name) {
+  static char buf[128];
+  snprintf(buf, sizeof buf, "%s/%s", tmpdir, name);
+  return buf;
+}
+
 /* Run `f` with the N-th allocation failing for every N until it succeeds;
  * returns how many N were tried (the entry point's allocation count + 1). */
 static long sweep(const char *name, entry_fn f, void *ctx) {
+  struct timespec t0, t1;
+  clock_gettime(CLOCK_MONOTONIC, &t0);
   for (long n = 0; n < MAX_N; n++) {
     rtf_error e;
     rtf_error_clear(&e);
@@ -38,7 +49,9 @@ static long sweep(const char *name, entry_fn f, void *ctx) {
       /* Success with a failed allocation behind it means an error was lost
        * (a result built halfway). `made` counts the failed attempt too. */
       ck_assert_msg(made <= n, "%s: N=%ld: succeeded although allocation %ld failed", name, n, n);
-      fprintf(stderr, "# alloc: %s: N = 0..%ld (%ld allocations)\n", name, n, n);
+      clock_gettime(CLOCK_MONOTONIC, &t1);
+      fprintf(stderr, "# alloc: %s: N = 0..%ld (%ld allocations), %.2f s\n", name, n, n,
+              (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec));
       return n + 1;
     }
     ck_assert_msg(st == RTF_ENOMEM, "%s: N=%ld: status %s (%s), wanted RTF_ENOMEM", name, n,
@@ -244,6 +257,44 @@ static int image_pfm_read(void *ctx, rtf_error *err) {
   return st;
 }
 
+
+/* ---- judging models ---- */
+
+typedef struct eval_ctx {
+  const rtf_model *model;
+  const rtf_lens *lens;
+  const rtf_raydata *rd;
+} eval_ctx;
+
+static int eval_lens(void *ctx, rtf_error *err) {
+  eval_ctx *c = ctx;
+  rtf_eval_options o;
+  rtf_eval_options_default(&o);
+  o.rays = 200;
+  rtf_eval_result r;
+  return rtf_eval_lens(c->model, c->lens, &o, &r, err);
+}
+
+static int eval_rays(void *ctx, rtf_error *err) {
+  eval_ctx *c = ctx;
+  rtf_eval_options o;
+  rtf_eval_options_default(&o);
+  rtf_eval_result r;
+  return rtf_eval_rays(c->model, c->rd, &o, &r, err);
+}
+
+typedef struct esf_ctx {
+  rtf_mapper m;
+  rtf_esf_opts o;
+} esf_ctx;
+
+static int esf(void *ctx, rtf_error *err) {
+  esf_ctx *c = ctx;
+  const double pos[3] = {-0.01, 0, 0.01};
+  double v[3];
+  return rtf_esf_compute(&c->m, &c->o, pos, 3, v, err);
+}
+
 /* ---- the tests ---- */
 
 static long total_points, total_n;
@@ -258,14 +309,6 @@ static rtf_lens *lens_ok(const char *name) {
   rtf_error e;
   ck_assert_msg(rtf_lens_load(name, &L, &e) == RTF_OK, "%s", e.msg);
   return L;
-}
-
-static char tmpdir[64];
-
-static const char *tmp_path(const char *name) {
-  static char buf[128];
-  snprintf(buf, sizeof buf, "%s/%s", tmpdir, name);
-  return buf;
 }
 
 START_TEST(lenses_and_tracer) {
@@ -323,6 +366,10 @@ START_TEST(fits) {
   c.opt.degree = 3;
   count(sweep("rtf_build_model dense 3 + ellipses", build, &c));
   c.opt.raypass = &rtf_raypass_circles;
+  /* A short Ceres polish: the sweep reruns the fit once per allocation, and
+   * what it must reach is every allocation, not a converged polish. */
+  c.opt.raypass_opt.circles_max = 3;
+  c.opt.raypass_opt.circles_polish_iterations = 3;
   count(sweep("rtf_build_model dense 3 + circles", build, &c));
   c.opt.raypass = &rtf_raypass_nnmask;
   count(sweep("rtf_build_model dense 3 + nnmask", build, &c));
@@ -334,6 +381,38 @@ START_TEST(fits) {
   c.opt.method = RTF_BUILD_SPARSE_OMP;
   c.opt.holdout_every = 0;
   count(sweep("rtf_build_model sparse OMP 4 terms", build, &c));
+  rtf_raypass_options_default(&c.opt.raypass_opt);
+  const rtf_raypass_method *kinds[] = {&rtf_raypass_ellipse, &rtf_raypass_circles, &rtf_raypass_nnmask};
+  const char *names[] = {"rtf_model_save fitted, ellipses", "rtf_model_save fitted, circles",
+                         "rtf_model_save fitted, nnmask"};
+  c.opt.method = RTF_BUILD_DENSE;
+  for (int k = 0; k < 3; k++) {
+    /* A fitted model holds what the paper's files do not: the provenance
+     * extension and the nearest-neighbour mask's samples. */
+    c.opt.raypass = kinds[k];
+    const rtf_raydata *one[1] = {rd};
+    rtf_model *fitted;
+    ck_assert_int_eq(rtf_build_model(one, 1, &c.opt, &fitted, NULL, NULL), RTF_OK);
+    save_ctx sc = {NULL, fitted, NULL, tmp_path("fit.json")};
+    count(sweep(names[k], model_save, &sc));
+    rtf_model_free(fitted);
+  }
+
+  const rtf_raydata *sets[1] = {rd};
+  rtf_model *m;
+  c.opt.raypass = &rtf_raypass_ellipse;
+  ck_assert_int_eq(rtf_build_model(sets, 1, &c.opt, &m, NULL, NULL), RTF_OK);
+  eval_ctx ec = {m, L, rd};
+  count(sweep("rtf_eval_lens 200 rays", eval_lens, &ec));
+  count(sweep("rtf_eval_rays", eval_rays, &ec));
+  esf_ctx sc;
+  rtf_tracer_mapper(tr, &sc.m);
+  rtf_esf_opts_default(&sc.o);
+  sc.o.rays_per_pixel = 50;
+  ck_assert_int_eq(rtf_camera_focus_lens(L, 550, 1000, &sc.o.film_distance_mm, NULL), RTF_OK);
+  sc.o.object_z_mm = L->surf[0].z + 1000;
+  count(sweep("rtf_esf_compute exact lens", esf, &sc));
+  rtf_model_free(m);
   rtf_raydata_free(rd);
   rtf_tracer_free(tr);
   rtf_lens_free(L);
@@ -402,7 +481,7 @@ static void make_tmpdir(void) {
 }
 
 static void remove_tmpdir(void) {
-  const char *names[] = {"singlet.dat", "r.txt", "r.bin", "m.json", "i.png", "i.pfm"};
+  const char *names[] = {"singlet.dat", "fit.json", "r.txt", "r.bin", "m.json", "i.png", "i.pfm"};
   for (size_t i = 0; i < sizeof names / sizeof *names; i++) unlink(tmp_path(names[i]));
   rmdir(tmpdir);
   if (total_points) fprintf(stderr, "# alloc: %ld entry points, %ld failure points\n", total_points, total_n);
