@@ -9,15 +9,22 @@ set -u
 src=$(cd "${1:-.}" && pwd)
 tests=${TSAN_TESTS:-"tests/test_threads tests/test_render"}
 archer=${ARCHER:-$(ls /usr/lib/llvm-*/lib/libarcher.so 2>/dev/null | tail -n 1)}
-copy=$(mktemp -d /tmp/rtf-tsan-XXXXXX) || exit 99
-[ -n "${TSAN_KEEP:-}" ] || trap 'rm -rf "$copy"' EXIT
-cd "$src" && git ls-files -z | tar --null -T - -cf - | tar -xf - -C "$copy" || exit 99
-cd "$copy" || exit 99
-san="-fsanitize=thread -fno-omit-frame-pointer"
-echo "== check-tsan: building with clang $san in $copy"
-{ autoreconf -fi && ./configure -q CC=clang CXX=clang++ CFLAGS="-g -O1 $san" CXXFLAGS="-g -O1 $san" \
-    LDFLAGS="$san" && make -j2 lib/librtf.la tests/libtcheck.la && make -j2 $tests; } > build.log 2>&1 || {
-  tail -n 30 build.log; exit 1; }
+# TSAN_BUILD=DIR reuses (or keeps) a build there instead of a temporary one.
+if [ -n "${TSAN_BUILD:-}" ] && [ -f "$TSAN_BUILD/config.status" ]; then
+  copy=$TSAN_BUILD
+  cd "$copy" && make -j2 $tests > build.log 2>&1 || { tail -n 30 build.log; exit 1; }
+else
+  copy=${TSAN_BUILD:-$(mktemp -d /tmp/rtf-tsan-XXXXXX)} || exit 99
+  mkdir -p "$copy"
+  [ -n "${TSAN_BUILD:-}" ] || trap 'rm -rf "$copy"' EXIT
+  cd "$src" && git ls-files -z | tar --null -T - -cf - | tar -xf - -C "$copy" || exit 99
+  cd "$copy" || exit 99
+  san="-fsanitize=thread -fno-omit-frame-pointer"
+  echo "== check-tsan: building with clang $san in $copy"
+  { autoreconf -fi && ./configure -q CC=clang CXX=clang++ CFLAGS="-g -O1 $san" CXXFLAGS="-g -O1 $san" \
+      LDFLAGS="$san" && make -j2 lib/librtf.la tests/libtcheck.la && make -j2 $tests; } > build.log 2>&1 || {
+    tail -n 30 build.log; exit 1; }
+fi
 status=0
 for t in $tests; do
   echo "== $t"
