@@ -11,6 +11,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 
 #include "alloc.h"
 #include "bvh.h"
@@ -237,15 +238,24 @@ static int lex_next(parser *p, lexer *lx, token *t) {
     char *end;
     errno = 0;
     t->num = strtod(buf, &end);
-    if (*end || errno == ERANGE || !isfinite(t->num)) goto badnum;
+    if (*end) goto badnum;
+    if (errno == ERANGE || !isfinite(t->num)) goto nonfinite;
     t->kind = T_NUM;
     return RTF_OK;
   badnum:
     p->file = lx->file, p->line = t->line, p->directive[0] = '\0';
     return perr(p, RTF_EPARSE, "'%.*s' is not a number", (int)(t->len > 40 ? 40 : t->len), t->s);
   }
+  /* nan and inf are words to the lexer; refused here by name, or they would
+   * surface as "needs 3 numbers, found 0". */
+  if ((t->len == 3 && (!strncasecmp(t->s, "nan", 3) || !strncasecmp(t->s, "inf", 3))) ||
+      (t->len == 8 && !strncasecmp(t->s, "infinity", 8)))
+    goto nonfinite;
   t->kind = T_WORD;
   return RTF_OK;
+nonfinite:
+  p->file = lx->file, p->line = t->line, p->directive[0] = '\0';
+  return perr(p, RTF_EPARSE, "'%.*s' is not a finite number", (int)(t->len > 40 ? 40 : t->len), t->s);
 }
 
 static int lex_peek(parser *p, lexer *lx, token *t) {
