@@ -134,6 +134,7 @@ START_TEST(scaled_to_plain_preserves_values) {
   }
   rtf_error e;
   const double bad[3] = {1, 0, 1};
+  rtf_poly_free(&p); /* p is an output: the call below overwrites it */
   ck_assert_int_eq(rtf_poly_from_scaled(&t, sc, bad, &p, &e), RTF_EINVAL);
   rtf_poly_free(&p);
   rtf_free(sc);
