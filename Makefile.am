@@ -77,3 +77,4 @@ include $(srcdir)/mk/render.am
 include $(srcdir)/mk/model.am
 include $(srcdir)/mk/extra.am
 include $(srcdir)/mk/experiments.am
+include $(srcdir)/mk/reliability.am

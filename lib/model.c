@@ -274,13 +274,21 @@ static void read_domain(rtf_model *m) {
 int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **mp, rtf_error *err) {
   *mp = NULL;
   if (!src) src = "model";
+  const unsigned char *u = (const unsigned char *)text;
+  if (len >= 2 && ((u[0] == 0xFF && u[1] == 0xFE) || (u[0] == 0xFE && u[1] == 0xFF)))
+    return rtf_error_set(err, RTF_EPARSE, "%s: UTF-16 text is not supported; save it as UTF-8", src);
   for (size_t i = 0; i < len; i++)
     if (text[i] == 0)
       return rtf_error_set(err, RTF_EPARSE, "%s: NUL byte at offset %zu: not a UTF-8 JSON file",
                            src, i);
   json_error_t je;
+  unsigned long failed0 = rtf_alloc_failures();
   json_t *root = json_loadb(text, len, JSON_REJECT_DUPLICATES, &je);
   if (!root) {
+    /* jansson's lexer reports a failed allocation as a syntax error, and a
+     * failed json_object() with no message at all: count failures instead. */
+    if (rtf_alloc_failures() != failed0 || json_error_code(&je) == json_error_out_of_memory)
+      return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory while parsing JSON", src);
     size_t k = 0;
     while (k < len && (text[k] == ' ' || text[k] == '\n' || text[k] == '\r' || text[k] == '\t')) k++;
     if (k == len) return rtf_error_set(err, RTF_EPARSE, "%s: empty file", src);
@@ -447,8 +455,9 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
   bad = bad || put(root, "useDZpolynomial", json_boolean(m->use_dz_polynomial));
   for (size_t i = 0; !bad && i < m->nwl; i++) {
     const rtf_model_wl *w = &m->wl[i];
-    json_t *o = json_object(), *polys = json_array();
-    bad = !o || !polys || json_array_append_new(pl, o);
+    json_t *o = json_object(), *polys = NULL;
+    bad = !o || json_array_append_new(pl, o); /* pl owns o from here, or o is gone */
+    if (!bad) bad = !(polys = json_array());
     bad = bad || put(o, "wavelength_nm", json_real(w->wavelength_nm));
     if (!bad && w->raypass) {
       json_t *rj;
@@ -461,7 +470,9 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
       }
       bad = put(o, "raypass", rj);
     }
-    bad = bad || put(o, "poly", polys);
+    /* put() takes polys only when it runs: free it here when it does not. */
+    if (!bad) bad = put(o, "poly", polys);
+    else json_decref(polys);
     for (int k = 0; !bad && k < RTF_OUT_COUNT; k++) {
       if (!w->present[k]) continue;
       const rtf_poly *p = &w->poly[k];
@@ -474,7 +485,8 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
       bad = bad || put(q, "termdy", exp_array(p->terms.c, p->terms.n));
     }
   }
-  bad = bad || put(root, "polynomials", pl);
+  if (!bad) bad = put(root, "polynomials", pl);
+  else json_decref(pl);
   pl = NULL;
   if (!bad && m->extension) bad = put(root, "raytransfer", json_deep_copy(m->extension));
   if (bad) {
@@ -495,10 +507,14 @@ int rtf_model_save(const rtf_model *m, const char *path, rtf_error *err) {
     json_decref(root);
     return st;
   }
+  unsigned long failed0 = rtf_alloc_failures();
   if (json_dumpf(root, out.fp, JSON_INDENT(1) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(17)) ||
       fputc('\n', out.fp) == EOF) {
     rtf_outfile_abort(&out);
     json_decref(root);
+    /* jansson's dump allocates (key order, number text): a failure there is
+     * out of memory, not a failed write. */
+    if (rtf_alloc_failures() != failed0) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", path);
     return rtf_error_set(err, RTF_EIO, "%s: write failed", path);
   }
   json_decref(root);

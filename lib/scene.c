@@ -11,6 +11,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 
 #include "alloc.h"
 #include "bvh.h"
@@ -237,15 +238,24 @@ static int lex_next(parser *p, lexer *lx, token *t) {
     char *end;
     errno = 0;
     t->num = strtod(buf, &end);
-    if (*end || errno == ERANGE || !isfinite(t->num)) goto badnum;
+    if (*end) goto badnum;
+    if (errno == ERANGE || !isfinite(t->num)) goto nonfinite;
     t->kind = T_NUM;
     return RTF_OK;
   badnum:
     p->file = lx->file, p->line = t->line, p->directive[0] = '\0';
     return perr(p, RTF_EPARSE, "'%.*s' is not a number", (int)(t->len > 40 ? 40 : t->len), t->s);
   }
+  /* nan and inf are words to the lexer; refused here by name, or they would
+   * surface as "needs 3 numbers, found 0". */
+  if ((t->len == 3 && (!strncasecmp(t->s, "nan", 3) || !strncasecmp(t->s, "inf", 3))) ||
+      (t->len == 8 && !strncasecmp(t->s, "infinity", 8)))
+    goto nonfinite;
   t->kind = T_WORD;
   return RTF_OK;
+nonfinite:
+  p->file = lx->file, p->line = t->line, p->directive[0] = '\0';
+  return perr(p, RTF_EPARSE, "'%.*s' is not a finite number", (int)(t->len > 40 ? 40 : t->len), t->s);
 }
 
 static int lex_peek(parser *p, lexer *lx, token *t) {
@@ -1221,6 +1231,17 @@ int rtf_scene_parse(const char *text, size_t len, const char *source, rtf_scene 
                     rtf_error *err) {
   *scene = NULL;
   if (!source) source = "<memory>";
+  /* Only ASCII / UTF-8 text: UTF-16 and binary data are refused up front,
+   * before their bytes could turn up quoted in a message about a directive. */
+  const unsigned char *u = (const unsigned char *)text;
+  if (len >= 2 && ((u[0] == 0xFF && u[1] == 0xFE) || (u[0] == 0xFE && u[1] == 0xFF)))
+    return rtf_error_set(err, RTF_EPARSE, "%s: UTF-16 text is not supported; save it as UTF-8", source);
+  for (size_t i = 0, line = 1; i < len; i++) {
+    if (u[i] == '\n') line++;
+    if (u[i] == 0)
+      return rtf_error_set(err, RTF_EPARSE, "%s:%zu: NUL byte: not a text file (UTF-16 or binary?)",
+                           source, line);
+  }
   rtf_scene *s = rtf_calloc(1, sizeof *s);
   if (!s) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", source);
   s->camera.kind = RTF_SCENE_CAMERA_PERSPECTIVE;
