@@ -47,7 +47,16 @@ int main(int argc, char **argv) {
     return RTF_EXIT_OK;
   }
   for (size_t i = 0; i < sizeof commands / sizeof commands[0]; i++)
-    if (!strcmp(argv[1], commands[i].word)) return commands[i].fn(argc - 1, argv + 1);
+    if (!strcmp(argv[1], commands[i].word)) {
+      int rc = commands[i].fn(argc - 1, argv + 1);
+      /* Data written to standard output that did not arrive (a full disk, a
+       * closed pipe) is a failure, whatever the command thought. */
+      if ((fflush(stdout) != 0 || ferror(stdout)) && rc == RTF_EXIT_OK) {
+        fprintf(stderr, "rtf %s: write to standard output failed\n", argv[1]);
+        rc = RTF_EXIT_FAIL;
+      }
+      return rc;
+    }
   fprintf(stderr, "rtf: unknown command '%s' (see 'rtf --help')\n", argv[1]);
   return RTF_EXIT_USAGE;
 }
