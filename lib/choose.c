@@ -172,14 +172,7 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
                    rtf_error *err) {
   const rtf_choose_options *o = c->o;
   rtf_build_options bo;
-  rtf_build_options_default(&bo);
-  bo.method = job->method;
-  if (job->method == RTF_BUILD_DENSE) bo.degree = job->degree;
-  else {
-    bo.max_degree = job->degree;
-    bo.terms = job->terms;
-  }
-  bo.raypass = job->raypass;
+  rtf_sweep_job_build_options(job, &bo);
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
   rtf_build_report rep;

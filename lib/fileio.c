@@ -33,7 +33,10 @@ int rtf_outfile_open(rtf_outfile *out, const char *path, rtf_error *err) {
     return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", path);
   }
   memcpy(out->tmp, path, n);
-  memcpy(out->tmp + n, ".tmp.XXXXXX", 12);
+  /* mkstemp's template: ".tmp." and six placeholder letters it replaces. */
+  memcpy(out->tmp + n, ".tmp.", 5);
+  memset(out->tmp + n + 5, 'X', 6);
+  out->tmp[n + 11] = '\0';
   int fd = mkstemp(out->tmp);
   if (fd < 0) {
     int e = errno;

@@ -809,20 +809,24 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
   return RTF_OK;
 }
 
+void rtf_sweep_job_build_options(const rtf_sweep_job *job, rtf_build_options *bo) {
+  rtf_build_options_default(bo);
+  bo->method = job->method;
+  if (job->method == RTF_BUILD_DENSE) bo->degree = job->degree;
+  else {
+    bo->max_degree = job->degree;
+    bo->terms = job->terms;
+  }
+  bo->raypass = job->raypass;
+}
+
 int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err) {
   if (i >= sw->njobs) return rtf_error_set(err, RTF_ERANGE, "sweep: no job %zu (0..%zu)", i, sw->njobs - 1);
   int st;
   if (!sw->have_ref && (st = make_reference(sw, err))) return st;
   const rtf_sweep_job *job = &sw->jobs[i];
   rtf_build_options bo;
-  rtf_build_options_default(&bo);
-  bo.method = job->method;
-  if (job->method == RTF_BUILD_DENSE) bo.degree = job->degree;
-  else {
-    bo.max_degree = job->degree;
-    bo.terms = job->terms;
-  }
-  bo.raypass = job->raypass;
+  rtf_sweep_job_build_options(job, &bo);
   const rtf_raydata *sets[1] = {sw->rd};
   rtf_model *m;
   rtf_build_report rep;

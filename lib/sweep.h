@@ -81,6 +81,8 @@ int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_sweep_job **jobs, size_t *n, 
 
 /* The CSV fields method,degree,terms,raypass of a job into buf. */
 void rtf_sweep_job_label(const rtf_sweep_job *job, char *buf, size_t size);
+/* The build options that fit a job (defaults elsewhere). */
+void rtf_sweep_job_build_options(const rtf_sweep_job *job, rtf_build_options *bo);
 
 /* What one job measured. NAN where not measured (a second ESF distance that
  * was not asked for, an ESF the model cannot produce). */
