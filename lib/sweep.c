@@ -273,10 +273,11 @@ static int describe(rtf_sweep *sw, rtf_error *err) {
   /* How rows are measured: a folder made by an older way of measuring must
    * not be resumed into a sweep.csv that mixes the two. */
   sb_printf(&f, "measures: %s\n", RTF_SWEEP_MEASURES);
+  if (o->plan.output == RTF_RAYDATA_FRONT) sb_printf(&c, " --output-surface front");
   sb_printf(&f, "plan: angle_factor %zu max_height %.17g margin %.17g input_offset %.17g "
-            "output_offset %.17g\n",
+            "output_offset %.17g output %d\n",
             o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin, o->plan.input_offset_mm,
-            o->plan.output_offset_mm);
+            o->plan.output_offset_mm, (int)o->plan.output);
   if (c.oom || f.oom) {
     rtf_free(c.s);
     rtf_free(f.s);

@@ -36,6 +36,9 @@ static const char *usage =
     "                       first distance)\n"
     "  --rays-per-pixel N   ESF rays per pixel (default 2000; --quick 500)\n"
     "  --heights N, --rings N   data-set plan (default 51 x 30; --quick 21 x 12)\n"
+    "  --output-surface plane|front  where the data set's rays end (front: on the\n"
+    "                       scene-side lens surface, fitting out z and dz too, as the\n"
+    "                       paper did for its wide-angle lens; default plane)\n"
     "  --eval-rays N        held-out rays per model (default 20000; --quick 5000)\n"
     "  --esf-points N, --ri-heights N, --ri-grid N   sampling of the ESF and the\n"
     "                       relative illumination (default 81, 41, 128; --quick 61, 25, 64)\n"
@@ -268,6 +271,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
   size_t ndist = 2;
   unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1, maxdeg = 15;
   unsigned long esfpts = 0, riheights = 0, rigrid = 0, trays = 0;
+  int front = 0;
   double tsec = NAN;
   int rc = RTF_EXIT_USAGE;
   for (int i = 1; i < argc; i++) {
@@ -314,6 +318,9 @@ int rtf_cmd_sweep(int argc, char **argv) {
       if (cli_double(cmd, a, v, 1e-6, 1e9, &film)) goto done;
     } else if (VAL("--rays-per-pixel")) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &rpp)) goto done;
+    } else if (VAL("--output-surface")) {
+      if (!strcmp(v, "front")) front = 1;
+      else if (strcmp(v, "plane")) { cli_usage_error(cmd, "--output-surface: '%s' is not plane or front", v); goto done; }
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &heights)) goto done;
     } else if (VAL("--rings")) {
@@ -399,6 +406,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
   o.seed = seed;
   if (rpp) o.rays_per_pixel = rpp;
   if (heights) o.plan.heights = heights;
+  if (front) o.plan.output = RTF_RAYDATA_FRONT;
   if (rings) o.plan.rings = rings;
   if (evalrays) o.eval_rays = evalrays;
   if (esfpts) o.esf_points = esfpts;

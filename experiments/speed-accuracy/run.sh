@@ -23,11 +23,14 @@ else
 fi
 start=$(date +%s)
 # lens, the paper's two object distances (mm, from the scene-side vertex), film distance (mm)
-while read -r lens dist film; do
+while read -r lens dist film surface; do
   t0=$(date +%s)
+  # The wide-angle lens's rays end on its front surface (out z and dz fitted),
+  # as in the paper: on a plane its steep rays make the map needlessly hard.
+  extra=""; [ -n "$surface" ] && extra="--output-surface $surface"
   echo "speed-accuracy: $lens ($mode)" >&2
   # shellcheck disable=SC2086
-  "$rtf" sweep "$lens" $opts --distances "$dist" --film-distance "$film" --no-table -o "$work/$lens" 2>"$work/$lens.log" ||
+  "$rtf" sweep "$lens" $opts $extra --distances "$dist" --film-distance "$film" --no-table -o "$work/$lens" 2>"$work/$lens.log" ||
     { tail -5 "$work/$lens.log" >&2; exit 1; }
   for f in sweep.csv timings.csv pareto.csv reference.csv; do cp "$work/$lens/$f" "$res/$lens.$f"; done
   cp "$work/$lens/speed_accuracy.png" "$res/$lens.speed_accuracy.png"
@@ -38,7 +41,7 @@ inversetelephoto 3000,40 1.195
 petzval 3000,3500 18.667
 cooke40deg 300,500 51.915
 tessar 1267.384,2000 100
-wideangle200deg 3000,100 2.010
+wideangle200deg 3000,100 2.010 front
 LENSES
 
 # At equal accuracy: for each position-RMS threshold, the cheapest dense
