@@ -167,12 +167,11 @@ int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_opti
   if (m->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "eval: model has no wavelength");
   double want = opt && !isnan(opt->wavelength_nm) ? opt->wavelength_nm : rd->wavelength_nm;
   size_t wi = isnan(want) ? 0 : rtf_model_wavelength_index(m, want);
-  if (!rd->failed_have_input && rd->n > rtf_raydata_count_pass(rd)) {
-    /* Failed rays without a direction cannot be put to the model: judge the
-     * passing ones only, and say so through the counts (tn = fp = 0). */
-  }
   acc a = {.r = res};
   for (size_t i = 0; i < rd->n; i++) {
+    /* Failed rays without a direction (Zemax dumps) cannot be put to the
+     * model: only the passing ones are judged, and the counts show it
+     * (tn = fp = 0). */
     if (!rd->pass[i] && !rd->failed_have_input) continue;
     rtf_ray in = {{rd->in.ox[i], rd->in.oy[i], rd->in.oz[i]},
                   {rd->in.dx[i], rd->in.dy[i], rd->in.dz[i]}}, mo, to;

@@ -107,13 +107,13 @@ int rtf_model_set_poly(rtf_model *m, size_t wi, int k, const rtf_poly *poly, rtf
   int was = w->present[k];
   w->present[k] = 1;
   if ((st = wl_build(w, err))) {
+    /* Put the old polynomial and evaluator back; the slots follow from
+     * `present`, which is restored too. */
     rtf_poly_free(&w->poly[k]);
     w->poly[k] = old;
     w->present[k] = was;
     w->ev = oldev;
-    wl_build(w, NULL); /* restores the slots of the old evaluator */
-    rtf_polyeval_free(w->ev);
-    w->ev = oldev;
+    for (int j = 0, n = 0; j < RTF_OUT_COUNT; j++) w->slot[j] = w->present[j] ? n++ : -1;
     return st;
   }
   rtf_poly_free(&old);
