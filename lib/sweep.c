@@ -1100,6 +1100,24 @@ static int render_one(const rtf_scene *s, const rtf_mapper *m, double film, cons
   return st;
 }
 
+/* Load a scene and the film distance its renders use: the option's, or the
+ * exact lens focused where the scene's camera focuses (10 m without one). */
+static int open_scene(const rtf_lens *lens, const char *scene, const rtf_sweep_render_opts *o,
+                      rtf_scene **sp, double *film, rtf_error *err) {
+  int st = rtf_scene_load(scene, sp, err);
+  if (st) return st;
+  *film = o->film_distance_mm;
+  if (isnan(*film)) {
+    const rtf_scene *s = *sp;
+    double focus_mm = s->camera.kind == RTF_SCENE_CAMERA_REALISTIC ? 1000 * s->camera.focus_distance_m : 10000;
+    if ((st = focus_from_film(lens, focus_mm, film, err))) {
+      rtf_scene_free(*sp);
+      *sp = NULL;
+    }
+  }
+  return st;
+}
+
 int rtf_sweep_render(const rtf_lens *lens, const rtf_model *model, const char *scene,
                      const rtf_sweep_render_opts *o, rtf_image **side, rtf_image **exact,
                      rtf_image **approx, double *rmse, double *film_out, rtf_error *err) {
@@ -1109,16 +1127,9 @@ int rtf_sweep_render(const rtf_lens *lens, const rtf_model *model, const char *s
     o = &def;
   }
   rtf_scene *s;
-  int st = rtf_scene_load(scene, &s, err);
+  double film;
+  int st = open_scene(lens, scene, o, &s, &film, err);
   if (st) return st;
-  double film = o->film_distance_mm;
-  if (isnan(film)) {
-    double focus_mm = s->camera.kind == RTF_SCENE_CAMERA_REALISTIC ? 1000 * s->camera.focus_distance_m : 10000;
-    if ((st = focus_from_film(lens, focus_mm, &film, err))) {
-      rtf_scene_free(s);
-      return st;
-    }
-  }
   rtf_tracer *tr = NULL;
   rtf_image *a = NULL, *b = NULL, *c = NULL;
   if (!(st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &tr, err))) {
@@ -1175,13 +1186,9 @@ int rtf_sweep_render_noise(const rtf_lens *lens, const char *scene, const rtf_sw
     o = &def;
   }
   rtf_scene *s;
-  int st = rtf_scene_load(scene, &s, err);
+  double film;
+  int st = open_scene(lens, scene, o, &s, &film, err);
   if (st) return st;
-  double film = o->film_distance_mm;
-  if (isnan(film)) {
-    double focus_mm = s->camera.kind == RTF_SCENE_CAMERA_REALISTIC ? 1000 * s->camera.focus_distance_m : 10000;
-    st = focus_from_film(lens, focus_mm, &film, err);
-  }
   rtf_tracer *tr = NULL;
   rtf_image *a = NULL, *b = NULL;
   if (!st) st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &tr, err);
