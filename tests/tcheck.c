@@ -1,7 +1,10 @@
 /* tcheck.c: Check runner that speaks TAP for automake's tap-driver. */
 #include "tcheck.h"
 
+#include <math.h>
 #include <stdio.h>
+
+#include "trace.h"
 #include <stdlib.h>
 
 int tcheck_run(Suite *s) {
@@ -25,3 +28,22 @@ const char *tcheck_reference(const char *rel) {
 }
 
 const char *tcheck_srcpath(const char *rel) { return join("top_srcdir", ".", rel); }
+
+int tcheck_thin_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
+  const tcheck_thin *t = ctx;
+  if (!(in->d[2] > 0)) return 0;
+  double s = -in->o[2] / in->d[2];
+  double x = in->o[0] + s * in->d[0], y = in->o[1] + s * in->d[1];
+  if (x * x + y * y > t->A * t->A) return 0;
+  double ux = in->d[0] / in->d[2] - x / t->F, uy = in->d[1] / in->d[2] - y / t->F;
+  double l = sqrt(ux * ux + uy * uy + 1);
+  out->o[0] = x, out->o[1] = y, out->o[2] = 0;
+  out->d[0] = ux / l, out->d[1] = uy / l, out->d[2] = 1 / l;
+  return 1;
+}
+
+double tcheck_disc_esf(double x, double R) {
+  if (x <= -R) return 0;
+  if (x >= R) return 1;
+  return (R * R * acos(-x / R) + x * sqrt(R * R - x * x)) / (M_PI * R * R);
+}

@@ -12,4 +12,16 @@ const char *tcheck_reference(const char *rel);
 /* Path of a file under the source tree ($top_srcdir): static buffer. */
 const char *tcheck_srcpath(const char *rel);
 
+/* An ideal thin lens at z = 0 with focal length F and aperture radius A, as a
+ * mapper: slopes change by -height / F, exactly (the paraxial map applied to
+ * any ray). ctx points to a tcheck_thin. */
+typedef struct tcheck_thin {
+  double F, A;
+} tcheck_thin;
+struct rtf_ray;
+int tcheck_thin_map(const void *ctx, const struct rtf_ray *in, struct rtf_ray *out);
+/* Fraction of a uniform disc of radius R left of the line at x: the
+ * geometric ESF of a defocused ideal lens. */
+double tcheck_disc_esf(double x, double R);
+
 #endif

@@ -10,38 +10,13 @@
 #include "rtf.h"
 #include "tcheck.h"
 
-/* An ideal thin lens at z = 0 with focal length F and aperture radius A:
- * slopes change by -height / F, exactly (the paraxial map, applied to any ray). */
-typedef struct thin {
-  double F, A;
-} thin;
-
-static int thin_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
-  const thin *t = ctx;
-  if (!(in->d[2] > 0)) return 0;
-  double s = -in->o[2] / in->d[2];
-  double x = in->o[0] + s * in->d[0], y = in->o[1] + s * in->d[1];
-  if (x * x + y * y > t->A * t->A) return 0;
-  double ux = in->d[0] / in->d[2] - x / t->F, uy = in->d[1] / in->d[2] - y / t->F;
-  double l = sqrt(ux * ux + uy * uy + 1);
-  out->o[0] = x, out->o[1] = y, out->o[2] = 0;
-  out->d[0] = ux / l, out->d[1] = uy / l, out->d[2] = 1 / l;
-  return 1;
-}
-
-/* Fraction of a uniform disc of radius R left of the line at x. */
-static double disc_esf(double x, double R) {
-  if (x <= -R) return 0;
-  if (x >= R) return 1;
-  return (R * R * acos(-x / R) + x * sqrt(R * R - x * x)) / (M_PI * R * R);
-}
 
 START_TEST(thin_lens_defocus_is_a_uniform_disc) {
   /* F = 50, A = 5 (f/5); object at 2000 mm images at v = 1/(1/50 - 1/2000) =
    * 51.282 mm; a film at 52 mm is 0.718 mm behind, so the blur disc has radius
    * R = A (52 - v) / v = 0.0700 mm. */
-  thin t = {50, 5};
-  rtf_mapper m = {thin_map, &t, 0, 0, 5};
+  tcheck_thin t = {50, 5};
+  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
   double v = 1 / (1 / 50.0 - 1 / 2000.0), R = 5 * (52 - v) / v;
   rtf_esf_opts o;
   rtf_esf_opts_default(&o);
@@ -57,15 +32,15 @@ START_TEST(thin_lens_defocus_is_a_uniform_disc) {
    * uniform off the chief ray at f/5 (1 % at the rim); stratified sampling
    * with 20,000 rays leaves noise near 0.003: allow 0.01. */
   for (int i = 0; i < 41; i++)
-    ck_assert_msg(fabs(e[i] - disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i],
-                  disc_esf(pos[i], R));
+    ck_assert_msg(fabs(e[i] - tcheck_disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i],
+                  tcheck_disc_esf(pos[i], R));
   /* Orientation y and an off-axis field give the same curve for this
    * rotationally symmetric, distortion-free lens, within the same tolerance. */
   o.orientation = 'y';
   o.field_height_mm = 1.0;
   double e2[41];
   ck_assert_int_eq(rtf_esf_compute(&m, &o, pos, 41, e2, &err), RTF_OK);
-  for (int i = 0; i < 41; i++) ck_assert_double_eq_tol(e2[i], disc_esf(pos[i], R), 0.015);
+  for (int i = 0; i < 41; i++) ck_assert_double_eq_tol(e2[i], tcheck_disc_esf(pos[i], R), 0.015);
   double hw;
   o.rays_per_pixel = 4096;
   ck_assert_int_eq(rtf_esf_half_width(&m, &o, &hw, &err), RTF_OK);
@@ -74,8 +49,8 @@ START_TEST(thin_lens_defocus_is_a_uniform_disc) {
 END_TEST
 
 START_TEST(bad_options) {
-  thin t = {50, 5};
-  rtf_mapper m = {thin_map, &t, 0, 0, 5};
+  tcheck_thin t = {50, 5};
+  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
   rtf_esf_opts o;
   rtf_esf_opts_default(&o);
   double p = 0, e;

@@ -11,35 +11,11 @@
 #include "rtf.h"
 #include "tcheck.h"
 
-/* An ideal thin lens at z = 0 (focal length F, aperture radius A). */
-typedef struct thin {
-  double F, A;
-} thin;
 
-static int thin_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
-  const thin *t = ctx;
-  if (!(in->d[2] > 0)) return 0;
-  double s = -in->o[2] / in->d[2];
-  double x = in->o[0] + s * in->d[0], y = in->o[1] + s * in->d[1];
-  if (x * x + y * y > t->A * t->A) return 0;
-  double ux = in->d[0] / in->d[2] - x / t->F, uy = in->d[1] / in->d[2] - y / t->F;
-  double l = sqrt(ux * ux + uy * uy + 1);
-  out->o[0] = x, out->o[1] = y, out->o[2] = 0;
-  out->d[0] = ux / l, out->d[1] = uy / l, out->d[2] = 1 / l;
-  return 1;
-}
-
-/* Fraction of a uniform disc of radius R left of the line at x. */
-static double disc_esf(double x, double R) {
-  if (x <= -R) return 0;
-  if (x >= R) return 1;
-  return (R * R * acos(-x / R) + x * sqrt(R * R - x * x)) / (M_PI * R * R);
-}
-
-static void thin_setup(thin *t, rtf_mapper *m, rtf_esf_opts *o) {
+static void thin_setup(tcheck_thin *t, rtf_mapper *m, rtf_esf_opts *o) {
   t->F = 50;
   t->A = 5;
-  *m = (rtf_mapper){thin_map, t, 0, 0, 5};
+  *m = (rtf_mapper){tcheck_thin_map, t, 0, 0, 5};
   rtf_esf_opts_default(o);
   o->film_distance_mm = 52;
   o->object_z_mm = 2000;
@@ -51,8 +27,8 @@ START_TEST(thin_lens_defocus) {
   /* As in test_esf: object at 2000 mm images at v = 51.282 mm; a film at
    * 52 mm sees a blur disc of radius R = A (52 - v) / v = 0.0700 mm. The film
    * sees the dark side at negative x (the image is inverted): ESF(x) is the
-   * part of the disc whose rays land on the bright side, disc_esf(x, R). */
-  thin t;
+   * part of the disc whose rays land on the bright side, tcheck_disc_esf(x, R). */
+  tcheck_thin t;
   rtf_mapper m;
   rtf_esf_opts o;
   thin_setup(&t, &m, &o);
@@ -65,7 +41,7 @@ START_TEST(thin_lens_defocus) {
   /* cos^4 weights make the blur 1 % non-uniform at f/5; stratified sampling
    * at 20,000 rays per pixel leaves noise near 0.003: allow 0.01. */
   for (int i = 0; i < 41; i++)
-    ck_assert_msg(fabs(e[i] - disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i], disc_esf(pos[i], R));
+    ck_assert_msg(fabs(e[i] - tcheck_disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], e[i], tcheck_disc_esf(pos[i], R));
   /* Common random numbers: the same options give the same curve bit for bit. */
   ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 6, pos, 41, e2, &err), RTF_OK);
   ck_assert_mem_eq(e, e2, sizeof e);
@@ -76,7 +52,7 @@ START_TEST(thin_lens_defocus) {
 END_TEST
 
 START_TEST(esf_refuses_bad_options) {
-  thin t;
+  tcheck_thin t;
   rtf_mapper m;
   rtf_esf_opts o;
   thin_setup(&t, &m, &o);
