@@ -3,7 +3,11 @@
 # touches another's lines.
 ACLOCAL_AMFLAGS = -I m4
 
-AM_CFLAGS = -std=gnu11 -Wall -Wextra $(OPENMP_CFLAGS) $(WARN_CFLAGS)
+# FP_CFLAGS: nothing reads errno after a math function and nothing enables
+# floating-point traps, so sqrt and divisions under a condition may be
+# vectorised; neither flag changes a computed value.
+FP_CFLAGS = -fno-math-errno -fno-trapping-math
+AM_CFLAGS = -std=gnu11 -Wall -Wextra $(OPENMP_CFLAGS) $(WARN_CFLAGS) $(FP_CFLAGS)
 AM_CPPFLAGS = -I$(top_srcdir)/lib -DRTF_DATADIR='"$(pkgdatadir)"' -DRTF_SRC_LENSES='"$(abs_top_srcdir)/lenses"'
 
 lib_LTLIBRARIES = lib/librtf.la

@@ -586,65 +586,104 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
 
 size_t rtf_model_workspace_size(size_t n) { return 8 * n + RTF_OUT_COUNT * n; }
 
+/* The batched steps are plain loops over arrays with no calls and no
+ * data-dependent branches, so that the compiler vectorises them (omp simd
+ * where OpenMP is on; GCC's -O2 cost model alone would not); the ray-pass is
+ * one batched query. The arithmetic is rtf_model_apply's, operation for
+ * operation and without contraction into fused multiply-adds, so that a ray's
+ * status is the same bit for bit in both: near the pupil edge a last-bit
+ * difference would flip it. */
+#ifdef _OPENMP
+#define SIMD _Pragma("omp simd")
+#else
+#define SIMD
+#endif
+
 void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
                            uint8_t *status, double *ws) {
   const rtf_model_wl *w = &m->wl[wi];
   const size_t n = in->n;
   double *r = ws, *dxr = ws + n, *dyr = ws + 2 * n, *ux = ws + 3 * n, *uy = ws + 4 * n;
+  double *px = ws + 5 * n, *py = ws + 6 * n;
+  uint8_t *cls = (uint8_t *)(ws + 7 * n);
   double *vals[RTF_OUT_COUNT];
   size_t nslots = rtf_polyeval_noutputs(w->ev);
   for (size_t k = 0; k < nslots; k++) vals[k] = ws + (8 + k) * n;
   const double zin = -m->planeoffsetinput;
+  const double *ox_ = in->ox, *oy_ = in->oy, *oz_ = in->oz, *dx_ = in->dx, *dy_ = in->dy,
+               *dz_ = in->dz;
+  SIMD
   for (size_t i = 0; i < n; i++) {
-    double d2 = in->dz[i], t = (zin - in->oz[i]) / d2;
-    double x = in->ox[i] + t * in->dx[i], y = in->oy[i] + t * in->dy[i];
+    double d2 = dz_[i], t = (zin - oz_[i]) / d2;
+    double x = ox_[i] + t * dx_[i], y = oy_[i] + t * dy_[i];
     double rr = sqrt(x * x + y * y);
-    double a = rr > 0 ? x / rr : 0, b = rr > 0 ? y / rr : 1;
+    /* Divide always and select after (rtf_model_input's values): a division
+     * under a condition is one the compiler may not speculate. */
+    double a = x / rr, b = y / rr;
+    int on = rr > 0;
+    a = on ? a : 0;
+    b = on ? b : 1;
     r[i] = rr;
     ux[i] = a;
     uy[i] = b;
-    dxr[i] = in->dx[i] * b - in->dy[i] * a;
-    dyr[i] = in->dx[i] * a + in->dy[i] * b;
-    status[i] = !(d2 > 0) ? RTF_MODEL_BACKWARD
-                : !in_domain(&m->domain, rr, dxr[i], dyr[i]) ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
+    dxr[i] = dx_[i] * b - dy_[i] * a;
+    dyr[i] = dx_[i] * a + dy_[i] * b;
+  }
+  const rtf_model_domain *dm = &m->domain;
+  const double hmax = dm->max_height * (1 + 1e-9) + 1e-12, dx0 = dm->dx[0] - 1e-12,
+               dx1 = dm->dx[1] + 1e-12, dy0 = dm->dy[0] - 1e-12, dy1 = dm->dy[1] + 1e-12;
+  SIMD
+  for (size_t i = 0; i < n; i++) {
+    /* in_domain, unrolled: comparisons with NAN bounds are false. */
+    int outside = (r[i] > hmax) | (dxr[i] < dx0) | (dxr[i] > dx1) | (dyr[i] < dy0) | (dyr[i] > dy1);
+    status[i] = !(dz_[i] > 0) ? RTF_MODEL_BACKWARD : outside ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
   }
   if (w->raypass) {
-    double pd = rtf_raypass_plane_distance(w->raypass);
+    const double pd = rtf_raypass_plane_distance(w->raypass);
+    SIMD
     for (size_t i = 0; i < n; i++) {
-      if (status[i]) continue;
-      double a = pd / in->dz[i];
-      if (!rtf_raypass_pass(w->raypass, r[i], a * dxr[i], r[i] + a * dyr[i]))
-        status[i] = RTF_MODEL_VIGNETTED;
+      double a = pd / dz_[i];
+      px[i] = a * dxr[i];
+      py[i] = r[i] + a * dyr[i];
     }
+    rtf_raypass_classify_batch(w->raypass, n, r, px, py, cls);
+    SIMD
+    for (size_t i = 0; i < n; i++)
+      status[i] = status[i] ? status[i] : cls[i] != RTF_RAYPASS_PASS ? RTF_MODEL_VIGNETTED : 0;
   }
   rtf_polyeval_batch(w->ev, n, r, dxr, dyr, vals);
   const int sx = w->slot[RTF_OUT_X], sy = w->slot[RTF_OUT_Y], sdx = w->slot[RTF_OUT_DX],
             sdy = w->slot[RTF_OUT_DY], sz = w->slot[RTF_OUT_Z], sdz = w->slot[RTF_OUT_DZ];
+  const double *vx = vals[sx], *vy = vals[sy], *vdx = vals[sdx], *vdy = vals[sdy];
+  const double *vz = sz >= 0 ? vals[sz] : NULL, *vdz = m->use_dz_polynomial ? vals[sdz] : NULL;
+  const double zoff = m->planeoffsetoutput, thick = m->thickness;
+  double *Ox = out->ox, *Oy = out->oy, *Oz = out->oz, *Dx = out->dx, *Dy = out->dy, *Dz = out->dz;
+  SIMD
   for (size_t i = 0; i < n; i++) {
-    double ox = vals[sx][i], oy = vals[sy][i], odx = vals[sdx][i], ody = vals[sdy][i], odz;
-    double oz = sz >= 0 ? vals[sz][i] : m->planeoffsetoutput;
-    if (m->use_dz_polynomial) {
-      odz = vals[sdz][i];
+    double ox = vx[i], oy = vy[i], odx = vdx[i], ody = vdy[i], odz;
+    double oz = vz ? vz[i] : zoff;
+    int bad;
+    if (vdz) {
+      odz = vdz[i];
       double nn = sqrt(odx * odx + ody * ody + odz * odz);
-      if (!(nn > 0) || !isfinite(nn)) {
-        if (!status[i]) status[i] = RTF_MODEL_REFUSED;
-        nn = 1;
-      }
+      bad = !(nn > 0) || !(nn < INFINITY);
+      nn = bad ? 1 : nn;
       odx /= nn;
       ody /= nn;
       odz /= nn;
     } else {
       double q = 1 - odx * odx - ody * ody;
-      if (!(q >= 0) && !status[i]) status[i] = RTF_MODEL_REFUSED;
+      bad = !(q >= 0); /* no unit direction: never invent one */
       odz = sqrt(fabs(q));
     }
+    status[i] = status[i] ? status[i] : bad ? RTF_MODEL_REFUSED : 0;
     double a = ux[i], b = uy[i];
-    out->ox[i] = ox * b + oy * a;
-    out->oy[i] = -ox * a + oy * b;
-    out->oz[i] = m->thickness + oz;
-    out->dx[i] = odx * b + ody * a;
-    out->dy[i] = -odx * a + ody * b;
-    out->dz[i] = odz;
+    Ox[i] = ox * b + oy * a;
+    Oy[i] = -ox * a + oy * b;
+    Oz[i] = thick + oz;
+    Dx[i] = odx * b + ody * a;
+    Dy[i] = -odx * a + ody * b;
+    Dz[i] = odz;
   }
 }
 

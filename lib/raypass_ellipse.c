@@ -41,6 +41,13 @@ typedef struct ellipse {
   size_t n;
   double *pos, *rx, *ry, *cx, *cy;
   unsigned char *status;
+  /* Bucket index for batched queries: nbucket = 2 n even buckets over
+   * [pos[0], pos[n - 1]], bucket[j] the first position at or above the
+   * bucket's start, so that a query finds its interval in a step or two
+   * instead of a bisection's unpredictable branches. nbucket = 0: not built
+   * (positions not increasing), queries bisect. */
+  size_t nbucket, *bucket;
+  double inv_width;
 } ellipse;
 
 static void ellipse_free(void *p) {
@@ -48,6 +55,7 @@ static void ellipse_free(void *p) {
   if (!e) return;
   rtf_free(e->pos);
   rtf_free(e->status);
+  rtf_free(e->bucket);
   rtf_free(e);
 }
 
@@ -58,7 +66,8 @@ static ellipse *ellipse_alloc(size_t n) {
   e->n = n;
   e->pos = rtf_malloc_array(5 * n, sizeof(double));
   e->status = rtf_calloc(n, 1);
-  if (!e->pos || !e->status) {
+  e->bucket = rtf_malloc_array(2 * n + 1, sizeof(size_t));
+  if (!e->pos || !e->status || !e->bucket) {
     ellipse_free(e);
     return NULL;
   }
@@ -97,6 +106,63 @@ static int ellipse_classify(const void *p, double r, double px, double py) {
   if (!ellipse_at(p, r, &rx, &ry, &cx, &cy)) return RTF_RAYPASS_REFUSED;
   double u = (px - cx) * (px - cx) / (rx * rx) + (py - cy) * (py - cy) / (ry * ry);
   return u <= 1 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+}
+
+/* Build the bucket index once the positions are final. */
+static void ellipse_index(ellipse *e) {
+  e->nbucket = 0;
+  if (e->n < 2) return;
+  for (size_t k = 1; k < e->n; k++)
+    if (!(e->pos[k] > e->pos[k - 1])) return;
+  const size_t nb = 2 * e->n;
+  const double p0 = e->pos[0], w = (e->pos[e->n - 1] - p0) / (double)nb;
+  if (!(w > 0) || !isfinite(w)) return;
+  size_t k = 0;
+  for (size_t j = 0; j < nb; j++) {
+    double start = p0 + (double)j * w;
+    while (k < e->n - 1 && e->pos[k] < start) k++;
+    e->bucket[j] = k;
+  }
+  e->nbucket = nb;
+  e->inv_width = 1 / w;
+}
+
+/* The same answers as ellipse_classify, query for query (the same index by
+ * pbrt's rule, the same interpolation arithmetic), found through the bucket
+ * index. Below the first position the first ellipse is the interpolation at
+ * a = 0 of the first interval, the same bits. */
+static void ellipse_classify_batch(const void *p, size_t n, const double *r, const double *px,
+                                   const double *py, uint8_t *out) {
+  const ellipse *e = p;
+  if (!e->nbucket) {
+    for (size_t i = 0; i < n; i++) out[i] = (uint8_t)ellipse_classify(p, r[i], px[i], py[i]);
+    return;
+  }
+  const double p0 = e->pos[0], last = e->pos[e->n - 1], iw = e->inv_width;
+  const size_t nb = e->nbucket;
+  for (size_t i = 0; i < n; i++) {
+    double ri = r[i];
+    if (!(ri <= last) || !isfinite(px[i]) || !isfinite(py[i])) { /* beyond the last height, NAN */
+      out[i] = RTF_RAYPASS_REFUSED;
+      continue;
+    }
+    size_t k = 1;
+    double a = 0;
+    if (ri > p0) {
+      size_t j = (size_t)((ri - p0) * iw);
+      k = e->bucket[j < nb ? j : nb - 1];
+      while (k > 1 && e->pos[k - 1] >= ri) k--; /* rounding of the bucket start */
+      while (e->pos[k] < ri) k++;               /* stops: pos[n - 1] >= ri */
+      if (k == 0) k = 1;
+      a = (ri - e->pos[k - 1]) / (e->pos[k] - e->pos[k - 1]);
+    }
+    double rx = e->rx[k - 1] + a * (e->rx[k] - e->rx[k - 1]);
+    double ry = e->ry[k - 1] + a * (e->ry[k] - e->ry[k - 1]);
+    double cx = e->cx[k - 1] + a * (e->cx[k] - e->cx[k - 1]);
+    double cy = e->cy[k - 1] + a * (e->cy[k] - e->cy[k - 1]);
+    double u = (px[i] - cx) * (px[i] - cx) / (rx * rx) + (py[i] - cy) * (py[i] - cy) / (ry * ry);
+    out[i] = u <= 1 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+  }
 }
 
 static int ellipse_bounds(const void *p, double r, double box[4]) {
@@ -262,6 +328,7 @@ static int ellipse_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
     enclose(p, n, &e->rx[k], &e->ry[k], e->cx[k], e->cy[k]);
   }
   rtf_free(p), rtf_free(h), rtf_free(u), rtf_free(count);
+  ellipse_index(e);
   *state = e;
   return RTF_OK;
 nomem:
@@ -308,6 +375,7 @@ int rtf_raypass_ellipse_new(size_t n, const double *positions, const double *rad
     ellipse_free(e);
     return st;
   }
+  ellipse_index(e);
   return rp_wrap(&rtf_raypass_ellipse, e, plane_distance, rp, err);
 }
 
@@ -346,6 +414,7 @@ static int ellipse_from_json(const json_t *obj, void **state, rtf_error *err) {
     ellipse_free(e);
     return st;
   }
+  ellipse_index(e);
   *state = e;
   return RTF_OK;
 }
@@ -379,6 +448,7 @@ const rtf_raypass_method rtf_raypass_ellipse = {
     .from_json = ellipse_from_json,
     .to_json = ellipse_to_json,
     .classify = ellipse_classify,
+    .classify_batch = ellipse_classify_batch,
     .bounds = ellipse_bounds,
     .nparams = ellipse_nparams,
     .size_bytes = ellipse_size,

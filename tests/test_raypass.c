@@ -10,6 +10,7 @@
 
 #include "alloc.h"
 #include "raypass.h"
+#include "rng.h"
 #include "lens.h"
 #include "trace.h"
 #include "tcheck.h"
@@ -192,6 +193,49 @@ START_TEST(ellipse_pbrt_semantics) {
   pos[1] = 0.5;
   ck_assert_int_eq(rtf_raypass_ellipse_new(2, pos, rx, ry, cx, cy, 17, &rp, &e), RTF_EINVAL);
   ck_assert_ptr_nonnull(strstr(e.msg, "increase"));
+}
+END_TEST
+
+START_TEST(ellipse_batch_equals_single) {
+  /* The batched query finds its interval through a bucket index, the single
+   * one by bisection: on uneven and even positions, at the positions
+   * themselves, between them, below the first, beyond the last, at the
+   * boundary and with NAN, both answer the same for every query (bit-exact
+   * arithmetic, so no tolerance). */
+  enum { NP = 7, NQ = 4000 };
+  double pos[2][NP] = {{0.5, 0.6, 1.7, 1.71, 3.0, 5.5, 5.6}, {0, 1, 2, 3, 4, 5, 6}};
+  double rx[NP], ry[NP], cx[NP], cy[NP];
+  rtf_rng g;
+  rtf_rng_seed(&g, 11, 0);
+  for (int k = 0; k < NP; k++) {
+    rx[k] = 0.5 + rtf_rng_uniform(&g);
+    ry[k] = k == 3 ? 0 : 0.5 + rtf_rng_uniform(&g); /* one empty height */
+    cx[k] = 0;
+    cy[k] = 2 * rtf_rng_uniform(&g);
+  }
+  static double qr[NQ], qx[NQ], qy[NQ];
+  uint8_t out[NQ];
+  for (int v = 0; v < 2; v++) {
+    rtf_raypass *rp;
+    ck_assert_int_eq(rtf_raypass_ellipse_new(NP, pos[v], rx, ry, cx, cy, 17, &rp, NULL), RTF_OK);
+    int npass = 0, nfail = 0, nref = 0;
+    for (int i = 0; i < NQ; i++) {
+      qr[i] = i < 2 * NP ? pos[v][i % NP] : 6.5 * rtf_rng_uniform(&g);
+      qx[i] = 2 * (rtf_rng_uniform(&g) - 0.5);
+      qy[i] = 3 * rtf_rng_uniform(&g) - 0.5;
+    }
+    qx[NQ - 1] = NAN;
+    rtf_raypass_classify_batch(rp, NQ, qr, qx, qy, out);
+    for (int i = 0; i < NQ; i++) {
+      int one = rtf_raypass_classify(rp, qr[i], qx[i], qy[i]);
+      ck_assert_msg(out[i] == one, "query %d (r %g): batch %d, single %d", i, qr[i], out[i], one);
+      npass += one == RTF_RAYPASS_PASS, nfail += one == RTF_RAYPASS_FAIL,
+          nref += one == RTF_RAYPASS_REFUSED;
+    }
+    /* every kind of answer occurs, or the test proves little */
+    ck_assert(npass > 100 && nfail > 100 && nref > 100);
+    rtf_raypass_free(rp);
+  }
 }
 END_TEST
 
@@ -753,6 +797,7 @@ int main(void) {
   tcase_add_test(t, ellipse_recovers_boundary_points);
   tcase_add_test(t, ellipse_contains_every_training_point);
   tcase_add_test(t, ellipse_pbrt_semantics);
+  tcase_add_test(t, ellipse_batch_equals_single);
   tcase_add_test(t, ellipse_degenerate_heights);
   tcase_add_test(t, dgauss_reference_ellipses);
   suite_add_tcase(s, t);
