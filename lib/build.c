@@ -201,7 +201,9 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
       st = o->parity ? rtf_terms_parity(o->max_degree, k, &dict, err)
                      : rtf_terms_full(o->max_degree, &dict, err);
       if (st) break;
-      rtf_select_options so = {.max_terms = o->terms, .tol = o->tol_out[k] > 0 ? o->tol_out[k] : o->tol};
+      const double tol_k = o->tol_out[k] > 0 ? o->tol_out[k] : o->tol;
+      const int prune = o->prune > 0 && tol_k > 0;
+      rtf_select_options so = {.max_terms = o->terms, .tol = prune ? o->prune * tol_k : tol_k};
       rtf_selector *sel = NULL;
       st = rtf_select_init(sm, &mt, held.n ? &mh : NULL, &dict, k, &so, &sel, err);
       while (!st) {
@@ -210,6 +212,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
         if (o->on_step) o->on_step(o->user, wi, k, &info);
         if (info.stop != RTF_SELECT_CONTINUE) break;
       }
+      if (!st && prune) st = rtf_select_prune(sel, tol_k, err);
       if (!st) st = rtf_select_done(sel, &polys[k], &fr, err);
       if (!st && wi == 0 && rep) {
         rep->nterms[k] = fr.nterms[k];

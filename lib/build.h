@@ -32,6 +32,10 @@ typedef struct rtf_build_options {
   double tol;            /* sparse: training RMS to stop at (output units); 0: off */
   double tol_out[6];     /* sparse: per-output stop (output units), overriding tol
                             where non-zero: e.g. the RMS a reference fit reaches */
+  /* sparse, with a tolerance: select forward until the training RMS reaches
+   * prune * tolerance (0 < prune < 1), then eliminate backward up to the
+   * tolerance (rtf_select_prune); 0: forward selection only (default). */
+  double prune;
   int parity;            /* use the symmetry-allowed terms only (default 1) */
   int basis;             /* enum rtf_basis (dense only may be Legendre) */
   /* Sparse selection stops when the error on held-out field heights stops

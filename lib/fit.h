@@ -195,6 +195,15 @@ int rtf_select_step(rtf_selector *sel, rtf_select_info *info, rtf_error *err);
  * order they entered and their scaled-monomial coefficients (arrays of at least
  * rtf_select_nterms entries). */
 size_t rtf_select_nterms(const rtf_selector *sel);
+/* Backward elimination of the chosen terms: drop, one at a time, the term
+ * whose removal raises the training RMS least, while it stays <= tol (output
+ * units). Forward selection is myopic (early terms are chosen before the ones
+ * that make them redundant); run it past the tolerance, then prune back to it.
+ * Ends the selection: further steps report RTF_SELECT_EXHAUSTED, and
+ * rtf_select_done refits the pruned set (not a held-out prefix). Works on the
+ * compressed triangle only, O(k^3) per dropped term. Errors: RTF_EINVAL (no
+ * term chosen, bad tol), RTF_ENOMEM, RTF_ERANK. */
+int rtf_select_prune(rtf_selector *sel, double tol, rtf_error *err);
 void rtf_select_current(const rtf_selector *sel, size_t *terms, double *scaled_coeff);
 /* Half-ranges the selector scales by. */
 void rtf_select_scale(const rtf_selector *sel, double scale[3]);

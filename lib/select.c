@@ -5,6 +5,7 @@
  * column minus its projection onto span(Q). Everything lives in the (p+1)-
  * dimensional space of the triangle R, where norms and inner products equal
  * those over all training rows. */
+#include <lapacke.h>
 #include <math.h>
 #include <string.h>
 
@@ -44,6 +45,7 @@ struct rtf_selector {
   double ntrain, nheld;
   double train_rms, held_rms, best_held;
   size_t best_n, since_best;
+  int pruned; /* rtf_select_prune ran: sel[0..ns) is final, xs its coefficients */
 };
 
 static double dot(const double *a, const double *b, size_t n) {
@@ -72,6 +74,10 @@ void rtf_select_free(rtf_selector *s) {
  * (entry order). T x = z, back substitution; then undo the normalisation. */
 static void current_coeffs(const rtf_selector *s, double *x) {
   const size_t B = s->budget;
+  if (s->pruned) {
+    memcpy(x, s->xs, s->ns * sizeof(double));
+    return;
+  }
   for (size_t ii = s->ns; ii-- > 0;) {
     double v = s->z[ii];
     for (size_t k = ii + 1; k < s->ns; k++) v -= s->T[k * B + ii] * x[k];
@@ -197,6 +203,7 @@ int rtf_select_step(rtf_selector *s, rtf_select_info *info, rtf_error *err) {
   info->nterms = s->ns;
   info->train_rms = s->train_rms;
   info->heldout_rms = s->held_rms;
+  if (s->pruned) return info->stop = RTF_SELECT_EXHAUSTED, RTF_OK;
   if (s->ns >= B) return info->stop = RTF_SELECT_BUDGET, RTF_OK;
   if (s->opt.tol > 0 && s->train_rms <= s->opt.tol) return info->stop = RTF_SELECT_TOL, RTF_OK;
   if (s->qh && s->since_best >= s->opt.patience) return info->stop = RTF_SELECT_HELDOUT, RTF_OK;
@@ -262,6 +269,115 @@ int rtf_select_step(rtf_selector *s, rtf_select_info *info, rtf_error *err) {
   info->train_rms = s->train_rms;
   info->heldout_rms = s->held_rms;
   return RTF_OK;
+}
+
+/* ---- backward elimination ----
+ * On the compressed problem the chosen columns (normalised) and the right-hand
+ * side form an M x (k+1) matrix with the training residual norms of every
+ * subset; its QR triangle R (k+1 square) holds them as well, so each step works
+ * on R alone. With beta = R11^-1 r12 the coefficients and G = R11^-1, deleting
+ * term j raises the residual sum of squares by beta_j^2 / |row j of G|^2 (the
+ * classical t-statistic identity); the term of least increase goes, and the
+ * triangle is refactored without its column. O(k^3) per step, no data pass. */
+
+/* QR of the m x n column-major matrix A in place (lda m), R in its upper
+ * triangle; tau and work as LAPACK wants them. */
+static int qr_inplace(double *A, size_t m, size_t n, double *tau, double *work, size_t lwork) {
+  return LAPACKE_dgeqrf_work(LAPACK_COL_MAJOR, (lapack_int)m, (lapack_int)n, A, (lapack_int)m,
+                             tau, work, (lapack_int)lwork) != 0;
+}
+
+int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
+  if (s->pruned) return RTF_OK;
+  const size_t M = s->M, k0 = s->ns;
+  if (k0 == 0) return rtf_error_set(err, RTF_EINVAL, "pruning: no term chosen");
+  if (!(tol >= 0)) return rtf_error_set(err, RTF_EINVAL, "pruning tolerance %g must be >= 0", tol);
+  const size_t n1 = k0 + 1, lwork = 64 * n1;
+  double *A = rtf_malloc_array(M * n1, sizeof(double));
+  double *Rk = rtf_malloc_array(n1 * n1, sizeof(double));
+  double *G = rtf_malloc_array(k0 * k0, sizeof(double));
+  double *tau = rtf_malloc_array(n1, sizeof(double));
+  double *work = rtf_malloc_array(lwork, sizeof(double));
+  size_t *set = rtf_malloc_array(k0, sizeof(size_t));
+  int st = RTF_OK;
+  if (!A || !Rk || !G || !tau || !work || !set) {
+    st = rtf_error_set(err, RTF_ENOMEM, "pruning %zu terms: out of memory", k0);
+    goto out;
+  }
+  /* Dictionary order, so that ties break the same way whatever the entry order. */
+  size_t k = 0;
+  for (size_t j = 0; j < s->p; j++)
+    if (s->chosen[j]) set[k++] = j;
+  for (size_t i = 0; i < k; i++) {
+    const double *c = s->Rt + set[i] * s->ldt;
+    for (size_t l = 0; l < M; l++) A[i * M + l] = l <= set[i] ? c[l] / s->norm[set[i]] : 0;
+  }
+  memcpy(A + k * M, s->Rt + s->p * s->ldt, M * sizeof(double));
+  if (qr_inplace(A, M, n1, tau, work, lwork)) {
+    st = rtf_error_set(err, RTF_ERANK, "pruning: QR of %zu terms failed", k0);
+    goto out;
+  }
+  /* Rk: the (k+1)-square triangle, leading dimension n1 throughout. */
+  memset(Rk, 0, n1 * n1 * sizeof(double));
+  for (size_t j = 0; j < n1; j++)
+    for (size_t i = 0; i <= j; i++) Rk[j * n1 + i] = A[j * M + i];
+  const double limit = tol * tol * s->ntrain;
+  for (;;) {
+    double rss = Rk[k * n1 + k] * Rk[k * n1 + k];
+    if (k <= 1) break;
+    /* G = R11^-1 (upper), beta = G r12. */
+    for (size_t j = 0; j < k; j++)
+      for (size_t i = 0; i < k; i++) G[j * k + i] = i <= j ? Rk[j * n1 + i] : 0;
+    if (LAPACKE_dtrtri_work(LAPACK_COL_MAJOR, 'U', 'N', (lapack_int)k, G, (lapack_int)k) != 0)
+      break; /* singular: keep what there is */
+    size_t drop = k;
+    double least = INFINITY;
+    for (size_t j = 0; j < k; j++) {
+      double beta = 0, g2 = 0;
+      for (size_t l = j; l < k; l++) {
+        beta += G[l * k + j] * Rk[k * n1 + l];
+        g2 += G[l * k + j] * G[l * k + j];
+      }
+      double inc = beta * beta / g2;
+      if (inc < least) least = inc, drop = j;
+    }
+    if (drop == k || !(rss + least <= limit)) break;
+    /* Delete column drop (and its set entry), shift the rest left, refactor
+     * the (k+1) x k Hessenberg remainder. */
+    for (size_t j = drop; j < k; j++) {
+      memcpy(Rk + j * n1, Rk + (j + 1) * n1, n1 * sizeof(double));
+      if (j + 1 < k) set[j] = set[j + 1];
+    }
+    k--;
+    if (qr_inplace(Rk, n1, k + 1, tau, work, lwork)) break;
+    for (size_t j = 0; j <= k; j++)
+      for (size_t i = j + 1; i < n1; i++) Rk[j * n1 + i] = 0;
+    /* Keep the diagonal of the kept columns positive is not needed: the
+     * increases depend on squares only. */
+  }
+  /* Final coefficients on the scaled monomials: R11 x = r12, then undo the
+   * normalisation. */
+  for (size_t ii = k; ii-- > 0;) {
+    double v = Rk[k * n1 + ii];
+    for (size_t l = ii + 1; l < k; l++) v -= Rk[l * n1 + ii] * s->xs[l];
+    s->xs[ii] = v / Rk[ii * n1 + ii];
+  }
+  for (size_t i = 0; i < k; i++) s->xs[i] /= s->norm[set[i]];
+  memset(s->chosen, 0, s->p);
+  for (size_t i = 0; i < k; i++) s->sel[i] = set[i], s->chosen[set[i]] = 1;
+  s->ns = k;
+  s->train_rms = fabs(Rk[k * n1 + k]) / sqrt(s->ntrain);
+  s->best_n = 0; /* the pruned set is the answer, not a held-out prefix */
+  if (s->qh) s->held_rms = heldout_rms(s, s->xs);
+  s->pruned = 1;
+out:
+  rtf_free(A);
+  rtf_free(Rk);
+  rtf_free(G);
+  rtf_free(tau);
+  rtf_free(work);
+  rtf_free(set);
+  return st;
 }
 
 size_t rtf_select_nterms(const rtf_selector *s) { return s->ns; }

@@ -636,6 +636,96 @@ START_TEST(omp_recovers_planted) {
 }
 END_TEST
 
+START_TEST(prune_matches_brute_force) {
+  /* Backward elimination against an independent computation: noisy data from
+   * a random degree-3 polynomial, all 20 terms chosen, then pruned with the
+   * tolerance set to the smallest RMS any one-term-smaller set reaches (found
+   * by refitting each of the 20 subsets by QR). Removing more terms never
+   * lowers the residual and with noise every removal raises it, so exactly
+   * that subset's term must go, and the refit is that subset's fit. Then,
+   * with a tolerance above the full set's RMS by a margin, pruning removes
+   * terms but never breaks it. */
+  rtf_rng g;
+  rtf_rng_seed(&g, 21, 0);
+  rtf_terms dict;
+  rtf_terms_full(3, &dict, NULL);
+  rtf_poly truth;
+  random_poly(&dict, &g, &truth);
+  /* three nearly idle terms, one much idler: a clear least useful one */
+  truth.coeff[7] *= 1e-4;
+  truth.coeff[12] *= 1e-2;
+  truth.coeff[15] *= 1e-2;
+  const rtf_poly *tp[RTF_OUT_COUNT] = {[RTF_OUT_X] = &truth};
+  rtf_samples s;
+  make_samples(3000, &g, tp, 0.01, &s);
+  rtf_fit_options fo = {.scale = {S[0], S[1], S[2]}};
+  double best = INFINITY, second = INFINITY;
+  size_t drop = dict.n;
+  for (size_t j = 0; j < dict.n; j++) {
+    int a[20], b[20], c[20], m = 0;
+    for (size_t i = 0; i < dict.n; i++)
+      if (i != j) a[m] = dict.a[i], b[m] = dict.b[i], c[m] = dict.c[i], m++;
+    rtf_terms t;
+    ck_assert_int_eq(rtf_terms_list((size_t)m, a, b, c, &t, NULL), RTF_OK);
+    rtf_poly out[RTF_OUT_COUNT];
+    rtf_fit_report rep;
+    ck_assert_int_eq(rtf_fit_dense(&s, &t, RTF_OUTMASK(RTF_OUT_X), &fo, out, &rep, NULL), RTF_OK);
+    if (rep.rms[RTF_OUT_X] < best) second = best, best = rep.rms[RTF_OUT_X], drop = j;
+    else if (rep.rms[RTF_OUT_X] < second) second = rep.rms[RTF_OUT_X];
+    rtf_poly_free(&out[RTF_OUT_X]);
+    rtf_terms_free(&t);
+  }
+  ck_assert_uint_lt(drop, dict.n);
+  ck_assert_double_lt(best * (1 + 1e-9), second); /* a unique least useful term */
+  rtf_select_options o = {.fit = fo};
+  rtf_selector *sel;
+  rtf_error e;
+  rtf_select_info info;
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, &o, &sel, &e), RTF_OK);
+  do ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
+  while (!info.stop);
+  ck_assert_uint_eq(rtf_select_nterms(sel), 20);
+  /* 1e-9 relative: the compressed problem's residuals equal the refits' to
+   * rounding of a 20-column QR, far below that. */
+  ck_assert_int_eq(rtf_select_prune(sel, best * (1 + 1e-9), &e), RTF_OK);
+  ck_assert_uint_eq(rtf_select_nterms(sel), 19);
+  ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
+  ck_assert_int_eq(info.stop, RTF_SELECT_EXHAUSTED); /* pruning ends the selection */
+  rtf_poly fit;
+  rtf_fit_report rep;
+  ck_assert_int_eq(rtf_select_done(sel, &fit, &rep, &e), RTF_OK);
+  ck_assert_uint_eq(fit.terms.n, 19);
+  ck_assert_int_lt(rtf_terms_find(&fit.terms, dict.a[drop], dict.b[drop], dict.c[drop]), 0);
+  ck_assert_double_eq_tol(rep.rms[RTF_OUT_X], best, 1e-9 * best);
+  rtf_poly_free(&fit);
+  rtf_select_free(sel);
+  /* Looser: the full set's RMS plus 2 %: the idle terms go, the tolerance holds. */
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, &o, &sel, &e), RTF_OK);
+  do ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
+  while (!info.stop);
+  double tol = 1.02 * info.train_rms;
+  ck_assert_int_eq(rtf_select_prune(sel, tol, &e), RTF_OK);
+  size_t k = rtf_select_nterms(sel);
+  ck_assert_uint_le(k, 17);
+  ck_assert_int_eq(rtf_select_done(sel, &fit, &rep, &e), RTF_OK);
+  ck_assert_uint_eq(fit.terms.n, k);
+  ck_assert_double_le(rep.rms[RTF_OUT_X], tol * (1 + 1e-9));
+  rtf_poly_free(&fit);
+  /* Pruning twice is pruning once; a bad tolerance is refused. */
+  ck_assert_int_eq(rtf_select_prune(sel, tol, &e), RTF_OK);
+  ck_assert_uint_eq(rtf_select_nterms(sel), k);
+  rtf_select_free(sel);
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, &o, &sel, &e), RTF_OK);
+  ck_assert_int_eq(rtf_select_prune(sel, 1, &e), RTF_EINVAL); /* nothing chosen yet */
+  ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
+  ck_assert_int_eq(rtf_select_prune(sel, NAN, &e), RTF_EINVAL);
+  rtf_select_free(sel);
+  rtf_samples_free(&s);
+  rtf_poly_free(&truth);
+  rtf_terms_free(&dict);
+}
+END_TEST
+
 START_TEST(ols_all_terms_equals_dense) {
   /* Noisy data, degree-5 dictionary, budget = all 56 terms: the selector's own
    * solution (from the compressed problem, before any refit) is the dense
@@ -996,6 +1086,7 @@ int main(void) {
   tcase_set_timeout(g, 60);
   tcase_add_test(g, ols_recovers_planted);
   tcase_add_test(g, omp_recovers_planted);
+  tcase_add_test(g, prune_matches_brute_force);
   tcase_add_test(g, ols_all_terms_equals_dense);
   tcase_add_test(g, heldout_stopping_and_determinism);
   tcase_add_test(g, selection_failures);

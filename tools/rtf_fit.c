@@ -26,6 +26,11 @@ static const char *usage =
     "  --tol-position UM    stop out x, y, z at this training RMS (um), and\n"
     "  --tol-direction U    out dx, dy, dz at this one (1e-3 direction units):\n"
     "                       each output gets only the terms it needs\n"
+    "  --prune F            with a tolerance: select forward down to F times it\n"
+    "                       (0 < F < 1), then drop terms backward, the least useful\n"
+    "                       first, while the training RMS stays within it: fewer\n"
+    "                       terms for the same tolerance (forward selection keeps\n"
+    "                       early terms that later ones make redundant)\n"
     "  --holdout-every K    hold out every K-th field height in sparse selection\n"
     "                       (default 5; 0 = none)\n"
     "  --refine MM,...      after the fit, polish the coefficients with Ceres so that\n"
@@ -97,6 +102,8 @@ int rtf_cmd_fit(int argc, char **argv) {
       double t;
       if (!VAL("--tol-direction") || cli_double(cmd, "--tol-direction", v, 0, 1e9, &t)) return 2;
       o.tol_out[RTF_OUT_DX] = o.tol_out[RTF_OUT_DY] = o.tol_out[RTF_OUT_DZ] = t * 1e-3;
+    } else if (cli_is(a, "--prune")) {
+      if (!VAL("--prune") || cli_double(cmd, "--prune", v, 1e-6, 0.999999, &o.prune)) return 2;
     } else if (cli_is(a, "--holdout-every")) {
       if (!VAL("--holdout-every") || cli_ulong(cmd, "--holdout-every", v, 0, 1000000, &u)) return 2;
       if (u == 1) return cli_usage_error(cmd, "--holdout-every 1 would hold out every height");
