@@ -274,6 +274,9 @@ static int describe(rtf_sweep *sw, rtf_error *err) {
    * not be resumed into a sweep.csv that mixes the two. */
   sb_printf(&f, "measures: %s\n", RTF_SWEEP_MEASURES);
   if (o->plan.output == RTF_RAYDATA_FRONT) sb_printf(&c, " --output-surface front");
+  if (o->plan.output == RTF_RAYDATA_SPHERE)
+    sb_printf(&c, " --output-surface sphere:%.17g,%.17g", o->plan.sphere_radius_mm,
+              o->plan.sphere_centre_mm);
   sb_printf(&f, "plan: angle_factor %zu max_height %.17g margin %.17g input_offset %.17g "
             "output_offset %.17g output %d\n",
             o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin, o->plan.input_offset_mm,

@@ -41,10 +41,17 @@ check "bad range is a usage error" 2 "$rtf" sweep dgauss28deg --terms 5-x -o "$d
 grep_err "message names the option" "--terms"
 check "bad ray-pass is a usage error" 2 "$rtf" sweep dgauss28deg --raypass squares -o "$dir/x"
 check "--job and --merge exclude each other" 2 "$rtf" sweep dgauss28deg --job 1 --merge -o "$dir/x"
+check "bad output surface is a usage error" 2 "$rtf" sweep dgauss28deg --output-surface cube -o "$dir/x"
+check "sphere needs a positive radius" 2 "$rtf" sweep dgauss28deg --output-surface sphere:-3 -o "$dir/x"
+grep_err "message names the radius" "radius"
 check "missing lens is a runtime failure" 1 "$rtf" sweep no-such-lens --dense 2 -o "$dir/x"
 
 # shellcheck disable=SC2086
 check "straight run" 0 "$rtf" sweep $tiny -o "$dir/a"
+# shellcheck disable=SC2086
+check "sweep ending on a sphere" 0 "$rtf" sweep $tiny --output-surface sphere:30,5 --no-plot --no-table -o "$dir/sph"
+if grep -q -- '--output-surface sphere:30,5' "$dir/sph/sweep.csv" && grep -q '"sphere"' "$dir/sph/models/000.json"; then
+  pass "sphere recorded in the command and the models"; else fail "sphere not recorded"; fi
 header='method,degree,terms,raypass,ops_per_ray,pos_rms_um,dir_rms_mrad,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes'
 if [ "$(grep -v '^#' "$dir/a/sweep.csv" | head -1)" = "$header" ]; then pass "sweep.csv header"; else fail "sweep.csv header"; fi
 if grep -q '^# command: rtf sweep dgauss28deg' "$dir/a/sweep.csv" && grep -q '^# seed: 1$' "$dir/a/sweep.csv" &&

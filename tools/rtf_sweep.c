@@ -36,9 +36,12 @@ static const char *usage =
     "                       first distance)\n"
     "  --rays-per-pixel N   ESF rays per pixel (default 2000; --quick 500)\n"
     "  --heights N, --rings N   data-set plan (default 51 x 30; --quick 21 x 12)\n"
-    "  --output-surface plane|front  where the data set's rays end (front: on the\n"
-    "                       scene-side lens surface, fitting out z and dz too, as the\n"
-    "                       paper did for its wide-angle lens; default plane)\n"
+    "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
+    "                       (front: on the scene-side lens surface, as the paper did\n"
+    "                       for its wide-angle lens; sphere: radius R mm centred on\n"
+    "                       the axis C mm beyond the scene-side vertex, default 0, as\n"
+    "                       rtf trace --output-sphere; both fit out z and dz too;\n"
+    "                       default plane)\n"
     "  --eval-rays N        held-out rays per model (default 20000; --quick 5000)\n"
     "  --esf-points N, --ri-heights N, --ri-grid N   sampling of the ESF and the\n"
     "                       relative illumination (default 81, 41, 128; --quick 61, 25, 64)\n"
@@ -271,7 +274,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
   size_t ndist = 2;
   unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1, maxdeg = 15;
   unsigned long esfpts = 0, riheights = 0, rigrid = 0, trays = 0;
-  int front = 0;
+  int front = 0; /* 1 front surface, 2 sphere */
+  double sphere[2] = {0, 0};
   double tsec = NAN;
   int rc = RTF_EXIT_USAGE;
   for (int i = 1; i < argc; i++) {
@@ -320,7 +324,13 @@ int rtf_cmd_sweep(int argc, char **argv) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &rpp)) goto done;
     } else if (VAL("--output-surface")) {
       if (!strcmp(v, "front")) front = 1;
-      else if (strcmp(v, "plane")) { cli_usage_error(cmd, "--output-surface: '%s' is not plane or front", v); goto done; }
+      else if (!strncmp(v, "sphere:", 7)) {
+        size_t k;
+        if (cli_doubles(cmd, "--output-surface sphere", v + 7, sphere, 2, &k)) goto done;
+        if (!(sphere[0] > 0)) { cli_usage_error(cmd, "--output-surface: sphere radius %g must be > 0", sphere[0]); goto done; }
+        if (k < 2) sphere[1] = 0;
+        front = 2;
+      } else if (strcmp(v, "plane")) { cli_usage_error(cmd, "--output-surface: '%s' is not plane, front or sphere:R[,C]", v); goto done; }
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &heights)) goto done;
     } else if (VAL("--rings")) {
@@ -406,7 +416,12 @@ int rtf_cmd_sweep(int argc, char **argv) {
   o.seed = seed;
   if (rpp) o.rays_per_pixel = rpp;
   if (heights) o.plan.heights = heights;
-  if (front) o.plan.output = RTF_RAYDATA_FRONT;
+  if (front == 1) o.plan.output = RTF_RAYDATA_FRONT;
+  if (front == 2) {
+    o.plan.output = RTF_RAYDATA_SPHERE;
+    o.plan.sphere_radius_mm = sphere[0];
+    o.plan.sphere_centre_mm = sphere[1];
+  }
   if (rings) o.plan.rings = rings;
   if (evalrays) o.eval_rays = evalrays;
   if (esfpts) o.esf_points = esfpts;
