@@ -535,12 +535,15 @@ static inline int in_domain(const rtf_model_domain *d, double r, double dx, doub
 void rtf_model_input(const rtf_model *m, const rtf_ray *in, double *r, double *dx, double *dy,
                      double *ux, double *uy) {
   /* Move to the input plane (linear; the film side is air). */
-  double zin = -m->planeoffsetinput, t = (zin - in->o[2]) / in->d[2];
+  /* Reciprocals once, then products: the batched form (rtf_model_apply_batch)
+   * does the same operations, so both give the same bits. */
+  double zin = -m->planeoffsetinput, t = (zin - in->o[2]) * (1 / in->d[2]);
   double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1];
   double rr = sqrt(x * x + y * y), a = 0, b = 1;
   if (rr > 0) {
-    a = x / rr;
-    b = y / rr;
+    double ir = 1 / rr;
+    a = x * ir;
+    b = y * ir;
   }
   /* Rotate so the origin lies on +y: new x axis (b, -a), new y axis (a, b). */
   *r = rr;
@@ -557,7 +560,7 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
   rtf_model_input(m, in, &r, &dx, &dy, &ux, &uy);
   if (!in_domain(&m->domain, r, dx, dy)) return RTF_MODEL_REFUSED;
   if (w->raypass) {
-    double pd = rtf_raypass_plane_distance(w->raypass), a = pd / in->d[2];
+    double pd = rtf_raypass_plane_distance(w->raypass), a = pd * (1 / in->d[2]);
     if (!rtf_raypass_pass(w->raypass, r, a * dx, r + a * dy)) return RTF_MODEL_VIGNETTED;
   }
   double v[RTF_OUT_COUNT];
@@ -584,7 +587,7 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
   return RTF_MODEL_PASS;
 }
 
-size_t rtf_model_workspace_size(size_t n) { return 8 * n + RTF_OUT_COUNT * n; }
+size_t rtf_model_workspace_size(size_t n) { return 9 * n + RTF_OUT_COUNT * n; }
 
 /* The batched steps are plain loops over arrays with no calls and no
  * data-dependent branches, so that the compiler vectorises them (omp simd
@@ -599,27 +602,38 @@ size_t rtf_model_workspace_size(size_t n) { return 8 * n + RTF_OUT_COUNT * n; }
 #define SIMD
 #endif
 
+__attribute__((target_clones("avx2", "default")))
 void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
                            uint8_t *status, double *ws) {
   const rtf_model_wl *w = &m->wl[wi];
   const size_t n = in->n;
-  double *r = ws, *dxr = ws + n, *dyr = ws + 2 * n, *ux = ws + 3 * n, *uy = ws + 4 * n;
-  double *px = ws + 5 * n, *py = ws + 6 * n;
-  uint8_t *cls = (uint8_t *)(ws + 7 * n);
+  /* restrict: the workspace's parts, the input and the status never overlap
+   * (status is bytes, which could alias anything, and would stop the
+   * vectoriser). In and out may be one batch: out is written only after the
+   * last read of in. */
+  double *restrict r = ws, *restrict dxr = ws + n, *restrict dyr = ws + 2 * n,
+                   *restrict ux = ws + 3 * n, *restrict uy = ws + 4 * n;
+  double *restrict px = ws + 5 * n, *restrict py = ws + 6 * n;
+  uint8_t *restrict cls = (uint8_t *)(ws + 7 * n);
+  uint8_t *restrict stat = status;
+  /* Per-ray 0/1 flags as doubles: a loop mixing byte stores with double
+   * arithmetic is one the vectoriser declines. */
+  double *restrict flag = ws + 8 * n;
   double *vals[RTF_OUT_COUNT];
   size_t nslots = rtf_polyeval_noutputs(w->ev);
-  for (size_t k = 0; k < nslots; k++) vals[k] = ws + (8 + k) * n;
+  for (size_t k = 0; k < nslots; k++) vals[k] = ws + (9 + k) * n;
   const double zin = -m->planeoffsetinput;
-  const double *ox_ = in->ox, *oy_ = in->oy, *oz_ = in->oz, *dx_ = in->dx, *dy_ = in->dy,
-               *dz_ = in->dz;
+  const double *restrict ox_ = in->ox, *restrict oy_ = in->oy, *restrict oz_ = in->oz,
+                        *restrict dx_ = in->dx, *restrict dy_ = in->dy, *restrict dz_ = in->dz;
   SIMD
   for (size_t i = 0; i < n; i++) {
-    double d2 = dz_[i], t = (zin - oz_[i]) / d2;
+    double d2 = dz_[i], idz = 1 / d2, t = (zin - oz_[i]) * idz;
     double x = ox_[i] + t * dx_[i], y = oy_[i] + t * dy_[i];
     double rr = sqrt(x * x + y * y);
     /* Divide always and select after (rtf_model_input's values): a division
      * under a condition is one the compiler may not speculate. */
-    double a = x / rr, b = y / rr;
+    double ir = 1 / rr, a = x * ir, b = y * ir;
+    px[i] = idz; /* kept for the ray-pass projection below */
     int on = rr > 0;
     a = on ? a : 0;
     b = on ? b : 1;
@@ -636,54 +650,75 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
   for (size_t i = 0; i < n; i++) {
     /* in_domain, unrolled: comparisons with NAN bounds are false. */
     int outside = (r[i] > hmax) | (dxr[i] < dx0) | (dxr[i] > dx1) | (dyr[i] < dy0) | (dyr[i] > dy1);
-    status[i] = !(dz_[i] > 0) ? RTF_MODEL_BACKWARD : outside ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
+    flag[i] = !(dz_[i] > 0) ? RTF_MODEL_BACKWARD : outside ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
   }
+  for (size_t i = 0; i < n; i++) stat[i] = (uint8_t)flag[i];
   if (w->raypass) {
     const double pd = rtf_raypass_plane_distance(w->raypass);
     SIMD
     for (size_t i = 0; i < n; i++) {
-      double a = pd / dz_[i];
+      double a = pd * px[i]; /* px holds 1 / dz from the first loop */
       px[i] = a * dxr[i];
       py[i] = r[i] + a * dyr[i];
     }
     rtf_raypass_classify_batch(w->raypass, n, r, px, py, cls);
     SIMD
     for (size_t i = 0; i < n; i++)
-      status[i] = status[i] ? status[i] : cls[i] != RTF_RAYPASS_PASS ? RTF_MODEL_VIGNETTED : 0;
+      stat[i] = (uint8_t)(stat[i] + (stat[i] == 0) * (cls[i] != RTF_RAYPASS_PASS) * RTF_MODEL_VIGNETTED);
   }
   rtf_polyeval_batch(w->ev, n, r, dxr, dyr, vals);
   const int sx = w->slot[RTF_OUT_X], sy = w->slot[RTF_OUT_Y], sdx = w->slot[RTF_OUT_DX],
             sdy = w->slot[RTF_OUT_DY], sz = w->slot[RTF_OUT_Z], sdz = w->slot[RTF_OUT_DZ];
-  const double *vx = vals[sx], *vy = vals[sy], *vdx = vals[sdx], *vdy = vals[sdy];
-  const double *vz = sz >= 0 ? vals[sz] : NULL, *vdz = m->use_dz_polynomial ? vals[sdz] : NULL;
+  const double *restrict vx = vals[sx], *restrict vy = vals[sy], *restrict vdx = vals[sdx],
+                        *restrict vdy = vals[sdy];
+  const double *restrict ua = ux, *restrict ub = uy;
   const double zoff = m->planeoffsetoutput, thick = m->thickness;
-  double *Ox = out->ox, *Oy = out->oy, *Oz = out->oz, *Dx = out->dx, *Dy = out->dy, *Dz = out->dz;
-  SIMD
-  for (size_t i = 0; i < n; i++) {
-    double ox = vx[i], oy = vy[i], odx = vdx[i], ody = vdy[i], odz;
-    double oz = vz ? vz[i] : zoff;
-    int bad;
-    if (vdz) {
-      odz = vdz[i];
+  double *restrict Ox = out->ox, *restrict Oy = out->oy, *restrict Oz = out->oz,
+         *restrict Dx = out->dx, *restrict Dy = out->dy, *restrict Dz = out->dz;
+  uint8_t *restrict st = status;
+  if (sz >= 0) {
+    const double *restrict vz = vals[sz];
+    SIMD
+    for (size_t i = 0; i < n; i++) Oz[i] = thick + vz[i];
+  } else {
+    SIMD
+    for (size_t i = 0; i < n; i++) Oz[i] = thick + zoff;
+  }
+  /* The direction: normalised from the dz polynomial, or dz from the unit
+   * length; then both rotated back. */
+  if (m->use_dz_polynomial) {
+    const double *restrict vdz = vals[sdz];
+    SIMD
+    for (size_t i = 0; i < n; i++) {
+      double odx = vdx[i], ody = vdy[i], odz = vdz[i];
       double nn = sqrt(odx * odx + ody * ody + odz * odz);
-      bad = !(nn > 0) || !(nn < INFINITY);
-      nn = bad ? 1 : nn;
+      int ok = (nn > 0) & (nn < INFINITY);
+      nn = ok ? nn : 1;
+      Dz[i] = odz / nn;
       odx /= nn;
       ody /= nn;
-      odz /= nn;
-    } else {
-      double q = 1 - odx * odx - ody * ody;
-      bad = !(q >= 0); /* no unit direction: never invent one */
-      odz = sqrt(fabs(q));
+      flag[i] = ok ? 0.0 : 1.0;
+      Dx[i] = odx * ub[i] + ody * ua[i];
+      Dy[i] = -odx * ua[i] + ody * ub[i];
     }
-    status[i] = status[i] ? status[i] : bad ? RTF_MODEL_REFUSED : 0;
-    double a = ux[i], b = uy[i];
-    Ox[i] = ox * b + oy * a;
-    Oy[i] = -ox * a + oy * b;
-    Oz[i] = thick + oz;
-    Dx[i] = odx * b + ody * a;
-    Dy[i] = -odx * a + ody * b;
-    Dz[i] = odz;
+  } else {
+    SIMD
+    for (size_t i = 0; i < n; i++) {
+      double odx = vdx[i], ody = vdy[i];
+      double q = 1 - odx * odx - ody * ody;
+      /* no unit direction: never invent one */
+      flag[i] = q >= 0 ? 0.0 : 1.0;
+      Dz[i] = sqrt(fabs(q));
+      Dx[i] = odx * ub[i] + ody * ua[i];
+      Dy[i] = -odx * ua[i] + ody * ub[i];
+    }
+  }
+  for (size_t i = 0; i < n; i++) st[i] = (uint8_t)(st[i] + (st[i] == 0) * (flag[i] != 0) * RTF_MODEL_REFUSED);
+  SIMD
+  for (size_t i = 0; i < n; i++) {
+    double ox = vx[i], oy = vy[i];
+    Ox[i] = ox * ub[i] + oy * ua[i];
+    Oy[i] = -ox * ua[i] + oy * ub[i];
   }
 }
 
