@@ -602,7 +602,15 @@ size_t rtf_model_workspace_size(size_t n) { return 9 * n + RTF_OUT_COUNT * n; }
 #define SIMD
 #endif
 
-__attribute__((target_clones("avx2", "default")))
+/* A 4-wide clone where the processor has AVX2 (chosen at load time); "avx2"
+ * does not include FMA, so nothing is contracted. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define WIDE_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define WIDE_CLONES
+#endif
+
+WIDE_CLONES
 void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
                            uint8_t *status, double *ws) {
   const rtf_model_wl *w = &m->wl[wi];
