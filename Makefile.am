@@ -78,3 +78,4 @@ include $(srcdir)/mk/model.am
 include $(srcdir)/mk/extra.am
 include $(srcdir)/mk/experiments.am
 include $(srcdir)/mk/reliability.am
+include $(srcdir)/mk/stability.am

@@ -13,12 +13,29 @@ void rtf_eval_options_default(rtf_eval_options *o) {
   o->rays = 20000;
   o->seed = 1;
   o->wavelength_nm = NAN;
+  o->domain_scale = 1;
+  o->raypass_only = 0;
 }
 
 typedef struct acc {
-  double pos2, dir2, out2[RTF_OUT_COUNT], f2;
+  double pos2, dir2, out2[RTF_OUT_COUNT], f2, opos2;
   rtf_eval_result *r;
 } acc;
+
+/* A ray outside the model's fitted box: count it, and the error of a model
+ * that passes it where the lens does too. */
+static void acc_outside(acc *a, int model_pass, int lens_pass, const rtf_ray *m, const rtf_ray *t) {
+  rtf_eval_result *r = a->r;
+  r->outside++;
+  r->outside_lens_pass += lens_pass != 0;
+  r->outside_model_pass += model_pass != 0;
+  if (!(model_pass && lens_pass)) return;
+  r->outside_both_pass++;
+  double d[3] = {m->o[0] - t->o[0], m->o[1] - t->o[1], m->o[2] - t->o[2]};
+  double p = 1e3 * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  a->opos2 += p * p;
+  r->outside_position_um.max = fmax(r->outside_position_um.max, p);
+}
 
 static void acc_add(acc *a, int model_pass, int lens_pass, int refused, const rtf_ray *m,
                     const rtf_ray *t, const double *f32pos) {
@@ -68,6 +85,8 @@ static void acc_finish(acc *a) {
   r->direction_mrad.rms = sqrt(a->dir2 / n);
   for (int k = 0; k < RTF_OUT_COUNT; k++) r->outputs[k].rms = sqrt(a->out2[k] / n);
   r->float32_position_um.rms = sqrt(a->f2 / n);
+  r->outside_position_um.rms =
+      r->outside_both_pass ? sqrt(a->opos2 / (double)r->outside_both_pass) : NAN;
 }
 
 /* The landing position of a ray through the model with the polynomials
@@ -112,6 +131,9 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
   }
   memset(res, 0, sizeof *res);
   if (m->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "eval: model has no wavelength");
+  const double S = opt->domain_scale;
+  if (!(S >= 1) || !isfinite(S))
+    return rtf_error_set(err, RTF_EINVAL, "eval: domain scale %g must be at least 1", S);
   size_t wi = isnan(opt->wavelength_nm) ? 0 : rtf_model_wavelength_index(m, opt->wavelength_nm);
   double wl = m->wl[wi].wavelength_nm;
   rtf_output o;
@@ -133,21 +155,41 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     d.dy[0] = -0.9;
     d.dy[1] = 0.9;
   }
+  /* The fitted box d, and the sampled box e: S times as wide about d's centre
+   * (heights from 0). */
+  rtf_model_domain e = d;
+  e.max_height = S * d.max_height;
+  double *lo[2] = {e.dx, e.dy};
+  for (int v = 0; v < 2; v++) {
+    double c = 0.5 * (lo[v][0] + lo[v][1]), w = 0.5 * (lo[v][1] - lo[v][0]);
+    lo[v][0] = c - S * w;
+    lo[v][1] = c + S * w;
+  }
+  /* Without its domain check the model is a shallow copy with unknown
+   * bounds (it only reads them). */
+  rtf_model open = *m;
+  const rtf_model *use = m;
+  if (opt->raypass_only) {
+    open.domain.max_height = open.domain.dx[0] = open.domain.dx[1] = NAN;
+    open.domain.dy[0] = open.domain.dy[1] = NAN;
+    use = &open;
+  }
   rtf_rng g;
   rtf_rng_seed(&g, opt->seed, 0);
   acc a = {.r = res};
   const double zin = -m->planeoffsetinput;
   for (size_t i = 0; i < opt->rays; i++) {
-    double h = d.max_height * rtf_rng_uniform(&g);
-    double dx = d.dx[0] + (d.dx[1] - d.dx[0]) * rtf_rng_uniform(&g);
-    double dy = d.dy[0] + (d.dy[1] - d.dy[0]) * rtf_rng_uniform(&g);
+    double h = e.max_height * rtf_rng_uniform(&g);
+    double dx = e.dx[0] + (e.dx[1] - e.dx[0]) * rtf_rng_uniform(&g);
+    double dy = e.dy[0] + (e.dy[1] - e.dy[0]) * rtf_rng_uniform(&g);
     double q = 1 - dx * dx - dy * dy;
     if (!(q > 0)) {
       i--; /* not a direction: draw again (deterministic for a seed) */
       continue;
     }
     rtf_ray in = {{0, h, zin}, {dx, dy, sqrt(q)}}, mo, to;
-    int ms = rtf_model_apply(m, wi, &in, &mo);
+    int outside = h > d.max_height || dx < d.dx[0] || dx > d.dx[1] || dy < d.dy[0] || dy > d.dy[1];
+    int ms = rtf_model_apply(use, wi, &in, &mo);
     int ts = rtf_tracer_trace(tr, &in, &to, NULL);
     /* Output z counts from each one's own scene-side vertex (a model's
      * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
@@ -155,6 +197,7 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     double f32[3];
     if (ms == RTF_MODEL_PASS && ts == RTF_RAY_PASS) apply_f32(m, wi, &in, f32);
     acc_add(&a, ms == RTF_MODEL_PASS, ts == RTF_RAY_PASS, ms == RTF_MODEL_REFUSED, &mo, &to, f32);
+    if (outside) acc_outside(&a, ms == RTF_MODEL_PASS, ts == RTF_RAY_PASS, &mo, &to);
   }
   acc_finish(&a);
   rtf_tracer_free(tr);

@@ -17,6 +17,13 @@ typedef struct rtf_eval_options {
   size_t rays;         /* random rays when judging against a lens; default 20,000 */
   uint64_t seed;       /* default 1 */
   double wavelength_nm;/* default: the model's first wavelength */
+  /* Judging against a lens: sample heights over [0, S * max height] and each
+   * direction component over S times its fitted interval about the interval's
+   * centre, to see what the model does outside its domain (default 1). */
+  double domain_scale;
+  /* Apply the model without its domain check, as pbrt-v4's raytransfer camera
+   * does: only the ray-pass function refuses rays (default 0). */
+  int raypass_only;
 } rtf_eval_options;
 
 void rtf_eval_options_default(rtf_eval_options *o);
@@ -35,13 +42,19 @@ typedef struct rtf_eval_result {
   size_t tp, fp, fn, tn;       /* pass/fail: model vs lens (positive = passes) */
   size_t refused;              /* of the model's fails, those refused (out of domain) */
   rtf_eval_stat float32_position_um; /* single-precision monomials vs the lens */
+  /* Rays outside the fitted domain (only with domain_scale > 1): how many, how
+   * many the lens and the model pass, and the position error of those both
+   * pass (the model extrapolating). */
+  size_t outside, outside_lens_pass, outside_model_pass, outside_both_pass;
+  rtf_eval_stat outside_position_um;
 } rtf_eval_result;
 
 /* Judge against the exact lens: rays at heights uniform over the model's
  * fitted range and directions uniform over its fitted direction box (or, for a
- * model without a recorded domain, over what the lens passes), traced through
- * both. Errors: RTF_EINVAL (no wavelength, no domain and no way to find one),
- * RTF_ENOMEM. */
+ * model without a recorded domain, over what the lens passes), both widened
+ * by opt->domain_scale, traced through both. Errors: RTF_EINVAL (no
+ * wavelength, no domain and no way to find one, domain_scale below 1 or not
+ * finite), RTF_ENOMEM. */
 int rtf_eval_lens(const rtf_model *model, const rtf_lens *lens, const rtf_eval_options *opt,
                   rtf_eval_result *res, rtf_error *err);
 

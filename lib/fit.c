@@ -299,6 +299,7 @@ int rtf_fit_dense(const rtf_samples *s, const rtf_terms *terms, unsigned outmask
     for (int r = 0; r < nout; r++) {
       rep->nterms[outs[r]] = p;
       rep->cond[outs[r]] = res.cond;
+      rep->cond_unscaled[outs[r]] = res.cond_unscaled;
       rep->rms[outs[r]] = sqrt(rss[r] / (double)s->n);
     }
   }
@@ -342,6 +343,7 @@ int rtf_fit_dense_degree(const rtf_samples *s, int degree, int parity, unsigned 
       if ((mask >> k) & 1) {
         total.nterms[k] = one.nterms[k];
         total.cond[k] = one.cond[k];
+        total.cond_unscaled[k] = one.cond_unscaled[k];
         total.rms[k] = one.rms[k];
       }
   }

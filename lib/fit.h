@@ -93,6 +93,9 @@ typedef struct rtf_fit_report {
   size_t nterms[RTF_OUT_COUNT]; /* terms per fitted output (0: not fitted) */
   double cond[RTF_OUT_COUNT];   /* condition estimate of what was solved for
                                    that output (column-normalised, 1-norm) */
+  double cond_unscaled[RTF_OUT_COUNT]; /* the same without normalising the
+                                   columns: the design in the units of the
+                                   (scaled) inputs (lsq.h) */
   double rms[RTF_OUT_COUNT];    /* training residual RMS, output units */
 } rtf_fit_report;
 

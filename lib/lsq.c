@@ -104,7 +104,7 @@ int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss, rt
     for (size_t i = 0; i <= j; i++) s += q->R[j * n + i] * q->R[j * n + i];
     norm[j] = sqrt(s);
     if (norm[j] == 0) {
-      if (res) res->weak_col = j, res->weak_diag = 0, res->cond = INFINITY;
+      if (res) res->weak_col = j, res->weak_diag = 0, res->cond = res->cond_unscaled = INFINITY;
       st = rtf_error_set(err, RTF_ERANK, "column %zu is zero on every row", j);
       goto out;
     }
@@ -113,6 +113,16 @@ int rtf_lsq_solve(const rtf_lsq *q, double rcond_min, double *x, double *rss, rt
     if (d < weakd) weakd = d, weak = j;
   }
   double rcond = 0;
+  if (res) {
+    /* The unnormalised estimate (Rn is overwritten below). */
+    for (size_t j = 0; j < p; j++)
+      for (size_t i = 0; i < p; i++) Rn[j * p + i] = i <= j ? q->R[j * n + i] : 0;
+    LAPACKE_dtrcon_work(LAPACK_COL_MAJOR, '1', 'U', 'N', (lapack_int)p, Rn, (lapack_int)p, &rcond,
+                        work, iwork);
+    res->cond_unscaled = rcond > 0 ? 1 / rcond : INFINITY;
+    for (size_t j = 0; j < p; j++)
+      for (size_t i = 0; i < p; i++) Rn[j * p + i] = i <= j ? q->R[j * n + i] / norm[j] : 0;
+  }
   LAPACKE_dtrcon_work(LAPACK_COL_MAJOR, '1', 'U', 'N', (lapack_int)p, Rn, (lapack_int)p, &rcond,
                       work, iwork);
   if (res) {

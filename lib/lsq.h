@@ -45,6 +45,10 @@ typedef struct rtf_lsq_result {
   double cond;      /* 1-norm condition estimate (LAPACK dtrcon) of R11 with its
                        columns scaled to unit norm: the conditioning of the
                        column-normalised design */
+  double cond_unscaled; /* the same estimate of R11 as it stands: the
+                           conditioning of the design in the units it was given
+                           (what normal equations would square), for studies
+                           of input scaling; the solver never looks at it */
   size_t weak_col;  /* column with the smallest normalised |R_jj| ... */
   double weak_diag; /* ... and that value: the distance of the unit column from
                        the span of the earlier ones */

@@ -3,6 +3,7 @@
 
 RTF_COMMAND("choose", rtf_cmd_choose, "the cheapest model that meets a pixel tolerance on a given sensor")
 RTF_COMMAND("compare", rtf_cmd_compare, "compare two renders: RMSE, PSNR, a row profile, a difference image")
+RTF_COMMAND("cond", rtf_cmd_cond, "condition numbers of the dense fits of a data set, degree by degree (CSV)")
 RTF_COMMAND("esf", rtf_cmd_esf, "geometric edge-spread function of a lens by ray casting")
 RTF_COMMAND("eval", rtf_cmd_eval, "judge a model against the exact lens or a data set")
 RTF_COMMAND("fit", rtf_cmd_fit, "fit an RTF model to ray data sets (dense or sparse)")

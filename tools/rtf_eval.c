@@ -9,7 +9,7 @@
 
 static const char *usage =
     "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--rays N] [--seed S]\n"
-    "                [--wavelength NM]\n\n"
+    "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n\n"
     "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
     "against a ray data set. With --lens, N random rays (default 20,000, seed 1)\n"
     "start on the model's input plane at heights uniform over its fitted range and\n"
@@ -18,7 +18,15 @@ static const char *usage =
     "direction error (mrad, angle between unit vectors), per-output errors (x, y, z\n"
     "in um; dx, dy, dz in 1e-3), the pass/fail confusion (model vs lens), and the\n"
     "position error of the monomials evaluated in single precision (float32), as\n"
-    "pbrt-v4 does by default.\n";
+    "pbrt-v4 does by default.\n\n"
+    "  --domain-scale S  (with --lens) sample heights over [0, S x the fitted\n"
+    "                    maximum] and each direction component over S times its\n"
+    "                    fitted interval (about its centre), S >= 1 (default 1);\n"
+    "                    rays outside the fitted box are counted apart (outside):\n"
+    "                    how many the lens and the model pass, and the position\n"
+    "                    error where both pass (the model extrapolating)\n"
+    "  --raypass-only    apply the model without its domain check, as pbrt-v4's\n"
+    "                    raytransfer camera does: only the ray-pass refuses rays\n";
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -50,6 +58,11 @@ int rtf_cmd_eval(int argc, char **argv) {
     } else if (cli_is(a, "--wavelength")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--wavelength", &bad)) ||
           cli_double(cmd, "--wavelength", v, 100, 10000, &o.wavelength_nm)) return 2;
+    } else if (cli_is(a, "--domain-scale")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--domain-scale", &bad)) ||
+          cli_double(cmd, "--domain-scale", v, 1, 100, &o.domain_scale)) return 2;
+    } else if (!strcmp(a, "--raypass-only")) {
+      o.raypass_only = 1;
     } else if (a[0] == '-' && a[1]) {
       return cli_usage_error(cmd, "unknown option '%s'", a);
     } else if (!mpath) {
@@ -62,6 +75,8 @@ int rtf_cmd_eval(int argc, char **argv) {
   }
   if (!mpath) return cli_usage_error(cmd, "no model given");
   if (!!lens == !!rays) return cli_usage_error(cmd, "give either --lens LENS or a ray data set");
+  if (rays && (o.domain_scale != 1 || o.raypass_only))
+    return cli_usage_error(cmd, "--domain-scale and --raypass-only need --lens (a data set fixes its rays)");
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(mpath, &m, &err)) return cli_fail(cmd, &err);
@@ -94,6 +109,10 @@ int rtf_cmd_eval(int argc, char **argv) {
     printf("},\n  \"confusion\": {\"tp\": %zu, \"fp\": %zu, \"fn\": %zu, \"tn\": %zu},\n", r.tp,
            r.fp, r.fn, r.tn);
     printf("  \"refused\": %zu,\n", r.refused);
+    printf("  \"outside\": {\"rays\": %zu, \"lens_pass\": %zu, \"model_pass\": %zu, "
+           "\"both_pass\": %zu, \"position_um\": {\"rms\": %.6g, \"max\": %.6g}},\n",
+           r.outside, r.outside_lens_pass, r.outside_model_pass, r.outside_both_pass,
+           r.outside_both_pass ? r.outside_position_um.rms : 0, r.outside_position_um.max);
     stat_json(stdout, "float32_position_um", &r.float32_position_um, 1);
     printf("}\n");
   } else {
@@ -109,6 +128,10 @@ int rtf_cmd_eval(int argc, char **argv) {
            r.fp, r.fn, r.tn, 100.0 * (double)(r.fp + r.fn) / n, r.refused);
     printf("float32         position rms %.4g um, max %.4g um\n", r.float32_position_um.rms,
            r.float32_position_um.max);
+    if (r.outside)
+      printf("outside domain  %zu rays: lens passes %zu, model %zu, both %zu (position rms %.4g "
+             "um, max %.4g um)\n", r.outside, r.outside_lens_pass, r.outside_model_pass,
+             r.outside_both_pass, r.outside_position_um.rms, r.outside_position_um.max);
   }
   return RTF_EXIT_OK;
 }

@@ -41,6 +41,11 @@ static const char *usage =
     "  --output-surface KIND 'plane' (default) or 'front': end on the scene-side lens\n"
     "                        surface itself (the paper's choice for its wide-angle lens)\n"
     "  --wavelength NM       wavelength (default 550)\n"
+    "  --noise-um SIGMA      add Gaussian noise of standard deviation SIGMA um to the\n"
+    "                        output x and y of every passing ray, as measurement\n"
+    "                        noise would (directions and inputs stay exact; default 0)\n"
+    "  --seed N              seed of that noise (default 1): the same seed gives the\n"
+    "                        same data set\n"
     "  --progress            show progress on stderr even when it is not a terminal\n"
     "  -v, --verbose         print a summary (rays, passing rays, max height, time)\n\n"
     "Positions in the file: input z from the sensor-side vertex (-planeoffsetinput on\n"
@@ -70,6 +75,8 @@ int rtf_cmd_trace(int argc, char **argv) {
   const char *lensname = NULL, *outpath = "-", *format = NULL;
   double wl = RTF_LENS_REF_WAVELENGTH_NM;
   int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0;
+  double noise_um = 0;
+  unsigned long seed = 1;
   rtf_raydata_plan plan;
   rtf_raydata_plan_default(&plan);
   for (int i = 1; i < argc; i++) {
@@ -139,6 +146,14 @@ int rtf_cmd_trace(int argc, char **argv) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--wavelength", &bad)) ||
           cli_double(cmd, "--wavelength", v, 100, 10000, &wl))
         return RTF_EXIT_USAGE;
+    } else if (cli_is(a, "--noise-um")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--noise-um", &bad)) ||
+          cli_double(cmd, "--noise-um", v, 0, 1e6, &noise_um))
+        return RTF_EXIT_USAGE;
+    } else if (cli_is(a, "--seed")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--seed", &bad)) ||
+          cli_ulong(cmd, "--seed", v, 0, (unsigned long)-1, &seed))
+        return RTF_EXIT_USAGE;
     } else if (!strcmp(a, "--progress")) {
       progress = 1;
     } else if (!strcmp(a, "-v") || !strcmp(a, "--verbose")) {
@@ -168,6 +183,17 @@ int rtf_cmd_trace(int argc, char **argv) {
   double t0 = now();
   int st = rtf_raydata_generate(tr, &plan, &rd, &err);
   double t1 = now();
+  if (st == RTF_OK && noise_um > 0) {
+    /* One stream, rays in file order: the noise depends on the seed and the
+     * plan only. */
+    rtf_rng g;
+    rtf_rng_seed(&g, seed, 0);
+    for (size_t k = 0; k < rd->n; k++) {
+      if (!rd->pass[k]) continue;
+      rd->out.ox[k] += 1e-3 * noise_um * rtf_rng_normal(&g);
+      rd->out.oy[k] += 1e-3 * noise_um * rtf_rng_normal(&g);
+    }
+  }
   if (st == RTF_OK)
     st = binary ? rtf_raydata_write_bin(rd, outpath, &err) : rtf_raydata_write_text(rd, outpath, &err);
   double t2 = now();
