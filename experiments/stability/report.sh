@@ -31,7 +31,8 @@ echo "solver sees it (columns normalised: what it checks against its limit of 1e
 echo "as they are. Configurations: raw monomials (\`--scale raw --no-mirror\`), monomials scaled by the"
 echo "half-ranges (\`--no-mirror\`), scaled on the mirrored symmetric domain (the default fit) and Legendre"
 echo "products (\`--basis legendre\`), each on the symmetry-allowed terms (the default) and on every monomial"
-echo "(\`--no-parity\`). Data: \`rtf trace LENS --heights 11 --rings 8\`."
+echo "(\`--no-parity\`). Data: \`rtf trace LENS --heights 11 --rings 8\` (the wide-angle lens ending on its"
+echo "front surface, as in every study here)."
 echo
 for lens in $lenses; do
   echo "![$lens conditioning](stability/results/$lens.cond.png)"
@@ -112,7 +113,8 @@ echo "largest passing height) with each ray-pass function, judged by \`rtf eval 
 echo "--domain-scale S\`: heights over S times the fitted maximum and directions over S times the fitted"
 echo "box, so the lens passes many rays the model never saw. \`check on\`: librtf's model applies its domain"
 echo "check (the fitted box is in the model file); \`off\` (\`--raypass-only\`): only the ray-pass function"
-echo "refuses, as pbrt-v4's raytransfer camera (which reads no domain) would apply the same file."
+echo "refuses, as pbrt-v4's raytransfer camera would apply the same file (the fitted box is under librtf's"
+echo "own extension key, which pbrt-v4 does not read)."
 echo
 echo "![out of domain](stability/results/extrapolation.png)"
 echo
@@ -129,15 +131,17 @@ echo
 data "$res/extrapolation.csv" | awk -F, 'NR > 1 { k = $1 " with " $2; if (!(k in seen)) { seen[k] = 1; order[++n] = k }
     if ($4 == "on" && $15 > on[k]) on[k] = $15
     if ($4 == "off" && $15 > off[k]) { off[k] = $15; offS[k] = $3 }
-    if ($4 == "off" && $18 > emax[k]) emax[k] = $18 }
+    if ($4 == "off" && $18 > emax[k]) emax[k] = $18
+    if ($4 == "off" && $16 > both[k]) both[k] = $16 }
   END { for (i = 1; i <= n; i++) { k = order[i]
     printf "- %s: with the domain check the model passes %d rays outside its domain at any S", k, on[k]
-    if (off[k] > 0) printf "; through the ray-pass alone it passes up to %d (S = %s), with position errors up to %.3g um.\n", off[k], offS[k], emax[k]
+    if (off[k] > 0 && both[k] > 0) printf "; through the ray-pass alone it passes up to %d (S = %s), with position errors up to %.3g um where the lens passes them too.\n", off[k], offS[k], emax[k]
+    else if (off[k] > 0) printf "; through the ray-pass alone it passes up to %d (S = %s), all of them rays the lens stops.\n", off[k], offS[k]
     else printf "; through the ray-pass alone none either.\n" } }'
 echo
 echo "Beyond the fitted heights the minimal ellipses pass nothing (the last sampled height closes the"
 echo "table) and the nearest-neighbour mask refuses queries far from every sample, so both refuse through the"
-echo "ray-pass, with a few rays at the margin. The circle intersections are a model of the apertures, not of"
+echo "ray-pass, but for a few rays at the margin (counts and errors above). The circle intersections are a model of the apertures, not of"
 echo "the samples: they go on past the fitted field, and without the domain check the polynomial is"
 echo "evaluated there."
 echo

@@ -73,10 +73,10 @@ t0=$(date +%s)
 for lens in $lenses; do
   echo "stability: conditioning, $lens ($mode)" >&2
   # shellcheck disable=SC2086
-  "$rtf" trace "$lens" $cplan -o "$work/$lens.cond.bin"
+  "$rtf" trace "$lens" $cplan $(surface "$lens") -o "$work/$lens.cond.bin"
   out=$res/$lens.cond.csv
   {
-    hdr "rtf trace $lens $cplan; rtf cond for each configuration (no random numbers)"
+    hdr "rtf trace $lens $cplan $(surface "$lens"); rtf cond for each configuration (no random numbers)"
     echo "# raw: inputs as they are, heights y >= 0; scaled: divided by their half-ranges, y >= 0;"
     echo "# mirrored: scaled, with every ray mirrored to (-y, -dx, -dy) (the default fit); legendre: mirrored, Legendre products"
     echo "# terms: parity = the symmetry-allowed sets (x: out x and dx, y: out y and dy; the default), all = every monomial"
