@@ -38,18 +38,20 @@ for lens in $lenses; do
   echo "![$lens conditioning](stability/results/$lens.cond.png)"
   echo
 done
-echo "Condition estimates of problem y at degrees 8 and 16 (normalised columns; in brackets the"
+echo "Condition estimates of problem y at degrees 8 and 16 (every term: 8 and the top degree run; normalised columns; in brackets the"
 echo "estimate with the columns as they are; \`refused\`: the solver refused the fit, with the estimate it had):"
 echo
+# the every-term study's top degree (quick mode stops below 16)
+dall=$(for lens in $lenses; do data "$res/$lens.cond.csv"; done | awk -F, '$2 == "all" && $3 + 0 > d { d = $3 + 0 } END { print d }')
 {
-  echo "lens,configuration,parity terms deg 8,parity terms deg 16,every term deg 8,every term deg 16"
+  echo "lens,configuration,parity terms deg 8,parity terms deg 16,every term deg 8,every term deg $dall"
   for lens in $lenses; do
-    data "$res/$lens.cond.csv" | awk -F, -v lens="$lens" '
-      NR > 1 && $4 != "x" && ($3 == 8 || $3 == 16) {
+    data "$res/$lens.cond.csv" | awk -F, -v lens="$lens" -v dall="$dall" '
+      NR > 1 && $4 != "x" && ($3 == 8 || $3 == 16 || ($2 == "all" && $3 == dall)) {
         v[$1 "," $2 "," $3] = sprintf("%s (%s)%s", $7, $8, $10 == "refused" ? " refused" : ($10 == "ok" ? "" : " " $10)) }
       END { n = split("raw scaled mirrored legendre", c, " ")
             for (i = 1; i <= n; i++) printf "%s,%s,%s,%s,%s,%s\n", lens, c[i], v[c[i] ",parity,8"], v[c[i] ",parity,16"],
-              v[c[i] ",all,8"], v[c[i] ",all,16"] }'
+              v[c[i] ",all,8"], v[c[i] ",all," dall] }'
   done
 } | csv2md
 echo
