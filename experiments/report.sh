@@ -59,6 +59,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   csv2md "$here/raypass/results/raypass.csv"
   echo
+  sh "$here/stability/report.sh" "$mode"
+  echo
   echo "## The model sized to the scene (experiments/model-choice)"
   echo
   echo "\`rtf choose\` for three sensors on two lenses, tolerance 0.25 px on the output-ray position RMS and on the"
@@ -93,7 +95,5 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   grep -v '^#' "$here/raypass/results/raypass.csv" | awk -F, '$8 == "yes" { r = r (r ? "; " : "") $1 ": " $2 } END { print "- Ray-pass recommendation (lowest relative-illumination RMSE): " r "." }'
   echo
   echo "Not yet here (issue 6): the paper reproduction (line profiles, relative illumination against"
-  echo "Zemax, ESF against Zemax, ESF RMSE against degree 1-16), pass/fail confusion in the ray-pass"
-  echo "comparison, and the stability studies (conditioning, OMP vs OLS on correlated dictionaries, out-of-domain rays,"
-  echo "noisy data). The wide-angle lens is swept with a plane output, not the paper's output sphere."
+  echo "Zemax, ESF against Zemax, ESF RMSE against degree 1-16)."
 } >"$here/REPORT.md"

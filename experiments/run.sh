@@ -7,6 +7,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 start=$(date +%s)
 sh "$here/speed-accuracy/run.sh" "$mode"
 sh "$here/raypass/run.sh" "$mode"
+sh "$here/stability/run.sh" "$mode"
 sh "$here/model-choice/run.sh" "$mode"
 total=$(( $(date +%s) - start ))
 sh "$here/report.sh" "$mode" "$total"
