@@ -119,6 +119,11 @@ static double elapsed(const struct timespec *t0) {
   return (double)(t.tv_sec - t0->tv_sec) + 1e-9 * (double)(t.tv_nsec - t0->tv_nsec);
 }
 
+static int cmp_double(const void *a, const void *b) {
+  double x = *(const double *)a, y = *(const double *)b;
+  return (x > y) - (x < y);
+}
+
 /* Split samples by field height: every k-th height (from the second) held out. */
 static int split(const rtf_samples *s, const size_t *h, size_t every, unsigned mask,
                  rtf_samples *train, rtf_samples *held, rtf_error *err) {
@@ -142,6 +147,33 @@ static int split(const rtf_samples *s, const size_t *h, size_t every, unsigned m
       if (d->out[k]) d->out[k][j] = s->out[k][i];
   }
   return RTF_OK;
+}
+
+/* A sparse dictionary of degree D holds y^a dx^b dy^c up to a = D. On m
+ * distinct training field heights y takes at most 2 m values once mirrored,
+ * and on them y^a for a >= 2 m is a combination of lower powers: such terms
+ * only interpolate between the heights, and greedy selection (which skips
+ * exactly dependent columns but not nearly dependent ones) would return a
+ * model that oscillates between them. Refuse, saying what would do. */
+static int check_heights(const rtf_samples *train, int max_degree, rtf_error *err) {
+  double *y = rtf_malloc_array(train->n + 1, sizeof(double));
+  if (!y) return rtf_error_set(err, RTF_ENOMEM, "fit: out of memory");
+  for (size_t i = 0; i < train->n; i++) y[i] = fabs(train->y[i]);
+  qsort(y, train->n, sizeof(double), cmp_double);
+  size_t distinct = 0;
+  int zero = 0;
+  for (size_t i = 0; i < train->n; i++) {
+    if (i == 0 || y[i] != y[i - 1]) distinct++;
+    if (y[i] == 0) zero = 1;
+  }
+  rtf_free(y);
+  size_t values = 2 * distinct - (size_t)zero; /* mirrored: +y and -y */
+  if ((size_t)max_degree < values) return RTF_OK;
+  return rtf_error_set(err, RTF_EINVAL,
+                       "fit: %zu training field heights (%zu values of y once mirrored) cannot "
+                       "determine powers of y up to the dictionary degree %d: lower --max-degree "
+                       "to %zu or less, or trace more field heights",
+                       distinct, values, max_degree, values ? values - 1 : 0);
 }
 
 static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *o, int with_z,
@@ -193,6 +225,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
   } else {
     const rtf_select_method *sm = o->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
     st = split(&raw, h, o->holdout_every, mask, &train, &held, err);
+    if (!st) st = check_heights(&train, o->max_degree, err);
     if (!st) st = rtf_samples_mirror(&train, &mt, err);
     if (!st && held.n) st = rtf_samples_mirror(&held, &mh, err);
     for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {

@@ -93,5 +93,12 @@ assert "noise RMS on out x is 1 um ($rms)" "awk -v r='$rms' 'BEGIN { exit !(r > 
 same=$(paste -d' ' "$dir/a.rows" "$dir/b.rows" | awk 'NF == 28 && ($2 != $16 || $5 != $19 || $11 != $25) { k++ } END { print k + 0 }')
 assert "inputs and directions untouched ($same rows differ)" "[ '$same' -eq 0 ]"
 
+# Few field heights: a sparse dictionary whose powers of y the mirrored heights
+# cannot determine is refused with what would do (11 heights, 2 held out: 9
+# training heights, 17 values of y, so degree 16 is the most).
+check "sparse fit beyond what the heights determine is refused" 1 "$rtf" fit "$dir/r.bin" --sparse ols --terms 10 --max-degree 20 -o "$dir/few.json"
+assert "the refusal says how far the heights go" "grep -q 'lower --max-degree to 16 or less' '$dir/err'"
+assert "and writes no model" "[ ! -e '$dir/few.json' ]"
+check "the same fit at degree 16 runs" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 10 --max-degree 16 -o "$dir/few.json"
 echo "1..$n"
 [ "$fails" -eq 0 ]
