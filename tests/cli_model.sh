@@ -70,6 +70,13 @@ expect "CSV header" "$dir/ri.csv" "^image_height_mm,relative_illumination"
 check "relillum Petzval" 0 "$rtf" relillum --lens petzval --reference "$zri/petzval-relativeillum-zemax.csv" --grid 128 -o "$dir/ri.csv"
 rmse=$(sed -n 's/.*RMSE against .*: \([0-9.]*\) .*/\1/p' "$dir/err")
 below "Petzval RI RMSE vs Zemax" "$rmse" 0.02
+# The Tessar's image circle reaches 89 mm (Zemax) while its rear semi-aperture
+# is small: the default range must follow the light out to its edge, not stop
+# at a first guess (cut at 25.5 mm, where the curve is still 0.8, the RMSE was
+# 0.41). The exact trace is 0.05 from Zemax there; 0.1 leaves room for the grid.
+check "relillum Tessar: whole image circle" 0 "$rtf" relillum --lens tessar --reference "$zri/tessar-relativeillum-zemax.csv" --grid 128 -o "$dir/ri.csv"
+rmse=$(sed -n 's/.*RMSE against .*: \([0-9.]*\) .*/\1/p' "$dir/err")
+below "Tessar RI RMSE vs Zemax" "$rmse" 0.1
 check "relillum of a model" 0 "$rtf" relillum --model "$ref/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json" --grid 128 -o "$dir/ri.csv"
 check "relillum needs one source" 2 "$rtf" relillum -o "$dir/ri.csv"
 

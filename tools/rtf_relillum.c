@@ -140,20 +140,27 @@ int rtf_cmd_relillum(int argc, char **argv) {
   o.grid = grid;
   double *h = malloc(npts * sizeof *h), *ri = malloc(npts * sizeof *ri);
   if (isnan(hmax)) {
-    /* Coarse scan for the edge of the image circle. */
-    enum { NC = 48 };
+    /* Coarse scan for the edge of the image circle. The first guess can fall
+     * inside it (a Tessar still passes half its light at 3 x its rear
+     * semi-aperture): while the last scanned height passes any, scan twice as
+     * far, or a reference beyond the curve would be compared with zero. */
+    enum { NC = 48, WIDEN = 6 };
     double ch[NC], cr[NC];
     rtf_relillum_options oc = o;
     oc.grid = 64;
     oc.normalise = 0;
-    for (int k = 0; k < NC; k++) ch[k] = h0 * k / (NC - 1);
-    if (rtf_relillum_mapper(&m, film, NC, ch, &oc, cr, &err)) {
-      rc = cli_fail(cmd, &err);
-      goto done2;
-    }
     int last = 0;
-    for (int k = 0; k < NC; k++)
-      if (cr[k] > 0) last = k;
+    for (int w = 0; w <= WIDEN; w++, h0 *= 2) {
+      for (int k = 0; k < NC; k++) ch[k] = h0 * k / (NC - 1);
+      if (rtf_relillum_mapper(&m, film, NC, ch, &oc, cr, &err)) {
+        rc = cli_fail(cmd, &err);
+        goto done2;
+      }
+      last = 0;
+      for (int k = 0; k < NC; k++)
+        if (cr[k] > 0) last = k;
+      if (last < NC - 1) break;
+    }
     hmax = ch[last < NC - 1 ? last + 1 : last];
   }
   for (size_t k = 0; k < npts; k++) h[k] = hmax * (double)k / (double)(npts - 1);
