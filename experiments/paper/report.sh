@@ -15,13 +15,16 @@ cat <<EOF
 The paper's evaluation for its six lenses, from the models of the speed-accuracy sweeps above
 (the same data sets, fits and distances; nothing is fitted again). Per lens, the **dense model** is
 the degree nearest 8 that the sweep has (ties to the higher degree) and the **sparse model** the
-sweep's sparse model with the lowest held-out position RMS:
+sweep's sparse model with the lowest held-out position RMS. The dense fits keep only the
+symmetry-allowed terms, and out x, y, dx, dy have only odd total degree: an even degree adds no
+term to them, so dense degree 2k is the degree 2k-1 model (same operation count) except where out z
+and dz are fitted too (the wide-angle lens's front-surface output).
 
 EOF
 csv2md "$res/models.csv"
 cat <<EOF
 
-Run time (s, per lens and total): $(tr '\n' ';' <"$res/times-$mode.txt" | sed 's/;$//; s/;/; /g').
+Run time (s, per lens and total; a \`sweep-LENS\` line is a sweep this experiment had to run itself, left out of the total): $(tr '\n' ';' <"$res/times-$mode.txt" | sed 's/;$//; s/;/; /g').
 Mode **$mode**: $(grep -m1 'spp' "$res/profiles.csv" | sed 's/.*strip, //; s/;.*//') for the renders, $(grep -m1 'rays per pixel' "$res/esf.csv" | sed 's/.*), //; s/,.*//') for the ESFs.
 
 ### Fig. 8: a line through the demo scene
@@ -83,6 +86,8 @@ numbers); against Zemax (Double Gauss, Petzval, Cooke): every dense model of the
 
 EOF
 csv2md "$res/degree.csv"
+echo
+echo "Headline numbers ($mode):"
 echo
 # Headline lines, from the tables above.
 grep -v '^#' "$res/relillum.csv" | awk -F, 'NR > 1 { printf "- %s: relative-illumination RMSE against Zemax %s (exact lens), %s (models; %s from the exact lens).\n", $1, $4, $5, $7 }'

@@ -69,15 +69,18 @@ data() { grep -v '^#' "$1" | tail -n +2; } # data FILE: a CSV's rows
 } >"$res/degree.csv"
 
 while read -r lens d1 d2 film surface; do
-  t0=$(date +%s)
   echo "paper: $lens ($mode)" >&2
   sw=$top/speed-accuracy-$mode/$lens
   if [ ! -f "$sw/sweep.csv" ]; then
+    t0=$(date +%s)
     extra=""; [ -n "$surface" ] && extra="--output-surface $surface"
+    mkdir -p "$top/speed-accuracy-$mode"
     # shellcheck disable=SC2086
     "$rtf" sweep "$lens" $sweepopts $extra --distances "$d1,$d2" --film-distance "$film" --no-table \
       -o "$sw" 2>"$work/$lens.sweep.log" || { tail -5 "$work/$lens.sweep.log" >&2; exit 1; }
+    echo "sweep-$lens $(( $(date +%s) - t0 ))" >>"$work/times.txt"
   fi
+  t0=$(date +%s)
   w=$work/$lens
   mkdir -p "$w"
   # Job N of the sweep is row N of sweep.csv and models/NNN.json.
@@ -200,5 +203,6 @@ wideangle200deg 3000 100 2.010 front
 LENSES
 
 ( cd "$res" && gnuplot -e "zri='$zri'" "$here/plot.gp" )
-echo "total $(( $(date +%s) - start ))" >>"$work/times.txt"
+# total: this experiment's own time, without any sweep it had to run
+echo "total $(( $(date +%s) - start - $(awk '/^sweep-/ { s += $2 } END { print s + 0 }' "$work/times.txt") ))" >>"$work/times.txt"
 cp "$work/times.txt" "$res/times-$mode.txt"
