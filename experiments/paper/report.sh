@@ -34,8 +34,8 @@ and each model (\`--camera-rtf\`), all at the lens's Fig. 10 film distance, on a
 pixels whose width is 1.1 times the exact lens's image circle there (so the line shows the circle's
 edges); the profile is the mean of the strip's five rows (\`rtf compare --row\`), normalised to the
 exact lens's maximum. RMSE of each model's profile against the exact lens's; *noise* is the exact
-lens against itself rendered with another seed (the renders share their camera samples, so a model
-can come out below it).
+lens against itself rendered with another seed (the model renders use the exact lens's seed and
+share its random numbers as far as their paths agree, so a model can come out below it).
 
 ![Fig. 8](paper/results/fig8_profiles.png)
 
