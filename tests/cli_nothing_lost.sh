@@ -12,7 +12,7 @@ fails=0
 pass() { n=$((n + 1)); echo "ok $n - $1"; }
 fail() { n=$((n + 1)); echo "not ok $n - $1"; fails=$((fails + 1)); }
 
-tiny="dgauss28deg --dense 2-6 --sparse ols --terms 3,4,5,6,7,8 --max-degree 5 --heights 4 --rings 3 --rays-per-pixel 50 --eval-rays 8000 --esf-points 21 --ri-heights 9 --ri-grid 16 --timing-rays 256 --timing-seconds 0 --no-plot --no-table"
+tiny="dgauss28deg --dense 2-6 --sparse ols --terms 3,4,5,6,7,8 --max-degree 5 --heights 5 --rings 3 --rays-per-pixel 50 --eval-rays 8000 --esf-points 21 --ri-heights 9 --ri-grid 16 --timing-rays 256 --timing-seconds 0 --no-plot --no-table"
 # shellcheck disable=SC2086
 if "$rtf" sweep $tiny -o "$dir/straight" >/dev/null 2>"$dir/err"; then pass "uninterrupted sweep"; else fail "uninterrupted sweep"; sed 's/^/# /' "$dir/err"; fi
 

@@ -29,7 +29,7 @@ same() { # same DESCRIPTION FILE FILE
 # rows do not depend on it.
 OMP_NUM_THREADS=1
 export OMP_NUM_THREADS
-tiny="dgauss28deg --dense 2,3 --sparse omp --terms 4,8 --max-degree 5 --heights 4 --rings 3
+tiny="dgauss28deg --dense 2,3 --sparse omp --terms 4,8 --max-degree 5 --heights 5 --rings 3
   --rays-per-pixel 50 --eval-rays 500 --esf-points 21 --ri-heights 9 --ri-grid 16
   --timing-rays 256 --timing-seconds 0 --no-plot --no-table"
 
