@@ -20,6 +20,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "**$total s** on $(nproc) cores (wall clock, on a machine shared with other work)."
   [ "$mode" = quick ] && echo "Quick mode: the sweeps use small data sets (21 field heights x 12 pupil rings = 29,505 rays), 500 rays per pixel for ESFs, dense degrees up to 9 and budgets up to 40 terms per output; model choice uses 11 heights x 30 rings (92,081 rays) and 1000 rays per pixel. Each ESF is then noisier (its sampling noise, the exact lens against itself with another seed, is given per lens), though exact lens and models share their rays, so most of that noise cancels in the ESF RMSE. \`make experiments\` uses more of everything (see the run.sh files)."
   echo
+  sh "$here/paper/report.sh" "$mode"
+  echo
   echo "## Dense against sparse: speed and accuracy (experiments/speed-accuracy)"
   echo
   echo "One \`rtf sweep\` per lens at the paper's object distances and film distance (Fig. 10);"
@@ -92,8 +94,5 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "  experiment therefore samples the paper's 30 rings; the ESF RMSE plateau in the sweeps above"
   echo "  (about 0.005 on dgauss28deg from degree 7 on) is this ray-pass error, not the polynomial's."
   echo
-  grep -v '^#' "$here/raypass/results/raypass.csv" | awk -F, '$8 == "yes" { r = r (r ? "; " : "") $1 ": " $2 } END { print "- Ray-pass recommendation (lowest relative-illumination RMSE): " r "." }'
-  echo
-  echo "Not yet here (issue 6): the paper reproduction (line profiles, relative illumination against"
-  echo "Zemax, ESF against Zemax, ESF RMSE against degree 1-16)."
+  grep -v '^#' "$here/raypass/results/raypass.csv" | awk -F, '$NF == "yes" { r = r (r ? "; " : "") $1 ": " $2 } END { print "- Ray-pass recommendation (lowest relative-illumination RMSE): " r "." }'
 } >"$here/REPORT.md"

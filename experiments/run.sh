@@ -6,6 +6,7 @@ mode=${1:-quick}
 here=$(cd "$(dirname "$0")" && pwd)
 start=$(date +%s)
 sh "$here/speed-accuracy/run.sh" "$mode"
+sh "$here/paper/run.sh" "$mode" # reuses the speed-accuracy sweeps
 sh "$here/raypass/run.sh" "$mode"
 sh "$here/stability/run.sh" "$mode"
 sh "$here/model-choice/run.sh" "$mode"

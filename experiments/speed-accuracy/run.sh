@@ -6,7 +6,7 @@
 # models, their cost against each other and against the exact trace) and the
 # all-lens chart of error against operation count. MODE quick: 29,505-ray data
 # sets, 500 rays per pixel, few budgets; full: 61,225-ray data sets (25 x 16),
-# 2000 rays per pixel, dense 1-15 and four budgets per selector (a sparse fit
+# 2000 rays per pixel, dense 1-16 and four budgets per selector (a sparse fit
 # then takes 30-40 s on one shared core; at 117,000 rays it took 60-75 s).
 # Environment: RTF (the rtf binary), WORK (sweep folders; default ./work).
 set -e
@@ -19,7 +19,8 @@ mkdir -p "$work" "$res"
 if [ "$mode" = quick ]; then
   opts="--quick --dense 1,3,5,7,9 --sparse ols,omp --terms 10,20,40"
 else
-  opts="--heights 25 --rings 16 --dense 1,3,5,7,9,11,13,15 --sparse ols,omp --terms 10,20,40,80"
+  # (dense 1-16 as paper/run.sh expects: the paper experiment reuses these sweeps)
+  opts="--heights 25 --rings 16 --dense 1-16 --sparse ols,omp --terms 10,20,40,80"
 fi
 start=$(date +%s)
 # lens, the paper's two object distances (mm, from the scene-side vertex), film distance (mm)
