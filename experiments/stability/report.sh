@@ -181,7 +181,10 @@ echo
 echo "Too few rays for the terms is refused before any solve (\`N terms but only M samples: the dictionary is"
 echo "larger than the data\`); a sparse selection needs at least as many training rows as its whole"
 echo "dictionary, not its budget, because it compresses the dictionary by one QR first. Rays at few field"
-echo "heights give a rank-deficient problem that the condition limit refuses. What no check catches is a"
-echo "well-conditioned fit on too few field heights: it interpolates between them badly, and only an error"
-echo "on held-out heights or against the lens shows it."
+echo "heights give a rank-deficient problem that the condition limit refuses, and a sparse dictionary of"
+echo "a higher degree in y than the training heights determine (m heights give at most 2m values of y once"
+echo "mirrored) is refused with the degree that would do (\`fit: N training field heights ...\`). What no"
+echo "check catches is a fit within that limit on few heights that still interpolates badly between them"
+echo "(the rows marked \"not refused, yet wrong\"): only an error on held-out heights or against the lens"
+echo "shows it."
 echo
