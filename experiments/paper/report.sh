@@ -12,7 +12,7 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
 cat <<EOF
 ## Paper reproduction: Figs. 8-11 (experiments/paper)
 
-The paper's evaluation for its six lenses, from the models of the speed-accuracy sweeps above
+The paper's evaluation for its six lenses, from the models of the speed-accuracy sweeps (next section)
 (the same data sets, fits and distances; nothing is fitted again). Per lens, the **dense model** is
 the degree nearest 8 that the sweep has (ties to the higher degree) and the **sparse model** the
 sweep's sparse model with the lowest held-out position RMS. The dense fits keep only the
