@@ -73,7 +73,7 @@ typedef struct pathctx {
   double exact_ns;
   const char *name;
   int degree;
-  double dense8_err, dense8_ns;
+  double dense8_err, dense8_ns, dense8_dir;
   double *best_ratio;
 } pathctx;
 
@@ -91,7 +91,8 @@ static int on_budget(void *user, size_t budget, const rtf_model *m, const rtf_bu
          rtf_model_ops_per_ray(m, 0), er.position_um.rms, er.direction_mrad.rms, dis, ns,
          pc->exact_ns / ns, rep->seconds);
   fflush(stdout);
-  if (er.position_um.rms <= pc->dense8_err && !(pc->dense8_ns / ns <= *pc->best_ratio))
+  if (er.position_um.rms <= pc->dense8_err && er.direction_mrad.rms <= pc->dense8_dir &&
+      !(pc->dense8_ns / ns <= *pc->best_ratio))
     *pc->best_ratio = pc->dense8_ns / ns;
   return 0;
 }
@@ -158,7 +159,8 @@ int main(int argc, char **argv) {
   int dmax = quick ? 8 : 16;
   for (int d = 4; d <= dmax; d += quick ? 4 : 2) jobs[nj++] = (typeof(jobs[0])){RTF_BUILD_DENSE, 0, d, 0};
   for (int d = 4; d <= dmax; d += quick ? 4 : 2) jobs[nj++] = (typeof(jobs[0])){RTF_BUILD_DENSE, 1, d, 0};
-  double dense8_ns = NAN, dense8_err = NAN, best_ratio = NAN, dense8_rms[RTF_OUT_COUNT] = {0};
+  double dense8_ns = NAN, dense8_err = NAN, dense8_dir = NAN, best_ratio = NAN,
+         dense8_rms[RTF_OUT_COUNT] = {0};
   const rtf_raydata *sets[1] = {rd};
   for (size_t j = 0; j < nj; j++) {
     rtf_build_options o;
@@ -192,6 +194,7 @@ int main(int argc, char **argv) {
     if (jobs[j].m == RTF_BUILD_DENSE && !jobs[j].parity && jobs[j].deg == 8) {
       dense8_ns = ns;
       dense8_err = er.position_um.rms;
+      dense8_dir = er.direction_mrad.rms;
       memcpy(dense8_rms, rep.train_rms, sizeof dense8_rms);
     }
     rtf_model_free(m);
@@ -205,16 +208,19 @@ int main(int argc, char **argv) {
     o.method = meth ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
     o.max_degree = quick ? 11 : 15;
     pathctx pc = {L, &r, reps, exact_ns, meth ? "omp" : "ols", o.max_degree, dense8_err, dense8_ns,
-                  &best_ratio};
+                  dense8_dir, &best_ratio};
     if (rtf_build_sparse_path(rd, &o, budgets, nbud, on_budget, &pc, &e))
       fprintf(stderr, "bench/eval: %s: %s\n", pc.name, e.msg);
   }
   /* Matched accuracy: each output gets the terms it needs to reach the
-   * training RMS dense degree 8 reaches on it, no more. */
-  for (int meth = 0; meth < 2 && !isnan(dense8_err); meth++) {
+   * training RMS dense degree 8 reaches on it, no more; the third, OLS
+   * selected to half that and pruned back to it (rtf_select_prune). */
+  static const char *const match_names[3] = {"ols-match", "omp-match", "ols-prune"};
+  for (int meth = 0; meth < 3 && !isnan(dense8_err); meth++) {
     rtf_build_options o;
     rtf_build_options_default(&o);
-    o.method = meth ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
+    o.method = meth == 1 ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
+    o.prune = meth == 2 ? 0.5 : 0;
     o.max_degree = quick ? 11 : 15;
     o.terms = 200;
     o.holdout_every = 0;
@@ -225,16 +231,17 @@ int main(int argc, char **argv) {
       fprintf(stderr, "bench/eval: %s\n", e.msg);
       continue;
     }
-    pathctx pc = {L, &r, reps, exact_ns, meth ? "omp-match" : "ols-match", o.max_degree, dense8_err,
-                  dense8_ns, &best_ratio};
+    pathctx pc = {L, &r, reps, exact_ns, match_names[meth], o.max_degree, dense8_err,
+                  dense8_ns, dense8_dir, &best_ratio};
     on_budget(&pc, m->wl[0].poly[RTF_OUT_Y].terms.n, m, &rep);
     printf("#   %s terms: x %zu y %zu dx %zu dy %zu\n", pc.name, rep.nterms[RTF_OUT_X],
            rep.nterms[RTF_OUT_Y], rep.nterms[RTF_OUT_DX], rep.nterms[RTF_OUT_DY]);
     rtf_model_free(m);
   }
-  printf("# dense degree 8 (full, 165 terms per output): %.4f um at %.1f ns/ray\n", dense8_err,
-         dense8_ns);
-  printf("# fastest sparse model at least as accurate: %.2fx faster than dense degree 8\n",
+  printf("# dense degree 8 (full, 165 terms per output): %.4f um, %.5f mrad at %.1f ns/ray\n",
+         dense8_err, dense8_dir, dense8_ns);
+  printf("# fastest sparse model at least as accurate in position and direction: %.2fx faster "
+         "than dense degree 8 (whole model)\n",
          best_ratio);
   rtf_raydata_free(rd);
   rtf_tracer_free(tr);
