@@ -72,7 +72,12 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   csv2md "$mc/choice.csv"
   echo
-  echo "Run time: $(sed 's/total //' "$mc/times-$mode.txt") s. Full logs: \`model-choice/results/LENS-Pum.{txt,log}\`."
+  echo "The same full-frame sensor (36 x 24 mm) on dgauss28deg at pixel pitches from 2 to 32 um, with"
+  echo "finer sparse budgets: the field to cover stays the same and the tolerance grows with the pixel."
+  echo
+  csv2md "$mc/pixels.csv"
+  echo
+  echo "Run time: $(sed 's/total //' "$mc/times-$mode.txt") s. Full logs: \`model-choice/results/LENS-Pum.{txt,log}\` and \`pixels-LENS-Pum.{txt,log}\`."
   echo
   echo "## Closing note"
   echo
@@ -83,6 +88,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
     grep -v '^#' "$sa/$lens.sweep.csv" | awk -F, -v lens="$lens" 'NR > 1 && $6 != "" && (b == "" || $6 + 0 < b) { b = $6 + 0; m = $1 " " ($1 == "dense" ? "degree " $2 : $3 " terms"); o = $5 }
       END { printf "- %s: the most accurate model of the sweep (%s, %s ops) reaches %.3g um position RMS.\n", lens, m, o, b }'
   done
+  grep -v '^#' "$mc/pixels.csv" | awk -F, 'NR > 1 { r = r (r ? ", " : "") $4 " um: " ($5 == "none" ? "none" : $5 " (" $6 " ops)") }
+    END { print "- rtf choose on one 36 x 24 mm sensor, dgauss28deg, by pixel pitch: " r "." }'
   grep -v '^#' "$mc/choice.csv" | awk -F, 'NR > 1 { if ($5 == "none") printf "- rtf choose, %s on %s x %s mm at %s um: no model within 0.25 px (best %s px position, %s px ESF shift).\n", $1, $2, $3, $4, $7, $8
       else printf "- rtf choose, %s on %s x %s mm at %s um: %s, %s ops per ray (%s px position, %s px ESF shift).\n", $1, $2, $3, $4, $5, $6, $7, $8 }'
   echo "- Relative-illumination RMSE is the same for every polynomial of one sweep: it is set by the"
