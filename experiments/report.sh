@@ -59,6 +59,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "nearest-neighbour mask). Recommended: the lowest relative-illumination RMSE, the one measure the"
   echo "ray-pass alone decides. Run time: $(sed 's/total //' "$here/raypass/results/times-$mode.txt") s."
   echo
+  echo "![ray-pass functions](raypass/results/raypass.png)"
+  echo
   csv2md "$here/raypass/results/raypass.csv"
   echo
   sh "$here/stability/report.sh" "$mode"
@@ -74,6 +76,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   echo "The same full-frame sensor (36 x 24 mm) on dgauss28deg at pixel pitches from 2 to 32 um, with"
   echo "finer sparse budgets: the field to cover stays the same and the tolerance grows with the pixel."
+  echo
+  echo "![chosen model against pixel pitch](model-choice/results/pixels.png)"
   echo
   csv2md "$mc/pixels.csv"
   echo

@@ -72,4 +72,5 @@ popts="--heights 11 --rings 30 --rays-per-pixel $([ "$mode" = quick ] && echo 10
   echo "lens,sensor_w_mm,sensor_h_mm,pixel_um,chosen,ops_per_ray,position_px,esf_shift_px,candidates,seconds"
 } >"$px"
 for p in 2 4 8 16 32; do choose dgauss28deg 36,24 "$p" "$popts" "$px" pixels; done
+( cd "$res" && gnuplot "$here/plot.gp" )
 echo "total $(( $(date +%s) - start ))" >"$res/times-$mode.txt"

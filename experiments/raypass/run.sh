@@ -59,4 +59,5 @@ cooke40deg 300,500 51.915
 tessar 1267.384,2000 100
 wideangle200deg 3000,100 2.010
 LENSES
+( cd "$res" && gnuplot "$here/plot.gp" )
 echo "total $(( $(date +%s) - start ))" >"$res/times-$mode.txt"

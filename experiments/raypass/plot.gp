@@ -1,0 +1,31 @@
+# plot.gp: the three ray-pass functions per lens (results/raypass.csv): pass/fail
+# misclassification against the exact lens, and relative-illumination RMSE; run
+# in results/.
+set datafile separator ','
+set terminal pngcairo size 1400,500 font ',10'
+set output 'raypass.png'
+set multiplot layout 1,2 title 'ray-pass functions per lens (dense polynomial, paper distances)'
+set style data histograms
+set style histogram clustered gap 1
+set style fill solid 0.8 border -1
+set boxwidth 0.9
+set grid ytics
+set xtics rotate by -30
+set key top left
+lenses = 'dgauss28deg inversetelephoto petzval cooke40deg tessar wideangle200deg'
+# column c of the row for (lens, method), or NaN
+val(l, m, c) = system(sprintf("grep -v '^#' raypass.csv | awk -F, '$1 == \"%s\" && $2 == \"%s\" { print $%d }'", l, m, c)) + 0
+set print 'raypass.dat'
+do for [l in lenses] {
+  print sprintf('%s %g %g %g %g %g %g', l, val(l, 'minimalellipse', 10), val(l, 'circles', 10), val(l, 'nnmask', 10), \
+                val(l, 'minimalellipse', 5), val(l, 'circles', 5), val(l, 'nnmask', 5))
+}
+unset print
+set datafile separator whitespace
+set title 'misclassified rays (% of random rays over the fitted domain)'
+set ylabel '% misclassified'
+plot 'raypass.dat' u 2:xtic(1) t 'minimal ellipses', '' u 3 t 'circles', '' u 4 t 'nearest-neighbour mask'
+set title 'relative-illumination RMSE against the exact lens'
+set ylabel 'RMSE'
+plot 'raypass.dat' u 5:xtic(1) t 'minimal ellipses', '' u 6 t 'circles', '' u 7 t 'nearest-neighbour mask'
+unset multiplot
