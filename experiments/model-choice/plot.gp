@@ -15,7 +15,7 @@ set yrange [0:*]
 plot 'pixels.csv' u 4:($6 > 0 ? $6 : NaN) w lp pt 7 lw 2 t 'chosen model'
 set title 'its errors (pixels)'
 set ylabel 'pixels'
-set yrange [0:0.3]
+set yrange [0:*]
 plot 'pixels.csv' u 4:7 w lp pt 7 t 'position RMS', '' u 4:8 w lp pt 5 t 'worst ESF point shift', \
      0.25 w l dt 2 lc rgb 'black' t 'tolerance'
 unset multiplot
