@@ -45,30 +45,8 @@ tessar 1267.384,2000 100
 wideangle200deg 3000,100 2.010 front
 LENSES
 
-# At equal accuracy: for each position-RMS threshold, the cheapest dense
-# and the cheapest sparse model (by operation count) that reach it.
-{
-  echo "# raytransfer speed-accuracy experiment, mode $mode; sweep options: $opts"
-  echo "# cheapest models (by operations per ray) with output-ray position RMS (held out) <= threshold; ns per ray"
-  echo "# from timings.csv (batched, one thread); exact_ns the mean of the exact trace timed beside every model"
-  echo "lens,threshold_um,dense,dense_ops,dense_ns,sparse,sparse_ops,sparse_ns,exact_ns,ops_dense_over_sparse,ns_dense_over_sparse,ns_exact_over_sparse"
-  for lens in dgauss28deg inversetelephoto petzval cooke40deg tessar wideangle200deg; do
-    for thr in 100 10 1; do
-      grep -v '^#' "$res/$lens.sweep.csv" | tail -n +2 >"$work/s.txt"
-      grep -v '^#' "$res/$lens.timings.csv" | tail -n +2 | cut -d, -f5,6 >"$work/t.txt"
-      paste -d, "$work/s.txt" "$work/t.txt" | awk -F, -v lens="$lens" -v thr="$thr" '
-        { es += $13; ne++
-          if ($6 == "" || $6 + 0 > thr) next
-          if ($1 == "dense") { if (dops == "" || $5 + 0 < dops) { dops = $5 + 0; dns = $12; dname = "dense " $2 } }
-          else if (sops == "" || $5 + 0 < sops) { sops = $5 + 0; sns = $12; sname = $1 " " $3 } }
-        END {
-          exact = ne ? sprintf("%.4g", es / ne) : ""
-          printf "%s,%s,%s,%s,%s,%s,%s,%s,%s,", lens, thr, dname, dops, dns, sname, sops, sns, exact
-          if (dops != "" && sops != "") printf "%.3g,%.3g,%.3g\n", dops / sops, dns / sns, exact / sns
-          else print ",," }'
-    done
-  done
-} >"$res/speedups.csv"
+# At equal accuracy (position RMS, and ESF RMSE): speedups.sh.
+sh "$here/speedups.sh" "$res" "$mode" "$opts" >"$res/speedups.csv"
 ( cd "$res" && gnuplot "$here/plot.gp" )
 echo "total $(( $(date +%s) - start ))" >>"$work/times.txt"
 cp "$work/times.txt" "$res/times-$mode.txt"
