@@ -200,12 +200,16 @@ int rtf_select_step(rtf_selector *sel, rtf_select_info *info, rtf_error *err);
 size_t rtf_select_nterms(const rtf_selector *sel);
 /* Backward elimination of the chosen terms: drop, one at a time, the term
  * whose removal raises the training RMS least, while it stays <= tol (output
- * units). Forward selection is myopic (early terms are chosen before the ones
- * that make them redundant); run it past the tolerance, then prune back to it.
+ * units); then exchange chosen terms for unchosen ones wherever that lowers
+ * the residual, and eliminate again, until neither changes the set (at most
+ * 12 rounds). Forward selection is myopic (early terms are chosen before the
+ * ones that make them redundant); run it past the tolerance, then prune back
+ * to it. The result is a local optimum: no single exchange improves it.
  * Ends the selection: further steps report RTF_SELECT_EXHAUSTED, and
  * rtf_select_done refits the pruned set (not a held-out prefix). Works on the
- * compressed triangle only, O(k^3) per dropped term. Errors: RTF_EINVAL (no
- * term chosen, bad tol), RTF_ENOMEM, RTF_ERANK. */
+ * compressed problem only: O(k^3) per dropped term, O(k p M) per exchange
+ * pass over k terms and p dictionary terms. Errors: RTF_EINVAL (no term
+ * chosen, bad tol), RTF_ENOMEM, RTF_ERANK. */
 int rtf_select_prune(rtf_selector *sel, double tol, rtf_error *err);
 void rtf_select_current(const rtf_selector *sel, size_t *terms, double *scaled_coeff);
 /* Half-ranges the selector scales by. */

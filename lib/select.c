@@ -5,6 +5,7 @@
  * column minus its projection onto span(Q). Everything lives in the (p+1)-
  * dimensional space of the triangle R, where norms and inner products equal
  * those over all training rows. */
+#include <cblas.h>
 #include <lapacke.h>
 #include <math.h>
 #include <string.h>
@@ -278,50 +279,43 @@ int rtf_select_step(rtf_selector *s, rtf_select_info *info, rtf_error *err) {
  * on R alone. With beta = R11^-1 r12 the coefficients and G = R11^-1, deleting
  * term j raises the residual sum of squares by beta_j^2 / |row j of G|^2 (the
  * classical t-statistic identity); the term of least increase goes, and the
- * triangle is refactored without its column. O(k^3) per step, no data pass. */
+ * triangle is refactored without its column. O(k^3) per step, no data pass.
+ * Exchanges (swap_pass) then look, for each chosen term, for the dictionary
+ * term that would serve better in its place; each one made lowers the
+ * residual, which can make room for another elimination. */
 
 /* QR of the m x n column-major matrix A in place (lda m), R in its upper
  * triangle; tau and work as LAPACK wants them. */
+/* Most rounds of elimination and exchanges (each lowers the residual or ends). */
+#define RTF_PRUNE_ROUNDS 12
+
 static int qr_inplace(double *A, size_t m, size_t n, double *tau, double *work, size_t lwork) {
   return LAPACKE_dgeqrf_work(LAPACK_COL_MAJOR, (lapack_int)m, (lapack_int)n, A, (lapack_int)m,
                              tau, work, (lapack_int)lwork) != 0;
 }
 
-int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
-  if (s->pruned) return RTF_OK;
-  const size_t M = s->M, k0 = s->ns;
-  if (k0 == 0) return rtf_error_set(err, RTF_EINVAL, "pruning: no term chosen");
-  if (!(tol >= 0)) return rtf_error_set(err, RTF_EINVAL, "pruning tolerance %g must be >= 0", tol);
-  const size_t n1 = k0 + 1, lwork = 64 * n1;
-  double *A = rtf_malloc_array(M * n1, sizeof(double));
-  double *Rk = rtf_malloc_array(n1 * n1, sizeof(double));
-  double *G = rtf_malloc_array(k0 * k0, sizeof(double));
-  double *tau = rtf_malloc_array(n1, sizeof(double));
-  double *work = rtf_malloc_array(lwork, sizeof(double));
-  size_t *set = rtf_malloc_array(k0, sizeof(size_t));
-  int st = RTF_OK;
-  if (!A || !Rk || !G || !tau || !work || !set) {
-    st = rtf_error_set(err, RTF_ENOMEM, "pruning %zu terms: out of memory", k0);
-    goto out;
-  }
-  /* Dictionary order, so that ties break the same way whatever the entry order. */
-  size_t k = 0;
-  for (size_t j = 0; j < s->p; j++)
-    if (s->chosen[j]) set[k++] = j;
+/* Rk (leading dimension n1): the (k+1)-square QR triangle of [unit columns of
+ * set | right-hand side], from scratch (A: M x n1 scratch). */
+static int factor_set(const rtf_selector *s, const size_t *set, size_t k, size_t n1, double *A,
+                      double *Rk, double *tau, double *work, size_t lwork) {
+  const size_t M = s->M;
   for (size_t i = 0; i < k; i++) {
     const double *c = s->Rt + set[i] * s->ldt;
     for (size_t l = 0; l < M; l++) A[i * M + l] = l <= set[i] ? c[l] / s->norm[set[i]] : 0;
   }
   memcpy(A + k * M, s->Rt + s->p * s->ldt, M * sizeof(double));
-  if (qr_inplace(A, M, n1, tau, work, lwork)) {
-    st = rtf_error_set(err, RTF_ERANK, "pruning: QR of %zu terms failed", k0);
-    goto out;
-  }
-  /* Rk: the (k+1)-square triangle, leading dimension n1 throughout. */
+  if (qr_inplace(A, M, k + 1, tau, work, lwork)) return 1;
   memset(Rk, 0, n1 * n1 * sizeof(double));
-  for (size_t j = 0; j < n1; j++)
+  for (size_t j = 0; j <= k; j++)
     for (size_t i = 0; i <= j; i++) Rk[j * n1 + i] = A[j * M + i];
-  const double limit = tol * tol * s->ntrain;
+  return 0;
+}
+
+/* Backward elimination on Rk and set (k terms) while the residual sum of
+ * squares stays <= limit. */
+static void eliminate(size_t *set, size_t *kp, size_t n1, double *Rk, double *G, double *tau,
+                      double *work, size_t lwork, double limit) {
+  size_t k = *kp;
   for (;;) {
     double rss = Rk[k * n1 + k] * Rk[k * n1 + k];
     if (k <= 1) break;
@@ -343,7 +337,8 @@ int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
     }
     if (drop == k || !(rss + least <= limit)) break;
     /* Delete column drop (and its set entry), shift the rest left, refactor
-     * the (k+1) x k Hessenberg remainder. */
+     * the (k+1) x k Hessenberg remainder. The increases depend on squares
+     * only, so the signs LAPACK leaves on the diagonal do not matter. */
     for (size_t j = drop; j < k; j++) {
       memcpy(Rk + j * n1, Rk + (j + 1) * n1, n1 * sizeof(double));
       if (j + 1 < k) set[j] = set[j + 1];
@@ -352,8 +347,122 @@ int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
     if (qr_inplace(Rk, n1, k + 1, tau, work, lwork)) break;
     for (size_t j = 0; j <= k; j++)
       for (size_t i = j + 1; i < n1; i++) Rk[j * n1 + i] = 0;
-    /* Keep the diagonal of the kept columns positive is not needed: the
-     * increases depend on squares only. */
+  }
+  *kp = k;
+}
+
+static int cmp_size(const void *a, const void *b) {
+  size_t x = *(const size_t *)a, y = *(const size_t *)b;
+  return (x > y) - (x < y);
+}
+
+/* One pass of exchanges: for each chosen term in turn, the dictionary term
+ * (not chosen, or itself) that lowers the residual most in its place, from an
+ * orthonormal basis Q of the others: with W = Q^T D (D the unit dictionary
+ * columns) and q = Q^T b, candidate c leaves rss_without - (d_c.b - w_c.q)^2 /
+ * (1 - |w_c|^2). An exchange is made when it lowers the residual; *rss follows.
+ * Returns the number of exchanges. */
+static size_t swap_pass(const rtf_selector *s, size_t *set, size_t k, double *rss, const double *D,
+                        const double *Db, double bb, double *Q, double *W, double *q, double *tau,
+                        double *work, size_t lwork, unsigned char *in) {
+  const size_t M = s->M, p = s->p;
+  const double dep2 = s->opt.dep_tol * s->opt.dep_tol;
+  size_t swaps = 0;
+  if (k < 2) return 0;
+  for (size_t j = 0; j < k; j++) {
+    size_t m = 0;
+    for (size_t i = 0; i < k; i++)
+      if (i != j) memcpy(Q + m++ * M, D + set[i] * M, M * sizeof(double));
+    if (LAPACKE_dgeqrf_work(LAPACK_COL_MAJOR, (lapack_int)M, (lapack_int)m, Q, (lapack_int)M, tau,
+                            work, (lapack_int)lwork) != 0 ||
+        LAPACKE_dorgqr_work(LAPACK_COL_MAJOR, (lapack_int)M, (lapack_int)m, (lapack_int)m, Q,
+                            (lapack_int)M, tau, work, (lapack_int)lwork) != 0)
+      return swaps;
+    const double *b = s->Rt + p * s->ldt;
+    double qq = 0;
+    for (size_t i = 0; i < m; i++) {
+      q[i] = dot(Q + i * M, b, M);
+      qq += q[i] * q[i];
+    }
+    cblas_dgemm(CblasColMajor, CblasTrans, CblasNoTrans, (int)m, (int)p, (int)M, 1.0, Q, (int)M, D,
+                (int)M, 0.0, W, (int)m);
+    const double without = bb - qq;
+    size_t best = set[j];
+    double best_rss = *rss;
+    for (size_t c = 0; c < p; c++) {
+      if (in[c] || !(s->norm[c] > 0)) continue; /* chosen (incl. set[j]: its rss is *rss) */
+      const double *w = W + c * m;
+      double ww = 0, wq = 0;
+      for (size_t i = 0; i < m; i++) ww += w[i] * w[i], wq += w[i] * q[i];
+      double den = 1 - ww;
+      if (!(den > dep2)) continue;
+      double num = Db[c] - wq, r = without - num * num / den;
+      if (r < best_rss * (1 - 1e-12)) best_rss = r, best = c;
+    }
+    if (best != set[j]) {
+      in[set[j]] = 0;
+      in[best] = 1;
+      set[j] = best;
+      *rss = best_rss;
+      swaps++;
+    }
+  }
+  return swaps;
+}
+
+int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
+  if (s->pruned) return RTF_OK;
+  const size_t M = s->M, p = s->p, k0 = s->ns;
+  if (k0 == 0) return rtf_error_set(err, RTF_EINVAL, "pruning: no term chosen");
+  if (!(tol >= 0)) return rtf_error_set(err, RTF_EINVAL, "pruning tolerance %g must be >= 0", tol);
+  const size_t n1 = k0 + 1, lwork = 64 * (M > n1 ? M : n1);
+  double *A = rtf_malloc_array(M * n1, sizeof(double));
+  double *Rk = rtf_malloc_array(n1 * n1, sizeof(double));
+  double *G = rtf_malloc_array(k0 * k0, sizeof(double));
+  double *tau = rtf_malloc_array(M + n1, sizeof(double));
+  double *work = rtf_malloc_array(lwork, sizeof(double));
+  double *D = rtf_malloc_array(M * p, sizeof(double));
+  double *Db = rtf_malloc_array(p, sizeof(double));
+  double *W = rtf_malloc_array(k0 * p, sizeof(double));
+  double *q = rtf_malloc_array(k0, sizeof(double));
+  size_t *set = rtf_malloc_array(k0, sizeof(size_t));
+  unsigned char *in = rtf_calloc(p, 1);
+  int st = RTF_OK;
+  if (!A || !Rk || !G || !tau || !work || !D || !Db || !W || !q || !set || !in) {
+    st = rtf_error_set(err, RTF_ENOMEM, "pruning %zu terms: out of memory", k0);
+    goto out;
+  }
+  /* Dictionary order, so that ties break the same way whatever the entry order. */
+  size_t k = 0;
+  for (size_t j = 0; j < p; j++)
+    if (s->chosen[j]) set[k++] = j;
+  const double *b = s->Rt + p * s->ldt;
+  const double bb = dot(b, b, M);
+  for (size_t c = 0; c < p; c++) {
+    const double *col = s->Rt + c * s->ldt;
+    for (size_t l = 0; l < M; l++) D[c * M + l] = (l <= c && s->norm[c] > 0) ? col[l] / s->norm[c] : 0;
+    Db[c] = dot(D + c * M, b, M);
+  }
+  const double limit = tol * tol * s->ntrain;
+  /* Eliminate, then exchange terms while that lowers the residual (which
+   * makes room to eliminate again), until neither changes the set. The
+   * residual falls at every exchange, so this ends; the rounds are capped. */
+  for (int round = 0; round < RTF_PRUNE_ROUNDS; round++) {
+    if (factor_set(s, set, k, n1, A, Rk, tau, work, lwork)) {
+      st = rtf_error_set(err, RTF_ERANK, "pruning: QR of %zu terms failed", k);
+      goto out;
+    }
+    eliminate(set, &k, n1, Rk, G, tau, work, lwork, limit);
+    double rss = Rk[k * n1 + k] * Rk[k * n1 + k];
+    memset(in, 0, p);
+    for (size_t i = 0; i < k; i++) in[set[i]] = 1;
+    size_t swaps = swap_pass(s, set, k, &rss, D, Db, bb, A, W, q, tau, work, lwork, in);
+    qsort(set, k, sizeof *set, cmp_size);
+    if (swaps == 0) break; /* elimination has nothing more to take either */
+  }
+  if (factor_set(s, set, k, n1, A, Rk, tau, work, lwork)) {
+    st = rtf_error_set(err, RTF_ERANK, "pruning: QR of %zu terms failed", k);
+    goto out;
   }
   /* Final coefficients on the scaled monomials: R11 x = r12, then undo the
    * normalisation. */
@@ -363,7 +472,7 @@ int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
     s->xs[ii] = v / Rk[ii * n1 + ii];
   }
   for (size_t i = 0; i < k; i++) s->xs[i] /= s->norm[set[i]];
-  memset(s->chosen, 0, s->p);
+  memset(s->chosen, 0, p);
   for (size_t i = 0; i < k; i++) s->sel[i] = set[i], s->chosen[set[i]] = 1;
   s->ns = k;
   s->train_rms = fabs(Rk[k * n1 + k]) / sqrt(s->ntrain);
@@ -376,7 +485,12 @@ out:
   rtf_free(G);
   rtf_free(tau);
   rtf_free(work);
+  rtf_free(D);
+  rtf_free(Db);
+  rtf_free(W);
+  rtf_free(q);
   rtf_free(set);
+  rtf_free(in);
   return st;
 }
 

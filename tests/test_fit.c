@@ -726,6 +726,76 @@ START_TEST(prune_matches_brute_force) {
 }
 END_TEST
 
+START_TEST(prune_leaves_no_better_exchange) {
+  /* After pruning, no exchange of a chosen term for an unchosen one lowers
+   * the training residual (the exchange passes ran to the end), checked by
+   * refitting every such exchange by QR: an independent computation of each
+   * residual. Data: a random degree-3 polynomial with half its terms made
+   * small, noise 0.01; tolerance 1.3 times the full set's RMS, so that
+   * several terms go and the choice among the rest matters. With this seed
+   * elimination alone leaves an exchange that helps (checked: the test fails
+   * with the exchange passes switched off), so the passes are what it tests. */
+  rtf_rng g;
+  rtf_rng_seed(&g, 31, 0);
+  rtf_terms dict;
+  rtf_terms_full(3, &dict, NULL);
+  rtf_poly truth;
+  random_poly(&dict, &g, &truth);
+  for (size_t i = 0; i < dict.n; i += 2) truth.coeff[i] *= 0.03;
+  const rtf_poly *tp[RTF_OUT_COUNT] = {[RTF_OUT_X] = &truth};
+  rtf_samples s;
+  make_samples(2000, &g, tp, 0.01, &s);
+  rtf_fit_options fo = {.scale = {S[0], S[1], S[2]}};
+  rtf_select_options o = {.fit = fo};
+  rtf_selector *sel;
+  rtf_error e;
+  rtf_select_info info;
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, &o, &sel, &e), RTF_OK);
+  do ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
+  while (!info.stop);
+  const double tol = 1.3 * info.train_rms;
+  ck_assert_int_eq(rtf_select_prune(sel, tol, &e), RTF_OK);
+  rtf_poly fit;
+  rtf_fit_report rep;
+  ck_assert_int_eq(rtf_select_done(sel, &fit, &rep, &e), RTF_OK);
+  const size_t k = fit.terms.n;
+  ck_assert_uint_lt(k, dict.n);
+  ck_assert_uint_gt(k, 1);
+  ck_assert_double_le(rep.rms[RTF_OUT_X], tol * (1 + 1e-9));
+  const double mine = rep.rms[RTF_OUT_X];
+  int a[20], b[20], c[20];
+  size_t tried = 0;
+  for (size_t j = 0; j < k; j++)
+    for (size_t d = 0; d < dict.n; d++) {
+      if (rtf_terms_find(&fit.terms, dict.a[d], dict.b[d], dict.c[d]) >= 0) continue;
+      for (size_t i = 0; i < k; i++) {
+        int sw = i == j;
+        a[i] = sw ? dict.a[d] : fit.terms.a[i];
+        b[i] = sw ? dict.b[d] : fit.terms.b[i];
+        c[i] = sw ? dict.c[d] : fit.terms.c[i];
+      }
+      rtf_terms t;
+      ck_assert_int_eq(rtf_terms_list(k, a, b, c, &t, NULL), RTF_OK);
+      rtf_poly out[RTF_OUT_COUNT];
+      rtf_fit_report r2;
+      ck_assert_int_eq(rtf_fit_dense(&s, &t, RTF_OUTMASK(RTF_OUT_X), &fo, out, &r2, NULL), RTF_OK);
+      /* 1e-9 relative: both residuals come from QR on the same rows. */
+      ck_assert_msg(r2.rms[RTF_OUT_X] >= mine * (1 - 1e-9),
+                    "exchanging term %zu for y^%d dx^%d dy^%d lowers the RMS %.12g -> %.12g", j,
+                    dict.a[d], dict.b[d], dict.c[d], mine, r2.rms[RTF_OUT_X]);
+      rtf_poly_free(&out[RTF_OUT_X]);
+      rtf_terms_free(&t);
+      tried++;
+    }
+  ck_assert_uint_eq(tried, k * (dict.n - k));
+  rtf_poly_free(&fit);
+  rtf_select_free(sel);
+  rtf_samples_free(&s);
+  rtf_poly_free(&truth);
+  rtf_terms_free(&dict);
+}
+END_TEST
+
 START_TEST(ols_all_terms_equals_dense) {
   /* Noisy data, degree-5 dictionary, budget = all 56 terms: the selector's own
    * solution (from the compressed problem, before any refit) is the dense
@@ -1087,6 +1157,7 @@ int main(void) {
   tcase_add_test(g, ols_recovers_planted);
   tcase_add_test(g, omp_recovers_planted);
   tcase_add_test(g, prune_matches_brute_force);
+  tcase_add_test(g, prune_leaves_no_better_exchange);
   tcase_add_test(g, ols_all_terms_equals_dense);
   tcase_add_test(g, heldout_stopping_and_determinism);
   tcase_add_test(g, selection_failures);
