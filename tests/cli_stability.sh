@@ -100,5 +100,17 @@ check "sparse fit beyond what the heights determine is refused" 1 "$rtf" fit "$d
 assert "the refusal says how far the heights go" "grep -q 'lower --max-degree to 16 or less' '$dir/err'"
 assert "and writes no model" "[ ! -e '$dir/few.json' ]"
 check "the same fit at degree 16 runs" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 10 --max-degree 16 -o "$dir/few.json"
+# --prune: the tolerance still met, with fewer terms than forward selection
+# alone reaches it with on this data set (deterministic; in general both are
+# greedy and nothing guarantees it, but a pruned fit larger than the forward
+# one here would mean the elimination or the exchanges went wrong).
+check "--prune out of range is a usage error" 2 "$rtf" fit "$dir/r.bin" --sparse ols --tol-position 2 --prune 1.5 -o "$dir/p.json"
+check "forward fit to 2 um" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 100 --holdout-every 0 --tol-position 2 --tol-direction 0.02 -o "$dir/f.json"
+fw=$(sed -n 's/.*terms x \([0-9]*\) y \([0-9]*\) dx \([0-9]*\) dy \([0-9]*\);.*/\1 \2 \3 \4/p' "$dir/err")
+check "pruned fit to 2 um" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 100 --holdout-every 0 --tol-position 2 --tol-direction 0.02 --prune 0.5 -o "$dir/pr.json"
+pr=$(sed -n 's/.*terms x \([0-9]*\) y \([0-9]*\) dx \([0-9]*\) dy \([0-9]*\);.*/\1 \2 \3 \4/p' "$dir/err")
+rms=$(sed -n 's/.*train RMS x \([0-9.e+-]*\) um, y \([0-9.e+-]*\) um.*/\1 \2/p' "$dir/err")
+assert "pruned terms ($pr) <= forward ($fw), fewer in total" "echo $fw $pr | awk '{ exit !(\$5 <= \$1 && \$6 <= \$2 && \$7 <= \$3 && \$8 <= \$4 && \$5 + \$6 + \$7 + \$8 < \$1 + \$2 + \$3 + \$4) }'"
+assert "pruned training RMS ($rms um) within 2 um" "echo $rms | awk '{ exit !(\$1 <= 2 * 1.000001 && \$2 <= 2 * 1.000001) }'"
 echo "1..$n"
 [ "$fails" -eq 0 ]
