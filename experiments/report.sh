@@ -68,6 +68,12 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   csv2md "$here/raypass/results/raypass.csv"
   echo
+  echo "Beyond the fitted field only the minimal ellipses refuse by themselves (nothing passes beyond their"
+  echo "last height) and the mask mostly does (far from its samples); circle intersections go on passing"
+  echo "rays there. raytransfer's models refuse those through their fitted domain, but pbrt-v4 does not read"
+  echo "it, so a circles model exported to pbrt-v4 evaluates its polynomials outside their domain (the"
+  echo "stability section measures how far off that goes). The mask is also the largest and slowest by far."
+  echo
   sh "$here/stability/report.sh" "$mode"
   echo
   echo "## The model sized to the scene (experiments/model-choice)"
