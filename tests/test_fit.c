@@ -636,6 +636,18 @@ START_TEST(omp_recovers_planted) {
 }
 END_TEST
 
+/* OLS over out x of s with dictionary dict, stepped until it stops; info gets
+ * the last step's report. */
+static rtf_selector *select_to_end(const rtf_samples *s, const rtf_terms *dict,
+                                   const rtf_select_options *o, rtf_select_info *info) {
+  rtf_selector *sel;
+  rtf_error e;
+  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, s, NULL, dict, RTF_OUT_X, o, &sel, &e), RTF_OK);
+  do ck_assert_int_eq(rtf_select_step(sel, info, &e), RTF_OK);
+  while (!info->stop);
+  return sel;
+}
+
 START_TEST(prune_matches_brute_force) {
   /* Backward elimination against an independent computation: noisy data from
    * a random degree-3 polynomial, all 20 terms chosen, then pruned with the
@@ -681,9 +693,7 @@ START_TEST(prune_matches_brute_force) {
   rtf_selector *sel;
   rtf_error e;
   rtf_select_info info;
-  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, &o, &sel, &e), RTF_OK);
-  do ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
-  while (!info.stop);
+  sel = select_to_end(&s, &dict, &o, &info);
   ck_assert_uint_eq(rtf_select_nterms(sel), 20);
   /* 1e-9 relative: the compressed problem's residuals equal the refits' to
    * rounding of a 20-column QR, far below that. */
@@ -700,9 +710,7 @@ START_TEST(prune_matches_brute_force) {
   rtf_poly_free(&fit);
   rtf_select_free(sel);
   /* Looser: the full set's RMS plus 2 %: the idle terms go, the tolerance holds. */
-  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, &o, &sel, &e), RTF_OK);
-  do ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
-  while (!info.stop);
+  sel = select_to_end(&s, &dict, &o, &info);
   double tol = 1.02 * info.train_rms;
   ck_assert_int_eq(rtf_select_prune(sel, tol, &e), RTF_OK);
   size_t k = rtf_select_nterms(sel);
@@ -750,9 +758,7 @@ START_TEST(prune_leaves_no_better_exchange) {
   rtf_selector *sel;
   rtf_error e;
   rtf_select_info info;
-  ck_assert_int_eq(rtf_select_init(&rtf_select_ols, &s, NULL, &dict, RTF_OUT_X, &o, &sel, &e), RTF_OK);
-  do ck_assert_int_eq(rtf_select_step(sel, &info, &e), RTF_OK);
-  while (!info.stop);
+  sel = select_to_end(&s, &dict, &o, &info);
   const double tol = 1.3 * info.train_rms;
   ck_assert_int_eq(rtf_select_prune(sel, tol, &e), RTF_OK);
   rtf_poly fit;
