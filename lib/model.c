@@ -615,10 +615,8 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
                            uint8_t *status, double *ws) {
   const rtf_model_wl *w = &m->wl[wi];
   const size_t n = in->n;
-  /* restrict: the workspace's parts, the input and the status never overlap
-   * (status is bytes, which could alias anything, and would stop the
-   * vectoriser). In and out may be one batch: out is written only after the
-   * last read of in. */
+  /* restrict: the workspace's parts and the status never overlap (status is
+   * bytes, which could alias anything, and would stop the vectoriser). */
   double *restrict r = ws, *restrict dxr = ws + n, *restrict dyr = ws + 2 * n,
                    *restrict ux = ws + 3 * n, *restrict uy = ws + 4 * n;
   double *restrict px = ws + 5 * n, *restrict py = ws + 6 * n;
@@ -631,8 +629,10 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
   size_t nslots = rtf_polyeval_noutputs(w->ev);
   for (size_t k = 0; k < nslots; k++) vals[k] = ws + (9 + k) * n;
   const double zin = -m->planeoffsetinput;
-  const double *restrict ox_ = in->ox, *restrict oy_ = in->oy, *restrict oz_ = in->oz,
-                        *restrict dx_ = in->dx, *restrict dy_ = in->dy, *restrict dz_ = in->dz;
+  /* In and out may be one batch, so neither is restrict (omp simd vouches for
+   * the loops; without OpenMP the compiler checks overlap at run time). */
+  const double *ox_ = in->ox, *oy_ = in->oy, *oz_ = in->oz, *dx_ = in->dx, *dy_ = in->dy,
+               *dz_ = in->dz;
   SIMD
   for (size_t i = 0; i < n; i++) {
     double d2 = dz_[i], idz = 1 / d2, t = (zin - oz_[i]) * idz;
@@ -679,11 +679,8 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
             sdy = w->slot[RTF_OUT_DY], sz = w->slot[RTF_OUT_Z], sdz = w->slot[RTF_OUT_DZ];
   const double *restrict vx = vals[sx], *restrict vy = vals[sy], *restrict vdx = vals[sdx],
                         *restrict vdy = vals[sdy];
-  const double *restrict ua = ux, *restrict ub = uy;
   const double zoff = m->planeoffsetoutput, thick = m->thickness;
-  double *restrict Ox = out->ox, *restrict Oy = out->oy, *restrict Oz = out->oz,
-         *restrict Dx = out->dx, *restrict Dy = out->dy, *restrict Dz = out->dz;
-  uint8_t *restrict st = status;
+  double *Ox = out->ox, *Oy = out->oy, *Oz = out->oz, *Dx = out->dx, *Dy = out->dy, *Dz = out->dz;
   if (sz >= 0) {
     const double *restrict vz = vals[sz];
     SIMD
@@ -706,8 +703,8 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
       odx /= nn;
       ody /= nn;
       flag[i] = ok ? 0.0 : 1.0;
-      Dx[i] = odx * ub[i] + ody * ua[i];
-      Dy[i] = -odx * ua[i] + ody * ub[i];
+      Dx[i] = odx * uy[i] + ody * ux[i];
+      Dy[i] = -odx * ux[i] + ody * uy[i];
     }
   } else {
     SIMD
@@ -717,16 +714,16 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
       /* no unit direction: never invent one */
       flag[i] = q >= 0 ? 0.0 : 1.0;
       Dz[i] = sqrt(fabs(q));
-      Dx[i] = odx * ub[i] + ody * ua[i];
-      Dy[i] = -odx * ua[i] + ody * ub[i];
+      Dx[i] = odx * uy[i] + ody * ux[i];
+      Dy[i] = -odx * ux[i] + ody * uy[i];
     }
   }
-  for (size_t i = 0; i < n; i++) st[i] = (uint8_t)(st[i] + (st[i] == 0) * (flag[i] != 0) * RTF_MODEL_REFUSED);
+  for (size_t i = 0; i < n; i++) stat[i] = (uint8_t)(stat[i] + (stat[i] == 0) * (flag[i] != 0) * RTF_MODEL_REFUSED);
   SIMD
   for (size_t i = 0; i < n; i++) {
     double ox = vx[i], oy = vy[i];
-    Ox[i] = ox * ub[i] + oy * ua[i];
-    Oy[i] = -ox * ua[i] + oy * ub[i];
+    Ox[i] = ox * uy[i] + oy * ux[i];
+    Oy[i] = -ox * ux[i] + oy * uy[i];
   }
 }
 
