@@ -163,6 +163,17 @@ START_TEST(batch_equals_scalar) {
     ck_assert_double_eq_tol(b[4][i], o.d[1], 1e-12);
   }
   ck_assert_int_gt(npass, 10);
+  /* In place (in and out one batch, as the header allows): the same bits. */
+  static double c[6][N];
+  uint8_t st2[N];
+  memcpy(c, a, sizeof c);
+  rtf_raybatch io = {N, c[0], c[1], c[2], c[3], c[4], c[5]};
+  rtf_model_apply_batch(m, 0, &io, &io, st2, ws);
+  for (int i = 0; i < N; i++) {
+    ck_assert_int_eq(st2[i], st[i]);
+    if (st[i]) continue;
+    for (int k = 0; k < 6; k++) ck_assert_double_eq(c[k][i], b[k][i]);
+  }
   rtf_model_free(m);
 }
 END_TEST
