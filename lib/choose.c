@@ -284,49 +284,62 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   res->esf_noise_px = c.floor_px;
   logf_(&c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
         c.floor_px, o->rays_per_pixel);
-  size_t cap = (size_t)o->max_dense_degree + nb + 1;
+  const rtf_raypass_method *const *rps = o->nraypass ? o->raypass_list : &o->raypass;
+  const size_t nrp = o->nraypass ? o->nraypass : 1;
+  if (nrp > RTF_CHOOSE_MAX_RAYPASS) {
+    st = rtf_error_set(err, RTF_EINVAL, "choose: %zu ray-pass functions (at most %d)", nrp,
+                       RTF_CHOOSE_MAX_RAYPASS);
+    goto done;
+  }
+  size_t cap = nrp * ((size_t)o->max_dense_degree + nb + 1);
   if (!(cand = rtf_calloc(cap, sizeof *cand))) {
     st = rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
     goto done;
   }
-  /* Dense degrees from cheap to dear; the first that passes bounds the rest.
-   * On an output plane only odd terms are fitted (the symmetries), so an even
-   * degree would repeat the odd one below it. */
-  int step = c.rd->output == RTF_RAYDATA_PLANE ? 2 : 1;
-  for (int d = 1; d <= o->max_dense_degree; d += step) {
-    rtf_sweep_job job = {RTF_BUILD_DENSE, d, 0, o->raypass};
-    rtf_model *m = NULL;
-    rtf_error e2;
-    if ((st = try_one(&c, &job, &cand[ncand], &m, &e2))) {
-      /* Too few rays for this degree: the dense search ends here. */
-      logf_(&c, "dense degree %d: %s", d, e2.msg);
-      st = RTF_OK;
-      break;
+  for (size_t q = 0; q < nrp; q++) {
+    /* Dense degrees from cheap to dear; the first that passes bounds the
+     * rest. On an output plane only odd terms are fitted (the symmetries), so
+     * an even degree would repeat the odd one below it. A model of another
+     * ray-pass function replaces the best so far only when it is cheaper. */
+    int step = c.rd->output == RTF_RAYDATA_PLANE ? 2 : 1;
+    for (int d = 1; d <= o->max_dense_degree; d += step) {
+      rtf_sweep_job job = {RTF_BUILD_DENSE, d, 0, rps[q]};
+      rtf_model *m = NULL;
+      rtf_error e2;
+      if ((st = try_one(&c, &job, &cand[ncand], &m, &e2))) {
+        /* Too few rays for this degree: the dense search ends here. */
+        logf_(&c, "dense degree %d: %s", d, e2.msg);
+        st = RTF_OK;
+        break;
+      }
+      rtf_choose_candidate *k = &cand[ncand++];
+      int cheaper = !best || k->ops_per_ray < cand[chosen].ops_per_ray;
+      if (k->passes && cheaper) {
+        rtf_model_free(best);
+        best = m;
+        chosen = ncand - 1;
+        break;
+      }
+      rtf_model_free(m);
+      if (k->passes || !cheaper) break;
     }
-    if (cand[ncand].passes) {
-      best = m;
-      chosen = ncand++;
-      break;
+    /* Sparse budgets: cost grows with the budget, so stop at the first that
+     * passes or that costs no less than the best so far. */
+    for (size_t b = 0; b < nb; b++) {
+      rtf_sweep_job job = {RTF_BUILD_SPARSE_OLS, o->max_degree, budgets[b], rps[q]};
+      rtf_model *m = NULL;
+      if ((st = try_one(&c, &job, &cand[ncand], &m, err))) goto done;
+      rtf_choose_candidate *k = &cand[ncand++];
+      int cheaper = !best || k->ops_per_ray < cand[chosen].ops_per_ray;
+      if (k->passes && cheaper) {
+        rtf_model_free(best);
+        best = m;
+        chosen = ncand - 1;
+        break;
+      }
+      rtf_model_free(m);
+      if (!cheaper) break;
     }
-    rtf_model_free(m);
-    ncand++;
-  }
-  /* Sparse budgets: cost grows with the budget, so stop at the first that
-   * passes or that costs no less than the best so far. */
-  for (size_t b = 0; b < nb; b++) {
-    rtf_sweep_job job = {RTF_BUILD_SPARSE_OLS, o->max_degree, budgets[b], o->raypass};
-    rtf_model *m = NULL;
-    if ((st = try_one(&c, &job, &cand[ncand], &m, err))) goto done;
-    rtf_choose_candidate *k = &cand[ncand++];
-    int cheaper = !best || k->ops_per_ray < cand[chosen].ops_per_ray;
-    if (k->passes && cheaper) {
-      rtf_model_free(best);
-      best = m;
-      chosen = ncand - 1;
-      break;
-    }
-    rtf_model_free(m);
-    if (!cheaper) break;
   }
   if (!best) {
     double bp = INFINITY, bs = INFINITY;
@@ -336,8 +349,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     }
     st = rtf_error_set(err, RTF_ERANGE,
                        "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px, "
-                       "the best ESF point shift %.3g px (larger pixels, a looser tolerance or more "
-                       "terms would)", o->tolerance_px, o->pixel_um, bp, bs);
+                       "the best ESF point shift %.3g px (larger pixels, a looser tolerance, more "
+                       "terms or, for the ESF, another ray-pass function would)",
+                       o->tolerance_px, o->pixel_um, bp, bs);
   }
 done:
   res->cand = cand;

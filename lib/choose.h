@@ -19,6 +19,8 @@
 
 #define RTF_CHOOSE_MAX_DISTANCES 4
 
+#define RTF_CHOOSE_MAX_RAYPASS 3
+
 typedef struct rtf_choose_options {
   double sensor_w_mm, sensor_h_mm;  /* the sensor, centred on the axis */
   double pixel_um;                  /* pixel pitch */
@@ -35,6 +37,11 @@ typedef struct rtf_choose_options {
   int sparse;                       /* also try sparse OLS models (default 1) */
   int max_degree;                   /* sparse dictionary degree (default 15) */
   const rtf_raypass_method *raypass;/* default minimal ellipses */
+  /* Several ray-pass functions to try in turn (nraypass of them, at most
+   * RTF_CHOOSE_MAX_RAYPASS): the cheapest model over all of them wins, ties
+   * to the earlier function. nraypass 0: raypass alone. */
+  const rtf_raypass_method *raypass_list[RTF_CHOOSE_MAX_RAYPASS];
+  size_t nraypass;
   size_t rays_per_pixel;            /* ESF (default 2000) */
   size_t esf_points;                /* positions per ESF (default 101) */
   size_t eval_rays;                 /* held-out rays (default 20000) */

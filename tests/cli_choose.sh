@@ -41,5 +41,14 @@ if [ -s "$dir/m24.json" ] && grep -q '"raypass"' "$dir/m24.json"; then pass "mod
 # shellcheck disable=SC2086
 check "impossible tolerance fails" 1 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --tolerance 0.0001 --max-dense 3 $coarse -o "$dir/none.json"
 if grep -q 'no model meets' "$dir/err" && [ ! -e "$dir/none.json" ]; then pass "no file, message says why"; else fail "no file, message"; fi
+# Several ray-pass functions: each is tried, the cheapest model over all wins.
+check "unknown ray-pass is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass circles,squares -o "$dir/x.json"
+check "a ray-pass named twice is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass circles,circles -o "$dir/x.json"
+# shellcheck disable=SC2086
+check "two ray-pass functions" 0 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass minimalellipse,circles $coarse -o "$dir/m2.json"
+o2=$(ops "$dir/out")
+if grep -q ',circles ' "$dir/out" && grep -q ',minimalellipse ' "$dir/out" && [ -n "$o2" ] && [ "$o2" -le "$o24" ]; then
+  pass "both tried, and the choice ($o2 ops) no dearer than with ellipses alone ($o24)"
+else fail "both tried, choice no dearer ('$o2' vs '$o24')"; sed 's/^/# /' "$dir/out"; fi
 echo "1..$n"
 [ "$fails" -eq 0 ]

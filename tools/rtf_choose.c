@@ -30,7 +30,9 @@ static const char *usage =
     "  --terms LIST         sparse budgets (default 5,10,15,20,30,40,60,80)\n"
     "  --no-sparse          dense candidates only\n"
     "  --max-degree D       sparse dictionary degree (default 15)\n"
-    "  --raypass M          minimalellipse (default), circles or nnmask\n"
+    "  --raypass LIST       minimalellipse (default), circles, nnmask, or several of\n"
+    "                       them (comma-separated): each is tried, the cheapest model\n"
+    "                       over all wins, ties to the earlier one\n"
     "  --heights N, --rings N   data set (default 31 x 16)\n"
     "  --rays-per-pixel N   ESF (default 2000)\n"
     "  --esf-points N       positions per ESF (default 101)\n"
@@ -95,10 +97,23 @@ int rtf_cmd_choose(int argc, char **argv) {
       if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &u)) goto done;
       o.max_degree = (int)u;
     } else if (VAL("--raypass")) {
-      if (!strcmp(v, "minimalellipse") || !strcmp(v, "ellipse")) o.raypass = &rtf_raypass_ellipse;
-      else if (!strcmp(v, "circles")) o.raypass = &rtf_raypass_circles;
-      else if (!strcmp(v, "nnmask")) o.raypass = &rtf_raypass_nnmask;
-      else { cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", v); goto done; }
+      /* a comma-separated list, each tried in turn */
+      char buf[128];
+      snprintf(buf, sizeof buf, "%s", v);
+      o.nraypass = 0;
+      for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
+        const rtf_raypass_method *mth = NULL;
+        if (!strcmp(tok, "minimalellipse") || !strcmp(tok, "ellipse")) mth = &rtf_raypass_ellipse;
+        else if (!strcmp(tok, "circles")) mth = &rtf_raypass_circles;
+        else if (!strcmp(tok, "nnmask")) mth = &rtf_raypass_nnmask;
+        else { cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", tok); goto done; }
+        for (size_t q = 0; q < o.nraypass; q++)
+          if (o.raypass_list[q] == mth) { cli_usage_error(cmd, "--raypass: '%s' named twice", tok); goto done; }
+        if (o.nraypass == RTF_CHOOSE_MAX_RAYPASS) { cli_usage_error(cmd, "--raypass: at most %d functions", RTF_CHOOSE_MAX_RAYPASS); goto done; }
+        o.raypass_list[o.nraypass++] = mth;
+      }
+      if (o.nraypass == 0) { cli_usage_error(cmd, "--raypass: no function named"); goto done; }
+      o.raypass = o.raypass_list[0];
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &u)) goto done;
       o.plan.heights = u;
