@@ -18,10 +18,12 @@ rtf=${RTF:-rtf}
 work=${WORK:-work}/model-choice-$mode
 res=$here/results
 mkdir -p "$work" "$res"
+# Both the minimal ellipses and the circle intersections are tried (the
+# ellipses' ESF shift limits the smallest pixels; see the ray-pass experiment).
 if [ "$mode" = quick ]; then
-  opts="--heights 11 --rings 30 --rays-per-pixel 1000 --max-dense 15 --terms 20,40,80"
+  opts="--heights 11 --rings 30 --rays-per-pixel 1000 --max-dense 15 --terms 20,40,80 --raypass minimalellipse,circles"
 else
-  opts="--heights 11 --rings 30 --rays-per-pixel 2000 --max-dense 15 --terms 10,20,40,80"
+  opts="--heights 11 --rings 30 --rays-per-pixel 2000 --max-dense 15 --terms 10,20,40,80 --raypass minimalellipse,circles"
 fi
 start=$(date +%s)
 out=$res/choice.csv
@@ -38,7 +40,7 @@ choose() {
   if "$rtf" choose "$1" --sensor-mm "$2" --pixel-um "$3" --tolerance 0.25 --distances 1000 $4 \
       -o "$work/$1-$3um.json" >"$work/out.txt" 2>"$work/err.txt"; then
     label=$(sed -n 's/^chose .*(\(.*\)): .*/\1/p' "$work/out.txt" |
-      awk -F, '{ if ($1 == "dense") print "dense degree " $2; else print $1 " " $3 " terms" }')
+      awk -F, '{ if ($1 == "dense") print "dense degree " $2 " / " $4; else print $1 " " $3 " terms / " $4 }')
     row=$(grep ' chosen$' "$work/out.txt")
     ops=$(echo "$row" | awk '{print $2}'); lp=$(echo "$row" | awk '{print $3}'); es=$(echo "$row" | awk '{print $4}')
     ncand=$(grep -c -e ' chosen$' -e ' too coarse$' -e ' meets, dearer$' "$work/out.txt")
@@ -65,7 +67,7 @@ done
 # growing with the pixel, and finer budgets, so that the cost of the chosen
 # model follows the pixel (larger pixels, cheaper models).
 px=$res/pixels.csv
-popts="--heights 11 --rings 30 --rays-per-pixel $([ "$mode" = quick ] && echo 1000 || echo 2000) --max-dense 11 --terms 5,10,15,20,25,30,40,60"
+popts="--heights 11 --rings 30 --rays-per-pixel $([ "$mode" = quick ] && echo 1000 || echo 2000) --max-dense 11 --terms 5,10,15,20,25,30,40,60 --raypass minimalellipse,circles"
 {
   echo "# raytransfer model-choice experiment, mode $mode: rtf choose dgauss28deg --sensor-mm 36,24 --pixel-um P --tolerance 0.25 --distances 1000 $popts"
   echo "# seed 1; the same sensor at pixel pitches 2-32 um; chosen as in choice.csv"
