@@ -1,6 +1,7 @@
 /* cli.c: shared command-line helpers; every number is parsed with strtod or
  * strtol and checked whole. */
 #include "cli.h"
+#include "raypass.h"
 
 #include <errno.h>
 #include <limits.h>
@@ -174,3 +175,24 @@ void cli_csv_header(FILE *fp, int argc, char **argv) {
 }
 
 int cli_progress_wanted(int forced) { return forced || isatty(2); }
+
+int cli_raypass_list(const char *cmd, const char *s, const rtf_raypass_method **v, size_t max,
+                     size_t *n) {
+  *n = 0;
+  char buf[256];
+  if (strlen(s) >= sizeof buf) return cli_usage_error(cmd, "--raypass: list too long");
+  strcpy(buf, s);
+  for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
+    const rtf_raypass_method *m;
+    if (!strcmp(tok, "minimalellipse") || !strcmp(tok, "ellipse")) m = &rtf_raypass_ellipse;
+    else if (!strcmp(tok, "circles")) m = &rtf_raypass_circles;
+    else if (!strcmp(tok, "nnmask")) m = &rtf_raypass_nnmask;
+    else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", tok);
+    for (size_t i = 0; i < *n; i++)
+      if (v[i] == m) return cli_usage_error(cmd, "--raypass: '%s' given twice", tok);
+    if (*n == max) return cli_usage_error(cmd, "--raypass: at most %zu functions", max);
+    v[(*n)++] = m;
+  }
+  if (!*n) return cli_usage_error(cmd, "--raypass: empty list");
+  return 0;
+}

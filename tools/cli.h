@@ -44,6 +44,13 @@ int cli_is(const char *arg, const char *name);
  * and any extra lines given (each without the leading '#'). */
 void cli_csv_header(FILE *fp, int argc, char **argv);
 
+/* A comma-separated list of ray-pass functions (minimalellipse or ellipse,
+ * circles, nnmask) into v (room for max), *n of them; a usage error for an
+ * unknown, repeated or missing name or more than max. */
+struct rtf_raypass_method;
+int cli_raypass_list(const char *cmd, const char *s, const struct rtf_raypass_method **v,
+                     size_t max, size_t *n);
+
 /* Whether progress should be shown: stderr is a terminal, or forced. */
 int cli_progress_wanted(int forced);
 

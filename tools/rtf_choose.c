@@ -98,21 +98,7 @@ int rtf_cmd_choose(int argc, char **argv) {
       o.max_degree = (int)u;
     } else if (VAL("--raypass")) {
       /* a comma-separated list, each tried in turn */
-      char buf[128];
-      snprintf(buf, sizeof buf, "%s", v);
-      o.nraypass = 0;
-      for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
-        const rtf_raypass_method *mth = NULL;
-        if (!strcmp(tok, "minimalellipse") || !strcmp(tok, "ellipse")) mth = &rtf_raypass_ellipse;
-        else if (!strcmp(tok, "circles")) mth = &rtf_raypass_circles;
-        else if (!strcmp(tok, "nnmask")) mth = &rtf_raypass_nnmask;
-        else { cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", tok); goto done; }
-        for (size_t q = 0; q < o.nraypass; q++)
-          if (o.raypass_list[q] == mth) { cli_usage_error(cmd, "--raypass: '%s' named twice", tok); goto done; }
-        if (o.nraypass == RTF_CHOOSE_MAX_RAYPASS) { cli_usage_error(cmd, "--raypass: at most %d functions", RTF_CHOOSE_MAX_RAYPASS); goto done; }
-        o.raypass_list[o.nraypass++] = mth;
-      }
-      if (o.nraypass == 0) { cli_usage_error(cmd, "--raypass: no function named"); goto done; }
+      if (cli_raypass_list(cmd, v, o.raypass_list, RTF_CHOOSE_MAX_RAYPASS, &o.nraypass)) goto done;
       o.raypass = o.raypass_list[0];
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &u)) goto done;

@@ -69,24 +69,6 @@ static void on_log(void *user, const char *line) {
   fprintf(stderr, "rtf sweep: %s\n", line);
 }
 
-static int parse_raypass(const char *cmd, const char *s, const rtf_raypass_method **v, size_t *n) {
-  *n = 0;
-  char buf[256];
-  if (strlen(s) >= sizeof buf) return cli_usage_error(cmd, "--raypass: list too long");
-  strcpy(buf, s);
-  for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
-    const rtf_raypass_method *m;
-    if (!strcmp(tok, "minimalellipse") || !strcmp(tok, "ellipse")) m = &rtf_raypass_ellipse;
-    else if (!strcmp(tok, "circles")) m = &rtf_raypass_circles;
-    else if (!strcmp(tok, "nnmask")) m = &rtf_raypass_nnmask;
-    else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", tok);
-    for (size_t i = 0; i < *n; i++)
-      if (v[i] == m) return cli_usage_error(cmd, "--raypass: '%s' given twice", tok);
-    v[(*n)++] = m;
-  }
-  if (!*n) return cli_usage_error(cmd, "--raypass: empty list");
-  return 0;
-}
 
 static int cmp_double(const void *a, const void *b) {
   double x = *(const double *)a, y = *(const double *)b;
@@ -313,7 +295,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
     } else if (VAL("--max-degree")) {
       if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &maxdeg)) goto done;
     } else if (VAL("--raypass")) {
-      if (parse_raypass(cmd, v, rp, &nrp)) goto done;
+      if (cli_raypass_list(cmd, v, rp, 3, &nrp)) goto done;
     } else if (VAL("--distances")) {
       if (cli_doubles(cmd, a, v, dist, 2, &ndist)) goto done;
       for (size_t k = 0; k < ndist; k++)
