@@ -295,14 +295,12 @@ static int qr_inplace(double *A, size_t m, size_t n, double *tau, double *work, 
 }
 
 /* Rk (leading dimension n1): the (k+1)-square QR triangle of [unit columns of
- * set | right-hand side], from scratch (A: M x n1 scratch). */
-static int factor_set(const rtf_selector *s, const size_t *set, size_t k, size_t n1, double *A,
-                      double *Rk, double *tau, double *work, size_t lwork) {
+ * set (from D, the unit dictionary columns) | right-hand side], from scratch
+ * (A: M x n1 scratch). */
+static int factor_set(const rtf_selector *s, const double *D, const size_t *set, size_t k,
+                      size_t n1, double *A, double *Rk, double *tau, double *work, size_t lwork) {
   const size_t M = s->M;
-  for (size_t i = 0; i < k; i++) {
-    const double *c = s->Rt + set[i] * s->ldt;
-    for (size_t l = 0; l < M; l++) A[i * M + l] = l <= set[i] ? c[l] / s->norm[set[i]] : 0;
-  }
+  for (size_t i = 0; i < k; i++) memcpy(A + i * M, D + set[i] * M, M * sizeof(double));
   memcpy(A + k * M, s->Rt + s->p * s->ldt, M * sizeof(double));
   if (qr_inplace(A, M, k + 1, tau, work, lwork)) return 1;
   memset(Rk, 0, n1 * n1 * sizeof(double));
@@ -448,7 +446,7 @@ int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
    * makes room to eliminate again), until neither changes the set. The
    * residual falls at every exchange, so this ends; the rounds are capped. */
   for (int round = 0; round < RTF_PRUNE_ROUNDS; round++) {
-    if (factor_set(s, set, k, n1, A, Rk, tau, work, lwork)) {
+    if (factor_set(s, D, set, k, n1, A, Rk, tau, work, lwork)) {
       st = rtf_error_set(err, RTF_ERANK, "pruning: QR of %zu terms failed", k);
       goto out;
     }
@@ -460,7 +458,7 @@ int rtf_select_prune(rtf_selector *s, double tol, rtf_error *err) {
     qsort(set, k, sizeof *set, cmp_size);
     if (swaps == 0) break; /* elimination has nothing more to take either */
   }
-  if (factor_set(s, set, k, n1, A, Rk, tau, work, lwork)) {
+  if (factor_set(s, D, set, k, n1, A, Rk, tau, work, lwork)) {
     st = rtf_error_set(err, RTF_ERANK, "pruning: QR of %zu terms failed", k);
     goto out;
   }
