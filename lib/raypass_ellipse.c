@@ -78,6 +78,21 @@ static ellipse *ellipse_alloc(size_t n) {
   return e;
 }
 
+/* The ellipse a of the way from position k - 1 to k. Single and batched
+ * queries both use this and inside(), so they give the same bits. */
+static inline void interpolate(const ellipse *e, size_t k, double a, double *rx, double *ry,
+                               double *cx, double *cy) {
+  *rx = e->rx[k - 1] + a * (e->rx[k] - e->rx[k - 1]);
+  *ry = e->ry[k - 1] + a * (e->ry[k] - e->ry[k - 1]);
+  *cx = e->cx[k - 1] + a * (e->cx[k] - e->cx[k - 1]);
+  *cy = e->cy[k - 1] + a * (e->cy[k] - e->cy[k - 1]);
+}
+
+/* pbrt's test: ((px - cx) / rx)^2 + ((py - cy) / ry)^2 <= 1. */
+static inline int inside(double px, double py, double rx, double ry, double cx, double cy) {
+  return (px - cx) * (px - cx) / (rx * rx) + (py - cy) * (py - cy) / (ry * ry) <= 1;
+}
+
 /* The ellipse at height r with pbrt's rule; 0 beyond the last position. */
 static int ellipse_at(const ellipse *e, double r, double *rx, double *ry, double *cx, double *cy) {
   /* first index with pos >= r, by bisection (pbrt scans linearly: same index) */
@@ -93,19 +108,14 @@ static int ellipse_at(const ellipse *e, double r, double *rx, double *ry, double
     return 1;
   }
   size_t k = lo;
-  double a = (r - e->pos[k - 1]) / (e->pos[k] - e->pos[k - 1]);
-  *rx = e->rx[k - 1] + a * (e->rx[k] - e->rx[k - 1]);
-  *ry = e->ry[k - 1] + a * (e->ry[k] - e->ry[k - 1]);
-  *cx = e->cx[k - 1] + a * (e->cx[k] - e->cx[k - 1]);
-  *cy = e->cy[k - 1] + a * (e->cy[k] - e->cy[k - 1]);
+  interpolate(e, k, (r - e->pos[k - 1]) / (e->pos[k] - e->pos[k - 1]), rx, ry, cx, cy);
   return 1;
 }
 
 static int ellipse_classify(const void *p, double r, double px, double py) {
   double rx, ry, cx, cy;
   if (!ellipse_at(p, r, &rx, &ry, &cx, &cy)) return RTF_RAYPASS_REFUSED;
-  double u = (px - cx) * (px - cx) / (rx * rx) + (py - cy) * (py - cy) / (ry * ry);
-  return u <= 1 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+  return inside(px, py, rx, ry, cx, cy) ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
 
 /* Build the bucket index once the positions are final. */
@@ -156,12 +166,9 @@ static void ellipse_classify_batch(const void *p, size_t n, const double *r, con
       if (k == 0) k = 1;
       a = (ri - e->pos[k - 1]) / (e->pos[k] - e->pos[k - 1]);
     }
-    double rx = e->rx[k - 1] + a * (e->rx[k] - e->rx[k - 1]);
-    double ry = e->ry[k - 1] + a * (e->ry[k] - e->ry[k - 1]);
-    double cx = e->cx[k - 1] + a * (e->cx[k] - e->cx[k - 1]);
-    double cy = e->cy[k - 1] + a * (e->cy[k] - e->cy[k - 1]);
-    double u = (px[i] - cx) * (px[i] - cx) / (rx * rx) + (py[i] - cy) * (py[i] - cy) / (ry * ry);
-    out[i] = u <= 1 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+    double rx, ry, cx, cy;
+    interpolate(e, k, a, &rx, &ry, &cx, &cy);
+    out[i] = inside(px[i], py[i], rx, ry, cx, cy) ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
   }
 }
 
