@@ -34,8 +34,8 @@ SH_LOG_DRIVER = $(LOG_DRIVER)
 TEST_EXTENSIONS = .sh
 AM_TESTS_ENVIRONMENT = top_srcdir='$(top_srcdir)'; top_builddir='$(top_builddir)'; \
   RTF_LENS_PATH='$(abs_top_srcdir)/lenses'; RTF_REFERENCE='$(abs_top_srcdir)/tests/reference'; \
-  CK_DEFAULT_TIMEOUT=$${CK_DEFAULT_TIMEOUT:-900}; \
-  export top_srcdir top_builddir RTF_LENS_PATH RTF_REFERENCE CK_DEFAULT_TIMEOUT;
+  CK_DEFAULT_TIMEOUT=$${CK_DEFAULT_TIMEOUT:-900}; CC='$(CC)'; \
+  export top_srcdir top_builddir RTF_LENS_PATH RTF_REFERENCE CK_DEFAULT_TIMEOUT CC;
 check_PROGRAMS =
 check_LTLIBRARIES = tests/libtcheck.la
 tests_libtcheck_la_SOURCES = tests/tcheck.c tests/tcheck.h

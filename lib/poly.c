@@ -4,7 +4,9 @@
  * tables hold x^1..x^e for the largest power e of each input any chain uses. */
 #include "poly.h"
 
+#include <ctype.h>
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "alloc.h"
@@ -537,6 +539,92 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
     }
     out[k] = a0;
   }
+}
+
+/* ---------------------------------------------------------------- C source */
+
+static int c_identifier(const char *s) {
+  if (!s || !(isalpha((unsigned char)*s) || *s == '_')) return 0;
+  for (; *s; s++)
+    if (!(isalnum((unsigned char)*s) || *s == '_')) return 0;
+  return 1;
+}
+
+/* Name of power-table row r in generated code: y3, dx1, ... */
+static void row_name(unsigned short r, char buf[16]) {
+  static const char *const v[3] = {"y", "dx", "dy"};
+  snprintf(buf, 16, "%s%d", v[r / (RTF_POLY_MAX_DEGREE + 1)], r % (RTF_POLY_MAX_DEGREE + 1));
+}
+
+/* The statements of rtf_polyeval_one, unrolled for this evaluator: the same
+ * operations in the same order, with the coefficients as literals (%.17g
+ * reads back as the same double) and the power-table rows as named locals. */
+int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *const *labels,
+                         FILE *fp, rtf_error *err) {
+  if (!c_identifier(name))
+    return rtf_error_set(err, RTF_EINVAL, "C function name '%s' is not a C identifier",
+                         name ? name : "(null)");
+  static const char *const in[3] = {"y", "dx", "dy"};
+  char a[16], b[16];
+  fprintf(fp,
+          "/* %s: %zu polynomial%s of (y, dx, dy) for n rays, written by raytransfer.\n"
+          " * out[k][i] is output k at (y[i], dx[i], dy[i]); %zu operations per ray.\n"
+          " * Outputs:",
+          name, ev->nout, ev->nout == 1 ? "" : "s", ev->ops);
+  for (size_t k = 0; k < ev->nout; k++) {
+    if (labels && labels[k])
+      fprintf(fp, " %zu %s%s", k, labels[k], k + 1 < ev->nout ? "," : ".");
+    else
+      fprintf(fp, " %zu%s", k, k + 1 < ev->nout ? "," : ".");
+  }
+  fprintf(fp,
+          "\n * The operations and their order are those of rtf_polyeval_one, so with\n"
+          " * -ffp-contract=off the results are the same bits. Plain C99: -O3 lets the\n"
+          " * compiler vectorise the loop over rays (add -mavx2 -mfma on x86-64 for\n"
+          " * wider vectors; results then differ by rounding). */\n"
+          "#include <stddef.h>\n\n"
+          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
+          "    const double *restrict dy, double *const *out);\n\n"
+          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
+          "    const double *restrict dy, double *const *out) {\n",
+          name, name);
+  for (size_t k = 0; k < ev->nout; k++)
+    fprintf(fp, "  double *restrict o%zu = out[%zu];\n", k, k);
+  fprintf(fp, "  for (size_t i = 0; i < n; i++) {\n");
+  for (int v = 0; v < 3; v++) {
+    if (ev->emax[v] < 1) continue;
+    fprintf(fp, "    const double %s1 = %s[i];\n", in[v], in[v]);
+    for (int e = 2; e <= ev->emax[v]; e++)
+      fprintf(fp, "    const double %s%d = %s%d * %s1;\n", in[v], e, in[v], e - 1, in[v]);
+  }
+  fprintf(fp, "    double s, a0, a1;\n");
+  for (size_t k = 0; k < ev->nout; k++) {
+    fprintf(fp, "    /* %s */\n    a0 = 0;\n", labels && labels[k] ? labels[k] : "output");
+    for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {
+      const hchain *h = &ev->ch[c];
+      fprintf(fp, "    s = %.17g;", ev->sc[h->s0]);
+      for (size_t j = h->s0 + 1; j < h->s1; j++)
+        row_name(ev->srow[j], a), fprintf(fp, " s = s * %s + %.17g;", a, ev->sc[j]);
+      if (h->fin != NOROW) row_name(h->fin, a), fprintf(fp, " s *= %s;", a);
+      if (h->flags & BEGIN1)
+        fprintf(fp, " a1 = s;");
+      else
+        row_name(h->g1, a), fprintf(fp, " a1 = a1 * %s + s;", a);
+      if (h->flags & END1) {
+        if (h->f1 != NOROW) row_name(h->f1, a), fprintf(fp, " a1 *= %s;", a);
+        if (h->flags & BEGIN0)
+          fprintf(fp, " a0 = a1;");
+        else
+          row_name(h->g0, b), fprintf(fp, " a0 = a0 * %s + a1;", b);
+        if ((h->flags & END0) && h->f0 != NOROW) row_name(h->f0, a), fprintf(fp, " a0 *= %s;", a);
+      }
+      fputc('\n', fp);
+    }
+    fprintf(fp, "    o%zu[i] = a0;\n", k);
+  }
+  fprintf(fp, "    (void)s, (void)a1;\n  }\n}\n");
+  if (ferror(fp)) return rtf_error_set(err, RTF_EIO, "writing C function %s failed", name);
+  return RTF_OK;
 }
 
 /* The batched loop, written once for double and float and for two vector

@@ -11,6 +11,7 @@
 #define RTF_POLY_H
 
 #include <stddef.h>
+#include <stdio.h>
 
 #include "error.h"
 
@@ -144,6 +145,17 @@ size_t rtf_polyeval_ops(const rtf_polyeval *ev);
 
 /* One ray: out[k] = polys[k](y, dx, dy). */
 void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, double *out);
+
+/* Write a self-contained C99 function `void name(size_t n, const double *y,
+ * const double *dx, const double *dy, double *const *out)` that does what
+ * rtf_polyeval_batch does for this evaluator, with the Horner chains unrolled
+ * into straight-line code and the coefficients as literals: no interpretation
+ * of chains per ray, so a compiler schedules and vectorises it freely
+ * (bench/eval_poly --codegen measures it). labels[k] (optional, may be NULL)
+ * names output k in comments. Errors: RTF_EINVAL for a name that is not a C
+ * identifier, RTF_EIO when fp reports a write error. */
+int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *const *labels,
+                         FILE *fp, rtf_error *err);
 
 /* n rays in structure-of-arrays form: out[k][i] = polys[k](y[i], dx[i], dy[i]).
  * Arrays must not overlap the outputs. Processes fixed blocks of rays with

@@ -80,5 +80,18 @@ below "Tessar RI RMSE vs Zemax" "$rmse" 0.1
 check "relillum of a model" 0 "$rtf" relillum --model "$ref/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json" --grid 128 -o "$dir/ri.csv"
 check "relillum needs one source" 2 "$rtf" relillum -o "$dir/ri.csv"
 
+# rtf model codegen: the paper's Petzval file (written by other software) as
+# C that a strict build compiles; bad names and missing -o refused, nothing
+# written on failure. (test_poly checks the generated values bit for bit.)
+pz="$ref/rtf-json/petzval-5mminput-zemax-poly8-circles-raytransfer.json"
+check "codegen of the paper's Petzval file" 0 "$rtf" model codegen "$pz" --name petzval_rtf -o "$dir/pz.c"
+expect "names its outputs" "$dir/pz.c" "Outputs: 0 x, 1 y, 2 z, 3 dx, 4 dy, 5 dz."
+check "generated C compiles with -Wall -Werror" 0 ${CC:-cc} -std=c99 -Wall -Wextra -Werror -c "$dir/pz.c" -o "$dir/pz.o"
+check "codegen with a bad name" 1 "$rtf" model codegen "$pz" --name "9lives" -o "$dir/bad.c"
+expect "names the bad name" "$dir/err" "'9lives' is not a C identifier"
+n=$((n + 1)); if [ ! -e "$dir/bad.c" ]; then echo "ok $n - nothing written on failure"; else echo "not ok $n - a file was written"; fails=$((fails + 1)); fi
+check "codegen without -o" 2 "$rtf" model codegen "$pz"
+check "codegen of a missing model" 1 "$rtf" model codegen "$dir/none.json" -o "$dir/none.c"
+
 echo "1..$n"
 [ "$fails" -eq 0 ]

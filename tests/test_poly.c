@@ -5,8 +5,16 @@
 #include <stdio.h>
 #include <string.h>
 
+#include <dlfcn.h>
+#include <stdlib.h>
+#include <unistd.h>
+
 #include "rtf.h"
 #include "tcheck.h"
+
+#ifndef RTF_CC
+#define RTF_CC "cc"
+#endif
 
 static long binom(int n, int k) {
   long r = 1;
@@ -420,40 +428,44 @@ static double poly_mag(const rtf_poly *p, double y, double dx, double dy) {
   return mag;
 }
 
+/* Sparse sets as greedy selections leave them: random subsets of the
+ * degree-15 parity dictionaries, plus one set in y and dy only and one in dx
+ * only, so that different outputs take different orders of the inputs and
+ * chains of every length occur. */
+static void sparse_sets(int round, const double s[3], rtf_rng *g, rtf_poly P[6]) {
+  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
+  for (int k = 0; k < 4; k++) {
+    rtf_terms d, t;
+    rtf_terms_parity(15, outs[k], &d, NULL);
+    int a[128], b[128], c[128]; /* want is at most 10 + 7 * 10 = 80 */
+    size_t m = 0, want = 10 + 7 * (size_t)(round + k);
+    for (size_t i = 0; i < d.n && m < want; i++)
+      if ((double)(d.n - i) * rtf_rng_uniform(g) < (double)(want - m))
+        a[m] = d.a[i], b[m] = d.b[i], c[m] = d.c[i], m++;
+    ck_assert_int_eq(rtf_terms_list(m, a, b, c, &t, NULL), RTF_OK);
+    random_poly(&t, s, g, &P[k]);
+    rtf_terms_free(&d);
+    rtf_terms_free(&t);
+  }
+  int a4[] = {9, 7, 7, 3, 1, 0, 0}, c4[] = {0, 2, 4, 4, 0, 3, 1}, z[7] = {0};
+  int b5[] = {11, 8, 5, 4, 1};
+  rtf_terms t4, t5;
+  rtf_terms_list(7, a4, z, c4, &t4, NULL);
+  rtf_terms_list(5, z, b5, z, &t5, NULL);
+  random_poly(&t4, s, g, &P[4]);
+  random_poly(&t5, s, g, &P[5]);
+  rtf_terms_free(&t4);
+  rtf_terms_free(&t5);
+}
+
 START_TEST(evaluator_sparse_sets) {
-  /* Sparse sets as greedy selections leave them: random subsets of the
-   * degree-15 parity dictionaries, plus one set in y and dy only and one in dx
-   * only, so that different outputs take different orders of the inputs and
-   * chains of every length occur. */
   const double s[3] = {10, 0.4, 0.4};
   rtf_rng g;
   rtf_rng_seed(&g, 17, 0);
-  static const int outs[4] = {RTF_OUT_X, RTF_OUT_Y, RTF_OUT_DX, RTF_OUT_DY};
   for (int round = 0; round < 8; round++) {
     rtf_poly P[6];
     const rtf_poly *pp[6];
-    for (int k = 0; k < 4; k++) {
-      rtf_terms d, t;
-      rtf_terms_parity(15, outs[k], &d, NULL);
-      int a[128], b[128], c[128]; /* want is at most 10 + 7 * 10 = 80 */
-      size_t m = 0, want = 10 + 7 * (size_t)(round + k);
-      for (size_t i = 0; i < d.n && m < want; i++)
-        if ((double)(d.n - i) * rtf_rng_uniform(&g) < (double)(want - m))
-          a[m] = d.a[i], b[m] = d.b[i], c[m] = d.c[i], m++;
-      ck_assert_int_eq(rtf_terms_list(m, a, b, c, &t, NULL), RTF_OK);
-      random_poly(&t, s, &g, &P[k]);
-      rtf_terms_free(&d);
-      rtf_terms_free(&t);
-    }
-    int a4[] = {9, 7, 7, 3, 1, 0, 0}, c4[] = {0, 2, 4, 4, 0, 3, 1}, z[7] = {0};
-    int b5[] = {11, 8, 5, 4, 1};
-    rtf_terms t4, t5;
-    rtf_terms_list(7, a4, z, c4, &t4, NULL);
-    rtf_terms_list(5, z, b5, z, &t5, NULL);
-    random_poly(&t4, s, &g, &P[4]);
-    random_poly(&t5, s, &g, &P[5]);
-    rtf_terms_free(&t4);
-    rtf_terms_free(&t5);
+    sparse_sets(round, s, &g, P);
     for (int k = 0; k < 6; k++) pp[k] = &P[k];
     rtf_polyeval *ev;
     ck_assert_int_eq(rtf_polyeval_new(pp, 6, &ev, NULL), RTF_OK);
@@ -501,6 +513,86 @@ START_TEST(evaluator_sparse_sets) {
     rtf_polyeval_free(ev);
     for (int k = 0; k < 6; k++) rtf_poly_free(&P[k]);
   }
+}
+END_TEST
+
+/* rtf_polyeval_write_c: the generated function, compiled here without
+ * contraction of multiply-adds, gives the bits of rtf_polyeval_one (it is
+ * meant to do the same operations in the same order), and agrees with the
+ * plain monomial sums of rtf_poly_eval to the rounding bound of the test
+ * above; a name that is not a C identifier and a stream that cannot be
+ * written are refused. */
+START_TEST(generated_c_matches) {
+  const double s[3] = {10, 0.4, 0.4};
+  rtf_rng g;
+  rtf_rng_seed(&g, 29, 0);
+  char dir[] = "/tmp/rtf-test-codegen-XXXXXX";
+  ck_assert_ptr_nonnull(mkdtemp(dir));
+  static const char *const labels[6] = {"x", "y", "dx", "dy", "a", "b"};
+  for (int round = 0; round < 4; round++) {
+    rtf_poly P[6];
+    const rtf_poly *pp[6];
+    sparse_sets(2 * round, s, &g, P);
+    for (int k = 0; k < 6; k++) pp[k] = &P[k];
+    rtf_polyeval *ev;
+    ck_assert_int_eq(rtf_polyeval_new(pp, 6, &ev, NULL), RTF_OK);
+    char src[256], so[256], cmd[1024];
+    snprintf(src, sizeof src, "%s/gen%d.c", dir, round);
+    snprintf(so, sizeof so, "%s/gen%d.so", dir, round);
+    FILE *f = fopen(src, "w");
+    ck_assert_ptr_nonnull(f);
+    rtf_error e;
+    ck_assert_int_eq(rtf_polyeval_write_c(ev, "gen_fn", labels, f, &e), RTF_OK);
+    ck_assert_int_eq(fclose(f), 0);
+    /* -Wall -Werror: the generated code must compile cleanly in a user's
+     * strict build too. */
+    snprintf(cmd, sizeof cmd,
+             "%s -std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror -shared -fPIC -o %s %s",
+             RTF_CC, so, src);
+    ck_assert_int_eq(system(cmd), 0);
+    void *h = dlopen(so, RTLD_NOW | RTLD_LOCAL);
+    ck_assert_ptr_nonnull(h);
+    void *sym = dlsym(h, "gen_fn");
+    ck_assert_ptr_nonnull(sym);
+    void (*fn)(size_t, const double *, const double *, const double *, double *const *);
+    memcpy(&fn, &sym, sizeof sym);
+    enum { N = 203 };
+    double y[N], dx[N], dy[N], o[6][N];
+    double *out[6] = {o[0], o[1], o[2], o[3], o[4], o[5]};
+    for (int i = 0; i < N; i++) {
+      y[i] = urand(&g, -s[0], s[0]);
+      dx[i] = urand(&g, -s[1], s[1]);
+      dy[i] = urand(&g, -s[2], s[2]);
+    }
+    fn(N, y, dx, dy, out);
+    for (int i = 0; i < N; i++) {
+      double one[6];
+      rtf_polyeval_one(ev, y[i], dx[i], dy[i], one);
+      for (int k = 0; k < 6; k++) {
+        ck_assert_msg(memcmp(&one[k], &o[k][i], sizeof(double)) == 0,
+                      "round %d output %d ray %d: generated %.17g, evaluator %.17g", round, k, i,
+                      o[k][i], one[k]);
+        double mag = poly_mag(&P[k], y[i], dx[i], dy[i]), n = (double)P[k].terms.n;
+        double ref = rtf_poly_eval(&P[k], y[i], dx[i], dy[i]);
+        ck_assert_double_le(fabs(o[k][i] - ref), (2 * n + 15) * 0x1p-53 * mag);
+      }
+    }
+    dlclose(h);
+    ck_assert_int_eq(unlink(so), 0);
+    ck_assert_int_eq(unlink(src), 0);
+    if (round == 0) {
+      f = fopen("/dev/null", "r");
+      ck_assert_ptr_nonnull(f);
+      ck_assert_int_eq(rtf_polyeval_write_c(ev, "gen_fn", NULL, f, &e), RTF_EIO);
+      fclose(f);
+      ck_assert_int_eq(rtf_polyeval_write_c(ev, "2fast", NULL, stdout, &e), RTF_EINVAL);
+      ck_assert_ptr_nonnull(strstr(e.msg, "'2fast'"));
+      ck_assert_int_eq(rtf_polyeval_write_c(ev, "a-b", NULL, stdout, &e), RTF_EINVAL);
+    }
+    rtf_polyeval_free(ev);
+    for (int k = 0; k < 6; k++) rtf_poly_free(&P[k]);
+  }
+  ck_assert_int_eq(rmdir(dir), 0);
 }
 END_TEST
 
@@ -591,6 +683,7 @@ int main(void) {
   tcase_add_test(tc, float32_within_bound);
   tcase_add_test(tc, evaluator_sparse_sets);
   tcase_add_test(tc, evaluator_horner_ops);
+  tcase_add_test(tc, generated_c_matches);
   tcase_add_test(tc, allocation_failures);
   suite_add_tcase(s, tc);
   return tcheck_run(s);

@@ -1,20 +1,30 @@
-/* rtf_model.c: `rtf model info` (and `rtf model set-stop` for circle models). */
+/* rtf_model.c: `rtf model info`, `rtf model set-stop` for circle models and
+ * `rtf model codegen` (a model's polynomials as a C function). */
 #include <math.h>
 #include <stdlib.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "cli.h"
+#include "fileio.h"
 #include "model.h"
 #include "rtf.h"
 
 static const char *usage =
     "usage: rtf model info MODEL.json [--json]\n"
-    "       rtf model set-stop MODEL.json --scale F -o OUT.json\n\n"
+    "       rtf model set-stop MODEL.json --scale F -o OUT.json\n"
+    "       rtf model codegen MODEL.json [--wavelength NM] [--name ID] -o FILE.c\n\n"
     "info: planes, fitted domain, wavelengths, terms per output, size, ray-pass\n"
     "method and provenance of an RTF model (any pbrt-v4 raytransfer JSON).\n"
     "set-stop: scale the aperture stop of a circle-intersection ray-pass function\n"
-    "by F (the circle bounding the on-axis beam: the smallest one).\n";
+    "by F (the circle bounding the on-axis beam: the smallest one).\n"
+    "codegen: write the polynomials of one wavelength (default: the first; NM\n"
+    "picks the nearest) as a self-contained C99 function ID (default rtf_poly)\n"
+    "evaluating n rays, straight-line code with the coefficients as literals.\n"
+    "It maps (y, dx, dy) on the input plane, rotated to +y, to the model's\n"
+    "outputs; the rotation, the ray-pass test and (without a dz polynomial)\n"
+    "dz from the unit length stay with the caller (see rtf_model_apply).\n"
+    "The comment at its top lists the outputs.\n";
 
 static int info(const char *path, int json) {
   rtf_error err;
@@ -132,13 +142,62 @@ static int set_stop(int argc, char **argv) {
   return rc;
 }
 
+static int codegen(int argc, char **argv) {
+  const char *cmd = "model codegen", *in = NULL, *out = NULL, *name = "rtf_poly", *v;
+  double nm = NAN;
+  int bad = 0;
+  for (int i = 2; i < argc; i++) {
+    const char *a = argv[i];
+    if (cli_is(a, "--wavelength")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--wavelength", &bad)) ||
+          cli_double(cmd, "--wavelength", v, 1, 1e5, &nm)) return 2;
+    } else if (cli_is(a, "--name")) {
+      if (!(name = cli_value(cmd, argc, argv, &i, "--name", &bad))) return 2;
+    } else if (!strcmp(a, "-o")) {
+      if (!(out = cli_value(cmd, argc, argv, &i, "-o", &bad))) return 2;
+    } else if (a[0] == '-' && a[1]) {
+      return cli_usage_error(cmd, "unknown option '%s'", a);
+    } else if (!in) {
+      in = a;
+    } else {
+      return cli_usage_error(cmd, "unexpected argument '%s'", a);
+    }
+  }
+  if (!in || !out) return cli_usage_error(cmd, "needs MODEL.json -o FILE.c");
+  rtf_error err;
+  rtf_model *m;
+  if (rtf_model_load(in, &m, &err)) return cli_fail(cmd, &err);
+  size_t wi = isnan(nm) ? 0 : rtf_model_wavelength_index(m, nm);
+  const rtf_model_wl *w = &m->wl[wi];
+  const char *labels[RTF_OUT_COUNT];
+  for (int o = 0; o < RTF_OUT_COUNT; o++)
+    if (w->slot[o] >= 0) labels[w->slot[o]] = rtf_output_name(o);
+  rtf_outfile f;
+  int rc = RTF_EXIT_OK;
+  if (rtf_outfile_open(&f, out, &err)) {
+    rc = cli_fail(cmd, &err);
+  } else {
+    fprintf(f.fp, "/* From %s, wavelength %g nm. */\n", in, w->wavelength_nm);
+    if (rtf_polyeval_write_c(w->ev, name, labels, f.fp, &err)) {
+      rtf_outfile_abort(&f);
+      rc = cli_fail(cmd, &err);
+    } else if (rtf_outfile_commit(&f, &err)) {
+      rc = cli_fail(cmd, &err);
+    }
+  }
+  rtf_model_free(m);
+  return rc;
+}
+
 int rtf_cmd_model(int argc, char **argv) {
   if (argc >= 2 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"))) {
     fputs(usage, stdout);
     return RTF_EXIT_OK;
   }
   if (argc >= 2 && !strcmp(argv[1], "set-stop")) return set_stop(argc, argv);
-  if (argc < 2 || strcmp(argv[1], "info")) return cli_usage_error("model", "expected 'info' or 'set-stop' (see 'rtf model --help')");
+  if (argc >= 2 && !strcmp(argv[1], "codegen")) return codegen(argc, argv);
+  if (argc < 2 || strcmp(argv[1], "info"))
+    return cli_usage_error("model", "expected 'info', 'set-stop' or 'codegen' (see 'rtf model --help')");
   const char *path = NULL;
   int json = 0;
   for (int i = 2; i < argc; i++) {
