@@ -176,6 +176,129 @@ static int check_heights(const rtf_samples *train, int max_degree, rtf_error *er
                        distinct, values, max_degree, values ? values - 1 : 0);
 }
 
+/* Fewest terms of the last output meeting the remaining budget rem (sum of
+ * squares): the first j with path[j]^2 <= rem, by bisection on the non-
+ * increasing path; len + 1 when none. */
+static size_t first_within(const double *path, size_t len, double rem) {
+  size_t lo = 0, hi = len;
+  while (lo < hi) {
+    size_t mid = lo + (hi - lo) / 2;
+    if (path[mid] * path[mid] <= rem)
+      hi = mid;
+    else
+      lo = mid + 1;
+  }
+  return lo + 1;
+}
+
+int rtf_build_allocate(size_t g, const double *const *path, const size_t *len, double limit,
+                       size_t *k) {
+  const double L = limit * limit;
+  size_t best = (size_t)-1, kk[3] = {0, 0, 0};
+  if (g < 1 || g > 3) return 0;
+  for (size_t i = 0; i < g; i++) k[i] = len[i];
+  for (size_t i = 0; i < g; i++)
+    if (len[i] == 0) return 0;
+  /* Enumerate all but the last output's counts; the last one's follows. */
+  size_t n0 = g > 1 ? len[0] : 1, n1 = g > 2 ? len[1] : 1;
+  for (size_t a = 0; a < n0; a++)
+    for (size_t b = 0; b < n1; b++) {
+      double used = 0;
+      size_t c[3];
+      if (g > 1) used += path[0][a] * path[0][a], c[0] = a + 1;
+      if (g > 2) used += path[1][b] * path[1][b], c[1] = b + 1;
+      if (used > L) continue;
+      size_t last = first_within(path[g - 1], len[g - 1], L - used);
+      if (last > len[g - 1]) continue;
+      c[g - 1] = last;
+      size_t total = 0;
+      for (size_t i = 0; i < g; i++) total += c[i];
+      if (total < best) {
+        best = total;
+        for (size_t i = 0; i < g; i++) kk[i] = c[i];
+      }
+    }
+  if (best == (size_t)-1) return 0;
+  for (size_t i = 0; i < g; i++) k[i] = kk[i];
+  return 1;
+}
+
+/* The outputs of a joint group (0 position, 1 direction) that the fit has. */
+static size_t joint_group(int group, const int *present, int *outs) {
+  static const int grp[2][3] = {{RTF_OUT_X, RTF_OUT_Y, RTF_OUT_Z},
+                                {RTF_OUT_DX, RTF_OUT_DY, RTF_OUT_DZ}};
+  size_t g = 0;
+  for (int i = 0; i < 3; i++)
+    if (present[grp[group][i]]) outs[g++] = grp[group][i];
+  return g;
+}
+
+/* One joint group: select each output forward until its own training RMS is
+ * a fifth of the group's forward target (prune * tol, or tol), far past any
+ * share it could sensibly get; allocate the terms on those paths
+ * (rtf_build_allocate); truncate each output to its count and, with
+ * pruning, prune it to its share of tol (shares in proportion to the RMS
+ * allocated, their squares summing to tol^2). */
+static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, const rtf_samples *mh,
+                        const rtf_build_options *o, size_t wi, size_t g, const int *outs,
+                        double tol, rtf_poly *polys, rtf_build_report *rep, rtf_error *err) {
+  rtf_selector *sel[3] = {NULL, NULL, NULL};
+  rtf_terms dict[3] = {{0}, {0}, {0}};
+  double *path[3] = {NULL, NULL, NULL};
+  size_t len[3] = {0, 0, 0}, k[3];
+  const double target = (o->prune > 0 ? o->prune : 1) * tol;
+  int st = RTF_OK;
+  for (size_t i = 0; i < g && !st; i++) {
+    const int out = outs[i];
+    st = o->parity ? rtf_terms_parity(o->max_degree, out, &dict[i], err)
+                   : rtf_terms_full(o->max_degree, &dict[i], err);
+    if (st) break;
+    rtf_select_options so = {.max_terms = o->terms, .tol = 0.2 * target};
+    st = rtf_select_init(sm, mt, mh, &dict[i], out, &so, &sel[i], err);
+    size_t cap = so.max_terms ? so.max_terms : dict[i].n;
+    if (!st && !(path[i] = rtf_malloc_array(cap + 1, sizeof(double))))
+      st = rtf_error_set(err, RTF_ENOMEM, "joint selection: out of memory");
+    while (!st) {
+      rtf_select_info info;
+      if ((st = rtf_select_step(sel[i], &info, err))) break;
+      if (o->on_step) o->on_step(o->user, wi, out, &info);
+      if (info.stop != RTF_SELECT_CONTINUE) break;
+      if (len[i] <= cap) path[i][len[i]++] = info.train_rms;
+    }
+    if (!st && len[i] == 0)
+      st = rtf_error_set(err, RTF_EINVAL, "selection chose no term");
+    if (st) rtf_error_prefix(err, "output %s", rtf_output_name(out));
+  }
+  if (!st) {
+    const double *cp[3] = {path[0], path[1], path[2]};
+    rtf_build_allocate(g, cp, len, target, k);
+    double ss = 0;
+    for (size_t i = 0; i < g; i++) ss += path[i][k[i] - 1] * path[i][k[i] - 1];
+    for (size_t i = 0; i < g && !st; i++) {
+      const int out = outs[i];
+      rtf_fit_report fr;
+      st = rtf_select_truncate(sel[i], k[i], err);
+      /* Share of tol: the allocated RMS scaled so the squares sum to tol^2
+       * (when every path reached 0, an even split). */
+      double share = ss > 0 ? path[i][k[i] - 1] * tol / sqrt(ss) : tol / sqrt((double)g);
+      if (!st && o->prune > 0) st = rtf_select_prune(sel[i], share, err);
+      if (!st) st = rtf_select_done(sel[i], &polys[out], &fr, err);
+      if (!st && wi == 0 && rep) {
+        rep->nterms[out] = fr.nterms[out];
+        rep->train_rms[out] = fr.rms[out];
+        if (fr.cond[out] > rep->cond_max) rep->cond_max = fr.cond[out];
+      }
+      if (st) rtf_error_prefix(err, "output %s", rtf_output_name(out));
+    }
+  }
+  for (size_t i = 0; i < g; i++) {
+    rtf_select_free(sel[i]);
+    rtf_terms_free(&dict[i]);
+    rtf_free(path[i]);
+  }
+  return st;
+}
+
 static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *o, int with_z,
                      rtf_poly *polys, int *present, rtf_build_report *rep, double box[5],
                      rtf_error *err) {
@@ -228,8 +351,17 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
     if (!st) st = check_heights(&train, o->max_degree, err);
     if (!st) st = rtf_samples_mirror(&train, &mt, err);
     if (!st && held.n) st = rtf_samples_mirror(&held, &mh, err);
+    int done[RTF_OUT_COUNT] = {0};
+    for (int grp = 0; grp < 2 && o->joint && !st; grp++) {
+      int outs[3];
+      size_t g = joint_group(grp, present, outs);
+      const double tol = g ? o->tol_out[outs[0]] : 0;
+      if (!(tol > 0)) continue;
+      st = select_joint(sm, &mt, held.n ? &mh : NULL, o, wi, g, outs, tol, polys, rep, err);
+      for (size_t i = 0; i < g; i++) done[outs[i]] = 1;
+    }
     for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
-      if (!present[k]) continue;
+      if (!present[k] || done[k]) continue;
       rtf_terms dict = {0};
       st = o->parity ? rtf_terms_parity(o->max_degree, k, &dict, err)
                      : rtf_terms_full(o->max_degree, &dict, err);

@@ -36,6 +36,12 @@ typedef struct rtf_build_options {
    * prune * tolerance (0 < prune < 1), then eliminate backward up to the
    * tolerance (rtf_select_prune); 0: forward selection only (default). */
   double prune;
+  /* sparse, with tol_out: judge out x, y (and z) by their combined training
+   * RMS sqrt(sum of squares), which must stay within tol_out of x, and dx,
+   * dy (dz) by theirs within tol_out of dx; each output's share is chosen
+   * after selecting all of them far enough, so that together they need the
+   * fewest terms (rtf_build_allocate). 0: every output on its own (default). */
+  int joint;
   int parity;            /* use the symmetry-allowed terms only (default 1) */
   int basis;             /* enum rtf_basis (dense only may be Legendre) */
   /* Sparse selection stops when the error on held-out field heights stops
@@ -56,6 +62,15 @@ typedef struct rtf_build_options {
 } rtf_build_options;
 
 void rtf_build_options_default(rtf_build_options *opt);
+
+/* Terms per output for a joint tolerance: g outputs (1..3) whose greedy
+ * selection paths have training RMS path[i][j] after j + 1 terms (j < len[i],
+ * non-increasing); k[i] (1..len[i]) gets the choice of fewest terms in all
+ * with sum_i path[i][k[i] - 1]^2 <= limit^2 (ties: the earliest in
+ * lexicographic order of k). Returns 1 when some choice meets the limit, 0
+ * when none does (k[i] = len[i] then). */
+int rtf_build_allocate(size_t g, const double *const *path, const size_t *len, double limit,
+                       size_t *k);
 
 typedef struct rtf_build_report {
   size_t rays_used;                 /* passing rays (before mirroring), all wavelengths */

@@ -211,6 +211,15 @@ size_t rtf_select_nterms(const rtf_selector *sel);
  * pass over k terms and p dictionary terms. Errors: RTF_EINVAL (no term
  * chosen, bad tol), RTF_ENOMEM, RTF_ERANK. */
 int rtf_select_prune(rtf_selector *sel, double tol, rtf_error *err);
+/* Keep the first k terms in entry order (1 <= k <= chosen): the state the
+ * selection had after step k. Ends forward selection; rtf_select_prune may
+ * follow (it then prunes the prefix) and rtf_select_done refits the prefix.
+ * For choosing how many terms each output gets after looking at all their
+ * paths (joint tolerances). Errors: RTF_EINVAL (k out of range, already
+ * pruned). */
+int rtf_select_truncate(rtf_selector *sel, size_t k, rtf_error *err);
+/* Training RMS of the current selection. */
+double rtf_select_train_rms(const rtf_selector *sel);
 void rtf_select_current(const rtf_selector *sel, size_t *terms, double *scaled_coeff);
 /* Half-ranges the selector scales by. */
 void rtf_select_scale(const rtf_selector *sel, double scale[3]);

@@ -47,6 +47,7 @@ struct rtf_selector {
   double train_rms, held_rms, best_held;
   size_t best_n, since_best;
   int pruned; /* rtf_select_prune ran: sel[0..ns) is final, xs its coefficients */
+  int ended;  /* rtf_select_truncate ran: no more forward steps */
 };
 
 static double dot(const double *a, const double *b, size_t n) {
@@ -87,19 +88,26 @@ static void current_coeffs(const rtf_selector *s, double *x) {
   for (size_t i = 0; i < s->ns; i++) x[i] /= s->norm[s->sel[i]];
 }
 
-static double heldout_rms(const rtf_selector *s, const double *coef) {
-  /* ||R_h [coef; -1]||: column j of R_h is nonzero in rows 0..j only. */
+/* RMS of the chosen terms with coefficients coef on a compressed triangle R
+ * (leading dimension ld) of n rows: ||R [coef; -1]|| / sqrt(n); column j of R
+ * is nonzero in rows 0..j only. */
+static double triangle_rms(const rtf_selector *s, const double *R, size_t ld, double n,
+                           const double *coef) {
   const size_t p = s->p;
   double ss = 0;
   for (size_t i = 0; i <= p; i++) {
-    double v = -s->Rh[p * s->ldh + i];
+    double v = -R[p * ld + i];
     for (size_t k = 0; k < s->ns; k++) {
       size_t j = s->sel[k];
-      if (i <= j) v += coef[k] * s->Rh[j * s->ldh + i];
+      if (i <= j) v += coef[k] * R[j * ld + i];
     }
     ss += v * v;
   }
-  return sqrt(ss / s->nheld);
+  return sqrt(ss / n);
+}
+
+static double heldout_rms(const rtf_selector *s, const double *coef) {
+  return triangle_rms(s, s->Rh, s->ldh, s->nheld, coef);
 }
 
 int rtf_select_init(const rtf_select_method *method, const rtf_samples *train,
@@ -204,7 +212,7 @@ int rtf_select_step(rtf_selector *s, rtf_select_info *info, rtf_error *err) {
   info->nterms = s->ns;
   info->train_rms = s->train_rms;
   info->heldout_rms = s->held_rms;
-  if (s->pruned) return info->stop = RTF_SELECT_EXHAUSTED, RTF_OK;
+  if (s->pruned || s->ended) return info->stop = RTF_SELECT_EXHAUSTED, RTF_OK;
   if (s->ns >= B) return info->stop = RTF_SELECT_BUDGET, RTF_OK;
   if (s->opt.tol > 0 && s->train_rms <= s->opt.tol) return info->stop = RTF_SELECT_TOL, RTF_OK;
   if (s->qh && s->since_best >= s->opt.patience) return info->stop = RTF_SELECT_HELDOUT, RTF_OK;
@@ -502,6 +510,25 @@ void rtf_select_current(const rtf_selector *s, size_t *terms, double *scaled_coe
 void rtf_select_scale(const rtf_selector *s, double scale[3]) {
   memcpy(scale, s->opt.fit.scale, 3 * sizeof(double));
 }
+
+int rtf_select_truncate(rtf_selector *s, size_t k, rtf_error *err) {
+  if (s->pruned) return rtf_error_set(err, RTF_EINVAL, "truncating a selection that was pruned");
+  if (k == 0 || k > s->ns)
+    return rtf_error_set(err, RTF_EINVAL, "truncating %zu chosen terms to %zu: need 1..%zu", s->ns,
+                         k, s->ns);
+  /* Gram-Schmidt leaves the first k entries as they were when the k-th
+   * entered: the leading k x k block of T and z[0..k) solve the prefix. */
+  for (size_t i = k; i < s->ns; i++) s->chosen[s->sel[i]] = 0;
+  s->ns = k;
+  current_coeffs(s, s->xs);
+  s->train_rms = triangle_rms(s, s->Rt, s->ldt, s->ntrain, s->xs);
+  if (s->qh) s->held_rms = heldout_rms(s, s->xs);
+  s->best_n = 0; /* the prefix is the answer */
+  s->ended = 1;
+  return RTF_OK;
+}
+
+double rtf_select_train_rms(const rtf_selector *s) { return s->train_rms; }
 
 int rtf_select_done(rtf_selector *s, rtf_poly *poly, rtf_fit_report *rep, rtf_error *err) {
   size_t n = s->qh && s->best_n > 0 ? s->best_n : s->ns;

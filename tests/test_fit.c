@@ -648,6 +648,66 @@ static rtf_selector *select_to_end(const rtf_samples *s, const rtf_terms *dict,
   return sel;
 }
 
+START_TEST(truncate_equals_shorter_selection) {
+  /* A selection run to 14 terms and truncated to 6 is the selection that
+   * stopped at 6: greedy steps never look ahead, so the first 6 entries are
+   * the same and the refit of the prefix is the 6-term fit. Its training RMS
+   * is the path's at step 6. Truncation ends forward selection; pruning may
+   * follow (and then nothing more); bad counts are refused. */
+  rtf_rng g;
+  rtf_rng_seed(&g, 33, 0);
+  rtf_terms dict;
+  rtf_terms_full(4, &dict, NULL);
+  rtf_poly truth;
+  random_poly(&dict, &g, &truth);
+  const rtf_poly *tp[RTF_OUT_COUNT] = {[RTF_OUT_X] = &truth};
+  rtf_samples s;
+  make_samples(2000, &g, tp, 0.01, &s);
+  rtf_fit_options fo = {.scale = {S[0], S[1], S[2]}};
+  rtf_select_options o6 = {.max_terms = 6, .fit = fo}, o14 = {.max_terms = 14, .fit = fo};
+  rtf_select_info info;
+  rtf_error e;
+  rtf_selector *short_sel = select_to_end(&s, &dict, &o6, &info);
+  const double rms6 = info.train_rms;
+  rtf_selector *long_sel = select_to_end(&s, &dict, &o14, &info);
+  ck_assert_uint_eq(rtf_select_nterms(long_sel), 14);
+  ck_assert_int_eq(rtf_select_truncate(long_sel, 0, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_select_truncate(long_sel, 15, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_select_truncate(long_sel, 6, &e), RTF_OK);
+  ck_assert_uint_eq(rtf_select_nterms(long_sel), 6);
+  /* Rounding of a 6-column Gram-Schmidt against its triangle recomputation. */
+  ck_assert_double_le(fabs(rtf_select_train_rms(long_sel) - rms6), 1e-10 * rms6);
+  ck_assert_int_eq(rtf_select_step(long_sel, &info, &e), RTF_OK);
+  ck_assert_int_eq(info.stop, RTF_SELECT_EXHAUSTED);
+  rtf_poly a, b;
+  ck_assert_int_eq(rtf_select_done(short_sel, &a, NULL, &e), RTF_OK);
+  ck_assert_int_eq(rtf_select_done(long_sel, &b, NULL, &e), RTF_OK);
+  ck_assert_uint_eq(a.terms.n, 6);
+  ck_assert_uint_eq(b.terms.n, 6);
+  for (size_t i = 0; i < 6; i++) {
+    ck_assert_int_eq(a.terms.a[i], b.terms.a[i]);
+    ck_assert_int_eq(a.terms.b[i], b.terms.b[i]);
+    ck_assert_int_eq(a.terms.c[i], b.terms.c[i]);
+    ck_assert(a.coeff[i] == b.coeff[i]); /* the same refit of the same terms */
+  }
+  rtf_poly_free(&a);
+  rtf_poly_free(&b);
+  rtf_select_free(short_sel);
+  /* Prune after truncating: the prefix, to its own RMS, loses nothing it needs. */
+  long_sel = select_to_end(&s, &dict, &o14, &info);
+  ck_assert_int_eq(rtf_select_truncate(long_sel, 10, &e), RTF_OK);
+  const double rms10 = rtf_select_train_rms(long_sel);
+  ck_assert_int_eq(rtf_select_prune(long_sel, 1.05 * rms10, &e), RTF_OK);
+  ck_assert_uint_le(rtf_select_nterms(long_sel), 10);
+  ck_assert_double_le(rtf_select_train_rms(long_sel), 1.05 * rms10 * (1 + 1e-9));
+  ck_assert_int_eq(rtf_select_truncate(long_sel, 3, &e), RTF_EINVAL); /* pruned: final */
+  rtf_select_free(long_sel);
+  rtf_poly_free(&truth);
+  rtf_terms_free(&dict);
+  rtf_samples_free(&s);
+}
+END_TEST
+
 START_TEST(prune_matches_brute_force) {
   /* Backward elimination against an independent computation: noisy data from
    * a random degree-3 polynomial, all 20 terms chosen, then pruned with the
@@ -1162,6 +1222,7 @@ int main(void) {
   tcase_set_timeout(g, 60);
   tcase_add_test(g, ols_recovers_planted);
   tcase_add_test(g, omp_recovers_planted);
+  tcase_add_test(g, truncate_equals_shorter_selection);
   tcase_add_test(g, prune_matches_brute_force);
   tcase_add_test(g, prune_leaves_no_better_exchange);
   tcase_add_test(g, ols_all_terms_equals_dense);

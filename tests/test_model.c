@@ -327,6 +327,81 @@ START_TEST(sparse_path_equals_single_fits) {
 }
 END_TEST
 
+START_TEST(allocate_matches_brute_force) {
+  /* rtf_build_allocate against enumeration of every choice of counts, on
+   * random non-increasing paths of 1..3 outputs: the same fewest total, and
+   * the same verdict when nothing meets the limit. */
+  rtf_rng g;
+  rtf_rng_seed(&g, 41, 0);
+  for (int round = 0; round < 300; round++) {
+    size_t ng = 1 + (size_t)round % 3, len[3];
+    double p[3][8];
+    const double *pp[3] = {p[0], p[1], p[2]};
+    for (size_t i = 0; i < ng; i++) {
+      len[i] = 1 + (size_t)(rtf_rng_uniform(&g) * 8);
+      double v = 1 + rtf_rng_uniform(&g);
+      for (size_t j = 0; j < len[i]; j++) p[i][j] = v *= 0.3 + 0.7 * rtf_rng_uniform(&g);
+    }
+    const double limit = 0.2 + 1.2 * rtf_rng_uniform(&g);
+    size_t best = (size_t)-1, c[3] = {1, 1, 1};
+    for (c[0] = 1; c[0] <= len[0]; c[0]++)
+      for (c[1] = 1; c[1] <= (ng > 1 ? len[1] : 1); c[1]++)
+        for (c[2] = 1; c[2] <= (ng > 2 ? len[2] : 1); c[2]++) {
+          double ss = 0;
+          size_t total = 0;
+          for (size_t i = 0; i < ng; i++) ss += p[i][c[i] - 1] * p[i][c[i] - 1], total += c[i];
+          if (ss <= limit * limit && total < best) best = total;
+        }
+    size_t k[3];
+    int ok = rtf_build_allocate(ng, pp, len, limit, k);
+    ck_assert_int_eq(ok, best != (size_t)-1);
+    size_t total = 0;
+    double ss = 0;
+    for (size_t i = 0; i < ng; i++) {
+      ck_assert(k[i] >= 1 && k[i] <= len[i]);
+      total += k[i], ss += p[i][k[i] - 1] * p[i][k[i] - 1];
+    }
+    if (ok) {
+      ck_assert_uint_eq(total, best);
+      ck_assert_double_le(ss, limit * limit);
+    } else {
+      for (size_t i = 0; i < ng; i++) ck_assert_uint_eq(k[i], len[i]);
+    }
+  }
+}
+END_TEST
+
+START_TEST(joint_tolerance_holds) {
+  /* With joint tolerances x and y together, and dx and dy, stay within them
+   * as combined training RMS (each output's share pruned to, the shares'
+   * squares summing to the tolerance's); the refit on the same rows gives
+   * the compressed problem's residual to rounding. */
+  rtf_raydata *rd = small_set("dgauss28deg", 15, 8);
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  o.method = RTF_BUILD_SPARSE_OLS;
+  o.max_degree = 9;
+  o.terms = 80;
+  o.holdout_every = 0;
+  o.prune = 0.5;
+  o.joint = 1;
+  const double tp = 2e-3, td = 1e-5; /* 2 um, 0.01 mrad */
+  o.tol_out[RTF_OUT_X] = o.tol_out[RTF_OUT_Y] = tp;
+  o.tol_out[RTF_OUT_DX] = o.tol_out[RTF_OUT_DY] = td;
+  const rtf_raydata *sets[1] = {rd};
+  rtf_model *m;
+  rtf_build_report rep;
+  rtf_error e;
+  ck_assert_msg(rtf_build_model(sets, 1, &o, &m, &rep, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_double_le(hypot(rep.train_rms[RTF_OUT_X], rep.train_rms[RTF_OUT_Y]), tp * (1 + 1e-6));
+  ck_assert_double_le(hypot(rep.train_rms[RTF_OUT_DX], rep.train_rms[RTF_OUT_DY]), td * (1 + 1e-6));
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    if (m->wl[0].present[k]) ck_assert_uint_ge(m->wl[0].poly[k].terms.n, 1);
+  rtf_model_free(m);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
 START_TEST(missing_metadata_named) {
   rtf_raydata *rd = small_set("cooke40deg", 5, 4);
   rd->thickness_mm = NAN;
@@ -389,6 +464,8 @@ int main(void) {
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, sparse_path_equals_single_fits);
+  tcase_add_test(tc, allocate_matches_brute_force);
+  tcase_add_test(tc, joint_tolerance_holds);
   tcase_add_test(tc, missing_metadata_named);
   tcase_add_loop_test(tc, bad_files_named, 0, (int)(sizeof bad / sizeof bad[0]));
   suite_add_tcase(s, tc);

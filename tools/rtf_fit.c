@@ -32,6 +32,12 @@ static const char *usage =
     "                       exchange terms where that lowers it (then drop again):\n"
     "                       fewer terms for the same tolerance (forward selection\n"
     "                       keeps early terms that later ones make redundant)\n"
+    "  --joint              with --tol-position / --tol-direction: hold x and y\n"
+    "                       (and z) together to the position tolerance, as the RMS\n"
+    "                       of the position error, and dx and dy (dz) to the\n"
+    "                       direction one; terms go to the output where they\n"
+    "                       help most, so fewer are needed than when each output\n"
+    "                       meets the tolerance alone\n"
     "  --holdout-every K    hold out every K-th field height in sparse selection\n"
     "                       (default 5; 0 = none)\n"
     "  --refine MM,...      after the fit, polish the coefficients with Ceres so that\n"
@@ -103,6 +109,8 @@ int rtf_cmd_fit(int argc, char **argv) {
       double t;
       if (!VAL("--tol-direction") || cli_double(cmd, "--tol-direction", v, 0, 1e9, &t)) return 2;
       o.tol_out[RTF_OUT_DX] = o.tol_out[RTF_OUT_DY] = o.tol_out[RTF_OUT_DZ] = t * 1e-3;
+    } else if (!strcmp(a, "--joint")) {
+      o.joint = 1;
     } else if (cli_is(a, "--prune")) {
       if (!VAL("--prune") || cli_double(cmd, "--prune", v, 1e-6, 0.999999, &o.prune)) return 2;
     } else if (cli_is(a, "--holdout-every")) {
@@ -163,6 +171,8 @@ int rtf_cmd_fit(int argc, char **argv) {
   if (!nfiles) return cli_usage_error(cmd, "no ray data set given");
   if (have_method != 1) return cli_usage_error(cmd, "give exactly one of --dense DEG or --sparse ols|omp");
   if (!outpath) return cli_usage_error(cmd, "no output file (-o MODEL.json)");
+  if (o.joint && (o.method == RTF_BUILD_DENSE || !(o.tol_out[RTF_OUT_X] > 0 || o.tol_out[RTF_OUT_DX] > 0)))
+    return cli_usage_error(cmd, "--joint needs --sparse and --tol-position or --tol-direction");
   if (!isnan(wl) && nfiles > 1)
     return cli_usage_error(cmd, "--wavelength applies to one data set; %zu given", nfiles);
   rtf_error err;
