@@ -7,6 +7,10 @@
  * its accuracy is rtf_eval_lens on 20,000 fresh random rays. Timings are
  * ratios within this run; absolute ns depend on the machine.
  *
+ * Last, the polynomials alone of dense degree 8 and of the fastest sparse
+ * model at least as accurate, timed with the built-in evaluator and as
+ * generated C (rtf model codegen), side by side.
+ *
  *   bench/eval [LENS] [--quick] [--front]   (default dgauss28deg; --front ends
  *   the rays on the scene-side lens surface, fitting out z and dz too: the
  *   paper's choice for its wide-angle lens) */
@@ -17,6 +21,7 @@
 #include <time.h>
 
 #include "build.h"
+#include "codegen.h"
 #include "evaluate.h"
 #include "rtf.h"
 
@@ -75,7 +80,21 @@ typedef struct pathctx {
   int degree;
   double dense8_err, dense8_ns, dense8_dir;
   double *best_ratio;
+  rtf_polyeval **best_ev; /* polynomials of the model of best_ratio */
+  char *best_name;        /* its row, 64 bytes */
 } pathctx;
+
+/* A copy of the evaluator of m's first wavelength (m may be freed after). */
+static rtf_polyeval *copy_ev(const rtf_model *m) {
+  const rtf_poly *pp[RTF_OUT_COUNT];
+  size_t n = 0;
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    if (m->wl[0].present[k]) pp[n++] = &m->wl[0].poly[k];
+  rtf_polyeval *ev = NULL;
+  rtf_error e;
+  if (rtf_polyeval_new(pp, n, &ev, &e)) fprintf(stderr, "bench/eval: %s\n", e.msg);
+  return ev;
+}
 
 static int on_budget(void *user, size_t budget, const rtf_model *m, const rtf_build_report *rep) {
   pathctx *pc = user;
@@ -92,8 +111,12 @@ static int on_budget(void *user, size_t budget, const rtf_model *m, const rtf_bu
          pc->exact_ns / ns, rep->seconds);
   fflush(stdout);
   if (er.position_um.rms <= pc->dense8_err && er.direction_mrad.rms <= pc->dense8_dir &&
-      !(pc->dense8_ns / ns <= *pc->best_ratio))
+      !(pc->dense8_ns / ns <= *pc->best_ratio)) {
     *pc->best_ratio = pc->dense8_ns / ns;
+    rtf_polyeval_free(*pc->best_ev);
+    *pc->best_ev = copy_ev(m);
+    snprintf(pc->best_name, 64, "%s %zu", pc->name, budget);
+  }
   return 0;
 }
 
@@ -161,6 +184,8 @@ int main(int argc, char **argv) {
   for (int d = 4; d <= dmax; d += quick ? 4 : 2) jobs[nj++] = (typeof(jobs[0])){RTF_BUILD_DENSE, 1, d, 0};
   double dense8_ns = NAN, dense8_err = NAN, dense8_dir = NAN, best_ratio = NAN,
          dense8_rms[RTF_OUT_COUNT] = {0};
+  rtf_polyeval *dense8_ev = NULL, *best_ev = NULL;
+  char best_name[64] = "";
   const rtf_raydata *sets[1] = {rd};
   for (size_t j = 0; j < nj; j++) {
     rtf_build_options o;
@@ -196,6 +221,7 @@ int main(int argc, char **argv) {
       dense8_err = er.position_um.rms;
       dense8_dir = er.direction_mrad.rms;
       memcpy(dense8_rms, rep.train_rms, sizeof dense8_rms);
+      dense8_ev = copy_ev(m);
     }
     rtf_model_free(m);
   }
@@ -208,23 +234,35 @@ int main(int argc, char **argv) {
     o.method = meth ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
     o.max_degree = quick ? 11 : 15;
     pathctx pc = {L, &r, reps, exact_ns, meth ? "omp" : "ols", o.max_degree, dense8_err, dense8_ns,
-                  dense8_dir, &best_ratio};
+                  dense8_dir, &best_ratio, &best_ev, best_name};
     if (rtf_build_sparse_path(rd, &o, budgets, nbud, on_budget, &pc, &e))
       fprintf(stderr, "bench/eval: %s: %s\n", pc.name, e.msg);
   }
   /* Matched accuracy: each output gets the terms it needs to reach the
    * training RMS dense degree 8 reaches on it, no more; the third, OLS
-   * selected to half that and pruned back to it (rtf_select_prune). */
-  static const char *const match_names[3] = {"ols-match", "omp-match", "ols-prune"};
-  for (int meth = 0; meth < 3 && !isnan(dense8_err); meth++) {
+   * selected to half that and pruned back to it (rtf_select_prune); the
+   * fourth the same with x, y and dx, dy each held jointly to the combined
+   * RMS dense degree 8 reaches on them (rtf_build_options.joint). */
+  static const char *const match_names[4] = {"ols-match", "omp-match", "ols-prune", "ols-joint"};
+  for (int meth = 0; meth < 4 && !isnan(dense8_err); meth++) {
     rtf_build_options o;
     rtf_build_options_default(&o);
     o.method = meth == 1 ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
-    o.prune = meth == 2 ? 0.5 : 0;
+    o.prune = meth >= 2 ? 0.5 : 0;
     o.max_degree = quick ? 11 : 15;
     o.terms = 200;
     o.holdout_every = 0;
     memcpy(o.tol_out, dense8_rms, sizeof o.tol_out);
+    if (meth == 3) {
+      o.joint = 1;
+      for (int g = 0; g < 2; g++) {
+        const int *k = g ? (const int[3]){RTF_OUT_DX, RTF_OUT_DY, RTF_OUT_DZ}
+                         : (const int[3]){RTF_OUT_X, RTF_OUT_Y, RTF_OUT_Z};
+        double ss = 0;
+        for (int i = 0; i < 3; i++) ss += dense8_rms[k[i]] * dense8_rms[k[i]];
+        for (int i = 0; i < 3; i++) o.tol_out[k[i]] = sqrt(ss);
+      }
+    }
     rtf_model *m;
     rtf_build_report rep;
     if (rtf_build_model(sets, 1, &o, &m, &rep, &e)) {
@@ -232,7 +270,7 @@ int main(int argc, char **argv) {
       continue;
     }
     pathctx pc = {L, &r, reps, exact_ns, match_names[meth], o.max_degree, dense8_err,
-                  dense8_ns, dense8_dir, &best_ratio};
+                  dense8_ns, dense8_dir, &best_ratio, &best_ev, best_name};
     on_budget(&pc, m->wl[0].poly[RTF_OUT_Y].terms.n, m, &rep);
     printf("#   %s terms: x %zu y %zu dx %zu dy %zu\n", pc.name, rep.nterms[RTF_OUT_X],
            rep.nterms[RTF_OUT_Y], rep.nterms[RTF_OUT_DX], rep.nterms[RTF_OUT_DY]);
@@ -243,6 +281,35 @@ int main(int argc, char **argv) {
   printf("# fastest sparse model at least as accurate in position and direction: %.2fx faster "
          "than dense degree 8 (whole model)\n",
          best_ratio);
+  if (dense8_ev && best_ev) {
+    /* Polynomial inputs spread over the dense model's box of the data set:
+     * the cost has no branches on values, so any spread does. */
+    enum { NP = 20000 };
+    double *py = malloc(NP * sizeof(double)), *pdx = malloc(NP * sizeof(double)),
+           *pdy = malloc(NP * sizeof(double));
+    rtf_rng g;
+    rtf_rng_seed(&g, 5, 0);
+    double ymax = 0, dmax = 0;
+    for (size_t i = 0; i < rd->n; i++) {
+      ymax = fmax(ymax, hypot(rd->in.ox[i], rd->in.oy[i]));
+      dmax = fmax(dmax, hypot(rd->in.dx[i], rd->in.dy[i]));
+    }
+    for (size_t i = 0; i < NP; i++) {
+      py[i] = ymax * rtf_rng_uniform(&g);
+      pdx[i] = dmax * (2 * rtf_rng_uniform(&g) - 1);
+      pdy[i] = dmax * (2 * rtf_rng_uniform(&g) - 1);
+    }
+    const rtf_polyeval *ev[2] = {best_ev, dense8_ev};
+    const char *label[2] = {best_name, "dense 8"};
+    double gen_ratio;
+    if (!bench_codegen(ev, label, NP, py, pdx, pdy, &gen_ratio))
+      printf("# the same two polynomial sets as generated C, each at its fastest build: "
+             "sparse %.2fx faster than dense degree 8\n",
+             gen_ratio);
+    free(py), free(pdx), free(pdy);
+  }
+  rtf_polyeval_free(dense8_ev);
+  rtf_polyeval_free(best_ev);
   rtf_raydata_free(rd);
   rtf_tracer_free(tr);
   rtf_lens_free(L);

@@ -18,9 +18,8 @@
 #include <string.h>
 #include <sys/resource.h>
 #include <time.h>
-#include <dlfcn.h>
-#include <unistd.h>
 
+#include "codegen.h"
 #include "rtf.h"
 
 static double now(void) {
@@ -401,130 +400,17 @@ static void bench_fit(rtf_rng *g) {
   rtf_samples_free(&m);
 }
 
-#ifndef RTF_CC
-#define RTF_CC "cc"
-#endif
-
-typedef void (*genfn)(size_t, const double *, const double *, const double *, double *const *);
-
-/* Both models' first-wavelength polynomials as generated C in dir, built
- * with flags into one shared object; the two functions through fn[]. */
-static void *build_generated(const char *dir, const rtf_polyeval *const ev[2], const char *flags,
-                             int tag, genfn fn[2]) {
-  static const char *const names[2] = {"rtf_gen_model", "rtf_gen_dense"};
-  char src[2][512], so[512], cmd[2048];
-  rtf_error e;
-  for (int w = 0; w < 2; w++) {
-    snprintf(src[w], sizeof src[w], "%s/%s.c", dir, names[w]);
-    FILE *f = fopen(src[w], "w");
-    if (!f || rtf_polyeval_write_c(ev[w], names[w], NULL, f, &e) || fclose(f)) {
-      fprintf(stderr, "eval_poly: cannot write %s\n", src[w]);
-      exit(1);
-    }
-  }
-  snprintf(so, sizeof so, "%s/gen%d.so", dir, tag);
-  snprintf(cmd, sizeof cmd, "%s -std=gnu99 %s -shared -fPIC -o %s %s %s", RTF_CC, flags, so,
-           src[0], src[1]);
-  if (system(cmd) != 0) {
-    fprintf(stderr, "eval_poly: '%s' failed\n", cmd);
-    exit(1);
-  }
-  void *h = dlopen(so, RTLD_NOW | RTLD_LOCAL);
-  if (!h) {
-    fprintf(stderr, "eval_poly: %s\n", dlerror());
-    exit(1);
-  }
-  for (int w = 0; w < 2; w++) {
-    void *sym = dlsym(h, names[w]);
-    if (!sym) {
-      fprintf(stderr, "eval_poly: %s\n", dlerror());
-      exit(1);
-    }
-    memcpy(&fn[w], &sym, sizeof sym);
-  }
-  return h;
-}
-
-static double time_gen(genfn f, size_t n, const double *y, const double *dx, const double *dy,
-                       double *const *out) {
-  double t0 = now();
-  f(n, y, dx, dy, out);
-  return 1e9 * (now() - t0) / (double)n;
-}
-
-static double time_builtin(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
-                           const double *dy, double *const *out) {
-  double t0 = now();
-  rtf_polyeval_batch(ev, n, y, dx, dy, out);
-  return 1e9 * (now() - t0) / (double)n;
-}
-
-/* The two models' polynomials as generated C against the built-in evaluator,
- * each pair alternating 40 times, best kept; the generated results are
- * checked against the built-in ones first. */
-static void bench_codegen(const char *path, const char *dense_path, size_t n, const double *y,
-                          const double *dx, const double *dy) {
+/* Both models' first-wavelength polynomials, generated C against built-in. */
+static void bench_models_codegen(const char *path, const char *dense_path, size_t n,
+                                 const double *y, const double *dx, const double *dy) {
   rtf_model *m[2];
   rtf_error e;
   if (rtf_model_load(path, &m[0], &e) || rtf_model_load(dense_path, &m[1], &e)) die(&e);
   const rtf_polyeval *ev[2] = {m[0]->wl[0].ev, m[1]->wl[0].ev};
-  double *out[2][RTF_OUT_COUNT];
-  for (int w = 0; w < 2; w++)
-    for (int k = 0; k < RTF_OUT_COUNT; k++) out[w][k] = malloc(n * sizeof(double));
-  char dir[] = "/tmp/rtf-codegen-XXXXXX";
-  if (!mkdtemp(dir)) {
-    perror("eval_poly: mkdtemp");
-    exit(1);
-  }
-  const char *flags[2] = {"-O3", "-O3 -mavx2 -mfma"};
-  int nflags = 1;
-#if defined(__x86_64__) && defined(__GNUC__)
-  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) nflags = 2;
-#endif
-  printf("\n%s and %s as generated C (rtf model codegen), %zu rays, best of 40 alternating "
-         "passes, compiled by %s\n", path, dense_path, n, RTF_CC);
-  printf("%-28s %12s %12s %12s %10s\n", "evaluator", "model ns/ray", "dense ns/ray", "dense/model",
-         "max dev");
-  double bb[2] = {INFINITY, INFINITY};
-  for (int r = 0; r < 40; r++)
-    for (int w = 0; w < 2; w++) bb[w] = fmin(bb[w], time_builtin(ev[w], n, y, dx, dy, out[w]));
-  printf("%-28s %12.1f %12.1f %12.2f %10s\n", "built-in (rtf_polyeval)", bb[0], bb[1],
-         bb[1] / bb[0], "-");
-  for (int q = 0; q < nflags; q++) {
-    genfn fn[2];
-    void *h = build_generated(dir, ev, flags[q], q, fn);
-    /* Deviation from the built-in evaluator, relative to the largest output
-     * value: rounding only (FMA contraction differs). */
-    double dev = 0;
-    for (int w = 0; w < 2; w++) {
-      double *ref[RTF_OUT_COUNT];
-      for (size_t k = 0; k < rtf_polyeval_noutputs(ev[w]); k++)
-        ref[k] = malloc(n * sizeof(double));
-      rtf_polyeval_batch(ev[w], n, y, dx, dy, ref);
-      fn[w](n, y, dx, dy, out[w]);
-      for (size_t k = 0; k < rtf_polyeval_noutputs(ev[w]); k++) {
-        double big = 0, d = 0;
-        for (size_t i = 0; i < n; i++)
-          big = fmax(big, fabs(ref[k][i])), d = fmax(d, fabs(ref[k][i] - out[w][k][i]));
-        if (big > 0) dev = fmax(dev, d / big);
-        free(ref[k]);
-      }
-    }
-    double b[2] = {INFINITY, INFINITY};
-    for (int r = 0; r < 40; r++)
-      for (int w = 0; w < 2; w++) b[w] = fmin(b[w], time_gen(fn[w], n, y, dx, dy, out[w]));
-    char label[64];
-    snprintf(label, sizeof label, "generated C %s", flags[q]);
-    printf("%-28s %12.1f %12.1f %12.2f %10.1e\n", label, b[0], b[1], b[1] / b[0], dev);
-    dlclose(h);
-  }
-  char cmd[600];
-  snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
-  if (system(cmd) != 0) fprintf(stderr, "eval_poly: could not remove %s\n", dir);
-  for (int w = 0; w < 2; w++) {
-    for (int k = 0; k < RTF_OUT_COUNT; k++) free(out[w][k]);
-    rtf_model_free(m[w]);
-  }
+  const char *label[2] = {path, dense_path};
+  int rc = bench_codegen(ev, label, n, y, dx, dy, NULL);
+  for (int w = 0; w < 2; w++) rtf_model_free(m[w]);
+  if (rc) exit(1);
 }
 
 int main(int argc, char **argv) {
@@ -559,7 +445,7 @@ int main(int argc, char **argv) {
     n = 0; /* skip the table */
   }
   if (codegen) {
-    bench_codegen(argv[2], argv[3], n, y, dx, dy);
+    bench_models_codegen(argv[2], argv[3], n, y, dx, dy);
     n = 0;
   }
   if (n)

@@ -1,0 +1,139 @@
+/* bench/codegen.c: see codegen.h. */
+#include "codegen.h"
+
+#include <dlfcn.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "error.h"
+
+#ifndef RTF_CC
+#define RTF_CC "cc"
+#endif
+
+typedef void (*genfn)(size_t, const double *, const double *, const double *, double *const *);
+
+static double now(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* Both evaluators as generated C in dir, built with flags into one shared
+ * object; the functions through fn[], the handle through *h. */
+static int build(const char *dir, const rtf_polyeval *const ev[2], const char *flags, int tag,
+                 genfn fn[2], void **h) {
+  static const char *const names[2] = {"rtf_gen_model", "rtf_gen_ref"};
+  char src[2][512], so[512], cmd[2048];
+  rtf_error e;
+  for (int w = 0; w < 2; w++) {
+    snprintf(src[w], sizeof src[w], "%s/%s.c", dir, names[w]);
+    FILE *f = fopen(src[w], "w");
+    int bad = !f || rtf_polyeval_write_c(ev[w], names[w], NULL, f, &e);
+    if ((f && fclose(f)) || bad) {
+      fprintf(stderr, "bench: cannot write %s\n", src[w]);
+      return 1;
+    }
+  }
+  snprintf(so, sizeof so, "%s/gen%d.so", dir, tag);
+  snprintf(cmd, sizeof cmd, "%s -std=gnu99 %s -shared -fPIC -o %s %s %s", RTF_CC, flags, so,
+           src[0], src[1]);
+  if (system(cmd) != 0) {
+    fprintf(stderr, "bench: '%s' failed\n", cmd);
+    return 1;
+  }
+  if (!(*h = dlopen(so, RTLD_NOW | RTLD_LOCAL))) {
+    fprintf(stderr, "bench: %s\n", dlerror());
+    return 1;
+  }
+  for (int w = 0; w < 2; w++) {
+    void *sym = dlsym(*h, names[w]);
+    if (!sym) {
+      fprintf(stderr, "bench: %s\n", dlerror());
+      dlclose(*h);
+      return 1;
+    }
+    memcpy(&fn[w], &sym, sizeof sym);
+  }
+  return 0;
+}
+
+/* Largest |a - b| over each output, relative to that output's largest |b|. */
+static double deviation(size_t nout, size_t n, double *const *a, double *const *b) {
+  double dev = 0;
+  for (size_t k = 0; k < nout; k++) {
+    double big = 0, d = 0;
+    for (size_t i = 0; i < n; i++) big = fmax(big, fabs(b[k][i])), d = fmax(d, fabs(a[k][i] - b[k][i]));
+    if (big > 0) dev = fmax(dev, d / big);
+  }
+  return dev;
+}
+
+int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], size_t n,
+                  const double *y, const double *dx, const double *dy, double *best) {
+  double *out[2][RTF_OUT_COUNT], *ref[2][RTF_OUT_COUNT];
+  for (int w = 0; w < 2; w++)
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      out[w][k] = malloc(n * sizeof(double)), ref[w][k] = malloc(n * sizeof(double));
+  char dir[] = "/tmp/rtf-codegen-XXXXXX";
+  int rc = 0;
+  if (!mkdtemp(dir)) {
+    perror("bench: mkdtemp");
+    rc = 1;
+    goto out;
+  }
+  const char *flags[2] = {"-O3", "-O3 -mavx2 -mfma"};
+  int nflags = 1;
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) nflags = 2;
+#endif
+  printf("\n# polynomials only, %zu rays, best of 40 alternating passes: %s (%zu ops/ray) "
+         "against %s (%zu ops/ray); generated C compiled by %s\n",
+         n, label[0], rtf_polyeval_ops(ev[0]), label[1], rtf_polyeval_ops(ev[1]), RTF_CC);
+  printf("%-30s %12s %12s %10s %10s\n", "evaluator", "model ns/ray", "ref ns/ray", "ref/model",
+         "max dev");
+  double bb[2] = {INFINITY, INFINITY};
+  for (int r = 0; r < 40; r++)
+    for (int w = 0; w < 2; w++) {
+      double t0 = now();
+      rtf_polyeval_batch(ev[w], n, y, dx, dy, ref[w]);
+      bb[w] = fmin(bb[w], 1e9 * (now() - t0) / (double)n);
+    }
+  printf("%-30s %12.1f %12.1f %10.2f %10s\n", "built-in (rtf_polyeval_batch)", bb[0], bb[1],
+         bb[1] / bb[0], "-");
+  double fastest[2] = {INFINITY, INFINITY};
+  for (int q = 0; q < nflags && !rc; q++) {
+    genfn fn[2];
+    void *h;
+    if ((rc = build(dir, ev, flags[q], q, fn, &h))) break;
+    double dev = 0;
+    for (int w = 0; w < 2; w++) {
+      fn[w](n, y, dx, dy, out[w]);
+      dev = fmax(dev, deviation(rtf_polyeval_noutputs(ev[w]), n, out[w], ref[w]));
+    }
+    double b[2] = {INFINITY, INFINITY};
+    for (int r = 0; r < 40; r++)
+      for (int w = 0; w < 2; w++) {
+        double t0 = now();
+        fn[w](n, y, dx, dy, out[w]);
+        b[w] = fmin(b[w], 1e9 * (now() - t0) / (double)n);
+      }
+    char name[64];
+    snprintf(name, sizeof name, "generated C %s", flags[q]);
+    printf("%-30s %12.1f %12.1f %10.2f %10.1e\n", name, b[0], b[1], b[1] / b[0], dev);
+    for (int w = 0; w < 2; w++) fastest[w] = fmin(fastest[w], b[w]);
+    dlclose(h);
+  }
+  if (best) *best = rc ? NAN : fastest[1] / fastest[0];
+  char cmd[600];
+  snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+  if (system(cmd) != 0) fprintf(stderr, "bench: could not remove %s\n", dir);
+out:
+  for (int w = 0; w < 2; w++)
+    for (int k = 0; k < RTF_OUT_COUNT; k++) free(out[w][k]), free(ref[w][k]);
+  fflush(stdout);
+  return rc;
+}

@@ -1,0 +1,22 @@
+/* bench/codegen.h: two evaluators' polynomials as generated C
+ * (rtf_polyeval_write_c), compiled by the compiler this tree was configured
+ * with and timed alternately against each other and against the built-in
+ * evaluator, for the benches. Not part of the library. */
+#ifndef RTF_BENCH_CODEGEN_H
+#define RTF_BENCH_CODEGEN_H
+
+#include <stddef.h>
+
+#include "poly.h"
+
+/* Prints one table: the built-in evaluator, then generated C at -O3 and (on
+ * x86-64 with AVX2 and FMA) at -O3 -mavx2 -mfma; ns per ray of ev[0] (the
+ * model) and ev[1] (the reference), their ratio, and the largest deviation of
+ * generated from built-in results relative to each output's largest value.
+ * The ratio of the two at their fastest generated variant each (reference
+ * ns over model ns) goes to *best (may be NULL).
+ * Returns 0, or 1 after a message on stderr when compiling or loading failed. */
+int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], size_t n,
+                  const double *y, const double *dx, const double *dy, double *best);
+
+#endif
