@@ -556,53 +556,27 @@ static void row_name(unsigned short r, char buf[16]) {
   snprintf(buf, 16, "%s%d", v[r / (RTF_POLY_MAX_DEGREE + 1)], r % (RTF_POLY_MAX_DEGREE + 1));
 }
 
-/* The statements of rtf_polyeval_one, unrolled for this evaluator: the same
- * operations in the same order, with the coefficients as literals (%.17g
- * reads back as the same double) and the power-table rows as named locals. */
-int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *const *labels,
-                         FILE *fp, rtf_error *err) {
-  if (!c_identifier(name))
-    return rtf_error_set(err, RTF_EINVAL, "C function name '%s' is not a C identifier",
-                         name ? name : "(null)");
+/* The statements of one ray (or one vector of rays: T is the type) in the
+ * order of rtf_polyeval_one, from the inputs' power rows to the stores. */
+static void write_body(const rtf_polyeval *ev, const char *const *labels, int vec, FILE *fp) {
   static const char *const in[3] = {"y", "dx", "dy"};
   char a[16], b[16];
-  fprintf(fp,
-          "/* %s: %zu polynomial%s of (y, dx, dy) for n rays, written by raytransfer.\n"
-          " * out[k][i] is output k at (y[i], dx[i], dy[i]); %zu operations per ray.\n"
-          " * Outputs:",
-          name, ev->nout, ev->nout == 1 ? "" : "s", ev->ops);
-  for (size_t k = 0; k < ev->nout; k++) {
-    if (labels && labels[k])
-      fprintf(fp, " %zu %s%s", k, labels[k], k + 1 < ev->nout ? "," : ".");
-    else
-      fprintf(fp, " %zu%s", k, k + 1 < ev->nout ? "," : ".");
-  }
-  fprintf(fp,
-          "\n * The operations and their order are those of rtf_polyeval_one, so with\n"
-          " * -ffp-contract=off the results are the same bits. Plain C99: -O3 lets the\n"
-          " * compiler vectorise the loop over rays (add -mavx2 -mfma on x86-64 for\n"
-          " * wider vectors; results then differ by rounding). */\n"
-          "#include <stddef.h>\n\n"
-          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
-          "    const double *restrict dy, double *const *out);\n\n"
-          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
-          "    const double *restrict dy, double *const *out) {\n",
-          name, name);
-  for (size_t k = 0; k < ev->nout; k++)
-    fprintf(fp, "  double *restrict o%zu = out[%zu];\n", k, k);
-  fprintf(fp, "  for (size_t i = 0; i < n; i++) {\n");
   for (int v = 0; v < 3; v++) {
     if (ev->emax[v] < 1) continue;
-    fprintf(fp, "    const double %s1 = %s[i];\n", in[v], in[v]);
+    if (vec)
+      fprintf(fp, "      T %s1;\n      memcpy(&%s1, %s + i, sizeof %s1);\n", in[v], in[v], in[v],
+              in[v]);
+    else
+      fprintf(fp, "      const T %s1 = %s[i];\n", in[v], in[v]);
     for (int e = 2; e <= ev->emax[v]; e++)
-      fprintf(fp, "    const double %s%d = %s%d * %s1;\n", in[v], e, in[v], e - 1, in[v]);
+      fprintf(fp, "      const T %s%d = %s%d * %s1;\n", in[v], e, in[v], e - 1, in[v]);
   }
-  fprintf(fp, "    double s, a0, a1;\n");
+  fprintf(fp, "      const T zero = {0};\n      T s, a0, a1;\n");
   for (size_t k = 0; k < ev->nout; k++) {
-    fprintf(fp, "    /* %s */\n    a0 = 0;\n", labels && labels[k] ? labels[k] : "output");
+    fprintf(fp, "      /* %s */\n      a0 = zero;\n", labels && labels[k] ? labels[k] : "output");
     for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {
       const hchain *h = &ev->ch[c];
-      fprintf(fp, "    s = %.17g;", ev->sc[h->s0]);
+      fprintf(fp, "      s = zero + %.17g;", ev->sc[h->s0]);
       for (size_t j = h->s0 + 1; j < h->s1; j++)
         row_name(ev->srow[j], a), fprintf(fp, " s = s * %s + %.17g;", a, ev->sc[j]);
       if (h->fin != NOROW) row_name(h->fin, a), fprintf(fp, " s *= %s;", a);
@@ -620,9 +594,60 @@ int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *c
       }
       fputc('\n', fp);
     }
-    fprintf(fp, "    o%zu[i] = a0;\n", k);
+    if (vec)
+      fprintf(fp, "      memcpy(o%zu + i, &a0, sizeof a0);\n", k);
+    else
+      fprintf(fp, "      o%zu[i] = a0;\n", k);
   }
-  fprintf(fp, "    (void)s, (void)a1;\n  }\n}\n");
+  fprintf(fp, "      (void)s, (void)a1;\n");
+}
+
+/* The statements of rtf_polyeval_one, unrolled for this evaluator: the same
+ * operations in the same order, with the coefficients as literals (%.17g
+ * reads back as the same double) and the power-table rows as named locals.
+ * With GNU C, whole vectors of rays (4 with AVX, else 2) go through vector
+ * types (compilers
+ * decline to auto-vectorise loop bodies this long: GCC 12 gives up on the
+ * six outputs of a degree-8 model), the rest one ray at a time. "zero + c"
+ * is c (coefficients are never -0, zero ones being dropped). */
+int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *const *labels,
+                         FILE *fp, rtf_error *err) {
+  if (!c_identifier(name))
+    return rtf_error_set(err, RTF_EINVAL, "C function name '%s' is not a C identifier",
+                         name ? name : "(null)");
+  fprintf(fp,
+          "/* %s: %zu polynomial%s of (y, dx, dy) for n rays, written by raytransfer.\n"
+          " * out[k][i] is output k at (y[i], dx[i], dy[i]); %zu operations per ray.\n"
+          " * Outputs:",
+          name, ev->nout, ev->nout == 1 ? "" : "s", ev->ops);
+  for (size_t k = 0; k < ev->nout; k++) {
+    if (labels && labels[k])
+      fprintf(fp, " %zu %s%s", k, labels[k], k + 1 < ev->nout ? "," : ".");
+    else
+      fprintf(fp, " %zu%s", k, k + 1 < ev->nout ? "," : ".");
+  }
+  fprintf(fp,
+          "\n * The operations and their order are those of rtf_polyeval_one, so with\n"
+          " * -ffp-contract=off the results are the same bits. C99; with GNU C (GCC,\n"
+          " * Clang) 2 rays at a time (4 with AVX) go through vector types: compile\n"
+          " * with -O2 or -O3, and -mavx2 -mfma on x86-64 for 4-wide vectors with\n"
+          " * fused multiply-adds (results then differ by rounding). */\n"
+          "#include <stddef.h>\n#include <string.h>\n\n"
+          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
+          "    const double *restrict dy, double *const *out);\n\n"
+          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
+          "    const double *restrict dy, double *const *out) {\n",
+          name, name);
+  for (size_t k = 0; k < ev->nout; k++)
+    fprintf(fp, "  double *restrict o%zu = out[%zu];\n", k, k);
+  fprintf(fp, "  size_t i = 0;\n#if defined(__GNUC__)\n  {\n"
+              "#if defined(__AVX__)\n    enum { W = 4 };\n#else\n    enum { W = 2 };\n#endif\n"
+              "    typedef double T __attribute__((vector_size(W * sizeof(double))));\n"
+              "    for (; i + W <= n; i += W) {\n");
+  write_body(ev, labels, 1, fp);
+  fprintf(fp, "    }\n  }\n#endif\n  {\n    typedef double T;\n    for (; i < n; i++) {\n");
+  write_body(ev, labels, 0, fp);
+  fprintf(fp, "    }\n  }\n}\n");
   if (ferror(fp)) return rtf_error_set(err, RTF_EIO, "writing C function %s failed", name);
   return RTF_OK;
 }
