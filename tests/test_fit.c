@@ -693,6 +693,7 @@ START_TEST(truncate_equals_shorter_selection) {
   rtf_poly_free(&a);
   rtf_poly_free(&b);
   rtf_select_free(short_sel);
+  rtf_select_free(long_sel);
   /* Prune after truncating: the prefix, to its own RMS, loses nothing it needs. */
   long_sel = select_to_end(&s, &dict, &o14, &info);
   ck_assert_int_eq(rtf_select_truncate(long_sel, 10, &e), RTF_OK);
