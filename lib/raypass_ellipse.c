@@ -152,7 +152,8 @@ static void ellipse_classify_batch(const void *p, size_t n, const double *r, con
   const size_t nb = e->nbucket;
   for (size_t i = 0; i < n; i++) {
     double ri = r[i];
-    if (!(ri <= last) || !isfinite(px[i]) || !isfinite(py[i])) { /* beyond the last height, NAN */
+    /* beyond the last height, negative (as rtf_raypass_classify), NAN */
+    if (!(ri <= last) || !(ri >= 0) || !isfinite(px[i]) || !isfinite(py[i])) {
       out[i] = RTF_RAYPASS_REFUSED;
       continue;
     }

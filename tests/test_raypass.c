@@ -203,7 +203,10 @@ START_TEST(ellipse_batch_equals_single) {
    * boundary and with NAN, both answer the same for every query (bit-exact
    * arithmetic, so no tolerance). */
   enum { NP = 7, NQ = 4000 };
-  double pos[2][NP] = {{0.5, 0.6, 1.7, 1.71, 3.0, 5.5, 5.6}, {0, 1, 2, 3, 4, 5, 6}};
+  /* uneven and even positions, and a pair 1e-5 apart (several positions in
+   * one bucket) */
+  double pos[3][NP] = {{0.5, 0.6, 1.7, 1.71, 3.0, 5.5, 5.6}, {0, 1, 2, 3, 4, 5, 6},
+                       {0, 1e-5, 2, 3, 4, 5, 6}};
   double rx[NP], ry[NP], cx[NP], cy[NP];
   rtf_rng g;
   rtf_rng_seed(&g, 11, 0);
@@ -215,12 +218,16 @@ START_TEST(ellipse_batch_equals_single) {
   }
   static double qr[NQ], qx[NQ], qy[NQ];
   uint8_t out[NQ];
-  for (int v = 0; v < 2; v++) {
+  for (int v = 0; v < 3; v++) {
     rtf_raypass *rp;
     ck_assert_int_eq(rtf_raypass_ellipse_new(NP, pos[v], rx, ry, cx, cy, 17, &rp, NULL), RTF_OK);
     int npass = 0, nfail = 0, nref = 0;
     for (int i = 0; i < NQ; i++) {
-      qr[i] = i < 2 * NP ? pos[v][i % NP] : 6.5 * rtf_rng_uniform(&g);
+      /* at the positions, one ulp either side of them, then anywhere */
+      const double p = pos[v][i % NP];
+      qr[i] = i < 2 * NP   ? p
+              : i < 4 * NP ? nextafter(p, i < 3 * NP ? -INFINITY : INFINITY)
+                           : 6.5 * rtf_rng_uniform(&g);
       qx[i] = 2 * (rtf_rng_uniform(&g) - 0.5);
       qy[i] = 3 * rtf_rng_uniform(&g) - 0.5;
     }
