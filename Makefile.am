@@ -40,6 +40,9 @@ check_PROGRAMS =
 check_LTLIBRARIES = tests/libtcheck.la
 tests_libtcheck_la_SOURCES = tests/tcheck.c tests/tcheck.h
 tests_libtcheck_la_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
+# tcheck_generated compiles generated C with the compiler this tree is built with.
+tests_libtcheck_la_CPPFLAGS = $(AM_CPPFLAGS) -DRTF_CC='"$(CC)"'
+tests_libtcheck_la_LIBADD = -ldl
 TESTS =
 TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
 TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)

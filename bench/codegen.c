@@ -14,51 +14,68 @@
 #define RTF_CC "cc"
 #endif
 
-typedef void (*genfn)(size_t, const double *, const double *, const double *, double *const *);
-
 static double now(void) {
   struct timespec t;
   clock_gettime(CLOCK_MONOTONIC, &t);
   return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
-/* Both evaluators as generated C in dir, built with flags into one shared
- * object; the functions through fn[], the handle through *h. */
-static int build(const char *dir, const rtf_polyeval *const ev[2], const char *flags, int tag,
-                 genfn fn[2], void **h) {
+/* Both evaluators as generated C in a fresh folder, built with flags into one
+ * shared object and loaded; the folder goes once the object is loaded. */
+int bench_generated(const rtf_polyeval *const ev[2], const char *flags, rtf_poly_batch_fn fn[2],
+                    void **handle) {
   static const char *const names[2] = {"rtf_gen_model", "rtf_gen_ref"};
-  char src[2][512], so[512], cmd[2048];
+  char dir[] = "/tmp/rtf-codegen-XXXXXX", src[2][512], so[512], cmd[2048];
   rtf_error e;
+  int rc = 1;
+  *handle = NULL;
+  if (!mkdtemp(dir)) {
+    perror("bench: mkdtemp");
+    return 1;
+  }
   for (int w = 0; w < 2; w++) {
     snprintf(src[w], sizeof src[w], "%s/%s.c", dir, names[w]);
     FILE *f = fopen(src[w], "w");
     int bad = !f || rtf_polyeval_write_c(ev[w], names[w], NULL, f, &e);
     if ((f && fclose(f)) || bad) {
       fprintf(stderr, "bench: cannot write %s\n", src[w]);
-      return 1;
+      goto out;
     }
   }
-  snprintf(so, sizeof so, "%s/gen%d.so", dir, tag);
+  snprintf(so, sizeof so, "%s/gen.so", dir);
   snprintf(cmd, sizeof cmd, "%s -std=gnu99 %s -shared -fPIC -o %s %s %s", RTF_CC, flags, so,
            src[0], src[1]);
   if (system(cmd) != 0) {
     fprintf(stderr, "bench: '%s' failed\n", cmd);
-    return 1;
+    goto out;
   }
-  if (!(*h = dlopen(so, RTLD_NOW | RTLD_LOCAL))) {
+  if (!(*handle = dlopen(so, RTLD_NOW | RTLD_LOCAL))) {
     fprintf(stderr, "bench: %s\n", dlerror());
-    return 1;
+    goto out;
   }
-  for (int w = 0; w < 2; w++) {
-    void *sym = dlsym(*h, names[w]);
+  rc = 0;
+  for (int w = 0; w < 2 && !rc; w++) {
+    void *sym = dlsym(*handle, names[w]);
     if (!sym) {
       fprintf(stderr, "bench: %s\n", dlerror());
-      dlclose(*h);
-      return 1;
+      dlclose(*handle);
+      *handle = NULL;
+      rc = 1;
+    } else {
+      memcpy(&fn[w], &sym, sizeof sym);
     }
-    memcpy(&fn[w], &sym, sizeof sym);
   }
-  return 0;
+out:
+  snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+  if (system(cmd) != 0) fprintf(stderr, "bench: could not remove %s\n", dir);
+  return rc;
+}
+
+const char *bench_generated_best_flags(void) {
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return "-O3 -mavx2 -mfma";
+#endif
+  return "-O3";
 }
 
 /* Largest |a - b| over each output, relative to that output's largest |b|. */
@@ -78,18 +95,9 @@ int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], s
   for (int w = 0; w < 2; w++)
     for (int k = 0; k < RTF_OUT_COUNT; k++)
       out[w][k] = malloc(n * sizeof(double)), ref[w][k] = malloc(n * sizeof(double));
-  char dir[] = "/tmp/rtf-codegen-XXXXXX";
   int rc = 0;
-  if (!mkdtemp(dir)) {
-    perror("bench: mkdtemp");
-    rc = 1;
-    goto out;
-  }
   const char *flags[2] = {"-O3", "-O3 -mavx2 -mfma"};
-  int nflags = 1;
-#if defined(__x86_64__) && defined(__GNUC__)
-  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) nflags = 2;
-#endif
+  const int nflags = strcmp(bench_generated_best_flags(), "-O3") ? 2 : 1;
   printf("\n# polynomials only, %zu rays, best of 40 alternating passes: %s (%zu ops/ray) "
          "against %s (%zu ops/ray); generated C compiled by %s\n",
          n, label[0], rtf_polyeval_ops(ev[0]), label[1], rtf_polyeval_ops(ev[1]), RTF_CC);
@@ -106,9 +114,9 @@ int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], s
          bb[1] / bb[0], "-");
   double fastest[2] = {INFINITY, INFINITY};
   for (int q = 0; q < nflags && !rc; q++) {
-    genfn fn[2];
+    rtf_poly_batch_fn fn[2];
     void *h;
-    if ((rc = build(dir, ev, flags[q], q, fn, &h))) break;
+    if ((rc = bench_generated(ev, flags[q], fn, &h))) break;
     double dev = 0;
     for (int w = 0; w < 2; w++) {
       fn[w](n, y, dx, dy, out[w]);
@@ -128,10 +136,6 @@ int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], s
     dlclose(h);
   }
   if (best) *best = rc ? NAN : fastest[1] / fastest[0];
-  char cmd[600];
-  snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
-  if (system(cmd) != 0) fprintf(stderr, "bench: could not remove %s\n", dir);
-out:
   for (int w = 0; w < 2; w++)
     for (int k = 0; k < RTF_OUT_COUNT; k++) free(out[w][k]), free(ref[w][k]);
   fflush(stdout);

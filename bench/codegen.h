@@ -7,7 +7,17 @@
 
 #include <stddef.h>
 
+#include "model.h"
 #include "poly.h"
+
+/* ev[0] and ev[1] as generated C compiled with flags (e.g. "-O3 -mavx2
+ * -mfma") into one shared object, loaded: their functions into fn[], the
+ * object's handle into *handle (dlclose it). Returns 0, or 1 after a
+ * message on stderr. */
+int bench_generated(const rtf_polyeval *const ev[2], const char *flags, rtf_poly_batch_fn fn[2],
+                    void **handle);
+/* The fastest flags this processor can run: AVX2 and FMA where it has them. */
+const char *bench_generated_best_flags(void);
 
 /* Prints one table: the built-in evaluator, then generated C at -O3 and (on
  * x86-64 with AVX2 and FMA) at -O3 -mavx2 -mfma; ns per ray of ev[0] (the

@@ -18,6 +18,7 @@
 #include <string.h>
 #include <sys/resource.h>
 #include <time.h>
+#include <dlfcn.h>
 
 #include "codegen.h"
 #include "rtf.h"
@@ -289,20 +290,32 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
   uint8_t *st = malloc(n);
   for (int k = 0; k < 6; k++) b[k] = malloc(n * sizeof(double));
   const rtf_raybatch *in = &rd->in;
-  const rtf_model *mm[2] = {ms, md};
-  double best[3] = {INFINITY, INFINITY, INFINITY};
+  rtf_model *mm[2] = {ms, md};
+  /* Then both again with their polynomials as generated C
+   * (rtf_model_set_poly_fn): slots 3 and 4. */
+  const rtf_polyeval *ev[2] = {ms->wl[0].ev, md->wl[0].ev};
+  rtf_poly_batch_fn fn[2];
+  void *handle;
+  const char *flags = bench_generated_best_flags();
+  if (bench_generated(ev, flags, fn, &handle)) exit(1);
+  double best[5] = {INFINITY, INFINITY, INFINITY, INFINITY, INFINITY};
   for (int r = 0; r < 30; r++)
-    for (int w = 0; w < 3; w++) {
+    for (int w = 0; w < 5; w++) {
+      if (w == 3 || w == 4) {
+        if (rtf_model_set_poly_fn(mm[w - 3], 0, fn[w - 3], &e)) die(&e);
+      } else if (w < 2) {
+        if (rtf_model_set_poly_fn(mm[w], 0, NULL, &e)) die(&e);
+      }
       double t0 = now();
       for (size_t o = 0; o < n; o += BLOCK) {
         size_t m = n - o < BLOCK ? n - o : BLOCK;
         rtf_raybatch bi = {m,          in->ox + o, in->oy + o, in->oz + o,
                            in->dx + o, in->dy + o, in->dz + o};
         rtf_raybatch bo = {m, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
-        if (w < 2)
-          rtf_model_apply_batch(mm[w], 0, &bi, &bo, st + o, ws);
-        else
+        if (w == 2)
           rtf_tracer_trace_batch(tr, &bi, &bo, st + o, NULL);
+        else
+          rtf_model_apply_batch(mm[w < 2 ? w : w - 3], 0, &bi, &bo, st + o, ws);
       }
       best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
     }
@@ -315,6 +328,12 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
            best[2] / best[w]);
   printf("%-40s %12s %10.1f %10.2f\n", "exact trace", "-", best[2], 1.0);
   printf("dense / model: time %.2f\n", best[1] / best[0]);
+  printf("the same with their polynomials as generated C (%s):\n", flags);
+  for (int w = 0; w < 2; w++)
+    printf("%-40s %12zu %10.1f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0), best[3 + w],
+           best[2] / best[3 + w]);
+  printf("dense / model: time %.2f\n", best[4] / best[3]);
+  dlclose(handle);
   for (int k = 0; k < 6; k++) free(b[k]);
   free(ws);
   free(st);

@@ -104,6 +104,7 @@ int rtf_model_set_poly(rtf_model *m, size_t wi, int k, const rtf_poly *poly, rtf
   rtf_polyeval *oldev = w->ev;
   w->poly[k] = copy;
   w->ev = NULL;
+  w->polyfn = NULL; /* it was written for the old polynomials */
   int was = w->present[k];
   w->present[k] = 1;
   if ((st = wl_build(w, err))) {
@@ -674,7 +675,10 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
     for (size_t i = 0; i < n; i++)
       stat[i] = (uint8_t)(stat[i] + (stat[i] == 0) * (cls[i] != RTF_RAYPASS_PASS) * RTF_MODEL_VIGNETTED);
   }
-  rtf_polyeval_batch(w->ev, n, r, dxr, dyr, vals);
+  if (w->polyfn)
+    w->polyfn(n, r, dxr, dyr, vals);
+  else
+    rtf_polyeval_batch(w->ev, n, r, dxr, dyr, vals);
   const int sx = w->slot[RTF_OUT_X], sy = w->slot[RTF_OUT_Y], sdx = w->slot[RTF_OUT_DX],
             sdy = w->slot[RTF_OUT_DY], sz = w->slot[RTF_OUT_Z], sdz = w->slot[RTF_OUT_DZ];
   const double *restrict vx = vals[sx], *restrict vy = vals[sy], *restrict vdx = vals[sdx],
@@ -766,6 +770,67 @@ size_t rtf_model_size_bytes(const rtf_model *m) {
     if (m->wl[i].raypass) b += rtf_raypass_size_bytes(m->wl[i].raypass);
   }
   return b;
+}
+
+int rtf_model_set_poly_fn(rtf_model *m, size_t wi, rtf_poly_batch_fn fn, rtf_error *err) {
+  if (wi >= m->nwl)
+    return rtf_error_set(err, RTF_EINVAL, "model %s: wavelength index %zu of %zu", m->name, wi,
+                         m->nwl);
+  rtf_model_wl *w = &m->wl[wi];
+  if (!fn) {
+    w->polyfn = NULL;
+    return RTF_OK;
+  }
+  /* A 5 x 5 x 5 grid over the fitted box (or a unit one where the domain is
+   * unknown), 125 rays: not a multiple of any vector width, so both a
+   * generated function's vector loop and its tail run. */
+  enum { G = 5, NQ = G * G * G };
+  const rtf_model_domain *d = &m->domain;
+  const double ymax = isfinite(d->max_height) ? d->max_height : 1;
+  const double bx[2] = {isfinite(d->dx[0]) ? d->dx[0] : -0.5, isfinite(d->dx[1]) ? d->dx[1] : 0.5};
+  const double by[2] = {isfinite(d->dy[0]) ? d->dy[0] : -0.5, isfinite(d->dy[1]) ? d->dy[1] : 0.5};
+  double y[NQ], dx[NQ], dy[NQ], a[RTF_OUT_COUNT][NQ], b[RTF_OUT_COUNT][NQ];
+  double *pa[RTF_OUT_COUNT], *pb[RTF_OUT_COUNT];
+  for (int k = 0; k < RTF_OUT_COUNT; k++) pa[k] = a[k], pb[k] = b[k];
+  for (int i = 0; i < G; i++)
+    for (int j = 0; j < G; j++)
+      for (int l = 0; l < G; l++) {
+        int q = (i * G + j) * G + l;
+        y[q] = ymax * i / (G - 1);
+        dx[q] = bx[0] + (bx[1] - bx[0]) * j / (G - 1);
+        dy[q] = by[0] + (by[1] - by[0]) * l / (G - 1);
+      }
+  rtf_polyeval_batch(w->ev, NQ, y, dx, dy, pb);
+  /* NAN everywhere first: an output fn leaves alone cannot match, and one
+   * it writes beyond the model's outputs (apply_batch has no room for it)
+   * shows. */
+  for (int k = 0; k < RTF_OUT_COUNT; k++)
+    for (int q = 0; q < NQ; q++) a[k][q] = NAN;
+  fn(NQ, y, dx, dy, pa);
+  const size_t nslots = rtf_polyeval_noutputs(w->ev);
+  for (size_t k = nslots; k < RTF_OUT_COUNT; k++)
+    for (int q = 0; q < NQ; q++)
+      if (!isnan(a[k][q]))
+        return rtf_error_set(err, RTF_EINVAL,
+                             "model %s, wavelength %g nm: the polynomial function writes more "
+                             "than the model's %zu outputs: it was written for another model",
+                             m->name, w->wavelength_nm, nslots);
+  for (int o = 0; o < RTF_OUT_COUNT; o++) {
+    if (w->slot[o] < 0) continue;
+    const double *ra = a[w->slot[o]], *rb = b[w->slot[o]];
+    double big = 0;
+    for (int q = 0; q < NQ; q++) big = fmax(big, fabs(rb[q]));
+    for (int q = 0; q < NQ; q++)
+      if (!(fabs(ra[q] - rb[q]) <= 1e-7 * big + 1e-300))
+        return rtf_error_set(err, RTF_EINVAL,
+                             "model %s, wavelength %g nm: the polynomial function gives out %s = "
+                             "%.9g at y %g, dx %g, dy %g where the model's polynomials give "
+                             "%.9g: it was written for another model",
+                             m->name, w->wavelength_nm, rtf_output_name(o), ra[q], y[q], dx[q],
+                             dy[q], rb[q]);
+  }
+  w->polyfn = fn;
+  return RTF_OK;
 }
 
 size_t rtf_model_ops_per_ray(const rtf_model *m, size_t wi) { return rtf_polyeval_ops(m->wl[wi].ev); }

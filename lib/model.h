@@ -22,6 +22,12 @@
 #include "raypass.h"
 #include "trace.h"
 
+/* The polynomials of one wavelength for n rays as rtf_polyeval_batch
+ * evaluates them (out[k] is the k-th present output): the signature of the
+ * C that rtf_polyeval_write_c and `rtf model codegen` write. */
+typedef void (*rtf_poly_batch_fn)(size_t n, const double *y, const double *dx, const double *dy,
+                                  double *const *out);
+
 /* The polynomials and ray-pass function of one wavelength. */
 typedef struct rtf_model_wl {
   double wavelength_nm;
@@ -29,6 +35,7 @@ typedef struct rtf_model_wl {
   rtf_poly poly[RTF_OUT_COUNT];
   rtf_raypass *raypass;       /* NULL: the model carries none (every ray is tried) */
   rtf_polyeval *ev;           /* evaluator over the present outputs */
+  rtf_poly_batch_fn polyfn;   /* NULL, or rtf_model_set_poly_fn's */
   int slot[RTF_OUT_COUNT];    /* output -> evaluator slot, -1 if absent */
 } rtf_model_wl;
 
@@ -119,6 +126,17 @@ static inline void rtf_model_rotate_back(double ux, double uy, double vx, double
  * status[i] an RTF_MODEL_ code. `ws` is a workspace of at least
  * rtf_model_workspace_size(n) doubles (no allocation inside). */
 size_t rtf_model_workspace_size(size_t n);
+/* Let rtf_model_apply_batch evaluate wavelength wl's polynomials with fn,
+ * e.g. the model's own polynomials compiled from `rtf model codegen` (the
+ * rest, rotation, domain and ray-pass tests and the direction, stays the
+ * same); NULL goes back to the built-in evaluator. fn is checked at once
+ * against the built-in evaluator on a grid over the fitted domain and
+ * refused when any output differs by more than rounding (1e-7 of that
+ * output's largest value there): code written for another model. Set it
+ * before sharing the model between threads; rtf_model_apply (one ray) and
+ * rtf_model_set_poly (which clears it) go on with the built-in evaluator.
+ * Errors: RTF_EINVAL. */
+int rtf_model_set_poly_fn(rtf_model *model, size_t wl, rtf_poly_batch_fn fn, rtf_error *err);
 void rtf_model_apply_batch(const rtf_model *model, size_t wl, const rtf_raybatch *in,
                            rtf_raybatch *out, uint8_t *status, double *ws);
 

@@ -1,11 +1,19 @@
 /* tcheck.c: Check runner that speaks TAP for automake's tap-driver. */
 #include "tcheck.h"
 
+#include <dlfcn.h>
 #include <math.h>
 #include <stdio.h>
-
-#include "trace.h"
 #include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "poly.h"
+#include "trace.h"
+
+#ifndef RTF_CC
+#define RTF_CC "cc"
+#endif
 
 int tcheck_run(Suite *s) {
   SRunner *sr = srunner_create(s);
@@ -47,3 +55,30 @@ double tcheck_disc_esf(double x, double R) {
   if (x >= R) return 1;
   return (R * R * acos(-x / R) + x * sqrt(R * R - x * x)) / (M_PI * R * R);
 }
+
+/* The folder and files live only until the object is loaded: a loaded
+ * object needs no file. */
+void *tcheck_generated(const struct rtf_polyeval *ev, const char *name, const char *flags,
+                       void **handle) {
+  char dir[] = "/tmp/rtf-test-codegen-XXXXXX", src[128], so[128], cmd[1024];
+  ck_assert_ptr_nonnull(mkdtemp(dir));
+  snprintf(src, sizeof src, "%s/%s.c", dir, name);
+  snprintf(so, sizeof so, "%s/%s.so", dir, name);
+  FILE *f = fopen(src, "w");
+  ck_assert_ptr_nonnull(f);
+  rtf_error e;
+  ck_assert_msg(rtf_polyeval_write_c(ev, name, NULL, f, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_int_eq(fclose(f), 0);
+  snprintf(cmd, sizeof cmd, "%s %s -shared -fPIC -o %s %s", RTF_CC, flags, so, src);
+  ck_assert_msg(system(cmd) == 0, "'%s' failed", cmd);
+  *handle = dlopen(so, RTLD_NOW | RTLD_LOCAL);
+  ck_assert_msg(*handle != NULL, "%s", dlerror());
+  void *sym = dlsym(*handle, name);
+  ck_assert_ptr_nonnull(sym);
+  ck_assert_int_eq(unlink(so), 0);
+  ck_assert_int_eq(unlink(src), 0);
+  ck_assert_int_eq(rmdir(dir), 0);
+  return sym;
+}
+
+void tcheck_generated_close(void *handle) { dlclose(handle); }

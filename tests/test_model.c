@@ -178,6 +178,64 @@ START_TEST(batch_equals_scalar) {
 }
 END_TEST
 
+START_TEST(generated_polynomials_in_the_model) {
+  /* The Petzval file's own polynomials as generated C, compiled here and set
+   * on the model: apply_batch gives what the built-in evaluator gives (to
+   * rounding: the built-in may contract multiply-adds, this build does not),
+   * with the same statuses. The Double Gauss file's code is refused on the
+   * Petzval model, which keeps the function it had; set_poly and NULL go
+   * back to the built-in evaluator. */
+  rtf_model *pz = load_ref(refs[1]), *dg = load_ref(refs[0]);
+  void *hp, *hd;
+  void *sp = tcheck_generated(pz->wl[0].ev, "petzval_fn", "-std=c99 -O2", &hp);
+  void *sd = tcheck_generated(dg->wl[0].ev, "dgauss_fn", "-std=c99 -O2", &hd);
+  rtf_poly_batch_fn fp, fd;
+  memcpy(&fp, &sp, sizeof sp);
+  memcpy(&fd, &sd, sizeof sd);
+  rtf_error e;
+  ck_assert_msg(rtf_model_set_poly_fn(pz, 0, fp, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_int_eq(rtf_model_set_poly_fn(pz, 0, fd, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "written for another model"));
+  ck_assert_int_eq(rtf_model_set_poly_fn(pz, 1, fp, &e), RTF_EINVAL);
+  ck_assert(pz->wl[0].polyfn == fp);
+  enum { N = 301 };
+  static double a[6][N], b[6][N], c[6][N], ws[20 * N];
+  uint8_t st[N], st2[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 8, 0);
+  for (int i = 0; i < N; i++) {
+    a[0][i] = 2 * (rtf_rng_uniform(&g) - 0.5);
+    a[1][i] = 5 * rtf_rng_uniform(&g);
+    a[2][i] = -pz->planeoffsetinput;
+    a[3][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[4][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[5][i] = sqrt(1 - a[3][i] * a[3][i] - a[4][i] * a[4][i]);
+  }
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]};
+  rtf_raybatch ob = {N, b[0], b[1], b[2], b[3], b[4], b[5]}, oc = {N, c[0], c[1], c[2], c[3], c[4], c[5]};
+  rtf_model_apply_batch(pz, 0, &in, &ob, st, ws);
+  ck_assert_int_eq(rtf_model_set_poly_fn(pz, 0, NULL, &e), RTF_OK);
+  rtf_model_apply_batch(pz, 0, &in, &oc, st2, ws);
+  int npass = 0;
+  for (int i = 0; i < N; i++) {
+    ck_assert_int_eq(st[i], st2[i]);
+    if (st[i]) continue;
+    npass++;
+    /* rounding of a degree-8 sum of mm-sized terms: far below 1e-9 mm */
+    for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[k][i], c[k][i], 1e-9);
+    for (int k = 3; k < 6; k++) ck_assert_double_eq_tol(b[k][i], c[k][i], 1e-12);
+  }
+  ck_assert_int_gt(npass, 50);
+  ck_assert_int_eq(rtf_model_set_poly_fn(pz, 0, fp, &e), RTF_OK);
+  ck_assert_int_eq(rtf_model_set_poly(pz, 0, RTF_OUT_X, &pz->wl[0].poly[RTF_OUT_X], &e), RTF_OK);
+  ck_assert(pz->wl[0].polyfn == NULL);
+  tcheck_generated_close(hp);
+  tcheck_generated_close(hd);
+  rtf_model_free(pz);
+  rtf_model_free(dg);
+}
+END_TEST
+
 /* A small data set of the Double Gauss (the paper's plan, scaled down). */
 static rtf_raydata *small_set(const char *name, size_t heights, size_t rings) {
   rtf_lens *L = lens(name);
@@ -464,6 +522,7 @@ int main(void) {
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, sparse_path_equals_single_fits);
+  tcase_add_test(tc, generated_polynomials_in_the_model);
   tcase_add_test(tc, allocate_matches_brute_force);
   tcase_add_test(tc, joint_tolerance_holds);
   tcase_add_test(tc, missing_metadata_named);

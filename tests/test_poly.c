@@ -5,16 +5,8 @@
 #include <stdio.h>
 #include <string.h>
 
-#include <dlfcn.h>
-#include <stdlib.h>
-#include <unistd.h>
-
 #include "rtf.h"
 #include "tcheck.h"
-
-#ifndef RTF_CC
-#define RTF_CC "cc"
-#endif
 
 static long binom(int n, int k) {
   long r = 1;
@@ -526,8 +518,6 @@ START_TEST(generated_c_matches) {
   const double s[3] = {10, 0.4, 0.4};
   rtf_rng g;
   rtf_rng_seed(&g, 29, 0);
-  char dir[] = "/tmp/rtf-test-codegen-XXXXXX";
-  ck_assert_ptr_nonnull(mkdtemp(dir));
   static const char *const labels[6] = {"x", "y", "dx", "dy", "a", "b"};
   for (int round = 0; round < 4; round++) {
     rtf_poly P[6];
@@ -536,27 +526,13 @@ START_TEST(generated_c_matches) {
     for (int k = 0; k < 6; k++) pp[k] = &P[k];
     rtf_polyeval *ev;
     ck_assert_int_eq(rtf_polyeval_new(pp, 6, &ev, NULL), RTF_OK);
-    char src[256], so[256], cmd[1024];
-    snprintf(src, sizeof src, "%s/gen%d.c", dir, round);
-    snprintf(so, sizeof so, "%s/gen%d.so", dir, round);
-    FILE *f = fopen(src, "w");
-    ck_assert_ptr_nonnull(f);
-    rtf_error e;
-    ck_assert_int_eq(rtf_polyeval_write_c(ev, "gen_fn", labels, f, &e), RTF_OK);
-    ck_assert_int_eq(fclose(f), 0);
-    /* -Wall -Werror: the generated code must compile cleanly in a user's
-     * strict build too. */
-    snprintf(cmd, sizeof cmd,
-             "%s -std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror -shared -fPIC -o %s %s",
-             RTF_CC, so, src);
-    ck_assert_int_eq(system(cmd), 0);
-    void *h = dlopen(so, RTLD_NOW | RTLD_LOCAL);
-    ck_assert_ptr_nonnull(h);
-    void *sym = dlsym(h, "gen_fn");
-    ck_assert_ptr_nonnull(sym);
+    /* -Wall -Wextra -Werror: the generated code must compile cleanly in a
+     * user's strict build too; labels only change comments. */
+    void *h;
+    void *sym = tcheck_generated(ev, "gen_fn", "-std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror", &h);
     void (*fn)(size_t, const double *, const double *, const double *, double *const *);
     memcpy(&fn, &sym, sizeof sym);
-    enum { N = 203 };
+    enum { N = 203 }; /* odd: the vector loop and the one-ray tail both run */
     double y[N], dx[N], dy[N], o[6][N];
     double *out[6] = {o[0], o[1], o[2], o[3], o[4], o[5]};
     for (int i = 0; i < N; i++) {
@@ -577,13 +553,12 @@ START_TEST(generated_c_matches) {
         ck_assert_double_le(fabs(o[k][i] - ref), (2 * n + 15) * 0x1p-53 * mag);
       }
     }
-    dlclose(h);
-    ck_assert_int_eq(unlink(so), 0);
-    ck_assert_int_eq(unlink(src), 0);
+    tcheck_generated_close(h);
+    rtf_error e;
     if (round == 0) {
-      f = fopen("/dev/null", "r");
+      FILE *f = fopen("/dev/null", "r");
       ck_assert_ptr_nonnull(f);
-      ck_assert_int_eq(rtf_polyeval_write_c(ev, "gen_fn", NULL, f, &e), RTF_EIO);
+      ck_assert_int_eq(rtf_polyeval_write_c(ev, "gen_fn", labels, f, &e), RTF_EIO);
       fclose(f);
       ck_assert_int_eq(rtf_polyeval_write_c(ev, "2fast", NULL, stdout, &e), RTF_EINVAL);
       ck_assert_ptr_nonnull(strstr(e.msg, "'2fast'"));
@@ -592,7 +567,6 @@ START_TEST(generated_c_matches) {
     rtf_polyeval_free(ev);
     for (int k = 0; k < 6; k++) rtf_poly_free(&P[k]);
   }
-  ck_assert_int_eq(rmdir(dir), 0);
 }
 END_TEST
 
