@@ -640,6 +640,8 @@ int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *c
           name, name);
   for (size_t k = 0; k < ev->nout; k++)
     fprintf(fp, "  double *restrict o%zu = out[%zu];\n", k, k);
+  /* An input no term uses would be an unused parameter to -Wextra. */
+  fprintf(fp, "  (void)y, (void)dx, (void)dy;\n");
   fprintf(fp, "  size_t i = 0;\n#if defined(__GNUC__)\n  {\n"
               "#if defined(__AVX__)\n    enum { W = 4 };\n#else\n    enum { W = 2 };\n#endif\n"
               "    typedef double T __attribute__((vector_size(W * sizeof(double))));\n"

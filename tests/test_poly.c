@@ -567,6 +567,33 @@ START_TEST(generated_c_matches) {
     rtf_polyeval_free(ev);
     for (int k = 0; k < 6; k++) rtf_poly_free(&P[k]);
   }
+  /* Polynomials that leave inputs unused (a constant, one in dy alone) still
+   * compile cleanly, and agree with the evaluator to the bit. */
+  int z[2] = {0, 0}, c2[2] = {0, 3};
+  rtf_terms t;
+  ck_assert_int_eq(rtf_terms_list(2, z, z, c2, &t, NULL), RTF_OK);
+  rtf_poly q;
+  const double qc[2] = {0.25, -1.5};
+  ck_assert_int_eq(rtf_poly_init(&q, &t, qc, NULL), RTF_OK);
+  const rtf_poly *qp[1] = {&q};
+  rtf_polyeval *ev;
+  ck_assert_int_eq(rtf_polyeval_new(qp, 1, &ev, NULL), RTF_OK);
+  void *h;
+  void *sym = tcheck_generated(ev, "gen_dy", "-std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror", &h);
+  void (*fn)(size_t, const double *, const double *, const double *, double *const *);
+  memcpy(&fn, &sym, sizeof sym);
+  double y[5] = {1, 2, 3, 4, 5}, dy[5] = {0.1, -0.2, 0.3, 0.4, -0.5}, o[5];
+  double *out[1] = {o};
+  fn(5, y, y, dy, out);
+  for (int i = 0; i < 5; i++) {
+    double one;
+    rtf_polyeval_one(ev, y[i], y[i], dy[i], &one);
+    ck_assert(memcmp(&one, &o[i], sizeof one) == 0);
+  }
+  tcheck_generated_close(h);
+  rtf_polyeval_free(ev);
+  rtf_poly_free(&q);
+  rtf_terms_free(&t);
 }
 END_TEST
 
