@@ -556,11 +556,23 @@ static void row_name(unsigned short r, char buf[16]) {
   snprintf(buf, 16, "%s%d", v[r / (RTF_POLY_MAX_DEGREE + 1)], r % (RTF_POLY_MAX_DEGREE + 1));
 }
 
+/* Step j's coefficient as a C literal that reads back as the same value:
+ * the double with 17 digits, or the float the float evaluator uses
+ * (rtf_polyeval_batch_f) with 9 and an f suffix (the exponent form keeps
+ * "2" from becoming the invalid "2f"). */
+static void coef_literal(const rtf_polyeval *ev, size_t j, int single, char buf[40]) {
+  if (single)
+    snprintf(buf, 40, "%.8ef", (double)ev->scf[j]);
+  else
+    snprintf(buf, 40, "%.17g", ev->sc[j]);
+}
+
 /* The statements of one ray (or one vector of rays: T is the type) in the
  * order of rtf_polyeval_one, from the inputs' power rows to the stores. */
-static void write_body(const rtf_polyeval *ev, const char *const *labels, int vec, FILE *fp) {
+static void write_body(const rtf_polyeval *ev, const char *const *labels, int vec, int single,
+                       FILE *fp) {
   static const char *const in[3] = {"y", "dx", "dy"};
-  char a[16], b[16];
+  char a[16], b[16], c0[40];
   for (int v = 0; v < 3; v++) {
     if (ev->emax[v] < 1) continue;
     if (vec)
@@ -576,9 +588,11 @@ static void write_body(const rtf_polyeval *ev, const char *const *labels, int ve
     fprintf(fp, "      /* %s */\n      a0 = zero;\n", labels && labels[k] ? labels[k] : "output");
     for (size_t c = ev->cr[k]; c < ev->cr[k + 1]; c++) {
       const hchain *h = &ev->ch[c];
-      fprintf(fp, "      s = zero + %.17g;", ev->sc[h->s0]);
+      coef_literal(ev, h->s0, single, c0);
+      fprintf(fp, "      s = zero + %s;", c0);
       for (size_t j = h->s0 + 1; j < h->s1; j++)
-        row_name(ev->srow[j], a), fprintf(fp, " s = s * %s + %.17g;", a, ev->sc[j]);
+        row_name(ev->srow[j], a), coef_literal(ev, j, single, c0),
+            fprintf(fp, " s = s * %s + %s;", a, c0);
       if (h->fin != NOROW) row_name(h->fin, a), fprintf(fp, " s *= %s;", a);
       if (h->flags & BEGIN1)
         fprintf(fp, " a1 = s;");
@@ -603,55 +617,75 @@ static void write_body(const rtf_polyeval *ev, const char *const *labels, int ve
 }
 
 /* The statements of rtf_polyeval_one, unrolled for this evaluator: the same
- * operations in the same order, with the coefficients as literals (%.17g
- * reads back as the same double) and the power-table rows as named locals.
- * With GNU C, whole vectors of rays (4 with AVX, else 2) go through vector
- * types (compilers
- * decline to auto-vectorise loop bodies this long: GCC 12 gives up on the
- * six outputs of a degree-8 model), the rest one ray at a time. "zero + c"
- * is c (coefficients are never -0, zero ones being dropped). */
-int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *const *labels,
-                         FILE *fp, rtf_error *err) {
+ * operations in the same order, with the coefficients as literals and the
+ * power-table rows as named locals, in double or (single) float. With GNU
+ * C, whole vectors of rays go through vector types (compilers decline to
+ * auto-vectorise loop bodies this long: GCC 12 gives up on the six outputs
+ * of a degree-8 model), the rest one ray at a time. "zero + c" is c
+ * (coefficients are never -0, zero ones being dropped). */
+static int write_c(const rtf_polyeval *ev, const char *name, const char *const *labels, int single,
+                   FILE *fp, rtf_error *err) {
   if (!c_identifier(name))
     return rtf_error_set(err, RTF_EINVAL, "C function name '%s' is not a C identifier",
                          name ? name : "(null)");
+  const char *T = single ? "float" : "double";
   fprintf(fp,
-          "/* %s: %zu polynomial%s of (y, dx, dy) for n rays, written by raytransfer.\n"
-          " * out[k][i] is output k at (y[i], dx[i], dy[i]); %zu operations per ray.\n"
-          " * Outputs:",
-          name, ev->nout, ev->nout == 1 ? "" : "s", ev->ops);
+          "/* %s: %zu polynomial%s of (y, dx, dy) for n rays in %s, written by\n"
+          " * raytransfer. out[k][i] is output k at (y[i], dx[i], dy[i]); %zu\n"
+          " * operations per ray. Outputs:",
+          name, ev->nout, ev->nout == 1 ? "" : "s", T, ev->ops);
   for (size_t k = 0; k < ev->nout; k++) {
     if (labels && labels[k])
       fprintf(fp, " %zu %s%s", k, labels[k], k + 1 < ev->nout ? "," : ".");
     else
       fprintf(fp, " %zu%s", k, k + 1 < ev->nout ? "," : ".");
   }
+  if (single)
+    fprintf(fp,
+            "\n * The operations and their order are those of rtf_polyeval_one, in float\n"
+            " * with the coefficients rounded to float once, as pbrt-v4 evaluates a\n"
+            " * model (it forms each term with pow(): the same values to rounding).");
+  else
+    fprintf(fp,
+            "\n * The operations and their order are those of rtf_polyeval_one, so with\n"
+            " * -ffp-contract=off the results are the same bits.");
   fprintf(fp,
-          "\n * The operations and their order are those of rtf_polyeval_one, so with\n"
-          " * -ffp-contract=off the results are the same bits. C99; with GNU C (GCC,\n"
-          " * Clang) 2 rays at a time (4 with AVX) go through vector types: compile\n"
-          " * with -O2 or -O3, and -mavx2 -mfma on x86-64 for 4-wide vectors with\n"
-          " * fused multiply-adds (results then differ by rounding). */\n"
+          " C99; with GNU C\n"
+          " * (GCC, Clang) %d rays at a time (%d with AVX) go through vector types:\n"
+          " * compile with -O2 or -O3, and -mavx2 -mfma on x86-64 for wider vectors\n"
+          " * with fused multiply-adds (results then differ by rounding). */\n"
           "#include <stddef.h>\n#include <string.h>\n\n"
-          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
-          "    const double *restrict dy, double *const *out);\n\n"
-          "void %s(size_t n, const double *restrict y, const double *restrict dx,\n"
-          "    const double *restrict dy, double *const *out) {\n",
-          name, name);
+          "void %s(size_t n, const %s *restrict y, const %s *restrict dx,\n"
+          "    const %s *restrict dy, %s *const *out);\n\n"
+          "void %s(size_t n, const %s *restrict y, const %s *restrict dx,\n"
+          "    const %s *restrict dy, %s *const *out) {\n",
+          single ? 4 : 2, single ? 8 : 4, name, T, T, T, T, name, T, T, T, T);
   for (size_t k = 0; k < ev->nout; k++)
-    fprintf(fp, "  double *restrict o%zu = out[%zu];\n", k, k);
+    fprintf(fp, "  %s *restrict o%zu = out[%zu];\n", T, k, k);
   /* An input no term uses would be an unused parameter to -Wextra. */
   fprintf(fp, "  (void)y, (void)dx, (void)dy;\n");
-  fprintf(fp, "  size_t i = 0;\n#if defined(__GNUC__)\n  {\n"
-              "#if defined(__AVX__)\n    enum { W = 4 };\n#else\n    enum { W = 2 };\n#endif\n"
-              "    typedef double T __attribute__((vector_size(W * sizeof(double))));\n"
-              "    for (; i + W <= n; i += W) {\n");
-  write_body(ev, labels, 1, fp);
-  fprintf(fp, "    }\n  }\n#endif\n  {\n    typedef double T;\n    for (; i < n; i++) {\n");
-  write_body(ev, labels, 0, fp);
+  fprintf(fp,
+          "  size_t i = 0;\n#if defined(__GNUC__)\n  {\n"
+          "#if defined(__AVX__)\n    enum { W = %d };\n#else\n    enum { W = %d };\n#endif\n"
+          "    typedef %s T __attribute__((vector_size(W * sizeof(%s))));\n"
+          "    for (; i + W <= n; i += W) {\n",
+          single ? 8 : 4, single ? 4 : 2, T, T);
+  write_body(ev, labels, 1, single, fp);
+  fprintf(fp, "    }\n  }\n#endif\n  {\n    typedef %s T;\n    for (; i < n; i++) {\n", T);
+  write_body(ev, labels, 0, single, fp);
   fprintf(fp, "    }\n  }\n}\n");
   if (ferror(fp)) return rtf_error_set(err, RTF_EIO, "writing C function %s failed", name);
   return RTF_OK;
+}
+
+int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *const *labels,
+                         FILE *fp, rtf_error *err) {
+  return write_c(ev, name, labels, 0, fp, err);
+}
+
+int rtf_polyeval_write_c_float(const rtf_polyeval *ev, const char *name,
+                               const char *const *labels, FILE *fp, rtf_error *err) {
+  return write_c(ev, name, labels, 1, fp, err);
 }
 
 /* The batched loop, written once for double and float and for two vector

@@ -156,6 +156,11 @@ void rtf_polyeval_one(const rtf_polyeval *ev, double y, double dx, double dy, do
  * identifier, RTF_EIO when fp reports a write error. */
 int rtf_polyeval_write_c(const rtf_polyeval *ev, const char *name, const char *const *labels,
                          FILE *fp, rtf_error *err);
+/* The same in single precision, `void name(size_t n, const float *y, ...,
+ * float *const *out)`: the operations of rtf_polyeval_batch_f on its float
+ * coefficients, for renderers that evaluate in float as pbrt-v4 does. */
+int rtf_polyeval_write_c_float(const rtf_polyeval *ev, const char *name,
+                               const char *const *labels, FILE *fp, rtf_error *err);
 
 /* n rays in structure-of-arrays form: out[k][i] = polys[k](y[i], dx[i], dy[i]).
  * Arrays must not overlap the outputs. Processes fixed blocks of rays with

@@ -58,8 +58,8 @@ double tcheck_disc_esf(double x, double R) {
 
 /* The folder and files live only until the object is loaded: a loaded
  * object needs no file. */
-void *tcheck_generated(const struct rtf_polyeval *ev, const char *name, const char *flags,
-                       void **handle) {
+void *tcheck_generated(const struct rtf_polyeval *ev, const char *name, int single,
+                       const char *flags, void **handle) {
   char dir[] = "/tmp/rtf-test-codegen-XXXXXX", src[128], so[128], cmd[1024];
   ck_assert_ptr_nonnull(mkdtemp(dir));
   snprintf(src, sizeof src, "%s/%s.c", dir, name);
@@ -67,7 +67,9 @@ void *tcheck_generated(const struct rtf_polyeval *ev, const char *name, const ch
   FILE *f = fopen(src, "w");
   ck_assert_ptr_nonnull(f);
   rtf_error e;
-  ck_assert_msg(rtf_polyeval_write_c(ev, name, NULL, f, &e) == RTF_OK, "%s", e.msg);
+  int st = single ? rtf_polyeval_write_c_float(ev, name, NULL, f, &e)
+                  : rtf_polyeval_write_c(ev, name, NULL, f, &e);
+  ck_assert_msg(st == RTF_OK, "%s", e.msg);
   ck_assert_int_eq(fclose(f), 0);
   snprintf(cmd, sizeof cmd, "%s %s -shared -fPIC -o %s %s", RTF_CC, flags, so, src);
   ck_assert_msg(system(cmd) == 0, "'%s' failed", cmd);

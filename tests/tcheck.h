@@ -12,13 +12,14 @@ const char *tcheck_reference(const char *rel);
 /* Path of a file under the source tree ($top_srcdir): static buffer. */
 const char *tcheck_srcpath(const char *rel);
 
-/* Write ev as C function `name` (rtf_polyeval_write_c) in a fresh folder,
+/* Write ev as C function `name` (rtf_polyeval_write_c, or with single
+ * rtf_polyeval_write_c_float) in a fresh folder,
  * compile it into a shared object with the configured compiler and flags,
  * load it and return the function (the handle in *handle, for
  * tcheck_generated_close). Fails the test on any error. */
 struct rtf_polyeval;
-void *tcheck_generated(const struct rtf_polyeval *ev, const char *name, const char *flags,
-                       void **handle);
+void *tcheck_generated(const struct rtf_polyeval *ev, const char *name, int single,
+                       const char *flags, void **handle);
 void tcheck_generated_close(void *handle);
 
 /* An ideal thin lens at z = 0 with focal length F and aperture radius A, as a

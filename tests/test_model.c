@@ -187,8 +187,8 @@ START_TEST(generated_polynomials_in_the_model) {
    * back to the built-in evaluator. */
   rtf_model *pz = load_ref(refs[1]), *dg = load_ref(refs[0]);
   void *hp, *hd;
-  void *sp = tcheck_generated(pz->wl[0].ev, "petzval_fn", "-std=c99 -O2", &hp);
-  void *sd = tcheck_generated(dg->wl[0].ev, "dgauss_fn", "-std=c99 -O2", &hd);
+  void *sp = tcheck_generated(pz->wl[0].ev, "petzval_fn", 0, "-std=c99 -O2", &hp);
+  void *sd = tcheck_generated(dg->wl[0].ev, "dgauss_fn", 0, "-std=c99 -O2", &hd);
   rtf_poly_batch_fn fp, fd;
   memcpy(&fp, &sp, sizeof sp);
   memcpy(&fd, &sd, sizeof sd);

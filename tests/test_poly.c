@@ -529,7 +529,7 @@ START_TEST(generated_c_matches) {
     /* -Wall -Wextra -Werror: the generated code must compile cleanly in a
      * user's strict build too; labels only change comments. */
     void *h;
-    void *sym = tcheck_generated(ev, "gen_fn", "-std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror", &h);
+    void *sym = tcheck_generated(ev, "gen_fn", 0, "-std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror", &h);
     void (*fn)(size_t, const double *, const double *, const double *, double *const *);
     memcpy(&fn, &sym, sizeof sym);
     enum { N = 203 }; /* odd: the vector loop and the one-ray tail both run */
@@ -553,6 +553,27 @@ START_TEST(generated_c_matches) {
         ck_assert_double_le(fabs(o[k][i] - ref), (2 * n + 15) * 0x1p-53 * mag);
       }
     }
+    tcheck_generated_close(h);
+    /* The float version on the inputs rounded to float: within the float
+     * bound of evaluator_sparse_sets (coefficients and inputs rounded once,
+     * then float arithmetic), and of the built-in float evaluator too. */
+    sym = tcheck_generated(ev, "gen_fn_f", 1, "-std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror", &h);
+    void (*ff)(size_t, const float *, const float *, const float *, float *const *);
+    memcpy(&ff, &sym, sizeof sym);
+    float yf[N], dxf[N], dyf[N], of[6][N], bf_[6][N];
+    float *outf[6] = {of[0], of[1], of[2], of[3], of[4], of[5]};
+    float *refb[6] = {bf_[0], bf_[1], bf_[2], bf_[3], bf_[4], bf_[5]};
+    for (int i = 0; i < N; i++) yf[i] = (float)y[i], dxf[i] = (float)dx[i], dyf[i] = (float)dy[i];
+    ff(N, yf, dxf, dyf, outf);
+    rtf_polyeval_batch_f(ev, N, yf, dxf, dyf, refb);
+    for (int i = 0; i < N; i++)
+      for (int k = 0; k < 6; k++) {
+        double mag = poly_mag(&P[k], y[i], dx[i], dy[i]), n = (double)P[k].terms.n;
+        double ref = rtf_poly_eval(&P[k], y[i], dx[i], dy[i]);
+        double bf = 1.1 * (2 * n + 30 + 2) * ldexp(1, -24) * mag;
+        ck_assert_double_le(fabs((double)of[k][i] - ref), bf);
+        ck_assert_double_le(fabs((double)of[k][i] - (double)bf_[k][i]), 2 * bf);
+      }
     tcheck_generated_close(h);
     rtf_error e;
     if (round == 0) {
@@ -579,7 +600,7 @@ START_TEST(generated_c_matches) {
   rtf_polyeval *ev;
   ck_assert_int_eq(rtf_polyeval_new(qp, 1, &ev, NULL), RTF_OK);
   void *h;
-  void *sym = tcheck_generated(ev, "gen_dy", "-std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror", &h);
+  void *sym = tcheck_generated(ev, "gen_dy", 0, "-std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror", &h);
   void (*fn)(size_t, const double *, const double *, const double *, double *const *);
   memcpy(&fn, &sym, sizeof sym);
   double y[5] = {1, 2, 3, 4, 5}, dy[5] = {0.1, -0.2, 0.3, 0.4, -0.5}, o[5];

@@ -13,7 +13,7 @@
 static const char *usage =
     "usage: rtf model info MODEL.json [--json]\n"
     "       rtf model set-stop MODEL.json --scale F -o OUT.json\n"
-    "       rtf model codegen MODEL.json [--wavelength NM] [--name ID] -o FILE.c\n\n"
+    "       rtf model codegen MODEL.json [--wavelength NM] [--name ID] [--float] -o FILE.c\n\n"
     "info: planes, fitted domain, wavelengths, terms per output, size, ray-pass\n"
     "method and provenance of an RTF model (any pbrt-v4 raytransfer JSON).\n"
     "set-stop: scale the aperture stop of a circle-intersection ray-pass function\n"
@@ -24,7 +24,9 @@ static const char *usage =
     "It maps (y, dx, dy) on the input plane, rotated to +y, to the model's\n"
     "outputs; the rotation, the ray-pass test and (without a dz polynomial)\n"
     "dz from the unit length stay with the caller (see rtf_model_apply).\n"
-    "The comment at its top lists the outputs.\n";
+    "The comment at its top lists the outputs. --float: in single precision,\n"
+    "as pbrt-v4 evaluates (the double version can be handed to the model:\n"
+    "rtf_model_set_poly_fn).\n";
 
 static int info(const char *path, int json) {
   rtf_error err;
@@ -145,7 +147,7 @@ static int set_stop(int argc, char **argv) {
 static int codegen(int argc, char **argv) {
   const char *cmd = "model codegen", *in = NULL, *out = NULL, *name = "rtf_poly", *v;
   double nm = NAN;
-  int bad = 0;
+  int bad = 0, single = 0;
   for (int i = 2; i < argc; i++) {
     const char *a = argv[i];
     if (cli_is(a, "--wavelength")) {
@@ -153,6 +155,8 @@ static int codegen(int argc, char **argv) {
           cli_double(cmd, "--wavelength", v, 1, 1e5, &nm)) return 2;
     } else if (cli_is(a, "--name")) {
       if (!(name = cli_value(cmd, argc, argv, &i, "--name", &bad))) return 2;
+    } else if (!strcmp(a, "--float")) {
+      single = 1;
     } else if (!strcmp(a, "-o")) {
       if (!(out = cli_value(cmd, argc, argv, &i, "-o", &bad))) return 2;
     } else if (a[0] == '-' && a[1]) {
@@ -178,7 +182,9 @@ static int codegen(int argc, char **argv) {
     rc = cli_fail(cmd, &err);
   } else {
     fprintf(f.fp, "/* From %s, wavelength %g nm. */\n", in, w->wavelength_nm);
-    if (rtf_polyeval_write_c(w->ev, name, labels, f.fp, &err)) {
+    int st = single ? rtf_polyeval_write_c_float(w->ev, name, labels, f.fp, &err)
+                    : rtf_polyeval_write_c(w->ev, name, labels, f.fp, &err);
+    if (st) {
       rtf_outfile_abort(&f);
       rc = cli_fail(cmd, &err);
     } else if (rtf_outfile_commit(&f, &err)) {
