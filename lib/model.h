@@ -132,7 +132,8 @@ size_t rtf_model_workspace_size(size_t n);
  * same); NULL goes back to the built-in evaluator. fn is checked at once
  * against the built-in evaluator on a grid over the fitted domain and
  * refused when any output differs by more than rounding (1e-7 of that
- * output's largest value there): code written for another model. Set it
+ * output's largest value there): code written for another model (the model
+ * then keeps the function it had). Set it
  * before sharing the model between threads; rtf_model_apply (one ray) and
  * rtf_model_set_poly (which clears it) go on with the built-in evaluator.
  * Errors: RTF_EINVAL. */
