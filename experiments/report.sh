@@ -42,6 +42,15 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   csv2md "$sa/speedups.csv"
   echo
+  if [ -f "$sa/codegen.csv" ]; then
+    echo "The same pairs with their polynomials alone (no ray-pass, rotation or direction, which cost both"
+    echo "the same), timed by the built-in evaluator and as generated C (\`rtf model codegen\`, compiled at"
+    echo "the fastest build this machine runs; \`bench/eval_poly --codegen\`). Straight-line code removes the"
+    echo "evaluator's interpretation of its Horner chains, which costs sparse sets more per operation."
+    echo
+    csv2md "$sa/codegen.csv"
+    echo
+  fi
   for lens in $lenses; do
     echo "### $lens"
     echo

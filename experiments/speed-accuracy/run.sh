@@ -8,7 +8,10 @@
 # sets, 500 rays per pixel, few budgets; full: 61,225-ray data sets (25 x 16),
 # 2000 rays per pixel, dense 1-16 and four budgets per selector (a sparse fit
 # then takes 30-40 s on one shared core; at 117,000 rays it took 60-75 s).
-# Environment: RTF (the rtf binary), WORK (sweep folders; default ./work).
+# With EVAL_POLY (bench/eval_poly), codegen.csv: the speedups.csv pairs timed
+# again, polynomials only, built-in and as generated C.
+# Environment: RTF (the rtf binary), WORK (sweep folders; default ./work),
+# EVAL_POLY (optional).
 set -e
 mode=${1:-quick}
 here=$(cd "$(dirname "$0")" && pwd)
@@ -47,6 +50,10 @@ LENSES
 
 # At equal accuracy (position RMS, and ESF RMSE): speedups.sh.
 sh "$here/speedups.sh" "$res" "$mode" "$opts" >"$res/speedups.csv"
+if [ -n "${EVAL_POLY:-}" ]; then
+  echo "speed-accuracy: the pairs as generated C" >&2
+  sh "$here/codegen.sh" "$res" "$work" "$EVAL_POLY" >"$res/codegen.csv"
+fi
 ( cd "$res" && gnuplot "$here/plot.gp" )
 echo "total $(( $(date +%s) - start ))" >>"$work/times.txt"
 cp "$work/times.txt" "$res/times-$mode.txt"
