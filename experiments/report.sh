@@ -46,7 +46,9 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
     echo "The same pairs with their polynomials alone (no ray-pass, rotation or direction, which cost both"
     echo "the same), timed by the built-in evaluator and as generated C (\`rtf model codegen\`, compiled at"
     echo "the fastest build this machine runs; \`bench/eval_poly --codegen\`). Straight-line code removes the"
-    echo "evaluator's interpretation of its Horner chains, which costs sparse sets more per operation."
+    echo "evaluator's interpretation of its Horner chains, which costs sparse sets more per operation; dense"
+    echo "sets gain more from fused multiply-adds (they have fewer plain multiplies), so the ratio moves"
+    echo "either way."
     echo
     csv2md "$sa/codegen.csv"
     echo
