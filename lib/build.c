@@ -176,6 +176,20 @@ static int check_heights(const rtf_samples *train, int max_degree, rtf_error *er
                        distinct, values, max_degree, values ? values - 1 : 0);
 }
 
+/* The dictionary a sparse selection of `output` draws from. */
+static int sparse_dictionary(const rtf_build_options *o, int output, rtf_terms *dict,
+                             rtf_error *err) {
+  return o->parity ? rtf_terms_parity(o->max_degree, output, dict, err)
+                   : rtf_terms_full(o->max_degree, dict, err);
+}
+
+/* Output k's terms, training RMS and condition number into the report. */
+static void report_output(rtf_build_report *rep, int k, const rtf_fit_report *fr) {
+  rep->nterms[k] = fr->nterms[k];
+  rep->train_rms[k] = fr->rms[k];
+  if (fr->cond[k] > rep->cond_max) rep->cond_max = fr->cond[k];
+}
+
 /* Fewest terms of the last output meeting the remaining budget rem (sum of
  * squares): the first j with path[j]^2 <= rem, by bisection on the non-
  * increasing path; len + 1 when none. */
@@ -250,8 +264,7 @@ static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, cons
   int st = RTF_OK;
   for (size_t i = 0; i < g && !st; i++) {
     const int out = outs[i];
-    st = o->parity ? rtf_terms_parity(o->max_degree, out, &dict[i], err)
-                   : rtf_terms_full(o->max_degree, &dict[i], err);
+    st = sparse_dictionary(o, out, &dict[i], err);
     if (st) break;
     rtf_select_options so = {.max_terms = o->terms, .tol = 0.2 * target};
     st = rtf_select_init(sm, mt, mh, &dict[i], out, &so, &sel[i], err);
@@ -283,11 +296,7 @@ static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, cons
       double share = ss > 0 ? path[i][k[i] - 1] * tol / sqrt(ss) : tol / sqrt((double)g);
       if (!st && o->prune > 0) st = rtf_select_prune(sel[i], share, err);
       if (!st) st = rtf_select_done(sel[i], &polys[out], &fr, err);
-      if (!st && wi == 0 && rep) {
-        rep->nterms[out] = fr.nterms[out];
-        rep->train_rms[out] = fr.rms[out];
-        if (fr.cond[out] > rep->cond_max) rep->cond_max = fr.cond[out];
-      }
+      if (!st && wi == 0 && rep) report_output(rep, out, &fr);
       if (st) rtf_error_prefix(err, "output %s", rtf_output_name(out));
     }
   }
@@ -338,13 +347,8 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
       st = rtf_fit_dense_degree(&m, o->degree, o->parity, mask, &fo, polys, &fr, err);
       rtf_samples_free(&m);
     }
-    if (!st && wi == 0 && rep) {
-      for (int k = 0; k < RTF_OUT_COUNT; k++) {
-        rep->nterms[k] = fr.nterms[k];
-        rep->train_rms[k] = fr.rms[k];
-        if (fr.cond[k] > rep->cond_max) rep->cond_max = fr.cond[k];
-      }
-    }
+    if (!st && wi == 0 && rep)
+      for (int k = 0; k < RTF_OUT_COUNT; k++) report_output(rep, k, &fr);
   } else {
     const rtf_select_method *sm = o->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
     st = split(&raw, h, o->holdout_every, mask, &train, &held, err);
@@ -363,8 +367,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
     for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
       if (!present[k] || done[k]) continue;
       rtf_terms dict = {0};
-      st = o->parity ? rtf_terms_parity(o->max_degree, k, &dict, err)
-                     : rtf_terms_full(o->max_degree, &dict, err);
+      st = sparse_dictionary(o, k, &dict, err);
       if (st) break;
       const double tol_k = o->tol_out[k] > 0 ? o->tol_out[k] : o->tol;
       const int prune = o->prune > 0 && tol_k > 0;
@@ -379,11 +382,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
       }
       if (!st && prune) st = rtf_select_prune(sel, tol_k, err);
       if (!st) st = rtf_select_done(sel, &polys[k], &fr, err);
-      if (!st && wi == 0 && rep) {
-        rep->nterms[k] = fr.nterms[k];
-        rep->train_rms[k] = fr.rms[k];
-        if (fr.cond[k] > rep->cond_max) rep->cond_max = fr.cond[k];
-      }
+      if (!st && wi == 0 && rep) report_output(rep, k, &fr);
       if (st) rtf_error_prefix(err, "output %s", rtf_output_name(k));
       rtf_select_free(sel);
       rtf_terms_free(&dict);
