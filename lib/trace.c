@@ -97,6 +97,23 @@ const char *rtf_ray_status_name(int s) {
   }
 }
 
+/* The root of c t^2 + 2 B t + Cq = 0 (the ray p + t d on the sphere
+ * c (x^2 + y^2 + z^2) - 2 z = 0, z from the vertex; sq = sqrt(B^2 - c Cq)) that
+ * lies on the vertex cap, the hemisphere c z < 1 holding the vertex. Along the
+ * ray f(t) = c t^2 + 2 B t + Cq has slope f'(t) = +-2 sq at the two roots, and
+ * the vertex cap is the root where f falls in the direction of +z travel when
+ * dz > 0 and rises when dz < 0: t = (-B - s sq) / c with s = sign(dz). Whenever
+ * either root is on the vertex cap this one is (the other lies further along
+ * the axis from the vertex). Of the two algebraically equal forms the one
+ * without cancellation is used; Cq / (s sq - B) also holds as c -> 0, where it
+ * becomes the flat-surface solution -pz / dz. Choosing by the sign of B alone
+ * (as if every ray came from the vertex side of the centre) takes the far cap
+ * for rays that start beyond the centre of curvature. */
+static inline double vertex_root(double c, double B, double Cq, double sq, double dz) {
+  double s = dz < 0 ? -1.0 : 1.0;
+  return s * B <= 0 ? Cq / (s * sq - B) : (-B - s * sq) / c;
+}
+
 /* Meet surface s and refract. p, d updated in place. Returns a status. */
 static inline int surface_step(const tsurf *s, double p[3], double d[3]) {
   double px = p[0], py = p[1], pz = p[2] - s->z;
@@ -109,9 +126,8 @@ static inline int surface_step(const tsurf *s, double p[3], double d[3]) {
     double Cq = c * (px * px + py * py + pz * pz) - 2 * pz;
     double disc = B * B - c * Cq;
     if (disc < 0) return RTF_RAY_MISSED;
-    double q = B + copysign(sqrt(disc), B);
-    if (q == 0) return RTF_RAY_MISSED;
-    t = -Cq / q;
+    t = vertex_root(c, B, Cq, sqrt(disc), d[2]);
+    if (!isfinite(t) || !(c * (pz + t * d[2]) < 1)) return RTF_RAY_MISSED; /* far cap only */
   }
   double x = px + t * d[0], y = py + t * d[1], z = pz + t * d[2];
   p[0] = x;
@@ -249,10 +265,9 @@ void rtf_tracer_trace_batch(const rtf_tracer *tr, const rtf_raybatch *in, rtf_ra
       double B = c * (px * ddx + py * ddy + pz * ddz) - ddz;
       double Cq = c * (px * px + py * py + pz * pz) - 2 * pz;
       double disc = B * B - c * Cq;
-      double q = B + copysign(sqrt(fabs(disc)), B);
-      double t = -Cq / q;
+      double t = c == 0 ? -pz / ddz : vertex_root(c, B, Cq, sqrt(fabs(disc)), ddz);
       double x = px + t * ddx, y = py + t * ddy, z = pz + t * ddz;
-      int st = (disc < 0 || q == 0) ? RTF_RAY_MISSED
+      int st = (disc < 0 || !isfinite(t) || !(c * z < 1)) ? RTF_RAY_MISSED
                : (x * x + y * y > s.sa2) ? RTF_RAY_CLIPPED : RTF_RAY_PASS;
       double nx = c * x, ny = c * y, nz = c * z - 1;
       double inv = 1 / sqrt(nx * nx + ny * ny + nz * nz);
