@@ -67,14 +67,48 @@ static circles *circles_alloc(size_t n) {
   return c;
 }
 
+/* pbrt's test, distance < R_i for every circle, as squared distance < R_i^2
+ * (R_i > 0; no square root, the same up to rounding of the last bits), over
+ * all circles without an early exit: no branch on the data. */
 static int circles_classify(const void *p, double r, double px, double py) {
   const circles *c = p;
   double x2 = px * px;
+  int in = 1;
   for (size_t i = 0; i < c->n; i++) {
     double dy = py - r * c->s[i];
-    if (!(sqrt(x2 + dy * dy) < c->R[i])) return RTF_RAYPASS_FAIL;
+    in &= x2 + dy * dy < c->R[i] * c->R[i];
   }
-  return RTF_RAYPASS_PASS;
+  return in ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+}
+
+/* n queries (checked finite, r >= 0 by the caller where not preset): the
+ * arithmetic of circles_classify, ray by ray in plain loops over the rays
+ * that the compiler vectorises. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void circles_classify_batch(const void *p, size_t n, const double *r, const double *px,
+                                   const double *py, uint8_t *out) {
+  const circles *c = p;
+  enum { B = 64 };
+  for (size_t i0 = 0; i0 < n; i0 += B) {
+    const size_t m = n - i0 < B ? n - i0 : B;
+    double ok[B];
+    for (size_t i = 0; i < m; i++) ok[i] = 1;
+    for (size_t k = 0; k < c->n; k++) {
+      const double s = c->s[k], R2 = c->R[k] * c->R[k];
+      for (size_t i = 0; i < m; i++) {
+        const double x = px[i0 + i], dy = py[i0 + i] - r[i0 + i] * s;
+        ok[i] = x * x + dy * dy < R2 ? ok[i] : 0;
+      }
+    }
+    for (size_t i = 0; i < m; i++) {
+      const double ri = r[i0 + i], x = px[i0 + i], y = py[i0 + i];
+      const int valid = (ri >= 0) & (fabs(ri) < INFINITY) & (fabs(x) < INFINITY) & (fabs(y) < INFINITY);
+      out[i0 + i] = (uint8_t)(valid ? (ok[i] != 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL)
+                                    : RTF_RAYPASS_REFUSED);
+    }
+  }
 }
 
 static int circles_bounds(const void *p, double r, double box[4]) {
@@ -501,6 +535,7 @@ const rtf_raypass_method rtf_raypass_circles = {
     .from_json = circles_from_json,
     .to_json = circles_to_json,
     .classify = circles_classify,
+    .classify_batch = circles_classify_batch,
     .bounds = circles_bounds,
     .nparams = circles_nparams,
     .size_bytes = circles_size,

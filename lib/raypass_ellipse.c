@@ -2,9 +2,11 @@
  * height, an axis-aligned ellipse enclosing the passing points on the ray-pass
  * plane; between heights centres and radii are interpolated linearly, beyond
  * the last height nothing passes. Queries follow pbrt-v4's raytransfer camera
- * exactly (first position >= r; below the first position the first ellipse;
- * inside when ((px-cx)/rx)^2 + ((py-cy)/ry)^2 <= 1), so an exported file
- * behaves the same there. Invariant: positions strictly increase, radii >= 0.
+ * (first position >= r; below the first position the first ellipse; inside
+ * when ((px-cx)/rx)^2 + ((py-cy)/ry)^2 <= 1), so an exported file behaves
+ * the same there, up to rounding: the test is evaluated multiplied out, with
+ * no division (see ellipse_index), which moves the boundary by a few units
+ * in the last place. Invariant: positions strictly increase, radii >= 0.
  *
  * Fitting: the passing points and their mirror images (px -> -px) are reduced
  * to their convex hull and given to Khachiyan's algorithm for the minimum-area
@@ -33,6 +35,9 @@
 /* Khachiyan iterations before giving up on the tolerance (the scaling step
  * still makes the ellipse enclosing). */
 #define RP_KHACHIYAN_MAX_ITER 20000
+/* Finest bucket index of the query tables (ellipse_index): up to this many
+ * buckets per position, refined until at most two positions share one. */
+#define MAX_BUCKETS_PER_POSITION 64
 
 enum { ST_GIVEN = 0, ST_KHACHIYAN, ST_EMPTY, ST_DEGENERATE };
 static const char *const status_names[] = {"given", "khachiyan", "empty", "degenerate"};
@@ -41,12 +46,22 @@ typedef struct ellipse {
   size_t n;
   double *pos, *rx, *ry, *cx, *cy;
   unsigned char *status;
-  /* Bucket index for batched queries: nbucket = 2 n even buckets over
-   * [pos[0], pos[n - 1]], bucket[j] the first position at or above the
-   * bucket's start, so that a query finds its interval in a step or two
-   * instead of a bisection's unpredictable branches. nbucket = 0: not built
-   * (positions not increasing), queries bisect. */
-  size_t nbucket, *bucket;
+  /* Query tables, built by ellipse_index from the parameters above and held
+   * in memory only (files keep the five arrays). A query clamps r to
+   * [pos[0], pos[n - 1]] and finds k, the first position >= r, without a
+   * bisection: bucket j = (r - pos[0]) * inv_width (truncated; a monotone
+   * function of r) starts at lo[j], the count of positions in buckets below
+   * j, and at most cmax positions share a bucket, so k is lo[j] plus cmax
+   * comparisons with the positions (padded with +inf). Row k then holds the
+   * ellipse as (rx, ry, cx, cy) at pos[k] and their slopes in r, so that the
+   * interpolation is four multiply-adds from the row's own position (exact
+   * at every position) and the inside test, multiplied out by rx^2 ry^2, has
+   * no division: a few multiply-adds and a compare per query. */
+  size_t nbucket;
+  int cmax;
+  int32_t *lo;      /* nbucket entries */
+  double *pad;      /* pos[0 .. n - 1], then cmax + 1 times +inf */
+  double *row;      /* 8 per position: rx, ry, cx, cy, then their slopes */
   double inv_width;
 } ellipse;
 
@@ -55,7 +70,9 @@ static void ellipse_free(void *p) {
   if (!e) return;
   rtf_free(e->pos);
   rtf_free(e->status);
-  rtf_free(e->bucket);
+  rtf_free(e->lo);
+  rtf_free(e->pad);
+  rtf_free(e->row);
   rtf_free(e);
 }
 
@@ -66,8 +83,11 @@ static ellipse *ellipse_alloc(size_t n) {
   e->n = n;
   e->pos = rtf_malloc_array(5 * n, sizeof(double));
   e->status = rtf_calloc(n, 1);
-  e->bucket = rtf_malloc_array(2 * n + 1, sizeof(size_t));
-  if (!e->pos || !e->status || !e->bucket) {
+  /* Query tables at their largest (ellipse_index never allocates). */
+  e->row = rtf_malloc_array(8 * n, sizeof(double));
+  e->pad = rtf_malloc_array(2 * n + 2, sizeof(double));
+  e->lo = rtf_malloc_array(MAX_BUCKETS_PER_POSITION * n + 1, sizeof(int32_t));
+  if (!e->pos || !e->status || !e->row || !e->pad || !e->lo) {
     ellipse_free(e);
     return NULL;
   }
@@ -78,105 +98,183 @@ static ellipse *ellipse_alloc(size_t n) {
   return e;
 }
 
-/* The ellipse a of the way from position k - 1 to k. Single and batched
- * queries both use this and inside(), so they give the same bits. */
-static inline void interpolate(const ellipse *e, size_t k, double a, double *rx, double *ry,
-                               double *cx, double *cy) {
-  *rx = e->rx[k - 1] + a * (e->rx[k] - e->rx[k - 1]);
-  *ry = e->ry[k - 1] + a * (e->ry[k] - e->ry[k - 1]);
-  *cx = e->cx[k - 1] + a * (e->cx[k] - e->cx[k - 1]);
-  *cy = e->cy[k - 1] + a * (e->cy[k] - e->cy[k - 1]);
+/* The row of height r (clamped to the positions; NAN goes to the first):
+ * pbrt's interval, the first position >= r, through the bucket index. The
+ * scalar and the AVX2 query both call this, so they agree bit for bit. */
+static inline size_t row_of(const ellipse *e, double r, double *rc) {
+  const double p0 = e->pad[0], last = e->pad[e->n - 1];
+  double c = r > p0 ? r : p0;
+  c = c < last ? c : last;
+  *rc = c;
+  long j = (long)((c - p0) * e->inv_width);
+  if (j > (long)e->nbucket - 1) j = (long)e->nbucket - 1;
+  size_t k = (size_t)e->lo[j];
+  for (int q = 0; q < e->cmax; q++) k += e->pad[k] < c;
+  return k;
 }
 
-/* pbrt's test: ((px - cx) / rx)^2 + ((py - cy) / ry)^2 <= 1. */
-static inline int inside(double px, double py, double rx, double ry, double cx, double cy) {
-  return (px - cx) * (px - cx) / (rx * rx) + (py - cy) * (py - cy) / (ry * ry) <= 1;
+/* The ellipse of row k at clamped height rc: value at the row's position
+ * plus slope times the distance to it. */
+static inline void row_eval(const ellipse *e, size_t k, double rc, double v[4]) {
+  const double *w = e->row + 8 * k, d = rc - e->pad[k];
+  for (int i = 0; i < 4; i++) v[i] = w[i] + d * w[4 + i];
+}
+
+/* pbrt's test ((px - cx) / rx)^2 + ((py - cy) / ry)^2 <= 1 multiplied out
+ * by rx^2 ry^2 (no division; the same up to rounding of the last bits), with
+ * rx, ry > 0: a zero radius passes nothing, as pbrt's division by zero
+ * fails every ray there. */
+static inline int inside(double px, double py, const double v[4]) {
+  const double ex = px - v[2], ey = py - v[3], rx2 = v[0] * v[0], ry2 = v[1] * v[1];
+  return (ex * ex * ry2 + ey * ey * rx2 <= rx2 * ry2) & (v[0] > 0) & (v[1] > 0);
 }
 
 /* The ellipse at height r with pbrt's rule; 0 beyond the last position. */
-static int ellipse_at(const ellipse *e, double r, double *rx, double *ry, double *cx, double *cy) {
-  /* first index with pos >= r, by bisection (pbrt scans linearly: same index) */
-  size_t lo = 0, hi = e->n;
-  while (lo < hi) {
-    size_t mid = lo + (hi - lo) / 2;
-    if (e->pos[mid] >= r) hi = mid;
-    else lo = mid + 1;
-  }
-  if (lo == e->n) return 0;
-  if (lo == 0) {
-    *rx = e->rx[0], *ry = e->ry[0], *cx = e->cx[0], *cy = e->cy[0];
-    return 1;
-  }
-  size_t k = lo;
-  interpolate(e, k, (r - e->pos[k - 1]) / (e->pos[k] - e->pos[k - 1]), rx, ry, cx, cy);
+static int ellipse_at(const ellipse *e, double r, double v[4]) {
+  if (!(r <= e->pos[e->n - 1])) return 0;
+  double rc;
+  size_t k = row_of(e, r, &rc);
+  row_eval(e, k, rc, v);
   return 1;
 }
 
 static int ellipse_classify(const void *p, double r, double px, double py) {
-  double rx, ry, cx, cy;
-  if (!ellipse_at(p, r, &rx, &ry, &cx, &cy)) return RTF_RAYPASS_REFUSED;
-  return inside(px, py, rx, ry, cx, cy) ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+  double v[4];
+  if (!ellipse_at(p, r, v)) return RTF_RAYPASS_REFUSED;
+  return inside(px, py, v) ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
 
-/* Build the bucket index once the positions are final. */
+/* Bucket function of the index: monotone in r, the same arithmetic for
+ * positions (here) and queries (row_of). */
+static long bucket_of(double c, double p0, double iw, size_t nb) {
+  long j = (long)((c - p0) * iw);
+  return j > (long)nb - 1 ? (long)nb - 1 : j;
+}
+
+/* Build the query tables once the parameters are final (positions strictly
+ * increasing, as ellipse_check and the fit ensure). Allocates nothing. */
 static void ellipse_index(ellipse *e) {
-  e->nbucket = 0;
-  if (e->n < 2) return;
-  for (size_t k = 1; k < e->n; k++)
-    if (!(e->pos[k] > e->pos[k - 1])) return;
-  const size_t nb = 2 * e->n;
-  const double p0 = e->pos[0], w = (e->pos[e->n - 1] - p0) / (double)nb;
-  if (!(w > 0) || !isfinite(w)) return;
+  const size_t n = e->n;
+  const double p0 = e->pos[0], span = e->pos[n - 1] - p0;
+  for (size_t k = 0; k < n; k++) e->pad[k] = e->pos[k];
+  for (size_t k = n; k < 2 * n + 2; k++) e->pad[k] = INFINITY;
+  /* Rows: at position k the values there, slopes of the interval from k - 1
+   * (row 0, below the first position, is constant). */
+  for (size_t k = 0; k < n; k++) {
+    const double *src[4] = {e->rx, e->ry, e->cx, e->cy};
+    double *w = e->row + 8 * k;
+    for (int i = 0; i < 4; i++) {
+      w[i] = src[i][k];
+      w[4 + i] = k == 0 ? 0 : (src[i][k] - src[i][k - 1]) / (e->pos[k] - e->pos[k - 1]);
+    }
+  }
+  size_t nb = 1;
+  double iw = 0;
+  int cmax = (int)n;
+  for (size_t per = 2; n > 1 && span > 0 && per <= MAX_BUCKETS_PER_POSITION; per *= 2) {
+    size_t tnb = per * n;
+    double tiw = (double)tnb / span;
+    if (!isfinite(tiw)) break;
+    /* positions per bucket; they are sorted, so a run */
+    int most = 0, run = 0;
+    long prev = -1;
+    for (size_t k = 0; k < n; k++) {
+      long j = bucket_of(e->pos[k], p0, tiw, tnb);
+      run = j == prev ? run + 1 : 1;
+      prev = j;
+      if (run > most) most = run;
+    }
+    nb = tnb, iw = tiw, cmax = most;
+    if (most <= 2) break;
+  }
+  /* lo[j]: positions in buckets below j */
   size_t k = 0;
   for (size_t j = 0; j < nb; j++) {
-    double start = p0 + (double)j * w;
-    while (k < e->n - 1 && e->pos[k] < start) k++;
-    e->bucket[j] = k;
+    while (k < n && bucket_of(e->pos[k], p0, iw, nb) < (long)j) k++;
+    e->lo[j] = (int32_t)k;
   }
   e->nbucket = nb;
-  e->inv_width = 1 / w;
+  e->inv_width = iw;
+  e->cmax = cmax;
 }
 
-/* The same answers as ellipse_classify, query for query (the same index by
- * pbrt's rule, the same interpolation arithmetic), found through the bucket
- * index. Below the first position the first ellipse is the interpolation at
- * a = 0 of the first interval, the same bits. */
+/* Queries a, a + 1, ... in scalar code (tails, and processors without AVX2). */
+static void classify_range(const ellipse *e, size_t a, size_t n, const double *r, const double *px,
+                           const double *py, uint8_t *out) {
+  for (size_t i = a; i < n; i++) {
+    double v[4];
+    int ok = (r[i] >= 0) & isfinite(px[i]) & isfinite(py[i]) && ellipse_at(e, r[i], v);
+    out[i] = ok ? (uint8_t)(inside(px[i], py[i], v) ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL)
+                : (uint8_t)RTF_RAYPASS_REFUSED;
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_AVX2_QUERY 1
+/* Four queries per step: the row lookup per lane (row_of), each lane's row
+ * evaluated as one vector (rx, ry, cx, cy), the four transposed into vectors
+ * of rx, ry, cx, cy, then the test of inside() and the refusals as masks.
+ * Multiplies and adds stay separate (no contraction), so every answer is
+ * the scalar query's. */
+__attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size_t n,
+                                                           const double *r, const double *px,
+                                                           const double *py, uint8_t *out) {
+  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
+                last = _mm256_set1_pd(e->pos[e->n - 1]);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i),
+                  Y = _mm256_loadu_pd(py + i);
+    __m256d v[4];
+    for (int l = 0; l < 4; l++) {
+      double rc;
+      size_t k = row_of(e, r[i + l], &rc);
+      const double *w = e->row + 8 * k;
+      const __m256d d = _mm256_set1_pd(rc - e->pad[k]);
+      v[l] = _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(d, _mm256_loadu_pd(w + 4)));
+    }
+    /* transpose: lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
+    const __m256d t0 = _mm256_unpacklo_pd(v[0], v[1]), t1 = _mm256_unpackhi_pd(v[0], v[1]),
+                  t2 = _mm256_unpacklo_pd(v[2], v[3]), t3 = _mm256_unpackhi_pd(v[2], v[3]);
+    const __m256d RX = _mm256_permute2f128_pd(t0, t2, 0x20), RY = _mm256_permute2f128_pd(t1, t3, 0x20),
+                  CX = _mm256_permute2f128_pd(t0, t2, 0x31), CY = _mm256_permute2f128_pd(t1, t3, 0x31);
+    const __m256d ex = _mm256_sub_pd(X, CX), ey = _mm256_sub_pd(Y, CY);
+    const __m256d rx2 = _mm256_mul_pd(RX, RX), ry2 = _mm256_mul_pd(RY, RY);
+    const __m256d lhs = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(ex, ex), ry2),
+                                      _mm256_mul_pd(_mm256_mul_pd(ey, ey), rx2));
+    __m256d in = _mm256_cmp_pd(lhs, _mm256_mul_pd(rx2, ry2), _CMP_LE_OQ);
+    in = _mm256_and_pd(in, _mm256_cmp_pd(RX, zero, _CMP_GT_OQ));
+    in = _mm256_and_pd(in, _mm256_cmp_pd(RY, zero, _CMP_GT_OQ));
+    __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+    const int mi = _mm256_movemask_pd(in), mo = _mm256_movemask_pd(ok);
+    for (int l = 0; l < 4; l++)
+      out[i + l] = (uint8_t)(((mo >> l) & 1) ? ((mi >> l) & 1) : RTF_RAYPASS_REFUSED);
+  }
+  classify_range(e, i, n, r, px, py, out);
+}
+static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
+#endif
+
 static void ellipse_classify_batch(const void *p, size_t n, const double *r, const double *px,
                                    const double *py, uint8_t *out) {
   const ellipse *e = p;
-  if (!e->nbucket) {
-    for (size_t i = 0; i < n; i++) out[i] = (uint8_t)ellipse_classify(p, r[i], px[i], py[i]);
+#ifdef HAVE_AVX2_QUERY
+  if (have_avx2()) {
+    classify_avx2(e, n, r, px, py, out);
     return;
   }
-  const double p0 = e->pos[0], last = e->pos[e->n - 1], iw = e->inv_width;
-  const size_t nb = e->nbucket;
-  for (size_t i = 0; i < n; i++) {
-    double ri = r[i];
-    /* beyond the last height, negative (as rtf_raypass_classify), NAN */
-    if (!(ri <= last) || !(ri >= 0) || !isfinite(px[i]) || !isfinite(py[i])) {
-      out[i] = RTF_RAYPASS_REFUSED;
-      continue;
-    }
-    size_t k = 1;
-    double a = 0;
-    if (ri > p0) {
-      size_t j = (size_t)((ri - p0) * iw);
-      k = e->bucket[j < nb ? j : nb - 1];
-      while (k > 1 && e->pos[k - 1] >= ri) k--; /* rounding of the bucket start */
-      while (e->pos[k] < ri) k++;               /* stops: pos[n - 1] >= ri */
-      if (k == 0) k = 1;
-      a = (ri - e->pos[k - 1]) / (e->pos[k] - e->pos[k - 1]);
-    }
-    double rx, ry, cx, cy;
-    interpolate(e, k, a, &rx, &ry, &cx, &cy);
-    out[i] = inside(px[i], py[i], rx, ry, cx, cy) ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
-  }
+#endif
+  classify_range(e, 0, n, r, px, py, out);
 }
 
 static int ellipse_bounds(const void *p, double r, double box[4]) {
-  double rx, ry, cx, cy;
-  if (!ellipse_at(p, r, &rx, &ry, &cx, &cy) || !(rx > 0) || !(ry > 0)) return 0;
-  box[0] = cx - rx, box[1] = cx + rx, box[2] = cy - ry, box[3] = cy + ry;
+  double v[4];
+  if (!ellipse_at(p, r, v) || !(v[0] > 0) || !(v[1] > 0)) return 0;
+  box[0] = v[2] - v[0], box[1] = v[2] + v[0], box[2] = v[3] - v[1], box[3] = v[3] + v[1];
   return 1;
 }
 

@@ -1,7 +1,8 @@
 /* test_raypass.c: the three ray-pass methods against planted shapes (an
  * ellipse, circles of the paper's Petzval values, a non-convex region), pbrt's
  * query semantics, degenerate training sets, the paper's two RTF files, JSON
- * round trips and allocation failures. */
+ * round trips, allocation failures, and the division-free queries against
+ * pbrt's own formulas. */
 #include <jansson.h>
 #include <math.h>
 #include <stdio.h>
@@ -798,6 +799,95 @@ START_TEST(allocation_failures_are_clean) {
 }
 END_TEST
 
+
+START_TEST(queries_match_pbrt_formulas) {
+  /* The queries evaluate pbrt-v4's tests without division or square root
+   * (multiplied out, from precomputed rows); pbrt's own formulas, written
+   * out here with a linear search and divisions, are the reference. They
+   * may disagree only where pbrt's quantity lies within rounding of its
+   * boundary: 1e-12 relative, some thousand units in the last place, far
+   * above the few units the rewritten arithmetic moves it and far below any
+   * geometric meaning (1e-12 of a mm-sized pupil). The batched answers must
+   * equal the single ones exactly. */
+  enum { NP = 9, NQ = 20000, NC = 3 };
+  double pos[NP], rx[NP], ry[NP], cx[NP], cy[NP];
+  rtf_rng g;
+  rtf_rng_seed(&g, 23, 0);
+  for (int k = 0; k < NP; k++) {
+    pos[k] = k == 0 ? 0.3 : pos[k - 1] + 0.2 + 2 * rtf_rng_uniform(&g);
+    /* eighths: the boundary points below are exact in double */
+    rx[k] = 0.5 + floor(16 * rtf_rng_uniform(&g)) / 8;
+    ry[k] = 0.5 + floor(16 * rtf_rng_uniform(&g)) / 8;
+    cx[k] = 0.125 * (k % 3 - 1);
+    cy[k] = floor(8 * (pos[k] * 0.8 + rtf_rng_uniform(&g))) / 8;
+  }
+  const double R[NC] = {2.5, 3.1, 4.0}, sv[NC] = {0.1, -0.4, 0.7};
+  rtf_raypass *el, *ci;
+  ck_assert_int_eq(rtf_raypass_ellipse_new(NP, pos, rx, ry, cx, cy, 17, &el, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_raypass_circles_new(NC, R, sv, 17, &ci, NULL), RTF_OK);
+  static double qr[NQ], qx[NQ], qy[NQ];
+  static uint8_t oe[NQ], oc[NQ];
+  const double last = pos[NP - 1];
+  for (int i = 0; i < NQ; i++) {
+    qr[i] = i < NP ? pos[i] : (last + 0.5) * rtf_rng_uniform(&g);
+    /* around the ellipse (or circle) boundary: most queries near it */
+    qx[i] = 3.5 * (rtf_rng_uniform(&g) - 0.5);
+    qy[i] = 0.8 * qr[i] + 5 * (rtf_rng_uniform(&g) - 0.4);
+  }
+  /* queries exactly on pbrt's ellipse boundary at the positions (pbrt's
+   * quadratic form is exactly 1 there: the boundary passes) */
+  for (int k = 0; k < NP; k++) qx[k] = cx[k] + rx[k], qy[k] = cy[k];
+  rtf_raypass_classify_batch(el, NQ, qr, qx, qy, oe);
+  rtf_raypass_classify_batch(ci, NQ, qr, qx, qy, oc);
+  int near = 0, counts[2][3] = {{0}};
+  for (int i = 0; i < NQ; i++) {
+    ck_assert_int_eq(oe[i], rtf_raypass_classify(el, qr[i], qx[i], qy[i]));
+    ck_assert_int_eq(oc[i], rtf_raypass_classify(ci, qr[i], qx[i], qy[i]));
+    /* pbrt: first position >= r, linear interpolation, divisions */
+    int want;
+    double q = 0;
+    if (qr[i] > last) {
+      want = RTF_RAYPASS_REFUSED;
+    } else {
+      int k = 0;
+      while (pos[k] < qr[i]) k++;
+      double a = k == 0 ? 0 : (qr[i] - pos[k - 1]) / (pos[k] - pos[k - 1]);
+      int k0 = k == 0 ? 0 : k - 1;
+      double erx = rx[k0] + a * (rx[k] - rx[k0]), ery = ry[k0] + a * (ry[k] - ry[k0]);
+      double ecx = cx[k0] + a * (cx[k] - cx[k0]), ecy = cy[k0] + a * (cy[k] - cy[k0]);
+      q = (qx[i] - ecx) * (qx[i] - ecx) / (erx * erx) + (qy[i] - ecy) * (qy[i] - ecy) / (ery * ery);
+      want = q <= 1 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+    }
+    if (oe[i] != want) {
+      ck_assert_msg(want != RTF_RAYPASS_REFUSED && fabs(q - 1) < 1e-12,
+                    "ellipse query %d (r %g, %g, %g): %d, pbrt %d (q - 1 = %g)", i, qr[i], qx[i],
+                    qy[i], oe[i], want, q - 1);
+      near++;
+    }
+    if (i < NP) ck_assert_int_eq(oe[i], RTF_RAYPASS_PASS); /* on the boundary at a position */
+    int cwant = 1;
+    double worst = INFINITY;
+    for (int c = 0; c < NC; c++) {
+      double dy = qy[i] - qr[i] * sv[c], d = sqrt(qx[i] * qx[i] + dy * dy);
+      cwant &= d < R[c];
+      worst = fmin(worst, fabs(d - R[c]) / R[c]);
+    }
+    if ((oc[i] == RTF_RAYPASS_PASS) != cwant) {
+      ck_assert_msg(worst < 1e-12, "circles query %d: %d, pbrt %d", i, oc[i], cwant);
+      near++;
+    }
+    counts[0][oe[i]]++;
+    counts[1][oc[i] == RTF_RAYPASS_PASS]++;
+  }
+  ck_assert_int_le(near, 2); /* random queries hardly ever land within 1e-12 */
+  /* every kind of answer occurs, or the test proves little */
+  ck_assert(counts[0][0] > 1000 && counts[0][1] > 1000 && counts[0][2] > 100);
+  ck_assert(counts[1][0] > 1000 && counts[1][1] > 1000);
+  rtf_raypass_free(el);
+  rtf_raypass_free(ci);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("raypass");
   TCase *t = tcase_create("ellipse");
@@ -829,6 +919,7 @@ int main(void) {
   tcase_add_test(t, project_rotates_to_plus_y);
   tcase_add_test(t, bad_samples_are_rejected);
   tcase_add_test(t, allocation_failures_are_clean);
+  tcase_add_test(t, queries_match_pbrt_formulas);
   suite_add_tcase(s, t);
   return tcheck_run(s);
 }
