@@ -21,7 +21,9 @@
 #include <dlfcn.h>
 
 #include "codegen.h"
+#include "limits.h"
 #include "rtf.h"
+#include <jansson.h>
 
 static double now(void) {
   struct timespec t;
@@ -266,6 +268,202 @@ static void bench_real(size_t n, const double *y, const double *dx, const double
   for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]), rtf_poly_free(&D[k]);
 }
 
+/* ---- the floor of a model outside its polynomials ---- */
+
+/* A minimal-ellipse ray-pass function as plain arrays (read back through
+ * its JSON), with pbrt's rule of the first position >= r found from evenly
+ * spaced positions by one multiply (what a data set's heights are). */
+typedef struct ref_ellipse {
+  size_t n;
+  double p0, h, ih, *pos, *rx, *ry, *cx, *cy;
+} ref_ellipse;
+
+static int ref_ellipse_get(const rtf_raypass *rp, ref_ellipse *e) {
+  memset(e, 0, sizeof *e);
+  if (!rp || strcmp(rtf_raypass_method_name(rp), "minimalellipse") != 0) return 0;
+  json_t *o;
+  rtf_error err;
+  if (rtf_raypass_to_json(rp, &o, &err)) return 0;
+  static const char *const keys[5] = {"positions", "radiiX", "radiiY", "centersX", "centersY"};
+  double **dst[5] = {&e->pos, &e->rx, &e->ry, &e->cx, &e->cy};
+  json_t *a = json_object_get(o, keys[0]);
+  e->n = json_array_size(a);
+  for (int k = 0; k < 5; k++) {
+    json_t *v = json_object_get(o, keys[k]);
+    *dst[k] = malloc((e->n + 1) * sizeof(double));
+    for (size_t i = 0; i < e->n; i++) (*dst[k])[i] = json_number_value(json_array_get(v, i));
+  }
+  json_decref(o);
+  if (e->n < 2) return 0;
+  e->p0 = e->pos[0];
+  e->h = (e->pos[e->n - 1] - e->p0) / (double)(e->n - 1);
+  e->ih = 1 / e->h;
+  for (size_t i = 0; i < e->n; i++)
+    if (fabs(e->pos[i] - (e->p0 + e->h * (double)i)) > 1e-9 * e->h) return 0; /* not even */
+  return 1;
+}
+
+static void ref_ellipse_free(ref_ellipse *e) {
+  free(e->pos), free(e->rx), free(e->ry), free(e->cx), free(e->cy);
+}
+
+/* Everything rtf_model_apply_batch does but the polynomials, in one fused
+ * loop the compiler vectorises (AVX2 and FMA where the processor has them):
+ * to the input plane, rotation to +y, domain, the ellipse test (pbrt's, with
+ * divisions), the unit direction and rotation back, from polynomial values
+ * computed beforehand (poly[k][i], every ray). No compaction: the floor of
+ * the same work written as one loop. */
+#if defined(__x86_64__) && defined(__GNUC__)
+__attribute__((target_clones("avx2,fma", "default")))
+#endif
+static void ref_fused(const rtf_model *m, const ref_ellipse *e, size_t n, const rtf_raybatch *in,
+                      double *const *poly, rtf_raybatch *out, uint8_t *st) {
+  const double zin = -m->planeoffsetinput, pd = rtf_raypass_plane_distance(m->wl[0].raypass), hmax = m->domain.max_height * (1 + 1e-9),
+               dx0 = m->domain.dx[0], dx1 = m->domain.dx[1], dy0 = m->domain.dy[0],
+               dy1 = m->domain.dy[1], thick = m->thickness + m->planeoffsetoutput;
+  const double p0 = e->p0, ih = e->ih, *rxv = e->rx, *ryv = e->ry, *cxv = e->cx, *cyv = e->cy;
+  const double last = e->pos[e->n - 1];
+  const int nm = (int)e->n - 1;
+  const double h = e->h;
+  const double *restrict ox = in->ox, *restrict oy = in->oy, *restrict oz = in->oz,
+                        *restrict dx = in->dx, *restrict dy = in->dy, *restrict dz = in->dz;
+  const double *restrict px_ = poly[0], *restrict py_ = poly[1], *restrict pdx = poly[2],
+                        *restrict pdy = poly[3];
+  double *restrict Ox = out->ox, *restrict Oy = out->oy, *restrict Oz = out->oz,
+                  *restrict Dx = out->dx, *restrict Dy = out->dy, *restrict Dz = out->dz;
+#pragma omp simd
+  for (size_t i = 0; i < n; i++) {
+    double idz = 1 / dz[i], t = (zin - oz[i]) * idz;
+    double x = ox[i] + t * dx[i], y = oy[i] + t * dy[i];
+    double rr = sqrt(x * x + y * y), ir = 1 / rr;
+    double a = rr > 0 ? x * ir : 0, b = rr > 0 ? y * ir : 1;
+    double dxr = dx[i] * b - dy[i] * a, dyr = dx[i] * a + dy[i] * b;
+    int ok = (dz[i] > 0) & !(rr > hmax) & !(dxr < dx0) & !(dxr > dx1) & !(dyr < dy0) & !(dyr > dy1);
+    double qa = pd * idz, qx = qa * dxr, qy = rr + qa * dyr;
+    /* 32-bit indices: AVX2 converts and gathers with them */
+    double kc = ceil((rr - p0) * ih);
+    kc = kc < 1 ? 1 : kc > nm ? nm : kc;
+    int k = (int)kc;
+    double f = rr > p0 ? (rr - (p0 + (kc - 1) * h)) * ih : 0;
+    double erx = rxv[k - 1] + f * (rxv[k] - rxv[k - 1]), ery = ryv[k - 1] + f * (ryv[k] - ryv[k - 1]);
+    double ecx = cxv[k - 1] + f * (cxv[k] - cxv[k - 1]), ecy = cyv[k - 1] + f * (cyv[k] - cyv[k - 1]);
+    double ex = (qx - ecx) / erx, ey = (qy - ecy) / ery;
+    ok &= (ex * ex + ey * ey <= 1) & (rr <= last);
+    double odx = pdx[i], ody = pdy[i], q = 1 - odx * odx - ody * ody;
+    ok &= q >= 0;
+    st[i] = (uint8_t)!ok;
+    Dz[i] = ok ? sqrt(fabs(q)) : NAN;
+    Dx[i] = ok ? odx * b + ody * a : NAN;
+    Dy[i] = ok ? -odx * a + ody * b : NAN;
+    Ox[i] = ok ? px_[i] * b + py_[i] * a : NAN;
+    Oy[i] = ok ? -px_[i] * a + py_[i] * b : NAN;
+    Oz[i] = ok ? thick : NAN;
+  }
+}
+
+/* The non-polynomial cost of model ms (an output-plane model with an
+ * ellipse ray-pass), side by side in one process: whole model with its
+ * polynomials as generated C (fn), minus those polynomials alone on the
+ * same passing rays in the same blocks, against the fused reference; with
+ * the machine's own divider and square-root throughput for the 2 divisions
+ * and 2 square roots per ray both do. */
+static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *rd,
+                        const bench_limits *lim) {
+  enum { BLOCK = 256 };
+  ref_ellipse e;
+  if (ms->use_dz_polynomial || !ref_ellipse_get(ms->wl[0].raypass, &e)) {
+    printf("(no fused reference: the model needs an output plane and evenly spaced ellipses)\n");
+    return;
+  }
+  rtf_error err;
+  const size_t n = rd->n;
+  const rtf_raybatch *in = &rd->in;
+  double *b[6], *pv[6], *cin[3], *ws = malloc(rtf_model_workspace_size(BLOCK) * sizeof(double));
+  uint8_t *st = malloc(n), *st2 = malloc(n);
+  for (int k = 0; k < 6; k++) b[k] = malloc(n * sizeof(double)), pv[k] = malloc(n * sizeof(double));
+  for (int k = 0; k < 3; k++) cin[k] = malloc(n * sizeof(double));
+  if (rtf_model_set_poly_fn(ms, 0, fn, &err)) die(&err);
+  rtf_raybatch bo = {n, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_model_apply_batch(ms, 0, in, &bo, st, ws);
+  /* the polynomial inputs of the passing rays, and every ray's values for
+   * the reference (its outputs x, y, dx, dy by slot) */
+  size_t np = 0;
+  double *all_in[3] = {pv[4], pv[5], b[0]};
+  for (size_t i = 0; i < n; i++) {
+    rtf_ray r = {{in->ox[i], in->oy[i], in->oz[i]}, {in->dx[i], in->dy[i], in->dz[i]}};
+    double ux, uy;
+    rtf_model_input(ms, &r, &all_in[0][i], &all_in[1][i], &all_in[2][i], &ux, &uy);
+    if (st[i] == RTF_MODEL_PASS)
+      cin[0][np] = all_in[0][i], cin[1][np] = all_in[1][i], cin[2][np] = all_in[2][i], np++;
+  }
+  {
+    double *o[6] = {b[1], b[2], b[3], b[4], b[5], pv[0]};
+    double *vals[6];
+    const rtf_model_wl *w = &ms->wl[0];
+    size_t ns = rtf_polyeval_noutputs(w->ev);
+    for (size_t k = 0; k < ns; k++) vals[k] = o[k];
+    fn(n, all_in[0], all_in[1], all_in[2], vals);
+    int src[4] = {w->slot[RTF_OUT_X], w->slot[RTF_OUT_Y], w->slot[RTF_OUT_DX], w->slot[RTF_OUT_DY]};
+    double tmp[4];
+    for (size_t i = 0; i < n; i++) {
+      for (int q = 0; q < 4; q++) tmp[q] = vals[src[q]][i];
+      for (int q = 0; q < 4; q++) pv[q][i] = tmp[q];
+    }
+  }
+  double *vout[6];
+  for (int k = 0; k < 6; k++) vout[k] = b[k];
+  double best[3] = {INFINITY, INFINITY, INFINITY};
+  for (int r = 0; r < 30; r++) {
+    for (int w = 0; w < 3; w++) {
+      double t0 = now();
+      if (w == 0) {
+        for (size_t o = 0; o < n; o += BLOCK) {
+          size_t mm = n - o < BLOCK ? n - o : BLOCK;
+          rtf_raybatch bi = {mm, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o};
+          rtf_raybatch bb = {mm, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
+          rtf_model_apply_batch(ms, 0, &bi, &bb, st + o, ws);
+        }
+      } else if (w == 1) {
+        /* the passing rays in blocks of 128, as apply_batch hands them on */
+        for (size_t o = 0; o < np; o += 128) {
+          size_t mm = np - o < 128 ? np - o : 128;
+          double *vv[6];
+          for (int k = 0; k < 6; k++) vv[k] = vout[k] + o;
+          fn(mm, cin[0] + o, cin[1] + o, cin[2] + o, vv);
+        }
+      } else {
+        for (size_t o = 0; o < n; o += BLOCK) {
+          size_t mm = n - o < BLOCK ? n - o : BLOCK;
+          rtf_raybatch bi = {mm, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o};
+          rtf_raybatch bb = {mm, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
+          double *pp[4] = {pv[0] + o, pv[1] + o, pv[2] + o, pv[3] + o};
+          ref_fused(ms, &e, mm, &bi, pp, &bb, st2 + o);
+        }
+      }
+      best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
+    }
+  }
+  size_t agree = 0;
+  for (size_t i = 0; i < n; i++) agree += (st[i] == 0) == (st2[i] == 0);
+  printf("\noutside the polynomials (%s, its polynomials as generated C), ns per ray of all %zu "
+         "rays (%zu pass), best of 30 alternating passes\n",
+         "first model", n, np);
+  printf("%-52s %10.2f\n", "whole model (rtf_model_apply_batch)", best[0]);
+  printf("%-52s %10.2f\n", "its polynomials alone, on the passing rays", best[1]);
+  printf("%-52s %10.2f\n", "whole minus polynomials", best[0] - best[1]);
+  printf("%-52s %10.2f   (pass/fail agree on %.4f%% of rays)\n",
+         "fused reference (one loop, no compaction)", best[2], 100.0 * (double)agree / (double)n);
+  printf("%-52s %10.2f   (machine: %.3f ns per divide, %.3f per square root, %s)\n",
+         "divider floor: 2 divisions + 2 square roots per ray", 2 * lim->div_ns + 2 * lim->sqrt_ns,
+         lim->div_ns, lim->sqrt_ns, lim->isa);
+  printf("non-polynomial cost / fused reference: %.2f\n", (best[0] - best[1]) / best[2]);
+  if (rtf_model_set_poly_fn(ms, 0, NULL, &err)) die(&err);
+  ref_ellipse_free(&e);
+  for (int k = 0; k < 6; k++) free(b[k]), free(pv[k]);
+  for (int k = 0; k < 3; k++) free(cin[k]);
+  free(ws), free(st), free(st2);
+}
+
 /* Whole models on a lens's own rays: rtf_model_apply_batch of the model at
  * `path` and of the one at `dense_path` (e.g. dense full degree 8), and the
  * batched exact trace, in blocks of 256 rays as a renderer would call them,
@@ -333,6 +531,9 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
     printf("%-40s %12zu %10.1f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0), best[3 + w],
            best[2] / best[3 + w]);
   printf("dense / model: time %.2f\n", best[4] / best[3]);
+  bench_limits lim;
+  bench_limits_measure(&lim);
+  bench_floor(ms, fn[0], rd, &lim);
   dlclose(handle);
   for (int k = 0; k < 6; k++) free(b[k]);
   free(ws);

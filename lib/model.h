@@ -123,8 +123,12 @@ static inline void rtf_model_rotate_back(double ux, double uy, double vx, double
 }
 
 /* The same for n rays (structure of arrays; in and out may be the same batch),
- * status[i] an RTF_MODEL_ code. `ws` is a workspace of at least
- * rtf_model_workspace_size(n) doubles (no allocation inside). */
+ * status[i] an RTF_MODEL_ code; the outputs of a ray that does not pass are
+ * NAN. Status and the arithmetic outside the polynomials are rtf_model_apply's
+ * (the polynomials differ from it by rounding). Vignetted and refused rays
+ * are compacted out before the polynomials, so they cost little. `ws` is a
+ * workspace of at least rtf_model_workspace_size(n) doubles (no allocation
+ * inside; it is sized for blocks of 128 rays, so it stops growing there). */
 size_t rtf_model_workspace_size(size_t n);
 /* Let rtf_model_apply_batch evaluate wavelength wl's polynomials with fn,
  * e.g. the model's own polynomials compiled from `rtf model codegen` (the

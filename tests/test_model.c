@@ -178,6 +178,62 @@ START_TEST(batch_equals_scalar) {
 }
 END_TEST
 
+START_TEST(batch_status_and_outputs_per_ray) {
+  /* Every status at once, over several blocks and a tail that is no multiple
+   * of the vector width (1001 rays), and a batch of 3 (scalar code only):
+   * heights beyond the fitted domain, directions outside it, rays heading
+   * away, NAN. Batched and single-ray status must agree exactly (the
+   * arithmetic outside the polynomials is the same, operation for
+   * operation), outputs of passing rays to the rounding of the polynomials
+   * (1e-9 mm, 1e-12 in direction, as batch_equals_scalar), and every output
+   * of a ray that does not pass is NAN. */
+  rtf_model *m = load_ref(refs[_i]);
+  m->domain.max_height = 12;
+  m->domain.dx[0] = -0.2, m->domain.dx[1] = 0.2;
+  m->domain.dy[0] = -0.25, m->domain.dy[1] = 0.2;
+  enum { N = 1001 };
+  static double a[6][N], b[6][N];
+  double *ws = malloc(rtf_model_workspace_size(N) * sizeof *ws);
+  uint8_t st[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 31, 0);
+  for (int i = 0; i < N; i++) {
+    double ang = 2 * M_PI * rtf_rng_uniform(&g), h = 14 * rtf_rng_uniform(&g);
+    a[0][i] = h * cos(ang);
+    a[1][i] = h * sin(ang);
+    a[2][i] = -m->planeoffsetinput - 3 * rtf_rng_uniform(&g);
+    a[3][i] = 0.5 * (rtf_rng_uniform(&g) - 0.5);
+    a[4][i] = 0.5 * (rtf_rng_uniform(&g) - 0.5);
+    a[5][i] = sqrt(1 - a[3][i] * a[3][i] - a[4][i] * a[4][i]);
+    if (i % 17 == 3) a[5][i] = -a[5][i]; /* backward */
+    if (i % 53 == 7) a[0][i] = NAN;
+  }
+  int seen[4] = {0};
+  for (int pass = 0; pass < 2; pass++) {
+    const size_t n = pass ? 3 : N;
+    rtf_raybatch in = {n, a[0], a[1], a[2], a[3], a[4], a[5]};
+    rtf_raybatch out = {n, b[0], b[1], b[2], b[3], b[4], b[5]};
+    rtf_model_apply_batch(m, 0, &in, &out, st, ws);
+    for (size_t i = 0; i < n; i++) {
+      rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
+      int s = rtf_model_apply(m, 0, &r, &o);
+      ck_assert_msg(st[i] == s, "ray %zu: batch %d, single %d", i, st[i], s);
+      seen[s]++;
+      if (s != RTF_MODEL_PASS) {
+        for (int k = 0; k < 6; k++) ck_assert(isnan(b[k][i]));
+        continue;
+      }
+      for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[k][i], o.o[k], 1e-9);
+      for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[3 + k][i], o.d[k], 1e-12);
+    }
+  }
+  /* each status occurs, or the test proves little */
+  for (int s = 0; s < 4; s++) ck_assert_msg(seen[s] > 10, "status %d seen %d times", s, seen[s]);
+  free(ws);
+  rtf_model_free(m);
+}
+END_TEST
+
 START_TEST(generated_polynomials_in_the_model) {
   /* The Petzval file's own polynomials as generated C, compiled here and set
    * on the model: apply_batch gives what the built-in evaluator gives (to
@@ -519,6 +575,7 @@ int main(void) {
   tcase_add_test(tc, apply_is_rotation_invariant);
   tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
+  tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, sparse_path_equals_single_fits);

@@ -1,0 +1,406 @@
+/* model_batch.c: rtf_model_apply_batch, the whole model for a batch of rays
+ * at the cost of its polynomials plus a few passes over a block that stays
+ * in the first-level cache. Invariant: a ray's status and outputs are those
+ * of rtf_model_apply operation for operation outside the polynomials (no
+ * contraction into fused multiply-adds, the same divisions and square roots
+ * in the same order), so that near the pupil edge or the domain boundary
+ * the batched and the single-ray status never differ; the polynomials
+ * themselves are the batched evaluator's (or the function set with
+ * rtf_model_set_poly_fn) and differ from rtf_polyeval_one by rounding.
+ *
+ * Per block of BLK rays:
+ *  1. one pass: to the input plane, rotation to +y, domain and direction
+ *     tests as vector masks, the crossing of the ray-pass plane;
+ *  2. the ray-pass function's batched query (branch- and division-free for
+ *     ellipses and circles, see raypass_ellipse.c);
+ *  3. the rays that pass so far are compacted (left-packed, four at a time
+ *     through a permutation table), so the polynomials see only them;
+ *  4. the polynomials over the compacted rays;
+ *  5. one pass expanding their values back to their places, completing the
+ *     unit direction and rotating back (NAN where a ray did not come
+ *     through), with the final status.
+ * The AVX2 passes are chosen at run time; elsewhere the same passes run in
+ * scalar code with the same arithmetic. */
+#include "model.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+/* Rays per block: 18 arrays of BLK + SLACK doubles, 20 KB, within a 32 KB
+ * first-level data cache; a multiple of the evaluator's 32-ray blocks. */
+enum { BLK = 128, SLACK = 8, NARR = 18 };
+
+size_t rtf_model_workspace_size(size_t n) {
+  size_t b = n < BLK ? n : BLK;
+  return NARR * (b + SLACK);
+}
+
+typedef struct consts {
+  double zin, hmax, dx0, dx1, dy0, dy1, pd, thick, zoff;
+  int has_rp, use_dz, has_z;
+} consts;
+
+typedef struct block {
+  size_t n;
+  const double *ox, *oy, *oz, *dx, *dy, *dz;
+  double *Ox, *Oy, *Oz, *Dx, *Dy, *Dz;
+  uint8_t *st;
+  double *r, *dxr, *dyr, *ux, *uy, *px, *py;
+  uint8_t *pre, *cls;
+  double *cr, *cdx, *cdy;    /* compacted polynomial inputs */
+  double *v[RTF_OUT_COUNT]; /* compacted polynomial outputs by slot */
+  size_t nc;                 /* compacted rays */
+} block;
+
+/* ---- scalar passes (tails, and processors without AVX2) ---- */
+
+static void pass1_scalar(const consts *c, block *b, size_t i0) {
+  for (size_t i = i0; i < b->n; i++) {
+    const double d2 = b->dz[i], idz = 1 / d2, t = (c->zin - b->oz[i]) * idz;
+    const double x = b->ox[i] + t * b->dx[i], y = b->oy[i] + t * b->dy[i];
+    const double rr = sqrt(x * x + y * y), ir = 1 / rr;
+    double a = x * ir, bb = y * ir;
+    const int on = rr > 0;
+    a = on ? a : 0;
+    bb = on ? bb : 1;
+    const double dxr = b->dx[i] * bb - b->dy[i] * a, dyr = b->dx[i] * a + b->dy[i] * bb;
+    const int outside = (rr > c->hmax) | (dxr < c->dx0) | (dxr > c->dx1) | (dyr < c->dy0) |
+                        (dyr > c->dy1);
+    const int back = !(d2 > 0);
+    b->pre[i] = (uint8_t)(back ? RTF_MODEL_BACKWARD : outside ? RTF_MODEL_REFUSED : RTF_MODEL_PASS);
+    b->r[i] = rr, b->dxr[i] = dxr, b->dyr[i] = dyr, b->ux[i] = a, b->uy[i] = bb;
+    const double aa = c->pd * idz;
+    b->px[i] = aa * dxr;
+    b->py[i] = rr + aa * dyr;
+  }
+}
+
+/* Status so far, and the compacted inputs of the rays still passing. */
+static void pass3_scalar(block *b, size_t i0, size_t j) {
+  for (size_t i = i0; i < b->n; i++) {
+    const int vig = b->cls[i] != RTF_RAYPASS_PASS, pre = b->pre[i];
+    const int pass = (pre == 0) & !vig;
+    b->st[i] = (uint8_t)(pre ? pre : vig * RTF_MODEL_VIGNETTED);
+    b->cr[j] = b->r[i], b->cdx[j] = b->dxr[i], b->cdy[j] = b->dyr[i];
+    j += (size_t)pass;
+  }
+  b->nc = j;
+}
+
+/* The direction and rotation back of compacted ray j, into ray i's place
+ * (rtf_model_apply's arithmetic), or NAN where ray i did not pass. */
+static void pass6_scalar(const consts *c, const int *slot, block *b, size_t i0, size_t j) {
+  const double *vx = b->v[slot[RTF_OUT_X]], *vy = b->v[slot[RTF_OUT_Y]],
+               *vdx = b->v[slot[RTF_OUT_DX]], *vdy = b->v[slot[RTF_OUT_DY]];
+  const double *vz = c->has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
+  const double *vdz = c->use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
+  for (size_t i = i0; i < b->n; i++) {
+    const int pass = (b->pre[i] == 0) & (b->cls[i] == RTF_RAYPASS_PASS);
+    if (!pass) {
+      b->Ox[i] = b->Oy[i] = b->Oz[i] = b->Dx[i] = b->Dy[i] = b->Dz[i] = NAN;
+      continue;
+    }
+    double odx = vdx[j], ody = vdy[j], odz;
+    int ok;
+    if (vdz) {
+      odz = vdz[j];
+      double nn = sqrt(odx * odx + ody * ody + odz * odz);
+      ok = (nn > 0) & (nn < INFINITY);
+      nn = ok ? nn : 1;
+      odz = odz / nn;
+      odx /= nn;
+      ody /= nn;
+    } else {
+      const double q = 1 - odx * odx - ody * ody;
+      ok = q >= 0; /* no unit direction: never invent one */
+      odz = sqrt(fabs(q));
+    }
+    const double ux = b->ux[i], uy = b->uy[i], ox = vx[j], oy = vy[j];
+    if (!ok) b->st[i] = RTF_MODEL_REFUSED;
+    b->Dz[i] = odz;
+    b->Dx[i] = odx * uy + ody * ux;
+    b->Dy[i] = -odx * ux + ody * uy;
+    b->Oz[i] = c->thick + (vz ? vz[j] : c->zoff);
+    b->Ox[i] = ox * uy + oy * ux;
+    b->Oy[i] = -ox * ux + oy * uy;
+    j++;
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_AVX2 1
+
+/* Left-pack: the lanes of a 4-bit mask to the front (as pairs of 32-bit
+ * lanes, for vpermps); expand: back to their places. */
+static const int32_t pack_lut[16][8] = {
+    {0, 1, 0, 1, 0, 1, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1}, {2, 3, 0, 1, 0, 1, 0, 1},
+    {0, 1, 2, 3, 0, 1, 0, 1}, {4, 5, 0, 1, 0, 1, 0, 1}, {0, 1, 4, 5, 0, 1, 0, 1},
+    {2, 3, 4, 5, 0, 1, 0, 1}, {0, 1, 2, 3, 4, 5, 0, 1}, {6, 7, 0, 1, 0, 1, 0, 1},
+    {0, 1, 6, 7, 0, 1, 0, 1}, {2, 3, 6, 7, 0, 1, 0, 1}, {0, 1, 2, 3, 6, 7, 0, 1},
+    {4, 5, 6, 7, 0, 1, 0, 1}, {0, 1, 4, 5, 6, 7, 0, 1}, {2, 3, 4, 5, 6, 7, 0, 1},
+    {0, 1, 2, 3, 4, 5, 6, 7}};
+static const int32_t expand_lut[16][8] = {
+    {0, 1, 0, 1, 0, 1, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1},
+    {0, 1, 2, 3, 0, 1, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1}, {0, 1, 0, 1, 2, 3, 0, 1},
+    {0, 1, 0, 1, 2, 3, 0, 1}, {0, 1, 2, 3, 4, 5, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1},
+    {0, 1, 0, 1, 0, 1, 2, 3}, {0, 1, 0, 1, 0, 1, 2, 3}, {0, 1, 2, 3, 0, 1, 4, 5},
+    {0, 1, 0, 1, 0, 1, 2, 3}, {0, 1, 0, 1, 2, 3, 4, 5}, {0, 1, 0, 1, 2, 3, 4, 5},
+    {0, 1, 2, 3, 4, 5, 6, 7}};
+
+#define AVX2 __attribute__((target("avx2")))
+
+AVX2 static inline __m256d perm(__m256d v, const int32_t *lut) {
+  const __m256i idx = _mm256_loadu_si256((const __m256i *)lut);
+  return _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), idx));
+}
+
+/* The low bytes of four 64-bit lanes, as four status bytes. */
+AVX2 static inline uint32_t pack4(__m256i v) {
+  const __m128i d = _mm256_castsi256_si128(
+      _mm256_permutevar8x32_epi32(v, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+  const __m128i by = _mm_shuffle_epi8(
+      d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1));
+  return (uint32_t)_mm_cvtsi128_si32(by);
+}
+
+AVX2 static void pass1_avx2(const consts *c, block *b) {
+  /* locals: byte stores could alias the block, and would make the
+   * compiler reload every pointer per step */
+  size_t const Ln = b->n;
+  const double * const Lox = b->ox;
+  const double * const Loy = b->oy;
+  const double * const Loz = b->oz;
+  const double * const Ldx = b->dx;
+  const double * const Ldy = b->dy;
+  const double * const Ldz = b->dz;
+  uint8_t * const Lpre = b->pre;
+  double * const Lr = b->r;
+  double * const Ldxr = b->dxr;
+  double * const Ldyr = b->dyr;
+  double * const Lux = b->ux;
+  double * const Luy = b->uy;
+  double * const Lpx = b->px;
+  double * const Lpy = b->py;
+  const __m256d one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(), zin = _mm256_set1_pd(c->zin),
+                hmax = _mm256_set1_pd(c->hmax), dx0 = _mm256_set1_pd(c->dx0),
+                dx1 = _mm256_set1_pd(c->dx1), dy0 = _mm256_set1_pd(c->dy0),
+                dy1 = _mm256_set1_pd(c->dy1), pd = _mm256_set1_pd(c->pd);
+  size_t i = 0;
+  for (; i + 4 <= Ln; i += 4) {
+    const __m256d Dx = _mm256_loadu_pd(Ldx + i), Dy = _mm256_loadu_pd(Ldy + i),
+                  Dz = _mm256_loadu_pd(Ldz + i);
+    const __m256d idz = _mm256_div_pd(one, Dz);
+    const __m256d t = _mm256_mul_pd(_mm256_sub_pd(zin, _mm256_loadu_pd(Loz + i)), idz);
+    const __m256d x = _mm256_add_pd(_mm256_loadu_pd(Lox + i), _mm256_mul_pd(t, Dx));
+    const __m256d y = _mm256_add_pd(_mm256_loadu_pd(Loy + i), _mm256_mul_pd(t, Dy));
+    const __m256d rr = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
+    const __m256d ir = _mm256_div_pd(one, rr), on = _mm256_cmp_pd(rr, zero, _CMP_GT_OQ);
+    const __m256d a = _mm256_and_pd(on, _mm256_mul_pd(x, ir));
+    const __m256d bb = _mm256_blendv_pd(one, _mm256_mul_pd(y, ir), on);
+    const __m256d dxr = _mm256_sub_pd(_mm256_mul_pd(Dx, bb), _mm256_mul_pd(Dy, a));
+    const __m256d dyr = _mm256_add_pd(_mm256_mul_pd(Dx, a), _mm256_mul_pd(Dy, bb));
+    __m256d out = _mm256_cmp_pd(rr, hmax, _CMP_GT_OQ);
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx0, _CMP_LT_OQ));
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx1, _CMP_GT_OQ));
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy0, _CMP_LT_OQ));
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy1, _CMP_GT_OQ));
+    /* backward wins over refused */
+    const __m256i back = _mm256_castpd_si256(_mm256_cmp_pd(Dz, zero, _CMP_NGT_UQ));
+    const __m256i code = _mm256_blendv_epi8(
+        _mm256_and_si256(_mm256_castpd_si256(out), _mm256_set1_epi64x(RTF_MODEL_REFUSED)),
+        _mm256_set1_epi64x(RTF_MODEL_BACKWARD), back);
+    const uint32_t w = pack4(code);
+    memcpy(Lpre + i, &w, 4);
+    _mm256_storeu_pd(Lr + i, rr);
+    _mm256_storeu_pd(Ldxr + i, dxr);
+    _mm256_storeu_pd(Ldyr + i, dyr);
+    _mm256_storeu_pd(Lux + i, a);
+    _mm256_storeu_pd(Luy + i, bb);
+    const __m256d aa = _mm256_mul_pd(pd, idz);
+    _mm256_storeu_pd(Lpx + i, _mm256_mul_pd(aa, dxr));
+    _mm256_storeu_pd(Lpy + i, _mm256_add_pd(rr, _mm256_mul_pd(aa, dyr)));
+  }
+  pass1_scalar(c, b, i);
+}
+
+AVX2 static void pass3_avx2(block *b) {
+  /* locals: byte stores could alias the block, and would make the
+   * compiler reload every pointer per step */
+  size_t const Ln = b->n;
+  uint8_t * const Lpre = b->pre;
+  uint8_t * const Lcls = b->cls;
+  uint8_t * const Lst = b->st;
+  double * const Lr = b->r;
+  double * const Ldxr = b->dxr;
+  double * const Ldyr = b->dyr;
+  double * const Lcr = b->cr;
+  double * const Lcdx = b->cdx;
+  double * const Lcdy = b->cdy;
+  size_t i = 0, j = 0;
+  for (; i + 4 <= Ln; i += 4) {
+    uint32_t pre, cls;
+    memcpy(&pre, Lpre + i, 4);
+    memcpy(&cls, Lcls + i, 4);
+    /* status bytes: pre where set, else vignetted where the ray-pass failed */
+    const __m128i P = _mm_cvtsi32_si128((int)pre), C = _mm_cvtsi32_si128((int)cls);
+    const __m128i z = _mm_setzero_si128(), pass1 = _mm_set1_epi8(RTF_RAYPASS_PASS);
+    const __m128i vig = _mm_andnot_si128(_mm_cmpeq_epi8(C, pass1), _mm_set1_epi8(RTF_MODEL_VIGNETTED));
+    const __m128i pz = _mm_cmpeq_epi8(P, z);
+    const __m128i st = _mm_or_si128(P, _mm_and_si128(pz, vig));
+    const uint32_t sw = (uint32_t)_mm_cvtsi128_si32(st);
+    memcpy(Lst + i, &sw, 4);
+    const int m = _mm_movemask_epi8(_mm_andnot_si128(_mm_cmpeq_epi8(st, z), _mm_set1_epi8(-1))) & 15;
+    const int keep = ~m & 15;
+    const int32_t *L = pack_lut[keep];
+    _mm256_storeu_pd(Lcr + j, perm(_mm256_loadu_pd(Lr + i), L));
+    _mm256_storeu_pd(Lcdx + j, perm(_mm256_loadu_pd(Ldxr + i), L));
+    _mm256_storeu_pd(Lcdy + j, perm(_mm256_loadu_pd(Ldyr + i), L));
+    j += (size_t)__builtin_popcount((unsigned)keep);
+  }
+  pass3_scalar(b, i, j);
+}
+
+/* Expansion and the last arithmetic in one pass: four rays at a time, the
+ * compacted polynomial values of the passing ones permuted back to their
+ * lanes, the direction completed and both rotated back, NAN blended into the
+ * lanes that did not pass. */
+AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
+  /* locals: byte stores could alias the block, and would make the
+   * compiler reload every pointer per step */
+  const size_t n = b->n;
+  const uint8_t *const pre = b->pre, *const cls = b->cls;
+  uint8_t *const st = b->st;
+  const double *const vx = b->v[slot[RTF_OUT_X]], *const vy = b->v[slot[RTF_OUT_Y]],
+               *const vdx = b->v[slot[RTF_OUT_DX]], *const vdy = b->v[slot[RTF_OUT_DY]];
+  const double *const vz = c->has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
+  const double *const vdz = c->use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
+  const double *const uxp = b->ux, *const uyp = b->uy;
+  double *const Ox = b->Ox, *const Oy = b->Oy, *const Oz = b->Oz, *const Dxo = b->Dx,
+               *const Dyo = b->Dy, *const Dzo = b->Dz;
+  const __m256d nan = _mm256_set1_pd(NAN), one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(),
+                inf = _mm256_set1_pd(INFINITY), thick = _mm256_set1_pd(c->thick),
+                zc = _mm256_set1_pd(c->thick + c->zoff);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m256i bits = _mm256_setr_epi64x(1, 2, 4, 8);
+  size_t i = 0, j = 0;
+  for (; i + 4 <= n; i += 4) {
+    uint32_t pw, cw;
+    memcpy(&pw, pre + i, 4);
+    memcpy(&cw, cls + i, 4);
+    /* passing lanes: pre == 0 and cls == RTF_RAYPASS_PASS */
+    const __m128i P = _mm_cvtsi32_si128((int)pw), C = _mm_cvtsi32_si128((int)cw);
+    const __m128i pass8 = _mm_and_si128(_mm_cmpeq_epi8(P, _mm_setzero_si128()),
+                                        _mm_cmpeq_epi8(C, _mm_set1_epi8(RTF_RAYPASS_PASS)));
+    const int m = _mm_movemask_epi8(pass8) & 15;
+    const int32_t *L = expand_lut[m];
+    const __m256d keep =
+        _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(_mm256_set1_epi64x(m), bits), bits));
+    __m256d odx = perm(_mm256_loadu_pd(vdx + j), L), ody = perm(_mm256_loadu_pd(vdy + j), L), odz, ok;
+    if (vdz) {
+      odz = perm(_mm256_loadu_pd(vdz + j), L);
+      __m256d nn = _mm256_sqrt_pd(_mm256_add_pd(
+          _mm256_add_pd(_mm256_mul_pd(odx, odx), _mm256_mul_pd(ody, ody)), _mm256_mul_pd(odz, odz)));
+      ok = _mm256_and_pd(_mm256_cmp_pd(nn, zero, _CMP_GT_OQ), _mm256_cmp_pd(nn, inf, _CMP_LT_OQ));
+      nn = _mm256_blendv_pd(one, nn, ok);
+      odz = _mm256_div_pd(odz, nn);
+      odx = _mm256_div_pd(odx, nn);
+      ody = _mm256_div_pd(ody, nn);
+    } else {
+      const __m256d q =
+          _mm256_sub_pd(_mm256_sub_pd(one, _mm256_mul_pd(odx, odx)), _mm256_mul_pd(ody, ody));
+      ok = _mm256_cmp_pd(q, zero, _CMP_GE_OQ);
+      odz = _mm256_sqrt_pd(_mm256_and_pd(q, absmask));
+    }
+    const __m256d ux = _mm256_loadu_pd(uxp + i), uy = _mm256_loadu_pd(uyp + i);
+    const __m256d ox = perm(_mm256_loadu_pd(vx + j), L), oy = perm(_mm256_loadu_pd(vy + j), L);
+    const __m256d oz = vz ? _mm256_add_pd(thick, perm(_mm256_loadu_pd(vz + j), L)) : zc;
+    /* -a * b + c * d is c * d - a * b to the bit */
+    _mm256_storeu_pd(Dzo + i, _mm256_blendv_pd(nan, odz, keep));
+    _mm256_storeu_pd(Dxo + i, _mm256_blendv_pd(nan, _mm256_add_pd(_mm256_mul_pd(odx, uy), _mm256_mul_pd(ody, ux)), keep));
+    _mm256_storeu_pd(Dyo + i, _mm256_blendv_pd(nan, _mm256_sub_pd(_mm256_mul_pd(ody, uy), _mm256_mul_pd(odx, ux)), keep));
+    _mm256_storeu_pd(Oz + i, _mm256_blendv_pd(nan, oz, keep));
+    _mm256_storeu_pd(Ox + i, _mm256_blendv_pd(nan, _mm256_add_pd(_mm256_mul_pd(ox, uy), _mm256_mul_pd(oy, ux)), keep));
+    _mm256_storeu_pd(Oy + i, _mm256_blendv_pd(nan, _mm256_sub_pd(_mm256_mul_pd(oy, uy), _mm256_mul_pd(ox, ux)), keep));
+    /* passing lanes whose direction was refused: status 2 */
+    const uint32_t fw = pack4(_mm256_castpd_si256(_mm256_andnot_pd(ok, keep)));
+    uint32_t sw;
+    memcpy(&sw, st + i, 4);
+    sw = (sw & ~fw) | (fw & 0x02020202u);
+    memcpy(st + i, &sw, 4);
+    j += (size_t)__builtin_popcount((unsigned)m);
+  }
+  pass6_scalar(c, slot, b, i, j);
+}
+
+static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
+#endif
+
+void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
+                           uint8_t *status, double *ws) {
+  const rtf_model_wl *w = &m->wl[wi];
+  const rtf_model_domain *dm = &m->domain;
+  /* rtf_model_apply's bounds, slack included; comparisons with NAN bounds
+   * are false, so unknown bounds never refuse. */
+  consts c = {.zin = -m->planeoffsetinput,
+              .hmax = dm->max_height * (1 + 1e-9) + 1e-12,
+              .dx0 = dm->dx[0] - 1e-12,
+              .dx1 = dm->dx[1] + 1e-12,
+              .dy0 = dm->dy[0] - 1e-12,
+              .dy1 = dm->dy[1] + 1e-12,
+              .pd = w->raypass ? rtf_raypass_plane_distance(w->raypass) : 0,
+              .thick = m->thickness,
+              .zoff = m->planeoffsetoutput,
+              .has_rp = w->raypass != NULL,
+              .use_dz = m->use_dz_polynomial,
+              .has_z = w->slot[RTF_OUT_Z] >= 0};
+  const size_t n = in->n, bl = n < BLK ? n : BLK, S = bl + SLACK;
+  block b;
+  double *a[NARR];
+  for (int k = 0; k < NARR; k++) a[k] = ws + (size_t)k * S;
+  b.r = a[0], b.dxr = a[1], b.dyr = a[2], b.ux = a[3], b.uy = a[4], b.px = a[5], b.py = a[6];
+  b.pre = (uint8_t *)a[7], b.cls = (uint8_t *)a[8];
+  b.cr = a[9], b.cdx = a[10], b.cdy = a[11];
+  for (size_t k = 0; k < RTF_OUT_COUNT; k++) b.v[k] = a[12 + k];
+#ifdef HAVE_AVX2
+  const int wide = have_avx2();
+#endif
+  for (size_t o = 0; o < n; o += BLK) {
+    b.n = n - o < BLK ? n - o : BLK;
+    b.ox = in->ox + o, b.oy = in->oy + o, b.oz = in->oz + o;
+    b.dx = in->dx + o, b.dy = in->dy + o, b.dz = in->dz + o;
+    b.Ox = out->ox + o, b.Oy = out->oy + o, b.Oz = out->oz + o;
+    b.Dx = out->dx + o, b.Dy = out->dy + o, b.Dz = out->dz + o;
+    b.st = status + o;
+#ifdef HAVE_AVX2
+    if (wide)
+      pass1_avx2(&c, &b);
+    else
+#endif
+      pass1_scalar(&c, &b, 0);
+    if (c.has_rp)
+      rtf_raypass_classify_batch(w->raypass, b.n, b.r, b.px, b.py, b.cls);
+    else
+      memset(b.cls, RTF_RAYPASS_PASS, b.n);
+#ifdef HAVE_AVX2
+    if (wide)
+      pass3_avx2(&b);
+    else
+#endif
+      pass3_scalar(&b, 0, 0);
+    if (b.nc) {
+      if (w->polyfn)
+        w->polyfn(b.nc, b.cr, b.cdx, b.cdy, b.v);
+      else
+        rtf_polyeval_batch(w->ev, b.nc, b.cr, b.cdx, b.cdy, b.v);
+    }
+#ifdef HAVE_AVX2
+    if (wide) {
+      pass6_avx2(&c, w->slot, &b);
+      continue;
+    }
+#endif
+    pass6_scalar(&c, w->slot, &b, 0, 0);
+  }
+}
