@@ -17,7 +17,7 @@ lib_librtf_la_CXXFLAGS = -std=gnu++17 -Wall -Wextra $(OPENMP_CXXFLAGS)
 # libtool links a library with a C++ file through the C++ driver, which drops
 # AM_CFLAGS: OpenMP must be named here too or it silently disappears.
 lib_librtf_la_LDFLAGS = -version-info 0:0:0 -export-symbols-regex '^rtf_' $(OPENMP_CFLAGS)
-lib_librtf_la_LIBADD = $(JANSSON_LIBS) $(PNG_LIBS) $(LAPACKE_LIBS) $(BLAS_LIBS) $(FLANN_LIBS) $(CERES_LIBS) -lm
+lib_librtf_la_LIBADD = $(JANSSON_LIBS) $(PNG_LIBS) $(LAPACKE_LIBS) $(BLAS_LIBS) $(FLANN_LIBS) $(CERES_LIBS) -ldl -lm
 
 pkginclude_HEADERS =
 pkgconfig_DATA = raytransfer.pc

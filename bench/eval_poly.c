@@ -464,6 +464,58 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
   free(ws), free(st), free(st2);
 }
 
+/* rtf_model_compile against the same polynomials as bench-built generated C
+ * and the built-in evaluator, whole model, alternating: the compiled path
+ * should run at the generated code's speed. */
+static void bench_compiled(const char *path, rtf_poly_batch_fn gen, const rtf_raydata *rd) {
+  enum { BLOCK = 256 };
+  rtf_error e;
+  rtf_model *m[3];
+  for (int k = 0; k < 3; k++)
+    if (rtf_model_load(path, &m[k], &e)) die(&e);
+  char dir[] = "/tmp/rtf-bench-compile-XXXXXX";
+  if (!mkdtemp(dir)) return;
+  double t0 = now();
+  size_t nc;
+  int st = rtf_model_compile(m[1], dir, &nc, &e);
+  double tc = now() - t0;
+  if (st) {
+    printf("rtf_model_compile: %s\n", e.msg);
+  } else if (rtf_model_set_poly_fn(m[2], 0, gen, &e)) {
+    die(&e);
+  } else {
+    const size_t n = rd->n;
+    double *b[6], *ws = malloc(rtf_model_workspace_size(BLOCK) * sizeof(double));
+    uint8_t *stt = malloc(n);
+    for (int k = 0; k < 6; k++) b[k] = malloc(n * sizeof(double));
+    double best[3] = {INFINITY, INFINITY, INFINITY};
+    for (int r = 0; r < 30; r++)
+      for (int w = 0; w < 3; w++) {
+        double t1 = now();
+        for (size_t o = 0; o < n; o += BLOCK) {
+          size_t mm = n - o < BLOCK ? n - o : BLOCK;
+          const rtf_raybatch *in = &rd->in;
+          rtf_raybatch bi = {mm, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o};
+          rtf_raybatch bo = {mm, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
+          rtf_model_apply_batch(m[w], 0, &bi, &bo, stt + o, ws);
+        }
+        best[w] = fmin(best[w], 1e9 * (now() - t1) / (double)n);
+      }
+    printf("\n%s, whole model, best of 30 alternating passes (compiled in %.2f s)\n", path, tc);
+    printf("%-52s %10.2f\n", "built-in evaluator", best[0]);
+    printf("%-52s %10.2f\n", "rtf_model_compile (compiled when loaded)", best[1]);
+    printf("%-52s %10.2f\n", "generated C built by the bench", best[2]);
+    printf("built-in / compiled: %.2f; compiled / generated: %.2f\n", best[0] / best[1],
+           best[1] / best[2]);
+    for (int k = 0; k < 6; k++) free(b[k]);
+    free(ws), free(stt);
+  }
+  for (int k = 0; k < 3; k++) rtf_model_free(m[k]);
+  char cmd[128];
+  snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+  if (system(cmd) != 0) fprintf(stderr, "eval_poly: could not remove %s\n", dir);
+}
+
 /* Whole models on a lens's own rays: rtf_model_apply_batch of the model at
  * `path` and of the one at `dense_path` (e.g. dense full degree 8), and the
  * batched exact trace, in blocks of 256 rays as a renderer would call them,
@@ -534,6 +586,7 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
   bench_limits lim;
   bench_limits_measure(&lim);
   bench_floor(ms, fn[0], rd, &lim);
+  bench_compiled(path, fn[0], rd);
   dlclose(handle);
   for (int k = 0; k < 6; k++) free(b[k]);
   free(ws);

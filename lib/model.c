@@ -5,6 +5,7 @@
 #include "alloc.h"
 #include "fileio.h"
 
+#include <dlfcn.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -27,6 +28,7 @@ static void wl_free(rtf_model_wl *w) {
   for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&w->poly[k]);
   rtf_raypass_free(w->raypass);
   rtf_polyeval_free(w->ev);
+  if (w->polylib) dlclose(w->polylib); /* rtf_model_compile's object */
   memset(w, 0, sizeof *w);
 }
 

@@ -36,6 +36,7 @@ typedef struct rtf_model_wl {
   rtf_raypass *raypass;       /* NULL: the model carries none (every ray is tried) */
   rtf_polyeval *ev;           /* evaluator over the present outputs */
   rtf_poly_batch_fn polyfn;   /* NULL, or rtf_model_set_poly_fn's */
+  void *polylib;              /* shared object of rtf_model_compile, closed with the model */
   int slot[RTF_OUT_COUNT];    /* output -> evaluator slot, -1 if absent */
 } rtf_model_wl;
 
@@ -144,6 +145,23 @@ size_t rtf_model_workspace_size(size_t n);
 int rtf_model_set_poly_fn(rtf_model *model, size_t wl, rtf_poly_batch_fn fn, rtf_error *err);
 void rtf_model_apply_batch(const rtf_model *model, size_t wl, const rtf_raybatch *in,
                            rtf_raybatch *out, uint8_t *status, double *ws);
+
+/* Compile every wavelength's polynomials as generated C (what `rtf model
+ * codegen` writes) with the C compiler found at run time ($RTF_CC, else $CC,
+ * else "cc": a program name, looked up in PATH), load the object and set it
+ * with rtf_model_set_poly_fn (so it is checked against the built-in
+ * evaluator), for rtf_model_apply_batch at the speed of generated C. AVX2
+ * and FMA flags are added where this processor has them. Objects are cached
+ * in `cache_dir` (NULL: $RTF_CACHE_DIR, else $XDG_CACHE_HOME/raytransfer,
+ * else $HOME/.cache/raytransfer; created 0700, keep it private: it holds
+ * code that is loaded) under a hash of the source, compiler and flags, so a
+ * model loaded again costs one dlopen. *ncompiled (may be NULL) gets the
+ * number of wavelengths compiled. Call it before sharing the model between
+ * threads. Errors: RTF_EUNSUPPORTED when no compiler can be run or it fails
+ * (the model is unchanged and goes on with the built-in evaluator: callers
+ * that only want speed may ignore it), RTF_EIO (cache folder), RTF_EINVAL
+ * (an object that is not the model's own), RTF_ENOMEM. */
+int rtf_model_compile(rtf_model *model, const char *cache_dir, size_t *ncompiled, rtf_error *err);
 
 /* A model as a mapper (mapper.h) at one wavelength index; `model` must outlive m. */
 typedef struct rtf_model_mapper_ctx {

@@ -7,6 +7,9 @@
 #include <string.h>
 #include <unistd.h>
 
+#include <dirent.h>
+#include <unistd.h>
+
 #include "build.h"
 #include "evaluate.h"
 #include "model.h"
@@ -289,6 +292,116 @@ START_TEST(generated_polynomials_in_the_model) {
   tcheck_generated_close(hd);
   rtf_model_free(pz);
   rtf_model_free(dg);
+}
+END_TEST
+
+/* Files in folder dir whose name ends in suffix. */
+static int count_files(const char *dir, const char *suffix) {
+  DIR *d = opendir(dir);
+  ck_assert_ptr_nonnull(d);
+  int n = 0;
+  struct dirent *e;
+  while ((e = readdir(d))) {
+    size_t l = strlen(e->d_name), k = strlen(suffix);
+    n += l >= k && strcmp(e->d_name + l - k, suffix) == 0;
+  }
+  closedir(d);
+  return n;
+}
+
+START_TEST(compiled_polynomials_cached_and_fallback) {
+  /* rtf_model_compile: the Petzval file's polynomials built by the C
+   * compiler at run time give what the built-in evaluator gives (rounding of
+   * fused multiply-adds: 1e-9 mm, 1e-12 in direction, as
+   * generated_polynomials_in_the_model) with the same statuses; a second
+   * model finds the object in the cache (no new object); a damaged object is
+   * rebuilt; without a compiler the model stays on the built-in evaluator
+   * and says why; a cache folder that cannot exist is an I/O error. */
+  char dir[] = "/tmp/rtf-test-compile-XXXXXX";
+  ck_assert_ptr_nonnull(mkdtemp(dir));
+  rtf_model *pz = load_ref(refs[1]), *p2 = load_ref(refs[1]);
+  rtf_error e;
+  size_t nc = 99;
+  ck_assert_msg(rtf_model_compile(pz, dir, &nc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(nc, 1);
+  ck_assert_ptr_nonnull(pz->wl[0].polyfn);
+  ck_assert_int_eq(count_files(dir, ".so"), 1);
+  ck_assert_int_eq(count_files(dir, ".c"), 0); /* the source is not kept */
+  enum { N = 301 };
+  static double a[6][N], b[6][N], c[6][N], ws[20 * N];
+  uint8_t st[N], st2[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 8, 0);
+  for (int i = 0; i < N; i++) {
+    a[0][i] = 2 * (rtf_rng_uniform(&g) - 0.5);
+    a[1][i] = 5 * rtf_rng_uniform(&g);
+    a[2][i] = -pz->planeoffsetinput;
+    a[3][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[4][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[5][i] = sqrt(1 - a[3][i] * a[3][i] - a[4][i] * a[4][i]);
+  }
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]};
+  rtf_raybatch ob = {N, b[0], b[1], b[2], b[3], b[4], b[5]}, oc = {N, c[0], c[1], c[2], c[3], c[4], c[5]};
+  rtf_model_apply_batch(pz, 0, &in, &ob, st, ws);
+  rtf_model_apply_batch(p2, 0, &in, &oc, st2, ws); /* built-in */
+  int npass = 0;
+  for (int i = 0; i < N; i++) {
+    ck_assert_int_eq(st[i], st2[i]);
+    if (st[i]) continue;
+    npass++;
+    for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[k][i], c[k][i], 1e-9);
+    for (int k = 3; k < 6; k++) ck_assert_double_eq_tol(b[k][i], c[k][i], 1e-12);
+  }
+  ck_assert_int_gt(npass, 50);
+  /* a cache hit: the same object, nothing new */
+  ck_assert_msg(rtf_model_compile(p2, dir, &nc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_ptr_nonnull(p2->wl[0].polyfn);
+  ck_assert_int_eq(count_files(dir, ".so"), 1);
+  /* a damaged object is rebuilt (after the models using it are gone) */
+  rtf_model_free(pz);
+  rtf_model_free(p2);
+  DIR *d = opendir(dir);
+  struct dirent *de;
+  char so[512] = "";
+  while ((de = readdir(d)))
+    if (strstr(de->d_name, ".so")) snprintf(so, sizeof so, "%s/%s", dir, de->d_name);
+  closedir(d);
+  FILE *f = fopen(so, "w");
+  ck_assert_ptr_nonnull(f);
+  fputs("not an object", f);
+  fclose(f);
+  pz = load_ref(refs[1]);
+  ck_assert_msg(rtf_model_compile(pz, dir, &nc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_ptr_nonnull(pz->wl[0].polyfn);
+  rtf_model_free(pz);
+  /* no compiler: the built-in evaluator stays */
+  const char *old = getenv("RTF_CC");
+  char *keep = old ? strdup(old) : NULL;
+  setenv("RTF_CC", "/nonexistent/raytransfer-cc", 1);
+  rtf_model *dg = load_ref(refs[0]);
+  ck_assert_int_eq(rtf_model_compile(dg, dir, &nc, &e), RTF_EUNSUPPORTED);
+  ck_assert_uint_eq(nc, 0);
+  ck_assert_ptr_nonnull(strstr(e.msg, "built-in evaluator"));
+  ck_assert_ptr_null(dg->wl[0].polyfn);
+  rtf_model_apply_batch(dg, 0, &in, &ob, st, ws); /* and still works */
+  if (keep) setenv("RTF_CC", keep, 1), free(keep);
+  else unsetenv("RTF_CC");
+  /* a cache folder below a regular file cannot be made */
+  char bad[600];
+  snprintf(bad, sizeof bad, "%s/sub", so);
+  ck_assert_int_eq(rtf_model_compile(dg, bad, &nc, &e), RTF_EIO);
+  ck_assert_ptr_nonnull(strstr(e.msg, "cache folder"));
+  rtf_model_free(dg);
+  /* clean up */
+  d = opendir(dir);
+  while ((de = readdir(d)))
+    if (de->d_name[0] != '.') {
+      char p[600];
+      snprintf(p, sizeof p, "%s/%s", dir, de->d_name);
+      unlink(p);
+    }
+  closedir(d);
+  ck_assert_int_eq(rmdir(dir), 0);
 }
 END_TEST
 
@@ -576,6 +689,7 @@ int main(void) {
   tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
   tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, 2);
+  tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, sparse_path_equals_single_fits);
