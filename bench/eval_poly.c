@@ -516,6 +516,59 @@ static void bench_compiled(const char *path, rtf_poly_batch_fn gen, const rtf_ra
   if (system(cmd) != 0) fprintf(stderr, "eval_poly: could not remove %s\n", dir);
 }
 
+/* Whole models in double and in float (rtf_model_apply_batch_f), built-in
+ * evaluator, alternating; the float results' distance from the double ones
+ * as a sanity figure (rtf eval judges float against the exact lens). */
+static void bench_float(rtf_model *const mm[2], const char *const names[2], const rtf_raydata *rd) {
+  enum { BLOCK = 256 };
+  const size_t n = rd->n;
+  const rtf_raybatch *in = &rd->in;
+  double *b[6], *ws = malloc(rtf_model_workspace_size(BLOCK) * sizeof(double));
+  float *fa[6], *fb[6], *wsf = malloc(rtf_model_workspace_size_f(BLOCK) * sizeof(float));
+  uint8_t *st = malloc(n), *stf = malloc(n);
+  const double *src[6] = {in->ox, in->oy, in->oz, in->dx, in->dy, in->dz};
+  for (int k = 0; k < 6; k++) {
+    b[k] = malloc(n * sizeof(double));
+    fa[k] = malloc(n * sizeof(float)), fb[k] = malloc(n * sizeof(float));
+    for (size_t i = 0; i < n; i++) fa[k][i] = (float)src[k][i];
+  }
+  printf("\nwhole models in double and in float (rtf_model_apply_batch_f), built-in evaluator, "
+         "best of 30 alternating passes\n");
+  printf("%-40s %10s %10s %8s %10s %12s\n", "model", "double ns", "float ns", "speedup",
+         "agree %", "max dpos mm");
+  for (int w = 0; w < 2; w++) {
+    double best[2] = {INFINITY, INFINITY};
+    for (int r = 0; r < 30; r++)
+      for (int f = 0; f < 2; f++) {
+        double t0 = now();
+        for (size_t o = 0; o < n; o += BLOCK) {
+          size_t m = n - o < BLOCK ? n - o : BLOCK;
+          if (f) {
+            rtf_raybatch_f bi = {m, fa[0] + o, fa[1] + o, fa[2] + o, fa[3] + o, fa[4] + o, fa[5] + o};
+            rtf_raybatch_f bo = {m, fb[0] + o, fb[1] + o, fb[2] + o, fb[3] + o, fb[4] + o, fb[5] + o};
+            rtf_model_apply_batch_f(mm[w], 0, &bi, &bo, stf + o, wsf);
+          } else {
+            rtf_raybatch bi = {m, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o};
+            rtf_raybatch bo = {m, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
+            rtf_model_apply_batch(mm[w], 0, &bi, &bo, st + o, ws);
+          }
+        }
+        best[f] = fmin(best[f], 1e9 * (now() - t0) / (double)n);
+      }
+    size_t agree = 0;
+    double dev = 0;
+    for (size_t i = 0; i < n; i++) {
+      agree += st[i] == stf[i];
+      if (st[i] == 0 && stf[i] == 0)
+        for (int k = 0; k < 3; k++) dev = fmax(dev, fabs(b[k][i] - fb[k][i]));
+    }
+    printf("%-40s %10.2f %10.2f %8.2f %10.4f %12.3g\n", names[w], best[0], best[1],
+           best[0] / best[1], 100.0 * (double)agree / (double)n, dev);
+  }
+  for (int k = 0; k < 6; k++) free(b[k]), free(fa[k]), free(fb[k]);
+  free(ws), free(wsf), free(st), free(stf);
+}
+
 /* Whole models on a lens's own rays: rtf_model_apply_batch of the model at
  * `path` and of the one at `dense_path` (e.g. dense full degree 8), and the
  * batched exact trace, in blocks of 256 rays as a renderer would call them,
@@ -587,6 +640,9 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
   bench_limits_measure(&lim);
   bench_floor(ms, fn[0], rd, &lim);
   bench_compiled(path, fn[0], rd);
+  for (int w = 0; w < 2; w++)
+    if (rtf_model_set_poly_fn(mm[w], 0, NULL, &e)) die(&e);
+  bench_float(mm, names, rd);
   dlclose(handle);
   for (int k = 0; k < 6; k++) free(b[k]);
   free(ws);

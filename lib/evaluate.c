@@ -89,10 +89,26 @@ static void acc_finish(acc *a) {
       r->outside_both_pass ? sqrt(a->opos2 / (double)r->outside_both_pass) : NAN;
 }
 
-/* The landing position of a ray through the model with the polynomials
- * evaluated in single precision (the ray-pass decision is the double one). */
+/* The landing position of a ray through the model in single precision:
+ * the whole model as rtf_model_apply_batch_f evaluates it (as pbrt-v4 does,
+ * every step in float). Where float rounding near an edge turns the ray
+ * away although the double model passes it, the position of the
+ * single-precision polynomials from the double inputs stands in. */
 static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]) {
   const rtf_model_wl *w = &m->wl[wi];
+  float f[6] = {(float)in->o[0], (float)in->o[1], (float)in->o[2],
+                (float)in->d[0], (float)in->d[1], (float)in->d[2]}, g[6];
+  float ws[18 * 9]; /* rtf_model_workspace_size_f(1) */
+  uint8_t st;
+  rtf_raybatch_f fi = {1, &f[0], &f[1], &f[2], &f[3], &f[4], &f[5]};
+  rtf_raybatch_f fo = {1, &g[0], &g[1], &g[2], &g[3], &g[4], &g[5]};
+  if (rtf_model_workspace_size_f(1) <= sizeof ws / sizeof ws[0]) {
+    rtf_model_apply_batch_f(m, wi, &fi, &fo, &st, ws);
+    if (st == RTF_MODEL_PASS) {
+      for (int k = 0; k < 3; k++) pos[k] = g[k];
+      return;
+    }
+  }
   double r, dx, dy, ux, uy;
   rtf_model_input(m, in, &r, &dx, &dy, &ux, &uy);
   float fy = (float)r, fdx = (float)dx, fdy = (float)dy;

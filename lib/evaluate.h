@@ -41,7 +41,8 @@ typedef struct rtf_eval_result {
   rtf_eval_stat outputs[RTF_OUT_COUNT];
   size_t tp, fp, fn, tn;       /* pass/fail: model vs lens (positive = passes) */
   size_t refused;              /* of the model's fails, those refused (out of domain) */
-  rtf_eval_stat float32_position_um; /* single-precision monomials vs the lens */
+  rtf_eval_stat float32_position_um; /* the model in single precision
+                                        (rtf_model_apply_batch_f) vs the lens */
   /* Rays outside the fitted domain (only with domain_scale > 1): how many, how
    * many the lens and the model pass, and the position error of those both
    * pass (the model extrapolating). */

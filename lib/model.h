@@ -146,6 +146,23 @@ int rtf_model_set_poly_fn(rtf_model *model, size_t wl, rtf_poly_batch_fn fn, rtf
 void rtf_model_apply_batch(const rtf_model *model, size_t wl, const rtf_raybatch *in,
                            rtf_raybatch *out, uint8_t *status, double *ws);
 
+/* A batch of rays in single precision (structure of arrays), as renderers
+ * that evaluate in float (pbrt-v4) hold them. */
+typedef struct rtf_raybatch_f {
+  size_t n;
+  float *ox, *oy, *oz, *dx, *dy, *dz;
+} rtf_raybatch_f;
+/* rtf_model_apply_batch in single precision, every step in float as pbrt-v4
+ * evaluates a model (the polynomials with their coefficients rounded to
+ * float, rtf_polyeval_batch_f): the same statuses up to float rounding near
+ * an edge (the domain bounds are widened by 1e-6 relative for it), outputs
+ * NAN where a ray does not pass. `ws` holds at least
+ * rtf_model_workspace_size_f(n) floats. rtf_eval_lens reports the position
+ * error this costs (float32_position_um). */
+size_t rtf_model_workspace_size_f(size_t n);
+void rtf_model_apply_batch_f(const rtf_model *model, size_t wl, const rtf_raybatch_f *in,
+                             rtf_raybatch_f *out, uint8_t *status, float *ws);
+
 /* Compile every wavelength's polynomials as generated C (what `rtf model
  * codegen` writes) with the C compiler found at run time ($RTF_CC, else $CC,
  * else "cc": a program name, looked up in PATH), load the object and set it

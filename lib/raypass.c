@@ -109,6 +109,21 @@ void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r
   rp->method->classify_batch(rp->state, n, r, px, py, out);
 }
 
+void rtf_raypass_classify_batch_f(const rtf_raypass *rp, size_t n, const float *r,
+                                  const float *px, const float *py, uint8_t *out) {
+  if (rp->method->classify_batch_f) {
+    rp->method->classify_batch_f(rp->state, n, r, px, py, out);
+    return;
+  }
+  enum { B = 64 };
+  double dr[B], dx[B], dy[B];
+  for (size_t i0 = 0; i0 < n; i0 += B) {
+    const size_t m = n - i0 < B ? n - i0 : B;
+    for (size_t i = 0; i < m; i++) dr[i] = r[i0 + i], dx[i] = px[i0 + i], dy[i] = py[i0 + i];
+    rtf_raypass_classify_batch(rp, m, dr, dx, dy, out + i0);
+  }
+}
+
 int rtf_raypass_project(double plane_distance, const rtf_ray *ray, double *r, double *px,
                         double *py) {
   double x = ray->o[0], y = ray->o[1];

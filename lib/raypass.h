@@ -108,6 +108,13 @@ int rtf_raypass_classify(const rtf_raypass *rp, double r, double px, double py);
  * per query, and falls back to single queries if it cannot be allocated. */
 void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r,
                                 const double *px, const double *py, uint8_t *out);
+/* The same for queries in single precision (a float whole-model apply):
+ * the interval and refusals as rtf_raypass_classify_batch decides them for
+ * the same values, the ellipse test evaluated in float (its answer can
+ * differ from the double one within float rounding of the boundary); other
+ * methods answer in double. */
+void rtf_raypass_classify_batch_f(const rtf_raypass *rp, size_t n, const float *r,
+                                  const float *px, const float *py, uint8_t *out);
 /* A ray whose origin lies on the input plane (any rotation about the axis,
  * heading toward the lens): rotate, project and answer as rtf_raypass_pass. */
 int rtf_raypass_pass_ray(const rtf_raypass *rp, const rtf_ray *ray);

@@ -62,6 +62,7 @@ typedef struct ellipse {
   int32_t *lo;      /* nbucket entries */
   double *pad;      /* pos[0 .. n - 1], then cmax + 1 times +inf */
   double *row;      /* 8 per position: rx, ry, cx, cy, then their slopes */
+  float *rowf;      /* the same rounded to float, for queries in float */
   double inv_width;
 } ellipse;
 
@@ -73,6 +74,7 @@ static void ellipse_free(void *p) {
   rtf_free(e->lo);
   rtf_free(e->pad);
   rtf_free(e->row);
+  rtf_free(e->rowf);
   rtf_free(e);
 }
 
@@ -85,9 +87,10 @@ static ellipse *ellipse_alloc(size_t n) {
   e->status = rtf_calloc(n, 1);
   /* Query tables at their largest (ellipse_index never allocates). */
   e->row = rtf_malloc_array(8 * n, sizeof(double));
+  e->rowf = rtf_malloc_array(8 * n, sizeof(float));
   e->pad = rtf_malloc_array(2 * n + 2, sizeof(double));
   e->lo = rtf_malloc_array(MAX_BUCKETS_PER_POSITION * n + 1, sizeof(int32_t));
-  if (!e->pos || !e->status || !e->row || !e->pad || !e->lo) {
+  if (!e->pos || !e->status || !e->row || !e->rowf || !e->pad || !e->lo) {
     ellipse_free(e);
     return NULL;
   }
@@ -167,6 +170,7 @@ static void ellipse_index(ellipse *e) {
       w[i] = src[i][k];
       w[4 + i] = k == 0 ? 0 : (src[i][k] - src[i][k - 1]) / (e->pos[k] - e->pos[k - 1]);
     }
+    for (int i = 0; i < 8; i++) e->rowf[8 * k + i] = (float)w[i];
   }
   size_t nb = 1;
   double iw = 0;
@@ -221,18 +225,31 @@ __attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size
                                                            const double *r, const double *px,
                                                            const double *py, uint8_t *out) {
   const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
-                last = _mm256_set1_pd(e->pos[e->n - 1]);
+                p0 = _mm256_set1_pd(e->pad[0]), last = _mm256_set1_pd(e->pos[e->n - 1]),
+                iw = _mm256_set1_pd(e->inv_width);
+  const __m128i jmax = _mm_set1_epi32((int)e->nbucket - 1);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const int cmax = e->cmax;
+  const int32_t *lo = e->lo;
+  const double *pad = e->pad, *row = e->row;
   size_t i = 0;
   for (; i + 4 <= n; i += 4) {
     const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i),
                   Y = _mm256_loadu_pd(py + i);
+    /* row_of, four lanes: the clamp and the bucket as vectors (the same
+     * operations, so the same buckets), the compares per lane */
+    const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
+    const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), iw)), jmax);
+    double rcl[4];
+    int32_t jl[4];
+    _mm256_storeu_pd(rcl, rc);
+    _mm_storeu_si128((__m128i *)jl, jv);
     __m256d v[4];
     for (int l = 0; l < 4; l++) {
-      double rc;
-      size_t k = row_of(e, r[i + l], &rc);
-      const double *w = e->row + 8 * k;
-      const __m256d d = _mm256_set1_pd(rc - e->pad[k]);
+      size_t k = (size_t)lo[jl[l]];
+      for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
+      const double *w = row + 8 * k;
+      const __m256d d = _mm256_set1_pd(rcl[l] - pad[k]);
       v[l] = _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(d, _mm256_loadu_pd(w + 4)));
     }
     /* transpose: lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
@@ -250,14 +267,140 @@ __attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size
     __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
-    const int mi = _mm256_movemask_pd(in), mo = _mm256_movemask_pd(ok);
-    for (int l = 0; l < 4; l++)
-      out[i + l] = (uint8_t)(((mo >> l) & 1) ? ((mi >> l) & 1) : RTF_RAYPASS_REFUSED);
+    /* answer per lane: refused (2) unless ok, then pass (1) or fail (0) */
+    const __m256i code = _mm256_blendv_epi8(
+        _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
+        _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
+        _mm256_castpd_si256(ok));
+    const __m128i d = _mm256_castsi256_si128(
+        _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+    const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
+        d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
+    memcpy(out + i, &wv, 4);
   }
   classify_range(e, i, n, r, px, py, out);
 }
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
 #endif
+
+/* Float queries: the row and refusals found in double from the same values
+ * (row_of), the ellipse and its test in float, in blocks: a scalar loop
+ * fetching each query's row, then a loop over the block that vectorises. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float *r,
+                                            const float *px, const float *py, uint8_t *out) {
+  const ellipse *e = p;
+  enum { B = 64 };
+  float rx[B], ry[B], cx[B], cy[B];
+  int ok[B];
+  /* a height on the last position rounds to float either side of it: the
+   * refusal beyond it is widened by float rounding (1e-6 relative) */
+  const double last = e->pos[e->n - 1] * (1 + 1e-6);
+  for (size_t i0 = 0; i0 < n; i0 += B) {
+    const size_t m = n - i0 < B ? n - i0 : B;
+    for (size_t i = 0; i < m; i++) {
+      const double ri = r[i0 + i];
+      double rc;
+      const size_t k = row_of(e, ri, &rc);
+      const float d = (float)(rc - e->pad[k]), *w = e->rowf + 8 * k;
+      rx[i] = w[0] + d * w[4], ry[i] = w[1] + d * w[5];
+      cx[i] = w[2] + d * w[6], cy[i] = w[3] + d * w[7];
+      ok[i] = (ri >= 0) & (ri <= last) & (fabsf(px[i0 + i]) < INFINITY) & (fabsf(py[i0 + i]) < INFINITY);
+    }
+    for (size_t i = 0; i < m; i++) {
+      const float ex = px[i0 + i] - cx[i], ey = py[i0 + i] - cy[i], rx2 = rx[i] * rx[i],
+                  ry2 = ry[i] * ry[i];
+      const int in = (ex * ex * ry2 + ey * ey * rx2 <= rx2 * ry2) & (rx[i] > 0) & (ry[i] > 0);
+      out[i0 + i] = (uint8_t)(ok[i] ? in : RTF_RAYPASS_REFUSED);
+    }
+  }
+}
+
+#ifdef HAVE_AVX2_QUERY
+/* Float queries on AVX2, eight at a time: the interval as row_of finds it for
+ * the same values (in double, four lanes twice), each lane's float row
+ * (values and slopes, one 8-float load) evaluated as one 4-vector, the eight
+ * transposed, the test and refusals as masks. */
+__attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
+                                                                const float *r, const float *px,
+                                                                const float *py, uint8_t *out) {
+  const __m256d p0 = _mm256_set1_pd(e->pad[0]), lastd = _mm256_set1_pd(e->pos[e->n - 1]),
+                iw = _mm256_set1_pd(e->inv_width);
+  const __m128i jmax = _mm_set1_epi32((int)e->nbucket - 1);
+  const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY),
+               lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const int cmax = e->cmax;
+  const int32_t *lo = e->lo;
+  const double *pad = e->pad;
+  const float *rowf = e->rowf;
+  size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 R = _mm256_loadu_ps(r + i), X = _mm256_loadu_ps(px + i), Y = _mm256_loadu_ps(py + i);
+    double rcl[8];
+    int32_t jl[8];
+    for (int h = 0; h < 2; h++) {
+      const __m256d Rd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(R, 1) : _mm256_castps256_ps128(R));
+      const __m256d rc = _mm256_min_pd(_mm256_max_pd(Rd, p0), lastd);
+      const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), iw)), jmax);
+      _mm256_storeu_pd(rcl + 4 * h, rc);
+      _mm_storeu_si128((__m128i *)(jl + 4 * h), jv);
+    }
+    __m128 v[8];
+    for (int l = 0; l < 8; l++) {
+      size_t k = (size_t)lo[jl[l]];
+      for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
+      const float *w = rowf + 8 * k;
+      v[l] = _mm_fmadd_ps(_mm_set1_ps((float)(rcl[l] - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
+    }
+    const __m256 A0 = _mm256_set_m128(v[4], v[0]), A1 = _mm256_set_m128(v[5], v[1]),
+                 A2 = _mm256_set_m128(v[6], v[2]), A3 = _mm256_set_m128(v[7], v[3]);
+    const __m256 t0 = _mm256_unpacklo_ps(A0, A1), t1 = _mm256_unpackhi_ps(A0, A1),
+                 t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
+    const __m256 RX = _mm256_shuffle_ps(t0, t2, 0x44), RY = _mm256_shuffle_ps(t0, t2, 0xEE),
+                 CX = _mm256_shuffle_ps(t1, t3, 0x44), CY = _mm256_shuffle_ps(t1, t3, 0xEE);
+    const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
+    const __m256 rx2 = _mm256_mul_ps(RX, RX), ry2 = _mm256_mul_ps(RY, RY);
+    const __m256 lhs = _mm256_fmadd_ps(_mm256_mul_ps(ex, ex), ry2, _mm256_mul_ps(_mm256_mul_ps(ey, ey), rx2));
+    __m256 in = _mm256_cmp_ps(lhs, _mm256_mul_ps(rx2, ry2), _CMP_LE_OQ);
+    in = _mm256_and_ps(in, _mm256_cmp_ps(RX, zero, _CMP_GT_OQ));
+    in = _mm256_and_ps(in, _mm256_cmp_ps(RY, zero, _CMP_GT_OQ));
+    __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, lastf, _CMP_LE_OQ));
+    ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
+    ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
+    const __m256i code = _mm256_blendv_epi8(
+        _mm256_set1_epi32(RTF_RAYPASS_REFUSED),
+        _mm256_and_si256(_mm256_castps_si256(in), _mm256_set1_epi32(RTF_RAYPASS_PASS)),
+        _mm256_castps_si256(ok));
+    const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
+    _mm_storel_epi64((__m128i *)(out + i), _mm_packus_epi16(p16, p16));
+  }
+  if (i < n) {
+    /* the tail through the same vector code (so an answer does not depend
+     * on a query's place in the batch), padded with refused queries */
+    float tr[8] = {-1, -1, -1, -1, -1, -1, -1, -1}, tx[8] = {0}, ty[8] = {0};
+    uint8_t to[8];
+    memcpy(tr, r + i, (n - i) * sizeof(float));
+    memcpy(tx, px + i, (n - i) * sizeof(float));
+    memcpy(ty, py + i, (n - i) * sizeof(float));
+    classify_f_avx2(e, 8, tr, tx, ty, to);
+    memcpy(out + i, to, n - i);
+  }
+}
+#endif
+
+static void ellipse_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
+                                     const float *py, uint8_t *out) {
+#ifdef HAVE_AVX2_QUERY
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+    classify_f_avx2(p, n, r, px, py, out);
+    return;
+  }
+#endif
+  ellipse_classify_batch_f_scalar(p, n, r, px, py, out);
+}
 
 static void ellipse_classify_batch(const void *p, size_t n, const double *r, const double *px,
                                    const double *py, uint8_t *out) {
@@ -555,6 +698,7 @@ const rtf_raypass_method rtf_raypass_ellipse = {
     .to_json = ellipse_to_json,
     .classify = ellipse_classify,
     .classify_batch = ellipse_classify_batch,
+    .classify_batch_f = ellipse_classify_batch_f,
     .bounds = ellipse_bounds,
     .nparams = ellipse_nparams,
     .size_bytes = ellipse_size,

@@ -19,6 +19,9 @@ struct rtf_raypass_method {
    * already checked finite with r >= 0 where out[i] is not preset. */
   void (*classify_batch)(const void *state, size_t n, const double *r, const double *px,
                          const double *py, uint8_t *out);
+  /* Optional (NULL: through classify_batch in double): the same in float. */
+  void (*classify_batch_f)(const void *state, size_t n, const float *r, const float *px,
+                           const float *py, uint8_t *out);
   int (*bounds)(const void *state, double r, double box[4]);
   size_t (*nparams)(const void *state);
   size_t (*size_bytes)(const void *state);

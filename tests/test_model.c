@@ -295,6 +295,75 @@ START_TEST(generated_polynomials_in_the_model) {
 }
 END_TEST
 
+START_TEST(float_model_against_double) {
+  /* rtf_model_apply_batch_f against the double batch on the same rays
+   * (rounded to float): statuses agree except for rays whose float inputs
+   * land on the other side of an edge (under 1 % of random rays: the
+   * pupil edge is a line, float rounding moves it by ~1e-6 mm); positions of
+   * rays both pass agree to float rounding of the polynomials (about 30
+   * mm-sized terms x 2^-24, some 2e-5 mm: 1e-4 mm), directions to 1e-5;
+   * outputs of rays that do not pass are NAN; batches of 1001 (several
+   * blocks, a tail) and 3 give the same answers ray for ray. */
+  rtf_model *m = load_ref(refs[_i]);
+  enum { N = 1001 };
+  static double a[6][N], b[6][N];
+  static float fa[6][N], fb[6][N], fc[6][N];
+  double *ws = malloc(rtf_model_workspace_size(N) * sizeof *ws);
+  float *wsf = malloc(rtf_model_workspace_size_f(N) * sizeof *wsf);
+  uint8_t st[N], sf[N], s3[3];
+  rtf_rng g;
+  rtf_rng_seed(&g, 41, 0);
+  for (int i = 0; i < N; i++) {
+    double ang = 2 * M_PI * rtf_rng_uniform(&g), h = 8 * rtf_rng_uniform(&g);
+    fa[0][i] = (float)(h * cos(ang));
+    fa[1][i] = (float)(h * sin(ang));
+    fa[2][i] = (float)-m->planeoffsetinput;
+    fa[3][i] = (float)(0.4 * (rtf_rng_uniform(&g) - 0.5));
+    fa[4][i] = (float)(0.4 * (rtf_rng_uniform(&g) - 0.5));
+    fa[5][i] = sqrtf(1 - fa[3][i] * fa[3][i] - fa[4][i] * fa[4][i]);
+    if (i % 29 == 5) fa[5][i] = -fa[5][i]; /* backward */
+    for (int k = 0; k < 6; k++) a[k][i] = fa[k][i];
+  }
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]}, out = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_raybatch_f fi = {N, fa[0], fa[1], fa[2], fa[3], fa[4], fa[5]};
+  rtf_raybatch_f fo = {N, fb[0], fb[1], fb[2], fb[3], fb[4], fb[5]};
+  rtf_model_apply_batch(m, 0, &in, &out, st, ws);
+  rtf_model_apply_batch_f(m, 0, &fi, &fo, sf, wsf);
+  int differ = 0, both = 0, back = 0;
+  for (int i = 0; i < N; i++) {
+    if (st[i] == RTF_MODEL_BACKWARD) {
+      back++;
+      ck_assert_int_eq(sf[i], RTF_MODEL_BACKWARD);
+    }
+    if (sf[i] != st[i]) {
+      differ++;
+      continue;
+    }
+    if (sf[i] != RTF_MODEL_PASS) {
+      for (int k = 0; k < 6; k++) ck_assert(isnan(fb[k][i]));
+      continue;
+    }
+    both++;
+    for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(fb[k][i], b[k][i], 1e-4);
+    for (int k = 3; k < 6; k++) ck_assert_double_eq_tol(fb[k][i], b[k][i], 1e-5);
+  }
+  ck_assert_int_le(differ, N / 100);
+  ck_assert_int_gt(both, 200);
+  ck_assert_int_gt(back, 20);
+  /* a batch of 3 (only a tail) answers as the long batch */
+  rtf_raybatch_f f3 = {3, fa[0], fa[1], fa[2], fa[3], fa[4], fa[5]};
+  rtf_raybatch_f o3 = {3, fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]};
+  rtf_model_apply_batch_f(m, 0, &f3, &o3, s3, wsf);
+  for (int i = 0; i < 3; i++) {
+    ck_assert_int_eq(s3[i], sf[i]);
+    for (int k = 0; k < 6; k++)
+      ck_assert(fc[k][i] == fb[k][i] || (isnan(fc[k][i]) && isnan(fb[k][i])));
+  }
+  free(ws), free(wsf);
+  rtf_model_free(m);
+}
+END_TEST
+
 /* Files in folder dir whose name ends in suffix. */
 static int count_files(const char *dir, const char *suffix) {
   DIR *d = opendir(dir);
@@ -690,6 +759,7 @@ int main(void) {
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
   tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, 2);
   tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
+  tcase_add_loop_test(tc, float_model_against_double, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, sparse_path_equals_single_fits);

@@ -1,0 +1,318 @@
+/* model_batch_f.c: rtf_model_apply_batch_f, the whole model in single
+ * precision as pbrt-v4 evaluates it by default (Float = float): input plane,
+ * rotation, domain, ray-pass, polynomials (rtf_polyeval_batch_f, float
+ * coefficients) and direction, every operation in float, eight rays to an
+ * AVX2 vector. Invariant: the same steps and statuses as
+ * rtf_model_apply_batch, with float rounding (a ray near an edge may get the
+ * other status); rtf_eval reports what that costs against the exact lens.
+ *
+ * Per block of BLK rays: one loop for the inputs and the domain, the ray-pass
+ * query in float, a compaction of the passing rays, the polynomials on them,
+ * one loop expanding back (gathering each ray's values through its compact
+ * index) with the direction and rotation, and one for the status bytes. The
+ * loops have no calls and no branches on values, so the compiler vectorises
+ * them (an AVX2 clone is chosen at load time where the processor has it). */
+#include "model.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+enum { BLK = 256, SLACK = 8, NARR = 18 };
+
+size_t rtf_model_workspace_size_f(size_t n) {
+  size_t b = n < BLK ? n : BLK;
+  return NARR * (b + SLACK);
+}
+
+/* GCC's cost model at -O2 declines these loops; omp simd (OpenMP is on in
+ * this build) vouches for them. */
+#ifdef _OPENMP
+#define SIMD _Pragma("omp simd")
+#else
+#define SIMD
+#endif
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define WIDE_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define WIDE_CLONES
+#endif
+
+typedef struct fconsts {
+  float zin, hmax, dx0, dx1, dy0, dy1, pd, thick, zc;
+} fconsts;
+
+/* Inputs, rotation, domain and backward flags (pre: 0, 2 refused, 3
+ * backward), and the crossing of the ray-pass plane. */
+WIDE_CLONES
+static void pass_in(const fconsts *c, size_t n, const float *restrict ox, const float *restrict oy,
+                    const float *restrict oz, const float *restrict dx, const float *restrict dy,
+                    const float *restrict dz, float *restrict r, float *restrict dxr,
+                    float *restrict dyr, float *restrict ux, float *restrict uy,
+                    float *restrict px, float *restrict py, int32_t *restrict pre) {
+  const float zin = c->zin, hmax = c->hmax, dx0 = c->dx0, dx1 = c->dx1, dy0 = c->dy0,
+              dy1 = c->dy1, pd = c->pd;
+  SIMD
+  for (size_t i = 0; i < n; i++) {
+    const float idz = 1.0f / dz[i], t = (zin - oz[i]) * idz;
+    const float x = ox[i] + t * dx[i], y = oy[i] + t * dy[i];
+    const float rr = sqrtf(x * x + y * y), ir = 1.0f / rr;
+    const int on = rr > 0;
+    const float a = on ? x * ir : 0.0f, b = on ? y * ir : 1.0f;
+    const float xr = dx[i] * b - dy[i] * a, yr = dx[i] * a + dy[i] * b;
+    const int outside = (rr > hmax) | (xr < dx0) | (xr > dx1) | (yr < dy0) | (yr > dy1);
+    pre[i] = !(dz[i] > 0) ? RTF_MODEL_BACKWARD : outside ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
+    r[i] = rr, dxr[i] = xr, dyr[i] = yr, ux[i] = a, uy[i] = b;
+    const float q = pd * idz;
+    px[i] = q * xr;
+    py[i] = rr + q * yr;
+  }
+}
+
+/* The directions and rotation back, through each ray's compact index (a
+ * NAN slot for rays that do not pass), and the status. */
+WIDE_CLONES
+static void pass_out(const fconsts *c, size_t n, const int32_t *restrict map,
+                     const float *restrict vx, const float *restrict vy,
+                     const float *restrict vz, const float *restrict vdx,
+                     const float *restrict vdy, const float *restrict vdz, int use_dz,
+                     const float *restrict ux, const float *restrict uy,
+                     const int32_t *restrict pre, const uint8_t *restrict cls,
+                     float *restrict Ox, float *restrict Oy, float *restrict Oz,
+                     float *restrict Dx, float *restrict Dy, float *restrict Dz,
+                     int32_t *restrict code) {
+  const float thick = c->thick, zc = c->zc;
+#define OUT_BODY(...)                                                                     \
+  for (size_t i = 0; i < n; i++) {                                                        \
+    const int32_t j = map[i];                                                             \
+    const int pass = j >= 0;                                                              \
+    const int32_t jj = pass ? j : 0;                                                      \
+    float odx = vdx[jj], ody = vdy[jj], odz;                                              \
+    int ok;                                                                               \
+    __VA_ARGS__                                                                           \
+    const float a = ux[i], b = uy[i], x = vx[jj], y = vy[jj];                            \
+    Ox[i] = pass ? x * b + y * a : NAN;                                                   \
+    Oy[i] = pass ? -x * a + y * b : NAN;                                                  \
+    Dx[i] = pass ? odx * b + ody * a : NAN;                                               \
+    Dy[i] = pass ? -odx * a + ody * b : NAN;                                              \
+    Dz[i] = pass ? odz : NAN;                                                             \
+    const int32_t p = pre[i];                                                             \
+    code[i] = p ? p                                                                       \
+            : cls[i] != RTF_RAYPASS_PASS ? RTF_MODEL_VIGNETTED                            \
+            : ok ? RTF_MODEL_PASS : RTF_MODEL_REFUSED;                                    \
+  }
+  if (use_dz) {
+    SIMD
+    OUT_BODY({
+      odz = vdz[jj];
+      float nn = sqrtf(odx * odx + ody * ody + odz * odz);
+      ok = (nn > 0) & (nn < INFINITY);
+      const float inn = 1.0f / (ok ? nn : 1.0f);
+      odx *= inn, ody *= inn, odz *= inn;
+    })
+  } else {
+    SIMD
+    OUT_BODY({
+      const float q = 1.0f - odx * odx - ody * ody;
+      ok = q >= 0; /* no unit direction: never invent one */
+      odz = sqrtf(fabsf(q));
+    })
+  }
+#undef OUT_BODY
+  if (vz) {
+    SIMD
+    for (size_t i = 0; i < n; i++) Oz[i] = map[i] >= 0 ? thick + vz[map[i] >= 0 ? map[i] : 0] : NAN;
+  } else {
+    SIMD
+    for (size_t i = 0; i < n; i++) Oz[i] = map[i] >= 0 ? zc : NAN;
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_AVX2_F 1
+/* Expansion of eight lanes: lane l of mask m takes compact element
+ * popcount(m & ((1 << l) - 1)). */
+static const uint8_t expand8[256][8] = {
+    {0,0,0,0,0,0,0,0}, {0,0,0,0,0,0,0,0}, {0,0,0,0,0,0,0,0}, {0,1,0,0,0,0,0,0}, {0,0,0,0,0,0,0,0}, {0,0,1,0,0,0,0,0}, {0,0,1,0,0,0,0,0}, {0,1,2,0,0,0,0,0},
+    {0,0,0,0,0,0,0,0}, {0,0,0,1,0,0,0,0}, {0,0,0,1,0,0,0,0}, {0,1,0,2,0,0,0,0}, {0,0,0,1,0,0,0,0}, {0,0,1,2,0,0,0,0}, {0,0,1,2,0,0,0,0}, {0,1,2,3,0,0,0,0},
+    {0,0,0,0,0,0,0,0}, {0,0,0,0,1,0,0,0}, {0,0,0,0,1,0,0,0}, {0,1,0,0,2,0,0,0}, {0,0,0,0,1,0,0,0}, {0,0,1,0,2,0,0,0}, {0,0,1,0,2,0,0,0}, {0,1,2,0,3,0,0,0},
+    {0,0,0,0,1,0,0,0}, {0,0,0,1,2,0,0,0}, {0,0,0,1,2,0,0,0}, {0,1,0,2,3,0,0,0}, {0,0,0,1,2,0,0,0}, {0,0,1,2,3,0,0,0}, {0,0,1,2,3,0,0,0}, {0,1,2,3,4,0,0,0},
+    {0,0,0,0,0,0,0,0}, {0,0,0,0,0,1,0,0}, {0,0,0,0,0,1,0,0}, {0,1,0,0,0,2,0,0}, {0,0,0,0,0,1,0,0}, {0,0,1,0,0,2,0,0}, {0,0,1,0,0,2,0,0}, {0,1,2,0,0,3,0,0},
+    {0,0,0,0,0,1,0,0}, {0,0,0,1,0,2,0,0}, {0,0,0,1,0,2,0,0}, {0,1,0,2,0,3,0,0}, {0,0,0,1,0,2,0,0}, {0,0,1,2,0,3,0,0}, {0,0,1,2,0,3,0,0}, {0,1,2,3,0,4,0,0},
+    {0,0,0,0,0,1,0,0}, {0,0,0,0,1,2,0,0}, {0,0,0,0,1,2,0,0}, {0,1,0,0,2,3,0,0}, {0,0,0,0,1,2,0,0}, {0,0,1,0,2,3,0,0}, {0,0,1,0,2,3,0,0}, {0,1,2,0,3,4,0,0},
+    {0,0,0,0,1,2,0,0}, {0,0,0,1,2,3,0,0}, {0,0,0,1,2,3,0,0}, {0,1,0,2,3,4,0,0}, {0,0,0,1,2,3,0,0}, {0,0,1,2,3,4,0,0}, {0,0,1,2,3,4,0,0}, {0,1,2,3,4,5,0,0},
+    {0,0,0,0,0,0,0,0}, {0,0,0,0,0,0,1,0}, {0,0,0,0,0,0,1,0}, {0,1,0,0,0,0,2,0}, {0,0,0,0,0,0,1,0}, {0,0,1,0,0,0,2,0}, {0,0,1,0,0,0,2,0}, {0,1,2,0,0,0,3,0},
+    {0,0,0,0,0,0,1,0}, {0,0,0,1,0,0,2,0}, {0,0,0,1,0,0,2,0}, {0,1,0,2,0,0,3,0}, {0,0,0,1,0,0,2,0}, {0,0,1,2,0,0,3,0}, {0,0,1,2,0,0,3,0}, {0,1,2,3,0,0,4,0},
+    {0,0,0,0,0,0,1,0}, {0,0,0,0,1,0,2,0}, {0,0,0,0,1,0,2,0}, {0,1,0,0,2,0,3,0}, {0,0,0,0,1,0,2,0}, {0,0,1,0,2,0,3,0}, {0,0,1,0,2,0,3,0}, {0,1,2,0,3,0,4,0},
+    {0,0,0,0,1,0,2,0}, {0,0,0,1,2,0,3,0}, {0,0,0,1,2,0,3,0}, {0,1,0,2,3,0,4,0}, {0,0,0,1,2,0,3,0}, {0,0,1,2,3,0,4,0}, {0,0,1,2,3,0,4,0}, {0,1,2,3,4,0,5,0},
+    {0,0,0,0,0,0,1,0}, {0,0,0,0,0,1,2,0}, {0,0,0,0,0,1,2,0}, {0,1,0,0,0,2,3,0}, {0,0,0,0,0,1,2,0}, {0,0,1,0,0,2,3,0}, {0,0,1,0,0,2,3,0}, {0,1,2,0,0,3,4,0},
+    {0,0,0,0,0,1,2,0}, {0,0,0,1,0,2,3,0}, {0,0,0,1,0,2,3,0}, {0,1,0,2,0,3,4,0}, {0,0,0,1,0,2,3,0}, {0,0,1,2,0,3,4,0}, {0,0,1,2,0,3,4,0}, {0,1,2,3,0,4,5,0},
+    {0,0,0,0,0,1,2,0}, {0,0,0,0,1,2,3,0}, {0,0,0,0,1,2,3,0}, {0,1,0,0,2,3,4,0}, {0,0,0,0,1,2,3,0}, {0,0,1,0,2,3,4,0}, {0,0,1,0,2,3,4,0}, {0,1,2,0,3,4,5,0},
+    {0,0,0,0,1,2,3,0}, {0,0,0,1,2,3,4,0}, {0,0,0,1,2,3,4,0}, {0,1,0,2,3,4,5,0}, {0,0,0,1,2,3,4,0}, {0,0,1,2,3,4,5,0}, {0,0,1,2,3,4,5,0}, {0,1,2,3,4,5,6,0},
+    {0,0,0,0,0,0,0,0}, {0,0,0,0,0,0,0,1}, {0,0,0,0,0,0,0,1}, {0,1,0,0,0,0,0,2}, {0,0,0,0,0,0,0,1}, {0,0,1,0,0,0,0,2}, {0,0,1,0,0,0,0,2}, {0,1,2,0,0,0,0,3},
+    {0,0,0,0,0,0,0,1}, {0,0,0,1,0,0,0,2}, {0,0,0,1,0,0,0,2}, {0,1,0,2,0,0,0,3}, {0,0,0,1,0,0,0,2}, {0,0,1,2,0,0,0,3}, {0,0,1,2,0,0,0,3}, {0,1,2,3,0,0,0,4},
+    {0,0,0,0,0,0,0,1}, {0,0,0,0,1,0,0,2}, {0,0,0,0,1,0,0,2}, {0,1,0,0,2,0,0,3}, {0,0,0,0,1,0,0,2}, {0,0,1,0,2,0,0,3}, {0,0,1,0,2,0,0,3}, {0,1,2,0,3,0,0,4},
+    {0,0,0,0,1,0,0,2}, {0,0,0,1,2,0,0,3}, {0,0,0,1,2,0,0,3}, {0,1,0,2,3,0,0,4}, {0,0,0,1,2,0,0,3}, {0,0,1,2,3,0,0,4}, {0,0,1,2,3,0,0,4}, {0,1,2,3,4,0,0,5},
+    {0,0,0,0,0,0,0,1}, {0,0,0,0,0,1,0,2}, {0,0,0,0,0,1,0,2}, {0,1,0,0,0,2,0,3}, {0,0,0,0,0,1,0,2}, {0,0,1,0,0,2,0,3}, {0,0,1,0,0,2,0,3}, {0,1,2,0,0,3,0,4},
+    {0,0,0,0,0,1,0,2}, {0,0,0,1,0,2,0,3}, {0,0,0,1,0,2,0,3}, {0,1,0,2,0,3,0,4}, {0,0,0,1,0,2,0,3}, {0,0,1,2,0,3,0,4}, {0,0,1,2,0,3,0,4}, {0,1,2,3,0,4,0,5},
+    {0,0,0,0,0,1,0,2}, {0,0,0,0,1,2,0,3}, {0,0,0,0,1,2,0,3}, {0,1,0,0,2,3,0,4}, {0,0,0,0,1,2,0,3}, {0,0,1,0,2,3,0,4}, {0,0,1,0,2,3,0,4}, {0,1,2,0,3,4,0,5},
+    {0,0,0,0,1,2,0,3}, {0,0,0,1,2,3,0,4}, {0,0,0,1,2,3,0,4}, {0,1,0,2,3,4,0,5}, {0,0,0,1,2,3,0,4}, {0,0,1,2,3,4,0,5}, {0,0,1,2,3,4,0,5}, {0,1,2,3,4,5,0,6},
+    {0,0,0,0,0,0,0,1}, {0,0,0,0,0,0,1,2}, {0,0,0,0,0,0,1,2}, {0,1,0,0,0,0,2,3}, {0,0,0,0,0,0,1,2}, {0,0,1,0,0,0,2,3}, {0,0,1,0,0,0,2,3}, {0,1,2,0,0,0,3,4},
+    {0,0,0,0,0,0,1,2}, {0,0,0,1,0,0,2,3}, {0,0,0,1,0,0,2,3}, {0,1,0,2,0,0,3,4}, {0,0,0,1,0,0,2,3}, {0,0,1,2,0,0,3,4}, {0,0,1,2,0,0,3,4}, {0,1,2,3,0,0,4,5},
+    {0,0,0,0,0,0,1,2}, {0,0,0,0,1,0,2,3}, {0,0,0,0,1,0,2,3}, {0,1,0,0,2,0,3,4}, {0,0,0,0,1,0,2,3}, {0,0,1,0,2,0,3,4}, {0,0,1,0,2,0,3,4}, {0,1,2,0,3,0,4,5},
+    {0,0,0,0,1,0,2,3}, {0,0,0,1,2,0,3,4}, {0,0,0,1,2,0,3,4}, {0,1,0,2,3,0,4,5}, {0,0,0,1,2,0,3,4}, {0,0,1,2,3,0,4,5}, {0,0,1,2,3,0,4,5}, {0,1,2,3,4,0,5,6},
+    {0,0,0,0,0,0,1,2}, {0,0,0,0,0,1,2,3}, {0,0,0,0,0,1,2,3}, {0,1,0,0,0,2,3,4}, {0,0,0,0,0,1,2,3}, {0,0,1,0,0,2,3,4}, {0,0,1,0,0,2,3,4}, {0,1,2,0,0,3,4,5},
+    {0,0,0,0,0,1,2,3}, {0,0,0,1,0,2,3,4}, {0,0,0,1,0,2,3,4}, {0,1,0,2,0,3,4,5}, {0,0,0,1,0,2,3,4}, {0,0,1,2,0,3,4,5}, {0,0,1,2,0,3,4,5}, {0,1,2,3,0,4,5,6},
+    {0,0,0,0,0,1,2,3}, {0,0,0,0,1,2,3,4}, {0,0,0,0,1,2,3,4}, {0,1,0,0,2,3,4,5}, {0,0,0,0,1,2,3,4}, {0,0,1,0,2,3,4,5}, {0,0,1,0,2,3,4,5}, {0,1,2,0,3,4,5,6},
+    {0,0,0,0,1,2,3,4}, {0,0,0,1,2,3,4,5}, {0,0,0,1,2,3,4,5}, {0,1,0,2,3,4,5,6}, {0,0,0,1,2,3,4,5}, {0,0,1,2,3,4,5,6}, {0,0,1,2,3,4,5,6}, {0,1,2,3,4,5,6,7},
+};
+
+/* pass_out on AVX2, eight rays at a time: the compacted values permuted back
+ * to their lanes (vpermps through expand8), the same float arithmetic. */
+__attribute__((target("avx2,fma"))) static void pass_out_avx2(
+    const fconsts *c, size_t n, const int32_t *map, const float *vx, const float *vy,
+    const float *vz, const float *vdx, const float *vdy, const float *vdz, int use_dz,
+    const float *ux, const float *uy, const int32_t *pre, const uint8_t *cls, float *Ox,
+    float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, int32_t *code) {
+  const __m256 nan = _mm256_set1_ps(NAN), one = _mm256_set1_ps(1), zero = _mm256_setzero_ps(),
+               inf = _mm256_set1_ps(INFINITY), thick = _mm256_set1_ps(c->thick),
+               zc = _mm256_set1_ps(c->zc);
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  size_t i = 0, j = 0;
+  /* The tail goes through the same code (an answer must not depend on a
+   * ray's place in the batch): its lanes past n read the workspace's slack
+   * (map marked -1 there) and write to local arrays. */
+  float tail[6][8];
+  int32_t tcode[8];
+  for (; i < n; i += 8) {
+    const int last = i + 8 > n;
+    float *ox = last ? tail[0] : Ox + i, *oy = last ? tail[1] : Oy + i, *oz = last ? tail[2] : Oz + i;
+    float *ex = last ? tail[3] : Dx + i, *ey = last ? tail[4] : Dy + i, *ez = last ? tail[5] : Dz + i;
+    int32_t *cd = last ? tcode : code + i;
+    __m256i mp = _mm256_loadu_si256((const __m256i *)(map + i));
+    if (last) {
+      const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+      const __m256i inside = _mm256_cmpgt_epi32(_mm256_set1_epi32((int)(n - i)), lane);
+      mp = _mm256_blendv_epi8(_mm256_set1_epi32(-1), mp, inside);
+    }
+    const __m256 keep = _mm256_castsi256_ps(_mm256_cmpgt_epi32(mp, _mm256_set1_epi32(-1)));
+    const int m = _mm256_movemask_ps(keep);
+    const __m256i L = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)expand8[m]));
+#define EXPAND(p) _mm256_permutevar8x32_ps(_mm256_loadu_ps((p) + j), L)
+    __m256 odx = EXPAND(vdx), ody = EXPAND(vdy), odz, ok;
+    if (use_dz) {
+      odz = EXPAND(vdz);
+      const __m256 nn = _mm256_sqrt_ps(_mm256_fmadd_ps(odx, odx, _mm256_fmadd_ps(ody, ody, _mm256_mul_ps(odz, odz))));
+      ok = _mm256_and_ps(_mm256_cmp_ps(nn, zero, _CMP_GT_OQ), _mm256_cmp_ps(nn, inf, _CMP_LT_OQ));
+      const __m256 inn = _mm256_div_ps(one, _mm256_blendv_ps(one, nn, ok));
+      odx = _mm256_mul_ps(odx, inn), ody = _mm256_mul_ps(ody, inn), odz = _mm256_mul_ps(odz, inn);
+    } else {
+      const __m256 q = _mm256_fnmadd_ps(ody, ody, _mm256_fnmadd_ps(odx, odx, one));
+      ok = _mm256_cmp_ps(q, zero, _CMP_GE_OQ);
+      odz = _mm256_sqrt_ps(_mm256_and_ps(q, absmask));
+    }
+    const __m256 a = _mm256_loadu_ps(ux + i), b = _mm256_loadu_ps(uy + i);
+    const __m256 x = EXPAND(vx), y = EXPAND(vy);
+    const __m256 z = vz ? _mm256_add_ps(thick, EXPAND(vz)) : zc;
+#undef EXPAND
+    _mm256_storeu_ps(ox, _mm256_blendv_ps(nan, _mm256_fmadd_ps(x, b, _mm256_mul_ps(y, a)), keep));
+    _mm256_storeu_ps(oy, _mm256_blendv_ps(nan, _mm256_fmsub_ps(y, b, _mm256_mul_ps(x, a)), keep));
+    _mm256_storeu_ps(oz, _mm256_blendv_ps(nan, z, keep));
+    _mm256_storeu_ps(ex, _mm256_blendv_ps(nan, _mm256_fmadd_ps(odx, b, _mm256_mul_ps(ody, a)), keep));
+    _mm256_storeu_ps(ey, _mm256_blendv_ps(nan, _mm256_fmsub_ps(ody, b, _mm256_mul_ps(odx, a)), keep));
+    _mm256_storeu_ps(ez, _mm256_blendv_ps(nan, odz, keep));
+    /* status: pre where set, else vignetted, else refused where the
+     * direction was, else pass */
+    const __m256i P = _mm256_loadu_si256((const __m256i *)(pre + i));
+    const __m256i C = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)(cls + i)));
+    const __m256i vig = _mm256_andnot_si256(_mm256_cmpeq_epi32(C, _mm256_set1_epi32(RTF_RAYPASS_PASS)),
+                                            _mm256_set1_epi32(RTF_MODEL_VIGNETTED));
+    const __m256i ref = _mm256_andnot_si256(_mm256_castps_si256(ok), _mm256_set1_epi32(RTF_MODEL_REFUSED));
+    const __m256i after = _mm256_blendv_epi8(ref, vig, _mm256_cmpgt_epi32(vig, _mm256_setzero_si256()));
+    const __m256i st = _mm256_blendv_epi8(after, P, _mm256_cmpgt_epi32(P, _mm256_setzero_si256()));
+    _mm256_storeu_si256((__m256i *)cd, st);
+    j += (size_t)__builtin_popcount((unsigned)m);
+    if (last) {
+      const size_t t = n - i;
+      memcpy(Ox + i, tail[0], t * sizeof(float)), memcpy(Oy + i, tail[1], t * sizeof(float));
+      memcpy(Oz + i, tail[2], t * sizeof(float)), memcpy(Dx + i, tail[3], t * sizeof(float));
+      memcpy(Dy + i, tail[4], t * sizeof(float)), memcpy(Dz + i, tail[5], t * sizeof(float));
+      memcpy(code + i, tcode, t * sizeof(int32_t));
+    }
+  }
+}
+static int have_avx2_fma(void) {
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+}
+#endif
+
+WIDE_CLONES
+static void pass_status(size_t n, const int32_t *restrict code, uint8_t *restrict st) {
+  SIMD
+  for (size_t i = 0; i < n; i++) st[i] = (uint8_t)code[i];
+}
+
+void rtf_model_apply_batch_f(const rtf_model *m, size_t wi, const rtf_raybatch_f *in,
+                             rtf_raybatch_f *out, uint8_t *status, float *ws) {
+  const rtf_model_wl *w = &m->wl[wi];
+  const rtf_model_domain *dm = &m->domain;
+  /* rtf_model_apply's bounds widened by float rounding (about 8 units in the
+   * last place), so a ray on the fitted box is not refused for a rounding;
+   * NAN bounds stay NAN and never refuse. */
+  const double fs = 1e-6;
+  fconsts c = {.zin = (float)-m->planeoffsetinput,
+               .hmax = (float)(dm->max_height * (1 + fs) + 1e-12),
+               .dx0 = (float)(dm->dx[0] - fs * fabs(dm->dx[0]) - 1e-12),
+               .dx1 = (float)(dm->dx[1] + fs * fabs(dm->dx[1]) + 1e-12),
+               .dy0 = (float)(dm->dy[0] - fs * fabs(dm->dy[0]) - 1e-12),
+               .dy1 = (float)(dm->dy[1] + fs * fabs(dm->dy[1]) + 1e-12),
+               .pd = w->raypass ? (float)rtf_raypass_plane_distance(w->raypass) : 0.0f,
+               .thick = (float)m->thickness,
+               .zc = (float)(m->thickness + m->planeoffsetoutput)};
+  const size_t n = in->n, bl = n < BLK ? n : BLK, S = bl + SLACK;
+  float *a[NARR];
+  for (int k = 0; k < NARR; k++) a[k] = ws + (size_t)k * S;
+  float *r = a[0], *dxr = a[1], *dyr = a[2], *ux = a[3], *uy = a[4], *px = a[5], *py = a[6];
+  int32_t *pre = (int32_t *)a[7], *map = (int32_t *)a[8], *code = (int32_t *)a[9];
+  uint8_t *cls = (uint8_t *)a[10];
+  float *cr = a[11], *cdx = a[12], *cdy = a[13];
+  /* compacted polynomial outputs: four arrays of their own, and the
+   * crossings px, py, free once the ray-pass query has run */
+  float *v[RTF_OUT_COUNT] = {a[14], a[15], a[16], a[17], px, py};
+  const int sx = w->slot[RTF_OUT_X], sy = w->slot[RTF_OUT_Y], sz = w->slot[RTF_OUT_Z],
+            sdx = w->slot[RTF_OUT_DX], sdy = w->slot[RTF_OUT_DY], sdz = w->slot[RTF_OUT_DZ];
+  const int use_dz = m->use_dz_polynomial;
+#ifdef HAVE_AVX2_F
+  const int wide = have_avx2_fma();
+#endif
+  for (size_t o = 0; o < n; o += BLK) {
+    const size_t nb = n - o < BLK ? n - o : BLK;
+    pass_in(&c, nb, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o, r,
+            dxr, dyr, ux, uy, px, py, pre);
+    if (w->raypass)
+      rtf_raypass_classify_batch_f(w->raypass, nb, r, px, py, cls);
+    else
+      memset(cls, RTF_RAYPASS_PASS, nb);
+    size_t j = 0;
+    for (size_t i = 0; i < nb; i++) {
+      const int pass = (pre[i] == 0) & (cls[i] == RTF_RAYPASS_PASS);
+      cr[j] = r[i], cdx[j] = dxr[i], cdy[j] = dyr[i];
+      map[i] = pass ? (int32_t)j : -1;
+      j += (size_t)pass;
+    }
+    if (j) rtf_polyeval_batch_f(w->ev, j, cr, cdx, cdy, v);
+#ifdef HAVE_AVX2_F
+    if (wide)
+      pass_out_avx2(&c, nb, map, v[sx], v[sy], sz >= 0 ? v[sz] : NULL, v[sdx], v[sdy],
+                    use_dz ? v[sdz] : NULL, use_dz, ux, uy, pre, cls, out->ox + o, out->oy + o,
+                    out->oz + o, out->dx + o, out->dy + o, out->dz + o, code);
+    else
+#endif
+      pass_out(&c, nb, map, v[sx], v[sy], sz >= 0 ? v[sz] : NULL, v[sdx], v[sdy],
+               use_dz ? v[sdz] : NULL, use_dz, ux, uy, pre, cls, out->ox + o, out->oy + o,
+               out->oz + o, out->dx + o, out->dy + o, out->dz + o, code);
+    pass_status(nb, code, status + o);
+  }
+}
