@@ -7,7 +7,9 @@ ACLOCAL_AMFLAGS = -I m4
 # floating-point traps, so sqrt and divisions under a condition may be
 # vectorised; neither flag changes a computed value.
 FP_CFLAGS = -fno-math-errno -fno-trapping-math
-AM_CFLAGS = -std=gnu11 -Wall -Wextra $(OPENMP_CFLAGS) $(WARN_CFLAGS) $(FP_CFLAGS)
+# -Werror=int-conversion: rtf_error_prefix takes the status before the format,
+# and a call in the older form (err, "fmt", ...) must not build.
+AM_CFLAGS = -std=gnu11 -Wall -Wextra -Werror=int-conversion $(OPENMP_CFLAGS) $(WARN_CFLAGS) $(FP_CFLAGS)
 AM_CPPFLAGS = -I$(top_srcdir)/lib -DRTF_DATADIR='"$(pkgdatadir)"' -DRTF_SRC_LENSES='"$(abs_top_srcdir)/lenses"'
 
 lib_LTLIBRARIES = lib/librtf.la

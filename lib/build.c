@@ -280,7 +280,7 @@ static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, cons
     }
     if (!st && len[i] == 0)
       st = rtf_error_set(err, RTF_EINVAL, "selection chose no term");
-    if (st) rtf_error_prefix(err, "output %s", rtf_output_name(out));
+    if (st) rtf_error_prefix(err, st, "output %s", rtf_output_name(out));
   }
   if (!st) {
     const double *cp[3] = {path[0], path[1], path[2]};
@@ -297,7 +297,7 @@ static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, cons
       if (!st && o->prune > 0) st = rtf_select_prune(sel[i], share, err);
       if (!st) st = rtf_select_done(sel[i], &polys[out], &fr, err);
       if (!st && wi == 0 && rep) report_output(rep, out, &fr);
-      if (st) rtf_error_prefix(err, "output %s", rtf_output_name(out));
+      if (st) rtf_error_prefix(err, st, "output %s", rtf_output_name(out));
     }
   }
   for (size_t i = 0; i < g; i++) {
@@ -383,7 +383,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
       if (!st && prune) st = rtf_select_prune(sel, tol_k, err);
       if (!st) st = rtf_select_done(sel, &polys[k], &fr, err);
       if (!st && wi == 0 && rep) report_output(rep, k, &fr);
-      if (st) rtf_error_prefix(err, "output %s", rtf_output_name(k));
+      if (st) rtf_error_prefix(err, st, "output %s", rtf_output_name(k));
       rtf_select_free(sel);
       rtf_terms_free(&dict);
     }

@@ -183,7 +183,7 @@ int rtf_camera_new_lens(const double wfc[16], const rtf_mapper *m, const rtf_cam
   st = rtf_pupil_new(m, o->film_distance_mm, rmax, &o->pupil, &c->pupil, err);
   if (st) {
     rtf_camera_free(c);
-    return rtf_error_prefix(err, "lens camera");
+    return rtf_error_prefix(err, st, "lens camera");
   }
   *cam = c;
   return RTF_OK;

@@ -144,21 +144,21 @@ static int make_reference(chooser *c, rtf_error *err) {
       e->seed = o->seed;
       double hw;
       int st = rtf_sweep_half_width(&m, e, &hw, err);
-      if (st) return rtf_error_prefix(err, "choose: exact lens at %g mm, field %g mm", o->distances[d],
+      if (st) return rtf_error_prefix(err, st, "choose: exact lens at %g mm, field %g mm", o->distances[d],
                                       e->field_height_mm);
       e->pixel_mm = 1e-3 * o->pixel_um;
       if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
       if ((st = rtf_sweep_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
-        return rtf_error_prefix(err, "choose: exact lens ESF");
+        return rtf_error_prefix(err, st, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
       /* The same curve with other random numbers: how far the points move by
        * sampling alone (a shift below this says nothing). */
       rtf_esf_opts e2 = *e;
       e2.seed = o->seed + 1000003;
       if ((st = rtf_sweep_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
-        return rtf_error_prefix(err, "choose: exact lens ESF");
+        return rtf_error_prefix(err, st, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
         double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
         c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);

@@ -32,8 +32,9 @@ int rtf_error_set(rtf_error *err, int status, const char *fmt, ...) {
   return status;
 }
 
-int rtf_error_prefix(rtf_error *err, const char *fmt, ...) {
-  if (!err) return RTF_OK;
+int rtf_error_prefix(rtf_error *err, int status, const char *fmt, ...) {
+  if (!err) return status;
+  err->status = status;
   char pre[RTF_ERROR_MSG_MAX], old[RTF_ERROR_MSG_MAX];
   va_list ap;
   va_start(ap, fmt);
@@ -45,7 +46,7 @@ int rtf_error_prefix(rtf_error *err, const char *fmt, ...) {
   for (size_t i = 0; i < 2 && k < cap; i++) err->msg[k++] = ": "[i];
   for (size_t i = 0; i < lo && k < cap; i++) err->msg[k++] = old[i];
   err->msg[k] = '\0';
-  return err->status;
+  return status;
 }
 
 void rtf_error_clear(rtf_error *err) {

@@ -34,10 +34,13 @@ const char *rtf_strerror(int status);
 int rtf_error_set(rtf_error *err, int status, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
 
-/* Put "prefix: " in front of the message already in err (if any): the caller
- * adds context such as a file name. Returns err->status (RTF_OK if err NULL). */
-int rtf_error_prefix(rtf_error *err, const char *fmt, ...)
-    __attribute__((format(printf, 2, 3)));
+/* Put "prefix: " in front of the message already in err (if non-NULL) and
+ * record status there: the caller adds context such as a file name to the
+ * failure `status` of a call it made. Returns status whether or not err is
+ * NULL, so `return rtf_error_prefix(err, st, "%s", path);` never turns a
+ * failure into RTF_OK. */
+int rtf_error_prefix(rtf_error *err, int status, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
 
 /* Reset err to RTF_OK with an empty message. */
 void rtf_error_clear(rtf_error *err);

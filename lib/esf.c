@@ -96,7 +96,7 @@ int rtf_esf_compute(const rtf_mapper *m, const rtf_esf_opts *o, const double *po
   rtf_pupil *pu;
   rtf_pupil_opts po = {16, 64, 3};
   st = rtf_pupil_new(m, o->film_distance_mm, rmax, &po, &pu, err);
-  if (st) return rtf_error_prefix(err, "esf");
+  if (st) return rtf_error_prefix(err, st, "esf");
   double edge;
   st = edge_position(m, pu, o, &edge, err);
   if (st) {

@@ -147,7 +147,7 @@ int rtf_fitimpl_check(const rtf_samples *s, const rtf_terms *terms, unsigned out
                          "the data",
                          what, terms->n, s->n);
   int st = rtf_samples_check(s, outmask, err);
-  if (st) return rtf_error_prefix(err, "%s", what);
+  if (st) return rtf_error_prefix(err, st, "%s", what);
   return RTF_OK;
 }
 
@@ -210,7 +210,7 @@ int rtf_fitimpl_compress(const rtf_samples *s, const rtf_terms *terms, unsigned 
     st = rtf_lsq_add(q, m, W, m, err);
     if (st) {
       /* Finite inputs whose powers overflow: say which rows. */
-      rtf_error_prefix(err, "rows %zu..%zu", i0, i0 + m - 1);
+      rtf_error_prefix(err, st, "rows %zu..%zu", i0, i0 + m - 1);
       goto out;
     }
   }

@@ -233,7 +233,7 @@ static int parse_poly(json_t *p, const char *path, int *which, rtf_poly *poly, r
   }
   rtf_terms t = {0};
   if (!st) st = rtf_terms_list(n[0], e[0], e[1], e[2], &t, err);
-  if (st && err && !strstr(err->msg, path)) rtf_error_prefix(err, "%s", path);
+  if (st && err && !strstr(err->msg, path)) rtf_error_prefix(err, st, "%s", path);
   if (!st) st = rtf_poly_init(poly, &t, v[0], err);
   rtf_terms_free(&t);
   for (int i = 0; i < 4; i++) rtf_free(v[i]);
@@ -315,7 +315,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
   json_t *nm = json_object_get(root, "name");
   if ((st = rtf_model_new(json_is_string(nm) ? json_string_value(nm) : "raytransfer", th, in_off,
                           out_off, use_dz, &m, err))) {
-    rtf_error_prefix(err, "%s", src);
+    rtf_error_prefix(err, st, "%s", src);
     goto done;
   }
   json_t *ds = json_object_get(root, "description");
@@ -363,7 +363,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
     }
     rtf_raypass *rp = NULL;
     if (rpj && (st = rtf_raypass_from_json(rpj, &rp, err))) {
-      rtf_error_prefix(err, "%s.%s", path, rkey);
+      rtf_error_prefix(err, st, "%s.%s", path, rkey);
       goto done;
     }
     json_t *polys = json_object_get(w, "poly");
@@ -391,7 +391,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
     }
     if (!st) {
       st = rtf_model_add_wavelength(m, nmv, present, p, rp, err);
-      if (st) rtf_error_prefix(err, "%s", path);
+      if (st) rtf_error_prefix(err, st, "%s", path);
     } else {
       rtf_raypass_free(rp);
     }

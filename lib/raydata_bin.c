@@ -74,13 +74,13 @@ static double get_f64(const unsigned char *p) {
 
 int rtf_raydata_write_bin(const rtf_raydata *rd, const char *path, rtf_error *err) {
   int st = rtf_raydata_check(rd, err);
-  if (st != RTF_OK) return rtf_error_prefix(err, "%s", path);
+  if (st != RTF_OK) return rtf_error_prefix(err, st, "%s", path);
   rtf_outfile of;
   st = rtf_outfile_open(&of, path, err);
   if (st != RTF_OK) return st;
   if ((st = rtf_raydata_print_bin(rd, of.fp, err)) != RTF_OK) {
     rtf_outfile_abort(&of);
-    return rtf_error_prefix(err, "%s", path);
+    return rtf_error_prefix(err, st, "%s", path);
   }
   return rtf_outfile_commit(&of, err);
 }
@@ -228,9 +228,7 @@ int rtf_raydata_parse_bin(const void *data, size_t len, const char *source, rtf_
   st = rtf_raydata_check(rd, err);
   if (st != RTF_OK) {
     rtf_raydata_free(rd);
-    rtf_error_prefix(err, "%s", source);
-    if (err) err->status = RTF_EPARSE;
-    return RTF_EPARSE;
+    return rtf_error_prefix(err, RTF_EPARSE, "%s", source);
   }
   *out = rd;
   return RTF_OK;

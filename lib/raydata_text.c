@@ -338,7 +338,7 @@ static int parse_row(const text_cursor *c, const char *s, size_t n, int last_no_
   double in[6] = {v[1], v[2], v[3], v[4], v[5], v[6]};
   int st = rtf_raydata_append(rd, in, pass ? v + 7 : NULL, h, err);
   if (st == RTF_EINVAL) return perr(c, "%s", err ? err->msg : "invalid ray");
-  if (st != RTF_OK) return rtf_error_prefix(err, "%s:%zu", c->source, c->line);
+  if (st != RTF_OK) return rtf_error_prefix(err, st, "%s:%zu", c->source, c->line);
   return 0;
 }
 
@@ -534,13 +534,13 @@ static size_t format_row(const rtf_raydata *rd, size_t i, size_t chief, char *o)
 
 int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *err) {
   int st = rtf_raydata_check(rd, err);
-  if (st != RTF_OK) return rtf_error_prefix(err, "%s", path);
+  if (st != RTF_OK) return rtf_error_prefix(err, st, "%s", path);
   rtf_outfile of;
   st = rtf_outfile_open(&of, path, err);
   if (st != RTF_OK) return st;
   if ((st = rtf_raydata_print_text(rd, of.fp, err)) != RTF_OK) {
     rtf_outfile_abort(&of);
-    return rtf_error_prefix(err, "%s", path);
+    return rtf_error_prefix(err, st, "%s", path);
   }
   return rtf_outfile_commit(&of, err);
 }

@@ -458,8 +458,7 @@ static int circles_from_json(const json_t *obj, void **state, rtf_error *err) {
     memcpy(c->s, s, nr * sizeof *s);
     if (circles_check(c, err)) {
       st = RTF_EPARSE;
-      rtf_error_prefix(err, "raypass");
-      if (err) err->status = st;
+      rtf_error_prefix(err, st, "raypass");
     }
     const char *pn = json_string_value(json_object_get(obj, "polish"));
     for (int j = 0; pn && j < 4; j++)

@@ -412,9 +412,7 @@ static int ellipse_from_json(const json_t *obj, void **state, rtf_error *err) {
     }
     st = ellipse_check(e, err);
     if (st) {
-      rtf_error_prefix(err, "raypass");
-      st = RTF_EPARSE;
-      if (err) err->status = RTF_EPARSE;
+      st = rtf_error_prefix(err, RTF_EPARSE, "raypass");
     }
   }
   for (int i = 0; i < 5; i++) rtf_free(v[i]);

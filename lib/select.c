@@ -137,7 +137,7 @@ int rtf_select_init(const rtf_select_method *method, const rtf_samples *train,
   if (heldout) {
     if (heldout->n == 0) return rtf_error_set(err, RTF_EINVAL, "held-out set is empty");
     st = rtf_samples_check(heldout, mask, err);
-    if (st) return rtf_error_prefix(err, "held-out set");
+    if (st) return rtf_error_prefix(err, st, "held-out set");
   }
   rtf_fitimpl_options(&o.fit, train, &o.fit);
   if (o.patience == 0) o.patience = RTF_SELECT_PATIENCE;
@@ -163,7 +163,7 @@ int rtf_select_init(const rtf_select_method *method, const rtf_samples *train,
   if (heldout) {
     st = rtf_fitimpl_compress(heldout, dict, mask, &o.fit, &s->qh, err);
     if (st) {
-      rtf_error_prefix(err, "held-out set");
+      rtf_error_prefix(err, st, "held-out set");
       goto fail;
     }
     s->Rh = rtf_lsq_triangle(s->qh, &s->ldh);
@@ -557,7 +557,7 @@ int rtf_select_done(rtf_selector *s, rtf_poly *poly, rtf_fit_report *rep, rtf_er
   st = rtf_fit_dense(s->train, &t, RTF_OUTMASK(s->output), &s->opt.fit, polys, rep, err);
   rtf_terms_free(&t);
   if (st) {
-    rtf_error_prefix(err, "refit of %zu selected terms", n);
+    rtf_error_prefix(err, st, "refit of %zu selected terms", n);
     goto out;
   }
   *poly = polys[s->output];

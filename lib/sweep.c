@@ -604,7 +604,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     rtf_esf_opts e;
     esf_options(sw, k, &e);
     double hw = 0;
-    if ((st = rtf_sweep_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
+    if ((st = rtf_sweep_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, st, "exact lens, %g mm", o->distances[k]);
     sw->esf_pos[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     sw->esf_ref[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     if (!sw->esf_pos[k] || !sw->esf_ref[k]) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
@@ -613,7 +613,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     e.pixel_mm = step;
     sw->esf_pixel[k] = step;
     if ((st = rtf_sweep_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
-      return rtf_error_prefix(err, "exact lens ESF at %g mm", o->distances[k]);
+      return rtf_error_prefix(err, st, "exact lens ESF at %g mm", o->distances[k]);
   }
   /* The film heights the lens images: grow until nothing passes, then bisect
    * the edge of the field, so the curve covers it all and no more. */
@@ -642,7 +642,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
   rtf_relillum_options_default(&ro);
   ro.grid = o->ri_grid;
   if ((st = rtf_relillum_mapper(&m, sw->film, o->ri_heights, sw->ri_h, &ro, sw->ri_ref, err)))
-    return rtf_error_prefix(err, "exact lens relative illumination");
+    return rtf_error_prefix(err, st, "exact lens relative illumination");
 
   /* The timing batch: rays of the data set drawn at random (passing and
    * vignetted alike, as a renderer meets them). */
@@ -835,7 +835,7 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   rtf_model *m;
   rtf_build_report rep;
   double t0 = now_s();
-  if ((st = rtf_build_model(sets, 1, &bo, &m, &rep, err))) return rtf_error_prefix(err, "job %zu", i);
+  if ((st = rtf_build_model(sets, 1, &bo, &m, &rep, err))) return rtf_error_prefix(err, st, "job %zu", i);
   double tfit = now_s() - t0;
   rtf_sweep_row r;
   memset(&r, 0, sizeof r);

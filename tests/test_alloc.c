@@ -1,7 +1,9 @@
 /* test_alloc.c: every main entry point under allocation failure. For N = 0,
  * 1, 2, ... the N-th allocation (the library's own, jansson's and libpng's,
  * all through lib/alloc.h) fails; the entry point must return RTF_ENOMEM, and
- * once N is large enough it must succeed without having met a failure.
+ * once N is large enough it must succeed without having met a failure. Every
+ * N runs twice, with an rtf_error and with NULL: a caller that passes no
+ * rtf_error must see the same status, never a failure turned into RTF_OK.
  * Everything it built must be freed on every path: the sanitizer build
  * (.ci/run, LeakSanitizer) and `make check-valgrind` turn a leak into a
  * failure. One thread throughout, so that the N-th allocation is the same one
@@ -57,6 +59,13 @@ static long sweep(const char *name, entry_fn f, void *ctx) {
     ck_assert_msg(st == RTF_ENOMEM, "%s: N=%ld: status %s (%s), wanted RTF_ENOMEM", name, n,
                   rtf_strerror(st), e.msg);
     ck_assert_msg(strlen(e.msg) > 0, "%s: N=%ld: RTF_ENOMEM without a message", name, n);
+    /* The same failure with no rtf_error: one thread, so the N-th allocation
+     * is the same one and the status must be the same. */
+    rtf_alloc_fail_after(n);
+    int st_null = f(ctx, NULL);
+    rtf_alloc_fail_after(-1);
+    ck_assert_msg(st_null == RTF_ENOMEM, "%s: N=%ld: with a NULL rtf_error: status %s, wanted RTF_ENOMEM",
+                  name, n, rtf_strerror(st_null));
   }
   ck_abort_msg("%s: still failing after %d allocations", name, MAX_N);
   return 0;

@@ -3,7 +3,8 @@
  * error naming the problem, and never a silent NaN: NaN / Inf inside ray data
  * sets, duplicated rays, every ray vignetted, a single field height, extreme
  * radii in lenses, dense degree 0 and 30, sparse budgets of 0 and 1 terms,
- * zero samples per pixel, 1x1 and 16k-wide films. */
+ * zero samples per pixel, 1x1 and 16k-wide films. Every refusal is also
+ * asked for with a NULL rtf_error: the status must be the same, never RTF_OK. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -122,6 +123,8 @@ START_TEST(nan_and_inf_in_text_rejected_with_line) {
     char want[32];
     snprintf(want, sizeof want, "set.txt:%d:", line);
     ck_assert_msg(strstr(e.msg, want), "%s: message '%s' lacks '%s'", words[w], e.msg, want);
+    ck_assert_int_eq(rtf_raydata_parse_text(t, len, "set.txt", &back, NULL), RTF_EPARSE);
+    ck_assert_ptr_null(back);
     rtf_free(t);
   }
   rtf_raydata_free(rd);
@@ -148,6 +151,8 @@ START_TEST(nan_in_binary_rejected) {
   ck_assert_msg(st == RTF_EPARSE, "status %d: a NaN in a passing ray was accepted", st);
   ck_assert_msg(strstr(e.msg, "set.bin"), "%s", e.msg);
   ck_assert_msg(strstr(e.msg, "ray 0") || strstr(e.msg, "ray 1"), "message does not name the ray: %s", e.msg);
+  ck_assert_int_eq(rtf_raydata_parse_bin(buf, len, "set.bin", &back, NULL), RTF_EPARSE);
+  ck_assert_ptr_null(back);
   free(buf);
   rtf_raydata_free(rd);
 }
@@ -163,7 +168,41 @@ START_TEST(append_refuses_non_finite) {
   ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, &e), RTF_EINVAL);
   out[3] = INFINITY;
   ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, &e), RTF_EINVAL);
+  ck_assert_int_eq(rtf_raydata_append(rd, in, out, 0, NULL), RTF_EINVAL);
   ck_assert_uint_eq(rd->n, 0);
+  rtf_raydata_free(rd);
+}
+END_TEST
+
+START_TEST(invalid_set_never_written) {
+  /* A passing ray with a NaN output breaks the invariants of raydata.h: both
+   * writers refuse it with the status rtf_raydata_check gives, create no
+   * file, and do so with a NULL rtf_error as well. */
+  rtf_raydata *rd = gen("petzval", 2, 1, 0);
+  ck_assert(rd->pass[0]);
+  rd->out.ox[0] = NAN;
+  rtf_error e;
+  int want = rtf_raydata_check(rd, &e);
+  ck_assert_int_ne(want, RTF_OK);
+  char dir[] = "/tmp/rtf-hostile-XXXXXX";
+  ck_assert_ptr_nonnull(mkdtemp(dir));
+  char path[64];
+  snprintf(path, sizeof path, "%s/set", dir);
+  for (int with_err = 0; with_err < 2; with_err++) {
+    rtf_error *ep = with_err ? &e : NULL;
+    ck_assert_int_eq(rtf_raydata_write_bin(rd, path, ep), want);
+    ck_assert_msg(access(path, F_OK) != 0, "write_bin left %s behind", path);
+    ck_assert_int_eq(rtf_raydata_write_text(rd, path, ep), want);
+    ck_assert_msg(access(path, F_OK) != 0, "write_text left %s behind", path);
+    if (with_err) ck_assert_msg(strstr(e.msg, path), "message does not name the file: %s", e.msg);
+    FILE *fp = tmpfile();
+    ck_assert_ptr_nonnull(fp);
+    ck_assert_int_eq(rtf_raydata_print_bin(rd, fp, ep), want);
+    ck_assert_int_eq(rtf_raydata_print_text(rd, fp, ep), want);
+    ck_assert_int_eq(ftell(fp), 0);
+    fclose(fp);
+  }
+  rmdir(dir);
   rtf_raydata_free(rd);
 }
 END_TEST
@@ -242,10 +281,16 @@ START_TEST(all_vignetted_is_an_error) {
   ck_assert_msg(st != RTF_OK, "a fit of no passing ray succeeded");
   ck_assert_ptr_null(m);
   ck_assert_msg(strstr(e.msg, "pass"), "message does not say why: %s", e.msg);
+  int st_e = st;
+  m = fit(rd, &o, &st, NULL);
+  ck_assert_msg(st == st_e && !m, "with a NULL rtf_error: status %s, wanted %s", rtf_strerror(st),
+                rtf_strerror(st_e));
   o.method = RTF_BUILD_SPARSE_OMP;
   o.terms = 3;
   m = fit(rd, &o, &st, &e);
   ck_assert_msg(st != RTF_OK && !m, "a sparse fit of no passing ray succeeded");
+  m = fit(rd, &o, &st, NULL);
+  ck_assert_msg(st != RTF_OK && !m, "a sparse fit of no passing ray succeeded with a NULL rtf_error");
   rtf_raydata_free(rd);
 }
 END_TEST
@@ -268,6 +313,8 @@ START_TEST(single_field_height) {
     rtf_model *m = fit(rd, &o, &st, &e);
     ck_assert_msg(st == RTF_EINVAL && !m, "status %s: %s", rtf_strerror(st), e.msg);
     ck_assert_msg(strstr(e.msg, "field height"), "message does not say why: %s", e.msg);
+    m = fit(rd, &o, &st, NULL);
+    ck_assert_msg(st == RTF_EINVAL && !m, "with a NULL rtf_error: status %s", rtf_strerror(st));
   }
   rtf_raydata_free(rd);
 }
@@ -285,6 +332,8 @@ START_TEST(dense_degree_0_and_30) {
   /* Degree 0 (a constant) is below the documented 1..30: refused by name. */
   ck_assert_msg(st == RTF_EINVAL && !m, "degree 0: status %d", st);
   ck_assert_msg(strstr(e.msg, "degree"), "%s", e.msg);
+  m = fit(rd, &o, &st, NULL);
+  ck_assert_msg(st == RTF_EINVAL && !m, "degree 0, NULL rtf_error: status %d", st);
   /* Degree 30 on a few hundred rays: thousands of terms per output; too few
    * rows to determine them, which must be said (RTF_ERANK / RTF_EINVAL),
    * never a model of NaNs. */
@@ -293,9 +342,14 @@ START_TEST(dense_degree_0_and_30) {
   ck_assert_msg((st == RTF_ERANK || st == RTF_EINVAL) && !m, "degree 30: status %s: %s", rtf_strerror(st),
                 e.msg);
   ck_assert_msg(strstr(e.msg, "terms"), "message does not say why: %s", e.msg);
+  int st30 = st;
+  m = fit(rd, &o, &st, NULL);
+  ck_assert_msg(st == st30 && !m, "degree 30, NULL rtf_error: status %s", rtf_strerror(st));
   o.degree = 31;
   m = fit(rd, &o, &st, &e);
   ck_assert_msg(st == RTF_EINVAL && !m, "degree 31: status %d", st);
+  m = fit(rd, &o, &st, NULL);
+  ck_assert_msg(st == RTF_EINVAL && !m, "degree 31, NULL rtf_error: status %d", st);
   rtf_raydata_free(rd);
 }
 END_TEST
@@ -314,6 +368,8 @@ START_TEST(sparse_0_and_1_terms) {
   rtf_model *m = fit(rd, &o, &st, &e);
   ck_assert_msg(st == RTF_EINVAL && !m, "0 terms: status %d", st);
   ck_assert_msg(strlen(e.msg) > 0, "no message");
+  m = fit(rd, &o, &st, NULL);
+  ck_assert_msg(st == RTF_EINVAL && !m, "0 terms, NULL rtf_error: status %d", st);
   o.terms = 1;
   for (int method = 0; method < 2; method++) {
     o.method = method ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS;
@@ -347,6 +403,7 @@ START_TEST(extreme_radii) {
   /* 1e-6 mm with a 6 mm aperture: no such cap; refused by name. */
   ck_assert_int_eq(singlet(1e-6, 6, &L, &e), RTF_EINVAL);
   ck_assert_msg(strstr(e.msg, "1e-06"), "%s", e.msg);
+  ck_assert_int_eq(singlet(1e-6, 6, &L, NULL), RTF_EINVAL);
   /* 1e-6 mm with an aperture that fits (5e-7): a legal microscopic ball
    * lens; tracing through it gives a ray or a failure status, never NaN. */
   if (singlet(1e-6, 5e-7, &L, &e) == RTF_OK) {
@@ -430,6 +487,9 @@ START_TEST(zero_spp_refused) {
   ck_assert_msg(st == RTF_EINVAL || st == RTF_EPARSE, "status %d", st);
   ck_assert_ptr_null(s);
   ck_assert_msg(strstr(e.msg, "film.pbrt:4:"), "%s", e.msg);
+  int st_e = st;
+  s = scene_with_film(4, 4, 0, 1, &st, NULL);
+  ck_assert_msg(st == st_e && !s, "with a NULL rtf_error: status %d", st);
 }
 END_TEST
 
@@ -486,6 +546,7 @@ int main(void) {
   tcase_add_test(tc, nan_and_inf_in_text_rejected_with_line);
   tcase_add_test(tc, nan_in_binary_rejected);
   tcase_add_test(tc, append_refuses_non_finite);
+  tcase_add_test(tc, invalid_set_never_written);
   tcase_add_test(tc, duplicated_rays_same_fit);
   tcase_add_test(tc, all_vignetted_is_an_error);
   tcase_add_test(tc, single_field_height);

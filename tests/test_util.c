@@ -13,9 +13,12 @@ START_TEST(error_messages) {
   rtf_error e;
   ck_assert_int_eq(rtf_error_set(&e, RTF_EPARSE, "x.json:%d: bad %s", 14, "radius"), RTF_EPARSE);
   ck_assert_str_eq(e.msg, "x.json:14: bad radius");
-  rtf_error_prefix(&e, "loading %s", "lens");
+  ck_assert_int_eq(rtf_error_prefix(&e, e.status, "loading %s", "lens"), RTF_EPARSE);
   ck_assert_str_eq(e.msg, "loading lens: x.json:14: bad radius");
   ck_assert_int_eq(e.status, RTF_EPARSE);
+  /* Without an rtf_error the status still comes back: a failure whose caller
+   * passed NULL must not turn into RTF_OK on its way up. */
+  ck_assert_int_eq(rtf_error_prefix(NULL, RTF_EIO, "writing %s", "x.bin"), RTF_EIO);
   ck_assert_int_eq(rtf_error_set(NULL, RTF_EIO, "ignored"), RTF_EIO);
   ck_assert_str_eq(rtf_strerror(RTF_ENOMEM), "out of memory");
 }
