@@ -1,20 +1,28 @@
-/* alloc.c: counted allocation with an optional failure after N allocations. */
+/* alloc.c: counted allocation with an optional failure after N allocations.
+ * The count and the failure budget are atomic, so any number of threads may
+ * allocate at once; no lock is taken on the way to malloc. */
 #include "alloc.h"
 
 #include <jansson.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdlib.h>
 
-static long fail_after = -1; /* < 0: never fail */
-static long count;
+static atomic_long fail_after = -1; /* < 0: never fail; else successes left */
+static atomic_long count;           /* allocations since the last rtf_alloc_fail_after */
+static atomic_int json_hooked;      /* jansson routed through rtf_malloc */
 static _Thread_local unsigned long failures; /* per thread: see rtf_alloc_failures */
 
+/* One allocation attempt: count it and say whether the hook makes it fail.
+ * Relaxed order suffices: the count and the budget order nothing else. */
 static int should_fail(void) {
-  count++;
-  if (fail_after < 0) return 0;
-  if (fail_after == 0) return 1;
-  fail_after--;
-  return 0;
+  atomic_fetch_add_explicit(&count, 1, memory_order_relaxed);
+  long left = atomic_load_explicit(&fail_after, memory_order_relaxed);
+  while (left > 0)
+    if (atomic_compare_exchange_weak_explicit(&fail_after, &left, left - 1, memory_order_relaxed,
+                                              memory_order_relaxed))
+      return 0;
+  return left == 0;
 }
 
 /* Count a failed allocation (injected or real) and pass the result on. */
@@ -43,9 +51,9 @@ void *rtf_malloc_array(size_t c, size_t s) {
 static void *json_hook_malloc(size_t n) { return rtf_malloc(n); }
 
 long rtf_alloc_fail_after(long n) {
-  long made = count;
-  count = 0;
-  fail_after = n;
-  json_set_alloc_funcs(json_hook_malloc, free);
-  return made;
+  /* jansson's hook is a plain global of jansson's: set it once only, so that
+   * later calls write nothing another thread may be reading. */
+  if (!atomic_exchange(&json_hooked, 1)) json_set_alloc_funcs(json_hook_malloc, free);
+  atomic_store(&fail_after, n < 0 ? -1 : n);
+  return atomic_exchange(&count, 0);
 }

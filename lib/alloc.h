@@ -1,6 +1,8 @@
 /* alloc.h: the allocator every raytransfer allocation goes through, with a
- * failure-injection hook for tests (make the N-th allocation fail). The hook is
- * the one piece of process-wide state in the library, and only tests set it. */
+ * failure-injection hook for tests (make the N-th allocation fail). The hook
+ * and its allocation count are the one piece of process-wide state in the
+ * library; both are atomic, so allocating from many threads at once is safe,
+ * and only tests set the hook. */
 #ifndef RTF_ALLOC_H
 #define RTF_ALLOC_H
 
@@ -14,9 +16,12 @@ void rtf_free(void *p);
 void *rtf_malloc_array(size_t count, size_t size);
 
 /* Test hook: after `n` more successful allocations, every allocation fails
- * (n < 0 disables the hook, the default). Also routes jansson's allocations
- * through the same counter (json_set_alloc_funcs). Returns how many
- * allocations were made since the last call. Not thread safe: tests only. */
+ * (n < 0 disables the hook, the default). Returns how many allocations were
+ * attempted, by all threads, since the last call. The count and the budget
+ * are shared by every thread, so a test that needs the N-th allocation to be
+ * the same one on every run makes it from one thread. The first call also
+ * routes jansson's allocations through this allocator (json_set_alloc_funcs):
+ * make it before other threads use jansson. Tests only. */
 long rtf_alloc_fail_after(long n);
 
 /* How many allocations through this allocator (rtf_malloc and friends, and

@@ -497,8 +497,9 @@ static void remove_tmpdir(void) {
 }
 
 int main(void) {
-  /* One thread: the failing allocation must be the same on every run (and
-   * the counter in alloc.c is not atomic). */
+  /* One thread: the failing allocation must be the same on every run (the
+   * count is shared by all threads, so with several the N-th would be any
+   * thread's). */
 #ifdef _OPENMP
   omp_set_num_threads(1);
 #endif

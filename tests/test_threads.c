@@ -2,8 +2,12 @@
  * evaluation split into OpenMP chunks (every thread its own workspace), and
  * renders through the exact lens and an RTF model, with 1, 2 and 8 threads,
  * must be bit-identical to the single-thread run; the batches also agree with
- * the scalar rtf_model_apply. Run under ThreadSanitizer by `make check-tsan`. */
+ * the scalar rtf_model_apply. Lenses, models and ray data sets loaded from
+ * many threads at once are the same as loaded from one, and the shared
+ * allocation count loses no allocation. Run under ThreadSanitizer by
+ * `make check-tsan`. */
 #include <math.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -220,12 +224,113 @@ START_TEST(render_any_thread_count) {
 }
 END_TEST
 
+/* ---- loading from many threads at once ---- */
+
+enum { LOADERS = 8, LOAD_ROUNDS = 12 };
+
+typedef struct loader {
+  pthread_barrier_t *start;
+  const rtf_lens *lens;     /* loaded once on the main thread: the reference */
+  const rtf_model *model;
+  const rtf_raydata *rd;
+  const char *model_path, *rays_path; /* resolved once: tcheck's buffers are static */
+  int bad;                  /* first mismatch or failure, 0 if none */
+  char msg[RTF_ERROR_MSG_MAX];
+} loader;
+
+static int same_surfaces(const rtf_lens *a, const rtf_lens *b) {
+  if (a->nsurf != b->nsurf) return 0;
+  for (size_t i = 0; i < a->nsurf; i++) {
+    const rtf_surface *s = &a->surf[i], *t = &b->surf[i];
+    if (s->radius != t->radius || s->thickness != t->thickness || s->ior != t->ior ||
+        s->abbe != t->abbe || s->semi_aperture != t->semi_aperture || s->z != t->z)
+      return 0;
+  }
+  return 1;
+}
+
+/* One round: a lens, a model and a ray data set, each through jansson or the
+ * text reader and so through the shared allocator; compared field by field
+ * with the reference copies. Returns 0 or a nonzero code, message in msg. */
+static int load_round(const loader *ref, char *msg) {
+  rtf_error e;
+  rtf_lens *L;
+  rtf_model *m;
+  rtf_raydata *rd;
+  if (rtf_lens_load("dgauss28deg", &L, &e)) return snprintf(msg, RTF_ERROR_MSG_MAX, "%s", e.msg), 1;
+  int bad = !same_surfaces(L, ref->lens);
+  rtf_lens_free(L);
+  if (bad) return snprintf(msg, RTF_ERROR_MSG_MAX, "lens differs"), 2;
+  if (rtf_model_load(ref->model_path, &m, &e)) return snprintf(msg, RTF_ERROR_MSG_MAX, "%s", e.msg), 3;
+  const rtf_poly *p = &m->wl[0].poly[0], *q = &ref->model->wl[0].poly[0];
+  bad = p->terms.n != q->terms.n || memcmp(p->coeff, q->coeff, p->terms.n * sizeof *p->coeff) != 0;
+  rtf_model_free(m);
+  if (bad) return snprintf(msg, RTF_ERROR_MSG_MAX, "model differs"), 4;
+  if (rtf_raydata_load(ref->rays_path, &rd, &e)) return snprintf(msg, RTF_ERROR_MSG_MAX, "%s", e.msg), 5;
+  bad = rd->n != ref->rd->n || memcmp(rd->out.oy, ref->rd->out.oy, rd->n * sizeof(double)) != 0 ||
+        memcmp(rd->pass, ref->rd->pass, rd->n) != 0;
+  rtf_raydata_free(rd);
+  if (bad) return snprintf(msg, RTF_ERROR_MSG_MAX, "ray data set differs"), 6;
+  return 0;
+}
+
+static void *loader_main(void *arg) {
+  loader *l = arg;
+  pthread_barrier_wait(l->start);
+  for (int r = 0; r < LOAD_ROUNDS && !l->bad; r++) l->bad = load_round(l, l->msg);
+  return NULL;
+}
+
+START_TEST(loads_from_many_threads) {
+  rtf_error e;
+  rtf_lens *L;
+  rtf_model *m;
+  rtf_raydata *rd;
+  char model_path[4096], rays_path[4096];
+  snprintf(model_path, sizeof model_path, "%s", tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"));
+  snprintf(rays_path, sizeof rays_path, "%s", tcheck_srcpath("tests/data/rays/zemax-crlf.txt"));
+  ck_assert_msg(rtf_lens_load("dgauss28deg", &L, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_model_load(model_path, &m, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_raydata_load(rays_path, &rd, &e) == RTF_OK, "%s", e.msg);
+  loader ref = {NULL, L, m, rd, model_path, rays_path, 0, ""};
+  /* What one round allocates, from one thread (the first call also routes
+   * jansson through the counted allocator). */
+  rtf_alloc_fail_after(-1);
+  char msg[RTF_ERROR_MSG_MAX];
+  ck_assert_msg(load_round(&ref, msg) == 0, "%s", msg);
+  long one = rtf_alloc_fail_after(-1);
+  ck_assert_int_gt(one, 100); /* a lens, a model and a set: hundreds of blocks */
+  pthread_barrier_t start;
+  ck_assert_int_eq(pthread_barrier_init(&start, NULL, LOADERS), 0);
+  loader l[LOADERS];
+  pthread_t th[LOADERS];
+  for (int i = 0; i < LOADERS; i++) {
+    l[i] = ref;
+    l[i].start = &start;
+    ck_assert_int_eq(pthread_create(&th[i], NULL, loader_main, &l[i]), 0);
+  }
+  for (int i = 0; i < LOADERS; i++) pthread_join(th[i], NULL);
+  pthread_barrier_destroy(&start);
+  long all = rtf_alloc_fail_after(-1);
+  for (int i = 0; i < LOADERS; i++) ck_assert_msg(!l[i].bad, "thread %d: %s", i, l[i].msg);
+  /* Every round allocates the same blocks, so the shared count must be
+   * exactly threads x rounds x one round: an increment lost to a race
+   * shows as a smaller number. */
+  ck_assert_msg(all == (long)LOADERS * LOAD_ROUNDS * one, "%ld allocations counted, %d x %d x %ld made", all,
+                LOADERS, LOAD_ROUNDS, one);
+  rtf_raydata_free(rd);
+  rtf_model_free(m);
+  rtf_lens_free(L);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("threads");
   TCase *tc = tcase_create("threads");
   tcase_add_test(tc, batched_evaluation_ellipses);
   tcase_add_test(tc, batched_evaluation_circles);
   tcase_add_test(tc, render_any_thread_count);
+  tcase_add_test(tc, loads_from_many_threads);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
 }
