@@ -1,6 +1,8 @@
 /* test_trace.c: the exact tracer against independent references: Snell's law
- * on one sphere, the ABCD matrix near the axis, the published cross-check
- * values, reversibility and rotational symmetry. */
+ * on one sphere, the closed-form vertex-cap hit for rays from beyond the centre
+ * of curvature, the ABCD matrix near the axis, the published cross-check
+ * values, reversibility and rotational symmetry, on the shipped lenses and on
+ * an invented lens with an air gap longer than |R| (tests/data/longgap.json). */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -124,6 +126,11 @@ END_TEST
 static const char *six[] = {"dgauss28deg", "cooke40deg", "tessar", "petzval", "inversetelephoto",
                             "wideangle200deg"};
 
+/* The test lens with an air gap longer than |R| (tests/data/longgap.json). */
+static rtf_lens *load_longgap(void) { return load(tcheck_srcpath("tests/data/longgap.json")); }
+/* The six shipped lenses, then (i = 6) the long-gap lens. */
+static rtf_lens *load_seven(int i) { return i < 6 ? load(six[i]) : load_longgap(); }
+
 START_TEST(real_ray_efl_equals_abcd) {
   /* Two independent routes to the focal length: a collimated ray at height h
    * from the scene, EFL = h / sin(u') (the ideal image-space angle), against
@@ -198,7 +205,7 @@ START_TEST(rotational_symmetry) {
 END_TEST
 
 START_TEST(batch_equals_scalar) {
-  rtf_lens *L = load(six[_i]);
+  rtf_lens *L = load_seven(_i);
   rtf_tracer *t = tracer(L, NULL);
   enum { N = 257 };
   static double a[6][N], b[6][N];
@@ -240,6 +247,225 @@ START_TEST(batch_equals_scalar) {
   }
   ck_assert_int_gt(npass, 0);
   ck_assert_int_gt(nfail, 0);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* Closed form for the sequential hit on a sphere of file radius R whose vertex
+ * is at zv on the axis (centre zc = zv - R): the two points where the line
+ * p + t d meets the sphere, t = -b +- sqrt(b^2 - |p - C|^2 + R^2) with
+ * b = (p - C).d, and of these the one on the vertex hemisphere, i.e. on the
+ * same side of the centre as the vertex: (z - zc) (zv - zc) > 0. Returns 1 and
+ * the point in q when exactly one root lies there, 0 when none does (the ray
+ * meets only the far cap or misses). The test rays are chosen so that two
+ * vertex-cap roots never occur (the function fails the test if they do). */
+static int sphere_vertex_hit(double R, double zv, const rtf_ray *r, double q[3]) {
+  double zc = zv - R;
+  double w[3] = {r->o[0], r->o[1], r->o[2] - zc};
+  double b = dot(w, r->d), cc = dot(w, w) - R * R, disc = b * b - cc;
+  if (disc < 0) return 0;
+  int found = 0;
+  for (int k = -1; k <= 1; k += 2) {
+    double t = -b + k * sqrt(disc);
+    double z = r->o[2] + t * r->d[2];
+    if ((z - zc) * (zv - zc) <= 0) continue;
+    ck_assert_msg(!found, "test ray meets the vertex cap twice");
+    found = 1;
+    for (int j = 0; j < 3; j++) q[j] = r->o[j] + t * r->d[j];
+  }
+  return found;
+}
+
+/* Whether light from index n1 meets the sphere (centre (0, 0, zc)) at q beyond
+ * the critical angle: n1 sin i > n2. */
+static int beyond_critical(const double q[3], double zc, const double d[3], double n1, double n2) {
+  double m[3] = {q[0], q[1], q[2] - zc};
+  unit(m);
+  double ci = dot(d, m);
+  return n1 * n1 * (1 - ci * ci) > n2 * n2;
+}
+
+/* Snell's law at a point q of the sphere with centre (0, 0, zc): n1 |d1 x m| =
+ * n2 |d2 x m| with m the unit normal, and d2 in the plane of d1 and m. 1e-13
+ * is a few hundred ulps of these unit-length products. */
+static void check_snell(const double q[3], double zc, const double d1[3], double n1,
+                        const double d2[3], double n2) {
+  double m[3] = {q[0], q[1], q[2] - zc};
+  unit(m);
+  double a[3], b[3];
+  cross(d1, m, a);
+  cross(d2, m, b);
+  ck_assert_double_eq_tol(n1 * sqrt(dot(a, a)), n2 * sqrt(dot(b, b)), 1e-13);
+  ck_assert_double_eq_tol(dot(a, d2), 0, 1e-13);
+  /* Refraction keeps the sign of the travel along the normal. */
+  ck_assert(dot(d1, m) * dot(d2, m) > 0);
+}
+
+START_TEST(root_beyond_centre_of_curvature) {
+  /* One sphere of radius +-16 and a stop 25 mm from it (longer than |R|). Rays start beyond the centre of curvature (seen from
+   * the vertex) and on the vertex side, and must land on the vertex cap, traced
+   * toward the scene (sphere first in the file, output on the sphere itself)
+   * and toward the sensor (sphere last, glass behind it, in air in front of it;
+   * output plane through the expected hit).
+   * Positions: 1e-10 mm is ~1e5 ulps of the 25 mm coordinates, far below the
+   * millimetres that separate the two caps. */
+  const double n = 1.5, gap = 25, Rs[2] = {16, -16};
+  int checked = 0, missed = 0;
+  for (int ri = 0; ri < 2; ri++) {
+    const double R = Rs[ri];
+    /* Toward the scene: file [sphere, stop], glass n between them and behind
+     * (the stop does not refract); the stop is the sensor-side vertex
+     * (z = 0), the sphere vertex is at z = gap, its centre at gap - R. */
+    rtf_surface f[2] = {
+        {.radius = R, .thickness = gap, .ior = n, .semi_aperture = 15},
+        {.radius = 0, .thickness = 10, .ior = 0, .semi_aperture = 100},
+    };
+    /* Toward the sensor: file [stop, sphere] in air, glass behind the sphere;
+     * the sphere is at z = 0. */
+    rtf_surface b[2] = {
+        {.radius = 0, .thickness = gap, .ior = 0, .semi_aperture = 100},
+        {.radius = R, .thickness = 10, .ior = n, .semi_aperture = 15},
+    };
+    rtf_lens *Lf, *Lb;
+    ck_assert_int_eq(rtf_lens_new(f, 2, "sphere-fwd", &Lf, NULL), RTF_OK);
+    ck_assert_int_eq(rtf_lens_new(b, 2, "sphere-back", &Lb, NULL), RTF_OK);
+    rtf_output front = {RTF_OUTPUT_FRONT, 0, 0};
+    rtf_tracer *tf = tracer(Lf, &front), *tb = tracer(Lb, NULL);
+    for (int k = 0; k < 24; k++) {
+      /* Start points from 40 mm before to 40 mm past the centre, both
+       * directions along z, tilts up to ~0.2 rad. */
+      double u = (k % 8) / 7.0;
+      double sgn = k < 12 ? 1 : -1; /* direction of travel along z */
+      double tilt[3] = {0.15 * sin(1.7 * k), 0.2 * cos(1.1 * k), sgn};
+      unit(tilt);
+      double zcf = gap - R;
+      rtf_ray in = {{0.5 * cos(k), 1.5 * sin(0.6 * k), zcf - 40 + 80 * u},
+                    {tilt[0], tilt[1], tilt[2]}}, out;
+      double q[3];
+      int surf;
+      int hit = sphere_vertex_hit(R, gap, &in, q);
+      int st = rtf_tracer_trace(tf, &in, &out, &surf);
+      if (hit && hypot(q[0], q[1]) > 15) {
+        ck_assert_int_eq(st, RTF_RAY_CLIPPED); /* beyond the semi-aperture */
+      } else if (!hit) {
+        ck_assert_int_eq(st, RTF_RAY_MISSED);
+        ck_assert_int_eq(surf, 0);
+        missed++;
+      } else if (beyond_critical(q, zcf, in.d, n, 1.0)) {
+        ck_assert_int_eq(st, RTF_RAY_TIR);
+        for (int j = 0; j < 3; j++) ck_assert_double_eq_tol(out.o[j], q[j], 1e-10);
+      } else {
+        ck_assert_msg(st == RTF_RAY_PASS, "fwd R %g k %d: status %d", R, k, st);
+        for (int j = 0; j < 3; j++) ck_assert_double_eq_tol(out.o[j], q[j], 1e-10);
+        check_snell(q, zcf, in.d, n, out.d, 1.0);
+        checked++;
+      }
+      /* Toward the sensor on the mirrored lens: vertex at 0, centre at -R. */
+      rtf_ray bin = in;
+      bin.o[2] = -R - 40 + 80 * u;
+      bin.d[2] = -sgn * fabs(in.d[2]);
+      if (!sphere_vertex_hit(R, 0, &bin, q) || hypot(q[0], q[1]) > 15) continue;
+      /* The stop is flat and in air: the ray reaches the sphere unchanged. End
+       * on the plane through the expected hit. */
+      st = rtf_tracer_trace_back(tb, &bin, q[2], &out, &surf);
+      if (st == RTF_RAY_MISSED_OUTPUT) continue; /* refracted toward +z: no end plane */
+      ck_assert_msg(st == RTF_RAY_PASS, "back R %g k %d: status %d", R, k, st);
+      ck_assert_double_eq_tol(out.o[0], q[0], 1e-10);
+      ck_assert_double_eq_tol(out.o[1], q[1], 1e-10);
+      check_snell(q, -R, bin.d, 1.0, out.d, n);
+      checked++;
+    }
+    rtf_tracer_free(tf);
+    rtf_tracer_free(tb);
+    rtf_lens_free(Lf);
+    rtf_lens_free(Lb);
+  }
+  ck_assert_int_ge(checked, 50);
+  (void)missed;
+}
+END_TEST
+
+START_TEST(root_far_cap_only_is_missed) {
+  /* A steep ray that crosses only the far hemisphere of an R = 16 sphere (its
+   * vertex at z = 25, centre at 9): it meets the sphere twice near z = 1 and
+   * never the vertex cap, so the sequential trace must report it missed at
+   * that surface, scalar and batched, in both directions. */
+  rtf_surface f[2] = {
+      {.radius = 16, .thickness = 25, .ior = 1.5, .semi_aperture = 15},
+      {.radius = 0, .thickness = 10, .ior = 0, .semi_aperture = 100},
+  };
+  rtf_lens *L;
+  ck_assert_int_eq(rtf_lens_new(f, 2, "far-cap", &L, NULL), RTF_OK);
+  rtf_output front = {RTF_OUTPUT_FRONT, 0, 0};
+  rtf_tracer *t = tracer(L, &front);
+  rtf_ray in = {{0, -20, 1}, {0, 1, 0.02}}, out;
+  unit(in.d);
+  double q[3];
+  ck_assert_int_eq(sphere_vertex_hit(16, 25, &in, q), 0);
+  int surf;
+  ck_assert_int_eq(rtf_tracer_trace(t, &in, &out, &surf), RTF_RAY_MISSED);
+  ck_assert_int_eq(surf, 0);
+  double a[6] = {in.o[0], in.o[1], in.o[2], in.d[0], in.d[1], in.d[2]}, b[6];
+  rtf_raybatch bi = {1, a, a + 1, a + 2, a + 3, a + 4, a + 5};
+  rtf_raybatch bo = {1, b, b + 1, b + 2, b + 3, b + 4, b + 5};
+  uint8_t st;
+  int16_t sf;
+  rtf_tracer_trace_batch(t, &bi, &bo, &st, &sf);
+  ck_assert_int_eq(st, RTF_RAY_MISSED);
+  ck_assert_int_eq(sf, 0);
+  /* The same line traced toward the sensor. */
+  rtf_ray rev = {{in.o[0], in.o[1], in.o[2]}, {-in.d[0], -in.d[1], -in.d[2]}};
+  ck_assert_int_eq(rtf_tracer_trace_back(t, &rev, -5, &out, &surf), RTF_RAY_MISSED);
+  ck_assert_int_eq(surf, 0);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(longgap_paraxial_and_reversible) {
+  /* The long-air-gap lens: near-axis rays follow its ABCD matrix (bounds as in
+   * near_axis_rays_follow_abcd), the focal length from a real collimated ray
+   * matches -1/C (as in real_ray_efl_equals_abcd), and traces reverse (as in
+   * reversible). A tracer taking the far-cap root at the R = 16 surface fails
+   * all three. */
+  rtf_lens *L = load_longgap();
+  rtf_paraxial p;
+  ck_assert_int_eq(rtf_lens_paraxial(L, 550, &p, NULL), RTF_OK);
+  rtf_tracer *t = tracer(L, NULL);
+  double sa = L->surf[L->nsurf - 1].semi_aperture;
+  double h = 1e-4 * sa, u = 1e-5;
+  rtf_ray in = {{0, h, 0}, {0, u, 1}}, out, back;
+  unit(in.d);
+  ck_assert_int_eq(rtf_tracer_trace(t, &in, &out, NULL), RTF_RAY_PASS);
+  double y2, u2;
+  abcd_inverse(p.abcd, h, -u, &y2, &u2);
+  u2 = -u2;
+  ck_assert_double_eq_tol(out.o[1], y2, 1e-6 * fabs(y2) + 1e-12);
+  ck_assert_double_eq_tol(out.d[1] / out.d[2], u2, 1e-6 * fabs(u2) + 1e-12);
+
+  double hf = 1e-3 * L->surf[0].semi_aperture;
+  rtf_ray col = {{0, hf, L->thickness + 1}, {0, 0, -1}};
+  ck_assert_int_eq(rtf_tracer_trace_back(t, &col, -1, &out, NULL), RTF_RAY_PASS);
+  ck_assert_double_eq_tol(hf / -out.d[1], p.efl_mm, 1e-5 * p.efl_mm);
+  double tt = -out.o[1] / out.d[1], zc = out.o[2] + tt * out.d[2];
+  ck_assert_double_eq_tol(-zc, p.bfl_mm, 1e-5 * fabs(p.bfl_mm) + 1e-6);
+
+  int tested = 0;
+  for (int k = 0; k < 50; k++) {
+    double y0 = 0.3 * sa * sin(k * 1.3), x0 = 0.2 * sa * cos(k * 0.7);
+    rtf_ray r = {{x0, y0, -0.5 * sa}, {0.02 * sin(k), 0.03 * cos(2 * k), 1}};
+    unit(r.d);
+    if (rtf_tracer_trace(t, &r, &out, NULL) != RTF_RAY_PASS) continue;
+    rtf_ray rev = {{out.o[0], out.o[1], out.o[2]}, {-out.d[0], -out.d[1], -out.d[2]}};
+    ck_assert_int_eq(rtf_tracer_trace_back(t, &rev, r.o[2], &back, NULL), RTF_RAY_PASS);
+    for (int j = 0; j < 3; j++) {
+      ck_assert_double_eq_tol(back.o[j], r.o[j], 1e-9 * (1 + sa));
+      ck_assert_double_eq_tol(back.d[j], -r.d[j], 1e-11);
+    }
+    tested++;
+  }
+  ck_assert_int_ge(tested, 10);
   rtf_tracer_free(t);
   rtf_lens_free(L);
 }
@@ -329,7 +555,10 @@ int main(void) {
   tcase_add_loop_test(tc, real_ray_efl_equals_abcd, 0, 6);
   tcase_add_loop_test(tc, reversible, 0, 6);
   tcase_add_loop_test(tc, rotational_symmetry, 0, 6);
-  tcase_add_loop_test(tc, batch_equals_scalar, 0, 6);
+  tcase_add_loop_test(tc, batch_equals_scalar, 0, 7);
+  tcase_add_test(tc, root_beyond_centre_of_curvature);
+  tcase_add_test(tc, root_far_cap_only_is_missed);
+  tcase_add_test(tc, longgap_paraxial_and_reversible);
   tcase_add_test(tc, cooke_stop_at_curved_vertex);
   tcase_add_test(tc, failure_reasons);
   tcase_add_test(tc, output_sphere_and_front);
