@@ -2,6 +2,7 @@
  * the domain recorded in the model is the box the passing samples span. */
 #include "build.h"
 #include "alloc.h"
+#include "recipe.h"
 #include "refine.h"
 
 #include <math.h>
@@ -21,6 +22,12 @@ void rtf_build_options_default(rtf_build_options *o) {
   rtf_raypass_options_default(&o->raypass_opt);
   o->raypass_distance = 17;
   o->fit_z = -1;
+}
+
+/* The selector of a sparse fit: the options' own, else the enum's. */
+static const rtf_select_method *build_selector(const rtf_build_options *o) {
+  if (o->selector) return o->selector;
+  return o->method == RTF_BUILD_SPARSE_OMP ? &rtf_select_omp : &rtf_select_ols;
 }
 
 /* Rotation taking (x, y) to (0, r): new axes (uy, -ux) and (ux, uy). */
@@ -350,7 +357,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
     if (!st && wi == 0 && rep)
       for (int k = 0; k < RTF_OUT_COUNT; k++) report_output(rep, k, &fr);
   } else {
-    const rtf_select_method *sm = o->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
+    const rtf_select_method *sm = build_selector(o);
     st = split(&raw, h, o->holdout_every, mask, &train, &held, err);
     if (!st) st = check_heights(&train, o->max_degree, err);
     if (!st) st = rtf_samples_mirror(&train, &mt, err);
@@ -436,6 +443,25 @@ static json_t *output_json(const rtf_raydata *d) {
     return NULL;
   }
   return out;
+}
+
+/* How the model was made, in the two spellings a model file carries: the
+ * "method" word older readers know ("dense", "sparse-ols") and the whole
+ * recipe in its text form (recipe.h), with the data set's output surface. */
+static void provenance_recipe(int *bad, json_t *fj, const rtf_build_options *o, const rtf_raydata *d,
+                              size_t budget) {
+  rtf_recipe r;
+  rtf_recipe_from_build_options(o, &r);
+  if (r.sparse && budget) r.terms = budget;
+  r.output = d->output;
+  r.sphere_radius_mm = d->sphere_radius_mm;
+  r.sphere_centre_mm = d->sphere_centre_mm;
+  char method[64], text[1024];
+  snprintf(method, sizeof method, "%s%s", r.sparse ? "sparse-" : "", rtf_recipe_method(&r));
+  rtf_recipe_format(&r, text, sizeof text);
+  if (json_object_set_new(fj, "method", json_string(method)) ||
+      json_object_set_new(fj, "recipe", json_string(text)))
+    *bad = 1;
 }
 
 static json_t *jnum_array(const double *v, size_t n) {
@@ -531,8 +557,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   /* Provenance under the extension key (DESIGN.md §4: new keys only). */
   int bad = 0;
   json_t *ext = json_object(), *dj = json_object(), *fj = json_object();
-  static const char *mname[] = {"dense", "sparse-ols", "sparse-omp"};
-  jset(&bad, fj, "method", json_string(mname[opt->method]));
+  provenance_recipe(&bad, fj, opt, d0, 0);
   if (opt->method == RTF_BUILD_DENSE) jset(&bad, fj, "degree", json_integer(opt->degree));
   else {
     jset(&bad, fj, "dictionary_degree", json_integer(opt->max_degree));
@@ -609,7 +634,7 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
   struct timespec t0;
   clock_gettime(CLOCK_MONOTONIC, &t0);
   const int with_z = opt->fit_z >= 0 ? opt->fit_z : rd->output != RTF_RAYDATA_PLANE;
-  const rtf_select_method *sm = opt->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
+  const rtf_select_method *sm = build_selector(opt);
   rtf_samples raw, m = {0};
   int st = rtf_build_samples(rd, with_z, &raw, NULL, err);
   if (st) return st;
@@ -704,7 +729,8 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
       mod->domain.dy[0] = dom[3];
       mod->domain.dy[1] = dom[4];
       json_t *ext = json_object(), *fj = json_object(), *dj = json_object();
-      json_object_set_new(fj, "method", json_string(opt->method == RTF_BUILD_SPARSE_OLS ? "sparse-ols" : "sparse-omp"));
+      int bad = 0;
+      provenance_recipe(&bad, fj, opt, rd, budgets[next]);
       json_object_set_new(fj, "dictionary_degree", json_integer(opt->max_degree));
       json_object_set_new(fj, "term_budget", json_integer((json_int_t)budgets[next]));
       json_object_set_new(fj, "parity", json_boolean(opt->parity));
@@ -718,7 +744,8 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
       json_object_set_new(ext, "output_surface", output_json(rd));
       mod->extension = ext;
       rep.seconds = elapsed(&t0);
-      if (fn(user, budgets[next], mod, &rep)) st = rtf_error_set(err, RTF_EINVAL, "sparse path: stopped by the caller");
+      if (bad) st = rtf_error_set(err, RTF_ENOMEM, "sparse path: out of memory");
+      else if (fn(user, budgets[next], mod, &rep)) st = rtf_error_set(err, RTF_EINVAL, "sparse path: stopped by the caller");
     }
     rtf_model_free(mod);
     next++;

@@ -25,7 +25,11 @@ typedef void (*rtf_build_step_fn)(void *user, size_t wavelength_index, int outpu
                                   const rtf_select_info *info);
 
 typedef struct rtf_build_options {
+  /* Dense, or sparse. RTF_BUILD_SPARSE_OLS and _OMP name the two registered
+   * selectors; `selector` (registry.h), when set, overrides that choice, so
+   * any selector in the registry can run. */
   rtf_build_method method;
+  const rtf_select_method *selector;
   int degree;            /* dense: total degree (1..RTF_POLY_MAX_DEGREE) */
   int max_degree;        /* sparse: dictionary degree; default 15 */
   size_t terms;          /* sparse: term budget per output; default 60 */

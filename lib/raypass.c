@@ -8,6 +8,7 @@
 
 #include "alloc.h"
 #include "raypass_impl.h"
+#include "registry.h"
 
 void rtf_raypass_options_default(rtf_raypass_options *opt) {
   opt->ellipse_tolerance = 0.01;
@@ -241,8 +242,6 @@ int rtf_raypass_to_json(const rtf_raypass *rp, json_t **obj, rtf_error *err) {
 }
 
 int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err) {
-  static const rtf_raypass_method *const methods[] = {&rtf_raypass_ellipse, &rtf_raypass_circles,
-                                                       &rtf_raypass_nnmask};
   if (!obj || !json_is_object(obj)) return rtf_error_set(err, RTF_EPARSE, "raypass: not an object");
   const char *name = json_string_value(json_object_get(obj, "method"));
   if (!name) return rtf_error_set(err, RTF_EPARSE, "raypass.method: missing or not a string");
@@ -253,13 +252,15 @@ int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err) {
   if (!(dist > 0) || !isfinite(dist))
     return rtf_error_set(err, RTF_EPARSE, "raypass.intersectPlaneDistance: %g must be positive",
                          dist);
-  for (size_t i = 0; i < sizeof methods / sizeof methods[0]; i++) {
-    if (strcmp(methods[i]->name, name) != 0) continue;
-    void *state = NULL;
-    int st = methods[i]->from_json(obj, &state, err);
-    if (st) return st;
-    return rp_wrap(methods[i], state, dist, rp, err);
+  /* Files carry canonical names only: an alias is a command-line spelling. */
+  const rtf_raypass_method *m = rtf_raypass_method_find(name);
+  if (!m || strcmp(m->name, name) != 0) {
+    char names[256];
+    rtf_raypass_method_names(names, sizeof names, NULL);
+    return rtf_error_set(err, RTF_EUNSUPPORTED, "raypass.method: \"%s\" is not %s", name, names);
   }
-  return rtf_error_set(err, RTF_EUNSUPPORTED,
-                       "raypass.method: \"%s\" is not minimalellipse, circles or nnmask", name);
+  void *state = NULL;
+  int st = m->from_json(obj, &state, err);
+  if (st) return st;
+  return rp_wrap(m, state, dist, rp, err);
 }

@@ -20,6 +20,8 @@
 #include "build.h"
 #include "evaluate.h"
 #include "refine.h"
+#include "registry.h"
+#include "recipe.h"
 #include "sweep.h"
 #include "choose.h"
 #include "image.h"
