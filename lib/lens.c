@@ -6,6 +6,8 @@
 #include "lens.h"
 #include "alloc.h"
 #include "fileio.h"
+#include "lens_impl.h"
+#include "zmx.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -13,6 +15,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/stat.h>
 
 static char *dupstr(const char *s) {
@@ -32,15 +35,41 @@ void rtf_lens_free(rtf_lens *lens) {
   rtf_free(lens);
 }
 
+int rtf_surface_is_aspheric(const rtf_surface *s) {
+  if (s->conic != 0) return 1;
+  for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
+    if (s->asph[i] != 0) return 1;
+  return 0;
+}
+
+static double base_curvature(const rtf_surface *s) {
+  return (s->radius == 0 || fabs(s->radius) >= RTF_LENS_FLAT_RADIUS) ? 0 : 1 / s->radius;
+}
+
+double rtf_surface_paraxial_curvature(const rtf_surface *s) {
+  return base_curvature(s) + 2 * s->asph[0];
+}
+
+void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a) {
+  rtf_asphere_init(a, base_curvature(s), s->conic, s->asph, RTF_ASPHERE_MAX_TERMS);
+}
+
 /* Validate one surface in file order; `where` names it for messages. The stop
  * is a surface with radius 0; its ior may be 0 ("the medium before"). */
 static int check_surface(const rtf_surface *s, const char *where, rtf_error *err) {
-  const double v[] = {s->radius, s->thickness, s->ior, s->semi_aperture, s->abbe};
-  const char *names[] = {"radius", "thickness", "ior", "semi_aperture", "abbe"};
-  for (int i = 0; i < 5; i++)
+  const double v[] = {s->radius, s->thickness, s->ior, s->semi_aperture, s->abbe, s->conic};
+  const char *names[] = {"radius", "thickness", "ior", "semi_aperture", "abbe", "conic"};
+  for (int i = 0; i < 6; i++)
     if (!isfinite(v[i]))
       return rtf_error_set(err, RTF_EINVAL, "%s: %s %g is not a finite number", where, names[i],
                            v[i]);
+  for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
+    if (!isfinite(s->asph[i]))
+      return rtf_error_set(err, RTF_EINVAL, "%s: aspheric[%d] %g is not a finite number", where, i,
+                           s->asph[i]);
+  if (s->radius == 0 && rtf_surface_is_aspheric(s))
+    return rtf_error_set(err, RTF_EINVAL,
+                         "%s: the stop (radius 0) cannot have a conic or aspheric terms", where);
   if (!(s->semi_aperture > 0))
     return rtf_error_set(err, RTF_EINVAL, "%s: semi_aperture %g must be positive", where,
                          s->semi_aperture);
@@ -58,11 +87,27 @@ static int check_surface(const rtf_surface *s, const char *where, rtf_error *err
                          s->thickness);
   if (s->abbe < 0)
     return rtf_error_set(err, RTF_EINVAL, "%s: abbe %g must not be negative", where, s->abbe);
-  if (s->radius != 0 && fabs(s->radius) < RTF_LENS_FLAT_RADIUS &&
+  if (s->radius != 0 && fabs(s->radius) < RTF_LENS_FLAT_RADIUS && s->conic == 0 &&
       s->semi_aperture > fabs(s->radius))
     return rtf_error_set(err, RTF_EINVAL,
                          "%s: semi_aperture %g exceeds |radius| %g: no such spherical cap", where,
                          s->semi_aperture, fabs(s->radius));
+  /* A conic exists out to (1 + k) c^2 r^2 = 1; its terms must give a finite
+   * sag up to the semi-aperture. */
+  if (rtf_surface_is_aspheric(s)) {
+    rtf_asphere a;
+    rtf_surface_asphere(s, &a);
+    double c = a.c, e = (1 + s->conic) * c * c;
+    if (e > 0 && s->semi_aperture > 1 / sqrt(e))
+      return rtf_error_set(err, RTF_EINVAL,
+                           "%s: semi_aperture %g exceeds the conic's aperture %g (radius %g, conic "
+                           "%g)",
+                           where, s->semi_aperture, 1 / sqrt(e), s->radius, s->conic);
+    double z;
+    if (rtf_asphere_sag(&a, s->semi_aperture * s->semi_aperture, &z, NULL) || !isfinite(z))
+      return rtf_error_set(err, RTF_EINVAL, "%s: sag at semi_aperture %g is not finite", where,
+                           s->semi_aperture);
+  }
   return RTF_OK;
 }
 
@@ -110,7 +155,7 @@ static int finish(rtf_surface *surf, size_t n, const char *src, const int *row, 
       s->ior = i ? L->surf[i - 1].ior : 1.0;
       s->abbe = i ? L->surf[i - 1].abbe : 0.0;
     }
-    s->curvature = (s->radius == 0 || fabs(s->radius) >= RTF_LENS_FLAT_RADIUS) ? 0 : 1 / s->radius;
+    s->curvature = base_curvature(s);
   }
   L->image_distance = L->surf[n - 1].thickness;
   double z = 0;
@@ -122,6 +167,16 @@ static int finish(rtf_surface *surf, size_t n, const char *src, const int *row, 
   L->thickness = z;
   *out = L;
   return RTF_OK;
+}
+
+int lens_new_rows(const rtf_surface *surf, size_t n, const char *src, const int *rows,
+                  const char *name, rtf_lens **lens, rtf_error *err) {
+  rtf_surface *copy = rtf_malloc_array(n ? n : 1, sizeof *copy);
+  if (!copy) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
+  if (n) memcpy(copy, surf, n * sizeof *copy);
+  int st = finish(copy, n, src, rows, name, lens, err);
+  rtf_free(copy);
+  return st;
 }
 
 int rtf_lens_new(const rtf_surface *surf, size_t n, const char *name, rtf_lens **lens,
@@ -179,6 +234,44 @@ static int json_num(json_t *obj, const char *key, int required, double dflt, dou
   return RTF_OK;
 }
 
+/* The asphere keys of a surface: "aspheric", an array of at most
+ * RTF_ASPHERE_MAX_TERMS numbers (coefficients of r^2, r^4, ...). Keys that
+ * look like asphere data under another name are refused rather than ignored,
+ * so that no aspheric file is ever traced as a sphere. */
+static int json_aspheric(json_t *obj, double *a, const char *src, size_t i, rtf_error *err) {
+  const char *key;
+  json_t *v;
+  json_object_foreach(obj, key, v) {
+    if (!strcmp(key, "conic") || !strcmp(key, "aspheric")) continue;
+    char low[64];
+    size_t k = 0;
+    for (; key[k] && k < sizeof low - 1; k++) low[k] = (char)tolower((unsigned char)key[k]);
+    low[k] = 0;
+    if (strstr(low, "conic") || strstr(low, "asph") || strstr(low, "coef") || !strcmp(low, "k"))
+      return rtf_error_set(err, RTF_EPARSE,
+                           "%s: surfaces[%zu]: unknown key \"%s\" (aspheres take \"conic\" and "
+                           "\"aspheric\", lenses/README.md)",
+                           src, i, key);
+  }
+  json_t *x = json_object_get(obj, "aspheric");
+  if (!x) return RTF_OK;
+  if (!json_is_array(x))
+    return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu].aspheric: not an array", src, i);
+  size_t n = json_array_size(x);
+  if (n > RTF_ASPHERE_MAX_TERMS)
+    return rtf_error_set(err, RTF_EPARSE,
+                         "%s: surfaces[%zu].aspheric: %zu coefficients, at most %d (r^2 .. r^%d)",
+                         src, i, n, RTF_ASPHERE_MAX_TERMS, 2 * RTF_ASPHERE_MAX_TERMS);
+  for (size_t j = 0; j < n; j++) {
+    json_t *c = json_array_get(x, j);
+    if (!json_is_number(c))
+      return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu].aspheric[%zu]: not a number", src,
+                           i, j);
+    a[j] = json_number_value(c);
+  }
+  return RTF_OK;
+}
+
 int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens **lens,
                         rtf_error *err) {
   *lens = NULL;
@@ -227,7 +320,9 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
         (st = json_num(s, "thickness", 1, 0, &surf[i].thickness, src, i, err)) ||
         (st = json_num(s, "ior", 1, 0, &surf[i].ior, src, i, err)) ||
         (st = json_num(s, "semi_aperture", 1, 0, &surf[i].semi_aperture, src, i, err)) ||
-        (st = json_num(s, "abbe", 0, 0, &surf[i].abbe, src, i, err)))
+        (st = json_num(s, "abbe", 0, 0, &surf[i].abbe, src, i, err)) ||
+        (st = json_num(s, "conic", 0, 0, &surf[i].conic, src, i, err)) ||
+        (st = json_aspheric(s, surf[i].asph, src, i, err)))
       goto done;
   }
   json_t *jn = json_object_get(root, "name");
@@ -353,11 +448,11 @@ static int is_file(const char *p) {
 /* Try dir/name, dir/name.json, dir/name.dat: 1 and *path set when found, 0
  * when not, -1 when out of memory (never mistaken for "not found"). */
 static int try_dir(const char *dir, size_t dlen, const char *name, char **path) {
-  static const char *ext[] = {"", ".json", ".dat"};
+  static const char *ext[] = {"", ".json", ".dat", ".zmx"};
   size_t nl = strlen(name);
   char *buf = rtf_malloc(dlen + nl + 8);
   if (!buf) return -1;
-  for (int i = 0; i < 3; i++) {
+  for (int i = 0; i < 4; i++) {
     if (dlen) {
       memcpy(buf, dir, dlen);
       buf[dlen] = '/';
@@ -425,8 +520,10 @@ int rtf_lens_load(const char *name, rtf_lens **lens, rtf_error *err) {
     rtf_free(path);
     return st;
   }
-  size_t k = blank_prefix(text, len);
-  if (k < len && text[k] == '{') st = rtf_lens_parse_json(text, len, path, lens, err);
+  size_t k = blank_prefix(text, len), pl = strlen(path);
+  int zmx_ext = pl >= 4 && !strcasecmp(path + pl - 4, ".zmx");
+  if (zmx_ext || rtf_zmx_sniff(text, len)) st = rtf_lens_parse_zmx(text, len, path, lens, err);
+  else if (k < len && text[k] == '{') st = rtf_lens_parse_json(text, len, path, lens, err);
   else st = rtf_lens_parse_dat(text, len, path, lens, err);
   rtf_free(text);
   if (st) {
@@ -471,7 +568,8 @@ static void abcd_range(const rtf_lens *L, double wl, size_t from, size_t to, int
     }
     if (i > from || with_first) {
       double n1 = rtf_lens_ior_before(L, i, wl), n2 = rtf_lens_ior(L, i, wl);
-      double r[4] = {1, 0, -(n2 - n1) * L->surf[i].curvature, 1};
+      /* An asphere's r^2 term adds 2 a1 to the paraxial curvature. */
+      double r[4] = {1, 0, -(n2 - n1) * rtf_surface_paraxial_curvature(&L->surf[i]), 1};
       mat_mul(r, M, M);
     }
   }
@@ -543,6 +641,13 @@ int rtf_lens_focus(const rtf_lens *L, double wl, double o, double *film, rtf_err
 /* Sag of surface s at height h, positive toward the sensor (file direction). */
 static double sag(const rtf_surface *s, double h) {
   double c = s->curvature;
+  if (rtf_surface_is_aspheric(s)) {
+    rtf_asphere a;
+    rtf_surface_asphere(s, &a);
+    double z = 0;
+    rtf_asphere_sag(&a, h * h, &z, NULL); /* validated finite up to the semi-aperture */
+    return z;
+  }
   if (c == 0) return 0;
   double q = 1 - c * c * h * h;
   if (q < 0) q = 0;
@@ -566,4 +671,71 @@ size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], siz
                i, z, i - 1, L->surf[i - 1].thickness);
   }
   return k;
+}
+
+/* One surface as an ISET JSON object; NULL when out of memory. */
+static json_t *surface_json(const rtf_surface *s) {
+  json_t *o = json_object();
+  if (!o) return NULL;
+  int bad = json_object_set_new(o, "radius", json_real(s->radius)) ||
+            json_object_set_new(o, "thickness", json_real(s->thickness)) ||
+            json_object_set_new(o, "ior", json_real(s->is_stop ? 0 : s->ior)) ||
+            json_object_set_new(o, "semi_aperture", json_real(s->semi_aperture));
+  if (!bad && s->abbe > 0 && !s->is_stop) bad = json_object_set_new(o, "abbe", json_real(s->abbe));
+  if (!bad && s->conic != 0) bad = json_object_set_new(o, "conic", json_real(s->conic));
+  int n = 0;
+  for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
+    if (s->asph[i] != 0) n = i + 1;
+  if (!bad && n) {
+    json_t *a = json_array();
+    bad = !a || json_object_set_new(o, "aspheric", a);
+    for (int i = 0; !bad && i < n; i++) bad = json_array_append_new(a, json_real(s->asph[i]));
+  }
+  if (bad) {
+    json_decref(o);
+    return NULL;
+  }
+  return o;
+}
+
+int rtf_lens_write_json(const rtf_lens *L, const char *path, rtf_error *err) {
+  if (!L || !path) return rtf_error_set(err, RTF_EINVAL, "write lens: no lens or no path");
+  /* The stop is written with ior 0 ("the medium before") only when that is
+   * what it holds, so that reading the file back gives the same lens. */
+  for (size_t i = 0; i < L->nsurf; i++) {
+    const rtf_surface *s = &L->surf[i];
+    double before = i ? L->surf[i - 1].ior : 1.0, abefore = i ? L->surf[i - 1].abbe : 0.0;
+    if (s->is_stop && (s->ior != before || s->abbe != abefore))
+      return rtf_error_set(err, RTF_EUNSUPPORTED,
+                           "%s: surface %zu: a stop that changes the medium (ior %g after, %g "
+                           "before) has no ISET JSON form",
+                           path, i, s->ior, before);
+  }
+  json_t *root = json_object(), *arr = json_array();
+  int bad = !root || !arr;
+  if (!bad) bad = json_object_set_new(root, "name", json_string(L->name ? L->name : "lens"));
+  if (!bad && L->description)
+    bad = json_object_set_new(root, "description", json_string(L->description));
+  if (!bad) bad = json_object_set(root, "surfaces", arr);
+  for (size_t i = 0; !bad && i < L->nsurf; i++) {
+    json_t *o = surface_json(&L->surf[i]);
+    bad = !o || json_array_append_new(arr, o);
+  }
+  char *text = bad ? NULL : json_dumps(root, JSON_INDENT(2) | JSON_PRESERVE_ORDER |
+                                                 JSON_REAL_PRECISION(17));
+  json_decref(arr);
+  json_decref(root);
+  if (!text) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", path);
+  rtf_outfile out;
+  int st = rtf_outfile_open(&out, path, err);
+  if (!st) {
+    if (fputs(text, out.fp) < 0 || fputc('\n', out.fp) < 0) {
+      rtf_outfile_abort(&out);
+      st = rtf_error_set(err, RTF_EIO, "%s: write failed", path);
+    } else {
+      st = rtf_outfile_commit(&out, err);
+    }
+  }
+  free(text);
+  return st;
 }

@@ -9,6 +9,7 @@
 #define RTF_LENS_H
 
 #include <stddef.h>
+#include "asphere.h"
 #include "error.h"
 
 /* Radii at or beyond this magnitude mean a flat surface (the files use 1e5, 1e6). */
@@ -26,7 +27,19 @@ typedef struct rtf_surface {
   double semi_aperture; /* mm */
   double z;             /* vertex position: from the sensor-side vertex toward the scene */
   int is_stop;
+  /* Even asphere (Zemax EVENASPH, asphere.h), sag positive toward the sensor
+   * as the radius: conic constant k and asph[i], the coefficient of r^(2i+2)
+   * in mm^-(2i+1). All zero for a sphere; the stop cannot be aspheric. */
+  double conic;
+  double asph[RTF_ASPHERE_MAX_TERMS];
 } rtf_surface;
+
+/* Nonzero when the surface has a conic constant or an aspheric term. */
+int rtf_surface_is_aspheric(const rtf_surface *s);
+/* Paraxial curvature (1/mm, file sign): the base curvature plus 2 asph[0]. */
+double rtf_surface_paraxial_curvature(const rtf_surface *s);
+/* The surface as an rtf_asphere in file orientation (sag toward the sensor). */
+void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a);
 
 typedef struct rtf_lens {
   char *name;           /* from the file, or its base name */
@@ -52,6 +65,12 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *source, rtf_le
                         rtf_error *err);
 int rtf_lens_parse_dat(const char *text, size_t len, const char *source, rtf_lens **lens,
                        rtf_error *err);
+/* Zemax sequential lens file (.zmx, UTF-8 or UTF-16, lens units mm): see zmx.h. */
+int rtf_lens_parse_zmx(const char *text, size_t len, const char *source, rtf_lens **lens,
+                       rtf_error *err);
+/* Write ISET lens JSON atomically (with the asphere keys "conic" and
+ * "aspheric" where a surface has them; numbers round-trip exactly). */
+int rtf_lens_write_json(const rtf_lens *lens, const char *path, rtf_error *err);
 /* Build from surfaces in file order (copied); validates like the parsers. */
 int rtf_lens_new(const rtf_surface *surf, size_t n, const char *name, rtf_lens **lens,
                  rtf_error *err);

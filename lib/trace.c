@@ -10,6 +10,7 @@
  * (sequential semantics: a surface behind the ray is still met). */
 #include "trace.h"
 #include "alloc.h"
+#include "asphere.h"
 #include "mapper.h"
 
 #include <math.h>
@@ -21,6 +22,7 @@ typedef struct tsurf {
   double sa2;  /* semi-aperture squared */
   double n_in, n_out; /* index before / after, in the direction of travel */
   int file_index;
+  const rtf_asphere *asph; /* NULL for a sphere; else the surface in lens coordinates */
 } tsurf;
 
 struct rtf_tracer {
@@ -30,6 +32,7 @@ struct rtf_tracer {
   size_t n;
   tsurf *fwd; /* sensor -> scene order */
   tsurf *bwd; /* scene -> sensor order */
+  rtf_asphere *asph; /* per file surface, used by the aspheric ones */
 };
 
 int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_tracer **trp,
@@ -50,7 +53,8 @@ int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_t
   size_t n = lens->nsurf;
   tr->fwd = rtf_malloc_array(n, sizeof *tr->fwd);
   tr->bwd = rtf_malloc_array(n, sizeof *tr->bwd);
-  if (!tr->fwd || !tr->bwd) {
+  tr->asph = rtf_malloc_array(n, sizeof *tr->asph);
+  if (!tr->fwd || !tr->bwd || !tr->asph) {
     rtf_tracer_free(tr);
     return rtf_error_set(err, RTF_ENOMEM, "tracer: out of memory");
   }
@@ -62,8 +66,16 @@ int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_t
     const rtf_surface *s = &lens->surf[i];
     /* File radius R > 0: centre toward the sensor, i.e. at z - R in lens
      * coordinates; in the vertex-relative form that is curvature -1/R. */
-    tsurf t = {s->z, -s->curvature, s->semi_aperture * s->semi_aperture, 0, 0, (int)i};
+    tsurf t = {s->z, -s->curvature, s->semi_aperture * s->semi_aperture, 0, 0, (int)i, NULL};
     double nb = rtf_lens_ior_before(lens, i, wl), na = rtf_lens_ior(lens, i, wl);
+    if (rtf_surface_is_aspheric(s)) {
+      /* Lens coordinates run toward the scene, the file's sag toward the
+       * sensor: curvature and terms change sign, the conic does not. */
+      rtf_surface_asphere(s, &tr->asph[i]);
+      tr->asph[i].c = -tr->asph[i].c;
+      for (int j = 0; j < RTF_ASPHERE_MAX_TERMS; j++) tr->asph[i].a[j] = -tr->asph[i].a[j];
+      t.asph = &tr->asph[i];
+    }
     tsurf f = t, b = t;
     f.n_in = na;
     f.n_out = nb;
@@ -80,6 +92,7 @@ void rtf_tracer_free(rtf_tracer *tr) {
   if (!tr) return;
   rtf_free(tr->fwd);
   rtf_free(tr->bwd);
+  rtf_free(tr->asph);
   rtf_free(tr);
 }
 
@@ -93,6 +106,7 @@ const char *rtf_ray_status_name(int s) {
   case RTF_RAY_MISSED: return "missed";
   case RTF_RAY_TIR: return "total internal reflection";
   case RTF_RAY_MISSED_OUTPUT: return "missed output";
+  case RTF_RAY_NOCONV: return "asphere intersection did not converge";
   default: return "unknown";
   }
 }
@@ -116,6 +130,7 @@ static inline double vertex_root(double c, double B, double Cq, double sq, doubl
 
 /* Meet surface s and refract. p, d updated in place. Returns a status. */
 static inline int surface_step(const tsurf *s, double p[3], double d[3]) {
+  if (s->asph) return rtf_asphere_step(s->asph, s->z, s->sa2, s->n_in, s->n_out, p, d);
   double px = p[0], py = p[1], pz = p[2] - s->z;
   double c = s->c, t;
   if (c == 0) {
@@ -256,6 +271,24 @@ void rtf_tracer_trace_batch(const rtf_tracer *tr, const rtf_raybatch *in, rtf_ra
     for (size_t i = 0; i < n; i++) alive += status[i] == RTF_RAY_PASS;
     if (!alive) break;
     const tsurf s = tr->fwd[k];
+    if (s.asph) {
+      /* Aspheres: the scalar step ray by ray (Newton per ray does not fit
+       * the straight-line kernel below). */
+      for (size_t i = 0; i < n; i++) {
+        if (status[i]) continue;
+        double p[3] = {ox[i], oy[i], oz[i]}, d[3] = {dx[i], dy[i], dz[i]};
+        int st = surface_step(&s, p, d);
+        ox[i] = p[0];
+        oy[i] = p[1];
+        oz[i] = p[2];
+        dx[i] = d[0];
+        dy[i] = d[1];
+        dz[i] = d[2];
+        status[i] = (uint8_t)st;
+        if (surface && st) surface[i] = (int16_t)s.file_index;
+      }
+      continue;
+    }
     const double eta = s.n_in / s.n_out, c = s.c;
     const int refract = s.n_in != s.n_out;
     for (size_t i = 0; i < n; i++) {

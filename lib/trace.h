@@ -39,7 +39,9 @@ typedef enum rtf_ray_status {
   RTF_RAY_CLIPPED,       /* outside the semi-aperture of `surface` */
   RTF_RAY_MISSED,        /* does not meet the sphere of `surface` */
   RTF_RAY_TIR,           /* total internal reflection at `surface` */
-  RTF_RAY_MISSED_OUTPUT  /* passed the lens but misses the output plane or sphere */
+  RTF_RAY_MISSED_OUTPUT, /* passed the lens but misses the output plane or sphere */
+  RTF_RAY_NOCONV         /* the intersection with the asphere `surface` did not converge
+                            (a ray that leaves an asphere's valid aperture is MISSED) */
 } rtf_ray_status;
 
 typedef struct rtf_tracer rtf_tracer;
