@@ -1,0 +1,448 @@
+/* test_asphere.c: even aspheres and the exact tracer on them, against
+ * independent references: the conics that image without aberration (an
+ * ellipsoid of eccentricity 1/n, a hyperboloid of eccentricity n), a
+ * bisection root of a separately written sag on random rays, finite-difference
+ * normals, the thick-lens formula with the r^2 term in the curvature, a
+ * near-axis real ray for the focal length, and the scalar trace for the batch. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "rtf.h"
+#include "tcheck.h"
+
+static void unit(double d[3]) {
+  double n = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  for (int i = 0; i < 3; i++) d[i] /= n;
+}
+
+/* Distance from point f to the line o + t d (d unit). */
+static double line_distance(const double o[3], const double d[3], const double f[3]) {
+  double w[3] = {f[0] - o[0], f[1] - o[1], f[2] - o[2]};
+  double c[3] = {w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0]};
+  return sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+}
+
+static rtf_tracer *tracer(const rtf_lens *L) {
+  rtf_tracer *t;
+  rtf_error e;
+  ck_assert_msg(rtf_tracer_new(L, 550, NULL, &t, &e) == RTF_OK, "%s", e.msg);
+  return t;
+}
+
+/* Collimated light in air onto the ellipsoid k = -1/n^2 (vertex radius R,
+ * convex toward the scene) refracts into glass of index n through the far
+ * focus, at n R / (n - 1) behind the vertex, exactly (Descartes' ovoid for an
+ * object at infinity). With k = 0 (a sphere) the same rays miss the focus by
+ * the spherical aberration, so the test can fail. */
+static double ellipsoid_worst(double k) {
+  const double n = 1.5, R = 20, T = 70;
+  rtf_surface s[2] = {
+      {.radius = R, .thickness = T, .ior = n, .semi_aperture = 15, .conic = k},
+      {.radius = 0, .thickness = 10, .ior = 0, .semi_aperture = 30},
+  };
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_new(s, 2, "ellipsoid", &L, &e) == RTF_OK, "%s", e.msg);
+  rtf_tracer *t = tracer(L);
+  const double F[3] = {0, 0, T - n * R / (n - 1)};
+  rtf_rng g;
+  rtf_rng_seed(&g, 11, 0);
+  double worst = 0;
+  for (int i = 0; i < 2000; i++) {
+    double h = 14.9 * sqrt(rtf_rng_uniform(&g)), ph = 2 * M_PI * rtf_rng_uniform(&g);
+    rtf_ray in = {{h * cos(ph), h * sin(ph), T + 5}, {0, 0, -1}}, out;
+    ck_assert_int_eq(rtf_tracer_trace_back(t, &in, -1, &out, NULL), RTF_RAY_PASS);
+    worst = fmax(worst, line_distance(out.o, out.d, F));
+  }
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+  return worst;
+}
+
+START_TEST(ellipsoid_focuses_collimated_light) {
+  /* 1e-9 mm: the closed form is exact; rounding over a 75 mm path is ~1e-13. */
+  ck_assert_double_le(ellipsoid_worst(-1 / (1.5 * 1.5)), 1e-9);
+  /* The sphere at 0.75 of its aperture has millimetres of aberration here. */
+  ck_assert_double_ge(ellipsoid_worst(0), 1e-2);
+}
+END_TEST
+
+/* The plano-hyperbolic lens: a hyperboloid of eccentricity n (k = -n^2),
+ * convex toward the sensor, in glass of index n behind a flat stop face.
+ * Light from its outer focus at |R| / (n - 1) in front of the vertex (on the
+ * sensor side) leaves the hyperboloid parallel to the axis and crosses the
+ * flat face undeviated. Checked against the hit point solved here in long
+ * double from the conic's implicit equation. */
+START_TEST(plano_hyperbolic_collimates) {
+  const double n = 1.5, R = -20, T = 5;
+  rtf_surface s[2] = {
+      {.radius = 0, .thickness = T, .ior = n, .semi_aperture = 12},
+      {.radius = R, .thickness = 50, .ior = 1, .semi_aperture = 12, .conic = -n * n},
+  };
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_new(s, 2, "planohyperbolic", &L, &e) == RTF_OK, "%s", e.msg);
+  rtf_tracer *t = tracer(L);
+  const double f = fabs(R) / (n - 1);
+  rtf_rng g;
+  rtf_rng_seed(&g, 12, 0);
+  double worst_pos = 0, worst_dir = 0;
+  for (int i = 0; i < 2000; i++) {
+    /* Directions filling the aperture: up to 14 degrees off the axis. */
+    double th = 0.24 * sqrt(rtf_rng_uniform(&g)), ph = 2 * M_PI * rtf_rng_uniform(&g);
+    rtf_ray in = {{0, 0, -f}, {sin(th) * cos(ph), sin(th) * sin(ph), cos(th)}}, out;
+    int st = rtf_tracer_trace(t, &in, &out, NULL);
+    /* Hit point on c (x^2 + y^2 + (1+k) z^2) - 2 z = 0, lens frame (z toward the
+     * scene, c = -1/R there), vertex at 0: the ray from (0,0,-f) with unit u
+     * has rho = t sin(th), z = -f + t cos(th). */
+    long double c = -1.0L / R, e1 = 1 - (long double)n * n, st_ = sinl(th), ct = cosl(th);
+    long double A = c * (st_ * st_ + e1 * ct * ct), B = c * (e1 * -f * ct) - ct;
+    long double C = c * e1 * f * f + 2 * f;
+    /* Of the two roots the one on the vertex sheet, (1 + k) c z < 1: the focus
+     * lies beyond the other sheet (vertex at z = 2 / ((1 + k) c) = -32 mm). */
+    long double r1 = (-B - sqrtl(B * B - A * C)) / A, r2 = (-B + sqrtl(B * B - A * C)) / A;
+    long double tt = e1 * c * (-f + r1 * ct) < 1 ? r1 : r2;
+    ck_assert(e1 * c * (-f + tt * ct) < 1);
+    double hx = (double)(tt * st_) * cos(ph), hy = (double)(tt * st_) * sin(ph);
+    if (hx * hx + hy * hy > 12 * 12) {
+      ck_assert_int_ne(st, RTF_RAY_PASS);
+      continue;
+    }
+    ck_assert_int_eq(st, RTF_RAY_PASS);
+    worst_pos = fmax(worst_pos, hypot(out.o[0] - hx, out.o[1] - hy));
+    worst_dir = fmax(worst_dir, hypot(out.d[0], out.d[1]));
+  }
+  /* 1e-9 mm and 1e-12 rad: exact optics, double rounding on a 60 mm path. */
+  ck_assert_double_le(worst_pos, 1e-9);
+  ck_assert_double_le(worst_dir, 1e-12);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* A sag written independently of lib/asphere.c (direct powers). */
+typedef struct {
+  double c, k, a[6];
+} tsag;
+static double sag_ref(const tsag *s, double r2) {
+  double q = 1 - (1 + s->k) * s->c * s->c * r2;
+  double z = s->c * r2 / (1 + sqrt(q));
+  for (int i = 0; i < 6; i++) z += s->a[i] * pow(r2, i + 1);
+  return z;
+}
+
+static const tsag surfs[] = {
+    /* A strong phone-lens-like front surface: R 1.8 mm, conic, six terms. */
+    {1 / 1.8, -1.2, {0, 2e-2, -1.5e-2, 8e-3, -2e-3, 2e-4}},
+    /* A weak, oblate, flattening-at-the-rim surface with an r^2 term. */
+    {-1 / 25.0, 0.8, {1e-3, -3e-5, 4e-7, 0, 0, 0}},
+    /* A plano base carried entirely by its terms. */
+    {0, 0, {-5e-3, 1e-4, 0, 0, 0, 0}},
+};
+static const double surf_sa[] = {1.2, 8, 6};
+
+START_TEST(newton_matches_bisection) {
+  const tsag *S = &surfs[_i];
+  const double sa = surf_sa[_i];
+  rtf_asphere A;
+  rtf_asphere_init(&A, S->c, S->k, S->a, 6);
+  rtf_rng g;
+  rtf_rng_seed(&g, 100 + (uint64_t)_i, 0);
+  int compared = 0;
+  double worst = 0, worst_n = 0;
+  for (int i = 0; i < 3000; i++) {
+    /* A ray through a random point of the aperture disc, from either side. */
+    double h = 0.98 * sa * sqrt(rtf_rng_uniform(&g)), ph = 2 * M_PI * rtf_rng_uniform(&g);
+    double tx = h * cos(ph), ty = h * sin(ph), tz = sag_ref(S, h * h);
+    double d[3] = {0.4 * (rtf_rng_uniform(&g) - 0.5), 0.4 * (rtf_rng_uniform(&g) - 0.5), 1};
+    if (i % 2) d[2] = -1;
+    unit(d);
+    double back = 3 + 2 * rtf_rng_uniform(&g);
+    double p[3] = {tx - back * d[0], ty - back * d[1], tz - back * d[2]};
+    /* Reference: scan g(t) on [0, 2 back] for sign changes inside the aperture,
+     * then bisect the one there is to the last bit. */
+    const int M = 4000;
+    double lo = NAN, hi = NAN, prev = NAN, tprev = 0;
+    int changes = 0;
+    for (int j = 0; j <= M; j++) {
+      double t = 2 * back * j / M;
+      double x = p[0] + t * d[0], y = p[1] + t * d[1], z = p[2] + t * d[2];
+      double r2 = x * x + y * y;
+      double q = 1 - (1 + S->k) * S->c * S->c * r2;
+      if (r2 > sa * sa || q < 0) {
+        prev = NAN;
+        continue;
+      }
+      double gv = z - sag_ref(S, r2);
+      if (!isnan(prev) && (prev <= 0) != (gv <= 0)) {
+        changes++;
+        lo = tprev;
+        hi = t;
+      }
+      prev = gv;
+      tprev = t;
+    }
+    if (changes != 1) continue;
+    for (int j = 0; j < 200; j++) {
+      double m = 0.5 * (lo + hi);
+      double gl = p[2] + lo * d[2] -
+                  sag_ref(S, pow(p[0] + lo * d[0], 2) + pow(p[1] + lo * d[1], 2));
+      double gm = p[2] + m * d[2] - sag_ref(S, pow(p[0] + m * d[0], 2) + pow(p[1] + m * d[1], 2));
+      if ((gl <= 0) == (gm <= 0)) lo = m;
+      else hi = m;
+    }
+    double tref = 0.5 * (lo + hi), t;
+    int iters;
+    ck_assert_int_eq(rtf_asphere_intersect(&A, p, d, &t, &iters), RTF_ASPHERE_HIT);
+    ck_assert_int_le(iters, 12);
+    worst = fmax(worst, fabs(t - tref));
+    /* The normal against central differences of the reference sag: with a
+     * step of 1e-5 mm the truncation error is ~1e-10 relative. */
+    double x = p[0] + t * d[0], y = p[1] + t * d[1], nv[3], e = 1e-5;
+    rtf_asphere_normal(&A, x, y, nv);
+    double zx = (sag_ref(S, pow(x + e, 2) + y * y) - sag_ref(S, pow(x - e, 2) + y * y)) / (2 * e);
+    double zy = (sag_ref(S, x * x + pow(y + e, 2)) - sag_ref(S, x * x + pow(y - e, 2))) / (2 * e);
+    double m[3] = {zx, zy, -1};
+    unit(m);
+    for (int k = 0; k < 3; k++) worst_n = fmax(worst_n, fabs(nv[k] - m[k]));
+    compared++;
+  }
+  /* Nearly every ray has one crossing in the aperture. */
+  ck_assert_int_ge(compared, 2500);
+  /* 1e-9 mm: the bound; Newton's tolerance is 1e-12 mm. */
+  ck_assert_double_le(worst, 1e-9);
+  /* 1e-7: central-difference truncation and cancellation at e = 1e-5 mm. */
+  ck_assert_double_le(worst_n, 1e-7);
+}
+END_TEST
+
+START_TEST(refraction_obeys_snell_on_asphere) {
+  /* One asphere between air and glass: at the traced point the ray obeys
+   * n1 (d x m) = n2 (d' x m) with m the finite-difference normal. */
+  const tsag *S = &surfs[0];
+  rtf_surface s[2] = {
+      {.radius = 1 / S->c, .thickness = 1, .ior = 1.54, .semi_aperture = 1.2, .conic = S->k},
+      {.radius = 0, .thickness = 1, .ior = 0, .semi_aperture = 3},
+  };
+  for (int i = 0; i < 6; i++) s[0].asph[i] = S->a[i];
+  rtf_lens *L;
+  ck_assert_int_eq(rtf_lens_new(s, 2, "one", &L, NULL), RTF_OK);
+  rtf_output front = {RTF_OUTPUT_FRONT, 0, 0};
+  rtf_tracer *t;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, &front, &t, NULL), RTF_OK);
+  rtf_rng g;
+  rtf_rng_seed(&g, 5, 0);
+  for (int i = 0; i < 200; i++) {
+    rtf_ray in = {{0.6 * (rtf_rng_uniform(&g) - 0.5), 0.6 * (rtf_rng_uniform(&g) - 0.5), -0.5},
+                  {0.3 * (rtf_rng_uniform(&g) - 0.5), 0.3 * (rtf_rng_uniform(&g) - 0.5), 1}},
+            out;
+    unit(in.d);
+    ck_assert_int_eq(rtf_tracer_trace(t, &in, &out, NULL), RTF_RAY_PASS);
+    /* Lens frame: vertex at z = 1, sag toward the sensor (-z). */
+    double x = out.o[0], y = out.o[1], r2 = x * x + y * y, e = 1e-5;
+    ck_assert_double_eq_tol(out.o[2], 1 - sag_ref(S, r2), 1e-12);
+    double zx = (sag_ref(S, pow(x + e, 2) + y * y) - sag_ref(S, pow(x - e, 2) + y * y)) / (2 * e);
+    double zy = (sag_ref(S, x * x + pow(y + e, 2)) - sag_ref(S, x * x + pow(y - e, 2))) / (2 * e);
+    double m[3] = {-zx, -zy, -1};
+    unit(m);
+    double a[3] = {in.d[1] * m[2] - in.d[2] * m[1], in.d[2] * m[0] - in.d[0] * m[2],
+                   in.d[0] * m[1] - in.d[1] * m[0]};
+    double b[3] = {out.d[1] * m[2] - out.d[2] * m[1], out.d[2] * m[0] - out.d[0] * m[2],
+                   out.d[0] * m[1] - out.d[1] * m[0]};
+    /* 1e-8: the finite-difference normal's error (see newton_matches_bisection). */
+    for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(1.54 * a[k], 1.0 * b[k], 1e-8);
+  }
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* An aspheric singlet: conic front with r^2 and r^4 terms, r^2 term at the back. */
+static rtf_lens *asph_singlet(void) {
+  rtf_surface s[3] = {
+      {.radius = 0, .thickness = 1, .ior = 0, .semi_aperture = 3},
+      {.radius = 30, .thickness = 5, .ior = 1.6, .semi_aperture = 6, .conic = -0.5,
+       .asph = {2e-3, 1e-5}},
+      {.radius = -50, .thickness = 40, .ior = 1, .semi_aperture = 6, .asph = {-1e-3, 0, 2e-7}},
+  };
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_new(s, 3, "asph", &L, &e) == RTF_OK, "%s", e.msg);
+  return L;
+}
+
+START_TEST(paraxial_efl_of_asphere) {
+  rtf_lens *L = asph_singlet();
+  rtf_paraxial p;
+  ck_assert_int_eq(rtf_lens_paraxial(L, 550, &p, NULL), RTF_OK);
+  /* Thick lens with the paraxial curvatures c + 2 a1. */
+  const double n = 1.6, d = 5, c1 = 1 / 30.0 + 2 * 2e-3, c2 = -1 / 50.0 - 2 * 1e-3;
+  double P = (n - 1) * (c1 - c2 + (n - 1) * d * c1 * c2 / n);
+  /* 1e-12 relative: the same arithmetic in a different order. */
+  ck_assert_double_eq_tol(p.efl_mm, 1 / P, 1e-12 / P);
+  /* A near-axis real ray knows nothing of the paraxial rule: h = 1e-3 mm gives
+   * aberrations of order h^2 / R^2 ~ 1e-9 relative; 1e-6 leaves margin. */
+  rtf_tracer *t = tracer(L);
+  double h = 1e-3;
+  rtf_ray in = {{0, h, L->thickness + 1}, {0, 0, -1}}, out;
+  ck_assert_int_eq(rtf_tracer_trace_back(t, &in, -1, &out, NULL), RTF_RAY_PASS);
+  ck_assert_double_eq_tol(h / -out.d[1], p.efl_mm, 1e-6 * p.efl_mm);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(batch_equals_scalar_on_asphere) {
+  rtf_lens *L = asph_singlet();
+  rtf_tracer *t = tracer(L);
+  enum { N = 1000 };
+  static double buf[12][N];
+  rtf_raybatch in = {N, buf[0], buf[1], buf[2], buf[3], buf[4], buf[5]};
+  rtf_raybatch out = {N, buf[6], buf[7], buf[8], buf[9], buf[10], buf[11]};
+  uint8_t st[N];
+  int16_t sf[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 9, 0);
+  for (int i = 0; i < N; i++) {
+    double d[3] = {0.5 * (rtf_rng_uniform(&g) - 0.5), 0.5 * (rtf_rng_uniform(&g) - 0.5), 1};
+    unit(d);
+    in.ox[i] = 12 * (rtf_rng_uniform(&g) - 0.5);
+    in.oy[i] = 12 * (rtf_rng_uniform(&g) - 0.5);
+    in.oz[i] = -2;
+    in.dx[i] = d[0];
+    in.dy[i] = d[1];
+    in.dz[i] = d[2];
+  }
+  rtf_tracer_trace_batch(t, &in, &out, st, sf);
+  int pass = 0;
+  for (int i = 0; i < N; i++) {
+    rtf_ray r = {{in.ox[i], in.oy[i], in.oz[i]}, {in.dx[i], in.dy[i], in.dz[i]}}, o;
+    int s;
+    ck_assert_int_eq(rtf_tracer_trace(t, &r, &o, &s), st[i]);
+    ck_assert_int_eq(s, sf[i]);
+    pass += st[i] == RTF_RAY_PASS;
+    if (st[i] == RTF_RAY_PASS) {
+      /* Same operations on the aspheric surfaces; the spherical ones go
+       * through the batch kernel, whose rounding may differ: 1e-12 mm. */
+      ck_assert_double_eq_tol(o.o[0], out.ox[i], 1e-12);
+      ck_assert_double_eq_tol(o.o[1], out.oy[i], 1e-12);
+      ck_assert_double_eq_tol(o.d[0], out.dx[i], 1e-12);
+      ck_assert_double_eq_tol(o.d[1], out.dy[i], 1e-12);
+    }
+  }
+  ck_assert_int_gt(pass, N / 10);
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(failure_reasons_on_asphere) {
+  /* A prolate ellipsoid's valid aperture ends at 1/sqrt((1+k) c^2): a ray
+   * aimed past it is missed, not traced on an invented surface. */
+  rtf_asphere A;
+  rtf_asphere_init(&A, 0.5, 1.0, NULL, 0); /* rim at r = 1/sqrt(2 * 0.25) = 1.414 */
+  double p[3] = {3, 0, -1}, d[3] = {0, 0, 1}, t;
+  ck_assert_int_ne(rtf_asphere_intersect(&A, p, d, &t, NULL), RTF_ASPHERE_HIT);
+  double z;
+  ck_assert_int_eq(rtf_asphere_sag(&A, 3 * 3, &z, NULL), RTF_ASPHERE_OUTSIDE);
+  /* An iteration cap of 1 cannot converge from the conic start on a surface
+   * with large terms: RTF_ASPHERE_NOCONV, and the tracer's status for it. */
+  double a[2] = {0, 0.3};
+  rtf_asphere_init(&A, 0.5, 0, a, 2);
+  A.max_iter = 1;
+  double p2[3] = {0.8, 0.3, -1};
+  ck_assert_int_eq(rtf_asphere_intersect(&A, p2, d, &t, NULL), RTF_ASPHERE_NOCONV);
+  double q[3] = {0.8, 0.3, -1}, dd[3] = {0, 0, 1};
+  ck_assert_int_eq(rtf_asphere_step(&A, 0, 4, 1, 1.5, q, dd), RTF_RAY_NOCONV);
+  ck_assert_str_eq(rtf_ray_status_name(RTF_RAY_NOCONV), "asphere intersection did not converge");
+  /* The lens refuses a semi-aperture beyond the conic's rim, naming both. */
+  rtf_surface s[2] = {
+      {.radius = 2, .thickness = 1, .ior = 1.5, .semi_aperture = 1.5, .conic = 1},
+      {.radius = 0, .thickness = 1, .ior = 0, .semi_aperture = 1},
+  };
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_int_eq(rtf_lens_new(s, 2, "rim", &L, &e), RTF_EINVAL);
+  ck_assert_msg(strstr(e.msg, "semi_aperture 1.5 exceeds the conic's aperture 1.41421"), "%s",
+                e.msg);
+  /* The stop cannot be aspheric. */
+  s[0].conic = 0;
+  s[1].asph[1] = 1e-3;
+  ck_assert_int_eq(rtf_lens_new(s, 2, "stop", &L, &e), RTF_EINVAL);
+  ck_assert_msg(strstr(e.msg, "the stop (radius 0) cannot have a conic or aspheric terms"), "%s",
+                e.msg);
+}
+END_TEST
+
+START_TEST(json_keys_round_trip) {
+  rtf_lens *L = asph_singlet();
+  char path[] = "/tmp/rtf-asph-XXXXXX";
+  int fd = mkstemp(path);
+  ck_assert_int_ge(fd, 0);
+  close(fd);
+  rtf_error e;
+  ck_assert_msg(rtf_lens_write_json(L, path, &e) == RTF_OK, "%s", e.msg);
+  rtf_lens *M;
+  ck_assert_msg(rtf_lens_load(path, &M, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(M->nsurf, L->nsurf);
+  for (size_t i = 0; i < L->nsurf; i++) {
+    /* Written with 17 digits: read back bit for bit. */
+    ck_assert(M->surf[i].radius == L->surf[i].radius);
+    ck_assert(M->surf[i].conic == L->surf[i].conic);
+    ck_assert(memcmp(M->surf[i].asph, L->surf[i].asph, sizeof L->surf[i].asph) == 0);
+    ck_assert(M->surf[i].ior == L->surf[i].ior);
+  }
+  rtf_lens_free(M);
+  rtf_lens_free(L);
+  remove(path);
+  /* Keys an aspheric file might use under another name are refused, not
+   * ignored; bad values are refused with the surface named. */
+  static const struct {
+    const char *json, *msg;
+  } bad[] = {
+      {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
+       "\"conicConstant\":-1},{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1}]}",
+       "t.json: surfaces[0]: unknown key \"conicConstant\" (aspheres take \"conic\" and "
+       "\"aspheric\", lenses/README.md)"},
+      {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
+       "\"aspheric\":[0,\"x\"]},{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1}]}",
+       "t.json: surfaces[0].aspheric[1]: not a number"},
+      {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
+       "\"aspheric\":0.1},{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1}]}",
+       "t.json: surfaces[0].aspheric: not an array"},
+      {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
+       "\"aspheric\":[1,2,3,4,5,6,7,8,9]},{\"radius\":0,\"thickness\":1,\"ior\":0,"
+       "\"semi_aperture\":1}]}",
+       "t.json: surfaces[0].aspheric: 9 coefficients, at most 8 (r^2 .. r^16)"},
+      {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
+       "\"conic\":\"a\"},{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1}]}",
+       "t.json: surfaces[0].conic: not a number"},
+  };
+  for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+    rtf_lens *X = NULL;
+    ck_assert_int_eq(rtf_lens_parse_json(bad[i].json, strlen(bad[i].json), "t.json", &X, &e),
+                     RTF_EPARSE);
+    ck_assert_ptr_null(X);
+    ck_assert_str_eq(e.msg, bad[i].msg);
+  }
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("asphere");
+  TCase *tc = tcase_create("asphere");
+  tcase_set_timeout(tc, 120);
+  tcase_add_test(tc, ellipsoid_focuses_collimated_light);
+  tcase_add_test(tc, plano_hyperbolic_collimates);
+  tcase_add_loop_test(tc, newton_matches_bisection, 0, 3);
+  tcase_add_test(tc, refraction_obeys_snell_on_asphere);
+  tcase_add_test(tc, paraxial_efl_of_asphere);
+  tcase_add_test(tc, batch_equals_scalar_on_asphere);
+  tcase_add_test(tc, failure_reasons_on_asphere);
+  tcase_add_test(tc, json_keys_round_trip);
+  suite_add_tcase(s, tc);
+  return tcheck_run(s);
+}
