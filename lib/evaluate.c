@@ -6,6 +6,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "pbrtview.h"
 #include "rng.h"
 #include "trace.h"
 
@@ -15,6 +16,15 @@ void rtf_eval_options_default(rtf_eval_options *o) {
   o->wavelength_nm = NAN;
   o->domain_scale = 1;
   o->raypass_only = 0;
+  o->pbrt = NULL;
+}
+
+/* The model, or the pbrt view of its file (whose single-precision landing
+ * point is then also the float32 one). */
+static int eval_apply(const rtf_model *m, const rtf_eval_options *opt, size_t wi, size_t pwi,
+                      const rtf_ray *in, rtf_ray *out) {
+  if (opt && opt->pbrt) return rtf_pbrtview_apply(opt->pbrt, pwi, in, out, NULL);
+  return rtf_model_apply(m, wi, in, out);
 }
 
 typedef struct acc {
@@ -136,6 +146,7 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     return rtf_error_set(err, RTF_EINVAL, "eval: domain scale %g must be at least 1", S);
   size_t wi = isnan(opt->wavelength_nm) ? 0 : rtf_model_wavelength_index(m, opt->wavelength_nm);
   double wl = m->wl[wi].wavelength_nm;
+  size_t pwi = opt->pbrt ? rtf_pbrtview_wavelength_index(opt->pbrt, wl) : 0;
   rtf_output o;
   if (output_of(m, lens, &o))
     return rtf_error_set(err, RTF_EINVAL, "eval: the model's output sphere is malformed");
@@ -189,13 +200,16 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     }
     rtf_ray in = {{0, h, zin}, {dx, dy, sqrt(q)}}, mo, to;
     int outside = h > d.max_height || dx < d.dx[0] || dx > d.dx[1] || dy < d.dy[0] || dy > d.dy[1];
-    int ms = rtf_model_apply(use, wi, &in, &mo);
+    int ms = eval_apply(use, opt, wi, pwi, &in, &mo);
     int ts = rtf_tracer_trace(tr, &in, &to, NULL);
     /* Output z counts from each one's own scene-side vertex (a model's
      * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
     to.o[2] += m->thickness - lens->thickness;
     double f32[3];
-    if (ms == RTF_MODEL_PASS && ts == RTF_RAY_PASS) apply_f32(m, wi, &in, f32);
+    if (ms == RTF_MODEL_PASS && ts == RTF_RAY_PASS) {
+      if (opt->pbrt) memcpy(f32, mo.o, sizeof f32);
+      else apply_f32(m, wi, &in, f32);
+    }
     acc_add(&a, ms == RTF_MODEL_PASS, ts == RTF_RAY_PASS, ms == RTF_MODEL_REFUSED, &mo, &to, f32);
     if (outside) acc_outside(&a, ms == RTF_MODEL_PASS, ts == RTF_RAY_PASS, &mo, &to);
   }
@@ -210,6 +224,8 @@ int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_opti
   if (m->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "eval: model has no wavelength");
   double want = opt && !isnan(opt->wavelength_nm) ? opt->wavelength_nm : rd->wavelength_nm;
   size_t wi = isnan(want) ? 0 : rtf_model_wavelength_index(m, want);
+  const struct rtf_pbrtview *pv = opt ? opt->pbrt : NULL;
+  size_t pwi = pv ? rtf_pbrtview_wavelength_index(pv, m->wl[wi].wavelength_nm) : 0;
   acc a = {.r = res};
   for (size_t i = 0; i < rd->n; i++) {
     /* Failed rays without a direction (Zemax dumps) cannot be put to the
@@ -226,9 +242,12 @@ int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_opti
     to.d[0] = rd->out.dx[i];
     to.d[1] = rd->out.dy[i];
     to.d[2] = rd->out.dz[i];
-    int ms = rtf_model_apply(m, wi, &in, &mo);
+    int ms = eval_apply(m, opt, wi, pwi, &in, &mo);
     double f32[3];
-    if (ms == RTF_MODEL_PASS && rd->pass[i]) apply_f32(m, wi, &in, f32);
+    if (ms == RTF_MODEL_PASS && rd->pass[i]) {
+      if (pv) memcpy(f32, mo.o, sizeof f32);
+      else apply_f32(m, wi, &in, f32);
+    }
     acc_add(&a, ms == RTF_MODEL_PASS, rd->pass[i], ms == RTF_MODEL_REFUSED, &mo, &to, f32);
   }
   acc_finish(&a);

@@ -24,6 +24,10 @@ typedef struct rtf_eval_options {
   /* Apply the model without its domain check, as pbrt-v4's raytransfer camera
    * does: only the ray-pass function refuses rays (default 0). */
   int raypass_only;
+  /* Judge the file as pbrt-v4's raytransfer camera maps rays (pbrtview.h)
+   * instead of the model: the model still says where to sample, at which
+   * wavelength and onto which output surface (default NULL). */
+  const struct rtf_pbrtview *pbrt;
 } rtf_eval_options;
 
 void rtf_eval_options_default(rtf_eval_options *o);

@@ -4,6 +4,7 @@
 #include "model.h"
 #include "alloc.h"
 #include "fileio.h"
+#include "pbrtview.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -361,9 +362,20 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
       rpj = json_object_get(w, "passnopass");
       rkey = "passnopass";
     }
+    /* The richer ray-pass function, when the writer had to put a
+     * pbrt-readable stand-in under "raypass", is kept under the extension:
+     * raytransfer.raypass[i] (method "none": the model has none). */
+    json_t *rich = json_array_get(json_object_get(m->extension, "raypass"), i);
+    char rpath[160];
+    snprintf(rpath, sizeof rpath, "%s.%s", path, rkey);
+    if (json_is_object(rich)) {
+      json_t *mn = json_object_get(rich, "method");
+      rpj = json_is_string(mn) && !strcmp(json_string_value(mn), "none") ? NULL : rich;
+      snprintf(rpath, sizeof rpath, "%s: raytransfer.raypass[%zu]", src, i);
+    }
     rtf_raypass *rp = NULL;
     if (rpj && (st = rtf_raypass_from_json(rpj, &rp, err))) {
-      rtf_error_prefix(err, "%s.%s", path, rkey);
+      rtf_error_prefix(err, "%s", rpath);
       goto done;
     }
     json_t *polys = json_object_get(w, "poly");
@@ -444,10 +456,26 @@ static json_t *exp_array(const unsigned char *v, size_t n) {
 /* json_object_set_new that reports failure (NULL value or allocation). */
 static int put(json_t *o, const char *k, json_t *v) { return !v || json_object_set_new(o, k, v); }
 
+/* A one-term polynomial: the constant c. */
+static json_t *const_poly(const char *name, double c) {
+  json_t *q = json_object();
+  int bad = !q;
+  bad = bad || put(q, "outputname", json_string(name));
+  bad = bad || put(q, "coeff", json_pack("[f]", c));
+  bad = bad || put(q, "termr", json_pack("[i]", 0));
+  bad = bad || put(q, "termdx", json_pack("[i]", 0));
+  bad = bad || put(q, "termdy", json_pack("[i]", 0));
+  if (bad) {
+    json_decref(q);
+    return NULL;
+  }
+  return q;
+}
+
 int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
   *rootp = NULL;
-  json_t *root = json_object(), *pl = json_array();
-  int bad = !root || !pl;
+  json_t *root = json_object(), *pl = json_array(), *rich = json_array();
+  int bad = !root || !pl || !rich, nrich = 0, st = RTF_OK;
   bad = bad || put(root, "description", json_string(m->description ? m->description : ""));
   bad = bad || put(root, "name", json_string(m->name ? m->name : ""));
   bad = bad || put(root, "thickness", json_real(m->thickness));
@@ -460,22 +488,47 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
     bad = !o || json_array_append_new(pl, o); /* pl owns o from here, or o is gone */
     if (!bad) bad = !(polys = json_array());
     bad = bad || put(o, "wavelength_nm", json_real(w->wavelength_nm));
-    if (!bad && w->raypass) {
-      json_t *rj;
-      int st = rtf_raypass_to_json(w->raypass, &rj, err);
-      if (st) {
-        json_decref(polys);
-        json_decref(pl);
-        json_decref(root);
-        return st;
-      }
+    /* pbrt-v4 reads "raypass" and knows two methods: put the best one it
+     * can read there (rtf_model_pbrt_raypass decides), and the model's own
+     * under the extension when that is another. */
+    rtf_raypass *pb = NULL;
+    json_t *rj = NULL, *own = NULL;
+    if (!bad) st = rtf_model_pbrt_raypass(m, i, &pb, err);
+    if (!bad && !st) st = rtf_raypass_to_json(pb ? pb : w->raypass, &rj, err);
+    if (!bad && !st && pb) {
+      if (w->raypass) st = rtf_raypass_to_json(w->raypass, &own, err);
+      else if (!(own = json_pack("{ss}", "method", "none"))) bad = 1;
+    }
+    rtf_raypass_free(pb);
+    if (st) {
+      json_decref(rj);
+      json_decref(own);
+      json_decref(polys);
+      json_decref(pl);
+      json_decref(rich);
+      json_decref(root);
+      return st;
+    }
+    if (bad) {
+      json_decref(rj);
+      json_decref(own);
+    } else {
       bad = put(o, "raypass", rj);
+      nrich += own != NULL;
+      bad = bad || json_array_append_new(rich, own ? own : json_null());
     }
     /* put() takes polys only when it runs: free it here when it does not. */
     if (!bad) bad = put(o, "poly", polys);
     else json_decref(polys);
     for (int k = 0; !bad && k < RTF_OUT_COUNT; k++) {
-      if (!w->present[k]) continue;
+      if (!w->present[k]) {
+        /* pbrt-v4 places the output at thickness + outz and never reads
+         * planeoffsetoutput: a plane output carries its offset as a
+         * constant outz (as the paper's Petzval file does). */
+        if (k == RTF_OUT_Z && m->planeoffsetoutput != 0)
+          bad = json_array_append_new(polys, const_poly(out_keys[k], m->planeoffsetoutput));
+        continue;
+      }
       const rtf_poly *p = &w->poly[k];
       json_t *q = json_object();
       bad = !q || json_array_append_new(polys, q);
@@ -489,7 +542,18 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
   if (!bad) bad = put(root, "polynomials", pl);
   else json_decref(pl);
   pl = NULL;
-  if (!bad && m->extension) bad = put(root, "raytransfer", json_deep_copy(m->extension));
+  /* The extension, with this model's rich ray-pass functions (a stale list
+   * from the file it was read from never survives). */
+  json_t *ext = m->extension ? json_deep_copy(m->extension) : nrich ? json_object() : NULL;
+  if ((m->extension || nrich) && !ext) bad = 1;
+  if (ext) json_object_del(ext, "raypass");
+  if (!bad && ext && nrich) {
+    bad = put(ext, "raypass", rich);
+    rich = NULL;
+  }
+  json_decref(rich);
+  if (!bad && ext) bad = put(root, "raytransfer", ext);
+  else json_decref(ext);
   if (bad) {
     json_decref(pl);
     json_decref(root);
@@ -540,7 +604,9 @@ void rtf_model_input(const rtf_model *m, const rtf_ray *in, double *r, double *d
    * does the same operations, so both give the same bits. */
   double zin = -m->planeoffsetinput, t = (zin - in->o[2]) * (1 / in->d[2]);
   double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1];
-  double rr = sqrt(x * x + y * y), a = 0, b = 1;
+  /* On the axis pbrt-v4's atan2(0, 0) = 0 turns the ray by 90 degrees:
+   * the same here (origin taken along +x). */
+  double rr = sqrt(x * x + y * y), a = 1, b = 0;
   if (rr > 0) {
     double ir = 1 / rr;
     a = x * ir;
@@ -569,18 +635,13 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
   double ox = v[w->slot[RTF_OUT_X]], oy = v[w->slot[RTF_OUT_Y]];
   double odx = v[w->slot[RTF_OUT_DX]], ody = v[w->slot[RTF_OUT_DY]], odz;
   double oz = w->slot[RTF_OUT_Z] >= 0 ? v[w->slot[RTF_OUT_Z]] : m->planeoffsetoutput;
-  if (m->use_dz_polynomial) {
-    odz = v[w->slot[RTF_OUT_DZ]];
-    double nn = sqrt(odx * odx + ody * ody + odz * odz);
-    if (!(nn > 0) || !isfinite(nn)) return RTF_MODEL_REFUSED;
-    odx /= nn;
-    ody /= nn;
-    odz /= nn;
-  } else {
-    double q = 1 - odx * odx - ody * ody;
-    if (!(q >= 0)) return RTF_MODEL_REFUSED; /* no unit direction: never invent one */
-    odz = sqrt(q);
-  }
+  /* pbrt-v4's direction rule: dx, dy as the polynomials give them, dz
+   * from the unit length, with the sign of the dz polynomial where there is
+   * one (curved output surfaces). */
+  double q = 1 - odx * odx - ody * ody;
+  if (!(q >= 0)) return RTF_MODEL_REFUSED; /* no unit direction: never invent one */
+  odz = sqrt(q);
+  if (m->use_dz_polynomial && v[w->slot[RTF_OUT_DZ]] < 0) odz = -odz;
   rtf_model_rotate_back(ux, uy, ox, oy, &out->o[0], &out->o[1]);
   out->o[2] = m->thickness + oz;
   rtf_model_rotate_back(ux, uy, odx, ody, &out->d[0], &out->d[1]);
@@ -644,8 +705,8 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
     double ir = 1 / rr, a = x * ir, b = y * ir;
     px[i] = idz; /* kept for the ray-pass projection below */
     int on = rr > 0;
-    a = on ? a : 0;
-    b = on ? b : 1;
+    a = on ? a : 1; /* on the axis: pbrt-v4's 90 degree turn */
+    b = on ? b : 0;
     r[i] = rr;
     ux[i] = a;
     uy[i] = b;
@@ -696,17 +757,16 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
   /* The direction: normalised from the dz polynomial, or dz from the unit
    * length; then both rotated back. */
   if (m->use_dz_polynomial) {
+    /* pbrt-v4's rule, as rtf_model_apply: dz from the unit length with the
+     * sign of the dz polynomial. */
     const double *restrict vdz = vals[sdz];
     SIMD
     for (size_t i = 0; i < n; i++) {
-      double odx = vdx[i], ody = vdy[i], odz = vdz[i];
-      double nn = sqrt(odx * odx + ody * ody + odz * odz);
-      int ok = (nn > 0) & (nn < INFINITY);
-      nn = ok ? nn : 1;
-      Dz[i] = odz / nn;
-      odx /= nn;
-      ody /= nn;
-      flag[i] = ok ? 0.0 : 1.0;
+      double odx = vdx[i], ody = vdy[i];
+      double q = 1 - odx * odx - ody * ody;
+      flag[i] = q >= 0 ? 0.0 : 1.0;
+      double dz = sqrt(fabs(q));
+      Dz[i] = vdz[i] < 0 ? -dz : dz;
       Dx[i] = odx * uy[i] + ody * ux[i];
       Dy[i] = -odx * ux[i] + ody * uy[i];
     }

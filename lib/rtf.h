@@ -19,6 +19,7 @@
 #include "model.h"
 #include "build.h"
 #include "evaluate.h"
+#include "pbrtview.h"
 #include "refine.h"
 #include "sweep.h"
 #include "choose.h"

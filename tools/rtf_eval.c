@@ -9,7 +9,8 @@
 
 static const char *usage =
     "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--rays N] [--seed S]\n"
-    "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n\n"
+    "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n"
+    "                [--as rtf|pbrt]\n\n"
     "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
     "against a ray data set. With --lens, N random rays (default 20,000, seed 1)\n"
     "start on the model's input plane at heights uniform over its fitted range and\n"
@@ -26,7 +27,13 @@ static const char *usage =
     "                    how many the lens and the model pass, and the position\n"
     "                    error where both pass (the model extrapolating)\n"
     "  --raypass-only    apply the model without its domain check, as pbrt-v4's\n"
-    "                    raytransfer camera does: only the ray-pass refuses rays\n";
+    "                    raytransfer camera does: only the ray-pass refuses rays\n"
+    "  --as pbrt         evaluate the file exactly as pbrt-v4's raytransfer camera\n"
+    "                    would: only the keys it reads (no fitted domain, no\n"
+    "                    \"raytransfer\" key), single precision, its rotation and\n"
+    "                    direction rules (see `rtf model info` for how far that is\n"
+    "                    from rtf's view); fails, naming the key, when pbrt-v4\n"
+    "                    could not load the file. --as rtf (default): rtf's view\n";
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -34,7 +41,7 @@ static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last)
 
 int rtf_cmd_eval(int argc, char **argv) {
   const char *cmd = "eval", *mpath = NULL, *lens = NULL, *rays = NULL;
-  int json = 0, bad = 0;
+  int json = 0, bad = 0, as_pbrt = 0;
   rtf_eval_options o;
   rtf_eval_options_default(&o);
   for (int i = 1; i < argc; i++) {
@@ -63,6 +70,11 @@ int rtf_cmd_eval(int argc, char **argv) {
           cli_double(cmd, "--domain-scale", v, 1, 100, &o.domain_scale)) return 2;
     } else if (!strcmp(a, "--raypass-only")) {
       o.raypass_only = 1;
+    } else if (cli_is(a, "--as")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--as", &bad))) return 2;
+      if (!strcmp(v, "pbrt")) as_pbrt = 1;
+      else if (!strcmp(v, "rtf")) as_pbrt = 0;
+      else return cli_usage_error(cmd, "--as: '%s' is neither 'rtf' nor 'pbrt'", v);
     } else if (a[0] == '-' && a[1]) {
       return cli_usage_error(cmd, "unknown option '%s'", a);
     } else if (!mpath) {
@@ -80,6 +92,13 @@ int rtf_cmd_eval(int argc, char **argv) {
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(mpath, &m, &err)) return cli_fail(cmd, &err);
+  rtf_pbrtview *pv = NULL;
+  if (as_pbrt && rtf_pbrtview_load(mpath, &pv, &err)) {
+    rtf_model_free(m);
+    rtf_error_prefix(&err, "pbrt-v4 could not load the file");
+    return cli_fail(cmd, &err);
+  }
+  o.pbrt = pv;
   rtf_eval_result r;
   int st;
   if (lens) {
@@ -96,10 +115,12 @@ int rtf_cmd_eval(int argc, char **argv) {
     }
   }
   rtf_model_free(m);
+  rtf_pbrtview_free(pv);
   if (st) return cli_fail(cmd, &err);
   static const char *names[RTF_OUT_COUNT] = {"x", "y", "z", "dx", "dy", "dz"};
   if (json) {
-    printf("{\n  \"rays\": %zu,\n  \"both_pass\": %zu,\n", r.rays, r.both_pass);
+    printf("{\n  \"view\": \"%s\",\n  \"rays\": %zu,\n  \"both_pass\": %zu,\n",
+           as_pbrt ? "pbrt" : "rtf", r.rays, r.both_pass);
     stat_json(stdout, "position_um", &r.position_um, 0);
     stat_json(stdout, "direction_mrad", &r.direction_mrad, 0);
     printf("  \"outputs\": {");
@@ -116,6 +137,7 @@ int rtf_cmd_eval(int argc, char **argv) {
     stat_json(stdout, "float32_position_um", &r.float32_position_um, 1);
     printf("}\n");
   } else {
+    if (as_pbrt) printf("view            pbrt-v4 (only the keys it reads, single precision)\n");
     printf("rays            %zu judged, %zu pass both\n", r.rays, r.both_pass);
     printf("position        rms %.4g um, max %.4g um\n", r.position_um.rms, r.position_um.max);
     printf("direction       rms %.4g mrad, max %.4g mrad\n", r.direction_mrad.rms,
