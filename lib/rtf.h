@@ -22,6 +22,7 @@
 #include "model.h"
 #include "build.h"
 #include "evaluate.h"
+#include "pbrtview.h"
 #include "refine.h"
 #include "registry.h"
 #include "recipe.h"
