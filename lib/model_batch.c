@@ -62,8 +62,8 @@ static void pass1_scalar(const consts *c, block *b, size_t i0) {
     const double rr = sqrt(x * x + y * y), ir = 1 / rr;
     double a = x * ir, bb = y * ir;
     const int on = rr > 0;
-    a = on ? a : 0;
-    bb = on ? bb : 1;
+    a = on ? a : 1; /* on the axis: pbrt-v4's 90 degree turn, as rtf_model_input */
+    bb = on ? bb : 0;
     const double dxr = b->dx[i] * bb - b->dy[i] * a, dyr = b->dx[i] * a + b->dy[i] * bb;
     const int outside = (rr > c->hmax) | (dxr < c->dx0) | (dxr > c->dx1) | (dyr < c->dy0) |
                         (dyr > c->dy1);
@@ -101,21 +101,12 @@ static void pass6_scalar(const consts *c, const int *slot, block *b, size_t i0, 
       b->Ox[i] = b->Oy[i] = b->Oz[i] = b->Dx[i] = b->Dy[i] = b->Dz[i] = NAN;
       continue;
     }
-    double odx = vdx[j], ody = vdy[j], odz;
-    int ok;
-    if (vdz) {
-      odz = vdz[j];
-      double nn = sqrt(odx * odx + ody * ody + odz * odz);
-      ok = (nn > 0) & (nn < INFINITY);
-      nn = ok ? nn : 1;
-      odz = odz / nn;
-      odx /= nn;
-      ody /= nn;
-    } else {
-      const double q = 1 - odx * odx - ody * ody;
-      ok = q >= 0; /* no unit direction: never invent one */
-      odz = sqrt(fabs(q));
-    }
+    /* pbrt-v4's rule, as rtf_model_apply: dz from the unit length, with the
+     * sign of the dz polynomial where there is one */
+    const double odx = vdx[j], ody = vdy[j], q = 1 - odx * odx - ody * ody;
+    const int ok = q >= 0; /* no unit direction: never invent one */
+    double odz = sqrt(fabs(q));
+    if (vdz && vdz[j] < 0) odz = -odz;
     const double ux = b->ux[i], uy = b->uy[i], ox = vx[j], oy = vy[j];
     if (!ok) b->st[i] = RTF_MODEL_REFUSED;
     b->Dz[i] = odz;
@@ -197,8 +188,9 @@ AVX2 static void pass1_avx2(const consts *c, block *b) {
     const __m256d y = _mm256_add_pd(_mm256_loadu_pd(Loy + i), _mm256_mul_pd(t, Dy));
     const __m256d rr = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
     const __m256d ir = _mm256_div_pd(one, rr), on = _mm256_cmp_pd(rr, zero, _CMP_GT_OQ);
-    const __m256d a = _mm256_and_pd(on, _mm256_mul_pd(x, ir));
-    const __m256d bb = _mm256_blendv_pd(one, _mm256_mul_pd(y, ir), on);
+    /* on the axis (1, 0): pbrt-v4's 90 degree turn, as rtf_model_input */
+    const __m256d a = _mm256_blendv_pd(one, _mm256_mul_pd(x, ir), on);
+    const __m256d bb = _mm256_and_pd(on, _mm256_mul_pd(y, ir));
     const __m256d dxr = _mm256_sub_pd(_mm256_mul_pd(Dx, bb), _mm256_mul_pd(Dy, a));
     const __m256d dyr = _mm256_add_pd(_mm256_mul_pd(Dx, a), _mm256_mul_pd(Dy, bb));
     __m256d out = _mm256_cmp_pd(rr, hmax, _CMP_GT_OQ);
@@ -280,7 +272,7 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
   double *const Ox = b->Ox, *const Oy = b->Oy, *const Oz = b->Oz, *const Dxo = b->Dx,
                *const Dyo = b->Dy, *const Dzo = b->Dz;
   const __m256d nan = _mm256_set1_pd(NAN), one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(),
-                inf = _mm256_set1_pd(INFINITY), thick = _mm256_set1_pd(c->thick),
+                thick = _mm256_set1_pd(c->thick),
                 zc = _mm256_set1_pd(c->thick + c->zoff);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
   const __m256i bits = _mm256_setr_epi64x(1, 2, 4, 8);
@@ -297,21 +289,16 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
     const int32_t *L = expand_lut[m];
     const __m256d keep =
         _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(_mm256_set1_epi64x(m), bits), bits));
-    __m256d odx = perm(_mm256_loadu_pd(vdx + j), L), ody = perm(_mm256_loadu_pd(vdy + j), L), odz, ok;
+    /* pbrt-v4's rule: dz from the unit length, the sign of the dz
+     * polynomial where there is one */
+    const __m256d odx = perm(_mm256_loadu_pd(vdx + j), L), ody = perm(_mm256_loadu_pd(vdy + j), L);
+    const __m256d q =
+        _mm256_sub_pd(_mm256_sub_pd(one, _mm256_mul_pd(odx, odx)), _mm256_mul_pd(ody, ody));
+    const __m256d ok = _mm256_cmp_pd(q, zero, _CMP_GE_OQ);
+    __m256d odz = _mm256_sqrt_pd(_mm256_and_pd(q, absmask));
     if (vdz) {
-      odz = perm(_mm256_loadu_pd(vdz + j), L);
-      __m256d nn = _mm256_sqrt_pd(_mm256_add_pd(
-          _mm256_add_pd(_mm256_mul_pd(odx, odx), _mm256_mul_pd(ody, ody)), _mm256_mul_pd(odz, odz)));
-      ok = _mm256_and_pd(_mm256_cmp_pd(nn, zero, _CMP_GT_OQ), _mm256_cmp_pd(nn, inf, _CMP_LT_OQ));
-      nn = _mm256_blendv_pd(one, nn, ok);
-      odz = _mm256_div_pd(odz, nn);
-      odx = _mm256_div_pd(odx, nn);
-      ody = _mm256_div_pd(ody, nn);
-    } else {
-      const __m256d q =
-          _mm256_sub_pd(_mm256_sub_pd(one, _mm256_mul_pd(odx, odx)), _mm256_mul_pd(ody, ody));
-      ok = _mm256_cmp_pd(q, zero, _CMP_GE_OQ);
-      odz = _mm256_sqrt_pd(_mm256_and_pd(q, absmask));
+      const __m256d neg = _mm256_cmp_pd(perm(_mm256_loadu_pd(vdz + j), L), zero, _CMP_LT_OQ);
+      odz = _mm256_blendv_pd(odz, _mm256_sub_pd(zero, odz), neg);
     }
     const __m256d ux = _mm256_loadu_pd(uxp + i), uy = _mm256_loadu_pd(uyp + i);
     const __m256d ox = perm(_mm256_loadu_pd(vx + j), L), oy = perm(_mm256_loadu_pd(vy + j), L);

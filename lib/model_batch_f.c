@@ -59,7 +59,7 @@ static void pass_in(const fconsts *c, size_t n, const float *restrict ox, const 
     const float x = ox[i] + t * dx[i], y = oy[i] + t * dy[i];
     const float rr = sqrtf(x * x + y * y), ir = 1.0f / rr;
     const int on = rr > 0;
-    const float a = on ? x * ir : 0.0f, b = on ? y * ir : 1.0f;
+    const float a = on ? x * ir : 1.0f, b = on ? y * ir : 0.0f; /* pbrt-v4's turn on the axis */
     const float xr = dx[i] * b - dy[i] * a, yr = dx[i] * a + dy[i] * b;
     const int outside = (rr > hmax) | (xr < dx0) | (xr > dx1) | (yr < dy0) | (yr > dy1);
     pre[i] = !(dz[i] > 0) ? RTF_MODEL_BACKWARD : outside ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
@@ -105,11 +105,10 @@ static void pass_out(const fconsts *c, size_t n, const int32_t *restrict map,
   if (use_dz) {
     SIMD
     OUT_BODY({
-      odz = vdz[jj];
-      float nn = sqrtf(odx * odx + ody * ody + odz * odz);
-      ok = (nn > 0) & (nn < INFINITY);
-      const float inn = 1.0f / (ok ? nn : 1.0f);
-      odx *= inn, ody *= inn, odz *= inn;
+      const float q = 1.0f - odx * odx - ody * ody;
+      ok = q >= 0;
+      odz = sqrtf(fabsf(q));
+      odz = vdz[jj] < 0 ? -odz : odz; /* pbrt-v4: the sign of the dz polynomial */
     })
   } else {
     SIMD
@@ -177,7 +176,7 @@ __attribute__((target("avx2,fma"))) static void pass_out_avx2(
     const float *ux, const float *uy, const int32_t *pre, const uint8_t *cls, float *Ox,
     float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, int32_t *code) {
   const __m256 nan = _mm256_set1_ps(NAN), one = _mm256_set1_ps(1), zero = _mm256_setzero_ps(),
-               inf = _mm256_set1_ps(INFINITY), thick = _mm256_set1_ps(c->thick),
+               thick = _mm256_set1_ps(c->thick),
                zc = _mm256_set1_ps(c->zc);
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
   size_t i = 0, j = 0;
@@ -201,17 +200,15 @@ __attribute__((target("avx2,fma"))) static void pass_out_avx2(
     const int m = _mm256_movemask_ps(keep);
     const __m256i L = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)expand8[m]));
 #define EXPAND(p) _mm256_permutevar8x32_ps(_mm256_loadu_ps((p) + j), L)
-    __m256 odx = EXPAND(vdx), ody = EXPAND(vdy), odz, ok;
+    /* pbrt-v4's rule: dz from the unit length, the sign of the dz
+     * polynomial where there is one */
+    const __m256 odx = EXPAND(vdx), ody = EXPAND(vdy);
+    const __m256 q = _mm256_fnmadd_ps(ody, ody, _mm256_fnmadd_ps(odx, odx, one));
+    const __m256 ok = _mm256_cmp_ps(q, zero, _CMP_GE_OQ);
+    __m256 odz = _mm256_sqrt_ps(_mm256_and_ps(q, absmask));
     if (use_dz) {
-      odz = EXPAND(vdz);
-      const __m256 nn = _mm256_sqrt_ps(_mm256_fmadd_ps(odx, odx, _mm256_fmadd_ps(ody, ody, _mm256_mul_ps(odz, odz))));
-      ok = _mm256_and_ps(_mm256_cmp_ps(nn, zero, _CMP_GT_OQ), _mm256_cmp_ps(nn, inf, _CMP_LT_OQ));
-      const __m256 inn = _mm256_div_ps(one, _mm256_blendv_ps(one, nn, ok));
-      odx = _mm256_mul_ps(odx, inn), ody = _mm256_mul_ps(ody, inn), odz = _mm256_mul_ps(odz, inn);
-    } else {
-      const __m256 q = _mm256_fnmadd_ps(ody, ody, _mm256_fnmadd_ps(odx, odx, one));
-      ok = _mm256_cmp_ps(q, zero, _CMP_GE_OQ);
-      odz = _mm256_sqrt_ps(_mm256_and_ps(q, absmask));
+      const __m256 neg = _mm256_cmp_ps(EXPAND(vdz), zero, _CMP_LT_OQ);
+      odz = _mm256_blendv_ps(odz, _mm256_sub_ps(zero, odz), neg);
     }
     const __m256 a = _mm256_loadu_ps(ux + i), b = _mm256_loadu_ps(uy + i);
     const __m256 x = EXPAND(vx), y = EXPAND(vy);
