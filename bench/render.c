@@ -1,9 +1,14 @@
 /* bench/render.c: camera cost on the demo scene, side by side in one process:
  * for each camera, camera rays per second (ray generation alone, including
- * the lens mapping) and a whole preview render, with one thread and with all.
- * Cameras: a pinhole with the lens's field of view, the exact lens, and one
- * RTF camera per model given (default: the paper's Double Gauss RTF). Any
- * other lens model is one more row: build an rtf_mapper, pass it to
+ * the lens mapping, a tile of 256 rays at a time through rtf_camera_rays as
+ * rtf_render sends them) and a whole preview render, with one thread and
+ * with all. Cameras: a pinhole with the lens's field of view, the exact lens
+ * (its batched trace), and one RTF camera per model given (default: the
+ * paper's Double Gauss RTF, and a dense degree-8 and a sparse OLS 40-term
+ * model fitted here to a small data set of the lens), each through its
+ * batched apply (rtf_model_mapper_batch); the models once more ray by ray
+ * (the rtf_mapper alone) to show what batching buys. Any other lens model
+ * is one more row: build an rtf_mapper (and an rtf_mapper_batch), pass it to
  * rtf_camera_new_lens.
  *
  * usage: bench/render [SCENE.pbrt [SPP [MODEL.json...]]] */
@@ -24,28 +29,45 @@ static double now(void) {
   return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
-/* Camera rays for every pixel of the film, `spp` each; returns Mrays/s and
- * the fraction that passed. */
+/* Camera rays for every pixel of the film, `spp` each, in batches of
+ * RTF_MAPPER_BATCH as rtf_render sends them; returns Mrays/s and the
+ * fraction that passed. */
 static double ray_rate(const rtf_camera *c, const rtf_scene *s, size_t spp, int threads,
                        double *pass) {
-  size_t w = s->film.xres, h = s->film.yres, n = w * h, ok = 0;
+  const size_t w = s->film.xres, h = s->film.yres, n = w * h * spp, B = RTF_MAPPER_BATCH;
+  const size_t nchunks = (n + B - 1) / B;
+  size_t ok = 0;
   double t0 = now();
 #ifdef _OPENMP
-#pragma omp parallel for reduction(+ : ok) num_threads(threads) schedule(static)
+#pragma omp parallel num_threads(threads) reduction(+ : ok)
 #endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_rng g;
-    rtf_rng_seed(&g, 1, i);
-    for (size_t k = 0; k < spp; k++) {
-      double r[2] = {(double)(i % w) + rtf_rng_uniform(&g), (double)(i / w) + rtf_rng_uniform(&g)};
-      double u[2] = {rtf_rng_uniform(&g), rtf_rng_uniform(&g)}, o[3], d[3];
-      ok += rtf_camera_ray(c, r, u, o, d) > 0;
+  {
+    double *ws = malloc((rtf_camera_workspace(c) + 1) * sizeof(double));
+    double *ras = malloc(2 * B * sizeof(double)), *u = malloc(2 * B * sizeof(double));
+    double *o = malloc(3 * B * sizeof(double)), *d = malloc(3 * B * sizeof(double));
+    double *wt = malloc(B * sizeof(double));
+#ifdef _OPENMP
+#pragma omp for schedule(static)
+#endif
+    for (size_t ch = 0; ch < nchunks; ch++) {
+      rtf_rng g;
+      rtf_rng_seed(&g, 1, ch);
+      size_t i0 = ch * B, m = n - i0 < B ? n - i0 : B;
+      for (size_t q = 0; q < m; q++) {
+        size_t pix = (i0 + q) / spp;
+        ras[2 * q] = (double)(pix % w) + rtf_rng_uniform(&g);
+        ras[2 * q + 1] = (double)(pix / w) + rtf_rng_uniform(&g);
+        u[2 * q] = rtf_rng_uniform(&g), u[2 * q + 1] = rtf_rng_uniform(&g);
+      }
+      rtf_camera_rays(c, m, ras, u, o, d, wt, ws);
+      for (size_t q = 0; q < m; q++) ok += wt[q] > 0;
     }
+    free(ws), free(ras), free(u), free(o), free(d), free(wt);
   }
   double t = now() - t0;
   (void)threads;
-  *pass = (double)ok / (double)(n * spp);
-  return (double)(n * spp) / t / 1e6;
+  *pass = (double)ok / (double)n;
+  return (double)n / t / 1e6;
 }
 
 static double render_time(const rtf_camera *c, const rtf_scene *s, size_t spp, int threads) {
@@ -122,17 +144,54 @@ int main(int argc, char **argv) {
   static const char *default_model = "tests/reference/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json";
   int first_model = 3, last_model = argc;
   if (argc <= 3) first_model = 0, last_model = 1;
-  for (int a = first_model; a < last_model && nc < MAXCAM; a++) {
+  const char *mnames[MAXCAM];
+  for (int a = first_model; a < last_model && nmodels < MAXCAM / 2 - 2; a++) {
     const char *mp = argc <= 3 ? default_model : argv[a];
     if (rtf_model_load(mp, &models[nmodels], &e)) goto fail;
-    mctx[nmodels].model = models[nmodels];
-    mctx[nmodels].wl = rtf_model_wavelength_index(models[nmodels], 550);
-    rtf_model_mapper(&mctx[nmodels], &mmap[nmodels]);
-    if (rtf_camera_new_lens(sc->world_from_camera, &mmap[nmodels], &f, &lo, &cameras[nc].cam, &e))
-      goto fail;
     const char *base = strrchr(mp, '/');
-    cameras[nc++].name = base ? base + 1 : mp;
-    nmodels++;
+    mnames[nmodels++] = base ? base + 1 : mp;
+  }
+  if (argc <= 3) {
+    /* a dense and a sparse model of the same lens, fitted here to a small
+     * data set (21 heights, 16 rings), with ellipse ray-pass functions */
+    rtf_raydata_plan plan;
+    rtf_raydata_plan_default(&plan);
+    plan.heights = 21, plan.rings = 16;
+    rtf_raydata *rd;
+    if (rtf_raydata_generate(tr, &plan, &rd, &e)) goto fail;
+    const rtf_raydata *sets[1] = {rd};
+    for (int k = 0; k < 2; k++) {
+      rtf_build_options bo;
+      rtf_build_options_default(&bo);
+      bo.method = k ? RTF_BUILD_SPARSE_OLS : RTF_BUILD_DENSE;
+      bo.degree = 8, bo.max_degree = 11, bo.terms = 40, bo.holdout_every = 0;
+      bo.raypass = &rtf_raypass_ellipse;
+      rtf_build_report rep;
+      if (rtf_build_model(sets, 1, &bo, &models[nmodels], &rep, &e)) goto fail;
+      mnames[nmodels++] = k ? "sparse OLS 40 (fitted here)" : "dense 8 (fitted here)";
+    }
+    rtf_raydata_free(rd);
+  }
+  rtf_mapper_batch xb, mb[MAXCAM];
+  rtf_tracer_mapper_batch(tr, &xb);
+  if (rtf_camera_set_batch(cameras[1].cam, &xb, &e)) goto fail;
+  for (size_t k = 0; k < nmodels; k++) {
+    mctx[k].model = models[k];
+    mctx[k].wl = rtf_model_wavelength_index(models[k], 550);
+    rtf_model_mapper(&mctx[k], &mmap[k]);
+    rtf_model_mapper_batch(&mctx[k], &mb[k]);
+    if (rtf_camera_new_lens(sc->world_from_camera, &mmap[k], &f, &lo, &cameras[nc].cam, &e))
+      goto fail;
+    if (rtf_camera_set_batch(cameras[nc].cam, &mb[k], &e)) goto fail;
+    cameras[nc++].name = mnames[k];
+  }
+  /* the same models ray by ray, for comparison */
+  static char rbr[MAXCAM][96];
+  for (size_t k = 0; k < nmodels; k++) {
+    if (rtf_camera_new_lens(sc->world_from_camera, &mmap[k], &f, &lo, &cameras[nc].cam, &e))
+      goto fail;
+    snprintf(rbr[k], sizeof rbr[k], "%.70s, ray by ray", mnames[k]);
+    cameras[nc++].name = rbr[k];
   }
   printf("# raytransfer bench/render: %s, %zux%zu, %zu spp, maxdepth %d, %d threads max\n", path,
          s->film.xres, s->film.yres, spp, s->maxdepth, all);

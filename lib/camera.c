@@ -123,6 +123,8 @@ struct rtf_camera {
   const rtf_mapper *m;
   rtf_pupil *pupil;
   double fd, units;
+  int has_batch;
+  rtf_mapper_batch batch;
 };
 
 static int check_film(const rtf_camera_film *f, rtf_error *err) {
@@ -179,6 +181,7 @@ int rtf_camera_new_lens(const double wfc[16], const rtf_mapper *m, const rtf_cam
   c->m = m;
   c->fd = o->film_distance_mm;
   c->units = o->units_per_mm;
+
   double rmax = 0.5 * f->diagonal_mm * (1 + 1e-9);
   st = rtf_pupil_new(m, o->film_distance_mm, rmax, &o->pupil, &c->pupil, err);
   if (st) {
@@ -186,6 +189,15 @@ int rtf_camera_new_lens(const double wfc[16], const rtf_mapper *m, const rtf_cam
     return rtf_error_prefix(err, st, "lens camera");
   }
   *cam = c;
+  return RTF_OK;
+}
+
+int rtf_camera_set_batch(rtf_camera *c, const rtf_mapper_batch *b, rtf_error *err) {
+  if (!c || c->kind != CAM_LENS)
+    return rtf_error_set(err, RTF_EINVAL, "camera: only a lens camera takes a batch mapper");
+  if (!b || !b->map) return rtf_error_set(err, RTF_EINVAL, "camera: batch mapper without a function");
+  c->batch = *b;
+  c->has_batch = 1;
   return RTF_OK;
 }
 
@@ -205,41 +217,98 @@ static void to_world(const double m[16], const double pc[3], const double dc[3],
   for (int i = 0; i < 3; i++) d[i] /= l;
 }
 
+/* The film-side ray of a lens camera for a raster point and lens sample:
+ * returns the area sampled (0: none). */
+static double lens_in(const rtf_camera *c, const double raster[2], const double u[2], rtf_ray *in) {
+  double fx = raster[0] / (double)c->film.xres, fy = raster[1] / (double)c->film.yres;
+  /* Film point, mirrored through the axis because the lens inverts: raster
+   * left and top land on the film's +x and -y side. */
+  double px = (fx - 0.5) * c->film_w, py = (0.5 - fy) * c->film_h;
+  in->o[0] = -px;
+  in->o[1] = -py;
+  in->o[2] = -c->fd;
+  double q[3];
+  double area = rtf_pupil_sample(c->pupil, in->o[0], in->o[1], u[0], u[1], q);
+  if (!(area > 0)) return 0;
+  double l2 = 0;
+  for (int i = 0; i < 3; i++) {
+    in->d[i] = q[i] - in->o[i];
+    l2 += in->d[i] * in->d[i];
+  }
+  double l = sqrt(l2);
+  for (int i = 0; i < 3; i++) in->d[i] /= l;
+  return area;
+}
+
+/* Weight and world ray of a mapped lens-camera ray. */
+static double lens_out(const rtf_camera *c, const rtf_ray *in, double area, const rtf_ray *out,
+                       double o[3], double d[3]) {
+  double D = c->m->aperture_z + c->fd, ct = in->d[2];
+  double w = ct * ct * ct * ct * area / (D * D);
+  /* lens coordinates (z from the sensor-side vertex) to camera space (origin
+   * at the film), in scene units */
+  double pc[3] = {out->o[0] * c->units, out->o[1] * c->units, (out->o[2] + c->fd) * c->units};
+  to_world(c->wfc, pc, out->d, o, d);
+  return w;
+}
+
 double rtf_camera_ray(const rtf_camera *c, const double raster[2], const double u[2], double o[3],
                       double d[3]) {
-  double fx = raster[0] / (double)c->film.xres, fy = raster[1] / (double)c->film.yres;
   if (c->kind == CAM_PERSPECTIVE) {
+    double fx = raster[0] / (double)c->film.xres, fy = raster[1] / (double)c->film.yres;
     /* screen y is up, raster y down (pbrt's raster-from-screen) */
     double sx = c->sx0 + fx * (c->sx1 - c->sx0), sy = c->sy1 - fy * (c->sy1 - c->sy0);
     double pc[3] = {0, 0, 0}, dc[3] = {sx * c->tanhalf, sy * c->tanhalf, 1};
     to_world(c->wfc, pc, dc, o, d);
     return 1;
   }
-  /* Film point, mirrored through the axis because the lens inverts: raster
-   * left and top land on the film's +x and -y side. */
-  double px = (fx - 0.5) * c->film_w, py = (0.5 - fy) * c->film_h;
   rtf_ray in, out;
-  in.o[0] = -px;
-  in.o[1] = -py;
-  in.o[2] = -c->fd;
-  double q[3];
-  double area = rtf_pupil_sample(c->pupil, in.o[0], in.o[1], u[0], u[1], q);
+  double area = lens_in(c, raster, u, &in);
   if (!(area > 0)) return 0;
-  double l2 = 0;
-  for (int i = 0; i < 3; i++) {
-    in.d[i] = q[i] - in.o[i];
-    l2 += in.d[i] * in.d[i];
-  }
-  double l = sqrt(l2);
-  for (int i = 0; i < 3; i++) in.d[i] /= l;
   if (!c->m->map(c->m->ctx, &in, &out)) return 0;
-  double D = c->m->aperture_z + c->fd, ct = in.d[2];
-  double w = ct * ct * ct * ct * area / (D * D);
-  /* lens coordinates (z from the sensor-side vertex) to camera space (origin
-   * at the film), in scene units */
-  double pc[3] = {out.o[0] * c->units, out.o[1] * c->units, (out.o[2] + c->fd) * c->units};
-  to_world(c->wfc, pc, out.d, o, d);
-  return w;
+  return lens_out(c, &in, area, &out, o, d);
+}
+
+/* Workspace of rtf_camera_rays: film-side and scene-side rays (12 arrays),
+ * the areas, the pass flags, and the batch mapper's own. */
+size_t rtf_camera_workspace(const rtf_camera *c) {
+  return c->kind == CAM_LENS && c->has_batch ? 14 * (size_t)RTF_MAPPER_BATCH + c->batch.workspace : 0;
+}
+
+void rtf_camera_rays(const rtf_camera *c, size_t n, const double *raster, const double *u,
+                     double *o, double *d, double *w, double *ws) {
+  if (c->kind != CAM_LENS || !c->has_batch) {
+    for (size_t i = 0; i < n; i++) w[i] = rtf_camera_ray(c, raster + 2 * i, u + 2 * i, o + 3 * i, d + 3 * i);
+    return;
+  }
+  enum { B = RTF_MAPPER_BATCH };
+  double *a[12];
+  for (int k = 0; k < 12; k++) a[k] = ws + (size_t)k * B;
+  double *area = ws + 12 * (size_t)B;
+  uint8_t *pass = (uint8_t *)(ws + 13 * (size_t)B);
+  double *mws = ws + 14 * (size_t)B;
+  for (size_t i0 = 0; i0 < n; i0 += B) {
+    const size_t m = n - i0 < B ? n - i0 : B;
+    for (size_t i = 0; i < m; i++) {
+      rtf_ray in;
+      area[i] = lens_in(c, raster + 2 * (i0 + i), u + 2 * (i0 + i), &in);
+      if (!(area[i] > 0)) in = (rtf_ray){{0, 0, -c->fd}, {0, 0, 1}}; /* mapped, not used */
+      for (int k = 0; k < 3; k++) a[k][i] = in.o[k], a[3 + k][i] = in.d[k];
+    }
+    rtf_raybatch bi = {m, a[0], a[1], a[2], a[3], a[4], a[5]};
+    rtf_raybatch bo = {m, a[6], a[7], a[8], a[9], a[10], a[11]};
+    c->batch.map(c->batch.ctx, &bi, &bo, pass, mws);
+    for (size_t i = 0; i < m; i++) {
+      const size_t q = i0 + i;
+      if (!(area[i] > 0) || !pass[i]) {
+        w[q] = 0;
+        continue;
+      }
+      rtf_ray in = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}};
+      rtf_ray out = {{a[6][i], a[7][i], a[8][i]}, {a[9][i], a[10][i], a[11][i]}};
+      w[q] = lens_out(c, &in, area[i], &out, o + 3 * q, d + 3 * q);
+    }
+  }
 }
 
 int rtf_camera_focus_lens(const rtf_lens *L, double wl, double focus_mm, double *film,

@@ -66,6 +66,12 @@ typedef struct rtf_lens_camera_opts {
 int rtf_camera_new_lens(const double world_from_camera[16], const rtf_mapper *m,
                         const rtf_camera_film *film, const rtf_lens_camera_opts *opts,
                         rtf_camera **cam, rtf_error *err);
+/* Give a lens camera the same mapping for batches of rays
+ * (rtf_model_mapper_batch, rtf_tracer_mapper_batch), for rtf_camera_rays and
+ * so for rtf_render; without one it maps ray by ray through its mapper. b is
+ * copied, its ctx must outlive the camera; set it before sharing the camera
+ * between threads. Errors: RTF_EINVAL (not a lens camera, no function). */
+int rtf_camera_set_batch(rtf_camera *cam, const rtf_mapper_batch *b, rtf_error *err);
 /* Free a camera (not its mapper); NULL is a no-op. */
 void rtf_camera_free(rtf_camera *cam);
 
@@ -74,6 +80,16 @@ void rtf_camera_free(rtf_camera *cam);
  * reads focusdistance (from the film, not from the lens): the object lies
  * focus - film - thickness from the scene-side vertex, settled by fixed-point
  * steps over rtf_lens_focus. Errors: RTF_EINVAL (object inside the lens). */
+/* n camera rays at once (n up to RTF_MAPPER_BATCH): raster[2 i], raster[2 i
+ * + 1] and u[2 i], u[2 i + 1] as rtf_camera_ray takes them, o[3 i], d[3 i]
+ * and w[i] what it gives. A lens camera built with a batch mapper maps them
+ * in one batch (the same rays as rtf_camera_ray up to the batch mapper's
+ * rounding); otherwise one by one. ws holds rtf_camera_workspace(cam)
+ * doubles. */
+size_t rtf_camera_workspace(const rtf_camera *cam);
+void rtf_camera_rays(const rtf_camera *cam, size_t n, const double *raster, const double *u,
+                     double *o, double *d, double *w, double *ws);
+
 int rtf_camera_focus_lens(const rtf_lens *lens, double wavelength_nm, double focus_mm,
                           double *film_mm, rtf_error *err);
 

@@ -10,6 +10,9 @@
 #ifndef RTF_MAPPER_H
 #define RTF_MAPPER_H
 
+#include <stddef.h>
+#include <stdint.h>
+
 #include "trace.h"
 
 typedef struct rtf_mapper {
@@ -29,5 +32,21 @@ typedef struct rtf_mapper {
 
 /* The exact lens as a mapper; `tr` must outlive `m`. */
 void rtf_tracer_mapper(const rtf_tracer *tr, rtf_mapper *m);
+
+/* The same mapping for a batch of rays at once (structure of arrays, up to
+ * RTF_MAPPER_BATCH rays; in and out may be one batch): pass[i] = 1 where ray
+ * i passes, and out holds it; elsewhere out is unspecified. ws is a
+ * workspace of at least `workspace` doubles. For renderers that send camera
+ * rays a tile at a time, so that their cost is the model's batched cost. */
+enum { RTF_MAPPER_BATCH = 256 };
+typedef struct rtf_mapper_batch {
+  void (*map)(const void *ctx, const rtf_raybatch *in, rtf_raybatch *out, uint8_t *pass,
+              double *ws);
+  const void *ctx;
+  size_t workspace; /* doubles, for RTF_MAPPER_BATCH rays */
+} rtf_mapper_batch;
+
+/* The exact lens's batched trace (rtf_tracer_trace_batch) as a batch mapper. */
+void rtf_tracer_mapper_batch(const rtf_tracer *tr, rtf_mapper_batch *b);
 
 #endif

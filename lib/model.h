@@ -186,6 +186,9 @@ typedef struct rtf_model_mapper_ctx {
   size_t wl;
 } rtf_model_mapper_ctx;
 void rtf_model_mapper(const rtf_model_mapper_ctx *ctx, rtf_mapper *m);
+/* The same as a batch mapper (mapper.h): rtf_model_apply_batch, so a camera
+ * that sends its rays in batches pays the model's batched cost. */
+void rtf_model_mapper_batch(const rtf_model_mapper_ctx *ctx, rtf_mapper_batch *b);
 
 /* The model's own paraxial matrix, from the linear terms of its polynomials:
  * (y, u) on the input plane to (y, u) on the output plane, u the direction

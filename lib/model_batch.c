@@ -391,3 +391,16 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
     pass6_scalar(&c, w->slot, &b, 0, 0);
   }
 }
+
+static void model_batch_map(const void *ctx, const rtf_raybatch *in, rtf_raybatch *out,
+                            uint8_t *pass, double *ws) {
+  const rtf_model_mapper_ctx *c = ctx;
+  rtf_model_apply_batch(c->model, c->wl, in, out, pass, ws);
+  for (size_t i = 0; i < in->n; i++) pass[i] = pass[i] == RTF_MODEL_PASS;
+}
+
+void rtf_model_mapper_batch(const rtf_model_mapper_ctx *ctx, rtf_mapper_batch *b) {
+  b->map = model_batch_map;
+  b->ctx = ctx;
+  b->workspace = rtf_model_workspace_size(RTF_MAPPER_BATCH);
+}

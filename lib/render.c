@@ -187,54 +187,97 @@ int rtf_render(const rtf_scene *s, const rtf_camera *cam, const rtf_render_opts 
   if (st) return st;
   size_t tx = (w + tile - 1) / tile, ty = (h + tile - 1) / tile, ntiles = tx * ty;
   size_t done = 0;
-  int cancel = 0;
+  int cancel = 0, nomem = 0;
   rtf_image *im = *img;
+  /* Camera rays go out a tile's pixels at a time (rtf_camera_rays: one batch
+   * through the lens model), then each pixel's path is traced. Every pixel
+   * has two streams of its own: one for the camera's samples (raster jitter,
+   * lens point), one for its paths, so neither depends on the batching or
+   * the thread count. */
+  const size_t B = RTF_MAPPER_BATCH, cws = rtf_camera_workspace(cam);
 #ifdef _OPENMP
   int nthreads = o->threads > 0 ? o->threads : omp_get_max_threads();
-#pragma omp parallel for schedule(dynamic, 1) num_threads(nthreads)
+#pragma omp parallel num_threads(nthreads)
 #endif
-  for (size_t ti = 0; ti < ntiles; ti++) {
-    int stop;
-#ifdef _OPENMP
-#pragma omp atomic read
-#endif
-    stop = cancel;
-    if (stop) continue;
-    size_t x0 = (ti % tx) * tile, y0 = (ti / tx) * tile;
-    size_t x1 = x0 + tile < w ? x0 + tile : w, y1 = y0 + tile < h ? y0 + tile : h;
-    for (size_t y = y0; y < y1; y++)
-      for (size_t x = x0; x < x1; x++) {
-        size_t X = x + f->x0, Y = y + f->y0;
-        rtf_rng g;
-        rtf_rng_seed(&g, o->seed, (uint64_t)Y * f->xres + X);
-        double acc[3] = {0, 0, 0};
-        for (size_t k = 0; k < spp; k++) {
-          double r[2] = {X + rtf_rng_uniform(&g), Y + rtf_rng_uniform(&g)};
-          double u[2] = {rtf_rng_uniform(&g), rtf_rng_uniform(&g)};
-          double ro[3], rd[3];
-          double wgt = rtf_camera_ray(cam, r, u, ro, rd);
-          if (!(wgt > 0)) continue;
-          float L[3];
-          rtf_render_radiance(s, ro, rd, maxdepth, &g, L);
-          for (int c = 0; c < 3; c++) acc[c] += wgt * L[c];
-        }
-        float *px = im->px + 3 * (y * w + x);
-        for (int c = 0; c < 3; c++) px[c] = (float)(acc[c] / (double)spp);
-      }
-    if (o->progress) {
-#ifdef _OPENMP
-#pragma omp critical(rtf_render_progress)
-#endif
-      {
-        done += (x1 - x0) * (y1 - y0);
-        if (o->progress(o->progress_user, done, w * h)) {
+  {
+    /* per thread: B pixels' streams, samples, rays and sums */
+    double *buf = rtf_malloc_array(16 * B + cws + 1, sizeof(double));
+    rtf_rng *gp = rtf_malloc_array(2 * B, sizeof(rtf_rng));
+    if (!buf || !gp) {
 #ifdef _OPENMP
 #pragma omp atomic write
 #endif
-          cancel = 1;
+      nomem = 1;
+    }
+#ifdef _OPENMP
+#pragma omp for schedule(dynamic, 1)
+#endif
+    for (size_t ti = 0; ti < ntiles; ti++) {
+      int stop;
+#ifdef _OPENMP
+#pragma omp atomic read
+#endif
+      stop = cancel;
+      if (stop || !buf || !gp) continue;
+      size_t x0 = (ti % tx) * tile, y0 = (ti / tx) * tile;
+      size_t x1 = x0 + tile < w ? x0 + tile : w, y1 = y0 + tile < h ? y0 + tile : h;
+      size_t tw = x1 - x0, np = tw * (y1 - y0);
+      for (size_t p0 = 0; p0 < np; p0 += B) {
+        const size_t nb = np - p0 < B ? np - p0 : B;
+        double *ras = buf, *uu = buf + 2 * B, *ro = buf + 4 * B, *rdir = buf + 7 * B,
+               *wgt = buf + 10 * B, *acc = buf + 11 * B, *cw = buf + 16 * B;
+        rtf_rng *gc = gp, *gl = gp + B;
+        for (size_t q = 0; q < nb; q++) {
+          size_t X = x0 + (p0 + q) % tw + f->x0, Y = y0 + (p0 + q) / tw + f->y0;
+          uint64_t pix = (uint64_t)Y * f->xres + X;
+          rtf_rng_seed(&gl[q], o->seed, pix);
+          rtf_rng_seed(&gc[q], o->seed, pix | (UINT64_C(1) << 63));
+          acc[3 * q] = acc[3 * q + 1] = acc[3 * q + 2] = 0;
+        }
+        for (size_t k = 0; k < spp; k++) {
+          for (size_t q = 0; q < nb; q++) {
+            size_t X = x0 + (p0 + q) % tw + f->x0, Y = y0 + (p0 + q) / tw + f->y0;
+            ras[2 * q] = X + rtf_rng_uniform(&gc[q]);
+            ras[2 * q + 1] = Y + rtf_rng_uniform(&gc[q]);
+            uu[2 * q] = rtf_rng_uniform(&gc[q]);
+            uu[2 * q + 1] = rtf_rng_uniform(&gc[q]);
+          }
+          rtf_camera_rays(cam, nb, ras, uu, ro, rdir, wgt, cw);
+          for (size_t q = 0; q < nb; q++) {
+            if (!(wgt[q] > 0)) continue;
+            float L[3];
+            rtf_render_radiance(s, ro + 3 * q, rdir + 3 * q, maxdepth, &gl[q], L);
+            for (int c = 0; c < 3; c++) acc[3 * q + c] += wgt[q] * L[c];
+          }
+        }
+        for (size_t q = 0; q < nb; q++) {
+          size_t x = x0 + (p0 + q) % tw, y = y0 + (p0 + q) / tw;
+          float *px = im->px + 3 * (y * w + x);
+          for (int c = 0; c < 3; c++) px[c] = (float)(acc[3 * q + c] / (double)spp);
+        }
+      }
+      if (o->progress) {
+#ifdef _OPENMP
+#pragma omp critical(rtf_render_progress)
+#endif
+        {
+          done += (x1 - x0) * (y1 - y0);
+          if (o->progress(o->progress_user, done, w * h)) {
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+            cancel = 1;
+          }
         }
       }
     }
+    rtf_free(buf);
+    rtf_free(gp);
+  }
+  if (nomem) {
+    rtf_image_free(*img);
+    *img = NULL;
+    return rtf_error_set(err, RTF_ENOMEM, "render: out of memory for the camera batches");
   }
   if (cancel) {
     rtf_image_free(*img);

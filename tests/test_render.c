@@ -406,6 +406,98 @@ START_TEST(rtf_camera_matches_exact_camera) {
 }
 END_TEST
 
+/* Batched camera rays (rtf_camera_rays through rtf_model_mapper_batch or
+ * rtf_tracer_mapper_batch) are the rays rtf_camera_ray gives one at a time:
+ * the same weights exactly where the mapper is the same arithmetic (the
+ * exact trace; the model outside its polynomials), positions to the
+ * rounding of the batched polynomials (1e-9 in scene units of metres is
+ * 1e-6 mm, far above a few units in the last place of mm-sized sums), the
+ * same passing rays; a picture rendered with batches is the picture
+ * rendered ray by ray (the same random numbers per pixel; rays differing in
+ * the last bits may take another path only by chance: 1e-3 of the mean). */
+START_TEST(camera_batches_equal_single_rays) {
+  rtf_scene *s;
+  rtf_error e;
+  ck_assert_int_eq(rtf_scene_load(tcheck_srcpath("experiments/scenes/demo.pbrt"), &s, &e), RTF_OK);
+  s->film.xres = 48, s->film.yres = 32, s->film.x0 = s->film.y0 = 0, s->film.x1 = 48, s->film.y1 = 32;
+  rtf_lens *L;
+  rtf_tracer *tr;
+  rtf_model *md;
+  ck_assert_int_eq(rtf_lens_load("dgauss28deg", &L, &e), RTF_OK);
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, &e), RTF_OK);
+  ck_assert_int_eq(rtf_model_load(tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"),
+                                  &md, &e), RTF_OK);
+  rtf_mapper mx, mm;
+  rtf_tracer_mapper(tr, &mx);
+  rtf_model_mapper_ctx ctx = {md, 0};
+  rtf_model_mapper(&ctx, &mm);
+  rtf_mapper_batch bx, bm;
+  rtf_tracer_mapper_batch(tr, &bx);
+  rtf_model_mapper_batch(&ctx, &bm);
+  double fd;
+  ck_assert_int_eq(rtf_camera_focus_lens(L, 550, s->camera.focus_distance_m * 1000, &fd, &e), RTF_OK);
+  rtf_camera_film f = {48, 32, s->film.diagonal_mm};
+  rtf_lens_camera_opts lo = {fd, 1e-3, {0, 0, 0}};
+  rtf_camera *cam[2], *plain[2];
+  const rtf_mapper *maps[2] = {&mx, &mm};
+  const rtf_mapper_batch *bat[2] = {&bx, &bm};
+  for (int k = 0; k < 2; k++) {
+    ck_assert_int_eq(rtf_camera_new_lens(s->camera.world_from_camera, maps[k], &f, &lo, &cam[k], &e), RTF_OK);
+    ck_assert_int_eq(rtf_camera_new_lens(s->camera.world_from_camera, maps[k], &f, &lo, &plain[k], &e), RTF_OK);
+    ck_assert_int_eq(rtf_camera_set_batch(cam[k], bat[k], &e), RTF_OK);
+  }
+  enum { N = 250 };
+  double ras[2 * N], u[2 * N], o[3 * N], d[3 * N], w[N];
+  double *ws = malloc((rtf_camera_workspace(cam[1]) + rtf_camera_workspace(cam[0]) + 1) * sizeof *ws);
+  rtf_rng g;
+  rtf_rng_seed(&g, 9, 0);
+  for (int i = 0; i < N; i++) {
+    ras[2 * i] = 48 * rtf_rng_uniform(&g), ras[2 * i + 1] = 32 * rtf_rng_uniform(&g);
+    u[2 * i] = rtf_rng_uniform(&g), u[2 * i + 1] = rtf_rng_uniform(&g);
+  }
+  for (int k = 0; k < 2; k++) {
+    rtf_camera_rays(cam[k], N, ras, u, o, d, w, ws);
+    int npass = 0;
+    for (int i = 0; i < N; i++) {
+      double o1[3], d1[3];
+      double w1 = rtf_camera_ray(cam[k], ras + 2 * i, u + 2 * i, o1, d1);
+      ck_assert_msg((w[i] > 0) == (w1 > 0), "camera %d ray %d: batch %g, single %g", k, i, w[i], w1);
+      if (!(w1 > 0)) continue;
+      npass++;
+      ck_assert_double_eq_tol(w[i], w1, 1e-15 * w1);
+      for (int j = 0; j < 3; j++) {
+        ck_assert_double_eq_tol(o[3 * i + j], o1[j], 1e-9);
+        ck_assert_double_eq_tol(d[3 * i + j], d1[j], 1e-9);
+      }
+    }
+    ck_assert_int_gt(npass, 50);
+  }
+  /* the pinhole has no batch mapper to take */
+  rtf_camera *ph;
+  ck_assert_int_eq(rtf_camera_new_perspective(s->camera.world_from_camera, 40, &f, &ph, &e), RTF_OK);
+  ck_assert_int_eq(rtf_camera_set_batch(ph, &bm, &e), RTF_EINVAL);
+  rtf_camera_free(ph);
+  rtf_render_opts ro;
+  rtf_render_opts_default(&ro);
+  ro.spp = 4;
+  rtf_image *a, *b;
+  ck_assert_int_eq(rtf_render(s, cam[1], &ro, &a, &e), RTF_OK);
+  ck_assert_int_eq(rtf_render(s, plain[1], &ro, &b, &e), RTF_OK);
+  double mad = 0, mean = 0;
+  for (size_t i = 0; i < 3 * 48 * 32; i++) mad += fabs(a->px[i] - b->px[i]), mean += a->px[i];
+  ck_assert_double_gt(mean, 0);
+  ck_assert_msg(mad <= 1e-3 * mean, "batched and single-ray pictures differ: %g of %g", mad, mean);
+  rtf_image_free(a);
+  rtf_image_free(b);
+  for (int k = 0; k < 2; k++) rtf_camera_free(cam[k]), rtf_camera_free(plain[k]);
+  free(ws);
+  rtf_model_free(md);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+  rtf_scene_free(s);
+}
+END_TEST
+
 START_TEST(camera_errors) {
   rtf_camera *c;
   rtf_error e;
@@ -433,6 +525,7 @@ int main(void) {
   tcase_add_test(tc, step_edge_matches_esf);
   tcase_add_test(tc, rtf_camera_matches_exact_camera);
   tcase_add_test(tc, camera_errors);
+  tcase_add_test(tc, camera_batches_equal_single_rays);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
 }

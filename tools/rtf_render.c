@@ -212,6 +212,14 @@ int rtf_cmd_render(int argc, char **argv) {
     if (lens_camera) {
       rtf_lens_camera_opts lo = {src.film_mm, 1e-3, {0, 0, 0}};
       st = rtf_camera_new_lens(sc->world_from_camera, &src.m, &cf, &lo, &cam, &err);
+      /* camera rays a tile at a time through the model's (or the lens's)
+       * batched path */
+      rtf_mapper_batch mb = {0};
+      if (src.model)
+        rtf_model_mapper_batch(&src.mctx, &mb);
+      else if (src.tr)
+        rtf_tracer_mapper_batch(src.tr, &mb);
+      if (!st && mb.map) st = rtf_camera_set_batch(cam, &mb, &err);
     } else {
       st = rtf_camera_new_perspective(sc->world_from_camera, sc->fov_deg, &cf, &cam, &err);
     }
