@@ -9,6 +9,7 @@
 #include <time.h>
 
 #include "error.h"
+#include "limits.h"
 
 #ifndef RTF_CC
 #define RTF_CC "cc"
@@ -135,6 +136,14 @@ int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], s
     for (int w = 0; w < 2; w++) fastest[w] = fmin(fastest[w], b[w]);
     dlclose(h);
   }
+  /* the same operation counts at this machine's FMA throughput, measured
+   * now: how far each evaluator is from the limit */
+  bench_limits lim;
+  bench_limits_measure(&lim);
+  double fl[2] = {0.5 * (double)rtf_polyeval_ops(ev[0]) * lim.fma_ns,
+                  0.5 * (double)rtf_polyeval_ops(ev[1]) * lim.fma_ns};
+  printf("%-30s %12.2f %12.2f %10.2f %10s\n", "FMA floor (ops / 2 FMA lanes)", fl[0], fl[1],
+         fl[1] / fl[0], lim.isa);
   if (best) *best = rc ? NAN : fastest[1] / fastest[0];
   for (int w = 0; w < 2; w++)
     for (int k = 0; k < RTF_OUT_COUNT; k++) free(out[w][k]), free(ref[w][k]);

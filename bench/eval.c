@@ -22,6 +22,7 @@
 
 #include "build.h"
 #include "codegen.h"
+#include "limits.h"
 #include "evaluate.h"
 #include "rtf.h"
 
@@ -32,6 +33,14 @@ static double now(void) {
 }
 
 enum { BLOCK = 256 };
+
+static bench_limits LIM;
+/* What a model's ray costs at this machine's limits: its polynomial
+ * operations as fused multiply-adds, and the two divisions and two square
+ * roots per ray of the rest. */
+static double floor_ns(size_t ops) {
+  return 0.5 * (double)ops * LIM.fma_ns + 2 * LIM.div_ns + 2 * LIM.sqrt_ns;
+}
 
 typedef struct rayset {
   size_t n;
@@ -106,9 +115,9 @@ static int on_budget(void *user, size_t budget, const rtf_model *m, const rtf_bu
   }
   double ns = time_model(m, pc->r, pc->reps);
   double dis = 100.0 * (double)(er.fp + er.fn) / (double)er.rays;
-  printf("%-10s %6d %6zu %8zu %9.4f %9.5f %10.2f %9.1f %9.2f %8.1f\n", pc->name, pc->degree, budget,
-         rtf_model_ops_per_ray(m, 0), er.position_um.rms, er.direction_mrad.rms, dis, ns,
-         pc->exact_ns / ns, rep->seconds);
+  printf("%-10s %6d %6zu %8zu %9.4f %9.5f %10.2f %9.1f %9.2f %8.1f %9.2f\n", pc->name, pc->degree,
+         budget, rtf_model_ops_per_ray(m, 0), er.position_um.rms, er.direction_mrad.rms, dis, ns,
+         pc->exact_ns / ns, rep->seconds, floor_ns(rtf_model_ops_per_ray(m, 0)));
   fflush(stdout);
   if (er.position_um.rms <= pc->dense8_err && er.direction_mrad.rms <= pc->dense8_dir &&
       !(pc->dense8_ns / ns <= *pc->best_ratio)) {
@@ -169,10 +178,15 @@ int main(int argc, char **argv) {
   }
   const int reps = quick ? 2 : 4;
   double exact_ns = time_exact(tr, &r, reps);
-  printf("%-10s %6s %6s %8s %9s %9s %10s %9s %9s %8s\n", "method", "degree", "terms", "ops/ray",
-         "pos_um", "dir_mrad", "disagree%", "ns/ray", "x_exact", "fit_s");
-  printf("%-10s %6s %6s %8s %9s %9s %10s %9.1f %9.2f %8s\n", "exact", "-", "-", "-", "0", "0", "0",
-         exact_ns, 1.0, "-");
+  bench_limits_measure(&LIM);
+  printf("# floor_ns: a model's polynomial operations at this machine's FMA throughput plus its\n"
+         "# 2 divisions and 2 square roots per ray at the divider's, measured in this run (%.4f ns\n"
+         "# per FMA lane, %.3f per division, %.3f per square root, %s)\n",
+         LIM.fma_ns, LIM.div_ns, LIM.sqrt_ns, LIM.isa);
+  printf("%-10s %6s %6s %8s %9s %9s %10s %9s %9s %8s %9s\n", "method", "degree", "terms", "ops/ray",
+         "pos_um", "dir_mrad", "disagree%", "ns/ray", "x_exact", "fit_s", "floor_ns");
+  printf("%-10s %6s %6s %8s %9s %9s %10s %9.1f %9.2f %8s %9s\n", "exact", "-", "-", "-", "0", "0", "0",
+         exact_ns, 1.0, "-", "-");
   struct {
     rtf_build_method m;
     int parity, deg;
@@ -212,9 +226,9 @@ int main(int argc, char **argv) {
                        : jobs[j].m == RTF_BUILD_SPARSE_OLS ? "ols" : "omp";
     size_t terms = m->wl[0].poly[RTF_OUT_Y].terms.n;
     double dis = 100.0 * (double)(er.fp + er.fn) / (double)er.rays;
-    printf("%-10s %6d %6zu %8zu %9.4f %9.5f %10.2f %9.1f %9.2f %8.1f\n", name, jobs[j].deg, terms,
-           rtf_model_ops_per_ray(m, 0), er.position_um.rms, er.direction_mrad.rms, dis, ns,
-           exact_ns / ns, rep.seconds);
+    printf("%-10s %6d %6zu %8zu %9.4f %9.5f %10.2f %9.1f %9.2f %8.1f %9.2f\n", name, jobs[j].deg,
+           terms, rtf_model_ops_per_ray(m, 0), er.position_um.rms, er.direction_mrad.rms, dis, ns,
+           exact_ns / ns, rep.seconds, floor_ns(rtf_model_ops_per_ray(m, 0)));
     fflush(stdout);
     if (jobs[j].m == RTF_BUILD_DENSE && !jobs[j].parity && jobs[j].deg == 8) {
       dense8_ns = ns;

@@ -33,6 +33,13 @@ static double now(void) {
 
 static const double S[3] = {12, 0.45, 0.45};
 
+/* This machine's throughput, measured once at the start of the run: each
+ * polynomial row shows the time its operations would take at the FMA
+ * throughput (ops / 2 fused multiply-adds per ray, lane by lane). */
+static bench_limits LIM;
+static double fma_floor(size_t ops) { return 0.5 * (double)ops * LIM.fma_ns; }
+static double fma_floor_f(size_t ops) { return 0.5 * (double)ops * LIM.fma_ns_f; }
+
 static void die(const rtf_error *e) {
   fprintf(stderr, "eval_poly: %s\n", e->msg);
   exit(1);
@@ -81,9 +88,10 @@ static void bench_eval(int degree, int parity, size_t n, const double *y, const 
   double fdev = 0;
   for (size_t i = 0; i < n; i += 97)
     for (int k = 0; k < 4; k++) fdev = fmax(fdev, fabs(out[k][i] - outf[k][i]));
-  printf("%-6d %-6s %8zu %10zu %12zu %10.1f %10.1f %12.3g\n", degree, parity ? "parity" : "full",
-         terms / 4, rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), 1e9 * best / (double)n,
-         1e9 * bestf / (double)n, fdev);
+  printf("%-6d %-6s %8zu %10zu %12zu %10.1f %10.1f %12.3g %9.2f %9.2f\n", degree,
+         parity ? "parity" : "full", terms / 4, rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev),
+         1e9 * best / (double)n, 1e9 * bestf / (double)n, fdev, fma_floor(rtf_polyeval_ops(ev)),
+         fma_floor_f(rtf_polyeval_ops(ev)));
   rtf_polyeval_free(ev);
   for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
 }
@@ -129,9 +137,10 @@ static void bench_sparse(size_t kterms, size_t n, const double *y, const double 
     if (t1 - t0 < best) best = t1 - t0;
     if (t2 - t1 < bestf) bestf = t2 - t1;
   }
-  printf("%-6s %-6s %8zu %10zu %12zu %10.1f %10.1f\n", "<=15", "sparse", kterms,
+  printf("%-6s %-6s %8zu %10zu %12zu %10.1f %10.1f %12s %9.2f %9.2f\n", "<=15", "sparse", kterms,
          rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), 1e9 * best / (double)n,
-         1e9 * bestf / (double)n);
+         1e9 * bestf / (double)n, "-", fma_floor(rtf_polyeval_ops(ev)),
+         fma_floor_f(rtf_polyeval_ops(ev)));
   rtf_polyeval_free(ev);
   for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
 }
@@ -181,15 +190,18 @@ static void bench_model(const char *path, size_t n, const double *y, const doubl
     bmf = fmin(bmf, f);
   }
   printf("%s against dense full degree 8, %zu rays, best of 40 alternating passes\n", path, n);
-  printf("%-22s %10s %12s %10s %10s\n", "set", "monomials", "ops/ray", "ns/ray", "ns/ray f32");
-  printf("%-22s %10zu %12zu %10.1f %10.1f\n", "dense full degree 8", rtf_polyeval_nmonomials(evd),
-         rtf_polyeval_ops(evd), bd, bdf);
+  printf("%-22s %10s %12s %10s %10s %10s %10s\n", "set", "monomials", "ops/ray", "ns/ray",
+         "ns/ray f32", "fma_floor", "floor f32");
+  printf("%-22s %10zu %12zu %10.1f %10.1f %10.2f %10.2f\n", "dense full degree 8",
+         rtf_polyeval_nmonomials(evd), rtf_polyeval_ops(evd), bd, bdf,
+         fma_floor(rtf_polyeval_ops(evd)), fma_floor_f(rtf_polyeval_ops(evd)));
   char label[64];
   snprintf(label, sizeof label, "model %zu+%zu+%zu+%zu", m->wl[0].poly[RTF_OUT_X].terms.n,
            m->wl[0].poly[RTF_OUT_Y].terms.n, m->wl[0].poly[RTF_OUT_DX].terms.n,
            m->wl[0].poly[RTF_OUT_DY].terms.n);
-  printf("%-22s %10zu %12zu %10.1f %10.1f\n", label, rtf_polyeval_nmonomials(evm),
-         rtf_polyeval_ops(evm), bm, bmf);
+  printf("%-22s %10zu %12zu %10.1f %10.1f %10.2f %10.2f\n", label, rtf_polyeval_nmonomials(evm),
+         rtf_polyeval_ops(evm), bm, bmf, fma_floor(rtf_polyeval_ops(evm)),
+         fma_floor_f(rtf_polyeval_ops(evm)));
   printf("dense / model: ops %.2f, time %.2f (double), %.2f (float)\n",
          (double)rtf_polyeval_ops(evd) / (double)rtf_polyeval_ops(evm), bd / bm, bdf / bmf);
   rtf_polyeval_free(evd);
@@ -256,11 +268,13 @@ static void bench_real(size_t n, const double *y, const double *dx, const double
     bs = fmin(bs, time_pass(ev, n, y, dx, dy, yf, dxf, dyf, out, outf, &f));
     bsf = fmin(bsf, f);
   }
-  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f   x %zu y %zu dx %zu dy %zu\n", "<=11", "real",
-         "-", rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), bs, bsf, nt[0], nt[1], nt[2],
+  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f %12s %9.2f %9.2f   x %zu y %zu dx %zu dy %zu\n",
+         "<=11", "real", "-", rtf_polyeval_nmonomials(ev), rtf_polyeval_ops(ev), bs, bsf, "-",
+         fma_floor(rtf_polyeval_ops(ev)), fma_floor_f(rtf_polyeval_ops(ev)), nt[0], nt[1], nt[2],
          nt[3]);
-  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f   (alternating with the row above)\n", "8",
-         "full", "165", rtf_polyeval_nmonomials(evd), rtf_polyeval_ops(evd), bd, bdf);
+  printf("%-6s %-6s %8s %10zu %12zu %10.1f %10.1f %12s %9.2f %9.2f   (alternating with the row above)\n",
+         "8", "full", "165", rtf_polyeval_nmonomials(evd), rtf_polyeval_ops(evd), bd, bdf, "-",
+         fma_floor(rtf_polyeval_ops(evd)), fma_floor_f(rtf_polyeval_ops(evd)));
   printf("dense full 8 / real selection: ops %.2f, time %.2f (double), %.2f (float)\n",
          (double)rtf_polyeval_ops(evd) / (double)rtf_polyeval_ops(ev), bd / bs, bdf / bsf);
   rtf_polyeval_free(ev);
@@ -624,11 +638,15 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
     }
   printf("\nwhole models on %s's %zu rays, blocks of %d, best of 30 alternating passes\n",
          lensname, n, BLOCK);
-  printf("%-40s %12s %10s %10s\n", "model", "ops/ray", "ns/ray", "x exact");
+  printf("# floor: the polynomials at the FMA throughput plus 2 divisions and 2 square roots per\n"
+         "# ray at the divider's (%.4f ns per FMA lane, %.3f per division, %.3f per square root)\n",
+         LIM.fma_ns, LIM.div_ns, LIM.sqrt_ns);
+  printf("%-40s %12s %10s %10s %10s\n", "model", "ops/ray", "ns/ray", "x exact", "floor");
   const char *names[2] = {path, dense_path};
   for (int w = 0; w < 2; w++)
-    printf("%-40s %12zu %10.1f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0), best[w],
-           best[2] / best[w]);
+    printf("%-40s %12zu %10.1f %10.2f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0),
+           best[w], best[2] / best[w],
+           fma_floor(rtf_model_ops_per_ray(mm[w], 0)) + 2 * LIM.div_ns + 2 * LIM.sqrt_ns);
   printf("%-40s %12s %10.1f %10.2f\n", "exact trace", "-", best[2], 1.0);
   printf("dense / model: time %.2f\n", best[1] / best[0]);
   printf("the same with their polynomials as generated C (%s):\n", flags);
@@ -636,9 +654,7 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
     printf("%-40s %12zu %10.1f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0), best[3 + w],
            best[2] / best[3 + w]);
   printf("dense / model: time %.2f\n", best[4] / best[3]);
-  bench_limits lim;
-  bench_limits_measure(&lim);
-  bench_floor(ms, fn[0], rd, &lim);
+  bench_floor(ms, fn[0], rd, &LIM);
   bench_compiled(path, fn[0], rd);
   for (int w = 0; w < 2; w++)
     if (rtf_model_set_poly_fn(mm[w], 0, NULL, &e)) die(&e);
@@ -752,6 +768,7 @@ int main(int argc, char **argv) {
                     "                  --codegen FILE.json DENSE.json]\n");
     return 2;
   }
+  bench_limits_measure(&LIM);
   rtf_rng g;
   rtf_rng_seed(&g, 1, 0);
   size_t n = 20000;
@@ -781,8 +798,11 @@ int main(int argc, char **argv) {
     printf("batched evaluation of 4 outputs (x, y, dx, dy), %zu rays, best of 15, one thread\n",
            n);
   if (n) {
-    printf("%-6s %-6s %8s %10s %12s %10s %10s %12s\n", "degree", "set", "terms", "monomials",
-           "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm");
+    printf("# fma_floor: the row's operations at this machine's FMA throughput (%.4f ns per\n"
+           "# double FMA lane, %.4f per float lane, %s), measured in this run\n",
+           LIM.fma_ns, LIM.fma_ns_f, LIM.isa);
+    printf("%-6s %-6s %8s %10s %12s %10s %10s %12s %9s %9s\n", "degree", "set", "terms", "monomials",
+           "ops/ray", "ns/ray", "ns/ray f32", "f32 dev mm", "fma_floor", "floor f32");
     for (int d = 4; d <= 16; d++)
       for (int parity = 0; parity < 2; parity++)
         bench_eval(d, parity, n, y, dx, dy, yf, dxf, dyf, out, outf, &g);
