@@ -350,7 +350,7 @@ static void ref_fused(const rtf_model *m, const ref_ellipse *e, size_t n, const 
     double idz = 1 / dz[i], t = (zin - oz[i]) * idz;
     double x = ox[i] + t * dx[i], y = oy[i] + t * dy[i];
     double rr = sqrt(x * x + y * y), ir = 1 / rr;
-    double a = rr > 0 ? x * ir : 0, b = rr > 0 ? y * ir : 1;
+    double a = rr > 0 ? x * ir : 1, b = rr > 0 ? y * ir : 0; /* pbrt-v4 on the axis */
     double dxr = dx[i] * b - dy[i] * a, dyr = dx[i] * a + dy[i] * b;
     int ok = (dz[i] > 0) & !(rr > hmax) & !(dxr < dx0) & !(dxr > dx1) & !(dyr < dy0) & !(dyr > dy1);
     double qa = pd * idz, qx = qa * dxr, qy = rr + qa * dyr;

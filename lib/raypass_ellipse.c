@@ -247,7 +247,16 @@ __attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size
     __m256d v[4];
     for (int l = 0; l < 4; l++) {
       size_t k = (size_t)lo[jl[l]];
-      for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
+      /* one or two compares (evenly spaced heights) unrolled, else a loop
+       * of a fixed count: no branch on the data either way */
+      if (cmax == 1) {
+        k += pad[k] < rcl[l];
+      } else if (cmax == 2) {
+        k += pad[k] < rcl[l];
+        k += pad[k] < rcl[l];
+      } else {
+        for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
+      }
       const double *w = row + 8 * k;
       const __m256d d = _mm256_set1_pd(rcl[l] - pad[k]);
       v[l] = _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(d, _mm256_loadu_pd(w + 4)));
