@@ -6,7 +6,7 @@
  *   ./fit_and_eval [LENS] [OUT.json]          (default dgauss28deg) */
 #include <stdio.h>
 
-#include <rtf.h>
+#include <raytransfer/rtf.h>
 
 static int fail(const rtf_error *e) {
   fprintf(stderr, "fit_and_eval: %s\n", e->msg);

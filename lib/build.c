@@ -4,6 +4,7 @@
 #include "alloc.h"
 #include "refine.h"
 
+#include <jansson.h>
 #include <math.h>
 #include <string.h>
 #include <time.h>

@@ -3,6 +3,7 @@
 #include "evaluate.h"
 #include "alloc.h"
 
+#include <jansson.h>
 #include <math.h>
 #include <string.h>
 

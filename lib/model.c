@@ -5,6 +5,7 @@
 #include "alloc.h"
 #include "fileio.h"
 
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>

@@ -13,7 +13,6 @@
 #ifndef RTF_MODEL_H
 #define RTF_MODEL_H
 
-#include <jansson.h>
 #include <stddef.h>
 
 #include "error.h"
@@ -56,7 +55,8 @@ typedef struct rtf_model {
   size_t nwl;
   rtf_model_wl *wl;
   rtf_model_domain domain;
-  json_t *extension;         /* the "raytransfer" key: fit metadata, kept verbatim */
+  struct json_t *extension;  /* the "raytransfer" key: fit metadata, kept verbatim
+                                (jansson's type: see raypass.h) */
 } rtf_model;
 
 /* Read pbrt-v4 raytransfer JSON from a file or from memory. Accepts the older
@@ -72,7 +72,7 @@ int rtf_model_parse(const char *text, size_t len, const char *source, rtf_model 
  * digits, so that reading the file back gives the same model bit for bit. */
 int rtf_model_save(const rtf_model *model, const char *path, rtf_error *err);
 /* The JSON object itself (a new reference). */
-int rtf_model_to_json(const rtf_model *model, json_t **root, rtf_error *err);
+int rtf_model_to_json(const rtf_model *model, struct json_t **root, rtf_error *err);
 
 /* An empty model (no wavelengths) with its planes, to be filled with
  * rtf_model_add_wavelength. */

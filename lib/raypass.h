@@ -14,9 +14,16 @@
 
 #include <stddef.h>
 #include <stdint.h>
-#include <jansson.h>
 #include "error.h"
 #include "trace.h"
+
+/* jansson's JSON value, declared but not defined here: only the two *_json
+ * functions below and rtf_model's `extension` use it, so a program that
+ * calls none of them needs neither <jansson.h> nor jansson's flags. One that
+ * does includes <jansson.h> itself (the same type: jansson names it
+ * `struct json_t` too) and links jansson (`pkg-config --cflags --libs
+ * jansson`). */
+struct json_t;
 
 typedef struct rtf_raypass rtf_raypass;
 typedef struct rtf_raypass_method rtf_raypass_method;
@@ -163,7 +170,7 @@ const char *rtf_raypass_circles_polish(const rtf_raypass *rp);
  * to_json: *obj is a new reference owned by the caller. from_json: obj is
  * borrowed; RTF_EPARSE with the key path in the message for a malformed
  * object, RTF_EUNSUPPORTED for an unknown method. */
-int rtf_raypass_to_json(const rtf_raypass *rp, json_t **obj, rtf_error *err);
-int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err);
+int rtf_raypass_to_json(const rtf_raypass *rp, struct json_t **obj, rtf_error *err);
+int rtf_raypass_from_json(const struct json_t *obj, rtf_raypass **rp, rtf_error *err);
 
 #endif

@@ -4,6 +4,8 @@
 #ifndef RTF_RAYPASS_IMPL_H
 #define RTF_RAYPASS_IMPL_H
 
+#include <jansson.h>
+
 #include "raypass.h"
 
 struct rtf_raypass_method {

@@ -1,6 +1,7 @@
 /* test_model.c: pbrt-v4 raytransfer JSON round trips, the paper's own files
  * judged against the exact lens, models fitted from data sets, and the
  * symmetries a model must keep. */
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>

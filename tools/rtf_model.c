@@ -1,5 +1,6 @@
 /* rtf_model.c: `rtf model info`, `rtf model set-stop` for circle models and
  * `rtf model codegen` (a model's polynomials as a C function). */
+#include <jansson.h>
 #include <math.h>
 #include <stdlib.h>
 #include <stdio.h>
