@@ -49,7 +49,7 @@ TESTS =
 TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
 TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
 
-EXTRA_DIST = bootstrap README.md .ci/run
+EXTRA_DIST = bootstrap README.md DESIGN.md .ci/run
 CLEANFILES =
 dist_pkgdata_DATA =
 noinst_PROGRAMS =

@@ -49,7 +49,7 @@ cat <<EOF
 infinity (\`rtf lens info\` bfl_mm; Zemax's curves match a lens focused at infinity: at the Fig. 10
 film distance the exact Double Gauss is 0.091 from Zemax instead of 0.018), grid 256; RMSE against
 Zemax from \`--reference\` (at Zemax's heights). The exact trace's own gap to Zemax for the inverse
-telephoto and the Cooke (about 0.12) is the unexplained one noted in DESIGN.md, not the models'. A model's relative illumination is decided by its ray-pass
+telephoto and the Cooke (about 0.12) is the unexplained one noted in DESIGN.md §3, not the models'. A model's relative illumination is decided by its ray-pass
 function (minimal ellipses here) alone, so the dense and the sparse model of one lens agree.
 Petzval: \`petzval-relativeillum-zemax.csv\` and \`petzval-5mminput-relativeillum-zemax.csv\` hold
 the same numbers; the second is named for the paper's RTF with 5 mm plane offsets, which do not
