@@ -549,21 +549,53 @@ static double sag(const rtf_surface *s, double h) {
   return c * h * h / (1 + sqrt(q));
 }
 
+/* Heights at which two neighbouring surfaces are compared: the gap between
+ * two spheres (or a sphere and a plane) is not monotonic in h in general, so
+ * it is sampled; a crossing narrower than h_max / SAG_SAMPLES in height and
+ * shallower than the tolerance below is not worth a warning. */
+#define SAG_SAMPLES 512
+/* Overlaps below this (mm) are rounding in the prescription, not a fault. */
+#define SAG_TOL_MM 1e-6
+
+/* Where surfaces i and i + 1 overlap: the largest depth (mm) by which surface
+ * i lies behind surface i + 1 (toward the sensor), and its height h. Heights
+ * run over [lo, hi]. Returns 0 if they never overlap there. */
+static double overlap(const rtf_lens *L, size_t i, double lo, double hi, double *h_at) {
+  const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
+  double worst = 0;
+  for (int k = 0; k <= SAG_SAMPLES; k++) {
+    double h = lo + (hi - lo) * k / SAG_SAMPLES;
+    double d = sag(a, h) - (a->thickness + sag(b, h));
+    if (d > worst) worst = d, *h_at = h;
+  }
+  return worst > SAG_TOL_MM ? worst : 0;
+}
+
 size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max) {
+  /* A warning is for a prescription no lens can have: two neighbouring
+   * surfaces that cross where both exist (up to the smaller semi-aperture).
+   * A meniscus whose edge passes the next vertex plane while the next surface
+   * curves away with it is a normal shape and gets none. The stop is a hole,
+   * not a surface: a lens surface passing through its plane inside the
+   * opening is fine; passing it beyond the opening, within the lens's own
+   * aperture, would cut through the diaphragm. */
   size_t k = 0;
-  for (size_t i = 0; i < L->nsurf; i++) {
-    const rtf_surface *s = &L->surf[i];
-    double z = sag(s, s->semi_aperture);
-    if (i + 1 < L->nsurf && z > s->thickness && k < max)
+  for (size_t i = 0; i + 1 < L->nsurf && k < max; i++) {
+    const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
+    double lo = 0, hi = fmin(a->semi_aperture, b->semi_aperture), h = 0;
+    if (a->is_stop || b->is_stop) {
+      const rtf_surface *stop = a->is_stop ? a : b, *glass = a->is_stop ? b : a;
+      if (glass->is_stop || glass->semi_aperture <= stop->semi_aperture) continue;
+      lo = stop->semi_aperture;
+      hi = glass->semi_aperture;
+    }
+    double d = overlap(L, i, lo, hi, &h);
+    if (d > 0)
       snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
-               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
-               "%zu (%.4g mm behind)",
-               i, z, i + 1, s->thickness);
-    if (i > 0 && -z > L->surf[i - 1].thickness && k < max)
-      snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
-               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
-               "%zu (%.4g mm in front)",
-               i, z, i - 1, L->surf[i - 1].thickness);
+               "surfaces %zu and %zu cross: at height %.4g mm surface %zu lies %.4g mm behind "
+               "surface %zu (vertices %.4g mm apart)%s",
+               i, i + 1, h, i, d, i + 1, a->thickness,
+               a->is_stop || b->is_stop ? ", beyond the opening of the stop" : "");
   }
   return k;
 }

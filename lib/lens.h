@@ -86,8 +86,10 @@ int rtf_lens_paraxial(const rtf_lens *lens, double wavelength_nm, rtf_paraxial *
 int rtf_lens_focus(const rtf_lens *lens, double wavelength_nm, double object_distance_mm,
                    double *film_distance_mm, rtf_error *err);
 
-/* Warnings a prescription deserves but that do not stop its use: a surface's
- * sag at its semi-aperture crossing a neighbour's vertex plane. Writes up to
+/* Warnings a prescription deserves but that do not stop its use: two
+ * neighbouring surfaces that cross inside both their semi-apertures (a lens
+ * surface and the stop's plane: beyond the stop's opening). A meniscus whose
+ * edge passes the next vertex plane is no fault and gets none. Writes up to
  * `max` messages of RTF_ERROR_MSG_MAX bytes into msgs; returns the count. */
 size_t rtf_lens_warnings(const rtf_lens *lens, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max);
 

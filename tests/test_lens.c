@@ -228,9 +228,56 @@ START_TEST(sag_warnings) {
   rtf_lens *L;
   ck_assert_int_eq(rtf_lens_new(s, 3, "w", &L, NULL), RTF_OK);
   char w[4][RTF_ERROR_MSG_MAX];
-  ck_assert_uint_ge(rtf_lens_warnings(L, w, 4), 1);
-  ck_assert_ptr_nonnull(strstr(w[0], "surface 1"));
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 1);
+  ck_assert_ptr_nonnull(strstr(w[0], "surfaces 1 and 2 cross"));
+  /* The deepest overlap is at the common semi-aperture 5: surface 1's sag
+   * 10 - sqrt(75) = 1.3397 behind its vertex, surface 2's -(100 - sqrt(9975))
+   * = -0.12508 behind its own, 0.1 mm further: 1.3397 - 0.1 + 0.12508. */
+  ck_assert_msg(strstr(w[0], "at height 5 mm") && strstr(w[0], "1.365 mm behind"), "%s", w[0]);
   rtf_lens_free(L);
+
+  /* A meniscus: surface 1's edge lies 1.34 mm behind its vertex, far past
+   * the next vertex plane 0.5 mm away, but surface 2 (radius 9) curves the
+   * same way and more: its edge is 0.5 + 9 - sqrt(56) = 2.017 mm behind
+   * surface 1's vertex, so the glass is 0.68 mm thick there. No warning. */
+  s[1].thickness = 0.5;
+  s[2].radius = 9;
+  ck_assert_int_eq(rtf_lens_new(s, 3, "meniscus", &L, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 0);
+  rtf_lens_free(L);
+
+  /* A surface right behind the stop (0 mm) whose edge curves toward the
+   * scene (radius -20): inside the stop's opening (2 mm) it passes through
+   * the hole; from 2 to 5 mm it lies in front of the stop's plane, through
+   * the diaphragm: 20 - sqrt(375) = 0.635 mm at 5 mm. With the glass no wider
+   * than the opening, nothing crosses. */
+  rtf_surface t[3] = {
+      {.radius = 0, .thickness = 0, .ior = 0, .semi_aperture = 2},
+      {.radius = -20, .thickness = 3, .ior = 1.5, .semi_aperture = 5},
+      {.radius = 1e6, .thickness = 40, .ior = 1, .semi_aperture = 5},
+  };
+  ck_assert_int_eq(rtf_lens_new(t, 3, "stop", &L, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 1);
+  ck_assert_msg(strstr(w[0], "surfaces 0 and 1 cross") && strstr(w[0], "0.6351 mm") &&
+                    strstr(w[0], "stop"), "%s", w[0]);
+  rtf_lens_free(L);
+  t[1].semi_aperture = t[2].semi_aperture = 2;
+  ck_assert_int_eq(rtf_lens_new(t, 3, "stop", &L, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 0);
+  rtf_lens_free(L);
+
+  /* The six shipped lenses are real designs (Zemax sample library): none
+   * has crossing surfaces, though several have meniscus edges past the
+   * next vertex plane (dgauss28deg's surface 1: 2.6 mm against 0.5). */
+  const char *names[] = {"dgauss28deg", "inversetelephoto", "petzval", "cooke40deg", "tessar",
+                         "wideangle200deg"};
+  for (size_t i = 0; i < 6; i++) {
+    rtf_error e;
+    ck_assert_msg(rtf_lens_load(names[i], &L, &e) == RTF_OK, "%s", e.msg);
+    size_t nw = rtf_lens_warnings(L, w, 4);
+    ck_assert_msg(nw == 0, "%s: %s", names[i], w[0]);
+    rtf_lens_free(L);
+  }
 }
 END_TEST
 
