@@ -5,6 +5,7 @@
 
 #include <jansson.h>
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "rng.h"
@@ -235,4 +236,18 @@ int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_opti
   acc_finish(&a);
   if (res->rays == 0) return rtf_error_set(err, RTF_EINVAL, "eval: the data set has no ray to judge");
   return RTF_OK;
+}
+
+size_t rtf_eval_lens_warnings(const rtf_model *m, const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX],
+                              size_t max) {
+  size_t k = 0;
+  double d = fabs(m->thickness - L->thickness);
+  double tol = fmax(RTF_EVAL_THICKNESS_TOL_MM, RTF_EVAL_THICKNESS_TOL_REL * L->thickness);
+  if (d > tol && k < max)
+    snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
+             "model %s has thickness %.6g mm but lens %s is %.6g mm thick (%.3g mm apart): the "
+             "model was made from another lens, and its errors against this one are the lens's, "
+             "not the fit's",
+             m->name, m->thickness, L->path ? L->path : L->name, L->thickness, d);
+  return k;
 }

@@ -62,4 +62,19 @@ int rtf_eval_lens(const rtf_model *model, const rtf_lens *lens, const rtf_eval_o
 int rtf_eval_rays(const rtf_model *model, const rtf_raydata *rd, const rtf_eval_options *opt,
                   rtf_eval_result *res, rtf_error *err);
 
+/* Thickness differences beyond this (mm, or this fraction of the lens's
+ * thickness if larger) mean a model of another lens: far above the rounding
+ * of published files (the paper's Double Gauss file says 75.67388 mm for the
+ * prescription's 75.674 mm), far below any two different designs. */
+#define RTF_EVAL_THICKNESS_TOL_MM 0.01
+#define RTF_EVAL_THICKNESS_TOL_REL 1e-4
+
+/* Why judging `model` against `lens` may be meaningless though it runs: the
+ * model's planes are placed from its own thickness, so a model made from
+ * another lens (16.55 mm against 102.78 mm) reports millimetres of "error"
+ * that are the wrong lens, not the fit. Writes up to max messages into msgs;
+ * returns how many it wrote (0: nothing to say). */
+size_t rtf_eval_lens_warnings(const rtf_model *model, const rtf_lens *lens,
+                              char (*msgs)[RTF_ERROR_MSG_MAX], size_t max);
+
 #endif

@@ -6,6 +6,7 @@
 #include "lens.h"
 #include "alloc.h"
 #include "fileio.h"
+#include "warn_impl.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -29,7 +30,33 @@ void rtf_lens_free(rtf_lens *lens) {
   rtf_free(lens->description);
   rtf_free(lens->path);
   rtf_free(lens->surf);
+  rtf_free(lens->read_warnings);
   rtf_free(lens);
+}
+
+/* The name a lens keeps: blanks (space, tab, CR, LF) trimmed at both ends,
+ * control characters inside written as escapes (\t, \r, \n, \xHH), so it
+ * fits on one line of a data set or a message and reads back the same; an
+ * empty result is "lens". NULL if out of memory. */
+static char *clean_name(const char *s) {
+  if (!s) s = "";
+  size_t b = 0, e = strlen(s);
+  while (b < e && (s[b] == ' ' || s[b] == '\t' || s[b] == '\r' || s[b] == '\n')) b++;
+  while (e > b && (s[e - 1] == ' ' || s[e - 1] == '\t' || s[e - 1] == '\r' || s[e - 1] == '\n')) e--;
+  if (b == e) return dupstr("lens");
+  char *d = rtf_malloc(4 * (e - b) + 1);
+  if (!d) return NULL;
+  size_t k = 0;
+  for (size_t i = b; i < e; i++) {
+    unsigned char c = (unsigned char)s[i];
+    if (c == '\t') d[k++] = '\\', d[k++] = 't';
+    else if (c == '\r') d[k++] = '\\', d[k++] = 'r';
+    else if (c == '\n') d[k++] = '\\', d[k++] = 'n';
+    else if (c < 0x20 || c == 0x7f) k += (size_t)snprintf(d + k, 5, "\\x%02X", c);
+    else d[k++] = (char)c;
+  }
+  d[k] = '\0';
+  return d;
 }
 
 /* Validate one surface in file order; `where` names it for messages. The stop
@@ -95,7 +122,7 @@ static int finish(rtf_surface *surf, size_t n, const char *src, const int *row, 
   rtf_lens *L = rtf_calloc(1, sizeof *L);
   if (!L) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
   L->surf = rtf_malloc_array(n, sizeof *surf);
-  L->name = dupstr(name ? name : "lens");
+  L->name = clean_name(name);
   if (!L->surf || !L->name) {
     rtf_lens_free(L);
     return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
@@ -198,6 +225,11 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
     return rtf_error_set(err, RTF_EPARSE, "%s:%d:%d: %s", src, je.line, je.column, je.text);
   }
   rtf_surface *surf = NULL;
+  warn_list warns = {0};
+  /* The keys this reader knows; "metadata" is in the shipped files and the
+   * source files they come from, and deliberately not read (lenses/README.md). */
+  static const char *const top_keys[] = {"surfaces", "name", "description", "metadata"};
+  static const char *const surf_keys[] = {"radius", "thickness", "ior", "semi_aperture", "abbe"};
   if (!json_is_object(root)) {
     st = rtf_error_set(err, RTF_EPARSE, "%s: top level is not a JSON object", src);
     goto done;
@@ -229,7 +261,11 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
         (st = json_num(s, "semi_aperture", 1, 0, &surf[i].semi_aperture, src, i, err)) ||
         (st = json_num(s, "abbe", 0, 0, &surf[i].abbe, src, i, err)))
       goto done;
+    char where[300];
+    snprintf(where, sizeof where, "%s: surfaces[%zu]", src, i);
+    if ((st = warn_unknown_keys(&warns, s, surf_keys, 5, where, err))) goto done;
   }
+  if ((st = warn_unknown_keys(&warns, root, top_keys, 4, src, err))) goto done;
   json_t *jn = json_object_get(root, "name");
   const char *name = json_is_string(jn) ? json_string_value(jn) : src;
   st = finish(surf, n, src, NULL, name, lens, err);
@@ -241,7 +277,13 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
       st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
     }
   }
+  if (!st) {
+    (*lens)->nread_warnings = warns.n;
+    (*lens)->read_warnings = warns.msg; /* taken over */
+    warns.msg = NULL;
+  }
 done:
+  warn_free(&warns);
   rtf_free(surf);
   json_decref(root);
   return st;
@@ -580,6 +622,7 @@ size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], siz
    * opening is fine; passing it beyond the opening, within the lens's own
    * aperture, would cut through the diaphragm. */
   size_t k = 0;
+  for (; k < L->nread_warnings && k < max; k++) memcpy(msgs[k], L->read_warnings[k], RTF_ERROR_MSG_MAX);
   for (size_t i = 0; i + 1 < L->nsurf && k < max; i++) {
     const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
     double lo = 0, hi = fmin(a->semi_aperture, b->semi_aperture), h = 0;
@@ -592,9 +635,9 @@ size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], siz
     double d = overlap(L, i, lo, hi, &h);
     if (d > 0)
       snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
-               "surfaces %zu and %zu cross: at height %.4g mm surface %zu lies %.4g mm behind "
+               "%s: surfaces %zu and %zu cross: at height %.4g mm surface %zu lies %.4g mm behind "
                "surface %zu (vertices %.4g mm apart)%s",
-               i, i + 1, h, i, d, i + 1, a->thickness,
+               L->path ? L->path : L->name, i, i + 1, h, i, d, i + 1, a->thickness,
                a->is_stop || b->is_stop ? ", beyond the opening of the stop" : "");
   }
   return k;

@@ -37,6 +37,10 @@ typedef struct rtf_lens {
   size_t stop;          /* index of the aperture stop in file order */
   double image_distance;/* the file's last thickness: sensor-side vertex to its image plane */
   double thickness;     /* scene-side vertex to sensor-side vertex, mm */
+  /* What the reader saw but did not use (unknown keys), as messages naming
+   * the file and the key; rtf_lens_warnings returns them first. */
+  size_t nread_warnings;
+  char (*read_warnings)[RTF_ERROR_MSG_MAX];
 } rtf_lens;
 
 /* Load a lens from a path, or from a short name (e.g. "dgauss28deg") looked up
@@ -86,7 +90,9 @@ int rtf_lens_paraxial(const rtf_lens *lens, double wavelength_nm, rtf_paraxial *
 int rtf_lens_focus(const rtf_lens *lens, double wavelength_nm, double object_distance_mm,
                    double *film_distance_mm, rtf_error *err);
 
-/* Warnings a prescription deserves but that do not stop its use: two
+/* Warnings a prescription deserves but that do not stop its use: first what
+ * its reader did not use (an unknown key, with the nearest known one: a typo
+ * such as "abbe_number" for "abbe" is otherwise silently ignored), then two
  * neighbouring surfaces that cross inside both their semi-apertures (a lens
  * surface and the stop's plane: beyond the stop's opening). A meniscus whose
  * edge passes the next vertex plane is no fault and gets none. Writes up to

@@ -4,6 +4,7 @@
 #include "model.h"
 #include "alloc.h"
 #include "fileio.h"
+#include "warn_impl.h"
 
 #include <jansson.h>
 #include <math.h>
@@ -38,8 +39,22 @@ void rtf_model_free(rtf_model *m) {
   rtf_free(m->name);
   rtf_free(m->description);
   json_decref(m->extension);
+  rtf_free(m->read_warnings);
   rtf_free(m);
 }
+
+size_t rtf_model_warnings(const rtf_model *m, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max) {
+  size_t k = 0;
+  for (; k < m->nread_warnings && k < max; k++) memcpy(msgs[k], m->read_warnings[k], RTF_ERROR_MSG_MAX);
+  return k;
+}
+
+/* The keys the reader knows at each level of the pbrt-v4 file (DESIGN.md §4). */
+static const char *const top_keys[] = {"name", "description", "thickness", "planeoffsetinput",
+                                       "planeoffsetoutput", "useDZpolynomial", "polynomials",
+                                       "raytransfer"};
+static const char *const wl_keys[] = {"wavelength_nm", "raypass", "passnopass", "poly"};
+static const char *const poly_keys[] = {"outputname", "coeff", "termr", "termdx", "termdy"};
 
 int rtf_model_new(const char *name, double thickness, double in_off, double out_off, int use_dz,
                   rtf_model **mp, rtf_error *err) {
@@ -209,6 +224,10 @@ static int parse_poly(json_t *p, const char *path, int *which, rtf_poly *poly, r
     else st = get_numbers(x, sub, &v[i], &n[i], err);
   }
   int *e[3] = {0};
+  /* pbrt-v4 needs at least one term; an empty polynomial is a damaged file
+   * (a zero output is written as one zero coefficient). */
+  if (!st && n[0] == 0)
+    st = rtf_error_set(err, RTF_EPARSE, "%s.coeff: empty (a polynomial needs at least one term)", path);
   if (!st) {
     for (int i = 1; i < 4 && !st; i++)
       if (n[i] != n[0])
@@ -299,6 +318,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
   rtf_model *m = NULL;
   int st = RTF_OK;
   double th, in_off, out_off;
+  warn_list warns = {0};
   if (!json_is_object(root)) {
     st = rtf_error_set(err, RTF_EPARSE, "%s: top level is not a JSON object", src);
     goto done;
@@ -349,6 +369,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
       st = rtf_error_set(err, RTF_EPARSE, "%s: not an object", path);
       goto done;
     }
+    if ((st = warn_unknown_keys(&warns, w, wl_keys, 4, path, err))) goto done;
     double nmv;
     json_t *wn = json_object_get(w, "wavelength_nm");
     if (!json_is_number(wn)) {
@@ -382,6 +403,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
       int which = 0;
       rtf_poly tmp = {0};
       st = parse_poly(json_array_get(polys, j), pp, &which, &tmp, err);
+      if (!st) st = warn_unknown_keys(&warns, json_array_get(polys, j), poly_keys, 5, pp, err);
       if (!st && present[which]) {
         st = rtf_error_set(err, RTF_EPARSE, "%s: a second \"%s\"", pp, out_keys[which]);
         rtf_poly_free(&tmp);
@@ -399,12 +421,16 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
     for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&p[k]);
     if (st) goto done;
   }
+  st = warn_unknown_keys(&warns, root, top_keys, 8, src, err);
 done:
   json_decref(root);
   if (st) {
+    warn_free(&warns);
     rtf_model_free(m);
     return st;
   }
+  m->nread_warnings = warns.n;
+  m->read_warnings = warns.msg; /* taken over */
   *mp = m;
   return RTF_OK;
 }

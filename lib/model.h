@@ -57,6 +57,10 @@ typedef struct rtf_model {
   rtf_model_domain domain;
   struct json_t *extension;  /* the "raytransfer" key: fit metadata, kept verbatim
                                 (jansson's type: see raypass.h) */
+  /* What the reader saw but did not use (unknown keys), as messages naming
+   * the file, the JSON path and the key; see rtf_model_warnings. */
+  size_t nread_warnings;
+  char (*read_warnings)[RTF_ERROR_MSG_MAX];
 } rtf_model;
 
 /* Read pbrt-v4 raytransfer JSON from a file or from memory. Accepts the older
@@ -71,6 +75,12 @@ int rtf_model_parse(const char *text, size_t len, const char *source, rtf_model 
 /* Write atomically (temporary file, then rename): numbers with 17 significant
  * digits, so that reading the file back gives the same model bit for bit. */
 int rtf_model_save(const rtf_model *model, const char *path, rtf_error *err);
+/* What a loaded model's reader did not use: keys it does not know at the top
+ * level, in polynomials[] and in poly[] (a typo such as "coef" for "coeff"
+ * would otherwise pass unseen, the key named with the nearest known one). The
+ * "raytransfer" extension is kept verbatim and not checked. Writes up to
+ * `max` messages into msgs; returns how many it wrote. */
+size_t rtf_model_warnings(const rtf_model *model, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max);
 /* The JSON object itself (a new reference). */
 int rtf_model_to_json(const rtf_model *model, struct json_t **root, rtf_error *err);
 

@@ -281,6 +281,69 @@ START_TEST(sag_warnings) {
 }
 END_TEST
 
+START_TEST(unknown_keys_warn_with_the_nearest) {
+  /* Typos in optional keys would otherwise be ignored: abbe_number (for
+   * abbe) leaves the glass without dispersion and says nothing. Each unknown
+   * key is named with where it is and the nearest known key; known keys and
+   * the source files' "metadata" give no warning. */
+  const char *text =
+      "{\"name\": \"singlet\", \"metadata\": {\"focalLength\": 1}, \"descripton\": \"x\",\n"
+      " \"surfaces\": [{\"radius\": 0, \"thickness\": 10, \"ior\": 1, \"semi_aperture\": 5},\n"
+      "  {\"radius\": 50, \"thickness\": 5, \"ior\": 1.5, \"semi_aperture\": 8, \"abbe_number\": 60},\n"
+      "  {\"radius\": -50, \"thickness\": 40, \"ior\": 1, \"semi_aperture\": 8, \"Thickness\": 3}]}";
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_json(text, strlen(text), "s.json", &L, &e) == RTF_OK, "%s", e.msg);
+  char w[8][RTF_ERROR_MSG_MAX];
+  size_t n = rtf_lens_warnings(L, w, 8);
+  ck_assert_uint_eq(n, 3);
+  ck_assert_str_eq(w[0], "s.json: surfaces[1]: unknown key \"abbe_number\" ignored (nearest known key: \"abbe\")");
+  ck_assert_str_eq(w[1], "s.json: surfaces[2]: unknown key \"Thickness\" ignored (nearest known key: \"thickness\")");
+  ck_assert_str_eq(w[2], "s.json: unknown key \"descripton\" ignored (nearest known key: \"description\")");
+  /* The key was ignored, not read: no dispersion. */
+  ck_assert_double_eq(L->surf[1].abbe, 0);
+  /* Room for one: one written, the count says so. */
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 1), 1);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(names_kept_trimmed_and_escaped) {
+  /* A name with blanks at its ends and control characters inside is kept:
+   * trimmed, with escapes for the controls, so that it fits one line of a
+   * data set and reaches the data set (it was dropped before, and models
+   * were then named "raytransfer"). */
+  const char *text =
+      "{\"name\": \" \\tDouble\\tGauss\\u0001 \\r\\n\", \"surfaces\": ["
+      "{\"radius\": 0, \"thickness\": 10, \"ior\": 1, \"semi_aperture\": 5},"
+      "{\"radius\": 50, \"thickness\": 5, \"ior\": 1.5, \"semi_aperture\": 8},"
+      "{\"radius\": -50, \"thickness\": 40, \"ior\": 1, \"semi_aperture\": 8}]}";
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_json(text, strlen(text), "n.json", &L, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_str_eq(L->name, "Double\\tGauss\\x01");
+  rtf_tracer *tr;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
+  rtf_raydata_plan p;
+  rtf_raydata_plan_default(&p);
+  p.heights = 2;
+  p.rings = 1;
+  rtf_raydata *rd;
+  ck_assert_msg(rtf_raydata_generate(tr, &p, &rd, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_ptr_nonnull(rd->name);
+  ck_assert_str_eq(rd->name, L->name);
+  rtf_raydata_free(rd);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+  /* Only blanks: the lens is still named. */
+  const char *blank = "{\"name\": \" \\t \", \"surfaces\": [{\"radius\": 0, \"thickness\": 10, \"ior\": 1, "
+                      "\"semi_aperture\": 5}]}";
+  ck_assert_msg(rtf_lens_parse_json(blank, strlen(blank), "b.json", &L, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_str_eq(L->name, "lens");
+  rtf_lens_free(L);
+}
+END_TEST
+
 START_TEST(fuzz_regressions) {
   /* Inputs the fuzzer once crashed on (tests/regress/lens-*): parsed from an
    * exact-size buffer with no NUL after it, they must give a status. */
@@ -316,6 +379,8 @@ int main(void) {
   tcase_add_loop_test(tc, bad_input_messages, 0, (int)(sizeof bad / sizeof bad[0]));
   tcase_add_test(tc, resolve_names);
   tcase_add_test(tc, sag_warnings);
+  tcase_add_test(tc, unknown_keys_warn_with_the_nearest);
+  tcase_add_test(tc, names_kept_trimmed_and_escaped);
   tcase_add_test(tc, fuzz_regressions);
   suite_add_tcase(s, tc);
   return tcheck_run(s);

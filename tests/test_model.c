@@ -499,7 +499,82 @@ static const struct {
      "no \"outy\" polynomial"},
     {"{\"thickness\": -3, \"polynomials\": [{\"wavelength_nm\": 550, \"poly\": []}]}",
      "thickness -3 mm must be positive"},
+    /* An empty polynomial loaded as one of no terms before; pbrt-v4 needs one. */
+    {"{\"thickness\": 10, \"polynomials\": [{\"wavelength_nm\": 550, \"poly\": ["
+     "{\"outputname\": \"outx\", \"coeff\": [], \"termr\": [], \"termdx\": [], \"termdy\": []}]}]}",
+     "poly[0].coeff: empty"},
 };
+
+/* The paper's Double Gauss file with `edit` applied: the first occurrence of
+ * `from` replaced by `to`; parsed from memory. */
+static rtf_model *edited_reference(const char *from, const char *to, rtf_error *e) {
+  char *text;
+  size_t len;
+  ck_assert_int_eq(rtf_read_file(tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"), &text, &len, NULL),
+                   RTF_OK);
+  char *at = strstr(text, from);
+  ck_assert_ptr_nonnull(at);
+  size_t lf = strlen(from), lt = strlen(to), pre = (size_t)(at - text);
+  char *out = malloc(len - lf + lt + 1);
+  ck_assert_ptr_nonnull(out);
+  memcpy(out, text, pre);
+  memcpy(out + pre, to, lt);
+  memcpy(out + pre + lt, at + lf, len - pre - lf + 1);
+  rtf_model *m = NULL;
+  ck_assert_msg(rtf_model_parse(out, len - lf + lt, "m.json", &m, e) == RTF_OK, "%s", e->msg);
+  free(out);
+  rtf_free(text);
+  return m;
+}
+
+START_TEST(unknown_keys_warn_with_the_nearest) {
+  rtf_error e;
+  char w[4][RTF_ERROR_MSG_MAX];
+  /* The published file itself: every key known, no warning. */
+  rtf_model *m = edited_reference("\"name\"", "\"name\"", &e);
+  ck_assert_uint_eq(rtf_model_warnings(m, w, 4), 0);
+  rtf_model_free(m);
+  /* A misspelt optional key at each level: ignored (the default stays), named
+   * with its path and the nearest known key. */
+  m = edited_reference("\"useDZpolynomial\": false", "\"useDZpolynomal\": true", &e);
+  ck_assert_int_eq(m->use_dz_polynomial, 0);
+  ck_assert_uint_eq(rtf_model_warnings(m, w, 4), 1);
+  ck_assert_str_eq(w[0], "m.json: unknown key \"useDZpolynomal\" ignored (nearest known key: \"useDZpolynomial\")");
+  rtf_model_free(m);
+  m = edited_reference("\"wavelength_nm\": 550", "\"wavelength_nm\": 550, \"wavelength\": 600", &e);
+  ck_assert_uint_eq(rtf_model_warnings(m, w, 4), 1);
+  ck_assert_str_eq(w[0], "m.json: polynomials[0]: unknown key \"wavelength\" ignored (nearest known key: "
+                         "\"wavelength_nm\")");
+  rtf_model_free(m);
+  m = edited_reference("\"outputname\": \"outy\"", "\"outputname\": \"outy\", \"coef\": [1]", &e);
+  ck_assert_uint_eq(rtf_model_warnings(m, w, 4), 1);
+  ck_assert_str_eq(w[0], "m.json: polynomials[0].poly[1]: unknown key \"coef\" ignored (nearest known key: "
+                         "\"coeff\")");
+  rtf_model_free(m);
+}
+END_TEST
+
+START_TEST(another_lens_is_said) {
+  /* The paper's Double Gauss file (75.67388 mm) against its own
+   * prescription (75.674 mm, 1.2e-4 apart: rounding in the file) says
+   * nothing; against the Petzval (143.88 mm) it says whose thickness is
+   * which. */
+  rtf_model *m;
+  rtf_error e;
+  ck_assert_int_eq(rtf_model_load(tcheck_reference("rtf-json/dgauss28deg-zemax-poly5-raytransfer.json"), &m, &e),
+                   RTF_OK);
+  rtf_lens *own, *other;
+  ck_assert_int_eq(rtf_lens_load("dgauss28deg", &own, &e), RTF_OK);
+  ck_assert_int_eq(rtf_lens_load("petzval", &other, &e), RTF_OK);
+  char w[2][RTF_ERROR_MSG_MAX];
+  ck_assert_uint_eq(rtf_eval_lens_warnings(m, own, w, 2), 0);
+  ck_assert_uint_eq(rtf_eval_lens_warnings(m, other, w, 2), 1);
+  ck_assert_msg(strstr(w[0], "thickness 75.6739 mm") && strstr(w[0], "143.884 mm thick"), "%s", w[0]);
+  rtf_lens_free(own);
+  rtf_lens_free(other);
+  rtf_model_free(m);
+}
+END_TEST
 
 START_TEST(bad_files_named) {
   rtf_model *m = (rtf_model *)1;
@@ -528,6 +603,8 @@ int main(void) {
   tcase_add_test(tc, joint_tolerance_holds);
   tcase_add_test(tc, missing_metadata_named);
   tcase_add_loop_test(tc, bad_files_named, 0, (int)(sizeof bad / sizeof bad[0]));
+  tcase_add_test(tc, unknown_keys_warn_with_the_nearest);
+  tcase_add_test(tc, another_lens_is_said);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
 }

@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "rtf.h"
 #include "render.h"
 
@@ -48,6 +49,7 @@ typedef struct esf_source {
 
 static int open_lens(const char *name, double wl, double object_mm, esf_source *s, rtf_error *err) {
   int st = rtf_lens_load(name, &s->lens, err);
+  if (!st) cli_lens_warnings("esf", s->lens);
   if (!st) st = rtf_tracer_new(s->lens, wl, NULL, &s->tr, err);
   if (!st) st = rtf_lens_focus(s->lens, wl, object_mm, &s->focus_film_mm, err);
   if (st) return st;
@@ -63,6 +65,7 @@ static int open_model(const char *path, double wl, double object_mm, esf_source 
                       rtf_error *err) {
   int st = rtf_model_load(path, &s->model, err);
   if (st) return st;
+  cli_model_warnings("esf", s->model);
   if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
   s->mctx.model = s->model;
   s->mctx.wl = rtf_model_wavelength_index(s->model, wl);

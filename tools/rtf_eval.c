@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "evaluate.h"
 #include "rtf.h"
 
@@ -80,11 +81,14 @@ int rtf_cmd_eval(int argc, char **argv) {
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(mpath, &m, &err)) return cli_fail(cmd, &err);
+  cli_model_warnings(cmd, m);
   rtf_eval_result r;
   int st;
   if (lens) {
     rtf_lens *L;
     if ((st = rtf_lens_load(lens, &L, &err)) == RTF_OK) {
+      cli_lens_warnings(cmd, L);
+      cli_eval_lens_warnings(cmd, m, L);
       st = rtf_eval_lens(m, L, &o, &r, &err);
       rtf_lens_free(L);
     }

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "rtf.h"
 
 static const char *usage =
@@ -67,9 +68,7 @@ int rtf_cmd_lens(int argc, char **argv) {
     rtf_lens_free(L);
     return cli_fail(cmd, &err);
   }
-  char warn[16][RTF_ERROR_MSG_MAX];
-  size_t nw = rtf_lens_warnings(L, warn, 16);
-  for (size_t i = 0; i < nw; i++) fprintf(stderr, "rtf lens: warning: %s: %s\n", L->path, warn[i]);
+  cli_lens_warnings(cmd, L);
   if (json) {
     json_t *o = json_object(), *ep = json_object(), *xp = json_object();
     json_object_set_new(o, "name", json_string(L->name));

@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "fileio.h"
 #include "model.h"
 #include "rtf.h"
@@ -33,6 +34,7 @@ static int info(const char *path, int json) {
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(path, &m, &err)) return cli_fail("model", &err);
+  cli_model_warnings("model", m);
   static const char *names[RTF_OUT_COUNT] = {"x", "y", "z", "dx", "dy", "dz"};
   if (json) {
     json_t *o = json_object(), *wls = json_array();
@@ -128,6 +130,7 @@ static int set_stop(int argc, char **argv) {
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(in, &m, &err)) return cli_fail(cmd, &err);
+  cli_model_warnings(cmd, m);
   int rc = RTF_EXIT_OK;
   for (size_t i = 0; i < m->nwl && rc == RTF_EXIT_OK; i++) {
     rtf_raypass *rp = m->wl[i].raypass;
@@ -172,6 +175,7 @@ static int codegen(int argc, char **argv) {
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(in, &m, &err)) return cli_fail(cmd, &err);
+  cli_model_warnings(cmd, m);
   size_t wi = isnan(nm) ? 0 : rtf_model_wavelength_index(m, nm);
   const rtf_model_wl *w = &m->wl[wi];
   const char *labels[RTF_OUT_COUNT];

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "rtf.h"
 
 static const char *usage =
@@ -119,6 +120,7 @@ int rtf_cmd_relillum(int argc, char **argv) {
       rc = cli_fail(cmd, &err);
       goto done;
     }
+    cli_lens_warnings(cmd, L);
     rtf_tracer_mapper(tr, &m);
     h0 = 3 * L->surf[L->nsurf - 1].semi_aperture;
   } else {
@@ -126,6 +128,7 @@ int rtf_cmd_relillum(int argc, char **argv) {
       rc = cli_fail(cmd, &err);
       goto done;
     }
+    cli_model_warnings(cmd, M);
     mc.model = M;
     mc.wl = isnan(wl) ? 0 : rtf_model_wavelength_index(M, wl);
     if (isnan(film) && rtf_model_focus(M, mc.wl, INFINITY, &film, &err)) {

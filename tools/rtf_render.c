@@ -8,6 +8,7 @@
 #include <time.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "rtf.h"
 #include "render.h"
 
@@ -55,6 +56,7 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
   rtf_lens *L;
   int st = rtf_lens_load(name, &L, err);
   if (st) return st;
+  cli_lens_warnings("render", L);
   if (aperture_mm > 0 && aperture_mm / 2 < L->surf[L->stop].semi_aperture) {
     rtf_surface *sf = malloc(L->nsurf * sizeof *sf);
     if (!sf) {
@@ -83,6 +85,7 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
 static int open_model(const char *path, cam_source *s, rtf_error *err) {
   int st = rtf_model_load(path, &s->model, err);
   if (st) return st;
+  cli_model_warnings("render", s->model);
   if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
   s->mctx.model = s->model;
   s->mctx.wl = rtf_model_wavelength_index(s->model, RTF_LENS_REF_WAVELENGTH_NM);

@@ -7,6 +7,7 @@
 #include <time.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "rtf.h"
 
 static const char *usage =
@@ -179,6 +180,7 @@ int rtf_cmd_trace(int argc, char **argv) {
     rtf_lens_free(L);
     return cli_fail(cmd, &err);
   }
+  cli_lens_warnings(cmd, L);
   if (cli_progress_wanted(progress)) plan.progress = show_progress;
   double t0 = now();
   int st = rtf_raydata_generate(tr, &plan, &rd, &err);
