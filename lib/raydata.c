@@ -279,6 +279,16 @@ int rtf_raydata_check(const rtf_raydata *rd, rtf_error *err) {
   if (rd->nheights != nh)
     return rtf_error_set(err, RTF_EINVAL, "ray data set: nheights %zu but the rays have %zu",
                          rd->nheights, nh);
+  if (rd->plan.heights) {
+    /* A plan is a promise of every ray of every height (raydata.h). */
+    size_t per = rtf_raydata_plan_rays_per_height(&rd->plan);
+    size_t want = per && rd->plan.heights <= SIZE_MAX / per ? per * rd->plan.heights : 0;
+    if (rd->nheights != rd->plan.heights || rd->n != want)
+      return rtf_error_set(err, RTF_EINVAL,
+                           "ray data set: %zu rays in %zu field heights, but its plan says %zu "
+                           "heights of %zu rays (%zu rays)",
+                           rd->n, rd->nheights, rd->plan.heights, per, want);
+  }
   return RTF_OK;
 }
 

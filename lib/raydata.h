@@ -20,7 +20,10 @@
  *   - a passing ray has all twelve numbers finite;
  *   - a failed ray has a finite input position, all six outputs NaN, and its
  *     input direction finite when failed_have_input is set, NaN otherwise
- *     (Zemax dumps keep only "Count 0 y 0" of a vignetted ray). */
+ *     (Zemax dumps keep only "Count 0 y 0" of a vignetted ray);
+ *   - a set with a plan (plan.heights > 0) holds every ray of it: plan.heights
+ *     heights of rtf_raydata_plan_rays_per_height rays each, so a file cut
+ *     short is refused rather than read as a smaller set. */
 #ifndef RTF_RAYDATA_H
 #define RTF_RAYDATA_H
 

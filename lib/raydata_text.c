@@ -404,6 +404,21 @@ int rtf_raydata_parse_text(const char *text, size_t len, const char *source,
                        source);
     goto fail;
   }
+  /* A file cut at a line end parses row by row like a whole one; the "# plan:"
+   * line (written with every generated set, which holds every ray of every
+   * height) says how long it must be. Zemax dumps have no plan: nothing to
+   * compare. */
+  if (rd->plan.heights) {
+    size_t per = rtf_raydata_plan_rays_per_height(&rd->plan);
+    size_t want = per && rd->plan.heights <= SIZE_MAX / per ? per * rd->plan.heights : 0;
+    if (rd->nheights != rd->plan.heights || rd->n != want) {
+      st = rtf_error_set(err, RTF_EPARSE,
+                         "%s: %zu rays in %zu field heights, but its '# plan:' line says %zu heights "
+                         "of %zu rays (%zu rays): the file is cut short or rows are missing",
+                         source, rd->n, rd->nheights, rd->plan.heights, per, want);
+      goto fail;
+    }
+  }
   *out = rd;
   return RTF_OK;
 fail:

@@ -76,7 +76,8 @@ static double awkward(rtf_rng *r) {
 }
 
 /* A synthetic data set: 5 heights, passing and failing rays, awkward numbers
- * everywhere a number may be, and every metadata field set. */
+ * everywhere a number may be, and every metadata field set; 40 rays a height,
+ * as its plan says (1 + 13 x 2 x 3 / 2). */
 static rtf_raydata *synthetic(int failed_have_input, rtf_raydata_surface kind) {
   rtf_raydata *rd;
   ck_assert_int_eq(rtf_raydata_new(0, &rd, NULL), RTF_OK);
@@ -94,8 +95,8 @@ static rtf_raydata *synthetic(int failed_have_input, rtf_raydata_surface kind) {
   }
   rd->wavelength_nm = 587.5618;
   rd->plan.heights = 5;
-  rd->plan.rings = 3;
-  rd->plan.angle_factor = 6;
+  rd->plan.rings = 2;
+  rd->plan.angle_factor = 13;
   rd->plan.max_height_mm = M_PI;
   rd->plan.margin = 0.05;
   for (size_t h = 0; h < 5; h++) {
@@ -304,9 +305,12 @@ START_TEST(metadata_lines_read) {
   const char *t = "# raytransfer ray data set\n# a comment: with a colon\n# lens: Tessar 1\n"
                   "# thickness_mm: 12.5\n# planeoffsetinput_mm: 5\n# planeoffsetoutput_mm: 0.25\n"
                   "# output: sphere 30 -2\n# wavelength_nm: 450\n"
-                  "# plan: rings 2 heights 3 angle_factor 6 max_height_mm 4.5\n"
+                  "# plan: rings 1 heights 2 angle_factor 1 max_height_mm 4.5\n"
                   "Count x y z dx dy dz x' y' z' dx' dy' dz' err\n"
-                  "1 0 0 -5 0 0 1 0 0 0.25 0 0 1 0\n";
+                  "1 0 0 -5 0 0 1 0 0 0.25 0 0 1 0\n"
+                  "2 0 0 -5 0 0.1 0.99498743710661997 0 0 0.25 0 0 1 0\n"
+                  "3 0 4.5 -5 0 0 1 0 0 0.25 0 0 1 0\n"
+                  "4 0 4.5 -5 0 0.1 0.99498743710661997 0 0 0.25 0 0 1 0\n";
   rtf_raydata *rd;
   rtf_error e;
   ck_assert_int_eq(rtf_raydata_parse_text(t, strlen(t), "m.txt", &rd, &e), RTF_OK);
@@ -318,14 +322,15 @@ START_TEST(metadata_lines_read) {
   ck_assert_double_eq(rd->sphere_radius_mm, 30);
   ck_assert_double_eq(rd->sphere_centre_mm, -2);
   ck_assert_double_eq(rd->wavelength_nm, 450);
-  ck_assert_uint_eq(rd->plan.heights, 3);
-  ck_assert_uint_eq(rd->plan.rings, 2);
-  ck_assert_uint_eq(rd->plan.angle_factor, 6);
+  ck_assert_uint_eq(rd->plan.heights, 2);
+  ck_assert_uint_eq(rd->plan.rings, 1);
+  ck_assert_uint_eq(rd->plan.angle_factor, 1);
   ck_assert_double_eq(rd->plan.max_height_mm, 4.5);
   ck_assert(isnan(rd->plan.margin));
   rtf_raydata_free(rd);
 }
 END_TEST
+
 
 /* The text writer's own %.17g formatting (a fast exact path for the usual
  * range) gives the very bytes printf gives, for values spread over every
@@ -891,6 +896,52 @@ START_TEST(generation_refuses_bad_plans) {
 }
 END_TEST
 
+START_TEST(set_shorter_than_its_plan_refused) {
+  /* A text set cut at a line end reads row by row like a whole one; its
+   * "# plan:" line says how many rays it must hold (heights x (1 + f R (R +
+   * 1) / 2)), so a set cut after any whole row, at a height's end or inside
+   * one, is refused by name instead of fitting fewer heights than it says. */
+  rtf_lens *L = load_lens("petzval");
+  rtf_raydata_plan p;
+  rtf_raydata_plan_default(&p);
+  p.heights = 11;
+  p.rings = 3;
+  rtf_raydata *rd = generate(L, &p);
+  size_t per = rtf_raydata_plan_rays_per_height(&p);
+  ck_assert_uint_eq(per, 109);
+  ck_assert_uint_eq(rd->n, 11 * per);
+  char *text = NULL;
+  size_t len = 0;
+  FILE *fp = open_memstream(&text, &len);
+  ck_assert_int_eq(rtf_raydata_print_text(rd, fp, NULL), RTF_OK);
+  fclose(fp);
+  rtf_raydata *back;
+  rtf_error e;
+  ck_assert_msg(rtf_raydata_parse_text(text, len, "whole.txt", &back, &e) == RTF_OK, "%s", e.msg);
+  rtf_raydata_free(back);
+  const char *head = strstr(text, "\nCount ");
+  ck_assert_ptr_nonnull(head);
+  const size_t keep[] = {5 * per, 5 * per + 17, 11 * per - 1};
+  for (size_t k = 0; k < 3; k++) {
+    /* the end of row keep[k] (the line end included) */
+    const char *q = strchr(head + 1, '\n');
+    for (size_t r = 0; r < keep[k]; r++) q = strchr(q + 1, '\n');
+    size_t cut = (size_t)(q - text) + 1;
+    back = (rtf_raydata *)1;
+    ck_assert_int_eq(rtf_raydata_parse_text(text, cut, "cut.txt", &back, &e), RTF_EPARSE);
+    ck_assert_ptr_null(back);
+    char want[128];
+    snprintf(want, sizeof want, "cut.txt: %zu rays in %zu field heights, but its '# plan:' line says 11 heights",
+             keep[k], keep[k] / per + (keep[k] % per != 0));
+    ck_assert_msg(strstr(e.msg, want), "'%s' lacks '%s'", e.msg, want);
+    ck_assert_int_eq(rtf_raydata_parse_text(text, cut, "cut.txt", &back, NULL), RTF_EPARSE);
+  }
+  free(text);
+  rtf_raydata_free(rd);
+  rtf_lens_free(L);
+}
+END_TEST
+
 int main(void) {
   /* One scratch folder, made before Check forks the tests. */
   strcpy(tmpdir, "/tmp/rtf-raydata-XXXXXX");
@@ -916,6 +967,7 @@ int main(void) {
   tcase_add_loop_test(tg, generated_pupils_cover_every_lens, 0, 6);
   tcase_add_test(tg, generated_output_surfaces);
   tcase_add_test(tg, generation_refuses_bad_plans);
+  tcase_add_test(tg, set_shorter_than_its_plan_refused);
   suite_add_tcase(s, tg);
   int rc = tcheck_run(s);
   rmdir(tmpdir);
