@@ -5,6 +5,7 @@
 #include "recipe.h"
 #include "refine.h"
 
+#include <jansson.h>
 #include <math.h>
 #include <string.h>
 #include <time.h>
