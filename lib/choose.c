@@ -15,6 +15,7 @@
 #include "esf.h"
 #include "evaluate.h"
 #include "mapper.h"
+#include "sweep.h"
 #include "trace.h"
 
 #define NLEVELS 3
@@ -28,9 +29,13 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->film_distance_mm = NAN;
   o->off_axis = 0.7;
   o->max_dense_degree = 12;
-  o->sparse = 1;
-  o->max_degree = 15;
-  o->raypass = &rtf_raypass_ellipse;
+  rtf_recipe_default(&o->base);
+  static const rtf_select_method *const ols[] = {&rtf_select_ols};
+  static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
+  o->selectors = ols;
+  o->nselectors = 1;
+  o->raypass = ellipse;
+  o->nraypass = 1;
   o->rays_per_pixel = 2000;
   o->esf_points = 101;
   o->eval_rays = 20000;
@@ -168,21 +173,21 @@ static int make_reference(chooser *c, rtf_error *err) {
 }
 
 /* Fit and judge one candidate; *model is kept when keep is set. */
-static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *cand, rtf_model **keep,
+static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand, rtf_model **keep,
                    rtf_error *err) {
   const rtf_choose_options *o = c->o;
   rtf_build_options bo;
-  rtf_sweep_job_build_options(job, &bo);
+  rtf_recipe_build_options(job, &bo);
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
   rtf_build_report rep;
   memset(cand, 0, sizeof *cand);
-  cand->job = *job;
+  cand->recipe = *job;
   double t0 = now_s();
   int st = rtf_build_model(sets, 1, &bo, &m, &rep, err);
   if (st) return st;
   cand->fit_seconds = now_s() - t0;
-  if (job->method == RTF_BUILD_DENSE) cand->job.terms = rep.nterms[RTF_OUT_X];
+  if (!job->sparse) cand->recipe.terms = rep.nterms[RTF_OUT_X];
   cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
   cand->size_bytes = rtf_model_size_bytes(m);
   rtf_eval_options eo;
@@ -215,7 +220,7 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   cand->esf_shift_px = worst;
   cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
   char lab[128];
-  rtf_sweep_job_label(&cand->job, lab, sizeof lab);
+  rtf_recipe_label(&cand->recipe, lab, sizeof lab);
   logf_(c, "%s: %zu ops per ray, position RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.1f s)", lab,
         cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px, cand->passes ? "meets the tolerance" : "too coarse",
         cand->fit_seconds);
@@ -239,7 +244,10 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
   const size_t *budgets = o->budgets ? o->budgets : default_budgets;
   size_t nb = o->budgets ? o->nbudgets : sizeof default_budgets / sizeof *default_budgets;
-  if (!o->sparse) nb = 0;
+  if (!o->nselectors) nb = 0;
+  if (!o->nraypass) return rtf_error_set(err, RTF_EINVAL, "choose: no ray-pass method to try");
+  int st = rtf_recipe_check(&o->base, err);
+  if (st) return st;
   chooser c;
   memset(&c, 0, sizeof c);
   c.lens = lens;
@@ -247,8 +255,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   c.log = log;
   c.user = user;
   c.hd = 0.5 * hypot(o->sensor_w_mm, o->sensor_h_mm);
-  int st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &c.tr, err);
-  if (st) return st;
+  if ((st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &c.tr, err))) return st;
   if (isnan(o->film_distance_mm)) st = rtf_lens_focus(lens, RTF_LENS_REF_WAVELENGTH_NM, o->distances[0], &c.film, err);
   else c.film = o->film_distance_mm;
   rtf_choose_candidate *cand = NULL;
@@ -266,6 +273,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
    * fitted domain rather than on its edge. */
   plan.max_height_mm = 1.02 * hin;
   plan.progress = NULL;
+  rtf_recipe_plan(&o->base, &plan);
   double t0 = now_s();
   if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) {
     if (st != RTF_EINVAL) goto done;
@@ -284,14 +292,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   res->esf_noise_px = c.floor_px;
   logf_(&c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
         c.floor_px, o->rays_per_pixel);
-  const rtf_raypass_method *const *rps = o->nraypass ? o->raypass_list : &o->raypass;
-  const size_t nrp = o->nraypass ? o->nraypass : 1;
-  if (nrp > RTF_CHOOSE_MAX_RAYPASS) {
-    st = rtf_error_set(err, RTF_EINVAL, "choose: %zu ray-pass functions (at most %d)", nrp,
-                       RTF_CHOOSE_MAX_RAYPASS);
-    goto done;
-  }
-  size_t cap = nrp * ((size_t)o->max_dense_degree + nb + 1);
+  const rtf_raypass_method *const *rps = o->raypass;
+  const size_t nrp = o->nraypass;
+  size_t cap = nrp * ((size_t)o->max_dense_degree + o->nselectors * nb + 1);
   if (!(cand = rtf_calloc(cap, sizeof *cand))) {
     st = rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
     goto done;
@@ -303,7 +306,11 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
      * ray-pass function replaces the best so far only when it is cheaper. */
     int step = c.rd->output == RTF_RAYDATA_PLANE ? 2 : 1;
     for (int d = 1; d <= o->max_dense_degree; d += step) {
-      rtf_sweep_job job = {RTF_BUILD_DENSE, d, 0, rps[q]};
+      rtf_recipe job = o->base;
+      job.sparse = 0;
+      job.degree = d;
+      job.terms = 0;
+      job.raypass = rps[q];
       rtf_model *m = NULL;
       rtf_error e2;
       if ((st = try_one(&c, &job, &cand[ncand], &m, &e2))) {
@@ -325,8 +332,13 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     }
     /* Sparse budgets: cost grows with the budget, so stop at the first that
      * passes or that costs no less than the best so far. */
+    for (size_t sel = 0; sel < o->nselectors; sel++)
     for (size_t b = 0; b < nb; b++) {
-      rtf_sweep_job job = {RTF_BUILD_SPARSE_OLS, o->max_degree, budgets[b], rps[q]};
+      rtf_recipe job = o->base;
+      job.sparse = 1;
+      job.selector = o->selectors[sel];
+      job.terms = budgets[b];
+      job.raypass = rps[q];
       rtf_model *m = NULL;
       if ((st = try_one(&c, &job, &cand[ncand], &m, err))) goto done;
       rtf_choose_candidate *k = &cand[ncand++];

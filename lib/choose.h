@@ -15,11 +15,9 @@
 #include "lens.h"
 #include "model.h"
 #include "raydata.h"
-#include "sweep.h"
+#include "recipe.h"
 
 #define RTF_CHOOSE_MAX_DISTANCES 4
-
-#define RTF_CHOOSE_MAX_RAYPASS 3
 
 typedef struct rtf_choose_options {
   double sensor_w_mm, sensor_h_mm;  /* the sensor, centred on the axis */
@@ -31,16 +29,20 @@ typedef struct rtf_choose_options {
   double off_axis;                  /* off-axis ESF at this fraction of the half-diagonal
                                        (default 0.7) */
   int max_dense_degree;             /* dense candidates 1..this (default 12) */
-  const size_t *budgets;            /* sparse OLS budgets per output, ascending;
+  const size_t *budgets;            /* sparse budgets per output, ascending;
                                        NULL: 5, 10, 15, 20, 30, 40, 60, 80 */
   size_t nbudgets;
-  int sparse;                       /* also try sparse OLS models (default 1) */
-  int max_degree;                   /* sparse dictionary degree (default 15) */
-  const rtf_raypass_method *raypass;/* default minimal ellipses */
-  /* Several ray-pass functions to try in turn (nraypass of them, at most
-   * RTF_CHOOSE_MAX_RAYPASS): the cheapest model over all of them wins, ties
-   * to the earlier function. nraypass 0: raypass alone. */
-  const rtf_raypass_method *raypass_list[RTF_CHOOSE_MAX_RAYPASS];
+  /* What every candidate shares (recipe.h): dictionary degree, parity,
+   * ray-pass distance, and the output surface the data set is traced to.
+   * Default: rtf_recipe_default. */
+  rtf_recipe base;
+  /* Greedy selectors tried after the dense degrees, in turn (default OLS
+   * alone; none: dense candidates only). */
+  const rtf_select_method *const *selectors;
+  size_t nselectors;
+  /* Ray-pass functions to try in turn: the cheapest model over all of them
+   * wins, ties to the earlier function (default minimal ellipses alone). */
+  const rtf_raypass_method *const *raypass;
   size_t nraypass;
   size_t rays_per_pixel;            /* ESF (default 2000) */
   size_t esf_points;                /* positions per ESF (default 101) */
@@ -55,7 +57,7 @@ void rtf_choose_options_default(rtf_choose_options *o);
 /* One model tried. Errors in pixels; esf_shift_px the largest shift of the
  * 10 %, 50 % or 90 % point over every ESF (distances x on/off axis). */
 typedef struct rtf_choose_candidate {
-  rtf_sweep_job job;
+  rtf_recipe recipe;          /* a dense one's `terms`: the terms its x polynomial has */
   size_t ops_per_ray, size_bytes;
   double pos_rms_px, esf_shift_px;
   int passes;

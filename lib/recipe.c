@@ -96,8 +96,8 @@ static int surface(const char *key, const char *v, rtf_recipe *r, rtf_error *err
     }
   }
   return rtf_error_set(err, RTF_EINVAL,
-                       "%s: '%s' is not plane, front or sphere:R[,C] (R > 0 mm, C mm beyond the "
-                       "scene-side vertex)", key, v);
+                       "%s: '%s' is not plane, front or sphere:R[,C] (radius R > 0 mm, centre C mm "
+                       "beyond the scene-side vertex)", key, v);
 }
 
 static const char *const keys[] = {

@@ -21,6 +21,7 @@
 #include "fileio.h"
 #include "mapper.h"
 #include "model.h"
+#include "registry.h"
 #include "relillum.h"
 #include "render.h"
 #include "rng.h"
@@ -43,7 +44,8 @@ struct rtf_sweep {
   int *degrees;
   size_t *terms;
   const rtf_raypass_method **raypass;
-  rtf_sweep_job *jobs;
+  const rtf_select_method **selectors;
+  rtf_recipe *jobs;
   size_t njobs;
   rtf_lens *lens;
   rtf_tracer *tr;      /* to the plane through the scene-side vertex: the metrics */
@@ -66,20 +68,10 @@ struct rtf_sweep {
   uint8_t *tstatus;
 };
 
-static const char *method_name(rtf_build_method m) {
-  return m == RTF_BUILD_DENSE ? "dense" : m == RTF_BUILD_SPARSE_OLS ? "ols" : "omp";
-}
-
-static const char *raypass_name(const rtf_raypass_method *m) {
-  if (m == &rtf_raypass_ellipse) return "minimalellipse";
-  if (m == &rtf_raypass_circles) return "circles";
-  if (m == &rtf_raypass_nnmask) return "nnmask";
-  return "none";
-}
-
 void rtf_sweep_options_default(rtf_sweep_options *o) {
   static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
   memset(o, 0, sizeof *o);
+  rtf_recipe_default(&o->base);
   o->raypass = ellipse;
   o->nraypass = 1;
   o->distances[0] = 1000;
@@ -93,7 +85,6 @@ void rtf_sweep_options_default(rtf_sweep_options *o) {
   o->eval_rays = 20000;
   o->timing_rays = 65536;
   o->timing_seconds = 0.2;
-  o->max_degree = 15;
   rtf_raydata_plan_default(&o->plan);
   o->seed = 1;
 }
@@ -110,32 +101,33 @@ void rtf_sweep_options_quick(rtf_sweep_options *o) {
   o->timing_seconds = 0.05;
 }
 
-int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_sweep_job **jobs, size_t *n, rtf_error *err) {
-  size_t nsel = (o->sparse_ols != 0) + (o->sparse_omp != 0);
+int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_recipe **jobs, size_t *n, rtf_error *err) {
   if (!o->nraypass) return rtf_error_set(err, RTF_EINVAL, "sweep: no ray-pass method");
-  size_t per = o->ndegrees + nsel * o->nterms;
+  size_t per = o->ndegrees + o->nselectors * o->nterms;
   if (!per) return rtf_error_set(err, RTF_EINVAL, "sweep: no jobs (no dense degrees, no sparse budgets)");
-  rtf_sweep_job *j = rtf_malloc_array(per * o->nraypass, sizeof *j);
+  rtf_recipe *j = rtf_malloc_array(per * o->nraypass, sizeof *j);
   if (!j) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory for %zu jobs", per * o->nraypass);
   size_t k = 0;
   for (size_t r = 0; r < o->nraypass; r++) {
-    for (size_t i = 0; i < o->ndegrees; i++)
-      j[k++] = (rtf_sweep_job){RTF_BUILD_DENSE, o->degrees[i], 0, o->raypass[r]};
-    for (int s = 0; s < 2; s++) {
-      if (!(s ? o->sparse_omp : o->sparse_ols)) continue;
-      for (size_t i = 0; i < o->nterms; i++)
-        j[k++] = (rtf_sweep_job){s ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS, o->max_degree,
-                                 o->terms[i], o->raypass[r]};
+    rtf_recipe base = o->base;
+    base.raypass = o->raypass[r];
+    for (size_t i = 0; i < o->ndegrees; i++) {
+      j[k] = base;
+      j[k].sparse = 0;
+      j[k].degree = o->degrees[i];
+      j[k++].terms = 0;
     }
+    for (size_t s = 0; s < o->nselectors; s++)
+      for (size_t i = 0; i < o->nterms; i++) {
+        j[k] = base;
+        j[k].sparse = 1;
+        j[k].selector = o->selectors[s];
+        j[k++].terms = o->terms[i];
+      }
   }
   *jobs = j;
   *n = k;
   return RTF_OK;
-}
-
-void rtf_sweep_job_label(const rtf_sweep_job *job, char *buf, size_t size) {
-  snprintf(buf, size, "%s,%d,%zu,%s", method_name(job->method), job->degree, job->terms,
-           raypass_name(job->raypass));
 }
 
 double rtf_sweep_rmse(size_t n, const double *a, const double *b) {
@@ -252,35 +244,40 @@ static int describe(rtf_sweep *sw, rtf_error *err) {
     sb_printf(&c, " --dense ");
     sb_list_int(&c, o->degrees, o->ndegrees);
   }
-  if (o->sparse_ols || o->sparse_omp) {
-    sb_printf(&c, " --sparse %s%s%s", o->sparse_ols ? "ols" : "",
-              o->sparse_ols && o->sparse_omp ? "," : "", o->sparse_omp ? "omp" : "");
+  if (o->nselectors && o->nterms) {
+    sb_printf(&c, " --sparse ");
+    for (size_t i = 0; i < o->nselectors; i++) sb_printf(&c, "%s%s", i ? "," : "", o->selectors[i]->name);
     sb_printf(&c, " --terms ");
     sb_list_size(&c, o->terms, o->nterms);
   }
   sb_printf(&c, " --raypass ");
-  for (size_t i = 0; i < o->nraypass; i++) sb_printf(&c, "%s%s", i ? "," : "", raypass_name(o->raypass[i]));
+  for (size_t i = 0; i < o->nraypass; i++) sb_printf(&c, "%s%s", i ? "," : "", rtf_raypass_method_id(o->raypass[i]));
   sb_printf(&c, " --distances %.17g", o->distances[0]);
   if (o->ndistances > 1) sb_printf(&c, ",%.17g", o->distances[1]);
   if (!isnan(o->film_distance_mm)) sb_printf(&c, " --film-distance %.17g", o->film_distance_mm);
   /* Every parameter a row depends on, so that the line reproduces the sweep. */
   sb_printf(&c, " --max-degree %d --heights %zu --rings %zu --rays-per-pixel %zu --esf-points %zu "
             "--ri-heights %zu --ri-grid %zu --eval-rays %zu --seed %llu",
-            o->max_degree, o->plan.heights, o->plan.rings, o->rays_per_pixel, o->esf_points,
+            o->base.dictionary_degree, o->plan.heights, o->plan.rings, o->rays_per_pixel, o->esf_points,
             o->ri_heights, o->ri_grid, o->eval_rays, (unsigned long long)o->seed);
+  if (o->base.output == RTF_RAYDATA_FRONT) sb_printf(&c, " --output-surface front");
+  if (o->base.output == RTF_RAYDATA_SPHERE)
+    sb_printf(&c, " --output-surface sphere:%.17g,%.17g", o->base.sphere_radius_mm, o->base.sphere_centre_mm);
   sbuf f = {0};
   sb_printf(&f, "command: %s\n", c.s ? c.s : "");
   /* How rows are measured: a folder made by an older way of measuring must
    * not be resumed into a sweep.csv that mixes the two. */
   sb_printf(&f, "measures: %s\n", RTF_SWEEP_MEASURES);
-  if (o->plan.output == RTF_RAYDATA_FRONT) sb_printf(&c, " --output-surface front");
-  if (o->plan.output == RTF_RAYDATA_SPHERE)
-    sb_printf(&c, " --output-surface sphere:%.17g,%.17g", o->plan.sphere_radius_mm,
-              o->plan.sphere_centre_mm);
   sb_printf(&f, "plan: angle_factor %zu max_height %.17g margin %.17g input_offset %.17g "
             "output_offset %.17g output %d\n",
             o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin, o->plan.input_offset_mm,
             o->plan.output_offset_mm, (int)o->plan.output);
+  /* Each job's recipe, as rtf_recipe_parse reads it. */
+  for (size_t i = 0; i < sw->njobs; i++) {
+    char text[1024];
+    rtf_recipe_format(&sw->jobs[i], text, sizeof text);
+    sb_printf(&f, "job %zu: %s\n", i, text);
+  }
   if (c.oom || f.oom) {
     rtf_free(c.s);
     rtf_free(f.s);
@@ -371,7 +368,8 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
   sw->degrees = rtf_malloc_array(o->ndegrees + 1, sizeof *sw->degrees);
   sw->terms = rtf_malloc_array(o->nterms + 1, sizeof *sw->terms);
   sw->raypass = rtf_malloc_array(o->nraypass + 1, sizeof *sw->raypass);
-  if (!sw->dir || !sw->lens_arg || !sw->degrees || !sw->terms || !sw->raypass) {
+  sw->selectors = rtf_malloc_array(o->nselectors + 1, sizeof *sw->selectors);
+  if (!sw->dir || !sw->lens_arg || !sw->degrees || !sw->terms || !sw->raypass || !sw->selectors) {
     st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
     goto fail;
   }
@@ -391,10 +389,15 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
     sw->terms[i] = o->terms[i];
   }
   for (size_t i = 0; i < o->nraypass; i++) sw->raypass[i] = o->raypass[i];
+  for (size_t i = 0; i < o->nselectors; i++) sw->selectors[i] = o->selectors[i];
+  sw->o.selectors = sw->selectors;
   sw->o.degrees = sw->degrees;
   sw->o.terms = sw->terms;
   sw->o.raypass = sw->raypass;
   sw->o.plan.progress = NULL;
+  if ((st = rtf_recipe_check(&sw->o.base, err))) goto fail;
+  /* The data set ends where the recipes say. */
+  rtf_recipe_plan(&sw->o.base, &sw->o.plan);
   if ((st = rtf_sweep_jobs(&sw->o, &sw->jobs, &sw->njobs, err))) goto fail;
   if ((st = describe(sw, err))) goto fail;
   if ((st = rtf_lens_load(lens, &sw->lens, err))) goto fail;
@@ -449,6 +452,7 @@ void rtf_sweep_free(rtf_sweep *sw) {
   rtf_free(sw->degrees);
   rtf_free(sw->terms);
   rtf_free(sw->raypass);
+  rtf_free(sw->selectors);
   rtf_free(sw->command);
   rtf_free(sw->conf);
   rtf_free(sw->lens_arg);
@@ -457,7 +461,7 @@ void rtf_sweep_free(rtf_sweep *sw) {
 }
 
 size_t rtf_sweep_njobs(const rtf_sweep *sw) { return sw->njobs; }
-const rtf_sweep_job *rtf_sweep_job_at(const rtf_sweep *sw, size_t i) {
+const rtf_recipe *rtf_sweep_job_at(const rtf_sweep *sw, size_t i) {
   return i < sw->njobs ? &sw->jobs[i] : NULL;
 }
 const char *rtf_sweep_command(const rtf_sweep *sw) { return sw->command; }
@@ -745,7 +749,7 @@ static void fmt_num(char *buf, size_t size, double v) {
 
 static void format_row(const rtf_sweep_row *r, char *line, size_t size) {
   char lab[128], e1[32], e2[32], pos[32], dir[32], ri[32];
-  rtf_sweep_job_label(&r->job, lab, sizeof lab);
+  rtf_recipe_label(&r->recipe, lab, sizeof lab);
   fmt_num(e1, sizeof e1, r->esf_rmse[0]);
   fmt_num(e2, sizeof e2, r->esf_rmse[1]);
   fmt_num(pos, sizeof pos, r->pos_rms_um);
@@ -813,24 +817,13 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
   return RTF_OK;
 }
 
-void rtf_sweep_job_build_options(const rtf_sweep_job *job, rtf_build_options *bo) {
-  rtf_build_options_default(bo);
-  bo->method = job->method;
-  if (job->method == RTF_BUILD_DENSE) bo->degree = job->degree;
-  else {
-    bo->max_degree = job->degree;
-    bo->terms = job->terms;
-  }
-  bo->raypass = job->raypass;
-}
-
 int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err) {
   if (i >= sw->njobs) return rtf_error_set(err, RTF_ERANGE, "sweep: no job %zu (0..%zu)", i, sw->njobs - 1);
   int st;
   if (!sw->have_ref && (st = make_reference(sw, err))) return st;
-  const rtf_sweep_job *job = &sw->jobs[i];
+  const rtf_recipe *job = &sw->jobs[i];
   rtf_build_options bo;
-  rtf_sweep_job_build_options(job, &bo);
+  rtf_recipe_build_options(job, &bo);
   const rtf_raydata *sets[1] = {sw->rd};
   rtf_model *m;
   rtf_build_report rep;
@@ -839,8 +832,8 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   double tfit = now_s() - t0;
   rtf_sweep_row r;
   memset(&r, 0, sizeof r);
-  r.job = *job;
-  if (job->method == RTF_BUILD_DENSE) r.job.terms = rep.nterms[RTF_OUT_X];
+  r.recipe = *job;
+  if (!job->sparse) r.recipe.terms = rep.nterms[RTF_OUT_X];
   char *mpath = job_path(sw, "models", i, "json"), *jpath = job_path(sw, "jobs", i, "csv");
   if (!mpath || !jpath) st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
   if (!st) st = measure(sw, m, &r, err);
@@ -848,7 +841,7 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   if (!st) {
     char line[512], lab[128];
     format_row(&r, line, sizeof line);
-    rtf_sweep_job_label(&r.job, lab, sizeof lab);
+    rtf_recipe_label(&r.recipe, lab, sizeof lab);
     rtf_outfile out;
     if (!(st = rtf_outfile_open(&out, jpath, err))) {
       fprintf(out.fp, "%s\n%s,%.4g,%.4g\n", line, lab, r.ns_per_ray, r.exact_ns_per_ray);
@@ -858,9 +851,11 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   if (!st) {
     char e1[32];
     fmt_num(e1, sizeof e1, r.esf_rmse[0]);
-    logf_(sw, "job %zu/%zu %s degree %d terms %zu %s: fit %.1f s, %zu ops, %.3g ns/ray (exact %.3g), "
+    /* Numbered as --job and jobs/NNN.csv number them: from 0. */
+    logf_(sw, "job %zu (of 0..%zu) %s degree %d terms %zu %s: fit %.1f s, %zu ops, %.3g ns/ray (exact %.3g), "
           "pos %.3g um, ESF RMSE %s, RI RMSE %.3g",
-          i + 1, sw->njobs, method_name(job->method), job->degree, r.job.terms, raypass_name(job->raypass),
+          i, sw->njobs - 1, rtf_recipe_method(job), job->sparse ? job->dictionary_degree : job->degree,
+          r.recipe.terms, rtf_raypass_method_id(job->raypass),
           tfit, r.ops_per_ray, r.ns_per_ray, r.exact_ns_per_ray, r.pos_rms_um, e1[0] ? e1 : "-",
           r.ri_rmse);
   }
@@ -922,7 +917,7 @@ int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *r, rtf_erro
   int st = read_job_file(sw, i, &text, &l2, err);
   if (st) return st;
   memset(r, 0, sizeof *r);
-  r->job = sw->jobs[i];
+  r->recipe = sw->jobs[i];
   double v[8];
   const char *s = skip_fields(text, 2);
   double terms;
@@ -937,7 +932,7 @@ int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *r, rtf_erro
     return rtf_error_set(err, RTF_EPARSE, "%s/jobs/%03zu.csv: damaged row (delete it to rerun the job)",
                          sw->dir, i);
   }
-  r->job.terms = (size_t)terms;
+  r->recipe.terms = (size_t)terms;
   r->ops_per_ray = (size_t)v[0];
   r->pos_rms_um = v[1];
   r->dir_rms_mrad = v[2];
@@ -1034,7 +1029,7 @@ int rtf_sweep_merge(rtf_sweep *sw, size_t *missing, rtf_error *err) {
       if (!(pts[k].e < best)) continue;
       best = pts[k].e;
       char lab[128];
-      rtf_sweep_job_label(&rows[pts[k].i].job, lab, sizeof lab);
+      rtf_recipe_label(&rows[pts[k].i].recipe, lab, sizeof lab);
       fprintf(o3.fp, "%s,%s,%.4g,%.6g\n", metric ? "pos_rms_um" : "esf_rmse_1", lab, pts[k].ns, pts[k].e);
     }
   }

@@ -20,6 +20,7 @@
 #include <stdint.h>
 
 #include "build.h"
+#include "recipe.h"
 #include "error.h"
 #include "esf.h"
 #include "image.h"
@@ -34,19 +35,17 @@
   "method,degree,terms,raypass,ops_per_ray,pos_rms_um,dir_rms_mrad,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes"
 #define RTF_SWEEP_TIMINGS_HEADER "method,degree,terms,raypass,ns_per_ray,exact_ns_per_ray"
 
-/* One model to fit: dense of `degree` or sparse with a budget of `terms` per
- * output, with one ray-pass method. */
-typedef struct rtf_sweep_job {
-  rtf_build_method method;
-  int degree;        /* dense: total degree; sparse: dictionary degree */
-  size_t terms;      /* sparse: budget per output; dense: 0 */
-  const rtf_raypass_method *raypass;
-} rtf_sweep_job;
-
+/* The jobs of a sweep are recipes (recipe.h): `base` with one dense degree,
+ * or one selector and term budget, and one ray-pass method each. */
 typedef struct rtf_sweep_options {
+  /* What every job shares: dictionary degree, parity, ray-pass distance,
+   * and the output surface the data set's rays end on (the data set is
+   * traced to it; the plan's own output fields are ignored). */
+  rtf_recipe base;
   const int *degrees;          /* dense degrees (may be empty) */
   size_t ndegrees;
-  int sparse_ols, sparse_omp;  /* which greedy selectors */
+  const rtf_select_method *const *selectors; /* greedy selectors (may be empty) */
+  size_t nselectors;
   const size_t *terms;         /* sparse budgets */
   size_t nterms;
   const rtf_raypass_method *const *raypass; /* at least one */
@@ -61,7 +60,6 @@ typedef struct rtf_sweep_options {
   size_t eval_rays;            /* held-out rays for rtf_eval_lens (default 20000) */
   size_t timing_rays;          /* fixed batch timed per model (default 65536) */
   double timing_seconds;       /* least time spent timing each (default 0.2) */
-  int max_degree;              /* sparse dictionary degree (default 15) */
   rtf_raydata_plan plan;       /* data set, when DIR/rays.bin does not exist */
   uint64_t seed;               /* default 1 */
 } rtf_sweep_options;
@@ -75,19 +73,14 @@ void rtf_sweep_options_default(rtf_sweep_options *o);
 void rtf_sweep_options_quick(rtf_sweep_options *o);
 
 /* The jobs of a sweep in their fixed order: per ray-pass method, the dense
- * degrees, then OLS over the budgets, then OMP over the budgets. *jobs is
- * rtf_malloc'ed. Errors: RTF_EINVAL (no jobs, no ray-pass), RTF_ENOMEM. */
-int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_sweep_job **jobs, size_t *n, rtf_error *err);
-
-/* The CSV fields method,degree,terms,raypass of a job into buf. */
-void rtf_sweep_job_label(const rtf_sweep_job *job, char *buf, size_t size);
-/* The build options that fit a job (defaults elsewhere). */
-void rtf_sweep_job_build_options(const rtf_sweep_job *job, rtf_build_options *bo);
+ * degrees, then each selector over the budgets. *jobs is rtf_malloc'ed.
+ * Errors: RTF_EINVAL (no jobs, no ray-pass), RTF_ENOMEM. */
+int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_recipe **jobs, size_t *n, rtf_error *err);
 
 /* What one job measured. NAN where not measured (a second ESF distance that
  * was not asked for, an ESF the model cannot produce). */
 typedef struct rtf_sweep_row {
-  rtf_sweep_job job;
+  rtf_recipe recipe;    /* a dense one's `terms`: the terms its x polynomial has */
   size_t ops_per_ray, size_bytes;
   double pos_rms_um, dir_rms_mrad;
   double esf_rmse[RTF_SWEEP_MAX_DISTANCES];
@@ -111,8 +104,10 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
 void rtf_sweep_free(rtf_sweep *sw);
 
 size_t rtf_sweep_njobs(const rtf_sweep *sw);
-const rtf_sweep_job *rtf_sweep_job_at(const rtf_sweep *sw, size_t i);
-/* The canonical command line the folder's parameters stand for. */
+const rtf_recipe *rtf_sweep_job_at(const rtf_sweep *sw, size_t i);
+/* The canonical command line the folder's parameters stand for (what the
+ * CSV files' "# command:" lines say; DIR/sweep.conf also lists each job's
+ * recipe in its text form). */
 const char *rtf_sweep_command(const rtf_sweep *sw);
 /* The film distance used for every ESF and relative illumination (mm). */
 double rtf_sweep_film_distance(const rtf_sweep *sw);

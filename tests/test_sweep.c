@@ -98,27 +98,29 @@ START_TEST(job_order) {
   o.ndegrees = 2;
   o.terms = terms;
   o.nterms = 3;
-  o.sparse_ols = o.sparse_omp = 1;
+  const rtf_select_method *sel[] = {&rtf_select_ols, &rtf_select_omp};
+  o.selectors = sel;
+  o.nselectors = 2;
   o.raypass = rp;
   o.nraypass = 2;
-  rtf_sweep_job *j;
+  rtf_recipe *j;
   size_t n;
   rtf_error err;
   ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_OK);
   /* Per ray-pass: 2 dense, 3 OLS, 3 OMP. */
   ck_assert_uint_eq(n, 16);
   char lab[128];
-  rtf_sweep_job_label(&j[0], lab, sizeof lab);
+  rtf_recipe_label(&j[0], lab, sizeof lab);
   ck_assert_str_eq(lab, "dense,3,0,minimalellipse");
-  rtf_sweep_job_label(&j[4], lab, sizeof lab);
+  rtf_recipe_label(&j[4], lab, sizeof lab);
   ck_assert_str_eq(lab, "ols,15,40,minimalellipse");
-  rtf_sweep_job_label(&j[5], lab, sizeof lab);
+  rtf_recipe_label(&j[5], lab, sizeof lab);
   ck_assert_str_eq(lab, "omp,15,10,minimalellipse");
-  rtf_sweep_job_label(&j[8], lab, sizeof lab);
+  rtf_recipe_label(&j[8], lab, sizeof lab);
   ck_assert_str_eq(lab, "dense,3,0,circles");
   rtf_free(j);
   o.ndegrees = 0;
-  o.sparse_ols = o.sparse_omp = 0;
+  o.nselectors = 0;
   ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_EINVAL);
 }
 END_TEST

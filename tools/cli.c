@@ -1,7 +1,8 @@
 /* cli.c: shared command-line helpers; every number is parsed with strtod or
  * strtol and checked whole. */
 #include "cli.h"
-#include "raypass.h"
+#include "recipe.h"
+#include "registry.h"
 
 #include <errno.h>
 #include <limits.h>
@@ -24,7 +25,12 @@ int cli_usage_error(const char *cmd, const char *fmt, ...) {
 }
 
 int cli_fail(const char *cmd, const rtf_error *err) {
-  fprintf(stderr, "rtf %s: %s\n", cmd, err && err->msg[0] ? err->msg : "failed");
+  const char *msg = err && err->msg[0] ? err->msg : "failed";
+  /* Library messages often open with the module's name, which is the
+   * command's: "rtf choose: choose: ..." says it twice. */
+  size_t n = strlen(cmd);
+  if (!strncmp(msg, cmd, n) && msg[n] == ':' && msg[n + 1] == ' ') msg += n + 2;
+  fprintf(stderr, "rtf %s: %s\n", cmd, msg);
   return RTF_EXIT_FAIL;
 }
 
@@ -183,11 +189,12 @@ int cli_raypass_list(const char *cmd, const char *s, const rtf_raypass_method **
   if (strlen(s) >= sizeof buf) return cli_usage_error(cmd, "--raypass: list too long");
   strcpy(buf, s);
   for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
-    const rtf_raypass_method *m;
-    if (!strcmp(tok, "minimalellipse") || !strcmp(tok, "ellipse")) m = &rtf_raypass_ellipse;
-    else if (!strcmp(tok, "circles")) m = &rtf_raypass_circles;
-    else if (!strcmp(tok, "nnmask")) m = &rtf_raypass_nnmask;
-    else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", tok);
+    const rtf_raypass_method *m = rtf_raypass_method_find(tok);
+    if (!m) {
+      char names[256];
+      rtf_raypass_method_names(names, sizeof names, NULL);
+      return cli_usage_error(cmd, "--raypass: '%s' is not %s", tok, names);
+    }
     for (size_t i = 0; i < *n; i++)
       if (v[i] == m) return cli_usage_error(cmd, "--raypass: '%s' given twice", tok);
     if (*n == max) return cli_usage_error(cmd, "--raypass: at most %zu functions", max);
@@ -195,4 +202,107 @@ int cli_raypass_list(const char *cmd, const char *s, const rtf_raypass_method **
   }
   if (!*n) return cli_usage_error(cmd, "--raypass: empty list");
   return 0;
+}
+
+int cli_selector_list(const char *cmd, const char *s, const rtf_select_method **v, size_t max,
+                      size_t *n) {
+  *n = 0;
+  char buf[256];
+  if (strlen(s) >= sizeof buf) return cli_usage_error(cmd, "--sparse: '%s' is too long", s);
+  strcpy(buf, s);
+  for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
+    const rtf_select_method *m = rtf_select_method_find(tok);
+    if (!m) {
+      char names[128];
+      rtf_select_method_names(names, sizeof names, NULL);
+      return cli_usage_error(cmd, "--sparse: '%s' is not %s", tok, names);
+    }
+    for (size_t i = 0; i < *n; i++)
+      if (v[i] == m) return cli_usage_error(cmd, "--sparse: '%s' given twice", tok);
+    if (*n == max) return cli_usage_error(cmd, "--sparse: at most %zu selectors", max);
+    v[(*n)++] = m;
+  }
+  if (!*n) return cli_usage_error(cmd, "--sparse: empty list");
+  return 0;
+}
+
+void cli_alias_note(const char *cmd, const char *old, const char *now) {
+  fprintf(stderr, "rtf %s: note: %s is an old spelling of %s\n", cmd, old, now);
+}
+
+/* Flags that set one recipe key; `fixed` is the value of a flag without one. */
+static const struct {
+  const char *flag, *key, *fixed;
+} recipe_flags[] = {
+    {"--dense", "dense", NULL},
+    {"--sparse", "sparse", NULL},
+    {"--max-degree", "max-degree", NULL},
+    {"--terms", "terms", NULL},
+    {"--tol-position", "tol-position", NULL},
+    {"--tol-direction", "tol-direction", NULL},
+    {"--prune", "prune", NULL},
+    {"--joint", "joint", "on"},
+    {"--holdout-every", "holdout-every", NULL},
+    {"--no-parity", "parity", "off"},
+    {"--basis", "basis", NULL},
+    {"--raypass", "raypass", NULL},
+    {"--raypass-distance", "raypass-distance", NULL},
+    {"--output-surface", "output-surface", NULL},
+};
+
+static int recipe_set(const char *cmd, const char *flag, rtf_recipe *r, const char *key, const char *v) {
+  rtf_error err;
+  if (rtf_recipe_set(r, key, v, &err) == RTF_OK) return 1;
+  /* The library names the key; the user typed the flag. */
+  const char *msg = err.msg;
+  size_t n = strlen(key);
+  if (!strncmp(msg, key, n) && msg[n] == ':') msg += n + 1;
+  cli_usage_error(cmd, "%s:%s", flag, msg);
+  return -1;
+}
+
+int cli_recipe_flag(const char *cmd, int argc, char **argv, int *i, rtf_recipe *r,
+                    const char *const *skip) {
+  const char *a = argv[*i];
+  for (size_t k = 0; skip && skip[k]; k++)
+    if (cli_is(a, skip[k])) return 0;
+  int bad = 0;
+  for (size_t k = 0; k < sizeof recipe_flags / sizeof *recipe_flags; k++) {
+    if (!cli_is(a, recipe_flags[k].flag)) continue;
+    if (recipe_flags[k].fixed) {
+      if (strcmp(a, recipe_flags[k].flag)) return 0; /* "--joint=x" is not this flag */
+      return recipe_set(cmd, a, r, recipe_flags[k].key, recipe_flags[k].fixed);
+    }
+    const char *v = cli_value(cmd, argc, argv, i, recipe_flags[k].flag, &bad);
+    if (!v) return -1;
+    return recipe_set(cmd, recipe_flags[k].flag, r, recipe_flags[k].key, v);
+  }
+  /* Old spellings. */
+  if (cli_is(a, "--output-sphere")) {
+    const char *v = cli_value(cmd, argc, argv, i, "--output-sphere", &bad);
+    if (!v) return -1;
+    char buf[128];
+    if (strlen(v) > 100) return cli_usage_error(cmd, "--output-sphere: '%s' is too long", v), -1;
+    snprintf(buf, sizeof buf, "sphere:%s", v);
+    cli_alias_note(cmd, "--output-sphere R[,C]", "--output-surface sphere:R[,C]");
+    return recipe_set(cmd, "--output-sphere", r, "output-surface", buf);
+  }
+  if (cli_is(a, "--tol")) {
+    /* One tolerance in output units (mm for positions, direction cosines
+     * for directions) is the two tolerances at 1000 times it. */
+    const char *v = cli_value(cmd, argc, argv, i, "--tol", &bad);
+    double e;
+    if (!v || cli_double(cmd, "--tol", v, 0, 1e6, &e)) return -1;
+    char buf[64];
+    snprintf(buf, sizeof buf, "%.17g", 1e3 * e);
+    cli_alias_note(cmd, "--tol E", "--tol-position 1000E --tol-direction 1000E (um, mrad)");
+    if (recipe_set(cmd, "--tol", r, "tol-position", buf) < 0) return -1;
+    return recipe_set(cmd, "--tol", r, "tol-direction", buf);
+  }
+  return 0;
+}
+
+void cli_trim_dir(char *p) {
+  size_t n = strlen(p);
+  while (n > 1 && p[n - 1] == '/') p[--n] = '\0';
 }

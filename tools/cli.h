@@ -44,12 +44,32 @@ int cli_is(const char *arg, const char *name);
  * and any extra lines given (each without the leading '#'). */
 void cli_csv_header(FILE *fp, int argc, char **argv);
 
-/* A comma-separated list of ray-pass functions (minimalellipse or ellipse,
- * circles, nnmask) into v (room for max), *n of them; a usage error for an
+/* A comma-separated list of ray-pass functions (names from the registry,
+ * registry.h) into v (room for max), *n of them; a usage error for an
  * unknown, repeated or missing name or more than max. */
 struct rtf_raypass_method;
 int cli_raypass_list(const char *cmd, const char *s, const struct rtf_raypass_method **v,
                      size_t max, size_t *n);
+/* The same for greedy selectors ("ols,omp"). */
+struct rtf_select_method;
+int cli_selector_list(const char *cmd, const char *s, const struct rtf_select_method **v,
+                      size_t max, size_t *n);
+
+/* An old spelling was used: say on stderr what replaces it (once per run
+ * and spelling is enough; the option still works). */
+void cli_alias_note(const char *cmd, const char *old, const char *now);
+
+/* The recipe flags (recipe.h; `rtf --help` lists them): if argv[*i] is one,
+ * apply it to r and advance *i past its value. Returns 1 when it was one,
+ * 0 when it is not, -1 after printing a usage error. `skip` lists flags the
+ * command parses itself (lists in sweep and choose), NULL-terminated. */
+struct rtf_recipe;
+int cli_recipe_flag(const char *cmd, int argc, char **argv, int *i, struct rtf_recipe *r,
+                    const char *const *skip);
+
+/* Strip trailing slashes from a folder path in place ("sweep/" -> "sweep";
+ * "/" stays). */
+void cli_trim_dir(char *path);
 
 /* Whether progress should be shown: stderr is a terminal, or forced. */
 int cli_progress_wanted(int forced);

@@ -11,25 +11,30 @@
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf choose LENS --sensor-mm W,H --pixel-um P [--tolerance 0.25]\n"
+    "usage: rtf choose LENS --sensor-mm W,H --pixel-um P [--tol-pixels 0.25]\n"
     "                  [--distances MM[,MM...]] [--film-distance MM] -o MODEL.json\n\n"
     "Fit only the part of the field a W x H mm sensor covers (its half-diagonal\n"
     "mapped to the input plane) and return the cheapest model, by operation count\n"
     "per ray, whose errors stay below the tolerance in pixels: output-ray position RMS\n"
     "on held-out rays, and the shift of the 10 %, 50 % and 90 % points of on- and\n"
     "off-axis ESFs at each distance. Dense degrees are tried from 1 up, then sparse\n"
-    "(OLS) budgets while they are cheaper than the best so far.\n\n"
+    "budgets (each selector in turn) while they are cheaper than the best so far.\n\n"
     "  --sensor-mm W,H      sensor size (centred on the axis)\n"
     "  --pixel-um P         pixel pitch\n"
-    "  --tolerance T        largest error in pixels (default 0.25)\n"
+    "  --tol-pixels T       largest error in pixels (default 0.25; old spelling\n"
+    "                       --tolerance)\n"
     "  --distances LIST     ESF object distances from the scene-side vertex, mm\n"
     "                       (default 1000)\n"
     "  --film-distance MM   default: focused at the first distance\n"
     "  --off-axis F         off-axis ESF at F x the half-diagonal (default 0.7)\n"
     "  --max-dense N        dense degrees 1..N (default 12)\n"
     "  --terms LIST         sparse budgets (default 5,10,15,20,30,40,60,80)\n"
+    "  --sparse LIST        selectors tried in turn: ols (default), omp or ols,omp\n"
     "  --no-sparse          dense candidates only\n"
     "  --max-degree D       sparse dictionary degree (default 15)\n"
+    "  --no-parity, --raypass-distance MM   as in rtf fit\n"
+    "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
+    "                       (as in rtf trace; default plane)\n"
     "  --raypass LIST       minimalellipse (default), circles, nnmask, or several of\n"
     "                       them (comma-separated): each is tried, the cheapest model\n"
     "                       over all wins, ties to the earlier one\n"
@@ -55,6 +60,12 @@ int rtf_cmd_choose(int argc, char **argv) {
   size_t nterms = 0;
   size_t *budgets = NULL;
   int bad = 0, rc = RTF_EXIT_USAGE;
+  const rtf_raypass_method *rp[16];
+  size_t nrp = 0;
+  const rtf_select_method *sel[8];
+  size_t nsel = 0;
+  int no_sparse = 0;
+  static const char *const lists[] = {"--dense", "--sparse", "--terms", "--raypass", NULL};
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
     unsigned long u;
@@ -63,7 +74,11 @@ int rtf_cmd_choose(int argc, char **argv) {
       fputs(usage, stdout);
       rc = RTF_EXIT_OK;
       goto done;
-    } else if (VAL("--sensor-mm")) {
+    }
+    int rf = cli_recipe_flag(cmd, argc, argv, &i, &o.base, lists);
+    if (rf < 0) goto done;
+    if (rf > 0) continue;
+    if (VAL("--sensor-mm")) {
       if (cli_doubles(cmd, a, v, sensor, 2, &nsensor)) goto done;
       if (nsensor != 2 || !(sensor[0] > 0) || !(sensor[1] > 0)) {
         cli_usage_error(cmd, "--sensor-mm: '%s' must be two positive sizes W,H", v);
@@ -73,7 +88,8 @@ int rtf_cmd_choose(int argc, char **argv) {
       o.sensor_h_mm = sensor[1];
     } else if (VAL("--pixel-um")) {
       if (cli_double(cmd, a, v, 1e-3, 1e4, &o.pixel_um)) goto done;
-    } else if (VAL("--tolerance")) {
+    } else if (VAL("--tol-pixels") || VAL("--tolerance")) {
+      if (cli_is(a, "--tolerance")) cli_alias_note(cmd, "--tolerance", "--tol-pixels");
       if (cli_double(cmd, a, v, 1e-6, 1e6, &o.tolerance_px)) goto done;
     } else if (VAL("--distances")) {
       if (cli_doubles(cmd, a, v, o.distances, RTF_CHOOSE_MAX_DISTANCES, &nd)) goto done;
@@ -92,14 +108,12 @@ int rtf_cmd_choose(int argc, char **argv) {
       terms = NULL;
       nterms = 0;
       if (cli_range(cmd, a, v, 1, 100000, &terms, &nterms)) goto done;
-    } else if (!strcmp(a, "--no-sparse")) o.sparse = 0;
-    else if (VAL("--max-degree")) {
-      if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &u)) goto done;
-      o.max_degree = (int)u;
+    } else if (!strcmp(a, "--no-sparse")) no_sparse = 1;
+    else if (VAL("--sparse")) {
+      if (cli_selector_list(cmd, v, sel, sizeof sel / sizeof *sel, &nsel)) goto done;
     } else if (VAL("--raypass")) {
       /* a comma-separated list, each tried in turn */
-      if (cli_raypass_list(cmd, v, o.raypass_list, RTF_CHOOSE_MAX_RAYPASS, &o.nraypass)) goto done;
-      o.raypass = o.raypass_list[0];
+      if (cli_raypass_list(cmd, v, rp, sizeof rp / sizeof *rp, &nrp)) goto done;
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &u)) goto done;
       o.plan.heights = u;
@@ -134,6 +148,16 @@ int rtf_cmd_choose(int argc, char **argv) {
   if (!nsensor) { cli_usage_error(cmd, "--sensor-mm W,H is required"); goto done; }
   if (!(o.pixel_um > 0)) { cli_usage_error(cmd, "--pixel-um P is required"); goto done; }
   if (!outpath) { cli_usage_error(cmd, "no output file (-o MODEL.json)"); goto done; }
+  if (no_sparse && nsel) { cli_usage_error(cmd, "--no-sparse and --sparse exclude each other"); goto done; }
+  if (nsel) {
+    o.selectors = sel;
+    o.nselectors = nsel;
+  }
+  if (no_sparse) o.nselectors = 0;
+  if (nrp) {
+    o.raypass = rp;
+    o.nraypass = nrp;
+  }
   if (nterms) {
     if (!(budgets = malloc(nterms * sizeof *budgets))) { rc = RTF_EXIT_FAIL; goto done; }
     for (size_t k = 0; k < nterms; k++) budgets[k] = (size_t)terms[k];
@@ -155,7 +179,7 @@ int rtf_cmd_choose(int argc, char **argv) {
   else {
     const rtf_choose_candidate *c = &res.cand[res.chosen];
     char lab[128];
-    rtf_sweep_job_label(&c->job, lab, sizeof lab);
+    rtf_recipe_label(&c->recipe, lab, sizeof lab);
     printf("chose %s (%s): %zu operations per ray, %zu bytes\n", outpath, lab, c->ops_per_ray, c->size_bytes);
     printf("why: on a %g x %g mm sensor of %g um pixels (half-diagonal %.4g mm, fitted up to input height "
            "%.4g mm, film %.6g mm), its output-ray position RMS (held out) is %.3g px and its worst 10/50/90 %% ESF point "
@@ -166,7 +190,7 @@ int rtf_cmd_choose(int argc, char **argv) {
            "esf_shift_px", "verdict");
     for (size_t i = 0; i < res.ncand; i++) {
       const rtf_choose_candidate *k = &res.cand[i];
-      rtf_sweep_job_label(&k->job, lab, sizeof lab);
+      rtf_recipe_label(&k->recipe, lab, sizeof lab);
       printf("%-34s %8zu %10.3g %12.3g %s\n", lab, k->ops_per_ray, k->pos_rms_px, k->esf_shift_px,
              i == res.chosen ? "chosen" : k->passes ? "meets, dearer" : "too coarse");
     }
@@ -174,7 +198,7 @@ int rtf_cmd_choose(int argc, char **argv) {
   if (st == RTF_ERANGE && res.ncand) {
     for (size_t i = 0; i < res.ncand; i++) {
       char lab[128];
-      rtf_sweep_job_label(&res.cand[i].job, lab, sizeof lab);
+      rtf_recipe_label(&res.cand[i].recipe, lab, sizeof lab);
       fprintf(stderr, "rtf choose:   %s: %zu ops, position %.3g px, ESF shift %.3g px\n", lab,
               res.cand[i].ops_per_ray, res.cand[i].pos_rms_px, res.cand[i].esf_shift_px);
     }

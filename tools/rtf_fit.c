@@ -5,12 +5,14 @@
 #include <string.h>
 
 #include "build.h"
+#include "recipe.h"
 #include "cli.h"
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf fit RAYS... (--dense DEG | --sparse ols|omp [--terms K] [--tol E]\n"
-    "               [--max-degree D]) [options] -o MODEL.json\n\n"
+    "usage: rtf fit RAYS... (--dense DEG | --sparse ols|omp [--terms K]\n"
+    "               [--tol-position UM] [--tol-direction MRAD] [--max-degree D])\n"
+    "               [options] -o MODEL.json\n\n"
     "Fit a ray transfer function to ray data sets (one per wavelength; text or\n"
     "binary, as `rtf trace` writes them or a Zemax macro exports them). Only the\n"
     "data are read, never a lens. Each passing ray is rotated so that its origin\n"
@@ -20,12 +22,13 @@ static const char *usage =
     "  --sparse ols|omp     greedy selection per output: orthogonal least squares\n"
     "                       or orthogonal matching pursuit, from a dictionary of\n"
     "                       degree --max-degree (default 15), up to --terms K per\n"
-    "                       output (default 60), stopping early at training RMS\n"
-    "                       --tol E (output units) or when the error on held-out\n"
-    "                       field heights stops improving\n"
+    "                       output (default 60), stopping early at the tolerances\n"
+    "                       below or when the error on held-out field heights\n"
+    "                       stops improving\n"
     "  --tol-position UM    stop out x, y, z at this training RMS (um), and\n"
-    "  --tol-direction U    out dx, dy, dz at this one (1e-3 direction units):\n"
-    "                       each output gets only the terms it needs\n"
+    "  --tol-direction MRAD out dx, dy, dz at this one (mrad: 1e-3 of a direction\n"
+    "                       cosine): each output gets only the terms it needs\n"
+    "                       (--tol E, the old spelling, is both at 1000 E)\n"
     "  --prune F            with a tolerance: select forward down to F times it\n"
     "                       (0 < F < 1), then drop terms backward, the least useful\n"
     "                       first, while the training RMS stays within it, and\n"
@@ -46,14 +49,15 @@ static const char *usage =
     "  --no-parity          use every monomial, not only those the lens's\n"
     "                       symmetries allow\n"
     "  --basis monomial|legendre   basis of a dense fit (default monomial)\n"
-    "  --raypass minimalellipse|circles|nnmask|none   ray-pass function (default\n"
-    "                       minimalellipse)\n"
+    "  --raypass NAME|none  ray-pass function: minimalellipse (default; or\n"
+    "                       ellipse), circles, nnmask (rtf --help lists them)\n"
     "  --raypass-distance MM  ray-pass plane from the input plane (default 17)\n"
     "  --thickness MM, --input-offset MM, --output-offset MM, --wavelength NM\n"
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
     "  --log FILE           write every selection step as CSV\n"
-    "  -o MODEL.json        output file (written atomically)\n";
+    "  -o MODEL.json        output file (written atomically)\n\n"
+    "The recipe flags mean the same in rtf sweep and rtf choose; units in rtf --help.\n";
 
 typedef struct steplog {
   FILE *fp;
@@ -68,80 +72,35 @@ static void on_step(void *user, size_t wi, int output, const rtf_select_info *in
 
 int rtf_cmd_fit(int argc, char **argv) {
   const char *cmd = "fit";
+  rtf_recipe recipe;
+  rtf_recipe_default(&recipe);
   rtf_build_options o;
-  rtf_build_options_default(&o);
   const char *outpath = NULL, *logpath = NULL, *name = NULL;
   const char *files[64];
   size_t nfiles = 0;
   int have_method = 0, bad = 0;
   double thick = NAN, inoff = NAN, outoff = NAN, wl = NAN;
+  double refine[8];
+  size_t nrefine = 0;
+  /* A fit reads the surface its data end on from the data. */
+  static const char *const not_here[] = {"--output-surface", "--output-sphere", NULL};
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v;
-    unsigned long u;
 #define VAL(flag) ((v = cli_value(cmd, argc, argv, &i, flag, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
       fputs(usage, stdout);
       return RTF_EXIT_OK;
-    } else if (cli_is(a, "--dense")) {
-      if (!VAL("--dense") || cli_ulong(cmd, "--dense", v, 1, RTF_POLY_MAX_DEGREE, &u)) return 2;
-      o.method = RTF_BUILD_DENSE;
-      o.degree = (int)u;
-      have_method++;
-    } else if (cli_is(a, "--sparse")) {
-      if (!VAL("--sparse")) return 2;
-      if (!strcmp(v, "ols")) o.method = RTF_BUILD_SPARSE_OLS;
-      else if (!strcmp(v, "omp")) o.method = RTF_BUILD_SPARSE_OMP;
-      else return cli_usage_error(cmd, "--sparse: '%s' is not ols or omp", v);
-      have_method++;
-    } else if (cli_is(a, "--terms")) {
-      if (!VAL("--terms") || cli_ulong(cmd, "--terms", v, 1, 100000, &u)) return 2;
-      o.terms = u;
-    } else if (cli_is(a, "--max-degree")) {
-      if (!VAL("--max-degree") || cli_ulong(cmd, "--max-degree", v, 1, RTF_POLY_MAX_DEGREE, &u)) return 2;
-      o.max_degree = (int)u;
-    } else if (cli_is(a, "--tol")) {
-      if (!VAL("--tol") || cli_double(cmd, "--tol", v, 0, 1e9, &o.tol)) return 2;
-    } else if (cli_is(a, "--tol-position")) {
-      double t;
-      if (!VAL("--tol-position") || cli_double(cmd, "--tol-position", v, 0, 1e9, &t)) return 2;
-      o.tol_out[RTF_OUT_X] = o.tol_out[RTF_OUT_Y] = o.tol_out[RTF_OUT_Z] = t * 1e-3;
-    } else if (cli_is(a, "--tol-direction")) {
-      double t;
-      if (!VAL("--tol-direction") || cli_double(cmd, "--tol-direction", v, 0, 1e9, &t)) return 2;
-      o.tol_out[RTF_OUT_DX] = o.tol_out[RTF_OUT_DY] = o.tol_out[RTF_OUT_DZ] = t * 1e-3;
-    } else if (!strcmp(a, "--joint")) {
-      o.joint = 1;
-    } else if (cli_is(a, "--prune")) {
-      if (!VAL("--prune") || cli_double(cmd, "--prune", v, 1e-6, 0.999999, &o.prune)) return 2;
-    } else if (cli_is(a, "--holdout-every")) {
-      if (!VAL("--holdout-every") || cli_ulong(cmd, "--holdout-every", v, 0, 1000000, &u)) return 2;
-      if (u == 1) return cli_usage_error(cmd, "--holdout-every 1 would hold out every height");
-      o.holdout_every = u;
-    } else if (cli_is(a, "--refine")) {
+    }
+    have_method += cli_is(a, "--dense") || cli_is(a, "--sparse");
+    int rf = cli_recipe_flag(cmd, argc, argv, &i, &recipe, not_here);
+    if (rf < 0) return RTF_EXIT_USAGE;
+    if (rf > 0) continue;
+    if (cli_is(a, "--refine")) {
       if (!VAL("--refine")) return 2;
-      size_t nd;
-      if (cli_doubles(cmd, "--refine", v, o.refine_distances, 8, &nd)) return 2;
-      for (size_t k = 0; k < nd; k++)
-        if (!(o.refine_distances[k] > 0))
-          return cli_usage_error(cmd, "--refine: distance %g must be positive", o.refine_distances[k]);
-      o.nrefine = nd;
-    } else if (!strcmp(a, "--no-parity")) {
-      o.parity = 0;
-    } else if (cli_is(a, "--basis")) {
-      if (!VAL("--basis")) return 2;
-      if (!strcmp(v, "monomial")) o.basis = RTF_BASIS_MONOMIAL;
-      else if (!strcmp(v, "legendre")) o.basis = RTF_BASIS_LEGENDRE;
-      else return cli_usage_error(cmd, "--basis: '%s' is not monomial or legendre", v);
-    } else if (cli_is(a, "--raypass")) {
-      if (!VAL("--raypass")) return 2;
-      if (!strcmp(v, "minimalellipse") || !strcmp(v, "ellipse")) o.raypass = &rtf_raypass_ellipse;
-      else if (!strcmp(v, "circles")) o.raypass = &rtf_raypass_circles;
-      else if (!strcmp(v, "nnmask")) o.raypass = &rtf_raypass_nnmask;
-      else if (!strcmp(v, "none")) o.raypass = NULL;
-      else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles, nnmask or none", v);
-    } else if (cli_is(a, "--raypass-distance")) {
-      if (!VAL("--raypass-distance") ||
-          cli_double(cmd, "--raypass-distance", v, 1e-6, 1e6, &o.raypass_distance)) return 2;
+      if (cli_doubles(cmd, "--refine", v, refine, 8, &nrefine)) return 2;
+      for (size_t k = 0; k < nrefine; k++)
+        if (!(refine[k] > 0))
+          return cli_usage_error(cmd, "--refine: distance %g must be positive", refine[k]);
     } else if (cli_is(a, "--thickness")) {
       if (!VAL("--thickness") || cli_double(cmd, "--thickness", v, 1e-9, 1e9, &thick)) return 2;
     } else if (cli_is(a, "--input-offset")) {
@@ -171,8 +130,17 @@ int rtf_cmd_fit(int argc, char **argv) {
   if (!nfiles) return cli_usage_error(cmd, "no ray data set given");
   if (have_method != 1) return cli_usage_error(cmd, "give exactly one of --dense DEG or --sparse ols|omp");
   if (!outpath) return cli_usage_error(cmd, "no output file (-o MODEL.json)");
-  if (o.joint && (o.method == RTF_BUILD_DENSE || !(o.tol_out[RTF_OUT_X] > 0 || o.tol_out[RTF_OUT_DX] > 0)))
+  if (recipe.joint && !(recipe.sparse && (recipe.tol_position_um > 0 || recipe.tol_direction_mrad > 0)))
     return cli_usage_error(cmd, "--joint needs --sparse and --tol-position or --tol-direction");
+  if (recipe.prune > 0 && !(recipe.sparse && (recipe.tol_position_um > 0 || recipe.tol_direction_mrad > 0)))
+    return cli_usage_error(cmd, "--prune needs --sparse and --tol-position or --tol-direction");
+  {
+    rtf_error e;
+    if (rtf_recipe_check(&recipe, &e)) return cli_usage_error(cmd, "%s", e.msg);
+  }
+  rtf_recipe_build_options(&recipe, &o);
+  for (size_t k = 0; k < nrefine; k++) o.refine_distances[k] = refine[k];
+  o.nrefine = nrefine;
   if (!isnan(wl) && nfiles > 1)
     return cli_usage_error(cmd, "--wavelength applies to one data set; %zu given", nfiles);
   rtf_error err;

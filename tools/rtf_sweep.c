@@ -88,7 +88,7 @@ static void print_table(const rtf_sweep *sw) {
     rtf_error e;
     if (rtf_sweep_read_row(sw, i, &r, &e)) continue;
     char lab[128];
-    rtf_sweep_job_label(&r.job, lab, sizeof lab);
+    rtf_recipe_label(&r.recipe, lab, sizeof lab);
     char *f[4], *save = NULL;
     f[0] = strtok_r(lab, ",", &save);
     for (int k = 1; k < 4; k++) f[k] = strtok_r(NULL, ",", &save);
@@ -122,7 +122,7 @@ static int plot(const rtf_sweep *sw, const char *dir) {
     rtf_error e;
     if (rtf_sweep_read_row(sw, i, &r, &e)) continue;
     char lab[128];
-    rtf_sweep_job_label(&r.job, lab, sizeof lab);
+    rtf_recipe_label(&r.recipe, lab, sizeof lab);
     fprintf(fp, "%s,%.4g,%.6g,%.6g,%.6g,%.6g,%.4g\n", lab, r.ns_per_ray, r.pos_rms_um, r.esf_rmse[0],
             r.esf_rmse[1], r.ri_rmse, r.exact_ns_per_ray);
     exact_sum += r.exact_ns_per_ray;
@@ -190,7 +190,7 @@ static int render_side(const rtf_sweep *sw, const char *dir, long job, const cha
       for (size_t i = 0; i < n; i++) {
         rtf_sweep_row r;
         if (rtf_sweep_read_row(sw, i, &r, err)) return RTF_EXIT_FAIL;
-        if (sparse_only && r.job.method == RTF_BUILD_DENSE) continue;
+        if (sparse_only && !r.recipe.sparse) continue;
         if (r.pos_rms_um < best) best = r.pos_rms_um, pick = i;
       }
   }
@@ -206,7 +206,7 @@ static int render_side(const rtf_sweep *sw, const char *dir, long job, const cha
   rtf_image *side = NULL, *a = NULL, *b = NULL;
   double rel, film;
   char lab[128];
-  rtf_sweep_job_label(rtf_sweep_job_at(sw, pick), lab, sizeof lab);
+  rtf_recipe_label(rtf_sweep_job_at(sw, pick), lab, sizeof lab);
   fprintf(stderr, "rtf sweep: rendering %s through the exact lens and job %zu (%s)\n", scene, pick, lab);
   st = rtf_sweep_render(rtf_sweep_lens(sw), m, scene, &ro, &side, &a, &b, &rel, &film, err);
   rtf_model_free(m);
@@ -245,19 +245,23 @@ int rtf_cmd_sweep(int argc, char **argv) {
   const char *lens = NULL, *dir = NULL;
   long *deg = NULL, *terms = NULL;
   size_t ndeg = 0, nterms = 0;
-  int have_dense = 0, have_sparse = 0, have_terms = 0, quick = 0, ols = 1, omp = 1;
+  int have_dense = 0, have_sparse = 0, have_terms = 0, quick = 0;
+  const rtf_select_method *sel[8] = {&rtf_select_ols, &rtf_select_omp};
+  size_t nsel = 2;
+  rtf_recipe base;
+  rtf_recipe_default(&base);
+  /* Lists here; every other recipe flag sets what all jobs share. */
+  static const char *const lists[] = {"--dense", "--sparse", "--terms", "--raypass", NULL};
   int list = 0, merge = 0, noplot = 0, notable = 0, bad = 0;
   long job = -1, render_job = -1;
   const char *scene = NULL;
   unsigned long spp = 0;
-  const rtf_raypass_method *rp[3] = {&rtf_raypass_ellipse};
+  const rtf_raypass_method *rp[16] = {&rtf_raypass_ellipse};
   size_t nrp = 1;
   double dist[2] = {1000, 2000}, film = NAN;
   size_t ndist = 2;
-  unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1, maxdeg = 15;
+  unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1;
   unsigned long esfpts = 0, riheights = 0, rigrid = 0, trays = 0;
-  int front = 0; /* 1 front surface, 2 sphere */
-  double sphere[2] = {0, 0};
   double tsec = NAN;
   int rc = RTF_EXIT_USAGE;
   for (int i = 1; i < argc; i++) {
@@ -268,23 +272,18 @@ int rtf_cmd_sweep(int argc, char **argv) {
       fputs(usage, stdout);
       rc = RTF_EXIT_OK;
       goto done;
-    } else if (VAL("--dense")) {
+    }
+    int rf = cli_recipe_flag(cmd, argc, argv, &i, &base, lists);
+    if (rf < 0) goto done;
+    if (rf > 0) continue;
+    if (VAL("--dense")) {
       free(deg);
       deg = NULL;
       ndeg = 0;
       if (cli_range(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &deg, &ndeg)) goto done;
       have_dense = 1;
     } else if (VAL("--sparse")) {
-      ols = omp = 0;
-      char buf[64];
-      if (strlen(v) >= sizeof buf) { cli_usage_error(cmd, "--sparse: '%s' is too long", v); goto done; }
-      strcpy(buf, v);
-      for (char *t = strtok(buf, ","); t; t = strtok(NULL, ",")) {
-        if (!strcmp(t, "ols")) ols = 1;
-        else if (!strcmp(t, "omp")) omp = 1;
-        else { cli_usage_error(cmd, "--sparse: '%s' is not ols or omp", t); goto done; }
-      }
-      if (!ols && !omp) { cli_usage_error(cmd, "--sparse: empty list"); goto done; }
+      if (cli_selector_list(cmd, v, sel, sizeof sel / sizeof *sel, &nsel)) goto done;
       have_sparse = 1;
     } else if (VAL("--terms")) {
       free(terms);
@@ -292,10 +291,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
       nterms = 0;
       if (cli_range(cmd, a, v, 1, 100000, &terms, &nterms)) goto done;
       have_terms = 1;
-    } else if (VAL("--max-degree")) {
-      if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &maxdeg)) goto done;
     } else if (VAL("--raypass")) {
-      if (cli_raypass_list(cmd, v, rp, 3, &nrp)) goto done;
+      if (cli_raypass_list(cmd, v, rp, sizeof rp / sizeof *rp, &nrp)) goto done;
     } else if (VAL("--distances")) {
       if (cli_doubles(cmd, a, v, dist, 2, &ndist)) goto done;
       for (size_t k = 0; k < ndist; k++)
@@ -304,15 +301,6 @@ int rtf_cmd_sweep(int argc, char **argv) {
       if (cli_double(cmd, a, v, 1e-6, 1e9, &film)) goto done;
     } else if (VAL("--rays-per-pixel")) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &rpp)) goto done;
-    } else if (VAL("--output-surface")) {
-      if (!strcmp(v, "front")) front = 1;
-      else if (!strncmp(v, "sphere:", 7)) {
-        size_t k;
-        if (cli_doubles(cmd, "--output-surface sphere", v + 7, sphere, 2, &k)) goto done;
-        if (!(sphere[0] > 0)) { cli_usage_error(cmd, "--output-surface: sphere radius %g must be > 0", sphere[0]); goto done; }
-        if (k < 2) sphere[1] = 0;
-        front = 2;
-      } else if (strcmp(v, "plane")) { cli_usage_error(cmd, "--output-surface: '%s' is not plane, front or sphere:R[,C]", v); goto done; }
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &heights)) goto done;
     } else if (VAL("--rings")) {
@@ -345,7 +333,10 @@ int rtf_cmd_sweep(int argc, char **argv) {
     else if (!strcmp(a, "--merge")) merge = 1;
     else if (!strcmp(a, "--no-plot")) noplot = 1;
     else if (!strcmp(a, "--no-table")) notable = 1;
-    else if (VAL("-o") || VAL("--output")) dir = v;
+    else if (VAL("-o") || VAL("--output")) {
+      cli_trim_dir(argv[i]); /* "sweep/" names the folder "sweep": no "sweep//x" in messages */
+      dir = v;
+    }
     else if (bad) goto done;
     else if (a[0] == '-' && a[1]) {
       cli_usage_error(cmd, "unknown option '%s' (see 'rtf sweep --help')", a);
@@ -364,8 +355,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
     if (cli_range(cmd, "--dense", "1-16", 1, 16, &deg, &ndeg)) goto done;
     have_dense = have_sparse = 1;
   }
-  if (!have_sparse && !have_terms) ols = omp = 0;
-  if ((ols || omp) && !have_terms && cli_range(cmd, "--terms", "5-200:5", 1, 100000, &terms, &nterms))
+  if (!have_sparse && !have_terms) nsel = 0;
+  if (nsel && !have_terms && cli_range(cmd, "--terms", "5-200:5", 1, 100000, &terms, &nterms))
     goto done;
 
   rtf_sweep_options o;
@@ -384,26 +375,20 @@ int rtf_cmd_sweep(int argc, char **argv) {
   for (size_t k = 0; k < nterms; k++) termz[k] = (size_t)terms[k];
   o.degrees = degi;
   o.ndegrees = ndeg;
-  o.sparse_ols = ols;
-  o.sparse_omp = omp;
+  o.base = base;
+  o.selectors = sel;
+  o.nselectors = nsel;
   o.terms = termz;
-  o.nterms = (ols || omp) ? nterms : 0;
+  o.nterms = nsel ? nterms : 0;
   o.raypass = rp;
   o.nraypass = nrp;
   o.distances[0] = dist[0];
   o.distances[1] = dist[1];
   o.ndistances = ndist;
   o.film_distance_mm = film;
-  o.max_degree = (int)maxdeg;
   o.seed = seed;
   if (rpp) o.rays_per_pixel = rpp;
   if (heights) o.plan.heights = heights;
-  if (front == 1) o.plan.output = RTF_RAYDATA_FRONT;
-  if (front == 2) {
-    o.plan.output = RTF_RAYDATA_SPHERE;
-    o.plan.sphere_radius_mm = sphere[0];
-    o.plan.sphere_centre_mm = sphere[1];
-  }
   if (rings) o.plan.rings = rings;
   if (evalrays) o.eval_rays = evalrays;
   if (esfpts) o.esf_points = esfpts;
@@ -423,7 +408,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
   if (list) {
     for (size_t i = 0; i < n; i++) {
       char lab[128];
-      rtf_sweep_job_label(rtf_sweep_job_at(sw, i), lab, sizeof lab);
+      rtf_recipe_label(rtf_sweep_job_at(sw, i), lab, sizeof lab);
       printf("%zu\t%s%s\n", i, lab, rtf_sweep_job_done(sw, i) ? "\tdone" : "");
     }
     goto close;
