@@ -15,7 +15,7 @@
 #include "esf.h"
 #include "evaluate.h"
 #include "mapper.h"
-#include "sweep.h"
+#include "metrics.h"
 #include "trace.h"
 
 #define NLEVELS 3
@@ -43,16 +43,6 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->plan.heights = 31;
   o->plan.rings = 16;
   o->seed = 1;
-}
-
-double rtf_choose_crossing(size_t n, const double *pos, const double *v, double level) {
-  for (size_t i = 0; i < n; i++) {
-    if (!(v[i] >= level)) continue;
-    if (i == 0) return pos[0];
-    double a = v[i - 1], b = v[i];
-    return b > a ? pos[i - 1] + (level - a) / (b - a) * (pos[i] - pos[i - 1]) : pos[i];
-  }
-  return NAN;
 }
 
 void rtf_choose_result_free(rtf_choose_result *res) {
@@ -148,24 +138,24 @@ static int make_reference(chooser *c, rtf_error *err) {
       e->rays_per_pixel = o->rays_per_pixel;
       e->seed = o->seed;
       double hw;
-      int st = rtf_sweep_half_width(&m, e, &hw, err);
+      int st = rtf_esf_half_width(&m, e, &hw, err);
       if (st) return rtf_error_prefix(err, "choose: exact lens at %g mm, field %g mm", o->distances[d],
                                       e->field_height_mm);
       e->pixel_mm = 1e-3 * o->pixel_um;
       if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
-      if ((st = rtf_sweep_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_metrics_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, "choose: exact lens ESF");
-      for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
       /* The same curve with other random numbers: how far the points move by
        * sampling alone (a shift below this says nothing). */
       rtf_esf_opts e2 = *e;
       e2.seed = o->seed + 1000003;
-      if ((st = rtf_sweep_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_metrics_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
-        double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+        double x = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
         c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);
       }
     }
@@ -207,12 +197,12 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
   double worst = 0;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_error ignored;
-    if (rtf_sweep_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
+    if (rtf_metrics_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
       worst = INFINITY; /* no ESF through the model at all */
       break;
     }
     for (int l = 0; l < NLEVELS; l++) {
-      double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      double x = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
       double s = fabs(x - c->cross[k][l]) / px;
       worst = isnan(s) ? INFINITY : fmax(worst, s);
     }

@@ -87,8 +87,4 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
                      void *user, rtf_model **model, rtf_choose_result *res, rtf_error *err);
 void rtf_choose_result_free(rtf_choose_result *res);
 
-/* Position (mm) where a rising curve v(pos) first reaches `level`, linearly
- * interpolated; NAN when it never does. */
-double rtf_choose_crossing(size_t n, const double *pos, const double *v, double level);
-
 #endif

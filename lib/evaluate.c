@@ -6,6 +6,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "metrics.h"
 #include "rng.h"
 #include "trace.h"
 
@@ -31,8 +32,7 @@ static void acc_outside(acc *a, int model_pass, int lens_pass, const rtf_ray *m,
   r->outside_model_pass += model_pass != 0;
   if (!(model_pass && lens_pass)) return;
   r->outside_both_pass++;
-  double d[3] = {m->o[0] - t->o[0], m->o[1] - t->o[1], m->o[2] - t->o[2]};
-  double p = 1e3 * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  double p = rtf_metrics_landing_um(m, t);
   a->opos2 += p * p;
   r->outside_position_um.max = fmax(r->outside_position_um.max, p);
 }
@@ -41,24 +41,15 @@ static void acc_add(acc *a, int model_pass, int lens_pass, int refused, const rt
                     const rtf_ray *t, const double *f32pos) {
   rtf_eval_result *r = a->r;
   r->rays++;
-  if (model_pass && lens_pass) r->tp++;
-  else if (model_pass) r->fp++;
-  else if (lens_pass) {
-    r->fn++;
-    r->refused += refused;
-  } else {
-    r->tn++;
-    r->refused += refused;
-  }
+  rtf_metrics_confusion c = {r->tp, r->fp, r->fn, r->tn};
+  rtf_metrics_confusion_add(&c, model_pass, lens_pass);
+  r->tp = c.tp, r->fp = c.fp, r->fn = c.fn, r->tn = c.tn;
+  if (!model_pass) r->refused += refused;
   if (!(model_pass && lens_pass)) return;
   r->both_pass++;
   double d[3] = {m->o[0] - t->o[0], m->o[1] - t->o[1], m->o[2] - t->o[2]};
-  double p = 1e3 * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-  double c = m->d[0] * t->d[0] + m->d[1] * t->d[1] + m->d[2] * t->d[2];
-  double cx[3] = {m->d[1] * t->d[2] - m->d[2] * t->d[1], m->d[2] * t->d[0] - m->d[0] * t->d[2],
-                  m->d[0] * t->d[1] - m->d[1] * t->d[0]};
-  /* atan2(|a x b|, a.b): accurate for tiny angles, where acos is not. */
-  double ang = 1e3 * atan2(sqrt(cx[0] * cx[0] + cx[1] * cx[1] + cx[2] * cx[2]), c);
+  double p = rtf_metrics_landing_um(m, t);
+  double ang = rtf_metrics_angle_mrad(m->d, t->d);
   a->pos2 += p * p;
   a->dir2 += ang * ang;
   r->position_um.max = fmax(r->position_um.max, p);
@@ -70,8 +61,8 @@ static void acc_add(acc *a, int model_pass, int lens_pass, int refused, const rt
     r->outputs[k].max = fmax(r->outputs[k].max, fabs(e[k]));
   }
   if (f32pos) {
-    double q[3] = {f32pos[0] - t->o[0], f32pos[1] - t->o[1], f32pos[2] - t->o[2]};
-    double fp = 1e3 * sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+    rtf_ray f = {{f32pos[0], f32pos[1], f32pos[2]}, {0, 0, 1}};
+    double fp = rtf_metrics_landing_um(&f, t);
     a->f2 += fp * fp;
     r->float32_position_um.max = fmax(r->float32_position_um.max, fp);
   }

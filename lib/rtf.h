@@ -29,5 +29,6 @@
 #include "camera.h"
 #include "render.h"
 #include "esf.h"
+#include "metrics.h"
 
 #endif

@@ -20,6 +20,7 @@
 #include "esf.h"
 #include "fileio.h"
 #include "mapper.h"
+#include "metrics.h"
 #include "model.h"
 #include "registry.h"
 #include "relillum.h"
@@ -36,7 +37,7 @@
 #endif
 
 /* Bump when any measurement of a row (or its timing line) changes. */
-#define RTF_SWEEP_MEASURES "4 (ESF by common random numbers over the input-plane disc; chunked timing; Horner operation counts)"
+#define RTF_SWEEP_MEASURES "5 (ESF by common random numbers over the input-plane disc, positions from rtf_esf_half_width; chunked timing; Horner operation counts)"
 
 struct rtf_sweep {
   char *dir, *lens_arg, *command, *conf;
@@ -128,17 +129,6 @@ int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_recipe **jobs, size_t *n, rtf
   *jobs = j;
   *n = k;
   return RTF_OK;
-}
-
-double rtf_sweep_rmse(size_t n, const double *a, const double *b) {
-  double s = 0;
-  size_t k = 0;
-  for (size_t i = 0; i < n; i++)
-    if (!isnan(a[i]) && !isnan(b[i])) {
-      s += (a[i] - b[i]) * (a[i] - b[i]);
-      k++;
-    }
-  return k ? sqrt(s / (double)k) : NAN;
 }
 
 /* --- small helpers -------------------------------------------------------- */
@@ -490,16 +480,7 @@ static void esf_options(const rtf_sweep *sw, size_t k, rtf_esf_opts *e) {
 /* Unnormalised illumination at one film height; 0 when nothing passes. */
 static int illum_at(const rtf_mapper *m, double film, double h, size_t grid, double *e,
                     rtf_error *err) {
-  rtf_relillum_options ro;
-  rtf_relillum_options_default(&ro);
-  ro.grid = grid;
-  ro.normalise = 0;
-  int st = rtf_relillum_mapper(m, film, 1, &h, &ro, e, err);
-  if (st == RTF_ERANGE) {
-    *e = 0;
-    return RTF_OK;
-  }
-  return st;
+  return rtf_metrics_relillum(m, film, 1, &h, grid, 0, e, err);
 }
 
 static void csv_comments(const rtf_sweep *sw, FILE *fp);
@@ -525,70 +506,6 @@ static int write_reference(rtf_sweep *sw, rtf_error *err) {
   return rtf_outfile_commit(&out, err);
 }
 
-int rtf_sweep_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double R, const double *pos,
-                   size_t n, double *esf, rtf_error *err) {
-  if (!(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || o->rays_per_pixel < 1 ||
-      !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm))
-    return rtf_error_set(err, RTF_EINVAL, "sweep: ESF options (film %g mm, pixel %g mm, disc %g mm at z %g, "
-                         "object z %g mm)", o->film_distance_mm, o->pixel_mm, R, disc_z, o->object_z_mm);
-  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
-  int none = 0;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
-#endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_rng g;
-    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
-    double wa = 0, wb = 0;
-    for (size_t a = 0; a < k; a++)
-      for (size_t b = 0; b < k; b++) {
-        double fx = pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double fy = o->field_height_mm + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
-        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
-        rtf_ray in = {{fx, fy, -o->film_distance_mm}, {r * cos(t) - fx, r * sin(t) - fy, disc_z + o->film_distance_mm}}, out;
-        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-        for (int j = 0; j < 3; j++) in.d[j] /= l;
-        if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) continue;
-        double s = (o->object_z_mm - out.o[2]) / out.d[2];
-        double c2 = in.d[2] * in.d[2], w = c2 * c2;
-        wa += w;
-        if (out.o[0] + s * out.d[0] < 0) wb += w;
-      }
-    if (wa > 0) esf[i] = wb / wa;
-    else {
-      esf[i] = NAN;
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      none = 1;
-    }
-  }
-  if (none)
-    return rtf_error_set(err, RTF_EINVAL, "sweep: no ray passes from some film positions (field %g mm)",
-                         o->field_height_mm);
-  return RTF_OK;
-}
-
-/* Half-width of the edge transition, as rtf_esf_half_width finds it but with
- * the sweep's own rays per pixel (at most 2000): a sweep at few rays per
- * pixel should not spend most of its time here. */
-int rtf_sweep_half_width(const rtf_mapper *m, const rtf_esf_opts *e0, double *hw, rtf_error *err) {
-  rtf_esf_opts e = *e0;
-  if (e.rays_per_pixel > 2000) e.rays_per_pixel = 2000;
-  e.pixel_mm = 0.001;
-  for (double w = 0.002; w < 50; w *= 2) {
-    double pos[2] = {-w, w}, v[2];
-    int st = rtf_esf_compute(m, &e, pos, 2, v, err);
-    if (st) return st;
-    if (v[0] < 0.001 && v[1] > 0.999) {
-      *hw = 1.25 * w;
-      return RTF_OK;
-    }
-  }
-  return rtf_error_set(err, RTF_ENOCONV, "sweep: the edge is blurred over more than 50 mm");
-}
-
 static int make_reference(rtf_sweep *sw, rtf_error *err) {
   rtf_mapper m;
   rtf_tracer_mapper(sw->tr, &m);
@@ -608,7 +525,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     rtf_esf_opts e;
     esf_options(sw, k, &e);
     double hw = 0;
-    if ((st = rtf_sweep_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
+    if ((st = rtf_esf_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, "exact lens, %g mm", o->distances[k]);
     sw->esf_pos[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     sw->esf_ref[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     if (!sw->esf_pos[k] || !sw->esf_ref[k]) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
@@ -616,7 +533,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     for (size_t i = 0; i < sw->nesf; i++) sw->esf_pos[k][i] = -hw + step * (double)i;
     e.pixel_mm = step;
     sw->esf_pixel[k] = step;
-    if ((st = rtf_sweep_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
+    if ((st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
       return rtf_error_prefix(err, "exact lens ESF at %g mm", o->distances[k]);
   }
   /* The film heights the lens images: grow until nothing passes, then bisect
@@ -642,10 +559,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
   sw->ri_ref = rtf_malloc_array(o->ri_heights, sizeof(double));
   if (!sw->ri_h || !sw->ri_ref) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
   for (size_t i = 0; i < o->ri_heights; i++) sw->ri_h[i] = hi * (double)i / (double)(o->ri_heights - 1);
-  rtf_relillum_options ro;
-  rtf_relillum_options_default(&ro);
-  ro.grid = o->ri_grid;
-  if ((st = rtf_relillum_mapper(&m, sw->film, o->ri_heights, sw->ri_h, &ro, sw->ri_ref, err)))
+  if ((st = rtf_metrics_relillum(&m, sw->film, o->ri_heights, sw->ri_h, o->ri_grid, 1, sw->ri_ref, err)))
     return rtf_error_prefix(err, "exact lens relative illumination");
 
   /* The timing batch: rays of the data set drawn at random (passing and
@@ -683,8 +597,8 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     esf_options(sw, k, &e);
     e.pixel_mm = sw->esf_pixel[k];
     e.seed = o->seed + 1000003;
-    if (!(st = rtf_sweep_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, again, err)))
-      sw->esf_noise[k] = rtf_sweep_rmse(sw->nesf, again, sw->esf_ref[k]);
+    if (!(st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, again, err)))
+      sw->esf_noise[k] = rtf_metrics_rmse(sw->nesf, again, sw->esf_ref[k]);
   }
   rtf_free(again);
   if (st) return st;
@@ -786,19 +700,12 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
     rtf_error ignored;
     /* A model through which no ray passes from the axis has no ESF: its
      * row says so with an empty field rather than failing the sweep. */
-    if (rtf_sweep_esf(&mm, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
-      r->esf_rmse[k] = rtf_sweep_rmse(sw->nesf, buf, sw->esf_ref[k]);
+    if (rtf_metrics_esf(&mm, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
+      r->esf_rmse[k] = rtf_metrics_rmse(sw->nesf, buf, sw->esf_ref[k]);
   }
-  rtf_relillum_options ro;
-  rtf_relillum_options_default(&ro);
-  ro.grid = o->ri_grid;
   rtf_error ignored;
-  st = rtf_relillum_mapper(&mm, sw->film, o->ri_heights, sw->ri_h, &ro, buf, &ignored);
-  if (st == RTF_ERANGE) {
-    for (size_t i = 0; i < o->ri_heights; i++) buf[i] = 0; /* nothing passes anywhere */
-    st = RTF_OK;
-  }
-  r->ri_rmse = st ? NAN : rtf_sweep_rmse(o->ri_heights, buf, sw->ri_ref);
+  st = rtf_metrics_relillum(&mm, sw->film, o->ri_heights, sw->ri_h, o->ri_grid, 1, buf, &ignored);
+  r->ri_rmse = st ? NAN : rtf_metrics_rmse(o->ri_heights, buf, sw->ri_ref);
   rtf_free(buf);
 
   double *ws = rtf_malloc_array(rtf_model_workspace_size(TIMING_CHUNK), sizeof(double));

@@ -168,26 +168,4 @@ const rtf_lens *rtf_sweep_lens(const rtf_sweep *sw);
 /* Path of job i's model (rtf_malloc'ed; the caller frees it). */
 char *rtf_sweep_model_path(const rtf_sweep *sw, size_t i);
 
-/* An edge-spread function by common random numbers: every mapper given the
- * same options sees the very same rays (film points jittered in the pixel,
- * aimed at a stratified polar grid over a disc of `disc_radius_mm` on the
- * plane z = disc_z_mm), so the difference of two mappers' curves is their
- * difference, not sampling noise. The edge lies along y through x = 0 on the
- * object plane (bright at negative x); the profile runs along film x at film
- * height o->field_height_mm; weights cos^4 theta. Positions relative to x = 0.
- * Errors: RTF_EINVAL (bad options; no ray passes at some position). */
-int rtf_sweep_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z_mm, double disc_radius_mm,
-                   const double *pos, size_t n, double *esf, rtf_error *err);
-
-/* Half-width (mm) of an edge's transition through m: the smallest W in a
- * doubling search from 2 um with ESF(-W) < 0.001 and ESF(W) > 0.999, times
- * 1.25 (rtf_esf_half_width's rule at the options' rays per pixel, at most
- * 2000, so that cheap sweeps stay cheap). Errors: as rtf_esf_compute;
- * RTF_ENOCONV beyond 50 mm. */
-int rtf_sweep_half_width(const rtf_mapper *m, const rtf_esf_opts *o, double *hw, rtf_error *err);
-
-/* Root-mean-square difference of two curves of n points (NAN entries skipped
- * pairwise; NAN when none are left). */
-double rtf_sweep_rmse(size_t n, const double *a, const double *b);
-
 #endif
