@@ -43,7 +43,7 @@ check "dense fit" 0 "$rtf" fit "$dir/r.bin" --dense 5 -o "$dir/d5.json"
 check "sparse fit" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 12 --max-degree 9 --holdout-every 0 -o "$dir/s12.json"
 check "model info --json" 0 "$rtf" model info "$dir/s12.json" --json
 expect "12 terms for out x" "$dir/out" '"x": 12'
-check "eval --json" 0 "$rtf" eval "$dir/d5.json" --lens dgauss28deg --json --rays 2000
+check "eval --json" 0 "$rtf" eval "$dir/d5.json" --lens dgauss28deg --json --eval-rays 2000
 for key in '"rays"' '"both_pass"' '"position_um"' '"direction_mrad"' '"outputs"' '"confusion"' '"tp"' '"float32_position_um"'; do
   expect "eval JSON has $key" "$dir/out" "$key"
 done
@@ -63,21 +63,21 @@ expect "the stop circle halved" "$dir/p.json" "2.87"
 # Double Gauss (film at the file's 57.315 mm) and the Petzval (paraxial focus);
 # independent computations of the same definition get 0.018 and 0.015.
 zri="$ref/zemax-relative-illumination"
-check "relillum Double Gauss" 0 "$rtf" relillum --lens dgauss28deg --film-distance 57.315 --reference "$zri/dgauss28deg-relativeillum-zemax.csv" --grid 128 -o "$dir/ri.csv"
+check "relillum Double Gauss" 0 "$rtf" relillum --lens dgauss28deg --film-distance 57.315 --reference "$zri/dgauss28deg-relativeillum-zemax.csv" --ri-grid 128 -o "$dir/ri.csv"
 rmse=$(sed -n 's/.*RMSE against .*: \([0-9.]*\) .*/\1/p' "$dir/err")
 below "Double Gauss RI RMSE vs Zemax" "$rmse" 0.02
 expect "CSV header" "$dir/ri.csv" "^image_height_mm,relative_illumination"
-check "relillum Petzval" 0 "$rtf" relillum --lens petzval --reference "$zri/petzval-relativeillum-zemax.csv" --grid 128 -o "$dir/ri.csv"
+check "relillum Petzval" 0 "$rtf" relillum --lens petzval --reference "$zri/petzval-relativeillum-zemax.csv" --ri-grid 128 -o "$dir/ri.csv"
 rmse=$(sed -n 's/.*RMSE against .*: \([0-9.]*\) .*/\1/p' "$dir/err")
 below "Petzval RI RMSE vs Zemax" "$rmse" 0.02
 # The Tessar's image circle reaches 89 mm (Zemax) while its rear semi-aperture
 # is small: the default range must follow the light out to its edge, not stop
 # at a first guess (cut at 25.5 mm, where the curve is still 0.8, the RMSE was
 # 0.41). The exact trace is 0.05 from Zemax there; 0.1 leaves room for the grid.
-check "relillum Tessar: whole image circle" 0 "$rtf" relillum --lens tessar --reference "$zri/tessar-relativeillum-zemax.csv" --grid 128 -o "$dir/ri.csv"
+check "relillum Tessar: whole image circle" 0 "$rtf" relillum --lens tessar --reference "$zri/tessar-relativeillum-zemax.csv" --ri-grid 128 -o "$dir/ri.csv"
 rmse=$(sed -n 's/.*RMSE against .*: \([0-9.]*\) .*/\1/p' "$dir/err")
 below "Tessar RI RMSE vs Zemax" "$rmse" 0.1
-check "relillum of a model" 0 "$rtf" relillum --model "$ref/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json" --grid 128 -o "$dir/ri.csv"
+check "relillum of a model" 0 "$rtf" relillum --model "$ref/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json" --ri-grid 128 -o "$dir/ri.csv"
 check "relillum needs one source" 2 "$rtf" relillum -o "$dir/ri.csv"
 
 # rtf model codegen: the paper's Petzval file (written by other software) as

@@ -44,7 +44,7 @@ cp "$dir/out/m.json" "$dir/m.before"
 if "$rtf" model info "$ref" --json >/dev/full 2>"$dir/err"; then fail "write to /dev/full reported"; else
   if grep -q "write" "$dir/err"; then pass "write to /dev/full fails with a message"; else fail "no message for /dev/full"; sed 's/^/# /' "$dir/err"; fi
 fi
-if "$rtf" relillum --lens dgauss28deg --points 4 --grid 16 -o - >/dev/full 2>"$dir/err"; then fail "relillum to /dev/full reported"; else pass "relillum to /dev/full fails"; fi
+if "$rtf" relillum --lens dgauss28deg --points 4 --ri-grid 16 -o - >/dev/full 2>"$dir/err"; then fail "relillum to /dev/full reported"; else pass "relillum to /dev/full fails"; fi
 # A target in a folder that does not exist: nothing created, the message names it.
 if "$rtf" model set-stop "$src/tests/reference/rtf-json/petzval-5mminput-zemax-poly8-circles-raytransfer.json" --scale 0.5 -o "$dir/out/no/such/m.json" 2>"$dir/err"; then
   fail "write into a missing folder reported"; else

@@ -64,15 +64,15 @@ check "trace the inner field" 0 "$rtf" trace dgauss28deg --heights 11 --rings 8 
 check "fit it with circles" 0 "$rtf" fit "$dir/p.bin" --dense 4 --raypass circles -o "$dir/p.json"
 check "--domain-scale below 1 is a usage error" 2 "$rtf" eval "$dir/p.json" --lens dgauss28deg --domain-scale 0.5
 check "--domain-scale needs --lens" 2 "$rtf" eval "$dir/p.json" "$dir/p.bin" --domain-scale 2
-check "eval at S = 1" 0 "$rtf" eval "$dir/p.json" --lens dgauss28deg --json --rays 4000
+check "eval at S = 1" 0 "$rtf" eval "$dir/p.json" --lens dgauss28deg --json --eval-rays 4000
 assert "no ray outside the domain at S = 1" "grep -q '\"outside\": {\"rays\": 0,' '$dir/out'"
-check "eval at S = 2 with the domain check" 0 "$rtf" eval "$dir/p.json" --lens dgauss28deg --json --rays 4000 --domain-scale 2
+check "eval at S = 2 with the domain check" 0 "$rtf" eval "$dir/p.json" --lens dgauss28deg --json --eval-rays 4000 --domain-scale 2
 cp "$dir/out" "$dir/s2.json"
 # The lens passes rays beyond the fitted 13.75 mm (it covers 22.9 mm); the
 # model must refuse every ray outside its box.
 assert "the lens passes rays outside the domain" "grep -q '\"outside\": {\"rays\": [1-9][0-9]*, \"lens_pass\": [1-9]' '$dir/s2.json'"
 assert "the model passes none of them" "grep -q '\"model_pass\": 0,' '$dir/s2.json'"
-check "eval at S = 2, ray-pass only" 0 "$rtf" eval "$dir/p.json" --lens dgauss28deg --json --rays 4000 --domain-scale 2 --raypass-only
+check "eval at S = 2, ray-pass only" 0 "$rtf" eval "$dir/p.json" --lens dgauss28deg --json --eval-rays 4000 --domain-scale 2 --raypass-only
 # Without the check (pbrt-v4) the circles pass rays beyond the fitted field.
 assert "ray-pass only: circles pass rays outside the domain" "grep -q '\"model_pass\": [1-9]' '$dir/out'"
 

@@ -41,7 +41,7 @@ n=$((n + 1))
 size=$(wc -c <"$dir/r.bin")
 # header 136 + name "Dgauss.28deg.zemax" (18) + 165 rays x 101 bytes
 if [ "$size" -eq $((136 + 18 + 165 * 101)) ]; then echo "ok $n - binary size"; else echo "not ok $n - binary size $size"; fails=$((fails + 1)); fi
-check "sphere output and offsets" 0 "$rtf" trace wideangle200deg --heights 2 --rings 1 --output-sphere 20,1 --input-offset 0.5 --max-height 0.3 --format text -o "$dir/s.txt"
+check "sphere output and offsets" 0 "$rtf" trace wideangle200deg --heights 2 --rings 1 --output-surface sphere:20,1 --input-offset 0.5 --max-height 0.3 --format text -o "$dir/s.txt"
 n=$((n + 1))
 if grep -q '^# output: sphere 20 1$' "$dir/s.txt" && grep -q '^# planeoffsetinput_mm: 0.5$' "$dir/s.txt"; then
   echo "ok $n - metadata lines"; else echo "not ok $n - metadata lines"; fails=$((fails + 1)); fi

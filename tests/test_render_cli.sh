@@ -14,13 +14,13 @@ no() { n=$((n + 1)); fail=1; echo "not ok $n - $1"; }
 check() { if eval "$2"; then ok "$1"; else no "$1"; fi; }
 
 "$rtf" esf --help >"$tmp/h" 2>&1; check "esf --help exits 0" "[ $? -eq 0 ] && grep -q 'object-distance' '$tmp/h'"
-"$rtf" esf --object-distance 1000 2>"$tmp/e"; check "esf without a lens is a usage error" "[ $? -eq 2 ] && grep -q 'rtf esf: give exactly one' '$tmp/e'"
-"$rtf" esf --lens dgauss28deg 2>"$tmp/e"; check "esf needs --object-distance" "[ $? -eq 2 ]"
-"$rtf" esf --lens dgauss28deg --object-distance x 2>"$tmp/e"; check "esf rejects a bad number" "[ $? -eq 2 ] && grep -q \"'x' is not a finite number\" '$tmp/e'"
-"$rtf" esf --lens nosuchlens --object-distance 1000 2>"$tmp/e"; check "esf: a missing lens is a runtime failure" "[ $? -eq 1 ]"
+"$rtf" esf --distances 1000 2>"$tmp/e"; check "esf without a lens is a usage error" "[ $? -eq 2 ] && grep -q 'rtf esf: give exactly one' '$tmp/e'"
+"$rtf" esf --lens dgauss28deg 2>"$tmp/e"; check "esf needs --distances" "[ $? -eq 2 ]"
+"$rtf" esf --lens dgauss28deg --distances x 2>"$tmp/e"; check "esf rejects a bad number" "[ $? -eq 2 ] && grep -q \"'x' is not a finite number\" '$tmp/e'"
+"$rtf" esf --lens nosuchlens --distances 1000 2>"$tmp/e"; check "esf: a missing lens is a runtime failure" "[ $? -eq 1 ]"
 
 z=$src/tests/reference/zemax-esf/esf-dgauss28deg-c2.csv
-"$rtf" esf --lens dgauss28deg --object-distance 1200 --film-distance 67.768 --positions-from "$z" \
+"$rtf" esf --lens dgauss28deg --distances 1200 --film-distance 67.768 --positions-from "$z" \
   --rays-per-pixel 4000 -o "$tmp/esf.csv"
 check "esf writes a CSV" "[ $? -eq 0 ] && grep -q '^position_mm,esf$' '$tmp/esf.csv' && [ \$(grep -c '^[-0-9]' '$tmp/esf.csv') -eq 101 ]"
 # RMSE against Zemax's esf_x: an independent computation gets 0.005; allow

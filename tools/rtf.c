@@ -3,6 +3,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "registry.h"
 #include "config.h"
 
 #define RTF_COMMAND(word, fn, summary) int fn(int argc, char **argv);
@@ -19,6 +20,57 @@ static const struct {
 #undef RTF_COMMAND
 };
 
+/* The words every command shares, each with one meaning and one unit:
+ * documented here once, parsed by the same code (cli.c, recipe.c). */
+static const char vocabulary[] =
+    "Shared flags: the same meaning and unit in every command that takes them\n"
+    "(commands in brackets):\n"
+    "  --output-surface S    where data-set rays end: plane, front (the scene-side\n"
+    "                        lens surface) or sphere:R[,C] (radius R mm, centre C mm\n"
+    "                        beyond the scene-side vertex, default 0)\n"
+    "                        [trace sweep choose]\n"
+    "  --eval-rays N         held-out rays a model is judged on [eval sweep choose]\n"
+    "  --distances MM[,MM]   object distances from the scene-side vertex toward the\n"
+    "                        scene, mm [esf (one) sweep choose]\n"
+    "  --film-distance MM    film to the sensor-side vertex, mm\n"
+    "                        [esf relillum sweep choose render]\n"
+    "  --tol-position UM     training RMS to stop out x, y, z at, um\n"
+    "                        [fit sweep choose]\n"
+    "  --tol-direction MRAD  training RMS to stop out dx, dy, dz at, mrad (1e-3 of a\n"
+    "                        direction cosine) [fit sweep choose]\n"
+    "  --tol-pixels PX       largest error on a sensor, pixels; only where a pixel\n"
+    "                        pitch is given [choose]\n"
+    "  --pixel-um UM         pixel pitch (side), um [esf choose]\n"
+    "  --rays-per-pixel N    ESF rays per pixel [esf (default 10000) sweep choose\n"
+    "                        (default 2000: their ESFs share common random numbers)]\n"
+    "  --esf-points N        positions across an ESF [sweep choose]\n"
+    "  --ri-grid N           relative-illumination pupil grid, points across\n"
+    "                        [relillum (default 256) sweep (default 128)]\n"
+    "  --heights N, --rings N   data-set plan: field heights, pupil rings\n"
+    "                        [trace sweep choose]\n"
+    "  --seed N              seed of every random choice, default 1 [all that sample]\n"
+    "  --job N               sweep job number, from 0 as in --list-jobs, jobs/NNN.csv\n"
+    "                        and the progress lines [sweep]\n\n"
+    "Recipe flags: which model (fit; sweep and choose take lists for --dense,\n"
+    "--sparse, --terms and --raypass and share the rest across their models):\n"
+    "  --dense DEG             all monomials up to total degree DEG (1..30)\n"
+    "  --sparse SELECTOR       greedy selection per output:\n"
+    "%s"
+    "  --max-degree D          dictionary degree of a sparse fit (default 15)\n"
+    "  --terms K               term budget per output (default 60)\n"
+    "  --tol-position, --tol-direction   as above; --prune F, --joint: see rtf fit\n"
+    "  --holdout-every K       held-out field heights in sparse selection (default 5)\n"
+    "  --no-parity             every monomial, not only the symmetry-allowed ones\n"
+    "  --basis B               monomial (default) or legendre (dense only)\n"
+    "  --raypass NAME|none     ray-pass function (default minimalellipse):\n"
+    "%s"
+    "  --raypass-distance MM   ray-pass plane from the input plane, mm (default 17)\n"
+    "Models record their recipe as text (\"recipe\" in the raytransfer key; sweep.conf\n"
+    "lists each job's), e.g. \"sparse=ols max-degree=15 terms=40 ... raypass=circles\".\n\n"
+    "Old spellings still work and say what replaces them: --tol E (fit: both\n"
+    "tolerances at 1000 E), --output-sphere R[,C] (trace), --rays (eval),\n"
+    "--object-distance (esf), --grid (relillum), --tolerance (choose).\n";
+
 static void help(FILE *fp) {
   fprintf(fp,
           "usage: rtf COMMAND [ARGS...]\n\n"
@@ -30,7 +82,25 @@ static void help(FILE *fp) {
   for (size_t i = 0; i < sizeof commands / sizeof commands[0]; i++)
     fprintf(fp, "  %-10s %s\n", commands[i].word, commands[i].summary);
   fprintf(fp, "\n'rtf COMMAND --help' explains each. Lengths in mm, angles in degrees,\n"
-              "wavelengths in nm.\n");
+              "wavelengths in nm.\n\n");
+  /* The registered methods, from the registries themselves. */
+  char sel[1024] = "", rp[2048] = "";
+  size_t at = 0;
+  for (size_t i = 0; i < rtf_select_method_count() && at < sizeof sel; i++) {
+    const rtf_select_method *m = rtf_select_method_at(i);
+    int k = snprintf(sel + at, sizeof sel - at, "      %-6s %s\n", m->name, rtf_select_method_summary(m));
+    if (k > 0) at += (size_t)k;
+  }
+  at = 0;
+  for (size_t i = 0; i < rtf_raypass_method_count() && at < sizeof rp; i++) {
+    const rtf_raypass_method *m = rtf_raypass_method_at(i);
+    const char *alias = rtf_raypass_method_alias(m);
+    char name[64];
+    snprintf(name, sizeof name, "%s%s%s", rtf_raypass_method_id(m), alias ? ", " : "", alias ? alias : "");
+    int k = snprintf(rp + at, sizeof rp - at, "      %-16s %s\n", name, rtf_raypass_method_summary(m));
+    if (k > 0) at += (size_t)k;
+  }
+  fprintf(fp, vocabulary, sel, rp);
 }
 
 int main(int argc, char **argv) {

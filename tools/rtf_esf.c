@@ -11,7 +11,7 @@
 #include "render.h"
 
 static const char *usage =
-    "usage: rtf esf (--lens LENS | --model MODEL.json) --object-distance MM\n"
+    "usage: rtf esf (--lens LENS | --model MODEL.json) --distances MM\n"
     "               [--film-distance MM] [--field-height MM] [--orientation x|y]\n"
     "               [--pixel-um P] [--half-width-mm W | --positions-from FILE]\n"
     "               [--rays-per-pixel N] [--seed N] [--wavelength NM] [-o esf.csv]\n\n"
@@ -21,7 +21,8 @@ static const char *usage =
     "bright side is at negative object x (y), imaged to positive film x (y).\n\n"
     "  --lens LENS          exact lens (path or short name, e.g. dgauss28deg)\n"
     "  --model MODEL.json   an RTF model\n"
-    "  --object-distance MM edge plane, from the scene-side vertex toward the scene\n"
+    "  --distances MM       edge plane, from the scene-side vertex toward the scene\n"
+    "                       (one distance; --object-distance MM: the old spelling)\n"
     "  --film-distance MM   film to the sensor-side vertex (default: focus on the edge:\n"
     "                       a lens by its paraxial optics, a model by its own rays)\n"
     "  --field-height MM    film height (y) of the edge's image (default 0)\n"
@@ -139,7 +140,8 @@ int rtf_cmd_esf(int argc, char **argv) {
       return RTF_EXIT_OK;
     } else if (VAL("--lens")) lens = v;
     else if (VAL("--model")) model = v;
-    else if (VAL("--object-distance")) {
+    else if (VAL("--distances") || VAL("--object-distance")) {
+      if (cli_is(a, "--object-distance")) cli_alias_note(cmd, "--object-distance", "--distances");
       if (cli_double(cmd, a, v, 1e-6, 1e12, &object)) return RTF_EXIT_USAGE;
     } else if (VAL("--film-distance")) {
       if (cli_double(cmd, a, v, 1e-6, 1e9, &film)) return RTF_EXIT_USAGE;

@@ -8,7 +8,7 @@
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--rays N] [--seed S]\n"
+    "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--eval-rays N] [--seed S]\n"
     "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n\n"
     "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
     "against a ray data set. With --lens, N random rays (default 20,000, seed 1)\n"
@@ -26,7 +26,9 @@ static const char *usage =
     "                    how many the lens and the model pass, and the position\n"
     "                    error where both pass (the model extrapolating)\n"
     "  --raypass-only    apply the model without its domain check, as pbrt-v4's\n"
-    "                    raytransfer camera does: only the ray-pass refuses rays\n";
+    "                    raytransfer camera does: only the ray-pass refuses rays\n"
+    "  --eval-rays N     random rays with --lens (default 20,000; --rays N: the old\n"
+    "                    spelling)\n";
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -47,9 +49,11 @@ int rtf_cmd_eval(int argc, char **argv) {
       json = 1;
     } else if (cli_is(a, "--lens")) {
       if (!(lens = cli_value(cmd, argc, argv, &i, "--lens", &bad))) return 2;
-    } else if (cli_is(a, "--rays")) {
-      if (!(v = cli_value(cmd, argc, argv, &i, "--rays", &bad)) ||
-          cli_ulong(cmd, "--rays", v, 1, 100000000, &u)) return 2;
+    } else if (cli_is(a, "--eval-rays") || cli_is(a, "--rays")) {
+      const char *f = cli_is(a, "--rays") ? "--rays" : "--eval-rays";
+      if (f[2] == 'r') cli_alias_note(cmd, "--rays", "--eval-rays");
+      if (!(v = cli_value(cmd, argc, argv, &i, f, &bad)) ||
+          cli_ulong(cmd, f, v, 1, 100000000, &u)) return 2;
       o.rays = u;
     } else if (cli_is(a, "--seed")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--seed", &bad)) ||

@@ -9,7 +9,7 @@
 
 static const char *usage =
     "usage: rtf relillum (--lens LENS | --model MODEL.json) [--film-distance MM]\n"
-    "                    [--points N] [--max-height MM] [--grid N]\n"
+    "                    [--points N] [--max-height MM] [--ri-grid N]\n"
     "                    [--reference CSV] [--wavelength NM] -o ri.csv\n\n"
     "Relative illumination against image height for a uniformly radiant Lambertian\n"
     "scene: the projected solid angle of the directions that pass, seen from each\n"
@@ -22,7 +22,8 @@ static const char *usage =
     "  --points N          image heights, evenly from 0 to --max-height (default 101)\n"
     "  --max-height MM     largest image height (default: just beyond the last height\n"
     "                      where any ray passes, found by a coarse scan)\n"
-    "  --grid N            grid points across the sampling disc (default 256)\n"
+    "  --ri-grid N         grid points across the sampling disc (default 256; --grid N:\n"
+    "                      the old spelling)\n"
     "  --reference CSV     'image_height_mm,relative_illumination' rows (e.g. Zemax's):\n"
     "                      print the RMSE against it at its heights to stderr\n"
     "CSV columns: image_height_mm,relative_illumination\n";
@@ -87,8 +88,10 @@ int rtf_cmd_relillum(int argc, char **argv) {
       if (!VAL("--max-height") || cli_double(cmd, "--max-height", v, 1e-9, 1e9, &hmax)) return 2;
     } else if (cli_is(a, "--points")) {
       if (!VAL("--points") || cli_ulong(cmd, "--points", v, 2, 100000, &npts)) return 2;
-    } else if (cli_is(a, "--grid")) {
-      if (!VAL("--grid") || cli_ulong(cmd, "--grid", v, 8, 8192, &grid)) return 2;
+    } else if (cli_is(a, "--ri-grid") || cli_is(a, "--grid")) {
+      const char *f = cli_is(a, "--grid") ? "--grid" : "--ri-grid";
+      if (f[2] == 'g') cli_alias_note(cmd, "--grid", "--ri-grid");
+      if (!VAL(f) || cli_ulong(cmd, f, v, 8, 8192, &grid)) return 2;
     } else if (cli_is(a, "--wavelength")) {
       if (!VAL("--wavelength") || cli_double(cmd, "--wavelength", v, 100, 10000, &wl)) return 2;
     } else if (cli_is(a, "--reference")) {

@@ -35,11 +35,12 @@ static const char *usage =
     "                        toward the film (planeoffsetinput, default 0)\n"
     "  --output-offset MM    output plane this far beyond the scene-side vertex\n"
     "                        (planeoffsetoutput, default 0)\n"
-    "  --output-sphere R[,C] end on a sphere of radius R mm centred on the axis C mm\n"
-    "                        from the scene-side vertex (default C = 0), for lenses\n"
-    "                        whose rays would miss any plane\n"
-    "  --output-surface KIND 'plane' (default) or 'front': end on the scene-side lens\n"
-    "                        surface itself (the paper's choice for its wide-angle lens)\n"
+    "  --output-surface plane|front|sphere:R[,C]  where the rays end: the output\n"
+    "                        plane (default); the scene-side lens surface itself (the\n"
+    "                        paper's choice for its wide-angle lens); or a sphere of\n"
+    "                        radius R mm centred on the axis C mm from the scene-side\n"
+    "                        vertex (default C = 0), for lenses whose rays would miss\n"
+    "                        any plane (--output-sphere R[,C]: the old spelling)\n"
     "  --wavelength NM       wavelength (default 550)\n"
     "  --noise-um SIGMA      add Gaussian noise of standard deviation SIGMA um to the\n"
     "                        output x and y of every passing ray, as measurement\n"
@@ -126,6 +127,7 @@ int rtf_cmd_trace(int argc, char **argv) {
           cli_double(cmd, "--output-offset", v, -1e6, 1e6, &plan.output_offset_mm))
         return RTF_EXIT_USAGE;
     } else if (cli_is(a, "--output-sphere")) {
+      cli_alias_note(cmd, "--output-sphere R[,C]", "--output-surface sphere:R[,C]");
       double rc[2];
       size_t k;
       if (!(v = cli_value(cmd, argc, argv, &i, "--output-sphere", &bad)) ||
@@ -138,9 +140,12 @@ int rtf_cmd_trace(int argc, char **argv) {
       have_sphere = 1;
     } else if (cli_is(a, "--output-surface")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--output-surface", &bad))) return RTF_EXIT_USAGE;
-      if (!strcmp(v, "front")) plan.output = RTF_RAYDATA_FRONT;
-      else if (!strcmp(v, "plane")) plan.output = RTF_RAYDATA_PLANE;
-      else return cli_usage_error(cmd, "--output-surface: '%s' is not 'front' or 'plane'", v);
+      /* The recipe's spelling, so that trace, sweep and choose read it alike. */
+      rtf_recipe rs;
+      rtf_recipe_default(&rs);
+      rtf_error e;
+      if (rtf_recipe_set(&rs, "output-surface", v, &e)) return cli_usage_error(cmd, "--%s", e.msg);
+      rtf_recipe_plan(&rs, &plan);
       have_surface = 1;
     } else if (cli_is(a, "--wavelength")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--wavelength", &bad)) ||

@@ -4,7 +4,7 @@
 set datafile separator ','
 set terminal pngcairo size 1200,450 font ',10'
 set output 'pixels.png'
-set multiplot layout 1,2 title 'rtf choose dgauss28deg --sensor-mm 36,24 --pixel-um P --tolerance 0.25'
+set multiplot layout 1,2 title 'rtf choose dgauss28deg --sensor-mm 36,24 --pixel-um P --tol-pixels 0.25'
 set logscale x 2
 set grid
 set xlabel 'pixel pitch (um)'

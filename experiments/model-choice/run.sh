@@ -28,7 +28,7 @@ fi
 start=$(date +%s)
 out=$res/choice.csv
 {
-  echo "# raytransfer model-choice experiment, mode $mode: rtf choose LENS --sensor-mm W,H --pixel-um P --tolerance 0.25 --distances 1000 $opts"
+  echo "# raytransfer model-choice experiment, mode $mode: rtf choose LENS --sensor-mm W,H --pixel-um P --tol-pixels 0.25 --distances 1000 $opts"
   echo "# seed 1; chosen = cheapest model (operations per ray) with output-ray position RMS (held out) and 10/50/90 % ESF point shifts (on axis and at 0.7 of the half-diagonal) <= 0.25 px"
   echo "lens,sensor_w_mm,sensor_h_mm,pixel_um,chosen,ops_per_ray,position_px,esf_shift_px,candidates,seconds"
 } >"$out"
@@ -37,7 +37,7 @@ choose() {
   t0=$(date +%s)
   echo "model-choice: $1, sensor $2 mm, $3 um pixels ($mode)" >&2
   # shellcheck disable=SC2086
-  if "$rtf" choose "$1" --sensor-mm "$2" --pixel-um "$3" --tolerance 0.25 --distances 1000 $4 \
+  if "$rtf" choose "$1" --sensor-mm "$2" --pixel-um "$3" --tol-pixels 0.25 --distances 1000 $4 \
       -o "$work/$1-$3um.json" >"$work/out.txt" 2>"$work/err.txt"; then
     label=$(sed -n 's/^chose .*(\(.*\)): .*/\1/p' "$work/out.txt" |
       awk -F, '{ if ($1 == "dense") print "dense degree " $2 " / " $4; else print $1 " " $3 " terms / " $4 }')
@@ -69,7 +69,7 @@ done
 px=$res/pixels.csv
 popts="--heights 11 --rings 30 --rays-per-pixel $([ "$mode" = quick ] && echo 1000 || echo 2000) --max-dense 11 --terms 5,10,15,20,25,30,40,60 --raypass minimalellipse,circles"
 {
-  echo "# raytransfer model-choice experiment, mode $mode: rtf choose dgauss28deg --sensor-mm 36,24 --pixel-um P --tolerance 0.25 --distances 1000 $popts"
+  echo "# raytransfer model-choice experiment, mode $mode: rtf choose dgauss28deg --sensor-mm 36,24 --pixel-um P --tol-pixels 0.25 --distances 1000 $popts"
   echo "# seed 1; the same sensor at pixel pitches 2-32 um; chosen as in choice.csv"
   echo "lens,sensor_w_mm,sensor_h_mm,pixel_um,chosen,ops_per_ray,position_px,esf_shift_px,candidates,seconds"
 } >"$px"

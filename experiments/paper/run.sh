@@ -96,7 +96,7 @@ while read -r lens d1 d2 film surface; do
 
   # Fig. 8: the film just wider (1.1 x) than the exact lens's image circle at
   # this film distance, so that the row shows the circle's edges too.
-  "$rtf" relillum --lens "$lens" --film-distance "$film" --points 2 --grid 32 -o "$w/circle.csv" 2>/dev/null
+  "$rtf" relillum --lens "$lens" --film-distance "$film" --points 2 --ri-grid 32 -o "$w/circle.csv" 2>/dev/null
   radius=$(data "$w/circle.csv" | tail -1 | cut -d, -f1)
   width=$(awk -v r="$radius" 'BEGIN { printf "%.6g", 2.2 * r }')
   diag=$(awk -v w="$width" -v x=$xres -v y=$yres 'BEGIN { printf "%.6g", w * sqrt(x * x + y * y) / x }')
@@ -140,7 +140,7 @@ while read -r lens d1 d2 film surface; do
   [ "$lens" = wideangle200deg ] && z=$zri/wideangle200deg-circle-relativeillum-zemax.csv
   rifilm=$("$rtf" lens info "$lens" --json 2>/dev/null | sed -n 's/.*"bfl_mm": \([0-9.e+-]*\).*/\1/p')
   # heights out to Zemax's last or the exact lens's image circle, whichever is farther
-  "$rtf" relillum --lens "$lens" --film-distance "$rifilm" --points 2 --grid 32 -o "$w/circle.csv" 2>/dev/null
+  "$rtf" relillum --lens "$lens" --film-distance "$rifilm" --points 2 --ri-grid 32 -o "$w/circle.csv" 2>/dev/null
   hmax=$( { tail -1 "$z"; data "$w/circle.csv" | tail -1; } | cut -d, -f1 | sort -g | tail -1)
   for m in exact dense sparse; do
     case $m in exact) src="--lens $lens";; dense) src="--model $dense";; sparse) src="--model $sparse";; esac
@@ -162,7 +162,7 @@ while read -r lens d1 d2 film surface; do
   for d in $d1 $d2; do
     k=$((k + 1))
     ze=$zesf/esf-$lens-c$k.csv
-    e() { "$rtf" esf --object-distance "$d" --film-distance "$film" --rays-per-pixel $esfrays --seed $seed "$@"; }
+    e() { "$rtf" esf --distances "$d" --film-distance "$film" --rays-per-pixel $esfrays --seed $seed "$@"; }
     if [ -f "$ze" ]; then e --lens "$lens" --positions-from "$ze" -o "$w/esf$k-exact.csv"
     else e --lens "$lens" -o "$w/esf$k-exact.csv"; fi
     e --model "$dense" --positions-from "$w/esf$k-exact.csv" -o "$w/esf$k-dense.csv"

@@ -21,7 +21,7 @@ out=$res/raypass.csv
 {
   echo "# raytransfer ray-pass experiment, mode $mode: rtf sweep LENS $opts --raypass minimalellipse,circles,nnmask --distances D1,D2 --film-distance F"
   echo "# seed 1; ns_per_ray wall clock (batched, one thread); recommended = lowest ri_rmse"
-  echo "# false_pass, false_fail, misclassified_pct: rtf eval MODEL --lens LENS --rays $evalrays --seed 1 (rays uniform over the fitted domain)"
+  echo "# false_pass, false_fail, misclassified_pct: rtf eval MODEL --lens LENS --eval-rays $evalrays --seed 1 (rays uniform over the fitted domain)"
   echo "lens,raypass,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes,ns_per_ray,false_pass,false_fail,misclassified_pct,recommended"
 } >"$out"
 while read -r lens dist film; do
@@ -39,7 +39,7 @@ while read -r lens dist film; do
   : >"$work/c.txt"
   for mf in "$work/$lens"/models/*.json; do
     rp=$("$rtf" model info "$mf" --json | sed -n 's/.*"raypass": "\([a-z]*\)".*/\1/p' | head -1)
-    "$rtf" eval "$mf" --lens "$lens" --rays "$evalrays" --seed 1 --json >"$work/e.json"
+    "$rtf" eval "$mf" --lens "$lens" --eval-rays "$evalrays" --seed 1 --json >"$work/e.json"
     conf=$(tr -d ' \n' <"$work/e.json" | sed -n 's/.*"confusion":{"tp":\([0-9]*\),"fp":\([0-9]*\),"fn":\([0-9]*\),"tn":\([0-9]*\)}.*/\1 \2 \3 \4/p')
     echo "$rp $conf" >>"$work/c.txt"
   done
