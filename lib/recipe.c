@@ -13,21 +13,11 @@
 
 #include "registry.h"
 
+/* The defaults are the build options' (build.c): one place says them. */
 void rtf_recipe_default(rtf_recipe *r) {
-  memset(r, 0, sizeof *r);
-  r->sparse = 0;
-  r->degree = 8;
-  r->dictionary_degree = 15;
-  r->terms = 60;
-  r->holdout_every = 5;
-  r->selector = &rtf_select_ols;
-  r->parity = 1;
-  r->basis = RTF_BASIS_MONOMIAL;
-  r->raypass = &rtf_raypass_ellipse;
-  r->raypass_distance_mm = 17;
-  r->output = RTF_RAYDATA_PLANE;
-  r->sphere_radius_mm = NAN;
-  r->sphere_centre_mm = NAN;
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  rtf_recipe_from_build_options(&o, r);
 }
 
 /* A whole finite number in [lo, hi]. */
@@ -297,16 +287,18 @@ void rtf_recipe_build_options(const rtf_recipe *r, rtf_build_options *o) {
 }
 
 void rtf_recipe_from_build_options(const rtf_build_options *o, rtf_recipe *r) {
-  rtf_recipe_default(r);
+  memset(r, 0, sizeof *r);
   r->sparse = o->method != RTF_BUILD_DENSE;
-  if (!r->sparse) {
-    r->degree = o->degree;
-    r->terms = 0;
-  } else {
-    r->selector = o->selector ? o->selector : o->method == RTF_BUILD_SPARSE_OMP ? &rtf_select_omp : &rtf_select_ols;
-    r->dictionary_degree = o->max_degree;
-    r->terms = o->terms;
-    r->holdout_every = o->holdout_every;
+  /* Both kinds' numbers are kept, so a dense recipe switched to sparse has
+   * the sparse defaults. */
+  r->degree = o->degree;
+  r->selector = o->selector ? o->selector : o->method == RTF_BUILD_SPARSE_OMP ? &rtf_select_omp : &rtf_select_ols;
+  r->dictionary_degree = o->max_degree;
+  r->terms = o->terms;
+  r->holdout_every = o->holdout_every;
+  r->output = RTF_RAYDATA_PLANE;
+  r->sphere_radius_mm = r->sphere_centre_mm = NAN;
+  if (r->sparse) {
     r->prune = o->prune;
     r->joint = o->joint;
     /* One tolerance per kind of output: x's and dx's, falling back to the

@@ -71,7 +71,20 @@ struct rtf_sweep {
 
 void rtf_sweep_options_default(rtf_sweep_options *o) {
   static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
+  static const int degrees[] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16};
+  static const rtf_select_method *const selectors[] = {&rtf_select_ols, &rtf_select_omp};
+  static const size_t terms[] = {
+      5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 55, 60, 65, 70, 75, 80, 85, 90, 95, 100, 105,
+      110, 115, 120, 125, 130, 135, 140, 145, 150, 155, 160, 165, 170, 175, 180, 185, 190,
+      195, 200
+  }; /* 5..200 by 5 */
   memset(o, 0, sizeof *o);
+  o->degrees = degrees;
+  o->ndegrees = sizeof degrees / sizeof *degrees;
+  o->selectors = selectors;
+  o->nselectors = sizeof selectors / sizeof *selectors;
+  o->terms = terms;
+  o->nterms = sizeof terms / sizeof *terms;
   rtf_recipe_default(&o->base);
   o->raypass = ellipse;
   o->nraypass = 1;

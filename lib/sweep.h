@@ -64,8 +64,10 @@ typedef struct rtf_sweep_options {
   uint64_t seed;               /* default 1 */
 } rtf_sweep_options;
 
-/* Defaults above, plus the paper's data-set plan; no jobs, one ray-pass
- * method (minimal ellipses), distances 1000 and 2000 mm. */
+/* Defaults above, plus the paper's data-set plan, and the jobs of a sweep
+ * nobody narrowed: dense degrees 1-16, OLS and OMP over budgets 5-200 in
+ * steps of 5, one ray-pass method (minimal ellipses); distances 1000 and
+ * 2000 mm. The lists are static: never free them. */
 void rtf_sweep_options_default(rtf_sweep_options *o);
 /* Smaller everything for a sweep of minutes: 21 heights x 12 rings, 500 rays
  * per pixel, 61 ESF positions, 25 RI heights on a 64 grid, 5000 held-out

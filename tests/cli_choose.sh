@@ -41,6 +41,14 @@ if [ -s "$dir/m24.json" ] && grep -q '"raypass"' "$dir/m24.json"; then pass "mod
 # shellcheck disable=SC2086
 check "impossible tolerance fails" 1 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --tolerance 0.0001 --max-dense 3 $coarse -o "$dir/none.json"
 if grep -q 'no model meets' "$dir/err" && [ ! -e "$dir/none.json" ]; then pass "no file, message says why"; else fail "no file, message"; fi
+# --tolerance is the old spelling of --tol-pixels: it works and says so; the
+# library's own "choose:" is not repeated after "rtf choose:".
+if grep -q 'old spelling of --tol-pixels' "$dir/err"; then pass "--tolerance names what replaces it"; else fail "--tolerance note"; sed 's/^/# /' "$dir/err"; fi
+if grep -q 'choose: choose:' "$dir/err"; then fail "command name doubled"; sed 's/^/# /' "$dir/err"; else pass "command name said once"; fi
+check "--tol-pixels takes the tolerance" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --tol-pixels x -o "$dir/x.json"
+if grep -q -- "--tol-pixels: 'x' is not a finite number" "$dir/err"; then pass "--tol-pixels message"; else fail "--tol-pixels message"; fi
+check "--sparse takes registry names" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --sparse lars -o "$dir/x.json"
+if grep -q -- "--sparse: 'lars' is not ols or omp" "$dir/err"; then pass "--sparse message"; else fail "--sparse message"; sed 's/^/# /' "$dir/err"; fi
 # Several ray-pass functions: each is tried, the cheapest model over all wins.
 check "unknown ray-pass is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass circles,squares -o "$dir/x.json"
 check "a ray-pass named twice is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass circles,circles -o "$dir/x.json"

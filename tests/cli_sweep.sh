@@ -48,10 +48,18 @@ check "missing lens is a runtime failure" 1 "$rtf" sweep no-such-lens --dense 2 
 
 # shellcheck disable=SC2086
 check "straight run" 0 "$rtf" sweep $tiny -o "$dir/a"
+grep_err "progress numbers jobs from 0, as --job does" "job 0 (of 0..3) dense degree 2"
+grep_err "progress names the last job" "job 3 (of 0..3) omp"
 # shellcheck disable=SC2086
 check "sweep ending on a sphere" 0 "$rtf" sweep $tiny --output-surface sphere:30,5 --no-plot --no-table -o "$dir/sph"
 if grep -q -- '--output-surface sphere:30,5' "$dir/sph/sweep.csv" && grep -q '"sphere"' "$dir/sph/models/000.json"; then
   pass "sphere recorded in the command and the models"; else fail "sphere not recorded"; fi
+# sweep.conf, which decides whether a folder may be resumed, holds the output
+# surface too, and each job's recipe in its text form.
+if grep -q -- '--output-surface sphere:30,5' "$dir/sph/sweep.conf" &&
+   grep -q '^job 0: dense=2 basis=monomial parity=on raypass=minimalellipse raypass-distance=17 output-surface=sphere:30,5$' "$dir/sph/sweep.conf" &&
+   grep -q '^job 3: sparse=omp max-degree=5 terms=8 ' "$dir/sph/sweep.conf"; then
+  pass "sweep.conf: output surface and recipes"; else fail "sweep.conf"; sed 's/^/# /' "$dir/sph/sweep.conf"; fi
 header='method,degree,terms,raypass,ops_per_ray,pos_rms_um,dir_rms_mrad,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes'
 if [ "$(grep -v '^#' "$dir/a/sweep.csv" | head -1)" = "$header" ]; then pass "sweep.csv header"; else fail "sweep.csv header"; fi
 if grep -q '^# command: rtf sweep dgauss28deg' "$dir/a/sweep.csv" && grep -q '^# seed: 1$' "$dir/a/sweep.csv" &&
@@ -75,8 +83,9 @@ cp "$dir/a/sweep.csv" "$dir/a.csv"
 
 rm "$dir/a/jobs/002.csv" "$dir/a/sweep.csv"
 # shellcheck disable=SC2086
-check "resumed run" 0 "$rtf" sweep $tiny -o "$dir/a"
+check "resumed run" 0 "$rtf" sweep $tiny -o "$dir/a/"
 grep_err "resume says what it found" "3 of 4 jobs already done"
+if grep -q '//' "$dir/err"; then fail "a folder given as DIR/ prints DIR//"; sed 's/^/# /' "$dir/err"; else pass "no DIR// in messages"; fi
 same "resumed sweep.csv is identical" "$dir/a.csv" "$dir/a/sweep.csv"
 
 # shellcheck disable=SC2086

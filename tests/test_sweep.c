@@ -53,6 +53,7 @@ static void tiny_options(rtf_sweep_options *o, int *deg) {
   deg[0] = 2;
   o->degrees = deg;
   o->ndegrees = 1;
+  o->nselectors = 0; /* dense only */
   o->plan.heights = 4;
   o->plan.rings = 3;
   o->rays_per_pixel = 16;

@@ -351,17 +351,13 @@ int rtf_cmd_sweep(int argc, char **argv) {
   if (!lens) { cli_usage_error(cmd, "no lens given (see 'rtf sweep --help')"); goto done; }
   if (!dir) { cli_usage_error(cmd, "no sweep folder (-o DIR)"); goto done; }
   if (list + merge + (job >= 0) > 1) { cli_usage_error(cmd, "--list-jobs, --job and --merge exclude each other"); goto done; }
-  if (!have_dense && !have_sparse && !have_terms) {
-    if (cli_range(cmd, "--dense", "1-16", 1, 16, &deg, &ndeg)) goto done;
-    have_dense = have_sparse = 1;
-  }
-  if (!have_sparse && !have_terms) nsel = 0;
-  if (nsel && !have_terms && cli_range(cmd, "--terms", "5-200:5", 1, 100000, &terms, &nterms))
-    goto done;
 
+  /* The library's job lists unless narrowed: naming only dense degrees
+   * drops the sparse jobs, naming only sparse ones drops the dense. */
   rtf_sweep_options o;
   rtf_sweep_options_default(&o);
   if (quick) rtf_sweep_options_quick(&o);
+  int named_sparse = have_sparse || have_terms;
   int *degi = malloc((ndeg + 1) * sizeof *degi);
   size_t *termz = malloc((nterms + 1) * sizeof *termz);
   if (!degi || !termz) {
@@ -373,13 +369,19 @@ int rtf_cmd_sweep(int argc, char **argv) {
   }
   for (size_t k = 0; k < ndeg; k++) degi[k] = (int)deg[k];
   for (size_t k = 0; k < nterms; k++) termz[k] = (size_t)terms[k];
-  o.degrees = degi;
-  o.ndegrees = ndeg;
   o.base = base;
-  o.selectors = sel;
-  o.nselectors = nsel;
-  o.terms = termz;
-  o.nterms = nsel ? nterms : 0;
+  if (have_dense) {
+    o.degrees = degi;
+    o.ndegrees = ndeg;
+  } else if (named_sparse) o.ndegrees = 0;
+  if (have_sparse) {
+    o.selectors = sel;
+    o.nselectors = nsel;
+  } else if (have_dense && !have_terms) o.nselectors = 0;
+  if (have_terms) {
+    o.terms = termz;
+    o.nterms = nterms;
+  }
   o.raypass = rp;
   o.nraypass = nrp;
   o.distances[0] = dist[0];
