@@ -130,7 +130,7 @@ static int set_stop(int argc, char **argv) {
   int rc = RTF_EXIT_OK;
   for (size_t i = 0; i < m->nwl && rc == RTF_EXIT_OK; i++) {
     rtf_raypass *rp = m->wl[i].raypass;
-    if (!rp || strcmp(rtf_raypass_method_name(rp), "circles")) {
+    if (!rp || rtf_raypass_method_of(rp) != &rtf_raypass_circles) {
       rtf_error_set(&err, RTF_EINVAL, "%s: wavelength %g nm: ray-pass is %s, not circles: only a "
                     "circle model has a stop to scale", in, m->wl[i].wavelength_nm,
                     rp ? rtf_raypass_method_name(rp) : "none");
