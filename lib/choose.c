@@ -167,6 +167,8 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
                    rtf_error *err) {
   const rtf_choose_options *o = c->o;
   rtf_build_options bo;
+  int st = rtf_recipe_check(job, err);
+  if (st) return st;
   rtf_recipe_build_options(job, &bo);
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
@@ -174,8 +176,7 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
   memset(cand, 0, sizeof *cand);
   cand->recipe = *job;
   double t0 = now_s();
-  int st = rtf_build_model(sets, 1, &bo, &m, &rep, err);
-  if (st) return st;
+  if ((st = rtf_build_model(sets, 1, &bo, &m, &rep, err))) return st;
   cand->fit_seconds = now_s() - t0;
   if (!job->sparse) cand->recipe.terms = rep.nterms[RTF_OUT_X];
   cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
@@ -236,7 +237,10 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   size_t nb = o->budgets ? o->nbudgets : sizeof default_budgets / sizeof *default_budgets;
   if (!o->nselectors) nb = 0;
   if (!o->nraypass) return rtf_error_set(err, RTF_EINVAL, "choose: no ray-pass method to try");
-  int st = rtf_recipe_check(&o->base, err);
+  /* What all candidates share must hold before any is fitted. */
+  rtf_recipe shared;
+  rtf_recipe_dense(&o->base, 1, &shared);
+  int st = rtf_recipe_check(&shared, err);
   if (st) return st;
   chooser c;
   memset(&c, 0, sizeof c);
@@ -296,10 +300,8 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
      * ray-pass function replaces the best so far only when it is cheaper. */
     int step = c.rd->output == RTF_RAYDATA_PLANE ? 2 : 1;
     for (int d = 1; d <= o->max_dense_degree; d += step) {
-      rtf_recipe job = o->base;
-      job.sparse = 0;
-      job.degree = d;
-      job.terms = 0;
+      rtf_recipe job;
+      rtf_recipe_dense(&o->base, d, &job);
       job.raypass = rps[q];
       rtf_model *m = NULL;
       rtf_error e2;
@@ -324,10 +326,8 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
      * passes or that costs no less than the best so far. */
     for (size_t sel = 0; sel < o->nselectors; sel++)
     for (size_t b = 0; b < nb; b++) {
-      rtf_recipe job = o->base;
-      job.sparse = 1;
-      job.selector = o->selectors[sel];
-      job.terms = budgets[b];
+      rtf_recipe job;
+      rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[b], &job);
       job.raypass = rps[q];
       rtf_model *m = NULL;
       if ((st = try_one(&c, &job, &cand[ncand], &m, err))) goto done;

@@ -251,6 +251,23 @@ size_t rtf_recipe_format(const rtf_recipe *r, char *buf, size_t size) {
   return at;
 }
 
+void rtf_recipe_dense(const rtf_recipe *r, int degree, rtf_recipe *out) {
+  *out = *r;
+  out->sparse = 0;
+  out->degree = degree;
+  out->terms = 0;
+  out->tol_position_um = out->tol_direction_mrad = out->prune = 0;
+  out->joint = 0;
+}
+
+void rtf_recipe_sparse(const rtf_recipe *r, const rtf_select_method *selector, size_t terms,
+                       rtf_recipe *out) {
+  *out = *r;
+  out->sparse = 1;
+  out->selector = selector;
+  out->terms = terms;
+}
+
 const char *rtf_recipe_method(const rtf_recipe *r) {
   return !r->sparse ? "dense" : r->selector ? r->selector->name : "sparse";
 }

@@ -67,6 +67,13 @@ int rtf_recipe_check(const rtf_recipe *r, rtf_error *err);
  * a fixed order, numbers with 17 significant digits so that parsing it back
  * gives the same recipe. Returns the length it needs (as snprintf). */
 size_t rtf_recipe_format(const rtf_recipe *r, char *buf, size_t size);
+/* The dense recipe of that degree built from r: what a sparse fit alone
+ * reads (tolerances, prune, joint) cleared, everything shared kept. */
+void rtf_recipe_dense(const rtf_recipe *r, int degree, rtf_recipe *out);
+/* The sparse recipe with that selector and budget built from r. */
+void rtf_recipe_sparse(const rtf_recipe *r, const rtf_select_method *selector, size_t terms,
+                       rtf_recipe *out);
+
 /* The method word of tables and CSV files: "dense" or the selector's name. */
 const char *rtf_recipe_method(const rtf_recipe *r);
 /* The CSV fields method,degree,terms,raypass (degree: the dictionary degree

@@ -125,19 +125,16 @@ int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_recipe **jobs, size_t *n, rtf
   for (size_t r = 0; r < o->nraypass; r++) {
     rtf_recipe base = o->base;
     base.raypass = o->raypass[r];
-    for (size_t i = 0; i < o->ndegrees; i++) {
-      j[k] = base;
-      j[k].sparse = 0;
-      j[k].degree = o->degrees[i];
-      j[k++].terms = 0;
-    }
+    for (size_t i = 0; i < o->ndegrees; i++) rtf_recipe_dense(&base, o->degrees[i], &j[k++]);
     for (size_t s = 0; s < o->nselectors; s++)
-      for (size_t i = 0; i < o->nterms; i++) {
-        j[k] = base;
-        j[k].sparse = 1;
-        j[k].selector = o->selectors[s];
-        j[k++].terms = o->terms[i];
-      }
+      for (size_t i = 0; i < o->nterms; i++) rtf_recipe_sparse(&base, o->selectors[s], o->terms[i], &j[k++]);
+  }
+  for (size_t i = 0; i < k; i++) {
+    int st = rtf_recipe_check(&j[i], err);
+    if (st) {
+      rtf_free(j);
+      return rtf_error_prefix(err, st, "sweep: job %zu", i);
+    }
   }
   *jobs = j;
   *n = k;
@@ -398,7 +395,6 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
   sw->o.terms = sw->terms;
   sw->o.raypass = sw->raypass;
   sw->o.plan.progress = NULL;
-  if ((st = rtf_recipe_check(&sw->o.base, err))) goto fail;
   /* The data set ends where the recipes say. */
   rtf_recipe_plan(&sw->o.base, &sw->o.plan);
   if ((st = rtf_sweep_jobs(&sw->o, &sw->jobs, &sw->njobs, err))) goto fail;

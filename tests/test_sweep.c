@@ -48,6 +48,45 @@ START_TEST(job_order) {
 }
 END_TEST
 
+START_TEST(jobs_share_the_base) {
+  rtf_sweep_options o;
+  rtf_sweep_options_default(&o);
+  rtf_error err;
+  /* The defaults: 16 dense degrees, OLS and OMP over 40 budgets. */
+  rtf_recipe *j;
+  size_t n;
+  ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_OK);
+  ck_assert_uint_eq(n, 16 + 2 * 40);
+  char lab[128];
+  rtf_recipe_label(&j[n - 1], lab, sizeof lab);
+  ck_assert_str_eq(lab, "omp,15,200,minimalellipse");
+  rtf_free(j);
+  /* Shared keys reach every job; those only a sparse fit reads stay off the
+   * dense ones. */
+  ck_assert_int_eq(rtf_recipe_parse("max-degree=9 tol-position=2 prune=0.5 parity=off "
+                                    "raypass-distance=11 output-surface=front", &o.base, &err), RTF_OK);
+  ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_OK);
+  ck_assert_int_eq(j[0].sparse, 0);
+  ck_assert_double_eq(j[0].prune, 0);
+  ck_assert_double_eq(j[0].tol_position_um, 0);
+  ck_assert_int_eq(j[0].parity, 0);
+  ck_assert_double_eq(j[0].raypass_distance_mm, 11);
+  ck_assert_int_eq(j[0].output, RTF_RAYDATA_FRONT);
+  ck_assert_int_eq(j[16].sparse, 1);
+  ck_assert_int_eq(j[16].dictionary_degree, 9);
+  ck_assert_double_eq(j[16].prune, 0.5);
+  ck_assert_double_eq(j[16].tol_position_um, 2);
+  ck_assert_int_eq(j[16].output, RTF_RAYDATA_FRONT);
+  rtf_free(j);
+  /* A base no sparse job can take is refused, naming the first such job. */
+  ck_assert_int_eq(rtf_recipe_parse("basis=legendre", &o.base, &err), RTF_OK);
+  ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(err.msg, "job 16"));
+  ck_assert_ptr_nonnull(strstr(err.msg, "Legendre"));
+  ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, NULL), RTF_EINVAL);
+}
+END_TEST
+
 static void tiny_options(rtf_sweep_options *o, int *deg) {
   rtf_sweep_options_default(o);
   deg[0] = 2;
@@ -107,6 +146,7 @@ int main(void) {
   TCase *tc = tcase_create("sweep");
   tcase_set_timeout(tc, 60);
   tcase_add_test(tc, job_order);
+  tcase_add_test(tc, jobs_share_the_base);
   tcase_add_test(tc, open_and_merge_survive_allocation_failures);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
