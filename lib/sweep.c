@@ -208,14 +208,6 @@ static void sb_printf(sbuf *b, const char *fmt, ...) {
   }
 }
 
-static void sb_list_int(sbuf *b, const int *v, size_t n) {
-  for (size_t i = 0; i < n; i++) sb_printf(b, "%s%d", i ? "," : "", v[i]);
-}
-
-static void sb_list_size(sbuf *b, const size_t *v, size_t n) {
-  for (size_t i = 0; i < n; i++) sb_printf(b, "%s%zu", i ? "," : "", v[i]);
-}
-
 static void logf_(rtf_sweep *sw, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 static void logf_(rtf_sweep *sw, const char *fmt, ...) {
   if (!sw->log) return;
@@ -235,55 +227,37 @@ static double now_s(void) {
 
 /* --- opening -------------------------------------------------------------- */
 
-/* The canonical command and the full parameter text (sweep.conf). */
+/* The full parameter text (sweep.conf): everything a row depends on, in the
+ * library's own words (no command line: that is the tool's business), and
+ * every job's recipe in its text form. */
 static int describe(rtf_sweep *sw, rtf_error *err) {
   const rtf_sweep_options *o = &sw->o;
-  sbuf c = {0};
-  sb_printf(&c, "rtf sweep %s", sw->lens_arg);
-  if (o->ndegrees) {
-    sb_printf(&c, " --dense ");
-    sb_list_int(&c, o->degrees, o->ndegrees);
-  }
-  if (o->nselectors && o->nterms) {
-    sb_printf(&c, " --sparse ");
-    for (size_t i = 0; i < o->nselectors; i++) sb_printf(&c, "%s%s", i ? "," : "", o->selectors[i]->name);
-    sb_printf(&c, " --terms ");
-    sb_list_size(&c, o->terms, o->nterms);
-  }
-  sb_printf(&c, " --raypass ");
-  for (size_t i = 0; i < o->nraypass; i++) sb_printf(&c, "%s%s", i ? "," : "", rtf_raypass_method_id(o->raypass[i]));
-  sb_printf(&c, " --distances %.17g", o->distances[0]);
-  if (o->ndistances > 1) sb_printf(&c, ",%.17g", o->distances[1]);
-  if (!isnan(o->film_distance_mm)) sb_printf(&c, " --film-distance %.17g", o->film_distance_mm);
-  /* Every parameter a row depends on, so that the line reproduces the sweep. */
-  sb_printf(&c, " --max-degree %d --heights %zu --rings %zu --rays-per-pixel %zu --esf-points %zu "
-            "--ri-heights %zu --ri-grid %zu --eval-rays %zu --seed %llu",
-            o->base.dictionary_degree, o->plan.heights, o->plan.rings, o->rays_per_pixel, o->esf_points,
-            o->ri_heights, o->ri_grid, o->eval_rays, (unsigned long long)o->seed);
-  if (o->base.output == RTF_RAYDATA_FRONT) sb_printf(&c, " --output-surface front");
-  if (o->base.output == RTF_RAYDATA_SPHERE)
-    sb_printf(&c, " --output-surface sphere:%.17g,%.17g", o->base.sphere_radius_mm, o->base.sphere_centre_mm);
   sbuf f = {0};
-  sb_printf(&f, "command: %s\n", c.s ? c.s : "");
+  sb_printf(&f, "lens: %s\n", sw->lens_arg);
   /* How rows are measured: a folder made by an older way of measuring must
    * not be resumed into a sweep.csv that mixes the two. */
   sb_printf(&f, "measures: %s\n", RTF_SWEEP_MEASURES);
-  sb_printf(&f, "plan: angle_factor %zu max_height %.17g margin %.17g input_offset %.17g "
-            "output_offset %.17g output %d\n",
-            o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin, o->plan.input_offset_mm,
-            o->plan.output_offset_mm, (int)o->plan.output);
+  sb_printf(&f, "metrics: distances %.17g", o->distances[0]);
+  for (size_t k = 1; k < o->ndistances; k++) sb_printf(&f, ",%.17g", o->distances[k]);
+  if (isnan(o->film_distance_mm)) sb_printf(&f, " film_distance focused");
+  else sb_printf(&f, " film_distance %.17g", o->film_distance_mm);
+  sb_printf(&f, " rays_per_pixel %zu esf_points %zu ri_heights %zu ri_grid %zu eval_rays %zu seed %llu\n",
+            o->rays_per_pixel, o->esf_points, o->ri_heights, o->ri_grid, o->eval_rays,
+            (unsigned long long)o->seed);
+  sb_printf(&f, "plan: heights %zu rings %zu angle_factor %zu max_height %.17g margin %.17g "
+            "input_offset %.17g output_offset %.17g output %d\n",
+            o->plan.heights, o->plan.rings, o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin,
+            o->plan.input_offset_mm, o->plan.output_offset_mm, (int)o->plan.output);
   /* Each job's recipe, as rtf_recipe_parse reads it. */
   for (size_t i = 0; i < sw->njobs; i++) {
     char text[1024];
     rtf_recipe_format(&sw->jobs[i], text, sizeof text);
     sb_printf(&f, "job %zu: %s\n", i, text);
   }
-  if (c.oom || f.oom) {
-    rtf_free(c.s);
+  if (f.oom) {
     rtf_free(f.s);
     return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
   }
-  sw->command = c.s;
   sw->conf = f.s;
   return RTF_OK;
 }
@@ -365,6 +339,11 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
   int st = RTF_OK;
   sw->dir = copy_string(dir);
   sw->lens_arg = copy_string(lens);
+  if (o->command && !(sw->command = copy_string(o->command))) {
+    st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+    goto fail;
+  }
+  sw->o.command = sw->command;
   sw->degrees = rtf_malloc_array(o->ndegrees + 1, sizeof *sw->degrees);
   sw->terms = rtf_malloc_array(o->nterms + 1, sizeof *sw->terms);
   sw->raypass = rtf_malloc_array(o->nraypass + 1, sizeof *sw->raypass);
@@ -863,8 +842,9 @@ int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *r, rtf_erro
 }
 
 static void csv_comments(const rtf_sweep *sw, FILE *fp) {
-  fprintf(fp, "# raytransfer %s\n# command: %s\n# seed: %llu\n", PACKAGE_VERSION, sw->command,
-          (unsigned long long)sw->o.seed);
+  fprintf(fp, "# raytransfer %s\n", PACKAGE_VERSION);
+  if (sw->command) fprintf(fp, "# command: %s\n", sw->command);
+  fprintf(fp, "# seed: %llu\n", (unsigned long long)sw->o.seed);
   fprintf(fp, "# lens %s; data set %zu rays over %zu field heights; film distance %.6g mm; "
           "ESF on axis (common random numbers) at", sw->lens->name, sw->rd->n, sw->rd->nheights, sw->film);
   for (size_t k = 0; k < sw->o.ndistances; k++) fprintf(fp, " %g mm", sw->o.distances[k]);

@@ -62,6 +62,11 @@ typedef struct rtf_sweep_options {
   double timing_seconds;       /* least time spent timing each (default 0.2) */
   rtf_raydata_plan plan;       /* data set, when DIR/rays.bin does not exist */
   uint64_t seed;               /* default 1 */
+  /* The command line this sweep stands for, for the CSV files' "# command:"
+   * comment (copied; NULL: no such line). Not part of DIR/sweep.conf, which
+   * holds the parameters themselves: two spellings of one sweep share a
+   * folder. */
+  const char *command;
 } rtf_sweep_options;
 
 /* Defaults above, plus the paper's data-set plan, and the jobs of a sweep
@@ -96,7 +101,8 @@ typedef struct rtf_sweep rtf_sweep;
 typedef void (*rtf_sweep_log_fn)(void *user, const char *line);
 
 /* Open (or start) the sweep in `dir` for `lens` (a path or short name): make
- * the folders, write or check DIR/sweep.conf against the options, load
+ * the folders, write or check DIR/sweep.conf (the lens, the measures, the
+ * data-set plan and each job's recipe) against the options, load
  * DIR/rays.bin or generate and write it. `log` (optional) hears about the
  * data set. Options are copied. Errors: RTF_EINVAL (bad options; a folder
  * holding a sweep with other parameters, message names the first difference),
@@ -107,9 +113,7 @@ void rtf_sweep_free(rtf_sweep *sw);
 
 size_t rtf_sweep_njobs(const rtf_sweep *sw);
 const rtf_recipe *rtf_sweep_job_at(const rtf_sweep *sw, size_t i);
-/* The canonical command line the folder's parameters stand for (what the
- * CSV files' "# command:" lines say; DIR/sweep.conf also lists each job's
- * recipe in its text form). */
+/* The command line given in the options (NULL when none). */
 const char *rtf_sweep_command(const rtf_sweep *sw);
 /* The film distance used for every ESF and relative illumination (mm). */
 double rtf_sweep_film_distance(const rtf_sweep *sw);

@@ -54,9 +54,10 @@ grep_err "progress names the last job" "job 3 (of 0..3) omp"
 check "sweep ending on a sphere" 0 "$rtf" sweep $tiny --output-surface sphere:30,5 --no-plot --no-table -o "$dir/sph"
 if grep -q -- '--output-surface sphere:30,5' "$dir/sph/sweep.csv" && grep -q '"sphere"' "$dir/sph/models/000.json"; then
   pass "sphere recorded in the command and the models"; else fail "sphere not recorded"; fi
-# sweep.conf, which decides whether a folder may be resumed, holds the output
-# surface too, and each job's recipe in its text form.
-if grep -q -- '--output-surface sphere:30,5' "$dir/sph/sweep.conf" &&
+# sweep.conf, which decides whether a folder may be resumed, holds the
+# parameters in the library's words (no command line) and each job's recipe
+# in its text form, the output surface with it.
+if grep -q '^lens: dgauss28deg$' "$dir/sph/sweep.conf" && ! grep -q -- '--' "$dir/sph/sweep.conf" &&
    grep -q '^job 0: dense=2 basis=monomial parity=on raypass=minimalellipse raypass-distance=17 output-surface=sphere:30,5$' "$dir/sph/sweep.conf" &&
    grep -q '^job 3: sparse=omp max-degree=5 terms=8 ' "$dir/sph/sweep.conf"; then
   pass "sweep.conf: output surface and recipes"; else fail "sweep.conf"; sed 's/^/# /' "$dir/sph/sweep.conf"; fi

@@ -2,6 +2,7 @@
  * degrees and term budgets, judged against the exact lens, in a resumable
  * folder (lib/sweep.h); a table on stdout and gnuplot charts at the end. */
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -75,6 +76,77 @@ static void on_log(void *user, const char *line) {
   fprintf(stderr, "rtf sweep: %s\n", line);
 }
 
+
+/* Append printf output to a malloc'ed string (*s NULL at first); -1 when out
+ * of memory (*s freed). */
+static int cat(char **s, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int cat(char **s, const char *fmt, ...) {
+  if (!*s && !(*s = calloc(1, 1))) return -1;
+  va_list ap;
+  va_start(ap, fmt);
+  int k = vsnprintf(NULL, 0, fmt, ap);
+  va_end(ap);
+  size_t n = strlen(*s);
+  char *t = k < 0 ? NULL : realloc(*s, n + (size_t)k + 1);
+  if (!t) {
+    free(*s);
+    *s = NULL;
+    return -1;
+  }
+  va_start(ap, fmt);
+  vsnprintf(t + n, (size_t)k + 1, fmt, ap);
+  va_end(ap);
+  *s = t;
+  return 0;
+}
+
+/* The canonical command line of a sweep: every parameter a row depends on,
+ * in the order and spelling of this command, so that the line reproduces the
+ * sweep however it was typed (and whichever job a process ran). NULL when
+ * out of memory. */
+static char *canonical_command(const char *lens, const rtf_sweep_options *o) {
+  char *c = NULL;
+  int bad = cat(&c, "rtf sweep %s", lens);
+  if (o->ndegrees) {
+    bad |= cat(&c, " --dense ");
+    for (size_t i = 0; i < o->ndegrees; i++) bad |= cat(&c, "%s%d", i ? "," : "", o->degrees[i]);
+  }
+  if (o->nselectors && o->nterms) {
+    bad |= cat(&c, " --sparse ");
+    for (size_t i = 0; i < o->nselectors; i++) bad |= cat(&c, "%s%s", i ? "," : "", o->selectors[i]->name);
+    bad |= cat(&c, " --terms ");
+    for (size_t i = 0; i < o->nterms; i++) bad |= cat(&c, "%s%zu", i ? "," : "", o->terms[i]);
+  }
+  bad |= cat(&c, " --raypass ");
+  for (size_t i = 0; i < o->nraypass; i++) bad |= cat(&c, "%s%s", i ? "," : "", rtf_raypass_method_id(o->raypass[i]));
+  bad |= cat(&c, " --distances %.17g", o->distances[0]);
+  for (size_t k = 1; k < o->ndistances; k++) bad |= cat(&c, ",%.17g", o->distances[k]);
+  if (!isnan(o->film_distance_mm)) bad |= cat(&c, " --film-distance %.17g", o->film_distance_mm);
+  bad |= cat(&c, " --max-degree %d --heights %zu --rings %zu --rays-per-pixel %zu --esf-points %zu "
+             "--ri-heights %zu --ri-grid %zu --eval-rays %zu --seed %llu",
+             o->base.dictionary_degree, o->plan.heights, o->plan.rings, o->rays_per_pixel, o->esf_points,
+             o->ri_heights, o->ri_grid, o->eval_rays, (unsigned long long)o->seed);
+  /* The shared recipe keys that differ from their defaults. */
+  rtf_recipe d;
+  rtf_recipe_default(&d);
+  const rtf_recipe *b = &o->base;
+  if (!b->parity) bad |= cat(&c, " --no-parity");
+  if (b->raypass_distance_mm != d.raypass_distance_mm) bad |= cat(&c, " --raypass-distance %.17g", b->raypass_distance_mm);
+  if (b->tol_position_um > 0) bad |= cat(&c, " --tol-position %.17g", b->tol_position_um);
+  if (b->tol_direction_mrad > 0) bad |= cat(&c, " --tol-direction %.17g", b->tol_direction_mrad);
+  if (b->prune > 0) bad |= cat(&c, " --prune %.17g", b->prune);
+  if (b->joint) bad |= cat(&c, " --joint");
+  if (b->holdout_every != d.holdout_every) bad |= cat(&c, " --holdout-every %zu", b->holdout_every);
+  if (b->basis != d.basis) bad |= cat(&c, " --basis legendre");
+  if (b->output == RTF_RAYDATA_FRONT) bad |= cat(&c, " --output-surface front");
+  if (b->output == RTF_RAYDATA_SPHERE)
+    bad |= cat(&c, " --output-surface sphere:%.17g,%.17g", b->sphere_radius_mm, b->sphere_centre_mm);
+  if (bad) {
+    free(c);
+    return NULL;
+  }
+  return c;
+}
 
 static int cmp_double(const void *a, const void *b) {
   double x = *(const double *)a, y = *(const double *)b;
@@ -270,6 +342,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
   unsigned long esfpts = 0, riheights = 0, rigrid = 0, trays = 0;
   double tsec = NAN;
   int rc = RTF_EXIT_USAGE;
+  char *canon = NULL;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
     unsigned long u;
@@ -407,6 +480,13 @@ int rtf_cmd_sweep(int argc, char **argv) {
 
   rtf_error err;
   rtf_sweep *sw = NULL;
+  canon = canonical_command(lens, &o);
+  if (!canon) {
+    rc = RTF_EXIT_FAIL;
+    fprintf(stderr, "rtf sweep: out of memory\n");
+    goto free_opts;
+  }
+  o.command = canon;
   rc = RTF_EXIT_OK;
   if (rtf_sweep_open(dir, lens, &o, on_log, NULL, &sw, &err)) {
     rc = cli_fail(cmd, &err);
@@ -467,6 +547,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
 close:
   rtf_sweep_free(sw);
 free_opts:
+  free(canon);
   free(degi);
   free(termz);
 done:
