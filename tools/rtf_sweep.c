@@ -324,8 +324,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
   long *deg = NULL, *terms = NULL;
   size_t ndeg = 0, nterms = 0;
   int have_dense = 0, have_sparse = 0, have_terms = 0, quick = 0;
-  const rtf_select_method *sel[8] = {&rtf_select_ols, &rtf_select_omp};
-  size_t nsel = 2;
+  const rtf_select_method *sel[8]; /* when given; else the library's default */
+  size_t nsel = 0;
   rtf_recipe base;
   rtf_recipe_default(&base);
   /* Lists here; every other recipe flag sets what all jobs share. */
@@ -334,8 +334,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
   long job = -1, render_job = -1;
   const char *scene = NULL;
   unsigned long spp = 0;
-  const rtf_raypass_method *rp[16] = {&rtf_raypass_ellipse};
-  size_t nrp = 1;
+  const rtf_raypass_method *rp[16]; /* when given; else the library's default */
+  size_t nrp = 0;
   double dist[2] = {1000, 2000}, film = NAN;
   size_t ndist = 2;
   unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1;
@@ -461,8 +461,10 @@ int rtf_cmd_sweep(int argc, char **argv) {
     o.terms = termz;
     o.nterms = nterms;
   }
-  o.raypass = rp;
-  o.nraypass = nrp;
+  if (nrp) {
+    o.raypass = rp;
+    o.nraypass = nrp;
+  }
   o.distances[0] = dist[0];
   o.distances[1] = dist[1];
   o.ndistances = ndist;
