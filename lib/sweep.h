@@ -20,6 +20,7 @@
 #include <stdint.h>
 
 #include "build.h"
+#include "recipe.h"
 #include "error.h"
 #include "esf.h"
 #include "image.h"
@@ -34,19 +35,17 @@
   "method,degree,terms,raypass,ops_per_ray,pos_rms_um,dir_rms_mrad,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes"
 #define RTF_SWEEP_TIMINGS_HEADER "method,degree,terms,raypass,ns_per_ray,exact_ns_per_ray"
 
-/* One model to fit: dense of `degree` or sparse with a budget of `terms` per
- * output, with one ray-pass method. */
-typedef struct rtf_sweep_job {
-  rtf_build_method method;
-  int degree;        /* dense: total degree; sparse: dictionary degree */
-  size_t terms;      /* sparse: budget per output; dense: 0 */
-  const rtf_raypass_method *raypass;
-} rtf_sweep_job;
-
+/* The jobs of a sweep are recipes (recipe.h): `base` with one dense degree,
+ * or one selector and term budget, and one ray-pass method each. */
 typedef struct rtf_sweep_options {
+  /* What every job shares: dictionary degree, parity, ray-pass distance,
+   * and the output surface the data set's rays end on (the data set is
+   * traced to it; the plan's own output fields are ignored). */
+  rtf_recipe base;
   const int *degrees;          /* dense degrees (may be empty) */
   size_t ndegrees;
-  int sparse_ols, sparse_omp;  /* which greedy selectors */
+  const rtf_select_method *const *selectors; /* greedy selectors (may be empty) */
+  size_t nselectors;
   const size_t *terms;         /* sparse budgets */
   size_t nterms;
   const rtf_raypass_method *const *raypass; /* at least one */
@@ -61,13 +60,19 @@ typedef struct rtf_sweep_options {
   size_t eval_rays;            /* held-out rays for rtf_eval_lens (default 20000) */
   size_t timing_rays;          /* fixed batch timed per model (default 65536) */
   double timing_seconds;       /* least time spent timing each (default 0.2) */
-  int max_degree;              /* sparse dictionary degree (default 15) */
   rtf_raydata_plan plan;       /* data set, when DIR/rays.bin does not exist */
   uint64_t seed;               /* default 1 */
+  /* The command line this sweep stands for, for the CSV files' "# command:"
+   * comment (copied; NULL: no such line). Not part of DIR/sweep.conf, which
+   * holds the parameters themselves: two spellings of one sweep share a
+   * folder. */
+  const char *command;
 } rtf_sweep_options;
 
-/* Defaults above, plus the paper's data-set plan; no jobs, one ray-pass
- * method (minimal ellipses), distances 1000 and 2000 mm. */
+/* Defaults above, plus the paper's data-set plan, and the jobs of a sweep
+ * nobody narrowed: dense degrees 1-16, OLS and OMP over budgets 5-200 in
+ * steps of 5, one ray-pass method (minimal ellipses); distances 1000 and
+ * 2000 mm. The lists are static: never free them. */
 void rtf_sweep_options_default(rtf_sweep_options *o);
 /* Smaller everything for a sweep of minutes: 21 heights x 12 rings, 500 rays
  * per pixel, 61 ESF positions, 25 RI heights on a 64 grid, 5000 held-out
@@ -75,19 +80,14 @@ void rtf_sweep_options_default(rtf_sweep_options *o);
 void rtf_sweep_options_quick(rtf_sweep_options *o);
 
 /* The jobs of a sweep in their fixed order: per ray-pass method, the dense
- * degrees, then OLS over the budgets, then OMP over the budgets. *jobs is
- * rtf_malloc'ed. Errors: RTF_EINVAL (no jobs, no ray-pass), RTF_ENOMEM. */
-int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_sweep_job **jobs, size_t *n, rtf_error *err);
-
-/* The CSV fields method,degree,terms,raypass of a job into buf. */
-void rtf_sweep_job_label(const rtf_sweep_job *job, char *buf, size_t size);
-/* The build options that fit a job (defaults elsewhere). */
-void rtf_sweep_job_build_options(const rtf_sweep_job *job, rtf_build_options *bo);
+ * degrees, then each selector over the budgets. *jobs is rtf_malloc'ed.
+ * Errors: RTF_EINVAL (no jobs, no ray-pass), RTF_ENOMEM. */
+int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_recipe **jobs, size_t *n, rtf_error *err);
 
 /* What one job measured. NAN where not measured (a second ESF distance that
  * was not asked for, an ESF the model cannot produce). */
 typedef struct rtf_sweep_row {
-  rtf_sweep_job job;
+  rtf_recipe recipe;    /* a dense one's `terms`: the terms its x polynomial has */
   size_t ops_per_ray, size_bytes;
   double pos_rms_um, dir_rms_mrad;
   double esf_rmse[RTF_SWEEP_MAX_DISTANCES];
@@ -101,7 +101,8 @@ typedef struct rtf_sweep rtf_sweep;
 typedef void (*rtf_sweep_log_fn)(void *user, const char *line);
 
 /* Open (or start) the sweep in `dir` for `lens` (a path or short name): make
- * the folders, write or check DIR/sweep.conf against the options, load
+ * the folders, write or check DIR/sweep.conf (the lens, the measures, the
+ * data-set plan and each job's recipe) against the options, load
  * DIR/rays.bin or generate and write it. `log` (optional) hears about the
  * data set. Options are copied. Errors: RTF_EINVAL (bad options; a folder
  * holding a sweep with other parameters, message names the first difference),
@@ -111,8 +112,8 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
 void rtf_sweep_free(rtf_sweep *sw);
 
 size_t rtf_sweep_njobs(const rtf_sweep *sw);
-const rtf_sweep_job *rtf_sweep_job_at(const rtf_sweep *sw, size_t i);
-/* The canonical command line the folder's parameters stand for. */
+const rtf_recipe *rtf_sweep_job_at(const rtf_sweep *sw, size_t i);
+/* The command line given in the options (NULL when none). */
 const char *rtf_sweep_command(const rtf_sweep *sw);
 /* The film distance used for every ESF and relative illumination (mm). */
 double rtf_sweep_film_distance(const rtf_sweep *sw);
@@ -172,27 +173,5 @@ int rtf_sweep_render_noise(const rtf_lens *lens, const char *scene, const rtf_sw
 const rtf_lens *rtf_sweep_lens(const rtf_sweep *sw);
 /* Path of job i's model (rtf_malloc'ed; the caller frees it). */
 char *rtf_sweep_model_path(const rtf_sweep *sw, size_t i);
-
-/* An edge-spread function by common random numbers: every mapper given the
- * same options sees the very same rays (film points jittered in the pixel,
- * aimed at a stratified polar grid over a disc of `disc_radius_mm` on the
- * plane z = disc_z_mm), so the difference of two mappers' curves is their
- * difference, not sampling noise. The edge lies along y through x = 0 on the
- * object plane (bright at negative x); the profile runs along film x at film
- * height o->field_height_mm; weights cos^4 theta. Positions relative to x = 0.
- * Errors: RTF_EINVAL (bad options; no ray passes at some position). */
-int rtf_sweep_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z_mm, double disc_radius_mm,
-                   const double *pos, size_t n, double *esf, rtf_error *err);
-
-/* Half-width (mm) of an edge's transition through m: the smallest W in a
- * doubling search from 2 um with ESF(-W) < 0.001 and ESF(W) > 0.999, times
- * 1.25 (rtf_esf_half_width's rule at the options' rays per pixel, at most
- * 2000, so that cheap sweeps stay cheap). Errors: as rtf_esf_compute;
- * RTF_ENOCONV beyond 50 mm. */
-int rtf_sweep_half_width(const rtf_mapper *m, const rtf_esf_opts *o, double *hw, rtf_error *err);
-
-/* Root-mean-square difference of two curves of n points (NAN entries skipped
- * pairwise; NAN when none are left). */
-double rtf_sweep_rmse(size_t n, const double *a, const double *b);
 
 #endif
