@@ -635,18 +635,35 @@ int rtf_model_pbrt_raypass(const rtf_model *m, size_t wi, rtf_raypass **out, rtf
   if (st) return st;
   json_t *pos = json_object_get(j, "positions");
   size_t nh = json_is_array(pos) ? json_array_size(pos) : 0;
-  double *h = rtf_malloc_array(nh ? nh : 33, sizeof *h);
+  double *h = rtf_malloc_array(nh > 33 ? nh : 33, sizeof *h);
   if (!h) {
     json_decref(j);
     return rtf_error_set(err, RTF_ENOMEM, "raypass for pbrt: out of memory");
   }
-  int ok = nh > 0;
+  /* Its own heights, each gap split in SUB: the ellipses interpolate
+   * linearly between their heights, the representation in its own way. */
+  enum { SUB = 4 };
+  double *h2 = nh ? rtf_malloc_array(SUB * nh, sizeof *h2) : NULL;
+  int ok = nh > 0 && h2;
   for (size_t k = 0; k < nh && ok; k++) {
     json_t *x = json_array_get(pos, k);
     ok = json_is_number(x) && (k == 0 || json_number_value(x) > h[k - 1]);
     if (ok) h[k] = json_number_value(x);
   }
   json_decref(j);
+  if (ok) {
+    size_t n2 = 0;
+    for (size_t k = 0; k < nh; k++) {
+      if (k > 0)
+        for (int q = 1; q < SUB; q++) h2[n2++] = h[k - 1] + (h[k] - h[k - 1]) * q / SUB;
+      h2[n2++] = h[k];
+    }
+    rtf_free(h);
+    h = h2;
+    nh = n2;
+  } else {
+    rtf_free(h2);
+  }
   if (!ok) {
     double H = rtf_raypass_max_height(rp);
     if (!isfinite(H)) H = m->domain.max_height;

@@ -8,6 +8,7 @@
 #include "cli.h"
 #include "fileio.h"
 #include "model.h"
+#include "pbrtview.h"
 #include "rtf.h"
 
 static const char *usage =
@@ -15,7 +16,11 @@ static const char *usage =
     "       rtf model set-stop MODEL.json --scale F -o OUT.json\n"
     "       rtf model codegen MODEL.json [--wavelength NM] [--name ID] [--float] -o FILE.c\n\n"
     "info: planes, fitted domain, wavelengths, terms per output, size, ray-pass\n"
-    "method and provenance of an RTF model (any pbrt-v4 raytransfer JSON).\n"
+    "method and provenance of an RTF model (any pbrt-v4 raytransfer JSON), and\n"
+    "how pbrt-v4's camera sees the file: on 20,000 rays inside the fitted domain\n"
+    "(seed 1) the largest distance between its view and rtf's, with a warning on\n"
+    "stderr when they differ by more than the fit's own error or disagree on\n"
+    "pass/fail for more than 0.1 %% of rays (or when pbrt-v4 cannot load it).\n"
     "set-stop: scale the aperture stop of a circle-intersection ray-pass function\n"
     "by F (the circle bounding the on-axis beam: the smallest one).\n"
     "codegen: write the polynomials of one wavelength (default: the first; NM\n"
@@ -27,6 +32,66 @@ static const char *usage =
     "The comment at its top lists the outputs. --float: in single precision,\n"
     "as pbrt-v4 evaluates (the double version can be handed to the model:\n"
     "rtf_model_set_poly_fn).\n";
+
+/* How far pbrt-v4's view of the file is from rtf's: per wavelength on 20,000
+ * rays inside the fitted domain (seed 1), against the fit's own error (its
+ * training RMS; without one, 1 um and 10 urad, far above float rounding).
+ * Fills a JSON object when o is given, else prints; warnings go to stderr. */
+static void pbrt_check(const char *path, const rtf_model *m, json_t *o) {
+  rtf_error err;
+  rtf_pbrtview *v;
+  if (rtf_pbrtview_load(path, &v, &err)) {
+    fprintf(stderr, "rtf model info: warning: pbrt-v4 cannot load %s: %s\n", path, err.msg);
+    if (o) json_object_set_new(o, "pbrt", json_pack("{sbss}", "loads", 0, "error", err.msg));
+    else printf("pbrt-v4 view    cannot load: %s\n", err.msg);
+    return;
+  }
+  json_t *tr = json_object_get(json_object_get(m->extension, "fit"), "train_rms");
+  double tol_um = 0, tol_urad = 0;
+  static const char *pk[3] = {"x", "y", "z"}, *dk[3] = {"dx", "dy", "dz"};
+  for (int k = 0; k < 3; k++) {
+    tol_um = fmax(tol_um, 1e3 * json_number_value(json_object_get(tr, pk[k])));
+    tol_urad = fmax(tol_urad, 1e6 * json_number_value(json_object_get(tr, dk[k])));
+  }
+  if (!(tol_um > 0)) tol_um = 1;
+  if (!(tol_urad > 0)) tol_urad = 10;
+  json_t *arr = o ? json_array() : NULL;
+  for (size_t i = 0; i < m->nwl; i++) {
+    rtf_pbrt_compare c;
+    size_t pw = rtf_pbrtview_wavelength_index(v, m->wl[i].wavelength_nm);
+    if (rtf_pbrtview_compare(m, v, pw == i ? i : pw, 20000, 1, 0, &c, &err)) {
+      if (o) json_array_append_new(arr, json_pack("{sfss}", "wavelength_nm", m->wl[i].wavelength_nm,
+                                                  "not_compared", err.msg));
+      else printf("pbrt-v4 view    %g nm not compared: %s\n", m->wl[i].wavelength_nm, err.msg);
+      continue;
+    }
+    double frac = c.rays ? (double)c.pass_differ / (double)c.rays : 0;
+    int differs = c.position_um_max > tol_um || c.direction_urad_max > tol_urad || frac > 1e-3;
+    if (o) {
+      json_array_append_new(
+          arr, json_pack("{sfsssIsIsIsIsIs{sfsf}s{sfsf}sb}", "wavelength_nm", m->wl[i].wavelength_nm,
+                         "raypass", rtf_pbrtview_raypass_method(v, pw), "rays", (json_int_t)c.rays,
+                         "both_pass", (json_int_t)c.both_pass, "pass_differ",
+                         (json_int_t)c.pass_differ, "problematic", (json_int_t)c.problematic,
+                         "position_um", "rms", c.position_um_rms, "max", c.position_um_max,
+                         "direction_urad", "rms", c.direction_urad_rms, "max", c.direction_urad_max,
+                         "differs", differs));
+    } else {
+      printf("pbrt-v4 view    %g nm (%s): position max %.3g um, direction max %.3g urad, "
+             "pass/fail differs on %.2f %% of %zu rays\n", m->wl[i].wavelength_nm,
+             rtf_pbrtview_raypass_method(v, pw), c.position_um_max, c.direction_urad_max,
+             100 * frac, c.rays);
+    }
+    if (differs)
+      fprintf(stderr, "rtf model info: warning: %s, %g nm: pbrt-v4 renders this file differently "
+              "from what rtf measures (position up to %.3g um, direction up to %.3g urad, "
+              "pass/fail on %.2f %% of rays; the fit's own error is %.3g um, %.3g urad): "
+              "judge it with `rtf eval --as pbrt`\n", path, m->wl[i].wavelength_nm,
+              c.position_um_max, c.direction_urad_max, 100 * frac, tol_um, tol_urad);
+  }
+  if (o) json_object_set_new(o, "pbrt", json_pack("{sbso}", "loads", 1, "wavelengths", arr));
+  rtf_pbrtview_free(v);
+}
 
 static int info(const char *path, int json) {
   rtf_error err;
@@ -64,6 +129,7 @@ static int info(const char *path, int json) {
     }
     json_object_set_new(o, "wavelengths", wls);
     if (m->extension) json_object_set(o, "provenance", json_object_get(m->extension, "fit"));
+    pbrt_check(path, m, o);
     json_dumpf(o, stdout, JSON_INDENT(2) | JSON_PRESERVE_ORDER | JSON_REAL_PRECISION(10));
     fputc('\n', stdout);
     json_decref(o);
@@ -99,6 +165,7 @@ static int info(const char *path, int json) {
       printf("provenance      %s\n", s ? s : "?");
       free(s);
     }
+    pbrt_check(path, m, NULL);
   }
   rtf_model_free(m);
   return RTF_EXIT_OK;
