@@ -69,7 +69,7 @@ static void pbrt_check(const char *path, const rtf_model *m, json_t *o) {
     int differs = c.position_um_max > tol_um || c.direction_urad_max > tol_urad || frac > 1e-3;
     if (o) {
       json_array_append_new(
-          arr, json_pack("{sfsssIsIsIsIsIs{sfsf}s{sfsf}sb}", "wavelength_nm", m->wl[i].wavelength_nm,
+          arr, json_pack("{sfsssIsIsIsIs{sfsf}s{sfsf}sb}", "wavelength_nm", m->wl[i].wavelength_nm,
                          "raypass", rtf_pbrtview_raypass_method(v, pw), "rays", (json_int_t)c.rays,
                          "both_pass", (json_int_t)c.both_pass, "pass_differ",
                          (json_int_t)c.pass_differ, "problematic", (json_int_t)c.problematic,
