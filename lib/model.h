@@ -9,7 +9,12 @@
  * scene-side vertex z = thickness, the output plane z = thickness +
  * planeoffsetoutput; a polynomial "outz", when present, gives the output z
  * measured from the scene-side vertex (the paper's Petzval file holds the
- * constant 5, its output offset). */
+ * constant 5, its output offset). pbrt-v4 places the output at thickness +
+ * outz and never reads planeoffsetoutput, so the writer adds that constant
+ * outz to a model without one; and it puts under "raypass" a method pbrt-v4
+ * knows (rtf_model_pbrt_raypass, pbrtview.h), keeping any other under the
+ * extension key as raytransfer.raypass[i], which the reader prefers.
+ * pbrtview.h evaluates a file exactly as pbrt-v4 does. */
 #ifndef RTF_MODEL_H
 #define RTF_MODEL_H
 
@@ -104,9 +109,13 @@ enum {
 
 /* Apply the model to a ray on the sensor side (lens coordinates), as pbrt-v4's
  * raytransfer camera does: move it to the input plane, rotate it about the
- * axis so its origin lies on +y, ask the ray-pass function, evaluate the
- * polynomials, complete dz, rotate back. `out` is on the output plane (or the
- * surface the outz polynomial describes). Returns an RTF_MODEL_ code. */
+ * axis so its origin lies on +y (a ray exactly on the axis is turned by 90
+ * degrees, as pbrt-v4's atan2(0, 0) = 0 does), ask the ray-pass function,
+ * evaluate the polynomials, take dz = sqrt(1 - dx^2 - dy^2) with the sign of
+ * the dz polynomial when there is one (pbrt-v4's rule: dx, dy are kept as
+ * they are), rotate back. `out` is on the output plane (or the surface the
+ * outz polynomial describes). Returns an RTF_MODEL_ code; 1 - dx^2 - dy^2 < 0
+ * is refused (pbrt-v4 takes |.| there and warns). */
 int rtf_model_apply(const rtf_model *model, size_t wl, const rtf_ray *in, rtf_ray *out);
 
 /* The model's inputs for a ray: moved to the input plane and rotated about
