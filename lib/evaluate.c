@@ -22,8 +22,12 @@ void rtf_eval_options_default(rtf_eval_options *o) {
 /* The model, or the pbrt view of its file (whose single-precision landing
  * point is then also the float32 one). */
 static int eval_apply(const rtf_model *m, const rtf_eval_options *opt, size_t wi, size_t pwi,
-                      const rtf_ray *in, rtf_ray *out) {
-  if (opt && opt->pbrt) return rtf_pbrtview_apply(opt->pbrt, pwi, in, out, NULL);
+                      const rtf_ray *in, rtf_ray *out, rtf_eval_result *res) {
+  if (opt && opt->pbrt) {
+    int prob = 0, st = rtf_pbrtview_apply(opt->pbrt, pwi, in, out, &prob);
+    res->problematic += prob;
+    return st;
+  }
   return rtf_model_apply(m, wi, in, out);
 }
 
@@ -200,7 +204,7 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     }
     rtf_ray in = {{0, h, zin}, {dx, dy, sqrt(q)}}, mo, to;
     int outside = h > d.max_height || dx < d.dx[0] || dx > d.dx[1] || dy < d.dy[0] || dy > d.dy[1];
-    int ms = eval_apply(use, opt, wi, pwi, &in, &mo);
+    int ms = eval_apply(use, opt, wi, pwi, &in, &mo, res);
     int ts = rtf_tracer_trace(tr, &in, &to, NULL);
     /* Output z counts from each one's own scene-side vertex (a model's
      * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
@@ -242,7 +246,7 @@ int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_opti
     to.d[0] = rd->out.dx[i];
     to.d[1] = rd->out.dy[i];
     to.d[2] = rd->out.dz[i];
-    int ms = eval_apply(m, opt, wi, pwi, &in, &mo);
+    int ms = eval_apply(m, opt, wi, pwi, &in, &mo, res);
     double f32[3];
     if (ms == RTF_MODEL_PASS && rd->pass[i]) {
       if (pv) memcpy(f32, mo.o, sizeof f32);

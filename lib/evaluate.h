@@ -51,6 +51,9 @@ typedef struct rtf_eval_result {
    * pass (the model extrapolating). */
   size_t outside, outside_lens_pass, outside_model_pass, outside_both_pass;
   rtf_eval_stat outside_position_um;
+  /* With opt->pbrt: rays for which pbrt-v4 warns "Problematic ray fitting"
+   * (1 - dx^2 - dy^2 < 0; it renders them with |.| under the root). */
+  size_t problematic;
 } rtf_eval_result;
 
 /* Judge against the exact lens: rays at heights uniform over the model's

@@ -74,7 +74,7 @@ agree "the paper's Petzval file" "$ref/rtf-json/petzval-5mminput-zemax-poly8-cir
 
 # rtf eval --as pbrt: the usual report, from pbrt-v4's view.
 check "eval --as pbrt" 0 "$rtf" eval "$dir/off-minimalellipse.json" --lens dgauss28deg --json --rays 2000 --as pbrt
-for key in '"view": "pbrt"' '"rays"' '"both_pass"' '"position_um"' '"direction_mrad"' '"confusion"' '"float32_position_um"'; do
+for key in '"view": "pbrt"' '"problematic"' '"rays"' '"both_pass"' '"position_um"' '"direction_mrad"' '"confusion"' '"float32_position_um"'; do
   expect "eval --as pbrt JSON has $key" "$dir/out" "$key"
 done
 check "eval --as nonsense" 2 "$rtf" eval "$dir/c.json" --lens dgauss28deg --as blender

@@ -33,7 +33,9 @@ static const char *usage =
     "                    \"raytransfer\" key), single precision, its rotation and\n"
     "                    direction rules (see `rtf model info` for how far that is\n"
     "                    from rtf's view); fails, naming the key, when pbrt-v4\n"
-    "                    could not load the file. --as rtf (default): rtf's view\n";
+    "                    could not load the file; counts the rays for which pbrt-v4\n"
+    "                    warns \"Problematic ray fitting\" (problematic). --as rtf\n"
+    "                    (default): rtf's view\n";
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -130,6 +132,7 @@ int rtf_cmd_eval(int argc, char **argv) {
     printf("},\n  \"confusion\": {\"tp\": %zu, \"fp\": %zu, \"fn\": %zu, \"tn\": %zu},\n", r.tp,
            r.fp, r.fn, r.tn);
     printf("  \"refused\": %zu,\n", r.refused);
+    if (as_pbrt) printf("  \"problematic\": %zu,\n", r.problematic);
     printf("  \"outside\": {\"rays\": %zu, \"lens_pass\": %zu, \"model_pass\": %zu, "
            "\"both_pass\": %zu, \"position_um\": {\"rms\": %.6g, \"max\": %.6g}},\n",
            r.outside, r.outside_lens_pass, r.outside_model_pass, r.outside_both_pass,
@@ -150,6 +153,9 @@ int rtf_cmd_eval(int argc, char **argv) {
            r.fp, r.fn, r.tn, 100.0 * (double)(r.fp + r.fn) / n, r.refused);
     printf("float32         position rms %.4g um, max %.4g um\n", r.float32_position_um.rms,
            r.float32_position_um.max);
+    if (as_pbrt && r.problematic)
+      printf("problematic     %zu rays: pbrt-v4 warns \"Problematic ray fitting\" (1 - dx^2 - "
+             "dy^2 < 0) and renders them anyway\n", r.problematic);
     if (r.outside)
       printf("outside domain  %zu rays: lens passes %zu, model %zu, both %zu (position rms %.4g "
              "um, max %.4g um)\n", r.outside, r.outside_lens_pass, r.outside_model_pass,
