@@ -604,7 +604,7 @@ static int ellipses_of(const rtf_raypass *rp, const double *heights, size_t nh, 
                            .nheights = nh, .heights = heights,
                            .plane_distance = rtf_raypass_plane_distance(rp)};
   st = rtf_raypass_fit(&rtf_raypass_ellipse, &s, NULL, out, err);
-  if (st) rtf_error_prefix(err, "raypass for pbrt");
+  if (st) st = rtf_error_prefix(err, st, "raypass for pbrt");
 done:
   rtf_free(r);
   rtf_free(px);

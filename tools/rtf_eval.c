@@ -97,7 +97,7 @@ int rtf_cmd_eval(int argc, char **argv) {
   rtf_pbrtview *pv = NULL;
   if (as_pbrt && rtf_pbrtview_load(mpath, &pv, &err)) {
     rtf_model_free(m);
-    rtf_error_prefix(&err, "pbrt-v4 could not load the file");
+    rtf_error_prefix(&err, err.status, "pbrt-v4 could not load the file");
     return cli_fail(cmd, &err);
   }
   o.pbrt = pv;
