@@ -595,9 +595,14 @@ static int ellipses_of(const rtf_raypass *rp, const double *heights, size_t nh, 
       n++;
     }
   }
-  if (n == 0) {
-    st = rtf_error_set(err, RTF_EINVAL, "raypass for pbrt: the %s function passes nothing at any "
-                       "of its heights", rtf_raypass_method_name(rp));
+  size_t npass = 0;
+  for (size_t i = 0; i < n; i++) npass += pass[i];
+  if (npass == 0) {
+    /* Nothing passes anywhere: one ellipse below every height (pbrt-v4
+     * finds no position >= r and vignettes every ray). */
+    double pos = -1, zero = 0;
+    st = rtf_raypass_ellipse_new(1, &pos, &zero, &zero, &zero, &zero,
+                                 rtf_raypass_plane_distance(rp), out, err);
     goto done;
   }
   rtf_raypass_samples s = {.n = n, .r = r, .px = px, .py = py, .pass = pass, .height_index = hi,
