@@ -11,26 +11,18 @@
 #include "trace.h"
 #include "alloc.h"
 #include "mapper.h"
+#include "trace_impl.h"
 
 #include <math.h>
 #include <string.h>
 
-typedef struct tsurf {
-  double z;    /* vertex */
-  double c;    /* curvature in lens coordinates (z toward the scene) */
-  double sa2;  /* semi-aperture squared */
-  double n_in, n_out; /* index before / after, in the direction of travel */
-  int file_index;
-} tsurf;
-
-struct rtf_tracer {
-  const rtf_lens *lens;
-  double wl;
-  rtf_output out;
-  size_t n;
-  tsurf *fwd; /* sensor -> scene order */
-  tsurf *bwd; /* scene -> sensor order */
-};
+/* The batched kernel for a surface. Only the plain sphere and plane have
+ * kernels of their own; a surface with anything more to it must be
+ * TSURF_GENERIC, which the batched trace sends through surface_step. */
+static tsurf_kind surface_kind(const rtf_surface *s, int refracts) {
+  if (s->curvature == 0) return refracts ? TSURF_FLAT : TSURF_FLAT_PASS;
+  return refracts ? TSURF_SPHERE : TSURF_SPHERE_PASS;
+}
 
 int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_tracer **trp,
                    rtf_error *err) {
@@ -62,13 +54,18 @@ int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_t
     const rtf_surface *s = &lens->surf[i];
     /* File radius R > 0: centre toward the sensor, i.e. at z - R in lens
      * coordinates; in the vertex-relative form that is curvature -1/R. */
-    tsurf t = {s->z, -s->curvature, s->semi_aperture * s->semi_aperture, 0, 0, (int)i};
+    tsurf t = {s->z, -s->curvature, s->semi_aperture * s->semi_aperture, 0, 0, 1, (int)i,
+               TSURF_GENERIC};
     double nb = rtf_lens_ior_before(lens, i, wl), na = rtf_lens_ior(lens, i, wl);
     tsurf f = t, b = t;
     f.n_in = na;
     f.n_out = nb;
+    f.eta = na / nb;
+    f.kind = surface_kind(s, na != nb);
     b.n_in = nb;
     b.n_out = na;
+    b.eta = nb / na;
+    b.kind = f.kind;
     tr->fwd[n - 1 - i] = f;
     tr->bwd[i] = b;
   }
@@ -232,76 +229,58 @@ int rtf_tracer_trace_back(const rtf_tracer *tr, const rtf_ray *in, double z_end,
   return st;
 }
 
-/* Batched trace: surface by surface over all rays, so that the inner loop is a
- * straight-line kernel over arrays; rays already stopped are masked out. */
+int trace_surface_step(const tsurf *s, double p[3], double d[3]) { return surface_step(s, p, d); }
+int trace_output_step(const rtf_output *o, double p[3], const double d[3]) {
+  return output_step(o, p, d);
+}
+
+/* Batched trace: blocks of TRACE_BLOCK rays, each run through every surface by
+ * the kernels of trace_batch.c (portable) or trace_avx2.c (AVX2 + FMA, where
+ * the CPU has both). */
+rtf_trace_isa rtf_trace_isa_best(void) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return RTF_TRACE_ISA_AVX2;
+#endif
+  return RTF_TRACE_ISA_PORTABLE;
+}
+
+const char *rtf_trace_isa_name(rtf_trace_isa isa) {
+  switch (isa) {
+  case RTF_TRACE_ISA_AUTO: return "auto";
+  case RTF_TRACE_ISA_PORTABLE: return "portable";
+  case RTF_TRACE_ISA_AVX2: return "avx2+fma";
+  default: return "unknown";
+  }
+}
+
+int rtf_tracer_trace_batch_isa(const rtf_tracer *tr, rtf_trace_isa isa, const rtf_raybatch *in,
+                               rtf_raybatch *out, uint8_t *status, int16_t *surface,
+                               rtf_error *err) {
+  if (!tr || !in || !out || !status)
+    return rtf_error_set(err, RTF_EINVAL, "trace batch: tracer, batches and status are required");
+  if (out->n < in->n)
+    return rtf_error_set(err, RTF_EINVAL, "trace batch: output batch holds %zu rays, input %zu",
+                         out->n, in->n);
+  rtf_trace_isa best = rtf_trace_isa_best();
+  if (isa == RTF_TRACE_ISA_AUTO) isa = best;
+  if (isa != RTF_TRACE_ISA_PORTABLE && isa != RTF_TRACE_ISA_AVX2)
+    return rtf_error_set(err, RTF_EINVAL, "trace batch: unknown instruction set %d", (int)isa);
+  if (isa == RTF_TRACE_ISA_AVX2 && best != RTF_TRACE_ISA_AVX2)
+    return rtf_error_set(err, RTF_EINVAL, "trace batch: this CPU lacks AVX2 or FMA");
+  trace_sink k = {out, status, surface};
+  for (size_t at = 0; at < in->n; at += TRACE_BLOCK) {
+    size_t n = in->n - at < TRACE_BLOCK ? in->n - at : TRACE_BLOCK;
+    if (isa == RTF_TRACE_ISA_AVX2) trace_block_avx2(tr, in, at, n, &k);
+    else trace_block_portable(tr, in, at, n, &k);
+  }
+  return RTF_OK;
+}
+
 void rtf_tracer_trace_batch(const rtf_tracer *tr, const rtf_raybatch *in, rtf_raybatch *out,
                             uint8_t *status, int16_t *surface) {
-  const size_t n = in->n;
-  if (out != in) {
-    memcpy(out->ox, in->ox, n * sizeof(double));
-    memcpy(out->oy, in->oy, n * sizeof(double));
-    memcpy(out->oz, in->oz, n * sizeof(double));
-    memcpy(out->dx, in->dx, n * sizeof(double));
-    memcpy(out->dy, in->dy, n * sizeof(double));
-    memcpy(out->dz, in->dz, n * sizeof(double));
-  }
-  double *restrict ox = out->ox, *restrict oy = out->oy, *restrict oz = out->oz;
-  double *restrict dx = out->dx, *restrict dy = out->dy, *restrict dz = out->dz;
-  for (size_t i = 0; i < n; i++) status[i] = RTF_RAY_PASS;
-  if (surface)
-    for (size_t i = 0; i < n; i++) surface[i] = -1;
-  for (size_t k = 0; k < tr->n; k++) {
-    /* Once every ray has stopped, the remaining surfaces have nothing to do. */
-    size_t alive = 0;
-    for (size_t i = 0; i < n; i++) alive += status[i] == RTF_RAY_PASS;
-    if (!alive) break;
-    const tsurf s = tr->fwd[k];
-    const double eta = s.n_in / s.n_out, c = s.c;
-    const int refract = s.n_in != s.n_out;
-    for (size_t i = 0; i < n; i++) {
-      if (status[i]) continue;
-      double px = ox[i], py = oy[i], pz = oz[i] - s.z;
-      double ddx = dx[i], ddy = dy[i], ddz = dz[i];
-      double B = c * (px * ddx + py * ddy + pz * ddz) - ddz;
-      double Cq = c * (px * px + py * py + pz * pz) - 2 * pz;
-      double disc = B * B - c * Cq;
-      double t = c == 0 ? -pz / ddz : vertex_root(c, B, Cq, sqrt(fabs(disc)), ddz);
-      double x = px + t * ddx, y = py + t * ddy, z = pz + t * ddz;
-      int st = (disc < 0 || !isfinite(t) || !(c * z < 1)) ? RTF_RAY_MISSED
-               : (x * x + y * y > s.sa2) ? RTF_RAY_CLIPPED : RTF_RAY_PASS;
-      double nx = c * x, ny = c * y, nz = c * z - 1;
-      double inv = 1 / sqrt(nx * nx + ny * ny + nz * nz);
-      nx *= inv;
-      ny *= inv;
-      nz *= inv;
-      double ci = nx * ddx + ny * ddy + nz * ddz;
-      double sg = ci < 0 ? -1.0 : 1.0;
-      ci *= sg;
-      double kk = 1 - eta * eta * (1 - ci * ci);
-      if (st == RTF_RAY_PASS && refract && kk < 0) st = RTF_RAY_TIR;
-      double a = (sqrt(fabs(kk)) - eta * ci) * sg;
-      double ex = eta * ddx + a * nx, ey = eta * ddy + a * ny, ez = eta * ddz + a * nz;
-      double dn = 1 / sqrt(ex * ex + ey * ey + ez * ez);
-      ox[i] = x;
-      oy[i] = y;
-      oz[i] = z + s.z;
-      if (refract && st == RTF_RAY_PASS) {
-        dx[i] = ex * dn;
-        dy[i] = ey * dn;
-        dz[i] = ez * dn;
-      }
-      status[i] = (uint8_t)st;
-      if (surface && st) surface[i] = (int16_t)s.file_index;
-    }
-  }
-  for (size_t i = 0; i < n; i++) {
-    if (status[i]) continue;
-    double p[3] = {ox[i], oy[i], oz[i]}, d[3] = {dx[i], dy[i], dz[i]};
-    status[i] = (uint8_t)output_step(&tr->out, p, d);
-    ox[i] = p[0];
-    oy[i] = p[1];
-    oz[i] = p[2];
-  }
+  rtf_raybatch o = *out;
+  o.n = in->n; /* the historical contract: out holds as many rays as in */
+  rtf_tracer_trace_batch_isa(tr, RTF_TRACE_ISA_AUTO, in, &o, status, surface, NULL);
 }
 
 static int tracer_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {

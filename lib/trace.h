@@ -70,11 +70,32 @@ typedef struct rtf_raybatch {
   double *ox, *oy, *oz, *dx, *dy, *dz;
 } rtf_raybatch;
 
-/* Trace n rays sensor -> scene. `in` and `out` may be the same batch (in
- * place). status[i] gets an rtf_ray_status; surface (optional) the failing
- * surface. Written so the compiler can vectorise across rays. */
+/* Trace n rays sensor -> scene, with the same statuses, failing surfaces and
+ * output rays as rtf_tracer_trace ray by ray, to within 1e-12 mm (the kernels
+ * take shorter routes to the same numbers: see trace_batch.c). `in` and `out`
+ * may be the same batch (in place); out holds in->n rays. status[i] gets an
+ * rtf_ray_status; surface (optional) the failing surface (-1 when none).
+ * Runs on the best instruction set of the CPU (rtf_trace_isa_best). */
 void rtf_tracer_trace_batch(const rtf_tracer *tr, const rtf_raybatch *in, rtf_raybatch *out,
                             uint8_t *status, int16_t *surface);
+
+/* Instruction sets of the batched trace, chosen at run time. */
+typedef enum rtf_trace_isa {
+  RTF_TRACE_ISA_AUTO = 0, /* the best this CPU has */
+  RTF_TRACE_ISA_PORTABLE, /* plain C, any CPU */
+  RTF_TRACE_ISA_AVX2      /* AVX2 + FMA, four rays per vector (x86-64) */
+} rtf_trace_isa;
+
+/* The instruction set RTF_TRACE_ISA_AUTO picks on this CPU, and a name. */
+rtf_trace_isa rtf_trace_isa_best(void);
+const char *rtf_trace_isa_name(rtf_trace_isa isa);
+
+/* rtf_tracer_trace_batch on a given instruction set, for tests and benches
+ * that compare them. Errors: RTF_EINVAL for a NULL argument, an output batch
+ * shorter than the input, an unknown set or one this CPU lacks. */
+int rtf_tracer_trace_batch_isa(const rtf_tracer *tr, rtf_trace_isa isa, const rtf_raybatch *in,
+                               rtf_raybatch *out, uint8_t *status, int16_t *surface,
+                               rtf_error *err);
 
 /* Human-readable name of an rtf_ray_status. */
 const char *rtf_ray_status_name(int status);

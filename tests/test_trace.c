@@ -204,49 +204,168 @@ START_TEST(rotational_symmetry) {
 }
 END_TEST
 
-START_TEST(batch_equals_scalar) {
-  rtf_lens *L = load_seven(_i);
-  rtf_tracer *t = tracer(L, NULL);
-  enum { N = 257 };
-  static double a[6][N], b[6][N];
-  uint8_t st[N];
-  int16_t sf[N];
+/* Rays for the batch tests: a mix that passes, is clipped, misses, and is
+ * totally reflected, from three kinds of source: near the axis, spread wide,
+ * and from the film at the paraxial focus aimed over the sensor-side
+ * semi-aperture (as bench/trace does); every 61st ray travels away from the
+ * lens or perpendicular to the axis. */
+static void batch_rays(const rtf_lens *L, size_t n, double *a[6], uint64_t seed) {
   double sa = L->surf[L->nsurf - 1].semi_aperture;
+  rtf_paraxial p;
+  ck_assert_int_eq(rtf_lens_paraxial(L, 550, &p, NULL), RTF_OK);
+  double film = fabs(p.bfl_mm);
   rtf_rng g;
-  rtf_rng_seed(&g, 1, 0);
-  for (int i = 0; i < N; i++) {
-    /* Odd rays spread wide (many fail), even rays close to the axis (pass). */
-    double w = i % 2 ? 1.0 : 0.02;
-    double d[3] = {1.2 * w * (rtf_rng_uniform(&g) - 0.5), 1.2 * w * (rtf_rng_uniform(&g) - 0.5), 1};
-    unit(d);
-    a[0][i] = 2 * w * sa * (rtf_rng_uniform(&g) - 0.5);
-    a[1][i] = 2 * w * sa * (rtf_rng_uniform(&g) - 0.5);
-    a[2][i] = -0.1 * sa;
-    a[3][i] = d[0];
-    a[4][i] = d[1];
-    a[5][i] = d[2];
-  }
-  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]};
-  rtf_raybatch out = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
-  rtf_tracer_trace_batch(t, &in, &out, st, sf);
-  int npass = 0, nfail = 0;
-  for (int i = 0; i < N; i++) {
-    rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
-    int surf, s = rtf_tracer_trace(t, &r, &o, &surf);
-    ck_assert_int_eq(st[i], s);
-    if (s == RTF_RAY_PASS) {
-      npass++;
-      /* Same arithmetic in another order at most: 1e-12 mm. */
-      ck_assert_double_eq_tol(b[0][i], o.o[0], 1e-12 * (1 + sa));
-      ck_assert_double_eq_tol(b[1][i], o.o[1], 1e-12 * (1 + sa));
-      ck_assert_double_eq_tol(b[4][i], o.d[1], 1e-13);
+  rtf_rng_seed(&g, seed, 0);
+  for (size_t i = 0; i < n; i++) {
+    double o[3], d[3];
+    if (i % 3 == 2) {
+      double h = 0.6 * sa * rtf_rng_uniform(&g);
+      double r = 1.2 * sa * sqrt(rtf_rng_uniform(&g)), t = 2 * M_PI * rtf_rng_uniform(&g);
+      o[0] = 0, o[1] = h, o[2] = -film;
+      d[0] = r * cos(t), d[1] = r * sin(t) - h, d[2] = film;
     } else {
-      nfail++;
-      ck_assert_int_eq(sf[i], surf);
+      double w = i % 3 ? 1.0 : 0.02; /* wide (many fail) or near the axis (pass) */
+      o[0] = 2 * w * sa * (rtf_rng_uniform(&g) - 0.5);
+      o[1] = 2 * w * sa * (rtf_rng_uniform(&g) - 0.5);
+      o[2] = -0.1 * sa;
+      d[0] = 1.6 * w * (rtf_rng_uniform(&g) - 0.5);
+      d[1] = 1.6 * w * (rtf_rng_uniform(&g) - 0.5);
+      d[2] = 1;
+    }
+    if (i % 61 == 7) d[2] = -d[2];
+    if (i % 61 == 30) d[2] = 0;
+    unit(d);
+    for (int j = 0; j < 3; j++) {
+      a[j][i] = o[j];
+      a[3 + j][i] = d[j];
     }
   }
-  ck_assert_int_gt(npass, 0);
-  ck_assert_int_gt(nfail, 0);
+}
+
+/* How far the scalar trace of r moves (max over the output coordinates) when
+ * its direction turns by eps about either transverse axis, either way: the
+ * conditioning of that ray. */
+static double scalar_sensitivity(const rtf_tracer *t, const rtf_ray *r, const rtf_ray *o,
+                                 double eps) {
+  double D = 0;
+  for (int q = 0; q < 4; q++) {
+    rtf_ray r2 = *r, o2;
+    r2.d[q % 2] += q < 2 ? eps : -eps;
+    unit(r2.d);
+    rtf_tracer_trace(t, &r2, &o2, NULL);
+    for (int j = 0; j < 3; j++) D = fmax(D, fabs(o2.o[j] - o->o[j]));
+  }
+  return D;
+}
+
+START_TEST(batch_equals_scalar) {
+  /* The batched trace on each instruction set against the scalar trace ray by
+   * ray: the same status and failing surface for every ray, and the same ray
+   * (passing: on the output surface; stopped: where the scalar trace leaves
+   * it) within 1e-12 mm and 1e-12 in the direction cosines. The kernels take
+   * other routes to the same numbers (no renormalisation, fused multiply-adds,
+   * other association): a few ulps per surface, which over ~100 mm of path
+   * stay near 1e-13 mm on every passing ray. A stopped ray may have taken a
+   * path where rounding is amplified ten-thousandfold (grazing a surface, or
+   * refracted near the critical angle, then a long way almost across the
+   * axis to the aperture that stops it): there the scalar trace is itself
+   * uncertain by more than 1e-12 mm, and the batched one must stay within
+   * what turning the input direction by 1e-14 (a few ulps) does to the scalar
+   * trace, plus 1e-12 mm. (On 280,000 such rays the worst used a fifth of
+   * that.) Directions get the bound of the unit-length drift too: |d| stays
+   * within 1e-15 of 1 per surface, without renormalising. Seven lenses (the
+   * six shipped ones and the long-gap lens) times three output surfaces;
+   * 1031 rays, neither a multiple of the block nor of the vector width. */
+  rtf_lens *L = load_seven(_i % 7);
+  rtf_output outs[3] = {{RTF_OUTPUT_PLANE, L->thickness, 0},
+                        {RTF_OUTPUT_SPHERE, L->thickness - 5, 3 * L->surf[0].semi_aperture + 5},
+                        {RTF_OUTPUT_FRONT, 0, 0}};
+  rtf_tracer *t = tracer(L, &outs[_i / 7]);
+  enum { N = 1031 };
+  static double a[6][N], b[6][N];
+  static uint8_t st[N];
+  static int16_t sf[N];
+  double *ap[6] = {a[0], a[1], a[2], a[3], a[4], a[5]};
+  batch_rays(L, N, ap, 1 + (uint64_t)_i);
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]};
+  rtf_raybatch out = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_trace_isa isas[2] = {RTF_TRACE_ISA_PORTABLE, RTF_TRACE_ISA_AVX2};
+  int nisa = rtf_trace_isa_best() == RTF_TRACE_ISA_AVX2 ? 2 : 1;
+  for (int k = 0; k < nisa; k++) {
+    const char *isa = rtf_trace_isa_name(isas[k]);
+    memset(b, 0, sizeof b);
+    rtf_error e;
+    ck_assert_msg(rtf_tracer_trace_batch_isa(t, isas[k], &in, &out, st, sf, &e) == RTF_OK, "%s",
+                  e.msg);
+    int count[5] = {0};
+    for (int i = 0; i < N; i++) {
+      rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
+      int surf, s = rtf_tracer_trace(t, &r, &o, &surf);
+      ck_assert_msg(st[i] == s, "%s ray %d: status %d, scalar %d", isa, i, st[i], s);
+      ck_assert_int_eq(sf[i], surf);
+      count[s]++;
+      double dp = 0, dd = 0;
+      for (int j = 0; j < 3; j++) {
+        dp = fmax(dp, fabs(b[j][i] - o.o[j]));
+        dd = fmax(dd, fabs(b[3 + j][i] - o.d[j]));
+      }
+      if (s == RTF_RAY_PASS || s == RTF_RAY_MISSED_OUTPUT) {
+        ck_assert_msg(dp <= 1e-12, "%s ray %d: position %.3g mm from the scalar trace", isa, i, dp);
+        ck_assert_msg(dd <= 1e-12, "%s ray %d: direction %.3g from the scalar trace", isa, i, dd);
+        double n = sqrt(b[3][i] * b[3][i] + b[4][i] * b[4][i] + b[5][i] * b[5][i]);
+        ck_assert_msg(fabs(n - 1) <= 1e-15 * (double)(L->nsurf + 1), "%s ray %d: |d| - 1 = %.3g",
+                      isa, i, n - 1);
+      } else if (dp > 1e-12 || dd > 1e-12) {
+        double D = scalar_sensitivity(t, &r, &o, 1e-14);
+        ck_assert_msg(dp <= 1e-12 + D, "%s ray %d (%s): position %.3g mm from the scalar trace, "
+                      "which itself moves %.3g mm when turned by 1e-14", isa, i,
+                      rtf_ray_status_name(s), dp, D);
+        ck_assert_msg(dd <= 1e-12, "%s ray %d: direction %.3g from the scalar trace", isa, i, dd);
+      }
+    }
+    /* The mix must exercise passing and stopped rays. */
+    ck_assert_int_gt(count[RTF_RAY_PASS], 20);
+    ck_assert_int_gt(count[RTF_RAY_CLIPPED] + count[RTF_RAY_MISSED], 20);
+    /* In place: the same answers with in and out the same arrays. */
+    static double c[6][N];
+    static uint8_t st2[N];
+    memcpy(c, a, sizeof c);
+    rtf_raybatch io = {N, c[0], c[1], c[2], c[3], c[4], c[5]};
+    ck_assert_int_eq(rtf_tracer_trace_batch_isa(t, isas[k], &io, &io, st2, NULL, NULL), RTF_OK);
+    ck_assert_int_eq(memcmp(st, st2, sizeof st), 0);
+    ck_assert_int_eq(memcmp(b, c, sizeof c), 0);
+  }
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(batch_refuses_bad_arguments) {
+  rtf_lens *L = load("dgauss28deg");
+  rtf_tracer *t = tracer(L, NULL);
+  double a[6][4] = {{0}}, b[6][3];
+  uint8_t st[4];
+  rtf_raybatch in = {4, a[0], a[1], a[2], a[3], a[4], a[5]};
+  rtf_raybatch shrt = {3, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_error e;
+  ck_assert_int_eq(rtf_tracer_trace_batch_isa(t, RTF_TRACE_ISA_AUTO, &in, &shrt, st, NULL, &e),
+                   RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "holds 3 rays"));
+  ck_assert_int_eq(rtf_tracer_trace_batch_isa(t, (rtf_trace_isa)7, &in, &in, st, NULL, &e),
+                   RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "instruction set 7"));
+  ck_assert_int_eq(rtf_tracer_trace_batch_isa(NULL, RTF_TRACE_ISA_AUTO, &in, &in, st, NULL, NULL),
+                   RTF_EINVAL);
+  ck_assert_int_eq(rtf_tracer_trace_batch_isa(t, RTF_TRACE_ISA_AUTO, &in, &in, NULL, NULL, &e),
+                   RTF_EINVAL);
+  /* Refused, or run: AVX2 on a CPU without it is an error, not a crash. */
+  int have = rtf_trace_isa_best() == RTF_TRACE_ISA_AVX2;
+  ck_assert_int_eq(rtf_tracer_trace_batch_isa(t, RTF_TRACE_ISA_AVX2, &in, &in, st, NULL, &e),
+                   have ? RTF_OK : RTF_EINVAL);
+  /* An empty batch is fine. */
+  rtf_raybatch none = {0, a[0], a[1], a[2], a[3], a[4], a[5]};
+  ck_assert_int_eq(rtf_tracer_trace_batch_isa(t, RTF_TRACE_ISA_AUTO, &none, &none, st, NULL, &e),
+                   RTF_OK);
   rtf_tracer_free(t);
   rtf_lens_free(L);
 }
@@ -555,7 +674,8 @@ int main(void) {
   tcase_add_loop_test(tc, real_ray_efl_equals_abcd, 0, 6);
   tcase_add_loop_test(tc, reversible, 0, 6);
   tcase_add_loop_test(tc, rotational_symmetry, 0, 6);
-  tcase_add_loop_test(tc, batch_equals_scalar, 0, 7);
+  tcase_add_loop_test(tc, batch_equals_scalar, 0, 21);
+  tcase_add_test(tc, batch_refuses_bad_arguments);
   tcase_add_test(tc, root_beyond_centre_of_curvature);
   tcase_add_test(tc, root_far_cap_only_is_missed);
   tcase_add_test(tc, longgap_paraxial_and_reversible);

@@ -1,0 +1,355 @@
+/* trace_avx2.c: the batched exact trace with AVX2 and FMA, four rays per
+ * vector, one masked kernel per surface kind; the same arithmetic as the
+ * portable kernels (trace_batch.c), branch-free: both roots' forms are blended
+ * into one division, failures become lane masks. Live rays are compacted in
+ * place after every surface (a permutation per vector of four), stopped ones
+ * are written out as they stop. Compiled for AVX2 + FMA through function
+ * attributes only; trace.c calls it only where the CPU reports both. */
+#include "trace_impl.h"
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+
+#include <immintrin.h>
+#include <math.h>
+
+#define AVX2_FN __attribute__((target("avx2,fma")))
+#define AVX2_INLINE static inline __attribute__((always_inline, target("avx2,fma")))
+
+/* Lane gather for compaction: for a 4-bit mask of the lanes kept, the 32-bit
+ * indices that move those lanes (as 64-bit pairs) to the front, in order. */
+static const int32_t compact_perm[16][8] __attribute__((aligned(32))) = {
+    {0, 1, 0, 1, 0, 1, 0, 1}, {0, 1, 0, 1, 0, 1, 0, 1}, {2, 3, 0, 1, 0, 1, 0, 1},
+    {0, 1, 2, 3, 0, 1, 0, 1}, {4, 5, 0, 1, 0, 1, 0, 1}, {0, 1, 4, 5, 0, 1, 0, 1},
+    {2, 3, 4, 5, 0, 1, 0, 1}, {0, 1, 2, 3, 4, 5, 0, 1}, {6, 7, 0, 1, 0, 1, 0, 1},
+    {0, 1, 6, 7, 0, 1, 0, 1}, {2, 3, 6, 7, 0, 1, 0, 1}, {0, 1, 2, 3, 6, 7, 0, 1},
+    {4, 5, 6, 7, 0, 1, 0, 1}, {0, 1, 4, 5, 6, 7, 0, 1}, {2, 3, 4, 5, 6, 7, 0, 1},
+    {0, 1, 2, 3, 4, 5, 6, 7}};
+
+typedef struct lanes {
+  __m256d x, y, z, dx, dy, dz;
+} lanes;
+
+/* Per-vector outcome: met the surface (else missed), inside the
+ * semi-aperture (else clipped), no total internal reflection; 4-bit masks. */
+typedef struct outcome {
+  int met, inside, refracted;
+} outcome;
+
+AVX2_INLINE __m256d vabs(__m256d v) { return _mm256_andnot_pd(_mm256_set1_pd(-0.0), v); }
+
+/* Each surface runs in two passes over the block. The first computes what
+ * needs the square roots and the division (the ray parameter t and the
+ * refraction coefficient a) for every vector; it is short, its vectors are
+ * independent, so the out-of-order core keeps several of those long-latency
+ * chains in flight. The second moves the rays, refracts them and compacts.
+ * Flags per vector: bit 0-3 the root exists, bit 4-7 no total reflection. */
+
+/* Sphere, first pass: vertex-cap root t; with `refract`, a such that the new
+ * direction is eta d + a n (n = (c x, c y, c z - 1), the unit normal). */
+AVX2_INLINE int roots_sphere(const tsurf *s, int refract, const lanes *r, __m256d *t, __m256d *a) {
+  const __m256d c = _mm256_set1_pd(s->c), zs = _mm256_set1_pd(s->z);
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), sign = _mm256_set1_pd(-0.0);
+  __m256d px = r->x, py = r->y, pz = _mm256_sub_pd(r->z, zs);
+  __m256d pd = _mm256_fmadd_pd(px, r->dx, _mm256_fmadd_pd(py, r->dy, _mm256_mul_pd(pz, r->dz)));
+  __m256d pp = _mm256_fmadd_pd(px, px, _mm256_fmadd_pd(py, py, _mm256_mul_pd(pz, pz)));
+  __m256d B = _mm256_fmsub_pd(c, pd, r->dz);
+  __m256d Cq = _mm256_fmsub_pd(c, pp, _mm256_add_pd(pz, pz));
+  __m256d disc = _mm256_fmsub_pd(B, B, _mm256_mul_pd(c, Cq));
+  __m256d sq = _mm256_sqrt_pd(_mm256_max_pd(disc, zero));
+  /* s = sign(dz) (dz = 0 counts as +): the root is Cq / (s sq - B) when
+   * s B <= 0, else -(B + s sq) / c; one division of the blended forms. */
+  __m256d sgn = _mm256_and_pd(_mm256_cmp_pd(r->dz, zero, _CMP_LT_OQ), sign);
+  __m256d sB = _mm256_xor_pd(B, sgn), ssq = _mm256_xor_pd(sq, sgn);
+  __m256d near = _mm256_cmp_pd(sB, zero, _CMP_LE_OQ);
+  __m256d num = _mm256_blendv_pd(_mm256_xor_pd(_mm256_add_pd(B, ssq), sign), Cq, near);
+  __m256d den = _mm256_blendv_pd(c, _mm256_sub_pd(ssq, B), near);
+  *t = _mm256_div_pd(num, den);
+  int flags = _mm256_movemask_pd(_mm256_cmp_pd(disc, zero, _CMP_NLT_UQ));
+  if (!refract) return flags | 0xf0;
+  /* cos i = n.d with the unit normal n = c (x, y, z) - (0, 0, 1) at the
+   * point met: (c t + B is the same number, but loses digits that matter for
+   * rays near the critical angle, where k is small). */
+  const __m256d eta = _mm256_set1_pd(s->eta), eta2 = _mm256_set1_pd(s->eta * s->eta);
+  __m256d x = _mm256_fmadd_pd(*t, r->dx, px), y = _mm256_fmadd_pd(*t, r->dy, py);
+  __m256d z = _mm256_fmadd_pd(*t, r->dz, pz);
+  __m256d xd = _mm256_fmadd_pd(x, r->dx, _mm256_fmadd_pd(y, r->dy, _mm256_mul_pd(z, r->dz)));
+  __m256d ci = _mm256_fmsub_pd(c, xd, r->dz);
+  __m256d k = _mm256_fmadd_pd(eta2, _mm256_fmsub_pd(ci, ci, one), one);
+  flags |= _mm256_movemask_pd(_mm256_cmp_pd(k, zero, _CMP_NLT_UQ)) << 4;
+  /* Snell's law with the normal turned so that cos i > 0:
+   * d' = eta d + (sqrt(k) - eta |ci|) sign(ci) n. */
+  __m256d rk = _mm256_or_pd(_mm256_sqrt_pd(_mm256_max_pd(k, zero)), _mm256_and_pd(ci, sign));
+  *a = _mm256_fnmadd_pd(eta, ci, rk);
+  return flags;
+}
+
+/* Sphere, second pass: o gets the point on the vertex cap (absolute z) and,
+ * with `refract`, the refracted direction. */
+AVX2_INLINE outcome move_sphere(const tsurf *s, int refract, const lanes *r, __m256d t,
+                                __m256d a, int flags, lanes *o) {
+  const __m256d c = _mm256_set1_pd(s->c), zs = _mm256_set1_pd(s->z);
+  const __m256d one = _mm256_set1_pd(1.0), inf = _mm256_set1_pd(INFINITY);
+  __m256d pz = _mm256_sub_pd(r->z, zs);
+  __m256d x = _mm256_fmadd_pd(t, r->dx, r->x), y = _mm256_fmadd_pd(t, r->dy, r->y);
+  __m256d z = _mm256_fmadd_pd(t, r->dz, pz);
+  __m256d met = _mm256_and_pd(_mm256_cmp_pd(vabs(t), inf, _CMP_LT_OQ),
+                              _mm256_cmp_pd(_mm256_mul_pd(c, z), one, _CMP_LT_OQ));
+  __m256d rho2 = _mm256_fmadd_pd(x, x, _mm256_mul_pd(y, y));
+  __m256d inside = _mm256_cmp_pd(rho2, _mm256_set1_pd(s->sa2), _CMP_NGT_UQ);
+  o->x = x;
+  o->y = y;
+  o->z = _mm256_add_pd(z, zs);
+  outcome out = {_mm256_movemask_pd(met) & flags, _mm256_movemask_pd(inside), flags >> 4};
+  if (!refract) {
+    o->dx = r->dx;
+    o->dy = r->dy;
+    o->dz = r->dz;
+    return out;
+  }
+  const __m256d eta = _mm256_set1_pd(s->eta);
+  __m256d ac = _mm256_mul_pd(a, c);
+  o->dx = _mm256_fmadd_pd(ac, x, _mm256_mul_pd(eta, r->dx));
+  o->dy = _mm256_fmadd_pd(ac, y, _mm256_mul_pd(eta, r->dy));
+  o->dz = _mm256_fmadd_pd(ac, z, _mm256_fmsub_pd(eta, r->dz, a));
+  return out;
+}
+
+/* Plane, first pass: t = -pz / dz; with `refract`, a = sign(dz) sqrt(k), the
+ * new dz (dx, dy scale by eta). */
+AVX2_INLINE int roots_flat(const tsurf *s, int refract, const lanes *r, __m256d *t, __m256d *a) {
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), sign = _mm256_set1_pd(-0.0);
+  __m256d pz = _mm256_sub_pd(r->z, _mm256_set1_pd(s->z));
+  *t = _mm256_div_pd(_mm256_xor_pd(pz, sign), r->dz);
+  int flags = _mm256_movemask_pd(_mm256_cmp_pd(r->dz, zero, _CMP_NEQ_UQ));
+  if (!refract) return flags | 0xf0;
+  const __m256d eta2 = _mm256_set1_pd(s->eta * s->eta);
+  __m256d k = _mm256_fmadd_pd(eta2, _mm256_fmsub_pd(r->dz, r->dz, one), one);
+  flags |= _mm256_movemask_pd(_mm256_cmp_pd(k, zero, _CMP_NLT_UQ)) << 4;
+  *a = _mm256_or_pd(_mm256_sqrt_pd(_mm256_max_pd(k, zero)), _mm256_and_pd(r->dz, sign));
+  return flags;
+}
+
+AVX2_INLINE outcome move_flat(const tsurf *s, int refract, const lanes *r, __m256d t, __m256d a,
+                              int flags, lanes *o) {
+  const __m256d zs = _mm256_set1_pd(s->z);
+  __m256d pz = _mm256_sub_pd(r->z, zs);
+  __m256d x = _mm256_fmadd_pd(t, r->dx, r->x), y = _mm256_fmadd_pd(t, r->dy, r->y);
+  o->x = x;
+  o->y = y;
+  o->z = _mm256_add_pd(_mm256_fmadd_pd(t, r->dz, pz), zs);
+  __m256d rho2 = _mm256_fmadd_pd(x, x, _mm256_mul_pd(y, y));
+  outcome out = {flags & 15,
+                 _mm256_movemask_pd(_mm256_cmp_pd(rho2, _mm256_set1_pd(s->sa2), _CMP_NGT_UQ)),
+                 flags >> 4};
+  if (!refract) {
+    o->dx = r->dx;
+    o->dy = r->dy;
+    o->dz = r->dz;
+    return out;
+  }
+  const __m256d eta = _mm256_set1_pd(s->eta);
+  o->dx = _mm256_mul_pd(eta, r->dx);
+  o->dy = _mm256_mul_pd(eta, r->dy);
+  o->dz = a;
+  return out;
+}
+
+AVX2_INLINE int roots(const tsurf *s, tsurf_kind kind, const lanes *r, __m256d *t, __m256d *a) {
+  switch (kind) {
+  case TSURF_SPHERE: return roots_sphere(s, 1, r, t, a);
+  case TSURF_SPHERE_PASS: return roots_sphere(s, 0, r, t, a);
+  case TSURF_FLAT: return roots_flat(s, 1, r, t, a);
+  default: return roots_flat(s, 0, r, t, a);
+  }
+}
+
+AVX2_INLINE outcome move(const tsurf *s, tsurf_kind kind, const lanes *r, __m256d t, __m256d a,
+                         int flags, lanes *o) {
+  switch (kind) {
+  case TSURF_SPHERE: return move_sphere(s, 1, r, t, a, flags, o);
+  case TSURF_SPHERE_PASS: return move_sphere(s, 0, r, t, a, flags, o);
+  case TSURF_FLAT: return move_flat(s, 1, r, t, a, flags, o);
+  default: return move_flat(s, 0, r, t, a, flags, o);
+  }
+}
+
+AVX2_INLINE lanes load_lanes(const trace_block *b, size_t i) {
+  return (lanes){_mm256_load_pd(b->x + i),  _mm256_load_pd(b->y + i),  _mm256_load_pd(b->z + i),
+                 _mm256_load_pd(b->dx + i), _mm256_load_pd(b->dy + i), _mm256_load_pd(b->dz + i)};
+}
+
+AVX2_INLINE void compact_store(double *dst, __m256d v, __m256i perm) {
+  _mm256_storeu_pd(dst, _mm256_castsi256_pd(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(v), perm)));
+}
+
+/* Rays that stopped in this block, in the order they stopped: where the
+ * scalar trace leaves them, their status and failing surface. Written without
+ * branches (a permuted store per vector, like the live rays), sent to the
+ * caller once the block is done. */
+typedef struct stopped {
+  double x[TRACE_BLOCK + 4] __attribute__((aligned(32)));
+  double y[TRACE_BLOCK + 4] __attribute__((aligned(32)));
+  double z[TRACE_BLOCK + 4] __attribute__((aligned(32)));
+  double dx[TRACE_BLOCK + 4] __attribute__((aligned(32)));
+  double dy[TRACE_BLOCK + 4] __attribute__((aligned(32)));
+  double dz[TRACE_BLOCK + 4] __attribute__((aligned(32)));
+  int64_t idx[TRACE_BLOCK + 4] __attribute__((aligned(32)));
+  int64_t code[TRACE_BLOCK + 4] __attribute__((aligned(32))); /* status | surface << 8 */
+  size_t m;
+} stopped;
+
+/* One surface over the block: kernel, then the live lanes compacted in place
+ * (the store for vector i lands at w <= i, on lanes already read) and the
+ * stopped ones appended to `dead`. */
+AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, stopped *dead) {
+  const size_t m = b->m;
+  const __m256i sf = _mm256_set1_epi64x((int64_t)s->file_index << 8);
+  const __m256i c_missed = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_MISSED));
+  const __m256i c_clipped = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_CLIPPED));
+  const __m256i c_tir = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_TIR));
+  size_t w = 0, dw = dead->m;
+  for (size_t i = 0; i < m; i += 4) {
+    lanes r = load_lanes(b, i);
+    __m256d t, a = _mm256_setzero_pd();
+    b->flags[i / 4] = (uint8_t)roots(s, kind, &r, &t, &a);
+    _mm256_store_pd(b->t + i, t);
+    _mm256_store_pd(b->a + i, a);
+  }
+  for (size_t i = 0; i < m; i += 4) {
+    lanes r = load_lanes(b, i), o;
+    outcome oc = move(s, kind, &r, _mm256_load_pd(b->t + i), _mm256_load_pd(b->a + i),
+                      b->flags[i / 4], &o);
+    int valid = m - i >= 4 ? 15 : (1 << (m - i)) - 1;
+    int alive = valid & oc.met & oc.inside & oc.refracted, gone = valid & ~alive;
+    __m256i id = _mm256_load_si256((const __m256i *)(b->idx + i));
+    /* Stopped lanes: missed ones where they were, the others on the surface;
+     * all with their incoming direction. */
+    __m256i perm;
+    if (gone) {
+    perm = _mm256_load_si256((const __m256i *)compact_perm[gone]);
+    __m256d met = _mm256_castsi256_pd(_mm256_cmpgt_epi64(
+        _mm256_and_si256(_mm256_set1_epi64x(oc.met), _mm256_setr_epi64x(1, 2, 4, 8)),
+        _mm256_setzero_si256()));
+    __m256d ins = _mm256_castsi256_pd(_mm256_cmpgt_epi64(
+        _mm256_and_si256(_mm256_set1_epi64x(oc.inside), _mm256_setr_epi64x(1, 2, 4, 8)),
+        _mm256_setzero_si256()));
+    __m256i code = _mm256_castpd_si256(_mm256_blendv_pd(
+        _mm256_castsi256_pd(c_missed),
+        _mm256_blendv_pd(_mm256_castsi256_pd(c_clipped), _mm256_castsi256_pd(c_tir), ins), met));
+    compact_store(dead->x + dw, _mm256_blendv_pd(r.x, o.x, met), perm);
+    compact_store(dead->y + dw, _mm256_blendv_pd(r.y, o.y, met), perm);
+    compact_store(dead->z + dw, _mm256_blendv_pd(r.z, o.z, met), perm);
+    compact_store(dead->dx + dw, r.dx, perm);
+    compact_store(dead->dy + dw, r.dy, perm);
+    compact_store(dead->dz + dw, r.dz, perm);
+    _mm256_storeu_si256((__m256i *)(dead->idx + dw), _mm256_permutevar8x32_epi32(id, perm));
+    _mm256_storeu_si256((__m256i *)(dead->code + dw), _mm256_permutevar8x32_epi32(code, perm));
+    dw += (size_t)__builtin_popcount((unsigned)gone);
+    }
+    perm = _mm256_load_si256((const __m256i *)compact_perm[alive]);
+    compact_store(b->x + w, o.x, perm);
+    compact_store(b->y + w, o.y, perm);
+    compact_store(b->z + w, o.z, perm);
+    compact_store(b->dx + w, o.dx, perm);
+    compact_store(b->dy + w, o.dy, perm);
+    compact_store(b->dz + w, o.dz, perm);
+    _mm256_storeu_si256((__m256i *)(b->idx + w), _mm256_permutevar8x32_epi32(id, perm));
+    w += (size_t)__builtin_popcount((unsigned)alive);
+  }
+  b->m = w;
+  dead->m = dw;
+}
+
+/* The output plane or sphere over the live rays, each written out. */
+AVX2_INLINE void output_loop(const rtf_output *op, trace_block *b, const trace_sink *k) {
+  const size_t m = b->m;
+  const __m256d zero = _mm256_setzero_pd(), zo = _mm256_set1_pd(op->z_mm);
+  for (size_t i = 0; i < m; i += 4) {
+    __m256d x = _mm256_load_pd(b->x + i), y = _mm256_load_pd(b->y + i), z = _mm256_load_pd(b->z + i);
+    __m256d dx = _mm256_load_pd(b->dx + i), dy = _mm256_load_pd(b->dy + i);
+    __m256d dz = _mm256_load_pd(b->dz + i), t, ok;
+    if (op->kind == RTF_OUTPUT_PLANE) {
+      ok = _mm256_cmp_pd(dz, zero, _CMP_GT_OQ);
+      t = _mm256_div_pd(_mm256_sub_pd(zo, z), dz);
+    } else {
+      /* First intersection ahead of the ray: -b - sq, else -b + sq. */
+      __m256d qz = _mm256_sub_pd(z, zo);
+      __m256d bb = _mm256_fmadd_pd(x, dx, _mm256_fmadd_pd(y, dy, _mm256_mul_pd(qz, dz)));
+      __m256d qq = _mm256_fmadd_pd(x, x, _mm256_fmadd_pd(y, y, _mm256_mul_pd(qz, qz)));
+      __m256d cc = _mm256_sub_pd(qq, _mm256_set1_pd(op->radius_mm * op->radius_mm));
+      __m256d disc = _mm256_fmsub_pd(bb, bb, cc);
+      __m256d sq = _mm256_sqrt_pd(_mm256_max_pd(disc, zero));
+      __m256d nb = _mm256_sub_pd(zero, bb), t1 = _mm256_sub_pd(nb, sq), t2 = _mm256_add_pd(nb, sq);
+      t = _mm256_blendv_pd(t1, t2, _mm256_cmp_pd(t1, zero, _CMP_LE_OQ));
+      ok = _mm256_and_pd(_mm256_cmp_pd(disc, zero, _CMP_NLT_UQ), _mm256_cmp_pd(t, zero, _CMP_NLE_UQ));
+    }
+    double ox[4], oy[4], oz[4];
+    _mm256_storeu_pd(ox, _mm256_blendv_pd(x, _mm256_fmadd_pd(t, dx, x), ok));
+    _mm256_storeu_pd(oy, _mm256_blendv_pd(y, _mm256_fmadd_pd(t, dy, y), ok));
+    _mm256_storeu_pd(oz, _mm256_blendv_pd(z, op->kind == RTF_OUTPUT_PLANE ? zo : _mm256_fmadd_pd(t, dz, z), ok));
+    int okm = _mm256_movemask_pd(ok);
+    size_t nl = m - i < 4 ? m - i : 4;
+    for (size_t l = 0; l < nl; l++)
+      trace_sink_put(k, b->idx[i + l], ox[l], oy[l], oz[l], b->dx[i + l], b->dy[i + l], b->dz[i + l],
+                     okm >> l & 1 ? RTF_RAY_PASS : RTF_RAY_MISSED_OUTPUT, -1);
+  }
+}
+
+AVX2_FN void trace_block_avx2(const rtf_tracer *tr, const rtf_raybatch *in, size_t at, size_t n,
+                              const trace_sink *k) {
+  trace_block b;
+  size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    _mm256_store_pd(b.x + i, _mm256_loadu_pd(in->ox + at + i));
+    _mm256_store_pd(b.y + i, _mm256_loadu_pd(in->oy + at + i));
+    _mm256_store_pd(b.z + i, _mm256_loadu_pd(in->oz + at + i));
+    _mm256_store_pd(b.dx + i, _mm256_loadu_pd(in->dx + at + i));
+    _mm256_store_pd(b.dy + i, _mm256_loadu_pd(in->dy + at + i));
+    _mm256_store_pd(b.dz + i, _mm256_loadu_pd(in->dz + at + i));
+  }
+  for (; i < n; i++) {
+    b.x[i] = in->ox[at + i];
+    b.y[i] = in->oy[at + i];
+    b.z[i] = in->oz[at + i];
+    b.dx[i] = in->dx[at + i];
+    b.dy[i] = in->dy[at + i];
+    b.dz[i] = in->dz[at + i];
+  }
+  /* The lanes past n in the last vector are never valid; give them numbers
+   * so that the kernels compute nothing undefined there. */
+  for (; i % 4; i++) b.x[i] = b.y[i] = b.z[i] = b.dx[i] = b.dy[i] = 0, b.dz[i] = 1;
+  for (size_t j = 0; j < n; j++) b.idx[j] = (int64_t)(at + j);
+  b.m = n;
+  stopped dead;
+  dead.m = 0;
+  for (size_t j = 0; j < tr->n && b.m; j++) {
+    const tsurf *s = &tr->fwd[j];
+    switch (s->kind) {
+    case TSURF_SPHERE: surface_loop(s, TSURF_SPHERE, &b, &dead); break;
+    case TSURF_SPHERE_PASS: surface_loop(s, TSURF_SPHERE_PASS, &b, &dead); break;
+    case TSURF_FLAT: surface_loop(s, TSURF_FLAT, &b, &dead); break;
+    case TSURF_FLAT_PASS: surface_loop(s, TSURF_FLAT_PASS, &b, &dead); break;
+    default: trace_surface_portable(s, &b, k); break;
+    }
+  }
+  for (size_t j = 0; j < dead.m; j++)
+    trace_sink_put(k, dead.idx[j], dead.x[j], dead.y[j], dead.z[j], dead.dx[j], dead.dy[j],
+                   dead.dz[j], (int)(dead.code[j] & 0xff), (int)(dead.code[j] >> 8));
+  if (!b.m) return;
+  if (tr->out.kind == RTF_OUTPUT_FRONT) {
+    for (size_t j = 0; j < b.m; j++)
+      trace_sink_put(k, b.idx[j], b.x[j], b.y[j], b.z[j], b.dx[j], b.dy[j], b.dz[j], RTF_RAY_PASS, -1);
+    return;
+  }
+  output_loop(&tr->out, &b, k);
+}
+
+#else
+
+/* Not an x86-64 GNU compiler: trace.c never selects this path. */
+void trace_block_avx2(const rtf_tracer *tr, const rtf_raybatch *in, size_t at, size_t n,
+                      const trace_sink *k) {
+  trace_block_portable(tr, in, at, n, k);
+}
+
+#endif

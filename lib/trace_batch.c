@@ -1,0 +1,136 @@
+/* trace_batch.c: the batched exact trace in portable C, one block of rays at a
+ * time, one kernel per surface kind (trace_impl.h). Rays that stop at a
+ * surface are written out at once and compacted out of the block, so later
+ * surfaces only see rays still travelling. The results are those of the scalar
+ * trace (trace.c) to rounding: the kernels skip what the scalar step spends on
+ * generality. The normal of a sphere, n = c (x, y, z) - (0, 0, 1), is already
+ * of unit length on the sphere (|n|^2 - 1 = c (c r^2 - 2 z) = 0 there), so
+ * a sphere costs two square roots and one division, a plane one of each and
+ * the stop one division. A refracted unit vector stays unit to rounding
+ * (eta^2 |d_t|^2 + k = 1), so directions are not renormalised: test_trace
+ * bounds the drift of |d| by 1e-15 per surface.
+ *
+ * A stopped ray is left as the scalar trace leaves it: missed, at the previous
+ * surface; clipped or totally reflected, at the surface with its incoming
+ * direction. */
+#include "trace_impl.h"
+
+#include <math.h>
+#include <string.h>
+
+/* Sphere: the vertex-cap root (see vertex_root in trace.c), clip, and with
+ * `refract` Snell's law with the unit normal. */
+static inline int step_sphere(const tsurf *s, int refract, double p[3], double d[3]) {
+  const double c = s->c;
+  double px = p[0], py = p[1], pz = p[2] - s->z;
+  double B = c * (px * d[0] + py * d[1] + pz * d[2]) - d[2];
+  double Cq = c * (px * px + py * py + pz * pz) - 2 * pz;
+  double disc = B * B - c * Cq;
+  if (disc < 0) return RTF_RAY_MISSED;
+  double sq = sqrt(disc);
+  double sB = d[2] < 0 ? -B : B, ssq = d[2] < 0 ? -sq : sq;
+  double t = sB <= 0 ? Cq / (ssq - B) : -(B + ssq) / c;
+  double x = px + t * d[0], y = py + t * d[1], z = pz + t * d[2];
+  if (!isfinite(t) || !(c * z < 1)) return RTF_RAY_MISSED;
+  p[0] = x;
+  p[1] = y;
+  p[2] = z + s->z;
+  if (x * x + y * y > s->sa2) return RTF_RAY_CLIPPED;
+  if (!refract) return RTF_RAY_PASS;
+  /* cos i = n.d with the unit normal n = c (x, y, z) - (0, 0, 1) at the
+   * point met. */
+  double eta = s->eta, ci = c * (x * d[0] + y * d[1] + z * d[2]) - d[2];
+  double k = 1 - eta * eta * (1 - ci * ci);
+  if (k < 0) return RTF_RAY_TIR;
+  /* The normal turned so that cos i > 0: sign(ci) n. */
+  double a = copysign(sqrt(k), ci) - eta * ci;
+  d[0] = eta * d[0] + a * c * x;
+  d[1] = eta * d[1] + a * c * y;
+  d[2] = eta * d[2] + a * (c * z - 1);
+  return RTF_RAY_PASS;
+}
+
+/* Plane z = s->z. With the normal along the axis Snell's law leaves the
+ * transverse components scaled by eta and dz' = sign(dz) sqrt(k). */
+static inline int step_flat(const tsurf *s, int refract, double p[3], double d[3]) {
+  if (d[2] == 0) return RTF_RAY_MISSED;
+  double pz = p[2] - s->z, t = -pz / d[2];
+  double x = p[0] + t * d[0], y = p[1] + t * d[1];
+  p[0] = x;
+  p[1] = y;
+  p[2] = pz + t * d[2] + s->z;
+  if (x * x + y * y > s->sa2) return RTF_RAY_CLIPPED;
+  if (!refract) return RTF_RAY_PASS;
+  double eta = s->eta;
+  double k = 1 - eta * eta * (1 - d[2] * d[2]);
+  if (k < 0) return RTF_RAY_TIR;
+  d[0] *= eta;
+  d[1] *= eta;
+  d[2] = copysign(sqrt(k), d[2]);
+  return RTF_RAY_PASS;
+}
+
+static inline __attribute__((always_inline)) int step_kind(const tsurf *s, tsurf_kind kind,
+                                                           double p[3], double d[3]) {
+  switch (kind) {
+  case TSURF_SPHERE: return step_sphere(s, 1, p, d);
+  case TSURF_SPHERE_PASS: return step_sphere(s, 0, p, d);
+  case TSURF_FLAT: return step_flat(s, 1, p, d);
+  case TSURF_FLAT_PASS: return step_flat(s, 0, p, d);
+  default: return trace_surface_step(s, p, d);
+  }
+}
+
+/* One surface over the block's live rays; `kind` is a constant at each call
+ * site, so every kind gets a loop of its own. */
+static inline __attribute__((always_inline)) void surface_loop(const tsurf *s, tsurf_kind kind,
+                                                               trace_block *b,
+                                                               const trace_sink *k) {
+  size_t w = 0;
+  for (size_t i = 0; i < b->m; i++) {
+    double p[3] = {b->x[i], b->y[i], b->z[i]}, d[3] = {b->dx[i], b->dy[i], b->dz[i]};
+    int st = step_kind(s, kind, p, d);
+    if (st != RTF_RAY_PASS) {
+      trace_sink_put(k, b->idx[i], p[0], p[1], p[2], d[0], d[1], d[2], st, s->file_index);
+      continue;
+    }
+    b->x[w] = p[0];
+    b->y[w] = p[1];
+    b->z[w] = p[2];
+    b->dx[w] = d[0];
+    b->dy[w] = d[1];
+    b->dz[w] = d[2];
+    b->idx[w] = b->idx[i];
+    w++;
+  }
+  b->m = w;
+}
+
+void trace_surface_portable(const tsurf *s, trace_block *b, const trace_sink *k) {
+  switch (s->kind) {
+  case TSURF_SPHERE: surface_loop(s, TSURF_SPHERE, b, k); break;
+  case TSURF_SPHERE_PASS: surface_loop(s, TSURF_SPHERE_PASS, b, k); break;
+  case TSURF_FLAT: surface_loop(s, TSURF_FLAT, b, k); break;
+  case TSURF_FLAT_PASS: surface_loop(s, TSURF_FLAT_PASS, b, k); break;
+  default: surface_loop(s, TSURF_GENERIC, b, k); break;
+  }
+}
+
+void trace_block_portable(const rtf_tracer *tr, const rtf_raybatch *in, size_t at, size_t n,
+                          const trace_sink *k) {
+  trace_block b;
+  memcpy(b.x, in->ox + at, n * sizeof(double));
+  memcpy(b.y, in->oy + at, n * sizeof(double));
+  memcpy(b.z, in->oz + at, n * sizeof(double));
+  memcpy(b.dx, in->dx + at, n * sizeof(double));
+  memcpy(b.dy, in->dy + at, n * sizeof(double));
+  memcpy(b.dz, in->dz + at, n * sizeof(double));
+  for (size_t i = 0; i < n; i++) b.idx[i] = (int64_t)(at + i);
+  b.m = n;
+  for (size_t j = 0; j < tr->n && b.m; j++) trace_surface_portable(&tr->fwd[j], &b, k);
+  for (size_t i = 0; i < b.m; i++) {
+    double p[3] = {b.x[i], b.y[i], b.z[i]}, d[3] = {b.dx[i], b.dy[i], b.dz[i]};
+    int st = trace_output_step(&tr->out, p, d);
+    trace_sink_put(k, b.idx[i], p[0], p[1], p[2], d[0], d[1], d[2], st, -1);
+  }
+}

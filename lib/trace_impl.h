@@ -1,0 +1,103 @@
+/* trace_impl.h: what the scalar tracer (trace.c) shares with the batched
+ * kernels (trace_batch.c, portable; trace_avx2.c, AVX2 + FMA): the surface
+ * table in trace order, each surface labelled with the kernel that handles
+ * it, and the block of rays the kernels work on. Private to librtf. */
+#ifndef RTF_TRACE_IMPL_H
+#define RTF_TRACE_IMPL_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include "trace.h"
+
+/* Which kernel traces a surface. Every kind but TSURF_GENERIC has a batched
+ * kernel of its own; TSURF_GENERIC surfaces (any surface the kernels do not
+ * know, e.g. a new surface type) go through the scalar surface step one ray at
+ * a time, so the batched trace is right for every surface the scalar one is. */
+typedef enum tsurf_kind {
+  TSURF_SPHERE = 0,   /* sphere, different indices on its two sides */
+  TSURF_SPHERE_PASS,  /* sphere between equal indices: meet and clip only */
+  TSURF_FLAT,         /* plane, different indices */
+  TSURF_FLAT_PASS,    /* plane between equal indices (the stop): meet and clip */
+  TSURF_GENERIC       /* anything else: the scalar step, ray by ray */
+} tsurf_kind;
+
+typedef struct tsurf {
+  double z;    /* vertex */
+  double c;    /* curvature in lens coordinates (z toward the scene) */
+  double sa2;  /* semi-aperture squared */
+  double n_in, n_out; /* index before / after, in the direction of travel */
+  double eta;  /* n_in / n_out */
+  int file_index;
+  tsurf_kind kind;
+} tsurf;
+
+struct rtf_tracer {
+  const rtf_lens *lens;
+  double wl;
+  rtf_output out;
+  size_t n;
+  tsurf *fwd; /* sensor -> scene order */
+  tsurf *bwd; /* scene -> sensor order */
+};
+
+/* The scalar step through one surface (trace.c): p, d in place; returns an
+ * rtf_ray_status. The batched path calls it for TSURF_GENERIC surfaces. */
+int trace_surface_step(const tsurf *s, double p[3], double d[3]);
+/* The scalar step onto the output surface (trace.c); p in place. */
+int trace_output_step(const rtf_output *o, double p[3], const double d[3]);
+
+/* Rays per block. The block's seven arrays (7 KiB at 128) stay in L1 while
+ * every surface runs over them. A multiple of 4, the AVX2 width. */
+#define TRACE_BLOCK 128
+
+/* A block of live rays, structure of arrays, compacted: lanes [0, m) hold the
+ * rays still travelling, idx their position in the caller's batch. Rays leave
+ * the block when they stop and are written to the caller's arrays then. */
+typedef struct trace_block {
+  double x[TRACE_BLOCK] __attribute__((aligned(32)));
+  double y[TRACE_BLOCK] __attribute__((aligned(32)));
+  double z[TRACE_BLOCK] __attribute__((aligned(32)));
+  double dx[TRACE_BLOCK] __attribute__((aligned(32)));
+  double dy[TRACE_BLOCK] __attribute__((aligned(32)));
+  double dz[TRACE_BLOCK] __attribute__((aligned(32)));
+  int64_t idx[TRACE_BLOCK] __attribute__((aligned(32)));
+  /* Scratch of the AVX2 kernels between their two passes over a surface. */
+  double t[TRACE_BLOCK] __attribute__((aligned(32)));
+  double a[TRACE_BLOCK] __attribute__((aligned(32)));
+  uint8_t flags[TRACE_BLOCK / 4];
+  size_t m;
+} trace_block;
+
+/* Where stopped rays go: the caller's output batch and status arrays. */
+typedef struct trace_sink {
+  rtf_raybatch *out;
+  uint8_t *status;
+  int16_t *surface; /* may be NULL */
+} trace_sink;
+
+/* Write one stopped ray (or, with status PASS or MISSED_OUTPUT, one finished
+ * ray) to the sink. */
+static inline void trace_sink_put(const trace_sink *k, int64_t i, double x, double y, double z,
+                                  double dx, double dy, double dz, int status, int surface) {
+  k->out->ox[i] = x;
+  k->out->oy[i] = y;
+  k->out->oz[i] = z;
+  k->out->dx[i] = dx;
+  k->out->dy[i] = dy;
+  k->out->dz[i] = dz;
+  k->status[i] = (uint8_t)status;
+  if (k->surface) k->surface[i] = (int16_t)surface;
+}
+
+/* Trace the rays [at, at + n) of `in` (n <= TRACE_BLOCK) through the whole
+ * lens and the output surface into the sink: portable C, and AVX2 + FMA (only
+ * to be called where the CPU has both). */
+void trace_block_portable(const rtf_tracer *tr, const rtf_raybatch *in, size_t at, size_t n,
+                          const trace_sink *k);
+void trace_block_avx2(const rtf_tracer *tr, const rtf_raybatch *in, size_t at, size_t n,
+                      const trace_sink *k);
+/* One surface over a block, portable (used by the AVX2 driver for
+ * TSURF_GENERIC surfaces). */
+void trace_surface_portable(const tsurf *s, trace_block *b, const trace_sink *k);
+
+#endif
