@@ -162,18 +162,18 @@ typedef struct machine {
 
 #ifdef HAVE_X86
 __attribute__((target("avx2,fma"))) static double time_fma(long iters) {
-  /* Ten independent chains: FMA latency 5 x 2 pipes. */
-  __m256d a[10], m = _mm256_set1_pd(0.999999), c = _mm256_set1_pd(1e-6);
-  for (int j = 0; j < 10; j++) a[j] = _mm256_set1_pd(1.0 + j);
+  /* Twelve independent chains: more than FMA latency (5) x 2 pipes. */
+  __m256d a[12], m = _mm256_set1_pd(0.999999), c = _mm256_set1_pd(1e-6);
+  for (int j = 0; j < 12; j++) a[j] = _mm256_set1_pd(1.0 + j);
   double t0 = now();
   for (long i = 0; i < iters; i++)
-    for (int j = 0; j < 10; j++) a[j] = _mm256_fmadd_pd(a[j], m, c);
+    for (int j = 0; j < 12; j++) a[j] = _mm256_fmadd_pd(a[j], m, c);
   double t = now() - t0;
   __m256d s = a[0];
-  for (int j = 1; j < 10; j++) s = _mm256_add_pd(s, a[j]);
+  for (int j = 1; j < 12; j++) s = _mm256_add_pd(s, a[j]);
   volatile double sink = s[0];
   (void)sink;
-  return t / ((double)iters * 10 * 4) * 1e9;
+  return t / ((double)iters * 12 * 4) * 1e9;
 }
 
 /* Square roots or divisions of values streamed from L1, summed: the adds are
@@ -196,24 +196,21 @@ __attribute__((target("avx2,fma"))) static double time_sqrtdiv(long iters, int d
 }
 #endif
 
-/* Best of several short runs of each stream. */
-static machine measure_machine(void) {
-  machine m = {NAN, NAN, NAN};
+/* One short run of each stream, keeping the best rates seen in *m. */
+static void machine_sample(machine *m) {
 #ifdef HAVE_X86
-  if (rtf_trace_isa_best() != RTF_TRACE_ISA_AVX2) return m;
+  if (rtf_trace_isa_best() != RTF_TRACE_ISA_AVX2) return;
   static double x[256], y[256];
   for (int i = 0; i < 256; i++) {
     x[i] = 1.5 + 0.37 * i;
     y[i] = 2.25 + 0.11 * i;
   }
-  m.fma = m.sqrt = m.div = INFINITY;
-  for (int r = 0; r < 15; r++) {
-    m.fma = fmin(m.fma, time_fma(20000));
-    m.sqrt = fmin(m.sqrt, time_sqrtdiv(400, 0, x, y));
-    m.div = fmin(m.div, time_sqrtdiv(400, 1, x, y));
-  }
+  m->fma = fmin(m->fma, time_fma(4000));
+  m->sqrt = fmin(m->sqrt, time_sqrtdiv(80, 0, x, y));
+  m->div = fmin(m->div, time_sqrtdiv(80, 1, x, y));
+#else
+  (void)m;
 #endif
-  return m;
 }
 
 /* Operations the AVX2 kernels spend on one traced set: every ray pays the
@@ -298,14 +295,16 @@ static void run(int method, const rtf_tracer *tr, const old_tracer *ot, rayset *
 
 /* ns per ray of each method: chunk by chunk, interleaved, best per chunk. */
 static void time_methods(const rtf_tracer *tr, const old_tracer *ot, rayset *r, int reps,
-                         int have_avx2, double ns[NMETHOD]) {
+                         int have_avx2, double ns[NMETHOD], machine *mc) {
   size_t nch = (r->n + CHUNK - 1) / CHUNK;
   double *best = malloc(nch * NMETHOD * sizeof *best);
   if (!best) exit(1);
   for (size_t i = 0; i < nch * NMETHOD; i++) best[i] = INFINITY;
+  *mc = (machine){INFINITY, INFINITY, INFINITY};
   for (int rep = 0; rep < reps; rep++)
     for (size_t c = 0; c < nch; c++) {
       size_t at = c * CHUNK, n = r->n - at < CHUNK ? r->n - at : CHUNK;
+      if (c % 2 == 0) machine_sample(mc); /* the limit, measured between the methods */
       for (int m = 0; m < NMETHOD; m++) {
         if (m == M_AVX2 && !have_avx2) continue;
         if (m == M_SCALAR && rep % 4) continue; /* the slowest: fewer repeats */
@@ -349,16 +348,17 @@ int main(int argc, char **argv) {
   if (reps < 1) reps = 1;
   const double wl = 550;
   int have_avx2 = rtf_trace_isa_best() == RTF_TRACE_ISA_AVX2;
-  machine mc = measure_machine();
   printf("# raytransfer bench/trace: exact sequential trace, one thread, ns per ray "
-         "(best per %d-ray chunk over %d repeats)\n", CHUNK, reps);
-  printf("# machine, same run: %.3f ns per FMA lane, %.3f per sqrt lane, %.3f per div lane "
-         "(AVX2, bare streams)\n", mc.fma, mc.sqrt, mc.div);
-  printf("# floor: the AVX2 kernels' own arithmetic, sqrt and div counts for these rays at "
-         "those rates; fma_floor and sd_floor apart, limit = their max (perfect overlap)\n");
-  printf("%-17s %-5s %6s %8s %8s %8s %8s %9s %9s %8s %8s %7s %7s\n", "lens", "set", "pass%",
+         "(best per %d-ray chunk over %d repeats; plan sets a quarter of that)\n", CHUNK, reps);
+  printf("# before = the batch loop as it was before the SIMD kernels; portable, avx2 = today's "
+         "batched trace on each instruction set (%s chosen here)\n",
+         rtf_trace_isa_name(rtf_trace_isa_best()));
+  printf("# limit: the arithmetic (add/mul/fma), sqrt and div the AVX2 kernels spend on these "
+         "rays, at this machine's rates for bare AVX2 streams measured between the timed chunks; "
+         "fma_fl and sd_fl apart, x_limit = avx2 / max(fma_fl, sd_fl)\n");
+  printf("%-17s %-5s %6s %8s %8s %8s %8s %9s %9s %7s %7s %7s %8s %8s %7s\n", "lens", "set", "pass%",
          method_name[0], method_name[1], method_name[2], method_name[3], "old/avx2",
-         "scal/avx2", "fma_fl", "sd_fl", "x_limit", "port/av");
+         "scal/avx2", "ns/fma", "ns/sqrt", "ns/div", "fma_fl", "sd_fl", "x_limit");
   int status = 0;
   for (size_t li = 0; li < sizeof lenses / sizeof *lenses; li++) {
     rtf_lens *L;
@@ -395,7 +395,8 @@ int main(int argc, char **argv) {
         rtf_raydata_free(rd);
       }
       double ns[NMETHOD];
-      time_methods(tr, &ot, &r, set ? (reps + 3) / 4 : reps, have_avx2, ns);
+      machine mc;
+      time_methods(tr, &ot, &r, set ? (reps + 3) / 4 : reps, have_avx2, ns, &mc);
       /* Counts from a final run of today's trace (statuses, failing surfaces). */
       rtf_tracer_trace_batch(tr, &r.in, &r.out, r.st, r.sf);
       size_t pass = 0;
@@ -417,11 +418,11 @@ int main(int argc, char **argv) {
       double fma_fl = oc.arith / (double)r.n * mc.fma;
       double sd_fl = (oc.sqrt * mc.sqrt + oc.div * mc.div) / (double)r.n;
       double lim = fmax(fma_fl, sd_fl);
-      printf("%-17s %-5s %6.1f %8.1f %8.1f %8.1f %8.1f %9.2f %9.2f %8.1f %8.1f %7.2f %7.2f\n",
+      printf("%-17s %-5s %6.1f %8.1f %8.1f %8.1f %8.1f %9.2f %9.2f %7.3f %7.3f %7.3f %8.1f %8.1f "
+             "%7.2f\n",
              lenses[li], set ? "plan" : "bench", 100.0 * (double)pass / (double)r.n, ns[M_SCALAR],
              ns[M_OLD], ns[M_PORTABLE], ns[M_AVX2], ns[M_OLD] / ns[M_AVX2],
-             ns[M_SCALAR] / ns[M_AVX2], fma_fl, sd_fl, ns[M_AVX2] / lim,
-             ns[M_PORTABLE] / ns[M_AVX2]);
+             ns[M_SCALAR] / ns[M_AVX2], mc.fma, mc.sqrt, mc.div, fma_fl, sd_fl, ns[M_AVX2] / lim);
       fflush(stdout);
       rayset_free(&r);
     }

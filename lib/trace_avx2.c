@@ -208,25 +208,46 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
   const __m256i c_clipped = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_CLIPPED));
   const __m256i c_tir = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_TIR));
   size_t w = 0, dw = dead->m;
-  for (size_t i = 0; i < m; i += 4) {
-    lanes r = load_lanes(b, i);
-    __m256d t, a = _mm256_setzero_pd();
-    b->flags[i / 4] = (uint8_t)roots(s, kind, &r, &t, &a);
-    _mm256_store_pd(b->t + i, t);
-    _mm256_store_pd(b->a + i, a);
-  }
+  /* Planes have short chains (one division, one square root): one pass. */
+  const int two_pass = kind == TSURF_SPHERE || kind == TSURF_SPHERE_PASS;
+  if (two_pass)
+    for (size_t i = 0; i < m; i += 4) {
+      lanes r = load_lanes(b, i);
+      __m256d t, a = _mm256_setzero_pd();
+      b->flags[i / 4] = (uint8_t)roots(s, kind, &r, &t, &a);
+      _mm256_store_pd(b->t + i, t);
+      _mm256_store_pd(b->a + i, a);
+    }
   for (size_t i = 0; i < m; i += 4) {
     lanes r = load_lanes(b, i), o;
-    outcome oc = move(s, kind, &r, _mm256_load_pd(b->t + i), _mm256_load_pd(b->a + i),
-                      b->flags[i / 4], &o);
+    __m256d t, a = _mm256_setzero_pd();
+    int flags;
+    if (two_pass) {
+      t = _mm256_load_pd(b->t + i);
+      a = _mm256_load_pd(b->a + i);
+      flags = b->flags[i / 4];
+    } else {
+      flags = roots(s, kind, &r, &t, &a);
+    }
+    outcome oc = move(s, kind, &r, t, a, flags, &o);
     int valid = m - i >= 4 ? 15 : (1 << (m - i)) - 1;
     int alive = valid & oc.met & oc.inside & oc.refracted, gone = valid & ~alive;
     __m256i id = _mm256_load_si256((const __m256i *)(b->idx + i));
     /* Stopped lanes: missed ones where they were, the others on the surface;
      * all with their incoming direction. */
-    __m256i perm;
-    if (gone) {
-    perm = _mm256_load_si256((const __m256i *)compact_perm[gone]);
+    if (!gone) {
+      /* Every valid lane goes on (a prefix of the vector): no permutation. */
+      _mm256_storeu_pd(b->x + w, o.x);
+      _mm256_storeu_pd(b->y + w, o.y);
+      _mm256_storeu_pd(b->z + w, o.z);
+      _mm256_storeu_pd(b->dx + w, o.dx);
+      _mm256_storeu_pd(b->dy + w, o.dy);
+      _mm256_storeu_pd(b->dz + w, o.dz);
+      _mm256_storeu_si256((__m256i *)(b->idx + w), id);
+      w += (size_t)__builtin_popcount((unsigned)alive);
+      continue;
+    }
+    __m256i perm = _mm256_load_si256((const __m256i *)compact_perm[gone]);
     __m256d met = _mm256_castsi256_pd(_mm256_cmpgt_epi64(
         _mm256_and_si256(_mm256_set1_epi64x(oc.met), _mm256_setr_epi64x(1, 2, 4, 8)),
         _mm256_setzero_si256()));
@@ -245,7 +266,7 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
     _mm256_storeu_si256((__m256i *)(dead->idx + dw), _mm256_permutevar8x32_epi32(id, perm));
     _mm256_storeu_si256((__m256i *)(dead->code + dw), _mm256_permutevar8x32_epi32(code, perm));
     dw += (size_t)__builtin_popcount((unsigned)gone);
-    }
+    if (!alive) continue;
     perm = _mm256_load_si256((const __m256i *)compact_perm[alive]);
     compact_store(b->x + w, o.x, perm);
     compact_store(b->y + w, o.y, perm);
@@ -258,6 +279,27 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
   }
   b->m = w;
   dead->m = dw;
+}
+
+/* Whether the four indices at id are i0, i0 + 1, i0 + 2, i0 + 3: then four
+ * rays go out with vector stores. */
+AVX2_INLINE int contiguous(const int64_t *id) {
+  __m256i want = _mm256_add_epi64(_mm256_set1_epi64x(id[0]), _mm256_setr_epi64x(0, 1, 2, 3));
+  __m256i got = _mm256_loadu_si256((const __m256i *)id);
+  return _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(want, got))) == 15;
+}
+
+AVX2_INLINE void put4(const trace_sink *k, int64_t i0, __m256d x, __m256d y, __m256d z, __m256d dx,
+                      __m256d dy, __m256d dz, const int st[4], const int sf[4]) {
+  _mm256_storeu_pd(k->out->ox + i0, x);
+  _mm256_storeu_pd(k->out->oy + i0, y);
+  _mm256_storeu_pd(k->out->oz + i0, z);
+  _mm256_storeu_pd(k->out->dx + i0, dx);
+  _mm256_storeu_pd(k->out->dy + i0, dy);
+  _mm256_storeu_pd(k->out->dz + i0, dz);
+  for (int l = 0; l < 4; l++) k->status[i0 + l] = (uint8_t)st[l];
+  if (k->surface)
+    for (int l = 0; l < 4; l++) k->surface[i0 + l] = (int16_t)sf[l];
 }
 
 /* The output plane or sphere over the live rays, each written out. */
@@ -283,12 +325,21 @@ AVX2_INLINE void output_loop(const rtf_output *op, trace_block *b, const trace_s
       t = _mm256_blendv_pd(t1, t2, _mm256_cmp_pd(t1, zero, _CMP_LE_OQ));
       ok = _mm256_and_pd(_mm256_cmp_pd(disc, zero, _CMP_NLT_UQ), _mm256_cmp_pd(t, zero, _CMP_NLE_UQ));
     }
-    double ox[4], oy[4], oz[4];
-    _mm256_storeu_pd(ox, _mm256_blendv_pd(x, _mm256_fmadd_pd(t, dx, x), ok));
-    _mm256_storeu_pd(oy, _mm256_blendv_pd(y, _mm256_fmadd_pd(t, dy, y), ok));
-    _mm256_storeu_pd(oz, _mm256_blendv_pd(z, op->kind == RTF_OUTPUT_PLANE ? zo : _mm256_fmadd_pd(t, dz, z), ok));
+    __m256d nx = _mm256_blendv_pd(x, _mm256_fmadd_pd(t, dx, x), ok);
+    __m256d ny = _mm256_blendv_pd(y, _mm256_fmadd_pd(t, dy, y), ok);
+    __m256d nz = _mm256_blendv_pd(z, op->kind == RTF_OUTPUT_PLANE ? zo : _mm256_fmadd_pd(t, dz, z), ok);
     int okm = _mm256_movemask_pd(ok);
     size_t nl = m - i < 4 ? m - i : 4;
+    if (nl == 4 && contiguous(b->idx + i)) {
+      int st[4], sf[4] = {-1, -1, -1, -1};
+      for (int l = 0; l < 4; l++) st[l] = okm >> l & 1 ? RTF_RAY_PASS : RTF_RAY_MISSED_OUTPUT;
+      put4(k, b->idx[i], nx, ny, nz, dx, dy, dz, st, sf);
+      continue;
+    }
+    double ox[4], oy[4], oz[4];
+    _mm256_storeu_pd(ox, nx);
+    _mm256_storeu_pd(oy, ny);
+    _mm256_storeu_pd(oz, nz);
     for (size_t l = 0; l < nl; l++)
       trace_sink_put(k, b->idx[i + l], ox[l], oy[l], oz[l], b->dx[i + l], b->dy[i + l], b->dz[i + l],
                      okm >> l & 1 ? RTF_RAY_PASS : RTF_RAY_MISSED_OUTPUT, -1);
@@ -318,7 +369,9 @@ AVX2_FN void trace_block_avx2(const rtf_tracer *tr, const rtf_raybatch *in, size
   /* The lanes past n in the last vector are never valid; give them numbers
    * so that the kernels compute nothing undefined there. */
   for (; i % 4; i++) b.x[i] = b.y[i] = b.z[i] = b.dx[i] = b.dy[i] = 0, b.dz[i] = 1;
-  for (size_t j = 0; j < n; j++) b.idx[j] = (int64_t)(at + j);
+  __m256i id = _mm256_add_epi64(_mm256_set1_epi64x((int64_t)at), _mm256_setr_epi64x(0, 1, 2, 3));
+  for (size_t j = 0; j < n; j += 4, id = _mm256_add_epi64(id, _mm256_set1_epi64x(4)))
+    _mm256_store_si256((__m256i *)(b.idx + j), id);
   b.m = n;
   stopped dead;
   dead.m = 0;
@@ -332,7 +385,24 @@ AVX2_FN void trace_block_avx2(const rtf_tracer *tr, const rtf_raybatch *in, size
     default: trace_surface_portable(s, &b, k); break;
     }
   }
-  for (size_t j = 0; j < dead.m; j++)
+  size_t j = 0;
+  for (; j + 4 <= dead.m; j += 4) {
+    if (!contiguous(dead.idx + j)) {
+      for (size_t l = j; l < j + 4; l++)
+        trace_sink_put(k, dead.idx[l], dead.x[l], dead.y[l], dead.z[l], dead.dx[l], dead.dy[l],
+                       dead.dz[l], (int)(dead.code[l] & 0xff), (int)(dead.code[l] >> 8));
+      continue;
+    }
+    int st[4], sf[4];
+    for (int l = 0; l < 4; l++) {
+      st[l] = (int)(dead.code[j + l] & 0xff);
+      sf[l] = (int)(dead.code[j + l] >> 8);
+    }
+    put4(k, dead.idx[j], _mm256_loadu_pd(dead.x + j), _mm256_loadu_pd(dead.y + j),
+         _mm256_loadu_pd(dead.z + j), _mm256_loadu_pd(dead.dx + j), _mm256_loadu_pd(dead.dy + j),
+         _mm256_loadu_pd(dead.dz + j), st, sf);
+  }
+  for (; j < dead.m; j++)
     trace_sink_put(k, dead.idx[j], dead.x[j], dead.y[j], dead.z[j], dead.dx[j], dead.dy[j],
                    dead.dz[j], (int)(dead.code[j] & 0xff), (int)(dead.code[j] >> 8));
   if (!b.m) return;

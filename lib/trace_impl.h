@@ -46,9 +46,11 @@ int trace_surface_step(const tsurf *s, double p[3], double d[3]);
 /* The scalar step onto the output surface (trace.c); p in place. */
 int trace_output_step(const rtf_output *o, double p[3], const double d[3]);
 
-/* Rays per block. The block's seven arrays (7 KiB at 128) stay in L1 while
- * every surface runs over them. A multiple of 4, the AVX2 width. */
-#define TRACE_BLOCK 128
+/* Rays per block: its arrays (2 KiB each at 256) stay in L1 while every
+ * surface runs over them, and the per-surface setup is shared by enough rays
+ * (256 ran faster than 128 and 512 in bench/trace). A multiple of 4, the AVX2
+ * width. */
+#define TRACE_BLOCK 256
 
 /* A block of live rays, structure of arrays, compacted: lanes [0, m) hold the
  * rays still travelling, idx their position in the caller's batch. Rays leave
