@@ -10,6 +10,7 @@
  * (sequential semantics: a surface behind the ray is still met). */
 #include "trace.h"
 #include "alloc.h"
+#include "asphere.h"
 #include "mapper.h"
 #include "trace_impl.h"
 
@@ -17,9 +18,11 @@
 #include <string.h>
 
 /* The batched kernel for a surface. Only the plain sphere and plane have
- * kernels of their own; a surface with anything more to it must be
- * TSURF_GENERIC, which the batched trace sends through surface_step. */
+ * kernels of their own; a surface with anything more to it (an asphere, or
+ * any surface type added later) is TSURF_GENERIC, which the batched trace
+ * sends through surface_step ray by ray. */
 static tsurf_kind surface_kind(const rtf_surface *s, int refracts) {
+  if (rtf_surface_is_aspheric(s)) return TSURF_GENERIC;
   if (s->curvature == 0) return refracts ? TSURF_FLAT : TSURF_FLAT_PASS;
   return refracts ? TSURF_SPHERE : TSURF_SPHERE_PASS;
 }
@@ -42,7 +45,8 @@ int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_t
   size_t n = lens->nsurf;
   tr->fwd = rtf_malloc_array(n, sizeof *tr->fwd);
   tr->bwd = rtf_malloc_array(n, sizeof *tr->bwd);
-  if (!tr->fwd || !tr->bwd) {
+  tr->asph = rtf_malloc_array(n, sizeof *tr->asph);
+  if (!tr->fwd || !tr->bwd || !tr->asph) {
     rtf_tracer_free(tr);
     return rtf_error_set(err, RTF_ENOMEM, "tracer: out of memory");
   }
@@ -55,8 +59,16 @@ int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_t
     /* File radius R > 0: centre toward the sensor, i.e. at z - R in lens
      * coordinates; in the vertex-relative form that is curvature -1/R. */
     tsurf t = {s->z, -s->curvature, s->semi_aperture * s->semi_aperture, 0, 0, 1, (int)i,
-               TSURF_GENERIC};
+               TSURF_GENERIC, NULL};
     double nb = rtf_lens_ior_before(lens, i, wl), na = rtf_lens_ior(lens, i, wl);
+    if (rtf_surface_is_aspheric(s)) {
+      /* Lens coordinates run toward the scene, the file's sag toward the
+       * sensor: curvature and terms change sign, the conic does not. */
+      rtf_surface_asphere(s, &tr->asph[i]);
+      tr->asph[i].c = -tr->asph[i].c;
+      for (int j = 0; j < RTF_ASPHERE_MAX_TERMS; j++) tr->asph[i].a[j] = -tr->asph[i].a[j];
+      t.asph = &tr->asph[i];
+    }
     tsurf f = t, b = t;
     f.n_in = na;
     f.n_out = nb;
@@ -77,6 +89,7 @@ void rtf_tracer_free(rtf_tracer *tr) {
   if (!tr) return;
   rtf_free(tr->fwd);
   rtf_free(tr->bwd);
+  rtf_free(tr->asph);
   rtf_free(tr);
 }
 
@@ -90,6 +103,7 @@ const char *rtf_ray_status_name(int s) {
   case RTF_RAY_MISSED: return "missed";
   case RTF_RAY_TIR: return "total internal reflection";
   case RTF_RAY_MISSED_OUTPUT: return "missed output";
+  case RTF_RAY_NOCONV: return "asphere intersection did not converge";
   default: return "unknown";
   }
 }
@@ -113,6 +127,7 @@ static inline double vertex_root(double c, double B, double Cq, double sq, doubl
 
 /* Meet surface s and refract. p, d updated in place. Returns a status. */
 static inline int surface_step(const tsurf *s, double p[3], double d[3]) {
+  if (s->asph) return rtf_asphere_step(s->asph, s->z, s->sa2, s->n_in, s->n_out, p, d);
   double px = p[0], py = p[1], pz = p[2] - s->z;
   double c = s->c, t;
   if (c == 0) {

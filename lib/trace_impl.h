@@ -7,6 +7,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#include "asphere.h"
 #include "trace.h"
 
 /* Which kernel traces a surface. Every kind but TSURF_GENERIC has a batched
@@ -18,7 +19,7 @@ typedef enum tsurf_kind {
   TSURF_SPHERE_PASS,  /* sphere between equal indices: meet and clip only */
   TSURF_FLAT,         /* plane, different indices */
   TSURF_FLAT_PASS,    /* plane between equal indices (the stop): meet and clip */
-  TSURF_GENERIC       /* anything else: the scalar step, ray by ray */
+  TSURF_GENERIC       /* anything else (aspheres): the scalar step, ray by ray */
 } tsurf_kind;
 
 typedef struct tsurf {
@@ -29,6 +30,7 @@ typedef struct tsurf {
   double eta;  /* n_in / n_out */
   int file_index;
   tsurf_kind kind;
+  const rtf_asphere *asph; /* NULL for a sphere; else the surface in lens coordinates */
 } tsurf;
 
 struct rtf_tracer {
@@ -38,6 +40,7 @@ struct rtf_tracer {
   size_t n;
   tsurf *fwd; /* sensor -> scene order */
   tsurf *bwd; /* scene -> sensor order */
+  rtf_asphere *asph; /* per file surface, used by the aspheric ones */
 };
 
 /* The scalar step through one surface (trace.c): p, d in place; returns an

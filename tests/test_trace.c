@@ -128,8 +128,26 @@ static const char *six[] = {"dgauss28deg", "cooke40deg", "tessar", "petzval", "i
 
 /* The test lens with an air gap longer than |R| (tests/data/longgap.json). */
 static rtf_lens *load_longgap(void) { return load(tcheck_srcpath("tests/data/longgap.json")); }
-/* The six shipped lenses, then (i = 6) the long-gap lens. */
-static rtf_lens *load_seven(int i) { return i < 6 ? load(six[i]) : load_longgap(); }
+/* The long-gap lens with two of its surfaces made aspheric (a conic on the
+ * front, an r^4 term on the rear element): the batched trace must send those
+ * through the scalar step and the rest through its kernels. */
+static rtf_lens *load_longgap_aspheric(void) {
+  rtf_lens *L = load_longgap(), *A;
+  rtf_surface s[16];
+  ck_assert_uint_le(L->nsurf, 16);
+  memcpy(s, L->surf, L->nsurf * sizeof *s);
+  s[0].conic = -0.6;
+  s[8].asph[1] = 2e-6;
+  ck_assert_int_eq(rtf_lens_new(s, L->nsurf, "longgap-aspheric", &A, NULL), RTF_OK);
+  rtf_lens_free(L);
+  return A;
+}
+
+/* The six shipped lenses, then (i = 6) the long-gap lens and (i = 7) its
+ * aspheric variant. */
+static rtf_lens *load_seven(int i) {
+  return i < 6 ? load(six[i]) : i == 6 ? load_longgap() : load_longgap_aspheric();
+}
 
 START_TEST(real_ray_efl_equals_abcd) {
   /* Two independent routes to the focal length: a collimated ray at height h
@@ -273,14 +291,15 @@ START_TEST(batch_equals_scalar) {
    * what turning the input direction by 1e-14 (a few ulps) does to the scalar
    * trace, plus 1e-12 mm. (On 280,000 such rays the worst used a fifth of
    * that.) Directions get the bound of the unit-length drift too: |d| stays
-   * within 1e-15 of 1 per surface, without renormalising. Seven lenses (the
-   * six shipped ones and the long-gap lens) times three output surfaces;
+   * within 1e-15 of 1 per surface, without renormalising. Eight lenses (the
+   * six shipped ones, the long-gap lens and an aspheric variant of it) times
+   * three output surfaces;
    * 1031 rays, neither a multiple of the block nor of the vector width. */
-  rtf_lens *L = load_seven(_i % 7);
+  rtf_lens *L = load_seven(_i % 8);
   rtf_output outs[3] = {{RTF_OUTPUT_PLANE, L->thickness, 0},
                         {RTF_OUTPUT_SPHERE, L->thickness - 5, 3 * L->surf[0].semi_aperture + 5},
                         {RTF_OUTPUT_FRONT, 0, 0}};
-  rtf_tracer *t = tracer(L, &outs[_i / 7]);
+  rtf_tracer *t = tracer(L, &outs[_i / 8]);
   enum { N = 1031 };
   static double a[6][N], b[6][N];
   static uint8_t st[N];
@@ -297,7 +316,7 @@ START_TEST(batch_equals_scalar) {
     rtf_error e;
     ck_assert_msg(rtf_tracer_trace_batch_isa(t, isas[k], &in, &out, st, sf, &e) == RTF_OK, "%s",
                   e.msg);
-    int count[5] = {0};
+    int count[8] = {0};
     for (int i = 0; i < N; i++) {
       rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
       int surf, s = rtf_tracer_trace(t, &r, &o, &surf);
@@ -674,7 +693,7 @@ int main(void) {
   tcase_add_loop_test(tc, real_ray_efl_equals_abcd, 0, 6);
   tcase_add_loop_test(tc, reversible, 0, 6);
   tcase_add_loop_test(tc, rotational_symmetry, 0, 6);
-  tcase_add_loop_test(tc, batch_equals_scalar, 0, 21);
+  tcase_add_loop_test(tc, batch_equals_scalar, 0, 24);
   tcase_add_test(tc, batch_refuses_bad_arguments);
   tcase_add_test(tc, root_beyond_centre_of_curvature);
   tcase_add_test(tc, root_far_cap_only_is_missed);
