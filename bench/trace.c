@@ -151,7 +151,7 @@ typedef struct opcount {
   double arith, sqrt, div;
 } opcount;
 
-static const opcount OPS_SPHERE = {41, 2, 1}, OPS_SPHERE_PASS = {23, 1, 1};
+static const opcount OPS_SPHERE = {42, 2, 1}, OPS_SPHERE_PASS = {23, 1, 1};
 static const opcount OPS_FLAT = {13, 1, 1}, OPS_FLAT_PASS = {8, 0, 1};
 static const opcount OPS_OUT_PLANE = {3, 0, 1};
 

@@ -37,18 +37,20 @@ typedef struct outcome {
 
 AVX2_INLINE __m256d vabs(__m256d v) { return _mm256_andnot_pd(_mm256_set1_pd(-0.0), v); }
 
-/* Each surface runs in two passes over the block. The first computes what
- * needs the square roots and the division (the ray parameter t and the
- * refraction coefficient a) for every vector; it is short, its vectors are
- * independent, so the out-of-order core keeps several of those long-latency
- * chains in flight. The second moves the rays, refracts them and compacts.
- * Flags per vector: bit 0-3 the root exists, bit 4-7 no total reflection. */
+/* A sphere runs in passes over the block: the root t (a square root, then a
+ * division), for a refracting sphere the coefficient a of Snell's law (a
+ * square root), then the move, refraction and compaction. The first passes
+ * are short and their vectors independent, so the out-of-order core keeps
+ * several of those long-latency chains in flight (in one loop, one vector's
+ * chain filled the core's window: splitting off the root made the Double
+ * Gauss bench rays 1.2x faster, splitting off Snell's law another 1.1x).
+ * A plane's chains are short: one pass. Flags per vector: bits 0-3 the
+ * surface is met, bits 4-7 no total reflection. */
 
-/* Sphere, first pass: vertex-cap root t; with `refract`, a such that the new
- * direction is eta d + a n (n = (c x, c y, c z - 1), the unit normal). */
+/* Sphere, first pass: the vertex-cap root t. */
 AVX2_INLINE int roots_sphere(const tsurf *s, int refract, const lanes *r, __m256d *t, __m256d *a) {
   const __m256d c = _mm256_set1_pd(s->c), zs = _mm256_set1_pd(s->z);
-  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), sign = _mm256_set1_pd(-0.0);
+  const __m256d zero = _mm256_setzero_pd(), sign = _mm256_set1_pd(-0.0);
   __m256d px = r->x, py = r->y, pz = _mm256_sub_pd(r->z, zs);
   __m256d pd = _mm256_fmadd_pd(px, r->dx, _mm256_fmadd_pd(py, r->dy, _mm256_mul_pd(pz, r->dz)));
   __m256d pp = _mm256_fmadd_pd(px, px, _mm256_fmadd_pd(py, py, _mm256_mul_pd(pz, pz)));
@@ -65,17 +67,27 @@ AVX2_INLINE int roots_sphere(const tsurf *s, int refract, const lanes *r, __m256
   __m256d den = _mm256_blendv_pd(c, _mm256_sub_pd(ssq, B), near);
   *t = _mm256_div_pd(num, den);
   int flags = _mm256_movemask_pd(_mm256_cmp_pd(disc, zero, _CMP_NLT_UQ));
-  if (!refract) return flags | 0xf0;
+  (void)a;
+  return refract ? flags : flags | 0xf0;
+}
+
+/* Refracting sphere, a pass of its own between the root and the move (each
+ * pass then waits on one long operation): from t, the a of eta d + a n and
+ * the no-reflection flags (bits 4-7). */
+AVX2_INLINE int snell_sphere(const tsurf *s, const lanes *r, __m256d t, __m256d *a) {
+  const __m256d c = _mm256_set1_pd(s->c), zs = _mm256_set1_pd(s->z);
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), sign = _mm256_set1_pd(-0.0);
   /* cos i = n.d with the unit normal n = c (x, y, z) - (0, 0, 1) at the
-   * point met: (c t + B is the same number, but loses digits that matter for
+   * point met (c t + B is the same number, but loses digits that matter for
    * rays near the critical angle, where k is small). */
   const __m256d eta = _mm256_set1_pd(s->eta), eta2 = _mm256_set1_pd(s->eta * s->eta);
-  __m256d x = _mm256_fmadd_pd(*t, r->dx, px), y = _mm256_fmadd_pd(*t, r->dy, py);
-  __m256d z = _mm256_fmadd_pd(*t, r->dz, pz);
+  __m256d pz = _mm256_sub_pd(r->z, zs);
+  __m256d x = _mm256_fmadd_pd(t, r->dx, r->x), y = _mm256_fmadd_pd(t, r->dy, r->y);
+  __m256d z = _mm256_fmadd_pd(t, r->dz, pz);
   __m256d xd = _mm256_fmadd_pd(x, r->dx, _mm256_fmadd_pd(y, r->dy, _mm256_mul_pd(z, r->dz)));
   __m256d ci = _mm256_fmsub_pd(c, xd, r->dz);
   __m256d k = _mm256_fmadd_pd(eta2, _mm256_fmsub_pd(ci, ci, one), one);
-  flags |= _mm256_movemask_pd(_mm256_cmp_pd(k, zero, _CMP_NLT_UQ)) << 4;
+  int flags = _mm256_movemask_pd(_mm256_cmp_pd(k, zero, _CMP_NLT_UQ)) << 4;
   /* Snell's law with the normal turned so that cos i > 0:
    * d' = eta d + (sqrt(k) - eta |ci|) sign(ci) n. */
   __m256d rk = _mm256_or_pd(_mm256_sqrt_pd(_mm256_max_pd(k, zero)), _mm256_and_pd(ci, sign));
@@ -208,9 +220,8 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
   const __m256i c_clipped = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_CLIPPED));
   const __m256i c_tir = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_TIR));
   size_t w = 0, dw = dead->m;
-  /* Planes have short chains (one division, one square root): one pass. */
-  const int two_pass = kind == TSURF_SPHERE || kind == TSURF_SPHERE_PASS;
-  if (two_pass)
+  const int split = kind == TSURF_SPHERE || kind == TSURF_SPHERE_PASS;
+  if (split)
     for (size_t i = 0; i < m; i += 4) {
       lanes r = load_lanes(b, i);
       __m256d t, a = _mm256_setzero_pd();
@@ -218,11 +229,18 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
       _mm256_store_pd(b->t + i, t);
       _mm256_store_pd(b->a + i, a);
     }
+  if (kind == TSURF_SPHERE)
+    for (size_t i = 0; i < m; i += 4) {
+      lanes r = load_lanes(b, i);
+      __m256d a;
+      b->flags[i / 4] |= (uint8_t)snell_sphere(s, &r, _mm256_load_pd(b->t + i), &a);
+      _mm256_store_pd(b->a + i, a);
+    }
   for (size_t i = 0; i < m; i += 4) {
     lanes r = load_lanes(b, i), o;
     __m256d t, a = _mm256_setzero_pd();
     int flags;
-    if (two_pass) {
+    if (split) {
       t = _mm256_load_pd(b->t + i);
       a = _mm256_load_pd(b->a + i);
       flags = b->flags[i / 4];
