@@ -194,6 +194,27 @@ AVX2_INLINE void compact_store(double *dst, __m256d v, __m256i perm) {
   _mm256_storeu_pd(dst, _mm256_castsi256_pd(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(v), perm)));
 }
 
+/* Whether the four indices at id are i0, i0 + 1, i0 + 2, i0 + 3: then four
+ * rays go out with vector stores. */
+AVX2_INLINE int contiguous(const int64_t *id) {
+  __m256i want = _mm256_add_epi64(_mm256_set1_epi64x(id[0]), _mm256_setr_epi64x(0, 1, 2, 3));
+  __m256i got = _mm256_loadu_si256((const __m256i *)id);
+  return _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(want, got))) == 15;
+}
+
+AVX2_INLINE void put4(const trace_sink *k, int64_t i0, __m256d x, __m256d y, __m256d z, __m256d dx,
+                      __m256d dy, __m256d dz, const int st[4], const int sf[4]) {
+  _mm256_storeu_pd(k->out->ox + i0, x);
+  _mm256_storeu_pd(k->out->oy + i0, y);
+  _mm256_storeu_pd(k->out->oz + i0, z);
+  _mm256_storeu_pd(k->out->dx + i0, dx);
+  _mm256_storeu_pd(k->out->dy + i0, dy);
+  _mm256_storeu_pd(k->out->dz + i0, dz);
+  for (int l = 0; l < 4; l++) k->status[i0 + l] = (uint8_t)st[l];
+  if (k->surface)
+    for (int l = 0; l < 4; l++) k->surface[i0 + l] = (int16_t)sf[l];
+}
+
 /* Rays that stopped in this block, in the order they stopped: where the
  * scalar trace leaves them, their status and failing surface. Written without
  * branches (a permuted store per vector, like the live rays), sent to the
@@ -213,7 +234,8 @@ typedef struct stopped {
 /* One surface over the block: kernel, then the live lanes compacted in place
  * (the store for vector i lands at w <= i, on lanes already read) and the
  * stopped ones appended to `dead`. */
-AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, stopped *dead) {
+AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, stopped *dead,
+                              const trace_sink *k) {
   const size_t m = b->m;
   const __m256i sf = _mm256_set1_epi64x((int64_t)s->file_index << 8);
   const __m256i c_missed = _mm256_or_si256(sf, _mm256_set1_epi64x(RTF_RAY_MISSED));
@@ -265,6 +287,21 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
       w += (size_t)__builtin_popcount((unsigned)alive);
       continue;
     }
+    if (gone == 15 && contiguous(b->idx + i)) {
+      /* Four neighbours stop together (common where an aperture clips a
+       * whole bundle): straight out, not through the stopped list. */
+      int st[4], sf[4] = {s->file_index, s->file_index, s->file_index, s->file_index};
+      for (int l = 0; l < 4; l++)
+        st[l] = !(oc.met >> l & 1) ? RTF_RAY_MISSED
+                : !(oc.inside >> l & 1) ? RTF_RAY_CLIPPED : RTF_RAY_TIR;
+      __m256d met = oc.met == 15 ? _mm256_castsi256_pd(_mm256_set1_epi64x(-1)) :
+                    _mm256_castsi256_pd(_mm256_cmpgt_epi64(
+                        _mm256_and_si256(_mm256_set1_epi64x(oc.met), _mm256_setr_epi64x(1, 2, 4, 8)),
+                        _mm256_setzero_si256()));
+      put4(k, b->idx[i], _mm256_blendv_pd(r.x, o.x, met), _mm256_blendv_pd(r.y, o.y, met),
+           _mm256_blendv_pd(r.z, o.z, met), r.dx, r.dy, r.dz, st, sf);
+      continue;
+    }
     __m256i perm = _mm256_load_si256((const __m256i *)compact_perm[gone]);
     __m256d met = _mm256_castsi256_pd(_mm256_cmpgt_epi64(
         _mm256_and_si256(_mm256_set1_epi64x(oc.met), _mm256_setr_epi64x(1, 2, 4, 8)),
@@ -297,27 +334,6 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
   }
   b->m = w;
   dead->m = dw;
-}
-
-/* Whether the four indices at id are i0, i0 + 1, i0 + 2, i0 + 3: then four
- * rays go out with vector stores. */
-AVX2_INLINE int contiguous(const int64_t *id) {
-  __m256i want = _mm256_add_epi64(_mm256_set1_epi64x(id[0]), _mm256_setr_epi64x(0, 1, 2, 3));
-  __m256i got = _mm256_loadu_si256((const __m256i *)id);
-  return _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(want, got))) == 15;
-}
-
-AVX2_INLINE void put4(const trace_sink *k, int64_t i0, __m256d x, __m256d y, __m256d z, __m256d dx,
-                      __m256d dy, __m256d dz, const int st[4], const int sf[4]) {
-  _mm256_storeu_pd(k->out->ox + i0, x);
-  _mm256_storeu_pd(k->out->oy + i0, y);
-  _mm256_storeu_pd(k->out->oz + i0, z);
-  _mm256_storeu_pd(k->out->dx + i0, dx);
-  _mm256_storeu_pd(k->out->dy + i0, dy);
-  _mm256_storeu_pd(k->out->dz + i0, dz);
-  for (int l = 0; l < 4; l++) k->status[i0 + l] = (uint8_t)st[l];
-  if (k->surface)
-    for (int l = 0; l < 4; l++) k->surface[i0 + l] = (int16_t)sf[l];
 }
 
 /* The output plane or sphere over the live rays, each written out. */
@@ -396,10 +412,10 @@ AVX2_FN void trace_block_avx2(const rtf_tracer *tr, const rtf_raybatch *in, size
   for (size_t j = 0; j < tr->n && b.m; j++) {
     const tsurf *s = &tr->fwd[j];
     switch (s->kind) {
-    case TSURF_SPHERE: surface_loop(s, TSURF_SPHERE, &b, &dead); break;
-    case TSURF_SPHERE_PASS: surface_loop(s, TSURF_SPHERE_PASS, &b, &dead); break;
-    case TSURF_FLAT: surface_loop(s, TSURF_FLAT, &b, &dead); break;
-    case TSURF_FLAT_PASS: surface_loop(s, TSURF_FLAT_PASS, &b, &dead); break;
+    case TSURF_SPHERE: surface_loop(s, TSURF_SPHERE, &b, &dead, k); break;
+    case TSURF_SPHERE_PASS: surface_loop(s, TSURF_SPHERE_PASS, &b, &dead, k); break;
+    case TSURF_FLAT: surface_loop(s, TSURF_FLAT, &b, &dead, k); break;
+    case TSURF_FLAT_PASS: surface_loop(s, TSURF_FLAT_PASS, &b, &dead, k); break;
     default: trace_surface_portable(s, &b, k); break;
     }
   }
