@@ -7,7 +7,12 @@
  *   c (x^2 + y^2 + z^2) - 2 z = 0   (z from the vertex, toward the scene; c the
  * curvature in lens coordinates), whose root continuous with the flat-surface
  * solution is the point on the vertex cap; the ray parameter may be negative
- * (sequential semantics: a surface behind the ray is still met). */
+ * (sequential semantics: a surface behind the ray is still met).
+ *
+ * This file is the reference, one ray at a time. Batches are traced by the
+ * kernels of trace_batch.c (portable) and trace_avx2.c, which must agree with
+ * it (test_trace), and which call surface_step for any surface they have no
+ * kernel for. */
 #include "trace.h"
 #include "alloc.h"
 #include "asphere.h"

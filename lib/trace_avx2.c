@@ -1,10 +1,12 @@
 /* trace_avx2.c: the batched exact trace with AVX2 and FMA, four rays per
- * vector, one masked kernel per surface kind; the same arithmetic as the
- * portable kernels (trace_batch.c), branch-free: both roots' forms are blended
- * into one division, failures become lane masks. Live rays are compacted in
- * place after every surface (a permutation per vector of four), stopped ones
- * are written out as they stop. Compiled for AVX2 + FMA through function
- * attributes only; trace.c calls it only where the CPU reports both. */
+ * vector, one masked kernel per surface kind with the arithmetic of the
+ * portable kernels (trace_batch.c): the root's two forms are blended into one
+ * division, failures become lane masks, and the only branches are on whether
+ * any ray of a vector stopped. Live rays are compacted in place after every
+ * surface (a permutation per vector of four); stopped ones are collected and
+ * written to the caller's arrays once per block. Compiled for AVX2 + FMA
+ * through function attributes only; trace.c calls it only where the CPU
+ * reports both. */
 #include "trace_impl.h"
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
