@@ -15,6 +15,7 @@
 #include "esf.h"
 #include "evaluate.h"
 #include "mapper.h"
+#include "metrics.h"
 #include "trace.h"
 
 #define NLEVELS 3
@@ -28,9 +29,13 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->film_distance_mm = NAN;
   o->off_axis = 0.7;
   o->max_dense_degree = 12;
-  o->sparse = 1;
-  o->max_degree = 15;
-  o->raypass = &rtf_raypass_ellipse;
+  rtf_recipe_default(&o->base);
+  static const rtf_select_method *const ols[] = {&rtf_select_ols};
+  static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
+  o->selectors = ols;
+  o->nselectors = 1;
+  o->raypass = ellipse;
+  o->nraypass = 1;
   o->rays_per_pixel = 2000;
   o->esf_points = 101;
   o->eval_rays = 20000;
@@ -38,16 +43,6 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->plan.heights = 31;
   o->plan.rings = 16;
   o->seed = 1;
-}
-
-double rtf_choose_crossing(size_t n, const double *pos, const double *v, double level) {
-  for (size_t i = 0; i < n; i++) {
-    if (!(v[i] >= level)) continue;
-    if (i == 0) return pos[0];
-    double a = v[i - 1], b = v[i];
-    return b > a ? pos[i - 1] + (level - a) / (b - a) * (pos[i] - pos[i - 1]) : pos[i];
-  }
-  return NAN;
 }
 
 void rtf_choose_result_free(rtf_choose_result *res) {
@@ -143,24 +138,24 @@ static int make_reference(chooser *c, rtf_error *err) {
       e->rays_per_pixel = o->rays_per_pixel;
       e->seed = o->seed;
       double hw;
-      int st = rtf_sweep_half_width(&m, e, &hw, err);
+      int st = rtf_esf_half_width(&m, e, &hw, err);
       if (st) return rtf_error_prefix(err, st, "choose: exact lens at %g mm, field %g mm", o->distances[d],
                                       e->field_height_mm);
       e->pixel_mm = 1e-3 * o->pixel_um;
       if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
-      if ((st = rtf_sweep_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_metrics_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, st, "choose: exact lens ESF");
-      for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
       /* The same curve with other random numbers: how far the points move by
        * sampling alone (a shift below this says nothing). */
       rtf_esf_opts e2 = *e;
       e2.seed = o->seed + 1000003;
-      if ((st = rtf_sweep_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_metrics_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, st, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
-        double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+        double x = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
         c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);
       }
     }
@@ -168,21 +163,22 @@ static int make_reference(chooser *c, rtf_error *err) {
 }
 
 /* Fit and judge one candidate; *model is kept when keep is set. */
-static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *cand, rtf_model **keep,
+static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand, rtf_model **keep,
                    rtf_error *err) {
   const rtf_choose_options *o = c->o;
   rtf_build_options bo;
-  rtf_sweep_job_build_options(job, &bo);
+  int st = rtf_recipe_check(job, err);
+  if (st) return st;
+  rtf_recipe_build_options(job, &bo);
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
   rtf_build_report rep;
   memset(cand, 0, sizeof *cand);
-  cand->job = *job;
+  cand->recipe = *job;
   double t0 = now_s();
-  int st = rtf_build_model(sets, 1, &bo, &m, &rep, err);
-  if (st) return st;
+  if ((st = rtf_build_model(sets, 1, &bo, &m, &rep, err))) return st;
   cand->fit_seconds = now_s() - t0;
-  if (job->method == RTF_BUILD_DENSE) cand->job.terms = rep.nterms[RTF_OUT_X];
+  if (!job->sparse) cand->recipe.terms = rep.nterms[RTF_OUT_X];
   cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
   cand->size_bytes = rtf_model_size_bytes(m);
   rtf_eval_options eo;
@@ -202,12 +198,12 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   double worst = 0;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_error ignored;
-    if (rtf_sweep_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
+    if (rtf_metrics_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
       worst = INFINITY; /* no ESF through the model at all */
       break;
     }
     for (int l = 0; l < NLEVELS; l++) {
-      double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      double x = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
       double s = fabs(x - c->cross[k][l]) / px;
       worst = isnan(s) ? INFINITY : fmax(worst, s);
     }
@@ -215,7 +211,7 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   cand->esf_shift_px = worst;
   cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
   char lab[128];
-  rtf_sweep_job_label(&cand->job, lab, sizeof lab);
+  rtf_recipe_label(&cand->recipe, lab, sizeof lab);
   logf_(c, "%s: %zu ops per ray, position RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.1f s)", lab,
         cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px, cand->passes ? "meets the tolerance" : "too coarse",
         cand->fit_seconds);
@@ -239,7 +235,13 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
   const size_t *budgets = o->budgets ? o->budgets : default_budgets;
   size_t nb = o->budgets ? o->nbudgets : sizeof default_budgets / sizeof *default_budgets;
-  if (!o->sparse) nb = 0;
+  if (!o->nselectors) nb = 0;
+  if (!o->nraypass) return rtf_error_set(err, RTF_EINVAL, "choose: no ray-pass method to try");
+  /* What all candidates share must hold before any is fitted. */
+  rtf_recipe shared;
+  rtf_recipe_dense(&o->base, 1, &shared);
+  int st = rtf_recipe_check(&shared, err);
+  if (st) return st;
   chooser c;
   memset(&c, 0, sizeof c);
   c.lens = lens;
@@ -247,8 +249,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   c.log = log;
   c.user = user;
   c.hd = 0.5 * hypot(o->sensor_w_mm, o->sensor_h_mm);
-  int st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &c.tr, err);
-  if (st) return st;
+  if ((st = rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &c.tr, err))) return st;
   if (isnan(o->film_distance_mm)) st = rtf_lens_focus(lens, RTF_LENS_REF_WAVELENGTH_NM, o->distances[0], &c.film, err);
   else c.film = o->film_distance_mm;
   rtf_choose_candidate *cand = NULL;
@@ -266,6 +267,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
    * fitted domain rather than on its edge. */
   plan.max_height_mm = 1.02 * hin;
   plan.progress = NULL;
+  rtf_recipe_plan(&o->base, &plan);
   double t0 = now_s();
   if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) {
     if (st != RTF_EINVAL) goto done;
@@ -284,14 +286,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   res->esf_noise_px = c.floor_px;
   logf_(&c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
         c.floor_px, o->rays_per_pixel);
-  const rtf_raypass_method *const *rps = o->nraypass ? o->raypass_list : &o->raypass;
-  const size_t nrp = o->nraypass ? o->nraypass : 1;
-  if (nrp > RTF_CHOOSE_MAX_RAYPASS) {
-    st = rtf_error_set(err, RTF_EINVAL, "choose: %zu ray-pass functions (at most %d)", nrp,
-                       RTF_CHOOSE_MAX_RAYPASS);
-    goto done;
-  }
-  size_t cap = nrp * ((size_t)o->max_dense_degree + nb + 1);
+  const rtf_raypass_method *const *rps = o->raypass;
+  const size_t nrp = o->nraypass;
+  size_t cap = nrp * ((size_t)o->max_dense_degree + o->nselectors * nb + 1);
   if (!(cand = rtf_calloc(cap, sizeof *cand))) {
     st = rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
     goto done;
@@ -303,7 +300,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
      * ray-pass function replaces the best so far only when it is cheaper. */
     int step = c.rd->output == RTF_RAYDATA_PLANE ? 2 : 1;
     for (int d = 1; d <= o->max_dense_degree; d += step) {
-      rtf_sweep_job job = {RTF_BUILD_DENSE, d, 0, rps[q]};
+      rtf_recipe job;
+      rtf_recipe_dense(&o->base, d, &job);
+      job.raypass = rps[q];
       rtf_model *m = NULL;
       rtf_error e2;
       if ((st = try_one(&c, &job, &cand[ncand], &m, &e2))) {
@@ -325,8 +324,11 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     }
     /* Sparse budgets: cost grows with the budget, so stop at the first that
      * passes or that costs no less than the best so far. */
+    for (size_t sel = 0; sel < o->nselectors; sel++)
     for (size_t b = 0; b < nb; b++) {
-      rtf_sweep_job job = {RTF_BUILD_SPARSE_OLS, o->max_degree, budgets[b], rps[q]};
+      rtf_recipe job;
+      rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[b], &job);
+      job.raypass = rps[q];
       rtf_model *m = NULL;
       if ((st = try_one(&c, &job, &cand[ncand], &m, err))) goto done;
       rtf_choose_candidate *k = &cand[ncand++];

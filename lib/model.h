@@ -9,11 +9,15 @@
  * scene-side vertex z = thickness, the output plane z = thickness +
  * planeoffsetoutput; a polynomial "outz", when present, gives the output z
  * measured from the scene-side vertex (the paper's Petzval file holds the
- * constant 5, its output offset). */
+ * constant 5, its output offset). pbrt-v4 places the output at thickness +
+ * outz and never reads planeoffsetoutput, so the writer adds that constant
+ * outz to a model without one; and it puts under "raypass" a method pbrt-v4
+ * knows (rtf_model_pbrt_raypass, pbrtview.h), keeping any other under the
+ * extension key as raytransfer.raypass[i], which the reader prefers.
+ * pbrtview.h evaluates a file exactly as pbrt-v4 does. */
 #ifndef RTF_MODEL_H
 #define RTF_MODEL_H
 
-#include <jansson.h>
 #include <stddef.h>
 
 #include "error.h"
@@ -57,7 +61,12 @@ typedef struct rtf_model {
   size_t nwl;
   rtf_model_wl *wl;
   rtf_model_domain domain;
-  json_t *extension;         /* the "raytransfer" key: fit metadata, kept verbatim */
+  struct json_t *extension;  /* the "raytransfer" key: fit metadata, kept verbatim
+                                (jansson's type: see raypass.h) */
+  /* What the reader saw but did not use (unknown keys), as messages naming
+   * the file, the JSON path and the key; see rtf_model_warnings. */
+  size_t nread_warnings;
+  char (*read_warnings)[RTF_ERROR_MSG_MAX];
 } rtf_model;
 
 /* Read pbrt-v4 raytransfer JSON from a file or from memory. Accepts the older
@@ -72,8 +81,14 @@ int rtf_model_parse(const char *text, size_t len, const char *source, rtf_model 
 /* Write atomically (temporary file, then rename): numbers with 17 significant
  * digits, so that reading the file back gives the same model bit for bit. */
 int rtf_model_save(const rtf_model *model, const char *path, rtf_error *err);
+/* What a loaded model's reader did not use: keys it does not know at the top
+ * level, in polynomials[] and in poly[] (a typo such as "coef" for "coeff"
+ * would otherwise pass unseen, the key named with the nearest known one). The
+ * "raytransfer" extension is kept verbatim and not checked. Writes up to
+ * `max` messages into msgs; returns how many it wrote. */
+size_t rtf_model_warnings(const rtf_model *model, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max);
 /* The JSON object itself (a new reference). */
-int rtf_model_to_json(const rtf_model *model, json_t **root, rtf_error *err);
+int rtf_model_to_json(const rtf_model *model, struct json_t **root, rtf_error *err);
 
 /* An empty model (no wavelengths) with its planes, to be filled with
  * rtf_model_add_wavelength. */
@@ -105,9 +120,13 @@ enum {
 
 /* Apply the model to a ray on the sensor side (lens coordinates), as pbrt-v4's
  * raytransfer camera does: move it to the input plane, rotate it about the
- * axis so its origin lies on +y, ask the ray-pass function, evaluate the
- * polynomials, complete dz, rotate back. `out` is on the output plane (or the
- * surface the outz polynomial describes). Returns an RTF_MODEL_ code. */
+ * axis so its origin lies on +y (a ray exactly on the axis is turned by 90
+ * degrees, as pbrt-v4's atan2(0, 0) = 0 does), ask the ray-pass function,
+ * evaluate the polynomials, take dz = sqrt(1 - dx^2 - dy^2) with the sign of
+ * the dz polynomial when there is one (pbrt-v4's rule: dx, dy are kept as
+ * they are), rotate back. `out` is on the output plane (or the surface the
+ * outz polynomial describes). Returns an RTF_MODEL_ code; 1 - dx^2 - dy^2 < 0
+ * is refused (pbrt-v4 takes |.| there and warns). */
 int rtf_model_apply(const rtf_model *model, size_t wl, const rtf_ray *in, rtf_ray *out);
 
 /* The model's inputs for a ray: moved to the input plane and rotated about

@@ -4,11 +4,12 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "evaluate.h"
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--rays N] [--seed S]\n"
+    "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--eval-rays N] [--seed S]\n"
     "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n"
     "                [--as rtf|pbrt]\n\n"
     "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
@@ -33,7 +34,11 @@ static const char *usage =
     "                    \"raytransfer\" key), single precision, its rotation and\n"
     "                    direction rules (see `rtf model info` for how far that is\n"
     "                    from rtf's view); fails, naming the key, when pbrt-v4\n"
-    "                    could not load the file. --as rtf (default): rtf's view\n";
+    "                    could not load the file; counts the rays for which pbrt-v4\n"
+    "                    warns \"Problematic ray fitting\" (problematic). --as rtf\n"
+    "                    (default): rtf's view\n"
+    "  --eval-rays N     random rays with --lens (default 20,000; --rays N: the old\n"
+    "                    spelling)\n";
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -54,9 +59,11 @@ int rtf_cmd_eval(int argc, char **argv) {
       json = 1;
     } else if (cli_is(a, "--lens")) {
       if (!(lens = cli_value(cmd, argc, argv, &i, "--lens", &bad))) return 2;
-    } else if (cli_is(a, "--rays")) {
-      if (!(v = cli_value(cmd, argc, argv, &i, "--rays", &bad)) ||
-          cli_ulong(cmd, "--rays", v, 1, 100000000, &u)) return 2;
+    } else if (cli_is(a, "--eval-rays") || cli_is(a, "--rays")) {
+      const char *f = cli_is(a, "--rays") ? "--rays" : "--eval-rays";
+      if (f[2] == 'r') cli_alias_note(cmd, "--rays", "--eval-rays");
+      if (!(v = cli_value(cmd, argc, argv, &i, f, &bad)) ||
+          cli_ulong(cmd, f, v, 1, 100000000, &u)) return 2;
       o.rays = u;
     } else if (cli_is(a, "--seed")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--seed", &bad)) ||
@@ -99,11 +106,14 @@ int rtf_cmd_eval(int argc, char **argv) {
     return cli_fail(cmd, &err);
   }
   o.pbrt = pv;
+  cli_model_warnings(cmd, m);
   rtf_eval_result r;
   int st;
   if (lens) {
     rtf_lens *L;
     if ((st = rtf_lens_load(lens, &L, &err)) == RTF_OK) {
+      cli_lens_warnings(cmd, L);
+      cli_eval_lens_warnings(cmd, m, L);
       st = rtf_eval_lens(m, L, &o, &r, &err);
       rtf_lens_free(L);
     }
@@ -130,6 +140,7 @@ int rtf_cmd_eval(int argc, char **argv) {
     printf("},\n  \"confusion\": {\"tp\": %zu, \"fp\": %zu, \"fn\": %zu, \"tn\": %zu},\n", r.tp,
            r.fp, r.fn, r.tn);
     printf("  \"refused\": %zu,\n", r.refused);
+    if (as_pbrt) printf("  \"problematic\": %zu,\n", r.problematic);
     printf("  \"outside\": {\"rays\": %zu, \"lens_pass\": %zu, \"model_pass\": %zu, "
            "\"both_pass\": %zu, \"position_um\": {\"rms\": %.6g, \"max\": %.6g}},\n",
            r.outside, r.outside_lens_pass, r.outside_model_pass, r.outside_both_pass,
@@ -150,6 +161,9 @@ int rtf_cmd_eval(int argc, char **argv) {
            r.fp, r.fn, r.tn, 100.0 * (double)(r.fp + r.fn) / n, r.refused);
     printf("float32         position rms %.4g um, max %.4g um\n", r.float32_position_um.rms,
            r.float32_position_um.max);
+    if (as_pbrt && r.problematic)
+      printf("problematic     %zu rays: pbrt-v4 warns \"Problematic ray fitting\" (1 - dx^2 - "
+             "dy^2 < 0) and renders them anyway\n", r.problematic);
     if (r.outside)
       printf("outside domain  %zu rays: lens passes %zu, model %zu, both %zu (position rms %.4g "
              "um, max %.4g um)\n", r.outside, r.outside_lens_pass, r.outside_model_pass,
