@@ -13,6 +13,7 @@
 #include <errno.h>
 #include <jansson.h>
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
@@ -673,35 +674,60 @@ size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], siz
   return k;
 }
 
-/* One surface as an ISET JSON object; NULL when out of memory. */
-static json_t *surface_json(const rtf_surface *s) {
-  json_t *o = json_object();
-  if (!o) return NULL;
-  int bad = json_object_set_new(o, "radius", json_real(s->radius)) ||
-            json_object_set_new(o, "thickness", json_real(s->thickness)) ||
-            json_object_set_new(o, "ior", json_real(s->is_stop ? 0 : s->ior)) ||
-            json_object_set_new(o, "semi_aperture", json_real(s->semi_aperture));
-  if (!bad && s->abbe > 0 && !s->is_stop) bad = json_object_set_new(o, "abbe", json_real(s->abbe));
-  if (!bad && s->conic != 0) bad = json_object_set_new(o, "conic", json_real(s->conic));
+/* The shortest %g form of v that reads back as v (at most 17 digits). */
+static void shortest(double v, char buf[40]) {
+  for (int prec = 1; prec <= 17; prec++) {
+    snprintf(buf, 40, "%.*g", prec, v);
+    if (strtod(buf, NULL) == v) return;
+  }
+}
+
+/* A JSON string literal of s (quoted, escaped) written to fp; 0 on success. */
+static int put_string(FILE *fp, const char *s) {
+  json_t *j = json_string(s ? s : "");
+  char *t = j ? json_dumps(j, JSON_ENCODE_ANY) : NULL;
+  json_decref(j);
+  if (!t) return -1;
+  int r = fputs(t, fp) < 0 ? -1 : 0;
+  free(t);
+  return r;
+}
+
+static int put_surface(FILE *fp, const rtf_surface *s, int last) {
+  char b[5][40];
+  shortest(s->radius, b[0]);
+  shortest(s->thickness, b[1]);
+  shortest(s->is_stop ? 0 : s->ior, b[2]);
+  shortest(s->semi_aperture, b[3]);
+  if (fprintf(fp, "    {\"radius\": %s, \"thickness\": %s, \"ior\": %s, \"semi_aperture\": %s",
+              b[0], b[1], b[2], b[3]) < 0)
+    return -1;
+  if (s->abbe > 0 && !s->is_stop) {
+    shortest(s->abbe, b[4]);
+    if (fprintf(fp, ", \"abbe\": %s", b[4]) < 0) return -1;
+  }
+  if (s->conic != 0) {
+    shortest(s->conic, b[4]);
+    if (fprintf(fp, ", \"conic\": %s", b[4]) < 0) return -1;
+  }
   int n = 0;
   for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
     if (s->asph[i] != 0) n = i + 1;
-  if (!bad && n) {
-    json_t *a = json_array();
-    bad = !a || json_object_set_new(o, "aspheric", a);
-    for (int i = 0; !bad && i < n; i++) bad = json_array_append_new(a, json_real(s->asph[i]));
+  if (n) {
+    if (fputs(",\n     \"aspheric\": [", fp) < 0) return -1;
+    for (int i = 0; i < n; i++) {
+      shortest(s->asph[i], b[4]);
+      if (fprintf(fp, "%s%s", i ? ", " : "", b[4]) < 0) return -1;
+    }
+    if (fputc(']', fp) < 0) return -1;
   }
-  if (bad) {
-    json_decref(o);
-    return NULL;
-  }
-  return o;
+  return fputs(last ? "}\n" : "},\n", fp) < 0 ? -1 : 0;
 }
 
 int rtf_lens_write_json(const rtf_lens *L, const char *path, rtf_error *err) {
   if (!L || !path) return rtf_error_set(err, RTF_EINVAL, "write lens: no lens or no path");
-  /* The stop is written with ior 0 ("the medium before") only when that is
-   * what it holds, so that reading the file back gives the same lens. */
+  /* The stop is written with ior 0 ("the medium before"), which reading the
+   * file back resolves to the same lens only if the stop does not change it. */
   for (size_t i = 0; i < L->nsurf; i++) {
     const rtf_surface *s = &L->surf[i];
     double before = i ? L->surf[i - 1].ior : 1.0, abefore = i ? L->surf[i - 1].abbe : 0.0;
@@ -711,31 +737,20 @@ int rtf_lens_write_json(const rtf_lens *L, const char *path, rtf_error *err) {
                            "before) has no ISET JSON form",
                            path, i, s->ior, before);
   }
-  json_t *root = json_object(), *arr = json_array();
-  int bad = !root || !arr;
-  if (!bad) bad = json_object_set_new(root, "name", json_string(L->name ? L->name : "lens"));
-  if (!bad && L->description)
-    bad = json_object_set_new(root, "description", json_string(L->description));
-  if (!bad) bad = json_object_set(root, "surfaces", arr);
-  for (size_t i = 0; !bad && i < L->nsurf; i++) {
-    json_t *o = surface_json(&L->surf[i]);
-    bad = !o || json_array_append_new(arr, o);
-  }
-  char *text = bad ? NULL : json_dumps(root, JSON_INDENT(2) | JSON_PRESERVE_ORDER |
-                                                 JSON_REAL_PRECISION(17));
-  json_decref(arr);
-  json_decref(root);
-  if (!text) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", path);
   rtf_outfile out;
   int st = rtf_outfile_open(&out, path, err);
-  if (!st) {
-    if (fputs(text, out.fp) < 0 || fputc('\n', out.fp) < 0) {
-      rtf_outfile_abort(&out);
-      st = rtf_error_set(err, RTF_EIO, "%s: write failed", path);
-    } else {
-      st = rtf_outfile_commit(&out, err);
-    }
+  if (st) return st;
+  FILE *fp = out.fp;
+  int bad = fputs("{\n  \"name\": ", fp) < 0 || put_string(fp, L->name ? L->name : "lens");
+  if (!bad && L->description)
+    bad = fputs(",\n  \"description\": ", fp) < 0 || put_string(fp, L->description);
+  if (!bad) bad = fputs(",\n  \"surfaces\": [\n", fp) < 0;
+  for (size_t i = 0; !bad && i < L->nsurf; i++)
+    bad = put_surface(fp, &L->surf[i], i + 1 == L->nsurf);
+  if (!bad) bad = fputs("  ]\n}\n", fp) < 0;
+  if (bad) {
+    rtf_outfile_abort(&out);
+    return rtf_error_set(err, RTF_EIO, "%s: write failed", path);
   }
-  free(text);
-  return st;
+  return rtf_outfile_commit(&out, err);
 }

@@ -1,4 +1,6 @@
-/* rtf_lens.c: `rtf lens info`: a prescription's paraxial facts, as text or JSON. */
+/* rtf_lens.c: `rtf lens info`: a prescription's paraxial facts, as text or JSON;
+ * `rtf lens convert`: any prescription the library reads (ISET JSON, pbrt .dat,
+ * Zemax .zmx) written as ISET JSON. */
 #include <jansson.h>
 #include <math.h>
 #include <stdio.h>
@@ -8,12 +10,15 @@
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf lens info LENS [--json] [--wavelength NM] [--focus-distance MM]\n\n"
+    "usage: rtf lens info LENS [--json] [--wavelength NM] [--focus-distance MM]\n"
+    "       rtf lens convert LENS -o OUT.json\n\n"
     "Print a lens prescription's paraxial analysis (ABCD matrices): effective focal\n"
     "length, back and front focal distances, pupils, f-number, total track, the stop,\n"
     "and with --focus-distance the film distance that focuses an object there.\n\n"
-    "LENS is a path (ISET lens JSON or pbrt .dat) or a short name (dgauss28deg)\n"
-    "looked up in ./lenses, $RTF_LENS_PATH and the installed lenses.\n\n"
+    "LENS is a path (ISET lens JSON, pbrt .dat or Zemax .zmx) or a short name\n"
+    "(dgauss28deg) looked up in ./lenses, $RTF_LENS_PATH and the installed lenses.\n"
+    "Paraxial figures of an even asphere use its base curvature plus twice its r^2\n"
+    "coefficient.\n\n"
     "  --json              machine-readable output; positions (z_mm) are measured from\n"
     "                      the sensor-side vertex, positive toward the scene; bfl_mm from\n"
     "                      the sensor-side vertex to the rear focal point (positive\n"
@@ -21,7 +26,43 @@ static const char *usage =
     "                      front focal point (positive in front); stop_surface 0-based\n"
     "  --wavelength NM     wavelength (default 550; indices change only for surfaces\n"
     "                      with an Abbe number)\n"
-    "  --focus-distance MM object distance from the scene-side vertex ('inf' allowed)\n";
+    "  --focus-distance MM object distance from the scene-side vertex ('inf' allowed)\n\n"
+    "convert writes LENS as ISET lens JSON, atomically, with the asphere keys\n"
+    "\"conic\" and \"aspheric\" where surfaces have them (lenses/README.md); numbers\n"
+    "round-trip exactly. A Zemax file's glasses become the index at 550 nm and an\n"
+    "Abbe number (glass.h); a stop on a curved or refracting Zemax surface becomes a\n"
+    "flat stop row at its vertex, in front of it.\n"
+    "  -o FILE             output file (required; '-' for standard output)\n";
+
+static int convert(int argc, char **argv) {
+  const char *cmd = "lens convert", *in = NULL, *out = NULL;
+  int bad = 0;
+  for (int i = 2; i < argc; i++) {
+    const char *a = argv[i], *v;
+    if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+      fputs(usage, stdout);
+      return RTF_EXIT_OK;
+    } else if (cli_is(a, "-o")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "-o", &bad))) return RTF_EXIT_USAGE;
+      out = v;
+    } else if (a[0] == '-' && a[1]) {
+      return cli_usage_error(cmd, "unknown option '%s'", a);
+    } else if (in) {
+      return cli_usage_error(cmd, "one lens only ('%s' and '%s')", in, a);
+    } else {
+      in = a;
+    }
+  }
+  if (!in) return cli_usage_error(cmd, "no lens given");
+  if (!out) return cli_usage_error(cmd, "no output file (-o OUT.json)");
+  rtf_error err;
+  rtf_lens *L;
+  if (rtf_lens_load(in, &L, &err)) return cli_fail(cmd, &err);
+  int st = rtf_lens_write_json(L, out, &err);
+  rtf_lens_free(L);
+  if (st) return cli_fail(cmd, &err);
+  return RTF_EXIT_OK;
+}
 
 int rtf_cmd_lens(int argc, char **argv) {
   const char *cmd = "lens";
@@ -29,8 +70,9 @@ int rtf_cmd_lens(int argc, char **argv) {
     fputs(usage, stdout);
     return RTF_EXIT_OK;
   }
+  if (argc >= 2 && !strcmp(argv[1], "convert")) return convert(argc, argv);
   if (argc < 2 || strcmp(argv[1], "info"))
-    return cli_usage_error(cmd, "expected 'info' (see 'rtf lens --help')");
+    return cli_usage_error(cmd, "expected 'info' or 'convert' (see 'rtf lens --help')");
   const char *lensname = NULL;
   int json = 0, bad = 0;
   double wl = RTF_LENS_REF_WAVELENGTH_NM, focus = NAN;
@@ -67,6 +109,8 @@ int rtf_cmd_lens(int argc, char **argv) {
     rtf_lens_free(L);
     return cli_fail(cmd, &err);
   }
+  size_t nasph = 0;
+  for (size_t i = 0; i < L->nsurf; i++) nasph += (size_t)rtf_surface_is_aspheric(&L->surf[i]);
   char warn[16][RTF_ERROR_MSG_MAX];
   size_t nw = rtf_lens_warnings(L, warn, 16);
   for (size_t i = 0; i < nw; i++) fprintf(stderr, "rtf lens: warning: %s: %s\n", L->path, warn[i]);
@@ -76,6 +120,7 @@ int rtf_cmd_lens(int argc, char **argv) {
     json_object_set_new(o, "path", json_string(L->path));
     json_object_set_new(o, "wavelength_nm", json_real(wl));
     json_object_set_new(o, "surfaces", json_integer((json_int_t)L->nsurf));
+    json_object_set_new(o, "aspheric_surfaces", json_integer((json_int_t)nasph));
     json_object_set_new(o, "efl_mm", json_real(p.efl_mm));
     json_object_set_new(o, "bfl_mm", json_real(p.bfl_mm));
     json_object_set_new(o, "ffl_mm", json_real(p.ffl_mm));
@@ -100,6 +145,7 @@ int rtf_cmd_lens(int argc, char **argv) {
     printf("lens            %s (%s)\n", L->name, L->path);
     printf("surfaces        %zu, stop is surface %zu (0-based, scene side first)\n", L->nsurf,
            L->stop);
+    if (nasph) printf("aspheres        %zu surfaces (paraxial curvature c + 2 a1)\n", nasph);
     printf("wavelength      %g nm\n", wl);
     printf("focal length    %.6g mm\n", p.efl_mm);
     printf("back focal      %.6g mm (sensor-side vertex to rear focal point)\n", p.bfl_mm);
