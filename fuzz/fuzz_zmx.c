@@ -1,0 +1,36 @@
+/* fuzz_zmx.c: libFuzzer target for the Zemax .zmx reader (UTF-8 and UTF-16
+ * decoding, keywords, the lens it builds): any input must give a lens or a
+ * clear error, never a crash or leak. A lens that reads is also analysed,
+ * and traced
+ * with a few rays, which exercises the asphere intersection. */
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <unistd.h>
+
+#include "lens.h"
+#include "trace.h"
+#include "zmx.h"
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
+  rtf_lens *L = NULL;
+  rtf_error e;
+  rtf_zmx_sniff((const char *)data, size);
+  if (rtf_lens_parse_zmx((const char *)data, size, "fuzz.zmx", &L, &e) == RTF_OK) {
+    rtf_paraxial p;
+    rtf_lens_paraxial(L, 550, &p, &e);
+    char w[4][RTF_ERROR_MSG_MAX];
+    rtf_lens_warnings(L, w, 4);
+    rtf_tracer *t;
+    if (rtf_tracer_new(L, 550, NULL, &t, &e) == RTF_OK) {
+      double R = L->surf[L->nsurf - 1].semi_aperture;
+      for (int i = 0; i < 16; i++) {
+        rtf_ray in = {{R * (i % 4) / 4.0, 0, -1}, {0, 0.05 * (i / 4), 1}}, out;
+        rtf_tracer_trace(t, &in, &out, NULL);
+      }
+      rtf_tracer_free(t);
+    }
+  }
+  rtf_lens_free(L);
+  return 0;
+}
