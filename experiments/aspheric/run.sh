@@ -1,0 +1,34 @@
+#!/bin/sh
+# aspheric/run.sh MODE: the aspheric test design lenses/phone-asph-test through
+# the pipeline. One `rtf sweep` (dense and sparse OLS models, their operation
+# counts, held-out error, ESF and relative-illumination RMSE, and the batched
+# ns per ray of every model beside the exact trace's, timed in the same
+# process), and bench/asphere (the exact trace of the aspheric lens against its
+# spherical twin). MODE quick: --quick data set (21 heights x 12 rings), dense
+# 1-9 odd, OLS 10/20/40 terms; full: 25 x 16 rays, dense 1-13 odd, OLS
+# 10/20/40/80. Environment: RTF (the rtf binary), BENCH_ASPHERE (the bench
+# binary; optional), WORK (default ./work).
+set -e
+mode=${1:-quick}
+here=$(cd "$(dirname "$0")" && pwd)
+rtf=${RTF:-rtf}
+work=${WORK:-work}/aspheric-$mode
+res=$here/results
+lens=phone-asph-test
+mkdir -p "$work" "$res"
+if [ "$mode" = quick ]; then
+  opts="--quick --dense 1,3,5,7,9 --sparse ols --terms 10,20,40"
+else
+  opts="--heights 25 --rings 16 --dense 1,3,5,7,9,11,13 --sparse ols --terms 10,20,40,80"
+fi
+t0=$(date +%s)
+# Objects at 1 m and 3 m from the scene-side vertex, film focused at 1 m.
+# shellcheck disable=SC2086
+"$rtf" sweep "$lens" $opts --distances 1000,3000 --no-table -o "$work/$lens" 2>"$work/$lens.log" ||
+  { tail -5 "$work/$lens.log" >&2; exit 1; }
+for f in sweep.csv timings.csv pareto.csv; do cp "$work/$lens/$f" "$res/$lens.$f"; done
+cp "$work/$lens/speed_accuracy.png" "$res/$lens.speed_accuracy.png"
+echo "$lens $(( $(date +%s) - t0 ))" >"$res/times-$mode.txt"
+if [ -n "${BENCH_ASPHERE:-}" ]; then
+  "$BENCH_ASPHERE" "$lens" >"$res/bench-asphere.txt"
+fi
