@@ -220,13 +220,29 @@ static int glass(const char *rest, const char *src, int line, zsurf *s, rtf_erro
     s->vd = vd;
   } else {
     const rtf_glass *g = rtf_glass_find(name);
-    if (!g)
-      return rtf_error_set(err, RTF_EPARSE,
-                           "%s:%d: GLAS: glass '%s' is not in the built-in table (lenses/README.md); "
-                           "give it as a model glass (___BLANK with nd and Vd)",
-                           src, line, name);
-    s->nd = g->nd;
-    s->vd = g->vd;
+    if (g) {
+      s->nd = g->nd;
+      s->vd = g->vd;
+    } else {
+      /* Zemax writes a catalogue glass's nd and Vd after its name (fields 3
+       * and 4): a glass outside the table is taken from them when they are
+       * there, else refused. */
+      char tok[64];
+      double f[4] = {0, 0, 0, 0};
+      int k = 0;
+      for (; k < 4 && token(&p, tok, sizeof tok); k++) {
+        char *e;
+        f[k] = strtod(tok, &e);
+        if (e == tok || *e || !isfinite(f[k])) break;
+      }
+      if (k < 4 || !(f[2] > 1 && f[2] < 5) || !(f[3] > 0 && f[3] < 200))
+        return rtf_error_set(err, RTF_EPARSE,
+                             "%s:%d: GLAS: glass '%s' is neither in the built-in table "
+                             "(lenses/README.md) nor given with its nd and Vd",
+                             src, line, name);
+      s->nd = f[2];
+      s->vd = f[3];
+    }
   }
   s->has_glass = 1;
   return RTF_OK;

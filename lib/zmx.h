@@ -4,8 +4,9 @@
  *
  * Read: MODE SEQ, UNIT MM; STANDARD and EVENASPH surfaces with CURV, DISZ,
  * DIAM (the semi-diameter, used as the semi-aperture), CONI, PARM 1..8, STOP,
- * GLAS (a model glass ___BLANK with nd and Vd, or a name from the built-in
- * table, glass.h); CLAP 0 R sets the semi-aperture to R. Display, tolerance,
+ * GLAS (a model glass ___BLANK with nd and Vd, a name from the built-in
+ * table, glass.h, or any other name with the nd and Vd Zemax writes after it);
+ * CLAP 0 R sets the semi-aperture to R. Display, tolerance,
  * field, wavelength and optimisation lines are skipped by name; any other
  * keyword, surface type or glass is refused with file:line. The object
  * surface (SURF 0) and the image surface (the last) are not lens surfaces; the

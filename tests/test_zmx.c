@@ -128,8 +128,9 @@ static const char *asph_zmx =
     "SURF 2\n  TYPE EVENASPH\n  CURV -0.1\n  PARM 1 0.003\n  DISZ 0.5\n  DIAM 1.2 1 0 0 1 \"\"\n"
     "SURF 3\n  TYPE STANDARD\n  CURV 2e-7\n  DISZ 0.3\n  GLAS ___BLANK 1 0 1.5168 64.17 0 0 0\n"
     "  DIAM 1.5\n"
-    "SURF 4\n  TYPE STANDARD\n  CURV 0\n  DISZ 2.0\n  DIAM 1.5\n"
-    "SURF 5\n  TYPE STANDARD\n  CURV 0\n  DISZ 0\n  DIAM 1.5\n";
+    "SURF 4\n  TYPE STANDARD\n  CURV 0\n  DISZ 0.2\n  DIAM 1.5\n  GLAS S-LAH99 0 0 1.9 31.1 0 0\n"
+    "SURF 5\n  TYPE STANDARD\n  CURV 0\n  DISZ 2.0\n  DIAM 1.5\n"
+    "SURF 6\n  TYPE STANDARD\n  CURV 0\n  DISZ 0\n  DIAM 1.5\n";
 
 START_TEST(evenasph_glasses_and_stop) {
   rtf_lens *L;
@@ -138,7 +139,7 @@ START_TEST(evenasph_glasses_and_stop) {
                 e.msg);
   ck_assert_str_eq(L->name, "test asphere");
   /* The stop on the curved SURF 1 is a flat stop row at its vertex. */
-  ck_assert_uint_eq(L->nsurf, 5);
+  ck_assert_uint_eq(L->nsurf, 6);
   ck_assert_uint_eq(L->stop, 0);
   ck_assert_double_eq(L->surf[0].radius, 0);
   ck_assert_double_eq(L->surf[0].thickness, 0);
@@ -165,6 +166,10 @@ START_TEST(evenasph_glasses_and_stop) {
   ck_assert_double_eq(L->surf[3].asph[0], 1e-7);
   ck_assert_double_eq_tol(rtf_lens_ior(L, 3, 587.56), 1.5168, 1e-12);
   ck_assert_double_eq(L->image_distance, 2.0);
+  /* SURF 4's S-LAH99 is not in the table: the nd and Vd the file gives for it. */
+  ck_assert_double_eq_tol(rtf_lens_ior(L, 4, 587.56), 1.9, 1e-12);
+  ck_assert_double_eq_tol(rtf_lens_ior(L, 4, 486.1) - rtf_lens_ior(L, 4, 656.3), 0.9 / 31.1,
+                          1e-12);
   /* Paraxial: c + 2 a1 on every surface, thin-lens chain checked by the ABCD
    * in test_asphere; here the EFL is finite and positive. */
   rtf_paraxial p;
@@ -206,9 +211,12 @@ static const struct {
     {"MODE SEQ\nSURF 0\n  CURV abc\n", "r.zmx:3: CURV: 'abc' is not a number"},
     {"MODE SEQ\nSURF 0\n  DIAM\n", "r.zmx:3: DIAM: a number is missing"},
     {"MODE SEQ\nSURF 0\n  DIAM nan\n", "r.zmx:3: DIAM: nan is not a finite number"},
-    {"MODE SEQ\nSURF 0\n  GLAS UNOBTAINIUM 0 0 1.5 50\n",
-     "r.zmx:3: GLAS: glass 'UNOBTAINIUM' is not in the built-in table (lenses/README.md); give "
-     "it as a model glass (___BLANK with nd and Vd)"},
+    {"MODE SEQ\nSURF 0\n  GLAS UNOBTAINIUM 0 0\n",
+     "r.zmx:3: GLAS: glass 'UNOBTAINIUM' is neither in the built-in table (lenses/README.md) nor "
+     "given with its nd and Vd"},
+    {"MODE SEQ\nSURF 0\n  GLAS UNOBTAINIUM 0 0 0 0 0 0\n",
+     "r.zmx:3: GLAS: glass 'UNOBTAINIUM' is neither in the built-in table (lenses/README.md) nor "
+     "given with its nd and Vd"},
     {"MODE SEQ\nSURF 0\n  GLAS MIRROR 0 0\n", "r.zmx:3: GLAS MIRROR: mirrors are not supported"},
     {"MODE SEQ\nSURF 0\n  GLAS ___BLANK 1 0 0.5 50\n",
      "r.zmx:3: GLAS ___BLANK: nd 0.5 is not an optical index"},
