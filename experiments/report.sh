@@ -105,6 +105,7 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   echo "Run time: $(sed 's/total //' "$mc/times-$mode.txt") s. Full logs: \`model-choice/results/LENS-Pum.{txt,log}\` and \`pixels-LENS-Pum.{txt,log}\`."
   echo
+  sh "$here/aspheric/report.sh" "$mode"
   echo "## Closing note"
   echo
   grep -v '^#' "$sa/speedups.csv" | awk -F, 'NR > 1 && $2 == "esf" { n[$1]++ }

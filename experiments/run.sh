@@ -10,6 +10,7 @@ sh "$here/paper/run.sh" "$mode" # reuses the speed-accuracy sweeps
 sh "$here/raypass/run.sh" "$mode"
 sh "$here/stability/run.sh" "$mode"
 sh "$here/model-choice/run.sh" "$mode"
+sh "$here/aspheric/run.sh" "$mode"
 total=$(( $(date +%s) - start ))
 sh "$here/report.sh" "$mode" "$total"
 echo "experiments ($mode): $here/REPORT.md, $total s" >&2

@@ -29,6 +29,9 @@ t0=$(date +%s)
 for f in sweep.csv timings.csv pareto.csv; do cp "$work/$lens/$f" "$res/$lens.$f"; done
 cp "$work/$lens/speed_accuracy.png" "$res/$lens.speed_accuracy.png"
 echo "$lens $(( $(date +%s) - t0 ))" >"$res/times-$mode.txt"
+# bench/asphere next to the rtf binary's build tree when it was built (make bench).
+[ -z "${BENCH_ASPHERE:-}" ] && [ -x "$(dirname "$rtf")/../bench/asphere" ] &&
+  BENCH_ASPHERE=$(dirname "$rtf")/../bench/asphere
 if [ -n "${BENCH_ASPHERE:-}" ]; then
   "$BENCH_ASPHERE" "$lens" >"$res/bench-asphere.txt"
 fi
