@@ -1,12 +1,11 @@
 #!/bin/sh
-# aspheric/report.sh MODE: the REPORT.md section of experiments/aspheric from
-# its results (full results when there are, else MODE's); nothing computed.
+# aspheric/report.sh: the REPORT.md section of experiments/aspheric from its
+# results (in the mode they were made in, results/times.txt); nothing computed.
 set -e
 here=$(cd "$(dirname "$0")" && pwd)
 res=$here/results
 lens=phone-asph-test
-mode=$1
-[ -f "$res/times-full.txt" ] && mode=full
+read -r mode seconds <"$res/times.txt"
 csv2md() {
   grep -v '^#' "$1" | awk -F, 'NR == 1 { h = "|"; s = "|"; for (i = 1; i <= NF; i++) { h = h " " $i " |"; s = s " --- |" }
     print h; print s; next } { r = "|"; for (i = 1; i <= NF; i++) r = r " " $i " |"; print r }'
@@ -16,7 +15,7 @@ echo
 echo "\`lenses/$lens\` is raytransfer's own test design, **not a published lens** (lenses/README.md):"
 echo "a 4 mm f/2.38 phone-camera-like triplet whose six surfaces are all even aspheres. One \`rtf sweep\`"
 echo "($mode mode; command line and seed in the \`#\` lines of \`results/$lens.sweep.csv\`; run time"
-echo "$(awk '{ print $2 }' "$res/times-$mode.txt") s), objects at 1 m and 3 m, film focused at 1 m. The dashed line"
+echo "$seconds s), objects at 1 m and 3 m, film focused at 1 m. The dashed line"
 echo "in the chart is the exact trace's cost per ray, timed in the same process as the models (batched,"
 echo "one thread): every aspheric surface costs a Newton iteration per ray."
 echo
@@ -29,6 +28,12 @@ echo
 echo "Cost per ray, model and exact trace side by side (\`results/$lens.timings.csv\`):"
 echo
 csv2md "$res/$lens.timings.csv"
+echo
+echo "\`rtf choose\` on the lens (\`results/choose.txt\`):"
+echo
+echo '```'
+cat "$res/choose.txt"
+echo '```'
 echo
 if [ -f "$res/bench-asphere.txt" ]; then
   echo "The exact trace on this lens against its spherical twin (the same prescription with every conic"

@@ -28,7 +28,19 @@ t0=$(date +%s)
   { tail -5 "$work/$lens.log" >&2; exit 1; }
 for f in sweep.csv timings.csv pareto.csv; do cp "$work/$lens/$f" "$res/$lens.$f"; done
 cp "$work/$lens/speed_accuracy.png" "$res/$lens.speed_accuracy.png"
-echo "$lens $(( $(date +%s) - t0 ))" >"$res/times-$mode.txt"
+echo "$mode $(( $(date +%s) - t0 ))" >"$res/times.txt"
+# rtf choose on a 4.3 x 3.2 mm sensor of 4 um pixels (a smaller data set than
+# the default; dictionary degree 13 for its 17 heights), at 2 px and at 0.25 px.
+copts="--sensor-mm 4.3,3.2 --pixel-um 4 --heights 17 --rings 12 --rays-per-pixel 1000 --esf-points 41 --eval-rays 5000 --max-dense 12 --max-degree 13 --terms 10,20,40,80"
+{
+  echo "# rtf choose $lens $copts --tolerance 2 -o chosen.json"
+  # shellcheck disable=SC2086
+  "$rtf" choose "$lens" $copts --tolerance 2 -o "$work/chosen.json" 2>"$work/choose.log"
+  echo "# the same with the default --tolerance 0.25:"
+  # shellcheck disable=SC2086
+  "$rtf" choose "$lens" $copts -o "$work/chosen-strict.json" 2>&1 >/dev/null | grep 'no model meets' |
+    sed 's/^rtf choose: //' || true
+} >"$res/choose.txt"
 # bench/asphere next to the rtf binary's build tree when it was built (make bench).
 [ -z "${BENCH_ASPHERE:-}" ] && [ -x "$(dirname "$rtf")/../bench/asphere" ] &&
   BENCH_ASPHERE=$(dirname "$rtf")/../bench/asphere
