@@ -136,6 +136,7 @@ int rtf_asphere_step(const rtf_asphere *s, double z0, double sa2, double n_in, d
   double q[3] = {p[0], p[1], p[2] - z0}, t;
   int st = rtf_asphere_intersect(s, q, d, &t, NULL);
   if (st == RTF_ASPHERE_NOCONV) return RTF_RAY_NOCONV;
+  if (st == RTF_ASPHERE_OUTSIDE) return RTF_RAY_OUTSIDE;
   if (st != RTF_ASPHERE_HIT) return RTF_RAY_MISSED;
   double x = q[0] + t * d[0], y = q[1] + t * d[1], z = q[2] + t * d[2];
   p[0] = x;

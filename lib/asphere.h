@@ -70,8 +70,9 @@ void rtf_asphere_normal(const rtf_asphere *s, double x, double y, double n[3]);
 /* One sequential surface step of the exact tracer: meet the surface whose
  * vertex is at z0 on the axis (frame shifted by z0), clip at semi-aperture^2
  * sa2, refract from index n_in to n_out. p, d updated in place (d unit).
- * Returns an rtf_ray_status (trace.h): RTF_RAY_MISSED also for a ray that
- * leaves the valid aperture, RTF_RAY_NOCONV for no convergence. */
+ * Returns an rtf_ray_status (trace.h): RTF_RAY_OUTSIDE for a ray whose
+ * intersection lies beyond the valid aperture, RTF_RAY_NOCONV for no
+ * convergence, RTF_RAY_MISSED when there is no start at all. */
 int rtf_asphere_step(const rtf_asphere *s, double z0, double sa2, double n_in, double n_out,
                      double p[3], double d[3]);
 

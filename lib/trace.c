@@ -107,6 +107,7 @@ const char *rtf_ray_status_name(int s) {
   case RTF_RAY_TIR: return "total internal reflection";
   case RTF_RAY_MISSED_OUTPUT: return "missed output";
   case RTF_RAY_NOCONV: return "asphere intersection did not converge";
+  case RTF_RAY_OUTSIDE: return "beyond the asphere's valid aperture";
   default: return "unknown";
   }
 }

@@ -40,8 +40,9 @@ typedef enum rtf_ray_status {
   RTF_RAY_MISSED,        /* does not meet the sphere of `surface` */
   RTF_RAY_TIR,           /* total internal reflection at `surface` */
   RTF_RAY_MISSED_OUTPUT, /* passed the lens but misses the output plane or sphere */
-  RTF_RAY_NOCONV         /* the intersection with the asphere `surface` did not converge
-                            (a ray that leaves an asphere's valid aperture is MISSED) */
+  RTF_RAY_NOCONV,        /* the intersection with the asphere `surface` did not converge */
+  RTF_RAY_OUTSIDE        /* the ray meets the asphere `surface` only beyond its valid
+                            aperture, 1 - (1 + k) c^2 r^2 < 0, where it has no sag */
 } rtf_ray_status;
 
 typedef struct rtf_tracer rtf_tracer;

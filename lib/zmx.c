@@ -145,13 +145,12 @@ static const char *skip_system[] = {
     "VERS", "NOTE", "PFIL", "LANG", "ENPD", "ENVD", "GFAC", "GCAT", "SDMA", "FTYP", "ROPD",
     "PICB", "XFLN", "YFLN", "FWGN", "VDXN", "VDYN", "VCXN", "VCYN", "VANN", "XFLD", "YFLD",
     "FWGT", "WAVM", "WAVL", "WAVN", "WWGT", "WWGN", "PWAV", "POLS", "GLRS", "GSTD", "NSCD",
-    "COFN", "COFJ", "MNUM", "DMFS", "FLOA", "RAIM", "PUSH", "TOL",  "BLNK", "EFFL", "MAZH",
-    "FNUM", "OBNA", "ZVAN", "ZVCX", "ZVCY", "ZVDX", "ZVDY", "SCOL", "SWID", "MOFF", "TCED"};
+    "COFN", "MNUM", "MOFF", "DMFS", "FLOA", "RAIM", "PUSH", "TOL",  "BLNK", "FNUM", "OBNA",
+    "ZVAN", "ZVCX", "ZVCY", "ZVDX", "ZVDY"};
 /* Surface keywords without geometric effect: display, coatings, physical
- * optics, comments, optimisation flags. */
+ * optics, mechanical semi-diameter, comments, optimisation flags. */
 static const char *skip_surface[] = {"HIDE", "MIRR", "SLAB", "POPS", "FLAP", "COMM", "MEMA",
-                                     "COAT", "BLNK", "FIMP", "OEMA", "VPAR", "VCUR", "VDSZ",
-                                     "TCE"};
+                                     "COAT", "BLNK", "VPAR", "VCUR", "TCE"};
 
 static int in_list(const char *w, const char **l, size_t n) {
   for (size_t i = 0; i < n; i++)

@@ -358,6 +358,13 @@ START_TEST(failure_reasons_on_asphere) {
   double q[3] = {0.8, 0.3, -1}, dd[3] = {0, 0, 1};
   ck_assert_int_eq(rtf_asphere_step(&A, 0, 4, 1, 1.5, q, dd), RTF_RAY_NOCONV);
   ck_assert_str_eq(rtf_ray_status_name(RTF_RAY_NOCONV), "asphere intersection did not converge");
+  /* A ray at r = 3 on the prolate ellipsoid above (rim 1.414) through the
+   * tracer's step: beyond the valid aperture, by name. */
+  rtf_asphere P;
+  rtf_asphere_init(&P, 0.5, 1.0, NULL, 0);
+  double q3[3] = {3, 0, -1}, d3[3] = {0, 0, 1};
+  ck_assert_int_eq(rtf_asphere_step(&P, 0, 100, 1, 1.5, q3, d3), RTF_RAY_OUTSIDE);
+  ck_assert_str_eq(rtf_ray_status_name(RTF_RAY_OUTSIDE), "beyond the asphere's valid aperture");
   /* The lens refuses a semi-aperture beyond the conic's rim, naming both. */
   rtf_surface s[2] = {
       {.radius = 2, .thickness = 1, .ior = 1.5, .semi_aperture = 1.5, .conic = 1},

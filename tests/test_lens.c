@@ -234,6 +234,33 @@ START_TEST(sag_warnings) {
 }
 END_TEST
 
+START_TEST(asphere_sag_warnings_and_resolve) {
+  /* A flat base shaped by its r^2 term alone: sag a1 h^2 = 0.01 * 25 = 0.25 mm
+   * toward the sensor at h = 5, past the next vertex 0.2 mm behind. The
+   * spherical formula would see a flat surface and say nothing. */
+  rtf_surface s[3] = {
+      {.radius = 0, .thickness = 1, .ior = 0, .semi_aperture = 2},
+      {.radius = 1e6, .thickness = 0.2, .ior = 1.5, .semi_aperture = 5, .asph = {0.01}},
+      {.radius = -100, .thickness = 40, .ior = 1, .semi_aperture = 5},
+  };
+  rtf_lens *L;
+  ck_assert_int_eq(rtf_lens_new(s, 3, "w", &L, NULL), RTF_OK);
+  ck_assert(rtf_surface_is_aspheric(&L->surf[1]) && !rtf_surface_is_aspheric(&L->surf[2]));
+  /* Paraxial curvature: 0 + 2 a1. */
+  ck_assert_double_eq(rtf_surface_paraxial_curvature(&L->surf[1]), 0.02);
+  char w[4][RTF_ERROR_MSG_MAX];
+  ck_assert_uint_ge(rtf_lens_warnings(L, w, 4), 1);
+  ck_assert_msg(strstr(w[0], "surface 1: sag 0.25 mm"), "%s", w[0]);
+  rtf_lens_free(L);
+  /* The shipped aspheric lens resolves by its short name and is aspheric. */
+  L = load("phone-asph-test");
+  size_t n = 0;
+  for (size_t i = 0; i < L->nsurf; i++) n += (size_t)rtf_surface_is_aspheric(&L->surf[i]);
+  ck_assert_uint_eq(n, 6);
+  rtf_lens_free(L);
+}
+END_TEST
+
 START_TEST(fuzz_regressions) {
   /* Inputs the fuzzer once crashed on (tests/regress/lens-*): parsed from an
    * exact-size buffer with no NUL after it, they must give a status. */
@@ -269,6 +296,7 @@ int main(void) {
   tcase_add_loop_test(tc, bad_input_messages, 0, (int)(sizeof bad / sizeof bad[0]));
   tcase_add_test(tc, resolve_names);
   tcase_add_test(tc, sag_warnings);
+  tcase_add_test(tc, asphere_sag_warnings_and_resolve);
   tcase_add_test(tc, fuzz_regressions);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
