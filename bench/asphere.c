@@ -2,7 +2,8 @@
  * ray of an aspheric lens against its spherical twin (the same prescription
  * with every conic and aspheric term set to zero: the same surface count,
  * radii, spacings and apertures), scalar and batched on one thread, run side
- * by side in one process; then the mean Newton steps per aspheric surface.
+ * by side in one process, alternating between the two every 1024 rays; then
+ * the mean Newton steps per aspheric surface.
  * Rays start on the film at the paraxial focus for infinity, at heights up to
  * 80 % of the sensor-side semi-aperture, aimed at uniform points on the
  * paraxial exit pupil, so that most of them pass the whole lens. */
@@ -20,36 +21,43 @@ static double now(void) {
   return t.tv_sec + 1e-9 * t.tv_nsec;
 }
 
-enum { N = 1 << 15, BLOCK = 256 };
+enum { N = 1 << 15, BLOCK = 256, CHUNK = 1024 };
 
 typedef struct {
   double scalar_ns, batch_ns, pass;
 } timing;
 
-static timing run(const rtf_tracer *tr, const rtf_raybatch *bi, rtf_raybatch *bo, uint8_t *st,
-                  int reps) {
-  timing r = {0, 0, 0};
-  size_t np = 0;
-  double t0 = now();
-  for (int rep = 0; rep < reps; rep++) {
-    np = 0;
-    for (size_t i = 0; i < bi->n; i++) {
-      rtf_ray a = {{bi->ox[i], bi->oy[i], bi->oz[i]}, {bi->dx[i], bi->dy[i], bi->dz[i]}}, o;
-      np += rtf_tracer_trace(tr, &a, &o, NULL) == RTF_RAY_PASS;
-    }
-  }
-  r.scalar_ns = (now() - t0) / ((double)bi->n * reps) * 1e9;
-  t0 = now();
+/* Both tracers over the same rays, alternating chunk by chunk, so that load
+ * from other work on the machine falls on both alike. */
+static void run2(const rtf_tracer *tr[2], const rtf_raybatch *bi, rtf_raybatch *bo, uint8_t *st,
+                 int reps, timing t[2]) {
+  double sc[2] = {0, 0}, bt[2] = {0, 0};
+  size_t np[2] = {0, 0};
   for (int rep = 0; rep < reps; rep++)
-    for (size_t b = 0; b < bi->n / BLOCK; b++) {
-      size_t o = b * BLOCK;
-      rtf_raybatch i2 = {BLOCK, bi->ox + o, bi->oy + o, bi->oz + o, bi->dx + o, bi->dy + o, bi->dz + o};
-      rtf_raybatch o2 = {BLOCK, bo->ox + o, bo->oy + o, bo->oz + o, bo->dx + o, bo->dy + o, bo->dz + o};
-      rtf_tracer_trace_batch(tr, &i2, &o2, st + o, NULL);
-    }
-  r.batch_ns = (now() - t0) / ((double)bi->n * reps) * 1e9;
-  r.pass = (double)np / bi->n;
-  return r;
+    for (size_t c0 = 0; c0 < bi->n; c0 += CHUNK)
+      for (int k = 0; k < 2; k++) {
+        size_t c1 = c0 + CHUNK < bi->n ? c0 + CHUNK : bi->n;
+        double t0 = now();
+        for (size_t i = c0; i < c1; i++) {
+          rtf_ray a = {{bi->ox[i], bi->oy[i], bi->oz[i]}, {bi->dx[i], bi->dy[i], bi->dz[i]}}, o;
+          np[k] += rep == 0 && rtf_tracer_trace(tr[k], &a, &o, NULL) == RTF_RAY_PASS;
+          if (rep) rtf_tracer_trace(tr[k], &a, &o, NULL);
+        }
+        double t1 = now();
+        for (size_t o = c0; o + BLOCK <= c1; o += BLOCK) {
+          rtf_raybatch i2 = {BLOCK, bi->ox + o, bi->oy + o, bi->oz + o, bi->dx + o, bi->dy + o, bi->dz + o};
+          rtf_raybatch o2 = {BLOCK, bo->ox + o, bo->oy + o, bo->oz + o, bo->dx + o, bo->dy + o, bo->dz + o};
+          rtf_tracer_trace_batch(tr[k], &i2, &o2, st + o, NULL);
+        }
+        double t2 = now();
+        sc[k] += t1 - t0;
+        bt[k] += t2 - t1;
+      }
+  for (int k = 0; k < 2; k++) {
+    t[k].scalar_ns = sc[k] / ((double)bi->n * reps) * 1e9;
+    t[k].batch_ns = bt[k] / ((double)bi->n * reps) * 1e9;
+    t[k].pass = (double)np[k] / bi->n;
+  }
 }
 
 int main(int argc, char **argv) {
@@ -102,18 +110,10 @@ int main(int argc, char **argv) {
   }
   rtf_raybatch bi = {N, c[0], c[1], c[2], c[3], c[4], c[5]};
   rtf_raybatch bo = {N, c[6], c[7], c[8], c[9], c[10], c[11]};
-  /* Interleave the two lenses over three rounds, keeping each one's best,
-   * so a burst of load on a shared machine does not favour either. */
-  timing ba = {INFINITY, INFINITY, 0}, bs = {INFINITY, INFINITY, 0};
-  for (int round = 0; round < 3; round++) {
-    timing x = run(ta, &bi, &bo, st, reps), y = run(ts, &bi, &bo, st, reps);
-    ba.scalar_ns = fmin(ba.scalar_ns, x.scalar_ns);
-    ba.batch_ns = fmin(ba.batch_ns, x.batch_ns);
-    ba.pass = x.pass;
-    bs.scalar_ns = fmin(bs.scalar_ns, y.scalar_ns);
-    bs.batch_ns = fmin(bs.batch_ns, y.batch_ns);
-    bs.pass = y.pass;
-  }
+  const rtf_tracer *trs[2] = {ta, ts};
+  timing tm[2];
+  run2(trs, &bi, &bo, st, reps, tm);
+  timing ba = tm[0], bs = tm[1];
   /* Newton steps per aspheric surface met, along the passing rays' paths. */
   double steps = 0;
   size_t met = 0;
@@ -143,7 +143,7 @@ int main(int argc, char **argv) {
       }
     }
   }
-  printf("# raytransfer bench/asphere: exact trace, ns per ray, one thread (%d rays x %d reps, best of 3)\n",
+  printf("# raytransfer bench/asphere: exact trace, ns per ray, one thread (%d rays x %d reps, alternating by 1024)\n",
          N, reps);
   printf("# %s: %zu surfaces, %zu aspheric; twin: the same with conics and terms zeroed\n",
          A->name, A->nsurf, nasph);
