@@ -29,6 +29,11 @@ echo "Cost per ray, model and exact trace side by side (\`results/$lens.timings.
 echo
 csv2md "$res/$lens.timings.csv"
 echo
+grep -v '^#' "$res/$lens.timings.csv" | awk -F, 'NR > 1 { r = $6 / $5; if (n == 0 || r < lo) lo = r; if (r > hi) hi = r; n++ }
+  END { printf "The exact trace costs %.0f to %.0f times as much per ray as these models.", lo, hi }'
+grep -v '^#' "$res/$lens.sweep.csv" | awk -F, 'NR > 1 && (best == "" || $6 < best) { best = $6; m = $1 " " $2 "/" $3; ops = $5 }
+  END { printf " The most accurate, %s (%d operations per ray), leaves %.3g um of output-ray position RMS on held-out rays.\n", m, ops, best }'
+echo
 echo "\`rtf choose\` on the lens (\`results/choose.txt\`):"
 echo
 echo '```'
