@@ -140,13 +140,14 @@ typedef struct zsurf {
 
 /* Keywords outside the surfaces that do not change the geometric trace:
  * file identity, notes, fields, wavelengths, apertures the stop's DIAM
- * already carries, ray aiming, tolerances, optimisation, display. */
+ * already carries, ray aiming, tolerances, optimisation (merit operands),
+ * display. */
 static const char *skip_system[] = {
     "VERS", "NOTE", "PFIL", "LANG", "ENPD", "ENVD", "GFAC", "GCAT", "SDMA", "FTYP", "ROPD",
     "PICB", "XFLN", "YFLN", "FWGN", "VDXN", "VDYN", "VCXN", "VCYN", "VANN", "XFLD", "YFLD",
     "FWGT", "WAVM", "WAVL", "WAVN", "WWGT", "WWGN", "PWAV", "POLS", "GLRS", "GSTD", "NSCD",
     "COFN", "MNUM", "MOFF", "DMFS", "FLOA", "RAIM", "PUSH", "TOL",  "BLNK", "FNUM", "OBNA",
-    "ZVAN", "ZVCX", "ZVCY", "ZVDX", "ZVDY"};
+    "ZVAN", "ZVCX", "ZVCY", "ZVDX", "ZVDY", "OPER"};
 /* Surface keywords without geometric effect: display, coatings, physical
  * optics, mechanical semi-diameter, comments, optimisation flags. */
 static const char *skip_surface[] = {"HIDE", "MIRR", "SLAB", "POPS", "FLAP", "COMM", "MEMA",
@@ -179,10 +180,17 @@ static int number(const char **p, const char *src, int line, const char *kw, int
   char tok[64];
   if (!token(p, tok, sizeof tok))
     return rtf_error_set(err, RTF_EPARSE, "%s:%d: %s: a number is missing", src, line, kw);
+  /* A Fortran-style exponent (2D-3) reads as 2E-3. */
+  char num[64];
+  memcpy(num, tok, sizeof num);
+  char *dexp = strpbrk(num, "Dd");
+  if (dexp && dexp > num && isdigit((unsigned char)dexp[-1]) &&
+      (isdigit((unsigned char)dexp[1]) || dexp[1] == '-' || dexp[1] == '+'))
+    *dexp = 'E';
   char *e;
   errno = 0;
-  double x = strtod(tok, &e);
-  if (e == tok || *e)
+  double x = strtod(num, &e);
+  if (e == num || *e)
     return rtf_error_set(err, RTF_EPARSE, "%s:%d: %s: '%s' is not a number", src, line, kw, tok);
   if (isnan(x) || (!allow_inf && (isinf(x) || errno == ERANGE)))
     return rtf_error_set(err, RTF_EPARSE, "%s:%d: %s: %s is not a finite number", src, line, kw,
@@ -427,6 +435,10 @@ int rtf_lens_parse_zmx(const char *text, size_t len, const char *src, rtf_lens *
       while (*q == ' ' || *q == '\t') q++;
       size_t k = strlen(q);
       while (k && (q[k - 1] == '\r' || q[k - 1] == ' ' || q[k - 1] == '\t')) k--;
+      if (k >= 2 && q[0] == '"' && q[k - 1] == '"') { /* NAME "quoted" */
+        q++;
+        k -= 2;
+      }
       rtf_free(name);
       name = rtf_malloc(k + 1);
       if (!name) {

@@ -119,18 +119,19 @@ END_TEST
 static const char *asph_zmx =
     "\xEF\xBB\xBFVERS 190513 80 123457 L123457\n"
     "MODE SEQ\n"
-    "NAME test asphere\n"
+    "NAME \"test asphere\"\n"
     "UNIT MM X W X CM MR CPMM\n"
     "ENPD 2\n"
     "SURF 0\n  TYPE STANDARD\n  CURV 0.0\n  DISZ INFINITY\n"
     "SURF 1\n  STOP\n  TYPE EVENASPH\n  CURV 0.4\n  CONI -1.5\n  PARM 1 0.0\n  PARM 2 0.01\n"
-    "  PARM 3 -0.002\n  DISZ 1.0\n  GLAS E48R 0 0 1.53 56 0 0 0 0 0 0\n  DIAM 1.0 1 0 0 1 \"\"\n"
+    "  PARM 3 -2D-3\n  DISZ 1.0\n  GLAS E48R 0 0 1.53 56 0 0 0 0 0 0\n  DIAM 1.0 1 0 0 1 \"\"\n"
     "SURF 2\n  TYPE EVENASPH\n  CURV -0.1\n  PARM 1 0.003\n  DISZ 0.5\n  DIAM 1.2 1 0 0 1 \"\"\n"
     "SURF 3\n  TYPE STANDARD\n  CURV 2e-7\n  DISZ 0.3\n  GLAS ___BLANK 1 0 1.5168 64.17 0 0 0\n"
     "  DIAM 1.5\n"
     "SURF 4\n  TYPE STANDARD\n  CURV 0\n  DISZ 0.2\n  DIAM 1.5\n  GLAS S-LAH99 0 0 1.9 31.1 0 0\n"
     "SURF 5\n  TYPE STANDARD\n  CURV 0\n  DISZ 2.0\n  DIAM 1.5\n"
-    "SURF 6\n  TYPE STANDARD\n  CURV 0\n  DISZ 0\n  DIAM 1.5\n";
+    "SURF 6\n  TYPE STANDARD\n  CURV 0\n  DISZ 0\n  DIAM 1.5\n"
+    "OPER EFFL 0 0 0 0 0 0 4 1\n";
 
 START_TEST(evenasph_glasses_and_stop) {
   rtf_lens *L;
@@ -149,7 +150,7 @@ START_TEST(evenasph_glasses_and_stop) {
   ck_assert_double_eq(s->conic, -1.5);
   ck_assert_double_eq(s->asph[0], 0);
   ck_assert_double_eq(s->asph[1], 0.01);
-  ck_assert_double_eq(s->asph[2], -0.002);
+  ck_assert_double_eq(s->asph[2], -0.002); /* written 2D-3, Fortran style */
   /* E48R from the table (its nd, Vd; not the file's numbers): the lens model
    * gives nd at the d line and (nd - 1) / Vd between F and C. 1e-12: the
    * Cauchy fit's rounding. */
