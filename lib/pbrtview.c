@@ -7,6 +7,7 @@
 #include "pbrtview.h"
 #include "alloc.h"
 #include "fileio.h"
+#include "metrics.h"
 #include "rng.h"
 
 #include <float.h>
@@ -530,12 +531,8 @@ int rtf_pbrtview_compare(const rtf_model *m, const rtf_pbrtview *v, size_t wi, s
     res->pbrt_only += pb && !pa;
     if (!(pa && pb)) continue;
     res->both_pass++;
-    double e[3] = {a.o[0] - b.o[0], a.o[1] - b.o[1], a.o[2] - b.o[2]};
-    double p = 1e3 * sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
-    double cx[3] = {a.d[1] * b.d[2] - a.d[2] * b.d[1], a.d[2] * b.d[0] - a.d[0] * b.d[2],
-                    a.d[0] * b.d[1] - a.d[1] * b.d[0]};
-    double dot = a.d[0] * b.d[0] + a.d[1] * b.d[1] + a.d[2] * b.d[2];
-    double ang = 1e6 * atan2(sqrt(cx[0] * cx[0] + cx[1] * cx[1] + cx[2] * cx[2]), dot);
+    double p = rtf_metrics_landing_um(&a, &b);
+    double ang = 1e3 * rtf_metrics_angle_mrad(a.d, b.d); /* urad */
     p2 += p * p;
     a2 += ang * ang;
     res->position_um_max = fmax(res->position_um_max, p);
