@@ -3,6 +3,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "recipe.h"
 #include "registry.h"
 #include "config.h"
 
@@ -56,15 +57,15 @@ static const char vocabulary[] =
     "  --dense DEG             all monomials up to total degree DEG (1..30)\n"
     "  --sparse SELECTOR       greedy selection per output:\n"
     "%s"
-    "  --max-degree D          dictionary degree of a sparse fit (default 15)\n"
-    "  --terms K               term budget per output (default 60)\n"
+    "  --max-degree D          dictionary degree of a sparse fit (default %d)\n"
+    "  --terms K               term budget per output (default %zu)\n"
     "  --tol-position, --tol-direction   as above; --prune F, --joint: see rtf fit\n"
-    "  --holdout-every K       held-out field heights in sparse selection (default 5)\n"
+    "  --holdout-every K       held-out field heights in sparse selection (default %zu)\n"
     "  --no-parity             every monomial, not only the symmetry-allowed ones\n"
     "  --basis B               monomial (default) or legendre (dense only)\n"
-    "  --raypass NAME|none     ray-pass function (default minimalellipse):\n"
+    "  --raypass NAME|none     ray-pass function (default %s):\n"
     "%s"
-    "  --raypass-distance MM   ray-pass plane from the input plane, mm (default 17)\n"
+    "  --raypass-distance MM   ray-pass plane from the input plane, mm (default %g)\n"
     "Models record their recipe as text (\"recipe\" in the raytransfer key; sweep.conf\n"
     "lists each job's), e.g. \"sparse=ols max-degree=15 terms=40 ... raypass=circles\".\n\n"
     "Old spellings still work and say what replaces them: --tol E (fit: both\n"
@@ -97,10 +98,14 @@ static void help(FILE *fp) {
     const char *alias = rtf_raypass_method_alias(m);
     char name[64];
     snprintf(name, sizeof name, "%s%s%s", rtf_raypass_method_id(m), alias ? ", " : "", alias ? alias : "");
-    int k = snprintf(rp + at, sizeof rp - at, "      %-16s %s\n", name, rtf_raypass_method_summary(m));
+    int k = snprintf(rp + at, sizeof rp - at, "      %-23s %s\n", name, rtf_raypass_method_summary(m));
     if (k > 0) at += (size_t)k;
   }
-  fprintf(fp, vocabulary, sel, rp);
+  /* Defaults from the library, so the text cannot drift from them. */
+  rtf_recipe d;
+  rtf_recipe_default(&d);
+  fprintf(fp, vocabulary, sel, d.dictionary_degree, d.terms, d.holdout_every, rtf_raypass_method_id(d.raypass),
+          rp, d.raypass_distance_mm);
 }
 
 int main(int argc, char **argv) {

@@ -21,8 +21,8 @@ static const char *usage =
     "  --dense DEG          all monomials of total degree <= DEG (1..30)\n"
     "  --sparse ols|omp     greedy selection per output: orthogonal least squares\n"
     "                       or orthogonal matching pursuit, from a dictionary of\n"
-    "                       degree --max-degree (default 15), up to --terms K per\n"
-    "                       output (default 60), stopping early at the tolerances\n"
+    "                       degree --max-degree (default %d), up to --terms K per\n"
+    "                       output (default %zu), stopping early at the tolerances\n"
     "                       below or when the error on held-out field heights\n"
     "                       stops improving\n"
     "  --tol-position UM    stop out x, y, z at this training RMS (um), and\n"
@@ -42,16 +42,16 @@ static const char *usage =
     "                       help most, so fewer are needed than when each output\n"
     "                       meets the tolerance alone\n"
     "  --holdout-every K    hold out every K-th field height in sparse selection\n"
-    "                       (default 5; 0 = none)\n"
+    "                       (default %zu; 0 = none)\n"
     "  --refine MM,...      after the fit, polish the coefficients with Ceres so that\n"
     "                       rays land right on planes at these object distances (from\n"
     "                       the scene-side vertex); reports the gain on held-out heights\n"
     "  --no-parity          use every monomial, not only those the lens's\n"
     "                       symmetries allow\n"
     "  --basis monomial|legendre   basis of a dense fit (default monomial)\n"
-    "  --raypass NAME|none  ray-pass function: minimalellipse (default; or\n"
-    "                       ellipse), circles, nnmask (rtf --help lists them)\n"
-    "  --raypass-distance MM  ray-pass plane from the input plane (default 17)\n"
+    "  --raypass NAME|none  ray-pass function: %s (default), or another of\n"
+    "                       the registered methods (rtf --help lists them)\n"
+    "  --raypass-distance MM  ray-pass plane from the input plane (default %g mm)\n"
     "  --thickness MM, --input-offset MM, --output-offset MM, --wavelength NM\n"
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
@@ -88,7 +88,11 @@ int rtf_cmd_fit(int argc, char **argv) {
     const char *a = argv[i], *v;
 #define VAL(flag) ((v = cli_value(cmd, argc, argv, &i, flag, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      fputs(usage, stdout);
+      /* The defaults are the library's, so the text cannot drift from them. */
+      rtf_recipe d;
+      rtf_recipe_default(&d);
+      printf(usage, d.dictionary_degree, d.terms, d.holdout_every, rtf_raypass_method_id(d.raypass),
+             d.raypass_distance_mm);
       return RTF_EXIT_OK;
     }
     have_method += cli_is(a, "--dense") || cli_is(a, "--sparse");
