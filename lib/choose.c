@@ -21,8 +21,13 @@
 #define NLEVELS 3
 static const double levels[NLEVELS] = {0.1, 0.5, 0.9};
 
+/* Sparse budgets per output tried when none are given. */
+static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
+
 void rtf_choose_options_default(rtf_choose_options *o) {
   memset(o, 0, sizeof *o);
+  o->budgets = default_budgets;
+  o->nbudgets = sizeof default_budgets / sizeof *default_budgets;
   o->tolerance_px = 0.25;
   o->distances[0] = 1000;
   o->ndistances = 1;
@@ -232,7 +237,6 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   if (o->esf_points < 5 || o->max_dense_degree < 1 || o->max_dense_degree > RTF_POLY_MAX_DEGREE)
     return rtf_error_set(err, RTF_EINVAL, "choose: %zu ESF points, dense degrees up to %d", o->esf_points,
                          o->max_dense_degree);
-  static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
   const size_t *budgets = o->budgets ? o->budgets : default_budgets;
   size_t nb = o->budgets ? o->nbudgets : sizeof default_budgets / sizeof *default_budgets;
   if (!o->nselectors) nb = 0;

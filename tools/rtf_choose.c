@@ -8,41 +8,43 @@
 
 #include "choose.h"
 #include "cli.h"
+#include "registry.h"
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf choose LENS --sensor-mm W,H --pixel-um P [--tol-pixels 0.25]\n"
+    "usage: rtf choose LENS --sensor-mm W,H --pixel-um P [--tol-pixels %g]\n"
     "                  [--distances MM[,MM...]] [--film-distance MM] -o MODEL.json\n\n"
     "Fit only the part of the field a W x H mm sensor covers (its half-diagonal\n"
     "mapped to the input plane) and return the cheapest model, by operation count\n"
     "per ray, whose errors stay below the tolerance in pixels: output-ray position RMS\n"
-    "on held-out rays, and the shift of the 10 %, 50 % and 90 % points of on- and\n"
+    "on held-out rays, and the shift of the 10 %%, 50 %% and 90 %% points of on- and\n"
     "off-axis ESFs at each distance. Dense degrees are tried from 1 up, then sparse\n"
     "budgets (each selector in turn) while they are cheaper than the best so far.\n\n"
     "  --sensor-mm W,H      sensor size (centred on the axis)\n"
     "  --pixel-um P         pixel pitch\n"
-    "  --tol-pixels T       largest error in pixels (default 0.25; old spelling\n"
+    "  --tol-pixels T       largest error in pixels (default %g; old spelling\n"
     "                       --tolerance)\n"
     "  --distances LIST     ESF object distances from the scene-side vertex, mm\n"
-    "                       (default 1000)\n"
+    "                       (default %g)\n"
     "  --film-distance MM   default: focused at the first distance\n"
-    "  --off-axis F         off-axis ESF at F x the half-diagonal (default 0.7)\n"
-    "  --max-dense N        dense degrees 1..N (default 12)\n"
-    "  --terms LIST         sparse budgets (default 5,10,15,20,30,40,60,80)\n"
-    "  --sparse LIST        selectors tried in turn: ols (default), omp or ols,omp\n"
+    "  --off-axis F         off-axis ESF at F x the half-diagonal (default %g)\n"
+    "  --max-dense N        dense degrees 1..N (default %d)\n"
+    "  --terms LIST         sparse budgets (default %s)\n"
+    "  --sparse LIST        selectors tried in turn (default %s): ols, omp or\n"
+    "                       ols,omp\n"
     "  --no-sparse          dense candidates only\n"
-    "  --max-degree D       sparse dictionary degree (default 15)\n"
+    "  --max-degree D       sparse dictionary degree (default %d)\n"
     "  --no-parity, --raypass-distance MM   as in rtf fit\n"
     "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
     "                       (as in rtf trace; default plane)\n"
-    "  --raypass LIST       minimalellipse (default), circles, nnmask, or several of\n"
-    "                       them (comma-separated): each is tried, the cheapest model\n"
-    "                       over all wins, ties to the earlier one\n"
-    "  --heights N, --rings N   data set (default 31 x 16)\n"
-    "  --rays-per-pixel N   ESF (default 2000)\n"
-    "  --esf-points N       positions per ESF (default 101)\n"
-    "  --eval-rays N        held-out rays (default 20000)\n"
-    "  --seed N             default 1\n"
+    "  --raypass LIST       ray-pass methods (default %s; see rtf --help),\n"
+    "                       comma-separated: each is tried, the cheapest\n"
+    "                       model over all wins, ties to the earlier one\n"
+    "  --heights N, --rings N   data set (default %zu x %zu)\n"
+    "  --rays-per-pixel N   ESF (default %zu)\n"
+    "  --esf-points N       positions per ESF (default %zu)\n"
+    "  --eval-rays N        held-out rays (default %zu)\n"
+    "  --seed N             default %llu\n"
     "  -o MODEL.json        the chosen model\n";
 
 static void on_log(void *user, const char *line) {
@@ -71,7 +73,21 @@ int rtf_cmd_choose(int argc, char **argv) {
     unsigned long u;
 #define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      fputs(usage, stdout);
+      /* The defaults are the library's, so the text cannot drift from them. */
+      rtf_choose_options d;
+      rtf_choose_options_default(&d);
+      char blist[256] = "", slist[64] = "";
+      for (size_t k = 0, at = 0; k < d.nbudgets && at < sizeof blist; k++) {
+        int w = snprintf(blist + at, sizeof blist - at, "%s%zu", k ? "," : "", d.budgets[k]);
+        if (w > 0) at += (size_t)w;
+      }
+      for (size_t k = 0, at = 0; k < d.nselectors && at < sizeof slist; k++) {
+        int w = snprintf(slist + at, sizeof slist - at, "%s%s", k ? "," : "", d.selectors[k]->name);
+        if (w > 0) at += (size_t)w;
+      }
+      printf(usage, d.tolerance_px, d.tolerance_px, d.distances[0], d.off_axis, d.max_dense_degree, blist,
+             slist, d.base.dictionary_degree, rtf_raypass_method_id(d.raypass[0]), d.plan.heights, d.plan.rings,
+             d.rays_per_pixel, d.esf_points, d.eval_rays, (unsigned long long)d.seed);
       rc = RTF_EXIT_OK;
       goto done;
     }
