@@ -8,6 +8,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "registry.h"
 #include "rtf.h"
 #include "sweep.h"
 
@@ -26,33 +27,35 @@ static const char *usage =
     "DIR/error_vs_degree.png, DIR/error_vs_terms.png (gnuplot). Every finished job\n"
     "is kept in DIR/jobs/NNN.csv: an interrupted sweep continues where it stopped\n"
     "and gives the same sweep.csv.\n\n"
-    "  --dense LIST         dense degrees (default 1-16 unless only sparse jobs are\n"
+    "  --dense LIST         dense degrees (default %s unless only sparse jobs are\n"
     "                       named)\n"
-    "  --sparse LIST        greedy selectors, ols and omp (default both unless only\n"
+    "  --sparse LIST        greedy selectors, ols, omp (default %s unless only\n"
     "                       dense degrees are named)\n"
-    "  --terms LIST         sparse term budgets per output (default 5-200:5)\n"
-    "  --raypass LIST       ray-pass functions: minimalellipse (default), circles,\n"
-    "                       nnmask; every job list is repeated for each\n"
+    "  --terms LIST         sparse term budgets per output (default %s)\n"
+    "  --raypass LIST       ray-pass functions (default %s), comma-\n"
+    "                       separated (rtf --help lists them): every job list is\n"
+    "                       repeated for each\n"
     "  --max-degree D, --no-parity, --raypass-distance MM, --tol-position UM,\n"
     "  --tol-direction MRAD, --holdout-every K   shared by every job, as in rtf fit\n"
     "  --distances MM[,MM]  ESF object distances from the scene-side vertex\n"
-    "                       (default 1000,2000)\n"
+    "                       (default %s)\n"
     "  --film-distance MM   film to the sensor-side vertex (default: focused at the\n"
     "                       first distance)\n"
-    "  --rays-per-pixel N   ESF rays per pixel (default 2000; --quick 500)\n"
-    "  --heights N, --rings N   data-set plan (default 51 x 30; --quick 21 x 12)\n"
+    "  --rays-per-pixel N   ESF rays per pixel (default %zu; --quick %zu)\n"
+    "  --heights N, --rings N   data-set plan (default %zu x %zu; --quick %zu x %zu)\n"
     "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
     "                       (front: on the scene-side lens surface, as the paper did\n"
     "                       for its wide-angle lens; sphere: radius R mm centred on\n"
     "                       the axis C mm beyond the scene-side vertex, default 0, as\n"
     "                       in rtf trace; both fit out z and dz too; default plane)\n"
-    "  --eval-rays N        held-out rays per model (default 20000; --quick 5000)\n"
+    "  --eval-rays N        held-out rays per model (default %zu; --quick %zu)\n"
     "  --esf-points N, --ri-heights N, --ri-grid N   sampling of the ESF and the\n"
-    "                       relative illumination (default 81, 41, 128; --quick 61, 25, 64)\n"
-    "  --timing-rays N, --timing-seconds S   the timed batch (default 65536 rays,\n"
-    "                       at least 0.2 s each; --quick 16384, 0.05 s)\n"
+    "                       relative illumination (default %zu, %zu, %zu;\n"
+    "                       --quick %zu, %zu, %zu)\n"
+    "  --timing-rays N, --timing-seconds S   the timed batch (default %zu rays,\n"
+    "                       at least %g s each; --quick %zu, %g s)\n"
     "  --quick              smaller data set and metrics: minutes, not hours\n"
-    "  --seed N             default 1\n"
+    "  --seed N             default %llu\n"
     "  --list-jobs          prepare DIR (data set, parameters) and print the job\n"
     "                       numbers, one a line, with what each fits\n"
     "  --job N              run job N only (skipped when done); jobs are numbered\n"
@@ -70,6 +73,49 @@ static const char *usage =
     "  rtf sweep L OPTS -o D --list-jobs | cut -f1 | parallel rtf sweep L OPTS -o D --job {}\n"
     "  rtf sweep L OPTS -o D --merge\n\n"
     "Shared flags and their units: rtf --help.\n";
+
+/* "1-16", "5-200:5" or "1,2,7": a list as cli_range reads it. */
+static void list_text(char *buf, size_t size, size_t n, long (*at)(const void *, size_t), const void *v) {
+  buf[0] = '\0';
+  if (n == 0) return;
+  long a = at(v, 0), step = n > 1 ? at(v, 1) - a : 1;
+  int arith = step > 0;
+  for (size_t i = 1; i < n && arith; i++) arith = at(v, i) - at(v, i - 1) == step;
+  if (arith && n > 2) {
+    if (step == 1) snprintf(buf, size, "%ld-%ld", a, at(v, n - 1));
+    else snprintf(buf, size, "%ld-%ld:%ld", a, at(v, n - 1), step);
+    return;
+  }
+  for (size_t i = 0, k = 0; i < n && k < size; i++) {
+    int w = snprintf(buf + k, size - k, "%s%ld", i ? "," : "", at(v, i));
+    if (w > 0) k += (size_t)w;
+  }
+}
+static long int_at(const void *v, size_t i) { return ((const int *)v)[i]; }
+static long size_at(const void *v, size_t i) { return (long)((const size_t *)v)[i]; }
+
+/* The usage, its defaults from the library (so the text cannot drift). */
+static void print_usage(void) {
+  rtf_sweep_options d, q;
+  rtf_sweep_options_default(&d);
+  q = d;
+  rtf_sweep_options_quick(&q);
+  char deg[128], terms[128], sel[64] = "", dist[64] = "";
+  list_text(deg, sizeof deg, d.ndegrees, int_at, d.degrees);
+  list_text(terms, sizeof terms, d.nterms, size_at, d.terms);
+  for (size_t k = 0, at = 0; k < d.nselectors && at < sizeof sel; k++) {
+    int w = snprintf(sel + at, sizeof sel - at, "%s%s", k ? "," : "", d.selectors[k]->name);
+    if (w > 0) at += (size_t)w;
+  }
+  for (size_t k = 0, at = 0; k < d.ndistances && at < sizeof dist; k++) {
+    int w = snprintf(dist + at, sizeof dist - at, "%s%g", k ? "," : "", d.distances[k]);
+    if (w > 0) at += (size_t)w;
+  }
+  printf(usage, deg, sel, terms, rtf_raypass_method_id(d.raypass[0]), dist, d.rays_per_pixel, q.rays_per_pixel,
+         d.plan.heights, d.plan.rings, q.plan.heights, q.plan.rings, d.eval_rays, q.eval_rays, d.esf_points,
+         d.ri_heights, d.ri_grid, q.esf_points, q.ri_heights, q.ri_grid, d.timing_rays, d.timing_seconds,
+         q.timing_rays, q.timing_seconds, (unsigned long long)d.seed);
+}
 
 static void on_log(void *user, const char *line) {
   (void)user;
@@ -348,7 +394,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
     unsigned long u;
 #define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      fputs(usage, stdout);
+      print_usage();
       rc = RTF_EXIT_OK;
       goto done;
     }
