@@ -360,7 +360,10 @@ START_TEST(asphere_sag_warnings_and_resolve) {
   ck_assert_double_eq(rtf_surface_paraxial_curvature(&L->surf[1]), 0.02);
   char w[4][RTF_ERROR_MSG_MAX];
   ck_assert_uint_ge(rtf_lens_warnings(L, w, 4), 1);
-  ck_assert_msg(strstr(w[0], "surface 1: sag 0.25 mm"), "%s", w[0]);
+  /* Surface 1 at h = 5 sits 0.25 mm toward the sensor, surface 2 (R = -100)
+   * 0.125 mm toward the scene from its vertex 0.2 mm behind: they cross by
+   * 0.25 - 0.2 + 0.125 = 0.175 mm (to the 4 digits the message prints). */
+  ck_assert_msg(strstr(w[0], "surfaces 1 and 2 cross") && strstr(w[0], "0.175"), "%s", w[0]);
   rtf_lens_free(L);
   /* The shipped aspheric lens resolves by its short name and is aspheric. */
   L = load("phone-asph-test");
