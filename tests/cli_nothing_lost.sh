@@ -16,17 +16,26 @@ tiny="dgauss28deg --dense 2-6 --sparse ols --terms 3,4,5,6,7,8 --max-degree 5 --
 # shellcheck disable=SC2086
 if "$rtf" sweep $tiny -o "$dir/straight" >/dev/null 2>"$dir/err"; then pass "uninterrupted sweep"; else fail "uninterrupted sweep"; sed 's/^/# /' "$dir/err"; fi
 
-# Start the same sweep, kill it once a job has finished but before all have.
+# Start the same sweep, kill it once two jobs have finished but before all
+# have. Each of the 11 jobs takes about 0.2 s on a loaded 2-core machine and
+# the poll is every 0.02 s, so the kill lands with most jobs still to run; a
+# sweep that finished anyway, or no job within two minutes, is a failure, not
+# a skip: the resume below would then prove nothing.
 # shellcheck disable=SC2086
 "$rtf" sweep $tiny -o "$dir/killed" >/dev/null 2>&1 &
 pid=$!
 i=0
-while [ $i -lt 600 ] && [ ! -e "$dir/killed/jobs/001.csv" ]; do sleep 0.05; i=$((i + 1)); done
+while [ $i -lt 6000 ] && [ ! -e "$dir/killed/jobs/001.csv" ] && kill -0 "$pid" 2>/dev/null; do
+  sleep 0.02; i=$((i + 1))
+done
 kill -9 "$pid" 2>/dev/null
 wait "$pid" 2>/dev/null
+killed=$?
 done_jobs=$(ls "$dir/killed/jobs" 2>/dev/null | grep -c '\.csv$')
-if [ ! -e "$dir/killed/sweep.csv" ] || [ "$done_jobs" -lt 11 ]; then pass "killed part way ($done_jobs of 11 jobs done)"
-else n=$((n + 1)); echo "ok $n - killed # SKIP the sweep finished before the kill landed (resume still checked)"; fi
+if [ "$killed" -ne 137 ]; then fail "killed part way: the sweep was not killed (exit $killed, $done_jobs of 11 jobs done)"
+elif [ -e "$dir/killed/sweep.csv" ] || [ "$done_jobs" -ge 11 ]; then fail "killed part way: all 11 jobs done before the kill"
+elif [ "$done_jobs" -lt 2 ]; then fail "killed part way: no second job within 120 s ($done_jobs done)"
+else pass "killed part way ($done_jobs of 11 jobs done)"; fi
 # No temporary file may be mistaken for a finished job.
 stray=$(ls "$dir/killed/jobs" 2>/dev/null | grep -v '^[0-9]*\.csv$' | grep -vc 'tmp' )
 if [ "$stray" -eq 0 ]; then pass "only whole job files (and temporaries) in jobs/"; else fail "stray files in jobs/"; fi

@@ -284,17 +284,29 @@ START_TEST(allocation_failures_are_clean) {
   for (long n = 0; n < 200; n++) {
     rtf_scene *s;
     rtf_error e;
+    rtf_error_clear(&e);
     rtf_alloc_fail_after(n);
     int st = rtf_scene_parse(text, strlen(text), "t.pbrt", &s, &e);
-    rtf_alloc_fail_after(-1);
+    long made = rtf_alloc_fail_after(-1);
     if (st == RTF_OK) {
+      /* Success is only right if allocation n was never reached: `made`
+       * counts the attempts, the failed one included. A parser that dropped
+       * a failed allocation and went on would succeed past it. */
+      ck_assert_msg(made <= n, "N=%ld: succeeded although allocation %ld failed (%ld made)", n, n, made);
+      ck_assert_msg(n > 0, "a scene parse that allocates nothing");
       rtf_scene_free(s);
       return;
     }
-    ck_assert_int_eq(st, RTF_ENOMEM);
+    ck_assert_msg(st == RTF_ENOMEM, "N=%ld: status %s (%s), wanted RTF_ENOMEM", n, rtf_strerror(st), e.msg);
+    ck_assert_msg(strlen(e.msg) > 0, "N=%ld: RTF_ENOMEM without a message", n);
     ck_assert_ptr_null(s);
+    /* The same failure with no rtf_error gives the same status. */
+    rtf_alloc_fail_after(n);
+    st = rtf_scene_parse(text, strlen(text), "t.pbrt", &s, NULL);
+    rtf_alloc_fail_after(-1);
+    ck_assert_msg(st == RTF_ENOMEM && !s, "N=%ld, NULL rtf_error: status %s", n, rtf_strerror(st));
   }
-  ck_abort_msg("never succeeded");
+  ck_abort_msg("never succeeded in 200 allocations");
 }
 END_TEST
 
