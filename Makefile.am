@@ -25,7 +25,8 @@ pkginclude_HEADERS =
 pkgconfig_DATA = raytransfer.pc
 
 bin_PROGRAMS = tools/rtf
-tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/cli_warn.c tools/cli_warn.h tools/commands.h
+tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/cli_warn.c tools/cli_warn.h \
+  tools/cli_out.c tools/cli_out.h tools/commands.h
 tools_rtf_LDADD = lib/librtf.la $(JANSSON_LIBS) -lm
 tools_rtf_CPPFLAGS = $(AM_CPPFLAGS) $(JANSSON_CFLAGS)
 

@@ -40,6 +40,11 @@ n=$((n + 1)); if [ ! -e "$dir/m.json" ]; then echo "ok $n - nothing written on f
 
 check "small data set" 0 "$rtf" trace dgauss28deg --heights 11 --rings 8 -o "$dir/r.bin"
 check "dense fit" 0 "$rtf" fit "$dir/r.bin" --dense 5 -o "$dir/d5.json"
+# Output paths are checked before the fit (a sparse fit of the paper's data
+# runs for minutes): no fit summary, the missing folder named.
+check "fit to a missing folder" 1 "$rtf" fit "$dir/r.bin" --sparse ols --terms 30 -o "$dir/no/such/m.json"
+expect "names the folder" "$dir/err" "folder $dir/no/such: No such file"
+n=$((n + 1)); if grep -q "fitted" "$dir/err"; then echo "not ok $n - fitted before failing"; fails=$((fails + 1)); else echo "ok $n - nothing fitted before the output check"; fi
 check "sparse fit" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 12 --max-degree 9 --holdout-every 0 -o "$dir/s12.json"
 check "model info --json" 0 "$rtf" model info "$dir/s12.json" --json
 expect "12 terms for out x" "$dir/out" '"x": 12'

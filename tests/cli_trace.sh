@@ -31,6 +31,15 @@ check "bad format is a usage error" 2 "$rtf" trace dgauss28deg --format csv
 check "sphere and front exclude each other" 2 "$rtf" trace dgauss28deg --output-sphere 20 --output-surface front
 check "missing lens is a runtime failure" 1 "$rtf" trace no-such-lens -o "$dir/x.txt"
 check "unwritable output is a runtime failure" 1 "$rtf" trace dgauss28deg --heights 2 --rings 1 -o "$dir/no/such/x.txt"
+# Checked before the work: the paper's full plan with --progress reports no
+# tracing at all, only the missing folder; a folder as the output likewise.
+check "output checked before tracing" 1 "$rtf" trace dgauss28deg --progress -o "$dir/no/such/x.txt"
+grep_err "names the missing folder" "folder $dir/no/such: No such file"
+n=$((n + 1))
+if grep -q "tracing\|pupil" "$dir/err"; then echo "not ok $n - traced before failing"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1))
+else echo "ok $n - nothing traced before the output check"; fi
+check "a folder is no output file" 1 "$rtf" trace dgauss28deg --progress -o "$dir"
+grep_err "says it is a folder" "is a folder, not a file"
 check "small text set" 0 "$rtf" trace dgauss28deg --heights 3 --rings 2 -o "$dir/r.txt"
 # 3 heights x (centre + 18 + 36 rays on rings 1, 2) = 165 rows.
 n=$((n + 1))

@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_out.h"
 #include "cli_warn.h"
 #include "rtf.h"
 #include "render.h"
@@ -177,6 +178,7 @@ int rtf_cmd_esf(int argc, char **argv) {
   esf_source src;
   memset(&src, 0, sizeof src);
   src.focus_film_mm = NAN;
+  if (cli_output_ok(cmd, "-o", outpath)) return RTF_EXIT_FAIL;
   int st = lens ? open_lens(lens, wl, object, &src, &err) : open_model(model, wl, object, &src, &err);
   if (st) {
     close_source(&src);

@@ -6,6 +6,7 @@
 
 #include "build.h"
 #include "cli.h"
+#include "cli_out.h"
 #include "rtf.h"
 
 static const char *usage =
@@ -171,6 +172,7 @@ int rtf_cmd_fit(int argc, char **argv) {
   if (!nfiles) return cli_usage_error(cmd, "no ray data set given");
   if (have_method != 1) return cli_usage_error(cmd, "give exactly one of --dense DEG or --sparse ols|omp");
   if (!outpath) return cli_usage_error(cmd, "no output file (-o MODEL.json)");
+  if (cli_output_ok(cmd, "-o", outpath) || cli_output_ok(cmd, "--log", logpath)) return RTF_EXIT_FAIL;
   if (o.joint && (o.method == RTF_BUILD_DENSE || !(o.tol_out[RTF_OUT_X] > 0 || o.tol_out[RTF_OUT_DX] > 0)))
     return cli_usage_error(cmd, "--joint needs --sparse and --tol-position or --tol-direction");
   if (!isnan(wl) && nfiles > 1)

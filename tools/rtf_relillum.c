@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_out.h"
 #include "cli_warn.h"
 #include "rtf.h"
 
@@ -105,6 +106,7 @@ int rtf_cmd_relillum(int argc, char **argv) {
     if (bad) return 2;
   }
   if (!lensname == !modelpath) return cli_usage_error(cmd, "give exactly one of --lens and --model");
+  if (cli_output_ok(cmd, "-o", out)) return RTF_EXIT_FAIL;
   rtf_error err;
   rtf_lens *L = NULL;
   rtf_tracer *tr = NULL;

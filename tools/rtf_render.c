@@ -5,9 +5,11 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 #include <time.h>
 
 #include "cli.h"
+#include "cli_out.h"
 #include "cli_warn.h"
 #include "rtf.h"
 #include "render.h"
@@ -176,6 +178,21 @@ int rtf_cmd_render(int argc, char **argv) {
   if (!scene_path) return cli_usage_error(cmd, "no scene given (see 'rtf render --help')");
   if (!png) return cli_usage_error(cmd, "-o OUT.png is required ('-o -' for none)");
   if (cam_lens && cam_rtf) return cli_usage_error(cmd, "--camera-lens and --camera-rtf exclude each other");
+  if (strcmp(png, "-") && cli_output_ok(cmd, "-o", png)) return RTF_EXIT_FAIL;
+  if (cli_output_ok(cmd, "--pfm", pfm)) return RTF_EXIT_FAIL;
+  /* The example scenes are installed: a scene path that does not exist here
+   * (the README's experiments/scenes/demo.pbrt, run from another folder) is
+   * looked for there by its file name, and the one used is named. */
+  char installed[4096];
+  if (access(scene_path, F_OK) != 0) {
+    const char *base = strrchr(scene_path, '/');
+    base = base ? base + 1 : scene_path;
+    snprintf(installed, sizeof installed, "%s/scenes/%s", RTF_DATADIR, base);
+    if (access(installed, R_OK) == 0) {
+      fprintf(stderr, "rtf %s: %s is not here; using the installed %s\n", cmd, scene_path, installed);
+      scene_path = installed;
+    }
+  }
 
   rtf_error err;
   rtf_scene *s;

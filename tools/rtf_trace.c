@@ -7,6 +7,7 @@
 #include <time.h>
 
 #include "cli.h"
+#include "cli_out.h"
 #include "cli_warn.h"
 #include "rtf.h"
 
@@ -171,6 +172,7 @@ int rtf_cmd_trace(int argc, char **argv) {
   if (have_sphere && have_surface)
     return cli_usage_error(cmd, "--output-sphere and --output-surface exclude each other");
   int binary = format ? !strcmp(format, "bin") : ends_with(outpath, ".bin");
+  if (cli_output_ok(cmd, "-o", outpath)) return RTF_EXIT_FAIL;
 
   rtf_error err;
   rtf_lens *L = NULL;
