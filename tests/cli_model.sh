@@ -45,6 +45,22 @@ check "dense fit" 0 "$rtf" fit "$dir/r.bin" --dense 5 -o "$dir/d5.json"
 check "fit to a missing folder" 1 "$rtf" fit "$dir/r.bin" --sparse ols --terms 30 -o "$dir/no/such/m.json"
 expect "names the folder" "$dir/err" "folder $dir/no/such: No such file"
 n=$((n + 1)); if grep -q "fitted" "$dir/err"; then echo "not ok $n - fitted before failing"; fails=$((fails + 1)); else echo "ok $n - nothing fitted before the output check"; fi
+# Under parity x, y, dx, dy take odd degrees only: on this plane output
+# --dense 6 is --dense 5, which is said; an odd degree, or no parity, is not.
+check "dense 6 under parity" 0 "$rtf" fit "$dir/r.bin" --dense 6 -o "$dir/d6.json"
+expect "says dense 6 equals dense 5" "$dir/err" "under parity --dense 6 holds the same terms as --dense 5"
+check "dense 5 under parity" 0 "$rtf" fit "$dir/r.bin" --dense 5 -o "$dir/d5b.json"
+n=$((n + 1)); if grep -q "same terms" "$dir/err"; then echo "not ok $n - note on an odd degree"; fails=$((fails + 1)); else echo "ok $n - no note on an odd degree"; fi
+check "dense 6 without parity" 0 "$rtf" fit "$dir/r.bin" --dense 6 --no-parity -o "$dir/d6n.json"
+n=$((n + 1)); if grep -q "same terms" "$dir/err"; then echo "not ok $n - note without parity"; fails=$((fails + 1)); else echo "ok $n - no note without parity"; fi
+# A tolerance the selection cannot reach in 3 terms: exit 1, every output
+# reported (x, y, dx, dy), the model still written; one easily met: exit 0.
+check "tolerance missed" 1 "$rtf" fit "$dir/r.bin" --sparse ols --terms 3 --max-degree 5 --tol-position 0.01 --tol-direction 0.0001 -o "$dir/miss.json"
+for k in x y dx dy; do expect "out $k reported as missed" "$dir/err" "out $k: 3 terms, train RMS .* MISSED"; done
+expect "says why and what to do" "$dir/err" "tolerances missed: the selection stopped first"
+n=$((n + 1)); if [ -s "$dir/miss.json" ]; then echo "ok $n - model written anyway"; else echo "not ok $n - no model"; fails=$((fails + 1)); fi
+check "tolerance met" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 40 --max-degree 5 --tol-position 100 --tol-direction 5 -o "$dir/met.json"
+for k in x y dx dy; do expect "out $k reported as met" "$dir/err" "out $k: .* terms, train RMS .*: met"; done
 check "sparse fit" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 12 --max-degree 9 --holdout-every 0 -o "$dir/s12.json"
 check "model info --json" 0 "$rtf" model info "$dir/s12.json" --json
 expect "12 terms for out x" "$dir/out" '"x": 12'

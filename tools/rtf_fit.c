@@ -54,7 +54,9 @@ static const char *usage =
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
     "  --log FILE           write every selection step as CSV\n"
-    "  -o MODEL.json        output file (written atomically)\n";
+    "  -o MODEL.json        output file (written atomically)\n\n"
+    "With a tolerance, every output is reported against it; a tolerance the\n"
+    "selection did not reach exits 1 (the model is still written).\n";
 
 typedef struct steplog {
   FILE *fp;
@@ -65,6 +67,82 @@ static void on_step(void *user, size_t wi, int output, const rtf_select_info *in
   if (!l->fp || info->stop != RTF_SELECT_CONTINUE) return;
   fprintf(l->fp, "%zu,%s,%zu,%d,%d,%d,%.9g,%.9g\n", wi, rtf_output_name(output), info->nterms,
           info->a, info->b, info->c, info->train_rms, info->heldout_rms);
+}
+
+/* Under parity a dense fit of degree d may hold exactly the terms of degree
+ * d - 1 (x, y, dx, dy take odd total degrees only; z, dz even ones): say so
+ * rather than fit the same model under another name. Counts come from the
+ * same parity term lists the fit uses. */
+static void note_parity_degree(const rtf_build_options *o, int with_z) {
+  if (o->method != RTF_BUILD_DENSE || !o->parity || o->degree < 2) return;
+  int same = 1;
+  for (int k = 0; k < RTF_OUT_COUNT && same; k++) {
+    if (!with_z && (k == RTF_OUT_Z || k == RTF_OUT_DZ)) continue;
+    rtf_terms a = {0}, b = {0};
+    if (rtf_terms_parity(o->degree, k, &a, NULL) || rtf_terms_parity(o->degree - 1, k, &b, NULL)) same = 0;
+    else same = a.n == b.n;
+    rtf_terms_free(&a);
+    rtf_terms_free(&b);
+  }
+  if (same)
+    fprintf(stderr,
+            "rtf fit: note: under parity --dense %d holds the same terms as --dense %d (x, y, dx, dy "
+            "take odd total degrees only%s): the same model; give an odd degree, or --no-parity\n",
+            o->degree, o->degree - 1, with_z ? ", z and dz even ones" : " on a plane output");
+}
+
+/* Every fitted output against the tolerance asked for it (--tol, --tol-position,
+ * --tol-direction; with --joint the combined position and direction RMS):
+ * one line each, positions in um, directions in units of 1e-3. Returns how
+ * many tolerances were missed (the term budget ran out first). */
+static int tolerance_summary(const rtf_build_options *o, const rtf_model *m, const rtf_build_report *rep) {
+  if (o->method == RTF_BUILD_DENSE) return 0;
+  int asked = o->tol > 0;
+  for (int k = 0; k < RTF_OUT_COUNT; k++) asked |= o->tol_out[k] > 0;
+  if (!asked) return 0;
+  int missed = 0;
+  const double slack = 1 + 1e-9; /* the selection stops at the tolerance: rounding only */
+  if (o->joint) {
+    const int groups[2][3] = {{RTF_OUT_X, RTF_OUT_Y, RTF_OUT_Z}, {RTF_OUT_DX, RTF_OUT_DY, RTF_OUT_DZ}};
+    for (int g = 0; g < 2; g++) {
+      double tol = o->tol_out[groups[g][0]] > 0 ? o->tol_out[groups[g][0]] : o->tol, ss = 0;
+      size_t terms = 0;
+      for (int j = 0; j < 3; j++) {
+        int k = groups[g][j];
+        if (!m->wl[0].present[k]) continue;
+        ss += rep->train_rms[k] * rep->train_rms[k];
+        terms += rep->nterms[k];
+      }
+      if (!(tol > 0)) continue;
+      int ok = sqrt(ss) <= tol * slack;
+      missed += !ok;
+      fprintf(stderr, "rtf fit: %s jointly: %zu terms, train RMS %.4g %s (tolerance %.4g): %s\n",
+              g ? "directions" : "positions", terms, 1e3 * sqrt(ss), g ? "x 1e-3" : "um", 1e3 * tol,
+              ok ? "met" : "MISSED");
+    }
+  } else {
+    for (int k = 0; k < RTF_OUT_COUNT; k++) {
+      if (!m->wl[0].present[k]) continue;
+      double tol = o->tol_out[k] > 0 ? o->tol_out[k] : o->tol;
+      int dir = k >= RTF_OUT_DX;
+      if (!(tol > 0)) {
+        fprintf(stderr, "rtf fit: out %s: %zu terms, train RMS %.4g %s (no tolerance asked)\n",
+                rtf_output_name(k), rep->nterms[k], 1e3 * rep->train_rms[k], dir ? "x 1e-3" : "um");
+        continue;
+      }
+      int ok = rep->train_rms[k] <= tol * slack;
+      missed += !ok;
+      fprintf(stderr, "rtf fit: out %s: %zu terms, train RMS %.4g %s (tolerance %.4g): %s\n",
+              rtf_output_name(k), rep->nterms[k], 1e3 * rep->train_rms[k], dir ? "x 1e-3" : "um",
+              1e3 * tol, ok ? "met" : "MISSED");
+    }
+  }
+  if (missed)
+    fprintf(stderr, "rtf fit: %d tolerance%s missed: the selection stopped first (at --terms %zu, or "
+            "where the held-out error stopped improving); the model is written, but to meet %s "
+            "raise --terms or --max-degree, or give --holdout-every 0\n", missed, missed > 1 ? "s" : "",
+            o->terms, missed > 1 ? "them" : "it");
+  return missed;
 }
 
 int rtf_cmd_fit(int argc, char **argv) {
@@ -208,6 +286,7 @@ int rtf_cmd_fit(int argc, char **argv) {
               "height (%g mm); consider --raypass-distance near %g\n",
               o.raypass_distance, o.raypass_distance / hmax, hmax, 2 * hmax);
   }
+  note_parity_degree(&o, o.fit_z >= 0 ? o.fit_z : sets[0]->output != RTF_RAYDATA_PLANE);
   steplog log = {0};
   if (logpath) {
     if (!(log.fp = fopen(logpath, "w"))) {
@@ -234,8 +313,13 @@ int rtf_cmd_fit(int argc, char **argv) {
             rep.seconds);
     for (int k = 0; k < RTF_OUT_COUNT; k++)
       if (m->wl[0].present[k]) fprintf(stderr, " %s %zu", rtf_output_name(k), rep.nterms[k]);
-    fprintf(stderr, "; train RMS x %.3g um, y %.3g um; condition <= %.3g\n",
-            1e3 * rep.train_rms[RTF_OUT_X], 1e3 * rep.train_rms[RTF_OUT_Y], rep.cond_max);
+    fprintf(stderr, "; train RMS");
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if (m->wl[0].present[k])
+        fprintf(stderr, " %s %.3g %s", rtf_output_name(k), 1e3 * rep.train_rms[k],
+                k >= RTF_OUT_DX ? "(x 1e-3)" : "um");
+    fprintf(stderr, "; condition <= %.3g\n", rep.cond_max);
+    if (tolerance_summary(&o, m, &rep)) rc = RTF_EXIT_FAIL;
     if (o.nrefine)
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
               "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,
