@@ -59,6 +59,8 @@ check "tolerance missed" 1 "$rtf" fit "$dir/r.bin" --sparse ols --terms 3 --max-
 for k in x y dx dy; do expect "out $k reported as missed" "$dir/err" "out $k: 3 terms, train RMS .* MISSED"; done
 expect "says why and what to do" "$dir/err" "tolerances missed: the selection stopped first"
 n=$((n + 1)); if [ -s "$dir/miss.json" ]; then echo "ok $n - model written anyway"; else echo "not ok $n - no model"; fails=$((fails + 1)); fi
+check "sparse fit with --progress" 0 "$rtf" fit "$dir/r.bin" --sparse omp --terms 6 --max-degree 5 --progress -o "$dir/prog.json"
+for k in x y dx dy; do expect "progress shows out $k" "$dir/err" "out $k  *[1-6] of 6 terms, train RMS"; done
 check "tolerance met" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 40 --max-degree 5 --tol-position 100 --tol-direction 5 -o "$dir/met.json"
 for k in x y dx dy; do expect "out $k reported as met" "$dir/err" "out $k: .* terms, train RMS .*: met"; done
 check "sparse fit" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 12 --max-degree 9 --holdout-every 0 -o "$dir/s12.json"

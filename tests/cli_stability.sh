@@ -33,6 +33,10 @@ check "trace a small data set" 0 "$rtf" trace dgauss28deg --heights 11 --rings 8
 check "cond, scaled, mirrored" 0 sh -c "'$rtf' cond '$dir/r.bin' --degrees 8,12 >'$dir/scaled.csv'"
 check "cond, raw" 0 sh -c "'$rtf' cond '$dir/r.bin' --degrees 8 --scale raw >'$dir/raw.csv'"
 check "cond, Legendre" 0 sh -c "'$rtf' cond '$dir/r.bin' --degrees 8 --basis legendre >'$dir/leg.csv'"
+# Progress on stderr, the CSV on stdout unchanged by it.
+check "cond with --progress" 0 sh -c "'$rtf' cond '$dir/r.bin' --degrees 8,12 --progress >'$dir/prog.csv' 2>'$dir/prog.err'"
+assert "progress names each degree" "tr '\\r' '\\n' <'$dir/prog.err' | grep -q 'degree 12 (2 of 2)' && grep -q '2 degrees done' '$dir/prog.err'"
+assert "progress leaves the CSV as it was" "grep -v '^# command' '$dir/prog.csv' >'$dir/a' && grep -v '^# command' '$dir/scaled.csv' >'$dir/b' && cmp -s '$dir/a' '$dir/b'"
 # Raw inputs (heights to 23 mm, direction components below 0.5) spread the
 # column norms of degree-8 monomials over many decades: the unnormalised
 # estimate must be far (1e6 times) above the scaled one (measured 9e15 vs 6e4).

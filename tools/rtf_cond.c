@@ -31,7 +31,9 @@ static const char *usage =
     "  --basis B        monomial (default) or legendre (products of Legendre\n"
     "                   polynomials of the scaled inputs)\n"
     "  --no-parity      every monomial up to the degree, one problem for all\n"
-    "                   outputs, not the symmetry-allowed sets of out x and out y\n\n"
+    "                   outputs, not the symmetry-allowed sets of out x and out y\n"
+    "  --progress       the degree being fitted on stderr (default: when stderr is\n"
+    "                   a terminal); the CSV goes to stdout either way\n\n"
     "Columns: degree,problem,terms,rows,cond,cond_unscaled,train_rms_um,status,message\n"
     "(problem: x for out x and dx, y for out y and dy, all without parity;\n"
     "train_rms_um: training RMS of out x or out y).\n";
@@ -81,7 +83,7 @@ int rtf_cmd_cond(int argc, char **argv) {
   const char *cmd = "cond", *path = NULL;
   long *deg = NULL;
   size_t ndeg = 0;
-  int mirror = 1, parity = 1, raw = 0, basis = RTF_BASIS_MONOMIAL, bad = 0;
+  int mirror = 1, parity = 1, raw = 0, basis = RTF_BASIS_MONOMIAL, bad = 0, progress = 0;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v;
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
@@ -106,6 +108,8 @@ int rtf_cmd_cond(int argc, char **argv) {
       mirror = 0;
     } else if (!strcmp(a, "--no-parity")) {
       parity = 0;
+    } else if (!strcmp(a, "--progress")) {
+      progress = 1;
     } else if (cli_is(a, "--basis")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--basis", &bad))) goto usage;
       if (!strcmp(v, "monomial")) basis = RTF_BASIS_MONOMIAL;
@@ -161,8 +165,15 @@ int rtf_cmd_cond(int argc, char **argv) {
          mirror ? "mirrored" : "unmirrored", basis == RTF_BASIS_LEGENDRE ? "legendre" : "monomial",
          parity ? "parity-allowed terms" : "every term", 1 / RTF_LSQ_RCOND_MIN);
   printf("degree,problem,terms,rows,cond,cond_unscaled,train_rms_um,status,message\n");
+  progress = cli_progress_wanted(progress);
   for (size_t i = 0; i < ndeg; i++) {
     int d = (int)deg[i];
+    /* The high degrees take most of the time (terms grow as d^3, the work
+     * as rows x terms^2): say which one runs, as the sweep counts its jobs. */
+    if (progress) {
+      fprintf(stderr, "\rrtf cond: degree %d (%zu of %zu)   ", d, i + 1, ndeg);
+      fflush(stderr);
+    }
     if (parity) {
       one(stdout, &s, d, "x", 1, RTF_OUT_X, RTF_OUTMASK(RTF_OUT_X) | RTF_OUTMASK(RTF_OUT_DX), &fo);
       one(stdout, &s, d, "y", 1, RTF_OUT_Y, RTF_OUTMASK(RTF_OUT_Y) | RTF_OUTMASK(RTF_OUT_DY), &fo);
@@ -171,6 +182,7 @@ int rtf_cmd_cond(int argc, char **argv) {
     }
     fflush(stdout);
   }
+  if (progress) fprintf(stderr, "\rrtf cond: %zu degrees done            \n", ndeg);
   rtf_samples_free(&s);
   free(deg);
   return RTF_EXIT_OK;

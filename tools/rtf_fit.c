@@ -54,16 +54,34 @@ static const char *usage =
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
     "  --log FILE           write every selection step as CSV\n"
+    "  --progress           show the sparse selection on stderr (default: when\n"
+    "                       stderr is a terminal)\n"
     "  -o MODEL.json        output file (written atomically)\n\n"
     "With a tolerance, every output is reported against it; a tolerance the\n"
     "selection did not reach exits 1 (the model is still written).\n";
 
 typedef struct steplog {
   FILE *fp;
+  int progress;   /* show the selection on stderr */
+  size_t budget;  /* --terms */
+  int shown;      /* a progress line is open */
 } steplog;
 
 static void on_step(void *user, size_t wi, int output, const rtf_select_info *info) {
   steplog *l = user;
+  if (l->progress) {
+    /* One line, rewritten per step: which output, how many terms of the
+     * budget, the training RMS so far (positions um, directions x 1e-3). */
+    if (info->stop == RTF_SELECT_CONTINUE) {
+      fprintf(stderr, "\rrtf fit: wavelength %zu, out %-2s %5zu of %zu terms, train RMS %-10.4g", wi + 1,
+              rtf_output_name(output), info->nterms, l->budget, 1e3 * info->train_rms);
+      l->shown = 1;
+    } else if (l->shown) {
+      fputc('\n', stderr);
+      l->shown = 0;
+    }
+    fflush(stderr);
+  }
   if (!l->fp || info->stop != RTF_SELECT_CONTINUE) return;
   fprintf(l->fp, "%zu,%s,%zu,%d,%d,%d,%.9g,%.9g\n", wi, rtf_output_name(output), info->nterms,
           info->a, info->b, info->c, info->train_rms, info->heldout_rms);
@@ -152,7 +170,7 @@ int rtf_cmd_fit(int argc, char **argv) {
   const char *outpath = NULL, *logpath = NULL, *name = NULL;
   const char *files[64];
   size_t nfiles = 0;
-  int have_method = 0, bad = 0;
+  int have_method = 0, bad = 0, progress = 0;
   double thick = NAN, inoff = NAN, outoff = NAN, wl = NAN;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v;
@@ -235,6 +253,8 @@ int rtf_cmd_fit(int argc, char **argv) {
     } else if (cli_is(a, "--log")) {
       if (!VAL("--log")) return 2;
       logpath = v;
+    } else if (!strcmp(a, "--progress")) {
+      progress = 1;
     } else if (!strcmp(a, "-o") || cli_is(a, "--output")) {
       if (!VAL(a)) return 2;
       outpath = v;
@@ -288,6 +308,12 @@ int rtf_cmd_fit(int argc, char **argv) {
   }
   note_parity_degree(&o, o.fit_z >= 0 ? o.fit_z : sets[0]->output != RTF_RAYDATA_PLANE);
   steplog log = {0};
+  if (o.method != RTF_BUILD_DENSE && cli_progress_wanted(progress)) {
+    log.progress = 1;
+    log.budget = o.terms;
+    o.on_step = on_step;
+    o.user = &log;
+  }
   if (logpath) {
     if (!(log.fp = fopen(logpath, "w"))) {
       rtf_error_set(&err, RTF_EIO, "%s: cannot create", logpath);
@@ -302,6 +328,7 @@ int rtf_cmd_fit(int argc, char **argv) {
   rtf_model *m;
   rtf_build_report rep;
   int st = rtf_build_model((const rtf_raydata *const *)sets, nfiles, &o, &m, &rep, &err);
+  if (log.shown) fputc('\n', stderr);
   if (log.fp) fclose(log.fp);
   if (st) {
     rc = cli_fail(cmd, &err);
