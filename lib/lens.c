@@ -6,9 +6,9 @@
 #include "lens.h"
 #include "alloc.h"
 #include "fileio.h"
-#include "warn_impl.h"
 #include "lens_impl.h"
 #include "zmx.h"
+#include "warn_impl.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -37,6 +37,25 @@ void rtf_lens_free(rtf_lens *lens) {
   rtf_free(lens);
 }
 
+int rtf_surface_is_aspheric(const rtf_surface *s) {
+  if (s->conic != 0) return 1;
+  for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
+    if (s->asph[i] != 0) return 1;
+  return 0;
+}
+
+static double base_curvature(const rtf_surface *s) {
+  return (s->radius == 0 || fabs(s->radius) >= RTF_LENS_FLAT_RADIUS) ? 0 : 1 / s->radius;
+}
+
+double rtf_surface_paraxial_curvature(const rtf_surface *s) {
+  return base_curvature(s) + 2 * s->asph[0];
+}
+
+void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a) {
+  rtf_asphere_init(a, base_curvature(s), s->conic, s->asph, RTF_ASPHERE_MAX_TERMS);
+}
+
 /* The name a lens keeps: blanks (space, tab, CR, LF) trimmed at both ends,
  * control characters inside written as escapes (\t, \r, \n, \xHH), so it
  * fits on one line of a data set or a message and reads back the same; an
@@ -60,25 +79,6 @@ static char *clean_name(const char *s) {
   }
   d[k] = '\0';
   return d;
-}
-
-int rtf_surface_is_aspheric(const rtf_surface *s) {
-  if (s->conic != 0) return 1;
-  for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
-    if (s->asph[i] != 0) return 1;
-  return 0;
-}
-
-static double base_curvature(const rtf_surface *s) {
-  return (s->radius == 0 || fabs(s->radius) >= RTF_LENS_FLAT_RADIUS) ? 0 : 1 / s->radius;
-}
-
-double rtf_surface_paraxial_curvature(const rtf_surface *s) {
-  return base_curvature(s) + 2 * s->asph[0];
-}
-
-void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a) {
-  rtf_asphere_init(a, base_curvature(s), s->conic, s->asph, RTF_ASPHERE_MAX_TERMS);
 }
 
 /* Validate one surface in file order; `where` names it for messages. The stop

@@ -4,8 +4,8 @@
 #include "model.h"
 #include "alloc.h"
 #include "fileio.h"
-#include "warn_impl.h"
 #include "pbrtview.h"
+#include "warn_impl.h"
 
 #include <jansson.h>
 #include <math.h>

@@ -93,7 +93,6 @@ int rtf_cmd_eval(int argc, char **argv) {
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(mpath, &m, &err)) return cli_fail(cmd, &err);
-  cli_model_warnings(cmd, m);
   rtf_pbrtview *pv = NULL;
   if (as_pbrt && rtf_pbrtview_load(mpath, &pv, &err)) {
     rtf_model_free(m);
@@ -101,6 +100,7 @@ int rtf_cmd_eval(int argc, char **argv) {
     return cli_fail(cmd, &err);
   }
   o.pbrt = pv;
+  cli_model_warnings(cmd, m);
   rtf_eval_result r;
   int st;
   if (lens) {
