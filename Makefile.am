@@ -25,7 +25,7 @@ pkginclude_HEADERS =
 pkgconfig_DATA = raytransfer.pc
 
 bin_PROGRAMS = tools/rtf
-tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/commands.h
+tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/cli_warn.c tools/cli_warn.h tools/commands.h
 tools_rtf_LDADD = lib/librtf.la $(JANSSON_LIBS) -lm
 tools_rtf_CPPFLAGS = $(AM_CPPFLAGS) $(JANSSON_CFLAGS)
 
@@ -49,7 +49,7 @@ TESTS =
 TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
 TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
 
-EXTRA_DIST = bootstrap README.md .ci/run
+EXTRA_DIST = bootstrap README.md DESIGN.md .ci/run
 CLEANFILES =
 dist_pkgdata_DATA =
 noinst_PROGRAMS =

@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "evaluate.h"
 #include "rtf.h"
 
@@ -99,11 +100,14 @@ int rtf_cmd_eval(int argc, char **argv) {
     return cli_fail(cmd, &err);
   }
   o.pbrt = pv;
+  cli_model_warnings(cmd, m);
   rtf_eval_result r;
   int st;
   if (lens) {
     rtf_lens *L;
     if ((st = rtf_lens_load(lens, &L, &err)) == RTF_OK) {
+      cli_lens_warnings(cmd, L);
+      cli_eval_lens_warnings(cmd, m, L);
       st = rtf_eval_lens(m, L, &o, &r, &err);
       rtf_lens_free(L);
     }
