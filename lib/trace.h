@@ -73,8 +73,11 @@ typedef struct rtf_raybatch {
 } rtf_raybatch;
 
 /* Trace n rays sensor -> scene, with the same statuses, failing surfaces and
- * output rays as rtf_tracer_trace ray by ray, to within 1e-12 mm (the kernels
- * take shorter routes to the same numbers: see trace_batch.c). `in` and `out`
+ * output rays as rtf_tracer_trace ray by ray: passing rays to within 1e-12 mm
+ * (the kernels take shorter routes to the same numbers: see trace_batch.c); a
+ * stopped ray whose path amplifies rounding (grazing, near the critical
+ * angle) may differ by as much as the one-ray trace's own rounding error
+ * there (test_trace). `in` and `out`
  * may be the same batch (in place); out holds in->n rays. status[i] gets an
  * rtf_ray_status; surface (optional) the failing surface (-1 when none).
  * Runs on the best instruction set of the CPU (rtf_trace_isa_best). */
