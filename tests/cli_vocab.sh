@@ -44,11 +44,11 @@ check "trace: a bad surface names the flag" 2 "$rtf" trace dgauss28deg --output-
 grep_err "message names flag and value" "--output-surface: 'cone' is not plane, front or sphere"
 
 check "trace a small data set" 0 "$rtf" trace dgauss28deg --heights 6 --rings 4 --format bin -o "$dir/r.bin"
-check "fit, --tol" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 20 --max-degree 7 --tol 0.001 -o "$dir/t1.json"
+check "fit, --tol" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 20 --max-degree 7 --tol 0.003 -o "$dir/t1.json"
 grep_err "--tol names its replacement" "old spelling of --tol-position 1000E --tol-direction 1000E"
-check "fit, --tol-position --tol-direction" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 20 --max-degree 7 --tol-position 1 --tol-direction 1 -o "$dir/t2.json"
+check "fit, --tol-position --tol-direction" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 20 --max-degree 7 --tol-position 3 --tol-direction 3 -o "$dir/t2.json"
 same "--tol E fits what --tol-position 1000E --tol-direction 1000E fits" "$dir/t1.json" "$dir/t2.json"
-if grep -q '"recipe": "sparse=ols max-degree=7 terms=20 tol-position=1 tol-direction=1 holdout-every=5 parity=on raypass=minimalellipse raypass-distance=17 output-surface=plane"' "$dir/t2.json"; then
+if grep -q '"recipe": "sparse=ols max-degree=7 terms=20 tol-position=3 tol-direction=3 holdout-every=5 parity=on raypass=minimalellipse raypass-distance=17 output-surface=plane"' "$dir/t2.json"; then
   pass "the model records its recipe"; else fail "recipe in the model"; grep recipe "$dir/t2.json" | sed 's/^/# /'; fi
 if grep -q '"method": "sparse-ols"' "$dir/t2.json"; then pass "and the method word older readers know"; else fail "method word"; fi
 check "fit: unknown ray-pass" 2 "$rtf" fit "$dir/r.bin" --dense 3 --raypass square -o "$dir/x.json"
