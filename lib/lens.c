@@ -8,6 +8,7 @@
 #include "fileio.h"
 #include "lens_impl.h"
 #include "zmx.h"
+#include "warn_impl.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -33,6 +34,7 @@ void rtf_lens_free(rtf_lens *lens) {
   rtf_free(lens->description);
   rtf_free(lens->path);
   rtf_free(lens->surf);
+  rtf_free(lens->read_warnings);
   rtf_free(lens);
 }
 
@@ -53,6 +55,31 @@ double rtf_surface_paraxial_curvature(const rtf_surface *s) {
 
 void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a) {
   rtf_asphere_init(a, base_curvature(s), s->conic, s->asph, RTF_ASPHERE_MAX_TERMS);
+}
+
+/* The name a lens keeps: blanks (space, tab, CR, LF) trimmed at both ends,
+ * control characters inside written as escapes (\t, \r, \n, \xHH), so it
+ * fits on one line of a data set or a message and reads back the same; an
+ * empty result is "lens". NULL if out of memory. */
+static char *clean_name(const char *s) {
+  if (!s) s = "";
+  size_t b = 0, e = strlen(s);
+  while (b < e && (s[b] == ' ' || s[b] == '\t' || s[b] == '\r' || s[b] == '\n')) b++;
+  while (e > b && (s[e - 1] == ' ' || s[e - 1] == '\t' || s[e - 1] == '\r' || s[e - 1] == '\n')) e--;
+  if (b == e) return dupstr("lens");
+  char *d = rtf_malloc(4 * (e - b) + 1);
+  if (!d) return NULL;
+  size_t k = 0;
+  for (size_t i = b; i < e; i++) {
+    unsigned char c = (unsigned char)s[i];
+    if (c == '\t') d[k++] = '\\', d[k++] = 't';
+    else if (c == '\r') d[k++] = '\\', d[k++] = 'r';
+    else if (c == '\n') d[k++] = '\\', d[k++] = 'n';
+    else if (c < 0x20 || c == 0x7f) k += (size_t)snprintf(d + k, 5, "\\x%02X", c);
+    else d[k++] = (char)c;
+  }
+  d[k] = '\0';
+  return d;
 }
 
 /* Validate one surface in file order; `where` names it for messages. The stop
@@ -141,7 +168,7 @@ static int finish(rtf_surface *surf, size_t n, const char *src, const int *row, 
   rtf_lens *L = rtf_calloc(1, sizeof *L);
   if (!L) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
   L->surf = rtf_malloc_array(n, sizeof *surf);
-  L->name = dupstr(name ? name : "lens");
+  L->name = clean_name(name);
   if (!L->surf || !L->name) {
     rtf_lens_free(L);
     return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
@@ -292,6 +319,12 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
     return rtf_error_set(err, RTF_EPARSE, "%s:%d:%d: %s", src, je.line, je.column, je.text);
   }
   rtf_surface *surf = NULL;
+  warn_list warns = {0};
+  /* The keys this reader knows; "metadata" is in the shipped files and the
+   * source files they come from, and deliberately not read (lenses/README.md). */
+  static const char *const top_keys[] = {"surfaces", "name", "description", "metadata"};
+  static const char *const surf_keys[] = {"radius", "thickness", "ior", "semi_aperture", "abbe",
+                                          "conic", "aspheric"};
   if (!json_is_object(root)) {
     st = rtf_error_set(err, RTF_EPARSE, "%s: top level is not a JSON object", src);
     goto done;
@@ -325,7 +358,11 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
         (st = json_num(s, "conic", 0, 0, &surf[i].conic, src, i, err)) ||
         (st = json_aspheric(s, surf[i].asph, src, i, err)))
       goto done;
+    char where[300];
+    snprintf(where, sizeof where, "%s: surfaces[%zu]", src, i);
+    if ((st = warn_unknown_keys(&warns, s, surf_keys, 7, where, err))) goto done;
   }
+  if ((st = warn_unknown_keys(&warns, root, top_keys, 4, src, err))) goto done;
   json_t *jn = json_object_get(root, "name");
   const char *name = json_is_string(jn) ? json_string_value(jn) : src;
   st = finish(surf, n, src, NULL, name, lens, err);
@@ -337,7 +374,13 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
       st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
     }
   }
+  if (!st) {
+    (*lens)->nread_warnings = warns.n;
+    (*lens)->read_warnings = warns.msg; /* taken over */
+    warns.msg = NULL;
+  }
 done:
+  warn_free(&warns);
   rtf_free(surf);
   json_decref(root);
   return st;
@@ -655,21 +698,54 @@ static double sag(const rtf_surface *s, double h) {
   return c * h * h / (1 + sqrt(q));
 }
 
+/* Heights at which two neighbouring surfaces are compared: the gap between
+ * two spheres (or a sphere and a plane) is not monotonic in h in general, so
+ * it is sampled; a crossing narrower than h_max / SAG_SAMPLES in height and
+ * shallower than the tolerance below is not worth a warning. */
+#define SAG_SAMPLES 512
+/* Overlaps below this (mm) are rounding in the prescription, not a fault. */
+#define SAG_TOL_MM 1e-6
+
+/* Where surfaces i and i + 1 overlap: the largest depth (mm) by which surface
+ * i lies behind surface i + 1 (toward the sensor), and its height h. Heights
+ * run over [lo, hi]. Returns 0 if they never overlap there. */
+static double overlap(const rtf_lens *L, size_t i, double lo, double hi, double *h_at) {
+  const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
+  double worst = 0;
+  for (int k = 0; k <= SAG_SAMPLES; k++) {
+    double h = lo + (hi - lo) * k / SAG_SAMPLES;
+    double d = sag(a, h) - (a->thickness + sag(b, h));
+    if (d > worst) worst = d, *h_at = h;
+  }
+  return worst > SAG_TOL_MM ? worst : 0;
+}
+
 size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max) {
+  /* A warning is for a prescription no lens can have: two neighbouring
+   * surfaces that cross where both exist (up to the smaller semi-aperture).
+   * A meniscus whose edge passes the next vertex plane while the next surface
+   * curves away with it is a normal shape and gets none. The stop is a hole,
+   * not a surface: a lens surface passing through its plane inside the
+   * opening is fine; passing it beyond the opening, within the lens's own
+   * aperture, would cut through the diaphragm. */
   size_t k = 0;
-  for (size_t i = 0; i < L->nsurf; i++) {
-    const rtf_surface *s = &L->surf[i];
-    double z = sag(s, s->semi_aperture);
-    if (i + 1 < L->nsurf && z > s->thickness && k < max)
+  for (; k < L->nread_warnings && k < max; k++) memcpy(msgs[k], L->read_warnings[k], RTF_ERROR_MSG_MAX);
+  for (size_t i = 0; i + 1 < L->nsurf && k < max; i++) {
+    const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
+    double lo = 0, hi = fmin(a->semi_aperture, b->semi_aperture), h = 0;
+    if (a->is_stop || b->is_stop) {
+      const rtf_surface *stop = a->is_stop ? a : b, *glass = a->is_stop ? b : a;
+      if (glass->is_stop || glass->semi_aperture <= stop->semi_aperture) continue;
+      lo = stop->semi_aperture;
+      hi = glass->semi_aperture;
+    }
+    double d = overlap(L, i, lo, hi, &h);
+    if (d > 0)
       snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
-               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
-               "%zu (%.4g mm behind)",
-               i, z, i + 1, s->thickness);
-    if (i > 0 && -z > L->surf[i - 1].thickness && k < max)
-      snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
-               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
-               "%zu (%.4g mm in front)",
-               i, z, i - 1, L->surf[i - 1].thickness);
+               "%s: surfaces %zu and %zu cross: at height %.4g mm surface %zu lies %.4g mm behind "
+               "surface %zu (vertices %.4g mm apart)%s",
+               L->path ? L->path : L->name, i, i + 1, h, i, d, i + 1, a->thickness,
+               a->is_stop || b->is_stop ? ", beyond the opening of the stop" : "");
   }
   return k;
 }

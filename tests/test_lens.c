@@ -228,16 +228,128 @@ START_TEST(sag_warnings) {
   rtf_lens *L;
   ck_assert_int_eq(rtf_lens_new(s, 3, "w", &L, NULL), RTF_OK);
   char w[4][RTF_ERROR_MSG_MAX];
-  ck_assert_uint_ge(rtf_lens_warnings(L, w, 4), 1);
-  ck_assert_ptr_nonnull(strstr(w[0], "surface 1"));
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 1);
+  ck_assert_ptr_nonnull(strstr(w[0], "surfaces 1 and 2 cross"));
+  /* The deepest overlap is at the common semi-aperture 5: surface 1's sag
+   * 10 - sqrt(75) = 1.3397 behind its vertex, surface 2's -(100 - sqrt(9975))
+   * = -0.12508 behind its own, 0.1 mm further: 1.3397 - 0.1 + 0.12508. */
+  ck_assert_msg(strstr(w[0], "at height 5 mm") && strstr(w[0], "1.365 mm behind"), "%s", w[0]);
+  rtf_lens_free(L);
+
+  /* A meniscus: surface 1's edge lies 1.34 mm behind its vertex, far past
+   * the next vertex plane 0.5 mm away, but surface 2 (radius 9) curves the
+   * same way and more: its edge is 0.5 + 9 - sqrt(56) = 2.017 mm behind
+   * surface 1's vertex, so the glass is 0.68 mm thick there. No warning. */
+  s[1].thickness = 0.5;
+  s[2].radius = 9;
+  ck_assert_int_eq(rtf_lens_new(s, 3, "meniscus", &L, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 0);
+  rtf_lens_free(L);
+
+  /* A surface right behind the stop (0 mm) whose edge curves toward the
+   * scene (radius -20): inside the stop's opening (2 mm) it passes through
+   * the hole; from 2 to 5 mm it lies in front of the stop's plane, through
+   * the diaphragm: 20 - sqrt(375) = 0.635 mm at 5 mm. With the glass no wider
+   * than the opening, nothing crosses. */
+  rtf_surface t[3] = {
+      {.radius = 0, .thickness = 0, .ior = 0, .semi_aperture = 2},
+      {.radius = -20, .thickness = 3, .ior = 1.5, .semi_aperture = 5},
+      {.radius = 1e6, .thickness = 40, .ior = 1, .semi_aperture = 5},
+  };
+  ck_assert_int_eq(rtf_lens_new(t, 3, "stop", &L, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 1);
+  ck_assert_msg(strstr(w[0], "surfaces 0 and 1 cross") && strstr(w[0], "0.6351 mm") &&
+                    strstr(w[0], "stop"), "%s", w[0]);
+  rtf_lens_free(L);
+  t[1].semi_aperture = t[2].semi_aperture = 2;
+  ck_assert_int_eq(rtf_lens_new(t, 3, "stop", &L, NULL), RTF_OK);
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 4), 0);
+  rtf_lens_free(L);
+
+  /* The six shipped lenses are real designs (Zemax sample library): none
+   * has crossing surfaces, though several have meniscus edges past the
+   * next vertex plane (dgauss28deg's surface 1: 2.6 mm against 0.5). */
+  const char *names[] = {"dgauss28deg", "inversetelephoto", "petzval", "cooke40deg", "tessar",
+                         "wideangle200deg"};
+  for (size_t i = 0; i < 6; i++) {
+    rtf_error e;
+    ck_assert_msg(rtf_lens_load(names[i], &L, &e) == RTF_OK, "%s", e.msg);
+    size_t nw = rtf_lens_warnings(L, w, 4);
+    ck_assert_msg(nw == 0, "%s: %s", names[i], w[0]);
+    rtf_lens_free(L);
+  }
+}
+END_TEST
+
+START_TEST(unknown_keys_warn_with_the_nearest) {
+  /* Typos in optional keys would otherwise be ignored: abbe_number (for
+   * abbe) leaves the glass without dispersion and says nothing. Each unknown
+   * key is named with where it is and the nearest known key; known keys and
+   * the source files' "metadata" give no warning. */
+  const char *text =
+      "{\"name\": \"singlet\", \"metadata\": {\"focalLength\": 1}, \"descripton\": \"x\",\n"
+      " \"surfaces\": [{\"radius\": 0, \"thickness\": 10, \"ior\": 1, \"semi_aperture\": 5},\n"
+      "  {\"radius\": 50, \"thickness\": 5, \"ior\": 1.5, \"semi_aperture\": 8, \"abbe_number\": 60},\n"
+      "  {\"radius\": -50, \"thickness\": 40, \"ior\": 1, \"semi_aperture\": 8, \"Thickness\": 3}]}";
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_json(text, strlen(text), "s.json", &L, &e) == RTF_OK, "%s", e.msg);
+  char w[8][RTF_ERROR_MSG_MAX];
+  size_t n = rtf_lens_warnings(L, w, 8);
+  ck_assert_uint_eq(n, 3);
+  ck_assert_str_eq(w[0], "s.json: surfaces[1]: unknown key \"abbe_number\" ignored (nearest known key: \"abbe\")");
+  ck_assert_str_eq(w[1], "s.json: surfaces[2]: unknown key \"Thickness\" ignored (nearest known key: \"thickness\")");
+  ck_assert_str_eq(w[2], "s.json: unknown key \"descripton\" ignored (nearest known key: \"description\")");
+  /* The key was ignored, not read: no dispersion. */
+  ck_assert_double_eq(L->surf[1].abbe, 0);
+  /* Room for one: one written, the count says so. */
+  ck_assert_uint_eq(rtf_lens_warnings(L, w, 1), 1);
+  rtf_lens_free(L);
+}
+END_TEST
+
+START_TEST(names_kept_trimmed_and_escaped) {
+  /* A name with blanks at its ends and control characters inside is kept:
+   * trimmed, with escapes for the controls, so that it fits one line of a
+   * data set and reaches the data set (it was dropped before, and models
+   * were then named "raytransfer"). */
+  const char *text =
+      "{\"name\": \" \\tDouble\\tGauss\\u0001 \\r\\n\", \"surfaces\": ["
+      "{\"radius\": 0, \"thickness\": 10, \"ior\": 1, \"semi_aperture\": 5},"
+      "{\"radius\": 50, \"thickness\": 5, \"ior\": 1.5, \"semi_aperture\": 8},"
+      "{\"radius\": -50, \"thickness\": 40, \"ior\": 1, \"semi_aperture\": 8}]}";
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_json(text, strlen(text), "n.json", &L, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_str_eq(L->name, "Double\\tGauss\\x01");
+  rtf_tracer *tr;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
+  rtf_raydata_plan p;
+  rtf_raydata_plan_default(&p);
+  p.heights = 2;
+  p.rings = 1;
+  rtf_raydata *rd;
+  ck_assert_msg(rtf_raydata_generate(tr, &p, &rd, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_ptr_nonnull(rd->name);
+  ck_assert_str_eq(rd->name, L->name);
+  rtf_raydata_free(rd);
+  rtf_tracer_free(tr);
+  rtf_lens_free(L);
+  /* Only blanks: the lens is still named. */
+  const char *blank = "{\"name\": \" \\t \", \"surfaces\": [{\"radius\": 0, \"thickness\": 10, \"ior\": 1, "
+                      "\"semi_aperture\": 5}]}";
+  ck_assert_msg(rtf_lens_parse_json(blank, strlen(blank), "b.json", &L, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_str_eq(L->name, "lens");
   rtf_lens_free(L);
 }
 END_TEST
 
 START_TEST(asphere_sag_warnings_and_resolve) {
   /* A flat base shaped by its r^2 term alone: sag a1 h^2 = 0.01 * 25 = 0.25 mm
-   * toward the sensor at h = 5, past the next vertex 0.2 mm behind. The
-   * spherical formula would see a flat surface and say nothing. */
+   * toward the sensor at h = 5, where the next surface (R = -100, 0.2 mm
+   * behind) has sag -100 + sqrt(100^2 - 25) = -0.12508 mm: they cross by
+   * 0.25 - 0.2 + 0.12508 = 0.17508 mm. The spherical formula would see a flat
+   * surface and no crossing. */
   rtf_surface s[3] = {
       {.radius = 0, .thickness = 1, .ior = 0, .semi_aperture = 2},
       {.radius = 1e6, .thickness = 0.2, .ior = 1.5, .semi_aperture = 5, .asph = {0.01}},
@@ -250,7 +362,8 @@ START_TEST(asphere_sag_warnings_and_resolve) {
   ck_assert_double_eq(rtf_surface_paraxial_curvature(&L->surf[1]), 0.02);
   char w[4][RTF_ERROR_MSG_MAX];
   ck_assert_uint_ge(rtf_lens_warnings(L, w, 4), 1);
-  ck_assert_msg(strstr(w[0], "surface 1: sag 0.25 mm"), "%s", w[0]);
+  ck_assert_msg(strstr(w[0], "surfaces 1 and 2 cross: at height 5 mm surface 1 lies 0.1751 mm"),
+                "%s", w[0]);
   rtf_lens_free(L);
   /* The shipped aspheric lens resolves by its short name and is aspheric. */
   L = load("phone-asph-test");
@@ -297,6 +410,8 @@ int main(void) {
   tcase_add_test(tc, resolve_names);
   tcase_add_test(tc, sag_warnings);
   tcase_add_test(tc, asphere_sag_warnings_and_resolve);
+  tcase_add_test(tc, unknown_keys_warn_with_the_nearest);
+  tcase_add_test(tc, names_kept_trimmed_and_escaped);
   tcase_add_test(tc, fuzz_regressions);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
