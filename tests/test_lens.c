@@ -409,9 +409,9 @@ int main(void) {
   tcase_add_loop_test(tc, bad_input_messages, 0, (int)(sizeof bad / sizeof bad[0]));
   tcase_add_test(tc, resolve_names);
   tcase_add_test(tc, sag_warnings);
-  tcase_add_test(tc, asphere_sag_warnings_and_resolve);
   tcase_add_test(tc, unknown_keys_warn_with_the_nearest);
   tcase_add_test(tc, names_kept_trimmed_and_escaped);
+  tcase_add_test(tc, asphere_sag_warnings_and_resolve);
   tcase_add_test(tc, fuzz_regressions);
   suite_add_tcase(s, tc);
   return tcheck_run(s);

@@ -110,9 +110,9 @@ int rtf_cmd_lens(int argc, char **argv) {
     rtf_lens_free(L);
     return cli_fail(cmd, &err);
   }
+  cli_lens_warnings(cmd, L);
   size_t nasph = 0;
   for (size_t i = 0; i < L->nsurf; i++) nasph += (size_t)rtf_surface_is_aspheric(&L->surf[i]);
-  cli_lens_warnings(cmd, L);
   if (json) {
     json_t *o = json_object(), *ep = json_object(), *xp = json_object();
     json_object_set_new(o, "name", json_string(L->name));
