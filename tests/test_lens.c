@@ -346,8 +346,10 @@ END_TEST
 
 START_TEST(asphere_sag_warnings_and_resolve) {
   /* A flat base shaped by its r^2 term alone: sag a1 h^2 = 0.01 * 25 = 0.25 mm
-   * toward the sensor at h = 5, past the next vertex 0.2 mm behind. The
-   * spherical formula would see a flat surface and say nothing. */
+   * toward the sensor at h = 5, where the next surface (R = -100, 0.2 mm
+   * behind) has sag -100 + sqrt(100^2 - 25) = -0.12508 mm: they cross by
+   * 0.25 - 0.2 + 0.12508 = 0.17508 mm. The spherical formula would see a flat
+   * surface and no crossing. */
   rtf_surface s[3] = {
       {.radius = 0, .thickness = 1, .ior = 0, .semi_aperture = 2},
       {.radius = 1e6, .thickness = 0.2, .ior = 1.5, .semi_aperture = 5, .asph = {0.01}},
@@ -360,10 +362,8 @@ START_TEST(asphere_sag_warnings_and_resolve) {
   ck_assert_double_eq(rtf_surface_paraxial_curvature(&L->surf[1]), 0.02);
   char w[4][RTF_ERROR_MSG_MAX];
   ck_assert_uint_ge(rtf_lens_warnings(L, w, 4), 1);
-  /* Surface 1 at h = 5 sits 0.25 mm toward the sensor, surface 2 (R = -100)
-   * 0.125 mm toward the scene from its vertex 0.2 mm behind: they cross by
-   * 0.25 - 0.2 + 0.125 = 0.175 mm (to the 4 digits the message prints). */
-  ck_assert_msg(strstr(w[0], "surfaces 1 and 2 cross") && strstr(w[0], "0.175"), "%s", w[0]);
+  ck_assert_msg(strstr(w[0], "surfaces 1 and 2 cross: at height 5 mm surface 1 lies 0.1751 mm"),
+                "%s", w[0]);
   rtf_lens_free(L);
   /* The shipped aspheric lens resolves by its short name and is aspheric. */
   L = load("phone-asph-test");
