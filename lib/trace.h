@@ -40,8 +40,9 @@ typedef enum rtf_ray_status {
   RTF_RAY_MISSED,        /* does not meet the sphere of `surface` */
   RTF_RAY_TIR,           /* total internal reflection at `surface` */
   RTF_RAY_MISSED_OUTPUT, /* passed the lens but misses the output plane or sphere */
-  RTF_RAY_NOCONV         /* the intersection with the asphere `surface` did not converge
-                            (a ray that leaves an asphere's valid aperture is MISSED) */
+  RTF_RAY_NOCONV,        /* the intersection with the asphere `surface` did not converge */
+  RTF_RAY_OUTSIDE        /* the ray meets the asphere `surface` only beyond its valid
+                            aperture, 1 - (1 + k) c^2 r^2 < 0, where it has no sag */
 } rtf_ray_status;
 
 typedef struct rtf_tracer rtf_tracer;
@@ -73,8 +74,11 @@ typedef struct rtf_raybatch {
 } rtf_raybatch;
 
 /* Trace n rays sensor -> scene, with the same statuses, failing surfaces and
- * output rays as rtf_tracer_trace ray by ray, to within 1e-12 mm (the kernels
- * take shorter routes to the same numbers: see trace_batch.c). `in` and `out`
+ * output rays as rtf_tracer_trace ray by ray: passing rays to within 1e-12 mm
+ * (the kernels take shorter routes to the same numbers: see trace_batch.c); a
+ * stopped ray whose path amplifies rounding (grazing, near the critical
+ * angle) may differ by as much as the one-ray trace's own rounding error
+ * there (test_trace). `in` and `out`
  * may be the same batch (in place); out holds in->n rays. status[i] gets an
  * rtf_ray_status; surface (optional) the failing surface (-1 when none).
  * Runs on the best instruction set of the CPU (rtf_trace_isa_best). */
