@@ -86,3 +86,4 @@ include $(srcdir)/mk/extra.am
 include $(srcdir)/mk/experiments.am
 include $(srcdir)/mk/reliability.am
 include $(srcdir)/mk/stability.am
+include $(srcdir)/mk/wide.am

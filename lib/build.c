@@ -5,6 +5,7 @@
 #include "refine.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 #include <time.h>
 
@@ -21,6 +22,8 @@ void rtf_build_options_default(rtf_build_options *o) {
   rtf_raypass_options_default(&o->raypass_opt);
   o->raypass_distance = 17;
   o->fit_z = -1;
+  o->output_auto = 1;
+  o->check_fit = 1;
 }
 
 /* Rotation taking (x, y) to (0, r): new axes (uy, -ux) and (ux, uy). */
@@ -455,8 +458,8 @@ static void jset(int *bad, json_t *o, const char *k, json_t *v) {
   if (json_object_set_new(o, k, v)) *bad = 1;
 }
 
-int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_build_options *opt,
-                    rtf_model **mp, rtf_build_report *rep, rtf_error *err) {
+static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rtf_build_options *opt,
+                          rtf_model **mp, rtf_build_report *rep, rtf_error *err) {
   *mp = NULL;
   rtf_build_options def;
   if (!opt) {
@@ -580,6 +583,89 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   if (rep) rep->seconds = secs;
   *mp = m;
   return RTF_OK;
+}
+
+/* RMS distance of the passing rays' output points from the axis: the spread
+ * of out x, y about their mean once the rays are mirrored (mean 0). */
+static double position_spread(const rtf_raydata *rd) {
+  double s = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < rd->n; i++)
+    if (rd->pass[i]) {
+      s += rd->out.ox[i] * rd->out.ox[i] + rd->out.oy[i] * rd->out.oy[i];
+      n++;
+    }
+  return n ? sqrt(s / (double)n) : 0;
+}
+
+/* The output-surface choice and the sanity check of the training error
+ * around the fit itself (build_model_on). */
+int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_build_options *opt,
+                    rtf_model **mp, rtf_build_report *rep, rtf_error *err) {
+  *mp = NULL;
+  rtf_build_options def;
+  if (!opt) {
+    rtf_build_options_default(&def);
+    opt = &def;
+  }
+  if (nsets == 0 || !sets[0]) return rtf_error_set(err, RTF_EINVAL, "fit: no data set");
+  rtf_outsurf_choice sc;
+  int st = rtf_outsurf_for_data(sets[0], &sc, err);
+  if (st) return rtf_error_prefix(err, "fit: data set 0");
+  rtf_raydata **moved = NULL;
+  const rtf_raydata *const *use = sets;
+  if (opt->output_auto && sc.changed) {
+    if (!(moved = rtf_calloc(nsets, sizeof *moved)))
+      return rtf_error_set(err, RTF_ENOMEM, "fit: out of memory");
+    for (size_t i = 0; i < nsets && !st; i++) {
+      st = rtf_outsurf_apply(sets[i], &sc, &moved[i], err);
+      if (st) rtf_error_prefix(err, "fit: data set %zu", i);
+    }
+    use = (const rtf_raydata *const *)moved;
+  } else if (sc.changed) {
+    /* Kept where it is: say so, and what would have been chosen. */
+    sc.changed = 0;
+    sc.kind = sets[0]->output;
+    snprintf(sc.reason, sizeof sc.reason, "%s (the data's own, kept as asked; widest ray %.1f deg "
+             "from the axis)", rtf_outsurf_name(sc.kind), sc.max_angle_deg);
+  }
+  rtf_build_report local;
+  if (!rep) rep = &local;
+  if (!st) st = build_model_on(use, nsets, opt, mp, rep, err);
+  if (!st) {
+    rep->surface = sc;
+    json_t *os = (*mp)->extension ? json_object_get((*mp)->extension, "output_surface") : NULL;
+    if (os && json_object_set_new(os, "chosen", json_string(sc.reason))) {
+      rtf_model_free(*mp);
+      *mp = NULL;
+      st = rtf_error_set(err, RTF_ENOMEM, "fit: out of memory");
+    }
+  }
+  if (!st) {
+    double spread = position_spread(use[0]);
+    double e = hypot(rep->train_rms[RTF_OUT_X], rep->train_rms[RTF_OUT_Y]);
+    rep->position_ratio = spread > 0 ? e / spread : 0;
+    if (opt->check_fit && rep->position_ratio > RTF_BUILD_ABSURD) {
+      const char *way = sc.max_angle_deg > RTF_OUTSURF_WIDE_DEG && use[0]->output == RTF_RAYDATA_PLANE
+                            ? "rays this wide need another output surface: fit with the automatic one "
+                              "(drop --output-surface data) or trace the lens with --output-surface front"
+                        : sc.max_angle_deg > RTF_OUTSURF_WIDE_DEG
+                            ? "raise the degree or the term budget, or trace the lens with --output-surface front"
+                            : "raise the degree or the term budget";
+      st = rtf_error_set(err, RTF_ENOCONV,
+                         "fit: training error of out x, y %.4g mm RMS is %.0f%% of the spread of the landing "
+                         "positions (%.4g mm): this is no model of the lens (rays on a %s, up to %.1f deg from "
+                         "the axis); %s; --no-check keeps it anyway",
+                         e, 100 * rep->position_ratio, spread, rtf_outsurf_name(use[0]->output),
+                         sc.max_angle_deg, way);
+      rtf_model_free(*mp);
+      *mp = NULL;
+    }
+  }
+  if (moved)
+    for (size_t i = 0; i < nsets; i++) rtf_raydata_free(moved[i]);
+  rtf_free(moved);
+  return st;
 }
 
 /* A copy of a ray-pass function, through its JSON form (exact: 17 digits). */

@@ -12,6 +12,7 @@
 #include "fit.h"
 #include "model.h"
 #include "raydata.h"
+#include "outsurf.h"
 #include "raypass.h"
 
 typedef enum rtf_build_method {
@@ -59,7 +60,23 @@ typedef struct rtf_build_options {
   size_t nrefine;
   rtf_build_step_fn on_step;
   void *user;
+  /* Output surface (outsurf.h): 1 (default) moves wide data on a plane to a
+   * sphere about their entrance pupil before fitting (rtf_outsurf_for_data;
+   * the report says what was done); 0 fits the data where they are. */
+  int output_auto;
+  /* 1 (default): a fit whose training error is absurd for its data (out x, y
+   * together off by more than RTF_BUILD_ABSURD of the spread of the outputs
+   * themselves) stops with RTF_ENOCONV and a message naming the way out;
+   * 0: keep such a model. */
+  int check_fit;
 } rtf_build_options;
+
+/* 0.25: a fit that leaves a quarter of the spread of the landing positions
+ * unexplained is no model of the lens. The poorest fits a sweep makes of an
+ * ordinary lens, dense degree 1 (a paraxial model), leave 3 to 18 % (Petzval
+ * 3 %, Double Gauss 8 %, Cooke 17 %, Tessar 18 %, measured on the default
+ * plan), so sweeps over degrees 1-16 are never stopped. */
+#define RTF_BUILD_ABSURD 0.25
 
 void rtf_build_options_default(rtf_build_options *opt);
 
@@ -81,6 +98,11 @@ typedef struct rtf_build_report {
   /* Refinement (first wavelength): RMS landing error at the refine distances
    * before and after, on training and held-out field heights, um. */
   double refine_before_um, refine_after_um, refine_heldout_before_um, refine_heldout_after_um;
+  rtf_outsurf_choice surface;       /* where the fitted rays end, and why */
+  /* First wavelength: training RMS of out x, y together over the RMS spread
+   * of out x, y about their means (what check_fit compares with
+   * RTF_BUILD_ABSURD). */
+  double position_ratio;
 } rtf_build_report;
 
 /* Rotate a data set's passing rays to +y and gather them as fit samples

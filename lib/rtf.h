@@ -17,6 +17,7 @@
 #include "raypass.h"
 #include "relillum.h"
 #include "model.h"
+#include "outsurf.h"
 #include "build.h"
 #include "evaluate.h"
 #include "refine.h"

@@ -196,3 +196,40 @@ int cli_raypass_list(const char *cmd, const char *s, const rtf_raypass_method **
   if (!*n) return cli_usage_error(cmd, "--raypass: empty list");
   return 0;
 }
+
+/* ---- output surface (wide fields, outsurf.h) ---- */
+
+int cli_output_surface(const char *cmd, const char *v, rtf_raydata_plan *plan, int *is_auto) {
+  *is_auto = 0;
+  if (!strcmp(v, "auto")) {
+    *is_auto = 1;
+    plan->output = RTF_RAYDATA_PLANE;
+  } else if (!strcmp(v, "plane")) {
+    plan->output = RTF_RAYDATA_PLANE;
+  } else if (!strcmp(v, "front")) {
+    plan->output = RTF_RAYDATA_FRONT;
+  } else if (!strncmp(v, "sphere:", 7)) {
+    double rc[2] = {0, 0};
+    size_t k;
+    if (cli_doubles(cmd, "--output-surface sphere", v + 7, rc, 2, &k)) return RTF_EXIT_USAGE;
+    if (!(rc[0] > 0)) return cli_usage_error(cmd, "--output-surface: sphere radius %g must be > 0", rc[0]);
+    plan->output = RTF_RAYDATA_SPHERE;
+    plan->sphere_radius_mm = rc[0];
+    plan->sphere_centre_mm = k > 1 ? rc[1] : 0;
+  } else {
+    return cli_usage_error(cmd, "--output-surface: '%s' is not auto, plane, front or sphere:R[,C]", v);
+  }
+  return 0;
+}
+
+int cli_output_surface_resolve(const char *cmd, const rtf_lens *lens, double wavelength_nm,
+                               int is_auto, rtf_raydata_plan *plan) {
+  if (!is_auto) return 0;
+  rtf_outsurf_choice c;
+  rtf_error err;
+  if (rtf_outsurf_for_lens(lens, wavelength_nm, plan, &c, &err)) return cli_fail(cmd, &err);
+  if (c.changed)
+    fprintf(stderr, "rtf %s: output surface: %s, chosen automatically (--output-surface plane keeps "
+            "the plane)\n", cmd, c.reason);
+  return 0;
+}

@@ -6,6 +6,7 @@
 #include <stddef.h>
 #include <stdio.h>
 #include "error.h"
+#include "outsurf.h"
 
 #define RTF_EXIT_OK 0
 #define RTF_EXIT_FAIL 1  /* runtime failure */
@@ -53,5 +54,16 @@ int cli_raypass_list(const char *cmd, const char *s, const struct rtf_raypass_me
 
 /* Whether progress should be shown: stderr is a terminal, or forced. */
 int cli_progress_wanted(int forced);
+
+/* --output-surface of the commands that trace a lens (trace, sweep, choose):
+ * "auto" (the default: outsurf.h chooses for the lens), "plane", "front" or
+ * "sphere:R[,C]" into plan; *is_auto says which. Returns 0, or prints a usage
+ * error and returns RTF_EXIT_USAGE. */
+int cli_output_surface(const char *cmd, const char *v, rtf_raydata_plan *plan, int *is_auto);
+/* With *is_auto: choose the surface for the lens (rtf_outsurf_for_lens) into
+ * plan and say on stderr which and why. Returns 0 or RTF_EXIT_FAIL (message
+ * printed). */
+int cli_output_surface_resolve(const char *cmd, const rtf_lens *lens, double wavelength_nm,
+                               int is_auto, rtf_raydata_plan *plan);
 
 #endif

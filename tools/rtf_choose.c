@@ -34,6 +34,10 @@ static const char *usage =
     "                       them (comma-separated): each is tried, the cheapest model\n"
     "                       over all wins, ties to the earlier one\n"
     "  --heights N, --rings N   data set (default 31 x 16)\n"
+    "  --output-surface auto|plane|front|sphere:R[,C]  where the data set's rays\n"
+    "                       end (default auto: plane unless the widest ray leaves\n"
+    "                       more than 60 deg from the axis, then the front lens\n"
+    "                       surface; said on stderr)\n"
     "  --rays-per-pixel N   ESF (default 2000)\n"
     "  --esf-points N       positions per ESF (default 101)\n"
     "  --eval-rays N        held-out rays (default 20000)\n"
@@ -54,7 +58,7 @@ int rtf_cmd_choose(int argc, char **argv) {
   long *terms = NULL;
   size_t nterms = 0;
   size_t *budgets = NULL;
-  int bad = 0, rc = RTF_EXIT_USAGE;
+  int bad = 0, rc = RTF_EXIT_USAGE, surf_auto = 1;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
     unsigned long u;
@@ -100,6 +104,8 @@ int rtf_cmd_choose(int argc, char **argv) {
       /* a comma-separated list, each tried in turn */
       if (cli_raypass_list(cmd, v, o.raypass_list, RTF_CHOOSE_MAX_RAYPASS, &o.nraypass)) goto done;
       o.raypass = o.raypass_list[0];
+    } else if (VAL("--output-surface")) {
+      if (cli_output_surface(cmd, v, &o.plan, &surf_auto)) goto done;
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &u)) goto done;
       o.plan.heights = u;
@@ -144,6 +150,10 @@ int rtf_cmd_choose(int argc, char **argv) {
   rtf_lens *L;
   if (rtf_lens_load(lens, &L, &err)) {
     rc = cli_fail(cmd, &err);
+    goto done;
+  }
+  if ((rc = cli_output_surface_resolve(cmd, L, RTF_LENS_REF_WAVELENGTH_NM, surf_auto, &o.plan))) {
+    rtf_lens_free(L);
     goto done;
   }
   rtf_model *m;

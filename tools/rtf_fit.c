@@ -49,6 +49,16 @@ static const char *usage =
     "  --raypass minimalellipse|circles|nnmask|none   ray-pass function (default\n"
     "                       minimalellipse)\n"
     "  --raypass-distance MM  ray-pass plane from the input plane (default 17)\n"
+    "  --output-surface auto|data  where the fitted rays end: auto (default) keeps\n"
+    "                       the data's surface unless the data lie on a plane and\n"
+    "                       their widest ray leaves more than 60 deg from the axis;\n"
+    "                       then each ray is carried along its line in air to a\n"
+    "                       sphere about the entrance pupil the data show (a plane\n"
+    "                       that far off-axis lands rays centimetres off); data:\n"
+    "                       fit the rays where the data set has them\n"
+    "  --no-check           keep a model whose training error is absurd for its data\n"
+    "                       (more than a quarter of the spread of the\n"
+    "                       landing positions); by default the fit stops and says why\n"
     "  --thickness MM, --input-offset MM, --output-offset MM, --wavelength NM\n"
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
@@ -125,6 +135,13 @@ int rtf_cmd_fit(int argc, char **argv) {
         if (!(o.refine_distances[k] > 0))
           return cli_usage_error(cmd, "--refine: distance %g must be positive", o.refine_distances[k]);
       o.nrefine = nd;
+    } else if (cli_is(a, "--output-surface")) {
+      if (!VAL("--output-surface")) return 2;
+      if (!strcmp(v, "auto")) o.output_auto = 1;
+      else if (!strcmp(v, "data")) o.output_auto = 0;
+      else return cli_usage_error(cmd, "--output-surface: '%s' is not auto or data", v);
+    } else if (!strcmp(a, "--no-check")) {
+      o.check_fit = 0;
     } else if (!strcmp(a, "--no-parity")) {
       o.parity = 0;
     } else if (cli_is(a, "--basis")) {
@@ -226,14 +243,17 @@ int rtf_cmd_fit(int argc, char **argv) {
     rc = cli_fail(cmd, &err);
     goto done;
   }
+  fprintf(stderr, "rtf fit: output surface: %s%s\n", rep.surface.reason,
+          rep.surface.changed ? ", chosen automatically (--output-surface data keeps the data's)" : "");
   if (rtf_model_save(m, outpath, &err)) rc = cli_fail(cmd, &err);
   else {
     fprintf(stderr, "rtf fit: %s: %zu rays fitted in %.2f s; terms", outpath, rep.rays_used,
             rep.seconds);
     for (int k = 0; k < RTF_OUT_COUNT; k++)
       if (m->wl[0].present[k]) fprintf(stderr, " %s %zu", rtf_output_name(k), rep.nterms[k]);
-    fprintf(stderr, "; train RMS x %.3g um, y %.3g um; condition <= %.3g\n",
-            1e3 * rep.train_rms[RTF_OUT_X], 1e3 * rep.train_rms[RTF_OUT_Y], rep.cond_max);
+    fprintf(stderr, "; train RMS x %.3g um, y %.3g um (%.2g of the landing spread); condition <= %.3g\n",
+            1e3 * rep.train_rms[RTF_OUT_X], 1e3 * rep.train_rms[RTF_OUT_Y], rep.position_ratio,
+            rep.cond_max);
     if (o.nrefine)
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
               "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,

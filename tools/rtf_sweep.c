@@ -36,12 +36,13 @@ static const char *usage =
     "                       first distance)\n"
     "  --rays-per-pixel N   ESF rays per pixel (default 2000; --quick 500)\n"
     "  --heights N, --rings N   data-set plan (default 51 x 30; --quick 21 x 12)\n"
-    "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
+    "  --output-surface auto|plane|front|sphere:R[,C]  where the data set's rays end\n"
     "                       (front: on the scene-side lens surface, as the paper did\n"
     "                       for its wide-angle lens; sphere: radius R mm centred on\n"
     "                       the axis C mm beyond the scene-side vertex, default 0, as\n"
     "                       rtf trace --output-sphere; both fit out z and dz too;\n"
-    "                       default plane)\n"
+    "                       default auto: plane unless the widest ray leaves more\n"
+    "                       than 60 deg from the axis, then front, said on stderr)\n"
     "  --eval-rays N        held-out rays per model (default 20000; --quick 5000)\n"
     "  --esf-points N, --ri-heights N, --ri-grid N   sampling of the ESF and the\n"
     "                       relative illumination (default 81, 41, 128; --quick 61, 25, 64)\n"
@@ -257,6 +258,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
   unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1, maxdeg = 15;
   unsigned long esfpts = 0, riheights = 0, rigrid = 0, trays = 0;
   int front = 0; /* 1 front surface, 2 sphere */
+  int surf_auto = 1; /* no --output-surface, or auto: outsurf.h chooses */
   double sphere[2] = {0, 0};
   double tsec = NAN;
   int rc = RTF_EXIT_USAGE;
@@ -305,7 +307,9 @@ int rtf_cmd_sweep(int argc, char **argv) {
     } else if (VAL("--rays-per-pixel")) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &rpp)) goto done;
     } else if (VAL("--output-surface")) {
-      if (!strcmp(v, "front")) front = 1;
+      surf_auto = !strcmp(v, "auto");
+      if (surf_auto) front = 0;
+      else if (!strcmp(v, "front")) front = 1;
       else if (!strncmp(v, "sphere:", 7)) {
         size_t k;
         if (cli_doubles(cmd, "--output-surface sphere", v + 7, sphere, 2, &k)) goto done;
@@ -414,6 +418,16 @@ int rtf_cmd_sweep(int argc, char **argv) {
 
   rtf_error err;
   rtf_sweep *sw = NULL;
+  if (surf_auto) {
+    rtf_lens *L;
+    if (rtf_lens_load(lens, &L, &err)) {
+      rc = cli_fail(cmd, &err);
+      goto free_opts;
+    }
+    rc = cli_output_surface_resolve(cmd, L, RTF_LENS_REF_WAVELENGTH_NM, 1, &o.plan);
+    rtf_lens_free(L);
+    if (rc) goto free_opts;
+  }
   rc = RTF_EXIT_OK;
   if (rtf_sweep_open(dir, lens, &o, on_log, NULL, &sw, &err)) {
     rc = cli_fail(cmd, &err);

@@ -38,8 +38,11 @@ static const char *usage =
     "  --output-sphere R[,C] end on a sphere of radius R mm centred on the axis C mm\n"
     "                        from the scene-side vertex (default C = 0), for lenses\n"
     "                        whose rays would miss any plane\n"
-    "  --output-surface KIND 'plane' (default) or 'front': end on the scene-side lens\n"
-    "                        surface itself (the paper's choice for its wide-angle lens)\n"
+    "  --output-surface KIND 'auto' (default), 'plane' or 'front': front ends on the\n"
+    "                        scene-side lens surface itself (the paper's choice for\n"
+    "                        its wide-angle lens); auto takes the plane unless the\n"
+    "                        widest ray leaves more than 60 deg from the axis (a\n"
+    "                        coarse trial trace tells), then front, and says so\n"
     "  --wavelength NM       wavelength (default 550)\n"
     "  --noise-um SIGMA      add Gaussian noise of standard deviation SIGMA um to the\n"
     "                        output x and y of every passing ray, as measurement\n"
@@ -74,7 +77,7 @@ int rtf_cmd_trace(int argc, char **argv) {
   const char *cmd = "trace";
   const char *lensname = NULL, *outpath = "-", *format = NULL;
   double wl = RTF_LENS_REF_WAVELENGTH_NM;
-  int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0;
+  int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0, surface_auto = 1;
   double noise_um = 0;
   unsigned long seed = 1;
   rtf_raydata_plan plan;
@@ -138,9 +141,9 @@ int rtf_cmd_trace(int argc, char **argv) {
       have_sphere = 1;
     } else if (cli_is(a, "--output-surface")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--output-surface", &bad))) return RTF_EXIT_USAGE;
-      if (!strcmp(v, "front")) plan.output = RTF_RAYDATA_FRONT;
-      else if (!strcmp(v, "plane")) plan.output = RTF_RAYDATA_PLANE;
-      else return cli_usage_error(cmd, "--output-surface: '%s' is not 'front' or 'plane'", v);
+      if (strncmp(v, "sphere:", 7) == 0)
+        return cli_usage_error(cmd, "--output-surface: give a sphere with --output-sphere R[,C]");
+      if (cli_output_surface(cmd, v, &plan, &surface_auto)) return RTF_EXIT_USAGE;
       have_surface = 1;
     } else if (cli_is(a, "--wavelength")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--wavelength", &bad)) ||
@@ -178,6 +181,11 @@ int rtf_cmd_trace(int argc, char **argv) {
   if (rtf_lens_load(lensname, &L, &err) || rtf_tracer_new(L, wl, NULL, &tr, &err)) {
     rtf_lens_free(L);
     return cli_fail(cmd, &err);
+  }
+  if (!have_sphere && cli_output_surface_resolve(cmd, L, wl, surface_auto, &plan)) {
+    rtf_tracer_free(tr);
+    rtf_lens_free(L);
+    return RTF_EXIT_FAIL;
   }
   if (cli_progress_wanted(progress)) plan.progress = show_progress;
   double t0 = now();
