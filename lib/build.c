@@ -2,6 +2,7 @@
  * the domain recorded in the model is the box the passing samples span. */
 #include "build.h"
 #include "alloc.h"
+#include "dirparam.h"
 #include "refine.h"
 
 #include <math.h>
@@ -311,14 +312,30 @@ static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, cons
   return st;
 }
 
+/* Out dx, dy of samples replaced by the (u, v) of parametrisation p (dz from
+ * the samples when they have it, else the unit length). */
+static void samples_dirparam(rtf_samples *s, int p) {
+  for (size_t i = 0; i < s->n; i++) {
+    double dx = s->out[RTF_OUT_DX][i], dy = s->out[RTF_OUT_DY][i];
+    double dz = s->out[RTF_OUT_DZ] ? s->out[RTF_OUT_DZ][i] : sqrt(fmax(0, 1 - dx * dx - dy * dy));
+    rtf_dirparam_project(p, dx, dy, dz, &s->out[RTF_OUT_DX][i], &s->out[RTF_OUT_DY][i]);
+  }
+}
+
+/* With dirp (a parametrisation other than cartesian), only out dx and dy are
+ * fitted, as that parametrisation's u and v. */
 static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *o, int with_z,
-                     rtf_poly *polys, int *present, rtf_build_report *rep, double box[5],
+                     int dirp, rtf_poly *polys, int *present, rtf_build_report *rep, double box[5],
                      rtf_error *err) {
   rtf_samples raw, m, train = {0}, held = {0}, mt = {0}, mh = {0};
   size_t *h = NULL;
   int st = rtf_build_samples(rd, with_z, &raw, &h, err);
   if (st) return st;
   unsigned mask = RTF_OUTMASK_PLANE | (with_z ? RTF_OUTMASK(RTF_OUT_Z) | RTF_OUTMASK(RTF_OUT_DZ) : 0);
+  if (dirp) {
+    samples_dirparam(&raw, dirp);
+    mask = RTF_OUTMASK(RTF_OUT_DX) | RTF_OUTMASK(RTF_OUT_DY);
+  }
   box[0] = 0;
   box[1] = box[3] = INFINITY;
   box[2] = box[4] = -INFINITY;
@@ -494,20 +511,49 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
     return rtf_error_set(err, RTF_EINVAL, "fit: a sparse fit needs a budget of at least 1 term");
   if (!(opt->raypass_distance > 0) || !isfinite(opt->raypass_distance))
     return rtf_error_set(err, RTF_EINVAL, "fit: ray-pass plane distance %g mm must be positive", opt->raypass_distance);
+  if (!rtf_dirparam_name(opt->dirparam))
+    return rtf_error_set(err, RTF_EINVAL, "fit: direction parametrisation %d unknown", opt->dirparam);
+  if (opt->dirparam && opt->nrefine)
+    return rtf_error_set(err, RTF_EINVAL, "fit: refinement polishes the polynomials pbrt-v4 reads; "
+                         "it does not combine with the %s direction", rtf_dirparam_name(opt->dirparam));
   int with_z = opt->fit_z >= 0 ? opt->fit_z : d0->output != RTF_RAYDATA_PLANE;
+  /* The parametrised direction: the same fit of (u, v), its tolerances
+   * scaled from angle to u, v (stereographic: u ~ angle / 2 near the axis),
+   * without logging its steps as those of dx, dy. */
+  rtf_build_options dopt = *opt;
+  dopt.on_step = NULL;
+  dopt.nrefine = 0;
+  if (opt->dirparam == RTF_DIRPARAM_STEREO)
+    for (int k = RTF_OUT_DX; k <= RTF_OUT_DY; k++) dopt.tol_out[k] *= 0.5;
+  if (opt->dirparam == RTF_DIRPARAM_STEREO) dopt.tol *= 0.5;
+  rtf_poly *dpolys = NULL;
+  if (opt->dirparam && !(dpolys = rtf_calloc(2 * nsets, sizeof *dpolys)))
+    return rtf_error_set(err, RTF_ENOMEM, "fit: out of memory");
   struct timespec t0;
   clock_gettime(CLOCK_MONOTONIC, &t0);
   rtf_model *m;
   int st = rtf_model_new(d0->name ? d0->name : "raytransfer", d0->thickness_mm,
                          d0->planeoffsetinput_mm, d0->planeoffsetoutput_mm, with_z, &m, err);
-  if (st) return st;
+  if (st) {
+    rtf_free(dpolys);
+    return st;
+  }
   double box[5] = {0}, dom[5] = {0, INFINITY, -INFINITY, INFINITY, -INFINITY};
   for (size_t i = 0; i < nsets && !st; i++) {
     rtf_poly polys[RTF_OUT_COUNT];
     memset(polys, 0, sizeof polys);
     int present[RTF_OUT_COUNT];
     rtf_raypass *rp = NULL;
-    st = fit_polys(sets[i], i, opt, with_z, polys, present, rep, box, err);
+    st = fit_polys(sets[i], i, opt, with_z, 0, polys, present, rep, box, err);
+    if (!st && dpolys) {
+      int dpres[RTF_OUT_COUNT];
+      rtf_poly dp[RTF_OUT_COUNT];
+      memset(dp, 0, sizeof dp);
+      st = fit_polys(sets[i], i, &dopt, with_z, opt->dirparam, dp, dpres, NULL, box, err);
+      dpolys[2 * i] = dp[RTF_OUT_DX];
+      dpolys[2 * i + 1] = dp[RTF_OUT_DY];
+      if (st) rtf_error_prefix(err, "fit of the %s direction", rtf_dirparam_name(opt->dirparam));
+    }
     if (!st && opt->raypass) st = raypass_fit(sets[i], opt, &rp, err);
     if (!st) st = rtf_model_add_wavelength(m, sets[i]->wavelength_nm, present, polys, rp, err);
     else rtf_raypass_free(rp);
@@ -521,10 +567,16 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
       dom[4] = fmax(dom[4], box[4]);
     }
   }
+  rtf_dirmodel *dm = NULL;
+  if (!st && dpolys) st = rtf_dirmodel_new(opt->dirparam, nsets, dpolys, &dm, err);
+  if (dpolys)
+    for (size_t i = 0; i < 2 * nsets; i++) rtf_poly_free(&dpolys[i]);
+  rtf_free(dpolys);
   if (st) {
     rtf_model_free(m);
     return st;
   }
+  m->dir = dm; /* the model's from now on: freed with it */
   m->domain.max_height = dom[0];
   m->domain.dx[0] = dom[1];
   m->domain.dx[1] = dom[2];
@@ -574,6 +626,16 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
   jset(&bad, ext, "fit", fj);
   jset(&bad, ext, "domain", dj);
   jset(&bad, ext, "output_surface", output_json(d0));
+  if (dm) {
+    double *wl = rtf_malloc_array(nsets, sizeof *wl);
+    json_t *dj2 = NULL;
+    if (wl) {
+      for (size_t i = 0; i < nsets; i++) wl[i] = m->wl[i].wavelength_nm;
+      dj2 = rtf_dirmodel_to_json(dm, wl);
+    }
+    rtf_free(wl);
+    jset(&bad, ext, "direction", dj2);
+  }
   if (bad) {
     json_decref(ext);
     rtf_model_free(m);
@@ -596,6 +658,52 @@ static double position_spread(const rtf_raydata *rd) {
       n++;
     }
   return n ? sqrt(s / (double)n) : 0;
+}
+
+static double angle_between(const double a[3], const double b[3]) {
+  double cx = a[1] * b[2] - a[2] * b[1], cy = a[2] * b[0] - a[0] * b[2], cz = a[0] * b[1] - a[1] * b[0];
+  return atan2(sqrt(cx * cx + cy * cy + cz * cz), a[0] * b[0] + a[1] * b[1] + a[2] * b[2]);
+}
+
+/* Training-ray direction errors of wavelength 0 (mrad): of the direction
+ * raytransfer evaluates (m->dir when set) and of pbrt-v4's reading of the
+ * file's polynomials. */
+static int direction_errors(const rtf_raydata *rd, const rtf_model *m, rtf_build_report *rep,
+                            rtf_error *err) {
+  rtf_samples s;
+  int st = rtf_build_samples(rd, 1, &s, NULL, err);
+  if (st) return st;
+  const rtf_model_wl *w = &m->wl[0];
+  double sd = 0, sp = 0, md = 0, mp = 0;
+  for (size_t i = 0; i < s.n; i++) {
+    double v[RTF_OUT_COUNT], t[3] = {s.out[RTF_OUT_DX][i], s.out[RTF_OUT_DY][i], s.out[RTF_OUT_DZ][i]};
+    rtf_polyeval_one(w->ev, s.y[i], s.dx[i], s.dy[i], v);
+    double dx = v[w->slot[RTF_OUT_DX]], dy = v[w->slot[RTF_OUT_DY]];
+    double q = sqrt(fabs(1 - dx * dx - dy * dy));
+    double p[3] = {dx, dy, m->use_dz_polynomial && v[w->slot[RTF_OUT_DZ]] < 0 ? -q : q}, d[3];
+    double ep = angle_between(p, t), ed = ep;
+    if (m->dir) ed = rtf_dirmodel_eval(m->dir, 0, s.y[i], s.dx[i], s.dy[i], d) ? angle_between(d, t) : M_PI;
+    sd += ed * ed;
+    sp += ep * ep;
+    md = fmax(md, ed);
+    mp = fmax(mp, ep);
+  }
+  double n = s.n ? (double)s.n : 1;
+  rep->dir_mrad_rms = 1e3 * sqrt(sd / n);
+  rep->dir_mrad_max = 1e3 * md;
+  rep->pbrt_mrad_rms = 1e3 * sqrt(sp / n);
+  rep->pbrt_mrad_max = 1e3 * mp;
+  rtf_samples_free(&s);
+  return RTF_OK;
+}
+
+static json_t *rms_max(double rms, double max) {
+  json_t *o = json_object();
+  if (o && (json_object_set_new(o, "rms", json_real(rms)) || json_object_set_new(o, "max", json_real(max)))) {
+    json_decref(o);
+    return NULL;
+  }
+  return o;
 }
 
 /* The output-surface choice and the sanity check of the training error
@@ -632,6 +740,23 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   rtf_build_report local;
   if (!rep) rep = &local;
   if (!st) st = build_model_on(use, nsets, opt, mp, rep, err);
+  if (!st && !(st = direction_errors(use[0], *mp, rep, err))) {
+    json_t *dj = (*mp)->extension ? json_object_get((*mp)->extension, "direction") : NULL;
+    if (dj) {
+      json_t *pe = json_object();
+      int bad = !pe || json_object_set_new(dj, "train_direction_mrad", rms_max(rep->dir_mrad_rms, rep->dir_mrad_max)) ||
+                json_object_set_new(pe, "train_direction_mrad", rms_max(rep->pbrt_mrad_rms, rep->pbrt_mrad_max)) ||
+                json_object_set_new(pe, "what", json_string("the file's outdx, outdy (outdz): the direction "
+                                                            "fitted directly, as pbrt-v4 reads it")) ||
+                json_object_set(dj, "pbrt_export", pe);
+      json_decref(pe);
+      if (bad) st = rtf_error_set(err, RTF_ENOMEM, "fit: out of memory");
+    }
+  }
+  if (st && *mp) {
+    rtf_model_free(*mp);
+    *mp = NULL;
+  }
   if (!st) {
     rep->surface = sc;
     json_t *os = (*mp)->extension ? json_object_get((*mp)->extension, "output_surface") : NULL;
@@ -645,7 +770,11 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
     double spread = position_spread(use[0]);
     double e = hypot(rep->train_rms[RTF_OUT_X], rep->train_rms[RTF_OUT_Y]);
     rep->position_ratio = spread > 0 ? e / spread : 0;
-    if (opt->check_fit && rep->position_ratio > RTF_BUILD_ABSURD) {
+    double field = 0;
+    for (size_t i = 0; i < use[0]->n; i++)
+      if (use[0]->pass[i]) field = fmax(field, hypot(use[0]->in.ox[i], use[0]->in.oy[i]));
+    rep->field_ratio = field > 0 ? e / field : 0;
+    if (opt->check_fit && (rep->position_ratio > RTF_BUILD_ABSURD || rep->field_ratio > RTF_BUILD_ABSURD_FIELD)) {
       const char *way = sc.max_angle_deg > RTF_OUTSURF_WIDE_DEG && use[0]->output == RTF_RAYDATA_PLANE
                             ? "rays this wide need another output surface: fit with the automatic one "
                               "(drop --output-surface data) or trace the lens with --output-surface front"
@@ -654,9 +783,11 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
                             : "raise the degree or the term budget";
       st = rtf_error_set(err, RTF_ENOCONV,
                          "fit: training error of out x, y %.4g mm RMS is %.0f%% of the spread of the landing "
-                         "positions (%.4g mm): this is no model of the lens (rays on a %s, up to %.1f deg from "
-                         "the axis); %s; --no-check keeps it anyway",
-                         e, 100 * rep->position_ratio, spread, rtf_outsurf_name(use[0]->output),
+                         "positions (%.4g mm) and %.0f%% of the largest field height (%.4g mm): this is no "
+                         "model of the lens (rays on a %s, up to %.1f deg from the axis); %s; --no-check "
+                         "keeps it anyway",
+                         e, 100 * rep->position_ratio, spread, 100 * rep->field_ratio, field,
+                         rtf_outsurf_name(use[0]->output),
                          sc.max_angle_deg, way);
       rtf_model_free(*mp);
       *mp = NULL;

@@ -66,17 +66,29 @@ typedef struct rtf_build_options {
   int output_auto;
   /* 1 (default): a fit whose training error is absurd for its data (out x, y
    * together off by more than RTF_BUILD_ABSURD of the spread of the outputs
-   * themselves) stops with RTF_ENOCONV and a message naming the way out;
+   * themselves, or RTF_BUILD_ABSURD_FIELD of the field) stops with RTF_ENOCONV and a message naming the way out;
    * 0: keep such a model. */
   int check_fit;
+  /* Direction parametrisation (dirparam.h; default cartesian): otherwise the
+   * direction is also fitted as that projection's (u, v), by the same
+   * method and term budget (tolerances scaled to angle: x0.5 for the
+   * stereographic one), stored under the extension's "direction" key and used
+   * by raytransfer; the file's outdx, outdy (outdz) stay the direct fit that
+   * pbrt-v4 reads, and the report gives the error of each. Not with --refine. */
+  int dirparam;
 } rtf_build_options;
 
-/* 0.25: a fit that leaves a quarter of the spread of the landing positions
- * unexplained is no model of the lens. The poorest fits a sweep makes of an
- * ordinary lens, dense degree 1 (a paraxial model), leave 3 to 18 % (Petzval
- * 3 %, Double Gauss 8 %, Cooke 17 %, Tessar 18 %, measured on the default
- * plan), so sweeps over degrees 1-16 are never stopped. */
+/* A fit is absurd for its data when out x, y together are off (training
+ * RMS) by more than RTF_BUILD_ABSURD of the spread of the landing positions,
+ * or by more than RTF_BUILD_ABSURD_FIELD of the largest field height on the
+ * input plane: rays would land farther off than half the image the model
+ * covers. The poorest fits a sweep makes of an ordinary lens, dense degree 1
+ * (a paraxial model), leave 3 to 18 % of the spread and 4 to 16 % of the
+ * field (Petzval to Tessar, default plan), so sweeps over degrees 1-16 are
+ * never stopped; the fisheye on a plane, dense 1, is off by 82 % of its
+ * field, and on a plane 100 mm out, dense 5, by 120 %. */
 #define RTF_BUILD_ABSURD 0.25
+#define RTF_BUILD_ABSURD_FIELD 0.5
 
 void rtf_build_options_default(rtf_build_options *opt);
 
@@ -100,9 +112,14 @@ typedef struct rtf_build_report {
   double refine_before_um, refine_after_um, refine_heldout_before_um, refine_heldout_after_um;
   rtf_outsurf_choice surface;       /* where the fitted rays end, and why */
   /* First wavelength: training RMS of out x, y together over the RMS spread
-   * of out x, y about their means (what check_fit compares with
-   * RTF_BUILD_ABSURD). */
-  double position_ratio;
+   * of out x, y about their means, and over the largest input field height
+   * (what check_fit compares with RTF_BUILD_ABSURD, _FIELD). */
+  double position_ratio, field_ratio;
+  /* First wavelength, training rays: angle between fitted and true output
+   * direction, mrad, of the model raytransfer evaluates (dir_*) and of the
+   * polynomials pbrt-v4 reads (pbrt_*: dz = sign(outdz) sqrt|1 - dx^2 - dy^2|
+   * with a dz polynomial, else sqrt(1 - dx^2 - dy^2)); equal for cartesian. */
+  double dir_mrad_rms, dir_mrad_max, pbrt_mrad_rms, pbrt_mrad_max;
 } rtf_build_report;
 
 /* Rotate a data set's passing rays to +y and gather them as fit samples

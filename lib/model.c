@@ -37,6 +37,7 @@ void rtf_model_free(rtf_model *m) {
   rtf_free(m->name);
   rtf_free(m->description);
   json_decref(m->extension);
+  rtf_dirmodel_free(m->dir);
   rtf_free(m);
 }
 
@@ -398,6 +399,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
     for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&p[k]);
     if (st) goto done;
   }
+  if ((st = rtf_model_attach_direction(m, err))) rtf_error_prefix(err, "%s", src);
 done:
   json_decref(root);
   if (st) {
@@ -569,7 +571,13 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
   double ox = v[w->slot[RTF_OUT_X]], oy = v[w->slot[RTF_OUT_Y]];
   double odx = v[w->slot[RTF_OUT_DX]], ody = v[w->slot[RTF_OUT_DY]], odz;
   double oz = w->slot[RTF_OUT_Z] >= 0 ? v[w->slot[RTF_OUT_Z]] : m->planeoffsetoutput;
-  if (m->use_dz_polynomial) {
+  if (m->dir) { /* parametrised direction (dirparam.h): a unit vector by construction */
+    double d[3];
+    if (!rtf_dirmodel_eval(m->dir, wi, r, dx, dy, d)) return RTF_MODEL_REFUSED;
+    odx = d[0];
+    ody = d[1];
+    odz = d[2];
+  } else if (m->use_dz_polynomial) {
     odz = v[w->slot[RTF_OUT_DZ]];
     double nn = sqrt(odx * odx + ody * ody + odz * odz);
     if (!(nn > 0) || !isfinite(nn)) return RTF_MODEL_REFUSED;
@@ -695,7 +703,18 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
   }
   /* The direction: normalised from the dz polynomial, or dz from the unit
    * length; then both rotated back. */
-  if (m->use_dz_polynomial) {
+  if (m->dir) {
+    /* Parametrised direction (dirparam.h): u, v over the dx, dy values the
+     * file's polynomials gave, then the unit vector, rotated back. */
+    rtf_dirmodel_eval_batch(m->dir, wi, n, r, dxr, dyr, vals[sdx], vals[sdy], Dz, flag);
+    SIMD
+    for (size_t i = 0; i < n; i++) {
+      double odx = vals[sdx][i], ody = vals[sdy][i];
+      flag[i] = flag[i] != 0 ? 0.0 : 1.0;
+      Dx[i] = odx * uy[i] + ody * ux[i];
+      Dy[i] = -odx * ux[i] + ody * uy[i];
+    }
+  } else if (m->use_dz_polynomial) {
     const double *restrict vdz = vals[sdz];
     SIMD
     for (size_t i = 0; i < n; i++) {
@@ -881,5 +900,20 @@ int rtf_model_focus(const rtf_model *m, size_t wi, double o, double *film, rtf_e
   if (!(f > 0))
     return rtf_error_set(err, RTF_ERANGE, "model %s: an object at %g mm has a virtual image", m->name, o);
   *film = f;
+  return RTF_OK;
+}
+
+/* ---- direction parametrisation (dirparam.h) ---- */
+
+int rtf_model_attach_direction(rtf_model *m, rtf_error *err) {
+  double *wl = rtf_malloc_array(m->nwl ? m->nwl : 1, sizeof *wl);
+  if (!wl) return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+  for (size_t i = 0; i < m->nwl; i++) wl[i] = m->wl[i].wavelength_nm;
+  rtf_dirmodel *dm;
+  int st = rtf_dirmodel_from_json(m->extension, m->nwl, wl, &dm, err);
+  rtf_free(wl);
+  if (st) return st;
+  rtf_dirmodel_free(m->dir);
+  m->dir = dm;
   return RTF_OK;
 }

@@ -16,6 +16,7 @@
 #include <jansson.h>
 #include <stddef.h>
 
+#include "dirparam.h"
 #include "error.h"
 #include "mapper.h"
 #include "poly.h"
@@ -57,6 +58,11 @@ typedef struct rtf_model {
   rtf_model_wl *wl;
   rtf_model_domain domain;
   json_t *extension;         /* the "raytransfer" key: fit metadata, kept verbatim */
+  /* The direction parametrisation (dirparam.h) read from the extension's
+   * "direction" key: NULL for dx, dy (dz) from the file's polynomials, as
+   * pbrt-v4 reads them; else the direction comes from these u, v polynomials
+   * and the file's outdx, outdy, outdz are only pbrt-v4's view. */
+  rtf_dirmodel *dir;
 } rtf_model;
 
 /* Read pbrt-v4 raytransfer JSON from a file or from memory. Accepts the older
@@ -89,6 +95,11 @@ void rtf_model_free(rtf_model *model);
  * a model other threads use. Errors: RTF_ENOMEM (the model is unchanged). */
 int rtf_model_set_poly(rtf_model *model, size_t wl, int output, const rtf_poly *poly,
                        rtf_error *err);
+
+/* (Re)read m->dir from m->extension's "direction" key (after building a
+ * model and setting its extension). Errors: those of rtf_dirmodel_from_json
+ * (the model keeps the direction model it had). */
+int rtf_model_attach_direction(rtf_model *model, rtf_error *err);
 
 /* Index of the wavelength nearest to `nm` (0 for a single-wavelength model). */
 size_t rtf_model_wavelength_index(const rtf_model *model, double nm);

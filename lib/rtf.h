@@ -18,6 +18,7 @@
 #include "relillum.h"
 #include "model.h"
 #include "outsurf.h"
+#include "dirparam.h"
 #include "build.h"
 #include "evaluate.h"
 #include "refine.h"

@@ -56,9 +56,18 @@ static const char *usage =
     "                       sphere about the entrance pupil the data show (a plane\n"
     "                       that far off-axis lands rays centimetres off); data:\n"
     "                       fit the rays where the data set has them\n"
+    "  --direction cartesian|stereographic|equal-area   fit the output direction as\n"
+    "                       dx, dy (default; dz from the unit length, or its sign\n"
+    "                       from a dz polynomial) or as the (u, v) of a projection\n"
+    "                       that stays accurate near grazing angles; the file then\n"
+    "                       holds both: (u, v) under its raytransfer key, which\n"
+    "                       raytransfer evaluates, and dx, dy (dz) fitted directly\n"
+    "                       in its polynomials for pbrt-v4; the direction error of\n"
+    "                       each on the training rays is printed and recorded\n"
     "  --no-check           keep a model whose training error is absurd for its data\n"
-    "                       (more than a quarter of the spread of the\n"
-    "                       landing positions); by default the fit stops and says why\n"
+    "                       (rays off by more than a quarter of the\n"
+    "                       spread of the landing positions or half the largest\n"
+    "                       field height); by default the fit stops and says why\n"
     "  --thickness MM, --input-offset MM, --output-offset MM, --wavelength NM\n"
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
@@ -140,6 +149,10 @@ int rtf_cmd_fit(int argc, char **argv) {
       if (!strcmp(v, "auto")) o.output_auto = 1;
       else if (!strcmp(v, "data")) o.output_auto = 0;
       else return cli_usage_error(cmd, "--output-surface: '%s' is not auto or data", v);
+    } else if (cli_is(a, "--direction")) {
+      if (!VAL("--direction")) return 2;
+      rtf_error e;
+      if (rtf_dirparam_parse(v, &o.dirparam, &e)) return cli_usage_error(cmd, "--direction: %s", e.msg);
     } else if (!strcmp(a, "--no-check")) {
       o.check_fit = 0;
     } else if (!strcmp(a, "--no-parity")) {
@@ -251,9 +264,16 @@ int rtf_cmd_fit(int argc, char **argv) {
             rep.seconds);
     for (int k = 0; k < RTF_OUT_COUNT; k++)
       if (m->wl[0].present[k]) fprintf(stderr, " %s %zu", rtf_output_name(k), rep.nterms[k]);
-    fprintf(stderr, "; train RMS x %.3g um, y %.3g um (%.2g of the landing spread); condition <= %.3g\n",
+    fprintf(stderr, "; train RMS x %.3g um, y %.3g um (%.2g of the landing spread, %.2g of the field); "
+            "condition <= %.3g\n",
             1e3 * rep.train_rms[RTF_OUT_X], 1e3 * rep.train_rms[RTF_OUT_Y], rep.position_ratio,
+            rep.field_ratio,
             rep.cond_max);
+    if (m->dir)
+      fprintf(stderr, "rtf fit: direction (training rays): %s %.4g mrad RMS, %.4g max; the file's "
+              "dx, dy (dz) as pbrt-v4 reads them %.4g mrad RMS, %.4g max\n",
+              rtf_dirparam_name(o.dirparam), rep.dir_mrad_rms, rep.dir_mrad_max, rep.pbrt_mrad_rms,
+              rep.pbrt_mrad_max);
     if (o.nrefine)
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
               "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,
