@@ -3,6 +3,7 @@
 #include "build.h"
 #include "alloc.h"
 #include "dirparam.h"
+#include "recipe.h"
 #include "refine.h"
 
 #include <math.h>
@@ -25,6 +26,12 @@ void rtf_build_options_default(rtf_build_options *o) {
   o->fit_z = -1;
   o->output_auto = 1;
   o->check_fit = 1;
+}
+
+/* The selector of a sparse fit: the options' own, else the enum's. */
+static const rtf_select_method *build_selector(const rtf_build_options *o) {
+  if (o->selector) return o->selector;
+  return o->method == RTF_BUILD_SPARSE_OMP ? &rtf_select_omp : &rtf_select_ols;
 }
 
 /* Rotation taking (x, y) to (0, r): new axes (uy, -ux) and (ux, uy). */
@@ -284,7 +291,7 @@ static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, cons
     }
     if (!st && len[i] == 0)
       st = rtf_error_set(err, RTF_EINVAL, "selection chose no term");
-    if (st) rtf_error_prefix(err, "output %s", rtf_output_name(out));
+    if (st) rtf_error_prefix(err, st, "output %s", rtf_output_name(out));
   }
   if (!st) {
     const double *cp[3] = {path[0], path[1], path[2]};
@@ -301,7 +308,7 @@ static int select_joint(const rtf_select_method *sm, const rtf_samples *mt, cons
       if (!st && o->prune > 0) st = rtf_select_prune(sel[i], share, err);
       if (!st) st = rtf_select_done(sel[i], &polys[out], &fr, err);
       if (!st && wi == 0 && rep) report_output(rep, out, &fr);
-      if (st) rtf_error_prefix(err, "output %s", rtf_output_name(out));
+      if (st) rtf_error_prefix(err, st, "output %s", rtf_output_name(out));
     }
   }
   for (size_t i = 0; i < g; i++) {
@@ -370,7 +377,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
     if (!st && wi == 0 && rep)
       for (int k = 0; k < RTF_OUT_COUNT; k++) report_output(rep, k, &fr);
   } else {
-    const rtf_select_method *sm = o->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
+    const rtf_select_method *sm = build_selector(o);
     st = split(&raw, h, o->holdout_every, mask, &train, &held, err);
     if (!st) st = check_heights(&train, o->max_degree, err);
     if (!st) st = rtf_samples_mirror(&train, &mt, err);
@@ -403,7 +410,7 @@ static int fit_polys(const rtf_raydata *rd, size_t wi, const rtf_build_options *
       if (!st && prune) st = rtf_select_prune(sel, tol_k, err);
       if (!st) st = rtf_select_done(sel, &polys[k], &fr, err);
       if (!st && wi == 0 && rep) report_output(rep, k, &fr);
-      if (st) rtf_error_prefix(err, "output %s", rtf_output_name(k));
+      if (st) rtf_error_prefix(err, st, "output %s", rtf_output_name(k));
       rtf_select_free(sel);
       rtf_terms_free(&dict);
     }
@@ -456,6 +463,25 @@ static json_t *output_json(const rtf_raydata *d) {
     return NULL;
   }
   return out;
+}
+
+/* How the model was made, in the two spellings a model file carries: the
+ * "method" word older readers know ("dense", "sparse-ols") and the whole
+ * recipe in its text form (recipe.h), with the data set's output surface. */
+static void provenance_recipe(int *bad, json_t *fj, const rtf_build_options *o, const rtf_raydata *d,
+                              size_t budget) {
+  rtf_recipe r;
+  rtf_recipe_from_build_options(o, &r);
+  if (r.sparse && budget) r.terms = budget;
+  r.output = d->output;
+  r.sphere_radius_mm = d->sphere_radius_mm;
+  r.sphere_centre_mm = d->sphere_centre_mm;
+  char method[64], text[1024];
+  snprintf(method, sizeof method, "%s%s", r.sparse ? "sparse-" : "", rtf_recipe_method(&r));
+  rtf_recipe_format(&r, text, sizeof text);
+  if (json_object_set_new(fj, "method", json_string(method)) ||
+      json_object_set_new(fj, "recipe", json_string(text)))
+    *bad = 1;
 }
 
 static json_t *jnum_array(const double *v, size_t n) {
@@ -552,7 +578,7 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
       st = fit_polys(sets[i], i, &dopt, with_z, opt->dirparam, dp, dpres, NULL, box, err);
       dpolys[2 * i] = dp[RTF_OUT_DX];
       dpolys[2 * i + 1] = dp[RTF_OUT_DY];
-      if (st) rtf_error_prefix(err, "fit of the %s direction", rtf_dirparam_name(opt->dirparam));
+      if (st) rtf_error_prefix(err, st, "fit of the %s direction", rtf_dirparam_name(opt->dirparam));
     }
     if (!st && opt->raypass) st = raypass_fit(sets[i], opt, &rp, err);
     if (!st) st = rtf_model_add_wavelength(m, sets[i]->wavelength_nm, present, polys, rp, err);
@@ -586,8 +612,7 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
   /* Provenance under the extension key (DESIGN.md §4: new keys only). */
   int bad = 0;
   json_t *ext = json_object(), *dj = json_object(), *fj = json_object();
-  static const char *mname[] = {"dense", "sparse-ols", "sparse-omp"};
-  jset(&bad, fj, "method", json_string(mname[opt->method]));
+  provenance_recipe(&bad, fj, opt, d0, 0);
   if (opt->method == RTF_BUILD_DENSE) jset(&bad, fj, "degree", json_integer(opt->degree));
   else {
     jset(&bad, fj, "dictionary_degree", json_integer(opt->max_degree));
@@ -719,7 +744,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   if (nsets == 0 || !sets[0]) return rtf_error_set(err, RTF_EINVAL, "fit: no data set");
   rtf_outsurf_choice sc;
   int st = rtf_outsurf_for_data(sets[0], &sc, err);
-  if (st) return rtf_error_prefix(err, "fit: data set 0");
+  if (st) return rtf_error_prefix(err, st, "fit: data set 0");
   rtf_raydata **moved = NULL;
   const rtf_raydata *const *use = sets;
   if (opt->output_auto && sc.changed) {
@@ -727,7 +752,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
       return rtf_error_set(err, RTF_ENOMEM, "fit: out of memory");
     for (size_t i = 0; i < nsets && !st; i++) {
       st = rtf_outsurf_apply(sets[i], &sc, &moved[i], err);
-      if (st) rtf_error_prefix(err, "fit: data set %zu", i);
+      if (st) rtf_error_prefix(err, st, "fit: data set %zu", i);
     }
     use = (const rtf_raydata *const *)moved;
   } else if (sc.changed) {
@@ -826,7 +851,7 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
   struct timespec t0;
   clock_gettime(CLOCK_MONOTONIC, &t0);
   const int with_z = opt->fit_z >= 0 ? opt->fit_z : rd->output != RTF_RAYDATA_PLANE;
-  const rtf_select_method *sm = opt->method == RTF_BUILD_SPARSE_OLS ? &rtf_select_ols : &rtf_select_omp;
+  const rtf_select_method *sm = build_selector(opt);
   rtf_samples raw, m = {0};
   int st = rtf_build_samples(rd, with_z, &raw, NULL, err);
   if (st) return st;
@@ -921,7 +946,8 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
       mod->domain.dy[0] = dom[3];
       mod->domain.dy[1] = dom[4];
       json_t *ext = json_object(), *fj = json_object(), *dj = json_object();
-      json_object_set_new(fj, "method", json_string(opt->method == RTF_BUILD_SPARSE_OLS ? "sparse-ols" : "sparse-omp"));
+      int bad = 0;
+      provenance_recipe(&bad, fj, opt, rd, budgets[next]);
       json_object_set_new(fj, "dictionary_degree", json_integer(opt->max_degree));
       json_object_set_new(fj, "term_budget", json_integer((json_int_t)budgets[next]));
       json_object_set_new(fj, "parity", json_boolean(opt->parity));
@@ -935,7 +961,8 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
       json_object_set_new(ext, "output_surface", output_json(rd));
       mod->extension = ext;
       rep.seconds = elapsed(&t0);
-      if (fn(user, budgets[next], mod, &rep)) st = rtf_error_set(err, RTF_EINVAL, "sparse path: stopped by the caller");
+      if (bad) st = rtf_error_set(err, RTF_ENOMEM, "sparse path: out of memory");
+      else if (fn(user, budgets[next], mod, &rep)) st = rtf_error_set(err, RTF_EINVAL, "sparse path: stopped by the caller");
     }
     rtf_model_free(mod);
     next++;

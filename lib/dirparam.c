@@ -192,8 +192,7 @@ static int parse_poly(const json_t *p, const char *path, const char *want, rtf_p
   if (!st) st = rtf_terms_list(n, e, e + n, e + 2 * n, &t, err);
   if (!st) st = rtf_poly_init(poly, &t, c, err);
   if (st && st != RTF_ENOMEM) {
-    rtf_error_prefix(err, "%s", path);
-    st = RTF_EPARSE;
+    st = rtf_error_prefix(err, RTF_EPARSE, "%s", path);
   }
   rtf_terms_free(&t);
   rtf_free(e);

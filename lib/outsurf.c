@@ -172,7 +172,7 @@ int rtf_outsurf_for_lens(const rtf_lens *lens, double wavelength_nm, rtf_raydata
   rtf_raydata *rd = NULL;
   st = rtf_raydata_generate(tr, &p, &rd, err);
   rtf_tracer_free(tr);
-  if (st) return rtf_error_prefix(err, "output surface: trial data set");
+  if (st) return rtf_error_prefix(err, st, "output surface: trial data set");
   st = rtf_outsurf_for_data(rd, c, err);
   rtf_raydata_free(rd);
   if (st) return st;
