@@ -269,11 +269,10 @@ int rtf_cmd_fit(int argc, char **argv) {
             1e3 * rep.train_rms[RTF_OUT_X], 1e3 * rep.train_rms[RTF_OUT_Y], rep.position_ratio,
             rep.field_ratio,
             rep.cond_max);
-    if (m->dir)
-      fprintf(stderr, "rtf fit: direction (training rays): %s %.4g mrad RMS, %.4g max; the file's "
-              "dx, dy (dz) as pbrt-v4 reads them %.4g mrad RMS, %.4g max\n",
-              rtf_dirparam_name(o.dirparam), rep.dir_mrad_rms, rep.dir_mrad_max, rep.pbrt_mrad_rms,
-              rep.pbrt_mrad_max);
+    fprintf(stderr, "rtf fit: direction (training rays): %s %.4g mrad RMS, %.4g max; the file's "
+            "dx, dy (dz) as pbrt-v4 reads them %.4g mrad RMS, %.4g max\n",
+            rtf_dirparam_name(o.dirparam), rep.dir_mrad_rms, rep.dir_mrad_max, rep.pbrt_mrad_rms,
+            rep.pbrt_mrad_max);
     if (o.nrefine)
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
               "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,
