@@ -49,6 +49,11 @@ grep_file "the file keeps the parametrisation" '"equal-area"' "$dir/ea.json"
 grep_file "and pbrt-v4's outdz" '"outdz"' "$dir/ea.json"
 check "the model evaluates" 0 "$rtf" eval "$dir/ea.json" --lens fisheye10mm --rays 2000 --json
 grep_file "eval reports a direction error" '"direction_mrad"' "$dir/out"
+check "the nearest pbrt-v4 form" 0 "$rtf" model pbrt "$dir/ea.json" -o "$dir/pb.json"
+grep_err "says what it costs" "direction dropped: on the training rays"
+n=$((n + 1)); if grep -q '"outu"' "$dir/pb.json"; then echo "not ok $n - no (u, v) left"; fails=$((fails + 1)); else echo "ok $n - no (u, v) left"; fi
+grep_file "and the cost recorded" '"direction_exported"' "$dir/pb.json"
+check "the export evaluates" 0 "$rtf" eval "$dir/pb.json" --lens fisheye10mm --rays 2000 --json
 check "refine does not combine with a parametrised direction" 1 "$rtf" fit "$dir/front.txt" --dense 3 --direction stereographic --refine 1000 -o "$dir/x.json"
 check "choose takes an output surface" 2 "$rtf" choose fisheye10mm --sensor-mm 4,4 --pixel-um 4 --output-surface cube -o "$dir/c.json"
 grep_err "and checks it" "is not auto, plane, front"

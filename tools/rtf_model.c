@@ -13,7 +13,8 @@
 static const char *usage =
     "usage: rtf model info MODEL.json [--json]\n"
     "       rtf model set-stop MODEL.json --scale F -o OUT.json\n"
-    "       rtf model codegen MODEL.json [--wavelength NM] [--name ID] [--float] -o FILE.c\n\n"
+    "       rtf model codegen MODEL.json [--wavelength NM] [--name ID] [--float] -o FILE.c\n"
+    "       rtf model pbrt MODEL.json -o OUT.json\n\n"
     "info: planes, fitted domain, wavelengths, terms per output, size, ray-pass\n"
     "method and provenance of an RTF model (any pbrt-v4 raytransfer JSON).\n"
     "set-stop: scale the aperture stop of a circle-intersection ray-pass function\n"
@@ -26,7 +27,12 @@ static const char *usage =
     "dz from the unit length stay with the caller (see rtf_model_apply).\n"
     "The comment at its top lists the outputs. --float: in single precision,\n"
     "as pbrt-v4 evaluates (the double version can be handed to the model:\n"
-    "rtf_model_set_poly_fn).\n";
+    "rtf_model_set_poly_fn).\n"
+    "pbrt: the model as pbrt-v4 reads it: a model fitted with a parametrised\n"
+    "direction (rtf fit --direction) loses its (u, v) polynomials, so that\n"
+    "raytransfer too evaluates the file's outdx, outdy (outdz), and `rtf eval`\n"
+    "measures what the export costs; prints the cost on the training rays that\n"
+    "the fit recorded. Other models are copied unchanged.\n";
 
 static int info(const char *path, int json) {
   rtf_error err;
@@ -195,6 +201,52 @@ static int codegen(int argc, char **argv) {
   return rc;
 }
 
+/* The nearest pbrt-v4 form of a model with a parametrised direction. */
+static int pbrt(int argc, char **argv) {
+  const char *cmd = "model pbrt", *in = NULL, *out = NULL;
+  int bad = 0;
+  for (int i = 2; i < argc; i++) {
+    const char *a = argv[i];
+    if (!strcmp(a, "-o")) {
+      if (!(out = cli_value(cmd, argc, argv, &i, "-o", &bad))) return 2;
+    } else if (a[0] == '-' && a[1]) {
+      return cli_usage_error(cmd, "unknown option '%s'", a);
+    } else if (!in) {
+      in = a;
+    } else {
+      return cli_usage_error(cmd, "unexpected argument '%s'", a);
+    }
+  }
+  if (!in || !out) return cli_usage_error(cmd, "needs MODEL.json -o OUT.json");
+  rtf_error err;
+  rtf_model *m;
+  if (rtf_model_load(in, &m, &err)) return cli_fail(cmd, &err);
+  json_t *d = m->extension ? json_object_get(m->extension, "direction") : NULL;
+  if (m->dir && d) {
+    json_t *pe = json_object_get(d, "pbrt_export"), *t = pe ? json_object_get(pe, "train_direction_mrad") : NULL,
+           *u = json_object_get(d, "train_direction_mrad");
+    double prms = json_real_value(json_object_get(t, "rms")), pmax = json_real_value(json_object_get(t, "max"));
+    double urms = json_real_value(json_object_get(u, "rms")), umax = json_real_value(json_object_get(u, "max"));
+    fprintf(stderr, "rtf %s: %s direction dropped: on the training rays %.4g mrad RMS (%.4g max) "
+            "becomes %.4g mrad RMS (%.4g max)\n", cmd, rtf_dirparam_name(rtf_dirmodel_param(m->dir)),
+            urms, umax, prms, pmax);
+    json_t *x = json_object();
+    if (!x || json_object_set_new(x, "parametrisation", json_string(rtf_dirparam_name(rtf_dirmodel_param(m->dir)))) ||
+        (u && json_object_set(x, "train_direction_mrad", u)) ||
+        (t && json_object_set(x, "export_train_direction_mrad", t)) ||
+        json_object_set_new(m->extension, "direction_exported", x) || json_object_del(m->extension, "direction")) {
+      rtf_model_free(m);
+      rtf_error_set(&err, RTF_ENOMEM, "out of memory");
+      return cli_fail(cmd, &err);
+    }
+    rtf_dirmodel_free(m->dir);
+    m->dir = NULL;
+  }
+  int rc = rtf_model_save(m, out, &err) ? cli_fail(cmd, &err) : RTF_EXIT_OK;
+  rtf_model_free(m);
+  return rc;
+}
+
 int rtf_cmd_model(int argc, char **argv) {
   if (argc >= 2 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"))) {
     fputs(usage, stdout);
@@ -202,6 +254,7 @@ int rtf_cmd_model(int argc, char **argv) {
   }
   if (argc >= 2 && !strcmp(argv[1], "set-stop")) return set_stop(argc, argv);
   if (argc >= 2 && !strcmp(argv[1], "codegen")) return codegen(argc, argv);
+  if (argc >= 2 && !strcmp(argv[1], "pbrt")) return pbrt(argc, argv);
   if (argc < 2 || strcmp(argv[1], "info"))
     return cli_usage_error("model", "expected 'info', 'set-stop' or 'codegen' (see 'rtf model --help')");
   const char *path = NULL;
