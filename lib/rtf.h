@@ -24,6 +24,7 @@
 #include "dirparam.h"
 #include "build.h"
 #include "evaluate.h"
+#include "pbrtview.h"
 #include "refine.h"
 #include "registry.h"
 #include "recipe.h"
