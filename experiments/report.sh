@@ -105,6 +105,9 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   echo "Run time: $(sed 's/total //' "$mc/times-$mode.txt") s. Full logs: \`model-choice/results/LENS-Pum.{txt,log}\` and \`pixels-LENS-Pum.{txt,log}\`."
   echo
+  # Wide fields: run apart (experiments/widefield/run.sh, circle.sh), its
+  # section kept with its results.
+  [ -f "$here/widefield/report.md" ] && { cat "$here/widefield/report.md"; echo; }
   echo "## Closing note"
   echo
   grep -v '^#' "$sa/speedups.csv" | awk -F, 'NR > 1 && $2 == "esf" { n[$1]++ }

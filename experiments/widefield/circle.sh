@@ -5,7 +5,9 @@
 # film of 512 x 512 pixels whose width is 1.1 times the exact lens's image
 # circle at the paper's film distance (2.010 mm); the image circle's radius is
 # read off the middle row (rtf compare --csv): half the distance between the
-# outermost pixels brighter than 5 % of the exact lens's centre value. The
+# outermost pixels brighter than half the exact lens's centre value (its
+# relative illumination stays near 1 out to the edge, so this is the edge at
+# half maximum). Renders and fits already in WORK are reused. The
 # models: dense degree 9 on the front surface with the equal-area direction,
 # one per ray-pass function. results/circle.csv.
 # MODE quick: 16 spp; full: 64. Environment: RTF, WORK.
@@ -22,6 +24,7 @@ export OPENBLAS_NUM_THREADS
 L=wideangle200deg
 film=2.010
 px=512
+lensdir=$(cd "$here/../../lenses" && pwd)
 start=$(date +%s)
 data() { grep -v '^#' "$1" | tail -n +2; }
 # the exact lens's image circle at this film distance (relillum's last height)
@@ -32,11 +35,12 @@ diag=$(awk -v w="$width" 'BEGIN { printf "%.6f", w * sqrt(2) }')
 sed -e "s/\"integer xresolution\" [0-9]*/\"integer xresolution\" $px/" \
     -e "s/\"integer yresolution\" [0-9]*/\"integer yresolution\" $px/" \
     -e "s/\"float diagonal\" [0-9.]*/\"float diagonal\" $diag/" \
+    -e "s|\"string lensfile\" \"[^\"]*\"|\"string lensfile\" \"$lensdir/$L.json\"|" \
     "$here/../scenes/white.pbrt" >"$work/white.pbrt"
-"$rtf" trace $L --heights 31 --rings 20 --output-surface front -o "$work/rays.bin" 2>/dev/null
-"$rtf" render "$work/white.pbrt" --camera-lens $L --film-distance $film --spp $spp -o - \
+[ -f "$work/rays.bin" ] || "$rtf" trace $L --heights 31 --rings 20 --output-surface front -o "$work/rays.bin" 2>/dev/null
+[ -f "$work/exact.pfm" ] || "$rtf" render "$work/white.pbrt" --camera-lens $L --film-distance $film --spp $spp -o - \
   --pfm "$work/exact.pfm" 2>/dev/null
-"$rtf" render "$work/white.pbrt" --camera-lens $L --film-distance $film --spp $spp --seed 2 -o - \
+[ -f "$work/exact2.pfm" ] || "$rtf" render "$work/white.pbrt" --camera-lens $L --film-distance $film --spp $spp --seed 2 -o - \
   --pfm "$work/exact2.pfm" 2>/dev/null
 # radius_px PROFILE THRESHOLD: half the span of the pixels above the threshold
 radius_px() {
@@ -45,19 +49,19 @@ radius_px() {
 }
 "$rtf" compare "$work/exact.pfm" "$work/exact2.pfm" --csv "$work/exact.prof.csv" >/dev/null
 centre=$(data "$work/exact.prof.csv" | awk -F, -v m=$((px / 2)) '$1 == m { print $2 }')
-thr=$(awk -v c="$centre" 'BEGIN { print 0.05 * c }')
+thr=$(awk -v c="$centre" 'BEGIN { print 0.5 * c }')
 rexact=$(radius_px "$work/exact.prof.csv" "$thr" 2)
 rnoise=$(radius_px "$work/exact.prof.csv" "$thr" 3)
 {
-  echo "# widefield circle, mode $mode: white.pbrt, ${px}x$px px over $width mm (1.1 x the exact image circle, radius $radius mm), film $film mm, $spp spp; threshold 5 % of the exact centre value"
+  echo "# widefield circle, mode $mode: white.pbrt, ${px}x$px px over $width mm (1.1 x the exact image circle, radius $radius mm), film $film mm, $spp spp; threshold half the exact centre value"
   echo "model,raypass,radius_px,exact_radius_px,difference_px,profile_rmse"
   echo "exact (seed 2),-,$rnoise,$rexact,$(awk -v a="$rnoise" -v b="$rexact" 'BEGIN { print a - b }'),-"
 } >"$res/circle.csv"
 for rp in minimalellipse circles nnmask; do
   m=$work/d9-$rp.json
-  "$rtf" fit "$work/rays.bin" --dense 9 --direction equal-area --raypass $rp -o "$m" 2>"$m.log"
-  "$rtf" render "$work/white.pbrt" --camera-rtf "$m" --film-distance $film --spp $spp -o "$work/$rp.png" \
-    --pfm "$work/$rp.pfm" 2>/dev/null
+  [ -f "$m" ] || "$rtf" fit "$work/rays.bin" --dense 9 --direction equal-area --raypass $rp -o "$m" 2>"$m.log"
+  [ -f "$work/$rp.pfm" ] || "$rtf" render "$work/white.pbrt" --camera-rtf "$m" --film-distance $film --spp $spp \
+    -o "$work/$rp.png" --pfm "$work/$rp.pfm" 2>/dev/null
   out=$("$rtf" compare "$work/exact.pfm" "$work/$rp.pfm" --csv "$work/$rp.prof.csv")
   rmse=$(echo "$out" | sed -n 's/.*profile_rmse[^0-9]*\([0-9.e+-]*\).*/\1/p' | head -1)
   r=$(radius_px "$work/$rp.prof.csv" "$thr" 3)
