@@ -2,8 +2,9 @@
 # widefield/circle.sh MODE: the paper's Appendix B case. A white world
 # (experiments/scenes/white.pbrt: an infinite light, no geometry) rendered
 # through the exact wide-angle lens and through models of it, on a square
-# film of 512 x 512 pixels whose width is 1.1 times the exact lens's image
-# circle at the paper's film distance (2.010 mm); the image circle's radius is
+# film of 512 x 512 pixels whose width is 2.2 times the height out to which
+# rtf relillum finds light at the paper's film distance (2.010 mm), a generous
+# bound on the image circle; the image circle's radius is
 # read off the middle row (rtf compare --csv): half the distance between the
 # outermost pixels brighter than half the exact lens's centre value (its
 # relative illumination stays near 1 out to the edge, so this is the edge at
@@ -53,7 +54,7 @@ thr=$(awk -v c="$centre" 'BEGIN { print 0.5 * c }')
 rexact=$(radius_px "$work/exact.prof.csv" "$thr" 2)
 rnoise=$(radius_px "$work/exact.prof.csv" "$thr" 3)
 {
-  echo "# widefield circle, mode $mode: white.pbrt, ${px}x$px px over $width mm (1.1 x the exact image circle, radius $radius mm), film $film mm, $spp spp; threshold half the exact centre value"
+  echo "# widefield circle, mode $mode: white.pbrt, ${px}x$px px over $width mm (2.2 x the height out to which rtf relillum finds light, $radius mm), film $film mm, $spp spp; threshold half the exact centre value"
   echo "model,raypass,radius_px,exact_radius_px,difference_px,profile_rmse"
   echo "exact (seed 2),-,$rnoise,$rexact,$(awk -v a="$rnoise" -v b="$rexact" 'BEGIN { print a - b }'),-"
 } >"$res/circle.csv"
