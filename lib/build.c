@@ -743,8 +743,13 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   }
   if (nsets == 0 || !sets[0]) return rtf_error_set(err, RTF_EINVAL, "fit: no data set");
   rtf_outsurf_choice sc;
-  int st = rtf_outsurf_for_data(sets[0], &sc, err);
-  if (st) return rtf_error_prefix(err, st, "fit: data set 0");
+  int st = RTF_OK;
+  if (rtf_outsurf_for_data(sets[0], &sc, NULL)) {
+    /* No passing ray: nothing to choose; the fit below says what is wrong. */
+    memset(&sc, 0, sizeof sc);
+    sc.kind = sets[0]->output;
+    sc.pupil_mm = sc.sphere_radius_mm = sc.sphere_centre_mm = NAN;
+  }
   rtf_raydata **moved = NULL;
   const rtf_raydata *const *use = sets;
   if (opt->output_auto && sc.changed) {

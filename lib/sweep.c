@@ -822,6 +822,12 @@ void rtf_sweep_job_build_options(const rtf_sweep_job *job, rtf_build_options *bo
     bo->terms = job->terms;
   }
   bo->raypass = job->raypass;
+  /* Sweeps and model choice chart and rank poor fits too (a dense degree 1
+   * is a point of the curve, not an error); their data already end on the
+   * surface chosen for the lens (outsurf.h), or the one the user named,
+   * which is kept (the sparse paths and the timing tracer use it too). */
+  bo->check_fit = 0;
+  bo->output_auto = 0;
 }
 
 int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err) {
