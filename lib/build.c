@@ -6,6 +6,7 @@
 #include "recipe.h"
 #include "refine.h"
 
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>

@@ -4,6 +4,8 @@
 #include "dirparam.h"
 #include "alloc.h"
 
+#include <jansson.h>
+
 #include <math.h>
 #include <stdio.h>
 #include <string.h>

@@ -18,7 +18,6 @@
 #ifndef RTF_DIRPARAM_H
 #define RTF_DIRPARAM_H
 
-#include <jansson.h>
 #include <stddef.h>
 
 #include "error.h"
@@ -45,12 +44,15 @@ int rtf_dirparam_unproject(int p, double u, double v, double d[3]);
 /* The parametrised direction polynomials of a model, per wavelength (what
  * model.h's rtf_model.dir points to); immutable once built. */
 typedef struct rtf_dirmodel rtf_dirmodel;
+/* jansson's object type, as in raypass.h: callers of the JSON functions
+ * include <jansson.h> themselves. */
+struct json_t;
 
 /* From a model file's extension object (its `raytransfer` key; NULL or no
  * "direction" key: *dm = NULL, the model is cartesian), for nwl wavelengths
  * whose wavelengths are wl_nm[]. Errors: RTF_EPARSE naming the JSON path
  * ("raytransfer.direction.polynomials[0].poly[1].termdx[3]: ..."), RTF_ENOMEM. */
-int rtf_dirmodel_from_json(const json_t *ext, size_t nwl, const double *wl_nm, rtf_dirmodel **dm,
+int rtf_dirmodel_from_json(const struct json_t *ext, size_t nwl, const double *wl_nm, rtf_dirmodel **dm,
                            rtf_error *err);
 /* From polynomials: polys[2 * i], polys[2 * i + 1] are u, v at wavelength i
  * (copied). Errors: RTF_EINVAL (cartesian), RTF_ENOMEM. */
@@ -64,7 +66,7 @@ const rtf_poly *rtf_dirmodel_poly(const rtf_dirmodel *dm, size_t wl, int k);
 /* The "direction" object for a model extension: parametrisation and the
  * polynomials (wavelengths wl_nm[]), to which callers add their measures.
  * NULL when out of memory. */
-json_t *rtf_dirmodel_to_json(const rtf_dirmodel *dm, const double *wl_nm);
+struct json_t *rtf_dirmodel_to_json(const rtf_dirmodel *dm, const double *wl_nm);
 
 /* One ray, rotated frame: the unit direction d from inputs (y, dx, dy).
  * Returns 0 when the polynomials give no direction. */

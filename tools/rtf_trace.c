@@ -7,6 +7,7 @@
 #include <time.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "rtf.h"
 
 static const char *usage =
@@ -182,6 +183,7 @@ int rtf_cmd_trace(int argc, char **argv) {
     rtf_lens_free(L);
     return cli_fail(cmd, &err);
   }
+  cli_lens_warnings(cmd, L);
   if (!have_sphere && cli_output_surface_resolve(cmd, L, wl, surface_auto, &plan)) {
     rtf_tracer_free(tr);
     rtf_lens_free(L);
