@@ -13,21 +13,11 @@
 
 #include "registry.h"
 
+/* The defaults are the build options' (build.c): one place says them. */
 void rtf_recipe_default(rtf_recipe *r) {
-  memset(r, 0, sizeof *r);
-  r->sparse = 0;
-  r->degree = 8;
-  r->dictionary_degree = 15;
-  r->terms = 60;
-  r->holdout_every = 5;
-  r->selector = &rtf_select_ols;
-  r->parity = 1;
-  r->basis = RTF_BASIS_MONOMIAL;
-  r->raypass = &rtf_raypass_ellipse;
-  r->raypass_distance_mm = 17;
-  r->output = RTF_RAYDATA_PLANE;
-  r->sphere_radius_mm = NAN;
-  r->sphere_centre_mm = NAN;
+  rtf_build_options o;
+  rtf_build_options_default(&o);
+  rtf_recipe_from_build_options(&o, r);
 }
 
 /* A whole finite number in [lo, hi]. */
@@ -96,8 +86,8 @@ static int surface(const char *key, const char *v, rtf_recipe *r, rtf_error *err
     }
   }
   return rtf_error_set(err, RTF_EINVAL,
-                       "%s: '%s' is not plane, front or sphere:R[,C] (R > 0 mm, C mm beyond the "
-                       "scene-side vertex)", key, v);
+                       "%s: '%s' is not plane, front or sphere:R[,C] (radius R > 0 mm, centre C mm "
+                       "beyond the scene-side vertex)", key, v);
 }
 
 static const char *const keys[] = {
@@ -261,6 +251,23 @@ size_t rtf_recipe_format(const rtf_recipe *r, char *buf, size_t size) {
   return at;
 }
 
+void rtf_recipe_dense(const rtf_recipe *r, int degree, rtf_recipe *out) {
+  *out = *r;
+  out->sparse = 0;
+  out->degree = degree;
+  out->terms = 0;
+  out->tol_position_um = out->tol_direction_mrad = out->prune = 0;
+  out->joint = 0;
+}
+
+void rtf_recipe_sparse(const rtf_recipe *r, const rtf_select_method *selector, size_t terms,
+                       rtf_recipe *out) {
+  *out = *r;
+  out->sparse = 1;
+  out->selector = selector;
+  out->terms = terms;
+}
+
 const char *rtf_recipe_method(const rtf_recipe *r) {
   return !r->sparse ? "dense" : r->selector ? r->selector->name : "sparse";
 }
@@ -297,16 +304,18 @@ void rtf_recipe_build_options(const rtf_recipe *r, rtf_build_options *o) {
 }
 
 void rtf_recipe_from_build_options(const rtf_build_options *o, rtf_recipe *r) {
-  rtf_recipe_default(r);
+  memset(r, 0, sizeof *r);
   r->sparse = o->method != RTF_BUILD_DENSE;
-  if (!r->sparse) {
-    r->degree = o->degree;
-    r->terms = 0;
-  } else {
-    r->selector = o->selector ? o->selector : o->method == RTF_BUILD_SPARSE_OMP ? &rtf_select_omp : &rtf_select_ols;
-    r->dictionary_degree = o->max_degree;
-    r->terms = o->terms;
-    r->holdout_every = o->holdout_every;
+  /* Both kinds' numbers are kept, so a dense recipe switched to sparse has
+   * the sparse defaults. */
+  r->degree = o->degree;
+  r->selector = o->selector ? o->selector : o->method == RTF_BUILD_SPARSE_OMP ? &rtf_select_omp : &rtf_select_ols;
+  r->dictionary_degree = o->max_degree;
+  r->terms = o->terms;
+  r->holdout_every = o->holdout_every;
+  r->output = RTF_RAYDATA_PLANE;
+  r->sphere_radius_mm = r->sphere_centre_mm = NAN;
+  if (r->sparse) {
     r->prune = o->prune;
     r->joint = o->joint;
     /* One tolerance per kind of output: x's and dx's, falling back to the

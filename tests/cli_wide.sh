@@ -56,6 +56,6 @@ grep_file "and the cost recorded" '"direction_exported"' "$dir/pb.json"
 check "the export evaluates" 0 "$rtf" eval "$dir/pb.json" --lens fisheye10mm --rays 2000 --json
 check "refine does not combine with a parametrised direction" 1 "$rtf" fit "$dir/front.txt" --dense 3 --direction stereographic --refine 1000 -o "$dir/x.json"
 check "choose takes an output surface" 2 "$rtf" choose fisheye10mm --sensor-mm 4,4 --pixel-um 4 --output-surface cube -o "$dir/c.json"
-grep_err "and checks it" "is not auto, plane, front"
+grep_err "and checks it" "output-surface: .cube. is not"
 echo "1..$n"
 [ "$fails" -eq 0 ]
