@@ -56,7 +56,7 @@ grep_err "lists the registered methods" "rtf fit: --raypass: 'square' is not min
 check "fit: the ellipse alias" 0 "$rtf" fit "$dir/r.bin" --dense 3 --raypass ellipse -o "$dir/e.json"
 if grep -q '"method": "minimalellipse"' "$dir/e.json"; then pass "the alias writes the canonical name"; else fail "alias"; fi
 check "fit: the output surface is the data's" 2 "$rtf" fit "$dir/r.bin" --dense 3 --output-surface front -o "$dir/x.json"
-grep_err "refused as unknown to fit" "unknown option '--output-surface'"
+grep_err "refused: a fit reads its surface from the data" "is not auto or data (a fit reads the surface its data end on from the data)"
 check "fit: --prune needs a tolerance" 2 "$rtf" fit "$dir/r.bin" --sparse ols --prune 0.5 -o "$dir/x.json"
 check "fit: --dense 0" 2 "$rtf" fit "$dir/r.bin" --dense 0 -o "$dir/x.json"
 grep_err "names the flag" "rtf fit: --dense: 0 is outside"
