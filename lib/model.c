@@ -7,6 +7,7 @@
 #include "pbrtview.h"
 #include "warn_impl.h"
 
+#include <dlfcn.h>
 #include <jansson.h>
 #include <math.h>
 #include <stdio.h>
@@ -30,6 +31,7 @@ static void wl_free(rtf_model_wl *w) {
   for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&w->poly[k]);
   rtf_raypass_free(w->raypass);
   rtf_polyeval_free(w->ev);
+  if (w->polylib) dlclose(w->polylib); /* rtf_model_compile's object */
   memset(w, 0, sizeof *w);
 }
 
@@ -686,158 +688,7 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
   return RTF_MODEL_PASS;
 }
 
-size_t rtf_model_workspace_size(size_t n) { return 9 * n + RTF_OUT_COUNT * n; }
-
-/* The batched steps are plain loops over arrays with no calls and no
- * data-dependent branches, so that the compiler vectorises them (omp simd
- * where OpenMP is on; GCC's -O2 cost model alone would not); the ray-pass is
- * one batched query. The arithmetic is rtf_model_apply's, operation for
- * operation and without contraction into fused multiply-adds, so that a ray's
- * status is the same bit for bit in both: near the pupil edge a last-bit
- * difference would flip it. */
-#ifdef _OPENMP
-#define SIMD _Pragma("omp simd")
-#else
-#define SIMD
-#endif
-
-/* A 4-wide clone where the processor has AVX2 (chosen at load time); "avx2"
- * does not include FMA, so nothing is contracted. */
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define WIDE_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define WIDE_CLONES
-#endif
-
-WIDE_CLONES
-void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
-                           uint8_t *status, double *ws) {
-  const rtf_model_wl *w = &m->wl[wi];
-  const size_t n = in->n;
-  /* restrict: the workspace's parts and the status never overlap (status is
-   * bytes, which could alias anything, and would stop the vectoriser). */
-  double *restrict r = ws, *restrict dxr = ws + n, *restrict dyr = ws + 2 * n,
-                   *restrict ux = ws + 3 * n, *restrict uy = ws + 4 * n;
-  double *restrict px = ws + 5 * n, *restrict py = ws + 6 * n;
-  uint8_t *restrict cls = (uint8_t *)(ws + 7 * n);
-  uint8_t *restrict stat = status;
-  /* Per-ray 0/1 flags as doubles: a loop mixing byte stores with double
-   * arithmetic is one the vectoriser declines. */
-  double *restrict flag = ws + 8 * n;
-  double *vals[RTF_OUT_COUNT];
-  size_t nslots = rtf_polyeval_noutputs(w->ev);
-  for (size_t k = 0; k < nslots; k++) vals[k] = ws + (9 + k) * n;
-  const double zin = -m->planeoffsetinput;
-  /* In and out may be one batch, so neither is restrict (omp simd vouches for
-   * the loops; without OpenMP the compiler checks overlap at run time). */
-  const double *ox_ = in->ox, *oy_ = in->oy, *oz_ = in->oz, *dx_ = in->dx, *dy_ = in->dy,
-               *dz_ = in->dz;
-  SIMD
-  for (size_t i = 0; i < n; i++) {
-    double d2 = dz_[i], idz = 1 / d2, t = (zin - oz_[i]) * idz;
-    double x = ox_[i] + t * dx_[i], y = oy_[i] + t * dy_[i];
-    double rr = sqrt(x * x + y * y);
-    /* Divide always and select after (rtf_model_input's values): a division
-     * under a condition is one the compiler may not speculate. */
-    double ir = 1 / rr, a = x * ir, b = y * ir;
-    px[i] = idz; /* kept for the ray-pass projection below */
-    int on = rr > 0;
-    a = on ? a : 1; /* on the axis: pbrt-v4's 90 degree turn */
-    b = on ? b : 0;
-    r[i] = rr;
-    ux[i] = a;
-    uy[i] = b;
-    dxr[i] = dx_[i] * b - dy_[i] * a;
-    dyr[i] = dx_[i] * a + dy_[i] * b;
-  }
-  const rtf_model_domain *dm = &m->domain;
-  const double hmax = dm->max_height * (1 + 1e-9) + 1e-12, dx0 = dm->dx[0] - 1e-12,
-               dx1 = dm->dx[1] + 1e-12, dy0 = dm->dy[0] - 1e-12, dy1 = dm->dy[1] + 1e-12;
-  SIMD
-  for (size_t i = 0; i < n; i++) {
-    /* in_domain, unrolled: comparisons with NAN bounds are false. */
-    int outside = (r[i] > hmax) | (dxr[i] < dx0) | (dxr[i] > dx1) | (dyr[i] < dy0) | (dyr[i] > dy1);
-    flag[i] = !(dz_[i] > 0) ? RTF_MODEL_BACKWARD : outside ? RTF_MODEL_REFUSED : RTF_MODEL_PASS;
-  }
-  for (size_t i = 0; i < n; i++) stat[i] = (uint8_t)flag[i];
-  if (w->raypass) {
-    const double pd = rtf_raypass_plane_distance(w->raypass);
-    SIMD
-    for (size_t i = 0; i < n; i++) {
-      double a = pd * px[i]; /* px holds 1 / dz from the first loop */
-      px[i] = a * dxr[i];
-      py[i] = r[i] + a * dyr[i];
-    }
-    rtf_raypass_classify_batch(w->raypass, n, r, px, py, cls);
-    SIMD
-    for (size_t i = 0; i < n; i++)
-      stat[i] = (uint8_t)(stat[i] + (stat[i] == 0) * (cls[i] != RTF_RAYPASS_PASS) * RTF_MODEL_VIGNETTED);
-  }
-  if (w->polyfn)
-    w->polyfn(n, r, dxr, dyr, vals);
-  else
-    rtf_polyeval_batch(w->ev, n, r, dxr, dyr, vals);
-  const int sx = w->slot[RTF_OUT_X], sy = w->slot[RTF_OUT_Y], sdx = w->slot[RTF_OUT_DX],
-            sdy = w->slot[RTF_OUT_DY], sz = w->slot[RTF_OUT_Z], sdz = w->slot[RTF_OUT_DZ];
-  const double *restrict vx = vals[sx], *restrict vy = vals[sy], *restrict vdx = vals[sdx],
-                        *restrict vdy = vals[sdy];
-  const double zoff = m->planeoffsetoutput, thick = m->thickness;
-  double *Ox = out->ox, *Oy = out->oy, *Oz = out->oz, *Dx = out->dx, *Dy = out->dy, *Dz = out->dz;
-  if (sz >= 0) {
-    const double *restrict vz = vals[sz];
-    SIMD
-    for (size_t i = 0; i < n; i++) Oz[i] = thick + vz[i];
-  } else {
-    SIMD
-    for (size_t i = 0; i < n; i++) Oz[i] = thick + zoff;
-  }
-  /* The direction: normalised from the dz polynomial, or dz from the unit
-   * length; then both rotated back. */
-  if (m->dir) {
-    /* Parametrised direction (dirparam.h): u, v over the dx, dy values the
-     * file's polynomials gave, then the unit vector, rotated back. */
-    rtf_dirmodel_eval_batch(m->dir, wi, n, r, dxr, dyr, vals[sdx], vals[sdy], Dz, flag);
-    SIMD
-    for (size_t i = 0; i < n; i++) {
-      double odx = vals[sdx][i], ody = vals[sdy][i];
-      flag[i] = flag[i] != 0 ? 0.0 : 1.0;
-      Dx[i] = odx * uy[i] + ody * ux[i];
-      Dy[i] = -odx * ux[i] + ody * uy[i];
-    }
-  } else if (m->use_dz_polynomial) {
-    /* pbrt-v4's rule, as rtf_model_apply: dz from the unit length with the
-     * sign of the dz polynomial. */
-    const double *restrict vdz = vals[sdz];
-    SIMD
-    for (size_t i = 0; i < n; i++) {
-      double odx = vdx[i], ody = vdy[i];
-      double q = 1 - odx * odx - ody * ody;
-      flag[i] = q >= 0 ? 0.0 : 1.0;
-      double dz = sqrt(fabs(q));
-      Dz[i] = vdz[i] < 0 ? -dz : dz;
-      Dx[i] = odx * uy[i] + ody * ux[i];
-      Dy[i] = -odx * ux[i] + ody * uy[i];
-    }
-  } else {
-    SIMD
-    for (size_t i = 0; i < n; i++) {
-      double odx = vdx[i], ody = vdy[i];
-      double q = 1 - odx * odx - ody * ody;
-      /* no unit direction: never invent one */
-      flag[i] = q >= 0 ? 0.0 : 1.0;
-      Dz[i] = sqrt(fabs(q));
-      Dx[i] = odx * uy[i] + ody * ux[i];
-      Dy[i] = -odx * ux[i] + ody * uy[i];
-    }
-  }
-  for (size_t i = 0; i < n; i++) stat[i] = (uint8_t)(stat[i] + (stat[i] == 0) * (flag[i] != 0) * RTF_MODEL_REFUSED);
-  SIMD
-  for (size_t i = 0; i < n; i++) {
-    double ox = vx[i], oy = vy[i];
-    Ox[i] = ox * uy[i] + oy * ux[i];
-    Oy[i] = -ox * ux[i] + oy * uy[i];
-  }
-}
+/* rtf_model_workspace_size and rtf_model_apply_batch: model_batch.c. */
 
 static int model_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
   const rtf_model_mapper_ctx *c = ctx;

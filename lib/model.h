@@ -41,6 +41,7 @@ typedef struct rtf_model_wl {
   rtf_raypass *raypass;       /* NULL: the model carries none (every ray is tried) */
   rtf_polyeval *ev;           /* evaluator over the present outputs */
   rtf_poly_batch_fn polyfn;   /* NULL, or rtf_model_set_poly_fn's */
+  void *polylib;              /* shared object of rtf_model_compile, closed with the model */
   int slot[RTF_OUT_COUNT];    /* output -> evaluator slot, -1 if absent */
 } rtf_model_wl;
 
@@ -153,8 +154,12 @@ static inline void rtf_model_rotate_back(double ux, double uy, double vx, double
 }
 
 /* The same for n rays (structure of arrays; in and out may be the same batch),
- * status[i] an RTF_MODEL_ code. `ws` is a workspace of at least
- * rtf_model_workspace_size(n) doubles (no allocation inside). */
+ * status[i] an RTF_MODEL_ code; the outputs of a ray that does not pass are
+ * NAN. Status and the arithmetic outside the polynomials are rtf_model_apply's
+ * (the polynomials differ from it by rounding). Vignetted and refused rays
+ * are compacted out before the polynomials, so they cost little. `ws` is a
+ * workspace of at least rtf_model_workspace_size(n) doubles (no allocation
+ * inside; it is sized for blocks of 128 rays, so it stops growing there). */
 size_t rtf_model_workspace_size(size_t n);
 /* Let rtf_model_apply_batch evaluate wavelength wl's polynomials with fn,
  * e.g. the model's own polynomials compiled from `rtf model codegen` (the
@@ -171,12 +176,49 @@ int rtf_model_set_poly_fn(rtf_model *model, size_t wl, rtf_poly_batch_fn fn, rtf
 void rtf_model_apply_batch(const rtf_model *model, size_t wl, const rtf_raybatch *in,
                            rtf_raybatch *out, uint8_t *status, double *ws);
 
+/* A batch of rays in single precision (structure of arrays), as renderers
+ * that evaluate in float (pbrt-v4) hold them. */
+typedef struct rtf_raybatch_f {
+  size_t n;
+  float *ox, *oy, *oz, *dx, *dy, *dz;
+} rtf_raybatch_f;
+/* rtf_model_apply_batch in single precision, every step in float as pbrt-v4
+ * evaluates a model (the polynomials with their coefficients rounded to
+ * float, rtf_polyeval_batch_f): the same statuses up to float rounding near
+ * an edge (the domain bounds are widened by 1e-6 relative for it), outputs
+ * NAN where a ray does not pass. `ws` holds at least
+ * rtf_model_workspace_size_f(n) floats. rtf_eval_lens reports the position
+ * error this costs (float32_position_um). */
+size_t rtf_model_workspace_size_f(size_t n);
+void rtf_model_apply_batch_f(const rtf_model *model, size_t wl, const rtf_raybatch_f *in,
+                             rtf_raybatch_f *out, uint8_t *status, float *ws);
+
+/* Compile every wavelength's polynomials as generated C (what `rtf model
+ * codegen` writes) with the C compiler found at run time ($RTF_CC, else $CC,
+ * else "cc": a program name, looked up in PATH), load the object and set it
+ * with rtf_model_set_poly_fn (so it is checked against the built-in
+ * evaluator), for rtf_model_apply_batch at the speed of generated C. AVX2
+ * and FMA flags are added where this processor has them. Objects are cached
+ * in `cache_dir` (NULL: $RTF_CACHE_DIR, else $XDG_CACHE_HOME/raytransfer,
+ * else $HOME/.cache/raytransfer; created 0700, keep it private: it holds
+ * code that is loaded) under a hash of the source, compiler and flags, so a
+ * model loaded again costs one dlopen. *ncompiled (may be NULL) gets the
+ * number of wavelengths compiled. Call it before sharing the model between
+ * threads. Errors: RTF_EUNSUPPORTED when no compiler can be run or it fails
+ * (the model is unchanged and goes on with the built-in evaluator: callers
+ * that only want speed may ignore it), RTF_EIO (cache folder), RTF_EINVAL
+ * (an object that is not the model's own), RTF_ENOMEM. */
+int rtf_model_compile(rtf_model *model, const char *cache_dir, size_t *ncompiled, rtf_error *err);
+
 /* A model as a mapper (mapper.h) at one wavelength index; `model` must outlive m. */
 typedef struct rtf_model_mapper_ctx {
   const rtf_model *model;
   size_t wl;
 } rtf_model_mapper_ctx;
 void rtf_model_mapper(const rtf_model_mapper_ctx *ctx, rtf_mapper *m);
+/* The same as a batch mapper (mapper.h): rtf_model_apply_batch, so a camera
+ * that sends its rays in batches pays the model's batched cost. */
+void rtf_model_mapper_batch(const rtf_model_mapper_ctx *ctx, rtf_mapper_batch *b);
 
 /* The model's own paraxial matrix, from the linear terms of its polynomials:
  * (y, u) on the input plane to (y, u) on the output plane, u the direction
