@@ -175,6 +175,12 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
   int st = rtf_recipe_check(job, err);
   if (st) return st;
   rtf_recipe_build_options(job, &bo);
+  /* Model choice ranks poor fits too (a dense degree 1
+   * is a point of the curve, not an error); their data already end on the
+   * surface chosen for the lens (outsurf.h), or the one the user named,
+   * which is kept (as in a sweep). */
+  bo.check_fit = 0;
+  bo.output_auto = 0;
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
   rtf_build_report rep;

@@ -42,6 +42,7 @@ void rtf_model_free(rtf_model *m) {
   rtf_free(m->name);
   rtf_free(m->description);
   json_decref(m->extension);
+  rtf_dirmodel_free(m->dir);
   rtf_free(m->read_warnings);
   rtf_free(m);
 }
@@ -436,6 +437,7 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
     if (st) goto done;
   }
   st = warn_unknown_keys(&warns, root, top_keys, 8, src, err);
+  if (!st && (st = rtf_model_attach_direction(m, err))) rtf_error_prefix(err, st, "%s", src);
 done:
   json_decref(root);
   if (st) {
@@ -664,13 +666,21 @@ int rtf_model_apply(const rtf_model *m, size_t wi, const rtf_ray *in, rtf_ray *o
   double ox = v[w->slot[RTF_OUT_X]], oy = v[w->slot[RTF_OUT_Y]];
   double odx = v[w->slot[RTF_OUT_DX]], ody = v[w->slot[RTF_OUT_DY]], odz;
   double oz = w->slot[RTF_OUT_Z] >= 0 ? v[w->slot[RTF_OUT_Z]] : m->planeoffsetoutput;
-  /* pbrt-v4's direction rule: dx, dy as the polynomials give them, dz
-   * from the unit length, with the sign of the dz polynomial where there is
-   * one (curved output surfaces). */
-  double q = 1 - odx * odx - ody * ody;
-  if (!(q >= 0)) return RTF_MODEL_REFUSED; /* no unit direction: never invent one */
-  odz = sqrt(q);
-  if (m->use_dz_polynomial && v[w->slot[RTF_OUT_DZ]] < 0) odz = -odz;
+  if (m->dir) { /* parametrised direction (dirparam.h): a unit vector by construction */
+    double d[3];
+    if (!rtf_dirmodel_eval(m->dir, wi, r, dx, dy, d)) return RTF_MODEL_REFUSED;
+    odx = d[0];
+    ody = d[1];
+    odz = d[2];
+  } else {
+    /* pbrt-v4's direction rule: dx, dy as the polynomials give them, dz
+     * from the unit length, with the sign of the dz polynomial where there is
+     * one (curved output surfaces). */
+    double q = 1 - odx * odx - ody * ody;
+    if (!(q >= 0)) return RTF_MODEL_REFUSED; /* no unit direction: never invent one */
+    odz = sqrt(q);
+    if (m->use_dz_polynomial && v[w->slot[RTF_OUT_DZ]] < 0) odz = -odz;
+  }
   rtf_model_rotate_back(ux, uy, ox, oy, &out->o[0], &out->o[1]);
   out->o[2] = m->thickness + oz;
   rtf_model_rotate_back(ux, uy, odx, ody, &out->d[0], &out->d[1]);
@@ -830,5 +840,20 @@ int rtf_model_focus(const rtf_model *m, size_t wi, double o, double *film, rtf_e
   if (!(f > 0))
     return rtf_error_set(err, RTF_ERANGE, "model %s: an object at %g mm has a virtual image", m->name, o);
   *film = f;
+  return RTF_OK;
+}
+
+/* ---- direction parametrisation (dirparam.h) ---- */
+
+int rtf_model_attach_direction(rtf_model *m, rtf_error *err) {
+  double *wl = rtf_malloc_array(m->nwl ? m->nwl : 1, sizeof *wl);
+  if (!wl) return rtf_error_set(err, RTF_ENOMEM, "out of memory");
+  for (size_t i = 0; i < m->nwl; i++) wl[i] = m->wl[i].wavelength_nm;
+  rtf_dirmodel *dm;
+  int st = rtf_dirmodel_from_json(m->extension, m->nwl, wl, &dm, err);
+  rtf_free(wl);
+  if (st) return st;
+  rtf_dirmodel_free(m->dir);
+  m->dir = dm;
   return RTF_OK;
 }

@@ -382,6 +382,18 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
       else
         rtf_polyeval_batch(w->ev, b.nc, b.cr, b.cdx, b.cdy, b.v);
     }
+    if (b.nc && m->dir) {
+      /* Parametrised direction (dirparam.h): its unit vector replaces the
+       * dx, dy (and dz) values; pass 6 takes dz's sign from it, completes dz
+       * from the unit length and rotates back. px, py are free by now (the
+       * ray-pass has been asked). A (u, v) naming no direction gets dx = 2,
+       * which pass 6 refuses. */
+      double *ou = b.v[w->slot[RTF_OUT_DX]], *ov = b.v[w->slot[RTF_OUT_DY]];
+      double *oz = c.use_dz ? b.v[w->slot[RTF_OUT_DZ]] : b.py, *ok = b.px;
+      rtf_dirmodel_eval_batch(m->dir, wi, b.nc, b.cr, b.cdx, b.cdy, ou, ov, oz, ok);
+      for (size_t j = 0; j < b.nc; j++)
+        if (!(ok[j] != 0)) ou[j] = ov[j] = 2;
+    }
 #ifdef HAVE_AVX2
     if (wide) {
       pass6_avx2(&c, w->slot, &b);

@@ -20,6 +20,8 @@
 #include "raypass.h"
 #include "relillum.h"
 #include "model.h"
+#include "outsurf.h"
+#include "dirparam.h"
 #include "build.h"
 #include "evaluate.h"
 #include "pbrtview.h"

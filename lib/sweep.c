@@ -719,6 +719,12 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   const rtf_recipe *job = &sw->jobs[i];
   rtf_build_options bo;
   rtf_recipe_build_options(job, &bo);
+  /* Sweeps and model choice chart and rank poor fits too (a dense degree 1
+   * is a point of the curve, not an error); their data already end on the
+   * surface chosen for the lens (outsurf.h), or the one the user named,
+   * which is kept (the sparse paths and the timing tracer use it too). */
+  bo.check_fit = 0;
+  bo.output_auto = 0;
   const rtf_raydata *sets[1] = {sw->rd};
   rtf_model *m;
   rtf_build_report rep;

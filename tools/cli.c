@@ -275,6 +275,9 @@ int cli_recipe_flag(const char *cmd, int argc, char **argv, int *i, rtf_recipe *
     }
     const char *v = cli_value(cmd, argc, argv, i, recipe_flags[k].flag, &bad);
     if (!v) return -1;
+    /* --output-surface auto: the plane in the recipe; the command chooses for
+     * the lens before tracing (cli_surface_auto, cli_output_surface_resolve). */
+    if (!strcmp(recipe_flags[k].key, "output-surface") && !strcmp(v, "auto")) v = "plane";
     return recipe_set(cmd, recipe_flags[k].flag, r, recipe_flags[k].key, v);
   }
   /* Old spellings. */
@@ -305,4 +308,40 @@ int cli_recipe_flag(const char *cmd, int argc, char **argv, int *i, rtf_recipe *
 void cli_trim_dir(char *p) {
   size_t n = strlen(p);
   while (n > 1 && p[n - 1] == '/') p[--n] = '\0';
+}
+
+/* ---- output surface (wide fields, outsurf.h) ---- */
+
+int cli_surface_auto(int argc, char **argv) {
+  int is_auto = 1;
+  for (int i = 1; i < argc; i++) {
+    const char *a = argv[i];
+    if (cli_is(a, "--output-sphere")) is_auto = 0;
+    if (!cli_is(a, "--output-surface")) continue;
+    const char *v = strchr(a, '=') ? strchr(a, '=') + 1 : i + 1 < argc ? argv[i + 1] : "";
+    is_auto = !strcmp(v, "auto");
+  }
+  return is_auto;
+}
+
+int cli_output_surface_resolve(const char *cmd, const rtf_lens *lens, double wavelength_nm,
+                               int is_auto, rtf_raydata_plan *plan) {
+  if (!is_auto) return 0;
+  rtf_outsurf_choice c;
+  rtf_error err;
+  if (rtf_outsurf_for_lens(lens, wavelength_nm, plan, &c, &err)) return cli_fail(cmd, &err);
+  if (c.changed)
+    fprintf(stderr, "rtf %s: output surface: %s, chosen automatically (--output-surface plane keeps "
+            "the plane)\n", cmd, c.reason);
+  return 0;
+}
+
+int cli_output_surface_resolve_base(const char *cmd, const rtf_lens *lens, double wavelength_nm,
+                                    int is_auto, rtf_recipe *base, const rtf_raydata_plan *plan) {
+  if (!is_auto) return 0;
+  rtf_raydata_plan p = *plan;
+  rtf_recipe_plan(base, &p);
+  int rc = cli_output_surface_resolve(cmd, lens, wavelength_nm, 1, &p);
+  if (!rc && p.output != base->output) base->output = p.output;
+  return rc;
 }

@@ -6,6 +6,7 @@
 #include <stddef.h>
 #include <stdio.h>
 #include "error.h"
+#include "outsurf.h"
 
 #define RTF_EXIT_OK 0
 #define RTF_EXIT_FAIL 1  /* runtime failure */
@@ -73,5 +74,16 @@ void cli_trim_dir(char *path);
 
 /* Whether progress should be shown: stderr is a terminal, or forced. */
 int cli_progress_wanted(int forced);
+
+/* --output-surface of the commands that trace a lens (trace, sweep, choose):
+ * 1 when the user gave none, or "auto" last (outsurf.h then chooses for the
+ * lens), 0 when another surface or --output-sphere was given. */
+int cli_surface_auto(int argc, char **argv);
+int cli_output_surface_resolve(const char *cmd, const rtf_lens *lens, double wavelength_nm,
+                               int is_auto, rtf_raydata_plan *plan);
+/* The same for commands whose recipe carries the surface (sweep, choose): the
+ * choice for plan with the recipe's keys goes into base->output. */
+int cli_output_surface_resolve_base(const char *cmd, const rtf_lens *lens, double wavelength_nm,
+                                    int is_auto, struct rtf_recipe *base, const rtf_raydata_plan *plan);
 
 #endif

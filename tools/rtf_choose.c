@@ -35,8 +35,10 @@ static const char *usage =
     "  --no-sparse          dense candidates only\n"
     "  --max-degree D       sparse dictionary degree (default %d)\n"
     "  --no-parity, --raypass-distance MM   as in rtf fit\n"
-    "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
-    "                       (as in rtf trace; default plane)\n"
+    "  --output-surface auto|plane|front|sphere:R[,C]  where the data set's rays\n"
+    "                       end (as in rtf trace; default auto: plane unless the\n"
+    "                       widest ray leaves more than 60 deg from the axis, then\n"
+    "                       the front lens surface; said on stderr)\n"
     "  --raypass LIST       ray-pass methods (default %s; see rtf --help),\n"
     "                       comma-separated: each is tried, the cheapest\n"
     "                       model over all wins, ties to the earlier one\n"
@@ -184,6 +186,11 @@ int rtf_cmd_choose(int argc, char **argv) {
   rtf_lens *L;
   if (rtf_lens_load(lens, &L, &err)) {
     rc = cli_fail(cmd, &err);
+    goto done;
+  }
+  if ((rc = cli_output_surface_resolve_base(cmd, L, RTF_LENS_REF_WAVELENGTH_NM, cli_surface_auto(argc, argv),
+                                            &o.base, &o.plan))) {
+    rtf_lens_free(L);
     goto done;
   }
   rtf_model *m;

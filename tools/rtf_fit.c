@@ -53,6 +53,25 @@ static const char *usage =
     "  --raypass NAME|none  ray-pass function: %s (default), or another of\n"
     "                       the registered methods (rtf --help lists them)\n"
     "  --raypass-distance MM  ray-pass plane from the input plane (default %g mm)\n"
+    "  --output-surface auto|data  where the fitted rays end: auto (default) keeps\n"
+    "                       the data's surface unless the data lie on a plane and\n"
+    "                       their widest ray leaves more than 60 deg from the axis;\n"
+    "                       then each ray is carried along its line in air to a\n"
+    "                       sphere about the entrance pupil the data show (a plane\n"
+    "                       that far off-axis lands rays centimetres off); data:\n"
+    "                       fit the rays where the data set has them\n"
+    "  --direction cartesian|stereographic|equal-area   fit the output direction as\n"
+    "                       dx, dy (default; dz from the unit length, or its sign\n"
+    "                       from a dz polynomial) or as the (u, v) of a projection\n"
+    "                       that stays accurate near grazing angles; the file then\n"
+    "                       holds both: (u, v) under its raytransfer key, which\n"
+    "                       raytransfer evaluates, and dx, dy (dz) fitted directly\n"
+    "                       in its polynomials for pbrt-v4; the direction error of\n"
+    "                       each on the training rays is printed and recorded\n"
+    "  --no-check           keep a model whose training error is absurd for its data\n"
+    "                       (rays off by more than a quarter of the spread of the\n"
+    "                       landing positions or half the largest field height);\n"
+    "                       by default the fit stops and says why\n"
     "  --thickness MM, --input-offset MM, --output-offset MM, --wavelength NM\n"
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
@@ -181,6 +200,8 @@ int rtf_cmd_fit(int argc, char **argv) {
   size_t nrefine = 0;
   /* A fit reads the surface its data end on from the data. */
   static const char *const not_here[] = {"--output-surface", "--output-sphere", NULL};
+  /* Wide fields (outsurf.h, dirparam.h): applied over the recipe's options. */
+  int surf_auto = 1, no_check = 0, dirparam = RTF_DIRPARAM_CARTESIAN;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v;
 #define VAL(flag) ((v = cli_value(cmd, argc, argv, &i, flag, &bad)) != NULL)
@@ -202,6 +223,18 @@ int rtf_cmd_fit(int argc, char **argv) {
       for (size_t k = 0; k < nrefine; k++)
         if (!(refine[k] > 0))
           return cli_usage_error(cmd, "--refine: distance %g must be positive", refine[k]);
+    } else if (cli_is(a, "--output-surface")) {
+      if (!VAL("--output-surface")) return 2;
+      if (!strcmp(v, "auto")) surf_auto = 1;
+      else if (!strcmp(v, "data")) surf_auto = 0;
+      else return cli_usage_error(cmd, "--output-surface: '%s' is not auto or data (a fit reads the "
+                                  "surface its data end on from the data)", v);
+    } else if (cli_is(a, "--direction")) {
+      if (!VAL("--direction")) return 2;
+      rtf_error e;
+      if (rtf_dirparam_parse(v, &dirparam, &e)) return cli_usage_error(cmd, "--direction: %s", e.msg);
+    } else if (!strcmp(a, "--no-check")) {
+      no_check = 1;
     } else if (cli_is(a, "--thickness")) {
       if (!VAL("--thickness") || cli_double(cmd, "--thickness", v, 1e-9, 1e9, &thick)) return 2;
     } else if (cli_is(a, "--input-offset")) {
@@ -245,6 +278,9 @@ int rtf_cmd_fit(int argc, char **argv) {
   rtf_recipe_build_options(&recipe, &o);
   for (size_t k = 0; k < nrefine; k++) o.refine_distances[k] = refine[k];
   o.nrefine = nrefine;
+  o.output_auto = surf_auto;
+  o.check_fit = !no_check;
+  o.dirparam = dirparam;
   if (!isnan(wl) && nfiles > 1)
     return cli_usage_error(cmd, "--wavelength applies to one data set; %zu given", nfiles);
   rtf_error err;
@@ -306,6 +342,8 @@ int rtf_cmd_fit(int argc, char **argv) {
     rc = cli_fail(cmd, &err);
     goto done;
   }
+  fprintf(stderr, "rtf fit: output surface: %s%s\n", rep.surface.reason,
+          rep.surface.changed ? ", chosen automatically (--output-surface data keeps the data's)" : "");
   if (rtf_model_save(m, outpath, &err)) rc = cli_fail(cmd, &err);
   else {
     fprintf(stderr, "rtf fit: %s: %zu rays fitted in %.2f s; terms", outpath, rep.rays_used,
@@ -317,7 +355,12 @@ int rtf_cmd_fit(int argc, char **argv) {
       if (m->wl[0].present[k])
         fprintf(stderr, " %s %.3g %s", rtf_output_name(k), 1e3 * rep.train_rms[k],
                 k >= RTF_OUT_DX ? "(x 1e-3)" : "um");
-    fprintf(stderr, "; condition <= %.3g\n", rep.cond_max);
+    fprintf(stderr, " (x, y %.2g of the landing spread, %.2g of the field); condition <= %.3g\n",
+            rep.position_ratio, rep.field_ratio, rep.cond_max);
+    fprintf(stderr, "rtf fit: direction (training rays): %s %.4g mrad RMS, %.4g max; the file's "
+            "dx, dy (dz) as pbrt-v4 reads them %.4g mrad RMS, %.4g max\n",
+            rtf_dirparam_name(o.dirparam), rep.dir_mrad_rms, rep.dir_mrad_max, rep.pbrt_mrad_rms,
+            rep.pbrt_mrad_max);
     if (tolerance_summary(&o, m, &rep)) rc = RTF_EXIT_FAIL;
     if (o.nrefine)
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "

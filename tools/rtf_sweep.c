@@ -43,11 +43,13 @@ static const char *usage =
     "                       first distance)\n"
     "  --rays-per-pixel N   ESF rays per pixel (default %zu; --quick %zu)\n"
     "  --heights N, --rings N   data-set plan (default %zu x %zu; --quick %zu x %zu)\n"
-    "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
+    "  --output-surface auto|plane|front|sphere:R[,C]  where the data set's rays end\n"
     "                       (front: on the scene-side lens surface, as the paper did\n"
     "                       for its wide-angle lens; sphere: radius R mm centred on\n"
     "                       the axis C mm beyond the scene-side vertex, default 0, as\n"
-    "                       in rtf trace; both fit out z and dz too; default plane)\n"
+    "                       in rtf trace; both fit out z and dz too; default auto:\n"
+    "                       plane unless the widest ray leaves more than 60 deg from\n"
+    "                       the axis, then front, said on stderr)\n"
     "  --eval-rays N        held-out rays per model (default %zu; --quick %zu)\n"
     "  --esf-points N, --ri-heights N, --ri-grid N   sampling of the ESF and the\n"
     "                       relative illumination (default %zu, %zu, %zu;\n"
@@ -528,6 +530,16 @@ int rtf_cmd_sweep(int argc, char **argv) {
 
   rtf_error err;
   rtf_sweep *sw = NULL;
+  if (cli_surface_auto(argc, argv)) {
+    rtf_lens *L;
+    if (rtf_lens_load(lens, &L, &err)) {
+      rc = cli_fail(cmd, &err);
+      goto free_opts;
+    }
+    rc = cli_output_surface_resolve_base(cmd, L, RTF_LENS_REF_WAVELENGTH_NM, 1, &o.base, &o.plan);
+    rtf_lens_free(L);
+    if (rc) goto free_opts;
+  }
   canon = canonical_command(lens, &o);
   if (!canon) {
     rc = RTF_EXIT_FAIL;

@@ -37,8 +37,11 @@ static const char *usage =
     "                        toward the film (planeoffsetinput, default 0)\n"
     "  --output-offset MM    output plane this far beyond the scene-side vertex\n"
     "                        (planeoffsetoutput, default 0)\n"
-    "  --output-surface plane|front|sphere:R[,C]  where the rays end: the output\n"
-    "                        plane (default); the scene-side lens surface itself (the\n"
+    "  --output-surface auto|plane|front|sphere:R[,C]  where the rays end: auto\n"
+    "                        (default) takes the output plane unless the widest ray\n"
+    "                        leaves more than 60 deg from the axis (a coarse trial\n"
+    "                        trace tells), then front, and says so; plane: the output\n"
+    "                        plane; front: the scene-side lens surface itself (the\n"
     "                        paper's choice for its wide-angle lens); or a sphere of\n"
     "                        radius R mm centred on the axis C mm from the scene-side\n"
     "                        vertex (default C = 0), for lenses whose rays would miss\n"
@@ -77,7 +80,7 @@ int rtf_cmd_trace(int argc, char **argv) {
   const char *cmd = "trace";
   const char *lensname = NULL, *outpath = "-", *format = NULL;
   double wl = RTF_LENS_REF_WAVELENGTH_NM;
-  int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0;
+  int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0, surface_auto = 1;
   double noise_um = 0;
   unsigned long seed = 1;
   rtf_raydata_plan plan;
@@ -142,12 +145,15 @@ int rtf_cmd_trace(int argc, char **argv) {
       have_sphere = 1;
     } else if (cli_is(a, "--output-surface")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--output-surface", &bad))) return RTF_EXIT_USAGE;
-      /* The recipe's spelling, so that trace, sweep and choose read it alike. */
-      rtf_recipe rs;
-      rtf_recipe_default(&rs);
-      rtf_error e;
-      if (rtf_recipe_set(&rs, "output-surface", v, &e)) return cli_usage_error(cmd, "--%s", e.msg);
-      rtf_recipe_plan(&rs, &plan);
+      surface_auto = !strcmp(v, "auto");
+      if (!surface_auto) {
+        /* The recipe's spelling, so that trace, sweep and choose read it alike. */
+        rtf_recipe rs;
+        rtf_recipe_default(&rs);
+        rtf_error e;
+        if (rtf_recipe_set(&rs, "output-surface", v, &e)) return cli_usage_error(cmd, "--%s", e.msg);
+        rtf_recipe_plan(&rs, &plan);
+      }
       have_surface = 1;
     } else if (cli_is(a, "--wavelength")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--wavelength", &bad)) ||
@@ -188,6 +194,11 @@ int rtf_cmd_trace(int argc, char **argv) {
     return cli_fail(cmd, &err);
   }
   cli_lens_warnings(cmd, L);
+  if (!have_sphere && cli_output_surface_resolve(cmd, L, wl, surface_auto, &plan)) {
+    rtf_tracer_free(tr);
+    rtf_lens_free(L);
+    return RTF_EXIT_FAIL;
+  }
   if (cli_progress_wanted(progress)) plan.progress = show_progress;
   double t0 = now();
   int st = rtf_raydata_generate(tr, &plan, &rd, &err);
