@@ -27,6 +27,7 @@ static char *dupstr(const char *s) {
 static void wl_free(rtf_model_wl *w) {
   for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&w->poly[k]);
   rtf_raypass_free(w->raypass);
+  rtf_raypass_free(w->pbrt_raypass);
   rtf_polyeval_free(w->ev);
   memset(w, 0, sizeof *w);
 }
@@ -123,12 +124,15 @@ int rtf_model_set_poly(rtf_model *m, size_t wi, int k, const rtf_poly *poly, rtf
   return RTF_OK;
 }
 
-int rtf_model_add_wavelength(rtf_model *m, double nm, const int *present, const rtf_poly *polys,
-                             rtf_raypass *rp, rtf_error *err) {
+/* add_wavelength with the file's own pbrt stand-in (taken over; NULL: fit
+ * one when raypass needs it). */
+static int add_wavelength(rtf_model *m, double nm, const int *present, const rtf_poly *polys,
+                          rtf_raypass *rp, rtf_raypass *standin, rtf_error *err) {
   rtf_model_wl w;
   memset(&w, 0, sizeof w);
   w.wavelength_nm = nm;
   w.raypass = rp;
+  w.pbrt_raypass = standin;
   int st = RTF_OK;
   for (int k = 0; k < RTF_OUT_COUNT && !st; k++) {
     w.present[k] = present[k] != 0;
@@ -138,6 +142,12 @@ int rtf_model_add_wavelength(rtf_model *m, double nm, const int *present, const 
   snprintf(where, sizeof where, "model: wavelength %g nm", nm);
   if (!st) st = wl_check(m, &w, where, err);
   if (!st) st = wl_build(&w, err);
+  if (!st && !w.pbrt_raypass && !(rp && rtf_raypass_pbrt_knows(rp)))
+    st = rtf_raypass_pbrt_standin(rp, m->domain.max_height, &w.pbrt_raypass, err);
+  if (!st && w.pbrt_raypass && rp && rtf_raypass_pbrt_knows(rp)) {
+    rtf_raypass_free(w.pbrt_raypass); /* pbrt-v4 reads rp itself */
+    w.pbrt_raypass = NULL;
+  }
   rtf_model_wl *nw = st ? NULL : rtf_realloc(m->wl, (m->nwl + 1) * sizeof *nw);
   if (!st && !nw) st = rtf_error_set(err, RTF_ENOMEM, "model: out of memory");
   if (st) {
@@ -147,6 +157,11 @@ int rtf_model_add_wavelength(rtf_model *m, double nm, const int *present, const 
   m->wl = nw;
   m->wl[m->nwl++] = w;
   return RTF_OK;
+}
+
+int rtf_model_add_wavelength(rtf_model *m, double nm, const int *present, const rtf_poly *polys,
+                             rtf_raypass *rp, rtf_error *err) {
+  return add_wavelength(m, nm, present, polys, rp, NULL, err);
 }
 
 size_t rtf_model_wavelength_index(const rtf_model *m, double nm) {
@@ -368,6 +383,8 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
     json_t *rich = json_array_get(json_object_get(m->extension, "raypass"), i);
     char rpath[160];
     snprintf(rpath, sizeof rpath, "%s.%s", path, rkey);
+    /* The file's pbrt stand-in, kept so that writing it back refits nothing. */
+    json_t *standj = json_is_object(rich) ? rpj : NULL;
     if (json_is_object(rich)) {
       json_t *mn = json_object_get(rich, "method");
       rpj = json_is_string(mn) && !strcmp(json_string_value(mn), "none") ? NULL : rich;
@@ -378,9 +395,16 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
       rtf_error_prefix(err, st, "%s", rpath);
       goto done;
     }
+    rtf_raypass *standin = NULL;
+    if (standj && (st = rtf_raypass_from_json(standj, &standin, err))) {
+      st = rtf_error_prefix(err, st, "%s.%s", path, rkey);
+      rtf_raypass_free(rp);
+      goto done;
+    }
     json_t *polys = json_object_get(w, "poly");
     if (!json_is_array(polys)) {
       rtf_raypass_free(rp);
+      rtf_raypass_free(standin);
       st = rtf_error_set(err, RTF_EPARSE, "%s.poly: missing or not an array", path);
       goto done;
     }
@@ -402,10 +426,11 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
       }
     }
     if (!st) {
-      st = rtf_model_add_wavelength(m, nmv, present, p, rp, err);
+      st = add_wavelength(m, nmv, present, p, rp, standin, err);
       if (st) rtf_error_prefix(err, st, "%s", path);
     } else {
       rtf_raypass_free(rp);
+      rtf_raypass_free(standin);
     }
     for (int k = 0; k < RTF_OUT_COUNT; k++) rtf_poly_free(&p[k]);
     if (st) goto done;
@@ -475,7 +500,7 @@ static json_t *const_poly(const char *name, double c) {
 int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
   *rootp = NULL;
   json_t *root = json_object(), *pl = json_array(), *rich = json_array();
-  int bad = !root || !pl || !rich, nrich = 0, st = RTF_OK;
+  int bad = !root || !pl || !rich, nrich = 0;
   bad = bad || put(root, "description", json_string(m->description ? m->description : ""));
   bad = bad || put(root, "name", json_string(m->name ? m->name : ""));
   bad = bad || put(root, "thickness", json_real(m->thickness));
@@ -491,15 +516,14 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
     /* pbrt-v4 reads "raypass" and knows two methods: put the best one it
      * can read there (rtf_model_pbrt_raypass decides), and the model's own
      * under the extension when that is another. */
-    rtf_raypass *pb = NULL;
+    const rtf_raypass *pb = rtf_model_pbrt_raypass(m, i);
     json_t *rj = NULL, *own = NULL;
-    if (!bad) st = rtf_model_pbrt_raypass(m, i, &pb, err);
-    if (!bad && !st) st = rtf_raypass_to_json(pb ? pb : w->raypass, &rj, err);
-    if (!bad && !st && pb) {
+    int st = RTF_OK;
+    if (!bad) st = rtf_raypass_to_json(pb, &rj, err);
+    if (!bad && !st && pb != w->raypass) {
       if (w->raypass) st = rtf_raypass_to_json(w->raypass, &own, err);
       else if (!(own = json_pack("{ss}", "method", "none"))) bad = 1;
     }
-    rtf_raypass_free(pb);
     if (st) {
       json_decref(rj);
       json_decref(own);

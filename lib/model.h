@@ -12,7 +12,7 @@
  * constant 5, its output offset). pbrt-v4 places the output at thickness +
  * outz and never reads planeoffsetoutput, so the writer adds that constant
  * outz to a model without one; and it puts under "raypass" a method pbrt-v4
- * knows (rtf_model_pbrt_raypass, pbrtview.h), keeping any other under the
+ * knows (rtf_raypass_pbrt_standin, pbrtview.h), keeping any other under the
  * extension key as raytransfer.raypass[i], which the reader prefers.
  * pbrtview.h evaluates a file exactly as pbrt-v4 does. */
 #ifndef RTF_MODEL_H
@@ -39,6 +39,9 @@ typedef struct rtf_model_wl {
   int present[RTF_OUT_COUNT]; /* which outputs the file holds */
   rtf_poly poly[RTF_OUT_COUNT];
   rtf_raypass *raypass;       /* NULL: the model carries none (every ray is tried) */
+  /* What pbrt-v4 gets under "raypass" when it does not know raypass's method
+   * or there is none (rtf_raypass_pbrt_standin), else NULL; owned. */
+  rtf_raypass *pbrt_raypass;
   rtf_polyeval *ev;           /* evaluator over the present outputs */
   rtf_poly_batch_fn polyfn;   /* NULL, or rtf_model_set_poly_fn's */
   int slot[RTF_OUT_COUNT];    /* output -> evaluator slot, -1 if absent */

@@ -623,11 +623,14 @@ done:
   return st;
 }
 
-int rtf_model_pbrt_raypass(const rtf_model *m, size_t wi, rtf_raypass **out, rtf_error *err) {
+const rtf_raypass *rtf_model_pbrt_raypass(const rtf_model *m, size_t wi) {
+  const rtf_model_wl *w = &m->wl[wi];
+  return w->pbrt_raypass ? w->pbrt_raypass : w->raypass;
+}
+
+int rtf_raypass_pbrt_standin(const rtf_raypass *rp, double max_height, rtf_raypass **out,
+                             rtf_error *err) {
   *out = NULL;
-  if (wi >= m->nwl)
-    return rtf_error_set(err, RTF_EINVAL, "raypass for pbrt: wavelength index %zu of %zu", wi, m->nwl);
-  const rtf_raypass *rp = m->wl[wi].raypass;
   if (!rp) {
     /* Passes every ray pbrt-v4 can send: a circle of 1e9 mm about the axis. */
     double R = 1e9, s = 0;
@@ -671,7 +674,7 @@ int rtf_model_pbrt_raypass(const rtf_model *m, size_t wi, rtf_raypass **out, rtf
   }
   if (!ok) {
     double H = rtf_raypass_max_height(rp);
-    if (!isfinite(H)) H = m->domain.max_height;
+    if (!isfinite(H)) H = max_height;
     if (!isfinite(H) || !(H > 0)) {
       rtf_free(h);
       return rtf_error_set(err, RTF_EINVAL, "raypass for pbrt: the %s function has no last height "

@@ -108,18 +108,27 @@ int rtf_pbrtview_compare(const rtf_model *model, const rtf_pbrtview *view, size_
 
 /* 1 if pbrt-v4 knows rp's method (minimal ellipses, circles). */
 int rtf_raypass_pbrt_knows(const rtf_raypass *rp);
-/* The best pbrt-readable ray-pass function for wavelength wl of `model`,
- * the one written under the "raypass" key:
- *  - a method pbrt-v4 knows: *out = NULL (write the model's own);
- *  - no ray-pass function: circles that pass everything (one circle of
- *    radius 1e9 mm about the axis);
+/* The best pbrt-readable stand-in for the ray-pass function rp (the one
+ * written under the "raypass" key; the writer keeps rp itself under the
+ * extension):
+ *  - a method pbrt-v4 knows (minimal ellipses, circles): *out = NULL, rp
+ *    itself is written;
+ *  - no ray-pass function (rp NULL): circles that pass everything (one
+ *    circle of radius 1e9 mm about the axis);
  *  - any other method (the nearest-neighbour mask, representations added
  *    later): minimal ellipses fitted to what it passes, found by asking it on
- *    a grid over its pass region's bounding box at each of its own heights
- *    (its "positions", else 33 heights up to its last one or the fitted
- *    domain's), so a new representation needs nothing but the raypass.h
- *    interface.
+ *    a grid over its pass region's bounding box at its own heights (its
+ *    "positions", each gap split in four; else 33 heights up to its last one
+ *    or max_height) -- so a new representation needs nothing but the
+ *    raypass.h interface. Where it passes nothing at all, an ellipse below
+ *    every height (pbrt-v4 vignettes every ray).
+ * Computed once per wavelength when a model is built or loaded (kept in
+ * rtf_model_wl.pbrt_raypass; a file's own stand-in is read, not refitted).
  * *out is the caller's (rtf_raypass_free). Errors: RTF_ENOMEM, RTF_EINVAL. */
-int rtf_model_pbrt_raypass(const rtf_model *model, size_t wl, rtf_raypass **out, rtf_error *err);
+int rtf_raypass_pbrt_standin(const rtf_raypass *rp, double max_height, rtf_raypass **out,
+                             rtf_error *err);
+/* What the writer puts under "raypass" for wavelength wl: the stand-in, or
+ * the model's own ray-pass function when pbrt-v4 knows its method. */
+const rtf_raypass *rtf_model_pbrt_raypass(const rtf_model *model, size_t wl);
 
 #endif
