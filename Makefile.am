@@ -19,13 +19,14 @@ lib_librtf_la_CXXFLAGS = -std=gnu++17 -Wall -Wextra $(OPENMP_CXXFLAGS)
 # libtool links a library with a C++ file through the C++ driver, which drops
 # AM_CFLAGS: OpenMP must be named here too or it silently disappears.
 lib_librtf_la_LDFLAGS = -version-info 0:0:0 -export-symbols-regex '^rtf_' $(OPENMP_CFLAGS)
-lib_librtf_la_LIBADD = $(JANSSON_LIBS) $(PNG_LIBS) $(LAPACKE_LIBS) $(BLAS_LIBS) $(FLANN_LIBS) $(CERES_LIBS) -lm
+lib_librtf_la_LIBADD = $(JANSSON_LIBS) $(PNG_LIBS) $(LAPACKE_LIBS) $(BLAS_LIBS) $(FLANN_LIBS) $(CERES_LIBS) -ldl -lm
 
 pkginclude_HEADERS =
 pkgconfig_DATA = raytransfer.pc
 
 bin_PROGRAMS = tools/rtf
-tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/commands.h
+tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/cli_warn.c tools/cli_warn.h \
+  tools/cli_out.c tools/cli_out.h tools/commands.h
 tools_rtf_LDADD = lib/librtf.la $(JANSSON_LIBS) -lm
 tools_rtf_CPPFLAGS = $(AM_CPPFLAGS) $(JANSSON_CFLAGS)
 
@@ -49,7 +50,7 @@ TESTS =
 TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
 TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
 
-EXTRA_DIST = bootstrap README.md .ci/run
+EXTRA_DIST = bootstrap README.md DESIGN.md .ci/run
 CLEANFILES =
 dist_pkgdata_DATA =
 noinst_PROGRAMS =

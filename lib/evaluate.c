@@ -3,9 +3,12 @@
 #include "evaluate.h"
 #include "alloc.h"
 
+#include <jansson.h>
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
+#include "metrics.h"
 #include "pbrtview.h"
 #include "rng.h"
 #include "trace.h"
@@ -45,8 +48,7 @@ static void acc_outside(acc *a, int model_pass, int lens_pass, const rtf_ray *m,
   r->outside_model_pass += model_pass != 0;
   if (!(model_pass && lens_pass)) return;
   r->outside_both_pass++;
-  double d[3] = {m->o[0] - t->o[0], m->o[1] - t->o[1], m->o[2] - t->o[2]};
-  double p = 1e3 * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  double p = rtf_metrics_landing_um(m, t);
   a->opos2 += p * p;
   r->outside_position_um.max = fmax(r->outside_position_um.max, p);
 }
@@ -55,24 +57,15 @@ static void acc_add(acc *a, int model_pass, int lens_pass, int refused, const rt
                     const rtf_ray *t, const double *f32pos) {
   rtf_eval_result *r = a->r;
   r->rays++;
-  if (model_pass && lens_pass) r->tp++;
-  else if (model_pass) r->fp++;
-  else if (lens_pass) {
-    r->fn++;
-    r->refused += refused;
-  } else {
-    r->tn++;
-    r->refused += refused;
-  }
+  rtf_metrics_confusion c = {r->tp, r->fp, r->fn, r->tn};
+  rtf_metrics_confusion_add(&c, model_pass, lens_pass);
+  r->tp = c.tp, r->fp = c.fp, r->fn = c.fn, r->tn = c.tn;
+  if (!model_pass) r->refused += refused;
   if (!(model_pass && lens_pass)) return;
   r->both_pass++;
   double d[3] = {m->o[0] - t->o[0], m->o[1] - t->o[1], m->o[2] - t->o[2]};
-  double p = 1e3 * sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-  double c = m->d[0] * t->d[0] + m->d[1] * t->d[1] + m->d[2] * t->d[2];
-  double cx[3] = {m->d[1] * t->d[2] - m->d[2] * t->d[1], m->d[2] * t->d[0] - m->d[0] * t->d[2],
-                  m->d[0] * t->d[1] - m->d[1] * t->d[0]};
-  /* atan2(|a x b|, a.b): accurate for tiny angles, where acos is not. */
-  double ang = 1e3 * atan2(sqrt(cx[0] * cx[0] + cx[1] * cx[1] + cx[2] * cx[2]), c);
+  double p = rtf_metrics_landing_um(m, t);
+  double ang = rtf_metrics_angle_mrad(m->d, t->d);
   a->pos2 += p * p;
   a->dir2 += ang * ang;
   r->position_um.max = fmax(r->position_um.max, p);
@@ -84,8 +77,8 @@ static void acc_add(acc *a, int model_pass, int lens_pass, int refused, const rt
     r->outputs[k].max = fmax(r->outputs[k].max, fabs(e[k]));
   }
   if (f32pos) {
-    double q[3] = {f32pos[0] - t->o[0], f32pos[1] - t->o[1], f32pos[2] - t->o[2]};
-    double fp = 1e3 * sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+    rtf_ray f = {{f32pos[0], f32pos[1], f32pos[2]}, {0, 0, 1}};
+    double fp = rtf_metrics_landing_um(&f, t);
     a->f2 += fp * fp;
     r->float32_position_um.max = fmax(r->float32_position_um.max, fp);
   }
@@ -103,10 +96,26 @@ static void acc_finish(acc *a) {
       r->outside_both_pass ? sqrt(a->opos2 / (double)r->outside_both_pass) : NAN;
 }
 
-/* The landing position of a ray through the model with the polynomials
- * evaluated in single precision (the ray-pass decision is the double one). */
+/* The landing position of a ray through the model in single precision:
+ * the whole model as rtf_model_apply_batch_f evaluates it (as pbrt-v4 does,
+ * every step in float). Where float rounding near an edge turns the ray
+ * away although the double model passes it, the position of the
+ * single-precision polynomials from the double inputs stands in. */
 static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]) {
   const rtf_model_wl *w = &m->wl[wi];
+  float f[6] = {(float)in->o[0], (float)in->o[1], (float)in->o[2],
+                (float)in->d[0], (float)in->d[1], (float)in->d[2]}, g[6];
+  float ws[18 * 9]; /* rtf_model_workspace_size_f(1) */
+  uint8_t st;
+  rtf_raybatch_f fi = {1, &f[0], &f[1], &f[2], &f[3], &f[4], &f[5]};
+  rtf_raybatch_f fo = {1, &g[0], &g[1], &g[2], &g[3], &g[4], &g[5]};
+  if (rtf_model_workspace_size_f(1) <= sizeof ws / sizeof ws[0]) {
+    rtf_model_apply_batch_f(m, wi, &fi, &fo, &st, ws);
+    if (st == RTF_MODEL_PASS) {
+      for (int k = 0; k < 3; k++) pos[k] = g[k];
+      return;
+    }
+  }
   double r, dx, dy, ux, uy;
   rtf_model_input(m, in, &r, &dx, &dy, &ux, &uy);
   float fy = (float)r, fdx = (float)dx, fdy = (float)dy;
@@ -257,4 +266,18 @@ int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_opti
   acc_finish(&a);
   if (res->rays == 0) return rtf_error_set(err, RTF_EINVAL, "eval: the data set has no ray to judge");
   return RTF_OK;
+}
+
+size_t rtf_eval_lens_warnings(const rtf_model *m, const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX],
+                              size_t max) {
+  size_t k = 0;
+  double d = fabs(m->thickness - L->thickness);
+  double tol = fmax(RTF_EVAL_THICKNESS_TOL_MM, RTF_EVAL_THICKNESS_TOL_REL * L->thickness);
+  if (d > tol && k < max)
+    snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
+             "model %s has thickness %.6g mm but lens %s is %.6g mm thick (%.3g mm apart): the "
+             "model was made from another lens, and its errors against this one are the lens's, "
+             "not the fit's",
+             m->name, m->thickness, L->path ? L->path : L->name, L->thickness, d);
+  return k;
 }

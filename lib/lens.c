@@ -8,11 +8,13 @@
 #include "fileio.h"
 #include "lens_impl.h"
 #include "zmx.h"
+#include "warn_impl.h"
 
 #include <ctype.h>
 #include <errno.h>
 #include <jansson.h>
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
@@ -32,6 +34,7 @@ void rtf_lens_free(rtf_lens *lens) {
   rtf_free(lens->description);
   rtf_free(lens->path);
   rtf_free(lens->surf);
+  rtf_free(lens->read_warnings);
   rtf_free(lens);
 }
 
@@ -52,6 +55,31 @@ double rtf_surface_paraxial_curvature(const rtf_surface *s) {
 
 void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a) {
   rtf_asphere_init(a, base_curvature(s), s->conic, s->asph, RTF_ASPHERE_MAX_TERMS);
+}
+
+/* The name a lens keeps: blanks (space, tab, CR, LF) trimmed at both ends,
+ * control characters inside written as escapes (\t, \r, \n, \xHH), so it
+ * fits on one line of a data set or a message and reads back the same; an
+ * empty result is "lens". NULL if out of memory. */
+static char *clean_name(const char *s) {
+  if (!s) s = "";
+  size_t b = 0, e = strlen(s);
+  while (b < e && (s[b] == ' ' || s[b] == '\t' || s[b] == '\r' || s[b] == '\n')) b++;
+  while (e > b && (s[e - 1] == ' ' || s[e - 1] == '\t' || s[e - 1] == '\r' || s[e - 1] == '\n')) e--;
+  if (b == e) return dupstr("lens");
+  char *d = rtf_malloc(4 * (e - b) + 1);
+  if (!d) return NULL;
+  size_t k = 0;
+  for (size_t i = b; i < e; i++) {
+    unsigned char c = (unsigned char)s[i];
+    if (c == '\t') d[k++] = '\\', d[k++] = 't';
+    else if (c == '\r') d[k++] = '\\', d[k++] = 'r';
+    else if (c == '\n') d[k++] = '\\', d[k++] = 'n';
+    else if (c < 0x20 || c == 0x7f) k += (size_t)snprintf(d + k, 5, "\\x%02X", c);
+    else d[k++] = (char)c;
+  }
+  d[k] = '\0';
+  return d;
 }
 
 /* Validate one surface in file order; `where` names it for messages. The stop
@@ -140,7 +168,7 @@ static int finish(rtf_surface *surf, size_t n, const char *src, const int *row, 
   rtf_lens *L = rtf_calloc(1, sizeof *L);
   if (!L) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
   L->surf = rtf_malloc_array(n, sizeof *surf);
-  L->name = dupstr(name ? name : "lens");
+  L->name = clean_name(name);
   if (!L->surf || !L->name) {
     rtf_lens_free(L);
     return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
@@ -291,6 +319,12 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
     return rtf_error_set(err, RTF_EPARSE, "%s:%d:%d: %s", src, je.line, je.column, je.text);
   }
   rtf_surface *surf = NULL;
+  warn_list warns = {0};
+  /* The keys this reader knows; "metadata" is in the shipped files and the
+   * source files they come from, and deliberately not read (lenses/README.md). */
+  static const char *const top_keys[] = {"surfaces", "name", "description", "metadata"};
+  static const char *const surf_keys[] = {"radius", "thickness", "ior", "semi_aperture", "abbe",
+                                          "conic", "aspheric"};
   if (!json_is_object(root)) {
     st = rtf_error_set(err, RTF_EPARSE, "%s: top level is not a JSON object", src);
     goto done;
@@ -324,7 +358,11 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
         (st = json_num(s, "conic", 0, 0, &surf[i].conic, src, i, err)) ||
         (st = json_aspheric(s, surf[i].asph, src, i, err)))
       goto done;
+    char where[300];
+    snprintf(where, sizeof where, "%s: surfaces[%zu]", src, i);
+    if ((st = warn_unknown_keys(&warns, s, surf_keys, 7, where, err))) goto done;
   }
+  if ((st = warn_unknown_keys(&warns, root, top_keys, 4, src, err))) goto done;
   json_t *jn = json_object_get(root, "name");
   const char *name = json_is_string(jn) ? json_string_value(jn) : src;
   st = finish(surf, n, src, NULL, name, lens, err);
@@ -336,7 +374,13 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
       st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
     }
   }
+  if (!st) {
+    (*lens)->nread_warnings = warns.n;
+    (*lens)->read_warnings = warns.msg; /* taken over */
+    warns.msg = NULL;
+  }
 done:
+  warn_free(&warns);
   rtf_free(surf);
   json_decref(root);
   return st;
@@ -654,54 +698,112 @@ static double sag(const rtf_surface *s, double h) {
   return c * h * h / (1 + sqrt(q));
 }
 
+/* Heights at which two neighbouring surfaces are compared: the gap between
+ * two spheres (or a sphere and a plane) is not monotonic in h in general, so
+ * it is sampled; a crossing narrower than h_max / SAG_SAMPLES in height and
+ * shallower than the tolerance below is not worth a warning. */
+#define SAG_SAMPLES 512
+/* Overlaps below this (mm) are rounding in the prescription, not a fault. */
+#define SAG_TOL_MM 1e-6
+
+/* Where surfaces i and i + 1 overlap: the largest depth (mm) by which surface
+ * i lies behind surface i + 1 (toward the sensor), and its height h. Heights
+ * run over [lo, hi]. Returns 0 if they never overlap there. */
+static double overlap(const rtf_lens *L, size_t i, double lo, double hi, double *h_at) {
+  const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
+  double worst = 0;
+  for (int k = 0; k <= SAG_SAMPLES; k++) {
+    double h = lo + (hi - lo) * k / SAG_SAMPLES;
+    double d = sag(a, h) - (a->thickness + sag(b, h));
+    if (d > worst) worst = d, *h_at = h;
+  }
+  return worst > SAG_TOL_MM ? worst : 0;
+}
+
 size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max) {
+  /* A warning is for a prescription no lens can have: two neighbouring
+   * surfaces that cross where both exist (up to the smaller semi-aperture).
+   * A meniscus whose edge passes the next vertex plane while the next surface
+   * curves away with it is a normal shape and gets none. The stop is a hole,
+   * not a surface: a lens surface passing through its plane inside the
+   * opening is fine; passing it beyond the opening, within the lens's own
+   * aperture, would cut through the diaphragm. */
   size_t k = 0;
-  for (size_t i = 0; i < L->nsurf; i++) {
-    const rtf_surface *s = &L->surf[i];
-    double z = sag(s, s->semi_aperture);
-    if (i + 1 < L->nsurf && z > s->thickness && k < max)
+  for (; k < L->nread_warnings && k < max; k++) memcpy(msgs[k], L->read_warnings[k], RTF_ERROR_MSG_MAX);
+  for (size_t i = 0; i + 1 < L->nsurf && k < max; i++) {
+    const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
+    double lo = 0, hi = fmin(a->semi_aperture, b->semi_aperture), h = 0;
+    if (a->is_stop || b->is_stop) {
+      const rtf_surface *stop = a->is_stop ? a : b, *glass = a->is_stop ? b : a;
+      if (glass->is_stop || glass->semi_aperture <= stop->semi_aperture) continue;
+      lo = stop->semi_aperture;
+      hi = glass->semi_aperture;
+    }
+    double d = overlap(L, i, lo, hi, &h);
+    if (d > 0)
       snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
-               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
-               "%zu (%.4g mm behind)",
-               i, z, i + 1, s->thickness);
-    if (i > 0 && -z > L->surf[i - 1].thickness && k < max)
-      snprintf(msgs[k++], RTF_ERROR_MSG_MAX,
-               "surface %zu: sag %.4g mm at its semi-aperture crosses the vertex plane of surface "
-               "%zu (%.4g mm in front)",
-               i, z, i - 1, L->surf[i - 1].thickness);
+               "%s: surfaces %zu and %zu cross: at height %.4g mm surface %zu lies %.4g mm behind "
+               "surface %zu (vertices %.4g mm apart)%s",
+               L->path ? L->path : L->name, i, i + 1, h, i, d, i + 1, a->thickness,
+               a->is_stop || b->is_stop ? ", beyond the opening of the stop" : "");
   }
   return k;
 }
 
-/* One surface as an ISET JSON object; NULL when out of memory. */
-static json_t *surface_json(const rtf_surface *s) {
-  json_t *o = json_object();
-  if (!o) return NULL;
-  int bad = json_object_set_new(o, "radius", json_real(s->radius)) ||
-            json_object_set_new(o, "thickness", json_real(s->thickness)) ||
-            json_object_set_new(o, "ior", json_real(s->is_stop ? 0 : s->ior)) ||
-            json_object_set_new(o, "semi_aperture", json_real(s->semi_aperture));
-  if (!bad && s->abbe > 0 && !s->is_stop) bad = json_object_set_new(o, "abbe", json_real(s->abbe));
-  if (!bad && s->conic != 0) bad = json_object_set_new(o, "conic", json_real(s->conic));
+/* The shortest %g form of v that reads back as v (at most 17 digits). */
+static void shortest(double v, char buf[40]) {
+  for (int prec = 1; prec <= 17; prec++) {
+    snprintf(buf, 40, "%.*g", prec, v);
+    if (strtod(buf, NULL) == v) return;
+  }
+}
+
+/* A JSON string literal of s (quoted, escaped) written to fp; 0 on success. */
+static int put_string(FILE *fp, const char *s) {
+  json_t *j = json_string(s ? s : "");
+  char *t = j ? json_dumps(j, JSON_ENCODE_ANY) : NULL;
+  json_decref(j);
+  if (!t) return -1;
+  int r = fputs(t, fp) < 0 ? -1 : 0;
+  free(t);
+  return r;
+}
+
+static int put_surface(FILE *fp, const rtf_surface *s, int last) {
+  char b[5][40];
+  shortest(s->radius, b[0]);
+  shortest(s->thickness, b[1]);
+  shortest(s->is_stop ? 0 : s->ior, b[2]);
+  shortest(s->semi_aperture, b[3]);
+  if (fprintf(fp, "    {\"radius\": %s, \"thickness\": %s, \"ior\": %s, \"semi_aperture\": %s",
+              b[0], b[1], b[2], b[3]) < 0)
+    return -1;
+  if (s->abbe > 0 && !s->is_stop) {
+    shortest(s->abbe, b[4]);
+    if (fprintf(fp, ", \"abbe\": %s", b[4]) < 0) return -1;
+  }
+  if (s->conic != 0) {
+    shortest(s->conic, b[4]);
+    if (fprintf(fp, ", \"conic\": %s", b[4]) < 0) return -1;
+  }
   int n = 0;
   for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
     if (s->asph[i] != 0) n = i + 1;
-  if (!bad && n) {
-    json_t *a = json_array();
-    bad = !a || json_object_set_new(o, "aspheric", a);
-    for (int i = 0; !bad && i < n; i++) bad = json_array_append_new(a, json_real(s->asph[i]));
+  if (n) {
+    if (fputs(",\n     \"aspheric\": [", fp) < 0) return -1;
+    for (int i = 0; i < n; i++) {
+      shortest(s->asph[i], b[4]);
+      if (fprintf(fp, "%s%s", i ? ", " : "", b[4]) < 0) return -1;
+    }
+    if (fputc(']', fp) < 0) return -1;
   }
-  if (bad) {
-    json_decref(o);
-    return NULL;
-  }
-  return o;
+  return fputs(last ? "}\n" : "},\n", fp) < 0 ? -1 : 0;
 }
 
 int rtf_lens_write_json(const rtf_lens *L, const char *path, rtf_error *err) {
   if (!L || !path) return rtf_error_set(err, RTF_EINVAL, "write lens: no lens or no path");
-  /* The stop is written with ior 0 ("the medium before") only when that is
-   * what it holds, so that reading the file back gives the same lens. */
+  /* The stop is written with ior 0 ("the medium before"), which reading the
+   * file back resolves to the same lens only if the stop does not change it. */
   for (size_t i = 0; i < L->nsurf; i++) {
     const rtf_surface *s = &L->surf[i];
     double before = i ? L->surf[i - 1].ior : 1.0, abefore = i ? L->surf[i - 1].abbe : 0.0;
@@ -711,31 +813,20 @@ int rtf_lens_write_json(const rtf_lens *L, const char *path, rtf_error *err) {
                            "before) has no ISET JSON form",
                            path, i, s->ior, before);
   }
-  json_t *root = json_object(), *arr = json_array();
-  int bad = !root || !arr;
-  if (!bad) bad = json_object_set_new(root, "name", json_string(L->name ? L->name : "lens"));
-  if (!bad && L->description)
-    bad = json_object_set_new(root, "description", json_string(L->description));
-  if (!bad) bad = json_object_set(root, "surfaces", arr);
-  for (size_t i = 0; !bad && i < L->nsurf; i++) {
-    json_t *o = surface_json(&L->surf[i]);
-    bad = !o || json_array_append_new(arr, o);
-  }
-  char *text = bad ? NULL : json_dumps(root, JSON_INDENT(2) | JSON_PRESERVE_ORDER |
-                                                 JSON_REAL_PRECISION(17));
-  json_decref(arr);
-  json_decref(root);
-  if (!text) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", path);
   rtf_outfile out;
   int st = rtf_outfile_open(&out, path, err);
-  if (!st) {
-    if (fputs(text, out.fp) < 0 || fputc('\n', out.fp) < 0) {
-      rtf_outfile_abort(&out);
-      st = rtf_error_set(err, RTF_EIO, "%s: write failed", path);
-    } else {
-      st = rtf_outfile_commit(&out, err);
-    }
+  if (st) return st;
+  FILE *fp = out.fp;
+  int bad = fputs("{\n  \"name\": ", fp) < 0 || put_string(fp, L->name ? L->name : "lens");
+  if (!bad && L->description)
+    bad = fputs(",\n  \"description\": ", fp) < 0 || put_string(fp, L->description);
+  if (!bad) bad = fputs(",\n  \"surfaces\": [\n", fp) < 0;
+  for (size_t i = 0; !bad && i < L->nsurf; i++)
+    bad = put_surface(fp, &L->surf[i], i + 1 == L->nsurf);
+  if (!bad) bad = fputs("  ]\n}\n", fp) < 0;
+  if (bad) {
+    rtf_outfile_abort(&out);
+    return rtf_error_set(err, RTF_EIO, "%s: write failed", path);
   }
-  free(text);
-  return st;
+  return rtf_outfile_commit(&out, err);
 }

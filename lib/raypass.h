@@ -14,9 +14,16 @@
 
 #include <stddef.h>
 #include <stdint.h>
-#include <jansson.h>
 #include "error.h"
 #include "trace.h"
+
+/* jansson's JSON value, declared but not defined here: only the two *_json
+ * functions below and rtf_model's `extension` use it, so a program that
+ * calls none of them needs neither <jansson.h> nor jansson's flags. One that
+ * does includes <jansson.h> itself (the same type: jansson names it
+ * `struct json_t` too) and links jansson (`pkg-config --cflags --libs
+ * jansson`). */
+struct json_t;
 
 typedef struct rtf_raypass rtf_raypass;
 typedef struct rtf_raypass_method rtf_raypass_method;
@@ -108,6 +115,13 @@ int rtf_raypass_classify(const rtf_raypass *rp, double r, double px, double py);
  * per query, and falls back to single queries if it cannot be allocated. */
 void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r,
                                 const double *px, const double *py, uint8_t *out);
+/* The same for queries in single precision (a float whole-model apply):
+ * the interval and refusals as rtf_raypass_classify_batch decides them for
+ * the same values, the ellipse test evaluated in float (its answer can
+ * differ from the double one within float rounding of the boundary); other
+ * methods answer in double. */
+void rtf_raypass_classify_batch_f(const rtf_raypass *rp, size_t n, const float *r,
+                                  const float *px, const float *py, uint8_t *out);
 /* A ray whose origin lies on the input plane (any rotation about the axis,
  * heading toward the lens): rotate, project and answer as rtf_raypass_pass. */
 int rtf_raypass_pass_ray(const rtf_raypass *rp, const rtf_ray *ray);
@@ -163,7 +177,7 @@ const char *rtf_raypass_circles_polish(const rtf_raypass *rp);
  * to_json: *obj is a new reference owned by the caller. from_json: obj is
  * borrowed; RTF_EPARSE with the key path in the message for a malformed
  * object, RTF_EUNSUPPORTED for an unknown method. */
-int rtf_raypass_to_json(const rtf_raypass *rp, json_t **obj, rtf_error *err);
-int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err);
+int rtf_raypass_to_json(const rtf_raypass *rp, struct json_t **obj, rtf_error *err);
+int rtf_raypass_from_json(const struct json_t *obj, rtf_raypass **rp, rtf_error *err);
 
 #endif

@@ -20,7 +20,9 @@
 #include "esf.h"
 #include "fileio.h"
 #include "mapper.h"
+#include "metrics.h"
 #include "model.h"
+#include "registry.h"
 #include "relillum.h"
 #include "render.h"
 #include "rng.h"
@@ -35,7 +37,7 @@
 #endif
 
 /* Bump when any measurement of a row (or its timing line) changes. */
-#define RTF_SWEEP_MEASURES "4 (ESF by common random numbers over the input-plane disc; chunked timing; Horner operation counts)"
+#define RTF_SWEEP_MEASURES "5 (ESF by common random numbers over the input-plane disc, positions from rtf_esf_half_width; chunked timing; Horner operation counts)"
 
 struct rtf_sweep {
   char *dir, *lens_arg, *command, *conf;
@@ -43,7 +45,8 @@ struct rtf_sweep {
   int *degrees;
   size_t *terms;
   const rtf_raypass_method **raypass;
-  rtf_sweep_job *jobs;
+  const rtf_select_method **selectors;
+  rtf_recipe *jobs;
   size_t njobs;
   rtf_lens *lens;
   rtf_tracer *tr;      /* to the plane through the scene-side vertex: the metrics */
@@ -66,20 +69,23 @@ struct rtf_sweep {
   uint8_t *tstatus;
 };
 
-static const char *method_name(rtf_build_method m) {
-  return m == RTF_BUILD_DENSE ? "dense" : m == RTF_BUILD_SPARSE_OLS ? "ols" : "omp";
-}
-
-static const char *raypass_name(const rtf_raypass_method *m) {
-  if (m == &rtf_raypass_ellipse) return "minimalellipse";
-  if (m == &rtf_raypass_circles) return "circles";
-  if (m == &rtf_raypass_nnmask) return "nnmask";
-  return "none";
-}
-
 void rtf_sweep_options_default(rtf_sweep_options *o) {
   static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
+  static const int degrees[] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16};
+  static const rtf_select_method *const selectors[] = {&rtf_select_ols, &rtf_select_omp};
+  static const size_t terms[] = {
+      5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 55, 60, 65, 70, 75, 80, 85, 90, 95, 100, 105,
+      110, 115, 120, 125, 130, 135, 140, 145, 150, 155, 160, 165, 170, 175, 180, 185, 190,
+      195, 200
+  }; /* 5..200 by 5 */
   memset(o, 0, sizeof *o);
+  o->degrees = degrees;
+  o->ndegrees = sizeof degrees / sizeof *degrees;
+  o->selectors = selectors;
+  o->nselectors = sizeof selectors / sizeof *selectors;
+  o->terms = terms;
+  o->nterms = sizeof terms / sizeof *terms;
+  rtf_recipe_default(&o->base);
   o->raypass = ellipse;
   o->nraypass = 1;
   o->distances[0] = 1000;
@@ -93,7 +99,6 @@ void rtf_sweep_options_default(rtf_sweep_options *o) {
   o->eval_rays = 20000;
   o->timing_rays = 65536;
   o->timing_seconds = 0.2;
-  o->max_degree = 15;
   rtf_raydata_plan_default(&o->plan);
   o->seed = 1;
 }
@@ -110,43 +115,30 @@ void rtf_sweep_options_quick(rtf_sweep_options *o) {
   o->timing_seconds = 0.05;
 }
 
-int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_sweep_job **jobs, size_t *n, rtf_error *err) {
-  size_t nsel = (o->sparse_ols != 0) + (o->sparse_omp != 0);
+int rtf_sweep_jobs(const rtf_sweep_options *o, rtf_recipe **jobs, size_t *n, rtf_error *err) {
   if (!o->nraypass) return rtf_error_set(err, RTF_EINVAL, "sweep: no ray-pass method");
-  size_t per = o->ndegrees + nsel * o->nterms;
+  size_t per = o->ndegrees + o->nselectors * o->nterms;
   if (!per) return rtf_error_set(err, RTF_EINVAL, "sweep: no jobs (no dense degrees, no sparse budgets)");
-  rtf_sweep_job *j = rtf_malloc_array(per * o->nraypass, sizeof *j);
+  rtf_recipe *j = rtf_malloc_array(per * o->nraypass, sizeof *j);
   if (!j) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory for %zu jobs", per * o->nraypass);
   size_t k = 0;
   for (size_t r = 0; r < o->nraypass; r++) {
-    for (size_t i = 0; i < o->ndegrees; i++)
-      j[k++] = (rtf_sweep_job){RTF_BUILD_DENSE, o->degrees[i], 0, o->raypass[r]};
-    for (int s = 0; s < 2; s++) {
-      if (!(s ? o->sparse_omp : o->sparse_ols)) continue;
-      for (size_t i = 0; i < o->nterms; i++)
-        j[k++] = (rtf_sweep_job){s ? RTF_BUILD_SPARSE_OMP : RTF_BUILD_SPARSE_OLS, o->max_degree,
-                                 o->terms[i], o->raypass[r]};
+    rtf_recipe base = o->base;
+    base.raypass = o->raypass[r];
+    for (size_t i = 0; i < o->ndegrees; i++) rtf_recipe_dense(&base, o->degrees[i], &j[k++]);
+    for (size_t s = 0; s < o->nselectors; s++)
+      for (size_t i = 0; i < o->nterms; i++) rtf_recipe_sparse(&base, o->selectors[s], o->terms[i], &j[k++]);
+  }
+  for (size_t i = 0; i < k; i++) {
+    int st = rtf_recipe_check(&j[i], err);
+    if (st) {
+      rtf_free(j);
+      return rtf_error_prefix(err, st, "sweep: job %zu", i);
     }
   }
   *jobs = j;
   *n = k;
   return RTF_OK;
-}
-
-void rtf_sweep_job_label(const rtf_sweep_job *job, char *buf, size_t size) {
-  snprintf(buf, size, "%s,%d,%zu,%s", method_name(job->method), job->degree, job->terms,
-           raypass_name(job->raypass));
-}
-
-double rtf_sweep_rmse(size_t n, const double *a, const double *b) {
-  double s = 0;
-  size_t k = 0;
-  for (size_t i = 0; i < n; i++)
-    if (!isnan(a[i]) && !isnan(b[i])) {
-      s += (a[i] - b[i]) * (a[i] - b[i]);
-      k++;
-    }
-  return k ? sqrt(s / (double)k) : NAN;
 }
 
 /* --- small helpers -------------------------------------------------------- */
@@ -216,14 +208,6 @@ static void sb_printf(sbuf *b, const char *fmt, ...) {
   }
 }
 
-static void sb_list_int(sbuf *b, const int *v, size_t n) {
-  for (size_t i = 0; i < n; i++) sb_printf(b, "%s%d", i ? "," : "", v[i]);
-}
-
-static void sb_list_size(sbuf *b, const size_t *v, size_t n) {
-  for (size_t i = 0; i < n; i++) sb_printf(b, "%s%zu", i ? "," : "", v[i]);
-}
-
 static void logf_(rtf_sweep *sw, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 static void logf_(rtf_sweep *sw, const char *fmt, ...) {
   if (!sw->log) return;
@@ -243,50 +227,37 @@ static double now_s(void) {
 
 /* --- opening -------------------------------------------------------------- */
 
-/* The canonical command and the full parameter text (sweep.conf). */
+/* The full parameter text (sweep.conf): everything a row depends on, in the
+ * library's own words (no command line: that is the tool's business), and
+ * every job's recipe in its text form. */
 static int describe(rtf_sweep *sw, rtf_error *err) {
   const rtf_sweep_options *o = &sw->o;
-  sbuf c = {0};
-  sb_printf(&c, "rtf sweep %s", sw->lens_arg);
-  if (o->ndegrees) {
-    sb_printf(&c, " --dense ");
-    sb_list_int(&c, o->degrees, o->ndegrees);
-  }
-  if (o->sparse_ols || o->sparse_omp) {
-    sb_printf(&c, " --sparse %s%s%s", o->sparse_ols ? "ols" : "",
-              o->sparse_ols && o->sparse_omp ? "," : "", o->sparse_omp ? "omp" : "");
-    sb_printf(&c, " --terms ");
-    sb_list_size(&c, o->terms, o->nterms);
-  }
-  sb_printf(&c, " --raypass ");
-  for (size_t i = 0; i < o->nraypass; i++) sb_printf(&c, "%s%s", i ? "," : "", raypass_name(o->raypass[i]));
-  sb_printf(&c, " --distances %.17g", o->distances[0]);
-  if (o->ndistances > 1) sb_printf(&c, ",%.17g", o->distances[1]);
-  if (!isnan(o->film_distance_mm)) sb_printf(&c, " --film-distance %.17g", o->film_distance_mm);
-  /* Every parameter a row depends on, so that the line reproduces the sweep. */
-  sb_printf(&c, " --max-degree %d --heights %zu --rings %zu --rays-per-pixel %zu --esf-points %zu "
-            "--ri-heights %zu --ri-grid %zu --eval-rays %zu --seed %llu",
-            o->max_degree, o->plan.heights, o->plan.rings, o->rays_per_pixel, o->esf_points,
-            o->ri_heights, o->ri_grid, o->eval_rays, (unsigned long long)o->seed);
   sbuf f = {0};
-  sb_printf(&f, "command: %s\n", c.s ? c.s : "");
+  sb_printf(&f, "lens: %s\n", sw->lens_arg);
   /* How rows are measured: a folder made by an older way of measuring must
    * not be resumed into a sweep.csv that mixes the two. */
   sb_printf(&f, "measures: %s\n", RTF_SWEEP_MEASURES);
-  if (o->plan.output == RTF_RAYDATA_FRONT) sb_printf(&c, " --output-surface front");
-  if (o->plan.output == RTF_RAYDATA_SPHERE)
-    sb_printf(&c, " --output-surface sphere:%.17g,%.17g", o->plan.sphere_radius_mm,
-              o->plan.sphere_centre_mm);
-  sb_printf(&f, "plan: angle_factor %zu max_height %.17g margin %.17g input_offset %.17g "
-            "output_offset %.17g output %d\n",
-            o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin, o->plan.input_offset_mm,
-            o->plan.output_offset_mm, (int)o->plan.output);
-  if (c.oom || f.oom) {
-    rtf_free(c.s);
+  sb_printf(&f, "metrics: distances %.17g", o->distances[0]);
+  for (size_t k = 1; k < o->ndistances; k++) sb_printf(&f, ",%.17g", o->distances[k]);
+  if (isnan(o->film_distance_mm)) sb_printf(&f, " film_distance focused");
+  else sb_printf(&f, " film_distance %.17g", o->film_distance_mm);
+  sb_printf(&f, " rays_per_pixel %zu esf_points %zu ri_heights %zu ri_grid %zu eval_rays %zu seed %llu\n",
+            o->rays_per_pixel, o->esf_points, o->ri_heights, o->ri_grid, o->eval_rays,
+            (unsigned long long)o->seed);
+  sb_printf(&f, "plan: heights %zu rings %zu angle_factor %zu max_height %.17g margin %.17g "
+            "input_offset %.17g output_offset %.17g output %d\n",
+            o->plan.heights, o->plan.rings, o->plan.angle_factor, o->plan.max_height_mm, o->plan.margin,
+            o->plan.input_offset_mm, o->plan.output_offset_mm, (int)o->plan.output);
+  /* Each job's recipe, as rtf_recipe_parse reads it. */
+  for (size_t i = 0; i < sw->njobs; i++) {
+    char text[1024];
+    rtf_recipe_format(&sw->jobs[i], text, sizeof text);
+    sb_printf(&f, "job %zu: %s\n", i, text);
+  }
+  if (f.oom) {
     rtf_free(f.s);
     return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
   }
-  sw->command = c.s;
   sw->conf = f.s;
   return RTF_OK;
 }
@@ -368,10 +339,16 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
   int st = RTF_OK;
   sw->dir = copy_string(dir);
   sw->lens_arg = copy_string(lens);
+  if (o->command && !(sw->command = copy_string(o->command))) {
+    st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+    goto fail;
+  }
+  sw->o.command = sw->command;
   sw->degrees = rtf_malloc_array(o->ndegrees + 1, sizeof *sw->degrees);
   sw->terms = rtf_malloc_array(o->nterms + 1, sizeof *sw->terms);
   sw->raypass = rtf_malloc_array(o->nraypass + 1, sizeof *sw->raypass);
-  if (!sw->dir || !sw->lens_arg || !sw->degrees || !sw->terms || !sw->raypass) {
+  sw->selectors = rtf_malloc_array(o->nselectors + 1, sizeof *sw->selectors);
+  if (!sw->dir || !sw->lens_arg || !sw->degrees || !sw->terms || !sw->raypass || !sw->selectors) {
     st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
     goto fail;
   }
@@ -391,10 +368,14 @@ int rtf_sweep_open(const char *dir, const char *lens, const rtf_sweep_options *o
     sw->terms[i] = o->terms[i];
   }
   for (size_t i = 0; i < o->nraypass; i++) sw->raypass[i] = o->raypass[i];
+  for (size_t i = 0; i < o->nselectors; i++) sw->selectors[i] = o->selectors[i];
+  sw->o.selectors = sw->selectors;
   sw->o.degrees = sw->degrees;
   sw->o.terms = sw->terms;
   sw->o.raypass = sw->raypass;
   sw->o.plan.progress = NULL;
+  /* The data set ends where the recipes say. */
+  rtf_recipe_plan(&sw->o.base, &sw->o.plan);
   if ((st = rtf_sweep_jobs(&sw->o, &sw->jobs, &sw->njobs, err))) goto fail;
   if ((st = describe(sw, err))) goto fail;
   if ((st = rtf_lens_load(lens, &sw->lens, err))) goto fail;
@@ -449,6 +430,7 @@ void rtf_sweep_free(rtf_sweep *sw) {
   rtf_free(sw->degrees);
   rtf_free(sw->terms);
   rtf_free(sw->raypass);
+  rtf_free(sw->selectors);
   rtf_free(sw->command);
   rtf_free(sw->conf);
   rtf_free(sw->lens_arg);
@@ -457,7 +439,7 @@ void rtf_sweep_free(rtf_sweep *sw) {
 }
 
 size_t rtf_sweep_njobs(const rtf_sweep *sw) { return sw->njobs; }
-const rtf_sweep_job *rtf_sweep_job_at(const rtf_sweep *sw, size_t i) {
+const rtf_recipe *rtf_sweep_job_at(const rtf_sweep *sw, size_t i) {
   return i < sw->njobs ? &sw->jobs[i] : NULL;
 }
 const char *rtf_sweep_command(const rtf_sweep *sw) { return sw->command; }
@@ -486,16 +468,7 @@ static void esf_options(const rtf_sweep *sw, size_t k, rtf_esf_opts *e) {
 /* Unnormalised illumination at one film height; 0 when nothing passes. */
 static int illum_at(const rtf_mapper *m, double film, double h, size_t grid, double *e,
                     rtf_error *err) {
-  rtf_relillum_options ro;
-  rtf_relillum_options_default(&ro);
-  ro.grid = grid;
-  ro.normalise = 0;
-  int st = rtf_relillum_mapper(m, film, 1, &h, &ro, e, err);
-  if (st == RTF_ERANGE) {
-    *e = 0;
-    return RTF_OK;
-  }
-  return st;
+  return rtf_metrics_relillum(m, film, 1, &h, grid, 0, e, err);
 }
 
 static void csv_comments(const rtf_sweep *sw, FILE *fp);
@@ -521,70 +494,6 @@ static int write_reference(rtf_sweep *sw, rtf_error *err) {
   return rtf_outfile_commit(&out, err);
 }
 
-int rtf_sweep_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double R, const double *pos,
-                   size_t n, double *esf, rtf_error *err) {
-  if (!(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || o->rays_per_pixel < 1 ||
-      !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm))
-    return rtf_error_set(err, RTF_EINVAL, "sweep: ESF options (film %g mm, pixel %g mm, disc %g mm at z %g, "
-                         "object z %g mm)", o->film_distance_mm, o->pixel_mm, R, disc_z, o->object_z_mm);
-  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
-  int none = 0;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
-#endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_rng g;
-    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
-    double wa = 0, wb = 0;
-    for (size_t a = 0; a < k; a++)
-      for (size_t b = 0; b < k; b++) {
-        double fx = pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double fy = o->field_height_mm + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
-        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
-        rtf_ray in = {{fx, fy, -o->film_distance_mm}, {r * cos(t) - fx, r * sin(t) - fy, disc_z + o->film_distance_mm}}, out;
-        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-        for (int j = 0; j < 3; j++) in.d[j] /= l;
-        if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) continue;
-        double s = (o->object_z_mm - out.o[2]) / out.d[2];
-        double c2 = in.d[2] * in.d[2], w = c2 * c2;
-        wa += w;
-        if (out.o[0] + s * out.d[0] < 0) wb += w;
-      }
-    if (wa > 0) esf[i] = wb / wa;
-    else {
-      esf[i] = NAN;
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      none = 1;
-    }
-  }
-  if (none)
-    return rtf_error_set(err, RTF_EINVAL, "sweep: no ray passes from some film positions (field %g mm)",
-                         o->field_height_mm);
-  return RTF_OK;
-}
-
-/* Half-width of the edge transition, as rtf_esf_half_width finds it but with
- * the sweep's own rays per pixel (at most 2000): a sweep at few rays per
- * pixel should not spend most of its time here. */
-int rtf_sweep_half_width(const rtf_mapper *m, const rtf_esf_opts *e0, double *hw, rtf_error *err) {
-  rtf_esf_opts e = *e0;
-  if (e.rays_per_pixel > 2000) e.rays_per_pixel = 2000;
-  e.pixel_mm = 0.001;
-  for (double w = 0.002; w < 50; w *= 2) {
-    double pos[2] = {-w, w}, v[2];
-    int st = rtf_esf_compute(m, &e, pos, 2, v, err);
-    if (st) return st;
-    if (v[0] < 0.001 && v[1] > 0.999) {
-      *hw = 1.25 * w;
-      return RTF_OK;
-    }
-  }
-  return rtf_error_set(err, RTF_ENOCONV, "sweep: the edge is blurred over more than 50 mm");
-}
-
 static int make_reference(rtf_sweep *sw, rtf_error *err) {
   rtf_mapper m;
   rtf_tracer_mapper(sw->tr, &m);
@@ -604,7 +513,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     rtf_esf_opts e;
     esf_options(sw, k, &e);
     double hw = 0;
-    if ((st = rtf_sweep_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, st, "exact lens, %g mm", o->distances[k]);
+    if ((st = rtf_esf_half_width(&m, &e, &hw, err))) return rtf_error_prefix(err, st, "exact lens, %g mm", o->distances[k]);
     sw->esf_pos[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     sw->esf_ref[k] = rtf_malloc_array(sw->nesf, sizeof(double));
     if (!sw->esf_pos[k] || !sw->esf_ref[k]) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
@@ -612,7 +521,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     for (size_t i = 0; i < sw->nesf; i++) sw->esf_pos[k][i] = -hw + step * (double)i;
     e.pixel_mm = step;
     sw->esf_pixel[k] = step;
-    if ((st = rtf_sweep_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
+    if ((st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
       return rtf_error_prefix(err, st, "exact lens ESF at %g mm", o->distances[k]);
   }
   /* The film heights the lens images: grow until nothing passes, then bisect
@@ -638,10 +547,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
   sw->ri_ref = rtf_malloc_array(o->ri_heights, sizeof(double));
   if (!sw->ri_h || !sw->ri_ref) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
   for (size_t i = 0; i < o->ri_heights; i++) sw->ri_h[i] = hi * (double)i / (double)(o->ri_heights - 1);
-  rtf_relillum_options ro;
-  rtf_relillum_options_default(&ro);
-  ro.grid = o->ri_grid;
-  if ((st = rtf_relillum_mapper(&m, sw->film, o->ri_heights, sw->ri_h, &ro, sw->ri_ref, err)))
+  if ((st = rtf_metrics_relillum(&m, sw->film, o->ri_heights, sw->ri_h, o->ri_grid, 1, sw->ri_ref, err)))
     return rtf_error_prefix(err, st, "exact lens relative illumination");
 
   /* The timing batch: rays of the data set drawn at random (passing and
@@ -679,8 +585,8 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     esf_options(sw, k, &e);
     e.pixel_mm = sw->esf_pixel[k];
     e.seed = o->seed + 1000003;
-    if (!(st = rtf_sweep_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, again, err)))
-      sw->esf_noise[k] = rtf_sweep_rmse(sw->nesf, again, sw->esf_ref[k]);
+    if (!(st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, again, err)))
+      sw->esf_noise[k] = rtf_metrics_rmse(sw->nesf, again, sw->esf_ref[k]);
   }
   rtf_free(again);
   if (st) return st;
@@ -745,7 +651,7 @@ static void fmt_num(char *buf, size_t size, double v) {
 
 static void format_row(const rtf_sweep_row *r, char *line, size_t size) {
   char lab[128], e1[32], e2[32], pos[32], dir[32], ri[32];
-  rtf_sweep_job_label(&r->job, lab, sizeof lab);
+  rtf_recipe_label(&r->recipe, lab, sizeof lab);
   fmt_num(e1, sizeof e1, r->esf_rmse[0]);
   fmt_num(e2, sizeof e2, r->esf_rmse[1]);
   fmt_num(pos, sizeof pos, r->pos_rms_um);
@@ -782,19 +688,12 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
     rtf_error ignored;
     /* A model through which no ray passes from the axis has no ESF: its
      * row says so with an empty field rather than failing the sweep. */
-    if (rtf_sweep_esf(&mm, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
-      r->esf_rmse[k] = rtf_sweep_rmse(sw->nesf, buf, sw->esf_ref[k]);
+    if (rtf_metrics_esf(&mm, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
+      r->esf_rmse[k] = rtf_metrics_rmse(sw->nesf, buf, sw->esf_ref[k]);
   }
-  rtf_relillum_options ro;
-  rtf_relillum_options_default(&ro);
-  ro.grid = o->ri_grid;
   rtf_error ignored;
-  st = rtf_relillum_mapper(&mm, sw->film, o->ri_heights, sw->ri_h, &ro, buf, &ignored);
-  if (st == RTF_ERANGE) {
-    for (size_t i = 0; i < o->ri_heights; i++) buf[i] = 0; /* nothing passes anywhere */
-    st = RTF_OK;
-  }
-  r->ri_rmse = st ? NAN : rtf_sweep_rmse(o->ri_heights, buf, sw->ri_ref);
+  st = rtf_metrics_relillum(&mm, sw->film, o->ri_heights, sw->ri_h, o->ri_grid, 1, buf, &ignored);
+  r->ri_rmse = st ? NAN : rtf_metrics_rmse(o->ri_heights, buf, sw->ri_ref);
   rtf_free(buf);
 
   double *ws = rtf_malloc_array(rtf_model_workspace_size(TIMING_CHUNK), sizeof(double));
@@ -813,24 +712,13 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
   return RTF_OK;
 }
 
-void rtf_sweep_job_build_options(const rtf_sweep_job *job, rtf_build_options *bo) {
-  rtf_build_options_default(bo);
-  bo->method = job->method;
-  if (job->method == RTF_BUILD_DENSE) bo->degree = job->degree;
-  else {
-    bo->max_degree = job->degree;
-    bo->terms = job->terms;
-  }
-  bo->raypass = job->raypass;
-}
-
 int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *err) {
   if (i >= sw->njobs) return rtf_error_set(err, RTF_ERANGE, "sweep: no job %zu (0..%zu)", i, sw->njobs - 1);
   int st;
   if (!sw->have_ref && (st = make_reference(sw, err))) return st;
-  const rtf_sweep_job *job = &sw->jobs[i];
+  const rtf_recipe *job = &sw->jobs[i];
   rtf_build_options bo;
-  rtf_sweep_job_build_options(job, &bo);
+  rtf_recipe_build_options(job, &bo);
   const rtf_raydata *sets[1] = {sw->rd};
   rtf_model *m;
   rtf_build_report rep;
@@ -839,8 +727,8 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   double tfit = now_s() - t0;
   rtf_sweep_row r;
   memset(&r, 0, sizeof r);
-  r.job = *job;
-  if (job->method == RTF_BUILD_DENSE) r.job.terms = rep.nterms[RTF_OUT_X];
+  r.recipe = *job;
+  if (!job->sparse) r.recipe.terms = rep.nterms[RTF_OUT_X];
   char *mpath = job_path(sw, "models", i, "json"), *jpath = job_path(sw, "jobs", i, "csv");
   if (!mpath || !jpath) st = rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
   if (!st) st = measure(sw, m, &r, err);
@@ -848,7 +736,7 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   if (!st) {
     char line[512], lab[128];
     format_row(&r, line, sizeof line);
-    rtf_sweep_job_label(&r.job, lab, sizeof lab);
+    rtf_recipe_label(&r.recipe, lab, sizeof lab);
     rtf_outfile out;
     if (!(st = rtf_outfile_open(&out, jpath, err))) {
       fprintf(out.fp, "%s\n%s,%.4g,%.4g\n", line, lab, r.ns_per_ray, r.exact_ns_per_ray);
@@ -858,9 +746,11 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   if (!st) {
     char e1[32];
     fmt_num(e1, sizeof e1, r.esf_rmse[0]);
-    logf_(sw, "job %zu/%zu %s degree %d terms %zu %s: fit %.1f s, %zu ops, %.3g ns/ray (exact %.3g), "
+    /* Numbered as --job and jobs/NNN.csv number them: from 0. */
+    logf_(sw, "job %zu (of 0..%zu) %s degree %d terms %zu %s: fit %.1f s, %zu ops, %.3g ns/ray (exact %.3g), "
           "pos %.3g um, ESF RMSE %s, RI RMSE %.3g",
-          i + 1, sw->njobs, method_name(job->method), job->degree, r.job.terms, raypass_name(job->raypass),
+          i, sw->njobs - 1, rtf_recipe_method(job), job->sparse ? job->dictionary_degree : job->degree,
+          r.recipe.terms, rtf_raypass_method_id(job->raypass),
           tfit, r.ops_per_ray, r.ns_per_ray, r.exact_ns_per_ray, r.pos_rms_um, e1[0] ? e1 : "-",
           r.ri_rmse);
   }
@@ -922,7 +812,7 @@ int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *r, rtf_erro
   int st = read_job_file(sw, i, &text, &l2, err);
   if (st) return st;
   memset(r, 0, sizeof *r);
-  r->job = sw->jobs[i];
+  r->recipe = sw->jobs[i];
   double v[8];
   const char *s = skip_fields(text, 2);
   double terms;
@@ -937,7 +827,7 @@ int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *r, rtf_erro
     return rtf_error_set(err, RTF_EPARSE, "%s/jobs/%03zu.csv: damaged row (delete it to rerun the job)",
                          sw->dir, i);
   }
-  r->job.terms = (size_t)terms;
+  r->recipe.terms = (size_t)terms;
   r->ops_per_ray = (size_t)v[0];
   r->pos_rms_um = v[1];
   r->dir_rms_mrad = v[2];
@@ -952,8 +842,9 @@ int rtf_sweep_read_row(const rtf_sweep *sw, size_t i, rtf_sweep_row *r, rtf_erro
 }
 
 static void csv_comments(const rtf_sweep *sw, FILE *fp) {
-  fprintf(fp, "# raytransfer %s\n# command: %s\n# seed: %llu\n", PACKAGE_VERSION, sw->command,
-          (unsigned long long)sw->o.seed);
+  fprintf(fp, "# raytransfer %s\n", PACKAGE_VERSION);
+  if (sw->command) fprintf(fp, "# command: %s\n", sw->command);
+  fprintf(fp, "# seed: %llu\n", (unsigned long long)sw->o.seed);
   fprintf(fp, "# lens %s; data set %zu rays over %zu field heights; film distance %.6g mm; "
           "ESF on axis (common random numbers) at", sw->lens->name, sw->rd->n, sw->rd->nheights, sw->film);
   for (size_t k = 0; k < sw->o.ndistances; k++) fprintf(fp, " %g mm", sw->o.distances[k]);
@@ -1034,7 +925,7 @@ int rtf_sweep_merge(rtf_sweep *sw, size_t *missing, rtf_error *err) {
       if (!(pts[k].e < best)) continue;
       best = pts[k].e;
       char lab[128];
-      rtf_sweep_job_label(&rows[pts[k].i].job, lab, sizeof lab);
+      rtf_recipe_label(&rows[pts[k].i].recipe, lab, sizeof lab);
       fprintf(o3.fp, "%s,%s,%.4g,%.6g\n", metric ? "pos_rms_um" : "esf_rmse_1", lab, pts[k].ns, pts[k].e);
     }
   }

@@ -4,11 +4,12 @@
 #include <string.h>
 
 #include "cli.h"
+#include "cli_warn.h"
 #include "evaluate.h"
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--rays N] [--seed S]\n"
+    "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--eval-rays N] [--seed S]\n"
     "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n"
     "                [--as rtf|pbrt]\n\n"
     "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
@@ -18,8 +19,8 @@ static const char *usage =
     "training grid. Reports, for rays both pass: landing-position error (um),\n"
     "direction error (mrad, angle between unit vectors), per-output errors (x, y, z\n"
     "in um; dx, dy, dz in 1e-3), the pass/fail confusion (model vs lens), and the\n"
-    "position error of the monomials evaluated in single precision (float32), as\n"
-    "pbrt-v4 does by default.\n\n"
+    "position error of the whole model evaluated in single precision (float32,\n"
+    "rtf_model_apply_batch_f), as pbrt-v4 does by default.\n\n"
     "  --domain-scale S  (with --lens) sample heights over [0, S x the fitted\n"
     "                    maximum] and each direction component over S times its\n"
     "                    fitted interval (about its centre), S >= 1 (default 1);\n"
@@ -35,7 +36,9 @@ static const char *usage =
     "                    from rtf's view); fails, naming the key, when pbrt-v4\n"
     "                    could not load the file; counts the rays for which pbrt-v4\n"
     "                    warns \"Problematic ray fitting\" (problematic). --as rtf\n"
-    "                    (default): rtf's view\n";
+    "                    (default): rtf's view\n"
+    "  --eval-rays N     random rays with --lens (default 20,000; --rays N: the old\n"
+    "                    spelling)\n";
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -56,9 +59,11 @@ int rtf_cmd_eval(int argc, char **argv) {
       json = 1;
     } else if (cli_is(a, "--lens")) {
       if (!(lens = cli_value(cmd, argc, argv, &i, "--lens", &bad))) return 2;
-    } else if (cli_is(a, "--rays")) {
-      if (!(v = cli_value(cmd, argc, argv, &i, "--rays", &bad)) ||
-          cli_ulong(cmd, "--rays", v, 1, 100000000, &u)) return 2;
+    } else if (cli_is(a, "--eval-rays") || cli_is(a, "--rays")) {
+      const char *f = cli_is(a, "--rays") ? "--rays" : "--eval-rays";
+      if (f[2] == 'r') cli_alias_note(cmd, "--rays", "--eval-rays");
+      if (!(v = cli_value(cmd, argc, argv, &i, f, &bad)) ||
+          cli_ulong(cmd, f, v, 1, 100000000, &u)) return 2;
       o.rays = u;
     } else if (cli_is(a, "--seed")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--seed", &bad)) ||
@@ -101,11 +106,14 @@ int rtf_cmd_eval(int argc, char **argv) {
     return cli_fail(cmd, &err);
   }
   o.pbrt = pv;
+  cli_model_warnings(cmd, m);
   rtf_eval_result r;
   int st;
   if (lens) {
     rtf_lens *L;
     if ((st = rtf_lens_load(lens, &L, &err)) == RTF_OK) {
+      cli_lens_warnings(cmd, L);
+      cli_eval_lens_warnings(cmd, m, L);
       st = rtf_eval_lens(m, L, &o, &r, &err);
       rtf_lens_free(L);
     }

@@ -5,9 +5,12 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 #include <time.h>
 
 #include "cli.h"
+#include "cli_out.h"
+#include "cli_warn.h"
 #include "rtf.h"
 #include "render.h"
 
@@ -55,6 +58,7 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
   rtf_lens *L;
   int st = rtf_lens_load(name, &L, err);
   if (st) return st;
+  cli_lens_warnings("render", L);
   if (aperture_mm > 0 && aperture_mm / 2 < L->surf[L->stop].semi_aperture) {
     rtf_surface *sf = malloc(L->nsurf * sizeof *sf);
     if (!sf) {
@@ -83,6 +87,7 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
 static int open_model(const char *path, cam_source *s, rtf_error *err) {
   int st = rtf_model_load(path, &s->model, err);
   if (st) return st;
+  cli_model_warnings("render", s->model);
   if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
   s->mctx.model = s->model;
   s->mctx.wl = rtf_model_wavelength_index(s->model, RTF_LENS_REF_WAVELENGTH_NM);
@@ -173,6 +178,21 @@ int rtf_cmd_render(int argc, char **argv) {
   if (!scene_path) return cli_usage_error(cmd, "no scene given (see 'rtf render --help')");
   if (!png) return cli_usage_error(cmd, "-o OUT.png is required ('-o -' for none)");
   if (cam_lens && cam_rtf) return cli_usage_error(cmd, "--camera-lens and --camera-rtf exclude each other");
+  if (strcmp(png, "-") && cli_output_ok(cmd, "-o", png)) return RTF_EXIT_FAIL;
+  if (cli_output_ok(cmd, "--pfm", pfm)) return RTF_EXIT_FAIL;
+  /* The example scenes are installed: a scene path that does not exist here
+   * (the README's experiments/scenes/demo.pbrt, run from another folder) is
+   * looked for there by its file name, and the one used is named. */
+  char installed[4096];
+  if (access(scene_path, F_OK) != 0) {
+    const char *base = strrchr(scene_path, '/');
+    base = base ? base + 1 : scene_path;
+    snprintf(installed, sizeof installed, "%s/scenes/%s", RTF_DATADIR, base);
+    if (access(installed, R_OK) == 0) {
+      fprintf(stderr, "rtf %s: %s is not here; using the installed %s\n", cmd, scene_path, installed);
+      scene_path = installed;
+    }
+  }
 
   rtf_error err;
   rtf_scene *s;
@@ -212,6 +232,14 @@ int rtf_cmd_render(int argc, char **argv) {
     if (lens_camera) {
       rtf_lens_camera_opts lo = {src.film_mm, 1e-3, {0, 0, 0}};
       st = rtf_camera_new_lens(sc->world_from_camera, &src.m, &cf, &lo, &cam, &err);
+      /* camera rays a tile at a time through the model's (or the lens's)
+       * batched path */
+      rtf_mapper_batch mb = {0};
+      if (src.model)
+        rtf_model_mapper_batch(&src.mctx, &mb);
+      else if (src.tr)
+        rtf_tracer_mapper_batch(src.tr, &mb);
+      if (!st && mb.map) st = rtf_camera_set_batch(cam, &mb, &err);
     } else {
       st = rtf_camera_new_perspective(sc->world_from_camera, sc->fov_deg, &cf, &cam, &err);
     }

@@ -2,11 +2,13 @@
  * degrees and term budgets, judged against the exact lens, in a resumable
  * folder (lib/sweep.h); a table on stdout and gnuplot charts at the end. */
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "cli.h"
+#include "registry.h"
 #include "rtf.h"
 #include "sweep.h"
 
@@ -25,33 +27,40 @@ static const char *usage =
     "DIR/error_vs_degree.png, DIR/error_vs_terms.png (gnuplot). Every finished job\n"
     "is kept in DIR/jobs/NNN.csv: an interrupted sweep continues where it stopped\n"
     "and gives the same sweep.csv.\n\n"
-    "  --dense LIST         dense degrees (default 1-16 when no method is named)\n"
-    "  --sparse ols,omp     greedy selectors (default both)\n"
-    "  --terms LIST         sparse term budgets per output (default 5-200:5)\n"
-    "  --max-degree D       sparse dictionary degree (default 15)\n"
-    "  --raypass LIST       minimalellipse, circles, nnmask (default minimalellipse)\n"
+    "  --dense LIST         dense degrees (default %s unless only sparse jobs are\n"
+    "                       named)\n"
+    "  --sparse LIST        greedy selectors, ols, omp (default %s unless only\n"
+    "                       dense degrees are named)\n"
+    "  --terms LIST         sparse term budgets per output (default %s)\n"
+    "  --raypass LIST       ray-pass functions (default %s), comma-\n"
+    "                       separated (rtf --help lists them): every job list is\n"
+    "                       repeated for each\n"
+    "  --max-degree D, --no-parity, --raypass-distance MM, --tol-position UM,\n"
+    "  --tol-direction MRAD, --holdout-every K   shared by every job, as in rtf fit\n"
     "  --distances MM[,MM]  ESF object distances from the scene-side vertex\n"
-    "                       (default 1000,2000)\n"
+    "                       (default %s)\n"
     "  --film-distance MM   film to the sensor-side vertex (default: focused at the\n"
     "                       first distance)\n"
-    "  --rays-per-pixel N   ESF rays per pixel (default 2000; --quick 500)\n"
-    "  --heights N, --rings N   data-set plan (default 51 x 30; --quick 21 x 12)\n"
+    "  --rays-per-pixel N   ESF rays per pixel (default %zu; --quick %zu)\n"
+    "  --heights N, --rings N   data-set plan (default %zu x %zu; --quick %zu x %zu)\n"
     "  --output-surface plane|front|sphere:R[,C]  where the data set's rays end\n"
     "                       (front: on the scene-side lens surface, as the paper did\n"
     "                       for its wide-angle lens; sphere: radius R mm centred on\n"
     "                       the axis C mm beyond the scene-side vertex, default 0, as\n"
-    "                       rtf trace --output-sphere; both fit out z and dz too;\n"
-    "                       default plane)\n"
-    "  --eval-rays N        held-out rays per model (default 20000; --quick 5000)\n"
+    "                       in rtf trace; both fit out z and dz too; default plane)\n"
+    "  --eval-rays N        held-out rays per model (default %zu; --quick %zu)\n"
     "  --esf-points N, --ri-heights N, --ri-grid N   sampling of the ESF and the\n"
-    "                       relative illumination (default 81, 41, 128; --quick 61, 25, 64)\n"
-    "  --timing-rays N, --timing-seconds S   the timed batch (default 65536 rays,\n"
-    "                       at least 0.2 s each; --quick 16384, 0.05 s)\n"
+    "                       relative illumination (default %zu, %zu, %zu;\n"
+    "                       --quick %zu, %zu, %zu)\n"
+    "  --timing-rays N, --timing-seconds S   the timed batch (default %zu rays,\n"
+    "                       at least %g s each; --quick %zu, %g s)\n"
     "  --quick              smaller data set and metrics: minutes, not hours\n"
-    "  --seed N             default 1\n"
+    "  --seed N             default %llu\n"
     "  --list-jobs          prepare DIR (data set, parameters) and print the job\n"
     "                       numbers, one a line, with what each fits\n"
-    "  --job N              run job N only (skipped when done)\n"
+    "  --job N              run job N only (skipped when done); jobs are numbered\n"
+    "                       from 0 everywhere: --list-jobs, jobs/NNN.csv, models/,\n"
+    "                       the progress lines and DIR/sweep.conf's recipes\n"
     "  --merge              combine the finished jobs into sweep.csv and the charts\n"
     "  --no-plot, --no-table   skip the charts / the table on stdout\n"
     "  --render SCENE.pbrt  after merging, render the scene through the exact lens and\n"
@@ -62,13 +71,128 @@ static const char *usage =
     "  -o DIR               the sweep folder\n\n"
     "Spreading a sweep (same options on every line):\n"
     "  rtf sweep L OPTS -o D --list-jobs | cut -f1 | parallel rtf sweep L OPTS -o D --job {}\n"
-    "  rtf sweep L OPTS -o D --merge\n";
+    "  rtf sweep L OPTS -o D --merge\n\n"
+    "Shared flags and their units: rtf --help.\n";
+
+/* "1-16", "5-200:5" or "1,2,7": a list as cli_range reads it. */
+static void list_text(char *buf, size_t size, size_t n, long (*at)(const void *, size_t), const void *v) {
+  buf[0] = '\0';
+  if (n == 0) return;
+  long a = at(v, 0), step = n > 1 ? at(v, 1) - a : 1;
+  int arith = step > 0;
+  for (size_t i = 1; i < n && arith; i++) arith = at(v, i) - at(v, i - 1) == step;
+  if (arith && n > 2) {
+    if (step == 1) snprintf(buf, size, "%ld-%ld", a, at(v, n - 1));
+    else snprintf(buf, size, "%ld-%ld:%ld", a, at(v, n - 1), step);
+    return;
+  }
+  for (size_t i = 0, k = 0; i < n && k < size; i++) {
+    int w = snprintf(buf + k, size - k, "%s%ld", i ? "," : "", at(v, i));
+    if (w > 0) k += (size_t)w;
+  }
+}
+static long int_at(const void *v, size_t i) { return ((const int *)v)[i]; }
+static long size_at(const void *v, size_t i) { return (long)((const size_t *)v)[i]; }
+
+/* The usage, its defaults from the library (so the text cannot drift). */
+static void print_usage(void) {
+  rtf_sweep_options d, q;
+  rtf_sweep_options_default(&d);
+  q = d;
+  rtf_sweep_options_quick(&q);
+  char deg[128], terms[128], sel[64] = "", dist[64] = "";
+  list_text(deg, sizeof deg, d.ndegrees, int_at, d.degrees);
+  list_text(terms, sizeof terms, d.nterms, size_at, d.terms);
+  for (size_t k = 0, at = 0; k < d.nselectors && at < sizeof sel; k++) {
+    int w = snprintf(sel + at, sizeof sel - at, "%s%s", k ? "," : "", d.selectors[k]->name);
+    if (w > 0) at += (size_t)w;
+  }
+  for (size_t k = 0, at = 0; k < d.ndistances && at < sizeof dist; k++) {
+    int w = snprintf(dist + at, sizeof dist - at, "%s%g", k ? "," : "", d.distances[k]);
+    if (w > 0) at += (size_t)w;
+  }
+  printf(usage, deg, sel, terms, rtf_raypass_method_id(d.raypass[0]), dist, d.rays_per_pixel, q.rays_per_pixel,
+         d.plan.heights, d.plan.rings, q.plan.heights, q.plan.rings, d.eval_rays, q.eval_rays, d.esf_points,
+         d.ri_heights, d.ri_grid, q.esf_points, q.ri_heights, q.ri_grid, d.timing_rays, d.timing_seconds,
+         q.timing_rays, q.timing_seconds, (unsigned long long)d.seed);
+}
 
 static void on_log(void *user, const char *line) {
   (void)user;
   fprintf(stderr, "rtf sweep: %s\n", line);
 }
 
+
+/* Append printf output to a malloc'ed string (*s NULL at first); -1 when out
+ * of memory (*s freed). */
+static int cat(char **s, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int cat(char **s, const char *fmt, ...) {
+  if (!*s && !(*s = calloc(1, 1))) return -1;
+  va_list ap;
+  va_start(ap, fmt);
+  int k = vsnprintf(NULL, 0, fmt, ap);
+  va_end(ap);
+  size_t n = strlen(*s);
+  char *t = k < 0 ? NULL : realloc(*s, n + (size_t)k + 1);
+  if (!t) {
+    free(*s);
+    *s = NULL;
+    return -1;
+  }
+  va_start(ap, fmt);
+  vsnprintf(t + n, (size_t)k + 1, fmt, ap);
+  va_end(ap);
+  *s = t;
+  return 0;
+}
+
+/* The canonical command line of a sweep: every parameter a row depends on,
+ * in the order and spelling of this command, so that the line reproduces the
+ * sweep however it was typed (and whichever job a process ran). NULL when
+ * out of memory. */
+static char *canonical_command(const char *lens, const rtf_sweep_options *o) {
+  char *c = NULL;
+  int bad = cat(&c, "rtf sweep %s", lens);
+  if (o->ndegrees) {
+    bad |= cat(&c, " --dense ");
+    for (size_t i = 0; i < o->ndegrees; i++) bad |= cat(&c, "%s%d", i ? "," : "", o->degrees[i]);
+  }
+  if (o->nselectors && o->nterms) {
+    bad |= cat(&c, " --sparse ");
+    for (size_t i = 0; i < o->nselectors; i++) bad |= cat(&c, "%s%s", i ? "," : "", o->selectors[i]->name);
+    bad |= cat(&c, " --terms ");
+    for (size_t i = 0; i < o->nterms; i++) bad |= cat(&c, "%s%zu", i ? "," : "", o->terms[i]);
+  }
+  bad |= cat(&c, " --raypass ");
+  for (size_t i = 0; i < o->nraypass; i++) bad |= cat(&c, "%s%s", i ? "," : "", rtf_raypass_method_id(o->raypass[i]));
+  bad |= cat(&c, " --distances %.17g", o->distances[0]);
+  for (size_t k = 1; k < o->ndistances; k++) bad |= cat(&c, ",%.17g", o->distances[k]);
+  if (!isnan(o->film_distance_mm)) bad |= cat(&c, " --film-distance %.17g", o->film_distance_mm);
+  bad |= cat(&c, " --max-degree %d --heights %zu --rings %zu --rays-per-pixel %zu --esf-points %zu "
+             "--ri-heights %zu --ri-grid %zu --eval-rays %zu --seed %llu",
+             o->base.dictionary_degree, o->plan.heights, o->plan.rings, o->rays_per_pixel, o->esf_points,
+             o->ri_heights, o->ri_grid, o->eval_rays, (unsigned long long)o->seed);
+  /* The shared recipe keys that differ from their defaults. */
+  rtf_recipe d;
+  rtf_recipe_default(&d);
+  const rtf_recipe *b = &o->base;
+  if (!b->parity) bad |= cat(&c, " --no-parity");
+  if (b->raypass_distance_mm != d.raypass_distance_mm) bad |= cat(&c, " --raypass-distance %.17g", b->raypass_distance_mm);
+  if (b->tol_position_um > 0) bad |= cat(&c, " --tol-position %.17g", b->tol_position_um);
+  if (b->tol_direction_mrad > 0) bad |= cat(&c, " --tol-direction %.17g", b->tol_direction_mrad);
+  if (b->prune > 0) bad |= cat(&c, " --prune %.17g", b->prune);
+  if (b->joint) bad |= cat(&c, " --joint");
+  if (b->holdout_every != d.holdout_every) bad |= cat(&c, " --holdout-every %zu", b->holdout_every);
+  if (b->basis != d.basis) bad |= cat(&c, " --basis legendre");
+  if (b->output == RTF_RAYDATA_FRONT) bad |= cat(&c, " --output-surface front");
+  if (b->output == RTF_RAYDATA_SPHERE)
+    bad |= cat(&c, " --output-surface sphere:%.17g,%.17g", b->sphere_radius_mm, b->sphere_centre_mm);
+  if (bad) {
+    free(c);
+    return NULL;
+  }
+  return c;
+}
 
 static int cmp_double(const void *a, const void *b) {
   double x = *(const double *)a, y = *(const double *)b;
@@ -88,7 +212,7 @@ static void print_table(const rtf_sweep *sw) {
     rtf_error e;
     if (rtf_sweep_read_row(sw, i, &r, &e)) continue;
     char lab[128];
-    rtf_sweep_job_label(&r.job, lab, sizeof lab);
+    rtf_recipe_label(&r.recipe, lab, sizeof lab);
     char *f[4], *save = NULL;
     f[0] = strtok_r(lab, ",", &save);
     for (int k = 1; k < 4; k++) f[k] = strtok_r(NULL, ",", &save);
@@ -122,7 +246,7 @@ static int plot(const rtf_sweep *sw, const char *dir) {
     rtf_error e;
     if (rtf_sweep_read_row(sw, i, &r, &e)) continue;
     char lab[128];
-    rtf_sweep_job_label(&r.job, lab, sizeof lab);
+    rtf_recipe_label(&r.recipe, lab, sizeof lab);
     fprintf(fp, "%s,%.4g,%.6g,%.6g,%.6g,%.6g,%.4g\n", lab, r.ns_per_ray, r.pos_rms_um, r.esf_rmse[0],
             r.esf_rmse[1], r.ri_rmse, r.exact_ns_per_ray);
     exact_sum += r.exact_ns_per_ray;
@@ -190,7 +314,7 @@ static int render_side(const rtf_sweep *sw, const char *dir, long job, const cha
       for (size_t i = 0; i < n; i++) {
         rtf_sweep_row r;
         if (rtf_sweep_read_row(sw, i, &r, err)) return RTF_EXIT_FAIL;
-        if (sparse_only && r.job.method == RTF_BUILD_DENSE) continue;
+        if (sparse_only && !r.recipe.sparse) continue;
         if (r.pos_rms_um < best) best = r.pos_rms_um, pick = i;
       }
   }
@@ -206,7 +330,7 @@ static int render_side(const rtf_sweep *sw, const char *dir, long job, const cha
   rtf_image *side = NULL, *a = NULL, *b = NULL;
   double rel, film;
   char lab[128];
-  rtf_sweep_job_label(rtf_sweep_job_at(sw, pick), lab, sizeof lab);
+  rtf_recipe_label(rtf_sweep_job_at(sw, pick), lab, sizeof lab);
   fprintf(stderr, "rtf sweep: rendering %s through the exact lens and job %zu (%s)\n", scene, pick, lab);
   st = rtf_sweep_render(rtf_sweep_lens(sw), m, scene, &ro, &side, &a, &b, &rel, &film, err);
   rtf_model_free(m);
@@ -245,46 +369,46 @@ int rtf_cmd_sweep(int argc, char **argv) {
   const char *lens = NULL, *dir = NULL;
   long *deg = NULL, *terms = NULL;
   size_t ndeg = 0, nterms = 0;
-  int have_dense = 0, have_sparse = 0, have_terms = 0, quick = 0, ols = 1, omp = 1;
+  int have_dense = 0, have_sparse = 0, have_terms = 0, quick = 0;
+  const rtf_select_method *sel[8]; /* when given; else the library's default */
+  size_t nsel = 0;
+  rtf_recipe base;
+  rtf_recipe_default(&base);
+  /* Lists here; every other recipe flag sets what all jobs share. */
+  static const char *const lists[] = {"--dense", "--sparse", "--terms", "--raypass", NULL};
   int list = 0, merge = 0, noplot = 0, notable = 0, bad = 0;
   long job = -1, render_job = -1;
   const char *scene = NULL;
   unsigned long spp = 0;
-  const rtf_raypass_method *rp[3] = {&rtf_raypass_ellipse};
-  size_t nrp = 1;
+  const rtf_raypass_method *rp[16]; /* when given; else the library's default */
+  size_t nrp = 0;
   double dist[2] = {1000, 2000}, film = NAN;
   size_t ndist = 2;
-  unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1, maxdeg = 15;
+  unsigned long rpp = 0, heights = 0, rings = 0, evalrays = 0, seed = 1;
   unsigned long esfpts = 0, riheights = 0, rigrid = 0, trays = 0;
-  int front = 0; /* 1 front surface, 2 sphere */
-  double sphere[2] = {0, 0};
   double tsec = NAN;
   int rc = RTF_EXIT_USAGE;
+  char *canon = NULL;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
     unsigned long u;
 #define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      fputs(usage, stdout);
+      print_usage();
       rc = RTF_EXIT_OK;
       goto done;
-    } else if (VAL("--dense")) {
+    }
+    int rf = cli_recipe_flag(cmd, argc, argv, &i, &base, lists);
+    if (rf < 0) goto done;
+    if (rf > 0) continue;
+    if (VAL("--dense")) {
       free(deg);
       deg = NULL;
       ndeg = 0;
       if (cli_range(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &deg, &ndeg)) goto done;
       have_dense = 1;
     } else if (VAL("--sparse")) {
-      ols = omp = 0;
-      char buf[64];
-      if (strlen(v) >= sizeof buf) { cli_usage_error(cmd, "--sparse: '%s' is too long", v); goto done; }
-      strcpy(buf, v);
-      for (char *t = strtok(buf, ","); t; t = strtok(NULL, ",")) {
-        if (!strcmp(t, "ols")) ols = 1;
-        else if (!strcmp(t, "omp")) omp = 1;
-        else { cli_usage_error(cmd, "--sparse: '%s' is not ols or omp", t); goto done; }
-      }
-      if (!ols && !omp) { cli_usage_error(cmd, "--sparse: empty list"); goto done; }
+      if (cli_selector_list(cmd, v, sel, sizeof sel / sizeof *sel, &nsel)) goto done;
       have_sparse = 1;
     } else if (VAL("--terms")) {
       free(terms);
@@ -292,10 +416,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
       nterms = 0;
       if (cli_range(cmd, a, v, 1, 100000, &terms, &nterms)) goto done;
       have_terms = 1;
-    } else if (VAL("--max-degree")) {
-      if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &maxdeg)) goto done;
     } else if (VAL("--raypass")) {
-      if (cli_raypass_list(cmd, v, rp, 3, &nrp)) goto done;
+      if (cli_raypass_list(cmd, v, rp, sizeof rp / sizeof *rp, &nrp)) goto done;
     } else if (VAL("--distances")) {
       if (cli_doubles(cmd, a, v, dist, 2, &ndist)) goto done;
       for (size_t k = 0; k < ndist; k++)
@@ -304,15 +426,6 @@ int rtf_cmd_sweep(int argc, char **argv) {
       if (cli_double(cmd, a, v, 1e-6, 1e9, &film)) goto done;
     } else if (VAL("--rays-per-pixel")) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &rpp)) goto done;
-    } else if (VAL("--output-surface")) {
-      if (!strcmp(v, "front")) front = 1;
-      else if (!strncmp(v, "sphere:", 7)) {
-        size_t k;
-        if (cli_doubles(cmd, "--output-surface sphere", v + 7, sphere, 2, &k)) goto done;
-        if (!(sphere[0] > 0)) { cli_usage_error(cmd, "--output-surface: sphere radius %g must be > 0", sphere[0]); goto done; }
-        if (k < 2) sphere[1] = 0;
-        front = 2;
-      } else if (strcmp(v, "plane")) { cli_usage_error(cmd, "--output-surface: '%s' is not plane, front or sphere:R[,C]", v); goto done; }
     } else if (VAL("--heights")) {
       if (cli_ulong(cmd, a, v, 2, 100000, &heights)) goto done;
     } else if (VAL("--rings")) {
@@ -345,7 +458,10 @@ int rtf_cmd_sweep(int argc, char **argv) {
     else if (!strcmp(a, "--merge")) merge = 1;
     else if (!strcmp(a, "--no-plot")) noplot = 1;
     else if (!strcmp(a, "--no-table")) notable = 1;
-    else if (VAL("-o") || VAL("--output")) dir = v;
+    else if (VAL("-o") || VAL("--output")) {
+      cli_trim_dir(argv[i]); /* "sweep/" names the folder "sweep": no "sweep//x" in messages */
+      dir = v;
+    }
     else if (bad) goto done;
     else if (a[0] == '-' && a[1]) {
       cli_usage_error(cmd, "unknown option '%s' (see 'rtf sweep --help')", a);
@@ -360,17 +476,13 @@ int rtf_cmd_sweep(int argc, char **argv) {
   if (!lens) { cli_usage_error(cmd, "no lens given (see 'rtf sweep --help')"); goto done; }
   if (!dir) { cli_usage_error(cmd, "no sweep folder (-o DIR)"); goto done; }
   if (list + merge + (job >= 0) > 1) { cli_usage_error(cmd, "--list-jobs, --job and --merge exclude each other"); goto done; }
-  if (!have_dense && !have_sparse && !have_terms) {
-    if (cli_range(cmd, "--dense", "1-16", 1, 16, &deg, &ndeg)) goto done;
-    have_dense = have_sparse = 1;
-  }
-  if (!have_sparse && !have_terms) ols = omp = 0;
-  if ((ols || omp) && !have_terms && cli_range(cmd, "--terms", "5-200:5", 1, 100000, &terms, &nterms))
-    goto done;
 
+  /* The library's job lists unless narrowed: naming only dense degrees
+   * drops the sparse jobs, naming only sparse ones drops the dense. */
   rtf_sweep_options o;
   rtf_sweep_options_default(&o);
   if (quick) rtf_sweep_options_quick(&o);
+  int named_sparse = have_sparse || have_terms;
   int *degi = malloc((ndeg + 1) * sizeof *degi);
   size_t *termz = malloc((nterms + 1) * sizeof *termz);
   if (!degi || !termz) {
@@ -382,28 +494,30 @@ int rtf_cmd_sweep(int argc, char **argv) {
   }
   for (size_t k = 0; k < ndeg; k++) degi[k] = (int)deg[k];
   for (size_t k = 0; k < nterms; k++) termz[k] = (size_t)terms[k];
-  o.degrees = degi;
-  o.ndegrees = ndeg;
-  o.sparse_ols = ols;
-  o.sparse_omp = omp;
-  o.terms = termz;
-  o.nterms = (ols || omp) ? nterms : 0;
-  o.raypass = rp;
-  o.nraypass = nrp;
+  o.base = base;
+  if (have_dense) {
+    o.degrees = degi;
+    o.ndegrees = ndeg;
+  } else if (named_sparse) o.ndegrees = 0;
+  if (have_sparse) {
+    o.selectors = sel;
+    o.nselectors = nsel;
+  } else if (have_dense && !have_terms) o.nselectors = 0;
+  if (have_terms) {
+    o.terms = termz;
+    o.nterms = nterms;
+  }
+  if (nrp) {
+    o.raypass = rp;
+    o.nraypass = nrp;
+  }
   o.distances[0] = dist[0];
   o.distances[1] = dist[1];
   o.ndistances = ndist;
   o.film_distance_mm = film;
-  o.max_degree = (int)maxdeg;
   o.seed = seed;
   if (rpp) o.rays_per_pixel = rpp;
   if (heights) o.plan.heights = heights;
-  if (front == 1) o.plan.output = RTF_RAYDATA_FRONT;
-  if (front == 2) {
-    o.plan.output = RTF_RAYDATA_SPHERE;
-    o.plan.sphere_radius_mm = sphere[0];
-    o.plan.sphere_centre_mm = sphere[1];
-  }
   if (rings) o.plan.rings = rings;
   if (evalrays) o.eval_rays = evalrays;
   if (esfpts) o.esf_points = esfpts;
@@ -414,6 +528,13 @@ int rtf_cmd_sweep(int argc, char **argv) {
 
   rtf_error err;
   rtf_sweep *sw = NULL;
+  canon = canonical_command(lens, &o);
+  if (!canon) {
+    rc = RTF_EXIT_FAIL;
+    fprintf(stderr, "rtf sweep: out of memory\n");
+    goto free_opts;
+  }
+  o.command = canon;
   rc = RTF_EXIT_OK;
   if (rtf_sweep_open(dir, lens, &o, on_log, NULL, &sw, &err)) {
     rc = cli_fail(cmd, &err);
@@ -423,7 +544,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
   if (list) {
     for (size_t i = 0; i < n; i++) {
       char lab[128];
-      rtf_sweep_job_label(rtf_sweep_job_at(sw, i), lab, sizeof lab);
+      rtf_recipe_label(rtf_sweep_job_at(sw, i), lab, sizeof lab);
       printf("%zu\t%s%s\n", i, lab, rtf_sweep_job_done(sw, i) ? "\tdone" : "");
     }
     goto close;
@@ -474,6 +595,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
 close:
   rtf_sweep_free(sw);
 free_opts:
+  free(canon);
   free(degi);
   free(termz);
 done:
