@@ -67,9 +67,13 @@ int rtf_build_samples(const rtf_raydata *rd, int with_z, rtf_samples *s, size_t 
 
 /* Ray-pass training samples from a data set: the crossing of each rotated
  * input ray with the ray-pass plane. */
-static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, rtf_raypass **rp,
-                       rtf_error *err) {
+static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const rtf_boundary *bd,
+                       rtf_raypass **rp, rtf_error *err) {
   size_t n = rd->n, nh = rd->nheights;
+  if (bd) {
+    int st = rtf_boundary_check(bd, rd, err);
+    if (st) return rtf_error_prefix(err, "ray-pass");
+  }
   int noinput = !rd->failed_have_input;
   double *buf = rtf_malloc_array(4 * n + nh + 1, sizeof *buf);
   uint8_t *pass = rtf_malloc(n ? n : 1);
@@ -106,7 +110,34 @@ static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, rtf_ra
                            .height_index = hi, .nheights = nh, .heights = heights,
                            .plane_distance = o->raypass_distance,
                            .fail_has_no_position = noinput};
+  /* Boundary tangents onto this plane: (D tx, r + D ty). */
+  double *bbuf = NULL;
+  size_t *bhi = NULL;
+  if (bd && bd->n) {
+    bbuf = rtf_malloc_array(2 * bd->n + nh, sizeof *bbuf);
+    bhi = rtf_malloc_array(bd->n, sizeof *bhi);
+    if (!bbuf || !bhi) {
+      rtf_free(buf), rtf_free(pass), rtf_free(hi), rtf_free(bbuf), rtf_free(bhi);
+      return rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
+    }
+    double D = o->raypass_distance;
+    for (size_t k = 0; k < nh; k++) {
+      bbuf[2 * bd->n + k] = bd->heights[k] + D * bd->centre_ty[k];
+      for (size_t i = bd->begin[k]; i < bd->begin[k + 1]; i++) {
+        bbuf[i] = D * bd->tx[i];
+        bbuf[bd->n + i] = bd->heights[k] + D * bd->ty[i];
+        bhi[i] = k;
+      }
+    }
+    s.nboundary = bd->n;
+    s.bpx = bbuf;
+    s.bpy = bbuf + bd->n;
+    s.bheight_index = bhi;
+    s.bcentre_y = bbuf + 2 * bd->n;
+  }
   int st = rtf_raypass_fit(o->raypass, &s, &o->raypass_opt, rp, err);
+  rtf_free(bbuf);
+  rtf_free(bhi);
   rtf_free(buf);
   rtf_free(pass);
   rtf_free(hi);
@@ -505,7 +536,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
     int present[RTF_OUT_COUNT];
     rtf_raypass *rp = NULL;
     st = fit_polys(sets[i], i, opt, with_z, polys, present, rep, box, err);
-    if (!st && opt->raypass) st = raypass_fit(sets[i], opt, &rp, err);
+    if (!st && opt->raypass) st = raypass_fit(sets[i], opt, i == 0 ? opt->boundary : NULL, &rp, err);
     if (!st) st = rtf_model_add_wavelength(m, sets[i]->wavelength_nm, present, polys, rp, err);
     else rtf_raypass_free(rp);
     if (!st && opt->nrefine) st = refine(m, i, sets[i], opt, rep, err);
@@ -542,6 +573,14 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   jset(&bad, fj, "parity", json_boolean(opt->parity));
   jset(&bad, fj, "basis", json_string(opt->basis == RTF_BASIS_LEGENDRE ? "legendre" : "monomial"));
   jset(&bad, fj, "raypass", json_string(opt->raypass ? rtf_raypass_method_name(m->wl[0].raypass) : "none"));
+  if (opt->raypass) {
+    /* What the ray-pass function was fitted to: the boundary bisected through
+     * the lens, one estimated from neighbouring samples, or the samples. */
+    const char *src = opt->boundary ? (opt->boundary->traced ? "traced" : "estimated")
+                      : opt->raypass == &rtf_raypass_radial ? "estimated" : "samples";
+    jset(&bad, fj, "raypass_boundary", json_string(src));
+    if (opt->boundary && opt->boundary->traced) jset(&bad, fj, "raypass_boundary_tolerance", json_real(opt->boundary->tolerance));
+  }
   jset(&bad, fj, "rays", json_integer(rep ? (json_int_t)rep->rays_used : 0));
   jset(&bad, fj, "seconds", json_real(secs));
   if (rep) {
@@ -642,7 +681,7 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
                      : rtf_terms_full(opt->max_degree, &dict[k], err);
     if (!st) st = rtf_select_init(sm, &m, NULL, &dict[k], k, &so, &sel[k], err);
   }
-  if (!st && opt->raypass) st = raypass_fit(rd, opt, &rp, err);
+  if (!st && opt->raypass) st = raypass_fit(rd, opt, opt->boundary, &rp, err);
   if (!st && (!(idx = rtf_malloc_array(budgets[nb - 1], sizeof *idx)) ||
               !(cf = rtf_malloc_array(budgets[nb - 1], sizeof *cf))))
     st = rtf_error_set(err, RTF_ENOMEM, "sparse path: out of memory");

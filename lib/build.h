@@ -13,6 +13,7 @@
 #include "model.h"
 #include "raydata.h"
 #include "raypass.h"
+#include "boundary.h"
 
 typedef enum rtf_build_method {
   RTF_BUILD_DENSE = 0,
@@ -51,6 +52,10 @@ typedef struct rtf_build_options {
   const rtf_raypass_method *raypass; /* NULL: no ray-pass function */
   rtf_raypass_options raypass_opt;
   double raypass_distance;  /* ray-pass plane from the input plane, mm (default 17) */
+  /* Boundary points of the (first) data set (boundary.h; borrowed): ray-pass
+   * functions that can follow them are fitted to them. It must have the data
+   * set's heights (rtf_boundary_check). NULL: none (default). */
+  const rtf_boundary *boundary;
   int fit_z;             /* also fit out z and dz (output sphere or surface);
                             default: when the data set's output is not a plane */
   /* Image-space refinement with Ceres after the fit (refine.h): object

@@ -69,6 +69,7 @@ typedef struct chooser {
   void *user;
   rtf_tracer *tr;
   rtf_raydata *rd;
+  rtf_boundary *bd;             /* the pupil boundary bisected at the data set's heights */
   double film, hd;
   size_t nesf;                  /* ESF curves: distances x {on, off axis} */
   rtf_esf_opts esf[2 * RTF_CHOOSE_MAX_DISTANCES];
@@ -173,6 +174,7 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   const rtf_choose_options *o = c->o;
   rtf_build_options bo;
   rtf_sweep_job_build_options(job, &bo);
+  bo.boundary = c->bd;
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
   rtf_build_report rep;
@@ -273,6 +275,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     plan.max_height_mm = 0;
     if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) goto done;
   }
+  /* The ray-pass functions follow the pupil boundary itself, bisected
+   * through the lens at every height of the data set. */
+  if ((st = rtf_boundary_trace(c.tr, c.rd, NULL, &c.bd, err))) goto done;
   res->half_diagonal_mm = c.hd;
   res->max_input_height_mm = c.rd->plan.max_height_mm;
   res->film_distance_mm = c.film;
@@ -361,6 +366,7 @@ done:
   for (size_t k = 0; k < c.nesf; k++) rtf_free(c.pos[k]);
   rtf_free(c.buf);
   rtf_raydata_free(c.rd);
+  rtf_boundary_free(c.bd);
   rtf_tracer_free(c.tr);
   return st;
 }

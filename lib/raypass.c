@@ -19,6 +19,7 @@ void rtf_raypass_options_default(rtf_raypass_options *opt) {
   opt->circles_polish_iterations = 100;
   opt->mask_refuse = 3.0;
   opt->mask_one_class = 1.5;
+  opt->radial_angles = 65;
 }
 
 int rp_wrap(const rtf_raypass_method *m, void *state, double plane_distance, rtf_raypass **rp,
@@ -64,6 +65,17 @@ static int check_samples(const rtf_raypass_samples *s, rtf_error *err) {
     if (needs_pos && (!isfinite(s->px[i]) || !isfinite(s->py[i])))
       return rtf_error_set(err, RTF_EINVAL, "raypass: sample %zu: position (%g, %g) not finite", i,
                            s->px[i], s->py[i]);
+  }
+  if (s->nboundary && (!s->bpx || !s->bpy || !s->bheight_index))
+    return rtf_error_set(err, RTF_EINVAL, "raypass: %zu boundary points without positions or heights",
+                         s->nboundary);
+  for (size_t i = 0; i < s->nboundary; i++) {
+    if (s->bheight_index[i] >= s->nheights)
+      return rtf_error_set(err, RTF_EINVAL, "raypass: boundary point %zu: height index %zu of %zu", i,
+                           s->bheight_index[i], s->nheights);
+    if (!isfinite(s->bpx[i]) || !isfinite(s->bpy[i]))
+      return rtf_error_set(err, RTF_EINVAL, "raypass: boundary point %zu: position (%g, %g) not finite", i,
+                           s->bpx[i], s->bpy[i]);
   }
   return RTF_OK;
 }
@@ -242,7 +254,7 @@ int rtf_raypass_to_json(const rtf_raypass *rp, json_t **obj, rtf_error *err) {
 
 int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err) {
   static const rtf_raypass_method *const methods[] = {&rtf_raypass_ellipse, &rtf_raypass_circles,
-                                                       &rtf_raypass_nnmask};
+                                                       &rtf_raypass_nnmask, &rtf_raypass_radial};
   if (!obj || !json_is_object(obj)) return rtf_error_set(err, RTF_EPARSE, "raypass: not an object");
   const char *name = json_string_value(json_object_get(obj, "method"));
   if (!name) return rtf_error_set(err, RTF_EPARSE, "raypass.method: missing or not a string");
@@ -261,5 +273,5 @@ int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err) {
     return rp_wrap(methods[i], state, dist, rp, err);
   }
   return rtf_error_set(err, RTF_EUNSUPPORTED,
-                       "raypass.method: \"%s\" is not minimalellipse, circles or nnmask", name);
+                       "raypass.method: \"%s\" is not minimalellipse, circles, nnmask or radial", name);
 }

@@ -21,11 +21,13 @@
 typedef struct rtf_raypass rtf_raypass;
 typedef struct rtf_raypass_method rtf_raypass_method;
 
-/* The three methods. Their JSON "method" names are "minimalellipse",
- * "circles" and "nnmask". */
+/* The methods. Their JSON "method" names are "minimalellipse",
+ * "circles", "nnmask" and "radial" (raypass_radial.c: a boundary radius
+ * about a centre that moves with field height; not read by pbrt-v4). */
 extern const rtf_raypass_method rtf_raypass_ellipse;
 extern const rtf_raypass_method rtf_raypass_circles;
 extern const rtf_raypass_method rtf_raypass_nnmask;
+extern const rtf_raypass_method rtf_raypass_radial;
 
 /* Training data: one entry per sampled ray (structure of arrays, borrowed for
  * the duration of the fit). Samples are grouped by field height: heights[k]
@@ -43,6 +45,15 @@ typedef struct rtf_raypass_samples {
   /* Set when failed samples carry no position (Zemax dumps): px, py of failed
    * samples are ignored, and the mask becomes one-class. */
   int fail_has_no_position;
+  /* Optional boundary points (boundary.h), placed on the ray-pass plane:
+   * nboundary of them at (bpx, bpy), px >= 0, each with its height index;
+   * bcentre_y (per height, NaN where none) the centre they were found from.
+   * Functions fitted to them follow the boundary itself rather than the
+   * hull of the passing samples (ellipses, radial). nboundary 0: none. */
+  size_t nboundary;
+  const double *bpx, *bpy;
+  const size_t *bheight_index;
+  const double *bcentre_y;
 } rtf_raypass_samples;
 
 typedef struct rtf_raypass_options {
@@ -62,6 +73,8 @@ typedef struct rtf_raypass_options {
   /* nnmask one-class mode: pass when a passing sample lies within
    * mask_one_class x spacing; default 1.5 (half a ring gap). */
   double mask_one_class;
+  /* radial: directions per height over the half plane (default 65). */
+  size_t radial_angles;
 } rtf_raypass_options;
 
 void rtf_raypass_options_default(rtf_raypass_options *opt);

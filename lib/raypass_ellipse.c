@@ -286,8 +286,16 @@ static int ellipse_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
   size_t *count = rtf_calloc(nh, sizeof *count);
   size_t maxc = 0;
   if (!e || !count) goto nomem;
+  /* With boundary points, a height that has them is fitted to them alone
+   * (mirrored): the ellipse then encloses the boundary, not just the hull of
+   * the passing samples inside it, which lies inward by up to a sample gap. */
+  size_t *bcount = rtf_calloc(nh, sizeof *bcount);
+  if (!bcount) goto nomem;
+  for (size_t i = 0; i < s->nboundary; i++) bcount[s->bheight_index[i]]++;
   for (size_t i = 0; i < s->n; i++)
     if (s->pass[i]) count[s->height_index[i]]++;
+  for (size_t k = 0; k < nh; k++)
+    if (bcount[k] > count[k]) count[k] = bcount[k];
   for (size_t k = 0; k < nh; k++)
     if (count[k] > maxc) maxc = count[k];
   /* Workspaces for the largest height: mirrored points, hull, weights. */
@@ -295,17 +303,24 @@ static int ellipse_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
   pt *h = rtf_malloc_array(4 * maxc + 2, sizeof *h);
   double *u = rtf_malloc_array(2 * maxc + 2, sizeof *u);
   if (!p || !h || !u) {
-    rtf_free(p), rtf_free(h), rtf_free(u);
+    rtf_free(p), rtf_free(h), rtf_free(u), rtf_free(bcount);
     goto nomem;
   }
   for (size_t k = 0; k < nh; k++) {
     e->pos[k] = s->heights[k];
     size_t n = 0;
-    for (size_t i = 0; i < s->n; i++) {
-      if (!s->pass[i] || s->height_index[i] != k) continue;
-      p[n++] = (pt){s->px[i], s->py[i]};
-      p[n++] = (pt){-s->px[i], s->py[i]};
-    }
+    if (bcount[k]) {
+      for (size_t i = 0; i < s->nboundary; i++) {
+        if (s->bheight_index[i] != k) continue;
+        p[n++] = (pt){s->bpx[i], s->bpy[i]};
+        p[n++] = (pt){-s->bpx[i], s->bpy[i]};
+      }
+    } else
+      for (size_t i = 0; i < s->n; i++) {
+        if (!s->pass[i] || s->height_index[i] != k) continue;
+        p[n++] = (pt){s->px[i], s->py[i]};
+        p[n++] = (pt){-s->px[i], s->py[i]};
+      }
     if (n == 0) {
       e->status[k] = ST_EMPTY;
       e->rx[k] = e->ry[k] = 0;
@@ -335,7 +350,7 @@ static int ellipse_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
     }
     enclose(p, n, &e->rx[k], &e->ry[k], e->cx[k], e->cy[k]);
   }
-  rtf_free(p), rtf_free(h), rtf_free(u), rtf_free(count);
+  rtf_free(p), rtf_free(h), rtf_free(u), rtf_free(count), rtf_free(bcount);
   ellipse_index(e);
   *state = e;
   return RTF_OK;

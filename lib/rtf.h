@@ -15,6 +15,7 @@
 #include "fit.h"
 #include "nlls.h"
 #include "raypass.h"
+#include "boundary.h"
 #include "relillum.h"
 #include "model.h"
 #include "build.h"

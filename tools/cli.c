@@ -187,7 +187,8 @@ int cli_raypass_list(const char *cmd, const char *s, const rtf_raypass_method **
     if (!strcmp(tok, "minimalellipse") || !strcmp(tok, "ellipse")) m = &rtf_raypass_ellipse;
     else if (!strcmp(tok, "circles")) m = &rtf_raypass_circles;
     else if (!strcmp(tok, "nnmask")) m = &rtf_raypass_nnmask;
-    else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles or nnmask", tok);
+    else if (!strcmp(tok, "radial")) m = &rtf_raypass_radial;
+    else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles, nnmask or radial", tok);
     for (size_t i = 0; i < *n; i++)
       if (v[i] == m) return cli_usage_error(cmd, "--raypass: '%s' given twice", tok);
     if (*n == max) return cli_usage_error(cmd, "--raypass: at most %zu functions", max);
