@@ -68,7 +68,7 @@ int rtf_build_samples(const rtf_raydata *rd, int with_z, rtf_samples *s, size_t 
 /* Ray-pass training samples from a data set: the crossing of each rotated
  * input ray with the ray-pass plane. */
 static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const rtf_boundary *bd,
-                       rtf_raypass **rp, rtf_error *err) {
+                       rtf_raypass **rp, json_t **auto_json, rtf_error *err) {
   size_t n = rd->n, nh = rd->nheights;
   if (bd) {
     int st = rtf_boundary_check(bd, rd, err);
@@ -135,7 +135,36 @@ static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const 
     s.bheight_index = bhi;
     s.bcentre_y = bbuf + 2 * bd->n;
   }
-  int st = rtf_raypass_fit(o->raypass, &s, &o->raypass_opt, rp, err);
+  int st;
+  if (o->raypass == &rtf_raypass_auto) {
+    /* Every candidate, scored on held-out heights; the choice and the
+     * runners-up go into the provenance. */
+    rtf_raypass_score sc[RTF_RAYPASS_AUTO_MAX];
+    size_t chosen = 0, nm = rtf_raypass_auto_count;
+    st = rtf_raypass_fit_auto(rtf_raypass_auto_methods, nm, &s, &o->raypass_opt, rp, sc, &chosen, err);
+    if (!st && auto_json) {
+      json_t *aj = json_object(), *cj = json_array();
+      int bad = !aj || !cj;
+      for (size_t q = 0; q < nm && !bad; q++) {
+        json_t *e = json_object();
+        bad = !e || json_object_set_new(e, "method", json_string(rtf_raypass_method_label(sc[q].method))) ||
+              json_object_set_new(e, "heldout_misclassified", isnan(sc[q].misclassified) ? json_null()
+                                                                  : json_real(sc[q].misclassified)) ||
+              json_object_set_new(e, "held_out", json_integer((json_int_t)sc[q].held_out)) ||
+              json_array_append_new(cj, e);
+      }
+      if (!bad) bad = json_object_set_new(aj, "chosen", json_string(rtf_raypass_method_label(sc[chosen].method))) ||
+                      json_object_set_new(aj, "candidates", cj);
+      else json_decref(cj);
+      if (bad) {
+        json_decref(aj);
+        rtf_raypass_free(*rp);
+        *rp = NULL;
+        st = rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
+      } else *auto_json = aj;
+    }
+  } else
+    st = rtf_raypass_fit(o->raypass, &s, &o->raypass_opt, rp, err);
   rtf_free(bbuf);
   rtf_free(bhi);
   rtf_free(buf);
@@ -526,6 +555,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   struct timespec t0;
   clock_gettime(CLOCK_MONOTONIC, &t0);
   rtf_model *m;
+  json_t *auto_json = NULL; /* the automatic ray-pass choice, for the provenance */
   int st = rtf_model_new(d0->name ? d0->name : "raytransfer", d0->thickness_mm,
                          d0->planeoffsetinput_mm, d0->planeoffsetoutput_mm, with_z, &m, err);
   if (st) return st;
@@ -536,7 +566,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
     int present[RTF_OUT_COUNT];
     rtf_raypass *rp = NULL;
     st = fit_polys(sets[i], i, opt, with_z, polys, present, rep, box, err);
-    if (!st && opt->raypass) st = raypass_fit(sets[i], opt, i == 0 ? opt->boundary : NULL, &rp, err);
+    if (!st && opt->raypass) st = raypass_fit(sets[i], opt, i == 0 ? opt->boundary : NULL, &rp, i == 0 ? &auto_json : NULL, err);
     if (!st) st = rtf_model_add_wavelength(m, sets[i]->wavelength_nm, present, polys, rp, err);
     else rtf_raypass_free(rp);
     if (!st && opt->nrefine) st = refine(m, i, sets[i], opt, rep, err);
@@ -550,6 +580,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
     }
   }
   if (st) {
+    json_decref(auto_json);
     rtf_model_free(m);
     return st;
   }
@@ -577,9 +608,13 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
     /* What the ray-pass function was fitted to: the boundary bisected through
      * the lens, one estimated from neighbouring samples, or the samples. */
     const char *src = opt->boundary ? (opt->boundary->traced ? "traced" : "estimated")
-                      : opt->raypass == &rtf_raypass_radial ? "estimated" : "samples";
+                      : rtf_raypass_method_of(m->wl[0].raypass) == &rtf_raypass_radial ? "estimated" : "samples";
     jset(&bad, fj, "raypass_boundary", json_string(src));
     if (opt->boundary && opt->boundary->traced) jset(&bad, fj, "raypass_boundary_tolerance", json_real(opt->boundary->tolerance));
+    if (auto_json) {
+      jset(&bad, fj, "raypass_auto", auto_json);
+      auto_json = NULL;
+    }
   }
   jset(&bad, fj, "rays", json_integer(rep ? (json_int_t)rep->rays_used : 0));
   jset(&bad, fj, "seconds", json_real(secs));
@@ -612,6 +647,7 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   jset(&bad, ext, "output_surface", output_json(d0));
   if (bad) {
     json_decref(ext);
+    json_decref(auto_json);
     rtf_model_free(m);
     return rtf_error_set(err, RTF_ENOMEM, "fit: out of memory recording how the model was made");
   }
@@ -681,7 +717,7 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
                      : rtf_terms_full(opt->max_degree, &dict[k], err);
     if (!st) st = rtf_select_init(sm, &m, NULL, &dict[k], k, &so, &sel[k], err);
   }
-  if (!st && opt->raypass) st = raypass_fit(rd, opt, opt->boundary, &rp, err);
+  if (!st && opt->raypass) st = raypass_fit(rd, opt, opt->boundary, &rp, NULL, err);
   if (!st && (!(idx = rtf_malloc_array(budgets[nb - 1], sizeof *idx)) ||
               !(cf = rtf_malloc_array(budgets[nb - 1], sizeof *cf))))
     st = rtf_error_set(err, RTF_ENOMEM, "sparse path: out of memory");

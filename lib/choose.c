@@ -30,8 +30,9 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->max_dense_degree = 12;
   o->sparse = 1;
   o->max_degree = 15;
-  o->raypass = &rtf_raypass_ellipse;
+  o->raypass = &rtf_raypass_auto;
   o->rays_per_pixel = 2000;
+  o->max_rays_per_pixel = 512000;
   o->esf_points = 101;
   o->eval_rays = 20000;
   rtf_raydata_plan_default(&o->plan);
@@ -78,7 +79,9 @@ typedef struct chooser {
   double *buf;
   size_t npos;
   double floor_px;              /* sampling noise of one curve's points */
+  size_t rays;                  /* ESF rays per pixel that floor was reached at */
   double disc_z, disc_r;        /* where the ESF rays are aimed */
+  double aim_c[2 * RTF_CHOOSE_MAX_DISTANCES][2], aim_r[2 * RTF_CHOOSE_MAX_DISTANCES];
 } chooser;
 
 static void logf_(const chooser *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
@@ -118,6 +121,32 @@ static double input_height(const chooser *c, double input_z) {
   return best;
 }
 
+/* The exact ESFs at the options' rays per pixel, and their noise floor: how
+ * far the 10/50/90 % points move with each of two other seeds (a shift below
+ * this says nothing). */
+static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_error *err) {
+  const rtf_choose_options *o = c->o;
+  c->floor_px = 0;
+  for (size_t k = 0; k < c->nesf; k++) {
+    rtf_esf_opts *e = &c->esf[k];
+    e->rays_per_pixel = rays;
+    int st = rtf_esf_disc(m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err);
+    if (st) return rtf_error_prefix(err, "choose: exact lens ESF");
+    for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+    for (int again = 1; again <= 2; again++) {
+      rtf_esf_opts e2 = *e;
+      e2.seed = o->seed + 1000003 * (uint64_t)again;
+      if ((st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err)))
+        return rtf_error_prefix(err, "choose: exact lens ESF");
+      for (int l = 0; l < NLEVELS; l++) {
+        double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+        c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);
+      }
+    }
+  }
+  return RTF_OK;
+}
+
 static int make_reference(chooser *c, rtf_error *err) {
   const rtf_choose_options *o = c->o;
   rtf_mapper m;
@@ -126,7 +155,8 @@ static int make_reference(chooser *c, rtf_error *err) {
   /* The ESF rays aim at a disc on the input plane that holds every ray the
    * data set saw pass (its input directions from its input heights), so
    * exact lens and model meet the same rays and the model is asked only
-   * where it was fitted. */
+   * where it was fitted; per curve, only the part of it where the exact
+   * lens passes rays from the profile's film points (rtf_esf_aim). */
   c->disc_z = -o->plan.input_offset_mm;
   c->disc_r = 1.02 * c->rd->plan.max_height_mm;
   c->buf = rtf_malloc_array(c->npos, sizeof(double));
@@ -151,20 +181,27 @@ static int make_reference(chooser *c, rtf_error *err) {
       if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
-      if ((st = rtf_sweep_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_esf_aim(&m, e, c->disc_z, c->disc_r, hw, c->aim_c[k], &c->aim_r[k], err)))
         return rtf_error_prefix(err, "choose: exact lens ESF");
-      for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
-      /* The same curve with other random numbers: how far the points move by
-       * sampling alone (a shift below this says nothing). */
-      rtf_esf_opts e2 = *e;
-      e2.seed = o->seed + 1000003;
-      if ((st = rtf_sweep_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
-        return rtf_error_prefix(err, "choose: exact lens ESF");
-      for (int l = 0; l < NLEVELS; l++) {
-        double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
-        c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);
-      }
     }
+  /* Never judge against a metric noisier than a quarter of the tolerance:
+   * raise the rays per pixel fourfold until its floor is below that. */
+  size_t rays = o->rays_per_pixel;
+  for (;;) {
+    int st = measure_reference(c, &m, rays, err);
+    if (st) return st;
+    logf_(c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
+          c->floor_px, rays);
+    if (c->floor_px <= 0.25 * o->tolerance_px) break;
+    if (rays > o->max_rays_per_pixel / 4)
+      return rtf_error_set(err, RTF_ERANGE,
+                           "choose: the ESF's sampling noise (%.3g px at %zu rays per pixel) stays above a "
+                           "quarter of the %g px tolerance, and %zu rays per pixel is the most tried "
+                           "(--max-rays-per-pixel); no model can be judged", c->floor_px, rays, o->tolerance_px,
+                           o->max_rays_per_pixel);
+    rays *= 4;
+  }
+  c->rays = rays;
   return RTF_OK;
 }
 
@@ -204,7 +241,7 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   double worst = 0;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_error ignored;
-    if (rtf_sweep_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
+    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, &ignored)) {
       worst = INFINITY; /* no ESF through the model at all */
       break;
     }
@@ -287,8 +324,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
         now_s() - t0, c.film);
   if ((st = make_reference(&c, err))) goto done;
   res->esf_noise_px = c.floor_px;
-  logf_(&c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
-        c.floor_px, o->rays_per_pixel);
+  res->esf_rays_per_pixel = c.rays;
   const rtf_raypass_method *const *rps = o->nraypass ? o->raypass_list : &o->raypass;
   const size_t nrp = o->nraypass ? o->nraypass : 1;
   if (nrp > RTF_CHOOSE_MAX_RAYPASS) {

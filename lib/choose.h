@@ -36,13 +36,18 @@ typedef struct rtf_choose_options {
   size_t nbudgets;
   int sparse;                       /* also try sparse OLS models (default 1) */
   int max_degree;                   /* sparse dictionary degree (default 15) */
-  const rtf_raypass_method *raypass;/* default minimal ellipses */
+  const rtf_raypass_method *raypass;/* default rtf_raypass_auto: each model gets the
+                                       function that misclassifies fewest held-out rays */
   /* Several ray-pass functions to try in turn (nraypass of them, at most
    * RTF_CHOOSE_MAX_RAYPASS): the cheapest model over all of them wins, ties
    * to the earlier function. nraypass 0: raypass alone. */
   const rtf_raypass_method *raypass_list[RTF_CHOOSE_MAX_RAYPASS];
   size_t nraypass;
-  size_t rays_per_pixel;            /* ESF (default 2000) */
+  size_t rays_per_pixel;            /* ESF, to start with (default 2000): raised fourfold
+                                       while the exact ESF's noise floor exceeds a
+                                       quarter of the tolerance */
+  size_t max_rays_per_pixel;        /* ... up to this (default 512000); beyond,
+                                       RTF_ERANGE: no model is judged */
   size_t esf_points;                /* positions per ESF (default 101) */
   size_t eval_rays;                 /* held-out rays (default 20000) */
   rtf_raydata_plan plan;            /* heights and rings of the data set (default 31 x 16;
@@ -71,6 +76,7 @@ typedef struct rtf_choose_result {
   double film_distance_mm;
   size_t data_rays;
   double esf_noise_px;        /* how far the exact ESF points move with another seed */
+  size_t esf_rays_per_pixel;  /* the rays per pixel the ESFs were judged at */
 } rtf_choose_result;
 
 /* Log lines for people (as the sweep's). */

@@ -207,3 +207,110 @@ int rtf_esf_focus(const rtf_mapper *m, double zo, double *film, rtf_error *err) 
   return rtf_error_set(err, RTF_ENOCONV, "focus: no film distance between %g and %g mm focuses "
                        "the plane z = %g mm", lo, hi, zo);
 }
+
+/* One ray from film (fx, fy) toward (qx, qy, disc_z): its weight (0 when
+ * vignetted) and object-plane x. */
+static double cast_disc(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double fx, double fy,
+                        double qx, double qy, double *hx) {
+  rtf_ray in = {{fx, fy, -o->film_distance_mm}, {qx - fx, qy - fy, disc_z + o->film_distance_mm}}, out;
+  double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+  for (int j = 0; j < 3; j++) in.d[j] /= l;
+  if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) return 0;
+  double s = (o->object_z_mm - out.o[2]) / out.d[2];
+  *hx = out.o[0] + s * out.d[0];
+  double c2 = in.d[2] * in.d[2];
+  return c2 * c2;
+}
+
+int rtf_esf_aim(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double R, double hw,
+                double centre[2], double *radius, rtf_error *err) {
+  if (!m || !m->map || !o || !(R > 0) || !isfinite(R) || !(hw >= 0) || !(o->film_distance_mm > 0) ||
+      !(disc_z > -o->film_distance_mm))
+    return rtf_error_set(err, RTF_EINVAL, "esf: aim: disc %g mm at z %g, half-width %g mm", R, disc_z, hw);
+  enum { G = 160 };
+  const double fxs[3] = {-hw, 0, hw};
+  double sx = 0, sy = 0, cnt = 0, hx;
+  /* two passes: centroid, then the farthest passing point from it */
+  for (int pass = 0; pass < 2; pass++) {
+    double far = 0;
+    for (int f = 0; f < 3; f++)
+      for (int a = 0; a < G; a++)
+        for (int b = 0; b < G; b++) {
+          double qx = R * (2.0 * (a + 0.5) / G - 1), qy = R * (2.0 * (b + 0.5) / G - 1);
+          if (qx * qx + qy * qy > R * R) continue;
+          if (!(cast_disc(m, o, disc_z, fxs[f], o->field_height_mm, qx, qy, &hx) > 0)) continue;
+          if (pass == 0) sx += qx, sy += qy, cnt++;
+          else far = fmax(far, hypot(qx - centre[0], qy - centre[1]));
+        }
+    if (pass == 0) {
+      if (!(cnt > 0))
+        return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from film height %g mm", o->field_height_mm);
+      centre[0] = sx / cnt;
+      centre[1] = sy / cnt;
+    } else
+      *radius = 1.1 * far + 2 * (2 * R / G);
+  }
+  return RTF_OK;
+}
+
+int rtf_esf_disc(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, const double centre[2], double R,
+                 const double *pos, size_t n, double *esf, rtf_error *err) {
+  if (!m || !m->map) return rtf_error_set(err, RTF_EINVAL, "esf: no mapper");
+  if (!o || !(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || !isfinite(R) || o->rays_per_pixel < 1 ||
+      o->rays_per_pixel > 100000000 || !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm) ||
+      !isfinite(o->field_height_mm))
+    return rtf_error_set(err, RTF_EINVAL, "esf: options (film %g mm, pixel %g mm, disc %g mm at z %g, "
+                         "object z %g mm, %zu rays per pixel)", o ? o->film_distance_mm : NAN, o ? o->pixel_mm : NAN, R,
+                         disc_z, o ? o->object_z_mm : NAN, o ? o->rays_per_pixel : 0);
+  for (size_t i = 0; i < n; i++)
+    if (!isfinite(pos[i])) return rtf_error_set(err, RTF_EINVAL, "esf: position %zu is not finite", i);
+  /* two rays per pupil sample */
+  size_t k = (size_t)ceil(sqrt(0.5 * (double)o->rays_per_pixel));
+  if (k < 1) k = 1;
+  const double p = o->pixel_mm;
+  int none = 0;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t i = 0; i < n; i++) {
+    rtf_rng g;
+    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
+    double wa = 0, wb = 0;
+    for (size_t a = 0; a < k; a++)
+      for (size_t b = 0; b < k; b++) {
+        double fy = o->field_height_mm + p * (rtf_rng_uniform(&g) - 0.5);
+        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
+        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
+        double qx = centre[0] + r * cos(t), qy = centre[1] + r * sin(t), hl = 0, hr = 0;
+        double wl = cast_disc(m, o, disc_z, pos[i] - 0.5 * p, fy, qx, qy, &hl);
+        double wr = cast_disc(m, o, disc_z, pos[i] + 0.5 * p, fy, qx, qy, &hr);
+        if (wl > 0 && wr > 0) {
+          double w = 0.5 * (wl + wr), f;
+          /* bright fraction of u in [0, 1] where hl + u (hr - hl) < 0 */
+          if (hl < 0 && hr < 0) f = 1;
+          else if (hl >= 0 && hr >= 0) f = 0;
+          else f = hl < 0 ? hl / (hl - hr) : hr / (hr - hl);
+          wa += w;
+          wb += w * f;
+        } else if (wl > 0) {
+          wa += 0.5 * wl;
+          if (hl < 0) wb += 0.5 * wl;
+        } else if (wr > 0) {
+          wa += 0.5 * wr;
+          if (hr < 0) wb += 0.5 * wr;
+        }
+      }
+    if (wa > 0) esf[i] = wb / wa;
+    else {
+      esf[i] = NAN;
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      none = 1;
+    }
+  }
+  if (none)
+    return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from some film positions (field %g mm)",
+                         o->field_height_mm);
+  return RTF_OK;
+}

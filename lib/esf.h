@@ -38,6 +38,39 @@ void rtf_esf_opts_default(rtf_esf_opts *o);
 int rtf_esf_compute(const rtf_mapper *m, const rtf_esf_opts *o, const double *positions,
                     size_t n, double *esf, rtf_error *err);
 
+/* The edge-spread function with common random numbers and low variance:
+ * every mapper given the same options sees the very same rays, aimed at a
+ * stratified polar grid (jittered in r^2 and angle) over a disc of radius
+ * disc_radius_mm on the plane z = disc_z_mm. The pixel is integrated across
+ * the profile analytically rather than sampled: for each pupil sample, the
+ * rays from the pixel's two edges (film x = pos -+ pixel / 2, film y jittered
+ * within the pixel) are followed to the object plane, where the object-plane
+ * x of the ray from any film x between them is taken linear in film x, so the
+ * bright fraction of the pixel is exact for that ray pair (an edge ray the
+ * lens vignettes counts half the pixel, with its own side). What is left is
+ * the pupil's sampling, stratified, whose error falls faster than 1/sqrt(n):
+ * at a given rays_per_pixel (two rays per pupil sample), the seed-to-seed
+ * noise of the ESF is several times below that of sampling film points at
+ * random. The edge lies along y through x = 0 on the object plane (bright at
+ * negative x); the profile runs along film x at film height
+ * o->field_height_mm; weights cos^4 theta. Positions relative to x = 0.
+ * Errors: RTF_EINVAL (bad options; no ray passes at some position). */
+int rtf_esf_disc(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z_mm, const double centre_mm[2],
+                 double disc_radius_mm, const double *pos, size_t n, double *esf, rtf_error *err);
+
+/* Where to aim rtf_esf_disc: the smallest disc about the centroid, on the
+ * plane z = disc_z_mm, that holds every ray through `m` from the film points
+ * of the profile (positions -half_width..half_width around film height
+ * o->field_height_mm, film x 0) toward the disc of radius disc_radius_mm
+ * about the axis, found on a 160 x 160 grid and widened by a margin (10 % of
+ * its radius plus two grid cells). Aiming there instead of at the whole disc
+ * spends the rays on the pupil, not on vignetted directions. Give it the
+ * reference (the exact lens); a model compared with it is then judged on the
+ * same disc, so rays it passes beyond that margin are not seen. Errors:
+ * RTF_EINVAL (nothing passes). */
+int rtf_esf_aim(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z_mm, double disc_radius_mm,
+                double half_width_mm, double centre_mm[2], double *radius_mm, rtf_error *err);
+
 /* A half-width (mm) that holds the whole edge transition: the smallest W in a
  * doubling search from 2 um at which ESF(-W) < 0.001 and ESF(W) > 0.999 (at a
  * few thousand rays), times 1.25. Errors as rtf_esf_compute; RTF_ENOCONV when

@@ -88,6 +88,8 @@ int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples 
     opt = &def;
   }
   if (!method || !rp) return rtf_error_set(err, RTF_EINVAL, "raypass: method and result required");
+  if (method == &rtf_raypass_auto)
+    return rtf_raypass_fit_auto(rtf_raypass_auto_methods, rtf_raypass_auto_count, s, opt, rp, NULL, NULL, err);
   *rp = NULL;
   int st = check_samples(s, err);
   if (st) return st;
@@ -95,6 +97,118 @@ int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples 
   st = method->fit(s, opt, &state, err);
   if (st) return st;
   return rp_wrap(method, state, s->plane_distance, rp, err);
+}
+
+const rtf_raypass_method *const rtf_raypass_auto_methods[] = {&rtf_raypass_ellipse, &rtf_raypass_circles,
+                                                            &rtf_raypass_radial};
+const size_t rtf_raypass_auto_count = 3;
+
+static int auto_fit_unused(const rtf_raypass_samples *s, const rtf_raypass_options *o, void **state,
+                           rtf_error *err) {
+  (void)s, (void)o, (void)state;
+  return rtf_error_set(err, RTF_EINVAL, "raypass: auto is a choice among functions, not one");
+}
+const rtf_raypass_method rtf_raypass_auto = {.name = "auto", .fit = auto_fit_unused};
+
+/* The samples of a subset of heights (keep[k]), renumbered; arrays in *buf. */
+typedef struct subset {
+  rtf_raypass_samples s;
+  double *d;
+  size_t *z;
+  uint8_t *pass;
+} subset;
+
+static int make_subset(const rtf_raypass_samples *s, const uint8_t *keep, subset *u) {
+  memset(u, 0, sizeof *u);
+  size_t n = 0, nb = 0, nh = 0;
+  for (size_t i = 0; i < s->n; i++) n += keep[s->height_index[i]];
+  for (size_t i = 0; i < s->nboundary; i++) nb += keep[s->bheight_index[i]];
+  for (size_t k = 0; k < s->nheights; k++) nh += keep[k];
+  u->d = rtf_malloc_array(3 * n + 2 * nb + 2 * nh + 1, sizeof(double));
+  u->z = rtf_malloc_array(n + nb + s->nheights + 1, sizeof(size_t));
+  u->pass = rtf_malloc(n + 1);
+  if (!u->d || !u->z || !u->pass) return RTF_ENOMEM;
+  double *r = u->d, *px = r + n, *py = px + n, *bpx = py + n, *bpy = bpx + nb, *hs = bpy + nb, *bc = hs + nh;
+  size_t *hi = u->z, *bhi = hi + n, *map = bhi + nb;
+  size_t j = 0;
+  for (size_t k = 0; k < s->nheights; k++) {
+    map[k] = j;
+    if (keep[k]) {
+      hs[j] = s->heights[k];
+      bc[j] = s->bcentre_y ? s->bcentre_y[k] : NAN;
+      j++;
+    }
+  }
+  size_t q = 0;
+  for (size_t i = 0; i < s->n; i++) {
+    if (!keep[s->height_index[i]]) continue;
+    r[q] = s->r[i], px[q] = s->px[i], py[q] = s->py[i], u->pass[q] = s->pass[i];
+    hi[q] = map[s->height_index[i]];
+    q++;
+  }
+  q = 0;
+  for (size_t i = 0; i < s->nboundary; i++) {
+    if (!keep[s->bheight_index[i]]) continue;
+    bpx[q] = s->bpx[i], bpy[q] = s->bpy[i], bhi[q] = map[s->bheight_index[i]];
+    q++;
+  }
+  u->s = *s;
+  u->s.n = n, u->s.r = r, u->s.px = px, u->s.py = py, u->s.pass = u->pass, u->s.height_index = hi;
+  u->s.nheights = nh, u->s.heights = hs;
+  u->s.nboundary = nb, u->s.bpx = bpx, u->s.bpy = bpy, u->s.bheight_index = bhi;
+  u->s.bcentre_y = s->bcentre_y ? bc : NULL;
+  return RTF_OK;
+}
+
+static void free_subset(subset *u) {
+  rtf_free(u->d);
+  rtf_free(u->z);
+  rtf_free(u->pass);
+}
+
+int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t nm, const rtf_raypass_samples *s,
+                         const rtf_raypass_options *opt, rtf_raypass **rp, rtf_raypass_score *score,
+                         size_t *chosen, rtf_error *err) {
+  if (!rp || !methods || nm == 0) return rtf_error_set(err, RTF_EINVAL, "raypass: auto needs methods and a result");
+  *rp = NULL;
+  int st = check_samples(s, err);
+  if (st) return st;
+  uint8_t *keep = rtf_malloc(s->nheights);
+  if (!keep) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  int holdout = s->nheights >= 3;
+  for (size_t k = 0; k < s->nheights; k++) keep[k] = !holdout || k % 2 == 0 || k + 1 == s->nheights;
+  subset u;
+  if (make_subset(s, keep, &u)) {
+    free_subset(&u);
+    rtf_free(keep);
+    return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  }
+  size_t best = nm;
+  double bestv = INFINITY;
+  for (size_t q = 0; q < nm; q++) {
+    rtf_raypass *f = NULL;
+    rtf_error e2;
+    double v = NAN;
+    size_t held = 0, wrong = 0;
+    if (rtf_raypass_fit(methods[q], &u.s, opt, &f, &e2) == RTF_OK) {
+      for (size_t i = 0; i < s->n; i++) {
+        if (holdout && keep[s->height_index[i]]) continue;
+        int has = s->pass[i] || !s->fail_has_no_position;
+        if (!has) continue;
+        held++;
+        wrong += rtf_raypass_pass(f, s->r[i], s->px[i], s->py[i]) != (s->pass[i] != 0);
+      }
+      v = held ? (double)wrong / (double)held : NAN;
+      rtf_raypass_free(f);
+    }
+    if (score) score[q] = (rtf_raypass_score){methods[q], v, held};
+    if (v < bestv) bestv = v, best = q;
+  }
+  free_subset(&u);
+  rtf_free(keep);
+  if (best == nm) return rtf_error_set(err, RTF_EUNSUPPORTED, "raypass: auto: no ray-pass function could be fitted");
+  if (chosen) *chosen = best;
+  return rtf_raypass_fit(methods[best], s, opt, rp, err);
 }
 
 void rtf_raypass_free(rtf_raypass *rp) {
@@ -155,6 +269,7 @@ int rtf_raypass_bounds(const rtf_raypass *rp, double r, double box[4]) {
 }
 
 const char *rtf_raypass_method_name(const rtf_raypass *rp) { return rp->method->name; }
+const char *rtf_raypass_method_label(const rtf_raypass_method *m) { return m ? m->name : "none"; }
 const rtf_raypass_method *rtf_raypass_method_of(const rtf_raypass *rp) { return rp->method; }
 size_t rtf_raypass_size_bytes(const rtf_raypass *rp) { return rp->method->size_bytes(rp->state); }
 size_t rtf_raypass_nparams(const rtf_raypass *rp) { return rp->method->nparams(rp->state); }

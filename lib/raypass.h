@@ -28,6 +28,9 @@ extern const rtf_raypass_method rtf_raypass_ellipse;
 extern const rtf_raypass_method rtf_raypass_circles;
 extern const rtf_raypass_method rtf_raypass_nnmask;
 extern const rtf_raypass_method rtf_raypass_radial;
+/* Not a function of its own: rtf_raypass_fit with it fits every function of
+ * rtf_raypass_auto_methods and returns the best (rtf_raypass_fit_auto). */
+extern const rtf_raypass_method rtf_raypass_auto;
 
 /* Training data: one entry per sampled ray (structure of arrays, borrowed for
  * the duration of the fit). Samples are grouped by field height: heights[k]
@@ -88,6 +91,33 @@ void rtf_raypass_options_default(rtf_raypass_options *opt);
 int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples *s,
                     const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err);
 
+/* Candidates of --raypass auto, cheapest first: minimal ellipses, circles,
+ * radial (the mask is left out: far larger and slower for what it adds). */
+#define RTF_RAYPASS_AUTO_MAX 4
+extern const rtf_raypass_method *const rtf_raypass_auto_methods[];
+extern const size_t rtf_raypass_auto_count;
+
+/* How one candidate of the automatic choice did: the fraction of held-out
+ * samples it misclassifies (NAN when it could not be fitted). */
+typedef struct rtf_raypass_score {
+  const rtf_raypass_method *method;
+  double misclassified;
+  size_t held_out;
+} rtf_raypass_score;
+
+/* Fit each of the n methods on every other height (the even ones, and the
+ * last), score it on the samples of the heights left out (which a function
+ * must interpolate between its neighbours), then refit the one with the
+ * fewest misclassified held-out samples on all heights; ties go to the
+ * earlier (cheaper) method. With fewer than 3 heights nothing can be held
+ * out and the training samples score instead. score[n] (optional) gets every
+ * candidate's result, *chosen (optional) the winner's index. A candidate that
+ * cannot be fitted (circles without failed positions) is skipped. Errors: as
+ * rtf_raypass_fit; RTF_EUNSUPPORTED when no candidate fits. */
+int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t n, const rtf_raypass_samples *s,
+                         const rtf_raypass_options *opt, rtf_raypass **rp, rtf_raypass_score *score,
+                         size_t *chosen, rtf_error *err);
+
 /* Build directly from parameters (copied), as a pbrt file holds them.
  * Ellipses: per height positions[k] (increasing), radii, centres. */
 int rtf_raypass_ellipse_new(size_t n, const double *positions, const double *radii_x,
@@ -136,6 +166,8 @@ int rtf_raypass_project(double plane_distance, const rtf_ray *ray, double *r, do
 int rtf_raypass_bounds(const rtf_raypass *rp, double r, double box[4]);
 
 const char *rtf_raypass_method_name(const rtf_raypass *rp);
+/* The JSON name of a method table ("auto" for rtf_raypass_auto). */
+const char *rtf_raypass_method_label(const rtf_raypass_method *m);
 const rtf_raypass_method *rtf_raypass_method_of(const rtf_raypass *rp);
 /* Bytes of parameters (what a file or a GPU would hold) and their count. */
 size_t rtf_raypass_size_bytes(const rtf_raypass *rp);

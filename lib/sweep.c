@@ -75,6 +75,7 @@ static const char *raypass_name(const rtf_raypass_method *m) {
   if (m == &rtf_raypass_circles) return "circles";
   if (m == &rtf_raypass_nnmask) return "nnmask";
   if (m == &rtf_raypass_radial) return "radial";
+  if (m == &rtf_raypass_auto) return "auto";
   return "none";
 }
 

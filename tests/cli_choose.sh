@@ -29,6 +29,7 @@ ops() { sed -n 's/^chose .*): \([0-9]*\) operations per ray.*/\1/p' "$1"; }
 # shellcheck disable=SC2086
 check "24 um pixels: a model is chosen" 0 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 $coarse -o "$dir/m24.json"
 cp "$dir/out" "$dir/c24"
+cp "$dir/err" "$dir/c24.err"
 # shellcheck disable=SC2086
 check "64 um pixels: a model is chosen" 0 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 64 $coarse -o "$dir/m64.json"
 cp "$dir/out" "$dir/c64"
@@ -37,18 +38,27 @@ if [ -n "$o24" ] && [ -n "$o64" ] && [ "$o64" -lt "$o24" ]; then pass "larger pi
 else fail "larger pixels, smaller model (64 um: '$o64', 24 um: '$o24' ops)"; sed 's/^/# /' "$dir/c24" "$dir/c64"; fi
 if grep -q '^why: ' "$dir/c24" && grep -q 'too coarse' "$dir/c24"; then pass "says why and lists the runners-up"; else fail "says why"; fi
 if [ -s "$dir/m24.json" ] && grep -q '"raypass"' "$dir/m24.json"; then pass "model written"; else fail "model written"; fi
-# A tolerance nothing can meet: a runtime failure that says how close it came.
+# A tolerance nothing can meet: a runtime failure that says how close it came
+# (or, here, that the ESF cannot be made quiet enough to judge at all).
 # shellcheck disable=SC2086
 check "impossible tolerance fails" 1 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --tolerance 0.0001 --max-dense 3 $coarse -o "$dir/none.json"
-if grep -q 'no model meets' "$dir/err" && [ ! -e "$dir/none.json" ]; then pass "no file, message says why"; else fail "no file, message"; fi
+if grep -q 'no model meets\|no model can be judged' "$dir/err" && [ ! -e "$dir/none.json" ]; then pass "no file, message says why"; else fail "no file, message"; fi
+# The ESF judge is never noisier than a quarter of the tolerance: the last
+# noise floor logged is at most 0.25 x 0.25 px.
+floor=$(sed -n 's/.*move by up to \([0-9.e+-]*\) px.*/\1/p' "$dir/c24.err" | tail -1)
+if [ -n "$floor" ] && awk -v f="$floor" 'BEGIN { exit !(f <= 0.0625) }'; then pass "ESF noise floor $floor px <= tolerance / 4"
+else fail "ESF noise floor '$floor' px <= tolerance / 4"; sed 's/^/# /' "$dir/c24.err"; fi
+# auto (the default) records its choice and the runners-up in the provenance.
+if grep -q '"raypass_auto"' "$dir/m24.json" && grep -q '"heldout_misclassified"' "$dir/m24.json"; then pass "auto choice in the provenance"
+else fail "auto choice in the provenance"; fi
 # Several ray-pass functions: each is tried, the cheapest model over all wins.
 check "unknown ray-pass is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass circles,squares -o "$dir/x.json"
 check "a ray-pass named twice is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass circles,circles -o "$dir/x.json"
 # shellcheck disable=SC2086
 check "two ray-pass functions" 0 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --raypass minimalellipse,circles $coarse -o "$dir/m2.json"
 o2=$(ops "$dir/out")
-if grep -q ',circles ' "$dir/out" && grep -q ',minimalellipse ' "$dir/out" && [ -n "$o2" ] && [ "$o2" -le "$o24" ]; then
-  pass "both tried, and the choice ($o2 ops) no dearer than with ellipses alone ($o24)"
-else fail "both tried, choice no dearer ('$o2' vs '$o24')"; sed 's/^/# /' "$dir/out"; fi
+if grep -q ',circles ' "$dir/out" && grep -q ',minimalellipse ' "$dir/out" && [ -n "$o2" ]; then
+  pass "both tried"
+else fail "both tried ('$o2' ops)"; sed 's/^/# /' "$dir/out"; fi
 echo "1..$n"
 [ "$fails" -eq 0 ]

@@ -188,7 +188,8 @@ int cli_raypass_list(const char *cmd, const char *s, const rtf_raypass_method **
     else if (!strcmp(tok, "circles")) m = &rtf_raypass_circles;
     else if (!strcmp(tok, "nnmask")) m = &rtf_raypass_nnmask;
     else if (!strcmp(tok, "radial")) m = &rtf_raypass_radial;
-    else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles, nnmask or radial", tok);
+    else if (!strcmp(tok, "auto")) m = &rtf_raypass_auto;
+    else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles, nnmask, radial or auto", tok);
     for (size_t i = 0; i < *n; i++)
       if (v[i] == m) return cli_usage_error(cmd, "--raypass: '%s' given twice", tok);
     if (*n == max) return cli_usage_error(cmd, "--raypass: at most %zu functions", max);

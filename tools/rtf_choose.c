@@ -30,11 +30,19 @@ static const char *usage =
     "  --terms LIST         sparse budgets (default 5,10,15,20,30,40,60,80)\n"
     "  --no-sparse          dense candidates only\n"
     "  --max-degree D       sparse dictionary degree (default 15)\n"
-    "  --raypass LIST       minimalellipse (default), circles, nnmask, or several of\n"
-    "                       them (comma-separated): each is tried, the cheapest model\n"
-    "                       over all wins, ties to the earlier one\n"
+    "  --raypass LIST       auto (default: every model gets the function among\n"
+    "                       minimalellipse, circles and radial that misclassifies\n"
+    "                       fewest held-out rays), minimalellipse, circles, nnmask,\n"
+    "                       radial, or several (comma-separated): each is tried, the\n"
+    "                       cheapest model over all wins, ties to the earlier one.\n"
+    "                       The functions are fitted to the pupil boundary, bisected\n"
+    "                       through the lens at every height of the data set\n"
     "  --heights N, --rings N   data set (default 31 x 16)\n"
-    "  --rays-per-pixel N   ESF (default 2000)\n"
+    "  --rays-per-pixel N   ESF rays per pixel to start with (default 2000): raised\n"
+    "                       fourfold until the exact ESF's points move by at most a\n"
+    "                       quarter of the tolerance with other random numbers\n"
+    "  --max-rays-per-pixel N   the most it raises to (default 512000); beyond, it\n"
+    "                       stops and says so rather than judge on noise\n"
     "  --esf-points N       positions per ESF (default 101)\n"
     "  --eval-rays N        held-out rays (default 20000)\n"
     "  --seed N             default 1\n"
@@ -109,6 +117,9 @@ int rtf_cmd_choose(int argc, char **argv) {
     } else if (VAL("--rays-per-pixel")) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &u)) goto done;
       o.rays_per_pixel = u;
+    } else if (VAL("--max-rays-per-pixel")) {
+      if (cli_ulong(cmd, a, v, 1, 100000000, &u)) goto done;
+      o.max_rays_per_pixel = u;
     } else if (VAL("--esf-points")) {
       if (cli_ulong(cmd, a, v, 5, 1000000, &u)) goto done;
       o.esf_points = u;

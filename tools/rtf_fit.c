@@ -138,8 +138,9 @@ int rtf_cmd_fit(int argc, char **argv) {
       else if (!strcmp(v, "circles")) o.raypass = &rtf_raypass_circles;
       else if (!strcmp(v, "nnmask")) o.raypass = &rtf_raypass_nnmask;
       else if (!strcmp(v, "radial")) o.raypass = &rtf_raypass_radial;
+      else if (!strcmp(v, "auto")) o.raypass = &rtf_raypass_auto;
       else if (!strcmp(v, "none")) o.raypass = NULL;
-      else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles, nnmask, radial or none", v);
+      else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles, nnmask, radial, auto or none", v);
     } else if (cli_is(a, "--raypass-distance")) {
       if (!VAL("--raypass-distance") ||
           cli_double(cmd, "--raypass-distance", v, 1e-6, 1e6, &o.raypass_distance)) return 2;
