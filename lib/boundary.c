@@ -296,7 +296,9 @@ int rtf_boundary_estimate(const rtf_raydata *rd, const rtf_boundary_options *opt
       double pmax = -1, fmin = INFINITY, pnext = INFINITY;
       for (size_t i = 0; i < q; i++)
         if (fabs(p[i].a - aj) <= win && p[i].pass && p[i].rho > pmax) pmax = p[i].rho;
-      if (pmax < 0) continue;
+      /* No passing ray in this direction's bin (a pass region only a few
+       * samples wide): the centre, which passes, stands for it. */
+      if (pmax < 0) pmax = 0;
       for (size_t i = 0; i < q; i++) {
         if (fabs(p[i].a - aj) > win) continue;
         if (!p[i].pass && p[i].rho > pmax && p[i].rho < fmin) fmin = p[i].rho;

@@ -80,6 +80,11 @@ typedef struct chooser {
   size_t npos;
   double floor_px;              /* sampling noise of one curve's points */
   size_t rays;                  /* ESF rays per pixel that floor was reached at */
+  /* The positions judged per curve: a few either side of each crossing of
+   * the exact curve, where alone the 10/50/90 % points are decided, so that
+   * many rays per pixel stay affordable. */
+  double wpos[2 * RTF_CHOOSE_MAX_DISTANCES][4 * NLEVELS];
+  size_t nw[2 * RTF_CHOOSE_MAX_DISTANCES];
   double disc_z, disc_r;        /* where the ESF rays are aimed */
   double aim_c[2 * RTF_CHOOSE_MAX_DISTANCES][2], aim_r[2 * RTF_CHOOSE_MAX_DISTANCES];
 } chooser;
@@ -121,6 +126,39 @@ static double input_height(const chooser *c, double input_z) {
   return best;
 }
 
+/* Where a curve sampled at n window positions crosses `level`: NAN unless
+ * it does so strictly inside the window (a crossing outside it lies at
+ * least a position spacing from the exact one). */
+static double window_crossing(size_t n, const double *pos, const double *v, double level) {
+  if (n < 2 || !(v[0] < level)) return NAN;
+  double x = rtf_choose_crossing(n, pos, v, level);
+  return x > pos[0] && x <= pos[n - 1] ? x : NAN;
+}
+
+/* The windows: for each level, the exact curve's bracketing positions and
+ * one more either side (sorted, without repeats). */
+static void make_windows(chooser *c, size_t k, const double *v) {
+  size_t idx[4 * NLEVELS], m = 0, n = c->npos;
+  for (int l = 0; l < NLEVELS; l++) {
+    size_t i = 0;
+    while (i < n && !(v[i] >= levels[l])) i++;
+    for (size_t j = i >= 2 ? i - 2 : 0; j <= i + 1 && j < n; j++) {
+      size_t q = 0;
+      while (q < m && idx[q] != j) q++;
+      if (q == m) idx[m++] = j;
+    }
+  }
+  /* insertion sort: at most 12 */
+  for (size_t i = 1; i < m; i++)
+    for (size_t j = i; j > 0 && idx[j - 1] > idx[j]; j--) {
+      size_t t = idx[j];
+      idx[j] = idx[j - 1];
+      idx[j - 1] = t;
+    }
+  c->nw[k] = m;
+  for (size_t i = 0; i < m; i++) c->wpos[k][i] = c->pos[k][idx[i]];
+}
+
 /* The exact ESFs at the options' rays per pixel, and their noise floor: how
  * far the 10/50/90 % points move with each of two other seeds (a shift below
  * this says nothing). */
@@ -130,17 +168,18 @@ static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_e
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_esf_opts *e = &c->esf[k];
     e->rays_per_pixel = rays;
-    int st = rtf_esf_disc(m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err);
+    int st = rtf_esf_disc(m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err);
     if (st) return rtf_error_prefix(err, "choose: exact lens ESF");
-    for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+    for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
     for (int again = 1; again <= 2; again++) {
       rtf_esf_opts e2 = *e;
       e2.seed = o->seed + 1000003 * (uint64_t)again;
-      if ((st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err)))
         return rtf_error_prefix(err, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
-        double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
-        c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);
+        double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
+        double d = fabs(x - c->cross[k][l]) / e->pixel_mm;
+        c->floor_px = isnan(d) ? INFINITY : fmax(c->floor_px, d);
       }
     }
   }
@@ -183,6 +222,10 @@ static int make_reference(chooser *c, rtf_error *err) {
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
       if ((st = rtf_esf_aim(&m, e, c->disc_z, c->disc_r, hw, c->aim_c[k], &c->aim_r[k], err)))
         return rtf_error_prefix(err, "choose: exact lens ESF");
+      /* The whole curve once, to find where it crosses the levels. */
+      if ((st = rtf_esf_disc(&m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err)))
+        return rtf_error_prefix(err, "choose: exact lens ESF");
+      make_windows(c, k, c->buf);
     }
   /* Never judge against a metric noisier than a quarter of the tolerance:
    * raise the rays per pixel fourfold until its floor is below that. */
@@ -241,12 +284,12 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   double worst = 0;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_error ignored;
-    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, &ignored)) {
+    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
       worst = INFINITY; /* no ESF through the model at all */
       break;
     }
     for (int l = 0; l < NLEVELS; l++) {
-      double x = rtf_choose_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
       double s = fabs(x - c->cross[k][l]) / px;
       worst = isnan(s) ? INFINITY : fmax(worst, s);
     }

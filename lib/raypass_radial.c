@@ -227,7 +227,7 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
         double a = -1 + 2 * (double)j / (double)(m - 1), pmax = -1, fmin = INFINITY;
         for (size_t i = 0; i < q; i++)
           if (fabs(p[i].a - a) <= win && p[i].rho > pmax) pmax = p[i].rho;
-        if (pmax < 0) continue;
+        if (pmax < 0) pmax = 0; /* no passing sample in the bin: the centre stands for it */
         for (size_t i = 0; i < nf; i++)
           if (fabs(f[i].a - a) <= win && f[i].rho > pmax && f[i].rho < fmin) fmin = f[i].rho;
         e[out++] = (apt){a, isfinite(fmin) ? 0.5 * (pmax + fmin) : pmax};
@@ -275,7 +275,7 @@ static int radial_from_json(const json_t *obj, void **state, rtf_error *err) {
   if (!st) st = rp_json_doubles(obj, "radii", &rho, &nr, err);
   radial *g = NULL;
   if (!st && (nc != n || n == 0 || nr / m != n || nr % m))
-    st = rtf_error_set(err, RTF_EPARSE, "raypass: %zu positions, %zu centersY and %zu radii (%zu per height)", n, nc,
+    st = rtf_error_set(err, RTF_EPARSE, "raypass.radii: %zu positions, %zu centersY and %zu radii (%zu per height)", n, nc,
                        nr, m);
   if (!st && !(g = radial_alloc(n, m))) st = rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
   if (!st) {

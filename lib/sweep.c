@@ -49,6 +49,7 @@ struct rtf_sweep {
   rtf_tracer *tr;      /* to the plane through the scene-side vertex: the metrics */
   rtf_tracer *tr_out;  /* to the data set's output surface: the timing */
   rtf_raydata *rd;
+  rtf_boundary *bd;    /* the pupil boundary at the data set's heights (rays.bin.boundary) */
   double film;
   rtf_sweep_log_fn log;
   void *user;
@@ -345,6 +346,22 @@ static int open_data(rtf_sweep *sw, rtf_error *err) {
             rtf_raydata_count_pass(sw->rd), sw->rd->nheights, now_s() - t0);
   }
   rtf_free(path);
+  if (st) return st;
+  /* The pupil boundary, bisected through the lens at the data set's heights,
+   * for the ray-pass functions to fit; kept beside the data set. */
+  if (!(path = path_join(sw->dir, "rays.bin.boundary"))) return rtf_error_set(err, RTF_ENOMEM, "sweep: out of memory");
+  if (file_exists(path)) {
+    st = rtf_boundary_load(path, &sw->bd, err);
+    if (!st && (st = rtf_boundary_check(sw->bd, sw->rd, err))) rtf_error_prefix(err, "%s", path);
+  } else {
+    double t0 = now_s();
+    st = rtf_boundary_trace(sw->tr, sw->rd, NULL, &sw->bd, err);
+    if (!st) st = rtf_boundary_save(sw->bd, path, err);
+    if (!st)
+      logf_(sw, "bisected %s: %zu boundary points over %zu heights in %.1f s", path, sw->bd->n, sw->bd->nheights,
+            now_s() - t0);
+  }
+  rtf_free(path);
   return st;
 }
 
@@ -444,6 +461,7 @@ void rtf_sweep_free(rtf_sweep *sw) {
   rtf_free(sw->tbuf);
   rtf_free(sw->tstatus);
   rtf_raydata_free(sw->rd);
+  rtf_boundary_free(sw->bd);
   rtf_tracer_free(sw->tr_out);
   rtf_tracer_free(sw->tr);
   rtf_lens_free(sw->lens);
@@ -833,6 +851,7 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
   const rtf_sweep_job *job = &sw->jobs[i];
   rtf_build_options bo;
   rtf_sweep_job_build_options(job, &bo);
+  bo.boundary = sw->bd;
   const rtf_raydata *sets[1] = {sw->rd};
   rtf_model *m;
   rtf_build_report rep;

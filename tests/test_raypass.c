@@ -8,7 +8,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <unistd.h>
+
 #include "alloc.h"
+#include "boundary.h"
+#include "raydata.h"
 #include "raypass.h"
 #include "rng.h"
 #include "lens.h"
@@ -798,6 +802,279 @@ START_TEST(allocation_failures_are_clean) {
 }
 END_TEST
 
+/* ---- radial, boundary points, auto ---- */
+
+/* Boundary of the Petzval circles' intersection at height r about the
+ * midpoint of its chord on px = 0, along m pseudo-angle directions (the
+ * radial function's own grid), in closed form: the nearest exit of the ray
+ * from the centre through each circle. Returns the centre. */
+static double circles_boundary(const circ3 *c, double r, size_t m, double *bx, double *by) {
+  double lo = -INFINITY, hi = INFINITY;
+  for (size_t i = 0; i < c->n; i++) {
+    lo = fmax(lo, c->s[i] * r - c->R[i]);
+    hi = fmin(hi, c->s[i] * r + c->R[i]);
+  }
+  double cy = 0.5 * (lo + hi);
+  for (size_t j = 0; j < m; j++) {
+    double a = -1 + 2 * (double)j / (double)(m - 1), ux = 1 - fabs(a), uy = a, l = hypot(ux, uy);
+    ux /= l, uy /= l;
+    double t = INFINITY;
+    for (size_t i = 0; i < c->n; i++) {
+      double dy = cy - c->s[i] * r, b = uy * dy, q = dy * dy - c->R[i] * c->R[i];
+      t = fmin(t, -b + sqrt(b * b - q));
+    }
+    bx[j] = t * ux;
+    by[j] = cy + t * uy;
+  }
+  return cy;
+}
+
+/* Misclassified fraction of nq random queries over heights [0, rmax] in a
+ * disc of radius 12 about (0, 0.5 r), against in_circles. */
+static double circles_misclassified(const rtf_raypass *rp, const circ3 *c, double rmax, size_t nq) {
+  rtf_rng g;
+  rtf_rng_seed(&g, 7, 0);
+  size_t wrong = 0;
+  for (size_t i = 0; i < nq; i++) {
+    double r = rmax * rtf_rng_uniform(&g), rho = 12 * sqrt(rtf_rng_uniform(&g)), t = 2 * M_PI * rtf_rng_uniform(&g);
+    double px = rho * cos(t), py = 0.5 * r + rho * sin(t);
+    wrong += rtf_raypass_pass(rp, r, px, py) != in_circles(r, px, py, c);
+  }
+  return (double)wrong / (double)nq;
+}
+
+START_TEST(radial_follows_planted_boundary) {
+  /* The Petzval circles over heights 0..20 (beyond 9.5 the region turns
+   * from a disc into a lens-shaped intersection), 16 rings of samples and 65
+   * boundary points per height computed in closed form. */
+  enum { NH = 17, M = 65 };
+  double heights[NH], bx[NH * M], by[NH * M], bc[NH];
+  size_t bh[NH * M];
+  for (int k = 0; k < NH; k++) {
+    heights[k] = 1.25 * k;
+    bc[k] = circles_boundary(&petzval, heights[k], M, bx + k * M, by + k * M);
+    for (int j = 0; j < M; j++) bh[k * M + j] = (size_t)k;
+  }
+  samples d;
+  make_samples(&d, NH, heights, 16, 12, 0, 0.5, in_circles, &petzval);
+  rtf_raypass_samples sb = d.s;
+  sb.nboundary = NH * M, sb.bpx = bx, sb.bpy = by, sb.bheight_index = bh, sb.bcentre_y = bc;
+  rtf_raypass *rad, *rad_est, *ell, *ell_b;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_radial, &sb, NULL, &rad, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_radial, &d.s, NULL, &rad_est, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_ellipse, &d.s, NULL, &ell, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_ellipse, &sb, NULL, &ell_b, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_str_eq(rtf_raypass_method_name(rad), "radial");
+  /* On its own grid at a fitted height the boundary is the planted one:
+   * points 1e-9 inside pass, 1e-9 outside fail (the resampling reproduces
+   * the nodes to rounding). */
+  for (int k = 0; k < NH; k++)
+    for (int j = 0; j < M; j++) {
+      double dx = bx[k * M + j], dy = by[k * M + j] - bc[k];
+      ck_assert(rtf_raypass_pass(rad, heights[k], dx * (1 - 1e-9), bc[k] + dy * (1 - 1e-9)));
+      ck_assert(!rtf_raypass_pass(rad, heights[k], dx * (1 + 1e-9), bc[k] + dy * (1 + 1e-9)));
+    }
+  double mr = circles_misclassified(rad, &petzval, 20, 200000);
+  double me = circles_misclassified(rad_est, &petzval, 20, 200000);
+  double ml = circles_misclassified(ell, &petzval, 20, 200000);
+  double mb = circles_misclassified(ell_b, &petzval, 20, 200000);
+  fprintf(stderr, "# petzval circles misclassified: radial %.5f, radial estimated %.5f, ellipse %.5f, "
+          "ellipse on boundary %.5f\n", mr, me, ml, mb);
+  /* Between fitted heights 1.25 apart and 65 directions, the chord and
+   * height interpolation errors lie within a thin band along the edges
+   * (measured 0.32 % at heights 2.5 apart, 0.081 % here:
+   * the error is quadratic in the spacing); the bound 0.2 % is the target
+   * for real lenses. Estimated from samples
+   * (a ring gap of 0.75 either side) it must still beat the ellipses, and
+   * the boundary must make the ellipse better, not worse. */
+  ck_assert(mr < 0.002);
+  ck_assert(me < ml);
+  ck_assert(mr < me);
+  ck_assert(mb < ml);
+  /* Beyond the last height it refuses, as the ellipses do. */
+  ck_assert_int_eq(rtf_raypass_classify(rad, 20.0001, 0, 10), RTF_RAYPASS_REFUSED);
+  double box[4];
+  ck_assert(rtf_raypass_bounds(rad, 3.5, box));
+  /* every passing query lies in the box */
+  for (int i = 0; i < 2000; i++) {
+    double px = -12 + 24 * (i % 50) / 49.0, py = 1.75 - 12 + 24 * (i / 50) / 39.0;
+    if (rtf_raypass_pass(rad, 3.5, px, py)) ck_assert(px >= box[0] && px <= box[1] && py >= box[2] && py <= box[3]);
+  }
+  ck_assert_uint_eq(rtf_raypass_nparams(rad), NH * (M + 2));
+  rtf_raypass_free(rad), rtf_raypass_free(rad_est), rtf_raypass_free(ell), rtf_raypass_free(ell_b);
+  free_samples(&d);
+}
+END_TEST
+
+static int in_ellipse(double r, double px, double py, const void *ctx) {
+  const ell *e = ctx;
+  double x = px / e->rx, y = (py - e->cy0 - e->cy1 * r) / e->ry;
+  return x * x + y * y <= 1;
+}
+
+START_TEST(auto_picks_the_function_that_fits) {
+  double heights[9];
+  for (int k = 0; k < 9; k++) heights[k] = k;
+  rtf_raypass_score sc[RTF_RAYPASS_AUTO_MAX];
+  size_t chosen = 99;
+  rtf_error e;
+  rtf_raypass *rp;
+  /* A planted ellipse: the ellipses interpolate it exactly between heights,
+   * so nothing beats them, and a tie goes to the cheapest. */
+  const ell el = {3.0, 2.0, 1.0, 0.5};
+  samples d;
+  make_samples(&d, 9, heights, 16, 4, 1.0, 0.5, in_ellipse, &el);
+  ck_assert_msg(rtf_raypass_fit_auto(rtf_raypass_auto_methods, rtf_raypass_auto_count, &d.s, NULL, &rp, sc, &chosen,
+                                     &e) == RTF_OK, "%s", e.msg);
+  ck_assert_str_eq(rtf_raypass_method_name(rp), "minimalellipse");
+  ck_assert_uint_eq(chosen, 0);
+  for (size_t q = 0; q < rtf_raypass_auto_count; q++) ck_assert(sc[q].held_out > 0);
+  rtf_raypass_free(rp);
+  free_samples(&d);
+  /* The Petzval circles: the ellipses misclassify most (its region is no
+   * ellipse); whichever wins, it is the one with the fewest held-out errors. */
+  make_samples(&d, 9, heights, 16, 12, 0, 0.5, in_circles, &petzval);
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_auto, &d.s, NULL, &rp, &e), RTF_OK);
+  ck_assert_str_ne(rtf_raypass_method_name(rp), "minimalellipse");
+  rtf_raypass_free(rp);
+  ck_assert_int_eq(rtf_raypass_fit_auto(rtf_raypass_auto_methods, rtf_raypass_auto_count, &d.s, NULL, &rp, sc,
+                                        &chosen, &e), RTF_OK);
+  for (size_t q = 0; q < rtf_raypass_auto_count; q++) ck_assert(sc[chosen].misclassified <= sc[q].misclassified);
+  ck_assert(sc[0].misclassified > sc[chosen].misclassified);
+  rtf_raypass_free(rp);
+  /* Without failed positions the circles cannot be fitted: skipped, not fatal. */
+  d.s.fail_has_no_position = 1;
+  ck_assert_int_eq(rtf_raypass_fit_auto(rtf_raypass_auto_methods, rtf_raypass_auto_count, &d.s, NULL, &rp, sc,
+                                        &chosen, &e), RTF_OK);
+  ck_assert(isnan(sc[1].misclassified));
+  rtf_raypass_free(rp);
+  free_samples(&d);
+}
+END_TEST
+
+START_TEST(radial_json_and_bad_input) {
+  double heights[3] = {0, 1, 2};
+  samples d;
+  make_samples(&d, 3, heights, 8, 12, 0, 0.5, in_circles, &petzval);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_radial, &d.s, NULL, &rp, &e), RTF_OK);
+  double qr[300], qx[300], qy[300];
+  for (int i = 0; i < 300; i++) qr[i] = 2.0 * i / 299, qx[i] = -6 + 12 * ((i * 37) % 300) / 299.0, qy[i] = -6 + 12 * i / 299.0;
+  roundtrip(rp, qr, qx, qy, 300);
+  rtf_raypass_free(rp);
+  static const char *bad[] = {
+      "{\"method\":\"radial\",\"intersectPlaneDistance\":17,\"positions\":[0],\"centersY\":[0],\"radii\":[1,1]}",
+      "{\"method\":\"radial\",\"intersectPlaneDistance\":17,\"angles\":2,\"positions\":[0],\"centersY\":[0],\"radii\":[1]}",
+      "{\"method\":\"radial\",\"intersectPlaneDistance\":17,\"angles\":2,\"positions\":[0],\"centersY\":[0],\"radii\":[1,-1]}",
+      "{\"method\":\"radial\",\"intersectPlaneDistance\":17,\"angles\":2,\"positions\":[1,0],\"centersY\":[0,0],\"radii\":[1,1,1,1]}",
+  };
+  for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
+    json_t *j = json_loads(bad[i], 0, NULL);
+    ck_assert_ptr_nonnull(j);
+    ck_assert_int_eq(rtf_raypass_from_json(j, &rp, &e), RTF_EPARSE);
+    ck_assert(strstr(e.msg, "raypass.") != NULL);
+    json_decref(j);
+  }
+  /* a boundary point at a height that does not exist is refused */
+  double bx = 1, by = 1;
+  size_t bh = 7;
+  rtf_raypass_samples sb = d.s;
+  sb.nboundary = 1, sb.bpx = &bx, sb.bpy = &by, sb.bheight_index = &bh;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_radial, &sb, NULL, &rp, &e), RTF_EINVAL);
+  ck_assert(strstr(e.msg, "boundary point 0") != NULL);
+  free_samples(&d);
+}
+END_TEST
+
+START_TEST(boundary_bisected_through_the_lens) {
+  rtf_lens *lens;
+  rtf_tracer *tr;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_load("dgauss28deg", &lens, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_int_eq(rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, NULL, &tr, &e), RTF_OK);
+  rtf_raydata_plan plan;
+  rtf_raydata_plan_default(&plan);
+  plan.heights = 5;
+  plan.rings = 8;
+  rtf_raydata *rd;
+  ck_assert_msg(rtf_raydata_generate(tr, &plan, &rd, &e) == RTF_OK, "%s", e.msg);
+  rtf_boundary *b, *est, *back;
+  ck_assert_msg(rtf_boundary_trace(tr, rd, NULL, &b, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_int_eq(rtf_boundary_check(b, rd, &e), RTF_OK);
+  ck_assert(b->traced);
+  ck_assert_uint_eq(b->nheights, 5);
+  ck_assert_uint_eq(b->nonstar, 0);
+  /* Each point against the exact lens: a tolerance of the pupil radius inside
+   * passes, outside fails (bisection leaves it within half of that). */
+  for (size_t k = 0; k < b->nheights; k++) {
+    ck_assert_uint_eq(b->begin[k + 1] - b->begin[k], 65);
+    double cy = b->centre_ty[k], R = 0;
+    for (size_t i = b->begin[k]; i < b->begin[k + 1]; i++) R = fmax(R, hypot(b->tx[i], b->ty[i] - cy));
+    for (size_t i = b->begin[k]; i < b->begin[k + 1]; i++) {
+      double dx = b->tx[i], dy = b->ty[i] - cy, s = hypot(dx, dy);
+      for (int side = -1; side <= 1; side += 2) {
+        double f = (s + side * b->tolerance * R) / s, tx = dx * f, ty = cy + dy * f, l = sqrt(tx * tx + ty * ty + 1);
+        rtf_ray in = {{0, b->heights[k], -rd->planeoffsetinput_mm}, {tx / l, ty / l, 1 / l}}, out;
+        ck_assert_int_eq(rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS, side < 0);
+      }
+    }
+  }
+  /* Estimated from the samples: within a ring gap of the bisected one (the
+   * midpoint between a passing and a failing ring). Not at the last height:
+   * at the edge of the field the pass region is a few samples wide and the
+   * estimate is only as good as the nearest failing ring. */
+  ck_assert_int_eq(rtf_boundary_estimate(rd, NULL, &est, &e), RTF_OK);
+  ck_assert(!est->traced);
+  for (size_t k = 0; k + 1 < b->nheights; k++) {
+    ck_assert_uint_eq(est->begin[k + 1] - est->begin[k], b->begin[k + 1] - b->begin[k]);
+    double cy = b->centre_ty[k], R = 0;
+    for (size_t i = b->begin[k]; i < b->begin[k + 1]; i++) R = fmax(R, hypot(b->tx[i], b->ty[i] - cy));
+    for (size_t i = 0; i < b->begin[k + 1] - b->begin[k]; i++) {
+      size_t p = b->begin[k] + i, q = est->begin[k] + i;
+      ck_assert_msg(hypot(b->tx[p] - est->tx[q], b->ty[p] - est->ty[q]) < 1.5 * R / (double)plan.rings,
+                    "height %zu direction %zu", k, i);
+    }
+  }
+  /* The side file reads back bit for bit. */
+  char path[] = "/tmp/rtf-test-boundary-XXXXXX";
+  int fd = mkstemp(path);
+  ck_assert(fd >= 0);
+  close(fd);
+  ck_assert_int_eq(rtf_boundary_save(b, path, &e), RTF_OK);
+  ck_assert_msg(rtf_boundary_load(path, &back, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(back->n, b->n);
+  ck_assert_uint_eq(back->nheights, b->nheights);
+  ck_assert_int_eq(back->traced, 1);
+  ck_assert(back->tolerance == b->tolerance);
+  for (size_t i = 0; i < b->n; i++) ck_assert(back->tx[i] == b->tx[i] && back->ty[i] == b->ty[i]);
+  for (size_t k = 0; k <= b->nheights; k++) ck_assert_uint_eq(back->begin[k], b->begin[k]);
+  rtf_boundary_free(back);
+  FILE *f = fopen(path, "w");
+  fputs("# raytransfer boundary 1\nheight_index height_mm centre_ty tx ty\n0 0 0 abc 1\n", f);
+  fclose(f);
+  ck_assert_int_eq(rtf_boundary_load(path, &back, &e), RTF_EPARSE);
+  ck_assert(strstr(e.msg, ":3: field 4") != NULL);
+  f = fopen(path, "w");
+  fputs("Count x y z\n", f);
+  fclose(f);
+  ck_assert_int_eq(rtf_boundary_load(path, &back, &e), RTF_EPARSE);
+  ck_assert(strstr(e.msg, "not a raytransfer boundary file") != NULL);
+  remove(path);
+  /* a boundary of other heights is refused by the check */
+  b->heights[2] += 1e-9;
+  ck_assert_int_eq(rtf_boundary_check(b, rd, &e), RTF_EINVAL);
+  ck_assert(strstr(e.msg, "height 2") != NULL);
+  ck_assert_int_eq(rtf_boundary_trace(tr, rd, &(rtf_boundary_options){2, 1e-5}, &back, &e), RTF_EINVAL);
+  rtf_boundary_free(b);
+  rtf_boundary_free(est);
+  rtf_raydata_free(rd);
+  rtf_tracer_free(tr);
+  rtf_lens_free(lens);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("raypass");
   TCase *t = tcase_create("ellipse");
@@ -821,6 +1098,13 @@ int main(void) {
   t = tcase_create("exact");
   tcase_set_timeout(t, 60);
   tcase_add_test(t, petzval_held_out_heights);
+  tcase_add_test(t, boundary_bisected_through_the_lens);
+  suite_add_tcase(s, t);
+  t = tcase_create("radial");
+  tcase_set_timeout(t, 60);
+  tcase_add_test(t, radial_follows_planted_boundary);
+  tcase_add_test(t, auto_picks_the_function_that_fits);
+  tcase_add_test(t, radial_json_and_bad_input);
   suite_add_tcase(s, t);
   t = tcase_create("common");
   tcase_set_timeout(t, 60);
