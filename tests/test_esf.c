@@ -197,12 +197,99 @@ START_TEST(focus_by_rays_matches_paraxial) {
 }
 END_TEST
 
+START_TEST(disc_estimator_integrates_the_pixel) {
+  /* In focus an ideal thin lens images every film point to one object point
+   * (x_o = -x u / v), so the pixel alone shapes the ESF: a ramp across the
+   * pixel, ESF(x) = 1/2 + x / p clamped to [0, 1]. The estimator integrates
+   * the pixel in closed form for each ray pair, so the ramp comes out to
+   * rounding whatever the ray count (1e-12: a few thousand rounded sums). */
+  tcheck_thin t = {50, 5};
+  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
+  double v = 1 / (1 / 50.0 - 1 / 2000.0);
+  rtf_esf_opts o;
+  rtf_esf_opts_default(&o);
+  o.film_distance_mm = v;
+  o.object_z_mm = 2000;
+  o.pixel_mm = 0.004;
+  o.rays_per_pixel = 200;
+  double pos[21], e[21], c[2] = {0, 0};
+  for (int i = 0; i < 21; i++) pos[i] = -0.005 + 0.0005 * i;
+  rtf_error err;
+  ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, 5, pos, 21, e, &err), RTF_OK);
+  for (int i = 0; i < 21; i++) {
+    double ramp = fmin(1, fmax(0, 0.5 + pos[i] / o.pixel_mm));
+    ck_assert_msg(fabs(e[i] - ramp) < 1e-12, "x=%g: %.15g vs %.15g", pos[i], e[i], ramp);
+  }
+}
+END_TEST
+
+START_TEST(disc_estimator_is_quieter) {
+  /* Defocused (the blur disc of thin_lens_defocus_is_a_uniform_disc, R =
+   * 0.070 mm) with 4 um pixels: the closed form is the disc's ESF smoothed
+   * by the pixel, which over 4 um moves it by less than 0.002. Both
+   * estimators must follow it; and at the same rays per pixel the seed-to-
+   * seed RMS of rtf_esf_disc (pixel integrated, pupil stratified over the
+   * aimed disc) must be well below that of film points drawn at random
+   * toward the whole disc (rtf_sweep_esf). */
+  tcheck_thin t = {50, 5};
+  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
+  double v = 1 / (1 / 50.0 - 1 / 2000.0), R = 5 * (52 - v) / v;
+  rtf_esf_opts o;
+  rtf_esf_opts_default(&o);
+  o.film_distance_mm = 52;
+  o.object_z_mm = 2000;
+  o.pixel_mm = 0.004;
+  o.rays_per_pixel = 2000;
+  enum { N = 41 };
+  double pos[N], a[N], b[N], p[N], q[N], c[2], rad;
+  for (int i = 0; i < N; i++) pos[i] = -0.1 + 0.005 * i;
+  rtf_error err;
+  /* aimed at a disc twice the aperture: the aim finds the aperture again */
+  ck_assert_int_eq(rtf_esf_aim(&m, &o, 0, 10, 0.1, c, &rad, &err), RTF_OK);
+  ck_assert(hypot(c[0], c[1]) < 2 * 10.0 / 160); /* the centroid, to a grid cell */
+  ck_assert(rad >= 5 && rad <= 1.1 * 5 + 4 * 20.0 / 160 + 1e-9);
+  ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, rad, pos, N, a, &err), RTF_OK);
+  o.seed = 2;
+  ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, rad, pos, N, b, &err), RTF_OK);
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 10, pos, N, q, &err), RTF_OK);
+  o.seed = 1;
+  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 10, pos, N, p, &err), RTF_OK);
+  double dn = 0, dr = 0;
+  for (int i = 0; i < N; i++) {
+    /* cos^4 and the pixel: 0.01, as the test above allows */
+    ck_assert_msg(fabs(a[i] - tcheck_disc_esf(pos[i], R)) < 0.01, "x=%g: %g vs %g", pos[i], a[i],
+                  tcheck_disc_esf(pos[i], R));
+    dn += (a[i] - b[i]) * (a[i] - b[i]);
+    dr += (p[i] - q[i]) * (p[i] - q[i]);
+  }
+  dn = sqrt(dn / N), dr = sqrt(dr / N);
+  fprintf(stderr, "# seed-to-seed ESF RMS at 2000 rays per pixel: disc %.2g, random film points %.2g\n", dn, dr);
+  /* Measured 1.6x quieter here, where the blur (70 um) dwarfs the pixel and
+   * the whole disc is only twice the aperture: the gain is the aim's (a
+   * quarter of the rays wasted before). In rtf choose, with a disc 20 mm
+   * wide and 4 um pixels, it is 3.6x. 1.25x leaves room and still says it. */
+  ck_assert(dn < 0.8 * dr);
+  /* bad options */
+  ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, 0, pos, N, a, &err), RTF_EINVAL);
+  ck_assert(strstr(err.msg, "disc 0 mm") != NULL);
+  ck_assert_int_eq(rtf_esf_disc(NULL, &o, 0, c, 5, pos, N, a, &err), RTF_EINVAL);
+  double bad = NAN;
+  ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, 5, &bad, 1, a, &err), RTF_EINVAL);
+  ck_assert(strstr(err.msg, "position 0") != NULL);
+  /* aimed where nothing passes */
+  o.field_height_mm = 1000;
+  ck_assert_int_eq(rtf_esf_aim(&m, &o, 0, 10, 0.1, c, &rad, &err), RTF_EINVAL);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("esf");
   TCase *tc = tcase_create("esf");
   tcase_set_timeout(tc, 60);
   tcase_add_test(tc, thin_lens_defocus_is_a_uniform_disc);
   tcase_add_test(tc, bad_options);
+  tcase_add_test(tc, disc_estimator_integrates_the_pixel);
+  tcase_add_test(tc, disc_estimator_is_quieter);
   tcase_add_loop_test(tc, exact_lens_matches_zemax, 0, sizeof zcases / sizeof *zcases);
   tcase_add_test(tc, paper_rtf_matches_zemax);
   tcase_add_test(tc, focus_by_rays_matches_paraxial);
