@@ -276,9 +276,11 @@ START_TEST(disc_estimator_is_quieter) {
   double bad = NAN;
   ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, 5, &bad, 1, a, &err), RTF_EINVAL);
   ck_assert(strstr(err.msg, "position 0") != NULL);
-  /* aimed where nothing passes */
-  o.field_height_mm = 1000;
-  ck_assert_int_eq(rtf_esf_aim(&m, &o, 0, 10, 0.1, c, &rad, &err), RTF_EINVAL);
+  /* an aperture far finer than the aim's grid: nothing found to pass */
+  tcheck_thin pin = {50, 1e-4};
+  rtf_mapper mp = {tcheck_thin_map, &pin, 0, 0, 1e-4};
+  ck_assert_int_eq(rtf_esf_aim(&mp, &o, 0, 10, 0.1, c, &rad, &err), RTF_EINVAL);
+  ck_assert(strstr(err.msg, "no ray passes") != NULL);
 }
 END_TEST
 
