@@ -186,6 +186,40 @@ static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_e
   return RTF_OK;
 }
 
+/* Does any ray from film height h pass the lens? A 64 x 64 grid toward a
+ * disc on the sensor-side vertex plane that holds every passing ray. */
+static int film_point_passes(const chooser *c, double h) {
+  const rtf_lens *L = c->lens;
+  double R = 0;
+  for (size_t i = 0; i < L->nsurf; i++) R = fmax(R, L->surf[i].semi_aperture);
+  R = 1.5 * R + h;
+  const int k = 64;
+  for (int a = 0; a < k; a++)
+    for (int b = 0; b < k; b++) {
+      double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
+      rtf_ray in = {{0, h, -c->film}, {qx, qy - h, c->film}}, out;
+      double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+      for (int j = 0; j < 3; j++) in.d[j] /= l;
+      if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) return 1;
+    }
+  return 0;
+}
+
+/* The image circle's radius on the film (mm): the largest film height from
+ * which some ray passes, bisected below `hd` to 1e-4 of it; hd itself when
+ * light reaches it, 0 when not even the axis sees any. */
+static double image_circle(const chooser *c, double hd) {
+  if (film_point_passes(c, hd)) return hd;
+  if (!film_point_passes(c, 0)) return 0;
+  double lo = 0, hi = hd;
+  while (hi - lo > 1e-4 * hd) {
+    double mid = 0.5 * (lo + hi);
+    if (film_point_passes(c, mid)) lo = mid;
+    else hi = mid;
+  }
+  return lo;
+}
+
 static int make_reference(chooser *c, rtf_error *err) {
   const rtf_choose_options *o = c->o;
   rtf_mapper m;
@@ -337,6 +371,21 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   rtf_model *best = NULL;
   size_t ncand = 0, chosen = SIZE_MAX;
   if (st) goto done;
+  /* A sensor larger than the lens's image circle: judge the part of it the
+   * lens lights (its corners get no light at all), and say so. */
+  res->sensor_half_diagonal_mm = c.hd;
+  double circle = image_circle(&c, c.hd);
+  if (!(circle > 0)) {
+    st = rtf_error_set(err, RTF_EINVAL, "choose: no light reaches the film axis (film %g mm)", c.film);
+    goto done;
+  }
+  if (circle < c.hd) {
+    logf_(&c, "the %g x %g mm sensor (half-diagonal %.4g mm) is larger than the lens's image circle (radius "
+          "%.4g mm at film %.6g mm): judged over the image circle", o->sensor_w_mm, o->sensor_h_mm, c.hd, circle,
+          c.film);
+    res->clipped = 1;
+    c.hd = circle;
+  }
   double hin = input_height(&c, -o->plan.input_offset_mm);
   if (!(hin > 0)) {
     st = rtf_error_set(err, RTF_EINVAL, "choose: no ray from the sensor (half-diagonal %g mm, film %g mm) "

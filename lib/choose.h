@@ -71,7 +71,10 @@ typedef struct rtf_choose_result {
   rtf_choose_candidate *cand; /* in the order tried */
   size_t ncand;
   size_t chosen;              /* index into cand; ncand when none passes */
-  double half_diagonal_mm;    /* of the sensor */
+  double half_diagonal_mm;    /* of the sensor as judged: clipped to the image circle */
+  double sensor_half_diagonal_mm; /* of the sensor as given */
+  int clipped;                /* 1: the sensor reaches beyond the image circle, whose
+                                 radius half_diagonal_mm then is */
   double max_input_height_mm; /* the data set's largest field height */
   double film_distance_mm;
   size_t data_rays;

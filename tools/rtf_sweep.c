@@ -250,7 +250,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
   long job = -1, render_job = -1;
   const char *scene = NULL;
   unsigned long spp = 0;
-  const rtf_raypass_method *rp[3] = {&rtf_raypass_ellipse};
+  const rtf_raypass_method *rp[5] = {&rtf_raypass_ellipse};
   size_t nrp = 1;
   double dist[2] = {1000, 2000}, film = NAN;
   size_t ndist = 2;
@@ -295,7 +295,7 @@ int rtf_cmd_sweep(int argc, char **argv) {
     } else if (VAL("--max-degree")) {
       if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &maxdeg)) goto done;
     } else if (VAL("--raypass")) {
-      if (cli_raypass_list(cmd, v, rp, 3, &nrp)) goto done;
+      if (cli_raypass_list(cmd, v, rp, 5, &nrp)) goto done;
     } else if (VAL("--distances")) {
       if (cli_doubles(cmd, a, v, dist, 2, &ndist)) goto done;
       for (size_t k = 0; k < ndist; k++)

@@ -7,6 +7,8 @@
 # the exact lens (rtf eval on new random rays over the fitted domain: false
 # passes, false fails, misclassified percentage), and the recommendation
 # (lowest relative-illumination RMSE; it is what the ray-pass alone decides).
+# Every function is fitted to the pupil boundary the sweep bisects through the
+# lens (rays.bin.boundary); auto's row names the function it chose.
 # Environment: RTF (the rtf binary), WORK (sweep folders; default ./work).
 set -e
 mode=${1:-quick}
@@ -19,7 +21,7 @@ if [ "$mode" = quick ]; then opts="--quick --dense 9"; evalrays=5000; else opts=
 start=$(date +%s)
 out=$res/raypass.csv
 {
-  echo "# raytransfer ray-pass experiment, mode $mode: rtf sweep LENS $opts --raypass minimalellipse,circles,nnmask --distances D1,D2 --film-distance F"
+  echo "# raytransfer ray-pass experiment, mode $mode: rtf sweep LENS $opts --raypass minimalellipse,circles,nnmask,radial,auto --distances D1,D2 --film-distance F"
   echo "# seed 1; ns_per_ray wall clock (batched, one thread); recommended = lowest ri_rmse"
   echo "# false_pass, false_fail, misclassified_pct: rtf eval MODEL --lens LENS --rays $evalrays --seed 1 (rays uniform over the fitted domain)"
   echo "lens,raypass,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes,ns_per_ray,false_pass,false_fail,misclassified_pct,recommended"
@@ -27,7 +29,7 @@ out=$res/raypass.csv
 while read -r lens dist film; do
   echo "raypass: $lens ($mode)" >&2
   # shellcheck disable=SC2086
-  "$rtf" sweep "$lens" $opts --raypass minimalellipse,circles,nnmask --distances "$dist" \
+  "$rtf" sweep "$lens" $opts --raypass minimalellipse,circles,nnmask,radial,auto --distances "$dist" \
     --film-distance "$film" --no-table --no-plot -o "$work/$lens" 2>"$work/$lens.log" ||
     { tail -5 "$work/$lens.log" >&2; exit 1; }
   cp "$work/$lens/sweep.csv" "$res/$lens.sweep.csv"
@@ -39,18 +41,19 @@ while read -r lens dist film; do
   : >"$work/c.txt"
   for mf in "$work/$lens"/models/*.json; do
     rp=$("$rtf" model info "$mf" --json | sed -n 's/.*"raypass": "\([a-z]*\)".*/\1/p' | head -1)
+    # auto's model names the function it chose; the row says auto
     "$rtf" eval "$mf" --lens "$lens" --rays "$evalrays" --seed 1 --json >"$work/e.json"
     conf=$(tr -d ' \n' <"$work/e.json" | sed -n 's/.*"confusion":{"tp":\([0-9]*\),"fp":\([0-9]*\),"fn":\([0-9]*\),"tn":\([0-9]*\)}.*/\1 \2 \3 \4/p')
     echo "$rp $conf" >>"$work/c.txt"
   done
   paste -d, "$work/s.txt" "$work/t.txt" | awk -F, -v lens="$lens" -v cf="$work/c.txt" '
-    BEGIN { while ((getline l < cf) > 0) { split(l, f, " "); tot = f[2] + f[3] + f[4] + f[5]
-              fp[f[1]] = f[3]; fn[f[1]] = f[4]; mis[f[1]] = tot ? sprintf("%.3g", 100 * (f[3] + f[4]) / tot) : "" } }
+    BEGIN { while ((getline l < cf) > 0) { split(l, f, " "); tot = f[2] + f[3] + f[4] + f[5]; m++
+              chose[m] = f[1]; fp[m] = f[3]; fn[m] = f[4]; mis[m] = tot ? sprintf("%.3g", 100 * (f[3] + f[4]) / tot) : "" } }
     { n++; rp[n] = $4; e1[n] = $8; e2[n] = $9; ri[n] = $10; sz[n] = $11; ns[n] = $12
       if (best == "" || $10 + 0 < ri[best] + 0) best = n }
     END { for (i = 1; i <= n; i++)
-            printf "%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", lens, rp[i], e1[i], e2[i], ri[i], sz[i], ns[i],
-                   fp[rp[i]], fn[rp[i]], mis[rp[i]], i == best ? "yes" : "" }' >>"$out"
+            printf "%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s\n", lens, rp[i] == "auto" ? "auto:" chose[i] : rp[i], e1[i], e2[i],
+                   ri[i], sz[i], ns[i], fp[i], fn[i], mis[i], i == best ? "yes" : "" }' >>"$out"
 done <<LENSES
 dgauss28deg 1000,1200 67.768
 inversetelephoto 3000,40 1.195
