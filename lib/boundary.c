@@ -11,10 +11,13 @@
 
 #include "alloc.h"
 #include "fileio.h"
+#include "rng.h"
 
 void rtf_boundary_options_default(rtf_boundary_options *o) {
   o->angles = 65;
   o->tolerance = 1e-5;
+  o->test_rays = 400;
+  o->seed = 1;
 }
 
 void rtf_boundary_free(rtf_boundary *b) {
@@ -24,7 +27,19 @@ void rtf_boundary_free(rtf_boundary *b) {
   rtf_free(b->begin);
   rtf_free(b->tx);
   rtf_free(b->ty);
+  rtf_free(b->test_r);
+  rtf_free(b->test_pass);
   rtf_free(b);
+}
+
+/* Room for nt test rays (one allocation for the three coordinates). */
+static int alloc_tests(rtf_boundary *b, size_t nt) {
+  b->test_r = rtf_malloc_array(3 * (nt ? nt : 1), sizeof(double));
+  b->test_pass = rtf_malloc(nt ? nt : 1);
+  if (!b->test_r || !b->test_pass) return RTF_ENOMEM;
+  b->test_tx = b->test_r + nt;
+  b->test_ty = b->test_r + 2 * nt;
+  return RTF_OK;
 }
 
 static rtf_boundary *alloc_boundary(size_t nh, size_t cap) {
@@ -231,6 +246,34 @@ int rtf_boundary_trace(const rtf_tracer *tr, const rtf_raydata *rd, const rtf_bo
   b->n = n;
   b->traced = 1;
   b->tolerance = opt->tolerance;
+  /* Test rays halfway between heights, where both have passing rays. */
+  size_t per = opt->test_rays, nt = 0;
+  if (nh > 1 && per && alloc_tests(b, (nh - 1) * per)) {
+    rtf_boundary_free(b);
+    rtf_free(begin), rtf_free(radius), rtf_free(ok), rtf_free(nonstar);
+    return rtf_error_set(err, RTF_ENOMEM, "boundary: out of memory (test rays)");
+  }
+  for (size_t k = 0; per && k + 1 < nh; k++) {
+    if (!isfinite(b->centre_ty[k]) || !isfinite(b->centre_ty[k + 1])) continue;
+    double r = 0.5 * (b->heights[k] + b->heights[k + 1]), cy = 0.5 * (b->centre_ty[k] + b->centre_ty[k + 1]);
+    double R = 1.25 * fmax(radius[k], radius[k + 1]);
+    rtf_rng g;
+    rtf_rng_seed(&g, opt->seed, k);
+    for (size_t i = 0; i < per; i++, nt++) {
+      double rho = R * sqrt(rtf_rng_uniform(&g)), th = 2 * M_PI * rtf_rng_uniform(&g);
+      b->test_r[nt] = r;
+      b->test_tx[nt] = rho * cos(th);
+      b->test_ty[nt] = cy + rho * sin(th);
+    }
+  }
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static)
+#endif
+  for (size_t i = 0; i < nt; i++) {
+    tracectx t = {tr, b->test_r[i], -rd->planeoffsetinput_mm};
+    b->test_pass[i] = (unsigned char)passes(&t, b->test_tx[i], b->test_ty[i]);
+  }
+  b->ntest = nt;
   rtf_free(begin), rtf_free(radius), rtf_free(ok), rtf_free(nonstar);
   *out = b;
   return RTF_OK;
@@ -352,6 +395,11 @@ int rtf_boundary_save(const rtf_boundary *b, const char *path, rtf_error *err) {
     for (size_t i = b->begin[k]; i < b->begin[k + 1]; i++)
       fprintf(f.fp, "%zu %.17g %.17g %.17g %.17g\n", k, b->heights[k], b->centre_ty[k], b->tx[i], b->ty[i]);
   }
+  if (b->ntest) {
+    fprintf(f.fp, "test_height_mm tx ty pass\n");
+    for (size_t i = 0; i < b->ntest; i++)
+      fprintf(f.fp, "%.17g %.17g %.17g %d\n", b->test_r[i], b->test_tx[i], b->test_ty[i], b->test_pass[i] ? 1 : 0);
+  }
   return rtf_outfile_commit(&f, err);
 }
 
@@ -391,6 +439,34 @@ int rtf_boundary_load(const char *path, rtf_boundary **out, rtf_error *err) {
       st = rtf_error_set(err, RTF_EPARSE, "%s:%zu: not a raytransfer boundary file (no '# raytransfer "
                          "boundary 1' line first)", path, ln);
       goto fail;
+    }
+    if (header == 1 && !strcmp(line, "test_height_mm tx ty pass")) {
+      header = 2;
+      if (alloc_tests(b, lines)) {
+        st = rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", path);
+        goto fail;
+      }
+      continue;
+    }
+    if (header == 2) {
+      double v[4];
+      char *s = line, *e;
+      for (int f = 0; f < 4; f++) {
+        errno = 0;
+        v[f] = strtod(s, &e);
+        if (e == s || errno == ERANGE || !isfinite(v[f])) {
+          st = rtf_error_set(err, RTF_EPARSE, "%s:%zu: test ray field %d is not a finite number", path, ln, f + 1);
+          goto fail;
+        }
+        s = e;
+      }
+      if (v[3] != 0 && v[3] != 1) {
+        st = rtf_error_set(err, RTF_EPARSE, "%s:%zu: test ray pass %g must be 0 or 1", path, ln, v[3]);
+        goto fail;
+      }
+      b->test_r[b->ntest] = v[0], b->test_tx[b->ntest] = v[1], b->test_ty[b->ntest] = v[2];
+      b->test_pass[b->ntest++] = (unsigned char)v[3];
+      continue;
     }
     if (!header) {
       if (strcmp(line, "height_index height_mm centre_ty tx ty")) {

@@ -16,11 +16,13 @@
  *   # nonstar: 0
  *   height_index height_mm centre_ty tx ty
  * then one row per boundary point; a height without points has one row with
- * tx, ty = nan (so every height of the data set is listed). */
+ * tx, ty = nan (so every height of the data set is listed). Test rays follow
+ * under their own header line "test_height_mm tx ty pass". */
 #ifndef RTF_BOUNDARY_H
 #define RTF_BOUNDARY_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "error.h"
 #include "raydata.h"
@@ -41,11 +43,21 @@ typedef struct rtf_boundary {
   size_t nonstar;    /* directions along which the lens passed again beyond the
                         boundary found: the pass region is not star-shaped about its
                         centre there, and the radial function cannot hold it */
+  /* Test rays (traced only): at the height halfway between each pair of
+   * neighbouring heights, rays uniform over a disc of 1.25 pupil radii about
+   * the interpolated centre, labelled by the exact lens; what a ray-pass
+   * function must get right between the heights it was fitted at
+   * (rtf_raypass_fit_auto scores on them). */
+  size_t ntest;
+  double *test_r, *test_tx, *test_ty;
+  unsigned char *test_pass;
 } rtf_boundary;
 
 typedef struct rtf_boundary_options {
   size_t angles;     /* directions per height over the half plane px >= 0 (default 65) */
   double tolerance;  /* bisection interval / pupil radius (default 1e-5) */
+  size_t test_rays;  /* test rays per midpoint height (default 400; 0: none) */
+  uint64_t seed;     /* of the test rays (default 1) */
 } rtf_boundary_options;
 
 void rtf_boundary_options_default(rtf_boundary_options *o);

@@ -113,11 +113,29 @@ static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const 
   /* Boundary tangents onto this plane: (D tx, r + D ty). */
   double *bbuf = NULL;
   size_t *bhi = NULL;
+  double *tbuf = NULL;
+  if (bd && bd->ntest) {
+    if (!(tbuf = rtf_malloc_array(3 * bd->ntest, sizeof *tbuf))) {
+      rtf_free(buf), rtf_free(pass), rtf_free(hi);
+      return rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
+    }
+    double D = o->raypass_distance;
+    for (size_t i = 0; i < bd->ntest; i++) {
+      tbuf[i] = bd->test_r[i];
+      tbuf[bd->ntest + i] = D * bd->test_tx[i];
+      tbuf[2 * bd->ntest + i] = bd->test_r[i] + D * bd->test_ty[i];
+    }
+    s.ntest = bd->ntest;
+    s.test_r = tbuf;
+    s.test_px = tbuf + bd->ntest;
+    s.test_py = tbuf + 2 * bd->ntest;
+    s.test_pass = bd->test_pass;
+  }
   if (bd && bd->n) {
     bbuf = rtf_malloc_array(2 * bd->n + nh, sizeof *bbuf);
     bhi = rtf_malloc_array(bd->n, sizeof *bhi);
     if (!bbuf || !bhi) {
-      rtf_free(buf), rtf_free(pass), rtf_free(hi), rtf_free(bbuf), rtf_free(bhi);
+      rtf_free(buf), rtf_free(pass), rtf_free(hi), rtf_free(bbuf), rtf_free(bhi), rtf_free(tbuf);
       return rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
     }
     double D = o->raypass_distance;
@@ -167,6 +185,7 @@ static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const 
     st = rtf_raypass_fit(o->raypass, &s, &o->raypass_opt, rp, err);
   rtf_free(bbuf);
   rtf_free(bhi);
+  rtf_free(tbuf);
   rtf_free(buf);
   rtf_free(pass);
   rtf_free(hi);

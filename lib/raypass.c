@@ -173,6 +173,35 @@ int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t nm, co
   *rp = NULL;
   int st = check_samples(s, err);
   if (st) return st;
+  if (s->ntest) {
+    if (!s->test_r || !s->test_px || !s->test_py || !s->test_pass)
+      return rtf_error_set(err, RTF_EINVAL, "raypass: %zu test rays without positions", s->ntest);
+    size_t best = nm;
+    double bestv = INFINITY;
+    rtf_raypass *keepf = NULL;
+    for (size_t q = 0; q < nm; q++) {
+      rtf_raypass *f = NULL;
+      rtf_error e2;
+      double v = NAN;
+      if (rtf_raypass_fit(methods[q], s, opt, &f, &e2) == RTF_OK) {
+        size_t wrong = 0;
+        for (size_t i = 0; i < s->ntest; i++)
+          wrong += rtf_raypass_pass(f, s->test_r[i], s->test_px[i], s->test_py[i]) != (s->test_pass[i] != 0);
+        v = (double)wrong / (double)s->ntest;
+      }
+      if (score) score[q] = (rtf_raypass_score){methods[q], v, s->ntest};
+      if (v < bestv) {
+        bestv = v, best = q;
+        rtf_raypass_free(keepf);
+        keepf = f;
+      } else
+        rtf_raypass_free(f);
+    }
+    if (best == nm) return rtf_error_set(err, RTF_EUNSUPPORTED, "raypass: auto: no ray-pass function could be fitted");
+    if (chosen) *chosen = best;
+    *rp = keepf;
+    return RTF_OK;
+  }
   uint8_t *keep = rtf_malloc(s->nheights);
   if (!keep) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
   int holdout = s->nheights >= 3;

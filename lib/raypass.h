@@ -57,6 +57,11 @@ typedef struct rtf_raypass_samples {
   const double *bpx, *bpy;
   const size_t *bheight_index;
   const double *bcentre_y;
+  /* Optional labelled test rays between the heights (from the exact lens):
+   * rtf_raypass_fit_auto scores on them when there are any. */
+  size_t ntest;
+  const double *test_r, *test_px, *test_py;
+  const uint8_t *test_pass;
 } rtf_raypass_samples;
 
 typedef struct rtf_raypass_options {
@@ -105,12 +110,13 @@ typedef struct rtf_raypass_score {
   size_t held_out;
 } rtf_raypass_score;
 
-/* Fit each of the n methods on every other height (the even ones, and the
- * last), score it on the samples of the heights left out (which a function
- * must interpolate between its neighbours), then refit the one with the
- * fewest misclassified held-out samples on all heights; ties go to the
- * earlier (cheaper) method. With fewer than 3 heights nothing can be held
- * out and the training samples score instead. score[n] (optional) gets every
+/* With test rays in the samples (the lens known): fit each of the n methods
+ * on everything and score it on the test rays. Without: fit each on every
+ * other height (the even ones, and the last), score it on the samples of the
+ * heights left out (which a function must interpolate between its
+ * neighbours), then refit the winner on all heights. The winner misclassifies
+ * the fewest; ties go to the earlier (cheaper) method. With fewer than 3
+ * heights and no test rays the training samples score. score[n] (optional) gets every
  * candidate's result, *chosen (optional) the winner's index. A candidate that
  * cannot be fitted (circles without failed positions) is skipped. Errors: as
  * rtf_raypass_fit; RTF_EUNSUPPORTED when no candidate fits. */

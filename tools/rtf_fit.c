@@ -46,8 +46,16 @@ static const char *usage =
     "  --no-parity          use every monomial, not only those the lens's\n"
     "                       symmetries allow\n"
     "  --basis monomial|legendre   basis of a dense fit (default monomial)\n"
-    "  --raypass minimalellipse|circles|nnmask|none   ray-pass function (default\n"
-    "                       minimalellipse)\n"
+    "  --raypass auto|minimalellipse|circles|nnmask|radial|none   ray-pass function\n"
+    "                       (default auto: ellipses, circles and radial are each\n"
+    "                       fitted and the one misclassifying fewest held-out rays is\n"
+    "                       kept; the choice and the runners-up go into the file's\n"
+    "                       provenance)\n"
+    "  --boundary FILE      pupil boundary of the (first) data set (rtf trace writes\n"
+    "                       DATA.boundary, read by default when it exists): ray-pass\n"
+    "                       functions follow it instead of the hull of the passing\n"
+    "                       rays; without one, radial estimates it from the samples\n"
+    "  --no-boundary        ignore DATA.boundary\n"
     "  --raypass-distance MM  ray-pass plane from the input plane (default 17)\n"
     "  --thickness MM, --input-offset MM, --output-offset MM, --wavelength NM\n"
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
@@ -70,6 +78,9 @@ int rtf_cmd_fit(int argc, char **argv) {
   const char *cmd = "fit";
   rtf_build_options o;
   rtf_build_options_default(&o);
+  o.raypass = &rtf_raypass_auto;
+  const char *bpath = NULL;
+  int use_boundary = 1;
   const char *outpath = NULL, *logpath = NULL, *name = NULL;
   const char *files[64];
   size_t nfiles = 0;
@@ -158,6 +169,11 @@ int rtf_cmd_fit(int argc, char **argv) {
     } else if (cli_is(a, "--log")) {
       if (!VAL("--log")) return 2;
       logpath = v;
+    } else if (cli_is(a, "--boundary")) {
+      if (!VAL("--boundary")) return 2;
+      bpath = v;
+    } else if (!strcmp(a, "--no-boundary")) {
+      use_boundary = 0;
     } else if (!strcmp(a, "-o") || cli_is(a, "--output")) {
       if (!VAL(a)) return 2;
       outpath = v;
@@ -179,6 +195,8 @@ int rtf_cmd_fit(int argc, char **argv) {
     return cli_usage_error(cmd, "--wavelength applies to one data set; %zu given", nfiles);
   rtf_error err;
   rtf_raydata *sets[64] = {0};
+  rtf_boundary *bd = NULL;
+  char *side = NULL;
   int rc = RTF_EXIT_OK;
   for (size_t i = 0; i < nfiles; i++) {
     if (rtf_raydata_load(files[i], &sets[i], &err)) {
@@ -207,6 +225,25 @@ int rtf_cmd_fit(int argc, char **argv) {
               "rtf fit: warning: the ray-pass plane (%g mm) is %.0f times the largest field "
               "height (%g mm); consider --raypass-distance near %g\n",
               o.raypass_distance, o.raypass_distance / hmax, hmax, 2 * hmax);
+  }
+  /* The first data set's boundary: given, or beside it. */
+  if (use_boundary && o.raypass) {
+    if (!bpath && (side = malloc(strlen(files[0]) + 10))) {
+      strcpy(side, files[0]);
+      strcat(side, ".boundary");
+      FILE *f = fopen(side, "r");
+      if (f) fclose(f), bpath = side;
+    }
+    if (bpath) {
+      if (rtf_boundary_load(bpath, &bd, &err) || rtf_boundary_check(bd, sets[0], &err)) {
+        rtf_error_prefix(&err, "%s", bpath);
+        rc = cli_fail(cmd, &err);
+        goto done;
+      }
+      fprintf(stderr, "rtf fit: %s: %zu boundary points (%s)\n", bpath, bd->n,
+              bd->traced ? "bisected through the lens" : "estimated");
+      o.boundary = bd;
+    }
   }
   steplog log = {0};
   if (logpath) {
@@ -244,5 +281,7 @@ int rtf_cmd_fit(int argc, char **argv) {
   rtf_model_free(m);
 done:
   for (size_t i = 0; i < nfiles; i++) rtf_raydata_free(sets[i]);
+  rtf_boundary_free(bd);
+  free(side);
   return rc;
 }

@@ -3,6 +3,7 @@
  * over rtf_raydata_generate. */
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
@@ -46,6 +47,12 @@ static const char *usage =
     "                        noise would (directions and inputs stay exact; default 0)\n"
     "  --seed N              seed of that noise (default 1): the same seed gives the\n"
     "                        same data set\n"
+    "  --no-boundary         do not write FILE.boundary: by default the pass/fail\n"
+    "                        boundary of the pupil is bisected through the lens at\n"
+    "                        every field height (65 directions, to 1e-5 of the\n"
+    "                        pupil radius) and written beside the data set as\n"
+    "                        FILE.boundary (text, lib/boundary.h), which rtf fit\n"
+    "                        reads; the data set itself is unchanged\n"
     "  --progress            show progress on stderr even when it is not a terminal\n"
     "  -v, --verbose         print a summary (rays, passing rays, max height, time)\n\n"
     "Positions in the file: input z from the sensor-side vertex (-planeoffsetinput on\n"
@@ -74,7 +81,7 @@ int rtf_cmd_trace(int argc, char **argv) {
   const char *cmd = "trace";
   const char *lensname = NULL, *outpath = "-", *format = NULL;
   double wl = RTF_LENS_REF_WAVELENGTH_NM;
-  int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0;
+  int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0, boundary = 1;
   double noise_um = 0;
   unsigned long seed = 1;
   rtf_raydata_plan plan;
@@ -156,6 +163,8 @@ int rtf_cmd_trace(int argc, char **argv) {
         return RTF_EXIT_USAGE;
     } else if (!strcmp(a, "--progress")) {
       progress = 1;
+    } else if (!strcmp(a, "--no-boundary")) {
+      boundary = 0;
     } else if (!strcmp(a, "-v") || !strcmp(a, "--verbose")) {
       verbose = 1;
     } else if (a[0] == '-' && a[1]) {
@@ -196,6 +205,24 @@ int rtf_cmd_trace(int argc, char **argv) {
   }
   if (st == RTF_OK)
     st = binary ? rtf_raydata_write_bin(rd, outpath, &err) : rtf_raydata_write_text(rd, outpath, &err);
+  /* The boundary beside the data set (not for standard output: no name). */
+  if (st == RTF_OK && boundary && strcmp(outpath, "-")) {
+    rtf_boundary *b = NULL;
+    size_t len = strlen(outpath);
+    char *bpath = malloc(len + 10);
+    if (!bpath) st = rtf_error_set(&err, RTF_ENOMEM, "out of memory");
+    else {
+      memcpy(bpath, outpath, len);
+      memcpy(bpath + len, ".boundary", 10);
+      st = rtf_boundary_trace(tr, rd, NULL, &b, &err);
+      if (!st) st = rtf_boundary_save(b, bpath, &err);
+      if (!st && verbose)
+        fprintf(stderr, "rtf trace: %s: %zu boundary points%s\n", bpath, b->n,
+                b->nonstar ? " (some directions pass again beyond the boundary: not star-shaped)" : "");
+    }
+    rtf_boundary_free(b);
+    free(bpath);
+  }
   double t2 = now();
   if (st == RTF_OK && verbose)
     fprintf(stderr,
