@@ -7,7 +7,9 @@ ACLOCAL_AMFLAGS = -I m4
 # floating-point traps, so sqrt and divisions under a condition may be
 # vectorised; neither flag changes a computed value.
 FP_CFLAGS = -fno-math-errno -fno-trapping-math
-AM_CFLAGS = -std=gnu11 -Wall -Wextra $(OPENMP_CFLAGS) $(WARN_CFLAGS) $(FP_CFLAGS)
+# -Werror=int-conversion: rtf_error_prefix takes the status before the format,
+# and a call in the older form (err, "fmt", ...) must not build.
+AM_CFLAGS = -std=gnu11 -Wall -Wextra -Werror=int-conversion $(OPENMP_CFLAGS) $(WARN_CFLAGS) $(FP_CFLAGS)
 AM_CPPFLAGS = -I$(top_srcdir)/lib -DRTF_DATADIR='"$(pkgdatadir)"' -DRTF_SRC_LENSES='"$(abs_top_srcdir)/lenses"'
 
 lib_LTLIBRARIES = lib/librtf.la
@@ -23,7 +25,7 @@ pkginclude_HEADERS =
 pkgconfig_DATA = raytransfer.pc
 
 bin_PROGRAMS = tools/rtf
-tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/commands.h
+tools_rtf_SOURCES = tools/rtf.c tools/cli.c tools/cli.h tools/cli_warn.c tools/cli_warn.h tools/commands.h
 tools_rtf_LDADD = lib/librtf.la $(JANSSON_LIBS) -lm
 tools_rtf_CPPFLAGS = $(AM_CPPFLAGS) $(JANSSON_CFLAGS)
 
@@ -47,7 +49,7 @@ TESTS =
 TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
 TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
 
-EXTRA_DIST = bootstrap README.md .ci/run
+EXTRA_DIST = bootstrap README.md DESIGN.md .ci/run
 CLEANFILES =
 dist_pkgdata_DATA =
 noinst_PROGRAMS =
@@ -86,3 +88,4 @@ include $(srcdir)/mk/extra.am
 include $(srcdir)/mk/experiments.am
 include $(srcdir)/mk/reliability.am
 include $(srcdir)/mk/stability.am
+include $(srcdir)/mk/asphere.am

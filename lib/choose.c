@@ -169,13 +169,13 @@ static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_e
     rtf_esf_opts *e = &c->esf[k];
     e->rays_per_pixel = rays;
     int st = rtf_esf_disc(m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err);
-    if (st) return rtf_error_prefix(err, "choose: exact lens ESF");
+    if (st) return rtf_error_prefix(err, st, "choose: exact lens ESF");
     for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
     for (int again = 1; again <= 2; again++) {
       rtf_esf_opts e2 = *e;
       e2.seed = o->seed + 1000003 * (uint64_t)again;
       if ((st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err)))
-        return rtf_error_prefix(err, "choose: exact lens ESF");
+        return rtf_error_prefix(err, st, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
         double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
         double d = fabs(x - c->cross[k][l]) / e->pixel_mm;
@@ -248,17 +248,17 @@ static int make_reference(chooser *c, rtf_error *err) {
       e->seed = o->seed;
       double hw;
       int st = rtf_sweep_half_width(&m, e, &hw, err);
-      if (st) return rtf_error_prefix(err, "choose: exact lens at %g mm, field %g mm", o->distances[d],
+      if (st) return rtf_error_prefix(err, st, "choose: exact lens at %g mm, field %g mm", o->distances[d],
                                       e->field_height_mm);
       e->pixel_mm = 1e-3 * o->pixel_um;
       if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
       if ((st = rtf_esf_aim(&m, e, c->disc_z, c->disc_r, hw, c->aim_c[k], &c->aim_r[k], err)))
-        return rtf_error_prefix(err, "choose: exact lens ESF");
+        return rtf_error_prefix(err, st, "choose: exact lens ESF");
       /* The whole curve once, to find where it crosses the levels. */
       if ((st = rtf_esf_disc(&m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err)))
-        return rtf_error_prefix(err, "choose: exact lens ESF");
+        return rtf_error_prefix(err, st, "choose: exact lens ESF");
       make_windows(c, k, c->buf);
     }
   /* Never judge against a metric noisier than a quarter of the tolerance:

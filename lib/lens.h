@@ -9,6 +9,7 @@
 #define RTF_LENS_H
 
 #include <stddef.h>
+#include "asphere.h"
 #include "error.h"
 
 /* Radii at or beyond this magnitude mean a flat surface (the files use 1e5, 1e6). */
@@ -26,7 +27,19 @@ typedef struct rtf_surface {
   double semi_aperture; /* mm */
   double z;             /* vertex position: from the sensor-side vertex toward the scene */
   int is_stop;
+  /* Even asphere (Zemax EVENASPH, asphere.h), sag positive toward the sensor
+   * as the radius: conic constant k and asph[i], the coefficient of r^(2i+2)
+   * in mm^-(2i+1). All zero for a sphere; the stop cannot be aspheric. */
+  double conic;
+  double asph[RTF_ASPHERE_MAX_TERMS];
 } rtf_surface;
+
+/* Nonzero when the surface has a conic constant or an aspheric term. */
+int rtf_surface_is_aspheric(const rtf_surface *s);
+/* Paraxial curvature (1/mm, file sign): the base curvature plus 2 asph[0]. */
+double rtf_surface_paraxial_curvature(const rtf_surface *s);
+/* The surface as an rtf_asphere in file orientation (sag toward the sensor). */
+void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a);
 
 typedef struct rtf_lens {
   char *name;           /* from the file, or its base name */
@@ -37,6 +50,10 @@ typedef struct rtf_lens {
   size_t stop;          /* index of the aperture stop in file order */
   double image_distance;/* the file's last thickness: sensor-side vertex to its image plane */
   double thickness;     /* scene-side vertex to sensor-side vertex, mm */
+  /* What the reader saw but did not use (unknown keys), as messages naming
+   * the file and the key; rtf_lens_warnings returns them first. */
+  size_t nread_warnings;
+  char (*read_warnings)[RTF_ERROR_MSG_MAX];
 } rtf_lens;
 
 /* Load a lens from a path, or from a short name (e.g. "dgauss28deg") looked up
@@ -52,6 +69,12 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *source, rtf_le
                         rtf_error *err);
 int rtf_lens_parse_dat(const char *text, size_t len, const char *source, rtf_lens **lens,
                        rtf_error *err);
+/* Zemax sequential lens file (.zmx, UTF-8 or UTF-16, lens units mm): see zmx.h. */
+int rtf_lens_parse_zmx(const char *text, size_t len, const char *source, rtf_lens **lens,
+                       rtf_error *err);
+/* Write ISET lens JSON atomically (with the asphere keys "conic" and
+ * "aspheric" where a surface has them; numbers round-trip exactly). */
+int rtf_lens_write_json(const rtf_lens *lens, const char *path, rtf_error *err);
 /* Build from surfaces in file order (copied); validates like the parsers. */
 int rtf_lens_new(const rtf_surface *surf, size_t n, const char *name, rtf_lens **lens,
                  rtf_error *err);
@@ -86,8 +109,12 @@ int rtf_lens_paraxial(const rtf_lens *lens, double wavelength_nm, rtf_paraxial *
 int rtf_lens_focus(const rtf_lens *lens, double wavelength_nm, double object_distance_mm,
                    double *film_distance_mm, rtf_error *err);
 
-/* Warnings a prescription deserves but that do not stop its use: a surface's
- * sag at its semi-aperture crossing a neighbour's vertex plane. Writes up to
+/* Warnings a prescription deserves but that do not stop its use: first what
+ * its reader did not use (an unknown key, with the nearest known one: a typo
+ * such as "abbe_number" for "abbe" is otherwise silently ignored), then two
+ * neighbouring surfaces that cross inside both their semi-apertures (a lens
+ * surface and the stop's plane: beyond the stop's opening). A meniscus whose
+ * edge passes the next vertex plane is no fault and gets none. Writes up to
  * `max` messages of RTF_ERROR_MSG_MAX bytes into msgs; returns the count. */
 size_t rtf_lens_warnings(const rtf_lens *lens, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max);
 

@@ -20,7 +20,10 @@
  *   - a passing ray has all twelve numbers finite;
  *   - a failed ray has a finite input position, all six outputs NaN, and its
  *     input direction finite when failed_have_input is set, NaN otherwise
- *     (Zemax dumps keep only "Count 0 y 0" of a vignetted ray). */
+ *     (Zemax dumps keep only "Count 0 y 0" of a vignetted ray);
+ *   - a set with a plan (plan.heights > 0) holds every ray of it: plan.heights
+ *     heights of rtf_raydata_plan_rays_per_height rays each, so a file cut
+ *     short is refused rather than read as a smaller set. */
 #ifndef RTF_RAYDATA_H
 #define RTF_RAYDATA_H
 
@@ -159,7 +162,7 @@ int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err);
  * Little-endian: magic "RTFRAYS\0", u32 version (1), u32 byte-order check
  * 0x01020304, u64 rays, u64 height groups, the metadata, u32 name length and
  * the name, then the twelve double columns (in x..dz, out x..dz), pass as u8
- * and height as u32, each column n long. See raydata.c for the offsets. */
+ * and height as u32, each column n long. See raydata_bin.c for the offsets. */
 
 /* Parse a binary image from memory. Errors: RTF_EPARSE (bad magic, version,
  * byte order, truncation, sizes that disagree with the counts, values that

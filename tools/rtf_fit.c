@@ -235,8 +235,10 @@ int rtf_cmd_fit(int argc, char **argv) {
       if (f) fclose(f), bpath = side;
     }
     if (bpath) {
-      if (rtf_boundary_load(bpath, &bd, &err) || rtf_boundary_check(bd, sets[0], &err)) {
-        rtf_error_prefix(&err, "%s", bpath);
+      int bst = rtf_boundary_load(bpath, &bd, &err);
+      if (!bst) bst = rtf_boundary_check(bd, sets[0], &err);
+      if (bst) {
+        rtf_error_prefix(&err, bst, "%s", bpath);
         rc = cli_fail(cmd, &err);
         goto done;
       }
