@@ -8,6 +8,7 @@ start=$(date +%s)
 sh "$here/speed-accuracy/run.sh" "$mode"
 sh "$here/paper/run.sh" "$mode" # reuses the speed-accuracy sweeps
 sh "$here/raypass/run.sh" "$mode"
+sh "$here/image-space/run.sh" "$mode"
 sh "$here/stability/run.sh" "$mode"
 sh "$here/model-choice/run.sh" "$mode"
 total=$(( $(date +%s) - start ))

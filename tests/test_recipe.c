@@ -33,7 +33,7 @@ START_TEST(raypass_registry_names) {
   ck_assert_str_eq(rtf_raypass_method_id(NULL), "none");
   char names[256];
   rtf_raypass_method_names(names, sizeof names, NULL);
-  ck_assert_str_eq(names, "minimalellipse, circles or nnmask");
+  ck_assert_str_eq(names, "minimalellipse, circles, nnmask or radial");
   /* Truncation keeps the buffer terminated. */
   rtf_raypass_method_names(names, 8, NULL);
   ck_assert_uint_eq(strlen(names), 7);
@@ -130,7 +130,7 @@ START_TEST(json_reader_takes_canonical_names_only) {
   json_t *j = json_pack("{s:s, s:f, s:[f], s:[f]}", "method", "ellipse", "intersectPlaneDistance", 17.0,
                         "radii", 1.0, "sensitivities", 0.0);
   ck_assert_int_eq(rtf_raypass_from_json(j, &rp, &err), RTF_EUNSUPPORTED);
-  ck_assert_ptr_nonnull(strstr(err.msg, "minimalellipse, circles or nnmask"));
+  ck_assert_ptr_nonnull(strstr(err.msg, "minimalellipse, circles, nnmask or radial"));
   json_decref(j);
 }
 END_TEST
@@ -213,7 +213,7 @@ START_TEST(bad_words_are_refused_by_name) {
       {"dense=31", "dense: 31 is outside"},
       {"dense=8.5", "dense: '8.5' is not a whole number"},
       {"sparse=lars", "sparse: 'lars' is not ols or omp"},
-      {"raypass=square", "raypass: 'square' is not minimalellipse, circles, nnmask or none"},
+      {"raypass=square", "raypass: 'square' is not minimalellipse, circles, nnmask, radial or none"},
       {"prune=1", "prune: 1 must lie in (0, 1)"},
       {"prune=-0.1", "prune: -0.1 is outside"},
       {"terms=0", "terms: 0 is outside"},

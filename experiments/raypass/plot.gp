@@ -1,4 +1,4 @@
-# plot.gp: the three ray-pass functions per lens (results/raypass.csv): pass/fail
+# plot.gp: the ray-pass functions per lens (results/raypass.csv): pass/fail
 # misclassification against the exact lens, and relative-illumination RMSE; run
 # in results/.
 set datafile separator ','
@@ -14,18 +14,23 @@ set xtics rotate by -30
 set key top left
 lenses = 'dgauss28deg inversetelephoto petzval cooke40deg tessar wideangle200deg'
 # column c of the row for (lens, method), or NaN
-val(l, m, c) = system(sprintf("grep -v '^#' raypass.csv | awk -F, '$1 == \"%s\" && $2 == \"%s\" { print $%d }'", l, m, c)) + 0
+# (auto's rows name the function it chose, "auto:radial": matched by prefix)
+val(l, m, c) = system(sprintf("grep -v '^#' raypass.csv | awk -F, '$1 == \"%s\" && ($2 == \"%s\" || index($2, \"%s:\") == 1) { print $%d }'", l, m, m, c)) + 0
 set print 'raypass.dat'
 do for [l in lenses] {
-  print sprintf('%s %g %g %g %g %g %g', l, val(l, 'minimalellipse', 10), val(l, 'circles', 10), val(l, 'nnmask', 10), \
-                val(l, 'minimalellipse', 5), val(l, 'circles', 5), val(l, 'nnmask', 5))
+  print sprintf('%s %g %g %g %g %g %g %g %g %g %g', l, val(l, 'minimalellipse', 10), val(l, 'circles', 10), val(l, 'nnmask', 10), \
+                val(l, 'radial', 10), val(l, 'auto', 10), \
+                val(l, 'minimalellipse', 5), val(l, 'circles', 5), val(l, 'nnmask', 5), val(l, 'radial', 5), val(l, 'auto', 5))
 }
 unset print
 set datafile separator whitespace
 set title 'misclassified rays (% of random rays over the fitted domain)'
 set ylabel '% misclassified'
-plot 'raypass.dat' u 2:xtic(1) t 'minimal ellipses', '' u 3 t 'circles', '' u 4 t 'nearest-neighbour mask'
+set logscale y
+plot 'raypass.dat' u 2:xtic(1) t 'minimal ellipses', '' u 3 t 'circles', '' u 4 t 'nearest-neighbour mask', \
+     '' u 5 t 'radial', '' u 6 t 'auto', 0.2 w l lw 2 dt 2 t 'target 0.2 %'
 set title 'relative-illumination RMSE against the exact lens'
 set ylabel 'RMSE'
-plot 'raypass.dat' u 5:xtic(1) t 'minimal ellipses', '' u 6 t 'circles', '' u 7 t 'nearest-neighbour mask'
+plot 'raypass.dat' u 7:xtic(1) t 'minimal ellipses', '' u 8 t 'circles', '' u 9 t 'nearest-neighbour mask', \
+     '' u 10 t 'radial', '' u 11 t 'auto', 0.005 w l lw 2 dt 2 t 'target 0.005'
 unset multiplot
