@@ -21,6 +21,7 @@ void rtf_raypass_options_default(rtf_raypass_options *opt) {
   opt->mask_refuse = 3.0;
   opt->mask_one_class = 1.5;
   opt->radial_angles = 65;
+  opt->boundary_straddle = 0.002;
 }
 
 int rp_wrap(const rtf_raypass_method *m, void *state, double plane_distance, rtf_raypass **rp,
@@ -81,6 +82,49 @@ static int check_samples(const rtf_raypass_samples *s, rtf_error *err) {
   return RTF_OK;
 }
 
+/* s plus four samples per boundary point: at (1 -+ eps) of its distance from
+ * its height's centre, passing inside and failing outside, at +px and -px.
+ * The new samples follow s's (the methods group samples by height index,
+ * not by order). *mem holds the new arrays. */
+static int with_boundary_pairs(const rtf_raypass_samples *s, double eps, rtf_raypass_samples *a, void **mem,
+                               rtf_error *err) {
+  size_t extra = 4 * s->nboundary, n = s->n + extra;
+  size_t bytes = n * (3 * sizeof(double) + sizeof(size_t) + 1);
+  unsigned char *m = rtf_malloc(bytes ? bytes : 1);
+  if (!m) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory (%zu boundary samples)", extra);
+  double *r = (double *)(void *)m, *px = r + n, *py = px + n;
+  size_t *hi = (size_t *)(void *)(py + n);
+  uint8_t *pass = (uint8_t *)(hi + n);
+  memcpy(r, s->r, s->n * sizeof *r);
+  memcpy(px, s->px, s->n * sizeof *px);
+  memcpy(py, s->py, s->n * sizeof *py);
+  memcpy(hi, s->height_index, s->n * sizeof *hi);
+  memcpy(pass, s->pass, s->n);
+  size_t j = s->n;
+  for (size_t i = 0; i < s->nboundary; i++) {
+    size_t k = s->bheight_index[i];
+    double cy = s->bcentre_y[k], dx = s->bpx[i], dy = s->bpy[i] - cy;
+    if (!isfinite(cy)) cy = s->bpy[i], dx = dy = 0;
+    for (int side = 0; side < 2; side++)
+      for (int mirror = 0; mirror < 2; mirror++) {
+        double f = side ? 1 + eps : 1 - eps;
+        r[j] = s->heights[k];
+        px[j] = (mirror ? -1 : 1) * f * dx;
+        py[j] = cy + f * dy;
+        hi[j] = k;
+        pass[j] = (uint8_t)!side;
+        j++;
+      }
+  }
+  *a = *s;
+  a->n = n, a->r = r, a->px = px, a->py = py, a->height_index = hi, a->pass = pass;
+  /* A set whose failures carry no positions keeps saying so (the methods
+   * then read no failure's position, the straddling ones included). */
+  a->nboundary = 0;
+  *mem = m;
+  return RTF_OK;
+}
+
 int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples *s,
                     const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err) {
   rtf_raypass_options def;
@@ -95,7 +139,18 @@ int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples 
   int st = check_samples(s, err);
   if (st) return st;
   void *state = NULL;
-  st = method->fit(s, opt, &state, err);
+  if (s->nboundary && s->bcentre_y && method != &rtf_raypass_ellipse && method != &rtf_raypass_radial) {
+    /* Functions that learn from labelled samples (circles, the mask) meet
+     * the boundary as pairs of samples straddling it: passing just inside
+     * each boundary point, failing just outside (and their mirror images). */
+    rtf_raypass_samples a;
+    void *mem = NULL;
+    st = with_boundary_pairs(s, opt->boundary_straddle, &a, &mem, err);
+    if (st) return st;
+    st = method->fit(&a, opt, &state, err);
+    rtf_free(mem);
+  } else
+    st = method->fit(s, opt, &state, err);
   if (st) return st;
   return rp_wrap(method, state, s->plane_distance, rp, err);
 }

@@ -90,6 +90,9 @@ typedef struct rtf_raypass_options {
   double mask_one_class;
   /* radial: directions per height over the half plane (default 65). */
   size_t radial_angles;
+  /* Circles and the mask learn the boundary points as sample pairs at
+   * (1 -+ this) of their distance from the centre (default 0.002). */
+  double boundary_straddle;
 } rtf_raypass_options;
 
 void rtf_raypass_options_default(rtf_raypass_options *opt);

@@ -1,7 +1,9 @@
 /* cli.c: shared command-line helpers; every number is parsed with strtod or
  * strtol and checked whole. */
+#include <jansson.h>
 #include "cli.h"
 #include "raypass.h"
+#include "model.h"
 
 #include <errno.h>
 #include <limits.h>
@@ -197,4 +199,20 @@ int cli_raypass_list(const char *cmd, const char *s, const rtf_raypass_method **
   }
   if (!*n) return cli_usage_error(cmd, "--raypass: empty list");
   return 0;
+}
+
+void cli_print_raypass_auto(FILE *fp, const char *cmd, const rtf_model *m) {
+  json_t *aj = json_object_get(json_object_get(m->extension, "fit"), "raypass_auto");
+  json_t *cands = json_object_get(aj, "candidates");
+  if (!json_is_array(cands)) return;
+  fprintf(fp, "rtf %s: ray-pass auto chose %s; misclassified (held out):", cmd,
+          json_string_value(json_object_get(aj, "chosen")));
+  for (size_t q = 0; q < json_array_size(cands); q++) {
+    json_t *c = json_array_get(cands, q), *v = json_object_get(c, "heldout_misclassified");
+    if (json_is_number(v))
+      fprintf(fp, " %s %.3g %%", json_string_value(json_object_get(c, "method")), 100 * json_number_value(v));
+    else
+      fprintf(fp, " %s (not fitted)", json_string_value(json_object_get(c, "method")));
+  }
+  fputc('\n', fp);
 }

@@ -54,4 +54,10 @@ int cli_raypass_list(const char *cmd, const char *s, const struct rtf_raypass_me
 /* Whether progress should be shown: stderr is a terminal, or forced. */
 int cli_progress_wanted(int forced);
 
+/* When `m`'s ray-pass function was chosen by --raypass auto, one line to fp:
+ * "rtf CMD: ray-pass auto chose radial; misclassified (held out): ..." with
+ * every candidate, from the model's provenance. Nothing otherwise. */
+struct rtf_model;
+void cli_print_raypass_auto(FILE *fp, const char *cmd, const struct rtf_model *m);
+
 #endif

@@ -168,6 +168,13 @@ int rtf_cmd_choose(int argc, char **argv) {
     char lab[128];
     rtf_sweep_job_label(&c->job, lab, sizeof lab);
     printf("chose %s (%s): %zu operations per ray, %zu bytes\n", outpath, lab, c->ops_per_ray, c->size_bytes);
+    cli_print_raypass_auto(stdout, cmd, m);
+    if (res.clipped)
+      printf("note: the sensor's half-diagonal %.4g mm exceeds the lens's image circle; judged over its radius "
+             "%.4g mm\n", res.sensor_half_diagonal_mm, res.half_diagonal_mm);
+    printf("ESF judged at %zu rays per pixel: the exact ESF's points move by at most %.3g px with other random "
+           "numbers (a quarter of the tolerance is %.3g px)\n", res.esf_rays_per_pixel, res.esf_noise_px,
+           0.25 * o.tolerance_px);
     printf("why: on a %g x %g mm sensor of %g um pixels (half-diagonal %.4g mm, fitted up to input height "
            "%.4g mm, film %.6g mm), its output-ray position RMS (held out) is %.3g px and its worst 10/50/90 %% ESF point "
            "shift %.3g px, both within %g px; nothing cheaper was\n",

@@ -1,4 +1,5 @@
 /* rtf_fit.c: `rtf fit`: ray data sets in, an RTF model (pbrt-v4 JSON) out. */
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -279,6 +280,7 @@ int rtf_cmd_fit(int argc, char **argv) {
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
               "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,
               rep.refine_heldout_before_um, rep.refine_heldout_after_um);
+    cli_print_raypass_auto(stderr, cmd, m);
   }
   rtf_model_free(m);
 done:
