@@ -10,6 +10,8 @@
 #include <string.h>
 #include <time.h>
 
+#include <jansson.h>
+
 #include "alloc.h"
 #include "build.h"
 #include "esf.h"
@@ -71,6 +73,12 @@ typedef struct chooser {
   rtf_tracer *tr;
   rtf_raydata *rd;
   rtf_boundary *bd;             /* the pupil boundary bisected at the data set's heights */
+  /* --raypass auto, resolved once: the ray-pass fit reads the data set and
+   * the boundary alone, never the polynomial, so every candidate would make
+   * the same choice; the first makes it, the rest reuse the method and
+   * carry its record (raytransfer.fit.raypass_auto). */
+  const rtf_raypass_method *auto_method;
+  json_t *auto_json;
   double film, hd;
   size_t nesf;                  /* ESF curves: distances x {on, off axis} */
   rtf_esf_opts esf[2 * RTF_CHOOSE_MAX_DISTANCES];
@@ -289,6 +297,8 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   rtf_build_options bo;
   rtf_sweep_job_build_options(job, &bo);
   bo.boundary = c->bd;
+  int resolved = bo.raypass == &rtf_raypass_auto && c->auto_method;
+  if (resolved) bo.raypass = c->auto_method;
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
   rtf_build_report rep;
@@ -297,6 +307,17 @@ static int try_one(chooser *c, const rtf_sweep_job *job, rtf_choose_candidate *c
   double t0 = now_s();
   int st = rtf_build_model(sets, 1, &bo, &m, &rep, err);
   if (st) return st;
+  json_t *fit = json_object_get(m->extension, "fit");
+  if (job->raypass == &rtf_raypass_auto && !c->auto_method && m->wl[0].raypass) {
+    c->auto_method = rtf_raypass_method_of(m->wl[0].raypass);
+    c->auto_json = json_deep_copy(json_object_get(fit, "raypass_auto"));
+    logf_(c, "ray-pass auto chose %s (the same for every candidate: it depends on the data alone)",
+          rtf_raypass_method_name(m->wl[0].raypass));
+  } else if (resolved && c->auto_json && json_is_object(fit) &&
+             json_object_set(fit, "raypass_auto", c->auto_json)) {
+    rtf_model_free(m);
+    return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
+  }
   cand->fit_seconds = now_s() - t0;
   if (job->method == RTF_BUILD_DENSE) cand->job.terms = rep.nterms[RTF_OUT_X];
   cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
@@ -495,6 +516,7 @@ done:
   rtf_free(c.buf);
   rtf_raydata_free(c.rd);
   rtf_boundary_free(c.bd);
+  json_decref(c.auto_json);
   rtf_tracer_free(c.tr);
   return st;
 }
