@@ -45,12 +45,16 @@ typedef struct rtf_eval_result {
   rtf_eval_stat outputs[RTF_OUT_COUNT];
   size_t tp, fp, fn, tn;       /* pass/fail: model vs lens (positive = passes) */
   size_t refused;              /* of the model's fails, those refused (out of domain) */
-  rtf_eval_stat float32_position_um; /* single-precision monomials vs the lens */
+  rtf_eval_stat float32_position_um; /* the model in single precision
+                                        (rtf_model_apply_batch_f) vs the lens */
   /* Rays outside the fitted domain (only with domain_scale > 1): how many, how
    * many the lens and the model pass, and the position error of those both
    * pass (the model extrapolating). */
   size_t outside, outside_lens_pass, outside_model_pass, outside_both_pass;
   rtf_eval_stat outside_position_um;
+  /* With opt->pbrt: rays for which pbrt-v4 warns "Problematic ray fitting"
+   * (1 - dx^2 - dy^2 < 0; it renders them with |.| under the root). */
+  size_t problematic;
 } rtf_eval_result;
 
 /* Judge against the exact lens: rays at heights uniform over the model's

@@ -230,7 +230,7 @@ START_TEST(disc_estimator_is_quieter) {
    * estimators must follow it; and at the same rays per pixel the seed-to-
    * seed RMS of rtf_esf_disc (pixel integrated, pupil stratified over the
    * aimed disc) must be well below that of film points drawn at random
-   * toward the whole disc (rtf_sweep_esf). */
+   * toward the whole disc (rtf_metrics_esf). */
   tcheck_thin t = {50, 5};
   rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
   double v = 1 / (1 / 50.0 - 1 / 2000.0), R = 5 * (52 - v) / v;
@@ -251,9 +251,9 @@ START_TEST(disc_estimator_is_quieter) {
   ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, rad, pos, N, a, &err), RTF_OK);
   o.seed = 2;
   ck_assert_int_eq(rtf_esf_disc(&m, &o, 0, c, rad, pos, N, b, &err), RTF_OK);
-  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 10, pos, N, q, &err), RTF_OK);
+  ck_assert_int_eq(rtf_metrics_esf(&m, &o, 0, 10, pos, N, q, &err), RTF_OK);
   o.seed = 1;
-  ck_assert_int_eq(rtf_sweep_esf(&m, &o, 0, 10, pos, N, p, &err), RTF_OK);
+  ck_assert_int_eq(rtf_metrics_esf(&m, &o, 0, 10, pos, N, p, &err), RTF_OK);
   double dn = 0, dr = 0;
   for (int i = 0; i < N; i++) {
     /* cos^4 and the pixel: 0.01, as the test above allows */

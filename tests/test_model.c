@@ -8,6 +8,9 @@
 #include <string.h>
 #include <unistd.h>
 
+#include <dirent.h>
+#include <unistd.h>
+
 #include "build.h"
 #include "evaluate.h"
 #include "model.h"
@@ -179,6 +182,62 @@ START_TEST(batch_equals_scalar) {
 }
 END_TEST
 
+START_TEST(batch_status_and_outputs_per_ray) {
+  /* Every status at once, over several blocks and a tail that is no multiple
+   * of the vector width (1001 rays), and a batch of 3 (scalar code only):
+   * heights beyond the fitted domain, directions outside it, rays heading
+   * away, NAN. Batched and single-ray status must agree exactly (the
+   * arithmetic outside the polynomials is the same, operation for
+   * operation), outputs of passing rays to the rounding of the polynomials
+   * (1e-9 mm, 1e-12 in direction, as batch_equals_scalar), and every output
+   * of a ray that does not pass is NAN. */
+  rtf_model *m = load_ref(refs[_i]);
+  m->domain.max_height = 12;
+  m->domain.dx[0] = -0.2, m->domain.dx[1] = 0.2;
+  m->domain.dy[0] = -0.25, m->domain.dy[1] = 0.2;
+  enum { N = 1001 };
+  static double a[6][N], b[6][N];
+  double *ws = malloc(rtf_model_workspace_size(N) * sizeof *ws);
+  uint8_t st[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 31, 0);
+  for (int i = 0; i < N; i++) {
+    double ang = 2 * M_PI * rtf_rng_uniform(&g), h = 14 * rtf_rng_uniform(&g);
+    a[0][i] = h * cos(ang);
+    a[1][i] = h * sin(ang);
+    a[2][i] = -m->planeoffsetinput - 3 * rtf_rng_uniform(&g);
+    a[3][i] = 0.5 * (rtf_rng_uniform(&g) - 0.5);
+    a[4][i] = 0.5 * (rtf_rng_uniform(&g) - 0.5);
+    a[5][i] = sqrt(1 - a[3][i] * a[3][i] - a[4][i] * a[4][i]);
+    if (i % 17 == 3) a[5][i] = -a[5][i]; /* backward */
+    if (i % 53 == 7) a[0][i] = NAN;
+  }
+  int seen[4] = {0};
+  for (int pass = 0; pass < 2; pass++) {
+    const size_t n = pass ? 3 : N;
+    rtf_raybatch in = {n, a[0], a[1], a[2], a[3], a[4], a[5]};
+    rtf_raybatch out = {n, b[0], b[1], b[2], b[3], b[4], b[5]};
+    rtf_model_apply_batch(m, 0, &in, &out, st, ws);
+    for (size_t i = 0; i < n; i++) {
+      rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
+      int s = rtf_model_apply(m, 0, &r, &o);
+      ck_assert_msg(st[i] == s, "ray %zu: batch %d, single %d", i, st[i], s);
+      seen[s]++;
+      if (s != RTF_MODEL_PASS) {
+        for (int k = 0; k < 6; k++) ck_assert(isnan(b[k][i]));
+        continue;
+      }
+      for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[k][i], o.o[k], 1e-9);
+      for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[3 + k][i], o.d[k], 1e-12);
+    }
+  }
+  /* each status occurs, or the test proves little */
+  for (int s = 0; s < 4; s++) ck_assert_msg(seen[s] > 10, "status %d seen %d times", s, seen[s]);
+  free(ws);
+  rtf_model_free(m);
+}
+END_TEST
+
 START_TEST(generated_polynomials_in_the_model) {
   /* The Petzval file's own polynomials as generated C, compiled here and set
    * on the model: apply_batch gives what the built-in evaluator gives (to
@@ -234,6 +293,185 @@ START_TEST(generated_polynomials_in_the_model) {
   tcheck_generated_close(hd);
   rtf_model_free(pz);
   rtf_model_free(dg);
+}
+END_TEST
+
+START_TEST(float_model_against_double) {
+  /* rtf_model_apply_batch_f against the double batch on the same rays
+   * (rounded to float): statuses agree except for rays whose float inputs
+   * land on the other side of an edge (under 1 % of random rays: the
+   * pupil edge is a line, float rounding moves it by ~1e-6 mm); positions of
+   * rays both pass agree to float rounding of the polynomials (about 30
+   * mm-sized terms x 2^-24, some 2e-5 mm: 1e-4 mm), directions to 1e-5;
+   * outputs of rays that do not pass are NAN; batches of 1001 (several
+   * blocks, a tail) and 3 give the same answers ray for ray. */
+  rtf_model *m = load_ref(refs[_i]);
+  enum { N = 1001 };
+  static double a[6][N], b[6][N];
+  static float fa[6][N], fb[6][N], fc[6][N];
+  double *ws = malloc(rtf_model_workspace_size(N) * sizeof *ws);
+  float *wsf = malloc(rtf_model_workspace_size_f(N) * sizeof *wsf);
+  uint8_t st[N], sf[N], s3[3];
+  rtf_rng g;
+  rtf_rng_seed(&g, 41, 0);
+  for (int i = 0; i < N; i++) {
+    double ang = 2 * M_PI * rtf_rng_uniform(&g), h = 8 * rtf_rng_uniform(&g);
+    fa[0][i] = (float)(h * cos(ang));
+    fa[1][i] = (float)(h * sin(ang));
+    fa[2][i] = (float)-m->planeoffsetinput;
+    fa[3][i] = (float)(0.4 * (rtf_rng_uniform(&g) - 0.5));
+    fa[4][i] = (float)(0.4 * (rtf_rng_uniform(&g) - 0.5));
+    fa[5][i] = sqrtf(1 - fa[3][i] * fa[3][i] - fa[4][i] * fa[4][i]);
+    if (i % 29 == 5) fa[5][i] = -fa[5][i]; /* backward */
+    for (int k = 0; k < 6; k++) a[k][i] = fa[k][i];
+  }
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]}, out = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_raybatch_f fi = {N, fa[0], fa[1], fa[2], fa[3], fa[4], fa[5]};
+  rtf_raybatch_f fo = {N, fb[0], fb[1], fb[2], fb[3], fb[4], fb[5]};
+  rtf_model_apply_batch(m, 0, &in, &out, st, ws);
+  rtf_model_apply_batch_f(m, 0, &fi, &fo, sf, wsf);
+  int differ = 0, both = 0, back = 0;
+  for (int i = 0; i < N; i++) {
+    if (st[i] == RTF_MODEL_BACKWARD) {
+      back++;
+      ck_assert_int_eq(sf[i], RTF_MODEL_BACKWARD);
+    }
+    if (sf[i] != st[i]) {
+      differ++;
+      continue;
+    }
+    if (sf[i] != RTF_MODEL_PASS) {
+      for (int k = 0; k < 6; k++) ck_assert(isnan(fb[k][i]));
+      continue;
+    }
+    both++;
+    for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(fb[k][i], b[k][i], 1e-4);
+    for (int k = 3; k < 6; k++) ck_assert_double_eq_tol(fb[k][i], b[k][i], 1e-5);
+  }
+  ck_assert_int_le(differ, N / 100);
+  ck_assert_int_gt(both, 200);
+  ck_assert_int_gt(back, 20);
+  /* a batch of 3 (only a tail) answers as the long batch */
+  rtf_raybatch_f f3 = {3, fa[0], fa[1], fa[2], fa[3], fa[4], fa[5]};
+  rtf_raybatch_f o3 = {3, fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]};
+  rtf_model_apply_batch_f(m, 0, &f3, &o3, s3, wsf);
+  for (int i = 0; i < 3; i++) {
+    ck_assert_int_eq(s3[i], sf[i]);
+    for (int k = 0; k < 6; k++)
+      ck_assert(fc[k][i] == fb[k][i] || (isnan(fc[k][i]) && isnan(fb[k][i])));
+  }
+  free(ws), free(wsf);
+  rtf_model_free(m);
+}
+END_TEST
+
+/* Files in folder dir whose name ends in suffix. */
+static int count_files(const char *dir, const char *suffix) {
+  DIR *d = opendir(dir);
+  ck_assert_ptr_nonnull(d);
+  int n = 0;
+  struct dirent *e;
+  while ((e = readdir(d))) {
+    size_t l = strlen(e->d_name), k = strlen(suffix);
+    n += l >= k && strcmp(e->d_name + l - k, suffix) == 0;
+  }
+  closedir(d);
+  return n;
+}
+
+START_TEST(compiled_polynomials_cached_and_fallback) {
+  /* rtf_model_compile: the Petzval file's polynomials built by the C
+   * compiler at run time give what the built-in evaluator gives (rounding of
+   * fused multiply-adds: 1e-9 mm, 1e-12 in direction, as
+   * generated_polynomials_in_the_model) with the same statuses; a second
+   * model finds the object in the cache (no new object); a damaged object is
+   * rebuilt; without a compiler the model stays on the built-in evaluator
+   * and says why; a cache folder that cannot exist is an I/O error. */
+  char dir[] = "/tmp/rtf-test-compile-XXXXXX";
+  ck_assert_ptr_nonnull(mkdtemp(dir));
+  rtf_model *pz = load_ref(refs[1]), *p2 = load_ref(refs[1]);
+  rtf_error e;
+  size_t nc = 99;
+  ck_assert_msg(rtf_model_compile(pz, dir, &nc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(nc, 1);
+  ck_assert_ptr_nonnull(pz->wl[0].polyfn);
+  ck_assert_int_eq(count_files(dir, ".so"), 1);
+  ck_assert_int_eq(count_files(dir, ".c"), 0); /* the source is not kept */
+  enum { N = 301 };
+  static double a[6][N], b[6][N], c[6][N], ws[20 * N];
+  uint8_t st[N], st2[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 8, 0);
+  for (int i = 0; i < N; i++) {
+    a[0][i] = 2 * (rtf_rng_uniform(&g) - 0.5);
+    a[1][i] = 5 * rtf_rng_uniform(&g);
+    a[2][i] = -pz->planeoffsetinput;
+    a[3][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[4][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[5][i] = sqrt(1 - a[3][i] * a[3][i] - a[4][i] * a[4][i]);
+  }
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]};
+  rtf_raybatch ob = {N, b[0], b[1], b[2], b[3], b[4], b[5]}, oc = {N, c[0], c[1], c[2], c[3], c[4], c[5]};
+  rtf_model_apply_batch(pz, 0, &in, &ob, st, ws);
+  rtf_model_apply_batch(p2, 0, &in, &oc, st2, ws); /* built-in */
+  int npass = 0;
+  for (int i = 0; i < N; i++) {
+    ck_assert_int_eq(st[i], st2[i]);
+    if (st[i]) continue;
+    npass++;
+    for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[k][i], c[k][i], 1e-9);
+    for (int k = 3; k < 6; k++) ck_assert_double_eq_tol(b[k][i], c[k][i], 1e-12);
+  }
+  ck_assert_int_gt(npass, 50);
+  /* a cache hit: the same object, nothing new */
+  ck_assert_msg(rtf_model_compile(p2, dir, &nc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_ptr_nonnull(p2->wl[0].polyfn);
+  ck_assert_int_eq(count_files(dir, ".so"), 1);
+  /* a damaged object is rebuilt (after the models using it are gone) */
+  rtf_model_free(pz);
+  rtf_model_free(p2);
+  DIR *d = opendir(dir);
+  struct dirent *de;
+  char so[512] = "";
+  while ((de = readdir(d)))
+    if (strstr(de->d_name, ".so")) snprintf(so, sizeof so, "%s/%s", dir, de->d_name);
+  closedir(d);
+  FILE *f = fopen(so, "w");
+  ck_assert_ptr_nonnull(f);
+  fputs("not an object", f);
+  fclose(f);
+  pz = load_ref(refs[1]);
+  ck_assert_msg(rtf_model_compile(pz, dir, &nc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_ptr_nonnull(pz->wl[0].polyfn);
+  rtf_model_free(pz);
+  /* no compiler: the built-in evaluator stays */
+  const char *old = getenv("RTF_CC");
+  char *keep = old ? strdup(old) : NULL;
+  setenv("RTF_CC", "/nonexistent/raytransfer-cc", 1);
+  rtf_model *dg = load_ref(refs[0]);
+  ck_assert_int_eq(rtf_model_compile(dg, dir, &nc, &e), RTF_EUNSUPPORTED);
+  ck_assert_uint_eq(nc, 0);
+  ck_assert_ptr_nonnull(strstr(e.msg, "built-in evaluator"));
+  ck_assert_ptr_null(dg->wl[0].polyfn);
+  rtf_model_apply_batch(dg, 0, &in, &ob, st, ws); /* and still works */
+  if (keep) setenv("RTF_CC", keep, 1), free(keep);
+  else unsetenv("RTF_CC");
+  /* a cache folder below a regular file cannot be made */
+  char bad[600];
+  snprintf(bad, sizeof bad, "%s/sub", so);
+  ck_assert_int_eq(rtf_model_compile(dg, bad, &nc, &e), RTF_EIO);
+  ck_assert_ptr_nonnull(strstr(e.msg, "cache folder"));
+  rtf_model_free(dg);
+  /* clean up */
+  d = opendir(dir);
+  while ((de = readdir(d)))
+    if (de->d_name[0] != '.') {
+      char p[600];
+      snprintf(p, sizeof p, "%s/%s", dir, de->d_name);
+      unlink(p);
+    }
+  closedir(d);
+  ck_assert_int_eq(rmdir(dir), 0);
 }
 END_TEST
 
@@ -595,6 +833,9 @@ int main(void) {
   tcase_add_test(tc, apply_is_rotation_invariant);
   tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
+  tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, 2);
+  tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
+  tcase_add_loop_test(tc, float_model_against_double, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, sparse_path_equals_single_fits);

@@ -6,12 +6,15 @@
 #include <string.h>
 
 #include "build.h"
+#include "recipe.h"
 #include "cli.h"
+#include "cli_out.h"
 #include "rtf.h"
 
 static const char *usage =
-    "usage: rtf fit RAYS... (--dense DEG | --sparse ols|omp [--terms K] [--tol E]\n"
-    "               [--max-degree D]) [options] -o MODEL.json\n\n"
+    "usage: rtf fit RAYS... (--dense DEG | --sparse ols|omp [--terms K]\n"
+    "               [--tol-position UM] [--tol-direction MRAD] [--max-degree D])\n"
+    "               [options] -o MODEL.json\n\n"
     "Fit a ray transfer function to ray data sets (one per wavelength; text or\n"
     "binary, as `rtf trace` writes them or a Zemax macro exports them). Only the\n"
     "data are read, never a lens. Each passing ray is rotated so that its origin\n"
@@ -20,13 +23,14 @@ static const char *usage =
     "  --dense DEG          all monomials of total degree <= DEG (1..30)\n"
     "  --sparse ols|omp     greedy selection per output: orthogonal least squares\n"
     "                       or orthogonal matching pursuit, from a dictionary of\n"
-    "                       degree --max-degree (default 15), up to --terms K per\n"
-    "                       output (default 60), stopping early at training RMS\n"
-    "                       --tol E (output units) or when the error on held-out\n"
-    "                       field heights stops improving\n"
+    "                       degree --max-degree (default %d), up to --terms K per\n"
+    "                       output (default %zu), stopping early at the tolerances\n"
+    "                       below or when the error on held-out field heights\n"
+    "                       stops improving\n"
     "  --tol-position UM    stop out x, y, z at this training RMS (um), and\n"
-    "  --tol-direction U    out dx, dy, dz at this one (1e-3 direction units):\n"
-    "                       each output gets only the terms it needs\n"
+    "  --tol-direction MRAD out dx, dy, dz at this one (mrad: 1e-3 of a direction\n"
+    "                       cosine): each output gets only the terms it needs\n"
+    "                       (--tol E, the old spelling, is both at 1000 E)\n"
     "  --prune F            with a tolerance: select forward down to F times it\n"
     "                       (0 < F < 1), then drop terms backward, the least useful\n"
     "                       first, while the training RMS stays within it, and\n"
@@ -40,122 +44,186 @@ static const char *usage =
     "                       help most, so fewer are needed than when each output\n"
     "                       meets the tolerance alone\n"
     "  --holdout-every K    hold out every K-th field height in sparse selection\n"
-    "                       (default 5; 0 = none)\n"
+    "                       (default %zu; 0 = none)\n"
     "  --refine MM,...      after the fit, polish the coefficients with Ceres so that\n"
     "                       rays land right on planes at these object distances (from\n"
     "                       the scene-side vertex); reports the gain on held-out heights\n"
     "  --no-parity          use every monomial, not only those the lens's\n"
     "                       symmetries allow\n"
     "  --basis monomial|legendre   basis of a dense fit (default monomial)\n"
-    "  --raypass auto|minimalellipse|circles|nnmask|radial|none   ray-pass function\n"
-    "                       (default auto: ellipses, circles and radial are each\n"
-    "                       fitted and the one misclassifying fewest held-out rays is\n"
-    "                       kept; the choice and the runners-up go into the file's\n"
-    "                       provenance)\n"
+    "  --raypass NAME|auto|none  ray-pass function (default auto: ellipses, circles\n"
+    "                       and radial are each fitted and the one misclassifying\n"
+    "                       fewest held-out rays is kept, the choice and runners-up\n"
+    "                       in the file's provenance), or a registered method such\n"
+    "                       as %s (rtf --help lists them)\n"
     "  --boundary FILE      pupil boundary of the (first) data set (rtf trace writes\n"
     "                       DATA.boundary, read by default when it exists): ray-pass\n"
     "                       functions follow it instead of the hull of the passing\n"
     "                       rays; without one, radial estimates it from the samples\n"
     "  --no-boundary        ignore DATA.boundary\n"
-    "  --raypass-distance MM  ray-pass plane from the input plane (default 17)\n"
+    "  --raypass-distance MM  ray-pass plane from the input plane (default %g mm)\n"
     "  --thickness MM, --input-offset MM, --output-offset MM, --wavelength NM\n"
     "                       metadata a bare Zemax dump lacks (override the file's)\n"
     "  --name NAME          model name (default: the lens name in the data)\n"
     "  --log FILE           write every selection step as CSV\n"
-    "  -o MODEL.json        output file (written atomically)\n";
+    "  --progress           show the sparse selection on stderr (default: when\n"
+    "                       stderr is a terminal)\n"
+    "  -o MODEL.json        output file (written atomically)\n\n"
+    "With a tolerance, every output is reported against it; a tolerance the\n"
+    "selection did not reach exits 1 (the model is still written).\n"
+    "The recipe flags mean the same in rtf sweep and rtf choose; units in rtf --help.\n";
 
 typedef struct steplog {
   FILE *fp;
+  int progress;   /* show the selection on stderr */
+  size_t budget;  /* --terms */
+  int shown;      /* a progress line is open */
 } steplog;
 
 static void on_step(void *user, size_t wi, int output, const rtf_select_info *info) {
   steplog *l = user;
+  if (l->progress) {
+    /* One line, rewritten per step: which output, how many terms of the
+     * budget, the training RMS so far (positions um, directions x 1e-3). */
+    if (info->stop == RTF_SELECT_CONTINUE) {
+      fprintf(stderr, "\rrtf fit: wavelength %zu, out %-2s %5zu of %zu terms, train RMS %-10.4g", wi + 1,
+              rtf_output_name(output), info->nterms, l->budget, 1e3 * info->train_rms);
+      l->shown = 1;
+    } else if (l->shown) {
+      fputc('\n', stderr);
+      l->shown = 0;
+    }
+    fflush(stderr);
+  }
   if (!l->fp || info->stop != RTF_SELECT_CONTINUE) return;
   fprintf(l->fp, "%zu,%s,%zu,%d,%d,%d,%.9g,%.9g\n", wi, rtf_output_name(output), info->nterms,
           info->a, info->b, info->c, info->train_rms, info->heldout_rms);
 }
 
+/* Under parity a dense fit of degree d may hold exactly the terms of degree
+ * d - 1 (x, y, dx, dy take odd total degrees only; z, dz even ones): say so
+ * rather than fit the same model under another name. Counts come from the
+ * same parity term lists the fit uses. */
+static void note_parity_degree(const rtf_build_options *o, int with_z) {
+  if (o->method != RTF_BUILD_DENSE || !o->parity || o->degree < 2) return;
+  int same = 1;
+  for (int k = 0; k < RTF_OUT_COUNT && same; k++) {
+    if (!with_z && (k == RTF_OUT_Z || k == RTF_OUT_DZ)) continue;
+    rtf_terms a = {0}, b = {0};
+    if (rtf_terms_parity(o->degree, k, &a, NULL) || rtf_terms_parity(o->degree - 1, k, &b, NULL)) same = 0;
+    else same = a.n == b.n;
+    rtf_terms_free(&a);
+    rtf_terms_free(&b);
+  }
+  if (same)
+    fprintf(stderr,
+            "rtf fit: note: under parity --dense %d holds the same terms as --dense %d (x, y, dx, dy "
+            "take odd total degrees only%s): the same model; give an odd degree, or --no-parity\n",
+            o->degree, o->degree - 1, with_z ? ", z and dz even ones" : " on a plane output");
+}
+
+/* Every fitted output against the tolerance asked for it (--tol, --tol-position,
+ * --tol-direction; with --joint the combined position and direction RMS):
+ * one line each, positions in um, directions in units of 1e-3. Returns how
+ * many tolerances were missed (the term budget ran out first). */
+static int tolerance_summary(const rtf_build_options *o, const rtf_model *m, const rtf_build_report *rep) {
+  if (o->method == RTF_BUILD_DENSE) return 0;
+  int asked = o->tol > 0;
+  for (int k = 0; k < RTF_OUT_COUNT; k++) asked |= o->tol_out[k] > 0;
+  if (!asked) return 0;
+  int missed = 0;
+  const double slack = 1 + 1e-9; /* the selection stops at the tolerance: rounding only */
+  if (o->joint) {
+    const int groups[2][3] = {{RTF_OUT_X, RTF_OUT_Y, RTF_OUT_Z}, {RTF_OUT_DX, RTF_OUT_DY, RTF_OUT_DZ}};
+    for (int g = 0; g < 2; g++) {
+      double tol = o->tol_out[groups[g][0]] > 0 ? o->tol_out[groups[g][0]] : o->tol, ss = 0;
+      size_t terms = 0;
+      for (int j = 0; j < 3; j++) {
+        int k = groups[g][j];
+        if (!m->wl[0].present[k]) continue;
+        ss += rep->train_rms[k] * rep->train_rms[k];
+        terms += rep->nterms[k];
+      }
+      if (!(tol > 0)) continue;
+      int ok = sqrt(ss) <= tol * slack;
+      missed += !ok;
+      fprintf(stderr, "rtf fit: %s jointly: %zu terms, train RMS %.4g %s (tolerance %.4g): %s\n",
+              g ? "directions" : "positions", terms, 1e3 * sqrt(ss), g ? "x 1e-3" : "um", 1e3 * tol,
+              ok ? "met" : "MISSED");
+    }
+  } else {
+    for (int k = 0; k < RTF_OUT_COUNT; k++) {
+      if (!m->wl[0].present[k]) continue;
+      double tol = o->tol_out[k] > 0 ? o->tol_out[k] : o->tol;
+      int dir = k >= RTF_OUT_DX;
+      if (!(tol > 0)) {
+        fprintf(stderr, "rtf fit: out %s: %zu terms, train RMS %.4g %s (no tolerance asked)\n",
+                rtf_output_name(k), rep->nterms[k], 1e3 * rep->train_rms[k], dir ? "x 1e-3" : "um");
+        continue;
+      }
+      int ok = rep->train_rms[k] <= tol * slack;
+      missed += !ok;
+      fprintf(stderr, "rtf fit: out %s: %zu terms, train RMS %.4g %s (tolerance %.4g): %s\n",
+              rtf_output_name(k), rep->nterms[k], 1e3 * rep->train_rms[k], dir ? "x 1e-3" : "um",
+              1e3 * tol, ok ? "met" : "MISSED");
+    }
+  }
+  if (missed)
+    fprintf(stderr, "rtf fit: %d tolerance%s missed: the selection stopped first (at --terms %zu, or "
+            "where the held-out error stopped improving); the model is written, but to meet %s "
+            "raise --terms or --max-degree, or give --holdout-every 0\n", missed, missed > 1 ? "s" : "",
+            o->terms, missed > 1 ? "them" : "it");
+  return missed;
+}
+
 int rtf_cmd_fit(int argc, char **argv) {
   const char *cmd = "fit";
+  rtf_recipe recipe;
+  rtf_recipe_default(&recipe);
   rtf_build_options o;
-  rtf_build_options_default(&o);
-  o.raypass = &rtf_raypass_auto;
   const char *bpath = NULL;
-  int use_boundary = 1;
+  int use_boundary = 1, raypass_given = 0;
   const char *outpath = NULL, *logpath = NULL, *name = NULL;
   const char *files[64];
   size_t nfiles = 0;
-  int have_method = 0, bad = 0;
+  int have_method = 0, bad = 0, progress = 0;
   double thick = NAN, inoff = NAN, outoff = NAN, wl = NAN;
+  double refine[8];
+  size_t nrefine = 0;
+  /* A fit reads the surface its data end on from the data. */
+  static const char *const not_here[] = {"--output-surface", "--output-sphere", NULL};
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v;
-    unsigned long u;
 #define VAL(flag) ((v = cli_value(cmd, argc, argv, &i, flag, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      fputs(usage, stdout);
+      /* The defaults are the library's, so the text cannot drift from them. */
+      rtf_recipe d;
+      rtf_recipe_default(&d);
+      printf(usage, d.dictionary_degree, d.terms, d.holdout_every, rtf_raypass_method_id(d.raypass),
+             d.raypass_distance_mm);
       return RTF_EXIT_OK;
-    } else if (cli_is(a, "--dense")) {
-      if (!VAL("--dense") || cli_ulong(cmd, "--dense", v, 1, RTF_POLY_MAX_DEGREE, &u)) return 2;
-      o.method = RTF_BUILD_DENSE;
-      o.degree = (int)u;
-      have_method++;
-    } else if (cli_is(a, "--sparse")) {
-      if (!VAL("--sparse")) return 2;
-      if (!strcmp(v, "ols")) o.method = RTF_BUILD_SPARSE_OLS;
-      else if (!strcmp(v, "omp")) o.method = RTF_BUILD_SPARSE_OMP;
-      else return cli_usage_error(cmd, "--sparse: '%s' is not ols or omp", v);
-      have_method++;
-    } else if (cli_is(a, "--terms")) {
-      if (!VAL("--terms") || cli_ulong(cmd, "--terms", v, 1, 100000, &u)) return 2;
-      o.terms = u;
-    } else if (cli_is(a, "--max-degree")) {
-      if (!VAL("--max-degree") || cli_ulong(cmd, "--max-degree", v, 1, RTF_POLY_MAX_DEGREE, &u)) return 2;
-      o.max_degree = (int)u;
-    } else if (cli_is(a, "--tol")) {
-      if (!VAL("--tol") || cli_double(cmd, "--tol", v, 0, 1e9, &o.tol)) return 2;
-    } else if (cli_is(a, "--tol-position")) {
-      double t;
-      if (!VAL("--tol-position") || cli_double(cmd, "--tol-position", v, 0, 1e9, &t)) return 2;
-      o.tol_out[RTF_OUT_X] = o.tol_out[RTF_OUT_Y] = o.tol_out[RTF_OUT_Z] = t * 1e-3;
-    } else if (cli_is(a, "--tol-direction")) {
-      double t;
-      if (!VAL("--tol-direction") || cli_double(cmd, "--tol-direction", v, 0, 1e9, &t)) return 2;
-      o.tol_out[RTF_OUT_DX] = o.tol_out[RTF_OUT_DY] = o.tol_out[RTF_OUT_DZ] = t * 1e-3;
-    } else if (!strcmp(a, "--joint")) {
-      o.joint = 1;
-    } else if (cli_is(a, "--prune")) {
-      if (!VAL("--prune") || cli_double(cmd, "--prune", v, 1e-6, 0.999999, &o.prune)) return 2;
-    } else if (cli_is(a, "--holdout-every")) {
-      if (!VAL("--holdout-every") || cli_ulong(cmd, "--holdout-every", v, 0, 1000000, &u)) return 2;
-      if (u == 1) return cli_usage_error(cmd, "--holdout-every 1 would hold out every height");
-      o.holdout_every = u;
-    } else if (cli_is(a, "--refine")) {
+    }
+    have_method += cli_is(a, "--dense") || cli_is(a, "--sparse");
+    /* --raypass auto is this command's default and no recipe word */
+    if (cli_is(a, "--raypass") && i + 1 < argc && !strcmp(argv[i + 1], "auto") && !strchr(a, '=')) {
+      raypass_given = 2;
+      i++;
+      continue;
+    }
+    if (!strcmp(a, "--raypass=auto")) {
+      raypass_given = 2;
+      continue;
+    }
+    raypass_given |= cli_is(a, "--raypass");
+    int rf = cli_recipe_flag(cmd, argc, argv, &i, &recipe, not_here);
+    if (rf < 0) return RTF_EXIT_USAGE;
+    if (rf > 0) continue;
+    if (cli_is(a, "--refine")) {
       if (!VAL("--refine")) return 2;
-      size_t nd;
-      if (cli_doubles(cmd, "--refine", v, o.refine_distances, 8, &nd)) return 2;
-      for (size_t k = 0; k < nd; k++)
-        if (!(o.refine_distances[k] > 0))
-          return cli_usage_error(cmd, "--refine: distance %g must be positive", o.refine_distances[k]);
-      o.nrefine = nd;
-    } else if (!strcmp(a, "--no-parity")) {
-      o.parity = 0;
-    } else if (cli_is(a, "--basis")) {
-      if (!VAL("--basis")) return 2;
-      if (!strcmp(v, "monomial")) o.basis = RTF_BASIS_MONOMIAL;
-      else if (!strcmp(v, "legendre")) o.basis = RTF_BASIS_LEGENDRE;
-      else return cli_usage_error(cmd, "--basis: '%s' is not monomial or legendre", v);
-    } else if (cli_is(a, "--raypass")) {
-      if (!VAL("--raypass")) return 2;
-      if (!strcmp(v, "minimalellipse") || !strcmp(v, "ellipse")) o.raypass = &rtf_raypass_ellipse;
-      else if (!strcmp(v, "circles")) o.raypass = &rtf_raypass_circles;
-      else if (!strcmp(v, "nnmask")) o.raypass = &rtf_raypass_nnmask;
-      else if (!strcmp(v, "radial")) o.raypass = &rtf_raypass_radial;
-      else if (!strcmp(v, "auto")) o.raypass = &rtf_raypass_auto;
-      else if (!strcmp(v, "none")) o.raypass = NULL;
-      else return cli_usage_error(cmd, "--raypass: '%s' is not minimalellipse, circles, nnmask, radial, auto or none", v);
-    } else if (cli_is(a, "--raypass-distance")) {
-      if (!VAL("--raypass-distance") ||
-          cli_double(cmd, "--raypass-distance", v, 1e-6, 1e6, &o.raypass_distance)) return 2;
+      if (cli_doubles(cmd, "--refine", v, refine, 8, &nrefine)) return 2;
+      for (size_t k = 0; k < nrefine; k++)
+        if (!(refine[k] > 0))
+          return cli_usage_error(cmd, "--refine: distance %g must be positive", refine[k]);
     } else if (cli_is(a, "--thickness")) {
       if (!VAL("--thickness") || cli_double(cmd, "--thickness", v, 1e-9, 1e9, &thick)) return 2;
     } else if (cli_is(a, "--input-offset")) {
@@ -175,6 +243,8 @@ int rtf_cmd_fit(int argc, char **argv) {
       bpath = v;
     } else if (!strcmp(a, "--no-boundary")) {
       use_boundary = 0;
+    } else if (!strcmp(a, "--progress")) {
+      progress = 1;
     } else if (!strcmp(a, "-o") || cli_is(a, "--output")) {
       if (!VAL(a)) return 2;
       outpath = v;
@@ -190,8 +260,19 @@ int rtf_cmd_fit(int argc, char **argv) {
   if (!nfiles) return cli_usage_error(cmd, "no ray data set given");
   if (have_method != 1) return cli_usage_error(cmd, "give exactly one of --dense DEG or --sparse ols|omp");
   if (!outpath) return cli_usage_error(cmd, "no output file (-o MODEL.json)");
-  if (o.joint && (o.method == RTF_BUILD_DENSE || !(o.tol_out[RTF_OUT_X] > 0 || o.tol_out[RTF_OUT_DX] > 0)))
+  if (cli_output_ok(cmd, "-o", outpath) || cli_output_ok(cmd, "--log", logpath)) return RTF_EXIT_FAIL;
+  if (recipe.joint && !(recipe.sparse && (recipe.tol_position_um > 0 || recipe.tol_direction_mrad > 0)))
     return cli_usage_error(cmd, "--joint needs --sparse and --tol-position or --tol-direction");
+  if (recipe.prune > 0 && !(recipe.sparse && (recipe.tol_position_um > 0 || recipe.tol_direction_mrad > 0)))
+    return cli_usage_error(cmd, "--prune needs --sparse and --tol-position or --tol-direction");
+  {
+    rtf_error e;
+    if (rtf_recipe_check(&recipe, &e)) return cli_usage_error(cmd, "%s", e.msg);
+  }
+  rtf_recipe_build_options(&recipe, &o);
+  if (!raypass_given || raypass_given == 2) o.raypass = &rtf_raypass_auto;
+  for (size_t k = 0; k < nrefine; k++) o.refine_distances[k] = refine[k];
+  o.nrefine = nrefine;
   if (!isnan(wl) && nfiles > 1)
     return cli_usage_error(cmd, "--wavelength applies to one data set; %zu given", nfiles);
   rtf_error err;
@@ -227,6 +308,7 @@ int rtf_cmd_fit(int argc, char **argv) {
               "height (%g mm); consider --raypass-distance near %g\n",
               o.raypass_distance, o.raypass_distance / hmax, hmax, 2 * hmax);
   }
+  note_parity_degree(&o, o.fit_z >= 0 ? o.fit_z : sets[0]->output != RTF_RAYDATA_PLANE);
   /* The first data set's boundary: given, or beside it. */
   if (use_boundary && o.raypass) {
     if (!bpath && (side = malloc(strlen(files[0]) + 10))) {
@@ -249,6 +331,12 @@ int rtf_cmd_fit(int argc, char **argv) {
     }
   }
   steplog log = {0};
+  if (o.method != RTF_BUILD_DENSE && cli_progress_wanted(progress)) {
+    log.progress = 1;
+    log.budget = o.terms;
+    o.on_step = on_step;
+    o.user = &log;
+  }
   if (logpath) {
     if (!(log.fp = fopen(logpath, "w"))) {
       rtf_error_set(&err, RTF_EIO, "%s: cannot create", logpath);
@@ -263,6 +351,7 @@ int rtf_cmd_fit(int argc, char **argv) {
   rtf_model *m;
   rtf_build_report rep;
   int st = rtf_build_model((const rtf_raydata *const *)sets, nfiles, &o, &m, &rep, &err);
+  if (log.shown) fputc('\n', stderr);
   if (log.fp) fclose(log.fp);
   if (st) {
     rc = cli_fail(cmd, &err);
@@ -274,8 +363,13 @@ int rtf_cmd_fit(int argc, char **argv) {
             rep.seconds);
     for (int k = 0; k < RTF_OUT_COUNT; k++)
       if (m->wl[0].present[k]) fprintf(stderr, " %s %zu", rtf_output_name(k), rep.nterms[k]);
-    fprintf(stderr, "; train RMS x %.3g um, y %.3g um; condition <= %.3g\n",
-            1e3 * rep.train_rms[RTF_OUT_X], 1e3 * rep.train_rms[RTF_OUT_Y], rep.cond_max);
+    fprintf(stderr, "; train RMS");
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if (m->wl[0].present[k])
+        fprintf(stderr, " %s %.3g %s", rtf_output_name(k), 1e3 * rep.train_rms[k],
+                k >= RTF_OUT_DX ? "(x 1e-3)" : "um");
+    fprintf(stderr, "; condition <= %.3g\n", rep.cond_max);
+    if (tolerance_summary(&o, m, &rep)) rc = RTF_EXIT_FAIL;
     if (o.nrefine)
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
               "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,
