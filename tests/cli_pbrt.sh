@@ -58,9 +58,9 @@ check "mask model info" 0 "$rtf" model info "$dir/off-nnmask.json" --json
 expect "mask: pbrt-v4 loads it" "$dir/out" '"loads": true'
 expect "mask: pbrt-v4 gets ellipses" "$dir/out" '"raypass": "minimalellipse"'
 expect "mask: rtf keeps the mask" "$dir/out" '"raypass": "nnmask"'
-check "fit, front surface" 0 "$rtf" fit "$dir/front.bin" --dense 6 -o "$dir/front.json"
+check "fit, front surface" 0 "$rtf" fit "$dir/front.bin" --dense 6 --raypass minimalellipse -o "$dir/front.json"
 agree "front surface (dz)" "$dir/front.json"
-check "fit, sphere" 0 "$rtf" fit "$dir/sphere.bin" --dense 5 -o "$dir/sphere.json"
+check "fit, sphere" 0 "$rtf" fit "$dir/sphere.bin" --dense 5 --raypass minimalellipse -o "$dir/sphere.json"
 agree "sphere (dz)" "$dir/sphere.json"
 check "fit, three wavelengths" 0 "$rtf" fit "$dir/w486.bin" "$dir/plane.bin" "$dir/w656.bin" --dense 5 -o "$dir/wl.json"
 agree "three wavelengths" "$dir/wl.json"

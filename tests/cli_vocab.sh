@@ -48,11 +48,11 @@ check "fit, --tol" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 20 --max-degre
 grep_err "--tol names its replacement" "old spelling of --tol-position 1000E --tol-direction 1000E"
 check "fit, --tol-position --tol-direction" 0 "$rtf" fit "$dir/r.bin" --sparse ols --terms 20 --max-degree 7 --tol-position 1 --tol-direction 1 -o "$dir/t2.json"
 same "--tol E fits what --tol-position 1000E --tol-direction 1000E fits" "$dir/t1.json" "$dir/t2.json"
-if grep -q '"recipe": "sparse=ols max-degree=7 terms=20 tol-position=1 tol-direction=1 holdout-every=5 parity=on raypass=minimalellipse raypass-distance=17 output-surface=plane"' "$dir/t2.json"; then
+if grep -q '"recipe": "sparse=ols max-degree=7 terms=20 tol-position=1 tol-direction=1 holdout-every=5 parity=on raypass=auto raypass-distance=17 output-surface=plane"' "$dir/t2.json"; then
   pass "the model records its recipe"; else fail "recipe in the model"; grep recipe "$dir/t2.json" | sed 's/^/# /'; fi
 if grep -q '"method": "sparse-ols"' "$dir/t2.json"; then pass "and the method word older readers know"; else fail "method word"; fi
 check "fit: unknown ray-pass" 2 "$rtf" fit "$dir/r.bin" --dense 3 --raypass square -o "$dir/x.json"
-grep_err "lists the registered methods" "rtf fit: --raypass: 'square' is not minimalellipse, circles, nnmask or none"
+grep_err "lists the registered methods" "rtf fit: --raypass: 'square' is not minimalellipse, circles, nnmask, radial or none"
 check "fit: the ellipse alias" 0 "$rtf" fit "$dir/r.bin" --dense 3 --raypass ellipse -o "$dir/e.json"
 if grep -q '"method": "minimalellipse"' "$dir/e.json"; then pass "the alias writes the canonical name"; else fail "alias"; fi
 check "fit: the output surface is the data's" 2 "$rtf" fit "$dir/r.bin" --dense 3 --output-surface front -o "$dir/x.json"
