@@ -79,9 +79,13 @@ int rtf_build_samples(const rtf_raydata *rd, int with_z, rtf_samples *s, size_t 
 
 /* Ray-pass training samples from a data set: the crossing of each rotated
  * input ray with the ray-pass plane. */
-static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, rtf_raypass **rp,
-                       rtf_error *err) {
+static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const rtf_boundary *bd,
+                       rtf_raypass **rp, json_t **auto_json, rtf_error *err) {
   size_t n = rd->n, nh = rd->nheights;
+  if (bd) {
+    int st = rtf_boundary_check(bd, rd, err);
+    if (st) return rtf_error_prefix(err, st, "ray-pass");
+  }
   int noinput = !rd->failed_have_input;
   double *buf = rtf_malloc_array(4 * n + nh + 1, sizeof *buf);
   uint8_t *pass = rtf_malloc(n ? n : 1);
@@ -118,7 +122,82 @@ static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, rtf_ra
                            .height_index = hi, .nheights = nh, .heights = heights,
                            .plane_distance = o->raypass_distance,
                            .fail_has_no_position = noinput};
-  int st = rtf_raypass_fit(o->raypass, &s, &o->raypass_opt, rp, err);
+  /* Boundary tangents onto this plane: (D tx, r + D ty). */
+  double *bbuf = NULL;
+  size_t *bhi = NULL;
+  double *tbuf = NULL;
+  if (bd && bd->ntest) {
+    if (!(tbuf = rtf_malloc_array(3 * bd->ntest, sizeof *tbuf))) {
+      rtf_free(buf), rtf_free(pass), rtf_free(hi);
+      return rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
+    }
+    double D = o->raypass_distance;
+    for (size_t i = 0; i < bd->ntest; i++) {
+      tbuf[i] = bd->test_r[i];
+      tbuf[bd->ntest + i] = D * bd->test_tx[i];
+      tbuf[2 * bd->ntest + i] = bd->test_r[i] + D * bd->test_ty[i];
+    }
+    s.ntest = bd->ntest;
+    s.test_r = tbuf;
+    s.test_px = tbuf + bd->ntest;
+    s.test_py = tbuf + 2 * bd->ntest;
+    s.test_pass = bd->test_pass;
+  }
+  if (bd && bd->n) {
+    bbuf = rtf_malloc_array(2 * bd->n + nh, sizeof *bbuf);
+    bhi = rtf_malloc_array(bd->n, sizeof *bhi);
+    if (!bbuf || !bhi) {
+      rtf_free(buf), rtf_free(pass), rtf_free(hi), rtf_free(bbuf), rtf_free(bhi), rtf_free(tbuf);
+      return rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
+    }
+    double D = o->raypass_distance;
+    for (size_t k = 0; k < nh; k++) {
+      bbuf[2 * bd->n + k] = bd->heights[k] + D * bd->centre_ty[k];
+      for (size_t i = bd->begin[k]; i < bd->begin[k + 1]; i++) {
+        bbuf[i] = D * bd->tx[i];
+        bbuf[bd->n + i] = bd->heights[k] + D * bd->ty[i];
+        bhi[i] = k;
+      }
+    }
+    s.nboundary = bd->n;
+    s.bpx = bbuf;
+    s.bpy = bbuf + bd->n;
+    s.bheight_index = bhi;
+    s.bcentre_y = bbuf + 2 * bd->n;
+  }
+  int st;
+  if (o->raypass == &rtf_raypass_auto) {
+    /* Every candidate, scored on held-out heights; the choice and the
+     * runners-up go into the provenance. */
+    rtf_raypass_score sc[RTF_RAYPASS_AUTO_MAX];
+    size_t chosen = 0, nm = rtf_raypass_auto_count;
+    st = rtf_raypass_fit_auto(rtf_raypass_auto_methods, nm, &s, &o->raypass_opt, rp, sc, &chosen, err);
+    if (!st && auto_json) {
+      json_t *aj = json_object(), *cj = json_array();
+      int bad = !aj || !cj;
+      for (size_t q = 0; q < nm && !bad; q++) {
+        json_t *e = json_object();
+        bad = !e || json_object_set_new(e, "method", json_string(rtf_raypass_method_label(sc[q].method))) ||
+              json_object_set_new(e, "heldout_misclassified", isnan(sc[q].misclassified) ? json_null()
+                                                                  : json_real(sc[q].misclassified)) ||
+              json_object_set_new(e, "held_out", json_integer((json_int_t)sc[q].held_out)) ||
+              json_array_append_new(cj, e);
+      }
+      if (!bad) bad = json_object_set_new(aj, "chosen", json_string(rtf_raypass_method_label(sc[chosen].method))) ||
+                      json_object_set_new(aj, "candidates", cj);
+      else json_decref(cj);
+      if (bad) {
+        json_decref(aj);
+        rtf_raypass_free(*rp);
+        *rp = NULL;
+        st = rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
+      } else *auto_json = aj;
+    }
+  } else
+    st = rtf_raypass_fit(o->raypass, &s, &o->raypass_opt, rp, err);
+  rtf_free(bbuf);
+  rtf_free(bhi);
+  rtf_free(tbuf);
   rtf_free(buf);
   rtf_free(pass);
   rtf_free(hi);
@@ -559,6 +638,7 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
   struct timespec t0;
   clock_gettime(CLOCK_MONOTONIC, &t0);
   rtf_model *m;
+  json_t *auto_json = NULL; /* the automatic ray-pass choice, for the provenance */
   int st = rtf_model_new(d0->name ? d0->name : "raytransfer", d0->thickness_mm,
                          d0->planeoffsetinput_mm, d0->planeoffsetoutput_mm, with_z, &m, err);
   if (st) {
@@ -581,7 +661,7 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
       dpolys[2 * i + 1] = dp[RTF_OUT_DY];
       if (st) rtf_error_prefix(err, st, "fit of the %s direction", rtf_dirparam_name(opt->dirparam));
     }
-    if (!st && opt->raypass) st = raypass_fit(sets[i], opt, &rp, err);
+    if (!st && opt->raypass) st = raypass_fit(sets[i], opt, i == 0 ? opt->boundary : NULL, &rp, i == 0 ? &auto_json : NULL, err);
     if (!st) st = rtf_model_add_wavelength(m, sets[i]->wavelength_nm, present, polys, rp, err);
     else rtf_raypass_free(rp);
     if (!st && opt->nrefine) st = refine(m, i, sets[i], opt, rep, err);
@@ -600,6 +680,7 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
     for (size_t i = 0; i < 2 * nsets; i++) rtf_poly_free(&dpolys[i]);
   rtf_free(dpolys);
   if (st) {
+    json_decref(auto_json);
     rtf_model_free(m);
     return st;
   }
@@ -623,6 +704,18 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
   jset(&bad, fj, "parity", json_boolean(opt->parity));
   jset(&bad, fj, "basis", json_string(opt->basis == RTF_BASIS_LEGENDRE ? "legendre" : "monomial"));
   jset(&bad, fj, "raypass", json_string(opt->raypass ? rtf_raypass_method_name(m->wl[0].raypass) : "none"));
+  if (opt->raypass) {
+    /* What the ray-pass function was fitted to: the boundary bisected through
+     * the lens, one estimated from neighbouring samples, or the samples. */
+    const char *src = opt->boundary ? (opt->boundary->traced ? "traced" : "estimated")
+                      : rtf_raypass_method_of(m->wl[0].raypass) == &rtf_raypass_radial ? "estimated" : "samples";
+    jset(&bad, fj, "raypass_boundary", json_string(src));
+    if (opt->boundary && opt->boundary->traced) jset(&bad, fj, "raypass_boundary_tolerance", json_real(opt->boundary->tolerance));
+    if (auto_json) {
+      jset(&bad, fj, "raypass_auto", auto_json);
+      auto_json = NULL;
+    }
+  }
   jset(&bad, fj, "rays", json_integer(rep ? (json_int_t)rep->rays_used : 0));
   jset(&bad, fj, "seconds", json_real(secs));
   if (rep) {
@@ -664,6 +757,7 @@ static int build_model_on(const rtf_raydata *const *sets, size_t nsets, const rt
   }
   if (bad) {
     json_decref(ext);
+    json_decref(auto_json);
     rtf_model_free(m);
     return rtf_error_set(err, RTF_ENOMEM, "fit: out of memory recording how the model was made");
   }
@@ -890,7 +984,7 @@ int rtf_build_sparse_path(const rtf_raydata *rd, const rtf_build_options *opt,
                      : rtf_terms_full(opt->max_degree, &dict[k], err);
     if (!st) st = rtf_select_init(sm, &m, NULL, &dict[k], k, &so, &sel[k], err);
   }
-  if (!st && opt->raypass) st = raypass_fit(rd, opt, &rp, err);
+  if (!st && opt->raypass) st = raypass_fit(rd, opt, opt->boundary, &rp, NULL, err);
   if (!st && (!(idx = rtf_malloc_array(budgets[nb - 1], sizeof *idx)) ||
               !(cf = rtf_malloc_array(budgets[nb - 1], sizeof *cf))))
     st = rtf_error_set(err, RTF_ENOMEM, "sparse path: out of memory");

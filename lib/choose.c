@@ -10,6 +10,8 @@
 #include <string.h>
 #include <time.h>
 
+#include <jansson.h>
+
 #include "alloc.h"
 #include "build.h"
 #include "esf.h"
@@ -36,12 +38,13 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->max_dense_degree = 12;
   rtf_recipe_default(&o->base);
   static const rtf_select_method *const ols[] = {&rtf_select_ols};
-  static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
+  static const rtf_raypass_method *const automatic[] = {&rtf_raypass_auto};
   o->selectors = ols;
   o->nselectors = 1;
-  o->raypass = ellipse;
+  o->raypass = automatic;
   o->nraypass = 1;
   o->rays_per_pixel = 2000;
+  o->max_rays_per_pixel = 512000;
   o->esf_points = 101;
   o->eval_rays = 20000;
   rtf_raydata_plan_default(&o->plan);
@@ -69,6 +72,13 @@ typedef struct chooser {
   void *user;
   rtf_tracer *tr;
   rtf_raydata *rd;
+  rtf_boundary *bd;             /* the pupil boundary bisected at the data set's heights */
+  /* --raypass auto, resolved once: the ray-pass fit reads the data set and
+   * the boundary alone, never the polynomial, so every candidate would make
+   * the same choice; the first makes it, the rest reuse the method and
+   * carry its record (raytransfer.fit.raypass_auto). */
+  const rtf_raypass_method *auto_method;
+  json_t *auto_json;
   double film, hd;
   size_t nesf;                  /* ESF curves: distances x {on, off axis} */
   rtf_esf_opts esf[2 * RTF_CHOOSE_MAX_DISTANCES];
@@ -77,7 +87,14 @@ typedef struct chooser {
   double *buf;
   size_t npos;
   double floor_px;              /* sampling noise of one curve's points */
+  size_t rays;                  /* ESF rays per pixel that floor was reached at */
+  /* The positions judged per curve: a few either side of each crossing of
+   * the exact curve, where alone the 10/50/90 % points are decided, so that
+   * many rays per pixel stay affordable. */
+  double wpos[2 * RTF_CHOOSE_MAX_DISTANCES][4 * NLEVELS];
+  size_t nw[2 * RTF_CHOOSE_MAX_DISTANCES];
   double disc_z, disc_r;        /* where the ESF rays are aimed */
+  double aim_c[2 * RTF_CHOOSE_MAX_DISTANCES][2], aim_r[2 * RTF_CHOOSE_MAX_DISTANCES];
 } chooser;
 
 static void logf_(const chooser *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
@@ -117,6 +134,100 @@ static double input_height(const chooser *c, double input_z) {
   return best;
 }
 
+/* Where a curve sampled at n window positions crosses `level`: NAN unless
+ * it does so strictly inside the window (a crossing outside it lies at
+ * least a position spacing from the exact one). */
+static double window_crossing(size_t n, const double *pos, const double *v, double level) {
+  if (n < 2 || !(v[0] < level)) return NAN;
+  double x = rtf_metrics_crossing(n, pos, v, level);
+  return x > pos[0] && x <= pos[n - 1] ? x : NAN;
+}
+
+/* The windows: for each level, the exact curve's bracketing positions and
+ * one more either side (sorted, without repeats). */
+static void make_windows(chooser *c, size_t k, const double *v) {
+  size_t idx[4 * NLEVELS], m = 0, n = c->npos;
+  for (int l = 0; l < NLEVELS; l++) {
+    size_t i = 0;
+    while (i < n && !(v[i] >= levels[l])) i++;
+    for (size_t j = i >= 2 ? i - 2 : 0; j <= i + 1 && j < n; j++) {
+      size_t q = 0;
+      while (q < m && idx[q] != j) q++;
+      if (q == m) idx[m++] = j;
+    }
+  }
+  /* insertion sort: at most 12 */
+  for (size_t i = 1; i < m; i++)
+    for (size_t j = i; j > 0 && idx[j - 1] > idx[j]; j--) {
+      size_t t = idx[j];
+      idx[j] = idx[j - 1];
+      idx[j - 1] = t;
+    }
+  c->nw[k] = m;
+  for (size_t i = 0; i < m; i++) c->wpos[k][i] = c->pos[k][idx[i]];
+}
+
+/* The exact ESFs at the options' rays per pixel, and their noise floor: how
+ * far the 10/50/90 % points move with each of two other seeds (a shift below
+ * this says nothing). */
+static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_error *err) {
+  const rtf_choose_options *o = c->o;
+  c->floor_px = 0;
+  for (size_t k = 0; k < c->nesf; k++) {
+    rtf_esf_opts *e = &c->esf[k];
+    e->rays_per_pixel = rays;
+    int st = rtf_esf_disc(m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err);
+    if (st) return rtf_error_prefix(err, st, "choose: exact lens ESF");
+    for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
+    for (int again = 1; again <= 2; again++) {
+      rtf_esf_opts e2 = *e;
+      e2.seed = o->seed + 1000003 * (uint64_t)again;
+      if ((st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err)))
+        return rtf_error_prefix(err, st, "choose: exact lens ESF");
+      for (int l = 0; l < NLEVELS; l++) {
+        double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
+        double d = fabs(x - c->cross[k][l]) / e->pixel_mm;
+        c->floor_px = isnan(d) ? INFINITY : fmax(c->floor_px, d);
+      }
+    }
+  }
+  return RTF_OK;
+}
+
+/* Does any ray from film height h pass the lens? A 64 x 64 grid toward a
+ * disc on the sensor-side vertex plane that holds every passing ray. */
+static int film_point_passes(const chooser *c, double h) {
+  const rtf_lens *L = c->lens;
+  double R = 0;
+  for (size_t i = 0; i < L->nsurf; i++) R = fmax(R, L->surf[i].semi_aperture);
+  R = 1.5 * R + h;
+  const int k = 64;
+  for (int a = 0; a < k; a++)
+    for (int b = 0; b < k; b++) {
+      double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
+      rtf_ray in = {{0, h, -c->film}, {qx, qy - h, c->film}}, out;
+      double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+      for (int j = 0; j < 3; j++) in.d[j] /= l;
+      if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) return 1;
+    }
+  return 0;
+}
+
+/* The image circle's radius on the film (mm): the largest film height from
+ * which some ray passes, bisected below `hd` to 1e-4 of it; hd itself when
+ * light reaches it, 0 when not even the axis sees any. */
+static double image_circle(const chooser *c, double hd) {
+  if (film_point_passes(c, hd)) return hd;
+  if (!film_point_passes(c, 0)) return 0;
+  double lo = 0, hi = hd;
+  while (hi - lo > 1e-4 * hd) {
+    double mid = 0.5 * (lo + hi);
+    if (film_point_passes(c, mid)) lo = mid;
+    else hi = mid;
+  }
+  return lo;
+}
+
 static int make_reference(chooser *c, rtf_error *err) {
   const rtf_choose_options *o = c->o;
   rtf_mapper m;
@@ -125,7 +236,8 @@ static int make_reference(chooser *c, rtf_error *err) {
   /* The ESF rays aim at a disc on the input plane that holds every ray the
    * data set saw pass (its input directions from its input heights), so
    * exact lens and model meet the same rays and the model is asked only
-   * where it was fitted. */
+   * where it was fitted; per curve, only the part of it where the exact
+   * lens passes rays from the profile's film points (rtf_esf_aim). */
   c->disc_z = -o->plan.input_offset_mm;
   c->disc_r = 1.02 * c->rd->plan.max_height_mm;
   c->buf = rtf_malloc_array(c->npos, sizeof(double));
@@ -150,20 +262,31 @@ static int make_reference(chooser *c, rtf_error *err) {
       if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
-      if ((st = rtf_metrics_esf(&m, e, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      if ((st = rtf_esf_aim(&m, e, c->disc_z, c->disc_r, hw, c->aim_c[k], &c->aim_r[k], err)))
         return rtf_error_prefix(err, st, "choose: exact lens ESF");
-      for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
-      /* The same curve with other random numbers: how far the points move by
-       * sampling alone (a shift below this says nothing). */
-      rtf_esf_opts e2 = *e;
-      e2.seed = o->seed + 1000003;
-      if ((st = rtf_metrics_esf(&m, &e2, c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, err)))
+      /* The whole curve once, to find where it crosses the levels. */
+      if ((st = rtf_esf_disc(&m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, st, "choose: exact lens ESF");
-      for (int l = 0; l < NLEVELS; l++) {
-        double x = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
-        c->floor_px = fmax(c->floor_px, fabs(x - c->cross[k][l]) / e->pixel_mm);
-      }
+      make_windows(c, k, c->buf);
     }
+  /* Never judge against a metric noisier than a quarter of the tolerance:
+   * raise the rays per pixel fourfold until its floor is below that. */
+  size_t rays = o->rays_per_pixel;
+  for (;;) {
+    int st = measure_reference(c, &m, rays, err);
+    if (st) return st;
+    logf_(c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
+          c->floor_px, rays);
+    if (c->floor_px <= 0.25 * o->tolerance_px) break;
+    if (rays > o->max_rays_per_pixel / 4)
+      return rtf_error_set(err, RTF_ERANGE,
+                           "choose: the ESF's sampling noise (%.3g px at %zu rays per pixel) stays above a "
+                           "quarter of the %g px tolerance, and %zu rays per pixel is the most tried "
+                           "(--max-rays-per-pixel); no model can be judged", c->floor_px, rays, o->tolerance_px,
+                           o->max_rays_per_pixel);
+    rays *= 4;
+  }
+  c->rays = rays;
   return RTF_OK;
 }
 
@@ -181,6 +304,9 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
    * which is kept (as in a sweep). */
   bo.check_fit = 0;
   bo.output_auto = 0;
+  bo.boundary = c->bd;
+  int resolved = bo.raypass == &rtf_raypass_auto && c->auto_method;
+  if (resolved) bo.raypass = c->auto_method;
   const rtf_raydata *sets[1] = {c->rd};
   rtf_model *m;
   rtf_build_report rep;
@@ -188,6 +314,17 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
   cand->recipe = *job;
   double t0 = now_s();
   if ((st = rtf_build_model(sets, 1, &bo, &m, &rep, err))) return st;
+  json_t *fit = json_object_get(m->extension, "fit");
+  if (job->raypass == &rtf_raypass_auto && !c->auto_method && m->wl[0].raypass) {
+    c->auto_method = rtf_raypass_method_of(m->wl[0].raypass);
+    c->auto_json = json_deep_copy(json_object_get(fit, "raypass_auto"));
+    logf_(c, "ray-pass auto chose %s (the same for every candidate: it depends on the data alone)",
+          rtf_raypass_method_name(m->wl[0].raypass));
+  } else if (resolved && c->auto_json && json_is_object(fit) &&
+             json_object_set(fit, "raypass_auto", c->auto_json)) {
+    rtf_model_free(m);
+    return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
+  }
   cand->fit_seconds = now_s() - t0;
   if (!job->sparse) cand->recipe.terms = rep.nterms[RTF_OUT_X];
   cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
@@ -209,12 +346,12 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
   double worst = 0;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_error ignored;
-    if (rtf_metrics_esf(&mm, &c->esf[k], c->disc_z, c->disc_r, c->pos[k], c->npos, c->buf, &ignored)) {
+    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
       worst = INFINITY; /* no ESF through the model at all */
       break;
     }
     for (int l = 0; l < NLEVELS; l++) {
-      double x = rtf_metrics_crossing(c->npos, c->pos[k], c->buf, levels[l]);
+      double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
       double s = fabs(x - c->cross[k][l]) / px;
       worst = isnan(s) ? INFINITY : fmax(worst, s);
     }
@@ -266,6 +403,21 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   rtf_model *best = NULL;
   size_t ncand = 0, chosen = SIZE_MAX;
   if (st) goto done;
+  /* A sensor larger than the lens's image circle: judge the part of it the
+   * lens lights (its corners get no light at all), and say so. */
+  res->sensor_half_diagonal_mm = c.hd;
+  double circle = image_circle(&c, c.hd);
+  if (!(circle > 0)) {
+    st = rtf_error_set(err, RTF_EINVAL, "choose: no light reaches the film axis (film %g mm)", c.film);
+    goto done;
+  }
+  if (circle < c.hd) {
+    logf_(&c, "the %g x %g mm sensor (half-diagonal %.4g mm) is larger than the lens's image circle (radius "
+          "%.4g mm at film %.6g mm): judged over the image circle", o->sensor_w_mm, o->sensor_h_mm, c.hd, circle,
+          c.film);
+    res->clipped = 1;
+    c.hd = circle;
+  }
   double hin = input_height(&c, -o->plan.input_offset_mm);
   if (!(hin > 0)) {
     st = rtf_error_set(err, RTF_EINVAL, "choose: no ray from the sensor (half-diagonal %g mm, film %g mm) "
@@ -285,6 +437,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     plan.max_height_mm = 0;
     if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) goto done;
   }
+  /* The ray-pass functions follow the pupil boundary itself, bisected
+   * through the lens at every height of the data set. */
+  if ((st = rtf_boundary_trace(c.tr, c.rd, NULL, &c.bd, err))) goto done;
   res->half_diagonal_mm = c.hd;
   res->max_input_height_mm = c.rd->plan.max_height_mm;
   res->film_distance_mm = c.film;
@@ -294,8 +449,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
         now_s() - t0, c.film);
   if ((st = make_reference(&c, err))) goto done;
   res->esf_noise_px = c.floor_px;
-  logf_(&c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
-        c.floor_px, o->rays_per_pixel);
+  res->esf_rays_per_pixel = c.rays;
   const rtf_raypass_method *const *rps = o->raypass;
   const size_t nrp = o->nraypass;
   size_t cap = nrp * ((size_t)o->max_dense_degree + o->nselectors * nb + 1);
@@ -373,6 +527,8 @@ done:
   for (size_t k = 0; k < c.nesf; k++) rtf_free(c.pos[k]);
   rtf_free(c.buf);
   rtf_raydata_free(c.rd);
+  rtf_boundary_free(c.bd);
+  json_decref(c.auto_json);
   rtf_tracer_free(c.tr);
   return st;
 }

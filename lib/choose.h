@@ -41,10 +41,15 @@ typedef struct rtf_choose_options {
   const rtf_select_method *const *selectors;
   size_t nselectors;
   /* Ray-pass functions to try in turn: the cheapest model over all of them
-   * wins, ties to the earlier function (default minimal ellipses alone). */
+   * wins, ties to the earlier function (default rtf_raypass_auto alone: each
+   * model gets the function that misclassifies fewest held-out rays). */
   const rtf_raypass_method *const *raypass;
   size_t nraypass;
-  size_t rays_per_pixel;            /* ESF (default 2000) */
+  size_t rays_per_pixel;            /* ESF, to start with (default 2000): raised fourfold
+                                       while the exact ESF's noise floor exceeds a
+                                       quarter of the tolerance */
+  size_t max_rays_per_pixel;        /* ... up to this (default 512000); beyond,
+                                       RTF_ERANGE: no model is judged */
   size_t esf_points;                /* positions per ESF (default 101) */
   size_t eval_rays;                 /* held-out rays (default 20000) */
   rtf_raydata_plan plan;            /* heights and rings of the data set (default 31 x 16;
@@ -68,11 +73,15 @@ typedef struct rtf_choose_result {
   rtf_choose_candidate *cand; /* in the order tried */
   size_t ncand;
   size_t chosen;              /* index into cand; ncand when none passes */
-  double half_diagonal_mm;    /* of the sensor */
+  double half_diagonal_mm;    /* of the sensor as judged: clipped to the image circle */
+  double sensor_half_diagonal_mm; /* of the sensor as given */
+  int clipped;                /* 1: the sensor reaches beyond the image circle, whose
+                                 radius half_diagonal_mm then is */
   double max_input_height_mm; /* the data set's largest field height */
   double film_distance_mm;
   size_t data_rays;
   double esf_noise_px;        /* how far the exact ESF points move with another seed */
+  size_t esf_rays_per_pixel;  /* the rays per pixel the ESFs were judged at */
 } rtf_choose_result;
 
 /* Log lines for people (as the sweep's). */

@@ -20,6 +20,8 @@ void rtf_raypass_options_default(rtf_raypass_options *opt) {
   opt->circles_polish_iterations = 100;
   opt->mask_refuse = 3.0;
   opt->mask_one_class = 1.5;
+  opt->radial_angles = 65;
+  opt->boundary_straddle = 0.002;
 }
 
 int rp_wrap(const rtf_raypass_method *m, void *state, double plane_distance, rtf_raypass **rp,
@@ -66,6 +68,60 @@ static int check_samples(const rtf_raypass_samples *s, rtf_error *err) {
       return rtf_error_set(err, RTF_EINVAL, "raypass: sample %zu: position (%g, %g) not finite", i,
                            s->px[i], s->py[i]);
   }
+  if (s->nboundary && (!s->bpx || !s->bpy || !s->bheight_index))
+    return rtf_error_set(err, RTF_EINVAL, "raypass: %zu boundary points without positions or heights",
+                         s->nboundary);
+  for (size_t i = 0; i < s->nboundary; i++) {
+    if (s->bheight_index[i] >= s->nheights)
+      return rtf_error_set(err, RTF_EINVAL, "raypass: boundary point %zu: height index %zu of %zu", i,
+                           s->bheight_index[i], s->nheights);
+    if (!isfinite(s->bpx[i]) || !isfinite(s->bpy[i]))
+      return rtf_error_set(err, RTF_EINVAL, "raypass: boundary point %zu: position (%g, %g) not finite", i,
+                           s->bpx[i], s->bpy[i]);
+  }
+  return RTF_OK;
+}
+
+/* s plus four samples per boundary point: at (1 -+ eps) of its distance from
+ * its height's centre, passing inside and failing outside, at +px and -px.
+ * The new samples follow s's (the methods group samples by height index,
+ * not by order). *mem holds the new arrays. */
+static int with_boundary_pairs(const rtf_raypass_samples *s, double eps, rtf_raypass_samples *a, void **mem,
+                               rtf_error *err) {
+  size_t extra = 4 * s->nboundary, n = s->n + extra;
+  size_t bytes = n * (3 * sizeof(double) + sizeof(size_t) + 1);
+  unsigned char *m = rtf_malloc(bytes ? bytes : 1);
+  if (!m) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory (%zu boundary samples)", extra);
+  double *r = (double *)(void *)m, *px = r + n, *py = px + n;
+  size_t *hi = (size_t *)(void *)(py + n);
+  uint8_t *pass = (uint8_t *)(hi + n);
+  memcpy(r, s->r, s->n * sizeof *r);
+  memcpy(px, s->px, s->n * sizeof *px);
+  memcpy(py, s->py, s->n * sizeof *py);
+  memcpy(hi, s->height_index, s->n * sizeof *hi);
+  memcpy(pass, s->pass, s->n);
+  size_t j = s->n;
+  for (size_t i = 0; i < s->nboundary; i++) {
+    size_t k = s->bheight_index[i];
+    double cy = s->bcentre_y[k], dx = s->bpx[i], dy = s->bpy[i] - cy;
+    if (!isfinite(cy)) cy = s->bpy[i], dx = dy = 0;
+    for (int side = 0; side < 2; side++)
+      for (int mirror = 0; mirror < 2; mirror++) {
+        double f = side ? 1 + eps : 1 - eps;
+        r[j] = s->heights[k];
+        px[j] = (mirror ? -1 : 1) * f * dx;
+        py[j] = cy + f * dy;
+        hi[j] = k;
+        pass[j] = (uint8_t)!side;
+        j++;
+      }
+  }
+  *a = *s;
+  a->n = n, a->r = r, a->px = px, a->py = py, a->height_index = hi, a->pass = pass;
+  /* A set whose failures carry no positions keeps saying so (the methods
+   * then read no failure's position, the straddling ones included). */
+  a->nboundary = 0;
+  *mem = m;
   return RTF_OK;
 }
 
@@ -77,13 +133,167 @@ int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples 
     opt = &def;
   }
   if (!method || !rp) return rtf_error_set(err, RTF_EINVAL, "raypass: method and result required");
+  if (method == &rtf_raypass_auto)
+    return rtf_raypass_fit_auto(rtf_raypass_auto_methods, rtf_raypass_auto_count, s, opt, rp, NULL, NULL, err);
   *rp = NULL;
   int st = check_samples(s, err);
   if (st) return st;
   void *state = NULL;
-  st = method->fit(s, opt, &state, err);
+  if (s->nboundary && s->bcentre_y && method != &rtf_raypass_ellipse && method != &rtf_raypass_radial) {
+    /* Functions that learn from labelled samples (circles, the mask) meet
+     * the boundary as pairs of samples straddling it: passing just inside
+     * each boundary point, failing just outside (and their mirror images). */
+    rtf_raypass_samples a;
+    void *mem = NULL;
+    st = with_boundary_pairs(s, opt->boundary_straddle, &a, &mem, err);
+    if (st) return st;
+    st = method->fit(&a, opt, &state, err);
+    rtf_free(mem);
+  } else
+    st = method->fit(s, opt, &state, err);
   if (st) return st;
   return rp_wrap(method, state, s->plane_distance, rp, err);
+}
+
+const rtf_raypass_method *const rtf_raypass_auto_methods[] = {&rtf_raypass_ellipse, &rtf_raypass_circles,
+                                                            &rtf_raypass_radial};
+const size_t rtf_raypass_auto_count = 3;
+
+static int auto_fit_unused(const rtf_raypass_samples *s, const rtf_raypass_options *o, void **state,
+                           rtf_error *err) {
+  (void)s, (void)o, (void)state;
+  return rtf_error_set(err, RTF_EINVAL, "raypass: auto is a choice among functions, not one");
+}
+const rtf_raypass_method rtf_raypass_auto = {.name = "auto", .fit = auto_fit_unused};
+
+/* The samples of a subset of heights (keep[k]), renumbered; arrays in *buf. */
+typedef struct subset {
+  rtf_raypass_samples s;
+  double *d;
+  size_t *z;
+  uint8_t *pass;
+} subset;
+
+static int make_subset(const rtf_raypass_samples *s, const uint8_t *keep, subset *u) {
+  memset(u, 0, sizeof *u);
+  size_t n = 0, nb = 0, nh = 0;
+  for (size_t i = 0; i < s->n; i++) n += keep[s->height_index[i]];
+  for (size_t i = 0; i < s->nboundary; i++) nb += keep[s->bheight_index[i]];
+  for (size_t k = 0; k < s->nheights; k++) nh += keep[k];
+  u->d = rtf_malloc_array(3 * n + 2 * nb + 2 * nh + 1, sizeof(double));
+  u->z = rtf_malloc_array(n + nb + s->nheights + 1, sizeof(size_t));
+  u->pass = rtf_malloc(n + 1);
+  if (!u->d || !u->z || !u->pass) return RTF_ENOMEM;
+  double *r = u->d, *px = r + n, *py = px + n, *bpx = py + n, *bpy = bpx + nb, *hs = bpy + nb, *bc = hs + nh;
+  size_t *hi = u->z, *bhi = hi + n, *map = bhi + nb;
+  size_t j = 0;
+  for (size_t k = 0; k < s->nheights; k++) {
+    map[k] = j;
+    if (keep[k]) {
+      hs[j] = s->heights[k];
+      bc[j] = s->bcentre_y ? s->bcentre_y[k] : NAN;
+      j++;
+    }
+  }
+  size_t q = 0;
+  for (size_t i = 0; i < s->n; i++) {
+    if (!keep[s->height_index[i]]) continue;
+    r[q] = s->r[i], px[q] = s->px[i], py[q] = s->py[i], u->pass[q] = s->pass[i];
+    hi[q] = map[s->height_index[i]];
+    q++;
+  }
+  q = 0;
+  for (size_t i = 0; i < s->nboundary; i++) {
+    if (!keep[s->bheight_index[i]]) continue;
+    bpx[q] = s->bpx[i], bpy[q] = s->bpy[i], bhi[q] = map[s->bheight_index[i]];
+    q++;
+  }
+  u->s = *s;
+  u->s.n = n, u->s.r = r, u->s.px = px, u->s.py = py, u->s.pass = u->pass, u->s.height_index = hi;
+  u->s.nheights = nh, u->s.heights = hs;
+  u->s.nboundary = nb, u->s.bpx = bpx, u->s.bpy = bpy, u->s.bheight_index = bhi;
+  u->s.bcentre_y = s->bcentre_y ? bc : NULL;
+  return RTF_OK;
+}
+
+static void free_subset(subset *u) {
+  rtf_free(u->d);
+  rtf_free(u->z);
+  rtf_free(u->pass);
+}
+
+int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t nm, const rtf_raypass_samples *s,
+                         const rtf_raypass_options *opt, rtf_raypass **rp, rtf_raypass_score *score,
+                         size_t *chosen, rtf_error *err) {
+  if (!rp || !methods || nm == 0) return rtf_error_set(err, RTF_EINVAL, "raypass: auto needs methods and a result");
+  *rp = NULL;
+  int st = check_samples(s, err);
+  if (st) return st;
+  if (s->ntest) {
+    if (!s->test_r || !s->test_px || !s->test_py || !s->test_pass)
+      return rtf_error_set(err, RTF_EINVAL, "raypass: %zu test rays without positions", s->ntest);
+    size_t best = nm;
+    double bestv = INFINITY;
+    rtf_raypass *keepf = NULL;
+    for (size_t q = 0; q < nm; q++) {
+      rtf_raypass *f = NULL;
+      rtf_error e2;
+      double v = NAN;
+      if (rtf_raypass_fit(methods[q], s, opt, &f, &e2) == RTF_OK) {
+        size_t wrong = 0;
+        for (size_t i = 0; i < s->ntest; i++)
+          wrong += rtf_raypass_pass(f, s->test_r[i], s->test_px[i], s->test_py[i]) != (s->test_pass[i] != 0);
+        v = (double)wrong / (double)s->ntest;
+      }
+      if (score) score[q] = (rtf_raypass_score){methods[q], v, s->ntest};
+      if (v < bestv) {
+        bestv = v, best = q;
+        rtf_raypass_free(keepf);
+        keepf = f;
+      } else
+        rtf_raypass_free(f);
+    }
+    if (best == nm) return rtf_error_set(err, RTF_EUNSUPPORTED, "raypass: auto: no ray-pass function could be fitted");
+    if (chosen) *chosen = best;
+    *rp = keepf;
+    return RTF_OK;
+  }
+  uint8_t *keep = rtf_malloc(s->nheights);
+  if (!keep) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  int holdout = s->nheights >= 3;
+  for (size_t k = 0; k < s->nheights; k++) keep[k] = !holdout || k % 2 == 0 || k + 1 == s->nheights;
+  subset u;
+  if (make_subset(s, keep, &u)) {
+    free_subset(&u);
+    rtf_free(keep);
+    return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
+  }
+  size_t best = nm;
+  double bestv = INFINITY;
+  for (size_t q = 0; q < nm; q++) {
+    rtf_raypass *f = NULL;
+    rtf_error e2;
+    double v = NAN;
+    size_t held = 0, wrong = 0;
+    if (rtf_raypass_fit(methods[q], &u.s, opt, &f, &e2) == RTF_OK) {
+      for (size_t i = 0; i < s->n; i++) {
+        if (holdout && keep[s->height_index[i]]) continue;
+        int has = s->pass[i] || !s->fail_has_no_position;
+        if (!has) continue;
+        held++;
+        wrong += rtf_raypass_pass(f, s->r[i], s->px[i], s->py[i]) != (s->pass[i] != 0);
+      }
+      v = held ? (double)wrong / (double)held : NAN;
+      rtf_raypass_free(f);
+    }
+    if (score) score[q] = (rtf_raypass_score){methods[q], v, held};
+    if (v < bestv) bestv = v, best = q;
+  }
+  free_subset(&u);
+  rtf_free(keep);
+  if (best == nm) return rtf_error_set(err, RTF_EUNSUPPORTED, "raypass: auto: no ray-pass function could be fitted");
+  if (chosen) *chosen = best;
+  return rtf_raypass_fit(methods[best], s, opt, rp, err);
 }
 
 void rtf_raypass_free(rtf_raypass *rp) {
@@ -159,6 +369,7 @@ int rtf_raypass_bounds(const rtf_raypass *rp, double r, double box[4]) {
 }
 
 const char *rtf_raypass_method_name(const rtf_raypass *rp) { return rp->method->name; }
+const char *rtf_raypass_method_label(const rtf_raypass_method *m) { return m ? m->name : "none"; }
 const rtf_raypass_method *rtf_raypass_method_of(const rtf_raypass *rp) { return rp->method; }
 size_t rtf_raypass_size_bytes(const rtf_raypass *rp) { return rp->method->size_bytes(rp->state); }
 size_t rtf_raypass_nparams(const rtf_raypass *rp) { return rp->method->nparams(rp->state); }

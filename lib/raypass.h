@@ -28,11 +28,16 @@ struct json_t;
 typedef struct rtf_raypass rtf_raypass;
 typedef struct rtf_raypass_method rtf_raypass_method;
 
-/* The three methods. Their JSON "method" names are "minimalellipse",
- * "circles" and "nnmask". */
+/* The methods. Their JSON "method" names are "minimalellipse",
+ * "circles", "nnmask" and "radial" (raypass_radial.c: a boundary radius
+ * about a centre that moves with field height; not read by pbrt-v4). */
 extern const rtf_raypass_method rtf_raypass_ellipse;
 extern const rtf_raypass_method rtf_raypass_circles;
 extern const rtf_raypass_method rtf_raypass_nnmask;
+extern const rtf_raypass_method rtf_raypass_radial;
+/* Not a function of its own: rtf_raypass_fit with it fits every function of
+ * rtf_raypass_auto_methods and returns the best (rtf_raypass_fit_auto). */
+extern const rtf_raypass_method rtf_raypass_auto;
 
 /* Training data: one entry per sampled ray (structure of arrays, borrowed for
  * the duration of the fit). Samples are grouped by field height: heights[k]
@@ -50,6 +55,20 @@ typedef struct rtf_raypass_samples {
   /* Set when failed samples carry no position (Zemax dumps): px, py of failed
    * samples are ignored, and the mask becomes one-class. */
   int fail_has_no_position;
+  /* Optional boundary points (boundary.h), placed on the ray-pass plane:
+   * nboundary of them at (bpx, bpy), px >= 0, each with its height index;
+   * bcentre_y (per height, NaN where none) the centre they were found from.
+   * Functions fitted to them follow the boundary itself rather than the
+   * hull of the passing samples (ellipses, radial). nboundary 0: none. */
+  size_t nboundary;
+  const double *bpx, *bpy;
+  const size_t *bheight_index;
+  const double *bcentre_y;
+  /* Optional labelled test rays between the heights (from the exact lens):
+   * rtf_raypass_fit_auto scores on them when there are any. */
+  size_t ntest;
+  const double *test_r, *test_px, *test_py;
+  const uint8_t *test_pass;
 } rtf_raypass_samples;
 
 typedef struct rtf_raypass_options {
@@ -69,6 +88,11 @@ typedef struct rtf_raypass_options {
   /* nnmask one-class mode: pass when a passing sample lies within
    * mask_one_class x spacing; default 1.5 (half a ring gap). */
   double mask_one_class;
+  /* radial: directions per height over the half plane (default 65). */
+  size_t radial_angles;
+  /* Circles and the mask learn the boundary points as sample pairs at
+   * (1 -+ this) of their distance from the centre (default 0.002). */
+  double boundary_straddle;
 } rtf_raypass_options;
 
 void rtf_raypass_options_default(rtf_raypass_options *opt);
@@ -81,6 +105,34 @@ void rtf_raypass_options_default(rtf_raypass_options *opt);
  * rtf_raypass_fallbacks. */
 int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples *s,
                     const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err);
+
+/* Candidates of --raypass auto, cheapest first: minimal ellipses, circles,
+ * radial (the mask is left out: far larger and slower for what it adds). */
+#define RTF_RAYPASS_AUTO_MAX 4
+extern const rtf_raypass_method *const rtf_raypass_auto_methods[];
+extern const size_t rtf_raypass_auto_count;
+
+/* How one candidate of the automatic choice did: the fraction of held-out
+ * samples it misclassifies (NAN when it could not be fitted). */
+typedef struct rtf_raypass_score {
+  const rtf_raypass_method *method;
+  double misclassified;
+  size_t held_out;
+} rtf_raypass_score;
+
+/* With test rays in the samples (the lens known): fit each of the n methods
+ * on everything and score it on the test rays. Without: fit each on every
+ * other height (the even ones, and the last), score it on the samples of the
+ * heights left out (which a function must interpolate between its
+ * neighbours), then refit the winner on all heights. The winner misclassifies
+ * the fewest; ties go to the earlier (cheaper) method. With fewer than 3
+ * heights and no test rays the training samples score. score[n] (optional) gets every
+ * candidate's result, *chosen (optional) the winner's index. A candidate that
+ * cannot be fitted (circles without failed positions) is skipped. Errors: as
+ * rtf_raypass_fit; RTF_EUNSUPPORTED when no candidate fits. */
+int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t n, const rtf_raypass_samples *s,
+                         const rtf_raypass_options *opt, rtf_raypass **rp, rtf_raypass_score *score,
+                         size_t *chosen, rtf_error *err);
 
 /* Build directly from parameters (copied), as a pbrt file holds them.
  * Ellipses: per height positions[k] (increasing), radii, centres. */
@@ -137,6 +189,8 @@ int rtf_raypass_project(double plane_distance, const rtf_ray *ray, double *r, do
 int rtf_raypass_bounds(const rtf_raypass *rp, double r, double box[4]);
 
 const char *rtf_raypass_method_name(const rtf_raypass *rp);
+/* The JSON name of a method table ("auto" for rtf_raypass_auto). */
+const char *rtf_raypass_method_label(const rtf_raypass_method *m);
 const rtf_raypass_method *rtf_raypass_method_of(const rtf_raypass *rp);
 /* Bytes of parameters (what a file or a GPU would hold) and their count. */
 size_t rtf_raypass_size_bytes(const rtf_raypass *rp);

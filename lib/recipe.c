@@ -146,7 +146,8 @@ int rtf_recipe_set(rtf_recipe *r, const char *key, const char *v, rtf_error *err
     else if (!strcmp(v, "legendre")) t.basis = RTF_BASIS_LEGENDRE;
     else st = rtf_error_set(err, RTF_EINVAL, "%s: '%s' is not monomial or legendre", key, v);
   } else if (!strcmp(key, "raypass")) {
-    const rtf_raypass_method *m = rtf_raypass_method_find(v);
+    /* auto: a choice among the functions when the model is built */
+    const rtf_raypass_method *m = !strcmp(v, "auto") ? &rtf_raypass_auto : rtf_raypass_method_find(v);
     if (m || !strcmp(v, "none")) t.raypass = m;
     else {
       char names[256];

@@ -18,6 +18,7 @@
 #include "fit.h"
 #include "nlls.h"
 #include "raypass.h"
+#include "boundary.h"
 #include "relillum.h"
 #include "model.h"
 #include "outsurf.h"

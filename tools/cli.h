@@ -85,5 +85,10 @@ int cli_output_surface_resolve(const char *cmd, const rtf_lens *lens, double wav
  * choice for plan with the recipe's keys goes into base->output. */
 int cli_output_surface_resolve_base(const char *cmd, const rtf_lens *lens, double wavelength_nm,
                                     int is_auto, struct rtf_recipe *base, const rtf_raydata_plan *plan);
+/* When `m`'s ray-pass function was chosen by --raypass auto, one line to fp:
+ * "rtf CMD: ray-pass auto chose radial; misclassified (held out): ..." with
+ * every candidate, from the model's provenance. Nothing otherwise. */
+struct rtf_model;
+void cli_print_raypass_auto(FILE *fp, const char *cmd, const struct rtf_model *m);
 
 #endif

@@ -39,11 +39,19 @@ static const char *usage =
     "                       end (as in rtf trace; default auto: plane unless the\n"
     "                       widest ray leaves more than 60 deg from the axis, then\n"
     "                       the front lens surface; said on stderr)\n"
-    "  --raypass LIST       ray-pass methods (default %s; see rtf --help),\n"
+    "  --raypass LIST       ray-pass methods (default %s: every model gets the\n"
+    "                       function among minimalellipse, circles and radial that\n"
+    "                       misclassifies fewest held-out rays; see rtf --help),\n"
     "                       comma-separated: each is tried, the cheapest\n"
-    "                       model over all wins, ties to the earlier one\n"
+    "                       model over all wins, ties to the earlier one. They are\n"
+    "                       fitted to the pupil boundary, bisected through the lens\n"
+    "                       at every height of the data set\n"
     "  --heights N, --rings N   data set (default %zu x %zu)\n"
-    "  --rays-per-pixel N   ESF (default %zu)\n"
+    "  --rays-per-pixel N   ESF rays per pixel to start with (default %zu): raised\n"
+    "                       fourfold until the exact ESF's points move by at most a\n"
+    "                       quarter of the tolerance with other random numbers\n"
+    "  --max-rays-per-pixel N   the most it raises to (default 512000); beyond, it\n"
+    "                       stops and says so rather than judge on noise\n"
     "  --esf-points N       positions per ESF (default %zu)\n"
     "  --eval-rays N        held-out rays (default %zu)\n"
     "  --seed N             default %llu\n"
@@ -141,6 +149,9 @@ int rtf_cmd_choose(int argc, char **argv) {
     } else if (VAL("--rays-per-pixel")) {
       if (cli_ulong(cmd, a, v, 1, 100000000, &u)) goto done;
       o.rays_per_pixel = u;
+    } else if (VAL("--max-rays-per-pixel")) {
+      if (cli_ulong(cmd, a, v, 1, 100000000, &u)) goto done;
+      o.max_rays_per_pixel = u;
     } else if (VAL("--esf-points")) {
       if (cli_ulong(cmd, a, v, 5, 1000000, &u)) goto done;
       o.esf_points = u;
@@ -204,6 +215,13 @@ int rtf_cmd_choose(int argc, char **argv) {
     char lab[128];
     rtf_recipe_label(&c->recipe, lab, sizeof lab);
     printf("chose %s (%s): %zu operations per ray, %zu bytes\n", outpath, lab, c->ops_per_ray, c->size_bytes);
+    cli_print_raypass_auto(stdout, cmd, m);
+    if (res.clipped)
+      printf("note: the sensor's half-diagonal %.4g mm exceeds the lens's image circle; judged over its radius "
+             "%.4g mm\n", res.sensor_half_diagonal_mm, res.half_diagonal_mm);
+    printf("ESF judged at %zu rays per pixel: the exact ESF's points move by at most %.3g px with other random "
+           "numbers (a quarter of the tolerance is %.3g px)\n", res.esf_rays_per_pixel, res.esf_noise_px,
+           0.25 * o.tolerance_px);
     printf("why: on a %g x %g mm sensor of %g um pixels (half-diagonal %.4g mm, fitted up to input height "
            "%.4g mm, film %.6g mm), its output-ray position RMS (held out) is %.3g px and its worst 10/50/90 %% ESF point "
            "shift %.3g px, both within %g px; nothing cheaper was\n",

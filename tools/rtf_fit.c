@@ -1,4 +1,5 @@
 /* rtf_fit.c: `rtf fit`: ray data sets in, an RTF model (pbrt-v4 JSON) out. */
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -50,8 +51,16 @@ static const char *usage =
     "  --no-parity          use every monomial, not only those the lens's\n"
     "                       symmetries allow\n"
     "  --basis monomial|legendre   basis of a dense fit (default monomial)\n"
-    "  --raypass NAME|none  ray-pass function: %s (default), or another of\n"
-    "                       the registered methods (rtf --help lists them)\n"
+    "  --raypass NAME|auto|none  ray-pass function (default auto: ellipses, circles\n"
+    "                       and radial are each fitted and the one misclassifying\n"
+    "                       fewest held-out rays is kept, the choice and runners-up\n"
+    "                       in the file's provenance), or a registered method such\n"
+    "                       as %s (rtf --help lists them)\n"
+    "  --boundary FILE      pupil boundary of the (first) data set (rtf trace writes\n"
+    "                       DATA.boundary, read by default when it exists): ray-pass\n"
+    "                       functions follow it instead of the hull of the passing\n"
+    "                       rays; without one, radial estimates it from the samples\n"
+    "  --no-boundary        ignore DATA.boundary\n"
     "  --raypass-distance MM  ray-pass plane from the input plane (default %g mm)\n"
     "  --output-surface auto|data  where the fitted rays end: auto (default) keeps\n"
     "                       the data's surface unless the data lie on a plane and\n"
@@ -191,6 +200,8 @@ int rtf_cmd_fit(int argc, char **argv) {
   rtf_recipe recipe;
   rtf_recipe_default(&recipe);
   rtf_build_options o;
+  const char *bpath = NULL;
+  int use_boundary = 1, raypass_given = 0;
   const char *outpath = NULL, *logpath = NULL, *name = NULL;
   const char *files[64];
   size_t nfiles = 0;
@@ -214,6 +225,17 @@ int rtf_cmd_fit(int argc, char **argv) {
       return RTF_EXIT_OK;
     }
     have_method += cli_is(a, "--dense") || cli_is(a, "--sparse");
+    /* --raypass auto is this command's default and no recipe word */
+    if (cli_is(a, "--raypass") && i + 1 < argc && !strcmp(argv[i + 1], "auto") && !strchr(a, '=')) {
+      raypass_given = 2;
+      i++;
+      continue;
+    }
+    if (!strcmp(a, "--raypass=auto")) {
+      raypass_given = 2;
+      continue;
+    }
+    raypass_given |= cli_is(a, "--raypass");
     int rf = cli_recipe_flag(cmd, argc, argv, &i, &recipe, not_here);
     if (rf < 0) return RTF_EXIT_USAGE;
     if (rf > 0) continue;
@@ -249,6 +271,11 @@ int rtf_cmd_fit(int argc, char **argv) {
     } else if (cli_is(a, "--log")) {
       if (!VAL("--log")) return 2;
       logpath = v;
+    } else if (cli_is(a, "--boundary")) {
+      if (!VAL("--boundary")) return 2;
+      bpath = v;
+    } else if (!strcmp(a, "--no-boundary")) {
+      use_boundary = 0;
     } else if (!strcmp(a, "--progress")) {
       progress = 1;
     } else if (!strcmp(a, "-o") || cli_is(a, "--output")) {
@@ -276,6 +303,7 @@ int rtf_cmd_fit(int argc, char **argv) {
     if (rtf_recipe_check(&recipe, &e)) return cli_usage_error(cmd, "%s", e.msg);
   }
   rtf_recipe_build_options(&recipe, &o);
+  if (!raypass_given || raypass_given == 2) o.raypass = &rtf_raypass_auto;
   for (size_t k = 0; k < nrefine; k++) o.refine_distances[k] = refine[k];
   o.nrefine = nrefine;
   o.output_auto = surf_auto;
@@ -285,6 +313,8 @@ int rtf_cmd_fit(int argc, char **argv) {
     return cli_usage_error(cmd, "--wavelength applies to one data set; %zu given", nfiles);
   rtf_error err;
   rtf_raydata *sets[64] = {0};
+  rtf_boundary *bd = NULL;
+  char *side = NULL;
   int rc = RTF_EXIT_OK;
   for (size_t i = 0; i < nfiles; i++) {
     if (rtf_raydata_load(files[i], &sets[i], &err)) {
@@ -315,6 +345,27 @@ int rtf_cmd_fit(int argc, char **argv) {
               o.raypass_distance, o.raypass_distance / hmax, hmax, 2 * hmax);
   }
   note_parity_degree(&o, o.fit_z >= 0 ? o.fit_z : sets[0]->output != RTF_RAYDATA_PLANE);
+  /* The first data set's boundary: given, or beside it. */
+  if (use_boundary && o.raypass) {
+    if (!bpath && (side = malloc(strlen(files[0]) + 10))) {
+      strcpy(side, files[0]);
+      strcat(side, ".boundary");
+      FILE *f = fopen(side, "r");
+      if (f) fclose(f), bpath = side;
+    }
+    if (bpath) {
+      int bst = rtf_boundary_load(bpath, &bd, &err);
+      if (!bst) bst = rtf_boundary_check(bd, sets[0], &err);
+      if (bst) {
+        rtf_error_prefix(&err, bst, "%s", bpath);
+        rc = cli_fail(cmd, &err);
+        goto done;
+      }
+      fprintf(stderr, "rtf fit: %s: %zu boundary points (%s)\n", bpath, bd->n,
+              bd->traced ? "bisected through the lens" : "estimated");
+      o.boundary = bd;
+    }
+  }
   steplog log = {0};
   if (o.method != RTF_BUILD_DENSE && cli_progress_wanted(progress)) {
     log.progress = 1;
@@ -366,9 +417,12 @@ int rtf_cmd_fit(int argc, char **argv) {
       fprintf(stderr, "rtf fit: refined: RMS landing error %.4g -> %.4g um on training heights, "
               "%.4g -> %.4g um on held-out heights\n", rep.refine_before_um, rep.refine_after_um,
               rep.refine_heldout_before_um, rep.refine_heldout_after_um);
+    cli_print_raypass_auto(stderr, cmd, m);
   }
   rtf_model_free(m);
 done:
   for (size_t i = 0; i < nfiles; i++) rtf_raydata_free(sets[i]);
+  rtf_boundary_free(bd);
+  free(side);
   return rc;
 }
