@@ -570,7 +570,10 @@ int rtf_model_to_json(const rtf_model *m, json_t **rootp, rtf_error *err) {
     } else {
       bad = put(o, "raypass", rj);
       nrich += own != NULL;
-      bad = bad || json_array_append_new(rich, own ? own : json_null());
+      /* json_array_append_new takes own even when it fails; when it is not
+       * called, own is still this function's to free. */
+      if (bad) json_decref(own);
+      else bad = json_array_append_new(rich, own ? own : json_null());
     }
     /* put() takes polys only when it runs: free it here when it does not. */
     if (!bad) bad = put(o, "poly", polys);
