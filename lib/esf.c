@@ -1,6 +1,8 @@
 /* esf.c: edge-spread function by ray casting. Each position draws from its own
  * random stream (seed, position index), and pupil samples are stratified on a
- * k x k grid, so curves are repeatable and smooth at modest ray counts. */
+ * k x k grid, so curves are repeatable and smooth at modest ray counts. Rays
+ * are drawn in the one-ray order, mapped in blocks (mapblock.h) and summed in
+ * that same order, so blocks change the cost, not the curve. */
 #include "esf.h"
 
 #include <math.h>
@@ -8,6 +10,7 @@
 
 #include "alloc.h"
 #include "camera.h"
+#include "esf_impl.h"
 #include "rng.h"
 
 void rtf_esf_opts_default(rtf_esf_opts *o) {
@@ -37,24 +40,31 @@ static int check(const rtf_mapper *m, const rtf_esf_opts *o, rtf_error *err) {
   return RTF_OK;
 }
 
-/* Cast one ray from film point f toward pupil sample (u, v); on pass, return
- * its weight and the object-plane hit (x, y). */
-static double cast(const rtf_mapper *m, const rtf_pupil *pu, const rtf_esf_opts *o,
-                   const double f[2], double u, double v, double hit[2]) {
+/* Queue the ray from film point f toward pupil sample (u, v), its pupil
+ * area in aux; 0 (nothing queued) where the pupil has no room. */
+static int push_cast(rtf_mapblock *bl, const rtf_pupil *pu, const rtf_esf_opts *o, const double f[2],
+                     double u, double v) {
   double q[3];
   double area = rtf_pupil_sample(pu, f[0], f[1], u, v, q);
   if (!(area > 0)) return 0;
-  rtf_ray in = {{f[0], f[1], -o->film_distance_mm}, {0, 0, 0}}, out;
-  double l2 = 0;
-  for (int i = 0; i < 3; i++) in.d[i] = q[i] - in.o[i], l2 += in.d[i] * in.d[i];
+  double org[3] = {f[0], f[1], -o->film_distance_mm}, d[3], l2 = 0;
+  for (int i = 0; i < 3; i++) d[i] = q[i] - org[i], l2 += d[i] * d[i];
   double l = sqrt(l2);
-  for (int i = 0; i < 3; i++) in.d[i] /= l;
-  if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) return 0;
-  double t = (o->object_z_mm - out.o[2]) / out.d[2];
-  hit[0] = out.o[0] + t * out.d[0];
-  hit[1] = out.o[1] + t * out.d[1];
-  double c = in.d[2];
-  return c * c * c * c * area;
+  for (int i = 0; i < 3; i++) d[i] /= l;
+  bl->aux[rtf_mapblock_push(bl, org, d)] = area;
+  return 1;
+}
+
+/* Queued ray j after the block ran: its weight (0 when it does not pass) and,
+ * when it passes, its object-plane hit (x, y). */
+static double cast_result(const rtf_mapblock *bl, size_t j, const rtf_esf_opts *o, double hit[2]) {
+  const rtf_raybatch *r = &bl->out;
+  if (!bl->pass[j] || !(r->dz[j] > 0)) return 0;
+  double t = (o->object_z_mm - r->oz[j]) / r->dz[j];
+  hit[0] = r->ox[j] + t * r->dx[j];
+  hit[1] = r->oy[j] + t * r->dy[j];
+  double c = bl->in.dz[j];
+  return c * c * c * c * bl->aux[j];
 }
 
 /* Object-plane coordinate of the edge: on the profile axis, the weighted
@@ -68,17 +78,112 @@ static int edge_position(const rtf_mapper *m, const rtf_pupil *pu, const rtf_esf
   }
   const int k = 64;
   double sw = 0, sy = 0, f[2] = {0, o->field_height_mm}, hit[2];
+  rtf_mapblock bl;
+  int st = rtf_mapblock_init(&bl, m, err);
+  if (st) return st;
   for (int a = 0; a < k; a++)
     for (int b = 0; b < k; b++) {
-      double w = cast(m, pu, o, f, (a + 0.5) / k, (b + 0.5) / k, hit);
-      if (!(w > 0)) continue; /* hit is unset for a vignetted ray */
-      sw += w;
-      sy += w * hit[1];
+      push_cast(&bl, pu, o, f, (a + 0.5) / k, (b + 0.5) / k);
+      if (bl.n < RTF_MAPPER_BATCH && !(a == k - 1 && b == k - 1)) continue;
+      rtf_mapblock_run(&bl);
+      for (size_t j = 0; j < bl.n; j++) {
+        double w = cast_result(&bl, j, o, hit);
+        if (!(w > 0)) continue; /* hit is unset for a vignetted ray */
+        sw += w;
+        sy += w * hit[1];
+      }
+      bl.n = 0;
     }
+  rtf_mapblock_free(&bl);
   if (!(sw > 0))
     return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from the field point at %g mm",
                          o->field_height_mm);
   *edge = sy / sw;
+  return RTF_OK;
+}
+
+typedef struct compute_ctx {
+  const rtf_pupil *pu;
+  const rtf_esf_opts *o;
+  const double *pos;
+  double edge;
+  int ax;
+  double base;
+  size_t k;
+  uint64_t seed;
+} compute_ctx;
+
+/* rtf_esf_compute at position i: film points jittered in the pixel, each
+ * toward a stratified pupil sample, the bright side decided at the edge. */
+static void compute_pixel(const void *ctx, rtf_mapblock *bl, size_t i, double *wa_out, double *wb_out) {
+  const compute_ctx *c = ctx;
+  const rtf_esf_opts *o = c->o;
+  const int ax = c->ax;
+  const size_t k = c->k;
+  rtf_rng g;
+  rtf_rng_seed(&g, c->seed, i);
+  double wb = 0, wa = 0;
+  for (size_t a = 0; a < k; a++)
+    for (size_t b = 0; b < k; b++) {
+      double f[2];
+      f[ax] = c->base + c->pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+      f[1 - ax] = (ax == 0 ? o->field_height_mm : 0) + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+      double u = (a + rtf_rng_uniform(&g)) / (double)k, v = (b + rtf_rng_uniform(&g)) / (double)k;
+      push_cast(bl, c->pu, o, f, u, v);
+      if (bl->n < RTF_MAPPER_BATCH && !(a == k - 1 && b == k - 1)) continue;
+      rtf_mapblock_run(bl);
+      for (size_t j = 0; j < bl->n; j++) {
+        double hit[2];
+        double w = cast_result(bl, j, o, hit);
+        if (!(w > 0)) continue;
+        wa += w;
+        if (hit[ax] < c->edge) wb += w;
+      }
+      bl->n = 0;
+    }
+  *wa_out = wa;
+  *wb_out = wb;
+}
+
+int rtf_esf_over_positions(const rtf_mapper *m, size_t n, const double *pos, double field_mm,
+                           rtf_esf_pixel_fn f, const void *ctx, double *esf, rtf_error *err) {
+  int nomem = 0;
+  size_t none = n; /* the first position through which no ray passes */
+#ifdef _OPENMP
+#pragma omp parallel
+#endif
+  {
+    rtf_mapblock bl;
+    int ok = rtf_mapblock_init(&bl, m, NULL) == RTF_OK;
+    if (!ok) {
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      nomem = 1;
+    }
+#ifdef _OPENMP
+#pragma omp for schedule(dynamic, 1)
+#endif
+    for (size_t i = 0; i < n; i++) {
+      esf[i] = NAN;
+      if (!ok) continue;
+      double wa = 0, wb = 0;
+      bl.n = 0;
+      f(ctx, &bl, i, &wa, &wb);
+      if (wa > 0) esf[i] = wb / wa;
+      else {
+#ifdef _OPENMP
+#pragma omp critical(rtf_esf_none)
+#endif
+        if (i < none) none = i;
+      }
+    }
+    rtf_mapblock_free(&bl);
+  }
+  if (nomem) return rtf_error_set(err, RTF_ENOMEM, "esf: out of memory for a block of rays");
+  if (none < n)
+    return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from some film positions, the first at "
+                         "%g mm (field height %g mm)", pos[none], field_mm);
   return RTF_OK;
 }
 
@@ -104,44 +209,11 @@ int rtf_esf_compute(const rtf_mapper *m, const rtf_esf_opts *o, const double *po
     return st;
   }
   const int ax = o->orientation == 'x' ? 0 : 1;
-  const double base = ax == 0 ? 0 : o->field_height_mm;
-  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
-  uint64_t seed = o->seed ? o->seed : 1;
-  int none = 0;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
-#endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_rng g;
-    rtf_rng_seed(&g, seed, i);
-    double wb = 0, wa = 0;
-    for (size_t a = 0; a < k; a++)
-      for (size_t b = 0; b < k; b++) {
-        double f[2];
-        f[ax] = base + pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        f[1 - ax] = (ax == 0 ? o->field_height_mm : 0) + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double u = (a + rtf_rng_uniform(&g)) / (double)k, v = (b + rtf_rng_uniform(&g)) / (double)k;
-        double hit[2];
-        double w = cast(m, pu, o, f, u, v, hit);
-        if (!(w > 0)) continue;
-        wa += w;
-        if (hit[ax] < edge) wb += w;
-      }
-    if (wa > 0)
-      esf[i] = wb / wa;
-    else {
-      esf[i] = NAN;
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      none = 1;
-    }
-  }
+  compute_ctx c = {pu, o, pos, edge, ax, ax == 0 ? 0 : o->field_height_mm,
+                   (size_t)ceil(sqrt((double)o->rays_per_pixel)), o->seed ? o->seed : 1};
+  st = rtf_esf_over_positions(m, n, pos, o->field_height_mm, compute_pixel, &c, esf, err);
   rtf_pupil_free(pu);
-  if (none)
-    return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes the lens from some film positions "
-                         "(field height %g mm)", o->field_height_mm);
-  return RTF_OK;
+  return st;
 }
 
 int rtf_esf_half_width(const rtf_mapper *m, const rtf_esf_opts *o, double *hw, rtf_error *err) {
@@ -208,17 +280,23 @@ int rtf_esf_focus(const rtf_mapper *m, double zo, double *film, rtf_error *err) 
                        "the plane z = %g mm", lo, hi, zo);
 }
 
-/* One ray from film (fx, fy) toward (qx, qy, disc_z): its weight (0 when
- * vignetted) and object-plane x. */
-static double cast_disc(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double fx, double fy,
-                        double qx, double qy, double *hx) {
-  rtf_ray in = {{fx, fy, -o->film_distance_mm}, {qx - fx, qy - fy, disc_z + o->film_distance_mm}}, out;
-  double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-  for (int j = 0; j < 3; j++) in.d[j] /= l;
-  if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) return 0;
-  double s = (o->object_z_mm - out.o[2]) / out.d[2];
-  *hx = out.o[0] + s * out.d[0];
-  double c2 = in.d[2] * in.d[2];
+/* Queue the ray from film (fx, fy) toward (qx, qy, disc_z). */
+static size_t push_disc(rtf_mapblock *bl, const rtf_esf_opts *o, double disc_z, double fx, double fy,
+                        double qx, double qy) {
+  double org[3] = {fx, fy, -o->film_distance_mm}, d[3] = {qx - fx, qy - fy, disc_z + o->film_distance_mm};
+  double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  for (int j = 0; j < 3; j++) d[j] /= l;
+  return rtf_mapblock_push(bl, org, d);
+}
+
+/* Queued ray j after the block ran: its weight (0 when vignetted) and, when
+ * it passes, its object-plane x. */
+static double disc_result(const rtf_mapblock *bl, size_t j, const rtf_esf_opts *o, double *hx) {
+  const rtf_raybatch *r = &bl->out;
+  if (!bl->pass[j] || !(r->dz[j] > 0)) return 0;
+  double s = (o->object_z_mm - r->oz[j]) / r->dz[j];
+  *hx = r->ox[j] + s * r->dx[j];
+  double c2 = bl->in.dz[j] * bl->in.dz[j];
   return c2 * c2;
 }
 
@@ -230,60 +308,74 @@ int rtf_esf_aim(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, doubl
   enum { G = 160 };
   const double fxs[3] = {-hw, 0, hw};
   double sx = 0, sy = 0, cnt = 0, hx;
-  /* two passes: centroid, then the farthest passing point from it */
+  rtf_mapblock bl;
+  int st = rtf_mapblock_init(&bl, m, err);
+  if (st) return st;
+  /* two passes: centroid, then the farthest passing point from it (the
+   * grid cell of each queued ray in aux) */
   for (int pass = 0; pass < 2; pass++) {
     double far = 0;
     for (int f = 0; f < 3; f++)
       for (int a = 0; a < G; a++)
         for (int b = 0; b < G; b++) {
           double qx = R * (2.0 * (a + 0.5) / G - 1), qy = R * (2.0 * (b + 0.5) / G - 1);
-          if (qx * qx + qy * qy > R * R) continue;
-          if (!(cast_disc(m, o, disc_z, fxs[f], o->field_height_mm, qx, qy, &hx) > 0)) continue;
-          if (pass == 0) sx += qx, sy += qy, cnt++;
-          else far = fmax(far, hypot(qx - centre[0], qy - centre[1]));
+          if (qx * qx + qy * qy <= R * R)
+            bl.aux[push_disc(&bl, o, disc_z, fxs[f], o->field_height_mm, qx, qy)] = (double)(a * G + b);
+          if (bl.n < RTF_MAPPER_BATCH && !(f == 2 && a == G - 1 && b == G - 1)) continue;
+          rtf_mapblock_run(&bl);
+          for (size_t j = 0; j < bl.n; j++) {
+            if (!(disc_result(&bl, j, o, &hx) > 0)) continue;
+            int ja = (int)bl.aux[j] / G, jb = (int)bl.aux[j] % G;
+            double px = R * (2.0 * (ja + 0.5) / G - 1), py = R * (2.0 * (jb + 0.5) / G - 1);
+            if (pass == 0) sx += px, sy += py, cnt++;
+            else far = fmax(far, hypot(px - centre[0], py - centre[1]));
+          }
+          bl.n = 0;
         }
     if (pass == 0) {
-      if (!(cnt > 0))
+      if (!(cnt > 0)) {
+        rtf_mapblock_free(&bl);
         return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from film height %g mm", o->field_height_mm);
+      }
       centre[0] = sx / cnt;
       centre[1] = sy / cnt;
     } else
       *radius = 1.1 * far + 2 * (2 * R / G);
   }
+  rtf_mapblock_free(&bl);
   return RTF_OK;
 }
 
-int rtf_esf_disc(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, const double centre[2], double R,
-                 const double *pos, size_t n, double *esf, rtf_error *err) {
-  if (!m || !m->map) return rtf_error_set(err, RTF_EINVAL, "esf: no mapper");
-  if (!o || !(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || !isfinite(R) || o->rays_per_pixel < 1 ||
-      o->rays_per_pixel > 100000000 || !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm) ||
-      !isfinite(o->field_height_mm))
-    return rtf_error_set(err, RTF_EINVAL, "esf: options (film %g mm, pixel %g mm, disc %g mm at z %g, "
-                         "object z %g mm, %zu rays per pixel)", o ? o->film_distance_mm : NAN, o ? o->pixel_mm : NAN, R,
-                         disc_z, o ? o->object_z_mm : NAN, o ? o->rays_per_pixel : 0);
-  for (size_t i = 0; i < n; i++)
-    if (!isfinite(pos[i])) return rtf_error_set(err, RTF_EINVAL, "esf: position %zu is not finite", i);
-  /* two rays per pupil sample */
-  size_t k = (size_t)ceil(sqrt(0.5 * (double)o->rays_per_pixel));
-  if (k < 1) k = 1;
-  const double p = o->pixel_mm;
-  int none = 0;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
-#endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_rng g;
-    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
-    double wa = 0, wb = 0;
-    for (size_t a = 0; a < k; a++)
-      for (size_t b = 0; b < k; b++) {
-        double fy = o->field_height_mm + p * (rtf_rng_uniform(&g) - 0.5);
-        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
-        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
-        double qx = centre[0] + r * cos(t), qy = centre[1] + r * sin(t), hl = 0, hr = 0;
-        double wl = cast_disc(m, o, disc_z, pos[i] - 0.5 * p, fy, qx, qy, &hl);
-        double wr = cast_disc(m, o, disc_z, pos[i] + 0.5 * p, fy, qx, qy, &hr);
+typedef struct disc_ctx {
+  const rtf_esf_opts *o;
+  double disc_z, cx, cy, R;
+  const double *pos;
+  size_t k;
+} disc_ctx;
+
+/* rtf_esf_disc at position i: per pupil sample the rays from the pixel's two
+ * edges, queued side by side (left at even, right at odd indices). */
+static void disc_pixel(const void *ctx, rtf_mapblock *bl, size_t i, double *wa_out, double *wb_out) {
+  const disc_ctx *c = ctx;
+  const rtf_esf_opts *o = c->o;
+  const size_t k = c->k;
+  const double p = o->pixel_mm, R = c->R;
+  rtf_rng g;
+  rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
+  double wa = 0, wb = 0;
+  for (size_t a = 0; a < k; a++)
+    for (size_t b = 0; b < k; b++) {
+      double fy = o->field_height_mm + p * (rtf_rng_uniform(&g) - 0.5);
+      double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
+      double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
+      double qx = c->cx + r * cos(t), qy = c->cy + r * sin(t);
+      push_disc(bl, o, c->disc_z, c->pos[i] - 0.5 * p, fy, qx, qy);
+      push_disc(bl, o, c->disc_z, c->pos[i] + 0.5 * p, fy, qx, qy);
+      if (bl->n < RTF_MAPPER_BATCH && !(a == k - 1 && b == k - 1)) continue;
+      rtf_mapblock_run(bl);
+      for (size_t j = 0; j < bl->n; j += 2) {
+        double hl = 0, hr = 0;
+        double wl = disc_result(bl, j, o, &hl), wr = disc_result(bl, j + 1, o, &hr);
         if (wl > 0 && wr > 0) {
           double w = 0.5 * (wl + wr), f;
           /* bright fraction of u in [0, 1] where hl + u (hr - hl) < 0 */
@@ -300,17 +392,26 @@ int rtf_esf_disc(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, cons
           if (hr < 0) wb += 0.5 * wr;
         }
       }
-    if (wa > 0) esf[i] = wb / wa;
-    else {
-      esf[i] = NAN;
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      none = 1;
+      bl->n = 0;
     }
-  }
-  if (none)
-    return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from some film positions (field %g mm)",
-                         o->field_height_mm);
-  return RTF_OK;
+  *wa_out = wa;
+  *wb_out = wb;
+}
+
+int rtf_esf_disc(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, const double centre[2], double R,
+                 const double *pos, size_t n, double *esf, rtf_error *err) {
+  if (!m || !m->map) return rtf_error_set(err, RTF_EINVAL, "esf: no mapper");
+  if (!o || !(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || !isfinite(R) || o->rays_per_pixel < 1 ||
+      o->rays_per_pixel > 100000000 || !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm) ||
+      !isfinite(o->field_height_mm))
+    return rtf_error_set(err, RTF_EINVAL, "esf: options (film %g mm, pixel %g mm, disc %g mm at z %g, "
+                         "object z %g mm, %zu rays per pixel)", o ? o->film_distance_mm : NAN, o ? o->pixel_mm : NAN, R,
+                         disc_z, o ? o->object_z_mm : NAN, o ? o->rays_per_pixel : 0);
+  for (size_t i = 0; i < n; i++)
+    if (!isfinite(pos[i])) return rtf_error_set(err, RTF_EINVAL, "esf: position %zu is not finite", i);
+  /* two rays per pupil sample (RTF_MAPPER_BATCH is even: pairs never straddle blocks) */
+  size_t k = (size_t)ceil(sqrt(0.5 * (double)o->rays_per_pixel));
+  if (k < 1) k = 1;
+  disc_ctx c = {o, disc_z, centre[0], centre[1], R, pos, k};
+  return rtf_esf_over_positions(m, n, pos, o->field_height_mm, disc_pixel, &c, esf, err);
 }

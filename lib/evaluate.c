@@ -1,5 +1,10 @@
 /* evaluate.c: model against lens or data set. Both routes funnel into one
- * accumulator so that their numbers mean the same. */
+ * accumulator so that their numbers mean the same. Rays are drawn in one
+ * order, mapped a block at a time (the model by rtf_model_apply_batch and
+ * rtf_model_apply_batch_f, the lens by rtf_tracer_trace_batch: the batched
+ * forms the mappers of model.h and mapper.h wrap, kept here for the model's
+ * refused status) and accumulated in that order; ray_by_ray maps the same
+ * rays one at a time, the reference the blocks are tested against. */
 #include "evaluate.h"
 #include "alloc.h"
 
@@ -20,6 +25,7 @@ void rtf_eval_options_default(rtf_eval_options *o) {
   o->domain_scale = 1;
   o->raypass_only = 0;
   o->pbrt = NULL;
+  o->ray_by_ray = 0;
 }
 
 /* The model, or the pbrt view of its file (whose single-precision landing
@@ -101,8 +107,9 @@ static void acc_finish(acc *a) {
  * every step in float). Where float rounding near an edge turns the ray
  * away although the double model passes it, the position of the
  * single-precision polynomials from the double inputs stands in. */
+static void f32_polynomials(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]);
+
 static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]) {
-  const rtf_model_wl *w = &m->wl[wi];
   float f[6] = {(float)in->o[0], (float)in->o[1], (float)in->o[2],
                 (float)in->d[0], (float)in->d[1], (float)in->d[2]}, g[6];
   float ws[18 * 9]; /* rtf_model_workspace_size_f(1) */
@@ -116,6 +123,13 @@ static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double p
       return;
     }
   }
+  f32_polynomials(m, wi, in, pos);
+}
+
+/* The single-precision polynomials from the double inputs (apply_f32's
+ * stand-in where the float model turns the ray away). */
+static void f32_polynomials(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]) {
+  const rtf_model_wl *w = &m->wl[wi];
   double r, dx, dy, ux, uy;
   rtf_model_input(m, in, &r, &dx, &dy, &ux, &uy);
   float fy = (float)r, fdx = (float)dx, fdy = (float)dy;
@@ -127,6 +141,106 @@ static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double p
   double oz = w->slot[RTF_OUT_Z] >= 0 ? v[w->slot[RTF_OUT_Z]] : m->planeoffsetoutput;
   rtf_model_rotate_back(ux, uy, ox, oy, &pos[0], &pos[1]);
   pos[2] = m->thickness + oz;
+}
+
+/* A block of rays to judge: inputs, the model's and the truth's outputs,
+ * statuses, and the workspaces of the batched model in both precisions. */
+enum { EB = RTF_MAPPER_BATCH };
+typedef struct eblock {
+  size_t n;
+  rtf_raybatch in, mo, to;
+  uint8_t ms[EB], ts[EB], outside[EB];
+  double f32[EB][3];
+  double *ws, *dmem;
+  float *fin[6], *fout[6], *wsf, *fmem;
+} eblock;
+
+static void eblock_free(eblock *b) {
+  rtf_free(b->dmem);
+  rtf_free(b->fmem);
+}
+
+static int eblock_init(eblock *b, rtf_error *err) {
+  memset(b, 0, sizeof *b);
+  size_t nd = 18 * (size_t)EB + rtf_model_workspace_size(EB), nf = 12 * (size_t)EB + rtf_model_workspace_size_f(EB);
+  b->dmem = rtf_malloc_array(nd, sizeof(double));
+  b->fmem = rtf_malloc_array(nf, sizeof(float));
+  if (!b->dmem || !b->fmem) {
+    eblock_free(b);
+    return rtf_error_set(err, RTF_ENOMEM, "eval: out of memory for a block of rays");
+  }
+  double *p = b->dmem;
+  rtf_raybatch *rb[3] = {&b->in, &b->mo, &b->to};
+  for (int k = 0; k < 3; k++) {
+    double **f[6] = {&rb[k]->ox, &rb[k]->oy, &rb[k]->oz, &rb[k]->dx, &rb[k]->dy, &rb[k]->dz};
+    for (int c = 0; c < 6; c++, p += EB) *f[c] = p;
+  }
+  b->ws = p;
+  float *q = b->fmem;
+  for (int c = 0; c < 6; c++, q += EB) b->fin[c] = q;
+  for (int c = 0; c < 6; c++, q += EB) b->fout[c] = q;
+  b->wsf = q;
+  return RTF_OK;
+}
+
+static rtf_ray ray_at(const rtf_raybatch *r, size_t j) {
+  return (rtf_ray){{r->ox[j], r->oy[j], r->oz[j]}, {r->dx[j], r->dy[j], r->dz[j]}};
+}
+
+static void ray_put(rtf_raybatch *r, size_t j, const rtf_ray *v) {
+  r->ox[j] = v->o[0], r->oy[j] = v->o[1], r->oz[j] = v->o[2];
+  r->dx[j] = v->d[0], r->dy[j] = v->d[1], r->dz[j] = v->d[2];
+}
+
+/* The model's statuses and outputs for the block: the pbrt view and
+ * ray_by_ray one ray at a time, else rtf_model_apply_batch. */
+static void eblock_model(eblock *b, const rtf_model *m, const rtf_eval_options *opt, size_t wi, size_t pwi,
+                         rtf_eval_result *res) {
+  b->in.n = b->mo.n = b->n;
+  if ((opt && opt->pbrt) || (opt && opt->ray_by_ray)) {
+    for (size_t j = 0; j < b->n; j++) {
+      rtf_ray in = ray_at(&b->in, j), out;
+      b->ms[j] = (uint8_t)eval_apply(m, opt, wi, pwi, &in, &out, res);
+      if (b->ms[j] == RTF_MODEL_PASS) ray_put(&b->mo, j, &out);
+    }
+    return;
+  }
+  rtf_model_apply_batch(m, wi, &b->in, &b->mo, b->ms, b->ws);
+}
+
+/* Single-precision landing points of the rays the model and the truth both
+ * pass (lens_pass[j]): the pbrt view's own (already in float), or the model
+ * in float, batched unless ray_by_ray (apply_f32's rules either way). */
+static void eblock_f32(eblock *b, const rtf_model *m, const rtf_eval_options *opt, size_t wi,
+                       const uint8_t *lens_pass) {
+  size_t idx[EB], k = 0;
+  for (size_t j = 0; j < b->n; j++) {
+    if (!(b->ms[j] == RTF_MODEL_PASS && lens_pass[j])) continue;
+    if (opt && opt->pbrt) {
+      b->f32[j][0] = b->mo.ox[j], b->f32[j][1] = b->mo.oy[j], b->f32[j][2] = b->mo.oz[j];
+    } else if (opt && opt->ray_by_ray) {
+      rtf_ray in = ray_at(&b->in, j);
+      apply_f32(m, wi, &in, b->f32[j]);
+    } else {
+      const double *src[6] = {b->in.ox, b->in.oy, b->in.oz, b->in.dx, b->in.dy, b->in.dz};
+      for (int c = 0; c < 6; c++) b->fin[c][k] = (float)src[c][j];
+      idx[k++] = j;
+    }
+  }
+  if (k == 0) return;
+  uint8_t st[EB];
+  rtf_raybatch_f fi = {k, b->fin[0], b->fin[1], b->fin[2], b->fin[3], b->fin[4], b->fin[5]};
+  rtf_raybatch_f fo = {k, b->fout[0], b->fout[1], b->fout[2], b->fout[3], b->fout[4], b->fout[5]};
+  rtf_model_apply_batch_f(m, wi, &fi, &fo, st, b->wsf);
+  for (size_t i = 0; i < k; i++) {
+    size_t j = idx[i];
+    if (st[i] == RTF_MODEL_PASS) {
+      for (int c = 0; c < 3; c++) b->f32[j][c] = b->fout[c][i];
+    } else {
+      rtf_ray in = ray_at(&b->in, j);
+      f32_polynomials(m, wi, &in, b->f32[j]);
+    }
+  }
 }
 
 static int output_of(const rtf_model *m, const rtf_lens *lens, rtf_output *o) {
@@ -198,35 +312,52 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     open.domain.dy[0] = open.domain.dy[1] = NAN;
     use = &open;
   }
+  eblock b;
+  if ((st = eblock_init(&b, err))) {
+    rtf_tracer_free(tr);
+    return st;
+  }
   rtf_rng g;
   rtf_rng_seed(&g, opt->seed, 0);
   acc a = {.r = res};
   const double zin = -m->planeoffsetinput;
-  for (size_t i = 0; i < opt->rays; i++) {
-    double h = e.max_height * rtf_rng_uniform(&g);
-    double dx = e.dx[0] + (e.dx[1] - e.dx[0]) * rtf_rng_uniform(&g);
-    double dy = e.dy[0] + (e.dy[1] - e.dy[0]) * rtf_rng_uniform(&g);
-    double q = 1 - dx * dx - dy * dy;
-    if (!(q > 0)) {
-      i--; /* not a direction: draw again (deterministic for a seed) */
-      continue;
+  for (size_t done = 0; done < opt->rays; done += b.n) {
+    b.n = 0;
+    while (b.n < EB && done + b.n < opt->rays) {
+      double h = e.max_height * rtf_rng_uniform(&g);
+      double dx = e.dx[0] + (e.dx[1] - e.dx[0]) * rtf_rng_uniform(&g);
+      double dy = e.dy[0] + (e.dy[1] - e.dy[0]) * rtf_rng_uniform(&g);
+      double q = 1 - dx * dx - dy * dy;
+      if (!(q > 0)) continue; /* not a direction: draw again (deterministic for a seed) */
+      rtf_ray in = {{0, h, zin}, {dx, dy, sqrt(q)}};
+      b.outside[b.n] = h > d.max_height || dx < d.dx[0] || dx > d.dx[1] || dy < d.dy[0] || dy > d.dy[1];
+      ray_put(&b.in, b.n++, &in);
     }
-    rtf_ray in = {{0, h, zin}, {dx, dy, sqrt(q)}}, mo, to;
-    int outside = h > d.max_height || dx < d.dx[0] || dx > d.dx[1] || dy < d.dy[0] || dy > d.dy[1];
-    int ms = eval_apply(use, opt, wi, pwi, &in, &mo, res);
-    int ts = rtf_tracer_trace(tr, &in, &to, NULL);
-    /* Output z counts from each one's own scene-side vertex (a model's
-     * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
-    to.o[2] += m->thickness - lens->thickness;
-    double f32[3];
-    if (ms == RTF_MODEL_PASS && ts == RTF_RAY_PASS) {
-      if (opt->pbrt) memcpy(f32, mo.o, sizeof f32);
-      else apply_f32(m, wi, &in, f32);
+    eblock_model(&b, use, opt, wi, pwi, res);
+    b.to.n = b.n;
+    if (opt->ray_by_ray)
+      for (size_t j = 0; j < b.n; j++) {
+        rtf_ray in = ray_at(&b.in, j), to;
+        b.ts[j] = (uint8_t)rtf_tracer_trace(tr, &in, &to, NULL);
+        ray_put(&b.to, j, &to);
+      }
+    else
+      rtf_tracer_trace_batch(tr, &b.in, &b.to, b.ts, NULL);
+    uint8_t lens_pass[EB];
+    for (size_t j = 0; j < b.n; j++) lens_pass[j] = b.ts[j] == RTF_RAY_PASS;
+    eblock_f32(&b, m, opt, wi, lens_pass);
+    for (size_t j = 0; j < b.n; j++) {
+      rtf_ray mo = ray_at(&b.mo, j), to = ray_at(&b.to, j);
+      /* Output z counts from each one's own scene-side vertex (a model's
+       * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
+      to.o[2] += m->thickness - lens->thickness;
+      int ms = b.ms[j];
+      acc_add(&a, ms == RTF_MODEL_PASS, lens_pass[j], ms == RTF_MODEL_REFUSED, &mo, &to, b.f32[j]);
+      if (b.outside[j]) acc_outside(&a, ms == RTF_MODEL_PASS, lens_pass[j], &mo, &to);
     }
-    acc_add(&a, ms == RTF_MODEL_PASS, ts == RTF_RAY_PASS, ms == RTF_MODEL_REFUSED, &mo, &to, f32);
-    if (outside) acc_outside(&a, ms == RTF_MODEL_PASS, ts == RTF_RAY_PASS, &mo, &to);
   }
   acc_finish(&a);
+  eblock_free(&b);
   rtf_tracer_free(tr);
   return RTF_OK;
 }
@@ -239,30 +370,36 @@ int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_opti
   size_t wi = isnan(want) ? 0 : rtf_model_wavelength_index(m, want);
   const struct rtf_pbrtview *pv = opt ? opt->pbrt : NULL;
   size_t pwi = pv ? rtf_pbrtview_wavelength_index(pv, m->wl[wi].wavelength_nm) : 0;
+  eblock b;
+  int st = eblock_init(&b, err);
+  if (st) return st;
   acc a = {.r = res};
-  for (size_t i = 0; i < rd->n; i++) {
-    /* Failed rays without a direction (Zemax dumps) cannot be put to the
-     * model: only the passing ones are judged, and the counts show it
-     * (tn = fp = 0). */
-    if (!rd->pass[i] && !rd->failed_have_input) continue;
-    rtf_ray in = {{rd->in.ox[i], rd->in.oy[i], rd->in.oz[i]},
-                  {rd->in.dx[i], rd->in.dy[i], rd->in.dz[i]}}, mo, to;
-    /* Data-set outputs are measured from the scene-side vertex: move them to
-     * the model's lens coordinates. */
-    to.o[0] = rd->out.ox[i];
-    to.o[1] = rd->out.oy[i];
-    to.o[2] = rd->out.oz[i] + m->thickness;
-    to.d[0] = rd->out.dx[i];
-    to.d[1] = rd->out.dy[i];
-    to.d[2] = rd->out.dz[i];
-    int ms = eval_apply(m, opt, wi, pwi, &in, &mo, res);
-    double f32[3];
-    if (ms == RTF_MODEL_PASS && rd->pass[i]) {
-      if (pv) memcpy(f32, mo.o, sizeof f32);
-      else apply_f32(m, wi, &in, f32);
+  size_t idx[EB];
+  for (size_t i = 0; i < rd->n;) {
+    b.n = 0;
+    for (; i < rd->n && b.n < EB; i++) {
+      /* Failed rays without a direction (Zemax dumps) cannot be put to the
+       * model: only the passing ones are judged, and the counts show it
+       * (tn = fp = 0). */
+      if (!rd->pass[i] && !rd->failed_have_input) continue;
+      rtf_ray in = ray_at(&rd->in, i);
+      idx[b.n] = i;
+      ray_put(&b.in, b.n++, &in);
     }
-    acc_add(&a, ms == RTF_MODEL_PASS, rd->pass[i], ms == RTF_MODEL_REFUSED, &mo, &to, f32);
+    eblock_model(&b, m, opt, wi, pwi, res);
+    uint8_t lens_pass[EB];
+    for (size_t j = 0; j < b.n; j++) lens_pass[j] = rd->pass[idx[j]] != 0;
+    eblock_f32(&b, m, opt, wi, lens_pass);
+    for (size_t j = 0; j < b.n; j++) {
+      /* Data-set outputs are measured from the scene-side vertex: move them
+       * to the model's lens coordinates. */
+      rtf_ray mo = ray_at(&b.mo, j), to = ray_at(&rd->out, idx[j]);
+      to.o[2] += m->thickness;
+      int ms = b.ms[j];
+      acc_add(&a, ms == RTF_MODEL_PASS, lens_pass[j], ms == RTF_MODEL_REFUSED, &mo, &to, b.f32[j]);
+    }
   }
+  eblock_free(&b);
   acc_finish(&a);
   if (res->rays == 0) return rtf_error_set(err, RTF_EINVAL, "eval: the data set has no ray to judge");
   return RTF_OK;

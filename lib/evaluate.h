@@ -28,6 +28,11 @@ typedef struct rtf_eval_options {
    * instead of the model: the model still says where to sample, at which
    * wavelength and onto which output surface (default NULL). */
   const struct rtf_pbrtview *pbrt;
+  /* Map the rays one at a time (rtf_model_apply, rtf_tracer_trace) instead
+   * of in blocks of RTF_MAPPER_BATCH (rtf_model_apply_batch and _f,
+   * rtf_tracer_trace_batch): the same rays in the same order, the reference
+   * the blocks are tested and timed against (default 0). */
+  int ray_by_ray;
 } rtf_eval_options;
 
 void rtf_eval_options_default(rtf_eval_options *o);

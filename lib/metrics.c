@@ -5,6 +5,7 @@
 
 #include <math.h>
 
+#include "esf_impl.h"
 #include "relillum.h"
 #include "rng.h"
 
@@ -31,49 +32,59 @@ double rtf_metrics_confusion_error(const rtf_metrics_confusion *c) {
   return n ? (double)(c->fp + c->fn) / (double)n : NAN;
 }
 
+typedef struct crn_ctx {
+  const rtf_esf_opts *o;
+  double disc_z, R;
+  const double *pos;
+  size_t k;
+} crn_ctx;
+
+/* rtf_metrics_esf at position i: film points jittered in the pixel toward a
+ * stratified polar grid over the disc, mapped in blocks, summed in order. */
+static void crn_pixel(const void *ctx, rtf_mapblock *bl, size_t i, double *wa_out, double *wb_out) {
+  const crn_ctx *c = ctx;
+  const rtf_esf_opts *o = c->o;
+  const size_t k = c->k;
+  const double R = c->R, fz = -o->film_distance_mm;
+  rtf_rng g;
+  rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
+  double wa = 0, wb = 0;
+  for (size_t a = 0; a < k; a++)
+    for (size_t b = 0; b < k; b++) {
+      double fx = c->pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+      double fy = o->field_height_mm + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
+      double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
+      double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
+      double org[3] = {fx, fy, fz}, d[3] = {r * cos(t) - fx, r * sin(t) - fy, c->disc_z + o->film_distance_mm};
+      double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+      for (int j = 0; j < 3; j++) d[j] /= l;
+      rtf_mapblock_push(bl, org, d);
+      if (bl->n < RTF_MAPPER_BATCH && !(a == k - 1 && b == k - 1)) continue;
+      rtf_mapblock_run(bl);
+      const rtf_raybatch *out = &bl->out;
+      for (size_t j = 0; j < bl->n; j++) {
+        if (!bl->pass[j] || !(out->dz[j] > 0)) continue;
+        double s = (o->object_z_mm - out->oz[j]) / out->dz[j];
+        double c2 = bl->in.dz[j] * bl->in.dz[j], w = c2 * c2;
+        wa += w;
+        if (out->ox[j] + s * out->dx[j] < 0) wb += w;
+      }
+      bl->n = 0;
+    }
+  *wa_out = wa;
+  *wb_out = wb;
+}
+
 int rtf_metrics_esf(const rtf_mapper *m, const rtf_esf_opts *o, double disc_z, double R, const double *pos,
                     size_t n, double *esf, rtf_error *err) {
+  if (!m || !m->map || !o)
+    return rtf_error_set(err, RTF_EINVAL, "ESF: no mapper or no options");
   if (!(o->film_distance_mm > 0) || !(o->pixel_mm > 0) || !(R > 0) || o->rays_per_pixel < 1 ||
       !(o->object_z_mm > disc_z) || !(disc_z > -o->film_distance_mm))
     return rtf_error_set(err, RTF_EINVAL, "ESF options (film %g mm, pixel %g mm, disc %g mm at z %g, "
                          "object z %g mm)", o->film_distance_mm, o->pixel_mm, R, disc_z, o->object_z_mm);
-  size_t k = (size_t)ceil(sqrt((double)o->rays_per_pixel));
-  int none = 0;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
-#endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_rng g;
-    rtf_rng_seed(&g, o->seed ? o->seed : 1, i);
-    double wa = 0, wb = 0;
-    for (size_t a = 0; a < k; a++)
-      for (size_t b = 0; b < k; b++) {
-        double fx = pos[i] + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double fy = o->field_height_mm + o->pixel_mm * (rtf_rng_uniform(&g) - 0.5);
-        double r = R * sqrt((a + rtf_rng_uniform(&g)) / (double)k);
-        double t = 2 * M_PI * (b + rtf_rng_uniform(&g)) / (double)k;
-        rtf_ray in = {{fx, fy, -o->film_distance_mm}, {r * cos(t) - fx, r * sin(t) - fy, disc_z + o->film_distance_mm}}, out;
-        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-        for (int j = 0; j < 3; j++) in.d[j] /= l;
-        if (!m->map(m->ctx, &in, &out) || !(out.d[2] > 0)) continue;
-        double s = (o->object_z_mm - out.o[2]) / out.d[2];
-        double c2 = in.d[2] * in.d[2], w = c2 * c2;
-        wa += w;
-        if (out.o[0] + s * out.d[0] < 0) wb += w;
-      }
-    if (wa > 0) esf[i] = wb / wa;
-    else {
-      esf[i] = NAN;
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      none = 1;
-    }
-  }
-  if (none)
-    return rtf_error_set(err, RTF_EINVAL, "ESF: no ray passes from some film positions (field %g mm)",
-                         o->field_height_mm);
-  return RTF_OK;
+  crn_ctx c = {o, disc_z, R, pos, (size_t)ceil(sqrt((double)o->rays_per_pixel))};
+  return rtf_esf_over_positions(m, n, pos, o->field_height_mm, crn_pixel, &c, esf, err);
 }
 
 double rtf_metrics_crossing(size_t n, const double *pos, const double *v, double level) {

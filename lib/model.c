@@ -727,6 +727,7 @@ void rtf_model_mapper(const rtf_model_mapper_ctx *ctx, rtf_mapper *mp) {
   const rtf_model_wl *w = &m->wl[ctx->wl];
   mp->map = model_map;
   mp->ctx = ctx;
+  rtf_model_mapper_batch(ctx, &mp->batch);
   mp->input_z = -m->planeoffsetinput;
   mp->aperture_z = -m->planeoffsetinput;
   mp->aperture_radius = INFINITY;

@@ -453,6 +453,7 @@ void rtf_pbrtview_mapper(rtf_pbrtview_mapper_ctx *ctx, rtf_mapper *m) {
   ctx->planeoffsetinput = 1000.0 * ctx->view->planeoffsetinput;
   m->map = pv_map;
   m->ctx = ctx;
+  m->batch = (rtf_mapper_batch){0}; /* ray by ray */
   m->input_z = -ctx->planeoffsetinput;
   m->aperture_z = -ctx->planeoffsetinput;
   m->aperture_radius = INFINITY;

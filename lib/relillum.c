@@ -2,10 +2,12 @@
  * point, rays toward the centres of a square grid's cells inside a sampling
  * disc on a plane parallel to the film; passing rays add cos⁴θ dA / D². The
  * grid is the same for every height, so curves are repeatable to the bit and
- * independent of thread count. */
+ * independent of thread count. Rays go to the lens in blocks (mapblock.h),
+ * batched where the mapper has a batched form, and are summed in grid order. */
 #include <math.h>
 #include <string.h>
 
+#include "mapblock.h"
 #include "relillum.h"
 
 void rtf_relillum_options_default(rtf_relillum_options *opt) {
@@ -14,26 +16,63 @@ void rtf_relillum_options_default(rtf_relillum_options *opt) {
   opt->normalise = 1;
 }
 
-/* One film point: which sampling rays pass is decided by `pass`. */
-typedef int (*pass_fn)(const void *ctx, const rtf_ray *ray);
+/* One film point: which of the queued sampling rays pass is decided by
+ * `pass`, a block at a time (b->pass), rays summed in grid order. */
+typedef void (*pass_fn)(const void *ctx, rtf_mapblock *b);
 
-static double integrate(pass_fn pass, const void *ctx, double h, double film_z, double plane_z,
-                        double cx, double cy, double radius, size_t grid) {
+static double integrate(pass_fn pass, const void *ctx, rtf_mapblock *b, double h, double film_z,
+                        double plane_z, double cx, double cy, double radius, size_t grid) {
   double D = plane_z - film_z, cell = 2 * radius / (double)grid;
   double sum = 0;
+  b->n = 0;
   for (size_t iy = 0; iy < grid; iy++) {
     double y = cy - radius + (iy + 0.5) * cell;
     for (size_t ix = 0; ix < grid; ix++) {
       double x = cx - radius + (ix + 0.5) * cell;
-      if ((x - cx) * (x - cx) + (y - cy) * (y - cy) > radius * radius) continue;
-      double v[3] = {x, y - h, D}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-      rtf_ray ray = {{0, h, film_z}, {v[0] / len, v[1] / len, v[2] / len}};
-      if (!pass(ctx, &ray)) continue;
-      double c = D / len;
-      sum += c * c * c * c;
+      if ((x - cx) * (x - cx) + (y - cy) * (y - cy) <= radius * radius) {
+        double v[3] = {x, y - h, D}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        double o[3] = {0, h, film_z}, d[3] = {v[0] / len, v[1] / len, v[2] / len};
+        b->aux[rtf_mapblock_push(b, o, d)] = D / len;
+      }
+      if (b->n < RTF_MAPPER_BATCH && !(iy == grid - 1 && ix == grid - 1)) continue;
+      pass(ctx, b);
+      for (size_t j = 0; j < b->n; j++) {
+        if (!b->pass[j]) continue;
+        double c = b->aux[j];
+        sum += c * c * c * c;
+      }
+      b->n = 0;
     }
   }
   return sum * cell * cell / (D * D);
+}
+
+/* ri[i] = integrate(...) at heights[i], OpenMP across heights, a block per
+ * thread. Errors: RTF_ENOMEM. */
+static int integrate_heights(const rtf_mapper *m, pass_fn pass, const void *ctx, size_t n,
+                             const double *heights, double film_z, double plane_z, double radius,
+                             size_t grid, double *ri, rtf_error *err) {
+  int nomem = 0;
+#ifdef _OPENMP
+#pragma omp parallel
+#endif
+  {
+    rtf_mapblock b;
+    int ok = rtf_mapblock_init(&b, m, NULL) == RTF_OK;
+    if (!ok) {
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      nomem = 1;
+    }
+#ifdef _OPENMP
+#pragma omp for schedule(dynamic)
+#endif
+    for (size_t i = 0; i < n; i++)
+      ri[i] = ok ? integrate(pass, ctx, &b, heights[i], film_z, plane_z, 0, 0, radius, grid) : NAN;
+    rtf_mapblock_free(&b);
+  }
+  return nomem ? rtf_error_set(err, RTF_ENOMEM, "relillum: out of memory for a block of rays") : RTF_OK;
 }
 
 static int normalise(size_t n, double *ri, int on, rtf_error *err) {
@@ -57,14 +96,9 @@ static int check(size_t n, const double *heights, const rtf_relillum_options *o,
   return RTF_OK;
 }
 
-typedef struct mapper_ctx {
-  const rtf_mapper *m;
-} mapper_ctx;
-
-static int mapper_pass(const void *ctx, const rtf_ray *ray) {
-  const rtf_mapper *m = ((const mapper_ctx *)ctx)->m;
-  rtf_ray out;
-  return m->map(m->ctx, ray, &out);
+static void mapper_pass(const void *ctx, rtf_mapblock *b) {
+  (void)ctx;
+  rtf_mapblock_run(b); /* b's own mapper, batched where it can be */
 }
 
 int rtf_relillum_mapper(const rtf_mapper *m, double film_distance, size_t n,
@@ -84,14 +118,9 @@ int rtf_relillum_mapper(const rtf_mapper *m, double film_distance, size_t n,
                          "relillum: film at z = %g must lie behind the input (z = %g) and the "
                          "aperture disc (z = %g, radius %g)",
                          film_z, m->input_z, m->aperture_z, m->aperture_radius);
-  mapper_ctx c = {m};
   double radius = m->aperture_radius * opt->margin;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic)
-#endif
-  for (size_t i = 0; i < n; i++)
-    ri[i] = integrate(mapper_pass, &c, heights[i], film_z, m->aperture_z, 0, 0, radius, opt->grid);
-  return normalise(n, ri, opt->normalise, err);
+  st = integrate_heights(m, mapper_pass, NULL, n, heights, film_z, m->aperture_z, radius, opt->grid, ri, err);
+  return st ? st : normalise(n, ri, opt->normalise, err);
 }
 
 typedef struct raypass_ctx {
@@ -99,12 +128,14 @@ typedef struct raypass_ctx {
   double input_z;
 } raypass_ctx;
 
-static int raypass_pass(const void *ctx, const rtf_ray *ray) {
+static void raypass_pass(const void *ctx, rtf_mapblock *b) {
   const raypass_ctx *c = ctx;
-  double t = (c->input_z - ray->o[2]) / ray->d[2];
-  rtf_ray at = {{ray->o[0] + t * ray->d[0], ray->o[1] + t * ray->d[1], c->input_z},
-                {ray->d[0], ray->d[1], ray->d[2]}};
-  return rtf_raypass_pass_ray(c->rp, &at);
+  const rtf_raybatch *r = &b->in;
+  for (size_t j = 0; j < b->n; j++) {
+    double t = (c->input_z - r->oz[j]) / r->dz[j];
+    rtf_ray at = {{r->ox[j] + t * r->dx[j], r->oy[j] + t * r->dy[j], c->input_z}, {r->dx[j], r->dy[j], r->dz[j]}};
+    b->pass[j] = rtf_raypass_pass_ray(c->rp, &at) != 0;
+  }
 }
 
 int rtf_relillum_raypass(const rtf_raypass *rp, const rtf_relillum_geometry *g, size_t n,
@@ -139,12 +170,8 @@ int rtf_relillum_raypass(const rtf_raypass *rp, const rtf_relillum_geometry *g, 
   radius *= opt->margin;
   raypass_ctx c = {rp, g->input_z};
   double plane_z = g->input_z + rtf_raypass_plane_distance(rp);
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic)
-#endif
-  for (size_t i = 0; i < n; i++)
-    ri[i] = integrate(raypass_pass, &c, heights[i], film_z, plane_z, 0, 0, radius, opt->grid);
-  return normalise(n, ri, opt->normalise, err);
+  st = integrate_heights(NULL, raypass_pass, &c, n, heights, film_z, plane_z, radius, opt->grid, ri, err);
+  return st ? st : normalise(n, ri, opt->normalise, err);
 }
 
 double rtf_relillum_rmse(size_t n, const double *h, const double *v, size_t nr,

@@ -315,4 +315,5 @@ void rtf_tracer_mapper(const rtf_tracer *tr, rtf_mapper *m) {
   m->input_z = 0;
   m->aperture_z = 0;
   m->aperture_radius = L->surf[L->nsurf - 1].semi_aperture;
+  rtf_tracer_mapper_batch(tr, &m->batch);
 }
