@@ -3,6 +3,7 @@
  * film radius by probing (rtf_pupil), so the exact lens and any RTF model are
  * sampled by the same code and their images are directly comparable. */
 #include "camera.h"
+#include "mapblock.h"
 
 #include <float.h>
 #include <math.h>
@@ -57,35 +58,64 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
    * rear surface: probe a square half again as wide. */
   const double R = 1.5 * m->aperture_radius, cell = 2 * R / (double)g;
   const double za = m->aperture_z;
+  int nomem = 0;
+  /* Probe rays go to the mapper in blocks (mapblock.h: its batched form
+   * where it has one); the bounds are a min and max, so order is moot. */
 #ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
+#pragma omp parallel
 #endif
-  for (size_t i = 0; i < n; i++) {
-    double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
-    for (size_t k = 0; k < np; k++) {
-      double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)n;
-      for (size_t a = 0; a < g; a++)
-        for (size_t c = 0; c < g; c++) {
-          double x = -R + cell * ((double)a + 0.5), y = -R + cell * ((double)c + 0.5);
-          rtf_ray in = {{r, 0, -fd}, {x - r, y, za + fd}}, out;
-          double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-          for (int j = 0; j < 3; j++) in.d[j] /= l;
-          if (!m->map(m->ctx, &in, &out)) continue;
-          if (x < b[0]) b[0] = x;
-          if (x > b[1]) b[1] = x;
-          if (y < b[2]) b[2] = y;
-          if (y > b[3]) b[3] = y;
-        }
+  {
+    rtf_mapblock bl;
+    int ok = rtf_mapblock_init(&bl, m, NULL) == RTF_OK;
+    if (!ok) {
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+      nomem = 1;
     }
-    if (b[0] > b[1]) {
-      p->box[i][0] = p->box[i][1] = p->box[i][2] = p->box[i][3] = 0;
-      continue;
+#ifdef _OPENMP
+#pragma omp for schedule(dynamic, 1)
+#endif
+    for (size_t i = 0; i < n; i++) {
+      double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
+      for (size_t k = 0; ok && k < np; k++) {
+        double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)n;
+        for (size_t a = 0; a < g; a++)
+          for (size_t c = 0; c < g; c++) {
+            double x = -R + cell * ((double)a + 0.5), y = -R + cell * ((double)c + 0.5);
+            double o[3] = {r, 0, -fd}, d[3] = {x - r, y, za + fd};
+            double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            for (int j = 0; j < 3; j++) d[j] /= l;
+            bl.aux[rtf_mapblock_push(&bl, o, d)] = (double)(a * g + c); /* its grid cell */
+            if (bl.n < RTF_MAPPER_BATCH && !(a == g - 1 && c == g - 1)) continue;
+            rtf_mapblock_run(&bl);
+            for (size_t j = 0; j < bl.n; j++) {
+              if (!bl.pass[j]) continue;
+              size_t ja = (size_t)bl.aux[j] / g, jc = (size_t)bl.aux[j] % g;
+              double px = -R + cell * ((double)ja + 0.5), py = -R + cell * ((double)jc + 0.5);
+              if (px < b[0]) b[0] = px;
+              if (px > b[1]) b[1] = px;
+              if (py < b[2]) b[2] = py;
+              if (py > b[3]) b[3] = py;
+            }
+            bl.n = 0;
+          }
+      }
+      if (b[0] > b[1]) {
+        p->box[i][0] = p->box[i][1] = p->box[i][2] = p->box[i][3] = 0;
+        continue;
+      }
+      /* grow by a cell and a half: the probe grid sees a cell's centre only */
+      p->box[i][0] = b[0] - 1.5 * cell;
+      p->box[i][1] = b[1] + 1.5 * cell;
+      p->box[i][2] = b[2] - 1.5 * cell;
+      p->box[i][3] = b[3] + 1.5 * cell;
     }
-    /* grow by a cell and a half: the probe grid sees a cell's centre only */
-    p->box[i][0] = b[0] - 1.5 * cell;
-    p->box[i][1] = b[1] + 1.5 * cell;
-    p->box[i][2] = b[2] - 1.5 * cell;
-    p->box[i][3] = b[3] + 1.5 * cell;
+    rtf_mapblock_free(&bl);
+  }
+  if (nomem) {
+    rtf_pupil_free(p);
+    return rtf_error_set(err, RTF_ENOMEM, "pupil: out of memory");
   }
   *out = p;
   return RTF_OK;
