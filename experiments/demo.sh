@@ -26,10 +26,17 @@ rm -f "$out.err"
 mv "$out.table.txt" "$out/table.txt"
 end=$(date +%s)
 echo
-echo "Models of dgauss28deg (ns per ray: batched, one thread; ESF RMSE on axis at 1 m and 1.2 m,"
-echo "film focused at 1 m; RI = relative illumination; errors against the exact lens):"
+echo "Models of dgauss28deg (ns per ray: batched, one thread; the exact row is the batched exact trace,"
+echo "rtf_tracer_trace_batch, timed on the same rays beside each model, its median; ESF RMSE on axis at"
+echo "1 m and 1.2 m, film focused at 1 m; RI = relative illumination; errors against the exact lens):"
 echo
 cat "$out/table.txt"
+# Against the batched exact trace (the table's last row), timed beside every model.
+awk '$1 == "exact" { ex = $6 } $1 != "method" && $1 != "exact" && $6 + 0 > 0 {
+    if (fast == "" || $6 + 0 < fast) { fast = $6 + 0; fm = $1 " " ($1 == "dense" ? $2 : $3) }
+    if ($7 != "" && (acc == "" || $7 + 0 < acc)) { acc = $7 + 0; an = $6 + 0; am = $1 " " ($1 == "dense" ? $2 : $3) } }
+  END { if (ex > 0 && fast > 0)
+    printf "\nAgainst the batched exact trace (%s ns per ray): the fastest model (%s) is %.3gx faster, the most accurate (%s, %s um) %.3gx.\n", ex, fm, ex / fast, am, acc, ex / an }' "$out/table.txt"
 echo
 echo "Sampling noise of one ESF (exact lens against itself, another seed; the models share the exact lens's rays, so most of it cancels in the RMSE): $(sed -n 's/.*another seed: //p' "$out/reference.csv")"
 echo "Files:"

@@ -6,6 +6,9 @@
  * the bright side (weights cos^4 theta, as the lens camera's), so it runs from
  * 0 to 1 whatever the vignetting. Reads nothing of a lens but the mapper:
  * an RTF model plugs in by passing its mapper. Reentrant (OpenMP inside).
+ * Rays go to the mapper a block at a time, through its batched form where it
+ * has one (mapper.h), drawn and summed in the one-ray order: the batched
+ * form changes the cost, not the curve.
  *
  * Orientation as Zemax's: the edge's bright side is at negative object x (or
  * y), which the lens images to positive film x (or y). Positions are film

@@ -6,6 +6,8 @@
  * crosses, and normalised to the curve's maximum (as Zemax does). Works on any
  * lens seen through rtf_mapper (the exact lens, an RTF model) or on a ray-pass
  * function alone. Reentrant; uses OpenMP across heights when built with it.
+ * A mapper's rays go to it a block at a time, through its batched form where
+ * it has one (mapper.h), summed in grid order either way.
  *
  * Lens coordinates (trace.h): the film lies at z = -film_distance; film points
  * are (0, h, -film_distance). */
