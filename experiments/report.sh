@@ -126,8 +126,9 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   grep -v '^#' "$sa/speedups.csv" | awk -F, 'NR > 1 && $2 == "esf" { n[$1]++ }
     NR > 1 && (($2 == "pos" && $3 == 1) || ($2 == "esf" && n[$1] == 3)) {
     what = $2 == "pos" ? "at 1 um position RMS" : "at the best ESF RMSE of the sweep (" $3 ", both distances)"
-    if ($11 != "") printf "- %s, %s: the cheapest dense model is %s (%s ops), the cheapest sparse one %s (%s ops); the dense one needs %.3gx the operations and %.3gx the time of the sparse one; the sparse one is %.3gx faster than the batched exact trace.\n", $1, what, $4, $5, $7, $8, $11, $12, $13
-    else if ($8 != "") printf "- %s, %s: no dense model of the sweep qualifies; the cheapest sparse one (%s, %s ops) evaluates %.3gx faster than the batched exact trace.\n", $1, what, $7, $8, $13
+    vs = $13 == "" ? "" : ($13 + 0 >= 1 ? sprintf("%.3gx faster than", $13) : sprintf("%.3gx slower than", 1 / $13))
+    if ($11 != "") printf "- %s, %s: the cheapest dense model is %s (%s ops), the cheapest sparse one %s (%s ops); the dense one needs %.3gx the operations and %.3gx the time of the sparse one; the sparse one is %s the batched exact trace.\n", $1, what, $4, $5, $7, $8, $11, $12, vs
+    else if ($8 != "") printf "- %s, %s: no dense model of the sweep qualifies; the cheapest sparse one (%s, %s ops) evaluates %s the batched exact trace.\n", $1, what, $7, $8, vs
     else if ($5 != "") printf "- %s, %s: no sparse model of the sweep qualifies; the cheapest dense one is %s (%s ops).\n", $1, what, $4, $5
     else printf "- %s, %s: no model of this sweep qualifies.\n", $1, what }'
   for lens in $lenses; do
@@ -140,12 +141,14 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
       else printf "- rtf choose, %s on %s x %s mm at %s um: %s, %s ops per ray (%s px position, %s px ESF shift).\n", $1, $2, $3, $4, $5, $6, $7, $8 }'
   echo "- Relative-illumination RMSE is the same for every polynomial of one sweep: it is set by the"
   echo "  ray-pass function alone (the polynomials do not decide which rays pass)."
-  echo "- The 10 % and 90 % ESF points are set by the pupil's margin, that is by the ray-pass function:"
-  echo "  with the sweeps' coarse pupil sampling (12 rings quick, 16 full) the minimal ellipses of dgauss28deg move them inward and"
-  echo "  the nearest-neighbour mask outward by about 1-2 um whatever the polynomial (the ellipses enclose"
-  echo "  the sampled passing rays, which lie up to a ring gap inside the true margin). The model-choice"
-  echo "  experiment therefore samples the paper's 30 rings; the ESF RMSE plateau in the sweeps above"
-  echo "  (on dgauss28deg from degree 7 on) is this ray-pass error, not the polynomial's."
+  # Where the dense models' ESF RMSE levels off (within 1.5x of the least any
+  # dense model of the sweep reaches): beyond it the polynomials no longer decide it.
+  grep -v '^#' "$sa/dgauss28deg.sweep.csv" | awk -F, 'NR > 1 && $1 == "dense" && $8 != "" && $9 != "" {
+      n++; d[n] = $2; e[n] = $8 + 0 > $9 + 0 ? $8 + 0 : $9 + 0; if (b == "" || e[n] < b) b = e[n] }
+    END { if (!n) exit; for (i = 1; i <= n; i++) { ok = 1; for (j = i; j <= n; j++) if (e[j] > 1.5 * b) ok = 0; if (ok) break }
+      printf "- On dgauss28deg the dense models'"'"' ESF RMSE levels off from degree %s on (%.3g, against the least, %.3g):\n", d[i], e[i], b
+      print "  beyond that the ray-pass function, which every model of the sweep shares, and the sampling decide"
+      print "  the ESF, not the polynomial." }'
   echo
   grep -v '^#' "$here/raypass/results/raypass.csv" | awk -F, '$NF == "yes" { r = r (r ? "; " : "") $1 ": " $2 } END { print "- Ray-pass recommendation (lowest relative-illumination RMSE): " r "." }'
 } >"$here/REPORT.md"
