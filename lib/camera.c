@@ -3,7 +3,7 @@
  * film radius by probing (rtf_pupil), so the exact lens and any RTF model are
  * sampled by the same code and their images are directly comparable. */
 #include "camera.h"
-#include "mapblock.h"
+#include "mapper_impl.h"
 
 #include <float.h>
 #include <math.h>
@@ -59,7 +59,7 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
   const double R = 1.5 * m->aperture_radius, cell = 2 * R / (double)g;
   const double za = m->aperture_z;
   int nomem = 0;
-  /* Probe rays go to the mapper in blocks (mapblock.h: its batched form
+  /* Probe rays go to the mapper in blocks (mapper_impl.h: its batched form
    * where it has one); the bounds are a min and max, so order is moot. */
 #ifdef _OPENMP
 #pragma omp parallel

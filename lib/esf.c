@@ -1,7 +1,7 @@
 /* esf.c: edge-spread function by ray casting. Each position draws from its own
  * random stream (seed, position index), and pupil samples are stratified on a
  * k x k grid, so curves are repeatable and smooth at modest ray counts. Rays
- * are drawn in the one-ray order, mapped in blocks (mapblock.h) and summed in
+ * are drawn in the one-ray order, mapped in blocks (mapper_impl.h) and summed in
  * that same order, so blocks change the cost, not the curve. */
 #include "esf.h"
 

@@ -1,6 +1,6 @@
 /* esf_impl.h (internal): what the edge-spread functions of esf.c and
  * metrics.c share: the loop over profile positions, each position's rays
- * mapped in blocks (mapblock.h), and the tail that turns the weighted sums
+ * mapped in blocks (mapper_impl.h), and the tail that turns the weighted sums
  * into the curve, NAN and an error where no ray passed. */
 #ifndef RTF_ESF_IMPL_H
 #define RTF_ESF_IMPL_H
@@ -8,7 +8,7 @@
 #include <stddef.h>
 
 #include "error.h"
-#include "mapblock.h"
+#include "mapper_impl.h"
 
 /* One position's sums: *wa the weight of the pixel's passing rays, *wb that of
  * those from the bright side. `b` is the calling thread's empty block. */

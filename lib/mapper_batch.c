@@ -1,6 +1,6 @@
 /* mapper_batch.c: the exact lens as a batch mapper (mapper.h): its batched
  * trace, with the pass flags a camera needs; and blocks of rays mapped
- * through any mapper (mapblock.h). Invariants: pass[i] is 1 exactly where
+ * through any mapper (mapper_impl.h). Invariants: pass[i] is 1 exactly where
  * rtf_tracer_trace_batch says RTF_RAY_PASS; a block maps its rays in queue
  * order, through the batched form only when it belongs to the mapper's ctx. */
 #include "mapper.h"
@@ -9,7 +9,7 @@
 #include <string.h>
 
 #include "alloc.h"
-#include "mapblock.h"
+#include "mapper_impl.h"
 
 static void tracer_batch(const void *ctx, const rtf_raybatch *in, rtf_raybatch *out,
                          uint8_t *pass, double *ws) {

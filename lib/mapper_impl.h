@@ -1,12 +1,12 @@
-/* mapblock.h (internal): a block of rays mapped through an rtf_mapper in its
+/* mapper_impl.h (internal): a block of rays mapped through an rtf_mapper in its
  * batched form (rtf_mapper.batch) where it has one, ray by ray through its
  * `map` otherwise, for the measures that map many rays (esf.c, metrics.c,
  * relillum.c). Rays are queued in order and come back in that order, so a
  * measure that sums over them in queue order gives the one-ray result
  * whichever way they were mapped (up to the batched mapping's own rounding:
  * trace.h, model.h). A block belongs to one thread. */
-#ifndef RTF_MAPBLOCK_H
-#define RTF_MAPBLOCK_H
+#ifndef RTF_MAPPER_IMPL_H
+#define RTF_MAPPER_IMPL_H
 
 #include <stddef.h>
 #include <stdint.h>

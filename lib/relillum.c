@@ -2,12 +2,12 @@
  * point, rays toward the centres of a square grid's cells inside a sampling
  * disc on a plane parallel to the film; passing rays add cos⁴θ dA / D². The
  * grid is the same for every height, so curves are repeatable to the bit and
- * independent of thread count. Rays go to the lens in blocks (mapblock.h),
+ * independent of thread count. Rays go to the lens in blocks (mapper_impl.h),
  * batched where the mapper has a batched form, and are summed in grid order. */
 #include <math.h>
 #include <string.h>
 
-#include "mapblock.h"
+#include "mapper_impl.h"
 #include "relillum.h"
 
 void rtf_relillum_options_default(rtf_relillum_options *opt) {

@@ -10,7 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "mapblock.h"
+#include "mapper_impl.h"
 #include "rtf.h"
 #include "tcheck.h"
 
@@ -47,7 +47,7 @@ static void counted_batch(const void *ctx, const rtf_raybatch *in, rtf_raybatch 
 }
 
 static rtf_mapper counted_mapper(counted *c) {
-  rtf_mapper m = {counted_map, c, 0, 0, c->t.A};
+  rtf_mapper m = {.map = counted_map, .ctx = c, .aperture_radius = c->t.A};
   m.batch = (rtf_mapper_batch){counted_batch, c, 0};
   return m;
 }
@@ -67,7 +67,7 @@ START_TEST(batch_is_used_only_for_its_ctx) {
   rtf_mapper w = m;
   w.ctx = &other;
   ck_assert(!rtf_mapper_has_batch(&w));
-  rtf_mapper h = {counted_map, &c, 0, 0, 5}; /* by hand, batch not named */
+  rtf_mapper h = {.map = counted_map, .ctx = &c, .aperture_radius = 5}; /* by hand, batch not named */
   ck_assert(!rtf_mapper_has_batch(&h));
   /* the block maps in queue order either way */
   rtf_mapblock b;

@@ -16,7 +16,7 @@ START_TEST(thin_lens_defocus_is_a_uniform_disc) {
    * 51.282 mm; a film at 52 mm is 0.718 mm behind, so the blur disc has radius
    * R = A (52 - v) / v = 0.0700 mm. */
   tcheck_thin t = {50, 5};
-  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
+  rtf_mapper m = {.map = tcheck_thin_map, .ctx = &t, .aperture_radius = 5};
   double v = 1 / (1 / 50.0 - 1 / 2000.0), R = 5 * (52 - v) / v;
   rtf_esf_opts o;
   rtf_esf_opts_default(&o);
@@ -50,7 +50,7 @@ END_TEST
 
 START_TEST(bad_options) {
   tcheck_thin t = {50, 5};
-  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
+  rtf_mapper m = {.map = tcheck_thin_map, .ctx = &t, .aperture_radius = 5};
   rtf_esf_opts o;
   rtf_esf_opts_default(&o);
   double p = 0, e;
@@ -204,7 +204,7 @@ START_TEST(disc_estimator_integrates_the_pixel) {
    * the pixel in closed form for each ray pair, so the ramp comes out to
    * rounding whatever the ray count (1e-12: a few thousand rounded sums). */
   tcheck_thin t = {50, 5};
-  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
+  rtf_mapper m = {.map = tcheck_thin_map, .ctx = &t, .aperture_radius = 5};
   double v = 1 / (1 / 50.0 - 1 / 2000.0);
   rtf_esf_opts o;
   rtf_esf_opts_default(&o);
@@ -232,7 +232,7 @@ START_TEST(disc_estimator_is_quieter) {
    * aimed disc) must be well below that of film points drawn at random
    * toward the whole disc (rtf_metrics_esf). */
   tcheck_thin t = {50, 5};
-  rtf_mapper m = {tcheck_thin_map, &t, 0, 0, 5};
+  rtf_mapper m = {.map = tcheck_thin_map, .ctx = &t, .aperture_radius = 5};
   double v = 1 / (1 / 50.0 - 1 / 2000.0), R = 5 * (52 - v) / v;
   rtf_esf_opts o;
   rtf_esf_opts_default(&o);
@@ -278,7 +278,7 @@ START_TEST(disc_estimator_is_quieter) {
   ck_assert(strstr(err.msg, "position 0") != NULL);
   /* an aperture far finer than the aim's grid: nothing found to pass */
   tcheck_thin pin = {50, 1e-4};
-  rtf_mapper mp = {tcheck_thin_map, &pin, 0, 0, 1e-4};
+  rtf_mapper mp = {.map = tcheck_thin_map, .ctx = &pin, .aperture_radius = 1e-4};
   ck_assert_int_eq(rtf_esf_aim(&mp, &o, 0, 10, 0.1, c, &rad, &err), RTF_EINVAL);
   ck_assert(strstr(err.msg, "no ray passes") != NULL);
 }

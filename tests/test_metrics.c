@@ -14,7 +14,7 @@
 static void thin_setup(tcheck_thin *t, rtf_mapper *m, rtf_esf_opts *o) {
   t->F = 50;
   t->A = 5;
-  *m = (rtf_mapper){tcheck_thin_map, t, 0, 0, 5};
+  *m = (rtf_mapper){.map = tcheck_thin_map, .ctx = t, .aperture_radius = 5};
   rtf_esf_opts_default(o);
   o->film_distance_mm = 52;
   o->object_z_mm = 2000;
@@ -118,7 +118,7 @@ static int dark(const void *ctx, const rtf_ray *in, rtf_ray *out) {
 }
 
 START_TEST(relillum_of_nothing_is_dark) {
-  rtf_mapper m = {dark, NULL, 0, 0, 5};
+  rtf_mapper m = {.map = dark, .ctx = NULL, .aperture_radius = 5};
   double h[3] = {0, 1, 2}, ri[3] = {7, 7, 7};
   rtf_error err;
   ck_assert_int_eq(rtf_metrics_relillum(&m, 50, 3, h, 16, 1, ri, &err), RTF_OK);
@@ -126,7 +126,7 @@ START_TEST(relillum_of_nothing_is_dark) {
   /* The thin lens of aperture 5 mm at f = 50 mm, film at 52 mm: cos^4 falloff
    * on the axis side is 1 at h = 0 (normalised there). */
   tcheck_thin tl = {50, 5};
-  rtf_mapper tm = {tcheck_thin_map, &tl, 0, 0, 5};
+  rtf_mapper tm = {.map = tcheck_thin_map, .ctx = &tl, .aperture_radius = 5};
   ck_assert_int_eq(rtf_metrics_relillum(&tm, 52, 3, h, 32, 1, ri, &err), RTF_OK);
   ck_assert_double_eq_tol(ri[0], 1, 1e-12);
   /* Off axis the light falls (cos^4 and the oblique pupil): below 1. */

@@ -507,7 +507,7 @@ START_TEST(camera_errors) {
   f.xres = 10;
   ck_assert_int_eq(rtf_camera_new_perspective(ident, 180, &f, &c, &e), RTF_EINVAL);
   ck_assert_ptr_nonnull(strstr(e.msg, "fov"));
-  rtf_mapper m = {NULL, NULL, 0, 0, 10};
+  rtf_mapper m = {.map = NULL, .ctx = NULL, .aperture_radius = 10};
   rtf_lens_camera_opts lo = {50, 1e-3, {0, 0, 0}};
   ck_assert_int_eq(rtf_camera_new_lens(ident, &m, &f, &lo, &c, &e), RTF_EINVAL);
   ck_assert_ptr_null(c);
