@@ -139,10 +139,12 @@ int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples 
   int st = check_samples(s, err);
   if (st) return st;
   void *state = NULL;
-  if (s->nboundary && s->bcentre_y && method != &rtf_raypass_ellipse && method != &rtf_raypass_radial) {
-    /* Functions that learn from labelled samples (circles, the mask) meet
-     * the boundary as pairs of samples straddling it: passing just inside
-     * each boundary point, failing just outside (and their mirror images). */
+  if (s->nboundary && s->bcentre_y && method != &rtf_raypass_ellipse && method != &rtf_raypass_radial &&
+      method != &rtf_raypass_nnmask) {
+    /* Functions that learn from labelled samples (circles) meet the
+     * boundary as pairs of samples straddling it: passing just inside each
+     * boundary point, failing just outside (and their mirror images). The
+     * mask reads the boundary points itself (raypass_nnmask.c). */
     rtf_raypass_samples a;
     void *mem = NULL;
     st = with_boundary_pairs(s, opt->boundary_straddle, &a, &mem, err);

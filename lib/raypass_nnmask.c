@@ -1,35 +1,55 @@
-/* raypass_nnmask.c: the "nnmask" ray-pass function: the training samples'
- * points on the ray-pass plane with their pass/fail labels, in exact FLANN
- * kd-trees (FLANN_INDEX_KDTREE_SINGLE, unlimited checks), one per sampled
- * height. Non-convex and multi-part pass regions come for free. Invariant:
- * the mask owns the point arrays its trees point into (per height, passing
- * points first), and frees the trees first.
+/* raypass_nnmask.c: the "nnmask" ray-pass function: a signed-distance grid
+ * over (field height, |px|, py) on the ray-pass plane, built with FLANN from
+ * the nearest labelled samples and boundary points, queried by trilinear
+ * interpolation without FLANN. Invariant: a mask holds, per sampled height
+ * (a slice), a frame (centre cy, cell sizes su, sv) and nu x nv quantised
+ * signed distances; a query passes where the interpolated distance is >= 0.
+ * Non-convex and multi-part pass regions stay possible: the sign of every
+ * node is the label of its nearest sample.
  *
- * Every sample carries a depth, worked out when the mask is built: half the
- * distance to the nearest sample of the other label (the edge lies about
- * midway), positive for passing samples, negative for failing ones. A height
- * j judges a point by phi_j = the depth of its nearest sample: the label's
- * sign, and how far inside or outside the edge it lies. A height without any
- * passing sample gives its failing samples the depth -c, c half the largest
- * depth of the nearest height that has some, so that a region vanishing
- * between two heights shrinks roughly linearly as the ellipses' radii do. A query at height r between sampled heights k and k+1 (weight t
- * toward k+1) shifts py at each of the two by how far the passing region's
- * centroid moves between r and that height (regions slide with r, as the
- * ellipses' centres do) and passes when (1 - t) phi_k + t phi_{k+1} > 0:
- * interpolating these signed distances morphs the edge between heights
- * instead of snapping it to the nearer one.
- *  - two-class: a height whose nearest sample is farther than refuse x its
- *    spacing (median nearest-neighbour distance of its samples) abstains; when
- *    both abstain, or r lies outside the sampled heights, the query is refused.
- *  - one-class (failed samples without positions, as in Zemax dumps): only
- *    passing samples are stored and phi_j = one_class x spacing - d_pass.
- *    Only r outside the sampled heights is refused.
- * JSON (an extension; pbrt-v4 knows no such method): "positions" (heights),
- * "counts" (samples per height), "px", "py", "labels" (two-class only),
- * "oneClass", "refuse", "oneClassRadius". Trees are rebuilt on load, never read
- * from index files.
- * Threads: FLANN's C API writes its (global) log level on every call, always
- * the same value here; otherwise queries share nothing. */
+ * Slice k's nodes lie at (i su_k, cy_k + (j - (nv - 1) / 2) sv_k), i < nu,
+ * j < nv, px >= 0 only (pass regions are symmetric about the meridional
+ * plane; queries read |px|). The frame holds the passing region's bounding
+ * box with two cells to spare on each side (none at px = 0), so every node
+ * on the rim lies outside and a query beyond the box reads the rim (fails).
+ * The value of a node is the distance to the nearest boundary point, signed
+ * by the label (pass +, fail -) of the nearest labelled point, in units of
+ * q_k = min(su_k, sv_k) / RP_Q, clamped to int16.
+ *  - boundary points (boundary.h; bisected through the lens) are used when
+ *    the data set has them: joined in their direction order into a closed
+ *    curve (mirrored to px < 0) and densified to an eighth of a cell, and
+ *    they add labelled pairs straddling the curve; samples that change label
+ *    far from the curve (a region that is not star-shaped) add the midpoint
+ *    to their nearest sample of the other label as further boundary points.
+ *  - without them (two-class samples): the midpoints between every sample
+ *    and its nearest sample of the other label are the boundary points.
+ *  - one-class (failed samples without positions, as in Zemax dumps):
+ *    phi = one_class x spacing - distance to the nearest passing sample.
+ * A slice where nothing passes takes its neighbour's frame and the negative
+ * of that neighbour's largest value, so a region vanishing between two
+ * heights shrinks to nothing halfway.
+ *
+ * Grid size, chosen by the data: a cell of half the data's resolution at
+ * the finest slice (the spacing of the boundary points along the boundary,
+ * else the samples' median nearest-neighbour distance), nu : nv as the
+ * median slice's aspect, then scaled down to fit RTF_NNMASK_BYTES both in
+ * memory and as JSON (the JSON bound, 8/3 bytes a node, is the tighter).
+ *
+ * Query at height r between slices a = k and b = k + 1 (weight t toward b):
+ * the centre c = cy_a + t (cy_b - cy_a); each slice is read at (|px|,
+ * py - c) about its own centre (regions slide with r as the ellipses'
+ * centres do), bilinearly; phi = (1 - t) phi_a + t phi_b. Refused: r outside
+ * the sampled heights, and (two-class) a point farther from the centre than
+ * the samples reached plus refuse x spacing, at each slice with weight.
+ *
+ * JSON (an extension; pbrt-v4 knows no such method; DESIGN.md section 4):
+ * "positions", "centersY", "cellX", "cellY" (per slice), "refuseRadius"
+ * (per slice, two-class only), "nx", "ny", "sdf" (base64 of the int16
+ * values, little-endian, slice by slice, row j by row, i fastest),
+ * "oneClass", "refuse", "oneClassRadius". The earlier form ("counts", "px",
+ * "py", "labels": the samples themselves) still loads: its samples are
+ * rebuilt into a grid (that needs FLANN; the grid form does not).
+ * Threads: a mask is read-only after building; queries share nothing. */
 #include <flann/flann.h>
 #include <math.h>
 #include <stdint.h>
@@ -39,251 +59,333 @@
 #include "alloc.h"
 #include "raypass_impl.h"
 
-/* Neighbours asked per height and query (the depth makes one enough). */
-#define RP_MASK_K 1
+/* Quantum: a node's value counts 1/RP_Q of the smaller cell side, so the
+ * int16 range holds +-32 cells. */
+#define RP_Q 1024.0
+/* Interval rows: h_a, 1/(h_b - h_a), cy_a, cy_b - cy_a, then per slice (a,
+ * b): 1/su, 1/sv, q, refusal radius squared, su, sv (and two spare). */
+enum { ROW = 16 };
+
+/* The whole mask, memory and JSON alike, stays within this (64 KB); the
+ * grid gets what the per-slice numbers leave. */
+#define RTF_NNMASK_BYTES 65536
 
 typedef struct mask {
-  size_t nh, n;
-  double *heights;
-  size_t *start;     /* nh + 1 offsets into the points */
-  double *xy;        /* 2 per point, grouped by height */
-  uint8_t *label;
-  double *cy;        /* mean py of the passing points per height (NAN: none) */
-  double *spacing;   /* per height */
-  double *depth;     /* per point, signed (see above); rebuilt, never stored */
-  double *box;       /* 4 per height: bounding box of the passing points */
+  size_t nh;     /* slices (sampled heights) */
+  size_t ns;     /* slices in g: nh, or 2 (a copy) when nh == 1 */
+  int nu, nv;
+  double *h;     /* nh + 1 heights, the last +inf */
+  double *cy, *su, *sv, *rr; /* per slice; rr: refusal radius (INFINITY: none) */
+  double *pbox;  /* 3 per slice: |px| max, py min, py max of passing nodes (NAN: none) */
+  int16_t *g;    /* ns * nv * nu */
+  double *row;   /* ni * ROW */
+  size_t ni;     /* intervals: nh - 1, or 1 */
+  int32_t *lo;   /* nb: first candidate interval of each height bucket */
+  size_t nb;
+  double iw;     /* buckets per mm */
+  int cmax;      /* compares after the bucket */
   int one_class;
   double refuse, one_class_radius;
-  size_t *npass;        /* passing points per height (they come first) */
-  flann_index_t *index; /* per height; NULL when the height holds no point */
-  struct FLANNParameters fp;
 } mask;
 
 static void mask_free(void *p) {
   mask *m = p;
   if (!m) return;
-  for (size_t k = 0; m->index && k < m->nh; k++)
-    if (m->index[k]) flann_free_index_double(m->index[k], &m->fp);
-  rtf_free(m->npass);
-  rtf_free(m->index);
-  rtf_free(m->heights);
-  rtf_free(m->start);
-  rtf_free(m->xy);
-  rtf_free(m->label);
-  rtf_free(m->cy);
-  rtf_free(m->spacing);
-  rtf_free(m->depth);
-  rtf_free(m->box);
+  rtf_free(m->h), rtf_free(m->cy), rtf_free(m->su), rtf_free(m->sv), rtf_free(m->rr);
+  rtf_free(m->pbox), rtf_free(m->g), rtf_free(m->row), rtf_free(m->lo);
   rtf_free(m);
 }
 
-static mask *mask_alloc(size_t nh, size_t n) {
+static mask *mask_alloc(size_t nh, int nu, int nv) {
   mask *m = rtf_calloc(1, sizeof *m);
   if (!m) return NULL;
   m->nh = nh;
-  m->n = n;
-  m->heights = rtf_malloc_array(nh, sizeof(double));
-  m->start = rtf_calloc(nh + 1, sizeof(size_t));
-  m->xy = rtf_malloc_array(2 * (n ? n : 1), sizeof(double));
-  m->label = rtf_malloc_array(n ? n : 1, 1);
+  m->ns = nh > 1 ? nh : 2;
+  m->ni = nh > 1 ? nh - 1 : 1;
+  m->nu = nu, m->nv = nv;
+  m->nb = 4 * nh;
+  m->h = rtf_malloc_array(nh + 1, sizeof(double));
   m->cy = rtf_malloc_array(nh, sizeof(double));
-  m->spacing = rtf_calloc(nh, sizeof(double));
-  m->depth = rtf_calloc(n ? n : 1, sizeof(double));
-  m->box = rtf_malloc_array(4 * nh, sizeof(double));
-  m->index = rtf_calloc(nh, sizeof(flann_index_t));
-  m->npass = rtf_calloc(nh, sizeof(size_t));
-  if (!m->heights || !m->start || !m->xy || !m->label || !m->cy || !m->spacing || !m->depth || !m->box ||
-      !m->index || !m->npass) {
+  m->su = rtf_malloc_array(nh, sizeof(double));
+  m->sv = rtf_malloc_array(nh, sizeof(double));
+  m->rr = rtf_malloc_array(nh, sizeof(double));
+  m->pbox = rtf_malloc_array(3 * nh, sizeof(double));
+  m->g = rtf_malloc_array(m->ns * (size_t)nu * (size_t)nv, sizeof(int16_t));
+  m->row = rtf_malloc_array(m->ni * ROW, sizeof(double));
+  m->lo = rtf_malloc_array(m->nb, sizeof(int32_t));
+  if (!m->h || !m->cy || !m->su || !m->sv || !m->rr || !m->pbox || !m->g || !m->row || !m->lo) {
     mask_free(m);
     return NULL;
   }
-  m->fp = DEFAULT_FLANN_PARAMETERS;
-  m->fp.algorithm = FLANN_INDEX_KDTREE_SINGLE;
-  m->fp.checks = FLANN_CHECKS_UNLIMITED; /* exact, deterministic */
-  m->fp.cores = 1;
-  m->fp.log_level = FLANN_LOG_NONE;
-  m->fp.random_seed = 1;
   return m;
 }
 
-/* phi of height k from its nearest samples (kn of them, idx into the
- * height's points, squared distances d2, increasing); 0 when it abstains. */
-static int height_phi(const mask *m, size_t k, size_t kn, const int *idx, const double *d2,
-                      double *phi) {
-  double sp = m->spacing[k];
-  if (kn == 0) {
-    /* no point at this height: an empty one-class height says "fail" */
-    if (!m->one_class) return 0;
-    *phi = -m->refuse * sp;
-    return 1;
+static size_t slice_size(const mask *m) { return (size_t)m->nu * (size_t)m->nv; }
+
+/* The derived tables (rows, height buckets, passing boxes) from the slices. */
+static void mask_finish(mask *m) {
+  size_t nh = m->nh, S = slice_size(m);
+  m->h[nh] = INFINITY;
+  if (m->nh == 1) memcpy(m->g + S, m->g, S * sizeof *m->g);
+  for (size_t k = 0; k < m->ni; k++) {
+    size_t a = k, b = k + 1 < nh ? k + 1 : k;
+    double *w = m->row + ROW * k;
+    w[0] = m->h[a];
+    w[1] = b > a ? 1 / (m->h[b] - m->h[a]) : 0;
+    w[2] = m->cy[a];
+    w[3] = m->cy[b] - m->cy[a];
+    const size_t sl[2] = {a, b};
+    for (int e = 0; e < 2; e++) {
+      size_t j = sl[e];
+      w[4 + 4 * e] = 1 / m->su[j];
+      w[5 + 4 * e] = 1 / m->sv[j];
+      w[6 + 4 * e] = fmin(m->su[j], m->sv[j]) / RP_Q;
+      w[7 + 4 * e] = m->rr[j] * m->rr[j];
+      w[12 + 2 * e] = m->su[j];
+      w[13 + 2 * e] = m->sv[j];
+    }
   }
-  double d1 = sqrt(d2[0]);
-  if (m->one_class) {
-    *phi = fmax(m->one_class_radius * sp - d1, -m->refuse * sp);
-    return 1;
+  /* buckets: lo[j] is an interval at or below every height in bucket j,
+   * cmax the compares that reach the right one from it */
+  double h0 = m->h[0], span = m->h[nh - 1] - h0;
+  m->iw = span > 0 ? (double)m->nb / span : 0;
+  int cmax = 0;
+  for (size_t j = 0; j < m->nb; j++) {
+    double s0 = h0 + (double)j / (m->iw > 0 ? m->iw : 1), s1 = h0 + (double)(j + 1) / (m->iw > 0 ? m->iw : 1);
+    long lo = 0, hi = 0;
+    for (size_t k = 0; k < nh; k++) {
+      /* a rounding's width on either side of the bucket's ends */
+      if (m->h[k] < s0 - 1e-9 * (1 + fabs(s0))) lo = (long)k;
+      if (m->h[k] <= s1 + 1e-9 * (1 + fabs(s1))) hi = (long)k;
+    }
+    m->lo[j] = (int32_t)lo;
+    if (hi - lo + 1 > cmax) cmax = (int)(hi - lo + 1);
   }
-  if (d1 > m->refuse * sp) return 0;
-  (void)kn;
-  *phi = m->depth[m->start[k] + (size_t)idx[0]];
-  return 1;
-}
-
-static size_t kn_of(const mask *m, size_t k) {
-  size_t n = m->start[k + 1] - m->start[k];
-  if (m->one_class) return n ? 1 : 0;
-  return n < RP_MASK_K ? n : RP_MASK_K;
-}
-
-static int height_query(const mask *m, size_t k, double x, double y, double *phi) {
-  size_t kn = kn_of(m, k);
-  int idx[RP_MASK_K];
-  double d2[RP_MASK_K], q[2] = {x, y};
-  if (kn > 0) {
-    struct FLANNParameters fp = m->fp;
-    if (flann_find_nearest_neighbors_index_double(m->index[k], q, 1, idx, d2, (int)kn, &fp) != 0)
-      return 0;
+  m->cmax = nh > 1 ? cmax : 0;
+  /* passing boxes, a cell wider than the passing nodes */
+  for (size_t k = 0; k < nh; k++) {
+    const int16_t *s = m->g + k * S;
+    int imax = -1, jmin = m->nv, jmax = -1;
+    for (int j = 0; j < m->nv; j++)
+      for (int i = 0; i < m->nu; i++)
+        if (s[(size_t)j * (size_t)m->nu + (size_t)i] >= 0) {
+          imax = i > imax ? i : imax;
+          jmin = j < jmin ? j : jmin;
+          jmax = j > jmax ? j : jmax;
+        }
+    double *b = m->pbox + 3 * k, half = 0.5 * (m->nv - 1);
+    if (imax < 0) {
+      b[0] = b[1] = b[2] = NAN;
+      continue;
+    }
+    b[0] = (imax + 1) * m->su[k];
+    b[1] = m->cy[k] + (jmin - 1 - half) * m->sv[k];
+    b[2] = m->cy[k] + (jmax + 1 - half) * m->sv[k];
   }
-  return height_phi(m, k, kn, idx, d2, phi);
 }
 
-static int bracket(const mask *m, double r, size_t *k, double *t) {
-  if (r < m->heights[0] || r > m->heights[m->nh - 1]) return 0;
-  size_t lo = 0, hi = m->nh - 1;
-  while (hi - lo > 1) {
-    size_t mid = (lo + hi) / 2;
-    if (m->heights[mid] <= r) lo = mid;
-    else hi = mid;
+/* ---- queries ---- */
+
+/* Interval of rc (clamped into the heights). */
+static inline size_t interval_of(const mask *m, double rc) {
+  double f = (rc - m->h[0]) * m->iw;
+  size_t j = (size_t)f;
+  j = j < m->nb ? j : m->nb - 1;
+  size_t k = (size_t)m->lo[j];
+  for (int q = 0; q < m->cmax; q++) k += m->h[k + 1] <= rc;
+  return k < m->ni - 1 ? k : m->ni - 1;
+}
+
+/* Signed distance (mm) of one slice at continuous node coordinates (u, v):
+ * bilinear in the frame (q mm a unit), and beyond it the rim's value less
+ * the distance to the rim (su, sv mm a cell), so that a slice whose region
+ * is far smaller than its neighbour's still says how far outside a point
+ * lies. */
+static inline double slice_at(const mask *m, const int16_t *s, double u, double v, double q, double su,
+                              double sv) {
+  const double umax = m->nu - 1, vmax = m->nv - 1;
+  const double uc = fmin(fmax(u, 0), umax), vc = fmin(fmax(v, 0), vmax);
+  const double eu = (u - uc) * su, ev = (v - vc) * sv, ext = sqrt(eu * eu + ev * ev);
+  u = uc, v = vc;
+  int iu = (int)u, iv = (int)v;
+  iu = iu < m->nu - 2 ? iu : m->nu - 2;
+  iv = iv < m->nv - 2 ? iv : m->nv - 2;
+  const double fu = u - iu, fv = v - iv;
+  const int16_t *p = s + (size_t)iv * (size_t)m->nu + (size_t)iu;
+  const double g00 = p[0], g01 = p[1], g10 = p[m->nu], g11 = p[m->nu + 1];
+  const double lo = g00 + fu * (g01 - g00), hi = g10 + fu * (g11 - g10);
+  return (lo + fv * (hi - lo)) * q - ext;
+}
+
+/* One query, every input allowed (non-finite ones refused). */
+static inline uint8_t query(const mask *m, double r, double px, double py) {
+  const double h0 = m->h[0], hl = m->h[m->nh - 1];
+  const int ok = (r >= h0) & (r <= hl) & (fabs(px) < INFINITY) & (fabs(py) < INFINITY);
+  const double rc = fmin(fmax(r, h0), hl);
+  const size_t k = interval_of(m, rc);
+  const double *w = m->row + ROW * k;
+  const double t = (rc - w[0]) * w[1], c = w[2] + t * w[3];
+  const double x = ok ? fabs(px) : 0, y = ok ? py - c : 0, half = 0.5 * (m->nv - 1);
+  const size_t S = slice_size(m);
+  const double pa = slice_at(m, m->g + k * S, x * w[4], y * w[5] + half, w[6], w[12], w[13]);
+  const double pb = slice_at(m, m->g + (k + 1) * S, x * w[8], y * w[9] + half, w[10], w[14], w[15]);
+  const double phi = pa + t * (pb - pa), d2 = x * x + y * y;
+  const int refused = ((t < 1) ? d2 > w[7] : 1) & ((t > 0) ? d2 > w[11] : 1);
+  return (uint8_t)(!ok || refused ? RTF_RAYPASS_REFUSED : phi >= 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
+}
+
+static int mask_classify(const void *p, double r, double px, double py) { return query(p, r, px, py); }
+
+static void classify_range(const mask *m, size_t a, size_t n, const double *r, const double *px,
+                           const double *py, uint8_t *out) {
+  for (size_t i = a; i < n; i++) out[i] = query(m, r[i], px[i], py[i]);
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_AVX2_QUERY 1
+/* Four queries per step, the scalar query's arithmetic operation for
+ * operation (no contraction into fused multiply-adds, so the answers are
+ * the same): the interval per lane (bucket, then a fixed count of
+ * compares), each lane's interval row read as three vectors and transposed,
+ * the node coordinates as vectors, and the four corner pairs of both slices
+ * of four rays by two eight-lane gathers of int16 pairs (i, i + 1). */
+__attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t n, const double *r,
+                                                           const double *px, const double *py,
+                                                           uint8_t *out) {
+  const __m256d h0 = _mm256_set1_pd(m->h[0]), hl = _mm256_set1_pd(m->h[m->nh - 1]),
+                zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
+                umax = _mm256_set1_pd(m->nu - 1), vmax = _mm256_set1_pd(m->nv - 1),
+                half = _mm256_set1_pd(0.5 * (m->nv - 1)), iwv = _mm256_set1_pd(m->iw);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m128i iumax = _mm_set1_epi32(m->nu - 2), ivmax = _mm_set1_epi32(m->nv - 2),
+                nuv = _mm_set1_epi32(m->nu), Sv = _mm_set1_epi32((int)slice_size(m));
+  const int nb1 = (int)m->nb - 1, cmax = m->cmax, ni1 = (int)m->ni - 1;
+  const double *hh = m->h, *rows = m->row;
+  const int32_t *lo = m->lo;
+  const int *g = (const int *)(const void *)m->g;
+  size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i), Y = _mm256_loadu_pd(py + i);
+    __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, h0, _CMP_GE_OQ), _mm256_cmp_pd(R, hl, _CMP_LE_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+    /* fmin(fmax(r, h0), hl) as the scalar query: a NaN r becomes h0 */
+    const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, h0), hl);
+    double rcl[4], fl[4];
+    _mm256_storeu_pd(rcl, rc);
+    _mm256_storeu_pd(fl, _mm256_mul_pd(_mm256_sub_pd(rc, h0), iwv));
+    __m256d w[4][4];
+    int32_t kl[4];
+    for (int l = 0; l < 4; l++) {
+      size_t j = (size_t)fl[l];
+      j = j < (size_t)nb1 ? j : (size_t)nb1;
+      size_t k = (size_t)lo[j];
+      for (int q = 0; q < cmax; q++) k += hh[k + 1] <= rcl[l];
+      k = k < (size_t)ni1 ? k : (size_t)ni1;
+      kl[l] = (int32_t)k;
+      const double *p = rows + ROW * k;
+      for (int q = 0; q < 4; q++) w[l][q] = _mm256_loadu_pd(p + 4 * q);
+    }
+    /* transpose each group of four row entries */
+    __m256d c[16];
+    for (int q = 0; q < 4; q++) {
+      const __m256d t0 = _mm256_unpacklo_pd(w[0][q], w[1][q]), t1 = _mm256_unpackhi_pd(w[0][q], w[1][q]),
+                    t2 = _mm256_unpacklo_pd(w[2][q], w[3][q]), t3 = _mm256_unpackhi_pd(w[2][q], w[3][q]);
+      c[4 * q] = _mm256_permute2f128_pd(t0, t2, 0x20);
+      c[4 * q + 1] = _mm256_permute2f128_pd(t1, t3, 0x20);
+      c[4 * q + 2] = _mm256_permute2f128_pd(t0, t2, 0x31);
+      c[4 * q + 3] = _mm256_permute2f128_pd(t1, t3, 0x31);
+    }
+    const __m256d t = _mm256_mul_pd(_mm256_sub_pd(rc, c[0]), c[1]);
+    const __m256d cc = _mm256_add_pd(c[2], _mm256_mul_pd(t, c[3]));
+    const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
+    const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
+    __m256d fu[2], fv[2], ext[2];
+    __m128i off[2];
+    const __m128i kv = _mm_loadu_si128((const __m128i *)kl);
+    for (int e = 0; e < 2; e++) {
+      __m256d u = _mm256_mul_pd(x, c[4 + 4 * e]);
+      __m256d v = _mm256_add_pd(_mm256_mul_pd(y, c[5 + 4 * e]), half);
+      /* fmin(fmax(u, 0), umax): u, v are finite here */
+      const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), umax);
+      const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), vmax);
+      const __m256d eu = _mm256_mul_pd(_mm256_sub_pd(u, uc), c[12 + 2 * e]);
+      const __m256d ev = _mm256_mul_pd(_mm256_sub_pd(v, vc), c[13 + 2 * e]);
+      ext[e] = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(eu, eu), _mm256_mul_pd(ev, ev)));
+      u = uc, v = vc;
+      const __m128i iu = _mm_min_epi32(_mm256_cvttpd_epi32(u), iumax);
+      const __m128i iv = _mm_min_epi32(_mm256_cvttpd_epi32(v), ivmax);
+      fu[e] = _mm256_sub_pd(u, _mm256_cvtepi32_pd(iu));
+      fv[e] = _mm256_sub_pd(v, _mm256_cvtepi32_pd(iv));
+      const __m128i sl = _mm_add_epi32(kv, _mm_set1_epi32(e));
+      off[e] = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(sl, Sv), _mm_mullo_epi32(iv, nuv)), iu);
+    }
+    const __m256i o = _mm256_set_m128i(off[1], off[0]);
+    /* int16 pairs (i, i + 1) at rows j and j + 1, as 32-bit loads */
+    const __m256i lo2 = _mm256_i32gather_epi32(g - 0, o, 2);
+    const __m256i hi2 = _mm256_i32gather_epi32(g, _mm256_add_epi32(o, _mm256_set1_epi32(m->nu)), 2);
+    const __m256i a00 = _mm256_srai_epi32(_mm256_slli_epi32(lo2, 16), 16), a01 = _mm256_srai_epi32(lo2, 16);
+    const __m256i a10 = _mm256_srai_epi32(_mm256_slli_epi32(hi2, 16), 16), a11 = _mm256_srai_epi32(hi2, 16);
+    __m256d ph[2];
+    for (int e = 0; e < 2; e++) {
+      const __m256d g00 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a00, 1) : _mm256_castsi256_si128(a00));
+      const __m256d g01 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a01, 1) : _mm256_castsi256_si128(a01));
+      const __m256d g10 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a10, 1) : _mm256_castsi256_si128(a10));
+      const __m256d g11 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a11, 1) : _mm256_castsi256_si128(a11));
+      const __m256d l0 = _mm256_add_pd(g00, _mm256_mul_pd(fu[e], _mm256_sub_pd(g01, g00)));
+      const __m256d l1 = _mm256_add_pd(g10, _mm256_mul_pd(fu[e], _mm256_sub_pd(g11, g10)));
+      ph[e] = _mm256_sub_pd(
+          _mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fv[e], _mm256_sub_pd(l1, l0))), c[6 + 4 * e]), ext[e]);
+    }
+    const __m256d phi = _mm256_add_pd(ph[0], _mm256_mul_pd(t, _mm256_sub_pd(ph[1], ph[0])));
+    const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
+    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[7], _CMP_GT_OQ));
+    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[11], _CMP_GT_OQ));
+    const __m256d good = _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok);
+    const __m256d in = _mm256_cmp_pd(phi, zero, _CMP_GE_OQ);
+    const __m256i code = _mm256_blendv_epi8(
+        _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
+        _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
+        _mm256_castpd_si256(good));
+    const __m128i d = _mm256_castsi256_si128(
+        _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+    const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
+        d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
+    memcpy(out + i, &wv, 4);
   }
-  *k = lo;
-  *t = m->nh == 1 ? 0 : (r - m->heights[lo]) / (m->heights[hi] - m->heights[lo]);
-  if (*t >= 1) *k = hi, *t = 0;
-  return 1;
+  classify_range(m, i, n, r, px, py, out);
 }
+#endif
 
-/* py offset of the passing region at r relative to height j. */
-static double shift(const mask *m, size_t k, double t, size_t j) {
-  double a = m->cy[k], b = k + 1 < m->nh ? m->cy[k + 1] : a;
-  if (isnan(a) || isnan(b) || isnan(m->cy[j])) return 0;
-  return a + t * (b - a) - m->cy[j];
-}
-
-static int mask_classify(const void *p, double r, double px, double py) {
-  const mask *m = p;
-  size_t k;
-  double t;
-  if (!bracket(m, r, &k, &t)) return RTF_RAYPASS_REFUSED;
-  double w = 0, v = 0;
-  for (size_t j = k; j <= k + 1 && j < m->nh; j++) {
-    double wj = j == k ? 1 - t : t, phi;
-    if (wj <= 0) continue;
-    if (!height_query(m, j, px, py - shift(m, k, t, j), &phi)) continue;
-    w += wj;
-    v += wj * phi;
-  }
-  if (w == 0) return RTF_RAYPASS_REFUSED;
-  return v > 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
-}
-
-/* Batched queries: FLANN's C API costs microseconds per call, so the
- * queries are grouped by the height they ask and each tree searched once. */
 static void mask_classify_batch(const void *p, size_t n, const double *r, const double *px,
                                 const double *py, uint8_t *out) {
   const mask *m = p;
-  size_t *cnt = rtf_calloc(m->nh + 1, sizeof *cnt);
-  size_t *slot = rtf_malloc_array(2 * (n ? n : 1), sizeof *slot);
-  double *q = rtf_malloc_array(4 * (n ? n : 1), sizeof *q), *dist = rtf_malloc_array(2 * (n ? n : 1), sizeof *dist);
-  double *wv = rtf_calloc(2 * (n ? n : 1), sizeof *wv);
-  double *dq = rtf_malloc_array(2 * RP_MASK_K * (n ? n : 1), sizeof *dq);
-  int *idx = rtf_malloc_array(2 * RP_MASK_K * (n ? n : 1), sizeof *idx);
-  size_t *fill = rtf_malloc_array(m->nh + 1, sizeof *fill);
-  if (!cnt || !slot || !q || !dist || !wv || !dq || !idx || !fill) {
-    for (size_t i = 0; i < n; i++) {
-      int ok = r[i] >= 0 && isfinite(r[i]) && isfinite(px[i]) && isfinite(py[i]);
-      out[i] = (uint8_t)(ok ? mask_classify(p, r[i], px[i], py[i]) : RTF_RAYPASS_REFUSED);
-    }
-    goto done;
+#ifdef HAVE_AVX2_QUERY
+  if (__builtin_cpu_supports("avx2")) {
+    classify_avx2(m, n, r, px, py, out);
+    return;
   }
-  /* pass 1: count the queries per height (slot 2i: height k, 2i+1: k+1) */
-  for (size_t i = 0; i < n; i++) {
-    size_t k;
-    double t;
-    slot[2 * i] = slot[2 * i + 1] = SIZE_MAX;
-    int ok = r[i] >= 0 && isfinite(r[i]) && isfinite(px[i]) && isfinite(py[i]);
-    if (!ok || !bracket(m, r[i], &k, &t)) {
-      out[i] = RTF_RAYPASS_REFUSED;
-      continue;
-    }
-    out[i] = 255;
-    for (size_t j = k; j <= k + 1 && j < m->nh; j++) {
-      double w = j == k ? 1 - t : t;
-      if (w <= 0) continue;
-      slot[2 * i + (j - k)] = j;
-      wv[2 * i + (j - k)] = w;
-      cnt[j + 1]++;
-    }
-  }
-  for (size_t j = 0; j < m->nh; j++) cnt[j + 1] += cnt[j];
-  memcpy(fill, cnt, (m->nh + 1) * sizeof *fill);
-  /* pass 2: shifted query points, packed by height */
-  for (size_t i = 0; i < n; i++) {
-    if (out[i] != 255) continue;
-    size_t k;
-    double t;
-    bracket(m, r[i], &k, &t);
-    for (int e = 0; e < 2; e++) {
-      size_t j = slot[2 * i + e];
-      if (j == SIZE_MAX) continue;
-      size_t at = fill[j]++;
-      q[2 * at] = px[i];
-      q[2 * at + 1] = py[i] - shift(m, k, t, j);
-      slot[2 * i + e] = at; /* now: where its answer lands */
-    }
-  }
-  struct FLANNParameters fp = m->fp;
-  for (size_t j = 0; j < m->nh; j++) {
-    size_t a = cnt[j], c = cnt[j + 1] - a, kn = kn_of(m, j);
-    if (c == 0) continue;
-    int ok = kn == 0 || flann_find_nearest_neighbors_index_double(m->index[j], q + 2 * a, (int)c,
-                                                                  idx + a * RP_MASK_K, dq + a * RP_MASK_K,
-                                                                  (int)kn, &fp) == 0;
-    /* FLANN packs kn results per query; phi into dist */
-    for (size_t u = a; u < a + c; u++) {
-      double phi;
-      const int *iu = idx + a * RP_MASK_K + (u - a) * kn;
-      const double *du = dq + a * RP_MASK_K + (u - a) * kn;
-      dist[u] = ok && height_phi(m, j, kn, iu, du, &phi) ? phi : NAN;
-    }
-  }
-  for (size_t i = 0; i < n; i++) {
-    if (out[i] != 255) continue;
-    double w = 0, v = 0;
-    for (int e = 0; e < 2; e++) {
-      if (wv[2 * i + e] <= 0) continue;
-      double phi = dist[slot[2 * i + e]];
-      if (isnan(phi)) continue;
-      w += wv[2 * i + e];
-      v += wv[2 * i + e] * phi;
-    }
-    out[i] = (uint8_t)(w == 0 ? RTF_RAYPASS_REFUSED : v > 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
-  }
-done:
-  rtf_free(cnt), rtf_free(slot), rtf_free(q), rtf_free(dist), rtf_free(wv), rtf_free(dq), rtf_free(idx), rtf_free(fill);
+#endif
+  classify_range(m, 0, n, r, px, py, out);
 }
 
 static int mask_bounds(const void *p, double r, double box[4]) {
   const mask *m = p;
-  size_t k;
-  double t;
-  if (!bracket(m, r, &k, &t)) return 0;
+  if (!(r >= m->h[0]) || !(r <= m->h[m->nh - 1])) return 0;
+  size_t k = interval_of(m, r);
+  const double *w = m->row + ROW * k;
+  double t = (r - w[0]) * w[1], c = w[2] + t * w[3];
   int any = 0;
   double b[4] = {INFINITY, -INFINITY, INFINITY, -INFINITY};
-  for (size_t j = k; j <= k + 1 && j < m->nh; j++) {
-    if ((j == k ? 1 - t : t) <= 0 || isnan(m->cy[j])) continue;
-    double s = shift(m, k, t, j), g = m->spacing[j] * (m->one_class ? m->one_class_radius : 1);
-    b[0] = fmin(b[0], m->box[4 * j] - g);
-    b[1] = fmax(b[1], m->box[4 * j + 1] + g);
-    b[2] = fmin(b[2], m->box[4 * j + 2] + s - g);
-    b[3] = fmax(b[3], m->box[4 * j + 3] + s + g);
+  for (size_t e = 0; e < 2; e++) {
+    size_t j = k + e < m->nh ? k + e : m->nh - 1;
+    const double *pb = m->pbox + 3 * j;
+    if ((e == 0 ? 1 - t : t) <= 0 || isnan(pb[0])) continue;
+    b[0] = fmin(b[0], -pb[0]);
+    b[1] = fmax(b[1], pb[0]);
+    b[2] = fmin(b[2], pb[1] - m->cy[j] + c);
+    b[3] = fmax(b[3], pb[2] - m->cy[j] + c);
     any = 1;
   }
   if (any) memcpy(box, b, sizeof b);
@@ -292,193 +394,687 @@ static int mask_bounds(const void *p, double r, double box[4]) {
 
 static size_t mask_nparams(const void *p) {
   const mask *m = p;
-  return m->nh + 2 * m->n + (m->one_class ? 0 : m->n);
+  return m->nh * slice_size(m) + m->nh * (m->one_class ? 4 : 5);
 }
+
 static size_t mask_size(const void *p) {
   const mask *m = p;
-  return m->nh * sizeof(double) + m->n * 2 * sizeof(double) + (m->one_class ? 0 : m->n);
+  return sizeof *m + (m->nh + 1) * sizeof(double) + 4 * m->nh * sizeof(double) + 3 * m->nh * sizeof(double) +
+         m->ns * slice_size(m) * sizeof(int16_t) + m->ni * ROW * sizeof(double) + m->nb * sizeof(int32_t);
 }
+
 static double mask_max_height(const void *p) {
   const mask *m = p;
-  return m->heights[m->nh - 1];
+  return m->h[m->nh - 1];
 }
+
+/* ---- building (FLANN) ---- */
+
+/* What the builder reads: labelled points per height (two-class: passing
+ * and failing; one-class: passing only) and optional boundary points, each
+ * in direction order per height, px >= 0. */
+typedef struct src {
+  size_t nh;
+  const double *heights;
+  size_t n;
+  const double *px, *py;
+  const uint8_t *lab;
+  const size_t *hk;
+  int one_class;
+  size_t nb;
+  const double *bx, *by;
+  const size_t *bk;
+  const double *bcy; /* per height or NULL */
+  double refuse, ocr, straddle;
+} src;
 
 static int dcmp(const void *a, const void *b) {
   double x = *(const double *)a, y = *(const double *)b;
   return x < y ? -1 : x > y;
 }
 
-/* Put each height's passing points first (stable, so a mask written by
- * to_json reloads in the same order). */
-static int order_pass_first(mask *m, rtf_error *err) {
-  double *xy = rtf_malloc_array(2 * (m->n ? m->n : 1), sizeof *xy);
-  uint8_t *lab = rtf_malloc_array(m->n ? m->n : 1, 1);
-  if (!xy || !lab) {
-    rtf_free(xy), rtf_free(lab);
-    return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
-  }
-  for (size_t k = 0; k < m->nh; k++) {
-    size_t o = m->start[k];
-    for (int want = 1; want >= 0; want--)
-      for (size_t i = m->start[k]; i < m->start[k + 1]; i++)
-        if (m->label[i] == want) {
-          xy[2 * o] = m->xy[2 * i], xy[2 * o + 1] = m->xy[2 * i + 1], lab[o++] = (uint8_t)want;
-        }
-  }
-  rtf_free(m->xy), rtf_free(m->label);
-  m->xy = xy, m->label = lab;
-  return RTF_OK;
+typedef struct tree {
+  flann_index_t idx;
+  struct FLANNParameters fp;
+  size_t n;
+} tree;
+
+static void params(struct FLANNParameters *fp) {
+  *fp = DEFAULT_FLANN_PARAMETERS;
+  fp->algorithm = FLANN_INDEX_KDTREE_SINGLE;
+  fp->checks = FLANN_CHECKS_UNLIMITED; /* exact, deterministic */
+  fp->cores = 1;
+  fp->log_level = FLANN_LOG_NONE;
+  fp->random_seed = 1;
 }
 
-/* Depths of all samples (two-class): per height, trees of each label alone
- * (only while building) and, for every sample, its nearest one of the other
- * label. */
-static int depths(mask *m, rtf_error *err) {
-  for (size_t k = 0; k < m->nh; k++) {
-    size_t a = m->start[k], n = m->start[k + 1] - a, np = m->npass[k];
-    if (np == 0 || np == n) continue;
-    flann_index_t t[2];
-    float speedup;
-    t[0] = flann_build_index_double(m->xy + 2 * a, (int)np, 2, &speedup, &m->fp);
-    t[1] = flann_build_index_double(m->xy + 2 * (a + np), (int)(n - np), 2, &speedup, &m->fp);
-    if (!t[0] || !t[1]) {
-      if (t[0]) flann_free_index_double(t[0], &m->fp);
-      if (t[1]) flann_free_index_double(t[1], &m->fp);
-      return rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not build the trees of height %zu", k);
-    }
-    /* passing samples ask the failing tree and the other way round */
-    for (int lab = 0; lab < 2; lab++) {
-      size_t from = lab == 0 ? a : a + np, cnt = lab == 0 ? np : n - np;
-      for (size_t i = from; i < from + cnt; i++) {
-        int idx;
-        double d2 = INFINITY;
-        flann_find_nearest_neighbors_index_double(t[1 - lab], m->xy + 2 * i, 1, &idx, &d2, 1, &m->fp);
-        m->depth[i] = (lab == 0 ? 0.5 : -0.5) * sqrt(d2);
-      }
-    }
-    flann_free_index_double(t[0], &m->fp);
-    flann_free_index_double(t[1], &m->fp);
-  }
-  /* heights where every sample passes keep the depth of their deepest
-   * neighbour's scale; heights where none passes get -c (file comment) */
-  for (size_t k = 0; k < m->nh; k++) {
-    size_t a = m->start[k], n = m->start[k + 1] - a, np = m->npass[k];
-    if (np != 0 && np != n) continue;
-    double c = 0;
-    for (size_t off = 1; off < m->nh && c == 0; off++)
-      for (int side = -1; side <= 1; side += 2) {
-        long j = (long)k + side * (long)off;
-        if (j < 0 || j >= (long)m->nh || m->npass[j] == 0 ||
-            m->npass[j] == m->start[j + 1] - m->start[j])
-          continue;
-        for (size_t i = m->start[j]; i < m->start[j + 1]; i++) c = fmax(c, fabs(m->depth[i]));
-      }
-    if (c == 0) c = m->spacing[k];
-    for (size_t i = a; i < a + n; i++) m->depth[i] = np ? 0.5 * c : -0.5 * c;
-  }
-  return RTF_OK;
+/* A tree over n points xy (borrowed; n may be 0: no tree). */
+static int tree_build(tree *t, double *xy, size_t n) {
+  params(&t->fp);
+  t->n = n;
+  t->idx = NULL;
+  if (n == 0) return 1;
+  float speedup;
+  t->idx = flann_build_index_double(xy, (int)n, 2, &speedup, &t->fp);
+  return t->idx != NULL;
 }
 
-/* Trees, centroids, boxes and spacings from the points already in place. */
-static int mask_build(mask *m, rtf_error *err) {
-  int st = order_pass_first(m, err);
-  if (st) return st;
-  size_t maxn = 0;
-  for (size_t k = 0; k < m->nh; k++)
-    if (m->start[k + 1] - m->start[k] > maxn) maxn = m->start[k + 1] - m->start[k];
-  double *nn = rtf_malloc_array(maxn > m->nh ? maxn : m->nh + 1, sizeof *nn);
-  if (!nn) return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+static void tree_free(tree *t) {
+  if (t->idx) flann_free_index_double(t->idx, &t->fp);
+  t->idx = NULL;
+}
+
+/* Nearest kn points of each of nq queries: indices and squared distances. */
+static int tree_query(tree *t, double *q, size_t nq, int kn, int *idx, double *d2) {
+  if (nq == 0) return 1;
+  return flann_find_nearest_neighbors_index_double(t->idx, q, (int)nq, idx, d2, kn, &t->fp) == 0;
+}
+
+/* Growable point list. */
+typedef struct pts {
+  double *xy;
+  uint8_t *lab;
+  size_t n, cap;
+} pts;
+
+static int pts_add(pts *p, double x, double y, int lab) {
+  if (p->n == p->cap) {
+    size_t c = p->cap ? 2 * p->cap : 256;
+    double *xy = rtf_realloc(p->xy, 2 * c * sizeof *xy);
+    if (!xy) return 0;
+    p->xy = xy;
+    uint8_t *l = rtf_realloc(p->lab, c);
+    if (!l) return 0;
+    p->lab = l;
+    p->cap = c;
+  }
+  p->xy[2 * p->n] = x, p->xy[2 * p->n + 1] = y, p->lab[p->n] = (uint8_t)lab;
+  p->n++;
+  return 1;
+}
+
+static void pts_free(pts *p) {
+  rtf_free(p->xy), rtf_free(p->lab);
+  memset(p, 0, sizeof *p);
+}
+
+/* Per height: what the frame and the grid size are chosen from. */
+typedef struct hinfo {
+  size_t a, n;          /* samples [a, a + n) in the height-sorted order */
+  size_t ba, bn;        /* boundary points [ba, ba + bn) */
+  int have;             /* anything passes (a sample or a boundary point) */
+  double sp;            /* samples' median nearest-neighbour distance */
+  double res;           /* data resolution (see the file comment) */
+  double xmax, y0, y1;  /* passing extent */
+} hinfo;
+
+/* Signed distances of slice k's nodes into vals (quantised). */
+static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k, mask *m, int16_t *vals,
+                      double *q, double *node, int *idx, double *d2, rtf_error *err) {
+  const hinfo *H = hi + k;
+  const int nu = m->nu, nv = m->nv;
+  const size_t S = slice_size(m);
+  const double su = m->su[k], sv = m->sv[k], cy = m->cy[k], half = 0.5 * (nv - 1);
+  const double qk = fmin(su, sv) / RP_Q;
+  for (int j = 0; j < nv; j++)
+    for (int i = 0; i < nu; i++) {
+      size_t o = (size_t)j * (size_t)nu + (size_t)i;
+      node[2 * o] = i * su;
+      node[2 * o + 1] = cy + (j - half) * sv;
+    }
+  pts L = {0}, B = {0};
+  int st = RTF_OK, ok = 1;
+  /* labelled points: this height's samples */
   size_t npass = 0;
-  for (size_t k = 0; k < m->nh; k++) {
-    size_t a = m->start[k], n = m->start[k + 1] - a;
-    double sy = 0, *b = m->box + 4 * k;
-    size_t np = 0;
-    b[0] = b[2] = INFINITY;
-    b[1] = b[3] = -INFINITY;
-    for (size_t i = a; i < a + n && m->label[i]; i++) {
-      double x = m->xy[2 * i], y = m->xy[2 * i + 1];
-      sy += y, np++;
-      b[0] = fmin(b[0], x), b[1] = fmax(b[1], x), b[2] = fmin(b[2], y), b[3] = fmax(b[3], y);
-    }
-    m->npass[k] = np;
-    npass += np;
-    m->cy[k] = np ? sy / (double)np : NAN;
-    if (n == 0) continue;
-    float speedup;
-    m->index[k] = flann_build_index_double(m->xy + 2 * a, (int)n, 2, &speedup, &m->fp);
-    if (!m->index[k]) {
-      rtf_free(nn);
-      return rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not build the tree of height %zu", k);
-    }
-    /* spacing: median distance from each sample to its nearest other one */
-    size_t cnt = 0;
-    for (size_t i = a; i < a + n && n > 1; i++) {
-      int idx[2];
-      double d2[2];
-      if (flann_find_nearest_neighbors_index_double(m->index[k], m->xy + 2 * i, 1, idx, d2, 2,
-                                                    &m->fp) == 0)
-        nn[cnt++] = sqrt(d2[1]);
-    }
-    if (cnt) {
-      qsort(nn, cnt, sizeof *nn, dcmp);
-      m->spacing[k] = nn[cnt / 2];
+  for (size_t u = H->a; u < H->a + H->n && ok; u++) {
+    size_t i = ord[u];
+    ok = pts_add(&L, s->px[i], s->py[i], s->lab[i]);
+    npass += s->lab[i] != 0;
+  }
+  /* boundary: the closed curve through the points and their mirror images,
+   * densified, and labelled pairs straddling it */
+  const double step = 0.125 * fmin(su, sv), eps = 0.01 * fmin(su, sv);
+  if (H->bn) {
+    double bc = s->bcy && isfinite(s->bcy[k]) ? s->bcy[k] : cy;
+    size_t m2 = 2 * H->bn;
+    for (size_t e = 0; e < m2 && ok; e++) {
+      /* e < bn: point e; then the mirror images in reverse order */
+      size_t i0 = e < H->bn ? H->ba + e : H->ba + (m2 - 1 - e);
+      size_t e1 = (e + 1) % m2;
+      size_t i1 = e1 < H->bn ? H->ba + e1 : H->ba + (m2 - 1 - e1);
+      double x0 = e < H->bn ? s->bx[i0] : -s->bx[i0], y0 = s->by[i0];
+      double x1 = e1 < H->bn ? s->bx[i1] : -s->bx[i1], y1 = s->by[i1];
+      double len = hypot(x1 - x0, y1 - y0);
+      size_t steps = (size_t)ceil(len / step);
+      if (steps > 100000) steps = 100000;
+      /* the inward normal (toward the centre the curve was bisected from) */
+      double nx = len > 0 ? (y1 - y0) / len : 0, ny = len > 0 ? -(x1 - x0) / len : 0;
+      if (nx * (0 - x0) + ny * (bc - y0) < 0) nx = -nx, ny = -ny;
+      for (size_t q2 = 0; q2 < (steps ? steps : 1) && ok; q2++) {
+        double f = steps ? (double)q2 / (double)steps : 0;
+        double x = x0 + f * (x1 - x0), y = y0 + f * (y1 - y0);
+        /* a labelled pair a hundredth of a cell either side: nearer to any
+         * node off the curve than any sample can be, so that the sign
+         * there is the curve's */
+        ok = pts_add(&B, x, y, 0) && pts_add(&L, x + eps * nx, y + eps * ny, 1) &&
+             pts_add(&L, x - eps * nx, y - eps * ny, 0);
+        npass++;
+      }
     }
   }
-  /* A height with one sample (or coincident ones) borrows the median spacing
-   * of the others, so that it can still answer near itself. */
-  double fallback = 0;
-  size_t c = 0;
-  for (size_t k = 0; k < m->nh; k++)
-    if (m->spacing[k] > 0) nn[c++] = m->spacing[k];
-  if (c) {
+  if (!ok) {
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory (height %zu)", k);
+    goto done;
+  }
+  size_t ntraced = B.n;
+  int two = !s->one_class || H->bn;
+  size_t spass = 0;
+  for (size_t i = 0; i < H->n; i++) spass += L.lab[i] != 0;
+  if (two && spass > 0 && spass < H->n) {
+    /* labels changing between samples: the midpoint to the nearest sample of
+     * the other label (with a traced curve: only far from it) */
+    double *xy[2] = {NULL, NULL};
+    size_t cnt[2] = {0, 0};
+    /* the samples only: L's first H->n points */
+    for (size_t i = 0; i < H->n; i++) cnt[L.lab[i] != 0]++;
+    xy[0] = rtf_malloc_array(2 * cnt[0], sizeof(double));
+    xy[1] = rtf_malloc_array(2 * cnt[1], sizeof(double));
+    int *ix = rtf_malloc_array(L.n, sizeof *ix);
+    double *dd = rtf_malloc_array(L.n, sizeof *dd);
+    tree t[2] = {{0}, {0}}, tb = {0};
+    pts M = {0};
+    if (!xy[0] || !xy[1] || !ix || !dd) ok = 0;
+    size_t c2[2] = {0, 0};
+    for (size_t i = 0; ok && i < H->n; i++) {
+      int l = L.lab[i] != 0;
+      xy[l][2 * c2[l]] = L.xy[2 * i], xy[l][2 * c2[l] + 1] = L.xy[2 * i + 1];
+      c2[l]++;
+    }
+    if (ok) ok = tree_build(&t[0], xy[0], cnt[0]) && tree_build(&t[1], xy[1], cnt[1]);
+    if (ok && ntraced) ok = tree_build(&tb, B.xy, ntraced);
+    for (int l = 0; ok && l < 2; l++) {
+      /* samples only (the straddling pairs sit on the curve already) */
+      double *qx = xy[l];
+      ok = tree_query(&t[1 - l], qx, cnt[l], 1, ix, dd);
+      for (size_t i = 0; ok && i < cnt[l]; i++) {
+        /* neighbours only (a ring gap of a polar grid is about 2.9
+         * spacings): a deep sample's nearest other label says nothing */
+        if (!(dd[i] <= 3.5 * 3.5 * H->sp * H->sp)) continue;
+        const double *o = xy[1 - l] + 2 * (size_t)ix[i];
+        double mx = 0.5 * (qx[2 * i] + o[0]), my = 0.5 * (qx[2 * i + 1] + o[1]);
+        if (ntraced) {
+          double mq[2] = {mx, my}, db;
+          int ib;
+          if (!tree_query(&tb, mq, 1, 1, &ib, &db)) ok = 0;
+          if (!(sqrt(db) > 1.5 * H->sp)) continue;
+        }
+        ok = ok && pts_add(&M, mx, my, 0) && pts_add(&M, -mx, my, 0);
+      }
+    }
+    tree_free(&t[0]), tree_free(&t[1]), tree_free(&tb);
+    /* only now: tb points into B */
+    for (size_t i = 0; ok && i < M.n; i++) ok = pts_add(&B, M.xy[2 * i], M.xy[2 * i + 1], 0);
+    pts_free(&M);
+    rtf_free(xy[0]), rtf_free(xy[1]), rtf_free(ix), rtf_free(dd);
+    if (!ok) {
+      st = rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not search height %zu", k);
+      goto done;
+    }
+  }
+  /* phi at the nodes */
+  double *phi = d2 + S; /* second half of the workspace */
+  if (two && B.n && npass > 0) {
+    tree tl, tb;
+    ok = tree_build(&tl, L.xy, L.n);
+    if (ok && !tree_build(&tb, B.xy, B.n)) ok = 0, tree_free(&tl);
+    if (ok) {
+      ok = tree_query(&tl, node, S, 1, idx, d2);
+      for (size_t o = 0; ok && o < S; o++) phi[o] = L.lab[idx[o]] ? 1 : -1;
+      ok = ok && tree_query(&tb, node, S, 1, idx, d2);
+      for (size_t o = 0; ok && o < S; o++) phi[o] *= sqrt(d2[o]);
+      tree_free(&tl), tree_free(&tb);
+    }
+  } else if (npass > 0) {
+    /* one-class (or nothing failing here): near a passing sample */
+    pts P = {0};
+    for (size_t i = 0; i < L.n && ok; i++)
+      if (L.lab[i]) ok = pts_add(&P, L.xy[2 * i], L.xy[2 * i + 1], 1);
+    tree tp;
+    ok = ok && tree_build(&tp, P.xy, P.n);
+    if (ok) {
+      ok = tree_query(&tp, node, S, 1, idx, d2);
+      for (size_t o = 0; ok && o < S; o++) phi[o] = s->ocr * H->sp - sqrt(d2[o]);
+      tree_free(&tp);
+    }
+    pts_free(&P);
+  } else {
+    for (size_t o = 0; o < S; o++) phi[o] = -INFINITY; /* filled from a neighbour */
+  }
+  if (!ok) {
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not build or search height %zu", k);
+    goto done;
+  }
+  for (size_t o = 0; o < S; o++) {
+    double v = phi[o] / qk;
+    v = v > 32767 ? 32767 : v < -32767 ? -32767 : v;
+    vals[o] = (int16_t)lrint(v);
+  }
+  *q = qk;
+done:
+  pts_free(&L), pts_free(&B);
+  return st;
+}
+
+/* The largest int16 count of nodes the budget leaves for nh slices. */
+static size_t node_budget(size_t nh, int one_class) {
+  size_t per = one_class ? 4 : 5;
+  /* JSON: about 26 bytes a number (17 digits, sign, exponent, comma, an
+   * indented line in a model file), 400 for the keys; then 8/3 bytes a node */
+  double json = (double)RTF_NNMASK_BYTES - 1024 - 400 - 32.0 * per * (double)nh;
+  double mem = (double)RTF_NNMASK_BYTES - sizeof(mask) - (double)nh * (8 * 8 + ROW * 8 + 16) - 64;
+  double cells = fmin(json * 3 / 8, mem / 2);
+  size_t ns = nh > 1 ? nh : 2;
+  return cells > 0 ? (size_t)(cells / (double)ns) : 0;
+}
+
+static int build(const src *s, mask **out, rtf_error *err) {
+  const size_t nh = s->nh;
+  *out = NULL;
+  if (!(s->refuse > 0) || !(s->ocr > 0))
+    return rtf_error_set(err, RTF_EINVAL, "nnmask: refuse %g and one-class radius %g must be > 0", s->refuse,
+                         s->ocr);
+  hinfo *hi = rtf_calloc(nh, sizeof *hi);
+  size_t *ord = rtf_malloc_array(s->n ? s->n : 1, sizeof *ord);
+  double *nn = NULL;
+  int *ix = NULL;
+  double *d2 = NULL, *node = NULL;
+  mask *m = NULL;
+  int st = RTF_OK;
+  if (!hi || !ord) {
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory (%zu samples)", s->n);
+    goto done;
+  }
+  /* samples grouped by height (stable) */
+  for (size_t i = 0; i < s->n; i++) hi[s->hk[i]].n++;
+  for (size_t k = 1; k < nh; k++) hi[k].a = hi[k - 1].a + hi[k - 1].n;
+  {
+    size_t *fill = rtf_malloc_array(nh, sizeof *fill);
+    if (!fill) {
+      st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+      goto done;
+    }
+    for (size_t k = 0; k < nh; k++) fill[k] = hi[k].a;
+    for (size_t i = 0; i < s->n; i++) ord[fill[s->hk[i]]++] = i;
+    rtf_free(fill);
+  }
+  for (size_t i = 0; i < s->nb; i++) {
+    size_t k = s->bk[i];
+    if (hi[k].bn == 0) hi[k].ba = i;
+    else if (hi[k].ba + hi[k].bn != i) {
+      st = rtf_error_set(err, RTF_EINVAL, "nnmask: boundary point %zu of height %zu is not with the others", i, k);
+      goto done;
+    }
+    hi[k].bn++;
+  }
+  size_t maxn = 0;
+  for (size_t k = 0; k < nh; k++) {
+    maxn = hi[k].n > maxn ? hi[k].n : maxn;
+    maxn = hi[k].bn > maxn ? hi[k].bn : maxn;
+  }
+  nn = rtf_malloc_array(maxn + nh + 1, sizeof *nn);
+  ix = rtf_malloc_array(2 * (maxn + 1), sizeof *ix);
+  d2 = rtf_malloc_array(2 * (maxn + 1), sizeof *d2);
+  if (!nn || !ix || !d2) {
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+    goto done;
+  }
+  /* spacing, passing extent and resolution per height */
+  size_t any = 0;
+  for (size_t k = 0; k < nh; k++) {
+    hinfo *H = hi + k;
+    H->xmax = 0, H->y0 = INFINITY, H->y1 = -INFINITY;
+    double *xy = rtf_malloc_array(2 * (H->n ? H->n : 1), sizeof *xy);
+    if (!xy) {
+      st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+      goto done;
+    }
+    for (size_t u = 0; u < H->n; u++) {
+      size_t i = ord[H->a + u];
+      xy[2 * u] = s->px[i], xy[2 * u + 1] = s->py[i];
+      if (s->lab[i]) {
+        H->have = 1;
+        H->xmax = fmax(H->xmax, fabs(s->px[i]));
+        H->y0 = fmin(H->y0, s->py[i]), H->y1 = fmax(H->y1, s->py[i]);
+      }
+    }
+    if (H->n > 1) {
+      tree t;
+      int ok = tree_build(&t, xy, H->n) && tree_query(&t, xy, H->n, 2, ix, d2);
+      tree_free(&t);
+      if (!ok) {
+        rtf_free(xy);
+        st = rtf_error_set(err, RTF_ENOMEM, "nnmask: FLANN could not build the tree of height %zu", k);
+        goto done;
+      }
+      size_t c = 0;
+      for (size_t u = 0; u < H->n; u++)
+        if (d2[2 * u + 1] > 0) nn[c++] = sqrt(d2[2 * u + 1]);
+      if (c) {
+        qsort(nn, c, sizeof *nn, dcmp);
+        H->sp = nn[c / 2];
+      }
+    }
+    rtf_free(xy);
+    double arc = 0;
+    size_t na = 0;
+    for (size_t u = 0; u < H->bn; u++) {
+      size_t i = H->ba + u;
+      H->have = 1;
+      H->xmax = fmax(H->xmax, fabs(s->bx[i]));
+      H->y0 = fmin(H->y0, s->by[i]), H->y1 = fmax(H->y1, s->by[i]);
+      if (u > 0) {
+        double d = hypot(s->bx[i] - s->bx[i - 1], s->by[i] - s->by[i - 1]);
+        if (d > 0) nn[na++] = d;
+      }
+    }
+    if (na) {
+      qsort(nn, na, sizeof *nn, dcmp);
+      arc = nn[na / 2];
+    }
+    H->res = arc > 0 ? arc : H->sp;
+    any += H->have;
+  }
+  if (!any) {
+    st = rtf_error_set(err, RTF_EINVAL, "nnmask: no passing sample: an empty mask");
+    goto done;
+  }
+  /* heights with one sample (or coincident ones) borrow the median spacing */
+  {
+    size_t c = 0;
+    for (size_t k = 0; k < nh; k++)
+      if (hi[k].sp > 0) nn[c++] = hi[k].sp;
+    if (!c) {
+      st = rtf_error_set(err, RTF_EINVAL, "nnmask: every height holds a single point; no spacing");
+      goto done;
+    }
     qsort(nn, c, sizeof *nn, dcmp);
-    fallback = nn[c / 2];
+    double fb = nn[c / 2];
+    for (size_t k = 0; k < nh; k++) {
+      if (!(hi[k].sp > 0)) hi[k].sp = fb;
+      if (!(hi[k].res > 0)) hi[k].res = hi[k].sp;
+    }
   }
-  for (size_t k = 0; k < m->nh; k++)
-    if (!(m->spacing[k] > 0)) m->spacing[k] = fallback;
-  rtf_free(nn);
-  if (!m->one_class) {
-    st = depths(m, err);
-    if (st) return st;
+  /* frames: the passing extent widened (by a spacing where only samples
+   * bound it: the edge lies up to a spacing beyond the last passing one) */
+  double need_v = 0;
+  size_t na = 0;
+  for (size_t k = 0; k < nh; k++) {
+    hinfo *H = hi + k;
+    if (!H->have) continue;
+    /* at least a quarter spacing: a region shrunk to a point (the field's
+     * edge) still gets a frame of some size */
+    double e = H->bn ? 0.01 * fmax(H->xmax, 0.5 * (H->y1 - H->y0)) : H->sp;
+    e = fmax(fmax(e, 0.25 * H->sp), 1e-9 * (1 + fabs(H->y0)));
+    H->xmax += e, H->y0 -= e, H->y1 += e;
+    need_v = fmax(need_v, (H->y1 - H->y0) / (0.5 * H->res));
+    nn[na++] = H->xmax / (H->y1 - H->y0);
   }
-  if (npass == 0) return rtf_error_set(err, RTF_EINVAL, "nnmask: no passing sample: an empty mask");
-  if (!(fallback > 0))
-    return rtf_error_set(err, RTF_EINVAL, "nnmask: every height holds a single point; no spacing");
+  qsort(nn, na, sizeof *nn, dcmp);
+  double aspect = fmin(fmax(nn[na / 2], 0.1), 10);
+  /* interior cells wanted (nv - 5 across the height, nu - 3 across the half
+   * width), then cut to the budget keeping the aspect */
+  double wv = fmin(fmax(need_v, 4), 4000), wu = fmax(wv * aspect, 3);
+  size_t budget = node_budget(nh, s->one_class && !s->nb);
+  int nu = (int)ceil(wu) + 3, nv = (int)ceil(wv) + 5;
+  if ((size_t)nu * (size_t)nv > budget) {
+    double f = sqrt((double)budget / ((wu + 3) * (wv + 5)));
+    nu = (int)floor(wu * f) + 3, nv = (int)floor(wv * f) + 5;
+    while (nu > 6 && nv > 8 && (size_t)nu * (size_t)nv > budget) {
+      if ((double)(nu - 3) > aspect * (nv - 5)) nu--;
+      else nv--;
+    }
+  }
+  if (nu < 6 || nv < 8 || (size_t)nu * (size_t)nv > budget) {
+    st = rtf_error_set(err, RTF_EINVAL,
+                       "nnmask: %zu heights leave no room for a grid within %d bytes (at most %zu nodes a "
+                       "height)", nh, RTF_NNMASK_BYTES, budget);
+    goto done;
+  }
+  if (!(m = mask_alloc(nh, nu, nv))) {
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory (%d x %d grid)", nu, nv);
+    goto done;
+  }
+  m->one_class = s->one_class;
+  m->refuse = s->refuse;
+  m->one_class_radius = s->ocr;
+  memcpy(m->h, s->heights, nh * sizeof *m->h);
+  const size_t S = slice_size(m);
+  node = rtf_malloc_array(2 * S, sizeof *node);
+  rtf_free(ix), rtf_free(d2);
+  ix = rtf_malloc_array(S, sizeof *ix);
+  d2 = rtf_malloc_array(2 * S, sizeof *d2);
+  double *qk = rtf_malloc_array(nh, sizeof *qk);
+  if (!node || !ix || !d2 || !qk) {
+    rtf_free(qk);
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+    goto done;
+  }
+  for (size_t k = 0; k < nh && !st; k++) {
+    hinfo *H = hi + k;
+    if (!H->have) continue;
+    m->cy[k] = 0.5 * (H->y0 + H->y1);
+    m->su[k] = H->xmax / (nu - 3);
+    m->sv[k] = (H->y1 - H->y0) / (nv - 5);
+    st = fill_slice(s, ord, hi, k, m, m->g + k * S, &qk[k], node, ix, d2, err);
+  }
+  /* empty heights: the nearest non-empty one's frame, all outside */
+  for (size_t k = 0; k < nh && !st; k++) {
+    if (hi[k].have) continue;
+    size_t j = SIZE_MAX;
+    for (size_t off = 1; off < nh && j == SIZE_MAX; off++) {
+      if (k >= off && hi[k - off].have) j = k - off;
+      else if (k + off < nh && hi[k + off].have) j = k + off;
+    }
+    m->cy[k] = m->cy[j], m->su[k] = m->su[j], m->sv[k] = m->sv[j];
+    int vmax = 1;
+    for (size_t o = 0; o < S; o++) vmax = m->g[j * S + o] > vmax ? m->g[j * S + o] : vmax;
+    for (size_t o = 0; o < S; o++) m->g[k * S + o] = (int16_t)-vmax;
+  }
+  rtf_free(qk);
+  if (st) goto done;
+  /* refusal radii: as far from the centre as the samples reach, and refuse
+   * spacings more */
+  for (size_t k = 0; k < nh; k++) {
+    double far = 0;
+    for (size_t u = 0; u < hi[k].n; u++) {
+      size_t i = ord[hi[k].a + u];
+      far = fmax(far, hypot(s->px[i], s->py[i] - m->cy[k]));
+    }
+    for (size_t u = 0; u < hi[k].bn; u++) {
+      size_t i = hi[k].ba + u;
+      far = fmax(far, hypot(s->bx[i], s->by[i] - m->cy[k]) * (1 + s->straddle));
+    }
+    m->rr[k] = s->one_class ? INFINITY : far + s->refuse * hi[k].sp;
+  }
+  mask_finish(m);
+done:
+  rtf_free(hi), rtf_free(ord), rtf_free(nn), rtf_free(ix), rtf_free(d2), rtf_free(node);
+  if (st) {
+    mask_free(m);
+    return st;
+  }
+  *out = m;
   return RTF_OK;
 }
 
 static int mask_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o, void **state,
                     rtf_error *err) {
-  if (!(o->mask_refuse > 0) || !(o->mask_one_class > 0))
-    return rtf_error_set(err, RTF_EINVAL, "nnmask: refuse %g and one-class radius %g must be > 0",
-                         o->mask_refuse, o->mask_one_class);
   int one = s->fail_has_no_position != 0;
   size_t n = 0;
   for (size_t i = 0; i < s->n; i++) n += !one || s->pass[i];
-  mask *m = mask_alloc(s->nheights, n);
-  if (!m) return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory (%zu samples)", n);
-  m->one_class = one;
-  m->refuse = o->mask_refuse;
-  m->one_class_radius = o->mask_one_class;
-  memcpy(m->heights, s->heights, s->nheights * sizeof(double));
-  for (size_t i = 0; i < s->n; i++)
-    if (!one || s->pass[i]) m->start[s->height_index[i] + 1]++;
-  for (size_t k = 0; k < s->nheights; k++) m->start[k + 1] += m->start[k];
-  size_t *fill = rtf_malloc_array(s->nheights, sizeof *fill);
-  if (!fill) {
-    mask_free(m);
-    return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+  /* one-class data keep only the passing samples */
+  double *xy = rtf_malloc_array(2 * (n ? n : 1), sizeof *xy);
+  size_t *hk = rtf_malloc_array(n ? n : 1, sizeof *hk);
+  uint8_t *lab = rtf_malloc(n ? n : 1);
+  if (!xy || !hk || !lab) {
+    rtf_free(xy), rtf_free(hk), rtf_free(lab);
+    return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory (%zu samples)", n);
   }
-  memcpy(fill, m->start, s->nheights * sizeof *fill);
+  size_t j = 0;
   for (size_t i = 0; i < s->n; i++) {
     if (one && !s->pass[i]) continue;
-    size_t j = fill[s->height_index[i]]++;
-    m->xy[2 * j] = s->px[i];
-    m->xy[2 * j + 1] = s->py[i];
-    m->label[j] = s->pass[i] ? 1 : 0;
+    xy[j] = s->px[i], xy[n + j] = s->py[i], hk[j] = s->height_index[i], lab[j] = s->pass[i] != 0;
+    j++;
   }
-  rtf_free(fill);
-  int st = mask_build(m, err);
+  src b = {.nh = s->nheights, .heights = s->heights, .n = n, .px = xy, .py = xy + n, .lab = lab, .hk = hk,
+           .one_class = one, .refuse = o->mask_refuse, .ocr = o->mask_one_class,
+           .straddle = o->boundary_straddle > 0 && o->boundary_straddle < 0.5 ? o->boundary_straddle : 0.002};
+  if (s->nboundary && s->bpx && s->bpy && s->bheight_index) {
+    b.nb = s->nboundary, b.bx = s->bpx, b.by = s->bpy, b.bk = s->bheight_index, b.bcy = s->bcentre_y;
+  }
+  mask *m = NULL;
+  int st = build(&b, &m, err);
+  rtf_free(xy), rtf_free(hk), rtf_free(lab);
+  if (st) return st;
+  *state = m;
+  return RTF_OK;
+}
+
+/* ---- JSON ---- */
+
+static const char b64[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+
+static char *b64_encode(const uint8_t *p, size_t n) {
+  char *o = rtf_malloc(4 * ((n + 2) / 3) + 1);
+  if (!o) return NULL;
+  size_t j = 0;
+  for (size_t i = 0; i < n; i += 3) {
+    uint32_t v = (uint32_t)p[i] << 16 | (i + 1 < n ? (uint32_t)p[i + 1] << 8 : 0) | (i + 2 < n ? p[i + 2] : 0);
+    o[j++] = b64[v >> 18 & 63];
+    o[j++] = b64[v >> 12 & 63];
+    o[j++] = i + 1 < n ? b64[v >> 6 & 63] : '=';
+    o[j++] = i + 2 < n ? b64[v & 63] : '=';
+  }
+  o[j] = 0;
+  return o;
+}
+
+/* Decode exactly n bytes; 0 on any other length or character. */
+static int b64_decode(const char *s, uint8_t *p, size_t n) {
+  size_t len = strlen(s);
+  if (len != 4 * ((n + 2) / 3)) return 0;
+  size_t j = 0;
+  for (size_t i = 0; i < len; i += 4) {
+    uint32_t v = 0;
+    int pad = 0;
+    for (int c = 0; c < 4; c++) {
+      char ch = s[i + c];
+      const char *f = ch && ch != '=' ? strchr(b64, ch) : NULL;
+      if (ch == '=' && i + 4 == len && c >= 2) {
+        pad++;
+        v <<= 6;
+        continue;
+      }
+      if (!f || pad) return 0;
+      v = v << 6 | (uint32_t)(f - b64);
+    }
+    for (int c = 0; c < 3 - pad; c++) {
+      if (j >= n) return 0;
+      p[j++] = (uint8_t)(v >> (16 - 8 * c));
+    }
+  }
+  return j == n;
+}
+
+static int mask_to_json(const void *p, json_t *obj, rtf_error *err) {
+  const mask *m = p;
+  const size_t S = slice_size(m), nv = m->nh * S;
+  int st = rp_json_set_doubles(obj, "positions", m->h, m->nh, err);
+  if (!st) st = rp_json_set_doubles(obj, "centersY", m->cy, m->nh, err);
+  if (!st) st = rp_json_set_doubles(obj, "cellX", m->su, m->nh, err);
+  if (!st) st = rp_json_set_doubles(obj, "cellY", m->sv, m->nh, err);
+  if (!st && !m->one_class) st = rp_json_set_doubles(obj, "refuseRadius", m->rr, m->nh, err);
+  if (st) return st;
+  uint8_t *bytes = rtf_malloc(2 * nv);
+  char *text = NULL;
+  if (bytes) {
+    for (size_t i = 0; i < nv; i++) {
+      uint16_t v = (uint16_t)m->g[i];
+      bytes[2 * i] = (uint8_t)(v & 0xff), bytes[2 * i + 1] = (uint8_t)(v >> 8);
+    }
+    text = b64_encode(bytes, 2 * nv);
+  }
+  rtf_free(bytes);
+  if (!text || json_object_set_new(obj, "nx", json_integer(m->nu)) != 0 ||
+      json_object_set_new(obj, "ny", json_integer(m->nv)) != 0 ||
+      json_object_set_new(obj, "sdf", json_string(text)) != 0 ||
+      json_object_set_new(obj, "oneClass", json_boolean(m->one_class)) != 0 ||
+      json_object_set_new(obj, "refuse", json_real(m->refuse)) != 0 ||
+      json_object_set_new(obj, "oneClassRadius", json_real(m->one_class_radius)) != 0)
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+  rtf_free(text);
+  return st;
+}
+
+static int grid_from_json(const json_t *obj, void **state, rtf_error *err) {
+  double *a[5] = {NULL, NULL, NULL, NULL, NULL};
+  size_t n[5] = {0, 0, 0, 0, 0};
+  static const char *keys[5] = {"positions", "centersY", "cellX", "cellY", "refuseRadius"};
+  int one = json_is_true(json_object_get(obj, "oneClass"));
+  int st = RTF_OK;
+  mask *m = NULL;
+  uint8_t *bytes = NULL;
+  for (int q = 0; q < (one ? 4 : 5) && !st; q++) st = rp_json_doubles(obj, keys[q], &a[q], &n[q], err);
+  size_t nh = n[0];
+  for (int q = 1; q < (one ? 4 : 5) && !st; q++)
+    if (n[q] != nh)
+      st = rtf_error_set(err, RTF_EPARSE, "raypass.%s: %zu values for %zu positions", keys[q], n[q], nh);
+  if (!st && nh == 0) st = rtf_error_set(err, RTF_EPARSE, "raypass.positions: empty");
+  for (size_t k = 0; !st && k < nh; k++) {
+    if (!isfinite(a[0][k]) || a[0][k] < 0 || (k > 0 && !(a[0][k] > a[0][k - 1])))
+      st = rtf_error_set(err, RTF_EPARSE, "raypass.positions[%zu]: %g is not >= 0 and increasing", k, a[0][k]);
+    else if (!isfinite(a[1][k]))
+      st = rtf_error_set(err, RTF_EPARSE, "raypass.centersY[%zu]: not finite", k);
+    else if (!(a[2][k] > 0) || !isfinite(a[2][k]) || !(a[3][k] > 0) || !isfinite(a[3][k]))
+      st = rtf_error_set(err, RTF_EPARSE, "raypass.cellX/cellY[%zu]: %g, %g must be positive", k, a[2][k], a[3][k]);
+    else if (!one && (!(a[4][k] > 0) || !isfinite(a[4][k])))
+      st = rtf_error_set(err, RTF_EPARSE, "raypass.refuseRadius[%zu]: %g must be positive", k, a[4][k]);
+  }
+  json_t *jx = json_object_get(obj, "nx"), *jy = json_object_get(obj, "ny");
+  json_int_t nx = json_is_integer(jx) ? json_integer_value(jx) : -1, ny = json_is_integer(jy) ? json_integer_value(jy) : -1;
+  if (!st && (nx < 3 || ny < 3 || nx > 65536 || ny > 65536))
+    st = rtf_error_set(err, RTF_EPARSE, "raypass.nx, ny: %lld x %lld is not a grid (3 to 65536 nodes a side)",
+                       (long long)nx, (long long)ny);
+  const char *text = json_string_value(json_object_get(obj, "sdf"));
+  if (!st && !text) st = rtf_error_set(err, RTF_EPARSE, "raypass.sdf: missing or not a string");
+  double refuse = 3, ocr = 1.5;
+  json_t *v;
+  if ((v = json_object_get(obj, "refuse")) && json_is_number(v)) refuse = json_number_value(v);
+  if ((v = json_object_get(obj, "oneClassRadius")) && json_is_number(v)) ocr = json_number_value(v);
+  if (!st && (!(nh * (size_t)nx * (size_t)ny < ((size_t)1 << 30))))
+    st = rtf_error_set(err, RTF_EPARSE, "raypass: %zu x %lld x %lld grid too large", nh, (long long)nx, (long long)ny);
+  if (!st && !(m = mask_alloc(nh, (int)nx, (int)ny))) st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+  if (!st) {
+    size_t cnt = nh * slice_size(m);
+    bytes = rtf_malloc(2 * cnt);
+    if (!bytes) st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+    else if (!b64_decode(text, bytes, 2 * cnt))
+      st = rtf_error_set(err, RTF_EPARSE, "raypass.sdf: not base64 of %zu int16 values (%zu characters)", cnt,
+                         strlen(text));
+    for (size_t i = 0; !st && i < cnt; i++)
+      m->g[i] = (int16_t)(uint16_t)(bytes[2 * i] | (uint16_t)bytes[2 * i + 1] << 8);
+  }
+  if (!st) {
+    m->one_class = one, m->refuse = refuse, m->one_class_radius = ocr;
+    memcpy(m->h, a[0], nh * sizeof(double));
+    memcpy(m->cy, a[1], nh * sizeof(double));
+    memcpy(m->su, a[2], nh * sizeof(double));
+    memcpy(m->sv, a[3], nh * sizeof(double));
+    for (size_t k = 0; k < nh; k++) m->rr[k] = one ? INFINITY : a[4][k];
+    mask_finish(m);
+  }
+  rtf_free(bytes);
+  for (int q = 0; q < 5; q++) rtf_free(a[q]);
   if (st) {
     mask_free(m);
     return st;
@@ -487,10 +1083,12 @@ static int mask_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o, 
   return RTF_OK;
 }
 
-static int mask_from_json(const json_t *obj, void **state, rtf_error *err) {
+/* The earlier form: the samples themselves, rebuilt into a grid. */
+static int samples_from_json(const json_t *obj, void **state, rtf_error *err) {
   double *pos = NULL, *cnt = NULL, *px = NULL, *py = NULL, *lab = NULL;
   size_t nh = 0, nc = 0, nx = 0, ny = 0, nl = 0;
-  mask *m = NULL;
+  size_t *hk = NULL;
+  uint8_t *lb = NULL;
   int one = json_is_true(json_object_get(obj, "oneClass"));
   int st = rp_json_doubles(obj, "positions", &pos, &nh, err);
   if (!st) st = rp_json_doubles(obj, "counts", &cnt, &nc, err);
@@ -499,7 +1097,7 @@ static int mask_from_json(const json_t *obj, void **state, rtf_error *err) {
   if (!st && !one) st = rp_json_doubles(obj, "labels", &lab, &nl, err);
   size_t total = 0;
   for (size_t k = 0; !st && k < nc; k++) {
-    if (!(cnt[k] >= 0) || cnt[k] != floor(cnt[k]))
+    if (!(cnt[k] >= 0) || cnt[k] != floor(cnt[k]) || cnt[k] > 1e12)
       st = rtf_error_set(err, RTF_EPARSE, "raypass.counts[%zu]: %g is not a count", k, cnt[k]);
     else total += (size_t)cnt[k];
   }
@@ -509,67 +1107,41 @@ static int mask_from_json(const json_t *obj, void **state, rtf_error *err) {
                        "%zu px, %zu py, %zu labels)",
                        nh, nc, total, nx, ny, nl);
   for (size_t k = 0; !st && k < nh; k++)
-    if (!isfinite(pos[k]) || (k > 0 && !(pos[k] > pos[k - 1])))
+    if (!isfinite(pos[k]) || pos[k] < 0 || (k > 0 && !(pos[k] > pos[k - 1])))
       st = rtf_error_set(err, RTF_EPARSE, "raypass.positions[%zu]: %g does not increase", k, pos[k]);
   double refuse = 3, ocr = 1.5;
   json_t *v;
   if ((v = json_object_get(obj, "refuse")) && json_is_number(v)) refuse = json_number_value(v);
   if ((v = json_object_get(obj, "oneClassRadius")) && json_is_number(v)) ocr = json_number_value(v);
   if (!st && (!(refuse > 0) || !(ocr > 0)))
-    st = rtf_error_set(err, RTF_EPARSE, "raypass: refuse %g, oneClassRadius %g must be > 0", refuse,
-                       ocr);
-  if (!st && !(m = mask_alloc(nh, total))) st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
-  if (!st) {
-    m->one_class = one;
-    m->refuse = refuse;
-    m->one_class_radius = ocr;
-    memcpy(m->heights, pos, nh * sizeof *pos);
-    for (size_t k = 0; k < nh; k++) m->start[k + 1] = m->start[k] + (size_t)cnt[k];
-    for (size_t i = 0; i < total && !st; i++) {
-      if (!isfinite(px[i]) || !isfinite(py[i]))
+    st = rtf_error_set(err, RTF_EPARSE, "raypass: refuse %g, oneClassRadius %g must be > 0", refuse, ocr);
+  if (!st && (!(hk = rtf_malloc_array(total ? total : 1, sizeof *hk)) || !(lb = rtf_malloc(total ? total : 1))))
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
+  for (size_t k = 0, i = 0; !st && k < nh; k++)
+    for (size_t c = 0; c < (size_t)cnt[k]; c++, i++) {
+      hk[i] = k;
+      lb[i] = one ? 1 : lab[i] != 0;
+      if (!isfinite(px[i]) || !isfinite(py[i])) {
         st = rtf_error_set(err, RTF_EPARSE, "raypass.px/py[%zu]: not finite", i);
-      m->xy[2 * i] = px[i];
-      m->xy[2 * i + 1] = py[i];
-      m->label[i] = one ? 1 : lab[i] != 0;
+        break;
+      }
     }
-    if (!st) st = mask_build(m, err);
+  mask *m = NULL;
+  if (!st) {
+    src b = {.nh = nh, .heights = pos, .n = total, .px = px, .py = py, .lab = lb, .hk = hk, .one_class = one,
+             .refuse = refuse, .ocr = ocr, .straddle = 0.002};
+    st = build(&b, &m, err);
+    if (st) st = rtf_error_prefix(err, st, "raypass (nnmask samples)");
   }
-  rtf_free(pos), rtf_free(cnt), rtf_free(px), rtf_free(py), rtf_free(lab);
-  if (st) {
-    mask_free(m);
-    return st;
-  }
+  rtf_free(pos), rtf_free(cnt), rtf_free(px), rtf_free(py), rtf_free(lab), rtf_free(hk), rtf_free(lb);
+  if (st) return st;
   *state = m;
   return RTF_OK;
 }
 
-static int mask_to_json(const void *p, json_t *obj, rtf_error *err) {
-  const mask *m = p;
-  double *tmp = rtf_malloc_array(m->n > m->nh ? m->n : m->nh, sizeof *tmp);
-  if (!tmp) return rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
-  int st = rp_json_set_doubles(obj, "positions", m->heights, m->nh, err);
-  for (size_t k = 0; k < m->nh; k++) tmp[k] = (double)(m->start[k + 1] - m->start[k]);
-  if (!st) st = rp_json_set_doubles(obj, "counts", tmp, m->nh, err);
-  for (size_t i = 0; i < m->n; i++) tmp[i] = m->xy[2 * i];
-  if (!st) st = rp_json_set_doubles(obj, "px", tmp, m->n, err);
-  for (size_t i = 0; i < m->n; i++) tmp[i] = m->xy[2 * i + 1];
-  if (!st) st = rp_json_set_doubles(obj, "py", tmp, m->n, err);
-  if (!st && !m->one_class) {
-    json_t *a = json_array();
-    for (size_t i = 0; a && i < m->n; i++)
-      if (json_array_append_new(a, json_integer(m->label[i])) != 0) {
-        json_decref(a);
-        a = NULL;
-      }
-    if (!a || json_object_set_new(obj, "labels", a) != 0)
-      st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
-  }
-  rtf_free(tmp);
-  if (!st && (json_object_set_new(obj, "oneClass", json_boolean(m->one_class)) != 0 ||
-              json_object_set_new(obj, "refuse", json_real(m->refuse)) != 0 ||
-              json_object_set_new(obj, "oneClassRadius", json_real(m->one_class_radius)) != 0))
-    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
-  return st;
+static int mask_from_json(const json_t *obj, void **state, rtf_error *err) {
+  if (json_object_get(obj, "sdf")) return grid_from_json(obj, state, err);
+  return samples_from_json(obj, state, err);
 }
 
 const rtf_raypass_method rtf_raypass_nnmask = {
