@@ -20,7 +20,8 @@
  *    curve (mirrored to px < 0) and densified to an eighth of a cell, and
  *    they add labelled pairs straddling the curve; samples that change label
  *    far from the curve (a region that is not star-shaped) add the midpoint
- *    to their nearest sample of the other label as further boundary points.
+ *    to their nearest sample of the other label as further boundary points
+ *    (only those clear of the curve: 3.5 spacings).
  *  - without them (two-class samples): the midpoints between every sample
  *    and its nearest sample of the other label are the boundary points.
  *  - one-class (failed samples without positions, as in Zemax dumps):
@@ -533,9 +534,8 @@ static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k
   }
   /* boundary: the closed curve through the points and their mirror images,
    * densified, and labelled pairs straddling it */
-  const double step = 0.125 * fmin(su, sv), eps = 0.01 * fmin(su, sv);
+  const double step = 0.125 * fmin(su, sv);
   if (H->bn) {
-    double bc = s->bcy && isfinite(s->bcy[k]) ? s->bcy[k] : cy;
     size_t m2 = 2 * H->bn;
     for (size_t e = 0; e < m2 && ok; e++) {
       /* e < bn: point e; then the mirror images in reverse order */
@@ -547,19 +547,11 @@ static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k
       double len = hypot(x1 - x0, y1 - y0);
       size_t steps = (size_t)ceil(len / step);
       if (steps > 100000) steps = 100000;
-      /* the inward normal (toward the centre the curve was bisected from) */
-      double nx = len > 0 ? (y1 - y0) / len : 0, ny = len > 0 ? -(x1 - x0) / len : 0;
-      if (nx * (0 - x0) + ny * (bc - y0) < 0) nx = -nx, ny = -ny;
       for (size_t q2 = 0; q2 < (steps ? steps : 1) && ok; q2++) {
         double f = steps ? (double)q2 / (double)steps : 0;
-        double x = x0 + f * (x1 - x0), y = y0 + f * (y1 - y0);
-        /* a labelled pair a hundredth of a cell either side: nearer to any
-         * node off the curve than any sample can be, so that the sign
-         * there is the curve's */
-        ok = pts_add(&B, x, y, 0) && pts_add(&L, x + eps * nx, y + eps * ny, 1) &&
-             pts_add(&L, x - eps * nx, y - eps * ny, 0);
-        npass++;
+        ok = pts_add(&B, x0 + f * (x1 - x0), y0 + f * (y1 - y0), 0);
       }
+      npass++;
     }
   }
   if (!ok) {
@@ -606,7 +598,9 @@ static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k
           double mq[2] = {mx, my}, db;
           int ib;
           if (!tree_query(&tb, mq, 1, 1, &ib, &db)) ok = 0;
-          if (!(sqrt(db) > 1.5 * H->sp)) continue;
+          /* a pair straddling the curve (at most 3.5 spacings long) has
+           * its midpoint within 1.75 spacings of it: twice that is clear */
+          if (!(sqrt(db) > 3.5 * H->sp)) continue;
         }
         ok = ok && pts_add(&M, mx, my, 0) && pts_add(&M, -mx, my, 0);
       }
@@ -630,6 +624,31 @@ static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k
     if (ok) {
       ok = tree_query(&tl, node, S, 1, idx, d2);
       for (size_t o = 0; ok && o < S; o++) phi[o] = L.lab[idx[o]] ? 1 : -1;
+      if (ok && H->bn) {
+        /* Near the traced curve its own side decides (crossings of the
+         * closed polygon): a sample on the edge must not (the chords
+         * between directions lie up to their sagitta inside it). Farther
+         * than a straddling pair's midpoint can lie (3.5 spacings), the
+         * nearest sample does, so parts beyond the curve stay. */
+        tree tc;
+        ok = tree_build(&tc, B.xy, ntraced) && tree_query(&tc, node, S, 1, idx, d2);
+        tree_free(&tc);
+        for (size_t o = 0; ok && o < S; o++) {
+          /* (one-class: no failing sample to say anything, the curve always) */
+          if (!s->one_class && !(d2[o] <= 12.25 * H->sp * H->sp)) continue;
+          const double x = node[2 * o], y = node[2 * o + 1];
+          int in = 0;
+          for (size_t e = 0; e < 2 * H->bn; e++) {
+            size_t e1 = (e + 1) % (2 * H->bn);
+            size_t i0 = e < H->bn ? H->ba + e : H->ba + (2 * H->bn - 1 - e);
+            size_t i1 = e1 < H->bn ? H->ba + e1 : H->ba + (2 * H->bn - 1 - e1);
+            double xa = e < H->bn ? s->bx[i0] : -s->bx[i0], ya = s->by[i0];
+            double xb = e1 < H->bn ? s->bx[i1] : -s->bx[i1], yb = s->by[i1];
+            if ((ya > y) != (yb > y) && x < xa + (y - ya) * (xb - xa) / (yb - ya)) in = !in;
+          }
+          phi[o] = in ? 1 : -1;
+        }
+      }
       ok = ok && tree_query(&tb, node, S, 1, idx, d2);
       for (size_t o = 0; ok && o < S; o++) phi[o] *= sqrt(d2[o]);
       tree_free(&tl), tree_free(&tb);

@@ -1,0 +1,391 @@
+/* test_nnmask.c: the signed-distance grid of the nearest-neighbour mask
+ * against analytic regions (a crescent sliding with field height, a disc
+ * shrinking with it), its size bound in memory and as JSON, a file of the
+ * earlier sample form against the exact lens, the batched query against the
+ * single one, and the pbrt-v4 stand-in. */
+#include <jansson.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "lens.h"
+#include "model.h"
+#include "pbrtview.h"
+#include "raypass.h"
+#include "tcheck.h"
+#include "trace.h"
+
+/* ---- analytic regions ---- */
+
+/* Signed distance of a region (inside > 0, |value| <= the distance to the
+ * edge, exact inside), at height r. */
+typedef double (*sdf_fn)(double r, double px, double py);
+
+/* A disc of radius 6 about (0, 0.5 r) less a disc of radius 3 about its top
+ * edge: a crescent (not convex, star-shaped about the big disc's centre). */
+static double crescent(double r, double px, double py) {
+  double cy = 0.5 * r, a = 6 - hypot(px, py - cy), b = hypot(px, py - cy - 6) - 3;
+  return fmin(a, b);
+}
+/* A disc about (0, 2 r) whose radius shrinks from 5 to 2 over r = 0..3. */
+static double shrinking(double r, double px, double py) { return 5 - r - hypot(px, py - 2 * r); }
+
+typedef struct set {
+  rtf_raypass_samples s;
+  double *r, *px, *py, *heights, *bx, *by, *bcy;
+  uint8_t *pass;
+  size_t *hi, *bk;
+} set;
+
+/* Polar grid of `rings` rings (18 k points on ring k, the paper's plan) of
+ * radius rad about (0, cy(r)) at each height, labelled by f; with nb
+ * boundary directions, the boundary bisected along each of them from the
+ * centre to 1e-9 mm, as rtf trace does through a lens. */
+static void make_set(set *d, size_t nh, const double *heights, size_t rings, double rad, double cy1,
+                     sdf_fn f, size_t nb) {
+  size_t per = 1;
+  for (size_t k = 1; k <= rings; k++) per += 18 * k;
+  size_t n = per * nh;
+  memset(d, 0, sizeof *d);
+  d->r = malloc(n * sizeof(double));
+  d->px = malloc(n * sizeof(double));
+  d->py = malloc(n * sizeof(double));
+  d->pass = malloc(n);
+  d->hi = malloc(n * sizeof(size_t));
+  d->heights = malloc(nh * sizeof(double));
+  d->bx = malloc((nb * nh + 1) * sizeof(double));
+  d->by = malloc((nb * nh + 1) * sizeof(double));
+  d->bk = malloc((nb * nh + 1) * sizeof(size_t));
+  d->bcy = malloc(nh * sizeof(double));
+  memcpy(d->heights, heights, nh * sizeof(double));
+  size_t i = 0, j = 0;
+  for (size_t h = 0; h < nh; h++) {
+    double r = heights[h], cy = cy1 * r;
+    d->bcy[h] = cy;
+    for (size_t k = 0; k <= rings; k++) {
+      size_t na = k == 0 ? 1 : 18 * k;
+      for (size_t a = 0; a < na; a++) {
+        double rho = rad * (double)k / (double)rings, phi = 2 * M_PI * (double)a / (double)na;
+        d->r[i] = r;
+        d->px[i] = rho * cos(phi);
+        d->py[i] = cy + rho * sin(phi);
+        d->pass[i] = f(r, d->px[i], d->py[i]) >= 0;
+        d->hi[i] = h;
+        i++;
+      }
+    }
+    for (size_t q = 0; q < nb; q++) {
+      double a = -1 + 2.0 * (double)q / (double)(nb - 1), ux = 1 - fabs(a), uy = a, l = hypot(ux, uy);
+      ux /= l, uy /= l;
+      double lo = 0, hi = 2 * rad;
+      while (hi - lo > 1e-9) {
+        double mid = 0.5 * (lo + hi);
+        if (f(r, mid * ux, cy + mid * uy) >= 0) lo = mid;
+        else hi = mid;
+      }
+      d->bx[j] = lo * ux, d->by[j] = cy + lo * uy, d->bk[j] = h;
+      j++;
+    }
+  }
+  d->s = (rtf_raypass_samples){.n = n, .r = d->r, .px = d->px, .py = d->py, .pass = d->pass,
+                               .height_index = d->hi, .nheights = nh, .heights = d->heights,
+                               .plane_distance = 17, .nboundary = j, .bpx = d->bx, .bpy = d->by,
+                               .bheight_index = d->bk, .bcentre_y = d->bcy};
+}
+
+static void free_set(set *d) {
+  free(d->r), free(d->px), free(d->py), free(d->pass), free(d->hi), free(d->heights);
+  free(d->bx), free(d->by), free(d->bk), free(d->bcy);
+}
+
+/* The grid's stated resolution: its largest cell side over the slices. */
+static double resolution(const rtf_raypass *rp) {
+  json_t *j;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
+  double c = 0;
+  const char *keys[2] = {"cellX", "cellY"};
+  for (int q = 0; q < 2; q++) {
+    json_t *a = json_object_get(j, keys[q]);
+    ck_assert(json_is_array(a));
+    for (size_t k = 0; k < json_array_size(a); k++) c = fmax(c, json_number_value(json_array_get(a, k)));
+  }
+  json_decref(j);
+  return c;
+}
+
+/* Queries on a fine lattice at heights between and at the sampled ones:
+ * every point farther than `margin` from the edge is classified right; the
+ * points within it are counted (so the check is not empty). */
+static void check_region(const rtf_raypass *rp, sdf_fn f, double hmax, double cy1, double rad, double margin,
+                         size_t *near, size_t *far) {
+  *near = *far = 0;
+  for (double r = 0.1; r < hmax; r += 0.37)
+    for (double x = -rad; x <= rad; x += 0.05)
+      for (double y = -rad; y <= rad; y += 0.05) {
+        double py = cy1 * r + y, d = f(r, x, py);
+        if (fabs(d) < margin) {
+          (*near)++;
+          continue;
+        }
+        (*far)++;
+        int c = rtf_raypass_classify(rp, r, x, py);
+        /* outside: failed, or refused beyond the samples */
+        ck_assert_msg(d > 0 ? c == RTF_RAYPASS_PASS : c != RTF_RAYPASS_PASS,
+                      "r %g (%g, %g): %d from the edge by %g (resolution margin %g)", r, x, py, c, d, margin);
+      }
+}
+
+START_TEST(crescent_beyond_resolution) {
+  /* heights 1 mm apart; the crescent slides 0.5 mm a height */
+  double heights[4] = {0, 1, 2, 3};
+  set d;
+  make_set(&d, 4, heights, 16, 8, 0.5, crescent, 65);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e) == RTF_OK, "%s", e.msg);
+  double c = resolution(rp);
+  /* The boundary is known to 1e-9 mm and the shape slides rigidly (the
+   * grid's frames follow it): what is left is the bilinear interpolation
+   * of the distance near the crescent's two corners, within a cell, and the
+   * chords between boundary directions (65 over a half plane: 0.3 mm on
+   * the 6 mm disc, a sagitta of 2 um). Beyond 1.5 cells every point is
+   * right. */
+  size_t near, far;
+  check_region(rp, crescent, 3, 0.5, 7.5, 1.5 * c, &near, &far);
+  ck_assert(c < 0.5);
+  ck_assert_uint_gt(near, 1000);
+  ck_assert_uint_gt(far, 100000);
+  /* the ellipse covers the bite: the mask's check is not one it would pass */
+  rtf_raypass *el;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_ellipse, &d.s, NULL, &el, &e), RTF_OK);
+  ck_assert_int_eq(rtf_raypass_pass(el, 1.5, 0, 0.75 + 4.5), 1);
+  ck_assert_int_eq(rtf_raypass_pass(rp, 1.5, 0, 0.75 + 4.5), 0);
+  rtf_raypass_free(el);
+  /* far from every sample: refused; outside the heights: refused */
+  ck_assert_int_eq(rtf_raypass_classify(rp, 1.5, 30, 0), RTF_RAYPASS_REFUSED);
+  ck_assert_int_eq(rtf_raypass_classify(rp, 3.01, 0, 1.5), RTF_RAYPASS_REFUSED);
+  ck_assert(rtf_raypass_max_height(rp) == 3);
+  rtf_raypass_free(rp);
+  /* without the boundary points: the edge is known only between samples, a
+   * ring gap (0.5 mm) apart; beyond a ring gap and 1.5 cells, right */
+  d.s.nboundary = 0;
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e) == RTF_OK, "%s", e.msg);
+  check_region(rp, crescent, 3, 0.5, 7.5, 0.5 + 1.5 * resolution(rp), &near, &far);
+  ck_assert_uint_gt(far, 100000);
+  rtf_raypass_free(rp);
+  free_set(&d);
+}
+END_TEST
+
+START_TEST(shrinking_disc_between_heights) {
+  /* The radius falls 1 mm and the centre climbs 2 mm between heights: the
+   * distances of concentric discs interpolate linearly into the disc
+   * between, so only the grid's resolution is left (1.5 cells). */
+  double heights[4] = {0, 1, 2, 3};
+  set d;
+  make_set(&d, 4, heights, 16, 7, 2, shrinking, 65);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e) == RTF_OK, "%s", e.msg);
+  size_t near, far;
+  check_region(rp, shrinking, 3, 2, 6.5, 1.5 * resolution(rp), &near, &far);
+  ck_assert_uint_gt(near, 1000);
+  /* bounds hold everything that passes: the disc at r = 1.5 (radius 3.5
+   * about y = 3) */
+  double box[4];
+  ck_assert(rtf_raypass_bounds(rp, 1.5, box));
+  ck_assert(box[0] <= -3.5 && box[1] >= 3.5 && box[2] <= 3 - 3.5 && box[3] >= 3 + 3.5);
+  /* ... and not much more: the larger neighbour's disc (radius 4, at r = 1)
+   * and a cell */
+  ck_assert(box[1] < 4 + 2 * resolution(rp));
+  rtf_raypass_free(rp);
+  free_set(&d);
+}
+END_TEST
+
+/* ---- size ---- */
+
+static size_t json_bytes(const rtf_raypass *rp, size_t flags) {
+  json_t *j;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
+  char *t = json_dumps(j, flags | JSON_REAL_PRECISION(17));
+  size_t n = strlen(t);
+  free(t);
+  json_decref(j);
+  return n;
+}
+
+START_TEST(size_bound) {
+  /* the paper's plan, 51 heights x 30 rings (1,000 x more samples than the
+   * grid has room for), and a plan of 400 heights */
+  size_t nhs[2] = {51, 101};
+  for (int q = 0; q < 2; q++) {
+    size_t nh = nhs[q];
+    double *h = malloc(nh * sizeof *h);
+    for (size_t k = 0; k < nh; k++) h[k] = 3.0 * (double)k / (double)(nh - 1);
+    set d;
+    make_set(&d, nh, h, q ? 6 : 30, 8, 0.5, crescent, 65);
+    rtf_raypass *rp;
+    rtf_error e;
+    ck_assert_msg(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e) == RTF_OK, "%s", e.msg);
+    /* 64 KB in memory, and as JSON both compact and as a model file
+     * writes it (indented) */
+    ck_assert_uint_le(rtf_raypass_size_bytes(rp), 65536);
+    ck_assert_uint_le(json_bytes(rp, JSON_COMPACT), 65536);
+    ck_assert_uint_le(json_bytes(rp, JSON_INDENT(1)), 65536);
+    /* the budget is used, not wasted: at least half of it */
+    ck_assert_uint_ge(rtf_raypass_size_bytes(rp), 32768);
+    fprintf(stderr, "# %zu heights: %zu bytes in memory, %zu as JSON, resolution %.3g mm\n", nh,
+            rtf_raypass_size_bytes(rp), json_bytes(rp, JSON_COMPACT), resolution(rp));
+    rtf_raypass_free(rp);
+    free_set(&d);
+    free(h);
+  }
+  /* 400 heights: their own numbers leave no room; said so, not exceeded */
+  double h[400];
+  for (size_t k = 0; k < 400; k++) h[k] = 3.0 * (double)k / 399;
+  set d;
+  make_set(&d, 400, h, 3, 8, 0.5, crescent, 9);
+  rtf_raypass *rp = NULL;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "400 heights leave no room"));
+  free_set(&d);
+}
+END_TEST
+
+/* ---- batched queries, JSON ---- */
+
+START_TEST(batch_answers_as_single_queries) {
+  double heights[4] = {0, 1, 2, 3};
+  set d;
+  make_set(&d, 4, heights, 12, 8, 0.5, crescent, 65);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
+  enum { NQ = 4003 }; /* not a multiple of the vector width */
+  double *qr = malloc(NQ * sizeof *qr), *qx = malloc(NQ * sizeof *qx), *qy = malloc(NQ * sizeof *qy);
+  uint8_t *out = malloc(NQ);
+  for (int i = 0; i < NQ; i++) {
+    qr[i] = -0.2 + 3.5 * i / NQ; /* below, inside and beyond the heights */
+    qx[i] = -12 + 24.0 * ((i * 37) % NQ) / NQ;
+    qy[i] = -10 + 22.0 * ((i * 91) % NQ) / NQ;
+  }
+  qr[3] = 3, qr[4] = 0, qr[7] = 1; /* on sampled heights, the last included */
+  qy[5] = NAN, qx[6] = INFINITY, qr[8] = NAN;
+  rtf_raypass_classify_batch(rp, NQ, qr, qx, qy, out);
+  size_t seen[3] = {0, 0, 0};
+  for (int i = 0; i < NQ; i++) {
+    ck_assert_int_eq(out[i], rtf_raypass_classify(rp, qr[i], qx[i], qy[i]));
+    seen[out[i]]++;
+  }
+  ck_assert(seen[0] > 100 && seen[1] > 100 && seen[2] > 100);
+  /* the JSON round trip answers the same, and writes the same text */
+  json_t *j;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
+  char *text = json_dumps(j, JSON_COMPACT | JSON_REAL_PRECISION(17));
+  rtf_raypass *back;
+  ck_assert_int_eq(rtf_raypass_from_json(j, &back, &e), RTF_OK);
+  json_t *j2;
+  ck_assert_int_eq(rtf_raypass_to_json(back, &j2, &e), RTF_OK);
+  char *text2 = json_dumps(j2, JSON_COMPACT | JSON_REAL_PRECISION(17));
+  ck_assert_str_eq(text, text2);
+  uint8_t *out2 = malloc(NQ);
+  rtf_raypass_classify_batch(back, NQ, qr, qx, qy, out2);
+  ck_assert_mem_eq(out, out2, NQ);
+  /* a damaged grid is refused, naming the key */
+  json_object_set_new(j2, "sdf", json_string("AAAA"));
+  rtf_raypass *bad = NULL;
+  ck_assert_int_eq(rtf_raypass_from_json(j2, &bad, &e), RTF_EPARSE);
+  ck_assert_ptr_nonnull(strstr(e.msg, "raypass.sdf"));
+  json_object_set_new(j2, "nx", json_integer(2));
+  ck_assert_int_eq(rtf_raypass_from_json(j2, &bad, &e), RTF_EPARSE);
+  ck_assert_ptr_nonnull(strstr(e.msg, "nx"));
+  free(text), free(text2), free(out2);
+  json_decref(j), json_decref(j2);
+  rtf_raypass_free(back);
+  /* the pbrt-v4 stand-in: minimal ellipses fitted to what the mask passes */
+  rtf_raypass *pb;
+  ck_assert_int_eq(rtf_raypass_pbrt_standin(rp, 3, &pb, &e), RTF_OK);
+  ck_assert_ptr_nonnull(pb);
+  ck_assert_str_eq(rtf_raypass_method_name(pb), "minimalellipse");
+  ck_assert_int_eq(rtf_raypass_pass(pb, 1.5, 0, 0.75 - 5), 1);  /* deep inside */
+  ck_assert_int_eq(rtf_raypass_pass(pb, 1.5, 0, 0.75 - 6.5), 0); /* beyond the disc */
+  rtf_raypass_free(pb);
+  free(qr), free(qx), free(qy), free(out);
+  rtf_raypass_free(rp);
+  free_set(&d);
+}
+END_TEST
+
+/* ---- the earlier sample form ---- */
+
+/* tests/data/nnmask-samples-petzval.json: written by the sample-form mask
+ * (rtf trace petzval --heights 5 --rings 3 --no-boundary; rtf fit --dense 1
+ * --raypass nnmask), its ray-pass plane 17 mm from the input plane at the
+ * sensor-side vertex. Loaded, its mask is rebuilt into a grid; rays traced
+ * through the lens agree with it wherever the edge is farther than the
+ * samples resolve (ring gap: the pupil radius / 3, as 3 rings cover it). */
+START_TEST(sample_form_still_loads) {
+  rtf_model *m;
+  rtf_error e;
+  ck_assert_msg(rtf_model_load(tcheck_srcpath("tests/data/nnmask-samples-petzval.json"), &m, &e) == RTF_OK, "%s",
+                e.msg);
+  const rtf_raypass *rp = m->wl[0].raypass;
+  ck_assert_ptr_nonnull(rp);
+  ck_assert_str_eq(rtf_raypass_method_name(rp), "nnmask");
+  ck_assert_uint_le(rtf_raypass_size_bytes(rp), 65536);
+  rtf_lens *lens;
+  rtf_tracer *tr;
+  ck_assert_int_eq(rtf_lens_load("petzval", &lens, &e), RTF_OK);
+  rtf_output front = {.kind = RTF_OUTPUT_FRONT};
+  ck_assert_int_eq(rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, &front, &tr, &e), RTF_OK);
+  double D = rtf_raypass_plane_distance(rp), zin = -m->planeoffsetinput, H = rtf_raypass_max_height(rp);
+  fprintf(stderr, "# sample form: plane %g mm, last height %g mm, %zu bytes\n", D, H, rtf_raypass_size_bytes(rp));
+  ck_assert(D == 17 && H > 10);
+  size_t agree = 0, checked = 0;
+  for (double r = 0; r <= H * 0.76; r += H / 8) {
+    double box[4];
+    ck_assert(rtf_raypass_bounds(rp, r, box));
+    double g = 0.4 * (box[1] - box[0]) / 3; /* most of a ring gap */
+    for (double x = box[0] - 2; x <= box[1] + 2; x += 0.25)
+      for (double y = box[2] - 2; y <= box[3] + 2; y += 0.25) {
+        int lab[9], same = 1;
+        for (int q = 0; q < 9; q++) {
+          double qx = x + g * (q % 3 - 1), qy = y + g * (q / 3 - 1);
+          double v[3] = {qx, qy - r, D}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+          rtf_ray in = {{0, r, zin}, {v[0] / len, v[1] / len, v[2] / len}}, out;
+          lab[q] = rtf_tracer_trace(tr, &in, &out, NULL) == RTF_RAY_PASS;
+          same &= lab[q] == lab[0];
+        }
+        if (!same) continue; /* near the edge */
+        int c = rtf_raypass_classify(rp, r, x, y);
+        if (c == RTF_RAYPASS_REFUSED) continue; /* beyond the samples */
+        checked++;
+        agree += (c == RTF_RAYPASS_PASS) == lab[4];
+      }
+  }
+  ck_assert_uint_gt(checked, 500);
+  /* every point a ring gap from the edge agrees */
+  ck_assert_uint_eq(agree, checked);
+  rtf_tracer_free(tr);
+  rtf_lens_free(lens);
+  rtf_model_free(m);
+}
+END_TEST
+
+int main(void) {
+  Suite *s = suite_create("nnmask");
+  TCase *t = tcase_create("grid");
+  tcase_set_timeout(t, 300);
+  tcase_add_test(t, crescent_beyond_resolution);
+  tcase_add_test(t, shrinking_disc_between_heights);
+  tcase_add_test(t, size_bound);
+  tcase_add_test(t, batch_answers_as_single_queries);
+  tcase_add_test(t, sample_form_still_loads);
+  suite_add_tcase(s, t);
+  return tcheck_run(s);
+}
