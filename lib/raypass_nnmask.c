@@ -64,8 +64,17 @@
  * int16 range holds +-32 cells. */
 #define RP_Q 1024.0
 /* Interval rows: h_a, 1/(h_b - h_a), cy_a, cy_b - cy_a, then per slice (a,
- * b): 1/su, 1/sv, q, refusal radius squared, su, sv (and two spare). */
-enum { ROW = 16 };
+ * b): 1/su, 1/sv, q, refusal radius squared; su, sv of a and of b; ga, gb
+ * (below); two spare. */
+enum { ROW = 20 };
+/* A slice whose passing region spans less than this fraction of its
+ * neighbour's (the field's edge, where a region shrinks to a point, or
+ * nothing passes) is degenerate: between the two, the neighbour's region
+ * shrinks about the moving centre in proportion (ga: b is degenerate, gb: a
+ * is), as a boundary radius interpolated linearly would, instead of
+ * interpolating the two distances (which would shrink an elongated region
+ * by its narrow width). */
+#define RP_DEGENERATE 0.2
 
 /* The whole mask, memory and JSON alike, stays within this (64 KB); the
  * grid gets what the per-slice numbers leave. */
@@ -128,9 +137,35 @@ static void mask_finish(mask *m) {
   size_t nh = m->nh, S = slice_size(m);
   m->h[nh] = INFINITY;
   if (m->nh == 1) memcpy(m->g + S, m->g, S * sizeof *m->g);
+  /* passing boxes, a cell wider than the passing nodes */
+  for (size_t k = 0; k < nh; k++) {
+    const int16_t *s = m->g + k * S;
+    int imax = -1, jmin = m->nv, jmax = -1;
+    for (int j = 0; j < m->nv; j++)
+      for (int i = 0; i < m->nu; i++)
+        if (s[(size_t)j * (size_t)m->nu + (size_t)i] >= 0) {
+          imax = i > imax ? i : imax;
+          jmin = j < jmin ? j : jmin;
+          jmax = j > jmax ? j : jmax;
+        }
+    double *b = m->pbox + 3 * k, half = 0.5 * (m->nv - 1);
+    if (imax < 0) {
+      b[0] = b[1] = b[2] = NAN;
+      continue;
+    }
+    b[0] = (imax + 1) * m->su[k];
+    b[1] = m->cy[k] + (jmin - 1 - half) * m->sv[k];
+    b[2] = m->cy[k] + (jmax + 1 - half) * m->sv[k];
+  }
   for (size_t k = 0; k < m->ni; k++) {
     size_t a = k, b = k + 1 < nh ? k + 1 : k;
     double *w = m->row + ROW * k;
+    const double *pa = m->pbox + 3 * a, *pb = m->pbox + 3 * b;
+    const double ea = isnan(pa[0]) ? 0 : fmax(pa[0], 0.5 * (pa[2] - pa[1]));
+    const double eb = isnan(pb[0]) ? 0 : fmax(pb[0], 0.5 * (pb[2] - pb[1]));
+    w[16] = b > a && eb < RP_DEGENERATE * ea;
+    w[17] = b > a && ea < RP_DEGENERATE * eb;
+    w[18] = w[19] = 0;
     w[0] = m->h[a];
     w[1] = b > a ? 1 / (m->h[b] - m->h[a]) : 0;
     w[2] = m->cy[a];
@@ -163,26 +198,6 @@ static void mask_finish(mask *m) {
     if (hi - lo + 1 > cmax) cmax = (int)(hi - lo + 1);
   }
   m->cmax = nh > 1 ? cmax : 0;
-  /* passing boxes, a cell wider than the passing nodes */
-  for (size_t k = 0; k < nh; k++) {
-    const int16_t *s = m->g + k * S;
-    int imax = -1, jmin = m->nv, jmax = -1;
-    for (int j = 0; j < m->nv; j++)
-      for (int i = 0; i < m->nu; i++)
-        if (s[(size_t)j * (size_t)m->nu + (size_t)i] >= 0) {
-          imax = i > imax ? i : imax;
-          jmin = j < jmin ? j : jmin;
-          jmax = j > jmax ? j : jmax;
-        }
-    double *b = m->pbox + 3 * k, half = 0.5 * (m->nv - 1);
-    if (imax < 0) {
-      b[0] = b[1] = b[2] = NAN;
-      continue;
-    }
-    b[0] = (imax + 1) * m->su[k];
-    b[1] = m->cy[k] + (jmin - 1 - half) * m->sv[k];
-    b[2] = m->cy[k] + (jmax + 1 - half) * m->sv[k];
-  }
 }
 
 /* ---- queries ---- */
@@ -228,9 +243,16 @@ static inline uint8_t query(const mask *m, double r, double px, double py) {
   const double t = (rc - w[0]) * w[1], c = w[2] + t * w[3];
   const double x = ok ? fabs(px) : 0, y = ok ? py - c : 0, half = 0.5 * (m->nv - 1);
   const size_t S = slice_size(m);
-  const double pa = slice_at(m, m->g + k * S, x * w[4], y * w[5] + half, w[6], w[12], w[13]);
-  const double pb = slice_at(m, m->g + (k + 1) * S, x * w[8], y * w[9] + half, w[10], w[14], w[15]);
-  const double phi = pa + t * (pb - pa), d2 = x * x + y * y;
+  /* weights and scales: (1 - t, 1) and (t, 1) between regular slices; the
+   * region of a shrunk by 1 - t toward a degenerate b (ga), or of b by t
+   * toward a degenerate a (gb); distances scale with the region */
+  const double ga = w[16], gb = w[17], ma = fmax(1 - t, 1e-6), mb = fmax(t, 1e-6);
+  const double sa = 1 / (1 + ga * (ma - 1)), sb = 1 / (1 + gb * (mb - 1));
+  const double wa = (1 - gb) * ((1 - t) + ga * (ma - (1 - t))), wb = (1 - ga) * (t + gb * (mb - t));
+  const double xa = x * sa, ya = y * sa, xb = x * sb, yb = y * sb;
+  const double pa = slice_at(m, m->g + k * S, xa * w[4], ya * w[5] + half, w[6], w[12], w[13]);
+  const double pb = slice_at(m, m->g + (k + 1) * S, xb * w[8], yb * w[9] + half, w[10], w[14], w[15]);
+  const double phi = wa * pa + wb * pb, d2 = x * x + y * y;
   const int refused = ((t < 1) ? d2 > w[7] : 1) & ((t > 0) ? d2 > w[11] : 1);
   return (uint8_t)(!ok || refused ? RTF_RAYPASS_REFUSED : phi >= 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
 }
@@ -257,7 +279,8 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
   const __m256d h0 = _mm256_set1_pd(m->h[0]), hl = _mm256_set1_pd(m->h[m->nh - 1]),
                 zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
                 umax = _mm256_set1_pd(m->nu - 1), vmax = _mm256_set1_pd(m->nv - 1),
-                half = _mm256_set1_pd(0.5 * (m->nv - 1)), iwv = _mm256_set1_pd(m->iw);
+                half = _mm256_set1_pd(0.5 * (m->nv - 1)), iwv = _mm256_set1_pd(m->iw),
+                tiny = _mm256_set1_pd(1e-6);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
   const __m128i iumax = _mm_set1_epi32(m->nu - 2), ivmax = _mm_set1_epi32(m->nv - 2),
                 nuv = _mm_set1_epi32(m->nu), Sv = _mm_set1_epi32((int)slice_size(m));
@@ -276,7 +299,7 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
     double rcl[4], fl[4];
     _mm256_storeu_pd(rcl, rc);
     _mm256_storeu_pd(fl, _mm256_mul_pd(_mm256_sub_pd(rc, h0), iwv));
-    __m256d w[4][4];
+    __m256d w[4][5];
     int32_t kl[4];
     for (int l = 0; l < 4; l++) {
       size_t j = (size_t)fl[l];
@@ -286,11 +309,11 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
       k = k < (size_t)ni1 ? k : (size_t)ni1;
       kl[l] = (int32_t)k;
       const double *p = rows + ROW * k;
-      for (int q = 0; q < 4; q++) w[l][q] = _mm256_loadu_pd(p + 4 * q);
+      for (int q = 0; q < 5; q++) w[l][q] = _mm256_loadu_pd(p + 4 * q);
     }
     /* transpose each group of four row entries */
-    __m256d c[16];
-    for (int q = 0; q < 4; q++) {
+    __m256d c[20];
+    for (int q = 0; q < 5; q++) {
       const __m256d t0 = _mm256_unpacklo_pd(w[0][q], w[1][q]), t1 = _mm256_unpackhi_pd(w[0][q], w[1][q]),
                     t2 = _mm256_unpacklo_pd(w[2][q], w[3][q]), t3 = _mm256_unpackhi_pd(w[2][q], w[3][q]);
       c[4 * q] = _mm256_permute2f128_pd(t0, t2, 0x20);
@@ -302,12 +325,18 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
     const __m256d cc = _mm256_add_pd(c[2], _mm256_mul_pd(t, c[3]));
     const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
     const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
+    const __m256d ga = c[16], gb = c[17], omt = _mm256_sub_pd(one, t);
+    const __m256d ma = _mm256_max_pd(omt, tiny), mb = _mm256_max_pd(t, tiny);
+    const __m256d sc[2] = {_mm256_div_pd(one, _mm256_add_pd(one, _mm256_mul_pd(ga, _mm256_sub_pd(ma, one)))),
+                           _mm256_div_pd(one, _mm256_add_pd(one, _mm256_mul_pd(gb, _mm256_sub_pd(mb, one))))};
+    const __m256d wa = _mm256_mul_pd(_mm256_sub_pd(one, gb), _mm256_add_pd(omt, _mm256_mul_pd(ga, _mm256_sub_pd(ma, omt))));
+    const __m256d wb = _mm256_mul_pd(_mm256_sub_pd(one, ga), _mm256_add_pd(t, _mm256_mul_pd(gb, _mm256_sub_pd(mb, t))));
     __m256d fu[2], fv[2], ext[2];
     __m128i off[2];
     const __m128i kv = _mm_loadu_si128((const __m128i *)kl);
     for (int e = 0; e < 2; e++) {
-      __m256d u = _mm256_mul_pd(x, c[4 + 4 * e]);
-      __m256d v = _mm256_add_pd(_mm256_mul_pd(y, c[5 + 4 * e]), half);
+      __m256d u = _mm256_mul_pd(_mm256_mul_pd(x, sc[e]), c[4 + 4 * e]);
+      __m256d v = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(y, sc[e]), c[5 + 4 * e]), half);
       /* fmin(fmax(u, 0), umax): u, v are finite here */
       const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), umax);
       const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), vmax);
@@ -339,7 +368,7 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
       ph[e] = _mm256_sub_pd(
           _mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fv[e], _mm256_sub_pd(l1, l0))), c[6 + 4 * e]), ext[e]);
     }
-    const __m256d phi = _mm256_add_pd(ph[0], _mm256_mul_pd(t, _mm256_sub_pd(ph[1], ph[0])));
+    const __m256d phi = _mm256_add_pd(_mm256_mul_pd(wa, ph[0]), _mm256_mul_pd(wb, ph[1]));
     const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
     const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[7], _CMP_GT_OQ));
     const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[11], _CMP_GT_OQ));
@@ -533,8 +562,13 @@ static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k
     npass += s->lab[i] != 0;
   }
   /* boundary: the closed curve through the points and their mirror images,
-   * densified, and labelled pairs straddling it */
+   * densified; between two points the radius about the centre they were
+   * bisected from goes linearly with the angle (a circle about it exactly,
+   * where a chord would cut inside by its sagitta), or a chord without
+   * that centre */
   const double step = 0.125 * fmin(su, sv);
+  const int polar = s->bcy && isfinite(s->bcy[k]);
+  const double bc = polar ? s->bcy[k] : 0;
   if (H->bn) {
     size_t m2 = 2 * H->bn;
     for (size_t e = 0; e < m2 && ok; e++) {
@@ -545,11 +579,19 @@ static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k
       double x0 = e < H->bn ? s->bx[i0] : -s->bx[i0], y0 = s->by[i0];
       double x1 = e1 < H->bn ? s->bx[i1] : -s->bx[i1], y1 = s->by[i1];
       double len = hypot(x1 - x0, y1 - y0);
+      double r0 = hypot(x0, y0 - bc), r1 = hypot(x1, y1 - bc), a0 = atan2(y0 - bc, x0);
+      double da = atan2(x0 * (y1 - bc) - (y0 - bc) * x1, x0 * x1 + (y0 - bc) * (y1 - bc));
+      int arc = polar && r0 > 0 && r1 > 0 && fabs(da) < 0.5;
+      if (arc) len = fmax(len, fmax(r0, r1) * fabs(da));
       size_t steps = (size_t)ceil(len / step);
       if (steps > 100000) steps = 100000;
       for (size_t q2 = 0; q2 < (steps ? steps : 1) && ok; q2++) {
         double f = steps ? (double)q2 / (double)steps : 0;
-        ok = pts_add(&B, x0 + f * (x1 - x0), y0 + f * (y1 - y0), 0);
+        if (arc) {
+          double a = a0 + f * da, rho = r0 + f * (r1 - r0);
+          ok = pts_add(&B, rho * cos(a), bc + rho * sin(a), 0);
+        } else
+          ok = pts_add(&B, x0 + f * (x1 - x0), y0 + f * (y1 - y0), 0);
       }
       npass++;
     }
