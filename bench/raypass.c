@@ -1,16 +1,23 @@
-/* bench/raypass.c: measures the three ray-pass methods on the exact lenses
+/* bench/raypass.c: measures the ray-pass methods on the exact lenses
  * (not a test): training samples from the exact tracer on a polar grid at
  * sampled heights, then per lens and method the misclassification on held-out
  * heights (midway between the training ones), relative illumination from the
  * ray-pass function alone against the exact lens and against Zemax, size and
- * query cost. Usage: bench/raypass [LENS ...] (default: the six paper lenses);
- * RTF_LENS_PATH and RTF_REFERENCE as for the tests. Prints a Markdown table. */
+ * query cost. With --model: whole models instead (a dense degree-11 fit of
+ * a traced data set of 25 heights x 16 rings with its boundary, once per
+ * ray-pass function), timed side by side in this process through
+ * rtf_model_apply_batch over the data set's rays, as a ratio to the model
+ * with minimal ellipses. Usage: bench/raypass [--model] [LENS ...] (default:
+ * the six paper lenses); RTF_LENS_PATH and RTF_REFERENCE as for the tests.
+ * Prints a Markdown table. */
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
+#include "build.h"
 #include "relillum.h"
 
 typedef struct set {
@@ -178,13 +185,14 @@ static int bench_lens(const char *name) {
   rtf_raypass_samples s = {.n = train.n, .r = train.r, .px = train.px, .py = train.py,
                            .pass = train.pass, .height_index = train.hi, .nheights = NH,
                            .heights = train.heights, .plane_distance = dist};
-  const rtf_raypass_method *meth[3] = {&rtf_raypass_ellipse, &rtf_raypass_circles, &rtf_raypass_nnmask};
+  const rtf_raypass_method *meth[4] = {&rtf_raypass_ellipse, &rtf_raypass_circles, &rtf_raypass_nnmask,
+                                       &rtf_raypass_radial};
   uint8_t *out = malloc(test.n);
-  for (int k = 0; k < 3; k++) {
+  for (int k = 0; k < 4; k++) {
     rtf_raypass *rp;
     double t0 = now();
     if (rtf_raypass_fit(meth[k], &s, NULL, &rp, &e)) {
-      printf("| %s | %s | fit failed: %s |\n", name, k == 0 ? "minimalellipse" : k == 1 ? "circles" : "nnmask", e.msg);
+      printf("| %s | %s | fit failed: %s |\n", name, rtf_raypass_method_label(meth[k]), e.msg);
       continue;
     }
     double tfit = now() - t0;
@@ -243,14 +251,110 @@ static int bench_lens(const char *name) {
   return 0;
 }
 
+/* ---- whole models, side by side ---- */
+
+enum { NMODEL = 4, CHUNK = 1024, ROUNDS = 15 };
+
+static int bench_model(const char *name) {
+  rtf_lens *lens;
+  rtf_tracer *tr;
+  rtf_error e;
+  if (rtf_lens_load(name, &lens, &e)) return fprintf(stderr, "%s\n", e.msg), 1;
+  rtf_output plane = {.kind = RTF_OUTPUT_PLANE};
+  if (rtf_tracer_new(lens, RTF_LENS_REF_WAVELENGTH_NM, &plane, &tr, &e)) return fprintf(stderr, "%s\n", e.msg), 1;
+  rtf_raydata_plan plan;
+  rtf_raydata_plan_default(&plan);
+  plan.heights = 25, plan.rings = 16; /* experiments/raypass's plan */
+  rtf_raydata *rd;
+  rtf_boundary *bd;
+  if (rtf_raydata_generate(tr, &plan, &rd, &e) || rtf_boundary_trace(tr, rd, NULL, &bd, &e))
+    return fprintf(stderr, "%s: %s\n", name, e.msg), 1;
+  const rtf_raypass_method *meth[NMODEL] = {&rtf_raypass_ellipse, &rtf_raypass_nnmask, &rtf_raypass_radial,
+                                            &rtf_raypass_circles};
+  rtf_model *m[NMODEL] = {NULL};
+  for (int k = 0; k < NMODEL; k++) {
+    rtf_build_options o;
+    rtf_build_options_default(&o);
+    o.method = RTF_BUILD_DENSE;
+    o.degree = 11;
+    o.raypass = meth[k];
+    o.boundary = bd;
+    o.check_fit = 0;
+    const rtf_raydata *sets[1] = {rd};
+    rtf_build_report rep;
+    if (rtf_build_model(sets, 1, &o, &m[k], &rep, &e)) {
+      printf("| %s | %s | fit failed: %s |\n", name, rtf_raypass_method_label(meth[k]), e.msg);
+      m[k] = NULL;
+    }
+  }
+  /* every ray of the data set, passing or not, in chunks; per chunk and
+   * model the best of ROUNDS rounds, the models taking turns every round */
+  const size_t n = rd->n, nch = (n + CHUNK - 1) / CHUNK;
+  double *best = malloc(NMODEL * nch * sizeof *best);
+  double *ws = malloc(rtf_model_workspace_size(CHUNK) * sizeof *ws);
+  double *o6 = malloc(6 * CHUNK * sizeof *o6);
+  uint8_t *st = malloc(CHUNK);
+  size_t passed[NMODEL] = {0};
+  for (size_t i = 0; i < NMODEL * nch; i++) best[i] = INFINITY;
+  for (int round = 0; round < ROUNDS; round++)
+    for (int k = 0; k < NMODEL; k++) {
+      if (!m[k]) continue;
+      for (size_t c = 0; c < nch; c++) {
+        size_t a = c * CHUNK, len = n - a < CHUNK ? n - a : CHUNK;
+        rtf_raybatch in = {len, rd->in.ox + a, rd->in.oy + a, rd->in.oz + a, rd->in.dx + a, rd->in.dy + a, rd->in.dz + a};
+        rtf_raybatch out = {len, o6, o6 + CHUNK, o6 + 2 * CHUNK, o6 + 3 * CHUNK, o6 + 4 * CHUNK, o6 + 5 * CHUNK};
+        double t0 = now();
+        rtf_model_apply_batch(m[k], 0, &in, &out, st, ws);
+        double t = now() - t0;
+        if (t < best[k * nch + c]) best[k * nch + c] = t;
+        if (round == 0)
+          for (size_t i = 0; i < len; i++) passed[k] += st[i] == RTF_MODEL_PASS;
+      }
+    }
+  double ns[NMODEL];
+  for (int k = 0; k < NMODEL; k++) {
+    double sum = 0;
+    for (size_t c = 0; c < nch; c++) sum += best[k * nch + c];
+    ns[k] = sum / (double)n * 1e9;
+  }
+  for (int k = 0; k < NMODEL; k++) {
+    if (!m[k]) continue;
+    const rtf_raypass *rp = m[k]->wl[0].raypass;
+    json_t *j = NULL;
+    size_t jb = 0;
+    if (rtf_raypass_to_json(rp, &j, &e) == RTF_OK) {
+      char *t = json_dumps(j, JSON_COMPACT | JSON_REAL_PRECISION(17));
+      jb = t ? strlen(t) : 0;
+      free(t);
+      json_decref(j);
+    }
+    printf("| %s | %s | %.1f | %.2f | %zu B | %zu B | %zu of %zu |\n", name, rtf_raypass_method_name(rp), ns[k],
+           m[0] ? ns[k] / ns[0] : NAN, rtf_raypass_size_bytes(rp), jb, passed[k], n);
+    fflush(stdout);
+  }
+  for (int k = 0; k < NMODEL; k++) rtf_model_free(m[k]);
+  free(best), free(ws), free(o6), free(st);
+  rtf_boundary_free(bd);
+  rtf_raydata_free(rd);
+  rtf_tracer_free(tr);
+  rtf_lens_free(lens);
+  return 0;
+}
+
 int main(int argc, char **argv) {
   const char *def[] = {"dgauss28deg", "petzval", "wideangle200deg", "cooke40deg", "tessar", "inversetelephoto"};
-  printf("| lens | method | misclassified (held-out heights) | RI RMSE vs exact | RI RMSE vs Zemax | size | ns/query | notes |\n");
-  printf("|---|---|---|---|---|---|---|---|\n");
+  int model = argc > 1 && strcmp(argv[1], "--model") == 0, a0 = 1 + model;
+  if (model) {
+    printf("| lens | method | whole model ns/ray | / ellipses | size in memory | JSON (compact) | rays passing |\n");
+    printf("|---|---|---|---|---|---|---|\n");
+  } else {
+    printf("| lens | method | misclassified (held-out heights) | RI RMSE vs exact | RI RMSE vs Zemax | size | ns/query | notes |\n");
+    printf("|---|---|---|---|---|---|---|---|\n");
+  }
   int rc = 0;
-  if (argc > 1)
-    for (int i = 1; i < argc; i++) rc |= bench_lens(argv[i]);
+  if (argc > a0)
+    for (int i = a0; i < argc; i++) rc |= model ? bench_model(argv[i]) : bench_lens(argv[i]);
   else
-    for (size_t i = 0; i < sizeof def / sizeof def[0]; i++) rc |= bench_lens(def[i]);
+    for (size_t i = 0; i < sizeof def / sizeof def[0]; i++) rc |= model ? bench_model(def[i]) : bench_lens(def[i]);
   return rc;
 }

@@ -2,19 +2,21 @@
  * over (field height, |px|, py) on the ray-pass plane, built with FLANN from
  * the nearest labelled samples and boundary points, queried by trilinear
  * interpolation without FLANN. Invariant: a mask holds, per sampled height
- * (a slice), a frame (centre cy, cell sizes su, sv) and nu x nv quantised
+ * (a slice), a centre cy, and nu x nv quantised
  * signed distances; a query passes where the interpolated distance is >= 0.
  * Non-convex and multi-part pass regions stay possible: the sign of every
  * node is the label of its nearest sample.
  *
- * Slice k's nodes lie at (i su_k, cy_k + (j - (nv - 1) / 2) sv_k), i < nu,
+ * Slice k's nodes lie at (i su, cy_k + (j - (nv - 1) / 2) sv), i < nu,
  * j < nv, px >= 0 only (pass regions are symmetric about the meridional
- * plane; queries read |px|). The frame holds the passing region's bounding
- * box with two cells to spare on each side (none at px = 0), so every node
- * on the rim lies outside and a query beyond the box reads the rim (fails).
+ * plane; queries read |px|); the cell (su, sv) is the same for all slices,
+ * so that a query reads the same node coordinates in both of its slices.
+ * The frame holds every slice's passing region (about its own centre) with
+ * two cells to spare on each side (none at px = 0), so every node on the
+ * rim lies outside and a query beyond the frame reads the rim (fails).
  * The value of a node is the distance to the nearest boundary point, signed
  * by the label (pass +, fail -) of the nearest labelled point, in units of
- * q_k = min(su_k, sv_k) / RP_Q, clamped to int16.
+ * q = min(su, sv) / RP_Q, clamped to int16.
  *  - boundary points (boundary.h; bisected through the lens) are used when
  *    the data set has them: joined in their direction order into a closed
  *    curve (mirrored to px < 0) and densified to an eighth of a cell, and
@@ -33,8 +35,9 @@
  * Grid size, chosen by the data: a cell of half the data's resolution at
  * the finest slice (the spacing of the boundary points along the boundary,
  * else the samples' median nearest-neighbour distance), nu : nv as the
- * median slice's aspect, then scaled down to fit RTF_NNMASK_BYTES both in
- * memory and as JSON (the JSON bound, 8/3 bytes a node, is the tighter).
+ * largest region's half width to its height, then scaled down to fit
+ * RTF_NNMASK_BYTES both in memory and as JSON (the JSON bound, 8/3 bytes a
+ * node, is the tighter).
  *
  * Query at height r between slices a = k and b = k + 1 (weight t toward b):
  * the centre c = cy_a + t (cy_b - cy_a); each slice is read at (|px|,
@@ -44,8 +47,8 @@
  * the samples reached plus refuse x spacing, at each slice with weight.
  *
  * JSON (an extension; pbrt-v4 knows no such method; DESIGN.md section 4):
- * "positions", "centersY", "cellX", "cellY" (per slice), "refuseRadius"
- * (per slice, two-class only), "nx", "ny", "sdf" (base64 of the int16
+ * "positions", "centersY" (per slice), "refuseRadius" (per slice,
+ * two-class only), "cellX", "cellY" (mm), "nx", "ny", "sdf" (base64 of the int16
  * values, little-endian, slice by slice, row j by row, i fastest),
  * "oneClass", "refuse", "oneClassRadius". The earlier form ("counts", "px",
  * "py", "labels": the samples themselves) still loads: its samples are
@@ -63,10 +66,9 @@
 /* Quantum: a node's value counts 1/RP_Q of the smaller cell side, so the
  * int16 range holds +-32 cells. */
 #define RP_Q 1024.0
-/* Interval rows: h_a, 1/(h_b - h_a), cy_a, cy_b - cy_a, then per slice (a,
- * b): 1/su, 1/sv, q, refusal radius squared; su, sv of a and of b; ga, gb
- * (below); two spare. */
-enum { ROW = 20 };
+/* Interval rows: h_a, 1/(h_b - h_a), cy_a, cy_b - cy_a, the refusal radii
+ * squared of a and b, ga, gb (below). */
+enum { ROW = 8 };
 /* A slice whose passing region spans less than this fraction of its
  * neighbour's (the field's edge, where a region shrinks to a point, or
  * nothing passes) is degenerate: between the two, the neighbour's region
@@ -85,7 +87,9 @@ typedef struct mask {
   size_t ns;     /* slices in g: nh, or 2 (a copy) when nh == 1 */
   int nu, nv;
   double *h;     /* nh + 1 heights, the last +inf */
-  double *cy, *su, *sv, *rr; /* per slice; rr: refusal radius (INFINITY: none) */
+  double *cy, *rr; /* per slice; rr: refusal radius (INFINITY: none) */
+  double su, sv, q;  /* cell (mm) and value unit (mm) */
+  double iu, iv;     /* 1 / su, 1 / sv */
   double *pbox;  /* 3 per slice: |px| max, py min, py max of passing nodes (NAN: none) */
   int16_t *g;    /* ns * nv * nu */
   double *row;   /* ni * ROW */
@@ -94,6 +98,8 @@ typedef struct mask {
   size_t nb;
   double iw;     /* buckets per mm */
   int cmax;      /* compares after the bucket */
+  int uniform;   /* heights evenly spaced (to 1e-12): the interval by one product */
+  double idh;    /* (nh - 1) / (last height - first), uniform only */
   int one_class;
   double refuse, one_class_radius;
 } mask;
@@ -101,7 +107,7 @@ typedef struct mask {
 static void mask_free(void *p) {
   mask *m = p;
   if (!m) return;
-  rtf_free(m->h), rtf_free(m->cy), rtf_free(m->su), rtf_free(m->sv), rtf_free(m->rr);
+  rtf_free(m->h), rtf_free(m->cy), rtf_free(m->rr);
   rtf_free(m->pbox), rtf_free(m->g), rtf_free(m->row), rtf_free(m->lo);
   rtf_free(m);
 }
@@ -116,14 +122,12 @@ static mask *mask_alloc(size_t nh, int nu, int nv) {
   m->nb = 4 * nh;
   m->h = rtf_malloc_array(nh + 1, sizeof(double));
   m->cy = rtf_malloc_array(nh, sizeof(double));
-  m->su = rtf_malloc_array(nh, sizeof(double));
-  m->sv = rtf_malloc_array(nh, sizeof(double));
   m->rr = rtf_malloc_array(nh, sizeof(double));
   m->pbox = rtf_malloc_array(3 * nh, sizeof(double));
   m->g = rtf_malloc_array(m->ns * (size_t)nu * (size_t)nv, sizeof(int16_t));
   m->row = rtf_malloc_array(m->ni * ROW, sizeof(double));
   m->lo = rtf_malloc_array(m->nb, sizeof(int32_t));
-  if (!m->h || !m->cy || !m->su || !m->sv || !m->rr || !m->pbox || !m->g || !m->row || !m->lo) {
+  if (!m->h || !m->cy || !m->rr || !m->pbox || !m->g || !m->row || !m->lo) {
     mask_free(m);
     return NULL;
   }
@@ -153,9 +157,9 @@ static void mask_finish(mask *m) {
       b[0] = b[1] = b[2] = NAN;
       continue;
     }
-    b[0] = (imax + 1) * m->su[k];
-    b[1] = m->cy[k] + (jmin - 1 - half) * m->sv[k];
-    b[2] = m->cy[k] + (jmax + 1 - half) * m->sv[k];
+    b[0] = (imax + 1) * m->su;
+    b[1] = m->cy[k] + (jmin - 1 - half) * m->sv;
+    b[2] = m->cy[k] + (jmax + 1 - half) * m->sv;
   }
   for (size_t k = 0; k < m->ni; k++) {
     size_t a = k, b = k + 1 < nh ? k + 1 : k;
@@ -163,24 +167,17 @@ static void mask_finish(mask *m) {
     const double *pa = m->pbox + 3 * a, *pb = m->pbox + 3 * b;
     const double ea = isnan(pa[0]) ? 0 : fmax(pa[0], 0.5 * (pa[2] - pa[1]));
     const double eb = isnan(pb[0]) ? 0 : fmax(pb[0], 0.5 * (pb[2] - pb[1]));
-    w[16] = b > a && eb < RP_DEGENERATE * ea;
-    w[17] = b > a && ea < RP_DEGENERATE * eb;
-    w[18] = w[19] = 0;
     w[0] = m->h[a];
     w[1] = b > a ? 1 / (m->h[b] - m->h[a]) : 0;
     w[2] = m->cy[a];
     w[3] = m->cy[b] - m->cy[a];
-    const size_t sl[2] = {a, b};
-    for (int e = 0; e < 2; e++) {
-      size_t j = sl[e];
-      w[4 + 4 * e] = 1 / m->su[j];
-      w[5 + 4 * e] = 1 / m->sv[j];
-      w[6 + 4 * e] = fmin(m->su[j], m->sv[j]) / RP_Q;
-      w[7 + 4 * e] = m->rr[j] * m->rr[j];
-      w[12 + 2 * e] = m->su[j];
-      w[13 + 2 * e] = m->sv[j];
-    }
+    w[4] = m->rr[a] * m->rr[a];
+    w[5] = m->rr[b] * m->rr[b];
+    w[6] = b > a && eb < RP_DEGENERATE * ea;
+    w[7] = b > a && ea < RP_DEGENERATE * eb;
   }
+  m->q = fmin(m->su, m->sv) / RP_Q;
+  m->iu = 1 / m->su, m->iv = 1 / m->sv;
   /* buckets: lo[j] is an interval at or below every height in bucket j,
    * cmax the compares that reach the right one from it */
   double h0 = m->h[0], span = m->h[nh - 1] - h0;
@@ -198,12 +195,25 @@ static void mask_finish(mask *m) {
     if (hi - lo + 1 > cmax) cmax = (int)(hi - lo + 1);
   }
   m->cmax = nh > 1 ? cmax : 0;
+  /* evenly spaced heights (data sets are sampled so): the interval is
+   * floor((rc - h0) idh), clamped; rounding can leave t a hair outside
+   * [0, 1], which changes nothing */
+  m->uniform = nh > 1;
+  for (size_t k = 1; k < nh && m->uniform; k++) {
+    double want = h0 + span * (double)k / (double)(nh - 1);
+    m->uniform = fabs(m->h[k] - want) <= 1e-12 * (fabs(span) + fabs(h0));
+  }
+  m->idh = nh > 1 && span > 0 ? (double)(nh - 1) / span : 0;
 }
 
 /* ---- queries ---- */
 
 /* Interval of rc (clamped into the heights). */
 static inline size_t interval_of(const mask *m, double rc) {
+  if (m->uniform) {
+    size_t k = (size_t)((rc - m->h[0]) * m->idh);
+    return k < m->ni - 1 ? k : m->ni - 1;
+  }
   double f = (rc - m->h[0]) * m->iw;
   size_t j = (size_t)f;
   j = j < m->nb ? j : m->nb - 1;
@@ -214,14 +224,12 @@ static inline size_t interval_of(const mask *m, double rc) {
 
 /* Signed distance (mm) of one slice at continuous node coordinates (u, v):
  * bilinear in the frame (q mm a unit), and beyond it the rim's value less
- * the distance to the rim (su, sv mm a cell), so that a slice whose region
- * is far smaller than its neighbour's still says how far outside a point
- * lies. */
-static inline double slice_at(const mask *m, const int16_t *s, double u, double v, double q, double su,
-                              double sv) {
+ * the distance to the rim (in the L1 norm, mm), so that a region scaled
+ * about its centre (below) still says how far outside a point lies. */
+static inline double slice_at(const mask *m, const int16_t *s, double u, double v) {
   const double umax = m->nu - 1, vmax = m->nv - 1;
   const double uc = fmin(fmax(u, 0), umax), vc = fmin(fmax(v, 0), vmax);
-  const double eu = (u - uc) * su, ev = (v - vc) * sv, ext = sqrt(eu * eu + ev * ev);
+  const double ext = fabs(u - uc) * m->su + fabs(v - vc) * m->sv;
   u = uc, v = vc;
   int iu = (int)u, iv = (int)v;
   iu = iu < m->nu - 2 ? iu : m->nu - 2;
@@ -230,7 +238,7 @@ static inline double slice_at(const mask *m, const int16_t *s, double u, double 
   const int16_t *p = s + (size_t)iv * (size_t)m->nu + (size_t)iu;
   const double g00 = p[0], g01 = p[1], g10 = p[m->nu], g11 = p[m->nu + 1];
   const double lo = g00 + fu * (g01 - g00), hi = g10 + fu * (g11 - g10);
-  return (lo + fv * (hi - lo)) * q - ext;
+  return (lo + fv * (hi - lo)) * m->q - ext;
 }
 
 /* One query, every input allowed (non-finite ones refused). */
@@ -246,14 +254,14 @@ static inline uint8_t query(const mask *m, double r, double px, double py) {
   /* weights and scales: (1 - t, 1) and (t, 1) between regular slices; the
    * region of a shrunk by 1 - t toward a degenerate b (ga), or of b by t
    * toward a degenerate a (gb); distances scale with the region */
-  const double ga = w[16], gb = w[17], ma = fmax(1 - t, 1e-6), mb = fmax(t, 1e-6);
-  const double sa = 1 / (1 + ga * (ma - 1)), sb = 1 / (1 + gb * (mb - 1));
+  const double ga = w[6], gb = w[7], ma = fmax(1 - t, 1e-6), mb = fmax(t, 1e-6);
+  const double da = 1 + ga * (ma - 1), db = 1 + gb * (mb - 1), inv = 1 / (da * db);
+  const double sa = inv * db, sb = inv * da;
   const double wa = (1 - gb) * ((1 - t) + ga * (ma - (1 - t))), wb = (1 - ga) * (t + gb * (mb - t));
-  const double xa = x * sa, ya = y * sa, xb = x * sb, yb = y * sb;
-  const double pa = slice_at(m, m->g + k * S, xa * w[4], ya * w[5] + half, w[6], w[12], w[13]);
-  const double pb = slice_at(m, m->g + (k + 1) * S, xb * w[8], yb * w[9] + half, w[10], w[14], w[15]);
+  const double pa = slice_at(m, m->g + k * S, x * sa * m->iu, y * sa * m->iv + half);
+  const double pb = slice_at(m, m->g + (k + 1) * S, x * sb * m->iu, y * sb * m->iv + half);
   const double phi = wa * pa + wb * pb, d2 = x * x + y * y;
-  const int refused = ((t < 1) ? d2 > w[7] : 1) & ((t > 0) ? d2 > w[11] : 1);
+  const int refused = ((t < 1) ? d2 > w[4] : 1) & ((t > 0) ? d2 > w[5] : 1);
   return (uint8_t)(!ok || refused ? RTF_RAYPASS_REFUSED : phi >= 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
 }
 
@@ -270,9 +278,9 @@ static void classify_range(const mask *m, size_t a, size_t n, const double *r, c
 /* Four queries per step, the scalar query's arithmetic operation for
  * operation (no contraction into fused multiply-adds, so the answers are
  * the same): the interval per lane (bucket, then a fixed count of
- * compares), each lane's interval row read as three vectors and transposed,
- * the node coordinates as vectors, and the four corner pairs of both slices
- * of four rays by two eight-lane gathers of int16 pairs (i, i + 1). */
+ * compares), each lane's interval row as two vectors transposed, the node
+ * coordinates as vectors, and the four corner pairs of both slices of four
+ * rays by two eight-lane gathers of int16 pairs (i, i + 1). */
 __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t n, const double *r,
                                                            const double *px, const double *py,
                                                            uint8_t *out) {
@@ -280,11 +288,16 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
                 zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
                 umax = _mm256_set1_pd(m->nu - 1), vmax = _mm256_set1_pd(m->nv - 1),
                 half = _mm256_set1_pd(0.5 * (m->nv - 1)), iwv = _mm256_set1_pd(m->iw),
-                tiny = _mm256_set1_pd(1e-6);
+                tiny = _mm256_set1_pd(1e-6), iu = _mm256_set1_pd(m->iu), iv = _mm256_set1_pd(m->iv),
+                su = _mm256_set1_pd(m->su), sv = _mm256_set1_pd(m->sv), q = _mm256_set1_pd(m->q);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
   const __m128i iumax = _mm_set1_epi32(m->nu - 2), ivmax = _mm_set1_epi32(m->nv - 2),
                 nuv = _mm_set1_epi32(m->nu), Sv = _mm_set1_epi32((int)slice_size(m));
-  const int nb1 = (int)m->nb - 1, cmax = m->cmax, ni1 = (int)m->ni - 1;
+  const __m256i nu8 = _mm256_set1_epi32(m->nu);
+  const size_t nb1 = m->nb - 1, ni1 = m->ni - 1;
+  const int cmax = m->cmax, uniform = m->uniform;
+  const __m256d idh = _mm256_set1_pd(m->idh);
+  const __m128i ni1v = _mm_set1_epi32((int)m->ni - 1);
   const double *hh = m->h, *rows = m->row;
   const int32_t *lo = m->lo;
   const int *g = (const int *)(const void *)m->g;
@@ -296,65 +309,77 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
     /* fmin(fmax(r, h0), hl) as the scalar query: a NaN r becomes h0 */
     const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, h0), hl);
-    double rcl[4], fl[4];
-    _mm256_storeu_pd(rcl, rc);
-    _mm256_storeu_pd(fl, _mm256_mul_pd(_mm256_sub_pd(rc, h0), iwv));
-    __m256d w[4][5];
-    int32_t kl[4];
-    for (int l = 0; l < 4; l++) {
-      size_t j = (size_t)fl[l];
-      j = j < (size_t)nb1 ? j : (size_t)nb1;
-      size_t k = (size_t)lo[j];
-      for (int q = 0; q < cmax; q++) k += hh[k + 1] <= rcl[l];
-      k = k < (size_t)ni1 ? k : (size_t)ni1;
-      kl[l] = (int32_t)k;
-      const double *p = rows + ROW * k;
-      for (int q = 0; q < 5; q++) w[l][q] = _mm256_loadu_pd(p + 4 * q);
+    size_t kl[4];
+    __m128i kv;
+    if (uniform) {
+      /* (size_t)((rc - h0) idh), clamped, as interval_of: the products are
+       * below 2^31, so the 32-bit truncation is the same */
+      kv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, h0), idh)), ni1v);
+      kl[0] = (size_t)_mm_cvtsi128_si32(kv), kl[1] = (size_t)_mm_extract_epi32(kv, 1);
+      kl[2] = (size_t)_mm_extract_epi32(kv, 2), kl[3] = (size_t)_mm_extract_epi32(kv, 3);
+    } else {
+      const __m256d fv4 = _mm256_mul_pd(_mm256_sub_pd(rc, h0), iwv);
+      const __m128d rlo = _mm256_castpd256_pd128(rc), rhi = _mm256_extractf128_pd(rc, 1);
+      const __m128d flo = _mm256_castpd256_pd128(fv4), fhi = _mm256_extractf128_pd(fv4, 1);
+      const double rcl[4] = {_mm_cvtsd_f64(rlo), _mm_cvtsd_f64(_mm_unpackhi_pd(rlo, rlo)), _mm_cvtsd_f64(rhi),
+                             _mm_cvtsd_f64(_mm_unpackhi_pd(rhi, rhi))};
+      const double fl[4] = {_mm_cvtsd_f64(flo), _mm_cvtsd_f64(_mm_unpackhi_pd(flo, flo)), _mm_cvtsd_f64(fhi),
+                            _mm_cvtsd_f64(_mm_unpackhi_pd(fhi, fhi))};
+      for (int l = 0; l < 4; l++) {
+        size_t j = (size_t)fl[l];
+        j = j < nb1 ? j : nb1;
+        size_t k = (size_t)lo[j];
+        for (int c = 0; c < cmax; c++) k += hh[k + 1] <= rcl[l];
+        kl[l] = k < ni1 ? k : ni1;
+      }
+      kv = _mm_setr_epi32((int)kl[0], (int)kl[1], (int)kl[2], (int)kl[3]);
     }
-    /* transpose each group of four row entries */
-    __m256d c[20];
-    for (int q = 0; q < 5; q++) {
-      const __m256d t0 = _mm256_unpacklo_pd(w[0][q], w[1][q]), t1 = _mm256_unpackhi_pd(w[0][q], w[1][q]),
-                    t2 = _mm256_unpacklo_pd(w[2][q], w[3][q]), t3 = _mm256_unpackhi_pd(w[2][q], w[3][q]);
-      c[4 * q] = _mm256_permute2f128_pd(t0, t2, 0x20);
-      c[4 * q + 1] = _mm256_permute2f128_pd(t1, t3, 0x20);
-      c[4 * q + 2] = _mm256_permute2f128_pd(t0, t2, 0x31);
-      c[4 * q + 3] = _mm256_permute2f128_pd(t1, t3, 0x31);
+    const double *p0 = rows + ROW * kl[0], *p1 = rows + ROW * kl[1], *p2 = rows + ROW * kl[2],
+                 *p3 = rows + ROW * kl[3];
+    __m256d c[8];
+    for (int h = 0; h < 2; h++) {
+      const __m256d w0 = _mm256_loadu_pd(p0 + 4 * h), w1 = _mm256_loadu_pd(p1 + 4 * h),
+                    w2 = _mm256_loadu_pd(p2 + 4 * h), w3 = _mm256_loadu_pd(p3 + 4 * h);
+      const __m256d t0 = _mm256_unpacklo_pd(w0, w1), t1 = _mm256_unpackhi_pd(w0, w1),
+                    t2 = _mm256_unpacklo_pd(w2, w3), t3 = _mm256_unpackhi_pd(w2, w3);
+      c[4 * h] = _mm256_permute2f128_pd(t0, t2, 0x20);
+      c[4 * h + 1] = _mm256_permute2f128_pd(t1, t3, 0x20);
+      c[4 * h + 2] = _mm256_permute2f128_pd(t0, t2, 0x31);
+      c[4 * h + 3] = _mm256_permute2f128_pd(t1, t3, 0x31);
     }
     const __m256d t = _mm256_mul_pd(_mm256_sub_pd(rc, c[0]), c[1]);
     const __m256d cc = _mm256_add_pd(c[2], _mm256_mul_pd(t, c[3]));
     const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
     const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
-    const __m256d ga = c[16], gb = c[17], omt = _mm256_sub_pd(one, t);
+    const __m256d ga = c[6], gb = c[7], omt = _mm256_sub_pd(one, t);
     const __m256d ma = _mm256_max_pd(omt, tiny), mb = _mm256_max_pd(t, tiny);
-    const __m256d sc[2] = {_mm256_div_pd(one, _mm256_add_pd(one, _mm256_mul_pd(ga, _mm256_sub_pd(ma, one)))),
-                           _mm256_div_pd(one, _mm256_add_pd(one, _mm256_mul_pd(gb, _mm256_sub_pd(mb, one))))};
+    const __m256d da = _mm256_add_pd(one, _mm256_mul_pd(ga, _mm256_sub_pd(ma, one)));
+    const __m256d db = _mm256_add_pd(one, _mm256_mul_pd(gb, _mm256_sub_pd(mb, one)));
+    const __m256d inv = _mm256_div_pd(one, _mm256_mul_pd(da, db));
+    const __m256d sc[2] = {_mm256_mul_pd(inv, db), _mm256_mul_pd(inv, da)};
     const __m256d wa = _mm256_mul_pd(_mm256_sub_pd(one, gb), _mm256_add_pd(omt, _mm256_mul_pd(ga, _mm256_sub_pd(ma, omt))));
     const __m256d wb = _mm256_mul_pd(_mm256_sub_pd(one, ga), _mm256_add_pd(t, _mm256_mul_pd(gb, _mm256_sub_pd(mb, t))));
     __m256d fu[2], fv[2], ext[2];
     __m128i off[2];
-    const __m128i kv = _mm_loadu_si128((const __m128i *)kl);
     for (int e = 0; e < 2; e++) {
-      __m256d u = _mm256_mul_pd(_mm256_mul_pd(x, sc[e]), c[4 + 4 * e]);
-      __m256d v = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(y, sc[e]), c[5 + 4 * e]), half);
+      const __m256d u = _mm256_mul_pd(_mm256_mul_pd(x, sc[e]), iu);
+      const __m256d v = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(y, sc[e]), iv), half);
       /* fmin(fmax(u, 0), umax): u, v are finite here */
       const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), umax);
       const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), vmax);
-      const __m256d eu = _mm256_mul_pd(_mm256_sub_pd(u, uc), c[12 + 2 * e]);
-      const __m256d ev = _mm256_mul_pd(_mm256_sub_pd(v, vc), c[13 + 2 * e]);
-      ext[e] = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(eu, eu), _mm256_mul_pd(ev, ev)));
-      u = uc, v = vc;
-      const __m128i iu = _mm_min_epi32(_mm256_cvttpd_epi32(u), iumax);
-      const __m128i iv = _mm_min_epi32(_mm256_cvttpd_epi32(v), ivmax);
-      fu[e] = _mm256_sub_pd(u, _mm256_cvtepi32_pd(iu));
-      fv[e] = _mm256_sub_pd(v, _mm256_cvtepi32_pd(iv));
+      ext[e] = _mm256_add_pd(_mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(u, uc), absmask), su),
+                             _mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(v, vc), absmask), sv));
+      const __m128i iu4 = _mm_min_epi32(_mm256_cvttpd_epi32(uc), iumax);
+      const __m128i iv4 = _mm_min_epi32(_mm256_cvttpd_epi32(vc), ivmax);
+      fu[e] = _mm256_sub_pd(uc, _mm256_cvtepi32_pd(iu4));
+      fv[e] = _mm256_sub_pd(vc, _mm256_cvtepi32_pd(iv4));
       const __m128i sl = _mm_add_epi32(kv, _mm_set1_epi32(e));
-      off[e] = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(sl, Sv), _mm_mullo_epi32(iv, nuv)), iu);
+      off[e] = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(sl, Sv), _mm_mullo_epi32(iv4, nuv)), iu4);
     }
     const __m256i o = _mm256_set_m128i(off[1], off[0]);
     /* int16 pairs (i, i + 1) at rows j and j + 1, as 32-bit loads */
-    const __m256i lo2 = _mm256_i32gather_epi32(g - 0, o, 2);
-    const __m256i hi2 = _mm256_i32gather_epi32(g, _mm256_add_epi32(o, _mm256_set1_epi32(m->nu)), 2);
+    const __m256i lo2 = _mm256_i32gather_epi32(g, o, 2);
+    const __m256i hi2 = _mm256_i32gather_epi32(g, _mm256_add_epi32(o, nu8), 2);
     const __m256i a00 = _mm256_srai_epi32(_mm256_slli_epi32(lo2, 16), 16), a01 = _mm256_srai_epi32(lo2, 16);
     const __m256i a10 = _mm256_srai_epi32(_mm256_slli_epi32(hi2, 16), 16), a11 = _mm256_srai_epi32(hi2, 16);
     __m256d ph[2];
@@ -365,13 +390,12 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
       const __m256d g11 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a11, 1) : _mm256_castsi256_si128(a11));
       const __m256d l0 = _mm256_add_pd(g00, _mm256_mul_pd(fu[e], _mm256_sub_pd(g01, g00)));
       const __m256d l1 = _mm256_add_pd(g10, _mm256_mul_pd(fu[e], _mm256_sub_pd(g11, g10)));
-      ph[e] = _mm256_sub_pd(
-          _mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fv[e], _mm256_sub_pd(l1, l0))), c[6 + 4 * e]), ext[e]);
+      ph[e] = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fv[e], _mm256_sub_pd(l1, l0))), q), ext[e]);
     }
     const __m256d phi = _mm256_add_pd(_mm256_mul_pd(wa, ph[0]), _mm256_mul_pd(wb, ph[1]));
     const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
-    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[7], _CMP_GT_OQ));
-    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[11], _CMP_GT_OQ));
+    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
+    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
     const __m256d good = _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok);
     const __m256d in = _mm256_cmp_pd(phi, zero, _CMP_GE_OQ);
     const __m256i code = _mm256_blendv_epi8(
@@ -424,12 +448,13 @@ static int mask_bounds(const void *p, double r, double box[4]) {
 
 static size_t mask_nparams(const void *p) {
   const mask *m = p;
-  return m->nh * slice_size(m) + m->nh * (m->one_class ? 4 : 5);
+  return m->nh * slice_size(m) + m->nh * (m->one_class ? 2 : 3) + 2;
 }
 
 static size_t mask_size(const void *p) {
   const mask *m = p;
-  return sizeof *m + (m->nh + 1) * sizeof(double) + 4 * m->nh * sizeof(double) + 3 * m->nh * sizeof(double) +
+  /* h, cy, rr, pbox */
+  return sizeof *m + (m->nh + 1) * sizeof(double) + 2 * m->nh * sizeof(double) + 3 * m->nh * sizeof(double) +
          m->ns * slice_size(m) * sizeof(int16_t) + m->ni * ROW * sizeof(double) + m->nb * sizeof(int32_t);
 }
 
@@ -544,7 +569,7 @@ static int fill_slice(const src *s, const size_t *ord, const hinfo *hi, size_t k
   const hinfo *H = hi + k;
   const int nu = m->nu, nv = m->nv;
   const size_t S = slice_size(m);
-  const double su = m->su[k], sv = m->sv[k], cy = m->cy[k], half = 0.5 * (nv - 1);
+  const double su = m->su, sv = m->sv, cy = m->cy[k], half = 0.5 * (nv - 1);
   const double qk = fmin(su, sv) / RP_Q;
   for (int j = 0; j < nv; j++)
     for (int i = 0; i < nu; i++) {
@@ -728,7 +753,7 @@ done:
 
 /* The largest int16 count of nodes the budget leaves for nh slices. */
 static size_t node_budget(size_t nh, int one_class) {
-  size_t per = one_class ? 4 : 5;
+  size_t per = one_class ? 2 : 3;
   /* JSON: about 26 bytes a number (17 digits, sign, exponent, comma, an
    * indented line in a model file), 400 for the keys; then 8/3 bytes a node */
   double json = (double)RTF_NNMASK_BYTES - 1024 - 400 - 32.0 * per * (double)nh;
@@ -867,21 +892,19 @@ static int build(const src *s, mask **out, rtf_error *err) {
   }
   /* frames: the passing extent widened (by a spacing where only samples
    * bound it: the edge lies up to a spacing beyond the last passing one) */
-  double need_v = 0;
-  size_t na = 0;
+  /* one frame for all: the largest half width and height */
+  double X = 0, Y = 0, res = INFINITY;
   for (size_t k = 0; k < nh; k++) {
     hinfo *H = hi + k;
     if (!H->have) continue;
-    /* at least a quarter spacing: a region shrunk to a point (the field's
-     * edge) still gets a frame of some size */
     double e = H->bn ? 0.01 * fmax(H->xmax, 0.5 * (H->y1 - H->y0)) : H->sp;
-    e = fmax(fmax(e, 0.25 * H->sp), 1e-9 * (1 + fabs(H->y0)));
+    e = fmax(e, 1e-9 * (1 + fabs(H->y0)));
     H->xmax += e, H->y0 -= e, H->y1 += e;
-    need_v = fmax(need_v, (H->y1 - H->y0) / (0.5 * H->res));
-    nn[na++] = H->xmax / (H->y1 - H->y0);
+    X = fmax(X, H->xmax), Y = fmax(Y, H->y1 - H->y0);
+    res = fmin(res, H->res);
   }
-  qsort(nn, na, sizeof *nn, dcmp);
-  double aspect = fmin(fmax(nn[na / 2], 0.1), 10);
+  double need_v = Y / (0.5 * res);
+  double aspect = fmin(fmax(X / Y, 0.1), 10);
   /* interior cells wanted (nv - 5 across the height, nu - 3 across the half
    * width), then cut to the budget keeping the aspect */
   double wv = fmin(fmax(need_v, 4), 4000), wu = fmax(wv * aspect, 3);
@@ -920,12 +943,12 @@ static int build(const src *s, mask **out, rtf_error *err) {
     st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
     goto done;
   }
+  m->su = X / (nu - 3);
+  m->sv = Y / (nv - 5);
   for (size_t k = 0; k < nh && !st; k++) {
     hinfo *H = hi + k;
     if (!H->have) continue;
     m->cy[k] = 0.5 * (H->y0 + H->y1);
-    m->su[k] = H->xmax / (nu - 3);
-    m->sv[k] = (H->y1 - H->y0) / (nv - 5);
     st = fill_slice(s, ord, hi, k, m, m->g + k * S, &qk[k], node, ix, d2, err);
   }
   /* empty heights: the nearest non-empty one's frame, all outside */
@@ -936,7 +959,7 @@ static int build(const src *s, mask **out, rtf_error *err) {
       if (k >= off && hi[k - off].have) j = k - off;
       else if (k + off < nh && hi[k + off].have) j = k + off;
     }
-    m->cy[k] = m->cy[j], m->su[k] = m->su[j], m->sv[k] = m->sv[j];
+    m->cy[k] = m->cy[j];
     int vmax = 1;
     for (size_t o = 0; o < S; o++) vmax = m->g[j * S + o] > vmax ? m->g[j * S + o] : vmax;
     for (size_t o = 0; o < S; o++) m->g[k * S + o] = (int16_t)-vmax;
@@ -1052,8 +1075,9 @@ static int mask_to_json(const void *p, json_t *obj, rtf_error *err) {
   const size_t S = slice_size(m), nv = m->nh * S;
   int st = rp_json_set_doubles(obj, "positions", m->h, m->nh, err);
   if (!st) st = rp_json_set_doubles(obj, "centersY", m->cy, m->nh, err);
-  if (!st) st = rp_json_set_doubles(obj, "cellX", m->su, m->nh, err);
-  if (!st) st = rp_json_set_doubles(obj, "cellY", m->sv, m->nh, err);
+  if (!st && (json_object_set_new(obj, "cellX", json_real(m->su)) != 0 ||
+              json_object_set_new(obj, "cellY", json_real(m->sv)) != 0))
+    st = rtf_error_set(err, RTF_ENOMEM, "nnmask: out of memory");
   if (!st && !m->one_class) st = rp_json_set_doubles(obj, "refuseRadius", m->rr, m->nh, err);
   if (st) return st;
   uint8_t *bytes = rtf_malloc(2 * nv);
@@ -1078,16 +1102,20 @@ static int mask_to_json(const void *p, json_t *obj, rtf_error *err) {
 }
 
 static int grid_from_json(const json_t *obj, void **state, rtf_error *err) {
-  double *a[5] = {NULL, NULL, NULL, NULL, NULL};
-  size_t n[5] = {0, 0, 0, 0, 0};
-  static const char *keys[5] = {"positions", "centersY", "cellX", "cellY", "refuseRadius"};
+  double *a[3] = {NULL, NULL, NULL};
+  size_t n[3] = {0, 0, 0};
+  static const char *keys[3] = {"positions", "centersY", "refuseRadius"};
   int one = json_is_true(json_object_get(obj, "oneClass"));
   int st = RTF_OK;
   mask *m = NULL;
   uint8_t *bytes = NULL;
-  for (int q = 0; q < (one ? 4 : 5) && !st; q++) st = rp_json_doubles(obj, keys[q], &a[q], &n[q], err);
+  for (int q = 0; q < (one ? 2 : 3) && !st; q++) st = rp_json_doubles(obj, keys[q], &a[q], &n[q], err);
   size_t nh = n[0];
-  for (int q = 1; q < (one ? 4 : 5) && !st; q++)
+  json_t *jcx = json_object_get(obj, "cellX"), *jcy = json_object_get(obj, "cellY");
+  double cx = json_is_number(jcx) ? json_number_value(jcx) : NAN, cyv = json_is_number(jcy) ? json_number_value(jcy) : NAN;
+  if (!st && (!(cx > 0) || !isfinite(cx) || !(cyv > 0) || !isfinite(cyv)))
+    st = rtf_error_set(err, RTF_EPARSE, "raypass.cellX, cellY: %g, %g must be positive numbers", cx, cyv);
+  for (int q = 1; q < (one ? 2 : 3) && !st; q++)
     if (n[q] != nh)
       st = rtf_error_set(err, RTF_EPARSE, "raypass.%s: %zu values for %zu positions", keys[q], n[q], nh);
   if (!st && nh == 0) st = rtf_error_set(err, RTF_EPARSE, "raypass.positions: empty");
@@ -1096,10 +1124,8 @@ static int grid_from_json(const json_t *obj, void **state, rtf_error *err) {
       st = rtf_error_set(err, RTF_EPARSE, "raypass.positions[%zu]: %g is not >= 0 and increasing", k, a[0][k]);
     else if (!isfinite(a[1][k]))
       st = rtf_error_set(err, RTF_EPARSE, "raypass.centersY[%zu]: not finite", k);
-    else if (!(a[2][k] > 0) || !isfinite(a[2][k]) || !(a[3][k] > 0) || !isfinite(a[3][k]))
-      st = rtf_error_set(err, RTF_EPARSE, "raypass.cellX/cellY[%zu]: %g, %g must be positive", k, a[2][k], a[3][k]);
-    else if (!one && (!(a[4][k] > 0) || !isfinite(a[4][k])))
-      st = rtf_error_set(err, RTF_EPARSE, "raypass.refuseRadius[%zu]: %g must be positive", k, a[4][k]);
+    else if (!one && (!(a[2][k] > 0) || !isfinite(a[2][k])))
+      st = rtf_error_set(err, RTF_EPARSE, "raypass.refuseRadius[%zu]: %g must be positive", k, a[2][k]);
   }
   json_t *jx = json_object_get(obj, "nx"), *jy = json_object_get(obj, "ny");
   json_int_t nx = json_is_integer(jx) ? json_integer_value(jx) : -1, ny = json_is_integer(jy) ? json_integer_value(jy) : -1;
@@ -1129,13 +1155,12 @@ static int grid_from_json(const json_t *obj, void **state, rtf_error *err) {
     m->one_class = one, m->refuse = refuse, m->one_class_radius = ocr;
     memcpy(m->h, a[0], nh * sizeof(double));
     memcpy(m->cy, a[1], nh * sizeof(double));
-    memcpy(m->su, a[2], nh * sizeof(double));
-    memcpy(m->sv, a[3], nh * sizeof(double));
-    for (size_t k = 0; k < nh; k++) m->rr[k] = one ? INFINITY : a[4][k];
+    m->su = cx, m->sv = cyv;
+    for (size_t k = 0; k < nh; k++) m->rr[k] = one ? INFINITY : a[2][k];
     mask_finish(m);
   }
   rtf_free(bytes);
-  for (int q = 0; q < 5; q++) rtf_free(a[q]);
+  for (int q = 0; q < 3; q++) rtf_free(a[q]);
   if (st) {
     mask_free(m);
     return st;

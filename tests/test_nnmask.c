@@ -99,18 +99,13 @@ static void free_set(set *d) {
   free(d->bx), free(d->by), free(d->bk), free(d->bcy);
 }
 
-/* The grid's stated resolution: its largest cell side over the slices. */
+/* The grid's stated resolution: its larger cell side. */
 static double resolution(const rtf_raypass *rp) {
   json_t *j;
   rtf_error e;
   ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
-  double c = 0;
-  const char *keys[2] = {"cellX", "cellY"};
-  for (int q = 0; q < 2; q++) {
-    json_t *a = json_object_get(j, keys[q]);
-    ck_assert(json_is_array(a));
-    for (size_t k = 0; k < json_array_size(a); k++) c = fmax(c, json_number_value(json_array_get(a, k)));
-  }
+  ck_assert(json_is_number(json_object_get(j, "cellX")) && json_is_number(json_object_get(j, "cellY")));
+  double c = fmax(json_number_value(json_object_get(j, "cellX")), json_number_value(json_object_get(j, "cellY")));
   json_decref(j);
   return c;
 }
@@ -260,9 +255,11 @@ END_TEST
 /* ---- batched queries, JSON ---- */
 
 START_TEST(batch_answers_as_single_queries) {
-  double heights[4] = {0, 1, 2, 3};
+  /* evenly spaced heights (the interval by one product) and uneven ones
+   * (by buckets and compares) */
+  double heights[2][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}};
   set d;
-  make_set(&d, 4, heights, 12, 8, 0.5, crescent, 65);
+  make_set(&d, 4, heights[_i], 12, 8, 0.5, crescent, 65);
   rtf_raypass *rp;
   rtf_error e;
   ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
@@ -384,7 +381,7 @@ int main(void) {
   tcase_add_test(t, crescent_beyond_resolution);
   tcase_add_test(t, shrinking_disc_between_heights);
   tcase_add_test(t, size_bound);
-  tcase_add_test(t, batch_answers_as_single_queries);
+  tcase_add_loop_test(t, batch_answers_as_single_queries, 0, 2);
   tcase_add_test(t, sample_form_still_loads);
   suite_add_tcase(s, t);
   return tcheck_run(s);
