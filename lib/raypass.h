@@ -80,18 +80,20 @@ typedef struct rtf_raypass_options {
   double circles_s_min, circles_s_max; /* sensitivity search range; default -4, 4 */
   int circles_polish;         /* polish R, s with Ceres; default 1 */
   int circles_polish_iterations; /* Ceres iterations per polish round; default 100 */
-  /* nnmask: refuse a query farther than mask_refuse x spacing from every
-   * sample (two-class mode), where spacing is the median nearest-neighbour
-   * distance of the samples at that height; default 3 (a polar grid's ring
-   * gap is about 2.9 of its angular spacing). */
+  /* nnmask: refuse a query farther from its height's centre than the
+   * samples reach plus mask_refuse x spacing (two-class mode), where spacing
+   * is the median nearest-neighbour distance of the samples at that height;
+   * default 3 (a polar grid's ring gap is about 2.9 of its angular
+   * spacing). */
   double mask_refuse;
   /* nnmask one-class mode: pass when a passing sample lies within
    * mask_one_class x spacing; default 1.5 (half a ring gap). */
   double mask_one_class;
   /* radial: directions per height over the half plane (default 65). */
   size_t radial_angles;
-  /* Circles and the mask learn the boundary points as sample pairs at
-   * (1 -+ this) of their distance from the centre (default 0.002). */
+  /* Circles learn the boundary points as sample pairs at (1 -+ this) of
+   * their distance from the centre (default 0.002); the mask reads the
+   * boundary points themselves. */
   double boundary_straddle;
 } rtf_raypass_options;
 
@@ -154,17 +156,16 @@ enum {
 };
 
 /* 1 if the ray (height r, crossing (px, py)) passes, 0 if it is vignetted or
- * refused. Allocates nothing (the mask's FLANN search may allocate inside FLANN). */
+ * refused. Allocates nothing. */
 int rtf_raypass_pass(const rtf_raypass *rp, double r, double px, double py);
 /* Same, saying why: RTF_RAYPASS_PASS, _FAIL or _REFUSED. Ellipses and
  * circles refuse r < 0 and r beyond their last height (ellipses; pbrt fails
  * those rays, which is what rtf_raypass_pass answers); the mask also refuses
  * points far from every sample (two-class mode). */
 int rtf_raypass_classify(const rtf_raypass *rp, double r, double px, double py);
-/* n queries; out[i] gets what rtf_raypass_classify answers. The mask groups
- * the queries per height for FLANN (one search call per tree, about 8x
- * faster than single queries); that needs a workspace of about 60 bytes
- * per query, and falls back to single queries if it cannot be allocated. */
+/* n queries; out[i] gets what rtf_raypass_classify answers, allocating
+ * nothing (ellipses and the mask: branch-free vector code where the CPU
+ * has AVX2, chosen at run time). */
 void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r,
                                 const double *px, const double *py, uint8_t *out);
 /* The same for queries in single precision (a float whole-model apply):
