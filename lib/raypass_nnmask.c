@@ -2,10 +2,9 @@
  * over (field height, |px|, py) on the ray-pass plane, built with FLANN from
  * the nearest labelled samples and boundary points, queried by trilinear
  * interpolation without FLANN. Invariant: a mask holds, per sampled height
- * (a slice), a centre cy, and nu x nv quantised
- * signed distances; a query passes where the interpolated distance is >= 0.
- * Non-convex and multi-part pass regions stay possible: the sign of every
- * node is the label of its nearest sample.
+ * (a slice), a centre cy and nu x nv quantised signed distances on a cell
+ * common to all slices; a query passes where the interpolated distance is
+ * >= 0. Non-convex and multi-part pass regions stay possible.
  *
  * Slice k's nodes lie at (i su, cy_k + (j - (nv - 1) / 2) sv), i < nu,
  * j < nv, px >= 0 only (pass regions are symmetric about the meridional
@@ -13,24 +12,24 @@
  * so that a query reads the same node coordinates in both of its slices.
  * The frame holds every slice's passing region (about its own centre) with
  * two cells to spare on each side (none at px = 0), so every node on the
- * rim lies outside and a query beyond the frame reads the rim (fails).
- * The value of a node is the distance to the nearest boundary point, signed
- * by the label (pass +, fail -) of the nearest labelled point, in units of
- * q = min(su, sv) / RP_Q, clamped to int16.
- *  - boundary points (boundary.h; bisected through the lens) are used when
- *    the data set has them: joined in their direction order into a closed
- *    curve (mirrored to px < 0) and densified to an eighth of a cell, and
- *    they add labelled pairs straddling the curve; samples that change label
- *    far from the curve (a region that is not star-shaped) add the midpoint
- *    to their nearest sample of the other label as further boundary points
- *    (only those clear of the curve: 3.5 spacings).
- *  - without them (two-class samples): the midpoints between every sample
- *    and its nearest sample of the other label are the boundary points.
+ * rim lies outside; beyond the frame a slice reads the rim less the
+ * distance to it. A node's value is the distance to the nearest boundary
+ * point, signed (pass +, fail -), in units of q = min(su, sv) / RP_Q,
+ * clamped to int16.
+ *  - with boundary points (boundary.h; bisected through the lens): they are
+ *    joined in their direction order into a closed curve (mirrored to
+ *    px < 0), the radius about their centre linear in the angle between two
+ *    of them, densified to an eighth of a cell. Within 3.5 sample spacings of
+ *    the curve a node's sign is the curve's side; farther out it is the
+ *    label of its nearest sample, and samples that change label there (a
+ *    region not star-shaped about the centre) add the midpoints to their
+ *    nearest sample of the other label as boundary points.
+ *  - without them (two-class samples): the midpoints between each sample
+ *    and its nearest sample of the other label, where they are neighbours
+ *    (within 3.5 spacings), are the boundary points; the sign is the
+ *    nearest sample's label.
  *  - one-class (failed samples without positions, as in Zemax dumps):
  *    phi = one_class x spacing - distance to the nearest passing sample.
- * A slice where nothing passes takes its neighbour's frame and the negative
- * of that neighbour's largest value, so a region vanishing between two
- * heights shrinks to nothing halfway.
  *
  * Grid size, chosen by the data: a cell of half the data's resolution at
  * the finest slice (the spacing of the boundary points along the boundary,
@@ -42,14 +41,17 @@
  * Query at height r between slices a = k and b = k + 1 (weight t toward b):
  * the centre c = cy_a + t (cy_b - cy_a); each slice is read at (|px|,
  * py - c) about its own centre (regions slide with r as the ellipses'
- * centres do), bilinearly; phi = (1 - t) phi_a + t phi_b. Refused: r outside
- * the sampled heights, and (two-class) a point farther from the centre than
- * the samples reached plus refuse x spacing, at each slice with weight.
+ * centres do), bilinearly; phi = (1 - t) phi_a + t phi_b. Next to a
+ * degenerate slice (RP_DEGENERATE: a region shrunk to a point at the
+ * field's edge, or none) the other slice's region is scaled toward it
+ * instead. Refused: r outside the sampled heights, and (two-class) a point
+ * farther from the centre than the samples reached plus refuse x spacing,
+ * at each slice with weight.
  *
  * JSON (an extension; pbrt-v4 knows no such method; DESIGN.md section 4):
  * "positions", "centersY" (per slice), "refuseRadius" (per slice,
- * two-class only), "cellX", "cellY" (mm), "nx", "ny", "sdf" (base64 of the int16
- * values, little-endian, slice by slice, row j by row, i fastest),
+ * two-class only), "cellX", "cellY" (mm), "nx", "ny", "sdf" (base64 of the
+ * int16 values, little-endian, slice by slice, row j by row, i fastest),
  * "oneClass", "refuse", "oneClassRadius". The earlier form ("counts", "px",
  * "py", "labels": the samples themselves) still loads: its samples are
  * rebuilt into a grid (that needs FLANN; the grid form does not).
