@@ -214,15 +214,15 @@ static size_t json_bytes(const rtf_raypass *rp, size_t flags) {
 }
 
 START_TEST(size_bound) {
-  /* the paper's plan, 51 heights x 30 rings (1,000 x more samples than the
-   * grid has room for), and a plan of 400 heights */
-  size_t nhs[2] = {51, 101};
-  for (int q = 0; q < 2; q++) {
+  /* experiments/raypass's plan (25 heights x 16 rings), the paper's (51 x
+   * 30: 1,000 x more samples than the grid has room for) and 101 heights */
+  size_t nhs[3] = {25, 51, 101};
+  for (int q = 0; q < 3; q++) {
     size_t nh = nhs[q];
     double *h = malloc(nh * sizeof *h);
     for (size_t k = 0; k < nh; k++) h[k] = 3.0 * (double)k / (double)(nh - 1);
     set d;
-    make_set(&d, nh, h, q ? 6 : 30, 8, 0.5, crescent, 65);
+    make_set(&d, nh, h, q == 2 ? 6 : q ? 30 : 16, 8, 0.5, crescent, 65);
     rtf_raypass *rp;
     rtf_error e;
     ck_assert_msg(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e) == RTF_OK, "%s", e.msg);
