@@ -109,7 +109,8 @@ int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples 
                     const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err);
 
 /* Candidates of --raypass auto, cheapest first: minimal ellipses, circles,
- * radial (the mask is left out: far larger and slower for what it adds). */
+ * radial (the mask is left out: on star-shaped regions radial matches it;
+ * it is for regions that are not). */
 #define RTF_RAYPASS_AUTO_MAX 4
 extern const rtf_raypass_method *const rtf_raypass_auto_methods[];
 extern const size_t rtf_raypass_auto_count;
