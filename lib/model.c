@@ -5,6 +5,7 @@
 #include "alloc.h"
 #include "fileio.h"
 #include "pbrtview.h"
+#include "registry.h"
 #include "warn_impl.h"
 
 #include <dlfcn.h>
@@ -60,6 +61,22 @@ static const char *const top_keys[] = {"name", "description", "thickness", "plan
                                        "raytransfer"};
 static const char *const wl_keys[] = {"wavelength_nm", "raypass", "passnopass", "poly"};
 static const char *const poly_keys[] = {"outputname", "coeff", "termr", "termdx", "termdy"};
+
+/* The keys of a ray-pass object: "method", "intersectPlaneDistance" and the
+ * keys its method's reader takes (the registry's list, registry.h). A method
+ * the registry does not know was refused before this is called, except "none"
+ * in the extension, which has "method" alone. */
+static int warn_raypass_keys(warn_list *w, const json_t *obj, const char *path, rtf_error *err) {
+  const char *keys = rtf_raypass_method_json_keys(rtf_raypass_method_find(json_string_value(json_object_get(obj, "method"))));
+  char buf[512];
+  const char *known[34] = {"method", "intersectPlaneDistance"};
+  size_t n = 2;
+  snprintf(buf, sizeof buf, "%s", keys ? keys : "");
+  for (char *save = NULL, *t = strtok_r(buf, " ", &save); t && n < sizeof known / sizeof *known;
+       t = strtok_r(NULL, " ", &save))
+    known[n++] = t;
+  return warn_unknown_keys(w, obj, known, n, path, err);
+}
 
 int rtf_model_new(const char *name, double thickness, double in_off, double out_off, int use_dz,
                   rtf_model **mp, rtf_error *err) {
@@ -425,6 +442,20 @@ int rtf_model_parse(const char *text, size_t len, const char *src, rtf_model **m
       st = rtf_error_prefix(err, st, "%s.%s", path, rkey);
       rtf_raypass_free(rp);
       goto done;
+    }
+    /* Typos inside the ray-pass objects read: the one used and the pbrt
+     * stand-in beside it (a "none" record in the extension has "method"). */
+    {
+      char spath[160];
+      snprintf(spath, sizeof spath, "%s.%s", path, rkey);
+      if (json_is_object(rich)) st = warn_raypass_keys(&warns, rich, rpath, err);
+      else if (rpj) st = warn_raypass_keys(&warns, rpj, rpath, err);
+      if (!st && standj) st = warn_raypass_keys(&warns, standj, spath, err);
+      if (st) {
+        rtf_raypass_free(rp);
+        rtf_raypass_free(standin);
+        goto done;
+      }
     }
     json_t *polys = json_object_get(w, "poly");
     if (!json_is_array(polys)) {

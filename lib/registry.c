@@ -10,7 +10,7 @@
 #include "raypass_impl.h"
 #include "registry.h"
 
-#define RTF_RAYPASS_METHOD(sym, alias, summary) extern const rtf_raypass_method sym;
+#define RTF_RAYPASS_METHOD(sym, alias, summary, keys) extern const rtf_raypass_method sym;
 #include "raypass_methods.def"
 #undef RTF_RAYPASS_METHOD
 #define RTF_SELECT_METHOD(sym, summary) extern const rtf_select_method sym;
@@ -19,11 +19,11 @@
 
 typedef struct raypass_entry {
   const rtf_raypass_method *m;
-  const char *alias, *summary;
+  const char *alias, *summary, *keys;
 } raypass_entry;
 
 static const raypass_entry raypass_reg[] = {
-#define RTF_RAYPASS_METHOD(sym, alias, summary) {&sym, alias, summary},
+#define RTF_RAYPASS_METHOD(sym, alias, summary, keys) {&sym, alias, summary, keys},
 #include "raypass_methods.def"
 #undef RTF_RAYPASS_METHOD
 };
@@ -64,6 +64,11 @@ const char *rtf_raypass_method_alias(const rtf_raypass_method *m) {
 const char *rtf_raypass_method_summary(const rtf_raypass_method *m) {
   const raypass_entry *e = raypass_entry_of(m);
   return e ? e->summary : NULL;
+}
+
+const char *rtf_raypass_method_json_keys(const rtf_raypass_method *m) {
+  const raypass_entry *e = raypass_entry_of(m);
+  return e ? e->keys : NULL;
 }
 
 const rtf_raypass_method *rtf_raypass_method_find(const char *name) {

@@ -20,6 +20,10 @@ const char *rtf_raypass_method_id(const rtf_raypass_method *m);
 /* The accepted other spelling ("ellipse") or NULL; a one-line summary. */
 const char *rtf_raypass_method_alias(const rtf_raypass_method *m);
 const char *rtf_raypass_method_summary(const rtf_raypass_method *m);
+/* The keys the method reads from its JSON object besides "method" and
+ * "intersectPlaneDistance", blank-separated ("radii sensitivities polish");
+ * NULL for a method not in the registry. */
+const char *rtf_raypass_method_json_keys(const rtf_raypass_method *m);
 /* The method of that canonical name or alias; NULL when there is none
  * ("none" too is NULL: callers that accept it test for it first). */
 const rtf_raypass_method *rtf_raypass_method_find(const char *name);

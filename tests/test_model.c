@@ -789,6 +789,12 @@ START_TEST(unknown_keys_warn_with_the_nearest) {
   ck_assert_str_eq(w[0], "m.json: polynomials[0].poly[1]: unknown key \"coef\" ignored (nearest known key: "
                          "\"coeff\")");
   rtf_model_free(m);
+  /* ... and inside a ray-pass object, against its method's keys. */
+  m = edited_reference("\"intersectPlaneDistance\": 17", "\"intersectPlaneDistance\": 17, \"centerX\": [0]", &e);
+  ck_assert_uint_eq(rtf_model_warnings(m, w, 4), 1);
+  ck_assert_str_eq(w[0], "m.json: polynomials[0].raypass: unknown key \"centerX\" ignored (nearest known key: "
+                         "\"centersX\")");
+  rtf_model_free(m);
 }
 END_TEST
 

@@ -112,6 +112,21 @@ START_TEST(every_registered_method_fits_a_known_region) {
     json_t *j = NULL;
     ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &err), RTF_OK);
     ck_assert_str_eq(json_string_value(json_object_get(j, "method")), rtf_raypass_method_id(m));
+    /* Every key the method writes is one the registry lists for it, so a
+     * model reader never warns about a file raytransfer wrote. */
+    const char *keys = rtf_raypass_method_json_keys(m);
+    ck_assert_ptr_nonnull(keys);
+    const char *key;
+    json_t *val;
+    json_object_foreach(j, key, val) {
+      (void)val;
+      if (!strcmp(key, "method") || !strcmp(key, "intersectPlaneDistance")) continue;
+      size_t lk = strlen(key);
+      const char *at = keys;
+      while ((at = strstr(at, key)) && !((at == keys || at[-1] == ' ') && (at[lk] == ' ' || !at[lk]))) at++;
+      ck_assert_msg(at != NULL, "%s writes \"%s\", which its registry line does not list (%s)",
+                    rtf_raypass_method_id(m), key, keys);
+    }
     ck_assert_int_eq(rtf_raypass_from_json(j, &back, &err), RTF_OK);
     json_decref(j);
     /* The file form is exact (17 digits): the same answers everywhere. */
