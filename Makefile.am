@@ -51,6 +51,9 @@ TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
 TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
 
 EXTRA_DIST = bootstrap README.md DESIGN.md .ci/run
+# Sourced by every tests/cli_*.sh and tests/test_render_cli.sh (their
+# preamble and TAP helpers); shipped so that VPATH and distcheck builds find it.
+EXTRA_DIST += tests/cli_common.sh
 CLEANFILES =
 dist_pkgdata_DATA =
 noinst_PROGRAMS =

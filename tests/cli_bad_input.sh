@@ -7,11 +7,8 @@
 # relative to tests/bad-input so that messages do not depend on the build
 # folder. Speaks TAP. With RTF_BAD_INPUT_PRINT=1 it prints catalogue lines for
 # what the tool does now instead (to review, never to paste unread).
-srcdir=${top_srcdir:-.}
-rtf=$(cd "${top_builddir:-.}" && pwd)/tools/rtf
-dir=$(mktemp -d /tmp/rtf-bad-input-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-cd "$srcdir/tests/bad-input" || exit 99
+. "${top_srcdir:-.}/tests/cli_common.sh"
+cd "$src/tests/bad-input" || exit 99
 run() { # run FILE: the tool on FILE; stderr in $dir/err, status in $got
   case $1 in
     lens-*) "$rtf" lens info "$1" ;;
@@ -22,8 +19,6 @@ run() { # run FILE: the tool on FILE; stderr in $dir/err, status in $got
   esac >/dev/null 2>"$dir/err"
 }
 joined() { awk 'NR > 1 { printf " | " } { printf "%s", $0 }' "$dir/err"; }
-n=0
-fails=0
 tab=$(printf '\t')
 if [ "${RTF_BAD_INPUT_PRINT:-0}" = 1 ]; then
   for f in lens-* rays-* model-* scene-*; do run "$f"; printf '%s\t%s\t%s\n' "$f" $? "$(joined)"; done
@@ -51,5 +46,4 @@ for f in lens-* rays-* model-* scene-*; do
   if cut -f1 CATALOGUE | grep -qx -- "$f"; then echo "ok $n - $f is catalogued"
   else echo "not ok $n - $f is not in CATALOGUE"; fails=$((fails + 1)); fi
 done
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

@@ -3,19 +3,7 @@
 # for: on the same lens and sensor, larger pixels give a model that costs no
 # more, and here strictly less (coarse data set, dense candidates only, so it
 # runs in seconds). Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-dir=$(mktemp -d /tmp/rtf-cli-choose-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-pass() { n=$((n + 1)); echo "ok $n - $1"; }
-fail() { n=$((n + 1)); echo "not ok $n - $1"; fails=$((fails + 1)); }
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then pass "$desc"
-  else fail "$desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 OMP_NUM_THREADS=1
 export OMP_NUM_THREADS
 check "--help exits 0" 0 "$rtf" choose --help
@@ -68,5 +56,4 @@ o2=$(ops "$dir/out")
 if grep -q ',circles ' "$dir/out" && grep -q ',minimalellipse ' "$dir/out" && [ -n "$o2" ]; then
   pass "both tried"
 else fail "both tried ('$o2' ops)"; sed 's/^/# /' "$dir/out"; fi
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

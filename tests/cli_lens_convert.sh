@@ -4,39 +4,28 @@
 # JSON's; the shipped aspheric lens converts to itself (numbers written in
 # shortest round-trip form, so a second conversion is byte-identical); usage
 # and runtime errors exit 2 and 1 without leaving a file. Speaks TAP.
-srcdir=${top_srcdir:-.}
-rtf=$(cd "${top_builddir:-.}" && pwd)/tools/rtf
-dir=$(mktemp -d /tmp/rtf-convert-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-check() { # check NAME COMMAND...: one TAP line
-  name=$1; shift
-  n=$((n + 1))
-  if "$@"; then echo "ok $n - $name"; else echo "not ok $n - $name"; fails=$((fails + 1)); fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 facts() { # facts LENS: the paraxial JSON without the name and path lines
   "$rtf" lens info "$1" --json 2>/dev/null | grep -v '"name"\|"path"\|aspheric_surfaces'
 }
-"$rtf" lens convert "$srcdir/tests/data/zmx/cooke40deg.zmx" -o "$dir/cooke.json"
-check "zmx converts" test -s "$dir/cooke.json"
+"$rtf" lens convert "$src/tests/data/zmx/cooke40deg.zmx" -o "$dir/cooke.json"
+ok_if "zmx converts" test -s "$dir/cooke.json"
 facts "$dir/cooke.json" >"$dir/a"
 facts cooke40deg >"$dir/b"
-check "converted zmx has the shipped lens's paraxial facts" cmp -s "$dir/a" "$dir/b"
+ok_if "converted zmx has the shipped lens's paraxial facts" cmp -s "$dir/a" "$dir/b"
 "$rtf" lens convert phone-asph-test -o "$dir/p1.json"
 "$rtf" lens convert "$dir/p1.json" -o "$dir/p2.json"
-check "asphere keys survive conversion" grep -q '"aspheric": \[0, -0.02537, -0.054498\]' "$dir/p1.json"
-check "second conversion is byte-identical" cmp -s "$dir/p1.json" "$dir/p2.json"
+ok_if "asphere keys survive conversion" grep -q '"aspheric": \[0, -0.02537, -0.054498\]' "$dir/p1.json"
+ok_if "second conversion is byte-identical" cmp -s "$dir/p1.json" "$dir/p2.json"
 facts phone-asph-test >"$dir/c"
 facts "$dir/p1.json" >"$dir/d"
-check "converted asphere has the same paraxial facts" cmp -s "$dir/c" "$dir/d"
+ok_if "converted asphere has the same paraxial facts" cmp -s "$dir/c" "$dir/d"
 "$rtf" lens convert cooke40deg >/dev/null 2>"$dir/err"
-check "no -o: usage error, exit 2" test $? -eq 2
-check "no -o: message" grep -qx 'rtf lens convert: no output file (-o OUT.json)' "$dir/err"
-"$rtf" lens convert "$srcdir/tests/bad-input/lens-zmx-tilt.zmx" -o "$dir/bad.json" 2>"$dir/err"
-check "refused zmx: exit 1" test $? -eq 1
-check "refused zmx: nothing written" test ! -e "$dir/bad.json"
+ok_if "no -o: usage error, exit 2" test $? -eq 2
+ok_if "no -o: message" grep -qx 'rtf lens convert: no output file (-o OUT.json)' "$dir/err"
+"$rtf" lens convert "$src/tests/bad-input/lens-zmx-tilt.zmx" -o "$dir/bad.json" 2>"$dir/err"
+ok_if "refused zmx: exit 1" test $? -eq 1
+ok_if "refused zmx: nothing written" test ! -e "$dir/bad.json"
 "$rtf" lens --help | grep -q 'rtf lens convert LENS -o OUT.json'
-check "help names convert" test $? -eq 0
-echo "1..$n"
-[ "$fails" -eq 0 ]
+ok_if "help names convert" test $? -eq 0
+finish

@@ -3,30 +3,7 @@
 # command line: usage errors (exit 2), missing metadata named (exit 1), the
 # eval JSON keys of DESIGN.md §2, the paper's files against the exact lens and
 # the relative illumination against Zemax's curves. Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-src="${top_srcdir:-.}"
-ref="$src/tests/reference"
-dir=$(mktemp -d /tmp/rtf-cli-model-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  n=$((n + 1))
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then echo "ok $n - $desc"
-  else echo "not ok $n - $desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-expect() { # expect DESCRIPTION FILE PATTERN
-  n=$((n + 1))
-  if grep -q -- "$3" "$2"; then echo "ok $n - $1"
-  else echo "not ok $n - $1"; sed 's/^/# /' "$2"; fails=$((fails + 1)); fi
-}
-below() { # below DESCRIPTION VALUE BOUND
-  n=$((n + 1))
-  if awk -v v="$2" -v b="$3" 'BEGIN {exit !(v != "" && v + 0 <= b + 0)}'; then echo "ok $n - $1 ($2 <= $3)"
-  else echo "not ok $n - $1 ($2 > $3)"; fails=$((fails + 1)); fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 
 check "fit --help" 0 "$rtf" fit --help
 check "fit without a method" 2 "$rtf" fit x.txt -o "$dir/m.json"
@@ -119,5 +96,4 @@ n=$((n + 1)); if [ ! -e "$dir/bad.c" ]; then echo "ok $n - nothing written on fa
 check "codegen without -o" 2 "$rtf" model codegen "$pz"
 check "codegen of a missing model" 1 "$rtf" model codegen "$dir/none.json" -o "$dir/none.c"
 
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

@@ -3,14 +3,7 @@
 # (SIGKILL) in the middle resumes and gives the same sweep.csv as a run that
 # was never interrupted; a write that fails (a full device, a folder that is
 # not there) leaves the previous file as it was and says so. Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-src="${top_srcdir:-.}"
-dir=$(mktemp -d /tmp/rtf-cli-lost-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-pass() { n=$((n + 1)); echo "ok $n - $1"; }
-fail() { n=$((n + 1)); echo "not ok $n - $1"; fails=$((fails + 1)); }
+. "${top_srcdir:-.}/tests/cli_common.sh"
 
 tiny="dgauss28deg --dense 2-6 --sparse ols --terms 3,4,5,6,7,8 --max-degree 5 --heights 5 --rings 3 --rays-per-pixel 50 --eval-rays 8000 --esf-points 21 --ri-heights 9 --ri-grid 16 --timing-rays 256 --timing-seconds 0 --no-plot --no-table"
 # shellcheck disable=SC2086
@@ -67,5 +60,4 @@ if "$rtf" model set-stop "$src/tests/reference/rtf-json/petzval-5mminput-zemax-p
 if [ -z "$(ls "$dir/out" | grep tmp)" ]; then pass "no temporary file left behind"; else fail "temporary files left: $(ls "$dir/out")"; fi
 if cmp -s "$dir/out/m.json" "$dir/m.before"; then pass "the previous file is intact"; else fail "the previous file changed"; fi
 
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

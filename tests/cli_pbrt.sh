@@ -4,30 +4,7 @@
 # rtf's for every ray-pass function, offsets, curved outputs, several
 # wavelengths, the Legendre basis and set-stop; `rtf eval --as pbrt` judges a
 # file as pbrt-v4 renders it and refuses one pbrt-v4 cannot load. Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-src="${top_srcdir:-.}"
-ref="$src/tests/reference"
-dir=$(mktemp -d /tmp/rtf-cli-pbrt-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  n=$((n + 1))
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then echo "ok $n - $desc"
-  else echo "not ok $n - $desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-expect() { # expect DESCRIPTION FILE PATTERN
-  n=$((n + 1))
-  if grep -q -- "$3" "$2"; then echo "ok $n - $1"
-  else echo "not ok $n - $1"; sed 's/^/# /' "$2"; fails=$((fails + 1)); fi
-}
-absent() { # absent DESCRIPTION FILE PATTERN
-  n=$((n + 1))
-  if grep -q -- "$3" "$2"; then echo "not ok $n - $1"; sed 's/^/# /' "$2"; fails=$((fails + 1))
-  else echo "ok $n - $1"; fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 # `rtf model info --json` of FILE: pbrt-v4 loads it and both views agree on
 # every wavelength (the command's own rule: within the fit error and on
 # pass/fail for all but 0.1 % of rays), with no warning on stderr.
@@ -97,5 +74,4 @@ absent "outz removed" "$dir/nooutz.json" '"outz"'
 check "model info of a file without outz" 0 "$rtf" model info "$dir/nooutz.json"
 expect "warns about the difference" "$dir/err" "pbrt-v4 renders this file differently"
 
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

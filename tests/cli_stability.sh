@@ -4,22 +4,7 @@
 # monomial or Legendre, and the solver's refusal), `rtf eval --domain-scale`
 # and `--raypass-only` (rays outside the fitted domain), and `rtf trace
 # --noise-um` (seeded Gaussian noise on the outputs). Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-dir=$(mktemp -d /tmp/rtf-cli-stability-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  n=$((n + 1))
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then echo "ok $n - $desc"
-  else echo "not ok $n - $desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-assert() { # assert DESCRIPTION SHELL-CONDITION
-  n=$((n + 1))
-  if eval "$2"; then echo "ok $n - $1"; else echo "not ok $n - $1"; fails=$((fails + 1)); fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 # field FILE DEGREE PROBLEM COLUMN: one cell of an `rtf cond` CSV
 field() { grep -v '^#' "$1" | awk -F, -v d="$2" -v p="$3" -v c="$4" '$1 == d && $2 == p { print $c }'; }
 
@@ -116,5 +101,4 @@ pr=$(sed -n 's/.*terms x \([0-9]*\) y \([0-9]*\) dx \([0-9]*\) dy \([0-9]*\);.*/
 rms=$(sed -n 's/.*train RMS x \([0-9.e+-]*\) um, y \([0-9.e+-]*\) um.*/\1 \2/p' "$dir/err")
 assert "pruned terms ($pr) <= forward ($fw), fewer in total" "echo $fw $pr | awk '{ exit !(\$5 <= \$1 && \$6 <= \$2 && \$7 <= \$3 && \$8 <= \$4 && \$5 + \$6 + \$7 + \$8 < \$1 + \$2 + \$3 + \$4) }'"
 assert "pruned training RMS ($rms um) within 2 um" "echo $rms | awk '{ exit !(\$1 <= 2 * 1.000001 && \$2 <= 2 * 1.000001) }'"
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

@@ -4,25 +4,7 @@
 # header exactly; resuming after a job file is deleted, and spreading the jobs
 # with --list-jobs / --job / --merge, give a sweep.csv identical to the straight
 # run's; a folder refuses other parameters. Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-dir=$(mktemp -d /tmp/rtf-cli-sweep-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-pass() { n=$((n + 1)); echo "ok $n - $1"; }
-fail() { n=$((n + 1)); echo "not ok $n - $1"; fails=$((fails + 1)); }
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then pass "$desc"
-  else fail "$desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fi
-}
-grep_err() { # grep_err DESCRIPTION PATTERN: the last command's stderr matches
-  if grep -q -- "$2" "$dir/err"; then pass "$1"; else fail "$1"; sed 's/^/# /' "$dir/err"; fi
-}
-same() { # same DESCRIPTION FILE FILE
-  if cmp -s "$2" "$3"; then pass "$1"; else fail "$1"; diff "$2" "$3" | sed 's/^/# /'; fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 
 # A tiny sweep: 4 heights x 3 rings (436 rays), dictionary degree 5, coarse
 # metrics, no timing loop. One thread keeps it fast on a loaded machine; the
@@ -108,5 +90,4 @@ same "spread sweep.csv is identical" "$dir/a.csv" "$dir/b/sweep.csv"
 
 check "other parameters in the same folder are refused" 1 "$rtf" sweep dgauss28deg --dense 2 -o "$dir/a"
 grep_err "message says why" "other parameters"
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

@@ -2,26 +2,10 @@
 # cli_trace.sh: `rtf trace` from the command line: help, usage errors (exit 2),
 # runtime failures (exit 1), and a small data set in both formats that reads
 # back with the counts the plan gives. Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-dir=$(mktemp -d /tmp/rtf-cli-trace-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  n=$((n + 1))
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then echo "ok $n - $desc"
-  else echo "not ok $n - $desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-grep_err() { # grep_err DESCRIPTION PATTERN: the last command's stderr matches
-  n=$((n + 1))
-  if grep -q -- "$2" "$dir/err"; then echo "ok $n - $1"
-  else echo "not ok $n - $1"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 
 check "--help exits 0" 0 "$rtf" trace --help
-n=$((n + 1)); if grep -q -- "--output-sphere" "$dir/out"; then echo "ok $n - help names the options"; else echo "not ok $n - help names the options"; fi
+grep_file "help names the options" "--output-surface" "$dir/out"
 check "no lens is a usage error" 2 "$rtf" trace
 check "unknown option is a usage error" 2 "$rtf" trace dgauss28deg --frobnicate
 grep_err "message names the option" "rtf trace: unknown option '--frobnicate'"
@@ -54,5 +38,4 @@ check "sphere output and offsets" 0 "$rtf" trace wideangle200deg --heights 2 --r
 n=$((n + 1))
 if grep -q '^# output: sphere 20 1$' "$dir/s.txt" && grep -q '^# planeoffsetinput_mm: 0.5$' "$dir/s.txt"; then
   echo "ok $n - metadata lines"; else echo "not ok $n - metadata lines"; fails=$((fails + 1)); fi
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

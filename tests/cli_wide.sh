@@ -2,28 +2,7 @@
 # cli_wide.sh: wide fields from the command line: the output surface chosen
 # and said by trace and fit, the absurd-fit stop and its way out, the
 # direction parametrisation's flag and what the file keeps. Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-dir=$(mktemp -d /tmp/rtf-cli-wide-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  n=$((n + 1))
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then echo "ok $n - $desc"
-  else echo "not ok $n - $desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-grep_err() { # grep_err DESCRIPTION PATTERN: the last command's stderr matches
-  n=$((n + 1))
-  if grep -q -- "$2" "$dir/err"; then echo "ok $n - $1"
-  else echo "not ok $n - $1"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-grep_file() { # grep_file DESCRIPTION PATTERN FILE
-  n=$((n + 1))
-  if grep -q -- "$2" "$3"; then echo "ok $n - $1"
-  else echo "not ok $n - $1"; fails=$((fails + 1)); fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 
 small="--heights 9 --rings 6"
 check "fisheye traced on the default surface" 0 "$rtf" trace fisheye10mm $small -o "$dir/front.txt"
@@ -57,5 +36,4 @@ check "the export evaluates" 0 "$rtf" eval "$dir/pb.json" --lens fisheye10mm --r
 check "refine does not combine with a parametrised direction" 1 "$rtf" fit "$dir/front.txt" --dense 3 --direction stereographic --refine 1000 -o "$dir/x.json"
 check "choose takes an output surface" 2 "$rtf" choose fisheye10mm --sensor-mm 4,4 --pixel-um 4 --output-surface cube -o "$dir/c.json"
 grep_err "and checks it" "output-surface: .cube. is not"
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish
