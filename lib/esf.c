@@ -14,7 +14,7 @@ void rtf_esf_opts_default(rtf_esf_opts *o) {
   memset(o, 0, sizeof *o);
   o->orientation = 'x';
   o->pixel_mm = 0.001;
-  o->rays_per_pixel = 10000;
+  o->rays_per_pixel = RTF_ESF_RAYS_PER_PIXEL;
   o->seed = 1;
 }
 

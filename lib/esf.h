@@ -18,6 +18,14 @@
 #include "error.h"
 #include "mapper.h"
 
+/* The ESF sampling every command starts from (rtf esf, rtf sweep; rtf choose
+ * starts lower and raises it, choose.h): rays per film pixel. At 2000, a
+ * sweep's ESF RMSE of Double Gauss 28 deg models at its second distance was
+ * mostly sampling noise (dense 9: 0.0018 at 2000, 0.00085 at 10000, 0.00111
+ * and 0.00131 at the first distance), at the cost of about 4 s more for the
+ * sweep's exact reference and 0.1 s per model. */
+#define RTF_ESF_RAYS_PER_PIXEL 10000
+
 typedef struct rtf_esf_opts {
   double film_distance_mm;  /* film to the sensor-side vertex (film at z = -this) */
   double object_z_mm;       /* the object plane in lens coordinates: for a lens, its
@@ -25,7 +33,7 @@ typedef struct rtf_esf_opts {
   double field_height_mm;   /* film y of the edge's image (0: on axis) */
   char orientation;         /* 'x': profile along film x (edge parallel to y); 'y' */
   double pixel_mm;          /* pixel side (default 0.001) */
-  size_t rays_per_pixel;    /* default 10000 */
+  size_t rays_per_pixel;    /* default RTF_ESF_RAYS_PER_PIXEL */
   uint64_t seed;            /* default 1 when 0 */
 } rtf_esf_opts;
 

@@ -9,7 +9,7 @@
 #include "relillum.h"
 
 void rtf_relillum_options_default(rtf_relillum_options *opt) {
-  opt->grid = 256;
+  opt->grid = RTF_RELILLUM_GRID;
   opt->margin = 1.15;
   opt->normalise = 1;
 }

@@ -17,9 +17,15 @@
 #include "mapper.h"
 #include "raypass.h"
 
+/* The relative-illumination grid every command starts from (rtf relillum,
+ * rtf sweep): points across the sampling disc. On a sweep of Double Gauss
+ * 28 deg models a 128 grid gave an RI RMSE 2 % above the 256 grid's
+ * (0.0281 against 0.0275). */
+#define RTF_RELILLUM_GRID 256
+
 typedef struct rtf_relillum_options {
   /* Grid points across the sampling disc's diameter; the disc is covered by
-   * about pi/4 grid^2 cells. Default 256. */
+   * about pi/4 grid^2 cells. Default RTF_RELILLUM_GRID. */
   size_t grid;
   /* The sampling disc is the mapper's aperture disc widened by this factor
    * (room for rays that cross curved last surfaces off the vertex plane);

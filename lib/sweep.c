@@ -93,10 +93,10 @@ void rtf_sweep_options_default(rtf_sweep_options *o) {
   o->distances[1] = 2000;
   o->ndistances = 2;
   o->film_distance_mm = NAN;
-  o->rays_per_pixel = 2000;
+  o->rays_per_pixel = RTF_ESF_RAYS_PER_PIXEL; /* esf.h: one default for every ESF */
   o->esf_points = 81;
   o->ri_heights = 41;
-  o->ri_grid = 128;
+  o->ri_grid = RTF_RELILLUM_GRID;            /* relillum.h: likewise */
   o->eval_rays = 20000;
   o->timing_rays = 65536;
   o->timing_seconds = 0.2;
@@ -743,6 +743,7 @@ int rtf_sweep_run_job(rtf_sweep *sw, size_t i, rtf_sweep_row *row, rtf_error *er
    * which is kept (the sparse paths and the timing tracer use it too). */
   bo.check_fit = 0;
   bo.output_auto = 0;
+  bo.direction_report = 0; /* judged on held-out rays below; the training report is unused */
   bo.boundary = sw->bd;
   const rtf_raydata *sets[1] = {sw->rd};
   rtf_model *m;

@@ -53,10 +53,10 @@ typedef struct rtf_sweep_options {
   double distances[RTF_SWEEP_MAX_DISTANCES]; /* object distances from the scene-side vertex, mm */
   size_t ndistances;           /* 1 or 2 */
   double film_distance_mm;     /* NAN: focus the lens at distances[0] */
-  size_t rays_per_pixel;       /* ESF (default 2000) */
+  size_t rays_per_pixel;       /* ESF (default RTF_ESF_RAYS_PER_PIXEL, esf.h) */
   size_t esf_points;           /* ESF positions across the edge (default 81) */
   size_t ri_heights;           /* relative-illumination heights (default 41) */
-  size_t ri_grid;              /* relative-illumination grid (default 128) */
+  size_t ri_grid;              /* relative-illumination grid (default RTF_RELILLUM_GRID) */
   size_t eval_rays;            /* held-out rays for rtf_eval_lens (default 20000) */
   size_t timing_rays;          /* fixed batch timed per model (default 65536) */
   double timing_seconds;       /* least time spent timing each (default 0.2) */

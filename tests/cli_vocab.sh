@@ -4,22 +4,7 @@
 # what its replacement gives and says what replaces it; a fitted model records
 # its recipe; recipe flags are refused by name where they mean nothing.
 # Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-dir=$(mktemp -d /tmp/rtf-cli-vocab-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-pass() { n=$((n + 1)); echo "ok $n - $1"; }
-fail() { n=$((n + 1)); echo "not ok $n - $1"; fails=$((fails + 1)); }
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then pass "$desc"
-  else fail "$desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fi
-}
-grep_err() { # grep_err DESCRIPTION PATTERN: the last command's stderr matches
-  if grep -q -- "$2" "$dir/err"; then pass "$1"; else fail "$1"; sed 's/^/# /' "$dir/err"; fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 # same DESCRIPTION A B: equal once lines naming the command or the run time go
 same() {
   grep -v -e '^# command' -e '"seconds"' "$2" >"$dir/sa"; grep -v -e '^# command' -e '"seconds"' "$3" >"$dir/sb"
@@ -33,6 +18,20 @@ for word in --output-surface --eval-rays --distances "--tol-position UM" "--tol-
             --rays-per-pixel --ri-grid "--job N" minimalellipse circles nnmask " ols " " omp "; do
   if grep -q -- "$word" "$dir/out"; then pass "rtf --help documents '$word'"; else fail "rtf --help lacks '$word'"; fi
 done
+
+# One default each for the ESF and RI sampling: rtf --help, rtf esf, rtf
+# relillum and rtf sweep state the same number (all printed from the library).
+top_rpp=$(sed -n 's/.*ESF rays per pixel, default \([0-9]*\).*/\1/p' "$dir/out")
+top_grid=$(sed -n 's/^ *default \([0-9]*\) \[relillum.*/\1/p' "$dir/out")
+esf_rpp=$("$rtf" esf --help | sed -n 's/.*--rays-per-pixel N *default \([0-9]*\).*/\1/p')
+ri_grid=$("$rtf" relillum --help | sed -n 's/.*sampling disc (default \([0-9]*\);.*/\1/p')
+"$rtf" sweep --help >"$dir/sweep_help"
+sweep_rpp=$(sed -n 's/.*ESF rays per pixel (default \([0-9]*\);.*/\1/p' "$dir/sweep_help")
+sweep_grid=$(tr -s ' \n' ' ' <"$dir/sweep_help" | sed -n 's/.*relative illumination (default [0-9]*, [0-9]*, \([0-9]*\);.*/\1/p')
+assert "one ESF rays-per-pixel default ($top_rpp, esf $esf_rpp, sweep $sweep_rpp)" \
+  "[ -n '$top_rpp' ] && [ '$top_rpp' = '$esf_rpp' ] && [ '$top_rpp' = '$sweep_rpp' ]"
+assert "one RI grid default ($top_grid, relillum $ri_grid, sweep $sweep_grid)" \
+  "[ -n '$top_grid' ] && [ '$top_grid' = '$ri_grid' ] && [ '$top_grid' = '$sweep_grid' ]"
 
 # Old spelling against new, on small jobs.
 check "trace, --output-sphere" 0 "$rtf" trace wideangle200deg --heights 2 --rings 1 --output-sphere 20,1 --max-height 0.3 --format text -o "$dir/s1.txt"
@@ -77,5 +76,4 @@ check "esf, --object-distance" 0 "$rtf" esf --lens dgauss28deg --object-distance
 grep_err "--object-distance names its replacement" "old spelling of --distances"
 check "esf, --distances" 0 "$rtf" esf --lens dgauss28deg --distances 1000 --half-width-mm 0.02 --rays-per-pixel 64 -o "$dir/e2.csv"
 same "same ESF either way" "$dir/e1.csv" "$dir/e2.csv"
-echo "1..$n"
-[ "$fails" -eq 0 ]
+finish

@@ -5,6 +5,7 @@
 #include "cli.h"
 #include "recipe.h"
 #include "registry.h"
+#include "rtf.h"
 #include "config.h"
 
 #define RTF_COMMAND(word, fn, summary) int fn(int argc, char **argv);
@@ -42,11 +43,12 @@ static const char vocabulary[] =
     "  --tol-pixels PX       largest error on a sensor, pixels; only where a pixel\n"
     "                        pitch is given [choose]\n"
     "  --pixel-um UM         pixel pitch (side), um [esf choose]\n"
-    "  --rays-per-pixel N    ESF rays per pixel [esf (default 10000) sweep choose\n"
-    "                        (default 2000: their ESFs share common random numbers)]\n"
+    "  --rays-per-pixel N    ESF rays per pixel, default %zu [esf sweep (--quick %zu)\n"
+    "                        choose (starts at %zu and raises it fourfold until the\n"
+    "                        exact ESF is steady to a quarter of its tolerance)]\n"
     "  --esf-points N        positions across an ESF [sweep choose]\n"
-    "  --ri-grid N           relative-illumination pupil grid, points across\n"
-    "                        [relillum (default 256) sweep (default 128)]\n"
+    "  --ri-grid N           relative-illumination pupil grid, points across,\n"
+    "                        default %zu [relillum sweep (--quick %zu)]\n"
     "  --heights N, --rings N   data-set plan: field heights, pupil rings\n"
     "                        [trace sweep choose]\n"
     "  --seed N              seed of every random choice, default 1 [all that sample]\n"
@@ -71,6 +73,24 @@ static const char vocabulary[] =
     "Old spellings still work and say what replaces them: --tol E (fit: both\n"
     "tolerances at 1000 E), --output-sphere R[,C] (trace), --rays (eval),\n"
     "--object-distance (esf), --grid (relillum), --tolerance (choose).\n";
+
+/* The vocabulary's defaults, from the library's own definitions (esf.h,
+ * relillum.h, sweep.h, choose.h), so that the text cannot drift from them. */
+static void print_vocabulary(FILE *fp, const char *sel, const char *rp) {
+  rtf_recipe d;
+  rtf_recipe_default(&d);
+  rtf_esf_opts esf;
+  rtf_esf_opts_default(&esf);
+  rtf_relillum_options ri;
+  rtf_relillum_options_default(&ri);
+  rtf_sweep_options q;
+  rtf_sweep_options_default(&q);
+  rtf_sweep_options_quick(&q);
+  rtf_choose_options c;
+  rtf_choose_options_default(&c);
+  fprintf(fp, vocabulary, esf.rays_per_pixel, q.rays_per_pixel, c.rays_per_pixel, ri.grid, q.ri_grid, sel,
+          d.dictionary_degree, d.terms, d.holdout_every, rtf_raypass_method_id(d.raypass), rp, d.raypass_distance_mm);
+}
 
 static void help(FILE *fp) {
   fprintf(fp,
@@ -101,11 +121,7 @@ static void help(FILE *fp) {
     int k = snprintf(rp + at, sizeof rp - at, "      %-23s %s\n", name, rtf_raypass_method_summary(m));
     if (k > 0) at += (size_t)k;
   }
-  /* Defaults from the library, so the text cannot drift from them. */
-  rtf_recipe d;
-  rtf_recipe_default(&d);
-  fprintf(fp, vocabulary, sel, d.dictionary_degree, d.terms, d.holdout_every, rtf_raypass_method_id(d.raypass),
-          rp, d.raypass_distance_mm);
+  print_vocabulary(fp, sel, rp);
 }
 
 int main(int argc, char **argv) {

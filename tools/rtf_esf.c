@@ -32,7 +32,7 @@ static const char *usage =
     "  --pixel-um P         pixel side in um (default: the position step, at most 1)\n"
     "  --half-width-mm W    positions -W..W (default: found from the blur, 201 points)\n"
     "  --positions-from F   positions from the first column of a CSV (e.g. a Zemax file)\n"
-    "  --rays-per-pixel N   default 10000\n"
+    "  --rays-per-pixel N   default %zu\n"
     "  --seed N             default 1\n"
     "  --wavelength NM      default 550\n"
     "  -o FILE              output (default stdout)\n";
@@ -133,14 +133,16 @@ int rtf_cmd_esf(int argc, char **argv) {
   const char *cmd = "esf";
   const char *lens = NULL, *model = NULL, *posfile = NULL, *outpath = "-";
   double object = NAN, film = NAN, field = 0, pixel_um = NAN, hw = NAN, wl = RTF_LENS_REF_WAVELENGTH_NM;
-  unsigned long rays = 10000, seed = 1;
+  rtf_esf_opts defaults;
+  rtf_esf_opts_default(&defaults);
+  unsigned long rays = defaults.rays_per_pixel, seed = 1;
   char orient = 'x';
   int bad = 0;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
 #define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      fputs(usage, stdout);
+      printf(usage, defaults.rays_per_pixel);
       return RTF_EXIT_OK;
     } else if (VAL("--lens")) lens = v;
     else if (VAL("--model")) model = v;

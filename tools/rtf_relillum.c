@@ -24,7 +24,7 @@ static const char *usage =
     "  --points N          image heights, evenly from 0 to --max-height (default 101)\n"
     "  --max-height MM     largest image height (default: just beyond the last height\n"
     "                      where any ray passes, found by a coarse scan)\n"
-    "  --ri-grid N         grid points across the sampling disc (default 256; --grid N:\n"
+    "  --ri-grid N         grid points across the sampling disc (default %zu; --grid N:\n"
     "                      the old spelling)\n"
     "  --reference CSV     'image_height_mm,relative_illumination' rows (e.g. Zemax's):\n"
     "                      print the RMSE against it at its heights to stderr\n"
@@ -70,13 +70,15 @@ static int read_ref(const char *path, double **h, double **v, size_t *n, rtf_err
 int rtf_cmd_relillum(int argc, char **argv) {
   const char *cmd = "relillum", *lensname = NULL, *modelpath = NULL, *out = "-", *ref = NULL, *v;
   double film = NAN, hmax = NAN, wl = NAN;
-  unsigned long npts = 101, grid = 256;
+  rtf_relillum_options defaults;
+  rtf_relillum_options_default(&defaults);
+  unsigned long npts = 101, grid = defaults.grid;
   int bad = 0;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i];
 #define VAL(flag) ((v = cli_value(cmd, argc, argv, &i, flag, &bad)) != NULL)
     if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      fputs(usage, stdout);
+      printf(usage, defaults.grid);
       return RTF_EXIT_OK;
     } else if (cli_is(a, "--lens")) {
       if (!VAL("--lens")) return 2;
