@@ -27,6 +27,7 @@ void rtf_build_options_default(rtf_build_options *o) {
   o->fit_z = -1;
   o->output_auto = 1;
   o->check_fit = 1;
+  o->direction_report = 1;
 }
 
 /* The selector of a sparse fit: the options' own, else the enum's. */
@@ -865,7 +866,9 @@ int rtf_build_model(const rtf_raydata *const *sets, size_t nsets, const rtf_buil
   rtf_build_report local;
   if (!rep) rep = &local;
   if (!st) st = build_model_on(use, nsets, opt, mp, rep, err);
-  if (!st && !(st = direction_errors(use[0], *mp, rep, err))) {
+  if (!st && !opt->direction_report && !opt->dirparam)
+    rep->dir_mrad_rms = rep->dir_mrad_max = rep->pbrt_mrad_rms = rep->pbrt_mrad_max = NAN;
+  else if (!st && !(st = direction_errors(use[0], *mp, rep, err))) {
     json_t *dj = (*mp)->extension ? json_object_get((*mp)->extension, "direction") : NULL;
     if (dj) {
       json_t *pe = json_object();

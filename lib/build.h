@@ -85,6 +85,12 @@ typedef struct rtf_build_options {
    * by raytransfer; the file's outdx, outdy (outdz) stay the direct fit that
    * pbrt-v4 reads, and the report gives the error of each. Not with --refine. */
   int dirparam;
+  /* 1 (default): the report's training-ray direction errors (dir_mrad_*,
+   * pbrt_mrad_*) are measured after the fit, one more pass over the data
+   * set; 0: skipped (left NAN) unless a direction parametrisation records
+   * them in the model. Sweeps and choose, which judge models on held-out
+   * rays, skip them (bench/build measures the cost). */
+  int direction_report;
 } rtf_build_options;
 
 /* A fit is absurd for its data when out x, y together are off (training
@@ -127,7 +133,8 @@ typedef struct rtf_build_report {
   /* First wavelength, training rays: angle between fitted and true output
    * direction, mrad, of the model raytransfer evaluates (dir_*) and of the
    * polynomials pbrt-v4 reads (pbrt_*: dz = sign(outdz) sqrt|1 - dx^2 - dy^2|
-   * with a dz polynomial, else sqrt(1 - dx^2 - dy^2)); equal for cartesian. */
+   * with a dz polynomial, else sqrt(1 - dx^2 - dy^2)); equal for cartesian.
+   * NAN when the options' direction_report was 0 and none was needed. */
   double dir_mrad_rms, dir_mrad_max, pbrt_mrad_rms, pbrt_mrad_max;
 } rtf_build_report;
 

@@ -304,6 +304,7 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
    * which is kept (as in a sweep). */
   bo.check_fit = 0;
   bo.output_auto = 0;
+  bo.direction_report = 0; /* candidates are judged on held-out rays (build.h) */
   bo.boundary = c->bd;
   int resolved = bo.raypass == &rtf_raypass_auto && c->auto_method;
   if (resolved) bo.raypass = c->auto_method;
