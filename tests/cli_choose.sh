@@ -11,6 +11,11 @@ check "no sensor is a usage error" 2 "$rtf" choose dgauss28deg --pixel-um 4 -o "
 check "one sensor size is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36 --pixel-um 4 -o "$dir/m.json"
 check "no pixel is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 -o "$dir/m.json"
 check "no output is a usage error" 2 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 4
+# The output's folder is checked before the data set is traced, not after
+# minutes of fitting.
+check "missing output folder fails at once" 1 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 4 -o "$dir/no/such/m.json"
+grep_err "names the folder" "folder $dir/no/such: No such file"
+absent "nothing traced first" "$dir/err" "data set"
 # 8 x 8 data set (5192 rays), 200 rays per pixel, 41 ESF positions.
 coarse="--heights 8 --rings 8 --rays-per-pixel 200 --esf-points 41 --eval-rays 2000 --no-sparse"
 ops() { sed -n 's/^chose .*): \([0-9]*\) operations per ray.*/\1/p' "$1"; }

@@ -76,4 +76,11 @@ check "esf, --object-distance" 0 "$rtf" esf --lens dgauss28deg --object-distance
 grep_err "--object-distance names its replacement" "old spelling of --distances"
 check "esf, --distances" 0 "$rtf" esf --lens dgauss28deg --distances 1000 --half-width-mm 0.02 --rays-per-pixel 64 -o "$dir/e2.csv"
 same "same ESF either way" "$dir/e1.csv" "$dir/e2.csv"
+
+# Degrees that parity makes equal are said by sweep as by fit, and not
+# without parity (--list-jobs: the data set only, no fit).
+check "sweep --list-jobs, dense 3-5" 0 "$rtf" sweep dgauss28deg --dense 3-5 --heights 3 --rings 2 --list-jobs -o "$dir/par"
+grep_err "sweep says degree 4 is degree 3 again" "dense degree 4 holds the same terms as the degree below"
+check "sweep --list-jobs, --no-parity" 0 "$rtf" sweep dgauss28deg --dense 3-5 --no-parity --heights 3 --rings 2 --list-jobs -o "$dir/nopar"
+absent "and says nothing without parity" "$dir/err" "same terms"
 finish

@@ -324,6 +324,20 @@ int cli_recipe_flag(const char *cmd, int argc, char **argv, int *i, rtf_recipe *
   return 0;
 }
 
+int cli_parity_same_as_below(int degree, int parity, int with_z) {
+  if (!parity || degree < 2) return 0;
+  int same = 1;
+  for (int k = 0; k < RTF_OUT_COUNT && same; k++) {
+    if (!with_z && (k == RTF_OUT_Z || k == RTF_OUT_DZ)) continue;
+    rtf_terms a = {0}, b = {0};
+    if (rtf_terms_parity(degree, k, &a, NULL) || rtf_terms_parity(degree - 1, k, &b, NULL)) same = 0;
+    else same = a.n == b.n;
+    rtf_terms_free(&a);
+    rtf_terms_free(&b);
+  }
+  return same;
+}
+
 void cli_trim_dir(char *p) {
   size_t n = strlen(p);
   while (n > 1 && p[n - 1] == '/') p[--n] = '\0';

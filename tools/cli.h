@@ -68,6 +68,12 @@ struct rtf_recipe;
 int cli_recipe_flag(const char *cmd, int argc, char **argv, int *i, struct rtf_recipe *r,
                     const char *const *skip);
 
+/* Under parity a dense fit of degree d may hold exactly the terms of degree
+ * d - 1 (x, y, dx, dy take odd total degrees only, z and dz even ones): 1
+ * when it does, for the outputs fitted (with_z: z and dz too), from the
+ * parity term lists the fit itself uses; 0 otherwise or without parity. */
+int cli_parity_same_as_below(int degree, int parity, int with_z);
+
 /* Strip trailing slashes from a folder path in place ("sweep/" -> "sweep";
  * "/" stays). */
 void cli_trim_dir(char *path);

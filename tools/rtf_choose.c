@@ -8,6 +8,7 @@
 
 #include "choose.h"
 #include "cli.h"
+#include "cli_out.h"
 #include "registry.h"
 #include "rtf.h"
 
@@ -178,6 +179,11 @@ int rtf_cmd_choose(int argc, char **argv) {
   if (!(o.pixel_um > 0)) { cli_usage_error(cmd, "--pixel-um P is required"); goto done; }
   if (!outpath) { cli_usage_error(cmd, "no output file (-o MODEL.json)"); goto done; }
   if (no_sparse && nsel) { cli_usage_error(cmd, "--no-sparse and --sparse exclude each other"); goto done; }
+  /* The output is checked before minutes of fitting, not after. */
+  if (cli_output_ok(cmd, "-o", outpath)) {
+    rc = RTF_EXIT_FAIL;
+    goto done;
+  }
   if (nsel) {
     o.selectors = sel;
     o.nselectors = nsel;

@@ -124,17 +124,8 @@ static void on_step(void *user, size_t wi, int output, const rtf_select_info *in
  * rather than fit the same model under another name. Counts come from the
  * same parity term lists the fit uses. */
 static void note_parity_degree(const rtf_build_options *o, int with_z) {
-  if (o->method != RTF_BUILD_DENSE || !o->parity || o->degree < 2) return;
-  int same = 1;
-  for (int k = 0; k < RTF_OUT_COUNT && same; k++) {
-    if (!with_z && (k == RTF_OUT_Z || k == RTF_OUT_DZ)) continue;
-    rtf_terms a = {0}, b = {0};
-    if (rtf_terms_parity(o->degree, k, &a, NULL) || rtf_terms_parity(o->degree - 1, k, &b, NULL)) same = 0;
-    else same = a.n == b.n;
-    rtf_terms_free(&a);
-    rtf_terms_free(&b);
-  }
-  if (same)
+  if (o->method != RTF_BUILD_DENSE) return;
+  if (cli_parity_same_as_below(o->degree, o->parity, with_z))
     fprintf(stderr,
             "rtf fit: note: under parity --dense %d holds the same terms as --dense %d (x, y, dx, dy "
             "take odd total degrees only%s): the same model; give an odd degree, or --no-parity\n",

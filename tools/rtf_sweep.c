@@ -540,6 +540,22 @@ int rtf_cmd_sweep(int argc, char **argv) {
     rtf_lens_free(L);
     if (rc) goto free_opts;
   }
+  /* Under parity an even dense degree on a plane output is the odd one below
+   * it again (rtf fit says the same of one degree): say which, once. */
+  if (job < 0) {
+    char same[512] = "";
+    size_t at = 0, k = 0;
+    for (size_t i = 0; i < o.ndegrees && at < sizeof same; i++)
+      if (cli_parity_same_as_below(o.degrees[i], o.base.parity, o.base.output != RTF_RAYDATA_PLANE)) {
+        int w = snprintf(same + at, sizeof same - at, "%s%d", k++ ? ", " : "", o.degrees[i]);
+        if (w > 0) at += (size_t)w;
+      }
+    if (k)
+      fprintf(stderr, "rtf sweep: note: under parity dense degree%s %s hold%s the same terms as the degree "
+              "below (x, y, dx, dy take odd total degrees only on a plane output): the same model%s fitted "
+              "again; --no-parity fits every monomial\n", k > 1 ? "s" : "", same, k > 1 ? "" : "s",
+              k > 1 ? "s" : "");
+  }
   canon = canonical_command(lens, &o);
   if (!canon) {
     rc = RTF_EXIT_FAIL;
