@@ -5,6 +5,9 @@
  * camera's code does it (no fused multiply-adds: this file is built without
  * contraction, as C11 mode asks). */
 #include "pbrtview.h"
+
+#include <jansson.h>
+
 #include "alloc.h"
 #include "fileio.h"
 #include "metrics.h"

@@ -31,7 +31,6 @@
 #ifndef RTF_PBRTVIEW_H
 #define RTF_PBRTVIEW_H
 
-#include <jansson.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -50,7 +49,10 @@ typedef struct rtf_pbrtview rtf_pbrtview;
 int rtf_pbrtview_load(const char *path, rtf_pbrtview **view, rtf_error *err);
 int rtf_pbrtview_parse(const char *text, size_t len, const char *source, rtf_pbrtview **view,
                        rtf_error *err);
-int rtf_pbrtview_from_json(const json_t *root, const char *source, rtf_pbrtview **view,
+/* jansson's object, declared as in raypass.h: a caller of from_json includes
+ * <jansson.h> itself. */
+struct json_t;
+int rtf_pbrtview_from_json(const struct json_t *root, const char *source, rtf_pbrtview **view,
                            rtf_error *err);
 /* The view of what rtf_model_save would write for `model`. */
 int rtf_pbrtview_from_model(const rtf_model *model, rtf_pbrtview **view, rtf_error *err);

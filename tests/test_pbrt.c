@@ -3,6 +3,7 @@
  * rules, and against rtf's own view of every kind of model rtf writes and of
  * the paper's two files: the two must agree within float rounding on rays
  * inside the fitted domain. */
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>

@@ -3,6 +3,7 @@
  * region known in closed form and must classify clear cases right and survive
  * its JSON round trip, so a method added to the registry is tested here
  * without a line of this file changing. */
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>

@@ -2,6 +2,7 @@
  * closed forms, the output-surface choice on synthetic ray bundles whose
  * pupil is known, on the shipped lenses, and models of the fisheye and the
  * 200-degree lens judged against the exact tracer. */
+#include <jansson.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
