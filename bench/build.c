@@ -2,7 +2,8 @@
  * side in one process: rtf_build_model on one data set with the report
  * (direction_report 1, the default) and without (0, as sweeps and choose
  * fit), alternating, for a few dense degrees and a sparse OLS fit. Prints the
- * median seconds of each and their ratio.
+ * fastest and the median seconds of each and their ratios (on a shared,
+ * loaded machine the fastest run is the steadier figure).
  *
  * usage: bench/build [LENS [REPS]]   (default dgauss28deg, 5; the paper's
  * data-set plan, 51 heights x 30 rings) */
@@ -46,8 +47,9 @@ int main(int argc, char **argv) {
     return 1;
   }
   printf("bench/build: %s, %zu rays; rtf_build_model with and without the direction report, "
-         "median of %d each, alternating\n", lensname, rd->n, reps);
-  printf("%-14s %12s %12s %8s\n", "fit", "with_s", "without_s", "ratio");
+         "%d runs each, alternating\n", lensname, rd->n, reps);
+  printf("%-14s %10s %10s %7s %10s %10s %7s\n", "fit", "with_min", "w/o_min", "ratio", "with_med", "w/o_med",
+         "ratio");
   struct {
     const char *label;
     rtf_build_method method;
@@ -89,8 +91,9 @@ int main(int argc, char **argv) {
         rtf_model_free(m);
       }
     if (rc) break;
-    double a = median(t[1], (size_t)reps), b = median(t[0], (size_t)reps);
-    printf("%-14s %12.4f %12.4f %8.3f\n", fits[f].label, a, b, a / b);
+    double a = median(t[1], (size_t)reps), b = median(t[0], (size_t)reps); /* sorts: [0] is the least */
+    printf("%-14s %10.4f %10.4f %7.3f %10.4f %10.4f %7.3f\n", fits[f].label, t[1][0], t[0][0], t[1][0] / t[0][0], a,
+           b, a / b);
   }
   rtf_raydata_free(rd);
   rtf_tracer_free(tr);

@@ -552,8 +552,8 @@ int rtf_cmd_sweep(int argc, char **argv) {
       }
     if (k)
       fprintf(stderr, "rtf sweep: note: under parity dense degree%s %s hold%s the same terms as the degree "
-              "below (x, y, dx, dy take odd total degrees only on a plane output): the same model%s fitted "
-              "again; --no-parity fits every monomial\n", k > 1 ? "s" : "", same, k > 1 ? "" : "s",
+              "below%s (x, y, dx, dy take odd total degrees only on a plane output): the same model%s; "
+              "--no-parity fits every monomial\n", k > 1 ? "s" : "", same, k > 1 ? "" : "s", k > 1 ? " each" : "",
               k > 1 ? "s" : "");
   }
   canon = canonical_command(lens, &o);
