@@ -10,9 +10,22 @@
 # against Zemax's where there are any; Fig. 11: ESF RMSE against dense degree.
 # MODE quick: 512 samples per pixel, 2000 ESF rays per pixel; full: 4096 and
 # 20,000 (the paper's ESF count).
-# Environment: RTF (the rtf binary), WORK (scratch folders; default ./work).
+# The two models are fitted again from the sweep's data set and pupil
+# boundary with the sweep job's recipe but the ray-pass function RAYPASS
+# (default auto, as rtf fit and rtf choose; "sweep" keeps the sweep's own
+# models, minimal ellipses): the polynomials are the sweep's, the ray-pass
+# function decides the relative illumination and the profiles' shape (Fig. 8,
+# wideangle200deg, full mode: 0.065 RMSE with the sweep's minimal ellipses,
+# 0.0069 with auto's radial, against a seed-to-seed noise of 0.0096).
+# run.sh MODE LENS...: only those lenses; the other lenses' rows in results/
+# are kept as they are.
+# Environment: RTF (the rtf binary), WORK (scratch folders; default ./work),
+# RAYPASS.
 set -e
 mode=${1:-quick}
+[ $# -gt 0 ] && shift
+only="$*"
+raypass=${RAYPASS:-auto}
 here=$(cd "$(dirname "$0")" && pwd)
 rtf=${RTF:-rtf}
 top=${WORK:-work}
@@ -34,6 +47,18 @@ fi
 seed=1
 xres=400; yres=5
 start=$(date +%s)
+# With a lens list, the rows of the other lenses are carried over from the
+# results already there (of this mode only).
+old=$work/previous
+rm -rf "$old"; mkdir -p "$old"
+if [ -n "$only" ]; then
+  for f in models profiles relillum esf degree; do
+    [ -f "$res/$f.csv" ] || { echo "paper: $res/$f.csv missing: run all lenses first" >&2; exit 1; }
+    grep -q "mode $mode:" "$res/$f.csv" || { echo "paper: $res/$f.csv is not of mode $mode" >&2; exit 1; }
+    cp "$res/$f.csv" "$old/$f.csv"
+  done
+  [ -f "$res/times-$mode.txt" ] && cp "$res/times-$mode.txt" "$old/times.txt"
+fi
 : >"$work/times.txt"
 
 hdr() { # hdr WHAT: the # lines every CSV here starts with
@@ -47,8 +72,9 @@ rmse() { # rmse FILE COL_A COL_B: RMSE between two columns of a CSV (after its h
 data() { grep -v '^#' "$1" | tail -n +2; } # data FILE: a CSV's rows
 
 {
-  hdr "the models used per lens (dense: nearest degree 8, ties to the higher; sparse: lowest pos_rms_um)"
-  echo "lens,dense_job,dense_degree,dense_ops,dense_pos_rms_um,sparse_job,sparse_method,sparse_terms,sparse_ops,sparse_pos_rms_um"
+  hdr "the models used per lens (dense: nearest degree 8, ties to the higher; sparse: lowest pos_rms_um; ops and pos_rms_um from the sweep)"
+  echo "# raypass: the models' ray-pass function (rtf fit --raypass $raypass on the sweep's rays.bin and rays.bin.boundary, the job's recipe otherwise; auto: its choice)"
+  echo "lens,dense_job,dense_degree,dense_ops,dense_pos_rms_um,sparse_job,sparse_method,sparse_terms,sparse_ops,sparse_pos_rms_um,raypass"
 } >"$res/models.csv"
 {
   hdr "demo-scene middle line (Fig. 8): mean of the rows of a ${xres}x$yres strip, $spp spp; profiles normalised to the exact lens's maximum"
@@ -69,6 +95,11 @@ data() { grep -v '^#' "$1" | tail -n +2; } # data FILE: a CSV's rows
 } >"$res/degree.csv"
 
 while read -r lens d1 d2 film surface; do
+  if [ -n "$only" ] && ! echo " $only " | grep -q " $lens "; then
+    for f in models profiles relillum esf degree; do grep "^$lens," "$old/$f.csv" >>"$res/$f.csv" || true; done
+    [ -f "$old/times.txt" ] && grep "^$lens " "$old/times.txt" >>"$work/times.txt" || true
+    continue
+  fi
   echo "paper: $lens ($mode)" >&2
   sw=$top/speed-accuracy-$mode/$lens
   if [ ! -f "$sw/sweep.csv" ]; then
@@ -90,9 +121,27 @@ while read -r lens d1 d2 film surface; do
         if (dj == "" || d < dd || (d == dd && $2 + 0 > ddeg)) { dj = j; dd = d; ddeg = $2 + 0; dops = $5; dpos = $6 } }
       else if ($6 != "" && (sj == "" || $6 + 0 < spos)) { sj = j; sm = $1; st = $3; sops = $5; spos = $6 + 0 } }
     END { print lens, dj, ddeg, dops, dpos, sj, sm, st, sops, spos }' >"$w/models.txt"
-  cat "$w/models.txt" >>"$res/models.csv"
   dense=$sw/models/$(printf %03d "$(cut -d, -f2 "$w/models.txt")").json
   sparse=$sw/models/$(printf %03d "$(cut -d, -f6 "$w/models.txt")").json
+  if [ "$raypass" != sweep ]; then
+    # The job's recipe (sweep.conf) as rtf fit flags, with this ray-pass
+    # function; the output surface is the data set's own.
+    for m in dense sparse; do
+      j=$(cut -d, -f$([ $m = dense ] && echo 2 || echo 6) "$w/models.txt")
+      flags=$(sed -n "s/^job $j: //p" "$sw/sweep.conf" | tr ' ' '\n' | awk -F= -v rp="$raypass" '
+        $1 == "raypass" { printf " --raypass %s", rp; next }
+        $1 == "output-surface" || $0 == "parity=on" { next }
+        $0 == "parity=off" { printf " --no-parity"; next }
+        NF == 2 { printf " --%s %s", $1, $2 }')
+      # shellcheck disable=SC2086
+      "$rtf" fit "$sw/rays.bin" $flags -o "$w/$m.json" 2>"$w/$m.fit.log" || { tail -5 "$w/$m.fit.log" >&2; exit 1; }
+    done
+    dense=$w/dense.json
+    sparse=$w/sparse.json
+  fi
+  # the ray-pass function the models use (the provenance's; auto records its choice there)
+  rp=$(grep -o '"raypass": *"[a-z]*"' "$dense" | head -1 | sed 's/.*"\([a-z]*\)"$/\1/')
+  echo "$(cat "$w/models.txt"),$rp" >>"$res/models.csv"
 
   # Fig. 8: the film just wider (1.1 x) than the exact lens's image circle at
   # this film distance, so that the row shows the circle's edges too.
@@ -203,6 +252,6 @@ wideangle200deg 3000 100 2.010 front
 LENSES
 
 ( cd "$res" && gnuplot -e "zri='$zri'" "$here/plot.gp" )
-# total: this experiment's own time, without any sweep it had to run
-echo "total $(( $(date +%s) - start - $(awk '/^sweep-/ { s += $2 } END { print s + 0 }' "$work/times.txt") ))" >>"$work/times.txt"
+# total: this experiment's own time per lens, summed (without any sweep it had to run)
+echo "total $(awk '!/^sweep-/ { s += $2 } END { print s + 0 }' "$work/times.txt")" >>"$work/times.txt"
 cp "$work/times.txt" "$res/times-$mode.txt"
