@@ -106,9 +106,9 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "Run time: $(sed 's/total //' "$mc/times-$mode.txt") s. Full logs: \`model-choice/results/LENS-Pum.{txt,log}\` and \`pixels-LENS-Pum.{txt,log}\`."
   echo
   sh "$here/aspheric/report.sh" "$mode"
-  # Wide fields: run apart (experiments/widefield/run.sh, circle.sh), its
-  # section kept with its results.
-  [ -f "$here/widefield/report.md" ] && { cat "$here/widefield/report.md"; echo; }
+  # Wide fields: run apart (experiments/widefield/run.sh, circle.sh); its
+  # section from their results.
+  [ -f "$here/widefield/results/fieldangle_summary.csv" ] && { sh "$here/widefield/report.sh"; echo; }
   echo "## Closing note"
   echo
   grep -v '^#' "$sa/speedups.csv" | awk -F, 'NR > 1 && $2 == "esf" { n[$1]++ }

@@ -13,9 +13,12 @@ cat <<EOF
 ## Paper reproduction: Figs. 8-11 (experiments/paper)
 
 The paper's evaluation for its six lenses, from the models of the speed-accuracy sweeps (next section)
-(the same data sets, fits and distances; nothing is fitted again). Per lens, the **dense model** is
+(the same data sets, recipes and distances). Per lens, the **dense model** is
 the degree nearest 8 that the sweep has (ties to the higher degree) and the **sparse model** the
-sweep's sparse model with the lowest held-out position RMS. The dense fits keep only the
+sweep's sparse model with the lowest held-out position RMS. Both are fitted again from the sweep's
+data set and traced pupil boundary with the job's recipe but \`--raypass auto\` (rtf fit's and rtf
+choose's default; the sweeps keep minimal ellipses): the polynomials are the sweep's (its ops and
+position RMS below), the ray-pass function, named in the last column, is auto's choice. The dense fits keep only the
 symmetry-allowed terms, and out x, y, dx, dy have only odd total degree: an even degree adds no
 term to them, so dense degree 2k is the degree 2k-1 model (same operation count) except where out z
 and dz are fitted too (the wide-angle lens's front-surface output).
@@ -41,6 +44,21 @@ share its random numbers as far as their paths agree, so a model can come out be
 
 EOF
 csv2md "$res/profiles.csv"
+for f in "$res"/*.fig8_factors.csv; do
+  [ -f "$f" ] || continue
+  lens=$(basename "$f" .fig8_factors.csv)
+  cat <<EOF
+
+What limits the profile of $lens (\`paper/fig8_factors.sh $mode\`, \`results/$lens.fig8_factors.csv\`): the
+dense model fitted again with one factor changed at a time, rendered on the same strip with the same
+seed. The ray-pass function decides the profile; the polynomial's accuracy and the output surface do
+not show (the scene is 0.3 m and more away, where a pixel of this strip spans about 10 mrad of field), and the
+model has no object distance of its own to disagree with the scene's (its rays start on the lens's
+surface and go on in air).
+
+EOF
+  csv2md "$f"
+done
 cat <<EOF
 
 ### Fig. 9: relative illumination against Zemax
@@ -50,7 +68,8 @@ infinity (\`rtf lens info\` bfl_mm; Zemax's curves match a lens focused at infin
 film distance the exact Double Gauss is 0.091 from Zemax instead of 0.018), grid 256; RMSE against
 Zemax from \`--reference\` (at Zemax's heights). The exact trace's own gap to Zemax for the inverse
 telephoto and the Cooke (about 0.12) is the unexplained one noted in DESIGN.md §3, not the models'. A model's relative illumination is decided by its ray-pass
-function (minimal ellipses here) alone, so the dense and the sparse model of one lens agree.
+function (auto's choice here, the models table's last column) alone, so the dense and the sparse
+model of one lens agree.
 Petzval: \`petzval-relativeillum-zemax.csv\` and \`petzval-5mminput-relativeillum-zemax.csv\` hold
 the same numbers; the second is named for the paper's RTF with 5 mm plane offsets, which do not
 change the lens's illumination, and our sweeps use no offsets, so the first is used. Wide angle:

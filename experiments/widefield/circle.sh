@@ -10,7 +10,9 @@
 # relative illumination stays near 1 out to the edge, so this is the edge at
 # half maximum). Renders and fits already in WORK are reused. The
 # models: dense degree 9 on the front surface with the equal-area direction,
-# one per ray-pass function. results/circle.csv.
+# one per ray-pass function (minimal ellipses, circles, radial, the mask) and
+# one with --raypass auto (rtf fit's default; its choice is named).
+# results/circle.csv.
 # MODE quick: 16 spp; full: 64. Environment: RTF, WORK.
 set -e
 mode=${1:-quick}
@@ -58,14 +60,19 @@ rnoise=$(radius_px "$work/exact.prof.csv" "$thr" 3)
   echo "model,raypass,radius_px,exact_radius_px,difference_px,profile_rmse"
   echo "exact (seed 2),-,$rnoise,$rexact,$(awk -v a="$rnoise" -v b="$rexact" 'BEGIN { print a - b }'),-"
 } >"$res/circle.csv"
-for rp in minimalellipse circles nnmask; do
+for rp in minimalellipse circles radial nnmask auto; do
   m=$work/d9-$rp.json
   [ -f "$m" ] || "$rtf" fit "$work/rays.bin" --dense 9 --direction equal-area --raypass $rp -o "$m" 2>"$m.log"
+  chosen=$(grep -o '"raypass": *"[a-z]*"' "$m" | head -1 | sed 's/.*"\([a-z]*\)"$/\1/')
+  # auto's model is the chosen function's, fitted the same way: its render too
+  [ "$rp" = auto ] && [ ! -f "$work/$rp.pfm" ] && [ -f "$work/$chosen.pfm" ] && cp "$work/$chosen.pfm" "$work/$rp.pfm"
   [ -f "$work/$rp.pfm" ] || "$rtf" render "$work/white.pbrt" --camera-rtf "$m" --film-distance $film --spp $spp \
     -o "$work/$rp.png" --pfm "$work/$rp.pfm" 2>/dev/null
   out=$("$rtf" compare "$work/exact.pfm" "$work/$rp.pfm" --csv "$work/$rp.prof.csv")
   rmse=$(echo "$out" | sed -n 's/.*profile_rmse[^0-9]*\([0-9.e+-]*\).*/\1/p' | head -1)
   r=$(radius_px "$work/$rp.prof.csv" "$thr" 3)
-  echo "dense9-equal-area,$rp,$r,$rexact,$(awk -v a="$r" -v b="$rexact" 'BEGIN { print a - b }'),$rmse" >>"$res/circle.csv"
+  name=$rp
+  [ "$rp" = auto ] && name="auto ($chosen)"
+  echo "dense9-equal-area,$name,$r,$rexact,$(awk -v a="$r" -v b="$rexact" 'BEGIN { print a - b }'),$rmse" >>"$res/circle.csv"
 done
 echo "# $(($(date +%s) - start)) s" >>"$res/circle.csv"

@@ -6,6 +6,8 @@ set terminal pngcairo size 1200,1100 font ',10'
 set output res.'/fieldangle.png'
 f = res.'/fieldangle.csv'
 models = 'dense11-cartesian dense11-equal-area ols150-equal-area'
+# the equal-area dense model with each ray-pass function (the three above take auto's choice)
+rpmodels = 'dense11-equal-area-minimalellipse dense11-equal-area-circles dense11-equal-area-radial dense11-equal-area-nnmask'
 lenses = 'wideangle200deg fisheye10mm'
 sel(l, m) = sprintf("< grep '^%s,%s,' %s", l, m, f)
 set multiplot layout 3,2 title 'Error over field angle (held-out field heights, rays both pass)'
@@ -27,7 +29,7 @@ unset logscale y
 do for [l in lenses] {
   set title l
   set ylabel 'pass/fail disagreement (fraction of rays)'
-  plot for [m in models] sel(l, m) u 4:11 w lp pt 7 ps 0.5 t m
+  plot for [m in rpmodels] sel(l, m) u 4:11 w lp pt 7 ps 0.5 t m[20:]
 }
 unset multiplot
 
@@ -35,12 +37,12 @@ set terminal pngcairo size 1200,450 font ',10'
 set output res.'/ri.png'
 g = res.'/ri.csv'
 selr(l, m) = sprintf("< grep '^%s,%s,' %s", l, m, g)
-set multiplot layout 1,2 title 'Relative illumination: models (minimal ellipses) against the exact lens'
+set multiplot layout 1,2 title 'Relative illumination: dense 11 equal-area with each ray-pass function against the exact lens'
 do for [l in lenses] {
   set title l
   set xlabel 'image height (mm)'
   set ylabel 'relative illumination'
   plot selr(l, 'exact') u 3:4 w l lw 3 lc rgb 'black' t 'exact', \
-       for [m in models] selr(l, m) u 3:4 w l t m
+       for [m in rpmodels] selr(l, m) u 3:4 w l t m[20:]
 }
 unset multiplot
