@@ -69,11 +69,13 @@ one() {
   m=$f/$name.json
   # shellcheck disable=SC2068
   [ -f "$m" ] || "$rtf" fit "$rays" $@ -o "$m" 2>"$m.log" || { tail -3 "$m.log" >&2; exit 1; }
+  [ -f "$f/$name.pfm" ] || fresh=$((fresh + 1))
   [ -f "$f/$name.pfm" ] || "$rtf" render "$w/strip.pbrt" -o - --spp $spp --film-distance "$film" \
     --camera-rtf "$m" --pfm "$f/$name.pfm" 2>>"$f/render.log"
   train=$(sed -n 's/.*train RMS x \([0-9.e+-]*\) um y \([0-9.e+-]*\) um.*/\1 \2/p' "$m.log" | awk '{ printf "%.3g", sqrt(($1 * $1 + $2 * $2) / 2) }')
   echo "$factor,$what,$(chosen "$m"),$train,$(profile "$f/$name.pfm")" >>"$out"
 }
+fresh=0; total=9
 out=$res/$lens.fig8_factors.csv
 {
   echo "# raytransfer paper reproduction, mode $mode: $lens Fig. 8 profile (run.sh's strip, film $film mm, $spp spp, seed 1) with one factor of the dense model (sweep job $dj) changed at a time"
@@ -84,10 +86,10 @@ out=$res/$lens.fig8_factors.csv
 base=$(recipe "$dj" auto)
 for rp in minimalellipse circles radial nnmask auto; do
   # shellcheck disable=SC2086
-  one "d-$rp" ray-pass "dense job $dj" "$sw/rays.bin" $(recipe "$dj" $rp)
+  one "d-$rp" ray-pass "dense job $dj with --raypass $rp" "$sw/rays.bin" $(recipe "$dj" $rp)
 done
 # shellcheck disable=SC2086
-one d-ea polynomial "dense job $dj, equal-area direction" "$sw/rays.bin" $base --direction equal-area
+one d-ea polynomial "dense job $dj with the equal-area direction" "$sw/rays.bin" $base --direction equal-area
 # shellcheck disable=SC2086
 one s-auto polynomial "sparse job $sj" "$sw/rays.bin" $(recipe "$sj" auto)
 # The same plan traced to the plane (the sweep's plan line in sweep.conf).
@@ -96,7 +98,7 @@ h=$(echo "$plan" | awk '{ for (i = 1; i < NF; i++) if ($i == "heights") print $(
 r=$(echo "$plan" | awk '{ for (i = 1; i < NF; i++) if ($i == "rings") print $(i + 1) }')
 [ -f "$f/plane.bin" ] || "$rtf" trace "$lens" --heights "$h" --rings "$r" --output-surface plane -o "$f/plane.bin" 2>/dev/null
 # shellcheck disable=SC2086
-one d-plane "output surface" "dense job $dj, plane data kept on the plane" "$f/plane.bin" $base --output-surface data --no-check
+one d-plane "output surface" "dense job $dj on plane data kept on the plane" "$f/plane.bin" $base --output-surface data --no-check
 # shellcheck disable=SC2086
-one d-sphere "output surface" "dense job $dj, plane data moved to a sphere about the pupil" "$f/plane.bin" $base
-echo "# $(($(date +%s) - start)) s" >>"$out"
+one d-sphere "output surface" "dense job $dj on plane data moved to a sphere about the pupil" "$f/plane.bin" $base
+echo "# $(($(date +%s) - start)) s; $fresh of $total models rendered here, the others' renders reused from WORK" >>"$out"
