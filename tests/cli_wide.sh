@@ -4,28 +4,7 @@
 # direction parametrisation's flag and what the file keeps; a wide-angle
 # prescription written here (not shipped) gets a sane output surface from
 # trace, fit and choose, judged against its exact trace. Speaks TAP.
-rtf="${top_builddir:-.}/tools/rtf"
-dir=$(mktemp -d /tmp/rtf-cli-wide-XXXXXX) || exit 99
-trap 'rm -rf "$dir"' EXIT
-n=0
-fails=0
-check() { # check DESCRIPTION EXPECTED-STATUS COMMAND...
-  desc=$1; want=$2; shift 2
-  n=$((n + 1))
-  "$@" >"$dir/out" 2>"$dir/err"; got=$?
-  if [ "$got" -eq "$want" ]; then echo "ok $n - $desc"
-  else echo "not ok $n - $desc (exit $got, wanted $want)"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-grep_err() { # grep_err DESCRIPTION PATTERN: the last command's stderr matches
-  n=$((n + 1))
-  if grep -q -- "$2" "$dir/err"; then echo "ok $n - $1"
-  else echo "not ok $n - $1"; sed 's/^/# /' "$dir/err"; fails=$((fails + 1)); fi
-}
-grep_file() { # grep_file DESCRIPTION PATTERN FILE
-  n=$((n + 1))
-  if grep -q -- "$2" "$3"; then echo "ok $n - $1"
-  else echo "not ok $n - $1"; fails=$((fails + 1)); fi
-}
+. "${top_srcdir:-.}/tests/cli_common.sh"
 
 small="--heights 9 --rings 6"
 check "fisheye traced on the default surface" 0 "$rtf" trace fisheye10mm $small -o "$dir/front.txt"
@@ -81,16 +60,8 @@ cat >"$dir/retro.dat" <<'LENS'
 40	3	1.62	10
 -15	0	1	10
 LENS
-le() { # le A B: A <= B (decimal numbers)
-  awk -v a="$1" -v b="$2" 'BEGIN { exit !(a != "" && a + 0 <= b + 0) }'
-}
 rms() { # rms KEY FILE: the rms of KEY in rtf eval --json output
   sed -n "s/.*\"$1\": *{\"rms\": *\([^,}]*\).*/\1/p" "$2" | head -1
-}
-assert_le() { # assert_le DESCRIPTION VALUE LIMIT
-  n=$((n + 1))
-  if le "$2" "$3"; then echo "ok $n - $1 ($2 <= $3)"
-  else echo "not ok $n - $1 ($2, wanted <= $3)"; fails=$((fails + 1)); fi
 }
 plan="--heights 11 --rings 8"
 check "retrofocus traced on the default surface" 0 "$rtf" trace "$dir/retro.dat" $plan -o "$dir/rf.txt"
@@ -102,22 +73,22 @@ cp "$dir/out" "$dir/rf7.eval"
 # Measured 0.82 um and 0.025 mrad RMS on these 4000 held-out rays (seed 1);
 # the limits allow 2.5 and 4 times that for other builds' rounding in the
 # fit, and are far below what a plane gives (below).
-assert_le "front: position RMS against the exact trace (um)" "$(rms position_um "$dir/rf7.eval")" 2
-assert_le "front: direction RMS against the exact trace (mrad)" "$(rms direction_mrad "$dir/rf7.eval")" 0.1
+below "front: position RMS against the exact trace (um)" "$(rms position_um "$dir/rf7.eval")" 2
+below "front: direction RMS against the exact trace (mrad)" "$(rms direction_mrad "$dir/rf7.eval")" 0.1
 check "dense 7 on the plane data" 0 "$rtf" fit "$dir/rp.txt" --dense 7 -o "$dir/rp7.json"
 grep_err "moves them to a sphere about the entrance pupil" "output surface: sphere of radius .* about the entrance pupil"
 check "the sphere model judged against the exact lens" 0 "$rtf" eval "$dir/rp7.json" --lens "$dir/retro.dat" --eval-rays 4000 --json
 cp "$dir/out" "$dir/rp7.eval"
 # Measured 1.07 um: the sphere is as good a place to end rays as the front
 # surface (same limit).
-assert_le "sphere: position RMS against the exact trace (um)" "$(rms position_um "$dir/rp7.eval")" 2
+below "sphere: position RMS against the exact trace (um)" "$(rms position_um "$dir/rp7.eval")" 2
 check "dense 7 kept on the plane" 0 "$rtf" fit "$dir/rp.txt" --dense 7 --output-surface data --no-check -o "$dir/rq7.json"
 check "the plane model judged against the exact lens" 0 "$rtf" eval "$dir/rq7.json" --lens "$dir/retro.dat" --eval-rays 4000 --json
 cp "$dir/out" "$dir/rq7.eval"
 # Measured 25.8 um: the same fit on the plane is 25 times worse, so the
 # automatic choice is what makes the two above pass (at least 5 times).
 pq=$(rms position_um "$dir/rq7.eval"); pp=$(rms position_um "$dir/rp7.eval")
-assert_le "the plane is worse than the chosen sphere (5 x sphere <= plane, um)" "$(awk -v a="$pp" 'BEGIN { print 5 * a }')" "$pq"
+below "the plane is worse than the chosen sphere (5 x sphere <= plane, um)" "$(awk -v a="$pp" 'BEGIN { print 5 * a }')" "$pq"
 # rtf choose on it: the same surface, and the chosen model within the
 # tolerance it claims when judged by the exact lens.
 coarse="--heights 8 --rings 8 --rays-per-pixel 200 --esf-points 41 --eval-rays 2000 --no-sparse --max-dense 8"
@@ -129,6 +100,5 @@ cp "$dir/out" "$dir/rc.eval"
 # choose held its position RMS to 0.25 px = 2.5 um on its own 2000 held-out
 # rays (measured 2.39 um there, 2.34 um here); twice that allows for the
 # other draw of rays.
-assert_le "chosen: position RMS against the exact trace (um)" "$(rms position_um "$dir/rc.eval")" 5
-echo "1..$n"
-[ "$fails" -eq 0 ]
+below "chosen: position RMS against the exact trace (um)" "$(rms position_um "$dir/rc.eval")" 5
+finish
