@@ -3,7 +3,10 @@
  * directions seen from the film point at image height h, E = ∫ cos θ dω, which
  * for points on a plane parallel to the film at distance D is ∫ cos⁴θ / D² dA.
  * Computed on a deterministic square grid over a disc every passing ray
- * crosses, and normalised to the curve's maximum (as Zemax does). Works on any
+ * crosses, row by row with each row's pass/fail edges located by bisection
+ * (so a boundary costs no area at random where it crosses a row, and the
+ * estimate converges about as the cell's square), and normalised to the
+ * curve's maximum (as Zemax does). Works on any
  * lens seen through rtf_mapper (the exact lens, an RTF model) or on a ray-pass
  * function alone. Reentrant; uses OpenMP across heights when built with it.
  *

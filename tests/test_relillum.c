@@ -41,9 +41,8 @@ START_TEST(thin_aperture_is_analytic) {
   rtf_error e;
   ck_assert_int_eq(rtf_relillum_mapper(&m, 50, 11, h, &o, ri, &e), RTF_OK);
   for (int i = 0; i < 11; i++) {
-    /* 256 cells across the disc: the rim's cells are half in, half out,
-     * about 2 pi 128 of 51,000 cells with errors that mostly cancel; 2e-3
-     * is a few times what remains. */
+    /* 256 rows across the disc: the rim's rows err alike at every height,
+     * and normalising cancels most of it (1e-6 remains); 2e-3 is loose. */
     ck_assert_double_eq_tol(ri[i], disc_exact(5, 50, h[i]) / disc_exact(5, 50, 0), 2e-3);
   }
   ck_assert(ri[0] == 1.0);
@@ -63,6 +62,61 @@ START_TEST(thin_aperture_is_analytic) {
   rtf_relillum_options_default(&o);
   t.a = 0;
   ck_assert_int_eq(rtf_relillum_mapper(&m, 50, 11, h, &o, ri, &e), RTF_ERANGE);
+}
+END_TEST
+
+/* Two thin apertures meeting on one plane: a ray passes if it crosses z = 0
+ * within radius a of the axis and within radius b of (0, s h), where h is
+ * the height of the film point it left (a second stop whose image moves
+ * with the field). The pass region is a lens-shaped intersection of two
+ * discs, the cat's eye of vignetting, with corners on every row. */
+typedef struct cats_eye {
+  double a, b, s;
+} cats_eye;
+
+static int cats_eye_map(const void *ctx, const rtf_ray *in, rtf_ray *out) {
+  const cats_eye *c = ctx;
+  double t = -in->o[2] / in->d[2];
+  double x = in->o[0] + t * in->d[0], y = in->o[1] + t * in->d[1], cy = c->s * in->o[1];
+  *out = *in;
+  return x * x + y * y < c->a * c->a && x * x + (y - cy) * (y - cy) < c->b * c->b;
+}
+
+/* Area of the intersection of discs of radii a and b, centres d apart. */
+static double lens_area(double a, double b, double d) {
+  if (d >= a + b) return 0;
+  if (d <= fabs(a - b)) return M_PI * fmin(a, b) * fmin(a, b);
+  double d1 = (d * d + a * a - b * b) / (2 * d), d2 = d - d1;
+  return a * a * acos(d1 / a) - d1 * sqrt(a * a - d1 * d1) + b * b * acos(d2 / b) - d2 * sqrt(b * b - d2 * d2);
+}
+
+START_TEST(cats_eye_is_analytic) {
+  /* Film 10 m away: over a region 10 mm across cos^4 departs from its value
+   * on the axis by 2 (5 / 10^4)^2 = 5e-7 at most, so E D^2 is the area. */
+  cats_eye c = {5.0, 4.0, -0.5};
+  const double D = 1e4;
+  rtf_mapper m = {.map = cats_eye_map, .ctx = &c, .input_z = 0, .aperture_z = 0, .aperture_radius = 5};
+  double h[9], e[9];
+  for (int i = 0; i < 9; i++) h[i] = 2.0 * i; /* centres 0 .. 8 mm apart: full overlap to a sliver */
+  rtf_relillum_options o;
+  rtf_relillum_options_default(&o);
+  o.normalise = 0;
+  rtf_error err;
+  for (size_t grid = 64; grid <= 128; grid *= 2) {
+    o.grid = grid;
+    ck_assert_int_eq(rtf_relillum_mapper(&m, D, 9, h, &o, e, &err), RTF_OK);
+    for (int i = 0; i < 9; i++) {
+      double exact = lens_area(c.a, c.b, fabs(c.s) * h[i]);
+      /* Relative to the full disc of radius b (cells of 0.18 and 0.09 mm):
+       * the rows' midpoint rule in y, worst next to the region's tips and
+       * corners; measured at most 6.2e-4 (grid 64) and 1.6e-4 (grid 128),
+       * about quadratic in the cell. Counting whole cells, as the
+       * estimator did before, misses by 2e-3 at grid 64, above this bound. */
+      double tol = grid == 64 ? 1.5e-3 : 4e-4;
+      ck_assert_msg(fabs(e[i] * D * D - exact) <= tol * M_PI * c.b * c.b, "grid %zu, h %g: %.6g against %.6g",
+                    grid, h[i], e[i] * D * D, exact);
+    }
+  }
 }
 END_TEST
 
@@ -154,6 +208,7 @@ int main(void) {
   tcase_set_timeout(t, 120);
   tcase_add_test(t, thin_aperture_is_analytic);
   tcase_add_test(t, rmse_interpolates_with_zero_tail);
+  tcase_add_test(t, cats_eye_is_analytic);
   tcase_add_test(t, dgauss_exact_matches_zemax);
   tcase_add_test(t, petzval_exact_matches_zemax);
   tcase_add_test(t, dgauss_paper_ellipses_alone);
