@@ -18,6 +18,8 @@ void rtf_boundary_options_default(rtf_boundary_options *o) {
   o->tolerance = 1e-5;
   o->test_rays = 400;
   o->seed = 1;
+  o->refine_depth = 4;
+  o->refine_tolerance = 1e-3;
 }
 
 void rtf_boundary_free(rtf_boundary *b) {
@@ -139,6 +141,136 @@ static int passes(const tracectx *t, double tx, double ty) {
 #define MARCH_STEPS 32
 #define MARCH_REACH 3
 
+/* Direction u from the centre (0, cy) at the height of t, pupil radius R:
+ * march out to the first failing step, bisect to tol * R, and look on for a
+ * second pass region. Returns 0 (passes as far as looked: no boundary in
+ * reach), 1 (boundary at (*tx, *ty)) or 2 (boundary, and something passes
+ * again beyond it). */
+static int bisect_direction(const tracectx *t, double cy, double R, const double u[2], double tol, double *tx,
+                            double *ty) {
+  double step = R / MARCH_STEPS, lo = 0, hi = NAN;
+  for (int i = 1; i <= MARCH_STEPS * MARCH_REACH; i++) {
+    double s = step * i;
+    if (!passes(t, s * u[0], cy + s * u[1])) {
+      hi = s;
+      break;
+    }
+    lo = s;
+  }
+  if (isnan(hi)) return 0;
+  double h0 = hi;
+  while (hi - lo > tol * R) {
+    double mid = 0.5 * (lo + hi);
+    if (passes(t, mid * u[0], cy + mid * u[1])) lo = mid;
+    else hi = mid;
+  }
+  double s = 0.5 * (lo + hi);
+  *tx = s * u[0];
+  *ty = cy + s * u[1];
+  for (int i = (int)(h0 / step) + 1; i <= MARCH_STEPS * MARCH_REACH; i++) {
+    double s2 = step * i;
+    if (passes(t, s2 * u[0], cy + s2 * u[1])) return 2;
+  }
+  return 1;
+}
+
+/* Heights being traced: the data set's, then those the refinement adds
+ * between them (appended, sorted at the end). Height q's m directions are
+ * tx[q m + j], ty[q m + j], found where ok[q m + j] != 0. */
+typedef struct hset {
+  size_t n, cap, m;
+  double *r, *cy, *R;
+  double *tx, *ty;
+  uint8_t *ok, *keep;
+} hset;
+
+static void hset_free(hset *h) {
+  rtf_free(h->r), rtf_free(h->cy), rtf_free(h->R);
+  rtf_free(h->tx), rtf_free(h->ty), rtf_free(h->ok), rtf_free(h->keep);
+}
+
+static int hset_alloc(hset *h, size_t cap, size_t m) {
+  memset(h, 0, sizeof *h);
+  h->cap = cap, h->m = m;
+  h->r = rtf_malloc_array(cap, sizeof(double));
+  h->cy = rtf_malloc_array(cap, sizeof(double));
+  h->R = rtf_malloc_array(cap, sizeof(double));
+  h->tx = rtf_malloc_array(cap * m, sizeof(double));
+  h->ty = rtf_malloc_array(cap * m, sizeof(double));
+  h->ok = rtf_calloc(cap * m, 1);
+  h->keep = rtf_calloc(cap, 1);
+  return h->r && h->cy && h->R && h->tx && h->ty && h->ok && h->keep ? RTF_OK : RTF_ENOMEM;
+}
+
+/* Trace the directions of heights [q0, q1) of h, in parallel. */
+static void trace_heights(const rtf_tracer *tr, double z0, hset *h, size_t q0, size_t q1, double tol) {
+  size_t m = h->m, total = (q1 - q0) * m;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1)
+#endif
+  for (size_t w = 0; w < total; w++) {
+    size_t q = q0 + w / m, j = w % m;
+    h->ok[q * m + j] = 0;
+    if (!isfinite(h->cy[q])) continue;
+    tracectx t = {tr, h->r[q], z0};
+    double u[2];
+    direction(j, m, u);
+    h->ok[q * m + j] =
+        (uint8_t)bisect_direction(&t, h->cy[q], h->R[q], u, tol, &h->tx[q * m + j], &h->ty[q * m + j]);
+  }
+}
+
+/* How far the boundary traced at height c departs from what the radial
+ * ray-pass function would interpolate there from heights a and b (centre
+ * and radius per direction linear in height; c halfway), as the largest
+ * difference in radius over the directions all three found, relative to c's
+ * largest radius. A direction found at c but not at both neighbours (or the
+ * reverse) counts as a departure of 1. */
+static double departure(const hset *h, size_t a, size_t b, size_t c) {
+  size_t m = h->m;
+  double worst = 0, rmax = 0;
+  for (size_t j = 0; j < m; j++) {
+    size_t ic = c * m + j;
+    if (!h->ok[ic]) continue;
+    rmax = fmax(rmax, hypot(h->tx[ic], h->ty[ic] - h->cy[c]));
+  }
+  if (!(rmax > 0)) return 0;
+  for (size_t j = 0; j < m; j++) {
+    size_t ia = a * m + j, ib = b * m + j, ic = c * m + j;
+    int na = h->ok[ia] != 0, nb = h->ok[ib] != 0, nc = h->ok[ic] != 0;
+    if (nc != (na && nb)) {
+      if (nc || na || nb) return 1;
+      continue;
+    }
+    if (!nc) continue;
+    double ra = hypot(h->tx[ia], h->ty[ia] - h->cy[a]), rb = hypot(h->tx[ib], h->ty[ib] - h->cy[b]);
+    double rc = hypot(h->tx[ic], h->ty[ic] - h->cy[c]);
+    worst = fmax(worst, fabs(rc - 0.5 * (ra + rb)) / rmax);
+  }
+  return worst;
+}
+
+typedef struct gap {
+  size_t a, b; /* indices into the hset, a below b */
+} gap;
+
+static int cmp_height(const void *x, const void *y, const hset *h) {
+  double p = h->r[*(const size_t *)x], q = h->r[*(const size_t *)y];
+  return (p > q) - (p < q);
+}
+
+/* Insertion sort of the kept height indices by height (a few hundred). */
+static void sort_by_height(size_t *idx, size_t n, const hset *h) {
+  for (size_t i = 1; i < n; i++) {
+    size_t v = idx[i], j = i;
+    while (j > 0 && cmp_height(&idx[j - 1], &v, h) > 0) {
+      idx[j] = idx[j - 1];
+      j--;
+    }
+    idx[j] = v;
+  }
+}
+
 int rtf_boundary_trace(const rtf_tracer *tr, const rtf_raydata *rd, const rtf_boundary_options *opt,
                        rtf_boundary **out, rtf_error *err) {
   rtf_boundary_options def;
@@ -151,29 +283,35 @@ int rtf_boundary_trace(const rtf_tracer *tr, const rtf_raydata *rd, const rtf_bo
   if (!tr) return rtf_error_set(err, RTF_EINVAL, "boundary: no tracer");
   int st = check_inputs(rd, opt, err);
   if (st) return st;
+  if (opt->refine_depth > 8 || (opt->refine_depth && !(opt->refine_tolerance > 0)))
+    return rtf_error_set(err, RTF_EINVAL, "boundary: refinement depth %zu (0..8) with tolerance %g (> 0)",
+                         opt->refine_depth, opt->refine_tolerance);
   size_t nh = rd->nheights, m = opt->angles;
-  if (nh > SIZE_MAX / m) return rtf_error_set(err, RTF_ENOMEM, "boundary: too many points");
-  rtf_boundary *b = alloc_boundary(nh, nh * m);
-  size_t *begin = rtf_malloc_array(nh + 1, sizeof *begin);
-  double *radius = rtf_malloc_array(nh, sizeof *radius);
-  uint8_t *ok = rtf_calloc(nh * m, 1);
-  size_t *nonstar = rtf_calloc(nh, sizeof *nonstar);
-  if (!b || !begin || !radius || !ok || !nonstar) {
-    rtf_boundary_free(b);
-    rtf_free(begin), rtf_free(radius), rtf_free(ok), rtf_free(nonstar);
+  size_t per_gap = ((size_t)1 << opt->refine_depth) - 1;
+  size_t cap = nh + (nh - 1) * per_gap;
+  if (cap > SIZE_MAX / m / sizeof(double))
+    return rtf_error_set(err, RTF_ENOMEM, "boundary: too many points");
+  double z0 = -rd->planeoffsetinput_mm;
+  hset h;
+  gap *gaps = rtf_malloc_array(2 * cap + 2, sizeof *gaps), *next = rtf_malloc_array(2 * cap + 2, sizeof *next);
+  size_t *idx = rtf_malloc_array(cap, sizeof *idx);
+  if (hset_alloc(&h, cap, m) || !gaps || !next || !idx) {
+    hset_free(&h);
+    rtf_free(gaps), rtf_free(next), rtf_free(idx);
     return rtf_error_set(err, RTF_ENOMEM, "boundary: out of memory (%zu heights)", nh);
   }
   for (size_t k = 0; k < nh; k++) {
     size_t lo, hi;
     rtf_raydata_height_range(rd, k, &lo, &hi, NULL);
     double cy = NAN, R = 0;
-    size_t np = height_stats(rd, lo, hi, &b->heights[k], &cy, &R);
-    b->centre_ty[k] = np ? cy : NAN;
-    radius[k] = R;
+    size_t np = height_stats(rd, lo, hi, &h.r[k], &cy, &R);
+    h.cy[k] = np ? cy : NAN;
+    h.R[k] = R;
+    h.keep[k] = 1;
     /* The centroid of a pass region need not pass (a crescent); start from
      * the passing ray nearest to it instead. */
     if (np) {
-      tracectx t = {tr, b->heights[k], -rd->planeoffsetinput_mm};
+      tracectx t = {tr, h.r[k], z0};
       if (!passes(&t, 0, cy)) {
         double best = INFINITY, bt = cy;
         for (size_t i = lo; i < hi; i++) {
@@ -185,81 +323,98 @@ int rtf_boundary_trace(const rtf_tracer *tr, const rtf_raydata *rd, const rtf_bo
             bt = ty;
           }
         }
-        b->centre_ty[k] = isfinite(best) ? bt : NAN;
+        h.cy[k] = isfinite(best) ? bt : NAN;
       }
-      if (!(R > 0)) radius[k] = 1e-6; /* one passing ray: search a small disc */
+      if (!(R > 0)) h.R[k] = 1e-6; /* one passing ray: search a small disc */
     }
   }
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic, 1)
-#endif
-  for (size_t q = 0; q < nh * m; q++) {
-    size_t k = q / m, j = q % m;
-    double cy = b->centre_ty[k], R = radius[k];
-    if (!isfinite(cy)) continue;
-    tracectx t = {tr, b->heights[k], -rd->planeoffsetinput_mm};
-    double u[2];
-    direction(j, m, u);
-    double step = R / MARCH_STEPS, lo = 0, hi = NAN;
-    for (int i = 1; i <= MARCH_STEPS * MARCH_REACH; i++) {
-      double s = step * i;
-      if (!passes(&t, s * u[0], cy + s * u[1])) {
-        hi = s;
-        break;
-      }
-      lo = s;
+  h.n = nh;
+  trace_heights(tr, z0, &h, 0, nh, opt->tolerance);
+  /* Refinement: between neighbouring heights that both pass, trace the
+   * height halfway and keep it where the boundary there departs from the
+   * linear interpolation of its neighbours by more than refine_tolerance;
+   * then look again in both halves, down to refine_depth halvings. The
+   * departure is measured on heights traced for it, so the heights kept are
+   * chosen by held-out error. */
+  size_t ng = 0, added = 0;
+  for (size_t k = 0; opt->refine_depth && k + 1 < nh; k++)
+    if (isfinite(h.cy[k]) && isfinite(h.cy[k + 1])) gaps[ng++] = (gap){k, k + 1};
+  for (size_t level = 0; level < opt->refine_depth && ng; level++) {
+    size_t q0 = h.n;
+    for (size_t g = 0; g < ng; g++) {
+      size_t q = h.n++, a = gaps[g].a, b = gaps[g].b;
+      h.r[q] = 0.5 * (h.r[a] + h.r[b]);
+      h.cy[q] = 0.5 * (h.cy[a] + h.cy[b]);
+      h.R[q] = fmax(h.R[a], h.R[b]);
+      tracectx t = {tr, h.r[q], z0};
+      /* radial's centre there is its neighbours' mean: it must pass */
+      if (!passes(&t, 0, h.cy[q])) h.cy[q] = NAN;
     }
-    if (isnan(hi)) continue; /* passes as far as looked: no boundary in reach */
-    double h0 = hi;
-    while (hi - lo > opt->tolerance * R) {
-      double mid = 0.5 * (lo + hi);
-      if (passes(&t, mid * u[0], cy + mid * u[1])) lo = mid;
-      else hi = mid;
+    trace_heights(tr, z0, &h, q0, h.n, opt->tolerance);
+    size_t nn = 0;
+    for (size_t g = 0; g < ng; g++) {
+      size_t q = q0 + g, a = gaps[g].a, b = gaps[g].b;
+      if (!isfinite(h.cy[q]) || !(h.r[q] > h.r[a]) || !(h.r[q] < h.r[b])) continue;
+      if (departure(&h, a, b, q) <= opt->refine_tolerance) continue;
+      h.keep[q] = 1;
+      added++;
+      next[nn++] = (gap){a, q};
+      next[nn++] = (gap){q, b};
     }
-    double s = 0.5 * (lo + hi);
-    b->tx[q] = s * u[0];
-    b->ty[q] = cy + s * u[1];
-    ok[q] = 1;
-    /* Beyond the boundary: does anything pass again? */
-    for (int i = (int)(h0 / step) + 1; i <= MARCH_STEPS * MARCH_REACH; i++) {
-      double s2 = step * i;
-      if (passes(&t, s2 * u[0], cy + s2 * u[1])) {
-        ok[q] = 2;
-        break;
-      }
-    }
+    gap *tmp = gaps;
+    gaps = next, next = tmp;
+    ng = nn;
+  }
+  size_t nk = 0;
+  for (size_t q = 0; q < h.n; q++)
+    if (h.keep[q]) idx[nk++] = q;
+  sort_by_height(idx, nk, &h);
+  rtf_boundary *b = alloc_boundary(nk, nk * m);
+  if (!b) {
+    hset_free(&h);
+    rtf_free(gaps), rtf_free(next), rtf_free(idx);
+    return rtf_error_set(err, RTF_ENOMEM, "boundary: out of memory (%zu heights)", nk);
   }
   /* Compact the points per height in direction order. */
   size_t n = 0;
-  for (size_t k = 0; k < nh; k++) {
+  for (size_t k = 0; k < nk; k++) {
+    size_t q = idx[k];
+    b->heights[k] = h.r[q];
+    b->centre_ty[k] = h.cy[q];
     b->begin[k] = n;
     for (size_t j = 0; j < m; j++) {
-      size_t q = k * m + j;
-      if (!ok[q]) continue;
-      if (ok[q] == 2) b->nonstar++;
-      b->tx[n] = b->tx[q];
-      b->ty[n] = b->ty[q];
+      size_t w = q * m + j;
+      if (!h.ok[w]) continue;
+      if (h.ok[w] == 2) b->nonstar++;
+      b->tx[n] = h.tx[w];
+      b->ty[n] = h.ty[w];
       n++;
     }
   }
-  b->begin[nh] = n;
+  b->begin[nk] = n;
   b->n = n;
   b->traced = 1;
   b->tolerance = opt->tolerance;
-  /* Test rays halfway between heights, where both have passing rays. */
+  b->refined = added;
+  /* Test rays between the data set's heights, where both have passing rays:
+   * each at a height drawn uniformly in the gap (not only halfway, where the
+   * refinement may have traced the boundary itself), uniform over a disc of
+   * 1.25 pupil radii about the interpolated centre. */
   size_t per = opt->test_rays, nt = 0;
   if (nh > 1 && per && alloc_tests(b, (nh - 1) * per)) {
     rtf_boundary_free(b);
-    rtf_free(begin), rtf_free(radius), rtf_free(ok), rtf_free(nonstar);
+    hset_free(&h);
+    rtf_free(gaps), rtf_free(next), rtf_free(idx);
     return rtf_error_set(err, RTF_ENOMEM, "boundary: out of memory (test rays)");
   }
   for (size_t k = 0; per && k + 1 < nh; k++) {
-    if (!isfinite(b->centre_ty[k]) || !isfinite(b->centre_ty[k + 1])) continue;
-    double r = 0.5 * (b->heights[k] + b->heights[k + 1]), cy = 0.5 * (b->centre_ty[k] + b->centre_ty[k + 1]);
-    double R = 1.25 * fmax(radius[k], radius[k + 1]);
+    if (!isfinite(h.cy[k]) || !isfinite(h.cy[k + 1])) continue;
+    double R = 1.25 * fmax(h.R[k], h.R[k + 1]);
     rtf_rng g;
     rtf_rng_seed(&g, opt->seed, k);
     for (size_t i = 0; i < per; i++, nt++) {
+      double f = rtf_rng_uniform(&g), r = h.r[k] + f * (h.r[k + 1] - h.r[k]);
+      double cy = h.cy[k] + f * (h.cy[k + 1] - h.cy[k]);
       double rho = R * sqrt(rtf_rng_uniform(&g)), th = 2 * M_PI * rtf_rng_uniform(&g);
       b->test_r[nt] = r;
       b->test_tx[nt] = rho * cos(th);
@@ -270,11 +425,12 @@ int rtf_boundary_trace(const rtf_tracer *tr, const rtf_raydata *rd, const rtf_bo
 #pragma omp parallel for schedule(static)
 #endif
   for (size_t i = 0; i < nt; i++) {
-    tracectx t = {tr, b->test_r[i], -rd->planeoffsetinput_mm};
+    tracectx t = {tr, b->test_r[i], z0};
     b->test_pass[i] = (unsigned char)passes(&t, b->test_tx[i], b->test_ty[i]);
   }
   b->ntest = nt;
-  rtf_free(begin), rtf_free(radius), rtf_free(ok), rtf_free(nonstar);
+  hset_free(&h);
+  rtf_free(gaps), rtf_free(next), rtf_free(idx);
   *out = b;
   return RTF_OK;
 }
@@ -367,17 +523,25 @@ int rtf_boundary_estimate(const rtf_raydata *rd, const rtf_boundary_options *opt
 
 int rtf_boundary_check(const rtf_boundary *b, const rtf_raydata *rd, rtf_error *err) {
   if (!b || !rd) return rtf_error_set(err, RTF_EINVAL, "boundary: none given");
-  if (b->nheights != rd->nheights)
+  if (b->nheights < rd->nheights)
     return rtf_error_set(err, RTF_EINVAL, "boundary: %zu heights, the data set %zu", b->nheights,
                          rd->nheights);
+  /* Every height of the data set, in order, among the boundary's (which may
+   * hold refined heights between them). */
+  size_t q = 0;
   for (size_t k = 0; k < rd->nheights; k++) {
     size_t lo, hi;
     rtf_raydata_height_range(rd, k, &lo, &hi, NULL);
     double h = hypot(rd->in.ox[lo], rd->in.oy[lo]);
-    if (h != b->heights[k])
-      return rtf_error_set(err, RTF_EINVAL, "boundary: height %zu is %.17g mm, the data set's %.17g mm", k,
-                           b->heights[k], h);
+    while (q < b->nheights && b->heights[q] < h) q++;
+    if (q == b->nheights || h != b->heights[q])
+      return rtf_error_set(err, RTF_EINVAL, "boundary: the data set's height %zu (%.17g mm) is not among its heights",
+                           k, h);
+    q++;
   }
+  if (b->nheights - rd->nheights != b->refined)
+    return rtf_error_set(err, RTF_EINVAL, "boundary: %zu heights beyond the data set's %zu, the file says %zu",
+                         b->nheights - rd->nheights, rd->nheights, b->refined);
   return RTF_OK;
 }
 
@@ -386,8 +550,11 @@ int rtf_boundary_save(const rtf_boundary *b, const char *path, rtf_error *err) {
   rtf_outfile f;
   int st = rtf_outfile_open(&f, path, err);
   if (st) return st;
-  fprintf(f.fp, "# raytransfer boundary 1\n# traced: %d\n# tolerance: %.17g\n# nonstar: %zu\n", b->traced,
-          b->tolerance, b->nonstar);
+  /* Version 2 when heights beyond the data set's were traced (version 1
+   * readers would take them for the data set's own). */
+  fprintf(f.fp, "# raytransfer boundary %d\n# traced: %d\n# tolerance: %.17g\n# nonstar: %zu\n",
+          b->refined ? 2 : 1, b->traced, b->tolerance, b->nonstar);
+  if (b->refined) fprintf(f.fp, "# refined: %zu\n", b->refined);
   fprintf(f.fp, "height_index height_mm centre_ty tx ty\n");
   for (size_t k = 0; k < b->nheights; k++) {
     if (b->begin[k] == b->begin[k + 1])
@@ -428,7 +595,8 @@ int rtf_boundary_load(const char *path, rtf_boundary **out, rtf_error *err) {
     size_t l = strlen(line);
     if (l && line[l - 1] == '\r') line[--l] = '\0';
     if (line[0] == '#') {
-      if (!strcmp(line, "# raytransfer boundary 1")) magic = 1;
+      if (!strcmp(line, "# raytransfer boundary 1") || !strcmp(line, "# raytransfer boundary 2")) magic = 1;
+      else if (!strncmp(line, "# refined: ", 11)) b->refined = strtoul(line + 11, NULL, 10);
       else if (!strncmp(line, "# traced: ", 10)) b->traced = atoi(line + 10) != 0;
       else if (!strncmp(line, "# tolerance: ", 13)) b->tolerance = strtod(line + 13, NULL);
       else if (!strncmp(line, "# nonstar: ", 11)) b->nonstar = strtoul(line + 11, NULL, 10);
@@ -437,7 +605,7 @@ int rtf_boundary_load(const char *path, rtf_boundary **out, rtf_error *err) {
     if (!l) continue;
     if (!magic) {
       st = rtf_error_set(err, RTF_EPARSE, "%s:%zu: not a raytransfer boundary file (no '# raytransfer "
-                         "boundary 1' line first)", path, ln);
+                         "boundary 1' or '2' line first)", path, ln);
       goto fail;
     }
     if (header == 1 && !strcmp(line, "test_height_mm tx ty pass")) {

@@ -9,15 +9,25 @@
  *
  * Plain data: read from many threads, written from one.
  *
+ * Traced, the boundary is also refined in height: between two of the data
+ * set's heights the height halfway is traced, and kept where its boundary
+ * departs from the linear interpolation of its neighbours' (what the
+ * radial function would assume there) by more than a tolerance, then each
+ * half is looked at again (rtf_boundary_options). The heights kept are the
+ * data set's plus `refined` others, all sorted.
+ *
  * Side file (next to a data set, e.g. rays.bin.boundary), text:
- *   # raytransfer boundary 1
+ *   # raytransfer boundary 2        (1 when no height was added)
  *   # traced: 1
  *   # tolerance: 1e-05
  *   # nonstar: 0
+ *   # refined: 31                   (version 2: heights beyond the data set's)
  *   height_index height_mm centre_ty tx ty
  * then one row per boundary point; a height without points has one row with
- * tx, ty = nan (so every height of the data set is listed). Test rays follow
- * under their own header line "test_height_mm tx ty pass". */
+ * tx, ty = nan (so every height is listed); height_index counts the
+ * boundary's own heights, of which the data set's are those equal to one of
+ * its heights. Test rays follow under their own header line
+ * "test_height_mm tx ty pass". */
 #ifndef RTF_BOUNDARY_H
 #define RTF_BOUNDARY_H
 
@@ -40,12 +50,14 @@ typedef struct rtf_boundary {
   int traced;        /* 1: bisected through the exact lens; 0: estimated from samples */
   double tolerance;  /* bisection interval relative to the height's pupil radius
                         (traced), or half the sample spacing (estimated) */
+  size_t refined;    /* heights traced beyond the data set's (between them) */
   size_t nonstar;    /* directions along which the lens passed again beyond the
                         boundary found: the pass region is not star-shaped about its
                         centre there, and the radial function cannot hold it */
-  /* Test rays (traced only): at the height halfway between each pair of
-   * neighbouring heights, rays uniform over a disc of 1.25 pupil radii about
-   * the interpolated centre, labelled by the exact lens; what a ray-pass
+  /* Test rays (traced only): between each pair of the data set's
+   * neighbouring heights, rays at heights uniform in the gap and uniform over
+   * a disc of 1.25 pupil radii about the interpolated centre, labelled by the
+   * exact lens; what a ray-pass
    * function must get right between the heights it was fitted at
    * (rtf_raypass_fit_auto scores on them). */
   size_t ntest;
@@ -56,8 +68,14 @@ typedef struct rtf_boundary {
 typedef struct rtf_boundary_options {
   size_t angles;     /* directions per height over the half plane px >= 0 (default 65) */
   double tolerance;  /* bisection interval / pupil radius (default 1e-5) */
-  size_t test_rays;  /* test rays per midpoint height (default 400; 0: none) */
+  size_t test_rays;  /* test rays per gap between heights (default 400; 0: none) */
   uint64_t seed;     /* of the test rays (default 1) */
+  /* Height refinement (traced only): halvings of each gap between the data
+   * set's heights (0: none; default 4, up to 15 heights per gap), and the
+   * departure of a halfway boundary from its neighbours' interpolation, as
+   * a fraction of its largest radius, above which it is kept (default 1e-3). */
+  size_t refine_depth;
+  double refine_tolerance;
 } rtf_boundary_options;
 
 void rtf_boundary_options_default(rtf_boundary_options *o);
@@ -85,8 +103,9 @@ void rtf_boundary_free(rtf_boundary *b);
 int rtf_boundary_save(const rtf_boundary *b, const char *path, rtf_error *err);
 int rtf_boundary_load(const char *path, rtf_boundary **b, rtf_error *err);
 
-/* Does the boundary belong to the data set (same heights, bit for bit)?
- * RTF_OK, or RTF_EINVAL naming the first height that differs. */
+/* Does the boundary belong to the data set (every height of the data set
+ * among the boundary's, bit for bit, and `refined` others)? RTF_OK, or
+ * RTF_EINVAL naming the first height that is missing. */
 int rtf_boundary_check(const rtf_boundary *b, const rtf_raydata *rd, rtf_error *err);
 
 #endif

@@ -144,14 +144,17 @@ static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const 
     s.test_pass = bd->test_pass;
   }
   if (bd && bd->n) {
-    bbuf = rtf_malloc_array(2 * bd->n + nh, sizeof *bbuf);
+    /* A refined boundary has heights of its own (the data set's among
+     * them): the samples then carry them as bheights. */
+    size_t nbh = bd->nheights;
+    bbuf = rtf_malloc_array(2 * bd->n + nbh, sizeof *bbuf);
     bhi = rtf_malloc_array(bd->n, sizeof *bhi);
     if (!bbuf || !bhi) {
       rtf_free(buf), rtf_free(pass), rtf_free(hi), rtf_free(bbuf), rtf_free(bhi), rtf_free(tbuf);
       return rtf_error_set(err, RTF_ENOMEM, "ray-pass: out of memory");
     }
     double D = o->raypass_distance;
-    for (size_t k = 0; k < nh; k++) {
+    for (size_t k = 0; k < nbh; k++) {
       bbuf[2 * bd->n + k] = bd->heights[k] + D * bd->centre_ty[k];
       for (size_t i = bd->begin[k]; i < bd->begin[k + 1]; i++) {
         bbuf[i] = D * bd->tx[i];
@@ -164,6 +167,10 @@ static int raypass_fit(const rtf_raydata *rd, const rtf_build_options *o, const 
     s.bpy = bbuf + bd->n;
     s.bheight_index = bhi;
     s.bcentre_y = bbuf + 2 * bd->n;
+    if (nbh != nh) {
+      s.nbheights = nbh;
+      s.bheights = bd->heights;
+    }
   }
   int st;
   if (o->raypass == &rtf_raypass_auto) {

@@ -58,8 +58,9 @@ typedef struct rtf_build_options {
   rtf_raypass_options raypass_opt;
   double raypass_distance;  /* ray-pass plane from the input plane, mm (default 17) */
   /* Boundary points of the (first) data set (boundary.h; borrowed): ray-pass
-   * functions that can follow them are fitted to them. It must have the data
-   * set's heights (rtf_boundary_check). NULL: none (default). */
+   * functions that can follow them are fitted to them. It must hold the data
+   * set's heights (rtf_boundary_check); heights it was refined at between
+   * them go to the radial function. NULL: none (default). */
   const rtf_boundary *boundary;
   int fit_z;             /* also fit out z and dz (output sphere or surface);
                             default: when the data set's output is not a plane */

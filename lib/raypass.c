@@ -71,10 +71,25 @@ static int check_samples(const rtf_raypass_samples *s, rtf_error *err) {
   if (s->nboundary && (!s->bpx || !s->bpy || !s->bheight_index))
     return rtf_error_set(err, RTF_EINVAL, "raypass: %zu boundary points without positions or heights",
                          s->nboundary);
+  size_t nbh = s->nbheights ? s->nbheights : s->nheights;
+  if (s->nbheights) {
+    if (!s->bheights) return rtf_error_set(err, RTF_EINVAL, "raypass: %zu boundary heights without values", nbh);
+    size_t q = 0;
+    for (size_t k = 0; k < nbh; k++) {
+      if (!isfinite(s->bheights[k]) || s->bheights[k] < 0 || (k > 0 && s->bheights[k] <= s->bheights[k - 1]))
+        return rtf_error_set(err, RTF_EINVAL,
+                             "raypass: boundary heights must be finite, >= 0 and increasing (height %zu = %g)", k,
+                             s->bheights[k]);
+      if (q < s->nheights && s->bheights[k] == s->heights[q]) q++;
+    }
+    if (q != s->nheights)
+      return rtf_error_set(err, RTF_EINVAL, "raypass: height %zu (%g) is not among the boundary's heights", q,
+                           s->heights[q]);
+  }
   for (size_t i = 0; i < s->nboundary; i++) {
-    if (s->bheight_index[i] >= s->nheights)
+    if (s->bheight_index[i] >= nbh)
       return rtf_error_set(err, RTF_EINVAL, "raypass: boundary point %zu: height index %zu of %zu", i,
-                           s->bheight_index[i], s->nheights);
+                           s->bheight_index[i], nbh);
     if (!isfinite(s->bpx[i]) || !isfinite(s->bpy[i]))
       return rtf_error_set(err, RTF_EINVAL, "raypass: boundary point %zu: position (%g, %g) not finite", i,
                            s->bpx[i], s->bpy[i]);
@@ -125,8 +140,64 @@ static int with_boundary_pairs(const rtf_raypass_samples *s, double eps, rtf_ray
   return RTF_OK;
 }
 
+/* s with the boundary of a refined set (nbheights > 0) cut to the points at
+ * heights[], renumbered to index heights[]: how every method but radial
+ * sees it. *mem holds the new arrays. */
+static int boundary_at_data_heights(const rtf_raypass_samples *s, rtf_raypass_samples *a, void **mem,
+                                    rtf_error *err) {
+  size_t nbh = s->nbheights;
+  size_t *map = rtf_malloc_array(nbh + s->nboundary + 1, sizeof *map);
+  double *d = rtf_malloc_array(2 * s->nboundary + s->nheights + 1, sizeof *d);
+  if (!map || !d) {
+    rtf_free(map), rtf_free(d);
+    return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory (%zu boundary points)", s->nboundary);
+  }
+  size_t q = 0;
+  for (size_t k = 0; k < nbh; k++) {
+    map[k] = SIZE_MAX;
+    if (q < s->nheights && s->bheights[k] == s->heights[q]) {
+      d[2 * s->nboundary + q] = s->bcentre_y ? s->bcentre_y[k] : NAN;
+      map[k] = q++;
+    }
+  }
+  size_t *bhi = map + nbh, nb = 0;
+  double *bpx = d, *bpy = d + s->nboundary;
+  for (size_t i = 0; i < s->nboundary; i++) {
+    size_t k = map[s->bheight_index[i]];
+    if (k == SIZE_MAX) continue;
+    bpx[nb] = s->bpx[i], bpy[nb] = s->bpy[i], bhi[nb] = k;
+    nb++;
+  }
+  *a = *s;
+  a->nbheights = 0, a->bheights = NULL;
+  a->nboundary = nb, a->bpx = bpx, a->bpy = bpy, a->bheight_index = bhi;
+  a->bcentre_y = s->bcentre_y ? d + 2 * s->nboundary : NULL;
+  mem[0] = map; /* bhi lies inside it */
+  mem[1] = d;
+  return RTF_OK;
+}
+
+static int fit_checked(const rtf_raypass_method *method, const rtf_raypass_samples *s,
+                       const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err);
+
 int rtf_raypass_fit(const rtf_raypass_method *method, const rtf_raypass_samples *s,
                     const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err) {
+  if (method && method != &rtf_raypass_auto && method != &rtf_raypass_radial && rp && s && s->nbheights &&
+      s->nboundary) {
+    int st = check_samples(s, err);
+    if (st) return st;
+    rtf_raypass_samples a;
+    void *mem[2] = {NULL, NULL};
+    if ((st = boundary_at_data_heights(s, &a, mem, err))) return st;
+    st = fit_checked(method, &a, opt, rp, err);
+    rtf_free(mem[0]), rtf_free(mem[1]);
+    return st;
+  }
+  return fit_checked(method, s, opt, rp, err);
+}
+
+static int fit_checked(const rtf_raypass_method *method, const rtf_raypass_samples *s,
+                       const rtf_raypass_options *opt, rtf_raypass **rp, rtf_error *err) {
   rtf_raypass_options def;
   if (!opt) {
     rtf_raypass_options_default(&def);
@@ -222,6 +293,10 @@ static void free_subset(subset *u) {
   rtf_free(u->pass);
 }
 
+static int auto_held_out(const rtf_raypass_method *const *methods, size_t nm, const rtf_raypass_samples *v,
+                         const rtf_raypass_samples *s, const rtf_raypass_options *opt, rtf_raypass **rp,
+                         rtf_raypass_score *score, size_t *chosen, rtf_error *err);
+
 int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t nm, const rtf_raypass_samples *s,
                          const rtf_raypass_options *opt, rtf_raypass **rp, rtf_raypass_score *score,
                          size_t *chosen, rtf_error *err) {
@@ -258,6 +333,23 @@ int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t nm, co
     *rp = keepf;
     return RTF_OK;
   }
+  /* Held-out heights: every function sees the boundary at the data set's
+   * heights only (a refined boundary would hold the heights left out). */
+  rtf_raypass_samples view = *s;
+  void *vmem[2] = {NULL, NULL};
+  if (s->nbheights && s->nboundary && (st = boundary_at_data_heights(s, &view, vmem, err))) return st;
+  st = auto_held_out(methods, nm, &view, s, opt, rp, score, chosen, err);
+  rtf_free(vmem[0]), rtf_free(vmem[1]);
+  return st;
+}
+
+/* rtf_raypass_fit_auto without test rays: score on held-out heights of v
+ * (the samples, boundary at their heights), refit the winner on s. */
+static int auto_held_out(const rtf_raypass_method *const *methods, size_t nm, const rtf_raypass_samples *v,
+                         const rtf_raypass_samples *s, const rtf_raypass_options *opt, rtf_raypass **rp,
+                         rtf_raypass_score *score, size_t *chosen, rtf_error *err) {
+  const rtf_raypass_samples *all = s;
+  s = v;
   uint8_t *keep = rtf_malloc(s->nheights);
   if (!keep) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
   int holdout = s->nheights >= 3;
@@ -293,7 +385,7 @@ int rtf_raypass_fit_auto(const rtf_raypass_method *const *methods, size_t nm, co
   rtf_free(keep);
   if (best == nm) return rtf_error_set(err, RTF_EUNSUPPORTED, "raypass: auto: no ray-pass function could be fitted");
   if (chosen) *chosen = best;
-  return rtf_raypass_fit(methods[best], s, opt, rp, err);
+  return rtf_raypass_fit(methods[best], all, opt, rp, err);
 }
 
 void rtf_raypass_free(rtf_raypass *rp) {

@@ -64,6 +64,14 @@ typedef struct rtf_raypass_samples {
   const double *bpx, *bpy;
   const size_t *bheight_index;
   const double *bcentre_y;
+  /* Optional heights of the boundary's own (a boundary refined in height,
+   * boundary.h): nbheights > 0 makes bheight_index and bcentre_y index
+   * bheights (increasing), which holds every one of heights[] and more
+   * between them. The radial function takes its positions from them; the
+   * other methods see the boundary at heights[] only. 0: the boundary's
+   * heights are heights[]. */
+  size_t nbheights;
+  const double *bheights;
   /* Optional labelled test rays between the heights (from the exact lens):
    * rtf_raypass_fit_auto scores on them when there are any. */
   size_t ntest;

@@ -166,26 +166,36 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
   size_t m = o->radial_angles;
   if (m < 3 || m > 100000)
     return rtf_error_set(err, RTF_EINVAL, "radial: %zu directions per height (3..100000)", m);
-  size_t nh = s->nheights;
+  /* Positions: the boundary's own heights when it has more than the
+   * samples (refined in height), else the samples'. dk[k]: the samples'
+   * height index at position k, SIZE_MAX where the samples have none. */
+  size_t nh = s->nbheights ? s->nbheights : s->nheights;
+  const double *P = s->nbheights ? s->bheights : s->heights;
   radial *g = radial_alloc(nh, m);
   size_t cap = s->n + s->nboundary + 1;
   apt *p = rtf_malloc_array(cap, sizeof *p);
   apt *f = rtf_malloc_array(cap, sizeof *f);
   apt *e = rtf_malloc_array(m, sizeof *e);
-  if (!g || !p || !f || !e) {
+  size_t *dk = rtf_malloc_array(nh, sizeof *dk);
+  if (!g || !p || !f || !e || !dk) {
     radial_free(g);
-    rtf_free(p), rtf_free(f), rtf_free(e);
+    rtf_free(p), rtf_free(f), rtf_free(e), rtf_free(dk);
     return rtf_error_set(err, RTF_ENOMEM, "radial: out of memory (%zu heights)", nh);
+  }
+  for (size_t k = 0, q = 0; k < nh; k++) {
+    dk[k] = SIZE_MAX;
+    if (!s->nbheights) dk[k] = k;
+    else if (q < s->nheights && P[k] == s->heights[q]) dk[k] = q++;
   }
   const double win = 1.5 * 2.0 / (double)(m - 1);
   for (size_t k = 0; k < nh; k++) {
-    g->pos[k] = s->heights[k];
+    g->pos[k] = P[k];
     double *rho = g->rho + k * m;
     /* Centre: the boundary's own, else the centroid of the passing samples. */
     double cy = s->bcentre_y ? s->bcentre_y[k] : NAN, sy = 0;
-    size_t npass = 0, nb = 0;
-    for (size_t i = 0; i < s->n; i++)
-      if (s->height_index[i] == k && s->pass[i]) sy += s->py[i], npass++;
+    size_t npass = 0, nb = 0, d = dk[k];
+    for (size_t i = 0; d != SIZE_MAX && i < s->n; i++)
+      if (s->height_index[i] == d && s->pass[i]) sy += s->py[i], npass++;
     for (size_t i = 0; i < s->nboundary; i++) nb += s->bheight_index[i] == k;
     if (!isfinite(cy) && nb) {
       double lo = INFINITY, hi = -INFINITY;
@@ -196,7 +206,7 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
     if (!isfinite(cy) && npass) cy = sy / (double)npass;
     if (!isfinite(cy) || (!nb && !npass)) {
       /* nothing passes here: radius 0 (a centre only, so nothing passes) */
-      g->cy[k] = k > 0 ? g->cy[k - 1] : s->heights[k];
+      g->cy[k] = k > 0 ? g->cy[k - 1] : P[k];
       for (size_t j = 0; j < m; j++) rho[j] = 0;
       continue;
     }
@@ -214,7 +224,7 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
        * the passing one itself). */
       size_t nf = 0, q = 0;
       for (size_t i = 0; i < s->n; i++) {
-        if (s->height_index[i] != k) continue;
+        if (s->height_index[i] != d) continue;
         int has = s->pass[i] || !s->fail_has_no_position;
         if (!has) continue;
         double dx = fabs(s->px[i]), dy = s->py[i] - cy;
@@ -242,7 +252,7 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
     qsort(p, np, sizeof *p, apt_cmp);
     resample(p, np, m, rho);
   }
-  rtf_free(p), rtf_free(f), rtf_free(e);
+  rtf_free(p), rtf_free(f), rtf_free(e), rtf_free(dk);
   *state = g;
   return RTF_OK;
 }

@@ -13,6 +13,7 @@
 
 #include "alloc.h"
 #include "boundary.h"
+#include "build.h"
 #include "raydata.h"
 #include "raypass.h"
 #include "rng.h"
@@ -908,6 +909,68 @@ START_TEST(radial_follows_planted_boundary) {
 }
 END_TEST
 
+START_TEST(radial_takes_refined_boundary_heights) {
+  /* Samples at 5 heights (0, 5, .., 20), the planted Petzval boundary at 17
+   * (every 1.25 mm, the 5 among them) given as the boundary's own heights:
+   * radial must do as well as with samples at all 17 (the test above), the
+   * others must see the boundary at the 5 alone. */
+  enum { NH = 5, NB = 17, M = 65 };
+  double heights[NH], bheights[NB], bx[NB * M], by[NB * M], bc[NB];
+  size_t bh[NB * M];
+  for (int k = 0; k < NH; k++) heights[k] = 5.0 * k;
+  for (int k = 0; k < NB; k++) {
+    bheights[k] = 1.25 * k;
+    bc[k] = circles_boundary(&petzval, bheights[k], M, bx + k * M, by + k * M);
+    for (int j = 0; j < M; j++) bh[k * M + j] = (size_t)k;
+  }
+  samples d;
+  make_samples(&d, NH, heights, 16, 12, 0, 0.5, in_circles, &petzval);
+  rtf_raypass_samples fine = d.s, coarse = d.s;
+  fine.nboundary = NB * M, fine.bpx = bx, fine.bpy = by, fine.bheight_index = bh, fine.bcentre_y = bc;
+  fine.nbheights = NB, fine.bheights = bheights;
+  /* the same boundary at the 5 heights only, indexed by them */
+  double cx5[NH * M], cy5[NH * M], bc5[NH];
+  size_t bh5[NH * M];
+  for (int k = 0; k < NH; k++) {
+    bc5[k] = bc[4 * k];
+    for (int j = 0; j < M; j++) {
+      cx5[k * M + j] = bx[4 * k * M + j], cy5[k * M + j] = by[4 * k * M + j];
+      bh5[k * M + j] = (size_t)k;
+    }
+  }
+  coarse.nboundary = NH * M, coarse.bpx = cx5, coarse.bpy = cy5, coarse.bheight_index = bh5, coarse.bcentre_y = bc5;
+  rtf_raypass *rf, *rc, *ef, *ec;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_radial, &fine, NULL, &rf, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_radial, &coarse, NULL, &rc, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_ellipse, &fine, NULL, &ef, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_ellipse, &coarse, NULL, &ec, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(rtf_raypass_nparams(rf), NB * (M + 2));
+  ck_assert_uint_eq(rtf_raypass_nparams(rc), NH * (M + 2));
+  double mf = circles_misclassified(rf, &petzval, 20, 200000), mc = circles_misclassified(rc, &petzval, 20, 200000);
+  fprintf(stderr, "# petzval circles, radial misclassified: boundary at 17 heights %.5f, at the 5 of the samples %.5f\n",
+          mf, mc);
+  /* as with 17 sampled heights (0.081 %, the test above): 0.2 % */
+  ck_assert(mf < 0.002);
+  ck_assert(mf < mc);
+  /* the ellipses answer as if given the 5 heights' boundary */
+  rtf_rng g;
+  rtf_rng_seed(&g, 3, 0);
+  for (int i = 0; i < 20000; i++) {
+    double r = 20 * rtf_rng_uniform(&g), px = -12 + 24 * rtf_rng_uniform(&g), py = -12 + 24 * rtf_rng_uniform(&g) + 0.5 * r;
+    ck_assert_int_eq(rtf_raypass_classify(ef, r, px, py), rtf_raypass_classify(ec, r, px, py));
+  }
+  /* boundary heights that leave out one of the samples' */
+  bheights[4] += 1e-9;
+  rtf_raypass *bad = NULL;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_radial, &fine, NULL, &bad, &e), RTF_EINVAL);
+  ck_assert(strstr(e.msg, "not among the boundary's heights") != NULL);
+  ck_assert_ptr_null(bad);
+  rtf_raypass_free(rf), rtf_raypass_free(rc), rtf_raypass_free(ef), rtf_raypass_free(ec);
+  free_samples(&d);
+}
+END_TEST
+
 static int in_ellipse(double r, double px, double py, const void *ctx) {
   const ell *e = ctx;
   double x = px / e->rx, y = (py - e->cy0 - e->cy1 * r) / e->ry;
@@ -1005,12 +1068,23 @@ START_TEST(boundary_bisected_through_the_lens) {
   ck_assert_msg(rtf_boundary_trace(tr, rd, NULL, &b, &e) == RTF_OK, "%s", e.msg);
   ck_assert_int_eq(rtf_boundary_check(b, rd, &e), RTF_OK);
   ck_assert(b->traced);
-  ck_assert_uint_eq(b->nheights, 5);
+  /* Five heights over the field leave gaps where vignetting sets in: the
+   * refinement must have added heights there, and kept the data set's. */
+  ck_assert_uint_gt(b->refined, 0);
+  ck_assert_uint_eq(b->nheights, 5 + b->refined);
   ck_assert_uint_eq(b->nonstar, 0);
+  size_t at[5]; /* the data set's heights among the boundary's */
+  for (size_t k = 0, q = 0; k < b->nheights; k++) {
+    size_t lo, hi;
+    if (q == 5) break;
+    rtf_raydata_height_range(rd, q, &lo, &hi, NULL);
+    if (b->heights[k] == hypot(rd->in.ox[lo], rd->in.oy[lo])) at[q++] = k;
+  }
   /* Each point against the exact lens: a tolerance of the pupil radius inside
    * passes, outside fails (bisection leaves it within half of that). */
   for (size_t k = 0; k < b->nheights; k++) {
     ck_assert_uint_eq(b->begin[k + 1] - b->begin[k], 65);
+    if (k) ck_assert(b->heights[k] > b->heights[k - 1]);
     double cy = b->centre_ty[k], R = 0;
     for (size_t i = b->begin[k]; i < b->begin[k + 1]; i++) R = fmax(R, hypot(b->tx[i], b->ty[i] - cy));
     for (size_t i = b->begin[k]; i < b->begin[k + 1]; i++) {
@@ -1028,12 +1102,15 @@ START_TEST(boundary_bisected_through_the_lens) {
    * estimate is only as good as the nearest failing ring. */
   ck_assert_int_eq(rtf_boundary_estimate(rd, NULL, &est, &e), RTF_OK);
   ck_assert(!est->traced);
-  for (size_t k = 0; k + 1 < b->nheights; k++) {
-    ck_assert_uint_eq(est->begin[k + 1] - est->begin[k], b->begin[k + 1] - b->begin[k]);
-    double cy = b->centre_ty[k], R = 0;
-    for (size_t i = b->begin[k]; i < b->begin[k + 1]; i++) R = fmax(R, hypot(b->tx[i], b->ty[i] - cy));
-    for (size_t i = 0; i < b->begin[k + 1] - b->begin[k]; i++) {
-      size_t p = b->begin[k] + i, q = est->begin[k] + i;
+  ck_assert_uint_eq(est->nheights, 5);
+  ck_assert_uint_eq(est->refined, 0);
+  for (size_t k = 0; k + 1 < est->nheights; k++) {
+    size_t kb = at[k];
+    ck_assert_uint_eq(est->begin[k + 1] - est->begin[k], b->begin[kb + 1] - b->begin[kb]);
+    double cy = b->centre_ty[kb], R = 0;
+    for (size_t i = b->begin[kb]; i < b->begin[kb + 1]; i++) R = fmax(R, hypot(b->tx[i], b->ty[i] - cy));
+    for (size_t i = 0; i < b->begin[kb + 1] - b->begin[kb]; i++) {
+      size_t p = b->begin[kb] + i, q = est->begin[k] + i;
       ck_assert_msg(hypot(b->tx[p] - est->tx[q], b->ty[p] - est->ty[q]) < 1.5 * R / (double)plan.rings,
                     "height %zu direction %zu", k, i);
     }
@@ -1047,6 +1124,8 @@ START_TEST(boundary_bisected_through_the_lens) {
   ck_assert_msg(rtf_boundary_load(path, &back, &e) == RTF_OK, "%s", e.msg);
   ck_assert_uint_eq(back->n, b->n);
   ck_assert_uint_eq(back->nheights, b->nheights);
+  ck_assert_uint_eq(back->refined, b->refined);
+  ck_assert_int_eq(rtf_boundary_check(back, rd, &e), RTF_OK);
   ck_assert_int_eq(back->traced, 1);
   ck_assert(back->tolerance == b->tolerance);
   for (size_t i = 0; i < b->n; i++) ck_assert(back->tx[i] == b->tx[i] && back->ty[i] == b->ty[i]);
@@ -1064,9 +1143,56 @@ START_TEST(boundary_bisected_through_the_lens) {
   ck_assert(strstr(e.msg, "not a raytransfer boundary file") != NULL);
   remove(path);
   /* a boundary of other heights is refused by the check */
-  b->heights[2] += 1e-9;
+  /* Radial follows the refined heights between the data set's: on the
+   * exact lens's test rays (random heights in every gap) it misclassifies
+   * fewer than with the data set's heights alone. */
+  {
+    rtf_boundary *b0;
+    rtf_boundary_options bo;
+    rtf_boundary_options_default(&bo);
+    bo.refine_depth = 0;
+    ck_assert_int_eq(rtf_boundary_trace(tr, rd, &bo, &b0, &e), RTF_OK);
+    ck_assert_uint_eq(b0->refined, 0);
+    ck_assert_uint_eq(b0->nheights, 5);
+    ck_assert_uint_eq(b0->ntest, b->ntest);
+    double wrong[2];
+    for (int v = 0; v < 2; v++) {
+      rtf_build_options bopt;
+      rtf_build_options_default(&bopt);
+      bopt.degree = 1;
+      bopt.raypass = &rtf_raypass_radial;
+      bopt.boundary = v ? b : b0;
+      bopt.check_fit = 0;
+      rtf_model *m;
+      const rtf_raydata *sets[1] = {rd};
+      ck_assert_msg(rtf_build_model(sets, 1, &bopt, &m, NULL, &e) == RTF_OK, "%s", e.msg);
+      const rtf_raypass *rp = m->wl[0].raypass;
+      ck_assert_uint_eq(rtf_raypass_nparams(rp), (v ? b->nheights : 5) * 67);
+      double D = rtf_raypass_plane_distance(rp);
+      size_t w = 0;
+      for (size_t i = 0; i < b->ntest; i++)
+        w += rtf_raypass_pass(rp, b->test_r[i], D * b->test_tx[i], b->test_r[i] + D * b->test_ty[i]) !=
+             (b->test_pass[i] != 0);
+      wrong[v] = (double)w / (double)b->ntest;
+      rtf_model_free(m);
+    }
+    fprintf(stderr, "# dgauss28deg, 5 heights: radial misclassifies %.4f of the test rays on the data set's "
+            "heights, %.4f refined (%zu heights added)\n", wrong[0], wrong[1], b->refined);
+    /* Measured 5.0 % and 0 of 1600: five heights leave the onset of
+     * vignetting to a straight line, the refined ones follow it to 1e-3 of
+     * the pupil radius, a band that holds well under 0.3 % of the rays. */
+    ck_assert(wrong[0] > 0.01);
+    ck_assert(wrong[1] <= 0.003);
+    rtf_boundary_free(b0);
+  }
+  double keep2 = b->heights[at[2]];
+  b->heights[at[2]] += 1e-9;
   ck_assert_int_eq(rtf_boundary_check(b, rd, &e), RTF_EINVAL);
   ck_assert(strstr(e.msg, "height 2") != NULL);
+  b->heights[at[2]] = keep2;
+  b->refined--; /* a count that does not match the heights */
+  ck_assert_int_eq(rtf_boundary_check(b, rd, &e), RTF_EINVAL);
+  b->refined++;
   ck_assert_int_eq(rtf_boundary_trace(tr, rd, &(rtf_boundary_options){2, 1e-5}, &back, &e), RTF_EINVAL);
   rtf_boundary_free(b);
   rtf_boundary_free(est);
@@ -1192,6 +1318,7 @@ int main(void) {
   t = tcase_create("radial");
   tcase_set_timeout(t, 60);
   tcase_add_test(t, radial_follows_planted_boundary);
+  tcase_add_test(t, radial_takes_refined_boundary_heights);
   tcase_add_test(t, auto_picks_the_function_that_fits);
   tcase_add_test(t, radial_json_and_bad_input);
   suite_add_tcase(s, t);
