@@ -300,32 +300,73 @@ static int circles_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
   }
   rtf_free(spacing);
 
-  /* 1. greedy */
+  /* 1. greedy. The scan covers the options' range and at least the
+   * sensitivities the pass region's own motion asks for: a circle that binds
+   * the top (bottom) of the region at heights r has its centre at s r, so s
+   * must reach the slope of the region's top and bottom against r. With the
+   * input plane close to the film (the inverse telephoto: heights within
+   * 0.24 mm, its pass region's top moving 95 mm per mm of height on the
+   * ray-pass plane) that is far beyond the default range. */
+  double s_lo = o->circles_s_min, s_hi = o->circles_s_max;
+  {
+    double slope = 0, pr = NAN, ptop = 0, pbot = 0;
+    for (size_t i = 0; i < f.nh;) {
+      size_t j = i;
+      double top = -INFINITY, bot = INFINITY;
+      while (j < f.nh && f.hr[j] == f.hr[i]) top = fmax(top, f.hy[j]), bot = fmin(bot, f.hy[j]), j++;
+      if (!isnan(pr) && f.hr[i] > pr)
+        slope = fmax(slope, fmax(fabs(top - ptop), fabs(bot - pbot)) / (f.hr[i] - pr));
+      pr = f.hr[i], ptop = top, pbot = bot;
+      i = j;
+    }
+    if (isfinite(slope)) s_lo = fmin(s_lo, -1.25 * slope), s_hi = fmax(s_hi, 1.25 * slope);
+  }
   size_t nc = 0;
   size_t min_gain = (size_t)ceil(o->circles_min_gain * (double)f.nfail);
   if (min_gain < 1) min_gain = 1;
-  double ds = (o->circles_s_max - o->circles_s_min) / RP_S_STEPS;
+  double ds = (s_hi - s_lo) / RP_S_STEPS;
   while (nc < o->circles_max) {
     size_t best = 0, bi = 0;
     for (size_t j = 0; j <= RP_S_STEPS; j++) {
-      double sj = o->circles_s_min + ds * (double)j;
+      double sj = s_lo + ds * (double)j;
       count[j] = count_excluded(&f, sj, tight_radius(&f, sj));
       if (count[j] > best) best = count[j], bi = j;
     }
     if (nc > 0 && best < min_gain) break;
+    double sj;
     if (best == 0) {
       /* nothing to exclude (every sample passes): the smallest enclosing circle */
       double rb = INFINITY;
       for (size_t j = 0; j <= RP_S_STEPS; j++) {
-        double R = tight_radius(&f, o->circles_s_min + ds * (double)j);
+        double R = tight_radius(&f, s_lo + ds * (double)j);
         if (R < rb) rb = R, bi = j;
       }
+      sj = s_lo + ds * (double)bi;
     } else {
+      /* the middle of the best plateau; when the range was widened, again
+       * at the options' own resolution from the coarse step before the
+       * plateau to the one after it */
       size_t e = bi;
       while (e + 1 <= RP_S_STEPS && count[e + 1] == best) e++;
-      bi = (bi + e) / 2;
+      sj = s_lo + ds * (double)((bi + e) / 2);
+      double ds0 = (o->circles_s_max - o->circles_s_min) / RP_S_STEPS;
+      if (ds > 1.5 * ds0) {
+        double c0 = s_lo + ds * ((double)bi - 1), span = ds * (double)(e - bi + 2);
+        size_t nf = (size_t)ceil(span / ds0);
+        if (nf > RP_S_STEPS) nf = RP_S_STEPS;
+        double fine = span / (double)nf;
+        size_t fb = 0, fi = 0;
+        for (size_t j = 0; j <= nf; j++) {
+          double sf = c0 + fine * (double)j;
+          count[j] = count_excluded(&f, sf, tight_radius(&f, sf));
+          if (count[j] > fb) fb = count[j], fi = j;
+        }
+        size_t fe = fi;
+        while (fe + 1 <= nf && count[fe + 1] == fb) fe++;
+        if (fb >= best) sj = c0 + fine * 0.5 * (double)(fi + fe);
+      }
     }
-    double sj = o->circles_s_min + ds * (double)bi, R = tight_radius(&f, sj);
+    double R = tight_radius(&f, sj);
     x[2 * nc] = R;
     x[2 * nc + 1] = sj;
     nc++;
