@@ -47,26 +47,17 @@ static inline double piece(const probe *p, double a, double b) {
   return b > a ? (b - a) * weight(p, 0.5 * (a + b)) : 0;
 }
 
-/* The weight integrated along the passing part of the row at p->y, over
- * the cells [i0, i1] (centres x0 + i cell) that lie in the sampling disc:
- * probes at the cell centres, and where two neighbours disagree the edge
- * between them bisected to 2^-EDGE_BISECTIONS of a cell; between
- * neighbouring probes all of the gap when both pass, the passing side of the
- * edge when they differ; each end probe's outer half cell as it says. */
-static double row_sum(probe *p, double cx, double cy, double radius, double cell, size_t grid) {
-  double dy = p->y - cy;
-  if (dy * dy >= radius * radius) return 0;
-  double half = sqrt(radius * radius - dy * dy);
-  double f0 = ceil((cx - half - (cx - radius)) / cell - 0.5);
-  double f1 = floor((cx + half - (cx - radius)) / cell - 0.5);
-  if (f0 < 0) f0 = 0;
-  if (f1 > (double)grid - 1) f1 = (double)grid - 1;
-  if (f1 < f0) return 0;
-  size_t i0 = (size_t)f0, i1 = (size_t)f1;
-  double sum = 0, x = cx - radius + ((double)i0 + 0.5) * cell;
+/* The weight integrated along the passing part of the row at p->y across
+ * nx cells of width cell from x0: probes at the cell centres, and where two
+ * neighbours disagree the edge between them bisected to 2^-EDGE_BISECTIONS
+ * of a cell; between neighbouring probes all of the gap when both pass, the
+ * passing side of the edge when they differ; each end probe's outer half
+ * cell as it says. */
+static double row_sum(probe *p, double x0, size_t nx, double cell) {
+  double sum = 0, x = x0 + 0.5 * cell;
   int pa = probe_pass(p, x);
   if (pa) sum += piece(p, x - 0.5 * cell, x);
-  for (size_t ix = i0; ix < i1; ix++, x += cell) {
+  for (size_t ix = 0; ix + 1 < nx; ix++, x += cell) {
     int pb = probe_pass(p, x + cell);
     if (pa && pb) sum += piece(p, x, x + cell);
     else if (pa != pb) {
@@ -88,51 +79,86 @@ static double row_sum(probe *p, double cx, double cy, double radius, double cell
 /* Sub-rows across the band of a row next to a region's top or bottom. */
 #define TIP_ROWS 8
 
-/* One film point at height h: the weighted area of the passing part of the
- * sampling disc, row by row (constant y through the centres of a row of
- * grid cells, row_sum). Counting whole cells makes every edge a row crosses
- * cost up to half a cell of area at random; located edges leave the weight's
- * curvature across a cell and the rows' own midpoint rule in y, which is
- * poor only where rows graze the region (its top and bottom, where the
- * chord grows as a square root). There, a row that passes next to one that
- * does not (and that one) is integrated again over its band on TIP_ROWS
- * sub-rows. The estimate then converges as the cell's square where the
- * region's edges cross the rows (measured in tests/test_relillum.c) instead
- * of linearly. Deterministic: the same probes for every height and thread
- * count; a region that falls between all rows is missed, as before. */
+/* One film point at height h: the weighted area of what passes, in two
+ * steps. First the grid's cell centres inside the sampling disc are probed
+ * for the box that holds every passing probe (widened by two cells each
+ * way: what passes beyond the outermost passing probe lies within a cell of
+ * it, and the finer grid's outer probes must fall outside).
+ * Then that box is integrated on a grid of as many cells across its longer
+ * side as the disc had, row by row (constant y through the centres of a row
+ * of cells, row_sum): a small pass region (the field's edge, a wide-angle
+ * lens's pupil seen from far off axis) gets the grid's resolution rather
+ * than a few of the disc's cells. Counting whole cells would make every edge
+ * a row crosses cost up to half a cell of area at random; located edges
+ * leave the weight's curvature across a cell and the rows' own midpoint rule
+ * in y, which is poor only where rows graze the region (its top and bottom,
+ * where the chord grows as a square root). There, a row that passes next to
+ * one that does not (and that one) is integrated again over its band on
+ * TIP_ROWS sub-rows. The estimate then converges about as the cell's square
+ * (measured in tests/test_relillum.c) instead of linearly. Deterministic:
+ * the same probes for every thread count. When no probe of the first step
+ * passes, it is repeated with cells a quarter the size; a region that falls
+ * between those too is missed. */
 static double integrate(pass_fn pass, const void *ctx, double h, double film_z, double plane_z,
                         double cx, double cy, double radius, size_t grid) {
   double D = plane_z - film_z, cell = 2 * radius / (double)grid;
-  double total = 0;
   probe p = {pass, ctx, h, film_z, D, 0};
+  double bx0 = INFINITY, bx1 = -INFINITY, by0 = INFINITY, by1 = -INFINITY;
+  /* Nothing found: once more with cells a quarter the size, for a pupil
+   * smaller than a cell (the last heights of a wide field). */
+  for (int pass_no = 0; pass_no < 2 && !(bx0 <= bx1); pass_no++) {
+    size_t g1 = pass_no ? 4 * grid : grid;
+    double c1 = 2 * radius / (double)g1;
+    for (size_t iy = 0; iy < g1; iy++) {
+      double y = cy - radius + ((double)iy + 0.5) * c1, dy = y - cy;
+      if (dy * dy >= radius * radius) continue;
+      double half = sqrt(radius * radius - dy * dy);
+      p.y = y;
+      for (size_t ix = 0; ix < g1; ix++) {
+        double x = cx - radius + ((double)ix + 0.5) * c1;
+        if ((x - cx) * (x - cx) > half * half) continue;
+        if (!probe_pass(&p, x)) continue;
+        bx0 = fmin(bx0, x), bx1 = fmax(bx1, x), by0 = fmin(by0, y), by1 = fmax(by1, y);
+      }
+    }
+    cell = c1;
+  }
+  if (!(bx0 <= bx1)) return 0;
+  /* two cells: what passes reaches at most a cell beyond the outermost
+   * passing probe, and the box's first and last probes (half a cell of the
+   * finer grid in) must lie outside it */
+  bx0 -= 2 * cell, bx1 += 2 * cell, by0 -= 2 * cell, by1 += 2 * cell;
+  double c2 = fmax(bx1 - bx0, by1 - by0) / (double)grid;
+  size_t nx = (size_t)ceil((bx1 - bx0) / c2 - 1e-9), ny = (size_t)ceil((by1 - by0) / c2 - 1e-9);
+  if (nx < 1) nx = 1;
+  if (ny < 1) ny = 1;
+  double total = 0;
   /* Rolling over rows: sums of rows iy - 1 (prev), iy (cur) and iy + 1. */
   double prev = 0, cur = 0;
-  int have_prev = 0;
-  for (size_t iy = 0; iy <= grid; iy++) {
+  for (size_t iy = 0; iy <= ny; iy++) {
     double next = 0;
-    if (iy < grid) {
-      p.y = cy - radius + ((double)iy + 0.5) * cell;
-      next = row_sum(&p, cx, cy, radius, cell, grid);
+    if (iy < ny) {
+      p.y = by0 + ((double)iy + 0.5) * c2;
+      next = row_sum(&p, bx0, nx, c2);
     }
     if (iy > 0) {
       /* finish row iy - 1 */
       size_t r = iy - 1;
-      int tip = (cur > 0) != (next > 0 && iy < grid) || (have_prev && (cur > 0) != (prev > 0));
+      int tip = (cur > 0) != (next > 0) || (cur > 0) != (prev > 0);
       if (tip) {
-        double band = 0, y0 = cy - radius + (double)r * cell;
+        double band = 0, y0 = by0 + (double)r * c2;
         for (int k = 0; k < TIP_ROWS; k++) {
-          p.y = y0 + ((double)k + 0.5) * cell / TIP_ROWS;
-          band += row_sum(&p, cx, cy, radius, cell, grid);
+          p.y = y0 + ((double)k + 0.5) * c2 / TIP_ROWS;
+          band += row_sum(&p, bx0, nx, c2);
         }
         total += band / TIP_ROWS;
       } else
         total += cur;
       prev = cur;
-      have_prev = 1;
     }
     cur = next;
   }
-  return total * cell / (D * D);
+  return total * c2 / (D * D);
 }
 
 static int normalise(size_t n, double *ri, int on, rtf_error *err) {

@@ -107,12 +107,12 @@ START_TEST(cats_eye_is_analytic) {
     ck_assert_int_eq(rtf_relillum_mapper(&m, D, 9, h, &o, e, &err), RTF_OK);
     for (int i = 0; i < 9; i++) {
       double exact = lens_area(c.a, c.b, fabs(c.s) * h[i]);
-      /* Relative to the full disc of radius b (cells of 0.18 and 0.09 mm):
-       * the rows' midpoint rule in y, worst next to the region's tips and
-       * corners; measured at most 6.2e-4 (grid 64) and 1.6e-4 (grid 128),
-       * about quadratic in the cell. Counting whole cells, as the
-       * estimator did before, misses by 2e-3 at grid 64, above this bound. */
-      double tol = grid == 64 ? 1.5e-3 : 4e-4;
+      /* Relative to the full disc of radius b: the rows' midpoint rule in
+       * y, worst next to the region's tips and corners; measured at most
+       * 3.3e-4 (grid 64) and 8.5e-5 (grid 128), about quadratic in the
+       * cell. Counting whole cells of the sampling disc, as the estimator
+       * did before, misses by 2e-3 at grid 64, twice this bound. */
+      double tol = grid == 64 ? 1e-3 : 3e-4;
       ck_assert_msg(fabs(e[i] * D * D - exact) <= tol * M_PI * c.b * c.b, "grid %zu, h %g: %.6g against %.6g",
                     grid, h[i], e[i] * D * D, exact);
     }
