@@ -327,8 +327,8 @@ static int open_data(rtf_sweep *sw, rtf_error *err) {
     st = rtf_boundary_trace(sw->tr, sw->rd, NULL, &sw->bd, err);
     if (!st) st = rtf_boundary_save(sw->bd, path, err);
     if (!st)
-      logf_(sw, "bisected %s: %zu boundary points over %zu heights in %.1f s", path, sw->bd->n, sw->bd->nheights,
-            now_s() - t0);
+      logf_(sw, "bisected %s: %zu boundary points over %zu heights (%zu between the data set's) in %.1f s", path,
+            sw->bd->n, sw->bd->nheights, sw->bd->refined, now_s() - t0);
   }
   rtf_free(path);
   return st;

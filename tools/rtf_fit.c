@@ -361,7 +361,7 @@ int rtf_cmd_fit(int argc, char **argv) {
         rc = cli_fail(cmd, &err);
         goto done;
       }
-      fprintf(stderr, "rtf fit: %s: %zu boundary points (%s)\n", bpath, bd->n,
+      fprintf(stderr, "rtf fit: %s: %zu boundary points over %zu heights (%s)\n", bpath, bd->n, bd->nheights,
               bd->traced ? "bisected through the lens" : "estimated");
       o.boundary = bd;
     }

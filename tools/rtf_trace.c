@@ -237,7 +237,8 @@ int rtf_cmd_trace(int argc, char **argv) {
       st = rtf_boundary_trace(tr, rd, NULL, &b, &err);
       if (!st) st = rtf_boundary_save(b, bpath, &err);
       if (!st && verbose)
-        fprintf(stderr, "rtf trace: %s: %zu boundary points%s\n", bpath, b->n,
+        fprintf(stderr, "rtf trace: %s: %zu boundary points over %zu heights (%zu between the data set's)%s\n", bpath,
+                b->n, b->nheights, b->refined,
                 b->nonstar ? " (some directions pass again beyond the boundary: not star-shaped)" : "");
     }
     rtf_boundary_free(b);
