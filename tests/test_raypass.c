@@ -342,6 +342,43 @@ START_TEST(circles_recover_planted) {
 }
 END_TEST
 
+START_TEST(circles_beyond_the_default_sensitivities) {
+  /* The Petzval circles with the heights shrunk 100 times and the
+   * sensitivities grown as much: the same regions on the ray-pass plane at
+   * heights 0..0.2 mm, as an input plane close to the film (the inverse
+   * telephoto) gives them, with s up to -170, far outside the default
+   * search range [-4, 4]. The fit must find the same circles. */
+  circ3 c = petzval;
+  for (size_t i = 0; i < c.n; i++) c.s[i] *= 100;
+  double heights[21];
+  for (int k = 0; k <= 20; k++) heights[k] = 0.01 * k;
+  samples d;
+  make_samples(&d, 21, heights, 40, 16, 0, 50, in_circles, &c);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_circles, &d.s, NULL, &rp, &e), RTF_OK);
+  ck_assert_uint_eq(rtf_raypass_circles_count(rp), 3);
+  for (size_t i = 0; i < 3; i++) {
+    double R, sv;
+    ck_assert_int_eq(rtf_raypass_circles_get(rp, i, &R, &sv), RTF_OK);
+    size_t j = 0;
+    while (j < 3 && fabs(petzval.R[j] - R) > 0.5) j++;
+    ck_assert_uint_lt(j, 3);
+    /* the tolerances of circles_recover_planted, s scaled by 100 */
+    double tr = j == 0 ? 0.05 : j == 2 ? 0.15 : 0.8, ts = j == 0 ? 0.5 : j == 2 ? 1.5 : 5;
+    ck_assert_double_eq_tol(R, petzval.R[j], tr);
+    ck_assert_double_eq_tol(sv, c.s[j], ts);
+  }
+  size_t wrong = 0;
+  for (size_t i = 0; i < d.s.n; i++)
+    wrong += (size_t)rtf_raypass_pass(rp, d.r[i], d.px[i], d.py[i]) != d.pass[i];
+  /* only samples within a fraction of the spacing of an edge can be wrong */
+  ck_assert(wrong < d.s.n / 200);
+  rtf_raypass_free(rp);
+  free_samples(&d);
+}
+END_TEST
+
 START_TEST(circles_reference_file_and_stop) {
   json_error_t je;
   json_t *root = json_load_file(
@@ -1303,6 +1340,7 @@ int main(void) {
   t = tcase_create("circles");
   tcase_set_timeout(t, 60);
   tcase_add_test(t, circles_recover_planted);
+  tcase_add_test(t, circles_beyond_the_default_sensitivities);
   tcase_add_test(t, circles_reference_file_and_stop);
   tcase_add_test(t, circles_refuse_and_fall_back);
   suite_add_tcase(s, t);
