@@ -31,6 +31,7 @@ plot 'raypass.dat' u 2:xtic(1) t 'minimal ellipses', '' u 3 t 'circles', '' u 4 
      '' u 5 t 'radial', '' u 6 t 'auto', 0.2 w l lw 2 dt 2 t 'target 0.2 %'
 set title 'relative-illumination RMSE against the exact lens'
 set ylabel 'RMSE'
+set yrange [2e-5:*]
 plot 'raypass.dat' u 7:xtic(1) t 'minimal ellipses', '' u 8 t 'circles', '' u 9 t 'nearest-neighbour mask', \
      '' u 10 t 'radial', '' u 11 t 'auto', 0.005 w l lw 2 dt 2 t 'target 0.005'
 unset multiplot
