@@ -71,9 +71,14 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "## Which ray-pass function (experiments/raypass)"
   echo
   echo "One dense polynomial per lens, accurate enough that the ray-pass function decides the"
-  echo "errors, with each of the three ray-pass functions (minimal ellipses, circle intersections,"
-  echo "nearest-neighbour mask). Recommended: the lowest relative-illumination RMSE, the one measure the"
-  echo "ray-pass alone decides. Run time: $(sed 's/total //' "$here/raypass/results/times-$mode.txt") s."
+  echo "errors, with each ray-pass function (minimal ellipses, circle intersections, nearest-neighbour"
+  echo "mask, radial) and \`auto\` (its row names the function it chose), every one fitted to the pupil"
+  echo "boundary the sweep bisects through the lens (refined in height where it bends: boundary.h)."
+  echo "Relative illumination is integrated over the box of what passes, row by row with each row's"
+  echo "pass/fail edges bisected, so its own quadrature error (the exact lens at grid 128 against 512)"
+  echo "is 0.0002 RMSE or less (dgauss28deg 0.00013, wideangle200deg 0.00005; counting whole cells of"
+  echo "the sampling disc it was 0.0022 on dgauss28deg). Recommended: the lowest relative-illumination"
+  echo "RMSE, the one measure the ray-pass alone decides. Run time: $(sed 's/total //' "$here/raypass/results/times-$mode.txt") s."
   echo
   echo "![ray-pass functions](raypass/results/raypass.png)"
   echo
@@ -85,6 +90,19 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "it, so a circles model exported to pbrt-v4 evaluates its polynomials outside their domain (the"
   echo "stability section measures how far off that goes). The mask is also the largest and slowest by far."
   echo
+  if [ -f "$here/image-space/results/image-space.csv" ]; then
+    echo "### Image-space error against polynomial cost (experiments/image-space)"
+    echo
+    echo "dgauss28deg, dense degrees, with boundary-fitted minimal ellipses and with the radial function:"
+    echo "ESF RMSE against the exact lens over the exact ESF's own seed-to-seed noise (1 = the noise; target"
+    echo "1.2) at both paper distances, and relative-illumination RMSE against the exact lens (target 0.005)."
+    echo "Run time: $(sed 's/total //' "$here/image-space/results/times-$mode.txt") s."
+    echo
+    echo "![image-space error](image-space/results/image-space.png)"
+    echo
+    csv2md "$here/image-space/results/image-space.csv"
+    echo
+  fi
   sh "$here/stability/report.sh" "$mode"
   echo
   echo "## The model sized to the scene (experiments/model-choice)"
