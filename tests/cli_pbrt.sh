@@ -62,9 +62,12 @@ check "fit, front surface" 0 "$rtf" fit "$dir/front.bin" --dense 6 --raypass min
 agree "front surface (dz)" "$dir/front.json"
 check "fit, sphere" 0 "$rtf" fit "$dir/sphere.bin" --dense 5 --raypass minimalellipse -o "$dir/sphere.json"
 agree "sphere (dz)" "$dir/sphere.json"
-check "fit, three wavelengths" 0 "$rtf" fit "$dir/w486.bin" "$dir/plane.bin" "$dir/w656.bin" --dense 5 -o "$dir/wl.json"
+# These two check the polynomials' views: fit ellipses, which pbrt-v4 reads
+# (auto may choose radial, whose stand-in pbrt-v4 reads instead).
+check "fit, three wavelengths" 0 "$rtf" fit "$dir/w486.bin" "$dir/plane.bin" "$dir/w656.bin" --dense 5 \
+  --raypass minimalellipse -o "$dir/wl.json"
 agree "three wavelengths" "$dir/wl.json"
-check "fit, Legendre" 0 "$rtf" fit "$dir/plane.bin" --dense 6 --basis legendre -o "$dir/leg.json"
+check "fit, Legendre" 0 "$rtf" fit "$dir/plane.bin" --dense 6 --basis legendre --raypass minimalellipse -o "$dir/leg.json"
 agree "Legendre basis" "$dir/leg.json"
 check "fit, circles" 0 "$rtf" fit "$dir/plane.bin" --dense 5 --raypass circles -o "$dir/c.json"
 check "set-stop" 0 "$rtf" model set-stop "$dir/c.json" --scale 0.7 -o "$dir/stop.json"
