@@ -1,9 +1,11 @@
 /* bench/asphere.c: what the Newton intersection costs. The exact trace per
  * ray of an aspheric lens against its spherical twin (the same prescription
  * with every conic and aspheric term set to zero: the same surface count,
- * radii, spacings and apertures), scalar and batched on one thread, run side
- * by side in one process, alternating between the two every 1024 rays; then
- * the mean Newton steps per aspheric surface.
+ * radii, spacings and apertures): the scalar trace ray by ray and the batched
+ * trace on its portable and AVX2 kernels, one thread, run side by side in one
+ * process, chunk by chunk (1024 rays) in turn, each chunk's best time over the
+ * repeats kept (on a shared machine that discards the preemptions a whole-run
+ * time would carry); then the mean Newton steps per aspheric surface.
  * Rays start on the film at the paraxial focus for infinity, at heights up to
  * 80 % of the sensor-side semi-aperture, aimed at uniform points on the
  * paraxial exit pupil, so that most of them pass the whole lens. */
@@ -21,42 +23,59 @@ static double now(void) {
   return t.tv_sec + 1e-9 * t.tv_nsec;
 }
 
-enum { N = 1 << 15, BLOCK = 256, CHUNK = 1024 };
+enum { N = 1 << 15, BLOCK = 256, CHUNK = 1024, NCHUNK = N / CHUNK, NMETH = 3 };
+
+/* Methods: 0 scalar, 1 batch portable, 2 batch AVX2 (skipped without it). */
+static const char *meth_name[NMETH] = {"scalar", "portable", "avx2"};
 
 typedef struct {
-  double scalar_ns, batch_ns, pass;
+  double ns[NMETH], pass;
 } timing;
 
-/* Both tracers over the same rays, alternating chunk by chunk, so that load
- * from other work on the machine falls on both alike. */
+static void chunk_run(const rtf_tracer *tr, int meth, const rtf_raybatch *bi, rtf_raybatch *bo,
+                      uint8_t *st, size_t c0, size_t c1) {
+  if (meth == 0) {
+    for (size_t i = c0; i < c1; i++) {
+      rtf_ray a = {{bi->ox[i], bi->oy[i], bi->oz[i]}, {bi->dx[i], bi->dy[i], bi->dz[i]}}, o;
+      st[i] = (uint8_t)rtf_tracer_trace(tr, &a, &o, NULL);
+    }
+    return;
+  }
+  rtf_trace_isa isa = meth == 1 ? RTF_TRACE_ISA_PORTABLE : RTF_TRACE_ISA_AVX2;
+  for (size_t o = c0; o + BLOCK <= c1; o += BLOCK) {
+    rtf_raybatch i2 = {BLOCK, bi->ox + o, bi->oy + o, bi->oz + o, bi->dx + o, bi->dy + o, bi->dz + o};
+    rtf_raybatch o2 = {BLOCK, bo->ox + o, bo->oy + o, bo->oz + o, bo->dx + o, bo->dy + o, bo->dz + o};
+    rtf_tracer_trace_batch_isa(tr, isa, &i2, &o2, st + o, NULL, NULL);
+  }
+}
+
+/* Both tracers, every method, over the same rays, chunk by chunk in turn. */
 static void run2(const rtf_tracer *tr[2], const rtf_raybatch *bi, rtf_raybatch *bo, uint8_t *st,
-                 int reps, timing t[2]) {
-  double sc[2] = {0, 0}, bt[2] = {0, 0};
-  size_t np[2] = {0, 0};
+                 int reps, int nmeth, timing t[2]) {
+  static double best[2][NMETH][NCHUNK];
+  for (int k = 0; k < 2; k++)
+    for (int q = 0; q < NMETH; q++)
+      for (int c = 0; c < NCHUNK; c++) best[k][q][c] = INFINITY;
   for (int rep = 0; rep < reps; rep++)
-    for (size_t c0 = 0; c0 < bi->n; c0 += CHUNK)
-      for (int k = 0; k < 2; k++) {
-        size_t c1 = c0 + CHUNK < bi->n ? c0 + CHUNK : bi->n;
-        double t0 = now();
-        for (size_t i = c0; i < c1; i++) {
-          rtf_ray a = {{bi->ox[i], bi->oy[i], bi->oz[i]}, {bi->dx[i], bi->dy[i], bi->dz[i]}}, o;
-          np[k] += rep == 0 && rtf_tracer_trace(tr[k], &a, &o, NULL) == RTF_RAY_PASS;
-          if (rep) rtf_tracer_trace(tr[k], &a, &o, NULL);
+    for (int c = 0; c < NCHUNK; c++)
+      for (int k = 0; k < 2; k++)
+        for (int q = 0; q < nmeth; q++) {
+          size_t c0 = (size_t)c * CHUNK;
+          double t0 = now();
+          chunk_run(tr[k], q, bi, bo, st, c0, c0 + CHUNK);
+          double dt = now() - t0;
+          if (dt < best[k][q][c]) best[k][q][c] = dt;
         }
-        double t1 = now();
-        for (size_t o = c0; o + BLOCK <= c1; o += BLOCK) {
-          rtf_raybatch i2 = {BLOCK, bi->ox + o, bi->oy + o, bi->oz + o, bi->dx + o, bi->dy + o, bi->dz + o};
-          rtf_raybatch o2 = {BLOCK, bo->ox + o, bo->oy + o, bo->oz + o, bo->dx + o, bo->dy + o, bo->dz + o};
-          rtf_tracer_trace_batch(tr[k], &i2, &o2, st + o, NULL);
-        }
-        double t2 = now();
-        sc[k] += t1 - t0;
-        bt[k] += t2 - t1;
-      }
   for (int k = 0; k < 2; k++) {
-    t[k].scalar_ns = sc[k] / ((double)bi->n * reps) * 1e9;
-    t[k].batch_ns = bt[k] / ((double)bi->n * reps) * 1e9;
-    t[k].pass = (double)np[k] / bi->n;
+    size_t np = 0;
+    chunk_run(tr[k], 0, bi, bo, st, 0, N);
+    for (size_t i = 0; i < N; i++) np += st[i] == RTF_RAY_PASS;
+    t[k].pass = (double)np / N;
+    for (int q = 0; q < NMETH; q++) {
+      double sum = 0;
+      for (int c = 0; c < NCHUNK; c++) sum += best[k][q][c];
+      t[k].ns[q] = q < nmeth ? sum / N * 1e9 : NAN;
+    }
   }
 }
 
@@ -112,7 +131,8 @@ int main(int argc, char **argv) {
   rtf_raybatch bo = {N, c[6], c[7], c[8], c[9], c[10], c[11]};
   const rtf_tracer *trs[2] = {ta, ts};
   timing tm[2];
-  run2(trs, &bi, &bo, st, reps, tm);
+  int nmeth = rtf_trace_isa_best() == RTF_TRACE_ISA_AVX2 ? 3 : 2;
+  run2(trs, &bi, &bo, st, reps, nmeth, tm);
   timing ba = tm[0], bs = tm[1];
   /* Newton steps per aspheric surface met, along the passing rays' paths. */
   double steps = 0;
@@ -143,15 +163,22 @@ int main(int argc, char **argv) {
       }
     }
   }
-  printf("# raytransfer bench/asphere: exact trace, ns per ray, one thread (%d rays x %d reps, alternating by 1024)\n",
-         N, reps);
+  printf("# raytransfer bench/asphere: exact trace, ns per ray, one thread (%d rays, best of %d "
+         "per chunk of %d)\n", N, reps, CHUNK);
   printf("# %s: %zu surfaces, %zu aspheric; twin: the same with conics and terms zeroed\n",
          A->name, A->nsurf, nasph);
-  printf("%-16s %6s %10s %10s\n", "lens", "pass%", "scalar_ns", "batch_ns");
-  printf("%-16s %6.1f %10.1f %10.1f\n", "aspheric", 100 * ba.pass, ba.scalar_ns, ba.batch_ns);
-  printf("%-16s %6.1f %10.1f %10.1f\n", "spherical twin", 100 * bs.pass, bs.scalar_ns, bs.batch_ns);
-  printf("ratio aspheric/spherical: scalar %.2f, batch %.2f\n", ba.scalar_ns / bs.scalar_ns,
-         ba.batch_ns / bs.batch_ns);
+  printf("%-16s %6s", "lens", "pass%");
+  for (int q = 0; q < nmeth; q++) printf(" %10s", meth_name[q]);
+  printf("\n");
+  for (int k = 0; k < 2; k++) {
+    printf("%-16s %6.1f", k ? "spherical twin" : "aspheric", 100 * tm[k].pass);
+    for (int q = 0; q < nmeth; q++) printf(" %10.1f", tm[k].ns[q]);
+    printf("\n");
+  }
+  printf("ratio aspheric/spherical:");
+  for (int q = 0; q < nmeth; q++) printf(" %s %.2f%s", meth_name[q], ba.ns[q] / bs.ns[q], q + 1 < nmeth ? "," : "\n");
+  printf("aspheric, scalar/batch:");
+  for (int q = 1; q < nmeth; q++) printf(" %s %.2f%s", meth_name[q], ba.ns[0] / ba.ns[q], q + 1 < nmeth ? "," : "\n");
   printf("mean Newton steps per aspheric surface met: %.2f (%zu intersections)\n",
          met ? steps / met : 0, met);
   rtf_tracer_free(ta);

@@ -22,12 +22,12 @@
 #include <math.h>
 #include <string.h>
 
-/* The batched kernel for a surface. Only the plain sphere and plane have
- * kernels of their own; a surface with anything more to it (an asphere, or
- * any surface type added later) is TSURF_GENERIC, which the batched trace
- * sends through surface_step ray by ray. */
+/* The batched kernel for a surface: the plain sphere, the plane and the even
+ * asphere have kernels of their own; any surface type added later without
+ * one would be TSURF_GENERIC, which the batched trace sends through
+ * surface_step ray by ray. */
 static tsurf_kind surface_kind(const rtf_surface *s, int refracts) {
-  if (rtf_surface_is_aspheric(s)) return TSURF_GENERIC;
+  if (rtf_surface_is_aspheric(s)) return TSURF_ASPHERE;
   if (s->curvature == 0) return refracts ? TSURF_FLAT : TSURF_FLAT_PASS;
   return refracts ? TSURF_SPHERE : TSURF_SPHERE_PASS;
 }

@@ -19,7 +19,8 @@ typedef enum tsurf_kind {
   TSURF_SPHERE_PASS,  /* sphere between equal indices: meet and clip only */
   TSURF_FLAT,         /* plane, different indices */
   TSURF_FLAT_PASS,    /* plane between equal indices (the stop): meet and clip */
-  TSURF_GENERIC       /* anything else (aspheres): the scalar step, ray by ray */
+  TSURF_ASPHERE,      /* even asphere (tsurf.asph): Newton over the block, masked */
+  TSURF_GENERIC       /* anything else: the scalar step, ray by ray */
 } tsurf_kind;
 
 typedef struct tsurf {
@@ -104,5 +105,35 @@ void trace_block_avx2(const rtf_tracer *tr, const rtf_raybatch *in, size_t at, s
 /* One surface over a block, portable (used by the AVX2 driver for
  * TSURF_GENERIC surfaces). */
 void trace_surface_portable(const tsurf *s, trace_block *b, const trace_sink *k);
+
+/* The batched asphere kernels (TSURF_ASPHERE) run Newton's method over the
+ * whole block in passes: the start for every ray, then one step for every ray
+ * still iterating, pass after pass, then the move, clip and refraction. The
+ * rays of one pass are independent, so their square roots and divisions
+ * overlap in the core where one ray's chain would leave it waiting. A ray
+ * stays on this path only while its iteration is the plain one: it starts on
+ * the conic (or the vertex plane) inside the valid aperture, no step has to be
+ * halved back into the aperture, the slope never vanishes and it converges
+ * within TRACE_ASPH_FAST_ITER steps. Any other ray (rare: rim rays, grazing
+ * rays, poor starts) is traced again from its incoming state by the one-ray
+ * step (rtf_asphere_step), so its status, failing surface and position are
+ * the scalar trace's. */
+#define TRACE_ASPH_FAST_ITER 8
+
+/* Newton state of a block on an aspheric surface. */
+typedef struct trace_asph_scratch {
+  double t[TRACE_BLOCK] __attribute__((aligned(32)));  /* iterate (ray parameter) */
+  double g[TRACE_BLOCK] __attribute__((aligned(32)));  /* height minus sag at t */
+  double gp[TRACE_BLOCK] __attribute__((aligned(32))); /* its derivative in t */
+  double su[TRACE_BLOCK] __attribute__((aligned(32))); /* d sag / d r^2 at t (the normal) */
+  uint8_t state[TRACE_BLOCK]; /* TRACE_ASPH_ITER, _DONE or _SCALAR per ray */
+  uint16_t live[TRACE_BLOCK]; /* rays (portable) or vectors (AVX2) still iterating */
+} trace_asph_scratch;
+
+enum { TRACE_ASPH_ITER = 0, TRACE_ASPH_DONE = 1, TRACE_ASPH_SCALAR = 2 };
+
+/* The aspheric surface over the block's live rays, portable C; stopped rays
+ * go to the sink. */
+void trace_asphere_portable(const tsurf *s, trace_block *b, const trace_sink *k);
 
 #endif
