@@ -179,6 +179,30 @@ int main(int argc, char **argv) {
   for (int q = 0; q < nmeth; q++) printf(" %s %.2f%s", meth_name[q], ba.ns[q] / bs.ns[q], q + 1 < nmeth ? "," : "\n");
   printf("aspheric, scalar/batch:");
   for (int q = 1; q < nmeth; q++) printf(" %s %.2f%s", meth_name[q], ba.ns[0] / ba.ns[q], q + 1 < nmeth ? "," : "\n");
+  /* Agreement with the scalar trace on these rays: statuses, and the largest
+   * distance of a passing ray (mm) and of its direction cosines. */
+  for (int q = 1; q < nmeth; q++) {
+    rtf_trace_isa isa = q == 1 ? RTF_TRACE_ISA_PORTABLE : RTF_TRACE_ISA_AVX2;
+    rtf_tracer_trace_batch_isa(ta, isa, &bi, &bo, st, NULL, NULL);
+    double dp = 0, dd = 0;
+    size_t bad = 0;
+    for (size_t i = 0; i < N; i++) {
+      rtf_ray a = {{bi.ox[i], bi.oy[i], bi.oz[i]}, {bi.dx[i], bi.dy[i], bi.dz[i]}}, o;
+      int s0 = rtf_tracer_trace(ta, &a, &o, NULL);
+      if (s0 != st[i]) {
+        bad++;
+        continue;
+      }
+      if (s0 != RTF_RAY_PASS) continue;
+      double bp[3] = {bo.ox[i], bo.oy[i], bo.oz[i]}, bd[3] = {bo.dx[i], bo.dy[i], bo.dz[i]};
+      for (int j = 0; j < 3; j++) {
+        dp = fmax(dp, fabs(bp[j] - o.o[j]));
+        dd = fmax(dd, fabs(bd[j] - o.d[j]));
+      }
+    }
+    printf("aspheric, %s batch against scalar: %zu statuses differ, max %.2g mm, %.2g in direction\n",
+           meth_name[q], bad, dp, dd);
+  }
   printf("mean Newton steps per aspheric surface met: %.2f (%zu intersections)\n",
          met ? steps / met : 0, met);
   rtf_tracer_free(ta);

@@ -340,61 +340,77 @@ AVX2_INLINE void surface_loop(const tsurf *s, tsurf_kind kind, trace_block *b, s
 }
 
 /* ------------------------------------------------------------------------ */
-/* Even aspheres: the passes of trace_impl.h (TRACE_ASPH_FAST_ITER) four rays
- * to a vector, with the arithmetic of the portable kernel (trace_batch.c)
- * fused where FMA allows. Per vector a 4-bit mask of the lanes still
- * iterating; a lane leaves the fast path by the same tests as there. */
+/* Even aspheres: the passes of trace_impl.h (TRACE_ASPH_FAST_ITER), four rays
+ * to a vector. The arithmetic is rearranged so that a Newton step costs one
+ * square root and one division: with s = sqrt(1 - (1 + k) c^2 r^2),
+ *   g  = z - c r^2 / (1 + s) - r^2 P        = N1 / (1 + s),
+ *   g' = dz - 2 (c / (2 s) + P + r^2 P') x.d = N2 / s,
+ * so the step g / g' is N1 s / ((1 + s) N2); and the normal, along
+ * (2 S' x, 2 S' y, -1) with S' = dsag/d(r^2), is along (2 S' s x, 2 S' s y, -s),
+ * where S' s = c / 2 + (P + r^2 P') s needs no division. A lane leaves the
+ * fast path where the one-ray step would leave its plain iteration: s = 0 or
+ * beyond the valid aperture (there the one-ray g' is not finite), g' = 0,
+ * anything not finite. The results differ from the one-ray step's by
+ * rounding only (test_trace, test_asphere: 1e-12 mm). */
 
 typedef struct asph_consts {
-  __m256d c, ec2, tol, zs;
+  __m256d c, hc, ec2, tol, zs;
   const double *a;
-  int nterms, cflat;
+  int nterms;
 } asph_consts;
 
-/* g, g' and dsag/d(r^2) at t for four rays (frame of the surface: pz from
- * its vertex); returns the mask of lanes inside the valid aperture with g
- * and g' finite. One square root and two divisions. */
-AVX2_INLINE int asph_eval4(const asph_consts *K, __m256d px, __m256d py, __m256d pz, __m256d dx,
-                           __m256d dy, __m256d dz, __m256d t, __m256d *g, __m256d *gp,
-                           __m256d *su) {
+/* The polynomial part at r^2 for four rays: P(u) = sum a_i u^i and P'(u). */
+AVX2_INLINE void asph_poly4(const asph_consts *K, __m256d r2, __m256d *P, __m256d *dP) {
+  __m256d p = _mm256_setzero_pd(), d = _mm256_setzero_pd();
+  for (int i = K->nterms - 1; i >= 0; i--) {
+    d = _mm256_fmadd_pd(d, r2, p);
+    p = _mm256_fmadd_pd(p, r2, _mm256_set1_pd(K->a[i]));
+  }
+  *P = p;
+  *dP = d;
+}
+
+/* The Newton step g / g' at t for four rays (frame of the surface: pz from
+ * its vertex); returns the lanes where it is a plain step (inside the valid
+ * aperture, s > 0, g' != 0, all finite). */
+AVX2_INLINE int asph_step4(const asph_consts *K, const lanes *r, __m256d pz, __m256d t,
+                           __m256d *step) {
   const __m256d one = _mm256_set1_pd(1.0), zero = _mm256_setzero_pd();
   const __m256d inf = _mm256_set1_pd(INFINITY);
-  __m256d x = _mm256_fmadd_pd(t, dx, px), y = _mm256_fmadd_pd(t, dy, py);
-  __m256d z = _mm256_fmadd_pd(t, dz, pz);
+  __m256d x = _mm256_fmadd_pd(t, r->dx, r->x), y = _mm256_fmadd_pd(t, r->dy, r->y);
+  __m256d z = _mm256_fmadd_pd(t, r->dz, pz);
   __m256d r2 = _mm256_fmadd_pd(x, x, _mm256_mul_pd(y, y));
   __m256d q = _mm256_fnmadd_pd(K->ec2, r2, one);
-  __m256d okq = _mm256_cmp_pd(q, zero, _CMP_GE_OQ);
-  __m256d sq = _mm256_sqrt_pd(_mm256_max_pd(q, zero));
-  __m256d zc = _mm256_div_pd(_mm256_mul_pd(K->c, r2), _mm256_add_pd(one, sq));
-  __m256d dzc = K->cflat ? zero : _mm256_div_pd(K->c, _mm256_add_pd(sq, sq));
-  __m256d P = zero, dP = zero;
-  for (int i = K->nterms - 1; i >= 0; i--) {
-    dP = _mm256_fmadd_pd(dP, r2, P);
-    P = _mm256_fmadd_pd(P, r2, _mm256_set1_pd(K->a[i]));
-  }
-  __m256d S = _mm256_fmadd_pd(r2, P, zc), Su = _mm256_fmadd_pd(r2, dP, _mm256_add_pd(dzc, P));
-  __m256d xd = _mm256_fmadd_pd(x, dx, _mm256_mul_pd(y, dy));
-  *g = _mm256_sub_pd(z, S);
-  *gp = _mm256_fnmadd_pd(_mm256_add_pd(Su, Su), xd, dz);
-  *su = Su;
-  __m256d fin = _mm256_and_pd(_mm256_cmp_pd(vabs(*g), inf, _CMP_LT_OQ),
-                              _mm256_cmp_pd(vabs(*gp), inf, _CMP_LT_OQ));
-  return _mm256_movemask_pd(_mm256_and_pd(okq, fin));
+  __m256d sq = _mm256_sqrt_pd(_mm256_max_pd(q, zero)), s1 = _mm256_add_pd(one, sq);
+  __m256d P, dP;
+  asph_poly4(K, r2, &P, &dP);
+  __m256d xd = _mm256_fmadd_pd(x, r->dx, _mm256_mul_pd(y, r->dy));
+  /* N1 = (z - r^2 P)(1 + s) - c r^2; N2 = (dz - 2 (P + r^2 P') x.d) s - c x.d. */
+  __m256d n1 = _mm256_fmsub_pd(_mm256_fnmadd_pd(r2, P, z), s1, _mm256_mul_pd(K->c, r2));
+  __m256d pd = _mm256_fmadd_pd(r2, dP, P);
+  __m256d n2 = _mm256_fmsub_pd(_mm256_fnmadd_pd(_mm256_add_pd(pd, pd), xd, r->dz), sq,
+                               _mm256_mul_pd(K->c, xd));
+  *step = _mm256_div_pd(_mm256_mul_pd(n1, sq), _mm256_mul_pd(s1, n2));
+  __m256d ok = _mm256_and_pd(_mm256_cmp_pd(q, zero, _CMP_GT_OQ), _mm256_cmp_pd(n2, zero, _CMP_NEQ_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(vabs(*step), inf, _CMP_LT_OQ));
+  return _mm256_movemask_pd(ok);
 }
 
 /* The start of four rays: the conic's root on its vertex branch (the blended
  * forms of rtf_asphere_conic_root in one division), else the vertex plane;
  * *ok gets the lanes with a start. */
-AVX2_INLINE __m256d asph_start4(const rtf_asphere *A, __m256d px, __m256d py, __m256d pz,
-                                __m256d dx, __m256d dy, __m256d dz, int *ok) {
+AVX2_INLINE __m256d asph_start4(const rtf_asphere *A, const lanes *r, __m256d pz, int *ok) {
   const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0);
   const __m256d sign = _mm256_set1_pd(-0.0), inf = _mm256_set1_pd(INFINITY);
   const double ev = 1 + A->k;
   const __m256d c = _mm256_set1_pd(A->c), e = _mm256_set1_pd(ev), ec = _mm256_set1_pd(ev * A->c);
-  __m256d a = _mm256_mul_pd(c, _mm256_fmadd_pd(dx, dx, _mm256_fmadd_pd(dy, dy, _mm256_mul_pd(e, _mm256_mul_pd(dz, dz)))));
-  __m256d B = _mm256_fmsub_pd(c, _mm256_fmadd_pd(px, dx, _mm256_fmadd_pd(py, dy, _mm256_mul_pd(e, _mm256_mul_pd(pz, dz)))), dz);
-  __m256d Cq = _mm256_fmsub_pd(c, _mm256_fmadd_pd(px, px, _mm256_fmadd_pd(py, py, _mm256_mul_pd(e, _mm256_mul_pd(pz, pz)))),
-                               _mm256_add_pd(pz, pz));
+  const __m256d px = r->x, py = r->y, dx = r->dx, dy = r->dy, dz = r->dz;
+  __m256d ezd = _mm256_mul_pd(e, dz);
+  __m256d a = _mm256_mul_pd(c, _mm256_fmadd_pd(dx, dx, _mm256_fmadd_pd(dy, dy, _mm256_mul_pd(ezd, dz))));
+  __m256d B = _mm256_fmsub_pd(c, _mm256_fmadd_pd(px, dx, _mm256_fmadd_pd(py, dy, _mm256_mul_pd(ezd, pz))), dz);
+  __m256d Cq = _mm256_fmsub_pd(
+      c, _mm256_fmadd_pd(px, px, _mm256_fmadd_pd(py, py, _mm256_mul_pd(e, _mm256_mul_pd(pz, pz)))),
+      _mm256_add_pd(pz, pz));
   __m256d disc = _mm256_fmsub_pd(B, B, _mm256_mul_pd(a, Cq));
   __m256d sq = _mm256_sqrt_pd(_mm256_max_pd(disc, zero));
   __m256d sgn = _mm256_and_pd(_mm256_cmp_pd(dz, zero, _CMP_LT_OQ), sign);
@@ -411,7 +427,7 @@ AVX2_INLINE __m256d asph_start4(const rtf_asphere *A, __m256d px, __m256d py, __
                                _mm256_cmp_pd(vabs(t), inf, _CMP_LT_OQ));
   good = _mm256_and_pd(good, _mm256_cmp_pd(_mm256_mul_pd(ec, _mm256_fmadd_pd(t, dz, pz)), one, _CMP_LT_OQ));
   __m256d dz0 = _mm256_cmp_pd(dz, zero, _CMP_EQ_OQ);
-  *ok = 15 & ~(_mm256_movemask_pd(_mm256_andnot_pd(good, dz0)));
+  *ok = 15 & ~_mm256_movemask_pd(_mm256_andnot_pd(good, dz0));
   if (_mm256_movemask_pd(good) != 15) {
     __m256d tp = _mm256_div_pd(_mm256_xor_pd(pz, sign), dz);
     t = _mm256_blendv_pd(tp, t, good);
@@ -419,53 +435,48 @@ AVX2_INLINE __m256d asph_start4(const rtf_asphere *A, __m256d px, __m256d py, __
   return t;
 }
 
-/* The aspheric surface over the block: start, Newton passes, then move, clip
- * and refract; lanes that left the fast path go through rtf_asphere_step;
- * the live rays are compacted and the stopped ones appended to `dead`. */
+AVX2_INLINE __m256d lane_mask(int m) {
+  return _mm256_castsi256_pd(_mm256_cmpgt_epi64(
+      _mm256_and_si256(_mm256_set1_epi64x(m), _mm256_setr_epi64x(1, 2, 4, 8)), _mm256_setzero_si256()));
+}
+
+/* The aspheric surface over the block: start, Newton passes (a lane whose
+ * step is within the tolerance is done, at the iterate after that step),
+ * then on the converged lanes the last evaluation, move, clip and refraction;
+ * lanes that left the fast path go through rtf_asphere_step. The live rays
+ * are compacted and the stopped ones appended to `dead`. */
 AVX2_INLINE void asphere_loop(const tsurf *s, trace_block *b, stopped *dead) {
   const rtf_asphere *A = s->asph;
   const size_t m = b->m;
   const int cap = A->max_iter > 0 ? A->max_iter : RTF_ASPHERE_MAX_ITER;
   const int fast = cap < TRACE_ASPH_FAST_ITER ? cap : TRACE_ASPH_FAST_ITER;
-  const asph_consts K = {_mm256_set1_pd(A->c), _mm256_set1_pd((1 + A->k) * A->c * A->c),
+  const asph_consts K = {_mm256_set1_pd(A->c), _mm256_set1_pd(0.5 * A->c),
+                         _mm256_set1_pd((1 + A->k) * A->c * A->c),
                          _mm256_set1_pd(A->tol_mm > 0 ? A->tol_mm : RTF_ASPHERE_TOL_MM),
-                         _mm256_set1_pd(s->z), A->a, A->nterms, A->c == 0};
-  const __m256d zero = _mm256_setzero_pd();
+                         _mm256_set1_pd(s->z), A->a, A->nterms};
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0), sign = _mm256_set1_pd(-0.0);
   trace_asph_scratch w;
   uint8_t act[TRACE_BLOCK / 4], done[TRACE_BLOCK / 4];
   size_t nl = 0;
   for (size_t i = 0; i < m; i += 4) {
     lanes r = load_lanes(b, i);
-    __m256d pz = _mm256_sub_pd(r.z, K.zs), g, gp, su;
+    __m256d pz = _mm256_sub_pd(r.z, K.zs);
     int valid = m - i >= 4 ? 15 : (1 << (m - i)) - 1, ok;
-    __m256d t = asph_start4(A, r.x, r.y, pz, r.dx, r.dy, r.dz, &ok);
-    ok &= asph_eval4(&K, r.x, r.y, pz, r.dx, r.dy, r.dz, t, &g, &gp, &su);
-    _mm256_store_pd(w.t + i, t);
-    _mm256_store_pd(w.g + i, g);
-    _mm256_store_pd(w.gp + i, gp);
-    _mm256_store_pd(w.su + i, su);
+    _mm256_store_pd(w.t + i, asph_start4(A, &r, pz, &ok));
     act[i / 4] = (uint8_t)(ok & valid);
     done[i / 4] = 0;
     if (act[i / 4]) w.live[nl++] = (uint16_t)(i / 4);
   }
+  /* Pass it evaluates the it-th iterate: up to `fast` steps, then the check
+   * of the last iterate in the finish below. */
   for (int it = 1; it <= fast && nl; it++) {
     size_t nn = 0;
     for (size_t j = 0; j < nl; j++) {
       size_t v = w.live[j], i = 4 * v;
       lanes r = load_lanes(b, i);
-      __m256d pz = _mm256_sub_pd(r.z, K.zs), g0 = _mm256_load_pd(w.g + i);
-      __m256d gp0 = _mm256_load_pd(w.gp + i), t0 = _mm256_load_pd(w.t + i), g, gp, su;
-      int on = act[v] & ~_mm256_movemask_pd(_mm256_cmp_pd(gp0, zero, _CMP_EQ_OQ));
-      __m256d step = _mm256_div_pd(g0, gp0), tn = _mm256_sub_pd(t0, step);
-      on &= asph_eval4(&K, r.x, r.y, pz, r.dx, r.dy, r.dz, tn, &g, &gp, &su);
-      /* Lanes updated: a 64-bit lane mask from the 4-bit one. */
-      __m256d upd = _mm256_castsi256_pd(_mm256_cmpgt_epi64(
-          _mm256_and_si256(_mm256_set1_epi64x(on), _mm256_setr_epi64x(1, 2, 4, 8)),
-          _mm256_setzero_si256()));
-      _mm256_store_pd(w.t + i, _mm256_blendv_pd(t0, tn, upd));
-      _mm256_store_pd(w.g + i, _mm256_blendv_pd(g0, g, upd));
-      _mm256_store_pd(w.gp + i, _mm256_blendv_pd(gp0, gp, upd));
-      _mm256_store_pd(w.su + i, _mm256_blendv_pd(_mm256_load_pd(w.su + i), su, upd));
+      __m256d t0 = _mm256_load_pd(w.t + i), step;
+      int on = act[v] & asph_step4(&K, &r, _mm256_sub_pd(r.z, K.zs), t0, &step);
+      _mm256_store_pd(w.t + i, _mm256_blendv_pd(t0, _mm256_sub_pd(t0, step), lane_mask(on)));
       int conv = on & _mm256_movemask_pd(_mm256_cmp_pd(vabs(step), K.tol, _CMP_LE_OQ));
       done[v] |= (uint8_t)conv;
       act[v] = (uint8_t)(on & ~conv);
@@ -474,38 +485,64 @@ AVX2_INLINE void asphere_loop(const tsurf *s, trace_block *b, stopped *dead) {
     nl = nn;
   }
   /* Move, clip, refract the converged lanes; the rest by the one-ray step. */
-  const __m256d one = _mm256_set1_pd(1.0), sa2 = _mm256_set1_pd(s->sa2);
+  const __m256d sa2 = _mm256_set1_pd(s->sa2), inf = _mm256_set1_pd(INFINITY);
   const __m256d eta = _mm256_set1_pd(s->eta), eta2 = _mm256_set1_pd(s->eta * s->eta);
   const int refract = s->n_in != s->n_out;
   size_t wr = 0, dw = dead->m;
   for (size_t i = 0; i < m; i += 4) {
     lanes r = load_lanes(b, i);
-    __m256d t = _mm256_load_pd(w.t + i), su2 = _mm256_load_pd(w.su + i);
-    su2 = _mm256_add_pd(su2, su2);
+    __m256d t = _mm256_load_pd(w.t + i), pz = _mm256_sub_pd(r.z, K.zs);
     __m256d x = _mm256_fmadd_pd(t, r.dx, r.x), y = _mm256_fmadd_pd(t, r.dy, r.y);
-    __m256d z = _mm256_add_pd(_mm256_fmadd_pd(t, r.dz, _mm256_sub_pd(r.z, K.zs)), K.zs);
-    __m256d rho2 = _mm256_fmadd_pd(x, x, _mm256_mul_pd(y, y));
-    int inside = _mm256_movemask_pd(_mm256_cmp_pd(rho2, sa2, _CMP_NGT_UQ)), nottir = 15;
+    __m256d zl = _mm256_fmadd_pd(t, r.dz, pz), z = _mm256_add_pd(zl, K.zs);
+    __m256d r2 = _mm256_fmadd_pd(x, x, _mm256_mul_pd(y, y));
+    /* The last iterate must be where the one-ray step's would be: inside the
+     * valid aperture with finite g and g' (else that step halves). */
+    __m256d q = _mm256_fnmadd_pd(K.ec2, r2, one);
+    __m256d sq = _mm256_sqrt_pd(_mm256_max_pd(q, zero));
+    __m256d P, dP;
+    asph_poly4(&K, r2, &P, &dP);
+    /* S' s = c / 2 + (P + r^2 P') s; g (1 + s) as N1 above. */
+    __m256d sus = _mm256_fmadd_pd(_mm256_fmadd_pd(r2, dP, P), sq, K.hc);
+    __m256d n1 = _mm256_fmsub_pd(_mm256_fnmadd_pd(r2, P, zl), _mm256_add_pd(one, sq),
+                                 _mm256_mul_pd(K.c, r2));
+    __m256d fine = _mm256_and_pd(_mm256_cmp_pd(q, zero, _CMP_GT_OQ),
+                                 _mm256_cmp_pd(vabs(_mm256_add_pd(n1, sus)), inf, _CMP_LT_OQ));
+    int keep = done[i / 4] & _mm256_movemask_pd(fine);
+    int inside = _mm256_movemask_pd(_mm256_cmp_pd(r2, sa2, _CMP_NGT_UQ)), nottir = 15;
     __m256d odx = r.dx, ody = r.dy, odz = r.dz;
-    if (refract) {
+    if (refract && (keep & inside)) {
+      __m256d su2 = _mm256_add_pd(sus, sus);
       __m256d nx = _mm256_mul_pd(su2, x), ny = _mm256_mul_pd(su2, y);
-      __m256d inv = _mm256_div_pd(one, _mm256_sqrt_pd(_mm256_fmadd_pd(nx, nx, _mm256_fmadd_pd(ny, ny, one))));
+      __m256d inv = _mm256_div_pd(one, _mm256_sqrt_pd(_mm256_fmadd_pd(nx, nx, _mm256_fmadd_pd(ny, ny, q))));
       nx = _mm256_mul_pd(nx, inv);
       ny = _mm256_mul_pd(ny, inv);
-      __m256d nz = _mm256_xor_pd(inv, _mm256_set1_pd(-0.0));
+      __m256d nz = _mm256_xor_pd(_mm256_mul_pd(sq, inv), sign);
       __m256d ci = _mm256_fmadd_pd(nx, r.dx, _mm256_fmadd_pd(ny, r.dy, _mm256_mul_pd(nz, r.dz)));
-      /* The normal turned so that cos i > 0: d' = eta d + (sqrt(k) - eta |ci|) sign(ci) n. */
+      /* Snell's law with the normal turned so that cos i > 0:
+       * d' = eta d + (sqrt(k) - eta |ci|) sign(ci) n; the unit normal keeps
+       * d' unit to rounding, so it is not renormalised (as for spheres). */
       __m256d k = _mm256_fmadd_pd(eta2, _mm256_fmsub_pd(ci, ci, one), one);
       nottir = _mm256_movemask_pd(_mm256_cmp_pd(k, zero, _CMP_NLT_UQ));
-      __m256d rk = _mm256_or_pd(_mm256_sqrt_pd(_mm256_max_pd(k, zero)), _mm256_and_pd(ci, _mm256_set1_pd(-0.0)));
+      __m256d rk = _mm256_or_pd(_mm256_sqrt_pd(_mm256_max_pd(k, zero)), _mm256_and_pd(ci, sign));
       __m256d a = _mm256_fnmadd_pd(eta, ci, rk);
       odx = _mm256_fmadd_pd(a, nx, _mm256_mul_pd(eta, r.dx));
       ody = _mm256_fmadd_pd(a, ny, _mm256_mul_pd(eta, r.dy));
       odz = _mm256_fmadd_pd(a, nz, _mm256_mul_pd(eta, r.dz));
-      __m256d dn = _mm256_div_pd(one, _mm256_sqrt_pd(_mm256_fmadd_pd(odx, odx, _mm256_fmadd_pd(ody, ody, _mm256_mul_pd(odz, odz)))));
-      odx = _mm256_mul_pd(odx, dn);
-      ody = _mm256_mul_pd(ody, dn);
-      odz = _mm256_mul_pd(odz, dn);
+    }
+    int alive = keep & inside & nottir;
+    size_t nlane = m - i >= 4 ? 4 : m - i;
+    __m256i id = _mm256_load_si256((const __m256i *)(b->idx + i));
+    if (alive == (1 << nlane) - 1) {
+      /* Every lane goes on: no per-lane work (wr <= i: lanes already read). */
+      _mm256_storeu_pd(b->x + wr, x);
+      _mm256_storeu_pd(b->y + wr, y);
+      _mm256_storeu_pd(b->z + wr, z);
+      _mm256_storeu_pd(b->dx + wr, odx);
+      _mm256_storeu_pd(b->dy + wr, ody);
+      _mm256_storeu_pd(b->dz + wr, odz);
+      _mm256_storeu_si256((__m256i *)(b->idx + wr), id);
+      wr += nlane;
+      continue;
     }
     double ox[4], oy[4], oz[4], ex[4], ey[4], ez[4];
     _mm256_storeu_pd(ox, x);
@@ -514,19 +551,18 @@ AVX2_INLINE void asphere_loop(const tsurf *s, trace_block *b, stopped *dead) {
     _mm256_storeu_pd(ex, odx);
     _mm256_storeu_pd(ey, ody);
     _mm256_storeu_pd(ez, odz);
-    size_t nlane = m - i >= 4 ? 4 : m - i;
     for (size_t l = 0; l < nlane; l++) {
-      size_t q = i + l;
-      double p[3] = {b->x[q], b->y[q], b->z[q]}, d[3] = {b->dx[q], b->dy[q], b->dz[q]};
+      size_t qi = i + l;
+      double p[3] = {b->x[qi], b->y[qi], b->z[qi]}, d[3] = {b->dx[qi], b->dy[qi], b->dz[qi]};
       int st;
-      if (!(done[i / 4] >> l & 1)) {
+      if (!(keep >> l & 1)) {
         st = rtf_asphere_step(A, s->z, s->sa2, s->n_in, s->n_out, p, d);
       } else {
         p[0] = ox[l], p[1] = oy[l], p[2] = oz[l];
         st = !(inside >> l & 1) ? RTF_RAY_CLIPPED : !(nottir >> l & 1) ? RTF_RAY_TIR : RTF_RAY_PASS;
         if (st == RTF_RAY_PASS) d[0] = ex[l], d[1] = ey[l], d[2] = ez[l];
       }
-      int64_t id = b->idx[q];
+      int64_t idl = b->idx[qi];
       if (st != RTF_RAY_PASS) {
         dead->x[dw] = p[0];
         dead->y[dw] = p[1];
@@ -534,19 +570,18 @@ AVX2_INLINE void asphere_loop(const tsurf *s, trace_block *b, stopped *dead) {
         dead->dx[dw] = d[0];
         dead->dy[dw] = d[1];
         dead->dz[dw] = d[2];
-        dead->idx[dw] = id;
+        dead->idx[dw] = idl;
         dead->code[dw] = st | (int64_t)s->file_index << 8;
         dw++;
         continue;
       }
-      /* wr <= q: the store lands on a lane already read. */
       b->x[wr] = p[0];
       b->y[wr] = p[1];
       b->z[wr] = p[2];
       b->dx[wr] = d[0];
       b->dy[wr] = d[1];
       b->dz[wr] = d[2];
-      b->idx[wr] = id;
+      b->idx[wr] = idl;
       wr++;
     }
   }

@@ -295,45 +295,94 @@ START_TEST(paraxial_efl_of_asphere) {
 }
 END_TEST
 
+static rtf_lens *load_shipped(const char *name) {
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_load(name, &L, &e) == RTF_OK, "%s", e.msg);
+  return L;
+}
+
+/* A lens whose rays leave the batch kernels' fast path often: a strong
+ * phone-lens-like front surface (surfs[0] above, at 1.5x its terms) where
+ * rays far off the axis need many Newton steps, then a prolate ellipsoid
+ * (k = 1, rim at r = 1/sqrt(2 c^2) = 1.414 mm) with its semi-aperture almost
+ * at the rim, which wide rays from the sensor side meet beyond the valid
+ * aperture or only after halved steps. */
+static rtf_lens *asph_rim(void) {
+  rtf_surface s[3] = {
+      {.radius = 0, .thickness = 0.5, .ior = 0, .semi_aperture = 1.3},
+      {.radius = 1.8, .thickness = 1.2, .ior = 1.55, .semi_aperture = 1.2, .conic = -1.2,
+       .asph = {0, 3e-2, -2.25e-2, 1.2e-2, -3e-3, 3e-4}},
+      {.radius = -2, .thickness = 3, .ior = 1, .semi_aperture = 1.41, .conic = 1},
+  };
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_new(s, 3, "asph-rim", &L, &e) == RTF_OK, "%s", e.msg);
+  return L;
+}
+
 START_TEST(batch_equals_scalar_on_asphere) {
-  rtf_lens *L = asph_singlet();
+  /* The batched kernels (portable and, where the CPU has it, AVX2) against the
+   * scalar trace ray by ray on three aspheric lenses: the same status and
+   * failing surface for every ray, and every ray (passing: on the output
+   * plane; stopped: where the scalar trace leaves it) within 1e-12 mm and
+   * 1e-12 in the direction cosines. The portable kernel does the one-ray
+   * step's arithmetic; the AVX2 one rearranges it (one division per Newton
+   * step, fused multiply-adds, no renormalisation) for a few ulps per surface
+   * over paths of at most ~50 mm, near 1e-14 mm. Rays that leave the fast
+   * path (beyond the rim, halved steps, slow convergence) are retraced by the
+   * one-ray step: the rim lens makes sure there are such rays. */
+  rtf_lens *L = _i == 0 ? asph_singlet() : _i == 1 ? load_shipped("phone-asph-test") : asph_rim();
   rtf_tracer *t = tracer(L);
-  enum { N = 1000 };
+  enum { N = 1031 }; /* neither a multiple of the block (256) nor of the vector width */
   static double buf[12][N];
   rtf_raybatch in = {N, buf[0], buf[1], buf[2], buf[3], buf[4], buf[5]};
   rtf_raybatch out = {N, buf[6], buf[7], buf[8], buf[9], buf[10], buf[11]};
-  uint8_t st[N];
-  int16_t sf[N];
+  static uint8_t st[N];
+  static int16_t sf[N];
+  double sa = L->surf[L->nsurf - 1].semi_aperture;
   rtf_rng g;
-  rtf_rng_seed(&g, 9, 0);
+  rtf_rng_seed(&g, 9 + (uint64_t)_i, 0);
   for (int i = 0; i < N; i++) {
-    double d[3] = {0.5 * (rtf_rng_uniform(&g) - 0.5), 0.5 * (rtf_rng_uniform(&g) - 0.5), 1};
+    double w = i % 2 ? 1.2 : 0.6; /* a wide half, many stopped; a narrower one */
+    double d[3] = {w * (rtf_rng_uniform(&g) - 0.5), w * (rtf_rng_uniform(&g) - 0.5), 1};
+    if (i % 53 == 7) d[2] = -1; /* travelling away from the lens */
+    if (i % 53 == 30) d[2] = 0; /* across the axis */
     unit(d);
-    in.ox[i] = 12 * (rtf_rng_uniform(&g) - 0.5);
-    in.oy[i] = 12 * (rtf_rng_uniform(&g) - 0.5);
-    in.oz[i] = -2;
+    in.ox[i] = 2.4 * w * sa * (rtf_rng_uniform(&g) - 0.5);
+    in.oy[i] = 2.4 * w * sa * (rtf_rng_uniform(&g) - 0.5);
+    in.oz[i] = -0.3 * sa;
     in.dx[i] = d[0];
     in.dy[i] = d[1];
     in.dz[i] = d[2];
   }
-  rtf_tracer_trace_batch(t, &in, &out, st, sf);
-  int pass = 0;
-  for (int i = 0; i < N; i++) {
-    rtf_ray r = {{in.ox[i], in.oy[i], in.oz[i]}, {in.dx[i], in.dy[i], in.dz[i]}}, o;
-    int s;
-    ck_assert_int_eq(rtf_tracer_trace(t, &r, &o, &s), st[i]);
-    ck_assert_int_eq(s, sf[i]);
-    pass += st[i] == RTF_RAY_PASS;
-    if (st[i] == RTF_RAY_PASS) {
-      /* Same operations on the aspheric surfaces; the spherical ones go
-       * through the batch kernel, whose rounding may differ: 1e-12 mm. */
-      ck_assert_double_eq_tol(o.o[0], out.ox[i], 1e-12);
-      ck_assert_double_eq_tol(o.o[1], out.oy[i], 1e-12);
-      ck_assert_double_eq_tol(o.d[0], out.dx[i], 1e-12);
-      ck_assert_double_eq_tol(o.d[1], out.dy[i], 1e-12);
+  rtf_trace_isa isas[2] = {RTF_TRACE_ISA_PORTABLE, RTF_TRACE_ISA_AVX2};
+  int nisa = rtf_trace_isa_best() == RTF_TRACE_ISA_AVX2 ? 2 : 1;
+  for (int k = 0; k < nisa; k++) {
+    const char *isa = rtf_trace_isa_name(isas[k]);
+    rtf_error e;
+    ck_assert_msg(rtf_tracer_trace_batch_isa(t, isas[k], &in, &out, st, sf, &e) == RTF_OK, "%s",
+                  e.msg);
+    int count[8] = {0};
+    for (int i = 0; i < N; i++) {
+      rtf_ray r = {{in.ox[i], in.oy[i], in.oz[i]}, {in.dx[i], in.dy[i], in.dz[i]}}, o;
+      int s;
+      int s0 = rtf_tracer_trace(t, &r, &o, &s);
+      ck_assert_msg(st[i] == s0, "%s, %s ray %d: status %d, scalar %d", L->name, isa, i, st[i], s0);
+      ck_assert_int_eq(s, sf[i]);
+      count[s0]++;
+      double bp[3] = {out.ox[i], out.oy[i], out.oz[i]}, bd[3] = {out.dx[i], out.dy[i], out.dz[i]};
+      for (int j = 0; j < 3; j++) {
+        ck_assert_msg(fabs(bp[j] - o.o[j]) <= 1e-12, "%s, %s ray %d (%s): position %.3g mm off",
+                      L->name, isa, i, rtf_ray_status_name(s0), fabs(bp[j] - o.o[j]));
+        ck_assert_msg(fabs(bd[j] - o.d[j]) <= 1e-12, "%s, %s ray %d (%s): direction %.3g off",
+                      L->name, isa, i, rtf_ray_status_name(s0), fabs(bd[j] - o.d[j]));
+      }
     }
+    ck_assert_int_gt(count[RTF_RAY_PASS], N / 10);
+    ck_assert_int_gt(count[RTF_RAY_CLIPPED] + count[RTF_RAY_MISSED], 20);
+    if (_i == 2) ck_assert_int_gt(count[RTF_RAY_OUTSIDE], 5);
   }
-  ck_assert_int_gt(pass, N / 10);
   rtf_tracer_free(t);
   rtf_lens_free(L);
 }
@@ -447,7 +496,7 @@ int main(void) {
   tcase_add_loop_test(tc, newton_matches_bisection, 0, 3);
   tcase_add_test(tc, refraction_obeys_snell_on_asphere);
   tcase_add_test(tc, paraxial_efl_of_asphere);
-  tcase_add_test(tc, batch_equals_scalar_on_asphere);
+  tcase_add_loop_test(tc, batch_equals_scalar_on_asphere, 0, 3);
   tcase_add_test(tc, failure_reasons_on_asphere);
   tcase_add_test(tc, json_keys_round_trip);
   suite_add_tcase(s, tc);
