@@ -110,9 +110,6 @@ static int check_surface(const rtf_surface *s, const char *where, rtf_error *err
                          "%s: ior %g must be positive (0 is allowed on the stop row only)", where,
                          s->ior);
   }
-  if (s->thickness < 0)
-    return rtf_error_set(err, RTF_EINVAL, "%s: thickness %g must not be negative", where,
-                         s->thickness);
   if (s->abbe < 0)
     return rtf_error_set(err, RTF_EINVAL, "%s: abbe %g must not be negative", where, s->abbe);
   if (s->radius != 0 && fabs(s->radius) < RTF_LENS_FLAT_RADIUS && s->conic == 0 &&
@@ -165,6 +162,27 @@ static int finish(rtf_surface *surf, size_t n, const char *src, const int *row, 
   if (nstop > 1)
     return rtf_error_set(err, RTF_EINVAL, "%s: %zu surfaces have radius 0; exactly one stop allowed",
                          src, nstop);
+  /* A thickness may be negative: the sequential trace meets every surface in
+   * file order, also one whose vertex lies behind the previous one (Zemax
+   * files use that for virtual surfaces, a stop inside the first element's
+   * sag, an image plane in front of the last vertex). What the model needs is
+   * its two reference planes in order: the scene-side vertex (the output
+   * plane) must not lie behind the sensor-side one (the input plane). */
+  double track = 0;
+  size_t worst = 0;
+  for (size_t i = 0; i + 1 < n; i++) {
+    track += surf[i].thickness;
+    if (surf[i].thickness < surf[worst].thickness) worst = i;
+  }
+  if (track < 0) {
+    if (row) snprintf(where, sizeof where, "%s:%d: surface %zu", src, row[worst], worst);
+    else snprintf(where, sizeof where, "%s: surfaces[%zu]", src, worst);
+    return rtf_error_set(err, RTF_EINVAL,
+                         "%s: thickness %g puts the scene-side vertex %g mm behind the "
+                         "sensor-side one (the thicknesses up to the last surface must not sum "
+                         "to less than 0)",
+                         where, surf[worst].thickness, -track);
+  }
   rtf_lens *L = rtf_calloc(1, sizeof *L);
   if (!L) return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", src);
   L->surf = rtf_malloc_array(n, sizeof *surf);
@@ -720,6 +738,14 @@ static double overlap(const rtf_lens *L, size_t i, double lo, double hi, double 
   return worst > SAG_TOL_MM ? worst : 0;
 }
 
+static int virtual_surface(const rtf_lens *L, size_t i) {
+  const rtf_surface *s = &L->surf[i];
+  if (s->is_stop || s->curvature != 0 || rtf_surface_is_aspheric(s)) return 0;
+  const rtf_surface *p = i ? &L->surf[i - 1] : NULL;
+  double nb = p ? p->ior : 1.0, vb = p ? p->abbe : 0.0;
+  return s->ior == nb && s->abbe == vb;
+}
+
 size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], size_t max) {
   /* A warning is for a prescription no lens can have: two neighbouring
    * surfaces that cross where both exist (up to the smaller semi-aperture).
@@ -732,6 +758,10 @@ size_t rtf_lens_warnings(const rtf_lens *L, char (*msgs)[RTF_ERROR_MSG_MAX], siz
   for (; k < L->nread_warnings && k < max; k++) memcpy(msgs[k], L->read_warnings[k], RTF_ERROR_MSG_MAX);
   for (size_t i = 0; i + 1 < L->nsurf && k < max; i++) {
     const rtf_surface *a = &L->surf[i], *b = &L->surf[i + 1];
+    /* A virtual surface (flat, the same medium on both sides, not the stop:
+     * a reference plane of a Zemax file, often at a negative thickness) is
+     * no material: nothing can cross it. */
+    if (virtual_surface(L, i) || virtual_surface(L, i + 1)) continue;
     double lo = 0, hi = fmin(a->semi_aperture, b->semi_aperture), h = 0;
     if (a->is_stop || b->is_stop) {
       const rtf_surface *stop = a->is_stop ? a : b, *glass = a->is_stop ? b : a;

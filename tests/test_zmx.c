@@ -49,6 +49,186 @@ static double trace_difference(const rtf_lens *A, const rtf_lens *B) {
   return worst;
 }
 
+/* One surface of a .zmx written by zmx_text: curvature, DISZ, model glass
+ * index after it (0: air), semi-diameter, whether it is the stop. */
+typedef struct {
+  double curv, disz, nd, diam;
+  int stop;
+} zrow;
+
+/* A sequential .zmx of the rows between an object at infinity and a flat
+ * image (static buffer). */
+static const char *zmx_text(const zrow *r, int n) {
+  static char buf[8192];
+  size_t k = (size_t)snprintf(buf, sizeof buf, "VERS 1\nMODE SEQ\nUNIT MM\nSURF 0\n  DISZ INFINITY\n");
+  for (int i = 0; i < n; i++) {
+    k += (size_t)snprintf(buf + k, sizeof buf - k, "SURF %d\n%s  CURV %.17g\n  DISZ %.17g\n  DIAM %.17g\n",
+                          i + 1, r[i].stop ? "  STOP\n" : "", r[i].curv, r[i].disz, r[i].diam);
+    if (r[i].nd > 0)
+      k += (size_t)snprintf(buf + k, sizeof buf - k, "  GLAS ___BLANK 1 0 %.17g 0\n", r[i].nd);
+  }
+  snprintf(buf + k, sizeof buf - k, "SURF %d\n  DISZ 0\n  DIAM 20\n", n + 1);
+  return buf;
+}
+
+static rtf_lens *parse_rows(const zrow *r, int n) {
+  const char *t = zmx_text(r, n);
+  rtf_lens *L;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_zmx(t, strlen(t), "rows.zmx", &L, &e) == RTF_OK, "%s", e.msg);
+  return L;
+}
+
+/* The Cooke triplet of tests/data/zmx/cooke40deg.zmx (lenses/cooke40deg.json),
+ * non-dispersive model glasses. */
+static const zrow cooke_rows[] = {
+    {4.54256382302171344E-02, 3.259, 1.6281393, 9.5, 0}, {-2.29484119698916819E-03, 6.008, 0, 9.5, 0},
+    {-4.50186827533426356E-02, 1, 1.6330992, 5, 0},     {4.92805046323674320E-02, 0, 0, 5, 0},
+    {0, 4.75, 0, 5, 1},                                 {1.25495708046784796E-02, 2.952, 1.6281393, 7.5, 0},
+    {-5.43625985322098437E-02, 0, 0, 7.5, 0}};
+enum { NCOOKE = sizeof cooke_rows / sizeof cooke_rows[0] };
+
+/* Worst difference between the traces of A and B over random rays from the
+ * sensor side, B's frame shifted by dz along the axis (B's sensor-side vertex
+ * lies dz behind A's); statuses agree ray by ray (failing surfaces too,
+ * after mapping B's by `map`, or any when map is NULL). *npass gets the rays
+ * that passed. */
+static double trace_difference_shifted(const rtf_lens *A, const rtf_lens *B, double dz,
+                                       const int *map, int *npass) {
+  rtf_tracer *ta, *tb;
+  ck_assert_int_eq(rtf_tracer_new(A, 550, NULL, &ta, NULL), RTF_OK);
+  rtf_output ob_out = {RTF_OUTPUT_PLANE, A->thickness + dz, 0};
+  ck_assert_int_eq(rtf_tracer_new(B, 550, &ob_out, &tb, NULL), RTF_OK);
+  rtf_rng g;
+  rtf_rng_seed(&g, 5, 0);
+  double worst = 0, R = A->surf[A->nsurf - 1].semi_aperture;
+  int pass = 0;
+  for (int i = 0; i < 20000; i++) {
+    rtf_ray in = {{2 * R * (rtf_rng_uniform(&g) - 0.5), 2 * R * (rtf_rng_uniform(&g) - 0.5), -1},
+                  {0.8 * (rtf_rng_uniform(&g) - 0.5), 0.8 * (rtf_rng_uniform(&g) - 0.5), 1}},
+            ib, oa, ob;
+    double n = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + 1);
+    for (int k = 0; k < 3; k++) in.d[k] /= n;
+    ib = in;
+    ib.o[2] += dz;
+    int sa, sb, ra = rtf_tracer_trace(ta, &in, &oa, &sa), rb = rtf_tracer_trace(tb, &ib, &ob, &sb);
+    ck_assert_int_eq(ra, rb);
+    if (map && sa >= 0) ck_assert_int_eq(map[sa], sb);
+    if (ra != RTF_RAY_PASS) continue;
+    pass++;
+    for (int k = 0; k < 3; k++)
+      worst = fmax(worst, fmax(fabs(oa.o[k] - (ob.o[k] - (k == 2 ? dz : 0))), fabs(oa.d[k] - ob.d[k])));
+  }
+  *npass = pass;
+  rtf_tracer_free(ta);
+  rtf_tracer_free(tb);
+  return worst;
+}
+
+START_TEST(negative_disz_is_sequential) {
+  /* A negative DISZ puts a surface behind the previous one; a sequential
+   * trace meets it all the same (ray parameter negative). Independent
+   * reference: a virtual surface (flat, air on both sides, wide) changes no
+   * ray, wherever it sits, so inserting one at a negative thickness must
+   * leave every trace as it was, to rounding (1e-12 mm: the same surfaces,
+   * one extra zero-power step). */
+  rtf_lens *A = parse_rows(cooke_rows, NCOOKE);
+  int map[NCOOKE], npass;
+  /* (1) In the middle air gap: SURF 2's DISZ grows by 2.5, a virtual
+   * surface there goes 2.5 back. */
+  zrow r1[NCOOKE + 1];
+  memcpy(r1, cooke_rows, 2 * sizeof *r1);
+  r1[1].disz += 2.5;
+  r1[2] = (zrow){0, -2.5, 0, 20, 0};
+  memcpy(r1 + 3, cooke_rows + 2, (NCOOKE - 2) * sizeof *r1);
+  rtf_lens *B = parse_rows(r1, NCOOKE + 1);
+  /* The surface after the virtual one lies 2.5 mm in front of it. */
+  ck_assert_double_eq(B->surf[2].thickness, -2.5);
+  ck_assert_double_eq_tol(B->surf[3].z - B->surf[2].z, 2.5, 1e-12);
+  for (int i = 0; i < NCOOKE; i++) map[i] = i < 2 ? i : i + 1;
+  ck_assert_double_le(trace_difference_shifted(A, B, 0, map, &npass), 1e-12);
+  ck_assert_int_gt(npass, 1000);
+  /* A virtual surface is no material: it crosses nothing, although surface
+   * 3's vertex lies in front of it. */
+  char warn[8][RTF_ERROR_MSG_MAX];
+  ck_assert_uint_eq(rtf_lens_warnings(A, warn, 8), 0);
+  ck_assert_uint_eq(rtf_lens_warnings(B, warn, 8), 0);
+  rtf_paraxial pa, pb;
+  ck_assert_int_eq(rtf_lens_paraxial(A, 550, &pa, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_lens_paraxial(B, 550, &pb, NULL), RTF_OK);
+  /* The same system: the ABCD products agree to rounding. */
+  ck_assert_double_eq_tol(pb.efl_mm, pa.efl_mm, 1e-12 * pa.efl_mm);
+  rtf_lens_free(B);
+  /* (2) Behind the last vertex: the last DISZ 3, then a virtual surface and
+   * DISZ -3 to the image (the file's image distance is negative, the image
+   * plane in front of the sensor-side vertex). B's sensor-side vertex is the
+   * virtual surface, 3 mm behind A's. */
+  zrow r2[NCOOKE + 1];
+  memcpy(r2, cooke_rows, NCOOKE * sizeof *r2);
+  r2[NCOOKE - 1].disz = 3;
+  r2[NCOOKE] = (zrow){0, -3, 0, 20, 0};
+  B = parse_rows(r2, NCOOKE + 1);
+  ck_assert_double_eq(B->image_distance, -3);
+  for (int i = 0; i < NCOOKE; i++) map[i] = i;
+  ck_assert_double_le(trace_difference_shifted(A, B, 3, map, &npass), 1e-12);
+  ck_assert_int_gt(npass, 1000);
+  ck_assert_int_eq(rtf_lens_paraxial(B, 550, &pb, NULL), RTF_OK);
+  ck_assert_double_eq_tol(pb.efl_mm, pa.efl_mm, 1e-12 * pa.efl_mm);
+  /* The focus stays where it was: 3 mm nearer B's sensor-side vertex. */
+  ck_assert_double_eq_tol(pb.bfl_mm, pa.bfl_mm - 3, 1e-9);
+  rtf_lens_free(B);
+  rtf_lens_free(A);
+}
+END_TEST
+
+START_TEST(stop_inside_first_element_sag) {
+  /* The phone-lens pattern: the stop first, its DISZ negative, so that the
+   * first lens vertex stands 0.5 mm in front of the stop plane. Sequentially
+   * a ray from the scene is clipped where its straight line in front of the
+   * lens crosses the stop plane: a ray parallel to the axis at height h
+   * passes the stop exactly when h <= its semi-diameter (3 mm), and then
+   * traces as through the same file with the stop opened wide. */
+  zrow r[NCOOKE];
+  r[0] = (zrow){0, -0.5, 0, 3, 1};
+  memcpy(r + 1, cooke_rows, 4 * sizeof *r);
+  memcpy(r + 5, cooke_rows + 5, 2 * sizeof *r);
+  r[4].disz = 4.75; /* the old stop's gap joins the gap it stood in */
+  rtf_lens *L = parse_rows(r, NCOOKE);
+  ck_assert_uint_eq(L->stop, 0);
+  ck_assert_double_eq_tol(L->surf[1].z - L->surf[0].z, 0.5, 1e-12);
+  r[0].diam = 100;
+  rtf_lens *W = parse_rows(r, NCOOKE);
+  rtf_tracer *tl, *tw;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tl, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_tracer_new(W, 550, NULL, &tw, NULL), RTF_OK);
+  int clipped = 0, passed = 0;
+  for (int k = 0; k <= 80; k++) {
+    double h = 4.0 * k / 80 + 1e-3; /* never exactly on the rim */
+    rtf_ray in = {{0, h, L->thickness + 5}, {0, 0, -1}}, ol, ow;
+    int sl, sw;
+    int stl = rtf_tracer_trace_back(tl, &in, -1, &ol, &sl);
+    int stw = rtf_tracer_trace_back(tw, &in, -1, &ow, &sw);
+    if (h > 3) {
+      ck_assert_int_eq(stl, RTF_RAY_CLIPPED);
+      ck_assert_int_eq(sl, 0);
+      clipped++;
+      continue;
+    }
+    ck_assert_int_eq(stl, stw);
+    ck_assert_int_eq(sl, sw);
+    if (stl != RTF_RAY_PASS) continue;
+    passed++;
+    for (int j = 0; j < 3; j++) ck_assert_double_eq(ol.o[j], ow.o[j]); /* the same arithmetic */
+  }
+  ck_assert_int_gt(clipped, 10);
+  ck_assert_int_gt(passed, 30);
+  rtf_tracer_free(tl);
+  rtf_tracer_free(tw);
+  rtf_lens_free(L);
+  rtf_lens_free(W);
+}
+END_TEST
+
 START_TEST(hand_written_cooke_traces_as_json) {
   rtf_lens *Z = load(tcheck_srcpath("tests/data/zmx/cooke40deg.zmx"));
   rtf_lens *J = load("cooke40deg");
@@ -241,6 +421,12 @@ static const struct {
     {"MODE SEQ\nSURF 0\n  CURV 1\x01\n", "r.zmx:3: control byte 0x01: not a text file"},
     /* A stop row and a conic on the same lens model surface is fine; a
      * semi-diameter beyond a prolate conic's rim is not. */
+    /* Negative thicknesses are traced; one the model cannot hold is the
+     * scene-side vertex behind the sensor-side one. */
+    {"MODE SEQ\nSURF 0\nSURF 1\n  STOP\n  DISZ -3\n  DIAM 1\nSURF 2\n  CURV 0.1\n  DISZ 1\n"
+     "  DIAM 1\n  GLAS N-BK7\nSURF 3\n  DISZ 5\n  DIAM 1\nSURF 4\n",
+     "r.zmx:3: surface 0: thickness -3 puts the scene-side vertex 2 mm behind the sensor-side one "
+     "(the thicknesses up to the last surface must not sum to less than 0)"},
     {"MODE SEQ\nSURF 0\nSURF 1\n  STOP\n  DISZ 1\n  DIAM 0.5\nSURF 2\n  CURV 1\n  CONI 1\n"
      "  DISZ 1\n  DIAM 0.9\n  GLAS N-BK7\nSURF 3\n  DISZ 1\n  DIAM 1\nSURF 4\n",
      "r.zmx:7: surface 1: semi_aperture 0.9 exceeds the conic's aperture 0.707107 (radius 1, conic "
@@ -286,6 +472,8 @@ int main(void) {
   tcase_add_test(tc, hand_written_cooke_traces_as_json);
   tcase_add_test(tc, utf16_reads_as_utf8);
   tcase_add_test(tc, evenasph_glasses_and_stop);
+  tcase_add_test(tc, negative_disz_is_sequential);
+  tcase_add_test(tc, stop_inside_first_element_sag);
   tcase_add_loop_test(tc, refusals_name_file_line_keyword, 0,
                       (int)(sizeof refused / sizeof refused[0]));
   tcase_add_test(tc, allocation_failures_leave_nothing);
