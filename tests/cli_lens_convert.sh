@@ -30,6 +30,17 @@ check "second conversion is byte-identical" cmp -s "$dir/p1.json" "$dir/p2.json"
 facts phone-asph-test >"$dir/c"
 facts "$dir/p1.json" >"$dir/d"
 check "converted asphere has the same paraxial facts" cmp -s "$dir/c" "$dir/d"
+# A negative DISZ (the stop behind the first vertex, a virtual surface in
+# front of the image) converts to ISET JSON with the negative thicknesses,
+# which reads back with the same paraxial facts and traces.
+"$rtf" lens convert "$srcdir/fuzz/seeds/fuzz_zmx/negative-disz.zmx" -o "$dir/nd.json"
+check "negative DISZ converts" grep -q '"thickness": -0.05' "$dir/nd.json"
+facts "$srcdir/fuzz/seeds/fuzz_zmx/negative-disz.zmx" >"$dir/e"
+facts "$dir/nd.json" >"$dir/f"
+check "negative DISZ: same paraxial facts from the JSON" cmp -s "$dir/e" "$dir/f"
+check "negative DISZ: image distance read" grep -q '"image_distance_in_file_mm": -0.2' "$dir/f"
+"$rtf" trace "$dir/nd.json" --heights 3 --rings 4 -o "$dir/nd.txt" 2>/dev/null
+check "negative DISZ: traces" test -s "$dir/nd.txt"
 "$rtf" lens convert cooke40deg >/dev/null 2>"$dir/err"
 check "no -o: usage error, exit 2" test $? -eq 2
 check "no -o: message" grep -qx 'rtf lens convert: no output file (-o OUT.json)' "$dir/err"
