@@ -417,7 +417,7 @@ int rtf_lens_parse_zmx(const char *text, size_t len, const char *src, rtf_lens *
       z[nz].type = ZT_STANDARD;
       nz++;
     } else if (!strcmp(kw, "MODE")) {
-      char m[16];
+      char m[16] = "";
       if (!token(&q, m, sizeof m) || strcmp(m, "SEQ")) {
         st = rtf_error_set(err, RTF_EPARSE, "%s:%d: MODE %s: only sequential (MODE SEQ) files", src,
                            line, m);
@@ -425,7 +425,7 @@ int rtf_lens_parse_zmx(const char *text, size_t len, const char *src, rtf_lens *
       }
       mode_seen = 1;
     } else if (!strcmp(kw, "UNIT")) {
-      char u[16];
+      char u[16] = "";
       if (!token(&q, u, sizeof u) || strcmp(u, "MM")) {
         st = rtf_error_set(err, RTF_EPARSE, "%s:%d: UNIT %s: lens units must be mm (UNIT MM)", src,
                            line, u);
@@ -453,7 +453,7 @@ int rtf_lens_parse_zmx(const char *text, size_t len, const char *src, rtf_lens *
     } else if (s && in_list(kw, skip_surface, sizeof skip_surface / sizeof *skip_surface)) {
       continue;
     } else if (s && !strcmp(kw, "TYPE")) {
-      char t[32];
+      char t[32] = "";
       token(&q, t, sizeof t);
       if (!strcmp(t, "STANDARD")) s->type = ZT_STANDARD;
       else if (!strcmp(t, "EVENASPH")) s->type = ZT_EVENASPH;

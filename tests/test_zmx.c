@@ -421,6 +421,11 @@ static const struct {
     {"MODE SEQ\nSURF 0\n  CURV 1\x01\n", "r.zmx:3: control byte 0x01: not a text file"},
     /* A stop row and a conic on the same lens model surface is fine; a
      * semi-diameter beyond a prolate conic's rim is not. */
+    /* A keyword without its value (found by fuzz_zmx: the message read an
+     * unset buffer). */
+    {"MODE SEQ\nUNIT\n", "r.zmx:2: UNIT : lens units must be mm (UNIT MM)"},
+    {"MODE\n", "r.zmx:1: MODE : only sequential (MODE SEQ) files"},
+    {"MODE SEQ\nSURF 0\n  TYPE\n", "r.zmx:3: TYPE : surface type not supported (STANDARD and EVENASPH are)"},
     /* Negative thicknesses are traced; one the model cannot hold is the
      * scene-side vertex behind the sensor-side one. */
     {"MODE SEQ\nSURF 0\nSURF 1\n  STOP\n  DISZ -3\n  DIAM 1\nSURF 2\n  CURV 0.1\n  DISZ 1\n"
