@@ -17,7 +17,8 @@ echo "a 4 mm f/2.38 phone-camera-like triplet whose six surfaces are all even as
 echo "($mode mode; command line and seed in the \`#\` lines of \`results/$lens.sweep.csv\`; run time"
 echo "$seconds s), objects at 1 m and 3 m, film focused at 1 m. The dashed line"
 echo "in the chart is the exact trace's cost per ray, timed in the same process as the models (batched,"
-echo "one thread): every aspheric surface costs a Newton iteration per ray."
+echo "one thread): every aspheric surface costs a Newton iteration per ray, run masked over blocks of"
+echo "rays (four to a vector with AVX2 and FMA where the CPU has them)."
 echo
 echo "![$lens](aspheric/results/$lens.speed_accuracy.png)"
 echo
@@ -33,6 +34,8 @@ grep -v '^#' "$res/$lens.timings.csv" | awk -F, 'NR > 1 { r = $6 / $5; if (n == 
   END { printf "The exact trace costs %.0f to %.0f times as much per ray as these models.", lo, hi }'
 grep -v '^#' "$res/$lens.sweep.csv" | awk -F, 'NR > 1 && (best == "" || $6 < best) { best = $6; m = $1 " " $2 "/" $3; ops = $5 }
   END { printf " The most accurate, %s (%d operations per ray), leaves %.3g um of output-ray position RMS on held-out rays.\n", m, ops, best }'
+echo "Before the batched asphere kernels (which sent aspheric surfaces one ray at a time through the"
+echo "scalar step) the same sweep timed the exact trace at 1510 to 2034 ns per ray, 26 to 98 times the models."
 echo
 echo "\`rtf choose\` on the lens (\`results/choose.txt\`):"
 echo
@@ -43,7 +46,8 @@ echo
 if [ -f "$res/bench-asphere.txt" ]; then
   echo "The exact trace on this lens against its spherical twin (the same prescription with every conic"
   echo "and aspheric term set to zero: same surface count, radii, spacings and apertures), from"
-  echo "\`bench/asphere\` (ratios of the two run side by side in one process):"
+  echo "\`bench/asphere\` (the scalar trace and the batched trace on both kernels, run side by side in one"
+  echo "process, and the batched kernels' agreement with the scalar trace on the same rays):"
   echo
   echo '```'
   cat "$res/bench-asphere.txt"

@@ -35,7 +35,8 @@ copts="--sensor-mm 4.3,3.2 --pixel-um 4 --heights 17 --rings 12 --rays-per-pixel
 {
   echo "# rtf choose $lens $copts --tolerance 2 -o chosen.json"
   # shellcheck disable=SC2086
-  "$rtf" choose "$lens" $copts --tolerance 2 -o "$work/chosen.json" 2>"$work/choose.log"
+  "$rtf" choose "$lens" $copts --tolerance 2 -o "$work/chosen.json" 2>"$work/choose.log" |
+    sed "s|$work/||g"
   echo "# the same with the default --tolerance 0.25:"
   # shellcheck disable=SC2086
   "$rtf" choose "$lens" $copts -o "$work/chosen-strict.json" 2>&1 >/dev/null | grep 'no model meets' |
