@@ -149,9 +149,11 @@ static const char *skip_system[] = {
     "COFN", "MNUM", "MOFF", "DMFS", "FLOA", "RAIM", "PUSH", "TOL",  "BLNK", "FNUM", "OBNA",
     "ZVAN", "ZVCX", "ZVCY", "ZVDX", "ZVDY", "OPER"};
 /* Surface keywords without geometric effect: display, coatings, physical
- * optics, mechanical semi-diameter, comments, optimisation flags. */
+ * optics, mechanical semi-diameter, comments, optimisation flags (a
+ * variable curvature, thickness, conic or parameter: the values are in the
+ * surface's own lines). */
 static const char *skip_surface[] = {"HIDE", "MIRR", "SLAB", "POPS", "FLAP", "COMM", "MEMA",
-                                     "COAT", "BLNK", "VPAR", "VCUR", "TCE"};
+                                     "COAT", "BLNK", "VPAR", "VCUR", "VDSZ", "VCON", "TCE"};
 
 static int in_list(const char *w, const char **l, size_t n) {
   for (size_t i = 0; i < n; i++)

@@ -229,6 +229,36 @@ START_TEST(stop_inside_first_element_sag) {
 }
 END_TEST
 
+START_TEST(optimisation_flags_are_skipped) {
+  /* Variable flags on thickness and conic (VDSZ, VCON, as optimised files
+   * carry them, like VCUR and VPAR) change no surface: the lens reads bit for
+   * bit as without them. */
+  const char *t = zmx_text(cooke_rows, NCOOKE);
+  static char flagged[16384];
+  size_t k = 0;
+  for (const char *p = t; *p; p++) {
+    flagged[k++] = *p;
+    if (*p == '\n' && !strncmp(p + 1, "  DISZ", 6)) {
+      const char *eol = strchr(p + 1, '\n');
+      memcpy(flagged + k, p + 1, (size_t)(eol - p));
+      k += (size_t)(eol - p);
+      p = eol;
+      k += (size_t)sprintf(flagged + k, "  VDSZ 0 0\n  VCON 0 0\n");
+    }
+  }
+  flagged[k] = 0;
+  ck_assert_ptr_nonnull(strstr(flagged, "VDSZ"));
+  rtf_lens *A, *B;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_zmx(t, strlen(t), "a.zmx", &A, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_lens_parse_zmx(flagged, k, "b.zmx", &B, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_uint_eq(A->nsurf, B->nsurf);
+  ck_assert(memcmp(A->surf, B->surf, A->nsurf * sizeof *A->surf) == 0);
+  rtf_lens_free(A);
+  rtf_lens_free(B);
+}
+END_TEST
+
 START_TEST(hand_written_cooke_traces_as_json) {
   rtf_lens *Z = load(tcheck_srcpath("tests/data/zmx/cooke40deg.zmx"));
   rtf_lens *J = load("cooke40deg");
@@ -479,6 +509,7 @@ int main(void) {
   tcase_add_test(tc, evenasph_glasses_and_stop);
   tcase_add_test(tc, negative_disz_is_sequential);
   tcase_add_test(tc, stop_inside_first_element_sag);
+  tcase_add_test(tc, optimisation_flags_are_skipped);
   tcase_add_loop_test(tc, refusals_name_file_line_keyword, 0,
                       (int)(sizeof refused / sizeof refused[0]));
   tcase_add_test(tc, allocation_failures_leave_nothing);
