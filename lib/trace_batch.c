@@ -107,36 +107,35 @@ static inline __attribute__((always_inline)) void surface_loop(const tsurf *s, t
   b->m = w;
 }
 
-/* Height along the ray minus the sag, g(t), its slope g'(t) and dsag/d(r^2)
- * at t for the ray (px, py, pz) + t d in the surface's frame: the arithmetic
- * of rtf_asphere_sag and asphere.c's eval_g in the same order, so the
- * portable kernel gives the one-ray step's bits. Nonzero outside the valid
- * aperture or where g or g' is not finite. */
-static inline int asph_eval(const rtf_asphere *A, double ec2, double px, double py, double pz,
-                            double dx, double dy, double dz, double t, double *g, double *gp,
-                            double *su) {
+/* The asphere kernel's arithmetic (as the AVX2 kernel's, trace_avx2.c): with
+ * s = sqrt(1 - (1 + k) c^2 r^2), g = N1 / (1 + s) and g' = N2 / s, so a Newton
+ * step g / g' = N1 s / ((1 + s) N2) costs one square root and one division;
+ * the normal is along (2 S' s x, 2 S' s y, -s) with S' s = c / 2 + (P + r^2 P') s.
+ * The step at t for the ray (px, py, pz) + t d in the surface's frame;
+ * nonzero where the one-ray step would leave its plain iteration (s = 0 or
+ * beyond the valid aperture, g' = 0, anything not finite). */
+static inline int asph_step(const rtf_asphere *A, double ec2, double px, double py, double pz,
+                            double dx, double dy, double dz, double t, double *step) {
   const double c = A->c;
   double x = px + t * dx, y = py + t * dy, z = pz + t * dz, r2 = x * x + y * y;
   double q = 1 - ec2 * r2;
-  if (!(q >= 0)) return 1;
-  double sq = sqrt(q);
-  double zc = c * r2 / (1 + sq), dzc = c == 0 ? 0 : c / (2 * sq);
-  double P = 0, dP = 0;
+  if (!(q > 0)) return 1;
+  double sq = sqrt(q), s1 = 1 + sq, P = 0, dP = 0;
   for (int i = A->nterms - 1; i >= 0; i--) {
     dP = dP * r2 + P;
     P = P * r2 + A->a[i];
   }
-  double S = zc + r2 * P, Su = dzc + P + r2 * dP;
-  *g = z - S;
-  *gp = dz - 2 * Su * (x * dx + y * dy);
-  *su = Su;
-  return !(isfinite(*g) && isfinite(*gp));
+  double xd = x * dx + y * dy;
+  double n1 = (z - r2 * P) * s1 - c * r2;
+  double n2 = (dz - 2 * (P + r2 * dP) * xd) * sq - c * xd;
+  if (n2 == 0) return 1;
+  *step = n1 * sq / (s1 * n2);
+  return !isfinite(*step);
 }
 
 void trace_asphere_portable(const tsurf *s, trace_block *b, const trace_sink *k) {
   const rtf_asphere *A = s->asph;
   const size_t m = b->m;
-  /* (1 + k) c c as rtf_asphere_sag associates it. */
   const double ec2 = (1 + A->k) * A->c * A->c;
   const double tol = A->tol_mm > 0 ? A->tol_mm : RTF_ASPHERE_TOL_MM;
   const int cap = A->max_iter > 0 ? A->max_iter : RTF_ASPHERE_MAX_ITER;
@@ -151,67 +150,65 @@ void trace_asphere_portable(const tsurf *s, trace_block *b, const trace_sink *k)
       if (d[2] == 0) continue;
       t = -p[2] / d[2];
     }
-    if (asph_eval(A, ec2, p[0], p[1], p[2], d[0], d[1], d[2], t, &w.g[i], &w.gp[i], &w.su[i]))
-      continue;
     w.t[i] = t;
     w.state[i] = TRACE_ASPH_ITER;
     w.live[nl++] = (uint16_t)i;
   }
-  /* Newton, one step per pass for every ray still iterating. */
+  /* Newton, one step per pass for every ray still iterating; a ray whose
+   * step is within the tolerance is done at the iterate after that step,
+   * which the finish below checks as the one-ray step would. */
   for (int it = 1; it <= fast && nl; it++) {
     size_t nn = 0;
     for (size_t j = 0; j < nl; j++) {
       size_t i = w.live[j];
-      double g, gp, su;
-      if (w.gp[i] == 0) {
+      double step;
+      if (asph_step(A, ec2, b->x[i], b->y[i], b->z[i] - s->z, b->dx[i], b->dy[i], b->dz[i],
+                    w.t[i], &step)) {
         w.state[i] = TRACE_ASPH_SCALAR;
         continue;
       }
-      double step = w.g[i] / w.gp[i], tn = w.t[i] - step;
-      if (asph_eval(A, ec2, b->x[i], b->y[i], b->z[i] - s->z, b->dx[i], b->dy[i], b->dz[i], tn,
-                    &g, &gp, &su)) {
-        w.state[i] = TRACE_ASPH_SCALAR; /* a step to be halved: the one-ray path */
-        continue;
-      }
-      w.t[i] = tn;
-      w.g[i] = g;
-      w.gp[i] = gp;
-      w.su[i] = su;
+      w.t[i] -= step;
       if (fabs(step) <= tol) w.state[i] = TRACE_ASPH_DONE;
       else w.live[nn++] = (uint16_t)i;
     }
     nl = nn;
   }
   for (size_t j = 0; j < nl; j++) w.state[w.live[j]] = TRACE_ASPH_SCALAR;
-  /* Move, clip, refract (rtf_asphere_step); compact. */
+  /* Move, clip, refract (as rtf_asphere_step); compact. */
   size_t out = 0;
   for (size_t i = 0; i < m; i++) {
     double p[3] = {b->x[i], b->y[i], b->z[i]}, d[3] = {b->dx[i], b->dy[i], b->dz[i]};
-    int st;
-    if (w.state[i] == TRACE_ASPH_SCALAR) {
+    int st = RTF_RAY_PASS;
+    double t = w.t[i], x = p[0] + t * d[0], y = p[1] + t * d[1], zl = (p[2] - s->z) + t * d[2];
+    double r2 = x * x + y * y, q = 1 - ec2 * r2, sq = 0, sus = 0, n1 = 0;
+    if (w.state[i] == TRACE_ASPH_DONE && q > 0) {
+      double P = 0, dP = 0;
+      for (int l = A->nterms - 1; l >= 0; l--) {
+        dP = dP * r2 + P;
+        P = P * r2 + A->a[l];
+      }
+      sq = sqrt(q);
+      sus = 0.5 * A->c + (P + r2 * dP) * sq;
+      n1 = (zl - r2 * P) * (1 + sq) - A->c * r2;
+    }
+    if (w.state[i] != TRACE_ASPH_DONE || !(q > 0) || !isfinite(n1 + sus)) {
       st = rtf_asphere_step(A, s->z, s->sa2, s->n_in, s->n_out, p, d);
     } else {
-      double t = w.t[i], x = p[0] + t * d[0], y = p[1] + t * d[1], z = (p[2] - s->z) + t * d[2];
       p[0] = x;
       p[1] = y;
-      p[2] = z + s->z;
-      st = RTF_RAY_PASS;
-      if (x * x + y * y > s->sa2) st = RTF_RAY_CLIPPED;
+      p[2] = zl + s->z;
+      if (r2 > s->sa2) st = RTF_RAY_CLIPPED;
       else if (s->n_in != s->n_out) {
-        double nx = 2 * w.su[i] * x, ny = 2 * w.su[i] * y;
-        double inv = 1 / sqrt(nx * nx + ny * ny + 1), nv[3] = {nx * inv, ny * inv, -1 * inv};
+        double nx = 2 * sus * x, ny = 2 * sus * y;
+        double inv = 1 / sqrt(nx * nx + ny * ny + q), nv[3] = {nx * inv, ny * inv, -sq * inv};
         double ci = nv[0] * d[0] + nv[1] * d[1] + nv[2] * d[2];
-        if (ci < 0) {
-          for (int l = 0; l < 3; l++) nv[l] = -nv[l];
-          ci = -ci;
-        }
         double eta = s->eta, kk = 1 - eta * eta * (1 - ci * ci);
         if (kk < 0) st = RTF_RAY_TIR;
         else {
-          double a = sqrt(kk) - eta * ci;
+          /* The normal turned so that cos i > 0; unit, so d stays unit to
+           * rounding without renormalising (as for spheres). */
+          double a = copysign(sqrt(kk), ci) - eta * ci;
           for (int l = 0; l < 3; l++) d[l] = eta * d[l] + a * nv[l];
-          double dn = 1 / sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-          for (int l = 0; l < 3; l++) d[l] *= dn;
         }
       }
     }

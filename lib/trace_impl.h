@@ -123,10 +123,7 @@ void trace_surface_portable(const tsurf *s, trace_block *b, const trace_sink *k)
 /* Newton state of a block on an aspheric surface. */
 typedef struct trace_asph_scratch {
   double t[TRACE_BLOCK] __attribute__((aligned(32)));  /* iterate (ray parameter) */
-  double g[TRACE_BLOCK] __attribute__((aligned(32)));  /* height minus sag at t */
-  double gp[TRACE_BLOCK] __attribute__((aligned(32))); /* its derivative in t */
-  double su[TRACE_BLOCK] __attribute__((aligned(32))); /* d sag / d r^2 at t (the normal) */
-  uint8_t state[TRACE_BLOCK]; /* TRACE_ASPH_ITER, _DONE or _SCALAR per ray */
+  uint8_t state[TRACE_BLOCK]; /* TRACE_ASPH_ITER, _DONE or _SCALAR per ray (portable) */
   uint16_t live[TRACE_BLOCK]; /* rays (portable) or vectors (AVX2) still iterating */
 } trace_asph_scratch;
 

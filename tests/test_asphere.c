@@ -326,10 +326,10 @@ START_TEST(batch_equals_scalar_on_asphere) {
    * scalar trace ray by ray on three aspheric lenses: the same status and
    * failing surface for every ray, and every ray (passing: on the output
    * plane; stopped: where the scalar trace leaves it) within 1e-12 mm and
-   * 1e-12 in the direction cosines. The portable kernel does the one-ray
-   * step's arithmetic; the AVX2 one rearranges it (one division per Newton
-   * step, fused multiply-adds, no renormalisation) for a few ulps per surface
-   * over paths of at most ~50 mm, near 1e-14 mm. Rays that leave the fast
+   * 1e-12 in the direction cosines. Both kernels rearrange the one-ray
+   * step's arithmetic (one division per Newton step, no renormalisation; the
+   * AVX2 one with fused multiply-adds) for a few ulps per surface over paths
+   * of at most ~50 mm, near 1e-14 mm. Rays that leave the fast
    * path (beyond the rim, halved steps, slow convergence) are retraced by the
    * one-ray step: the rim lens makes sure there are such rays. */
   rtf_lens *L = _i == 0 ? asph_singlet() : _i == 1 ? load_shipped("phone-asph-test") : asph_rim();
