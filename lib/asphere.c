@@ -1,4 +1,4 @@
-/* asphere.c: even aspheres (asphere.h). The intersection is Newton's method on
+/* asphere.c: even and odd aspheres (asphere.h). The intersection is Newton's method on
  * the height along the ray minus the sag, g(t) = z(t) - sag(r(t)^2), whose
  * start is the exact root on the conic alone; every iterate stays inside the
  * valid aperture 1 - (1 + k) c^2 r^2 >= 0, where the sag is defined. */
@@ -22,6 +22,16 @@ void rtf_asphere_init(rtf_asphere *s, double c, double k, const double *a, int n
   s->max_iter = RTF_ASPHERE_MAX_ITER;
 }
 
+void rtf_asphere_set_odd(rtf_asphere *s, const double *b, int n) {
+  if (n > RTF_ASPHERE_MAX_ODD) n = RTF_ASPHERE_MAX_ODD;
+  memset(s->b, 0, sizeof s->b);
+  s->nodd = 0;
+  for (int j = 0; j < n; j++) {
+    s->b[j] = b[j];
+    if (b[j] != 0) s->nodd = j + 1;
+  }
+}
+
 int rtf_asphere_sag(const rtf_asphere *s, double r2, double *z, double *dz) {
   const double c = s->c;
   double q = 1 - (1 + s->k) * c * c * r2;
@@ -37,10 +47,22 @@ int rtf_asphere_sag(const rtf_asphere *s, double r2, double *z, double *dz) {
   }
   *z = zc + r2 * P;
   if (dz) *dz = dzc + P + r2 * dP;
+  if (s->nodd) {
+    /* The odd form in r: O(r) = sum b_j r^(j+1) by Horner, and
+     * dO/d(r^2) = O'(r) / (2 r) = b[0] / (2 r) + (1/2) sum_(j>=1) (j+1) b_j r^(j-1),
+     * the sum kept apart so that it stays finite at the vertex. */
+    double r = sqrt(r2), O = 0, E = 0;
+    for (int j = s->nodd - 1; j >= 0; j--) O = O * r + s->b[j];
+    for (int j = s->nodd - 1; j >= 1; j--) E = E * r + (j + 1) * s->b[j];
+    *z += O * r;
+    if (dz) *dz += 0.5 * E + (s->b[0] != 0 ? s->b[0] / (2 * r) : 0);
+  }
   return RTF_ASPHERE_HIT;
 }
 
-double rtf_asphere_paraxial_curvature(const rtf_asphere *s) { return s->c + 2 * s->a[0]; }
+double rtf_asphere_paraxial_curvature(const rtf_asphere *s) {
+  return s->c + 2 * s->a[0] + 2 * s->b[1];
+}
 
 int rtf_asphere_conic_root(const rtf_asphere *s, const double p[3], const double d[3],
                            double *t) {

@@ -42,6 +42,8 @@ int rtf_surface_is_aspheric(const rtf_surface *s) {
   if (s->conic != 0) return 1;
   for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++)
     if (s->asph[i] != 0) return 1;
+  for (int i = 0; i < RTF_ASPHERE_MAX_ODD; i++)
+    if (s->odd[i] != 0) return 1;
   return 0;
 }
 
@@ -50,11 +52,12 @@ static double base_curvature(const rtf_surface *s) {
 }
 
 double rtf_surface_paraxial_curvature(const rtf_surface *s) {
-  return base_curvature(s) + 2 * s->asph[0];
+  return base_curvature(s) + 2 * s->asph[0] + 2 * s->odd[1];
 }
 
 void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a) {
   rtf_asphere_init(a, base_curvature(s), s->conic, s->asph, RTF_ASPHERE_MAX_TERMS);
+  rtf_asphere_set_odd(a, s->odd, RTF_ASPHERE_MAX_ODD);
 }
 
 /* The name a lens keeps: blanks (space, tab, CR, LF) trimmed at both ends,
@@ -95,6 +98,17 @@ static int check_surface(const rtf_surface *s, const char *where, rtf_error *err
     if (!isfinite(s->asph[i]))
       return rtf_error_set(err, RTF_EINVAL, "%s: aspheric[%d] %g is not a finite number", where, i,
                            s->asph[i]);
+  for (int i = 0; i < RTF_ASPHERE_MAX_ODD; i++)
+    if (!isfinite(s->odd[i]))
+      return rtf_error_set(err, RTF_EINVAL, "%s: odd_aspheric[%d] %g is not a finite number", where,
+                           i, s->odd[i]);
+  /* beta_1 r makes the vertex a cone: no normal there and no paraxial
+   * figures, so it is refused rather than traced. */
+  if (s->odd[0] != 0)
+    return rtf_error_set(err, RTF_EINVAL,
+                         "%s: odd_aspheric[0] (the r^1 term) %g is not supported: it makes the "
+                         "vertex a cone with no normal and no paraxial curvature",
+                         where, s->odd[0]);
   if (s->radius == 0 && rtf_surface_is_aspheric(s))
     return rtf_error_set(err, RTF_EINVAL,
                          "%s: the stop (radius 0) cannot have a conic or aspheric terms", where);
@@ -284,35 +298,49 @@ static int json_num(json_t *obj, const char *key, int required, double dflt, dou
  * RTF_ASPHERE_MAX_TERMS numbers (coefficients of r^2, r^4, ...). Keys that
  * look like asphere data under another name are refused rather than ignored,
  * so that no aspheric file is ever traced as a sphere. */
-static int json_aspheric(json_t *obj, double *a, const char *src, size_t i, rtf_error *err) {
+static int json_coefs(json_t *obj, const char *name, int max, int pow0, int dpow, double *a,
+                      const char *src, size_t i, rtf_error *err);
+
+static int json_aspheric(json_t *obj, double *a, double *odd, const char *src, size_t i,
+                         rtf_error *err) {
   const char *key;
   json_t *v;
   json_object_foreach(obj, key, v) {
-    if (!strcmp(key, "conic") || !strcmp(key, "aspheric")) continue;
+    if (!strcmp(key, "conic") || !strcmp(key, "aspheric") || !strcmp(key, "odd_aspheric"))
+      continue;
     char low[64];
     size_t k = 0;
     for (; key[k] && k < sizeof low - 1; k++) low[k] = (char)tolower((unsigned char)key[k]);
     low[k] = 0;
     if (strstr(low, "conic") || strstr(low, "asph") || strstr(low, "coef") || !strcmp(low, "k"))
       return rtf_error_set(err, RTF_EPARSE,
-                           "%s: surfaces[%zu]: unknown key \"%s\" (aspheres take \"conic\" and "
-                           "\"aspheric\", lenses/README.md)",
+                           "%s: surfaces[%zu]: unknown key \"%s\" (aspheres take \"conic\", "
+                           "\"aspheric\" and \"odd_aspheric\", lenses/README.md)",
                            src, i, key);
   }
-  json_t *x = json_object_get(obj, "aspheric");
+  int st = json_coefs(obj, "aspheric", RTF_ASPHERE_MAX_TERMS, 2, 2, a, src, i, err);
+  if (st) return st;
+  return json_coefs(obj, "odd_aspheric", RTF_ASPHERE_MAX_ODD, 1, 1, odd, src, i, err);
+}
+
+/* The array `name` of at most `max` numbers, the coefficients of r^pow0,
+ * r^(pow0 + dpow), ...; absent means all zero. */
+static int json_coefs(json_t *obj, const char *name, int max, int pow0, int dpow, double *a,
+                      const char *src, size_t i, rtf_error *err) {
+  json_t *x = json_object_get(obj, name);
   if (!x) return RTF_OK;
   if (!json_is_array(x))
-    return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu].aspheric: not an array", src, i);
+    return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu].%s: not an array", src, i, name);
   size_t n = json_array_size(x);
-  if (n > RTF_ASPHERE_MAX_TERMS)
+  if (n > (size_t)max)
     return rtf_error_set(err, RTF_EPARSE,
-                         "%s: surfaces[%zu].aspheric: %zu coefficients, at most %d (r^2 .. r^%d)",
-                         src, i, n, RTF_ASPHERE_MAX_TERMS, 2 * RTF_ASPHERE_MAX_TERMS);
+                         "%s: surfaces[%zu].%s: %zu coefficients, at most %d (r^%d .. r^%d)", src,
+                         i, name, n, max, pow0, pow0 + dpow * (max - 1));
   for (size_t j = 0; j < n; j++) {
     json_t *c = json_array_get(x, j);
     if (!json_is_number(c))
-      return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu].aspheric[%zu]: not a number", src,
-                           i, j);
+      return rtf_error_set(err, RTF_EPARSE, "%s: surfaces[%zu].%s[%zu]: not a number", src, i,
+                           name, j);
     a[j] = json_number_value(c);
   }
   return RTF_OK;
@@ -342,7 +370,7 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
    * source files they come from, and deliberately not read (lenses/README.md). */
   static const char *const top_keys[] = {"surfaces", "name", "description", "metadata"};
   static const char *const surf_keys[] = {"radius", "thickness", "ior", "semi_aperture", "abbe",
-                                          "conic", "aspheric"};
+                                          "conic", "aspheric", "odd_aspheric"};
   if (!json_is_object(root)) {
     st = rtf_error_set(err, RTF_EPARSE, "%s: top level is not a JSON object", src);
     goto done;
@@ -374,7 +402,7 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
         (st = json_num(s, "semi_aperture", 1, 0, &surf[i].semi_aperture, src, i, err)) ||
         (st = json_num(s, "abbe", 0, 0, &surf[i].abbe, src, i, err)) ||
         (st = json_num(s, "conic", 0, 0, &surf[i].conic, src, i, err)) ||
-        (st = json_aspheric(s, surf[i].asph, src, i, err)))
+        (st = json_aspheric(s, surf[i].asph, surf[i].odd, src, i, err)))
       goto done;
     char where[300];
     snprintf(where, sizeof where, "%s: surfaces[%zu]", src, i);
@@ -823,6 +851,17 @@ static int put_surface(FILE *fp, const rtf_surface *s, int last) {
     if (fputs(",\n     \"aspheric\": [", fp) < 0) return -1;
     for (int i = 0; i < n; i++) {
       shortest(s->asph[i], b[4]);
+      if (fprintf(fp, "%s%s", i ? ", " : "", b[4]) < 0) return -1;
+    }
+    if (fputc(']', fp) < 0) return -1;
+  }
+  n = 0;
+  for (int i = 0; i < RTF_ASPHERE_MAX_ODD; i++)
+    if (s->odd[i] != 0) n = i + 1;
+  if (n) {
+    if (fputs(",\n     \"odd_aspheric\": [", fp) < 0) return -1;
+    for (int i = 0; i < n; i++) {
+      shortest(s->odd[i], b[4]);
       if (fprintf(fp, "%s%s", i ? ", " : "", b[4]) < 0) return -1;
     }
     if (fputc(']', fp) < 0) return -1;

@@ -32,11 +32,16 @@ typedef struct rtf_surface {
    * in mm^-(2i+1). All zero for a sphere; the stop cannot be aspheric. */
   double conic;
   double asph[RTF_ASPHERE_MAX_TERMS];
+  /* Odd asphere (Zemax ODDASPH, asphere.h): odd[j], the coefficient of
+   * r^(j+1) in mm^-j, added to the same sag; odd[0] (a cone at the vertex)
+   * must be zero. ISET JSON key "odd_aspheric". */
+  double odd[RTF_ASPHERE_MAX_ODD];
 } rtf_surface;
 
-/* Nonzero when the surface has a conic constant or an aspheric term. */
+/* Nonzero when the surface has a conic constant or an aspheric term (even or odd). */
 int rtf_surface_is_aspheric(const rtf_surface *s);
-/* Paraxial curvature (1/mm, file sign): the base curvature plus 2 asph[0]. */
+/* Paraxial curvature (1/mm, file sign): the base curvature plus 2 asph[0]
+ * plus 2 odd[1] (the r^2 terms). */
 double rtf_surface_paraxial_curvature(const rtf_surface *s);
 /* The surface as an rtf_asphere in file orientation (sag toward the sensor). */
 void rtf_surface_asphere(const rtf_surface *s, rtf_asphere *a);

@@ -27,6 +27,9 @@
  * one would be TSURF_GENERIC, which the batched trace sends through
  * surface_step ray by ray. */
 static tsurf_kind surface_kind(const rtf_surface *s, int refracts) {
+  /* Odd aspheres have no vector kernel yet: the scalar step, ray by ray. */
+  for (int j = 0; j < RTF_ASPHERE_MAX_ODD; j++)
+    if (s->odd[j] != 0) return TSURF_GENERIC;
   if (rtf_surface_is_aspheric(s)) return TSURF_ASPHERE;
   if (s->curvature == 0) return refracts ? TSURF_FLAT : TSURF_FLAT_PASS;
   return refracts ? TSURF_SPHERE : TSURF_SPHERE_PASS;
@@ -72,6 +75,7 @@ int rtf_tracer_new(const rtf_lens *lens, double wl, const rtf_output *out, rtf_t
       rtf_surface_asphere(s, &tr->asph[i]);
       tr->asph[i].c = -tr->asph[i].c;
       for (int j = 0; j < RTF_ASPHERE_MAX_TERMS; j++) tr->asph[i].a[j] = -tr->asph[i].a[j];
+      for (int j = 0; j < RTF_ASPHERE_MAX_ODD; j++) tr->asph[i].b[j] = -tr->asph[i].b[j];
       t.asph = &tr->asph[i];
     }
     tsurf f = t, b = t;

@@ -127,7 +127,10 @@ int rtf_zmx_sniff(const char *text, size_t len) {
   return opening_keyword(w);
 }
 
-enum { ZT_STANDARD, ZT_EVENASPH };
+/* ODDASPH (the Zemax "Odd Asphere"): PARM n is beta_n, the coefficient of
+ * r^n, n = 1..8 (the Zemax OpticStudio manual's surface-type table); EVENASPH:
+ * PARM n is alpha_n, the coefficient of r^(2n). */
+enum { ZT_STANDARD, ZT_EVENASPH, ZT_ODDASPH };
 
 typedef struct zsurf {
   int line;          /* the SURF line */
@@ -317,6 +320,7 @@ static int build(const zsurf *z, size_t nz, const char *src, const char *name, r
     r.semi_aperture = semi;
     r.conic = s->coni;
     if (s->type == ZT_EVENASPH) memcpy(r.asph, s->parm, sizeof r.asph);
+    if (s->type == ZT_ODDASPH) memcpy(r.odd, s->parm, sizeof s->parm);
     /* |R| >= RTF_LENS_FLAT_RADIUS counts as flat in the lens model: such a
      * curvature joins the r^2 term (c r^2 / 2 to 1e-15 mm at 10 mm), so the
      * sag is kept. */
@@ -459,9 +463,11 @@ int rtf_lens_parse_zmx(const char *text, size_t len, const char *src, rtf_lens *
       token(&q, t, sizeof t);
       if (!strcmp(t, "STANDARD")) s->type = ZT_STANDARD;
       else if (!strcmp(t, "EVENASPH")) s->type = ZT_EVENASPH;
+      else if (!strcmp(t, "ODDASPH")) s->type = ZT_ODDASPH;
       else {
         st = rtf_error_set(err, RTF_EPARSE,
-                           "%s:%d: TYPE %s: surface type not supported (STANDARD and EVENASPH are)",
+                           "%s:%d: TYPE %s: surface type not supported (STANDARD, EVENASPH and "
+                           "ODDASPH are)",
                            src, line, t);
         goto done;
       }
@@ -496,16 +502,28 @@ int rtf_lens_parse_zmx(const char *text, size_t len, const char *src, rtf_lens *
           (st = number(&q, src, line, kw, 0, &v, err)))
         goto done;
       if (v == 0) continue; /* a zero parameter changes no surface type */
-      if (s->type != ZT_EVENASPH) {
+      if (s->type == ZT_STANDARD) {
         st = rtf_error_set(err, RTF_EPARSE,
                            "%s:%d: PARM %g %g on a STANDARD surface (which has no parameters)",
                            src, line, idx, v);
         goto done;
       }
       if (!(idx >= 1 && idx <= RTF_ASPHERE_MAX_TERMS && idx == floor(idx))) {
+        if (s->type == ZT_ODDASPH)
+          st = rtf_error_set(err, RTF_EPARSE,
+                             "%s:%d: PARM %g: ODDASPH takes parameters 1..%d (r^1 .. r^%d)", src,
+                             line, idx, RTF_ASPHERE_MAX_TERMS, RTF_ASPHERE_MAX_TERMS);
+        else
+          st = rtf_error_set(err, RTF_EPARSE,
+                             "%s:%d: PARM %g: EVENASPH takes parameters 1..%d (r^2 .. r^%d)", src,
+                             line, idx, RTF_ASPHERE_MAX_TERMS, 2 * RTF_ASPHERE_MAX_TERMS);
+        goto done;
+      }
+      if (s->type == ZT_ODDASPH && idx == 1) {
         st = rtf_error_set(err, RTF_EPARSE,
-                           "%s:%d: PARM %g: EVENASPH takes parameters 1..%d (r^2 .. r^%d)", src,
-                           line, idx, RTF_ASPHERE_MAX_TERMS, 2 * RTF_ASPHERE_MAX_TERMS);
+                           "%s:%d: PARM 1 %g: the ODDASPH r^1 term makes the vertex a cone, "
+                           "which is not supported",
+                           src, line, v);
         goto done;
       }
       s->parm[(int)idx - 1] = v;
@@ -527,7 +545,7 @@ int rtf_lens_parse_zmx(const char *text, size_t len, const char *src, rtf_lens *
     st = rtf_error_set(err, RTF_EPARSE, "%s: no MODE line (a sequential file has MODE SEQ)", src);
     goto done;
   }
-  /* A PARM read before its surface's TYPE EVENASPH line was checked against
+  /* A PARM read before its surface's TYPE EVENASPH/ODDASPH line was checked against
    * STANDARD; Zemax writes TYPE first, so no reordering is needed. */
   st = build(z, nz, src, name && *name ? name : src, lens, err);
 done:

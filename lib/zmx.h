@@ -2,8 +2,9 @@
  * (rtf_lens_parse_zmx is declared in lens.h). Pure functions: safe from any
  * thread.
  *
- * Read: MODE SEQ, UNIT MM; STANDARD and EVENASPH surfaces with CURV, DISZ,
- * DIAM (the semi-diameter, used as the semi-aperture), CONI, PARM 1..8, STOP,
+ * Read: MODE SEQ, UNIT MM; STANDARD, EVENASPH and ODDASPH surfaces with CURV,
+ * DISZ, DIAM (the semi-diameter, used as the semi-aperture), CONI, PARM 1..8
+ * (EVENASPH: r^2 .. r^16; ODDASPH: r^1 .. r^8, PARM 1 refused), STOP,
  * GLAS (a model glass ___BLANK with nd and Vd, a name from the built-in
  * table, glass.h, or any other name with the nd and Vd Zemax writes after it);
  * CLAP 0 R sets the semi-aperture to R. Display, tolerance,
