@@ -126,29 +126,38 @@ END_TEST
 /* A sag written independently of lib/asphere.c (direct powers). */
 typedef struct {
   double c, k, a[6];
+  double b[10]; /* odd form: b[j] r^(j+1) */
 } tsag;
 static double sag_ref(const tsag *s, double r2) {
   double q = 1 - (1 + s->k) * s->c * s->c * r2;
   double z = s->c * r2 / (1 + sqrt(q));
   for (int i = 0; i < 6; i++) z += s->a[i] * pow(r2, i + 1);
+  for (int j = 0; j < 10; j++) z += s->b[j] * pow(sqrt(r2), j + 1);
   return z;
 }
 
 static const tsag surfs[] = {
     /* A strong phone-lens-like front surface: R 1.8 mm, conic, six terms. */
-    {1 / 1.8, -1.2, {0, 2e-2, -1.5e-2, 8e-3, -2e-3, 2e-4}},
+    {1 / 1.8, -1.2, {0, 2e-2, -1.5e-2, 8e-3, -2e-3, 2e-4}, {0}},
     /* A weak, oblate, flattening-at-the-rim surface with an r^2 term. */
-    {-1 / 25.0, 0.8, {1e-3, -3e-5, 4e-7, 0, 0, 0}},
+    {-1 / 25.0, 0.8, {1e-3, -3e-5, 4e-7, 0, 0, 0}, {0}},
     /* A plano base carried entirely by its terms. */
-    {0, 0, {-5e-3, 1e-4, 0, 0, 0, 0}},
+    {0, 0, {-5e-3, 1e-4, 0, 0, 0, 0}, {0}},
+    /* Odd aspheres (ODDASPH): the first surface of the US 7,535,658 phone
+     * lens, r^3 .. r^10 (lenses/us7535658-ex1.json); */
+    {1 / 1.962, 1.153, {0},
+     {0, 0, -1.895e-2, 2.426e-2, -5.123e-2, 8.371e-4, 7.850e-3, 4.091e-3, -7.732e-3, -4.265e-3}},
+    /* a weak base with an r^2, an r^3 and an r^5 term and no conic. */
+    {-1 / 12.0, 0, {0}, {0, 4e-3, -6e-4, 0, 2e-6, 0, 0, 0, 0, 0}},
 };
-static const double surf_sa[] = {1.2, 8, 6};
+static const double surf_sa[] = {1.2, 8, 6, 0.9, 5};
 
 START_TEST(newton_matches_bisection) {
   const tsag *S = &surfs[_i];
   const double sa = surf_sa[_i];
   rtf_asphere A;
   rtf_asphere_init(&A, S->c, S->k, S->a, 6);
+  rtf_asphere_set_odd(&A, S->b, 10);
   rtf_rng g;
   rtf_rng_seed(&g, 100 + (uint64_t)_i, 0);
   int compared = 0;
@@ -461,8 +470,12 @@ START_TEST(json_keys_round_trip) {
   } bad[] = {
       {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
        "\"conicConstant\":-1},{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1}]}",
-       "t.json: surfaces[0]: unknown key \"conicConstant\" (aspheres take \"conic\" and "
-       "\"aspheric\", lenses/README.md)"},
+       "t.json: surfaces[0]: unknown key \"conicConstant\" (aspheres take \"conic\", "
+       "\"aspheric\" and \"odd_aspheric\", lenses/README.md)"},
+      {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
+       "\"odd_aspheric\":[1,2,3,4,5,6,7,8,9,10,11]},{\"radius\":0,\"thickness\":1,\"ior\":0,"
+       "\"semi_aperture\":1}]}",
+       "t.json: surfaces[0].odd_aspheric: 11 coefficients, at most 10 (r^1 .. r^10)"},
       {"{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
        "\"aspheric\":[0,\"x\"]},{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1}]}",
        "t.json: surfaces[0].aspheric[1]: not a number"},
@@ -487,13 +500,156 @@ START_TEST(json_keys_round_trip) {
 }
 END_TEST
 
+/* The odd form's sag against the direct-power reference (sag_ref) and its
+ * slope dz/d(r^2) against central differences of that reference; and the
+ * closed form of a pure odd term, b r^n, whose slope is n b r^(n-2) / 2. */
+START_TEST(odd_sag_and_slope) {
+  const tsag *S = &surfs[_i];
+  const double sa = surf_sa[_i];
+  rtf_asphere A;
+  rtf_asphere_init(&A, S->c, S->k, S->a, 6);
+  rtf_asphere_set_odd(&A, S->b, 10);
+  double worst_z = 0, worst_d = 0;
+  for (int i = 0; i <= 400; i++) {
+    double r = sa * i / 400.0, z, dz, e = 1e-5 * sa;
+    ck_assert_int_eq(rtf_asphere_sag(&A, r * r, &z, &dz), RTF_ASPHERE_HIT);
+    worst_z = fmax(worst_z, fabs(z - sag_ref(S, r * r)));
+    /* d/du by central differences in u = r^2 (one-sided at the vertex). */
+    double u = r * r, h = 2 * r * e > 1e-10 ? 2 * r * e : 1e-10;
+    double fd = u > h ? (sag_ref(S, u + h) - sag_ref(S, u - h)) / (2 * h)
+                      : (sag_ref(S, u + h) - sag_ref(S, u)) / h;
+    worst_d = fmax(worst_d, fabs(dz - fd));
+  }
+  /* 1e-13 mm: two summation orders of the same sag, sub-mm values. */
+  ck_assert_double_le(worst_z, 1e-13);
+  /* 1e-6 mm^-1: difference truncation (step 1e-5 of the aperture; one-sided
+   * near the vertex, where the r^3 term's slope is not smooth in u). */
+  ck_assert_double_le(worst_d, 1e-6);
+  /* Closed form: z = b r^n alone, dz/du = n b r^(n-2) / 2. */
+  for (int n = 2; n <= 10; n++) {
+    double b[10] = {0}, z, dz, r = 0.7;
+    b[n - 1] = 3e-3;
+    rtf_asphere P;
+    rtf_asphere_init(&P, 0, 0, NULL, 0);
+    rtf_asphere_set_odd(&P, b, 10);
+    ck_assert_int_eq(rtf_asphere_sag(&P, r * r, &z, &dz), RTF_ASPHERE_HIT);
+    /* 1e-15: a few ulps of the products. */
+    ck_assert_double_le(fabs(z - 3e-3 * pow(r, n)), 1e-15);
+    ck_assert_double_le(fabs(dz - n * 3e-3 * pow(r, n - 2) / 2), 1e-15);
+  }
+}
+END_TEST
+
+/* Odd terms in even powers are even terms: a lens whose surfaces carry
+ * beta_2 r^2 + beta_4 r^4 (ODDASPH) traces as the same lens with
+ * alpha_1 = beta_2, alpha_2 = beta_4 (EVENASPH), through the scalar step and
+ * the batch; an odd lens with every beta zero is the sphere, read from JSON;
+ * and the paraxial curvature takes the r^2 term. */
+START_TEST(odd_terms_as_even_terms) {
+  static const char *fmt =
+      "{\"surfaces\":[{\"radius\":8,\"thickness\":2,\"ior\":1.53,\"semi_aperture\":2.5,"
+      "\"conic\":-0.6,%s},"
+      "{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1.5},"
+      "{\"radius\":-6,\"thickness\":3,\"ior\":1,\"semi_aperture\":2.5%s}]}";
+  char jo[1024], je[1024], js[1024], jz[1024];
+  snprintf(jo, sizeof jo, fmt, "\"odd_aspheric\":[0,2e-3,0,-4e-4]",
+           ",\"odd_aspheric\":[0,-1e-3,0,3e-4]");
+  snprintf(je, sizeof je, fmt, "\"aspheric\":[2e-3,-4e-4]", ",\"aspheric\":[-1e-3,3e-4]");
+  snprintf(js, sizeof js, fmt, "\"abbe\":0", "");
+  snprintf(jz, sizeof jz, fmt, "\"odd_aspheric\":[0,0,0,0,0,0,0,0,0,0]",
+           ",\"odd_aspheric\":[0,0,0]");
+  rtf_lens *Lo, *Le, *Ls, *Lz;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_json(jo, strlen(jo), "o.json", &Lo, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_lens_parse_json(je, strlen(je), "e.json", &Le, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_lens_parse_json(js, strlen(js), "s.json", &Ls, &e) == RTF_OK, "%s", e.msg);
+  ck_assert_msg(rtf_lens_parse_json(jz, strlen(jz), "z.json", &Lz, &e) == RTF_OK, "%s", e.msg);
+  ck_assert(rtf_surface_is_aspheric(&Lo->surf[0]));
+  ck_assert(!rtf_surface_is_aspheric(&Lz->surf[2]));
+  /* 1e-15 1/mm: c + 2 beta_2 against c + 2 alpha_1, the same sum. */
+  ck_assert_double_le(fabs(rtf_surface_paraxial_curvature(&Lo->surf[0]) - (1 / 8.0 + 4e-3)), 1e-15);
+  rtf_tracer *to = tracer(Lo), *te = tracer(Le), *ts = tracer(Ls), *tz = tracer(Lz);
+  enum { N = 600 };
+  static double buf[12][N];
+  rtf_raybatch in = {N, buf[0], buf[1], buf[2], buf[3], buf[4], buf[5]};
+  rtf_raybatch out = {N, buf[6], buf[7], buf[8], buf[9], buf[10], buf[11]};
+  static uint8_t st[N];
+  static int16_t sf[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 77, 0);
+  for (int i = 0; i < N; i++) {
+    double d[3] = {0.5 * (rtf_rng_uniform(&g) - 0.5), 0.5 * (rtf_rng_uniform(&g) - 0.5), 1};
+    unit(d);
+    in.ox[i] = 4 * (rtf_rng_uniform(&g) - 0.5);
+    in.oy[i] = 4 * (rtf_rng_uniform(&g) - 0.5);
+    in.oz[i] = -0.5;
+    in.dx[i] = d[0];
+    in.dy[i] = d[1];
+    in.dz[i] = d[2];
+  }
+  rtf_tracer_trace_batch(to, &in, &out, st, sf);
+  int pass = 0;
+  for (int i = 0; i < N; i++) {
+    rtf_ray r = {{in.ox[i], in.oy[i], in.oz[i]}, {in.dx[i], in.dy[i], in.dz[i]}}, oo, oe, os, oz;
+    int so, se;
+    int sto = rtf_tracer_trace(to, &r, &oo, &so), ste = rtf_tracer_trace(te, &r, &oe, &se);
+    ck_assert_int_eq(sto, ste);
+    ck_assert_int_eq(so, se);
+    /* The batch sends odd surfaces through the same scalar step. */
+    ck_assert_int_eq(st[i], sto);
+    int a = rtf_tracer_trace(ts, &r, &os, NULL), b = rtf_tracer_trace(tz, &r, &oz, NULL);
+    ck_assert_int_eq(a, b);
+    for (int j = 0; j < 3; j++) {
+      /* 1e-12 mm: the same sag summed in two orders, Newton to 1e-12 mm. */
+      ck_assert_double_le(fabs(oo.o[j] - oe.o[j]), 1e-12);
+      ck_assert_double_le(fabs(oo.d[j] - oe.d[j]), 1e-12);
+      /* 1e-12: the batch's stop and output-plane kernels rearrange the
+       * one-ray arithmetic by a few ulps (as batch_equals_scalar_on_asphere). */
+      double bo[3] = {out.ox[i], out.oy[i], out.oz[i]}, bd[3] = {out.dx[i], out.dy[i], out.dz[i]};
+      ck_assert_double_le(fabs(bo[j] - oo.o[j]), 1e-12);
+      ck_assert_double_le(fabs(bd[j] - oo.d[j]), 1e-12);
+      /* All-zero odd terms: the very same sphere, bit for bit. */
+      ck_assert(os.o[j] == oz.o[j] && os.d[j] == oz.d[j]);
+    }
+    pass += sto == RTF_RAY_PASS;
+  }
+  ck_assert_int_gt(pass, N / 5);
+  rtf_tracer_free(to);
+  rtf_tracer_free(te);
+  rtf_tracer_free(ts);
+  rtf_tracer_free(tz);
+  rtf_lens_free(Lo);
+  rtf_lens_free(Le);
+  rtf_lens_free(Ls);
+  rtf_lens_free(Lz);
+}
+END_TEST
+
+/* beta_1 r (a cone at the vertex) is refused with the surface named. */
+START_TEST(odd_cone_refused) {
+  static const char *j =
+      "{\"surfaces\":[{\"radius\":10,\"thickness\":1,\"ior\":1.5,\"semi_aperture\":2,"
+      "\"odd_aspheric\":[1e-3]},{\"radius\":0,\"thickness\":1,\"ior\":0,\"semi_aperture\":1}]}";
+  rtf_lens *X = NULL;
+  rtf_error e;
+  ck_assert_int_eq(rtf_lens_parse_json(j, strlen(j), "t.json", &X, &e), RTF_EINVAL);
+  ck_assert_ptr_null(X);
+  ck_assert_msg(strstr(e.msg, "t.json: surfaces[0]: odd_aspheric[0] (the r^1 term) 0.001 is not "
+                              "supported") != NULL,
+                "%s", e.msg);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("asphere");
   TCase *tc = tcase_create("asphere");
   tcase_set_timeout(tc, 120);
   tcase_add_test(tc, ellipsoid_focuses_collimated_light);
   tcase_add_test(tc, plano_hyperbolic_collimates);
-  tcase_add_loop_test(tc, newton_matches_bisection, 0, 3);
+  tcase_add_loop_test(tc, newton_matches_bisection, 0, 5);
+  tcase_add_loop_test(tc, odd_sag_and_slope, 3, 5);
+  tcase_add_test(tc, odd_terms_as_even_terms);
+  tcase_add_test(tc, odd_cone_refused);
   tcase_add_test(tc, refraction_obeys_snell_on_asphere);
   tcase_add_test(tc, paraxial_efl_of_asphere);
   tcase_add_loop_test(tc, batch_equals_scalar_on_asphere, 0, 3);

@@ -343,6 +343,61 @@ static const char *asph_zmx =
     "SURF 6\n  TYPE STANDARD\n  CURV 0\n  DISZ 0\n  DIAM 1.5\n"
     "OPER EFFL 0 0 0 0 0 0 4 1\n";
 
+/* ODDASPH: PARM n is beta_n, the coefficient of r^n. A two-element file
+ * (stop in front) reads into the lens model's odd terms with the numbers
+ * the file gives, converts to ISET JSON with "odd_aspheric" and traces
+ * bit for bit as that JSON read back. */
+static const char *odd_zmx =
+    "VERS 190513 80 123457 L123457\n"
+    "MODE SEQ\nNAME \"odd test\"\nUNIT MM X W X CM MR CPMM\n"
+    "SURF 0\n  TYPE STANDARD\n  CURV 0.0\n  DISZ INFINITY\n"
+    "SURF 1\n  STOP\n  TYPE STANDARD\n  CURV 0\n  DISZ 0\n  DIAM 0.8\n"
+    "SURF 2\n  TYPE ODDASPH\n  CURV 0.5\n  CONI 1.15\n  PARM 1 0\n  PARM 2 0\n"
+    "  PARM 3 -1.895E-2\n  PARM 4 2.426E-2\n  PARM 5 -5.123E-2\n  PARM 6 8.371E-4\n"
+    "  PARM 7 7.85E-3\n  PARM 8 4.091E-3\n  DISZ 1.2\n  GLAS ___BLANK 1 0 1.471 76.6 0 0 0\n"
+    "  DIAM 1.0\n"
+    "SURF 3\n  TYPE ODDASPH\n  CURV 0.03\n  PARM 2 1e-3\n  PARM 3 -4.966E-3\n  DISZ 0.9\n"
+    "  DIAM 1.1\n"
+    "SURF 4\n  TYPE ODDASPH\n  CURV -0.45\n  CONI 1.1\n  PARM 3 -4.388E-2\n  PARM 4 -2.555E-2\n"
+    "  DISZ 0.75\n  GLAS ___BLANK 1 0 1.603 27.5 0 0 0\n  DIAM 1.15\n"
+    "SURF 5\n  TYPE STANDARD\n  CURV -0.157\n  DISZ 2.0\n  DIAM 1.5\n"
+    "SURF 6\n  TYPE STANDARD\n  CURV 0\n  DISZ 0\n  DIAM 3\n";
+
+START_TEST(oddasph_converts_and_traces_as_json) {
+  rtf_lens *Z, *J;
+  rtf_error e;
+  ck_assert_msg(rtf_lens_parse_zmx(odd_zmx, strlen(odd_zmx), "odd.zmx", &Z, &e) == RTF_OK, "%s",
+                e.msg);
+  ck_assert_uint_eq(Z->nsurf, 5);
+  const rtf_surface *s = &Z->surf[1];
+  ck_assert(s->radius == 1 / 0.5 && s->conic == 1.15);
+  ck_assert(s->odd[0] == 0 && s->odd[1] == 0 && s->odd[2] == -1.895e-2 && s->odd[7] == 4.091e-3);
+  for (int i = 0; i < RTF_ASPHERE_MAX_TERMS; i++) ck_assert(s->asph[i] == 0);
+  ck_assert(Z->surf[2].odd[1] == 1e-3 && Z->surf[2].odd[2] == -4.966e-3);
+  ck_assert(Z->surf[3].odd[3] == -2.555e-2);
+  /* The r^2 term joins the paraxial curvature: c + 2 beta_2 (exact sums). */
+  ck_assert_double_le(fabs(rtf_surface_paraxial_curvature(&Z->surf[2]) - (0.03 + 2e-3)), 1e-15);
+  char path[] = "/tmp/rtf-oddzmx-XXXXXX";
+  int fd = mkstemp(path);
+  ck_assert_int_ge(fd, 0);
+  close(fd);
+  ck_assert_msg(rtf_lens_write_json(Z, path, &e) == RTF_OK, "%s", e.msg);
+  char *text;
+  size_t n;
+  ck_assert_int_eq(rtf_read_file(path, &text, &n, NULL), RTF_OK);
+  ck_assert(strstr(text, "\"odd_aspheric\": [0, 0, -0.01895, 0.02426") != NULL);
+  rtf_free(text);
+  J = load(path);
+  remove(path);
+  for (size_t i = 0; i < Z->nsurf; i++)
+    ck_assert(memcmp(Z->surf[i].odd, J->surf[i].odd, sizeof Z->surf[i].odd) == 0);
+  /* Bit for bit: the JSON holds the same numbers (17 digits). */
+  ck_assert(trace_difference(Z, J) == 0);
+  rtf_lens_free(Z);
+  rtf_lens_free(J);
+}
+END_TEST
+
 START_TEST(evenasph_glasses_and_stop) {
   rtf_lens *L;
   rtf_error e;
@@ -415,7 +470,13 @@ static const struct {
     {"MODE NSC\nSURF 0\n", "r.zmx:1: MODE NSC: only sequential (MODE SEQ) files"},
     {"MODE SEQ\nUNIT IN X W\n", "r.zmx:2: UNIT IN: lens units must be mm (UNIT MM)"},
     {"MODE SEQ\nSURF 0\n  TYPE TOROIDAL\n",
-     "r.zmx:3: TYPE TOROIDAL: surface type not supported (STANDARD and EVENASPH are)"},
+     "r.zmx:3: TYPE TOROIDAL: surface type not supported (STANDARD, EVENASPH and ODDASPH "
+     "are)"},
+    {"MODE SEQ\nSURF 0\n  TYPE ODDASPH\n  PARM 1 1e-3\n",
+     "r.zmx:4: PARM 1 0.001: the ODDASPH r^1 term makes the vertex a cone, which is not "
+     "supported"},
+    {"MODE SEQ\nSURF 0\n  TYPE ODDASPH\n  PARM 9 1e-3\n",
+     "r.zmx:4: PARM 9: ODDASPH takes parameters 1..8 (r^1 .. r^8)"},
     {"MODE SEQ\nSURF 0\n  DECX 1\n", "r.zmx:3: keyword 'DECX' is not supported on a surface"},
     {"MODE SEQ\nWAVE 1\n", "r.zmx:2: keyword 'WAVE' is not supported"},
     {"MODE SEQ\nSURF 0\nSURF 2\n", "r.zmx:3: SURF 2 out of order (expected SURF 1)"},
@@ -455,7 +516,7 @@ static const struct {
      * unset buffer). */
     {"MODE SEQ\nUNIT\n", "r.zmx:2: UNIT : lens units must be mm (UNIT MM)"},
     {"MODE\n", "r.zmx:1: MODE : only sequential (MODE SEQ) files"},
-    {"MODE SEQ\nSURF 0\n  TYPE\n", "r.zmx:3: TYPE : surface type not supported (STANDARD and EVENASPH are)"},
+    {"MODE SEQ\nSURF 0\n  TYPE\n", "r.zmx:3: TYPE : surface type not supported (STANDARD, EVENASPH and ODDASPH are)"},
     /* Negative thicknesses are traced; one the model cannot hold is the
      * scene-side vertex behind the sensor-side one. */
     {"MODE SEQ\nSURF 0\nSURF 1\n  STOP\n  DISZ -3\n  DIAM 1\nSURF 2\n  CURV 0.1\n  DISZ 1\n"
@@ -507,6 +568,7 @@ int main(void) {
   tcase_add_test(tc, hand_written_cooke_traces_as_json);
   tcase_add_test(tc, utf16_reads_as_utf8);
   tcase_add_test(tc, evenasph_glasses_and_stop);
+  tcase_add_test(tc, oddasph_converts_and_traces_as_json);
   tcase_add_test(tc, negative_disz_is_sequential);
   tcase_add_test(tc, stop_inside_first_element_sag);
   tcase_add_test(tc, optimisation_flags_are_skipped);
