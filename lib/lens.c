@@ -406,7 +406,9 @@ int rtf_lens_parse_json(const char *text, size_t len, const char *src, rtf_lens 
       goto done;
     char where[300];
     snprintf(where, sizeof where, "%s: surfaces[%zu]", src, i);
-    if ((st = warn_unknown_keys(&warns, s, surf_keys, 7, where, err))) goto done;
+    if ((st = warn_unknown_keys(&warns, s, surf_keys, sizeof surf_keys / sizeof *surf_keys, where,
+                                err)))
+      goto done;
   }
   if ((st = warn_unknown_keys(&warns, root, top_keys, 4, src, err))) goto done;
   json_t *jn = json_object_get(root, "name");

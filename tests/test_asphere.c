@@ -144,7 +144,7 @@ static const tsag surfs[] = {
     /* A plano base carried entirely by its terms. */
     {0, 0, {-5e-3, 1e-4, 0, 0, 0, 0}, {0}},
     /* Odd aspheres (ODDASPH): the first surface of the US 7,535,658 phone
-     * lens, r^3 .. r^10 (lenses/us7535658-ex1.json); */
+     * lens, r^3 .. r^10 (lenses/us7535658.json); */
     {1 / 1.962, 1.153, {0},
      {0, 0, -1.895e-2, 2.426e-2, -5.123e-2, 8.371e-4, 7.850e-3, 4.091e-3, -7.732e-3, -4.265e-3}},
     /* a weak base with an r^2, an r^3 and an r^5 term and no conic. */
@@ -565,6 +565,8 @@ START_TEST(odd_terms_as_even_terms) {
   ck_assert_msg(rtf_lens_parse_json(js, strlen(js), "s.json", &Ls, &e) == RTF_OK, "%s", e.msg);
   ck_assert_msg(rtf_lens_parse_json(jz, strlen(jz), "z.json", &Lz, &e) == RTF_OK, "%s", e.msg);
   ck_assert(rtf_surface_is_aspheric(&Lo->surf[0]));
+  /* "odd_aspheric" is a key the reader knows: no unknown-key warning. */
+  ck_assert_uint_eq(Lo->nread_warnings, 0);
   ck_assert(!rtf_surface_is_aspheric(&Lz->surf[2]));
   /* 1e-15 1/mm: c + 2 beta_2 against c + 2 alpha_1, the same sum. */
   ck_assert_double_le(fabs(rtf_surface_paraxial_curvature(&Lo->surf[0]) - (1 / 8.0 + 4e-3)), 1e-15);
@@ -640,6 +642,45 @@ START_TEST(odd_cone_refused) {
 }
 END_TEST
 
+/* The shipped US 7,535,658 phone lens (odd aspheres) against the numbers its
+ * transcription prints (mjhoptics/ray-optics, docs/source/examples/
+ * Cell_Phone_lens/Cell_Phone_lens.rst, traced there at the d line with the
+ * glasses' nd): first-order data, and the chief and upper rays of the 0.7071
+ * field (direction (0, 0.406953, 0.913449) in object space, through the stop
+ * centre and through y = 0.79358 on the stop) landing on the image plane at
+ * y = 2.56912 and 2.61491 mm with direction cosines 0.436135 and 0.340775.
+ * Those rays cross the rear surfaces at 1.5-2.2 mm, where the odd terms
+ * move the sag by tenths of a millimetre, so a wrong power, sign or conic
+ * convention misses by far more than the tolerances. */
+START_TEST(published_phone_lens_matches_transcription) {
+  rtf_lens *L = load_shipped("us7535658");
+  const double wl = 587.56; /* the d line, where the model glasses give nd */
+  rtf_paraxial p;
+  ck_assert_int_eq(rtf_lens_paraxial(L, wl, &p, NULL), RTF_OK);
+  /* Half a unit of the last printed digit (efl 5.555, bfl 0.5678, f/# 3.5). */
+  ck_assert_double_le(fabs(p.efl_mm - 5.555), 5e-4);
+  ck_assert_double_le(fabs(p.bfl_mm - 0.5678), 5e-5);
+  ck_assert_double_le(fabs(p.fnumber - 3.5), 5e-2);
+  rtf_tracer *t;
+  rtf_error e;
+  ck_assert_msg(rtf_tracer_new(L, wl, NULL, &t, &e) == RTF_OK, "%s", e.msg);
+  const double y0[2] = {0, 0.79358}, yi[2] = {2.56912, 2.61491}, mi[2] = {0.436135, 0.340775};
+  const double zs = L->surf[0].z; /* the stop plane */
+  for (int k = 0; k < 2; k++) {
+    const double dy = 0.406953, dz = -0.913449, s = 0.01;
+    rtf_ray in = {{0, y0[k] - dy * s, zs - dz * s}, {0, dy, dz}}, out;
+    ck_assert_int_eq(rtf_tracer_trace_back(t, &in, -L->image_distance, &out, NULL), RTF_RAY_PASS);
+    /* 1e-5 mm and 2e-6: the transcription prints 5 and 6 decimals, and its
+     * input direction is itself rounded to 6. */
+    ck_assert_double_le(fabs(out.o[1] - yi[k]), 1e-5);
+    ck_assert_double_le(fabs(out.o[0]), 1e-12);
+    ck_assert_double_le(fabs(out.d[1] - mi[k]), 2e-6);
+  }
+  rtf_tracer_free(t);
+  rtf_lens_free(L);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("asphere");
   TCase *tc = tcase_create("asphere");
@@ -650,6 +691,7 @@ int main(void) {
   tcase_add_loop_test(tc, odd_sag_and_slope, 3, 5);
   tcase_add_test(tc, odd_terms_as_even_terms);
   tcase_add_test(tc, odd_cone_refused);
+  tcase_add_test(tc, published_phone_lens_matches_transcription);
   tcase_add_test(tc, refraction_obeys_snell_on_asphere);
   tcase_add_test(tc, paraxial_efl_of_asphere);
   tcase_add_loop_test(tc, batch_equals_scalar_on_asphere, 0, 3);

@@ -18,8 +18,8 @@ static const char *usage =
     "and with --focus-distance the film distance that focuses an object there.\n\n"
     "LENS is a path (ISET lens JSON, pbrt .dat or Zemax .zmx) or a short name\n"
     "(dgauss28deg) looked up in ./lenses, $RTF_LENS_PATH and the installed lenses.\n"
-    "Paraxial figures of an even asphere use its base curvature plus twice its r^2\n"
-    "coefficient.\n\n"
+    "Paraxial figures of an asphere (even or odd) use its base curvature plus twice\n"
+    "its r^2 coefficient.\n\n"
     "  --json              machine-readable output; positions (z_mm) are measured from\n"
     "                      the sensor-side vertex, positive toward the scene; bfl_mm from\n"
     "                      the sensor-side vertex to the rear focal point (positive\n"
@@ -144,7 +144,7 @@ int rtf_cmd_lens(int argc, char **argv) {
     printf("lens            %s (%s)\n", L->name, L->path);
     printf("surfaces        %zu, stop is surface %zu (0-based, scene side first)\n", L->nsurf,
            L->stop);
-    if (nasph) printf("aspheres        %zu surfaces (paraxial curvature c + 2 a1)\n", nasph);
+    if (nasph) printf("aspheres        %zu surfaces (paraxial curvature c + 2 x r^2 term)\n", nasph);
     printf("wavelength      %g nm\n", wl);
     printf("focal length    %.6g mm\n", p.efl_mm);
     printf("back focal      %.6g mm (sensor-side vertex to rear focal point)\n", p.bfl_mm);
