@@ -56,7 +56,7 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
   p->n = n;
   /* The aperture disc bounds passing rays only approximately for a curved
    * rear surface: probe a square half again as wide. */
-  const double R = 1.5 * m->aperture_radius, cell = 2 * R / (double)g;
+  const double R0 = 1.5 * m->aperture_radius, cell0 = 2 * R0 / (double)g;
   const double za = m->aperture_z;
   int nomem = 0;
   /* Probe rays go to the mapper in blocks (mapper_impl.h: its batched form
@@ -78,6 +78,15 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
 #endif
     for (size_t i = 0; i < n; i++) {
       double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
+      /* Where no probe of the grid passes, the beam may be narrower than a
+       * cell where it crosses the aperture plane (a film close behind a wide
+       * rear element: a phone lens's axial beam is ~0.1 mm wide there, the
+       * cell 0.16 mm): probe again on a square 8 and 64 times smaller about
+       * the axis before calling the radius dark. */
+      double cell = cell0;
+      for (int lev = 0; lev < 3 && b[0] > b[1]; lev++) {
+      const double R = R0 / (lev == 0 ? 1 : lev == 1 ? 8 : 64);
+      cell = 2 * R / (double)g;
       for (size_t k = 0; ok && k < np; k++) {
         double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)n;
         for (size_t a = 0; a < g; a++)
@@ -100,6 +109,7 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
             }
             bl.n = 0;
           }
+      }
       }
       if (b[0] > b[1]) {
         p->box[i][0] = p->box[i][1] = p->box[i][2] = p->box[i][3] = 0;
