@@ -78,17 +78,21 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
 #endif
     for (size_t i = 0; i < n; i++) {
       double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
-      /* Where no probe of the grid passes, the beam may be narrower than a
-       * cell where it crosses the aperture plane (a film close behind a wide
-       * rear element: a phone lens's axial beam is ~0.1 mm wide there, the
-       * cell 0.16 mm): probe again on a square 8 and 64 times smaller about
-       * the axis before calling the radius dark. */
-      double cell = cell0;
-      for (int lev = 0; lev < 3 && b[0] > b[1]; lev++) {
-      const double R = R0 / (lev == 0 ? 1 : lev == 1 ? 8 : 64);
-      cell = 2 * R / (double)g;
       for (size_t k = 0; ok && k < np; k++) {
         double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)n;
+        /* Where no probe of the grid passes, the beam may be narrower than
+         * a cell where it crosses the aperture plane (a film close behind a
+         * wide rear element: a phone lens's axial beam is ~0.1 mm wide there,
+         * the cell 0.16 mm): probe again on squares 8 and 64 times smaller
+         * about the axis before calling this film radius dark. Each probe's
+         * box grows by a cell and a half of its own grid (the grid sees a
+         * cell's centre only). */
+        double bk[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX}, *bsave = b;
+        double cell = cell0;
+        for (int lev = 0; lev < 3 && bk[0] > bk[1]; lev++) {
+        const double R = R0 / (lev == 0 ? 1 : lev == 1 ? 8 : 64);
+        cell = 2 * R / (double)g;
+        double *b = bk;
         for (size_t a = 0; a < g; a++)
           for (size_t c = 0; c < g; c++) {
             double x = -R + cell * ((double)a + 0.5), y = -R + cell * ((double)c + 0.5);
@@ -109,17 +113,19 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
             }
             bl.n = 0;
           }
-      }
+        }
+        if (bk[0] <= bk[1]) {
+          bsave[0] = fmin(bsave[0], bk[0] - 1.5 * cell);
+          bsave[1] = fmax(bsave[1], bk[1] + 1.5 * cell);
+          bsave[2] = fmin(bsave[2], bk[2] - 1.5 * cell);
+          bsave[3] = fmax(bsave[3], bk[3] + 1.5 * cell);
+        }
       }
       if (b[0] > b[1]) {
         p->box[i][0] = p->box[i][1] = p->box[i][2] = p->box[i][3] = 0;
         continue;
       }
-      /* grow by a cell and a half: the probe grid sees a cell's centre only */
-      p->box[i][0] = b[0] - 1.5 * cell;
-      p->box[i][1] = b[1] + 1.5 * cell;
-      p->box[i][2] = b[2] - 1.5 * cell;
-      p->box[i][3] = b[3] + 1.5 * cell;
+      memcpy(p->box[i], b, sizeof b);
     }
     rtf_mapblock_free(&bl);
   }
