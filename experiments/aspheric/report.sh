@@ -5,7 +5,7 @@ set -e
 here=$(cd "$(dirname "$0")" && pwd)
 res=$here/results
 lens=phone-asph-test
-read -r mode seconds <"$res/times.txt"
+read -r mode seconds <"$res/$lens.times.txt"
 csv2md() {
   grep -v '^#' "$1" | awk -F, 'NR == 1 { h = "|"; s = "|"; for (i = 1; i <= NF; i++) { h = h " " $i " |"; s = s " --- |" }
     print h; print s; next } { r = "|"; for (i = 1; i <= NF; i++) r = r " " $i " |"; print r }'
@@ -37,20 +37,43 @@ grep -v '^#' "$res/$lens.sweep.csv" | awk -F, 'NR > 1 && (best == "" || $6 < bes
 echo "Before the batched asphere kernels (which sent aspheric surfaces one ray at a time through the"
 echo "scalar step) the same sweep timed the exact trace at 1510 to 2034 ns per ray, 26 to 98 times the models."
 echo
-echo "\`rtf choose\` on the lens (\`results/choose.txt\`):"
+echo "\`rtf choose\` on the lens (\`results/$lens.choose.txt\`):"
 echo
 echo '```'
-cat "$res/choose.txt"
+cat "$res/$lens.choose.txt"
 echo '```'
 echo
-if [ -f "$res/bench-asphere.txt" ]; then
+if [ -f "$res/$lens.bench-asphere.txt" ]; then
   echo "The exact trace on this lens against its spherical twin (the same prescription with every conic"
   echo "and aspheric term set to zero: same surface count, radii, spacings and apertures), from"
   echo "\`bench/asphere\` (the scalar trace and the batched trace on both kernels, run side by side in one"
   echo "process, and the batched kernels' agreement with the scalar trace on the same rays):"
   echo
   echo '```'
-  cat "$res/bench-asphere.txt"
+  cat "$res/$lens.bench-asphere.txt"
   echo '```'
+  echo
+fi
+p=us7535658
+if [ -f "$res/$p.pipeline.txt" ]; then
+  echo "### A published lens: US Patent 7,535,658 (odd aspheres)"
+  echo
+  echo "\`lenses/$p\` is the four-element phone lens of US Patent 7,535,658 as transcribed in the ray-optics"
+  echo "documentation (provenance, and which numbers are assumptions, in lenses/README.md): eight odd"
+  echo "aspheres with r^3 .. r^10 terms, f = 5.555 mm, f/3.5. At the d line its paraxial EFL (5.55507 mm),"
+  echo "BFL (0.567838 mm) and f-number (3.50) match the transcription's 5.555, 0.5678 and 3.5, and two"
+  echo "real rays of its 0.7071 field land within 1e-5 mm of the transcription's (tests/test_asphere.c)."
+  echo "Odd-asphere surfaces have no vector kernel: the batched trace sends them through the one-ray"
+  echo "step. The single commands at small sizes (\`results/$p.pipeline.txt\`, made by \`pipeline.sh\`):"
+  echo
+  echo '```'
+  cat "$res/$p.pipeline.txt"
+  echo '```'
+  echo
+  echo "No sweep and no \`rtf choose\` on this lens yet: both judge the on-axis ESF or image circle with"
+  echo "rays spread over the lens's rear disc (3.4 mm), which the axial beam fills only ~3e-4 of at a"
+  echo "film 0.59 mm behind it, so they find no light on the axis (\"no ray passes from some film"
+  echo "positions\", \"no light reaches the film axis\"); rtf esf, which samples its pupil, works. The"
+  echo "exact trace's cost per ray beside the models' therefore has no chart here for this lens."
   echo
 fi

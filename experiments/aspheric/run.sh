@@ -1,8 +1,8 @@
 #!/bin/sh
 # aspheric/run.sh MODE: aspheric lenses through the pipeline: raytransfer's
-# even-asphere test design lenses/phone-asph-test and the published
-# odd-asphere phone lens lenses/us7535658 (LENSES overrides the list; the
-# single commands of pipeline.sh run on us7535658 as well). Per lens one `rtf sweep` (dense and sparse OLS models, their operation
+# even-asphere test design lenses/phone-asph-test (LENSES overrides the list)
+# and, through pipeline.sh, the published odd-asphere phone lens
+# lenses/us7535658. Per lens one `rtf sweep` (dense and sparse OLS models, their operation
 # counts, held-out error, ESF and relative-illumination RMSE, and the batched
 # ns per ray of every model beside the exact trace's, timed in the same
 # process), and bench/asphere (the exact trace of the aspheric lens against its
@@ -20,7 +20,7 @@ mkdir -p "$work" "$res"
 # bench/asphere next to the rtf binary's build tree when it was built (make bench).
 [ -z "${BENCH_ASPHERE:-}" ] && [ -x "$(dirname "$rtf")/../bench/asphere" ] &&
   BENCH_ASPHERE=$(dirname "$rtf")/../bench/asphere
-for lens in ${LENSES:-phone-asph-test us7535658}; do
+for lens in ${LENSES:-phone-asph-test}; do
 if [ "$mode" = quick ]; then
   opts="--quick --dense 1,3,5,7,9 --sparse ols --terms 10,20,40"
 else
@@ -58,5 +58,10 @@ if [ -n "${BENCH_ASPHERE:-}" ]; then
   "$BENCH_ASPHERE" "$lens" >"$res/$lens.bench-asphere.txt"
 fi
 done
-# The single commands, at small sizes, on the published lens.
+# The single commands, at small sizes, on the published lens. It gets no sweep
+# (yet): the sweep's ESF samples rays uniformly over the input-plane disc,
+# and this lens's axial beam fills ~3e-4 of its 3.4 mm rear disc, so at the
+# sweep's rays per pixel no ray passes from film points near the axis ("no ray
+# passes from some film positions, the first at -0.01 mm"). rtf esf, which
+# samples its pupil, works there.
 RTF=$rtf sh "$here/pipeline.sh" us7535658 "$res" "$work/us7535658-pipeline"
