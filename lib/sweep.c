@@ -71,7 +71,9 @@ struct rtf_sweep {
 };
 
 void rtf_sweep_options_default(rtf_sweep_options *o) {
-  static const rtf_raypass_method *const ellipse[] = {&rtf_raypass_ellipse};
+  /* auto, as rtf fit and rtf choose: each job keeps the ray-pass function
+   * with the lowest held-out misclassification (raypass.h). */
+  static const rtf_raypass_method *const automatic[] = {&rtf_raypass_auto};
   static const int degrees[] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16};
   static const rtf_select_method *const selectors[] = {&rtf_select_ols, &rtf_select_omp};
   static const size_t terms[] = {
@@ -87,7 +89,7 @@ void rtf_sweep_options_default(rtf_sweep_options *o) {
   o->terms = terms;
   o->nterms = sizeof terms / sizeof *terms;
   rtf_recipe_default(&o->base);
-  o->raypass = ellipse;
+  o->raypass = automatic;
   o->nraypass = 1;
   o->distances[0] = 1000;
   o->distances[1] = 2000;

@@ -40,7 +40,7 @@ if grep -q -- '--output-surface sphere:30,5' "$dir/sph/sweep.csv" && grep -q '"s
 # parameters in the library's words (no command line) and each job's recipe
 # in its text form, the output surface with it.
 if grep -q '^lens: dgauss28deg$' "$dir/sph/sweep.conf" && ! grep -q -- '--' "$dir/sph/sweep.conf" &&
-   grep -q '^job 0: dense=2 basis=monomial parity=on raypass=minimalellipse raypass-distance=17 output-surface=sphere:30,5$' "$dir/sph/sweep.conf" &&
+   grep -q '^job 0: dense=2 basis=monomial parity=on raypass=auto raypass-distance=17 output-surface=sphere:30,5$' "$dir/sph/sweep.conf" &&
    grep -q '^job 3: sparse=omp max-degree=5 terms=8 ' "$dir/sph/sweep.conf"; then
   pass "sweep.conf: output surface and recipes"; else fail "sweep.conf"; sed 's/^/# /' "$dir/sph/sweep.conf"; fi
 header='method,degree,terms,raypass,ops_per_ray,pos_rms_um,dir_rms_mrad,esf_rmse_1,esf_rmse_2,ri_rmse,size_bytes'
@@ -53,7 +53,7 @@ rows=$(grep -c -v -e '^#' -e '^method' "$dir/a/sweep.csv")
 if [ "$rows" -eq 4 ]; then pass "4 rows (2 degrees + 2 budgets)"; else fail "$rows rows, wanted 4"; fi
 # Every row has 11 fields, the first four naming the job in order.
 jobs=$(grep -v -e '^#' -e '^method' "$dir/a/sweep.csv" | cut -d, -f1,2,4 | tr '\n' ' ')
-if [ "$jobs" = "dense,2,minimalellipse dense,3,minimalellipse omp,5,minimalellipse omp,5,minimalellipse " ]; then
+if [ "$jobs" = "dense,2,auto dense,3,auto omp,5,auto omp,5,auto " ]; then
   pass "job order"; else fail "job order: $jobs"; fi
 bad=$(grep -v -e '^#' -e '^method' "$dir/a/sweep.csv" | awk -F, 'NF != 11' | wc -l)
 if [ "$bad" -eq 0 ]; then pass "11 fields per row"; else fail "$bad rows without 11 fields"; fi

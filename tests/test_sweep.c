@@ -52,14 +52,15 @@ START_TEST(jobs_share_the_base) {
   rtf_sweep_options o;
   rtf_sweep_options_default(&o);
   rtf_error err;
-  /* The defaults: 16 dense degrees, OLS and OMP over 40 budgets. */
+  /* The defaults: 16 dense degrees, OLS and OMP over 40 budgets, the ray-pass
+   * function auto (as rtf fit and rtf choose). */
   rtf_recipe *j;
   size_t n;
   ck_assert_int_eq(rtf_sweep_jobs(&o, &j, &n, &err), RTF_OK);
   ck_assert_uint_eq(n, 16 + 2 * 40);
   char lab[128];
   rtf_recipe_label(&j[n - 1], lab, sizeof lab);
-  ck_assert_str_eq(lab, "omp,15,200,minimalellipse");
+  ck_assert_str_eq(lab, "omp,15,200,auto");
   rtf_free(j);
   /* Shared keys reach every job; those only a sparse fit reads stay off the
    * dense ones. */

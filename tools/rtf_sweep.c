@@ -14,7 +14,7 @@
 
 static const char *usage =
     "usage: rtf sweep LENS [--dense 1-16] [--sparse ols,omp] [--terms 5-200:5]\n"
-    "                 [--raypass minimalellipse,circles,nnmask] [--distances MM,MM]\n"
+    "                 [--raypass auto,circles,...] [--distances MM,MM]\n"
     "                 [--film-distance MM] [--rays-per-pixel N] [--quick] -o DIR\n"
     "                 [--list-jobs | --job N | --merge] [--no-plot] [--no-table]\n\n"
     "Fit dense models over the degrees and sparse models over the term budgets from\n"
