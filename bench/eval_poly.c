@@ -375,40 +375,81 @@ static void ref_fused(const rtf_model *m, const ref_ellipse *e, size_t n, const 
   }
 }
 
-/* The non-polynomial cost of model ms (an output-plane model with an
- * ellipse ray-pass), side by side in one process: whole model with its
- * polynomials as generated C (fn), minus those polynomials alone on the
- * same passing rays in the same blocks, against the fused reference; with
- * the machine's own divider and square-root throughput for the 2 divisions
- * and 2 square roots per ray both do. */
+/* Arithmetic per ray of each stage outside the polynomials, counted from
+ * lib/model_batch.c and the ray-pass queries (adds, multiplies, compares and
+ * blends as one operation each at the FMA throughput; divisions and square
+ * roots at the divider's): what the stage would cost at this machine's
+ * limit with no memory traffic and no shuffles. */
+typedef struct stage_ops {
+  double ops, div, sqrt;
+} stage_ops;
+/* to the input plane, rotation, domain, ray-pass plane (pass 1); status and
+ * compaction (pass 3); direction, rotation back, NAN blends (pass 6) */
+static const stage_ops PASSES_OPS = {27 + 6 + 17 + 6, 2, 2};
+static stage_ops query_ops(const rtf_raypass *rp, size_t ncircles) {
+  const char *m = rp ? rtf_raypass_method_name(rp) : "";
+  if (!strcmp(m, "minimalellipse")) return (stage_ops){24 + 7, 0, 0};
+  if (!strcmp(m, "radial")) return (stage_ops){25 + 7, 1, 0};
+  if (!strcmp(m, "circles")) return (stage_ops){5 * (double)ncircles + 5, 0, 0};
+  return (stage_ops){0, 0, 0};
+}
+static double at_limit(stage_ops o, const bench_limits *lim) {
+  return o.ops * lim->fma_ns + o.div * lim->div_ns + o.sqrt * lim->sqrt_ns;
+}
+
+/* The non-polynomial cost of model ms (an output-plane model), stage by
+ * stage, side by side in one process, its polynomials as generated C (fn):
+ *  - the whole model, and its polynomials alone on the same passing rays in
+ *    the same blocks of 128: their difference is the cost outside them;
+ *  - the same with the ray-pass function taken away (every ray in the
+ *    domain goes on to the polynomials): the passes of lib/model_batch.c;
+ *  - the ray-pass query alone on the rays' own (r, px, py), in blocks of
+ *    128 as apply_batch asks it;
+ *  - a copy of the six input arrays to the six outputs: the memory traffic
+ *    any batched model pays;
+ *  - for evenly spaced ellipses, a fused one-loop reference of the same work;
+ * next to each stage its arithmetic at the machine's FMA, divide and square
+ * root throughput measured in this run (stage_ops). */
 static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *rd,
                         const bench_limits *lim) {
-  enum { BLOCK = 256 };
-  ref_ellipse e;
-  if (ms->use_dz_polynomial || !ref_ellipse_get(ms->wl[0].raypass, &e)) {
-    printf("(no fused reference: the model needs an output plane and evenly spaced ellipses)\n");
+  enum { BLOCK = 256, QB = 128, NV = 7 };
+  if (ms->use_dz_polynomial || ms->dir) {
+    printf("(no stage table: the model needs an output plane and cartesian directions)\n");
     return;
   }
+  ref_ellipse e;
+  const int fused = ref_ellipse_get(ms->wl[0].raypass, &e);
   rtf_error err;
   const size_t n = rd->n;
   const rtf_raybatch *in = &rd->in;
-  double *b[6], *pv[6], *cin[3], *ws = malloc(rtf_model_workspace_size(BLOCK) * sizeof(double));
-  uint8_t *st = malloc(n), *st2 = malloc(n);
+  rtf_raypass *const rp = ms->wl[0].raypass;
+  double *b[6], *pv[6], *cin[3], *cin0[3], *ws = malloc(rtf_model_workspace_size(BLOCK) * sizeof(double));
+  double *qr = malloc(n * sizeof(double)), *qx = malloc(n * sizeof(double)), *qy = malloc(n * sizeof(double));
+  uint8_t *st = malloc(n), *st2 = malloc(n), *qc = malloc(n);
   for (int k = 0; k < 6; k++) b[k] = malloc(n * sizeof(double)), pv[k] = malloc(n * sizeof(double));
-  for (int k = 0; k < 3; k++) cin[k] = malloc(n * sizeof(double));
+  for (int k = 0; k < 3; k++) cin[k] = malloc(n * sizeof(double)), cin0[k] = malloc(n * sizeof(double));
   if (rtf_model_set_poly_fn(ms, 0, fn, &err)) die(&err);
   rtf_raybatch bo = {n, b[0], b[1], b[2], b[3], b[4], b[5]};
+  ms->wl[0].raypass = NULL;
+  rtf_model_apply_batch(ms, 0, in, &bo, st2, ws);
+  ms->wl[0].raypass = rp;
   rtf_model_apply_batch(ms, 0, in, &bo, st, ws);
-  /* the polynomial inputs of the passing rays, and every ray's values for
-   * the reference (its outputs x, y, dx, dy by slot) */
-  size_t np = 0;
+  /* the polynomial inputs of the passing rays (with and without the
+   * ray-pass function), every ray's query, and every ray's polynomial
+   * values for the reference (its outputs x, y, dx, dy by slot) */
+  size_t np = 0, np0 = 0;
   double *all_in[3] = {pv[4], pv[5], b[0]};
+  const double pd = rp ? rtf_raypass_plane_distance(rp) : 0;
   for (size_t i = 0; i < n; i++) {
     rtf_ray r = {{in->ox[i], in->oy[i], in->oz[i]}, {in->dx[i], in->dy[i], in->dz[i]}};
     double ux, uy;
     rtf_model_input(ms, &r, &all_in[0][i], &all_in[1][i], &all_in[2][i], &ux, &uy);
+    const double aa = pd / in->dz[i];
+    qr[i] = all_in[0][i], qx[i] = aa * all_in[1][i], qy[i] = all_in[0][i] + aa * all_in[2][i];
     if (st[i] == RTF_MODEL_PASS)
       cin[0][np] = all_in[0][i], cin[1][np] = all_in[1][i], cin[2][np] = all_in[2][i], np++;
+    if (st2[i] == RTF_MODEL_PASS)
+      cin0[0][np0] = all_in[0][i], cin0[1][np0] = all_in[1][i], cin0[2][np0] = all_in[2][i], np0++;
   }
   {
     double *o[6] = {b[1], b[2], b[3], b[4], b[5], pv[0]};
@@ -426,24 +467,40 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
   }
   double *vout[6];
   for (int k = 0; k < 6; k++) vout[k] = b[k];
-  double best[3] = {INFINITY, INFINITY, INFINITY};
+  double best[NV];
+  for (int w = 0; w < NV; w++) best[w] = INFINITY;
   for (int r = 0; r < 30; r++) {
-    for (int w = 0; w < 3; w++) {
+    for (int w = 0; w < NV; w++) {
+      if (w == 6 && !fused) continue;
+      ms->wl[0].raypass = w == 2 ? NULL : rp;
       double t0 = now();
-      if (w == 0) {
+      if (w == 0 || w == 2) {
         for (size_t o = 0; o < n; o += BLOCK) {
           size_t mm = n - o < BLOCK ? n - o : BLOCK;
           rtf_raybatch bi = {mm, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o};
           rtf_raybatch bb = {mm, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
           rtf_model_apply_batch(ms, 0, &bi, &bb, st + o, ws);
         }
-      } else if (w == 1) {
+      } else if (w == 1 || w == 3) {
         /* the passing rays in blocks of 128, as apply_batch hands them on */
-        for (size_t o = 0; o < np; o += 128) {
-          size_t mm = np - o < 128 ? np - o : 128;
+        double *const *ci = w == 1 ? cin : cin0;
+        const size_t nn = w == 1 ? np : np0;
+        for (size_t o = 0; o < nn; o += QB) {
+          size_t mm = nn - o < QB ? nn - o : QB;
           double *vv[6];
           for (int k = 0; k < 6; k++) vv[k] = vout[k] + o;
-          fn(mm, cin[0] + o, cin[1] + o, cin[2] + o, vv);
+          fn(mm, ci[0] + o, ci[1] + o, ci[2] + o, vv);
+        }
+      } else if (w == 4) {
+        if (rp)
+          for (size_t o = 0; o < n; o += QB)
+            rtf_raypass_classify_batch(rp, n - o < QB ? n - o : QB, qr + o, qx + o, qy + o, qc + o);
+      } else if (w == 5) {
+        const double *src[6] = {in->ox, in->oy, in->oz, in->dx, in->dy, in->dz};
+        for (size_t o = 0; o < n; o += BLOCK) {
+          size_t mm = n - o < BLOCK ? n - o : BLOCK;
+          for (int k = 0; k < 6; k++) memcpy(b[k] + o, src[k] + o, mm * sizeof(double));
+          memset(st + o, 0, mm);
         }
       } else {
         for (size_t o = 0; o < n; o += BLOCK) {
@@ -457,25 +514,48 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
       best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
     }
   }
-  size_t agree = 0;
-  for (size_t i = 0; i < n; i++) agree += (st[i] == 0) == (st2[i] == 0);
-  printf("\noutside the polynomials (%s, its polynomials as generated C), ns per ray of all %zu "
-         "rays (%zu pass), best of 30 alternating passes\n",
-         "first model", n, np);
-  printf("%-52s %10.2f\n", "whole model (rtf_model_apply_batch)", best[0]);
-  printf("%-52s %10.2f\n", "its polynomials alone, on the passing rays", best[1]);
-  printf("%-52s %10.2f\n", "whole minus polynomials", best[0] - best[1]);
-  printf("%-52s %10.2f   (pass/fail agree on %.4f%% of rays)\n",
-         "fused reference (one loop, no compaction)", best[2], 100.0 * (double)agree / (double)n);
-  printf("%-52s %10.2f   (machine: %.3f ns per divide, %.3f per square root, %s)\n",
-         "divider floor: 2 divisions + 2 square roots per ray", 2 * lim->div_ns + 2 * lim->sqrt_ns,
-         lim->div_ns, lim->sqrt_ns, lim->isa);
-  printf("non-polynomial cost / fused reference: %.2f\n", (best[0] - best[1]) / best[2]);
+  ms->wl[0].raypass = rp;
+  rtf_model_apply_batch(ms, 0, in, &bo, st, ws);
+  size_t ncirc = 0;
+  if (rp && !strcmp(rtf_raypass_method_name(rp), "circles")) {
+    json_t *o;
+    if (!rtf_raypass_to_json(rp, &o, &err)) {
+      ncirc = json_array_size(json_object_get(o, "radii"));
+      json_decref(o);
+    }
+  }
+  const stage_ops qo = query_ops(rp, ncirc);
+  const double lim_passes = at_limit(PASSES_OPS, lim), lim_query = at_limit(qo, lim);
+  printf("\noutside the polynomials (%s, ray-pass %s, its polynomials as generated C), ns per ray\n"
+         "of all %zu rays (%zu pass), best of 30 alternating passes; limit: the stage's arithmetic\n"
+         "at this run's %.4f ns per FMA lane, %.3f per division, %.3f per square root (%s)\n",
+         "first model", rp ? rtf_raypass_method_name(rp) : "none", n, np, lim->fma_ns, lim->div_ns,
+         lim->sqrt_ns, lim->isa);
+  printf("%-56s %8s %8s\n", "stage", "ns/ray", "limit");
+  printf("%-56s %8.2f\n", "whole model (rtf_model_apply_batch)", best[0]);
+  printf("%-56s %8.2f\n", "its polynomials alone, on the passing rays", best[1]);
+  printf("%-56s %8.2f %8.2f\n", "whole minus polynomials", best[0] - best[1], lim_passes + lim_query);
+  printf("%-56s %8.2f %8.2f\n", "  without the ray-pass: passes of model_batch.c",
+         best[2] - best[3], lim_passes);
+  printf("%-56s %8.2f %8.2f\n", "  so the ray-pass and its compaction",
+         (best[0] - best[1]) - (best[2] - best[3]), lim_query);
+  printf("%-56s %8.2f %8.2f\n", "  the ray-pass query alone (rtf_raypass_classify_batch)", best[4],
+         lim_query);
+  printf("%-56s %8.2f\n", "copy of 6 input arrays to 6 outputs (memory traffic)", best[5]);
+  if (fused) {
+    size_t agree = 0;
+    for (size_t i = 0; i < n; i++) agree += (st[i] == 0) == (st2[i] == 0);
+    printf("%-56s %8.2f   (pass/fail agree on %.4f%% of rays)\n",
+           "fused reference (one loop, no compaction)", best[6], 100.0 * (double)agree / (double)n);
+    printf("non-polynomial cost / fused reference: %.2f\n", (best[0] - best[1]) / best[6]);
+  }
+  printf("non-polynomial cost / its arithmetic at the limit: %.2f\n",
+         (best[0] - best[1]) / (lim_passes + lim_query));
   if (rtf_model_set_poly_fn(ms, 0, NULL, &err)) die(&err);
-  ref_ellipse_free(&e);
+  if (fused) ref_ellipse_free(&e);
   for (int k = 0; k < 6; k++) free(b[k]), free(pv[k]);
-  for (int k = 0; k < 3; k++) free(cin[k]);
-  free(ws), free(st), free(st2);
+  for (int k = 0; k < 3; k++) free(cin[k]), free(cin0[k]);
+  free(ws), free(st), free(st2), free(qc), free(qr), free(qx), free(qy);
 }
 
 /* rtf_model_compile against the same polynomials as bench-built generated C

@@ -414,6 +414,70 @@ size_t rp_hull(rp_pt *p, size_t n, rp_pt *h) {
   return k > 1 ? k - 1 : k;
 }
 
+/* ---- interval index, shared by ellipses and radial ---- */
+
+int rp_index_alloc(rp_index *x, size_t n) {
+  memset(x, 0, sizeof *x);
+  x->n = n;
+  x->pad = rtf_malloc_array(2 * n + 2, sizeof(double));
+  x->lo = rtf_malloc_array(RP_INDEX_MAX_BUCKETS_PER_POSITION * n + 1, sizeof(int32_t));
+  if (!x->pad || !x->lo) {
+    rp_index_free(x);
+    return RTF_ENOMEM;
+  }
+  return RTF_OK;
+}
+
+void rp_index_free(rp_index *x) {
+  rtf_free(x->pad);
+  rtf_free(x->lo);
+  x->pad = NULL, x->lo = NULL;
+}
+
+/* The bucket of c: the same arithmetic for positions (here) and queries
+ * (rp_index_find), so both agree. */
+static long index_bucket(double c, double p0, double iw, size_t nb) {
+  long j = (long)((c - p0) * iw);
+  return j > (long)nb - 1 ? (long)nb - 1 : j;
+}
+
+void rp_index_build(rp_index *x, const double *pos) {
+  const size_t n = x->n;
+  const double p0 = pos[0], span = pos[n - 1] - p0;
+  for (size_t k = 0; k < n; k++) x->pad[k] = pos[k];
+  for (size_t k = n; k < 2 * n + 2; k++) x->pad[k] = INFINITY;
+  /* the coarsest bucket width at which at most two positions share a
+   * bucket, up to RP_INDEX_MAX_BUCKETS_PER_POSITION buckets per position */
+  size_t nb = 1;
+  double iw = 0;
+  int cmax = (int)n;
+  for (size_t per = 2; n > 1 && span > 0 && per <= RP_INDEX_MAX_BUCKETS_PER_POSITION; per *= 2) {
+    size_t tnb = per * n;
+    double tiw = (double)tnb / span;
+    if (!isfinite(tiw)) break;
+    /* positions per bucket; they are sorted, so a run */
+    int most = 0, run = 0;
+    long prev = -1;
+    for (size_t k = 0; k < n; k++) {
+      long j = index_bucket(pos[k], p0, tiw, tnb);
+      run = j == prev ? run + 1 : 1;
+      prev = j;
+      if (run > most) most = run;
+    }
+    nb = tnb, iw = tiw, cmax = most;
+    if (most <= 2) break;
+  }
+  /* lo[j]: positions in buckets below j */
+  size_t k = 0;
+  for (size_t j = 0; j < nb; j++) {
+    while (k < n && index_bucket(pos[k], p0, iw, nb) < (long)j) k++;
+    x->lo[j] = (int32_t)k;
+  }
+  x->nbucket = nb;
+  x->inv_width = iw;
+  x->cmax = cmax;
+}
+
 /* ---- JSON ---- */
 
 int rp_json_doubles(const json_t *obj, const char *key, double **out, size_t *n, rtf_error *err) {

@@ -81,34 +81,74 @@ static int circles_classify(const void *p, double r, double px, double py) {
   return in ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
 
-/* n queries (checked finite, r >= 0 by the caller where not preset): the
- * arithmetic of circles_classify, ray by ray in plain loops over the rays
- * that the compiler vectorises. */
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-__attribute__((target_clones("avx2", "default")))
+/* n queries one at a time, refusing as rtf_raypass_classify does (tails,
+ * and processors without AVX2): circles_classify's arithmetic. */
+static void classify_range(const circles *c, size_t a, size_t n, const double *r, const double *px,
+                           const double *py, uint8_t *out) {
+  for (size_t i = a; i < n; i++) {
+    const double ri = r[i], x = px[i], y = py[i];
+    const int valid = (ri >= 0) & (fabs(ri) < INFINITY) & (fabs(x) < INFINITY) & (fabs(y) < INFINITY);
+    out[i] = (uint8_t)(valid ? circles_classify(c, ri, x, y) : RTF_RAYPASS_REFUSED);
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_AVX2_QUERY 1
+/* Four queries per step, every circle as a vector test and a mask (no
+ * early exit, no contraction into fused multiply-adds): circles_classify's
+ * answer for every lane. */
+__attribute__((target("avx2"))) static void classify_avx2(const circles *c, size_t n,
+                                                           const double *r, const double *px,
+                                                           const double *py, uint8_t *out) {
+  enum { MAXC = 64 };
+  if (c->n > MAXC) {
+    classify_range(c, 0, n, r, px, py, out);
+    return;
+  }
+  __m256d S[MAXC], R2[MAXC];
+  for (size_t k = 0; k < c->n; k++)
+    S[k] = _mm256_set1_pd(c->s[k]), R2[k] = _mm256_set1_pd(c->R[k] * c->R[k]);
+  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const size_t nc = c->n;
+  size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    const __m256d Rv = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i), Y = _mm256_loadu_pd(py + i);
+    const __m256d x2 = _mm256_mul_pd(X, X);
+    __m256d in = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+    for (size_t k = 0; k < nc; k++) {
+      const __m256d dy = _mm256_sub_pd(Y, _mm256_mul_pd(Rv, S[k]));
+      in = _mm256_and_pd(in, _mm256_cmp_pd(_mm256_add_pd(x2, _mm256_mul_pd(dy, dy)), R2[k], _CMP_LT_OQ));
+    }
+    __m256d ok = _mm256_cmp_pd(Rv, zero, _CMP_GE_OQ);
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Rv, absmask), inf, _CMP_LT_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+    const __m256i code = _mm256_blendv_epi8(
+        _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
+        _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
+        _mm256_castpd_si256(ok));
+    const __m128i d = _mm256_castsi256_si128(
+        _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+    const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
+        d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
+    memcpy(out + i, &wv, 4);
+  }
+  classify_range(c, i, n, r, px, py, out);
+}
 #endif
+
+/* n queries (checked here as rtf_raypass_classify does). */
 static void circles_classify_batch(const void *p, size_t n, const double *r, const double *px,
                                    const double *py, uint8_t *out) {
-  const circles *c = p;
-  enum { B = 64 };
-  for (size_t i0 = 0; i0 < n; i0 += B) {
-    const size_t m = n - i0 < B ? n - i0 : B;
-    double ok[B];
-    for (size_t i = 0; i < m; i++) ok[i] = 1;
-    for (size_t k = 0; k < c->n; k++) {
-      const double s = c->s[k], R2 = c->R[k] * c->R[k];
-      for (size_t i = 0; i < m; i++) {
-        const double x = px[i0 + i], dy = py[i0 + i] - r[i0 + i] * s;
-        ok[i] = x * x + dy * dy < R2 ? ok[i] : 0;
-      }
-    }
-    for (size_t i = 0; i < m; i++) {
-      const double ri = r[i0 + i], x = px[i0 + i], y = py[i0 + i];
-      const int valid = (ri >= 0) & (fabs(ri) < INFINITY) & (fabs(x) < INFINITY) & (fabs(y) < INFINITY);
-      out[i0 + i] = (uint8_t)(valid ? (ok[i] != 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL)
-                                    : RTF_RAYPASS_REFUSED);
-    }
+#ifdef HAVE_AVX2_QUERY
+  if (__builtin_cpu_supports("avx2")) {
+    classify_avx2(p, n, r, px, py, out);
+    return;
   }
+#endif
+  classify_range(p, 0, n, r, px, py, out);
 }
 
 static int circles_bounds(const void *p, double r, double box[4]) {

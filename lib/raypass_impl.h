@@ -5,6 +5,7 @@
 #define RTF_RAYPASS_IMPL_H
 
 #include <jansson.h>
+#include <stdint.h>
 
 #include "raypass.h"
 
@@ -56,5 +57,36 @@ typedef struct rp_pt {
 /* Convex hull of p (n points, reordered) into h (room for 2 n), by the
  * monotone chain; returns the vertex count, collinear points dropped. */
 size_t rp_hull(rp_pt *p, size_t n, rp_pt *h);
+
+/* Interval index over strictly increasing positions pos[0 .. n - 1], for
+ * queries without a bisection: for c clamped to [pos[0], pos[n - 1]],
+ * rp_index_find gives the first k with pos[k] >= c. Bucket j = (c - pos[0])
+ * * inv_width (truncated; monotone in c) starts at lo[j], the count of
+ * positions in buckets below j, and at most cmax positions share a bucket,
+ * so k is lo[j] plus cmax comparisons with the positions (padded with
+ * +inf): no branch on the data. Ellipses and radial share it. */
+#define RP_INDEX_MAX_BUCKETS_PER_POSITION 64
+typedef struct rp_index {
+  size_t n, nbucket;
+  int cmax;
+  double inv_width;
+  int32_t *lo; /* nbucket entries */
+  double *pad; /* pos[0 .. n - 1], then +inf to 2 n + 2 entries */
+} rp_index;
+
+/* Room for n positions (rtf_malloc); 0 or RTF_ENOMEM. rp_index_build
+ * never allocates. */
+int rp_index_alloc(rp_index *x, size_t n);
+void rp_index_free(rp_index *x);
+/* Fill the index for pos (the n of rp_index_alloc, n >= 1). */
+void rp_index_build(rp_index *x, const double *pos);
+
+static inline size_t rp_index_find(const rp_index *x, double c) {
+  long j = (long)((c - x->pad[0]) * x->inv_width);
+  if (j > (long)x->nbucket - 1) j = (long)x->nbucket - 1;
+  size_t k = (size_t)x->lo[j];
+  for (int q = 0; q < x->cmax; q++) k += x->pad[k] < c;
+  return k;
+}
 
 #endif

@@ -25,6 +25,18 @@
 typedef struct radial {
   size_t n, m;
   double *pos, *cy, *rho; /* rho[k * m + j] */
+  /* Query tables, built by radial_index from the parameters above and held
+   * in memory only. A query finds the height interval [pos[k], pos[k + 1]]
+   * through ix (no bisection), then from row k of hrow, (pos[k],
+   * 1 / (pos[k + 1] - pos[k]), cy[k], cy[k + 1] - cy[k]), its weight w (no
+   * division) and the centre, and the four radii about its direction cell j
+   * from one row of cell: rho[k][j], rho[k][j + 1] - rho[k][j], and the
+   * same at height k + 1 (at the last height, k again with weight 0). One
+   * four-double load each. */
+  rp_index ix;
+  double *hrow; /* 4 n */
+  double *cell; /* 4 n (m - 1) */
+  double hm;    /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
 } radial;
 
 static void radial_free(void *p) {
@@ -32,6 +44,9 @@ static void radial_free(void *p) {
   if (!g) return;
   rtf_free(g->pos);
   rtf_free(g->rho);
+  rtf_free(g->hrow);
+  rtf_free(g->cell);
+  rp_index_free(&g->ix);
   rtf_free(g);
 }
 
@@ -42,7 +57,10 @@ static radial *radial_alloc(size_t n, size_t m) {
   g->m = m;
   g->pos = rtf_malloc_array(2 * n, sizeof(double));
   g->rho = n <= SIZE_MAX / m ? rtf_malloc_array(n * m, sizeof(double)) : NULL;
-  if (!g->pos || !g->rho) {
+  /* query tables at their size (radial_index never allocates) */
+  g->hrow = rtf_malloc_array(4 * n, sizeof(double));
+  g->cell = n <= SIZE_MAX / 4 / m ? rtf_malloc_array(4 * n * (m - 1), sizeof(double)) : NULL;
+  if (!g->pos || !g->rho || !g->hrow || !g->cell || rp_index_alloc(&g->ix, n)) {
     radial_free(g);
     return NULL;
   }
@@ -50,46 +68,161 @@ static radial *radial_alloc(size_t n, size_t m) {
   return g;
 }
 
+/* Build the query tables once the parameters are final (positions strictly
+ * increasing, m >= 2). */
+static void radial_index(radial *g) {
+  const size_t n = g->n, m = g->m;
+  rp_index_build(&g->ix, g->pos);
+  g->hm = 0.5 * (double)(m - 1);
+  for (size_t k = 0; k < n; k++) {
+    const size_t k1 = k + 1 < n ? k + 1 : k;
+    double *h = g->hrow + 4 * k;
+    h[0] = g->pos[k];
+    h[1] = k1 > k ? 1 / (g->pos[k1] - g->pos[k]) : 0;
+    h[2] = g->cy[k];
+    h[3] = g->cy[k1] - g->cy[k];
+    const double *a = g->rho + k * m, *b = g->rho + k1 * m;
+    for (size_t j = 0; j + 1 < m; j++) {
+      double *c = g->cell + 4 * (k * (m - 1) + j);
+      c[0] = a[j], c[1] = a[j + 1] - a[j], c[2] = b[j], c[3] = b[j + 1] - b[j];
+    }
+  }
+}
+
 static inline double pseudo_angle(double dx, double dy) {
   double s = dx + fabs(dy); /* dx >= 0 */
   return s > 0 ? dy / s : 0;
 }
 
-/* rho of height k at pseudo-angle a. */
-static inline double rho_at(const radial *g, size_t k, double a) {
-  double t = (a + 1) * 0.5 * (double)(g->m - 1);
+/* The direction cell of pseudo-angle a: t = (a + 1) hm, j = floor(t) in
+ * [0, m - 2], f = t - j. */
+static inline size_t cell_of(const radial *g, double a, double *f) {
+  const double t = (a + 1) * g->hm;
   size_t j = t <= 0 ? 0 : (size_t)t;
   if (j > g->m - 2) j = g->m - 2;
-  double f = t - (double)j;
-  const double *r = g->rho + k * g->m;
-  return r[j] + f * (r[j + 1] - r[j]);
+  *f = t - (double)j;
+  return j;
 }
 
-/* The query; kept apart from fitting so a faster version can replace it
- * with the same answers. */
+/* The query (finite inputs, r >= 0), through the tables of radial_index:
+ * height interval k and weight w, centre, pseudo-angle (the one division),
+ * radius bilinear in (w, f), and the test squared. The batched query does
+ * the same operations in the same order, so both agree bit for bit. */
 static int radial_classify(const void *p, double r, double px, double py) {
   const radial *g = p;
-  size_t n = g->n;
-  if (r > g->pos[n - 1]) return RTF_RAYPASS_REFUSED;
-  size_t k = 0;
-  double w = 0;
-  if (n > 1 && r > g->pos[0]) {
-    size_t lo = 0, hi = n - 1; /* pos[lo] < r <= pos[hi] */
-    while (hi - lo > 1) {
-      size_t mid = (lo + hi) / 2;
-      if (g->pos[mid] < r) lo = mid;
-      else hi = mid;
-    }
-    k = lo;
-    w = (r - g->pos[lo]) / (g->pos[hi] - g->pos[lo]);
-  }
-  double c = g->cy[k], dx = fabs(px), dy;
-  if (w > 0) c += w * (g->cy[k + 1] - c);
-  dy = py - c;
-  double a = pseudo_angle(dx, dy);
-  double rho = rho_at(g, k, a);
-  if (w > 0) rho += w * (rho_at(g, k + 1, a) - rho);
+  const double p0 = g->pos[0], last = g->pos[g->n - 1];
+  if (r > last) return RTF_RAYPASS_REFUSED;
+  const double rc = r > p0 ? r : p0;
+  size_t k = rp_index_find(&g->ix, rc);
+  k -= k > 0;
+  const double *h = g->hrow + 4 * k;
+  const double w = (rc - h[0]) * h[1], c = h[2] + w * h[3];
+  const double dx = fabs(px), dy = py - c;
+  const double a = pseudo_angle(dx, dy);
+  double f;
+  const size_t j = cell_of(g, a, &f);
+  const double *q = g->cell + 4 * (k * (g->m - 1) + j);
+  const double r0 = q[0] + f * q[1], r1 = q[2] + f * q[3], rho = r0 + w * (r1 - r0);
   return dx * dx + dy * dy <= rho * rho ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+}
+
+/* Queries a, a + 1, ... one at a time, refusing as rtf_raypass_classify does
+ * (tails, and processors without AVX2). */
+static void classify_range(const radial *g, size_t a, size_t n, const double *r, const double *px,
+                           const double *py, uint8_t *out) {
+  for (size_t i = a; i < n; i++) {
+    const int ok = (r[i] >= 0) & (fabs(r[i]) < INFINITY) & (fabs(px[i]) < INFINITY) &
+                   (fabs(py[i]) < INFINITY);
+    out[i] = ok ? (uint8_t)radial_classify(g, r[i], px[i], py[i]) : (uint8_t)RTF_RAYPASS_REFUSED;
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define HAVE_AVX2_QUERY 1
+/* Four queries per step: the interval per lane (rp_index_find, as the
+ * scalar query), then the centre, pseudo-angle and direction cell as
+ * vectors, each lane's cell row (four doubles) loaded as one vector and the
+ * four transposed, the radius and the test as vectors, refusals as masks.
+ * Multiplies and adds stay separate (no contraction): every answer is
+ * radial_classify's. */
+__attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_t n,
+                                                           const double *r, const double *px,
+                                                           const double *py, uint8_t *out) {
+  const double *const hrow = g->hrow, *const cell = g->cell;
+  const rp_index *const ix = &g->ix;
+  const size_t m1 = g->m - 1;
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
+                p0 = _mm256_set1_pd(g->pos[0]), last = _mm256_set1_pd(g->pos[g->n - 1]),
+                hm = _mm256_set1_pd(g->hm);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m128i jmax = _mm_set1_epi32((int)(g->m - 2));
+  size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i), Y = _mm256_loadu_pd(py + i);
+    const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
+    double rcl[4];
+    size_t kl[4];
+    _mm256_storeu_pd(rcl, rc);
+    __m256d h[4];
+    for (int l = 0; l < 4; l++) {
+      size_t k = rp_index_find(ix, rcl[l]);
+      k -= k > 0;
+      kl[l] = k;
+      h[l] = _mm256_loadu_pd(hrow + 4 * k);
+    }
+    /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
+    const __m256d u0 = _mm256_unpacklo_pd(h[0], h[1]), u1 = _mm256_unpackhi_pd(h[0], h[1]),
+                  u2 = _mm256_unpacklo_pd(h[2], h[3]), u3 = _mm256_unpackhi_pd(h[2], h[3]);
+    const __m256d P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20),
+                  CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
+    const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
+    const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
+    const __m256d dx = _mm256_and_pd(X, absmask), dy = _mm256_sub_pd(Y, C);
+    const __m256d s = _mm256_add_pd(dx, _mm256_and_pd(dy, absmask));
+    const __m256d a = _mm256_and_pd(_mm256_cmp_pd(s, zero, _CMP_GT_OQ), _mm256_div_pd(dy, s));
+    const __m256d t = _mm256_mul_pd(_mm256_add_pd(a, one), hm);
+    const __m256d tc = _mm256_and_pd(_mm256_cmp_pd(t, zero, _CMP_GT_OQ), t);
+    const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(tc), jmax);
+    const __m256d f = _mm256_sub_pd(t, _mm256_cvtepi32_pd(jv));
+    int32_t jl[4];
+    _mm_storeu_si128((__m128i *)jl, jv);
+    __m256d v[4];
+    for (int l = 0; l < 4; l++) v[l] = _mm256_loadu_pd(cell + 4 * (kl[l] * m1 + (size_t)jl[l]));
+    const __m256d t0 = _mm256_unpacklo_pd(v[0], v[1]), t1 = _mm256_unpackhi_pd(v[0], v[1]),
+                  t2 = _mm256_unpacklo_pd(v[2], v[3]), t3 = _mm256_unpackhi_pd(v[2], v[3]);
+    const __m256d A0 = _mm256_permute2f128_pd(t0, t2, 0x20), D0 = _mm256_permute2f128_pd(t1, t3, 0x20),
+                  A1 = _mm256_permute2f128_pd(t0, t2, 0x31), D1 = _mm256_permute2f128_pd(t1, t3, 0x31);
+    const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(f, D0)), r1 = _mm256_add_pd(A1, _mm256_mul_pd(f, D1));
+    const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(W, _mm256_sub_pd(r1, r0)));
+    const __m256d lhs = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+    const __m256d in = _mm256_cmp_pd(lhs, _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
+    __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(dx, inf, _CMP_LT_OQ));
+    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+    const __m256i code = _mm256_blendv_epi8(
+        _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
+        _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
+        _mm256_castpd_si256(ok));
+    const __m128i d = _mm256_castsi256_si128(
+        _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+    const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
+        d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
+    memcpy(out + i, &wv, 4);
+  }
+  classify_range(g, i, n, r, px, py, out);
+}
+#endif
+
+static void radial_classify_batch(const void *p, size_t n, const double *r, const double *px,
+                                  const double *py, uint8_t *out) {
+#ifdef HAVE_AVX2_QUERY
+  if (__builtin_cpu_supports("avx2")) {
+    classify_avx2(p, n, r, px, py, out);
+    return;
+  }
+#endif
+  classify_range(p, 0, n, r, px, py, out);
 }
 
 static int radial_bounds(const void *p, double r, double box[4]) {
@@ -243,6 +376,7 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
     resample(p, np, m, rho);
   }
   rtf_free(p), rtf_free(f), rtf_free(e);
+  radial_index(g);
   *state = g;
   return RTF_OK;
 }
@@ -289,6 +423,7 @@ static int radial_from_json(const json_t *obj, void **state, rtf_error *err) {
     radial_free(g);
     return st;
   }
+  radial_index(g);
   *state = g;
   return RTF_OK;
 }
@@ -309,7 +444,7 @@ const rtf_raypass_method rtf_raypass_radial = {
     .from_json = radial_from_json,
     .to_json = radial_to_json,
     .classify = radial_classify,
-    .classify_batch = NULL,
+    .classify_batch = radial_classify_batch,
     .bounds = radial_bounds,
     .nparams = radial_nparams,
     .size_bytes = radial_size,

@@ -35,6 +35,56 @@ static rtf_lens *lens(const char *name) {
 static const char *refs[] = {"rtf-json/dgauss28deg-zemax-poly5-raytransfer.json",
                              "rtf-json/petzval-5mminput-zemax-poly8-circles-raytransfer.json"};
 
+/* A radial ray-pass function (JSON) enclosing the same region as the
+ * ellipses of rp: per kept height the ellipse's centre and its distance
+ * from the centre at m pseudo-angles a = uy / (|ux| + |uy|), i.e. along the
+ * unit vector proportional to (1 - |a|, a). Every third height is dropped,
+ * so the positions are unevenly spaced. */
+static rtf_raypass *radial_from_ellipses(const rtf_raypass *rp, size_t m) {
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(rp, &o, &e) == RTF_OK, "%s", e.msg);
+  json_t *pos = json_object_get(o, "positions"), *rx = json_object_get(o, "radiiX"),
+         *ry = json_object_get(o, "radiiY"), *cy = json_object_get(o, "centersY");
+  ck_assert(pos && rx && ry && cy);
+  json_t *r = json_object(), *P = json_array(), *C = json_array(), *R = json_array();
+  for (size_t k = 0; k < json_array_size(pos); k++) {
+    if (k % 3 == 1) continue;
+    const double a = json_number_value(json_array_get(rx, k)), b = json_number_value(json_array_get(ry, k));
+    json_array_append_new(P, json_real(json_number_value(json_array_get(pos, k))));
+    json_array_append_new(C, json_real(json_number_value(json_array_get(cy, k))));
+    for (size_t j = 0; j < m; j++) {
+      const double t = -1 + 2 * (double)j / (double)(m - 1), ux = 1 - fabs(t), uy = t,
+                   l = hypot(ux, uy), q = hypot(ux / l / a, uy / l / b);
+      json_array_append_new(R, json_real(a > 0 && b > 0 ? 1 / q : 0));
+    }
+  }
+  json_object_set_new(r, "method", json_string("radial"));
+  json_object_set_new(r, "intersectPlaneDistance", json_real(rtf_raypass_plane_distance(rp)));
+  json_object_set_new(r, "angles", json_integer((json_int_t)m));
+  json_object_set_new(r, "positions", P);
+  json_object_set_new(r, "centersY", C);
+  json_object_set_new(r, "radii", R);
+  rtf_raypass *out;
+  ck_assert_msg(rtf_raypass_from_json(r, &out, &e) == RTF_OK, "%s", e.msg);
+  json_decref(r);
+  json_decref(o);
+  return out;
+}
+
+/* Model i of the batch tests: the two reference files (ellipses, circles),
+ * then the first with a radial ray-pass function in place of its ellipses. */
+enum { NMODELS = 3 };
+static rtf_model *load_model(int i) {
+  rtf_model *m = load_ref(refs[i % 2]);
+  if (i == 2) {
+    rtf_raypass *rp = radial_from_ellipses(m->wl[0].raypass, 17);
+    rtf_raypass_free(m->wl[0].raypass);
+    m->wl[0].raypass = rp;
+  }
+  return m;
+}
+
 START_TEST(reference_files_round_trip) {
   rtf_model *m = load_ref(refs[_i]);
   ck_assert_uint_eq(m->nwl, 1);
@@ -137,7 +187,7 @@ START_TEST(paraxial_focus_from_the_model_alone) {
 END_TEST
 
 START_TEST(batch_equals_scalar) {
-  rtf_model *m = load_ref(refs[_i]);
+  rtf_model *m = load_model(_i);
   enum { N = 300 };
   static double a[6][N], b[6][N], ws[20 * N];
   uint8_t st[N];
@@ -191,7 +241,7 @@ START_TEST(batch_status_and_outputs_per_ray) {
    * operation), outputs of passing rays to the rounding of the polynomials
    * (1e-9 mm, 1e-12 in direction, as batch_equals_scalar), and every output
    * of a ray that does not pass is NAN. */
-  rtf_model *m = load_ref(refs[_i]);
+  rtf_model *m = load_model(_i);
   m->domain.max_height = 12;
   m->domain.dx[0] = -0.2, m->domain.dx[1] = 0.2;
   m->domain.dy[0] = -0.25, m->domain.dy[1] = 0.2;
@@ -824,6 +874,101 @@ START_TEST(bad_files_named) {
 }
 END_TEST
 
+START_TEST(raypass_batch_queries_equal_single) {
+  /* The batched ray-pass queries (vector code, four or eight at a time, and
+   * their scalar tails) answer as the one-ray query for every query, bit
+   * for bit: the same operations in the same order. Queries sit where the
+   * branches of the one-ray query turn: heights exactly on the positions,
+   * below the first and beyond the last, points on the centre line (the
+   * pseudo-angle's zero denominator) and on the axis, negative and
+   * non-finite inputs. */
+  rtf_model *m = load_model(_i);
+  const rtf_raypass *rp = m->wl[0].raypass;
+  enum { N = 4003 };
+  static double r[N], px[N], py[N];
+  uint8_t out[N];
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(rp, &o, &e) == RTF_OK, "%s", e.msg);
+  json_t *pos = json_object_get(o, "positions");
+  const size_t np = json_array_size(pos);
+  const double top = np ? json_number_value(json_array_get(pos, np - 1)) : 12;
+  rtf_rng g;
+  rtf_rng_seed(&g, 77, 0);
+  for (int i = 0; i < N; i++) {
+    r[i] = 1.1 * top * rtf_rng_uniform(&g);
+    if (np && i % 5 == 1) r[i] = json_number_value(json_array_get(pos, (size_t)i % np));
+    px[i] = 12 * (rtf_rng_uniform(&g) - 0.5);
+    py[i] = r[i] * 0.6 + 12 * (rtf_rng_uniform(&g) - 0.5);
+    if (i % 7 == 2) px[i] = 0;
+    if (i % 11 == 3) px[i] = 0, py[i] = r[i] * 0.6;
+    if (i % 13 == 4) r[i] = -r[i] - 1e-3;
+    if (i % 97 == 5) r[i] = NAN;
+    if (i % 89 == 6) px[i] = INFINITY;
+    if (i % 83 == 7) py[i] = -INFINITY;
+  }
+  json_decref(o);
+  int seen[3] = {0};
+  for (size_t n = 1; n <= N; n = n < 16 ? n + 1 : n * 4 + 3) {
+    memset(out, 0xff, sizeof out);
+    rtf_raypass_classify_batch(rp, n, r, px, py, out);
+    for (size_t i = 0; i < n; i++) {
+      const int s = rtf_raypass_classify(rp, r[i], px[i], py[i]);
+      ck_assert_msg(out[i] == s, "%s, %zu queries, query %zu (r %.17g, %.17g, %.17g): batch %d, one %d",
+                    rtf_raypass_method_name(rp), n, i, r[i], px[i], py[i], out[i], s);
+      seen[s]++;
+    }
+  }
+  for (int s = 0; s < 3; s++) ck_assert_msg(seen[s] > 10, "answer %d seen %d times", s, seen[s]);
+  rtf_model_free(m);
+}
+END_TEST
+
+START_TEST(radial_query_closed_form) {
+  /* A radial function whose radius is rho0 at every height and direction,
+   * centre (0, s r) linear in height: pass exactly when the point lies in
+   * the disc of radius rho0 about (0, s r), for r up to the last height.
+   * Tolerance: the query's interpolation rounds the centre and radius to a
+   * few units in the last place, so points within 1e-12 mm of the circle are
+   * not judged. Batched and one at a time. */
+  const double rho0 = 2.5, sl = 0.4;
+  const char *js = "{\"method\":\"radial\",\"intersectPlaneDistance\":17,\"angles\":5,"
+                   "\"positions\":[0,1.5,4,4.25,9],\"centersY\":[0,0.6,1.6,1.7,3.6],"
+                   "\"radii\":[2.5,2.5,2.5,2.5,2.5, 2.5,2.5,2.5,2.5,2.5, 2.5,2.5,2.5,2.5,2.5,"
+                   "2.5,2.5,2.5,2.5,2.5, 2.5,2.5,2.5,2.5,2.5]}";
+  json_error_t je;
+  json_t *o = json_loads(js, 0, &je);
+  ck_assert(o);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_from_json(o, &rp, &e) == RTF_OK, "%s", e.msg);
+  json_decref(o);
+  enum { N = 2001 };
+  static double r[N], px[N], py[N];
+  uint8_t out[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 5, 0);
+  for (int i = 0; i < N; i++) {
+    r[i] = 10 * rtf_rng_uniform(&g);
+    px[i] = 6 * (rtf_rng_uniform(&g) - 0.5);
+    py[i] = sl * r[i] + 6 * (rtf_rng_uniform(&g) - 0.5);
+  }
+  rtf_raypass_classify_batch(rp, N, r, px, py, out);
+  int npass = 0, nfail = 0;
+  for (int i = 0; i < N; i++) {
+    const double d = hypot(px[i], py[i] - sl * r[i]) - rho0;
+    const int want = r[i] > 9 ? RTF_RAYPASS_REFUSED : d < 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+    if (fabs(d) < 1e-12) continue;
+    ck_assert_msg(out[i] == want, "query %d (r %g, %g, %g): %d, want %d", i, r[i], px[i], py[i], out[i], want);
+    ck_assert_int_eq(rtf_raypass_classify(rp, r[i], px[i], py[i]), want);
+    npass += want == RTF_RAYPASS_PASS, nfail += want == RTF_RAYPASS_FAIL;
+  }
+  ck_assert_int_gt(npass, 100);
+  ck_assert_int_gt(nfail, 100);
+  rtf_raypass_free(rp);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("model");
   TCase *tc = tcase_create("model");
@@ -832,8 +977,10 @@ int main(void) {
   tcase_add_loop_test(tc, reference_files_against_exact_lens, 0, 2);
   tcase_add_test(tc, apply_is_rotation_invariant);
   tcase_add_test(tc, paraxial_focus_from_the_model_alone);
-  tcase_add_loop_test(tc, batch_equals_scalar, 0, 2);
-  tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, 2);
+  tcase_add_loop_test(tc, batch_equals_scalar, 0, NMODELS);
+  tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, NMODELS);
+  tcase_add_loop_test(tc, raypass_batch_queries_equal_single, 0, NMODELS);
+  tcase_add_test(tc, radial_query_closed_form);
   tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
   tcase_add_loop_test(tc, float_model_against_double, 0, 2);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
