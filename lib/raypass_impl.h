@@ -81,12 +81,38 @@ void rp_index_free(rp_index *x);
 /* Fill the index for pos (the n of rp_index_alloc, n >= 1). */
 void rp_index_build(rp_index *x, const double *pos);
 
-static inline size_t rp_index_find(const rp_index *x, double c) {
+/* cmax is x->cmax, passed so that a caller can hand it as a constant. */
+static inline size_t rp_index_find_c(const rp_index *x, double c, int cmax) {
   long j = (long)((c - x->pad[0]) * x->inv_width);
   if (j > (long)x->nbucket - 1) j = (long)x->nbucket - 1;
   size_t k = (size_t)x->lo[j];
-  for (int q = 0; q < x->cmax; q++) k += x->pad[k] < c;
+  for (int q = 0; q < cmax; q++) k += x->pad[k] < c;
   return k;
 }
+static inline size_t rp_index_find(const rp_index *x, double c) {
+  return rp_index_find_c(x, c, x->cmax);
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+/* rp_index_find for four queries at once (AVX2): rc clamped as for
+ * rp_index_find, the answers as four 32-bit lanes; the same buckets and
+ * compares, so the same k. */
+__attribute__((target("avx2"))) static inline __m128i rp_index_find4(const rp_index *x, __m256d rc,
+                                                                     int cmax) {
+  const __m128i j = _mm_min_epi32(
+      _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, _mm256_set1_pd(x->pad[0])),
+                                        _mm256_set1_pd(x->inv_width))),
+      _mm_set1_epi32((int)x->nbucket - 1));
+  __m128i k = _mm_i32gather_epi32(x->lo, j, 4);
+  const __m256i lo32 = _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0);
+  for (int q = 0; q < cmax; q++) {
+    const __m256d below = _mm256_cmp_pd(_mm256_i32gather_pd(x->pad, k, 8), rc, _CMP_LT_OQ);
+    /* the 64-bit masks (-1 where pad[k] < rc) as 32-bit lanes, subtracted */
+    k = _mm_sub_epi32(k, _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(below), lo32)));
+  }
+  return k;
+}
+#endif
 
 #endif

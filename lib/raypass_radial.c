@@ -29,13 +29,13 @@ typedef struct radial {
    * in memory only. A query finds the height interval [pos[k], pos[k + 1]]
    * through ix (no bisection), then from row k of hrow, (pos[k],
    * 1 / (pos[k + 1] - pos[k]), cy[k], cy[k + 1] - cy[k]), its weight w (no
-   * division) and the centre, and the four radii about its direction cell j
-   * from one row of cell: rho[k][j], rho[k][j + 1] - rho[k][j], and the
-   * same at height k + 1 (at the last height, k again with weight 0). One
-   * four-double load each. */
+   * division) and the centre (one four-double load), and the four radii
+   * about its direction cell j, rho[k][j], rho[k][j + 1] and the same at
+   * height k + 1, from rhop: rho with the last height repeated (weight 0
+   * there), small enough to stay in the first-level cache. */
   rp_index ix;
   double *hrow; /* 4 n */
-  double *cell; /* 4 n (m - 1) */
+  double *rhop; /* (n + 1) m */
   double hm;    /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
 } radial;
 
@@ -45,7 +45,7 @@ static void radial_free(void *p) {
   rtf_free(g->pos);
   rtf_free(g->rho);
   rtf_free(g->hrow);
-  rtf_free(g->cell);
+  rtf_free(g->rhop);
   rp_index_free(&g->ix);
   rtf_free(g);
 }
@@ -59,8 +59,8 @@ static radial *radial_alloc(size_t n, size_t m) {
   g->rho = n <= SIZE_MAX / m ? rtf_malloc_array(n * m, sizeof(double)) : NULL;
   /* query tables at their size (radial_index never allocates) */
   g->hrow = rtf_malloc_array(4 * n, sizeof(double));
-  g->cell = n <= SIZE_MAX / 4 / m ? rtf_malloc_array(4 * n * (m - 1), sizeof(double)) : NULL;
-  if (!g->pos || !g->rho || !g->hrow || !g->cell || rp_index_alloc(&g->ix, n)) {
+  g->rhop = n < SIZE_MAX / m - 1 ? rtf_malloc_array((n + 1) * m, sizeof(double)) : NULL;
+  if (!g->pos || !g->rho || !g->hrow || !g->rhop || rp_index_alloc(&g->ix, n)) {
     radial_free(g);
     return NULL;
   }
@@ -81,12 +81,9 @@ static void radial_index(radial *g) {
     h[1] = k1 > k ? 1 / (g->pos[k1] - g->pos[k]) : 0;
     h[2] = g->cy[k];
     h[3] = g->cy[k1] - g->cy[k];
-    const double *a = g->rho + k * m, *b = g->rho + k1 * m;
-    for (size_t j = 0; j + 1 < m; j++) {
-      double *c = g->cell + 4 * (k * (m - 1) + j);
-      c[0] = a[j], c[1] = a[j + 1] - a[j], c[2] = b[j], c[3] = b[j + 1] - b[j];
-    }
   }
+  memcpy(g->rhop, g->rho, n * m * sizeof(double));
+  memcpy(g->rhop + n * m, g->rho + (n - 1) * m, m * sizeof(double));
 }
 
 static inline double pseudo_angle(double dx, double dy) {
@@ -121,8 +118,9 @@ static int radial_classify(const void *p, double r, double px, double py) {
   const double a = pseudo_angle(dx, dy);
   double f;
   const size_t j = cell_of(g, a, &f);
-  const double *q = g->cell + 4 * (k * (g->m - 1) + j);
-  const double r0 = q[0] + f * q[1], r1 = q[2] + f * q[3], rho = r0 + w * (r1 - r0);
+  const double *q = g->rhop + k * g->m + j, *q1 = q + g->m;
+  const double r0 = q[0] + f * (q[1] - q[0]), r1 = q1[0] + f * (q1[1] - q1[0]);
+  const double rho = r0 + w * (r1 - r0);
   return dx * dx + dy * dy <= rho * rho ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
 
@@ -140,77 +138,101 @@ static void classify_range(const radial *g, size_t a, size_t n, const double *r,
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
-/* Four queries per step: the interval per lane (rp_index_find, as the
- * scalar query), then the centre, pseudo-angle and direction cell as
- * vectors, each lane's cell row (four doubles) loaded as one vector and the
- * four transposed, the radius and the test as vectors, refusals as masks.
- * Multiplies and adds stay separate (no contraction): every answer is
- * radial_classify's. */
+/* Chunks of up to 64 queries in two loops, four lanes a step, so that no
+ * step waits on the whole chain of the query: first the interval per lane
+ * (rp_index_find, as the one-ray query) and its row, then as vectors the
+ * weight, centre, pseudo-angle and direction cell, kept per query; then each
+ * lane's four radii (two two-double loads) transposed, the radius and the
+ * test as vectors, refusals as masks. Multiplies and adds stay separate (no
+ * contraction): every answer is radial_classify's. */
 __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_t n,
                                                            const double *r, const double *px,
                                                            const double *py, uint8_t *out) {
-  const double *const hrow = g->hrow, *const cell = g->cell;
+  enum { CH = 64 };
+  if ((g->n + 1) * g->m > INT32_MAX) { /* offsets are 32-bit lanes */
+    classify_range(g, 0, n, r, px, py, out);
+    return;
+  }
+  const double *const hrow = g->hrow, *const rhop = g->rhop;
   const rp_index *const ix = &g->ix;
-  const size_t m1 = g->m - 1;
+  const int cmax = ix->cmax;
+  const size_t m = g->m;
   const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
                 p0 = _mm256_set1_pd(g->pos[0]), last = _mm256_set1_pd(g->pos[g->n - 1]),
                 hm = _mm256_set1_pd(g->hm);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const __m128i jmax = _mm_set1_epi32((int)(g->m - 2));
-  size_t i = 0;
-  for (; i + 4 <= n; i += 4) {
-    const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i), Y = _mm256_loadu_pd(py + i);
-    const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
-    double rcl[4];
-    size_t kl[4];
-    _mm256_storeu_pd(rcl, rc);
-    __m256d h[4];
-    for (int l = 0; l < 4; l++) {
-      size_t k = rp_index_find(ix, rcl[l]);
-      k -= k > 0;
-      kl[l] = k;
-      h[l] = _mm256_loadu_pd(hrow + 4 * k);
+  const __m128i jmax = _mm_set1_epi32((int)(g->m - 2)), mv = _mm_set1_epi32((int)g->m);
+  double Wb[CH], Fb[CH], Lb[CH];
+  int32_t off[CH];
+  size_t i0 = 0;
+  for (; i0 + 4 <= n; i0 += CH) {
+    const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
+    const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+    for (size_t i = 0; i < nc; i += 4) {
+      const __m256d rc = _mm256_min_pd(_mm256_max_pd(_mm256_loadu_pd(rr + i), p0), last);
+      /* the interval below the first position >= rc (0 at or below the
+       * first position) */
+      __m128i kv = rp_index_find4(ix, rc, cmax);
+      kv = _mm_add_epi32(kv, _mm_cmpgt_epi32(kv, _mm_setzero_si128()));
+      int32_t kl[4];
+      _mm_storeu_si128((__m128i *)kl, kv);
+      __m256d h[4];
+      for (int l = 0; l < 4; l++) h[l] = _mm256_loadu_pd(hrow + 4 * kl[l]);
+      /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
+      const __m256d u0 = _mm256_unpacklo_pd(h[0], h[1]), u1 = _mm256_unpackhi_pd(h[0], h[1]),
+                    u2 = _mm256_unpacklo_pd(h[2], h[3]), u3 = _mm256_unpackhi_pd(h[2], h[3]);
+      const __m256d P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20),
+                    CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
+      const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
+      const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
+      const __m256d dx = _mm256_and_pd(_mm256_loadu_pd(xx + i), absmask),
+                    dy = _mm256_sub_pd(_mm256_loadu_pd(yy + i), C);
+      const __m256d s = _mm256_add_pd(dx, _mm256_and_pd(dy, absmask));
+      const __m256d a = _mm256_and_pd(_mm256_cmp_pd(s, zero, _CMP_GT_OQ), _mm256_div_pd(dy, s));
+      const __m256d t = _mm256_mul_pd(_mm256_add_pd(a, one), hm);
+      const __m256d tc = _mm256_and_pd(_mm256_cmp_pd(t, zero, _CMP_GT_OQ), t);
+      const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(tc), jmax);
+      _mm256_storeu_pd(Fb + i, _mm256_sub_pd(t, _mm256_cvtepi32_pd(jv)));
+      _mm256_storeu_pd(Wb + i, W);
+      _mm256_storeu_pd(Lb + i, _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)));
+      _mm_storeu_si128((__m128i *)(off + i), _mm_add_epi32(_mm_mullo_epi32(kv, mv), jv));
     }
-    /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
-    const __m256d u0 = _mm256_unpacklo_pd(h[0], h[1]), u1 = _mm256_unpackhi_pd(h[0], h[1]),
-                  u2 = _mm256_unpacklo_pd(h[2], h[3]), u3 = _mm256_unpackhi_pd(h[2], h[3]);
-    const __m256d P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20),
-                  CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
-    const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
-    const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
-    const __m256d dx = _mm256_and_pd(X, absmask), dy = _mm256_sub_pd(Y, C);
-    const __m256d s = _mm256_add_pd(dx, _mm256_and_pd(dy, absmask));
-    const __m256d a = _mm256_and_pd(_mm256_cmp_pd(s, zero, _CMP_GT_OQ), _mm256_div_pd(dy, s));
-    const __m256d t = _mm256_mul_pd(_mm256_add_pd(a, one), hm);
-    const __m256d tc = _mm256_and_pd(_mm256_cmp_pd(t, zero, _CMP_GT_OQ), t);
-    const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(tc), jmax);
-    const __m256d f = _mm256_sub_pd(t, _mm256_cvtepi32_pd(jv));
-    int32_t jl[4];
-    _mm_storeu_si128((__m128i *)jl, jv);
-    __m256d v[4];
-    for (int l = 0; l < 4; l++) v[l] = _mm256_loadu_pd(cell + 4 * (kl[l] * m1 + (size_t)jl[l]));
-    const __m256d t0 = _mm256_unpacklo_pd(v[0], v[1]), t1 = _mm256_unpackhi_pd(v[0], v[1]),
-                  t2 = _mm256_unpacklo_pd(v[2], v[3]), t3 = _mm256_unpackhi_pd(v[2], v[3]);
-    const __m256d A0 = _mm256_permute2f128_pd(t0, t2, 0x20), D0 = _mm256_permute2f128_pd(t1, t3, 0x20),
-                  A1 = _mm256_permute2f128_pd(t0, t2, 0x31), D1 = _mm256_permute2f128_pd(t1, t3, 0x31);
-    const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(f, D0)), r1 = _mm256_add_pd(A1, _mm256_mul_pd(f, D1));
-    const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(W, _mm256_sub_pd(r1, r0)));
-    const __m256d lhs = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
-    const __m256d in = _mm256_cmp_pd(lhs, _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
-    __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(dx, inf, _CMP_LT_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
-    const __m256i code = _mm256_blendv_epi8(
-        _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
-        _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
-        _mm256_castpd_si256(ok));
-    const __m128i d = _mm256_castsi256_si128(
-        _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
-    const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
-        d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
-    memcpy(out + i, &wv, 4);
+    for (size_t i = 0; i < nc; i += 4) {
+      __m256d v[4];
+      for (int l = 0; l < 4; l++) {
+        const double *q = rhop + off[i + (size_t)l];
+        v[l] = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q)), _mm_loadu_pd(q + m), 1);
+      }
+      /* transpose: (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
+      const __m256d t0 = _mm256_unpacklo_pd(v[0], v[1]), t1 = _mm256_unpackhi_pd(v[0], v[1]),
+                    t2 = _mm256_unpacklo_pd(v[2], v[3]), t3 = _mm256_unpackhi_pd(v[2], v[3]);
+      const __m256d A0 = _mm256_permute2f128_pd(t0, t2, 0x20), B0 = _mm256_permute2f128_pd(t1, t3, 0x20),
+                    A1 = _mm256_permute2f128_pd(t0, t2, 0x31), B1 = _mm256_permute2f128_pd(t1, t3, 0x31);
+      const __m256d f = _mm256_loadu_pd(Fb + i);
+      const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(f, _mm256_sub_pd(B0, A0))),
+                    r1 = _mm256_add_pd(A1, _mm256_mul_pd(f, _mm256_sub_pd(B1, A1)));
+      const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(_mm256_loadu_pd(Wb + i), _mm256_sub_pd(r1, r0)));
+      const __m256d in = _mm256_cmp_pd(_mm256_loadu_pd(Lb + i), _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
+      const __m256d R = _mm256_loadu_pd(rr + i);
+      __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(_mm256_loadu_pd(xx + i), absmask), inf, _CMP_LT_OQ));
+      ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(_mm256_loadu_pd(yy + i), absmask), inf, _CMP_LT_OQ));
+      const __m256i code = _mm256_blendv_epi8(
+          _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
+          _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
+          _mm256_castpd_si256(ok));
+      const __m128i d = _mm256_castsi256_si128(
+          _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+      const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
+          d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
+      memcpy(out + i0 + i, &wv, 4);
+    }
+    if (nc < CH) {
+      i0 += nc;
+      break;
+    }
   }
-  classify_range(g, i, n, r, px, py, out);
+  classify_range(g, i0, n, r, px, py, out);
 }
 #endif
 
