@@ -110,11 +110,9 @@ static void pass6_scalar(const consts *c, const int *slot, block *b, size_t i0, 
     const double ux = b->ux[i], uy = b->uy[i], ox = vx[j], oy = vy[j];
     if (!ok) b->st[i] = RTF_MODEL_REFUSED;
     b->Dz[i] = odz;
-    b->Dx[i] = odx * uy + ody * ux;
-    b->Dy[i] = -odx * ux + ody * uy;
+    rtf_model_rotate_back(ux, uy, odx, ody, &b->Dx[i], &b->Dy[i]);
     b->Oz[i] = c->thick + (vz ? vz[j] : c->zoff);
-    b->Ox[i] = ox * uy + oy * ux;
-    b->Oy[i] = -ox * ux + oy * uy;
+    rtf_model_rotate_back(ux, uy, ox, oy, &b->Ox[i], &b->Oy[i]);
     j++;
   }
 }
@@ -145,6 +143,19 @@ static const int32_t expand_lut[16][8] = {
 AVX2 static inline __m256d perm(__m256d v, const int32_t *lut) {
   const __m256i idx = _mm256_loadu_si256((const __m256i *)lut);
   return _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), idx));
+}
+
+/* v where keep, else NAN, to dst. */
+AVX2 static inline void store_kept(double *dst, __m256d v, __m256d keep) {
+  _mm256_storeu_pd(dst, _mm256_blendv_pd(_mm256_set1_pd(NAN), v, keep));
+}
+
+/* rtf_model_rotate_back of (a, b) by (ux, uy) where keep, else NAN, to
+ * (*X, *Y); -a * ux + b * uy is b * uy - a * ux to the bit. */
+AVX2 static inline void store_rotated(double *X, double *Y, __m256d a, __m256d b, __m256d ux,
+                                      __m256d uy, __m256d keep) {
+  store_kept(X, _mm256_add_pd(_mm256_mul_pd(a, uy), _mm256_mul_pd(b, ux)), keep);
+  store_kept(Y, _mm256_sub_pd(_mm256_mul_pd(b, uy), _mm256_mul_pd(a, ux)), keep);
 }
 
 /* The low bytes of four 64-bit lanes, as four status bytes. */
@@ -224,12 +235,8 @@ AVX2 static void pass3_avx2(block *b) {
   uint8_t * const Lpre = b->pre;
   uint8_t * const Lcls = b->cls;
   uint8_t * const Lst = b->st;
-  double * const Lr = b->r;
-  double * const Ldxr = b->dxr;
-  double * const Ldyr = b->dyr;
-  double * const Lcr = b->cr;
-  double * const Lcdx = b->cdx;
-  double * const Lcdy = b->cdy;
+  const double *const src[3] = {b->r, b->dxr, b->dyr};
+  double *const dst[3] = {b->cr, b->cdx, b->cdy};
   size_t i = 0, j = 0;
   for (; i + 4 <= Ln; i += 4) {
     uint32_t pre, cls;
@@ -246,9 +253,7 @@ AVX2 static void pass3_avx2(block *b) {
     const int m = _mm_movemask_epi8(_mm_andnot_si128(_mm_cmpeq_epi8(st, z), _mm_set1_epi8(-1))) & 15;
     const int keep = ~m & 15;
     const int32_t *L = pack_lut[keep];
-    _mm256_storeu_pd(Lcr + j, perm(_mm256_loadu_pd(Lr + i), L));
-    _mm256_storeu_pd(Lcdx + j, perm(_mm256_loadu_pd(Ldxr + i), L));
-    _mm256_storeu_pd(Lcdy + j, perm(_mm256_loadu_pd(Ldyr + i), L));
+    for (int q = 0; q < 3; q++) _mm256_storeu_pd(dst[q] + j, perm(_mm256_loadu_pd(src[q] + i), L));
     j += (size_t)__builtin_popcount((unsigned)keep);
   }
   pass3_scalar(b, i, j);
@@ -271,7 +276,7 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
   const double *const uxp = b->ux, *const uyp = b->uy;
   double *const Ox = b->Ox, *const Oy = b->Oy, *const Oz = b->Oz, *const Dxo = b->Dx,
                *const Dyo = b->Dy, *const Dzo = b->Dz;
-  const __m256d nan = _mm256_set1_pd(NAN), one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(),
+  const __m256d one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(),
                 thick = _mm256_set1_pd(c->thick),
                 zc = _mm256_set1_pd(c->thick + c->zoff);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
@@ -303,13 +308,10 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
     const __m256d ux = _mm256_loadu_pd(uxp + i), uy = _mm256_loadu_pd(uyp + i);
     const __m256d ox = perm(_mm256_loadu_pd(vx + j), L), oy = perm(_mm256_loadu_pd(vy + j), L);
     const __m256d oz = vz ? _mm256_add_pd(thick, perm(_mm256_loadu_pd(vz + j), L)) : zc;
-    /* -a * b + c * d is c * d - a * b to the bit */
-    _mm256_storeu_pd(Dzo + i, _mm256_blendv_pd(nan, odz, keep));
-    _mm256_storeu_pd(Dxo + i, _mm256_blendv_pd(nan, _mm256_add_pd(_mm256_mul_pd(odx, uy), _mm256_mul_pd(ody, ux)), keep));
-    _mm256_storeu_pd(Dyo + i, _mm256_blendv_pd(nan, _mm256_sub_pd(_mm256_mul_pd(ody, uy), _mm256_mul_pd(odx, ux)), keep));
-    _mm256_storeu_pd(Oz + i, _mm256_blendv_pd(nan, oz, keep));
-    _mm256_storeu_pd(Ox + i, _mm256_blendv_pd(nan, _mm256_add_pd(_mm256_mul_pd(ox, uy), _mm256_mul_pd(oy, ux)), keep));
-    _mm256_storeu_pd(Oy + i, _mm256_blendv_pd(nan, _mm256_sub_pd(_mm256_mul_pd(oy, uy), _mm256_mul_pd(ox, ux)), keep));
+    store_kept(Dzo + i, odz, keep);
+    store_rotated(Dxo + i, Dyo + i, odx, ody, ux, uy, keep);
+    store_kept(Oz + i, oz, keep);
+    store_rotated(Ox + i, Oy + i, ox, oy, ux, uy, keep);
     /* passing lanes whose direction was refused: status 2 */
     const uint32_t fw = pack4(_mm256_castpd_si256(_mm256_andnot_pd(ok, keep)));
     uint32_t sw;

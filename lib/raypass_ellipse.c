@@ -221,15 +221,14 @@ static void classify_range(const ellipse *e, size_t a, size_t n, const double *r
  * of rx, ry, cx, cy, then the test of inside() and the refusals as masks.
  * Multiplies and adds stay separate (no contraction), so every answer is
  * the scalar query's. */
-__attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size_t n,
-                                                           const double *r, const double *px,
-                                                           const double *py, uint8_t *out) {
+__attribute__((target("avx2"), always_inline)) static inline void classify_avx2_c(
+    const ellipse *e, size_t n, const double *r, const double *px, const double *py, uint8_t *out,
+    const int cmax) {
   const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
                 p0 = _mm256_set1_pd(e->pad[0]), last = _mm256_set1_pd(e->pos[e->n - 1]),
                 iw = _mm256_set1_pd(e->inv_width);
   const __m128i jmax = _mm_set1_epi32((int)e->nbucket - 1);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const int cmax = e->cmax;
   const int32_t *lo = e->lo;
   const double *pad = e->pad, *row = e->row;
   size_t i = 0;
@@ -288,6 +287,18 @@ __attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size
     memcpy(out + i, &wv, 4);
   }
   classify_range(e, i, n, r, px, py, out);
+}
+/* The compare count as a constant where it is one or two (evenly spaced
+ * heights): the lane loop then holds no test of it. */
+__attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size_t n,
+                                                           const double *r, const double *px,
+                                                           const double *py, uint8_t *out) {
+  if (e->cmax == 1)
+    classify_avx2_c(e, n, r, px, py, out, 1);
+  else if (e->cmax == 2)
+    classify_avx2_c(e, n, r, px, py, out, 2);
+  else
+    classify_avx2_c(e, n, r, px, py, out, e->cmax);
 }
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
 #endif
