@@ -411,7 +411,7 @@ static double at_limit(stage_ops o, const bench_limits *lim) {
  * next to each stage its arithmetic at the machine's FMA, divide and square
  * root throughput measured in this run (stage_ops). */
 static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *rd,
-                        const bench_limits *lim) {
+                        bench_limits *lim) {
   enum { BLOCK = 256, QB = 128, NV = 7 };
   if (ms->use_dz_polynomial || ms->dir) {
     printf("(no stage table: the model needs an output plane and cartesian directions)\n");
@@ -470,6 +470,7 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
   double best[NV];
   for (int w = 0; w < NV; w++) best[w] = INFINITY;
   for (int r = 0; r < 30; r++) {
+    bench_limits_update(lim);
     for (int w = 0; w < NV; w++) {
       if (w == 6 && !fused) continue;
       ms->wl[0].raypass = w == 2 ? NULL : rp;

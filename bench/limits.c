@@ -68,6 +68,20 @@ WIDE static double div_d(double seed) { UNIT_LOOP(__m256d, _mm256_set1_pd, RECIP
 WIDE static double div_f(float seed) { UNIT_LOOP(__m256, _mm256_set1_ps, RECIP_F, _mm256_add_ps, 8) }
 #endif
 
+void bench_limits_update(bench_limits *l) {
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (!(__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))) return;
+  l->fma_ns = fmin(l->fma_ns, fma_d(1.0));
+  l->sqrt_ns = fmin(l->sqrt_ns, sqrt_d(2.0));
+  l->div_ns = fmin(l->div_ns, div_d(2.0));
+  l->fma_ns_f = fmin(l->fma_ns_f, fma_f(1.0f));
+  l->sqrt_ns_f = fmin(l->sqrt_ns_f, sqrt_f(2.0f));
+  l->div_ns_f = fmin(l->div_ns_f, div_f(2.0f));
+#else
+  (void)l;
+#endif
+}
+
 void bench_limits_measure(bench_limits *l) {
   l->isa = "none";
   l->fma_ns = l->sqrt_ns = l->div_ns = l->fma_ns_f = l->sqrt_ns_f = l->div_ns_f = NAN;

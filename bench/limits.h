@@ -18,5 +18,9 @@ typedef struct bench_limits {
 
 /* Best of a few short runs of each loop (about 30 ms in all). */
 void bench_limits_measure(bench_limits *l);
+/* One more short run of each loop, keeping the best figures in l (already
+ * measured): called between the timings of a table, so the limits see the
+ * same load as the loops they stand next to (about 10 ms). */
+void bench_limits_update(bench_limits *l);
 
 #endif

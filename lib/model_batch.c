@@ -145,6 +145,11 @@ AVX2 static inline __m256d perm(__m256d v, const int32_t *lut) {
   return _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), idx));
 }
 
+/* Four doubles from src, left-packed by lut, to dst. */
+AVX2 static inline void pack_store(double *dst, const double *src, const int32_t *lut) {
+  _mm256_storeu_pd(dst, perm(_mm256_loadu_pd(src), lut));
+}
+
 /* v where keep, else NAN, to dst. */
 AVX2 static inline void store_kept(double *dst, __m256d v, __m256d keep) {
   _mm256_storeu_pd(dst, _mm256_blendv_pd(_mm256_set1_pd(NAN), v, keep));
@@ -235,8 +240,8 @@ AVX2 static void pass3_avx2(block *b) {
   uint8_t * const Lpre = b->pre;
   uint8_t * const Lcls = b->cls;
   uint8_t * const Lst = b->st;
-  const double *const src[3] = {b->r, b->dxr, b->dyr};
-  double *const dst[3] = {b->cr, b->cdx, b->cdy};
+  const double *const Lr = b->r, *const Ldxr = b->dxr, *const Ldyr = b->dyr;
+  double *const Lcr = b->cr, *const Lcdx = b->cdx, *const Lcdy = b->cdy;
   size_t i = 0, j = 0;
   for (; i + 4 <= Ln; i += 4) {
     uint32_t pre, cls;
@@ -253,7 +258,9 @@ AVX2 static void pass3_avx2(block *b) {
     const int m = _mm_movemask_epi8(_mm_andnot_si128(_mm_cmpeq_epi8(st, z), _mm_set1_epi8(-1))) & 15;
     const int keep = ~m & 15;
     const int32_t *L = pack_lut[keep];
-    for (int q = 0; q < 3; q++) _mm256_storeu_pd(dst[q] + j, perm(_mm256_loadu_pd(src[q] + i), L));
+    pack_store(Lcr + j, Lr + i, L);
+    pack_store(Lcdx + j, Ldxr + i, L);
+    pack_store(Lcdy + j, Ldyr + i, L);
     j += (size_t)__builtin_popcount((unsigned)keep);
   }
   pass3_scalar(b, i, j);
