@@ -270,7 +270,8 @@ AVX2 static void pass3_avx2(block *b) {
  * compacted polynomial values of the passing ones permuted back to their
  * lanes, the direction completed and both rotated back, NAN blended into the
  * lanes that did not pass. */
-AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
+__attribute__((target("avx2"), always_inline)) static inline void pass6_avx2_k(
+    const consts *c, const int *slot, block *b, const int has_z, const int use_dz) {
   /* locals: byte stores could alias the block, and would make the
    * compiler reload every pointer per step */
   const size_t n = b->n;
@@ -278,8 +279,8 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
   uint8_t *const st = b->st;
   const double *const vx = b->v[slot[RTF_OUT_X]], *const vy = b->v[slot[RTF_OUT_Y]],
                *const vdx = b->v[slot[RTF_OUT_DX]], *const vdy = b->v[slot[RTF_OUT_DY]];
-  const double *const vz = c->has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
-  const double *const vdz = c->use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
+  const double *const vz = has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
+  const double *const vdz = use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
   const double *const uxp = b->ux, *const uyp = b->uy;
   double *const Ox = b->Ox, *const Oy = b->Oy, *const Oz = b->Oz, *const Dxo = b->Dx,
                *const Dyo = b->Dy, *const Dzo = b->Dz;
@@ -308,13 +309,13 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
         _mm256_sub_pd(_mm256_sub_pd(one, _mm256_mul_pd(odx, odx)), _mm256_mul_pd(ody, ody));
     const __m256d ok = _mm256_cmp_pd(q, zero, _CMP_GE_OQ);
     __m256d odz = _mm256_sqrt_pd(_mm256_and_pd(q, absmask));
-    if (vdz) {
+    if (use_dz) {
       const __m256d neg = _mm256_cmp_pd(perm(_mm256_loadu_pd(vdz + j), L), zero, _CMP_LT_OQ);
       odz = _mm256_blendv_pd(odz, _mm256_sub_pd(zero, odz), neg);
     }
     const __m256d ux = _mm256_loadu_pd(uxp + i), uy = _mm256_loadu_pd(uyp + i);
     const __m256d ox = perm(_mm256_loadu_pd(vx + j), L), oy = perm(_mm256_loadu_pd(vy + j), L);
-    const __m256d oz = vz ? _mm256_add_pd(thick, perm(_mm256_loadu_pd(vz + j), L)) : zc;
+    const __m256d oz = has_z ? _mm256_add_pd(thick, perm(_mm256_loadu_pd(vz + j), L)) : zc;
     store_kept(Dzo + i, odz, keep);
     store_rotated(Dxo + i, Dyo + i, odx, ody, ux, uy, keep);
     store_kept(Oz + i, oz, keep);
@@ -328,6 +329,15 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
     j += (size_t)__builtin_popcount((unsigned)m);
   }
   pass6_scalar(c, slot, b, i, j);
+}
+
+/* The loop in four versions, one per choice of outputs, so that none tests
+ * it per step. */
+AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
+  if (c->has_z)
+    c->use_dz ? pass6_avx2_k(c, slot, b, 1, 1) : pass6_avx2_k(c, slot, b, 1, 0);
+  else
+    c->use_dz ? pass6_avx2_k(c, slot, b, 0, 1) : pass6_avx2_k(c, slot, b, 0, 0);
 }
 
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
