@@ -35,9 +35,6 @@
 /* Khachiyan iterations before giving up on the tolerance (the scaling step
  * still makes the ellipse enclosing). */
 #define RP_KHACHIYAN_MAX_ITER 20000
-/* Finest bucket index of the query tables (ellipse_index): up to this many
- * buckets per position, refined until at most two positions share one. */
-#define MAX_BUCKETS_PER_POSITION 64
 
 enum { ST_GIVEN = 0, ST_KHACHIYAN, ST_EMPTY, ST_DEGENERATE };
 static const char *const status_names[] = {"given", "khachiyan", "empty", "degenerate"};
@@ -48,22 +45,16 @@ typedef struct ellipse {
   unsigned char *status;
   /* Query tables, built by ellipse_index from the parameters above and held
    * in memory only (files keep the five arrays). A query clamps r to
-   * [pos[0], pos[n - 1]] and finds k, the first position >= r, without a
-   * bisection: bucket j = (r - pos[0]) * inv_width (truncated; a monotone
-   * function of r) starts at lo[j], the count of positions in buckets below
-   * j, and at most cmax positions share a bucket, so k is lo[j] plus cmax
-   * comparisons with the positions (padded with +inf). Row k then holds the
-   * ellipse as (rx, ry, cx, cy) at pos[k] and their slopes in r, so that the
-   * interpolation is four multiply-adds from the row's own position (exact
-   * at every position) and the inside test, multiplied out by rx^2 ry^2, has
-   * no division: a few multiply-adds and a compare per query. */
-  size_t nbucket;
-  int cmax;
-  int32_t *lo;      /* nbucket entries */
-  double *pad;      /* pos[0 .. n - 1], then cmax + 1 times +inf */
+   * [pos[0], pos[n - 1]] and finds k, the first position >= r, through the
+   * interval index ix (raypass_impl.h: a bucket and one or two compares, no
+   * bisection). Row k then holds the ellipse as (rx, ry, cx, cy) at pos[k]
+   * and their slopes in r, so that the interpolation is four multiply-adds
+   * from the row's own position (exact at every position) and the inside
+   * test, multiplied out by rx^2 ry^2, has no division: a few multiply-adds
+   * and a compare per query. */
+  rp_index ix;
   double *row;      /* 8 per position: rx, ry, cx, cy, then their slopes */
   float *rowf;      /* the same rounded to float, for queries in float */
-  double inv_width;
 } ellipse;
 
 static void ellipse_free(void *p) {
@@ -71,8 +62,7 @@ static void ellipse_free(void *p) {
   if (!e) return;
   rtf_free(e->pos);
   rtf_free(e->status);
-  rtf_free(e->lo);
-  rtf_free(e->pad);
+  rp_index_free(&e->ix);
   rtf_free(e->row);
   rtf_free(e->rowf);
   rtf_free(e);
@@ -88,9 +78,7 @@ static ellipse *ellipse_alloc(size_t n) {
   /* Query tables at their largest (ellipse_index never allocates). */
   e->row = rtf_malloc_array(8 * n, sizeof(double));
   e->rowf = rtf_malloc_array(8 * n, sizeof(float));
-  e->pad = rtf_malloc_array(2 * n + 2, sizeof(double));
-  e->lo = rtf_malloc_array(MAX_BUCKETS_PER_POSITION * n + 1, sizeof(int32_t));
-  if (!e->pos || !e->status || !e->row || !e->rowf || !e->pad || !e->lo) {
+  if (!e->pos || !e->status || !e->row || !e->rowf || rp_index_alloc(&e->ix, n)) {
     ellipse_free(e);
     return NULL;
   }
@@ -105,21 +93,17 @@ static ellipse *ellipse_alloc(size_t n) {
  * pbrt's interval, the first position >= r, through the bucket index. The
  * scalar and the AVX2 query both call this, so they agree bit for bit. */
 static inline size_t row_of(const ellipse *e, double r, double *rc) {
-  const double p0 = e->pad[0], last = e->pad[e->n - 1];
+  const double p0 = e->pos[0], last = e->pos[e->n - 1];
   double c = r > p0 ? r : p0;
   c = c < last ? c : last;
   *rc = c;
-  long j = (long)((c - p0) * e->inv_width);
-  if (j > (long)e->nbucket - 1) j = (long)e->nbucket - 1;
-  size_t k = (size_t)e->lo[j];
-  for (int q = 0; q < e->cmax; q++) k += e->pad[k] < c;
-  return k;
+  return rp_index_find(&e->ix, c);
 }
 
 /* The ellipse of row k at clamped height rc: value at the row's position
  * plus slope times the distance to it. */
 static inline void row_eval(const ellipse *e, size_t k, double rc, double v[4]) {
-  const double *w = e->row + 8 * k, d = rc - e->pad[k];
+  const double *w = e->row + 8 * k, d = rc - e->ix.pad[k];
   for (int i = 0; i < 4; i++) v[i] = w[i] + d * w[4 + i];
 }
 
@@ -147,20 +131,9 @@ static int ellipse_classify(const void *p, double r, double px, double py) {
   return inside(px, py, v) ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
 
-/* Bucket function of the index: monotone in r, the same arithmetic for
- * positions (here) and queries (row_of). */
-static long bucket_of(double c, double p0, double iw, size_t nb) {
-  long j = (long)((c - p0) * iw);
-  return j > (long)nb - 1 ? (long)nb - 1 : j;
-}
-
-/* Build the query tables once the parameters are final (positions strictly
- * increasing, as ellipse_check and the fit ensure). Allocates nothing. */
 static void ellipse_index(ellipse *e) {
   const size_t n = e->n;
-  const double p0 = e->pos[0], span = e->pos[n - 1] - p0;
-  for (size_t k = 0; k < n; k++) e->pad[k] = e->pos[k];
-  for (size_t k = n; k < 2 * n + 2; k++) e->pad[k] = INFINITY;
+  rp_index_build(&e->ix, e->pos);
   /* Rows: at position k the values there, slopes of the interval from k - 1
    * (row 0, below the first position, is constant). */
   for (size_t k = 0; k < n; k++) {
@@ -172,34 +145,6 @@ static void ellipse_index(ellipse *e) {
     }
     for (int i = 0; i < 8; i++) e->rowf[8 * k + i] = (float)w[i];
   }
-  size_t nb = 1;
-  double iw = 0;
-  int cmax = (int)n;
-  for (size_t per = 2; n > 1 && span > 0 && per <= MAX_BUCKETS_PER_POSITION; per *= 2) {
-    size_t tnb = per * n;
-    double tiw = (double)tnb / span;
-    if (!isfinite(tiw)) break;
-    /* positions per bucket; they are sorted, so a run */
-    int most = 0, run = 0;
-    long prev = -1;
-    for (size_t k = 0; k < n; k++) {
-      long j = bucket_of(e->pos[k], p0, tiw, tnb);
-      run = j == prev ? run + 1 : 1;
-      prev = j;
-      if (run > most) most = run;
-    }
-    nb = tnb, iw = tiw, cmax = most;
-    if (most <= 2) break;
-  }
-  /* lo[j]: positions in buckets below j */
-  size_t k = 0;
-  for (size_t j = 0; j < nb; j++) {
-    while (k < n && bucket_of(e->pos[k], p0, iw, nb) < (long)j) k++;
-    e->lo[j] = (int32_t)k;
-  }
-  e->nbucket = nb;
-  e->inv_width = iw;
-  e->cmax = cmax;
 }
 
 /* Queries a, a + 1, ... in scalar code (tails, and processors without AVX2). */
@@ -225,12 +170,12 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
     const ellipse *e, size_t n, const double *r, const double *px, const double *py, uint8_t *out,
     const int cmax) {
   const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
-                p0 = _mm256_set1_pd(e->pad[0]), last = _mm256_set1_pd(e->pos[e->n - 1]),
-                iw = _mm256_set1_pd(e->inv_width);
-  const __m128i jmax = _mm_set1_epi32((int)e->nbucket - 1);
+                p0 = _mm256_set1_pd(e->pos[0]), last = _mm256_set1_pd(e->pos[e->n - 1]),
+                iw = _mm256_set1_pd(e->ix.inv_width);
+  const __m128i jmax = _mm_set1_epi32((int)e->ix.nbucket - 1);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const int32_t *lo = e->lo;
-  const double *pad = e->pad, *row = e->row;
+  const int32_t *lo = e->ix.lo;
+  const double *pad = e->ix.pad, *row = e->row;
   size_t i = 0;
   for (; i + 4 <= n; i += 4) {
     const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i),
@@ -293,12 +238,12 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
 __attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size_t n,
                                                            const double *r, const double *px,
                                                            const double *py, uint8_t *out) {
-  if (e->cmax == 1)
+  if (e->ix.cmax == 1)
     classify_avx2_c(e, n, r, px, py, out, 1);
-  else if (e->cmax == 2)
+  else if (e->ix.cmax == 2)
     classify_avx2_c(e, n, r, px, py, out, 2);
   else
-    classify_avx2_c(e, n, r, px, py, out, e->cmax);
+    classify_avx2_c(e, n, r, px, py, out, e->ix.cmax);
 }
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
 #endif
@@ -324,7 +269,7 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
       const double ri = r[i0 + i];
       double rc;
       const size_t k = row_of(e, ri, &rc);
-      const float d = (float)(rc - e->pad[k]), *w = e->rowf + 8 * k;
+      const float d = (float)(rc - e->ix.pad[k]), *w = e->rowf + 8 * k;
       rx[i] = w[0] + d * w[4], ry[i] = w[1] + d * w[5];
       cx[i] = w[2] + d * w[6], cy[i] = w[3] + d * w[7];
       ok[i] = (ri >= 0) & (ri <= last) & (fabsf(px[i0 + i]) < INFINITY) & (fabsf(py[i0 + i]) < INFINITY);
@@ -346,15 +291,15 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
                                                                 const float *r, const float *px,
                                                                 const float *py, uint8_t *out) {
-  const __m256d p0 = _mm256_set1_pd(e->pad[0]), lastd = _mm256_set1_pd(e->pos[e->n - 1]),
-                iw = _mm256_set1_pd(e->inv_width);
-  const __m128i jmax = _mm_set1_epi32((int)e->nbucket - 1);
+  const __m256d p0 = _mm256_set1_pd(e->pos[0]), lastd = _mm256_set1_pd(e->pos[e->n - 1]),
+                iw = _mm256_set1_pd(e->ix.inv_width);
+  const __m128i jmax = _mm_set1_epi32((int)e->ix.nbucket - 1);
   const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY),
                lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-  const int cmax = e->cmax;
-  const int32_t *lo = e->lo;
-  const double *pad = e->pad;
+  const int cmax = e->ix.cmax;
+  const int32_t *lo = e->ix.lo;
+  const double *pad = e->ix.pad;
   const float *rowf = e->rowf;
   size_t i = 0;
   for (; i + 8 <= n; i += 8) {
