@@ -166,6 +166,25 @@ static void classify_range(const ellipse *e, size_t a, size_t n, const double *r
  * of rx, ry, cx, cy, then the test of inside() and the refusals as masks.
  * Multiplies and adds stay separate (no contraction), so every answer is
  * the scalar query's. */
+/* One lane of row_of and row_eval: the interval from bucket j's first
+ * position and cmax compares (one or two unrolled for evenly spaced
+ * heights, else a loop of a fixed count: no branch on the data either way),
+ * then the row's (rx, ry, cx, cy) at rc as one vector. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d lane_row(
+    const int32_t *lo, const double *pad, const double *row, int32_t j, double rc, const int cmax) {
+  size_t k = (size_t)lo[j];
+  if (cmax == 1) {
+    k += pad[k] < rc;
+  } else if (cmax == 2) {
+    k += pad[k] < rc;
+    k += pad[k] < rc;
+  } else {
+    for (int q = 0; q < cmax; q++) k += pad[k] < rc;
+  }
+  const double *w = row + 8 * k;
+  return _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(_mm256_set1_pd(rc - pad[k]), _mm256_loadu_pd(w + 4)));
+}
+
 __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_c(
     const ellipse *e, size_t n, const double *r, const double *px, const double *py, uint8_t *out,
     const int cmax) {
@@ -188,26 +207,14 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
     int32_t jl[4];
     _mm256_storeu_pd(rcl, rc);
     _mm_storeu_si128((__m128i *)jl, jv);
-    __m256d v[4];
-    for (int l = 0; l < 4; l++) {
-      size_t k = (size_t)lo[jl[l]];
-      /* one or two compares (evenly spaced heights) unrolled, else a loop
-       * of a fixed count: no branch on the data either way */
-      if (cmax == 1) {
-        k += pad[k] < rcl[l];
-      } else if (cmax == 2) {
-        k += pad[k] < rcl[l];
-        k += pad[k] < rcl[l];
-      } else {
-        for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
-      }
-      const double *w = row + 8 * k;
-      const __m256d d = _mm256_set1_pd(rcl[l] - pad[k]);
-      v[l] = _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(d, _mm256_loadu_pd(w + 4)));
-    }
+    /* written out lane by lane: as a loop the compiler keeps it one */
+    const __m256d v0 = lane_row(lo, pad, row, jl[0], rcl[0], cmax),
+                  v1 = lane_row(lo, pad, row, jl[1], rcl[1], cmax),
+                  v2 = lane_row(lo, pad, row, jl[2], rcl[2], cmax),
+                  v3 = lane_row(lo, pad, row, jl[3], rcl[3], cmax);
     /* transpose: lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
-    const __m256d t0 = _mm256_unpacklo_pd(v[0], v[1]), t1 = _mm256_unpackhi_pd(v[0], v[1]),
-                  t2 = _mm256_unpacklo_pd(v[2], v[3]), t3 = _mm256_unpackhi_pd(v[2], v[3]);
+    const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
+                  t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
     const __m256d RX = _mm256_permute2f128_pd(t0, t2, 0x20), RY = _mm256_permute2f128_pd(t1, t3, 0x20),
                   CX = _mm256_permute2f128_pd(t0, t2, 0x31), CY = _mm256_permute2f128_pd(t1, t3, 0x31);
     const __m256d ex = _mm256_sub_pd(X, CX), ey = _mm256_sub_pd(Y, CY);

@@ -176,11 +176,12 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
       kv = _mm_add_epi32(kv, _mm_cmpgt_epi32(kv, _mm_setzero_si128()));
       int32_t kl[4];
       _mm_storeu_si128((__m128i *)kl, kv);
-      __m256d h[4];
-      for (int l = 0; l < 4; l++) h[l] = _mm256_loadu_pd(hrow + 4 * kl[l]);
+      /* written out lane by lane: as a loop the compiler keeps it one */
+      const __m256d h0 = _mm256_loadu_pd(hrow + 4 * kl[0]), h1 = _mm256_loadu_pd(hrow + 4 * kl[1]),
+                    h2 = _mm256_loadu_pd(hrow + 4 * kl[2]), h3 = _mm256_loadu_pd(hrow + 4 * kl[3]);
       /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
-      const __m256d u0 = _mm256_unpacklo_pd(h[0], h[1]), u1 = _mm256_unpackhi_pd(h[0], h[1]),
-                    u2 = _mm256_unpacklo_pd(h[2], h[3]), u3 = _mm256_unpackhi_pd(h[2], h[3]);
+      const __m256d u0 = _mm256_unpacklo_pd(h0, h1), u1 = _mm256_unpackhi_pd(h0, h1),
+                    u2 = _mm256_unpacklo_pd(h2, h3), u3 = _mm256_unpackhi_pd(h2, h3);
       const __m256d P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20),
                     CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
       const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
@@ -198,14 +199,15 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
       _mm_storeu_si128((__m128i *)(off + i), _mm_add_epi32(_mm_mullo_epi32(kv, mv), jv));
     }
     for (size_t i = 0; i < nc; i += 4) {
-      __m256d v[4];
-      for (int l = 0; l < 4; l++) {
-        const double *q = rhop + off[i + (size_t)l];
-        v[l] = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q)), _mm_loadu_pd(q + m), 1);
-      }
+      const double *const q0 = rhop + off[i], *const q1 = rhop + off[i + 1],
+                   *const q2 = rhop + off[i + 2], *const q3 = rhop + off[i + 3];
+      const __m256d v0 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q0)), _mm_loadu_pd(q0 + m), 1),
+                    v1 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q1)), _mm_loadu_pd(q1 + m), 1),
+                    v2 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q2)), _mm_loadu_pd(q2 + m), 1),
+                    v3 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q3)), _mm_loadu_pd(q3 + m), 1);
       /* transpose: (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
-      const __m256d t0 = _mm256_unpacklo_pd(v[0], v[1]), t1 = _mm256_unpackhi_pd(v[0], v[1]),
-                    t2 = _mm256_unpacklo_pd(v[2], v[3]), t3 = _mm256_unpackhi_pd(v[2], v[3]);
+      const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
+                    t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
       const __m256d A0 = _mm256_permute2f128_pd(t0, t2, 0x20), B0 = _mm256_permute2f128_pd(t1, t3, 0x20),
                     A1 = _mm256_permute2f128_pd(t0, t2, 0x31), B1 = _mm256_permute2f128_pd(t1, t3, 0x31);
       const __m256d f = _mm256_loadu_pd(Fb + i);
