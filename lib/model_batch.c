@@ -110,11 +110,9 @@ static void pass6_scalar(const consts *c, const int *slot, block *b, size_t i0, 
     const double ux = b->ux[i], uy = b->uy[i], ox = vx[j], oy = vy[j];
     if (!ok) b->st[i] = RTF_MODEL_REFUSED;
     b->Dz[i] = odz;
-    b->Dx[i] = odx * uy + ody * ux;
-    b->Dy[i] = -odx * ux + ody * uy;
+    rtf_model_rotate_back(ux, uy, odx, ody, &b->Dx[i], &b->Dy[i]);
     b->Oz[i] = c->thick + (vz ? vz[j] : c->zoff);
-    b->Ox[i] = ox * uy + oy * ux;
-    b->Oy[i] = -ox * ux + oy * uy;
+    rtf_model_rotate_back(ux, uy, ox, oy, &b->Ox[i], &b->Oy[i]);
     j++;
   }
 }
@@ -145,6 +143,24 @@ static const int32_t expand_lut[16][8] = {
 AVX2 static inline __m256d perm(__m256d v, const int32_t *lut) {
   const __m256i idx = _mm256_loadu_si256((const __m256i *)lut);
   return _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), idx));
+}
+
+/* Four doubles from src, left-packed by lut, to dst. */
+AVX2 static inline void pack_store(double *dst, const double *src, const int32_t *lut) {
+  _mm256_storeu_pd(dst, perm(_mm256_loadu_pd(src), lut));
+}
+
+/* v where keep, else NAN, to dst. */
+AVX2 static inline void store_kept(double *dst, __m256d v, __m256d keep) {
+  _mm256_storeu_pd(dst, _mm256_blendv_pd(_mm256_set1_pd(NAN), v, keep));
+}
+
+/* rtf_model_rotate_back of (a, b) by (ux, uy) where keep, else NAN, to
+ * (*X, *Y); -a * ux + b * uy is b * uy - a * ux to the bit. */
+AVX2 static inline void store_rotated(double *X, double *Y, __m256d a, __m256d b, __m256d ux,
+                                      __m256d uy, __m256d keep) {
+  store_kept(X, _mm256_add_pd(_mm256_mul_pd(a, uy), _mm256_mul_pd(b, ux)), keep);
+  store_kept(Y, _mm256_sub_pd(_mm256_mul_pd(b, uy), _mm256_mul_pd(a, ux)), keep);
 }
 
 /* The low bytes of four 64-bit lanes, as four status bytes. */
@@ -224,12 +240,8 @@ AVX2 static void pass3_avx2(block *b) {
   uint8_t * const Lpre = b->pre;
   uint8_t * const Lcls = b->cls;
   uint8_t * const Lst = b->st;
-  double * const Lr = b->r;
-  double * const Ldxr = b->dxr;
-  double * const Ldyr = b->dyr;
-  double * const Lcr = b->cr;
-  double * const Lcdx = b->cdx;
-  double * const Lcdy = b->cdy;
+  const double *const Lr = b->r, *const Ldxr = b->dxr, *const Ldyr = b->dyr;
+  double *const Lcr = b->cr, *const Lcdx = b->cdx, *const Lcdy = b->cdy;
   size_t i = 0, j = 0;
   for (; i + 4 <= Ln; i += 4) {
     uint32_t pre, cls;
@@ -246,9 +258,9 @@ AVX2 static void pass3_avx2(block *b) {
     const int m = _mm_movemask_epi8(_mm_andnot_si128(_mm_cmpeq_epi8(st, z), _mm_set1_epi8(-1))) & 15;
     const int keep = ~m & 15;
     const int32_t *L = pack_lut[keep];
-    _mm256_storeu_pd(Lcr + j, perm(_mm256_loadu_pd(Lr + i), L));
-    _mm256_storeu_pd(Lcdx + j, perm(_mm256_loadu_pd(Ldxr + i), L));
-    _mm256_storeu_pd(Lcdy + j, perm(_mm256_loadu_pd(Ldyr + i), L));
+    pack_store(Lcr + j, Lr + i, L);
+    pack_store(Lcdx + j, Ldxr + i, L);
+    pack_store(Lcdy + j, Ldyr + i, L);
     j += (size_t)__builtin_popcount((unsigned)keep);
   }
   pass3_scalar(b, i, j);
@@ -258,7 +270,8 @@ AVX2 static void pass3_avx2(block *b) {
  * compacted polynomial values of the passing ones permuted back to their
  * lanes, the direction completed and both rotated back, NAN blended into the
  * lanes that did not pass. */
-AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
+__attribute__((target("avx2"), always_inline)) static inline void pass6_avx2_k(
+    const consts *c, const int *slot, block *b, const int has_z, const int use_dz) {
   /* locals: byte stores could alias the block, and would make the
    * compiler reload every pointer per step */
   const size_t n = b->n;
@@ -266,12 +279,12 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
   uint8_t *const st = b->st;
   const double *const vx = b->v[slot[RTF_OUT_X]], *const vy = b->v[slot[RTF_OUT_Y]],
                *const vdx = b->v[slot[RTF_OUT_DX]], *const vdy = b->v[slot[RTF_OUT_DY]];
-  const double *const vz = c->has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
-  const double *const vdz = c->use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
+  const double *const vz = has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
+  const double *const vdz = use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
   const double *const uxp = b->ux, *const uyp = b->uy;
   double *const Ox = b->Ox, *const Oy = b->Oy, *const Oz = b->Oz, *const Dxo = b->Dx,
                *const Dyo = b->Dy, *const Dzo = b->Dz;
-  const __m256d nan = _mm256_set1_pd(NAN), one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(),
+  const __m256d one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(),
                 thick = _mm256_set1_pd(c->thick),
                 zc = _mm256_set1_pd(c->thick + c->zoff);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
@@ -296,20 +309,17 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
         _mm256_sub_pd(_mm256_sub_pd(one, _mm256_mul_pd(odx, odx)), _mm256_mul_pd(ody, ody));
     const __m256d ok = _mm256_cmp_pd(q, zero, _CMP_GE_OQ);
     __m256d odz = _mm256_sqrt_pd(_mm256_and_pd(q, absmask));
-    if (vdz) {
+    if (use_dz) {
       const __m256d neg = _mm256_cmp_pd(perm(_mm256_loadu_pd(vdz + j), L), zero, _CMP_LT_OQ);
       odz = _mm256_blendv_pd(odz, _mm256_sub_pd(zero, odz), neg);
     }
     const __m256d ux = _mm256_loadu_pd(uxp + i), uy = _mm256_loadu_pd(uyp + i);
     const __m256d ox = perm(_mm256_loadu_pd(vx + j), L), oy = perm(_mm256_loadu_pd(vy + j), L);
-    const __m256d oz = vz ? _mm256_add_pd(thick, perm(_mm256_loadu_pd(vz + j), L)) : zc;
-    /* -a * b + c * d is c * d - a * b to the bit */
-    _mm256_storeu_pd(Dzo + i, _mm256_blendv_pd(nan, odz, keep));
-    _mm256_storeu_pd(Dxo + i, _mm256_blendv_pd(nan, _mm256_add_pd(_mm256_mul_pd(odx, uy), _mm256_mul_pd(ody, ux)), keep));
-    _mm256_storeu_pd(Dyo + i, _mm256_blendv_pd(nan, _mm256_sub_pd(_mm256_mul_pd(ody, uy), _mm256_mul_pd(odx, ux)), keep));
-    _mm256_storeu_pd(Oz + i, _mm256_blendv_pd(nan, oz, keep));
-    _mm256_storeu_pd(Ox + i, _mm256_blendv_pd(nan, _mm256_add_pd(_mm256_mul_pd(ox, uy), _mm256_mul_pd(oy, ux)), keep));
-    _mm256_storeu_pd(Oy + i, _mm256_blendv_pd(nan, _mm256_sub_pd(_mm256_mul_pd(oy, uy), _mm256_mul_pd(ox, ux)), keep));
+    const __m256d oz = has_z ? _mm256_add_pd(thick, perm(_mm256_loadu_pd(vz + j), L)) : zc;
+    store_kept(Dzo + i, odz, keep);
+    store_rotated(Dxo + i, Dyo + i, odx, ody, ux, uy, keep);
+    store_kept(Oz + i, oz, keep);
+    store_rotated(Ox + i, Oy + i, ox, oy, ux, uy, keep);
     /* passing lanes whose direction was refused: status 2 */
     const uint32_t fw = pack4(_mm256_castpd_si256(_mm256_andnot_pd(ok, keep)));
     uint32_t sw;
@@ -319,6 +329,15 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
     j += (size_t)__builtin_popcount((unsigned)m);
   }
   pass6_scalar(c, slot, b, i, j);
+}
+
+/* The loop in four versions, one per choice of outputs, so that none tests
+ * it per step. */
+AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
+  if (c->has_z)
+    c->use_dz ? pass6_avx2_k(c, slot, b, 1, 1) : pass6_avx2_k(c, slot, b, 1, 0);
+  else
+    c->use_dz ? pass6_avx2_k(c, slot, b, 0, 1) : pass6_avx2_k(c, slot, b, 0, 0);
 }
 
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
