@@ -3,11 +3,18 @@
  * plane parallel to the film, the passing part of each row integrated with
  * its edges located by bisection (integrate, below); the weight is
  * cos⁴θ / D² per unit area. The grid is the same for every height, so
- * curves are repeatable to the bit and independent of thread count. */
+ * curves are repeatable to the bit and independent of thread count. Rays go
+ * to the lens a row at a time (mapper_impl.h), batched where the mapper has
+ * a batched form. */
 #include <math.h>
 #include <string.h>
 
 #include "relillum.h"
+
+#include <stdint.h>
+
+#include "alloc.h"
+#include "mapper_impl.h"
 
 void rtf_relillum_options_default(rtf_relillum_options *opt) {
   opt->grid = RTF_RELILLUM_GRID;
@@ -15,36 +22,61 @@ void rtf_relillum_options_default(rtf_relillum_options *opt) {
   opt->normalise = 1;
 }
 
-/* One film point: which sampling rays pass is decided by `pass`. */
-typedef int (*pass_fn)(const void *ctx, const rtf_ray *ray);
+/* Which of n rays from the film point (0, h, film_z) toward (x[i], y, film_z +
+ * D) pass: ok[i] = 1 or 0. Rays of one call share y, and a prober answers
+ * each ray as it would alone, so asking for a whole row at once (below) gives
+ * the answers of asking ray by ray. */
+typedef struct prober prober;
+struct prober {
+  void (*pass)(prober *pr, size_t n, const double *x, uint8_t *ok);
+  double h, film_z, D, y;
+  const void *ctx;   /* the raypass function's context (raypass_ctx) */
+  rtf_mapblock *blk; /* or the block of rays mapped through a mapper */
+};
+
+/* The unit direction from the film point toward (x, p->y) on the plane. */
+static inline void probe_dir(const prober *p, double x, double d[3]) {
+  double v[3] = {x, p->y - p->h, p->D}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+  d[0] = v[0] / len, d[1] = v[1] / len, d[2] = v[2] / len;
+}
 
 /* Halvings of a cell to which an edge between two disagreeing probes is
  * located: 1/1024 of a cell, far below what the rows themselves resolve. */
 #define EDGE_BISECTIONS 10
 
-typedef struct probe {
-  pass_fn pass;
-  const void *ctx;
-  double h, film_z, D, y;
-} probe;
-
-/* Does the ray from the film point toward (x, y) on the sampling plane pass? */
-static int probe_pass(const probe *p, double x) {
-  double v[3] = {x, p->y - p->h, p->D}, len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-  rtf_ray ray = {{0, p->h, p->film_z}, {v[0] / len, v[1] / len, v[2] / len}};
-  return p->pass(p->ctx, &ray);
-}
-
 /* The weight cos^4 of the ray toward (x, y), per unit area of the plane
  * (times D^2, applied once at the end). */
-static inline double weight(const probe *p, double x) {
+static inline double weight(const prober *p, double x) {
   double dy = p->y - p->h, l2 = x * x + dy * dy + p->D * p->D, c2 = p->D * p->D / l2;
   return c2 * c2;
 }
 
 /* Integral of the weight over [a, b] within one cell: its midpoint rule. */
-static inline double piece(const probe *p, double a, double b) {
+static inline double piece(const prober *p, double a, double b) {
   return b > a ? (b - a) * weight(p, 0.5 * (a + b)) : 0;
+}
+
+/* Room for one row's probes and edges (cap: the most probes a row asks). */
+typedef struct row_scratch {
+  size_t cap;
+  double *x, *lo, *hi, *mid;
+  uint8_t *ok, *okm;
+  size_t *at; /* the cell gap each edge lies in */
+} row_scratch;
+
+static int scratch_init(row_scratch *s, size_t cap) {
+  memset(s, 0, sizeof *s);
+  s->cap = cap;
+  s->x = rtf_malloc_array(4 * cap, sizeof(double));
+  s->ok = rtf_malloc_array(2 * cap, 1);
+  s->at = rtf_malloc_array(cap, sizeof(size_t));
+  if (!s->x || !s->ok || !s->at) return RTF_ENOMEM;
+  s->lo = s->x + cap, s->hi = s->lo + cap, s->mid = s->hi + cap, s->okm = s->ok + cap;
+  return RTF_OK;
+}
+
+static void scratch_free(row_scratch *s) {
+  rtf_free(s->x), rtf_free(s->ok), rtf_free(s->at);
 }
 
 /* The weight integrated along the passing part of the row at p->y across
@@ -52,34 +84,48 @@ static inline double piece(const probe *p, double a, double b) {
  * neighbours disagree the edge between them bisected to 2^-EDGE_BISECTIONS
  * of a cell; between neighbouring probes all of the gap when both pass, the
  * passing side of the edge when they differ; each end probe's outer half
- * cell as it says. */
-static double row_sum(probe *p, double x0, size_t nx, double cell) {
-  double sum = 0, x = x0 + 0.5 * cell;
-  int pa = probe_pass(p, x);
-  if (pa) sum += piece(p, x - 0.5 * cell, x);
-  for (size_t ix = 0; ix + 1 < nx; ix++, x += cell) {
-    int pb = probe_pass(p, x + cell);
+ * cell as it says. The centres are asked as one row, then every edge's
+ * bisection step as one row, so a batched mapper sees a few long calls; the
+ * probes and the order of the sum are those of going along the row. */
+static double row_sum(prober *p, row_scratch *s, double x0, size_t nx, double cell) {
+  double x = x0 + 0.5 * cell;
+  for (size_t ix = 0; ix < nx; ix++, x += cell) s->x[ix] = x;
+  p->pass(p, nx, s->x, s->ok);
+  size_t ne = 0;
+  for (size_t ix = 0; ix + 1 < nx; ix++)
+    if (s->ok[ix] != s->ok[ix + 1]) {
+      s->at[ne] = ix, s->lo[ne] = s->x[ix], s->hi[ne] = s->x[ix] + cell;
+      ne++;
+    }
+  for (int it = 0; it < EDGE_BISECTIONS && ne; it++) {
+    for (size_t e = 0; e < ne; e++) s->mid[e] = 0.5 * (s->lo[e] + s->hi[e]);
+    p->pass(p, ne, s->mid, s->okm);
+    for (size_t e = 0; e < ne; e++) { /* lo keeps the left probe's status */
+      if (s->okm[e] == s->ok[s->at[e]]) s->lo[e] = s->mid[e];
+      else s->hi[e] = s->mid[e];
+    }
+  }
+  double sum = 0;
+  x = s->x[0];
+  if (s->ok[0]) sum += piece(p, x - 0.5 * cell, x);
+  for (size_t ix = 0, e = 0; ix + 1 < nx; ix++) {
+    x = s->x[ix];
+    int pa = s->ok[ix], pb = s->ok[ix + 1];
     if (pa && pb) sum += piece(p, x, x + cell);
     else if (pa != pb) {
-      double lo = x, hi = x + cell; /* pa's status at lo, pb's at hi */
-      for (int it = 0; it < EDGE_BISECTIONS; it++) {
-        double mid = 0.5 * (lo + hi);
-        if (probe_pass(p, mid) == pa) lo = mid;
-        else hi = mid;
-      }
-      double e = 0.5 * (lo + hi);
-      sum += pa ? piece(p, x, e) : piece(p, e, x + cell);
+      double edge = 0.5 * (s->lo[e] + s->hi[e]);
+      e++;
+      sum += pa ? piece(p, x, edge) : piece(p, edge, x + cell);
     }
-    pa = pb;
   }
-  if (pa) sum += piece(p, x, x + 0.5 * cell);
+  if (s->ok[nx - 1]) sum += piece(p, s->x[nx - 1], s->x[nx - 1] + 0.5 * cell);
   return sum;
 }
 
 /* Sub-rows across the band of a row next to a region's top or bottom. */
 #define TIP_ROWS 8
 
-/* One film point at height h: the weighted area of what passes, in two
+/* One film point at p->h: *out, the weighted area of what passes, in two
  * steps. First the grid's cell centres inside the sampling disc are probed
  * for the box that holds every passing probe (widened by two cells each
  * way: what passes beyond the outermost passing probe lies within a cell of
@@ -98,12 +144,18 @@ static double row_sum(probe *p, double x0, size_t nx, double cell) {
  * (measured in tests/test_relillum.c) instead of linearly. Deterministic:
  * the same probes for every thread count. When no probe of the first step
  * passes, it is repeated with cells a quarter the size; a region that falls
- * between those too is missed. */
-static double integrate(pass_fn pass, const void *ctx, double h, double film_z, double plane_z,
-                        double cx, double cy, double radius, size_t grid) {
-  double D = plane_z - film_z, cell = 2 * radius / (double)grid;
-  probe p = {pass, ctx, h, film_z, D, 0};
+ * between those too is missed. Errors: RTF_ENOMEM. */
+static int integrate(prober *p, double cx, double cy, double radius, size_t grid, double *out) {
+  double cell = 2 * radius / (double)grid;
   double bx0 = INFINITY, bx1 = -INFINITY, by0 = INFINITY, by1 = -INFINITY;
+  row_scratch s;
+  *out = 0;
+  /* a row of the finer first-step grid, or of the box (at most grid + 1
+   * cells across, by the rounding of its cell below) */
+  if (scratch_init(&s, 4 * grid + 2)) {
+    scratch_free(&s);
+    return RTF_ENOMEM;
+  }
   /* Nothing found: once more with cells a quarter the size, for a pupil
    * smaller than a cell (the last heights of a wide field). */
   for (int pass_no = 0; pass_no < 2 && !(bx0 <= bx1); pass_no++) {
@@ -113,17 +165,23 @@ static double integrate(pass_fn pass, const void *ctx, double h, double film_z, 
       double y = cy - radius + ((double)iy + 0.5) * c1, dy = y - cy;
       if (dy * dy >= radius * radius) continue;
       double half = sqrt(radius * radius - dy * dy);
-      p.y = y;
+      size_t k = 0;
       for (size_t ix = 0; ix < g1; ix++) {
         double x = cx - radius + ((double)ix + 0.5) * c1;
-        if ((x - cx) * (x - cx) > half * half) continue;
-        if (!probe_pass(&p, x)) continue;
-        bx0 = fmin(bx0, x), bx1 = fmax(bx1, x), by0 = fmin(by0, y), by1 = fmax(by1, y);
+        if ((x - cx) * (x - cx) <= half * half) s.x[k++] = x;
       }
+      if (!k) continue;
+      p->y = y;
+      p->pass(p, k, s.x, s.ok);
+      for (size_t i = 0; i < k; i++)
+        if (s.ok[i]) bx0 = fmin(bx0, s.x[i]), bx1 = fmax(bx1, s.x[i]), by0 = fmin(by0, y), by1 = fmax(by1, y);
     }
     cell = c1;
   }
-  if (!(bx0 <= bx1)) return 0;
+  if (!(bx0 <= bx1)) {
+    scratch_free(&s);
+    return RTF_OK;
+  }
   /* two cells: what passes reaches at most a cell beyond the outermost
    * passing probe, and the box's first and last probes (half a cell of the
    * finer grid in) must lie outside it */
@@ -132,14 +190,15 @@ static double integrate(pass_fn pass, const void *ctx, double h, double film_z, 
   size_t nx = (size_t)ceil((bx1 - bx0) / c2 - 1e-9), ny = (size_t)ceil((by1 - by0) / c2 - 1e-9);
   if (nx < 1) nx = 1;
   if (ny < 1) ny = 1;
+  if (nx > s.cap) nx = s.cap; /* never: nx <= grid + 1 */
   double total = 0;
   /* Rolling over rows: sums of rows iy - 1 (prev), iy (cur) and iy + 1. */
   double prev = 0, cur = 0;
   for (size_t iy = 0; iy <= ny; iy++) {
     double next = 0;
     if (iy < ny) {
-      p.y = by0 + ((double)iy + 0.5) * c2;
-      next = row_sum(&p, bx0, nx, c2);
+      p->y = by0 + ((double)iy + 0.5) * c2;
+      next = row_sum(p, &s, bx0, nx, c2);
     }
     if (iy > 0) {
       /* finish row iy - 1 */
@@ -148,8 +207,8 @@ static double integrate(pass_fn pass, const void *ctx, double h, double film_z, 
       if (tip) {
         double band = 0, y0 = by0 + (double)r * c2;
         for (int k = 0; k < TIP_ROWS; k++) {
-          p.y = y0 + ((double)k + 0.5) * c2 / TIP_ROWS;
-          band += row_sum(&p, bx0, nx, c2);
+          p->y = y0 + ((double)k + 0.5) * c2 / TIP_ROWS;
+          band += row_sum(p, &s, bx0, nx, c2);
         }
         total += band / TIP_ROWS;
       } else
@@ -158,7 +217,9 @@ static double integrate(pass_fn pass, const void *ctx, double h, double film_z, 
     }
     cur = next;
   }
-  return total * c2 / (D * D);
+  scratch_free(&s);
+  *out = total * c2 / (p->D * p->D);
+  return RTF_OK;
 }
 
 static int normalise(size_t n, double *ri, int on, rtf_error *err) {
@@ -182,14 +243,20 @@ static int check(size_t n, const double *heights, const rtf_relillum_options *o,
   return RTF_OK;
 }
 
-typedef struct mapper_ctx {
-  const rtf_mapper *m;
-} mapper_ctx;
-
-static int mapper_pass(const void *ctx, const rtf_ray *ray) {
-  const rtf_mapper *m = ((const mapper_ctx *)ctx)->m;
-  rtf_ray out;
-  return m->map(m->ctx, ray, &out);
+/* A row through the mapper, RTF_MAPPER_BATCH rays at a time. */
+static void mapper_pass(prober *p, size_t n, const double *x, uint8_t *ok) {
+  rtf_mapblock *b = p->blk;
+  double o[3] = {0, p->h, p->film_z}, d[3];
+  for (size_t i0 = 0; i0 < n; i0 += RTF_MAPPER_BATCH) {
+    size_t m = n - i0 < RTF_MAPPER_BATCH ? n - i0 : RTF_MAPPER_BATCH;
+    b->n = 0;
+    for (size_t i = 0; i < m; i++) {
+      probe_dir(p, x[i0 + i], d);
+      rtf_mapblock_push(b, o, d);
+    }
+    rtf_mapblock_run(b);
+    for (size_t i = 0; i < m; i++) ok[i0 + i] = b->pass[i] != 0;
+  }
 }
 
 int rtf_relillum_mapper(const rtf_mapper *m, double film_distance, size_t n,
@@ -209,13 +276,20 @@ int rtf_relillum_mapper(const rtf_mapper *m, double film_distance, size_t n,
                          "relillum: film at z = %g must lie behind the input (z = %g) and the "
                          "aperture disc (z = %g, radius %g)",
                          film_z, m->input_z, m->aperture_z, m->aperture_radius);
-  mapper_ctx c = {m};
   double radius = m->aperture_radius * opt->margin;
+  int failed = 0;
 #ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic)
+#pragma omp parallel for schedule(dynamic) reduction(| : failed)
 #endif
-  for (size_t i = 0; i < n; i++)
-    ri[i] = integrate(mapper_pass, &c, heights[i], film_z, m->aperture_z, 0, 0, radius, opt->grid);
+  for (size_t i = 0; i < n; i++) {
+    rtf_mapblock b;
+    prober p = {mapper_pass, heights[i], film_z, m->aperture_z - film_z, 0, NULL, &b};
+    ri[i] = 0;
+    failed |= rtf_mapblock_init(&b, m, NULL) != RTF_OK ||
+              integrate(&p, 0, 0, radius, opt->grid, &ri[i]) != RTF_OK;
+    rtf_mapblock_free(&b);
+  }
+  if (failed) return rtf_error_set(err, RTF_ENOMEM, "relillum: out of memory");
   return normalise(n, ri, opt->normalise, err);
 }
 
@@ -224,12 +298,16 @@ typedef struct raypass_ctx {
   double input_z;
 } raypass_ctx;
 
-static int raypass_pass(const void *ctx, const rtf_ray *ray) {
-  const raypass_ctx *c = ctx;
-  double t = (c->input_z - ray->o[2]) / ray->d[2];
-  rtf_ray at = {{ray->o[0] + t * ray->d[0], ray->o[1] + t * ray->d[1], c->input_z},
-                {ray->d[0], ray->d[1], ray->d[2]}};
-  return rtf_raypass_pass_ray(c->rp, &at);
+/* A row through the ray-pass function alone, ray by ray (a query is cheap). */
+static void raypass_pass(prober *p, size_t n, const double *x, uint8_t *ok) {
+  const raypass_ctx *c = p->ctx;
+  for (size_t i = 0; i < n; i++) {
+    double d[3];
+    probe_dir(p, x[i], d);
+    double t = (c->input_z - p->film_z) / d[2];
+    rtf_ray at = {{t * d[0], p->h + t * d[1], c->input_z}, {d[0], d[1], d[2]}};
+    ok[i] = rtf_raypass_pass_ray(c->rp, &at) != 0;
+  }
 }
 
 int rtf_relillum_raypass(const rtf_raypass *rp, const rtf_relillum_geometry *g, size_t n,
@@ -264,11 +342,15 @@ int rtf_relillum_raypass(const rtf_raypass *rp, const rtf_relillum_geometry *g, 
   radius *= opt->margin;
   raypass_ctx c = {rp, g->input_z};
   double plane_z = g->input_z + rtf_raypass_plane_distance(rp);
+  int failed = 0;
 #ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic)
+#pragma omp parallel for schedule(dynamic) reduction(| : failed)
 #endif
-  for (size_t i = 0; i < n; i++)
-    ri[i] = integrate(raypass_pass, &c, heights[i], film_z, plane_z, 0, 0, radius, opt->grid);
+  for (size_t i = 0; i < n; i++) {
+    prober p = {raypass_pass, heights[i], film_z, plane_z - film_z, 0, &c, NULL};
+    failed |= integrate(&p, 0, 0, radius, opt->grid, &ri[i]) != RTF_OK;
+  }
+  if (failed) return rtf_error_set(err, RTF_ENOMEM, "relillum: out of memory");
   return normalise(n, ri, opt->normalise, err);
 }
 
