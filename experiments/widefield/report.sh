@@ -17,7 +17,7 @@ cat <<EOF
 Two wide lenses: \`wideangle200deg\` (rays leave up to 85° from the axis on the paper's plan) and
 \`fisheye10mm\`, the Muller 16 mm f/4 155.9° fisheye of Smith's *Modern Lens Design* p. 164 as pbrt
 ships it scaled to 10 mm (rays up to 77°). Scripts: \`experiments/widefield/run.sh MODE [1|2]\`
-(study 1 and 2; full mode: study 2 alone took 58 min on the 2 cores shared with other work),
+(study 1 and 2; full mode: study 2 alone took about 10 min on 2 lightly loaded cores, 58 min when they were shared with other work),
 \`circle.sh MODE\` (Appendix B, 9 min);
 not part of \`make experiments\`; \`report.sh\` writes this section.
 
