@@ -290,10 +290,53 @@ static int make_reference(chooser *c, rtf_error *err) {
   return RTF_OK;
 }
 
+/* Judge a fitted model as candidate `cand` (whose recipe, fit time and
+ * costs the caller has set): held-out position RMS against the exact lens
+ * and the worst ESF point shift, in pixels. */
+static int judge(chooser *c, const rtf_model *m, rtf_choose_candidate *cand, rtf_error *err) {
+  const rtf_choose_options *o = c->o;
+  double t0 = now_s();
+  cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
+  cand->size_bytes = rtf_model_size_bytes(m);
+  rtf_eval_options eo;
+  rtf_eval_options_default(&eo);
+  eo.rays = o->eval_rays;
+  eo.seed = o->seed;
+  rtf_eval_result ev;
+  int st = rtf_eval_lens(m, c->lens, &eo, &ev, err);
+  if (st) return st;
+  double px = 1e-3 * o->pixel_um;
+  cand->pos_rms_px = ev.position_um.rms / o->pixel_um;
+  rtf_model_mapper_ctx mc = {m, 0};
+  rtf_mapper mm;
+  rtf_model_mapper(&mc, &mm);
+  double worst = 0;
+  for (size_t k = 0; k < c->nesf; k++) {
+    rtf_error ignored;
+    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
+      worst = INFINITY; /* no ESF through the model at all */
+      break;
+    }
+    for (int l = 0; l < NLEVELS; l++) {
+      double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
+      double s = fabs(x - c->cross[k][l]) / px;
+      worst = isnan(s) ? INFINITY : fmax(worst, s);
+    }
+  }
+  cand->esf_shift_px = worst;
+  cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
+  cand->judge_seconds = now_s() - t0;
+  char lab[128];
+  rtf_recipe_label(&cand->recipe, lab, sizeof lab);
+  logf_(c, "%s: %zu ops per ray, position RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.2f s, judged "
+        "in %.2f s)", lab, cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px,
+        cand->passes ? "meets the tolerance" : "too coarse", cand->fit_seconds, cand->judge_seconds);
+  return RTF_OK;
+}
+
 /* Fit and judge one candidate; *model is kept when keep is set. */
 static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand, rtf_model **keep,
                    rtf_error *err) {
-  const rtf_choose_options *o = c->o;
   rtf_build_options bo;
   int st = rtf_recipe_check(job, err);
   if (st) return st;
@@ -327,45 +370,92 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
   }
   cand->fit_seconds = now_s() - t0;
   if (!job->sparse) cand->recipe.terms = rep.nterms[RTF_OUT_X];
-  cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
-  cand->size_bytes = rtf_model_size_bytes(m);
-  rtf_eval_options eo;
-  rtf_eval_options_default(&eo);
-  eo.rays = o->eval_rays;
-  eo.seed = o->seed;
-  rtf_eval_result ev;
-  if ((st = rtf_eval_lens(m, c->lens, &eo, &ev, err))) {
+  if ((st = judge(c, m, cand, err))) {
     rtf_model_free(m);
     return st;
   }
-  double px = 1e-3 * o->pixel_um;
-  cand->pos_rms_px = ev.position_um.rms / o->pixel_um;
-  rtf_model_mapper_ctx mc = {m, 0};
-  rtf_mapper mm;
-  rtf_model_mapper(&mc, &mm);
-  double worst = 0;
-  for (size_t k = 0; k < c->nesf; k++) {
-    rtf_error ignored;
-    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
-      worst = INFINITY; /* no ESF through the model at all */
-      break;
-    }
-    for (int l = 0; l < NLEVELS; l++) {
-      double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
-      double s = fabs(x - c->cross[k][l]) / px;
-      worst = isnan(s) ? INFINITY : fmax(worst, s);
-    }
-  }
-  cand->esf_shift_px = worst;
-  cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
-  char lab[128];
-  rtf_recipe_label(&cand->recipe, lab, sizeof lab);
-  logf_(c, "%s: %zu ops per ray, position RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.1f s)", lab,
-        cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px, cand->passes ? "meets the tolerance" : "too coarse",
-        cand->fit_seconds);
   if (keep) *keep = m;
   else rtf_model_free(m);
   return RTF_OK;
+}
+
+/* The sparse budgets of one selector from one greedy path per output
+ * (rtf_build_sparse_path): the selection to budget b is the start of the
+ * selection to any larger one, so each budget costs one least-squares
+ * solution instead of a whole fit. Held-out stopping is off on that path
+ * (holdout-every=0 in the candidates' recipes): a budget means its terms,
+ * and the judging rays are held out anyway. */
+typedef struct path_state {
+  chooser *c;
+  const rtf_recipe *job;          /* the selector's recipe; terms set per budget */
+  rtf_choose_candidate *cand;     /* the array */
+  size_t *ncand, *chosen;
+  rtf_model **best;
+  double t0;
+  int st;                         /* a failure inside the callback */
+  int stopped;                    /* the callback ended the path: nothing cheaper can come */
+  rtf_error *err;
+} path_state;
+
+/* The provenance rtf_build_model writes and the path leaves out: which
+ * ray-pass function, what it was fitted to and auto's record. */
+static int path_provenance(const chooser *c, const rtf_recipe *job, rtf_model *m) {
+  json_t *fit = json_object_get(m->extension, "fit");
+  if (!json_is_object(fit)) return 1;
+  int bad = 0;
+  const rtf_raypass *rp = m->wl[0].raypass;
+  bad |= json_object_set_new(fit, "raypass", json_string(rp ? rtf_raypass_method_name(rp) : "none"));
+  if (rp) {
+    bad |= json_object_set_new(fit, "raypass_boundary", json_string(c->bd->traced ? "traced" : "estimated"));
+    if (c->bd->traced) bad |= json_object_set_new(fit, "raypass_boundary_tolerance", json_real(c->bd->tolerance));
+    if (job->raypass == &rtf_raypass_auto && c->auto_json)
+      bad |= json_object_set(fit, "raypass_auto", c->auto_json);
+  }
+  bad |= json_object_set_new(fit, "holdout_every", json_integer(0));
+  return bad;
+}
+
+/* A copy of a model, through its JSON (what is saved is what is kept). */
+static int model_copy(const rtf_model *m, rtf_model **out, rtf_error *err) {
+  json_t *root;
+  int st = rtf_model_to_json(m, &root, err);
+  if (st) return st;
+  char *text = json_dumps(root, JSON_COMPACT | JSON_REAL_PRECISION(17));
+  json_decref(root);
+  if (!text) return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
+  st = rtf_model_parse(text, strlen(text), "choose", out, err);
+  free(text);
+  return st;
+}
+
+static int on_budget(void *user, size_t budget, const rtf_model *model, const rtf_build_report *rep) {
+  path_state *p = user;
+  chooser *c = p->c;
+  rtf_choose_candidate *k = &p->cand[*p->ncand];
+  memset(k, 0, sizeof *k);
+  k->recipe = *p->job;
+  k->recipe.terms = budget;
+  double t = now_s();
+  k->fit_seconds = t - p->t0;
+  (void)rep;
+  rtf_model *m = (rtf_model *)model; /* borrowed; its provenance completed in place */
+  if (path_provenance(c, p->job, m)) {
+    p->st = rtf_error_set(p->err, RTF_ENOMEM, "choose: out of memory");
+    return 1;
+  }
+  if ((p->st = judge(c, m, k, p->err))) return 1;
+  p->t0 = now_s();
+  ++*p->ncand;
+  int cheaper = !*p->best || k->ops_per_ray < p->cand[*p->chosen].ops_per_ray;
+  if (k->passes && cheaper) {
+    rtf_model *copy;
+    if ((p->st = model_copy(m, &copy, p->err))) return 1;
+    rtf_model_free(*p->best);
+    *p->best = copy;
+    *p->chosen = *p->ncand - 1;
+    return p->stopped = 1;
+  }
+  return p->stopped = !cheaper;
 }
 
 int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choose_log_fn log,
@@ -406,6 +496,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   /* A sensor larger than the lens's image circle: judge the part of it the
    * lens lights (its corners get no light at all), and say so. */
   res->sensor_half_diagonal_mm = c.hd;
+  double tstage = now_s();
   double circle = image_circle(&c, c.hd);
   if (!(circle > 0)) {
     st = rtf_error_set(err, RTF_EINVAL, "choose: no light reaches the film axis (film %g mm)", c.film);
@@ -431,6 +522,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   plan.progress = NULL;
   rtf_recipe_plan(&o->base, &plan);
   double t0 = now_s();
+  res->setup_seconds = t0 - tstage;
   if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) {
     if (st != RTF_EINVAL) goto done;
     /* The sensor reaches past the lens's own field: sample the whole field. */
@@ -444,10 +536,14 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   res->max_input_height_mm = c.rd->plan.max_height_mm;
   res->film_distance_mm = c.film;
   res->data_rays = c.rd->n;
+  res->data_seconds = now_s() - t0;
   logf_(&c, "sensor half-diagonal %.4g mm reaches input-plane height %.4g mm; data set %zu rays over "
-        "%zu heights (%.1f s); film distance %.6g mm", c.hd, c.rd->plan.max_height_mm, c.rd->n, c.rd->nheights,
-        now_s() - t0, c.film);
+        "%zu heights and its boundary (%.1f s; image circle and field %.1f s); film distance %.6g mm", c.hd,
+        c.rd->plan.max_height_mm, c.rd->n, c.rd->nheights, res->data_seconds, res->setup_seconds, c.film);
+  t0 = now_s();
   if ((st = make_reference(&c, err))) goto done;
+  res->reference_seconds = now_s() - t0;
+  t0 = now_s();
   res->esf_noise_px = c.floor_px;
   res->esf_rays_per_pixel = c.rays;
   const rtf_raypass_method *const *rps = o->raypass;
@@ -488,9 +584,34 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     }
     /* Sparse budgets: cost grows with the budget, so stop at the first that
      * passes or that costs no less than the best so far. */
-    for (size_t sel = 0; sel < o->nselectors; sel++)
-    for (size_t b = 0; b < nb; b++) {
+    for (size_t sel = 0; sel < o->nselectors; sel++) {
       rtf_recipe job;
+      rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[nb - 1], &job);
+      job.raypass = rps[q];
+      /* One greedy path for all budgets, unless the recipe stops on a
+       * tolerance (then each budget is its own fit) or auto is not resolved
+       * yet (its record comes from a whole fit). */
+      if (nb && !(job.tol_position_um > 0) && !(job.tol_direction_mrad > 0) &&
+          (job.raypass != &rtf_raypass_auto || c.auto_method)) {
+        job.holdout_every = 0;
+        if ((st = rtf_recipe_check(&job, err))) goto done;
+        rtf_build_options bo;
+        rtf_recipe_build_options(&job, &bo);
+        bo.check_fit = 0;
+        bo.output_auto = 0;
+        bo.boundary = c.bd;
+        if (bo.raypass == &rtf_raypass_auto) bo.raypass = c.auto_method;
+        path_state ps = {&c, &job, cand, &ncand, &chosen, &best, now_s(), RTF_OK, 0, err};
+        st = rtf_build_sparse_path(c.rd, &bo, budgets, nb, on_budget, &ps, err);
+        if (ps.st) {
+          st = ps.st;
+          goto done;
+        }
+        if (st && ps.stopped) st = RTF_OK; /* "stopped by the caller" */
+        if (st) goto done;
+        continue;
+      }
+    for (size_t b = 0; b < nb; b++) {
       rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[b], &job);
       job.raypass = rps[q];
       rtf_model *m = NULL;
@@ -506,7 +627,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
       rtf_model_free(m);
       if (!cheaper) break;
     }
+    }
   }
+  res->candidates_seconds = now_s() - t0;
   if (!best) {
     double bp = INFINITY, bs = INFINITY;
     for (size_t i = 0; i < ncand; i++) {

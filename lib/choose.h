@@ -66,7 +66,8 @@ typedef struct rtf_choose_candidate {
   size_t ops_per_ray, size_bytes;
   double pos_rms_px, esf_shift_px;
   int passes;
-  double fit_seconds;
+  double fit_seconds;         /* wall-clock: fitting it */
+  double judge_seconds;       /* wall-clock: its held-out rays and ESFs */
 } rtf_choose_candidate;
 
 typedef struct rtf_choose_result {
@@ -82,6 +83,9 @@ typedef struct rtf_choose_result {
   size_t data_rays;
   double esf_noise_px;        /* how far the exact ESF points move with another seed */
   size_t esf_rays_per_pixel;  /* the rays per pixel the ESFs were judged at */
+  /* Wall-clock seconds by stage: image circle and field, data set and
+   * boundary, the exact ESFs and their noise floor, all candidates. */
+  double setup_seconds, data_seconds, reference_seconds, candidates_seconds;
 } rtf_choose_result;
 
 /* Log lines for people (as the sweep's). */
