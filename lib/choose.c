@@ -22,6 +22,9 @@
 
 #define NLEVELS 3
 static const double levels[NLEVELS] = {0.1, 0.5, 0.9};
+/* Seeds every ESF is computed at: the options' seed and two others. */
+#define NSEEDS 3
+static uint64_t seed_of(const rtf_choose_options *o, int j) { return o->seed + 1000003 * (uint64_t)j; }
 
 /* Sparse budgets per output tried when none are given. */
 static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
@@ -83,11 +86,13 @@ typedef struct chooser {
   size_t nesf;                  /* ESF curves: distances x {on, off axis} */
   rtf_esf_opts esf[2 * RTF_CHOOSE_MAX_DISTANCES];
   double *pos[2 * RTF_CHOOSE_MAX_DISTANCES];
-  double cross[2 * RTF_CHOOSE_MAX_DISTANCES][NLEVELS];
+  /* The exact curves' crossings of the levels at each of NSEEDS seeds. */
+  double cross[NSEEDS][2 * RTF_CHOOSE_MAX_DISTANCES][NLEVELS];
   double *buf;
   size_t npos;
-  double floor_px;              /* sampling noise of one curve's points */
-  size_t rays;                  /* ESF rays per pixel that floor was reached at */
+  double floor_px;              /* seed-to-seed spread of the exact curves' points */
+  size_t rays;                  /* ESF rays per pixel judged at now */
+  double noise_px;              /* the largest judge noise a verdict rested on */
   /* The positions judged per curve: a few either side of each crossing of
    * the exact curve, where alone the 10/50/90 % points are decided, so that
    * many rays per pixel stay affordable. */
@@ -167,30 +172,34 @@ static void make_windows(chooser *c, size_t k, const double *v) {
   for (size_t i = 0; i < m; i++) c->wpos[k][i] = c->pos[k][idx[i]];
 }
 
-/* The exact ESFs at the options' rays per pixel, and their noise floor: how
- * far the 10/50/90 % points move with each of two other seeds (a shift below
- * this says nothing). */
+/* The exact ESFs at `rays` rays per pixel and NSEEDS seeds: their crossings,
+ * and how far those move from seed to seed (floor_px, for the log: the
+ * judge compares model and lens on the same random numbers, whose
+ * difference is far quieter than either curve). */
 static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_error *err) {
   const rtf_choose_options *o = c->o;
   c->floor_px = 0;
+  c->rays = rays;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_esf_opts *e = &c->esf[k];
     e->rays_per_pixel = rays;
-    int st = rtf_esf_disc(m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err);
-    if (st) return rtf_error_prefix(err, st, "choose: exact lens ESF");
-    for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
-    for (int again = 1; again <= 2; again++) {
+    for (int j = 0; j < NSEEDS; j++) {
       rtf_esf_opts e2 = *e;
-      e2.seed = o->seed + 1000003 * (uint64_t)again;
-      if ((st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err)))
-        return rtf_error_prefix(err, st, "choose: exact lens ESF");
+      e2.seed = seed_of(o, j);
+      int st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err);
+      if (st) return rtf_error_prefix(err, st, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
         double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
-        double d = fabs(x - c->cross[k][l]) / e->pixel_mm;
-        c->floor_px = isnan(d) ? INFINITY : fmax(c->floor_px, d);
+        c->cross[j][k][l] = x;
+        if (j) {
+          double d = fabs(x - c->cross[0][k][l]) / e->pixel_mm;
+          c->floor_px = isnan(d) ? INFINITY : fmax(c->floor_px, d);
+        }
       }
     }
   }
+  logf_(c, "exact ESFs at %zu rays per pixel: their points move by up to %.3g px from seed to seed", rays,
+        c->floor_px);
   return RTF_OK;
 }
 
@@ -269,25 +278,10 @@ static int make_reference(chooser *c, rtf_error *err) {
         return rtf_error_prefix(err, st, "choose: exact lens ESF");
       make_windows(c, k, c->buf);
     }
-  /* Never judge against a metric noisier than a quarter of the tolerance:
-   * raise the rays per pixel fourfold until its floor is below that. */
-  size_t rays = o->rays_per_pixel;
-  for (;;) {
-    int st = measure_reference(c, &m, rays, err);
-    if (st) return st;
-    logf_(c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
-          c->floor_px, rays);
-    if (c->floor_px <= 0.25 * o->tolerance_px) break;
-    if (rays > o->max_rays_per_pixel / 4)
-      return rtf_error_set(err, RTF_ERANGE,
-                           "choose: the ESF's sampling noise (%.3g px at %zu rays per pixel) stays above a "
-                           "quarter of the %g px tolerance, and %zu rays per pixel is the most tried "
-                           "(--max-rays-per-pixel); no model can be judged", c->floor_px, rays, o->tolerance_px,
-                           o->max_rays_per_pixel);
-    rays *= 4;
-  }
-  c->rays = rays;
-  return RTF_OK;
+  /* Judged at the options' rays per pixel to start with; judge() raises
+   * them when a verdict would rest on a noisier metric than a quarter of
+   * the tolerance. */
+  return measure_reference(c, &m, o->rays_per_pixel, err);
 }
 
 /* Judge a fitted model as candidate `cand` (whose recipe, fit time and
@@ -310,20 +304,61 @@ static int judge(chooser *c, const rtf_model *m, rtf_choose_candidate *cand, rtf
   rtf_model_mapper_ctx mc = {m, 0};
   rtf_mapper mm;
   rtf_model_mapper(&mc, &mm);
-  double worst = 0;
-  for (size_t k = 0; k < c->nesf; k++) {
-    rtf_error ignored;
-    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
-      worst = INFINITY; /* no ESF through the model at all */
+  /* The ESF shift on common random numbers: model and lens see the same
+   * rays at each seed. Its noise is how far the signed shifts move between
+   * seeds; a verdict that rests on the ESF (position within the tolerance,
+   * shift not beyond it by more than its noise) is made only once that
+   * noise is at most a quarter of the tolerance: until then the rays per
+   * pixel are raised fourfold, the exact curves remeasured, and the model
+   * judged again. */
+  for (;;) {
+    double worst = 0, noise = 0, d0[2 * RTF_CHOOSE_MAX_DISTANCES][NLEVELS];
+    for (int j = 0; j < NSEEDS && isfinite(worst); j++)
+      for (size_t k = 0; k < c->nesf; k++) {
+        rtf_esf_opts e = c->esf[k];
+        e.seed = seed_of(o, j);
+        rtf_error ignored;
+        if (rtf_esf_disc(&mm, &e, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
+          worst = INFINITY; /* no ESF through the model at all */
+          break;
+        }
+        for (int l = 0; l < NLEVELS; l++) {
+          double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
+          double d = (x - c->cross[j][k][l]) / px;
+          if (isnan(d)) {
+            worst = INFINITY;
+            break;
+          }
+          if (j == 0) {
+            d0[k][l] = d;
+            worst = fmax(worst, fabs(d));
+          } else
+            noise = fmax(noise, fabs(d - d0[k][l]));
+        }
+        if (!isfinite(worst)) break;
+      }
+    cand->esf_shift_px = worst;
+    cand->esf_noise_px = isfinite(worst) ? noise : NAN;
+    int decided = !isfinite(worst) || cand->pos_rms_px > o->tolerance_px || worst - noise > o->tolerance_px ||
+                  noise <= 0.25 * o->tolerance_px;
+    if (decided) {
+      if (isfinite(worst) && cand->pos_rms_px <= o->tolerance_px) c->noise_px = fmax(c->noise_px, noise);
       break;
     }
-    for (int l = 0; l < NLEVELS; l++) {
-      double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
-      double s = fabs(x - c->cross[k][l]) / px;
-      worst = isnan(s) ? INFINITY : fmax(worst, s);
-    }
+    if (c->rays > o->max_rays_per_pixel / 4)
+      return rtf_error_set(err, RTF_ERANGE,
+                           "choose: the ESF shift's sampling noise (%.3g px at %zu rays per pixel, common random "
+                           "numbers) stays above a quarter of the %g px tolerance, and %zu rays per pixel is the "
+                           "most tried (--max-rays-per-pixel); no model can be judged",
+                           noise, c->rays, o->tolerance_px, o->max_rays_per_pixel);
+    logf_(c, "ESF shift %.3g px with noise %.3g px (more than a quarter of the tolerance): %zu rays per pixel",
+          worst, noise, 4 * c->rays);
+    rtf_mapper lm;
+    rtf_tracer_mapper(c->tr, &lm);
+    int st = measure_reference(c, &lm, 4 * c->rays, err);
+    if (st) return st;
   }
-  cand->esf_shift_px = worst;
+  cand->esf_rays_per_pixel = c->rays;
   cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
   cand->judge_seconds = now_s() - t0;
   char lab[128];
@@ -544,8 +579,6 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   if ((st = make_reference(&c, err))) goto done;
   res->reference_seconds = now_s() - t0;
   t0 = now_s();
-  res->esf_noise_px = c.floor_px;
-  res->esf_rays_per_pixel = c.rays;
   const rtf_raypass_method *const *rps = o->raypass;
   const size_t nrp = o->nraypass;
   size_t cap = nrp * ((size_t)o->max_dense_degree + o->nselectors * nb + 1);
@@ -643,6 +676,9 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
                        o->tolerance_px, o->pixel_um, bp, bs);
   }
 done:
+  res->esf_noise_px = c.noise_px;
+  res->esf_seed_noise_px = c.floor_px;
+  res->esf_rays_per_pixel = c.rays;
   res->cand = cand;
   res->ncand = ncand;
   res->chosen = best ? chosen : ncand;

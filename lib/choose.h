@@ -46,8 +46,9 @@ typedef struct rtf_choose_options {
   const rtf_raypass_method *const *raypass;
   size_t nraypass;
   size_t rays_per_pixel;            /* ESF, to start with (default 2000): raised fourfold
-                                       while the exact ESF's noise floor exceeds a
-                                       quarter of the tolerance */
+                                       while a verdict would rest on an ESF shift whose
+                                       noise (common random numbers, three seeds)
+                                       exceeds a quarter of the tolerance */
   size_t max_rays_per_pixel;        /* ... up to this (default 512000); beyond,
                                        RTF_ERANGE: no model is judged */
   size_t esf_points;                /* positions per ESF (default 101) */
@@ -65,6 +66,9 @@ typedef struct rtf_choose_candidate {
   rtf_recipe recipe;          /* a dense one's `terms`: the terms its x polynomial has */
   size_t ops_per_ray, size_bytes;
   double pos_rms_px, esf_shift_px;
+  double esf_noise_px;        /* how far its ESF shifts move with other random numbers
+                                 (model and lens on the same ones); NAN: no ESF */
+  size_t esf_rays_per_pixel;  /* judged at */
   int passes;
   double fit_seconds;         /* wall-clock: fitting it */
   double judge_seconds;       /* wall-clock: its held-out rays and ESFs */
@@ -81,8 +85,11 @@ typedef struct rtf_choose_result {
   double max_input_height_mm; /* the data set's largest field height */
   double film_distance_mm;
   size_t data_rays;
-  double esf_noise_px;        /* how far the exact ESF points move with another seed */
-  size_t esf_rays_per_pixel;  /* the rays per pixel the ESFs were judged at */
+  double esf_noise_px;        /* the largest noise of the ESF shift a verdict rested on
+                                 (candidates within the position tolerance): at most a
+                                 quarter of the tolerance */
+  double esf_seed_noise_px;   /* how far the exact ESF points move with other seeds */
+  size_t esf_rays_per_pixel;  /* the rays per pixel the ESFs were judged at last */
   /* Wall-clock seconds by stage: image circle and field, data set and
    * boundary, the exact ESFs and their noise floor, all candidates. */
   double setup_seconds, data_seconds, reference_seconds, candidates_seconds;

@@ -44,11 +44,16 @@ if [ -s "$dir/m24.json" ] && grep -q '"raypass"' "$dir/m24.json"; then pass "mod
 check "impossible tolerance fails" 1 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --tolerance 0.0001 --max-dense 3 $coarse -o "$dir/none.json"
 if grep -q 'no model meets\|no model can be judged' "$dir/err" && [ ! -e "$dir/none.json" ]; then pass "no file, message says why"; else fail "no file, message"; fi
 if grep -q 'choose: choose:' "$dir/err"; then fail "command name doubled"; sed 's/^/# /' "$dir/err"; else pass "command name said once"; fi
-# The ESF judge is never noisier than a quarter of the tolerance: the last
-# noise floor logged is at most 0.25 x 0.25 px.
-floor=$(sed -n 's/.*move by up to \([0-9.e+-]*\) px.*/\1/p' "$dir/c24.err" | tail -1)
-if [ -n "$floor" ] && awk -v f="$floor" 'BEGIN { exit !(f <= 0.0625) }'; then pass "ESF noise floor $floor px <= tolerance / 4"
-else fail "ESF noise floor '$floor' px <= tolerance / 4"; sed 's/^/# /' "$dir/c24.err"; fi
+# The ESF judge is never noisier than a quarter of the tolerance: the shifts
+# the verdicts rested on move by at most 0.25 x 0.25 px between seeds, and so
+# does every ESF noise in the table of a candidate within the position
+# tolerance (the chosen one is).
+floor=$(sed -n 's/.*move by at most \([0-9.e+-]*\) px with other seeds.*/\1/p' "$dir/c24")
+if [ -n "$floor" ] && awk -v f="$floor" 'BEGIN { exit !(f <= 0.0625) }'; then pass "ESF noise $floor px <= tolerance / 4"
+else fail "ESF noise '$floor' px <= tolerance / 4"; sed 's/^/# /' "$dir/c24"; fi
+cn=$(awk '$NF == "chosen" { print $5 }' "$dir/c24")
+if [ -n "$cn" ] && awk -v f="$cn" 'BEGIN { exit !(f <= 0.0625) }'; then pass "chosen model's ESF noise $cn px <= tolerance / 4"
+else fail "chosen model's ESF noise '$cn' px"; sed 's/^/# /' "$dir/c24"; fi
 # auto (the default) records its choice and the runners-up in the provenance.
 if grep -q '"raypass_auto"' "$dir/m24.json" && grep -q '"heldout_misclassified"' "$dir/m24.json"; then pass "auto choice in the provenance"
 else fail "auto choice in the provenance"; fi

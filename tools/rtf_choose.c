@@ -47,9 +47,11 @@ static const char *usage =
     "                       fitted to the pupil boundary, bisected through the lens\n"
     "                       at every height of the data set\n"
     "  --heights N, --rings N   data set (default %zu x %zu)\n"
-    "  --rays-per-pixel N   ESF rays per pixel to start with (default %zu): raised\n"
-    "                       fourfold until the exact ESF's points move by at most a\n"
-    "                       quarter of the tolerance with other random numbers\n"
+    "  --rays-per-pixel N   ESF rays per pixel to start with (default %zu). Model and\n"
+    "                       lens are traced on the same random numbers at three\n"
+    "                       seeds; while a verdict would rest on an ESF shift that\n"
+    "                       moves by more than a quarter of the tolerance between\n"
+    "                       seeds, the rays per pixel are raised fourfold\n"
     "  --max-rays-per-pixel N   the most it raises to (default 512000); beyond, it\n"
     "                       stops and says so rather than judge on noise\n"
     "  --esf-points N       positions per ESF (default %zu)\n"
@@ -219,9 +221,10 @@ int rtf_cmd_choose(int argc, char **argv) {
     if (res.clipped)
       printf("note: the sensor's half-diagonal %.4g mm exceeds the lens's image circle; judged over its radius "
              "%.4g mm\n", res.sensor_half_diagonal_mm, res.half_diagonal_mm);
-    printf("ESF judged at %zu rays per pixel: the exact ESF's points move by at most %.3g px with other random "
-           "numbers (a quarter of the tolerance is %.3g px)\n", res.esf_rays_per_pixel, res.esf_noise_px,
-           0.25 * o.tolerance_px);
+    printf("ESF judged at %zu rays per pixel, model and lens on the same random numbers: the shifts the "
+           "verdicts rested on move by at most %.3g px with other seeds (a quarter of the tolerance is %.3g px; "
+           "the exact ESF's own points move by %.3g px)\n", res.esf_rays_per_pixel, res.esf_noise_px,
+           0.25 * o.tolerance_px, res.esf_seed_noise_px);
     printf("why: on a %g x %g mm sensor of %g um pixels (half-diagonal %.4g mm, fitted up to input height "
            "%.4g mm, film %.6g mm), its output-ray position RMS (held out) is %.3g px and its worst 10/50/90 %% ESF point "
            "shift %.3g px, both within %g px; nothing cheaper was\n",
@@ -231,12 +234,13 @@ int rtf_cmd_choose(int argc, char **argv) {
            "%zu candidates %.1f s)\n", res.setup_seconds + res.data_seconds + res.reference_seconds +
            res.candidates_seconds, res.setup_seconds, res.data_seconds, res.reference_seconds, res.ncand,
            res.candidates_seconds);
-    printf("%-34s %8s %10s %12s %s\n", "candidate (method,degree,terms,raypass)", "ops/ray", "position_px",
-           "esf_shift_px", "verdict");
+    printf("%-34s %8s %10s %12s %12s %s\n", "candidate (method,degree,terms,raypass)", "ops/ray", "position_px",
+           "esf_shift_px", "esf_noise_px", "verdict");
     for (size_t i = 0; i < res.ncand; i++) {
       const rtf_choose_candidate *k = &res.cand[i];
       rtf_recipe_label(&k->recipe, lab, sizeof lab);
-      printf("%-34s %8zu %10.3g %12.3g %s\n", lab, k->ops_per_ray, k->pos_rms_px, k->esf_shift_px,
+      printf("%-34s %8zu %10.3g %12.3g %12.3g %s\n", lab, k->ops_per_ray, k->pos_rms_px, k->esf_shift_px,
+             k->esf_noise_px,
              i == res.chosen ? "chosen" : k->passes ? "meets, dearer" : "too coarse");
     }
   }
