@@ -27,7 +27,7 @@ static const double levels[NLEVELS] = {0.1, 0.5, 0.9};
 static uint64_t seed_of(const rtf_choose_options *o, int j) { return o->seed + 1000003 * (uint64_t)j; }
 
 /* Sparse budgets per output tried when none are given. */
-static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
+static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80, 100, 120, 160};
 
 void rtf_choose_options_default(rtf_choose_options *o) {
   memset(o, 0, sizeof *o);
@@ -38,7 +38,7 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->ndistances = 1;
   o->film_distance_mm = NAN;
   o->off_axis = 0.7;
-  o->max_dense_degree = 12;
+  o->max_dense_degree = 15;
   rtf_recipe_default(&o->base);
   static const rtf_select_method *const ols[] = {&rtf_select_ols};
   static const rtf_raypass_method *const automatic[] = {&rtf_raypass_auto};
@@ -493,6 +493,71 @@ static int on_budget(void *user, size_t budget, const rtf_model *model, const rt
   return p->stopped = !cheaper;
 }
 
+/* Why no candidate met the tolerance, as plainly as the candidates show it.
+ * The position RMS in um does not depend on the pixel, so the pixel pitch at
+ * which the best one would do is said too. A position RMS that falls by
+ * less than half from the second-dearest to the dearest candidate of a kind
+ * (dense, or one selector's budgets) has stopped falling: the lens's mapping
+ * over this field is then beyond these polynomials, and more terms will not
+ * reach the tolerance. */
+static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate *cand, size_t n, rtf_error *err) {
+  size_t ip = n, is = n;
+  for (size_t i = 0; i < n; i++) {
+    if (ip == n || cand[i].pos_rms_px < cand[ip].pos_rms_px) ip = i;
+    if (is == n || cand[i].esf_shift_px < cand[is].esf_shift_px) is = i;
+  }
+  if (ip == n)
+    return rtf_error_set(err, RTF_ERANGE, "choose: no model meets %g px on %g um pixels: no candidate could be fitted",
+                         o->tolerance_px, o->pixel_um);
+  const double tol = o->tolerance_px, pum = o->pixel_um;
+  char lp[128], ls[128];
+  rtf_recipe_label(&cand[ip].recipe, lp, sizeof lp);
+  rtf_recipe_label(&cand[is].recipe, ls, sizeof ls);
+  double bp = cand[ip].pos_rms_px, bs = cand[is].esf_shift_px;
+  if (bp > tol) {
+    /* the dearest two of the best candidate's kind */
+    const rtf_choose_candidate *a = NULL, *b = NULL;
+    for (size_t i = 0; i < n; i++) {
+      const rtf_recipe *r = &cand[i].recipe, *q = &cand[ip].recipe;
+      if (r->sparse != q->sparse || r->selector != q->selector || r->raypass != q->raypass) continue;
+      if (!b || cand[i].ops_per_ray > b->ops_per_ray) a = b, b = &cand[i];
+      else if (!a || cand[i].ops_per_ray > a->ops_per_ray) a = &cand[i];
+    }
+    /* At the rate of the last step, how many more such steps to the tolerance. */
+    double rate = a && b ? b->pos_rms_px / a->pos_rms_px : NAN;
+    double steps = rate < 1 ? log(tol / bp) / log(rate) : INFINITY;
+    char esf[192];
+    if (isfinite(bs)) snprintf(esf, sizeof esf, "best ESF point shift %.3g px, %s", bs, ls);
+    else snprintf(esf, sizeof esf, "no model's ESF crossed the levels near the exact one's");
+    if (a && b && steps > 3) {
+      char la[128], lb[128];
+      rtf_recipe_label(&a->recipe, la, sizeof la);
+      rtf_recipe_label(&b->recipe, lb, sizeof lb);
+      return rtf_error_set(err, RTF_ERANGE,
+                           "choose: no model meets %g px on %g um pixels: the position RMS falls too slowly to get "
+                           "there (%s %.3g px, %s %.3g px = %.3g um; %.0f more such steps at that rate): the lens's "
+                           "rays over this field are beyond these polynomials, more terms will not do; pixels of "
+                           "%.3g um or more would (%s)",
+                           tol, pum, la, a->pos_rms_px, lb, b->pos_rms_px, bp * pum, fmin(steps, 1e6),
+                           bp * pum / tol, esf);
+    }
+    return rtf_error_set(err, RTF_ERANGE,
+                         "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px (%.3g um, "
+                         "%s), still falling with more terms: a larger --max-dense or --terms may reach it, pixels "
+                         "of %.3g um or more would (%s)",
+                         tol, pum, bp, bp * pum, lp, bp * pum / tol, esf);
+  }
+  /* The positions met it; the ESF did not, for any candidate. */
+  double low = INFINITY;
+  for (size_t i = 0; i < n; i++)
+    if (cand[i].pos_rms_px <= tol) low = fmin(low, cand[i].esf_shift_px);
+  return rtf_error_set(err, RTF_ERANGE,
+                       "choose: no model meets %g px on %g um pixels: the position RMS did (%.3g px, %s), but the "
+                       "ESF point shift of those models stays at %.3g px or more: the ray-pass function's edge "
+                       "moves the 10/90 %% points (another --raypass may do), or pixels of %.3g um or more would",
+                       tol, pum, bp, lp, low, isfinite(low) ? low * pum / tol : NAN);
+}
+
 int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choose_log_fn log,
                      void *user, rtf_model **model, rtf_choose_result *res, rtf_error *err) {
   *model = NULL;
@@ -663,18 +728,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     }
   }
   res->candidates_seconds = now_s() - t0;
-  if (!best) {
-    double bp = INFINITY, bs = INFINITY;
-    for (size_t i = 0; i < ncand; i++) {
-      bp = fmin(bp, cand[i].pos_rms_px);
-      bs = fmin(bs, cand[i].esf_shift_px);
-    }
-    st = rtf_error_set(err, RTF_ERANGE,
-                       "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px, "
-                       "the best ESF point shift %.3g px (larger pixels, a looser tolerance, more "
-                       "terms or, for the ESF, another ray-pass function would)",
-                       o->tolerance_px, o->pixel_um, bp, bs);
-  }
+  if (!best) st = explain_none(o, cand, ncand, err);
 done:
   res->esf_noise_px = c.noise_px;
   res->esf_seed_noise_px = c.floor_px;

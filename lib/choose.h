@@ -28,9 +28,10 @@ typedef struct rtf_choose_options {
   double film_distance_mm;          /* NAN: focused at distances[0] */
   double off_axis;                  /* off-axis ESF at this fraction of the half-diagonal
                                        (default 0.7) */
-  int max_dense_degree;             /* dense candidates 1..this (default 12) */
+  int max_dense_degree;             /* dense candidates 1..this (default 15) */
   const size_t *budgets;            /* sparse budgets per output, ascending
-                                       (default, and NULL: 5, 10, 15, 20, 30, 40, 60, 80) */
+                                       (default, and NULL: 5, 10, 15, 20, 30, 40, 60, 80,
+                                       100, 120, 160: one greedy path serves them all) */
   size_t nbudgets;
   /* What every candidate shares (recipe.h): dictionary degree, parity,
    * ray-pass distance, and the output surface the data set is traced to.
