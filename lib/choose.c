@@ -533,13 +533,14 @@ static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate 
       char la[128], lb[128];
       rtf_recipe_label(&a->recipe, la, sizeof la);
       rtf_recipe_label(&b->recipe, lb, sizeof lb);
+      char how[96];
+      if (isfinite(steps)) snprintf(how, sizeof how, "falls too slowly to get there, %.0f more such steps", steps);
+      else snprintf(how, sizeof how, "stops falling");
       return rtf_error_set(err, RTF_ERANGE,
-                           "choose: no model meets %g px on %g um pixels: the position RMS falls too slowly to get "
-                           "there (%s %.3g px, %s %.3g px = %.3g um; %.0f more such steps at that rate): the lens's "
-                           "rays over this field are beyond these polynomials, more terms will not do; pixels of "
-                           "%.3g um or more would (%s)",
-                           tol, pum, la, a->pos_rms_px, lb, b->pos_rms_px, bp * pum, fmin(steps, 1e6),
-                           bp * pum / tol, esf);
+                           "choose: no model meets %g px on %g um pixels: the position RMS %s (%s %.3g px, %s "
+                           "%.3g px; best %.3g px = %.3g um): the lens's rays over this field are beyond these "
+                           "polynomials, more terms will not do; pixels of %.3g um or more would (%s)",
+                           tol, pum, how, la, a->pos_rms_px, lb, b->pos_rms_px, bp, bp * pum, bp * pum / tol, esf);
     }
     return rtf_error_set(err, RTF_ERANGE,
                          "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px (%.3g um, "

@@ -73,5 +73,33 @@ o2=$(ops "$dir/out")
 if grep -q ',circles ' "$dir/out" && grep -q ',minimalellipse ' "$dir/out" && [ -n "$o2" ]; then
   pass "both tried"
 else fail "both tried ('$o2' ops)"; sed 's/^/# /' "$dir/out"; fi
+# A sensor larger than the lens's image circle is judged over the circle and
+# said so (the Petzval's light ends 31.9 mm from the axis at a 1 m focus; an
+# 80 x 60 mm sensor reaches 50 mm), not refused.
+# shellcheck disable=SC2086
+check "sensor beyond the image circle: judged over the circle" 0 "$rtf" choose petzval --sensor-mm 80,60 --pixel-um 64 $coarse -o "$dir/pz.json"
+if grep -q "the 80 x 60 mm sensor (half-diagonal 50 mm) is larger than the lens's image circle (radius 3[0-9.]* mm" "$dir/err" &&
+   grep -q "^note: the sensor's half-diagonal 50 mm exceeds the lens's image circle; judged over its radius 3[0-9.]* mm" "$dir/out"; then
+  pass "image circle named on stderr and in the summary"
+else fail "image circle message"; sed 's/^/# /' "$dir/err" "$dir/out"; fi
+if grep -q 'film position' "$dir/err"; then fail "no message about film positions"; else pass "no message about film positions"; fi
+# A lens that cannot be modelled to the tolerance: the Tessar over the field
+# its 46 mm half-diagonal sensor sees falls from 19 to 14 px position RMS
+# between dense 9 and 11 at 2 um pixels (8 x 8 data set); choose says the
+# rate will not get there, names the best, the pixel that would do, exits 1
+# and writes nothing.
+# shellcheck disable=SC2086
+check "tessar at 2 um: no model, exit 1" 1 "$rtf" choose tessar --sensor-mm 76.55,51.03 --pixel-um 2 $coarse --max-dense 11 -o "$dir/ts.json"
+if grep -q 'no model meets 0.25 px on 2 um pixels: the position RMS falls too slowly to get there, [0-9]* more such steps (dense,9,[0-9]*,auto [0-9.]* px, dense,11,[0-9]*,auto [0-9.]* px; best [0-9.]* px = [0-9.]* um)' "$dir/err" &&
+   grep -q 'more terms will not do; pixels of [0-9.]* um or more would' "$dir/err" && [ ! -e "$dir/ts.json" ]; then
+  pass "says the lens is beyond the polynomials, the best and the pixel that would do; no file"
+else fail "lens-limit message"; sed 's/^/# /' "$dir/err"; fi
+# Stopped by the search, not the lens: dense 1 to 3 falls fifteenfold, and
+# the message says more terms may reach it.
+# shellcheck disable=SC2086
+check "search too short: exit 1" 1 "$rtf" choose dgauss28deg --sensor-mm 36,24 --pixel-um 24 --max-dense 3 $coarse -o "$dir/sh.json"
+if grep -q 'no model meets 0.25 px on 24 um pixels: the best position RMS was [0-9.]* px ([0-9.]* um, dense,3,[0-9]*,auto), still falling with more terms: a larger --max-dense or --terms may reach it' "$dir/err"; then
+  pass "says a longer search may do"
+else fail "search-limit message"; sed 's/^/# /' "$dir/err"; fi
 echo "1..$n"
 [ "$fails" -eq 0 ]
