@@ -105,6 +105,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   echo "Run time: $(sed 's/total //' "$mc/times-$mode.txt") s. Full logs: \`model-choice/results/LENS-Pum.{txt,log}\` and \`pixels-LENS-Pum.{txt,log}\`."
   echo
+  sh "$here/model-choice/report.sh" "$mode"
+  echo
   sh "$here/aspheric/report.sh" "$mode"
   # Wide fields: run apart (experiments/widefield/run.sh, circle.sh), its
   # section kept with its results.
