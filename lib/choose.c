@@ -93,6 +93,7 @@ typedef struct chooser {
   double floor_px;              /* seed-to-seed spread of the exact curves' points */
   size_t rays;                  /* ESF rays per pixel judged at now */
   double noise_px;              /* the largest judge noise a verdict rested on */
+  int unjudged;                 /* the ESF could not be made quiet enough: stop */
   /* The positions judged per curve: a few either side of each crossing of
    * the exact curve, where alone the 10/50/90 % points are decided, so that
    * many rays per pixel stay affordable. */
@@ -342,11 +343,13 @@ static int judge(chooser *c, const rtf_model *m, rtf_choose_candidate *cand, rtf
     int decided = !isfinite(worst) || cand->pos_rms_px > o->tolerance_px || worst - noise > o->tolerance_px ||
                   noise <= 0.25 * o->tolerance_px;
     if (decided) {
-      if (isfinite(worst) && cand->pos_rms_px <= o->tolerance_px) c->noise_px = fmax(c->noise_px, noise);
+      /* the verdicts that rested on the ESF's precision */
+      if (isfinite(worst) && cand->pos_rms_px <= o->tolerance_px && !(worst - noise > o->tolerance_px))
+        c->noise_px = fmax(c->noise_px, noise);
       break;
     }
     if (c->rays > o->max_rays_per_pixel / 4)
-      return rtf_error_set(err, RTF_ERANGE,
+      return c->unjudged = 1, rtf_error_set(err, RTF_ERANGE,
                            "choose: the ESF shift's sampling noise (%.3g px at %zu rays per pixel, common random "
                            "numbers) stays above a quarter of the %g px tolerance, and %zu rays per pixel is the "
                            "most tried (--max-rays-per-pixel); no model can be judged",
@@ -665,6 +668,10 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
       rtf_model *m = NULL;
       rtf_error e2;
       if ((st = try_one(&c, &job, &cand[ncand], &m, &e2))) {
+        if (c.unjudged) {
+          if (err) *err = e2;
+          goto done;
+        }
         /* Too few rays for this degree: the dense search ends here. */
         logf_(&c, "dense degree %d: %s", d, e2.msg);
         st = RTF_OK;
