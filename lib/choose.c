@@ -7,6 +7,7 @@
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
@@ -537,13 +538,19 @@ static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate 
       rtf_recipe_label(&a->recipe, la, sizeof la);
       rtf_recipe_label(&b->recipe, lb, sizeof lb);
       char how[96];
-      if (isfinite(steps)) snprintf(how, sizeof how, "falls too slowly to get there, %.0f more such steps", steps);
+      if (isfinite(steps) && steps <= 30) snprintf(how, sizeof how, "falls too slowly to get there, %.0f more such steps", steps);
       else snprintf(how, sizeof how, "stops falling");
+      /* A sparse plateau below the largest dictionary degree may be the
+       * dictionary's. */
+      char dict[96] = "";
+      if (b->recipe.sparse && b->recipe.dictionary_degree < RTF_POLY_MAX_DEGREE)
+        snprintf(dict, sizeof dict, " (a --max-degree above %d may)", b->recipe.dictionary_degree);
       return rtf_error_set(err, RTF_ERANGE,
                            "choose: no model meets %g px on %g um pixels: the position RMS %s (%s %.3g px, %s "
                            "%.3g px; best %.3g px = %.3g um): the lens's rays over this field are beyond these "
-                           "polynomials, more terms will not do; pixels of %.3g um or more would (%s)",
-                           tol, pum, how, la, a->pos_rms_px, lb, b->pos_rms_px, bp, bp * pum, bp * pum / tol, esf);
+                           "polynomials, more terms will not do%s; pixels of %.3g um or more would (%s)",
+                           tol, pum, how, la, a->pos_rms_px, lb, b->pos_rms_px, bp, bp * pum, dict, bp * pum / tol,
+                           esf);
     }
     return rtf_error_set(err, RTF_ERANGE,
                          "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px (%.3g um, "
