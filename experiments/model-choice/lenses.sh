@@ -45,6 +45,9 @@ choose() {
       -o "$work/$name.json" >"$work/out.txt" 2>"$work/err.txt"; then
     label=$(sed -n 's/^chose .*(\(.*\)): .*/\1/p' "$work/out.txt" |
       awk -F, '{ if ($1 == "dense") print "dense degree " $2 " / " $4; else print $1 " " $3 " terms / " $4 }')
+    # --raypass auto: the function it chose
+    rp=$(sed -n 's/^rtf choose: ray-pass auto chose \([a-z]*\);.*/\1/p' "$work/out.txt")
+    [ -n "$rp" ] && label=$(echo "$label" | sed "s|/ auto$|/ auto: $rp|")
     row=$(grep ' chosen$' "$work/out.txt")
     ops=$(echo "$row" | awk '{print $2}'); lp=$(echo "$row" | awk '{print $3}')
     es=$(echo "$row" | awk '{print $4}'); en=$(echo "$row" | awk '{print $5}')

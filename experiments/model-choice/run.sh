@@ -75,6 +75,8 @@ popts="--heights 11 --rings 30 --rays-per-pixel $([ "$mode" = quick ] && echo 10
 } >"$px"
 for p in 2 4 8 16 32; do choose dgauss28deg 36,24 "$p" "$popts" "$px" pixels; done
 ( cd "$res" && gnuplot "$here/plot.gp" )
-# Every shipped lens at 2 um, and dgauss28deg 36 x 24 at 1, 2, 4 um (lenses.sh).
-RTF=$rtf WORK=${WORK:-work} sh "$here/lenses.sh" "$mode"
+# Every shipped lens at 2 um, and dgauss28deg 36 x 24 at 1, 2, 4 um (lenses.sh;
+# about 40 min on 2 shared cores, so in full mode only: quick keeps the table
+# the last full run left).
+if [ "$mode" = full ]; then RTF=$rtf WORK=${WORK:-work} sh "$here/lenses.sh" "$mode"; fi
 echo "total $(( $(date +%s) - start ))" >"$res/times-$mode.txt"
