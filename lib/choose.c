@@ -386,6 +386,7 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
    * which is kept (as in a sweep). */
   bo.check_fit = 0;
   bo.output_auto = 0;
+  bo.direction_report = 0; /* candidates are judged on held-out rays (build.h) */
   bo.boundary = c->bd;
   int resolved = bo.raypass == &rtf_raypass_auto && c->auto_method;
   if (resolved) bo.raypass = c->auto_method;
@@ -712,6 +713,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
         rtf_recipe_build_options(&job, &bo);
         bo.check_fit = 0;
         bo.output_auto = 0;
+        bo.direction_report = 0;
         bo.boundary = c.bd;
         if (bo.raypass == &rtf_raypass_auto) bo.raypass = c.auto_method;
         path_state ps = {&c, &job, cand, &ncand, &chosen, &best, now_s(), RTF_OK, 0, err};
