@@ -7,6 +7,7 @@
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
@@ -22,9 +23,12 @@
 
 #define NLEVELS 3
 static const double levels[NLEVELS] = {0.1, 0.5, 0.9};
+/* Seeds every ESF is computed at: the options' seed and two others. */
+#define NSEEDS 3
+static uint64_t seed_of(const rtf_choose_options *o, int j) { return o->seed + 1000003 * (uint64_t)j; }
 
 /* Sparse budgets per output tried when none are given. */
-static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80};
+static const size_t default_budgets[] = {5, 10, 15, 20, 30, 40, 60, 80, 100, 120, 160};
 
 void rtf_choose_options_default(rtf_choose_options *o) {
   memset(o, 0, sizeof *o);
@@ -35,7 +39,7 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->ndistances = 1;
   o->film_distance_mm = NAN;
   o->off_axis = 0.7;
-  o->max_dense_degree = 12;
+  o->max_dense_degree = 15;
   rtf_recipe_default(&o->base);
   static const rtf_select_method *const ols[] = {&rtf_select_ols};
   static const rtf_raypass_method *const automatic[] = {&rtf_raypass_auto};
@@ -83,11 +87,14 @@ typedef struct chooser {
   size_t nesf;                  /* ESF curves: distances x {on, off axis} */
   rtf_esf_opts esf[2 * RTF_CHOOSE_MAX_DISTANCES];
   double *pos[2 * RTF_CHOOSE_MAX_DISTANCES];
-  double cross[2 * RTF_CHOOSE_MAX_DISTANCES][NLEVELS];
+  /* The exact curves' crossings of the levels at each of NSEEDS seeds. */
+  double cross[NSEEDS][2 * RTF_CHOOSE_MAX_DISTANCES][NLEVELS];
   double *buf;
   size_t npos;
-  double floor_px;              /* sampling noise of one curve's points */
-  size_t rays;                  /* ESF rays per pixel that floor was reached at */
+  double floor_px;              /* seed-to-seed spread of the exact curves' points */
+  size_t rays;                  /* ESF rays per pixel judged at now */
+  double noise_px;              /* the largest judge noise a verdict rested on */
+  int unjudged;                 /* the ESF could not be made quiet enough: stop */
   /* The positions judged per curve: a few either side of each crossing of
    * the exact curve, where alone the 10/50/90 % points are decided, so that
    * many rays per pixel stay affordable. */
@@ -167,30 +174,34 @@ static void make_windows(chooser *c, size_t k, const double *v) {
   for (size_t i = 0; i < m; i++) c->wpos[k][i] = c->pos[k][idx[i]];
 }
 
-/* The exact ESFs at the options' rays per pixel, and their noise floor: how
- * far the 10/50/90 % points move with each of two other seeds (a shift below
- * this says nothing). */
+/* The exact ESFs at `rays` rays per pixel and NSEEDS seeds: their crossings,
+ * and how far those move from seed to seed (floor_px, for the log: the
+ * judge compares model and lens on the same random numbers, whose
+ * difference is far quieter than either curve). */
 static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_error *err) {
   const rtf_choose_options *o = c->o;
   c->floor_px = 0;
+  c->rays = rays;
   for (size_t k = 0; k < c->nesf; k++) {
     rtf_esf_opts *e = &c->esf[k];
     e->rays_per_pixel = rays;
-    int st = rtf_esf_disc(m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err);
-    if (st) return rtf_error_prefix(err, st, "choose: exact lens ESF");
-    for (int l = 0; l < NLEVELS; l++) c->cross[k][l] = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
-    for (int again = 1; again <= 2; again++) {
+    for (int j = 0; j < NSEEDS; j++) {
       rtf_esf_opts e2 = *e;
-      e2.seed = o->seed + 1000003 * (uint64_t)again;
-      if ((st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err)))
-        return rtf_error_prefix(err, st, "choose: exact lens ESF");
+      e2.seed = seed_of(o, j);
+      int st = rtf_esf_disc(m, &e2, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, err);
+      if (st) return rtf_error_prefix(err, st, "choose: exact lens ESF");
       for (int l = 0; l < NLEVELS; l++) {
         double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
-        double d = fabs(x - c->cross[k][l]) / e->pixel_mm;
-        c->floor_px = isnan(d) ? INFINITY : fmax(c->floor_px, d);
+        c->cross[j][k][l] = x;
+        if (j) {
+          double d = fabs(x - c->cross[0][k][l]) / e->pixel_mm;
+          c->floor_px = isnan(d) ? INFINITY : fmax(c->floor_px, d);
+        }
       }
     }
   }
+  logf_(c, "exact ESFs at %zu rays per pixel: their points move by up to %.3g px from seed to seed", rays,
+        c->floor_px);
   return RTF_OK;
 }
 
@@ -269,31 +280,102 @@ static int make_reference(chooser *c, rtf_error *err) {
         return rtf_error_prefix(err, st, "choose: exact lens ESF");
       make_windows(c, k, c->buf);
     }
-  /* Never judge against a metric noisier than a quarter of the tolerance:
-   * raise the rays per pixel fourfold until its floor is below that. */
-  size_t rays = o->rays_per_pixel;
+  /* Judged at the options' rays per pixel to start with; judge() raises
+   * them when a verdict would rest on a noisier metric than a quarter of
+   * the tolerance. */
+  return measure_reference(c, &m, o->rays_per_pixel, err);
+}
+
+/* Judge a fitted model as candidate `cand` (whose recipe, fit time and
+ * costs the caller has set): held-out position RMS against the exact lens
+ * and the worst ESF point shift, in pixels. */
+static int judge(chooser *c, const rtf_model *m, rtf_choose_candidate *cand, rtf_error *err) {
+  const rtf_choose_options *o = c->o;
+  double t0 = now_s();
+  cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
+  cand->size_bytes = rtf_model_size_bytes(m);
+  rtf_eval_options eo;
+  rtf_eval_options_default(&eo);
+  eo.rays = o->eval_rays;
+  eo.seed = o->seed;
+  rtf_eval_result ev;
+  int st = rtf_eval_lens(m, c->lens, &eo, &ev, err);
+  if (st) return st;
+  double px = 1e-3 * o->pixel_um;
+  cand->pos_rms_px = ev.position_um.rms / o->pixel_um;
+  rtf_model_mapper_ctx mc = {m, 0};
+  rtf_mapper mm;
+  rtf_model_mapper(&mc, &mm);
+  /* The ESF shift on common random numbers: model and lens see the same
+   * rays at each seed. Its noise is how far the signed shifts move between
+   * seeds; a verdict that rests on the ESF (position within the tolerance,
+   * shift not beyond it by more than its noise) is made only once that
+   * noise is at most a quarter of the tolerance: until then the rays per
+   * pixel are raised fourfold, the exact curves remeasured, and the model
+   * judged again. */
   for (;;) {
-    int st = measure_reference(c, &m, rays, err);
+    double worst = 0, noise = 0, d0[2 * RTF_CHOOSE_MAX_DISTANCES][NLEVELS];
+    for (int j = 0; j < NSEEDS && isfinite(worst); j++)
+      for (size_t k = 0; k < c->nesf; k++) {
+        rtf_esf_opts e = c->esf[k];
+        e.seed = seed_of(o, j);
+        rtf_error ignored;
+        if (rtf_esf_disc(&mm, &e, c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
+          worst = INFINITY; /* no ESF through the model at all */
+          break;
+        }
+        for (int l = 0; l < NLEVELS; l++) {
+          double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
+          double d = (x - c->cross[j][k][l]) / px;
+          if (isnan(d)) {
+            worst = INFINITY;
+            break;
+          }
+          if (j == 0) {
+            d0[k][l] = d;
+            worst = fmax(worst, fabs(d));
+          } else
+            noise = fmax(noise, fabs(d - d0[k][l]));
+        }
+        if (!isfinite(worst)) break;
+      }
+    cand->esf_shift_px = worst;
+    cand->esf_noise_px = isfinite(worst) ? noise : NAN;
+    int decided = !isfinite(worst) || cand->pos_rms_px > o->tolerance_px || worst - noise > o->tolerance_px ||
+                  noise <= 0.25 * o->tolerance_px;
+    if (decided) {
+      /* the verdicts that rested on the ESF's precision */
+      if (isfinite(worst) && cand->pos_rms_px <= o->tolerance_px && !(worst - noise > o->tolerance_px))
+        c->noise_px = fmax(c->noise_px, noise);
+      break;
+    }
+    if (c->rays > o->max_rays_per_pixel / 4)
+      return c->unjudged = 1, rtf_error_set(err, RTF_ERANGE,
+                           "choose: the ESF shift's sampling noise (%.3g px at %zu rays per pixel, common random "
+                           "numbers) stays above a quarter of the %g px tolerance, and %zu rays per pixel is the "
+                           "most tried (--max-rays-per-pixel); no model can be judged",
+                           noise, c->rays, o->tolerance_px, o->max_rays_per_pixel);
+    logf_(c, "ESF shift %.3g px with noise %.3g px (more than a quarter of the tolerance): %zu rays per pixel",
+          worst, noise, 4 * c->rays);
+    rtf_mapper lm;
+    rtf_tracer_mapper(c->tr, &lm);
+    int st = measure_reference(c, &lm, 4 * c->rays, err);
     if (st) return st;
-    logf_(c, "ESF points of the exact lens move by up to %.3g px with other random numbers (%zu rays per pixel)",
-          c->floor_px, rays);
-    if (c->floor_px <= 0.25 * o->tolerance_px) break;
-    if (rays > o->max_rays_per_pixel / 4)
-      return rtf_error_set(err, RTF_ERANGE,
-                           "choose: the ESF's sampling noise (%.3g px at %zu rays per pixel) stays above a "
-                           "quarter of the %g px tolerance, and %zu rays per pixel is the most tried "
-                           "(--max-rays-per-pixel); no model can be judged", c->floor_px, rays, o->tolerance_px,
-                           o->max_rays_per_pixel);
-    rays *= 4;
   }
-  c->rays = rays;
+  cand->esf_rays_per_pixel = c->rays;
+  cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
+  cand->judge_seconds = now_s() - t0;
+  char lab[128];
+  rtf_recipe_label(&cand->recipe, lab, sizeof lab);
+  logf_(c, "%s: %zu ops per ray, position RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.2f s, judged "
+        "in %.2f s)", lab, cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px,
+        cand->passes ? "meets the tolerance" : "too coarse", cand->fit_seconds, cand->judge_seconds);
   return RTF_OK;
 }
 
 /* Fit and judge one candidate; *model is kept when keep is set. */
 static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand, rtf_model **keep,
                    rtf_error *err) {
-  const rtf_choose_options *o = c->o;
   rtf_build_options bo;
   int st = rtf_recipe_check(job, err);
   if (st) return st;
@@ -328,45 +410,164 @@ static int try_one(chooser *c, const rtf_recipe *job, rtf_choose_candidate *cand
   }
   cand->fit_seconds = now_s() - t0;
   if (!job->sparse) cand->recipe.terms = rep.nterms[RTF_OUT_X];
-  cand->ops_per_ray = rtf_model_ops_per_ray(m, 0);
-  cand->size_bytes = rtf_model_size_bytes(m);
-  rtf_eval_options eo;
-  rtf_eval_options_default(&eo);
-  eo.rays = o->eval_rays;
-  eo.seed = o->seed;
-  rtf_eval_result ev;
-  if ((st = rtf_eval_lens(m, c->lens, &eo, &ev, err))) {
+  if ((st = judge(c, m, cand, err))) {
     rtf_model_free(m);
     return st;
   }
-  double px = 1e-3 * o->pixel_um;
-  cand->pos_rms_px = ev.position_um.rms / o->pixel_um;
-  rtf_model_mapper_ctx mc = {m, 0};
-  rtf_mapper mm;
-  rtf_model_mapper(&mc, &mm);
-  double worst = 0;
-  for (size_t k = 0; k < c->nesf; k++) {
-    rtf_error ignored;
-    if (rtf_esf_disc(&mm, &c->esf[k], c->disc_z, c->aim_c[k], c->aim_r[k], c->wpos[k], c->nw[k], c->buf, &ignored)) {
-      worst = INFINITY; /* no ESF through the model at all */
-      break;
-    }
-    for (int l = 0; l < NLEVELS; l++) {
-      double x = window_crossing(c->nw[k], c->wpos[k], c->buf, levels[l]);
-      double s = fabs(x - c->cross[k][l]) / px;
-      worst = isnan(s) ? INFINITY : fmax(worst, s);
-    }
-  }
-  cand->esf_shift_px = worst;
-  cand->passes = cand->pos_rms_px <= o->tolerance_px && cand->esf_shift_px <= o->tolerance_px;
-  char lab[128];
-  rtf_recipe_label(&cand->recipe, lab, sizeof lab);
-  logf_(c, "%s: %zu ops per ray, position RMS %.3g px, worst ESF point shift %.3g px: %s (fit %.1f s)", lab,
-        cand->ops_per_ray, cand->pos_rms_px, cand->esf_shift_px, cand->passes ? "meets the tolerance" : "too coarse",
-        cand->fit_seconds);
   if (keep) *keep = m;
   else rtf_model_free(m);
   return RTF_OK;
+}
+
+/* The sparse budgets of one selector from one greedy path per output
+ * (rtf_build_sparse_path): the selection to budget b is the start of the
+ * selection to any larger one, so each budget costs one least-squares
+ * solution instead of a whole fit. Held-out stopping is off on that path
+ * (holdout-every=0 in the candidates' recipes): a budget means its terms,
+ * and the judging rays are held out anyway. */
+typedef struct path_state {
+  chooser *c;
+  const rtf_recipe *job;          /* the selector's recipe; terms set per budget */
+  rtf_choose_candidate *cand;     /* the array */
+  size_t *ncand, *chosen;
+  rtf_model **best;
+  double t0;
+  int st;                         /* a failure inside the callback */
+  int stopped;                    /* the callback ended the path: nothing cheaper can come */
+  rtf_error *err;
+} path_state;
+
+/* The provenance rtf_build_model writes and the path leaves out: which
+ * ray-pass function, what it was fitted to and auto's record. */
+static int path_provenance(const chooser *c, const rtf_recipe *job, rtf_model *m) {
+  json_t *fit = json_object_get(m->extension, "fit");
+  if (!json_is_object(fit)) return 1;
+  int bad = 0;
+  const rtf_raypass *rp = m->wl[0].raypass;
+  bad |= json_object_set_new(fit, "raypass", json_string(rp ? rtf_raypass_method_name(rp) : "none"));
+  if (rp) {
+    bad |= json_object_set_new(fit, "raypass_boundary", json_string(c->bd->traced ? "traced" : "estimated"));
+    if (c->bd->traced) bad |= json_object_set_new(fit, "raypass_boundary_tolerance", json_real(c->bd->tolerance));
+    if (job->raypass == &rtf_raypass_auto && c->auto_json)
+      bad |= json_object_set(fit, "raypass_auto", c->auto_json);
+  }
+  bad |= json_object_set_new(fit, "holdout_every", json_integer(0));
+  return bad;
+}
+
+/* A copy of a model, through its JSON (what is saved is what is kept). */
+static int model_copy(const rtf_model *m, rtf_model **out, rtf_error *err) {
+  json_t *root;
+  int st = rtf_model_to_json(m, &root, err);
+  if (st) return st;
+  char *text = json_dumps(root, JSON_COMPACT | JSON_REAL_PRECISION(17));
+  json_decref(root);
+  if (!text) return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
+  st = rtf_model_parse(text, strlen(text), "choose", out, err);
+  free(text);
+  return st;
+}
+
+static int on_budget(void *user, size_t budget, const rtf_model *model, const rtf_build_report *rep) {
+  path_state *p = user;
+  chooser *c = p->c;
+  rtf_choose_candidate *k = &p->cand[*p->ncand];
+  memset(k, 0, sizeof *k);
+  k->recipe = *p->job;
+  k->recipe.terms = budget;
+  double t = now_s();
+  k->fit_seconds = t - p->t0;
+  (void)rep;
+  rtf_model *m = (rtf_model *)model; /* borrowed; its provenance completed in place */
+  if (path_provenance(c, p->job, m)) {
+    p->st = rtf_error_set(p->err, RTF_ENOMEM, "choose: out of memory");
+    return 1;
+  }
+  if ((p->st = judge(c, m, k, p->err))) return 1;
+  p->t0 = now_s();
+  ++*p->ncand;
+  int cheaper = !*p->best || k->ops_per_ray < p->cand[*p->chosen].ops_per_ray;
+  if (k->passes && cheaper) {
+    rtf_model *copy;
+    if ((p->st = model_copy(m, &copy, p->err))) return 1;
+    rtf_model_free(*p->best);
+    *p->best = copy;
+    *p->chosen = *p->ncand - 1;
+    return p->stopped = 1;
+  }
+  return p->stopped = !cheaper;
+}
+
+/* Why no candidate met the tolerance, as plainly as the candidates show it.
+ * The position RMS in um does not depend on the pixel, so the pixel pitch at
+ * which the best one would do is said too. A position RMS that falls by
+ * less than half from the second-dearest to the dearest candidate of a kind
+ * (dense, or one selector's budgets) has stopped falling: the lens's mapping
+ * over this field is then beyond these polynomials, and more terms will not
+ * reach the tolerance. */
+static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate *cand, size_t n, rtf_error *err) {
+  size_t ip = n, is = n;
+  for (size_t i = 0; i < n; i++) {
+    if (ip == n || cand[i].pos_rms_px < cand[ip].pos_rms_px) ip = i;
+    if (is == n || cand[i].esf_shift_px < cand[is].esf_shift_px) is = i;
+  }
+  if (ip == n)
+    return rtf_error_set(err, RTF_ERANGE, "choose: no model meets %g px on %g um pixels: no candidate could be fitted",
+                         o->tolerance_px, o->pixel_um);
+  const double tol = o->tolerance_px, pum = o->pixel_um;
+  char lp[128], ls[128];
+  rtf_recipe_label(&cand[ip].recipe, lp, sizeof lp);
+  rtf_recipe_label(&cand[is].recipe, ls, sizeof ls);
+  double bp = cand[ip].pos_rms_px, bs = cand[is].esf_shift_px;
+  if (bp > tol) {
+    /* the dearest two of the best candidate's kind */
+    const rtf_choose_candidate *a = NULL, *b = NULL;
+    for (size_t i = 0; i < n; i++) {
+      const rtf_recipe *r = &cand[i].recipe, *q = &cand[ip].recipe;
+      if (r->sparse != q->sparse || r->selector != q->selector || r->raypass != q->raypass) continue;
+      if (!b || cand[i].ops_per_ray > b->ops_per_ray) a = b, b = &cand[i];
+      else if (!a || cand[i].ops_per_ray > a->ops_per_ray) a = &cand[i];
+    }
+    /* At the rate of the last step, how many more such steps to the tolerance. */
+    double rate = a && b ? b->pos_rms_px / a->pos_rms_px : NAN;
+    double steps = rate < 1 ? log(tol / bp) / log(rate) : INFINITY;
+    char esf[192];
+    if (isfinite(bs)) snprintf(esf, sizeof esf, "best ESF point shift %.3g px, %s", bs, ls);
+    else snprintf(esf, sizeof esf, "no model's ESF crossed the levels near the exact one's");
+    if (a && b && steps > 3) {
+      char la[128], lb[128];
+      rtf_recipe_label(&a->recipe, la, sizeof la);
+      rtf_recipe_label(&b->recipe, lb, sizeof lb);
+      char how[96];
+      if (isfinite(steps) && steps <= 30) snprintf(how, sizeof how, "falls too slowly to get there, %.0f more such steps", steps);
+      else snprintf(how, sizeof how, "stops falling");
+      /* A sparse plateau below the largest dictionary degree may be the
+       * dictionary's. */
+      char dict[96] = "";
+      if (b->recipe.sparse && b->recipe.dictionary_degree < RTF_POLY_MAX_DEGREE)
+        snprintf(dict, sizeof dict, " (a --max-degree above %d may)", b->recipe.dictionary_degree);
+      return rtf_error_set(err, RTF_ERANGE,
+                           "choose: no model meets %g px on %g um pixels: the position RMS %s (%s %.3g px, %s "
+                           "%.3g px; best %.3g px = %.3g um): the lens's rays over this field are beyond these "
+                           "polynomials, more terms will not do%s; pixels of %.3g um or more would (%s)",
+                           tol, pum, how, la, a->pos_rms_px, lb, b->pos_rms_px, bp, bp * pum, dict, bp * pum / tol,
+                           esf);
+    }
+    return rtf_error_set(err, RTF_ERANGE,
+                         "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px (%.3g um, "
+                         "%s), still falling with more terms: a larger --max-dense or --terms may reach it, pixels "
+                         "of %.3g um or more would (%s)",
+                         tol, pum, bp, bp * pum, lp, bp * pum / tol, esf);
+  }
+  /* The positions met it; the ESF did not, for any candidate. */
+  double low = INFINITY;
+  for (size_t i = 0; i < n; i++)
+    if (cand[i].pos_rms_px <= tol) low = fmin(low, cand[i].esf_shift_px);
+  return rtf_error_set(err, RTF_ERANGE,
+                       "choose: no model meets %g px on %g um pixels: the position RMS did (%.3g px, %s), but the "
+                       "ESF point shift of those models stays at %.3g px or more: the ray-pass function's edge "
+                       "moves the 10/90 %% points (another --raypass may do), or pixels of %.3g um or more would",
+                       tol, pum, bp, lp, low, isfinite(low) ? low * pum / tol : NAN);
 }
 
 int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choose_log_fn log,
@@ -407,6 +608,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   /* A sensor larger than the lens's image circle: judge the part of it the
    * lens lights (its corners get no light at all), and say so. */
   res->sensor_half_diagonal_mm = c.hd;
+  double tstage = now_s();
   double circle = image_circle(&c, c.hd);
   if (!(circle > 0)) {
     st = rtf_error_set(err, RTF_EINVAL, "choose: no light reaches the film axis (film %g mm)", c.film);
@@ -432,6 +634,7 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   plan.progress = NULL;
   rtf_recipe_plan(&o->base, &plan);
   double t0 = now_s();
+  res->setup_seconds = t0 - tstage;
   if ((st = rtf_raydata_generate(c.tr, &plan, &c.rd, err))) {
     if (st != RTF_EINVAL) goto done;
     /* The sensor reaches past the lens's own field: sample the whole field. */
@@ -445,12 +648,14 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   res->max_input_height_mm = c.rd->plan.max_height_mm;
   res->film_distance_mm = c.film;
   res->data_rays = c.rd->n;
+  res->data_seconds = now_s() - t0;
   logf_(&c, "sensor half-diagonal %.4g mm reaches input-plane height %.4g mm; data set %zu rays over "
-        "%zu heights (%.1f s); film distance %.6g mm", c.hd, c.rd->plan.max_height_mm, c.rd->n, c.rd->nheights,
-        now_s() - t0, c.film);
+        "%zu heights and its boundary (%.1f s; image circle and field %.1f s); film distance %.6g mm", c.hd,
+        c.rd->plan.max_height_mm, c.rd->n, c.rd->nheights, res->data_seconds, res->setup_seconds, c.film);
+  t0 = now_s();
   if ((st = make_reference(&c, err))) goto done;
-  res->esf_noise_px = c.floor_px;
-  res->esf_rays_per_pixel = c.rays;
+  res->reference_seconds = now_s() - t0;
+  t0 = now_s();
   const rtf_raypass_method *const *rps = o->raypass;
   const size_t nrp = o->nraypass;
   size_t cap = nrp * ((size_t)o->max_dense_degree + o->nselectors * nb + 1);
@@ -471,6 +676,10 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
       rtf_model *m = NULL;
       rtf_error e2;
       if ((st = try_one(&c, &job, &cand[ncand], &m, &e2))) {
+        if (c.unjudged) {
+          if (err) *err = e2;
+          goto done;
+        }
         /* Too few rays for this degree: the dense search ends here. */
         logf_(&c, "dense degree %d: %s", d, e2.msg);
         st = RTF_OK;
@@ -489,9 +698,35 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     }
     /* Sparse budgets: cost grows with the budget, so stop at the first that
      * passes or that costs no less than the best so far. */
-    for (size_t sel = 0; sel < o->nselectors; sel++)
-    for (size_t b = 0; b < nb; b++) {
+    for (size_t sel = 0; sel < o->nselectors; sel++) {
       rtf_recipe job;
+      rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[nb - 1], &job);
+      job.raypass = rps[q];
+      /* One greedy path for all budgets, unless the recipe stops on a
+       * tolerance (then each budget is its own fit) or auto is not resolved
+       * yet (its record comes from a whole fit). */
+      if (nb && !(job.tol_position_um > 0) && !(job.tol_direction_mrad > 0) &&
+          (job.raypass != &rtf_raypass_auto || c.auto_method)) {
+        job.holdout_every = 0;
+        if ((st = rtf_recipe_check(&job, err))) goto done;
+        rtf_build_options bo;
+        rtf_recipe_build_options(&job, &bo);
+        bo.check_fit = 0;
+        bo.output_auto = 0;
+        bo.direction_report = 0;
+        bo.boundary = c.bd;
+        if (bo.raypass == &rtf_raypass_auto) bo.raypass = c.auto_method;
+        path_state ps = {&c, &job, cand, &ncand, &chosen, &best, now_s(), RTF_OK, 0, err};
+        st = rtf_build_sparse_path(c.rd, &bo, budgets, nb, on_budget, &ps, err);
+        if (ps.st) {
+          st = ps.st;
+          goto done;
+        }
+        if (st && ps.stopped) st = RTF_OK; /* "stopped by the caller" */
+        if (st) goto done;
+        continue;
+      }
+    for (size_t b = 0; b < nb; b++) {
       rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[b], &job);
       job.raypass = rps[q];
       rtf_model *m = NULL;
@@ -507,20 +742,14 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
       rtf_model_free(m);
       if (!cheaper) break;
     }
-  }
-  if (!best) {
-    double bp = INFINITY, bs = INFINITY;
-    for (size_t i = 0; i < ncand; i++) {
-      bp = fmin(bp, cand[i].pos_rms_px);
-      bs = fmin(bs, cand[i].esf_shift_px);
     }
-    st = rtf_error_set(err, RTF_ERANGE,
-                       "choose: no model meets %g px on %g um pixels: the best position RMS was %.3g px, "
-                       "the best ESF point shift %.3g px (larger pixels, a looser tolerance, more "
-                       "terms or, for the ESF, another ray-pass function would)",
-                       o->tolerance_px, o->pixel_um, bp, bs);
   }
+  res->candidates_seconds = now_s() - t0;
+  if (!best) st = explain_none(o, cand, ncand, err);
 done:
+  res->esf_noise_px = c.noise_px;
+  res->esf_seed_noise_px = c.floor_px;
+  res->esf_rays_per_pixel = c.rays;
   res->cand = cand;
   res->ncand = ncand;
   res->chosen = best ? chosen : ncand;
