@@ -63,7 +63,7 @@ choose() {
     cat "$work/err.txt" >&2; exit 1
   fi
   cp "$work/out.txt" "$res/$name.txt"
-  grep '^rtf choose: ' "$work/err.txt" | grep -v '^rtf choose:   ' >"$res/$name.log" || true
+  grep '^rtf choose: ' "$work/err.txt" | grep -v '^rtf choose:   ' >"$res/$name.stderr.txt" || true
   echo "$1,${2%,*},${2#*,},$4,$3,$label,$ops,$lp,$es,$en,$rays,$ncand,$(( $(date +%s) - t0 ))" >>"$out"
 }
 start=$(date +%s)

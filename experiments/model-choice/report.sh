@@ -19,10 +19,10 @@ echo
 grep -v '^#' "$res/lenses.csv" | awk -F, 'NR == 1 { h = "|"; s = "|"; for (i = 1; i <= NF; i++) { h = h " " $i " |"; s = s " --- |" }
   print h; print s; next } { r = "|"; for (i = 1; i <= NF; i++) r = r " " $i " |"; print r }'
 echo
-for f in "$res"/lens-*.log; do
+for f in "$res"/lens-*.stderr.txt; do
   [ -f "$f" ] || continue
   m=$(grep 'no model meets' "$f" | sed 's/^rtf choose: choose: //; s/^rtf choose: //')
-  [ -n "$m" ] && echo "- $(basename "$f" .log | sed 's/^lens-//'): $m"
+  [ -n "$m" ] && echo "- $(basename "$f" .stderr.txt | sed 's/^lens-//'): $m"
 done
 [ -f "$res/lenses-times-$1.txt" ] && { echo; echo "Run time: $(sed 's/total //' "$res/lenses-times-$1.txt") s."; }
 exit 0
