@@ -100,7 +100,10 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo "last height) and the mask mostly does (far from its samples); circle intersections go on passing"
   echo "rays there. raytransfer's models refuse those through their fitted domain, but pbrt-v4 does not read"
   echo "it, so a circles model exported to pbrt-v4 evaluates its polynomials outside their domain (the"
-  echo "stability section measures how far off that goes). The mask is also the largest and slowest by far."
+  echo "stability section measures how far off that goes). The mask is a signed-distance grid over (field"
+  echo "height, x, y) capped at 64 KB in memory and as JSON (the size_bytes column), so a model with it costs"
+  echo "about what one with the other functions costs; radial is larger than the ellipses (its boundary radius at"
+  echo "65 directions per height, more heights where the boundary bends) and misclassifies least."
   echo
   if [ -f "$here/image-space/results/image-space.csv" ]; then
     echo "### Image-space error against polynomial cost (experiments/image-space)"
