@@ -29,6 +29,23 @@ m=$src/tests/reference/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json
 assert "esf --model focuses the model by its rays" "[ $? -eq 0 ] && grep -q 'film distance 67.7' '$tmp/m.csv'"
 "$rtf" render "$src/experiments/scenes/white.pbrt" -o - --pfm "$tmp/wr.pfm" --spp 2 --camera-rtf "$m" --film-distance 57.5
 assert "render --camera-rtf" "[ $? -eq 0 ] && [ -s '$tmp/wr.pfm' ]"
+# --compile: without a compiler the built-in evaluator renders the same file
+# to the bit; with one, generated C differs from it only by rounding (a ray
+# at a pass/fail edge may flip, so allow a little rmse, far below the two
+# seeds' 0.1-level difference checked below).
+RTF_CC=/nonexistent/cc RTF_CACHE_DIR="$tmp/cache" "$rtf" render "$src/experiments/scenes/white.pbrt" -o - \
+  --pfm "$tmp/wn.pfm" --spp 2 --camera-rtf "$m" --film-distance 57.5 --compile 2>"$tmp/e"
+assert "render --compile without a compiler: built-in evaluator, same image" \
+  "[ $? -eq 0 ] && grep -q 'built-in evaluator is used' '$tmp/e' && cmp -s '$tmp/wr.pfm' '$tmp/wn.pfm'"
+if command -v "${CC:-cc}" >/dev/null 2>&1; then
+  RTF_CACHE_DIR="$tmp/cache" "$rtf" render "$src/experiments/scenes/white.pbrt" -o - \
+    --pfm "$tmp/wc.pfm" --spp 2 --camera-rtf "$m" --film-distance 57.5 --compile 2>"$tmp/e"
+  st=$?
+  "$rtf" compare "$tmp/wr.pfm" "$tmp/wc.pfm" >"$tmp/c" 2>&1
+  r=$(sed -n 's/^rmse //p' "$tmp/c")
+  assert "render --compile with a compiler: compiled, rmse ${r:-?} against the built-in evaluator" \
+    "[ $st -eq 0 ] && grep -q 'polynomials compiled (1 wavelength)' '$tmp/e' && awk 'BEGIN {exit !(${r:-1} < 1e-3)}'"
+fi
 
 printf 'WorldBegin\nShape "sphere"\nShape "cone"\n' >"$tmp/bad.pbrt"
 "$rtf" render "$tmp/bad.pbrt" -o "$tmp/x.png" 2>"$tmp/e"

@@ -17,7 +17,8 @@
 static const char *usage =
     "usage: rtf render SCENE.pbrt -o OUT.png [--pfm OUT.pfm] [--spp N]\n"
     "                  [--camera-lens LENS | --camera-rtf MODEL.json] [--film-distance MM]\n"
-    "                  [--threads N] [--seed N] [--maxdepth N] [--exposure X|auto] [--progress]\n\n"
+    "                  [--threads N] [--seed N] [--maxdepth N] [--exposure X|auto] [--progress]\n"
+    "                  [--compile]\n\n"
     "Path-trace a scene in the pbrt-v4 subset (see lib/scene.h) through its Camera\n"
     "(perspective, realistic = exact lens, raytransfer = RTF model). Paths inside\n"
     "the scene (lensfile, Include) are relative to the scene file. A scene path that\n"
@@ -37,7 +38,12 @@ static const char *usage =
     "  --maxdepth N         overrides the Integrator's\n"
     "  --exposure X|auto    PNG scale: linear values times X (default auto: the 99.5th\n"
     "                       percentile maps to 0.9); the PFM is never scaled\n"
-    "  --progress           progress on stderr even when it is not a terminal\n";
+    "  --progress           progress on stderr even when it is not a terminal\n"
+    "  --compile            an RTF model's polynomials compiled as generated C when\n"
+    "                       it is loaded (rtf_model_compile: the C compiler $RTF_CC,\n"
+    "                       $CC or cc, objects cached in $RTF_CACHE_DIR, else\n"
+    "                       ~/.cache/raytransfer); without a working compiler the\n"
+    "                       built-in evaluator is used, and stderr says so\n";
 
 /* A lens source for the camera: the mapper and what it owns. */
 typedef struct cam_source {
@@ -88,10 +94,19 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
  * the one that focuses 10 m in front of the film (pbrt-v4's default
  * focusdistance), found through the model's rays alone; the scene's
  * filmdistance or --film-distance replace it. */
-static int open_model(const char *path, cam_source *s, rtf_error *err) {
+static int open_model(const char *path, int compile, cam_source *s, rtf_error *err) {
   int st = rtf_model_load(path, &s->model, err);
   if (st) return st;
   cli_model_warnings("render", s->model);
+  if (compile) {
+    rtf_error ce = {0};
+    size_t nc = 0;
+    if (rtf_model_compile(s->model, NULL, &nc, &ce))
+      fprintf(stderr, "rtf render: --compile: %s; the built-in evaluator is used\n", ce.msg);
+    else
+      fprintf(stderr, "rtf render: %s: polynomials compiled (%zu wavelength%s)\n", path, nc,
+              nc == 1 ? "" : "s");
+  }
   if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
   s->mctx.model = s->model;
   s->mctx.wl = rtf_model_wavelength_index(s->model, RTF_LENS_REF_WAVELENGTH_NM);
@@ -147,7 +162,7 @@ int rtf_cmd_render(int argc, char **argv) {
   const char *scene_path = NULL, *png = NULL, *pfm = NULL, *cam_lens = NULL, *cam_rtf = NULL;
   double film = NAN, exposure = NAN;
   unsigned long spp = 0, threads = 0, seed = 1, maxdepth = (unsigned long)-1;
-  int progress = 0, bad = 0, have_maxdepth = 0;
+  int progress = 0, compile = 0, bad = 0, have_maxdepth = 0;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
 #define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
@@ -172,6 +187,7 @@ int rtf_cmd_render(int argc, char **argv) {
     } else if (VAL("--exposure")) {
       if (strcmp(v, "auto") && cli_double(cmd, a, v, 0, 1e30, &exposure)) return RTF_EXIT_USAGE;
     } else if (!strcmp(a, "--progress")) progress = 1;
+    else if (!strcmp(a, "--compile")) compile = 1;
     else if (bad) return RTF_EXIT_USAGE;
     else if (a[0] == '-' && a[1]) return cli_usage_error(cmd, "unknown option '%s'", a);
     else if (scene_path) return cli_usage_error(cmd, "one scene only ('%s' and '%s')", scene_path, a);
@@ -213,13 +229,13 @@ int rtf_cmd_render(int argc, char **argv) {
     scene_film = src.film_mm;
   } else if (sc->kind == RTF_SCENE_CAMERA_RAYTRANSFER) {
     if (sc->film_distance_m > 0) scene_film = sc->film_distance_m * 1000;
-    if (!cam_lens && !cam_rtf) st = open_model(sc->lensfile, &src, &err);
+    if (!cam_lens && !cam_rtf) st = open_model(sc->lensfile, compile, &src, &err);
   }
   if (!st && (cam_lens || cam_rtf)) {
     close_source(&src);
     memset(&src, 0, sizeof src);
     src.film_mm = NAN;
-    st = cam_lens ? open_lens(cam_lens, 0, 10000, &src, &err) : open_model(cam_rtf, &src, &err);
+    st = cam_lens ? open_lens(cam_lens, 0, 10000, &src, &err) : open_model(cam_rtf, compile, &src, &err);
     if (!st && !isnan(scene_film)) src.film_mm = scene_film;
   }
   int lens_camera = cam_lens || cam_rtf || sc->kind != RTF_SCENE_CAMERA_PERSPECTIVE;
