@@ -206,21 +206,24 @@ static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_e
 }
 
 /* Does any ray from film height h pass the lens? A 64 x 64 grid toward a
- * disc on the sensor-side vertex plane that holds every passing ray. */
+ * disc on the sensor-side vertex plane that holds every passing ray, and
+ * where it sees nothing a grid eight times finer: a lens whose beam there
+ * is narrower than the coarse cell (a phone lens's, about 0.1 mm at a 3 mm
+ * rear element) would otherwise look dark. */
 static int film_point_passes(const chooser *c, double h) {
   const rtf_lens *L = c->lens;
   double R = 0;
   for (size_t i = 0; i < L->nsurf; i++) R = fmax(R, L->surf[i].semi_aperture);
   R = 1.5 * R + h;
-  const int k = 64;
-  for (int a = 0; a < k; a++)
-    for (int b = 0; b < k; b++) {
-      double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
-      rtf_ray in = {{0, h, -c->film}, {qx, qy - h, c->film}}, out;
-      double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-      for (int j = 0; j < 3; j++) in.d[j] /= l;
-      if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) return 1;
-    }
+  for (int k = 64; k <= 512; k *= 8)
+    for (int a = 0; a < k; a++)
+      for (int b = 0; b < k; b++) {
+        double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
+        rtf_ray in = {{0, h, -c->film}, {qx, qy - h, c->film}}, out;
+        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+        for (int j = 0; j < 3; j++) in.d[j] /= l;
+        if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) return 1;
+      }
   return 0;
 }
 

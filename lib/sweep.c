@@ -37,7 +37,7 @@
 #endif
 
 /* Bump when any measurement of a row (or its timing line) changes. */
-#define RTF_SWEEP_MEASURES "5 (ESF by common random numbers over the input-plane disc, positions from rtf_esf_half_width; chunked timing; Horner operation counts)"
+#define RTF_SWEEP_MEASURES "6 (ESF by common random numbers over the input-plane disc about the axis that holds the exact lens's beam from the ESF's film points (rtf_esf_aim), positions from rtf_esf_half_width; chunked timing; Horner operation counts)"
 
 struct rtf_sweep {
   char *dir, *lens_arg, *command, *conf;
@@ -63,6 +63,7 @@ struct rtf_sweep {
   double esf_pixel[RTF_SWEEP_MAX_DISTANCES];
   double esf_noise[RTF_SWEEP_MAX_DISTANCES]; /* exact lens against itself, another seed */
   double disc_z, disc_r;  /* where ESF rays aim: the input plane, out to the data's largest height */
+  double esf_r[RTF_SWEEP_MAX_DISTANCES]; /* per distance: the part of that disc the exact beam uses */
   double *ri_h, *ri_ref;
   /* The fixed timing batch. */
   rtf_raybatch tin, tout;
@@ -541,7 +542,15 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     for (size_t i = 0; i < sw->nesf; i++) sw->esf_pos[k][i] = -hw + step * (double)i;
     e.pixel_mm = step;
     sw->esf_pixel[k] = step;
-    if ((st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
+    /* Only the part of the disc through which the exact lens passes rays
+     * from the ESF's film points (about the axis, as the ESF is on axis):
+     * a lens whose axial beam is a small part of the data's disc (a phone
+     * lens's at its rear vertex) would otherwise leave pixels without rays. */
+    double ac[2], ar;
+    if ((st = rtf_esf_aim(&m, &e, sw->disc_z, sw->disc_r, hw, ac, &ar, err)))
+      return rtf_error_prefix(err, st, "exact lens, %g mm", o->distances[k]);
+    sw->esf_r[k] = fmin(sw->disc_r, hypot(ac[0], ac[1]) + ar);
+    if ((st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->esf_r[k], sw->esf_pos[k], sw->nesf, sw->esf_ref[k], err)))
       return rtf_error_prefix(err, st, "exact lens ESF at %g mm", o->distances[k]);
   }
   /* The film heights the lens images: grow until nothing passes, then bisect
@@ -605,7 +614,7 @@ static int make_reference(rtf_sweep *sw, rtf_error *err) {
     esf_options(sw, k, &e);
     e.pixel_mm = sw->esf_pixel[k];
     e.seed = o->seed + 1000003;
-    if (!(st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, again, err)))
+    if (!(st = rtf_metrics_esf(&m, &e, sw->disc_z, sw->esf_r[k], sw->esf_pos[k], sw->nesf, again, err)))
       sw->esf_noise[k] = rtf_metrics_rmse(sw->nesf, again, sw->esf_ref[k]);
   }
   rtf_free(again);
@@ -708,7 +717,7 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
     rtf_error ignored;
     /* A model through which no ray passes from the axis has no ESF: its
      * row says so with an empty field rather than failing the sweep. */
-    if (rtf_metrics_esf(&mm, &e, sw->disc_z, sw->disc_r, sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
+    if (rtf_metrics_esf(&mm, &e, sw->disc_z, sw->esf_r[k], sw->esf_pos[k], sw->nesf, buf, &ignored) == RTF_OK)
       r->esf_rmse[k] = rtf_metrics_rmse(sw->nesf, buf, sw->esf_ref[k]);
   }
   rtf_error ignored;
