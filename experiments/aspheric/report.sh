@@ -70,10 +70,11 @@ if [ -f "$res/$p.pipeline.txt" ]; then
   cat "$res/$p.pipeline.txt"
   echo '```'
   echo
-  echo "No sweep and no \`rtf choose\` on this lens yet: both judge the on-axis ESF or image circle with"
-  echo "rays spread over the lens's rear disc (3.4 mm), which the axial beam fills only ~3e-4 of at a"
-  echo "film 0.59 mm behind it, so they find no light on the axis (\"no ray passes from some film"
-  echo "positions\", \"no light reaches the film axis\"); rtf esf, which samples its pupil, works. The"
+  echo "No sweep in this experiment and no \`rtf choose\` on this lens yet. \`rtf sweep\` runs on it now"
+  echo "(its ESF rays aim at the part of the rear disc the axial beam uses, \`rtf_esf_aim\`; that beam fills"
+  echo "only ~3e-4 of the 3.4 mm disc at a film 0.59 mm behind it), but it is not yet run here; \`rtf"
+  echo "choose\` stops when aiming its off-axis ESF (\"no ray passes from film height 2.1 mm\" on a 4.8 x"
+  echo "3.6 mm sensor), a fault not found yet. The"
   echo "exact trace's cost per ray beside the models' therefore has no chart here for this lens."
   echo
 fi

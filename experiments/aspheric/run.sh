@@ -58,10 +58,8 @@ if [ -n "${BENCH_ASPHERE:-}" ]; then
   "$BENCH_ASPHERE" "$lens" >"$res/$lens.bench-asphere.txt"
 fi
 done
-# The single commands, at small sizes, on the published lens. It gets no sweep
-# (yet): the sweep's ESF samples rays uniformly over the input-plane disc,
-# and this lens's axial beam fills ~3e-4 of its 3.4 mm rear disc, so at the
-# sweep's rays per pixel no ray passes from film points near the axis ("no ray
-# passes from some film positions, the first at -0.01 mm"). rtf esf, which
-# samples its pupil, works there.
+# The single commands, at small sizes, on the published lens. Its sweep is not
+# run here yet (rtf sweep runs on it since its ESF rays aim at the part of the
+# input disc the axial beam uses, which is ~3e-4 of this lens's 3.4 mm rear
+# disc), and rtf choose stops on it when aiming its off-axis ESF.
 RTF=$rtf sh "$here/pipeline.sh" us7535658 "$res" "$work/us7535658-pipeline"
