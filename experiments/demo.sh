@@ -35,8 +35,9 @@ cat "$out/table.txt"
 awk '$1 == "exact" { ex = $6 } $1 != "method" && $1 != "exact" && $6 + 0 > 0 {
     if (fast == "" || $6 + 0 < fast) { fast = $6 + 0; fm = $1 " " ($1 == "dense" ? $2 : $3) }
     if ($7 != "" && (acc == "" || $7 + 0 < acc)) { acc = $7 + 0; an = $6 + 0; am = $1 " " ($1 == "dense" ? $2 : $3) } }
+  function ratio(r) { return r >= 1 ? sprintf("%.3gx faster", r) : sprintf("%.3gx slower", 1 / r) }
   END { if (ex > 0 && fast > 0)
-    printf "\nAgainst the batched exact trace (%s ns per ray): the fastest model (%s) is %.3gx faster, the most accurate (%s, %s um) %.3gx.\n", ex, fm, ex / fast, am, acc, ex / an }' "$out/table.txt"
+    printf "\nAgainst the batched exact trace (%s ns per ray): the fastest model (%s) is %s, the most accurate (%s, %s um) %s.\n", ex, fm, ratio(ex / fast), am, acc, ratio(ex / an) }' "$out/table.txt"
 echo
 echo "Sampling noise of one ESF (exact lens against itself, another seed; the models share the exact lens's rays, so most of it cancels in the RMSE): $(sed -n 's/.*another seed: //p' "$out/reference.csv")"
 echo "Files:"
