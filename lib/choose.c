@@ -125,18 +125,27 @@ static double input_height(const chooser *c, double input_z) {
   /* Rays that pass cross the input plane within the sensor-side aperture
    * seen from the film, which the largest semi-aperture bounds generously. */
   R = 1.5 * R + c->hd;
-  const int k = 96;
   double best = 0;
   for (int f = 0; f < 3; f++) {
     double h = c->hd * (f == 0 ? 1 : f == 1 ? 0.5 : 0);
-    for (int a = 0; a < k; a++)
-      for (int b = 0; b < k; b++) {
-        double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
-        rtf_ray in = {{0, h, -c->film}, {qx, qy - h, input_z + c->film}}, out;
-        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-        for (int j = 0; j < 3; j++) in.d[j] /= l;
-        if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) best = fmax(best, hypot(qx, qy));
-      }
+    /* A 96 x 96 grid, and one eight times finer for a film point whose beam
+     * it barely sees (under 16 cells: a phone lens's beam of about 0.1 mm at
+     * its rear element is narrower than the coarse cell, whose few hits then
+     * understate how far the beam reaches). */
+    for (int k = 96, seen = 0; k <= 768 && seen < 16; k *= 8) {
+      seen = 0;
+      for (int a = 0; a < k; a++)
+        for (int b = 0; b < k; b++) {
+          double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
+          rtf_ray in = {{0, h, -c->film}, {qx, qy - h, input_z + c->film}}, out;
+          double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
+          for (int j = 0; j < 3; j++) in.d[j] /= l;
+          if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) {
+            best = fmax(best, hypot(qx, qy));
+            seen++;
+          }
+        }
+    }
   }
   return best;
 }
