@@ -70,11 +70,11 @@ if [ -f "$res/$p.pipeline.txt" ]; then
   cat "$res/$p.pipeline.txt"
   echo '```'
   echo
-  echo "No sweep in this experiment and no \`rtf choose\` on this lens yet. \`rtf sweep\` runs on it now"
-  echo "(its ESF rays aim at the part of the rear disc the axial beam uses, \`rtf_esf_aim\`; that beam fills"
-  echo "only ~3e-4 of the 3.4 mm disc at a film 0.59 mm behind it), but it is not yet run here; \`rtf"
-  echo "choose\` stops when aiming its off-axis ESF (\"no ray passes from film height 2.1 mm\" on a 4.8 x"
-  echo "3.6 mm sensor), a fault not found yet. The"
+  echo "No sweep or \`rtf choose\` of this lens in this experiment yet. Both run on it now: the sweep's ESF"
+  echo "rays aim at the part of the rear disc the axial beam uses (\`rtf_esf_aim\`; that beam fills only ~3e-4"
+  echo "of the 3.4 mm disc at a film 0.59 mm behind it), and choose probes the input plane finely where its"
+  echo "coarse grid barely sees the beam (\`rtf choose us7535658 --sensor-mm 4.8,3.6 --pixel-um 2.4\` chooses"
+  echo "ols 15/80, 724 operations per ray, 0.248 px; at 1.12 um no model reaches 0.25 px). The"
   echo "exact trace's cost per ray beside the models' therefore has no chart here for this lens."
   echo
 fi

@@ -61,5 +61,5 @@ done
 # The single commands, at small sizes, on the published lens. Its sweep is not
 # run here yet (rtf sweep runs on it since its ESF rays aim at the part of the
 # input disc the axial beam uses, which is ~3e-4 of this lens's 3.4 mm rear
-# disc), and rtf choose stops on it when aiming its off-axis ESF.
+# disc), nor its rtf choose (which runs on it too).
 RTF=$rtf sh "$here/pipeline.sh" us7535658 "$res" "$work/us7535658-pipeline"
