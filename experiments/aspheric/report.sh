@@ -70,11 +70,37 @@ if [ -f "$res/$p.pipeline.txt" ]; then
   cat "$res/$p.pipeline.txt"
   echo '```'
   echo
-  echo "No sweep or \`rtf choose\` of this lens in this experiment yet. Both run on it now: the sweep's ESF"
-  echo "rays aim at the part of the rear disc the axial beam uses (\`rtf_esf_aim\`; that beam fills only ~3e-4"
-  echo "of the 3.4 mm disc at a film 0.59 mm behind it), and choose probes the input plane finely where its"
-  echo "coarse grid barely sees the beam (\`rtf choose us7535658 --sensor-mm 4.8,3.6 --pixel-um 2.4\` chooses"
-  echo "ols 15/80, 724 operations per ray, 0.248 px; at 1.12 um no model reaches 0.25 px). The"
-  echo "exact trace's cost per ray beside the models' therefore has no chart here for this lens."
-  echo
+  if [ -f "$res/$p.sweep.csv" ] && [ -f "$res/$p.timings.csv" ]; then
+    read -r pmode pseconds <"$res/$p.times.txt"
+    echo "Its sweep (\`LENSES=$p experiments/aspheric/run.sh $pmode\`, $pseconds s; command line and seed in"
+    echo "the \`#\` lines of \`results/$p.sweep.csv\`), objects at 1 m and 3 m. The sweep's ESF rays aim at the"
+    echo "part of the rear disc the axial beam uses (\`rtf_esf_aim\`): that beam fills only ~3e-4 of the 3.4 mm"
+    echo "disc at a film 0.59 mm behind it. The dashed line is the exact trace's cost per ray, timed beside"
+    echo "the models; its odd aspheres go through the one-ray step."
+    echo
+    echo "![$p](aspheric/results/$p.speed_accuracy.png)"
+    echo
+    csv2md "$res/$p.sweep.csv"
+    echo
+    echo "Cost per ray (\`results/$p.timings.csv\`):"
+    echo
+    csv2md "$res/$p.timings.csv"
+    echo
+    grep -v '^#' "$res/$p.timings.csv" | awk -F, 'NR > 1 { r = $6 / $5; if (n == 0 || r < lo) lo = r; if (r > hi) hi = r; n++ }
+      END { printf "The exact trace costs %.0f to %.0f times as much per ray as these models.", lo, hi }'
+    grep -v '^#' "$res/$p.sweep.csv" | awk -F, 'NR > 1 && (best == "" || $6 < best) { best = $6; m = $1 " " $2 "/" $3; ops = $5 }
+      END { printf " The most accurate, %s (%d operations per ray), leaves %.3g um of output-ray position RMS on held-out rays.\n", m, ops, best }'
+    echo
+    if [ -f "$res/$p.choose.txt" ]; then
+      echo "\`rtf choose\` on the lens (\`results/$p.choose.txt\`):"
+      echo
+      echo '```'
+      cat "$res/$p.choose.txt"
+      echo '```'
+      echo
+    fi
+  else
+    echo "No sweep of this lens in this experiment yet (\`LENSES=$p experiments/aspheric/run.sh full\` makes one)."
+    echo
+  fi
 fi
