@@ -228,15 +228,7 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
     /* answer per lane: refused (2) unless ok, then pass (1) or fail (0) */
-    const __m256i code = _mm256_blendv_epi8(
-        _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
-        _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
-        _mm256_castpd_si256(ok));
-    const __m128i d = _mm256_castsi256_si128(
-        _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
-    const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
-        d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
-    memcpy(out + i, &wv, 4);
+    rp_store4(out + i, in, ok);
   }
   classify_range(e, i, n, r, px, py, out);
 }

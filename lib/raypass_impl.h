@@ -6,6 +6,7 @@
 
 #include <jansson.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "raypass.h"
 
@@ -112,6 +113,22 @@ __attribute__((target("avx2"))) static inline __m128i rp_index_find4(const rp_in
     k = _mm_sub_epi32(k, _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(below), lo32)));
   }
   return k;
+}
+
+/* The answers of four queries (mask lanes `in`: inside; `ok`: answerable)
+ * as four bytes at out: refused (RTF_RAYPASS_REFUSED) unless ok, then pass
+ * or fail. */
+__attribute__((target("avx2"), always_inline)) static inline void rp_store4(uint8_t *out, __m256d in,
+                                                                          __m256d ok) {
+  const __m256i code = _mm256_blendv_epi8(
+      _mm256_set1_epi64x(RTF_RAYPASS_REFUSED),
+      _mm256_and_si256(_mm256_castpd_si256(in), _mm256_set1_epi64x(RTF_RAYPASS_PASS)),
+      _mm256_castpd_si256(ok));
+  const __m128i d = _mm256_castsi256_si128(
+      _mm256_permutevar8x32_epi32(code, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0)));
+  const uint32_t wv = (uint32_t)_mm_cvtsi128_si32(_mm_shuffle_epi8(
+      d, _mm_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1)));
+  memcpy(out, &wv, 4);
 }
 #endif
 
