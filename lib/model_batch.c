@@ -9,19 +9,26 @@
  * rtf_model_set_poly_fn) and differ from rtf_polyeval_one by rounding.
  *
  * Per block of BLK rays:
- *  1. one pass: to the input plane, rotation to +y, domain and direction
- *     tests as vector masks, the crossing of the ray-pass plane;
- *  2. the ray-pass function's batched query (branch- and division-free for
- *     ellipses and circles, see raypass_ellipse.c);
- *  3. the rays that pass so far are compacted (left-packed, four at a time
- *     through a permutation table), so the polynomials see only them;
- *  4. the polynomials over the compacted rays;
- *  5. one pass expanding their values back to their places, completing the
- *     unit direction and rotating back (NAN where a ray did not come
- *     through), with the final status.
+ *  A. one pass, four rays at a time: to the input plane, rotation to +y,
+ *     domain and direction tests as vector masks, the crossing of the
+ *     ray-pass plane and the ray-pass query itself (ellipses, circles and
+ *     radial: the method's four-lane query of raypass_impl.h, the very code
+ *     its own batched query runs), the final status of every ray that does
+ *     not pass written once, a 4-bit mask of the passing lanes kept, and
+ *     the passing rays' polynomial inputs left-packed (through a
+ *     permutation table), so the polynomials see only them. Arrays written
+ *     per ray: the status, the rotation (ux, uy) and the three compacted
+ *     inputs. Other methods (the mask): the same pass without the query,
+ *     then the method's batched query, then a pass for status and packing;
+ *  B. the polynomials over the compacted rays;
+ *  C. one pass expanding their values back to their places through the
+ *     kept masks, completing the unit direction and rotating back (NAN
+ *     where a ray did not come through), and the status of passing rays
+ *     whose direction is refused.
  * The AVX2 passes are chosen at run time; elsewhere the same passes run in
  * scalar code with the same arithmetic. */
 #include "model.h"
+#include "raypass_impl.h"
 
 #include <math.h>
 #include <stdint.h>
@@ -48,6 +55,8 @@ typedef struct block {
   uint8_t *st;
   double *r, *dxr, *dyr, *ux, *uy, *px, *py;
   uint8_t *pre, *cls;
+  double *code;              /* pass A: the domain's status per ray, as 64-bit lanes */
+  uint8_t *keep;             /* per group of four rays: the passing lanes (bit l: ray 4 g + l) */
   double *cr, *cdx, *cdy;    /* compacted polynomial inputs */
   double *v[RTF_OUT_COUNT]; /* compacted polynomial outputs by slot */
   size_t nc;                 /* compacted rays */
@@ -84,6 +93,8 @@ static void pass3_scalar(block *b, size_t i0, size_t j) {
     b->st[i] = (uint8_t)(pre ? pre : vig * RTF_MODEL_VIGNETTED);
     b->cr[j] = b->r[i], b->cdx[j] = b->dxr[i], b->cdy[j] = b->dyr[i];
     j += (size_t)pass;
+    if (i % 4 == 0) b->keep[i / 4] = 0;
+    b->keep[i / 4] |= (uint8_t)(pass << (i % 4));
   }
   b->nc = j;
 }
@@ -96,7 +107,7 @@ static void pass6_scalar(const consts *c, const int *slot, block *b, size_t i0, 
   const double *vz = c->has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
   const double *vdz = c->use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
   for (size_t i = i0; i < b->n; i++) {
-    const int pass = (b->pre[i] == 0) & (b->cls[i] == RTF_RAYPASS_PASS);
+    const int pass = (b->keep[i / 4] >> (i % 4)) & 1;
     if (!pass) {
       b->Ox[i] = b->Oy[i] = b->Oz[i] = b->Dx[i] = b->Dy[i] = b->Dz[i] = NAN;
       continue;
@@ -108,7 +119,12 @@ static void pass6_scalar(const consts *c, const int *slot, block *b, size_t i0, 
     double odz = sqrt(fabs(q));
     if (vdz && vdz[j] < 0) odz = -odz;
     const double ux = b->ux[i], uy = b->uy[i], ox = vx[j], oy = vy[j];
-    if (!ok) b->st[i] = RTF_MODEL_REFUSED;
+    if (!ok) {
+      b->st[i] = RTF_MODEL_REFUSED;
+      b->Ox[i] = b->Oy[i] = b->Oz[i] = b->Dx[i] = b->Dy[i] = b->Dz[i] = NAN;
+      j++;
+      continue;
+    }
     b->Dz[i] = odz;
     rtf_model_rotate_back(ux, uy, odx, ody, &b->Dx[i], &b->Dy[i]);
     b->Oz[i] = c->thick + (vz ? vz[j] : c->zoff);
@@ -137,6 +153,24 @@ static const int32_t expand_lut[16][8] = {
     {0, 1, 0, 1, 0, 1, 2, 3}, {0, 1, 0, 1, 0, 1, 2, 3}, {0, 1, 2, 3, 0, 1, 4, 5},
     {0, 1, 0, 1, 0, 1, 2, 3}, {0, 1, 0, 1, 2, 3, 4, 5}, {0, 1, 0, 1, 2, 3, 4, 5},
     {0, 1, 2, 3, 4, 5, 6, 7}};
+
+/* Per 4-bit lane mask: the four 64-bit lane masks, and the four status
+ * bytes with RTF_MODEL_REFUSED in its lanes. */
+#define LM(b) ((b) ? -1LL : 0LL)
+#define LANES(m) {LM((m) & 1), LM((m) & 2), LM((m) & 4), LM((m) & 8)}
+static const int64_t lane_masks[16][4] = {LANES(0),  LANES(1),  LANES(2),  LANES(3),
+                                          LANES(4),  LANES(5),  LANES(6),  LANES(7),
+                                          LANES(8),  LANES(9),  LANES(10), LANES(11),
+                                          LANES(12), LANES(13), LANES(14), LANES(15)};
+#undef LANES
+#undef LM
+#define RB(m)                                                                                  \
+  ((((m) & 1) ? (uint32_t)RTF_MODEL_REFUSED : 0) | (((m) & 2) ? (uint32_t)RTF_MODEL_REFUSED << 8 : 0) | \
+   (((m) & 4) ? (uint32_t)RTF_MODEL_REFUSED << 16 : 0) | (((m) & 8) ? (uint32_t)RTF_MODEL_REFUSED << 24 : 0))
+static const uint32_t refused_bytes[16] = {RB(0),  RB(1),  RB(2),  RB(3), RB(4),  RB(5),
+                                           RB(6),  RB(7),  RB(8),  RB(9), RB(10), RB(11),
+                                           RB(12), RB(13), RB(14), RB(15)};
+#undef RB
 
 #define AVX2 __attribute__((target("avx2")))
 
@@ -242,6 +276,7 @@ AVX2 static void pass3_avx2(block *b) {
   uint8_t * const Lst = b->st;
   const double *const Lr = b->r, *const Ldxr = b->dxr, *const Ldyr = b->dyr;
   double *const Lcr = b->cr, *const Lcdx = b->cdx, *const Lcdy = b->cdy;
+  uint8_t *const Lkeep = b->keep;
   size_t i = 0, j = 0;
   for (; i + 4 <= Ln; i += 4) {
     uint32_t pre, cls;
@@ -261,9 +296,109 @@ AVX2 static void pass3_avx2(block *b) {
     pack_store(Lcr + j, Lr + i, L);
     pack_store(Lcdx + j, Ldxr + i, L);
     pack_store(Lcdy + j, Ldyr + i, L);
+    Lkeep[i / 4] = (uint8_t)keep;
     j += (size_t)__builtin_popcount((unsigned)keep);
   }
   pass3_scalar(b, i, j);
+}
+
+/* Pass A with the ray-pass query fused in (kind RP_FUSED_*, or 0: no
+ * ray-pass function, every ray in the domain goes on): pass1_avx2's
+ * arithmetic, the query on its (r, px, py) in registers, the status of
+ * every lane written once (backward, else refused, else vignetted where the
+ * query does not say pass, else 0), the passing lanes' mask kept and their
+ * polynomial inputs left-packed. The last n % 4 rays go through the scalar
+ * passes and the method's batched query, with the same arithmetic. */
+__attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
+    const consts *c, const rp_fused *qf, const rtf_raypass *rp, block *b, const int kind,
+    const int cmax) {
+  const rp_q Q = rp_q_of(qf), *const q = &Q;
+  size_t const Ln = b->n;
+  const double *const Lox = b->ox, *const Loy = b->oy, *const Loz = b->oz, *const Ldx = b->dx,
+               *const Ldy = b->dy, *const Ldz = b->dz;
+  uint8_t *const Lst = b->st, *const Lkeep = b->keep;
+  double *const Lux = b->ux, *const Luy = b->uy;
+  double *const Lcr = b->cr, *const Lcdx = b->cdx, *const Lcdy = b->cdy;
+  const __m256d one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(), zin = _mm256_set1_pd(c->zin),
+                hmax = _mm256_set1_pd(c->hmax), dx0 = _mm256_set1_pd(c->dx0),
+                dx1 = _mm256_set1_pd(c->dx1), dy0 = _mm256_set1_pd(c->dy0),
+                dy1 = _mm256_set1_pd(c->dy1), pd = _mm256_set1_pd(c->pd);
+  const __m256d vig = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_VIGNETTED)),
+                refc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_REFUSED)),
+                backc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_BACKWARD));
+  double *const Lr = b->r, *const Lpx = b->px, *const Lpy = b->py, *const Ldxr = b->dxr,
+               *const Ldyr = b->dyr, *const Lcode = b->code;
+  const size_t n4 = Ln & ~(size_t)3;
+  size_t i = 0, j = 0;
+  /* two loops over the block: the divisions and square root first, the
+   * query and the packing second, so that no step waits on the whole
+   * chain of a ray */
+  for (i = 0; i < n4; i += 4) {
+    const __m256d Dx = _mm256_loadu_pd(Ldx + i), Dy = _mm256_loadu_pd(Ldy + i),
+                  Dz = _mm256_loadu_pd(Ldz + i);
+    const __m256d idz = _mm256_div_pd(one, Dz);
+    const __m256d t = _mm256_mul_pd(_mm256_sub_pd(zin, _mm256_loadu_pd(Loz + i)), idz);
+    const __m256d x = _mm256_add_pd(_mm256_loadu_pd(Lox + i), _mm256_mul_pd(t, Dx));
+    const __m256d y = _mm256_add_pd(_mm256_loadu_pd(Loy + i), _mm256_mul_pd(t, Dy));
+    const __m256d rr = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
+    const __m256d ir = _mm256_div_pd(one, rr), on = _mm256_cmp_pd(rr, zero, _CMP_GT_OQ);
+    /* on the axis (1, 0): pbrt-v4's 90 degree turn, as rtf_model_input */
+    const __m256d a = _mm256_blendv_pd(one, _mm256_mul_pd(x, ir), on);
+    const __m256d bb = _mm256_and_pd(on, _mm256_mul_pd(y, ir));
+    const __m256d dxr = _mm256_sub_pd(_mm256_mul_pd(Dx, bb), _mm256_mul_pd(Dy, a));
+    const __m256d dyr = _mm256_add_pd(_mm256_mul_pd(Dx, a), _mm256_mul_pd(Dy, bb));
+    __m256d out = _mm256_cmp_pd(rr, hmax, _CMP_GT_OQ);
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx0, _CMP_LT_OQ));
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx1, _CMP_GT_OQ));
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy0, _CMP_LT_OQ));
+    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy1, _CMP_GT_OQ));
+    const __m256d back = _mm256_cmp_pd(Dz, zero, _CMP_NGT_UQ);
+    /* backward wins over refused; 0 where the domain lets the ray on */
+    _mm256_storeu_pd(Lcode + i, _mm256_blendv_pd(_mm256_and_pd(out, refc), backc, back));
+    const __m256d aa = _mm256_mul_pd(pd, idz);
+    _mm256_storeu_pd(Lr + i, rr);
+    _mm256_storeu_pd(Ldxr + i, dxr);
+    _mm256_storeu_pd(Ldyr + i, dyr);
+    _mm256_storeu_pd(Lux + i, a);
+    _mm256_storeu_pd(Luy + i, bb);
+    _mm256_storeu_pd(Lpx + i, _mm256_mul_pd(aa, dxr));
+    _mm256_storeu_pd(Lpy + i, _mm256_add_pd(rr, _mm256_mul_pd(aa, dyr)));
+  }
+  for (i = 0; i < n4; i += 4) {
+    const __m256d rr = _mm256_loadu_pd(Lr + i);
+    /* the query: inside, and answerable (ok) */
+    __m256d pass = _mm256_castsi256_pd(_mm256_set1_epi64x(-1)), ok = pass;
+    if (kind == RP_FUSED_ELLIPSE)
+      pass = rp_ellipse_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), cmax, &ok);
+    else if (kind == RP_FUSED_CIRCLES)
+      pass = rp_circles_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), &ok);
+    else if (kind == RP_FUSED_RADIAL)
+      pass = rp_radial_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), cmax, &ok);
+    pass = _mm256_and_pd(pass, ok);
+    /* the domain's code, else vignetted where the query does not pass */
+    const __m256d pre = _mm256_loadu_pd(Lcode + i);
+    const __m256d free = _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_castpd_si256(pre), _mm256_setzero_si256()));
+    const __m256d code = _mm256_or_pd(pre, _mm256_andnot_pd(pass, _mm256_and_pd(free, vig)));
+    const uint32_t w = pack4(_mm256_castpd_si256(code));
+    memcpy(Lst + i, &w, 4);
+    const int keep = _mm256_movemask_pd(_mm256_and_pd(free, pass));
+    Lkeep[i / 4] = (uint8_t)keep;
+    const int32_t *L = pack_lut[keep];
+    pack_store(Lcr + j, Lr + i, L);
+    pack_store(Lcdx + j, Ldxr + i, L);
+    pack_store(Lcdy + j, Ldyr + i, L);
+    j += (size_t)__builtin_popcount((unsigned)keep);
+  }
+  if (i < Ln) {
+    pass1_scalar(c, b, i);
+    if (rp)
+      rtf_raypass_classify_batch(rp, Ln - i, b->r + i, b->px + i, b->py + i, b->cls + i);
+    else
+      memset(b->cls + i, RTF_RAYPASS_PASS, Ln - i);
+    pass3_scalar(b, i, j);
+  } else {
+    b->nc = j;
+  }
 }
 
 /* Expansion and the last arithmetic in one pass: four rays at a time, the
@@ -275,7 +410,7 @@ __attribute__((target("avx2"), always_inline)) static inline void pass6_avx2_k(
   /* locals: byte stores could alias the block, and would make the
    * compiler reload every pointer per step */
   const size_t n = b->n;
-  const uint8_t *const pre = b->pre, *const cls = b->cls;
+  const uint8_t *const kp = b->keep;
   uint8_t *const st = b->st;
   const double *const vx = b->v[slot[RTF_OUT_X]], *const vy = b->v[slot[RTF_OUT_Y]],
                *const vdx = b->v[slot[RTF_OUT_DX]], *const vdy = b->v[slot[RTF_OUT_DY]];
@@ -288,20 +423,12 @@ __attribute__((target("avx2"), always_inline)) static inline void pass6_avx2_k(
                 thick = _mm256_set1_pd(c->thick),
                 zc = _mm256_set1_pd(c->thick + c->zoff);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const __m256i bits = _mm256_setr_epi64x(1, 2, 4, 8);
   size_t i = 0, j = 0;
   for (; i + 4 <= n; i += 4) {
-    uint32_t pw, cw;
-    memcpy(&pw, pre + i, 4);
-    memcpy(&cw, cls + i, 4);
-    /* passing lanes: pre == 0 and cls == RTF_RAYPASS_PASS */
-    const __m128i P = _mm_cvtsi32_si128((int)pw), C = _mm_cvtsi32_si128((int)cw);
-    const __m128i pass8 = _mm_and_si128(_mm_cmpeq_epi8(P, _mm_setzero_si128()),
-                                        _mm_cmpeq_epi8(C, _mm_set1_epi8(RTF_RAYPASS_PASS)));
-    const int m = _mm_movemask_epi8(pass8) & 15;
+    /* the passing lanes, as pass A or the status pass kept them */
+    const int m = kp[i / 4];
     const int32_t *L = expand_lut[m];
-    const __m256d keep =
-        _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(_mm256_set1_epi64x(m), bits), bits));
+    const __m256d keep = _mm256_castsi256_pd(_mm256_loadu_si256((const __m256i *)lane_masks[m]));
     /* pbrt-v4's rule: dz from the unit length, the sign of the dz
      * polynomial where there is one */
     const __m256d odx = perm(_mm256_loadu_pd(vdx + j), L), ody = perm(_mm256_loadu_pd(vdy + j), L);
@@ -313,18 +440,19 @@ __attribute__((target("avx2"), always_inline)) static inline void pass6_avx2_k(
       const __m256d neg = _mm256_cmp_pd(perm(_mm256_loadu_pd(vdz + j), L), zero, _CMP_LT_OQ);
       odz = _mm256_blendv_pd(odz, _mm256_sub_pd(zero, odz), neg);
     }
+    /* a passing ray whose direction is refused gets NAN too */
+    const __m256d put = _mm256_and_pd(keep, ok);
     const __m256d ux = _mm256_loadu_pd(uxp + i), uy = _mm256_loadu_pd(uyp + i);
     const __m256d ox = perm(_mm256_loadu_pd(vx + j), L), oy = perm(_mm256_loadu_pd(vy + j), L);
     const __m256d oz = has_z ? _mm256_add_pd(thick, perm(_mm256_loadu_pd(vz + j), L)) : zc;
-    store_kept(Dzo + i, odz, keep);
-    store_rotated(Dxo + i, Dyo + i, odx, ody, ux, uy, keep);
-    store_kept(Oz + i, oz, keep);
-    store_rotated(Ox + i, Oy + i, ox, oy, ux, uy, keep);
-    /* passing lanes whose direction was refused: status 2 */
-    const uint32_t fw = pack4(_mm256_castpd_si256(_mm256_andnot_pd(ok, keep)));
+    store_kept(Dzo + i, odz, put);
+    store_rotated(Dxo + i, Dyo + i, odx, ody, ux, uy, put);
+    store_kept(Oz + i, oz, put);
+    store_rotated(Ox + i, Oy + i, ox, oy, ux, uy, put);
+    /* passing lanes (status 0 so far) whose direction was refused */
     uint32_t sw;
     memcpy(&sw, st + i, 4);
-    sw = (sw & ~fw) | (fw & 0x02020202u);
+    sw |= refused_bytes[_mm256_movemask_pd(_mm256_andnot_pd(ok, keep))];
     memcpy(st + i, &sw, 4);
     j += (size_t)__builtin_popcount((unsigned)m);
   }
@@ -338,6 +466,31 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
     c->use_dz ? pass6_avx2_k(c, slot, b, 1, 1) : pass6_avx2_k(c, slot, b, 1, 0);
   else
     c->use_dz ? pass6_avx2_k(c, slot, b, 0, 1) : pass6_avx2_k(c, slot, b, 0, 0);
+}
+
+/* Pass A in one version per query kind and constant compare count, so
+ * that no step tests either. */
+AVX2 static void passA_none(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
+  passA_avx2_k(c, q, rp, b, 0, 0);
+}
+AVX2 static void passA_ellipse(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
+  if (q->cmax == 1)
+    passA_avx2_k(c, q, rp, b, RP_FUSED_ELLIPSE, 1);
+  else if (q->cmax == 2)
+    passA_avx2_k(c, q, rp, b, RP_FUSED_ELLIPSE, 2);
+  else
+    passA_avx2_k(c, q, rp, b, RP_FUSED_ELLIPSE, q->cmax);
+}
+AVX2 static void passA_circles(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
+  passA_avx2_k(c, q, rp, b, RP_FUSED_CIRCLES, 0);
+}
+AVX2 static void passA_radial(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
+  if (q->cmax == 1)
+    passA_avx2_k(c, q, rp, b, RP_FUSED_RADIAL, 1);
+  else if (q->cmax == 2)
+    passA_avx2_k(c, q, rp, b, RP_FUSED_RADIAL, 2);
+  else
+    passA_avx2_k(c, q, rp, b, RP_FUSED_RADIAL, q->cmax);
 }
 
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
@@ -367,10 +520,24 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
   for (int k = 0; k < NARR; k++) a[k] = ws + (size_t)k * S;
   b.r = a[0], b.dxr = a[1], b.dyr = a[2], b.ux = a[3], b.uy = a[4], b.px = a[5], b.py = a[6];
   b.pre = (uint8_t *)a[7], b.cls = (uint8_t *)a[8];
+  b.code = a[8];
+  b.keep = b.pre + S; /* past the status bytes, within a[7] (8 S bytes) */
   b.cr = a[9], b.cdx = a[10], b.cdy = a[11];
   for (size_t k = 0; k < RTF_OUT_COUNT; k++) b.v[k] = a[12 + k];
 #ifdef HAVE_AVX2
   const int wide = have_avx2();
+  /* the query fused into pass A where the method has one */
+  rp_fused q;
+  void (*passA)(const consts *, const rp_fused *, const rtf_raypass *, block *) = NULL;
+  if (wide) {
+    if (!c.has_rp)
+      passA = passA_none;
+    else if (rp_fused_get(w->raypass, &q))
+      passA = q.kind == RP_FUSED_ELLIPSE   ? passA_ellipse
+              : q.kind == RP_FUSED_CIRCLES ? passA_circles
+              : q.kind == RP_FUSED_RADIAL  ? passA_radial
+                                           : NULL;
+  }
 #endif
   for (size_t o = 0; o < n; o += BLK) {
     b.n = n - o < BLK ? n - o : BLK;
@@ -380,21 +547,22 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
     b.Dx = out->dx + o, b.Dy = out->dy + o, b.Dz = out->dz + o;
     b.st = status + o;
 #ifdef HAVE_AVX2
-    if (wide)
+    if (passA) {
+      passA(&c, &q, w->raypass, &b);
+    } else if (wide) {
       pass1_avx2(&c, &b);
-    else
-#endif
-      pass1_scalar(&c, &b, 0);
-    if (c.has_rp)
       rtf_raypass_classify_batch(w->raypass, b.n, b.r, b.px, b.py, b.cls);
-    else
-      memset(b.cls, RTF_RAYPASS_PASS, b.n);
-#ifdef HAVE_AVX2
-    if (wide)
       pass3_avx2(&b);
-    else
+    } else
 #endif
+    {
+      pass1_scalar(&c, &b, 0);
+      if (c.has_rp)
+        rtf_raypass_classify_batch(w->raypass, b.n, b.r, b.px, b.py, b.cls);
+      else
+        memset(b.cls, RTF_RAYPASS_PASS, b.n);
       pass3_scalar(&b, 0, 0);
+    }
     if (b.nc) {
       if (w->polyfn)
         w->polyfn(b.nc, b.cr, b.cdx, b.cdy, b.v);

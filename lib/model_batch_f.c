@@ -92,11 +92,12 @@ static void pass_out(const fconsts *c, size_t n, const int32_t *restrict map,
     int ok;                                                                               \
     __VA_ARGS__                                                                           \
     const float a = ux[i], b = uy[i], x = vx[jj], y = vy[jj];                            \
-    Ox[i] = pass ? x * b + y * a : NAN;                                                   \
-    Oy[i] = pass ? -x * a + y * b : NAN;                                                  \
-    Dx[i] = pass ? odx * b + ody * a : NAN;                                               \
-    Dy[i] = pass ? -odx * a + ody * b : NAN;                                              \
-    Dz[i] = pass ? odz : NAN;                                                             \
+    const int put = pass & ok; /* a refused direction gets NAN too */                     \
+    Ox[i] = put ? x * b + y * a : NAN;                                                    \
+    Oy[i] = put ? -x * a + y * b : NAN;                                                   \
+    Dx[i] = put ? odx * b + ody * a : NAN;                                                \
+    Dy[i] = put ? -odx * a + ody * b : NAN;                                               \
+    Dz[i] = put ? odz : NAN;                                                              \
     const int32_t p = pre[i];                                                             \
     code[i] = p ? p                                                                       \
             : cls[i] != RTF_RAYPASS_PASS ? RTF_MODEL_VIGNETTED                            \
@@ -121,10 +122,11 @@ static void pass_out(const fconsts *c, size_t n, const int32_t *restrict map,
 #undef OUT_BODY
   if (vz) {
     SIMD
-    for (size_t i = 0; i < n; i++) Oz[i] = map[i] >= 0 ? thick + vz[map[i] >= 0 ? map[i] : 0] : NAN;
+    for (size_t i = 0; i < n; i++)
+      Oz[i] = code[i] == RTF_MODEL_PASS ? thick + vz[map[i] >= 0 ? map[i] : 0] : NAN;
   } else {
     SIMD
-    for (size_t i = 0; i < n; i++) Oz[i] = map[i] >= 0 ? zc : NAN;
+    for (size_t i = 0; i < n; i++) Oz[i] = code[i] == RTF_MODEL_PASS ? zc : NAN;
   }
 }
 
@@ -214,12 +216,14 @@ __attribute__((target("avx2,fma"))) static void pass_out_avx2(
     const __m256 x = EXPAND(vx), y = EXPAND(vy);
     const __m256 z = vz ? _mm256_add_ps(thick, EXPAND(vz)) : zc;
 #undef EXPAND
-    _mm256_storeu_ps(ox, _mm256_blendv_ps(nan, _mm256_fmadd_ps(x, b, _mm256_mul_ps(y, a)), keep));
-    _mm256_storeu_ps(oy, _mm256_blendv_ps(nan, _mm256_fmsub_ps(y, b, _mm256_mul_ps(x, a)), keep));
-    _mm256_storeu_ps(oz, _mm256_blendv_ps(nan, z, keep));
-    _mm256_storeu_ps(ex, _mm256_blendv_ps(nan, _mm256_fmadd_ps(odx, b, _mm256_mul_ps(ody, a)), keep));
-    _mm256_storeu_ps(ey, _mm256_blendv_ps(nan, _mm256_fmsub_ps(ody, b, _mm256_mul_ps(odx, a)), keep));
-    _mm256_storeu_ps(ez, _mm256_blendv_ps(nan, odz, keep));
+    /* a passing ray whose direction is refused gets NAN too */
+    const __m256 put = _mm256_and_ps(keep, ok);
+    _mm256_storeu_ps(ox, _mm256_blendv_ps(nan, _mm256_fmadd_ps(x, b, _mm256_mul_ps(y, a)), put));
+    _mm256_storeu_ps(oy, _mm256_blendv_ps(nan, _mm256_fmsub_ps(y, b, _mm256_mul_ps(x, a)), put));
+    _mm256_storeu_ps(oz, _mm256_blendv_ps(nan, z, put));
+    _mm256_storeu_ps(ex, _mm256_blendv_ps(nan, _mm256_fmadd_ps(odx, b, _mm256_mul_ps(ody, a)), put));
+    _mm256_storeu_ps(ey, _mm256_blendv_ps(nan, _mm256_fmsub_ps(ody, b, _mm256_mul_ps(odx, a)), put));
+    _mm256_storeu_ps(ez, _mm256_blendv_ps(nan, odz, put));
     /* status: pre where set, else vignetted, else refused where the
      * direction was, else pass */
     const __m256i P = _mm256_loadu_si256((const __m256i *)(pre + i));

@@ -95,41 +95,46 @@ static void classify_range(const circles *c, size_t a, size_t n, const double *r
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
-/* Four queries per step, every circle as a vector test and a mask (no
- * early exit, no contraction into fused multiply-adds): circles_classify's
- * answer for every lane. */
+/* Four queries per step through rp_circles_q4 (raypass_impl.h), which
+ * model_batch.c runs inside its own pass too: every circle as a vector test
+ * and a mask (no early exit, no contraction into fused multiply-adds):
+ * circles_classify's answer for every lane. */
+static int fused_tables(const circles *c, rp_fused *f) {
+  if (c->n > RP_FUSED_MAX_CIRCLES) return 0;
+  f->kind = RP_FUSED_CIRCLES;
+  f->nc = c->n;
+  for (size_t k = 0; k < c->n; k++) f->cs[k] = c->s[k], f->cr2[k] = c->R[k] * c->R[k];
+  return 1;
+}
+
 __attribute__((target("avx2"))) static void classify_avx2(const circles *c, size_t n,
                                                            const double *r, const double *px,
                                                            const double *py, uint8_t *out) {
-  enum { MAXC = 64 };
-  if (c->n > MAXC) {
+  rp_fused f;
+  if (!fused_tables(c, &f)) {
     classify_range(c, 0, n, r, px, py, out);
     return;
   }
-  __m256d S[MAXC], R2[MAXC];
-  for (size_t k = 0; k < c->n; k++)
-    S[k] = _mm256_set1_pd(c->s[k]), R2[k] = _mm256_set1_pd(c->R[k] * c->R[k]);
-  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const size_t nc = c->n;
+  const rp_q Q = rp_q_of(&f);
   size_t i = 0;
   for (; i + 4 <= n; i += 4) {
-    const __m256d Rv = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i), Y = _mm256_loadu_pd(py + i);
-    const __m256d x2 = _mm256_mul_pd(X, X);
-    __m256d in = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
-    for (size_t k = 0; k < nc; k++) {
-      const __m256d dy = _mm256_sub_pd(Y, _mm256_mul_pd(Rv, S[k]));
-      in = _mm256_and_pd(in, _mm256_cmp_pd(_mm256_add_pd(x2, _mm256_mul_pd(dy, dy)), R2[k], _CMP_LT_OQ));
-    }
-    __m256d ok = _mm256_cmp_pd(Rv, zero, _CMP_GE_OQ);
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Rv, absmask), inf, _CMP_LT_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+    __m256d ok;
+    const __m256d in = rp_circles_q4(&Q, _mm256_loadu_pd(r + i), _mm256_loadu_pd(px + i),
+                                     _mm256_loadu_pd(py + i), &ok);
     rp_store4(out + i, in, ok);
   }
   classify_range(c, i, n, r, px, py, out);
 }
 #endif
+
+static int circles_fused(const void *p, rp_fused *f) {
+#ifdef HAVE_AVX2_QUERY
+  return fused_tables(p, f);
+#else
+  (void)p, (void)f;
+  return 0;
+#endif
+}
 
 /* n queries (checked here as rtf_raypass_classify does). */
 static void circles_classify_batch(const void *p, size_t n, const double *r, const double *px,
@@ -608,6 +613,7 @@ const rtf_raypass_method rtf_raypass_circles = {
     .to_json = circles_to_json,
     .classify = circles_classify,
     .classify_batch = circles_classify_batch,
+    .fused = circles_fused,
     .bounds = circles_bounds,
     .nparams = circles_nparams,
     .size_bytes = circles_size,

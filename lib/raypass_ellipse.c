@@ -161,73 +161,31 @@ static void classify_range(const ellipse *e, size_t a, size_t n, const double *r
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
-/* Four queries per step: the row lookup per lane (row_of), each lane's row
- * evaluated as one vector (rx, ry, cx, cy), the four transposed into vectors
- * of rx, ry, cx, cy, then the test of inside() and the refusals as masks.
- * Multiplies and adds stay separate (no contraction), so every answer is
- * the scalar query's. */
-/* One lane of row_of and row_eval: the interval from bucket j's first
- * position and cmax compares (one or two unrolled for evenly spaced
- * heights, else a loop of a fixed count: no branch on the data either way),
- * then the row's (rx, ry, cx, cy) at rc as one vector. */
-__attribute__((target("avx2"), always_inline)) static inline __m256d lane_row(
-    const int32_t *lo, const double *pad, const double *row, int32_t j, double rc, const int cmax) {
-  size_t k = (size_t)lo[j];
-  if (cmax == 1) {
-    k += pad[k] < rc;
-  } else if (cmax == 2) {
-    k += pad[k] < rc;
-    k += pad[k] < rc;
-  } else {
-    for (int q = 0; q < cmax; q++) k += pad[k] < rc;
-  }
-  const double *w = row + 8 * k;
-  return _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(_mm256_set1_pd(rc - pad[k]), _mm256_loadu_pd(w + 4)));
+/* Four queries per step through rp_ellipse_q4 (raypass_impl.h), which
+ * model_batch.c runs inside its own pass too: row_of per lane, each lane's
+ * row evaluated as one vector, the test of inside() and the refusals as
+ * masks. Multiplies and adds stay separate (no contraction), so every
+ * answer is the scalar query's. */
+static void fused_tables(const ellipse *e, rp_fused *f) {
+  f->kind = RP_FUSED_ELLIPSE;
+  f->cmax = e->ix.cmax;
+  f->p0 = e->pos[0];
+  f->last = e->pos[e->n - 1];
+  f->ix = &e->ix;
+  f->row = e->row;
 }
 
 __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_c(
     const ellipse *e, size_t n, const double *r, const double *px, const double *py, uint8_t *out,
     const int cmax) {
-  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
-                p0 = _mm256_set1_pd(e->pos[0]), last = _mm256_set1_pd(e->pos[e->n - 1]),
-                iw = _mm256_set1_pd(e->ix.inv_width);
-  const __m128i jmax = _mm_set1_epi32((int)e->ix.nbucket - 1);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const int32_t *lo = e->ix.lo;
-  const double *pad = e->ix.pad, *row = e->row;
+  rp_fused f;
+  fused_tables(e, &f);
+  const rp_q Q = rp_q_of(&f);
   size_t i = 0;
   for (; i + 4 <= n; i += 4) {
-    const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i),
-                  Y = _mm256_loadu_pd(py + i);
-    /* row_of, four lanes: the clamp and the bucket as vectors (the same
-     * operations, so the same buckets), the compares per lane */
-    const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
-    const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), iw)), jmax);
-    double rcl[4];
-    int32_t jl[4];
-    _mm256_storeu_pd(rcl, rc);
-    _mm_storeu_si128((__m128i *)jl, jv);
-    /* written out lane by lane: as a loop the compiler keeps it one */
-    const __m256d v0 = lane_row(lo, pad, row, jl[0], rcl[0], cmax),
-                  v1 = lane_row(lo, pad, row, jl[1], rcl[1], cmax),
-                  v2 = lane_row(lo, pad, row, jl[2], rcl[2], cmax),
-                  v3 = lane_row(lo, pad, row, jl[3], rcl[3], cmax);
-    /* transpose: lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
-    const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
-                  t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
-    const __m256d RX = _mm256_permute2f128_pd(t0, t2, 0x20), RY = _mm256_permute2f128_pd(t1, t3, 0x20),
-                  CX = _mm256_permute2f128_pd(t0, t2, 0x31), CY = _mm256_permute2f128_pd(t1, t3, 0x31);
-    const __m256d ex = _mm256_sub_pd(X, CX), ey = _mm256_sub_pd(Y, CY);
-    const __m256d rx2 = _mm256_mul_pd(RX, RX), ry2 = _mm256_mul_pd(RY, RY);
-    const __m256d lhs = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(ex, ex), ry2),
-                                      _mm256_mul_pd(_mm256_mul_pd(ey, ey), rx2));
-    __m256d in = _mm256_cmp_pd(lhs, _mm256_mul_pd(rx2, ry2), _CMP_LE_OQ);
-    in = _mm256_and_pd(in, _mm256_cmp_pd(RX, zero, _CMP_GT_OQ));
-    in = _mm256_and_pd(in, _mm256_cmp_pd(RY, zero, _CMP_GT_OQ));
-    __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
-    /* answer per lane: refused (2) unless ok, then pass (1) or fail (0) */
+    __m256d ok;
+    const __m256d in = rp_ellipse_q4(&Q, _mm256_loadu_pd(r + i), _mm256_loadu_pd(px + i),
+                                     _mm256_loadu_pd(py + i), cmax, &ok);
     rp_store4(out + i, in, ok);
   }
   classify_range(e, i, n, r, px, py, out);
@@ -364,6 +322,16 @@ static void ellipse_classify_batch_f(const void *p, size_t n, const float *r, co
   }
 #endif
   ellipse_classify_batch_f_scalar(p, n, r, px, py, out);
+}
+
+static int ellipse_fused(const void *p, rp_fused *f) {
+#ifdef HAVE_AVX2_QUERY
+  fused_tables(p, f);
+  return 1;
+#else
+  (void)p, (void)f;
+  return 0;
+#endif
 }
 
 static void ellipse_classify_batch(const void *p, size_t n, const double *r, const double *px,
@@ -675,6 +643,7 @@ const rtf_raypass_method rtf_raypass_ellipse = {
     .to_json = ellipse_to_json,
     .classify = ellipse_classify,
     .classify_batch = ellipse_classify_batch,
+    .fused = ellipse_fused,
     .classify_batch_f = ellipse_classify_batch_f,
     .bounds = ellipse_bounds,
     .nparams = ellipse_nparams,

@@ -1,14 +1,21 @@
-/* raypass_impl.h: what the three ray-pass methods share privately: the method
- * table behind rtf_raypass_method and small JSON helpers. Each method keeps its
- * own state; the rtf_raypass wrapper owns it and never looks inside. */
+/* raypass_impl.h: what the ray-pass methods share privately: the method
+ * table behind rtf_raypass_method, small JSON helpers, and the four-lane
+ * queries (AVX2) that a method's batched query and the whole-model batch
+ * (model_batch.c, which fuses them into its first pass over a block) both
+ * run, so that the two answer alike by construction. Each method keeps its
+ * own state; the rtf_raypass wrapper owns it and looks inside only through
+ * the method's fused hook (rp_fused). */
 #ifndef RTF_RAYPASS_IMPL_H
 #define RTF_RAYPASS_IMPL_H
 
 #include <jansson.h>
+#include <math.h>
 #include <stdint.h>
 #include <string.h>
 
 #include "raypass.h"
+
+typedef struct rp_fused rp_fused;
 
 struct rtf_raypass_method {
   const char *name; /* JSON "method" */
@@ -23,6 +30,10 @@ struct rtf_raypass_method {
    * already checked finite with r >= 0 where out[i] is not preset. */
   void (*classify_batch)(const void *state, size_t n, const double *r, const double *px,
                          const double *py, uint8_t *out);
+  /* Optional (NULL): the tables of the method's four-lane query below, for
+   * the whole-model batch to run inside its own pass; 1 when filled, 0 when
+   * this state has none (the batch then calls classify_batch). */
+  int (*fused)(const void *state, rp_fused *f);
   /* Optional (NULL: through classify_batch in double): the same in float. */
   void (*classify_batch_f)(const void *state, size_t n, const float *r, const float *px,
                            const float *py, uint8_t *out);
@@ -94,6 +105,53 @@ static inline size_t rp_index_find(const rp_index *x, double c) {
   return rp_index_find_c(x, c, x->cmax);
 }
 
+/* A query that the whole-model batch can run inside its own pass: the
+ * method's tables, read only (the state outlives the batch). */
+enum { RP_FUSED_ELLIPSE = 1, RP_FUSED_CIRCLES, RP_FUSED_RADIAL };
+#define RP_FUSED_MAX_CIRCLES 64
+struct rp_fused {
+  int kind;                 /* RP_FUSED_* */
+  int cmax;                 /* ellipse, radial: the index's compare count */
+  double p0, last;          /* ellipse, radial: first and last position */
+  const rp_index *ix;       /* ellipse, radial */
+  const double *row;        /* ellipse: 8 per position (values, slopes) */
+  size_t nc;                /* circles: count (<= RP_FUSED_MAX_CIRCLES) */
+  double cs[RP_FUSED_MAX_CIRCLES], cr2[RP_FUSED_MAX_CIRCLES]; /* sensitivities, R^2 */
+  const double *hrow, *rhop; /* radial: height rows, radii (radial_index) */
+  size_t m;                 /* radial: directions */
+  double hm;                /* radial: (m - 1) / 2 */
+};
+
+/* The fused tables of rp, or 0 when its method has none. */
+static inline int rp_fused_get(const rtf_raypass *rp, rp_fused *f) {
+  memset(f, 0, sizeof *f);
+  return rp->method->fused && rp->method->fused(rp->state, f);
+}
+
+/* The scalars and tables of a fused query as one small value, for a
+ * caller to keep in a local: then no store of the caller's loop can alias
+ * them, and they stay in registers. */
+typedef struct rp_q {
+  int cmax, nbm1;            /* compares; the index's last bucket */
+  double p0, last, iw, hm;   /* first, last position; the index's 1 / bucket width; radial hm */
+  const int32_t *lo;         /* the index's buckets */
+  const double *pad, *row;   /* its positions (padded); ellipse rows */
+  size_t nc, m;              /* circles; radial directions */
+  const double *cs, *cr2, *hrow, *rhop;
+} rp_q;
+
+static inline rp_q rp_q_of(const rp_fused *f) {
+  rp_q q = {.cmax = f->cmax, .p0 = f->p0, .last = f->last, .hm = f->hm, .row = f->row,
+            .nc = f->nc, .m = f->m, .cs = f->cs, .cr2 = f->cr2, .hrow = f->hrow, .rhop = f->rhop};
+  if (f->ix) {
+    q.nbm1 = (int)f->ix->nbucket - 1;
+    q.iw = f->ix->inv_width;
+    q.lo = f->ix->lo;
+    q.pad = f->ix->pad;
+  }
+  return q;
+}
+
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 /* rp_index_find for four queries at once (AVX2): rc clamped as for
@@ -113,6 +171,197 @@ __attribute__((target("avx2"))) static inline __m128i rp_index_find4(const rp_in
     k = _mm_sub_epi32(k, _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(below), lo32)));
   }
   return k;
+}
+
+/* ---- four-lane queries: lanes of r (>= 0 or NAN), px, py; `in` (inside)
+ * as the result, `ok` (answerable: RTF_RAYPASS_REFUSED where not) through
+ * *ok. Multiplies and adds stay separate (no contraction), so each lane's
+ * answer is the one-ray query's. ---- */
+
+/* Ellipses (raypass_ellipse.c): the row of the first position >= r from the
+ * bucket and cmax compares per lane (one or two unrolled where cmax is a
+ * constant 1 or 2: evenly spaced heights), each lane's row evaluated as one
+ * vector (rx, ry, cx, cy), the four transposed, pbrt's test multiplied out
+ * by rx^2 ry^2 (no division). */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_lane(
+    const int32_t *lo, const double *pad, const double *row, int32_t j, double rc, const int cmax) {
+  size_t k = (size_t)lo[j];
+  if (cmax == 1) {
+    k += pad[k] < rc;
+  } else if (cmax == 2) {
+    k += pad[k] < rc;
+    k += pad[k] < rc;
+  } else {
+    for (int q = 0; q < cmax; q++) k += pad[k] < rc;
+  }
+  const double *w = row + 8 * k;
+  return _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(_mm256_set1_pd(rc - pad[k]), _mm256_loadu_pd(w + 4)));
+}
+
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_q4(
+    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
+  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
+                p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  /* the clamp and the bucket as vectors (rp_index_find's operations, so the
+   * same buckets), the compares per lane */
+  const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
+  const __m128i jv = _mm_min_epi32(
+      _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
+      _mm_set1_epi32(f->nbm1));
+  double rcl[4];
+  int32_t jl[4];
+  _mm256_storeu_pd(rcl, rc);
+  _mm_storeu_si128((__m128i *)jl, jv);
+  const int32_t *lo = f->lo;
+  const double *pad = f->pad, *row = f->row;
+  /* written out lane by lane: as a loop the compiler keeps it one */
+  const __m256d v0 = rp_ellipse_lane(lo, pad, row, jl[0], rcl[0], cmax),
+                v1 = rp_ellipse_lane(lo, pad, row, jl[1], rcl[1], cmax),
+                v2 = rp_ellipse_lane(lo, pad, row, jl[2], rcl[2], cmax),
+                v3 = rp_ellipse_lane(lo, pad, row, jl[3], rcl[3], cmax);
+  /* transpose: lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
+  const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
+                t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
+  const __m256d RX = _mm256_permute2f128_pd(t0, t2, 0x20), RY = _mm256_permute2f128_pd(t1, t3, 0x20),
+                CX = _mm256_permute2f128_pd(t0, t2, 0x31), CY = _mm256_permute2f128_pd(t1, t3, 0x31);
+  const __m256d ex = _mm256_sub_pd(X, CX), ey = _mm256_sub_pd(Y, CY);
+  const __m256d rx2 = _mm256_mul_pd(RX, RX), ry2 = _mm256_mul_pd(RY, RY);
+  const __m256d lhs = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(ex, ex), ry2),
+                                    _mm256_mul_pd(_mm256_mul_pd(ey, ey), rx2));
+  __m256d in = _mm256_cmp_pd(lhs, _mm256_mul_pd(rx2, ry2), _CMP_LE_OQ);
+  in = _mm256_and_pd(in, _mm256_cmp_pd(RX, zero, _CMP_GT_OQ));
+  in = _mm256_and_pd(in, _mm256_cmp_pd(RY, zero, _CMP_GT_OQ));
+  __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+  *okp = ok;
+  return in;
+}
+
+/* Circles (raypass_circles.c): every circle as a vector test and a mask, no
+ * early exit. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_q4(
+    const rp_q *f, __m256d R, __m256d X, __m256d Y, __m256d *okp) {
+  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m256d x2 = _mm256_mul_pd(X, X);
+  __m256d in = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+  for (size_t k = 0; k < f->nc; k++) {
+    const __m256d dy = _mm256_sub_pd(Y, _mm256_mul_pd(R, _mm256_set1_pd(f->cs[k])));
+    in = _mm256_and_pd(in, _mm256_cmp_pd(_mm256_add_pd(x2, _mm256_mul_pd(dy, dy)),
+                                         _mm256_set1_pd(f->cr2[k]), _CMP_LT_OQ));
+  }
+  __m256d ok = _mm256_cmp_pd(R, zero, _CMP_GE_OQ);
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(R, absmask), inf, _CMP_LT_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+  *okp = ok;
+  return in;
+}
+
+/* Radial (raypass_radial.c), in two halves so that a caller can run the
+ * first over a chunk of queries before the second (no step then waits on
+ * the whole chain of a query). First: the height interval per lane
+ * (rp_index_find4) and its row, then as vectors the weight W, centre,
+ * pseudo-angle (the one division), direction cell and its fraction F, and
+ * the squared distance L from the centre, kept with each lane's offset
+ * into rhop (32-bit lanes: f->m and the table's size are checked by the
+ * method's hook). Second: each lane's four radii (two two-double loads)
+ * transposed, the radius bilinear in (W, F) and the test squared. The
+ * interval's compares are per lane, like the ellipses' (gathers are slower
+ * on this class of processor), with rp_index_find's buckets. */
+__attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
+    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, double *Wb, double *Fb,
+    double *Lb, int32_t *off) {
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), p0 = _mm256_set1_pd(f->p0),
+                last = _mm256_set1_pd(f->last), hm = _mm256_set1_pd(f->hm);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const double *const hrow = f->hrow;
+  const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
+  /* the interval below the first position >= rc (0 at or below the
+   * first): rp_index_find's bucket as a vector, its compares per lane
+   * (scalar loads: gathers are slower on this class of processor) */
+  const __m128i jv0 = _mm_min_epi32(
+      _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
+      _mm_set1_epi32(f->nbm1));
+  double rcl[4];
+  int32_t jl[4], kl[4];
+  _mm256_storeu_pd(rcl, rc);
+  _mm_storeu_si128((__m128i *)jl, jv0);
+  const int32_t *const lo = f->lo;
+  const double *const pad = f->pad;
+  for (int l = 0; l < 4; l++) {
+    size_t k = (size_t)lo[jl[l]];
+    if (cmax == 1) {
+      k += pad[k] < rcl[l];
+    } else if (cmax == 2) {
+      k += pad[k] < rcl[l];
+      k += pad[k] < rcl[l];
+    } else {
+      for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
+    }
+    kl[l] = (int32_t)(k - (k > 0));
+  }
+  const __m128i kv = _mm_loadu_si128((const __m128i *)kl);
+  const __m256d h0 = _mm256_loadu_pd(hrow + 4 * kl[0]), h1 = _mm256_loadu_pd(hrow + 4 * kl[1]),
+                h2 = _mm256_loadu_pd(hrow + 4 * kl[2]), h3 = _mm256_loadu_pd(hrow + 4 * kl[3]);
+  /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
+  const __m256d u0 = _mm256_unpacklo_pd(h0, h1), u1 = _mm256_unpackhi_pd(h0, h1),
+                u2 = _mm256_unpacklo_pd(h2, h3), u3 = _mm256_unpackhi_pd(h2, h3);
+  const __m256d P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20),
+                CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
+  const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
+  const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
+  const __m256d dx = _mm256_and_pd(X, absmask), dy = _mm256_sub_pd(Y, C);
+  const __m256d s = _mm256_add_pd(dx, _mm256_and_pd(dy, absmask));
+  const __m256d a = _mm256_and_pd(_mm256_cmp_pd(s, zero, _CMP_GT_OQ), _mm256_div_pd(dy, s));
+  const __m256d t = _mm256_mul_pd(_mm256_add_pd(a, one), hm);
+  const __m256d tc = _mm256_and_pd(_mm256_cmp_pd(t, zero, _CMP_GT_OQ), t);
+  const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(tc), _mm_set1_epi32((int)(f->m - 2)));
+  _mm256_storeu_pd(Fb, _mm256_sub_pd(t, _mm256_cvtepi32_pd(jv)));
+  _mm256_storeu_pd(Wb, W);
+  _mm256_storeu_pd(Lb, _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)));
+  _mm_storeu_si128((__m128i *)off, _mm_add_epi32(_mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m)), jv));
+}
+
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q4b(
+    const rp_q *f, const double *Wb, const double *Fb, const double *Lb, const int32_t *off,
+    __m256d R, __m256d X, __m256d Y, __m256d *okp) {
+  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY), last = _mm256_set1_pd(f->last);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const double *const rhop = f->rhop;
+  const size_t m = f->m;
+  const double *const q0 = rhop + off[0], *const q1 = rhop + off[1], *const q2 = rhop + off[2],
+               *const q3 = rhop + off[3];
+  const __m256d v0 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q0)), _mm_loadu_pd(q0 + m), 1),
+                v1 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q1)), _mm_loadu_pd(q1 + m), 1),
+                v2 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q2)), _mm_loadu_pd(q2 + m), 1),
+                v3 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q3)), _mm_loadu_pd(q3 + m), 1);
+  /* transpose: (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
+  const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
+                t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
+  const __m256d A0 = _mm256_permute2f128_pd(t0, t2, 0x20), B0 = _mm256_permute2f128_pd(t1, t3, 0x20),
+                A1 = _mm256_permute2f128_pd(t0, t2, 0x31), B1 = _mm256_permute2f128_pd(t1, t3, 0x31);
+  const __m256d F = _mm256_loadu_pd(Fb);
+  const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(F, _mm256_sub_pd(B0, A0))),
+                r1 = _mm256_add_pd(A1, _mm256_mul_pd(F, _mm256_sub_pd(B1, A1)));
+  const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(_mm256_loadu_pd(Wb), _mm256_sub_pd(r1, r0)));
+  const __m256d in = _mm256_cmp_pd(_mm256_loadu_pd(Lb), _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
+  __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+  *okp = ok;
+  return in;
+}
+
+/* Both halves for four queries at once. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q4(
+    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
+  double Wb[4], Fb[4], Lb[4];
+  int32_t off[4];
+  rp_radial_q4a(f, R, X, Y, cmax, Wb, Fb, Lb, off);
+  return rp_radial_q4b(f, Wb, Fb, Lb, off, R, X, Y, okp);
 }
 
 /* The answers of four queries (mask lanes `in`: inside; `ok`: answerable)

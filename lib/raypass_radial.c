@@ -138,87 +138,51 @@ static void classify_range(const radial *g, size_t a, size_t n, const double *r,
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
-/* Chunks of up to 64 queries in two loops, four lanes a step, so that no
- * step waits on the whole chain of the query: first the interval per lane
- * (rp_index_find, as the one-ray query) and its row, then as vectors the
- * weight, centre, pseudo-angle and direction cell, kept per query; then each
- * lane's four radii (two two-double loads) transposed, the radius and the
- * test as vectors, refusals as masks. Multiplies and adds stay separate (no
- * contraction): every answer is radial_classify's. */
+/* Chunks of up to 64 queries in two loops, four lanes a step, through the
+ * two halves of rp_radial_q4 (raypass_impl.h; model_batch.c runs them
+ * inside its own passes too), so that no step waits on the whole chain of
+ * the query: the interval per lane (rp_index_find, as the one-ray query)
+ * and its row, weight, centre, pseudo-angle and direction cell, then each
+ * lane's four radii, the radius and the test as vectors, refusals as
+ * masks. Multiplies and adds stay separate (no contraction): every answer
+ * is radial_classify's. */
+static int fused_tables(const radial *g, rp_fused *f) {
+  if ((g->n + 1) * g->m > INT32_MAX) return 0; /* offsets are 32-bit lanes */
+  f->kind = RP_FUSED_RADIAL;
+  f->cmax = g->ix.cmax;
+  f->p0 = g->pos[0];
+  f->last = g->pos[g->n - 1];
+  f->ix = &g->ix;
+  f->hrow = g->hrow;
+  f->rhop = g->rhop;
+  f->m = g->m;
+  f->hm = g->hm;
+  return 1;
+}
+
 __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_t n,
                                                            const double *r, const double *px,
                                                            const double *py, uint8_t *out) {
   enum { CH = 64 };
-  if ((g->n + 1) * g->m > INT32_MAX) { /* offsets are 32-bit lanes */
+  rp_fused f;
+  if (!fused_tables(g, &f)) {
     classify_range(g, 0, n, r, px, py, out);
     return;
   }
-  const double *const hrow = g->hrow, *const rhop = g->rhop;
-  const rp_index *const ix = &g->ix;
-  const int cmax = ix->cmax;
-  const size_t m = g->m;
-  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
-                p0 = _mm256_set1_pd(g->pos[0]), last = _mm256_set1_pd(g->pos[g->n - 1]),
-                hm = _mm256_set1_pd(g->hm);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const __m128i jmax = _mm_set1_epi32((int)(g->m - 2)), mv = _mm_set1_epi32((int)g->m);
+  const rp_q Q = rp_q_of(&f);
   double Wb[CH], Fb[CH], Lb[CH];
   int32_t off[CH];
   size_t i0 = 0;
   for (; i0 + 4 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+    for (size_t i = 0; i < nc; i += 4)
+      rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i),
+                    Q.cmax, Wb + i, Fb + i, Lb + i, off + i);
     for (size_t i = 0; i < nc; i += 4) {
-      const __m256d rc = _mm256_min_pd(_mm256_max_pd(_mm256_loadu_pd(rr + i), p0), last);
-      /* the interval below the first position >= rc (0 at or below the
-       * first position) */
-      __m128i kv = rp_index_find4(ix, rc, cmax);
-      kv = _mm_add_epi32(kv, _mm_cmpgt_epi32(kv, _mm_setzero_si128()));
-      int32_t kl[4];
-      _mm_storeu_si128((__m128i *)kl, kv);
-      /* written out lane by lane: as a loop the compiler keeps it one */
-      const __m256d h0 = _mm256_loadu_pd(hrow + 4 * kl[0]), h1 = _mm256_loadu_pd(hrow + 4 * kl[1]),
-                    h2 = _mm256_loadu_pd(hrow + 4 * kl[2]), h3 = _mm256_loadu_pd(hrow + 4 * kl[3]);
-      /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
-      const __m256d u0 = _mm256_unpacklo_pd(h0, h1), u1 = _mm256_unpackhi_pd(h0, h1),
-                    u2 = _mm256_unpacklo_pd(h2, h3), u3 = _mm256_unpackhi_pd(h2, h3);
-      const __m256d P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20),
-                    CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
-      const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
-      const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
-      const __m256d dx = _mm256_and_pd(_mm256_loadu_pd(xx + i), absmask),
-                    dy = _mm256_sub_pd(_mm256_loadu_pd(yy + i), C);
-      const __m256d s = _mm256_add_pd(dx, _mm256_and_pd(dy, absmask));
-      const __m256d a = _mm256_and_pd(_mm256_cmp_pd(s, zero, _CMP_GT_OQ), _mm256_div_pd(dy, s));
-      const __m256d t = _mm256_mul_pd(_mm256_add_pd(a, one), hm);
-      const __m256d tc = _mm256_and_pd(_mm256_cmp_pd(t, zero, _CMP_GT_OQ), t);
-      const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(tc), jmax);
-      _mm256_storeu_pd(Fb + i, _mm256_sub_pd(t, _mm256_cvtepi32_pd(jv)));
-      _mm256_storeu_pd(Wb + i, W);
-      _mm256_storeu_pd(Lb + i, _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)));
-      _mm_storeu_si128((__m128i *)(off + i), _mm_add_epi32(_mm_mullo_epi32(kv, mv), jv));
-    }
-    for (size_t i = 0; i < nc; i += 4) {
-      const double *const q0 = rhop + off[i], *const q1 = rhop + off[i + 1],
-                   *const q2 = rhop + off[i + 2], *const q3 = rhop + off[i + 3];
-      const __m256d v0 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q0)), _mm_loadu_pd(q0 + m), 1),
-                    v1 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q1)), _mm_loadu_pd(q1 + m), 1),
-                    v2 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q2)), _mm_loadu_pd(q2 + m), 1),
-                    v3 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q3)), _mm_loadu_pd(q3 + m), 1);
-      /* transpose: (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
-      const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
-                    t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
-      const __m256d A0 = _mm256_permute2f128_pd(t0, t2, 0x20), B0 = _mm256_permute2f128_pd(t1, t3, 0x20),
-                    A1 = _mm256_permute2f128_pd(t0, t2, 0x31), B1 = _mm256_permute2f128_pd(t1, t3, 0x31);
-      const __m256d f = _mm256_loadu_pd(Fb + i);
-      const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(f, _mm256_sub_pd(B0, A0))),
-                    r1 = _mm256_add_pd(A1, _mm256_mul_pd(f, _mm256_sub_pd(B1, A1)));
-      const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(_mm256_loadu_pd(Wb + i), _mm256_sub_pd(r1, r0)));
-      const __m256d in = _mm256_cmp_pd(_mm256_loadu_pd(Lb + i), _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
-      const __m256d R = _mm256_loadu_pd(rr + i);
-      __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
-      ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(_mm256_loadu_pd(xx + i), absmask), inf, _CMP_LT_OQ));
-      ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(_mm256_loadu_pd(yy + i), absmask), inf, _CMP_LT_OQ));
+      __m256d ok;
+      const __m256d in = rp_radial_q4b(&Q, Wb + i, Fb + i, Lb + i, off + i, _mm256_loadu_pd(rr + i),
+                                       _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i), &ok);
       rp_store4(out + i0 + i, in, ok);
     }
     if (nc < CH) {
@@ -229,6 +193,15 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
   classify_range(g, i0, n, r, px, py, out);
 }
 #endif
+
+static int radial_fused(const void *p, rp_fused *f) {
+#ifdef HAVE_AVX2_QUERY
+  return fused_tables(p, f);
+#else
+  (void)p, (void)f;
+  return 0;
+#endif
+}
 
 static void radial_classify_batch(const void *p, size_t n, const double *r, const double *px,
                                   const double *py, uint8_t *out) {
@@ -471,6 +444,7 @@ const rtf_raypass_method rtf_raypass_radial = {
     .to_json = radial_to_json,
     .classify = radial_classify,
     .classify_batch = radial_classify_batch,
+    .fused = radial_fused,
     .bounds = radial_bounds,
     .nparams = radial_nparams,
     .size_bytes = radial_size,

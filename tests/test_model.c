@@ -73,14 +73,20 @@ static rtf_raypass *radial_from_ellipses(const rtf_raypass *rp, size_t m) {
 }
 
 /* Model i of the batch tests: the two reference files (ellipses, circles),
- * then the first with a radial ray-pass function in place of its ellipses. */
-enum { NMODELS = 3 };
+ * then the first with a radial ray-pass function in place of its ellipses,
+ * then the first with none (every ray in the domain goes on: the batch's
+ * pass without a query). */
+enum { NMODELS = 4 };
 static rtf_model *load_model(int i) {
   rtf_model *m = load_ref(refs[i % 2]);
   if (i == 2) {
     rtf_raypass *rp = radial_from_ellipses(m->wl[0].raypass, 17);
     rtf_raypass_free(m->wl[0].raypass);
     m->wl[0].raypass = rp;
+  }
+  if (i == 3) {
+    rtf_raypass_free(m->wl[0].raypass);
+    m->wl[0].raypass = NULL;
   }
   return m;
 }
@@ -274,15 +280,19 @@ START_TEST(batch_status_and_outputs_per_ray) {
       ck_assert_msg(st[i] == s, "ray %zu: batch %d, single %d", i, st[i], s);
       seen[s]++;
       if (s != RTF_MODEL_PASS) {
-        for (int k = 0; k < 6; k++) ck_assert(isnan(b[k][i]));
+        for (int k = 0; k < 6; k++)
+          ck_assert_msg(isnan(b[k][i]), "ray %zu of %zu, status %d: output %d is %g", i, n, s, k, b[k][i]);
         continue;
       }
       for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[k][i], o.o[k], 1e-9);
       for (int k = 0; k < 3; k++) ck_assert_double_eq_tol(b[3 + k][i], o.d[k], 1e-12);
     }
   }
-  /* each status occurs, or the test proves little */
-  for (int s = 0; s < 4; s++) ck_assert_msg(seen[s] > 10, "status %d seen %d times", s, seen[s]);
+  /* each status occurs (vignetted only where there is a ray-pass
+   * function), or the test proves little */
+  for (int s = 0; s < 4; s++)
+    if (s != RTF_MODEL_VIGNETTED || m->wl[0].raypass)
+      ck_assert_msg(seen[s] > 10, "status %d seen %d times", s, seen[s]);
   free(ws);
   rtf_model_free(m);
 }
@@ -353,9 +363,11 @@ START_TEST(float_model_against_double) {
    * pupil edge is a line, float rounding moves it by ~1e-6 mm); positions of
    * rays both pass agree to float rounding of the polynomials (about 30
    * mm-sized terms x 2^-24, some 2e-5 mm: 1e-4 mm), directions to 1e-5;
-   * outputs of rays that do not pass are NAN; batches of 1001 (several
-   * blocks, a tail) and 3 give the same answers ray for ray. */
-  rtf_model *m = load_ref(refs[_i]);
+   * outputs of rays that do not pass are NAN (a passing ray whose
+   * direction is refused too: the model without a ray-pass function meets
+   * some); batches of 1001 (several blocks, a tail) and 3 give the same
+   * answers ray for ray. Models 0, 1 and 3 of load_model. */
+  rtf_model *m = load_model(_i == 2 ? 3 : _i);
   enum { N = 1001 };
   static double a[6][N], b[6][N];
   static float fa[6][N], fb[6][N], fc[6][N];
@@ -372,6 +384,10 @@ START_TEST(float_model_against_double) {
     fa[3][i] = (float)(0.4 * (rtf_rng_uniform(&g) - 0.5));
     fa[4][i] = (float)(0.4 * (rtf_rng_uniform(&g) - 0.5));
     fa[5][i] = sqrtf(1 - fa[3][i] * fa[3][i] - fa[4][i] * fa[4][i]);
+    if (i % 23 == 11) { /* steep (|d| 0.99): the polynomials give no unit direction */
+      fa[3][i] = 0.7f, fa[4][i] = -0.7f;
+      fa[5][i] = sqrtf(1 - fa[3][i] * fa[3][i] - fa[4][i] * fa[4][i]);
+    }
     if (i % 29 == 5) fa[5][i] = -fa[5][i]; /* backward */
     for (int k = 0; k < 6; k++) a[k][i] = fa[k][i];
   }
@@ -380,8 +396,9 @@ START_TEST(float_model_against_double) {
   rtf_raybatch_f fo = {N, fb[0], fb[1], fb[2], fb[3], fb[4], fb[5]};
   rtf_model_apply_batch(m, 0, &in, &out, st, ws);
   rtf_model_apply_batch_f(m, 0, &fi, &fo, sf, wsf);
-  int differ = 0, both = 0, back = 0;
+  int differ = 0, both = 0, back = 0, refused = 0;
   for (int i = 0; i < N; i++) {
+    refused += st[i] == RTF_MODEL_REFUSED;
     if (st[i] == RTF_MODEL_BACKWARD) {
       back++;
       ck_assert_int_eq(sf[i], RTF_MODEL_BACKWARD);
@@ -401,6 +418,9 @@ START_TEST(float_model_against_double) {
   ck_assert_int_le(differ, N / 100);
   ck_assert_int_gt(both, 200);
   ck_assert_int_gt(back, 20);
+  /* the file has no fitted domain: without a ray-pass function, every
+   * refusal is a direction the polynomials give no unit vector for */
+  if (!m->wl[0].raypass) ck_assert_int_gt(refused, 5);
   /* a batch of 3 (only a tail) answers as the long batch */
   rtf_raybatch_f f3 = {3, fa[0], fa[1], fa[2], fa[3], fa[4], fa[5]};
   rtf_raybatch_f o3 = {3, fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]};
@@ -985,10 +1005,10 @@ int main(void) {
   tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, NMODELS);
   tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, NMODELS);
-  tcase_add_loop_test(tc, raypass_batch_queries_equal_single, 0, NMODELS);
+  tcase_add_loop_test(tc, raypass_batch_queries_equal_single, 0, NMODELS - 1); /* with a ray-pass function */
   tcase_add_test(tc, radial_query_closed_form);
   tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
-  tcase_add_loop_test(tc, float_model_against_double, 0, 2);
+  tcase_add_loop_test(tc, float_model_against_double, 0, 3);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
   tcase_add_test(tc, refine_lowers_landing_error);
   tcase_add_test(tc, sparse_path_equals_single_fits);
