@@ -9,17 +9,19 @@
  * rtf_model_set_poly_fn) and differ from rtf_polyeval_one by rounding.
  *
  * Per block of BLK rays:
- *  A. one pass, four rays at a time: to the input plane, rotation to +y,
- *     domain and direction tests as vector masks, the crossing of the
- *     ray-pass plane and the ray-pass query itself (ellipses, circles and
- *     radial: the method's four-lane query of raypass_impl.h, the very code
- *     its own batched query runs), the final status of every ray that does
+ *  A. loops over the block in cache, four rays at a time: to the input
+ *     plane, rotation to +y, domain and direction tests as vector masks and
+ *     the crossing of the ray-pass plane (the divisions and square root);
+ *     then the ray-pass query itself (ellipses, circles and radial: the
+ *     method's four-lane query of raypass_impl.h, the very code its own
+ *     batched query runs; the lookups of ellipses and radial in a loop of
+ *     their own before the test), the final status of every ray that does
  *     not pass written once, a 4-bit mask of the passing lanes kept, and
  *     the passing rays' polynomial inputs left-packed (through a
- *     permutation table), so the polynomials see only them. Arrays written
- *     per ray: the status, the rotation (ux, uy) and the three compacted
- *     inputs. Other methods (the mask): the same pass without the query,
- *     then the method's batched query, then a pass for status and packing;
+ *     permutation table), so the polynomials see only them. The loops are
+ *     separate so that no step waits on a ray's whole chain of divisions,
+ *     square root and table lookups. Other methods (the mask): the first
+ *     loop, the method's batched query, then a loop for status and packing;
  *  B. the polynomials over the compacted rays;
  *  C. one pass expanding their values back to their places through the
  *     kept masks, completing the unit direction and rotating back (NAN
@@ -304,11 +306,12 @@ AVX2 static void pass3_avx2(block *b) {
 
 /* Pass A with the ray-pass query fused in (kind RP_FUSED_*, or 0: no
  * ray-pass function, every ray in the domain goes on): pass1_avx2's
- * arithmetic, the query on its (r, px, py) in registers, the status of
- * every lane written once (backward, else refused, else vignetted where the
- * query does not say pass, else 0), the passing lanes' mask kept and their
- * polynomial inputs left-packed. The last n % 4 rays go through the scalar
- * passes and the method's batched query, with the same arithmetic. */
+ * arithmetic; the query on its (r, px, py) from the block in cache; the
+ * status of every lane written once (backward, else refused, else
+ * vignetted where the query does not say pass, else 0), the passing
+ * lanes' mask kept and their polynomial inputs left-packed. The last n % 4
+ * rays go through the scalar passes and the method's batched query, with
+ * the same arithmetic. */
 __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
     const consts *c, const rp_fused *qf, const rtf_raypass *rp, block *b, const int kind,
     const int cmax) {
@@ -330,9 +333,8 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
                *const Ldyr = b->dyr, *const Lcode = b->code;
   const size_t n4 = Ln & ~(size_t)3;
   size_t i = 0, j = 0;
-  /* two loops over the block: the divisions and square root first, the
-   * query and the packing second, so that no step waits on the whole
-   * chain of a ray */
+  /* the divisions and square root first; the query's lookups, its test
+   * and the packing in loops of their own */
   for (i = 0; i < n4; i += 4) {
     const __m256d Dx = _mm256_loadu_pd(Ldx + i), Dy = _mm256_loadu_pd(Ldy + i),
                   Dz = _mm256_loadu_pd(Ldz + i);
@@ -364,16 +366,30 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
     _mm256_storeu_pd(Lpx + i, _mm256_mul_pd(aa, dxr));
     _mm256_storeu_pd(Lpy + i, _mm256_add_pd(rr, _mm256_mul_pd(aa, dyr)));
   }
+  /* the radial query's first half over the block before its second, as
+   * its own batched query does */
+  double Wb[BLK], Fb[BLK], Lb[BLK];
+  int32_t offb[BLK];
+  if (kind == RP_FUSED_RADIAL)
+    for (i = 0; i < n4; i += 4)
+      rp_radial_q4a(q, _mm256_loadu_pd(Lr + i), _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i),
+                    cmax, Wb + i, Fb + i, Lb + i, offb + i);
+  /* and the ellipses' rows at the rays' heights (rx, ry, cx, cy: 16
+   * doubles per four rays) before their test */
+  double Eb[4 * BLK];
+  if (kind == RP_FUSED_ELLIPSE)
+    for (i = 0; i < n4; i += 4) rp_ellipse_q4a(q, _mm256_loadu_pd(Lr + i), cmax, Eb + 4 * i);
   for (i = 0; i < n4; i += 4) {
     const __m256d rr = _mm256_loadu_pd(Lr + i);
     /* the query: inside, and answerable (ok) */
     __m256d pass = _mm256_castsi256_pd(_mm256_set1_epi64x(-1)), ok = pass;
     if (kind == RP_FUSED_ELLIPSE)
-      pass = rp_ellipse_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), cmax, &ok);
+      pass = rp_ellipse_q4b(q, Eb + 4 * i, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), &ok);
     else if (kind == RP_FUSED_CIRCLES)
       pass = rp_circles_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), &ok);
     else if (kind == RP_FUSED_RADIAL)
-      pass = rp_radial_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), cmax, &ok);
+      pass = rp_radial_q4b(q, Wb + i, Fb + i, Lb + i, offb + i, rr, _mm256_loadu_pd(Lpx + i),
+                           _mm256_loadu_pd(Lpy + i), &ok);
     pass = _mm256_and_pd(pass, ok);
     /* the domain's code, else vignetted where the query does not pass */
     const __m256d pre = _mm256_loadu_pd(Lcode + i);

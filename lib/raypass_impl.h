@@ -178,11 +178,12 @@ __attribute__((target("avx2"))) static inline __m128i rp_index_find4(const rp_in
  * *ok. Multiplies and adds stay separate (no contraction), so each lane's
  * answer is the one-ray query's. ---- */
 
-/* Ellipses (raypass_ellipse.c): the row of the first position >= r from the
- * bucket and cmax compares per lane (one or two unrolled where cmax is a
- * constant 1 or 2: evenly spaced heights), each lane's row evaluated as one
- * vector (rx, ry, cx, cy), the four transposed, pbrt's test multiplied out
- * by rx^2 ry^2 (no division). */
+/* Ellipses (raypass_ellipse.c), in two halves like the radial query: the
+ * row of the first position >= r from the bucket and cmax compares per
+ * lane (one or two unrolled where cmax is a constant 1 or 2: evenly spaced
+ * heights), each lane's row evaluated as one vector (rx, ry, cx, cy), the
+ * four transposed; then pbrt's test multiplied out by rx^2 ry^2 (no
+ * division). */
 __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_lane(
     const int32_t *lo, const double *pad, const double *row, int32_t j, double rc, const int cmax) {
   size_t k = (size_t)lo[j];
@@ -198,11 +199,11 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_
   return _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(_mm256_set1_pd(rc - pad[k]), _mm256_loadu_pd(w + 4)));
 }
 
-__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_q4(
-    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
-  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
-                p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+/* The ellipses' first half: each lane's row at its clamped height, as the
+ * vectors of rx, ry, cx, cy (stored to E[0..15], four each). */
+__attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a(
+    const rp_q *f, __m256d R, const int cmax, double *E) {
+  const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
   /* the clamp and the bucket as vectors (rp_index_find's operations, so the
    * same buckets), the compares per lane */
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
@@ -223,8 +224,21 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_
   /* transpose: lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
   const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
                 t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
-  const __m256d RX = _mm256_permute2f128_pd(t0, t2, 0x20), RY = _mm256_permute2f128_pd(t1, t3, 0x20),
-                CX = _mm256_permute2f128_pd(t0, t2, 0x31), CY = _mm256_permute2f128_pd(t1, t3, 0x31);
+  _mm256_storeu_pd(E, _mm256_permute2f128_pd(t0, t2, 0x20));
+  _mm256_storeu_pd(E + 4, _mm256_permute2f128_pd(t1, t3, 0x20));
+  _mm256_storeu_pd(E + 8, _mm256_permute2f128_pd(t0, t2, 0x31));
+  _mm256_storeu_pd(E + 12, _mm256_permute2f128_pd(t1, t3, 0x31));
+}
+
+/* The second half: pbrt's test multiplied out by rx^2 ry^2 (no division)
+ * and the refusals. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_q4b(
+    const rp_q *f, const double *E, __m256d R, __m256d X, __m256d Y, __m256d *okp) {
+  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
+                last = _mm256_set1_pd(f->last);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m256d RX = _mm256_loadu_pd(E), RY = _mm256_loadu_pd(E + 4), CX = _mm256_loadu_pd(E + 8),
+                CY = _mm256_loadu_pd(E + 12);
   const __m256d ex = _mm256_sub_pd(X, CX), ey = _mm256_sub_pd(Y, CY);
   const __m256d rx2 = _mm256_mul_pd(RX, RX), ry2 = _mm256_mul_pd(RY, RY);
   const __m256d lhs = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(ex, ex), ry2),
@@ -237,6 +251,14 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_
   ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
   *okp = ok;
   return in;
+}
+
+/* Both halves for four queries at once. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_q4(
+    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
+  double E[16];
+  rp_ellipse_q4a(f, R, cmax, E);
+  return rp_ellipse_q4b(f, E, R, X, Y, okp);
 }
 
 /* Circles (raypass_circles.c): every circle as a vector test and a mask, no
