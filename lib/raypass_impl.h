@@ -293,6 +293,22 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
  * transposed, the radius bilinear in (W, F) and the test squared. The
  * interval's compares are per lane, like the ellipses' (gathers are slower
  * on this class of processor), with rp_index_find's buckets. */
+/* One lane's height interval: the first position >= rc from bucket j and
+ * cmax compares, less one (0 at or below the first position). */
+static inline int32_t rp_radial_lane(const int32_t *lo, const double *pad, int32_t j, double rc,
+                                     const int cmax) {
+  size_t k = (size_t)lo[j];
+  if (cmax == 1) {
+    k += pad[k] < rc;
+  } else if (cmax == 2) {
+    k += pad[k] < rc;
+    k += pad[k] < rc;
+  } else {
+    for (int q = 0; q < cmax; q++) k += pad[k] < rc;
+  }
+  return (int32_t)(k - (k > 0));
+}
+
 __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
     const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, double *Wb, double *Fb,
     double *Lb, int32_t *off) {
@@ -308,26 +324,20 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
       _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
       _mm_set1_epi32(f->nbm1));
   double rcl[4];
-  int32_t jl[4], kl[4];
+  int32_t jl[4];
   _mm256_storeu_pd(rcl, rc);
   _mm_storeu_si128((__m128i *)jl, jv0);
   const int32_t *const lo = f->lo;
   const double *const pad = f->pad;
-  for (int l = 0; l < 4; l++) {
-    size_t k = (size_t)lo[jl[l]];
-    if (cmax == 1) {
-      k += pad[k] < rcl[l];
-    } else if (cmax == 2) {
-      k += pad[k] < rcl[l];
-      k += pad[k] < rcl[l];
-    } else {
-      for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
-    }
-    kl[l] = (int32_t)(k - (k > 0));
-  }
-  const __m128i kv = _mm_loadu_si128((const __m128i *)kl);
-  const __m256d h0 = _mm256_loadu_pd(hrow + 4 * kl[0]), h1 = _mm256_loadu_pd(hrow + 4 * kl[1]),
-                h2 = _mm256_loadu_pd(hrow + 4 * kl[2]), h3 = _mm256_loadu_pd(hrow + 4 * kl[3]);
+  const int32_t k0 = rp_radial_lane(lo, pad, jl[0], rcl[0], cmax),
+                k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax),
+                k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax),
+                k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
+  /* the lanes as a vector from registers (a load of four 32-bit stores
+   * would wait for them) */
+  const __m128i kv = _mm_setr_epi32(k0, k1, k2, k3);
+  const __m256d h0 = _mm256_loadu_pd(hrow + 4 * k0), h1 = _mm256_loadu_pd(hrow + 4 * k1),
+                h2 = _mm256_loadu_pd(hrow + 4 * k2), h3 = _mm256_loadu_pd(hrow + 4 * k3);
   /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
   const __m256d u0 = _mm256_unpacklo_pd(h0, h1), u1 = _mm256_unpackhi_pd(h0, h1),
                 u2 = _mm256_unpacklo_pd(h2, h3), u3 = _mm256_unpackhi_pd(h2, h3);
