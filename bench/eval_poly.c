@@ -383,9 +383,14 @@ static void ref_fused(const rtf_model *m, const ref_ellipse *e, size_t n, const 
 typedef struct stage_ops {
   double ops, div, sqrt;
 } stage_ops;
-/* to the input plane, rotation, domain, ray-pass plane (pass 1); status and
- * compaction (pass 3); direction, rotation back, NAN blends (pass 6) */
-static const stage_ops PASSES_OPS = {27 + 6 + 17 + 6, 2, 2};
+/* Vector operations per four rays (so per ray at the lane throughput),
+ * counted from lib/model_batch.c as it stands: pass A's first loop, to the
+ * input plane, rotation, domain masks and codes, ray-pass plane (36, two
+ * divisions, one square root); its status and packing loop (5: the
+ * domain's code, vignetted, kept lanes; permutations not counted); pass C,
+ * the unit direction, rotation back, NAN blends and the refused-direction
+ * status (26, one square root). */
+static const stage_ops PASSES_OPS = {36 + 5 + 26, 2, 2};
 static stage_ops query_ops(const rtf_raypass *rp, size_t ncircles) {
   const char *m = rp ? rtf_raypass_method_name(rp) : "";
   if (!strcmp(m, "minimalellipse")) return (stage_ops){24 + 7, 0, 0};
@@ -402,7 +407,8 @@ static double at_limit(stage_ops o, const bench_limits *lim) {
  *  - the whole model, and its polynomials alone on the same passing rays in
  *    the same blocks of 128: their difference is the cost outside them;
  *  - the same with the ray-pass function taken away (every ray in the
- *    domain goes on to the polynomials): the passes of lib/model_batch.c;
+ *    domain goes on to the polynomials): the passes of lib/model_batch.c
+ *    (its pass A then has no query; with one, the query runs inside it);
  *  - the ray-pass query alone on the rays' own (r, px, py), in blocks of
  *    128 as apply_batch asks it;
  *  - a copy of the six input arrays to the six outputs: the memory traffic
