@@ -244,6 +244,54 @@ __attribute__((target("avx2,fma"))) static void pass_out_avx2(
     }
   }
 }
+/* The compaction of the rays that pass so far, eight at a time as two
+ * halves of four: each half's lanes left-packed by vpermilps (pack4f: the
+ * lanes of a 4-bit mask to the front) and its rays' compact indices from
+ * their ranks among the passing lanes (rank4f), -1 elsewhere. Only data
+ * move: the same values as the scalar loop. Returns the passing count. */
+static const int32_t pack4f[16][4] = {{0, 0, 0, 0}, {0, 0, 0, 0}, {1, 0, 0, 0}, {0, 1, 0, 0},
+                                      {2, 0, 0, 0}, {0, 2, 0, 0}, {1, 2, 0, 0}, {0, 1, 2, 0},
+                                      {3, 0, 0, 0}, {0, 3, 0, 0}, {1, 3, 0, 0}, {0, 1, 3, 0},
+                                      {2, 3, 0, 0}, {0, 2, 3, 0}, {1, 2, 3, 0}, {0, 1, 2, 3}};
+#define RK(m) {0, (m) & 1, ((m) & 1) + (((m) >> 1) & 1), ((m) & 1) + (((m) >> 1) & 1) + (((m) >> 2) & 1)}
+static const int32_t rank4f[16][4] = {RK(0), RK(1), RK(2),  RK(3),  RK(4),  RK(5),  RK(6),  RK(7),
+                                      RK(8), RK(9), RK(10), RK(11), RK(12), RK(13), RK(14), RK(15)};
+#undef RK
+__attribute__((target("avx2"))) static size_t compact_avx2(size_t n, const int32_t *pre,
+                                                            const uint8_t *cls, const float *r,
+                                                            const float *dxr, const float *dyr,
+                                                            float *cr, float *cdx, float *cdy,
+                                                            int32_t *map) {
+  size_t i = 0, j = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256i P = _mm256_loadu_si256((const __m256i *)(pre + i));
+    const __m256i C = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)(cls + i)));
+    const __m256i pass = _mm256_and_si256(_mm256_cmpeq_epi32(P, _mm256_setzero_si256()),
+                                          _mm256_cmpeq_epi32(C, _mm256_set1_epi32(RTF_RAYPASS_PASS)));
+    const int m = _mm256_movemask_ps(_mm256_castsi256_ps(pass));
+    for (int h = 0; h < 2; h++) {
+      const int mh = (m >> (4 * h)) & 15;
+      const __m128i L = _mm_loadu_si128((const __m128i *)pack4f[mh]);
+      const size_t o = i + 4 * (size_t)h;
+      _mm_storeu_ps(cr + j, _mm_permutevar_ps(_mm_loadu_ps(r + o), L));
+      _mm_storeu_ps(cdx + j, _mm_permutevar_ps(_mm_loadu_ps(dxr + o), L));
+      _mm_storeu_ps(cdy + j, _mm_permutevar_ps(_mm_loadu_ps(dyr + o), L));
+      const __m128i pm = h ? _mm256_extracti128_si256(pass, 1) : _mm256_castsi256_si128(pass);
+      const __m128i idx = _mm_add_epi32(_mm_set1_epi32((int32_t)j),
+                                        _mm_loadu_si128((const __m128i *)rank4f[mh]));
+      _mm_storeu_si128((__m128i *)(map + o), _mm_blendv_epi8(_mm_set1_epi32(-1), idx, pm));
+      j += (size_t)__builtin_popcount((unsigned)mh);
+    }
+  }
+  for (; i < n; i++) {
+    const int pass = (pre[i] == 0) & (cls[i] == RTF_RAYPASS_PASS);
+    cr[j] = r[i], cdx[j] = dxr[i], cdy[j] = dyr[i];
+    map[i] = pass ? (int32_t)j : -1;
+    j += (size_t)pass;
+  }
+  return j;
+}
+
 static int have_avx2_fma(void) {
   return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
 }
@@ -297,12 +345,17 @@ void rtf_model_apply_batch_f(const rtf_model *m, size_t wi, const rtf_raybatch_f
     else
       memset(cls, RTF_RAYPASS_PASS, nb);
     size_t j = 0;
-    for (size_t i = 0; i < nb; i++) {
-      const int pass = (pre[i] == 0) & (cls[i] == RTF_RAYPASS_PASS);
-      cr[j] = r[i], cdx[j] = dxr[i], cdy[j] = dyr[i];
-      map[i] = pass ? (int32_t)j : -1;
-      j += (size_t)pass;
-    }
+#ifdef HAVE_AVX2_F
+    if (wide)
+      j = compact_avx2(nb, pre, cls, r, dxr, dyr, cr, cdx, cdy, map);
+    else
+#endif
+      for (size_t i = 0; i < nb; i++) {
+        const int pass = (pre[i] == 0) & (cls[i] == RTF_RAYPASS_PASS);
+        cr[j] = r[i], cdx[j] = dxr[i], cdy[j] = dyr[i];
+        map[i] = pass ? (int32_t)j : -1;
+        j += (size_t)pass;
+      }
     if (j) rtf_polyeval_batch_f(w->ev, j, cr, cdx, cdy, v);
 #ifdef HAVE_AVX2_F
     if (wide)

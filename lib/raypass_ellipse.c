@@ -247,14 +247,18 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
  * transposed, the test and refusals as masks. */
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
                                                                 const float *r, const float *px,
-                                                                const float *py, uint8_t *out) {
+                                                                const float *py, uint8_t *out);
+/* The lanes' compares unrolled: the compare count as a constant where it
+ * is one or two (evenly spaced heights). */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f_avx2_c(
+    const ellipse *e, size_t n, const float *r, const float *px, const float *py, uint8_t *out,
+    const int cmax) {
   const __m256d p0 = _mm256_set1_pd(e->pos[0]), lastd = _mm256_set1_pd(e->pos[e->n - 1]),
                 iw = _mm256_set1_pd(e->ix.inv_width);
   const __m128i jmax = _mm_set1_epi32((int)e->ix.nbucket - 1);
   const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY),
                lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-  const int cmax = e->ix.cmax;
   const int32_t *lo = e->ix.lo;
   const double *pad = e->ix.pad;
   const float *rowf = e->rowf;
@@ -273,7 +277,14 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e
     __m128 v[8];
     for (int l = 0; l < 8; l++) {
       size_t k = (size_t)lo[jl[l]];
-      for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
+      if (cmax == 1) {
+        k += pad[k] < rcl[l];
+      } else if (cmax == 2) {
+        k += pad[k] < rcl[l];
+        k += pad[k] < rcl[l];
+      } else {
+        for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
+      }
       const float *w = rowf + 8 * k;
       v[l] = _mm_fmadd_ps(_mm_set1_ps((float)(rcl[l] - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
     }
@@ -310,6 +321,16 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e
     classify_f_avx2(e, 8, tr, tx, ty, to);
     memcpy(out + i, to, n - i);
   }
+}
+__attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
+                                                                const float *r, const float *px,
+                                                                const float *py, uint8_t *out) {
+  if (e->ix.cmax == 1)
+    classify_f_avx2_c(e, n, r, px, py, out, 1);
+  else if (e->ix.cmax == 2)
+    classify_f_avx2_c(e, n, r, px, py, out, 2);
+  else
+    classify_f_avx2_c(e, n, r, px, py, out, e->ix.cmax);
 }
 #endif
 
