@@ -104,38 +104,52 @@ int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], s
          n, label[0], rtf_polyeval_ops(ev[0]), label[1], rtf_polyeval_ops(ev[1]), RTF_CC);
   printf("%-30s %12s %12s %10s %10s\n", "evaluator", "model ns/ray", "ref ns/ray", "ref/model",
          "max dev");
+  /* The built-in evaluator is timed in the same alternating rounds as each
+   * generated build (built-in, generated, per set), so that the load of a
+   * shared machine falls on both alike; its best over all rounds is shown,
+   * and each generated row also gives built-in / generated of that round
+   * set. */
   double bb[2] = {INFINITY, INFINITY};
-  for (int r = 0; r < 40; r++)
-    for (int w = 0; w < 2; w++) {
-      double t0 = now();
-      rtf_polyeval_batch(ev[w], n, y, dx, dy, ref[w]);
-      bb[w] = fmin(bb[w], 1e9 * (now() - t0) / (double)n);
-    }
-  printf("%-30s %12.1f %12.1f %10.2f %10s\n", "built-in (rtf_polyeval_batch)", bb[0], bb[1],
-         bb[1] / bb[0], "-");
-  double fastest[2] = {INFINITY, INFINITY};
+  rtf_poly_batch_fn fn[2][2];
+  void *h[2] = {NULL, NULL};
+  double b[2][2] = {{INFINITY, INFINITY}, {INFINITY, INFINITY}};
+  double bq[2][2] = {{INFINITY, INFINITY}, {INFINITY, INFINITY}};
+  double devq[2] = {0, 0};
   for (int q = 0; q < nflags && !rc; q++) {
-    rtf_poly_batch_fn fn[2];
-    void *h;
-    if ((rc = bench_generated(ev, flags[q], fn, &h))) break;
-    double dev = 0;
+    if ((rc = bench_generated(ev, flags[q], fn[q], &h[q]))) break;
     for (int w = 0; w < 2; w++) {
-      fn[w](n, y, dx, dy, out[w]);
-      dev = fmax(dev, deviation(rtf_polyeval_noutputs(ev[w]), n, out[w], ref[w]));
+      rtf_polyeval_batch(ev[w], n, y, dx, dy, ref[w]);
+      fn[q][w](n, y, dx, dy, out[w]);
+      devq[q] = fmax(devq[q], deviation(rtf_polyeval_noutputs(ev[w]), n, out[w], ref[w]));
     }
-    double b[2] = {INFINITY, INFINITY};
     for (int r = 0; r < 40; r++)
       for (int w = 0; w < 2; w++) {
         double t0 = now();
-        fn[w](n, y, dx, dy, out[w]);
-        b[w] = fmin(b[w], 1e9 * (now() - t0) / (double)n);
+        rtf_polyeval_batch(ev[w], n, y, dx, dy, ref[w]);
+        double t1 = now();
+        fn[q][w](n, y, dx, dy, out[w]);
+        double t2 = now();
+        bq[q][w] = fmin(bq[q][w], 1e9 * (t1 - t0) / (double)n);
+        b[q][w] = fmin(b[q][w], 1e9 * (t2 - t1) / (double)n);
       }
+    for (int w = 0; w < 2; w++) bb[w] = fmin(bb[w], bq[q][w]);
+  }
+  printf("%-30s %12.1f %12.1f %10.2f %10s\n", "built-in (rtf_polyeval_batch)", bb[0], bb[1],
+         bb[1] / bb[0], "-");
+  double fastest[2] = {INFINITY, INFINITY};
+  for (int q = 0; q < nflags && h[q]; q++) {
     char name[64];
     snprintf(name, sizeof name, "generated C %s", flags[q]);
-    printf("%-30s %12.1f %12.1f %10.2f %10.1e\n", name, b[0], b[1], b[1] / b[0], dev);
-    for (int w = 0; w < 2; w++) fastest[w] = fmin(fastest[w], b[w]);
-    dlclose(h);
+    printf("%-30s %12.1f %12.1f %10.2f %10.1e\n", name, b[q][0], b[q][1], b[q][1] / b[q][0],
+           devq[q]);
+    for (int w = 0; w < 2; w++) fastest[w] = fmin(fastest[w], b[q][w]);
   }
+  for (int q = 0; q < nflags && h[q]; q++)
+    printf("%-30s %12.2f %12.2f %10s %10s\n",
+           q == 0 ? "ratio built-in/generated -O3" : "ratio built-in/generated avx2", bq[q][0] / b[q][0],
+           bq[q][1] / b[q][1], "-", "-");
+  for (int q = 0; q < nflags; q++)
+    if (h[q]) dlclose(h[q]);
   /* the same operation counts at this machine's FMA throughput, measured
    * now: how far each evaluator is from the limit */
   bench_limits lim;
