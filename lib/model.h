@@ -212,6 +212,12 @@ void rtf_model_apply_batch_f(const rtf_model *model, size_t wl, const rtf_raybat
  * that only want speed may ignore it), RTF_EIO (cache folder), RTF_EINVAL
  * (an object that is not the model's own), RTF_ENOMEM. */
 int rtf_model_compile(rtf_model *model, const char *cache_dir, size_t *ncompiled, rtf_error *err);
+/* The cache folder rtf_model_compile uses for `cache_dir` (the same rule:
+ * the argument, else $RTF_CACHE_DIR, else $XDG_CACHE_HOME/raytransfer, else
+ * $HOME/.cache/raytransfer) into out (len bytes), for messages. Errors:
+ * RTF_EUNSUPPORTED when none of them is set, RTF_EINVAL when the path does
+ * not fit in len. */
+int rtf_model_cache_dir(const char *cache_dir, char *out, size_t len, rtf_error *err);
 
 /* A model as a mapper (mapper.h) at one wavelength index; `model` must outlive m. */
 typedef struct rtf_model_mapper_ctx {

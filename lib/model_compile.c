@@ -58,17 +58,33 @@ static int make_dirs(const char *dir) {
  * $XDG_CACHE_HOME/raytransfer, else $HOME/.cache/raytransfer. */
 static int cache_dir(const char *arg, char *out, size_t len) {
   const char *e;
+  int k;
   if (arg && *arg)
-    snprintf(out, len, "%s", arg);
+    k = snprintf(out, len, "%s", arg);
   else if ((e = getenv("RTF_CACHE_DIR")) && *e)
-    snprintf(out, len, "%s", e);
+    k = snprintf(out, len, "%s", e);
   else if ((e = getenv("XDG_CACHE_HOME")) && *e)
-    snprintf(out, len, "%s/raytransfer", e);
+    k = snprintf(out, len, "%s/raytransfer", e);
   else if ((e = getenv("HOME")) && *e)
-    snprintf(out, len, "%s/.cache/raytransfer", e);
+    k = snprintf(out, len, "%s/.cache/raytransfer", e);
   else
     return -1;
-  return 0;
+  return k < 0 || (size_t)k >= len ? -2 : 0;
+}
+
+int rtf_model_cache_dir(const char *arg, char *out, size_t len, rtf_error *err) {
+  if (!out || len == 0) return rtf_error_set(err, RTF_EINVAL, "rtf_model_cache_dir: no room");
+  out[0] = 0;
+  int k = cache_dir(arg, out, len);
+  if (k == -1)
+    return rtf_error_set(err, RTF_EUNSUPPORTED,
+                         "no cache folder for compiled models (set RTF_CACHE_DIR or HOME)");
+  if (k == -2) {
+    out[0] = 0;
+    return rtf_error_set(err, RTF_EINVAL, "the cache folder's path is longer than %zu bytes",
+                         len - 1);
+  }
+  return RTF_OK;
 }
 
 /* Run argv with stdout and stderr to /dev/null (the library never prints);
@@ -190,11 +206,17 @@ int rtf_model_compile(rtf_model *m, const char *dir_arg, size_t *ncompiled, rtf_
   if (ncompiled) *ncompiled = 0;
   if (!m) return rtf_error_set(err, RTF_EINVAL, "rtf_model_compile: no model");
   char dir[1024];
-  if (cache_dir(dir_arg, dir, sizeof dir) != 0)
+  int k = cache_dir(dir_arg, dir, sizeof dir);
+  if (k == -1)
     return rtf_error_set(err, RTF_EUNSUPPORTED,
                          "model %s: no cache folder (give one, or set RTF_CACHE_DIR or HOME): "
                          "the built-in evaluator stays",
                          m->name);
+  if (k == -2)
+    return rtf_error_set(err, RTF_EIO,
+                         "model %s: the cache folder's path is longer than %zu bytes: the "
+                         "built-in evaluator stays",
+                         m->name, sizeof dir - 1);
   if (make_dirs(dir) != 0)
     return rtf_error_set(err, RTF_EIO, "model %s: cannot create the cache folder %s: %s", m->name,
                          dir, strerror(errno));

@@ -378,3 +378,30 @@ int cli_output_surface_resolve_base(const char *cmd, const rtf_lens *lens, doubl
   if (!rc && p.output != base->output) base->output = p.output;
   return rc;
 }
+
+int cli_compile_wanted(int flag) {
+  const char *e = getenv("RTF_COMPILE");
+  return flag || (e && *e && strcmp(e, "0") != 0);
+}
+
+int cli_model_load(const char *cmd, const char *path, int compile, rtf_model **m,
+                   rtf_error *err) {
+  int st = rtf_model_load(path, m, err);
+  if (st || !compile) return st;
+  rtf_error ce = {0};
+  size_t nc = 0;
+  char dir[1024];
+  if (rtf_model_compile(*m, NULL, &nc, &ce)) {
+    /* the library's reason, without its own closing remark on the fallback */
+    static const char stays[] = ": the built-in evaluator stays";
+    size_t len = strlen(ce.msg), k = sizeof stays - 1;
+    if (len >= k && !strcmp(ce.msg + len - k, stays)) ce.msg[len - k] = 0;
+    fprintf(stderr, "rtf %s: --compile: %s; the built-in evaluator is used\n", cmd,
+            ce.msg[0] ? ce.msg : "compiling failed");
+  } else {
+    if (rtf_model_cache_dir(NULL, dir, sizeof dir, NULL)) snprintf(dir, sizeof dir, "?");
+    fprintf(stderr, "rtf %s: %s: polynomials compiled (%zu wavelength%s), cached in %s\n", cmd,
+            path, nc, nc == 1 ? "" : "s", dir);
+  }
+  return RTF_OK;
+}

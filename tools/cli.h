@@ -96,5 +96,26 @@ int cli_output_surface_resolve_base(const char *cmd, const rtf_lens *lens, doubl
  * every candidate, from the model's provenance. Nothing otherwise. */
 struct rtf_model;
 void cli_print_raypass_auto(FILE *fp, const char *cmd, const struct rtf_model *m);
+/* --compile, shared by the commands that load a model to evaluate it (eval,
+ * esf, relillum, render; rtf --help lists it): wanted when the flag was
+ * given or RTF_COMPILE is set to anything but "" or "0". */
+int cli_compile_wanted(int flag);
+/* rtf_model_load, then, when `compile`, rtf_model_compile into the default
+ * cache folder, with one line on stderr either way: "rtf CMD: PATH:
+ * polynomials compiled (N wavelengths), cached in DIR", or "rtf CMD:
+ * --compile: REASON; the built-in evaluator is used" (the model is loaded
+ * all the same: compiling only changes speed). Fails only as the load does. */
+int cli_model_load(const char *cmd, const char *path, int compile, struct rtf_model **m,
+                   rtf_error *err);
+/* The --compile paragraph of each such command's --help. */
+#define CLI_COMPILE_HELP                                                                 \
+  "  --compile         compile the model's polynomials as generated C when it is\n"      \
+  "                    loaded (the same as RTF_COMPILE=1 in the environment): the\n"    \
+  "                    C compiler $RTF_CC, else $CC, else cc; objects cached in\n"      \
+  "                    $RTF_CACHE_DIR, else $XDG_CACHE_HOME/raytransfer, else\n"        \
+  "                    ~/.cache/raytransfer (a model loaded again costs one dlopen);\n" \
+  "                    without a working compiler it says so on stderr and the\n"       \
+  "                    built-in evaluator is used; results agree to rounding\n"
+
 
 #endif

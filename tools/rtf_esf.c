@@ -16,7 +16,8 @@ static const char *usage =
     "usage: rtf esf (--lens LENS | --model MODEL.json) --distances MM\n"
     "               [--film-distance MM] [--field-height MM] [--orientation x|y]\n"
     "               [--pixel-um P] [--half-width-mm W | --positions-from FILE]\n"
-    "               [--rays-per-pixel N] [--seed N] [--wavelength NM] [-o esf.csv]\n\n"
+    "               [--rays-per-pixel N] [--seed N] [--wavelength NM] [--compile]\n"
+    "               [-o esf.csv]\n\n"
     "Geometric edge-spread function of a step edge (no diffraction), by casting rays\n"
     "from film pixels through the lens to the object plane. CSV position_mm,esf with\n"
     "positions on the film relative to the image of the edge. As Zemax: the edge's\n"
@@ -35,7 +36,7 @@ static const char *usage =
     "  --rays-per-pixel N   default %zu\n"
     "  --seed N             default 1\n"
     "  --wavelength NM      default 550\n"
-    "  -o FILE              output (default stdout)\n";
+    "  -o FILE              output (default stdout)\n" CLI_COMPILE_HELP;
 
 /* Where the rays come from: a mapper plus the facts the ESF needs that only
  * the source knows (its thickness, to place the object plane; its focus). */
@@ -63,9 +64,9 @@ static int open_lens(const char *name, double wl, double object_mm, esf_source *
 /* An RTF model: its mapper at the wavelength nearest `wl`, its thickness
  * (the object plane is measured from its scene-side vertex) and its own focus,
  * found through the mapper alone (the black-box rule: no prescription). */
-static int open_model(const char *path, double wl, double object_mm, esf_source *s,
-                      rtf_error *err) {
-  int st = rtf_model_load(path, &s->model, err);
+static int open_model(const char *path, int compile, double wl, double object_mm,
+                      esf_source *s, rtf_error *err) {
+  int st = cli_model_load("esf", path, compile, &s->model, err);
   if (st) return st;
   cli_model_warnings("esf", s->model);
   if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
@@ -137,7 +138,7 @@ int rtf_cmd_esf(int argc, char **argv) {
   rtf_esf_opts_default(&defaults);
   unsigned long rays = defaults.rays_per_pixel, seed = 1;
   char orient = 'x';
-  int bad = 0;
+  int bad = 0, compile = 0;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i], *v = NULL;
 #define VAL(name) (cli_is(a, name) && (v = cli_value(cmd, argc, argv, &i, name, &bad)) != NULL)
@@ -169,6 +170,7 @@ int rtf_cmd_esf(int argc, char **argv) {
     } else if (VAL("--wavelength")) {
       if (cli_double(cmd, a, v, 100, 10000, &wl)) return RTF_EXIT_USAGE;
     } else if (VAL("-o")) outpath = v;
+    else if (!strcmp(a, "--compile")) compile = 1;
     else if (bad) return RTF_EXIT_USAGE;
     else return cli_usage_error(cmd, "unknown argument '%s' (see 'rtf esf --help')", a);
 #undef VAL
@@ -183,7 +185,7 @@ int rtf_cmd_esf(int argc, char **argv) {
   memset(&src, 0, sizeof src);
   src.focus_film_mm = NAN;
   if (cli_output_ok(cmd, "-o", outpath)) return RTF_EXIT_FAIL;
-  int st = lens ? open_lens(lens, wl, object, &src, &err) : open_model(model, wl, object, &src, &err);
+  int st = lens ? open_lens(lens, wl, object, &src, &err) : open_model(model, cli_compile_wanted(compile), wl, object, &src, &err);
   if (st) {
     close_source(&src);
     return cli_fail(cmd, &err);

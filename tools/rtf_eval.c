@@ -11,7 +11,7 @@
 static const char *usage =
     "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--eval-rays N] [--seed S]\n"
     "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n"
-    "                [--as rtf|pbrt]\n\n"
+    "                [--as rtf|pbrt] [--compile]\n\n"
     "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
     "against a ray data set. With --lens, N random rays (default 20,000, seed 1)\n"
     "start on the model's input plane at heights uniform over its fitted range and\n"
@@ -38,7 +38,7 @@ static const char *usage =
     "                    warns \"Problematic ray fitting\" (problematic). --as rtf\n"
     "                    (default): rtf's view\n"
     "  --eval-rays N     random rays with --lens (default 20,000; --rays N: the old\n"
-    "                    spelling)\n";
+    "                    spelling)\n" CLI_COMPILE_HELP;
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -46,7 +46,7 @@ static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last)
 
 int rtf_cmd_eval(int argc, char **argv) {
   const char *cmd = "eval", *mpath = NULL, *lens = NULL, *rays = NULL;
-  int json = 0, bad = 0, as_pbrt = 0;
+  int json = 0, bad = 0, as_pbrt = 0, compile = 0;
   rtf_eval_options o;
   rtf_eval_options_default(&o);
   for (int i = 1; i < argc; i++) {
@@ -57,6 +57,8 @@ int rtf_cmd_eval(int argc, char **argv) {
       return RTF_EXIT_OK;
     } else if (!strcmp(a, "--json")) {
       json = 1;
+    } else if (!strcmp(a, "--compile")) {
+      compile = 1;
     } else if (cli_is(a, "--lens")) {
       if (!(lens = cli_value(cmd, argc, argv, &i, "--lens", &bad))) return 2;
     } else if (cli_is(a, "--eval-rays") || cli_is(a, "--rays")) {
@@ -98,7 +100,7 @@ int rtf_cmd_eval(int argc, char **argv) {
     return cli_usage_error(cmd, "--domain-scale and --raypass-only need --lens (a data set fixes its rays)");
   rtf_error err;
   rtf_model *m;
-  if (rtf_model_load(mpath, &m, &err)) return cli_fail(cmd, &err);
+  if (cli_model_load(cmd, mpath, cli_compile_wanted(compile), &m, &err)) return cli_fail(cmd, &err);
   rtf_pbrtview *pv = NULL;
   if (as_pbrt && rtf_pbrtview_load(mpath, &pv, &err)) {
     rtf_model_free(m);

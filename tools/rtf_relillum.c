@@ -12,7 +12,7 @@
 static const char *usage =
     "usage: rtf relillum (--lens LENS | --model MODEL.json) [--film-distance MM]\n"
     "                    [--points N] [--max-height MM] [--ri-grid N]\n"
-    "                    [--reference CSV] [--wavelength NM] -o ri.csv\n\n"
+    "                    [--reference CSV] [--wavelength NM] [--compile] -o ri.csv\n\n"
     "Relative illumination against image height for a uniformly radiant Lambertian\n"
     "scene: the projected solid angle of the directions that pass, seen from each\n"
     "film point (E = integral of cos^4 / D^2 over a plane parallel to the film), on a\n"
@@ -28,6 +28,7 @@ static const char *usage =
     "                      the old spelling)\n"
     "  --reference CSV     'image_height_mm,relative_illumination' rows (e.g. Zemax's):\n"
     "                      print the RMSE against it at its heights to stderr\n"
+    CLI_COMPILE_HELP
     "CSV columns: image_height_mm,relative_illumination\n";
 
 static int read_ref(const char *path, double **h, double **v, size_t *n, rtf_error *err) {
@@ -73,7 +74,7 @@ int rtf_cmd_relillum(int argc, char **argv) {
   rtf_relillum_options defaults;
   rtf_relillum_options_default(&defaults);
   unsigned long npts = 101, grid = defaults.grid;
-  int bad = 0;
+  int bad = 0, compile = 0;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i];
 #define VAL(flag) ((v = cli_value(cmd, argc, argv, &i, flag, &bad)) != NULL)
@@ -101,6 +102,8 @@ int rtf_cmd_relillum(int argc, char **argv) {
     } else if (cli_is(a, "--reference")) {
       if (!VAL("--reference")) return 2;
       ref = v;
+    } else if (!strcmp(a, "--compile")) {
+      compile = 1;
     } else if (!strcmp(a, "-o")) {
       if (!VAL("-o")) return 2;
       out = v;
@@ -131,7 +134,7 @@ int rtf_cmd_relillum(int argc, char **argv) {
     rtf_tracer_mapper(tr, &m);
     h0 = 3 * L->surf[L->nsurf - 1].semi_aperture;
   } else {
-    if (rtf_model_load(modelpath, &M, &err)) {
+    if (cli_model_load(cmd, modelpath, cli_compile_wanted(compile), &M, &err)) {
       rc = cli_fail(cmd, &err);
       goto done;
     }

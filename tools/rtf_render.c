@@ -39,11 +39,7 @@ static const char *usage =
     "  --exposure X|auto    PNG scale: linear values times X (default auto: the 99.5th\n"
     "                       percentile maps to 0.9); the PFM is never scaled\n"
     "  --progress           progress on stderr even when it is not a terminal\n"
-    "  --compile            an RTF model's polynomials compiled as generated C when\n"
-    "                       it is loaded (rtf_model_compile: the C compiler $RTF_CC,\n"
-    "                       $CC or cc, objects cached in $RTF_CACHE_DIR, else\n"
-    "                       ~/.cache/raytransfer); without a working compiler the\n"
-    "                       built-in evaluator is used, and stderr says so\n";
+    CLI_COMPILE_HELP "                    (an RTF camera only)\n";
 
 /* A lens source for the camera: the mapper and what it owns. */
 typedef struct cam_source {
@@ -95,18 +91,9 @@ static int open_lens(const char *name, double aperture_mm, double focus_mm, cam_
  * focusdistance), found through the model's rays alone; the scene's
  * filmdistance or --film-distance replace it. */
 static int open_model(const char *path, int compile, cam_source *s, rtf_error *err) {
-  int st = rtf_model_load(path, &s->model, err);
+  int st = cli_model_load("render", path, cli_compile_wanted(compile), &s->model, err);
   if (st) return st;
   cli_model_warnings("render", s->model);
-  if (compile) {
-    rtf_error ce = {0};
-    size_t nc = 0;
-    if (rtf_model_compile(s->model, NULL, &nc, &ce))
-      fprintf(stderr, "rtf render: --compile: %s; the built-in evaluator is used\n", ce.msg);
-    else
-      fprintf(stderr, "rtf render: %s: polynomials compiled (%zu wavelength%s)\n", path, nc,
-              nc == 1 ? "" : "s");
-  }
   if (s->model->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "%s: the model has no wavelengths", path);
   s->mctx.model = s->model;
   s->mctx.wl = rtf_model_wavelength_index(s->model, RTF_LENS_REF_WAVELENGTH_NM);
