@@ -11,6 +11,13 @@
 
 #include "alloc.h"
 
+/* Machine code for the chains (see "machine code" below). */
+#if defined(__x86_64__) && defined(__GNUC__) && defined(__linux__)
+#define HAVE_JIT 1
+#include <stdlib.h>
+#include <sys/mman.h>
+#endif
+
 const char *rtf_output_name(int output) {
   static const char *const names[RTF_OUT_COUNT] = {"x", "y", "z", "dx", "dy", "dz"};
   return output >= 0 && output < RTF_OUT_COUNT ? names[output] : "?";
@@ -341,6 +348,14 @@ struct rtf_polyeval {
   double *sc;       /* coefficient of a step */
   float *scf;       /* the same rounded to float */
   size_t ops;
+  /* machine code of the chains (NULL: none), its length, its two functions
+   * (double, float) and their coefficients in the order they take them */
+  void *jit;
+  size_t jitlen;
+  void (*jd)(void *scratch, const void *coef, const void *const *ends, long negbytes);
+  void (*jf)(void *scratch, const void *coef, const void *const *ends, long negbytes);
+  double *jc;
+  float *jcf;
 };
 
 void rtf_polyeval_free(rtf_polyeval *ev) {
@@ -350,6 +365,11 @@ void rtf_polyeval_free(rtf_polyeval *ev) {
   rtf_free(ev->srow);
   rtf_free(ev->sc);
   rtf_free(ev->scf);
+#ifdef HAVE_JIT
+  if (ev->jit) munmap(ev->jit, ev->jitlen);
+#endif
+  rtf_free(ev->jc);
+  rtf_free(ev->jcf);
   rtf_free(ev);
 }
 
@@ -424,6 +444,349 @@ static size_t nested_terms(const double *cube, int dmax, const int perm[3], unsi
   return n;
 }
 
+/* The chains of all outputs as one flat program, from which the machine code
+ * below is written: a chain's first and last operations fused with their
+ * neighbours, so that a chain of one term (most of a sparse set) is one
+ * operation. The operations and their roundings are those of
+ * rtf_polyeval_one, every x * r + c one fused multiply-add, as the AVX2
+ * loops of DEFINE_BATCH contract them. Kinds (s, a1,
+ * a0: the chain, middle and outer sums; c the coefficient; R1, R2 the power-
+ * table rows r1, r2):
+ *   S0    s = c
+ *   STEP  s = s R1 + c          FIN    s = s R1
+ *   A1C   a1 = c                A1CF   a1 = c R1
+ *   A1FC  a1 = a1 R2 + c        A1FCF  a1 = a1 R2 + c R1
+ *   STEPC1 a1 = s R1 + c        STEPF1 a1 = a1 R2 + (s R1 + c)
+ *   FINC1 a1 = s R1             FINF1  a1 = a1 R2 + s R1
+ *   C0    a0 = a1               F0     a0 = a0 R1 + a1
+ *   M1C0  a0 = a1 R1            M1F0   a0 = a0 R2 + a1 R1
+ *   M0    a0 = a0 R1            OUT    output r1 = a0, a0 = 0
+ *   END   the block is done. */
+typedef struct xop {
+  double c;               /* coefficient, for the kinds that take one */
+  float cf;               /* the same rounded to float */
+  unsigned char k, r1, r2; /* kind; power-table rows (or OUT's output) */
+} xop;
+enum {
+  X_S0, X_STEP, X_FIN, X_A1C, X_A1CF, X_A1FC, X_A1FCF, X_STEPC1, X_STEPF1, X_FINC1,
+  X_FINF1, X_C0, X_F0, X_M1C0, X_M1F0, X_M0, X_OUT, X_END, X_KINDS
+};
+
+static xop xo(int k, unsigned r1, unsigned r2, double c) {
+  xop o = {c, (float)c, (unsigned char)k, (unsigned char)r1, (unsigned char)r2};
+  return o;
+}
+
+/* The program of ev's chains (rtf_free it), or NULL out of memory. */
+static xop *build_program(const rtf_polyeval *ev) {
+  xop *o = rtf_malloc_array(ev->nstep + 4 * ev->nchain + ev->nout + 1, sizeof(xop));
+  if (!o) return NULL;
+  size_t m = 0;
+  for (size_t k = 0; k < ev->nout; k++) {
+    for (size_t ci = ev->cr[k]; ci < ev->cr[k + 1]; ci++) {
+      const hchain *h = &ev->ch[ci];
+      const int begin1 = h->flags & BEGIN1;
+      const unsigned g1 = begin1 ? 0 : h->g1;
+      const double c0 = ev->sc[h->s0];
+      if (h->s1 - h->s0 == 1) {
+        if (h->fin == NOROW)
+          o[m++] = xo(begin1 ? X_A1C : X_A1FC, 0, g1, c0);
+        else
+          o[m++] = xo(begin1 ? X_A1CF : X_A1FCF, h->fin, g1, c0);
+      } else {
+        o[m++] = xo(X_S0, 0, 0, c0);
+        for (size_t j = h->s0 + 1; j + 1 < h->s1; j++) o[m++] = xo(X_STEP, ev->srow[j], 0, ev->sc[j]);
+        const size_t j = h->s1 - 1;
+        if (h->fin == NOROW) {
+          o[m++] = xo(begin1 ? X_STEPC1 : X_STEPF1, ev->srow[j], g1, ev->sc[j]);
+        } else {
+          o[m++] = xo(X_STEP, ev->srow[j], 0, ev->sc[j]);
+          o[m++] = xo(begin1 ? X_FINC1 : X_FINF1, h->fin, g1, 0);
+        }
+      }
+      if (!(h->flags & END1)) continue;
+      const int begin0 = h->flags & BEGIN0;
+      if (h->f1 == NOROW)
+        o[m++] = begin0 ? xo(X_C0, 0, 0, 0) : xo(X_F0, h->g0, 0, 0);
+      else
+        o[m++] = xo(begin0 ? X_M1C0 : X_M1F0, h->f1, begin0 ? 0 : h->g0, 0);
+      if ((h->flags & END0) && h->f0 != NOROW) o[m++] = xo(X_M0, h->f0, 0, 0);
+    }
+    o[m++] = xo(X_OUT, (unsigned)k, 0, 0);
+  }
+  o[m++] = xo(X_END, 0, 0, 0);
+  return o;
+}
+
+/* ------------------------------------------------ machine code (x86-64) */
+
+/* On x86-64 with AVX2 and FMA the batched loops run the chains as machine
+ * code written for this evaluator when it is built: the program above as
+ * straight-line AVX2 instructions, one vector of rays per pass of a loop,
+ * the power-table rows and the sums in registers, the coefficients as
+ * memory operands: what a compiler makes of generated C, with no
+ * interpretation left per block. The interpreted loops below spend more
+ * than two thirds of their instructions reading chains and branching on
+ * their shapes (243 instructions per ray against 68 for generated C, OLS 40
+ * on dgauss28deg, cachegrind), and a table of operations dispatched by
+ * computed jumps ran slower still (its jumps mispredict). The roundings are
+ * those of the interpreted AVX2 loops (the same power tables, each
+ * x * r + c one fused multiply-add, the same order), so both give the same
+ * bits. The code is written into an anonymous mapping that is then made
+ * read-only and executable; where the system refuses that (or RTF_POLY_JIT
+ * is 0 in the environment when the evaluator is built) the interpreted
+ * loops run. */
+#ifdef HAVE_JIT
+
+enum { R_AX = 0, R_DX = 2, R_SI = 6, R_DI = 7 };
+
+typedef struct jbuf {
+  unsigned char *b;
+  size_t n, cap;
+} jbuf;
+
+static void jb(jbuf *j, unsigned x) {
+  if (j->n < j->cap) j->b[j->n] = (unsigned char)x;
+  j->n++; /* past cap: counted, not written (the caller sized it) */
+}
+static void j32(jbuf *j, long v) {
+  for (int i = 0; i < 4; i++) jb(j, (unsigned)((unsigned long)v >> (8 * i)) & 0xff);
+}
+/* Three-byte VEX prefix of a 256-bit instruction: map 1 = 0F, 2 = 0F38;
+ * reg, vvvv and the base / rm register (bit 3 only matters). */
+static void vex(jbuf *j, int map, int w, int pp, int reg, int vvvv, int rm) {
+  jb(j, 0xc4);
+  jb(j, (unsigned)((((~reg >> 3) & 1) << 7) | (1 << 6) | (((~rm >> 3) & 1) << 5) | map));
+  jb(j, (unsigned)((w << 7) | ((~vvvv & 15) << 3) | (1 << 2) | pp));
+}
+/* opc reg, vvvv, [base + disp32] (base one of rax, rdx, rsi, rdi: no SIB) */
+static void vmem(jbuf *j, int map, int w, int pp, int opc, int reg, int vvvv, int base,
+                 long disp) {
+  vex(j, map, w, pp, reg, vvvv, base);
+  jb(j, (unsigned)opc);
+  jb(j, (unsigned)(0x80 | ((reg & 7) << 3) | base));
+  j32(j, disp);
+}
+/* opc reg, vvvv, rm (registers) */
+static void vreg(jbuf *j, int map, int w, int pp, int opc, int reg, int vvvv, int rm) {
+  vex(j, map, w, pp, reg, vvvv, rm);
+  jb(j, (unsigned)opc);
+  jb(j, (unsigned)(0xc0 | ((reg & 7) << 3) | (rm & 7)));
+}
+
+/* The instructions, double (dbl = 1: ...pd) or float (...ps). The code
+ * runs one vector of rays per pass of its loop, at byte offset rcx (from
+ * -n 32 up to 0) from the ends of the input and output arrays, whose
+ * pointers are at rdx + 8 i (y, dx, dy, then the outputs). It forms the
+ * power-table rows itself, x^e = x^(e-1) x as the interpreted loops do:
+ * the twelve the program uses most in ymm4..15, the others at rdi + 32 r
+ * (scratch). Coefficient i, broadcast to a whole vector, is at rsi + 32 i;
+ * ymm0..2 hold the chain, middle and outer sums, ymm3 a scratch value. */
+enum { J_S = 0, J_A1 = 1, J_A0 = 2, J_T = 3, J_RREG0 = 4, J_NRREG = 12 };
+typedef struct jit_isa {
+  jbuf *j;
+  int dbl;
+  signed char rreg[ROWS]; /* register of a row, or -1 */
+} jit_isa;
+/* An operand: a register (reg >= 0) or memory at [base + disp]. */
+typedef struct jopd {
+  int reg, base;
+  long disp;
+} jopd;
+static long rowdisp(unsigned r) { return (long)r * 32; }
+static jopd o_reg(int r) {
+  jopd o = {r, 0, 0};
+  return o;
+}
+static jopd o_row(const jit_isa *x, unsigned r) {
+  jopd o = {x->rreg[r], R_DI, rowdisp(r)};
+  return o;
+}
+static jopd o_coef(size_t i) {
+  jopd o = {-1, R_SI, 32L * (long)i};
+  return o;
+}
+/* d = [m] */
+static void j_load(jit_isa *x, int d, jopd m) { vmem(x->j, 1, 0, x->dbl, 0x10, d, 0, m.base, m.disp); }
+/* d = a */
+static void j_mov(jit_isa *x, int d, jopd a) {
+  if (a.reg >= 0)
+    vreg(x->j, 1, 0, x->dbl, 0x28, d, 0, a.reg);
+  else
+    j_load(x, d, a);
+}
+/* d = d r + a (one rounding; r a row) */
+static void j_fma(jit_isa *x, int d, jopd r, jopd a) {
+  if (r.reg >= 0 && a.reg >= 0)
+    vreg(x->j, 2, x->dbl, 1, 0xa8, d, r.reg, a.reg); /* vfmadd213: d = r d + a */
+  else if (r.reg >= 0)
+    vmem(x->j, 2, x->dbl, 1, 0xa8, d, r.reg, a.base, a.disp);
+  else if (a.reg >= 0)
+    vmem(x->j, 2, x->dbl, 1, 0x98, d, a.reg, r.base, r.disp); /* vfmadd132: d = d [r] + a */
+  else
+    j_load(x, J_T, r), vmem(x->j, 2, x->dbl, 1, 0xa8, d, J_T, a.base, a.disp);
+}
+/* d = a b */
+static void j_mul(jit_isa *x, int d, jopd a, jopd b) {
+  if (a.reg < 0 && b.reg >= 0) {
+    jopd t = a;
+    a = b, b = t;
+  }
+  if (a.reg < 0) j_load(x, J_T, a), a = o_reg(J_T);
+  if (b.reg >= 0)
+    vreg(x->j, 1, 0, x->dbl, 0x59, d, a.reg, b.reg);
+  else
+    vmem(x->j, 1, 0, x->dbl, 0x59, d, a.reg, b.base, b.disp);
+}
+static void j_zero(jit_isa *x, int d) { vreg(x->j, 1, 0, x->dbl, 0x57, d, d, d); }
+/* mov rax, [rdx + 8 i]: the end of array i */
+static void j_array(jit_isa *x, size_t i) {
+  jb(x->j, 0x48), jb(x->j, 0x8b), jb(x->j, 0x82), j32(x->j, (long)(8 * i));
+}
+/* vmovupd reg <-> [rax + rcx] (opc 0x10 load, 0x11 store) */
+static void j_at_rcx(jit_isa *x, int opc, int reg) {
+  vex(x->j, 1, 0, x->dbl, reg, 0, R_AX);
+  jb(x->j, (unsigned)opc);
+  jb(x->j, (unsigned)(0x04 | ((reg & 7) << 3))); /* mod 00, rm: SIB */
+  jb(x->j, 0x08);                                /* base rax, index rcx, scale 1 */
+}
+/* row r = d (a register): kept there when r has one, else stored */
+static void j_row_set(jit_isa *x, unsigned r, int d) {
+  if (x->rreg[r] < 0) vmem(x->j, 1, 0, x->dbl, 0x11, d, 0, R_DI, rowdisp(r));
+}
+
+static int takes_coef(int k) {
+  return k == X_S0 || k == X_STEP || k == X_A1C || k == X_A1CF || k == X_A1FC || k == X_A1FCF ||
+         k == X_STEPC1 || k == X_STEPF1;
+}
+static int uses_r1(int k) {
+  return k == X_STEP || k == X_FIN || k == X_A1CF || k == X_A1FCF || k == X_STEPC1 ||
+         k == X_STEPF1 || k == X_FINC1 || k == X_FINF1 || k == X_F0 || k == X_M1C0 ||
+         k == X_M1F0 || k == X_M0;
+}
+static int uses_r2(int k) {
+  return k == X_A1FC || k == X_A1FCF || k == X_STEPF1 || k == X_FINF1 || k == X_M1F0;
+}
+
+/* The twelve most used rows into registers (rreg). */
+static void jit_rows(const rtf_polyeval *ev, const xop *o, signed char rreg[ROWS]) {
+  size_t use[ROWS] = {0};
+  for (int v = 0; v < 3; v++)
+    for (int e = 2; e <= ev->emax[v]; e++)
+      use[v * (RTF_POLY_MAX_DEGREE + 1) + 1]++, use[v * (RTF_POLY_MAX_DEGREE + 1) + e - 1]++;
+  for (; o->k != X_END; o++) {
+    if (uses_r1(o->k)) use[o->r1]++;
+    if (uses_r2(o->k)) use[o->r2]++;
+  }
+  memset(rreg, -1, ROWS);
+  for (int g = 0; g < J_NRREG; g++) {
+    int best = -1;
+    for (int r = 0; r < ROWS; r++)
+      if (use[r] && rreg[r] < 0 && (best < 0 || use[r] > use[best])) best = r;
+    if (best < 0) break;
+    rreg[best] = (signed char)(J_RREG0 + g);
+  }
+}
+
+/* The program as code: void f(void *scratch, const void *coef, const void
+ * *const *ends, long negbytes), one vector per pass of its loop. */
+static void jit_emit(const rtf_polyeval *ev, const xop *prog, int dbl, jbuf *j) {
+  jit_isa x;
+  x.j = j, x.dbl = dbl;
+  jit_rows(ev, prog, x.rreg);
+  const size_t top = j->n;
+  for (int v = 0; v < 3; v++) {
+    if (ev->emax[v] < 1) continue;
+    const unsigned r1 = (unsigned)(v * (RTF_POLY_MAX_DEGREE + 1) + 1);
+    int d = x.rreg[r1] >= 0 ? x.rreg[r1] : J_T;
+    j_array(&x, (size_t)v);
+    j_at_rcx(&x, 0x10, d);
+    j_row_set(&x, r1, d);
+    for (int e = 2; e <= ev->emax[v]; e++) {
+      const unsigned r = r1 + (unsigned)e - 1;
+      d = x.rreg[r] >= 0 ? x.rreg[r] : J_T;
+      j_mul(&x, d, o_row(&x, r - 1), o_row(&x, r1));
+      j_row_set(&x, r, d);
+    }
+  }
+  size_t ci = 0;
+  int chains = 0; /* chains of the current output so far */
+  const jopd S = o_reg(J_S), A1 = o_reg(J_A1);
+  for (const xop *o = prog; o->k != X_END; o++) {
+    const int k = o->k;
+    const jopd c = takes_coef(k) ? o_coef(ci++) : o_reg(-1);
+    const jopd r1 = o_row(&x, o->r1), r2 = o_row(&x, o->r2);
+    switch (k) {
+      case X_S0: j_mov(&x, J_S, c); break;
+      case X_STEP: j_fma(&x, J_S, r1, c); break;
+      case X_FIN: j_mul(&x, J_S, S, r1); break;
+      case X_A1C: j_mov(&x, J_A1, c); break;
+      case X_A1CF: j_mul(&x, J_A1, c, r1); break;
+      case X_A1FC: j_fma(&x, J_A1, r2, c); break;
+      case X_A1FCF: j_mul(&x, J_S, c, r1), j_fma(&x, J_A1, r2, S); break;
+      case X_STEPC1: j_mov(&x, J_A1, S), j_fma(&x, J_A1, r1, c); break;
+      case X_STEPF1: j_fma(&x, J_S, r1, c), j_fma(&x, J_A1, r2, S); break;
+      case X_FINC1: j_mul(&x, J_A1, S, r1); break;
+      case X_FINF1: j_mul(&x, J_S, S, r1), j_fma(&x, J_A1, r2, S); break;
+      case X_C0: j_mov(&x, J_A0, A1); break;
+      case X_F0: j_fma(&x, J_A0, r1, A1); break;
+      case X_M1C0: j_mul(&x, J_A0, A1, r1); break;
+      case X_M1F0: j_mul(&x, J_A1, A1, r1), j_fma(&x, J_A0, r2, A1); break;
+      case X_M0: j_mul(&x, J_A0, o_reg(J_A0), r1); break;
+      case X_OUT:
+        if (!chains) j_zero(&x, J_A0);
+        j_array(&x, 3 + (size_t)o->r1);
+        j_at_rcx(&x, 0x11, J_A0);
+        break;
+      default: break;
+    }
+    chains = k == X_OUT ? 0 : 1;
+  }
+  jb(j, 0x48), jb(j, 0x83), jb(j, 0xc1), jb(j, 32);               /* add rcx, 32 */
+  jb(j, 0x0f), jb(j, 0x85), j32(j, (long)top - (long)(j->n + 4)); /* jnz top */
+  jb(j, 0xc5), jb(j, 0xf8), jb(j, 0x77);                       /* vzeroupper */
+  jb(j, 0xc3);                                                 /* ret */
+}
+
+/* Both functions of ev into one mapping, with their coefficient pools; 0,
+ * or -1 (the loops then interpret). */
+static int jit_build(rtf_polyeval *ev, const xop *prog) {
+  const char *e = getenv("RTF_POLY_JIT");
+  if (e && !strcmp(e, "0")) return -1;
+  if (!(__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))) return -1;
+  size_t nc = 0;
+  for (const xop *o = prog; o->k != X_END; o++) nc += (size_t)takes_coef(o->k);
+  ev->jc = rtf_malloc_array(4 * nc + 4, sizeof(double));
+  ev->jcf = rtf_malloc_array(8 * nc + 8, sizeof(float));
+  if (!ev->jc || !ev->jcf) return -1;
+  size_t i = 0;
+  for (const xop *o = prog; o->k != X_END; o++)
+    if (takes_coef(o->k)) {
+      for (int l = 0; l < 4; l++) ev->jc[4 * i + l] = o->c;
+      for (int l = 0; l < 8; l++) ev->jcf[8 * i + l] = o->cf;
+      i++;
+    }
+  jbuf d = {NULL, 0, 0}, f = {NULL, 0, 0};
+  jit_emit(ev, prog, 1, &d); /* sizes only */
+  jit_emit(ev, prog, 0, &f);
+  const size_t page = 4096, off = (d.n + 63) / 64 * 64, len = (off + f.n + page - 1) / page * page;
+  void *m = mmap(NULL, len, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+  if (m == MAP_FAILED) return -1;
+  jbuf d2 = {m, 0, d.n}, f2 = {(unsigned char *)m + off, 0, f.n};
+  jit_emit(ev, prog, 1, &d2);
+  jit_emit(ev, prog, 0, &f2);
+  if (d2.n != d.n || f2.n != f.n || mprotect(m, len, PROT_READ | PROT_EXEC) != 0) {
+    munmap(m, len);
+    return -1;
+  }
+  ev->jit = m;
+  ev->jitlen = len;
+  memcpy(&ev->jd, &d2.b, sizeof(void *));
+  memcpy(&ev->jf, &f2.b, sizeof(void *));
+  return 0;
+}
+#endif
+
 int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **out,
                      rtf_error *err) {
   static const int perms[6][3] = {{0, 1, 2}, {1, 0, 2}, {0, 2, 1}, {2, 0, 1}, {1, 2, 0}, {2, 1, 0}};
@@ -497,6 +860,17 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
     ev->emax[v] = rowmax[v];
     if (rowmax[v] > 1) ev->ops += (size_t)(rowmax[v] - 1);
   }
+#ifdef HAVE_JIT
+  {
+    /* out of memory or refused: the interpreted loops serve */
+    xop *prog = build_program(ev);
+    if (!prog || jit_build(ev, prog) != 0) {
+      rtf_free(ev->jc), rtf_free(ev->jcf);
+      ev->jc = NULL, ev->jcf = NULL;
+    }
+    rtf_free(prog);
+  }
+#endif
   rtf_free(cube);
   rtf_free(seen);
   rtf_free(ex);
@@ -806,6 +1180,38 @@ static int have_avx2(void) {
 }
 #endif
 
+#ifdef HAVE_JIT
+/* n rays through the evaluator's machine code, one vector at a time, the
+ * last short vector through lane buffers (so every ray, alone or in a
+ * batch, goes through the same instructions). */
+#define DEFINE_JIT_BATCH(NAME, T, FN, COEF)                                           \
+  static void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx,         \
+                   const T *dy, T *const *out) {                                      \
+    enum { W = 32 / (int)sizeof(T) };                                                 \
+    double scratch[4 * ROWS];                                                         \
+    const void *ends[3 + RTF_OUT_COUNT];                                              \
+    const size_t nw = n - n % W;                                                      \
+    if (nw) {                                                                         \
+      ends[0] = y + nw, ends[1] = dx + nw, ends[2] = dy + nw;                         \
+      for (size_t k = 0; k < ev->nout; k++) ends[3 + k] = out[k] + nw;                \
+      ev->FN(scratch, ev->COEF, ends, -(long)(nw * sizeof(T)));                       \
+    }                                                                                 \
+    if (nw == n) return;                                                              \
+    T lane[3][W], lo[RTF_OUT_COUNT][W];                                               \
+    const T *in[3] = {y, dx, dy};                                                     \
+    for (int v = 0; v < 3; v++) {                                                     \
+      memset(lane[v], 0, sizeof lane[v]);                                             \
+      memcpy(lane[v], in[v] + nw, (n - nw) * sizeof(T));                              \
+      ends[v] = lane[v] + W;                                                          \
+    }                                                                                 \
+    for (size_t k = 0; k < ev->nout; k++) ends[3 + k] = lo[k] + W;                    \
+    ev->FN(scratch, ev->COEF, ends, -(long)sizeof lane[0]);                           \
+    for (size_t k = 0; k < ev->nout; k++) memcpy(out[k] + nw, lo[k], (n - nw) * sizeof(T)); \
+  }
+DEFINE_JIT_BATCH(jit_batch, double, jd, jc)
+DEFINE_JIT_BATCH(jit_batch_f, float, jf, jcf)
+#endif
+
 /* Whole blocks of 8 vectors through the wide loop, the rest (and short
  * batches, as one-ray calls are) one vector at a time: the two loops do the
  * same operations per ray, so a ray's result does not depend on its batch. */
@@ -821,6 +1227,12 @@ static int have_avx2(void) {
 
 void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
                         const double *dy, double *const *out) {
+#ifdef HAVE_JIT
+  if (ev->jd) {
+    jit_batch(ev, n, y, dx, dy, out);
+    return;
+  }
+#endif
 #ifdef HAVE_AVX2
   if (have_avx2()) {
     RUN_BATCH(batch_avx2, batch_avx2_1, double, vdouble32);
@@ -832,6 +1244,12 @@ void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const
 
 void rtf_polyeval_batch_f(const rtf_polyeval *ev, size_t n, const float *y, const float *dx,
                           const float *dy, float *const *out) {
+#ifdef HAVE_JIT
+  if (ev->jf) {
+    jit_batch_f(ev, n, y, dx, dy, out);
+    return;
+  }
+#endif
 #ifdef HAVE_AVX2
   if (have_avx2()) {
     RUN_BATCH(batch_f_avx2, batch_f_avx2_1, float, vfloat32);

@@ -166,7 +166,11 @@ int rtf_polyeval_write_c_float(const rtf_polyeval *ev, const char *name,
  * Arrays must not overlap the outputs. Processes fixed blocks of rays with
  * inner loops over the rays of a block, on AVX2 with fused multiply-adds where
  * the processor has them (then results differ from rtf_polyeval_one by
- * rounding: a few units in the last place of the largest term). */
+ * rounding: a few units in the last place of the largest term). On x86-64
+ * Linux with AVX2 and FMA the evaluator's chains are written as machine code
+ * when it is built (no compiler needed; the same bits as the interpreted AVX2
+ * loops, at about the speed of generated C); RTF_POLY_JIT=0 in the
+ * environment at rtf_polyeval_new keeps the interpreted loops. */
 void rtf_polyeval_batch(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
                         const double *dy, double *const *out);
 

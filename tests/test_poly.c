@@ -3,6 +3,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "rtf.h"
@@ -508,6 +509,77 @@ START_TEST(evaluator_sparse_sets) {
 }
 END_TEST
 
+/* The machine code written for an evaluator (x86-64 with AVX2 and FMA)
+ * gives the bits of the interpreted AVX2 loops (RTF_POLY_JIT=0): the same
+ * operations in the same order, each a * b + c one fused multiply-add. On
+ * sparse sets (chains of every length and shape), a dense degree-12 set (36
+ * power-table rows, more than the code keeps in registers), an output with
+ * no terms and one with only a constant, in double and float, for batch
+ * lengths around the vector widths. A wrong instruction, operand or row
+ * would be off by the size of a term. */
+static void evals_bitwise_equal(const rtf_poly *const *pp, size_t np, const double s[3],
+                                rtf_rng *g) {
+  rtf_polyeval *a, *b;
+  ck_assert_int_eq(setenv("RTF_POLY_JIT", "0", 1), 0);
+  ck_assert_int_eq(rtf_polyeval_new(pp, np, &b, NULL), RTF_OK);
+  ck_assert_int_eq(unsetenv("RTF_POLY_JIT"), 0);
+  ck_assert_int_eq(rtf_polyeval_new(pp, np, &a, NULL), RTF_OK);
+  enum { N = 1003 };
+  static double y[N], dx[N], dy[N], oa[6][N], ob[6][N];
+  static float yf[N], dxf[N], dyf[N], fa[6][N], fb[6][N];
+  for (int i = 0; i < N; i++) {
+    y[i] = urand(g, -s[0], s[0]), dx[i] = urand(g, -s[1], s[1]), dy[i] = urand(g, -s[2], s[2]);
+    yf[i] = (float)y[i], dxf[i] = (float)dx[i], dyf[i] = (float)dy[i];
+  }
+  static const size_t lens[] = {1, 3, 4, 5, 7, 8, 9, 13, 16, 33, N};
+  for (size_t l = 0; l < sizeof lens / sizeof lens[0]; l++) {
+    const size_t n = lens[l];
+    double *pa[6], *pb[6];
+    float *qa[6], *qb[6];
+    for (int k = 0; k < 6; k++) pa[k] = oa[k], pb[k] = ob[k], qa[k] = fa[k], qb[k] = fb[k];
+    rtf_polyeval_batch(a, n, y, dx, dy, pa);
+    rtf_polyeval_batch(b, n, y, dx, dy, pb);
+    rtf_polyeval_batch_f(a, n, yf, dxf, dyf, qa);
+    rtf_polyeval_batch_f(b, n, yf, dxf, dyf, qb);
+    for (size_t k = 0; k < np; k++) {
+      ck_assert_mem_eq(oa[k], ob[k], n * sizeof(double));
+      ck_assert_mem_eq(fa[k], fb[k], n * sizeof(float));
+    }
+  }
+  rtf_polyeval_free(a);
+  rtf_polyeval_free(b);
+}
+
+START_TEST(machine_code_matches_interpreter) {
+  const double s[3] = {10, 0.4, 0.4};
+  rtf_rng g;
+  rtf_rng_seed(&g, 41, 0);
+  for (int round = 0; round < 6; round++) {
+    rtf_poly P[6];
+    const rtf_poly *pp[6];
+    sparse_sets(round, s, &g, P);
+    for (int k = 0; k < 6; k++) pp[k] = &P[k];
+    evals_bitwise_equal(pp, 6, s, &g);
+    for (int k = 0; k < 6; k++) rtf_poly_free(&P[k]);
+  }
+  rtf_terms full, one;
+  rtf_terms_full(12, &full, NULL);
+  int z[1] = {0};
+  rtf_terms_list(1, z, z, z, &one, NULL);
+  rtf_poly P[4];
+  random_poly(&full, s, &g, &P[0]);
+  rtf_poly_init(&P[1], &one, NULL, NULL); /* all zero: no term at all */
+  double c = 0.625;
+  rtf_poly_init(&P[2], &one, &c, NULL); /* a constant alone */
+  random_poly(&full, s, &g, &P[3]);
+  const rtf_poly *pp[4] = {&P[0], &P[1], &P[2], &P[3]};
+  evals_bitwise_equal(pp, 4, s, &g);
+  for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
+  rtf_terms_free(&full);
+  rtf_terms_free(&one);
+}
+END_TEST
+
 /* rtf_polyeval_write_c: the generated function, compiled here without
  * contraction of multiply-adds, gives the bits of rtf_polyeval_one (it is
  * meant to do the same operations in the same order), and agrees with the
@@ -706,6 +778,7 @@ int main(void) {
   tcase_add_test(tc, evaluator_sparse_sets);
   tcase_add_test(tc, evaluator_horner_ops);
   tcase_add_test(tc, generated_c_matches);
+  tcase_add_test(tc, machine_code_matches_interpreter);
   tcase_add_test(tc, allocation_failures);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
