@@ -349,13 +349,14 @@ struct rtf_polyeval {
   float *scf;       /* the same rounded to float */
   size_t ops;
   /* machine code of the chains (NULL: none), its length, its two functions
-   * (double, float) and their coefficients in the order they take them */
+   * (double, float) and their coefficients in the order they take them,
+   * each broadcast to a vector (in the same mapping) */
   void *jit;
   size_t jitlen;
   void (*jd)(void *scratch, const void *coef, const void *const *ends, long negbytes);
   void (*jf)(void *scratch, const void *coef, const void *const *ends, long negbytes);
-  double *jc;
-  float *jcf;
+  const double *jc;
+  const float *jcf;
 };
 
 void rtf_polyeval_free(rtf_polyeval *ev) {
@@ -366,10 +367,8 @@ void rtf_polyeval_free(rtf_polyeval *ev) {
   rtf_free(ev->sc);
   rtf_free(ev->scf);
 #ifdef HAVE_JIT
-  if (ev->jit) munmap(ev->jit, ev->jitlen);
+  if (ev->jit) munmap(ev->jit, ev->jitlen); /* the code and its coefficients */
 #endif
-  rtf_free(ev->jc);
-  rtf_free(ev->jcf);
   rtf_free(ev);
 }
 
@@ -748,39 +747,43 @@ static void jit_emit(const rtf_polyeval *ev, const xop *prog, int dbl, jbuf *j) 
   jb(j, 0xc3);                                                 /* ret */
 }
 
-/* Both functions of ev into one mapping, with their coefficient pools; 0,
- * or -1 (the loops then interpret). */
+/* Both functions of ev into one mapping, their coefficient pools after them
+ * (64-byte aligned, so that no coefficient load splits a cache line); 0, or
+ * -1 (the loops then interpret). */
 static int jit_build(rtf_polyeval *ev, const xop *prog) {
   const char *e = getenv("RTF_POLY_JIT");
   if (e && !strcmp(e, "0")) return -1;
   if (!(__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma"))) return -1;
   size_t nc = 0;
   for (const xop *o = prog; o->k != X_END; o++) nc += (size_t)takes_coef(o->k);
-  ev->jc = rtf_malloc_array(4 * nc + 4, sizeof(double));
-  ev->jcf = rtf_malloc_array(8 * nc + 8, sizeof(float));
-  if (!ev->jc || !ev->jcf) return -1;
-  size_t i = 0;
-  for (const xop *o = prog; o->k != X_END; o++)
-    if (takes_coef(o->k)) {
-      for (int l = 0; l < 4; l++) ev->jc[4 * i + l] = o->c;
-      for (int l = 0; l < 8; l++) ev->jcf[8 * i + l] = o->cf;
-      i++;
-    }
   jbuf d = {NULL, 0, 0}, f = {NULL, 0, 0};
   jit_emit(ev, prog, 1, &d); /* sizes only */
   jit_emit(ev, prog, 0, &f);
-  const size_t page = 4096, off = (d.n + 63) / 64 * 64, len = (off + f.n + page - 1) / page * page;
+  const size_t page = 4096, foff = (d.n + 63) / 64 * 64, coff = foff + (f.n + 63) / 64 * 64,
+               cfoff = coff + 32 * nc, len = (cfoff + 32 * nc + page - 1) / page * page;
   void *m = mmap(NULL, len, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
   if (m == MAP_FAILED) return -1;
-  jbuf d2 = {m, 0, d.n}, f2 = {(unsigned char *)m + off, 0, f.n};
+  unsigned char *base = m;
+  jbuf d2 = {base, 0, d.n}, f2 = {base + foff, 0, f.n};
   jit_emit(ev, prog, 1, &d2);
   jit_emit(ev, prog, 0, &f2);
+  double *jc = (double *)(void *)(base + coff);
+  float *jcf = (float *)(void *)(base + cfoff);
+  size_t i = 0;
+  for (const xop *o = prog; o->k != X_END; o++)
+    if (takes_coef(o->k)) {
+      for (int l = 0; l < 4; l++) jc[4 * i + l] = o->c;
+      for (int l = 0; l < 8; l++) jcf[8 * i + l] = o->cf;
+      i++;
+    }
   if (d2.n != d.n || f2.n != f.n || mprotect(m, len, PROT_READ | PROT_EXEC) != 0) {
     munmap(m, len);
     return -1;
   }
   ev->jit = m;
   ev->jitlen = len;
+  ev->jc = jc;
+  ev->jcf = jcf;
   memcpy(&ev->jd, &d2.b, sizeof(void *));
   memcpy(&ev->jf, &f2.b, sizeof(void *));
   return 0;
@@ -864,10 +867,7 @@ int rtf_polyeval_new(const rtf_poly *const *polys, size_t npoly, rtf_polyeval **
   {
     /* out of memory or refused: the interpreted loops serve */
     xop *prog = build_program(ev);
-    if (!prog || jit_build(ev, prog) != 0) {
-      rtf_free(ev->jc), rtf_free(ev->jcf);
-      ev->jc = NULL, ev->jcf = NULL;
-    }
+    if (prog) jit_build(ev, prog);
     rtf_free(prog);
   }
 #endif
@@ -1188,7 +1188,7 @@ static int have_avx2(void) {
   static void NAME(const rtf_polyeval *ev, size_t n, const T *y, const T *dx,         \
                    const T *dy, T *const *out) {                                      \
     enum { W = 32 / (int)sizeof(T) };                                                 \
-    double scratch[4 * ROWS];                                                         \
+    double scratch[4 * ROWS] __attribute__((aligned(32)));                            \
     const void *ends[3 + RTF_OUT_COUNT];                                              \
     const size_t nw = n - n % W;                                                      \
     if (nw) {                                                                         \
