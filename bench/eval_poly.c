@@ -10,7 +10,8 @@
  * from a degree-15 parity dictionary; with --codegen FILE.json DENSE.json, of
  * both models' polynomials as generated C (rtf_polyeval_write_c, compiled
  * here by the configured compiler at -O3, and with AVX2 and FMA where the
- * processor has them), alternating, next to the built-in evaluator.
+ * processor has them), alternating, next to the built-in evaluator, and the
+ * built-in evaluator against its own interpreted loops (RTF_POLY_JIT=0).
  * Not a test: it prints numbers, it decides nothing. */
 #include <math.h>
 #include <stdio.h>
@@ -826,7 +827,9 @@ static void bench_fit(rtf_rng *g) {
   rtf_samples_free(&m);
 }
 
-/* Both models' first-wavelength polynomials, generated C against built-in. */
+/* Both models' first-wavelength polynomials, generated C against built-in;
+ * then the built-in evaluator (machine code where it writes it) against its
+ * interpreted loops (an evaluator built under RTF_POLY_JIT=0), alternating. */
 static void bench_models_codegen(const char *path, const char *dense_path, size_t n,
                                  const double *y, const double *dx, const double *dy) {
   rtf_model *m[2];
@@ -835,7 +838,35 @@ static void bench_models_codegen(const char *path, const char *dense_path, size_
   const rtf_polyeval *ev[2] = {m[0]->wl[0].ev, m[1]->wl[0].ev};
   const char *label[2] = {path, dense_path};
   int rc = bench_codegen(ev, label, n, y, dx, dy, NULL);
-  for (int w = 0; w < 2; w++) rtf_model_free(m[w]);
+  rtf_polyeval *interp[2];
+  setenv("RTF_POLY_JIT", "0", 1);
+  for (int w = 0; w < 2; w++) {
+    const rtf_poly *pp[RTF_OUT_COUNT];
+    size_t np = 0;
+    for (int k = 0; k < RTF_OUT_COUNT; k++)
+      if (m[w]->wl[0].present[k]) pp[np++] = &m[w]->wl[0].poly[k];
+    if (rtf_polyeval_new(pp, np, &interp[w], &e)) die(&e);
+  }
+  unsetenv("RTF_POLY_JIT");
+  double *o[RTF_OUT_COUNT];
+  for (int k = 0; k < RTF_OUT_COUNT; k++) o[k] = malloc(n * sizeof(double));
+  double bj[2] = {INFINITY, INFINITY}, bi[2] = {INFINITY, INFINITY};
+  for (int r = 0; r < 40; r++)
+    for (int w = 0; w < 2; w++) {
+      double t0 = now();
+      rtf_polyeval_batch(ev[w], n, y, dx, dy, o);
+      double t1 = now();
+      rtf_polyeval_batch(interp[w], n, y, dx, dy, o);
+      double t2 = now();
+      bj[w] = fmin(bj[w], 1e9 * (t1 - t0) / (double)n);
+      bi[w] = fmin(bi[w], 1e9 * (t2 - t1) / (double)n);
+    }
+  printf("# the built-in evaluator against its interpreted loops (RTF_POLY_JIT=0), alternating\n");
+  printf("%-30s %12.1f %12.1f\n", "interpreted loops", bi[0], bi[1]);
+  printf("%-30s %12.1f %12.1f\n", "the same, machine code", bj[0], bj[1]);
+  printf("%-30s %12.2f %12.2f\n", "ratio interpreted/machine code", bi[0] / bj[0], bi[1] / bj[1]);
+  for (int k = 0; k < RTF_OUT_COUNT; k++) free(o[k]);
+  for (int w = 0; w < 2; w++) rtf_polyeval_free(interp[w]), rtf_model_free(m[w]);
   if (rc) exit(1);
 }
 
