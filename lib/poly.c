@@ -703,8 +703,11 @@ static void jit_emit(const rtf_polyeval *ev, const xop *prog, int dbl, jbuf *j) 
     j_row_set(&x, r1, d);
     for (int e = 2; e <= ev->emax[v]; e++) {
       const unsigned r = r1 + (unsigned)e - 1;
+      /* x^(e-1) from its register, or from the scratch register it was
+       * formed in (not reloaded from its row: a store-to-load wait) */
+      const jopd prev = d == J_T ? o_reg(J_T) : o_row(&x, r - 1);
       d = x.rreg[r] >= 0 ? x.rreg[r] : J_T;
-      j_mul(&x, d, o_row(&x, r - 1), o_row(&x, r1));
+      j_mul(&x, d, prev, o_row(&x, r1));
       j_row_set(&x, r, d);
     }
   }
