@@ -443,6 +443,7 @@ static size_t nested_terms(const double *cube, int dmax, const int perm[3], unsi
   return n;
 }
 
+#ifdef HAVE_JIT
 /* The chains of all outputs as one flat program, from which the machine code
  * below is written: a chain's first and last operations fused with their
  * neighbours, so that a chain of one term (most of a sparse set) is one
@@ -460,7 +461,7 @@ static size_t nested_terms(const double *cube, int dmax, const int perm[3], unsi
  *   C0    a0 = a1               F0     a0 = a0 R1 + a1
  *   M1C0  a0 = a1 R1            M1F0   a0 = a0 R2 + a1 R1
  *   M0    a0 = a0 R1            OUT    output r1 = a0, a0 = 0
- *   END   the block is done. */
+ *   END   the end of the program. */
 typedef struct xop {
   double c;               /* coefficient, for the kinds that take one */
   float cf;               /* the same rounded to float */
@@ -535,7 +536,6 @@ static xop *build_program(const rtf_polyeval *ev) {
  * read-only and executable; where the system refuses that (or RTF_POLY_JIT
  * is 0 in the environment when the evaluator is built) the interpreted
  * loops run. */
-#ifdef HAVE_JIT
 
 enum { R_AX = 0, R_DX = 2, R_SI = 6, R_DI = 7 };
 
