@@ -577,6 +577,21 @@ START_TEST(machine_code_matches_interpreter) {
   for (int k = 0; k < 4; k++) rtf_poly_free(&P[k]);
   rtf_terms_free(&full);
   rtf_terms_free(&one);
+  /* The largest set a model may hold: dense at RTF_POLY_MAX_DEGREE, whose
+   * program is long enough for every jump and pool offset to need its wide
+   * encoding, beside a sparse output of the same degree. */
+  rtf_terms top;
+  ck_assert_int_eq(rtf_terms_full(RTF_POLY_MAX_DEGREE, &top, NULL), RTF_OK);
+  rtf_poly Q[2];
+  random_poly(&top, s, &g, &Q[0]);
+  for (size_t i = 0; i < top.n; i++)
+    if (i % 7) Q[0].coeff[i] = 0; /* every seventh term kept: a sparse set */
+  random_poly(&top, s, &g, &Q[1]);
+  const rtf_poly *qq[2] = {&Q[0], &Q[1]};
+  evals_bitwise_equal(qq, 2, s, &g);
+  rtf_poly_free(&Q[0]);
+  rtf_poly_free(&Q[1]);
+  rtf_terms_free(&top);
 }
 END_TEST
 
