@@ -115,6 +115,7 @@ __attribute__((target("avx2"))) static void classify_avx2(const circles *c, size
     classify_range(c, 0, n, r, px, py, out);
     return;
   }
+  f.ix = NULL; /* no index: rp_q_of reads it */
   const rp_q Q = rp_q_of(&f);
   size_t i = 0;
   for (; i + 4 <= n; i += 4) {
@@ -124,6 +125,33 @@ __attribute__((target("avx2"))) static void classify_avx2(const circles *c, size
     rp_store4(out + i, in, ok);
   }
   classify_range(c, i, n, r, px, py, out);
+}
+
+/* The same queries on float inputs: each four widened to double (exact)
+ * and asked through rp_circles_q4 as above, so that every answer is the
+ * one the double query gives on the widened values (what the generic float
+ * path, a copy to double arrays, gave before), without the copy and with
+ * the tables made once per call. */
+__attribute__((target("avx2"))) static void classify_f_avx2(const circles *c, size_t n,
+                                                             const float *r, const float *px,
+                                                             const float *py, uint8_t *out) {
+  rp_fused f;
+  size_t i = 0;
+  if (fused_tables(c, &f)) {
+    f.ix = NULL; /* no index: rp_q_of reads it */
+    const rp_q Q = rp_q_of(&f);
+    for (; i + 4 <= n; i += 4) {
+      __m256d ok;
+      const __m256d in =
+          rp_circles_q4(&Q, _mm256_cvtps_pd(_mm_loadu_ps(r + i)), _mm256_cvtps_pd(_mm_loadu_ps(px + i)),
+                        _mm256_cvtps_pd(_mm_loadu_ps(py + i)), &ok);
+      rp_store4(out + i, in, ok);
+    }
+  }
+  for (; i < n; i++) {
+    const double ri = r[i], xi = px[i], yi = py[i];
+    classify_range(c, 0, 1, &ri, &xi, &yi, out + i);
+  }
 }
 #endif
 
@@ -146,6 +174,21 @@ static void circles_classify_batch(const void *p, size_t n, const double *r, con
   }
 #endif
   classify_range(p, 0, n, r, px, py, out);
+}
+
+/* n float queries, answered as the double query on the widened values. */
+static void circles_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
+                                     const float *py, uint8_t *out) {
+#ifdef HAVE_AVX2_QUERY
+  if (__builtin_cpu_supports("avx2")) {
+    classify_f_avx2(p, n, r, px, py, out);
+    return;
+  }
+#endif
+  for (size_t i = 0; i < n; i++) {
+    const double ri = r[i], xi = px[i], yi = py[i];
+    classify_range(p, 0, 1, &ri, &xi, &yi, out + i);
+  }
 }
 
 static int circles_bounds(const void *p, double r, double box[4]) {
@@ -614,6 +657,7 @@ const rtf_raypass_method rtf_raypass_circles = {
     .classify = circles_classify,
     .classify_batch = circles_classify_batch,
     .fused = circles_fused,
+    .classify_batch_f = circles_classify_batch_f,
     .bounds = circles_bounds,
     .nparams = circles_nparams,
     .size_bytes = circles_size,

@@ -192,6 +192,47 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
   }
   classify_range(g, i0, n, r, px, py, out);
 }
+
+/* The same queries on float inputs: each four widened to double (exact)
+ * and asked through the two halves of rp_radial_q4 as above, so that every
+ * answer is the one the double query gives on the widened values (what the
+ * generic float path, a copy to double arrays, gave before), without the
+ * copy and with the tables made once per call. */
+__attribute__((target("avx2"))) static void classify_f_avx2(const radial *g, size_t n,
+                                                             const float *r, const float *px,
+                                                             const float *py, uint8_t *out) {
+  enum { CH = 64 };
+  rp_fused f;
+  size_t i0 = 0;
+  if (fused_tables(g, &f)) {
+    const rp_q Q = rp_q_of(&f);
+    double Wb[CH], Fb[CH], Lb[CH];
+    int32_t off[CH];
+    for (; i0 + 4 <= n; i0 += CH) {
+      const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
+      const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+      for (size_t i = 0; i < nc; i += 4)
+        rp_radial_q4a(&Q, _mm256_cvtps_pd(_mm_loadu_ps(rr + i)), _mm256_cvtps_pd(_mm_loadu_ps(xx + i)),
+                      _mm256_cvtps_pd(_mm_loadu_ps(yy + i)), Q.cmax, Wb + i, Fb + i, Lb + i, off + i);
+      for (size_t i = 0; i < nc; i += 4) {
+        __m256d ok;
+        const __m256d in = rp_radial_q4b(&Q, Wb + i, Fb + i, Lb + i, off + i,
+                                         _mm256_cvtps_pd(_mm_loadu_ps(rr + i)),
+                                         _mm256_cvtps_pd(_mm_loadu_ps(xx + i)),
+                                         _mm256_cvtps_pd(_mm_loadu_ps(yy + i)), &ok);
+        rp_store4(out + i0 + i, in, ok);
+      }
+      if (nc < CH) {
+        i0 += nc;
+        break;
+      }
+    }
+  }
+  for (; i0 < n; i0++) {
+    const double ri = r[i0], xi = px[i0], yi = py[i0];
+    classify_range(g, 0, 1, &ri, &xi, &yi, out + i0);
+  }
+}
 #endif
 
 static int radial_fused(const void *p, rp_fused *f) {
@@ -212,6 +253,21 @@ static void radial_classify_batch(const void *p, size_t n, const double *r, cons
   }
 #endif
   classify_range(p, 0, n, r, px, py, out);
+}
+
+/* n float queries, answered as the double query on the widened values. */
+static void radial_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
+                                    const float *py, uint8_t *out) {
+#ifdef HAVE_AVX2_QUERY
+  if (__builtin_cpu_supports("avx2")) {
+    classify_f_avx2(p, n, r, px, py, out);
+    return;
+  }
+#endif
+  for (size_t i = 0; i < n; i++) {
+    const double ri = r[i], xi = px[i], yi = py[i];
+    classify_range(p, 0, 1, &ri, &xi, &yi, out + i);
+  }
 }
 
 static int radial_bounds(const void *p, double r, double box[4]) {
@@ -445,6 +501,7 @@ const rtf_raypass_method rtf_raypass_radial = {
     .classify = radial_classify,
     .classify_batch = radial_classify_batch,
     .fused = radial_fused,
+    .classify_batch_f = radial_classify_batch_f,
     .bounds = radial_bounds,
     .nparams = radial_nparams,
     .size_bytes = radial_size,

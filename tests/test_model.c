@@ -946,6 +946,28 @@ START_TEST(raypass_batch_queries_equal_single) {
     }
   }
   for (int s = 0; s < 3; s++) ck_assert_msg(seen[s] > 10, "answer %d seen %d times", s, seen[s]);
+  /* The float queries of circles and radial are the double query on the
+   * widened inputs (float to double is exact): the one-ray query on the
+   * float-rounded values, bit for bit, tails and non-finite inputs included.
+   * (The ellipses' float query computes in float, its own rounding; it is
+   * checked through the float model against the double one.) */
+  const char *mn = rtf_raypass_method_name(rp);
+  if (strcmp(mn, "circles") == 0 || strcmp(mn, "radial") == 0) {
+    static float fr[N], fx[N], fy[N];
+    for (int i = 0; i < N; i++) fr[i] = (float)r[i], fx[i] = (float)px[i], fy[i] = (float)py[i];
+    int seenf[3] = {0};
+    for (size_t n = 1; n <= N; n = n < 16 ? n + 1 : n * 4 + 3) {
+      memset(out, 0xff, sizeof out);
+      rtf_raypass_classify_batch_f(rp, n, fr, fx, fy, out);
+      for (size_t i = 0; i < n; i++) {
+        const int s = rtf_raypass_classify(rp, fr[i], fx[i], fy[i]);
+        ck_assert_msg(out[i] == s, "%s float, %zu queries, query %zu (r %.9g, %.9g, %.9g): batch %d, one %d",
+                      mn, n, i, (double)fr[i], (double)fx[i], (double)fy[i], out[i], s);
+        seenf[s]++;
+      }
+    }
+    for (int s = 0; s < 3; s++) ck_assert_msg(seenf[s] > 10, "float answer %d seen %d times", s, seenf[s]);
+  }
   rtf_model_free(m);
 }
 END_TEST
