@@ -303,8 +303,15 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
   const double *hh = m->h, *rows = m->row;
   const int32_t *lo = m->lo;
   const int *g = (const int *)(const void *)m->g;
-  size_t i = 0;
-  for (; i + 4 <= n; i += 4) {
+  /* per chunk of CH queries: the first half's results, by quad */
+  enum { CH = 64 };
+  double Bfu[2 * CH], Bfv[2 * CH], Bext[2 * CH], Bwa[CH], Bwb[CH], Bgood[CH];
+  int32_t Boff[2 * CH];
+  size_t i0 = 0;
+  for (; i0 + 4 <= n; i0 += CH) {
+  const size_t nq = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
+  for (size_t b = 0; b < nq; b += 4) {
+    const size_t i = i0 + b;
     const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i), Y = _mm256_loadu_pd(py + i);
     __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, h0, _CMP_GE_OQ), _mm256_cmp_pd(R, hl, _CMP_LE_OQ));
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
@@ -378,7 +385,21 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
       const __m128i sl = _mm_add_epi32(kv, _mm_set1_epi32(e));
       off[e] = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(sl, Sv), _mm_mullo_epi32(iv4, nuv)), iu4);
     }
-    const __m256i o = _mm256_set_m128i(off[1], off[0]);
+    const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
+    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
+    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
+    _mm256_storeu_pd(Bgood + b, _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok));
+    _mm256_storeu_pd(Bwa + b, wa);
+    _mm256_storeu_pd(Bwb + b, wb);
+    for (int e = 0; e < 2; e++) {
+      _mm256_storeu_pd(Bfu + 2 * b + 4 * e, fu[e]);
+      _mm256_storeu_pd(Bfv + 2 * b + 4 * e, fv[e]);
+      _mm256_storeu_pd(Bext + 2 * b + 4 * e, ext[e]);
+      _mm_storeu_si128((__m128i *)(Boff + 2 * b + 4 * e), off[e]);
+    }
+  }
+  for (size_t b = 0; b < nq; b += 4) {
+    const __m256i o = _mm256_loadu_si256((const __m256i *)(Boff + 2 * b));
     /* int16 pairs (i, i + 1) at rows j and j + 1, as 32-bit loads */
     const __m256i lo2 = _mm256_i32gather_epi32(g, o, 2);
     const __m256i hi2 = _mm256_i32gather_epi32(g, _mm256_add_epi32(o, nu8), 2);
@@ -390,19 +411,23 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
       const __m256d g01 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a01, 1) : _mm256_castsi256_si128(a01));
       const __m256d g10 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a10, 1) : _mm256_castsi256_si128(a10));
       const __m256d g11 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a11, 1) : _mm256_castsi256_si128(a11));
-      const __m256d l0 = _mm256_add_pd(g00, _mm256_mul_pd(fu[e], _mm256_sub_pd(g01, g00)));
-      const __m256d l1 = _mm256_add_pd(g10, _mm256_mul_pd(fu[e], _mm256_sub_pd(g11, g10)));
-      ph[e] = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fv[e], _mm256_sub_pd(l1, l0))), q), ext[e]);
+      const __m256d fue = _mm256_loadu_pd(Bfu + 2 * b + 4 * e), fve = _mm256_loadu_pd(Bfv + 2 * b + 4 * e);
+      const __m256d l0 = _mm256_add_pd(g00, _mm256_mul_pd(fue, _mm256_sub_pd(g01, g00)));
+      const __m256d l1 = _mm256_add_pd(g10, _mm256_mul_pd(fue, _mm256_sub_pd(g11, g10)));
+      ph[e] = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fve, _mm256_sub_pd(l1, l0))), q),
+                            _mm256_loadu_pd(Bext + 2 * b + 4 * e));
     }
-    const __m256d phi = _mm256_add_pd(_mm256_mul_pd(wa, ph[0]), _mm256_mul_pd(wb, ph[1]));
-    const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
-    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
-    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
-    const __m256d good = _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok);
+    const __m256d phi = _mm256_add_pd(_mm256_mul_pd(_mm256_loadu_pd(Bwa + b), ph[0]),
+                                      _mm256_mul_pd(_mm256_loadu_pd(Bwb + b), ph[1]));
     const __m256d in = _mm256_cmp_pd(phi, zero, _CMP_GE_OQ);
-    rp_store4(out + i, in, good);
+    rp_store4(out + i0 + b, in, _mm256_loadu_pd(Bgood + b));
   }
-  classify_range(m, i, n, r, px, py, out);
+  if (nq < CH) {
+    i0 += nq;
+    break;
+  }
+  }
+  classify_range(m, i0, n, r, px, py, out);
 }
 #endif
 
