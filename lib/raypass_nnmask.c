@@ -58,6 +58,7 @@
  * Threads: a mask is read-only after building; queries share nothing. */
 #include <flann/flann.h>
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -283,6 +284,17 @@ static void classify_range(const mask *m, size_t a, size_t n, const double *r, c
  * compares), each lane's interval row as two vectors transposed, the node
  * coordinates as vectors, and the four corner pairs of both slices of four
  * rays by two eight-lane gathers of int16 pairs (i, i + 1). */
+/* Eight 32-bit loads at int16 offsets o[l] + d from g, as one vector:
+ * scalar loads put together, which on this class of processor run faster
+ * than vpgatherdd. */
+__attribute__((target("avx2"), always_inline)) static inline __m256i gather8(const int *g, const int32_t *o,
+                                                                             int32_t d) {
+  const char *const base = (const char *)(const void *)g;
+  int32_t v[8];
+  for (int l = 0; l < 8; l++) memcpy(&v[l], base + 2 * ((ptrdiff_t)o[l] + d), 4);
+  return _mm256_setr_epi32(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]);
+}
+
 __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t n, const double *r,
                                                            const double *px, const double *py,
                                                            uint8_t *out) {
@@ -295,7 +307,6 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
   const __m128i iumax = _mm_set1_epi32(m->nu - 2), ivmax = _mm_set1_epi32(m->nv - 2),
                 nuv = _mm_set1_epi32(m->nu), Sv = _mm_set1_epi32((int)slice_size(m));
-  const __m256i nu8 = _mm256_set1_epi32(m->nu);
   const size_t nb1 = m->nb - 1, ni1 = m->ni - 1;
   const int cmax = m->cmax, uniform = m->uniform;
   const __m256d idh = _mm256_set1_pd(m->idh);
@@ -399,10 +410,9 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
     }
   }
   for (size_t b = 0; b < nq; b += 4) {
-    const __m256i o = _mm256_loadu_si256((const __m256i *)(Boff + 2 * b));
     /* int16 pairs (i, i + 1) at rows j and j + 1, as 32-bit loads */
-    const __m256i lo2 = _mm256_i32gather_epi32(g, o, 2);
-    const __m256i hi2 = _mm256_i32gather_epi32(g, _mm256_add_epi32(o, nu8), 2);
+    const __m256i lo2 = gather8(g, Boff + 2 * b, 0);
+    const __m256i hi2 = gather8(g, Boff + 2 * b, m->nu);
     const __m256i a00 = _mm256_srai_epi32(_mm256_slli_epi32(lo2, 16), 16), a01 = _mm256_srai_epi32(lo2, 16);
     const __m256i a10 = _mm256_srai_epi32(_mm256_slli_epi32(hi2, 16), 16), a11 = _mm256_srai_epi32(hi2, 16);
     __m256d ph[2];
