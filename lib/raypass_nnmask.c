@@ -295,9 +295,17 @@ __attribute__((target("avx2"), always_inline)) static inline __m256i gather8(con
   return _mm256_setr_epi32(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]);
 }
 
-__attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t n, const double *r,
-                                                           const double *px, const double *py,
-                                                           uint8_t *out) {
+/* The query below on double inputs (r, px, py) or, where isf, on float
+ * inputs (rf, xf, yf) widened to double (exact): then every answer is the
+ * double query's on the widened values. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d load4(const double *d, const float *f,
+                                                                           size_t i, const int isf) {
+  return isf ? _mm256_cvtps_pd(_mm_loadu_ps(f + i)) : _mm256_loadu_pd(d + i);
+}
+
+__attribute__((target("avx2"), always_inline)) static inline void classify_avx2_k(
+    const mask *m, size_t n, const double *r, const double *px, const double *py, const float *rf,
+    const float *xf, const float *yf, uint8_t *out, const int isf) {
   const __m256d h0 = _mm256_set1_pd(m->h[0]), hl = _mm256_set1_pd(m->h[m->nh - 1]),
                 zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
                 umax = _mm256_set1_pd(m->nu - 1), vmax = _mm256_set1_pd(m->nv - 1),
@@ -323,7 +331,7 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
   const size_t nq = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
   for (size_t b = 0; b < nq; b += 4) {
     const size_t i = i0 + b;
-    const __m256d R = _mm256_loadu_pd(r + i), X = _mm256_loadu_pd(px + i), Y = _mm256_loadu_pd(py + i);
+    const __m256d R = load4(r, rf, i, isf), X = load4(px, xf, i, isf), Y = load4(py, yf, i, isf);
     __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, h0, _CMP_GE_OQ), _mm256_cmp_pd(R, hl, _CMP_LE_OQ));
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
     ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
@@ -437,7 +445,22 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
     break;
   }
   }
-  classify_range(m, i0, n, r, px, py, out);
+  for (; i0 < n; i0++) {
+    const double ri = isf ? rf[i0] : r[i0], xi = isf ? xf[i0] : px[i0], yi = isf ? yf[i0] : py[i0];
+    out[i0] = query(m, ri, xi, yi);
+  }
+}
+
+__attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t n, const double *r,
+                                                           const double *px, const double *py,
+                                                           uint8_t *out) {
+  classify_avx2_k(m, n, r, px, py, NULL, NULL, NULL, out, 0);
+}
+
+__attribute__((target("avx2"))) static void classify_f_avx2(const mask *m, size_t n, const float *r,
+                                                             const float *px, const float *py,
+                                                             uint8_t *out) {
+  classify_avx2_k(m, n, NULL, NULL, NULL, r, px, py, out, 1);
 }
 #endif
 
@@ -451,6 +474,20 @@ static void mask_classify_batch(const void *p, size_t n, const double *r, const 
   }
 #endif
   classify_range(m, 0, n, r, px, py, out);
+}
+
+/* n float queries, answered as the double query on the widened values
+ * (what the generic float path, a copy to double arrays, gave). */
+static void mask_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
+                                  const float *py, uint8_t *out) {
+  const mask *m = p;
+#ifdef HAVE_AVX2_QUERY
+  if (__builtin_cpu_supports("avx2")) {
+    classify_f_avx2(m, n, r, px, py, out);
+    return;
+  }
+#endif
+  for (size_t i = 0; i < n; i++) out[i] = query(m, r[i], px[i], py[i]);
 }
 
 static int mask_bounds(const void *p, double r, double box[4]) {
@@ -1266,6 +1303,7 @@ const rtf_raypass_method rtf_raypass_nnmask = {
     .to_json = mask_to_json,
     .classify = mask_classify,
     .classify_batch = mask_classify_batch,
+    .classify_batch_f = mask_classify_batch_f,
     .bounds = mask_bounds,
     .nparams = mask_nparams,
     .size_bytes = mask_size,

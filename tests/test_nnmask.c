@@ -280,6 +280,18 @@ START_TEST(batch_answers_as_single_queries) {
     seen[out[i]]++;
   }
   ck_assert(seen[0] > 100 && seen[1] > 100 && seen[2] > 100);
+  /* the float batch is the double query on the widened inputs (float to
+   * double is exact): the one-ray query on the float-rounded values, bit
+   * for bit, its odd tail and the non-finite inputs included */
+  {
+    float *fr = malloc(NQ * sizeof *fr), *fx = malloc(NQ * sizeof *fx), *fy = malloc(NQ * sizeof *fy);
+    uint8_t *fo = malloc(NQ);
+    for (int i = 0; i < NQ; i++) fr[i] = (float)qr[i], fx[i] = (float)qx[i], fy[i] = (float)qy[i];
+    rtf_raypass_classify_batch_f(rp, NQ - 3, fr, fx, fy, fo);
+    for (int i = 0; i < NQ - 3; i++)
+      ck_assert_int_eq(fo[i], rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    free(fr), free(fx), free(fy), free(fo);
+  }
   /* the JSON round trip answers the same, and writes the same text */
   json_t *j;
   ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
