@@ -40,6 +40,7 @@ void rtf_choose_options_default(rtf_choose_options *o) {
   o->film_distance_mm = NAN;
   o->off_axis = 0.7;
   o->max_dense_degree = 15;
+  o->max_dictionary_degree = 21;
   rtf_recipe_default(&o->base);
   static const rtf_select_method *const ols[] = {&rtf_select_ols};
   static const rtf_raypass_method *const automatic[] = {&rtf_raypass_auto};
@@ -310,6 +311,12 @@ static int judge(chooser *c, const rtf_model *m, rtf_choose_candidate *cand, rtf
   rtf_eval_options_default(&eo);
   eo.rays = o->eval_rays;
   eo.seed = o->seed;
+  /* Held-out rays from the sensor (clipped to the image circle) through the
+   * input disc: what a renderer with this sensor asks the model for. */
+  eo.film_distance_mm = c->film;
+  eo.film_w_mm = o->sensor_w_mm;
+  eo.film_h_mm = o->sensor_h_mm;
+  eo.film_clip_mm = c->hd;
   rtf_eval_result ev;
   int st = rtf_eval_lens(m, c->lens, &eo, &ev, err);
   if (st) return st;
@@ -536,7 +543,9 @@ static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate 
     const rtf_choose_candidate *a = NULL, *b = NULL;
     for (size_t i = 0; i < n; i++) {
       const rtf_recipe *r = &cand[i].recipe, *q = &cand[ip].recipe;
-      if (r->sparse != q->sparse || r->selector != q->selector || r->raypass != q->raypass) continue;
+      if (r->sparse != q->sparse || r->selector != q->selector || r->raypass != q->raypass ||
+          (r->sparse && r->dictionary_degree != q->dictionary_degree))
+        continue;
       if (!b || cand[i].ops_per_ray > b->ops_per_ray) a = b, b = &cand[i];
       else if (!a || cand[i].ops_per_ray > a->ops_per_ray) a = &cand[i];
     }
@@ -555,9 +564,21 @@ static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate 
       else snprintf(how, sizeof how, "stops falling");
       /* A sparse plateau below the largest dictionary degree may be the
        * dictionary's. */
-      char dict[96] = "";
-      if (b->recipe.sparse && b->recipe.dictionary_degree < RTF_POLY_MAX_DEGREE)
+      char dict[160] = "";
+      if (b->recipe.sparse && b->recipe.dictionary_degree > o->base.dictionary_degree)
+        snprintf(dict, sizeof dict, ", not even over a dictionary raised from degree %d to %d",
+                 o->base.dictionary_degree, b->recipe.dictionary_degree);
+      else if (b->recipe.sparse && b->recipe.dictionary_degree < RTF_POLY_MAX_DEGREE)
         snprintf(dict, sizeof dict, " (a --max-degree above %d may)", b->recipe.dictionary_degree);
+      /* Held-out error that grows with the terms: they fit the data set's
+       * own samples, not the lens (too few heights or rings for them). */
+      if (rate > 1.05)
+        return rtf_error_set(err, RTF_ERANGE,
+                             "choose: no model meets %g px on %g um pixels: the position RMS rises with more terms "
+                             "(%s %.3g px, %s %.3g px; best %.3g px = %.3g um%s): they fit the data set's samples, "
+                             "not the lens, so a data set of more --heights and --rings may reach it; pixels of "
+                             "%.3g um or more would (%s)",
+                             tol, pum, la, a->pos_rms_px, lb, b->pos_rms_px, bp, bp * pum, dict, bp * pum / tol, esf);
       return rtf_error_set(err, RTF_ERANGE,
                            "choose: no model meets %g px on %g um pixels: the position RMS %s (%s %.3g px, %s "
                            "%.3g px; best %.3g px = %.3g um): the lens's rays over this field are beyond these "
@@ -580,6 +601,79 @@ static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate 
                        "ESF point shift of those models stays at %.3g px or more: the ray-pass function's edge "
                        "moves the 10/90 %% points (another --raypass may do), or pixels of %.3g um or more would",
                        tol, pum, bp, lp, low, isfinite(low) ? low * pum / tol : NAN);
+}
+
+/* The sparse candidates of one ray-pass method over the dictionary of
+ * `base`: each selector's budgets from cheap to dear, stopping at the first
+ * that passes or that costs no less than the best so far. */
+static int try_sparse(chooser *c, const rtf_recipe *base, const rtf_raypass_method *rp, const size_t *budgets,
+                      size_t nb, rtf_choose_candidate *cand, size_t *ncand, size_t *chosen, rtf_model **best,
+                      rtf_error *err) {
+  const rtf_choose_options *o = c->o;
+  int st;
+  for (size_t sel = 0; sel < o->nselectors; sel++) {
+    rtf_recipe job;
+    rtf_recipe_sparse(base, o->selectors[sel], budgets[nb - 1], &job);
+    job.raypass = rp;
+    /* One greedy path for all budgets, unless the recipe stops on a
+     * tolerance (then each budget is its own fit) or auto is not resolved
+     * yet (its record comes from a whole fit). */
+    if (nb && !(job.tol_position_um > 0) && !(job.tol_direction_mrad > 0) &&
+        (job.raypass != &rtf_raypass_auto || c->auto_method)) {
+      job.holdout_every = 0;
+      if ((st = rtf_recipe_check(&job, err))) return st;
+      rtf_build_options bo;
+      rtf_recipe_build_options(&job, &bo);
+      bo.check_fit = 0;
+      bo.output_auto = 0;
+      bo.direction_report = 0;
+      bo.boundary = c->bd;
+      if (bo.raypass == &rtf_raypass_auto) bo.raypass = c->auto_method;
+      path_state ps = {c, &job, cand, ncand, chosen, best, now_s(), RTF_OK, 0, err};
+      st = rtf_build_sparse_path(c->rd, &bo, budgets, nb, on_budget, &ps, err);
+      if (ps.st) return ps.st;
+      if (st && ps.stopped) st = RTF_OK; /* "stopped by the caller" */
+      if (st) return st;
+      continue;
+    }
+    for (size_t b = 0; b < nb; b++) {
+      rtf_recipe_sparse(base, o->selectors[sel], budgets[b], &job);
+      job.raypass = rp;
+      rtf_model *m = NULL;
+      if ((st = try_one(c, &job, &cand[*ncand], &m, err))) return st;
+      rtf_choose_candidate *k = &cand[(*ncand)++];
+      int cheaper = !*best || k->ops_per_ray < cand[*chosen].ops_per_ray;
+      if (k->passes && cheaper) {
+        rtf_model_free(*best);
+        *best = m;
+        *chosen = *ncand - 1;
+        break;
+      }
+      rtf_model_free(m);
+      if (!cheaper) break;
+    }
+  }
+  return RTF_OK;
+}
+
+/* Did the position RMS of the sparse candidates over a dictionary of degree
+ * `deg` stop falling above the tolerance: no candidate within it, and from
+ * the second-dearest to the dearest budget of a selector it fell by less
+ * than half (explain_none's rule)? */
+static int sparse_plateau(const rtf_choose_options *o, const rtf_choose_candidate *cand, size_t n, int deg) {
+  for (size_t i = 0; i < n; i++)
+    if (cand[i].pos_rms_px <= o->tolerance_px) return 0; /* the ESF limits, not the terms */
+  for (size_t sel = 0; sel < o->nselectors; sel++) {
+    const rtf_choose_candidate *a = NULL, *b = NULL;
+    for (size_t i = 0; i < n; i++) {
+      const rtf_recipe *r = &cand[i].recipe;
+      if (!r->sparse || r->selector != o->selectors[sel] || r->dictionary_degree != deg) continue;
+      if (!b || cand[i].ops_per_ray > b->ops_per_ray) a = b, b = &cand[i];
+      else if (!a || cand[i].ops_per_ray > a->ops_per_ray) a = &cand[i];
+    }
+    if (a && b && b->pos_rms_px > 0.5 * a->pos_rms_px) return 1;
+  }
+  return 0;
 }
 
 int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choose_log_fn log,
@@ -644,6 +738,14 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
    * fitted domain rather than on its edge. */
   plan.max_height_mm = 1.02 * hin;
   plan.progress = NULL;
+  /* ... and at each height only the directions rays from the sensor take
+   * (the disc of its half-diagonal, clipped to the image circle), with the
+   * plan's margin: a lens may pass steeper rays that no film point here sends
+   * and whose map is singular (total internal reflection bounds the Tessar's
+   * pass region beyond 31 degrees; fitting them cost it three orders of
+   * magnitude in position error over the rays that matter). */
+  plan.film_distance_mm = c.film;
+  plan.film_radius_mm = c.hd;
   rtf_recipe_plan(&o->base, &plan);
   double t0 = now_s();
   res->setup_seconds = t0 - tstage;
@@ -670,7 +772,11 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
   t0 = now_s();
   const rtf_raypass_method *const *rps = o->raypass;
   const size_t nrp = o->nraypass;
-  size_t cap = nrp * ((size_t)o->max_dense_degree + o->nselectors * nb + 1);
+  /* Dense degrees, the budgets of each selector, and the budgets again for
+   * each raise of the dictionary's degree (by 6, at most to 30). */
+  size_t raises = o->max_dictionary_degree > o->base.dictionary_degree
+                      ? (size_t)(o->max_dictionary_degree - o->base.dictionary_degree + 5) / 6 : 0;
+  size_t cap = nrp * ((size_t)o->max_dense_degree + (1 + raises) * o->nselectors * nb + 1);
   if (!(cand = rtf_calloc(cap, sizeof *cand))) {
     st = rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
     goto done;
@@ -708,53 +814,25 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
       rtf_model_free(m);
       if (k->passes || !cheaper) break;
     }
-    /* Sparse budgets: cost grows with the budget, so stop at the first that
-     * passes or that costs no less than the best so far. */
-    for (size_t sel = 0; sel < o->nselectors; sel++) {
-      rtf_recipe job;
-      rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[nb - 1], &job);
-      job.raypass = rps[q];
-      /* One greedy path for all budgets, unless the recipe stops on a
-       * tolerance (then each budget is its own fit) or auto is not resolved
-       * yet (its record comes from a whole fit). */
-      if (nb && !(job.tol_position_um > 0) && !(job.tol_direction_mrad > 0) &&
-          (job.raypass != &rtf_raypass_auto || c.auto_method)) {
-        job.holdout_every = 0;
-        if ((st = rtf_recipe_check(&job, err))) goto done;
-        rtf_build_options bo;
-        rtf_recipe_build_options(&job, &bo);
-        bo.check_fit = 0;
-        bo.output_auto = 0;
-        bo.direction_report = 0;
-        bo.boundary = c.bd;
-        if (bo.raypass == &rtf_raypass_auto) bo.raypass = c.auto_method;
-        path_state ps = {&c, &job, cand, &ncand, &chosen, &best, now_s(), RTF_OK, 0, err};
-        st = rtf_build_sparse_path(c.rd, &bo, budgets, nb, on_budget, &ps, err);
-        if (ps.st) {
-          st = ps.st;
-          goto done;
-        }
-        if (st && ps.stopped) st = RTF_OK; /* "stopped by the caller" */
-        if (st) goto done;
-        continue;
-      }
-    for (size_t b = 0; b < nb; b++) {
-      rtf_recipe_sparse(&o->base, o->selectors[sel], budgets[b], &job);
-      job.raypass = rps[q];
-      rtf_model *m = NULL;
-      if ((st = try_one(&c, &job, &cand[ncand], &m, err))) goto done;
-      rtf_choose_candidate *k = &cand[ncand++];
-      int cheaper = !best || k->ops_per_ray < cand[chosen].ops_per_ray;
-      if (k->passes && cheaper) {
-        rtf_model_free(best);
-        best = m;
-        chosen = ncand - 1;
-        break;
-      }
-      rtf_model_free(m);
-      if (!cheaper) break;
-    }
-    }
+    if ((st = try_sparse(&c, &o->base, rps[q], budgets, nb, cand, &ncand, &chosen, &best, err))) goto done;
+  }
+  /* Nothing met it, and the position RMS of the sparse models stopped
+   * falling over their dictionary: the lens's map needs terms of a higher
+   * degree than the dictionary holds (a lens whose rays leave a surface near
+   * grazing: its map bends faster toward the edge of the field than degree
+   * 15 follows). Raise the dictionary's degree, by 6 at a time up to
+   * max_dictionary_degree, and try the sparse budgets again; say so. A lens
+   * still falling, or limited by its ESF, is left to the message. */
+  rtf_recipe raised = o->base;
+  while (!best && nb && raised.dictionary_degree < o->max_dictionary_degree &&
+         sparse_plateau(o, cand, ncand, raised.dictionary_degree)) {
+    int from = raised.dictionary_degree;
+    raised.dictionary_degree = from + 6 < o->max_dictionary_degree ? from + 6 : o->max_dictionary_degree;
+    logf_(&c, "the sparse models' position RMS stopped falling above %g px with a degree-%d dictionary: "
+          "trying a degree-%d one", o->tolerance_px, from, raised.dictionary_degree);
+    res->raised_degree = raised.dictionary_degree;
+    for (size_t q = 0; q < nrp && !best; q++)
+      if ((st = try_sparse(&c, &raised, rps[q], budgets, nb, cand, &ncand, &chosen, &best, err))) goto done;
   }
   res->candidates_seconds = now_s() - t0;
   if (!best) st = explain_none(o, cand, ncand, err);

@@ -33,6 +33,11 @@ typedef struct rtf_choose_options {
                                        (default, and NULL: 5, 10, 15, 20, 30, 40, 60, 80,
                                        100, 120, 160: one greedy path serves them all) */
   size_t nbudgets;
+  /* When no model meets the tolerance and the sparse models' position RMS
+   * has stopped falling above it, the dictionary's degree is raised by 6 at
+   * a time up to this, and the sparse budgets tried again (default 21; at or
+   * below base.dictionary_degree: never raised). */
+  int max_dictionary_degree;
   /* What every candidate shares (recipe.h): dictionary degree, parity,
    * ray-pass distance, and the output surface the data set is traced to.
    * Default: rtf_recipe_default. */
@@ -91,6 +96,9 @@ typedef struct rtf_choose_result {
                                  quarter of the tolerance */
   double esf_seed_noise_px;   /* how far the exact ESF points move with other seeds */
   size_t esf_rays_per_pixel;  /* the rays per pixel the ESFs were judged at last */
+  int raised_degree;          /* 0, or the highest dictionary degree the sparse
+                                 budgets were tried again at (options'
+                                 max_dictionary_degree) */
   /* Wall-clock seconds by stage: image circle and field, data set and
    * boundary, the exact ESFs and their noise floor, all candidates. */
   double setup_seconds, data_seconds, reference_seconds, candidates_seconds;

@@ -26,6 +26,7 @@ void rtf_eval_options_default(rtf_eval_options *o) {
   o->raypass_only = 0;
   o->pbrt = NULL;
   o->ray_by_ray = 0;
+  o->film_distance_mm = o->film_w_mm = o->film_h_mm = o->film_clip_mm = 0;
 }
 
 /* The model, or the pbrt view of its file (whose single-precision landing
@@ -277,6 +278,19 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
   rtf_output o;
   if (output_of(m, lens, &o))
     return rtf_error_set(err, RTF_EINVAL, "eval: the model's output sphere is malformed");
+  const int film = opt->film_w_mm > 0 || opt->film_h_mm > 0;
+  const double zin = -m->planeoffsetinput;
+  if (film) {
+    if (!(opt->film_w_mm > 0 && opt->film_h_mm > 0 && isfinite(opt->film_w_mm) && isfinite(opt->film_h_mm)))
+      return rtf_error_set(err, RTF_EINVAL, "eval: film %g x %g mm must be positive", opt->film_w_mm,
+                           opt->film_h_mm);
+    if (!(isfinite(opt->film_distance_mm) && -opt->film_distance_mm < zin))
+      return rtf_error_set(err, RTF_EINVAL, "eval: film distance %g mm must lie behind the input plane (%g mm "
+                           "behind the sensor-side vertex)", opt->film_distance_mm, -zin);
+    if (!(opt->film_clip_mm >= 0))
+      return rtf_error_set(err, RTF_EINVAL, "eval: film clip radius %g mm must be >= 0", opt->film_clip_mm);
+    if (S != 1) return rtf_error_set(err, RTF_EINVAL, "eval: rays from a film take no domain scale (%g)", S);
+  }
   rtf_tracer *tr;
   int st = rtf_tracer_new(lens, wl, &o, &tr, err);
   if (st) return st;
@@ -320,10 +334,30 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
   rtf_rng g;
   rtf_rng_seed(&g, opt->seed, 0);
   acc a = {.r = res};
-  const double zin = -m->planeoffsetinput;
-  for (size_t done = 0; done < opt->rays; done += b.n) {
+  const double clip2 = opt->film_clip_mm > 0 ? opt->film_clip_mm * opt->film_clip_mm : INFINITY;
+  /* From a film most rays miss the lens (a phone lens passes a beam of a
+   * tenth of a millimetre from each film point): there `rays` counts the
+   * rays the lens passes, blocks are drawn whole until that many have, and
+   * at most 1000 times as many are drawn in all. */
+  size_t drawn = 0;
+  for (size_t done = 0; done < opt->rays && drawn < 1000 * opt->rays; done += film ? 0 : b.n) {
     b.n = 0;
-    while (b.n < EB && done + b.n < opt->rays) {
+    while (b.n < EB && (film || done + b.n < opt->rays)) {
+      if (film) {
+        /* A film point (rejected beyond the clip), then a point of the
+         * input disc, uniform by area. */
+        double fx = opt->film_w_mm * (rtf_rng_uniform(&g) - 0.5), fy = opt->film_h_mm * (rtf_rng_uniform(&g) - 0.5);
+        double px = d.max_height * (2 * rtf_rng_uniform(&g) - 1), py = d.max_height * (2 * rtf_rng_uniform(&g) - 1);
+        if (!(fx * fx + fy * fy <= clip2) || !(px * px + py * py <= d.max_height * d.max_height)) continue;
+        double vx = px - fx, vy = py - fy, vz = zin + opt->film_distance_mm, l = sqrt(vx * vx + vy * vy + vz * vz);
+        rtf_ray in = {{px, py, zin}, {vx / l, vy / l, vz / l}};
+        /* Outside the fitted box, in the frame the model rotates the ray to. */
+        double r = hypot(px, py), ux = r > 0 ? px / r : 1, uy = r > 0 ? py / r : 0;
+        double rdx = in.d[0] * uy - in.d[1] * ux, rdy = in.d[0] * ux + in.d[1] * uy;
+        b.outside[b.n] = r > d.max_height || rdx < d.dx[0] || rdx > d.dx[1] || rdy < d.dy[0] || rdy > d.dy[1];
+        ray_put(&b.in, b.n++, &in);
+        continue;
+      }
       double h = e.max_height * rtf_rng_uniform(&g);
       double dx = e.dx[0] + (e.dx[1] - e.dx[0]) * rtf_rng_uniform(&g);
       double dy = e.dy[0] + (e.dy[1] - e.dy[0]) * rtf_rng_uniform(&g);
@@ -345,6 +379,13 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
       rtf_tracer_trace_batch(tr, &b.in, &b.to, b.ts, NULL);
     uint8_t lens_pass[EB];
     for (size_t j = 0; j < b.n; j++) lens_pass[j] = b.ts[j] == RTF_RAY_PASS;
+    drawn += b.n;
+    if (film) {
+      /* Only as many of the block as make up `rays` passing ones. */
+      size_t keep = 0;
+      while (keep < b.n && done < opt->rays) done += lens_pass[keep++];
+      b.n = keep;
+    }
     eblock_f32(&b, m, opt, wi, lens_pass);
     for (size_t j = 0; j < b.n; j++) {
       rtf_ray mo = ray_at(&b.mo, j), to = ray_at(&b.to, j);

@@ -33,6 +33,16 @@ typedef struct rtf_eval_options {
    * rtf_tracer_trace_batch): the same rays in the same order, the reference
    * the blocks are tested and timed against (default 0). */
   int ray_by_ray;
+  /* Judging against a lens: rays from a sensor instead of the direction box
+   * (default film_w_mm = 0: the box). With film_w_mm, film_h_mm > 0, each
+   * ray leaves a point uniform over the film rectangle (centred on the axis,
+   * film_distance_mm behind the sensor-side vertex; points beyond
+   * film_clip_mm from the axis drawn again, 0: none) toward a point uniform
+   * over the input-plane disc of the model's fitted height: the rays a
+   * renderer with that sensor asks the model for, and no others (rays of the
+   * box that no film point sends may lie where the lens's map is singular,
+   * raydata.h). domain_scale must be 1. */
+  double film_distance_mm, film_w_mm, film_h_mm, film_clip_mm;
 } rtf_eval_options;
 
 void rtf_eval_options_default(rtf_eval_options *o);
@@ -65,9 +75,10 @@ typedef struct rtf_eval_result {
 /* Judge against the exact lens: rays at heights uniform over the model's
  * fitted range and directions uniform over its fitted direction box (or, for a
  * model without a recorded domain, over what the lens passes), both widened
- * by opt->domain_scale, traced through both. Errors: RTF_EINVAL (no
- * wavelength, no domain and no way to find one, domain_scale below 1 or not
- * finite), RTF_ENOMEM. */
+ * by opt->domain_scale, or rays from a film rectangle (opt->film_w_mm),
+ * traced through both. Errors: RTF_EINVAL (no wavelength, no domain and no
+ * way to find one, domain_scale below 1 or not finite, a film in front of
+ * the input plane or a film with domain_scale above 1), RTF_ENOMEM. */
 int rtf_eval_lens(const rtf_model *model, const rtf_lens *lens, const rtf_eval_options *opt,
                   rtf_eval_result *res, rtf_error *err);
 

@@ -69,6 +69,20 @@ typedef struct rtf_raydata_plan {
   double sphere_centre_mm;  /* sphere only: centre from the scene-side vertex */
   rtf_raydata_progress progress; /* optional */
   void *progress_user;
+  /* Rays from a sensor only (default 0: the whole pupil of every height):
+   * with film_radius_mm > 0, each height's pupil is searched among the rays
+   * that come from the film disc of that radius (centred on the axis,
+   * film_distance_mm behind the sensor-side vertex, beyond the input plane),
+   * so the polar grid covers what such a sensor sends through the lens, with
+   * the margin, and not the rays of film points beyond it. Every ray of the
+   * grid is still traced and labelled by the lens. Rays steeper than any the
+   * sensor sends may meet the lens where its map is singular (the Tessar's
+   * pass beyond 31 degrees is bounded by total internal reflection at its
+   * second element, where the exit angle turns with an infinite derivative),
+   * which no polynomial follows. In memory only: the text and binary
+   * writers do not record it (the plan line holds the five numbers above). */
+  double film_distance_mm;  /* film to the sensor-side vertex, > input_offset_mm */
+  double film_radius_mm;    /* > 0: the sensor's half-diagonal; 0: no restriction */
 } rtf_raydata_plan;
 
 /* A ray data set, structure of arrays. Lengths are `n`; in.n == out.n == n.

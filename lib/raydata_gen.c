@@ -37,6 +37,10 @@
 typedef struct gen_geom {
   const rtf_tracer *tr;
   double z0; /* input plane, lens coordinates */
+  /* Rays from a film disc only (plan.film_radius_mm > 0): the film's
+   * distance in front of the input plane, film_gap = film distance - input
+   * offset, and the disc's radius squared; film_r2 = 0 means every ray. */
+  double film_gap, film_r2;
 } gen_geom;
 
 /* Where passing rays were seen at some height: a passing tangent (cx, cy) and
@@ -63,6 +67,12 @@ static void tangent_ray(double y, double z0, double tx, double ty, rtf_ray *r) {
 }
 
 static int gen_passes(const gen_geom *g, double y, double tx, double ty) {
+  /* A ray from the film point (fx, fy) reaches the input point (0, y) with
+   * tangent ((0 - fx), (y - fy)) / film_gap: the film point it comes from. */
+  if (g->film_r2 > 0) {
+    double fx = -g->film_gap * tx, fy = y - g->film_gap * ty;
+    if (!(fx * fx + fy * fy <= g->film_r2)) return 0;
+  }
   rtf_ray in, out;
   tangent_ray(y, g->z0, tx, ty, &in);
   return rtf_tracer_trace(g->tr, &in, &out, NULL) == RTF_RAY_PASS;
@@ -281,6 +291,14 @@ static int plan_problem(const rtf_raydata_plan *p, rtf_error *err) {
   if (!(isfinite(p->input_offset_mm) && p->input_offset_mm >= 0))
     return rtf_error_set(err, RTF_EINVAL, "plan: input offset %g mm must be >= 0",
                          p->input_offset_mm);
+  if (!(isfinite(p->film_radius_mm) && p->film_radius_mm >= 0))
+    return rtf_error_set(err, RTF_EINVAL, "plan: film radius %g mm must be >= 0 (0 = every ray)",
+                         p->film_radius_mm);
+  if (p->film_radius_mm > 0 &&
+      !(isfinite(p->film_distance_mm) && p->film_distance_mm > p->input_offset_mm))
+    return rtf_error_set(err, RTF_EINVAL, "plan: film distance %g mm must lie beyond the input "
+                         "plane (offset %g mm) when a film radius is given", p->film_distance_mm,
+                         p->input_offset_mm);
   if (!isfinite(p->output_offset_mm))
     return rtf_error_set(err, RTF_EINVAL, "plan: output offset %g mm must be finite",
                          p->output_offset_mm);
@@ -317,7 +335,11 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
     o = (rtf_output){RTF_OUTPUT_FRONT, L->thickness, 0};
   rtf_tracer *tr;
   if ((st = rtf_tracer_new(L, wl, &o, &tr, err))) return st;
-  gen_geom g = {tr, 0.0 - plan->input_offset_mm}; /* +0, not -0, at offset 0 */
+  gen_geom g = {tr, 0.0 - plan->input_offset_mm, 0, 0}; /* +0, not -0, at offset 0 */
+  if (plan->film_radius_mm > 0) {
+    g.film_gap = plan->film_distance_mm - plan->input_offset_mm;
+    g.film_r2 = plan->film_radius_mm * plan->film_radius_mm;
+  }
   size_t nh = plan->heights, n = nh * per, steps = 2 * nh, done = 0;
   rtf_raydata *rd = NULL;
   gen_pupil *pupil = rtf_malloc_array(nh, sizeof *pupil);

@@ -76,17 +76,50 @@ if grep -q "the 80 x 60 mm sensor (half-diagonal 50 mm) is larger than the lens'
   pass "image circle named on stderr and in the summary"
 else fail "image circle message"; sed 's/^/# /' "$dir/err" "$dir/out"; fi
 if grep -q 'film position' "$dir/err"; then fail "no message about film positions"; else pass "no message about film positions"; fi
-# A lens that cannot be modelled to the tolerance: the Tessar over the field
-# its 46 mm half-diagonal sensor sees falls from 19 to 14 px position RMS
-# between dense 9 and 11 at 2 um pixels (8 x 8 data set); choose says the
-# rate will not get there, names the best, the pixel that would do, exits 1
-# and writes nothing.
+# The Tessar on a 76.55 x 51.03 mm sensor at 2 um pixels: the data set holds
+# only the rays the sensor sends (its whole pupil also holds rays that leave
+# its second element near grazing, which no polynomial of these degrees
+# follows: 14 px position RMS at dense 11 before), and a dense model of degree
+# 9 or less meets 0.25 px (8 x 8 data set; dense 7 here, 0.12 px).
 # shellcheck disable=SC2086
-check "tessar at 2 um: no model, exit 1" 1 "$rtf" choose tessar --sensor-mm 76.55,51.03 --pixel-um 2 $coarse --max-dense 11 -o "$dir/ts.json"
-if grep -q 'no model meets 0.25 px on 2 um pixels: the position RMS falls too slowly to get there, [0-9]* more such steps (dense,9,[0-9]*,auto [0-9.]* px, dense,11,[0-9]*,auto [0-9.]* px; best [0-9.]* px = [0-9.]* um)' "$dir/err" &&
-   grep -q 'more terms will not do; pixels of [0-9.]* um or more would' "$dir/err" && [ ! -e "$dir/ts.json" ]; then
+check "tessar at 2 um: a model on the sensor's rays" 0 "$rtf" choose tessar --sensor-mm 76.55,51.03 --pixel-um 2 $coarse --max-dense 11 -o "$dir/ts.json"
+d=$(sed -n 's/^chose .*(dense,\([0-9]*\),.*/\1/p' "$dir/out")
+if [ -n "$d" ] && [ "$d" -le 9 ] && [ -s "$dir/ts.json" ]; then pass "tessar: dense degree $d <= 9"
+else fail "tessar: dense degree '$d'"; sed 's/^/# /' "$dir/out" "$dir/err"; fi
+# A lens limited by the polynomials over this (coarse) data set: the phone
+# test lens, whose outer field leaves its rear element's front face up to 83
+# degrees from the normal, falls from 4.9 to 4.7 px position RMS between
+# dense 9 and 11 at 2 um pixels (8 x 8 data set); choose says the rate will
+# not get there, names the best, the pixel that would do, exits 1 and writes
+# nothing.
+# shellcheck disable=SC2086
+check "phone-asph-test dense only at 2 um: no model, exit 1" 1 "$rtf" choose phone-asph-test --sensor-mm 4.493,2.995 --pixel-um 2 $coarse --max-dense 11 -o "$dir/ph.json"
+if grep -q 'no model meets 0.25 px on 2 um pixels: the position RMS \(stops falling\|falls too slowly to get there, [0-9]* more such steps\) (dense,9,[0-9]*,auto [0-9.]* px, dense,11,[0-9]*,auto [0-9.]* px; best [0-9.]* px = [0-9.]* um)' "$dir/err" &&
+   grep -q 'more terms will not do; pixels of [0-9.]* um or more would' "$dir/err" && [ ! -e "$dir/ph.json" ]; then
   pass "says the lens is beyond the polynomials, the best and the pixel that would do; no file"
 else fail "lens-limit message"; sed 's/^/# /' "$dir/err"; fi
+# The sparse models plateau over the degree-15 dictionary (phone test lens,
+# budgets 30 and 40): choose raises the dictionary to degree 21, tries the
+# budgets again, finds a model there and says so; with --max-raised-degree 15
+# it does not, and the message points to --max-degree.
+sparse="--heights 8 --rings 8 --rays-per-pixel 200 --esf-points 41 --eval-rays 2000 --max-dense 1"
+# shellcheck disable=SC2086
+check "plateau: dictionary raised to degree 21, a model" 0 "$rtf" choose phone-asph-test --sensor-mm 4.493,2.995 --pixel-um 2 --tol-pixels 0.6 $sparse --terms 30,40 -o "$dir/r21.json"
+if grep -q '^chose .*(ols,21,' "$dir/out" && grep -q '^note: nothing met the tolerance over the degree-15 dictionary .* tried again over a degree-21 one' "$dir/out" &&
+   grep -q 'stopped falling above 0.6 px with a degree-15 dictionary: trying a degree-21 one' "$dir/err"; then
+  pass "raised degree chosen and said"
+else fail "raised degree"; sed 's/^/# /' "$dir/out" "$dir/err"; fi
+# shellcheck disable=SC2086
+check "plateau, --max-raised-degree 15: no model" 1 "$rtf" choose phone-asph-test --sensor-mm 4.493,2.995 --pixel-um 2 --tol-pixels 0.6 $sparse --terms 30,40 --max-raised-degree 15 -o "$dir/r15.json"
+if grep -q '(a --max-degree above 15 may)' "$dir/err" && ! grep -q 'trying a degree' "$dir/err"; then pass "not raised, points to --max-degree"
+else fail "not raised"; sed 's/^/# /' "$dir/err"; fi
+# Held-out error that grows with the budget over a data set this small is
+# said to be the data set's, not the lens's.
+# shellcheck disable=SC2086
+check "more terms, worse: no model" 1 "$rtf" choose phone-asph-test --sensor-mm 4.493,2.995 --pixel-um 2 $sparse --terms 40,60 -o "$dir/rise.json"
+if grep -q 'the position RMS rises with more terms (ols,21,40,auto [0-9.]* px, ols,21,60,auto [0-9.]* px; best [0-9.]* px = [0-9.]* um, not even over a dictionary raised from degree 15 to 21): they fit the data set.s samples, not the lens, so a data set of more --heights and --rings may reach it' "$dir/err"; then
+  pass "says the data set is too small"
+else fail "rising message"; sed 's/^/# /' "$dir/err"; fi
 # Stopped by the search, not the lens: dense 1 to 3 falls fifteenfold, and
 # the message says more terms may reach it.
 # shellcheck disable=SC2086

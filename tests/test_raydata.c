@@ -846,6 +846,152 @@ START_TEST(generated_output_surfaces) {
 }
 END_TEST
 
+/* The outermost ring of height k: its ellipse (centre ty, half-axes in tx, ty). */
+static void outer_ellipse(const rtf_raydata *rd, size_t k, double *cy, double *a, double *b) {
+  size_t per = rtf_raydata_plan_rays_per_height(&rd->plan), m = rd->plan.angle_factor * rd->plan.rings;
+  double x1 = 0, y0 = INFINITY, y1 = -INFINITY;
+  for (size_t i = (k + 1) * per - m; i < (k + 1) * per; i++) {
+    double tx = rd->in.dx[i] / rd->in.dz[i], ty = rd->in.dy[i] / rd->in.dz[i];
+    x1 = fmax(x1, fabs(tx));
+    y0 = fmin(y0, ty);
+    y1 = fmax(y1, ty);
+  }
+  *cy = 0.5 * (y0 + y1);
+  *a = x1;
+  *b = 0.5 * (y1 - y0);
+}
+
+/* Rays from a film disc only (plan.film_radius_mm, what rtf choose samples):
+ * on the axis the pupil is then the disc's own cone, a circle of tangent
+ * radius R / D (D the film's distance from the input plane) when the lens
+ * passes all of it, widened by the margin; at every height, each ray from a
+ * film point within R that the lens passes lies inside the height's grid;
+ * and without the restriction the axis sees a wider pupil (the cone binds). */
+START_TEST(generated_film_disc_is_the_sensors) {
+  rtf_lens *L = load_lens("dgauss28deg");
+  rtf_raydata_plan p;
+  small_plan(&p);
+  double film;
+  ck_assert_int_eq(rtf_lens_focus(L, 550, 1000, &film, NULL), RTF_OK);
+  p.film_distance_mm = film;
+  p.film_radius_mm = 5;
+  p.max_height_mm = 8;
+  rtf_raydata *rd = generate(L, &p);
+  ck_assert_double_eq(rd->plan.film_radius_mm, 5);
+  double cy, a, b, t = 5 / film * (1 + p.margin);
+  outer_ellipse(rd, 0, &cy, &a, &b);
+  /* The boundary is bisected to 1e-6 of its distance and found along 128
+   * directions, whose hull of a circle reaches its radius at the vertices
+   * (two of which lie on the tx and ty axes): 1e-5 of the radius. */
+  ck_assert_double_le(fabs(a - t), 1e-5 * t);
+  ck_assert_double_le(fabs(b - t), 1e-5 * t);
+  ck_assert_double_le(fabs(cy), 1e-5 * t);
+  /* Film points on a 41 x 41 grid over the disc, toward each height's input
+   * point: the grid of that height holds every one the lens passes (its
+   * ellipse, to rounding). */
+  rtf_tracer *tr;
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
+  size_t passed = 0;
+  for (size_t k = 0; k < rd->nheights; k++) {
+    size_t b0, b1;
+    ck_assert_int_eq(rtf_raydata_height_range(rd, k, &b0, &b1, NULL), RTF_OK);
+    double y = rd->in.oy[b0];
+    outer_ellipse(rd, k, &cy, &a, &b);
+    for (int i = 0; i < 41; i++)
+      for (int j = 0; j < 41; j++) {
+        double fx = 5 * (i / 20.0 - 1), fy = 5 * (j / 20.0 - 1);
+        if (fx * fx + fy * fy > 25) continue;
+        double tx = -fx / film, ty = (y - fy) / film, s = 1 / sqrt(tx * tx + ty * ty + 1);
+        rtf_ray in = {{0, y, 0}, {tx * s, ty * s, s}}, out;
+        if (rtf_tracer_trace(tr, &in, &out, NULL) != RTF_RAY_PASS) continue;
+        passed++;
+        double u = tx / a, v = (ty - cy) / b;
+        ck_assert_msg(u * u + v * v <= 1 + 1e-9, "height %zu: film point (%g, %g) outside the grid (%g)", k, fx,
+                      fy, u * u + v * v);
+      }
+  }
+  ck_assert_uint_gt(passed, 1000);
+  rtf_tracer_free(tr);
+  rtf_raydata_free(rd);
+  /* The whole pupil on the axis: wider than the cone by more than the margin. */
+  small_plan(&p);
+  p.max_height_mm = 8;
+  rd = generate(L, &p);
+  outer_ellipse(rd, 0, &cy, &a, &b);
+  ck_assert_double_gt(a, 1.2 * t);
+  rtf_raydata_free(rd);
+  rtf_lens_free(L);
+}
+END_TEST
+
+/* The largest angle (degrees) from the normal at which a passing ray of rd
+ * leaves the Tessar's surface 2 (file order: its second element's scene-side
+ * face, radius -74.2 mm, glass n 1.6233 to air), and the data set's rays the
+ * lens reflects there. The ray just after surface 2 comes from the lens cut
+ * there (surfaces 2..7, same vertices: the sensor-side one stays at z = 0)
+ * traced to its front surface; the normal is the sphere's, in closed form. */
+static double tessar_exit_angle(const rtf_lens *L, const rtf_raydata *rd, size_t *tir) {
+  rtf_surface sub[6];
+  for (int i = 0; i < 6; i++) sub[i] = L->surf[2 + i];
+  rtf_lens *L2;
+  rtf_tracer *t2, *tr;
+  ck_assert_int_eq(rtf_lens_new(sub, 6, "tessar-rear", &L2, NULL), RTF_OK);
+  rtf_output front = {RTF_OUTPUT_FRONT, L2->thickness, 0};
+  ck_assert_int_eq(rtf_tracer_new(L2, 550, &front, &t2, NULL), RTF_OK);
+  ck_assert_int_eq(rtf_tracer_new(L, 550, NULL, &tr, NULL), RTF_OK);
+  /* file radius R: centre at the vertex's z minus R (lens.h, trace.c) */
+  double cz = L2->thickness - L->surf[2].radius, worst = 0;
+  *tir = 0;
+  for (size_t i = 0; i < rd->n; i++) {
+    rtf_ray in = {{rd->in.ox[i], rd->in.oy[i], rd->in.oz[i]}, {rd->in.dx[i], rd->in.dy[i], rd->in.dz[i]}}, out;
+    int surf;
+    if (!rd->pass[i]) {
+      *tir += rtf_tracer_trace(tr, &in, &out, &surf) == RTF_RAY_TIR && surf == 2;
+      continue;
+    }
+    ck_assert_int_eq(rtf_tracer_trace(t2, &in, &out, NULL), RTF_RAY_PASS);
+    double nx = out.o[0], ny = out.o[1], nz = out.o[2] - cz, nn = sqrt(nx * nx + ny * ny + nz * nz);
+    double c = fabs(nx * out.d[0] + ny * out.d[1] + nz * out.d[2]) / nn;
+    worst = fmax(worst, acos(fmin(c, 1)) * 180 / M_PI);
+  }
+  rtf_tracer_free(tr);
+  rtf_tracer_free(t2);
+  rtf_lens_free(L2);
+  return worst;
+}
+
+/* Why rtf choose samples only the sensor's rays. The Tessar's whole pupil
+ * (every ray its rear aperture passes from input heights up to 9.4 mm)
+ * holds rays that leave surface 2 more than 75 degrees from its normal,
+ * next to rays it reflects totally there: near grazing the exit angle turns
+ * as 1 / cos of itself, unbounded at reflection, which the polynomials do
+ * not follow (dense 11 over the whole pupil: 25 um position RMS held out).
+ * Rays from a 52 mm film disc at a 1 m focus (its image height at 50 %
+ * relative illumination), the grid's margin included, stay below 60 degrees
+ * and none is reflected (the same dense 11: 0.01 um). */
+START_TEST(tessar_sensor_rays_stay_clear_of_grazing) {
+  rtf_lens *L = load_lens("tessar");
+  rtf_raydata_plan p;
+  small_plan(&p);
+  rtf_raydata *rd = generate(L, &p);
+  size_t tir;
+  double whole = tessar_exit_angle(L, rd, &tir);
+  ck_assert_double_gt(whole, 75);
+  ck_assert_uint_gt(tir, 0);
+  rtf_raydata_free(rd);
+  small_plan(&p);
+  ck_assert_int_eq(rtf_lens_focus(L, 550, 1000, &p.film_distance_mm, NULL), RTF_OK);
+  p.film_radius_mm = 52;
+  p.max_height_mm = 8.7; /* what those rays reach at the input plane (rtf choose) */
+  rd = generate(L, &p);
+  double sensor = tessar_exit_angle(L, rd, &tir);
+  ck_assert_double_lt(sensor, 60);
+  ck_assert_uint_eq(tir, 0);
+  rtf_raydata_free(rd);
+  rtf_lens_free(L);
+}
+END_TEST
+
 START_TEST(generation_refuses_bad_plans) {
   rtf_lens *L = load_lens("dgauss28deg");
   rtf_tracer *tr;
@@ -871,6 +1017,15 @@ START_TEST(generation_refuses_bad_plans) {
   small_plan(&p);
   p.input_offset_mm = NAN;
   ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  small_plan(&p);
+  p.film_radius_mm = -1;
+  ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "film radius -1"));
+  small_plan(&p);
+  p.film_radius_mm = 5;
+  p.film_distance_mm = 0; /* the film on the input plane: no ray direction */
+  ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
+  ck_assert_ptr_nonnull(strstr(e.msg, "film distance 0"));
   small_plan(&p);
   p.rings = SIZE_MAX / 4;
   ck_assert_int_eq(rtf_raydata_generate(tr, &p, &rd, &e), RTF_EINVAL);
@@ -966,6 +1121,8 @@ int main(void) {
   tcase_add_test(tg, generated_set_is_what_the_lens_does);
   tcase_add_loop_test(tg, generated_pupils_cover_every_lens, 0, 6);
   tcase_add_test(tg, generated_output_surfaces);
+  tcase_add_test(tg, generated_film_disc_is_the_sensors);
+  tcase_add_test(tg, tessar_sensor_rays_stay_clear_of_grazing);
   tcase_add_test(tg, generation_refuses_bad_plans);
   tcase_add_test(tg, set_shorter_than_its_plan_refused);
   suite_add_tcase(s, tg);

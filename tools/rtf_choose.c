@@ -15,12 +15,16 @@
 static const char *usage =
     "usage: rtf choose LENS --sensor-mm W,H --pixel-um P [--tol-pixels %g]\n"
     "                  [--distances MM[,MM...]] [--film-distance MM] -o MODEL.json\n\n"
-    "Fit only the part of the field a W x H mm sensor covers (its half-diagonal\n"
-    "mapped to the input plane) and return the cheapest model, by operation count\n"
-    "per ray, whose errors stay below the tolerance in pixels: output-ray position RMS\n"
-    "on held-out rays, and the shift of the 10 %%, 50 %% and 90 %% points of on- and\n"
-    "off-axis ESFs at each distance. Dense degrees are tried from 1 up, then sparse\n"
-    "budgets (each selector in turn) while they are cheaper than the best so far.\n\n"
+    "Fit only the rays a W x H mm sensor sends (its half-diagonal mapped to the\n"
+    "input plane, and at each height only the directions from film points within\n"
+    "it) and return the cheapest model, by operation count per ray, whose errors\n"
+    "stay below the tolerance in pixels: output-ray position RMS on held-out rays\n"
+    "from the sensor (`rtf eval --sensor-mm`), and the shift of the 10 %%, 50 %% and\n"
+    "90 %% points of on- and off-axis ESFs at each distance. Dense degrees are tried\n"
+    "from 1 up, then sparse budgets (each selector in turn) while they are cheaper\n"
+    "than the best so far; when none meets it and the sparse models' position RMS\n"
+    "has stopped falling, the sparse budgets again over a dictionary of a degree\n"
+    "raised by 6 at a time (--max-raised-degree), which the summary says.\n\n"
     "  --sensor-mm W,H      sensor size (centred on the axis)\n"
     "  --pixel-um P         pixel pitch\n"
     "  --tol-pixels T       largest error in pixels (default %g; old spelling\n"
@@ -35,6 +39,9 @@ static const char *usage =
     "                       ols,omp\n"
     "  --no-sparse          dense candidates only\n"
     "  --max-degree D       sparse dictionary degree (default %d)\n"
+    "  --max-raised-degree D  the highest dictionary degree tried when the sparse\n"
+    "                       models plateau above the tolerance (default %d; at or\n"
+    "                       below --max-degree: none tried)\n"
     "  --no-parity, --raypass-distance MM   as in rtf fit\n"
     "  --output-surface auto|plane|front|sphere:R[,C]  where the data set's rays\n"
     "                       end (as in rtf trace; default auto: plane unless the\n"
@@ -99,7 +106,7 @@ int rtf_cmd_choose(int argc, char **argv) {
         if (w > 0) at += (size_t)w;
       }
       printf(usage, d.tolerance_px, d.tolerance_px, d.distances[0], d.off_axis, d.max_dense_degree, blist,
-             slist, d.base.dictionary_degree, rtf_raypass_method_id(d.raypass[0]), d.plan.heights, d.plan.rings,
+             slist, d.base.dictionary_degree, d.max_dictionary_degree, rtf_raypass_method_id(d.raypass[0]), d.plan.heights, d.plan.rings,
              d.rays_per_pixel, d.esf_points, d.eval_rays, (unsigned long long)d.seed);
       rc = RTF_EXIT_OK;
       goto done;
@@ -132,6 +139,9 @@ int rtf_cmd_choose(int argc, char **argv) {
     } else if (VAL("--max-dense")) {
       if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &u)) goto done;
       o.max_dense_degree = (int)u;
+    } else if (VAL("--max-raised-degree")) {
+      if (cli_ulong(cmd, a, v, 1, RTF_POLY_MAX_DEGREE, &u)) goto done;
+      o.max_dictionary_degree = (int)u;
     } else if (VAL("--terms")) {
       free(terms);
       terms = NULL;
@@ -224,6 +234,10 @@ int rtf_cmd_choose(int argc, char **argv) {
     rtf_recipe_label(&c->recipe, lab, sizeof lab);
     printf("chose %s (%s): %zu operations per ray, %zu bytes\n", outpath, lab, c->ops_per_ray, c->size_bytes);
     cli_print_raypass_auto(stdout, cmd, m);
+    if (res.raised_degree)
+      printf("note: nothing met the tolerance over the degree-%d dictionary (the sparse models' position RMS "
+             "stopped falling): the sparse budgets were tried again over a degree-%d one\n",
+             o.base.dictionary_degree, res.raised_degree);
     if (res.clipped)
       printf("note: the sensor's half-diagonal %.4g mm exceeds the lens's image circle; judged over its radius "
              "%.4g mm\n", res.sensor_half_diagonal_mm, res.half_diagonal_mm);

@@ -11,7 +11,7 @@
 static const char *usage =
     "usage: rtf eval MODEL.json (--lens LENS | RAYS) [--json] [--eval-rays N] [--seed S]\n"
     "                [--wavelength NM] [--domain-scale S] [--raypass-only]\n"
-    "                [--as rtf|pbrt]\n\n"
+    "                [--as rtf|pbrt] [--sensor-mm W,H [--film-distance MM]]\n\n"
     "Judge an RTF model (any pbrt-v4 raytransfer JSON) against the exact lens, or\n"
     "against a ray data set. With --lens, N random rays (default 20,000, seed 1)\n"
     "start on the model's input plane at heights uniform over its fitted range and\n"
@@ -38,7 +38,16 @@ static const char *usage =
     "                    warns \"Problematic ray fitting\" (problematic). --as rtf\n"
     "                    (default): rtf's view\n"
     "  --eval-rays N     random rays with --lens (default 20,000; --rays N: the old\n"
-    "                    spelling)\n";
+    "                    spelling)\n"
+    "  --sensor-mm W,H   (with --lens) instead of the direction box, rays from\n"
+    "                    points uniform over a W x H mm film centred on the axis\n"
+    "                    toward points uniform over the input-plane disc of the\n"
+    "                    fitted height: only the rays a renderer with that sensor\n"
+    "                    asks for (the box also holds steeper rays that no film\n"
+    "                    point sends, where a lens's map may be singular), as\n"
+    "                    rtf choose judges\n"
+    "  --film-distance MM  film to the sensor-side vertex with --sensor-mm\n"
+    "                    (default: the lens focused at 1000 mm, as rtf choose)\n";
 
 static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last) {
   fprintf(fp, "  \"%s\": {\"rms\": %.6g, \"max\": %.6g}%s\n", k, s->rms, s->max, last ? "" : ",");
@@ -47,6 +56,7 @@ static void stat_json(FILE *fp, const char *k, const rtf_eval_stat *s, int last)
 int rtf_cmd_eval(int argc, char **argv) {
   const char *cmd = "eval", *mpath = NULL, *lens = NULL, *rays = NULL;
   int json = 0, bad = 0, as_pbrt = 0;
+  double film = NAN;
   rtf_eval_options o;
   rtf_eval_options_default(&o);
   for (int i = 1; i < argc; i++) {
@@ -75,6 +85,18 @@ int rtf_cmd_eval(int argc, char **argv) {
     } else if (cli_is(a, "--domain-scale")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--domain-scale", &bad)) ||
           cli_double(cmd, "--domain-scale", v, 1, 100, &o.domain_scale)) return 2;
+    } else if (cli_is(a, "--sensor-mm")) {
+      double s[2];
+      size_t ns = 0;
+      if (!(v = cli_value(cmd, argc, argv, &i, "--sensor-mm", &bad)) || cli_doubles(cmd, "--sensor-mm", v, s, 2, &ns))
+        return 2;
+      if (ns != 2 || !(s[0] > 0) || !(s[1] > 0))
+        return cli_usage_error(cmd, "--sensor-mm: '%s' must be two positive sizes W,H", v);
+      o.film_w_mm = s[0];
+      o.film_h_mm = s[1];
+    } else if (cli_is(a, "--film-distance")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--film-distance", &bad)) ||
+          cli_double(cmd, "--film-distance", v, 0, 1e9, &film)) return 2;
     } else if (!strcmp(a, "--raypass-only")) {
       o.raypass_only = 1;
     } else if (cli_is(a, "--as")) {
@@ -96,6 +118,10 @@ int rtf_cmd_eval(int argc, char **argv) {
   if (!!lens == !!rays) return cli_usage_error(cmd, "give either --lens LENS or a ray data set");
   if (rays && (o.domain_scale != 1 || o.raypass_only))
     return cli_usage_error(cmd, "--domain-scale and --raypass-only need --lens (a data set fixes its rays)");
+  if (!isnan(film) && !(o.film_w_mm > 0)) return cli_usage_error(cmd, "--film-distance needs --sensor-mm");
+  if (o.film_w_mm > 0 && !lens) return cli_usage_error(cmd, "--sensor-mm needs --lens (a data set fixes its rays)");
+  if (o.film_w_mm > 0 && o.domain_scale != 1)
+    return cli_usage_error(cmd, "--sensor-mm and --domain-scale exclude each other (rays from a film, or the box)");
   rtf_error err;
   rtf_model *m;
   if (rtf_model_load(mpath, &m, &err)) return cli_fail(cmd, &err);
@@ -108,13 +134,16 @@ int rtf_cmd_eval(int argc, char **argv) {
   o.pbrt = pv;
   cli_model_warnings(cmd, m);
   rtf_eval_result r;
-  int st;
+  int st = RTF_OK;
   if (lens) {
     rtf_lens *L;
     if ((st = rtf_lens_load(lens, &L, &err)) == RTF_OK) {
       cli_lens_warnings(cmd, L);
       cli_eval_lens_warnings(cmd, m, L);
-      st = rtf_eval_lens(m, L, &o, &r, &err);
+      o.film_distance_mm = film;
+      if (o.film_w_mm > 0 && isnan(film))
+        st = rtf_lens_focus(L, m->wl[0].wavelength_nm, 1000, &o.film_distance_mm, &err);
+      if (st == RTF_OK) st = rtf_eval_lens(m, L, &o, &r, &err);
       rtf_lens_free(L);
     }
   } else {
