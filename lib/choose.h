@@ -1,10 +1,15 @@
 /* choose.h: the model sized to the scene: the cheapest model (by operation
  * count per ray) whose errors, in pixels of a given sensor, stay below a
  * tolerance over the part of the image circle that sensor covers (paper
- * sections 6.2 and 6.4). The data set spans only the input-plane heights that
- * rays from the sensor reach; candidates are tried from cheap to dear and the
- * search stops as soon as nothing cheaper can come. The exact lens makes the
- * data set and judges; the fits read only the data (the black-box rule). */
+ * sections 6.2 and 6.4). The data set spans only the rays the sensor sends:
+ * the input-plane heights they reach and, at each, the directions from film
+ * points within the sensor's half-diagonal (raydata.h, film_radius_mm); the
+ * held-out rays leave points of the sensor (rtf_eval_options.film_w_mm).
+ * Candidates are tried from cheap to dear and the search stops as soon as
+ * nothing cheaper can come; when none meets the tolerance and the sparse
+ * ones have stopped improving, the sparse budgets are tried again over a
+ * dictionary of a higher degree. The exact lens makes the data set and
+ * judges; the fits read only the data (the black-box rule). */
 #ifndef RTF_CHOOSE_H
 #define RTF_CHOOSE_H
 
