@@ -99,7 +99,7 @@ typedef struct chooser {
   /* The positions judged per curve: a few either side of each crossing of
    * the exact curve, where alone the 10/50/90 % points are decided, so that
    * many rays per pixel stay affordable. */
-  double wpos[2 * RTF_CHOOSE_MAX_DISTANCES][4 * NLEVELS];
+  double *wpos[2 * RTF_CHOOSE_MAX_DISTANCES]; /* npos each */
   size_t nw[2 * RTF_CHOOSE_MAX_DISTANCES];
   double disc_z, disc_r;        /* where the ESF rays are aimed */
   double aim_c[2 * RTF_CHOOSE_MAX_DISTANCES][2], aim_r[2 * RTF_CHOOSE_MAX_DISTANCES];
@@ -160,28 +160,30 @@ static double window_crossing(size_t n, const double *pos, const double *v, doub
   return x > pos[0] && x <= pos[n - 1] ? x : NAN;
 }
 
-/* The windows: for each level, the exact curve's bracketing positions and
- * one more either side (sorted, without repeats). */
-static void make_windows(chooser *c, size_t k, const double *v) {
-  size_t idx[4 * NLEVELS], m = 0, n = c->npos;
+/* The windows: for each level, the exact curve's bracketing positions, one
+ * more either side, and every position within 1.5 tolerances of the
+ * crossing (sorted, without repeats). A model's crossing outside its window
+ * counts as no crossing (an infinite shift), so the window must reach beyond
+ * the tolerance: a sharp lens's ESF (the inverse telephoto's: positions
+ * 0.025 px apart at 2 um pixels) would otherwise fail every model whose
+ * points move by more than a few hundredths of a pixel. */
+static int make_windows(chooser *c, size_t k, const double *v) {
+  size_t n = c->npos, m = 0;
+  double reach = 1.5 * c->o->tolerance_px * c->esf[k].pixel_mm;
+  unsigned char *f = rtf_calloc(n, 1);
+  if (!f) return 1;
   for (int l = 0; l < NLEVELS; l++) {
     size_t i = 0;
     while (i < n && !(v[i] >= levels[l])) i++;
-    for (size_t j = i >= 2 ? i - 2 : 0; j <= i + 1 && j < n; j++) {
-      size_t q = 0;
-      while (q < m && idx[q] != j) q++;
-      if (q == m) idx[m++] = j;
-    }
+    double x = c->pos[k][i < n ? i : n - 1];
+    for (size_t j = 0; j < n; j++)
+      if ((j + 2 >= i && j <= i + 1) || fabs(c->pos[k][j] - x) <= reach) f[j] = 1;
   }
-  /* insertion sort: at most 12 */
-  for (size_t i = 1; i < m; i++)
-    for (size_t j = i; j > 0 && idx[j - 1] > idx[j]; j--) {
-      size_t t = idx[j];
-      idx[j] = idx[j - 1];
-      idx[j - 1] = t;
-    }
+  for (size_t j = 0; j < n; j++)
+    if (f[j]) c->wpos[k][m++] = c->pos[k][j];
   c->nw[k] = m;
-  for (size_t i = 0; i < m; i++) c->wpos[k][i] = c->pos[k][idx[i]];
+  rtf_free(f);
+  return 0;
 }
 
 /* The exact ESFs at `rays` rays per pixel and NSEEDS seeds: their crossings,
@@ -283,7 +285,8 @@ static int make_reference(chooser *c, rtf_error *err) {
       if (st) return rtf_error_prefix(err, st, "choose: exact lens at %g mm, field %g mm", o->distances[d],
                                       e->field_height_mm);
       e->pixel_mm = 1e-3 * o->pixel_um;
-      if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))))
+      if (!(c->pos[k] = rtf_malloc_array(c->npos, sizeof(double))) ||
+          !(c->wpos[k] = rtf_malloc_array(c->npos, sizeof(double))))
         return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
       for (size_t i = 0; i < c->npos; i++) c->pos[k][i] = -hw + 2 * hw * (double)i / (double)(c->npos - 1);
       if ((st = rtf_esf_aim(&m, e, c->disc_z, c->disc_r, hw, c->aim_c[k], &c->aim_r[k], err)))
@@ -291,7 +294,7 @@ static int make_reference(chooser *c, rtf_error *err) {
       /* The whole curve once, to find where it crosses the levels. */
       if ((st = rtf_esf_disc(&m, e, c->disc_z, c->aim_c[k], c->aim_r[k], c->pos[k], c->npos, c->buf, err)))
         return rtf_error_prefix(err, st, "choose: exact lens ESF");
-      make_windows(c, k, c->buf);
+      if (make_windows(c, k, c->buf)) return rtf_error_set(err, RTF_ENOMEM, "choose: out of memory");
     }
   /* Judged at the options' rays per pixel to start with; judge() raises
    * them when a verdict would rest on a noisier metric than a quarter of
@@ -844,7 +847,10 @@ done:
   res->ncand = ncand;
   res->chosen = best ? chosen : ncand;
   *model = best;
-  for (size_t k = 0; k < c.nesf; k++) rtf_free(c.pos[k]);
+  for (size_t k = 0; k < c.nesf; k++) {
+    rtf_free(c.pos[k]);
+    rtf_free(c.wpos[k]);
+  }
   rtf_free(c.buf);
   rtf_raydata_free(c.rd);
   rtf_boundary_free(c.bd);

@@ -235,9 +235,13 @@ static double field_height(size_t k, size_t nh, double ymax) {
   return k == nh - 1 ? ymax : ymax * (double)k / (double)(nh - 1);
 }
 
-/* Paraxial chief direction at height y: toward the centre of the exit pupil. */
-static double chief_tangent(double y, double z0, double exit_pupil_z) {
-  double L = exit_pupil_z - z0;
+/* Paraxial chief direction at height y: toward the centre of the exit pupil;
+ * with rays from a film disc only, from the film's centre instead (the middle
+ * of the cone those rays fill, which a narrow disc may leave far from the
+ * exit pupil's direction). */
+static double chief_tangent(const gen_geom *g, double y, double exit_pupil_z) {
+  if (g->film_r2 > 0) return y / g->film_gap;
+  double L = exit_pupil_z - g->z0;
   return fabs(L) > 1e-9 ? -y / L : NAN;
 }
 
@@ -251,7 +255,7 @@ static int gen_max_height(const gen_geom *g, double ep_z, const gen_hint *h0, do
   gen_hint lo_hint = *h0, tmp;
   double lo = 0, hi = amax + GEN_MAX_T * fabs(g->z0) + 1;
   for (int k = 0;; k++) {
-    double seeds[2] = {0, chief_tangent(hi, g->z0, ep_z)};
+    double seeds[2] = {0, chief_tangent(g, hi, ep_z)};
     if (!gen_find(g, hi, &lo_hint, seeds, 1, &tmp)) break;
     if (k == 8)
       return rtf_error_set(err, RTF_ENOCONV,
@@ -263,7 +267,7 @@ static int gen_max_height(const gen_geom *g, double ep_z, const gen_hint *h0, do
   }
   while (hi - lo > 1e-9 * hi) {
     double mid = 0.5 * (lo + hi);
-    double seeds[2] = {0, chief_tangent(mid, g->z0, ep_z)};
+    double seeds[2] = {0, chief_tangent(g, mid, ep_z)};
     if (gen_find(g, mid, &lo_hint, seeds, 1, &tmp)) {
       lo = mid;
       lo_hint = tmp;
@@ -370,7 +374,7 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
   gen_hint prev = h0;
   for (size_t k = 0; k < nh; k++) {
     double y = field_height(k, nh, ymax);
-    double seeds[4] = {hint_max.cx, hint_max.cy, 0, chief_tangent(y, g.z0, ep_z)};
+    double seeds[4] = {hint_max.cx, hint_max.cy, 0, chief_tangent(&g, y, ep_z)};
     /* The bisection's last passing seed first at the largest height. */
     int last = k == nh - 1 && plan->max_height_mm == 0;
     seed[k].have = gen_find(&g, y, &prev, last ? seeds : seeds + 2, last ? 2 : 1, &seed[k]);

@@ -86,6 +86,25 @@ check "tessar at 2 um: a model on the sensor's rays" 0 "$rtf" choose tessar --se
 d=$(sed -n 's/^chose .*(dense,\([0-9]*\),.*/\1/p' "$dir/out")
 if [ -n "$d" ] && [ "$d" -le 9 ] && [ -s "$dir/ts.json" ]; then pass "tessar: dense degree $d <= 9"
 else fail "tessar: dense degree '$d'"; sed 's/^/# /' "$dir/out" "$dir/err"; fi
+# rtf eval --sensor-mm judges as choose did: rays from the sensor (film
+# focused at 1 m), as many passing ones, the same seed: the same position
+# RMS as choose's table. Over the whole direction box the same model is
+# asked for rays no film point sends, where it never was fitted.
+pos_px=$(awk '$NF == "chosen" { print $3 }' "$dir/out")
+check "eval --sensor-mm" 0 "$rtf" eval "$dir/ts.json" --lens tessar --sensor-mm 76.55,51.03 --eval-rays 2000 --json
+sens=$(sed -n 's/.*"position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
+check "eval over the box" 0 "$rtf" eval "$dir/ts.json" --lens tessar --eval-rays 2000 --json
+box=$(sed -n 's/.*"position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
+# choose prints 3 significant digits of the RMS in 2 um pixels
+if [ -n "$sens" ] && [ -n "$pos_px" ] && awk -v s="$sens" -v p="$pos_px" 'BEGIN { d = s / 2 - p; exit !(d < 0.0051 * p && d > -0.0051 * p) }'; then
+  pass "eval --sensor-mm gives choose's held-out RMS ($sens um = $pos_px px)"
+else fail "eval --sensor-mm '$sens' um against choose's '$pos_px' px"; fi
+if [ -n "$box" ] && awk -v s="$sens" -v b="$box" 'BEGIN { exit !(b > 10 * s) }'; then pass "the box holds rays the sensor does not send ($box um)"
+else fail "box '$box' um against sensor '$sens' um"; fi
+check "eval --sensor-mm needs --lens" 2 "$rtf" eval "$dir/ts.json" "$dir/none.bin" --sensor-mm 36,24
+check "eval --film-distance needs --sensor-mm" 2 "$rtf" eval "$dir/ts.json" --lens tessar --film-distance 100
+check "eval --sensor-mm excludes --domain-scale" 2 "$rtf" eval "$dir/ts.json" --lens tessar --sensor-mm 36,24 --domain-scale 2
+check "eval --sensor-mm takes two sizes" 2 "$rtf" eval "$dir/ts.json" --lens tessar --sensor-mm 36
 # A lens limited by the polynomials over this (coarse) data set: the phone
 # test lens, whose outer field leaves its rear element's front face up to 83
 # degrees from the normal, falls from 4.9 to 4.7 px position RMS between

@@ -45,7 +45,8 @@ static const char *usage =
     "                    fitted height: only the rays a renderer with that sensor\n"
     "                    asks for (the box also holds steeper rays that no film\n"
     "                    point sends, where a lens's map may be singular), as\n"
-    "                    rtf choose judges\n"
+    "                    rtf choose judges; --eval-rays then counts the rays the\n"
+    "                    lens passes (most from a film miss it)\n"
     "  --film-distance MM  film to the sensor-side vertex with --sensor-mm\n"
     "                    (default: the lens focused at 1000 mm, as rtf choose)\n";
 

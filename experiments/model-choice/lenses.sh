@@ -12,6 +12,10 @@
 # fallen to 50 % of its peak, rounded down to two significant digits: the part
 # of the image circle that is lit well enough to be used (the geometric circle,
 # where the last ray passes, lies beyond it on every shipped lens).
+# rtf choose fits and judges only the rays the sensor sends (directions from
+# film points within its half-diagonal), and raises the sparse dictionary's
+# degree when the models plateau above the tolerance (the chosen model's
+# label then says "over degree D").
 # Environment: RTF (the rtf binary), WORK (scratch; default ./work).
 set -e
 mode=${1:-quick}
@@ -44,7 +48,7 @@ choose() {
   if "$rtf" choose "$1" --sensor-mm "$2" --pixel-um "$3" --tol-pixels 0.25 --distances 1000 $opts \
       -o "$work/$name.json" >"$work/out.txt" 2>"$work/err.txt"; then
     label=$(sed -n 's/^chose .*(\(.*\)): .*/\1/p' "$work/out.txt" |
-      awk -F, '{ if ($1 == "dense") print "dense degree " $2 " / " $4; else print $1 " " $3 " terms / " $4 }')
+      awk -F, '{ if ($1 == "dense") print "dense degree " $2 " / " $4; else print $1 " " $3 " terms" ($2 != 15 ? " over degree " $2 : "") " / " $4 }')
     # --raypass auto: the function it chose
     rp=$(sed -n 's/^rtf choose: ray-pass auto chose \([a-z]*\);.*/\1/p' "$work/out.txt")
     [ -n "$rp" ] && label=$(echo "$label" | sed "s|/ auto$|/ auto: $rp|")

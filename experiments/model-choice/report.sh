@@ -24,5 +24,10 @@ for f in "$res"/lens-*.stderr.txt; do
   m=$(grep 'no model meets' "$f" | sed 's/^rtf choose: choose: //; s/^rtf choose: //')
   [ -n "$m" ] && echo "- $(basename "$f" .stderr.txt | sed 's/^lens-//'): $m"
 done
+for f in "$res"/lens-*.txt; do
+  case $f in *.stderr.txt) continue ;; esac
+  m=$(grep '^note: nothing met' "$f")
+  [ -n "$m" ] && echo "- $(basename "$f" .txt | sed 's/^lens-//'): ${m#note: }"
+done
 [ -f "$res/lenses-times-$1.txt" ] && { echo; echo "Run time: $(sed 's/total //' "$res/lenses-times-$1.txt") s."; }
 exit 0

@@ -77,6 +77,6 @@ for p in 2 4 8 16 32; do choose dgauss28deg 36,24 "$p" "$popts" "$px" pixels; do
 ( cd "$res" && gnuplot "$here/plot.gp" )
 # Every shipped lens at 2 um, and dgauss28deg 36 x 24 at 1, 2, 4 um (lenses.sh;
 # about 40 min on 2 shared cores, so in full mode only: quick keeps the table
-# the last full run left).
-if [ "$mode" = full ]; then RTF=$rtf WORK=${WORK:-work} sh "$here/lenses.sh" "$mode"; fi
+# the last full run left; NO_LENSES=1 skips it, when lenses.sh ran apart).
+if [ "$mode" = full ] && [ -z "${NO_LENSES:-}" ]; then RTF=$rtf WORK=${WORK:-work} sh "$here/lenses.sh" "$mode"; fi
 echo "total $(( $(date +%s) - start ))" >"$res/times-$mode.txt"
