@@ -124,7 +124,8 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   echo
   echo "\`rtf choose\` for three sensors on two lenses, tolerance 0.25 px on the output-ray position RMS and on the"
   echo "10/50/90 % points of the on-axis and off-axis (0.7 of the half-diagonal) ESFs at 1 m. The fits"
-  echo "cover only the input-plane heights the sensor's rays reach. \`none\`: no candidate met the"
+  echo "cover only the rays the sensor sends (the input-plane heights they reach and, at each, the directions"
+  echo "from its film points), and the held-out rays leave the sensor. \`none\`: no candidate met the"
   echo "tolerance; the row then gives the best position RMS and ESF shift any candidate reached."
   echo
   csv2md "$mc/choice.csv"
