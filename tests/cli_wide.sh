@@ -95,10 +95,11 @@ coarse="--heights 8 --rings 8 --rays-per-pixel 200 --esf-points 41 --eval-rays 2
 check "rtf choose on the retrofocus" 0 "$rtf" choose "$dir/retro.dat" --sensor-mm 8,6 --pixel-um 10 $coarse -o "$dir/rc.json"
 grep_err "chooses the front surface too" "output surface: front"
 grep_file "and records it" "output-surface=front" "$dir/rc.json"
-check "the chosen model judged against the exact lens" 0 "$rtf" eval "$dir/rc.json" --lens "$dir/retro.dat" --eval-rays 4000 --json
+# On the rays the sensor sends, as choose fitted and judged it (the film
+# focused at 1 m, choose's default).
+check "the chosen model judged against the exact lens" 0 "$rtf" eval "$dir/rc.json" --lens "$dir/retro.dat" --sensor-mm 8,6 --eval-rays 4000 --json
 cp "$dir/out" "$dir/rc.eval"
 # choose held its position RMS to 0.25 px = 2.5 um on its own 2000 held-out
-# rays (measured 2.39 um there, 2.34 um here); twice that allows for the
-# other draw of rays.
+# rays from the sensor; twice that allows for the other draw of rays.
 below "chosen: position RMS against the exact trace (um)" "$(rms position_um "$dir/rc.eval")" 5
 finish
