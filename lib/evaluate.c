@@ -367,8 +367,9 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
       b.outside[b.n] = h > d.max_height || dx < d.dx[0] || dx > d.dx[1] || dy < d.dy[0] || dy > d.dy[1];
       ray_put(&b.in, b.n++, &in);
     }
-    eblock_model(&b, use, opt, wi, pwi, res);
-    b.to.n = b.n;
+    /* The lens first, then the model on the rays kept (the pbrt view counts
+     * its problematic rays as it maps them). */
+    b.in.n = b.to.n = b.n;
     if (opt->ray_by_ray)
       for (size_t j = 0; j < b.n; j++) {
         rtf_ray in = ray_at(&b.in, j), to;
@@ -386,6 +387,7 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
       while (keep < b.n && done < opt->rays) done += lens_pass[keep++];
       b.n = keep;
     }
+    eblock_model(&b, use, opt, wi, pwi, res);
     eblock_f32(&b, m, opt, wi, lens_pass);
     for (size_t j = 0; j < b.n; j++) {
       rtf_ray mo = ray_at(&b.mo, j), to = ray_at(&b.to, j);
