@@ -79,8 +79,9 @@ typedef struct rtf_raydata_plan {
    * sensor sends may meet the lens where its map is singular (the Tessar's
    * pass beyond 31 degrees is bounded by total internal reflection at its
    * second element, where the exit angle turns with an infinite derivative),
-   * which no polynomial follows. In memory only: the text and binary
-   * writers do not record it (the plan line holds the five numbers above). */
+   * which no polynomial follows. Recorded by both formats when set (the
+   * text plan line's film_distance_mm and film_radius_mm, binary version 2);
+   * a set without it is written as before. */
   double film_distance_mm;  /* film to the sensor-side vertex, > input_offset_mm */
   double film_radius_mm;    /* > 0: the sensor's half-diagonal; 0: no restriction */
 } rtf_raydata_plan;

@@ -40,7 +40,12 @@ enum {
   OFF_PLAN_MARGIN = 120,/* f64 */
   OFF_NAMELEN = 128,    /* u32 */
   OFF_RESERVED = 132,   /* u32, 0 */
-  BIN_HEADER = 136      /* then the name, then the columns */
+  BIN_HEADER = 136,     /* version 1: then the name, then the columns */
+  /* Version 2 (written only for a set of rays from a film disc,
+   * plan.film_radius_mm > 0; anything else is still written as version 1): */
+  OFF_PLAN_FILMD = 136, /* f64 plan.film_distance_mm */
+  OFF_PLAN_FILMR = 144, /* f64 plan.film_radius_mm */
+  BIN_HEADER2 = 152     /* then the name, then the columns */
 };
 #define BIN_BYTES_PER_RAY (12 * 8 + 1 + 4)
 
@@ -90,10 +95,11 @@ int rtf_raydata_print_bin(const rtf_raydata *rd, FILE *fp, rtf_error *err) {
   if (st != RTF_OK) return st;
   size_t namelen = rd->name ? strlen(rd->name) : 0;
   if (namelen > UINT32_MAX) return rtf_error_set(err, RTF_EINVAL, "lens name too long");
-  unsigned char h[BIN_HEADER];
+  unsigned char h[BIN_HEADER2];
   memset(h, 0, sizeof h);
+  int v2 = rd->plan.film_radius_mm > 0;
   memcpy(h + OFF_MAGIC, rd_bin_magic, 8);
-  put_u32(h + OFF_VERSION, BIN_VERSION);
+  put_u32(h + OFF_VERSION, v2 ? 2u : BIN_VERSION);
   put_u32(h + OFF_BOM, BIN_BOM);
   put_u64(h + OFF_NRAYS, rd->n);
   put_u64(h + OFF_NHEIGHTS, rd->nheights);
@@ -111,7 +117,11 @@ int rtf_raydata_print_bin(const rtf_raydata *rd, FILE *fp, rtf_error *err) {
   put_f64(h + OFF_PLAN_MAXH, rd->plan.max_height_mm);
   put_f64(h + OFF_PLAN_MARGIN, rd->plan.margin);
   put_u32(h + OFF_NAMELEN, (uint32_t)namelen);
-  fwrite(h, 1, sizeof h, fp);
+  if (v2) {
+    put_f64(h + OFF_PLAN_FILMD, rd->plan.film_distance_mm);
+    put_f64(h + OFF_PLAN_FILMR, rd->plan.film_radius_mm);
+  }
+  fwrite(h, 1, v2 ? (size_t)BIN_HEADER2 : (size_t)BIN_HEADER, fp);
   if (namelen) fwrite(rd->name, 1, namelen, fp);
   /* Columns through a fixed buffer: the byte order is explicit, the memory
    * use bounded. */
@@ -147,9 +157,12 @@ int rtf_raydata_parse_bin(const void *data, size_t len, const char *source, rtf_
     return rtf_error_set(err, RTF_EPARSE, "%s: truncated header: %zu bytes of %d", source, len,
                          BIN_HEADER);
   uint32_t version = get_u32(p + OFF_VERSION);
-  if (version != BIN_VERSION)
-    return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: format version %u, this build reads %u",
+  if (version != BIN_VERSION && version != 2)
+    return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: format version %u, this build reads %u and 2",
                          source, OFF_VERSION, version, BIN_VERSION);
+  const size_t hdr = version == 2 ? BIN_HEADER2 : BIN_HEADER;
+  if (len < hdr)
+    return rtf_error_set(err, RTF_EPARSE, "%s: truncated header: %zu bytes of %zu", source, len, hdr);
   uint32_t bom = get_u32(p + OFF_BOM);
   if (bom != BIN_BOM)
     return rtf_error_set(err, RTF_EPARSE,
@@ -160,7 +173,7 @@ int rtf_raydata_parse_bin(const void *data, size_t len, const char *source, rtf_
   if (get_u32(p + OFF_RESERVED) != 0)
     return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: reserved field is not 0", source,
                          OFF_RESERVED);
-  size_t body = len - BIN_HEADER;
+  size_t body = len - hdr;
   if (namelen > body)
     return rtf_error_set(err, RTF_EPARSE, "%s: truncated: name of %u bytes but %zu bytes follow "
                          "the header", source, namelen, body);
@@ -201,21 +214,29 @@ int rtf_raydata_parse_bin(const void *data, size_t len, const char *source, rtf_
   rd->plan.angle_factor = (size_t)pf;
   rd->plan.max_height_mm = get_f64(p + OFF_PLAN_MAXH);
   rd->plan.margin = get_f64(p + OFF_PLAN_MARGIN);
+  if (version == 2) {
+    rd->plan.film_distance_mm = get_f64(p + OFF_PLAN_FILMD);
+    rd->plan.film_radius_mm = get_f64(p + OFF_PLAN_FILMR);
+    if (!(isfinite(rd->plan.film_radius_mm) && rd->plan.film_radius_mm > 0 && isfinite(rd->plan.film_distance_mm))) {
+      rtf_raydata_free(rd);
+      return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: film disc (distance %g mm, radius %g mm) is not finite "
+                           "and positive", source, OFF_PLAN_FILMD, rd->plan.film_distance_mm, rd->plan.film_radius_mm);
+    }
+  }
   if (namelen) {
     rd->name = rtf_malloc((size_t)namelen + 1);
     if (!rd->name) {
       rtf_raydata_free(rd);
       return rtf_error_set(err, RTF_ENOMEM, "%s: out of memory", source);
     }
-    memcpy(rd->name, p + BIN_HEADER, namelen);
+    memcpy(rd->name, p + hdr, namelen);
     rd->name[namelen] = '\0';
     if (memchr(rd->name, 0, namelen)) {
       rtf_raydata_free(rd);
-      return rtf_error_set(err, RTF_EPARSE, "%s: byte %d: lens name contains a NUL byte", source,
-                           BIN_HEADER);
+      return rtf_error_set(err, RTF_EPARSE, "%s: byte %zu: lens name contains a NUL byte", source, hdr);
     }
   }
-  const unsigned char *q = p + BIN_HEADER + namelen;
+  const unsigned char *q = p + hdr + namelen;
   double *c[12];
   rd_columns(rd, c);
   for (int j = 0; j < 12; j++)

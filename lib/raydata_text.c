@@ -233,17 +233,17 @@ static int parse_meta(const text_cursor *c, const char *s, size_t n, rtf_raydata
     return 0;
   default: { /* META_PLAN: pairs "word value" */
     if (k % 2 != 0 || k > 15) return perr(c, "# plan: expected pairs 'name value'");
-    int have[5] = {0};
-    static const char *const pk[5] = {"heights", "rings", "angle_factor", "max_height_mm",
-                                      "margin"};
+    int have[7] = {0};
+    static const char *const pk[7] = {"heights", "rings", "angle_factor", "max_height_mm",
+                                      "margin", "film_distance_mm", "film_radius_mm"};
     for (int t = 0; t < k; t += 2) {
       int w = -1;
-      for (int u = 0; u < 5; u++)
+      for (int u = 0; u < 7; u++)
         if (len[t] == strlen(pk[u]) && !memcmp(tok[t], pk[u], len[t])) w = u;
       if (w < 0) {
         quote_token(tok[t], len[t], q);
         return perr(c, "# plan: unknown item '%s' (heights, rings, angle_factor, "
-                       "max_height_mm, margin)", q);
+                       "max_height_mm, margin, film_distance_mm, film_radius_mm)", q);
       }
       if (have[w]) return perr(c, "# plan: %s given twice", pk[w]);
       have[w] = 1;
@@ -257,11 +257,16 @@ static int parse_meta(const text_cursor *c, const char *s, size_t n, rtf_raydata
           quote_token(tok[t + 1], len[t + 1], q);
           return perr(c, "# plan: %s '%s' is not a finite number >= 0", pk[w], q);
         }
-        if (w == 3) rd->plan.max_height_mm = x; else rd->plan.margin = x;
+        if (w == 3) rd->plan.max_height_mm = x;
+        else if (w == 4) rd->plan.margin = x;
+        else if (w == 5) rd->plan.film_distance_mm = x;
+        else rd->plan.film_radius_mm = x;
       }
     }
     if (!have[0] || !have[1] || !have[2])
       return perr(c, "# plan: needs heights, rings and angle_factor");
+    if (have[5] != have[6] || (have[6] && !(rd->plan.film_radius_mm > 0)))
+      return perr(c, "# plan: film_distance_mm and film_radius_mm come together, the radius above 0");
     return 0;
   }
   }
@@ -580,6 +585,9 @@ int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err) {
             rd->plan.rings, rd->plan.angle_factor);
     if (!isnan(rd->plan.max_height_mm)) fprintf(fp, " max_height_mm %.17g", rd->plan.max_height_mm);
     if (!isnan(rd->plan.margin)) fprintf(fp, " margin %.17g", rd->plan.margin);
+    if (rd->plan.film_radius_mm > 0)
+      fprintf(fp, " film_distance_mm %.17g film_radius_mm %.17g", rd->plan.film_distance_mm,
+              rd->plan.film_radius_mm);
     fputc('\n', fp);
   }
   fprintf(fp, "# failed_rays: %s\n", rd->failed_have_input ? "with_input" : "position_only");

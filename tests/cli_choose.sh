@@ -92,9 +92,9 @@ else fail "tessar: dense degree '$d'"; sed 's/^/# /' "$dir/out" "$dir/err"; fi
 # asked for rays no film point sends, where it never was fitted.
 pos_px=$(awk '$NF == "chosen" { print $3 }' "$dir/out")
 check "eval --sensor-mm" 0 "$rtf" eval "$dir/ts.json" --lens tessar --sensor-mm 76.55,51.03 --eval-rays 2000 --json
-sens=$(sed -n 's/.*"position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
+sens=$(sed -n 's/^  "position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
 check "eval over the box" 0 "$rtf" eval "$dir/ts.json" --lens tessar --eval-rays 2000 --json
-box=$(sed -n 's/.*"position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
+box=$(sed -n 's/^  "position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
 # choose prints 3 significant digits of the RMS in 2 um pixels
 if [ -n "$sens" ] && [ -n "$pos_px" ] && awk -v s="$sens" -v p="$pos_px" 'BEGIN { d = s / 2 - p; exit !(d < 0.0051 * p && d > -0.0051 * p) }'; then
   pass "eval --sensor-mm gives choose's held-out RMS ($sens um = $pos_px px)"
@@ -105,6 +105,26 @@ check "eval --sensor-mm needs --lens" 2 "$rtf" eval "$dir/ts.json" "$dir/none.bi
 check "eval --film-distance needs --sensor-mm" 2 "$rtf" eval "$dir/ts.json" --lens tessar --film-distance 100
 check "eval --sensor-mm excludes --domain-scale" 2 "$rtf" eval "$dir/ts.json" --lens tessar --sensor-mm 36,24 --domain-scale 2
 check "eval --sensor-mm takes two sizes" 2 "$rtf" eval "$dir/ts.json" --lens tessar --sensor-mm 36
+# The same by hand: rtf trace --sensor-mm samples the rays the sensor sends
+# (recorded in the file's plan), and a dense 9 fit to them is within 1 um on
+# those rays (measured 0.06 um at dense 11 on the full plan), where the same
+# fit to the whole pupil up to the same height is off by more than 5 um
+# (measured 17.8 um at dense 11): the whole pupil holds the near-grazing rays.
+check "trace --sensor-mm" 0 "$rtf" trace tessar --sensor-mm 86.53,57.69 --heights 11 --rings 10 -o "$dir/tsens.txt"
+grep_file "the film disc in the plan" "film_distance_mm 102.28[0-9]* film_radius_mm 51.99[0-9]*" "$dir/tsens.txt"
+hmax=$(sed -n 's/.*max_height_mm \([0-9.e+-]*\).*/\1/p' "$dir/tsens.txt")
+check "trace the whole pupil" 0 "$rtf" trace tessar --heights 11 --rings 10 --max-height "$hmax" -o "$dir/twhole.txt"
+check "fit the sensor's rays" 0 "$rtf" fit "$dir/tsens.txt" --dense 9 -o "$dir/tsens.json"
+check "fit the whole pupil" 0 "$rtf" fit "$dir/twhole.txt" --dense 9 -o "$dir/twhole.json"
+check "eval the sensor's fit" 0 "$rtf" eval "$dir/tsens.json" --lens tessar --sensor-mm 86.53,57.69 --eval-rays 4000 --json
+es=$(sed -n 's/^  "position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
+check "eval the whole pupil's fit" 0 "$rtf" eval "$dir/twhole.json" --lens tessar --sensor-mm 86.53,57.69 --eval-rays 4000 --json
+ew=$(sed -n 's/^  "position_um": {"rms": \([0-9.e+-]*\).*/\1/p' "$dir/out")
+if [ -n "$es" ] && [ -n "$ew" ] && awk -v s="$es" -v w="$ew" 'BEGIN { exit !(s < 1 && w > 5) }'; then
+  pass "on the sensor's rays: fit to them $es um, fit to the whole pupil $ew um"
+else fail "sensor fit '$es' um < 1, whole-pupil fit '$ew' um > 5"; fi
+check "trace --film-distance needs --sensor-mm" 2 "$rtf" trace tessar --film-distance 100 -o "$dir/x.txt"
+check "trace --sensor-mm takes two sizes" 2 "$rtf" trace tessar --sensor-mm 36 -o "$dir/x.txt"
 # A lens limited by the polynomials over this (coarse) data set: the phone
 # test lens, whose outer field leaves its rear element's front face up to 83
 # degrees from the normal, falls from 4.9 to 4.7 px position RMS between

@@ -60,6 +60,8 @@ static void assert_same_set(const rtf_raydata *a, const rtf_raydata *b) {
   ck_assert_uint_eq(a->plan.angle_factor, b->plan.angle_factor);
   ck_assert(same_bits(a->plan.max_height_mm, b->plan.max_height_mm));
   ck_assert(same_bits(a->plan.margin, b->plan.margin));
+  ck_assert(same_bits(a->plan.film_distance_mm, b->plan.film_distance_mm));
+  ck_assert(same_bits(a->plan.film_radius_mm, b->plan.film_radius_mm));
 }
 
 /* A random double with a wide exponent range, including awkward values:
@@ -185,6 +187,48 @@ START_TEST(binary_round_trip_bit_for_bit) {
   rtf_raydata_free(a);
   rtf_raydata_free(b);
   unlink(path);
+}
+END_TEST
+
+/* A set of rays from a film disc keeps it through both formats (text: two
+ * more plan items; binary: version 2, 16 more header bytes); a set without
+ * one is written as before (binary version 1, 136 header bytes). A text plan
+ * with one of the two items is refused. */
+START_TEST(film_plan_round_trips) {
+  rtf_raydata *a = synthetic(1, RTF_RAYDATA_PLANE), *b;
+  rtf_error e;
+  a->plan.film_distance_mm = 67.768;
+  a->plan.film_radius_mm = 21.633307652783937;
+  char paths[2][160];
+  snprintf(paths[0], sizeof paths[0], "%s", tmpfile_path("f.txt")); /* tmpfile_path's buffer is static */
+  snprintf(paths[1], sizeof paths[1], "%s", tmpfile_path("f.rays"));
+  ck_assert_int_eq(rtf_raydata_write_text(a, paths[0], &e), RTF_OK);
+  ck_assert_int_eq(rtf_raydata_write_bin(a, paths[1], &e), RTF_OK);
+  for (int k = 0; k < 2; k++) {
+    ck_assert_msg(rtf_raydata_load(paths[k], &b, &e) == RTF_OK, "%s", e.msg);
+    assert_same_set(a, b);
+    rtf_raydata_free(b);
+  }
+  char *data;
+  size_t len;
+  ck_assert_int_eq(rtf_read_file(paths[1], &data, &len, &e), RTF_OK);
+  ck_assert_uint_eq(len, 152 + strlen(a->name) + a->n * 101);
+  ck_assert_uint_eq((unsigned char)data[8], 2);
+  rtf_free(data);
+  a->plan.film_radius_mm = 0;
+  ck_assert_int_eq(rtf_raydata_write_bin(a, paths[1], &e), RTF_OK);
+  ck_assert_int_eq(rtf_read_file(paths[1], &data, &len, &e), RTF_OK);
+  ck_assert_uint_eq(len, 136 + strlen(a->name) + a->n * 101);
+  ck_assert_uint_eq((unsigned char)data[8], 1);
+  rtf_free(data);
+  const char *half = "# plan: heights 1 rings 0 angle_factor 18 film_radius_mm 5\n"
+                     "Count x y z dx dy dz x' y' z' dx' dy' dz' err\n"
+                     "1 0 0 0 0 0 1 0 0 0 0 0 1 0\n";
+  ck_assert_int_eq(rtf_raydata_parse_text(half, strlen(half), "half.txt", &b, &e), RTF_EPARSE);
+  ck_assert_ptr_nonnull(strstr(e.msg, "film_distance_mm and film_radius_mm come together"));
+  rtf_raydata_free(a);
+  unlink(paths[0]);
+  unlink(paths[1]);
 }
 END_TEST
 
@@ -428,8 +472,8 @@ START_TEST(malformed_binary_refused) {
   expect_bin_error(d, len - 1, "bytes of ray data, but 200 rays need");
   memcpy(c, d, len); c[1] = 'X';
   expect_bin_error(c, len, "bad magic");
-  memcpy(c, d, len); c[8] = 2;
-  expect_bin_error(c, len, "byte 8: format version 2");
+  memcpy(c, d, len); c[8] = 3; /* versions 1 and 2 are read */
+  expect_bin_error(c, len, "byte 8: format version 3");
   memcpy(c, d, len); c[12] = 1; c[13] = 2; c[14] = 3; c[15] = 4;
   expect_bin_error(c, len, "byte 12: byte-order check 0x04030201");
   memcpy(c, d, len); c[16] ^= 1; /* ray count 201 */
@@ -1106,6 +1150,7 @@ int main(void) {
   tcase_set_timeout(tc, 900); /* timing never decides a test (see Makefile.am) */
   tcase_add_test(tc, text_round_trip_bit_for_bit);
   tcase_add_test(tc, binary_round_trip_bit_for_bit);
+  tcase_add_test(tc, film_plan_round_trips);
   tcase_add_test(tc, zemax_dump_with_crlf_parses);
   tcase_add_test(tc, malformed_text_refused_with_file_line);
   tcase_add_test(tc, metadata_lines_read);

@@ -34,6 +34,17 @@ static const char *usage =
     "                        largest height at which any ray passes, by bisection)\n"
     "  --margin F            widen each height's pupil ellipse by this fraction\n"
     "                        beyond the passing region found (default 0.05)\n"
+    "  --sensor-mm W,H       only the rays a W x H mm sensor (centred on the axis)\n"
+    "                        sends: at each height the pupil is searched among the\n"
+    "                        rays from film points within its half-diagonal (then\n"
+    "                        widened by the margin), and the default --max-height is\n"
+    "                        the largest height such rays pass at; recorded in the\n"
+    "                        file's plan (what rtf choose fits: a lens may pass\n"
+    "                        steeper rays that no film point sends, near grazing or\n"
+    "                        total internal reflection, whose map no polynomial\n"
+    "                        follows)\n"
+    "  --film-distance MM    film to the sensor-side vertex with --sensor-mm\n"
+    "                        (default: focused at 1000 mm from the scene-side vertex)\n"
     "  --input-offset MM     input plane this far in front of the sensor-side vertex,\n"
     "                        toward the film (planeoffsetinput, default 0)\n"
     "  --output-offset MM    output plane this far beyond the scene-side vertex\n"
@@ -86,7 +97,7 @@ static double now(void) {
 int rtf_cmd_trace(int argc, char **argv) {
   const char *cmd = "trace";
   const char *lensname = NULL, *outpath = "-", *format = NULL;
-  double wl = RTF_LENS_REF_WAVELENGTH_NM;
+  double wl = RTF_LENS_REF_WAVELENGTH_NM, film = NAN;
   int bad = 0, progress = 0, verbose = 0, have_sphere = 0, have_surface = 0, surface_auto = 1, boundary = 1;
   double noise_um = 0;
   unsigned long seed = 1;
@@ -125,6 +136,18 @@ int rtf_cmd_trace(int argc, char **argv) {
     } else if (cli_is(a, "--max-height")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--max-height", &bad)) ||
           cli_double(cmd, "--max-height", v, 1e-6, 1e6, &plan.max_height_mm))
+        return RTF_EXIT_USAGE;
+    } else if (cli_is(a, "--sensor-mm")) {
+      double sz[2];
+      size_t ns = 0;
+      if (!(v = cli_value(cmd, argc, argv, &i, "--sensor-mm", &bad)) || cli_doubles(cmd, "--sensor-mm", v, sz, 2, &ns))
+        return RTF_EXIT_USAGE;
+      if (ns != 2 || !(sz[0] > 0) || !(sz[1] > 0))
+        return cli_usage_error(cmd, "--sensor-mm: '%s' must be two positive sizes W,H", v);
+      plan.film_radius_mm = 0.5 * hypot(sz[0], sz[1]);
+    } else if (cli_is(a, "--film-distance")) {
+      if (!(v = cli_value(cmd, argc, argv, &i, "--film-distance", &bad)) ||
+          cli_double(cmd, "--film-distance", v, 1e-6, 1e9, &film))
         return RTF_EXIT_USAGE;
     } else if (cli_is(a, "--margin")) {
       if (!(v = cli_value(cmd, argc, argv, &i, "--margin", &bad)) ||
@@ -191,6 +214,7 @@ int rtf_cmd_trace(int argc, char **argv) {
   if (!lensname) return cli_usage_error(cmd, "no lens given (see 'rtf trace --help')");
   if (have_sphere && have_surface)
     return cli_usage_error(cmd, "--output-sphere and --output-surface exclude each other");
+  if (!isnan(film) && !(plan.film_radius_mm > 0)) return cli_usage_error(cmd, "--film-distance needs --sensor-mm");
   int binary = format ? !strcmp(format, "bin") : ends_with(outpath, ".bin");
   if (cli_output_ok(cmd, "-o", outpath)) return RTF_EXIT_FAIL;
 
@@ -203,6 +227,14 @@ int rtf_cmd_trace(int argc, char **argv) {
     return cli_fail(cmd, &err);
   }
   cli_lens_warnings(cmd, L);
+  if (plan.film_radius_mm > 0) {
+    plan.film_distance_mm = film;
+    if (isnan(film) && rtf_lens_focus(L, wl, 1000, &plan.film_distance_mm, &err)) {
+      rtf_tracer_free(tr);
+      rtf_lens_free(L);
+      return cli_fail(cmd, &err);
+    }
+  }
   if (!have_sphere && cli_output_surface_resolve(cmd, L, wl, surface_auto, &plan)) {
     rtf_tracer_free(tr);
     rtf_lens_free(L);
