@@ -174,10 +174,12 @@ int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *e
 int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err);
 
 /* --- binary format --------------------------------------------------------
- * Little-endian: magic "RTFRAYS\0", u32 version (1), u32 byte-order check
- * 0x01020304, u64 rays, u64 height groups, the metadata, u32 name length and
- * the name, then the twelve double columns (in x..dz, out x..dz), pass as u8
- * and height as u32, each column n long. See raydata_bin.c for the offsets. */
+ * Little-endian: magic "RTFRAYS\0", u32 version (1, or 2 for a set of rays
+ * from a film disc, whose header holds the plan's film distance and radius
+ * too), u32 byte-order check 0x01020304, u64 rays, u64 height groups, the
+ * metadata, u32 name length and the name, then the twelve double columns (in
+ * x..dz, out x..dz), pass as u8 and height as u32, each column n long. See
+ * raydata_bin.c for the offsets. */
 
 /* Parse a binary image from memory. Errors: RTF_EPARSE (bad magic, version,
  * byte order, truncation, sizes that disagree with the counts, values that
