@@ -1,10 +1,15 @@
 /* choose.h: the model sized to the scene: the cheapest model (by operation
  * count per ray) whose errors, in pixels of a given sensor, stay below a
  * tolerance over the part of the image circle that sensor covers (paper
- * sections 6.2 and 6.4). The data set spans only the input-plane heights that
- * rays from the sensor reach; candidates are tried from cheap to dear and the
- * search stops as soon as nothing cheaper can come. The exact lens makes the
- * data set and judges; the fits read only the data (the black-box rule). */
+ * sections 6.2 and 6.4). The data set spans only the rays the sensor sends:
+ * the input-plane heights they reach and, at each, the directions from film
+ * points within the sensor's half-diagonal (raydata.h, film_radius_mm); the
+ * held-out rays leave points of the sensor (rtf_eval_options.film_w_mm).
+ * Candidates are tried from cheap to dear and the search stops as soon as
+ * nothing cheaper can come; when none meets the tolerance and the sparse
+ * ones have stopped improving, the sparse budgets are tried again over a
+ * dictionary of a higher degree. The exact lens makes the data set and
+ * judges; the fits read only the data (the black-box rule). */
 #ifndef RTF_CHOOSE_H
 #define RTF_CHOOSE_H
 
@@ -33,6 +38,11 @@ typedef struct rtf_choose_options {
                                        (default, and NULL: 5, 10, 15, 20, 30, 40, 60, 80,
                                        100, 120, 160: one greedy path serves them all) */
   size_t nbudgets;
+  /* When no model meets the tolerance and the sparse models' position RMS
+   * has stopped falling above it, the dictionary's degree is raised by 6 at
+   * a time up to this, and the sparse budgets tried again (default 21; at or
+   * below base.dictionary_degree: never raised). */
+  int max_dictionary_degree;
   /* What every candidate shares (recipe.h): dictionary degree, parity,
    * ray-pass distance, and the output surface the data set is traced to.
    * Default: rtf_recipe_default. */
@@ -91,6 +101,9 @@ typedef struct rtf_choose_result {
                                  quarter of the tolerance */
   double esf_seed_noise_px;   /* how far the exact ESF points move with other seeds */
   size_t esf_rays_per_pixel;  /* the rays per pixel the ESFs were judged at last */
+  int raised_degree;          /* 0, or the highest dictionary degree the sparse
+                                 budgets were tried again at (options'
+                                 max_dictionary_degree) */
   /* Wall-clock seconds by stage: image circle and field, data set and
    * boundary, the exact ESFs and their noise floor, all candidates. */
   double setup_seconds, data_seconds, reference_seconds, candidates_seconds;
