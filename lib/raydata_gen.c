@@ -37,6 +37,10 @@
 typedef struct gen_geom {
   const rtf_tracer *tr;
   double z0; /* input plane, lens coordinates */
+  /* Rays from a film disc only (plan.film_radius_mm > 0): the film's
+   * distance in front of the input plane, film_gap = film distance - input
+   * offset, and the disc's radius squared; film_r2 = 0 means every ray. */
+  double film_gap, film_r2;
 } gen_geom;
 
 /* Where passing rays were seen at some height: a passing tangent (cx, cy) and
@@ -63,6 +67,12 @@ static void tangent_ray(double y, double z0, double tx, double ty, rtf_ray *r) {
 }
 
 static int gen_passes(const gen_geom *g, double y, double tx, double ty) {
+  /* A ray from the film point (fx, fy) reaches the input point (0, y) with
+   * tangent ((0 - fx), (y - fy)) / film_gap: the film point it comes from. */
+  if (g->film_r2 > 0) {
+    double fx = -g->film_gap * tx, fy = y - g->film_gap * ty;
+    if (!(fx * fx + fy * fy <= g->film_r2)) return 0;
+  }
   rtf_ray in, out;
   tangent_ray(y, g->z0, tx, ty, &in);
   return rtf_tracer_trace(g->tr, &in, &out, NULL) == RTF_RAY_PASS;
@@ -225,9 +235,13 @@ static double field_height(size_t k, size_t nh, double ymax) {
   return k == nh - 1 ? ymax : ymax * (double)k / (double)(nh - 1);
 }
 
-/* Paraxial chief direction at height y: toward the centre of the exit pupil. */
-static double chief_tangent(double y, double z0, double exit_pupil_z) {
-  double L = exit_pupil_z - z0;
+/* Paraxial chief direction at height y: toward the centre of the exit pupil;
+ * with rays from a film disc only, from the film's centre instead (the middle
+ * of the cone those rays fill, which a narrow disc may leave far from the
+ * exit pupil's direction). */
+static double chief_tangent(const gen_geom *g, double y, double exit_pupil_z) {
+  if (g->film_r2 > 0) return y / g->film_gap;
+  double L = exit_pupil_z - g->z0;
   return fabs(L) > 1e-9 ? -y / L : NAN;
 }
 
@@ -241,7 +255,7 @@ static int gen_max_height(const gen_geom *g, double ep_z, const gen_hint *h0, do
   gen_hint lo_hint = *h0, tmp;
   double lo = 0, hi = amax + GEN_MAX_T * fabs(g->z0) + 1;
   for (int k = 0;; k++) {
-    double seeds[2] = {0, chief_tangent(hi, g->z0, ep_z)};
+    double seeds[2] = {0, chief_tangent(g, hi, ep_z)};
     if (!gen_find(g, hi, &lo_hint, seeds, 1, &tmp)) break;
     if (k == 8)
       return rtf_error_set(err, RTF_ENOCONV,
@@ -253,7 +267,7 @@ static int gen_max_height(const gen_geom *g, double ep_z, const gen_hint *h0, do
   }
   while (hi - lo > 1e-9 * hi) {
     double mid = 0.5 * (lo + hi);
-    double seeds[2] = {0, chief_tangent(mid, g->z0, ep_z)};
+    double seeds[2] = {0, chief_tangent(g, mid, ep_z)};
     if (gen_find(g, mid, &lo_hint, seeds, 1, &tmp)) {
       lo = mid;
       lo_hint = tmp;
@@ -280,6 +294,14 @@ static int plan_problem(const rtf_raydata_plan *p, rtf_error *err) {
     return rtf_error_set(err, RTF_EINVAL, "plan: margin %g must lie in [0, 10]", p->margin);
   if (!(isfinite(p->input_offset_mm) && p->input_offset_mm >= 0))
     return rtf_error_set(err, RTF_EINVAL, "plan: input offset %g mm must be >= 0",
+                         p->input_offset_mm);
+  if (!(isfinite(p->film_radius_mm) && p->film_radius_mm >= 0))
+    return rtf_error_set(err, RTF_EINVAL, "plan: film radius %g mm must be >= 0 (0 = every ray)",
+                         p->film_radius_mm);
+  if (p->film_radius_mm > 0 &&
+      !(isfinite(p->film_distance_mm) && p->film_distance_mm > p->input_offset_mm))
+    return rtf_error_set(err, RTF_EINVAL, "plan: film distance %g mm must lie beyond the input "
+                         "plane (offset %g mm) when a film radius is given", p->film_distance_mm,
                          p->input_offset_mm);
   if (!isfinite(p->output_offset_mm))
     return rtf_error_set(err, RTF_EINVAL, "plan: output offset %g mm must be finite",
@@ -317,7 +339,11 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
     o = (rtf_output){RTF_OUTPUT_FRONT, L->thickness, 0};
   rtf_tracer *tr;
   if ((st = rtf_tracer_new(L, wl, &o, &tr, err))) return st;
-  gen_geom g = {tr, 0.0 - plan->input_offset_mm}; /* +0, not -0, at offset 0 */
+  gen_geom g = {tr, 0.0 - plan->input_offset_mm, 0, 0}; /* +0, not -0, at offset 0 */
+  if (plan->film_radius_mm > 0) {
+    g.film_gap = plan->film_distance_mm - plan->input_offset_mm;
+    g.film_r2 = plan->film_radius_mm * plan->film_radius_mm;
+  }
   size_t nh = plan->heights, n = nh * per, steps = 2 * nh, done = 0;
   rtf_raydata *rd = NULL;
   gen_pupil *pupil = rtf_malloc_array(nh, sizeof *pupil);
@@ -348,7 +374,7 @@ int rtf_raydata_generate(const rtf_tracer *tr0, const rtf_raydata_plan *plan, rt
   gen_hint prev = h0;
   for (size_t k = 0; k < nh; k++) {
     double y = field_height(k, nh, ymax);
-    double seeds[4] = {hint_max.cx, hint_max.cy, 0, chief_tangent(y, g.z0, ep_z)};
+    double seeds[4] = {hint_max.cx, hint_max.cy, 0, chief_tangent(&g, y, ep_z)};
     /* The bisection's last passing seed first at the largest height. */
     int last = k == nh - 1 && plan->max_height_mm == 0;
     seed[k].have = gen_find(&g, y, &prev, last ? seeds : seeds + 2, last ? 2 : 1, &seed[k]);
