@@ -181,7 +181,8 @@ void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r
  * the interval and refusals as rtf_raypass_classify_batch decides them for
  * the same values, the ellipse test evaluated in float (its answer can
  * differ from the double one within float rounding of the boundary); other
- * methods answer in double. */
+ * methods (circles, radial, the mask) answer exactly as
+ * rtf_raypass_classify on the float values widened to double. */
 void rtf_raypass_classify_batch_f(const rtf_raypass *rp, size_t n, const float *r,
                                   const float *px, const float *py, uint8_t *out);
 /* A ray whose origin lies on the input plane (any rotation about the axis,
