@@ -10,6 +10,7 @@
 #include <string.h>
 
 #include "alloc.h"
+#include "probe_impl.h"
 
 /* ---- pupil bounds ---- */
 
@@ -25,6 +26,36 @@ void rtf_pupil_free(rtf_pupil *p) {
   if (!p) return;
   rtf_free(p->box);
   rtf_free(p);
+}
+
+typedef struct pupil_ctx {
+  rtf_pupil *p;
+  size_t probes;
+  double za, R0;       /* the aperture plane; the square probed on it */
+  rtf_beam_opts beam;
+} pupil_ctx;
+
+/* The bounds of interval i: the union over its probe radii of the boxes of
+ * their beams, each grown by a cell and a half of the grid that found it
+ * (the grid sees a cell's centre only); all zero when no probe sees light.
+ * The bounds are a min and max, so the order rays are mapped in is moot. */
+static void pupil_interval(void *ctx, rtf_mapblock *bl, size_t i) {
+  const pupil_ctx *c = ctx;
+  rtf_pupil *p = c->p;
+  const size_t np = c->probes;
+  double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
+  for (size_t k = 0; k < np; k++) {
+    double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)p->n;
+    const double film[3] = {r, 0, -p->fd};
+    rtf_beam beam;
+    if (rtf_beam_search(bl, film, c->za, c->R0, &c->beam, &beam, NULL) || !(beam.box[0] <= beam.box[1])) continue;
+    b[0] = fmin(b[0], beam.box[0] - 1.5 * beam.cell);
+    b[1] = fmax(b[1], beam.box[1] + 1.5 * beam.cell);
+    b[2] = fmin(b[2], beam.box[2] - 1.5 * beam.cell);
+    b[3] = fmax(b[3], beam.box[3] + 1.5 * beam.cell);
+  }
+  if (b[0] > b[1]) memset(p->box[i], 0, sizeof p->box[i]);
+  else memcpy(p->box[i], b, sizeof b);
 }
 
 int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_opts *o,
@@ -55,81 +86,14 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
   p->rmax = rmax > 0 ? rmax : 1e-9;
   p->n = n;
   /* The aperture disc bounds passing rays only approximately for a curved
-   * rear surface: probe a square half again as wide. */
-  const double R0 = 1.5 * m->aperture_radius, cell0 = 2 * R0 / (double)g;
-  const double za = m->aperture_z;
-  int nomem = 0;
-  /* Probe rays go to the mapper in blocks (mapper_impl.h: its batched form
-   * where it has one); the bounds are a min and max, so order is moot. */
-#ifdef _OPENMP
-#pragma omp parallel
-#endif
-  {
-    rtf_mapblock bl;
-    int ok = rtf_mapblock_init(&bl, m, NULL) == RTF_OK;
-    if (!ok) {
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      nomem = 1;
-    }
-#ifdef _OPENMP
-#pragma omp for schedule(dynamic, 1)
-#endif
-    for (size_t i = 0; i < n; i++) {
-      double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
-      for (size_t k = 0; ok && k < np; k++) {
-        double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)n;
-        /* Where no probe of the grid passes, the beam may be narrower than
-         * a cell where it crosses the aperture plane (a film close behind a
-         * wide rear element: a phone lens's axial beam is ~0.1 mm wide there,
-         * the cell 0.16 mm): probe again on squares 8 and 64 times smaller
-         * about the axis before calling this film radius dark. Each probe's
-         * box grows by a cell and a half of its own grid (the grid sees a
-         * cell's centre only). */
-        double bk[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX}, *bsave = b;
-        double cell = cell0;
-        for (int lev = 0; lev < 3 && bk[0] > bk[1]; lev++) {
-        const double R = R0 / (lev == 0 ? 1 : lev == 1 ? 8 : 64);
-        cell = 2 * R / (double)g;
-        double *b = bk;
-        for (size_t a = 0; a < g; a++)
-          for (size_t c = 0; c < g; c++) {
-            double x = -R + cell * ((double)a + 0.5), y = -R + cell * ((double)c + 0.5);
-            double o[3] = {r, 0, -fd}, d[3] = {x - r, y, za + fd};
-            double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-            for (int j = 0; j < 3; j++) d[j] /= l;
-            bl.aux[rtf_mapblock_push(&bl, o, d)] = (double)(a * g + c); /* its grid cell */
-            if (bl.n < RTF_MAPPER_BATCH && !(a == g - 1 && c == g - 1)) continue;
-            rtf_mapblock_run(&bl);
-            for (size_t j = 0; j < bl.n; j++) {
-              if (!bl.pass[j]) continue;
-              size_t ja = (size_t)bl.aux[j] / g, jc = (size_t)bl.aux[j] % g;
-              double px = -R + cell * ((double)ja + 0.5), py = -R + cell * ((double)jc + 0.5);
-              if (px < b[0]) b[0] = px;
-              if (px > b[1]) b[1] = px;
-              if (py < b[2]) b[2] = py;
-              if (py > b[3]) b[3] = py;
-            }
-            bl.n = 0;
-          }
-        }
-        if (bk[0] <= bk[1]) {
-          bsave[0] = fmin(bsave[0], bk[0] - 1.5 * cell);
-          bsave[1] = fmax(bsave[1], bk[1] + 1.5 * cell);
-          bsave[2] = fmin(bsave[2], bk[2] - 1.5 * cell);
-          bsave[3] = fmax(bsave[3], bk[3] + 1.5 * cell);
-        }
-      }
-      if (b[0] > b[1]) {
-        p->box[i][0] = p->box[i][1] = p->box[i][2] = p->box[i][3] = 0;
-        continue;
-      }
-      memcpy(p->box[i], b, sizeof b);
-    }
-    rtf_mapblock_free(&bl);
-  }
-  if (nomem) {
+   * rear surface: probe a square half again as wide. Where no probe of its
+   * grid passes, the beam may be narrower than a cell where it crosses the
+   * aperture plane (a film close behind a wide rear element: a phone lens's
+   * axial beam is ~0.1 mm wide there, the cell 0.16 mm): the beam search
+   * probes again on squares 8 and 64 times smaller about the axis before
+   * calling this film radius dark. */
+  pupil_ctx c = {p, np, m->aperture_z, 1.5 * m->aperture_radius, {g, 1, 2, 0, 0}};
+  if (rtf_mapblock_for(m, n, pupil_interval, &c, NULL)) {
     rtf_pupil_free(p);
     return rtf_error_set(err, RTF_ENOMEM, "pupil: out of memory");
   }

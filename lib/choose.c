@@ -19,6 +19,7 @@
 #include "evaluate.h"
 #include "mapper.h"
 #include "metrics.h"
+#include "probe_impl.h"
 #include "trace.h"
 
 #define NLEVELS 3
@@ -115,39 +116,50 @@ static void logf_(const chooser *c, const char *fmt, ...) {
   c->log(c->user, line);
 }
 
-/* The largest input-plane height a ray from the sensor reaches: aim rays from
- * film points at the sensor's corner (and nearer the axis) at a grid over the
- * input plane, keep those the lens passes. */
-static double input_height(const chooser *c, double input_z) {
-  const rtf_lens *L = c->lens;
+/* The largest semi-aperture of the lens: rays that pass cross the vertex
+ * and input planes within it, widened by a film height, which bounds the
+ * squares the probes below search generously. */
+static double widest_aperture(const rtf_lens *L) {
   double R = 0;
   for (size_t i = 0; i < L->nsurf; i++) R = fmax(R, L->surf[i].semi_aperture);
-  /* Rays that pass cross the input plane within the sensor-side aperture
-   * seen from the film, which the largest semi-aperture bounds generously. */
-  R = 1.5 * R + c->hd;
+  return R;
+}
+
+/* The beam from film height h through the plane z, searched on the square
+ * [-R, R]^2 (probe_impl.h) through the exact lens's batched trace. Errors:
+ * RTF_ENOMEM. */
+static int film_beam(const chooser *c, double h, double z, double R, const rtf_beam_opts *o, rtf_beam *beam,
+                     rtf_error *err) {
+  rtf_mapper m;
+  rtf_tracer_mapper(c->tr, &m);
+  rtf_mapblock bl;
+  int st = rtf_mapblock_init(&bl, &m, err);
+  if (st) return rtf_error_prefix(err, st, "choose");
+  const double film[3] = {0, h, -c->film};
+  st = rtf_beam_search(&bl, film, z, R, o, beam, err);
+  rtf_mapblock_free(&bl);
+  return st ? rtf_error_prefix(err, st, "choose") : RTF_OK;
+}
+
+/* The largest input-plane height a ray from the sensor reaches (*hin): aim
+ * rays from film points at the sensor's corner (and nearer the axis) at a
+ * grid over the input plane, keep those the lens passes. A 96 x 96 grid,
+ * refined eightfold for a film point whose beam it barely sees (under 16
+ * cells: a phone lens's beam of about 0.1 mm at its rear element is
+ * narrower than the coarse cell, whose few hits then understate how far
+ * the beam reaches), over the whole square where it sees none. */
+static int input_height(const chooser *c, double input_z, double *hin, rtf_error *err) {
+  const double R = 1.5 * widest_aperture(c->lens) + c->hd;
+  const rtf_beam_opts o = {96, 16, 1, 1, 0};
   double best = 0;
   for (int f = 0; f < 3; f++) {
-    double h = c->hd * (f == 0 ? 1 : f == 1 ? 0.5 : 0);
-    /* A 96 x 96 grid, and one eight times finer for a film point whose beam
-     * it barely sees (under 16 cells: a phone lens's beam of about 0.1 mm at
-     * its rear element is narrower than the coarse cell, whose few hits then
-     * understate how far the beam reaches). */
-    for (int k = 96, seen = 0; k <= 768 && seen < 16; k *= 8) {
-      seen = 0;
-      for (int a = 0; a < k; a++)
-        for (int b = 0; b < k; b++) {
-          double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
-          rtf_ray in = {{0, h, -c->film}, {qx, qy - h, input_z + c->film}}, out;
-          double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-          for (int j = 0; j < 3; j++) in.d[j] /= l;
-          if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) {
-            best = fmax(best, hypot(qx, qy));
-            seen++;
-          }
-        }
-    }
+    rtf_beam beam;
+    int st = film_beam(c, c->hd * (f == 0 ? 1 : f == 1 ? 0.5 : 0), input_z, R, &o, &beam, err);
+    if (st) return st;
+    best = fmax(best, beam.rmax);
   }
-  return best;
+  *hin = best;
+  return RTF_OK;
 }
 
 /* Where a curve sampled at n window positions crosses `level`: NAN unless
@@ -214,41 +226,37 @@ static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_e
   return RTF_OK;
 }
 
-/* Does any ray from film height h pass the lens? A 64 x 64 grid toward a
- * disc on the sensor-side vertex plane that holds every passing ray, and
- * where it sees nothing a grid eight times finer: a lens whose beam there
- * is narrower than the coarse cell (a phone lens's, about 0.1 mm at a 3 mm
- * rear element) would otherwise look dark. */
-static int film_point_passes(const chooser *c, double h) {
-  const rtf_lens *L = c->lens;
-  double R = 0;
-  for (size_t i = 0; i < L->nsurf; i++) R = fmax(R, L->surf[i].semi_aperture);
-  R = 1.5 * R + h;
-  for (int k = 64; k <= 512; k *= 8)
-    for (int a = 0; a < k; a++)
-      for (int b = 0; b < k; b++) {
-        double qx = R * (2.0 * (a + 0.5) / k - 1), qy = R * (2.0 * (b + 0.5) / k - 1);
-        rtf_ray in = {{0, h, -c->film}, {qx, qy - h, c->film}}, out;
-        double l = sqrt(in.d[0] * in.d[0] + in.d[1] * in.d[1] + in.d[2] * in.d[2]);
-        for (int j = 0; j < 3; j++) in.d[j] /= l;
-        if (rtf_tracer_trace(c->tr, &in, &out, NULL) == RTF_RAY_PASS) return 1;
-      }
-  return 0;
+/* Does any ray from film height h pass the lens (*passes)? A 64 x 64 grid
+ * toward a square on the sensor-side vertex plane that holds every passing
+ * ray, and where it sees nothing a grid eight times finer: a lens whose
+ * beam there is narrower than the coarse cell (a phone lens's, about 0.1 mm
+ * at a 3 mm rear element) would otherwise look dark. */
+static int film_point_passes(const chooser *c, double h, int *passes, rtf_error *err) {
+  const rtf_beam_opts o = {64, 1, 1, 1, 1};
+  rtf_beam beam;
+  int st = film_beam(c, h, 0, 1.5 * widest_aperture(c->lens) + h, &o, &beam, err);
+  *passes = !st && beam.hits > 0;
+  return st;
 }
 
-/* The image circle's radius on the film (mm): the largest film height from
- * which some ray passes, bisected below `hd` to 1e-4 of it; hd itself when
- * light reaches it, 0 when not even the axis sees any. */
-static double image_circle(const chooser *c, double hd) {
-  if (film_point_passes(c, hd)) return hd;
-  if (!film_point_passes(c, 0)) return 0;
+/* The image circle's radius on the film (*r, mm): the largest film height
+ * from which some ray passes, bisected below `hd` to 1e-4 of it; hd itself
+ * when light reaches it, 0 when not even the axis sees any. */
+static int image_circle(const chooser *c, double hd, double *r, rtf_error *err) {
+  int lit, st;
+  *r = hd;
+  if ((st = film_point_passes(c, hd, &lit, err)) || lit) return st;
+  *r = 0;
+  if ((st = film_point_passes(c, 0, &lit, err)) || !lit) return st;
   double lo = 0, hi = hd;
   while (hi - lo > 1e-4 * hd) {
     double mid = 0.5 * (lo + hi);
-    if (film_point_passes(c, mid)) lo = mid;
+    if ((st = film_point_passes(c, mid, &lit, err))) return st;
+    if (lit) lo = mid;
     else hi = mid;
   }
-  return lo;
+  *r = lo;
+  return RTF_OK;
 }
 
 static int make_reference(chooser *c, rtf_error *err) {
@@ -621,7 +629,8 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
    * lens lights (its corners get no light at all), and say so. */
   res->sensor_half_diagonal_mm = c.hd;
   double tstage = now_s();
-  double circle = image_circle(&c, c.hd);
+  double circle;
+  if ((st = image_circle(&c, c.hd, &circle, err))) goto done;
   if (!(circle > 0)) {
     st = rtf_error_set(err, RTF_EINVAL, "choose: no light reaches the film axis (film %g mm)", c.film);
     goto done;
@@ -633,7 +642,8 @@ int rtf_choose_model(const rtf_lens *lens, const rtf_choose_options *o, rtf_choo
     res->clipped = 1;
     c.hd = circle;
   }
-  double hin = input_height(&c, -o->plan.input_offset_mm);
+  double hin;
+  if ((st = input_height(&c, -o->plan.input_offset_mm, &hin, err))) goto done;
   if (!(hin > 0)) {
     st = rtf_error_set(err, RTF_EINVAL, "choose: no ray from the sensor (half-diagonal %g mm, film %g mm) "
                        "passes the lens", c.hd, c.film);

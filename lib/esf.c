@@ -11,6 +11,7 @@
 #include "alloc.h"
 #include "camera.h"
 #include "esf_impl.h"
+#include "probe_impl.h"
 #include "rng.h"
 
 void rtf_esf_opts_default(rtf_esf_opts *o) {
@@ -145,45 +146,35 @@ static void compute_pixel(const void *ctx, rtf_mapblock *bl, size_t i, double *w
   *wb_out = wb;
 }
 
-int rtf_esf_over_positions(const rtf_mapper *m, size_t n, const double *pos, double field_mm,
-                           rtf_esf_pixel_fn f, const void *ctx, double *esf, rtf_error *err) {
-  int nomem = 0;
-  size_t none = n; /* the first position through which no ray passes */
-#ifdef _OPENMP
-#pragma omp parallel
-#endif
-  {
-    rtf_mapblock bl;
-    int ok = rtf_mapblock_init(&bl, m, NULL) == RTF_OK;
-    if (!ok) {
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      nomem = 1;
-    }
-#ifdef _OPENMP
-#pragma omp for schedule(dynamic, 1)
-#endif
-    for (size_t i = 0; i < n; i++) {
-      esf[i] = NAN;
-      if (!ok) continue;
-      double wa = 0, wb = 0;
-      bl.n = 0;
-      f(ctx, &bl, i, &wa, &wb);
-      if (wa > 0) esf[i] = wb / wa;
-      else {
+typedef struct positions_ctx {
+  rtf_esf_pixel_fn f;
+  const void *ctx;
+  double *esf;
+  size_t none; /* the first position through which no ray passes */
+} positions_ctx;
+
+static void position_item(void *ctx, rtf_mapblock *bl, size_t i) {
+  positions_ctx *c = ctx;
+  double wa = 0, wb = 0;
+  c->f(c->ctx, bl, i, &wa, &wb);
+  if (wa > 0) c->esf[i] = wb / wa;
+  else {
 #ifdef _OPENMP
 #pragma omp critical(rtf_esf_none)
 #endif
-        if (i < none) none = i;
-      }
-    }
-    rtf_mapblock_free(&bl);
+    if (i < c->none) c->none = i;
   }
-  if (nomem) return rtf_error_set(err, RTF_ENOMEM, "esf: out of memory for a block of rays");
-  if (none < n)
+}
+
+int rtf_esf_over_positions(const rtf_mapper *m, size_t n, const double *pos, double field_mm,
+                           rtf_esf_pixel_fn f, const void *ctx, double *esf, rtf_error *err) {
+  for (size_t i = 0; i < n; i++) esf[i] = NAN;
+  positions_ctx c = {f, ctx, esf, n};
+  if (rtf_mapblock_for(m, n, position_item, &c, NULL))
+    return rtf_error_set(err, RTF_ENOMEM, "esf: out of memory for a block of rays");
+  if (c.none < n)
     return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from some film positions, the first at "
-                         "%g mm (field height %g mm)", pos[none], field_mm);
+                         "%g mm (field height %g mm)", pos[c.none], field_mm);
   return RTF_OK;
 }
 
