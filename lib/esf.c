@@ -48,11 +48,8 @@ static int push_cast(rtf_mapblock *bl, const rtf_pupil *pu, const rtf_esf_opts *
   double q[3];
   double area = rtf_pupil_sample(pu, f[0], f[1], u, v, q);
   if (!(area > 0)) return 0;
-  double org[3] = {f[0], f[1], -o->film_distance_mm}, d[3], l2 = 0;
-  for (int i = 0; i < 3; i++) d[i] = q[i] - org[i], l2 += d[i] * d[i];
-  double l = sqrt(l2);
-  for (int i = 0; i < 3; i++) d[i] /= l;
-  bl->aux[rtf_mapblock_push(bl, org, d)] = area;
+  const double org[3] = {f[0], f[1], -o->film_distance_mm};
+  bl->aux[rtf_mapblock_push_toward(bl, org, q)] = area;
   return 1;
 }
 
@@ -274,10 +271,8 @@ int rtf_esf_focus(const rtf_mapper *m, double zo, double *film, rtf_error *err) 
 /* Queue the ray from film (fx, fy) toward (qx, qy, disc_z). */
 static size_t push_disc(rtf_mapblock *bl, const rtf_esf_opts *o, double disc_z, double fx, double fy,
                         double qx, double qy) {
-  double org[3] = {fx, fy, -o->film_distance_mm}, d[3] = {qx - fx, qy - fy, disc_z + o->film_distance_mm};
-  double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-  for (int j = 0; j < 3; j++) d[j] /= l;
-  return rtf_mapblock_push(bl, org, d);
+  const double org[3] = {fx, fy, -o->film_distance_mm}, q[3] = {qx, qy, disc_z};
+  return rtf_mapblock_push_toward(bl, org, q);
 }
 
 /* Queued ray j after the block ran: its weight (0 when vignetted) and, when

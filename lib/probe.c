@@ -89,11 +89,8 @@ int rtf_beam_search(rtf_mapblock *b, const double film[3], double z, double R, c
     out->cell = 2 * R / (double)k;
     for (size_t a = s.lo[0]; a <= s.hi[0]; a++)
       for (size_t c = s.lo[1]; c <= s.hi[1]; c++) {
-        const double x = cell_centre(R, k, a), y = cell_centre(R, k, c);
-        double d[3] = {x - film[0], y - film[1], z - film[2]};
-        const double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-        for (int j = 0; j < 3; j++) d[j] /= l;
-        b->aux[rtf_mapblock_push(b, film, d)] = (double)(a * k + c); /* its cell */
+        const double q[3] = {cell_centre(R, k, a), cell_centre(R, k, c), z};
+        b->aux[rtf_mapblock_push_toward(b, film, q)] = (double)(a * k + c); /* its cell */
         out->rays++;
         if (b->n == RTF_MAPPER_BATCH && take(b, R, k, o, out, &hit)) return RTF_OK;
       }

@@ -6,10 +6,19 @@
 #ifndef RTF_PROBE_IMPL_H
 #define RTF_PROBE_IMPL_H
 
+#include <math.h>
 #include <stddef.h>
 
 #include "error.h"
 #include "mapper_impl.h"
+
+/* Queue the ray from o toward the point q; returns its index in the block. */
+static inline size_t rtf_mapblock_push_toward(rtf_mapblock *b, const double o[3], const double q[3]) {
+  double d[3] = {q[0] - o[0], q[1] - o[1], q[2] - o[2]};
+  const double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+  for (int j = 0; j < 3; j++) d[j] /= l;
+  return rtf_mapblock_push(b, o, d);
+}
 
 /* One item of rtf_mapblock_for: `b` is the calling thread's block, empty
  * (b->n == 0) when f is called; f leaves it empty too. */
