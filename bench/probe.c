@@ -64,7 +64,7 @@ static double searched(const probe *p) {
   rtf_mapblock bl;
   rtf_error e;
   if (rtf_mapblock_init(&bl, &m, &e)) die(&e);
-  const rtf_beam_opts o = p->yes_no ? (rtf_beam_opts){64, 1, 1, 1, 1} : (rtf_beam_opts){96, 16, 1, 1, 0};
+  const rtf_beam_opts o = p->yes_no ? (rtf_beam_opts){64, 1, 1, 1, 1, NULL} : (rtf_beam_opts){96, 16, 1, 1, 0, NULL};
   const double film[3] = {0, p->h, -p->film};
   rtf_beam b;
   if (rtf_beam_search(&bl, film, p->z, p->R, &o, &b, &e)) die(&e);

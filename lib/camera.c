@@ -18,7 +18,7 @@ struct rtf_pupil {
   const rtf_mapper *m;
   double fd;          /* film distance */
   double rmax;        /* largest film radius covered */
-  size_t n;
+  size_t n, grid;
   double (*box)[4];   /* per interval: x0, x1, y0, y1 in the frame where the film point is on +x */
 };
 
@@ -28,34 +28,73 @@ void rtf_pupil_free(rtf_pupil *p) {
   rtf_free(p);
 }
 
+/* The pupil's probes. Neighbouring intervals share their end radii, so
+ * each distinct probe radius j is searched once: interval i's probes are
+ * radii i (np - 1) .. (i + 1) (np - 1) (np > 1), or radius i alone. */
 typedef struct pupil_ctx {
   rtf_pupil *p;
   size_t probes;
   double za, R0;       /* the aperture plane; the square probed on it */
-  rtf_beam_opts beam;
+  double (*raw)[5];    /* per radius: its beam's box (x0 > x1: dark) and the cell that found it */
+  const size_t *redo;  /* the second pass: dark radii near lit ones */
+  double (*again)[5];  /* and what it finds for them */
 } pupil_ctx;
 
-/* The bounds of interval i: the union over its probe radii of the boxes of
- * their beams, each grown by a cell and a half of the grid that found it
- * (the grid sees a cell's centre only); all zero when no probe sees light.
- * The bounds are a min and max, so the order rays are mapped in is moot. */
-static void pupil_interval(void *ctx, rtf_mapblock *bl, size_t i) {
+static int lit(const double r[5]) { return r[0] <= r[1]; }
+
+static size_t probe_radii(size_t n, size_t np) { return np > 1 ? n * (np - 1) + 1 : n; }
+
+static double probe_radius(const rtf_pupil *p, size_t np, size_t j) {
+  if (np == 1) return p->rmax * ((double)j + 0.5) / (double)p->n;
+  const size_t i = j / (np - 1), k = j % (np - 1);
+  return p->rmax * ((double)i + (double)k / (double)(np - 1)) / (double)p->n;
+}
+
+/* The beam of film radius r into out (box, cell). */
+static void probe_beam(const pupil_ctx *c, rtf_mapblock *bl, double r, const rtf_beam_opts *o, double out[5]) {
+  const double film[3] = {r, 0, -c->p->fd};
+  rtf_beam beam;
+  if (rtf_beam_search(bl, film, c->za, c->R0, o, &beam, NULL)) beam.box[0] = 1, beam.box[1] = 0;
+  memcpy(out, beam.box, sizeof beam.box);
+  out[4] = beam.cell;
+}
+
+/* First pass: the grid, and where it sees nothing the squares 8 and 64
+ * times smaller about the axis. */
+static void pupil_probe(void *ctx, rtf_mapblock *bl, size_t j) {
   const pupil_ctx *c = ctx;
-  rtf_pupil *p = c->p;
-  const size_t np = c->probes;
-  double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
-  for (size_t k = 0; k < np; k++) {
-    double r = p->rmax * ((double)i + (np > 1 ? (double)k / (double)(np - 1) : 0.5)) / (double)p->n;
-    const double film[3] = {r, 0, -p->fd};
-    rtf_beam beam;
-    if (rtf_beam_search(bl, film, c->za, c->R0, &c->beam, &beam, NULL) || !(beam.box[0] <= beam.box[1])) continue;
-    b[0] = fmin(b[0], beam.box[0] - 1.5 * beam.cell);
-    b[1] = fmax(b[1], beam.box[1] + 1.5 * beam.cell);
-    b[2] = fmin(b[2], beam.box[2] - 1.5 * beam.cell);
-    b[3] = fmax(b[3], beam.box[3] + 1.5 * beam.cell);
+  const rtf_beam_opts o = {c->p->grid, 1, 2, 0, 0, NULL};
+  probe_beam(c, bl, probe_radius(c->p, c->probes, j), &o, c->raw[j]);
+}
+
+/* Second pass, for dark radius j next to or between lit ones: the beam
+ * moves with the film point, so it is sought on the finer grid over the
+ * nearest lit radii's boxes (one of them, widened radially by the radius
+ * step, at the edge of the light); into out. */
+static void reprobe(const pupil_ctx *c, rtf_mapblock *bl, size_t j, double out[5]) {
+  const size_t nr = probe_radii(c->p->n, c->probes);
+  size_t lo = j, hi = j;
+  while (lo > 0 && !lit(c->raw[--lo])) {}
+  while (hi + 1 < nr && !lit(c->raw[++hi])) {}
+  const int below = lit(c->raw[lo]), above = lit(c->raw[hi]);
+  const double r = probe_radius(c->p, c->probes, j);
+  double hint[4] = {INFINITY, -INFINITY, INFINITY, -INFINITY};
+  for (int side = 0; side < 2; side++) {
+    const size_t m = side ? hi : lo;
+    if (!(side ? above : below)) continue;
+    const double *b = c->raw[m], step = below && above ? 0 : fabs(r - probe_radius(c->p, c->probes, m));
+    hint[0] = fmin(hint[0], b[0] - step);
+    hint[1] = fmax(hint[1], b[1] + step);
+    hint[2] = fmin(hint[2], b[2]);
+    hint[3] = fmax(hint[3], b[3]);
   }
-  if (b[0] > b[1]) memset(p->box[i], 0, sizeof p->box[i]);
-  else memcpy(p->box[i], b, sizeof b);
+  const rtf_beam_opts o = {c->p->grid, 1, 1, 0, 0, hint};
+  probe_beam(c, bl, r, &o, out);
+}
+
+static void pupil_reprobe(void *ctx, rtf_mapblock *bl, size_t q) {
+  const pupil_ctx *c = ctx;
+  reprobe(c, bl, c->redo[q], c->again[q]);
 }
 
 int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_opts *o,
@@ -85,15 +124,59 @@ int rtf_pupil_new(const rtf_mapper *m, double fd, double rmax, const rtf_pupil_o
   p->fd = fd;
   p->rmax = rmax > 0 ? rmax : 1e-9;
   p->n = n;
+  p->grid = g;
   /* The aperture disc bounds passing rays only approximately for a curved
    * rear surface: probe a square half again as wide. Where no probe of its
    * grid passes, the beam may be narrower than a cell where it crosses the
    * aperture plane (a film close behind a wide rear element: a phone lens's
-   * axial beam is ~0.1 mm wide there, the cell 0.16 mm): the beam search
-   * probes again on squares 8 and 64 times smaller about the axis before
-   * calling this film radius dark. */
-  pupil_ctx c = {p, np, m->aperture_z, 1.5 * m->aperture_radius, {g, 1, 2, 0, 0}};
-  if (rtf_mapblock_for(m, n, pupil_interval, &c, NULL)) {
+   * beam is ~0.1 mm wide there, the cell 0.16 mm). */
+  const size_t nr = probe_radii(n, np);
+  pupil_ctx c = {p, np, m->aperture_z, 1.5 * m->aperture_radius, rtf_malloc_array(nr, sizeof *c.raw), NULL, NULL};
+  size_t *redo = rtf_malloc_array(nr, sizeof *redo), nredo = 0;
+  int st = !c.raw || !redo || rtf_mapblock_for(m, nr, pupil_probe, &c, NULL);
+  if (!st) {
+    /* dark radii between lit ones, or beside one */
+    size_t first = nr, last = nr;
+    for (size_t j = 0; j < nr; j++)
+      if (lit(c.raw[j])) last = j, first = first < nr ? first : j;
+    for (size_t j = 0; first < nr && j < nr; j++)
+      if (!lit(c.raw[j]) && j + 1 >= first && j <= last + 1) redo[nredo++] = j;
+    c.redo = redo;
+    if (nredo && !(c.again = rtf_malloc_array(nredo, sizeof *c.again))) st = 1;
+    if (!st && nredo) st = rtf_mapblock_for(m, nredo, pupil_reprobe, &c, NULL);
+    for (size_t q = 0; !st && q < nredo; q++) memcpy(c.raw[redo[q]], c.again[q], sizeof *c.again);
+    /* and on from the edges of the light, a radius at a time, while the
+     * beam is found beside the last one found */
+    rtf_mapblock bl;
+    if (!st && nredo && rtf_mapblock_init(&bl, m, NULL)) st = 1;
+    else if (!st && nredo) {
+      for (size_t j = last + 2; j < nr && lit(c.raw[j - 1]); j++) reprobe(&c, &bl, j, c.raw[j]);
+      for (size_t j = first >= 2 ? first - 2 : nr; j < nr && lit(c.raw[j + 1]); j = j ? j - 1 : nr)
+        reprobe(&c, &bl, j, c.raw[j]);
+      rtf_mapblock_free(&bl);
+    }
+  }
+  /* Interval i: the union of its probes' boxes, each grown by a cell and a
+   * half of the grid that found it (the grid sees a cell's centre only);
+   * all zero when no probe sees light. */
+  for (size_t i = 0; !st && i < n; i++) {
+    double b[4] = {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX};
+    const size_t j0 = np > 1 ? i * (np - 1) : i, j1 = np > 1 ? j0 + np - 1 : i;
+    for (size_t j = j0; j <= j1; j++) {
+      const double *r = c.raw[j];
+      if (!lit(r)) continue;
+      b[0] = fmin(b[0], r[0] - 1.5 * r[4]);
+      b[1] = fmax(b[1], r[1] + 1.5 * r[4]);
+      b[2] = fmin(b[2], r[2] - 1.5 * r[4]);
+      b[3] = fmax(b[3], r[3] + 1.5 * r[4]);
+    }
+    if (b[0] > b[1]) memset(p->box[i], 0, sizeof p->box[i]);
+    else memcpy(p->box[i], b, sizeof b);
+  }
+  rtf_free(c.raw);
+  rtf_free(c.again);
+  rtf_free(redo);
+  if (st) {
     rtf_pupil_free(p);
     return rtf_error_set(err, RTF_ENOMEM, "pupil: out of memory");
   }

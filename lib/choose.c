@@ -150,7 +150,7 @@ static int film_beam(const chooser *c, double h, double z, double R, const rtf_b
  * the beam reaches), over the whole square where it sees none. */
 static int input_height(const chooser *c, double input_z, double *hin, rtf_error *err) {
   const double R = 1.5 * widest_aperture(c->lens) + c->hd;
-  const rtf_beam_opts o = {96, 16, 1, 1, 0};
+  const rtf_beam_opts o = {96, 16, 1, 1, 0, NULL};
   double best = 0;
   for (int f = 0; f < 3; f++) {
     rtf_beam beam;
@@ -232,7 +232,7 @@ static int measure_reference(chooser *c, const rtf_mapper *m, size_t rays, rtf_e
  * beam there is narrower than the coarse cell (a phone lens's, about 0.1 mm
  * at a 3 mm rear element) would otherwise look dark. */
 static int film_point_passes(const chooser *c, double h, int *passes, rtf_error *err) {
-  const rtf_beam_opts o = {64, 1, 1, 1, 1};
+  const rtf_beam_opts o = {64, 1, 1, 1, 1, NULL};
   rtf_beam beam;
   int st = film_beam(c, h, 0, 1.5 * widest_aperture(c->lens) + h, &o, &beam, err);
   *passes = !st && beam.hits > 0;

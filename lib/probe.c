@@ -69,6 +69,20 @@ static int take(rtf_mapblock *b, double R, size_t k, const rtf_beam_opts *o, rtf
   return o->first_hit && out->hits > 0;
 }
 
+/* Probe the cells of span s of the k-cell lattice; 1 when the search stops
+ * at a first hit. */
+static int probe_span(rtf_mapblock *b, const double film[3], double z, double R, size_t k, const span *s,
+                      const rtf_beam_opts *o, rtf_beam *out, span *hit) {
+  for (size_t a = s->lo[0]; a <= s->hi[0]; a++)
+    for (size_t c = s->lo[1]; c <= s->hi[1]; c++) {
+      const double q[3] = {cell_centre(R, k, a), cell_centre(R, k, c), z};
+      b->aux[rtf_mapblock_push_toward(b, film, q)] = (double)(a * k + c); /* its cell */
+      out->rays++;
+      if (b->n == RTF_MAPPER_BATCH && take(b, R, k, o, out, hit)) return 1;
+    }
+  return b->n && take(b, R, k, o, out, hit);
+}
+
 int rtf_beam_search(rtf_mapblock *b, const double film[3], double z, double R, const rtf_beam_opts *o,
                     rtf_beam *out, rtf_error *err) {
   *out = (rtf_beam){0, 0, 0, 0, {DBL_MAX, -DBL_MAX, DBL_MAX, -DBL_MAX}, 0};
@@ -82,19 +96,26 @@ int rtf_beam_search(rtf_mapblock *b, const double film[3], double z, double R, c
   const size_t g = o->grid;
   size_t k = g;
   span s = {{0, 0}, {g - 1, g - 1}};
+  int hinted = 0;
   for (int lev = 0;; lev++) {
-    span hit = {{0, 0}, {0, 0}};
-    out->hits = 0;
+    span hit;
     out->level = lev;
     out->cell = 2 * R / (double)k;
-    for (size_t a = s.lo[0]; a <= s.hi[0]; a++)
-      for (size_t c = s.lo[1]; c <= s.hi[1]; c++) {
-        const double q[3] = {cell_centre(R, k, a), cell_centre(R, k, c), z};
-        b->aux[rtf_mapblock_push_toward(b, film, q)] = (double)(a * k + c); /* its cell */
-        out->rays++;
-        if (b->n == RTF_MAPPER_BATCH && take(b, R, k, o, out, &hit)) return RTF_OK;
+    /* A beam cut by the edge of a part of the lattice (a window, the cells
+     * about a hint or coarse hits) goes on beyond it: probe again over a
+     * part grown there by its own width, until the beam lies inside. */
+    for (;;) {
+      hit = (span){{0, 0}, {0, 0}};
+      out->hits = 0;
+      if (probe_span(b, film, z, R, k, &s, o, out, &hit)) return RTF_OK;
+      int grown = 0;
+      for (int q = 0; q < 2 && out->hits; q++) {
+        const size_t w = s.hi[q] - s.lo[q] + 1;
+        if (hit.lo[q] == s.lo[q] && s.lo[q] > 0) s.lo[q] = s.lo[q] > w ? s.lo[q] - w : 0, grown = 1;
+        if (hit.hi[q] == s.hi[q] && s.hi[q] < k - 1) s.hi[q] = s.hi[q] + w < k - 1 ? s.hi[q] + w : k - 1, grown = 1;
       }
-    if (b->n && take(b, R, k, o, out, &hit)) return RTF_OK;
+      if (!grown) break;
+    }
     if (out->hits >= o->min_hits || lev == o->levels) return RTF_OK;
     /* the next level: the cells eight times smaller */
     const size_t k2 = 8 * k;
@@ -103,7 +124,16 @@ int rtf_beam_search(rtf_mapblock *b, const double film[3], double z, double R, c
         s.lo[q] = 8 * (hit.lo[q] >= 2 ? hit.lo[q] - 2 : 0);
         s.hi[q] = 8 * (hit.hi[q] + 2 < k ? hit.hi[q] + 2 : k - 1) + 7;
       }
-    else if (lev < o->whole_levels)
+    else if (o->hint && !hinted) {
+      hinted = 1;
+      const double cell2 = 2 * R / (double)k2;
+      for (int q = 0; q < 2; q++) {
+        const double lo = floor((o->hint[2 * q] + R) / cell2) - 16, hi = floor((o->hint[2 * q + 1] + R) / cell2) + 16;
+        if (!(lo <= hi) || hi < 0 || lo > (double)(k2 - 1)) return RTF_OK; /* outside the square */
+        s.lo[q] = lo > 0 ? (size_t)lo : 0;
+        s.hi[q] = hi < (double)(k2 - 1) ? (size_t)hi : k2 - 1;
+      }
+    } else if (lev < o->whole_levels)
       s = (span){{0, 0}, {k2 - 1, k2 - 1}};
     else
       for (int q = 0; q < 2; q++) s.lo[q] = k2 / 2 - g / 2, s.hi[q] = s.lo[q] + g - 1;

@@ -37,7 +37,12 @@ int rtf_mapblock_for(const rtf_mapper *m, size_t n, rtf_mapblock_item_fn f, void
  * whose cell is eight times smaller: over the coarse hits' cells and two
  * cells around them when there are some; over the whole square when there
  * are none, for the first whole_levels such levels; and beyond them only a
- * window of grid x grid cells about the square's centre (the axis). A level's
+ * window of grid x grid cells about the square's centre (the axis); with a
+ * hint, the first level that sees nothing is followed by one over the hint.
+ * Where the beam reaches the edge of the part of a lattice probed, that part
+ * grows there by its own width and is probed again, until the beam lies
+ * inside it (or the part reaches the square's edge).
+ * A level's
  * lattice points are those of the whole square's lattice at that level, so
  * a refinement repeats no level's rays and finds what the whole finer
  * lattice would wherever the beam lies within the coarse hits' cells. */
@@ -47,6 +52,9 @@ typedef struct rtf_beam_opts {
   int levels;        /* finer levels at most after the first (0..3) */
   int whole_levels;  /* of those, how many may search the whole square */
   int first_hit;     /* a yes/no question: stop at the first passing ray */
+  const double *hint; /* or NULL: x0, x1, y0, y1 where the beam is likely (a neighbouring film
+                         point's); the first level that sees nothing is followed by one over
+                         these bounds and two cells of the level around them, before any other */
 } rtf_beam_opts;
 
 typedef struct rtf_beam {

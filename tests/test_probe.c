@@ -62,7 +62,7 @@ START_TEST(narrow_beam_found_on_the_finer_lattice) {
   beam_disc(f, z, &cx, &cy, &rho);
   ck_assert(fabs(rho - 0.05) < 1e-12);
   rtf_beam b;
-  search(&m, f, z, R, (rtf_beam_opts){64, 4, 1, 1, 0}, &b);
+  search(&m, f, z, R, (rtf_beam_opts){64, 4, 1, 1, 0, NULL}, &b);
   ck_assert_int_eq(b.level, 1);
   const double cell = 2 * R / 512;
   ck_assert_double_eq_tol(b.cell, cell, 1e-15);
@@ -92,10 +92,10 @@ START_TEST(few_hits_refine_about_them) {
   double cx, cy, rho;
   beam_disc(f, z, &cx, &cy, &rho); /* radius 0.3 mm: about 8 cells of 0.19 mm */
   rtf_beam coarse, zoom, whole;
-  search(&m, f, z, R, (rtf_beam_opts){64, 1, 0, 0, 0}, &coarse);
+  search(&m, f, z, R, (rtf_beam_opts){64, 1, 0, 0, 0, NULL}, &coarse);
   ck_assert(coarse.hits > 0 && coarse.hits < 16);
-  search(&m, f, z, R, (rtf_beam_opts){64, 16, 1, 1, 0}, &zoom);
-  search(&m, f, z, R, (rtf_beam_opts){512, 1, 0, 0, 0}, &whole);
+  search(&m, f, z, R, (rtf_beam_opts){64, 16, 1, 1, 0, NULL}, &zoom);
+  search(&m, f, z, R, (rtf_beam_opts){512, 1, 0, 0, 0, NULL}, &whole);
   ck_assert_int_eq(zoom.level, 1);
   ck_assert_uint_eq(zoom.hits, whole.hits);
   ck_assert(zoom.hits > 100); /* pi (0.3 / 0.0234)^2 = 516 */
@@ -114,14 +114,40 @@ START_TEST(dark_levels_beyond_whole_search_about_the_axis) {
   const double R = 6, z = -D + 0.05; /* beam radius 0.005 mm: under the 8x cell of 0.023 mm */
   const double on[3] = {0, 0, -D}, off[3] = {1.2, 0, -D};
   rtf_beam b;
-  search(&m, on, z, R, (rtf_beam_opts){64, 1, 2, 0, 0}, &b);
+  search(&m, on, z, R, (rtf_beam_opts){64, 1, 2, 0, 0, NULL}, &b);
   ck_assert_int_eq(b.level, 2);
   ck_assert(b.hits > 0);
   ck_assert(b.rmax < 0.005);
   ck_assert_uint_eq(b.rays, 3 * 64 * 64); /* three g x g lattices */
-  search(&m, off, z, R, (rtf_beam_opts){64, 1, 2, 0, 0}, &b);
+  search(&m, off, z, R, (rtf_beam_opts){64, 1, 2, 0, 0, NULL}, &b);
   ck_assert_uint_eq(b.hits, 0);
   ck_assert(b.box[0] > b.box[1] && b.rmax == 0);
+}
+END_TEST
+
+/* A hint (where a neighbouring film point's beam was) leads the first dark
+ * level to a finer lattice over it, where the window about the axis sees
+ * nothing; a hint away from the beam finds nothing. */
+START_TEST(hint_leads_to_an_off_axis_beam) {
+  rtf_mapper m = thin_mapper();
+  const double R = 6, z = -D + 0.5, f[3] = {1.3, -0.7, -D};
+  double cx, cy, rho;
+  beam_disc(f, z, &cx, &cy, &rho);
+  /* the beam of a film point 0.1 mm nearer the axis, as a hint */
+  const double near[4] = {cx - 0.1 - rho, cx - 0.1 + rho, cy - rho, cy + rho};
+  rtf_beam b;
+  search(&m, f, z, R, (rtf_beam_opts){64, 1, 1, 0, 0, NULL}, &b);
+  ck_assert_uint_eq(b.hits, 0);
+  search(&m, f, z, R, (rtf_beam_opts){64, 1, 1, 0, 0, near}, &b);
+  ck_assert_int_eq(b.level, 1);
+  ck_assert_uint_eq(b.hits, centres_in_disc(R, 512, cx, cy, rho));
+  ck_assert(b.rays < 64 * 64 + 64 * 64); /* the hint and 16 fine cells around it */
+  const double away[4] = {-3, -2.5, 2, 2.5};
+  search(&m, f, z, R, (rtf_beam_opts){64, 1, 1, 0, 0, away}, &b);
+  ck_assert_uint_eq(b.hits, 0);
+  const double outside[4] = {7, 8, 0, 1}; /* beyond the square: nothing probed there */
+  search(&m, f, z, R, (rtf_beam_opts){64, 1, 1, 0, 0, outside}, &b);
+  ck_assert_uint_eq(b.rays, 64 * 64);
 }
 END_TEST
 
@@ -131,10 +157,10 @@ START_TEST(first_hit_and_dark) {
   rtf_mapper m = thin_mapper();
   const double f[3] = {0, 0, -D};
   rtf_beam b;
-  search(&m, f, 0, 6, (rtf_beam_opts){64, 1, 1, 1, 1}, &b);
+  search(&m, f, 0, 6, (rtf_beam_opts){64, 1, 1, 1, 1, NULL}, &b);
   ck_assert(b.hits >= 1 && b.rays <= RTF_MAPPER_BATCH * ((64 * 64 / 2) / RTF_MAPPER_BATCH + 1));
   const double far[3] = {40, 0, -D}; /* its beam at z = -D + 1 is about x = 39.2 */
-  search(&m, far, -D + 1, 6, (rtf_beam_opts){16, 1, 1, 1, 0}, &b);
+  search(&m, far, -D + 1, 6, (rtf_beam_opts){16, 1, 1, 1, 0, NULL}, &b);
   ck_assert_uint_eq(b.hits, 0);
   ck_assert_uint_eq(b.rays, 16 * 16 + 128 * 128);
   ck_assert(b.box[0] > b.box[1] && b.rmax == 0);
@@ -148,13 +174,13 @@ START_TEST(bad_options) {
   ck_assert_int_eq(rtf_mapblock_init(&bl, &m, &err), RTF_OK);
   const double f[3] = {0, 0, -D};
   rtf_beam b;
-  const rtf_beam_opts bad[] = {{0, 1, 0, 0, 0}, {5000, 1, 0, 0, 0}, {8, 1, 4, 0, 0}, {8, 1, 1, 2, 0}, {8, 1, -1, 0, 0}};
+  const rtf_beam_opts bad[] = {{0, 1, 0, 0, 0, NULL}, {5000, 1, 0, 0, 0, NULL}, {8, 1, 4, 0, 0, NULL}, {8, 1, 1, 2, 0, NULL}, {8, 1, -1, 0, 0, NULL}};
   for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
     ck_assert_int_eq(rtf_beam_search(&bl, f, 0, 6, &bad[i], &b, &err), RTF_EINVAL);
     ck_assert(strstr(err.msg, "beam: grid") != NULL);
     ck_assert_int_eq(rtf_beam_search(&bl, f, 0, 6, &bad[i], &b, NULL), RTF_EINVAL);
   }
-  const rtf_beam_opts ok = {8, 1, 0, 0, 0};
+  const rtf_beam_opts ok = {8, 1, 0, 0, 0, NULL};
   ck_assert_int_eq(rtf_beam_search(&bl, f, 0, 6, NULL, &b, NULL), RTF_EINVAL);
   ck_assert_int_eq(rtf_beam_search(&bl, f, -D, 6, &ok, &b, &err), RTF_EINVAL); /* plane at the film */
   ck_assert(strstr(err.msg, "from the film point") != NULL);
@@ -253,16 +279,45 @@ START_TEST(pupil_holds_the_axial_beam) {
 }
 END_TEST
 
+/* Off the axis the same beam is narrower than the coarse cell everywhere
+ * (its grid's centres lie 0.117 mm from the axis line, the beam 0.05 mm
+ * wide), and the squares about the axis do not reach it: the second pass
+ * finds it beside the lit radii near the axis and walks out from there, so
+ * every film radius up to 3 mm gets a box that holds its beam. */
+START_TEST(pupil_follows_the_beam_off_axis) {
+  rtf_mapper m = thin_mapper();
+  m.aperture_z = -D + 0.5;
+  rtf_pupil *p;
+  rtf_error err;
+  rtf_pupil_opts po = {16, 64, 3};
+  const double rmax = 3;
+  ck_assert_int_eq(rtf_pupil_new(&m, D, rmax, &po, &p, &err), RTF_OK);
+  for (int i = 0; i < 16; i++)
+    for (int k = 0; k < 3; k++) {
+      double fx = rmax / 16 * (i + k / 2.0), q0[3], q1[3];
+      if (k == 2) fx = nextafter(fx, 0); /* the interval's own end */
+      ck_assert_msg(rtf_pupil_sample(p, fx, 0, 0, 0, q0) > 0, "film radius %g mm dark", fx);
+      rtf_pupil_sample(p, fx, 0, 1, 1, q1);
+      double cx = fx * (1 - 0.5 / D), rho = 0.05;
+      ck_assert_msg(q0[0] <= cx - rho && q1[0] >= cx + rho && q0[1] <= -rho && q1[1] >= rho,
+                    "film radius %g: box [%g, %g] x [%g, %g], beam %g +- %g", fx, q0[0], q1[0], q0[1], q1[1], cx, rho);
+    }
+  rtf_pupil_free(p);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("probe");
   TCase *t = tcase_create("probe");
   tcase_add_test(t, narrow_beam_found_on_the_finer_lattice);
   tcase_add_test(t, few_hits_refine_about_them);
   tcase_add_test(t, dark_levels_beyond_whole_search_about_the_axis);
+  tcase_add_test(t, hint_leads_to_an_off_axis_beam);
   tcase_add_test(t, first_hit_and_dark);
   tcase_add_test(t, bad_options);
   tcase_add_test(t, mapblock_for_items_and_out_of_memory);
   tcase_add_test(t, pupil_holds_the_axial_beam);
+  tcase_add_test(t, pupil_follows_the_beam_off_axis);
   suite_add_tcase(s, t);
   return tcheck_run(s);
 }
