@@ -230,11 +230,17 @@ START_TEST(mapblock_for_items_and_out_of_memory) {
   st = rtf_mapblock_for(&m, N, item, &c, NULL);
   rtf_alloc_fail_after(-1);
   ck_assert_int_eq(st, RTF_ENOMEM);
-  /* and through the pupil bounds that use it: RTF_ENOMEM, nothing built */
-  for (long k = 0; k < 4; k++) {
+  /* and through the pupil bounds that use it, with dark radii to search
+   * again (the aperture plane close to the film, as below): every failed
+   * allocation is RTF_ENOMEM with nothing built, until none fails */
+  m.aperture_z = -D + 0.5;
+  const rtf_pupil_opts po = {16, 64, 3};
+  long k = 0;
+  for (;; k++) {
+    ck_assert(k < 200);
     rtf_pupil *p = (rtf_pupil *)&st;
     rtf_alloc_fail_after(k);
-    st = rtf_pupil_new(&m, D, 3, NULL, &p, &err);
+    st = rtf_pupil_new(&m, D, 3, &po, &p, &err);
     rtf_alloc_fail_after(-1);
     if (st == RTF_OK) {
       rtf_pupil_free(p);
@@ -244,6 +250,7 @@ START_TEST(mapblock_for_items_and_out_of_memory) {
     ck_assert_ptr_null(p);
     ck_assert(strstr(err.msg, "pupil: out of memory") != NULL);
   }
+  ck_assert(k >= 6); /* the pupil, its boxes, two work arrays, a block, the second pass's */
 }
 END_TEST
 
