@@ -69,6 +69,21 @@ typedef struct rtf_raydata_plan {
   double sphere_centre_mm;  /* sphere only: centre from the scene-side vertex */
   rtf_raydata_progress progress; /* optional */
   void *progress_user;
+  /* Rays from a sensor only (default 0: the whole pupil of every height):
+   * with film_radius_mm > 0, each height's pupil is searched among the rays
+   * that come from the film disc of that radius (centred on the axis,
+   * film_distance_mm behind the sensor-side vertex, beyond the input plane),
+   * so the polar grid covers what such a sensor sends through the lens, with
+   * the margin, and not the rays of film points beyond it. Every ray of the
+   * grid is still traced and labelled by the lens. Rays steeper than any the
+   * sensor sends may meet the lens where its map is singular (the Tessar's
+   * pass beyond 31 degrees is bounded by total internal reflection at its
+   * second element, where the exit angle turns with an infinite derivative),
+   * which no polynomial follows. Recorded by both formats when set (the
+   * text plan line's film_distance_mm and film_radius_mm, binary version 2);
+   * a set without it is written as before. */
+  double film_distance_mm;  /* film to the sensor-side vertex, > input_offset_mm */
+  double film_radius_mm;    /* > 0: the sensor's half-diagonal; 0: no restriction */
 } rtf_raydata_plan;
 
 /* A ray data set, structure of arrays. Lengths are `n`; in.n == out.n == n.
@@ -159,10 +174,12 @@ int rtf_raydata_write_text(const rtf_raydata *rd, const char *path, rtf_error *e
 int rtf_raydata_print_text(const rtf_raydata *rd, FILE *fp, rtf_error *err);
 
 /* --- binary format --------------------------------------------------------
- * Little-endian: magic "RTFRAYS\0", u32 version (1), u32 byte-order check
- * 0x01020304, u64 rays, u64 height groups, the metadata, u32 name length and
- * the name, then the twelve double columns (in x..dz, out x..dz), pass as u8
- * and height as u32, each column n long. See raydata_bin.c for the offsets. */
+ * Little-endian: magic "RTFRAYS\0", u32 version (1, or 2 for a set of rays
+ * from a film disc, whose header holds the plan's film distance and radius
+ * too), u32 byte-order check 0x01020304, u64 rays, u64 height groups, the
+ * metadata, u32 name length and the name, then the twelve double columns (in
+ * x..dz, out x..dz), pass as u8 and height as u32, each column n long. See
+ * raydata_bin.c for the offsets. */
 
 /* Parse a binary image from memory. Errors: RTF_EPARSE (bad magic, version,
  * byte order, truncation, sizes that disagree with the counts, values that
