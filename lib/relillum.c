@@ -15,6 +15,7 @@
 
 #include "alloc.h"
 #include "mapper_impl.h"
+#include "probe_impl.h"
 
 void rtf_relillum_options_default(rtf_relillum_options *opt) {
   opt->grid = RTF_RELILLUM_GRID;
@@ -259,6 +260,28 @@ static void mapper_pass(prober *p, size_t n, const double *x, uint8_t *ok) {
   }
 }
 
+/* One film height of rtf_relillum_mapper, through the calling thread's block
+ * of rays (rtf_mapblock_for). */
+typedef struct ri_job {
+  const rtf_mapper *m;
+  const double *heights;
+  double film_z, radius;
+  size_t grid;
+  double *ri;
+  int failed; /* an integration ran out of memory */
+} ri_job;
+
+static void ri_item(void *ctx, rtf_mapblock *b, size_t i) {
+  ri_job *j = ctx;
+  prober p = {mapper_pass, j->heights[i], j->film_z, j->m->aperture_z - j->film_z, 0, NULL, b};
+  if (integrate(&p, 0, 0, j->radius, j->grid, &j->ri[i]) != RTF_OK) {
+#ifdef _OPENMP
+#pragma omp atomic write
+#endif
+    j->failed = 1;
+  }
+}
+
 int rtf_relillum_mapper(const rtf_mapper *m, double film_distance, size_t n,
                         const double *heights, const rtf_relillum_options *opt, double *ri,
                         rtf_error *err) {
@@ -276,19 +299,9 @@ int rtf_relillum_mapper(const rtf_mapper *m, double film_distance, size_t n,
                          "relillum: film at z = %g must lie behind the input (z = %g) and the "
                          "aperture disc (z = %g, radius %g)",
                          film_z, m->input_z, m->aperture_z, m->aperture_radius);
-  double radius = m->aperture_radius * opt->margin;
-  int failed = 0;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(dynamic) reduction(| : failed)
-#endif
-  for (size_t i = 0; i < n; i++) {
-    rtf_mapblock b;
-    prober p = {mapper_pass, heights[i], film_z, m->aperture_z - film_z, 0, NULL, &b};
-    ri[i] = 0;
-    failed |= rtf_mapblock_init(&b, m, NULL) != RTF_OK ||
-              integrate(&p, 0, 0, radius, opt->grid, &ri[i]) != RTF_OK;
-    rtf_mapblock_free(&b);
-  }
+  ri_job job = {m, heights, film_z, m->aperture_radius * opt->margin, opt->grid, ri, 0};
+  for (size_t i = 0; i < n; i++) ri[i] = 0;
+  const int failed = rtf_mapblock_for(m, n, ri_item, &job, NULL) != RTF_OK || job.failed;
   if (failed) return rtf_error_set(err, RTF_ENOMEM, "relillum: out of memory");
   return normalise(n, ri, opt->normalise, err);
 }
