@@ -11,6 +11,7 @@
 #include "alloc.h"
 #include "camera.h"
 #include "esf_impl.h"
+#include "probe_impl.h"
 #include "rng.h"
 
 void rtf_esf_opts_default(rtf_esf_opts *o) {
@@ -47,11 +48,8 @@ static int push_cast(rtf_mapblock *bl, const rtf_pupil *pu, const rtf_esf_opts *
   double q[3];
   double area = rtf_pupil_sample(pu, f[0], f[1], u, v, q);
   if (!(area > 0)) return 0;
-  double org[3] = {f[0], f[1], -o->film_distance_mm}, d[3], l2 = 0;
-  for (int i = 0; i < 3; i++) d[i] = q[i] - org[i], l2 += d[i] * d[i];
-  double l = sqrt(l2);
-  for (int i = 0; i < 3; i++) d[i] /= l;
-  bl->aux[rtf_mapblock_push(bl, org, d)] = area;
+  const double org[3] = {f[0], f[1], -o->film_distance_mm};
+  bl->aux[rtf_mapblock_push_toward(bl, org, q)] = area;
   return 1;
 }
 
@@ -145,45 +143,35 @@ static void compute_pixel(const void *ctx, rtf_mapblock *bl, size_t i, double *w
   *wb_out = wb;
 }
 
-int rtf_esf_over_positions(const rtf_mapper *m, size_t n, const double *pos, double field_mm,
-                           rtf_esf_pixel_fn f, const void *ctx, double *esf, rtf_error *err) {
-  int nomem = 0;
-  size_t none = n; /* the first position through which no ray passes */
-#ifdef _OPENMP
-#pragma omp parallel
-#endif
-  {
-    rtf_mapblock bl;
-    int ok = rtf_mapblock_init(&bl, m, NULL) == RTF_OK;
-    if (!ok) {
-#ifdef _OPENMP
-#pragma omp atomic write
-#endif
-      nomem = 1;
-    }
-#ifdef _OPENMP
-#pragma omp for schedule(dynamic, 1)
-#endif
-    for (size_t i = 0; i < n; i++) {
-      esf[i] = NAN;
-      if (!ok) continue;
-      double wa = 0, wb = 0;
-      bl.n = 0;
-      f(ctx, &bl, i, &wa, &wb);
-      if (wa > 0) esf[i] = wb / wa;
-      else {
+typedef struct positions_ctx {
+  rtf_esf_pixel_fn f;
+  const void *ctx;
+  double *esf;
+  size_t none; /* the first position through which no ray passes */
+} positions_ctx;
+
+static void position_item(void *ctx, rtf_mapblock *bl, size_t i) {
+  positions_ctx *c = ctx;
+  double wa = 0, wb = 0;
+  c->f(c->ctx, bl, i, &wa, &wb);
+  if (wa > 0) c->esf[i] = wb / wa;
+  else {
 #ifdef _OPENMP
 #pragma omp critical(rtf_esf_none)
 #endif
-        if (i < none) none = i;
-      }
-    }
-    rtf_mapblock_free(&bl);
+    if (i < c->none) c->none = i;
   }
-  if (nomem) return rtf_error_set(err, RTF_ENOMEM, "esf: out of memory for a block of rays");
-  if (none < n)
+}
+
+int rtf_esf_over_positions(const rtf_mapper *m, size_t n, const double *pos, double field_mm,
+                           rtf_esf_pixel_fn f, const void *ctx, double *esf, rtf_error *err) {
+  for (size_t i = 0; i < n; i++) esf[i] = NAN;
+  positions_ctx c = {f, ctx, esf, n};
+  if (rtf_mapblock_for(m, n, position_item, &c, NULL))
+    return rtf_error_set(err, RTF_ENOMEM, "esf: out of memory for a block of rays");
+  if (c.none < n)
     return rtf_error_set(err, RTF_EINVAL, "esf: no ray passes from some film positions, the first at "
-                         "%g mm (field height %g mm)", pos[none], field_mm);
+                         "%g mm (field height %g mm)", pos[c.none], field_mm);
   return RTF_OK;
 }
 
@@ -283,10 +271,8 @@ int rtf_esf_focus(const rtf_mapper *m, double zo, double *film, rtf_error *err) 
 /* Queue the ray from film (fx, fy) toward (qx, qy, disc_z). */
 static size_t push_disc(rtf_mapblock *bl, const rtf_esf_opts *o, double disc_z, double fx, double fy,
                         double qx, double qy) {
-  double org[3] = {fx, fy, -o->film_distance_mm}, d[3] = {qx - fx, qy - fy, disc_z + o->film_distance_mm};
-  double l = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-  for (int j = 0; j < 3; j++) d[j] /= l;
-  return rtf_mapblock_push(bl, org, d);
+  const double org[3] = {fx, fy, -o->film_distance_mm}, q[3] = {qx, qy, disc_z};
+  return rtf_mapblock_push_toward(bl, org, q);
 }
 
 /* Queued ray j after the block ran: its weight (0 when vignetted) and, when
