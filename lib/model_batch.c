@@ -208,63 +208,83 @@ AVX2 static inline uint32_t pack4(__m256i v) {
   return (uint32_t)_mm_cvtsi128_si32(by);
 }
 
+/* The domain's constants as vectors, made once before a loop (consts read
+ * through a pointer would be reloaded after every byte store). */
+typedef struct dvec {
+  __m256d one, zero, zin, hmax, dx0, dx1, dy0, dy1, pd;
+} dvec;
+
+AVX2 static inline dvec dvec_of(const consts *c) {
+  const dvec v = {_mm256_set1_pd(1),      _mm256_setzero_pd(),    _mm256_set1_pd(c->zin),
+                  _mm256_set1_pd(c->hmax), _mm256_set1_pd(c->dx0), _mm256_set1_pd(c->dx1),
+                  _mm256_set1_pd(c->dy0),  _mm256_set1_pd(c->dy1), _mm256_set1_pd(c->pd)};
+  return v;
+}
+
+/* A block's arrays as locals of the caller (byte stores could alias the
+ * block, and would make the compiler reload every pointer per step). */
+typedef struct dom_io {
+  const double *ox, *oy, *oz, *dx, *dy, *dz;
+  double *r, *dxr, *dyr, *ux, *uy, *px, *py;
+} dom_io;
+
+static inline dom_io dom_io_of(const block *b) {
+  const dom_io io = {b->ox, b->oy, b->oz, b->dx, b->dy, b->dz, b->r,
+                     b->dxr, b->dyr, b->ux, b->uy, b->px, b->py};
+  return io;
+}
+
+/* Rays i .. i + 3 to the input plane, rotated to the y axis and tested
+ * against the domain (pass1_scalar's arithmetic): stores r, the rotated
+ * directions, the rotation (ux, uy) and the query point (px, py); *out is
+ * the lanes outside the domain, *back those not travelling forward. */
+__attribute__((target("avx2"), always_inline)) static inline void domain4(
+    const dvec *v, const dom_io *io, size_t i, __m256d *out, __m256d *back) {
+  const __m256d Dx = _mm256_loadu_pd(io->dx + i), Dy = _mm256_loadu_pd(io->dy + i),
+                Dz = _mm256_loadu_pd(io->dz + i);
+  const __m256d idz = _mm256_div_pd(v->one, Dz);
+  const __m256d t = _mm256_mul_pd(_mm256_sub_pd(v->zin, _mm256_loadu_pd(io->oz + i)), idz);
+  const __m256d x = _mm256_add_pd(_mm256_loadu_pd(io->ox + i), _mm256_mul_pd(t, Dx));
+  const __m256d y = _mm256_add_pd(_mm256_loadu_pd(io->oy + i), _mm256_mul_pd(t, Dy));
+  const __m256d rr = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
+  const __m256d ir = _mm256_div_pd(v->one, rr), on = _mm256_cmp_pd(rr, v->zero, _CMP_GT_OQ);
+  /* on the axis (1, 0): pbrt-v4's 90 degree turn, as rtf_model_input */
+  const __m256d a = _mm256_blendv_pd(v->one, _mm256_mul_pd(x, ir), on);
+  const __m256d bb = _mm256_and_pd(on, _mm256_mul_pd(y, ir));
+  const __m256d dxr = _mm256_sub_pd(_mm256_mul_pd(Dx, bb), _mm256_mul_pd(Dy, a));
+  const __m256d dyr = _mm256_add_pd(_mm256_mul_pd(Dx, a), _mm256_mul_pd(Dy, bb));
+  __m256d o = _mm256_cmp_pd(rr, v->hmax, _CMP_GT_OQ);
+  o = _mm256_or_pd(o, _mm256_cmp_pd(dxr, v->dx0, _CMP_LT_OQ));
+  o = _mm256_or_pd(o, _mm256_cmp_pd(dxr, v->dx1, _CMP_GT_OQ));
+  o = _mm256_or_pd(o, _mm256_cmp_pd(dyr, v->dy0, _CMP_LT_OQ));
+  o = _mm256_or_pd(o, _mm256_cmp_pd(dyr, v->dy1, _CMP_GT_OQ));
+  *out = o;
+  *back = _mm256_cmp_pd(Dz, v->zero, _CMP_NGT_UQ);
+  const __m256d aa = _mm256_mul_pd(v->pd, idz);
+  _mm256_storeu_pd(io->r + i, rr);
+  _mm256_storeu_pd(io->dxr + i, dxr);
+  _mm256_storeu_pd(io->dyr + i, dyr);
+  _mm256_storeu_pd(io->ux + i, a);
+  _mm256_storeu_pd(io->uy + i, bb);
+  _mm256_storeu_pd(io->px + i, _mm256_mul_pd(aa, dxr));
+  _mm256_storeu_pd(io->py + i, _mm256_add_pd(rr, _mm256_mul_pd(aa, dyr)));
+}
+
 AVX2 static void pass1_avx2(const consts *c, block *b) {
-  /* locals: byte stores could alias the block, and would make the
-   * compiler reload every pointer per step */
   size_t const Ln = b->n;
-  const double * const Lox = b->ox;
-  const double * const Loy = b->oy;
-  const double * const Loz = b->oz;
-  const double * const Ldx = b->dx;
-  const double * const Ldy = b->dy;
-  const double * const Ldz = b->dz;
-  uint8_t * const Lpre = b->pre;
-  double * const Lr = b->r;
-  double * const Ldxr = b->dxr;
-  double * const Ldyr = b->dyr;
-  double * const Lux = b->ux;
-  double * const Luy = b->uy;
-  double * const Lpx = b->px;
-  double * const Lpy = b->py;
-  const __m256d one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(), zin = _mm256_set1_pd(c->zin),
-                hmax = _mm256_set1_pd(c->hmax), dx0 = _mm256_set1_pd(c->dx0),
-                dx1 = _mm256_set1_pd(c->dx1), dy0 = _mm256_set1_pd(c->dy0),
-                dy1 = _mm256_set1_pd(c->dy1), pd = _mm256_set1_pd(c->pd);
+  uint8_t *const Lpre = b->pre;
+  const dom_io io = dom_io_of(b);
+  const dvec dv = dvec_of(c);
   size_t i = 0;
   for (; i + 4 <= Ln; i += 4) {
-    const __m256d Dx = _mm256_loadu_pd(Ldx + i), Dy = _mm256_loadu_pd(Ldy + i),
-                  Dz = _mm256_loadu_pd(Ldz + i);
-    const __m256d idz = _mm256_div_pd(one, Dz);
-    const __m256d t = _mm256_mul_pd(_mm256_sub_pd(zin, _mm256_loadu_pd(Loz + i)), idz);
-    const __m256d x = _mm256_add_pd(_mm256_loadu_pd(Lox + i), _mm256_mul_pd(t, Dx));
-    const __m256d y = _mm256_add_pd(_mm256_loadu_pd(Loy + i), _mm256_mul_pd(t, Dy));
-    const __m256d rr = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
-    const __m256d ir = _mm256_div_pd(one, rr), on = _mm256_cmp_pd(rr, zero, _CMP_GT_OQ);
-    /* on the axis (1, 0): pbrt-v4's 90 degree turn, as rtf_model_input */
-    const __m256d a = _mm256_blendv_pd(one, _mm256_mul_pd(x, ir), on);
-    const __m256d bb = _mm256_and_pd(on, _mm256_mul_pd(y, ir));
-    const __m256d dxr = _mm256_sub_pd(_mm256_mul_pd(Dx, bb), _mm256_mul_pd(Dy, a));
-    const __m256d dyr = _mm256_add_pd(_mm256_mul_pd(Dx, a), _mm256_mul_pd(Dy, bb));
-    __m256d out = _mm256_cmp_pd(rr, hmax, _CMP_GT_OQ);
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx0, _CMP_LT_OQ));
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx1, _CMP_GT_OQ));
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy0, _CMP_LT_OQ));
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy1, _CMP_GT_OQ));
+    __m256d out, back;
+    domain4(&dv, &io, i, &out, &back);
     /* backward wins over refused */
-    const __m256i back = _mm256_castpd_si256(_mm256_cmp_pd(Dz, zero, _CMP_NGT_UQ));
     const __m256i code = _mm256_blendv_epi8(
         _mm256_and_si256(_mm256_castpd_si256(out), _mm256_set1_epi64x(RTF_MODEL_REFUSED)),
-        _mm256_set1_epi64x(RTF_MODEL_BACKWARD), back);
+        _mm256_set1_epi64x(RTF_MODEL_BACKWARD), _mm256_castpd_si256(back));
     const uint32_t w = pack4(code);
     memcpy(Lpre + i, &w, 4);
-    _mm256_storeu_pd(Lr + i, rr);
-    _mm256_storeu_pd(Ldxr + i, dxr);
-    _mm256_storeu_pd(Ldyr + i, dyr);
-    _mm256_storeu_pd(Lux + i, a);
-    _mm256_storeu_pd(Luy + i, bb);
-    const __m256d aa = _mm256_mul_pd(pd, idz);
-    _mm256_storeu_pd(Lpx + i, _mm256_mul_pd(aa, dxr));
-    _mm256_storeu_pd(Lpy + i, _mm256_add_pd(rr, _mm256_mul_pd(aa, dyr)));
   }
   pass1_scalar(c, b, i);
 }
@@ -317,15 +337,10 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
     const int cmax) {
   const rp_q Q = rp_q_of(qf), *const q = &Q;
   size_t const Ln = b->n;
-  const double *const Lox = b->ox, *const Loy = b->oy, *const Loz = b->oz, *const Ldx = b->dx,
-               *const Ldy = b->dy, *const Ldz = b->dz;
   uint8_t *const Lst = b->st, *const Lkeep = b->keep;
-  double *const Lux = b->ux, *const Luy = b->uy;
   double *const Lcr = b->cr, *const Lcdx = b->cdx, *const Lcdy = b->cdy;
-  const __m256d one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(), zin = _mm256_set1_pd(c->zin),
-                hmax = _mm256_set1_pd(c->hmax), dx0 = _mm256_set1_pd(c->dx0),
-                dx1 = _mm256_set1_pd(c->dx1), dy0 = _mm256_set1_pd(c->dy0),
-                dy1 = _mm256_set1_pd(c->dy1), pd = _mm256_set1_pd(c->pd);
+  const dom_io io = dom_io_of(b);
+  const dvec dv = dvec_of(c);
   const __m256d vig = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_VIGNETTED)),
                 refc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_REFUSED)),
                 backc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_BACKWARD));
@@ -336,35 +351,10 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   /* the divisions and square root first; the query's lookups, its test
    * and the packing in loops of their own */
   for (i = 0; i < n4; i += 4) {
-    const __m256d Dx = _mm256_loadu_pd(Ldx + i), Dy = _mm256_loadu_pd(Ldy + i),
-                  Dz = _mm256_loadu_pd(Ldz + i);
-    const __m256d idz = _mm256_div_pd(one, Dz);
-    const __m256d t = _mm256_mul_pd(_mm256_sub_pd(zin, _mm256_loadu_pd(Loz + i)), idz);
-    const __m256d x = _mm256_add_pd(_mm256_loadu_pd(Lox + i), _mm256_mul_pd(t, Dx));
-    const __m256d y = _mm256_add_pd(_mm256_loadu_pd(Loy + i), _mm256_mul_pd(t, Dy));
-    const __m256d rr = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
-    const __m256d ir = _mm256_div_pd(one, rr), on = _mm256_cmp_pd(rr, zero, _CMP_GT_OQ);
-    /* on the axis (1, 0): pbrt-v4's 90 degree turn, as rtf_model_input */
-    const __m256d a = _mm256_blendv_pd(one, _mm256_mul_pd(x, ir), on);
-    const __m256d bb = _mm256_and_pd(on, _mm256_mul_pd(y, ir));
-    const __m256d dxr = _mm256_sub_pd(_mm256_mul_pd(Dx, bb), _mm256_mul_pd(Dy, a));
-    const __m256d dyr = _mm256_add_pd(_mm256_mul_pd(Dx, a), _mm256_mul_pd(Dy, bb));
-    __m256d out = _mm256_cmp_pd(rr, hmax, _CMP_GT_OQ);
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx0, _CMP_LT_OQ));
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dxr, dx1, _CMP_GT_OQ));
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy0, _CMP_LT_OQ));
-    out = _mm256_or_pd(out, _mm256_cmp_pd(dyr, dy1, _CMP_GT_OQ));
-    const __m256d back = _mm256_cmp_pd(Dz, zero, _CMP_NGT_UQ);
+    __m256d out, back;
+    domain4(&dv, &io, i, &out, &back);
     /* backward wins over refused; 0 where the domain lets the ray on */
     _mm256_storeu_pd(Lcode + i, _mm256_blendv_pd(_mm256_and_pd(out, refc), backc, back));
-    const __m256d aa = _mm256_mul_pd(pd, idz);
-    _mm256_storeu_pd(Lr + i, rr);
-    _mm256_storeu_pd(Ldxr + i, dxr);
-    _mm256_storeu_pd(Ldyr + i, dyr);
-    _mm256_storeu_pd(Lux + i, a);
-    _mm256_storeu_pd(Luy + i, bb);
-    _mm256_storeu_pd(Lpx + i, _mm256_mul_pd(aa, dxr));
-    _mm256_storeu_pd(Lpy + i, _mm256_add_pd(rr, _mm256_mul_pd(aa, dyr)));
   }
   /* the radial query's first half over the block before its second, as
    * its own batched query does */
