@@ -607,11 +607,17 @@ static int explain_none(const rtf_choose_options *o, const rtf_choose_candidate 
   double low = INFINITY;
   for (size_t i = 0; i < n; i++)
     if (cand[i].pos_rms_px <= tol) low = fmin(low, cand[i].esf_shift_px);
+  if (!isfinite(low))
+    return rtf_error_set(err, RTF_ERANGE,
+                         "choose: no model meets %g px on %g um pixels: the position RMS did (%.3g px, %s), but "
+                         "the ESF of those models does not reach its 10/50/90 %% levels within 1.5 tolerances of "
+                         "the exact ESF's: the ray-pass function's edge moves them (another --raypass may do)",
+                         tol, pum, bp, lp);
   return rtf_error_set(err, RTF_ERANGE,
                        "choose: no model meets %g px on %g um pixels: the position RMS did (%.3g px, %s), but the "
                        "ESF point shift of those models stays at %.3g px or more: the ray-pass function's edge "
                        "moves the 10/90 %% points (another --raypass may do), or pixels of %.3g um or more would",
-                       tol, pum, bp, lp, low, isfinite(low) ? low * pum / tol : NAN);
+                       tol, pum, bp, lp, low, low * pum / tol);
 }
 
 /* The sparse candidates of one ray-pass method over the dictionary of

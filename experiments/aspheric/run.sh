@@ -54,8 +54,14 @@ copts="$sensor --heights 17 --rings 12 --rays-per-pixel 1000 --esf-points 41 --e
   "$rtf" choose "$lens" $copts -o "$work/$lens.chosen-strict.json" 2>&1 >/dev/null | grep 'no model meets' |
     sed 's/^rtf choose: //' || true
 } >"$res/$lens.choose.txt"
+# (a lens whose aspheres have no spherical twin, a sphere of the vertex
+# curvature not reaching the clear aperture, has no such comparison: said
+# on stderr, no file)
 if [ -n "${BENCH_ASPHERE:-}" ]; then
-  "$BENCH_ASPHERE" "$lens" >"$res/$lens.bench-asphere.txt"
+  "$BENCH_ASPHERE" "$lens" >"$work/$lens.bench-asphere.txt" 2>"$work/$lens.bench-asphere.log" &&
+    cp "$work/$lens.bench-asphere.txt" "$res/$lens.bench-asphere.txt" ||
+    { echo "aspheric: $lens: no bench/asphere comparison: $(cat "$work/$lens.bench-asphere.log")" >&2
+      rm -f "$res/$lens.bench-asphere.txt"; }
 fi
 done
 # The single commands, at small sizes, on the published lens. Its sweep is not

@@ -71,7 +71,7 @@ choose() {
   echo "$1,${2%,*},${2#*,},$4,$3,$label,$ops,$lp,$es,$en,$rays,$ncand,$(( $(date +%s) - t0 ))" >>"$out"
 }
 start=$(date +%s)
-for lens in dgauss28deg inversetelephoto petzval cooke40deg tessar wideangle200deg fisheye10mm phone-asph-test; do
+for lens in dgauss28deg inversetelephoto petzval cooke40deg tessar wideangle200deg fisheye10mm phone-asph-test us7535658; do
   s=$(sensor "$lens")
   choose "$lens" "${s% *}" 2 "${s#* }"
 done
