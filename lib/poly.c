@@ -1071,8 +1071,8 @@ int rtf_polyeval_write_c_float(const rtf_polyeval *ev, const char *name,
  * and the middle and outer sums are NV named variables each, so that they
  * live in registers (the outer sum, touched once per middle sum, may spill).
  * The operations and their order are those of rtf_polyeval_one, so both give
- * the same bits unless the compiler contracts multiply-adds (it does in the
- * AVX2 loops). Power-table rows are filled only up to the largest power in
+ * the same bits on 16-byte vectors; the AVX2 loops fuse every multiply-add
+ * (MADD below). Power-table rows are filled only up to the largest power in
  * use. */
 typedef double vdouble __attribute__((vector_size(16)));
 typedef float vfloat __attribute__((vector_size(16)));
@@ -1084,13 +1084,13 @@ typedef float vfloat __attribute__((vector_size(16)));
 #define Q1(M) M(0)
 #define ZERO_(q) vec_t a0_##q = zero, a1_##q = zero;
 #define START_(q) vec_t s##q = sinit;
-#define STEP_(q) s##q = s##q * r[q] + c1;
+#define STEP_(q) s##q = MADD(s##q, r[q], c1);
 #define MUL_(q) s##q *= r[q];
 #define COPY1_(q) a1_##q = s##q;
-#define FOLD1_(q) a1_##q = a1_##q * r[q] + s##q;
+#define FOLD1_(q) a1_##q = MADD(a1_##q, r[q], s##q);
 #define MUL1_(q) a1_##q *= r[q];
 #define COPY0_(q) a0_##q = a1_##q;
-#define FOLD0_(q) a0_##q = a0_##q * r[q] + a1_##q;
+#define FOLD0_(q) a0_##q = MADD(a0_##q, r[q], a1_##q);
 #define MUL0_(q) a0_##q *= r[q];
 #define STORE_(q) res[q] = a0_##q;
 
@@ -1125,7 +1125,7 @@ typedef float vfloat __attribute__((vector_size(16)));
           const V *r;                                                               \
           QN(START_)                                                                \
           for (size_t j = h->s0 + 1; j < h->s1; j++) {                              \
-            const T c1 = cf[j];                                                     \
+            const V c1 = zero + cf[j];                                              \
             r = p[ev->srow[j]];                                                     \
             QN(STEP_)                                                               \
           }                                                                         \
@@ -1162,6 +1162,10 @@ typedef float vfloat __attribute__((vector_size(16)));
     }                                                                               \
   }
 
+/* MADD(a, b, c): a * b + c as the loops below spell it; on 16-byte vectors
+ * (no fused multiply-add in the baseline instruction set) a multiply and an
+ * add. */
+#define MADD(a, b, c) ((a) * (b) + (c))
 DEFINE_BATCH(batch_vec16, static, double, vdouble, sc, 8, Q8)
 DEFINE_BATCH(batch_vec16_1, static, double, vdouble, sc, 1, Q1)
 DEFINE_BATCH(batch_f_vec16, static, float, vfloat, scf, 8, Q8)
@@ -1170,14 +1174,23 @@ DEFINE_BATCH(batch_f_vec16_1, static, float, vfloat, scf, 1, Q1)
 #if defined(__x86_64__) && defined(__GNUC__)
 /* The same on 32-byte AVX2 vectors with fused multiply-adds, chosen at run
  * time where the processor has them. */
+#include <immintrin.h>
 #define HAVE_AVX2 1
 typedef double vdouble32 __attribute__((vector_size(32)));
 typedef float vfloat32 __attribute__((vector_size(32)));
 #define AVX2 static __attribute__((target("avx2,fma")))
+/* Every multiply-add of the AVX2 loops is one fused multiply-add, written
+ * out, so that their bits (and the machine code's, which does the same) do
+ * not depend on whether the compiler contracts at its optimisation level. */
+#undef MADD
+#define MADD(a, b, c) ((vdouble32)_mm256_fmadd_pd((__m256d)(a), (__m256d)(b), (__m256d)(c)))
 DEFINE_BATCH(batch_avx2, AVX2, double, vdouble32, sc, 8, Q8)
 DEFINE_BATCH(batch_avx2_1, AVX2, double, vdouble32, sc, 1, Q1)
+#undef MADD
+#define MADD(a, b, c) ((vfloat32)_mm256_fmadd_ps((__m256)(a), (__m256)(b), (__m256)(c)))
 DEFINE_BATCH(batch_f_avx2, AVX2, float, vfloat32, scf, 8, Q8)
 DEFINE_BATCH(batch_f_avx2_1, AVX2, float, vfloat32, scf, 1, Q1)
+#undef MADD
 static int have_avx2(void) {
   return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
 }
