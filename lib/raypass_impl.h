@@ -230,13 +230,22 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a
   _mm256_storeu_pd(E + 12, _mm256_permute2f128_pd(t1, t3, 0x31));
 }
 
+/* The lanes a height-indexed query answers (the others are refused): a
+ * height in [0, last] and a finite point (x, y). */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_answerable4(
+    __m256d R, __m256d X, __m256d Y, __m256d last) {
+  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+  return _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+}
+
 /* The second half: pbrt's test multiplied out by rx^2 ry^2 (no division)
  * and the refusals. */
 __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_q4b(
     const rp_q *f, const double *E, __m256d R, __m256d X, __m256d Y, __m256d *okp) {
-  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY),
-                last = _mm256_set1_pd(f->last);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m256d zero = _mm256_setzero_pd(), last = _mm256_set1_pd(f->last);
   const __m256d RX = _mm256_loadu_pd(E), RY = _mm256_loadu_pd(E + 4), CX = _mm256_loadu_pd(E + 8),
                 CY = _mm256_loadu_pd(E + 12);
   const __m256d ex = _mm256_sub_pd(X, CX), ey = _mm256_sub_pd(Y, CY);
@@ -246,10 +255,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_
   __m256d in = _mm256_cmp_pd(lhs, _mm256_mul_pd(rx2, ry2), _CMP_LE_OQ);
   in = _mm256_and_pd(in, _mm256_cmp_pd(RX, zero, _CMP_GT_OQ));
   in = _mm256_and_pd(in, _mm256_cmp_pd(RY, zero, _CMP_GT_OQ));
-  __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
-  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
-  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
-  *okp = ok;
+  *okp = rp_answerable4(R, X, Y, last);
   return in;
 }
 
@@ -360,8 +366,7 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
 __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q4b(
     const rp_q *f, const double *Wb, const double *Fb, const double *Lb, const int32_t *off,
     __m256d R, __m256d X, __m256d Y, __m256d *okp) {
-  const __m256d zero = _mm256_setzero_pd(), inf = _mm256_set1_pd(INFINITY), last = _mm256_set1_pd(f->last);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m256d last = _mm256_set1_pd(f->last);
   const double *const rhop = f->rhop;
   const size_t m = f->m;
   const double *const q0 = rhop + off[0], *const q1 = rhop + off[1], *const q2 = rhop + off[2],
@@ -380,10 +385,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
                 r1 = _mm256_add_pd(A1, _mm256_mul_pd(F, _mm256_sub_pd(B1, A1)));
   const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(_mm256_loadu_pd(Wb), _mm256_sub_pd(r1, r0)));
   const __m256d in = _mm256_cmp_pd(_mm256_loadu_pd(Lb), _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
-  __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, zero, _CMP_GE_OQ), _mm256_cmp_pd(R, last, _CMP_LE_OQ));
-  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
-  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
-  *okp = ok;
+  *okp = rp_answerable4(R, X, Y, last);
   return in;
 }
 
