@@ -380,6 +380,41 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
     const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
     const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
     const __m256d ga = c[6], gb = c[7], omt = _mm256_sub_pd(one, t);
+    __m256d fu[2], fv[2], ext[2];
+    __m128i off[2];
+    const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
+    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
+    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
+    _mm256_storeu_pd(Bgood + b, _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok));
+    if (!_mm256_movemask_pd(_mm256_cmp_pd(_mm256_or_pd(ga, gb), zero, _CMP_NEQ_UQ))) {
+      /* no degenerate slice in the four intervals (ga = gb = 0, nearly
+       * every quad): the general arithmetic below gives scales 1 and
+       * weights (1 - t, t) to the bit (1 + 0 (ma - 1) = 1, 1 / 1 = 1,
+       * (1 - t) + 0 (ma - (1 - t)) = 1 - t with ma >= 1 - t), so both
+       * slices are read at the same node coordinates: computed once, the
+       * second slice's offset one slice on */
+      const __m256d u = _mm256_mul_pd(x, iu);
+      const __m256d v = _mm256_add_pd(_mm256_mul_pd(y, iv), half);
+      const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), umax);
+      const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), vmax);
+      const __m256d ex = _mm256_add_pd(_mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(u, uc), absmask), su),
+                                       _mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(v, vc), absmask), sv));
+      const __m128i iu4 = _mm_min_epi32(_mm256_cvttpd_epi32(uc), iumax);
+      const __m128i iv4 = _mm_min_epi32(_mm256_cvttpd_epi32(vc), ivmax);
+      const __m256d fue = _mm256_sub_pd(uc, _mm256_cvtepi32_pd(iu4));
+      const __m256d fve = _mm256_sub_pd(vc, _mm256_cvtepi32_pd(iv4));
+      const __m128i o0 = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(kv, Sv), _mm_mullo_epi32(iv4, nuv)), iu4);
+      _mm256_storeu_pd(Bwa + b, omt);
+      _mm256_storeu_pd(Bwb + b, t);
+      for (int e = 0; e < 2; e++) {
+        _mm256_storeu_pd(Bfu + 2 * b + 4 * e, fue);
+        _mm256_storeu_pd(Bfv + 2 * b + 4 * e, fve);
+        _mm256_storeu_pd(Bext + 2 * b + 4 * e, ex);
+      }
+      _mm_storeu_si128((__m128i *)(Boff + 2 * b), o0);
+      _mm_storeu_si128((__m128i *)(Boff + 2 * b + 4), _mm_add_epi32(o0, Sv));
+      continue;
+    }
     const __m256d ma = _mm256_max_pd(omt, tiny), mb = _mm256_max_pd(t, tiny);
     const __m256d da = _mm256_add_pd(one, _mm256_mul_pd(ga, _mm256_sub_pd(ma, one)));
     const __m256d db = _mm256_add_pd(one, _mm256_mul_pd(gb, _mm256_sub_pd(mb, one)));
@@ -387,8 +422,6 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
     const __m256d sc[2] = {_mm256_mul_pd(inv, db), _mm256_mul_pd(inv, da)};
     const __m256d wa = _mm256_mul_pd(_mm256_sub_pd(one, gb), _mm256_add_pd(omt, _mm256_mul_pd(ga, _mm256_sub_pd(ma, omt))));
     const __m256d wb = _mm256_mul_pd(_mm256_sub_pd(one, ga), _mm256_add_pd(t, _mm256_mul_pd(gb, _mm256_sub_pd(mb, t))));
-    __m256d fu[2], fv[2], ext[2];
-    __m128i off[2];
     for (int e = 0; e < 2; e++) {
       const __m256d u = _mm256_mul_pd(_mm256_mul_pd(x, sc[e]), iu);
       const __m256d v = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(y, sc[e]), iv), half);
@@ -404,10 +437,6 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
       const __m128i sl = _mm_add_epi32(kv, _mm_set1_epi32(e));
       off[e] = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(sl, Sv), _mm_mullo_epi32(iv4, nuv)), iu4);
     }
-    const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
-    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
-    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
-    _mm256_storeu_pd(Bgood + b, _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok));
     _mm256_storeu_pd(Bwa + b, wa);
     _mm256_storeu_pd(Bwb + b, wb);
     for (int e = 0; e < 2; e++) {

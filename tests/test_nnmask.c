@@ -30,6 +30,10 @@ static double crescent(double r, double px, double py) {
 }
 /* A disc about (0, 2 r) whose radius shrinks from 5 to 2 over r = 0..3. */
 static double shrinking(double r, double px, double py) { return 5 - r - hypot(px, py - 2 * r); }
+/* A disc about (0, 0.5 r) whose radius shrinks from 8.5 to nothing by
+ * r = 3 (8.5 - 2.9 r): the last slice passes nothing, so its interval is
+ * a degenerate one (the other slice's region scaled toward it). */
+static double closing(double r, double px, double py) { return 8.5 - 2.9 * r - hypot(px, py - 0.5 * r); }
 
 typedef struct set {
   rtf_raypass_samples s;
@@ -256,10 +260,13 @@ END_TEST
 
 START_TEST(batch_answers_as_single_queries) {
   /* evenly spaced heights (the interval by one product) and uneven ones
-   * (by buckets and compares) */
-  double heights[2][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}};
+   * (by buckets and compares); then a region closing to nothing at the
+   * last height, whose degenerate interval the batch answers by the
+   * general arithmetic and the others by its shortcut for regular ones
+   * (four queries in a vector mix both) */
+  double heights[3][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}, {0, 1, 2, 3}};
   set d;
-  make_set(&d, 4, heights[_i], 12, 8, 0.5, crescent, 65);
+  make_set(&d, 4, heights[_i], 12, _i == 2 ? 9 : 8, 0.5, _i == 2 ? closing : crescent, 65);
   rtf_raypass *rp;
   rtf_error e;
   ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
@@ -321,7 +328,7 @@ START_TEST(batch_answers_as_single_queries) {
   ck_assert_int_eq(rtf_raypass_pbrt_standin(rp, 3, &pb, &e), RTF_OK);
   ck_assert_ptr_nonnull(pb);
   ck_assert_str_eq(rtf_raypass_method_name(pb), "minimalellipse");
-  ck_assert_int_eq(rtf_raypass_pass(pb, 1.5, 0, 0.75 - 5), 1);  /* deep inside */
+  ck_assert_int_eq(rtf_raypass_pass(pb, 1.5, 0, 0.75 - 3), 1);  /* deep inside */
   ck_assert_int_eq(rtf_raypass_pass(pb, 1.5, 0, 0.75 - 6.5), 0); /* beyond the disc */
   rtf_raypass_free(pb);
   free(qr), free(qx), free(qy), free(out);
@@ -393,7 +400,7 @@ int main(void) {
   tcase_add_test(t, crescent_beyond_resolution);
   tcase_add_test(t, shrinking_disc_between_heights);
   tcase_add_test(t, size_bound);
-  tcase_add_loop_test(t, batch_answers_as_single_queries, 0, 2);
+  tcase_add_loop_test(t, batch_answers_as_single_queries, 0, 3);
   tcase_add_test(t, sample_form_still_loads);
   suite_add_tcase(s, t);
   return tcheck_run(s);
