@@ -12,16 +12,18 @@
  *  A. loops over the block in cache, four rays at a time: to the input
  *     plane, rotation to +y, domain and direction tests as vector masks and
  *     the crossing of the ray-pass plane (the divisions and square root);
- *     then the ray-pass query itself (ellipses, circles and radial: the
- *     method's four-lane query of raypass_impl.h, the very code its own
- *     batched query runs; the lookups of ellipses and radial in a loop of
- *     their own before the test), the final status of every ray that does
+ *     then the ray-pass query itself (ellipses, circles, radial and the
+ *     mask: the method's four-lane query of raypass_impl.h, the very code
+ *     its own batched query runs; the lookups of ellipses and radial and
+ *     the mask's node coordinates in a loop of their own before the test),
+ *     the final status of every ray that does
  *     not pass written once, a 4-bit mask of the passing lanes kept, and
  *     the passing rays' polynomial inputs left-packed (through a
  *     permutation table), so the polynomials see only them. The loops are
  *     separate so that no step waits on a ray's whole chain of divisions,
- *     square root and table lookups. Other methods (the mask): the first
- *     loop, the method's batched query, then a loop for status and packing;
+ *     square root and table lookups. A method without a four-lane query
+ *     (or a state that has none): the first loop, the method's batched
+ *     query, then a loop for status and packing;
  *  B. the polynomials over the compacted rays;
  *  C. one pass expanding their values back to their places through the
  *     kept masks, completing the unit direction and rotating back (NAN
@@ -369,6 +371,17 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   double Eb[4 * BLK];
   if (kind == RP_FUSED_ELLIPSE)
     for (i = 0; i < n4; i += 4) rp_ellipse_q4a(q, _mm256_loadu_pd(Lr + i), cmax, Eb + 4 * i);
+  /* and the mask's node coordinates and weights over the block before its
+   * corner loads */
+  rp_mask_v mv;
+  double Mfu[2 * BLK], Mfv[2 * BLK], Mext[2 * BLK], Mwa[BLK], Mwb[BLK], Mgood[BLK];
+  int32_t Moff[2 * BLK];
+  const rp_mask_buf MB = {Mfu, Mfv, Mext, Mwa, Mwb, Mgood, Moff};
+  if (kind == RP_FUSED_MASK) {
+    mv = rp_mask_v_of(&qf->mq);
+    for (i = 0; i < n4; i += 4)
+      rp_mask_q4a(&mv, _mm256_loadu_pd(Lr + i), _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), &MB, i);
+  }
   for (i = 0; i < n4; i += 4) {
     const __m256d rr = _mm256_loadu_pd(Lr + i);
     /* the query: inside, and answerable (ok) */
@@ -380,6 +393,8 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
     else if (kind == RP_FUSED_RADIAL)
       pass = rp_radial_q4b(q, Wb + i, Fb + i, Lb + i, offb + i, rr, _mm256_loadu_pd(Lpx + i),
                            _mm256_loadu_pd(Lpy + i), &ok);
+    else if (kind == RP_FUSED_MASK)
+      pass = rp_mask_q4b(&mv, &MB, i, &ok);
     pass = _mm256_and_pd(pass, ok);
     /* the domain's code, else vignetted where the query does not pass */
     const __m256d pre = _mm256_loadu_pd(Lcode + i);
@@ -499,6 +514,10 @@ AVX2 static void passA_radial(const consts *c, const rp_fused *q, const rtf_rayp
     passA_avx2_k(c, q, rp, b, RP_FUSED_RADIAL, q->cmax);
 }
 
+AVX2 static void passA_mask(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
+  passA_avx2_k(c, q, rp, b, RP_FUSED_MASK, 0);
+}
+
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
 #endif
 
@@ -542,6 +561,7 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
       passA = q.kind == RP_FUSED_ELLIPSE   ? passA_ellipse
               : q.kind == RP_FUSED_CIRCLES ? passA_circles
               : q.kind == RP_FUSED_RADIAL  ? passA_radial
+              : q.kind == RP_FUSED_MASK    ? passA_mask
                                            : NULL;
   }
 #endif

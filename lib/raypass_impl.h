@@ -107,8 +107,20 @@ static inline size_t rp_index_find(const rp_index *x, double c) {
 
 /* A query that the whole-model batch can run inside its own pass: the
  * method's tables, read only (the state outlives the batch). */
-enum { RP_FUSED_ELLIPSE = 1, RP_FUSED_CIRCLES, RP_FUSED_RADIAL };
+enum { RP_FUSED_ELLIPSE = 1, RP_FUSED_CIRCLES, RP_FUSED_RADIAL, RP_FUSED_MASK };
 #define RP_FUSED_MAX_CIRCLES 64
+/* The nearest-neighbour mask's tables (raypass_nnmask.c): slices g (int16,
+ * S a slice, nu x nv), heights h (nh + 1, the last +inf), interval rows
+ * (8 doubles each: h_a, 1 / gap, cy_a, dcy, refusal radii squared of a
+ * and b, ga, gb) and the interval by one product (uniform) or by buckets
+ * lo and cmax compares. */
+typedef struct rp_mask_q {
+  const double *h, *row;
+  const int16_t *g;
+  const int32_t *lo;
+  double h0, hl, su, sv, iu, iv, q, iw, idh;
+  int nu, nv, S, cmax, uniform, nb1, ni1;
+} rp_mask_q;
 struct rp_fused {
   int kind;                 /* RP_FUSED_* */
   int cmax;                 /* ellipse, radial: the index's compare count */
@@ -120,6 +132,7 @@ struct rp_fused {
   const double *hrow, *rhop; /* radial: height rows, radii (radial_index) */
   size_t m;                 /* radial: directions */
   double hm;                /* radial: (m - 1) / 2 */
+  rp_mask_q mq;             /* mask */
 };
 
 /* The fused tables of rp, or 0 when its method has none. */
@@ -396,6 +409,212 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
   int32_t off[4];
   rp_radial_q4a(f, R, X, Y, cmax, Wb, Fb, Lb, off);
   return rp_radial_q4b(f, Wb, Fb, Lb, off, R, X, Y, okp);
+}
+
+/* The mask (raypass_nnmask.c), in two halves over a chunk of queries like
+ * the radial one, the one-ray query's arithmetic operation for operation
+ * (no contraction into fused multiply-adds, so the answers are the same):
+ * first the interval per lane (one product for evenly spaced heights, else
+ * bucket and compares), each lane's interval row as two vectors
+ * transposed, the node coordinates of both slices as vectors (stored per
+ * quad: fractions, distance beyond the frame, offsets, weights and the
+ * answerable lanes); then the four corner pairs of both slices of four
+ * queries by two eight-lane loads of int16 pairs (i, i + 1), the bilinear
+ * values and their weighted sum. The constants as vectors, made once
+ * before a loop. */
+typedef struct rp_mask_v {
+  __m256d h0, hl, umax, vmax, half, iwv, iu, iv, su, sv, q, idh;
+  __m128i iumax, ivmax, nuv, Sv, ni1v;
+  const double *hh, *rows;
+  const int32_t *lo;
+  const int *g;
+  int nu, cmax, uniform, nb1, ni1;
+} rp_mask_v;
+
+__attribute__((target("avx2"), always_inline)) static inline rp_mask_v rp_mask_v_of(const rp_mask_q *m) {
+  const rp_mask_v v = {.h0 = _mm256_set1_pd(m->h0), .hl = _mm256_set1_pd(m->hl),
+                       .umax = _mm256_set1_pd(m->nu - 1), .vmax = _mm256_set1_pd(m->nv - 1),
+                       .half = _mm256_set1_pd(0.5 * (m->nv - 1)), .iwv = _mm256_set1_pd(m->iw),
+                       .iu = _mm256_set1_pd(m->iu), .iv = _mm256_set1_pd(m->iv),
+                       .su = _mm256_set1_pd(m->su), .sv = _mm256_set1_pd(m->sv),
+                       .q = _mm256_set1_pd(m->q), .idh = _mm256_set1_pd(m->idh),
+                       .iumax = _mm_set1_epi32(m->nu - 2), .ivmax = _mm_set1_epi32(m->nv - 2),
+                       .nuv = _mm_set1_epi32(m->nu), .Sv = _mm_set1_epi32(m->S),
+                       .ni1v = _mm_set1_epi32(m->ni1), .hh = m->h, .rows = m->row, .lo = m->lo,
+                       .g = (const int *)(const void *)m->g, .nu = m->nu, .cmax = m->cmax,
+                       .uniform = m->uniform, .nb1 = m->nb1, .ni1 = m->ni1};
+  return v;
+}
+
+/* Per chunk: the first half's results of quad b (b a multiple of 4) at
+ * fu, fv, ext, off + 2 b (both slices), wa, wb, good + b. */
+typedef struct rp_mask_buf {
+  double *fu, *fv, *ext, *wa, *wb, *good;
+  int32_t *off;
+} rp_mask_buf;
+
+__attribute__((target("avx2"), always_inline)) static inline void rp_mask_q4a(
+    const rp_mask_v *m, __m256d R, __m256d X, __m256d Y, const rp_mask_buf *B, size_t b) {
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
+                tiny = _mm256_set1_pd(1e-6);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m256d h0 = m->h0, hl = m->hl;
+  __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, h0, _CMP_GE_OQ), _mm256_cmp_pd(R, hl, _CMP_LE_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
+  ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
+  /* fmin(fmax(r, h0), hl) as the scalar query: a NaN r becomes h0 */
+  const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, h0), hl);
+  size_t kl[4];
+  __m128i kv;
+  if (m->uniform) {
+    /* (size_t)((rc - h0) idh), clamped, as interval_of: the products are
+     * below 2^31, so the 32-bit truncation is the same */
+    kv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, h0), m->idh)), m->ni1v);
+    kl[0] = (size_t)_mm_cvtsi128_si32(kv), kl[1] = (size_t)_mm_extract_epi32(kv, 1);
+    kl[2] = (size_t)_mm_extract_epi32(kv, 2), kl[3] = (size_t)_mm_extract_epi32(kv, 3);
+  } else {
+    const __m256d fv4 = _mm256_mul_pd(_mm256_sub_pd(rc, h0), m->iwv);
+    const __m128d rlo = _mm256_castpd256_pd128(rc), rhi = _mm256_extractf128_pd(rc, 1);
+    const __m128d flo = _mm256_castpd256_pd128(fv4), fhi = _mm256_extractf128_pd(fv4, 1);
+    const double rcl[4] = {_mm_cvtsd_f64(rlo), _mm_cvtsd_f64(_mm_unpackhi_pd(rlo, rlo)), _mm_cvtsd_f64(rhi),
+                           _mm_cvtsd_f64(_mm_unpackhi_pd(rhi, rhi))};
+    const double fl[4] = {_mm_cvtsd_f64(flo), _mm_cvtsd_f64(_mm_unpackhi_pd(flo, flo)), _mm_cvtsd_f64(fhi),
+                          _mm_cvtsd_f64(_mm_unpackhi_pd(fhi, fhi))};
+    const size_t nb1 = (size_t)m->nb1, ni1 = (size_t)m->ni1;
+    for (int l = 0; l < 4; l++) {
+      size_t j = (size_t)fl[l];
+      j = j < nb1 ? j : nb1;
+      size_t k = (size_t)m->lo[j];
+      for (int c = 0; c < m->cmax; c++) k += m->hh[k + 1] <= rcl[l];
+      kl[l] = k < ni1 ? k : ni1;
+    }
+    kv = _mm_setr_epi32((int)kl[0], (int)kl[1], (int)kl[2], (int)kl[3]);
+  }
+  enum { ROW = 8 };
+  const double *p0 = m->rows + ROW * kl[0], *p1 = m->rows + ROW * kl[1], *p2 = m->rows + ROW * kl[2],
+               *p3 = m->rows + ROW * kl[3];
+  __m256d c[8];
+  for (int h = 0; h < 2; h++) {
+    const __m256d w0 = _mm256_loadu_pd(p0 + 4 * h), w1 = _mm256_loadu_pd(p1 + 4 * h),
+                  w2 = _mm256_loadu_pd(p2 + 4 * h), w3 = _mm256_loadu_pd(p3 + 4 * h);
+    const __m256d t0 = _mm256_unpacklo_pd(w0, w1), t1 = _mm256_unpackhi_pd(w0, w1),
+                  t2 = _mm256_unpacklo_pd(w2, w3), t3 = _mm256_unpackhi_pd(w2, w3);
+    c[4 * h] = _mm256_permute2f128_pd(t0, t2, 0x20);
+    c[4 * h + 1] = _mm256_permute2f128_pd(t1, t3, 0x20);
+    c[4 * h + 2] = _mm256_permute2f128_pd(t0, t2, 0x31);
+    c[4 * h + 3] = _mm256_permute2f128_pd(t1, t3, 0x31);
+  }
+  const __m256d t = _mm256_mul_pd(_mm256_sub_pd(rc, c[0]), c[1]);
+  const __m256d cc = _mm256_add_pd(c[2], _mm256_mul_pd(t, c[3]));
+  const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
+  const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
+  const __m256d ga = c[6], gb = c[7], omt = _mm256_sub_pd(one, t);
+  const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
+  const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
+  const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
+  _mm256_storeu_pd(B->good + b, _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok));
+  if (!_mm256_movemask_pd(_mm256_cmp_pd(_mm256_or_pd(ga, gb), zero, _CMP_NEQ_UQ))) {
+    /* no degenerate slice in the four intervals (ga = gb = 0, nearly every
+     * quad): the general arithmetic below gives scales 1 and weights
+     * (1 - t, t) to the bit (1 + 0 (ma - 1) = 1, 1 / 1 = 1, (1 - t) + 0 (ma
+     * - (1 - t)) = 1 - t with ma >= 1 - t), so both slices are read at the
+     * same node coordinates: computed once, the second slice's offset one
+     * slice on */
+    const __m256d u = _mm256_mul_pd(x, m->iu);
+    const __m256d v = _mm256_add_pd(_mm256_mul_pd(y, m->iv), m->half);
+    const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), m->umax);
+    const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), m->vmax);
+    const __m256d ex = _mm256_add_pd(_mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(u, uc), absmask), m->su),
+                                     _mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(v, vc), absmask), m->sv));
+    const __m128i iu4 = _mm_min_epi32(_mm256_cvttpd_epi32(uc), m->iumax);
+    const __m128i iv4 = _mm_min_epi32(_mm256_cvttpd_epi32(vc), m->ivmax);
+    const __m256d fue = _mm256_sub_pd(uc, _mm256_cvtepi32_pd(iu4));
+    const __m256d fve = _mm256_sub_pd(vc, _mm256_cvtepi32_pd(iv4));
+    const __m128i o0 = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(kv, m->Sv), _mm_mullo_epi32(iv4, m->nuv)), iu4);
+    _mm256_storeu_pd(B->wa + b, omt);
+    _mm256_storeu_pd(B->wb + b, t);
+    for (int e = 0; e < 2; e++) {
+      _mm256_storeu_pd(B->fu + 2 * b + 4 * e, fue);
+      _mm256_storeu_pd(B->fv + 2 * b + 4 * e, fve);
+      _mm256_storeu_pd(B->ext + 2 * b + 4 * e, ex);
+    }
+    _mm_storeu_si128((__m128i *)(B->off + 2 * b), o0);
+    _mm_storeu_si128((__m128i *)(B->off + 2 * b + 4), _mm_add_epi32(o0, m->Sv));
+    return;
+  }
+  const __m256d ma = _mm256_max_pd(omt, tiny), mb = _mm256_max_pd(t, tiny);
+  const __m256d da = _mm256_add_pd(one, _mm256_mul_pd(ga, _mm256_sub_pd(ma, one)));
+  const __m256d db = _mm256_add_pd(one, _mm256_mul_pd(gb, _mm256_sub_pd(mb, one)));
+  const __m256d inv = _mm256_div_pd(one, _mm256_mul_pd(da, db));
+  const __m256d sc[2] = {_mm256_mul_pd(inv, db), _mm256_mul_pd(inv, da)};
+  const __m256d wa = _mm256_mul_pd(_mm256_sub_pd(one, gb), _mm256_add_pd(omt, _mm256_mul_pd(ga, _mm256_sub_pd(ma, omt))));
+  const __m256d wb = _mm256_mul_pd(_mm256_sub_pd(one, ga), _mm256_add_pd(t, _mm256_mul_pd(gb, _mm256_sub_pd(mb, t))));
+  _mm256_storeu_pd(B->wa + b, wa);
+  _mm256_storeu_pd(B->wb + b, wb);
+  for (int e = 0; e < 2; e++) {
+    const __m256d u = _mm256_mul_pd(_mm256_mul_pd(x, sc[e]), m->iu);
+    const __m256d v = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(y, sc[e]), m->iv), m->half);
+    /* fmin(fmax(u, 0), umax): u, v are finite here */
+    const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), m->umax);
+    const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), m->vmax);
+    const __m256d ext = _mm256_add_pd(_mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(u, uc), absmask), m->su),
+                                      _mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(v, vc), absmask), m->sv));
+    const __m128i iu4 = _mm_min_epi32(_mm256_cvttpd_epi32(uc), m->iumax);
+    const __m128i iv4 = _mm_min_epi32(_mm256_cvttpd_epi32(vc), m->ivmax);
+    const __m128i sl = _mm_add_epi32(kv, _mm_set1_epi32(e));
+    _mm256_storeu_pd(B->fu + 2 * b + 4 * e, _mm256_sub_pd(uc, _mm256_cvtepi32_pd(iu4)));
+    _mm256_storeu_pd(B->fv + 2 * b + 4 * e, _mm256_sub_pd(vc, _mm256_cvtepi32_pd(iv4)));
+    _mm256_storeu_pd(B->ext + 2 * b + 4 * e, ext);
+    _mm_storeu_si128((__m128i *)(B->off + 2 * b + 4 * e),
+                     _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(sl, m->Sv), _mm_mullo_epi32(iv4, m->nuv)), iu4));
+  }
+}
+
+/* Eight 32-bit loads at int16 offsets o[l] + d from g, as one vector:
+ * scalar loads put together, which on this class of processor run faster
+ * than vpgatherdd. */
+__attribute__((target("avx2"), always_inline)) static inline __m256i rp_gather8(const int *g, const int32_t *o,
+                                                                                int32_t d) {
+  const char *const base = (const char *)(const void *)g;
+  /* written out lane by lane: as a loop over a stack array the compiler
+   * may keep it a loop */
+  int32_t v0, v1, v2, v3, v4, v5, v6, v7;
+  memcpy(&v0, base + 2 * ((ptrdiff_t)o[0] + d), 4);
+  memcpy(&v1, base + 2 * ((ptrdiff_t)o[1] + d), 4);
+  memcpy(&v2, base + 2 * ((ptrdiff_t)o[2] + d), 4);
+  memcpy(&v3, base + 2 * ((ptrdiff_t)o[3] + d), 4);
+  memcpy(&v4, base + 2 * ((ptrdiff_t)o[4] + d), 4);
+  memcpy(&v5, base + 2 * ((ptrdiff_t)o[5] + d), 4);
+  memcpy(&v6, base + 2 * ((ptrdiff_t)o[6] + d), 4);
+  memcpy(&v7, base + 2 * ((ptrdiff_t)o[7] + d), 4);
+  return _mm256_setr_epi32(v0, v1, v2, v3, v4, v5, v6, v7);
+}
+
+/* The second half for quad b: inside (phi >= 0); the answerable lanes
+ * through *okp. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_mask_q4b(
+    const rp_mask_v *m, const rp_mask_buf *B, size_t b, __m256d *okp) {
+  /* int16 pairs (i, i + 1) at rows j and j + 1, as 32-bit loads */
+  const __m256i lo2 = rp_gather8(m->g, B->off + 2 * b, 0);
+  const __m256i hi2 = rp_gather8(m->g, B->off + 2 * b, m->nu);
+  const __m256i a00 = _mm256_srai_epi32(_mm256_slli_epi32(lo2, 16), 16), a01 = _mm256_srai_epi32(lo2, 16);
+  const __m256i a10 = _mm256_srai_epi32(_mm256_slli_epi32(hi2, 16), 16), a11 = _mm256_srai_epi32(hi2, 16);
+  __m256d ph[2];
+  for (int e = 0; e < 2; e++) {
+    const __m256d g00 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a00, 1) : _mm256_castsi256_si128(a00));
+    const __m256d g01 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a01, 1) : _mm256_castsi256_si128(a01));
+    const __m256d g10 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a10, 1) : _mm256_castsi256_si128(a10));
+    const __m256d g11 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a11, 1) : _mm256_castsi256_si128(a11));
+    const __m256d fue = _mm256_loadu_pd(B->fu + 2 * b + 4 * e), fve = _mm256_loadu_pd(B->fv + 2 * b + 4 * e);
+    const __m256d l0 = _mm256_add_pd(g00, _mm256_mul_pd(fue, _mm256_sub_pd(g01, g00)));
+    const __m256d l1 = _mm256_add_pd(g10, _mm256_mul_pd(fue, _mm256_sub_pd(g11, g10)));
+    ph[e] = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fve, _mm256_sub_pd(l1, l0))), m->q),
+                          _mm256_loadu_pd(B->ext + 2 * b + 4 * e));
+  }
+  const __m256d phi = _mm256_add_pd(_mm256_mul_pd(_mm256_loadu_pd(B->wa + b), ph[0]),
+                                    _mm256_mul_pd(_mm256_loadu_pd(B->wb + b), ph[1]));
+  *okp = _mm256_loadu_pd(B->good + b);
+  return _mm256_cmp_pd(phi, _mm256_setzero_pd(), _CMP_GE_OQ);
 }
 
 /* The answers of four queries (mask lanes `in`: inside; `ok`: answerable)

@@ -275,29 +275,31 @@ static void classify_range(const mask *m, size_t a, size_t n, const double *r, c
   for (size_t i = a; i < n; i++) out[i] = query(m, r[i], px[i], py[i]);
 }
 
+/* The fused tables (raypass_impl.h's rp_mask_q): the whole-model batch
+ * runs the same four-lane query inside its own pass. */
+static void fused_tables(const mask *m, rp_mask_q *q) {
+  *q = (rp_mask_q){.h = m->h, .row = m->row, .g = m->g, .lo = m->lo, .h0 = m->h[0],
+                   .hl = m->h[m->nh - 1], .su = m->su, .sv = m->sv, .iu = m->iu, .iv = m->iv,
+                   .q = m->q, .iw = m->iw, .idh = m->idh, .nu = m->nu, .nv = m->nv,
+                   .S = (int)slice_size(m), .cmax = m->cmax, .uniform = m->uniform,
+                   .nb1 = (int)m->nb - 1, .ni1 = (int)m->ni - 1};
+}
+
+static int mask_fused(const void *p, rp_fused *f) {
+  f->kind = RP_FUSED_MASK;
+  fused_tables(p, &f->mq);
+  return 1;
+}
+
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
-/* Four queries per step, the scalar query's arithmetic operation for
- * operation (no contraction into fused multiply-adds, so the answers are
- * the same): the interval per lane (bucket, then a fixed count of
- * compares), each lane's interval row as two vectors transposed, the node
- * coordinates as vectors, and the four corner pairs of both slices of four
- * rays by two eight-lane gathers of int16 pairs (i, i + 1). */
-/* Eight 32-bit loads at int16 offsets o[l] + d from g, as one vector:
- * scalar loads put together, which on this class of processor run faster
- * than vpgatherdd. */
-__attribute__((target("avx2"), always_inline)) static inline __m256i gather8(const int *g, const int32_t *o,
-                                                                             int32_t d) {
-  const char *const base = (const char *)(const void *)g;
-  int32_t v[8];
-  for (int l = 0; l < 8; l++) memcpy(&v[l], base + 2 * ((ptrdiff_t)o[l] + d), 4);
-  return _mm256_setr_epi32(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]);
-}
-
-/* The query below on double inputs (r, px, py) or, where isf, on float
- * inputs (rf, xf, yf) widened to double (exact): then every answer is the
- * double query's on the widened values. */
+/* Four queries per step (raypass_impl.h's rp_mask_q4a and rp_mask_q4b, the
+ * scalar query's arithmetic operation for operation), the first half over
+ * a chunk before the second. */
+/* The query on double inputs (r, px, py) or, where isf, on float inputs
+ * (rf, xf, yf) widened to double (exact): then every answer is the double
+ * query's on the widened values. */
 __attribute__((target("avx2"), always_inline)) static inline __m256d load4(const double *d, const float *f,
                                                                            size_t i, const int isf) {
   return isf ? _mm256_cvtps_pd(_mm_loadu_ps(f + i)) : _mm256_loadu_pd(d + i);
@@ -306,173 +308,28 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d load4(const
 __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_k(
     const mask *m, size_t n, const double *r, const double *px, const double *py, const float *rf,
     const float *xf, const float *yf, uint8_t *out, const int isf) {
-  const __m256d h0 = _mm256_set1_pd(m->h[0]), hl = _mm256_set1_pd(m->h[m->nh - 1]),
-                zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
-                umax = _mm256_set1_pd(m->nu - 1), vmax = _mm256_set1_pd(m->nv - 1),
-                half = _mm256_set1_pd(0.5 * (m->nv - 1)), iwv = _mm256_set1_pd(m->iw),
-                tiny = _mm256_set1_pd(1e-6), iu = _mm256_set1_pd(m->iu), iv = _mm256_set1_pd(m->iv),
-                su = _mm256_set1_pd(m->su), sv = _mm256_set1_pd(m->sv), q = _mm256_set1_pd(m->q);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const __m128i iumax = _mm_set1_epi32(m->nu - 2), ivmax = _mm_set1_epi32(m->nv - 2),
-                nuv = _mm_set1_epi32(m->nu), Sv = _mm_set1_epi32((int)slice_size(m));
-  const size_t nb1 = m->nb - 1, ni1 = m->ni - 1;
-  const int cmax = m->cmax, uniform = m->uniform;
-  const __m256d idh = _mm256_set1_pd(m->idh);
-  const __m128i ni1v = _mm_set1_epi32((int)m->ni - 1);
-  const double *hh = m->h, *rows = m->row;
-  const int32_t *lo = m->lo;
-  const int *g = (const int *)(const void *)m->g;
+  rp_mask_q mq;
+  fused_tables(m, &mq);
+  const rp_mask_v mv = rp_mask_v_of(&mq);
   /* per chunk of CH queries: the first half's results, by quad */
   enum { CH = 64 };
   double Bfu[2 * CH], Bfv[2 * CH], Bext[2 * CH], Bwa[CH], Bwb[CH], Bgood[CH];
   int32_t Boff[2 * CH];
+  const rp_mask_buf B = {Bfu, Bfv, Bext, Bwa, Bwb, Bgood, Boff};
   size_t i0 = 0;
   for (; i0 + 4 <= n; i0 += CH) {
-  const size_t nq = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
-  for (size_t b = 0; b < nq; b += 4) {
-    const size_t i = i0 + b;
-    const __m256d R = load4(r, rf, i, isf), X = load4(px, xf, i, isf), Y = load4(py, yf, i, isf);
-    __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, h0, _CMP_GE_OQ), _mm256_cmp_pd(R, hl, _CMP_LE_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(X, absmask), inf, _CMP_LT_OQ));
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_and_pd(Y, absmask), inf, _CMP_LT_OQ));
-    /* fmin(fmax(r, h0), hl) as the scalar query: a NaN r becomes h0 */
-    const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, h0), hl);
-    size_t kl[4];
-    __m128i kv;
-    if (uniform) {
-      /* (size_t)((rc - h0) idh), clamped, as interval_of: the products are
-       * below 2^31, so the 32-bit truncation is the same */
-      kv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, h0), idh)), ni1v);
-      kl[0] = (size_t)_mm_cvtsi128_si32(kv), kl[1] = (size_t)_mm_extract_epi32(kv, 1);
-      kl[2] = (size_t)_mm_extract_epi32(kv, 2), kl[3] = (size_t)_mm_extract_epi32(kv, 3);
-    } else {
-      const __m256d fv4 = _mm256_mul_pd(_mm256_sub_pd(rc, h0), iwv);
-      const __m128d rlo = _mm256_castpd256_pd128(rc), rhi = _mm256_extractf128_pd(rc, 1);
-      const __m128d flo = _mm256_castpd256_pd128(fv4), fhi = _mm256_extractf128_pd(fv4, 1);
-      const double rcl[4] = {_mm_cvtsd_f64(rlo), _mm_cvtsd_f64(_mm_unpackhi_pd(rlo, rlo)), _mm_cvtsd_f64(rhi),
-                             _mm_cvtsd_f64(_mm_unpackhi_pd(rhi, rhi))};
-      const double fl[4] = {_mm_cvtsd_f64(flo), _mm_cvtsd_f64(_mm_unpackhi_pd(flo, flo)), _mm_cvtsd_f64(fhi),
-                            _mm_cvtsd_f64(_mm_unpackhi_pd(fhi, fhi))};
-      for (int l = 0; l < 4; l++) {
-        size_t j = (size_t)fl[l];
-        j = j < nb1 ? j : nb1;
-        size_t k = (size_t)lo[j];
-        for (int c = 0; c < cmax; c++) k += hh[k + 1] <= rcl[l];
-        kl[l] = k < ni1 ? k : ni1;
-      }
-      kv = _mm_setr_epi32((int)kl[0], (int)kl[1], (int)kl[2], (int)kl[3]);
+    const size_t nq = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
+    for (size_t b = 0; b < nq; b += 4)
+      rp_mask_q4a(&mv, load4(r, rf, i0 + b, isf), load4(px, xf, i0 + b, isf), load4(py, yf, i0 + b, isf), &B, b);
+    for (size_t b = 0; b < nq; b += 4) {
+      __m256d ok;
+      const __m256d in = rp_mask_q4b(&mv, &B, b, &ok);
+      rp_store4(out + i0 + b, in, ok);
     }
-    const double *p0 = rows + ROW * kl[0], *p1 = rows + ROW * kl[1], *p2 = rows + ROW * kl[2],
-                 *p3 = rows + ROW * kl[3];
-    __m256d c[8];
-    for (int h = 0; h < 2; h++) {
-      const __m256d w0 = _mm256_loadu_pd(p0 + 4 * h), w1 = _mm256_loadu_pd(p1 + 4 * h),
-                    w2 = _mm256_loadu_pd(p2 + 4 * h), w3 = _mm256_loadu_pd(p3 + 4 * h);
-      const __m256d t0 = _mm256_unpacklo_pd(w0, w1), t1 = _mm256_unpackhi_pd(w0, w1),
-                    t2 = _mm256_unpacklo_pd(w2, w3), t3 = _mm256_unpackhi_pd(w2, w3);
-      c[4 * h] = _mm256_permute2f128_pd(t0, t2, 0x20);
-      c[4 * h + 1] = _mm256_permute2f128_pd(t1, t3, 0x20);
-      c[4 * h + 2] = _mm256_permute2f128_pd(t0, t2, 0x31);
-      c[4 * h + 3] = _mm256_permute2f128_pd(t1, t3, 0x31);
+    if (nq < CH) {
+      i0 += nq;
+      break;
     }
-    const __m256d t = _mm256_mul_pd(_mm256_sub_pd(rc, c[0]), c[1]);
-    const __m256d cc = _mm256_add_pd(c[2], _mm256_mul_pd(t, c[3]));
-    const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
-    const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
-    const __m256d ga = c[6], gb = c[7], omt = _mm256_sub_pd(one, t);
-    __m256d fu[2], fv[2], ext[2];
-    __m128i off[2];
-    const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
-    const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
-    const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
-    _mm256_storeu_pd(Bgood + b, _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok));
-    if (!_mm256_movemask_pd(_mm256_cmp_pd(_mm256_or_pd(ga, gb), zero, _CMP_NEQ_UQ))) {
-      /* no degenerate slice in the four intervals (ga = gb = 0, nearly
-       * every quad): the general arithmetic below gives scales 1 and
-       * weights (1 - t, t) to the bit (1 + 0 (ma - 1) = 1, 1 / 1 = 1,
-       * (1 - t) + 0 (ma - (1 - t)) = 1 - t with ma >= 1 - t), so both
-       * slices are read at the same node coordinates: computed once, the
-       * second slice's offset one slice on */
-      const __m256d u = _mm256_mul_pd(x, iu);
-      const __m256d v = _mm256_add_pd(_mm256_mul_pd(y, iv), half);
-      const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), umax);
-      const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), vmax);
-      const __m256d ex = _mm256_add_pd(_mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(u, uc), absmask), su),
-                                       _mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(v, vc), absmask), sv));
-      const __m128i iu4 = _mm_min_epi32(_mm256_cvttpd_epi32(uc), iumax);
-      const __m128i iv4 = _mm_min_epi32(_mm256_cvttpd_epi32(vc), ivmax);
-      const __m256d fue = _mm256_sub_pd(uc, _mm256_cvtepi32_pd(iu4));
-      const __m256d fve = _mm256_sub_pd(vc, _mm256_cvtepi32_pd(iv4));
-      const __m128i o0 = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(kv, Sv), _mm_mullo_epi32(iv4, nuv)), iu4);
-      _mm256_storeu_pd(Bwa + b, omt);
-      _mm256_storeu_pd(Bwb + b, t);
-      for (int e = 0; e < 2; e++) {
-        _mm256_storeu_pd(Bfu + 2 * b + 4 * e, fue);
-        _mm256_storeu_pd(Bfv + 2 * b + 4 * e, fve);
-        _mm256_storeu_pd(Bext + 2 * b + 4 * e, ex);
-      }
-      _mm_storeu_si128((__m128i *)(Boff + 2 * b), o0);
-      _mm_storeu_si128((__m128i *)(Boff + 2 * b + 4), _mm_add_epi32(o0, Sv));
-      continue;
-    }
-    const __m256d ma = _mm256_max_pd(omt, tiny), mb = _mm256_max_pd(t, tiny);
-    const __m256d da = _mm256_add_pd(one, _mm256_mul_pd(ga, _mm256_sub_pd(ma, one)));
-    const __m256d db = _mm256_add_pd(one, _mm256_mul_pd(gb, _mm256_sub_pd(mb, one)));
-    const __m256d inv = _mm256_div_pd(one, _mm256_mul_pd(da, db));
-    const __m256d sc[2] = {_mm256_mul_pd(inv, db), _mm256_mul_pd(inv, da)};
-    const __m256d wa = _mm256_mul_pd(_mm256_sub_pd(one, gb), _mm256_add_pd(omt, _mm256_mul_pd(ga, _mm256_sub_pd(ma, omt))));
-    const __m256d wb = _mm256_mul_pd(_mm256_sub_pd(one, ga), _mm256_add_pd(t, _mm256_mul_pd(gb, _mm256_sub_pd(mb, t))));
-    for (int e = 0; e < 2; e++) {
-      const __m256d u = _mm256_mul_pd(_mm256_mul_pd(x, sc[e]), iu);
-      const __m256d v = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(y, sc[e]), iv), half);
-      /* fmin(fmax(u, 0), umax): u, v are finite here */
-      const __m256d uc = _mm256_min_pd(_mm256_max_pd(u, zero), umax);
-      const __m256d vc = _mm256_min_pd(_mm256_max_pd(v, zero), vmax);
-      ext[e] = _mm256_add_pd(_mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(u, uc), absmask), su),
-                             _mm256_mul_pd(_mm256_and_pd(_mm256_sub_pd(v, vc), absmask), sv));
-      const __m128i iu4 = _mm_min_epi32(_mm256_cvttpd_epi32(uc), iumax);
-      const __m128i iv4 = _mm_min_epi32(_mm256_cvttpd_epi32(vc), ivmax);
-      fu[e] = _mm256_sub_pd(uc, _mm256_cvtepi32_pd(iu4));
-      fv[e] = _mm256_sub_pd(vc, _mm256_cvtepi32_pd(iv4));
-      const __m128i sl = _mm_add_epi32(kv, _mm_set1_epi32(e));
-      off[e] = _mm_add_epi32(_mm_add_epi32(_mm_mullo_epi32(sl, Sv), _mm_mullo_epi32(iv4, nuv)), iu4);
-    }
-    _mm256_storeu_pd(Bwa + b, wa);
-    _mm256_storeu_pd(Bwb + b, wb);
-    for (int e = 0; e < 2; e++) {
-      _mm256_storeu_pd(Bfu + 2 * b + 4 * e, fu[e]);
-      _mm256_storeu_pd(Bfv + 2 * b + 4 * e, fv[e]);
-      _mm256_storeu_pd(Bext + 2 * b + 4 * e, ext[e]);
-      _mm_storeu_si128((__m128i *)(Boff + 2 * b + 4 * e), off[e]);
-    }
-  }
-  for (size_t b = 0; b < nq; b += 4) {
-    /* int16 pairs (i, i + 1) at rows j and j + 1, as 32-bit loads */
-    const __m256i lo2 = gather8(g, Boff + 2 * b, 0);
-    const __m256i hi2 = gather8(g, Boff + 2 * b, m->nu);
-    const __m256i a00 = _mm256_srai_epi32(_mm256_slli_epi32(lo2, 16), 16), a01 = _mm256_srai_epi32(lo2, 16);
-    const __m256i a10 = _mm256_srai_epi32(_mm256_slli_epi32(hi2, 16), 16), a11 = _mm256_srai_epi32(hi2, 16);
-    __m256d ph[2];
-    for (int e = 0; e < 2; e++) {
-      const __m256d g00 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a00, 1) : _mm256_castsi256_si128(a00));
-      const __m256d g01 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a01, 1) : _mm256_castsi256_si128(a01));
-      const __m256d g10 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a10, 1) : _mm256_castsi256_si128(a10));
-      const __m256d g11 = _mm256_cvtepi32_pd(e ? _mm256_extracti128_si256(a11, 1) : _mm256_castsi256_si128(a11));
-      const __m256d fue = _mm256_loadu_pd(Bfu + 2 * b + 4 * e), fve = _mm256_loadu_pd(Bfv + 2 * b + 4 * e);
-      const __m256d l0 = _mm256_add_pd(g00, _mm256_mul_pd(fue, _mm256_sub_pd(g01, g00)));
-      const __m256d l1 = _mm256_add_pd(g10, _mm256_mul_pd(fue, _mm256_sub_pd(g11, g10)));
-      ph[e] = _mm256_sub_pd(_mm256_mul_pd(_mm256_add_pd(l0, _mm256_mul_pd(fve, _mm256_sub_pd(l1, l0))), q),
-                            _mm256_loadu_pd(Bext + 2 * b + 4 * e));
-    }
-    const __m256d phi = _mm256_add_pd(_mm256_mul_pd(_mm256_loadu_pd(Bwa + b), ph[0]),
-                                      _mm256_mul_pd(_mm256_loadu_pd(Bwb + b), ph[1]));
-    const __m256d in = _mm256_cmp_pd(phi, zero, _CMP_GE_OQ);
-    rp_store4(out + i0 + b, in, _mm256_loadu_pd(Bgood + b));
-  }
-  if (nq < CH) {
-    i0 += nq;
-    break;
-  }
   }
   for (; i0 < n; i0++) {
     const double ri = isf ? rf[i0] : r[i0], xi = isf ? xf[i0] : px[i0], yi = isf ? yf[i0] : py[i0];
@@ -1332,6 +1189,7 @@ const rtf_raypass_method rtf_raypass_nnmask = {
     .to_json = mask_to_json,
     .classify = mask_classify,
     .classify_batch = mask_classify_batch,
+    .fused = mask_fused,
     .classify_batch_f = mask_classify_batch_f,
     .bounds = mask_bounds,
     .nparams = mask_nparams,

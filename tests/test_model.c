@@ -72,19 +72,60 @@ static rtf_raypass *radial_from_ellipses(const rtf_raypass *rp, size_t m) {
   return out;
 }
 
+/* A nearest-neighbour mask fitted to what the ellipses of rp pass: at
+ * every other position, a polar grid of 16 rings (18 k points on ring k)
+ * out to 1.4 times the larger radius about the ellipse's centre, labelled
+ * by the ellipses' own answer (two-class samples, no boundary points). */
+static rtf_raypass *mask_from_ellipses(const rtf_raypass *rp) {
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(rp, &o, &e) == RTF_OK, "%s", e.msg);
+  json_t *pos = json_object_get(o, "positions"), *rx = json_object_get(o, "radiiX"),
+         *ry = json_object_get(o, "radiiY"), *cy = json_object_get(o, "centersY");
+  ck_assert(pos && rx && ry && cy);
+  enum { RINGS = 16 };
+  size_t per = 1;
+  for (size_t k = 1; k <= RINGS; k++) per += 18 * k;
+  const size_t np = json_array_size(pos), nh = (np + 1) / 2;
+  double *r = malloc(nh * per * sizeof *r), *px = malloc(nh * per * sizeof *px),
+         *py = malloc(nh * per * sizeof *py), *h = malloc(nh * sizeof *h);
+  uint8_t *pass = malloc(nh * per);
+  size_t *hi = malloc(nh * per * sizeof *hi), n = 0;
+  for (size_t q = 0; q < nh; q++) {
+    const size_t k = 2 * q < np ? 2 * q : np - 1;
+    const double rk = json_number_value(json_array_get(pos, k)), c = json_number_value(json_array_get(cy, k));
+    const double rad = 1.4 * fmax(json_number_value(json_array_get(rx, k)), json_number_value(json_array_get(ry, k)));
+    h[q] = rk;
+    for (size_t ring = 0; ring <= RINGS; ring++)
+      for (size_t a = 0, na = ring ? 18 * ring : 1; a < na; a++) {
+        const double rho = rad * (double)ring / RINGS, phi = 2 * M_PI * (double)a / (double)na;
+        r[n] = rk, px[n] = rho * cos(phi), py[n] = c + rho * sin(phi), hi[n] = q;
+        pass[n] = rtf_raypass_classify(rp, rk, px[n], py[n]) == RTF_RAYPASS_PASS;
+        n++;
+      }
+  }
+  json_decref(o);
+  const rtf_raypass_samples s = {.n = n, .r = r, .px = px, .py = py, .pass = pass, .height_index = hi,
+                                 .nheights = nh, .heights = h, .plane_distance = rtf_raypass_plane_distance(rp)};
+  rtf_raypass *out;
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_nnmask, &s, NULL, &out, &e) == RTF_OK, "%s", e.msg);
+  free(r), free(px), free(py), free(h), free(pass), free(hi);
+  return out;
+}
+
 /* Model i of the batch tests: the two reference files (ellipses, circles),
  * then the first with a radial ray-pass function in place of its ellipses,
- * then the first with none (every ray in the domain goes on: the batch's
- * pass without a query). */
-enum { NMODELS = 4 };
+ * then with a mask fitted to them, then with none (every ray in the domain
+ * goes on: the batch's pass without a query). */
+enum { NMODELS = 5 };
 static rtf_model *load_model(int i) {
-  rtf_model *m = load_ref(refs[i % 2]);
-  if (i == 2) {
-    rtf_raypass *rp = radial_from_ellipses(m->wl[0].raypass, 17);
+  rtf_model *m = load_ref(refs[i == 1 || i == 4]);
+  if (i == 2 || i == 3) {
+    rtf_raypass *rp = i == 2 ? radial_from_ellipses(m->wl[0].raypass, 17) : mask_from_ellipses(m->wl[0].raypass);
     rtf_raypass_free(m->wl[0].raypass);
     m->wl[0].raypass = rp;
   }
-  if (i == 3) {
+  if (i == 4) {
     rtf_raypass_free(m->wl[0].raypass);
     m->wl[0].raypass = NULL;
   }
@@ -366,8 +407,8 @@ START_TEST(float_model_against_double) {
    * outputs of rays that do not pass are NAN (a passing ray whose
    * direction is refused too: the model without a ray-pass function meets
    * some); batches of 1001 (several blocks, a tail) and 3 give the same
-   * answers ray for ray. Models 0, 1 and 3 of load_model. */
-  rtf_model *m = load_model(_i == 2 ? 3 : _i);
+   * answers ray for ray. Models 0, 1 and 4 of load_model. */
+  rtf_model *m = load_model(_i == 2 ? 4 : _i);
   enum { N = 1001 };
   static double a[6][N], b[6][N];
   static float fa[6][N], fb[6][N], fc[6][N];
