@@ -83,8 +83,9 @@ static int circles_classify(const void *p, double r, double px, double py) {
 
 /* n queries one at a time, refusing as rtf_raypass_classify does (tails,
  * and processors without AVX2): circles_classify's arithmetic. */
-static void classify_range(const circles *c, size_t a, size_t n, const double *r, const double *px,
+static void classify_range(const void *p, size_t a, size_t n, const double *r, const double *px,
                            const double *py, uint8_t *out) {
+  const circles *c = p;
   for (size_t i = a; i < n; i++) {
     const double ri = r[i], x = px[i], y = py[i];
     const int valid = (ri >= 0) & (fabs(ri) < INFINITY) & (fabs(x) < INFINITY) & (fabs(y) < INFINITY);
@@ -132,9 +133,10 @@ __attribute__((target("avx2"))) static void classify_avx2(const circles *c, size
  * one the double query gives on the widened values (what the generic float
  * path, a copy to double arrays, gave before), without the copy and with
  * the tables made once per call. */
-__attribute__((target("avx2"))) static void classify_f_avx2(const circles *c, size_t n,
-                                                             const float *r, const float *px,
-                                                             const float *py, uint8_t *out) {
+__attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_t n, const float *r,
+                                                             const float *px, const float *py,
+                                                             uint8_t *out) {
+  const circles *c = p;
   rp_fused f;
   size_t i = 0;
   if (fused_tables(c, &f)) {
@@ -178,17 +180,12 @@ static void circles_classify_batch(const void *p, size_t n, const double *r, con
 
 /* n float queries, answered as the double query on the widened values. */
 static void circles_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
-                                     const float *py, uint8_t *out) {
+                                    const float *py, uint8_t *out) {
 #ifdef HAVE_AVX2_QUERY
-  if (__builtin_cpu_supports("avx2")) {
-    classify_f_avx2(p, n, r, px, py, out);
-    return;
-  }
+  rp_batch_f_widened(p, n, r, px, py, out, classify_f_avx2, classify_range);
+#else
+  rp_batch_f_widened(p, n, r, px, py, out, NULL, classify_range);
 #endif
-  for (size_t i = 0; i < n; i++) {
-    const double ri = r[i], xi = px[i], yi = py[i];
-    classify_range(p, 0, 1, &ri, &xi, &yi, out + i);
-  }
 }
 
 static int circles_bounds(const void *p, double r, double box[4]) {

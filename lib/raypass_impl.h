@@ -105,6 +105,30 @@ static inline size_t rp_index_find(const rp_index *x, double c) {
   return rp_index_find_c(x, c, x->cmax);
 }
 
+/* n float queries answered as the double query on the widened values
+ * (float to double is exact), for methods whose float query is their
+ * double one: wide (the method's AVX2 kernel on float inputs, NULL where
+ * it has none) where the processor has AVX2, else range (the method's
+ * one-ray queries over [a, n) of double arrays, refusals included) on each
+ * widened query. */
+typedef void (*rp_batch_f_fn)(const void *state, size_t n, const float *r, const float *px,
+                              const float *py, uint8_t *out);
+typedef void (*rp_range_fn)(const void *state, size_t a, size_t n, const double *r, const double *px,
+                            const double *py, uint8_t *out);
+static inline void rp_batch_f_widened(const void *state, size_t n, const float *r, const float *px,
+                                      const float *py, uint8_t *out, rp_batch_f_fn wide, rp_range_fn range) {
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (wide && __builtin_cpu_supports("avx2")) {
+    wide(state, n, r, px, py, out);
+    return;
+  }
+#endif
+  for (size_t i = 0; i < n; i++) {
+    const double ri = r[i], xi = px[i], yi = py[i];
+    range(state, 0, 1, &ri, &xi, &yi, out + i);
+  }
+}
+
 /* A query that the whole-model batch can run inside its own pass: the
  * method's tables, read only (the state outlives the batch). */
 enum { RP_FUSED_ELLIPSE = 1, RP_FUSED_CIRCLES, RP_FUSED_RADIAL, RP_FUSED_MASK };

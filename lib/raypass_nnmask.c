@@ -270,8 +270,9 @@ static inline uint8_t query(const mask *m, double r, double px, double py) {
 
 static int mask_classify(const void *p, double r, double px, double py) { return query(p, r, px, py); }
 
-static void classify_range(const mask *m, size_t a, size_t n, const double *r, const double *px,
+static void classify_range(const void *p, size_t a, size_t n, const double *r, const double *px,
                            const double *py, uint8_t *out) {
+  const mask *m = p;
   for (size_t i = a; i < n; i++) out[i] = query(m, r[i], px[i], py[i]);
 }
 
@@ -343,10 +344,10 @@ __attribute__((target("avx2"))) static void classify_avx2(const mask *m, size_t 
   classify_avx2_k(m, n, r, px, py, NULL, NULL, NULL, out, 0);
 }
 
-__attribute__((target("avx2"))) static void classify_f_avx2(const mask *m, size_t n, const float *r,
+__attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_t n, const float *r,
                                                              const float *px, const float *py,
                                                              uint8_t *out) {
-  classify_avx2_k(m, n, NULL, NULL, NULL, r, px, py, out, 1);
+  classify_avx2_k(p, n, NULL, NULL, NULL, r, px, py, out, 1);
 }
 #endif
 
@@ -366,14 +367,11 @@ static void mask_classify_batch(const void *p, size_t n, const double *r, const 
  * (what the generic float path, a copy to double arrays, gave). */
 static void mask_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
                                   const float *py, uint8_t *out) {
-  const mask *m = p;
 #ifdef HAVE_AVX2_QUERY
-  if (__builtin_cpu_supports("avx2")) {
-    classify_f_avx2(m, n, r, px, py, out);
-    return;
-  }
+  rp_batch_f_widened(p, n, r, px, py, out, classify_f_avx2, classify_range);
+#else
+  rp_batch_f_widened(p, n, r, px, py, out, NULL, classify_range);
 #endif
-  for (size_t i = 0; i < n; i++) out[i] = query(m, r[i], px[i], py[i]);
 }
 
 static int mask_bounds(const void *p, double r, double box[4]) {

@@ -126,8 +126,9 @@ static int radial_classify(const void *p, double r, double px, double py) {
 
 /* Queries a, a + 1, ... one at a time, refusing as rtf_raypass_classify does
  * (tails, and processors without AVX2). */
-static void classify_range(const radial *g, size_t a, size_t n, const double *r, const double *px,
+static void classify_range(const void *p, size_t a, size_t n, const double *r, const double *px,
                            const double *py, uint8_t *out) {
+  const radial *g = p;
   for (size_t i = a; i < n; i++) {
     const int ok = (r[i] >= 0) & (fabs(r[i]) < INFINITY) & (fabs(px[i]) < INFINITY) &
                    (fabs(py[i]) < INFINITY);
@@ -198,9 +199,10 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
  * answer is the one the double query gives on the widened values (what the
  * generic float path, a copy to double arrays, gave before), without the
  * copy and with the tables made once per call. */
-__attribute__((target("avx2"))) static void classify_f_avx2(const radial *g, size_t n,
-                                                             const float *r, const float *px,
-                                                             const float *py, uint8_t *out) {
+__attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_t n, const float *r,
+                                                             const float *px, const float *py,
+                                                             uint8_t *out) {
+  const radial *g = p;
   enum { CH = 64 };
   rp_fused f;
   size_t i0 = 0;
@@ -257,17 +259,12 @@ static void radial_classify_batch(const void *p, size_t n, const double *r, cons
 
 /* n float queries, answered as the double query on the widened values. */
 static void radial_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
-                                    const float *py, uint8_t *out) {
+                                   const float *py, uint8_t *out) {
 #ifdef HAVE_AVX2_QUERY
-  if (__builtin_cpu_supports("avx2")) {
-    classify_f_avx2(p, n, r, px, py, out);
-    return;
-  }
+  rp_batch_f_widened(p, n, r, px, py, out, classify_f_avx2, classify_range);
+#else
+  rp_batch_f_widened(p, n, r, px, py, out, NULL, classify_range);
 #endif
-  for (size_t i = 0; i < n; i++) {
-    const double ri = r[i], xi = px[i], yi = py[i];
-    classify_range(p, 0, 1, &ri, &xi, &yi, out + i);
-  }
 }
 
 static int radial_bounds(const void *p, double r, double box[4]) {
