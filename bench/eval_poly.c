@@ -392,8 +392,15 @@ typedef struct stage_ops {
  * the unit direction, rotation back, NAN blends and the refused-direction
  * status (26, one square root). */
 static const stage_ops PASSES_OPS = {36 + 5 + 26, 2, 2};
+/* The queries, counted from lib/raypass_impl.h the same way (shuffles and
+ * table loads not counted); the mask's for its shortcut over regular
+ * intervals, which nearly every group of four takes: the interval, its
+ * weight and centre, refusals, node coordinates and offsets (78), the
+ * corner values widened, both slices' bilinear values and their weighted
+ * sum (40). */
 static stage_ops query_ops(const rtf_raypass *rp, size_t ncircles) {
   const char *m = rp ? rtf_raypass_method_name(rp) : "";
+  if (!strcmp(m, "nnmask")) return (stage_ops){78 + 40, 0, 0};
   if (!strcmp(m, "minimalellipse")) return (stage_ops){24 + 7, 0, 0};
   if (!strcmp(m, "radial")) return (stage_ops){25 + 7, 1, 0};
   if (!strcmp(m, "circles")) return (stage_ops){5 * (double)ncircles + 5, 0, 0};
