@@ -253,6 +253,23 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a
   _mm_storeu_si128((__m128i *)jl, jv);
   const int32_t *lo = f->lo;
   const double *pad = f->pad, *row = f->row;
+  /* the first lane's interval; where the other three lie in it too (the
+   * first position >= each is the same: pad[k - 1] < rc <= pad[k]), as rays
+   * of one film point or of neighbouring pixels do, its row as vectors,
+   * the same operations as the lanes below (w + (rc - pad[k]) w') */
+  {
+    size_t k = (size_t)lo[jl[0]];
+    for (int q = 0; q < cmax; q++) k += pad[k] < rcl[0];
+    const __m256d top = _mm256_set1_pd(pad[k]), below = _mm256_set1_pd(k ? pad[k - 1] : -INFINITY);
+    if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, below, _CMP_GT_OQ),
+                                         _mm256_cmp_pd(rc, top, _CMP_LE_OQ))) == 15) {
+      const double *w = row + 8 * k;
+      const __m256d sv = _mm256_sub_pd(rc, top);
+      for (int c = 0; c < 4; c++)
+        _mm256_storeu_pd(E + 4 * c, _mm256_add_pd(_mm256_set1_pd(w[c]), _mm256_mul_pd(sv, _mm256_set1_pd(w[4 + c]))));
+      return;
+    }
+  }
   /* written out lane by lane: as a loop the compiler keeps it one */
   const __m256d v0 = rp_ellipse_lane(lo, pad, row, jl[0], rcl[0], cmax),
                 v1 = rp_ellipse_lane(lo, pad, row, jl[1], rcl[1], cmax),
@@ -372,20 +389,36 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   _mm_storeu_si128((__m128i *)jl, jv0);
   const int32_t *const lo = f->lo;
   const double *const pad = f->pad;
-  const int32_t k0 = rp_radial_lane(lo, pad, jl[0], rcl[0], cmax),
-                k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax),
-                k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax),
-                k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
-  /* the lanes as a vector from registers (a load of four 32-bit stores
-   * would wait for them) */
-  const __m128i kv = _mm_setr_epi32(k0, k1, k2, k3);
-  const __m256d h0 = _mm256_loadu_pd(hrow + 4 * k0), h1 = _mm256_loadu_pd(hrow + 4 * k1),
-                h2 = _mm256_loadu_pd(hrow + 4 * k2), h3 = _mm256_loadu_pd(hrow + 4 * k3);
-  /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
-  const __m256d u0 = _mm256_unpacklo_pd(h0, h1), u1 = _mm256_unpackhi_pd(h0, h1),
-                u2 = _mm256_unpacklo_pd(h2, h3), u3 = _mm256_unpackhi_pd(h2, h3);
-  const __m256d P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20),
-                CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
+  /* the first lane's position (the first >= rc); where the other three
+   * share it (pad[k - 1] < rc <= pad[k]), as rays of one film point or of
+   * neighbouring pixels do, its row broadcast instead of four transposed */
+  size_t kf = (size_t)lo[jl[0]];
+  for (int q = 0; q < cmax; q++) kf += pad[kf] < rcl[0];
+  const __m256d top = _mm256_set1_pd(pad[kf]), below = _mm256_set1_pd(kf ? pad[kf - 1] : -INFINITY);
+  __m128i kv;
+  __m256d P, IG, CY, DCY;
+  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, below, _CMP_GT_OQ), _mm256_cmp_pd(rc, top, _CMP_LE_OQ))) ==
+      15) {
+    const int32_t k = (int32_t)(kf - (kf > 0));
+    const double *const h = hrow + 4 * k;
+    kv = _mm_set1_epi32(k);
+    P = _mm256_set1_pd(h[0]), IG = _mm256_set1_pd(h[1]), CY = _mm256_set1_pd(h[2]), DCY = _mm256_set1_pd(h[3]);
+  } else {
+    const int32_t k0 = rp_radial_lane(lo, pad, jl[0], rcl[0], cmax),
+                  k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax),
+                  k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax),
+                  k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
+    /* the lanes as a vector from registers (a load of four 32-bit stores
+     * would wait for them) */
+    kv = _mm_setr_epi32(k0, k1, k2, k3);
+    const __m256d h0 = _mm256_loadu_pd(hrow + 4 * k0), h1 = _mm256_loadu_pd(hrow + 4 * k1),
+                  h2 = _mm256_loadu_pd(hrow + 4 * k2), h3 = _mm256_loadu_pd(hrow + 4 * k3);
+    /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
+    const __m256d u0 = _mm256_unpacklo_pd(h0, h1), u1 = _mm256_unpackhi_pd(h0, h1),
+                  u2 = _mm256_unpacklo_pd(h2, h3), u3 = _mm256_unpackhi_pd(h2, h3);
+    P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20);
+    CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
+  }
   const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
   const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
   const __m256d dx = _mm256_and_pd(X, absmask), dy = _mm256_sub_pd(Y, C);

@@ -974,7 +974,6 @@ START_TEST(raypass_batch_queries_equal_single) {
     if (i % 89 == 6) px[i] = INFINITY;
     if (i % 83 == 7) py[i] = -INFINITY;
   }
-  json_decref(o);
   int seen[3] = {0};
   for (size_t n = 1; n <= N; n = n < 16 ? n + 1 : n * 4 + 3) {
     memset(out, 0xff, sizeof out);
@@ -987,6 +986,33 @@ START_TEST(raypass_batch_queries_equal_single) {
     }
   }
   for (int s = 0; s < 3; s++) ck_assert_msg(seen[s] > 10, "answer %d seen %d times", s, seen[s]);
+  /* Heights in runs (rays of one film point, or of neighbouring pixels):
+   * groups of four queries then mostly share an interval, which the
+   * vector queries answer by a shortcut, and some groups straddle a
+   * position (a run of six against groups of four) or sit exactly on one
+   * (every third run) or on either side of one by an ulp. */
+  {
+    static double r2[N];
+    for (int i = 0; i < N; i++) {
+      const int run = i / 6;
+      r2[i] = 1.05 * top * (double)run / (double)(N / 6);
+      if (np && run % 3 == 1) {
+        const double p = json_number_value(json_array_get(pos, (size_t)run % np));
+        r2[i] = i % 6 < 2 ? p : i % 6 < 4 ? nextafter(p, -INFINITY) : nextafter(p, INFINITY);
+      }
+    }
+    int seen2[3] = {0};
+    memset(out, 0xff, sizeof out);
+    rtf_raypass_classify_batch(rp, N, r2, px, py, out);
+    for (size_t i = 0; i < N; i++) {
+      const int s = rtf_raypass_classify(rp, r2[i], px[i], py[i]);
+      ck_assert_msg(out[i] == s, "%s, heights in runs, query %zu (r %.17g, %.17g, %.17g): batch %d, one %d",
+                    rtf_raypass_method_name(rp), i, r2[i], px[i], py[i], out[i], s);
+      seen2[s]++;
+    }
+    for (int s = 0; s < 3; s++) ck_assert_msg(seen2[s] > 10, "heights in runs: answer %d seen %d times", s, seen2[s]);
+  }
+  json_decref(o);
   /* The float queries of circles and radial are the double query on the
    * widened inputs (float to double is exact): the one-ray query on the
    * float-rounded values, bit for bit, tails and non-finite inputs included.
