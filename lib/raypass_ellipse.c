@@ -267,13 +267,35 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const __m256 R = _mm256_loadu_ps(r + i), X = _mm256_loadu_ps(px + i), Y = _mm256_loadu_ps(py + i);
     double rcl[8];
     int32_t jl[8];
+    __m256d rcv[2];
     for (int h = 0; h < 2; h++) {
       const __m256d Rd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(R, 1) : _mm256_castps256_ps128(R));
       const __m256d rc = _mm256_min_pd(_mm256_max_pd(Rd, p0), lastd);
       const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), iw)), jmax);
       _mm256_storeu_pd(rcl + 4 * h, rc);
       _mm_storeu_si128((__m128i *)(jl + 4 * h), jv);
+      rcv[h] = rc;
     }
+    /* the first lane's interval; where the other seven lie in it too
+     * (pad[k - 1] < rc <= pad[k]: rays of one film point or of neighbouring
+     * pixels), its float row as vectors, the same fused operation per lane
+     * as below (w + (float)(rc - pad[k]) w') */
+    __m256 RX, RY, CX, CY;
+    size_t kf = (size_t)lo[jl[0]];
+    for (int q = 0; q < cmax; q++) kf += pad[kf] < rcl[0];
+    const __m256d top = _mm256_set1_pd(pad[kf]), below = _mm256_set1_pd(kf ? pad[kf - 1] : -INFINITY);
+    const __m256d inside = _mm256_and_pd(
+        _mm256_and_pd(_mm256_cmp_pd(rcv[0], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[0], top, _CMP_LE_OQ)),
+        _mm256_and_pd(_mm256_cmp_pd(rcv[1], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[1], top, _CMP_LE_OQ)));
+    if (_mm256_movemask_pd(inside) == 15) {
+      const float *w = rowf + 8 * kf;
+      const __m256 D = _mm256_set_m128(_mm256_cvtpd_ps(_mm256_sub_pd(rcv[1], top)),
+                                       _mm256_cvtpd_ps(_mm256_sub_pd(rcv[0], top)));
+      RX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[4]), _mm256_set1_ps(w[0]));
+      RY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[5]), _mm256_set1_ps(w[1]));
+      CX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[6]), _mm256_set1_ps(w[2]));
+      CY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[7]), _mm256_set1_ps(w[3]));
+    } else {
     __m128 v[8];
     for (int l = 0; l < 8; l++) {
       size_t k = (size_t)lo[jl[l]];
@@ -292,8 +314,9 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
                  A2 = _mm256_set_m128(v[6], v[2]), A3 = _mm256_set_m128(v[7], v[3]);
     const __m256 t0 = _mm256_unpacklo_ps(A0, A1), t1 = _mm256_unpackhi_ps(A0, A1),
                  t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
-    const __m256 RX = _mm256_shuffle_ps(t0, t2, 0x44), RY = _mm256_shuffle_ps(t0, t2, 0xEE),
-                 CX = _mm256_shuffle_ps(t1, t3, 0x44), CY = _mm256_shuffle_ps(t1, t3, 0xEE);
+    RX = _mm256_shuffle_ps(t0, t2, 0x44), RY = _mm256_shuffle_ps(t0, t2, 0xEE);
+    CX = _mm256_shuffle_ps(t1, t3, 0x44), CY = _mm256_shuffle_ps(t1, t3, 0xEE);
+    }
     const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
     const __m256 rx2 = _mm256_mul_ps(RX, RX), ry2 = _mm256_mul_ps(RY, RY);
     const __m256 lhs = _mm256_fmadd_ps(_mm256_mul_ps(ex, ex), ry2, _mm256_mul_ps(_mm256_mul_ps(ey, ey), rx2));

@@ -1011,6 +1011,18 @@ START_TEST(raypass_batch_queries_equal_single) {
       seen2[s]++;
     }
     for (int s = 0; s < 3; s++) ck_assert_msg(seen2[s] > 10, "heights in runs: answer %d seen %d times", s, seen2[s]);
+    /* the float queries too: an answer does not depend on the queries
+     * beside it (the batch against each query asked alone) */
+    static float fr2[N], fx2[N], fy2[N];
+    static uint8_t fo[N];
+    for (int i = 0; i < N; i++) fr2[i] = (float)r2[i], fx2[i] = (float)px[i], fy2[i] = (float)py[i];
+    rtf_raypass_classify_batch_f(rp, N, fr2, fx2, fy2, fo);
+    for (size_t i = 0; i < N; i++) {
+      uint8_t one;
+      rtf_raypass_classify_batch_f(rp, 1, fr2 + i, fx2 + i, fy2 + i, &one);
+      ck_assert_msg(fo[i] == one, "%s float, heights in runs, query %zu (r %.9g, %.9g, %.9g): batch %d, alone %d",
+                    rtf_raypass_method_name(rp), i, (double)fr2[i], (double)fx2[i], (double)fy2[i], fo[i], one);
+    }
   }
   json_decref(o);
   /* The float queries of circles and radial are the double query on the
