@@ -550,25 +550,35 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_mask_q4a(
   enum { ROW = 8 };
   const double *p0 = m->rows + ROW * kl[0], *p1 = m->rows + ROW * kl[1], *p2 = m->rows + ROW * kl[2],
                *p3 = m->rows + ROW * kl[3];
-  __m256d c[8];
-  for (int h = 0; h < 2; h++) {
-    const __m256d w0 = _mm256_loadu_pd(p0 + 4 * h), w1 = _mm256_loadu_pd(p1 + 4 * h),
-                  w2 = _mm256_loadu_pd(p2 + 4 * h), w3 = _mm256_loadu_pd(p3 + 4 * h);
+  /* the interval rows: broadcast where the four share one (rays of one
+   * film point or of neighbouring pixels), else four transposed */
+  __m256d c0, c1, c2, c3, c4, c5, c6, c7;
+  if (_mm_movemask_epi8(_mm_cmpeq_epi32(kv, _mm_set1_epi32((int)kl[0]))) == 0xffff) {
+    c0 = _mm256_set1_pd(p0[0]), c1 = _mm256_set1_pd(p0[1]), c2 = _mm256_set1_pd(p0[2]);
+    c3 = _mm256_set1_pd(p0[3]), c4 = _mm256_set1_pd(p0[4]), c5 = _mm256_set1_pd(p0[5]);
+    c6 = _mm256_set1_pd(p0[6]), c7 = _mm256_set1_pd(p0[7]);
+  } else {
+    const __m256d w0 = _mm256_loadu_pd(p0), w1 = _mm256_loadu_pd(p1), w2 = _mm256_loadu_pd(p2),
+                  w3 = _mm256_loadu_pd(p3);
     const __m256d t0 = _mm256_unpacklo_pd(w0, w1), t1 = _mm256_unpackhi_pd(w0, w1),
                   t2 = _mm256_unpacklo_pd(w2, w3), t3 = _mm256_unpackhi_pd(w2, w3);
-    c[4 * h] = _mm256_permute2f128_pd(t0, t2, 0x20);
-    c[4 * h + 1] = _mm256_permute2f128_pd(t1, t3, 0x20);
-    c[4 * h + 2] = _mm256_permute2f128_pd(t0, t2, 0x31);
-    c[4 * h + 3] = _mm256_permute2f128_pd(t1, t3, 0x31);
+    c0 = _mm256_permute2f128_pd(t0, t2, 0x20), c1 = _mm256_permute2f128_pd(t1, t3, 0x20);
+    c2 = _mm256_permute2f128_pd(t0, t2, 0x31), c3 = _mm256_permute2f128_pd(t1, t3, 0x31);
+    const __m256d x0 = _mm256_loadu_pd(p0 + 4), x1 = _mm256_loadu_pd(p1 + 4), x2 = _mm256_loadu_pd(p2 + 4),
+                  x3 = _mm256_loadu_pd(p3 + 4);
+    const __m256d s0 = _mm256_unpacklo_pd(x0, x1), s1 = _mm256_unpackhi_pd(x0, x1),
+                  s2 = _mm256_unpacklo_pd(x2, x3), s3 = _mm256_unpackhi_pd(x2, x3);
+    c4 = _mm256_permute2f128_pd(s0, s2, 0x20), c5 = _mm256_permute2f128_pd(s1, s3, 0x20);
+    c6 = _mm256_permute2f128_pd(s0, s2, 0x31), c7 = _mm256_permute2f128_pd(s1, s3, 0x31);
   }
-  const __m256d t = _mm256_mul_pd(_mm256_sub_pd(rc, c[0]), c[1]);
-  const __m256d cc = _mm256_add_pd(c[2], _mm256_mul_pd(t, c[3]));
+  const __m256d t = _mm256_mul_pd(_mm256_sub_pd(rc, c0), c1);
+  const __m256d cc = _mm256_add_pd(c2, _mm256_mul_pd(t, c3));
   const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
   const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
-  const __m256d ga = c[6], gb = c[7], omt = _mm256_sub_pd(one, t);
+  const __m256d ga = c6, gb = c7, omt = _mm256_sub_pd(one, t);
   const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
-  const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c[4], _CMP_GT_OQ));
-  const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c[5], _CMP_GT_OQ));
+  const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c4, _CMP_GT_OQ));
+  const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c5, _CMP_GT_OQ));
   _mm256_storeu_pd(B->good + b, _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok));
   if (!_mm256_movemask_pd(_mm256_cmp_pd(_mm256_or_pd(ga, gb), zero, _CMP_NEQ_UQ))) {
     /* no degenerate slice in the four intervals (ga = gb = 0, nearly every
