@@ -27,7 +27,7 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
     echo "own (\`experiments/NAME/run.sh $mode\`, on $(nproc) cores shared with other work; each section gives its"
     echo "run time): every number and chart below is output of the commands named. Mode **$mode**."
   fi
-  [ "$mode" = full ] && echo "Full mode: the sweeps use 25 field heights x 16 pupil rings (61,225 rays), 2000 rays per pixel for ESFs, dense degrees 1-16 and budgets of 10, 20, 40 and 80 terms per output; model choice uses 11 heights x 30 rings (92,081 rays); the stability studies cover all six lenses. \`make experiments-quick\` runs the same in a few minutes with less of everything."
+  [ "$mode" = full ] && echo "Full mode: the sweeps use 25 field heights x 16 pupil rings (61,225 rays), 10000 rays per pixel for the sweeps' ESFs (rtf sweep's default), dense degrees 1-16 and budgets of 10, 20, 40 and 80 terms per output; model choice uses 11 heights x 30 rings (92,081 rays); the stability studies cover all six lenses. \`make experiments-quick\` runs the same in a few minutes with less of everything."
   [ "$mode" = quick ] && echo "Quick mode: the sweeps use small data sets (21 field heights x 12 pupil rings = 29,505 rays), 500 rays per pixel for ESFs, dense degrees up to 9 and budgets up to 40 terms per output; model choice uses 11 heights x 30 rings (92,081 rays) and 1000 rays per pixel. Each ESF is then noisier (its sampling noise, the exact lens against itself with another seed, is given per lens), though exact lens and models share their rays, so most of that noise cancels in the ESF RMSE. \`make experiments\` uses more of everything (see the run.sh files)."
   echo
   sh "$here/paper/report.sh" "$mode"
@@ -57,10 +57,11 @@ csv2md() { # csv2md FILE: a CSV (after its # lines) as a Markdown table
   if [ -f "$sa/codegen.csv" ]; then
     echo "The same pairs with their polynomials alone (no ray-pass, rotation or direction, which cost both"
     echo "the same), timed by the built-in evaluator and as generated C (\`rtf model codegen\`, compiled at"
-    echo "the fastest build this machine runs; \`bench/eval_poly --codegen\`). Straight-line code removes the"
-    echo "evaluator's interpretation of its Horner chains, which costs sparse sets more per operation; dense"
-    echo "sets gain more from fused multiply-adds (they have fewer plain multiplies), so the ratio moves"
-    echo "either way."
+    echo "the fastest build this machine runs; \`bench/eval_poly --codegen\`). Where the processor has AVX2"
+    echo "and FMA the built-in evaluator writes each set's Horner chains as straight-line machine code when"
+    echo "the model is loaded (lib/poly.c), so both columns run the same kind of code and differ by"
+    echo "scheduling and timing noise; with \`RTF_POLY_JIT=0\` it interprets the chains, which costs sparse"
+    echo "sets more per operation than dense ones."
     echo
     csv2md "$sa/codegen.csv"
     echo

@@ -6,7 +6,7 @@
 # models, their cost against each other and against the exact trace) and the
 # all-lens chart of error against operation count. MODE quick: 29,505-ray data
 # sets, 500 rays per pixel, few budgets; full: 61,225-ray data sets (25 x 16),
-# 2000 rays per pixel, dense 1-16 and four budgets per selector (a sparse fit
+# 10000 rays per pixel (rtf sweep's default), dense 1-16 and four budgets per selector (a sparse fit
 # then takes 30-40 s on one shared core; at 117,000 rays it took 60-75 s).
 # With EVAL_POLY (bench/eval_poly), codegen.csv: the speedups.csv pairs timed
 # again, polynomials only, built-in and as generated C.
