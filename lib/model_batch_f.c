@@ -171,78 +171,91 @@ static const uint8_t expand8[256][8] = {
 };
 
 /* pass_out on AVX2, eight rays at a time: the compacted values permuted back
- * to their lanes (vpermps through expand8), the same float arithmetic. */
+ * to their lanes (vpermps through expand8), the same float arithmetic. One
+ * group of eight at i, its compact values from j; returns the next j. The
+ * tail (last) goes through the same code (an answer must not depend on a
+ * ray's place in the batch): its lanes past n read the workspace's slack
+ * (map marked -1 there) and write to local arrays. */
+__attribute__((target("avx2,fma"), always_inline)) static inline size_t pass_out8(
+    const fconsts *c, size_t n, size_t i, size_t j, const int32_t *map, const float *vx, const float *vy,
+    const float *vz, const float *vdx, const float *vdy, const float *vdz, int use_dz,
+    const float *ux, const float *uy, const int32_t *pre, const uint8_t *cls, float *Ox,
+    float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, int32_t *code, const int last) {
+  const __m256 nan = _mm256_set1_ps(NAN), one = _mm256_set1_ps(1), zero = _mm256_setzero_ps(),
+               thick = _mm256_set1_ps(c->thick),
+               zc = _mm256_set1_ps(c->zc);
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  float tail[6][8];
+  int32_t tcode[8];
+  float *ox = last ? tail[0] : Ox + i, *oy = last ? tail[1] : Oy + i, *oz = last ? tail[2] : Oz + i;
+  float *ex = last ? tail[3] : Dx + i, *ey = last ? tail[4] : Dy + i, *ez = last ? tail[5] : Dz + i;
+  int32_t *cd = last ? tcode : code + i;
+  __m256i mp = _mm256_loadu_si256((const __m256i *)(map + i));
+  if (last) {
+    const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    const __m256i inside = _mm256_cmpgt_epi32(_mm256_set1_epi32((int)(n - i)), lane);
+    mp = _mm256_blendv_epi8(_mm256_set1_epi32(-1), mp, inside);
+  }
+  const __m256 keep = _mm256_castsi256_ps(_mm256_cmpgt_epi32(mp, _mm256_set1_epi32(-1)));
+  const int m = _mm256_movemask_ps(keep);
+  const __m256i L = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)expand8[m]));
+#define EXPAND(p) _mm256_permutevar8x32_ps(_mm256_loadu_ps((p) + j), L)
+  /* pbrt-v4's rule: dz from the unit length, the sign of the dz
+   * polynomial where there is one */
+  const __m256 odx = EXPAND(vdx), ody = EXPAND(vdy);
+  const __m256 q = _mm256_fnmadd_ps(ody, ody, _mm256_fnmadd_ps(odx, odx, one));
+  const __m256 ok = _mm256_cmp_ps(q, zero, _CMP_GE_OQ);
+  __m256 odz = _mm256_sqrt_ps(_mm256_and_ps(q, absmask));
+  if (use_dz) {
+    const __m256 neg = _mm256_cmp_ps(EXPAND(vdz), zero, _CMP_LT_OQ);
+    odz = _mm256_blendv_ps(odz, _mm256_sub_ps(zero, odz), neg);
+  }
+  const __m256 a = _mm256_loadu_ps(ux + i), b = _mm256_loadu_ps(uy + i);
+  const __m256 x = EXPAND(vx), y = EXPAND(vy);
+  const __m256 z = vz ? _mm256_add_ps(thick, EXPAND(vz)) : zc;
+#undef EXPAND
+  /* a passing ray whose direction is refused gets NAN too */
+  const __m256 put = _mm256_and_ps(keep, ok);
+  _mm256_storeu_ps(ox, _mm256_blendv_ps(nan, _mm256_fmadd_ps(x, b, _mm256_mul_ps(y, a)), put));
+  _mm256_storeu_ps(oy, _mm256_blendv_ps(nan, _mm256_fmsub_ps(y, b, _mm256_mul_ps(x, a)), put));
+  _mm256_storeu_ps(oz, _mm256_blendv_ps(nan, z, put));
+  _mm256_storeu_ps(ex, _mm256_blendv_ps(nan, _mm256_fmadd_ps(odx, b, _mm256_mul_ps(ody, a)), put));
+  _mm256_storeu_ps(ey, _mm256_blendv_ps(nan, _mm256_fmsub_ps(ody, b, _mm256_mul_ps(odx, a)), put));
+  _mm256_storeu_ps(ez, _mm256_blendv_ps(nan, odz, put));
+  /* status: pre where set, else vignetted, else refused where the
+   * direction was, else pass */
+  const __m256i P = _mm256_loadu_si256((const __m256i *)(pre + i));
+  const __m256i C = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)(cls + i)));
+  const __m256i vig = _mm256_andnot_si256(_mm256_cmpeq_epi32(C, _mm256_set1_epi32(RTF_RAYPASS_PASS)),
+                                          _mm256_set1_epi32(RTF_MODEL_VIGNETTED));
+  const __m256i ref = _mm256_andnot_si256(_mm256_castps_si256(ok), _mm256_set1_epi32(RTF_MODEL_REFUSED));
+  const __m256i after = _mm256_blendv_epi8(ref, vig, _mm256_cmpgt_epi32(vig, _mm256_setzero_si256()));
+  const __m256i st = _mm256_blendv_epi8(after, P, _mm256_cmpgt_epi32(P, _mm256_setzero_si256()));
+  _mm256_storeu_si256((__m256i *)cd, st);
+  if (last) {
+    const size_t t = n - i;
+    memcpy(Ox + i, tail[0], t * sizeof(float)), memcpy(Oy + i, tail[1], t * sizeof(float));
+    memcpy(Oz + i, tail[2], t * sizeof(float)), memcpy(Dx + i, tail[3], t * sizeof(float));
+    memcpy(Dy + i, tail[4], t * sizeof(float)), memcpy(Dz + i, tail[5], t * sizeof(float));
+    memcpy(code + i, tcode, t * sizeof(int32_t));
+  }
+  return j + (size_t)__builtin_popcount((unsigned)m);
+}
+
+/* The whole groups of eight, then the tail, so that no step of the loop
+ * tests for it. */
 __attribute__((target("avx2,fma"))) static void pass_out_avx2(
     const fconsts *c, size_t n, const int32_t *map, const float *vx, const float *vy,
     const float *vz, const float *vdx, const float *vdy, const float *vdz, int use_dz,
     const float *ux, const float *uy, const int32_t *pre, const uint8_t *cls, float *Ox,
     float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, int32_t *code) {
-  const __m256 nan = _mm256_set1_ps(NAN), one = _mm256_set1_ps(1), zero = _mm256_setzero_ps(),
-               thick = _mm256_set1_ps(c->thick),
-               zc = _mm256_set1_ps(c->zc);
-  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
   size_t i = 0, j = 0;
-  /* The tail goes through the same code (an answer must not depend on a
-   * ray's place in the batch): its lanes past n read the workspace's slack
-   * (map marked -1 there) and write to local arrays. */
-  float tail[6][8];
-  int32_t tcode[8];
-  for (; i < n; i += 8) {
-    const int last = i + 8 > n;
-    float *ox = last ? tail[0] : Ox + i, *oy = last ? tail[1] : Oy + i, *oz = last ? tail[2] : Oz + i;
-    float *ex = last ? tail[3] : Dx + i, *ey = last ? tail[4] : Dy + i, *ez = last ? tail[5] : Dz + i;
-    int32_t *cd = last ? tcode : code + i;
-    __m256i mp = _mm256_loadu_si256((const __m256i *)(map + i));
-    if (last) {
-      const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-      const __m256i inside = _mm256_cmpgt_epi32(_mm256_set1_epi32((int)(n - i)), lane);
-      mp = _mm256_blendv_epi8(_mm256_set1_epi32(-1), mp, inside);
-    }
-    const __m256 keep = _mm256_castsi256_ps(_mm256_cmpgt_epi32(mp, _mm256_set1_epi32(-1)));
-    const int m = _mm256_movemask_ps(keep);
-    const __m256i L = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)expand8[m]));
-#define EXPAND(p) _mm256_permutevar8x32_ps(_mm256_loadu_ps((p) + j), L)
-    /* pbrt-v4's rule: dz from the unit length, the sign of the dz
-     * polynomial where there is one */
-    const __m256 odx = EXPAND(vdx), ody = EXPAND(vdy);
-    const __m256 q = _mm256_fnmadd_ps(ody, ody, _mm256_fnmadd_ps(odx, odx, one));
-    const __m256 ok = _mm256_cmp_ps(q, zero, _CMP_GE_OQ);
-    __m256 odz = _mm256_sqrt_ps(_mm256_and_ps(q, absmask));
-    if (use_dz) {
-      const __m256 neg = _mm256_cmp_ps(EXPAND(vdz), zero, _CMP_LT_OQ);
-      odz = _mm256_blendv_ps(odz, _mm256_sub_ps(zero, odz), neg);
-    }
-    const __m256 a = _mm256_loadu_ps(ux + i), b = _mm256_loadu_ps(uy + i);
-    const __m256 x = EXPAND(vx), y = EXPAND(vy);
-    const __m256 z = vz ? _mm256_add_ps(thick, EXPAND(vz)) : zc;
-#undef EXPAND
-    /* a passing ray whose direction is refused gets NAN too */
-    const __m256 put = _mm256_and_ps(keep, ok);
-    _mm256_storeu_ps(ox, _mm256_blendv_ps(nan, _mm256_fmadd_ps(x, b, _mm256_mul_ps(y, a)), put));
-    _mm256_storeu_ps(oy, _mm256_blendv_ps(nan, _mm256_fmsub_ps(y, b, _mm256_mul_ps(x, a)), put));
-    _mm256_storeu_ps(oz, _mm256_blendv_ps(nan, z, put));
-    _mm256_storeu_ps(ex, _mm256_blendv_ps(nan, _mm256_fmadd_ps(odx, b, _mm256_mul_ps(ody, a)), put));
-    _mm256_storeu_ps(ey, _mm256_blendv_ps(nan, _mm256_fmsub_ps(ody, b, _mm256_mul_ps(odx, a)), put));
-    _mm256_storeu_ps(ez, _mm256_blendv_ps(nan, odz, put));
-    /* status: pre where set, else vignetted, else refused where the
-     * direction was, else pass */
-    const __m256i P = _mm256_loadu_si256((const __m256i *)(pre + i));
-    const __m256i C = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)(cls + i)));
-    const __m256i vig = _mm256_andnot_si256(_mm256_cmpeq_epi32(C, _mm256_set1_epi32(RTF_RAYPASS_PASS)),
-                                            _mm256_set1_epi32(RTF_MODEL_VIGNETTED));
-    const __m256i ref = _mm256_andnot_si256(_mm256_castps_si256(ok), _mm256_set1_epi32(RTF_MODEL_REFUSED));
-    const __m256i after = _mm256_blendv_epi8(ref, vig, _mm256_cmpgt_epi32(vig, _mm256_setzero_si256()));
-    const __m256i st = _mm256_blendv_epi8(after, P, _mm256_cmpgt_epi32(P, _mm256_setzero_si256()));
-    _mm256_storeu_si256((__m256i *)cd, st);
-    j += (size_t)__builtin_popcount((unsigned)m);
-    if (last) {
-      const size_t t = n - i;
-      memcpy(Ox + i, tail[0], t * sizeof(float)), memcpy(Oy + i, tail[1], t * sizeof(float));
-      memcpy(Oz + i, tail[2], t * sizeof(float)), memcpy(Dx + i, tail[3], t * sizeof(float));
-      memcpy(Dy + i, tail[4], t * sizeof(float)), memcpy(Dz + i, tail[5], t * sizeof(float));
-      memcpy(code + i, tcode, t * sizeof(int32_t));
-    }
-  }
+  for (; i + 8 <= n; i += 8)
+    j = pass_out8(c, n, i, j, map, vx, vy, vz, vdx, vdy, vdz, use_dz, ux, uy, pre, cls, Ox, Oy, Oz, Dx, Dy, Dz,
+                  code, 0);
+  if (i < n)
+    pass_out8(c, n, i, j, map, vx, vy, vz, vdx, vdy, vdz, use_dz, ux, uy, pre, cls, Ox, Oy, Oz, Dx, Dy, Dz,
+              code, 1);
 }
 /* The compaction of the rays that pass so far, eight at a time as two
  * halves of four: each half's lanes left-packed by vpermilps (pack4f: the
@@ -257,6 +270,21 @@ static const int32_t pack4f[16][4] = {{0, 0, 0, 0}, {0, 0, 0, 0}, {1, 0, 0, 0}, 
 static const int32_t rank4f[16][4] = {RK(0), RK(1), RK(2),  RK(3),  RK(4),  RK(5),  RK(6),  RK(7),
                                       RK(8), RK(9), RK(10), RK(11), RK(12), RK(13), RK(14), RK(15)};
 #undef RK
+/* Half of compact_avx2: the four rays at o with passing lanes mh (pm
+ * their masks) left-packed to j and their compact indices; returns the
+ * next j. */
+__attribute__((target("avx2"), always_inline)) static inline size_t compact_half(
+    size_t o, size_t j, int mh, __m128i pm, const float *r, const float *dxr, const float *dyr, float *cr,
+    float *cdx, float *cdy, int32_t *map) {
+  const __m128i L = _mm_loadu_si128((const __m128i *)pack4f[mh]);
+  _mm_storeu_ps(cr + j, _mm_permutevar_ps(_mm_loadu_ps(r + o), L));
+  _mm_storeu_ps(cdx + j, _mm_permutevar_ps(_mm_loadu_ps(dxr + o), L));
+  _mm_storeu_ps(cdy + j, _mm_permutevar_ps(_mm_loadu_ps(dyr + o), L));
+  const __m128i idx = _mm_add_epi32(_mm_set1_epi32((int32_t)j), _mm_loadu_si128((const __m128i *)rank4f[mh]));
+  _mm_storeu_si128((__m128i *)(map + o), _mm_blendv_epi8(_mm_set1_epi32(-1), idx, pm));
+  return j + (size_t)__builtin_popcount((unsigned)mh);
+}
+
 __attribute__((target("avx2"))) static size_t compact_avx2(size_t n, const int32_t *pre,
                                                             const uint8_t *cls, const float *r,
                                                             const float *dxr, const float *dyr,
@@ -269,19 +297,9 @@ __attribute__((target("avx2"))) static size_t compact_avx2(size_t n, const int32
     const __m256i pass = _mm256_and_si256(_mm256_cmpeq_epi32(P, _mm256_setzero_si256()),
                                           _mm256_cmpeq_epi32(C, _mm256_set1_epi32(RTF_RAYPASS_PASS)));
     const int m = _mm256_movemask_ps(_mm256_castsi256_ps(pass));
-    for (int h = 0; h < 2; h++) {
-      const int mh = (m >> (4 * h)) & 15;
-      const __m128i L = _mm_loadu_si128((const __m128i *)pack4f[mh]);
-      const size_t o = i + 4 * (size_t)h;
-      _mm_storeu_ps(cr + j, _mm_permutevar_ps(_mm_loadu_ps(r + o), L));
-      _mm_storeu_ps(cdx + j, _mm_permutevar_ps(_mm_loadu_ps(dxr + o), L));
-      _mm_storeu_ps(cdy + j, _mm_permutevar_ps(_mm_loadu_ps(dyr + o), L));
-      const __m128i pm = h ? _mm256_extracti128_si256(pass, 1) : _mm256_castsi256_si128(pass);
-      const __m128i idx = _mm_add_epi32(_mm_set1_epi32((int32_t)j),
-                                        _mm_loadu_si128((const __m128i *)rank4f[mh]));
-      _mm_storeu_si128((__m128i *)(map + o), _mm_blendv_epi8(_mm_set1_epi32(-1), idx, pm));
-      j += (size_t)__builtin_popcount((unsigned)mh);
-    }
+    /* the two halves written out (as a loop GCC kept it one) */
+    j = compact_half(i, j, m & 15, _mm256_castsi256_si128(pass), r, dxr, dyr, cr, cdx, cdy, map);
+    j = compact_half(i + 4, j, m >> 4, _mm256_extracti128_si256(pass, 1), r, dxr, dyr, cr, cdx, cdy, map);
   }
   for (; i < n; i++) {
     const int pass = (pre[i] == 0) & (cls[i] == RTF_RAYPASS_PASS);
