@@ -12,6 +12,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
+#include <time.h>
 
 #include "metrics.h"
 #include "pbrtview.h"
@@ -260,40 +261,98 @@ static int output_of(const rtf_model *m, const rtf_lens *lens, rtf_output *o) {
   return RTF_OK;
 }
 
-int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_options *opt,
-                  rtf_eval_result *res, rtf_error *err) {
-  rtf_eval_options def;
-  if (!opt) {
-    rtf_eval_options_default(&def);
-    opt = &def;
-  }
-  memset(res, 0, sizeof *res);
+/* What the held-out rays of a judge against a lens depend on: the lens, the
+ * sampling options, and of the model only the wavelength it is traced at,
+ * its output surface, its input plane and the box (or, from a film, the
+ * input disc) the rays are drawn over. Its thickness, its polynomials, its
+ * ray-pass function, raypass_only and the pbrt view act on the model's side
+ * alone and are not part of it. */
+typedef struct heldout_key {
+  double wl;            /* the wavelength traced at, nm */
+  rtf_output out;       /* where the exact rays end */
+  double zin;           /* the input plane */
+  int film;
+  double box[5];        /* sampled: max height, dx, dy intervals (from a film
+                           only box[0], the input disc's radius) */
+  size_t rays;
+  uint64_t seed;
+  double scale;
+  int ray_by_ray;
+  double film_distance_mm, film_w_mm, film_h_mm, film_clip_mm;
+} heldout_key;
+
+struct rtf_eval_heldout {
+  const rtf_lens *lens;
+  heldout_key key;
+  int stored;       /* 0: the rays are traced again at every judge */
+  size_t drawn;     /* rays drawn, in order */
+  size_t npass;     /* of them, the lens passes */
+  uint8_t *pass;    /* bit i: drawn ray i passes the lens */
+  double *to;       /* 6 per passing ray, in order: its exact output */
+  size_t cap_pass, cap_to; /* bytes of pass, doubles of to */
+  size_t bytes;     /* what the set holds */
+  double seconds;   /* tracing it */
+};
+
+/* Bitwise equality (a NaN equals itself, 0 differs from -0: either may
+ * draw other rays). */
+static int same_bits(double a, double b) { return memcmp(&a, &b, sizeof a) == 0; }
+
+/* The first field in which two keys differ, or NULL. */
+static const char *key_differs(const heldout_key *a, const heldout_key *b) {
+  if (!same_bits(a->wl, b->wl)) return "wavelength";
+  if (a->out.kind != b->out.kind || !same_bits(a->out.z_mm, b->out.z_mm) ||
+      !same_bits(a->out.radius_mm, b->out.radius_mm))
+    return "output surface";
+  if (!same_bits(a->zin, b->zin)) return "input plane";
+  if (a->film != b->film) return "film";
+  for (int i = 0; i < 5; i++)
+    if (!same_bits(a->box[i], b->box[i])) return a->film ? "input disc" : "sampled domain";
+  if (a->rays != b->rays) return "rays";
+  if (a->seed != b->seed) return "seed";
+  if (!same_bits(a->scale, b->scale)) return "domain scale";
+  if (a->ray_by_ray != b->ray_by_ray) return "ray_by_ray";
+  if (!same_bits(a->film_distance_mm, b->film_distance_mm) || !same_bits(a->film_w_mm, b->film_w_mm) ||
+      !same_bits(a->film_h_mm, b->film_h_mm) || !same_bits(a->film_clip_mm, b->film_clip_mm))
+    return "film geometry";
+  return NULL;
+}
+
+/* The model's side of one judge: its wavelength indices and the fitted box
+ * (rays outside it are counted apart). */
+typedef struct judge_ctx {
+  size_t wi, pwi;
+  rtf_model_domain d;
+} judge_ctx;
+
+/* Check the options against the model as rtf_eval_lens always has (in that
+ * order, with those messages) and derive the key and the model's side. */
+static int heldout_prepare(const rtf_model *m, const rtf_lens *lens, const rtf_eval_options *opt, heldout_key *k,
+                           judge_ctx *j, rtf_error *err) {
+  memset(k, 0, sizeof *k);
+  memset(j, 0, sizeof *j);
   if (m->nwl == 0) return rtf_error_set(err, RTF_EINVAL, "eval: model has no wavelength");
   const double S = opt->domain_scale;
   if (!(S >= 1) || !isfinite(S))
     return rtf_error_set(err, RTF_EINVAL, "eval: domain scale %g must be at least 1", S);
-  size_t wi = isnan(opt->wavelength_nm) ? 0 : rtf_model_wavelength_index(m, opt->wavelength_nm);
-  double wl = m->wl[wi].wavelength_nm;
-  size_t pwi = opt->pbrt ? rtf_pbrtview_wavelength_index(opt->pbrt, wl) : 0;
-  rtf_output o;
-  if (output_of(m, lens, &o))
+  j->wi = isnan(opt->wavelength_nm) ? 0 : rtf_model_wavelength_index(m, opt->wavelength_nm);
+  k->wl = m->wl[j->wi].wavelength_nm;
+  j->pwi = opt->pbrt ? rtf_pbrtview_wavelength_index(opt->pbrt, k->wl) : 0;
+  if (output_of(m, lens, &k->out))
     return rtf_error_set(err, RTF_EINVAL, "eval: the model's output sphere is malformed");
-  const int film = opt->film_w_mm > 0 || opt->film_h_mm > 0;
-  const double zin = -m->planeoffsetinput;
-  if (film) {
+  k->film = opt->film_w_mm > 0 || opt->film_h_mm > 0;
+  k->zin = -m->planeoffsetinput;
+  if (k->film) {
     if (!(opt->film_w_mm > 0 && opt->film_h_mm > 0 && isfinite(opt->film_w_mm) && isfinite(opt->film_h_mm)))
       return rtf_error_set(err, RTF_EINVAL, "eval: film %g x %g mm must be positive", opt->film_w_mm,
                            opt->film_h_mm);
-    if (!(isfinite(opt->film_distance_mm) && -opt->film_distance_mm < zin))
+    if (!(isfinite(opt->film_distance_mm) && -opt->film_distance_mm < k->zin))
       return rtf_error_set(err, RTF_EINVAL, "eval: film distance %g mm must lie behind the input plane (%g mm "
-                           "behind the sensor-side vertex)", opt->film_distance_mm, -zin);
+                           "behind the sensor-side vertex)", opt->film_distance_mm, -k->zin);
     if (!(opt->film_clip_mm >= 0))
       return rtf_error_set(err, RTF_EINVAL, "eval: film clip radius %g mm must be >= 0", opt->film_clip_mm);
     if (S != 1) return rtf_error_set(err, RTF_EINVAL, "eval: rays from a film take no domain scale (%g)", S);
   }
-  rtf_tracer *tr;
-  int st = rtf_tracer_new(lens, wl, &o, &tr, err);
-  if (st) return st;
   /* The domain to sample: the model's, or (files from other software) a
    * generous box found from the lens: heights up to the largest semi-aperture
    * at the sensor side, directions up to 0.9 in each component. */
@@ -307,16 +366,269 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     d.dy[0] = -0.9;
     d.dy[1] = 0.9;
   }
-  /* The fitted box d, and the sampled box e: S times as wide about d's centre
-   * (heights from 0). */
-  rtf_model_domain e = d;
-  e.max_height = S * d.max_height;
-  double *lo[2] = {e.dx, e.dy};
-  for (int v = 0; v < 2; v++) {
-    double c = 0.5 * (lo[v][0] + lo[v][1]), w = 0.5 * (lo[v][1] - lo[v][0]);
-    lo[v][0] = c - S * w;
-    lo[v][1] = c + S * w;
+  j->d = d;
+  if (k->film) {
+    k->box[0] = d.max_height;
+  } else {
+    /* The fitted box d, and the sampled box: S times as wide about d's
+     * centre (heights from 0). */
+    k->box[0] = S * d.max_height;
+    const double *lo[2] = {d.dx, d.dy};
+    for (int v = 0; v < 2; v++) {
+      double c = 0.5 * (lo[v][0] + lo[v][1]), w = 0.5 * (lo[v][1] - lo[v][0]);
+      k->box[1 + 2 * v] = c - S * w;
+      k->box[2 + 2 * v] = c + S * w;
+    }
   }
+  k->rays = opt->rays;
+  k->seed = opt->seed;
+  k->scale = S;
+  k->ray_by_ray = opt->ray_by_ray != 0;
+  if (k->film) {
+    k->film_distance_mm = opt->film_distance_mm;
+    k->film_w_mm = opt->film_w_mm;
+    k->film_h_mm = opt->film_h_mm;
+    k->film_clip_mm = opt->film_clip_mm;
+  }
+  return RTF_OK;
+}
+
+/* Room for one more block in a set being recorded (within the bound that
+ * rtf_eval_heldout_new checked before tracing). Errors: RTF_ENOMEM. */
+static int heldout_room(rtf_eval_heldout *h, rtf_error *err) {
+  size_t need_pass = (h->drawn + EB + 7) / 8, need_to = 6 * (h->npass + EB);
+  if (need_pass > h->cap_pass) {
+    size_t c = h->cap_pass ? 2 * h->cap_pass : 4096;
+    while (c < need_pass) c *= 2;
+    uint8_t *p = rtf_realloc(h->pass, c);
+    if (!p) return rtf_error_set(err, RTF_ENOMEM, "eval: out of memory for %zu held-out rays", h->drawn + EB);
+    memset(p + h->cap_pass, 0, c - h->cap_pass);
+    h->pass = p, h->cap_pass = c;
+  }
+  if (need_to > h->cap_to) {
+    size_t c = h->cap_to ? 2 * h->cap_to : 6 * 1024;
+    while (c < need_to) c *= 2;
+    double *p = rtf_realloc(h->to, c * sizeof(double));
+    if (!p) return rtf_error_set(err, RTF_ENOMEM, "eval: out of memory for %zu held-out rays", h->npass + EB);
+    h->to = p, h->cap_to = c;
+  }
+  return RTF_OK;
+}
+
+/* The held-out rays, drawn in one order and a block at a time, whose exact
+ * outputs come from the tracer `tr` (then recorded into `rec` if given) or
+ * from the set `play`; with a model, judged block by block into res. One
+ * loop for tracing, recording and replaying, so that every way of judging
+ * sees the same rays in the same blocks. Errors: RTF_ENOMEM. */
+static int heldout_loop(const heldout_key *k, const rtf_eval_options *opt, rtf_tracer *tr, rtf_eval_heldout *rec,
+                        const rtf_eval_heldout *play, const rtf_model *m,
+                        const rtf_model *use, const rtf_model_domain *d, const judge_ctx *j, const rtf_lens *lens,
+                        rtf_eval_result *res, rtf_error *err) {
+  eblock b;
+  int st = eblock_init(&b, err);
+  if (st) return st;
+  rtf_rng g;
+  rtf_rng_seed(&g, k->seed, 0);
+  acc a = {.r = res};
+  const int film = k->film;
+  const double maxh = k->box[0];
+  const double clip2 = k->film_clip_mm > 0 ? k->film_clip_mm * k->film_clip_mm : INFINITY;
+  size_t cur_pass = 0, cur_to = 0; /* replay cursors: drawn rays, passing rays */
+  /* From a film most rays miss the lens (a phone lens passes a beam of a
+   * tenth of a millimetre from each film point): there `rays` counts the
+   * rays the lens passes, blocks are drawn whole until that many have, and
+   * at most 1000 times as many are drawn in all. */
+  size_t drawn = 0;
+  for (size_t done = 0; done < k->rays && drawn < 1000 * k->rays; done += film ? 0 : b.n) {
+    b.n = 0;
+    while (b.n < EB && (film || done + b.n < k->rays)) {
+      if (film) {
+        /* A film point (rejected beyond the clip), then a point of the
+         * input disc, uniform by area. */
+        double fx = k->film_w_mm * (rtf_rng_uniform(&g) - 0.5), fy = k->film_h_mm * (rtf_rng_uniform(&g) - 0.5);
+        double px = maxh * (2 * rtf_rng_uniform(&g) - 1), py = maxh * (2 * rtf_rng_uniform(&g) - 1);
+        if (!(fx * fx + fy * fy <= clip2) || !(px * px + py * py <= maxh * maxh)) continue;
+        double vx = px - fx, vy = py - fy, vz = k->zin + k->film_distance_mm, l = sqrt(vx * vx + vy * vy + vz * vz);
+        rtf_ray in = {{px, py, k->zin}, {vx / l, vy / l, vz / l}};
+        if (m) {
+          /* Outside the fitted box, in the frame the model rotates the ray to. */
+          double r = hypot(px, py), ux = r > 0 ? px / r : 1, uy = r > 0 ? py / r : 0;
+          double rdx = in.d[0] * uy - in.d[1] * ux, rdy = in.d[0] * ux + in.d[1] * uy;
+          b.outside[b.n] = r > d->max_height || rdx < d->dx[0] || rdx > d->dx[1] || rdy < d->dy[0] || rdy > d->dy[1];
+        }
+        ray_put(&b.in, b.n++, &in);
+        continue;
+      }
+      double h = k->box[0] * rtf_rng_uniform(&g);
+      double dx = k->box[1] + (k->box[2] - k->box[1]) * rtf_rng_uniform(&g);
+      double dy = k->box[3] + (k->box[4] - k->box[3]) * rtf_rng_uniform(&g);
+      double q = 1 - dx * dx - dy * dy;
+      if (!(q > 0)) continue; /* not a direction: draw again (deterministic for a seed) */
+      rtf_ray in = {{0, h, k->zin}, {dx, dy, sqrt(q)}};
+      if (m) b.outside[b.n] = h > d->max_height || dx < d->dx[0] || dx > d->dx[1] || dy < d->dy[0] || dy > d->dy[1];
+      ray_put(&b.in, b.n++, &in);
+    }
+    /* The lens first (traced, or as recorded), then the model on the rays
+     * kept (the pbrt view counts its problematic rays as it maps them). */
+    b.in.n = b.to.n = b.n;
+    uint8_t lens_pass[EB];
+    if (play) {
+      for (size_t i = 0; i < b.n; i++, cur_pass++) {
+        lens_pass[i] = (play->pass[cur_pass >> 3] >> (cur_pass & 7)) & 1;
+        if (lens_pass[i]) {
+          const double *t = play->to + 6 * cur_to++;
+          b.to.ox[i] = t[0], b.to.oy[i] = t[1], b.to.oz[i] = t[2];
+          b.to.dx[i] = t[3], b.to.dy[i] = t[4], b.to.dz[i] = t[5];
+        } else {
+          b.to.ox[i] = b.to.oy[i] = b.to.oz[i] = b.to.dx[i] = b.to.dy[i] = b.to.dz[i] = 0;
+        }
+      }
+    } else {
+      if (k->ray_by_ray)
+        for (size_t i = 0; i < b.n; i++) {
+          rtf_ray in = ray_at(&b.in, i), to;
+          b.ts[i] = (uint8_t)rtf_tracer_trace(tr, &in, &to, NULL);
+          ray_put(&b.to, i, &to);
+        }
+      else
+        rtf_tracer_trace_batch(tr, &b.in, &b.to, b.ts, NULL);
+      for (size_t i = 0; i < b.n; i++) lens_pass[i] = b.ts[i] == RTF_RAY_PASS;
+      if (rec) {
+        if ((st = heldout_room(rec, err))) break;
+        for (size_t i = 0; i < b.n; i++, rec->drawn++) {
+          if (!lens_pass[i]) continue;
+          rec->pass[rec->drawn >> 3] |= (uint8_t)(1u << (rec->drawn & 7));
+          double *t = rec->to + 6 * rec->npass++;
+          t[0] = b.to.ox[i], t[1] = b.to.oy[i], t[2] = b.to.oz[i];
+          t[3] = b.to.dx[i], t[4] = b.to.dy[i], t[5] = b.to.dz[i];
+        }
+      }
+    }
+    drawn += b.n;
+    if (film) {
+      /* Only as many of the block as make up `rays` passing ones. */
+      size_t keep = 0;
+      while (keep < b.n && done < k->rays) done += lens_pass[keep++];
+      b.n = keep;
+    }
+    if (!m) continue;
+    eblock_model(&b, use, opt, j->wi, j->pwi, res);
+    eblock_f32(&b, m, opt, j->wi, lens_pass);
+    for (size_t i = 0; i < b.n; i++) {
+      rtf_ray mo = ray_at(&b.mo, i), to = ray_at(&b.to, i);
+      /* Output z counts from each one's own scene-side vertex (a model's
+       * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
+      to.o[2] += m->thickness - lens->thickness;
+      int ms = b.ms[i];
+      acc_add(&a, ms == RTF_MODEL_PASS, lens_pass[i], ms == RTF_MODEL_REFUSED, &mo, &to, b.f32[i]);
+      if (b.outside[i]) acc_outside(&a, ms == RTF_MODEL_PASS, lens_pass[i], &mo, &to);
+    }
+  }
+  if (m && !st) acc_finish(&a);
+  eblock_free(&b);
+  return st;
+}
+
+static double heldout_now(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+int rtf_eval_heldout_new(const rtf_model *m, const rtf_lens *lens, const rtf_eval_options *opt, size_t max_bytes,
+                         rtf_eval_heldout **out, rtf_error *err) {
+  *out = NULL;
+  rtf_eval_options def;
+  if (!opt) {
+    rtf_eval_options_default(&def);
+    opt = &def;
+  }
+  if (!max_bytes) max_bytes = RTF_EVAL_HELDOUT_MAX_BYTES;
+  heldout_key k;
+  judge_ctx j;
+  int st = heldout_prepare(m, lens, opt, &k, &j, err);
+  if (st) return st;
+  rtf_eval_heldout *h = rtf_calloc(1, sizeof *h);
+  if (!h) return rtf_error_set(err, RTF_ENOMEM, "eval: out of memory for a held-out set");
+  h->lens = lens;
+  h->key = k;
+  /* Stored only if its bound fits: one bit per ray drawn (from a film at
+   * most 1000 times `rays`, and a block more) and six doubles per passing
+   * ray (at most `rays` and a block). Beyond it, the set keeps its key
+   * alone and every judge traces the rays again, as rtf_eval_lens did. */
+  size_t most_drawn = k.rays <= SIZE_MAX / 1000 - EB ? (k.film ? 1000 : 1) * k.rays + EB : SIZE_MAX;
+  size_t most_pass = k.rays <= SIZE_MAX / 64 - EB ? k.rays + EB : SIZE_MAX / 64;
+  size_t bound_bits = most_drawn / 8 + 1, bound_to = 6 * sizeof(double) * most_pass;
+  if (bound_bits > max_bytes || bound_to > max_bytes - bound_bits) {
+    *out = h;
+    return RTF_OK;
+  }
+  double t0 = heldout_now();
+  rtf_tracer *tr;
+  if ((st = rtf_tracer_new(lens, k.wl, &k.out, &tr, err))) {
+    rtf_free(h);
+    return st;
+  }
+  st = heldout_loop(&k, opt, tr, h, NULL, NULL, NULL, NULL, &j, lens, NULL, err);
+  rtf_tracer_free(tr);
+  if (st) {
+    rtf_eval_heldout_free(h);
+    return st;
+  }
+  h->stored = 1;
+  h->bytes = (h->drawn + 7) / 8 + 6 * h->npass * sizeof(double);
+  h->seconds = heldout_now() - t0;
+  *out = h;
+  return RTF_OK;
+}
+
+void rtf_eval_heldout_free(rtf_eval_heldout *h) {
+  if (!h) return;
+  rtf_free(h->pass);
+  rtf_free(h->to);
+  rtf_free(h);
+}
+
+int rtf_eval_heldout_matches(const rtf_eval_heldout *h, const rtf_model *m, const rtf_lens *lens,
+                             const rtf_eval_options *opt) {
+  rtf_eval_options def;
+  if (!opt) {
+    rtf_eval_options_default(&def);
+    opt = &def;
+  }
+  heldout_key k;
+  judge_ctx j;
+  if (!h || lens != h->lens || heldout_prepare(m, lens, opt, &k, &j, NULL)) return 0;
+  return key_differs(&k, &h->key) == NULL;
+}
+
+void rtf_eval_heldout_info(const rtf_eval_heldout *h, rtf_eval_heldout_stats *s) {
+  memset(s, 0, sizeof *s);
+  if (!h) return;
+  s->stored = h->stored;
+  s->drawn = h->drawn;
+  s->passing = h->npass;
+  s->bytes = h->bytes;
+  s->seconds = h->seconds;
+}
+
+int rtf_eval_heldout_judge(const rtf_eval_heldout *h, const rtf_model *m, const rtf_eval_options *opt,
+                           rtf_eval_result *res, rtf_error *err) {
+  rtf_eval_options def;
+  if (!opt) {
+    rtf_eval_options_default(&def);
+    opt = &def;
+  }
+  memset(res, 0, sizeof *res);
+  if (!h) return rtf_error_set(err, RTF_EINVAL, "eval: no held-out set to judge on");
+  heldout_key k;
+  judge_ctx j;
+  int st = heldout_prepare(m, h->lens, opt, &k, &j, err);
+  if (st) return st;
+  const char *what = key_differs(&k, &h->key);
+  if (what)
+    return rtf_error_set(err, RTF_EINVAL, "eval: the held-out set was drawn for another %s than model %s with "
+                         "these options asks for: build one for it", what, m->name ? m->name : "(unnamed)");
   /* Without its domain check the model is a shallow copy with unknown
    * bounds (it only reads them). */
   rtf_model open = *m;
@@ -326,83 +638,23 @@ int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_optio
     open.domain.dy[0] = open.domain.dy[1] = NAN;
     use = &open;
   }
-  eblock b;
-  if ((st = eblock_init(&b, err))) {
-    rtf_tracer_free(tr);
-    return st;
-  }
-  rtf_rng g;
-  rtf_rng_seed(&g, opt->seed, 0);
-  acc a = {.r = res};
-  const double clip2 = opt->film_clip_mm > 0 ? opt->film_clip_mm * opt->film_clip_mm : INFINITY;
-  /* From a film most rays miss the lens (a phone lens passes a beam of a
-   * tenth of a millimetre from each film point): there `rays` counts the
-   * rays the lens passes, blocks are drawn whole until that many have, and
-   * at most 1000 times as many are drawn in all. */
-  size_t drawn = 0;
-  for (size_t done = 0; done < opt->rays && drawn < 1000 * opt->rays; done += film ? 0 : b.n) {
-    b.n = 0;
-    while (b.n < EB && (film || done + b.n < opt->rays)) {
-      if (film) {
-        /* A film point (rejected beyond the clip), then a point of the
-         * input disc, uniform by area. */
-        double fx = opt->film_w_mm * (rtf_rng_uniform(&g) - 0.5), fy = opt->film_h_mm * (rtf_rng_uniform(&g) - 0.5);
-        double px = d.max_height * (2 * rtf_rng_uniform(&g) - 1), py = d.max_height * (2 * rtf_rng_uniform(&g) - 1);
-        if (!(fx * fx + fy * fy <= clip2) || !(px * px + py * py <= d.max_height * d.max_height)) continue;
-        double vx = px - fx, vy = py - fy, vz = zin + opt->film_distance_mm, l = sqrt(vx * vx + vy * vy + vz * vz);
-        rtf_ray in = {{px, py, zin}, {vx / l, vy / l, vz / l}};
-        /* Outside the fitted box, in the frame the model rotates the ray to. */
-        double r = hypot(px, py), ux = r > 0 ? px / r : 1, uy = r > 0 ? py / r : 0;
-        double rdx = in.d[0] * uy - in.d[1] * ux, rdy = in.d[0] * ux + in.d[1] * uy;
-        b.outside[b.n] = r > d.max_height || rdx < d.dx[0] || rdx > d.dx[1] || rdy < d.dy[0] || rdy > d.dy[1];
-        ray_put(&b.in, b.n++, &in);
-        continue;
-      }
-      double h = e.max_height * rtf_rng_uniform(&g);
-      double dx = e.dx[0] + (e.dx[1] - e.dx[0]) * rtf_rng_uniform(&g);
-      double dy = e.dy[0] + (e.dy[1] - e.dy[0]) * rtf_rng_uniform(&g);
-      double q = 1 - dx * dx - dy * dy;
-      if (!(q > 0)) continue; /* not a direction: draw again (deterministic for a seed) */
-      rtf_ray in = {{0, h, zin}, {dx, dy, sqrt(q)}};
-      b.outside[b.n] = h > d.max_height || dx < d.dx[0] || dx > d.dx[1] || dy < d.dy[0] || dy > d.dy[1];
-      ray_put(&b.in, b.n++, &in);
-    }
-    /* The lens first, then the model on the rays kept (the pbrt view counts
-     * its problematic rays as it maps them). */
-    b.in.n = b.to.n = b.n;
-    if (opt->ray_by_ray)
-      for (size_t j = 0; j < b.n; j++) {
-        rtf_ray in = ray_at(&b.in, j), to;
-        b.ts[j] = (uint8_t)rtf_tracer_trace(tr, &in, &to, NULL);
-        ray_put(&b.to, j, &to);
-      }
-    else
-      rtf_tracer_trace_batch(tr, &b.in, &b.to, b.ts, NULL);
-    uint8_t lens_pass[EB];
-    for (size_t j = 0; j < b.n; j++) lens_pass[j] = b.ts[j] == RTF_RAY_PASS;
-    drawn += b.n;
-    if (film) {
-      /* Only as many of the block as make up `rays` passing ones. */
-      size_t keep = 0;
-      while (keep < b.n && done < opt->rays) done += lens_pass[keep++];
-      b.n = keep;
-    }
-    eblock_model(&b, use, opt, wi, pwi, res);
-    eblock_f32(&b, m, opt, wi, lens_pass);
-    for (size_t j = 0; j < b.n; j++) {
-      rtf_ray mo = ray_at(&b.mo, j), to = ray_at(&b.to, j);
-      /* Output z counts from each one's own scene-side vertex (a model's
-       * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
-      to.o[2] += m->thickness - lens->thickness;
-      int ms = b.ms[j];
-      acc_add(&a, ms == RTF_MODEL_PASS, lens_pass[j], ms == RTF_MODEL_REFUSED, &mo, &to, b.f32[j]);
-      if (b.outside[j]) acc_outside(&a, ms == RTF_MODEL_PASS, lens_pass[j], &mo, &to);
-    }
-  }
-  acc_finish(&a);
-  eblock_free(&b);
+  if (h->stored) return heldout_loop(&k, opt, NULL, NULL, h, m, use, &j.d, &j, h->lens, res, err);
+  rtf_tracer *tr;
+  if ((st = rtf_tracer_new(h->lens, k.wl, &k.out, &tr, err))) return st;
+  st = heldout_loop(&k, opt, tr, NULL, NULL, m, use, &j.d, &j, h->lens, res, err);
   rtf_tracer_free(tr);
-  return RTF_OK;
+  return st;
+}
+
+int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_options *opt,
+                  rtf_eval_result *res, rtf_error *err) {
+  memset(res, 0, sizeof *res);
+  rtf_eval_heldout *h;
+  int st = rtf_eval_heldout_new(m, lens, opt, 0, &h, err);
+  if (st) return st;
+  st = rtf_eval_heldout_judge(h, m, opt, res, err);
+  rtf_eval_heldout_free(h);
+  return st;
 }
 
 int rtf_eval_rays(const rtf_model *m, const rtf_raydata *rd, const rtf_eval_options *opt,

@@ -82,6 +82,60 @@ typedef struct rtf_eval_result {
 int rtf_eval_lens(const rtf_model *model, const rtf_lens *lens, const rtf_eval_options *opt,
                   rtf_eval_result *res, rtf_error *err);
 
+/* Held-out rays traced once, for judging many models against one lens (model
+ * choice, sweeps): rtf_eval_lens is rtf_eval_heldout_new, _judge, _free, and
+ * judging a model on a set gives rtf_eval_lens's result for it to the bit in
+ * every field (the same rays in the same blocks, one loop for both).
+ *
+ * A set depends on the lens, on the options that say which rays are drawn
+ * (rays, seed, domain_scale, ray_by_ray, the film) and on four things of the
+ * model it was built from: the wavelength it is traced at, its output
+ * surface, its input plane (planeoffsetinput) and the box the rays are drawn
+ * over (its fitted domain widened by domain_scale; from a film only the
+ * input disc, the domain's max_height). Models that share these share a
+ * set, whatever their polynomials, ray-pass function or thickness (the
+ * thickness only shifts the exact output z, at judging). raypass_only and
+ * pbrt act on the model's side and may differ from judge to judge.
+ * rtf_eval_heldout_matches says whether a model and options fit a set;
+ * rtf_eval_heldout_judge refuses (RTF_EINVAL, naming what differs) rather
+ * than judge a model on rays drawn for another.
+ *
+ * Memory: the inputs are drawn again at every judge from the seed (cheap);
+ * the set keeps one bit per drawn ray (passes the lens or not: what the
+ * false-positive count needs) and the exact output of each passing ray (six
+ * doubles). At most 48 bytes per `rays` and, from a film (where up to 1000
+ * times `rays` are drawn), 125 bytes more: about 3.5 MB for the default
+ * 20,000 rays. A set whose worst case exceeds max_bytes (0: the default
+ * RTF_EVAL_HELDOUT_MAX_BYTES) stores nothing and traces the rays again at
+ * every judge instead, with the same results. The lens must outlive the set.
+ * A stored set is only read by judging: threads may judge on one at once. */
+#define RTF_EVAL_HELDOUT_MAX_BYTES ((size_t)256 << 20)
+typedef struct rtf_eval_heldout rtf_eval_heldout;
+
+/* Draw and trace the held-out rays for `model` (as rtf_eval_lens would).
+ * Errors: rtf_eval_lens's (before any ray is traced), RTF_ENOMEM. */
+int rtf_eval_heldout_new(const rtf_model *model, const rtf_lens *lens, const rtf_eval_options *opt,
+                         size_t max_bytes, rtf_eval_heldout **out, rtf_error *err);
+void rtf_eval_heldout_free(rtf_eval_heldout *h);
+/* 1 when judging `model` against `lens` with `opt` would draw the rays of
+ * the set, 0 otherwise (also for options rtf_eval_lens refuses). */
+int rtf_eval_heldout_matches(const rtf_eval_heldout *h, const rtf_model *model, const rtf_lens *lens,
+                             const rtf_eval_options *opt);
+/* rtf_eval_lens(model, the set's lens, opt) on the set's rays. Errors:
+ * rtf_eval_lens's, and RTF_EINVAL when the model or options do not fit the
+ * set. */
+int rtf_eval_heldout_judge(const rtf_eval_heldout *h, const rtf_model *model, const rtf_eval_options *opt,
+                           rtf_eval_result *res, rtf_error *err);
+
+typedef struct rtf_eval_heldout_stats {
+  int stored;       /* 0: over the bound, traced again at every judge */
+  size_t drawn;     /* rays drawn */
+  size_t passing;   /* of them, those the lens passes */
+  size_t bytes;     /* memory the set holds for them */
+  double seconds;   /* wall-clock: drawing and tracing them */
+} rtf_eval_heldout_stats;
+void rtf_eval_heldout_info(const rtf_eval_heldout *h, rtf_eval_heldout_stats *s);
+
 /* Judge against a ray data set (its outputs are the truth). */
 int rtf_eval_rays(const rtf_model *model, const rtf_raydata *rd, const rtf_eval_options *opt,
                   rtf_eval_result *res, rtf_error *err);
