@@ -104,6 +104,14 @@ typedef struct chooser {
   size_t nw[2 * RTF_CHOOSE_MAX_DISTANCES];
   double disc_z, disc_r;        /* where the ESF rays are aimed */
   double aim_c[2 * RTF_CHOOSE_MAX_DISTANCES][2], aim_r[2 * RTF_CHOOSE_MAX_DISTANCES];
+  /* The held-out rays from the sensor, traced once (evaluate.h): every
+   * candidate is fitted to the one data set, so all share its planes, output
+   * surface, wavelength and fitted height, and judge() draws them again only
+   * for a candidate that does not (rtf_eval_heldout_matches), never judging
+   * one on rays drawn for another. */
+  rtf_eval_heldout *heldout;
+  size_t heldout_builds;
+  double heldout_seconds;
 } chooser;
 
 static void logf_(const chooser *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
@@ -329,8 +337,24 @@ static int judge(chooser *c, const rtf_model *m, rtf_choose_candidate *cand, rtf
   eo.film_h_mm = o->sensor_h_mm;
   eo.film_clip_mm = c->hd;
   rtf_eval_result ev;
-  int st = rtf_eval_lens(m, c->lens, &eo, &ev, err);
-  if (st) return st;
+  int st;
+  if (!c->heldout || !rtf_eval_heldout_matches(c->heldout, m, c->lens, &eo)) {
+    rtf_eval_heldout_free(c->heldout);
+    c->heldout = NULL;
+    if ((st = rtf_eval_heldout_new(m, c->lens, &eo, 0, &c->heldout, err))) return st;
+    rtf_eval_heldout_stats hs;
+    rtf_eval_heldout_info(c->heldout, &hs);
+    c->heldout_seconds += hs.seconds;
+    if (hs.stored)
+      logf_(c, "held-out rays from the sensor: %zu of %zu drawn pass the lens, traced %s for the candidates "
+            "that share them (%.2f s, %.2f MB kept)", hs.passing, hs.drawn, c->heldout_builds ? "again" : "once",
+            hs.seconds, hs.bytes / 1048576.0);
+    else
+      logf_(c, "held-out rays from the sensor: %zu would take more than the %zu MB a set may keep; traced "
+            "again for every candidate", o->eval_rays, (size_t)(RTF_EVAL_HELDOUT_MAX_BYTES >> 20));
+    c->heldout_builds++;
+  }
+  if ((st = rtf_eval_heldout_judge(c->heldout, m, &eo, &ev, err))) return st;
   double px = 1e-3 * o->pixel_um;
   cand->pos_rms_px = ev.position_um.rms / o->pixel_um;
   rtf_model_mapper_ctx mc = {m, 0};
@@ -859,6 +883,15 @@ done:
   res->esf_noise_px = c.noise_px;
   res->esf_seed_noise_px = c.floor_px;
   res->esf_rays_per_pixel = c.rays;
+  if (c.heldout) {
+    rtf_eval_heldout_stats hs;
+    rtf_eval_heldout_info(c.heldout, &hs);
+    res->heldout_bytes = hs.bytes;
+    res->heldout_stored = hs.stored;
+  }
+  res->heldout_builds = c.heldout_builds;
+  res->heldout_seconds = c.heldout_seconds;
+  rtf_eval_heldout_free(c.heldout);
   res->cand = cand;
   res->ncand = ncand;
   res->chosen = best ? chosen : ncand;

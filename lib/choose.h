@@ -107,6 +107,13 @@ typedef struct rtf_choose_result {
   /* Wall-clock seconds by stage: image circle and field, data set and
    * boundary, the exact ESFs and their noise floor, all candidates. */
   double setup_seconds, data_seconds, reference_seconds, candidates_seconds;
+  /* The held-out rays (evaluate.h, rtf_eval_heldout): how often they were
+   * drawn and traced (1 when every candidate shared them), the seconds that
+   * took (part of candidates_seconds), and the bytes the last set kept (0
+   * with heldout_stored 0: over the bound, traced at every judge). */
+  size_t heldout_builds, heldout_bytes;
+  int heldout_stored;
+  double heldout_seconds;
 } rtf_choose_result;
 
 /* Log lines for people (as the sweep's). */

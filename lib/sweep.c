@@ -3,7 +3,9 @@
  * invariant that makes resuming and spreading safe: a job's deterministic row
  * depends only on DIR/sweep.conf and DIR/rays.bin, never on which process ran
  * it or what ran before (the exact lens's curves are recomputed identically in
- * every process; timings go to a separate line). */
+ * every process, and the held-out rays a process traces once judge every job
+ * as tracing them per job would, to the bit: evaluate.h; timings go to a
+ * separate line). */
 #include "sweep.h"
 
 #include <errno.h>
@@ -69,6 +71,11 @@ struct rtf_sweep {
   rtf_raybatch tin, tout;
   double *tbuf;
   uint8_t *tstatus;
+  /* The held-out rays, traced by the first job measured and judged again for
+   * every job that shares them (evaluate.h: all fitted to the one data set,
+   * they share its planes, output surface, wavelength and domain); drawn
+   * again for a job that does not (rtf_eval_heldout_matches). */
+  rtf_eval_heldout *heldout;
 };
 
 void rtf_sweep_options_default(rtf_sweep_options *o) {
@@ -442,6 +449,7 @@ void rtf_sweep_free(rtf_sweep *sw) {
   rtf_free(sw->ri_ref);
   rtf_free(sw->tbuf);
   rtf_free(sw->tstatus);
+  rtf_eval_heldout_free(sw->heldout);
   rtf_raydata_free(sw->rd);
   rtf_boundary_free(sw->bd);
   rtf_tracer_free(sw->tr_out);
@@ -699,8 +707,13 @@ static int measure(rtf_sweep *sw, const rtf_model *m, rtf_sweep_row *r, rtf_erro
   eo.rays = o->eval_rays;
   eo.seed = o->seed;
   rtf_eval_result ev;
-  int st = rtf_eval_lens(m, sw->lens, &eo, &ev, err);
-  if (st) return st;
+  int st;
+  if (!sw->heldout || !rtf_eval_heldout_matches(sw->heldout, m, sw->lens, &eo)) {
+    rtf_eval_heldout_free(sw->heldout);
+    sw->heldout = NULL;
+    if ((st = rtf_eval_heldout_new(m, sw->lens, &eo, 0, &sw->heldout, err))) return st;
+  }
+  if ((st = rtf_eval_heldout_judge(sw->heldout, m, &eo, &ev, err))) return st;
   r->pos_rms_um = ev.position_um.rms;
   r->dir_rms_mrad = ev.direction_mrad.rms;
   rtf_model_mapper_ctx mc = {m, 0};

@@ -250,10 +250,18 @@ int rtf_cmd_choose(int argc, char **argv) {
            "shift %.3g px, both within %g px; nothing cheaper was\n",
            o.sensor_w_mm, o.sensor_h_mm, o.pixel_um, res.half_diagonal_mm, res.max_input_height_mm,
            res.film_distance_mm, c->pos_rms_px, c->esf_shift_px, o.tolerance_px);
+    /* The held-out rays: traced once for all candidates, or (a set over the
+     * memory bound) again for each (evaluate.h). */
+    char ho[96];
+    if (res.heldout_stored)
+      snprintf(ho, sizeof ho, "of which tracing their held-out rays %.1f s, %s", res.heldout_seconds,
+               res.heldout_builds == 1 ? "once" : "more than once");
+    else
+      snprintf(ho, sizeof ho, "their held-out rays traced for each");
     printf("time: %.1f s (image circle and field %.1f s, data set and boundary %.1f s, exact ESFs %.1f s, "
-           "%zu candidates %.1f s)\n", res.setup_seconds + res.data_seconds + res.reference_seconds +
+           "%zu candidates %.1f s, %s)\n", res.setup_seconds + res.data_seconds + res.reference_seconds +
            res.candidates_seconds, res.setup_seconds, res.data_seconds, res.reference_seconds, res.ncand,
-           res.candidates_seconds);
+           res.candidates_seconds, ho);
     printf("%-34s %8s %10s %12s %12s %s\n", "candidate (method,degree,terms,raypass)", "ops/ray", "position_px",
            "esf_shift_px", "esf_noise_px", "verdict");
     for (size_t i = 0; i < res.ncand; i++) {
