@@ -30,6 +30,12 @@ o24=$(ops "$dir/c24"); o64=$(ops "$dir/c64")
 if [ -n "$o24" ] && [ -n "$o64" ] && [ "$o64" -lt "$o24" ]; then pass "larger pixels, smaller model ($o64 < $o24 ops per ray)"
 else fail "larger pixels, smaller model (64 um: '$o64', 24 um: '$o24' ops)"; sed 's/^/# /' "$dir/c24" "$dir/c64"; fi
 if grep -q '^why: ' "$dir/c24" && grep -q 'too coarse' "$dir/c24"; then pass "says why and lists the runners-up"; else fail "says why"; fi
+# Every candidate shares the data set's planes, output surface and fitted
+# height, so the held-out rays are traced once for all of them (evaluate.h).
+nc=$(grep -c -e ' too coarse$' -e ' chosen$' "$dir/c24"); nh=$(grep -c 'held-out rays from the sensor: .* traced once' "$dir/c24.err")
+if [ "$nc" -gt 1 ] && [ "$nh" -eq 1 ] && ! grep -q 'held-out rays from the sensor: .* traced again' "$dir/c24.err"; then
+  pass "held-out rays traced once for $nc candidates"
+else fail "held-out rays: $nh sets for $nc candidates"; sed 's/^/# /' "$dir/c24.err"; fi
 if [ -s "$dir/m24.json" ] && grep -q '"raypass"' "$dir/m24.json"; then pass "model written"; else fail "model written"; fi
 # A tolerance nothing can meet: a runtime failure that says how close it came
 # (or, here, that the ESF cannot be made quiet enough to judge at all).
