@@ -4,7 +4,11 @@
  * rtf_model_apply_batch_f, the lens by rtf_tracer_trace_batch: the batched
  * forms the mappers of model.h and mapper.h wrap, kept here for the model's
  * refused status) and accumulated in that order; ray_by_ray maps the same
- * rays one at a time, the reference the blocks are tested against. */
+ * rays one at a time, the reference the blocks are tested against. A
+ * held-out set (rtf_eval_heldout) records the lens's side of those blocks
+ * once (a bit per drawn ray, the outputs of the passing ones) and replays it
+ * through the same loop, drawing the inputs again from the seed: judging on
+ * it and tracing anew give the same numbers, to the bit. */
 #include "evaluate.h"
 #include "alloc.h"
 

@@ -207,6 +207,9 @@ START_TEST(set_refuses_what_it_was_not_drawn_for) {
   ck_assert_int_eq(rtf_lens_load("dgauss28deg", &L2, &e), RTF_OK);
   ck_assert_int_eq(rtf_eval_heldout_matches(h, f.m[1], L2, &o), 0); /* only the lens it was traced through */
   rtf_lens_free(L2);
+  ck_assert_int_eq(rtf_eval_heldout_judge(NULL, f.m[1], &o, &r, &e), RTF_EINVAL);
+  ck_assert_msg(strstr(e.msg, "no held-out set"), "%s", e.msg);
+  ck_assert_int_eq(rtf_eval_heldout_matches(NULL, f.m[1], f.L, &o), 0);
   /* Options rtf_eval_lens refuses are refused with its message. */
   o2 = o;
   o2.domain_scale = 0.5;

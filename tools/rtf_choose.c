@@ -63,7 +63,10 @@ static const char *usage =
     "  --max-rays-per-pixel N   the most it raises to (default 512000); beyond, it\n"
     "                       stops and says so rather than judge on noise\n"
     "  --esf-points N       positions per ESF (default %zu)\n"
-    "  --eval-rays N        held-out rays (default %zu)\n"
+    "  --eval-rays N        held-out rays from the sensor that the lens passes\n"
+    "                       (default %zu; at most 1000 x N are drawn), traced\n"
+    "                       through the exact lens once and every candidate\n"
+    "                       judged on them\n"
     "  --seed N             default %llu\n"
     "  -o MODEL.json        the chosen model\n";
 
