@@ -15,13 +15,8 @@
 #include <string.h>
 #include <time.h>
 
+#include "clock.h"
 #include "rtf.h"
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return t.tv_sec + 1e-9 * t.tv_nsec;
-}
 
 enum { N = 1 << 15, BLOCK = 256, CHUNK = 1024, NCHUNK = N / CHUNK, NMETH = 3 };
 
@@ -61,9 +56,9 @@ static void run2(const rtf_tracer *tr[2], const rtf_raybatch *bi, rtf_raybatch *
       for (int k = 0; k < 2; k++)
         for (int q = 0; q < nmeth; q++) {
           size_t c0 = (size_t)c * CHUNK;
-          double t0 = now();
+          double t0 = bench_now();
           chunk_run(tr[k], q, bi, bo, st, c0, c0 + CHUNK);
-          double dt = now() - t0;
+          double dt = bench_now() - t0;
           if (dt < best[k][q][c]) best[k][q][c] = dt;
         }
   for (int k = 0; k < 2; k++) {

@@ -13,23 +13,8 @@
 #include <string.h>
 #include <time.h>
 
+#include "clock.h"
 #include "rtf.h"
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static int cmp(const void *a, const void *b) {
-  double x = *(const double *)a, y = *(const double *)b;
-  return (x > y) - (x < y);
-}
-
-static double median(double *v, size_t n) {
-  qsort(v, n, sizeof *v, cmp);
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 int main(int argc, char **argv) {
   const char *lensname = argc > 1 ? argv[1] : "dgauss28deg";
@@ -77,12 +62,12 @@ int main(int argc, char **argv) {
         o.direction_report = with;
         rtf_model *m = NULL;
         rtf_build_report rep;
-        double t0 = now();
+        double t0 = bench_now();
         if (rtf_build_model(sets, 1, &o, &m, &rep, &err)) {
           fprintf(stderr, "bench/build: %s: %s\n", fits[f].label, err.msg);
           rc = 1;
         }
-        t[with][r] = now() - t0;
+        t[with][r] = bench_now() - t0;
         /* The report is there exactly when asked for. */
         if (!rc && (with != !isnan(rep.dir_mrad_rms))) {
           fprintf(stderr, "bench/build: %s: direction report %s\n", fits[f].label, with ? "missing" : "not skipped");
@@ -91,7 +76,7 @@ int main(int argc, char **argv) {
         rtf_model_free(m);
       }
     if (rc) break;
-    double a = median(t[1], (size_t)reps), b = median(t[0], (size_t)reps); /* sorts: [0] is the least */
+    double a = bench_median(t[1], (size_t)reps), b = bench_median(t[0], (size_t)reps); /* sorts: [0] is the least */
     printf("%-14s %10.4f %10.4f %7.3f %10.4f %10.4f %7.3f\n", fits[f].label, t[1][0], t[0][0], t[1][0] / t[0][0], a,
            b, a / b);
   }

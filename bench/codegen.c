@@ -10,16 +10,11 @@
 
 #include "error.h"
 #include "limits.h"
+#include "clock.h"
 
 #ifndef RTF_CC
 #define RTF_CC "cc"
 #endif
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
 
 /* Both evaluators as generated C in a fresh folder, built with flags into one
  * shared object and loaded; the folder goes once the object is loaded. */
@@ -124,11 +119,11 @@ int bench_codegen(const rtf_polyeval *const ev[2], const char *const label[2], s
     }
     for (int r = 0; r < 40; r++)
       for (int w = 0; w < 2; w++) {
-        double t0 = now();
+        double t0 = bench_now();
         rtf_polyeval_batch(ev[w], n, y, dx, dy, ref[w]);
-        double t1 = now();
+        double t1 = bench_now();
         fn[q][w](n, y, dx, dy, out[w]);
-        double t2 = now();
+        double t2 = bench_now();
         bq[q][w] = fmin(bq[q][w], 1e9 * (t1 - t0) / (double)n);
         b[q][w] = fmin(b[q][w], 1e9 * (t2 - t1) / (double)n);
       }

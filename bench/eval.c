@@ -25,12 +25,7 @@
 #include "limits.h"
 #include "evaluate.h"
 #include "rtf.h"
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
+#include "clock.h"
 
 enum { BLOCK = 256 };
 
@@ -53,14 +48,14 @@ typedef struct rayset {
 static double time_model(const rtf_model *m, rayset *r, int reps) {
   double best = INFINITY;
   for (int k = 0; k < reps; k++) {
-    double t0 = now();
+    double t0 = bench_now();
     for (size_t o = 0; o < r->n; o += BLOCK) {
       size_t n = r->n - o < BLOCK ? r->n - o : BLOCK;
       rtf_raybatch in = {n, r->a[0] + o, r->a[1] + o, r->a[2] + o, r->a[3] + o, r->a[4] + o, r->a[5] + o};
       rtf_raybatch out = {n, r->b[0] + o, r->b[1] + o, r->b[2] + o, r->b[3] + o, r->b[4] + o, r->b[5] + o};
       rtf_model_apply_batch(m, 0, &in, &out, r->st + o, r->ws);
     }
-    best = fmin(best, (now() - t0) / (double)r->n * 1e9);
+    best = fmin(best, (bench_now() - t0) / (double)r->n * 1e9);
   }
   return best;
 }
@@ -68,14 +63,14 @@ static double time_model(const rtf_model *m, rayset *r, int reps) {
 static double time_exact(const rtf_tracer *tr, rayset *r, int reps) {
   double best = INFINITY;
   for (int k = 0; k < reps; k++) {
-    double t0 = now();
+    double t0 = bench_now();
     for (size_t o = 0; o < r->n; o += BLOCK) {
       size_t n = r->n - o < BLOCK ? r->n - o : BLOCK;
       rtf_raybatch in = {n, r->a[0] + o, r->a[1] + o, r->a[2] + o, r->a[3] + o, r->a[4] + o, r->a[5] + o};
       rtf_raybatch out = {n, r->b[0] + o, r->b[1] + o, r->b[2] + o, r->b[3] + o, r->b[4] + o, r->b[5] + o};
       rtf_tracer_trace_batch(tr, &in, &out, r->st + o, NULL);
     }
-    best = fmin(best, (now() - t0) / (double)r->n * 1e9);
+    best = fmin(best, (bench_now() - t0) / (double)r->n * 1e9);
   }
   return best;
 }
@@ -152,13 +147,13 @@ int main(int argc, char **argv) {
   }
   if (front) plan.output = RTF_RAYDATA_FRONT;
   rtf_raydata *rd;
-  double t0 = now();
+  double t0 = bench_now();
   if (rtf_raydata_generate(tr, &plan, &rd, &e)) {
     fprintf(stderr, "bench/eval: %s\n", e.msg);
     return 1;
   }
   printf("# raytransfer bench/eval: %s, %zu rays in the data set (%.1f s to trace)\n", lensname,
-         rd->n, now() - t0);
+         rd->n, bench_now() - t0);
   /* Timing rays: the data set's own inputs, every ray (passing and not), as a
    * renderer would send them. */
   rayset r = {.n = rd->n};

@@ -16,23 +16,8 @@
 #include <string.h>
 #include <time.h>
 
+#include "clock.h"
 #include "rtf.h"
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static int cmp(const void *a, const void *b) {
-  double x = *(const double *)a, y = *(const double *)b;
-  return (x > y) - (x < y);
-}
-
-static double median(double *v, size_t n) {
-  qsort(v, n, sizeof *v, cmp);
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 #define K 3
 #define MAXREPS 20
@@ -91,13 +76,13 @@ int main(int argc, char **argv) {
   rtf_eval_heldout_stats hs = {0};
   for (int r = 0; r < reps; r++) {
     rtf_eval_result ra[K], rb[K];
-    double t0 = now();
+    double t0 = bench_now();
     for (int k = 0; k < K; k++)
       if (rtf_eval_lens(m[k], lens, &eo, &ra[k], &err)) {
         fprintf(stderr, "bench/heldout: %s\n", err.msg);
         return 1;
       }
-    double t1 = now();
+    double t1 = bench_now();
     rtf_eval_heldout *set;
     if (rtf_eval_heldout_new(m[0], lens, &eo, 0, &set, &err)) {
       fprintf(stderr, "bench/heldout: %s\n", err.msg);
@@ -108,7 +93,7 @@ int main(int argc, char **argv) {
         fprintf(stderr, "bench/heldout: %s\n", err.msg);
         return 1;
       }
-    double t2 = now();
+    double t2 = bench_now();
     rtf_eval_heldout_info(set, &hs);
     rtf_eval_heldout_free(set);
     ta[r] = t1 - t0;
@@ -119,7 +104,7 @@ int main(int argc, char **argv) {
          hs.passing, hs.bytes / 1048576.0, hs.seconds);
   double amin = ta[0], bmin = tb[0];
   for (int r = 1; r < reps; r++) amin = fmin(amin, ta[r]), bmin = fmin(bmin, tb[r]);
-  double amed = median(ta, (size_t)reps), bmed = median(tb, (size_t)reps);
+  double amed = bench_median(ta, (size_t)reps), bmed = bench_median(tb, (size_t)reps);
   printf("%-34s %10s %10s\n", "judging the 3 models", "min_s", "median_s");
   printf("%-34s %10.3f %10.3f\n", "rtf_eval_lens each (traces 3x)", amin, amed);
   printf("%-34s %10.3f %10.3f\n", "one held-out set, judged 3x", bmin, bmed);

@@ -20,13 +20,8 @@
 #include <omp.h>
 #endif
 
+#include "clock.h"
 #include "rtf.h"
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
 
 static void die(const rtf_error *e) {
   fprintf(stderr, "bench/measures: %s\n", e->msg);
@@ -42,9 +37,9 @@ static void bench(const char *name, measure_fn f, const void *ctx, size_t n, int
   rtf_error e;
   for (int r = 0; r < reps; r++)
     for (int w = 0; w < 2; w++) {
-      double t0 = now();
+      double t0 = bench_now();
       if (f(ctx, w, w ? b : a, &e)) die(&e);
-      best[w] = fmin(best[w], now() - t0);
+      best[w] = fmin(best[w], bench_now() - t0);
     }
   double dev = 0;
   for (size_t i = 0; i < n; i++) dev = fmax(dev, fabs(a[i] - b[i]));

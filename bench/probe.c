@@ -18,12 +18,7 @@
 #include "mapper_impl.h"
 #include "probe_impl.h"
 #include "rtf.h"
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
+#include "clock.h"
 
 static void die(const rtf_error *e) {
   fprintf(stderr, "bench/probe: %s\n", e->msg);
@@ -76,9 +71,9 @@ static void bench(const char *lens, const char *what, const probe *p, int reps) 
   double best[2] = {INFINITY, INFINITY}, v[2] = {0, 0};
   for (int r = 0; r < reps; r++)
     for (int w = 0; w < 2; w++) {
-      double t0 = now();
+      double t0 = bench_now();
       v[w] = w ? searched(p) : reference(p);
-      best[w] = fmin(best[w], now() - t0);
+      best[w] = fmin(best[w], bench_now() - t0);
     }
   printf("%-12s %-30s %10.2f %10.2f %7.2f %12.6g %12.6g\n", lens, what, 1e3 * best[0], 1e3 * best[1],
          best[0] / best[1], v[0], v[1]);

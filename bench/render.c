@@ -21,13 +21,8 @@
 #include <omp.h>
 #endif
 
+#include "clock.h"
 #include "rtf.h"
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
 
 /* Camera rays for every pixel of the film, `spp` each, in batches of
  * RTF_MAPPER_BATCH as rtf_render sends them; returns Mrays/s and the
@@ -37,7 +32,7 @@ static double ray_rate(const rtf_camera *c, const rtf_scene *s, size_t spp, int 
   const size_t w = s->film.xres, h = s->film.yres, n = w * h * spp, B = RTF_MAPPER_BATCH;
   const size_t nchunks = (n + B - 1) / B;
   size_t ok = 0;
-  double t0 = now();
+  double t0 = bench_now();
 #ifdef _OPENMP
 #pragma omp parallel num_threads(threads) reduction(+ : ok)
 #endif
@@ -64,7 +59,7 @@ static double ray_rate(const rtf_camera *c, const rtf_scene *s, size_t spp, int 
     }
     free(ws), free(ras), free(u), free(o), free(d), free(wt);
   }
-  double t = now() - t0;
+  double t = bench_now() - t0;
   (void)threads;
   *pass = (double)ok / (double)n;
   return (double)n / t / 1e6;
@@ -77,12 +72,12 @@ static double render_time(const rtf_camera *c, const rtf_scene *s, size_t spp, i
   o.threads = threads;
   rtf_image *img;
   rtf_error e;
-  double t0 = now();
+  double t0 = bench_now();
   if (rtf_render(s, c, &o, &img, &e)) {
     fprintf(stderr, "bench/render: %s\n", e.msg);
     exit(1);
   }
-  double t = now() - t0;
+  double t = bench_now() - t0;
   rtf_image_free(img);
   return t;
 }
@@ -134,13 +129,13 @@ int main(int argc, char **argv) {
   size_t nmodels = 0;
   size_t nc = 0;
   rtf_lens_camera_opts lo = {fd, 1e-3, {0, 0, 0}};
-  double t0 = now();
+  double t0 = bench_now();
   if (rtf_camera_new_perspective(sc->world_from_camera, fov, &f, &cameras[nc].cam, &e)) goto fail;
   cameras[nc++].name = "pinhole";
-  double tp = now();
+  double tp = bench_now();
   if (rtf_camera_new_lens(sc->world_from_camera, &exact, &f, &lo, &cameras[nc].cam, &e)) goto fail;
   cameras[nc++].name = "exact lens";
-  double tl = now();
+  double tl = bench_now();
   static const char *default_model = "tests/reference/rtf-json/dgauss28deg-zemax-poly5-raytransfer.json";
   int first_model = 3, last_model = argc;
   if (argc <= 3) first_model = 0, last_model = 1;

@@ -21,18 +21,13 @@
 #include <string.h>
 #include <time.h>
 
+#include "clock.h"
 #include "rtf.h"
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
 #define HAVE_X86 1
 #endif
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return t.tv_sec + 1e-9 * t.tv_nsec;
-}
 
 enum { NBENCH = 1 << 16, CHUNK = 2048 };
 
@@ -165,10 +160,10 @@ __attribute__((target("avx2,fma"))) static double time_fma(long iters) {
   /* Twelve independent chains: more than FMA latency (5) x 2 pipes. */
   __m256d a[12], m = _mm256_set1_pd(0.999999), c = _mm256_set1_pd(1e-6);
   for (int j = 0; j < 12; j++) a[j] = _mm256_set1_pd(1.0 + j);
-  double t0 = now();
+  double t0 = bench_now();
   for (long i = 0; i < iters; i++)
     for (int j = 0; j < 12; j++) a[j] = _mm256_fmadd_pd(a[j], m, c);
-  double t = now() - t0;
+  double t = bench_now() - t0;
   __m256d s = a[0];
   for (int j = 1; j < 12; j++) s = _mm256_add_pd(s, a[j]);
   volatile double sink = s[0];
@@ -181,7 +176,7 @@ __attribute__((target("avx2,fma"))) static double time_fma(long iters) {
 __attribute__((target("avx2,fma"))) static double time_sqrtdiv(long iters, int div,
                                                                const double *x, const double *y) {
   __m256d s[4] = {_mm256_setzero_pd(), _mm256_setzero_pd(), _mm256_setzero_pd(), _mm256_setzero_pd()};
-  double t0 = now();
+  double t0 = bench_now();
   for (long i = 0; i < iters; i++)
     for (int j = 0; j < 256; j += 16)
       for (int q = 0; q < 4; q++) {
@@ -189,7 +184,7 @@ __attribute__((target("avx2,fma"))) static double time_sqrtdiv(long iters, int d
         __m256d r = div ? _mm256_div_pd(v, _mm256_loadu_pd(y + j + 4 * q)) : _mm256_sqrt_pd(v);
         s[q] = _mm256_add_pd(s[q], r);
       }
-  double t = now() - t0;
+  double t = bench_now() - t0;
   volatile double sink = s[0][0] + s[1][1] + s[2][2] + s[3][3];
   (void)sink;
   return t / ((double)iters * 256) * 1e9;
@@ -308,9 +303,9 @@ static void time_methods(const rtf_tracer *tr, const old_tracer *ot, rayset *r, 
       for (int m = 0; m < NMETHOD; m++) {
         if (m == M_AVX2 && !have_avx2) continue;
         if (m == M_SCALAR && rep % 4) continue; /* the slowest: fewer repeats */
-        double t0 = now();
+        double t0 = bench_now();
         run(m, tr, ot, r, at, n);
-        double t = now() - t0;
+        double t = bench_now() - t0;
         if (t < best[c * NMETHOD + m]) best[c * NMETHOD + m] = t;
       }
     }
