@@ -54,6 +54,7 @@ EXTRA_DIST = bootstrap README.md DESIGN.md .ci/run
 # Sourced by every tests/cli_*.sh and tests/test_render_cli.sh (their
 # preamble and TAP helpers); shipped so that VPATH and distcheck builds find it.
 EXTRA_DIST += tests/cli_common.sh
+EXTRA_DIST += bench/clock.h
 CLEANFILES =
 dist_pkgdata_DATA =
 noinst_PROGRAMS =
