@@ -192,7 +192,10 @@ int main(int argc, char **argv) {
          s->film.xres, s->film.yres, spp, s->maxdepth, all);
   printf("# exact-lens camera set-up (pupil bounds by probing): %.3f s; pinhole %.6f s\n", tl - tp,
          tp - t0);
-  printf("%-28s %7s %12s %12s %11s %11s %14s\n", "camera", "pass%", "Mrays/s_1t", "Mrays/s_all",
+  int w = 28; /* the name column: as wide as the longest name */
+  for (size_t i = 0; i < nc; i++)
+    if ((int)strlen(cameras[i].name) > w) w = (int)strlen(cameras[i].name);
+  printf("%-*s %7s %12s %12s %11s %11s %14s\n", w, "camera", "pass%", "Mrays/s_1t", "Mrays/s_all",
          "render_1t_s", "render_all_s", "rays_vs_exact");
   double exact_rate = 0;
   for (size_t i = 0; i < nc; i++) {
@@ -201,7 +204,7 @@ int main(int argc, char **argv) {
     double ra = ray_rate(cameras[i].cam, s, spp, all, &pass2);
     double t1 = render_time(cameras[i].cam, s, spp, 1), ta = render_time(cameras[i].cam, s, spp, all);
     if (i == 1) exact_rate = r1;
-    printf("%-28s %7.1f %12.3f %12.3f %11.3f %11.3f %14.3f\n", cameras[i].name, 100 * pass, r1, ra,
+    printf("%-*s %7.1f %12.3f %12.3f %11.3f %11.3f %14.3f\n", w, cameras[i].name, 100 * pass, r1, ra,
            t1, ta, i ? r1 / exact_rate : NAN);
   }
   for (size_t i = 0; i < nc; i++) rtf_camera_free(cameras[i].cam);
