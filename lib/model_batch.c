@@ -552,7 +552,8 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
 #ifdef HAVE_AVX2
   const int wide = have_avx2();
   /* the query fused into pass A where the method has one */
-  rp_fused q = {0}; /* passA_none reads it too */
+  rp_fused q; /* passA_none reads it too */
+  rp_fused_clear(&q);
   void (*passA)(const consts *, const rp_fused *, const rtf_raypass *, block *) = NULL;
   if (wide) {
     if (!c.has_rp)

@@ -10,6 +10,7 @@
 
 #include <jansson.h>
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -152,16 +153,21 @@ struct rp_fused {
   const rp_index *ix;       /* ellipse, radial */
   const double *row;        /* ellipse: 8 per position (values, slopes) */
   size_t nc;                /* circles: count (<= RP_FUSED_MAX_CIRCLES) */
-  double cs[RP_FUSED_MAX_CIRCLES], cr2[RP_FUSED_MAX_CIRCLES]; /* sensitivities, R^2 */
   const double *hrow, *rhop; /* radial: height rows, radii (radial_index) */
   size_t m;                 /* radial: directions */
   double hm;                /* radial: (m - 1) / 2 */
   rp_mask_q mq;             /* mask */
+  /* last: rp_fused_clear leaves them (only the first nc are read) */
+  double cs[RP_FUSED_MAX_CIRCLES], cr2[RP_FUSED_MAX_CIRCLES]; /* circles: sensitivities, R^2 */
 };
+
+/* Every field zero but the circles' tables (1 KB, read only up to nc):
+ * what a caller sets before asking a method, once per batch. */
+static inline void rp_fused_clear(rp_fused *f) { memset(f, 0, offsetof(rp_fused, cs)); }
 
 /* The fused tables of rp, or 0 when its method has none. */
 static inline int rp_fused_get(const rtf_raypass *rp, rp_fused *f) {
-  memset(f, 0, sizeof *f);
+  rp_fused_clear(f);
   return rp->method->fused && rp->method->fused(rp->state, f);
 }
 
