@@ -180,9 +180,20 @@ void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r
 /* The same for queries in single precision (a float whole-model apply):
  * the interval and refusals as rtf_raypass_classify_batch decides them for
  * the same values, the ellipse test evaluated in float (its answer can
- * differ from the double one within float rounding of the boundary); other
- * methods (circles, radial, the mask) answer exactly as
- * rtf_raypass_classify on the float values widened to double. */
+ * differ from the double one within float rounding of the boundary);
+ * radial's interpolation and test in float (AVX2 and FMA; elsewhere its
+ * double query) by the rounding rule below; circles and the mask answer
+ * exactly as rtf_raypass_classify on the float values widened to double.
+ *
+ * Radial's rounding rule: its refusals are the double query's exactly, and
+ * a float answer differs from rtf_raypass_classify on the widened values
+ * only where the double answer is not constant over the box of half-width
+ * RTF_RAYPASS_RADIAL_FLOAT_ULPS * 2^-24 * M about (r, px, py), M the
+ * largest of |r|, |px|, |py| and the function's positions, |centres| and
+ * radii: within that many float ulps of the boundary, in mm on the
+ * ray-pass plane (the bound is derived from its operations in
+ * raypass_radial.c). */
+#define RTF_RAYPASS_RADIAL_FLOAT_ULPS 64
 void rtf_raypass_classify_batch_f(const rtf_raypass *rp, size_t n, const float *r,
                                   const float *px, const float *py, uint8_t *out);
 /* A ray whose origin lies on the input plane (any rotation about the axis,

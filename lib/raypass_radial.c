@@ -37,6 +37,13 @@ typedef struct radial {
   double *hrow; /* 4 n */
   double *rhop; /* (n + 1) m */
   double hm;    /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
+  /* The float query's tables (classify_f_avx2): hrow and rhop rounded to
+   * float, and lastf, the largest float at or below the last position (so
+   * that r <= lastf in float refuses exactly the floats that r <= last
+   * refuses in double). */
+  float *hrowf; /* 4 n */
+  float *rhopf; /* (n + 1) m */
+  float lastf;
 } radial;
 
 static void radial_free(void *p) {
@@ -46,6 +53,8 @@ static void radial_free(void *p) {
   rtf_free(g->rho);
   rtf_free(g->hrow);
   rtf_free(g->rhop);
+  rtf_free(g->hrowf);
+  rtf_free(g->rhopf);
   rp_index_free(&g->ix);
   rtf_free(g);
 }
@@ -60,7 +69,9 @@ static radial *radial_alloc(size_t n, size_t m) {
   /* query tables at their size (radial_index never allocates) */
   g->hrow = rtf_malloc_array(4 * n, sizeof(double));
   g->rhop = n < SIZE_MAX / m - 1 ? rtf_malloc_array((n + 1) * m, sizeof(double)) : NULL;
-  if (!g->pos || !g->rho || !g->hrow || !g->rhop || rp_index_alloc(&g->ix, n)) {
+  g->hrowf = rtf_malloc_array(4 * n, sizeof(float));
+  g->rhopf = g->rhop ? rtf_malloc_array((n + 1) * m, sizeof(float)) : NULL;
+  if (!g->pos || !g->rho || !g->hrow || !g->rhop || !g->hrowf || !g->rhopf || rp_index_alloc(&g->ix, n)) {
     radial_free(g);
     return NULL;
   }
@@ -84,6 +95,12 @@ static void radial_index(radial *g) {
   }
   memcpy(g->rhop, g->rho, n * m * sizeof(double));
   memcpy(g->rhop + n * m, g->rho + (n - 1) * m, m * sizeof(double));
+  for (size_t i = 0; i < 4 * n; i++) g->hrowf[i] = (float)g->hrow[i];
+  for (size_t i = 0; i < (n + 1) * m; i++) g->rhopf[i] = (float)g->rhop[i];
+  const double last = g->pos[n - 1];
+  float lf = (float)last;
+  if ((double)lf > last) lf = nextafterf(lf, -INFINITY);
+  g->lastf = lf;
 }
 
 static inline double pseudo_angle(double dx, double dy) {
@@ -194,46 +211,163 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
   classify_range(g, i0, n, r, px, py, out);
 }
 
-/* The same queries on float inputs: each four widened to double (exact)
- * and asked through the two halves of rp_radial_q4 as above, so that every
- * answer is the one the double query gives on the widened values (what the
- * generic float path, a copy to double arrays, gave before), without the
- * copy and with the tables made once per call. */
-__attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_t n, const float *r,
-                                                             const float *px, const float *py,
-                                                             uint8_t *out) {
+/* The float query, eight lanes of float (AVX2 and FMA). The height
+ * interval is the double query's (rp_radial_lane on the widened heights:
+ * the same bucket and compares, so the same row), the rest in float from
+ * the float tables: weight W = (r - pos) / gap, centre, pseudo-angle (one
+ * float division for eight lanes), direction cell and fraction, the four
+ * radii of each lane (two 8-byte loads) transposed, the radius bilinear in
+ * (W, F) and the test squared. Refusals (r < 0, r beyond the last position,
+ * a non-finite point) are exact: r <= lastf in float is r <= last in
+ * double. So the answer differs from the double query's only by the
+ * rounding of the pass test, within the rule of raypass.h.
+ *
+ * The rule's band, RTF_RAYPASS_RADIAL_FLOAT_ULPS = 64 units u = 2^-24 of
+ * M, each float rounding (table entries included) read as a move of the
+ * query (the inputs are floats, so exact; the double query's own rounding,
+ * 2^-53, is negligible); every quantity below is at most M in size
+ * (centres, radii, positions, |px|, |py|) but dcy and dy (2 M) and
+ * s = |dx| + |dy| (3 M):
+ *  - weight: pos and 1 / gap rounded, r - pos and the product: W off by
+ *    4 u (W in [0, 1]), a move of r by 4 u gap, and pos itself u M: 5 u M;
+ *  - centre: cy and dcy rounded (u M + 2 u M), the fused multiply-add
+ *    (u M): 4 u M, and dy = py - c, u 2 M: py moves 6 u M;
+ *  - pseudo-angle: s and the quotient (2 u), a + 1 and the product by hm
+ *    (u each on a value of at most 2, read back as 2 u on a): a off by
+ *    6 u; the pseudo-angle's slope against the angle is at least 1/2, so
+ *    the point turns about the centre by at most 12 u rad, a move of
+ *    12 u s <= 36 u M (F = t - j is exact);
+ *  - radius: the radii rounded (u M) and three fused multiply-adds on
+ *    differences (2 u M each): 7 u M radially;
+ *  - test: dx^2 + dy^2 and rho^2 rounded, 2 u of a squared distance, a
+ *    radial move of u s and u rho: 4 u M.
+ * The point moves by at most 6 + 36 + 7 + 4 = 53 u M in each coordinate
+ * and r by 5 u M; 64 bounds both with room. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(
+    const radial *g, const float *r, const float *px, const float *py, uint8_t *out, const int cmax) {
+  const __m256d p0 = _mm256_set1_pd(g->pos[0]), lastd = _mm256_set1_pd(g->pos[g->n - 1]),
+                iw = _mm256_set1_pd(g->ix.inv_width);
+  const __m128i jmax = _mm_set1_epi32((int)g->ix.nbucket - 1);
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), inf = _mm256_set1_ps(INFINITY),
+               hm = _mm256_set1_ps((float)g->hm), lastf = _mm256_set1_ps(g->lastf),
+               p0f = _mm256_set1_ps(g->hrowf[0]);
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const int32_t *const lo = g->ix.lo;
+  const double *const pad = g->ix.pad;
+  const float *const hrowf = g->hrowf, *const rhopf = g->rhopf;
+  const int m = (int)g->m;
+  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
+  /* the interval as the double query finds it for the widened heights */
+  double rcl[8];
+  int32_t jl[8];
+  __m256d rcv[2];
+  for (int h = 0; h < 2; h++) {
+    const __m256d Rd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(R, 1) : _mm256_castps256_ps128(R));
+    const __m256d rc = _mm256_min_pd(_mm256_max_pd(Rd, p0), lastd);
+    const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), iw)), jmax);
+    _mm256_storeu_pd(rcl + 4 * h, rc);
+    _mm_storeu_si128((__m128i *)(jl + 4 * h), jv);
+    rcv[h] = rc;
+  }
+  size_t kf = (size_t)lo[jl[0]];
+  for (int q = 0; q < cmax; q++) kf += pad[kf] < rcl[0];
+  const __m256d top = _mm256_set1_pd(pad[kf]), below = _mm256_set1_pd(kf ? pad[kf - 1] : -INFINITY);
+  const __m256d inside = _mm256_and_pd(
+      _mm256_and_pd(_mm256_cmp_pd(rcv[0], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[0], top, _CMP_LE_OQ)),
+      _mm256_and_pd(_mm256_cmp_pd(rcv[1], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[1], top, _CMP_LE_OQ)));
+  __m256i kv;
+  __m256 P, IG, CY, DCY;
+  if (_mm256_movemask_pd(inside) == 15) {
+    /* the eight share the first lane's interval: its row broadcast */
+    const int32_t k = (int32_t)(kf - (kf > 0));
+    const float *const h = hrowf + 4 * k;
+    kv = _mm256_set1_epi32(k);
+    P = _mm256_set1_ps(h[0]), IG = _mm256_set1_ps(h[1]), CY = _mm256_set1_ps(h[2]), DCY = _mm256_set1_ps(h[3]);
+  } else {
+    int32_t kl[8];
+    for (int l = 0; l < 8; l++) kl[l] = rp_radial_lane(lo, pad, jl[l], rcl[l], cmax);
+    kv = _mm256_loadu_si256((const __m256i *)kl);
+    __m128 v[8];
+    for (int l = 0; l < 8; l++) v[l] = _mm_loadu_ps(hrowf + 4 * kl[l]);
+    /* transpose: (pos, 1 / gap, cy, dcy) of eight lanes -> four vectors */
+    const __m256 A0 = _mm256_set_m128(v[4], v[0]), A1 = _mm256_set_m128(v[5], v[1]),
+                 A2 = _mm256_set_m128(v[6], v[2]), A3 = _mm256_set_m128(v[7], v[3]);
+    const __m256 t0 = _mm256_unpacklo_ps(A0, A1), t1 = _mm256_unpackhi_ps(A0, A1),
+                 t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
+    P = _mm256_shuffle_ps(t0, t2, 0x44), IG = _mm256_shuffle_ps(t0, t2, 0xEE);
+    CY = _mm256_shuffle_ps(t1, t3, 0x44), DCY = _mm256_shuffle_ps(t1, t3, 0xEE);
+  }
+  /* below the first position the query answers as at the first (W = 0:
+   * P is the first position's float there) */
+  const __m256 W = _mm256_mul_ps(_mm256_sub_ps(_mm256_max_ps(R, p0f), P), IG);
+  const __m256 C = _mm256_fmadd_ps(W, DCY, CY);
+  const __m256 dx = _mm256_and_ps(X, absmask), dy = _mm256_sub_ps(Y, C);
+  const __m256 s = _mm256_add_ps(dx, _mm256_and_ps(dy, absmask));
+  const __m256 a = _mm256_and_ps(_mm256_cmp_ps(s, zero, _CMP_GT_OQ), _mm256_div_ps(dy, s));
+  const __m256 t = _mm256_mul_ps(_mm256_add_ps(a, one), hm);
+  /* NAN (a refused lane) to cell 0, as the double query */
+  const __m256 tc = _mm256_and_ps(_mm256_cmp_ps(t, zero, _CMP_GT_OQ), t);
+  const __m256i jv = _mm256_min_epi32(_mm256_cvttps_epi32(tc), _mm256_set1_epi32(m - 2));
+  const __m256 F = _mm256_sub_ps(t, _mm256_cvtepi32_ps(jv));
+  int32_t off[8];
+  _mm256_storeu_si256((__m256i *)off, _mm256_add_epi32(_mm256_mullo_epi32(kv, _mm256_set1_epi32(m)), jv));
+  /* each lane's (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
+  /* written out lane by lane: as a loop GCC kept it one */
+#define RADII(l)                                                                                     \
+  _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd((const double *)(const void *)(rhopf + off[l]))),          \
+               (const __m64 *)(const void *)(rhopf + off[l] + m))
+  const __m128 q[8] = {RADII(0), RADII(1), RADII(2), RADII(3), RADII(4), RADII(5), RADII(6), RADII(7)};
+#undef RADII
+  const __m256 A0 = _mm256_set_m128(q[4], q[0]), A1 = _mm256_set_m128(q[5], q[1]),
+               A2 = _mm256_set_m128(q[6], q[2]), A3 = _mm256_set_m128(q[7], q[3]);
+  const __m256 t0 = _mm256_unpacklo_ps(A0, A1), t1 = _mm256_unpackhi_ps(A0, A1),
+               t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
+  const __m256 RA0 = _mm256_shuffle_ps(t0, t2, 0x44), RB0 = _mm256_shuffle_ps(t0, t2, 0xEE),
+               RA1 = _mm256_shuffle_ps(t1, t3, 0x44), RB1 = _mm256_shuffle_ps(t1, t3, 0xEE);
+  const __m256 r0 = _mm256_fmadd_ps(F, _mm256_sub_ps(RB0, RA0), RA0),
+               r1 = _mm256_fmadd_ps(F, _mm256_sub_ps(RB1, RA1), RA1);
+  const __m256 rho = _mm256_fmadd_ps(W, _mm256_sub_ps(r1, r0), r0);
+  const __m256 L = _mm256_fmadd_ps(dx, dx, _mm256_mul_ps(dy, dy));
+  const __m256 in = _mm256_cmp_ps(L, _mm256_mul_ps(rho, rho), _CMP_LE_OQ);
+  __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, lastf, _CMP_LE_OQ));
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
+  const __m256i code = _mm256_blendv_epi8(
+      _mm256_set1_epi32(RTF_RAYPASS_REFUSED),
+      _mm256_and_si256(_mm256_castps_si256(in), _mm256_set1_epi32(RTF_RAYPASS_PASS)), _mm256_castps_si256(ok));
+  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
+  _mm_storel_epi64((__m128i *)out, _mm_packus_epi16(p16, p16));
+}
+
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f_avx2_c(
+    const radial *g, size_t n, const float *r, const float *px, const float *py, uint8_t *out, const int cmax) {
+  size_t i = 0;
+  for (; i + 8 <= n; i += 8) classify_f8(g, r + i, px + i, py + i, out + i, cmax);
+  if (i < n) {
+    /* the tail through the same code (an answer must not depend on a
+     * query's place in the batch), padded with refused queries */
+    float tr[8] = {-1, -1, -1, -1, -1, -1, -1, -1}, tx[8] = {0}, ty[8] = {0};
+    uint8_t to[8];
+    memcpy(tr, r + i, (n - i) * sizeof(float));
+    memcpy(tx, px + i, (n - i) * sizeof(float));
+    memcpy(ty, py + i, (n - i) * sizeof(float));
+    classify_f8(g, tr, tx, ty, to, cmax);
+    memcpy(out + i, to, n - i);
+  }
+}
+
+/* The compares unrolled where their count is one or two (evenly spaced
+ * heights). */
+__attribute__((target("avx2,fma"))) static void classify_f_avx2(const void *p, size_t n, const float *r,
+                                                                const float *px, const float *py,
+                                                                uint8_t *out) {
   const radial *g = p;
-  enum { CH = 64 };
-  rp_fused f;
-  size_t i0 = 0;
-  if (fused_tables(g, &f)) {
-    const rp_q Q = rp_q_of(&f);
-    double Wb[CH], Fb[CH], Lb[CH];
-    int32_t off[CH];
-    for (; i0 + 4 <= n; i0 += CH) {
-      const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
-      const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-      for (size_t i = 0; i < nc; i += 4)
-        rp_radial_q4a(&Q, _mm256_cvtps_pd(_mm_loadu_ps(rr + i)), _mm256_cvtps_pd(_mm_loadu_ps(xx + i)),
-                      _mm256_cvtps_pd(_mm_loadu_ps(yy + i)), Q.cmax, Wb + i, Fb + i, Lb + i, off + i);
-      for (size_t i = 0; i < nc; i += 4) {
-        __m256d ok;
-        const __m256d in = rp_radial_q4b(&Q, Wb + i, Fb + i, Lb + i, off + i,
-                                         _mm256_cvtps_pd(_mm_loadu_ps(rr + i)),
-                                         _mm256_cvtps_pd(_mm_loadu_ps(xx + i)),
-                                         _mm256_cvtps_pd(_mm_loadu_ps(yy + i)), &ok);
-        rp_store4(out + i0 + i, in, ok);
-      }
-      if (nc < CH) {
-        i0 += nc;
-        break;
-      }
-    }
-  }
-  for (; i0 < n; i0++) {
-    const double ri = r[i0], xi = px[i0], yi = py[i0];
-    classify_range(g, 0, 1, &ri, &xi, &yi, out + i0);
-  }
+  if (g->ix.cmax == 1)
+    classify_f_avx2_c(g, n, r, px, py, out, 1);
+  else if (g->ix.cmax == 2)
+    classify_f_avx2_c(g, n, r, px, py, out, 2);
+  else
+    classify_f_avx2_c(g, n, r, px, py, out, g->ix.cmax);
 }
 #endif
 
@@ -257,11 +391,18 @@ static void radial_classify_batch(const void *p, size_t n, const double *r, cons
   classify_range(p, 0, n, r, px, py, out);
 }
 
-/* n float queries, answered as the double query on the widened values. */
+/* n float queries: in float where the processor has AVX2 and FMA (and the
+ * offsets fit 32-bit lanes), else the double query on the widened values
+ * (within the rule trivially). */
 static void radial_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
                                    const float *py, uint8_t *out) {
 #ifdef HAVE_AVX2_QUERY
-  rp_batch_f_widened(p, n, r, px, py, out, classify_f_avx2, classify_range);
+  const radial *g = p;
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && (g->n + 1) * g->m <= INT32_MAX) {
+    classify_f_avx2(p, n, r, px, py, out);
+    return;
+  }
+  rp_batch_f_widened(p, n, r, px, py, out, NULL, classify_range);
 #else
   rp_batch_f_widened(p, n, r, px, py, out, NULL, classify_range);
 #endif

@@ -941,6 +941,42 @@ START_TEST(bad_files_named) {
 }
 END_TEST
 
+/* Radial's float rounding rule (raypass.h): the largest |position|,
+ * |centre| and radius of the table. */
+static double radial_table_max(const rtf_raypass *rp) {
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(rp, &o, &e) == RTF_OK, "%s", e.msg);
+  double t = 0;
+  const char *keys[3] = {"positions", "centersY", "radii"};
+  for (int k = 0; k < 3; k++) {
+    json_t *a = json_object_get(o, keys[k]);
+    for (size_t i = 0; i < json_array_size(a); i++) t = fmax(t, fabs(json_number_value(json_array_get(a, i))));
+  }
+  json_decref(o);
+  return t;
+}
+
+/* Whether the float answer s of query (r, x, y) keeps the rule: it is the
+ * double query's answer on the widened values, or the double query's
+ * answer is not constant over the box of half-width RTF_RAYPASS_RADIAL_FLOAT_ULPS
+ * float ulps of M about the query (r in it too), M the largest of |r|, |x|,
+ * |y| and the table's magnitudes: judged at the box's eight corners (the
+ * boundary is piecewise smooth: a box it crosses has corners either side).
+ * Refusals are exact: never in a band. */
+static int radial_float_within_rule(const rtf_raypass *rp, double tmax, float r, float x, float y, int s) {
+  const int d = rtf_raypass_classify(rp, r, x, y);
+  if (s == d) return 1;
+  if (s == RTF_RAYPASS_REFUSED || d == RTF_RAYPASS_REFUSED) return 0;
+  const double M = fmax(fmax(fabs((double)r), tmax), fmax(fabs((double)x), fabs((double)y)));
+  const double h = RTF_RAYPASS_RADIAL_FLOAT_ULPS * ldexp(M, -24);
+  for (int c = 0; c < 8; c++)
+    if (rtf_raypass_classify(rp, fmin(fmax(0, r + (c & 1 ? h : -h)), rtf_raypass_max_height(rp)),
+                             x + (c & 2 ? h : -h), y + (c & 4 ? h : -h)) != d)
+      return 1;
+  return 0;
+}
+
 START_TEST(raypass_batch_queries_equal_single) {
   /* The batched ray-pass queries (vector code, four or eight at a time, and
    * their scalar tails) answer as the one-ray query for every query, bit
@@ -1025,13 +1061,29 @@ START_TEST(raypass_batch_queries_equal_single) {
     }
   }
   json_decref(o);
-  /* The float queries of circles and radial are the double query on the
+  /* The float query of circles is the double query on the
    * widened inputs (float to double is exact): the one-ray query on the
    * float-rounded values, bit for bit, tails and non-finite inputs included.
    * (The ellipses' float query computes in float, its own rounding; it is
    * checked through the float model against the double one.) */
   const char *mn = rtf_raypass_method_name(rp);
-  if (strcmp(mn, "circles") == 0 || strcmp(mn, "radial") == 0) {
+  if (strcmp(mn, "radial") == 0) {
+    /* radial's float query computes in float: every answer within the
+     * rounding rule of raypass.h (refusals exact), tails included */
+    static float fr[N], fx[N], fy[N];
+    for (int i = 0; i < N; i++) fr[i] = (float)r[i], fx[i] = (float)px[i], fy[i] = (float)py[i];
+    const double tmax = radial_table_max(rp);
+    for (size_t n = 1; n <= N; n = n < 16 ? n + 1 : n * 4 + 3) {
+      memset(out, 0xff, sizeof out);
+      rtf_raypass_classify_batch_f(rp, n, fr, fx, fy, out);
+      for (size_t i = 0; i < n; i++)
+        ck_assert_msg(radial_float_within_rule(rp, tmax, fr[i], fx[i], fy[i], out[i]),
+                      "radial float, %zu queries, query %zu (r %.9g, %.9g, %.9g): float %d, double %d", n, i,
+                      (double)fr[i], (double)fx[i], (double)fy[i], out[i],
+                      rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    }
+  }
+  if (strcmp(mn, "circles") == 0) {
     static float fr[N], fx[N], fy[N];
     for (int i = 0; i < N; i++) fr[i] = (float)r[i], fx[i] = (float)px[i], fy[i] = (float)py[i];
     int seenf[3] = {0};
@@ -1096,6 +1148,74 @@ START_TEST(radial_query_closed_form) {
 }
 END_TEST
 
+START_TEST(radial_float_rounding_rule) {
+  /* Queries drawn near radial's boundary: per query a height, a direction
+   * about the centre, the boundary point along it bisected through the
+   * double query, and a point off it by a signed distance log-uniform from
+   * 1e-3 to 1e5 float ulps of M (the rule's band is
+   * RTF_RAYPASS_RADIAL_FLOAT_ULPS of them). Every float answer must keep the
+   * rule; away from the band (the double answer constant over the box) none
+   * may differ; and the queries must reach well inside and well beyond the
+   * band (so the rule is tried: a float query whose radii are 1e-4 too
+   * large fails it; 1e-5, about 25 ulps of M here, lies within the band). */
+  rtf_model *m = load_model(2);
+  const rtf_raypass *rp = m->wl[0].raypass;
+  ck_assert_str_eq(rtf_raypass_method_name(rp), "radial");
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(rp, &o, &e) == RTF_OK, "%s", e.msg);
+  json_t *jp = json_object_get(o, "positions"), *jc = json_object_get(o, "centersY");
+  const size_t np = json_array_size(jp);
+  const double tmax = radial_table_max(rp), last = rtf_raypass_max_height(rp);
+  enum { N = 40000 };
+  static float fr[N], fx[N], fy[N];
+  static double off[N];
+  static uint8_t out[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 2024, 0);
+  int n = 0;
+  while (n < N) {
+    const double r = last * rtf_rng_uniform(&g), th = M_PI * (rtf_rng_uniform(&g) - 0.5);
+    /* the centre at r, interpolated as the function does (any point
+     * inside serves: the bisection is on the double query itself) */
+    size_t k = 0;
+    while (k + 2 < np && json_number_value(json_array_get(jp, k + 1)) < r) k++;
+    const double p0 = json_number_value(json_array_get(jp, k)), p1 = json_number_value(json_array_get(jp, k + 1));
+    const double c0 = json_number_value(json_array_get(jc, k)), c1 = json_number_value(json_array_get(jc, k + 1));
+    const double cy = c0 + (r - p0) / (p1 - p0) * (c1 - c0), ux = cos(th), uy = sin(th);
+    if (rtf_raypass_classify(rp, r, 0, cy) != RTF_RAYPASS_PASS) continue;
+    double a = 0, b = 4 * tmax;
+    if (rtf_raypass_classify(rp, r, b * ux, cy + b * uy) != RTF_RAYPASS_FAIL) continue;
+    for (int it = 0; it < 200 && b - a > 1e-15 * tmax; it++) {
+      const double t = 0.5 * (a + b);
+      *(rtf_raypass_classify(rp, r, t * ux, cy + t * uy) == RTF_RAYPASS_PASS ? &a : &b) = t;
+    }
+    const double M = fmax(tmax, fmax(fabs(r), fabs(cy) + b));
+    const double d = (rtf_rng_uniform(&g) < 0.5 ? -1 : 1) * pow(10, -3 + 8 * rtf_rng_uniform(&g));
+    const double t = a + d * ldexp(M, -24);
+    fr[n] = (float)r, fx[n] = (float)(t * ux), fy[n] = (float)(cy + t * uy);
+    off[n] = fabs(d);
+    n++;
+  }
+  json_decref(o);
+  rtf_raypass_classify_batch_f(rp, N, fr, fx, fy, out);
+  int differ = 0, near = 0, far = 0;
+  for (int i = 0; i < N; i++) {
+    ck_assert_msg(radial_float_within_rule(rp, tmax, fr[i], fx[i], fy[i], out[i]),
+                  "query %d (r %.9g, %.9g, %.9g, %.3g ulps off the boundary): float %d, double %d outside the band",
+                  i, (double)fr[i], (double)fx[i], (double)fy[i], off[i], out[i],
+                  rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    differ += out[i] != rtf_raypass_classify(rp, fr[i], fx[i], fy[i]);
+    near += off[i] < 1, far += off[i] > 1e3;
+  }
+  fprintf(stderr, "# radial float query near the boundary: %d of %d answers differ from the double query's, all "
+          "within the band of %d float ulps\n", differ, N, RTF_RAYPASS_RADIAL_FLOAT_ULPS);
+  ck_assert_int_gt(near, N / 20);
+  ck_assert_int_gt(far, N / 4);
+  rtf_model_free(m);
+}
+END_TEST
+
 int main(void) {
   Suite *s = suite_create("model");
   TCase *tc = tcase_create("model");
@@ -1108,6 +1228,7 @@ int main(void) {
   tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, NMODELS);
   tcase_add_loop_test(tc, raypass_batch_queries_equal_single, 0, NMODELS - 1); /* with a ray-pass function */
   tcase_add_test(tc, radial_query_closed_form);
+  tcase_add_test(tc, radial_float_rounding_rule);
   tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
   tcase_add_loop_test(tc, float_model_against_double, 0, 3);
   tcase_add_test(tc, fit_dense_and_sparse_from_data);
