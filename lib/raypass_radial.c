@@ -243,18 +243,21 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
  *    radial move of u s and u rho: 4 u M.
  * The point moves by at most 6 + 36 + 7 + 4 = 53 u M in each coordinate
  * and r by 5 u M; 64 bounds both with room. */
-__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(
-    const radial *g, const float *r, const float *px, const float *py, uint8_t *out, const int cmax) {
+/* In two halves over a chunk, as the double query (no step then waits on
+ * the whole chain of a query): first the interval, weight, centre,
+ * pseudo-angle and cell (to Wb, Fb, Lb, off), then the radii and the test. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
+    const radial *g, const float *r, const float *px, const float *py, const int cmax, float *Wb, float *Fb,
+    float *Lb, int32_t *off) {
   const __m256d p0 = _mm256_set1_pd(g->pos[0]), lastd = _mm256_set1_pd(g->pos[g->n - 1]),
                 iw = _mm256_set1_pd(g->ix.inv_width);
   const __m128i jmax = _mm_set1_epi32((int)g->ix.nbucket - 1);
-  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), inf = _mm256_set1_ps(INFINITY),
-               hm = _mm256_set1_ps((float)g->hm), lastf = _mm256_set1_ps(g->lastf),
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), hm = _mm256_set1_ps((float)g->hm),
                p0f = _mm256_set1_ps(g->hrowf[0]);
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
   const int32_t *const lo = g->ix.lo;
   const double *const pad = g->ix.pad;
-  const float *const hrowf = g->hrowf, *const rhopf = g->rhopf;
+  const float *const hrowf = g->hrowf;
   const int m = (int)g->m;
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
   /* the interval as the double query finds it for the widened heights */
@@ -309,8 +312,21 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   const __m256 tc = _mm256_and_ps(_mm256_cmp_ps(t, zero, _CMP_GT_OQ), t);
   const __m256i jv = _mm256_min_epi32(_mm256_cvttps_epi32(tc), _mm256_set1_epi32(m - 2));
   const __m256 F = _mm256_sub_ps(t, _mm256_cvtepi32_ps(jv));
-  int32_t off[8];
   _mm256_storeu_si256((__m256i *)off, _mm256_add_epi32(_mm256_mullo_epi32(kv, _mm256_set1_epi32(m)), jv));
+  _mm256_storeu_ps(Wb, W);
+  _mm256_storeu_ps(Fb, F);
+  _mm256_storeu_ps(Lb, _mm256_fmadd_ps(dx, dx, _mm256_mul_ps(dy, dy)));
+}
+
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8b(
+    const radial *g, const float *Wb, const float *Fb, const float *Lb, const int32_t *off, const float *r,
+    const float *px, const float *py, uint8_t *out) {
+  const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY), lastf = _mm256_set1_ps(g->lastf);
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const float *const rhopf = g->rhopf;
+  const int m = (int)g->m;
+  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
+  const __m256 W = _mm256_loadu_ps(Wb), F = _mm256_loadu_ps(Fb);
   /* each lane's (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
   /* written out lane by lane: as a loop GCC kept it one */
 #define RADII(l)                                                                                     \
@@ -327,8 +343,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   const __m256 r0 = _mm256_fmadd_ps(F, _mm256_sub_ps(RB0, RA0), RA0),
                r1 = _mm256_fmadd_ps(F, _mm256_sub_ps(RB1, RA1), RA1);
   const __m256 rho = _mm256_fmadd_ps(W, _mm256_sub_ps(r1, r0), r0);
-  const __m256 L = _mm256_fmadd_ps(dx, dx, _mm256_mul_ps(dy, dy));
-  const __m256 in = _mm256_cmp_ps(L, _mm256_mul_ps(rho, rho), _CMP_LE_OQ);
+  const __m256 in = _mm256_cmp_ps(_mm256_loadu_ps(Lb), _mm256_mul_ps(rho, rho), _CMP_LE_OQ);
   __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, lastf, _CMP_LE_OQ));
   ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
   ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
@@ -341,18 +356,31 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
 
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f_avx2_c(
     const radial *g, size_t n, const float *r, const float *px, const float *py, uint8_t *out, const int cmax) {
-  size_t i = 0;
-  for (; i + 8 <= n; i += 8) classify_f8(g, r + i, px + i, py + i, out + i, cmax);
-  if (i < n) {
+  enum { CH = 64 };
+  float Wb[CH], Fb[CH], Lb[CH];
+  int32_t off[CH];
+  size_t i0 = 0;
+  for (; i0 + 8 <= n; i0 += CH) {
+    const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
+    const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+    for (size_t i = 0; i < nc; i += 8) classify_f8a(g, rr + i, xx + i, yy + i, cmax, Wb + i, Fb + i, Lb + i, off + i);
+    for (size_t i = 0; i < nc; i += 8) classify_f8b(g, Wb + i, Fb + i, Lb + i, off + i, rr + i, xx + i, yy + i, out + i0 + i);
+    if (nc < CH) {
+      i0 += nc;
+      break;
+    }
+  }
+  if (i0 < n) {
     /* the tail through the same code (an answer must not depend on a
      * query's place in the batch), padded with refused queries */
     float tr[8] = {-1, -1, -1, -1, -1, -1, -1, -1}, tx[8] = {0}, ty[8] = {0};
     uint8_t to[8];
-    memcpy(tr, r + i, (n - i) * sizeof(float));
-    memcpy(tx, px + i, (n - i) * sizeof(float));
-    memcpy(ty, py + i, (n - i) * sizeof(float));
-    classify_f8(g, tr, tx, ty, to, cmax);
-    memcpy(out + i, to, n - i);
+    memcpy(tr, r + i0, (n - i0) * sizeof(float));
+    memcpy(tx, px + i0, (n - i0) * sizeof(float));
+    memcpy(ty, py + i0, (n - i0) * sizeof(float));
+    classify_f8a(g, tr, tx, ty, cmax, Wb, Fb, Lb, off);
+    classify_f8b(g, Wb, Fb, Lb, off, tr, tx, ty, to);
+    memcpy(out + i0, to, n - i0);
   }
 }
 
