@@ -329,8 +329,10 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   const __m256 W = _mm256_loadu_ps(Wb), F = _mm256_loadu_ps(Fb);
   /* each lane's (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
   /* written out lane by lane: as a loop GCC kept it one */
+/* (two floats by an unaligned 8-byte load, _mm_loadl_epi64, then two
+ * more into the high half) */
 #define RADII(l)                                                                                     \
-  _mm_loadh_pi(_mm_castpd_ps(_mm_load_sd((const double *)(const void *)(rhopf + off[l]))),          \
+  _mm_loadh_pi(_mm_castsi128_ps(_mm_loadl_epi64((const __m128i *)(const void *)(rhopf + off[l]))), \
                (const __m64 *)(const void *)(rhopf + off[l] + m))
   const __m128 q[8] = {RADII(0), RADII(1), RADII(2), RADII(3), RADII(4), RADII(5), RADII(6), RADII(7)};
 #undef RADII
