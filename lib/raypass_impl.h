@@ -221,6 +221,16 @@ __attribute__((target("avx2"))) static inline __m128i rp_index_find4(const rp_in
  * *ok. Multiplies and adds stay separate (no contraction), so each lane's
  * answer is the one-ray query's. ---- */
 
+/* The 4 x 4 transpose of four rows of doubles: o_c holds element c of rows
+ * a, b, c, d (the lanes of four queries to the vectors of their fields). */
+__attribute__((target("avx2"), always_inline)) static inline void rp_transpose4(
+    __m256d a, __m256d b, __m256d c, __m256d d, __m256d *o0, __m256d *o1, __m256d *o2, __m256d *o3) {
+  const __m256d t0 = _mm256_unpacklo_pd(a, b), t1 = _mm256_unpackhi_pd(a, b),
+                t2 = _mm256_unpacklo_pd(c, d), t3 = _mm256_unpackhi_pd(c, d);
+  *o0 = _mm256_permute2f128_pd(t0, t2, 0x20), *o1 = _mm256_permute2f128_pd(t1, t3, 0x20);
+  *o2 = _mm256_permute2f128_pd(t0, t2, 0x31), *o3 = _mm256_permute2f128_pd(t1, t3, 0x31);
+}
+
 /* Ellipses (raypass_ellipse.c), in two halves like the radial query: the
  * row of the first position >= r from the bucket and cmax compares per
  * lane (one or two unrolled where cmax is a constant 1 or 2: evenly spaced
@@ -281,13 +291,13 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a
                 v1 = rp_ellipse_lane(lo, pad, row, jl[1], rcl[1], cmax),
                 v2 = rp_ellipse_lane(lo, pad, row, jl[2], rcl[2], cmax),
                 v3 = rp_ellipse_lane(lo, pad, row, jl[3], rcl[3], cmax);
-  /* transpose: lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
-  const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
-                t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
-  _mm256_storeu_pd(E, _mm256_permute2f128_pd(t0, t2, 0x20));
-  _mm256_storeu_pd(E + 4, _mm256_permute2f128_pd(t1, t3, 0x20));
-  _mm256_storeu_pd(E + 8, _mm256_permute2f128_pd(t0, t2, 0x31));
-  _mm256_storeu_pd(E + 12, _mm256_permute2f128_pd(t1, t3, 0x31));
+  /* lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
+  __m256d rx, ry, cx, cy;
+  rp_transpose4(v0, v1, v2, v3, &rx, &ry, &cx, &cy);
+  _mm256_storeu_pd(E, rx);
+  _mm256_storeu_pd(E + 4, ry);
+  _mm256_storeu_pd(E + 8, cx);
+  _mm256_storeu_pd(E + 12, cy);
 }
 
 /* The lanes a height-indexed query answers (the others are refused): a
@@ -419,11 +429,8 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
     kv = _mm_setr_epi32(k0, k1, k2, k3);
     const __m256d h0 = _mm256_loadu_pd(hrow + 4 * k0), h1 = _mm256_loadu_pd(hrow + 4 * k1),
                   h2 = _mm256_loadu_pd(hrow + 4 * k2), h3 = _mm256_loadu_pd(hrow + 4 * k3);
-    /* transpose: (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
-    const __m256d u0 = _mm256_unpacklo_pd(h0, h1), u1 = _mm256_unpackhi_pd(h0, h1),
-                  u2 = _mm256_unpacklo_pd(h2, h3), u3 = _mm256_unpackhi_pd(h2, h3);
-    P = _mm256_permute2f128_pd(u0, u2, 0x20), IG = _mm256_permute2f128_pd(u1, u3, 0x20);
-    CY = _mm256_permute2f128_pd(u0, u2, 0x31), DCY = _mm256_permute2f128_pd(u1, u3, 0x31);
+    /* (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
+    rp_transpose4(h0, h1, h2, h3, &P, &IG, &CY, &DCY);
   }
   const __m256d W = _mm256_mul_pd(_mm256_sub_pd(rc, P), IG);
   const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
@@ -451,11 +458,9 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
                 v1 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q1)), _mm_loadu_pd(q1 + m), 1),
                 v2 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q2)), _mm_loadu_pd(q2 + m), 1),
                 v3 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q3)), _mm_loadu_pd(q3 + m), 1);
-  /* transpose: (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
-  const __m256d t0 = _mm256_unpacklo_pd(v0, v1), t1 = _mm256_unpackhi_pd(v0, v1),
-                t2 = _mm256_unpacklo_pd(v2, v3), t3 = _mm256_unpackhi_pd(v2, v3);
-  const __m256d A0 = _mm256_permute2f128_pd(t0, t2, 0x20), B0 = _mm256_permute2f128_pd(t1, t3, 0x20),
-                A1 = _mm256_permute2f128_pd(t0, t2, 0x31), B1 = _mm256_permute2f128_pd(t1, t3, 0x31);
+  /* (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) of rays 0..3 */
+  __m256d A0, B0, A1, B1;
+  rp_transpose4(v0, v1, v2, v3, &A0, &B0, &A1, &B1);
   const __m256d F = _mm256_loadu_pd(Fb);
   const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(F, _mm256_sub_pd(B0, A0))),
                 r1 = _mm256_add_pd(A1, _mm256_mul_pd(F, _mm256_sub_pd(B1, A1)));
@@ -566,16 +571,10 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_mask_q4a(
   } else {
     const __m256d w0 = _mm256_loadu_pd(p0), w1 = _mm256_loadu_pd(p1), w2 = _mm256_loadu_pd(p2),
                   w3 = _mm256_loadu_pd(p3);
-    const __m256d t0 = _mm256_unpacklo_pd(w0, w1), t1 = _mm256_unpackhi_pd(w0, w1),
-                  t2 = _mm256_unpacklo_pd(w2, w3), t3 = _mm256_unpackhi_pd(w2, w3);
-    c0 = _mm256_permute2f128_pd(t0, t2, 0x20), c1 = _mm256_permute2f128_pd(t1, t3, 0x20);
-    c2 = _mm256_permute2f128_pd(t0, t2, 0x31), c3 = _mm256_permute2f128_pd(t1, t3, 0x31);
+    rp_transpose4(w0, w1, w2, w3, &c0, &c1, &c2, &c3);
     const __m256d x0 = _mm256_loadu_pd(p0 + 4), x1 = _mm256_loadu_pd(p1 + 4), x2 = _mm256_loadu_pd(p2 + 4),
                   x3 = _mm256_loadu_pd(p3 + 4);
-    const __m256d s0 = _mm256_unpacklo_pd(x0, x1), s1 = _mm256_unpackhi_pd(x0, x1),
-                  s2 = _mm256_unpacklo_pd(x2, x3), s3 = _mm256_unpackhi_pd(x2, x3);
-    c4 = _mm256_permute2f128_pd(s0, s2, 0x20), c5 = _mm256_permute2f128_pd(s1, s3, 0x20);
-    c6 = _mm256_permute2f128_pd(s0, s2, 0x31), c7 = _mm256_permute2f128_pd(s1, s3, 0x31);
+    rp_transpose4(x0, x1, x2, x3, &c4, &c5, &c6, &c7);
   }
   const __m256d t = _mm256_mul_pd(_mm256_sub_pd(rc, c0), c1);
   const __m256d cc = _mm256_add_pd(c2, _mm256_mul_pd(t, c3));
