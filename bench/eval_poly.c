@@ -21,16 +21,11 @@
 #include <time.h>
 #include <dlfcn.h>
 
+#include "clock.h"
 #include "codegen.h"
 #include "limits.h"
 #include "rtf.h"
 #include <jansson.h>
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
 
 static const double S[3] = {12, 0.45, 0.45};
 
@@ -77,11 +72,11 @@ static void bench_eval(int degree, int parity, size_t n, const double *y, const 
   if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
   double best = INFINITY, bestf = INFINITY;
   for (int r = 0; r < 15; r++) {
-    double t0 = now();
+    double t0 = bench_now();
     rtf_polyeval_batch(ev, n, y, dx, dy, out);
-    double t1 = now();
+    double t1 = bench_now();
     rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
-    double t2 = now();
+    double t2 = bench_now();
     if (t1 - t0 < best) best = t1 - t0;
     if (t2 - t1 < bestf) bestf = t2 - t1;
   }
@@ -130,11 +125,11 @@ static void bench_sparse(size_t kterms, size_t n, const double *y, const double 
   if (rtf_polyeval_new(pp, 4, &ev, &e)) die(&e);
   double best = INFINITY, bestf = INFINITY;
   for (int r = 0; r < 15; r++) {
-    double t0 = now();
+    double t0 = bench_now();
     rtf_polyeval_batch(ev, n, y, dx, dy, out);
-    double t1 = now();
+    double t1 = bench_now();
     rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
-    double t2 = now();
+    double t2 = bench_now();
     if (t1 - t0 < best) best = t1 - t0;
     if (t2 - t1 < bestf) bestf = t2 - t1;
   }
@@ -150,11 +145,11 @@ static void bench_sparse(size_t kterms, size_t n, const double *y, const double 
 static double time_pass(const rtf_polyeval *ev, size_t n, const double *y, const double *dx,
                         const double *dy, const float *yf, const float *dxf, const float *dyf,
                         double **out, float **outf, double *nsf) {
-  double t0 = now();
+  double t0 = bench_now();
   rtf_polyeval_batch(ev, n, y, dx, dy, out);
-  double t1 = now();
+  double t1 = bench_now();
   rtf_polyeval_batch_f(ev, n, yf, dxf, dyf, outf);
-  double t2 = now();
+  double t2 = bench_now();
   *nsf = 1e9 * (t2 - t1) / (double)n;
   return 1e9 * (t1 - t0) / (double)n;
 }
@@ -488,7 +483,7 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
     for (int w = 0; w < NV; w++) {
       if (w == 6 && !fused) continue;
       ms->wl[0].raypass = w == 2 ? NULL : rp;
-      double t0 = now();
+      double t0 = bench_now();
       if (w == 0 || w == 2) {
         for (size_t o = 0; o < n; o += BLOCK) {
           size_t mm = n - o < BLOCK ? n - o : BLOCK;
@@ -526,7 +521,7 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
           ref_fused(ms, &e, mm, &bi, pp, &bb, st2 + o);
         }
       }
-      best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
+      best[w] = fmin(best[w], 1e9 * (bench_now() - t0) / (double)n);
     }
   }
   ms->wl[0].raypass = rp;
@@ -584,10 +579,10 @@ static void bench_compiled(const char *path, rtf_poly_batch_fn gen, const rtf_ra
     if (rtf_model_load(path, &m[k], &e)) die(&e);
   char dir[] = "/tmp/rtf-bench-compile-XXXXXX";
   if (!mkdtemp(dir)) return;
-  double t0 = now();
+  double t0 = bench_now();
   size_t nc;
   int st = rtf_model_compile(m[1], dir, &nc, &e);
-  double tc = now() - t0;
+  double tc = bench_now() - t0;
   if (st) {
     printf("rtf_model_compile: %s\n", e.msg);
   } else if (rtf_model_set_poly_fn(m[2], 0, gen, &e)) {
@@ -600,7 +595,7 @@ static void bench_compiled(const char *path, rtf_poly_batch_fn gen, const rtf_ra
     double best[3] = {INFINITY, INFINITY, INFINITY};
     for (int r = 0; r < 30; r++)
       for (int w = 0; w < 3; w++) {
-        double t1 = now();
+        double t1 = bench_now();
         for (size_t o = 0; o < n; o += BLOCK) {
           size_t mm = n - o < BLOCK ? n - o : BLOCK;
           const rtf_raybatch *in = &rd->in;
@@ -608,7 +603,7 @@ static void bench_compiled(const char *path, rtf_poly_batch_fn gen, const rtf_ra
           rtf_raybatch bo = {mm, b[0] + o, b[1] + o, b[2] + o, b[3] + o, b[4] + o, b[5] + o};
           rtf_model_apply_batch(m[w], 0, &bi, &bo, stt + o, ws);
         }
-        best[w] = fmin(best[w], 1e9 * (now() - t1) / (double)n);
+        best[w] = fmin(best[w], 1e9 * (bench_now() - t1) / (double)n);
       }
     printf("\n%s, whole model, best of 30 alternating passes (compiled in %.2f s)\n", path, tc);
     printf("%-52s %10.2f\n", "built-in evaluator", best[0]);
@@ -649,7 +644,7 @@ static void bench_float(rtf_model *const mm[2], const char *const names[2], cons
     double best[2] = {INFINITY, INFINITY};
     for (int r = 0; r < 30; r++)
       for (int f = 0; f < 2; f++) {
-        double t0 = now();
+        double t0 = bench_now();
         for (size_t o = 0; o < n; o += BLOCK) {
           size_t m = n - o < BLOCK ? n - o : BLOCK;
           if (f) {
@@ -662,7 +657,7 @@ static void bench_float(rtf_model *const mm[2], const char *const names[2], cons
             rtf_model_apply_batch(mm[w], 0, &bi, &bo, st + o, ws);
           }
         }
-        best[f] = fmin(best[f], 1e9 * (now() - t0) / (double)n);
+        best[f] = fmin(best[f], 1e9 * (bench_now() - t0) / (double)n);
       }
     size_t agree = 0;
     double dev = 0;
@@ -718,7 +713,7 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
       } else if (w < 2) {
         if (rtf_model_set_poly_fn(mm[w], 0, NULL, &e)) die(&e);
       }
-      double t0 = now();
+      double t0 = bench_now();
       for (size_t o = 0; o < n; o += BLOCK) {
         size_t m = n - o < BLOCK ? n - o : BLOCK;
         rtf_raybatch bi = {m,          in->ox + o, in->oy + o, in->oz + o,
@@ -729,7 +724,7 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
         else
           rtf_model_apply_batch(mm[w < 2 ? w : w - 3], 0, &bi, &bo, st + o, ws);
       }
-      best[w] = fmin(best[w], 1e9 * (now() - t0) / (double)n);
+      best[w] = fmin(best[w], 1e9 * (bench_now() - t0) / (double)n);
     }
   printf("\nwhole models on %s's %zu rays, blocks of %d, best of 30 alternating passes\n",
          lensname, n, BLOCK);
@@ -804,9 +799,9 @@ static void bench_fit(rtf_rng *g) {
   rtf_fit_report rep;
   rtf_error e;
   for (int parity = 1; parity >= 0; parity--) {
-    double t0 = now();
+    double t0 = bench_now();
     if (rtf_fit_dense_degree(&m, 16, parity, RTF_OUTMASK_PLANE, NULL, P, &rep, &e)) die(&e);
-    double t1 = now();
+    double t1 = bench_now();
     printf(
         "dense degree 16 %-6s: %6.1f s, terms x/y %zu/%zu, cond x %.3g, rms x %.3g mm, "
         "peak RSS %.0f MB\n",
@@ -819,17 +814,17 @@ static void bench_fit(rtf_rng *g) {
   rtf_terms_parity(15, RTF_OUT_Y, &dict, NULL);
   rtf_select_options so = {.max_terms = 60};
   rtf_selector *sel;
-  double t0 = now();
+  double t0 = bench_now();
   if (rtf_select_init(&rtf_select_ols, &m, NULL, &dict, RTF_OUT_Y, &so, &sel, &e)) die(&e);
-  double t1 = now();
+  double t1 = bench_now();
   rtf_select_info info;
   do
     if (rtf_select_step(sel, &info, &e)) die(&e);
   while (!info.stop);
-  double t2 = now();
+  double t2 = bench_now();
   rtf_poly p;
   if (rtf_select_done(sel, &p, &rep, &e)) die(&e);
-  double t3 = now();
+  double t3 = bench_now();
   printf(
       "OLS out y, degree-15 parity dictionary (%zu terms) -> 60 terms: compress %.1f s, "
       "60 steps %.2f s, refit %.1f s, rms %.3g mm\n",
@@ -866,11 +861,11 @@ static void bench_models_codegen(const char *path, const char *dense_path, size_
   double bj[2] = {INFINITY, INFINITY}, bi[2] = {INFINITY, INFINITY};
   for (int r = 0; r < 40; r++)
     for (int w = 0; w < 2; w++) {
-      double t0 = now();
+      double t0 = bench_now();
       rtf_polyeval_batch(ev[w], n, y, dx, dy, o);
-      double t1 = now();
+      double t1 = bench_now();
       rtf_polyeval_batch(interp[w], n, y, dx, dy, o);
-      double t2 = now();
+      double t2 = bench_now();
       bj[w] = fmin(bj[w], 1e9 * (t1 - t0) / (double)n);
       bi[w] = fmin(bi[w], 1e9 * (t2 - t1) / (double)n);
     }

@@ -3,17 +3,12 @@
  * operation's throughput: 12 chains of multiply-adds (Zen 2: 2 per cycle,
  * latency 5), 8 of square roots and divisions (latency ~13-20). Only x86-64
  * with AVX2 and FMA is measured; elsewhere the figures are NAN. */
+#include "clock.h"
 #include "limits.h"
 
 #include <math.h>
 #include <stddef.h>
 #include <time.h>
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
 
 enum { ITER = 200000 };
 
@@ -26,7 +21,7 @@ enum { ITER = 200000 };
     a4 = SET1(seed + 4), a5 = SET1(seed + 5), a6 = SET1(seed + 6), a7 = SET1(seed + 7), \
     a8 = SET1(seed + 8), a9 = SET1(seed + 9), a10 = SET1(seed + 10), a11 = SET1(seed + 11); \
   const V m = SET1(0.999999), c = SET1(1e-7);                                        \
-  double t0 = now();                                                                 \
+  double t0 = bench_now();                                                                 \
   for (long i = 0; i < ITER; i++) {                                                  \
     a0 = FMADD(a0, m, c), a1 = FMADD(a1, m, c), a2 = FMADD(a2, m, c);                \
     a3 = FMADD(a3, m, c), a4 = FMADD(a4, m, c), a5 = FMADD(a5, m, c);                \
@@ -34,7 +29,7 @@ enum { ITER = 200000 };
     a9 = FMADD(a9, m, c), a10 = FMADD(a10, m, c), a11 = FMADD(a11, m, c);            \
     __asm__ volatile("" : "+x"(a0), "+x"(a1), "+x"(a2), "+x"(a3), "+x"(a4), "+x"(a5)); \
   }                                                                                  \
-  double t = now() - t0;                                                             \
+  double t = bench_now() - t0;                                                             \
   V s = ADD(ADD(ADD(a0, a1), ADD(a2, a3)), ADD(ADD(a4, a5), ADD(a6, a7)));           \
   s = ADD(s, ADD(ADD(a8, a9), ADD(a10, a11)));                                       \
   volatile double sink = (double)s[0];                                               \
@@ -46,13 +41,13 @@ enum { ITER = 200000 };
   V a0 = SET1(seed), a1 = SET1(seed + 1), a2 = SET1(seed + 2), a3 = SET1(seed + 3), \
     a4 = SET1(seed + 4), a5 = SET1(seed + 5), a6 = SET1(seed + 6), a7 = SET1(seed + 7); \
   const V one = SET1(1);                                                             \
-  double t0 = now();                                                                 \
+  double t0 = bench_now();                                                                 \
   for (long i = 0; i < ITER / 4; i++) {                                              \
     a0 = OPX(ADD(a0, one)), a1 = OPX(ADD(a1, one)), a2 = OPX(ADD(a2, one));          \
     a3 = OPX(ADD(a3, one)), a4 = OPX(ADD(a4, one)), a5 = OPX(ADD(a5, one));          \
     a6 = OPX(ADD(a6, one)), a7 = OPX(ADD(a7, one));                                  \
   }                                                                                  \
-  double t = now() - t0;                                                             \
+  double t = bench_now() - t0;                                                             \
   V s = ADD(ADD(ADD(a0, a1), ADD(a2, a3)), ADD(ADD(a4, a5), ADD(a6, a7)));           \
   volatile double sink = (double)s[0];                                               \
   (void)sink;                                                                        \

@@ -17,6 +17,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "clock.h"
 #include "build.h"
 #include "relillum.h"
 
@@ -89,12 +90,6 @@ static void make_set(const rtf_tracer *tr, double input_z, double dist, size_t n
 
 static void free_set(set *s) {
   free(s->r), free(s->px), free(s->py), free(s->pass), free(s->hi), free(s->heights);
-}
-
-static double now(void) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return t.tv_sec + 1e-9 * t.tv_nsec;
 }
 
 static size_t read_curve(const char *path, double *x, double *y, size_t max) {
@@ -190,20 +185,20 @@ static int bench_lens(const char *name) {
   uint8_t *out = malloc(test.n);
   for (int k = 0; k < 4; k++) {
     rtf_raypass *rp;
-    double t0 = now();
+    double t0 = bench_now();
     if (rtf_raypass_fit(meth[k], &s, NULL, &rp, &e)) {
       printf("| %s | %s | fit failed: %s |\n", name, rtf_raypass_method_label(meth[k]), e.msg);
       continue;
     }
-    double tfit = now() - t0;
+    double tfit = bench_now() - t0;
     size_t wrong = 0, fp = 0, fn = 0, refused = 0;
     int reps = 0;
-    t0 = now();
+    t0 = bench_now();
     do {
       rtf_raypass_classify_batch(rp, test.n, test.r, test.px, test.py, out);
       reps++;
-    } while (now() - t0 < 0.2);
-    double ns = (now() - t0) / (reps * (double)test.n) * 1e9;
+    } while (bench_now() - t0 < 0.2);
+    double ns = (bench_now() - t0) / (reps * (double)test.n) * 1e9;
     size_t perh[NH] = {0}, refh[NH] = {0}, refpass = 0;
     for (size_t i = 0; i < test.n; i++) {
       int p = out[i] == RTF_RAYPASS_PASS;
@@ -303,9 +298,9 @@ static int bench_model(const char *name) {
         size_t a = c * CHUNK, len = n - a < CHUNK ? n - a : CHUNK;
         rtf_raybatch in = {len, rd->in.ox + a, rd->in.oy + a, rd->in.oz + a, rd->in.dx + a, rd->in.dy + a, rd->in.dz + a};
         rtf_raybatch out = {len, o6, o6 + CHUNK, o6 + 2 * CHUNK, o6 + 3 * CHUNK, o6 + 4 * CHUNK, o6 + 5 * CHUNK};
-        double t0 = now();
+        double t0 = bench_now();
         rtf_model_apply_batch(m[k], 0, &in, &out, st, ws);
-        double t = now() - t0;
+        double t = bench_now() - t0;
         if (t < best[k * nch + c]) best[k * nch + c] = t;
         if (round == 0)
           for (size_t i = 0; i < len; i++) passed[k] += st[i] == RTF_MODEL_PASS;
