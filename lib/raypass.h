@@ -181,9 +181,10 @@ void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r
  * the interval and refusals as rtf_raypass_classify_batch decides them for
  * the same values, the ellipse test evaluated in float (its answer can
  * differ from the double one within float rounding of the boundary);
- * radial's interpolation and test in float (AVX2 and FMA; elsewhere its
- * double query) by the rounding rule below; circles and the mask answer
- * exactly as rtf_raypass_classify on the float values widened to double.
+ * radial's and the mask's interpolation and test in float (AVX2 and FMA;
+ * elsewhere their double query) by the rounding rules below; circles
+ * answer exactly as rtf_raypass_classify on the float values widened to
+ * double.
  *
  * Radial's rounding rule: its refusals are the double query's exactly, and
  * a float answer differs from rtf_raypass_classify on the widened values
@@ -194,6 +195,15 @@ void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r
  * ray-pass plane (the bound is derived from its operations in
  * raypass_radial.c). */
 #define RTF_RAYPASS_RADIAL_FLOAT_ULPS 64
+/* The mask's rounding rule: its refusals are the double query's exactly,
+ * and a float answer differs from rtf_raypass_classify on the widened
+ * values only where the double query's interpolated value phi (mm, pass
+ * where phi >= 0) has |phi| < RTF_RAYPASS_MASK_FLOAT_ULPS * 2^-24 * M, M
+ * the largest of the grid's largest |node distance|, its frame's larger
+ * side and |px| + |py - centre| (scaled as the slice is read), times the
+ * grid's largest slope where above 1 (the bound is derived from its
+ * operations in raypass_nnmask.c). */
+#define RTF_RAYPASS_MASK_FLOAT_ULPS 64
 void rtf_raypass_classify_batch_f(const rtf_raypass *rp, size_t n, const float *r,
                                   const float *px, const float *py, uint8_t *out);
 /* A ray whose origin lies on the input plane (any rotation about the axis,

@@ -130,6 +130,13 @@ static inline void rp_batch_f_widened(const void *state, size_t n, const float *
   }
 }
 
+/* The mask's double query (raypass_nnmask.c) for one ray, with what its
+ * float query's rounding rule (raypass.h) is stated in: *phi the
+ * interpolated value whose sign decides (mm), *mag the rule's magnitude M
+ * for this query. Returns the double query's answer, or -1 where rp is not
+ * a mask. Internal (for tests), not part of the API. */
+int rtf_nnmask_phi(const rtf_raypass *rp, double r, double px, double py, double *phi, double *mag);
+
 /* A query that the whole-model batch can run inside its own pass: the
  * method's tables, read only (the state outlives the batch). */
 enum { RP_FUSED_ELLIPSE = 1, RP_FUSED_CIRCLES, RP_FUSED_RADIAL, RP_FUSED_MASK };
@@ -521,10 +528,20 @@ typedef struct rp_mask_buf {
   int32_t *off;
 } rp_mask_buf;
 
-__attribute__((target("avx2"), always_inline)) static inline void rp_mask_q4a(
-    const rp_mask_v *m, __m256d R, __m256d X, __m256d Y, const rp_mask_buf *B, size_t b) {
-  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY),
-                tiny = _mm256_set1_pd(1e-6);
+/* The interval part of the first half, shared with the float query
+ * (raypass_nnmask.c), which takes its intervals, weights, centres and
+ * refusals from here so that they are the double query's: per lane the
+ * interval kv, the weight t, the point (x, y) about the centre (0 where
+ * refused), the degeneracy flags ga, gb and the answerable lanes good
+ * (the height, a finite point and the refusal radii). */
+typedef struct rp_mask_i4 {
+  __m128i kv;
+  __m256d t, x, y, ga, gb, good;
+} rp_mask_i4;
+
+__attribute__((target("avx2"), always_inline)) static inline rp_mask_i4 rp_mask_q4i(
+    const rp_mask_v *m, __m256d R, __m256d X, __m256d Y) {
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), inf = _mm256_set1_pd(INFINITY);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
   const __m256d h0 = m->h0, hl = m->hl;
   __m256d ok = _mm256_and_pd(_mm256_cmp_pd(R, h0, _CMP_GE_OQ), _mm256_cmp_pd(R, hl, _CMP_LE_OQ));
@@ -580,11 +597,22 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_mask_q4a(
   const __m256d cc = _mm256_add_pd(c2, _mm256_mul_pd(t, c3));
   const __m256d x = _mm256_and_pd(ok, _mm256_and_pd(X, absmask));
   const __m256d y = _mm256_and_pd(ok, _mm256_sub_pd(Y, cc));
-  const __m256d ga = c6, gb = c7, omt = _mm256_sub_pd(one, t);
   const __m256d d2 = _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
   const __m256d outa = _mm256_or_pd(_mm256_cmp_pd(t, one, _CMP_GE_OQ), _mm256_cmp_pd(d2, c4, _CMP_GT_OQ));
   const __m256d outb = _mm256_or_pd(_mm256_cmp_pd(t, zero, _CMP_LE_OQ), _mm256_cmp_pd(d2, c5, _CMP_GT_OQ));
-  _mm256_storeu_pd(B->good + b, _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok));
+  const rp_mask_i4 o = {.kv = kv, .t = t, .x = x, .y = y, .ga = c6, .gb = c7,
+                        .good = _mm256_andnot_pd(_mm256_and_pd(outa, outb), ok)};
+  return o;
+}
+
+__attribute__((target("avx2"), always_inline)) static inline void rp_mask_q4a(
+    const rp_mask_v *m, __m256d R, __m256d X, __m256d Y, const rp_mask_buf *B, size_t b) {
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), tiny = _mm256_set1_pd(1e-6);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const rp_mask_i4 I = rp_mask_q4i(m, R, X, Y);
+  const __m128i kv = I.kv;
+  const __m256d t = I.t, x = I.x, y = I.y, ga = I.ga, gb = I.gb, omt = _mm256_sub_pd(one, t);
+  _mm256_storeu_pd(B->good + b, I.good);
   if (!_mm256_movemask_pd(_mm256_cmp_pd(_mm256_or_pd(ga, gb), zero, _CMP_NEQ_UQ))) {
     /* no degenerate slice in the four intervals (ga = gb = 0, nearly every
      * quad): the general arithmetic below gives scales 1 and weights

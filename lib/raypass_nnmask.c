@@ -105,6 +105,15 @@ typedef struct mask {
   double idh;    /* (nh - 1) / (last height - first), uniform only */
   int one_class;
   double refuse, one_class_radius;
+  /* The float query's constants (classify_f_avx2): q, 1 / su, 1 / sv, su,
+   * sv, (nv - 1) / 2, nu - 1, nv - 1 rounded to float (the int16 nodes
+   * are exact in float and are read as they are); and the magnitudes of
+   * its rounding rule (raypass.h): amax, the largest |node value| q (mm);
+   * lip, the largest slope of the bilinear field (q times the largest
+   * difference of neighbouring nodes over the cell side, mm per mm);
+   * frame, the larger side of the frame (mm). */
+  float qf, iuf, ivf, suf, svf, halff, umaxf, vmaxf;
+  double amax, lip, frame;
 } mask;
 
 static void mask_free(void *p) {
@@ -181,6 +190,23 @@ static void mask_finish(mask *m) {
   }
   m->q = fmin(m->su, m->sv) / RP_Q;
   m->iu = 1 / m->su, m->iv = 1 / m->sv;
+  m->qf = (float)m->q, m->iuf = (float)m->iu, m->ivf = (float)m->iv, m->suf = (float)m->su;
+  m->svf = (float)m->sv, m->halff = (float)(0.5 * (m->nv - 1));
+  m->umaxf = (float)(m->nu - 1), m->vmaxf = (float)(m->nv - 1);
+  {
+    int gmax = 0, du = 0, dv = 0;
+    for (size_t k = 0; k < m->ns; k++)
+      for (int j = 0; j < m->nv; j++)
+        for (int i = 0; i < m->nu; i++) {
+          const int16_t *p = m->g + k * S + (size_t)j * (size_t)m->nu + (size_t)i;
+          gmax = abs(p[0]) > gmax ? abs(p[0]) : gmax;
+          if (i + 1 < m->nu) du = abs(p[1] - p[0]) > du ? abs(p[1] - p[0]) : du;
+          if (j + 1 < m->nv) dv = abs(p[m->nu] - p[0]) > dv ? abs(p[m->nu] - p[0]) : dv;
+        }
+    m->amax = gmax * m->q;
+    m->lip = m->q * fmax(du / m->su, dv / m->sv);
+    m->frame = fmax((m->nu - 1) * m->su, (m->nv - 1) * m->sv);
+  }
   /* buckets: lo[j] is an interval at or below every height in bucket j,
    * cmax the compares that reach the right one from it */
   double h0 = m->h[0], span = m->h[nh - 1] - h0;
@@ -244,8 +270,10 @@ static inline double slice_at(const mask *m, const int16_t *s, double u, double 
   return (lo + fv * (hi - lo)) * m->q - ext;
 }
 
-/* One query, every input allowed (non-finite ones refused). */
-static inline uint8_t query(const mask *m, double r, double px, double py) {
+/* One query, every input allowed (non-finite ones refused); *phi gets the
+ * interpolated value whose sign decides (mm) and *mag the magnitude M of
+ * the float query's rounding rule for this query (raypass.h). */
+static inline uint8_t query_full(const mask *m, double r, double px, double py, double *phio, double *mag) {
   const double h0 = m->h[0], hl = m->h[m->nh - 1];
   const int ok = (r >= h0) & (r <= hl) & (fabs(px) < INFINITY) & (fabs(py) < INFINITY);
   const double rc = fmin(fmax(r, h0), hl);
@@ -265,7 +293,20 @@ static inline uint8_t query(const mask *m, double r, double px, double py) {
   const double pb = slice_at(m, m->g + (k + 1) * S, x * sb * m->iu, y * sb * m->iv + half);
   const double phi = wa * pa + wb * pb, d2 = x * x + y * y;
   const int refused = ((t < 1) ? d2 > w[4] : 1) & ((t > 0) ? d2 > w[5] : 1);
+  const double P = x + fabs(y);
+  *phio = phi;
+  *mag = fmax(1, m->lip) * fmax(fmax(m->amax, m->frame), fmax(P * sa, P * sb));
   return (uint8_t)(!ok || refused ? RTF_RAYPASS_REFUSED : phi >= 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL);
+}
+
+static inline uint8_t query(const mask *m, double r, double px, double py) {
+  double phi, mag;
+  return query_full(m, r, px, py, &phi, &mag);
+}
+
+int rtf_nnmask_phi(const rtf_raypass *rp, double r, double px, double py, double *phi, double *mag) {
+  if (rp->method != &rtf_raypass_nnmask) return -1;
+  return query_full(rp->state, r, px, py, phi, mag);
 }
 
 static int mask_classify(const void *p, double r, double px, double py) { return query(p, r, px, py); }
@@ -349,6 +390,178 @@ __attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_
                                                              uint8_t *out) {
   classify_avx2_k(p, n, NULL, NULL, NULL, r, px, py, out, 1);
 }
+
+/* The float query, eight lanes of float (AVX2 and FMA), in two halves over
+ * a chunk. First (classify_f_a, four lanes of double on the widened
+ * inputs, no fused multiply-adds) raypass_impl.h's rp_mask_q4i: the
+ * interval, weight t, point about the centre and refusals, the double
+ * query's own operations, so that every refusal is the double query's
+ * exactly; t, the point and the degeneracy flags are then rounded to float.
+ * Second (classify_f_b, eight lanes of float from the float constants):
+ * node coordinates, distance beyond the frame, the int16 corner pairs of
+ * both slices (exact in float), the bilinear values by fused multiply-adds
+ * and their weighted sum phi; inside where phi >= 0.
+ *
+ * The rule's band (raypass.h): u = 2^-24, each float rounding at most u
+ * relative. With P = |x| + |y| (mm, scaled by the slice's scale s), L =
+ * lip, A = amax, F = frame and E <= P + F / 2 the distance beyond the
+ * frame:
+ *  - the point: y rounded (u |y|), 1 / su, 1 / sv, the products and the
+ *    fused add of (nv - 1) / 2 (2 u |x|, 3 u |y| + u F / 2 in mm): the
+ *    node coordinates move by at most u (3 P + F / 2) mm, the value by L
+ *    times that; the cell and fraction are exact (uc - trunc(uc));
+ *  - E: the differences, su, sv and the products (4 u E) plus the move:
+ *    u (7 P + 2.5 F);
+ *  - the bilinear value: the corner differences exact, three fused
+ *    multiply-adds and a difference on values of at most A / q (4 u A),
+ *    the product by q and the fused subtraction of E (2 u A + u E): 6 u A
+ *    + u (P + F / 2);
+ *  - the weights (t rounded, 1 - t: 2 u each, on values of at most A + E)
+ *    and the sum: 4 u (A + E) = 4 u A + u (4 P + 2 F).
+ * So |phi_float - phi_double| <= u (L (3 P + F / 2) + 12 P + 5 F + 10 A)
+ * <= 31 u M for M = max(1, L) max(A, F, P). Next to a degenerate slice the
+ * scales s (four roundings and a division: 6 u) move the point by 6 u L P
+ * more and the weights carry five more roundings (10 u M): 47 u M. The
+ * double query's own rounding (2^-53) is negligible; RTF_RAYPASS_MASK_FLOAT_ULPS
+ * = 64 bounds it with room. */
+enum { FCH = 64 };
+typedef struct fbuf {
+  float x[FCH], y[FCH], t[FCH], ga[FCH], gb[FCH];
+  int32_t k[FCH], good[FCH];
+} fbuf;
+
+__attribute__((target("avx2"))) static void classify_f_a(const rp_mask_v *mv, int S, size_t nq, const float *r,
+                                                          const float *px, const float *py, fbuf *B) {
+  const __m256i lo32 = _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0);
+  for (size_t b = 0; b < nq; b += 4) {
+    const rp_mask_i4 I = rp_mask_q4i(mv, _mm256_cvtps_pd(_mm_loadu_ps(r + b)), _mm256_cvtps_pd(_mm_loadu_ps(px + b)),
+                                     _mm256_cvtps_pd(_mm_loadu_ps(py + b)));
+    _mm_storeu_ps(B->x + b, _mm256_cvtpd_ps(I.x));
+    _mm_storeu_ps(B->y + b, _mm256_cvtpd_ps(I.y));
+    _mm_storeu_ps(B->t + b, _mm256_cvtpd_ps(I.t));
+    _mm_storeu_ps(B->ga + b, _mm256_cvtpd_ps(I.ga));
+    _mm_storeu_ps(B->gb + b, _mm256_cvtpd_ps(I.gb));
+    _mm_storeu_si128((__m128i *)(B->k + b), _mm_mullo_epi32(I.kv, _mm_set1_epi32(S)));
+    _mm_storeu_si128((__m128i *)(B->good + b),
+                     _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(I.good), lo32)));
+  }
+}
+
+/* Node coordinates of eight points (x, y) in one slice: fractions, the
+ * distance beyond the frame and the offsets within a slice. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void coords_f8(const mask *m, __m256 x, __m256 y,
+                                                                                __m256 *fu, __m256 *fv,
+                                                                                __m256 *ex, __m256i *off) {
+  const __m256 zero = _mm256_setzero_ps(), absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const __m256 u = _mm256_mul_ps(x, _mm256_set1_ps(m->iuf));
+  const __m256 v = _mm256_fmadd_ps(y, _mm256_set1_ps(m->ivf), _mm256_set1_ps(m->halff));
+  /* NAN cannot reach here: refused lanes have (0, 0) */
+  const __m256 uc = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(m->umaxf));
+  const __m256 vc = _mm256_min_ps(_mm256_max_ps(v, zero), _mm256_set1_ps(m->vmaxf));
+  *ex = _mm256_fmadd_ps(_mm256_and_ps(_mm256_sub_ps(u, uc), absmask), _mm256_set1_ps(m->suf),
+                        _mm256_mul_ps(_mm256_and_ps(_mm256_sub_ps(v, vc), absmask), _mm256_set1_ps(m->svf)));
+  const __m256i iu = _mm256_min_epi32(_mm256_cvttps_epi32(uc), _mm256_set1_epi32(m->nu - 2));
+  const __m256i iv = _mm256_min_epi32(_mm256_cvttps_epi32(vc), _mm256_set1_epi32(m->nv - 2));
+  *fu = _mm256_sub_ps(uc, _mm256_cvtepi32_ps(iu));
+  *fv = _mm256_sub_ps(vc, _mm256_cvtepi32_ps(iv));
+  *off = _mm256_add_epi32(_mm256_mullo_epi32(iv, _mm256_set1_epi32(m->nu)), iu);
+}
+
+/* One slice's value (mm) at eight offsets o (slice included). */
+__attribute__((target("avx2,fma"), always_inline)) static inline __m256 slice_f8(const mask *m, const int32_t *o,
+                                                                                 __m256 fu, __m256 fv, __m256 ex) {
+  const int *g = (const int *)(const void *)m->g;
+  const __m256i lo2 = rp_gather8(g, o, 0), hi2 = rp_gather8(g, o, m->nu);
+  const __m256 g00 = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(lo2, 16), 16));
+  const __m256 g01 = _mm256_cvtepi32_ps(_mm256_srai_epi32(lo2, 16));
+  const __m256 g10 = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(hi2, 16), 16));
+  const __m256 g11 = _mm256_cvtepi32_ps(_mm256_srai_epi32(hi2, 16));
+  const __m256 l0 = _mm256_fmadd_ps(fu, _mm256_sub_ps(g01, g00), g00);
+  const __m256 l1 = _mm256_fmadd_ps(fu, _mm256_sub_ps(g11, g10), g10);
+  const __m256 l = _mm256_fmadd_ps(fv, _mm256_sub_ps(l1, l0), l0);
+  return _mm256_fmsub_ps(l, _mm256_set1_ps(m->qf), ex);
+}
+
+__attribute__((target("avx2,fma"))) static void classify_f_b(const mask *m, size_t nq, const fbuf *B, uint8_t *out) {
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), tiny = _mm256_set1_ps(1e-6f);
+  const __m256i S = _mm256_set1_epi32((int)slice_size(m));
+  for (size_t b = 0; b < nq; b += 8) {
+    const __m256 x = _mm256_loadu_ps(B->x + b), y = _mm256_loadu_ps(B->y + b), t = _mm256_loadu_ps(B->t + b);
+    const __m256 ga = _mm256_loadu_ps(B->ga + b), gb = _mm256_loadu_ps(B->gb + b);
+    const __m256i k = _mm256_loadu_si256((const __m256i *)(B->k + b));
+    const __m256 omt = _mm256_sub_ps(one, t);
+    int32_t oa[8], ob[8];
+    __m256 phi;
+    if (!_mm256_movemask_ps(_mm256_cmp_ps(_mm256_or_ps(ga, gb), zero, _CMP_NEQ_UQ))) {
+      /* no degenerate slice (nearly every block): scales 1, weights
+       * (1 - t, t), both slices at the same node coordinates */
+      __m256 fu, fv, ex;
+      __m256i o;
+      coords_f8(m, x, y, &fu, &fv, &ex, &o);
+      o = _mm256_add_epi32(o, k);
+      _mm256_storeu_si256((__m256i *)oa, o);
+      _mm256_storeu_si256((__m256i *)ob, _mm256_add_epi32(o, S));
+      const __m256 pa = slice_f8(m, oa, fu, fv, ex), pb = slice_f8(m, ob, fu, fv, ex);
+      phi = _mm256_fmadd_ps(t, pb, _mm256_mul_ps(omt, pa));
+    } else {
+      /* the double query's general arithmetic, in float */
+      const __m256 ma = _mm256_max_ps(omt, tiny), mb = _mm256_max_ps(t, tiny);
+      const __m256 da = _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, one), one);
+      const __m256 db = _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, one), one);
+      const __m256 inv = _mm256_div_ps(one, _mm256_mul_ps(da, db));
+      const __m256 sa = _mm256_mul_ps(inv, db), sb = _mm256_mul_ps(inv, da);
+      const __m256 wa = _mm256_mul_ps(_mm256_sub_ps(one, gb), _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, omt), omt));
+      const __m256 wb = _mm256_mul_ps(_mm256_sub_ps(one, ga), _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, t), t));
+      __m256 fua, fva, exa, fub, fvb, exb;
+      __m256i o0, o1;
+      coords_f8(m, _mm256_mul_ps(x, sa), _mm256_mul_ps(y, sa), &fua, &fva, &exa, &o0);
+      coords_f8(m, _mm256_mul_ps(x, sb), _mm256_mul_ps(y, sb), &fub, &fvb, &exb, &o1);
+      _mm256_storeu_si256((__m256i *)oa, _mm256_add_epi32(o0, k));
+      _mm256_storeu_si256((__m256i *)ob, _mm256_add_epi32(_mm256_add_epi32(o1, k), S));
+      const __m256 pa = slice_f8(m, oa, fua, fva, exa), pb = slice_f8(m, ob, fub, fvb, exb);
+      phi = _mm256_fmadd_ps(wb, pb, _mm256_mul_ps(wa, pa));
+    }
+    const __m256i in = _mm256_castps_si256(_mm256_cmp_ps(phi, zero, _CMP_GE_OQ));
+    const __m256i good = _mm256_loadu_si256((const __m256i *)(B->good + b));
+    const __m256i code = _mm256_blendv_epi8(_mm256_set1_epi32(RTF_RAYPASS_REFUSED),
+                                            _mm256_and_si256(in, _mm256_set1_epi32(RTF_RAYPASS_PASS)), good);
+    const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
+    _mm_storel_epi64((__m128i *)(out + b), _mm_packus_epi16(p16, p16));
+  }
+}
+
+__attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void *p, size_t n, const float *r,
+                                                                     const float *px, const float *py,
+                                                                     uint8_t *out) {
+  const mask *m = p;
+  rp_mask_q mq;
+  fused_tables(m, &mq);
+  const rp_mask_v mv = rp_mask_v_of(&mq);
+  const int S = (int)slice_size(m);
+  fbuf B;
+  size_t i0 = 0;
+  for (; i0 + 8 <= n; i0 += FCH) {
+    const size_t nq = (n - i0 < FCH ? n - i0 : FCH) & ~(size_t)7;
+    classify_f_a(&mv, S, nq, r + i0, px + i0, py + i0, &B);
+    classify_f_b(m, nq, &B, out + i0);
+    if (nq < FCH) {
+      i0 += nq;
+      break;
+    }
+  }
+  if (i0 < n) {
+    /* the tail through the same code (an answer must not depend on a
+     * query's place in the batch), padded with refused queries */
+    float tr[8] = {-1, -1, -1, -1, -1, -1, -1, -1}, tx[8] = {0}, ty[8] = {0};
+    uint8_t to[8];
+    memcpy(tr, r + i0, (n - i0) * sizeof(float));
+    memcpy(tx, px + i0, (n - i0) * sizeof(float));
+    memcpy(ty, py + i0, (n - i0) * sizeof(float));
+    classify_f_a(&mv, S, 8, tr, tx, ty, &B);
+    classify_f_b(m, 8, &B, to);
+    memcpy(out + i0, to, n - i0);
+  }
+}
 #endif
 
 static void mask_classify_batch(const void *p, size_t n, const double *r, const double *px,
@@ -363,11 +576,17 @@ static void mask_classify_batch(const void *p, size_t n, const double *r, const 
   classify_range(m, 0, n, r, px, py, out);
 }
 
-/* n float queries, answered as the double query on the widened values
- * (what the generic float path, a copy to double arrays, gave). */
+/* n float queries: in float where the processor has AVX2 and FMA (and
+ * the offsets fit 32-bit lanes), by the rounding rule of raypass.h; else
+ * the double query on the widened values (within the rule trivially). */
 static void mask_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
                                   const float *py, uint8_t *out) {
 #ifdef HAVE_AVX2_QUERY
+  const mask *m = p;
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && m->ns * slice_size(m) <= INT32_MAX / 2) {
+    classify_f_avx2_true(p, n, r, px, py, out);
+    return;
+  }
   rp_batch_f_widened(p, n, r, px, py, out, classify_f_avx2, classify_range);
 #else
   rp_batch_f_widened(p, n, r, px, py, out, NULL, classify_range);

@@ -13,6 +13,8 @@
 #include "model.h"
 #include "pbrtview.h"
 #include "raypass.h"
+#include "raypass_impl.h"
+#include "rng.h"
 #include "tcheck.h"
 #include "trace.h"
 
@@ -258,6 +260,87 @@ END_TEST
 
 /* ---- batched queries, JSON ---- */
 
+/* Whether the float answer s of query (r, x, y) keeps the mask's rounding
+ * rule (raypass.h): it is the double query's answer on the widened values,
+ * or neither refuses and the double query's phi lies within the band of
+ * RTF_RAYPASS_MASK_FLOAT_ULPS float ulps of the query's M. */
+static int mask_float_within_rule(const rtf_raypass *rp, float r, float x, float y, int s) {
+  double phi, M;
+  const int d = rtf_nnmask_phi(rp, r, x, y, &phi, &M);
+  ck_assert_int_eq(d, rtf_raypass_classify(rp, r, x, y));
+  if (s == d) return 1;
+  if (s == RTF_RAYPASS_REFUSED || d == RTF_RAYPASS_REFUSED) return 0;
+  return fabs(phi) < RTF_RAYPASS_MASK_FLOAT_ULPS * ldexp(M, -24);
+}
+
+START_TEST(float_rounding_rule_near_the_boundary) {
+  /* Queries drawn near the mask's boundary: per query a height (any, or a
+   * sampled one), a passing and a failing point of the double query drawn
+   * in the frame, the boundary between them bisected through the double
+   * query, and a point off it along the segment by a signed distance
+   * log-uniform from 1e-3 to 1e5 float ulps of the query's M. Every float
+   * answer must keep the rule (refusals exact): where the float and double
+   * answers differ, |phi| of the double query is within the band; and the
+   * queries reach well inside and well beyond the band, so that the rule
+   * is tried (the float query with its 1 / su 1e-3 too large fails it).
+   * Evenly spaced heights, uneven ones, and an interval next to a
+   * degenerate slice (the general arithmetic). */
+  double heights[3][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}, {0, 1, 2, 3}};
+  set d;
+  make_set(&d, 4, heights[_i], 12, _i == 2 ? 9 : 8, 0.5, _i == 2 ? closing : crescent, 65);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
+  enum { N = 30000 };
+  float *fr = malloc(N * sizeof *fr), *fx = malloc(N * sizeof *fx), *fy = malloc(N * sizeof *fy);
+  double *off = malloc(N * sizeof *off);
+  uint8_t *fo = malloc(N);
+  rtf_rng g;
+  rtf_rng_seed(&g, 2027, (uint64_t)_i);
+  int n = 0;
+  while (n < N) {
+    const double r = rtf_rng_uniform(&g) < 0.2 ? heights[_i][(int)(4 * rtf_rng_uniform(&g)) & 3]
+                                                : 3 * rtf_rng_uniform(&g);
+    double ax = 10 * rtf_rng_uniform(&g) - 5, ay = 0.5 * r + 10 * rtf_rng_uniform(&g) - 5;
+    double bx = 20 * rtf_rng_uniform(&g) - 10, by = 0.5 * r + 20 * rtf_rng_uniform(&g) - 10;
+    if (rtf_raypass_classify(rp, r, ax, ay) != RTF_RAYPASS_PASS || rtf_raypass_classify(rp, r, bx, by) != RTF_RAYPASS_FAIL)
+      continue;
+    const double len = hypot(bx - ax, by - ay), ux = (bx - ax) / len, uy = (by - ay) / len;
+    double a = 0, b = len;
+    for (int it = 0; it < 200 && b - a > 1e-15 * len; it++) {
+      const double t = 0.5 * (a + b);
+      *(rtf_raypass_classify(rp, r, ax + t * ux, ay + t * uy) == RTF_RAYPASS_PASS ? &a : &b) = t;
+    }
+    double phi, M;
+    rtf_nnmask_phi(rp, r, ax + a * ux, ay + a * uy, &phi, &M);
+    const double s = (rtf_rng_uniform(&g) < 0.5 ? -1 : 1) * pow(10, -3 + 8 * rtf_rng_uniform(&g));
+    const double t = a + s * ldexp(M, -24);
+    fr[n] = (float)r, fx[n] = (float)(ax + t * ux), fy[n] = (float)(ay + t * uy);
+    off[n] = fabs(s);
+    n++;
+  }
+  rtf_raypass_classify_batch_f(rp, N, fr, fx, fy, fo);
+  int differ = 0, near = 0, far = 0;
+  for (int i = 0; i < N; i++) {
+    ck_assert_msg(mask_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]),
+                  "query %d (r %.9g, %.9g, %.9g, %.3g ulps off the boundary): float %d, double %d outside the band",
+                  i, (double)fr[i], (double)fx[i], (double)fy[i], off[i], fo[i],
+                  rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    differ += fo[i] != rtf_raypass_classify(rp, fr[i], fx[i], fy[i]);
+    near += off[i] < 1, far += off[i] > 1e3;
+  }
+  fprintf(stderr, "# mask float query near the boundary (set %d): %d of %d answers differ from the double query's, "
+          "all within the band of %d float ulps\n", _i, differ, N, RTF_RAYPASS_MASK_FLOAT_ULPS);
+  /* log-uniform over 8 decades: 3/8 of the offsets below 1 ulp, 2/8 above
+   * 1e3 */
+  ck_assert_int_gt(near, N / 4);
+  ck_assert_int_gt(far, N / 5);
+  free(fr), free(fx), free(fy), free(off), free(fo);
+  rtf_raypass_free(rp);
+  free_set(&d);
+}
+END_TEST
+
 START_TEST(batch_answers_as_single_queries) {
   /* evenly spaced heights (the interval by one product) and uneven ones
    * (by buckets and compares); then a region closing to nothing at the
@@ -287,16 +370,23 @@ START_TEST(batch_answers_as_single_queries) {
     seen[out[i]]++;
   }
   ck_assert(seen[0] > 100 && seen[1] > 100 && seen[2] > 100);
-  /* the float batch is the double query on the widened inputs (float to
-   * double is exact): the one-ray query on the float-rounded values, bit
-   * for bit, its odd tail and the non-finite inputs included */
+  /* the float batch keeps the rounding rule of raypass.h against the
+   * one-ray query on the float-rounded values (refusals exact), its odd
+   * tail and the non-finite inputs included, and an answer does not depend
+   * on the queries beside it (the batch against each query asked alone) */
   {
     float *fr = malloc(NQ * sizeof *fr), *fx = malloc(NQ * sizeof *fx), *fy = malloc(NQ * sizeof *fy);
     uint8_t *fo = malloc(NQ);
     for (int i = 0; i < NQ; i++) fr[i] = (float)qr[i], fx[i] = (float)qx[i], fy[i] = (float)qy[i];
     rtf_raypass_classify_batch_f(rp, NQ - 3, fr, fx, fy, fo);
-    for (int i = 0; i < NQ - 3; i++)
-      ck_assert_int_eq(fo[i], rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    for (int i = 0; i < NQ - 3; i++) {
+      ck_assert_msg(mask_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]),
+                    "query %d (r %.9g, %.9g, %.9g): float %d, double %d", i, (double)fr[i], (double)fx[i],
+                    (double)fy[i], fo[i], rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+      uint8_t one;
+      rtf_raypass_classify_batch_f(rp, 1, fr + i, fx + i, fy + i, &one);
+      ck_assert_int_eq(one, fo[i]);
+    }
     free(fr), free(fx), free(fy), free(fo);
   }
   /* the JSON round trip answers the same, and writes the same text */
@@ -401,6 +491,7 @@ int main(void) {
   tcase_add_test(t, shrinking_disc_between_heights);
   tcase_add_test(t, size_bound);
   tcase_add_loop_test(t, batch_answers_as_single_queries, 0, 3);
+  tcase_add_loop_test(t, float_rounding_rule_near_the_boundary, 0, 3);
   tcase_add_test(t, sample_form_still_loads);
   suite_add_tcase(s, t);
   return tcheck_run(s);
