@@ -424,7 +424,7 @@ __attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_
  * more and the weights carry five more roundings (10 u M): 47 u M. The
  * double query's own rounding (2^-53) is negligible; RTF_RAYPASS_MASK_FLOAT_ULPS
  * = 64 bounds it with room. */
-enum { FCH = 64 };
+enum { FCH = 128 };
 typedef struct fbuf {
   float x[FCH], y[FCH], t[FCH], ga[FCH], gb[FCH];
   int32_t k[FCH], good[FCH];
@@ -433,8 +433,10 @@ typedef struct fbuf {
 __attribute__((target("avx2"))) static void classify_f_a(const rp_mask_v *mv, int S, size_t nq, const float *r,
                                                           const float *px, const float *py, fbuf *B) {
   const __m256i lo32 = _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0);
+  /* a local copy: no store below can alias it */
+  const rp_mask_v v = *mv;
   for (size_t b = 0; b < nq; b += 4) {
-    const rp_mask_i4 I = rp_mask_q4i(mv, _mm256_cvtps_pd(_mm_loadu_ps(r + b)), _mm256_cvtps_pd(_mm_loadu_ps(px + b)),
+    const rp_mask_i4 I = rp_mask_q4i(&v, _mm256_cvtps_pd(_mm_loadu_ps(r + b)), _mm256_cvtps_pd(_mm_loadu_ps(px + b)),
                                      _mm256_cvtps_pd(_mm_loadu_ps(py + b)));
     _mm_storeu_ps(B->x + b, _mm256_cvtpd_ps(I.x));
     _mm_storeu_ps(B->y + b, _mm256_cvtpd_ps(I.y));
