@@ -253,9 +253,7 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f_avx2_c(
     const ellipse *e, size_t n, const float *r, const float *px, const float *py, uint8_t *out,
     const int cmax) {
-  const __m256d p0 = _mm256_set1_pd(e->pos[0]), lastd = _mm256_set1_pd(e->pos[e->n - 1]),
-                iw = _mm256_set1_pd(e->ix.inv_width);
-  const __m128i jmax = _mm_set1_epi32((int)e->ix.nbucket - 1);
+  const rp_ivc ivc = rp_ivc_of(&e->ix);
   const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY),
                lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
@@ -268,27 +266,15 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     double rcl[8];
     int32_t jl[8];
     __m256d rcv[2];
-    for (int h = 0; h < 2; h++) {
-      const __m256d Rd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(R, 1) : _mm256_castps256_ps128(R));
-      const __m256d rc = _mm256_min_pd(_mm256_max_pd(Rd, p0), lastd);
-      const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), iw)), jmax);
-      _mm256_storeu_pd(rcl + 4 * h, rc);
-      _mm_storeu_si128((__m128i *)(jl + 4 * h), jv);
-      rcv[h] = rc;
-    }
+    size_t kf;
     /* the first lane's interval; where the other seven lie in it too
      * (pad[k - 1] < rc <= pad[k]: rays of one film point or of neighbouring
      * pixels), its float row as vectors, the same fused operation per lane
      * as below (w + (float)(rc - pad[k]) w') */
     __m256 RX, RY, CX, CY;
-    size_t kf = (size_t)lo[jl[0]];
-    for (int q = 0; q < cmax; q++) kf += pad[kf] < rcl[0];
-    const __m256d top = _mm256_set1_pd(pad[kf]), below = _mm256_set1_pd(kf ? pad[kf - 1] : -INFINITY);
-    const __m256d inside = _mm256_and_pd(
-        _mm256_and_pd(_mm256_cmp_pd(rcv[0], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[0], top, _CMP_LE_OQ)),
-        _mm256_and_pd(_mm256_cmp_pd(rcv[1], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[1], top, _CMP_LE_OQ)));
-    if (_mm256_movemask_pd(inside) == 15) {
+    if (rp_interval8f(&e->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
       const float *w = rowf + 8 * kf;
+      const __m256d top = _mm256_set1_pd(pad[kf]);
       const __m256 D = _mm256_set_m128(_mm256_cvtpd_ps(_mm256_sub_pd(rcv[1], top)),
                                        _mm256_cvtpd_ps(_mm256_sub_pd(rcv[0], top)));
       RX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[4]), _mm256_set1_ps(w[0]));
@@ -310,12 +296,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
       const float *w = rowf + 8 * k;
       v[l] = _mm_fmadd_ps(_mm_set1_ps((float)(rcl[l] - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
     }
-    const __m256 A0 = _mm256_set_m128(v[4], v[0]), A1 = _mm256_set_m128(v[5], v[1]),
-                 A2 = _mm256_set_m128(v[6], v[2]), A3 = _mm256_set_m128(v[7], v[3]);
-    const __m256 t0 = _mm256_unpacklo_ps(A0, A1), t1 = _mm256_unpackhi_ps(A0, A1),
-                 t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
-    RX = _mm256_shuffle_ps(t0, t2, 0x44), RY = _mm256_shuffle_ps(t0, t2, 0xEE);
-    CX = _mm256_shuffle_ps(t1, t3, 0x44), CY = _mm256_shuffle_ps(t1, t3, 0xEE);
+    rp_transpose8x4f(v, &RX, &RY, &CX, &CY);
     }
     const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
     const __m256 rx2 = _mm256_mul_ps(RX, RX), ry2 = _mm256_mul_ps(RY, RY);
@@ -336,11 +317,9 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   if (i < n) {
     /* the tail through the same vector code (so an answer does not depend
      * on a query's place in the batch), padded with refused queries */
-    float tr[8] = {-1, -1, -1, -1, -1, -1, -1, -1}, tx[8] = {0}, ty[8] = {0};
+    float tr[8], tx[8], ty[8];
     uint8_t to[8];
-    memcpy(tr, r + i, (n - i) * sizeof(float));
-    memcpy(tx, px + i, (n - i) * sizeof(float));
-    memcpy(ty, py + i, (n - i) * sizeof(float));
+    rp_pad8f(n - i, r + i, px + i, py + i, tr, tx, ty);
     classify_f_avx2(e, 8, tr, tx, ty, to);
     memcpy(out + i, to, n - i);
   }

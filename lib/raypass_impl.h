@@ -228,6 +228,70 @@ __attribute__((target("avx2"))) static inline __m128i rp_index_find4(const rp_in
  * *ok. Multiplies and adds stay separate (no contraction), so each lane's
  * answer is the one-ray query's. ---- */
 
+/* The transpose of eight rows of four floats: o_c holds element c of
+ * rows 0..7 (eight float queries' fields as vectors). */
+__attribute__((target("avx2"), always_inline)) static inline void rp_transpose8x4f(
+    const __m128 v[8], __m256 *o0, __m256 *o1, __m256 *o2, __m256 *o3) {
+  const __m256 A0 = _mm256_set_m128(v[4], v[0]), A1 = _mm256_set_m128(v[5], v[1]),
+               A2 = _mm256_set_m128(v[6], v[2]), A3 = _mm256_set_m128(v[7], v[3]);
+  const __m256 t0 = _mm256_unpacklo_ps(A0, A1), t1 = _mm256_unpackhi_ps(A0, A1),
+               t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
+  *o0 = _mm256_shuffle_ps(t0, t2, 0x44), *o1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+  *o2 = _mm256_shuffle_ps(t1, t3, 0x44), *o3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+}
+
+/* Eight float heights' intervals in x, found as the double query finds
+ * them for the widened heights: each lane's clamped height (rcl, and as two
+ * vectors rcv) and bucket (jl), and the first lane's interval end *kf.
+ * Returns nonzero where all eight lie in that interval (pad[kf - 1] < rc <=
+ * pad[kf]), so one row serves them. c: rp_ivc_of(x). */
+typedef struct rp_ivc {
+  __m256d p0, last, iw; /* first and last position, buckets per unit height */
+  __m128i jmax;         /* the last bucket */
+} rp_ivc;
+
+/* rp_interval8f's constants for x (made once per batch, outside the loop). */
+__attribute__((target("avx2"), always_inline)) static inline rp_ivc rp_ivc_of(const rp_index *x) {
+  rp_ivc c = {_mm256_set1_pd(x->pad[0]), _mm256_set1_pd(x->pad[x->n - 1]), _mm256_set1_pd(x->inv_width),
+              _mm_set1_epi32((int)x->nbucket - 1)};
+  return c;
+}
+
+__attribute__((target("avx2"), always_inline)) static inline int rp_interval8f(
+    const rp_index *x, const rp_ivc *c, __m256 R, const int cmax, double rcl[8], int32_t jl[8], __m256d rcv[2],
+    size_t *kf) {
+  for (int h = 0; h < 2; h++) {
+    const __m256d Rd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(R, 1) : _mm256_castps256_ps128(R));
+    const __m256d rc = _mm256_min_pd(_mm256_max_pd(Rd, c->p0), c->last);
+    const __m128i jv =
+        _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, c->p0), c->iw)), c->jmax);
+    _mm256_storeu_pd(rcl + 4 * h, rc);
+    _mm_storeu_si128((__m128i *)(jl + 4 * h), jv);
+    rcv[h] = rc;
+  }
+  const double *pad = x->pad;
+  size_t k = (size_t)x->lo[jl[0]];
+  for (int q = 0; q < cmax; q++) k += pad[k] < rcl[0];
+  *kf = k;
+  const __m256d top = _mm256_set1_pd(pad[k]), below = _mm256_set1_pd(k ? pad[k - 1] : -INFINITY);
+  const __m256d inside = _mm256_and_pd(
+      _mm256_and_pd(_mm256_cmp_pd(rcv[0], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[0], top, _CMP_LE_OQ)),
+      _mm256_and_pd(_mm256_cmp_pd(rcv[1], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[1], top, _CMP_LE_OQ)));
+  return _mm256_movemask_pd(inside) == 15;
+}
+
+/* The last k < 8 float queries of a batch padded to eight with refused ones
+ * (height -1), so that a kernel of eight lanes answers them through the same
+ * code as the others (an answer must not depend on a query's place in the
+ * batch). */
+static inline void rp_pad8f(size_t k, const float *r, const float *px, const float *py, float tr[8], float tx[8],
+                            float ty[8]) {
+  for (int l = 0; l < 8; l++) tr[l] = -1, tx[l] = 0, ty[l] = 0;
+  memcpy(tr, r, k * sizeof(float));
+  memcpy(tx, px, k * sizeof(float));
+  memcpy(ty, py, k * sizeof(float));
+}
+
 /* The 4 x 4 transpose of four rows of doubles: o_c holds element c of rows
  * a, b, c, d (the lanes of four queries to the vectors of their fields). */
 __attribute__((target("avx2"), always_inline)) static inline void rp_transpose4(

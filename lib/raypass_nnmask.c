@@ -554,11 +554,9 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void 
   if (i0 < n) {
     /* the tail through the same code (an answer must not depend on a
      * query's place in the batch), padded with refused queries */
-    float tr[8] = {-1, -1, -1, -1, -1, -1, -1, -1}, tx[8] = {0}, ty[8] = {0};
+    float tr[8], tx[8], ty[8];
     uint8_t to[8];
-    memcpy(tr, r + i0, (n - i0) * sizeof(float));
-    memcpy(tx, px + i0, (n - i0) * sizeof(float));
-    memcpy(ty, py + i0, (n - i0) * sizeof(float));
+    rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
     classify_f_a(&mv, S, 8, tr, tx, ty, &B);
     classify_f_b(m, 8, &B, to);
     memcpy(out + i0, to, n - i0);

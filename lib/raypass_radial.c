@@ -249,9 +249,7 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
     const radial *g, const float *r, const float *px, const float *py, const int cmax, float *Wb, float *Fb,
     float *Lb, int32_t *off) {
-  const __m256d p0 = _mm256_set1_pd(g->pos[0]), lastd = _mm256_set1_pd(g->pos[g->n - 1]),
-                iw = _mm256_set1_pd(g->ix.inv_width);
-  const __m128i jmax = _mm_set1_epi32((int)g->ix.nbucket - 1);
+  const rp_ivc ivc = rp_ivc_of(&g->ix);
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), hm = _mm256_set1_ps((float)g->hm),
                p0f = _mm256_set1_ps(g->hrowf[0]);
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
@@ -264,23 +262,10 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   double rcl[8];
   int32_t jl[8];
   __m256d rcv[2];
-  for (int h = 0; h < 2; h++) {
-    const __m256d Rd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(R, 1) : _mm256_castps256_ps128(R));
-    const __m256d rc = _mm256_min_pd(_mm256_max_pd(Rd, p0), lastd);
-    const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), iw)), jmax);
-    _mm256_storeu_pd(rcl + 4 * h, rc);
-    _mm_storeu_si128((__m128i *)(jl + 4 * h), jv);
-    rcv[h] = rc;
-  }
-  size_t kf = (size_t)lo[jl[0]];
-  for (int q = 0; q < cmax; q++) kf += pad[kf] < rcl[0];
-  const __m256d top = _mm256_set1_pd(pad[kf]), below = _mm256_set1_pd(kf ? pad[kf - 1] : -INFINITY);
-  const __m256d inside = _mm256_and_pd(
-      _mm256_and_pd(_mm256_cmp_pd(rcv[0], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[0], top, _CMP_LE_OQ)),
-      _mm256_and_pd(_mm256_cmp_pd(rcv[1], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[1], top, _CMP_LE_OQ)));
+  size_t kf;
   __m256i kv;
   __m256 P, IG, CY, DCY;
-  if (_mm256_movemask_pd(inside) == 15) {
+  if (rp_interval8f(&g->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
     /* the eight share the first lane's interval: its row broadcast */
     const int32_t k = (int32_t)(kf - (kf > 0));
     const float *const h = hrowf + 4 * k;
@@ -293,12 +278,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     __m128 v[8];
     for (int l = 0; l < 8; l++) v[l] = _mm_loadu_ps(hrowf + 4 * kl[l]);
     /* transpose: (pos, 1 / gap, cy, dcy) of eight lanes -> four vectors */
-    const __m256 A0 = _mm256_set_m128(v[4], v[0]), A1 = _mm256_set_m128(v[5], v[1]),
-                 A2 = _mm256_set_m128(v[6], v[2]), A3 = _mm256_set_m128(v[7], v[3]);
-    const __m256 t0 = _mm256_unpacklo_ps(A0, A1), t1 = _mm256_unpackhi_ps(A0, A1),
-                 t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
-    P = _mm256_shuffle_ps(t0, t2, 0x44), IG = _mm256_shuffle_ps(t0, t2, 0xEE);
-    CY = _mm256_shuffle_ps(t1, t3, 0x44), DCY = _mm256_shuffle_ps(t1, t3, 0xEE);
+    rp_transpose8x4f(v, &P, &IG, &CY, &DCY);
   }
   /* below the first position the query answers as at the first (W = 0:
    * P is the first position's float there) */
@@ -375,11 +355,9 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   if (i0 < n) {
     /* the tail through the same code (an answer must not depend on a
      * query's place in the batch), padded with refused queries */
-    float tr[8] = {-1, -1, -1, -1, -1, -1, -1, -1}, tx[8] = {0}, ty[8] = {0};
+    float tr[8], tx[8], ty[8];
     uint8_t to[8];
-    memcpy(tr, r + i0, (n - i0) * sizeof(float));
-    memcpy(tx, px + i0, (n - i0) * sizeof(float));
-    memcpy(ty, py + i0, (n - i0) * sizeof(float));
+    rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
     classify_f8a(g, tr, tx, ty, cmax, Wb, Fb, Lb, off);
     classify_f8b(g, Wb, Fb, Lb, off, tr, tx, ty, to);
     memcpy(out + i0, to, n - i0);
