@@ -284,15 +284,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     } else {
     __m128 v[8];
     for (int l = 0; l < 8; l++) {
-      size_t k = (size_t)lo[jl[l]];
-      if (cmax == 1) {
-        k += pad[k] < rcl[l];
-      } else if (cmax == 2) {
-        k += pad[k] < rcl[l];
-        k += pad[k] < rcl[l];
-      } else {
-        for (int q = 0; q < cmax; q++) k += pad[k] < rcl[l];
-      }
+      const size_t k = rp_bucket_end(lo, pad, jl[l], rcl[l], cmax);
       const float *w = rowf + 8 * k;
       v[l] = _mm_fmadd_ps(_mm_set1_ps((float)(rcl[l] - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
     }

@@ -94,13 +94,27 @@ void rp_index_free(rp_index *x);
 /* Fill the index for pos (the n of rp_index_alloc, n >= 1). */
 void rp_index_build(rp_index *x, const double *pos);
 
+/* The first position >= c from bucket j's first candidate and cmax
+ * compares (written out where cmax is a constant 1 or 2: evenly spaced
+ * heights; a vector query calls this once per lane). */
+static inline size_t rp_bucket_end(const int32_t *lo, const double *pad, int32_t j, double c, const int cmax) {
+  size_t k = (size_t)lo[j];
+  if (cmax == 1) {
+    k += pad[k] < c;
+  } else if (cmax == 2) {
+    k += pad[k] < c;
+    k += pad[k] < c;
+  } else {
+    for (int q = 0; q < cmax; q++) k += pad[k] < c;
+  }
+  return k;
+}
+
 /* cmax is x->cmax, passed so that a caller can hand it as a constant. */
 static inline size_t rp_index_find_c(const rp_index *x, double c, int cmax) {
   long j = (long)((c - x->pad[0]) * x->inv_width);
   if (j > (long)x->nbucket - 1) j = (long)x->nbucket - 1;
-  size_t k = (size_t)x->lo[j];
-  for (int q = 0; q < cmax; q++) k += x->pad[k] < c;
-  return k;
+  return rp_bucket_end(x->lo, x->pad, (int32_t)j, c, cmax);
 }
 static inline size_t rp_index_find(const rp_index *x, double c) {
   return rp_index_find_c(x, c, x->cmax);
@@ -270,8 +284,7 @@ __attribute__((target("avx2"), always_inline)) static inline int rp_interval8f(
     rcv[h] = rc;
   }
   const double *pad = x->pad;
-  size_t k = (size_t)x->lo[jl[0]];
-  for (int q = 0; q < cmax; q++) k += pad[k] < rcl[0];
+  const size_t k = rp_bucket_end(x->lo, pad, jl[0], rcl[0], cmax);
   *kf = k;
   const __m256d top = _mm256_set1_pd(pad[k]), below = _mm256_set1_pd(k ? pad[k - 1] : -INFINITY);
   const __m256d inside = _mm256_and_pd(
@@ -310,15 +323,7 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_transpose4(
  * division). */
 __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_lane(
     const int32_t *lo, const double *pad, const double *row, int32_t j, double rc, const int cmax) {
-  size_t k = (size_t)lo[j];
-  if (cmax == 1) {
-    k += pad[k] < rc;
-  } else if (cmax == 2) {
-    k += pad[k] < rc;
-    k += pad[k] < rc;
-  } else {
-    for (int q = 0; q < cmax; q++) k += pad[k] < rc;
-  }
+  const size_t k = rp_bucket_end(lo, pad, j, rc, cmax);
   const double *w = row + 8 * k;
   return _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(_mm256_set1_pd(rc - pad[k]), _mm256_loadu_pd(w + 4)));
 }
@@ -345,8 +350,7 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a
    * of one film point or of neighbouring pixels do, its row as vectors,
    * the same operations as the lanes below (w + (rc - pad[k]) w') */
   {
-    size_t k = (size_t)lo[jl[0]];
-    for (int q = 0; q < cmax; q++) k += pad[k] < rcl[0];
+    const size_t k = rp_bucket_end(lo, pad, jl[0], rcl[0], cmax);
     const __m256d top = _mm256_set1_pd(pad[k]), below = _mm256_set1_pd(k ? pad[k - 1] : -INFINITY);
     if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, below, _CMP_GT_OQ),
                                          _mm256_cmp_pd(rc, top, _CMP_LE_OQ))) == 15) {
@@ -444,15 +448,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
  * cmax compares, less one (0 at or below the first position). */
 static inline int32_t rp_radial_lane(const int32_t *lo, const double *pad, int32_t j, double rc,
                                      const int cmax) {
-  size_t k = (size_t)lo[j];
-  if (cmax == 1) {
-    k += pad[k] < rc;
-  } else if (cmax == 2) {
-    k += pad[k] < rc;
-    k += pad[k] < rc;
-  } else {
-    for (int q = 0; q < cmax; q++) k += pad[k] < rc;
-  }
+  const size_t k = rp_bucket_end(lo, pad, j, rc, cmax);
   return (int32_t)(k - (k > 0));
 }
 
