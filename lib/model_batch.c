@@ -494,24 +494,25 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
 AVX2 static void passA_none(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
   passA_avx2_k(c, q, rp, b, 0, 0);
 }
-AVX2 static void passA_ellipse(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
+/* The height-indexed kinds: compare counts 1 and 2 (evenly spaced heights)
+ * as constants. */
+AVX2 static inline __attribute__((always_inline)) void passA_by_cmax(const consts *c, const rp_fused *q,
+                                                                   const rtf_raypass *rp, block *b, int kind) {
   if (q->cmax == 1)
-    passA_avx2_k(c, q, rp, b, RP_FUSED_ELLIPSE, 1);
+    passA_avx2_k(c, q, rp, b, kind, 1);
   else if (q->cmax == 2)
-    passA_avx2_k(c, q, rp, b, RP_FUSED_ELLIPSE, 2);
+    passA_avx2_k(c, q, rp, b, kind, 2);
   else
-    passA_avx2_k(c, q, rp, b, RP_FUSED_ELLIPSE, q->cmax);
+    passA_avx2_k(c, q, rp, b, kind, q->cmax);
+}
+AVX2 static void passA_ellipse(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
+  passA_by_cmax(c, q, rp, b, RP_FUSED_ELLIPSE);
 }
 AVX2 static void passA_circles(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
   passA_avx2_k(c, q, rp, b, RP_FUSED_CIRCLES, 0);
 }
 AVX2 static void passA_radial(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
-  if (q->cmax == 1)
-    passA_avx2_k(c, q, rp, b, RP_FUSED_RADIAL, 1);
-  else if (q->cmax == 2)
-    passA_avx2_k(c, q, rp, b, RP_FUSED_RADIAL, 2);
-  else
-    passA_avx2_k(c, q, rp, b, RP_FUSED_RADIAL, q->cmax);
+  passA_by_cmax(c, q, rp, b, RP_FUSED_RADIAL);
 }
 
 AVX2 static void passA_mask(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
