@@ -653,8 +653,10 @@ int rtf_eval_heldout_judge(const rtf_eval_heldout *h, const rtf_model *m, const 
 int rtf_eval_lens(const rtf_model *m, const rtf_lens *lens, const rtf_eval_options *opt,
                   rtf_eval_result *res, rtf_error *err) {
   memset(res, 0, sizeof *res);
+  /* One judge: a set that stores nothing (a bound of one byte), so the
+   * rays are drawn and traced once, while the model is judged on them. */
   rtf_eval_heldout *h;
-  int st = rtf_eval_heldout_new(m, lens, opt, 0, &h, err);
+  int st = rtf_eval_heldout_new(m, lens, opt, 1, &h, err);
   if (st) return st;
   st = rtf_eval_heldout_judge(h, m, opt, res, err);
   rtf_eval_heldout_free(h);

@@ -83,8 +83,9 @@ int rtf_eval_lens(const rtf_model *model, const rtf_lens *lens, const rtf_eval_o
                   rtf_eval_result *res, rtf_error *err);
 
 /* Held-out rays traced once, for judging many models against one lens (model
- * choice, sweeps): rtf_eval_lens is rtf_eval_heldout_new, _judge, _free, and
- * judging a model on a set gives rtf_eval_lens's result for it to the bit in
+ * choice, sweeps): rtf_eval_lens is rtf_eval_heldout_new (storing nothing:
+ * one judge traces its rays as it goes), _judge and _free, and judging a
+ * model on a stored set gives rtf_eval_lens's result for it to the bit in
  * every field (the same rays in the same blocks, one loop for both).
  *
  * A set depends on the lens, on the options that say which rays are drawn
