@@ -365,7 +365,7 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   if (kind == RP_FUSED_RADIAL)
     for (i = 0; i < n4; i += 4)
       rp_radial_q4a(q, _mm256_loadu_pd(Lr + i), _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i),
-                    cmax, Wb + i, Fb + i, Lb + i, offb + i);
+                    cmax, 1, Wb + i, Fb + i, Lb + i, offb + i);
   /* and the ellipses' rows at the rays' heights (rx, ry, cx, cy: 16
    * doubles per four rays) before their test */
   double Eb[4 * BLK];
@@ -392,7 +392,7 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
       pass = rp_circles_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), &ok);
     else if (kind == RP_FUSED_RADIAL)
       pass = rp_radial_q4b(q, Wb + i, Fb + i, Lb + i, offb + i, rr, _mm256_loadu_pd(Lpx + i),
-                           _mm256_loadu_pd(Lpy + i), &ok);
+                           _mm256_loadu_pd(Lpy + i), NULL); /* refusals folded in (r: a square root) */
     else if (kind == RP_FUSED_MASK)
       pass = rp_mask_q4b(&mv, &MB, i, &ok);
     pass = _mm256_and_pd(pass, ok);

@@ -174,7 +174,12 @@ struct rp_fused {
   const rp_index *ix;       /* ellipse, radial */
   const double *row;        /* ellipse: 8 per position (values, slopes) */
   size_t nc;                /* circles: count (<= RP_FUSED_MAX_CIRCLES) */
-  const double *hrow, *rhop; /* radial: height rows, radii (radial_index) */
+  const double *hrow, *rho4; /* radial: height rows, radii by cell (radial_index) */
+  const double *rbnd;       /* radial: interval bounds (n + 1: -inf, pos[1 ..], +inf) */
+  const double *rt;         /* radial, cmax 1: per bucket, its position (or +inf) */
+  const int32_t *rk;        /* radial, cmax 1: per bucket, the interval below it */
+  double riw;               /* radial, cmax 1: buckets per unit height */
+  int rnbm1;                /* radial, cmax 1: the last bucket */
   size_t m;                 /* radial: directions */
   double hm;                /* radial: (m - 1) / 2 */
   rp_mask_q mq;             /* mask */
@@ -201,12 +206,17 @@ typedef struct rp_q {
   const int32_t *lo;         /* the index's buckets */
   const double *pad, *row;   /* its positions (padded); ellipse rows */
   size_t nc, m;              /* circles; radial directions */
-  const double *cs, *cr2, *hrow, *rhop;
+  const double *cs, *cr2, *hrow, *rho4;
+  const double *rbnd, *rt;   /* radial: interval bounds; per bucket (cmax 1) */
+  const int32_t *rk;
+  double riw;
+  int rnbm1;
 } rp_q;
 
 static inline rp_q rp_q_of(const rp_fused *f) {
   rp_q q = {.cmax = f->cmax, .p0 = f->p0, .last = f->last, .hm = f->hm, .row = f->row,
-            .nc = f->nc, .m = f->m, .cs = f->cs, .cr2 = f->cr2, .hrow = f->hrow, .rhop = f->rhop};
+            .nc = f->nc, .m = f->m, .cs = f->cs, .cr2 = f->cr2, .hrow = f->hrow, .rho4 = f->rho4,
+            .rbnd = f->rbnd, .rt = f->rt, .rk = f->rk, .riw = f->riw, .rnbm1 = f->rnbm1};
   if (f->ix) {
     q.nbm1 = (int)f->ix->nbucket - 1;
     q.iw = f->ix->inv_width;
@@ -435,15 +445,24 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
 
 /* Radial (raypass_radial.c), in two halves so that a caller can run the
  * first over a chunk of queries before the second (no step then waits on
- * the whole chain of a query). First: the height interval per lane
- * (rp_index_find4) and its row, then as vectors the weight W, centre,
- * pseudo-angle (the one division), direction cell and its fraction F, and
- * the squared distance L from the centre, kept with each lane's offset
- * into rhop (32-bit lanes: f->m and the table's size are checked by the
- * method's hook). Second: each lane's four radii (two two-double loads)
- * transposed, the radius bilinear in (W, F) and the test squared. The
- * interval's compares are per lane, like the ellipses' (gathers are slower
- * on this class of processor), with rp_index_find's buckets. */
+ * the whole chain of a query). First: the height interval per lane and its
+ * row, then as vectors the weight W, centre, pseudo-angle (the one
+ * division), direction cell and its fraction F, and the squared distance L
+ * from the centre, kept with each lane's cell index (32-bit lanes: the
+ * method's hook checks that the cells fit). Second: each lane's four radii
+ * (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]: one aligned
+ * four-double load from rho4) transposed, the radius bilinear in (W, F) and
+ * the test squared.
+ *
+ * The interval: with cmax 1 (the method found buckets holding at most one
+ * position each, its own grid: rt, rk, riw) a bucket gives the interval in
+ * one compare, rk[j] + (rt[j] < rc), two loads of the same index (no load
+ * waits on another); else the positions' index ix (rp_bucket_end, cmax
+ * compares). Either gives the first position >= rc, less one, as
+ * rp_index_find does. Compares are per lane (gathers are slower on this
+ * class of processor); where the other three lanes lie in the first
+ * lane's interval (rbnd[k] < rc <= rbnd[k + 1]), as rays of one film point
+ * or of neighbouring pixels do, its row is broadcast instead. */
 /* One lane's height interval: the first position >= rc from bucket j and
  * cmax compares, less one (0 at or below the first position). */
 static inline int32_t rp_radial_lane(const int32_t *lo, const double *pad, int32_t j, double rc,
@@ -452,49 +471,64 @@ static inline int32_t rp_radial_lane(const int32_t *lo, const double *pad, int32
   return (int32_t)(k - (k > 0));
 }
 
+/* The same from the method's one-position buckets (cmax 1). */
+static inline int32_t rp_radial_lane1(const int32_t *rk, const double *rt, int32_t j, double rc) {
+  return rk[j] + (rt[j] < rc);
+}
+
+/* fold: the caller reads only inside and answerable together and passes
+ * heights r >= 0 or NAN (the whole-model batch, whose r is a square root):
+ * L is then made NAN where r is not answerable (NAN, or beyond the last
+ * position), so that the second half's test fails there and needs no mask
+ * of its own; a point that is not finite fails the test by itself (L or
+ * the radius is then inf or NAN). */
 __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
-    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, double *Wb, double *Fb,
-    double *Lb, int32_t *off) {
+    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, const int fold, double *Wb,
+    double *Fb, double *Lb, int32_t *off) {
   const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), p0 = _mm256_set1_pd(f->p0),
                 last = _mm256_set1_pd(f->last), hm = _mm256_set1_pd(f->hm);
   const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const double *const hrow = f->hrow;
+  const double *const hrow = f->hrow, *const bnd = f->rbnd;
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
-  /* the interval below the first position >= rc (0 at or below the
-   * first): rp_index_find's bucket as a vector, its compares per lane
-   * (scalar loads: gathers are slower on this class of processor) */
-  const __m128i jv0 = _mm_min_epi32(
-      _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
-      _mm_set1_epi32(f->nbm1));
+  /* the bucket of each lane as a vector (the same operations as the
+   * tables were built with, so the same buckets) */
+  const __m128i jv0 =
+      cmax == 1 ? _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->riw))),
+                                _mm_set1_epi32(f->rnbm1))
+                : _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
+                                _mm_set1_epi32(f->nbm1));
   double rcl[4];
   int32_t jl[4];
   _mm256_storeu_pd(rcl, rc);
   _mm_storeu_si128((__m128i *)jl, jv0);
-  const int32_t *const lo = f->lo;
-  const double *const pad = f->pad;
-  /* the first lane's position (the first >= rc); where the other three
-   * share it (pad[k - 1] < rc <= pad[k]), as rays of one film point or of
-   * neighbouring pixels do, its row broadcast instead of four transposed */
-  size_t kf = (size_t)lo[jl[0]];
-  for (int q = 0; q < cmax; q++) kf += pad[kf] < rcl[0];
-  const __m256d top = _mm256_set1_pd(pad[kf]), below = _mm256_set1_pd(kf ? pad[kf - 1] : -INFINITY);
+  const int32_t *const lo = f->lo, *const rk = f->rk;
+  const double *const pad = f->pad, *const rt = f->rt;
+  /* the first lane's interval, from registers */
+  const double rc0 = _mm256_cvtsd_f64(rc);
+  const int32_t j0 = _mm_cvtsi128_si32(jv0);
+  const int32_t kf = cmax == 1 ? rp_radial_lane1(rk, rt, j0, rc0) : rp_radial_lane(lo, pad, j0, rc0, cmax);
   __m128i kv;
   __m256d P, IG, CY, DCY;
-  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, below, _CMP_GT_OQ), _mm256_cmp_pd(rc, top, _CMP_LE_OQ))) ==
-      15) {
-    const int32_t k = (int32_t)(kf - (kf > 0));
-    const double *const h = hrow + 4 * k;
-    kv = _mm_set1_epi32(k);
+  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, _mm256_set1_pd(bnd[kf]), _CMP_GT_OQ),
+                                       _mm256_cmp_pd(rc, _mm256_set1_pd(bnd[kf + 1]), _CMP_LE_OQ))) == 15) {
+    const double *const h = hrow + 4 * kf;
+    kv = _mm_set1_epi32(kf);
     P = _mm256_set1_pd(h[0]), IG = _mm256_set1_pd(h[1]), CY = _mm256_set1_pd(h[2]), DCY = _mm256_set1_pd(h[3]);
   } else {
-    const int32_t k0 = rp_radial_lane(lo, pad, jl[0], rcl[0], cmax),
-                  k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax),
-                  k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax),
-                  k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
+    int32_t k1, k2, k3;
+    if (cmax == 1) {
+      k1 = rp_radial_lane1(rk, rt, jl[1], rcl[1]);
+      k2 = rp_radial_lane1(rk, rt, jl[2], rcl[2]);
+      k3 = rp_radial_lane1(rk, rt, jl[3], rcl[3]);
+    } else {
+      k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax);
+      k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax);
+      k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
+    }
     /* the lanes as a vector from registers (a load of four 32-bit stores
      * would wait for them) */
-    kv = _mm_setr_epi32(k0, k1, k2, k3);
-    const __m256d h0 = _mm256_loadu_pd(hrow + 4 * k0), h1 = _mm256_loadu_pd(hrow + 4 * k1),
+    kv = _mm_setr_epi32(kf, k1, k2, k3);
+    const __m256d h0 = _mm256_loadu_pd(hrow + 4 * kf), h1 = _mm256_loadu_pd(hrow + 4 * k1),
                   h2 = _mm256_loadu_pd(hrow + 4 * k2), h3 = _mm256_loadu_pd(hrow + 4 * k3);
     /* (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
     rp_transpose4(h0, h1, h2, h3, &P, &IG, &CY, &DCY);
@@ -509,22 +543,21 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(tc), _mm_set1_epi32((int)(f->m - 2)));
   _mm256_storeu_pd(Fb, _mm256_sub_pd(t, _mm256_cvtepi32_pd(jv)));
   _mm256_storeu_pd(Wb, W);
-  _mm256_storeu_pd(Lb, _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)));
-  _mm_storeu_si128((__m128i *)off, _mm_add_epi32(_mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m)), jv));
+  __m256d L = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+  if (fold) L = _mm256_or_pd(L, _mm256_cmp_pd(R, last, _CMP_NLE_UQ));
+  _mm256_storeu_pd(Lb, L);
+  /* the cell (k, j): rho4 + 4 (k (m - 1) + j) */
+  _mm_storeu_si128((__m128i *)off, _mm_add_epi32(_mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m - 1)), jv));
 }
 
+/* okp NULL: the first half folded the refusals into L (fold), and the
+ * caller asks for no mask. */
 __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q4b(
     const rp_q *f, const double *Wb, const double *Fb, const double *Lb, const int32_t *off,
     __m256d R, __m256d X, __m256d Y, __m256d *okp) {
-  const __m256d last = _mm256_set1_pd(f->last);
-  const double *const rhop = f->rhop;
-  const size_t m = f->m;
-  const double *const q0 = rhop + off[0], *const q1 = rhop + off[1], *const q2 = rhop + off[2],
-               *const q3 = rhop + off[3];
-  const __m256d v0 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q0)), _mm_loadu_pd(q0 + m), 1),
-                v1 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q1)), _mm_loadu_pd(q1 + m), 1),
-                v2 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q2)), _mm_loadu_pd(q2 + m), 1),
-                v3 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(q3)), _mm_loadu_pd(q3 + m), 1);
+  const double *const rho4 = f->rho4;
+  const __m256d v0 = _mm256_load_pd(rho4 + 4 * (size_t)off[0]), v1 = _mm256_load_pd(rho4 + 4 * (size_t)off[1]),
+                v2 = _mm256_load_pd(rho4 + 4 * (size_t)off[2]), v3 = _mm256_load_pd(rho4 + 4 * (size_t)off[3]);
   /* (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) of rays 0..3 */
   __m256d A0, B0, A1, B1;
   rp_transpose4(v0, v1, v2, v3, &A0, &B0, &A1, &B1);
@@ -533,7 +566,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
                 r1 = _mm256_add_pd(A1, _mm256_mul_pd(F, _mm256_sub_pd(B1, A1)));
   const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(_mm256_loadu_pd(Wb), _mm256_sub_pd(r1, r0)));
   const __m256d in = _mm256_cmp_pd(_mm256_loadu_pd(Lb), _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
-  *okp = rp_answerable4(R, X, Y, last);
+  if (okp) *okp = rp_answerable4(R, X, Y, _mm256_set1_pd(f->last));
   return in;
 }
 
@@ -542,7 +575,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
     const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
   double Wb[4], Fb[4], Lb[4];
   int32_t off[4];
-  rp_radial_q4a(f, R, X, Y, cmax, Wb, Fb, Lb, off);
+  rp_radial_q4a(f, R, X, Y, cmax, 0, Wb, Fb, Lb, off);
   return rp_radial_q4b(f, Wb, Fb, Lb, off, R, X, Y, okp);
 }
 

@@ -16,6 +16,7 @@
  * Not a pbrt-v4 method: a file keeps a pbrt-readable function under
  * "raypass" and this one under the "raytransfer" key. */
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -31,16 +32,30 @@ typedef struct radial {
    * 1 / (pos[k + 1] - pos[k]), cy[k], cy[k + 1] - cy[k]), its weight w (no
    * division) and the centre (one four-double load), and the four radii
    * about its direction cell j, rho[k][j], rho[k][j + 1] and the same at
-   * height k + 1, from rhop: rho with the last height repeated (weight 0
-   * there), small enough to stay in the first-level cache. */
+   * height k + 1 (the last height repeated past the last, weight 0 there),
+   * as one aligned four-double load from cell k (m - 1) + j of rho4. */
   rp_index ix;
-  double *hrow; /* 4 n */
-  double *rhop; /* (n + 1) m */
-  double hm;    /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
-  /* The float query's tables (classify_f_avx2): hrow and rhop rounded to
-   * float, and lastf, the largest float at or below the last position (so
-   * that r <= lastf in float refuses exactly the floats that r <= last
-   * refuses in double). */
+  double *hrow;  /* 4 n */
+  double *rho4;  /* 4 n (m - 1), 32-byte aligned within rho4m */
+  double *rho4m; /* the allocation */
+  double hm;     /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
+  /* The batched query's own height buckets (riw = 0: none, it uses ix):
+   * bucket j = (c - pos[0]) riw, truncated, at most rnb - 1, holds at most
+   * one position, so the interval of a height c in it is rk[j] + (rt[j] <
+   * c): rt[j] is the first position in or above bucket j and rk[j] the
+   * interval below it, rt[j] = +inf where that answer does not depend on c
+   * (no position below, or none from bucket j on). rbnd: the bounds of the
+   * intervals, -inf, pos[1], ..., pos[n - 1], +inf (interval k holds the
+   * heights in (rbnd[k], rbnd[k + 1]]). */
+  double riw;
+  size_t rnb;
+  double *rt;  /* RP_INDEX_MAX_BUCKETS_PER_POSITION n */
+  int32_t *rk; /* as many */
+  double *rbnd; /* n + 1 */
+  /* The float query's tables (classify_f_avx2): hrow and the radii (with
+   * the last height repeated, (n + 1) m) rounded to float, and lastf, the
+   * largest float at or below the last position (so that r <= lastf in
+   * float refuses exactly the floats that r <= last refuses in double). */
   float *hrowf; /* 4 n */
   float *rhopf; /* (n + 1) m */
   float lastf;
@@ -52,7 +67,10 @@ static void radial_free(void *p) {
   rtf_free(g->pos);
   rtf_free(g->rho);
   rtf_free(g->hrow);
-  rtf_free(g->rhop);
+  rtf_free(g->rho4m);
+  rtf_free(g->rt);
+  rtf_free(g->rk);
+  rtf_free(g->rbnd);
   rtf_free(g->hrowf);
   rtf_free(g->rhopf);
   rp_index_free(&g->ix);
@@ -68,15 +86,60 @@ static radial *radial_alloc(size_t n, size_t m) {
   g->rho = n <= SIZE_MAX / m ? rtf_malloc_array(n * m, sizeof(double)) : NULL;
   /* query tables at their size (radial_index never allocates) */
   g->hrow = rtf_malloc_array(4 * n, sizeof(double));
-  g->rhop = n < SIZE_MAX / m - 1 ? rtf_malloc_array((n + 1) * m, sizeof(double)) : NULL;
+  /* cells with room to align them to 32 bytes */
+  g->rho4m = n <= (SIZE_MAX / 4 - 4) / m ? rtf_malloc_array(4 * n * (m - 1) + 4, sizeof(double)) : NULL;
+  g->rt = n <= SIZE_MAX / RP_INDEX_MAX_BUCKETS_PER_POSITION
+              ? rtf_malloc_array(RP_INDEX_MAX_BUCKETS_PER_POSITION * n, sizeof(double))
+              : NULL;
+  g->rk = g->rt ? rtf_malloc_array(RP_INDEX_MAX_BUCKETS_PER_POSITION * n, sizeof(int32_t)) : NULL;
+  g->rbnd = rtf_malloc_array(n + 1, sizeof(double));
   g->hrowf = rtf_malloc_array(4 * n, sizeof(float));
-  g->rhopf = g->rhop ? rtf_malloc_array((n + 1) * m, sizeof(float)) : NULL;
-  if (!g->pos || !g->rho || !g->hrow || !g->rhop || !g->hrowf || !g->rhopf || rp_index_alloc(&g->ix, n)) {
+  g->rhopf = g->rho4m ? rtf_malloc_array((n + 1) * m, sizeof(float)) : NULL;
+  if (!g->pos || !g->rho || !g->hrow || !g->rho4m || !g->rt || !g->rk || !g->rbnd || !g->hrowf || !g->rhopf ||
+      rp_index_alloc(&g->ix, n)) {
     radial_free(g);
     return NULL;
   }
   g->cy = g->pos + n;
+  g->rho4 = (double *)(void *)(((uintptr_t)g->rho4m + 31) & ~(uintptr_t)31);
   return g;
+}
+
+/* The bucket of height c in the batched query's own buckets: the query's
+ * arithmetic (raypass_impl.h, rp_radial_q4a), so both agree. */
+static size_t radial_bucket(double c, double p0, double iw, size_t nb) {
+  const long j = (long)((c - p0) * iw);
+  return j > (long)nb - 1 ? nb - 1 : (size_t)j;
+}
+
+/* The batched query's buckets: the coarsest grid of per n buckets over the
+ * positions (per = 1, 2, 4, ... RP_INDEX_MAX_BUCKETS_PER_POSITION) at which
+ * no bucket holds two positions, or none (riw = 0, rnb = 0). A one-position
+ * table is one bucket. */
+static void radial_buckets(radial *g) {
+  const size_t n = g->n;
+  const double *pos = g->pos, p0 = pos[0], span = pos[n - 1] - p0;
+  size_t nb = 0;
+  double iw = 0;
+  if (n == 1) nb = 1;
+  for (size_t per = 1; !nb && span > 0 && per <= RP_INDEX_MAX_BUCKETS_PER_POSITION; per *= 2) {
+    const size_t tnb = per * n;
+    const double tiw = (double)tnb / span;
+    if (!isfinite(tiw) || tnb > INT32_MAX) break;
+    int two = 0;
+    for (size_t k = 1; k < n && !two; k++)
+      two = radial_bucket(pos[k], p0, tiw, tnb) == radial_bucket(pos[k - 1], p0, tiw, tnb);
+    if (!two) nb = tnb, iw = tiw;
+  }
+  g->rnb = nb;
+  g->riw = iw;
+  /* positions in buckets below j, as rp_index_build counts them */
+  for (size_t j = 0, k = 0; j < nb; j++) {
+    while (k < n && radial_bucket(pos[k], p0, iw, nb) < j) k++;
+    const int cut = k > 0 && k < n; /* else the interval is k - 1 or 0 whatever c */
+    g->rt[j] = cut ? pos[k] : INFINITY;
+    g->rk[j] = (int32_t)(k > 0 ? k - 1 : 0);
+  }
 }
 
 /* Build the query tables once the parameters are final (positions strictly
@@ -84,6 +147,7 @@ static radial *radial_alloc(size_t n, size_t m) {
 static void radial_index(radial *g) {
   const size_t n = g->n, m = g->m;
   rp_index_build(&g->ix, g->pos);
+  radial_buckets(g);
   g->hm = 0.5 * (double)(m - 1);
   for (size_t k = 0; k < n; k++) {
     const size_t k1 = k + 1 < n ? k + 1 : k;
@@ -92,11 +156,17 @@ static void radial_index(radial *g) {
     h[1] = k1 > k ? 1 / (g->pos[k1] - g->pos[k]) : 0;
     h[2] = g->cy[k];
     h[3] = g->cy[k1] - g->cy[k];
+    const double *a = g->rho + k * m, *b = g->rho + k1 * m;
+    for (size_t j = 0; j + 1 < m; j++) {
+      double *q = g->rho4 + 4 * (k * (m - 1) + j);
+      q[0] = a[j], q[1] = a[j + 1], q[2] = b[j], q[3] = b[j + 1];
+    }
+    g->rbnd[k] = k ? g->pos[k] : -INFINITY;
   }
-  memcpy(g->rhop, g->rho, n * m * sizeof(double));
-  memcpy(g->rhop + n * m, g->rho + (n - 1) * m, m * sizeof(double));
+  g->rbnd[n] = INFINITY;
   for (size_t i = 0; i < 4 * n; i++) g->hrowf[i] = (float)g->hrow[i];
-  for (size_t i = 0; i < (n + 1) * m; i++) g->rhopf[i] = (float)g->rhop[i];
+  for (size_t i = 0; i < n * m; i++) g->rhopf[i] = (float)g->rho[i];
+  for (size_t i = 0; i < m; i++) g->rhopf[n * m + i] = (float)g->rho[(n - 1) * m + i];
   const double last = g->pos[n - 1];
   float lf = (float)last;
   if ((double)lf > last) lf = nextafterf(lf, -INFINITY);
@@ -135,8 +205,8 @@ static int radial_classify(const void *p, double r, double px, double py) {
   const double a = pseudo_angle(dx, dy);
   double f;
   const size_t j = cell_of(g, a, &f);
-  const double *q = g->rhop + k * g->m + j, *q1 = q + g->m;
-  const double r0 = q[0] + f * (q[1] - q[0]), r1 = q1[0] + f * (q1[1] - q1[0]);
+  const double *q = g->rho4 + 4 * (k * (g->m - 1) + j);
+  const double r0 = q[0] + f * (q[1] - q[0]), r1 = q[2] + f * (q[3] - q[2]);
   const double rho = r0 + w * (r1 - r0);
   return dx * dx + dy * dy <= rho * rho ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
@@ -165,29 +235,32 @@ static void classify_range(const void *p, size_t a, size_t n, const double *r, c
  * masks. Multiplies and adds stay separate (no contraction): every answer
  * is radial_classify's. */
 static int fused_tables(const radial *g, rp_fused *f) {
-  if ((g->n + 1) * g->m > INT32_MAX) return 0; /* offsets are 32-bit lanes */
+  if (g->n * (g->m - 1) > INT32_MAX) return 0; /* cells are 32-bit lanes */
+  /* compare count 1: the method's own buckets; else the index's (which
+   * has one only where those exist) */
+  if (!g->rnb && g->ix.cmax < 2) return 0;
   f->kind = RP_FUSED_RADIAL;
-  f->cmax = g->ix.cmax;
+  f->cmax = g->rnb ? 1 : g->ix.cmax;
   f->p0 = g->pos[0];
   f->last = g->pos[g->n - 1];
   f->ix = &g->ix;
   f->hrow = g->hrow;
-  f->rhop = g->rhop;
+  f->rho4 = g->rho4;
+  f->rbnd = g->rbnd;
+  f->rt = g->rt;
+  f->rk = g->rk;
+  f->riw = g->riw;
+  f->rnbm1 = (int)g->rnb - 1;
   f->m = g->m;
   f->hm = g->hm;
   return 1;
 }
 
-__attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_t n,
-                                                           const double *r, const double *px,
-                                                           const double *py, uint8_t *out) {
+__attribute__((target("avx2"), always_inline)) static inline void classify_avx2_c(
+    const radial *g, const rp_q *qp, size_t n, const double *r, const double *px, const double *py, uint8_t *out,
+    const int cmax) {
   enum { CH = 64 };
-  rp_fused f;
-  if (!fused_tables(g, &f)) {
-    classify_range(g, 0, n, r, px, py, out);
-    return;
-  }
-  const rp_q Q = rp_q_of(&f);
+  const rp_q Q = *qp;
   double Wb[CH], Fb[CH], Lb[CH];
   int32_t off[CH];
   size_t i0 = 0;
@@ -196,7 +269,7 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
     for (size_t i = 0; i < nc; i += 4)
       rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i),
-                    Q.cmax, Wb + i, Fb + i, Lb + i, off + i);
+                    cmax, 0, Wb + i, Fb + i, Lb + i, off + i);
     for (size_t i = 0; i < nc; i += 4) {
       __m256d ok;
       const __m256d in = rp_radial_q4b(&Q, Wb + i, Fb + i, Lb + i, off + i, _mm256_loadu_pd(rr + i),
@@ -209,6 +282,22 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
     }
   }
   classify_range(g, i0, n, r, px, py, out);
+}
+
+/* The loop with the compare count 1 (the method's own buckets) as a
+ * constant. */
+__attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_t n, const double *r,
+                                                           const double *px, const double *py, uint8_t *out) {
+  rp_fused f;
+  if (!fused_tables(g, &f)) {
+    classify_range(g, 0, n, r, px, py, out);
+    return;
+  }
+  const rp_q Q = rp_q_of(&f);
+  if (Q.cmax == 1)
+    classify_avx2_c(g, &Q, n, r, px, py, out, 1);
+  else
+    classify_avx2_c(g, &Q, n, r, px, py, out, Q.cmax);
 }
 
 /* The float query, eight lanes of float (AVX2 and FMA). The height
