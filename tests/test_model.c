@@ -14,6 +14,7 @@
 #include "build.h"
 #include "evaluate.h"
 #include "model.h"
+#include "raypass_impl.h"
 #include "rtf.h"
 #include "tcheck.h"
 
@@ -1148,6 +1149,150 @@ START_TEST(radial_query_closed_form) {
 }
 END_TEST
 
+/* Radial layout i of radial_interval_layouts: positions, their count and
+ * the compare count the batched query is expected to run with (1: the
+ * method's own one-position buckets; more: the positions' index). */
+static const double radial_layout_pos[4][12] = {
+    {0.5, 1.25, 2, 2.75, 3.5, 4.25, 5, 5.75, 6.5, 7.25, 8, 8.75}, /* even, from above 0 */
+    {0, 0.8, 1.6, 1.8, 2, 2.05, 2.1, 2.15, 2.4, 3.2, 6.4, 9.6},  /* refined: gaps 0.05 .. 3.2 */
+    {0, 1e-4, 2, 3, 4, 5, 6, 7, 8, 9},                           /* two closer than 1 / 64 of the rest */
+    {0, 1e-5, 2e-5, 4, 8, 9}};                                   /* three */
+static const size_t radial_layout_n[4] = {12, 12, 10, 6};
+static const int radial_layout_cmax[4] = {1, 1, 2, 3};
+
+/* The radius of layout height k: 1.5 to 2.5 mm, up and down. */
+static double radial_layout_rho(size_t k) { return 1.5 + (double)((k * 7) % 5) / 4; }
+
+/* The closed form of a radial function over layout i: the radius linear in
+ * height between positions (the first below the first), found by a scan. */
+static double radial_layout_radius(int i, double r) {
+  const double *pos = radial_layout_pos[i];
+  const size_t n = radial_layout_n[i];
+  if (r <= pos[0]) return radial_layout_rho(0);
+  size_t k = 0;
+  while (k + 2 < n && r > pos[k + 1]) k++;
+  const double w = (r - pos[k]) / (pos[k + 1] - pos[k]);
+  return radial_layout_rho(k) + w * (radial_layout_rho(k + 1) - radial_layout_rho(k));
+}
+
+/* A radial function over layout i: at height k the radius
+ * radial_layout_rho(k) in every direction (9 of them), centre (0, sl r). */
+static rtf_raypass *radial_layout(int i, double sl) {
+  json_t *o = json_object(), *P = json_array(), *C = json_array(), *R = json_array();
+  for (size_t k = 0; k < radial_layout_n[i]; k++) {
+    json_array_append_new(P, json_real(radial_layout_pos[i][k]));
+    json_array_append_new(C, json_real(sl * radial_layout_pos[i][k]));
+    for (int j = 0; j < 9; j++) json_array_append_new(R, json_real(radial_layout_rho(k)));
+  }
+  json_object_set_new(o, "method", json_string("radial"));
+  json_object_set_new(o, "intersectPlaneDistance", json_real(17));
+  json_object_set_new(o, "angles", json_integer(9));
+  json_object_set_new(o, "positions", P);
+  json_object_set_new(o, "centersY", C);
+  json_object_set_new(o, "radii", R);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_from_json(o, &rp, &e) == RTF_OK, "%s", e.msg);
+  json_decref(o);
+  return rp;
+}
+
+START_TEST(radial_interval_layouts) {
+  /* The batched queries find a height's interval in one of three ways
+   * (one-position buckets; the positions' index with two compares, or
+   * with a compare count known only at run time), and by a shortcut where
+   * four queries share one: each against the closed form (a disc about
+   * (0, sl r) whose radius is linear in height between positions, the
+   * same at every direction, which the query interpolates exactly up to
+   * rounding, hence points within 1e-12 mm of the circle are not judged;
+   * a wrong interval gives another radius) and against the one-ray query, bit for
+   * bit, on heights in runs that sit on positions, an ulp either side,
+   * between them, below the first and beyond the last; then the same
+   * function in a model, the whole-model batch against rtf_model_apply
+   * ray by ray (status exactly), on rays starting at those heights. */
+  const double sl = 0.4;
+  rtf_raypass *rp = radial_layout(_i, sl);
+  {
+    rp_fused f;
+    ck_assert_msg(rp_fused_get(rp, &f), "layout %d: no fused query", _i);
+    ck_assert_msg(f.cmax == radial_layout_cmax[_i], "layout %d: compare count %d, want %d", _i, f.cmax,
+                  radial_layout_cmax[_i]);
+  }
+  const double *pos = radial_layout_pos[_i];
+  const size_t np = radial_layout_n[_i];
+  const double p0 = pos[0], last = pos[np - 1];
+  enum { N = 4003 };
+  static double r[N], px[N], py[N];
+  static uint8_t out[N];
+  rtf_rng g;
+  rtf_rng_seed(&g, 41 + (uint64_t)_i, 0);
+  for (int i = 0; i < N; i++) {
+    /* runs of 5 against groups of 4: some groups share an interval, some
+     * straddle a position */
+    const int run = i / 5, kind = run % 4;
+    const double p = pos[(size_t)run % np];
+    r[i] = kind == 0   ? p
+           : kind == 1 ? (i % 2 ? nextafter(p, -INFINITY) : nextafter(p, INFINITY))
+           : kind == 2 ? (1.05 * last + 0.1) * rtf_rng_uniform(&g)
+                       : p + 0.001 * (double)(i % 5);
+    const double ang = 2 * M_PI * rtf_rng_uniform(&g), d = 5 * sqrt(rtf_rng_uniform(&g));
+    px[i] = d * cos(ang);
+    py[i] = sl * fmax(r[i], p0) + d * sin(ang);
+    if (i % 97 == 5) r[i] = NAN;
+    if (i % 89 == 6) r[i] = -1e-3;
+  }
+  rtf_raypass_classify_batch(rp, N, r, px, py, out);
+  int seen[3] = {0};
+  for (int i = 0; i < N; i++) {
+    const int one = rtf_raypass_classify(rp, r[i], px[i], py[i]);
+    ck_assert_msg(out[i] == one, "layout %d, query %d (r %.17g, %.17g, %.17g): batch %d, one %d", _i, i, r[i],
+                  px[i], py[i], out[i], one);
+    seen[one]++;
+    if (!(r[i] >= 0 && r[i] <= last)) {
+      ck_assert_msg(one == RTF_RAYPASS_REFUSED, "layout %d, query %d (r %g): %d, want refused", _i, i, r[i], one);
+      continue;
+    }
+    const double dd = hypot(px[i], py[i] - sl * fmax(r[i], p0)) - radial_layout_radius(_i, r[i]);
+    if (fabs(dd) < 1e-12) continue;
+    ck_assert_msg(one == (dd < 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL), "layout %d, query %d (r %.17g, %g, %g): %d",
+                  _i, i, r[i], px[i], py[i], one);
+  }
+  for (int s = 0; s < 3; s++) ck_assert_msg(seen[s] > 50, "layout %d: answer %d seen %d times", _i, s, seen[s]);
+  /* in a model: rays from (0, r) at the input plane, so that r is the
+   * query's height to the bit */
+  rtf_model *m = load_ref(refs[0]);
+  rtf_raypass_free(m->wl[0].raypass);
+  m->wl[0].raypass = rp;
+  m->domain.max_height = 1.1 * last + 1;
+  m->domain.dx[0] = m->domain.dy[0] = -0.5, m->domain.dx[1] = m->domain.dy[1] = 0.5;
+  static double a[6][N], b[6][N];
+  double *ws = malloc(rtf_model_workspace_size(N) * sizeof *ws);
+  ck_assert(ws);
+  for (int i = 0; i < N; i++) {
+    a[0][i] = 0;
+    a[1][i] = fabs(r[i]);
+    a[2][i] = -m->planeoffsetinput;
+    a[3][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[4][i] = 0.3 * (rtf_rng_uniform(&g) - 0.5);
+    a[5][i] = sqrt(1 - a[3][i] * a[3][i] - a[4][i] * a[4][i]);
+  }
+  static uint8_t st[N];
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]}, ob = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_model_apply_batch(m, 0, &in, &ob, st, ws);
+  int seenm[4] = {0};
+  for (int i = 0; i < N; i++) {
+    rtf_ray ray = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
+    const int s = rtf_model_apply(m, 0, &ray, &o);
+    ck_assert_msg(st[i] == s, "layout %d, ray %d (r %.17g): batch %d, single %d", _i, i, a[1][i], st[i], s);
+    seenm[s]++;
+  }
+  ck_assert_msg(seenm[RTF_MODEL_PASS] > 50 && seenm[RTF_MODEL_VIGNETTED] > 50,
+                "layout %d: %d pass, %d vignetted", _i, seenm[RTF_MODEL_PASS], seenm[RTF_MODEL_VIGNETTED]);
+  free(ws);
+  rtf_model_free(m); /* frees rp */
+}
+END_TEST
+
 START_TEST(radial_float_rounding_rule) {
   /* Queries drawn near radial's boundary: per query a height, a direction
    * about the centre, the boundary point along it bisected through the
@@ -1228,6 +1373,7 @@ int main(void) {
   tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, NMODELS);
   tcase_add_loop_test(tc, raypass_batch_queries_equal_single, 0, NMODELS - 1); /* with a ray-pass function */
   tcase_add_test(tc, radial_query_closed_form);
+  tcase_add_loop_test(tc, radial_interval_layouts, 0, 4);
   tcase_add_test(tc, radial_float_rounding_rule);
   tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
   tcase_add_loop_test(tc, float_model_against_double, 0, 3);
