@@ -476,19 +476,15 @@ static inline int32_t rp_radial_lane1(const int32_t *rk, const double *rt, int32
   return rk[j] + (rt[j] < rc);
 }
 
-/* fold: the caller reads only inside and answerable together and passes
- * heights r >= 0 or NAN (the whole-model batch, whose r is a square root):
- * L is then made NAN where r is not answerable (NAN, or beyond the last
- * position), so that the second half's test fails there and needs no mask
- * of its own; a point that is not finite fails the test by itself (L or
- * the radius is then inf or NAN). */
-__attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
-    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, const int fold, double *Wb,
-    double *Fb, double *Lb, int32_t *off) {
-  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1), p0 = _mm256_set1_pd(f->p0),
-                last = _mm256_set1_pd(f->last), hm = _mm256_set1_pd(f->hm);
-  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const double *const hrow = f->hrow, *const bnd = f->rbnd;
+/* The first half's first part, over a chunk before the rest (so that the
+ * arithmetic below never waits on these lookups): each lane's interval to
+ * K[0..3], and *one nonzero where the four share one (where the other
+ * three lie in the first lane's interval, rbnd[k] < rc <= rbnd[k + 1]). */
+__attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(const rp_q *f, __m256d R,
+                                                                               const int cmax, int32_t *K,
+                                                                               uint8_t *one) {
+  const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
+  const double *const bnd = f->rbnd;
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
   /* the bucket of each lane as a vector (the same operations as the
    * tables were built with, so the same buckets) */
@@ -497,39 +493,59 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
                                 _mm_set1_epi32(f->rnbm1))
                 : _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
                                 _mm_set1_epi32(f->nbm1));
-  double rcl[4];
-  int32_t jl[4];
-  _mm256_storeu_pd(rcl, rc);
-  _mm_storeu_si128((__m128i *)jl, jv0);
   const int32_t *const lo = f->lo, *const rk = f->rk;
   const double *const pad = f->pad, *const rt = f->rt;
   /* the first lane's interval, from registers */
   const double rc0 = _mm256_cvtsd_f64(rc);
   const int32_t j0 = _mm_cvtsi128_si32(jv0);
   const int32_t kf = cmax == 1 ? rp_radial_lane1(rk, rt, j0, rc0) : rp_radial_lane(lo, pad, j0, rc0, cmax);
-  __m128i kv;
-  __m256d P, IG, CY, DCY;
   if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, _mm256_set1_pd(bnd[kf]), _CMP_GT_OQ),
                                        _mm256_cmp_pd(rc, _mm256_set1_pd(bnd[kf + 1]), _CMP_LE_OQ))) == 15) {
-    const double *const h = hrow + 4 * kf;
-    kv = _mm_set1_epi32(kf);
+    _mm_storeu_si128((__m128i *)K, _mm_set1_epi32(kf));
+    *one = 1;
+    return;
+  }
+  double rcl[4];
+  int32_t jl[4];
+  _mm256_storeu_pd(rcl, rc);
+  _mm_storeu_si128((__m128i *)jl, jv0);
+  int32_t k1, k2, k3;
+  if (cmax == 1) {
+    k1 = rp_radial_lane1(rk, rt, jl[1], rcl[1]);
+    k2 = rp_radial_lane1(rk, rt, jl[2], rcl[2]);
+    k3 = rp_radial_lane1(rk, rt, jl[3], rcl[3]);
+  } else {
+    k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax);
+    k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax);
+    k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
+  }
+  _mm_storeu_si128((__m128i *)K, _mm_setr_epi32(kf, k1, k2, k3));
+  *one = 0;
+}
+
+/* The rest of the first half, from the intervals K and the flag one of
+ * rp_radial_q4i. fold: the caller reads only inside and answerable
+ * together and passes heights r >= 0 or NAN (the whole-model batch, whose
+ * r is a square root): L is then made NAN where r is not answerable (NAN,
+ * or beyond the last position), so that the second half's test fails
+ * there and needs no mask of its own; a point that is not finite fails
+ * the test by itself (L or the radius is then inf or NAN). */
+__attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
+    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int32_t *K, int one, const int fold, double *Wb,
+    double *Db, double *Sb, double *Lb, int32_t *off) {
+  const __m256d zero = _mm256_setzero_pd(), onev = _mm256_set1_pd(1), p0 = _mm256_set1_pd(f->p0),
+                last = _mm256_set1_pd(f->last), hm = _mm256_set1_pd(f->hm);
+  const __m256d absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const double *const hrow = f->hrow;
+  const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
+  const __m128i kv = _mm_loadu_si128((const __m128i *)K);
+  __m256d P, IG, CY, DCY;
+  if (one) {
+    const double *const h = hrow + 4 * K[0];
     P = _mm256_set1_pd(h[0]), IG = _mm256_set1_pd(h[1]), CY = _mm256_set1_pd(h[2]), DCY = _mm256_set1_pd(h[3]);
   } else {
-    int32_t k1, k2, k3;
-    if (cmax == 1) {
-      k1 = rp_radial_lane1(rk, rt, jl[1], rcl[1]);
-      k2 = rp_radial_lane1(rk, rt, jl[2], rcl[2]);
-      k3 = rp_radial_lane1(rk, rt, jl[3], rcl[3]);
-    } else {
-      k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax);
-      k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax);
-      k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
-    }
-    /* the lanes as a vector from registers (a load of four 32-bit stores
-     * would wait for them) */
-    kv = _mm_setr_epi32(kf, k1, k2, k3);
-    const __m256d h0 = _mm256_loadu_pd(hrow + 4 * kf), h1 = _mm256_loadu_pd(hrow + 4 * k1),
-                  h2 = _mm256_loadu_pd(hrow + 4 * k2), h3 = _mm256_loadu_pd(hrow + 4 * k3);
+    const __m256d h0 = _mm256_loadu_pd(hrow + 4 * K[0]), h1 = _mm256_loadu_pd(hrow + 4 * K[1]),
+                  h2 = _mm256_loadu_pd(hrow + 4 * K[2]), h3 = _mm256_loadu_pd(hrow + 4 * K[3]);
     /* (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
     rp_transpose4(h0, h1, h2, h3, &P, &IG, &CY, &DCY);
   }
@@ -537,17 +553,35 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   const __m256d C = _mm256_add_pd(CY, _mm256_mul_pd(W, DCY));
   const __m256d dx = _mm256_and_pd(X, absmask), dy = _mm256_sub_pd(Y, C);
   const __m256d s = _mm256_add_pd(dx, _mm256_and_pd(dy, absmask));
-  const __m256d a = _mm256_and_pd(_mm256_cmp_pd(s, zero, _CMP_GT_OQ), _mm256_div_pd(dy, s));
-  const __m256d t = _mm256_mul_pd(_mm256_add_pd(a, one), hm);
-  const __m256d tc = _mm256_and_pd(_mm256_cmp_pd(t, zero, _CMP_GT_OQ), t);
-  const __m128i jv = _mm_min_epi32(_mm256_cvttpd_epi32(tc), _mm_set1_epi32((int)(f->m - 2)));
-  _mm256_storeu_pd(Fb, _mm256_sub_pd(t, _mm256_cvtepi32_pd(jv)));
+  _mm256_storeu_pd(Db, dy);
+  _mm256_storeu_pd(Sb, s);
   _mm256_storeu_pd(Wb, W);
   __m256d L = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
   if (fold) L = _mm256_or_pd(L, _mm256_cmp_pd(R, last, _CMP_NLE_UQ));
   _mm256_storeu_pd(Lb, L);
-  /* the cell (k, j): rho4 + 4 (k (m - 1) + j) */
-  _mm_storeu_si128((__m128i *)off, _mm_add_epi32(_mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m - 1)), jv));
+  /* the row of the cells of interval k: k (m - 1) */
+  _mm_storeu_si128((__m128i *)off, _mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m - 1)));
+  (void)zero, (void)onev, (void)hm;
+}
+
+/* The first half's last part, over a chunk: the pseudo-angle dy / s (the
+ * one division), the direction cell j and its fraction F (to Fb), and the
+ * cell's index k (m - 1) + j (off, which holds k (m - 1)). */
+__attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4c(const rp_q *f, const double *Db,
+                                                                               const double *Sb, double *Fb,
+                                                                               int32_t *off) {
+  const __m256d zero = _mm256_setzero_pd(), onev = _mm256_set1_pd(1), hm = _mm256_set1_pd(f->hm);
+  const __m256d dy = _mm256_loadu_pd(Db), s = _mm256_loadu_pd(Sb);
+  const __m256d a = _mm256_and_pd(_mm256_cmp_pd(s, zero, _CMP_GT_OQ), _mm256_div_pd(dy, s));
+  const __m256d t = _mm256_mul_pd(_mm256_add_pd(a, onev), hm);
+  const __m256d tc = _mm256_and_pd(_mm256_cmp_pd(t, zero, _CMP_GT_OQ), t);
+  /* the cell j = min(trunc(tc), m - 2) as a double (tc is 0 or in [0, m -
+   * 1], so this is the integer's value exactly), F = t - j from it without
+   * waiting for the conversions to integer and back */
+  const __m256d jd = _mm256_min_pd(_mm256_round_pd(tc, _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC),
+                                   _mm256_set1_pd((double)(f->m - 2)));
+  _mm256_storeu_pd(Fb, _mm256_sub_pd(t, jd));
+  _mm_storeu_si128((__m128i *)off, _mm_add_epi32(_mm_loadu_si128((const __m128i *)off), _mm256_cvttpd_epi32(jd)));
 }
 
 /* okp NULL: the first half folded the refusals into L (fold), and the
@@ -574,8 +608,12 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
 __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q4(
     const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
   double Wb[4], Fb[4], Lb[4];
-  int32_t off[4];
-  rp_radial_q4a(f, R, X, Y, cmax, 0, Wb, Fb, Lb, off);
+  int32_t off[4], K[4];
+  uint8_t one;
+  rp_radial_q4i(f, R, cmax, K, &one);
+  double Db[4], Sb[4];
+  rp_radial_q4a(f, R, X, Y, K, one, 0, Wb, Db, Sb, Lb, off);
+  rp_radial_q4c(f, Db, Sb, Fb, off);
   return rp_radial_q4b(f, Wb, Fb, Lb, off, R, X, Y, okp);
 }
 

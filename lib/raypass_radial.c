@@ -261,15 +261,18 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
     const int cmax) {
   enum { CH = 64 };
   const rp_q Q = *qp;
-  double Wb[CH], Fb[CH], Lb[CH];
-  int32_t off[CH];
+  double Wb[CH], Fb[CH], Lb[CH], Db[CH], Sb[CH];
+  int32_t off[CH], K[CH];
+  uint8_t one[CH / 4];
   size_t i0 = 0;
   for (; i0 + 4 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+    for (size_t i = 0; i < nc; i += 4) rp_radial_q4i(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i / 4);
     for (size_t i = 0; i < nc; i += 4)
-      rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i),
-                    cmax, 0, Wb + i, Fb + i, Lb + i, off + i);
+      rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i), K + i,
+                    one[i / 4], 0, Wb + i, Db + i, Sb + i, Lb + i, off + i);
+    for (size_t i = 0; i < nc; i += 4) rp_radial_q4c(&Q, Db + i, Sb + i, Fb + i, off + i);
     for (size_t i = 0; i < nc; i += 4) {
       __m256d ok;
       const __m256d in = rp_radial_q4b(&Q, Wb + i, Fb + i, Lb + i, off + i, _mm256_loadu_pd(rr + i),
