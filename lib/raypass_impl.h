@@ -449,10 +449,10 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
  * row, then as vectors the weight W, centre, pseudo-angle (the one
  * division), direction cell and its fraction F, and the squared distance L
  * from the centre, kept with each lane's cell index (32-bit lanes: the
- * method's hook checks that the cells fit). Second: each lane's four radii
- * (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]: one aligned
- * four-double load from rho4) transposed, the radius bilinear in (W, F) and
- * the test squared.
+ * method's hook checks that the cells fit). Second: each lane's cell
+ * (rho[k][j], rho[k][j + 1] - rho[k][j], and the same at height k + 1: one
+ * aligned four-double load from rho4) transposed, the radius bilinear in
+ * (W, F) and the test squared.
  *
  * The interval: with cmax 1 (the method found buckets holding at most one
  * position each, its own grid: rt, rk, riw) a bucket gives the interval in
@@ -559,14 +559,14 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   __m256d L = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
   if (fold) L = _mm256_or_pd(L, _mm256_cmp_pd(R, last, _CMP_NLE_UQ));
   _mm256_storeu_pd(Lb, L);
-  /* the row of the cells of interval k: k (m - 1) */
-  _mm_storeu_si128((__m128i *)off, _mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m - 1)));
+  /* the first double of the cells of interval k: 4 k (m - 1) */
+  _mm_storeu_si128((__m128i *)off, _mm_mullo_epi32(kv, _mm_set1_epi32(4 * ((int)f->m - 1))));
   (void)zero, (void)onev, (void)hm;
 }
 
 /* The first half's last part, over a chunk: the pseudo-angle dy / s (the
  * one division), the direction cell j and its fraction F (to Fb), and the
- * cell's index k (m - 1) + j (off, which holds k (m - 1)). */
+ * cell's first double 4 (k (m - 1) + j) (off, which holds 4 k (m - 1)). */
 __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4c(const rp_q *f, const double *Db,
                                                                                const double *Sb, double *Fb,
                                                                                int32_t *off) {
@@ -581,7 +581,8 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4c(
   const __m256d jd = _mm256_min_pd(_mm256_round_pd(tc, _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC),
                                    _mm256_set1_pd((double)(f->m - 2)));
   _mm256_storeu_pd(Fb, _mm256_sub_pd(t, jd));
-  _mm_storeu_si128((__m128i *)off, _mm_add_epi32(_mm_loadu_si128((const __m128i *)off), _mm256_cvttpd_epi32(jd)));
+  _mm_storeu_si128((__m128i *)off,
+                   _mm_add_epi32(_mm_loadu_si128((const __m128i *)off), _mm_slli_epi32(_mm256_cvttpd_epi32(jd), 2)));
 }
 
 /* okp NULL: the first half folded the refusals into L (fold), and the
@@ -590,14 +591,13 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
     const rp_q *f, const double *Wb, const double *Fb, const double *Lb, const int32_t *off,
     __m256d R, __m256d X, __m256d Y, __m256d *okp) {
   const double *const rho4 = f->rho4;
-  const __m256d v0 = _mm256_load_pd(rho4 + 4 * (size_t)off[0]), v1 = _mm256_load_pd(rho4 + 4 * (size_t)off[1]),
-                v2 = _mm256_load_pd(rho4 + 4 * (size_t)off[2]), v3 = _mm256_load_pd(rho4 + 4 * (size_t)off[3]);
-  /* (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) of rays 0..3 */
-  __m256d A0, B0, A1, B1;
-  rp_transpose4(v0, v1, v2, v3, &A0, &B0, &A1, &B1);
+  const __m256d v0 = _mm256_load_pd(rho4 + off[0]), v1 = _mm256_load_pd(rho4 + off[1]),
+                v2 = _mm256_load_pd(rho4 + off[2]), v3 = _mm256_load_pd(rho4 + off[3]);
+  /* (rho[k][j], its step to rho[k][j + 1], rho[k + 1][j], its step) of rays 0..3 */
+  __m256d A0, D0, A1, D1;
+  rp_transpose4(v0, v1, v2, v3, &A0, &D0, &A1, &D1);
   const __m256d F = _mm256_loadu_pd(Fb);
-  const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(F, _mm256_sub_pd(B0, A0))),
-                r1 = _mm256_add_pd(A1, _mm256_mul_pd(F, _mm256_sub_pd(B1, A1)));
+  const __m256d r0 = _mm256_add_pd(A0, _mm256_mul_pd(F, D0)), r1 = _mm256_add_pd(A1, _mm256_mul_pd(F, D1));
   const __m256d rho = _mm256_add_pd(r0, _mm256_mul_pd(_mm256_loadu_pd(Wb), _mm256_sub_pd(r1, r0)));
   const __m256d in = _mm256_cmp_pd(_mm256_loadu_pd(Lb), _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
   if (okp) *okp = rp_answerable4(R, X, Y, _mm256_set1_pd(f->last));

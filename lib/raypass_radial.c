@@ -31,9 +31,10 @@ typedef struct radial {
    * through ix (no bisection), then from row k of hrow, (pos[k],
    * 1 / (pos[k + 1] - pos[k]), cy[k], cy[k + 1] - cy[k]), its weight w (no
    * division) and the centre (one four-double load), and the four radii
-   * about its direction cell j, rho[k][j], rho[k][j + 1] and the same at
-   * height k + 1 (the last height repeated past the last, weight 0 there),
-   * as one aligned four-double load from cell k (m - 1) + j of rho4. */
+   * about its direction cell j, rho[k][j], rho[k][j + 1] - rho[k][j] and the
+   * same at height k + 1 (the last height repeated past the last, weight 0
+   * there), as one aligned four-double load from cell k (m - 1) + j of
+   * rho4. */
   rp_index ix;
   double *hrow;  /* 4 n */
   double *rho4;  /* 4 n (m - 1), 32-byte aligned within rho4m */
@@ -159,7 +160,7 @@ static void radial_index(radial *g) {
     const double *a = g->rho + k * m, *b = g->rho + k1 * m;
     for (size_t j = 0; j + 1 < m; j++) {
       double *q = g->rho4 + 4 * (k * (m - 1) + j);
-      q[0] = a[j], q[1] = a[j + 1], q[2] = b[j], q[3] = b[j + 1];
+      q[0] = a[j], q[1] = a[j + 1] - a[j], q[2] = b[j], q[3] = b[j + 1] - b[j];
     }
     g->rbnd[k] = k ? g->pos[k] : -INFINITY;
   }
@@ -206,7 +207,7 @@ static int radial_classify(const void *p, double r, double px, double py) {
   double f;
   const size_t j = cell_of(g, a, &f);
   const double *q = g->rho4 + 4 * (k * (g->m - 1) + j);
-  const double r0 = q[0] + f * (q[1] - q[0]), r1 = q[2] + f * (q[3] - q[2]);
+  const double r0 = q[0] + f * q[1], r1 = q[2] + f * q[3];
   const double rho = r0 + w * (r1 - r0);
   return dx * dx + dy * dy <= rho * rho ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
 }
@@ -235,7 +236,7 @@ static void classify_range(const void *p, size_t a, size_t n, const double *r, c
  * masks. Multiplies and adds stay separate (no contraction): every answer
  * is radial_classify's. */
 static int fused_tables(const radial *g, rp_fused *f) {
-  if (g->n * (g->m - 1) > INT32_MAX) return 0; /* cells are 32-bit lanes */
+  if (g->n * (g->m - 1) > INT32_MAX / 4) return 0; /* the cells' doubles are 32-bit lanes */
   /* compare count 1: the method's own buckets; else the index's (which
    * has one only where those exist) */
   if (!g->rnb && g->ix.cmax < 2) return 0;
