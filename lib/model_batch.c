@@ -237,11 +237,15 @@ static inline dom_io dom_io_of(const block *b) {
 }
 
 /* Rays i .. i + 3 to the input plane, rotated to the y axis and tested
- * against the domain (pass1_scalar's arithmetic): stores r, the rotated
- * directions, the rotation (ux, uy) and the query point (px, py); *out is
- * the lanes outside the domain, *back those not travelling forward. */
-__attribute__((target("avx2"), always_inline)) static inline void domain4(
-    const dvec *v, const dom_io *io, size_t i, __m256d *out, __m256d *back) {
+ * against the domain (pass1_scalar's arithmetic), in two stages so that the
+ * divider's chain of one quad overlaps the rest of an earlier one (a quad's
+ * own work all waits on its divisions and square root, and fills the
+ * floating-point scheduler while they run). First stage: the divisions and
+ * the square root, r stored and the point, 1 / r and 1 / dz kept in the
+ * slots ux, uy, px, py until the second stage of the same quad overwrites
+ * them. */
+__attribute__((target("avx2"), always_inline)) static inline void domain4a(const dvec *v,
+                                                                          const dom_io *io, size_t i) {
   const __m256d Dx = _mm256_loadu_pd(io->dx + i), Dy = _mm256_loadu_pd(io->dy + i),
                 Dz = _mm256_loadu_pd(io->dz + i);
   const __m256d idz = _mm256_div_pd(v->one, Dz);
@@ -249,7 +253,24 @@ __attribute__((target("avx2"), always_inline)) static inline void domain4(
   const __m256d x = _mm256_add_pd(_mm256_loadu_pd(io->ox + i), _mm256_mul_pd(t, Dx));
   const __m256d y = _mm256_add_pd(_mm256_loadu_pd(io->oy + i), _mm256_mul_pd(t, Dy));
   const __m256d rr = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
-  const __m256d ir = _mm256_div_pd(v->one, rr), on = _mm256_cmp_pd(rr, v->zero, _CMP_GT_OQ);
+  _mm256_storeu_pd(io->r + i, rr);
+  _mm256_storeu_pd(io->ux + i, x);
+  _mm256_storeu_pd(io->uy + i, y);
+  _mm256_storeu_pd(io->px + i, _mm256_div_pd(v->one, rr));
+  _mm256_storeu_pd(io->py + i, idz);
+}
+
+/* Second stage: the rotation, the domain's tests and the query point
+ * (px, py); *out is the lanes outside the domain, *back those not
+ * travelling forward. */
+__attribute__((target("avx2"), always_inline)) static inline void domain4b(
+    const dvec *v, const dom_io *io, size_t i, __m256d *out, __m256d *back) {
+  const __m256d Dx = _mm256_loadu_pd(io->dx + i), Dy = _mm256_loadu_pd(io->dy + i),
+                Dz = _mm256_loadu_pd(io->dz + i);
+  const __m256d rr = _mm256_loadu_pd(io->r + i), x = _mm256_loadu_pd(io->ux + i),
+                y = _mm256_loadu_pd(io->uy + i), ir = _mm256_loadu_pd(io->px + i),
+                idz = _mm256_loadu_pd(io->py + i);
+  const __m256d on = _mm256_cmp_pd(rr, v->zero, _CMP_GT_OQ);
   /* on the axis (1, 0): pbrt-v4's 90 degree turn, as rtf_model_input */
   const __m256d a = _mm256_blendv_pd(v->one, _mm256_mul_pd(x, ir), on);
   const __m256d bb = _mm256_and_pd(on, _mm256_mul_pd(y, ir));
@@ -263,7 +284,6 @@ __attribute__((target("avx2"), always_inline)) static inline void domain4(
   *out = o;
   *back = _mm256_cmp_pd(Dz, v->zero, _CMP_NGT_UQ);
   const __m256d aa = _mm256_mul_pd(v->pd, idz);
-  _mm256_storeu_pd(io->r + i, rr);
   _mm256_storeu_pd(io->dxr + i, dxr);
   _mm256_storeu_pd(io->dyr + i, dyr);
   _mm256_storeu_pd(io->ux + i, a);
@@ -272,23 +292,42 @@ __attribute__((target("avx2"), always_inline)) static inline void domain4(
   _mm256_storeu_pd(io->py + i, _mm256_add_pd(rr, _mm256_mul_pd(aa, dyr)));
 }
 
+/* The second stage runs this many rays behind the first: about the
+ * latency of a quad's chain of divisions and square root (some 70 cycles)
+ * over the divider's time per quad (some 18). */
+enum { DOM_LAG = 16 };
+
+/* The domain over the first n4 rays (a multiple of 4) of a block: the
+ * domain's status of each quad as pass1_avx2 stores it (bytes at pre) or
+ * as pass A keeps it (64-bit lanes at code: backward wins over refused; 0
+ * where the domain lets the ray on). */
+__attribute__((target("avx2"), always_inline)) static inline void domain_block(
+    const dvec *v, const dom_io *io, size_t n4, uint8_t *pre, double *code) {
+  const __m256d refc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_REFUSED)),
+                backc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_BACKWARD));
+  for (size_t i = 0; i < n4 + DOM_LAG; i += 4) {
+    if (i < n4) domain4a(v, io, i);
+    if (i < DOM_LAG) continue;
+    const size_t k = i - DOM_LAG;
+    if (k >= n4) break;
+    __m256d out, back;
+    domain4b(v, io, k, &out, &back);
+    const __m256d c = _mm256_blendv_pd(_mm256_and_pd(out, refc), backc, back);
+    if (code) {
+      _mm256_storeu_pd(code + k, c);
+    } else {
+      const uint32_t w = pack4(_mm256_castpd_si256(c));
+      memcpy(pre + k, &w, 4);
+    }
+  }
+}
+
 AVX2 static void pass1_avx2(const consts *c, block *b) {
-  size_t const Ln = b->n;
-  uint8_t *const Lpre = b->pre;
   const dom_io io = dom_io_of(b);
   const dvec dv = dvec_of(c);
-  size_t i = 0;
-  for (; i + 4 <= Ln; i += 4) {
-    __m256d out, back;
-    domain4(&dv, &io, i, &out, &back);
-    /* backward wins over refused */
-    const __m256i code = _mm256_blendv_epi8(
-        _mm256_and_si256(_mm256_castpd_si256(out), _mm256_set1_epi64x(RTF_MODEL_REFUSED)),
-        _mm256_set1_epi64x(RTF_MODEL_BACKWARD), _mm256_castpd_si256(back));
-    const uint32_t w = pack4(code);
-    memcpy(Lpre + i, &w, 4);
-  }
-  pass1_scalar(c, b, i);
+  const size_t n4 = b->n & ~(size_t)3;
+  domain_block(&dv, &io, n4, b->pre, NULL);
+  pass1_scalar(c, b, n4);
 }
 
 AVX2 static void pass3_avx2(block *b) {
@@ -343,21 +382,14 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   double *const Lcr = b->cr, *const Lcdx = b->cdx, *const Lcdy = b->cdy;
   const dom_io io = dom_io_of(b);
   const dvec dv = dvec_of(c);
-  const __m256d vig = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_VIGNETTED)),
-                refc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_REFUSED)),
-                backc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_BACKWARD));
+  const __m256d vig = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_VIGNETTED));
   double *const Lr = b->r, *const Lpx = b->px, *const Lpy = b->py, *const Ldxr = b->dxr,
                *const Ldyr = b->dyr, *const Lcode = b->code;
   const size_t n4 = Ln & ~(size_t)3;
   size_t i = 0, j = 0;
   /* the divisions and square root first; the query's lookups, its test
    * and the packing in loops of their own */
-  for (i = 0; i < n4; i += 4) {
-    __m256d out, back;
-    domain4(&dv, &io, i, &out, &back);
-    /* backward wins over refused; 0 where the domain lets the ray on */
-    _mm256_storeu_pd(Lcode + i, _mm256_blendv_pd(_mm256_and_pd(out, refc), backc, back));
-  }
+  domain_block(&dv, &io, n4, NULL, Lcode);
   /* the radial query's first half over the block before its second, as
    * its own batched query does */
   double Wb[BLK], Fb[BLK], Lb[BLK];
