@@ -419,95 +419,127 @@ static int heldout_room(rtf_eval_heldout *h, rtf_error *err) {
   return RTF_OK;
 }
 
-/* The held-out rays, drawn in one order and a block at a time, whose exact
- * outputs come from the tracer `tr` (then recorded into `rec` if given) or
- * from the set `play`; with a model, judged block by block into res. One
- * loop for tracing, recording and replaying, so that every way of judging
- * sees the same rays in the same blocks. Errors: RTF_ENOMEM. */
-static int heldout_loop(const heldout_key *k, const rtf_eval_options *opt, rtf_tracer *tr, rtf_eval_heldout *rec,
-                        const rtf_eval_heldout *play, const rtf_model *m,
-                        const rtf_model *use, const rtf_model_domain *d, const judge_ctx *j, const rtf_lens *lens,
-                        rtf_eval_result *res, rtf_error *err) {
+/* Where a held-out block's exact outputs come from: the tracer `tr` (then
+ * recorded into `rec` if given), or the recorded set `play`, read at its
+ * cursors (drawn rays, passing rays). */
+typedef struct heldout_source {
+  rtf_tracer *tr;
+  rtf_eval_heldout *rec;
+  const rtf_eval_heldout *play;
+  size_t cur_pass, cur_to;
+} heldout_source;
+
+/* The model judged on the held-out rays: m as given, `use` the one applied
+ * (m, or m without its domain check), the results into res. */
+typedef struct heldout_model {
+  const rtf_model *m, *use;
+  const rtf_lens *lens;
+  rtf_eval_result *res;
+} heldout_model;
+
+/* The next block of held-out rays from g, in one order for a key: from a
+ * film (points rejected beyond the clip, then a point of the input disc,
+ * uniform by area) or from the fitted box, up to EB rays (and within
+ * `left` rays from the box). With a domain d, each ray's outside flag: out
+ * of the fitted box in the frame the model rotates the ray to. */
+static void heldout_draw(const heldout_key *k, rtf_rng *g, const rtf_model_domain *d, size_t left, eblock *b) {
+  const int film = k->film;
+  const double maxh = k->box[0];
+  const double clip2 = k->film_clip_mm > 0 ? k->film_clip_mm * k->film_clip_mm : INFINITY;
+  b->n = 0;
+  while (b->n < EB && (film || b->n < left)) {
+    if (film) {
+      double fx = k->film_w_mm * (rtf_rng_uniform(g) - 0.5), fy = k->film_h_mm * (rtf_rng_uniform(g) - 0.5);
+      double px = maxh * (2 * rtf_rng_uniform(g) - 1), py = maxh * (2 * rtf_rng_uniform(g) - 1);
+      if (!(fx * fx + fy * fy <= clip2) || !(px * px + py * py <= maxh * maxh)) continue;
+      double vx = px - fx, vy = py - fy, vz = k->zin + k->film_distance_mm, l = sqrt(vx * vx + vy * vy + vz * vz);
+      rtf_ray in = {{px, py, k->zin}, {vx / l, vy / l, vz / l}};
+      if (d) {
+        double r = hypot(px, py), ux = r > 0 ? px / r : 1, uy = r > 0 ? py / r : 0;
+        double rdx = in.d[0] * uy - in.d[1] * ux, rdy = in.d[0] * ux + in.d[1] * uy;
+        b->outside[b->n] = r > d->max_height || rdx < d->dx[0] || rdx > d->dx[1] || rdy < d->dy[0] || rdy > d->dy[1];
+      }
+      ray_put(&b->in, b->n++, &in);
+      continue;
+    }
+    double h = k->box[0] * rtf_rng_uniform(g);
+    double dx = k->box[1] + (k->box[2] - k->box[1]) * rtf_rng_uniform(g);
+    double dy = k->box[3] + (k->box[4] - k->box[3]) * rtf_rng_uniform(g);
+    double q = 1 - dx * dx - dy * dy;
+    if (!(q > 0)) continue; /* not a direction: draw again (deterministic for a seed) */
+    rtf_ray in = {{0, h, k->zin}, {dx, dy, sqrt(q)}};
+    if (d) b->outside[b->n] = h > d->max_height || dx < d->dx[0] || dx > d->dx[1] || dy < d->dy[0] || dy > d->dy[1];
+    ray_put(&b->in, b->n++, &in);
+  }
+  b->in.n = b->to.n = b->n;
+}
+
+/* The exact outputs of block b and which rays the lens passes, from the
+ * source: replayed, or traced (and recorded). Errors: RTF_ENOMEM. */
+static int heldout_exact(const heldout_key *k, heldout_source *src, eblock *b, uint8_t *lens_pass, rtf_error *err) {
+  if (src->play) {
+    const rtf_eval_heldout *play = src->play;
+    for (size_t i = 0; i < b->n; i++, src->cur_pass++) {
+      lens_pass[i] = (play->pass[src->cur_pass >> 3] >> (src->cur_pass & 7)) & 1;
+      if (lens_pass[i]) {
+        const double *t = play->to + 6 * src->cur_to++;
+        b->to.ox[i] = t[0], b->to.oy[i] = t[1], b->to.oz[i] = t[2];
+        b->to.dx[i] = t[3], b->to.dy[i] = t[4], b->to.dz[i] = t[5];
+      } else {
+        b->to.ox[i] = b->to.oy[i] = b->to.oz[i] = b->to.dx[i] = b->to.dy[i] = b->to.dz[i] = 0;
+      }
+    }
+    return RTF_OK;
+  }
+  if (k->ray_by_ray)
+    for (size_t i = 0; i < b->n; i++) {
+      rtf_ray in = ray_at(&b->in, i), to;
+      b->ts[i] = (uint8_t)rtf_tracer_trace(src->tr, &in, &to, NULL);
+      ray_put(&b->to, i, &to);
+    }
+  else
+    rtf_tracer_trace_batch(src->tr, &b->in, &b->to, b->ts, NULL);
+  for (size_t i = 0; i < b->n; i++) lens_pass[i] = b->ts[i] == RTF_RAY_PASS;
+  rtf_eval_heldout *rec = src->rec;
+  if (!rec) return RTF_OK;
+  int st = heldout_room(rec, err);
+  if (st) return st;
+  for (size_t i = 0; i < b->n; i++, rec->drawn++) {
+    if (!lens_pass[i]) continue;
+    rec->pass[rec->drawn >> 3] |= (uint8_t)(1u << (rec->drawn & 7));
+    double *t = rec->to + 6 * rec->npass++;
+    t[0] = b->to.ox[i], t[1] = b->to.oy[i], t[2] = b->to.oz[i];
+    t[3] = b->to.dx[i], t[4] = b->to.dy[i], t[5] = b->to.dz[i];
+  }
+  return RTF_OK;
+}
+
+/* The held-out rays, drawn in one order and a block at a time, their exact
+ * outputs from src; with a model (hm), judged block by block into its
+ * results. One loop for tracing, recording and replaying, so that every
+ * way of judging sees the same rays in the same blocks. Errors:
+ * RTF_ENOMEM. */
+static int heldout_loop(const heldout_key *k, const rtf_eval_options *opt, heldout_source *src,
+                        const heldout_model *hm, const judge_ctx *j, rtf_error *err) {
   eblock b;
   int st = eblock_init(&b, err);
   if (st) return st;
   rtf_rng g;
   rtf_rng_seed(&g, k->seed, 0);
-  acc a = {.r = res};
+  const rtf_model *const m = hm ? hm->m : NULL;
+  acc a = {.r = hm ? hm->res : NULL};
   const int film = k->film;
-  const double maxh = k->box[0];
-  const double clip2 = k->film_clip_mm > 0 ? k->film_clip_mm * k->film_clip_mm : INFINITY;
-  size_t cur_pass = 0, cur_to = 0; /* replay cursors: drawn rays, passing rays */
   /* From a film most rays miss the lens (a phone lens passes a beam of a
    * tenth of a millimetre from each film point): there `rays` counts the
    * rays the lens passes, blocks are drawn whole until that many have, and
    * at most 1000 times as many are drawn in all. */
   size_t drawn = 0;
   for (size_t done = 0; done < k->rays && drawn < 1000 * k->rays; done += film ? 0 : b.n) {
-    b.n = 0;
-    while (b.n < EB && (film || done + b.n < k->rays)) {
-      if (film) {
-        /* A film point (rejected beyond the clip), then a point of the
-         * input disc, uniform by area. */
-        double fx = k->film_w_mm * (rtf_rng_uniform(&g) - 0.5), fy = k->film_h_mm * (rtf_rng_uniform(&g) - 0.5);
-        double px = maxh * (2 * rtf_rng_uniform(&g) - 1), py = maxh * (2 * rtf_rng_uniform(&g) - 1);
-        if (!(fx * fx + fy * fy <= clip2) || !(px * px + py * py <= maxh * maxh)) continue;
-        double vx = px - fx, vy = py - fy, vz = k->zin + k->film_distance_mm, l = sqrt(vx * vx + vy * vy + vz * vz);
-        rtf_ray in = {{px, py, k->zin}, {vx / l, vy / l, vz / l}};
-        if (m) {
-          /* Outside the fitted box, in the frame the model rotates the ray to. */
-          double r = hypot(px, py), ux = r > 0 ? px / r : 1, uy = r > 0 ? py / r : 0;
-          double rdx = in.d[0] * uy - in.d[1] * ux, rdy = in.d[0] * ux + in.d[1] * uy;
-          b.outside[b.n] = r > d->max_height || rdx < d->dx[0] || rdx > d->dx[1] || rdy < d->dy[0] || rdy > d->dy[1];
-        }
-        ray_put(&b.in, b.n++, &in);
-        continue;
-      }
-      double h = k->box[0] * rtf_rng_uniform(&g);
-      double dx = k->box[1] + (k->box[2] - k->box[1]) * rtf_rng_uniform(&g);
-      double dy = k->box[3] + (k->box[4] - k->box[3]) * rtf_rng_uniform(&g);
-      double q = 1 - dx * dx - dy * dy;
-      if (!(q > 0)) continue; /* not a direction: draw again (deterministic for a seed) */
-      rtf_ray in = {{0, h, k->zin}, {dx, dy, sqrt(q)}};
-      if (m) b.outside[b.n] = h > d->max_height || dx < d->dx[0] || dx > d->dx[1] || dy < d->dy[0] || dy > d->dy[1];
-      ray_put(&b.in, b.n++, &in);
-    }
+    heldout_draw(k, &g, m ? &j->d : NULL, k->rays - done, &b);
     /* The lens first (traced, or as recorded), then the model on the rays
      * kept (the pbrt view counts its problematic rays as it maps them). */
-    b.in.n = b.to.n = b.n;
     uint8_t lens_pass[EB];
-    if (play) {
-      for (size_t i = 0; i < b.n; i++, cur_pass++) {
-        lens_pass[i] = (play->pass[cur_pass >> 3] >> (cur_pass & 7)) & 1;
-        if (lens_pass[i]) {
-          const double *t = play->to + 6 * cur_to++;
-          b.to.ox[i] = t[0], b.to.oy[i] = t[1], b.to.oz[i] = t[2];
-          b.to.dx[i] = t[3], b.to.dy[i] = t[4], b.to.dz[i] = t[5];
-        } else {
-          b.to.ox[i] = b.to.oy[i] = b.to.oz[i] = b.to.dx[i] = b.to.dy[i] = b.to.dz[i] = 0;
-        }
-      }
-    } else {
-      if (k->ray_by_ray)
-        for (size_t i = 0; i < b.n; i++) {
-          rtf_ray in = ray_at(&b.in, i), to;
-          b.ts[i] = (uint8_t)rtf_tracer_trace(tr, &in, &to, NULL);
-          ray_put(&b.to, i, &to);
-        }
-      else
-        rtf_tracer_trace_batch(tr, &b.in, &b.to, b.ts, NULL);
-      for (size_t i = 0; i < b.n; i++) lens_pass[i] = b.ts[i] == RTF_RAY_PASS;
-      if (rec) {
-        if ((st = heldout_room(rec, err))) break;
-        for (size_t i = 0; i < b.n; i++, rec->drawn++) {
-          if (!lens_pass[i]) continue;
-          rec->pass[rec->drawn >> 3] |= (uint8_t)(1u << (rec->drawn & 7));
-          double *t = rec->to + 6 * rec->npass++;
-          t[0] = b.to.ox[i], t[1] = b.to.oy[i], t[2] = b.to.oz[i];
-          t[3] = b.to.dx[i], t[4] = b.to.dy[i], t[5] = b.to.dz[i];
-        }
-      }
-    }
+    if ((st = heldout_exact(k, src, &b, lens_pass, err))) break;
     drawn += b.n;
     if (film) {
       /* Only as many of the block as make up `rays` passing ones. */
@@ -516,13 +548,13 @@ static int heldout_loop(const heldout_key *k, const rtf_eval_options *opt, rtf_t
       b.n = keep;
     }
     if (!m) continue;
-    eblock_model(&b, use, opt, j->wi, j->pwi, res);
+    eblock_model(&b, hm->use, opt, j->wi, j->pwi, hm->res);
     eblock_f32(&b, m, opt, j->wi, lens_pass);
     for (size_t i = 0; i < b.n; i++) {
       rtf_ray mo = ray_at(&b.mo, i), to = ray_at(&b.to, i);
       /* Output z counts from each one's own scene-side vertex (a model's
        * thickness may be rounded: 75.67388 for 75.674 in the paper's file). */
-      to.o[2] += m->thickness - lens->thickness;
+      to.o[2] += m->thickness - hm->lens->thickness;
       int ms = b.ms[i];
       acc_add(&a, ms == RTF_MODEL_PASS, lens_pass[i], ms == RTF_MODEL_REFUSED, &mo, &to, b.f32[i]);
       if (b.outside[i]) acc_outside(&a, ms == RTF_MODEL_PASS, lens_pass[i], &mo, &to);
@@ -573,7 +605,8 @@ int rtf_eval_heldout_new(const rtf_model *m, const rtf_lens *lens, const rtf_eva
     rtf_free(h);
     return st;
   }
-  st = heldout_loop(&k, opt, tr, h, NULL, NULL, NULL, NULL, &j, lens, NULL, err);
+  heldout_source src = {.tr = tr, .rec = h};
+  st = heldout_loop(&k, opt, &src, NULL, &j, err);
   rtf_tracer_free(tr);
   if (st) {
     rtf_eval_heldout_free(h);
@@ -642,11 +675,15 @@ int rtf_eval_heldout_judge(const rtf_eval_heldout *h, const rtf_model *m, const 
     open.domain.dy[0] = open.domain.dy[1] = NAN;
     use = &open;
   }
-  if (h->stored) return heldout_loop(&k, opt, NULL, NULL, h, m, use, &j.d, &j, h->lens, res, err);
-  rtf_tracer *tr;
-  if ((st = rtf_tracer_new(h->lens, k.wl, &k.out, &tr, err))) return st;
-  st = heldout_loop(&k, opt, tr, NULL, NULL, m, use, &j.d, &j, h->lens, res, err);
-  rtf_tracer_free(tr);
+  const heldout_model hm = {.m = m, .use = use, .lens = h->lens, .res = res};
+  if (h->stored) {
+    heldout_source src = {.play = h};
+    return heldout_loop(&k, opt, &src, &hm, &j, err);
+  }
+  heldout_source src = {0};
+  if ((st = rtf_tracer_new(h->lens, k.wl, &k.out, &src.tr, err))) return st;
+  st = heldout_loop(&k, opt, &src, &hm, &j, err);
+  rtf_tracer_free(src.tr);
   return st;
 }
 
