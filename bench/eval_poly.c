@@ -419,7 +419,7 @@ static double at_limit(stage_ops o, const bench_limits *lim) {
  *  - for evenly spaced ellipses, a fused one-loop reference of the same work;
  * next to each stage its arithmetic at the machine's FMA, divide and square
  * root throughput measured in this run (stage_ops). */
-static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *rd,
+static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *rd, const char *order,
                         bench_limits *lim) {
   enum { BLOCK = 256, QB = 128, NV = 7 };
   if (ms->use_dz_polynomial || ms->dir) {
@@ -537,9 +537,9 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
   const stage_ops qo = query_ops(rp, ncirc);
   const double lim_passes = at_limit(PASSES_OPS, lim), lim_query = at_limit(qo, lim);
   printf("\noutside the polynomials (%s, ray-pass %s, its polynomials as generated C), ns per ray\n"
-         "of all %zu rays (%zu pass), best of 30 alternating passes; limit: the stage's arithmetic\n"
-         "at this run's %.4f ns per FMA lane, %.3f per division, %.3f per square root (%s)\n",
-         "first model", rp ? rtf_raypass_method_name(rp) : "none", n, np, lim->fma_ns, lim->div_ns,
+         "of all %zu rays %s (%zu pass), best of 30 alternating passes; limit: the stage's\n"
+         "arithmetic at this run's %.4f ns per FMA lane, %.3f per division, %.3f per square root (%s)\n",
+         "first model", rp ? rtf_raypass_method_name(rp) : "none", n, order, np, lim->fma_ns, lim->div_ns,
          lim->sqrt_ns, lim->isa);
   printf("%-56s %8s %8s\n", "stage", "ns/ray", "limit");
   printf("%-56s %8.2f\n", "whole model (rtf_model_apply_batch)", best[0]);
@@ -623,7 +623,8 @@ static void bench_compiled(const char *path, rtf_poly_batch_fn gen, const rtf_ra
 /* Whole models in double and in float (rtf_model_apply_batch_f), built-in
  * evaluator, alternating; the float results' distance from the double ones
  * as a sanity figure (rtf eval judges float against the exact lens). */
-static void bench_float(rtf_model *const mm[2], const char *const names[2], const rtf_raydata *rd) {
+static void bench_float(rtf_model *const mm[2], const char *const names[2], const rtf_raydata *rd,
+                        const char *order) {
   enum { BLOCK = 256 };
   const size_t n = rd->n;
   const rtf_raybatch *in = &rd->in;
@@ -637,7 +638,7 @@ static void bench_float(rtf_model *const mm[2], const char *const names[2], cons
     for (size_t i = 0; i < n; i++) fa[k][i] = (float)src[k][i];
   }
   printf("\nwhole models in double and in float (rtf_model_apply_batch_f), built-in evaluator, "
-         "best of 30 alternating passes\n");
+         "rays %s,\nbest of 30 alternating passes\n", order);
   printf("%-40s %10s %10s %8s %10s %12s\n", "model", "double ns", "float ns", "speedup",
          "agree %", "max dpos mm");
   for (int w = 0; w < 2; w++) {
@@ -744,11 +745,37 @@ static void bench_whole(const char *path, const char *dense_path, const char *le
     printf("%-40s %12zu %10.1f %10.2f\n", names[w], rtf_model_ops_per_ray(mm[w], 0), best[3 + w],
            best[2] / best[3 + w]);
   printf("dense / model: time %.2f\n", best[4] / best[3]);
-  bench_floor(ms, fn[0], rd, &LIM);
+  /* The plan's rays come a height at a time, so that four neighbours
+   * nearly always share a height interval of the ray-pass function (its
+   * shortcut); a renderer's come from pixels through points all over the
+   * pupil. The tables again with the rays in a random order: the case
+   * where no two neighbours share. */
+  rtf_raydata shuffled = *rd;
+  double *sh[6];
+  const double *src[6] = {in->ox, in->oy, in->oz, in->dx, in->dy, in->dz};
+  for (int k = 0; k < 6; k++) {
+    sh[k] = malloc(n * sizeof(double));
+    memcpy(sh[k], src[k], n * sizeof(double));
+  }
+  rtf_rng g;
+  rtf_rng_seed(&g, 7, 0);
+  for (size_t i = n; i > 1; i--) {
+    size_t k = (size_t)(rtf_rng_uniform(&g) * (double)i);
+    k = k < i ? k : i - 1;
+    for (int a = 0; a < 6; a++) {
+      double t = sh[a][i - 1];
+      sh[a][i - 1] = sh[a][k], sh[a][k] = t;
+    }
+  }
+  shuffled.in = (rtf_raybatch){n, sh[0], sh[1], sh[2], sh[3], sh[4], sh[5]};
+  bench_floor(ms, fn[0], rd, "in the plan's order", &LIM);
+  bench_floor(ms, fn[0], &shuffled, "in a random order", &LIM);
   bench_compiled(path, fn[0], rd);
   for (int w = 0; w < 2; w++)
     if (rtf_model_set_poly_fn(mm[w], 0, NULL, &e)) die(&e);
-  bench_float(mm, names, rd);
+  bench_float(mm, names, rd, "in the plan's order");
+  bench_float(mm, names, &shuffled, "in a random order");
+  for (int k = 0; k < 6; k++) free(sh[k]);
   dlclose(handle);
   for (int k = 0; k < 6; k++) free(b[k]);
   free(ws);
