@@ -248,6 +248,15 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
                                                                 const float *r, const float *px,
                                                                 const float *py, uint8_t *out);
+/* Float row k at height rc: (rx, ry, cx, cy), w + (float)(rc - pad[k]) w'
+ * as one fused operation. */
+__attribute__((target("avx2,fma"), always_inline)) static inline __m128 lane_f(const float *rowf,
+                                                                            const double *pad, size_t k,
+                                                                            double rc) {
+  const float *w = rowf + 8 * k;
+  return _mm_fmadd_ps(_mm_set1_ps((float)(rc - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
+}
+
 /* The lanes' compares unrolled: the compare count as a constant where it
  * is one or two (evenly spaced heights). */
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f_avx2_c(
@@ -282,12 +291,17 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
       CX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[6]), _mm256_set1_ps(w[2]));
       CY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[7]), _mm256_set1_ps(w[3]));
     } else {
+    /* written out lane by lane (as a loop the compiler keeps it one);
+     * the first lane's interval is the one found above */
     __m128 v[8];
-    for (int l = 0; l < 8; l++) {
-      const size_t k = rp_bucket_end(lo, pad, jl[l], rcl[l], cmax);
-      const float *w = rowf + 8 * k;
-      v[l] = _mm_fmadd_ps(_mm_set1_ps((float)(rcl[l] - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
-    }
+    v[0] = lane_f(rowf, pad, kf, rcl[0]);
+    v[1] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[1], rcl[1], cmax), rcl[1]);
+    v[2] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[2], rcl[2], cmax), rcl[2]);
+    v[3] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[3], rcl[3], cmax), rcl[3]);
+    v[4] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[4], rcl[4], cmax), rcl[4]);
+    v[5] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[5], rcl[5], cmax), rcl[5]);
+    v[6] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[6], rcl[6], cmax), rcl[6]);
+    v[7] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[7], rcl[7], cmax), rcl[7]);
     rp_transpose8x4f(v, &RX, &RY, &CX, &CY);
     }
     const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
