@@ -396,7 +396,8 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   int32_t offb[BLK], Kb[BLK];
   uint8_t oneb[BLK / 4];
   if (kind == RP_FUSED_RADIAL) {
-    for (i = 0; i < n4; i += 4) rp_radial_q4i(q, _mm256_loadu_pd(Lr + i), cmax, Kb + i, oneb + i / 4);
+    rp_radial_run run = rp_radial_run0();
+    for (i = 0; i < n4; i += 4) rp_radial_q4i(q, _mm256_loadu_pd(Lr + i), cmax, Kb + i, oneb + i / 4, &run);
     for (i = 0; i < n4; i += 4)
       rp_radial_q4a(q, _mm256_loadu_pd(Lr + i), _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), Kb + i,
                     oneb[i / 4], 1, Wb + i, Db + i, Sb + i, Lb + i, offb + i);

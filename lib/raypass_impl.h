@@ -476,16 +476,36 @@ static inline int32_t rp_radial_lane1(const int32_t *rk, const double *rt, int32
   return rk[j] + (rt[j] < rc);
 }
 
+/* The last interval that four queries shared, as its bounds (rbnd[k],
+ * rbnd[k + 1]] and k: the next four, in a chunk of rays of one film point
+ * or of neighbouring pixels, mostly lie in it too. None at first. */
+typedef struct rp_radial_run {
+  __m256d lo, hi;
+  int32_t k;
+} rp_radial_run;
+
+__attribute__((target("avx2"), always_inline)) static inline rp_radial_run rp_radial_run0(void) {
+  const rp_radial_run r = {_mm256_set1_pd(INFINITY), _mm256_set1_pd(-INFINITY), 0};
+  return r;
+}
+
 /* The first half's first part, over a chunk before the rest (so that the
  * arithmetic below never waits on these lookups): each lane's interval to
- * K[0..3], and *one nonzero where the four share one (where the other
- * three lie in the first lane's interval, rbnd[k] < rc <= rbnd[k + 1]). */
+ * K[0..3], and *one nonzero where the four share one: where they lie in
+ * run's interval, else where the other three lie in the first lane's
+ * (rbnd[k] < rc <= rbnd[k + 1]), which then becomes run's. */
 __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(const rp_q *f, __m256d R,
                                                                                const int cmax, int32_t *K,
-                                                                               uint8_t *one) {
+                                                                               uint8_t *one, rp_radial_run *run) {
   const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
   const double *const bnd = f->rbnd;
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
+  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc, run->hi, _CMP_LE_OQ))) ==
+      15) {
+    _mm_storeu_si128((__m128i *)K, _mm_set1_epi32(run->k));
+    *one = 1;
+    return;
+  }
   /* the bucket of each lane as a vector (the same operations as the
    * tables were built with, so the same buckets) */
   const __m128i jv0 =
@@ -499,10 +519,12 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(
   const double rc0 = _mm256_cvtsd_f64(rc);
   const int32_t j0 = _mm_cvtsi128_si32(jv0);
   const int32_t kf = cmax == 1 ? rp_radial_lane1(rk, rt, j0, rc0) : rp_radial_lane(lo, pad, j0, rc0, cmax);
-  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, _mm256_set1_pd(bnd[kf]), _CMP_GT_OQ),
-                                       _mm256_cmp_pd(rc, _mm256_set1_pd(bnd[kf + 1]), _CMP_LE_OQ))) == 15) {
+  const __m256d blo = _mm256_set1_pd(bnd[kf]), bhi = _mm256_set1_pd(bnd[kf + 1]);
+  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, blo, _CMP_GT_OQ), _mm256_cmp_pd(rc, bhi, _CMP_LE_OQ))) ==
+      15) {
     _mm_storeu_si128((__m128i *)K, _mm_set1_epi32(kf));
     *one = 1;
+    run->lo = blo, run->hi = bhi, run->k = kf;
     return;
   }
   double rcl[4];
@@ -610,7 +632,8 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
   double Wb[4], Fb[4], Lb[4];
   int32_t off[4], K[4];
   uint8_t one;
-  rp_radial_q4i(f, R, cmax, K, &one);
+  rp_radial_run run = rp_radial_run0();
+  rp_radial_q4i(f, R, cmax, K, &one, &run);
   double Db[4], Sb[4];
   rp_radial_q4a(f, R, X, Y, K, one, 0, Wb, Db, Sb, Lb, off);
   rp_radial_q4c(f, Db, Sb, Fb, off);

@@ -269,7 +269,8 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
   for (; i0 + 4 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-    for (size_t i = 0; i < nc; i += 4) rp_radial_q4i(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i / 4);
+    rp_radial_run run = rp_radial_run0();
+    for (size_t i = 0; i < nc; i += 4) rp_radial_q4i(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i / 4, &run);
     for (size_t i = 0; i < nc; i += 4)
       rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i), K + i,
                     one[i / 4], 0, Wb + i, Db + i, Sb + i, Lb + i, off + i);
