@@ -50,8 +50,9 @@ typedef struct radial {
    * heights in (rbnd[k], rbnd[k + 1]]). */
   double riw;
   size_t rnb;
-  double *rt;  /* RP_INDEX_MAX_BUCKETS_PER_POSITION n */
-  int32_t *rk; /* as many */
+  double *rt;  /* rnb (radial_buckets allocates them, the one table that
+                * depends on the positions in size) */
+  int32_t *rk; /* rnb */
   double *rbnd; /* n + 1 */
   /* The float query's tables (classify_f_avx2): hrow and the radii (with
    * the last height repeated, (n + 1) m) rounded to float, and lastf, the
@@ -85,18 +86,15 @@ static radial *radial_alloc(size_t n, size_t m) {
   g->m = m;
   g->pos = rtf_malloc_array(2 * n, sizeof(double));
   g->rho = n <= SIZE_MAX / m ? rtf_malloc_array(n * m, sizeof(double)) : NULL;
-  /* query tables at their size (radial_index never allocates) */
+  /* query tables at their size (radial_index allocates only the buckets,
+   * whose count depends on the positions) */
   g->hrow = rtf_malloc_array(4 * n, sizeof(double));
   /* cells with room to align them to 32 bytes */
   g->rho4m = n <= (SIZE_MAX / 4 - 4) / m ? rtf_malloc_array(4 * n * (m - 1) + 4, sizeof(double)) : NULL;
-  g->rt = n <= SIZE_MAX / RP_INDEX_MAX_BUCKETS_PER_POSITION
-              ? rtf_malloc_array(RP_INDEX_MAX_BUCKETS_PER_POSITION * n, sizeof(double))
-              : NULL;
-  g->rk = g->rt ? rtf_malloc_array(RP_INDEX_MAX_BUCKETS_PER_POSITION * n, sizeof(int32_t)) : NULL;
   g->rbnd = rtf_malloc_array(n + 1, sizeof(double));
   g->hrowf = rtf_malloc_array(4 * n, sizeof(float));
   g->rhopf = g->rho4m ? rtf_malloc_array((n + 1) * m, sizeof(float)) : NULL;
-  if (!g->pos || !g->rho || !g->hrow || !g->rho4m || !g->rt || !g->rk || !g->rbnd || !g->hrowf || !g->rhopf ||
+  if (!g->pos || !g->rho || !g->hrow || !g->rho4m || !g->rbnd || !g->hrowf || !g->rhopf ||
       rp_index_alloc(&g->ix, n)) {
     radial_free(g);
     return NULL;
@@ -116,8 +114,8 @@ static size_t radial_bucket(double c, double p0, double iw, size_t nb) {
 /* The batched query's buckets: the coarsest grid of per n buckets over the
  * positions (per = 1, 2, 4, ... RP_INDEX_MAX_BUCKETS_PER_POSITION) at which
  * no bucket holds two positions, or none (riw = 0, rnb = 0). A one-position
- * table is one bucket. */
-static void radial_buckets(radial *g) {
+ * table is one bucket. RTF_OK, or RTF_ENOMEM (then none). */
+static int radial_buckets(radial *g) {
   const size_t n = g->n;
   const double *pos = g->pos, p0 = pos[0], span = pos[n - 1] - p0;
   size_t nb = 0;
@@ -132,6 +130,14 @@ static void radial_buckets(radial *g) {
       two = radial_bucket(pos[k], p0, tiw, tnb) == radial_bucket(pos[k - 1], p0, tiw, tnb);
     if (!two) nb = tnb, iw = tiw;
   }
+  g->rnb = 0;
+  g->riw = 0;
+  rtf_free(g->rt), rtf_free(g->rk);
+  g->rt = NULL, g->rk = NULL;
+  if (!nb) return RTF_OK;
+  g->rt = rtf_malloc_array(nb, sizeof(double));
+  g->rk = rtf_malloc_array(nb, sizeof(int32_t));
+  if (!g->rt || !g->rk) return RTF_ENOMEM;
   g->rnb = nb;
   g->riw = iw;
   /* positions in buckets below j, as rp_index_build counts them */
@@ -141,14 +147,15 @@ static void radial_buckets(radial *g) {
     g->rt[j] = cut ? pos[k] : INFINITY;
     g->rk[j] = (int32_t)(k > 0 ? k - 1 : 0);
   }
+  return RTF_OK;
 }
 
 /* Build the query tables once the parameters are final (positions strictly
- * increasing, m >= 2). */
-static void radial_index(radial *g) {
+ * increasing, m >= 2): RTF_OK, or RTF_ENOMEM (the buckets). */
+static int radial_index(radial *g) {
   const size_t n = g->n, m = g->m;
   rp_index_build(&g->ix, g->pos);
-  radial_buckets(g);
+  if (radial_buckets(g)) return RTF_ENOMEM;
   g->hm = 0.5 * (double)(m - 1);
   for (size_t k = 0; k < n; k++) {
     const size_t k1 = k + 1 < n ? k + 1 : k;
@@ -172,6 +179,7 @@ static void radial_index(radial *g) {
   float lf = (float)last;
   if ((double)lf > last) lf = nextafterf(lf, -INFINITY);
   g->lastf = lf;
+  return RTF_OK;
 }
 
 static inline double pseudo_angle(double dx, double dy) {
@@ -671,7 +679,10 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
     resample(p, np, m, rho);
   }
   rtf_free(p), rtf_free(f), rtf_free(e), rtf_free(dk);
-  radial_index(g);
+  if (radial_index(g)) {
+    radial_free(g);
+    return rtf_error_set(err, RTF_ENOMEM, "radial: out of memory (%zu heights)", nh);
+  }
   *state = g;
   return RTF_OK;
 }
@@ -718,7 +729,10 @@ static int radial_from_json(const json_t *obj, void **state, rtf_error *err) {
     radial_free(g);
     return st;
   }
-  radial_index(g);
+  if (radial_index(g)) {
+    radial_free(g);
+    return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory (radial, %zu heights)", n);
+  }
   *state = g;
   return RTF_OK;
 }

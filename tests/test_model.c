@@ -11,6 +11,7 @@
 #include <dirent.h>
 #include <unistd.h>
 
+#include "alloc.h"
 #include "build.h"
 #include "evaluate.h"
 #include "model.h"
@@ -1293,6 +1294,42 @@ START_TEST(radial_interval_layouts) {
 }
 END_TEST
 
+START_TEST(radial_allocation_failures_are_clean) {
+  /* A radial function read from JSON with the N-th allocation failing, for
+   * every N until it succeeds: RTF_ENOMEM and nothing left behind (the
+   * sanitizer build checks for leaks), or a function whose batched query
+   * answers as the one-ray query. Layout 1 takes the method's own buckets,
+   * the last tables it allocates. */
+  rtf_raypass *ref = radial_layout(1, 0.4);
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(ref, &o, &e) == RTF_OK, "%s", e.msg);
+  int ok = 0, nomem = 0;
+  for (long n = 0; n < 1000 && !ok; n++) {
+    rtf_raypass *rp = NULL;
+    rtf_alloc_fail_after(n);
+    const int st = rtf_raypass_from_json(o, &rp, &e);
+    rtf_alloc_fail_after(-1);
+    if (st != RTF_OK) {
+      ck_assert_msg(st == RTF_ENOMEM && !rp, "allocation %ld: status %d (%s)", n, st, e.msg);
+      nomem++;
+      continue;
+    }
+    ok = 1;
+    enum { N = 37 };
+    double r[N], px[N], py[N];
+    uint8_t out[N];
+    for (int i = 0; i < N; i++) r[i] = 0.27 * i, px[i] = 0.1 * (i % 7), py[i] = 0.4 * r[i] + 0.2 * (i % 5) - 0.4;
+    rtf_raypass_classify_batch(rp, N, r, px, py, out);
+    for (int i = 0; i < N; i++) ck_assert_int_eq(out[i], rtf_raypass_classify(ref, r[i], px[i], py[i]));
+    rtf_raypass_free(rp);
+  }
+  ck_assert_msg(ok && nomem > 5, "never read (%d failures)", nomem);
+  json_decref(o);
+  rtf_raypass_free(ref);
+}
+END_TEST
+
 START_TEST(radial_float_rounding_rule) {
   /* Queries drawn near radial's boundary: per query a height, a direction
    * about the centre, the boundary point along it bisected through the
@@ -1374,6 +1411,7 @@ int main(void) {
   tcase_add_loop_test(tc, raypass_batch_queries_equal_single, 0, NMODELS - 1); /* with a ray-pass function */
   tcase_add_test(tc, radial_query_closed_form);
   tcase_add_loop_test(tc, radial_interval_layouts, 0, 4);
+  tcase_add_test(tc, radial_allocation_failures_are_clean);
   tcase_add_test(tc, radial_float_rounding_rule);
   tcase_add_test(tc, compiled_polynomials_cached_and_fallback);
   tcase_add_loop_test(tc, float_model_against_double, 0, 3);
