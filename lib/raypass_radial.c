@@ -348,9 +348,65 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
 /* In two halves over a chunk, as the double query (no step then waits on
  * the whole chain of a query): first the interval, weight, centre,
  * pseudo-angle and cell (to Wb, Fb, Lb, off), then the radii and the test. */
+/* The eight lanes' intervals from the method's own buckets (raypass_impl.h,
+ * rp_radial_q4i, on the widened heights: the same intervals): run's
+ * interval where all eight lie in it, else the first lane's where all
+ * eight lie in that (which becomes run's), and then *k is it and 1 is
+ * returned; else each lane's interval to kl, and 0. */
+__attribute__((target("avx2"), always_inline)) static inline int interval8f_own(const radial *g, __m256 R,
+                                                                               rp_radial_run *run, int32_t *k,
+                                                                               int32_t kl[8]) {
+  const __m256d p0 = _mm256_set1_pd(g->pos[0]), last = _mm256_set1_pd(g->pos[g->n - 1]);
+  const __m256d rc0 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(R)), p0), last),
+                rc1 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(R, 1)), p0), last);
+#define IN8(lo, hi)                                                                                              \
+  (_mm256_movemask_pd(_mm256_and_pd(                                                                         \
+       _mm256_and_pd(_mm256_cmp_pd(rc0, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc0, hi, _CMP_LE_OQ)),                \
+       _mm256_and_pd(_mm256_cmp_pd(rc1, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc1, hi, _CMP_LE_OQ)))) == 15)
+  if (IN8(run->lo, run->hi)) {
+    *k = run->k;
+    return 1;
+  }
+  const double *const rt = g->rt;
+  const int32_t *const rk = g->rk;
+  const double r0 = _mm256_cvtsd_f64(rc0), riw = g->riw;
+  /* the bucket as the vectors below find it (the conversion truncates) */
+  int32_t j0 = (int32_t)((r0 - g->pos[0]) * riw);
+  j0 = j0 < (int32_t)g->rnb - 1 ? j0 : (int32_t)g->rnb - 1;
+  const int32_t kf = rp_radial_lane1(rk, rt, j0, r0);
+  const __m256d blo = _mm256_set1_pd(g->rbnd[kf]), bhi = _mm256_set1_pd(g->rbnd[kf + 1]);
+  if (IN8(blo, bhi)) {
+    run->lo = blo, run->hi = bhi, run->k = kf;
+    *k = kf;
+    return 1;
+  }
+#undef IN8
+  const __m256d iw = _mm256_set1_pd(riw);
+  const __m128i nb1 = _mm_set1_epi32((int)g->rnb - 1);
+  double rcl[8];
+  int32_t jl[8];
+  _mm256_storeu_pd(rcl, rc0);
+  _mm256_storeu_pd(rcl + 4, rc1);
+  _mm_storeu_si128((__m128i *)jl, _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc0, p0), iw)), nb1));
+  _mm_storeu_si128((__m128i *)(jl + 4),
+                   _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc1, p0), iw)), nb1));
+  kl[0] = kf;
+  /* written out lane by lane: as a loop GCC kept it one */
+  kl[1] = rp_radial_lane1(rk, rt, jl[1], rcl[1]);
+  kl[2] = rp_radial_lane1(rk, rt, jl[2], rcl[2]);
+  kl[3] = rp_radial_lane1(rk, rt, jl[3], rcl[3]);
+  kl[4] = rp_radial_lane1(rk, rt, jl[4], rcl[4]);
+  kl[5] = rp_radial_lane1(rk, rt, jl[5], rcl[5]);
+  kl[6] = rp_radial_lane1(rk, rt, jl[6], rcl[6]);
+  kl[7] = rp_radial_lane1(rk, rt, jl[7], rcl[7]);
+  return 0;
+}
+
+/* cmax 0: the intervals from the method's own buckets (interval8f_own,
+ * with run), else from the index with cmax compares. */
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
-    const radial *g, const float *r, const float *px, const float *py, const int cmax, float *Wb, float *Fb,
-    float *Lb, int32_t *off) {
+    const radial *g, const float *r, const float *px, const float *py, const int cmax, rp_radial_run *run,
+    float *Wb, float *Fb, float *Lb, int32_t *off) {
   const rp_ivc ivc = rp_ivc_of(&g->ix);
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), hm = _mm256_set1_ps((float)g->hm),
                p0f = _mm256_set1_ps(g->hrowf[0]);
@@ -367,7 +423,19 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   size_t kf;
   __m256i kv;
   __m256 P, IG, CY, DCY;
-  if (rp_interval8f(&g->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
+  if (cmax == 0) {
+    int32_t k, kl[8];
+    if (interval8f_own(g, R, run, &k, kl)) {
+      const float *const h = hrowf + 4 * k;
+      kv = _mm256_set1_epi32(k);
+      P = _mm256_set1_ps(h[0]), IG = _mm256_set1_ps(h[1]), CY = _mm256_set1_ps(h[2]), DCY = _mm256_set1_ps(h[3]);
+    } else {
+      kv = _mm256_loadu_si256((const __m256i *)kl);
+      __m128 v[8];
+      for (int l = 0; l < 8; l++) v[l] = _mm_loadu_ps(hrowf + 4 * kl[l]);
+      rp_transpose8x4f(v, &P, &IG, &CY, &DCY);
+    }
+  } else if (rp_interval8f(&g->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
     /* the eight share the first lane's interval: its row broadcast */
     const int32_t k = (int32_t)(kf - (kf > 0));
     const float *const h = hrowf + 4 * k;
@@ -443,11 +511,13 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   enum { CH = 64 };
   float Wb[CH], Fb[CH], Lb[CH];
   int32_t off[CH];
+  rp_radial_run run = rp_radial_run0();
   size_t i0 = 0;
   for (; i0 + 8 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-    for (size_t i = 0; i < nc; i += 8) classify_f8a(g, rr + i, xx + i, yy + i, cmax, Wb + i, Fb + i, Lb + i, off + i);
+    for (size_t i = 0; i < nc; i += 8)
+      classify_f8a(g, rr + i, xx + i, yy + i, cmax, &run, Wb + i, Fb + i, Lb + i, off + i);
     for (size_t i = 0; i < nc; i += 8) classify_f8b(g, Wb + i, Fb + i, Lb + i, off + i, rr + i, xx + i, yy + i, out + i0 + i);
     if (nc < CH) {
       i0 += nc;
@@ -460,19 +530,21 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
-    classify_f8a(g, tr, tx, ty, cmax, Wb, Fb, Lb, off);
+    classify_f8a(g, tr, tx, ty, cmax, &run, Wb, Fb, Lb, off);
     classify_f8b(g, Wb, Fb, Lb, off, tr, tx, ty, to);
     memcpy(out + i0, to, n - i0);
   }
 }
 
-/* The compares unrolled where their count is one or two (evenly spaced
- * heights). */
+/* The method's own buckets where it has them, else the index's compares
+ * unrolled where their count is one or two (evenly spaced heights). */
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const void *p, size_t n, const float *r,
                                                                 const float *px, const float *py,
                                                                 uint8_t *out) {
   const radial *g = p;
-  if (g->ix.cmax == 1)
+  if (g->rnb)
+    classify_f_avx2_c(g, n, r, px, py, out, 0);
+  else if (g->ix.cmax == 1)
     classify_f_avx2_c(g, n, r, px, py, out, 1);
   else if (g->ix.cmax == 2)
     classify_f_avx2_c(g, n, r, px, py, out, 2);

@@ -1259,6 +1259,25 @@ START_TEST(radial_interval_layouts) {
                   _i, i, r[i], px[i], py[i], one);
   }
   for (int s = 0; s < 3; s++) ck_assert_msg(seen[s] > 50, "layout %d: answer %d seen %d times", _i, s, seen[s]);
+  /* the float query on the same heights (which finds its intervals as the
+   * double query does for the widened heights): within the rounding rule
+   * of raypass.h, and the batch's answer that of each query asked alone */
+  {
+    static float fr[N], fx[N], fy[N];
+    static uint8_t fo[N];
+    for (int i = 0; i < N; i++) fr[i] = (float)r[i], fx[i] = (float)px[i], fy[i] = (float)py[i];
+    rtf_raypass_classify_batch_f(rp, N, fr, fx, fy, fo);
+    const double tmax = radial_table_max(rp);
+    for (int i = 0; i < N; i++) {
+      uint8_t one;
+      rtf_raypass_classify_batch_f(rp, 1, fr + i, fx + i, fy + i, &one);
+      ck_assert_msg(fo[i] == one, "layout %d, float query %d (r %.9g): batch %d, alone %d", _i, i, (double)fr[i],
+                    fo[i], one);
+      ck_assert_msg(radial_float_within_rule(rp, tmax, fr[i], fx[i], fy[i], fo[i]),
+                    "layout %d, float query %d (r %.9g, %.9g, %.9g): float %d, double %d", _i, i, (double)fr[i],
+                    (double)fx[i], (double)fy[i], fo[i], rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    }
+  }
   /* in a model: rays from (0, r) at the input plane, so that r is the
    * query's height to the bit */
   rtf_model *m = load_ref(refs[0]);
