@@ -394,13 +394,13 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
    * its own batched query does */
   double Wb[BLK], Fb[BLK], Lb[BLK], Db[BLK], Sb[BLK];
   int32_t offb[BLK], Kb[BLK];
-  uint8_t oneb[BLK / 4];
+  uint8_t oneb[BLK]; /* per four rays, at the first's index */
   if (kind == RP_FUSED_RADIAL) {
     rp_radial_run run = rp_radial_run0();
-    for (i = 0; i < n4; i += 4) rp_radial_q4i(q, _mm256_loadu_pd(Lr + i), cmax, Kb + i, oneb + i / 4, &run);
+    for (i = 0; i < n4; i += 4) rp_radial_q4i(q, _mm256_loadu_pd(Lr + i), cmax, Kb + i, oneb + i, &run);
     for (i = 0; i < n4; i += 4)
       rp_radial_q4a(q, _mm256_loadu_pd(Lr + i), _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), Kb + i,
-                    oneb[i / 4], 1, Wb + i, Db + i, Sb + i, Lb + i, offb + i);
+                    oneb[i], 1, Wb + i, Db + i, Sb + i, Lb + i, offb + i);
     for (i = 0; i < n4; i += 4) rp_radial_q4c(q, Db + i, Sb + i, Fb + i, offb + i);
   }
   /* and the ellipses' rows at the rays' heights (rx, ry, cx, cy: 16

@@ -481,11 +481,12 @@ static inline int32_t rp_radial_lane1(const int32_t *rk, const double *rt, int32
  * or of neighbouring pixels, mostly lie in it too. None at first. */
 typedef struct rp_radial_run {
   __m256d lo, hi;
+  __m128i kv; /* k in every lane */
   int32_t k;
 } rp_radial_run;
 
 __attribute__((target("avx2"), always_inline)) static inline rp_radial_run rp_radial_run0(void) {
-  const rp_radial_run r = {_mm256_set1_pd(INFINITY), _mm256_set1_pd(-INFINITY), 0};
+  const rp_radial_run r = {_mm256_set1_pd(INFINITY), _mm256_set1_pd(-INFINITY), _mm_setzero_si128(), 0};
   return r;
 }
 
@@ -502,7 +503,7 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
   if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc, run->hi, _CMP_LE_OQ))) ==
       15) {
-    _mm_storeu_si128((__m128i *)K, _mm_set1_epi32(run->k));
+    _mm_storeu_si128((__m128i *)K, run->kv);
     *one = 1;
     return;
   }
@@ -522,9 +523,10 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(
   const __m256d blo = _mm256_set1_pd(bnd[kf]), bhi = _mm256_set1_pd(bnd[kf + 1]);
   if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, blo, _CMP_GT_OQ), _mm256_cmp_pd(rc, bhi, _CMP_LE_OQ))) ==
       15) {
-    _mm_storeu_si128((__m128i *)K, _mm_set1_epi32(kf));
+    const __m128i kv = _mm_set1_epi32(kf);
+    _mm_storeu_si128((__m128i *)K, kv);
     *one = 1;
-    run->lo = blo, run->hi = bhi, run->k = kf;
+    run->lo = blo, run->hi = bhi, run->kv = kv, run->k = kf;
     return;
   }
   double rcl[4];

@@ -272,16 +272,16 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
   const rp_q Q = *qp;
   double Wb[CH], Fb[CH], Lb[CH], Db[CH], Sb[CH];
   int32_t off[CH], K[CH];
-  uint8_t one[CH / 4];
+  uint8_t one[CH]; /* per four queries, at the first's index */
   size_t i0 = 0;
   for (; i0 + 4 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
     rp_radial_run run = rp_radial_run0();
-    for (size_t i = 0; i < nc; i += 4) rp_radial_q4i(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i / 4, &run);
+    for (size_t i = 0; i < nc; i += 4) rp_radial_q4i(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 4)
       rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i), K + i,
-                    one[i / 4], 0, Wb + i, Db + i, Sb + i, Lb + i, off + i);
+                    one[i], 0, Wb + i, Db + i, Sb + i, Lb + i, off + i);
     for (size_t i = 0; i < nc; i += 4) rp_radial_q4c(&Q, Db + i, Sb + i, Fb + i, off + i);
     for (size_t i = 0; i < nc; i += 4) {
       __m256d ok;
@@ -376,7 +376,7 @@ __attribute__((target("avx2"), always_inline)) static inline int interval8f_own(
   const int32_t kf = rp_radial_lane1(rk, rt, j0, r0);
   const __m256d blo = _mm256_set1_pd(g->rbnd[kf]), bhi = _mm256_set1_pd(g->rbnd[kf + 1]);
   if (IN8(blo, bhi)) {
-    run->lo = blo, run->hi = bhi, run->k = kf;
+    run->lo = blo, run->hi = bhi, run->kv = _mm_set1_epi32(kf), run->k = kf;
     *k = kf;
     return 1;
   }
