@@ -481,7 +481,7 @@ static inline int32_t rp_radial_lane1(const int32_t *rk, const double *rt, int32
  * or of neighbouring pixels, mostly lie in it too. None at first. */
 typedef struct rp_radial_run {
   __m256d lo, hi;
-  __m128i kv; /* k in every lane */
+  __m128i kv; /* 4 k in every lane */
   int32_t k;
 } rp_radial_run;
 
@@ -491,8 +491,9 @@ __attribute__((target("avx2"), always_inline)) static inline rp_radial_run rp_ra
 }
 
 /* The first half's first part, over a chunk before the rest (so that the
- * arithmetic below never waits on these lookups): each lane's interval to
- * K[0..3], and *one nonzero where the four share one: where they lie in
+ * arithmetic below never waits on these lookups): each lane's interval k
+ * as the offset of its row, 4 k, to K[0..3], and *one nonzero where the
+ * four share one: where they lie in
  * run's interval, else where the other three lie in the first lane's
  * (rbnd[k] < rc <= rbnd[k + 1]), which then becomes run's. */
 __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(const rp_q *f, __m256d R,
@@ -523,7 +524,7 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(
   const __m256d blo = _mm256_set1_pd(bnd[kf]), bhi = _mm256_set1_pd(bnd[kf + 1]);
   if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, blo, _CMP_GT_OQ), _mm256_cmp_pd(rc, bhi, _CMP_LE_OQ))) ==
       15) {
-    const __m128i kv = _mm_set1_epi32(kf);
+    const __m128i kv = _mm_set1_epi32(4 * kf);
     _mm_storeu_si128((__m128i *)K, kv);
     *one = 1;
     run->lo = blo, run->hi = bhi, run->kv = kv, run->k = kf;
@@ -543,7 +544,7 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(
     k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax);
     k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
   }
-  _mm_storeu_si128((__m128i *)K, _mm_setr_epi32(kf, k1, k2, k3));
+  _mm_storeu_si128((__m128i *)K, _mm_slli_epi32(_mm_setr_epi32(kf, k1, k2, k3), 2));
   *one = 0;
 }
 
@@ -565,11 +566,11 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   const __m128i kv = _mm_loadu_si128((const __m128i *)K);
   __m256d P, IG, CY, DCY;
   if (one) {
-    const double *const h = hrow + 4 * K[0];
+    const double *const h = hrow + K[0];
     P = _mm256_set1_pd(h[0]), IG = _mm256_set1_pd(h[1]), CY = _mm256_set1_pd(h[2]), DCY = _mm256_set1_pd(h[3]);
   } else {
-    const __m256d h0 = _mm256_loadu_pd(hrow + 4 * K[0]), h1 = _mm256_loadu_pd(hrow + 4 * K[1]),
-                  h2 = _mm256_loadu_pd(hrow + 4 * K[2]), h3 = _mm256_loadu_pd(hrow + 4 * K[3]);
+    const __m256d h0 = _mm256_loadu_pd(hrow + K[0]), h1 = _mm256_loadu_pd(hrow + K[1]),
+                  h2 = _mm256_loadu_pd(hrow + K[2]), h3 = _mm256_loadu_pd(hrow + K[3]);
     /* (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
     rp_transpose4(h0, h1, h2, h3, &P, &IG, &CY, &DCY);
   }
@@ -583,8 +584,8 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   __m256d L = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
   if (fold) L = _mm256_or_pd(L, _mm256_cmp_pd(R, last, _CMP_NLE_UQ));
   _mm256_storeu_pd(Lb, L);
-  /* the first double of the cells of interval k: 4 k (m - 1) */
-  _mm_storeu_si128((__m128i *)off, _mm_mullo_epi32(kv, _mm_set1_epi32(4 * ((int)f->m - 1))));
+  /* the first double of the cells of interval k: 4 k (m - 1) (K holds 4 k) */
+  _mm_storeu_si128((__m128i *)off, _mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m - 1)));
   (void)zero, (void)onev, (void)hm;
 }
 

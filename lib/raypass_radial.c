@@ -376,7 +376,7 @@ __attribute__((target("avx2"), always_inline)) static inline int interval8f_own(
   const int32_t kf = rp_radial_lane1(rk, rt, j0, r0);
   const __m256d blo = _mm256_set1_pd(g->rbnd[kf]), bhi = _mm256_set1_pd(g->rbnd[kf + 1]);
   if (IN8(blo, bhi)) {
-    run->lo = blo, run->hi = bhi, run->kv = _mm_set1_epi32(kf), run->k = kf;
+    run->lo = blo, run->hi = bhi, run->kv = _mm_set1_epi32(4 * kf), run->k = kf;
     *k = kf;
     return 1;
   }
