@@ -493,9 +493,9 @@ __attribute__((target("avx2"), always_inline)) static inline rp_radial_run rp_ra
 /* The first half's first part, over a chunk before the rest (so that the
  * arithmetic below never waits on these lookups): each lane's interval k
  * as the offset of its row, 4 k, to K[0..3], and *one nonzero where the
- * four share one: where they lie in
- * run's interval, else where the other three lie in the first lane's
- * (rbnd[k] < rc <= rbnd[k + 1]), which then becomes run's. */
+ * four share one: where they lie in run's interval (rbnd[k] < rc <=
+ * rbnd[k + 1]) without a lookup, else where the four lookups agree, and
+ * that interval then becomes run's. */
 __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(const rp_q *f, __m256d R,
                                                                                const int cmax, int32_t *K,
                                                                                uint8_t *one, rp_radial_run *run) {
@@ -517,35 +517,28 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(
                                 _mm_set1_epi32(f->nbm1));
   const int32_t *const lo = f->lo, *const rk = f->rk;
   const double *const pad = f->pad, *const rt = f->rt;
-  /* the first lane's interval, from registers */
-  const double rc0 = _mm256_cvtsd_f64(rc);
-  const int32_t j0 = _mm_cvtsi128_si32(jv0);
-  const int32_t kf = cmax == 1 ? rp_radial_lane1(rk, rt, j0, rc0) : rp_radial_lane(lo, pad, j0, rc0, cmax);
-  const __m256d blo = _mm256_set1_pd(bnd[kf]), bhi = _mm256_set1_pd(bnd[kf + 1]);
-  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, blo, _CMP_GT_OQ), _mm256_cmp_pd(rc, bhi, _CMP_LE_OQ))) ==
-      15) {
-    const __m128i kv = _mm_set1_epi32(4 * kf);
-    _mm_storeu_si128((__m128i *)K, kv);
-    *one = 1;
-    run->lo = blo, run->hi = bhi, run->kv = kv, run->k = kf;
-    return;
-  }
   double rcl[4];
   int32_t jl[4];
   _mm256_storeu_pd(rcl, rc);
   _mm_storeu_si128((__m128i *)jl, jv0);
-  int32_t k1, k2, k3;
+  int32_t k0, k1, k2, k3;
   if (cmax == 1) {
+    k0 = rp_radial_lane1(rk, rt, jl[0], rcl[0]);
     k1 = rp_radial_lane1(rk, rt, jl[1], rcl[1]);
     k2 = rp_radial_lane1(rk, rt, jl[2], rcl[2]);
     k3 = rp_radial_lane1(rk, rt, jl[3], rcl[3]);
   } else {
+    k0 = rp_radial_lane(lo, pad, jl[0], rcl[0], cmax);
     k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax);
     k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax);
     k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
   }
-  _mm_storeu_si128((__m128i *)K, _mm_slli_epi32(_mm_setr_epi32(kf, k1, k2, k3), 2));
-  *one = 0;
+  const __m128i kv = _mm_slli_epi32(_mm_setr_epi32(k0, k1, k2, k3), 2);
+  _mm_storeu_si128((__m128i *)K, kv);
+  /* one interval for the four: it becomes run's */
+  const int same = _mm_movemask_epi8(_mm_cmpeq_epi32(kv, _mm_shuffle_epi32(kv, 0))) == 0xffff;
+  *one = (uint8_t)same;
+  if (same) run->lo = _mm256_set1_pd(bnd[k0]), run->hi = _mm256_set1_pd(bnd[k0 + 1]), run->kv = kv, run->k = k0;
 }
 
 /* The rest of the first half, from the intervals K and the flag one of
