@@ -443,16 +443,17 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
   return in;
 }
 
-/* Radial (raypass_radial.c), in two halves so that a caller can run the
- * first over a chunk of queries before the second (no step then waits on
- * the whole chain of a query). First: the height interval per lane and its
- * row, then as vectors the weight W, centre, pseudo-angle (the one
- * division), direction cell and its fraction F, and the squared distance L
- * from the centre, kept with each lane's cell index (32-bit lanes: the
- * method's hook checks that the cells fit). Second: each lane's cell
- * (rho[k][j], rho[k][j + 1] - rho[k][j], and the same at height k + 1: one
- * aligned four-double load from rho4) transposed, the radius bilinear in
- * (W, F) and the test squared.
+/* Radial (raypass_radial.c), in two halves, the first in three parts, each
+ * run over a chunk of queries before the next (so that no step waits on
+ * the whole chain of a query): rp_radial_q4i, the height interval per lane;
+ * rp_radial_q4a, its row, then as vectors the weight W, the centre, the
+ * squared distance L from it and the pseudo-angle's operands; rp_radial_q4c,
+ * the pseudo-angle (the one division), the direction cell and its fraction
+ * F, and each lane's cell (32-bit lanes: the method's hook checks that the
+ * cells fit). Second, rp_radial_q4b: each lane's cell (rho[k][j],
+ * rho[k][j + 1] - rho[k][j], and the same at height k + 1: one aligned
+ * four-double load from rho4) transposed, the radius bilinear in (W, F)
+ * and the test squared.
  *
  * The interval: with cmax 1 (the method found buckets holding at most one
  * position each, its own grid: rt, rk, riw) a bucket gives the interval in
@@ -460,9 +461,10 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
  * waits on another); else the positions' index ix (rp_bucket_end, cmax
  * compares). Either gives the first position >= rc, less one, as
  * rp_index_find does. Compares are per lane (gathers are slower on this
- * class of processor); where the other three lanes lie in the first
- * lane's interval (rbnd[k] < rc <= rbnd[k + 1]), as rays of one film point
- * or of neighbouring pixels do, its row is broadcast instead. */
+ * class of processor); four queries that lie in the interval four others
+ * shared last (rbnd[k] < rc <= rbnd[k + 1]), as rays of one film point or
+ * of neighbouring pixels do, take it without a lookup, and a shared row is
+ * broadcast instead of four transposed. */
 /* One lane's height interval: the first position >= rc from bucket j and
  * cmax compares, less one (0 at or below the first position). */
 static inline int32_t rp_radial_lane(const int32_t *lo, const double *pad, int32_t j, double rc,

@@ -235,14 +235,14 @@ static void classify_range(const void *p, size_t a, size_t n, const double *r, c
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
-/* Chunks of up to 64 queries in two loops, four lanes a step, through the
- * two halves of rp_radial_q4 (raypass_impl.h; model_batch.c runs them
- * inside its own passes too), so that no step waits on the whole chain of
- * the query: the interval per lane (rp_index_find, as the one-ray query)
- * and its row, weight, centre, pseudo-angle and direction cell, then each
- * lane's four radii, the radius and the test as vectors, refusals as
- * masks. Multiplies and adds stay separate (no contraction): every answer
- * is radial_classify's. */
+/* Chunks of up to 64 queries in four loops, four lanes a step, through the
+ * parts of rp_radial_q4 (raypass_impl.h; model_batch.c runs them inside its
+ * own passes too), so that no step waits on the whole chain of the query:
+ * the interval per lane (the first position at or above the height, as the
+ * one-ray query's rp_index_find), its row, weight, centre and distance,
+ * the pseudo-angle and direction cell, then each lane's four radii, the
+ * radius and the test as vectors, refusals as masks. Multiplies and adds
+ * stay separate (no contraction): every answer is radial_classify's. */
 static int fused_tables(const radial *g, rp_fused *f) {
   if (g->n * (g->m - 1) > INT32_MAX / 4) return 0; /* the cells' doubles are 32-bit lanes */
   /* compare count 1: the method's own buckets; else the index's (which
@@ -314,8 +314,9 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
 }
 
 /* The float query, eight lanes of float (AVX2 and FMA). The height
- * interval is the double query's (rp_radial_lane on the widened heights:
- * the same bucket and compares, so the same row), the rest in float from
+ * interval is the double query's on the widened heights (the method's own
+ * buckets, interval8f_own, or the index's with rp_radial_lane: the same
+ * buckets and compares, so the same row), the rest in float from
  * the float tables: weight W = (r - pos) / gap, centre, pseudo-angle (one
  * float division for eight lanes), direction cell and fraction, the four
  * radii of each lane (two 8-byte loads) transposed, the radius bilinear in
