@@ -419,7 +419,8 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
     /* the query: inside, and answerable (ok) */
     __m256d pass = _mm256_castsi256_pd(_mm256_set1_epi64x(-1)), ok = pass;
     if (kind == RP_FUSED_ELLIPSE)
-      pass = rp_ellipse_q4b(q, Eb + 4 * i, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), &ok);
+      pass = rp_ellipse_q4b(q, Eb + 4 * i, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i),
+                            NULL); /* refusals folded in (r: a square root) */
     else if (kind == RP_FUSED_CIRCLES)
       pass = rp_circles_q4(q, rr, _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), &ok);
     else if (kind == RP_FUSED_RADIAL)

@@ -387,7 +387,12 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_answerab
 }
 
 /* The second half: pbrt's test multiplied out by rx^2 ry^2 (no division)
- * and the refusals. */
+ * and the refusals, through *okp; okp NULL (a caller that reads only
+ * inside and answerable together, on a height that is a square root, so
+ * >= 0 or NaN): the refusals folded into the answer. Then a height beyond
+ * the last (or NaN) fails the answer, and a point that is not finite fails
+ * it by itself: the rows at a clamped height are finite, so its (x - cx)^2
+ * ry^2 or (y - cy)^2 rx^2 is +inf or NaN and the test false. */
 __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_q4b(
     const rp_q *f, const double *E, __m256d R, __m256d X, __m256d Y, __m256d *okp) {
   const __m256d zero = _mm256_setzero_pd(), last = _mm256_set1_pd(f->last);
@@ -400,6 +405,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_
   __m256d in = _mm256_cmp_pd(lhs, _mm256_mul_pd(rx2, ry2), _CMP_LE_OQ);
   in = _mm256_and_pd(in, _mm256_cmp_pd(RX, zero, _CMP_GT_OQ));
   in = _mm256_and_pd(in, _mm256_cmp_pd(RY, zero, _CMP_GT_OQ));
+  if (!okp) return _mm256_and_pd(in, _mm256_cmp_pd(R, last, _CMP_LE_OQ));
   *okp = rp_answerable4(R, X, Y, last);
   return in;
 }

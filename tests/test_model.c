@@ -339,6 +339,64 @@ START_TEST(batch_status_and_outputs_per_ray) {
 }
 END_TEST
 
+START_TEST(batch_status_of_far_and_nonfinite_queries) {
+  /* With the domain's bounds unknown (NAN bounds never refuse), rays whose
+   * ray-pass query is far or not finite reach the query itself: heights
+   * far beyond its last one, crossings at +-inf or NAN (a direction nearly
+   * in the input plane, or one with an infinite or NAN component), an
+   * origin at +-inf or NAN. The batched status must be rtf_model_apply's
+   * for every one (the batch folds some refusals into the query's test),
+   * over all four lanes' places in a vector and a scalar tail. */
+  rtf_model *m = load_model(_i);
+  const rtf_model_domain d = m->domain;
+  m->domain.max_height = NAN;
+  m->domain.dx[0] = m->domain.dx[1] = m->domain.dy[0] = m->domain.dy[1] = NAN;
+  const double zin = -m->planeoffsetinput;
+  const double odd[][6] = {
+      {0, 1, zin, 0.1, 0.2, 1e-300},     {0, 1, zin, 0.1, -0.2, 5e-324},     {0, 1e200, zin, 0, 0.1, 0.99},
+      {1e9, 0, zin, 0, 0, 1},            {0, INFINITY, zin, 0, 0.1, 0.99},   {NAN, 1, zin, 0, 0.1, 0.99},
+      {0, 1, zin, INFINITY, 0.1, 0.5},   {0, 1, zin, 0.1, -INFINITY, 0.5},   {0, 1, zin, NAN, 0.1, 0.9},
+      {0, 1, zin, 0.1, 0.1, INFINITY},   {0, 1, zin, 1e300, 0, 1e-10},       {0, 0, zin, 0.05, 0.05, 0.99},
+      {0, 0.5, zin, 0.02, 0.03, 0.999},  {0, 1, zin - 1, 0.01, 0.2, 0.97},   {-0.3, 0.4, zin, 0.01, -0.02, 0.999}};
+  /* then rays up to twice the fitted height in directions up to twice the
+   * fitted box: heights beyond the ray-pass function's last one whose
+   * crossing may still lie inside its last shape */
+  enum { NODD = sizeof odd / sizeof odd[0], NFAR = 2000, N = 4 * NODD + NFAR + 3 };
+  static double a[6][N], b[6][N];
+  double *ws = malloc(rtf_model_workspace_size(N) * sizeof *ws);
+  uint8_t st[N];
+  /* each odd ray at every lane of a vector: ray i is odd[(i / 4 + i) % NODD] */
+  for (int i = 0; i < 4 * NODD; i++)
+    for (int k = 0; k < 6; k++) a[k][i] = odd[(i / 4 + i) % NODD][k];
+  rtf_rng g;
+  rtf_rng_seed(&g, 47, 0);
+  /* (the paper's files state no domain: 20 mm and directions to 0.4) */
+  const double hm = isfinite(d.max_height) ? d.max_height : 20;
+  const double bx0 = isfinite(d.dx[0]) ? d.dx[0] : -0.4, bx1 = isfinite(d.dx[1]) ? d.dx[1] : 0.4;
+  const double by0 = isfinite(d.dy[0]) ? d.dy[0] : -0.4, by1 = isfinite(d.dy[1]) ? d.dy[1] : 0.4;
+  for (int i = 4 * NODD; i < N; i++) {
+    const double dx = 2 * (bx0 + (bx1 - bx0) * rtf_rng_uniform(&g));
+    const double dy = 2 * (by0 + (by1 - by0) * rtf_rng_uniform(&g));
+    a[0][i] = 0, a[1][i] = 2 * hm * rtf_rng_uniform(&g), a[2][i] = zin;
+    a[3][i] = dx, a[4][i] = dy, a[5][i] = sqrt(fmax(0, 1 - dx * dx - dy * dy));
+  }
+  rtf_raybatch in = {N, a[0], a[1], a[2], a[3], a[4], a[5]};
+  rtf_raybatch out = {N, b[0], b[1], b[2], b[3], b[4], b[5]};
+  rtf_model_apply_batch(m, 0, &in, &out, st, ws);
+  int passed = 0;
+  for (int i = 0; i < N; i++) {
+    rtf_ray r = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
+    const int s = rtf_model_apply(m, 0, &r, &o);
+    ck_assert_msg(st[i] == s, "ray %d: batch %d, single %d", i, st[i], s);
+    passed += s == RTF_MODEL_PASS;
+  }
+  /* some pass, so the statuses compared are not all one refusal */
+  ck_assert_int_gt(passed, 10);
+  free(ws);
+  rtf_model_free(m);
+}
+END_TEST
+
 START_TEST(generated_polynomials_in_the_model) {
   /* The Petzval file's own polynomials as generated C, compiled here and set
    * on the model: apply_batch gives what the built-in evaluator gives (to
@@ -1226,6 +1284,7 @@ int main(void) {
   tcase_add_test(tc, paraxial_focus_from_the_model_alone);
   tcase_add_loop_test(tc, batch_equals_scalar, 0, NMODELS);
   tcase_add_loop_test(tc, batch_status_and_outputs_per_ray, 0, NMODELS);
+  tcase_add_loop_test(tc, batch_status_of_far_and_nonfinite_queries, 0, NMODELS);
   tcase_add_loop_test(tc, raypass_batch_queries_equal_single, 0, NMODELS - 1); /* with a ray-pass function */
   tcase_add_test(tc, radial_query_closed_form);
   tcase_add_test(tc, radial_float_rounding_rule);
