@@ -181,10 +181,9 @@ void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r
  * the interval and refusals as rtf_raypass_classify_batch decides them for
  * the same values, the ellipse test evaluated in float (its answer can
  * differ from the double one within float rounding of the boundary);
- * radial's and the mask's interpolation and test in float (AVX2 and FMA;
- * elsewhere their double query) by the rounding rules below; circles
- * answer exactly as rtf_raypass_classify on the float values widened to
- * double.
+ * radial's and the mask's interpolation and test, and the circles' test,
+ * in float (AVX2 and FMA; elsewhere their double query) by the rounding
+ * rules below.
  *
  * Radial's rounding rule: its refusals are the double query's exactly, and
  * a float answer differs from rtf_raypass_classify on the widened values
@@ -204,6 +203,16 @@ void rtf_raypass_classify_batch(const rtf_raypass *rp, size_t n, const double *r
  * grid's largest slope where above 1 (the bound is derived from its
  * operations in raypass_nnmask.c). */
 #define RTF_RAYPASS_MASK_FLOAT_ULPS 64
+/* The circles' rounding rule: their refusals are the double query's
+ * exactly, and a float answer differs from rtf_raypass_classify on the
+ * widened values only where for some circle i |phi_i| <
+ * RTF_RAYPASS_CIRCLES_FLOAT_ULPS * 2^-24 * M^2, phi_i = px^2 + (py - r s_i)^2
+ * - R_i^2 (mm^2, pass where every phi_i < 0), M the largest of |r|, |px|,
+ * |py|, the centres |r s_i| and the radii R_i (the bound is derived from
+ * its operations in raypass_circles.c). Circles with some R_i or |s_i|
+ * above 2^24, or every R_i below 2^-40, are answered by the double query
+ * (where float could overflow or underflow). */
+#define RTF_RAYPASS_CIRCLES_FLOAT_ULPS 32
 void rtf_raypass_classify_batch_f(const rtf_raypass *rp, size_t n, const float *r,
                                   const float *px, const float *py, uint8_t *out);
 /* A ray whose origin lies on the input plane (any rotation about the axis,

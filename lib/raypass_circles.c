@@ -44,6 +44,12 @@ typedef struct circles {
   double *R, *s;
   double max_height; /* INFINITY unless fitted */
   int polish;
+  /* The float query's tables (classify_f_avx2), remade whenever R or s
+   * change (circles_float_tables): s_i rounded to float, R_i^2 (in double)
+   * rounded to float; float_ok where the rule's bound holds for them (see
+   * there), else the float query is the widened double one. */
+  float *sf, *r2f;
+  int float_ok;
 } circles;
 
 static void circles_free(void *p) {
@@ -57,14 +63,41 @@ static circles *circles_alloc(size_t n) {
   circles *c = rtf_calloc(1, sizeof *c);
   if (!c) return NULL;
   c->n = n;
-  c->R = rtf_malloc_array(2 * (n ? n : 1), sizeof(double));
+  /* one block: R and s (2 n doubles), then sf and r2f (2 n floats, the
+   * room of n doubles) */
+  c->R = rtf_malloc_array(3 * (n ? n : 1), sizeof(double));
   if (!c->R) {
     rtf_free(c);
     return NULL;
   }
   c->s = c->R + n;
+  c->sf = (float *)(void *)(c->R + 2 * n);
+  c->r2f = c->sf + n;
   c->max_height = INFINITY;
   return c;
+}
+
+/* Limits within which the float query keeps its rounding rule (see
+ * classify_f8): every R_i and |s_i| at most RP_F_BIG (so s_i and R_i^2 are
+ * finite floats, and a query whose double answer is a pass by more than
+ * the band has M <= 2^34: no float step of it overflows), and the largest
+ * R_i at least RP_F_SMALL (so M^2 >= 2^-80 and the band, at least
+ * 32 2^-24 2^-80 = 2^-99, dwarfs the absolute error of an underflow,
+ * 2^-150, or 2^-126 flushed to zero). */
+#define RP_F_BIG 16777216.0 /* 2^24 */
+#define RP_F_SMALL 0x1p-40
+
+/* The float tables of c, from its current R and s. */
+static void circles_float_tables(circles *c) {
+  double rmax = 0;
+  int ok = 1;
+  for (size_t i = 0; i < c->n; i++) {
+    c->sf[i] = (float)c->s[i];
+    c->r2f[i] = (float)(c->R[i] * c->R[i]);
+    rmax = fmax(rmax, c->R[i]);
+    ok &= c->R[i] <= RP_F_BIG && fabs(c->s[i]) <= RP_F_BIG;
+  }
+  c->float_ok = ok && rmax >= RP_F_SMALL;
 }
 
 /* pbrt's test, distance < R_i for every circle, as squared distance < R_i^2
@@ -128,12 +161,12 @@ __attribute__((target("avx2"))) static void classify_avx2(const circles *c, size
   classify_range(c, i, n, r, px, py, out);
 }
 
-/* The same queries on float inputs: each four widened to double (exact)
- * and asked through rp_circles_q4 as above, so that every answer is the
- * one the double query gives on the widened values (what the generic float
- * path, a copy to double arrays, gave before), without the copy and with
- * the tables made once per call. */
-__attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_t n, const float *r,
+/* The float queries where the processor has AVX2 but not FMA (or the
+ * circles lie outside the float tables' limits): each four widened to
+ * double (exact) and asked through rp_circles_q4 as above, so that every
+ * answer is the one the double query gives on the widened values (within
+ * the rounding rule trivially). */
+__attribute__((target("avx2"))) static void classify_fw_avx2(const void *p, size_t n, const float *r,
                                                              const float *px, const float *py,
                                                              uint8_t *out) {
   const circles *c = p;
@@ -153,6 +186,72 @@ __attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_
   for (; i < n; i++) {
     const double ri = r[i], xi = px[i], yi = py[i];
     classify_range(c, 0, 1, &ri, &xi, &yi, out + i);
+  }
+}
+#endif
+
+/* The float query, eight lanes of float (AVX2 and FMA), from the float
+ * tables: per circle dy = py - r sf_i (one fused multiply-add), d = dy dy +
+ * px px (one more, px px rounded once per query) and the test d < r2f_i,
+ * as masks over every circle (no early exit). Refusals (r < 0, a
+ * non-finite r, px or py) are decided on the floats, exactly as the double
+ * query decides them on the widened values (widening keeps order, sign and
+ * infinities).
+ *
+ * The rule's band, RTF_RAYPASS_CIRCLES_FLOAT_ULPS = 32 units u = 2^-24 of
+ * M^2, M the largest of |r|, |px|, |py|, the centres |r s_i| and the
+ * radii R_i (so |px|, |r s_i| <= M and the exact dy = py - r s_i has
+ * |dy| <= 2 M); each float rounding a relative error of at most u:
+ *  - sf_i rounded: r sf_i off by u |r s_i| <= u M; the fused dy rounded
+ *    once, u |py - r sf_i| <= 2 u M: the float dy off by 3 u M;
+ *  - dy^2 then off by 3 u M (|dy_f| + |dy|) <= 12 u M^2;
+ *  - px px rounded: u M^2; the fused d rounded, u (4 M^2 + M^2) = 5 u M^2;
+ *  - r2f_i rounded: u R_i^2 <= u M^2.
+ * So the float d - r2f_i is within 19 u M^2 (and terms in u^2) of
+ * phi_i = px^2 + (py - r s_i)^2 - R_i^2, and where every |phi_i| is at
+ * least 20 u M^2 the float test takes the sign of each phi_i; so does the
+ * double query, whose own rounding (a few 2^-53 M^2) is negligible. 32
+ * bounds that with room. Overflow (huge finite queries) only rounds up to
+ * infinity: a float d = inf fails, which is right where some phi_i >= the
+ * band; and where every phi_i <= -band the double pass has R_i^2 >= 32 u
+ * M^2, so M <= 2^34 (R_i <= 2^24) and nothing overflows. Underflow is kept
+ * far below the band by the limits of circles_float_tables. */
+#if defined(HAVE_AVX2_QUERY)
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(
+    const circles *c, const float *r, const float *px, const float *py, uint8_t *out) {
+  const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY);
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
+  const __m256 x2 = _mm256_mul_ps(X, X);
+  __m256 in = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+  const float *const sf = c->sf, *const r2f = c->r2f;
+  for (size_t k = 0; k < c->n; k++) {
+    const __m256 dy = _mm256_fnmadd_ps(R, _mm256_broadcast_ss(sf + k), Y);
+    in = _mm256_and_ps(in, _mm256_cmp_ps(_mm256_fmadd_ps(dy, dy, x2), _mm256_broadcast_ss(r2f + k), _CMP_LT_OQ));
+  }
+  __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, inf, _CMP_LT_OQ));
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
+  const __m256i code = _mm256_blendv_epi8(
+      _mm256_set1_epi32(RTF_RAYPASS_REFUSED),
+      _mm256_and_si256(_mm256_castps_si256(in), _mm256_set1_epi32(RTF_RAYPASS_PASS)), _mm256_castps_si256(ok));
+  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
+  _mm_storel_epi64((__m128i *)(void *)out, _mm_packus_epi16(p16, p16));
+}
+
+__attribute__((target("avx2,fma"))) static void classify_f_avx2(const circles *c, size_t n, const float *r,
+                                                                const float *px, const float *py,
+                                                                uint8_t *out) {
+  size_t i = 0;
+  for (; i + 8 <= n; i += 8) classify_f8(c, r + i, px + i, py + i, out + i);
+  if (i < n) {
+    /* the tail through the same code (an answer must not depend on a
+     * query's place in the batch), padded with refused queries */
+    float tr[8], tx[8], ty[8];
+    uint8_t to[8];
+    rp_pad8f(n - i, r + i, px + i, py + i, tr, tx, ty);
+    classify_f8(c, tr, tx, ty, to);
+    memcpy(out + i, to, n - i);
   }
 }
 #endif
@@ -178,11 +277,18 @@ static void circles_classify_batch(const void *p, size_t n, const double *r, con
   classify_range(p, 0, n, r, px, py, out);
 }
 
-/* n float queries, answered as the double query on the widened values. */
+/* n float queries: in float where the processor has AVX2 and FMA and the
+ * circles lie within the float tables' limits, else the double query on
+ * the widened values (within the rule trivially). */
 static void circles_classify_batch_f(const void *p, size_t n, const float *r, const float *px,
                                     const float *py, uint8_t *out) {
 #ifdef HAVE_AVX2_QUERY
-  rp_batch_f_widened(p, n, r, px, py, out, classify_f_avx2, classify_range);
+  const circles *c = p;
+  if (c->float_ok && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+    classify_f_avx2(c, n, r, px, py, out);
+    return;
+  }
+  rp_batch_f_widened(p, n, r, px, py, out, classify_fw_avx2, classify_range);
 #else
   rp_batch_f_widened(p, n, r, px, py, out, NULL, classify_range);
 #endif
@@ -517,6 +623,7 @@ static int circles_fit(const rtf_raypass_samples *s, const rtf_raypass_options *
     rtf_free(gR);
   }
   /* Never worse than the greedy circles on the training samples (above). */
+  circles_float_tables(c);
   c->polish = polish;
   c->max_height = s->heights[s->nheights - 1];
   *state = c;
@@ -555,6 +662,7 @@ int rtf_raypass_circles_new(size_t n, const double *radii, const double *sensiti
     circles_free(c);
     return st;
   }
+  circles_float_tables(c);
   return rp_wrap(&rtf_raypass_circles, c, plane_distance, rp, err);
 }
 
@@ -585,7 +693,9 @@ int rtf_raypass_circles_scale(rtf_raypass *rp, size_t i, double factor, rtf_erro
   if (i >= n) return rtf_error_set(err, RTF_EINVAL, "circles: circle %zu of %zu", i, n);
   if (!(factor > 0) || !isfinite(factor))
     return rtf_error_set(err, RTF_EINVAL, "circles: scale factor %g must be positive", factor);
-  ((circles *)rp->state)->R[i] *= factor;
+  circles *c = rp->state;
+  c->R[i] *= factor;
+  circles_float_tables(c);
   return RTF_OK;
 }
 
@@ -611,6 +721,8 @@ static int circles_from_json(const json_t *obj, void **state, rtf_error *err) {
     if (circles_check(c, err)) {
       st = RTF_EPARSE;
       rtf_error_prefix(err, st, "raypass");
+    } else {
+      circles_float_tables(c);
     }
     const char *pn = json_string_value(json_object_get(obj, "polish"));
     for (int j = 0; pn && j < 4; j++)
