@@ -44,11 +44,12 @@ typedef struct circles {
   double *R, *s;
   double max_height; /* INFINITY unless fitted */
   int polish;
-  /* The float query's tables (classify_f_avx2), remade whenever R or s
-   * change (circles_float_tables): s_i rounded to float, R_i^2 (in double)
-   * rounded to float; float_ok where the rule's bound holds for them (see
-   * there), else the float query is the widened double one. */
-  float *sf, *r2f;
+  /* The float query's table (classify_f_avx2), remade whenever R or s
+   * change (circles_float_tables): per circle s_i rounded to float, then
+   * R_i^2 (in double) rounded to float; float_ok where the rule's bound
+   * holds for them (see there), else the float query is the widened double
+   * one. */
+  float *tf; /* 2 n */
   int float_ok;
 } circles;
 
@@ -63,22 +64,21 @@ static circles *circles_alloc(size_t n) {
   circles *c = rtf_calloc(1, sizeof *c);
   if (!c) return NULL;
   c->n = n;
-  /* one block: R and s (2 n doubles), then sf and r2f (2 n floats, the
-   * room of n doubles) */
+  /* one block: R and s (2 n doubles), then tf (2 n floats, the room of n
+   * doubles) */
   c->R = rtf_malloc_array(3 * (n ? n : 1), sizeof(double));
   if (!c->R) {
     rtf_free(c);
     return NULL;
   }
   c->s = c->R + n;
-  c->sf = (float *)(void *)(c->R + 2 * n);
-  c->r2f = c->sf + n;
+  c->tf = (float *)(void *)(c->R + 2 * n);
   c->max_height = INFINITY;
   return c;
 }
 
 /* Limits within which the float query keeps its rounding rule (see
- * classify_f8): every R_i and |s_i| at most RP_F_BIG (so s_i and R_i^2 are
+ * classify_f8x): every R_i and |s_i| at most RP_F_BIG (so s_i and R_i^2 are
  * finite floats, and a query whose double answer is a pass by more than
  * the band has M <= 2^34: no float step of it overflows), and the largest
  * R_i at least RP_F_SMALL (so M^2 >= 2^-80 and the band, at least
@@ -92,8 +92,8 @@ static void circles_float_tables(circles *c) {
   double rmax = 0;
   int ok = 1;
   for (size_t i = 0; i < c->n; i++) {
-    c->sf[i] = (float)c->s[i];
-    c->r2f[i] = (float)(c->R[i] * c->R[i]);
+    c->tf[2 * i] = (float)c->s[i];
+    c->tf[2 * i + 1] = (float)(c->R[i] * c->R[i]);
     rmax = fmax(rmax, c->R[i]);
     ok &= c->R[i] <= RP_F_BIG && fabs(c->s[i]) <= RP_F_BIG;
   }
@@ -191,9 +191,10 @@ __attribute__((target("avx2"))) static void classify_fw_avx2(const void *p, size
 #endif
 
 /* The float query, eight lanes of float (AVX2 and FMA), from the float
- * tables: per circle dy = py - r sf_i (one fused multiply-add), d = dy dy +
- * px px (one more, px px rounded once per query) and the test d < r2f_i,
- * as masks over every circle (no early exit). Refusals (r < 0, a
+ * table (sf_i, r2f_i: s_i and R_i^2 as tf holds them): per circle dy = py -
+ * r sf_i (one fused multiply-add), d = dy dy + px px (one more, px px
+ * rounded once per query) and the test d < r2f_i, as masks over every
+ * circle (no early exit). Refusals (r < 0, a
  * non-finite r, px or py) are decided on the floats, exactly as the double
  * query decides them on the widened values (widening keeps order, sign and
  * infinities).
@@ -217,18 +218,11 @@ __attribute__((target("avx2"))) static void classify_fw_avx2(const void *p, size
  * M^2, so M <= 2^34 (R_i <= 2^24) and nothing overflows. Underflow is kept
  * far below the band by the limits of circles_float_tables. */
 #if defined(HAVE_AVX2_QUERY)
-__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(
-    const circles *c, const float *r, const float *px, const float *py, uint8_t *out) {
+/* The answers of eight queries, with their in-mask over the circles. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void store_f8(__m256 R, __m256 X, __m256 Y,
+                                                                               __m256 in, uint8_t *out) {
   const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY);
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
-  const __m256 x2 = _mm256_mul_ps(X, X);
-  __m256 in = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
-  const float *const sf = c->sf, *const r2f = c->r2f;
-  for (size_t k = 0; k < c->n; k++) {
-    const __m256 dy = _mm256_fnmadd_ps(R, _mm256_broadcast_ss(sf + k), Y);
-    in = _mm256_and_ps(in, _mm256_cmp_ps(_mm256_fmadd_ps(dy, dy, x2), _mm256_broadcast_ss(r2f + k), _CMP_LT_OQ));
-  }
   __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, inf, _CMP_LT_OQ));
   ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
   ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
@@ -239,18 +233,44 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   _mm_storel_epi64((__m128i *)(void *)out, _mm_packus_epi16(p16, p16));
 }
 
+/* Eight queries (two = 0) or sixteen (two = 1: two vectors per circle, so
+ * that each circle's two broadcasts serve sixteen lanes); every lane by
+ * the same operations either way. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8x(
+    const float *tf, const float *te, const float *r, const float *px, const float *py, uint8_t *out,
+    const int two) {
+  const __m256 R0 = _mm256_loadu_ps(r), X0 = _mm256_loadu_ps(px), Y0 = _mm256_loadu_ps(py);
+  const __m256 R1 = two ? _mm256_loadu_ps(r + 8) : R0, X1 = two ? _mm256_loadu_ps(px + 8) : X0,
+               Y1 = two ? _mm256_loadu_ps(py + 8) : Y0;
+  const __m256 x20 = _mm256_mul_ps(X0, X0), x21 = _mm256_mul_ps(X1, X1);
+  __m256 in0 = _mm256_castsi256_ps(_mm256_set1_epi32(-1)), in1 = in0;
+  for (const float *t = tf; t < te; t += 2) {
+    const __m256 s = _mm256_broadcast_ss(t), q = _mm256_broadcast_ss(t + 1);
+    const __m256 dy0 = _mm256_fnmadd_ps(R0, s, Y0);
+    in0 = _mm256_and_ps(in0, _mm256_cmp_ps(_mm256_fmadd_ps(dy0, dy0, x20), q, _CMP_LT_OQ));
+    if (two) {
+      const __m256 dy1 = _mm256_fnmadd_ps(R1, s, Y1);
+      in1 = _mm256_and_ps(in1, _mm256_cmp_ps(_mm256_fmadd_ps(dy1, dy1, x21), q, _CMP_LT_OQ));
+    }
+  }
+  store_f8(R0, X0, Y0, in0, out);
+  if (two) store_f8(R1, X1, Y1, in1, out + 8);
+}
+
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const circles *c, size_t n, const float *r,
                                                                 const float *px, const float *py,
                                                                 uint8_t *out) {
+  const float *const tf = c->tf, *const te = tf + 2 * c->n;
   size_t i = 0;
-  for (; i + 8 <= n; i += 8) classify_f8(c, r + i, px + i, py + i, out + i);
+  for (; i + 16 <= n; i += 16) classify_f8x(tf, te, r + i, px + i, py + i, out + i, 1);
+  if (i + 8 <= n) classify_f8x(tf, te, r + i, px + i, py + i, out + i, 0), i += 8;
   if (i < n) {
     /* the tail through the same code (an answer must not depend on a
      * query's place in the batch), padded with refused queries */
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i, r + i, px + i, py + i, tr, tx, ty);
-    classify_f8(c, tr, tx, ty, to);
+    classify_f8x(tf, te, tr, tx, ty, to, 0);
     memcpy(out + i, to, n - i);
   }
 }
