@@ -20,7 +20,9 @@
  *     and solve three times. If Ceres fails, or the polished circles
  *     misclassify more training samples than the greedy ones, the greedy
  *     circles are kept and "polish" in the JSON says "failed".
- * Circles then scale with the stop (rtf_raypass_circles_scale_stop). */
+ * Circles then scale with the stop (rtf_raypass_circles_scale_stop).
+ * Queries: in double, and in float from float copies of s_i and R_i^2
+ * within the rounding rule RTF_RAYPASS_CIRCLES_FLOAT_ULPS of raypass.h. */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -194,10 +196,9 @@ __attribute__((target("avx2"))) static void classify_fw_avx2(const void *p, size
  * table (sf_i, r2f_i: s_i and R_i^2 as tf holds them): per circle dy = py -
  * r sf_i (one fused multiply-add), d = dy dy + px px (one more, px px
  * rounded once per query) and the test d < r2f_i, as masks over every
- * circle (no early exit). Refusals (r < 0, a
- * non-finite r, px or py) are decided on the floats, exactly as the double
- * query decides them on the widened values (widening keeps order, sign and
- * infinities).
+ * circle (no early exit). Refusals (r < 0, a non-finite r, px or py) are
+ * decided on the floats, exactly as the double query decides them on the
+ * widened values (widening keeps order, sign and infinities).
  *
  * The rule's band, RTF_RAYPASS_CIRCLES_FLOAT_ULPS = 32 units u = 2^-24 of
  * M^2, M the largest of |r|, |px|, |py|, the centres |r s_i| and the
