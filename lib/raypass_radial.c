@@ -403,51 +403,61 @@ __attribute__((target("avx2"), always_inline)) static inline int interval8f_own(
   return 0;
 }
 
-/* cmax 0: the intervals from the method's own buckets (interval8f_own,
- * with run), else from the index with cmax compares. */
-__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
-    const radial *g, const float *r, const float *px, const float *py, const int cmax, rp_radial_run *run,
-    float *Wb, float *Fb, float *Lb, int32_t *off) {
+/* The first half's first part, over a chunk before the rest (so that the
+ * arithmetic never waits on these lookups): each lane's interval to K[0..7]
+ * and *one nonzero where the eight share one. cmax 0: from the method's
+ * own buckets (interval8f_own, with run), else from the index with cmax
+ * compares. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8i(const radial *g, const float *r,
+                                                                                  const int cmax,
+                                                                                  rp_radial_run *run, int32_t *K,
+                                                                                  uint8_t *one) {
+  const __m256 R = _mm256_loadu_ps(r);
+  if (cmax == 0) {
+    int32_t k;
+    if (interval8f_own(g, R, run, &k, K)) {
+      _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32(k));
+      *one = 1;
+    } else {
+      *one = 0;
+    }
+    return;
+  }
   const rp_ivc ivc = rp_ivc_of(&g->ix);
-  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), hm = _mm256_set1_ps((float)g->hm),
-               p0f = _mm256_set1_ps(g->hrowf[0]);
-  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-  const int32_t *const lo = g->ix.lo;
-  const double *const pad = g->ix.pad;
-  const float *const hrowf = g->hrowf;
-  const int m = (int)g->m;
-  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
-  /* the interval as the double query finds it for the widened heights */
   double rcl[8];
   int32_t jl[8];
   __m256d rcv[2];
   size_t kf;
-  __m256i kv;
+  if (rp_interval8f(&g->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
+    /* the eight share the first lane's interval */
+    _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32((int32_t)(kf - (kf > 0))));
+    *one = 1;
+    return;
+  }
+  for (int l = 0; l < 8; l++) K[l] = rp_radial_lane(g->ix.lo, g->ix.pad, jl[l], rcl[l], cmax);
+  *one = 0;
+}
+
+/* The rest of the first half from the intervals K and the flag one of
+ * classify_f8i. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
+    const radial *g, const float *r, const float *px, const float *py, const int32_t *K, int one, float *Wb,
+    float *Fb, float *Lb, int32_t *off) {
+  const __m256 zero = _mm256_setzero_ps(), onev = _mm256_set1_ps(1), hm = _mm256_set1_ps((float)g->hm),
+               p0f = _mm256_set1_ps(g->hrowf[0]);
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const float *const hrowf = g->hrowf;
+  const int m = (int)g->m;
+  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
+  const __m256i kv = _mm256_loadu_si256((const __m256i *)K);
   __m256 P, IG, CY, DCY;
-  if (cmax == 0) {
-    int32_t k, kl[8];
-    if (interval8f_own(g, R, run, &k, kl)) {
-      const float *const h = hrowf + 4 * k;
-      kv = _mm256_set1_epi32(k);
-      P = _mm256_set1_ps(h[0]), IG = _mm256_set1_ps(h[1]), CY = _mm256_set1_ps(h[2]), DCY = _mm256_set1_ps(h[3]);
-    } else {
-      kv = _mm256_loadu_si256((const __m256i *)kl);
-      __m128 v[8];
-      for (int l = 0; l < 8; l++) v[l] = _mm_loadu_ps(hrowf + 4 * kl[l]);
-      rp_transpose8x4f(v, &P, &IG, &CY, &DCY);
-    }
-  } else if (rp_interval8f(&g->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
-    /* the eight share the first lane's interval: its row broadcast */
-    const int32_t k = (int32_t)(kf - (kf > 0));
-    const float *const h = hrowf + 4 * k;
-    kv = _mm256_set1_epi32(k);
+  if (one) {
+    /* the eight share one interval: its row broadcast */
+    const float *const h = hrowf + 4 * K[0];
     P = _mm256_set1_ps(h[0]), IG = _mm256_set1_ps(h[1]), CY = _mm256_set1_ps(h[2]), DCY = _mm256_set1_ps(h[3]);
   } else {
-    int32_t kl[8];
-    for (int l = 0; l < 8; l++) kl[l] = rp_radial_lane(lo, pad, jl[l], rcl[l], cmax);
-    kv = _mm256_loadu_si256((const __m256i *)kl);
     __m128 v[8];
-    for (int l = 0; l < 8; l++) v[l] = _mm_loadu_ps(hrowf + 4 * kl[l]);
+    for (int l = 0; l < 8; l++) v[l] = _mm_loadu_ps(hrowf + 4 * K[l]);
     /* transpose: (pos, 1 / gap, cy, dcy) of eight lanes -> four vectors */
     rp_transpose8x4f(v, &P, &IG, &CY, &DCY);
   }
@@ -458,7 +468,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   const __m256 dx = _mm256_and_ps(X, absmask), dy = _mm256_sub_ps(Y, C);
   const __m256 s = _mm256_add_ps(dx, _mm256_and_ps(dy, absmask));
   const __m256 a = _mm256_and_ps(_mm256_cmp_ps(s, zero, _CMP_GT_OQ), _mm256_div_ps(dy, s));
-  const __m256 t = _mm256_mul_ps(_mm256_add_ps(a, one), hm);
+  const __m256 t = _mm256_mul_ps(_mm256_add_ps(a, onev), hm);
   /* NAN (a refused lane) to cell 0, as the double query */
   const __m256 tc = _mm256_and_ps(_mm256_cmp_ps(t, zero, _CMP_GT_OQ), t);
   const __m256i jv = _mm256_min_epi32(_mm256_cvttps_epi32(tc), _mm256_set1_epi32(m - 2));
@@ -511,14 +521,16 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const radial *g, size_t n, const float *r, const float *px, const float *py, uint8_t *out, const int cmax) {
   enum { CH = 64 };
   float Wb[CH], Fb[CH], Lb[CH];
-  int32_t off[CH];
+  int32_t off[CH], K[CH];
+  uint8_t one[CH]; /* per eight queries, at the first's index */
   rp_radial_run run = rp_radial_run0();
   size_t i0 = 0;
   for (; i0 + 8 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+    for (size_t i = 0; i < nc; i += 8) classify_f8i(g, rr + i, cmax, &run, K + i, one + i);
     for (size_t i = 0; i < nc; i += 8)
-      classify_f8a(g, rr + i, xx + i, yy + i, cmax, &run, Wb + i, Fb + i, Lb + i, off + i);
+      classify_f8a(g, rr + i, xx + i, yy + i, K + i, one[i], Wb + i, Fb + i, Lb + i, off + i);
     for (size_t i = 0; i < nc; i += 8) classify_f8b(g, Wb + i, Fb + i, Lb + i, off + i, rr + i, xx + i, yy + i, out + i0 + i);
     if (nc < CH) {
       i0 += nc;
@@ -531,7 +543,8 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
-    classify_f8a(g, tr, tx, ty, cmax, &run, Wb, Fb, Lb, off);
+    classify_f8i(g, tr, cmax, &run, K, one);
+    classify_f8a(g, tr, tx, ty, K, one[0], Wb, Fb, Lb, off);
     classify_f8b(g, Wb, Fb, Lb, off, tr, tx, ty, to);
     memcpy(out + i0, to, n - i0);
   }
