@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include "poly.h"
+#include "raypass.h"
 #include "trace.h"
 
 #ifndef RTF_CC
@@ -84,3 +85,33 @@ void *tcheck_generated(const struct rtf_polyeval *ev, const char *name, int sing
 }
 
 void tcheck_generated_close(void *handle) { dlclose(handle); }
+
+/* The rule's quantities (raypass.h) for the double query at (r, x, y):
+ * the smallest |phi_i| over the circles and M. */
+double tcheck_circles_min_phi(const rtf_raypass *rp, double r, double x, double y, double *M) {
+  const size_t n = rtf_raypass_circles_count(rp);
+  double m = fmax(fabs(r), fmax(fabs(x), fabs(y))), p = INFINITY;
+  for (size_t i = 0; i < n; i++) {
+    double R, s;
+    rtf_raypass_circles_get(rp, i, &R, &s);
+    const double dy = y - r * s;
+    m = fmax(m, fmax(R, fabs(r * s)));
+    p = fmin(p, fabs(x * x + dy * dy - R * R));
+  }
+  *M = m;
+  return p;
+}
+
+/* Whether the float answer s of query (r, x, y) keeps the circles'
+ * rounding rule: it is the double query's answer on the widened values, or
+ * neither refuses and some |phi_i| lies within the band. phi_i is computed
+ * here in double (its own error a few 2^-53 M^2: nothing against the band
+ * of RTF_RAYPASS_CIRCLES_FLOAT_ULPS 2^-24 M^2). */
+int tcheck_circles_float_within_rule(const rtf_raypass *rp, float r, float x, float y, int s) {
+  const int d = rtf_raypass_classify(rp, r, x, y);
+  if (s == d) return 1;
+  if (s == RTF_RAYPASS_REFUSED || d == RTF_RAYPASS_REFUSED) return 0;
+  double M;
+  const double p = tcheck_circles_min_phi(rp, r, x, y, &M);
+  return p < RTF_RAYPASS_CIRCLES_FLOAT_ULPS * ldexp(M * M, -24);
+}

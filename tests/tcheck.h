@@ -34,4 +34,13 @@ int tcheck_thin_map(const void *ctx, const struct rtf_ray *in, struct rtf_ray *o
  * geometric ESF of a defocused ideal lens. */
 double tcheck_disc_esf(double x, double R);
 
+/* The circles' float rounding rule (raypass.h): the smallest |phi_i| over
+ * the circles of rp for the double query at (r, x, y), with the rule's M
+ * in *M; and whether the float answer s of query (r, x, y) keeps the rule
+ * (the double query's answer on the widened values, or neither refuses
+ * and some |phi_i| lies within the band). */
+struct rtf_raypass;
+double tcheck_circles_min_phi(const struct rtf_raypass *rp, double r, double x, double y, double *M);
+int tcheck_circles_float_within_rule(const struct rtf_raypass *rp, float r, float x, float y, int s);
+
 #endif

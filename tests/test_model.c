@@ -1119,9 +1119,8 @@ START_TEST(raypass_batch_queries_equal_single) {
     }
   }
   json_decref(o);
-  /* The float query of circles is the double query on the
-   * widened inputs (float to double is exact): the one-ray query on the
-   * float-rounded values, bit for bit, tails and non-finite inputs included.
+  /* The float queries that compute in float (radial, circles) keep their
+   * rounding rules on every query, tails and non-finite inputs included.
    * (The ellipses' float query computes in float, its own rounding; it is
    * checked through the float model against the double one.) */
   const char *mn = rtf_raypass_method_name(rp);
@@ -1142,6 +1141,8 @@ START_TEST(raypass_batch_queries_equal_single) {
     }
   }
   if (strcmp(mn, "circles") == 0) {
+    /* circles' float query computes in float: every answer within their
+     * rounding rule of raypass.h (refusals exact), tails included */
     static float fr[N], fx[N], fy[N];
     for (int i = 0; i < N; i++) fr[i] = (float)r[i], fx[i] = (float)px[i], fy[i] = (float)py[i];
     int seenf[3] = {0};
@@ -1149,10 +1150,12 @@ START_TEST(raypass_batch_queries_equal_single) {
       memset(out, 0xff, sizeof out);
       rtf_raypass_classify_batch_f(rp, n, fr, fx, fy, out);
       for (size_t i = 0; i < n; i++) {
-        const int s = rtf_raypass_classify(rp, fr[i], fx[i], fy[i]);
-        ck_assert_msg(out[i] == s, "%s float, %zu queries, query %zu (r %.9g, %.9g, %.9g): batch %d, one %d",
-                      mn, n, i, (double)fr[i], (double)fx[i], (double)fy[i], out[i], s);
-        seenf[s]++;
+        ck_assert_int_le(out[i], 2); /* every query answered */
+        ck_assert_msg(tcheck_circles_float_within_rule(rp, fr[i], fx[i], fy[i], out[i]),
+                      "%s float, %zu queries, query %zu (r %.9g, %.9g, %.9g): float %d, double %d", mn, n, i,
+                      (double)fr[i], (double)fx[i], (double)fy[i], out[i],
+                      rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+        seenf[out[i]]++;
       }
     }
     for (int s = 0; s < 3; s++) ck_assert_msg(seenf[s] > 10, "float answer %d seen %d times", s, seenf[s]);

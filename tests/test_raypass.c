@@ -471,36 +471,6 @@ static const double dgauss_R[8] = {6.236421608887776, 7.008289983993058, 8.06395
 static const double dgauss_s[8] = {0.6904916544467223, 1.029885857479857, 1.0884020993821215, 0.9947761123384984,
                                    0.7314530237783075, -3.7450394817449366, 1.0532923542407628, 0.6319754125444579};
 
-/* The rule's quantities (raypass.h) for the double query at (r, x, y):
- * the smallest |phi_i| over the circles and M. */
-static double circles_min_phi(const rtf_raypass *rp, double r, double x, double y, double *M) {
-  const size_t n = rtf_raypass_circles_count(rp);
-  double m = fmax(fabs(r), fmax(fabs(x), fabs(y))), p = INFINITY;
-  for (size_t i = 0; i < n; i++) {
-    double R, s;
-    rtf_raypass_circles_get(rp, i, &R, &s);
-    const double dy = y - r * s;
-    m = fmax(m, fmax(R, fabs(r * s)));
-    p = fmin(p, fabs(x * x + dy * dy - R * R));
-  }
-  *M = m;
-  return p;
-}
-
-/* Whether the float answer s of query (r, x, y) keeps the circles'
- * rounding rule: it is the double query's answer on the widened values, or
- * neither refuses and some |phi_i| lies within the band. phi_i is computed
- * here in double (its own error a few 2^-53 M^2: nothing against the band
- * of RTF_RAYPASS_CIRCLES_FLOAT_ULPS 2^-24 M^2). */
-static int circles_float_within_rule(const rtf_raypass *rp, float r, float x, float y, int s) {
-  const int d = rtf_raypass_classify(rp, r, x, y);
-  if (s == d) return 1;
-  if (s == RTF_RAYPASS_REFUSED || d == RTF_RAYPASS_REFUSED) return 0;
-  double M;
-  const double p = circles_min_phi(rp, r, x, y, &M);
-  return p < RTF_RAYPASS_CIRCLES_FLOAT_ULPS * ldexp(M * M, -24);
-}
-
 /* The circles of set k (0: the paper's Petzval circles, 1: dgauss28deg's)
  * and the largest height asked. */
 static rtf_raypass *float_circles(int k, double *rmax) {
@@ -561,7 +531,7 @@ START_TEST(circles_float_rounding_rule) {
       }
       if (!inside) continue;
       double M;
-      circles_min_phi(rp, r, x, y, &M);
+      tcheck_circles_min_phi(rp, r, x, y, &M);
       const double th = 2 * M_PI * rtf_rng_uniform(&g), t = fabs(d) * ldexp(M, -24);
       fr[n] = (float)r, fx[n] = (float)(x + t * cos(th)), fy[n] = (float)(y + t * sin(th));
       ncorner++;
@@ -578,7 +548,7 @@ START_TEST(circles_float_rounding_rule) {
         *(rtf_raypass_classify(rp, r, ax + t * ux, ay + t * uy) == RTF_RAYPASS_PASS ? &a : &b) = t;
       }
       double M;
-      circles_min_phi(rp, r, ax + a * ux, ay + a * uy, &M);
+      tcheck_circles_min_phi(rp, r, ax + a * ux, ay + a * uy, &M);
       const double t = a + d * ldexp(M, -24);
       fr[n] = (float)r, fx[n] = (float)(ax + t * ux), fy[n] = (float)(ay + t * uy);
     }
@@ -589,7 +559,7 @@ START_TEST(circles_float_rounding_rule) {
   int differ = 0, near = 0, far = 0, cdiffer = 0;
   for (int i = 0; i < N; i++) {
     const int d = rtf_raypass_classify(rp, fr[i], fx[i], fy[i]);
-    ck_assert_msg(circles_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]),
+    ck_assert_msg(tcheck_circles_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]),
                   "query %d (r %.9g, %.9g, %.9g, %.3g ulps off the boundary): float %d, double %d outside the band",
                   i, (double)fr[i], (double)fx[i], (double)fy[i], off[i], fo[i], d);
     differ += fo[i] != d;
@@ -649,7 +619,7 @@ START_TEST(circles_float_refusals_tails_and_limits) {
   int seen[3] = {0};
   for (int i = 0; i < NQ; i++) {
     const int d = rtf_raypass_classify(rp, fr[i], fx[i], fy[i]);
-    ck_assert_msg(circles_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]), "query %d (r %.9g, %.9g, %.9g): float %d, double %d",
+    ck_assert_msg(tcheck_circles_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]), "query %d (r %.9g, %.9g, %.9g): float %d, double %d",
                   i, (double)fr[i], (double)fx[i], (double)fy[i], fo[i], d);
     /* refusals exactly the double answer; huge queries too (every circle
      * fails by far) */
@@ -684,7 +654,7 @@ START_TEST(circles_float_refusals_tails_and_limits) {
   rtf_raypass_classify_batch_f(rp, 1, &z, &z, &y35, &o1);
   ck_assert_int_eq(o1, RTF_RAYPASS_FAIL);
   rtf_raypass_classify_batch_f(rp, NQ, fr, fx, fy, fo);
-  for (int i = 0; i < NQ; i++) ck_assert(circles_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]));
+  for (int i = 0; i < NQ; i++) ck_assert(tcheck_circles_float_within_rule(rp, fr[i], fx[i], fy[i], fo[i]));
   rtf_raypass_free(rp);
   /* outside the limits: the double query on the widened values, exactly */
   const double bigR[2] = {3e7, 5}, bigs[2] = {0, 0.5}, tinyR[2] = {3e-21, 4e-21}, tinys[2] = {0, 1e-21};
