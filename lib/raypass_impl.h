@@ -510,8 +510,8 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(
   const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
   const double *const bnd = f->rbnd;
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
-  if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc, run->hi, _CMP_LE_OQ))) ==
-      15) {
+  const __m256d inrun = _mm256_and_pd(_mm256_cmp_pd(rc, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc, run->hi, _CMP_LE_OQ));
+  if (_mm256_movemask_pd(inrun) == 15) {
     _mm_storeu_si128((__m128i *)K, run->kv);
     *one = 1;
     return;
