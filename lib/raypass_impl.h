@@ -150,6 +150,12 @@ static inline void rp_batch_f_widened(const void *state, size_t n, const float *
  * for this query. Returns the double query's answer, or -1 where rp is not
  * a mask. Internal (for tests), not part of the API. */
 int rtf_nnmask_phi(const rtf_raypass *rp, double r, double px, double py, double *phi, double *mag);
+/* How the mask's float query (raypass_nnmask.c) reads a float height r:
+ * *okf whether it answers r by its float bounds and *kf the interval its
+ * thresholds give the clamped height; *okd, *kd the same of the double
+ * query on the widened height (r in [h0, hl], interval_of). Returns -1
+ * where rp is not a mask, else 0. Internal (for tests). */
+int rtf_nnmask_float_interval(const rtf_raypass *rp, float r, int *okf, size_t *kf, int *okd, size_t *kd);
 
 /* A query that the whole-model batch can run inside its own pass: the
  * method's tables, read only (the state outlives the batch). */

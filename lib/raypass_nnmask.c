@@ -69,7 +69,7 @@ void nnmask_free(void *p) {
   mask *m = p;
   if (!m) return;
   rtf_free(m->h), rtf_free(m->cy), rtf_free(m->rr);
-  rtf_free(m->pbox), rtf_free(m->g), rtf_free(m->row), rtf_free(m->lo);
+  rtf_free(m->pbox), rtf_free(m->g), rtf_free(m->row), rtf_free(m->lo), rtf_free(m->tf);
   rtf_free(m);
 }
 
@@ -88,12 +88,15 @@ mask *nnmask_alloc(size_t nh, int nu, int nv) {
   m->g = rtf_malloc_array(m->ns * (size_t)nu * (size_t)nv, sizeof(int16_t));
   m->row = rtf_malloc_array(m->ni * ROW, sizeof(double));
   m->lo = rtf_malloc_array(m->nb, sizeof(int32_t));
-  if (!m->h || !m->cy || !m->rr || !m->pbox || !m->g || !m->row || !m->lo) {
+  m->tf = rtf_malloc_array(m->ni + 1, sizeof(float));
+  if (!m->h || !m->cy || !m->rr || !m->pbox || !m->g || !m->row || !m->lo || !m->tf) {
     nnmask_free(m);
     return NULL;
   }
   return m;
 }
+
+static void float_heights(mask *m);
 
 void nnmask_finish(mask *m) {
   size_t nh = m->nh, S = slice_size(m);
@@ -179,6 +182,7 @@ void nnmask_finish(mask *m) {
     m->uniform = fabs(m->h[k] - want) <= 1e-12 * (fabs(span) + fabs(h0));
   }
   m->idh = nh > 1 && span > 0 ? (double)(nh - 1) / span : 0;
+  float_heights(m);
 }
 
 /* ---- queries ---- */
@@ -195,6 +199,50 @@ static inline size_t interval_of(const mask *m, double rc) {
   size_t k = (size_t)m->lo[j];
   for (int q = 0; q < m->cmax; q++) k += m->h[k + 1] <= rc;
   return k < m->ni - 1 ? k : m->ni - 1;
+}
+
+/* Floats in their order as unsigned integers (-0 just below +0), and back. */
+static uint32_t float_order(float f) {
+  uint32_t b;
+  memcpy(&b, &f, sizeof b);
+  return b & 0x80000000u ? ~b : b | 0x80000000u;
+}
+static float float_of_order(uint32_t o) {
+  const uint32_t b = o & 0x80000000u ? o & 0x7fffffffu : ~o;
+  float f;
+  memcpy(&f, &b, sizeof f);
+  return f;
+}
+
+/* The mask's h0f, hlf and tf (raypass_nnmask_impl.h): each threshold by
+ * bisection over the floats of [h0f, hlf] on interval_of itself, which is
+ * monotone in rc (the product with idh, or the buckets and compares, of a
+ * rounded difference). */
+static void float_heights(mask *m) {
+  const double h0 = m->h[0], hl = m->h[m->nh - 1];
+  float a = (float)h0, b = (float)hl;
+  if ((double)a < h0) a = nextafterf(a, INFINITY);
+  if ((double)b > hl) b = nextafterf(b, -INFINITY);
+  m->h0f = a, m->hlf = b;
+  m->tf[0] = -INFINITY;
+  m->tf[m->ni] = INFINITY;
+  for (size_t k = 1; k < m->ni; k++) {
+    if (!(a <= b) || interval_of(m, b) < k) {
+      m->tf[k] = INFINITY;
+      continue;
+    }
+    /* the smallest float of [a, b] whose interval is >= k: at lo < hi */
+    uint32_t lo = float_order(a), hi = float_order(b);
+    if (interval_of(m, a) >= k) hi = lo;
+    while (lo < hi) {
+      const uint32_t mid = lo + (hi - lo) / 2;
+      if (interval_of(m, float_of_order(mid)) >= k)
+        hi = mid;
+      else
+        lo = mid + 1;
+    }
+    m->tf[k] = float_of_order(hi);
+  }
 }
 
 /* Signed distance (mm) of one slice at continuous node coordinates (u, v):
@@ -253,6 +301,21 @@ static inline uint8_t query(const mask *m, double r, double px, double py) {
 int rtf_nnmask_phi(const rtf_raypass *rp, double r, double px, double py, double *phi, double *mag) {
   if (rp->method != &rtf_raypass_nnmask) return -1;
   return query_full(rp->state, r, px, py, phi, mag);
+}
+
+int rtf_nnmask_float_interval(const rtf_raypass *rp, float r, int *okf, size_t *kf, int *okd, size_t *kd) {
+  if (rp->method != &rtf_raypass_nnmask) return -1;
+  const mask *m = rp->state;
+  const double h0 = m->h[0], hl = m->h[m->nh - 1];
+  *okf = r >= m->h0f && r <= m->hlf;
+  *okd = (double)r >= h0 && (double)r <= hl;
+  /* the float query's clamp (a NAN height becomes h0f) and thresholds */
+  const float rc = fminf(r >= m->h0f ? r : m->h0f, m->hlf);
+  size_t k = 0;
+  while (k + 1 < m->ni && m->tf[k + 1] <= rc) k++;
+  *kf = k;
+  *kd = interval_of(m, fmin(fmax((double)r, h0), hl));
+  return 0;
 }
 
 static int mask_classify(const void *p, double r, double px, double py) { return query(p, r, px, py); }
@@ -337,16 +400,26 @@ __attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_
   classify_avx2_k(p, n, NULL, NULL, NULL, r, px, py, out, 1);
 }
 
-/* The float query, eight lanes of float (AVX2 and FMA), in two halves over
- * a chunk. First (classify_f_a, four lanes of double on the widened
- * inputs, no fused multiply-adds) raypass_impl.h's rp_mask_q4i: the
- * interval, weight t, point about the centre and refusals, the double
- * query's own operations, so that every refusal is the double query's
- * exactly; t, the point and the degeneracy flags are then rounded to float.
- * Second (classify_f_b, eight lanes of float from the float constants):
- * node coordinates, distance beyond the frame, the int16 corner pairs of
- * both slices (exact in float), the bilinear values by fused multiply-adds
- * and their weighted sum phi; inside where phi >= 0.
+/* The float query, eight lanes of float (AVX2 and FMA), one pass over each
+ * eight queries. Its intervals, weights t, points about the centre and
+ * refusals are the double query's on the widened inputs, bit for bit, so
+ * that every refusal is the double query's exactly:
+ *  - the height is refused, clamped and its interval found in float: a
+ *    float r lies in [h0, hl] exactly where it lies in [h0f, hlf], and
+ *    where all eight clamped heights lie between the thresholds tf[k] and
+ *    tf[k + 1] of the first one's interval k (rays of one film point or of
+ *    neighbouring pixels, nearly always), k is every lane's interval_of
+ *    (raypass_nnmask_impl.h); then its row serves all eight, and t, the
+ *    centre, the point and the refusal radii are rp_mask_q4i's operations in
+ *    double on the widened values (kept apart from fused multiply-adds);
+ *  - else (heights in different intervals) rp_mask_q4i itself on the
+ *    widened inputs, four lanes at a time (lanes8_double).
+ * Then t, the point and the degeneracy flags are rounded to float, and in
+ * eight lanes of float from the float constants: node coordinates,
+ * distance beyond the frame, the int16 corner pairs of both slices (exact
+ * in float, their differences exact as 32-bit integers), the bilinear
+ * values by fused multiply-adds and their weighted sum phi; inside where
+ * phi >= 0.
  *
  * The rule's band (raypass.h): u = 2^-24, each float rounding at most u
  * relative. With P = |x| + |y| (mm, scaled by the slice's scale s), L =
@@ -370,19 +443,23 @@ __attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_
  * more and the weights carry five more roundings (10 u M): 47 u M. The
  * double query's own rounding (2^-53) is negligible; RTF_RAYPASS_MASK_FLOAT_ULPS
  * = 64 bounds it with room. */
-enum { FCH = 128 };
-typedef struct fbuf {
-  float x[FCH], y[FCH], t[FCH], ga[FCH], gb[FCH];
-  int32_t k[FCH], good[FCH];
-} fbuf;
 
-__attribute__((target("avx2"))) static void classify_f_a(const rp_mask_v *mv, int S, size_t nq, const float *r,
-                                                          const float *px, const float *py, fbuf *B) {
+/* What the float half reads of eight queries, rounded to float: the point
+ * (x, y) about the centre (0 where refused), t, the degeneracy flags, the
+ * interval's slice offset k S and the answerable lanes (-1 or 0). */
+typedef struct f8 {
+  float x[8], y[8], t[8], ga[8], gb[8];
+  int32_t k[8], good[8];
+} f8;
+
+/* rp_mask_q4i for eight float queries widened (heights in different
+ * intervals). Not inlined into the FMA kernel: its double arithmetic stays
+ * separate multiplies and adds. */
+__attribute__((target("avx2"), noinline)) static void lanes8_double(const rp_mask_v *v, int S, const float *r,
+                                                                      const float *px, const float *py, f8 *B) {
   const __m256i lo32 = _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0);
-  /* a local copy: no store below can alias it */
-  const rp_mask_v v = *mv;
-  for (size_t b = 0; b < nq; b += 4) {
-    const rp_mask_i4 I = rp_mask_q4i(&v, _mm256_cvtps_pd(_mm_loadu_ps(r + b)), _mm256_cvtps_pd(_mm_loadu_ps(px + b)),
+  for (int b = 0; b < 8; b += 4) {
+    const rp_mask_i4 I = rp_mask_q4i(v, _mm256_cvtps_pd(_mm_loadu_ps(r + b)), _mm256_cvtps_pd(_mm_loadu_ps(px + b)),
                                      _mm256_cvtps_pd(_mm_loadu_ps(py + b)));
     _mm_storeu_ps(B->x + b, _mm256_cvtpd_ps(I.x));
     _mm_storeu_ps(B->y + b, _mm256_cvtpd_ps(I.y));
@@ -395,87 +472,200 @@ __attribute__((target("avx2"))) static void classify_f_a(const rp_mask_v *mv, in
   }
 }
 
+/* A double product that the compiler may not contract with the sum it
+ * feeds into a fused multiply-add (the FMA kernel below is compiled with
+ * them allowed): an empty asm it cannot see through. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d nofuse(__m256d v) {
+  __asm__("" : "+x"(v));
+  return v;
+}
+
+/* Two vectors of four doubles as eight floats, and two of four 64-bit
+ * masks as eight 32-bit ones. */
+__attribute__((target("avx2"), always_inline)) static inline __m256 f8_of(__m256d lo, __m256d hi) {
+  return _mm256_set_m128(_mm256_cvtpd_ps(hi), _mm256_cvtpd_ps(lo));
+}
+__attribute__((target("avx2"), always_inline)) static inline __m256i m8_of(__m256d lo, __m256d hi) {
+  const __m256 s = _mm256_shuffle_ps(_mm256_castpd_ps(lo), _mm256_castpd_ps(hi), 0xDD);
+  return _mm256_castpd_si256(_mm256_permute4x64_pd(_mm256_castps_pd(s), 0xD8));
+}
+
+/* The float kernel's constants, in a local of its own (no store of the
+ * loop can alias them). */
+typedef struct fk {
+  const char *g0, *g1, *gS0, *gS1; /* the grid, one row on, one slice on, both */
+  const float *tf;
+  const double *row, *hh;
+  const int32_t *lo;
+  double h0, idh, iw;
+  size_t ni1, nb1;
+  float h0f, hlf, iuf, ivf, halff, umaxf, vmaxf, suf, svf, qf;
+  int nu, nv, S, uniform, cmax;
+} fk;
+
+/* interval_of (the same operations) for a height rc >= h0: the first
+ * lane's interval, which the thresholds then confirm for all eight. */
+static inline size_t interval_fk(const fk *c, double rc) {
+  if (c->uniform) {
+    /* (rc - h0) idh >= 0 and below the interval count: the signed
+     * conversion is the unsigned one */
+    const size_t k = (size_t)(long)((rc - c->h0) * c->idh);
+    return k < c->ni1 ? k : c->ni1;
+  }
+  size_t j = (size_t)(long)((rc - c->h0) * c->iw);
+  j = j < c->nb1 ? j : c->nb1;
+  size_t k = (size_t)c->lo[j];
+  for (int q = 0; q < c->cmax; q++) k += c->hh[k + 1] <= rc;
+  return k < c->ni1 ? k : c->ni1;
+}
+
 /* Node coordinates of eight points (x, y) in one slice: fractions, the
  * distance beyond the frame and the offsets within a slice. */
-__attribute__((target("avx2,fma"), always_inline)) static inline void coords_f8(const mask *m, __m256 x, __m256 y,
+__attribute__((target("avx2,fma"), always_inline)) static inline void coords_f8(const fk *c, __m256 x, __m256 y,
                                                                                 __m256 *fu, __m256 *fv,
                                                                                 __m256 *ex, __m256i *off) {
   const __m256 zero = _mm256_setzero_ps(), absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-  const __m256 u = _mm256_mul_ps(x, _mm256_set1_ps(m->iuf));
-  const __m256 v = _mm256_fmadd_ps(y, _mm256_set1_ps(m->ivf), _mm256_set1_ps(m->halff));
+  const __m256 u = _mm256_mul_ps(x, _mm256_set1_ps(c->iuf));
+  const __m256 v = _mm256_fmadd_ps(y, _mm256_set1_ps(c->ivf), _mm256_set1_ps(c->halff));
   /* NAN cannot reach here: refused lanes have (0, 0) */
-  const __m256 uc = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(m->umaxf));
-  const __m256 vc = _mm256_min_ps(_mm256_max_ps(v, zero), _mm256_set1_ps(m->vmaxf));
-  *ex = _mm256_fmadd_ps(_mm256_and_ps(_mm256_sub_ps(u, uc), absmask), _mm256_set1_ps(m->suf),
-                        _mm256_mul_ps(_mm256_and_ps(_mm256_sub_ps(v, vc), absmask), _mm256_set1_ps(m->svf)));
-  const __m256i iu = _mm256_min_epi32(_mm256_cvttps_epi32(uc), _mm256_set1_epi32(m->nu - 2));
-  const __m256i iv = _mm256_min_epi32(_mm256_cvttps_epi32(vc), _mm256_set1_epi32(m->nv - 2));
+  const __m256 uc = _mm256_min_ps(_mm256_max_ps(u, zero), _mm256_set1_ps(c->umaxf));
+  const __m256 vc = _mm256_min_ps(_mm256_max_ps(v, zero), _mm256_set1_ps(c->vmaxf));
+  *ex = _mm256_fmadd_ps(_mm256_and_ps(_mm256_sub_ps(u, uc), absmask), _mm256_set1_ps(c->suf),
+                        _mm256_mul_ps(_mm256_and_ps(_mm256_sub_ps(v, vc), absmask), _mm256_set1_ps(c->svf)));
+  const __m256i iu = _mm256_min_epi32(_mm256_cvttps_epi32(uc), _mm256_set1_epi32(c->nu - 2));
+  const __m256i iv = _mm256_min_epi32(_mm256_cvttps_epi32(vc), _mm256_set1_epi32(c->nv - 2));
   *fu = _mm256_sub_ps(uc, _mm256_cvtepi32_ps(iu));
   *fv = _mm256_sub_ps(vc, _mm256_cvtepi32_ps(iv));
-  *off = _mm256_add_epi32(_mm256_mullo_epi32(iv, _mm256_set1_epi32(m->nu)), iu);
+  *off = _mm256_add_epi32(_mm256_mullo_epi32(iv, _mm256_set1_epi32(c->nu)), iu);
 }
 
-/* One slice's value (mm) at eight offsets o (slice included). */
-__attribute__((target("avx2,fma"), always_inline)) static inline __m256 slice_f8(const mask *m, const int32_t *o,
-                                                                                 __m256 fu, __m256 fv, __m256 ex) {
-  const int *g = (const int *)(const void *)m->g;
-  const __m256i lo2 = rp_gather8(g, o, 0), hi2 = rp_gather8(g, o, m->nu);
-  const __m256 g00 = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(lo2, 16), 16));
-  const __m256 g01 = _mm256_cvtepi32_ps(_mm256_srai_epi32(lo2, 16));
-  const __m256 g10 = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(hi2, 16), 16));
-  const __m256 g11 = _mm256_cvtepi32_ps(_mm256_srai_epi32(hi2, 16));
-  const __m256 l0 = _mm256_fmadd_ps(fu, _mm256_sub_ps(g01, g00), g00);
-  const __m256 l1 = _mm256_fmadd_ps(fu, _mm256_sub_ps(g11, g10), g10);
+/* Eight int16 pairs (i, i + 1) at offsets o[l] from base (bytes; the
+ * offsets in int16 units), as 32-bit lanes: scalar loads put together,
+ * which on this class of processor run faster than vpgatherdd. */
+__attribute__((target("avx2"), always_inline)) static inline __m256i pairs8(const char *base, const int32_t *o) {
+  /* written out lane by lane: as a loop over a stack array the compiler
+   * may keep it a loop */
+  int32_t v0, v1, v2, v3, v4, v5, v6, v7;
+  memcpy(&v0, base + 2 * (size_t)(uint32_t)o[0], 4);
+  memcpy(&v1, base + 2 * (size_t)(uint32_t)o[1], 4);
+  memcpy(&v2, base + 2 * (size_t)(uint32_t)o[2], 4);
+  memcpy(&v3, base + 2 * (size_t)(uint32_t)o[3], 4);
+  memcpy(&v4, base + 2 * (size_t)(uint32_t)o[4], 4);
+  memcpy(&v5, base + 2 * (size_t)(uint32_t)o[5], 4);
+  memcpy(&v6, base + 2 * (size_t)(uint32_t)o[6], 4);
+  memcpy(&v7, base + 2 * (size_t)(uint32_t)o[7], 4);
+  return _mm256_setr_epi32(v0, v1, v2, v3, v4, v5, v6, v7);
+}
+
+/* One slice's value (mm) from its corner pairs p0 (row j) and p1 (row
+ * j + 1): g(i) and g(i + 1) - g(i) of each pair by one multiply-add of
+ * int16s each (exact), converted (exact), then bilinear. */
+__attribute__((target("avx2,fma"), always_inline)) static inline __m256 slice_f8(__m256i p0, __m256i p1, __m256 fu,
+                                                                                 __m256 fv, __m256 ex, __m256 q) {
+  const __m256i first = _mm256_set1_epi32(1), diff = _mm256_set1_epi32(0x1ffff); /* (1, 0), (-1, 1) */
+  const __m256 g00 = _mm256_cvtepi32_ps(_mm256_madd_epi16(p0, first));
+  const __m256 d0 = _mm256_cvtepi32_ps(_mm256_madd_epi16(p0, diff));
+  const __m256 g10 = _mm256_cvtepi32_ps(_mm256_madd_epi16(p1, first));
+  const __m256 d1 = _mm256_cvtepi32_ps(_mm256_madd_epi16(p1, diff));
+  const __m256 l0 = _mm256_fmadd_ps(fu, d0, g00);
+  const __m256 l1 = _mm256_fmadd_ps(fu, d1, g10);
   const __m256 l = _mm256_fmadd_ps(fv, _mm256_sub_ps(l1, l0), l0);
-  return _mm256_fmsub_ps(l, _mm256_set1_ps(m->qf), ex);
+  return _mm256_fmsub_ps(l, q, ex);
 }
 
-__attribute__((target("avx2,fma"))) static void classify_f_b(const mask *m, size_t nq, const fbuf *B, uint8_t *out) {
+/* Eight queries at r, px, py into out. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(const fk *c,
+                                                                               const rp_mask_v *mv, const float *r,
+                                                                               const float *px, const float *py,
+                                                                               uint8_t *out) {
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), tiny = _mm256_set1_ps(1e-6f);
-  const __m256i S = _mm256_set1_epi32((int)slice_size(m));
-  for (size_t b = 0; b < nq; b += 8) {
-    const __m256 x = _mm256_loadu_ps(B->x + b), y = _mm256_loadu_ps(B->y + b), t = _mm256_loadu_ps(B->t + b);
-    const __m256 ga = _mm256_loadu_ps(B->ga + b), gb = _mm256_loadu_ps(B->gb + b);
-    const __m256i k = _mm256_loadu_si256((const __m256i *)(B->k + b));
-    const __m256 omt = _mm256_sub_ps(one, t);
-    int32_t oa[8], ob[8];
-    __m256 phi;
-    if (!_mm256_movemask_ps(_mm256_cmp_ps(_mm256_or_ps(ga, gb), zero, _CMP_NEQ_UQ))) {
-      /* no degenerate slice (nearly every block): scales 1, weights
-       * (1 - t, t), both slices at the same node coordinates */
-      __m256 fu, fv, ex;
-      __m256i o;
-      coords_f8(m, x, y, &fu, &fv, &ex, &o);
-      o = _mm256_add_epi32(o, k);
-      _mm256_storeu_si256((__m256i *)oa, o);
-      _mm256_storeu_si256((__m256i *)ob, _mm256_add_epi32(o, S));
-      const __m256 pa = slice_f8(m, oa, fu, fv, ex), pb = slice_f8(m, ob, fu, fv, ex);
-      phi = _mm256_fmadd_ps(t, pb, _mm256_mul_ps(omt, pa));
-    } else {
-      /* the double query's general arithmetic, in float */
-      const __m256 ma = _mm256_max_ps(omt, tiny), mb = _mm256_max_ps(t, tiny);
-      const __m256 da = _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, one), one);
-      const __m256 db = _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, one), one);
-      const __m256 inv = _mm256_div_ps(one, _mm256_mul_ps(da, db));
-      const __m256 sa = _mm256_mul_ps(inv, db), sb = _mm256_mul_ps(inv, da);
-      const __m256 wa = _mm256_mul_ps(_mm256_sub_ps(one, gb), _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, omt), omt));
-      const __m256 wb = _mm256_mul_ps(_mm256_sub_ps(one, ga), _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, t), t));
-      __m256 fua, fva, exa, fub, fvb, exb;
-      __m256i o0, o1;
-      coords_f8(m, _mm256_mul_ps(x, sa), _mm256_mul_ps(y, sa), &fua, &fva, &exa, &o0);
-      coords_f8(m, _mm256_mul_ps(x, sb), _mm256_mul_ps(y, sb), &fub, &fvb, &exb, &o1);
-      _mm256_storeu_si256((__m256i *)oa, _mm256_add_epi32(o0, k));
-      _mm256_storeu_si256((__m256i *)ob, _mm256_add_epi32(_mm256_add_epi32(o1, k), S));
-      const __m256 pa = slice_f8(m, oa, fua, fva, exa), pb = slice_f8(m, ob, fub, fvb, exb);
-      phi = _mm256_fmadd_ps(wb, pb, _mm256_mul_ps(wa, pa));
-    }
-    const __m256i in = _mm256_castps_si256(_mm256_cmp_ps(phi, zero, _CMP_GE_OQ));
-    const __m256i good = _mm256_loadu_si256((const __m256i *)(B->good + b));
-    const __m256i code = _mm256_blendv_epi8(_mm256_set1_epi32(RTF_RAYPASS_REFUSED),
-                                            _mm256_and_si256(in, _mm256_set1_epi32(RTF_RAYPASS_PASS)), good);
-    const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
-    _mm_storel_epi64((__m128i *)(out + b), _mm_packus_epi16(p16, p16));
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff)), inf = _mm256_set1_ps(INFINITY);
+  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
+  const __m256 ax = _mm256_and_ps(X, absmask);
+  const __m256 h0f = _mm256_set1_ps(c->h0f), hlf = _mm256_set1_ps(c->hlf);
+  const __m256 ok = _mm256_and_ps(
+      _mm256_and_ps(_mm256_cmp_ps(R, h0f, _CMP_GE_OQ), _mm256_cmp_ps(R, hlf, _CMP_LE_OQ)),
+      _mm256_and_ps(_mm256_cmp_ps(ax, inf, _CMP_LT_OQ), _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ)));
+  /* max first: a NAN height becomes h0f */
+  const __m256 rc = _mm256_min_ps(_mm256_max_ps(R, h0f), hlf);
+  const size_t k0 = interval_fk(c, (double)_mm256_cvtss_f32(rc));
+  __m256 x, y, t, ga, gb;
+  __m256i kS, good;
+  int deg;
+  if (_mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(rc, _mm256_set1_ps(c->tf[k0]), _CMP_GE_OQ),
+                                       _mm256_cmp_ps(rc, _mm256_set1_ps(c->tf[k0 + 1]), _CMP_LT_OQ))) == 0xff) {
+    /* one interval: rp_mask_q4i's operations on its row, in double */
+    const double *w = c->row + ROW * k0;
+    const __m256d c0 = _mm256_set1_pd(w[0]), c1 = _mm256_set1_pd(w[1]), c2 = _mm256_set1_pd(w[2]),
+                  c3 = _mm256_set1_pd(w[3]), c4 = _mm256_set1_pd(w[4]), c5 = _mm256_set1_pd(w[5]);
+    const __m256d zd = _mm256_setzero_pd(), oned = _mm256_set1_pd(1);
+    /* written out half by half: as a loop the compiler keeps it one */
+    const __m256d R0 = _mm256_cvtps_pd(_mm256_castps256_ps128(rc)), R1 = _mm256_cvtps_pd(_mm256_extractf128_ps(rc, 1));
+    const __m256d X0 = _mm256_cvtps_pd(_mm256_castps256_ps128(ax)), X1 = _mm256_cvtps_pd(_mm256_extractf128_ps(ax, 1));
+    const __m256d Y0 = _mm256_cvtps_pd(_mm256_castps256_ps128(Y)), Y1 = _mm256_cvtps_pd(_mm256_extractf128_ps(Y, 1));
+    const __m256d t0 = _mm256_mul_pd(_mm256_sub_pd(R0, c0), c1), t1 = _mm256_mul_pd(_mm256_sub_pd(R1, c0), c1);
+    const __m256d y0 = _mm256_sub_pd(Y0, _mm256_add_pd(c2, nofuse(_mm256_mul_pd(t0, c3))));
+    const __m256d y1 = _mm256_sub_pd(Y1, _mm256_add_pd(c2, nofuse(_mm256_mul_pd(t1, c3))));
+    const __m256d e0 = _mm256_add_pd(nofuse(_mm256_mul_pd(X0, X0)), nofuse(_mm256_mul_pd(y0, y0)));
+    const __m256d e1 = _mm256_add_pd(nofuse(_mm256_mul_pd(X1, X1)), nofuse(_mm256_mul_pd(y1, y1)));
+    const __m256d f0 = _mm256_and_pd(
+        _mm256_or_pd(_mm256_cmp_pd(t0, oned, _CMP_GE_OQ), _mm256_cmp_pd(e0, c4, _CMP_GT_OQ)),
+        _mm256_or_pd(_mm256_cmp_pd(t0, zd, _CMP_LE_OQ), _mm256_cmp_pd(e0, c5, _CMP_GT_OQ)));
+    const __m256d f1 = _mm256_and_pd(
+        _mm256_or_pd(_mm256_cmp_pd(t1, oned, _CMP_GE_OQ), _mm256_cmp_pd(e1, c4, _CMP_GT_OQ)),
+        _mm256_or_pd(_mm256_cmp_pd(t1, zd, _CMP_LE_OQ), _mm256_cmp_pd(e1, c5, _CMP_GT_OQ)));
+    x = _mm256_and_ps(ok, ax);
+    y = _mm256_and_ps(ok, f8_of(y0, y1));
+    t = f8_of(t0, t1);
+    good = _mm256_andnot_si256(m8_of(f0, f1), _mm256_castps_si256(ok));
+    kS = _mm256_set1_epi32((int)k0 * c->S);
+    deg = w[6] != 0 || w[7] != 0;
+    ga = _mm256_set1_ps((float)w[6]), gb = _mm256_set1_ps((float)w[7]);
+  } else {
+    f8 B;
+    lanes8_double(mv, c->S, r, px, py, &B);
+    x = _mm256_loadu_ps(B.x), y = _mm256_loadu_ps(B.y), t = _mm256_loadu_ps(B.t);
+    ga = _mm256_loadu_ps(B.ga), gb = _mm256_loadu_ps(B.gb);
+    kS = _mm256_loadu_si256((const __m256i *)B.k), good = _mm256_loadu_si256((const __m256i *)B.good);
+    deg = _mm256_movemask_ps(_mm256_cmp_ps(_mm256_or_ps(ga, gb), zero, _CMP_NEQ_UQ)) != 0;
   }
+  const __m256 omt = _mm256_sub_ps(one, t), q = _mm256_set1_ps(c->qf);
+  int32_t oa[8], ob[8];
+  __m256 phi;
+  if (!deg) {
+    /* no degenerate slice (nearly every block): scales 1, weights
+     * (1 - t, t), both slices at the same node coordinates */
+    __m256 fu, fv, ex;
+    __m256i o;
+    coords_f8(c, x, y, &fu, &fv, &ex, &o);
+    _mm256_storeu_si256((__m256i *)oa, _mm256_add_epi32(o, kS));
+    const __m256 pa = slice_f8(pairs8(c->g0, oa), pairs8(c->g1, oa), fu, fv, ex, q);
+    const __m256 pb = slice_f8(pairs8(c->gS0, oa), pairs8(c->gS1, oa), fu, fv, ex, q);
+    phi = _mm256_fmadd_ps(t, pb, _mm256_mul_ps(omt, pa));
+  } else {
+    /* the double query's general arithmetic, in float */
+    const __m256 ma = _mm256_max_ps(omt, tiny), mb = _mm256_max_ps(t, tiny);
+    const __m256 da = _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, one), one);
+    const __m256 db = _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, one), one);
+    const __m256 inv = _mm256_div_ps(one, _mm256_mul_ps(da, db));
+    const __m256 sa = _mm256_mul_ps(inv, db), sb = _mm256_mul_ps(inv, da);
+    const __m256 wa = _mm256_mul_ps(_mm256_sub_ps(one, gb), _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, omt), omt));
+    const __m256 wb = _mm256_mul_ps(_mm256_sub_ps(one, ga), _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, t), t));
+    __m256 fua, fva, exa, fub, fvb, exb;
+    __m256i o0, o1;
+    coords_f8(c, _mm256_mul_ps(x, sa), _mm256_mul_ps(y, sa), &fua, &fva, &exa, &o0);
+    coords_f8(c, _mm256_mul_ps(x, sb), _mm256_mul_ps(y, sb), &fub, &fvb, &exb, &o1);
+    _mm256_storeu_si256((__m256i *)oa, _mm256_add_epi32(o0, kS));
+    _mm256_storeu_si256((__m256i *)ob, _mm256_add_epi32(o1, kS));
+    const __m256 pa = slice_f8(pairs8(c->g0, oa), pairs8(c->g1, oa), fua, fva, exa, q);
+    const __m256 pb = slice_f8(pairs8(c->gS0, ob), pairs8(c->gS1, ob), fub, fvb, exb, q);
+    phi = _mm256_fmadd_ps(wb, pb, _mm256_mul_ps(wa, pa));
+  }
+  const __m256i in = _mm256_castps_si256(_mm256_cmp_ps(phi, zero, _CMP_GE_OQ));
+  const __m256i code = _mm256_blendv_epi8(_mm256_set1_epi32(RTF_RAYPASS_REFUSED),
+                                          _mm256_and_si256(in, _mm256_set1_epi32(RTF_RAYPASS_PASS)), good);
+  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
+  _mm_storel_epi64((__m128i *)out, _mm_packus_epi16(p16, p16));
 }
 
 __attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void *p, size_t n, const float *r,
@@ -485,27 +675,24 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void 
   rp_mask_q mq;
   fused_tables(m, &mq);
   const rp_mask_v mv = rp_mask_v_of(&mq);
-  const int S = (int)slice_size(m);
-  fbuf B;
-  size_t i0 = 0;
-  for (; i0 + 8 <= n; i0 += FCH) {
-    const size_t nq = (n - i0 < FCH ? n - i0 : FCH) & ~(size_t)7;
-    classify_f_a(&mv, S, nq, r + i0, px + i0, py + i0, &B);
-    classify_f_b(m, nq, &B, out + i0);
-    if (nq < FCH) {
-      i0 += nq;
-      break;
-    }
-  }
-  if (i0 < n) {
+  const char *g = (const char *)(const void *)m->g;
+  const size_t S = slice_size(m), nu = (size_t)m->nu;
+  const fk c = {.g0 = g, .g1 = g + 2 * nu, .gS0 = g + 2 * S, .gS1 = g + 2 * (S + nu), .tf = m->tf,
+                .row = m->row, .hh = m->h, .lo = m->lo, .h0 = m->h[0], .idh = m->idh, .iw = m->iw,
+                .ni1 = m->ni - 1, .nb1 = m->nb - 1, .h0f = m->h0f, .hlf = m->hlf, .iuf = m->iuf,
+                .ivf = m->ivf, .halff = m->halff, .umaxf = m->umaxf, .vmaxf = m->vmaxf, .suf = m->suf,
+                .svf = m->svf, .qf = m->qf, .nu = m->nu, .nv = m->nv, .S = (int)S, .uniform = m->uniform,
+                .cmax = m->cmax};
+  size_t i = 0;
+  for (; i + 8 <= n; i += 8) query_f8(&c, &mv, r + i, px + i, py + i, out + i);
+  if (i < n) {
     /* the tail through the same code (an answer must not depend on a
      * query's place in the batch), padded with refused queries */
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
-    rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
-    classify_f_a(&mv, S, 8, tr, tx, ty, &B);
-    classify_f_b(m, 8, &B, to);
-    memcpy(out + i0, to, n - i0);
+    rp_pad8f(n - i, r + i, px + i, py + i, tr, tx, ty);
+    query_f8(&c, &mv, tr, tx, ty, to);
+    memcpy(out + i, to, n - i);
   }
 }
 #endif
@@ -570,7 +757,8 @@ static size_t mask_size(const void *p) {
   const mask *m = p;
   /* h, cy, rr, pbox */
   return sizeof *m + (m->nh + 1) * sizeof(double) + 2 * m->nh * sizeof(double) + 3 * m->nh * sizeof(double) +
-         m->ns * slice_size(m) * sizeof(int16_t) + m->ni * ROW * sizeof(double) + m->nb * sizeof(int32_t);
+         m->ns * slice_size(m) * sizeof(int16_t) + m->ni * ROW * sizeof(double) + m->nb * sizeof(int32_t) +
+         (m->ni + 1) * sizeof(float);
 }
 
 static double mask_max_height(const void *p) {

@@ -58,6 +58,16 @@ typedef struct mask {
    * frame, the larger side of the frame (mm). */
   float qf, iuf, ivf, suf, svf, halff, umaxf, vmaxf;
   double amax, lip, frame;
+  /* The float query's heights, so that it finds intervals and refuses
+   * heights as the double query does on the widened height, by float
+   * compares: h0f, hlf the smallest float >= the first height and the
+   * largest <= the last (a float r lies in [h0, hl] exactly where it lies in
+   * [h0f, hlf]); tf (ni + 1: -inf, then the smallest float of [h0f, hlf]
+   * whose interval_of is >= k for k = 1 .. ni - 1 (+inf where none), then
+   * +inf), so that a float rc in [h0f, hlf] has interval k exactly where
+   * tf[k] <= rc < tf[k + 1] (interval_of is monotone in rc). */
+  float h0f, hlf;
+  float *tf;
 } mask;
 
 static inline size_t slice_size(const mask *m) { return (size_t)m->nu * (size_t)m->nv; }

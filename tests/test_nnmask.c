@@ -36,6 +36,10 @@ static double shrinking(double r, double px, double py) { return 5 - r - hypot(p
  * r = 3 (8.5 - 2.9 r): the last slice passes nothing, so its interval is
  * a degenerate one (the other slice's region scaled toward it). */
 static double closing(double r, double px, double py) { return 8.5 - 2.9 * r - hypot(px, py - 0.5 * r); }
+/* A disc about (0, 0.5 r) whose radius 4 + 2 sin(2 r) is not linear in r
+ * (interpolating between two heights is not extrapolating from two others:
+ * an answer tells which interval a height was read in). */
+static double bulging(double r, double px, double py) { return 4 + 2 * sin(2 * r) - hypot(px, py - 0.5 * r); }
 
 typedef struct set {
   rtf_raypass_samples s;
@@ -341,6 +345,155 @@ START_TEST(float_rounding_rule_near_the_boundary) {
 }
 END_TEST
 
+/* Per-slice numbers of a mask's JSON form (key: "centersY", "refuseRadius"). */
+static void mask_numbers(const rtf_raypass *rp, const char *key, double *v, size_t n) {
+  json_t *j;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_to_json(rp, &j, &e), RTF_OK);
+  const json_t *a = json_object_get(j, key);
+  ck_assert_uint_eq(json_array_size(a), n);
+  for (size_t k = 0; k < n; k++) v[k] = json_number_value(json_array_get(a, k));
+  json_decref(j);
+}
+
+/* f stepped by j floats (toward +inf for j > 0). */
+static float float_step(float f, int j) {
+  for (; j > 0; j--) f = nextafterf(f, INFINITY);
+  for (; j < 0; j++) f = nextafterf(f, -INFINITY);
+  return f;
+}
+
+START_TEST(float_heights_at_interval_ends) {
+  /* The float query refuses heights and finds their intervals by float
+   * compares (thresholds made from the double query), and where eight
+   * queries share an interval it answers them from one row. Its refusals
+   * must stay the double query's on the widened values exactly (raypass.h):
+   * heights at and up to three floats about every sampled height (where t
+   * reaches 0 or 1 and the centre and refusal radius change hands; below the
+   * first and beyond the last, refused), -0 and NAN; points anywhere in and
+   * beyond the frame, and the float points about the pass boundary and
+   * about the refusal boundary at that height (each bisected through the
+   * double query along a direction, then the nine floats about it: the
+   * boundary between refused and answered floats is tried to the float).
+   * A region whose radius is not linear in the height, so that an interval
+   * taken wrongly shows (and one closing to nothing: its degenerate
+   * interval's arithmetic). Eight queries of one height at a time
+   * (one row for all), then the same queries with the heights of a group
+   * straddling the end (each lane its own interval): every answer keeps the
+   * rule, refusals exact, and is the same in both layouts and asked
+   * alone. */
+  double heights[3][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}, {0, 1, 2, 3}};
+  set d;
+  make_set(&d, 4, heights[_i], 12, _i == 2 ? 9 : 8, 0.5, _i == 2 ? closing : bulging, 65);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
+  double cy[4];
+  mask_numbers(rp, "centersY", cy, 4);
+  /* the float bounds and thresholds against the double query's own: every
+   * float from 64 below each sampled height to 64 above, and 20000 drawn
+   * over the heights; answered alike, and where answered in the same
+   * interval */
+  {
+    rtf_rng gi;
+    rtf_rng_seed(&gi, 2033, (uint64_t)_i);
+    int tried = 0, outside = 0;
+    for (int q = 0; q < 4 * 129 + 20000; q++) {
+      const float h = q < 4 * 129 ? float_step((float)heights[_i][q / 129], q % 129 - 64)
+                                  : (float)(3 * rtf_rng_uniform(&gi));
+      int okf, okd;
+      size_t kf, kd;
+      ck_assert_int_eq(rtf_nnmask_float_interval(rp, h, &okf, &kf, &okd, &kd), 0);
+      ck_assert_msg(okf == okd, "height %.9g: answered %d in float, %d in double", (double)h, okf, okd);
+      if (okd) ck_assert_msg(kf == kd, "height %.9g: interval %zu in float, %zu in double", (double)h, kf, kd);
+      tried += okd, outside += !okd;
+    }
+    ck_assert_int_gt(outside, 100); /* below the first height and beyond the last */
+    ck_assert_int_gt(tried, 20000);
+  }
+  enum { NJ = 9, NR = 64, ND = 48, PER = NR + 2 * 9 * ND, N = 4 * NJ * PER };
+  float *fr = malloc(N * sizeof *fr), *fx = malloc(N * sizeof *fx), *fy = malloc(N * sizeof *fy);
+  float *sr = malloc(N * sizeof *sr);
+  uint8_t *fa = malloc(N), *fb = malloc(N), *bnd = calloc(N, 1);
+  rtf_rng g;
+  rtf_rng_seed(&g, 2031, (uint64_t)_i);
+  int n = 0, about = 0;
+  for (int k = 0; k < 4; k++)
+    for (int j = 0; j < NJ; j++) {
+      /* j = 0 .. 6: three floats below the height to three above; 7: -0
+       * (answered as 0); 8: NAN (refused) */
+      const float h = j < 7 ? float_step((float)heights[_i][k], j - 3) : j == 7 ? -0.0f : NAN;
+      const double c = isnan(h) ? 0 : 0.5 * h;
+      const int m0 = n;
+      for (int q = 0; q < NR; q++, n++)
+        fx[n] = (float)(30 * rtf_rng_uniform(&g) - 15), fy[n] = (float)(c + 30 * rtf_rng_uniform(&g) - 15);
+      for (int q = 0; q < 2 * ND; q++) {
+        /* from the slice's centre (passing there, where the region is not
+         * closed) outward to 20 mm (refused), where the height is answered
+         * at all: the last point that passes, or the last not refused */
+        const int want = q < ND ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL;
+        const double a = 2 * M_PI * rtf_rng_uniform(&g), ux = cos(a), uy = sin(a), c0 = cy[k];
+        const int at0 = rtf_raypass_classify(rp, h, 0, c0);
+        if (at0 == RTF_RAYPASS_REFUSED || (want == RTF_RAYPASS_PASS && at0 != RTF_RAYPASS_PASS) ||
+            rtf_raypass_classify(rp, h, 20 * ux, c0 + 20 * uy) != RTF_RAYPASS_REFUSED) {
+          for (int p = 0; p < 9; p++, n++) fx[n] = 0, fy[n] = (float)c0;
+          continue;
+        }
+        double lo = 0, hi = 20;
+        for (int it = 0; it < 80; it++) {
+          const double mid = 0.5 * (lo + hi);
+          const int ans = rtf_raypass_classify(rp, h, mid * ux, c0 + mid * uy);
+          *(want == RTF_RAYPASS_PASS ? (ans == RTF_RAYPASS_PASS ? &lo : &hi)
+                                     : (ans == RTF_RAYPASS_REFUSED ? &hi : &lo)) = mid;
+        }
+        for (int p = 0; p < 9; p++, n++) {
+          fx[n] = float_step((float)(lo * ux), p % 3 - 1), fy[n] = float_step((float)(c0 + lo * uy), p / 3 - 1);
+          bnd[n] = (uint8_t)(want == RTF_RAYPASS_FAIL);
+        }
+        about += want == RTF_RAYPASS_FAIL ? 9 : 0;
+      }
+      for (int q = m0; q < n; q++) {
+        fr[q] = h;
+        /* the straddling layout: lanes 1 .. 7 of a group one float either
+         * side of lane 0's height */
+        const int l = (q - m0) % 8;
+        sr[q] = j < 7 && l ? float_step(h, l % 2 ? 1 : -1) : h;
+      }
+    }
+  ck_assert_int_eq(n, N);
+  rtf_raypass_classify_batch_f(rp, N, fr, fx, fy, fa);
+  rtf_raypass_classify_batch_f(rp, N, sr, fx, fy, fb);
+  int refused = 0, answered = 0, refused_about = 0, answered_about = 0;
+  for (int i = 0; i < N; i++) {
+    ck_assert_msg(mask_float_within_rule(rp, fr[i], fx[i], fy[i], fa[i]),
+                  "query %d (r %.9g, %.9g, %.9g): float %d, double %d", i, (double)fr[i], (double)fx[i],
+                  (double)fy[i], fa[i], rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    ck_assert_msg(mask_float_within_rule(rp, sr[i], fx[i], fy[i], fb[i]),
+                  "straddling query %d (r %.9g, %.9g, %.9g): float %d, double %d", i, (double)sr[i],
+                  (double)fx[i], (double)fy[i], fb[i], rtf_raypass_classify(rp, sr[i], fx[i], fy[i]));
+    if (sr[i] == fr[i] || (isnan(sr[i]) && isnan(fr[i]))) ck_assert_int_eq(fa[i], fb[i]);
+    uint8_t one;
+    rtf_raypass_classify_batch_f(rp, 1, fr + i, fx + i, fy + i, &one);
+    ck_assert_int_eq(one, fa[i]);
+    rtf_raypass_classify_batch_f(rp, 1, sr + i, fx + i, fy + i, &one);
+    ck_assert_int_eq(one, fb[i]);
+    const int on = bnd[i];
+    refused += fa[i] == RTF_RAYPASS_REFUSED, answered += fa[i] != RTF_RAYPASS_REFUSED;
+    refused_about += on && fa[i] == RTF_RAYPASS_REFUSED, answered_about += on && fa[i] != RTF_RAYPASS_REFUSED;
+  }
+  fprintf(stderr, "# mask float heights at interval ends (set %d): %d refused, %d answered; about the refusal "
+          "boundary %d refused, %d answered (%d points)\n", _i, refused, answered, refused_about, answered_about,
+          about);
+  /* both sides of the refusal boundary are tried: of the nine floats about
+   * a boundary point, three to six lie on either side */
+  ck_assert_int_gt(refused_about, about / 4);
+  ck_assert_int_gt(answered_about, about / 4);
+  free(fr), free(fx), free(fy), free(sr), free(fa), free(fb), free(bnd);
+  rtf_raypass_free(rp);
+  free_set(&d);
+}
+END_TEST
+
 START_TEST(batch_answers_as_single_queries) {
   /* evenly spaced heights (the interval by one product) and uneven ones
    * (by buckets and compares); then a region closing to nothing at the
@@ -492,6 +645,7 @@ int main(void) {
   tcase_add_test(t, size_bound);
   tcase_add_loop_test(t, batch_answers_as_single_queries, 0, 3);
   tcase_add_loop_test(t, float_rounding_rule_near_the_boundary, 0, 3);
+  tcase_add_loop_test(t, float_heights_at_interval_ends, 0, 3);
   tcase_add_test(t, sample_form_still_loads);
   suite_add_tcase(s, t);
   return tcheck_run(s);
