@@ -455,9 +455,13 @@ typedef struct f8 {
 /* rp_mask_q4i for eight float queries widened (heights in different
  * intervals). Not inlined into the FMA kernel: its double arithmetic stays
  * separate multiplies and adds. */
-__attribute__((target("avx2"), noinline)) static void lanes8_double(const rp_mask_v *v, int S, const float *r,
-                                                                      const float *px, const float *py, f8 *B) {
+__attribute__((target("avx2"), noinline)) static void lanes8_double(const mask *m, const float *r, const float *px,
+                                                                      const float *py, f8 *B) {
   const __m256i lo32 = _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0);
+  rp_mask_q mq;
+  fused_tables(m, &mq);
+  const rp_mask_v mv = rp_mask_v_of(&mq), *v = &mv;
+  const int S = (int)slice_size(m);
   for (int b = 0; b < 8; b += 4) {
     const rp_mask_i4 I = rp_mask_q4i(v, _mm256_cvtps_pd(_mm_loadu_ps(r + b)), _mm256_cvtps_pd(_mm_loadu_ps(px + b)),
                                      _mm256_cvtps_pd(_mm_loadu_ps(py + b)));
@@ -493,6 +497,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256i m8_of(__m25
 /* The float kernel's constants, in a local of its own (no store of the
  * loop can alias them). */
 typedef struct fk {
+  const mask *m;
   const char *g0, *g1, *gS0, *gS1; /* the grid, one row on, one slice on, both */
   const float *tf;
   const double *row, *hh;
@@ -574,8 +579,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline __m256 slice_f8
 }
 
 /* Eight queries at r, px, py into out. */
-__attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(const fk *c,
-                                                                               const rp_mask_v *mv, const float *r,
+__attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(const fk *c, const float *r,
                                                                                const float *px, const float *py,
                                                                                uint8_t *out) {
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), tiny = _mm256_set1_ps(1e-6f);
@@ -599,10 +603,13 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     const __m256d c0 = _mm256_set1_pd(w[0]), c1 = _mm256_set1_pd(w[1]), c2 = _mm256_set1_pd(w[2]),
                   c3 = _mm256_set1_pd(w[3]), c4 = _mm256_set1_pd(w[4]), c5 = _mm256_set1_pd(w[5]);
     const __m256d zd = _mm256_setzero_pd(), oned = _mm256_set1_pd(1);
-    /* written out half by half: as a loop the compiler keeps it one */
-    const __m256d R0 = _mm256_cvtps_pd(_mm256_castps256_ps128(rc)), R1 = _mm256_cvtps_pd(_mm256_extractf128_ps(rc, 1));
-    const __m256d X0 = _mm256_cvtps_pd(_mm256_castps256_ps128(ax)), X1 = _mm256_cvtps_pd(_mm256_extractf128_ps(ax, 1));
-    const __m256d Y0 = _mm256_cvtps_pd(_mm256_castps256_ps128(Y)), Y1 = _mm256_cvtps_pd(_mm256_extractf128_ps(Y, 1));
+    /* written out half by half (as a loop the compiler keeps it one), the
+     * inputs widened as they are: where a lane is answerable its height is
+     * its clamped one, and px^2 is |px|^2; the other lanes' values are
+     * never used */
+    const __m256d R0 = _mm256_cvtps_pd(_mm_loadu_ps(r)), R1 = _mm256_cvtps_pd(_mm_loadu_ps(r + 4));
+    const __m256d X0 = _mm256_cvtps_pd(_mm_loadu_ps(px)), X1 = _mm256_cvtps_pd(_mm_loadu_ps(px + 4));
+    const __m256d Y0 = _mm256_cvtps_pd(_mm_loadu_ps(py)), Y1 = _mm256_cvtps_pd(_mm_loadu_ps(py + 4));
     const __m256d t0 = _mm256_mul_pd(_mm256_sub_pd(R0, c0), c1), t1 = _mm256_mul_pd(_mm256_sub_pd(R1, c0), c1);
     const __m256d y0 = _mm256_sub_pd(Y0, _mm256_add_pd(c2, nofuse(_mm256_mul_pd(t0, c3))));
     const __m256d y1 = _mm256_sub_pd(Y1, _mm256_add_pd(c2, nofuse(_mm256_mul_pd(t1, c3))));
@@ -619,11 +626,15 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     t = f8_of(t0, t1);
     good = _mm256_andnot_si256(m8_of(f0, f1), _mm256_castps_si256(ok));
     kS = _mm256_set1_epi32((int)k0 * c->S);
-    deg = w[6] != 0 || w[7] != 0;
+    /* ga, gb are 0 or 1: degenerate where either's bits are not +0's */
+    uint64_t b6, b7;
+    memcpy(&b6, w + 6, sizeof b6);
+    memcpy(&b7, w + 7, sizeof b7);
+    deg = (b6 | b7) != 0;
     ga = _mm256_set1_ps((float)w[6]), gb = _mm256_set1_ps((float)w[7]);
   } else {
     f8 B;
-    lanes8_double(mv, c->S, r, px, py, &B);
+    lanes8_double(c->m, r, px, py, &B);
     x = _mm256_loadu_ps(B.x), y = _mm256_loadu_ps(B.y), t = _mm256_loadu_ps(B.t);
     ga = _mm256_loadu_ps(B.ga), gb = _mm256_loadu_ps(B.gb);
     kS = _mm256_loadu_si256((const __m256i *)B.k), good = _mm256_loadu_si256((const __m256i *)B.good);
@@ -672,26 +683,23 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void 
                                                                      const float *px, const float *py,
                                                                      uint8_t *out) {
   const mask *m = p;
-  rp_mask_q mq;
-  fused_tables(m, &mq);
-  const rp_mask_v mv = rp_mask_v_of(&mq);
   const char *g = (const char *)(const void *)m->g;
   const size_t S = slice_size(m), nu = (size_t)m->nu;
-  const fk c = {.g0 = g, .g1 = g + 2 * nu, .gS0 = g + 2 * S, .gS1 = g + 2 * (S + nu), .tf = m->tf,
+  const fk c = {.m = m, .g0 = g, .g1 = g + 2 * nu, .gS0 = g + 2 * S, .gS1 = g + 2 * (S + nu), .tf = m->tf,
                 .row = m->row, .hh = m->h, .lo = m->lo, .h0 = m->h[0], .idh = m->idh, .iw = m->iw,
                 .ni1 = m->ni - 1, .nb1 = m->nb - 1, .h0f = m->h0f, .hlf = m->hlf, .iuf = m->iuf,
                 .ivf = m->ivf, .halff = m->halff, .umaxf = m->umaxf, .vmaxf = m->vmaxf, .suf = m->suf,
                 .svf = m->svf, .qf = m->qf, .nu = m->nu, .nv = m->nv, .S = (int)S, .uniform = m->uniform,
                 .cmax = m->cmax};
   size_t i = 0;
-  for (; i + 8 <= n; i += 8) query_f8(&c, &mv, r + i, px + i, py + i, out + i);
+  for (; i + 8 <= n; i += 8) query_f8(&c, r + i, px + i, py + i, out + i);
   if (i < n) {
     /* the tail through the same code (an answer must not depend on a
      * query's place in the batch), padded with refused queries */
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i, r + i, px + i, py + i, tr, tx, ty);
-    query_f8(&c, &mv, tr, tx, ty, to);
+    query_f8(&c, tr, tx, ty, to);
     memcpy(out + i, to, n - i);
   }
 }
