@@ -455,13 +455,9 @@ typedef struct f8 {
 /* rp_mask_q4i for eight float queries widened (heights in different
  * intervals). Not inlined into the FMA kernel: its double arithmetic stays
  * separate multiplies and adds. */
-__attribute__((target("avx2"), noinline)) static void lanes8_double(const mask *m, const float *r, const float *px,
-                                                                      const float *py, f8 *B) {
+__attribute__((target("avx2"), noinline)) static void lanes8_double(const rp_mask_v *v, int S, const float *r,
+                                                                      const float *px, const float *py, f8 *B) {
   const __m256i lo32 = _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0);
-  rp_mask_q mq;
-  fused_tables(m, &mq);
-  const rp_mask_v mv = rp_mask_v_of(&mq), *v = &mv;
-  const int S = (int)slice_size(m);
   for (int b = 0; b < 8; b += 4) {
     const rp_mask_i4 I = rp_mask_q4i(v, _mm256_cvtps_pd(_mm_loadu_ps(r + b)), _mm256_cvtps_pd(_mm_loadu_ps(px + b)),
                                      _mm256_cvtps_pd(_mm_loadu_ps(py + b)));
@@ -497,7 +493,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256i m8_of(__m25
 /* The float kernel's constants, in a local of its own (no store of the
  * loop can alias them). */
 typedef struct fk {
-  const mask *m;
+  const rp_mask_v *mv; /* uneven heights only: the double query's tables */
   const char *g0, *g1, *gS0, *gS1; /* the grid, one row on, one slice on, both */
   const float *tf;
   const double *row, *hh;
@@ -592,12 +588,32 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
       _mm256_and_ps(_mm256_cmp_ps(ax, inf, _CMP_LT_OQ), _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ)));
   /* max first: a NAN height becomes h0f */
   const __m256 rc = _mm256_min_ps(_mm256_max_ps(R, h0f), hlf);
-  const size_t k0 = interval_fk(c, (double)_mm256_cvtss_f32(rc));
   __m256 x, y, t, ga, gb;
   __m256i kS, good;
-  int deg;
-  if (_mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(rc, _mm256_set1_ps(c->tf[k0]), _CMP_GE_OQ),
-                                       _mm256_cmp_ps(rc, _mm256_set1_ps(c->tf[k0 + 1]), _CMP_LT_OQ))) == 0xff) {
+  int deg, shared;
+  size_t k0;
+  /* evenly spaced heights: each lane's interval by the double query's
+   * product on the widened clamped height (rp_mask_q4i's operations: for
+   * an answerable lane its interval_of), shared where all eight agree;
+   * uneven ones: the first lane's interval_of, shared where the float
+   * thresholds put all eight in it */
+  __m256d R0 = _mm256_setzero_pd(), R1 = R0;
+  __m128i kv0 = _mm_setzero_si128(), kv1 = kv0;
+  if (c->uniform) {
+    const __m256d h0 = _mm256_set1_pd(c->h0), idh = _mm256_set1_pd(c->idh);
+    const __m128i ni1 = _mm_set1_epi32((int)c->ni1);
+    R0 = _mm256_cvtps_pd(_mm256_castps256_ps128(rc)), R1 = _mm256_cvtps_pd(_mm256_extractf128_ps(rc, 1));
+    kv0 = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(R0, h0), idh)), ni1);
+    kv1 = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(R1, h0), idh)), ni1);
+    const __m128i kb = _mm_shuffle_epi32(kv0, 0);
+    k0 = (size_t)_mm_cvtsi128_si32(kv0);
+    shared = _mm_movemask_epi8(_mm_and_si128(_mm_cmpeq_epi32(kv0, kb), _mm_cmpeq_epi32(kv1, kb))) == 0xffff;
+  } else {
+    k0 = interval_fk(c, (double)_mm256_cvtss_f32(rc));
+    shared = _mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(rc, _mm256_set1_ps(c->tf[k0]), _CMP_GE_OQ),
+                                              _mm256_cmp_ps(rc, _mm256_set1_ps(c->tf[k0 + 1]), _CMP_LT_OQ))) == 0xff;
+  }
+  if (shared) {
     /* one interval: rp_mask_q4i's operations on its row, in double */
     const double *w = c->row + ROW * k0;
     const __m256d c0 = _mm256_set1_pd(w[0]), c1 = _mm256_set1_pd(w[1]), c2 = _mm256_set1_pd(w[2]),
@@ -632,9 +648,48 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     memcpy(&b7, w + 7, sizeof b7);
     deg = (b6 | b7) != 0;
     ga = _mm256_set1_ps((float)w[6]), gb = _mm256_set1_ps((float)w[7]);
+  } else if (c->uniform) {
+    /* evenly spaced heights, several intervals among the eight: each
+     * lane's row, transposed (rp_mask_q4i's operations) */
+    const __m128i k0 = kv0, k1 = kv1;
+    const double *const rw = c->row;
+    const double *p0 = rw + ROW * _mm_cvtsi128_si32(k0), *p1 = rw + ROW * _mm_extract_epi32(k0, 1),
+                 *p2 = rw + ROW * _mm_extract_epi32(k0, 2), *p3 = rw + ROW * _mm_extract_epi32(k0, 3),
+                 *p4 = rw + ROW * _mm_cvtsi128_si32(k1), *p5 = rw + ROW * _mm_extract_epi32(k1, 1),
+                 *p6 = rw + ROW * _mm_extract_epi32(k1, 2), *p7 = rw + ROW * _mm_extract_epi32(k1, 3);
+    __m256d a0, a1, a2, a3, a4, a5, a6, a7, b0, b1, b2, b3, b4, b5, b6, b7;
+    rp_transpose4(_mm256_loadu_pd(p0), _mm256_loadu_pd(p1), _mm256_loadu_pd(p2), _mm256_loadu_pd(p3), &a0, &a1,
+                  &a2, &a3);
+    rp_transpose4(_mm256_loadu_pd(p0 + 4), _mm256_loadu_pd(p1 + 4), _mm256_loadu_pd(p2 + 4), _mm256_loadu_pd(p3 + 4),
+                  &a4, &a5, &a6, &a7);
+    rp_transpose4(_mm256_loadu_pd(p4), _mm256_loadu_pd(p5), _mm256_loadu_pd(p6), _mm256_loadu_pd(p7), &b0, &b1,
+                  &b2, &b3);
+    rp_transpose4(_mm256_loadu_pd(p4 + 4), _mm256_loadu_pd(p5 + 4), _mm256_loadu_pd(p6 + 4), _mm256_loadu_pd(p7 + 4),
+                  &b4, &b5, &b6, &b7);
+    const __m256d zd = _mm256_setzero_pd(), oned = _mm256_set1_pd(1);
+    const __m256d X0 = _mm256_cvtps_pd(_mm_loadu_ps(px)), X1 = _mm256_cvtps_pd(_mm_loadu_ps(px + 4));
+    const __m256d Y0 = _mm256_cvtps_pd(_mm_loadu_ps(py)), Y1 = _mm256_cvtps_pd(_mm_loadu_ps(py + 4));
+    const __m256d t0 = _mm256_mul_pd(_mm256_sub_pd(R0, a0), a1), t1 = _mm256_mul_pd(_mm256_sub_pd(R1, b0), b1);
+    const __m256d y0 = _mm256_sub_pd(Y0, _mm256_add_pd(a2, nofuse(_mm256_mul_pd(t0, a3))));
+    const __m256d y1 = _mm256_sub_pd(Y1, _mm256_add_pd(b2, nofuse(_mm256_mul_pd(t1, b3))));
+    const __m256d e0 = _mm256_add_pd(nofuse(_mm256_mul_pd(X0, X0)), nofuse(_mm256_mul_pd(y0, y0)));
+    const __m256d e1 = _mm256_add_pd(nofuse(_mm256_mul_pd(X1, X1)), nofuse(_mm256_mul_pd(y1, y1)));
+    const __m256d f0 = _mm256_and_pd(
+        _mm256_or_pd(_mm256_cmp_pd(t0, oned, _CMP_GE_OQ), _mm256_cmp_pd(e0, a4, _CMP_GT_OQ)),
+        _mm256_or_pd(_mm256_cmp_pd(t0, zd, _CMP_LE_OQ), _mm256_cmp_pd(e0, a5, _CMP_GT_OQ)));
+    const __m256d f1 = _mm256_and_pd(
+        _mm256_or_pd(_mm256_cmp_pd(t1, oned, _CMP_GE_OQ), _mm256_cmp_pd(e1, b4, _CMP_GT_OQ)),
+        _mm256_or_pd(_mm256_cmp_pd(t1, zd, _CMP_LE_OQ), _mm256_cmp_pd(e1, b5, _CMP_GT_OQ)));
+    x = _mm256_and_ps(ok, ax);
+    y = _mm256_and_ps(ok, f8_of(y0, y1));
+    t = f8_of(t0, t1);
+    good = _mm256_andnot_si256(m8_of(f0, f1), _mm256_castps_si256(ok));
+    kS = _mm256_mullo_epi32(_mm256_set_m128i(k1, k0), _mm256_set1_epi32(c->S));
+    ga = f8_of(a6, b6), gb = f8_of(a7, b7);
+    deg = _mm256_movemask_ps(_mm256_cmp_ps(_mm256_or_ps(ga, gb), zero, _CMP_NEQ_UQ)) != 0;
   } else {
     f8 B;
-    lanes8_double(c->m, r, px, py, &B);
+    lanes8_double(c->mv, c->S, r, px, py, &B);
     x = _mm256_loadu_ps(B.x), y = _mm256_loadu_ps(B.y), t = _mm256_loadu_ps(B.t);
     ga = _mm256_loadu_ps(B.ga), gb = _mm256_loadu_ps(B.gb);
     kS = _mm256_loadu_si256((const __m256i *)B.k), good = _mm256_loadu_si256((const __m256i *)B.good);
@@ -685,7 +740,14 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void 
   const mask *m = p;
   const char *g = (const char *)(const void *)m->g;
   const size_t S = slice_size(m), nu = (size_t)m->nu;
-  const fk c = {.m = m, .g0 = g, .g1 = g + 2 * nu, .gS0 = g + 2 * S, .gS1 = g + 2 * (S + nu), .tf = m->tf,
+  /* uneven heights: the tables of lanes8_double */
+  rp_mask_v mv;
+  if (!m->uniform) {
+    rp_mask_q mq;
+    fused_tables(m, &mq);
+    mv = rp_mask_v_of(&mq);
+  }
+  const fk c = {.mv = &mv, .g0 = g, .g1 = g + 2 * nu, .gS0 = g + 2 * S, .gS1 = g + 2 * (S + nu), .tf = m->tf,
                 .row = m->row, .hh = m->h, .lo = m->lo, .h0 = m->h[0], .idh = m->idh, .iw = m->iw,
                 .ni1 = m->ni - 1, .nb1 = m->nb - 1, .h0f = m->h0f, .hlf = m->hlf, .iuf = m->iuf,
                 .ivf = m->ivf, .halff = m->halff, .umaxf = m->umaxf, .vmaxf = m->vmaxf, .suf = m->suf,
