@@ -404,15 +404,19 @@ __attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_
  * eight queries. Its intervals, weights t, points about the centre and
  * refusals are the double query's on the widened inputs, bit for bit, so
  * that every refusal is the double query's exactly:
- *  - the height is refused, clamped and its interval found in float: a
- *    float r lies in [h0, hl] exactly where it lies in [h0f, hlf], and
- *    where all eight clamped heights lie between the thresholds tf[k] and
- *    tf[k + 1] of the first one's interval k (rays of one film point or of
- *    neighbouring pixels, nearly always), k is every lane's interval_of
- *    (raypass_nnmask_impl.h); then its row serves all eight, and t, the
- *    centre, the point and the refusal radii are rp_mask_q4i's operations in
- *    double on the widened values (kept apart from fused multiply-adds);
- *  - else (heights in different intervals) rp_mask_q4i itself on the
+ *  - the height is refused and clamped in float: a float r lies in [h0, hl]
+ *    exactly where it lies in [h0f, hlf];
+ *  - its interval: for evenly spaced heights the double query's product on
+ *    the widened clamped height, eight lanes as two vectors; for uneven ones
+ *    the first lane's interval_of, and where all eight clamped heights lie
+ *    between the thresholds tf[k] and tf[k + 1] of that interval k, k is
+ *    every lane's (raypass_nnmask_impl.h);
+ *  - where the eight share an interval (rays of one film point or of
+ *    neighbouring pixels) its row serves all eight, else each lane's row
+ *    (evenly spaced heights) transposed; then t, the centre, the point and
+ *    the refusal radii are rp_mask_q4i's operations in double on the
+ *    widened values, kept apart from fused multiply-adds (nofuse);
+ *  - uneven heights in several intervals: rp_mask_q4i itself on the
  *    widened inputs, four lanes at a time (lanes8_double).
  * Then t, the point and the degeneracy flags are rounded to float, and in
  * eight lanes of float from the float constants: node coordinates,

@@ -58,9 +58,10 @@ typedef struct mask {
    * frame, the larger side of the frame (mm). */
   float qf, iuf, ivf, suf, svf, halff, umaxf, vmaxf;
   double amax, lip, frame;
-  /* The float query's heights, so that it finds intervals and refuses
-   * heights as the double query does on the widened height, by float
-   * compares: h0f, hlf the smallest float >= the first height and the
+  /* The float query's heights, so that it refuses heights and (uneven
+   * heights) finds intervals as the double query does on the widened
+   * height, by float compares: h0f, hlf the smallest float >= the first
+   * height and the
    * largest <= the last (a float r lies in [h0, hl] exactly where it lies in
    * [h0f, hlf]); tf (ni + 1: -inf, then the smallest float of [h0f, hlf]
    * whose interval_of is >= k for k = 1 .. ni - 1 (+inf where none), then
