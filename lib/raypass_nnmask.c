@@ -579,9 +579,19 @@ __attribute__((target("avx2,fma"), always_inline)) static inline __m256 slice_f8
 }
 
 /* Eight queries at r, px, py into out. */
+/* What the first half leaves the second for eight queries: node
+ * coordinates (fractions, distance beyond the frame) of slice a and, next
+ * to a degenerate slice, of slice b; offsets; weights; answerable lanes. */
+typedef struct f8p {
+  float fu[2][8], fv[2][8], ex[2][8], wa[8], wb[8];
+  int32_t oa[8], ob[8], good[8];
+  int deg;
+} f8p;
+
+/* The first half for eight queries at r, px, py. */
 __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(const fk *c, const float *r,
                                                                                const float *px, const float *py,
-                                                                               uint8_t *out) {
+                                                                               f8p *P) {
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1), tiny = _mm256_set1_ps(1e-6f);
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff)), inf = _mm256_set1_ps(INFINITY);
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
@@ -699,19 +709,18 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     kS = _mm256_loadu_si256((const __m256i *)B.k), good = _mm256_loadu_si256((const __m256i *)B.good);
     deg = _mm256_movemask_ps(_mm256_cmp_ps(_mm256_or_ps(ga, gb), zero, _CMP_NEQ_UQ)) != 0;
   }
-  const __m256 omt = _mm256_sub_ps(one, t), q = _mm256_set1_ps(c->qf);
-  int32_t oa[8], ob[8];
-  __m256 phi;
+  const __m256 omt = _mm256_sub_ps(one, t);
+  _mm256_storeu_si256((__m256i *)P->good, good);
+  P->deg = deg;
   if (!deg) {
     /* no degenerate slice (nearly every block): scales 1, weights
      * (1 - t, t), both slices at the same node coordinates */
     __m256 fu, fv, ex;
     __m256i o;
     coords_f8(c, x, y, &fu, &fv, &ex, &o);
-    _mm256_storeu_si256((__m256i *)oa, _mm256_add_epi32(o, kS));
-    const __m256 pa = slice_f8(pairs8(c->g0, oa), pairs8(c->g1, oa), fu, fv, ex, q);
-    const __m256 pb = slice_f8(pairs8(c->gS0, oa), pairs8(c->gS1, oa), fu, fv, ex, q);
-    phi = _mm256_fmadd_ps(t, pb, _mm256_mul_ps(omt, pa));
+    _mm256_storeu_si256((__m256i *)P->oa, _mm256_add_epi32(o, kS));
+    _mm256_storeu_ps(P->fu[0], fu), _mm256_storeu_ps(P->fv[0], fv), _mm256_storeu_ps(P->ex[0], ex);
+    _mm256_storeu_ps(P->wa, omt), _mm256_storeu_ps(P->wb, t);
   } else {
     /* the double query's general arithmetic, in float */
     const __m256 ma = _mm256_max_ps(omt, tiny), mb = _mm256_max_ps(t, tiny);
@@ -719,21 +728,35 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     const __m256 db = _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, one), one);
     const __m256 inv = _mm256_div_ps(one, _mm256_mul_ps(da, db));
     const __m256 sa = _mm256_mul_ps(inv, db), sb = _mm256_mul_ps(inv, da);
-    const __m256 wa = _mm256_mul_ps(_mm256_sub_ps(one, gb), _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, omt), omt));
-    const __m256 wb = _mm256_mul_ps(_mm256_sub_ps(one, ga), _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, t), t));
+    _mm256_storeu_ps(P->wa, _mm256_mul_ps(_mm256_sub_ps(one, gb), _mm256_fmadd_ps(ga, _mm256_sub_ps(ma, omt), omt)));
+    _mm256_storeu_ps(P->wb, _mm256_mul_ps(_mm256_sub_ps(one, ga), _mm256_fmadd_ps(gb, _mm256_sub_ps(mb, t), t)));
     __m256 fua, fva, exa, fub, fvb, exb;
     __m256i o0, o1;
     coords_f8(c, _mm256_mul_ps(x, sa), _mm256_mul_ps(y, sa), &fua, &fva, &exa, &o0);
     coords_f8(c, _mm256_mul_ps(x, sb), _mm256_mul_ps(y, sb), &fub, &fvb, &exb, &o1);
-    _mm256_storeu_si256((__m256i *)oa, _mm256_add_epi32(o0, kS));
-    _mm256_storeu_si256((__m256i *)ob, _mm256_add_epi32(o1, kS));
-    const __m256 pa = slice_f8(pairs8(c->g0, oa), pairs8(c->g1, oa), fua, fva, exa, q);
-    const __m256 pb = slice_f8(pairs8(c->gS0, ob), pairs8(c->gS1, ob), fub, fvb, exb, q);
-    phi = _mm256_fmadd_ps(wb, pb, _mm256_mul_ps(wa, pa));
+    _mm256_storeu_si256((__m256i *)P->oa, _mm256_add_epi32(o0, kS));
+    _mm256_storeu_si256((__m256i *)P->ob, _mm256_add_epi32(o1, kS));
+    _mm256_storeu_ps(P->fu[0], fua), _mm256_storeu_ps(P->fv[0], fva), _mm256_storeu_ps(P->ex[0], exa);
+    _mm256_storeu_ps(P->fu[1], fub), _mm256_storeu_ps(P->fv[1], fvb), _mm256_storeu_ps(P->ex[1], exb);
   }
-  const __m256i in = _mm256_castps_si256(_mm256_cmp_ps(phi, zero, _CMP_GE_OQ));
+}
+
+/* The second half for eight queries: both slices' corner pairs, values and
+ * their weighted sum phi; the answers into out. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void query_f8b(const fk *c, const f8p *P,
+                                                                                uint8_t *out) {
+  const __m256 q = _mm256_set1_ps(c->qf);
+  const __m256 pa = slice_f8(pairs8(c->g0, P->oa), pairs8(c->g1, P->oa), _mm256_loadu_ps(P->fu[0]),
+                             _mm256_loadu_ps(P->fv[0]), _mm256_loadu_ps(P->ex[0]), q);
+  const int e = P->deg != 0;
+  const int32_t *ob = e ? P->ob : P->oa;
+  const __m256 pb = slice_f8(pairs8(c->gS0, ob), pairs8(c->gS1, ob), _mm256_loadu_ps(P->fu[e]),
+                             _mm256_loadu_ps(P->fv[e]), _mm256_loadu_ps(P->ex[e]), q);
+  const __m256 phi = _mm256_fmadd_ps(_mm256_loadu_ps(P->wb), pb, _mm256_mul_ps(_mm256_loadu_ps(P->wa), pa));
+  const __m256i in = _mm256_castps_si256(_mm256_cmp_ps(phi, _mm256_setzero_ps(), _CMP_GE_OQ));
   const __m256i code = _mm256_blendv_epi8(_mm256_set1_epi32(RTF_RAYPASS_REFUSED),
-                                          _mm256_and_si256(in, _mm256_set1_epi32(RTF_RAYPASS_PASS)), good);
+                                          _mm256_and_si256(in, _mm256_set1_epi32(RTF_RAYPASS_PASS)),
+                                          _mm256_loadu_si256((const __m256i *)P->good));
   const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
   _mm_storel_epi64((__m128i *)out, _mm_packus_epi16(p16, p16));
 }
@@ -757,15 +780,25 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void 
                 .ivf = m->ivf, .halff = m->halff, .umaxf = m->umaxf, .vmaxf = m->vmaxf, .suf = m->suf,
                 .svf = m->svf, .qf = m->qf, .nu = m->nu, .nv = m->nv, .S = (int)S, .uniform = m->uniform,
                 .cmax = m->cmax};
+  /* the first half over a chunk of eight groups before the second, so that
+   * no step waits on the whole chain of a group */
+  enum { FG = 8 };
+  f8p P[FG];
   size_t i = 0;
-  for (; i + 8 <= n; i += 8) query_f8(&c, r + i, px + i, py + i, out + i);
+  while (i + 8 <= n) {
+    const size_t ng = (n - i) / 8 < FG ? (n - i) / 8 : FG;
+    for (size_t q = 0; q < ng; q++) query_f8(&c, r + i + 8 * q, px + i + 8 * q, py + i + 8 * q, P + q);
+    for (size_t q = 0; q < ng; q++) query_f8b(&c, P + q, out + i + 8 * q);
+    i += 8 * ng;
+  }
   if (i < n) {
     /* the tail through the same code (an answer must not depend on a
      * query's place in the batch), padded with refused queries */
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i, r + i, px + i, py + i, tr, tx, ty);
-    query_f8(&c, tr, tx, ty, to);
+    query_f8(&c, tr, tx, ty, P);
+    query_f8b(&c, P, to);
     memcpy(out + i, to, n - i);
   }
 }
