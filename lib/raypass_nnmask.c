@@ -400,8 +400,10 @@ __attribute__((target("avx2"))) static void classify_f_avx2(const void *p, size_
   classify_avx2_k(p, n, NULL, NULL, NULL, r, px, py, out, 1);
 }
 
-/* The float query, eight lanes of float (AVX2 and FMA), one pass over each
- * eight queries. Its intervals, weights t, points about the centre and
+/* The float query, eight lanes of float (AVX2 and FMA), in two halves over
+ * a chunk of eight groups of eight queries (query_f8: interval, refusals
+ * and node coordinates; query_f8b: corner pairs and values), so that no
+ * step waits on the whole chain of a group. Its intervals, weights t, points about the centre and
  * refusals are the double query's on the widened inputs, bit for bit, so
  * that every refusal is the double query's exactly:
  *  - the height is refused and clamped in float: a float r lies in [h0, hl]
