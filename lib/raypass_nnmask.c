@@ -748,12 +748,14 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
 __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8b(const fk *c, const f8p *P,
                                                                                 uint8_t *out) {
   const __m256 q = _mm256_set1_ps(c->qf);
-  const __m256 pa = slice_f8(pairs8(c->g0, P->oa), pairs8(c->g1, P->oa), _mm256_loadu_ps(P->fu[0]),
-                             _mm256_loadu_ps(P->fv[0]), _mm256_loadu_ps(P->ex[0]), q);
-  const int e = P->deg != 0;
-  const int32_t *ob = e ? P->ob : P->oa;
-  const __m256 pb = slice_f8(pairs8(c->gS0, ob), pairs8(c->gS1, ob), _mm256_loadu_ps(P->fu[e]),
-                             _mm256_loadu_ps(P->fv[e]), _mm256_loadu_ps(P->ex[e]), q);
+  const __m256 fu = _mm256_loadu_ps(P->fu[0]), fv = _mm256_loadu_ps(P->fv[0]), ex = _mm256_loadu_ps(P->ex[0]);
+  const __m256 pa = slice_f8(pairs8(c->g0, P->oa), pairs8(c->g1, P->oa), fu, fv, ex, q);
+  __m256 pb;
+  if (!P->deg)
+    pb = slice_f8(pairs8(c->gS0, P->oa), pairs8(c->gS1, P->oa), fu, fv, ex, q);
+  else
+    pb = slice_f8(pairs8(c->gS0, P->ob), pairs8(c->gS1, P->ob), _mm256_loadu_ps(P->fu[1]),
+                  _mm256_loadu_ps(P->fv[1]), _mm256_loadu_ps(P->ex[1]), q);
   const __m256 phi = _mm256_fmadd_ps(_mm256_loadu_ps(P->wb), pb, _mm256_mul_ps(_mm256_loadu_ps(P->wa), pa));
   const __m256i in = _mm256_castps_si256(_mm256_cmp_ps(phi, _mm256_setzero_ps(), _CMP_GE_OQ));
   const __m256i code = _mm256_blendv_epi8(_mm256_set1_epi32(RTF_RAYPASS_REFUSED),
