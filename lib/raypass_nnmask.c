@@ -668,11 +668,18 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     /* evenly spaced heights, several intervals among the eight: each
      * lane's row, transposed (rp_mask_q4i's operations) */
     const __m128i k0 = kv0, k1 = kv1;
-    const double *const rw = c->row;
-    const double *p0 = rw + ROW * _mm_cvtsi128_si32(k0), *p1 = rw + ROW * _mm_extract_epi32(k0, 1),
-                 *p2 = rw + ROW * _mm_extract_epi32(k0, 2), *p3 = rw + ROW * _mm_extract_epi32(k0, 3),
-                 *p4 = rw + ROW * _mm_cvtsi128_si32(k1), *p5 = rw + ROW * _mm_extract_epi32(k1, 1),
-                 *p6 = rw + ROW * _mm_extract_epi32(k1, 2), *p7 = rw + ROW * _mm_extract_epi32(k1, 3);
+    /* the rows' byte offsets (ROW doubles, 64 bytes a row) as unsigned
+     * lanes: no sign extension per lane */
+    const char *const rw = (const char *)(const void *)c->row;
+    const __m128i ob0 = _mm_slli_epi32(k0, 6), ob1 = _mm_slli_epi32(k1, 6);
+    const double *p0 = (const double *)(const void *)(rw + (uint32_t)_mm_cvtsi128_si32(ob0)),
+                 *p1 = (const double *)(const void *)(rw + (uint32_t)_mm_extract_epi32(ob0, 1)),
+                 *p2 = (const double *)(const void *)(rw + (uint32_t)_mm_extract_epi32(ob0, 2)),
+                 *p3 = (const double *)(const void *)(rw + (uint32_t)_mm_extract_epi32(ob0, 3)),
+                 *p4 = (const double *)(const void *)(rw + (uint32_t)_mm_cvtsi128_si32(ob1)),
+                 *p5 = (const double *)(const void *)(rw + (uint32_t)_mm_extract_epi32(ob1, 1)),
+                 *p6 = (const double *)(const void *)(rw + (uint32_t)_mm_extract_epi32(ob1, 2)),
+                 *p7 = (const double *)(const void *)(rw + (uint32_t)_mm_extract_epi32(ob1, 3));
     __m256d a0, a1, a2, a3, a4, a5, a6, a7, b0, b1, b2, b3, b4, b5, b6, b7;
     rp_transpose4(_mm256_loadu_pd(p0), _mm256_loadu_pd(p1), _mm256_loadu_pd(p2), _mm256_loadu_pd(p3), &a0, &a1,
                   &a2, &a3);
