@@ -486,6 +486,22 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d nofuse(__m2
   return v;
 }
 
+/* Four lanes of the interval part in double, rp_mask_q4i's operations on
+ * the widened (r, px, py) and the lanes' interval rows (c0 .. c5: start, 1
+ * / width, centre, its slope, both slices' squared refusal radii): the
+ * weight t, the point's y about the centre and the lanes beyond both
+ * slices' refusals (out). */
+__attribute__((target("avx2"), always_inline)) static inline void mask_i4d(
+    __m256d R, __m256d X, __m256d Y, __m256d c0, __m256d c1, __m256d c2, __m256d c3, __m256d c4, __m256d c5,
+    __m256d *t, __m256d *y, __m256d *out) {
+  const __m256d zd = _mm256_setzero_pd(), oned = _mm256_set1_pd(1);
+  *t = _mm256_mul_pd(_mm256_sub_pd(R, c0), c1);
+  *y = _mm256_sub_pd(Y, _mm256_add_pd(c2, nofuse(_mm256_mul_pd(*t, c3))));
+  const __m256d e = _mm256_add_pd(nofuse(_mm256_mul_pd(X, X)), nofuse(_mm256_mul_pd(*y, *y)));
+  *out = _mm256_and_pd(_mm256_or_pd(_mm256_cmp_pd(*t, oned, _CMP_GE_OQ), _mm256_cmp_pd(e, c4, _CMP_GT_OQ)),
+                       _mm256_or_pd(_mm256_cmp_pd(*t, zd, _CMP_LE_OQ), _mm256_cmp_pd(e, c5, _CMP_GT_OQ)));
+}
+
 /* Two vectors of four doubles as eight floats, and two of four 64-bit
  * masks as eight 32-bit ones. */
 __attribute__((target("avx2"), always_inline)) static inline __m256 f8_of(__m256d lo, __m256d hi) {
@@ -634,7 +650,6 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     const double *w = c->row + ROW * k0;
     const __m256d c0 = _mm256_set1_pd(w[0]), c1 = _mm256_set1_pd(w[1]), c2 = _mm256_set1_pd(w[2]),
                   c3 = _mm256_set1_pd(w[3]), c4 = _mm256_set1_pd(w[4]), c5 = _mm256_set1_pd(w[5]);
-    const __m256d zd = _mm256_setzero_pd(), oned = _mm256_set1_pd(1);
     /* written out half by half (as a loop the compiler keeps it one), the
      * inputs widened as they are: where a lane is answerable its height is
      * its clamped one, and px^2 is |px|^2; the other lanes' values are
@@ -642,17 +657,9 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
     const __m256d R0 = _mm256_cvtps_pd(_mm_loadu_ps(r)), R1 = _mm256_cvtps_pd(_mm_loadu_ps(r + 4));
     const __m256d X0 = _mm256_cvtps_pd(_mm_loadu_ps(px)), X1 = _mm256_cvtps_pd(_mm_loadu_ps(px + 4));
     const __m256d Y0 = _mm256_cvtps_pd(_mm_loadu_ps(py)), Y1 = _mm256_cvtps_pd(_mm_loadu_ps(py + 4));
-    const __m256d t0 = _mm256_mul_pd(_mm256_sub_pd(R0, c0), c1), t1 = _mm256_mul_pd(_mm256_sub_pd(R1, c0), c1);
-    const __m256d y0 = _mm256_sub_pd(Y0, _mm256_add_pd(c2, nofuse(_mm256_mul_pd(t0, c3))));
-    const __m256d y1 = _mm256_sub_pd(Y1, _mm256_add_pd(c2, nofuse(_mm256_mul_pd(t1, c3))));
-    const __m256d e0 = _mm256_add_pd(nofuse(_mm256_mul_pd(X0, X0)), nofuse(_mm256_mul_pd(y0, y0)));
-    const __m256d e1 = _mm256_add_pd(nofuse(_mm256_mul_pd(X1, X1)), nofuse(_mm256_mul_pd(y1, y1)));
-    const __m256d f0 = _mm256_and_pd(
-        _mm256_or_pd(_mm256_cmp_pd(t0, oned, _CMP_GE_OQ), _mm256_cmp_pd(e0, c4, _CMP_GT_OQ)),
-        _mm256_or_pd(_mm256_cmp_pd(t0, zd, _CMP_LE_OQ), _mm256_cmp_pd(e0, c5, _CMP_GT_OQ)));
-    const __m256d f1 = _mm256_and_pd(
-        _mm256_or_pd(_mm256_cmp_pd(t1, oned, _CMP_GE_OQ), _mm256_cmp_pd(e1, c4, _CMP_GT_OQ)),
-        _mm256_or_pd(_mm256_cmp_pd(t1, zd, _CMP_LE_OQ), _mm256_cmp_pd(e1, c5, _CMP_GT_OQ)));
+    __m256d t0, t1, y0, y1, f0, f1;
+    mask_i4d(R0, X0, Y0, c0, c1, c2, c3, c4, c5, &t0, &y0, &f0);
+    mask_i4d(R1, X1, Y1, c0, c1, c2, c3, c4, c5, &t1, &y1, &f1);
     x = _mm256_and_ps(ok, ax);
     y = _mm256_and_ps(ok, f8_of(y0, y1));
     t = f8_of(t0, t1);
@@ -689,20 +696,11 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8(c
                   &b2, &b3);
     rp_transpose4(_mm256_loadu_pd(p4 + 4), _mm256_loadu_pd(p5 + 4), _mm256_loadu_pd(p6 + 4), _mm256_loadu_pd(p7 + 4),
                   &b4, &b5, &b6, &b7);
-    const __m256d zd = _mm256_setzero_pd(), oned = _mm256_set1_pd(1);
     const __m256d X0 = _mm256_cvtps_pd(_mm_loadu_ps(px)), X1 = _mm256_cvtps_pd(_mm_loadu_ps(px + 4));
     const __m256d Y0 = _mm256_cvtps_pd(_mm_loadu_ps(py)), Y1 = _mm256_cvtps_pd(_mm_loadu_ps(py + 4));
-    const __m256d t0 = _mm256_mul_pd(_mm256_sub_pd(R0, a0), a1), t1 = _mm256_mul_pd(_mm256_sub_pd(R1, b0), b1);
-    const __m256d y0 = _mm256_sub_pd(Y0, _mm256_add_pd(a2, nofuse(_mm256_mul_pd(t0, a3))));
-    const __m256d y1 = _mm256_sub_pd(Y1, _mm256_add_pd(b2, nofuse(_mm256_mul_pd(t1, b3))));
-    const __m256d e0 = _mm256_add_pd(nofuse(_mm256_mul_pd(X0, X0)), nofuse(_mm256_mul_pd(y0, y0)));
-    const __m256d e1 = _mm256_add_pd(nofuse(_mm256_mul_pd(X1, X1)), nofuse(_mm256_mul_pd(y1, y1)));
-    const __m256d f0 = _mm256_and_pd(
-        _mm256_or_pd(_mm256_cmp_pd(t0, oned, _CMP_GE_OQ), _mm256_cmp_pd(e0, a4, _CMP_GT_OQ)),
-        _mm256_or_pd(_mm256_cmp_pd(t0, zd, _CMP_LE_OQ), _mm256_cmp_pd(e0, a5, _CMP_GT_OQ)));
-    const __m256d f1 = _mm256_and_pd(
-        _mm256_or_pd(_mm256_cmp_pd(t1, oned, _CMP_GE_OQ), _mm256_cmp_pd(e1, b4, _CMP_GT_OQ)),
-        _mm256_or_pd(_mm256_cmp_pd(t1, zd, _CMP_LE_OQ), _mm256_cmp_pd(e1, b5, _CMP_GT_OQ)));
+    __m256d t0, t1, y0, y1, f0, f1;
+    mask_i4d(R0, X0, Y0, a0, a1, a2, a3, a4, a5, &t0, &y0, &f0);
+    mask_i4d(R1, X1, Y1, b0, b1, b2, b3, b4, b5, &t1, &y1, &f1);
     x = _mm256_and_ps(ok, ax);
     y = _mm256_and_ps(ok, f8_of(y0, y1));
     t = f8_of(t0, t1);
