@@ -23,6 +23,7 @@
  * Circles then scale with the stop (rtf_raypass_circles_scale_stop).
  * Queries: in double, and in float from float copies of s_i and R_i^2
  * within the rounding rule RTF_RAYPASS_CIRCLES_FLOAT_ULPS of raypass.h. */
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -222,16 +223,8 @@ __attribute__((target("avx2"))) static void classify_fw_avx2(const void *p, size
 /* The answers of eight queries, with their in-mask over the circles. */
 __attribute__((target("avx2,fma"), always_inline)) static inline void store_f8(__m256 R, __m256 X, __m256 Y,
                                                                                __m256 in, uint8_t *out) {
-  const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY);
-  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-  __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, inf, _CMP_LT_OQ));
-  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
-  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
-  const __m256i code = _mm256_blendv_epi8(
-      _mm256_set1_epi32(RTF_RAYPASS_REFUSED),
-      _mm256_and_si256(_mm256_castps_si256(in), _mm256_set1_epi32(RTF_RAYPASS_PASS)), _mm256_castps_si256(ok));
-  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
-  _mm_storel_epi64((__m128i *)(void *)out, _mm_packus_epi16(p16, p16));
+  /* a finite height: r <= FLT_MAX is r < inf */
+  rp_store8f(out, _mm256_castps_si256(in), _mm256_castps_si256(rp_answerable8f(R, X, Y, _mm256_set1_ps(FLT_MAX))));
 }
 
 /* Eight queries (two = 0) or sixteen (two = 1: two vectors per circle, so

@@ -263,9 +263,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const ellipse *e, size_t n, const float *r, const float *px, const float *py, uint8_t *out,
     const int cmax) {
   const rp_ivc ivc = rp_ivc_of(&e->ix);
-  const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY),
-               lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
-  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const __m256 zero = _mm256_setzero_ps(), lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
   const int32_t *lo = e->ix.lo;
   const double *pad = e->ix.pad;
   const float *rowf = e->rowf;
@@ -310,15 +308,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     __m256 in = _mm256_cmp_ps(lhs, _mm256_mul_ps(rx2, ry2), _CMP_LE_OQ);
     in = _mm256_and_ps(in, _mm256_cmp_ps(RX, zero, _CMP_GT_OQ));
     in = _mm256_and_ps(in, _mm256_cmp_ps(RY, zero, _CMP_GT_OQ));
-    __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, lastf, _CMP_LE_OQ));
-    ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
-    ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
-    const __m256i code = _mm256_blendv_epi8(
-        _mm256_set1_epi32(RTF_RAYPASS_REFUSED),
-        _mm256_and_si256(_mm256_castps_si256(in), _mm256_set1_epi32(RTF_RAYPASS_PASS)),
-        _mm256_castps_si256(ok));
-    const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
-    _mm_storel_epi64((__m128i *)(out + i), _mm_packus_epi16(p16, p16));
+    rp_store8f(out + i, _mm256_castps_si256(in), _mm256_castps_si256(rp_answerable8f(R, X, Y, lastf)));
   }
   if (i < n) {
     /* the tail through the same vector code (so an answer does not depend

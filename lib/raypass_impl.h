@@ -321,6 +321,26 @@ static inline void rp_pad8f(size_t k, const float *r, const float *px, const flo
   memcpy(ty, py, k * sizeof(float));
 }
 
+/* Eight float queries' answerable lanes: a height in [0, rmax] and a
+ * finite point (x, y). */
+__attribute__((target("avx2"), always_inline)) static inline __m256 rp_answerable8f(__m256 R, __m256 X, __m256 Y,
+                                                                                   __m256 rmax) {
+  const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY);
+  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, rmax, _CMP_LE_OQ));
+  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
+  return _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
+}
+
+/* The answers of eight float queries (32-bit lane masks `in`: inside; `ok`:
+ * answerable) as eight bytes at out: refused unless ok, then pass or fail. */
+__attribute__((target("avx2"), always_inline)) static inline void rp_store8f(uint8_t *out, __m256i in, __m256i ok) {
+  const __m256i code = _mm256_blendv_epi8(_mm256_set1_epi32(RTF_RAYPASS_REFUSED),
+                                          _mm256_and_si256(in, _mm256_set1_epi32(RTF_RAYPASS_PASS)), ok);
+  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
+  _mm_storel_epi64((__m128i *)(void *)out, _mm_packus_epi16(p16, p16));
+}
+
 /* The 4 x 4 transpose of four rows of doubles: o_c holds element c of rows
  * a, b, c, d (the lanes of four queries to the vectors of their fields). */
 __attribute__((target("avx2"), always_inline)) static inline void rp_transpose4(

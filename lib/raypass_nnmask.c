@@ -763,11 +763,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void query_f8b(
                   _mm256_loadu_ps(P->fv[1]), _mm256_loadu_ps(P->ex[1]), q);
   const __m256 phi = _mm256_fmadd_ps(_mm256_loadu_ps(P->wb), pb, _mm256_mul_ps(_mm256_loadu_ps(P->wa), pa));
   const __m256i in = _mm256_castps_si256(_mm256_cmp_ps(phi, _mm256_setzero_ps(), _CMP_GE_OQ));
-  const __m256i code = _mm256_blendv_epi8(_mm256_set1_epi32(RTF_RAYPASS_REFUSED),
-                                          _mm256_and_si256(in, _mm256_set1_epi32(RTF_RAYPASS_PASS)),
-                                          _mm256_loadu_si256((const __m256i *)P->good));
-  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
-  _mm_storel_epi64((__m128i *)out, _mm_packus_epi16(p16, p16));
+  rp_store8f(out, in, _mm256_loadu_si256((const __m256i *)P->good));
 }
 
 __attribute__((target("avx2,fma"))) static void classify_f_avx2_true(const void *p, size_t n, const float *r,

@@ -482,8 +482,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8b(
     const radial *g, const float *Wb, const float *Fb, const float *Lb, const int32_t *off, const float *r,
     const float *px, const float *py, uint8_t *out) {
-  const __m256 zero = _mm256_setzero_ps(), inf = _mm256_set1_ps(INFINITY), lastf = _mm256_set1_ps(g->lastf);
-  const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  const __m256 lastf = _mm256_set1_ps(g->lastf);
   const float *const rhopf = g->rhopf;
   const int m = (int)g->m;
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
@@ -507,14 +506,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
                r1 = _mm256_fmadd_ps(F, _mm256_sub_ps(RB1, RA1), RA1);
   const __m256 rho = _mm256_fmadd_ps(W, _mm256_sub_ps(r1, r0), r0);
   const __m256 in = _mm256_cmp_ps(_mm256_loadu_ps(Lb), _mm256_mul_ps(rho, rho), _CMP_LE_OQ);
-  __m256 ok = _mm256_and_ps(_mm256_cmp_ps(R, zero, _CMP_GE_OQ), _mm256_cmp_ps(R, lastf, _CMP_LE_OQ));
-  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(X, absmask), inf, _CMP_LT_OQ));
-  ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_and_ps(Y, absmask), inf, _CMP_LT_OQ));
-  const __m256i code = _mm256_blendv_epi8(
-      _mm256_set1_epi32(RTF_RAYPASS_REFUSED),
-      _mm256_and_si256(_mm256_castps_si256(in), _mm256_set1_epi32(RTF_RAYPASS_PASS)), _mm256_castps_si256(ok));
-  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(code), _mm256_extracti128_si256(code, 1));
-  _mm_storel_epi64((__m128i *)out, _mm_packus_epi16(p16, p16));
+  rp_store8f(out, _mm256_castps_si256(in), _mm256_castps_si256(rp_answerable8f(R, X, Y, lastf)));
 }
 
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f_avx2_c(
