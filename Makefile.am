@@ -42,10 +42,10 @@ AM_TESTS_ENVIRONMENT = top_srcdir='$(top_srcdir)'; top_builddir='$(top_builddir)
 check_PROGRAMS =
 check_LTLIBRARIES = tests/libtcheck.la
 tests_libtcheck_la_SOURCES = tests/tcheck.c tests/tcheck.h
-tests_libtcheck_la_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)
+tests_libtcheck_la_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS) $(JANSSON_CFLAGS)
 # tcheck_generated compiles generated C with the compiler this tree is built with.
 tests_libtcheck_la_CPPFLAGS = $(AM_CPPFLAGS) -DRTF_CC='"$(CC)"'
-tests_libtcheck_la_LIBADD = -ldl
+tests_libtcheck_la_LIBADD = -ldl $(JANSSON_LIBS)
 TESTS =
 TCHECK_LIBS = tests/libtcheck.la lib/librtf.la $(CHECK_LIBS) -lm
 TCHECK_CFLAGS = $(AM_CFLAGS) $(CHECK_CFLAGS)

@@ -1,6 +1,8 @@
 /* tcheck.c: Check runner that speaks TAP for automake's tap-driver. */
 #include "tcheck.h"
 
+#include <jansson.h>
+
 #include <dlfcn.h>
 #include <math.h>
 #include <stdio.h>
@@ -114,4 +116,77 @@ int tcheck_circles_float_within_rule(const rtf_raypass *rp, float r, float x, fl
   double M;
   const double p = tcheck_circles_min_phi(rp, r, x, y, &M);
   return p < RTF_RAYPASS_CIRCLES_FLOAT_ULPS * ldexp(M * M, -24);
+}
+
+/* A radial ray-pass function (JSON) enclosing the same region as the
+ * ellipses of rp: per kept height the ellipse's centre and its distance
+ * from the centre at m pseudo-angles a = uy / (|ux| + |uy|), i.e. along the
+ * unit vector proportional to (1 - |a|, a). Every third height is dropped,
+ * so the positions are unevenly spaced. */
+rtf_raypass *tcheck_radial_from_ellipses(const rtf_raypass *rp, size_t m) {
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(rp, &o, &e) == RTF_OK, "%s", e.msg);
+  json_t *pos = json_object_get(o, "positions"), *rx = json_object_get(o, "radiiX"),
+         *ry = json_object_get(o, "radiiY"), *cy = json_object_get(o, "centersY");
+  ck_assert(pos && rx && ry && cy);
+  json_t *r = json_object(), *P = json_array(), *C = json_array(), *R = json_array();
+  for (size_t k = 0; k < json_array_size(pos); k++) {
+    if (k % 3 == 1) continue;
+    const double a = json_number_value(json_array_get(rx, k)), b = json_number_value(json_array_get(ry, k));
+    json_array_append_new(P, json_real(json_number_value(json_array_get(pos, k))));
+    json_array_append_new(C, json_real(json_number_value(json_array_get(cy, k))));
+    for (size_t j = 0; j < m; j++) {
+      const double t = -1 + 2 * (double)j / (double)(m - 1), ux = 1 - fabs(t), uy = t,
+                   l = hypot(ux, uy), q = hypot(ux / l / a, uy / l / b);
+      json_array_append_new(R, json_real(a > 0 && b > 0 ? 1 / q : 0));
+    }
+  }
+  json_object_set_new(r, "method", json_string("radial"));
+  json_object_set_new(r, "intersectPlaneDistance", json_real(rtf_raypass_plane_distance(rp)));
+  json_object_set_new(r, "angles", json_integer((json_int_t)m));
+  json_object_set_new(r, "positions", P);
+  json_object_set_new(r, "centersY", C);
+  json_object_set_new(r, "radii", R);
+  rtf_raypass *out;
+  ck_assert_msg(rtf_raypass_from_json(r, &out, &e) == RTF_OK, "%s", e.msg);
+  json_decref(r);
+  json_decref(o);
+  return out;
+}
+
+/* Radial's float rounding rule (raypass.h): the largest |position|,
+ * |centre| and radius of the table. */
+double tcheck_radial_table_max(const rtf_raypass *rp) {
+  json_t *o;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_to_json(rp, &o, &e) == RTF_OK, "%s", e.msg);
+  double t = 0;
+  const char *keys[3] = {"positions", "centersY", "radii"};
+  for (int k = 0; k < 3; k++) {
+    json_t *a = json_object_get(o, keys[k]);
+    for (size_t i = 0; i < json_array_size(a); i++) t = fmax(t, fabs(json_number_value(json_array_get(a, i))));
+  }
+  json_decref(o);
+  return t;
+}
+
+/* Whether the float answer s of query (r, x, y) keeps the rule: it is the
+ * double query's answer on the widened values, or the double query's
+ * answer is not constant over the box of half-width RTF_RAYPASS_RADIAL_FLOAT_ULPS
+ * float ulps of M about the query (r in it too), M the largest of |r|, |x|,
+ * |y| and the table's magnitudes: judged at the box's eight corners (the
+ * boundary is piecewise smooth: a box it crosses has corners either side).
+ * Refusals are exact: never in a band. */
+int tcheck_radial_float_within_rule(const rtf_raypass *rp, double tmax, float r, float x, float y, int s) {
+  const int d = rtf_raypass_classify(rp, r, x, y);
+  if (s == d) return 1;
+  if (s == RTF_RAYPASS_REFUSED || d == RTF_RAYPASS_REFUSED) return 0;
+  const double M = fmax(fmax(fabs((double)r), tmax), fmax(fabs((double)x), fabs((double)y)));
+  const double h = RTF_RAYPASS_RADIAL_FLOAT_ULPS * ldexp(M, -24);
+  for (int c = 0; c < 8; c++)
+    if (rtf_raypass_classify(rp, fmin(fmax(0, r + (c & 1 ? h : -h)), rtf_raypass_max_height(rp)),
+                             x + (c & 2 ? h : -h), y + (c & 4 ? h : -h)) != d)
+      return 1;
+  return 0;
 }

@@ -43,4 +43,15 @@ struct rtf_raypass;
 double tcheck_circles_min_phi(const struct rtf_raypass *rp, double r, double x, double y, double *M);
 int tcheck_circles_float_within_rule(const struct rtf_raypass *rp, float r, float x, float y, int s);
 
+/* A radial ray-pass function enclosing the same region as the ellipses of
+ * rp: per kept height the ellipse's centre and its distance from the
+ * centre at m pseudo-angles; every third height dropped (unevenly spaced
+ * positions). Fails the test on any error. */
+struct rtf_raypass *tcheck_radial_from_ellipses(const struct rtf_raypass *rp, size_t m);
+/* Radial's float rounding rule (raypass.h): the largest |position|,
+ * |centre| and radius of rp's table; and whether the float answer s of
+ * query (r, x, y) keeps the rule (tmax: the table's largest). */
+double tcheck_radial_table_max(const struct rtf_raypass *rp);
+int tcheck_radial_float_within_rule(const struct rtf_raypass *rp, double tmax, float r, float x, float y, int s);
+
 #endif
