@@ -123,6 +123,19 @@ static double resolution(const rtf_raypass *rp) {
 /* Queries on a fine lattice at heights between and at the sampled ones:
  * every point farther than `margin` from the edge is classified right; the
  * points within it are counted (so the check is not empty). */
+/* Case i of the batch and float tests, fitted: evenly spaced heights
+ * (0), uneven ones (1), and a region closing to nothing at the last
+ * height (2: an interval next to a degenerate slice); cases 0 and 1 are
+ * the region f. */
+static const double case_heights[3][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}, {0, 1, 2, 3}};
+static rtf_raypass *fit_case(int i, sdf_fn f, set *d) {
+  make_set(d, 4, case_heights[i], 12, i == 2 ? 9 : 8, 0.5, i == 2 ? closing : f, 65);
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_fit(&rtf_raypass_nnmask, &d->s, NULL, &rp, &e) == RTF_OK, "%s", e.msg);
+  return rp;
+}
+
 static void check_region(const rtf_raypass *rp, sdf_fn f, double hmax, double cy1, double rad, double margin,
                          size_t *near, size_t *far) {
   *near = *far = 0;
@@ -289,12 +302,8 @@ START_TEST(float_rounding_rule_near_the_boundary) {
    * is tried (the float query with its 1 / su 1e-3 too large fails it).
    * Evenly spaced heights, uneven ones, and an interval next to a
    * degenerate slice (the general arithmetic). */
-  double heights[3][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}, {0, 1, 2, 3}};
   set d;
-  make_set(&d, 4, heights[_i], 12, _i == 2 ? 9 : 8, 0.5, _i == 2 ? closing : crescent, 65);
-  rtf_raypass *rp;
-  rtf_error e;
-  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
+  rtf_raypass *rp = fit_case(_i, crescent, &d);
   enum { N = 30000 };
   float *fr = malloc(N * sizeof *fr), *fx = malloc(N * sizeof *fx), *fy = malloc(N * sizeof *fy);
   double *off = malloc(N * sizeof *off);
@@ -303,7 +312,7 @@ START_TEST(float_rounding_rule_near_the_boundary) {
   rtf_rng_seed(&g, 2027, (uint64_t)_i);
   int n = 0;
   while (n < N) {
-    const double r = rtf_rng_uniform(&g) < 0.2 ? heights[_i][(int)(4 * rtf_rng_uniform(&g)) & 3]
+    const double r = rtf_rng_uniform(&g) < 0.2 ? case_heights[_i][(int)(4 * rtf_rng_uniform(&g)) & 3]
                                                 : 3 * rtf_rng_uniform(&g);
     double ax = 10 * rtf_rng_uniform(&g) - 5, ay = 0.5 * r + 10 * rtf_rng_uniform(&g) - 5;
     double bx = 20 * rtf_rng_uniform(&g) - 10, by = 0.5 * r + 20 * rtf_rng_uniform(&g) - 10;
@@ -382,12 +391,8 @@ START_TEST(float_heights_at_interval_ends) {
    * straddling the end (each lane its own interval): every answer keeps the
    * rule, refusals exact, and is the same in both layouts and asked
    * alone. */
-  double heights[3][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}, {0, 1, 2, 3}};
   set d;
-  make_set(&d, 4, heights[_i], 12, _i == 2 ? 9 : 8, 0.5, _i == 2 ? closing : bulging, 65);
-  rtf_raypass *rp;
-  rtf_error e;
-  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
+  rtf_raypass *rp = fit_case(_i, bulging, &d);
   double cy[4];
   mask_numbers(rp, "centersY", cy, 4);
   /* the float bounds and thresholds against the double query's own: every
@@ -399,7 +404,7 @@ START_TEST(float_heights_at_interval_ends) {
     rtf_rng_seed(&gi, 2033, (uint64_t)_i);
     int tried = 0, outside = 0;
     for (int q = 0; q < 4 * 129 + 20000; q++) {
-      const float h = q < 4 * 129 ? float_step((float)heights[_i][q / 129], q % 129 - 64)
+      const float h = q < 4 * 129 ? float_step((float)case_heights[_i][q / 129], q % 129 - 64)
                                   : (float)(3 * rtf_rng_uniform(&gi));
       int okf, okd;
       size_t kf, kd;
@@ -422,7 +427,7 @@ START_TEST(float_heights_at_interval_ends) {
     for (int j = 0; j < NJ; j++) {
       /* j = 0 .. 6: three floats below the height to three above; 7: -0
        * (answered as 0); 8: NAN (refused) */
-      const float h = j < 7 ? float_step((float)heights[_i][k], j - 3) : j == 7 ? -0.0f : NAN;
+      const float h = j < 7 ? float_step((float)case_heights[_i][k], j - 3) : j == 7 ? -0.0f : NAN;
       const double c = isnan(h) ? 0 : 0.5 * h;
       const int m0 = n;
       for (int q = 0; q < NR; q++, n++)
@@ -500,12 +505,9 @@ START_TEST(batch_answers_as_single_queries) {
    * last height, whose degenerate interval the batch answers by the
    * general arithmetic and the others by its shortcut for regular ones
    * (four queries in a vector mix both) */
-  double heights[3][4] = {{0, 1, 2, 3}, {0, 0.7, 2.2, 3}, {0, 1, 2, 3}};
   set d;
-  make_set(&d, 4, heights[_i], 12, _i == 2 ? 9 : 8, 0.5, _i == 2 ? closing : crescent, 65);
-  rtf_raypass *rp;
+  rtf_raypass *rp = fit_case(_i, crescent, &d);
   rtf_error e;
-  ck_assert_int_eq(rtf_raypass_fit(&rtf_raypass_nnmask, &d.s, NULL, &rp, &e), RTF_OK);
   enum { NQ = 4003 }; /* not a multiple of the vector width */
   double *qr = malloc(NQ * sizeof *qr), *qx = malloc(NQ * sizeof *qx), *qy = malloc(NQ * sizeof *qy);
   uint8_t *out = malloc(NQ);
