@@ -1093,7 +1093,6 @@ START_TEST(raypass_batch_queries_equal_single) {
 }
 END_TEST
 
-
 int main(void) {
   Suite *s = suite_create("model");
   TCase *tc = tcase_create("model");
