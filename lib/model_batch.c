@@ -396,8 +396,8 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   int32_t offb[BLK], Kb[BLK];
   uint8_t oneb[BLK]; /* per four rays, at the first's index */
   if (kind == RP_FUSED_RADIAL) {
-    rp_radial_run run = rp_radial_run0();
-    for (i = 0; i < n4; i += 4) rp_radial_q4i(q, _mm256_loadu_pd(Lr + i), cmax, Kb + i, oneb + i, &run);
+    rp_run run = rp_run0();
+    for (i = 0; i < n4; i += 4) rp_interval_q4(q, _mm256_loadu_pd(Lr + i), cmax, 1, Kb + i, oneb + i, &run);
     for (i = 0; i < n4; i += 4)
       rp_radial_q4a(q, _mm256_loadu_pd(Lr + i), _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), Kb + i,
                     oneb[i], 1, Wb + i, Db + i, Sb + i, Lb + i, offb + i);
@@ -406,8 +406,11 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   /* and the ellipses' rows at the rays' heights (rx, ry, cx, cy: 16
    * doubles per four rays) before their test */
   double Eb[4 * BLK];
-  if (kind == RP_FUSED_ELLIPSE)
-    for (i = 0; i < n4; i += 4) rp_ellipse_q4a(q, _mm256_loadu_pd(Lr + i), cmax, Eb + 4 * i);
+  if (kind == RP_FUSED_ELLIPSE) {
+    rp_run run = rp_run0();
+    for (i = 0; i < n4; i += 4) rp_interval_q4(q, _mm256_loadu_pd(Lr + i), cmax, 0, Kb + i, oneb + i, &run);
+    for (i = 0; i < n4; i += 4) rp_ellipse_q4a(q, _mm256_loadu_pd(Lr + i), Kb + i, oneb[i], Eb + 4 * i);
+  }
   /* and the mask's node coordinates and weights over the block before its
    * corner loads */
   rp_mask_v mv;
@@ -532,11 +535,13 @@ AVX2 static void pass6_avx2(const consts *c, const int *slot, block *b) {
 AVX2 static void passA_none(const consts *c, const rp_fused *q, const rtf_raypass *rp, block *b) {
   passA_avx2_k(c, q, rp, b, 0, 0);
 }
-/* The height-indexed kinds: compare counts 1 and 2 (evenly spaced heights)
- * as constants. */
+/* The height-indexed kinds: compare counts 0 (one-position buckets), 1
+ * and 2 (evenly spaced heights) as constants. */
 AVX2 static inline __attribute__((always_inline)) void passA_by_cmax(const consts *c, const rp_fused *q,
                                                                    const rtf_raypass *rp, block *b, int kind) {
-  if (q->cmax == 1)
+  if (q->cmax == 0) /* the method's one-position buckets */
+    passA_avx2_k(c, q, rp, b, kind, 0);
+  else if (q->cmax == 1)
     passA_avx2_k(c, q, rp, b, kind, 1);
   else if (q->cmax == 2)
     passA_avx2_k(c, q, rp, b, kind, 2);

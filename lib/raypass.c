@@ -513,7 +513,8 @@ size_t rp_hull(rp_pt *p, size_t n, rp_pt *h) {
 int rp_index_alloc(rp_index *x, size_t n) {
   memset(x, 0, sizeof *x);
   x->n = n;
-  x->pad = rtf_malloc_array(2 * n + 2, sizeof(double));
+  double *pad = rtf_malloc_array(2 * n + 3, sizeof(double));
+  x->pad = pad ? pad + 1 : NULL; /* room for pad[-1] */
   x->lo = rtf_malloc_array(RP_INDEX_MAX_BUCKETS_PER_POSITION * n + 1, sizeof(int32_t));
   if (!x->pad || !x->lo) {
     rp_index_free(x);
@@ -522,9 +523,16 @@ int rp_index_alloc(rp_index *x, size_t n) {
   return RTF_OK;
 }
 
+static void index_free1(rp_index *x) {
+  rtf_free(x->ok);
+  rtf_free(x->ot);
+  x->ok = NULL, x->ot = NULL, x->onb = 0, x->oiw = 0;
+}
+
 void rp_index_free(rp_index *x) {
-  rtf_free(x->pad);
+  if (x->pad) rtf_free(x->pad - 1);
   rtf_free(x->lo);
+  index_free1(x);
   x->pad = NULL, x->lo = NULL;
 }
 
@@ -535,9 +543,44 @@ static long index_bucket(double c, double p0, double iw, size_t nb) {
   return j > (long)nb - 1 ? (long)nb - 1 : j;
 }
 
+/* The one-position buckets (rp_index): the coarsest grid at which no two
+ * positions share a bucket, or none. A single position is one bucket. */
+static void index_build1(rp_index *x, const double *pos) {
+  const size_t n = x->n;
+  const double p0 = pos[0], span = pos[n - 1] - p0;
+  size_t nb = 0;
+  double iw = 0;
+  if (n == 1) nb = 1;
+  for (size_t per = 1; !nb && span > 0 && per <= RP_INDEX_MAX_BUCKETS_PER_POSITION; per *= 2) {
+    const size_t tnb = per * n;
+    const double tiw = (double)tnb / span;
+    if (!isfinite(tiw) || tnb > INT32_MAX) break;
+    int two = 0;
+    for (size_t k = 1; k < n && !two; k++)
+      two = rp_index_bucket1(pos[k], p0, tiw, tnb) == rp_index_bucket1(pos[k - 1], p0, tiw, tnb);
+    if (!two) nb = tnb, iw = tiw;
+  }
+  index_free1(x);
+  if (!nb) return;
+  x->ok = rtf_malloc_array(nb, sizeof(int32_t));
+  x->ot = rtf_malloc_array(nb, sizeof(double));
+  if (!x->ok || !x->ot) {
+    index_free1(x);
+    return;
+  }
+  for (size_t j = 0, k = 0; j < nb; j++) {
+    while (k < n && rp_index_bucket1(pos[k], p0, iw, nb) < (int32_t)j) k++;
+    x->ok[j] = (int32_t)k;
+    x->ot[j] = k < n ? pos[k] : INFINITY;
+  }
+  x->onb = nb;
+  x->oiw = iw;
+}
+
 void rp_index_build(rp_index *x, const double *pos) {
   const size_t n = x->n;
   const double p0 = pos[0], span = pos[n - 1] - p0;
+  x->pad[-1] = -INFINITY;
   for (size_t k = 0; k < n; k++) x->pad[k] = pos[k];
   for (size_t k = n; k < 2 * n + 2; k++) x->pad[k] = INFINITY;
   /* the coarsest bucket width at which at most two positions share a
@@ -570,6 +613,7 @@ void rp_index_build(rp_index *x, const double *pos) {
   x->nbucket = nb;
   x->inv_width = iw;
   x->cmax = cmax;
+  index_build1(x, pos);
 }
 
 /* ---- JSON ---- */
@@ -643,8 +687,19 @@ int rtf_raypass_from_json(const json_t *obj, rtf_raypass **rp, rtf_error *err) {
     rtf_raypass_method_names(names, sizeof names, NULL);
     return rtf_error_set(err, RTF_EUNSUPPORTED, "raypass.method: \"%s\" is not %s", name, names);
   }
+  /* the wrapper first, so that a method's optional tables (rp_index_build's
+   * one-position buckets) are the last allocations of a read */
+  rtf_raypass *p = rtf_malloc(sizeof *p);
+  if (!p) return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory");
   void *state = NULL;
   int st = m->from_json(obj, &state, err);
-  if (st) return st;
-  return rp_wrap(m, state, dist, rp, err);
+  if (st) {
+    rtf_free(p);
+    return st;
+  }
+  p->method = m;
+  p->state = state;
+  p->plane_distance = dist;
+  *rp = p;
+  return RTF_OK;
 }

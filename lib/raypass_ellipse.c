@@ -161,14 +161,15 @@ static void classify_range(const ellipse *e, size_t a, size_t n, const double *r
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
-/* Four queries per step through rp_ellipse_q4 (raypass_impl.h), which
- * model_batch.c runs inside its own pass too: row_of per lane, each lane's
- * row evaluated as one vector, the test of inside() and the refusals as
- * masks. Multiplies and adds stay separate (no contraction), so every
- * answer is the scalar query's. */
+/* Four queries per step through rp_interval_q4, rp_ellipse_q4a and q4b
+ * (raypass_impl.h), which model_batch.c runs inside its own pass too, each
+ * over a chunk before the next: row_of's row per lane, each lane's row
+ * evaluated as one vector, the test of inside() and the refusals as masks.
+ * Multiplies and adds stay separate (no contraction), so every answer is
+ * the scalar query's. cmax 0: the index's one-position buckets. */
 static void fused_tables(const ellipse *e, rp_fused *f) {
   f->kind = RP_FUSED_ELLIPSE;
-  f->cmax = e->ix.cmax;
+  f->cmax = e->ix.onb ? 0 : e->ix.cmax;
   f->p0 = e->pos[0];
   f->last = e->pos[e->n - 1];
   f->ix = &e->ix;
@@ -178,24 +179,42 @@ static void fused_tables(const ellipse *e, rp_fused *f) {
 __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_c(
     const ellipse *e, size_t n, const double *r, const double *px, const double *py, uint8_t *out,
     const int cmax) {
+  enum { CH = 64 };
   rp_fused f;
+  rp_fused_clear(&f);
   fused_tables(e, &f);
   const rp_q Q = rp_q_of(&f);
-  size_t i = 0;
-  for (; i + 4 <= n; i += 4) {
-    __m256d ok;
-    const __m256d in = rp_ellipse_q4(&Q, _mm256_loadu_pd(r + i), _mm256_loadu_pd(px + i),
-                                     _mm256_loadu_pd(py + i), cmax, &ok);
-    rp_store4(out + i, in, ok);
+  double E[4 * CH];
+  int32_t K[CH];
+  uint8_t one[CH]; /* per four queries, at the first's index */
+  rp_run run = rp_run0();
+  size_t i0 = 0;
+  for (; i0 + 4 <= n; i0 += CH) {
+    const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
+    const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+    for (size_t i = 0; i < nc; i += 4) rp_interval_q4(&Q, _mm256_loadu_pd(rr + i), cmax, 0, K + i, one + i, &run);
+    for (size_t i = 0; i < nc; i += 4) rp_ellipse_q4a(&Q, _mm256_loadu_pd(rr + i), K + i, one[i], E + 4 * i);
+    for (size_t i = 0; i < nc; i += 4) {
+      __m256d ok;
+      const __m256d in = rp_ellipse_q4b(&Q, E + 4 * i, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i),
+                                        _mm256_loadu_pd(yy + i), &ok);
+      rp_store4(out + i0 + i, in, ok);
+    }
+    if (nc < CH) {
+      i0 += nc;
+      break;
+    }
   }
-  classify_range(e, i, n, r, px, py, out);
+  classify_range(e, i0, n, r, px, py, out);
 }
-/* The compare count as a constant where it is one or two (evenly spaced
- * heights): the lane loop then holds no test of it. */
+/* The compare count as a constant: 0 (one-position buckets), or one or
+ * two (the lane loop then holds no test of it). */
 __attribute__((target("avx2"))) static void classify_avx2(const ellipse *e, size_t n,
                                                            const double *r, const double *px,
                                                            const double *py, uint8_t *out) {
-  if (e->ix.cmax == 1)
+  if (e->ix.onb)
+    classify_avx2_c(e, n, r, px, py, out, 0);
+  else if (e->ix.cmax == 1)
     classify_avx2_c(e, n, r, px, py, out, 1);
   else if (e->ix.cmax == 2)
     classify_avx2_c(e, n, r, px, py, out, 2);
@@ -257,73 +276,97 @@ __attribute__((target("avx2,fma"), always_inline)) static inline __m128 lane_f(c
   return _mm_fmadd_ps(_mm_set1_ps((float)(rc - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
 }
 
-/* The lanes' compares unrolled: the compare count as a constant where it
- * is one or two (evenly spaced heights). */
+/* Eight queries from their rows K (one: the eight share K[0]), as found
+ * by rp_interval_q8f: each lane's float row at its clamped height (w +
+ * (float)(rc - pad[k]) w', one fused operation; as vectors where one row
+ * serves), the test and the refusals as masks. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(const ellipse *e, const rp_q *Q,
+                                                                                 const float *r, const float *px,
+                                                                                 const float *py, const int32_t *K,
+                                                                                 int one, uint8_t *out) {
+  const __m256 zero = _mm256_setzero_ps(), lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
+  const __m256d p0 = _mm256_set1_pd(Q->p0), last = _mm256_set1_pd(Q->last);
+  const double *pad = Q->pad;
+  const float *rowf = e->rowf;
+  const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
+  const __m256d rc0 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(R)), p0), last),
+                rc1 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(R, 1)), p0), last);
+  __m256 RX, RY, CX, CY;
+  if (one) {
+    const float *w = rowf + 8 * (size_t)K[0];
+    const __m256d top = _mm256_set1_pd(pad[K[0]]);
+    const __m256 D = _mm256_set_m128(_mm256_cvtpd_ps(_mm256_sub_pd(rc1, top)), _mm256_cvtpd_ps(_mm256_sub_pd(rc0, top)));
+    RX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[4]), _mm256_set1_ps(w[0]));
+    RY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[5]), _mm256_set1_ps(w[1]));
+    CX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[6]), _mm256_set1_ps(w[2]));
+    CY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[7]), _mm256_set1_ps(w[3]));
+  } else {
+    double rcl[8];
+    _mm256_storeu_pd(rcl, rc0);
+    _mm256_storeu_pd(rcl + 4, rc1);
+    /* written out lane by lane (as a loop the compiler keeps it one) */
+    __m128 v[8];
+    v[0] = lane_f(rowf, pad, (size_t)K[0], rcl[0]);
+    v[1] = lane_f(rowf, pad, (size_t)K[1], rcl[1]);
+    v[2] = lane_f(rowf, pad, (size_t)K[2], rcl[2]);
+    v[3] = lane_f(rowf, pad, (size_t)K[3], rcl[3]);
+    v[4] = lane_f(rowf, pad, (size_t)K[4], rcl[4]);
+    v[5] = lane_f(rowf, pad, (size_t)K[5], rcl[5]);
+    v[6] = lane_f(rowf, pad, (size_t)K[6], rcl[6]);
+    v[7] = lane_f(rowf, pad, (size_t)K[7], rcl[7]);
+    rp_transpose8x4f(v, &RX, &RY, &CX, &CY);
+  }
+  const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
+  const __m256 rx2 = _mm256_mul_ps(RX, RX), ry2 = _mm256_mul_ps(RY, RY);
+  const __m256 lhs = _mm256_fmadd_ps(_mm256_mul_ps(ex, ex), ry2, _mm256_mul_ps(_mm256_mul_ps(ey, ey), rx2));
+  __m256 in = _mm256_cmp_ps(lhs, _mm256_mul_ps(rx2, ry2), _CMP_LE_OQ);
+  in = _mm256_and_ps(in, _mm256_cmp_ps(RX, zero, _CMP_GT_OQ));
+  in = _mm256_and_ps(in, _mm256_cmp_ps(RY, zero, _CMP_GT_OQ));
+  rp_store8f(out, _mm256_castps_si256(in), _mm256_castps_si256(rp_answerable8f(R, X, Y, lastf)));
+}
+
+/* Over chunks: the rows of a chunk (rp_interval_q8f, the double query's
+ * intervals for the widened heights) before its tests; the compare count
+ * as a constant (0: one-position buckets; 1, 2: evenly spaced heights). */
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f_avx2_c(
     const ellipse *e, size_t n, const float *r, const float *px, const float *py, uint8_t *out,
     const int cmax) {
-  const rp_ivc ivc = rp_ivc_of(&e->ix);
-  const __m256 zero = _mm256_setzero_ps(), lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
-  const int32_t *lo = e->ix.lo;
-  const double *pad = e->ix.pad;
-  const float *rowf = e->rowf;
-  size_t i = 0;
-  for (; i + 8 <= n; i += 8) {
-    const __m256 R = _mm256_loadu_ps(r + i), X = _mm256_loadu_ps(px + i), Y = _mm256_loadu_ps(py + i);
-    double rcl[8];
-    int32_t jl[8];
-    __m256d rcv[2];
-    size_t kf;
-    /* the first lane's interval; where the other seven lie in it too
-     * (pad[k - 1] < rc <= pad[k]: rays of one film point or of neighbouring
-     * pixels), its float row as vectors, the same fused operation per lane
-     * as below (w + (float)(rc - pad[k]) w') */
-    __m256 RX, RY, CX, CY;
-    if (rp_interval8f(&e->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
-      const float *w = rowf + 8 * kf;
-      const __m256d top = _mm256_set1_pd(pad[kf]);
-      const __m256 D = _mm256_set_m128(_mm256_cvtpd_ps(_mm256_sub_pd(rcv[1], top)),
-                                       _mm256_cvtpd_ps(_mm256_sub_pd(rcv[0], top)));
-      RX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[4]), _mm256_set1_ps(w[0]));
-      RY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[5]), _mm256_set1_ps(w[1]));
-      CX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[6]), _mm256_set1_ps(w[2]));
-      CY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[7]), _mm256_set1_ps(w[3]));
-    } else {
-    /* written out lane by lane (as a loop the compiler keeps it one);
-     * the first lane's interval is the one found above */
-    __m128 v[8];
-    v[0] = lane_f(rowf, pad, kf, rcl[0]);
-    v[1] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[1], rcl[1], cmax), rcl[1]);
-    v[2] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[2], rcl[2], cmax), rcl[2]);
-    v[3] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[3], rcl[3], cmax), rcl[3]);
-    v[4] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[4], rcl[4], cmax), rcl[4]);
-    v[5] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[5], rcl[5], cmax), rcl[5]);
-    v[6] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[6], rcl[6], cmax), rcl[6]);
-    v[7] = lane_f(rowf, pad, rp_bucket_end(lo, pad, jl[7], rcl[7], cmax), rcl[7]);
-    rp_transpose8x4f(v, &RX, &RY, &CX, &CY);
+  enum { CH = 64 };
+  rp_fused f;
+  rp_fused_clear(&f);
+  fused_tables(e, &f);
+  const rp_q Q = rp_q_of(&f);
+  int32_t K[CH];
+  uint8_t one[CH]; /* per eight queries, at the first's index */
+  rp_run run = rp_run0();
+  size_t i0 = 0;
+  for (; i0 + 8 <= n; i0 += CH) {
+    const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
+    const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
+    for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, 0, K + i, one + i, &run);
+    for (size_t i = 0; i < nc; i += 8) classify_f8(e, &Q, rr + i, xx + i, yy + i, K + i, one[i], out + i0 + i);
+    if (nc < CH) {
+      i0 += nc;
+      break;
     }
-    const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
-    const __m256 rx2 = _mm256_mul_ps(RX, RX), ry2 = _mm256_mul_ps(RY, RY);
-    const __m256 lhs = _mm256_fmadd_ps(_mm256_mul_ps(ex, ex), ry2, _mm256_mul_ps(_mm256_mul_ps(ey, ey), rx2));
-    __m256 in = _mm256_cmp_ps(lhs, _mm256_mul_ps(rx2, ry2), _CMP_LE_OQ);
-    in = _mm256_and_ps(in, _mm256_cmp_ps(RX, zero, _CMP_GT_OQ));
-    in = _mm256_and_ps(in, _mm256_cmp_ps(RY, zero, _CMP_GT_OQ));
-    rp_store8f(out + i, _mm256_castps_si256(in), _mm256_castps_si256(rp_answerable8f(R, X, Y, lastf)));
   }
-  if (i < n) {
+  if (i0 < n) {
     /* the tail through the same vector code (so an answer does not depend
      * on a query's place in the batch), padded with refused queries */
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
-    rp_pad8f(n - i, r + i, px + i, py + i, tr, tx, ty);
-    classify_f_avx2(e, 8, tr, tx, ty, to);
-    memcpy(out + i, to, n - i);
+    rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
+    rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, 0, K, one, &run);
+    classify_f8(e, &Q, tr, tx, ty, K, one[0], to);
+    memcpy(out + i0, to, n - i0);
   }
 }
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
                                                                 const float *r, const float *px,
                                                                 const float *py, uint8_t *out) {
-  if (e->ix.cmax == 1)
+  if (e->ix.onb)
+    classify_f_avx2_c(e, n, r, px, py, out, 0);
+  else if (e->ix.cmax == 1)
     classify_f_avx2_c(e, n, r, px, py, out, 1);
   else if (e->ix.cmax == 2)
     classify_f_avx2_c(e, n, r, px, py, out, 2);

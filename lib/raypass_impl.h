@@ -84,15 +84,40 @@ typedef struct rp_index {
   int cmax;
   double inv_width;
   int32_t *lo; /* nbucket entries */
-  double *pad; /* pos[0 .. n - 1], then +inf to 2 n + 2 entries */
+  double *pad; /* pos[0 .. n - 1], then +inf to 2 n + 2 entries; pad[-1] = -inf */
+  /* One-position buckets, for vector queries (onb = 0: none): the
+   * coarsest grid of per n buckets (per = 1, 2, 4, ...
+   * RP_INDEX_MAX_BUCKETS_PER_POSITION) over the positions at which no
+   * bucket holds two. Bucket j = (c - pos[0]) oiw, truncated, at most onb
+   * - 1, as rp_index_bucket1 finds it; the first position >= c is then
+   * ok[j] + (ot[j] < c) in one compare, two loads of one index (none
+   * waits on another): ok[j] the positions in buckets below j, ot[j] the
+   * next position (+inf past the last). */
+  size_t onb;
+  double oiw;
+  int32_t *ok;
+  double *ot;
 } rp_index;
 
-/* Room for n positions (rtf_malloc); 0 or RTF_ENOMEM. rp_index_build
- * never allocates. */
+/* Room for n positions (rtf_malloc); 0 or RTF_ENOMEM. */
 int rp_index_alloc(rp_index *x, size_t n);
 void rp_index_free(rp_index *x);
-/* Fill the index for pos (the n of rp_index_alloc, n >= 1). */
+/* Fill the index for pos (the n of rp_index_alloc, n >= 1). The
+ * one-position buckets are allocated here, as their count depends on the
+ * positions: where that fails there are none (onb = 0), and the queries
+ * take the same intervals through lo and the compares. */
 void rp_index_build(rp_index *x, const double *pos);
+
+/* The one-position bucket of clamped height c (rp_index_build's own
+ * arithmetic, so that positions and queries agree). */
+static inline int32_t rp_index_bucket1(double c, double p0, double oiw, size_t onb) {
+  const long j = (long)((c - p0) * oiw);
+  return (int32_t)(j > (long)onb - 1 ? (long)onb - 1 : j);
+}
+/* The first position >= c from its one-position bucket j. */
+static inline int32_t rp_index_end1(const int32_t *ok, const double *ot, int32_t j, double c) {
+  return ok[j] + (ot[j] < c);
+}
 
 /* The first position >= c from bucket j's first candidate and cmax
  * compares (written out where cmax is a constant 1 or 2: evenly spaced
@@ -182,10 +207,6 @@ struct rp_fused {
   size_t nc;                /* circles: count (<= RP_FUSED_MAX_CIRCLES) */
   const double *hrow, *rho4; /* radial: height rows, radii by cell (radial_index) */
   const double *rbnd;       /* radial: interval bounds (n + 1: -inf, pos[1 ..], +inf) */
-  const double *rt;         /* radial, cmax 1: per bucket, its position (or +inf) */
-  const int32_t *rk;        /* radial, cmax 1: per bucket, the interval below it */
-  double riw;               /* radial, cmax 1: buckets per unit height */
-  int rnbm1;                /* radial, cmax 1: the last bucket */
   size_t m;                 /* radial: directions */
   double hm;                /* radial: (m - 1) / 2 */
   rp_mask_q mq;             /* mask */
@@ -213,21 +234,24 @@ typedef struct rp_q {
   const double *pad, *row;   /* its positions (padded); ellipse rows */
   size_t nc, m;              /* circles; radial directions */
   const double *cs, *cr2, *hrow, *rho4;
-  const double *rbnd, *rt;   /* radial: interval bounds; per bucket (cmax 1) */
-  const int32_t *rk;
-  double riw;
-  int rnbm1;
+  const double *rbnd;        /* the intervals' bounds (rp_interval_q4) */
+  const double *ot;          /* the index's one-position buckets (rp_index) */
+  const int32_t *ok;
+  double oiw;
+  int onbm1;
 } rp_q;
 
 static inline rp_q rp_q_of(const rp_fused *f) {
   rp_q q = {.cmax = f->cmax, .p0 = f->p0, .last = f->last, .hm = f->hm, .row = f->row,
             .nc = f->nc, .m = f->m, .cs = f->cs, .cr2 = f->cr2, .hrow = f->hrow, .rho4 = f->rho4,
-            .rbnd = f->rbnd, .rt = f->rt, .rk = f->rk, .riw = f->riw, .rnbm1 = f->rnbm1};
+            .rbnd = f->rbnd};
   if (f->ix) {
     q.nbm1 = (int)f->ix->nbucket - 1;
     q.iw = f->ix->inv_width;
     q.lo = f->ix->lo;
     q.pad = f->ix->pad;
+    q.ot = f->ix->ot, q.ok = f->ix->ok, q.oiw = f->ix->oiw, q.onbm1 = (int)f->ix->onb - 1;
+    if (f->kind == RP_FUSED_ELLIPSE) q.rbnd = f->ix->pad - 1; /* interval k is (pad[k - 1], pad[k]] */
   }
   return q;
 }
@@ -268,45 +292,6 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_transpose8x
                t2 = _mm256_unpacklo_ps(A2, A3), t3 = _mm256_unpackhi_ps(A2, A3);
   *o0 = _mm256_shuffle_ps(t0, t2, 0x44), *o1 = _mm256_shuffle_ps(t0, t2, 0xEE);
   *o2 = _mm256_shuffle_ps(t1, t3, 0x44), *o3 = _mm256_shuffle_ps(t1, t3, 0xEE);
-}
-
-/* Eight float heights' intervals in x, found as the double query finds
- * them for the widened heights: each lane's clamped height (rcl, and as two
- * vectors rcv) and bucket (jl), and the first lane's interval end *kf.
- * Returns nonzero where all eight lie in that interval (pad[kf - 1] < rc <=
- * pad[kf]), so one row serves them. c: rp_ivc_of(x). */
-typedef struct rp_ivc {
-  __m256d p0, last, iw; /* first and last position, buckets per unit height */
-  __m128i jmax;         /* the last bucket */
-} rp_ivc;
-
-/* rp_interval8f's constants for x (made once per batch, outside the loop). */
-__attribute__((target("avx2"), always_inline)) static inline rp_ivc rp_ivc_of(const rp_index *x) {
-  rp_ivc c = {_mm256_set1_pd(x->pad[0]), _mm256_set1_pd(x->pad[x->n - 1]), _mm256_set1_pd(x->inv_width),
-              _mm_set1_epi32((int)x->nbucket - 1)};
-  return c;
-}
-
-__attribute__((target("avx2"), always_inline)) static inline int rp_interval8f(
-    const rp_index *x, const rp_ivc *c, __m256 R, const int cmax, double rcl[8], int32_t jl[8], __m256d rcv[2],
-    size_t *kf) {
-  for (int h = 0; h < 2; h++) {
-    const __m256d Rd = _mm256_cvtps_pd(h ? _mm256_extractf128_ps(R, 1) : _mm256_castps256_ps128(R));
-    const __m256d rc = _mm256_min_pd(_mm256_max_pd(Rd, c->p0), c->last);
-    const __m128i jv =
-        _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, c->p0), c->iw)), c->jmax);
-    _mm256_storeu_pd(rcl + 4 * h, rc);
-    _mm_storeu_si128((__m128i *)(jl + 4 * h), jv);
-    rcv[h] = rc;
-  }
-  const double *pad = x->pad;
-  const size_t k = rp_bucket_end(x->lo, pad, jl[0], rcl[0], cmax);
-  *kf = k;
-  const __m256d top = _mm256_set1_pd(pad[k]), below = _mm256_set1_pd(k ? pad[k - 1] : -INFINITY);
-  const __m256d inside = _mm256_and_pd(
-      _mm256_and_pd(_mm256_cmp_pd(rcv[0], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[0], top, _CMP_LE_OQ)),
-      _mm256_and_pd(_mm256_cmp_pd(rcv[1], below, _CMP_GT_OQ), _mm256_cmp_pd(rcv[1], top, _CMP_LE_OQ)));
-  return _mm256_movemask_pd(inside) == 15;
 }
 
 /* The last k < 8 float queries of a batch padded to eight with refused ones
@@ -351,57 +336,169 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_transpose4(
   *o2 = _mm256_permute2f128_pd(t0, t2, 0x31), *o3 = _mm256_permute2f128_pd(t1, t3, 0x31);
 }
 
-/* Ellipses (raypass_ellipse.c), in two halves like the radial query: the
- * row of the first position >= r from the bucket and cmax compares per
- * lane (one or two unrolled where cmax is a constant 1 or 2: evenly spaced
- * heights), each lane's row evaluated as one vector (rx, ry, cx, cy), the
- * four transposed; then pbrt's test multiplied out by rx^2 ry^2 (no
- * division). */
-__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_lane(
-    const int32_t *lo, const double *pad, const double *row, int32_t j, double rc, const int cmax) {
-  const size_t k = rp_bucket_end(lo, pad, j, rc, cmax);
-  const double *w = row + 8 * k;
-  return _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(_mm256_set1_pd(rc - pad[k]), _mm256_loadu_pd(w + 4)));
+/* The last interval that four (or eight) queries shared, as its bounds
+ * (lo, hi] and k: the next four, in a chunk of rays of one film point or
+ * of neighbouring pixels, mostly lie in it too. None at first. Ellipses
+ * and radial. */
+typedef struct rp_run {
+  __m256d lo, hi;
+  __m128i kv; /* 4 k in every lane */
+  int32_t k;
+} rp_run;
+
+__attribute__((target("avx2"), always_inline)) static inline rp_run rp_run0(void) {
+  const rp_run r = {_mm256_set1_pd(INFINITY), _mm256_set1_pd(-INFINITY), _mm_setzero_si128(), 0};
+  return r;
 }
 
-/* The ellipses' first half: each lane's row at its clamped height, as the
- * vectors of rx, ry, cx, cy (stored to E[0..15], four each). */
-__attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a(
-    const rp_q *f, __m256d R, const int cmax, double *E) {
+/* The height interval of each of four lanes, for the height-indexed
+ * queries (ellipses, radial), in a loop over a chunk of queries before the
+ * rest of the query (so that its arithmetic never waits on a lookup).
+ * below 0 (ellipses): interval k is the first position >= rc, rc the height
+ * clamped to [p0, last], and holds the heights in (pad[k - 1], pad[k]];
+ * below 1 (radial): that less one (0 at or below the first position),
+ * heights in (rbnd[k], rbnd[k + 1]]; either way f->rbnd bounds them
+ * (rp_q_of points it at pad - 1 for ellipses). cmax 0: from the index's
+ * one-position buckets (rp_index_end1: ok[j] + (ot[j] < rc), two loads of
+ * one index, none waiting on another); else from its buckets and cmax
+ * compares (unrolled where cmax is a constant 1 or 2). Both give
+ * rp_index_find's k. Compares are per lane (gathers are slower on this
+ * class of processor). The four intervals to K[0..3], and *one nonzero
+ * where the four share one: where they lie in run's interval, without a
+ * lookup, or where the four lookups agree (that interval then becomes
+ * run's). */
+typedef struct rp_ivt {
+  const int32_t *ok, *lo;
+  const double *ot, *pad;
+} rp_ivt;
+static inline int32_t rp_interval_lane(rp_ivt t, int32_t j, double rc, const int cmax, const int below) {
+  const int32_t k = cmax == 0 ? rp_index_end1(t.ok, t.ot, j, rc) : (int32_t)rp_bucket_end(t.lo, t.pad, j, rc, cmax);
+  return below ? k - (k > 0) : k;
+}
+
+__attribute__((target("avx2"), always_inline)) static inline void rp_interval_q4(const rp_q *f, __m256d R,
+                                                                                const int cmax, const int below,
+                                                                                int32_t *K, uint8_t *one,
+                                                                                rp_run *run) {
   const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
-  /* the clamp and the bucket as vectors (rp_index_find's operations, so the
-   * same buckets), the compares per lane */
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
-  const __m128i jv = _mm_min_epi32(
-      _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
-      _mm_set1_epi32(f->nbm1));
+  const __m256d inrun = _mm256_and_pd(_mm256_cmp_pd(rc, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc, run->hi, _CMP_LE_OQ));
+  if (_mm256_movemask_pd(inrun) == 15) {
+    _mm_storeu_si128((__m128i *)K, run->kv);
+    *one = 1;
+    return;
+  }
+  /* the bucket of each lane as a vector (the arithmetic the tables were
+   * built with, so the same buckets) */
+  const __m128i jv =
+      cmax == 0 ? _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->oiw))),
+                                _mm_set1_epi32(f->onbm1))
+                : _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
+                                _mm_set1_epi32(f->nbm1));
   double rcl[4];
   int32_t jl[4];
   _mm256_storeu_pd(rcl, rc);
   _mm_storeu_si128((__m128i *)jl, jv);
-  const int32_t *lo = f->lo;
-  const double *pad = f->pad, *row = f->row;
-  /* the first lane's interval; where the other three lie in it too (the
-   * first position >= each is the same: pad[k - 1] < rc <= pad[k]), as rays
-   * of one film point or of neighbouring pixels do, its row as vectors,
-   * the same operations as the lanes below (w + (rc - pad[k]) w') */
-  {
-    const size_t k = rp_bucket_end(lo, pad, jl[0], rcl[0], cmax);
-    const __m256d top = _mm256_set1_pd(pad[k]), below = _mm256_set1_pd(k ? pad[k - 1] : -INFINITY);
-    if (_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(rc, below, _CMP_GT_OQ),
-                                         _mm256_cmp_pd(rc, top, _CMP_LE_OQ))) == 15) {
-      const double *w = row + 8 * k;
-      const __m256d sv = _mm256_sub_pd(rc, top);
-      for (int c = 0; c < 4; c++)
-        _mm256_storeu_pd(E + 4 * c, _mm256_add_pd(_mm256_set1_pd(w[c]), _mm256_mul_pd(sv, _mm256_set1_pd(w[4 + c]))));
-      return;
-    }
-  }
+  const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
   /* written out lane by lane: as a loop the compiler keeps it one */
-  const __m256d v0 = rp_ellipse_lane(lo, pad, row, jl[0], rcl[0], cmax),
-                v1 = rp_ellipse_lane(lo, pad, row, jl[1], rcl[1], cmax),
-                v2 = rp_ellipse_lane(lo, pad, row, jl[2], rcl[2], cmax),
-                v3 = rp_ellipse_lane(lo, pad, row, jl[3], rcl[3], cmax);
+  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax, below),
+                k1 = rp_interval_lane(T, jl[1], rcl[1], cmax, below),
+                k2 = rp_interval_lane(T, jl[2], rcl[2], cmax, below),
+                k3 = rp_interval_lane(T, jl[3], rcl[3], cmax, below);
+  const __m128i kv = _mm_setr_epi32(k0, k1, k2, k3);
+  _mm_storeu_si128((__m128i *)K, kv);
+  const int same = _mm_movemask_epi8(_mm_cmpeq_epi32(kv, _mm_shuffle_epi32(kv, 0))) == 0xffff;
+  *one = (uint8_t)same;
+  if (same)
+    run->lo = _mm256_set1_pd(f->rbnd[k0]), run->hi = _mm256_set1_pd(f->rbnd[k0 + 1]), run->kv = kv, run->k = k0;
+}
+
+/* rp_interval_q4 for eight float heights, on the widened heights (float
+ * to double is exact), so the same intervals as the double query's: run's
+ * interval where all eight lie in it, else the first lane's where all
+ * eight lie in that (which becomes run's), and then *one is 1 and K holds
+ * that interval eight times; else each lane's interval, and *one is 0. */
+__attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8f(const rp_q *f, __m256 R,
+                                                                                 const int cmax, const int below,
+                                                                                 int32_t *K, uint8_t *one,
+                                                                                 rp_run *run) {
+  const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
+  const __m256d rc0 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(R)), p0), last),
+                rc1 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(R, 1)), p0), last);
+#define RP_IN8(lo, hi)                                                                                       \
+  (_mm256_movemask_pd(_mm256_and_pd(                                                                      \
+       _mm256_and_pd(_mm256_cmp_pd(rc0, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc0, hi, _CMP_LE_OQ)),             \
+       _mm256_and_pd(_mm256_cmp_pd(rc1, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc1, hi, _CMP_LE_OQ)))) == 15)
+  if (RP_IN8(run->lo, run->hi)) {
+    _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32(run->k));
+    *one = 1;
+    return;
+  }
+  const __m256d iw = _mm256_set1_pd(cmax == 0 ? f->oiw : f->iw);
+  const __m128i jmax = _mm_set1_epi32(cmax == 0 ? f->onbm1 : f->nbm1);
+  double rcl[8];
+  int32_t jl[8];
+  _mm256_storeu_pd(rcl, rc0);
+  _mm256_storeu_pd(rcl + 4, rc1);
+  _mm_storeu_si128((__m128i *)jl, _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc0, p0), iw)), jmax));
+  _mm_storeu_si128((__m128i *)(jl + 4),
+                   _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc1, p0), iw)), jmax));
+  const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
+  const int32_t kf = rp_interval_lane(T, jl[0], rcl[0], cmax, below);
+  const __m256d blo = _mm256_set1_pd(f->rbnd[kf]), bhi = _mm256_set1_pd(f->rbnd[kf + 1]);
+  if (RP_IN8(blo, bhi)) {
+    run->lo = blo, run->hi = bhi, run->kv = _mm_set1_epi32(kf), run->k = kf;
+    _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32(kf));
+    *one = 1;
+    return;
+  }
+#undef RP_IN8
+  K[0] = kf;
+  /* written out lane by lane: as a loop GCC kept it one */
+  K[1] = rp_interval_lane(T, jl[1], rcl[1], cmax, below);
+  K[2] = rp_interval_lane(T, jl[2], rcl[2], cmax, below);
+  K[3] = rp_interval_lane(T, jl[3], rcl[3], cmax, below);
+  K[4] = rp_interval_lane(T, jl[4], rcl[4], cmax, below);
+  K[5] = rp_interval_lane(T, jl[5], rcl[5], cmax, below);
+  K[6] = rp_interval_lane(T, jl[6], rcl[6], cmax, below);
+  K[7] = rp_interval_lane(T, jl[7], rcl[7], cmax, below);
+  *one = 0;
+}
+
+/* Ellipses (raypass_ellipse.c), in three parts like the radial query, each
+ * over a chunk before the next: rp_interval_q4 (below 0), each lane's row
+ * k; rp_ellipse_q4a, each lane's row evaluated at its clamped height as one
+ * vector (rx, ry, cx, cy), the four transposed (one row broadcast where the
+ * four share it); rp_ellipse_q4b, pbrt's test multiplied out by rx^2 ry^2
+ * (no division). */
+/* Row k evaluated at clamped height rc: w + (rc - pad[k]) w'. */
+__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_lane(const double *pad,
+                                                                                   const double *row, int32_t k,
+                                                                                   double rc) {
+  const double *w = row + 8 * (size_t)k;
+  return _mm256_add_pd(_mm256_loadu_pd(w), _mm256_mul_pd(_mm256_set1_pd(rc - pad[k]), _mm256_loadu_pd(w + 4)));
+}
+
+/* The rows K of rp_interval_q4 (one: the four share K[0]) at the lanes'
+ * clamped heights, as the vectors of rx, ry, cx, cy (to E[0..15], four
+ * each): the same operations as rp_ellipse_lane where one row serves. */
+__attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a(const rp_q *f, __m256d R,
+                                                                                const int32_t *K, int one,
+                                                                                double *E) {
+  const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, _mm256_set1_pd(f->p0)), _mm256_set1_pd(f->last));
+  const double *const pad = f->pad, *const row = f->row;
+  if (one) {
+    const double *w = row + 8 * (size_t)K[0];
+    const __m256d sv = _mm256_sub_pd(rc, _mm256_set1_pd(pad[K[0]]));
+    for (int c = 0; c < 4; c++)
+      _mm256_storeu_pd(E + 4 * c, _mm256_add_pd(_mm256_set1_pd(w[c]), _mm256_mul_pd(sv, _mm256_set1_pd(w[4 + c]))));
+    return;
+  }
+  double rcl[4];
+  _mm256_storeu_pd(rcl, rc);
+  /* written out lane by lane: as a loop the compiler keeps it one */
+  const __m256d v0 = rp_ellipse_lane(pad, row, K[0], rcl[0]), v1 = rp_ellipse_lane(pad, row, K[1], rcl[1]),
+                v2 = rp_ellipse_lane(pad, row, K[2], rcl[2]), v3 = rp_ellipse_lane(pad, row, K[3], rcl[3]);
   /* lanes (rx, ry, cx, cy) of rays 0..3 -> rx, ry, cx, cy of 4 rays */
   __m256d rx, ry, cx, cy;
   rp_transpose4(v0, v1, v2, v3, &rx, &ry, &cx, &cy);
@@ -446,13 +543,6 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_
   return in;
 }
 
-/* Both halves for four queries at once. */
-__attribute__((target("avx2"), always_inline)) static inline __m256d rp_ellipse_q4(
-    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
-  double E[16];
-  rp_ellipse_q4a(f, R, cmax, E);
-  return rp_ellipse_q4b(f, E, R, X, Y, okp);
-}
 
 /* Circles (raypass_circles.c): every circle as a vector test and a mask, no
  * early exit. */
@@ -477,7 +567,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
 
 /* Radial (raypass_radial.c), in two halves, the first in three parts, each
  * run over a chunk of queries before the next (so that no step waits on
- * the whole chain of a query): rp_radial_q4i, the height interval per lane;
+ * the whole chain of a query): rp_interval_q4, the height interval per lane;
  * rp_radial_q4a, its row, then as vectors the weight W, the centre, the
  * squared distance L from it and the pseudo-angle's operands; rp_radial_q4c,
  * the pseudo-angle (the one division), the direction cell and its fraction
@@ -485,98 +575,11 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
  * cells fit). Second, rp_radial_q4b: each lane's cell (rho[k][j],
  * rho[k][j + 1] - rho[k][j], and the same at height k + 1: one aligned
  * four-double load from rho4) transposed, the radius bilinear in (W, F)
- * and the test squared.
- *
- * The interval: with cmax 1 (the method found buckets holding at most one
- * position each, its own grid: rt, rk, riw) a bucket gives the interval in
- * one compare, rk[j] + (rt[j] < rc), two loads of the same index (no load
- * waits on another); else the positions' index ix (rp_bucket_end, cmax
- * compares). Either gives the first position >= rc, less one, as
- * rp_index_find does. Compares are per lane (gathers are slower on this
- * class of processor); four queries that lie in the interval four others
- * shared last (rbnd[k] < rc <= rbnd[k + 1]), as rays of one film point or
- * of neighbouring pixels do, take it without a lookup, and a shared row is
- * broadcast instead of four transposed. */
-/* One lane's height interval: the first position >= rc from bucket j and
- * cmax compares, less one (0 at or below the first position). */
-static inline int32_t rp_radial_lane(const int32_t *lo, const double *pad, int32_t j, double rc,
-                                     const int cmax) {
-  const size_t k = rp_bucket_end(lo, pad, j, rc, cmax);
-  return (int32_t)(k - (k > 0));
-}
-
-/* The same from the method's one-position buckets (cmax 1). */
-static inline int32_t rp_radial_lane1(const int32_t *rk, const double *rt, int32_t j, double rc) {
-  return rk[j] + (rt[j] < rc);
-}
-
-/* The last interval that four queries shared, as its bounds (rbnd[k],
- * rbnd[k + 1]] and k: the next four, in a chunk of rays of one film point
- * or of neighbouring pixels, mostly lie in it too. None at first. */
-typedef struct rp_radial_run {
-  __m256d lo, hi;
-  __m128i kv; /* 4 k in every lane */
-  int32_t k;
-} rp_radial_run;
-
-__attribute__((target("avx2"), always_inline)) static inline rp_radial_run rp_radial_run0(void) {
-  const rp_radial_run r = {_mm256_set1_pd(INFINITY), _mm256_set1_pd(-INFINITY), _mm_setzero_si128(), 0};
-  return r;
-}
-
-/* The first half's first part, over a chunk before the rest (so that the
- * arithmetic below never waits on these lookups): each lane's interval k
- * as the offset of its row, 4 k, to K[0..3], and *one nonzero where the
- * four share one: where they lie in run's interval (rbnd[k] < rc <=
- * rbnd[k + 1]) without a lookup, else where the four lookups agree, and
- * that interval then becomes run's. */
-__attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4i(const rp_q *f, __m256d R,
-                                                                               const int cmax, int32_t *K,
-                                                                               uint8_t *one, rp_radial_run *run) {
-  const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
-  const double *const bnd = f->rbnd;
-  const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
-  const __m256d inrun = _mm256_and_pd(_mm256_cmp_pd(rc, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc, run->hi, _CMP_LE_OQ));
-  if (_mm256_movemask_pd(inrun) == 15) {
-    _mm_storeu_si128((__m128i *)K, run->kv);
-    *one = 1;
-    return;
-  }
-  /* the bucket of each lane as a vector (the same operations as the
-   * tables were built with, so the same buckets) */
-  const __m128i jv0 =
-      cmax == 1 ? _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->riw))),
-                                _mm_set1_epi32(f->rnbm1))
-                : _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
-                                _mm_set1_epi32(f->nbm1));
-  const int32_t *const lo = f->lo, *const rk = f->rk;
-  const double *const pad = f->pad, *const rt = f->rt;
-  double rcl[4];
-  int32_t jl[4];
-  _mm256_storeu_pd(rcl, rc);
-  _mm_storeu_si128((__m128i *)jl, jv0);
-  int32_t k0, k1, k2, k3;
-  if (cmax == 1) {
-    k0 = rp_radial_lane1(rk, rt, jl[0], rcl[0]);
-    k1 = rp_radial_lane1(rk, rt, jl[1], rcl[1]);
-    k2 = rp_radial_lane1(rk, rt, jl[2], rcl[2]);
-    k3 = rp_radial_lane1(rk, rt, jl[3], rcl[3]);
-  } else {
-    k0 = rp_radial_lane(lo, pad, jl[0], rcl[0], cmax);
-    k1 = rp_radial_lane(lo, pad, jl[1], rcl[1], cmax);
-    k2 = rp_radial_lane(lo, pad, jl[2], rcl[2], cmax);
-    k3 = rp_radial_lane(lo, pad, jl[3], rcl[3], cmax);
-  }
-  const __m128i kv = _mm_slli_epi32(_mm_setr_epi32(k0, k1, k2, k3), 2);
-  _mm_storeu_si128((__m128i *)K, kv);
-  /* one interval for the four: it becomes run's */
-  const int same = _mm_movemask_epi8(_mm_cmpeq_epi32(kv, _mm_shuffle_epi32(kv, 0))) == 0xffff;
-  *one = (uint8_t)same;
-  if (same) run->lo = _mm256_set1_pd(bnd[k0]), run->hi = _mm256_set1_pd(bnd[k0 + 1]), run->kv = kv, run->k = k0;
-}
-
+ * and the test squared. The interval (rp_interval_q4, below 1) is the
+ * first position >= rc less one; four queries that share one take a
+ * broadcast row instead of four transposed. */
 /* The rest of the first half, from the intervals K and the flag one of
- * rp_radial_q4i. fold: the caller reads only inside and answerable
+ * rp_interval_q4 (below 1). fold: the caller reads only inside and answerable
  * together and passes heights r >= 0 or NAN (the whole-model batch, whose
  * r is a square root): L is then made NAN where r is not answerable (NAN,
  * or beyond the last position), so that the second half's test fails
@@ -593,11 +596,11 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   const __m128i kv = _mm_loadu_si128((const __m128i *)K);
   __m256d P, IG, CY, DCY;
   if (one) {
-    const double *const h = hrow + K[0];
+    const double *const h = hrow + 4 * (size_t)K[0];
     P = _mm256_set1_pd(h[0]), IG = _mm256_set1_pd(h[1]), CY = _mm256_set1_pd(h[2]), DCY = _mm256_set1_pd(h[3]);
   } else {
-    const __m256d h0 = _mm256_loadu_pd(hrow + K[0]), h1 = _mm256_loadu_pd(hrow + K[1]),
-                  h2 = _mm256_loadu_pd(hrow + K[2]), h3 = _mm256_loadu_pd(hrow + K[3]);
+    const __m256d h0 = _mm256_loadu_pd(hrow + 4 * (size_t)K[0]), h1 = _mm256_loadu_pd(hrow + 4 * (size_t)K[1]),
+                  h2 = _mm256_loadu_pd(hrow + 4 * (size_t)K[2]), h3 = _mm256_loadu_pd(hrow + 4 * (size_t)K[3]);
     /* (pos, 1 / gap, cy, dcy) of rays 0..3 -> four vectors */
     rp_transpose4(h0, h1, h2, h3, &P, &IG, &CY, &DCY);
   }
@@ -611,8 +614,8 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_radial_q4a(
   __m256d L = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
   if (fold) L = _mm256_or_pd(L, _mm256_cmp_pd(R, last, _CMP_NLE_UQ));
   _mm256_storeu_pd(Lb, L);
-  /* the first double of the cells of interval k: 4 k (m - 1) (K holds 4 k) */
-  _mm_storeu_si128((__m128i *)off, _mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m - 1)));
+  /* the first double of the cells of interval k: 4 k (m - 1) */
+  _mm_storeu_si128((__m128i *)off, _mm_slli_epi32(_mm_mullo_epi32(kv, _mm_set1_epi32((int)f->m - 1)), 2));
   (void)zero, (void)onev, (void)hm;
 }
 
@@ -662,8 +665,8 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
   double Wb[4], Fb[4], Lb[4];
   int32_t off[4], K[4];
   uint8_t one;
-  rp_radial_run run = rp_radial_run0();
-  rp_radial_q4i(f, R, cmax, K, &one, &run);
+  rp_run run = rp_run0();
+  rp_interval_q4(f, R, cmax, 1, K, &one, &run);
   double Db[4], Sb[4];
   rp_radial_q4a(f, R, X, Y, K, one, 0, Wb, Db, Sb, Lb, off);
   rp_radial_q4c(f, Db, Sb, Fb, off);

@@ -40,19 +40,9 @@ typedef struct radial {
   double *rho4;  /* 4 n (m - 1), 32-byte aligned within rho4m */
   double *rho4m; /* the allocation */
   double hm;     /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
-  /* The batched query's own height buckets (riw = 0: none, it uses ix):
-   * bucket j = (c - pos[0]) riw, truncated, at most rnb - 1, holds at most
-   * one position, so the interval of a height c in it is rk[j] + (rt[j] <
-   * c): rt[j] is the first position in or above bucket j and rk[j] the
-   * interval below it, rt[j] = +inf where that answer does not depend on c
-   * (no position below, or none from bucket j on). rbnd: the bounds of the
-   * intervals, -inf, pos[1], ..., pos[n - 1], +inf (interval k holds the
-   * heights in (rbnd[k], rbnd[k + 1]]). */
-  double riw;
-  size_t rnb;
-  double *rt;  /* rnb (radial_buckets allocates them, the one table that
-                * depends on the positions in size) */
-  int32_t *rk; /* rnb */
+  /* rbnd: the bounds of the intervals, -inf, pos[1], ..., pos[n - 1], +inf
+   * (interval k holds the heights in (rbnd[k], rbnd[k + 1]]); the batched
+   * query finds k from ix's one-position buckets where it has them. */
   double *rbnd; /* n + 1 */
   /* The float query's tables (classify_f_avx2): hrow and the radii (with
    * the last height repeated, (n + 1) m) rounded to float, and lastf, the
@@ -70,8 +60,6 @@ static void radial_free(void *p) {
   rtf_free(g->rho);
   rtf_free(g->hrow);
   rtf_free(g->rho4m);
-  rtf_free(g->rt);
-  rtf_free(g->rk);
   rtf_free(g->rbnd);
   rtf_free(g->hrowf);
   rtf_free(g->rhopf);
@@ -104,58 +92,11 @@ static radial *radial_alloc(size_t n, size_t m) {
   return g;
 }
 
-/* The bucket of height c in the batched query's own buckets: the query's
- * arithmetic (raypass_impl.h, rp_radial_q4a), so both agree. */
-static size_t radial_bucket(double c, double p0, double iw, size_t nb) {
-  const long j = (long)((c - p0) * iw);
-  return j > (long)nb - 1 ? nb - 1 : (size_t)j;
-}
-
-/* The batched query's buckets: the coarsest grid of per n buckets over the
- * positions (per = 1, 2, 4, ... RP_INDEX_MAX_BUCKETS_PER_POSITION) at which
- * no bucket holds two positions, or none (riw = 0, rnb = 0). A one-position
- * table is one bucket. RTF_OK, or RTF_ENOMEM (then none). */
-static int radial_buckets(radial *g) {
-  const size_t n = g->n;
-  const double *pos = g->pos, p0 = pos[0], span = pos[n - 1] - p0;
-  size_t nb = 0;
-  double iw = 0;
-  if (n == 1) nb = 1;
-  for (size_t per = 1; !nb && span > 0 && per <= RP_INDEX_MAX_BUCKETS_PER_POSITION; per *= 2) {
-    const size_t tnb = per * n;
-    const double tiw = (double)tnb / span;
-    if (!isfinite(tiw) || tnb > INT32_MAX) break;
-    int two = 0;
-    for (size_t k = 1; k < n && !two; k++)
-      two = radial_bucket(pos[k], p0, tiw, tnb) == radial_bucket(pos[k - 1], p0, tiw, tnb);
-    if (!two) nb = tnb, iw = tiw;
-  }
-  g->rnb = 0;
-  g->riw = 0;
-  rtf_free(g->rt), rtf_free(g->rk);
-  g->rt = NULL, g->rk = NULL;
-  if (!nb) return RTF_OK;
-  g->rt = rtf_malloc_array(nb, sizeof(double));
-  g->rk = rtf_malloc_array(nb, sizeof(int32_t));
-  if (!g->rt || !g->rk) return RTF_ENOMEM;
-  g->rnb = nb;
-  g->riw = iw;
-  /* positions in buckets below j, as rp_index_build counts them */
-  for (size_t j = 0, k = 0; j < nb; j++) {
-    while (k < n && radial_bucket(pos[k], p0, iw, nb) < j) k++;
-    const int cut = k > 0 && k < n; /* else the interval is k - 1 or 0 whatever c */
-    g->rt[j] = cut ? pos[k] : INFINITY;
-    g->rk[j] = (int32_t)(k > 0 ? k - 1 : 0);
-  }
-  return RTF_OK;
-}
-
 /* Build the query tables once the parameters are final (positions strictly
- * increasing, m >= 2): RTF_OK, or RTF_ENOMEM (the buckets). */
-static int radial_index(radial *g) {
+ * increasing, m >= 2). */
+static void radial_index(radial *g) {
   const size_t n = g->n, m = g->m;
   rp_index_build(&g->ix, g->pos);
-  if (radial_buckets(g)) return RTF_ENOMEM;
   g->hm = 0.5 * (double)(m - 1);
   for (size_t k = 0; k < n; k++) {
     const size_t k1 = k + 1 < n ? k + 1 : k;
@@ -179,7 +120,6 @@ static int radial_index(radial *g) {
   float lf = (float)last;
   if ((double)lf > last) lf = nextafterf(lf, -INFINITY);
   g->lastf = lf;
-  return RTF_OK;
 }
 
 static inline double pseudo_angle(double dx, double dy) {
@@ -243,25 +183,22 @@ static void classify_range(const void *p, size_t a, size_t n, const double *r, c
  * the pseudo-angle and direction cell, then each lane's four radii, the
  * radius and the test as vectors, refusals as masks. Multiplies and adds
  * stay separate (no contraction): every answer is radial_classify's. */
-static int fused_tables(const radial *g, rp_fused *f) {
-  if (g->n * (g->m - 1) > INT32_MAX / 4) return 0; /* the cells' doubles are 32-bit lanes */
-  /* compare count 1: the method's own buckets; else the index's (which
-   * has one only where those exist) */
-  if (!g->rnb && g->ix.cmax < 2) return 0;
+static void fused_fill(const radial *g, rp_fused *f) {
   f->kind = RP_FUSED_RADIAL;
-  f->cmax = g->rnb ? 1 : g->ix.cmax;
+  /* compare count 0: the method's own buckets; else the index's */
+  f->cmax = g->ix.onb ? 0 : g->ix.cmax;
   f->p0 = g->pos[0];
   f->last = g->pos[g->n - 1];
   f->ix = &g->ix;
   f->hrow = g->hrow;
   f->rho4 = g->rho4;
   f->rbnd = g->rbnd;
-  f->rt = g->rt;
-  f->rk = g->rk;
-  f->riw = g->riw;
-  f->rnbm1 = (int)g->rnb - 1;
   f->m = g->m;
   f->hm = g->hm;
+}
+static int fused_tables(const radial *g, rp_fused *f) {
+  if (g->n * (g->m - 1) > INT32_MAX / 4) return 0; /* the cells' doubles are 32-bit lanes */
+  fused_fill(g, f);
   return 1;
 }
 
@@ -277,8 +214,8 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
   for (; i0 + 4 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-    rp_radial_run run = rp_radial_run0();
-    for (size_t i = 0; i < nc; i += 4) rp_radial_q4i(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i, &run);
+    rp_run run = rp_run0();
+    for (size_t i = 0; i < nc; i += 4) rp_interval_q4(&Q, _mm256_loadu_pd(rr + i), cmax, 1, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 4)
       rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i), K + i,
                     one[i], 0, Wb + i, Db + i, Sb + i, Lb + i, off + i);
@@ -297,26 +234,26 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
   classify_range(g, i0, n, r, px, py, out);
 }
 
-/* The loop with the compare count 1 (the method's own buckets) as a
+/* The loop with the compare count 0 (the method's own buckets) as a
  * constant. */
 __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_t n, const double *r,
                                                            const double *px, const double *py, uint8_t *out) {
   rp_fused f;
+  rp_fused_clear(&f);
   if (!fused_tables(g, &f)) {
     classify_range(g, 0, n, r, px, py, out);
     return;
   }
   const rp_q Q = rp_q_of(&f);
-  if (Q.cmax == 1)
-    classify_avx2_c(g, &Q, n, r, px, py, out, 1);
+  if (Q.cmax == 0)
+    classify_avx2_c(g, &Q, n, r, px, py, out, 0);
   else
     classify_avx2_c(g, &Q, n, r, px, py, out, Q.cmax);
 }
 
 /* The float query, eight lanes of float (AVX2 and FMA). The height
- * interval is the double query's on the widened heights (the method's own
- * buckets, interval8f_own, or the index's with rp_radial_lane: the same
- * buckets and compares, so the same row), the rest in float from
+ * interval is the double query's on the widened heights (rp_interval_q8f:
+ * the same buckets and compares, so the same row), the rest in float from
  * the float tables: weight W = (r - pos) / gap, centre, pseudo-angle (one
  * float division for eight lanes), direction cell and fraction, the four
  * radii of each lane (two 8-byte loads) transposed, the radius bilinear in
@@ -349,97 +286,8 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
 /* In two halves over a chunk, as the double query (no step then waits on
  * the whole chain of a query): first the interval, weight, centre,
  * pseudo-angle and cell (to Wb, Fb, Lb, off), then the radii and the test. */
-/* The eight lanes' intervals from the method's own buckets (raypass_impl.h,
- * rp_radial_q4i, on the widened heights: the same intervals): run's
- * interval where all eight lie in it, else the first lane's where all
- * eight lie in that (which becomes run's), and then *k is it and 1 is
- * returned; else each lane's interval to kl, and 0. */
-__attribute__((target("avx2"), always_inline)) static inline int interval8f_own(const radial *g, __m256 R,
-                                                                               rp_radial_run *run, int32_t *k,
-                                                                               int32_t kl[8]) {
-  const __m256d p0 = _mm256_set1_pd(g->pos[0]), last = _mm256_set1_pd(g->pos[g->n - 1]);
-  const __m256d rc0 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(R)), p0), last),
-                rc1 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(R, 1)), p0), last);
-#define IN8(lo, hi)                                                                                              \
-  (_mm256_movemask_pd(_mm256_and_pd(                                                                         \
-       _mm256_and_pd(_mm256_cmp_pd(rc0, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc0, hi, _CMP_LE_OQ)),                \
-       _mm256_and_pd(_mm256_cmp_pd(rc1, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc1, hi, _CMP_LE_OQ)))) == 15)
-  if (IN8(run->lo, run->hi)) {
-    *k = run->k;
-    return 1;
-  }
-  const double *const rt = g->rt;
-  const int32_t *const rk = g->rk;
-  const double r0 = _mm256_cvtsd_f64(rc0), riw = g->riw;
-  /* the bucket as the vectors below find it (the conversion truncates) */
-  int32_t j0 = (int32_t)((r0 - g->pos[0]) * riw);
-  j0 = j0 < (int32_t)g->rnb - 1 ? j0 : (int32_t)g->rnb - 1;
-  const int32_t kf = rp_radial_lane1(rk, rt, j0, r0);
-  const __m256d blo = _mm256_set1_pd(g->rbnd[kf]), bhi = _mm256_set1_pd(g->rbnd[kf + 1]);
-  if (IN8(blo, bhi)) {
-    run->lo = blo, run->hi = bhi, run->kv = _mm_set1_epi32(4 * kf), run->k = kf;
-    *k = kf;
-    return 1;
-  }
-#undef IN8
-  const __m256d iw = _mm256_set1_pd(riw);
-  const __m128i nb1 = _mm_set1_epi32((int)g->rnb - 1);
-  double rcl[8];
-  int32_t jl[8];
-  _mm256_storeu_pd(rcl, rc0);
-  _mm256_storeu_pd(rcl + 4, rc1);
-  _mm_storeu_si128((__m128i *)jl, _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc0, p0), iw)), nb1));
-  _mm_storeu_si128((__m128i *)(jl + 4),
-                   _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc1, p0), iw)), nb1));
-  kl[0] = kf;
-  /* written out lane by lane: as a loop GCC kept it one */
-  kl[1] = rp_radial_lane1(rk, rt, jl[1], rcl[1]);
-  kl[2] = rp_radial_lane1(rk, rt, jl[2], rcl[2]);
-  kl[3] = rp_radial_lane1(rk, rt, jl[3], rcl[3]);
-  kl[4] = rp_radial_lane1(rk, rt, jl[4], rcl[4]);
-  kl[5] = rp_radial_lane1(rk, rt, jl[5], rcl[5]);
-  kl[6] = rp_radial_lane1(rk, rt, jl[6], rcl[6]);
-  kl[7] = rp_radial_lane1(rk, rt, jl[7], rcl[7]);
-  return 0;
-}
-
-/* The first half's first part, over a chunk before the rest (so that the
- * arithmetic never waits on these lookups): each lane's interval to K[0..7]
- * and *one nonzero where the eight share one. cmax 0: from the method's
- * own buckets (interval8f_own, with run), else from the index with cmax
- * compares. */
-__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8i(const radial *g, const float *r,
-                                                                                  const int cmax,
-                                                                                  rp_radial_run *run, int32_t *K,
-                                                                                  uint8_t *one) {
-  const __m256 R = _mm256_loadu_ps(r);
-  if (cmax == 0) {
-    int32_t k;
-    if (interval8f_own(g, R, run, &k, K)) {
-      _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32(k));
-      *one = 1;
-    } else {
-      *one = 0;
-    }
-    return;
-  }
-  const rp_ivc ivc = rp_ivc_of(&g->ix);
-  double rcl[8];
-  int32_t jl[8];
-  __m256d rcv[2];
-  size_t kf;
-  if (rp_interval8f(&g->ix, &ivc, R, cmax, rcl, jl, rcv, &kf)) {
-    /* the eight share the first lane's interval */
-    _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32((int32_t)(kf - (kf > 0))));
-    *one = 1;
-    return;
-  }
-  for (int l = 0; l < 8; l++) K[l] = rp_radial_lane(g->ix.lo, g->ix.pad, jl[l], rcl[l], cmax);
-  *one = 0;
-}
-
 /* The rest of the first half from the intervals K and the flag one of
- * classify_f8i. */
+ * rp_interval_q8f (below 1). */
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
     const radial *g, const float *r, const float *px, const float *py, const int32_t *K, int one, float *Wb,
     float *Fb, float *Lb, int32_t *off) {
@@ -515,12 +363,16 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   float Wb[CH], Fb[CH], Lb[CH];
   int32_t off[CH], K[CH];
   uint8_t one[CH]; /* per eight queries, at the first's index */
-  rp_radial_run run = rp_radial_run0();
+  rp_fused f;
+  rp_fused_clear(&f);
+  fused_fill(g, &f);
+  const rp_q Q = rp_q_of(&f);
+  rp_run run = rp_run0();
   size_t i0 = 0;
   for (; i0 + 8 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-    for (size_t i = 0; i < nc; i += 8) classify_f8i(g, rr + i, cmax, &run, K + i, one + i);
+    for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, 1, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 8)
       classify_f8a(g, rr + i, xx + i, yy + i, K + i, one[i], Wb + i, Fb + i, Lb + i, off + i);
     for (size_t i = 0; i < nc; i += 8) classify_f8b(g, Wb + i, Fb + i, Lb + i, off + i, rr + i, xx + i, yy + i, out + i0 + i);
@@ -535,7 +387,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
-    classify_f8i(g, tr, cmax, &run, K, one);
+    rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, 1, K, one, &run);
     classify_f8a(g, tr, tx, ty, K, one[0], Wb, Fb, Lb, off);
     classify_f8b(g, Wb, Fb, Lb, off, tr, tx, ty, to);
     memcpy(out + i0, to, n - i0);
@@ -548,7 +400,7 @@ __attribute__((target("avx2,fma"))) static void classify_f_avx2(const void *p, s
                                                                 const float *px, const float *py,
                                                                 uint8_t *out) {
   const radial *g = p;
-  if (g->rnb)
+  if (g->ix.onb)
     classify_f_avx2_c(g, n, r, px, py, out, 0);
   else if (g->ix.cmax == 1)
     classify_f_avx2_c(g, n, r, px, py, out, 1);
@@ -757,10 +609,7 @@ static int radial_fit(const rtf_raypass_samples *s, const rtf_raypass_options *o
     resample(p, np, m, rho);
   }
   rtf_free(p), rtf_free(f), rtf_free(e), rtf_free(dk);
-  if (radial_index(g)) {
-    radial_free(g);
-    return rtf_error_set(err, RTF_ENOMEM, "radial: out of memory (%zu heights)", nh);
-  }
+  radial_index(g);
   *state = g;
   return RTF_OK;
 }
@@ -807,10 +656,7 @@ static int radial_from_json(const json_t *obj, void **state, rtf_error *err) {
     radial_free(g);
     return st;
   }
-  if (radial_index(g)) {
-    radial_free(g);
-    return rtf_error_set(err, RTF_ENOMEM, "raypass: out of memory (radial, %zu heights)", n);
-  }
+  radial_index(g);
   *state = g;
   return RTF_OK;
 }

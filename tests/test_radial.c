@@ -1,7 +1,8 @@
 /* test_radial.c: the radial ray-pass function's batched queries: against
  * its closed form (a disc about a linear centre, radius linear in height
  * between positions) and the one-ray query bit for bit over the batched
- * query's ways to an interval, allocation failures, and its float query's
+ * query's ways to an interval (and the ellipses', which share them: the
+ * same discs as ellipses), allocation failures, and its float query's
  * rounding rule (raypass.h). */
 #include <jansson.h>
 #include <math.h>
@@ -80,7 +81,7 @@ START_TEST(radial_query_closed_form) {
 END_TEST
 
 /* Radial layout i of radial_interval_layouts: positions, their count and
- * the compare count the batched query is expected to run with (1: the
+ * the compare count the batched query is expected to run with (0: the
  * method's own one-position buckets; more: the positions' index). */
 static const double radial_layout_pos[4][12] = {
     {0.5, 1.25, 2, 2.75, 3.5, 4.25, 5, 5.75, 6.5, 7.25, 8, 8.75}, /* even, from above 0 */
@@ -88,7 +89,7 @@ static const double radial_layout_pos[4][12] = {
     {0, 1e-4, 2, 3, 4, 5, 6, 7, 8, 9},                           /* two closer than 1 / 64 of the rest */
     {0, 1e-5, 2e-5, 4, 8, 9}};                                   /* three */
 static const size_t radial_layout_n[4] = {12, 12, 10, 6};
-static const int radial_layout_cmax[4] = {1, 1, 2, 3};
+static const int radial_layout_cmax[4] = {0, 0, 2, 3};
 
 /* The radius of layout height k: 1.5 to 2.5 mm, up and down. */
 static double radial_layout_rho(size_t k) { return 1.5 + (double)((k * 7) % 5) / 4; }
@@ -127,8 +128,22 @@ static rtf_raypass *radial_layout(int i, double sl) {
   return rp;
 }
 
-START_TEST(radial_interval_layouts) {
-  /* The batched queries find a height's interval in one of three ways
+/* The same discs as minimal ellipses (rx = ry = radial_layout_rho(k), centre
+ * (0, sl pos[k])): pbrt's interpolation of them is the closed form too. */
+static rtf_raypass *ellipse_layout(int i, double sl) {
+  const size_t n = radial_layout_n[i];
+  double rr[12], cx[12], cy[12];
+  for (size_t k = 0; k < n; k++) rr[k] = radial_layout_rho(k), cx[k] = 0, cy[k] = sl * radial_layout_pos[i][k];
+  rtf_raypass *rp;
+  rtf_error e;
+  ck_assert_msg(rtf_raypass_ellipse_new(n, radial_layout_pos[i], rr, rr, cx, cy, 17, &rp, &e) == RTF_OK, "%s",
+                e.msg);
+  return rp;
+}
+
+START_TEST(height_interval_layouts) {
+  /* Radial (_i < 4) and ellipses (_i >= 4, the same discs), on layout _i %
+   * 4. The batched queries find a height's interval in one of three ways
    * (one-position buckets; the positions' index with two compares, or
    * with a compare count known only at run time), and by a shortcut where
    * four queries share one: each against the closed form (a disc about
@@ -141,15 +156,16 @@ START_TEST(radial_interval_layouts) {
    * function in a model, the whole-model batch against rtf_model_apply
    * ray by ray (status exactly), on rays starting at those heights. */
   const double sl = 0.4;
-  rtf_raypass *rp = radial_layout(_i, sl);
+  const int ell = _i >= 4, lay = _i % 4;
+  rtf_raypass *rp = ell ? ellipse_layout(lay, sl) : radial_layout(lay, sl);
   {
     rp_fused f;
-    ck_assert_msg(rp_fused_get(rp, &f), "layout %d: no fused query", _i);
-    ck_assert_msg(f.cmax == radial_layout_cmax[_i], "layout %d: compare count %d, want %d", _i, f.cmax,
-                  radial_layout_cmax[_i]);
+    ck_assert_msg(rp_fused_get(rp, &f), "case %d: no fused query", _i);
+    ck_assert_msg(f.cmax == radial_layout_cmax[lay], "case %d: compare count %d, want %d", _i, f.cmax,
+                  radial_layout_cmax[lay]);
   }
-  const double *pos = radial_layout_pos[_i];
-  const size_t np = radial_layout_n[_i];
+  const double *pos = radial_layout_pos[lay];
+  const size_t np = radial_layout_n[lay];
   const double p0 = pos[0], last = pos[np - 1];
   enum { N = 4003 };
   static double r[N], px[N], py[N];
@@ -175,19 +191,19 @@ START_TEST(radial_interval_layouts) {
   int seen[3] = {0};
   for (int i = 0; i < N; i++) {
     const int one = rtf_raypass_classify(rp, r[i], px[i], py[i]);
-    ck_assert_msg(out[i] == one, "layout %d, query %d (r %.17g, %.17g, %.17g): batch %d, one %d", _i, i, r[i],
+    ck_assert_msg(out[i] == one, "case %d, query %d (r %.17g, %.17g, %.17g): batch %d, one %d", _i, i, r[i],
                   px[i], py[i], out[i], one);
     seen[one]++;
     if (!(r[i] >= 0 && r[i] <= last)) {
-      ck_assert_msg(one == RTF_RAYPASS_REFUSED, "layout %d, query %d (r %g): %d, want refused", _i, i, r[i], one);
+      ck_assert_msg(one == RTF_RAYPASS_REFUSED, "case %d, query %d (r %g): %d, want refused", _i, i, r[i], one);
       continue;
     }
-    const double dd = hypot(px[i], py[i] - sl * fmax(r[i], p0)) - radial_layout_radius(_i, r[i]);
+    const double dd = hypot(px[i], py[i] - sl * fmax(r[i], p0)) - radial_layout_radius(lay, r[i]);
     if (fabs(dd) < 1e-12) continue;
-    ck_assert_msg(one == (dd < 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL), "layout %d, query %d (r %.17g, %g, %g): %d",
+    ck_assert_msg(one == (dd < 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL), "case %d, query %d (r %.17g, %g, %g): %d",
                   _i, i, r[i], px[i], py[i], one);
   }
-  for (int s = 0; s < 3; s++) ck_assert_msg(seen[s] > 50, "layout %d: answer %d seen %d times", _i, s, seen[s]);
+  for (int s = 0; s < 3; s++) ck_assert_msg(seen[s] > 50, "case %d: answer %d seen %d times", _i, s, seen[s]);
   /* the float query on the same heights (which finds its intervals as the
    * double query does for the widened heights): within the rounding rule
    * of raypass.h, and the batch's answer that of each query asked alone */
@@ -196,14 +212,35 @@ START_TEST(radial_interval_layouts) {
     static uint8_t fo[N];
     for (int i = 0; i < N; i++) fr[i] = (float)r[i], fx[i] = (float)px[i], fy[i] = (float)py[i];
     rtf_raypass_classify_batch_f(rp, N, fr, fx, fy, fo);
-    const double tmax = tcheck_radial_table_max(rp);
+    const double tmax = ell ? 0 : tcheck_radial_table_max(rp);
     for (int i = 0; i < N; i++) {
       uint8_t one;
       rtf_raypass_classify_batch_f(rp, 1, fr + i, fx + i, fy + i, &one);
-      ck_assert_msg(fo[i] == one, "layout %d, float query %d (r %.9g): batch %d, alone %d", _i, i, (double)fr[i],
+      ck_assert_msg(fo[i] == one, "case %d, float query %d (r %.9g): batch %d, alone %d", _i, i, (double)fr[i],
                     fo[i], one);
+      if (ell) {
+        /* the ellipses' float query has no rule of its own in raypass.h:
+         * against the closed form beyond a band of 64 float roundings of
+         * the point's size M (its rows rounded to float and the test's
+         * products each move the boundary by a few units of 2^-24 M), and
+         * its refusals (a height beyond the last by more than the float
+         * rounding of 1e-6) exact */
+        const double fri = fr[i], M = fmax(fmax(fabs(fx[i]), fabs(fy[i])), fmax(fri, 5));
+        if (!(fri >= 0 && fri <= last * (1 + 1e-6))) {
+          ck_assert_msg(fo[i] == RTF_RAYPASS_REFUSED, "case %d, float query %d (r %.9g): %d, want refused", _i, i,
+                        fri, fo[i]);
+          continue;
+        }
+        if (fri > last) continue; /* within float rounding of the last position: either */
+        const double dd = hypot(fx[i], fy[i] - sl * fmax(fri, p0)) - radial_layout_radius(lay, fri);
+        if (fabs(dd) < 64 * 0x1p-24 * M) continue;
+        ck_assert_msg(fo[i] == (dd < 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL),
+                      "case %d, float query %d (r %.9g, %.9g, %.9g): %d", _i, i, fri, (double)fx[i], (double)fy[i],
+                      fo[i]);
+        continue;
+      }
       ck_assert_msg(tcheck_radial_float_within_rule(rp, tmax, fr[i], fx[i], fy[i], fo[i]),
-                    "layout %d, float query %d (r %.9g, %.9g, %.9g): float %d, double %d", _i, i, (double)fr[i],
+                    "case %d, float query %d (r %.9g, %.9g, %.9g): float %d, double %d", _i, i, (double)fr[i],
                     (double)fx[i], (double)fy[i], fo[i], rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
     }
   }
@@ -232,23 +269,25 @@ START_TEST(radial_interval_layouts) {
   for (int i = 0; i < N; i++) {
     rtf_ray ray = {{a[0][i], a[1][i], a[2][i]}, {a[3][i], a[4][i], a[5][i]}}, o;
     const int s = rtf_model_apply(m, 0, &ray, &o);
-    ck_assert_msg(st[i] == s, "layout %d, ray %d (r %.17g): batch %d, single %d", _i, i, a[1][i], st[i], s);
+    ck_assert_msg(st[i] == s, "case %d, ray %d (r %.17g): batch %d, single %d", _i, i, a[1][i], st[i], s);
     seenm[s]++;
   }
   ck_assert_msg(seenm[RTF_MODEL_PASS] > 50 && seenm[RTF_MODEL_VIGNETTED] > 50,
-                "layout %d: %d pass, %d vignetted", _i, seenm[RTF_MODEL_PASS], seenm[RTF_MODEL_VIGNETTED]);
+                "case %d: %d pass, %d vignetted", _i, seenm[RTF_MODEL_PASS], seenm[RTF_MODEL_VIGNETTED]);
   free(ws);
   rtf_model_free(m); /* frees rp */
 }
 END_TEST
 
 START_TEST(radial_allocation_failures_are_clean) {
-  /* A radial function read from JSON with the N-th allocation failing, for
-   * every N until it succeeds: RTF_ENOMEM and nothing left behind (the
-   * sanitizer build checks for leaks), or a function whose batched query
-   * answers as the one-ray query. Layout 1 takes the method's own buckets,
-   * the last tables it allocates. */
-  rtf_raypass *ref = radial_layout(1, 0.4);
+  /* A radial function (_i 0) and ellipses (_i 1) read from JSON with the
+   * N-th allocation failing, for every N until it succeeds: RTF_ENOMEM and
+   * nothing left behind (the sanitizer build checks for leaks), or a
+   * function whose batched query answers as the one-ray query. Layout 1's
+   * index has one-position buckets, the last tables read from JSON
+   * allocates (rp_index_build): the first success is the one where they
+   * failed, so its batched query must take the index's compares instead. */
+  rtf_raypass *ref = _i ? ellipse_layout(1, 0.4) : radial_layout(1, 0.4);
   json_t *o;
   rtf_error e;
   ck_assert_msg(rtf_raypass_to_json(ref, &o, &e) == RTF_OK, "%s", e.msg);
@@ -264,6 +303,9 @@ START_TEST(radial_allocation_failures_are_clean) {
       continue;
     }
     ok = 1;
+    rp_fused f;
+    ck_assert(rp_fused_get(rp, &f));
+    ck_assert_msg(f.cmax > 0, "allocation %ld: one-position buckets after their allocation failed", n);
     enum { N = 37 };
     double r[N], px[N], py[N];
     uint8_t out[N];
@@ -351,8 +393,8 @@ int main(void) {
   TCase *tc = tcase_create("radial");
   tcase_set_timeout(tc, 120);
   tcase_add_test(tc, radial_query_closed_form);
-  tcase_add_loop_test(tc, radial_interval_layouts, 0, 4);
-  tcase_add_test(tc, radial_allocation_failures_are_clean);
+  tcase_add_loop_test(tc, height_interval_layouts, 0, 8);
+  tcase_add_loop_test(tc, radial_allocation_failures_are_clean, 0, 2);
   tcase_add_test(tc, radial_float_rounding_rule);
   suite_add_tcase(s, tc);
   return tcheck_run(s);
