@@ -9,9 +9,10 @@
  * Per block of BLK rays: one loop for the inputs and the domain, the ray-pass
  * query in float, a compaction of the passing rays, the polynomials on them,
  * one loop expanding back (gathering each ray's values through its compact
- * index) with the direction and rotation, and one for the status bytes. The
- * loops have no calls and no branches on values, so the compiler vectorises
- * them (an AVX2 clone is chosen at load time where the processor has it). */
+ * index) with the direction and rotation, and one for the status bytes
+ * (on AVX2 the expanding loop writes them itself). The loops have no calls
+ * and no branches on values, so the compiler vectorises them (an AVX2 clone
+ * is chosen at load time where the processor has it). */
 #include "model.h"
 
 #include <math.h>
@@ -171,8 +172,9 @@ static const uint8_t expand8[256][8] = {
 };
 
 /* pass_out on AVX2, eight rays at a time: the compacted values permuted back
- * to their lanes (vpermps through expand8), the same float arithmetic. One
- * group of eight at i, its compact values from j; returns the next j. The
+ * to their lanes (vpermps through expand8), the same float arithmetic, and
+ * the status bytes. One group of eight at i, its compact values from j;
+ * returns the next j. The
  * tail (last) goes through the same code (an answer must not depend on a
  * ray's place in the batch): its lanes past n read the workspace's slack
  * (map marked -1 there) and write to local arrays. */
@@ -180,16 +182,16 @@ __attribute__((target("avx2,fma"), always_inline)) static inline size_t pass_out
     const fconsts *c, size_t n, size_t i, size_t j, const int32_t *map, const float *vx, const float *vy,
     const float *vz, const float *vdx, const float *vdy, const float *vdz, int use_dz,
     const float *ux, const float *uy, const int32_t *pre, const uint8_t *cls, float *Ox,
-    float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, int32_t *code, const int last) {
+    float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, uint8_t *status, const int last) {
   const __m256 nan = _mm256_set1_ps(NAN), one = _mm256_set1_ps(1), zero = _mm256_setzero_ps(),
                thick = _mm256_set1_ps(c->thick),
                zc = _mm256_set1_ps(c->zc);
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
   float tail[6][8];
-  int32_t tcode[8];
+  uint8_t tcode[8];
   float *ox = last ? tail[0] : Ox + i, *oy = last ? tail[1] : Oy + i, *oz = last ? tail[2] : Oz + i;
   float *ex = last ? tail[3] : Dx + i, *ey = last ? tail[4] : Dy + i, *ez = last ? tail[5] : Dz + i;
-  int32_t *cd = last ? tcode : code + i;
+  uint8_t *cd = last ? tcode : status + i;
   __m256i mp = _mm256_loadu_si256((const __m256i *)(map + i));
   if (last) {
     const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
@@ -231,13 +233,15 @@ __attribute__((target("avx2,fma"), always_inline)) static inline size_t pass_out
   const __m256i ref = _mm256_andnot_si256(_mm256_castps_si256(ok), _mm256_set1_epi32(RTF_MODEL_REFUSED));
   const __m256i after = _mm256_blendv_epi8(ref, vig, _mm256_cmpgt_epi32(vig, _mm256_setzero_si256()));
   const __m256i st = _mm256_blendv_epi8(after, P, _mm256_cmpgt_epi32(P, _mm256_setzero_si256()));
-  _mm256_storeu_si256((__m256i *)cd, st);
+  /* as eight bytes (every code fits one) */
+  const __m128i p16 = _mm_packs_epi32(_mm256_castsi256_si128(st), _mm256_extracti128_si256(st, 1));
+  _mm_storel_epi64((__m128i *)(void *)cd, _mm_packus_epi16(p16, p16));
   if (last) {
     const size_t t = n - i;
     memcpy(Ox + i, tail[0], t * sizeof(float)), memcpy(Oy + i, tail[1], t * sizeof(float));
     memcpy(Oz + i, tail[2], t * sizeof(float)), memcpy(Dx + i, tail[3], t * sizeof(float));
     memcpy(Dy + i, tail[4], t * sizeof(float)), memcpy(Dz + i, tail[5], t * sizeof(float));
-    memcpy(code + i, tcode, t * sizeof(int32_t));
+    memcpy(status + i, tcode, t);
   }
   return j + (size_t)__builtin_popcount((unsigned)m);
 }
@@ -248,14 +252,14 @@ __attribute__((target("avx2,fma"))) static void pass_out_avx2(
     const fconsts *c, size_t n, const int32_t *map, const float *vx, const float *vy,
     const float *vz, const float *vdx, const float *vdy, const float *vdz, int use_dz,
     const float *ux, const float *uy, const int32_t *pre, const uint8_t *cls, float *Ox,
-    float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, int32_t *code) {
+    float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, uint8_t *status) {
   size_t i = 0, j = 0;
   for (; i + 8 <= n; i += 8)
     j = pass_out8(c, n, i, j, map, vx, vy, vz, vdx, vdy, vdz, use_dz, ux, uy, pre, cls, Ox, Oy, Oz, Dx, Dy, Dz,
-                  code, 0);
+                  status, 0);
   if (i < n)
     pass_out8(c, n, i, j, map, vx, vy, vz, vdx, vdy, vdz, use_dz, ux, uy, pre, cls, Ox, Oy, Oz, Dx, Dy, Dz,
-              code, 1);
+              status, 1);
 }
 /* The compaction of the rays that pass so far, eight at a time as two
  * halves of four: each half's lanes left-packed by vpermilps (pack4f: the
@@ -376,15 +380,16 @@ void rtf_model_apply_batch_f(const rtf_model *m, size_t wi, const rtf_raybatch_f
       }
     if (j) rtf_polyeval_batch_f(w->ev, j, cr, cdx, cdy, v);
 #ifdef HAVE_AVX2_F
-    if (wide)
+    if (wide) {
       pass_out_avx2(&c, nb, map, v[sx], v[sy], sz >= 0 ? v[sz] : NULL, v[sdx], v[sdy],
                     use_dz ? v[sdz] : NULL, use_dz, ux, uy, pre, cls, out->ox + o, out->oy + o,
-                    out->oz + o, out->dx + o, out->dy + o, out->dz + o, code);
-    else
+                    out->oz + o, out->dx + o, out->dy + o, out->dz + o, status + o);
+      continue;
+    }
 #endif
-      pass_out(&c, nb, map, v[sx], v[sy], sz >= 0 ? v[sz] : NULL, v[sdx], v[sdy],
-               use_dz ? v[sdz] : NULL, use_dz, ux, uy, pre, cls, out->ox + o, out->oy + o,
-               out->oz + o, out->dx + o, out->dy + o, out->dz + o, code);
+    pass_out(&c, nb, map, v[sx], v[sy], sz >= 0 ? v[sz] : NULL, v[sdx], v[sdy],
+             use_dz ? v[sdz] : NULL, use_dz, ux, uy, pre, cls, out->ox + o, out->oy + o,
+             out->oz + o, out->dx + o, out->dy + o, out->dz + o, code);
     pass_status(nb, code, status + o);
   }
 }

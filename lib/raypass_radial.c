@@ -44,12 +44,15 @@ typedef struct radial {
    * (interval k holds the heights in (rbnd[k], rbnd[k + 1]]); the batched
    * query finds k from ix's one-position buckets where it has them. */
   double *rbnd; /* n + 1 */
-  /* The float query's tables (classify_f_avx2): hrow and the radii (with
-   * the last height repeated, (n + 1) m) rounded to float, and lastf, the
+  /* The float query's tables (classify_f_avx2): hrow and the radii rounded
+   * to float, the radii by cell as rho4 (cell k (m - 1) + j: rho[k][j],
+   * rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1], the last height
+   * repeated past the last; one aligned 16-byte load), and lastf, the
    * largest float at or below the last position (so that r <= lastf in
    * float refuses exactly the floats that r <= last refuses in double). */
   float *hrowf; /* 4 n */
-  float *rhopf; /* (n + 1) m */
+  float *rho4f; /* 4 n (m - 1), 16-byte aligned within rho4fm */
+  float *rho4fm;
   float lastf;
 } radial;
 
@@ -62,7 +65,7 @@ static void radial_free(void *p) {
   rtf_free(g->rho4m);
   rtf_free(g->rbnd);
   rtf_free(g->hrowf);
-  rtf_free(g->rhopf);
+  rtf_free(g->rho4fm);
   rp_index_free(&g->ix);
   rtf_free(g);
 }
@@ -81,14 +84,15 @@ static radial *radial_alloc(size_t n, size_t m) {
   g->rho4m = n <= (SIZE_MAX / 4 - 4) / m ? rtf_malloc_array(4 * n * (m - 1) + 4, sizeof(double)) : NULL;
   g->rbnd = rtf_malloc_array(n + 1, sizeof(double));
   g->hrowf = rtf_malloc_array(4 * n, sizeof(float));
-  g->rhopf = g->rho4m ? rtf_malloc_array((n + 1) * m, sizeof(float)) : NULL;
-  if (!g->pos || !g->rho || !g->hrow || !g->rho4m || !g->rbnd || !g->hrowf || !g->rhopf ||
+  g->rho4fm = g->rho4m ? rtf_malloc_array(4 * n * (m - 1) + 4, sizeof(float)) : NULL;
+  if (!g->pos || !g->rho || !g->hrow || !g->rho4m || !g->rbnd || !g->hrowf || !g->rho4fm ||
       rp_index_alloc(&g->ix, n)) {
     radial_free(g);
     return NULL;
   }
   g->cy = g->pos + n;
   g->rho4 = (double *)(void *)(((uintptr_t)g->rho4m + 31) & ~(uintptr_t)31);
+  g->rho4f = (float *)(void *)(((uintptr_t)g->rho4fm + 15) & ~(uintptr_t)15);
   return g;
 }
 
@@ -109,13 +113,13 @@ static void radial_index(radial *g) {
     for (size_t j = 0; j + 1 < m; j++) {
       double *q = g->rho4 + 4 * (k * (m - 1) + j);
       q[0] = a[j], q[1] = a[j + 1] - a[j], q[2] = b[j], q[3] = b[j + 1] - b[j];
+      float *qf = g->rho4f + 4 * (k * (m - 1) + j);
+      qf[0] = (float)a[j], qf[1] = (float)a[j + 1], qf[2] = (float)b[j], qf[3] = (float)b[j + 1];
     }
     g->rbnd[k] = k ? g->pos[k] : -INFINITY;
   }
   g->rbnd[n] = INFINITY;
   for (size_t i = 0; i < 4 * n; i++) g->hrowf[i] = (float)g->hrow[i];
-  for (size_t i = 0; i < n * m; i++) g->rhopf[i] = (float)g->rho[i];
-  for (size_t i = 0; i < m; i++) g->rhopf[n * m + i] = (float)g->rho[(n - 1) * m + i];
   const double last = g->pos[n - 1];
   float lf = (float)last;
   if ((double)lf > last) lf = nextafterf(lf, -INFINITY);
@@ -321,7 +325,9 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   const __m256 tc = _mm256_and_ps(_mm256_cmp_ps(t, zero, _CMP_GT_OQ), t);
   const __m256i jv = _mm256_min_epi32(_mm256_cvttps_epi32(tc), _mm256_set1_epi32(m - 2));
   const __m256 F = _mm256_sub_ps(t, _mm256_cvtepi32_ps(jv));
-  _mm256_storeu_si256((__m256i *)off, _mm256_add_epi32(_mm256_mullo_epi32(kv, _mm256_set1_epi32(m)), jv));
+  /* the cell's first float in rho4f: 4 (k (m - 1) + j) */
+  _mm256_storeu_si256((__m256i *)off,
+                      _mm256_slli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(kv, _mm256_set1_epi32(m - 1)), jv), 2));
   _mm256_storeu_ps(Wb, W);
   _mm256_storeu_ps(Fb, F);
   _mm256_storeu_ps(Lb, _mm256_fmadd_ps(dx, dx, _mm256_mul_ps(dy, dy)));
@@ -331,17 +337,12 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const radial *g, const float *Wb, const float *Fb, const float *Lb, const int32_t *off, const float *r,
     const float *px, const float *py, uint8_t *out) {
   const __m256 lastf = _mm256_set1_ps(g->lastf);
-  const float *const rhopf = g->rhopf;
-  const int m = (int)g->m;
+  const float *const rho4f = g->rho4f;
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
   const __m256 W = _mm256_loadu_ps(Wb), F = _mm256_loadu_ps(Fb);
   /* each lane's (rho[k][j], rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1]) */
   /* written out lane by lane: as a loop GCC kept it one */
-/* (two floats by an unaligned 8-byte load, _mm_loadl_epi64, then two
- * more into the high half) */
-#define RADII(l)                                                                                     \
-  _mm_loadh_pi(_mm_castsi128_ps(_mm_loadl_epi64((const __m128i *)(const void *)(rhopf + off[l]))), \
-               (const __m64 *)(const void *)(rhopf + off[l] + m))
+#define RADII(l) _mm_load_ps(rho4f + off[l])
   const __m128 q[8] = {RADII(0), RADII(1), RADII(2), RADII(3), RADII(4), RADII(5), RADII(6), RADII(7)};
 #undef RADII
   const __m256 A0 = _mm256_set_m128(q[4], q[0]), A1 = _mm256_set_m128(q[5], q[1]),
@@ -438,7 +439,7 @@ static void radial_classify_batch_f(const void *p, size_t n, const float *r, con
                                    const float *py, uint8_t *out) {
 #ifdef HAVE_AVX2_QUERY
   const radial *g = p;
-  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && (g->n + 1) * g->m <= INT32_MAX) {
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && g->n * (g->m - 1) <= INT32_MAX / 4) {
     classify_f_avx2(p, n, r, px, py, out);
     return;
   }
