@@ -408,12 +408,13 @@ static double at_limit(stage_ops o, const bench_limits *lim) {
 /* The non-polynomial cost of model ms (an output-plane model), stage by
  * stage, side by side in one process, its polynomials as generated C (fn):
  *  - the whole model, and its polynomials alone on the same passing rays in
- *    the same blocks of 128: their difference is the cost outside them;
+ *    the same calls (the passing rays of each of apply_batch's blocks,
+ *    rtf_model_batch_block): their difference is the cost outside them;
  *  - the same with the ray-pass function taken away (every ray in the
  *    domain goes on to the polynomials): the passes of lib/model_batch.c
  *    (its pass A then has no query; with one, the query runs inside it);
- *  - the ray-pass query alone on the rays' own (r, px, py), in blocks of
- *    128 as apply_batch asks it;
+ *  - the ray-pass query alone on the rays' own (r, px, py), in apply_batch's
+ *    blocks;
  *  - a copy of the six input arrays to the six outputs: the memory traffic
  *    any batched model pays;
  *  - for evenly spaced ellipses, a fused one-loop reference of the same work;
@@ -421,7 +422,7 @@ static double at_limit(stage_ops o, const bench_limits *lim) {
  * root throughput measured in this run (stage_ops). */
 static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *rd, const char *order,
                         bench_limits *lim) {
-  enum { BLOCK = 256, QB = 128, NV = 7 };
+  enum { BLOCK = 256, NV = 7 };
   if (ms->use_dz_polynomial || ms->dir) {
     printf("(no stage table: the model needs an output plane and cartesian directions)\n");
     return;
@@ -474,6 +475,24 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
       for (int q = 0; q < 4; q++) pv[q][i] = tmp[q];
     }
   }
+  /* the polynomials' calls inside apply_batch: per block of blk rays (within
+   * each BLOCK-ray call) its passing rays, with and without the ray-pass */
+  const size_t blk1 = rtf_model_batch_block(ms, 0);
+  ms->wl[0].raypass = NULL;
+  const size_t blk0 = rtf_model_batch_block(ms, 0);
+  ms->wl[0].raypass = rp;
+  size_t *calls[2], ncalls[2] = {0, 0};
+  for (int v = 0; v < 2; v++) {
+    const size_t bk = v ? blk0 : blk1;
+    const uint8_t *sv = v ? st2 : st;
+    calls[v] = malloc((n / bk + n / BLOCK + 2) * sizeof(size_t));
+    for (size_t o = 0; o < n; o += BLOCK)
+      for (size_t s0 = o; s0 < o + BLOCK && s0 < n; s0 += bk) {
+        size_t c = 0;
+        for (size_t i = s0; i < s0 + bk && i < o + BLOCK && i < n; i++) c += sv[i] == RTF_MODEL_PASS;
+        if (c) calls[v][ncalls[v]++] = c;
+      }
+  }
   double *vout[6];
   for (int k = 0; k < 6; k++) vout[k] = b[k];
   double best[NV];
@@ -492,19 +511,18 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
           rtf_model_apply_batch(ms, 0, &bi, &bb, st + o, ws);
         }
       } else if (w == 1 || w == 3) {
-        /* the passing rays in blocks of 128, as apply_batch hands them on */
+        /* the passing rays in the calls apply_batch makes */
         double *const *ci = w == 1 ? cin : cin0;
-        const size_t nn = w == 1 ? np : np0;
-        for (size_t o = 0; o < nn; o += QB) {
-          size_t mm = nn - o < QB ? nn - o : QB;
+        const int v = w == 3;
+        for (size_t k = 0, o = 0; k < ncalls[v]; o += calls[v][k++]) {
           double *vv[6];
-          for (int k = 0; k < 6; k++) vv[k] = vout[k] + o;
-          fn(mm, ci[0] + o, ci[1] + o, ci[2] + o, vv);
+          for (int q = 0; q < 6; q++) vv[q] = vout[q] + o;
+          fn(calls[v][k], ci[0] + o, ci[1] + o, ci[2] + o, vv);
         }
       } else if (w == 4) {
         if (rp)
-          for (size_t o = 0; o < n; o += QB)
-            rtf_raypass_classify_batch(rp, n - o < QB ? n - o : QB, qr + o, qx + o, qy + o, qc + o);
+          for (size_t o = 0; o < n; o += blk1)
+            rtf_raypass_classify_batch(rp, n - o < blk1 ? n - o : blk1, qr + o, qx + o, qy + o, qc + o);
       } else if (w == 5) {
         const double *src[6] = {in->ox, in->oy, in->oz, in->dx, in->dy, in->dz};
         for (size_t o = 0; o < n; o += BLOCK) {
@@ -565,6 +583,7 @@ static void bench_floor(rtf_model *ms, rtf_poly_batch_fn fn, const rtf_raydata *
   if (fused) ref_ellipse_free(&e);
   for (int k = 0; k < 6; k++) free(b[k]), free(pv[k]);
   for (int k = 0; k < 3; k++) free(cin[k]), free(cin0[k]);
+  free(calls[0]), free(calls[1]);
   free(ws), free(st), free(st2), free(qc), free(qr), free(qx), free(qy);
 }
 

@@ -162,8 +162,13 @@ static inline void rtf_model_rotate_back(double ux, double uy, double vx, double
  * (the polynomials differ from it by rounding). Vignetted and refused rays
  * are compacted out before the polynomials, so they cost little. `ws` is a
  * workspace of at least rtf_model_workspace_size(n) doubles (no allocation
- * inside; it is sized for blocks of 128 rays, so it stops growing there). */
+ * inside; it is sized for blocks of 256 rays, so it stops growing there). */
 size_t rtf_model_workspace_size(size_t n);
+/* The rays per block rtf_model_apply_batch works in for wavelength wl on
+ * this processor (256, or 128 where the ray-pass query keeps buffers of its
+ * own): its polynomials see the passing rays of one block per call. For
+ * benchmarks that time the parts of a batch on their own. */
+size_t rtf_model_batch_block(const rtf_model *model, size_t wl);
 /* Let rtf_model_apply_batch evaluate wavelength wl's polynomials with fn,
  * e.g. the model's own polynomials compiled from `rtf model codegen` (the
  * rest, rotation, domain and ray-pass tests and the direction, stays the

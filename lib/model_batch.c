@@ -38,9 +38,15 @@
 #include <stdint.h>
 #include <string.h>
 
-/* Rays per block: 18 arrays of BLK + SLACK doubles, 20 KB, within a 32 KB
- * first-level data cache; a multiple of the evaluator's 32-ray blocks. */
-enum { BLK = 128, SLACK = 8, NARR = 18 };
+/* Rays per block, a multiple of the evaluator's 32-ray blocks: at most BLK,
+ * 18 arrays of BLK + SLACK doubles (38 KB, of which a pass touches a few);
+ * BLK_BUF where the fused query keeps buffers of its own per ray (radial
+ * about 50 bytes, the mask about 80), so that the block and they stay in a
+ * 32 KB first-level data cache. Measured side by side on the bench rays:
+ * blocks of 256 against 128 run ellipses and circles 1.02-1.07x faster (the
+ * per-block start-up of the passes and the polynomials' call spread over
+ * twice the rays), the mask 0.94-1.00x and radial 0.9-1.1x. */
+enum { BLK = 256, BLK_BUF = 128, SLACK = 8, NARR = 18 };
 
 size_t rtf_model_workspace_size(size_t n) {
   size_t b = n < BLK ? n : BLK;
@@ -392,8 +398,8 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   domain_block(&dv, &io, n4, NULL, Lcode);
   /* the radial query's first half over the block before its second, as
    * its own batched query does */
-  double Wb[BLK], Fb[BLK], Lb[BLK], Db[BLK], Sb[BLK];
-  int32_t offb[BLK], Kb[BLK];
+  double Wb[BLK_BUF], Fb[BLK_BUF], Lb[BLK_BUF], Db[BLK_BUF], Sb[BLK_BUF]; /* radial: blocks of BLK_BUF */
+  int32_t offb[BLK_BUF], Kb[BLK];
   uint8_t oneb[BLK]; /* per four rays, at the first's index */
   if (kind == RP_FUSED_RADIAL) {
     rp_run run = rp_run0();
@@ -414,8 +420,8 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   /* and the mask's node coordinates and weights over the block before its
    * corner loads */
   rp_mask_v mv;
-  double Mfu[2 * BLK], Mfv[2 * BLK], Mext[2 * BLK], Mwa[BLK], Mwb[BLK], Mgood[BLK];
-  int32_t Moff[2 * BLK];
+  double Mfu[2 * BLK_BUF], Mfv[2 * BLK_BUF], Mext[2 * BLK_BUF], Mwa[BLK_BUF], Mwb[BLK_BUF], Mgood[BLK_BUF];
+  int32_t Moff[2 * BLK_BUF];
   const rp_mask_buf MB = {Mfu, Mfv, Mext, Mwa, Mwb, Mgood, Moff};
   if (kind == RP_FUSED_MASK) {
     mv = rp_mask_v_of(&qf->mq);
@@ -565,6 +571,22 @@ AVX2 static void passA_mask(const consts *c, const rp_fused *q, const rtf_raypas
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
 #endif
 
+/* The block size for a ray-pass function rp (NULL: none) on this processor
+ * (wide: AVX2): BLK_BUF where its query is fused and keeps buffers per ray. */
+static size_t block_rays(int wide, const rtf_raypass *rp) {
+  rp_fused q;
+  if (wide && rp && rp_fused_get(rp, &q) && (q.kind == RP_FUSED_RADIAL || q.kind == RP_FUSED_MASK)) return BLK_BUF;
+  return BLK;
+}
+
+size_t rtf_model_batch_block(const rtf_model *m, size_t wl) {
+#ifdef HAVE_AVX2
+  return block_rays(have_avx2(), m->wl[wl].raypass);
+#else
+  return block_rays(0, m->wl[wl].raypass);
+#endif
+}
+
 void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
                            uint8_t *status, double *ws) {
   const rtf_model_wl *w = &m->wl[wi];
@@ -583,16 +605,8 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
               .has_rp = w->raypass != NULL,
               .use_dz = m->use_dz_polynomial,
               .has_z = w->slot[RTF_OUT_Z] >= 0};
-  const size_t n = in->n, bl = n < BLK ? n : BLK, S = bl + SLACK;
+  const size_t n = in->n;
   block b;
-  double *a[NARR];
-  for (int k = 0; k < NARR; k++) a[k] = ws + (size_t)k * S;
-  b.r = a[0], b.dxr = a[1], b.dyr = a[2], b.ux = a[3], b.uy = a[4], b.px = a[5], b.py = a[6];
-  b.pre = (uint8_t *)a[7], b.cls = (uint8_t *)a[8];
-  b.code = a[8];
-  b.keep = b.pre + S; /* past the status bytes, within a[7] (8 S bytes) */
-  b.cr = a[9], b.cdx = a[10], b.cdy = a[11];
-  for (size_t k = 0; k < RTF_OUT_COUNT; k++) b.v[k] = a[12 + k];
 #ifdef HAVE_AVX2
   const int wide = have_avx2();
   /* the query fused into pass A where the method has one */
@@ -609,9 +623,23 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
               : q.kind == RP_FUSED_MASK    ? passA_mask
                                            : NULL;
   }
+#else
+  const int wide = 0;
 #endif
-  for (size_t o = 0; o < n; o += BLK) {
-    b.n = n - o < BLK ? n - o : BLK;
+  const size_t blk = block_rays(wide, w->raypass);
+  /* the block's arrays, at the block's own stride (within the workspace
+   * rtf_model_workspace_size made for BLK) */
+  const size_t S = (n < blk ? n : blk) + SLACK;
+  double *a[NARR];
+  for (int k = 0; k < NARR; k++) a[k] = ws + (size_t)k * S;
+  b.r = a[0], b.dxr = a[1], b.dyr = a[2], b.ux = a[3], b.uy = a[4], b.px = a[5], b.py = a[6];
+  b.pre = (uint8_t *)a[7], b.cls = (uint8_t *)a[8];
+  b.code = a[8];
+  b.keep = b.pre + S; /* past the status bytes, within a[7] (8 S bytes) */
+  b.cr = a[9], b.cdx = a[10], b.cdy = a[11];
+  for (size_t k = 0; k < RTF_OUT_COUNT; k++) b.v[k] = a[12 + k];
+  for (size_t o = 0; o < n; o += blk) {
+    b.n = n - o < blk ? n - o : blk;
     b.ox = in->ox + o, b.oy = in->oy + o, b.oz = in->oz + o;
     b.dx = in->dx + o, b.dy = in->dy + o, b.dz = in->dz + o;
     b.Ox = out->ox + o, b.Oy = out->oy + o, b.Oz = out->oz + o;
