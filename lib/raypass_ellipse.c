@@ -176,14 +176,19 @@ static void fused_tables(const ellipse *e, rp_fused *f) {
   f->row = e->row;
 }
 
+/* The query's tables as one small value (rp_q), for a batch's locals. */
+static rp_q ellipse_q(const ellipse *e) {
+  rp_fused f;
+  rp_fused_clear(&f);
+  fused_tables(e, &f);
+  return rp_q_of(&f);
+}
+
 __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_c(
     const ellipse *e, size_t n, const double *r, const double *px, const double *py, uint8_t *out,
     const int cmax) {
   enum { CH = 64 };
-  rp_fused f;
-  rp_fused_clear(&f);
-  fused_tables(e, &f);
-  const rp_q Q = rp_q_of(&f);
+  const rp_q Q = ellipse_q(e);
   double E[4 * CH];
   int32_t K[CH];
   uint8_t one[CH]; /* per four queries, at the first's index */
@@ -332,10 +337,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const ellipse *e, size_t n, const float *r, const float *px, const float *py, uint8_t *out,
     const int cmax) {
   enum { CH = 64 };
-  rp_fused f;
-  rp_fused_clear(&f);
-  fused_tables(e, &f);
-  const rp_q Q = rp_q_of(&f);
+  const rp_q Q = ellipse_q(e);
   int32_t K[CH];
   uint8_t one[CH]; /* per eight queries, at the first's index */
   rp_run run = rp_run0();

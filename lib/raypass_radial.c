@@ -366,7 +366,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   uint8_t one[CH]; /* per eight queries, at the first's index */
   rp_fused f;
   rp_fused_clear(&f);
-  fused_fill(g, &f);
+  fused_fill(g, &f); /* the tables, whether or not the double query fuses */
   const rp_q Q = rp_q_of(&f);
   rp_run run = rp_run0();
   size_t i0 = 0;
