@@ -54,7 +54,15 @@ typedef struct ellipse {
    * and a compare per query. */
   rp_index ix;
   double *row;      /* 8 per position: rx, ry, cx, cy, then their slopes */
-  float *rowf;      /* the same rounded to float, for queries in float */
+  /* For queries in float: each row's line through the position rounded to
+   * float, posf[k] = (float)pos[k], its value there (moved along the line
+   * by the rounding, in double) and the slopes rounded to float, so that a
+   * float query needs no double: value + (rc - posf[k]) slope, the
+   * difference of two floats near each other (exact in most of an
+   * interval). Only the rounding of value and slope to float is lost: a few
+   * units of 2^-24 of the ellipse's size, as any float query has. */
+  float *rowf;      /* 8 per position: rx, ry, cx, cy at posf[k], then slopes */
+  float *posf;      /* n */
 } ellipse;
 
 static void ellipse_free(void *p) {
@@ -65,6 +73,7 @@ static void ellipse_free(void *p) {
   rp_index_free(&e->ix);
   rtf_free(e->row);
   rtf_free(e->rowf);
+  rtf_free(e->posf);
   rtf_free(e);
 }
 
@@ -78,7 +87,8 @@ static ellipse *ellipse_alloc(size_t n) {
   /* Query tables at their largest (ellipse_index never allocates). */
   e->row = rtf_malloc_array(8 * n, sizeof(double));
   e->rowf = rtf_malloc_array(8 * n, sizeof(float));
-  if (!e->pos || !e->status || !e->row || !e->rowf || rp_index_alloc(&e->ix, n)) {
+  e->posf = rtf_malloc_array(n, sizeof(float));
+  if (!e->pos || !e->status || !e->row || !e->rowf || !e->posf || rp_index_alloc(&e->ix, n)) {
     ellipse_free(e);
     return NULL;
   }
@@ -143,7 +153,12 @@ static void ellipse_index(ellipse *e) {
       w[i] = src[i][k];
       w[4 + i] = k == 0 ? 0 : (src[i][k] - src[i][k - 1]) / (e->pos[k] - e->pos[k - 1]);
     }
-    for (int i = 0; i < 8; i++) e->rowf[8 * k + i] = (float)w[i];
+    const float pf = (float)e->pos[k];
+    e->posf[k] = pf;
+    for (int i = 0; i < 4; i++) {
+      e->rowf[8 * k + i] = (float)(w[i] + ((double)pf - e->pos[k]) * w[4 + i]);
+      e->rowf[8 * k + 4 + i] = (float)w[4 + i];
+    }
   }
 }
 
@@ -250,9 +265,9 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
       const double ri = r[i0 + i];
       double rc;
       const size_t k = row_of(e, ri, &rc);
-      const float d = (float)(rc - e->ix.pad[k]), *w = e->rowf + 8 * k;
-      rx[i] = w[0] + d * w[4], ry[i] = w[1] + d * w[5];
-      cx[i] = w[2] + d * w[6], cy[i] = w[3] + d * w[7];
+      const float d = (float)rc - e->posf[k], *w = e->rowf + 8 * k;
+      rx[i] = fmaf(d, w[4], w[0]), ry[i] = fmaf(d, w[5], w[1]);
+      cx[i] = fmaf(d, w[6], w[2]), cy[i] = fmaf(d, w[7], w[3]);
       ok[i] = (ri >= 0) & (ri <= last) & (fabsf(px[i0 + i]) < INFINITY) & (fabsf(py[i0 + i]) < INFINITY);
     }
     for (size_t i = 0; i < m; i++) {
@@ -267,58 +282,54 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
 #ifdef HAVE_AVX2_QUERY
 /* Float queries on AVX2, eight at a time: the interval as row_of finds it for
  * the same values (in double, four lanes twice), each lane's float row
- * (values and slopes, one 8-float load) evaluated as one 4-vector, the eight
- * transposed, the test and refusals as masks. */
+ * (values and slopes, one 8-float load) evaluated in float as one 4-vector,
+ * the eight transposed, the test and refusals as masks. */
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
                                                                 const float *r, const float *px,
                                                                 const float *py, uint8_t *out);
-/* Float row k at height rc: (rx, ry, cx, cy), w + (float)(rc - pad[k]) w'
- * as one fused operation. */
+/* Float row k at clamped height rc: (rx, ry, cx, cy), value + (rc -
+ * posf[k]) slope as one fused operation. */
 __attribute__((target("avx2,fma"), always_inline)) static inline __m128 lane_f(const float *rowf,
-                                                                            const double *pad, size_t k,
-                                                                            double rc) {
-  const float *w = rowf + 8 * k;
-  return _mm_fmadd_ps(_mm_set1_ps((float)(rc - pad[k])), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
+                                                                            const float *posf, int32_t k,
+                                                                            float rc) {
+  const float *w = rowf + 8 * (size_t)k;
+  return _mm_fmadd_ps(_mm_set1_ps(rc - posf[k]), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
 }
 
 /* Eight queries from their rows K (one: the eight share K[0]), as found
- * by rp_interval_q8f: each lane's float row at its clamped height (w +
- * (float)(rc - pad[k]) w', one fused operation; as vectors where one row
- * serves), the test and the refusals as masks. */
-__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(const ellipse *e, const rp_q *Q,
-                                                                                 const float *r, const float *px,
-                                                                                 const float *py, const int32_t *K,
-                                                                                 int one, uint8_t *out) {
+ * by rp_interval_q8f: each lane's float row at its height clamped in float
+ * to the first and last positions rounded to float (the float of the
+ * double clamp, as the scalar query takes it), as lane_f (as vectors where
+ * one row serves), the test and the refusals as masks. */
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(const ellipse *e, const float *r,
+                                                                                 const float *px, const float *py,
+                                                                                 const int32_t *K, int one,
+                                                                                 uint8_t *out) {
   const __m256 zero = _mm256_setzero_ps(), lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
-  const __m256d p0 = _mm256_set1_pd(Q->p0), last = _mm256_set1_pd(Q->last);
-  const double *pad = Q->pad;
-  const float *rowf = e->rowf;
+  const float *rowf = e->rowf, *posf = e->posf;
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
-  const __m256d rc0 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(R)), p0), last),
-                rc1 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(R, 1)), p0), last);
+  const __m256 Rc = _mm256_min_ps(_mm256_max_ps(R, _mm256_set1_ps(posf[0])), _mm256_set1_ps(posf[e->n - 1]));
   __m256 RX, RY, CX, CY;
   if (one) {
     const float *w = rowf + 8 * (size_t)K[0];
-    const __m256d top = _mm256_set1_pd(pad[K[0]]);
-    const __m256 D = _mm256_set_m128(_mm256_cvtpd_ps(_mm256_sub_pd(rc1, top)), _mm256_cvtpd_ps(_mm256_sub_pd(rc0, top)));
+    const __m256 D = _mm256_sub_ps(Rc, _mm256_set1_ps(posf[K[0]]));
     RX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[4]), _mm256_set1_ps(w[0]));
     RY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[5]), _mm256_set1_ps(w[1]));
     CX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[6]), _mm256_set1_ps(w[2]));
     CY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[7]), _mm256_set1_ps(w[3]));
   } else {
-    double rcl[8];
-    _mm256_storeu_pd(rcl, rc0);
-    _mm256_storeu_pd(rcl + 4, rc1);
+    float rcl[8];
+    _mm256_storeu_ps(rcl, Rc);
     /* written out lane by lane (as a loop the compiler keeps it one) */
     __m128 v[8];
-    v[0] = lane_f(rowf, pad, (size_t)K[0], rcl[0]);
-    v[1] = lane_f(rowf, pad, (size_t)K[1], rcl[1]);
-    v[2] = lane_f(rowf, pad, (size_t)K[2], rcl[2]);
-    v[3] = lane_f(rowf, pad, (size_t)K[3], rcl[3]);
-    v[4] = lane_f(rowf, pad, (size_t)K[4], rcl[4]);
-    v[5] = lane_f(rowf, pad, (size_t)K[5], rcl[5]);
-    v[6] = lane_f(rowf, pad, (size_t)K[6], rcl[6]);
-    v[7] = lane_f(rowf, pad, (size_t)K[7], rcl[7]);
+    v[0] = lane_f(rowf, posf, K[0], rcl[0]);
+    v[1] = lane_f(rowf, posf, K[1], rcl[1]);
+    v[2] = lane_f(rowf, posf, K[2], rcl[2]);
+    v[3] = lane_f(rowf, posf, K[3], rcl[3]);
+    v[4] = lane_f(rowf, posf, K[4], rcl[4]);
+    v[5] = lane_f(rowf, posf, K[5], rcl[5]);
+    v[6] = lane_f(rowf, posf, K[6], rcl[6]);
+    v[7] = lane_f(rowf, posf, K[7], rcl[7]);
     rp_transpose8x4f(v, &RX, &RY, &CX, &CY);
   }
   const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
@@ -346,7 +357,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
     for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, 0, K + i, one + i, &run);
-    for (size_t i = 0; i < nc; i += 8) classify_f8(e, &Q, rr + i, xx + i, yy + i, K + i, one[i], out + i0 + i);
+    for (size_t i = 0; i < nc; i += 8) classify_f8(e, rr + i, xx + i, yy + i, K + i, one[i], out + i0 + i);
     if (nc < CH) {
       i0 += nc;
       break;
@@ -359,7 +370,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
     rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, 0, K, one, &run);
-    classify_f8(e, &Q, tr, tx, ty, K, one[0], to);
+    classify_f8(e, tr, tx, ty, K, one[0], to);
     memcpy(out + i0, to, n - i0);
   }
 }

@@ -83,13 +83,17 @@ END_TEST
 /* Radial layout i of radial_interval_layouts: positions, their count and
  * the compare count the batched query is expected to run with (0: the
  * method's own one-position buckets; more: the positions' index). */
-static const double radial_layout_pos[4][12] = {
+static const double radial_layout_pos[5][12] = {
     {0.5, 1.25, 2, 2.75, 3.5, 4.25, 5, 5.75, 6.5, 7.25, 8, 8.75}, /* even, from above 0 */
     {0, 0.8, 1.6, 1.8, 2, 2.05, 2.1, 2.15, 2.4, 3.2, 6.4, 9.6},  /* refined: gaps 0.05 .. 3.2 */
     {0, 1e-4, 2, 3, 4, 5, 6, 7, 8, 9},                           /* two closer than 1 / 64 of the rest */
-    {0, 1e-5, 2e-5, 4, 8, 9}};                                   /* three */
-static const size_t radial_layout_n[4] = {12, 12, 10, 6};
-static const int radial_layout_cmax[4] = {0, 0, 2, 3};
+    {0, 1e-5, 2e-5, 4, 8, 9},                                    /* three */
+    /* three about 1e-4 apart far from 0: radii changing by up to 1 mm over
+     * 1e-4 mm, lines whose values at r = 0 are some 1e5 mm (a float query
+     * that evaluated them from there would lose some 4e-3 mm) */
+    {20, 20.000137, 20.000291, 20.5, 21, 25, 30}};
+static const size_t radial_layout_n[5] = {12, 12, 10, 6, 7};
+static const int radial_layout_cmax[5] = {0, 0, 2, 3, 3};
 
 /* The radius of layout height k: 1.5 to 2.5 mm, up and down. */
 static double radial_layout_rho(size_t k) { return 1.5 + (double)((k * 7) % 5) / 4; }
@@ -142,8 +146,8 @@ static rtf_raypass *ellipse_layout(int i, double sl) {
 }
 
 START_TEST(height_interval_layouts) {
-  /* Radial (_i < 4) and ellipses (_i >= 4, the same discs), on layout _i %
-   * 4. The batched queries find a height's interval in one of three ways
+  /* Radial (_i < 5) and ellipses (_i >= 5, the same discs), on layout _i %
+   * 5. The batched queries find a height's interval in one of three ways
    * (one-position buckets; the positions' index with two compares, or
    * with a compare count known only at run time), and by a shortcut where
    * four queries share one: each against the closed form (a disc about
@@ -155,8 +159,10 @@ START_TEST(height_interval_layouts) {
    * between them, below the first and beyond the last; then the same
    * function in a model, the whole-model batch against rtf_model_apply
    * ray by ray (status exactly), on rays starting at those heights. */
-  const double sl = 0.4;
-  const int ell = _i >= 4, lay = _i % 4;
+  const int ell = _i >= 5, lay = _i % 5;
+  /* the centre's slope: 1 on layout 4, so that its model's rays (from
+   * heights 20 to 30) cross near the discs there too */
+  const double sl = lay == 4 ? 1 : 0.4;
   rtf_raypass *rp = ell ? ellipse_layout(lay, sl) : radial_layout(lay, sl);
   {
     rp_fused f;
@@ -242,6 +248,26 @@ START_TEST(height_interval_layouts) {
       ck_assert_msg(tcheck_radial_float_within_rule(rp, tmax, fr[i], fx[i], fy[i], fo[i]),
                     "case %d, float query %d (r %.9g, %.9g, %.9g): float %d, double %d", _i, i, (double)fr[i],
                     (double)fx[i], (double)fy[i], fo[i], rtf_raypass_classify(rp, fr[i], fx[i], fy[i]));
+    }
+    /* the ellipses' float query near the boundary: points 3 bands inside
+     * and outside the disc, at the heights above (on positions, an ulp
+     * either side, between), so that a float row evaluated with an error
+     * of more than the band, as a line taken from r = 0 would be on layout
+     * 4, fails */
+    for (int i = 0; ell && i < N; i++) {
+      const float h = fr[i];
+      if (!(h >= 0 && h <= last)) continue;
+      const double ang = 2 * M_PI * rtf_rng_uniform(&g), c = sl * fmax(h, p0), R = radial_layout_radius(lay, h);
+      const double M = fmax(R + fabs(c), fmax(h, 5)), band = 64 * 0x1p-24 * M;
+      const double rr = R + (i % 2 ? 3 : -3) * band;
+      const float qx = (float)(rr * cos(ang)), qy = (float)(c + rr * sin(ang));
+      const double dd = hypot(qx, qy - c) - R;
+      if (fabs(dd) < band) continue;
+      uint8_t one;
+      rtf_raypass_classify_batch_f(rp, 1, &h, &qx, &qy, &one);
+      ck_assert_msg(one == (dd < 0 ? RTF_RAYPASS_PASS : RTF_RAYPASS_FAIL),
+                    "case %d, float query %d near the boundary (r %.9g, %.9g, %.9g, %.3g bands): %d", _i, i, (double)h,
+                    (double)qx, (double)qy, dd / band, one);
     }
   }
   /* in a model: rays from (0, r) at the input plane, so that r is the
@@ -393,7 +419,7 @@ int main(void) {
   TCase *tc = tcase_create("radial");
   tcase_set_timeout(tc, 120);
   tcase_add_test(tc, radial_query_closed_form);
-  tcase_add_loop_test(tc, height_interval_layouts, 0, 8);
+  tcase_add_loop_test(tc, height_interval_layouts, 0, 10);
   tcase_add_loop_test(tc, radial_allocation_failures_are_clean, 0, 2);
   tcase_add_test(tc, radial_float_rounding_rule);
   suite_add_tcase(s, tc);
