@@ -414,10 +414,9 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q4
 }
 
 /* rp_interval_q4 for eight float heights, on the widened heights (float
- * to double is exact), so the same intervals as the double query's: run's
- * interval where all eight lie in it, else the first lane's where all
- * eight lie in that (which becomes run's), and then *one is 1 and K holds
- * that interval eight times; else each lane's interval, and *one is 0. */
+ * to double is exact), so the same intervals as the double query's; *one
+ * is 1 where the eight share one (run's without a lookup, or the same from
+ * eight lookups, which then becomes run's). */
 __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8f(const rp_q *f, __m256 R,
                                                                                  const int cmax, const int below,
                                                                                  int32_t *K, uint8_t *one,
@@ -425,11 +424,9 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8
   const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
   const __m256d rc0 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(R)), p0), last),
                 rc1 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(R, 1)), p0), last);
-#define RP_IN8(lo, hi)                                                                                       \
-  (_mm256_movemask_pd(_mm256_and_pd(                                                                      \
-       _mm256_and_pd(_mm256_cmp_pd(rc0, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc0, hi, _CMP_LE_OQ)),             \
-       _mm256_and_pd(_mm256_cmp_pd(rc1, lo, _CMP_GT_OQ), _mm256_cmp_pd(rc1, hi, _CMP_LE_OQ)))) == 15)
-  if (RP_IN8(run->lo, run->hi)) {
+  if (_mm256_movemask_pd(_mm256_and_pd(
+          _mm256_and_pd(_mm256_cmp_pd(rc0, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc0, run->hi, _CMP_LE_OQ)),
+          _mm256_and_pd(_mm256_cmp_pd(rc1, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc1, run->hi, _CMP_LE_OQ)))) == 15) {
     _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32(run->k));
     *one = 1;
     return;
@@ -444,17 +441,9 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8
   _mm_storeu_si128((__m128i *)(jl + 4),
                    _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc1, p0), iw)), jmax));
   const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
-  const int32_t kf = rp_interval_lane(T, jl[0], rcl[0], cmax, below);
-  const __m256d blo = _mm256_set1_pd(f->rbnd[kf]), bhi = _mm256_set1_pd(f->rbnd[kf + 1]);
-  if (RP_IN8(blo, bhi)) {
-    run->lo = blo, run->hi = bhi, run->kv = _mm_set1_epi32(kf), run->k = kf;
-    _mm256_storeu_si256((__m256i *)K, _mm256_set1_epi32(kf));
-    *one = 1;
-    return;
-  }
-#undef RP_IN8
-  K[0] = kf;
   /* written out lane by lane: as a loop GCC kept it one */
+  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax, below);
+  K[0] = k0;
   K[1] = rp_interval_lane(T, jl[1], rcl[1], cmax, below);
   K[2] = rp_interval_lane(T, jl[2], rcl[2], cmax, below);
   K[3] = rp_interval_lane(T, jl[3], rcl[3], cmax, below);
@@ -462,7 +451,12 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8
   K[5] = rp_interval_lane(T, jl[5], rcl[5], cmax, below);
   K[6] = rp_interval_lane(T, jl[6], rcl[6], cmax, below);
   K[7] = rp_interval_lane(T, jl[7], rcl[7], cmax, below);
-  *one = 0;
+  const __m256i kv = _mm256_loadu_si256((const __m256i *)K);
+  const int same = _mm256_movemask_epi8(_mm256_cmpeq_epi32(kv, _mm256_set1_epi32(k0))) == -1;
+  *one = (uint8_t)same;
+  if (same)
+    run->lo = _mm256_set1_pd(f->rbnd[k0]), run->hi = _mm256_set1_pd(f->rbnd[k0 + 1]), run->kv = _mm_set1_epi32(k0),
+    run->k = k0;
 }
 
 /* Ellipses (raypass_ellipse.c), in three parts like the radial query, each
