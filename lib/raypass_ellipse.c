@@ -191,8 +191,11 @@ static void fused_tables(const ellipse *e, rp_fused *f) {
   f->row = e->row;
 }
 
-/* The query's tables as one small value (rp_q), for a batch's locals. */
-static rp_q ellipse_q(const ellipse *e) {
+/* The query's tables as one small value (rp_q), for a batch's locals;
+ * inlined, so that the local's address never leaves its function (were it
+ * passed here, a store through any pointer could alias it, and the loops
+ * would reload its fields after every store). */
+__attribute__((always_inline)) static inline rp_q ellipse_q(const ellipse *e) {
   rp_fused f;
   rp_fused_clear(&f);
   fused_tables(e, &f);

@@ -200,7 +200,7 @@ typedef struct rp_mask_q {
 } rp_mask_q;
 struct rp_fused {
   int kind;                 /* RP_FUSED_* */
-  int cmax;                 /* ellipse, radial: the index's compare count */
+  int cmax;                 /* ellipse, radial: the index's compare count, 0 where its one-position buckets serve */
   double p0, last;          /* ellipse, radial: first and last position */
   const rp_index *ix;       /* ellipse, radial */
   const double *row;        /* ellipse: 8 per position (values, slopes) */
