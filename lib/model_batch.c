@@ -403,7 +403,7 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   uint8_t oneb[BLK]; /* per four rays, at the first's index */
   if (kind == RP_FUSED_RADIAL) {
     rp_run run = rp_run0();
-    for (i = 0; i < n4; i += 4) rp_interval_q4(q, _mm256_loadu_pd(Lr + i), cmax, 1, Kb + i, oneb + i, &run);
+    for (i = 0; i < n4; i += 4) rp_interval_q4(q, _mm256_loadu_pd(Lr + i), cmax, Kb + i, oneb + i, &run);
     for (i = 0; i < n4; i += 4)
       rp_radial_q4a(q, _mm256_loadu_pd(Lr + i), _mm256_loadu_pd(Lpx + i), _mm256_loadu_pd(Lpy + i), Kb + i,
                     oneb[i], 1, Wb + i, Db + i, Sb + i, Lb + i, offb + i);
@@ -414,7 +414,7 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
   double Eb[4 * BLK];
   if (kind == RP_FUSED_ELLIPSE) {
     rp_run run = rp_run0();
-    for (i = 0; i < n4; i += 4) rp_interval_q4(q, _mm256_loadu_pd(Lr + i), cmax, 0, Kb + i, oneb + i, &run);
+    for (i = 0; i < n4; i += 4) rp_interval_q4(q, _mm256_loadu_pd(Lr + i), cmax, Kb + i, oneb + i, &run);
     for (i = 0; i < n4; i += 4) rp_ellipse_q4a(q, _mm256_loadu_pd(Lr + i), Kb + i, oneb[i], Eb + 4 * i);
   }
   /* and the mask's node coordinates and weights over the block before its

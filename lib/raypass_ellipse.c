@@ -215,7 +215,7 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
   for (; i0 + 4 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-    for (size_t i = 0; i < nc; i += 4) rp_interval_q4(&Q, _mm256_loadu_pd(rr + i), cmax, 0, K + i, one + i, &run);
+    for (size_t i = 0; i < nc; i += 4) rp_interval_q4(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 4) rp_ellipse_q4a(&Q, _mm256_loadu_pd(rr + i), K + i, one[i], E + 4 * i);
     for (size_t i = 0; i < nc; i += 4) {
       __m256d ok;
@@ -359,7 +359,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   for (; i0 + 8 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-    for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, 0, K + i, one + i, &run);
+    for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 8) classify_f8(e, rr + i, xx + i, yy + i, K + i, one[i], out + i0 + i);
     if (nc < CH) {
       i0 += nc;
@@ -372,7 +372,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
-    rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, 0, K, one, &run);
+    rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, K, one, &run);
     classify_f8(e, tr, tx, ty, K, one[0], to);
     memcpy(out + i0, to, n - i0);
   }

@@ -206,7 +206,6 @@ struct rp_fused {
   const double *row;        /* ellipse: 8 per position (values, slopes) */
   size_t nc;                /* circles: count (<= RP_FUSED_MAX_CIRCLES) */
   const double *hrow, *rho4; /* radial: height rows, radii by cell (radial_index) */
-  const double *rbnd;       /* radial: interval bounds (n + 1: -inf, pos[1 ..], +inf) */
   size_t m;                 /* radial: directions */
   double hm;                /* radial: (m - 1) / 2 */
   rp_mask_q mq;             /* mask */
@@ -234,7 +233,7 @@ typedef struct rp_q {
   const double *pad, *row;   /* its positions (padded); ellipse rows */
   size_t nc, m;              /* circles; radial directions */
   const double *cs, *cr2, *hrow, *rho4;
-  const double *rbnd;        /* the intervals' bounds (rp_interval_q4) */
+  const double *rbnd;        /* the intervals' bounds, pad - 1 (rp_interval_q4) */
   const double *ot;          /* the index's one-position buckets (rp_index) */
   const int32_t *ok;
   double oiw;
@@ -244,14 +243,14 @@ typedef struct rp_q {
 static inline rp_q rp_q_of(const rp_fused *f) {
   rp_q q = {.cmax = f->cmax, .p0 = f->p0, .last = f->last, .hm = f->hm, .row = f->row,
             .nc = f->nc, .m = f->m, .cs = f->cs, .cr2 = f->cr2, .hrow = f->hrow, .rho4 = f->rho4,
-            .rbnd = f->rbnd};
+            };
   if (f->ix) {
     q.nbm1 = (int)f->ix->nbucket - 1;
     q.iw = f->ix->inv_width;
     q.lo = f->ix->lo;
     q.pad = f->ix->pad;
     q.ot = f->ix->ot, q.ok = f->ix->ok, q.oiw = f->ix->oiw, q.onbm1 = (int)f->ix->onb - 1;
-    if (f->kind == RP_FUSED_ELLIPSE) q.rbnd = f->ix->pad - 1; /* interval k is (pad[k - 1], pad[k]] */
+    q.rbnd = f->ix->pad - 1; /* interval k is (pad[k - 1], pad[k]] */
   }
   return q;
 }
@@ -354,11 +353,9 @@ __attribute__((target("avx2"), always_inline)) static inline rp_run rp_run0(void
 /* The height interval of each of four lanes, for the height-indexed
  * queries (ellipses, radial), in a loop over a chunk of queries before the
  * rest of the query (so that its arithmetic never waits on a lookup).
- * below 0 (ellipses): interval k is the first position >= rc, rc the height
- * clamped to [p0, last], and holds the heights in (pad[k - 1], pad[k]];
- * below 1 (radial): that less one (0 at or below the first position),
- * heights in (rbnd[k], rbnd[k + 1]]; either way f->rbnd bounds them
- * (rp_q_of points it at pad - 1 for ellipses). cmax 0: from the index's
+ * Interval k is the first position >= rc, rc the height clamped to [p0,
+ * last], and holds the heights in (pad[k - 1], pad[k]] (rbnd = pad - 1,
+ * pad[-1] = -inf); both methods' rows are indexed by it. cmax 0: from the index's
  * one-position buckets (rp_index_end1: ok[j] + (ot[j] < rc), two loads of
  * one index, none waiting on another); else from its buckets and cmax
  * compares (unrolled where cmax is a constant 1 or 2). Both give
@@ -371,15 +368,13 @@ typedef struct rp_ivt {
   const int32_t *ok, *lo;
   const double *ot, *pad;
 } rp_ivt;
-static inline int32_t rp_interval_lane(rp_ivt t, int32_t j, double rc, const int cmax, const int below) {
-  const int32_t k = cmax == 0 ? rp_index_end1(t.ok, t.ot, j, rc) : (int32_t)rp_bucket_end(t.lo, t.pad, j, rc, cmax);
-  return below ? k - (k > 0) : k;
+static inline int32_t rp_interval_lane(rp_ivt t, int32_t j, double rc, const int cmax) {
+  return cmax == 0 ? rp_index_end1(t.ok, t.ot, j, rc) : (int32_t)rp_bucket_end(t.lo, t.pad, j, rc, cmax);
 }
 
 __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q4(const rp_q *f, __m256d R,
-                                                                                const int cmax, const int below,
-                                                                                int32_t *K, uint8_t *one,
-                                                                                rp_run *run) {
+                                                                                const int cmax, int32_t *K,
+                                                                                uint8_t *one, rp_run *run) {
   const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
   const __m256d rc = _mm256_min_pd(_mm256_max_pd(R, p0), last);
   const __m256d inrun = _mm256_and_pd(_mm256_cmp_pd(rc, run->lo, _CMP_GT_OQ), _mm256_cmp_pd(rc, run->hi, _CMP_LE_OQ));
@@ -401,10 +396,10 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q4
   _mm_storeu_si128((__m128i *)jl, jv);
   const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
   /* written out lane by lane: as a loop the compiler keeps it one */
-  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax, below),
-                k1 = rp_interval_lane(T, jl[1], rcl[1], cmax, below),
-                k2 = rp_interval_lane(T, jl[2], rcl[2], cmax, below),
-                k3 = rp_interval_lane(T, jl[3], rcl[3], cmax, below);
+  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax),
+                k1 = rp_interval_lane(T, jl[1], rcl[1], cmax),
+                k2 = rp_interval_lane(T, jl[2], rcl[2], cmax),
+                k3 = rp_interval_lane(T, jl[3], rcl[3], cmax);
   const __m128i kv = _mm_setr_epi32(k0, k1, k2, k3);
   _mm_storeu_si128((__m128i *)K, kv);
   const int same = _mm_movemask_epi8(_mm_cmpeq_epi32(kv, _mm_shuffle_epi32(kv, 0))) == 0xffff;
@@ -418,9 +413,8 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q4
  * is 1 where the eight share one (run's without a lookup, or the same from
  * eight lookups, which then becomes run's). */
 __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8f(const rp_q *f, __m256 R,
-                                                                                 const int cmax, const int below,
-                                                                                 int32_t *K, uint8_t *one,
-                                                                                 rp_run *run) {
+                                                                                 const int cmax, int32_t *K,
+                                                                                 uint8_t *one, rp_run *run) {
   const __m256d p0 = _mm256_set1_pd(f->p0), last = _mm256_set1_pd(f->last);
   const __m256d rc0 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(R)), p0), last),
                 rc1 = _mm256_min_pd(_mm256_max_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(R, 1)), p0), last);
@@ -442,15 +436,15 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8
                    _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc1, p0), iw)), jmax));
   const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
   /* written out lane by lane: as a loop GCC kept it one */
-  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax, below);
+  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax);
   K[0] = k0;
-  K[1] = rp_interval_lane(T, jl[1], rcl[1], cmax, below);
-  K[2] = rp_interval_lane(T, jl[2], rcl[2], cmax, below);
-  K[3] = rp_interval_lane(T, jl[3], rcl[3], cmax, below);
-  K[4] = rp_interval_lane(T, jl[4], rcl[4], cmax, below);
-  K[5] = rp_interval_lane(T, jl[5], rcl[5], cmax, below);
-  K[6] = rp_interval_lane(T, jl[6], rcl[6], cmax, below);
-  K[7] = rp_interval_lane(T, jl[7], rcl[7], cmax, below);
+  K[1] = rp_interval_lane(T, jl[1], rcl[1], cmax);
+  K[2] = rp_interval_lane(T, jl[2], rcl[2], cmax);
+  K[3] = rp_interval_lane(T, jl[3], rcl[3], cmax);
+  K[4] = rp_interval_lane(T, jl[4], rcl[4], cmax);
+  K[5] = rp_interval_lane(T, jl[5], rcl[5], cmax);
+  K[6] = rp_interval_lane(T, jl[6], rcl[6], cmax);
+  K[7] = rp_interval_lane(T, jl[7], rcl[7], cmax);
   const __m256i kv = _mm256_loadu_si256((const __m256i *)K);
   const int same = _mm256_movemask_epi8(_mm256_cmpeq_epi32(kv, _mm256_set1_epi32(k0))) == -1;
   *one = (uint8_t)same;
@@ -460,7 +454,7 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8
 }
 
 /* Ellipses (raypass_ellipse.c), in three parts like the radial query, each
- * over a chunk before the next: rp_interval_q4 (below 0), each lane's row
+ * over a chunk before the next: rp_interval_q4, each lane's row
  * k; rp_ellipse_q4a, each lane's row evaluated at its clamped height as one
  * vector (rx, ry, cx, cy), the four transposed (one row broadcast where the
  * four share it); rp_ellipse_q4b, pbrt's test multiplied out by rx^2 ry^2
@@ -569,11 +563,11 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_circles_
  * cells fit). Second, rp_radial_q4b: each lane's cell (rho[k][j],
  * rho[k][j + 1] - rho[k][j], and the same at height k + 1: one aligned
  * four-double load from rho4) transposed, the radius bilinear in (W, F)
- * and the test squared. The interval (rp_interval_q4, below 1) is the
- * first position >= rc less one; four queries that share one take a
- * broadcast row instead of four transposed. */
+ * and the test squared. Row and cell come from rp_interval_q4's interval
+ * (the row of interval k holds heights k - 1 to k); four queries that
+ * share one take a broadcast row instead of four transposed. */
 /* The rest of the first half, from the intervals K and the flag one of
- * rp_interval_q4 (below 1). fold: the caller reads only inside and answerable
+ * rp_interval_q4. fold: the caller reads only inside and answerable
  * together and passes heights r >= 0 or NAN (the whole-model batch, whose
  * r is a square root): L is then made NAN where r is not answerable (NAN,
  * or beyond the last position), so that the second half's test fails
@@ -660,7 +654,7 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
   int32_t off[4], K[4];
   uint8_t one;
   rp_run run = rp_run0();
-  rp_interval_q4(f, R, cmax, 1, K, &one, &run);
+  rp_interval_q4(f, R, cmax, K, &one, &run);
   double Db[4], Sb[4];
   rp_radial_q4a(f, R, X, Y, K, one, 0, Wb, Db, Sb, Lb, off);
   rp_radial_q4c(f, Db, Sb, Fb, off);

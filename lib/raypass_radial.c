@@ -27,23 +27,20 @@ typedef struct radial {
   size_t n, m;
   double *pos, *cy, *rho; /* rho[k * m + j] */
   /* Query tables, built by radial_index from the parameters above and held
-   * in memory only. A query finds the height interval [pos[k], pos[k + 1]]
-   * through ix (no bisection), then from row k of hrow, (pos[k],
-   * 1 / (pos[k + 1] - pos[k]), cy[k], cy[k + 1] - cy[k]), its weight w (no
-   * division) and the centre (one four-double load), and the four radii
-   * about its direction cell j, rho[k][j], rho[k][j + 1] - rho[k][j] and the
-   * same at height k + 1 (the last height repeated past the last, weight 0
-   * there), as one aligned four-double load from cell k (m - 1) + j of
-   * rho4. */
+   * in memory only. A query finds e, the first position >= its clamped
+   * height, through ix (no bisection), as the ellipses do; the height lies
+   * in [pos[i], pos[i + 1]] for i = e - 1 (i = 0 where e = 0). Row e of hrow
+   * holds (pos[i], 1 / (pos[i + 1] - pos[i]), cy[i], cy[i + 1] - cy[i]),
+   * for its weight w (no division) and the centre (one four-double load),
+   * and cell e (m - 1) + j of rho4 the four radii about direction cell j,
+   * rho[i][j], rho[i][j + 1] - rho[i][j] and the same at height i + 1 (the
+   * last height repeated past the last, weight 0 there), one aligned
+   * four-double load. Rows 0 and 1 are the same interval. */
   rp_index ix;
   double *hrow;  /* 4 n */
   double *rho4;  /* 4 n (m - 1), 32-byte aligned within rho4m */
   double *rho4m; /* the allocation */
   double hm;     /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
-  /* rbnd: the bounds of the intervals, -inf, pos[1], ..., pos[n - 1], +inf
-   * (interval k holds the heights in (rbnd[k], rbnd[k + 1]]); the batched
-   * query finds k from ix's one-position buckets where it has them. */
-  double *rbnd; /* n + 1 */
   /* The float query's tables (classify_f_avx2): hrow and the radii rounded
    * to float, the radii by cell as rho4 (cell k (m - 1) + j: rho[k][j],
    * rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1], the last height
@@ -63,7 +60,6 @@ static void radial_free(void *p) {
   rtf_free(g->rho);
   rtf_free(g->hrow);
   rtf_free(g->rho4m);
-  rtf_free(g->rbnd);
   rtf_free(g->hrowf);
   rtf_free(g->rho4fm);
   rp_index_free(&g->ix);
@@ -82,10 +78,9 @@ static radial *radial_alloc(size_t n, size_t m) {
   g->hrow = rtf_malloc_array(4 * n, sizeof(double));
   /* cells with room to align them to 32 bytes */
   g->rho4m = n <= (SIZE_MAX / 4 - 4) / m ? rtf_malloc_array(4 * n * (m - 1) + 4, sizeof(double)) : NULL;
-  g->rbnd = rtf_malloc_array(n + 1, sizeof(double));
   g->hrowf = rtf_malloc_array(4 * n, sizeof(float));
   g->rho4fm = g->rho4m ? rtf_malloc_array(4 * n * (m - 1) + 4, sizeof(float)) : NULL;
-  if (!g->pos || !g->rho || !g->hrow || !g->rho4m || !g->rbnd || !g->hrowf || !g->rho4fm ||
+  if (!g->pos || !g->rho || !g->hrow || !g->rho4m || !g->hrowf || !g->rho4fm ||
       rp_index_alloc(&g->ix, n)) {
     radial_free(g);
     return NULL;
@@ -102,23 +97,22 @@ static void radial_index(radial *g) {
   const size_t n = g->n, m = g->m;
   rp_index_build(&g->ix, g->pos);
   g->hm = 0.5 * (double)(m - 1);
-  for (size_t k = 0; k < n; k++) {
-    const size_t k1 = k + 1 < n ? k + 1 : k;
-    double *h = g->hrow + 4 * k;
+  for (size_t e = 0; e < n; e++) {
+    /* row e: the interval from height k = e - 1 (0 for e = 0) to k1 */
+    const size_t k = e ? e - 1 : 0, k1 = k + 1 < n ? k + 1 : k;
+    double *h = g->hrow + 4 * e;
     h[0] = g->pos[k];
     h[1] = k1 > k ? 1 / (g->pos[k1] - g->pos[k]) : 0;
     h[2] = g->cy[k];
     h[3] = g->cy[k1] - g->cy[k];
     const double *a = g->rho + k * m, *b = g->rho + k1 * m;
     for (size_t j = 0; j + 1 < m; j++) {
-      double *q = g->rho4 + 4 * (k * (m - 1) + j);
+      double *q = g->rho4 + 4 * (e * (m - 1) + j);
       q[0] = a[j], q[1] = a[j + 1] - a[j], q[2] = b[j], q[3] = b[j + 1] - b[j];
-      float *qf = g->rho4f + 4 * (k * (m - 1) + j);
+      float *qf = g->rho4f + 4 * (e * (m - 1) + j);
       qf[0] = (float)a[j], qf[1] = (float)a[j + 1], qf[2] = (float)b[j], qf[3] = (float)b[j + 1];
     }
-    g->rbnd[k] = k ? g->pos[k] : -INFINITY;
   }
-  g->rbnd[n] = INFINITY;
   for (size_t i = 0; i < 4 * n; i++) g->hrowf[i] = (float)g->hrow[i];
   const double last = g->pos[n - 1];
   float lf = (float)last;
@@ -150,8 +144,7 @@ static int radial_classify(const void *p, double r, double px, double py) {
   const double p0 = g->pos[0], last = g->pos[g->n - 1];
   if (r > last) return RTF_RAYPASS_REFUSED;
   const double rc = r > p0 ? r : p0;
-  size_t k = rp_index_find(&g->ix, rc);
-  k -= k > 0;
+  const size_t k = rp_index_find(&g->ix, rc);
   const double *h = g->hrow + 4 * k;
   const double w = (rc - h[0]) * h[1], c = h[2] + w * h[3];
   const double dx = fabs(px), dy = py - c;
@@ -196,7 +189,6 @@ static void fused_fill(const radial *g, rp_fused *f) {
   f->ix = &g->ix;
   f->hrow = g->hrow;
   f->rho4 = g->rho4;
-  f->rbnd = g->rbnd;
   f->m = g->m;
   f->hm = g->hm;
 }
@@ -219,7 +211,7 @@ __attribute__((target("avx2"), always_inline)) static inline void classify_avx2_
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)3;
     const double *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
     rp_run run = rp_run0();
-    for (size_t i = 0; i < nc; i += 4) rp_interval_q4(&Q, _mm256_loadu_pd(rr + i), cmax, 1, K + i, one + i, &run);
+    for (size_t i = 0; i < nc; i += 4) rp_interval_q4(&Q, _mm256_loadu_pd(rr + i), cmax, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 4)
       rp_radial_q4a(&Q, _mm256_loadu_pd(rr + i), _mm256_loadu_pd(xx + i), _mm256_loadu_pd(yy + i), K + i,
                     one[i], 0, Wb + i, Db + i, Sb + i, Lb + i, off + i);
@@ -291,7 +283,7 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
  * the whole chain of a query): first the interval, weight, centre,
  * pseudo-angle and cell (to Wb, Fb, Lb, off), then the radii and the test. */
 /* The rest of the first half from the intervals K and the flag one of
- * rp_interval_q8f (below 1). */
+ * rp_interval_q8f. */
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
     const radial *g, const float *r, const float *px, const float *py, const int32_t *K, int one, float *Wb,
     float *Fb, float *Lb, int32_t *off) {
@@ -373,7 +365,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   for (; i0 + 8 <= n; i0 += CH) {
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
-    for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, 1, K + i, one + i, &run);
+    for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 8)
       classify_f8a(g, rr + i, xx + i, yy + i, K + i, one[i], Wb + i, Fb + i, Lb + i, off + i);
     for (size_t i = 0; i < nc; i += 8) classify_f8b(g, Wb + i, Fb + i, Lb + i, off + i, rr + i, xx + i, yy + i, out + i0 + i);
@@ -388,7 +380,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     float tr[8], tx[8], ty[8];
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
-    rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, 1, K, one, &run);
+    rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, K, one, &run);
     classify_f8a(g, tr, tx, ty, K, one[0], Wb, Fb, Lb, off);
     classify_f8b(g, Wb, Fb, Lb, off, tr, tx, ty, to);
     memcpy(out + i0, to, n - i0);
