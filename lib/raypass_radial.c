@@ -42,9 +42,9 @@ typedef struct radial {
   double *rho4m; /* the allocation */
   double hm;     /* (m - 1) / 2: pseudo-angle a to direction t = (a + 1) hm */
   /* The float query's tables (classify_f_avx2): hrow and the radii rounded
-   * to float, the radii by cell as rho4 (cell k (m - 1) + j: rho[k][j],
-   * rho[k][j + 1], rho[k + 1][j], rho[k + 1][j + 1], the last height
-   * repeated past the last; one aligned 16-byte load), and lastf, the
+   * to float, the radii by cell as rho4 (cell e (m - 1) + j: rho[i][j],
+   * rho[i][j + 1], rho[i + 1][j], rho[i + 1][j + 1] for row e's interval
+   * i; one aligned 16-byte load), and lastf, the
    * largest float at or below the last position (so that r <= lastf in
    * float refuses exactly the floats that r <= last refuses in double). */
   float *hrowf; /* 4 n */
