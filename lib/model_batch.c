@@ -571,20 +571,20 @@ AVX2 static void passA_mask(const consts *c, const rp_fused *q, const rtf_raypas
 static int have_avx2(void) { return __builtin_cpu_supports("avx2"); }
 #endif
 
-/* The block size for a ray-pass function rp (NULL: none) on this processor
- * (wide: AVX2): BLK_BUF where its query is fused and keeps buffers per ray. */
-static size_t block_rays(int wide, const rtf_raypass *rp) {
-  rp_fused q;
-  if (wide && rp && rp_fused_get(rp, &q) && (q.kind == RP_FUSED_RADIAL || q.kind == RP_FUSED_MASK)) return BLK_BUF;
-  return BLK;
+/* The block size for a fused query of kind (RP_FUSED_*, 0: none fused):
+ * BLK_BUF where the query keeps buffers per ray. */
+static size_t block_rays(int kind) {
+  return kind == RP_FUSED_RADIAL || kind == RP_FUSED_MASK ? BLK_BUF : BLK;
 }
 
 size_t rtf_model_batch_block(const rtf_model *m, size_t wl) {
+  rp_fused q;
 #ifdef HAVE_AVX2
-  return block_rays(have_avx2(), m->wl[wl].raypass);
-#else
-  return block_rays(0, m->wl[wl].raypass);
+  const rtf_raypass *rp = m->wl[wl].raypass;
+  if (have_avx2() && rp && rp_fused_get(rp, &q)) return block_rays(q.kind);
 #endif
+  (void)m, (void)wl, (void)q;
+  return block_rays(0);
 }
 
 void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in, rtf_raybatch *out,
@@ -623,10 +623,12 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
               : q.kind == RP_FUSED_MASK    ? passA_mask
                                            : NULL;
   }
+  /* the fused kind found above, so that the block size is
+   * rtf_model_batch_block's without asking the method again */
+  const size_t blk = block_rays(passA ? q.kind : 0);
 #else
-  const int wide = 0;
+  const size_t blk = block_rays(0);
 #endif
-  const size_t blk = block_rays(wide, w->raypass);
   /* the block's arrays, at the block's own stride (within the workspace
    * rtf_model_workspace_size made for BLK) */
   const size_t S = (n < blk ? n : blk) + SLACK;
