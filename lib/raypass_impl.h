@@ -257,25 +257,6 @@ static inline rp_q rp_q_of(const rp_fused *f) {
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
-/* rp_index_find for four queries at once (AVX2): rc clamped as for
- * rp_index_find, the answers as four 32-bit lanes; the same buckets and
- * compares, so the same k. */
-__attribute__((target("avx2"))) static inline __m128i rp_index_find4(const rp_index *x, __m256d rc,
-                                                                     int cmax) {
-  const __m128i j = _mm_min_epi32(
-      _mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, _mm256_set1_pd(x->pad[0])),
-                                        _mm256_set1_pd(x->inv_width))),
-      _mm_set1_epi32((int)x->nbucket - 1));
-  __m128i k = _mm_i32gather_epi32(x->lo, j, 4);
-  const __m256i lo32 = _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0);
-  for (int q = 0; q < cmax; q++) {
-    const __m256d below = _mm256_cmp_pd(_mm256_i32gather_pd(x->pad, k, 8), rc, _CMP_LT_OQ);
-    /* the 64-bit masks (-1 where pad[k] < rc) as 32-bit lanes, subtracted */
-    k = _mm_sub_epi32(k, _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(below), lo32)));
-  }
-  return k;
-}
-
 /* ---- four-lane queries: lanes of r (>= 0 or NAN), px, py; `in` (inside)
  * as the result, `ok` (answerable: RTF_RAYPASS_REFUSED where not) through
  * *ok. Multiplies and adds stay separate (no contraction), so each lane's
@@ -645,20 +626,6 @@ __attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q
   const __m256d in = _mm256_cmp_pd(_mm256_loadu_pd(Lb), _mm256_mul_pd(rho, rho), _CMP_LE_OQ);
   if (okp) *okp = rp_answerable4(R, X, Y, _mm256_set1_pd(f->last));
   return in;
-}
-
-/* Both halves for four queries at once. */
-__attribute__((target("avx2"), always_inline)) static inline __m256d rp_radial_q4(
-    const rp_q *f, __m256d R, __m256d X, __m256d Y, const int cmax, __m256d *okp) {
-  double Wb[4], Fb[4], Lb[4];
-  int32_t off[4], K[4];
-  uint8_t one;
-  rp_run run = rp_run0();
-  rp_interval_q4(f, R, cmax, K, &one, &run);
-  double Db[4], Sb[4];
-  rp_radial_q4a(f, R, X, Y, K, one, 0, Wb, Db, Sb, Lb, off);
-  rp_radial_q4c(f, Db, Sb, Fb, off);
-  return rp_radial_q4b(f, Wb, Fb, Lb, off, R, X, Y, okp);
 }
 
 /* The mask (raypass_nnmask.c), in two halves over a chunk of queries like

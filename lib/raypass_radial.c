@@ -173,7 +173,7 @@ static void classify_range(const void *p, size_t a, size_t n, const double *r, c
 #include <immintrin.h>
 #define HAVE_AVX2_QUERY 1
 /* Chunks of up to 64 queries in four loops, four lanes a step, through the
- * parts of rp_radial_q4 (raypass_impl.h; model_batch.c runs them inside its
+ * parts of the radial query (raypass_impl.h; model_batch.c runs them inside its
  * own passes too), so that no step waits on the whole chain of the query:
  * the interval per lane (the first position at or above the height, as the
  * one-ray query's rp_index_find), its row, weight, centre and distance,
