@@ -353,6 +353,26 @@ static inline int32_t rp_interval_lane(rp_ivt t, int32_t j, double rc, const int
   return cmax == 0 ? rp_index_end1(t.ok, t.ot, j, rc) : (int32_t)rp_bucket_end(t.lo, t.pad, j, rc, cmax);
 }
 
+/* cmax 0, four lanes at once: each lane's ok[j] and ot[j] loaded into a
+ * vector lane, then one compare and one subtraction for the four
+ * (rp_index_end1's answer; a compare per lane, with its flag moved to an
+ * integer and the four joined, was 1.5x the time on this class of
+ * processor). */
+__attribute__((target("avx2"), always_inline)) static inline __m128i rp_index_end1_q4(const int32_t *ok,
+                                                                                     const double *ot,
+                                                                                     const int32_t *jl, __m256d rc) {
+  const __m128d t01 = _mm_loadh_pd(_mm_load_sd(ot + jl[0]), ot + jl[1]),
+                t23 = _mm_loadh_pd(_mm_load_sd(ot + jl[2]), ot + jl[3]);
+  const __m256d t = _mm256_insertf128_pd(_mm256_castpd128_pd256(t01), t23, 1);
+  const __m128i o = _mm_insert_epi32(
+      _mm_insert_epi32(_mm_insert_epi32(_mm_cvtsi32_si128(ok[jl[0]]), ok[jl[1]], 1), ok[jl[2]], 2), ok[jl[3]], 3);
+  /* the four 64-bit compares as four 32-bit masks (-1 where ot[j] < rc) */
+  const __m256 lt = _mm256_castpd_ps(_mm256_cmp_pd(t, rc, _CMP_LT_OQ));
+  const __m128i m =
+      _mm_castps_si128(_mm_shuffle_ps(_mm256_castps256_ps128(lt), _mm256_extractf128_ps(lt, 1), 0x88));
+  return _mm_sub_epi32(o, m);
+}
+
 __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q4(const rp_q *f, __m256d R,
                                                                                 const int cmax, int32_t *K,
                                                                                 uint8_t *one, rp_run *run) {
@@ -371,18 +391,21 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q4
                                 _mm_set1_epi32(f->onbm1))
                 : _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc, p0), _mm256_set1_pd(f->iw))),
                                 _mm_set1_epi32(f->nbm1));
-  double rcl[4];
   int32_t jl[4];
-  _mm256_storeu_pd(rcl, rc);
   _mm_storeu_si128((__m128i *)jl, jv);
-  const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
-  /* written out lane by lane: as a loop the compiler keeps it one */
-  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax),
-                k1 = rp_interval_lane(T, jl[1], rcl[1], cmax),
-                k2 = rp_interval_lane(T, jl[2], rcl[2], cmax),
-                k3 = rp_interval_lane(T, jl[3], rcl[3], cmax);
-  const __m128i kv = _mm_setr_epi32(k0, k1, k2, k3);
+  __m128i kv;
+  if (cmax == 0) {
+    kv = rp_index_end1_q4(f->ok, f->ot, jl, rc);
+  } else {
+    double rcl[4];
+    _mm256_storeu_pd(rcl, rc);
+    const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
+    /* written out lane by lane: as a loop the compiler keeps it one */
+    kv = _mm_setr_epi32(rp_interval_lane(T, jl[0], rcl[0], cmax), rp_interval_lane(T, jl[1], rcl[1], cmax),
+                        rp_interval_lane(T, jl[2], rcl[2], cmax), rp_interval_lane(T, jl[3], rcl[3], cmax));
+  }
   _mm_storeu_si128((__m128i *)K, kv);
+  const int32_t k0 = _mm_cvtsi128_si32(kv);
   const int same = _mm_movemask_epi8(_mm_cmpeq_epi32(kv, _mm_shuffle_epi32(kv, 0))) == 0xffff;
   *one = (uint8_t)same;
   if (same)
@@ -408,25 +431,31 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_interval_q8
   }
   const __m256d iw = _mm256_set1_pd(cmax == 0 ? f->oiw : f->iw);
   const __m128i jmax = _mm_set1_epi32(cmax == 0 ? f->onbm1 : f->nbm1);
-  double rcl[8];
   int32_t jl[8];
-  _mm256_storeu_pd(rcl, rc0);
-  _mm256_storeu_pd(rcl + 4, rc1);
   _mm_storeu_si128((__m128i *)jl, _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc0, p0), iw)), jmax));
   _mm_storeu_si128((__m128i *)(jl + 4),
                    _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_mul_pd(_mm256_sub_pd(rc1, p0), iw)), jmax));
-  const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
-  /* written out lane by lane: as a loop GCC kept it one */
-  const int32_t k0 = rp_interval_lane(T, jl[0], rcl[0], cmax);
-  K[0] = k0;
-  K[1] = rp_interval_lane(T, jl[1], rcl[1], cmax);
-  K[2] = rp_interval_lane(T, jl[2], rcl[2], cmax);
-  K[3] = rp_interval_lane(T, jl[3], rcl[3], cmax);
-  K[4] = rp_interval_lane(T, jl[4], rcl[4], cmax);
-  K[5] = rp_interval_lane(T, jl[5], rcl[5], cmax);
-  K[6] = rp_interval_lane(T, jl[6], rcl[6], cmax);
-  K[7] = rp_interval_lane(T, jl[7], rcl[7], cmax);
-  const __m256i kv = _mm256_loadu_si256((const __m256i *)K);
+  __m256i kv;
+  if (cmax == 0) {
+    kv = _mm256_set_m128i(rp_index_end1_q4(f->ok, f->ot, jl + 4, rc1), rp_index_end1_q4(f->ok, f->ot, jl, rc0));
+    _mm256_storeu_si256((__m256i *)K, kv);
+  } else {
+    double rcl[8];
+    _mm256_storeu_pd(rcl, rc0);
+    _mm256_storeu_pd(rcl + 4, rc1);
+    const rp_ivt T = {f->ok, f->lo, f->ot, f->pad};
+    /* written out lane by lane: as a loop GCC kept it one */
+    K[0] = rp_interval_lane(T, jl[0], rcl[0], cmax);
+    K[1] = rp_interval_lane(T, jl[1], rcl[1], cmax);
+    K[2] = rp_interval_lane(T, jl[2], rcl[2], cmax);
+    K[3] = rp_interval_lane(T, jl[3], rcl[3], cmax);
+    K[4] = rp_interval_lane(T, jl[4], rcl[4], cmax);
+    K[5] = rp_interval_lane(T, jl[5], rcl[5], cmax);
+    K[6] = rp_interval_lane(T, jl[6], rcl[6], cmax);
+    K[7] = rp_interval_lane(T, jl[7], rcl[7], cmax);
+    kv = _mm256_loadu_si256((const __m256i *)K);
+  }
+  const int32_t k0 = _mm256_cvtsi256_si32(kv);
   const int same = _mm256_movemask_epi8(_mm256_cmpeq_epi32(kv, _mm256_set1_epi32(k0))) == -1;
   *one = (uint8_t)same;
   if (same)
