@@ -162,7 +162,7 @@ static inline void rtf_model_rotate_back(double ux, double uy, double vx, double
  * (the polynomials differ from it by rounding). Vignetted and refused rays
  * are compacted out before the polynomials, so they cost little. `ws` is a
  * workspace of at least rtf_model_workspace_size(n) doubles (no allocation
- * inside; it is sized for blocks of 256 rays, so it stops growing there). */
+ * inside): one block of 256 rays' arrays, the same size whatever n. */
 size_t rtf_model_workspace_size(size_t n);
 /* The rays per block rtf_model_apply_batch works in for wavelength wl on
  * this processor (256, or 128 where the ray-pass query keeps buffers of its

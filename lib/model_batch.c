@@ -48,9 +48,21 @@
  * twice the rays), the mask 0.94-1.00x and radial 0.9-1.1x. */
 enum { BLK = 256, BLK_BUF = 128, SLACK = 8, NARR = 18 };
 
+/* The block's arrays in the workspace, each WS_STRIDE doubles after the
+ * last whatever the rays per call, so that a vector pass reaches all of
+ * them from one pointer at constant offsets (with a pointer per array the
+ * passes ran out of registers and reloaded pointers from the stack every
+ * step): the per-ray values, the domain's codes (W_PRE also holds the
+ * status bytes of the scalar passes, then the kept masks), the compacted
+ * inputs, and the polynomial outputs by output (W_V + RTF_OUT_X, ...). */
+enum { WS_STRIDE = BLK + SLACK };
+enum { W_R, W_DXR, W_DYR, W_UX, W_UY, W_PX, W_PY, W_PRE, W_CODE, W_CR, W_CDX, W_CDY, W_V };
+_Static_assert(W_V + RTF_OUT_COUNT == NARR, "workspace arrays");
+#define WA(W, k) ((W) + (size_t)(k) * WS_STRIDE)
+
 size_t rtf_model_workspace_size(size_t n) {
-  size_t b = n < BLK ? n : BLK;
-  return NARR * (b + SLACK);
+  (void)n;
+  return NARR * WS_STRIDE;
 }
 
 typedef struct consts {
@@ -60,6 +72,7 @@ typedef struct consts {
 
 typedef struct block {
   size_t n;
+  double *ws; /* the arrays below, at WA's places */
   const double *ox, *oy, *oz, *dx, *dy, *dz;
   double *Ox, *Oy, *Oz, *Dx, *Dy, *Dz;
   uint8_t *st;
@@ -237,8 +250,10 @@ typedef struct dom_io {
 } dom_io;
 
 static inline dom_io dom_io_of(const block *b) {
-  const dom_io io = {b->ox, b->oy, b->oz, b->dx, b->dy, b->dz, b->r,
-                     b->dxr, b->dyr, b->ux, b->uy, b->px, b->py};
+  double *const W = b->ws;
+  const dom_io io = {b->ox,          b->oy,          b->oz,         b->dx,        b->dy,
+                     b->dz,          WA(W, W_R),     WA(W, W_DXR),  WA(W, W_DYR), WA(W, W_UX),
+                     WA(W, W_UY),    WA(W, W_PX),    WA(W, W_PY)};
   return io;
 }
 
@@ -307,25 +322,35 @@ enum { DOM_LAG = 16 };
  * domain's status of each quad as pass1_avx2 stores it (bytes at pre) or
  * as pass A keeps it (64-bit lanes at code: backward wins over refused; 0
  * where the domain lets the ray on). */
-__attribute__((target("avx2"), always_inline)) static inline void domain_block(
-    const dvec *v, const dom_io *io, size_t n4, uint8_t *pre, double *code) {
+/* domain4b on rays k .. k + 3 and their status, as domain_block keeps it. */
+__attribute__((target("avx2"), always_inline)) static inline void domain4b_status(const dvec *v,
+                                                                                 const dom_io *io, size_t k,
+                                                                                 uint8_t *pre, double *code) {
   const __m256d refc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_REFUSED)),
                 backc = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_BACKWARD));
-  for (size_t i = 0; i < n4 + DOM_LAG; i += 4) {
-    if (i < n4) domain4a(v, io, i);
-    if (i < DOM_LAG) continue;
-    const size_t k = i - DOM_LAG;
-    if (k >= n4) break;
-    __m256d out, back;
-    domain4b(v, io, k, &out, &back);
-    const __m256d c = _mm256_blendv_pd(_mm256_and_pd(out, refc), backc, back);
-    if (code) {
-      _mm256_storeu_pd(code + k, c);
-    } else {
-      const uint32_t w = pack4(_mm256_castpd_si256(c));
-      memcpy(pre + k, &w, 4);
-    }
+  __m256d out, back;
+  domain4b(v, io, k, &out, &back);
+  const __m256d c = _mm256_blendv_pd(_mm256_and_pd(out, refc), backc, back);
+  if (code) {
+    _mm256_storeu_pd(code + k, c);
+  } else {
+    const uint32_t w = pack4(_mm256_castpd_si256(c));
+    memcpy(pre + k, &w, 4);
   }
+}
+
+__attribute__((target("avx2"), always_inline)) static inline void domain_block(
+    const dvec *v, const dom_io *io, size_t n4, uint8_t *pre, double *code) {
+  /* the first stage alone for the first DOM_LAG rays, then both, then the
+   * second alone for the last DOM_LAG (one loop with tests for the three
+   * was eight more instructions per quad) */
+  size_t i = 0;
+  for (; i < n4 && i < DOM_LAG; i += 4) domain4a(v, io, i);
+  for (; i < n4; i += 4) {
+    domain4a(v, io, i);
+    domain4b_status(v, io, i - DOM_LAG, pre, code);
+  }
+  for (size_t k = n4 > DOM_LAG ? n4 - DOM_LAG : 0; k < n4; k += 4) domain4b_status(v, io, k, pre, code);
 }
 
 AVX2 static void pass1_avx2(const consts *c, block *b) {
@@ -384,13 +409,14 @@ __attribute__((target("avx2"), always_inline)) static inline void passA_avx2_k(
     const int cmax) {
   const rp_q Q = rp_q_of(qf), *const q = &Q;
   size_t const Ln = b->n;
-  uint8_t *const Lst = b->st, *const Lkeep = b->keep;
-  double *const Lcr = b->cr, *const Lcdx = b->cdx, *const Lcdy = b->cdy;
+  double *const W = b->ws;
+  uint8_t *const Lst = b->st, *const Lkeep = (uint8_t *)WA(W, W_PRE) + WS_STRIDE;
+  double *const Lcr = WA(W, W_CR), *const Lcdx = WA(W, W_CDX), *const Lcdy = WA(W, W_CDY);
   const dom_io io = dom_io_of(b);
   const dvec dv = dvec_of(c);
   const __m256d vig = _mm256_castsi256_pd(_mm256_set1_epi64x(RTF_MODEL_VIGNETTED));
-  double *const Lr = b->r, *const Lpx = b->px, *const Lpy = b->py, *const Ldxr = b->dxr,
-               *const Ldyr = b->dyr, *const Lcode = b->code;
+  double *const Lr = WA(W, W_R), *const Lpx = WA(W, W_PX), *const Lpy = WA(W, W_PY),
+               *const Ldxr = WA(W, W_DXR), *const Ldyr = WA(W, W_DYR), *const Lcode = WA(W, W_CODE);
   const size_t n4 = Ln & ~(size_t)3;
   size_t i = 0, j = 0;
   /* the divisions and square root first; the query's lookups, its test
@@ -478,13 +504,15 @@ __attribute__((target("avx2"), always_inline)) static inline void pass6_avx2_k(
   /* locals: byte stores could alias the block, and would make the
    * compiler reload every pointer per step */
   const size_t n = b->n;
-  const uint8_t *const kp = b->keep;
+  const double *const W = b->ws;
+  const uint8_t *const kp = (const uint8_t *)WA(W, W_PRE) + WS_STRIDE;
   uint8_t *const st = b->st;
-  const double *const vx = b->v[slot[RTF_OUT_X]], *const vy = b->v[slot[RTF_OUT_Y]],
-               *const vdx = b->v[slot[RTF_OUT_DX]], *const vdy = b->v[slot[RTF_OUT_DY]];
-  const double *const vz = has_z ? b->v[slot[RTF_OUT_Z]] : NULL;
-  const double *const vdz = use_dz ? b->v[slot[RTF_OUT_DZ]] : NULL;
-  const double *const uxp = b->ux, *const uyp = b->uy;
+  /* b->v[slot[o]] is output o's own array (rtf_model_apply_batch) */
+  const double *const vx = WA(W, W_V + RTF_OUT_X), *const vy = WA(W, W_V + RTF_OUT_Y),
+               *const vdx = WA(W, W_V + RTF_OUT_DX), *const vdy = WA(W, W_V + RTF_OUT_DY);
+  const double *const vz = has_z ? WA(W, W_V + RTF_OUT_Z) : NULL;
+  const double *const vdz = use_dz ? WA(W, W_V + RTF_OUT_DZ) : NULL;
+  const double *const uxp = WA(W, W_UX), *const uyp = WA(W, W_UY);
   double *const Ox = b->Ox, *const Oy = b->Oy, *const Oz = b->Oz, *const Dxo = b->Dx,
                *const Dyo = b->Dy, *const Dzo = b->Dz;
   const __m256d one = _mm256_set1_pd(1), zero = _mm256_setzero_pd(),
@@ -629,17 +657,19 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
 #else
   const size_t blk = block_rays(0);
 #endif
-  /* the block's arrays, at the block's own stride (within the workspace
-   * rtf_model_workspace_size made for BLK) */
-  const size_t S = (n < blk ? n : blk) + SLACK;
-  double *a[NARR];
-  for (int k = 0; k < NARR; k++) a[k] = ws + (size_t)k * S;
-  b.r = a[0], b.dxr = a[1], b.dyr = a[2], b.ux = a[3], b.uy = a[4], b.px = a[5], b.py = a[6];
-  b.pre = (uint8_t *)a[7], b.cls = (uint8_t *)a[8];
-  b.code = a[8];
-  b.keep = b.pre + S; /* past the status bytes, within a[7] (8 S bytes) */
-  b.cr = a[9], b.cdx = a[10], b.cdy = a[11];
-  for (size_t k = 0; k < RTF_OUT_COUNT; k++) b.v[k] = a[12 + k];
+  /* the block's arrays at WA's places */
+  b.ws = ws;
+  b.r = WA(ws, W_R), b.dxr = WA(ws, W_DXR), b.dyr = WA(ws, W_DYR), b.ux = WA(ws, W_UX), b.uy = WA(ws, W_UY);
+  b.px = WA(ws, W_PX), b.py = WA(ws, W_PY);
+  b.pre = (uint8_t *)WA(ws, W_PRE), b.cls = (uint8_t *)WA(ws, W_CODE);
+  b.code = WA(ws, W_CODE);
+  b.keep = b.pre + WS_STRIDE; /* past the status bytes, within W_PRE's 8 WS_STRIDE bytes */
+  b.cr = WA(ws, W_CR), b.cdx = WA(ws, W_CDX), b.cdy = WA(ws, W_CDY);
+  /* the polynomials' output k into the array of the output it is, so that
+   * the last pass finds each at a constant place */
+  for (size_t k = 0; k < RTF_OUT_COUNT; k++) b.v[k] = WA(ws, W_V + k);
+  for (int o = 0; o < RTF_OUT_COUNT; o++)
+    if (w->slot[o] >= 0) b.v[w->slot[o]] = WA(ws, W_V + o);
   for (size_t o = 0; o < n; o += blk) {
     b.n = n - o < blk ? n - o : blk;
     b.ox = in->ox + o, b.oy = in->oy + o, b.oz = in->oz + o;

@@ -488,8 +488,12 @@ __attribute__((target("avx2"), always_inline)) static inline void rp_ellipse_q4a
   if (one) {
     const double *w = row + 8 * (size_t)K[0];
     const __m256d sv = _mm256_sub_pd(rc, _mm256_set1_pd(pad[K[0]]));
-    for (int c = 0; c < 4; c++)
-      _mm256_storeu_pd(E + 4 * c, _mm256_add_pd(_mm256_set1_pd(w[c]), _mm256_mul_pd(sv, _mm256_set1_pd(w[4 + c]))));
+    /* written out (as a loop GCC kept it one, three more instructions per
+     * column) */
+    _mm256_storeu_pd(E, _mm256_add_pd(_mm256_set1_pd(w[0]), _mm256_mul_pd(sv, _mm256_set1_pd(w[4]))));
+    _mm256_storeu_pd(E + 4, _mm256_add_pd(_mm256_set1_pd(w[1]), _mm256_mul_pd(sv, _mm256_set1_pd(w[5]))));
+    _mm256_storeu_pd(E + 8, _mm256_add_pd(_mm256_set1_pd(w[2]), _mm256_mul_pd(sv, _mm256_set1_pd(w[6]))));
+    _mm256_storeu_pd(E + 12, _mm256_add_pd(_mm256_set1_pd(w[3]), _mm256_mul_pd(sv, _mm256_set1_pd(w[7]))));
     return;
   }
   double rcl[4];
