@@ -115,19 +115,17 @@ static void acc_finish(acc *a) {
  * single-precision polynomials from the double inputs stands in. */
 static void f32_polynomials(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]);
 
-static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3]) {
+/* ws: rtf_model_workspace_size_f(1) floats. */
+static void apply_f32(const rtf_model *m, size_t wi, const rtf_ray *in, double pos[3], float *ws) {
   float f[6] = {(float)in->o[0], (float)in->o[1], (float)in->o[2],
                 (float)in->d[0], (float)in->d[1], (float)in->d[2]}, g[6];
-  float ws[18 * 9]; /* rtf_model_workspace_size_f(1) */
   uint8_t st;
   rtf_raybatch_f fi = {1, &f[0], &f[1], &f[2], &f[3], &f[4], &f[5]};
   rtf_raybatch_f fo = {1, &g[0], &g[1], &g[2], &g[3], &g[4], &g[5]};
-  if (rtf_model_workspace_size_f(1) <= sizeof ws / sizeof ws[0]) {
-    rtf_model_apply_batch_f(m, wi, &fi, &fo, &st, ws);
-    if (st == RTF_MODEL_PASS) {
-      for (int k = 0; k < 3; k++) pos[k] = g[k];
-      return;
-    }
+  rtf_model_apply_batch_f(m, wi, &fi, &fo, &st, ws);
+  if (st == RTF_MODEL_PASS) {
+    for (int k = 0; k < 3; k++) pos[k] = g[k];
+    return;
   }
   f32_polynomials(m, wi, in, pos);
 }
@@ -226,7 +224,7 @@ static void eblock_f32(eblock *b, const rtf_model *m, const rtf_eval_options *op
       b->f32[j][0] = b->mo.ox[j], b->f32[j][1] = b->mo.oy[j], b->f32[j][2] = b->mo.oz[j];
     } else if (opt && opt->ray_by_ray) {
       rtf_ray in = ray_at(&b->in, j);
-      apply_f32(m, wi, &in, b->f32[j]);
+      apply_f32(m, wi, &in, b->f32[j], b->wsf);
     } else {
       const double *src[6] = {b->in.ox, b->in.oy, b->in.oz, b->in.dx, b->in.dy, b->in.dz};
       for (int c = 0; c < 6; c++) b->fin[c][k] = (float)src[c][j];

@@ -21,9 +21,22 @@
 
 enum { BLK = 256, SLACK = 8, NARR = 18 };
 
+/* The block's arrays in the workspace, each WS_STRIDE floats after the
+ * last whatever the rays per call, so that the passes reach all of them
+ * from one pointer at constant offsets (as model_batch.c): the per-ray
+ * values, the domain's codes, compact indices and statuses (int32), the
+ * ray-pass answers (bytes), the compacted inputs and four polynomial
+ * outputs; the other two outputs take px and py, free by then. */
+enum { WS_STRIDE = BLK + SLACK };
+enum { F_R, F_DXR, F_DYR, F_UX, F_UY, F_PX, F_PY, F_PRE, F_MAP, F_CODE, F_CLS, F_CR, F_CDX, F_CDY, F_V };
+_Static_assert(F_V + 4 == NARR, "workspace arrays");
+#define FA(W, k) ((W) + (size_t)(k) * WS_STRIDE)
+/* The array of polynomial output o (RTF_OUT_*). */
+static inline size_t out_array(int o) { return o < 4 ? (size_t)(F_V + o) : o == 4 ? F_PX : F_PY; }
+
 size_t rtf_model_workspace_size_f(size_t n) {
-  size_t b = n < BLK ? n : BLK;
-  return NARR * (b + SLACK);
+  (void)n;
+  return NARR * WS_STRIDE;
 }
 
 /* GCC's cost model at -O2 declines these loops; omp simd (OpenMP is on in
@@ -49,11 +62,12 @@ typedef struct fconsts {
 WIDE_CLONES
 static void pass_in(const fconsts *c, size_t n, const float *restrict ox, const float *restrict oy,
                     const float *restrict oz, const float *restrict dx, const float *restrict dy,
-                    const float *restrict dz, float *restrict r, float *restrict dxr,
-                    float *restrict dyr, float *restrict ux, float *restrict uy,
-                    float *restrict px, float *restrict py, int32_t *restrict pre) {
+                    const float *restrict dz, float *restrict W) {
   const float zin = c->zin, hmax = c->hmax, dx0 = c->dx0, dx1 = c->dx1, dy0 = c->dy0,
               dy1 = c->dy1, pd = c->pd;
+  float *const r = FA(W, F_R), *const dxr = FA(W, F_DXR), *const dyr = FA(W, F_DYR), *const ux = FA(W, F_UX),
+              *const uy = FA(W, F_UY), *const px = FA(W, F_PX), *const py = FA(W, F_PY);
+  int32_t *const pre = (int32_t *)FA(W, F_PRE);
   SIMD
   for (size_t i = 0; i < n; i++) {
     const float idz = 1.0f / dz[i], t = (zin - oz[i]) * idz;
@@ -248,11 +262,17 @@ __attribute__((target("avx2,fma"), always_inline)) static inline size_t pass_out
 
 /* The whole groups of eight, then the tail, so that no step of the loop
  * tests for it. */
-__attribute__((target("avx2,fma"))) static void pass_out_avx2(
-    const fconsts *c, size_t n, const int32_t *map, const float *vx, const float *vy,
-    const float *vz, const float *vdx, const float *vdy, const float *vdz, int use_dz,
-    const float *ux, const float *uy, const int32_t *pre, const uint8_t *cls, float *Ox,
-    float *Oy, float *Oz, float *Dx, float *Dy, float *Dz, uint8_t *status) {
+__attribute__((target("avx2,fma"))) static void pass_out_avx2(const fconsts *c, size_t n, const float *W,
+                                                              int has_z, int use_dz, float *Ox, float *Oy,
+                                                              float *Oz, float *Dx, float *Dy, float *Dz,
+                                                              uint8_t *status) {
+  const int32_t *const map = (const int32_t *)FA(W, F_MAP), *const pre = (const int32_t *)FA(W, F_PRE);
+  const uint8_t *const cls = (const uint8_t *)FA(W, F_CLS);
+  const float *const ux = FA(W, F_UX), *const uy = FA(W, F_UY);
+  const float *const vx = FA(W, out_array(RTF_OUT_X)), *const vy = FA(W, out_array(RTF_OUT_Y)),
+              *const vdx = FA(W, out_array(RTF_OUT_DX)), *const vdy = FA(W, out_array(RTF_OUT_DY));
+  const float *const vz = has_z ? FA(W, out_array(RTF_OUT_Z)) : NULL;
+  const float *const vdz = use_dz ? FA(W, out_array(RTF_OUT_DZ)) : NULL;
   size_t i = 0, j = 0;
   for (; i + 8 <= n; i += 8)
     j = pass_out8(c, n, i, j, map, vx, vy, vz, vdx, vdy, vdz, use_dz, ux, uy, pre, cls, Ox, Oy, Oz, Dx, Dy, Dz,
@@ -360,16 +380,20 @@ void rtf_model_apply_batch_f(const rtf_model *m, size_t wi, const rtf_raybatch_f
                .pd = w->raypass ? (float)rtf_raypass_plane_distance(w->raypass) : 0.0f,
                .thick = (float)m->thickness,
                .zc = (float)(m->thickness + m->planeoffsetoutput)};
-  const size_t n = in->n, bl = n < BLK ? n : BLK, S = bl + SLACK;
-  float *a[NARR];
-  for (int k = 0; k < NARR; k++) a[k] = ws + (size_t)k * S;
-  float *r = a[0], *dxr = a[1], *dyr = a[2], *ux = a[3], *uy = a[4], *px = a[5], *py = a[6];
-  int32_t *pre = (int32_t *)a[7], *map = (int32_t *)a[8], *code = (int32_t *)a[9];
-  uint8_t *cls = (uint8_t *)a[10];
-  float *cr = a[11], *cdx = a[12], *cdy = a[13];
-  /* compacted polynomial outputs: four arrays of their own, and the
-   * crossings px, py, free once the ray-pass query has run */
-  float *v[RTF_OUT_COUNT] = {a[14], a[15], a[16], a[17], px, py};
+  const size_t n = in->n;
+  float *const W = ws;
+  float *r = FA(W, F_R), *dxr = FA(W, F_DXR), *dyr = FA(W, F_DYR), *ux = FA(W, F_UX), *uy = FA(W, F_UY),
+        *px = FA(W, F_PX), *py = FA(W, F_PY);
+  int32_t *pre = (int32_t *)FA(W, F_PRE), *map = (int32_t *)FA(W, F_MAP), *code = (int32_t *)FA(W, F_CODE);
+  uint8_t *cls = (uint8_t *)FA(W, F_CLS);
+  float *cr = FA(W, F_CR), *cdx = FA(W, F_CDX), *cdy = FA(W, F_CDY);
+  /* compacted polynomial outputs: the evaluator's output k into the array
+   * of the output it is (out_array), so that the last pass finds each at a
+   * constant place */
+  float *v[RTF_OUT_COUNT];
+  for (int k = 0; k < RTF_OUT_COUNT; k++) v[k] = FA(W, out_array(k));
+  for (int o = 0; o < RTF_OUT_COUNT; o++)
+    if (w->slot[o] >= 0) v[w->slot[o]] = FA(W, out_array(o));
   const int sx = w->slot[RTF_OUT_X], sy = w->slot[RTF_OUT_Y], sz = w->slot[RTF_OUT_Z],
             sdx = w->slot[RTF_OUT_DX], sdy = w->slot[RTF_OUT_DY], sdz = w->slot[RTF_OUT_DZ];
   const int use_dz = m->use_dz_polynomial;
@@ -378,8 +402,7 @@ void rtf_model_apply_batch_f(const rtf_model *m, size_t wi, const rtf_raybatch_f
 #endif
   for (size_t o = 0; o < n; o += BLK) {
     const size_t nb = n - o < BLK ? n - o : BLK;
-    pass_in(&c, nb, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o, r,
-            dxr, dyr, ux, uy, px, py, pre);
+    pass_in(&c, nb, in->ox + o, in->oy + o, in->oz + o, in->dx + o, in->dy + o, in->dz + o, W);
     if (w->raypass)
       rtf_raypass_classify_batch_f(w->raypass, nb, r, px, py, cls);
     else
@@ -399,9 +422,8 @@ void rtf_model_apply_batch_f(const rtf_model *m, size_t wi, const rtf_raybatch_f
     if (j) rtf_polyeval_batch_f(w->ev, j, cr, cdx, cdy, v);
 #ifdef HAVE_AVX2_F
     if (wide) {
-      pass_out_avx2(&c, nb, map, v[sx], v[sy], sz >= 0 ? v[sz] : NULL, v[sdx], v[sdy],
-                    use_dz ? v[sdz] : NULL, use_dz, ux, uy, pre, cls, out->ox + o, out->oy + o,
-                    out->oz + o, out->dx + o, out->dy + o, out->dz + o, status + o);
+      pass_out_avx2(&c, nb, W, sz >= 0, use_dz, out->ox + o, out->oy + o, out->oz + o, out->dx + o,
+                    out->dy + o, out->dz + o, status + o);
       continue;
     }
 #endif

@@ -61,9 +61,13 @@ typedef struct ellipse {
    * difference of two floats near each other (exact in most of an
    * interval). Only the rounding of value and slope to float is lost: a few
    * units of 2^-24 of the ellipse's size, as any float query has. */
-  float *rowf;      /* 8 per position: rx, ry, cx, cy at posf[k], then slopes */
+  float *rowf;      /* RF per position: rx, ry, cx, cy at posf[k], their slopes, posf[k] four times */
   float *posf;      /* n */
 } ellipse;
+/* Floats per float row: the vector query loads each third as one 4-vector
+ * (the row's position too, so that rc - posf[k] is one vector subtraction),
+ * and 16 keeps a row in one 64-byte line. */
+enum { RF = 16 };
 
 static void ellipse_free(void *p) {
   ellipse *e = p;
@@ -86,7 +90,7 @@ static ellipse *ellipse_alloc(size_t n) {
   e->status = rtf_calloc(n, 1);
   /* Query tables at their largest (ellipse_index never allocates). */
   e->row = rtf_malloc_array(8 * n, sizeof(double));
-  e->rowf = rtf_malloc_array(8 * n, sizeof(float));
+  e->rowf = rtf_malloc_array(RF * n, sizeof(float));
   e->posf = rtf_malloc_array(n, sizeof(float));
   if (!e->pos || !e->status || !e->row || !e->rowf || !e->posf || rp_index_alloc(&e->ix, n)) {
     ellipse_free(e);
@@ -155,9 +159,12 @@ static void ellipse_index(ellipse *e) {
     }
     const float pf = (float)e->pos[k];
     e->posf[k] = pf;
+    float *wf = e->rowf + RF * k;
     for (int i = 0; i < 4; i++) {
-      e->rowf[8 * k + i] = (float)(w[i] + ((double)pf - e->pos[k]) * w[4 + i]);
-      e->rowf[8 * k + 4 + i] = (float)w[4 + i];
+      wf[i] = (float)(w[i] + ((double)pf - e->pos[k]) * w[4 + i]);
+      wf[4 + i] = (float)w[4 + i];
+      wf[8 + i] = pf;
+      wf[12 + i] = 0;
     }
   }
 }
@@ -268,7 +275,7 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
       const double ri = r[i0 + i];
       double rc;
       const size_t k = row_of(e, ri, &rc);
-      const float d = (float)rc - e->posf[k], *w = e->rowf + 8 * k;
+      const float d = (float)rc - e->posf[k], *w = e->rowf + RF * k;
       rx[i] = fmaf(d, w[4], w[0]), ry[i] = fmaf(d, w[5], w[1]);
       cx[i] = fmaf(d, w[6], w[2]), cy[i] = fmaf(d, w[7], w[3]);
       ok[i] = (ri >= 0) & (ri <= last) & (fabsf(px[i0 + i]) < INFINITY) & (fabsf(py[i0 + i]) < INFINITY);
@@ -290,13 +297,12 @@ static void ellipse_classify_batch_f_scalar(const void *p, size_t n, const float
 __attribute__((target("avx2,fma"))) static void classify_f_avx2(const ellipse *e, size_t n,
                                                                 const float *r, const float *px,
                                                                 const float *py, uint8_t *out);
-/* Float row k at clamped height rc: (rx, ry, cx, cy), value + (rc -
- * posf[k]) slope as one fused operation. */
-__attribute__((target("avx2,fma"), always_inline)) static inline __m128 lane_f(const float *rowf,
-                                                                            const float *posf, int32_t k,
-                                                                            float rc) {
-  const float *w = rowf + 8 * (size_t)k;
-  return _mm_fmadd_ps(_mm_set1_ps(rc - posf[k]), _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
+/* The float row at w (rowf + RF k) at clamped height *rc: (rx, ry, cx,
+ * cy), value + (rc - posf[k]) slope as one fused operation, with rc -
+ * posf[k] in all four lanes from the row's own copies of posf[k]. */
+__attribute__((target("avx2,fma"), always_inline)) static inline __m128 lane_f(const float *w, const float *rc) {
+  const __m128 d = _mm_sub_ps(_mm_broadcast_ss(rc), _mm_loadu_ps(w + 8));
+  return _mm_fmadd_ps(d, _mm_loadu_ps(w + 4), _mm_loadu_ps(w));
 }
 
 /* Eight queries from their rows K (one: the eight share K[0]), as found
@@ -304,17 +310,25 @@ __attribute__((target("avx2,fma"), always_inline)) static inline __m128 lane_f(c
  * to the first and last positions rounded to float (the float of the
  * double clamp, as the scalar query takes it), as lane_f (as vectors where
  * one row serves), the test and the refusals as masks. */
-__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(const ellipse *e, const float *r,
+/* classify_f8's tables and constants, read from the state once per batch
+ * (read through it, they were reloaded and recomputed for every eight
+ * queries, as the byte stores could alias them). */
+typedef struct ellipse_f8 {
+  const float *rowf, *posf;
+  __m256 lastf, p0, pn;
+} ellipse_f8;
+
+__attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8(const ellipse_f8 *e, const float *r,
                                                                                  const float *px, const float *py,
                                                                                  const int32_t *K, int one,
                                                                                  uint8_t *out) {
-  const __m256 zero = _mm256_setzero_ps(), lastf = _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6)));
-  const float *rowf = e->rowf, *posf = e->posf;
+  const __m256 zero = _mm256_setzero_ps(), lastf = e->lastf;
+  const float *const rowf = e->rowf, *const posf = e->posf;
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
-  const __m256 Rc = _mm256_min_ps(_mm256_max_ps(R, _mm256_set1_ps(posf[0])), _mm256_set1_ps(posf[e->n - 1]));
+  const __m256 Rc = _mm256_min_ps(_mm256_max_ps(R, e->p0), e->pn);
   __m256 RX, RY, CX, CY;
   if (one) {
-    const float *w = rowf + 8 * (size_t)K[0];
+    const float *w = rowf + RF * (size_t)K[0];
     const __m256 D = _mm256_sub_ps(Rc, _mm256_set1_ps(posf[K[0]]));
     RX = _mm256_fmadd_ps(D, _mm256_set1_ps(w[4]), _mm256_set1_ps(w[0]));
     RY = _mm256_fmadd_ps(D, _mm256_set1_ps(w[5]), _mm256_set1_ps(w[1]));
@@ -323,16 +337,21 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   } else {
     float rcl[8];
     _mm256_storeu_ps(rcl, Rc);
+    /* the rows' offsets RF k in floats, so that each row's address is one
+     * scaled index */
+    int32_t o[8];
+    _mm256_storeu_si256((__m256i *)o, _mm256_slli_epi32(_mm256_loadu_si256((const __m256i *)K), 4));
+    _Static_assert(RF == 1 << 4, "the shift is RF");
     /* written out lane by lane (as a loop the compiler keeps it one) */
     __m128 v[8];
-    v[0] = lane_f(rowf, posf, K[0], rcl[0]);
-    v[1] = lane_f(rowf, posf, K[1], rcl[1]);
-    v[2] = lane_f(rowf, posf, K[2], rcl[2]);
-    v[3] = lane_f(rowf, posf, K[3], rcl[3]);
-    v[4] = lane_f(rowf, posf, K[4], rcl[4]);
-    v[5] = lane_f(rowf, posf, K[5], rcl[5]);
-    v[6] = lane_f(rowf, posf, K[6], rcl[6]);
-    v[7] = lane_f(rowf, posf, K[7], rcl[7]);
+    v[0] = lane_f(rowf + o[0], rcl + 0);
+    v[1] = lane_f(rowf + o[1], rcl + 1);
+    v[2] = lane_f(rowf + o[2], rcl + 2);
+    v[3] = lane_f(rowf + o[3], rcl + 3);
+    v[4] = lane_f(rowf + o[4], rcl + 4);
+    v[5] = lane_f(rowf + o[5], rcl + 5);
+    v[6] = lane_f(rowf + o[6], rcl + 6);
+    v[7] = lane_f(rowf + o[7], rcl + 7);
     rp_transpose8x4f(v, &RX, &RY, &CX, &CY);
   }
   const __m256 ex = _mm256_sub_ps(X, CX), ey = _mm256_sub_ps(Y, CY);
@@ -352,6 +371,8 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const int cmax) {
   enum { CH = 64 };
   const rp_q Q = ellipse_q(e);
+  const ellipse_f8 E8 = {e->rowf, e->posf, _mm256_set1_ps((float)(e->pos[e->n - 1] * (1 + 1e-6))),
+                         _mm256_set1_ps(e->posf[0]), _mm256_set1_ps(e->posf[e->n - 1])};
   int32_t K[CH];
   uint8_t one[CH]; /* per eight queries, at the first's index */
   rp_run run = rp_run0();
@@ -360,7 +381,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const size_t nc = (n - i0 < CH ? n - i0 : CH) & ~(size_t)7;
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
     for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, K + i, one + i, &run);
-    for (size_t i = 0; i < nc; i += 8) classify_f8(e, rr + i, xx + i, yy + i, K + i, one[i], out + i0 + i);
+    for (size_t i = 0; i < nc; i += 8) classify_f8(&E8, rr + i, xx + i, yy + i, K + i, one[i], out + i0 + i);
     if (nc < CH) {
       i0 += nc;
       break;
@@ -373,7 +394,7 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
     rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, K, one, &run);
-    classify_f8(e, tr, tx, ty, K, one[0], to);
+    classify_f8(&E8, tr, tx, ty, K, one[0], to);
     memcpy(out + i0, to, n - i0);
   }
 }
