@@ -300,8 +300,10 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const float *const h = hrowf + 4 * K[0];
     P = _mm256_set1_ps(h[0]), IG = _mm256_set1_ps(h[1]), CY = _mm256_set1_ps(h[2]), DCY = _mm256_set1_ps(h[3]);
   } else {
-    __m128 v[8];
-    for (int l = 0; l < 8; l++) v[l] = _mm_loadu_ps(hrowf + 4 * K[l]);
+    /* written out lane by lane: as a loop GCC kept it one, through memory */
+    __m128 v[8] = {_mm_loadu_ps(hrowf + 4 * K[0]), _mm_loadu_ps(hrowf + 4 * K[1]), _mm_loadu_ps(hrowf + 4 * K[2]),
+                   _mm_loadu_ps(hrowf + 4 * K[3]), _mm_loadu_ps(hrowf + 4 * K[4]), _mm_loadu_ps(hrowf + 4 * K[5]),
+                   _mm_loadu_ps(hrowf + 4 * K[6]), _mm_loadu_ps(hrowf + 4 * K[7])};
     /* transpose: (pos, 1 / gap, cy, dcy) of eight lanes -> four vectors */
     rp_transpose8x4f(v, &P, &IG, &CY, &DCY);
   }
