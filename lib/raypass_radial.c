@@ -282,16 +282,24 @@ __attribute__((target("avx2"))) static void classify_avx2(const radial *g, size_
 /* In two halves over a chunk, as the double query (no step then waits on
  * the whole chain of a query): first the interval, weight, centre,
  * pseudo-angle and cell (to Wb, Fb, Lb, off), then the radii and the test. */
+/* The two halves' tables and constants, read from the state once per batch
+ * (read through it, they were reloaded for every eight queries, as the
+ * stores could alias them). */
+typedef struct radial_f8 {
+  const float *hrowf, *rho4f;
+  __m256 hm, p0f, lastf;
+  int m;
+} radial_f8;
+
 /* The rest of the first half from the intervals K and the flag one of
  * rp_interval_q8f. */
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8a(
-    const radial *g, const float *r, const float *px, const float *py, const int32_t *K, int one, float *Wb,
+    const radial_f8 *g, const float *r, const float *px, const float *py, const int32_t *K, int one, float *Wb,
     float *Fb, float *Lb, int32_t *off) {
-  const __m256 zero = _mm256_setzero_ps(), onev = _mm256_set1_ps(1), hm = _mm256_set1_ps((float)g->hm),
-               p0f = _mm256_set1_ps(g->hrowf[0]);
+  const __m256 zero = _mm256_setzero_ps(), onev = _mm256_set1_ps(1), hm = g->hm, p0f = g->p0f;
   const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
   const float *const hrowf = g->hrowf;
-  const int m = (int)g->m;
+  const int m = g->m;
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
   const __m256i kv = _mm256_loadu_si256((const __m256i *)K);
   __m256 P, IG, CY, DCY;
@@ -328,9 +336,9 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
 }
 
 __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f8b(
-    const radial *g, const float *Wb, const float *Fb, const float *Lb, const int32_t *off, const float *r,
+    const radial_f8 *g, const float *Wb, const float *Fb, const float *Lb, const int32_t *off, const float *r,
     const float *px, const float *py, uint8_t *out) {
-  const __m256 lastf = _mm256_set1_ps(g->lastf);
+  const __m256 lastf = g->lastf;
   const float *const rho4f = g->rho4f;
   const __m256 R = _mm256_loadu_ps(r), X = _mm256_loadu_ps(px), Y = _mm256_loadu_ps(py);
   const __m256 W = _mm256_loadu_ps(Wb), F = _mm256_loadu_ps(Fb);
@@ -362,6 +370,8 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
   rp_fused_clear(&f);
   fused_fill(g, &f); /* the tables, whether or not the double query fuses */
   const rp_q Q = rp_q_of(&f);
+  const radial_f8 G = {g->hrowf, g->rho4f, _mm256_set1_ps((float)g->hm), _mm256_set1_ps(g->hrowf[0]),
+                       _mm256_set1_ps(g->lastf), (int)g->m};
   rp_run run = rp_run0();
   size_t i0 = 0;
   for (; i0 + 8 <= n; i0 += CH) {
@@ -369,8 +379,9 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     const float *const rr = r + i0, *const xx = px + i0, *const yy = py + i0;
     for (size_t i = 0; i < nc; i += 8) rp_interval_q8f(&Q, _mm256_loadu_ps(rr + i), cmax, K + i, one + i, &run);
     for (size_t i = 0; i < nc; i += 8)
-      classify_f8a(g, rr + i, xx + i, yy + i, K + i, one[i], Wb + i, Fb + i, Lb + i, off + i);
-    for (size_t i = 0; i < nc; i += 8) classify_f8b(g, Wb + i, Fb + i, Lb + i, off + i, rr + i, xx + i, yy + i, out + i0 + i);
+      classify_f8a(&G, rr + i, xx + i, yy + i, K + i, one[i], Wb + i, Fb + i, Lb + i, off + i);
+    for (size_t i = 0; i < nc; i += 8)
+      classify_f8b(&G, Wb + i, Fb + i, Lb + i, off + i, rr + i, xx + i, yy + i, out + i0 + i);
     if (nc < CH) {
       i0 += nc;
       break;
@@ -383,8 +394,8 @@ __attribute__((target("avx2,fma"), always_inline)) static inline void classify_f
     uint8_t to[8];
     rp_pad8f(n - i0, r + i0, px + i0, py + i0, tr, tx, ty);
     rp_interval_q8f(&Q, _mm256_loadu_ps(tr), cmax, K, one, &run);
-    classify_f8a(g, tr, tx, ty, K, one[0], Wb, Fb, Lb, off);
-    classify_f8b(g, Wb, Fb, Lb, off, tr, tx, ty, to);
+    classify_f8a(&G, tr, tx, ty, K, one[0], Wb, Fb, Lb, off);
+    classify_f8b(&G, Wb, Fb, Lb, off, tr, tx, ty, to);
     memcpy(out + i0, to, n - i0);
   }
 }
