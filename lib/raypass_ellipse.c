@@ -64,9 +64,10 @@ typedef struct ellipse {
   float *rowf;      /* RF per position: rx, ry, cx, cy at posf[k], their slopes, posf[k] four times */
   float *posf;      /* n */
 } ellipse;
-/* Floats per float row: the vector query loads each third as one 4-vector
- * (the row's position too, so that rc - posf[k] is one vector subtraction),
- * and 16 keeps a row in one 64-byte line. */
+/* Floats per float row: the vector query loads each of its first three
+ * quarters as one 4-vector (the row's position too, so that rc - posf[k] is
+ * one vector subtraction), and 16, a power of two, makes a row's offset one
+ * shift of its index. */
 enum { RF = 16 };
 
 static void ellipse_free(void *p) {
