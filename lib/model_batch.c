@@ -52,9 +52,10 @@ enum { BLK = 256, BLK_BUF = 128, SLACK = 8, NARR = 18 };
  * last whatever the rays per call, so that a vector pass reaches all of
  * them from one pointer at constant offsets (with a pointer per array the
  * passes ran out of registers and reloaded pointers from the stack every
- * step): the per-ray values, the domain's codes (W_PRE also holds the
- * status bytes of the scalar passes, then the kept masks), the compacted
- * inputs, and the polynomial outputs by output (W_V + RTF_OUT_X, ...). */
+ * step): the per-ray values; W_PRE, the domain's status bytes of the
+ * unfused passes and, past them, the kept masks; W_CODE, the domain's codes
+ * as 64-bit lanes in pass A, else the ray-pass answers as bytes; the
+ * compacted inputs; the polynomial outputs by output (W_V + RTF_OUT_X, ...). */
 enum { WS_STRIDE = BLK + SLACK };
 enum { W_R, W_DXR, W_DYR, W_UX, W_UY, W_PX, W_PY, W_PRE, W_CODE, W_CR, W_CDX, W_CDY, W_V };
 _Static_assert(W_V + RTF_OUT_COUNT == NARR, "workspace arrays");
@@ -72,13 +73,12 @@ typedef struct consts {
 
 typedef struct block {
   size_t n;
-  double *ws; /* the arrays below, at WA's places */
+  double *ws; /* the arrays below, at WA's places (the vector passes address them from it) */
   const double *ox, *oy, *oz, *dx, *dy, *dz;
   double *Ox, *Oy, *Oz, *Dx, *Dy, *Dz;
   uint8_t *st;
   double *r, *dxr, *dyr, *ux, *uy, *px, *py;
   uint8_t *pre, *cls;
-  double *code;              /* pass A: the domain's status per ray, as 64-bit lanes */
   uint8_t *keep;             /* per group of four rays: the passing lanes (bit l: ray 4 g + l) */
   double *cr, *cdx, *cdy;    /* compacted polynomial inputs */
   double *v[RTF_OUT_COUNT]; /* compacted polynomial outputs by slot */
@@ -662,7 +662,6 @@ void rtf_model_apply_batch(const rtf_model *m, size_t wi, const rtf_raybatch *in
   b.r = WA(ws, W_R), b.dxr = WA(ws, W_DXR), b.dyr = WA(ws, W_DYR), b.ux = WA(ws, W_UX), b.uy = WA(ws, W_UY);
   b.px = WA(ws, W_PX), b.py = WA(ws, W_PY);
   b.pre = (uint8_t *)WA(ws, W_PRE), b.cls = (uint8_t *)WA(ws, W_CODE);
-  b.code = WA(ws, W_CODE);
   b.keep = b.pre + WS_STRIDE; /* past the status bytes, within W_PRE's 8 WS_STRIDE bytes */
   b.cr = WA(ws, W_CR), b.cdx = WA(ws, W_CDX), b.cdy = WA(ws, W_CDY);
   /* the polynomials' output k into the array of the output it is, so that
